@@ -1,0 +1,1 @@
+"""Subcommands of the ``fieldsense`` CLI (see ``appliance.cli.COMMANDS``)."""

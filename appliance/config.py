@@ -1,0 +1,257 @@
+"""The appliance configuration: TOML, validated once into frozen dataclasses.
+
+Every problem names its key path, the bad value and what is allowed; unknown keys are errors.
+All problems of a file are reported together.
+"""
+
+from __future__ import annotations
+
+import importlib
+import tomllib
+import zoneinfo
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from appliance.errors import ConfigError, FieldsenseError
+from appliance.estimator import estimator_class
+from appliance.validate import bounded, build
+from drivers.base import Supervision
+from drivers.samples import DeviceKind
+
+# output section name -> (module, config dataclass, output class)
+OUTPUTS: dict[str, tuple[str, str, str]] = {
+    "jsonl": ("appliance.outputs.jsonl", "JsonlConfig", "JsonlOutput"),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class SiteConfig:
+    """Where the appliance stands: degrees north and east, metres above sea level."""
+
+    name: str = "site"
+    latitude: float = bounded(0.0, low=-90.0, high=90.0, help="degrees north")
+    longitude: float = bounded(0.0, low=-180.0, high=180.0, help="degrees east")
+    altitude_m: float = bounded(0.0, low=-500.0, high=9000.0, help="metres above sea level")
+    timezone: str = "UTC"
+
+    def __post_init__(self) -> None:
+        try:
+            zoneinfo.ZoneInfo(self.timezone)
+        except (zoneinfo.ZoneInfoNotFoundError, ValueError) as exc:
+            raise ValueError(f"timezone {self.timezone!r} is not an IANA time zone") from exc
+
+
+@dataclass(frozen=True, slots=True)
+class LoopConfig:
+    """The fixed-rate loop: ticks per second and what to do when a tick overruns.
+
+    ``skip``: keep the phase and skip the missed ticks; ``restart``: start the schedule anew
+    from the late tick. Both count overruns."""
+
+    rate_hz: float = bounded(30.0, low=0.1, high=1000.0, help="ticks per second")
+    overrun: Literal["skip", "restart"] = "skip"
+    status_interval_s: float = bounded(0.5, low=0.05, high=60.0,
+                                       help="seconds between status line updates")
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceTable:
+    """One ``[devices.<name>]`` table as written."""
+
+    url: str
+    stall_timeout_s: float = bounded(2.0, low=0.01, help="seconds without a sample = stalled")
+    reconnect_after_s: float = bounded(10.0, low=0.0, help="seconds stalled before reopening")
+    retry_initial_s: float = bounded(0.5, low=0.01, help="first reconnection delay, s")
+    retry_max_s: float = bounded(30.0, low=0.01, help="longest reconnection delay, s")
+
+
+@dataclass(frozen=True, slots=True)
+class DeviceConfig:
+    name: str
+    url: str
+    kind: DeviceKind
+    supervision: Supervision
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorConfig:
+    name: str
+    type: str
+    enabled: bool
+    rate_hz: float
+    divisor: int
+    devices: Mapping[str, str]
+    params: Any
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    site: SiteConfig
+    loop: LoopConfig
+    devices: Mapping[str, DeviceConfig]
+    estimators: Mapping[str, EstimatorConfig]
+    outputs: Mapping[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+
+def load(path: str | Path | None = None) -> Config:
+    """Load and validate a config file, or the built-in simulated site when ``path`` is None."""
+    if path is None:
+        text = resources.files("appliance.data").joinpath("default.toml").read_text("utf-8")
+        return loads(text, source="built-in default.toml")
+    path = Path(path)
+    try:
+        text = path.read_text("utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config: {exc.strerror}", source=str(path)) from exc
+    return loads(text, source=str(path))
+
+
+def loads(text: str, source: str = "<string>") -> Config:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", source=source) from exc
+    problems: list[str] = []
+    allowed = {"site", "loop", "devices", "estimators", "outputs"}
+    for key in raw:
+        if key not in allowed:
+            problems.append(f"{key}: unknown section; allowed: {', '.join(sorted(allowed))}")
+    site = build(SiteConfig, raw.get("site", {}), "site", problems)
+    loop = build(LoopConfig, raw.get("loop", {}), "loop", problems)
+    devices = _devices(raw.get("devices", {}), problems)
+    rate = loop.rate_hz if loop is not None else 30.0
+    estimators = _estimators(raw.get("estimators", {}), devices, rate, problems)
+    outputs = _outputs(raw.get("outputs", {}), problems)
+    if problems:
+        raise ConfigError(problems, source=source)
+    return Config(site, loop, devices, estimators, outputs, source)
+
+
+def _devices(tables: Any, problems: list[str]) -> dict[str, DeviceConfig]:
+    from drivers import open_device  # drivers import appliance.errors only
+
+    devices: dict[str, DeviceConfig] = {}
+    if not isinstance(tables, Mapping):
+        problems.append("devices: expected tables [devices.<name>]")
+        return devices
+    for name, table in tables.items():
+        path = f"devices.{name}"
+        spec = build(DeviceTable, table, path, problems)
+        if spec is None:
+            continue
+        supervision = Supervision(spec.stall_timeout_s, spec.reconnect_after_s,
+                                  spec.retry_initial_s, spec.retry_max_s)
+        try:
+            kind = open_device(spec.url, name=name).kind  # parses options; opens nothing
+        except FieldsenseError as exc:
+            problems.append(f"{path}.url: {exc}")
+            continue
+        devices[name] = DeviceConfig(name, spec.url, kind, supervision)
+    return devices
+
+
+def _estimators(
+    tables: Any, devices: Mapping[str, DeviceConfig], loop_rate: float, problems: list[str]
+) -> dict[str, EstimatorConfig]:
+    result: dict[str, EstimatorConfig] = {}
+    if not isinstance(tables, Mapping):
+        problems.append("estimators: expected tables [estimators.<name>]")
+        return result
+    for name, table in tables.items():
+        path = f"estimators.{name}"
+        if not isinstance(table, Mapping):
+            problems.append(f"{path}: expected a table")
+            continue
+        table = dict(table)
+        type_name = table.pop("type", name)
+        try:
+            cls = estimator_class(type_name)
+        except ConfigError as exc:
+            problems.append(f"{path}.type: {exc.problems[0]}")
+            continue
+        enabled = table.pop("enabled", True)
+        if not isinstance(enabled, bool):
+            problems.append(f"{path}.enabled: {enabled!r} is not true or false")
+        rate, divisor = _rate(table.pop("rate_hz", loop_rate), loop_rate, path, problems)
+        wiring = {}
+        for role, kind in cls.inputs.items():
+            device = table.pop(role, None)
+            if device is None:
+                problems.append(f"{path}.{role}: required: the name of a {kind} device")
+            elif device not in devices:
+                known = ", ".join(sorted(devices)) or "none"
+                problems.append(f"{path}.{role}: no device {device!r}; devices: {known}")
+            elif devices[device].kind != kind:
+                problems.append(f"{path}.{role}: device {device!r} is a {devices[device].kind}, "
+                                f"{type_name} needs a {kind}")
+            else:
+                wiring[role] = device
+        params = build(cls.Params, table, path, problems)
+        if params is not None and isinstance(enabled, bool) and divisor:
+            result[name] = EstimatorConfig(name, type_name, enabled, rate, divisor, wiring, params)
+    return result
+
+
+def _rate(value: Any, loop_rate: float, path: str, problems: list[str]) -> tuple[float, int]:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        problems.append(f"{path}.rate_hz: {value!r} is not a positive number")
+        return 0.0, 0
+    divisor = loop_rate / value
+    if abs(divisor - round(divisor)) > 1e-9 or round(divisor) < 1:
+        problems.append(f"{path}.rate_hz: {value!r} does not divide the loop rate {loop_rate} Hz "
+                        f"(allowed: {loop_rate}/N for whole N)")
+        return 0.0, 0
+    return float(value), round(divisor)
+
+
+def _outputs(tables: Any, problems: list[str]) -> dict[str, Any]:
+    outputs: dict[str, Any] = {}
+    if not isinstance(tables, Mapping):
+        problems.append("outputs: expected tables [outputs.<kind>]")
+        return outputs
+    for name, table in tables.items():
+        if name not in OUTPUTS:
+            problems.append(f"outputs.{name}: unknown output; allowed: {', '.join(sorted(OUTPUTS))}")
+            continue
+        module, config_name, _ = OUTPUTS[name]
+        config_cls = getattr(importlib.import_module(module), config_name)
+        spec = build(config_cls, table, f"outputs.{name}", problems)
+        if spec is not None:
+            outputs[name] = spec
+    return outputs
+
+
+def output_class(name: str) -> type:
+    module, _, class_name = OUTPUTS[name]
+    return getattr(importlib.import_module(module), class_name)
+
+
+def describe_config(config: Config) -> str:
+    """The resolved config as TOML-like text (what check-config prints)."""
+    lines = [f"# resolved from {config.source}", "[site]"]
+    lines += [f"{k} = {v!r}" for k, v in _fields(config.site).items()]
+    lines += ["", "[loop]"] + [f"{k} = {v!r}" for k, v in _fields(config.loop).items()]
+    for device in config.devices.values():
+        lines += ["", f"[devices.{device.name}]  # {device.kind}", f"url = {device.url!r}"]
+        lines += [f"{k} = {v!r}" for k, v in _fields(device.supervision).items()]
+    for est in config.estimators.values():
+        lines += ["", f"[estimators.{est.name}]", f"type = {est.type!r}",
+                  f"enabled = {est.enabled!r}",
+                  f"rate_hz = {est.rate_hz!r}  # every {est.divisor} loop tick(s)"]
+        lines += [f"{role} = {dev!r}" for role, dev in est.devices.items()]
+        lines += [f"{k} = {v!r}" for k, v in _fields(est.params).items()]
+    for name, spec in config.outputs.items():
+        lines += ["", f"[outputs.{name}]"] + [f"{k} = {v!r}" for k, v in _fields(spec).items()]
+    return "\n".join(lines) + "\n"
+
+
+def _fields(obj: Any) -> dict[str, Any]:
+    import dataclasses
+
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+

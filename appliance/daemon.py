@@ -1,0 +1,126 @@
+"""The appliance: devices, estimators, loop and outputs built from a config, run and closed."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from appliance.clock import Clock, RealClock
+from appliance.config import Config, output_class
+from appliance.errors import FieldsenseError
+from appliance.estimator import Estimator, EstimatorContext, estimator_class
+from appliance.loop import EstimatorRunner, Loop
+from appliance.outputs.base import ApplianceInfo, Output
+from appliance.status import Snapshot
+from drivers import Device, open_device
+
+log = logging.getLogger("fieldsense.daemon")
+
+
+class Appliance:
+    """Build with a Config; ``start()``, ``run()``, ``close()`` (or use as a context manager)."""
+
+    def __init__(
+        self,
+        config: Config,
+        clock: Clock | None = None,
+        tick_hooks: list[Callable[[Snapshot], None]] | None = None,
+        extra_outputs: list[Output] | None = None,
+    ) -> None:
+        self.config = config
+        self.clock = clock or RealClock()
+        self.devices: dict[str, Device] = {}
+        self.outputs: list[Output] = []
+        self._closed = False
+        try:
+            self._build_devices()
+            runners = self._build_runners()
+            self.info = ApplianceInfo(
+                estimators={r.name: (r.estimator.type_name, r.estimator.outputs)
+                            for r in runners},
+                devices=tuple(self.devices),
+                config=config,
+                command=self.command,
+            )
+            self.outputs = [output_class(name)(spec, self.info)
+                            for name, spec in config.outputs.items()]
+            self.outputs += extra_outputs or []
+        except BaseException:
+            self.close()
+            raise
+        self.loop = Loop(self.clock, config.loop.rate_hz, runners, self.devices, self.outputs,
+                         config.loop.overrun, tick_hooks)
+
+    def _build_devices(self) -> None:
+        for name, device in self.config.devices.items():
+            self.devices[name] = open_device(device.url, name=name, clock=self.clock,
+                                             supervision=device.supervision)
+
+    def _build_runners(self) -> list[EstimatorRunner]:
+        runners = []
+        for name, spec in self.config.estimators.items():
+            cls = estimator_class(spec.type)
+            context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
+            estimator: Estimator = cls(spec.params, context)
+            runners.append(EstimatorRunner(name, estimator, spec.divisor, spec.devices,
+                                           enabled=spec.enabled))
+        return runners
+
+    def start(self) -> Appliance:
+        for device in self.devices.values():
+            device.start()
+        started: list[Output] = []
+        try:
+            for output in self.outputs:
+                output.start()
+                started.append(output)
+        except BaseException:
+            for output in started:
+                output.close()
+            self.outputs = []
+            self.close()
+            raise
+        return self
+
+    def run(self, duration: float | None = None, max_ticks: int | None = None) -> None:
+        self.loop.run(duration=duration, max_ticks=max_ticks)
+
+    def stop(self) -> None:
+        self.loop.stop()
+
+    def command(self, name: str, estimator: str, value: int) -> None:
+        """Operator commands: ``enable`` (value 1/0) or one the estimator knows."""
+        if estimator not in self.info.estimators:
+            raise FieldsenseError(f"no estimator {estimator!r}")
+        if name == "enable":
+            self.loop.set_enabled(estimator, bool(value))
+            return
+        runner = next(r for r in self.loop.runners if r.name == estimator)
+        runner.estimator.command(name, value)
+
+    def close(self) -> None:
+        """Stop outputs, estimators and devices; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        for output in self.outputs:
+            _quietly(output.close, f"output {type(output).__name__}")
+        loop = getattr(self, "loop", None)
+        for runner in loop.runners if loop else []:
+            _quietly(runner.estimator.close, f"estimator {runner.name}")
+        for device in self.devices.values():
+            _quietly(device.close, f"device {device.name}")
+
+    def __enter__(self) -> Appliance:
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def _quietly(action: Callable[[], None], what: str) -> None:
+    try:
+        action()
+    except Exception as exc:
+        log.error("%s: error while closing: %s", what, exc)

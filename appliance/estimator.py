@@ -1,0 +1,174 @@
+"""The estimator interface every estimator implements, and the registry of estimator types.
+
+An estimator declares its inputs (role -> device kind), its outputs (name, unit, type, valid
+range: the Modbus register map is built from these) and parameters (a frozen dataclass). The
+public ``step`` lives here; an estimator fills in ``_estimate``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any, ClassVar
+
+from appliance.clock import Clock
+from appliance.errors import ConfigError, EstimatorError
+from drivers.samples import DeviceKind, Sample
+
+# type name -> (module, class). Later estimators add one line each.
+ESTIMATORS: dict[str, tuple[str, str]] = {
+    "scene_stats": ("appliance.estimators.scene_stats", "SceneStats"),
+}
+
+DTYPES = ("float32", "int16", "uint16", "int32", "uint32")
+
+
+class Status(IntEnum):
+    """Result status codes (published as the block status word)."""
+
+    NO_DATA = 0  # no input yet
+    VALID = 1
+    STALE = 2  # inputs stopped arriving; values are the last good ones
+    ERROR = 3  # the estimator raised; see the log and error count
+    CALIBRATING = 4
+    DISABLED = 5
+    NOT_VISIBLE = 6  # nothing to measure (sun below horizon, eye closed, too few points)
+
+
+@dataclass(frozen=True, slots=True)
+class OutputSpec:
+    """One declared output value. ``low``/``high`` bound valid values (in ``unit``);
+    ``labels`` name the values of an enumerated integer output."""
+
+    name: str
+    unit: str
+    dtype: str
+    low: float
+    high: float
+    description: str
+    labels: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.dtype not in DTYPES:
+            raise ValueError(f"output {self.name}: dtype {self.dtype!r} not in {DTYPES}")
+        if not self.low <= self.high:
+            raise ValueError(f"output {self.name}: low {self.low} > high {self.high}")
+
+
+@dataclass(frozen=True, slots=True)
+class Result:
+    """What one step produced. ``data_time`` is the epoch time of the newest data used;
+    ``extra`` carries what does not fit registers (images, light descriptions)."""
+
+    values: Mapping[str, float | int]
+    status: Status = Status.VALID
+    quality: float = 1.0
+    data_time: float | None = None
+    message: str = ""
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def with_status(self, status: Status, message: str = "") -> Result:
+        return Result(self.values, status, self.quality, self.data_time,
+                      message or self.message, self.extra)
+
+
+@dataclass(frozen=True, slots=True)
+class NoParams:
+    """For estimators without parameters."""
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorContext:
+    """What an estimator gets besides its parameters: its instance name, the site, the clock."""
+
+    name: str
+    site: Any
+    clock: Clock
+    rate_hz: float
+
+
+class Estimator(ABC):
+    """Base of all estimators. ``step`` returns a Result to publish, or None when there is
+    nothing new (inputs unchanged and not yet stale)."""
+
+    type_name: ClassVar[str]
+    inputs: ClassVar[Mapping[str, DeviceKind]] = {}
+    outputs: ClassVar[tuple[OutputSpec, ...]] = ()
+    Params: ClassVar[type] = NoParams
+    needs_fresh_input: ClassVar[bool] = True
+    stale_after_s: ClassVar[float] = 2.0
+
+    def __init__(self, params: Any, context: EstimatorContext) -> None:
+        self.params = params
+        self.context = context
+        self._last_sequences: dict[str, int] = {}
+        self._last_result: Result | None = None
+        self._last_fresh: float | None = None
+
+    def step(self, inputs: Mapping[str, Sample | None], now: float) -> Result | None:
+        """Run once on the latest ``inputs`` (role -> sample) at loop time ``now`` (s)."""
+        missing = [role for role in self.inputs if inputs.get(role) is None]
+        if missing:
+            return self._idle(Status.NO_DATA, f"waiting for {', '.join(missing)}", now)
+        sequences = {role: inputs[role].sequence for role in self.inputs}  # type: ignore[union-attr]
+        if self.needs_fresh_input and self.inputs and sequences == self._last_sequences:
+            return self._idle(Status.STALE, "inputs stopped", now)
+        self._last_sequences = sequences
+        result = self._estimate(inputs, now)
+        self._check(result)
+        if result.data_time is None:
+            stamps = [inputs[role].timestamp for role in self.inputs]  # type: ignore[union-attr]
+            result = Result(result.values, result.status, result.quality,
+                            max(stamps) if stamps else self.context.clock.wall(),
+                            result.message, result.extra)
+        self._last_result = result
+        self._last_fresh = now
+        return result
+
+    def command(self, name: str, value: int) -> None:
+        """Act on an operator command (the bridge's command area); unknown ones raise."""
+        raise EstimatorError(f"{self.context.name}: no command {name!r}")
+
+    def close(self) -> None:
+        """Release resources (workers, files)."""
+
+    @abstractmethod
+    def _estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
+        """Compute a Result from fresh inputs; raise EstimatorError on bad input."""
+
+    def _idle(self, status: Status, message: str, now: float) -> Result | None:
+        if self._last_result is None:
+            if self._last_fresh is None:
+                self._last_fresh = now
+                return Result({}, status, 0.0, None, message)
+            return None
+        if self._last_fresh is not None and now - self._last_fresh > self.stale_after_s:
+            if self._last_result.status == Status.STALE:
+                return None
+            self._last_result = self._last_result.with_status(Status.STALE, message)
+            return self._last_result
+        return None
+
+    def _check(self, result: Result) -> None:
+        declared = {spec.name for spec in self.outputs}
+        unknown = set(result.values) - declared
+        if unknown:
+            raise EstimatorError(f"{self.context.name}: undeclared outputs {sorted(unknown)}")
+        for name, value in result.values.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise EstimatorError(f"{self.context.name}: output {name} is {value}")
+
+
+def estimator_class(type_name: str) -> type[Estimator]:
+    """Import and return the estimator class registered as ``type_name``."""
+    try:
+        module_name, attribute = ESTIMATORS[type_name]
+    except KeyError:
+        raise ConfigError(
+            f"unknown estimator type {type_name!r}; known: {', '.join(sorted(ESTIMATORS))}"
+        ) from None
+    return getattr(importlib.import_module(module_name), attribute)

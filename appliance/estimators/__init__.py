@@ -1,0 +1,1 @@
+"""Estimator implementations; each is registered in ``appliance.estimator.ESTIMATORS``."""

@@ -1,0 +1,222 @@
+"""The fixed-rate estimation loop.
+
+Ticks run on absolute deadlines (``due += period``) of an injectable clock. Each estimator runs
+every ``divisor`` ticks on the latest sample of each device it reads. A tick that overruns its
+deadline makes the loop skip the ticks it missed (counted) instead of drifting; an estimator
+that raises is logged, counted and reported, and the loop goes on.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from appliance.clock import Clock, SimClock
+from appliance.estimator import Estimator, Result, Status
+from appliance.outputs.base import Output
+from appliance.status import ApplianceState, EstimatorStats, Snapshot, SystemStatus
+from drivers.base import Device, DeviceState
+
+log = logging.getLogger("fieldsense.loop")
+WINDOW = 1000  # samples kept for percentiles
+
+
+def percentile(values: Iterable[float], q: float) -> float:
+    data = np.fromiter(values, dtype=float)
+    return float(np.percentile(data, q)) if data.size else 0.0
+
+
+@dataclass
+class EstimatorRunner:
+    """One estimator instance in the loop, with its wiring and latency figures (seconds)."""
+
+    name: str
+    estimator: Estimator
+    divisor: int
+    wiring: Mapping[str, str]
+    enabled: bool = True
+    runs: int = 0
+    errors: int = 0
+    last_error: str = ""
+    next_slot: int = 0
+    latencies: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
+    total_time: float = 0.0
+    last_result: Result | None = None
+    _p99: float = 0.0
+    _p99_runs: int = -1
+
+    def stats(self) -> EstimatorStats:
+        """Figures in ms; the p99 is refreshed every 16 runs (it costs a sort)."""
+        if self.runs - self._p99_runs >= 16 or self._p99_runs < 0:
+            self._p99 = percentile(self.latencies, 99)
+            self._p99_runs = self.runs
+        last = self.latencies[-1] if self.latencies else 0.0
+        mean = self.total_time / self.runs if self.runs else 0.0
+        status = self.last_result.status if self.last_result else Status.NO_DATA
+        if not self.enabled:
+            status = Status.DISABLED
+        return EstimatorStats(self.name, self.enabled, self.runs, self.errors, last * 1e3,
+                              mean * 1e3, self._p99 * 1e3, status,
+                              self.last_error)
+
+
+class Loop:
+    """Runs estimators at a fixed rate and hands each tick's snapshot to the outputs."""
+
+    def __init__(
+        self,
+        clock: Clock,
+        rate_hz: float,
+        runners: list[EstimatorRunner],
+        devices: Mapping[str, Device],
+        outputs: list[Output] | None = None,
+        overrun: str = "skip",
+        tick_hooks: list[Callable[[Snapshot], None]] | None = None,
+    ) -> None:
+        self.clock = clock
+        self.period = 1.0 / rate_hz
+        self.rate_hz = rate_hz
+        self.runners = runners
+        self.devices = devices
+        self.outputs = outputs or []
+        self.overrun = overrun
+        self.tick_hooks = tick_hooks or []
+        self.stop_event = threading.Event()
+        self.slot = 0
+        self.executed = 0
+        self.overruns = 0
+        self.skipped = 0
+        self.tick_times: deque[float] = deque(maxlen=WINDOW)
+        self.jitters: deque[float] = deque(maxlen=WINDOW)
+        self.tick_starts: deque[float] = deque(maxlen=64)
+        self.started_at = clock.now()
+        self._percentiles = (0.0, 0.0, 0.0)
+        self._percentiles_at = float("-inf")
+        self._latest: dict[str, Result] = {}
+        self.state = ApplianceState.STARTING
+
+    def stop(self) -> None:
+        self.stop_event.set()
+
+    def run(self, duration: float | None = None, max_ticks: int | None = None) -> None:
+        """Tick until stopped, for ``duration`` seconds of clock time, or ``max_ticks`` ticks."""
+        if isinstance(self.clock, SimClock):
+            self.clock.owner = threading.get_ident()
+        self.started_at = start = self.clock.now()
+        end = math.inf if duration is None else start + duration
+        due = start
+        self.state = ApplianceState.RUNNING
+        while not self.stop_event.is_set():
+            if max_ticks is not None and self.executed >= max_ticks:
+                break
+            self.tick(due)
+            due += self.period
+            self.slot += 1
+            now = self.clock.now()
+            if now > due:
+                due = self._overrun(now, due)
+            if due >= end:
+                break
+            self.clock.sleep_until(due, self.stop_event)
+        self.state = ApplianceState.STOPPING
+
+    def tick(self, due: float) -> Snapshot:
+        """Run one tick scheduled at ``due``; returns what was published."""
+        began = self.clock.now()
+        self.jitters.append(max(0.0, began - due))
+        self.tick_starts.append(began)
+        published: dict[str, Result] = {}
+        for runner in self.runners:
+            if self.slot < runner.next_slot or not runner.enabled:
+                continue
+            runner.next_slot = (self.slot // runner.divisor + 1) * runner.divisor
+            result = self._run_estimator(runner)
+            if result is not None:
+                published[runner.name] = result
+                self._latest[runner.name] = result
+        self.executed += 1
+        snapshot = Snapshot(self.slot, self.clock.wall(), self.system_status(), published,
+                            dict(self._latest))
+        for output in self.outputs:
+            try:
+                output.publish(snapshot)
+            except Exception as exc:  # an output bug must not stop the loop
+                log.error("output %s failed: %s", type(output).__name__, exc)
+        for hook in self.tick_hooks:
+            try:
+                hook(snapshot)
+            except Exception as exc:
+                log.error("tick hook failed: %s", exc)
+        self.tick_times.append(self.clock.now() - began)
+        return snapshot
+
+    def set_enabled(self, name: str, enabled: bool) -> None:
+        for runner in self.runners:
+            if runner.name == name:
+                runner.enabled = enabled
+                if not enabled:
+                    self._latest[name] = Result({}, Status.DISABLED, 0.0, None, "disabled")
+                return
+        raise KeyError(name)
+
+    def _run_estimator(self, runner: EstimatorRunner) -> Result | None:
+        inputs = {role: self.devices[dev].sample_for(runner.name)
+                  for role, dev in runner.wiring.items()}
+        t0 = self.clock.now()
+        try:
+            result = runner.estimator.step(inputs, t0)
+        except Exception as exc:
+            runner.errors += 1
+            runner.last_error = f"{type(exc).__name__}: {exc}"
+            if runner.errors <= 3 or runner.errors % 100 == 0:
+                log.error("estimator %s failed (%d so far): %s", runner.name, runner.errors,
+                          runner.last_error)
+            previous = runner.last_result
+            result = (previous.with_status(Status.ERROR, runner.last_error) if previous
+                      else Result({}, Status.ERROR, 0.0, None, runner.last_error))
+        elapsed = self.clock.now() - t0
+        runner.runs += 1
+        runner.total_time += elapsed
+        runner.latencies.append(elapsed)
+        if result is not None:
+            runner.last_result = result
+        return result
+
+    def _overrun(self, now: float, due: float) -> float:
+        self.overruns += 1
+        if self.overrun == "restart":
+            return now
+        missed = math.ceil((now - due) / self.period)
+        self.skipped += missed
+        self.slot += missed
+        return due + missed * self.period
+
+    def system_status(self) -> SystemStatus:
+        now = self.clock.now()
+        if now - self._percentiles_at >= 0.5:
+            self._percentiles = (max(self.tick_times, default=0.0),
+                                 percentile(self.tick_times, 99), percentile(self.jitters, 99))
+            self._percentiles_at = now
+        worst, p99, jitter = self._percentiles
+        starts = self.tick_starts
+        rate = (len(starts) - 1) / (starts[-1] - starts[0]) if len(starts) > 1 and \
+            starts[-1] > starts[0] else 0.0
+        devices = tuple(d.status() for d in self.devices.values())
+        estimators = tuple(r.stats() for r in self.runners)
+        degraded = any(d.state != DeviceState.OK for d in devices) or any(
+            e.status == Status.ERROR for e in estimators)
+        state = ApplianceState.DEGRADED if degraded and self.state == ApplianceState.RUNNING \
+            else self.state
+        return SystemStatus(
+            state=state, tick=self.executed, uptime_s=now - self.started_at, rate_hz=rate,
+            target_rate_hz=self.rate_hz, worst_tick_ms=worst * 1e3, p99_tick_ms=p99 * 1e3,
+            jitter_p99_ms=jitter * 1e3, overruns=self.overruns, skipped_ticks=self.skipped,
+            estimator_errors=sum(r.errors for r in self.runners), devices=devices,
+            estimators=estimators,
+        )

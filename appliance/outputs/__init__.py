@@ -1,0 +1,5 @@
+"""Outputs the loop publishes to: JSON lines here; Modbus and serial in ``firmware_bridge``."""
+
+from appliance.outputs.base import ApplianceInfo, Output
+
+__all__ = ["ApplianceInfo", "Output"]

@@ -1,0 +1,41 @@
+"""The output interface: ``publish`` is called by the loop after every tick and must not block."""
+
+from __future__ import annotations
+
+import logging
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from appliance.estimator import OutputSpec
+from appliance.status import Snapshot
+
+
+@dataclass(frozen=True, slots=True)
+class ApplianceInfo:
+    """What an output knows of the appliance: each estimator instance's type and declared
+    outputs, the device names, and a way to send it commands (name, estimator, value)."""
+
+    estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]]
+    devices: tuple[str, ...]
+    config: Any = None
+    command: Callable[[str, str, int], None] | None = None
+    extras: Mapping[str, Any] = field(default_factory=dict)
+
+
+class Output(ABC):
+    def __init__(self, config: Any, info: ApplianceInfo) -> None:
+        self.config = config
+        self.info = info
+        self.log = logging.getLogger(f"fieldsense.output.{type(self).__name__}")
+
+    def start(self) -> None:
+        """Open files, start servers."""
+
+    @abstractmethod
+    def publish(self, snapshot: Snapshot) -> None:
+        """Take one tick's snapshot; must return at once."""
+
+    def close(self) -> None:
+        """Flush and stop; safe to call twice."""

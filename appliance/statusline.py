@@ -1,0 +1,60 @@
+"""The live status line shown while the daemon runs on a terminal."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import sys
+from typing import TextIO
+
+from appliance.clock import Clock
+from appliance.estimator import Result
+from appliance.status import Snapshot
+
+
+def summarise(result: Result, limit: int = 3) -> str:
+    values = list(result.values.items())[:limit]
+    text = " ".join(f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in values)
+    return f"{result.status.name.lower()}" + (f" {text}" if text else "")
+
+
+def render(snapshot: Snapshot) -> str:
+    system = snapshot.system
+    parts = [f"{system.state.name.lower()} {system.rate_hz:5.1f}/{system.target_rate_hz:g} Hz",
+             f"worst {system.worst_tick_ms:5.1f} ms", f"overruns {system.overruns}"]
+    for name, result in snapshot.latest.items():
+        parts.append(f"{name}: {summarise(result)}")
+    parts.append("devices " + " ".join(f"{d.name}={d.state.name.lower()}" for d in system.devices))
+    return " | ".join(parts)
+
+
+class StatusLine:
+    """Tick hook that redraws one line on ``stream`` every ``interval`` seconds, and a logging
+    filter that clears the line before a log record is printed."""
+
+    def __init__(self, clock: Clock, interval: float, stream: TextIO | None = None) -> None:
+        self.clock = clock
+        self.interval = interval
+        self.stream = stream or sys.stderr
+        self._last = float("-inf")
+        self._shown = False
+
+    def on_tick(self, snapshot: Snapshot) -> None:
+        now = self.clock.now()
+        if now - self._last < self.interval:
+            return
+        self._last = now
+        width = shutil.get_terminal_size((160, 24)).columns
+        self.stream.write("\r" + render(snapshot)[: width - 1] + "\033[K")
+        self.stream.flush()
+        self._shown = True
+
+    def clear(self) -> None:
+        if self._shown:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
+            self._shown = False
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        self.clear()
+        return True

@@ -1,0 +1,1 @@
+"""Simulated devices, scenes and their ground truth. Reached through ``sim://<scenario>`` URLs."""

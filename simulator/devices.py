@@ -1,0 +1,142 @@
+"""``sim://<scenario>`` devices: the scenario file says the kind; options pick seed, rate,
+faults and transport.
+
+    sim://testcard?seed=3&fps=30
+    sim://testcard?transport=depthai           # frames travel through a host-only depthai pipeline
+    sim://testcard-stereo?faults=disconnect@5+2
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from appliance.errors import DeviceOpenError, DeviceReadError, DeviceUrlError, SimulatorError
+from drivers.base import Camera, Device, StereoCamera
+from drivers.pacing import Pacer
+from drivers.samples import DeviceKind, Frame, StereoFrame
+from drivers.url import DeviceUrl, Option, choice, non_negative_int, positive_float
+from simulator.faults import FaultPlan, parse_faults
+from simulator.scenario import Scenario, load_scenario, scene_class
+
+SIM_OPTIONS = {
+    "seed": Option(non_negative_int, 0, "random seed: the same seed gives the same frames"),
+    "fps": Option(positive_float, None, "frames per second (default: the scenario's)"),
+    "faults": Option(parse_faults, (), "kind@start_s+duration_s,... (stall, disconnect, garbage)"),
+    "transport": Option(choice("direct", "depthai"), "direct",
+                        "direct, or through a host-only depthai pipeline like an OAK"),
+}
+
+
+class SimulatedDevice:
+    """Mixin: the scenario, its scene renderer, the fault plan and the scene clock."""
+
+    scenario: Scenario
+    options: dict[str, Any]
+
+    def _setup_sim(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        overrides = {"fps": self.options["fps"]} if self.options["fps"] else {}
+        self.scene = scene_class(scenario.scene)(scenario, self.options["seed"], **overrides)
+        self.faults = FaultPlan(self.clock, self.options["faults"])  # type: ignore[attr-defined]
+        self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]
+        self.frame_index = 0
+        self._t0: float | None = None
+
+    def inject(self, kind: str, duration_s: float) -> None:
+        """Start a fault now: stall, disconnect or garbage, for ``duration_s`` seconds."""
+        self.faults.inject(kind, duration_s)
+
+    def scene_time(self) -> float:
+        now = self.clock.now()  # type: ignore[attr-defined]
+        if self._t0 is None:
+            self._t0 = now
+        return now - self._t0
+
+    def _sim_open(self) -> None:
+        self.faults.begin()
+        self.scene_time()
+        if self.faults.active("disconnect"):
+            raise DeviceOpenError("simulated device unplugged")
+
+    def _sim_gate(self) -> bool:
+        """Apply faults before a frame; False when no frame is due (stall or pacing)."""
+        if self.faults.active("disconnect"):
+            raise DeviceReadError("simulated cable pulled")
+        if not self.pacer.ready(self._stop):  # type: ignore[attr-defined]
+            return False
+        return not self.faults.active("stall")
+
+    def _garbage(self) -> np.ndarray:
+        rng = np.random.default_rng(self.frame_index)
+        return rng.integers(0, 256, 1000, dtype=np.uint8)  # a truncated buffer
+
+
+class SimCamera(SimulatedDevice, Camera):
+    OPTIONS = SIM_OPTIONS
+
+    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
+        super().__init__(url, **kwargs)
+        self._setup_sim(scenario)
+
+    def _open(self) -> None:
+        self._sim_open()
+
+    def _read(self) -> Frame | None:
+        if not self._sim_gate():
+            return None
+        self.frame_index += 1
+        t = self.scene_time()
+        image = self._garbage() if self.faults.active("garbage") else \
+            self.scene.render(t, self.frame_index)
+        return Frame(image, self.clock.wall(), self.frame_index, self.scene.intrinsics,
+                     f"sim://{self.scenario.name}")
+
+
+class SimStereo(SimulatedDevice, StereoCamera):
+    OPTIONS = SIM_OPTIONS
+
+    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
+        super().__init__(url, **kwargs)
+        self._setup_sim(scenario)
+
+    def _open(self) -> None:
+        self._sim_open()
+
+    def _read(self) -> StereoFrame | None:
+        if not self._sim_gate():
+            return None
+        self.frame_index += 1
+        t = self.scene_time()
+        left, right = self.scene.render(t, self.frame_index)
+        if self.faults.active("garbage"):
+            right = self._garbage()
+        return StereoFrame(left, right, self.clock.wall(), self.frame_index,
+                           self.scene.calibration, f"sim://{self.scenario.name}")
+
+
+# kind -> (direct class, module and class of the depthai-transport class)
+KIND_CLASSES: dict[DeviceKind, tuple[type[Device], tuple[str, str] | None]] = {
+    DeviceKind.CAMERA: (SimCamera, ("simulator.oak", "SimOakCamera")),
+    DeviceKind.STEREO: (SimStereo, ("simulator.oak", "SimOakStereo")),
+}
+
+
+def open_sim(url: DeviceUrl, **kwargs: Any) -> Device:
+    """Build the simulated device a ``sim://`` URL names."""
+    try:
+        scenario = load_scenario(url.target.strip("/"))
+    except SimulatorError as exc:
+        raise DeviceUrlError(f"device URL {url.text!r}: {exc}") from exc
+    if scenario.kind not in KIND_CLASSES:
+        raise DeviceUrlError(f"device URL {url.text!r}: no simulated {scenario.kind} device yet")
+    direct, via_depthai = KIND_CLASSES[scenario.kind]
+    if url.query.get("transport", "direct") == "depthai":
+        if via_depthai is None:
+            raise DeviceUrlError(f"device URL {url.text!r}: {scenario.kind} has no depthai transport")
+        import importlib
+
+        module, name = via_depthai
+        return getattr(importlib.import_module(module), name)(url, scenario, **kwargs)
+    return direct(url, scenario, **kwargs)
