@@ -15,6 +15,7 @@ COMMANDS: dict[str, str] = {
     "run": "appliance.commands.run",
     "check-config": "appliance.commands.check_config",
     "bench": "appliance.commands.bench",
+    "simulate": "appliance.commands.simulate",
 }
 
 
