@@ -109,19 +109,26 @@ class Loop:
         if isinstance(self.clock, SimClock):
             self.clock.owner = threading.get_ident()
         self.started_at = start = self.clock.now()
-        end = math.inf if duration is None else start + duration
-        due = start
+        first_slot = self.slot
+        last_slot = math.inf if duration is None else first_slot + duration / self.period - 1e-6
         self.state = ApplianceState.RUNNING
         while not self.stop_event.is_set():
             if max_ticks is not None and self.executed >= max_ticks:
                 break
+            due = start + (self.slot - first_slot) * self.period  # absolute, never accumulated
             self.tick(due)
-            due += self.period
             self.slot += 1
+            due = start + (self.slot - first_slot) * self.period
             now = self.clock.now()
             if now > due:
-                due = self._overrun(now, due)
-            if due >= end:
+                if self.overrun == "restart":
+                    self.overruns += 1
+                    start, first_slot, due = now, self.slot, now
+                else:
+                    self._skip(now, due)
+                    due = start + (self.slot - first_slot) * self.period
+            if self.slot >= last_slot:
+                self.clock.sleep_until(self.started_at + duration, self.stop_event)  # type: ignore[operator]
                 break
             self.clock.sleep_until(due, self.stop_event)
         self.state = ApplianceState.STOPPING
@@ -188,14 +195,12 @@ class Loop:
             runner.last_result = result
         return result
 
-    def _overrun(self, now: float, due: float) -> float:
+    def _skip(self, now: float, due: float) -> None:
+        """Late for the next deadline: skip every slot whose deadline has passed."""
         self.overruns += 1
-        if self.overrun == "restart":
-            return now
-        missed = math.ceil((now - due) / self.period)
+        missed = math.ceil((now - due) / self.period - 1e-9)
         self.skipped += missed
         self.slot += missed
-        return due + missed * self.period
 
     def system_status(self) -> SystemStatus:
         now = self.clock.now()

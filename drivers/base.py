@@ -115,13 +115,13 @@ class Device(ABC):
         """Wait up to ``timeout`` s (real time) for a sample with sequence > ``after``."""
         with self._fresh:
             self._fresh.wait_for(
-                lambda: (self._latest is not None and self._sequence(self._latest) > after)
+                lambda: (self._latest is not None and self._sequence_of(self._latest) > after)
                 or self._state == DeviceState.ENDED
                 or self._closed,
                 timeout,
             )
             latest = self._latest
-        if latest is not None and self._sequence(latest) > after:
+        if latest is not None and self._sequence_of(latest) > after:
             return latest
         return None
 
@@ -270,7 +270,7 @@ class Device(ABC):
             self._fresh.notify_all()
 
     @staticmethod
-    def _sequence(sample: Sample) -> int:
+    def _sequence_of(sample: Sample) -> int:
         return sample.sequence
 
 

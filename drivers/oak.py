@@ -12,11 +12,15 @@ untested without hardware.
 
 from __future__ import annotations
 
+import os
 import time
 from collections import OrderedDict
 from datetime import timedelta
 from typing import Any
 
+# depthai warns on import when no USB stack is reachable (containers, CI); keep its log to
+# errors unless the operator asked for more with DEPTHAI_LEVEL.
+os.environ.setdefault("DEPTHAI_LEVEL", "error")
 import depthai as dai
 import numpy as np
 

@@ -3,7 +3,7 @@ faults and transport.
 
     sim://testcard?seed=3&fps=30
     sim://testcard?transport=depthai           # frames travel through a host-only depthai pipeline
-    sim://testcard-stereo?faults=disconnect@5+2
+    sim://testcard-stereo?faults=disconnect@5:2
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from simulator.scenario import Scenario, load_scenario, scene_class
 SIM_OPTIONS = {
     "seed": Option(non_negative_int, 0, "random seed: the same seed gives the same frames"),
     "fps": Option(positive_float, None, "frames per second (default: the scenario's)"),
-    "faults": Option(parse_faults, (), "kind@start_s+duration_s,... (stall, disconnect, garbage)"),
+    "faults": Option(parse_faults, (), "kind@start_s:duration_s,... (stall, disconnect, garbage)"),
     "transport": Option(choice("direct", "depthai"), "direct",
                         "direct, or through a host-only depthai pipeline like an OAK"),
 }

@@ -1,7 +1,7 @@
 """Faults on demand for simulated devices: stall, disconnect (and come back), garbage.
 
-Schedule them in the URL, ``faults=stall@5+2,disconnect@10+3,garbage@20+1`` (kind @ seconds
-after the device first opens + seconds it lasts), or inject them at run time with ``inject``.
+Schedule them in the URL, ``faults=stall@5:2,disconnect@10:3,garbage@20:1`` (kind @ seconds
+after the device first opens : seconds it lasts), or inject them at run time with ``inject``.
 """
 
 from __future__ import annotations
@@ -26,10 +26,10 @@ def parse_faults(text: str) -> tuple[Fault, ...]:
     for part in filter(None, (p.strip() for p in text.split(","))):
         try:
             kind, rest = part.split("@")
-            start, duration = rest.split("+")
+            start, duration = rest.split(":")
             fault = Fault(kind, float(start), float(duration))
         except ValueError:
-            raise ValueError(f"{part!r} is not kind@start+duration") from None
+            raise ValueError(f"{part!r} is not kind@start:duration") from None
         if kind not in KINDS:
             raise ValueError(f"{kind!r} is not one of {', '.join(KINDS)}")
         if fault.start_s < 0 or fault.duration_s <= 0:

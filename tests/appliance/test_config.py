@@ -1,0 +1,115 @@
+"""Config validation: each kind of error names the key path, the bad value and what is allowed."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from appliance import config as config_module
+from appliance.errors import ConfigError
+
+GOOD = """
+[site]
+name = "t"
+latitude = 57.0
+longitude = 9.9
+[loop]
+rate_hz = 30
+[devices.cam]
+url = "sim://testcard?seed=1"
+[estimators.scene_stats]
+camera = "cam"
+rate_hz = 10
+[outputs.jsonl]
+path = "-"
+"""
+
+
+def problems(text: str) -> list[str]:
+    with pytest.raises(ConfigError) as info:
+        config_module.loads(text, source="test.toml")
+    return info.value.problems
+
+
+def test_good_config_resolves():
+    config = config_module.loads(GOOD)
+    estimator = config.estimators["scene_stats"]
+    assert estimator.divisor == 3
+    assert estimator.devices == {"camera": "cam"}
+    assert config.devices["cam"].kind == "camera"
+    assert config.outputs["jsonl"].path == "-"
+
+
+def test_builtin_default_is_valid():
+    config = config_module.load(None)
+    assert config.estimators and config.devices
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("[nonsense]\n", "nonsense: unknown section"),
+        ("[site]\ncolour = 1\n", "site.colour: unknown key"),
+        ("[site]\nlatitude = 91.0\n", "site.latitude: 91.0 is above the maximum 90"),
+        ("[site]\nlatitude = 'north'\n", "site.latitude: 'north' is not a number"),
+        ("[site]\ntimezone = 'Mars/Olympus'\n", "timezone 'Mars/Olympus' is not an IANA"),
+        ("[loop]\noverrun = 'panic'\n", "loop.overrun: 'panic' is not one of 'skip', 'restart'"),
+        ("[devices.cam]\n", "devices.cam.url: required"),
+        ("[devices.cam]\nurl = 'warp://x'\n", "unknown device scheme 'warp'"),
+        ("[devices.cam]\nurl = 'sim://testcard?colour=1'\n", "unknown option(s) colour"),
+        ("[devices.cam]\nurl = 'sim://testcard?seed=-3'\n", "option seed='-3' is invalid"),
+        ("[devices.cam]\nurl = 'sim://nowhere'\n", "unknown scenario 'nowhere'"),
+        ("[estimators.magic]\n", "estimators.magic.type: unknown estimator type 'magic'"),
+        ("[estimators.scene_stats]\n", "estimators.scene_stats.camera: required"),
+        ("[estimators.scene_stats]\ncamera = 'ghost'\n", "no device 'ghost'"),
+        ("[estimators.scene_stats]\ncamera = 'cam'\nrate_hz = 7\n[devices.cam]\n"
+         "url = 'sim://testcard'\n", "rate_hz: 7 does not divide the loop rate 30.0"),
+        ("[estimators.scene_stats]\ncamera = 'cam'\nstride = 0\n[devices.cam]\n"
+         "url = 'sim://testcard'\n", "estimators.scene_stats.stride: 0 is below the minimum 1"),
+        ("[outputs.telepathy]\n", "outputs.telepathy: unknown output"),
+        ("[outputs.jsonl]\nqueue_size = 'big'\n", "outputs.jsonl.queue_size: 'big' is not an integer"),
+        ("[site\n", "not valid TOML"),
+    ],
+)
+def test_each_error_names_key_and_value(text, expected):
+    found = problems(text)
+    assert any(expected in p for p in found), found
+
+
+def test_wrong_device_kind_is_named():
+    text = """
+[devices.rig]
+url = "sim://testcard-stereo"
+[estimators.scene_stats]
+camera = "rig"
+"""
+    assert any("device 'rig' is a stereo, scene_stats needs a camera" in p for p in problems(text))
+
+
+def test_all_problems_reported_together():
+    found = problems("[site]\nlatitude = 100.0\n[loop]\nrate_hz = -1\n")
+    assert len(found) == 2
+
+
+def test_config_is_frozen():
+    config = config_module.loads(GOOD)
+    with pytest.raises(AttributeError):
+        config.loop.rate_hz = 1.0  # type: ignore[misc]
+
+
+def test_check_config_cli(tmp_path):
+    good = tmp_path / "good.toml"
+    good.write_text(GOOD)
+    done = subprocess.run([sys.executable, "-m", "appliance.cli", "check-config", str(good)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "[estimators.scene_stats]" in done.stdout and "every 3 loop tick" in done.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[loop]\nrate_hz = 'fast'\n")
+    done = subprocess.run([sys.executable, "-m", "appliance.cli", "check-config", str(bad)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "loop.rate_hz: 'fast' is not a number" in done.stderr
+    assert str(bad) in done.stderr

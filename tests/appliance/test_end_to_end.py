@@ -1,0 +1,90 @@
+"""``fieldsense run`` as a subprocess: JSON-lines results at the configured rates, clean exits."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+CONFIG = """
+[site]
+name = "e2e"
+[loop]
+rate_hz = 30
+[devices.cam]
+url = "sim://testcard?seed=2&fps=30"
+[devices.oak]
+url = "sim://testcard?seed=3&fps=15&transport=depthai"
+[estimators.scene_stats]
+camera = "cam"
+rate_hz = 10
+[estimators.oak_stats]
+type = "scene_stats"
+camera = "oak"
+rate_hz = 5
+[outputs.jsonl]
+path = "{path}"
+system_interval_s = 0.5
+"""
+
+
+def start(tmp_path, extra_args=()):
+    results = tmp_path / "results.jsonl"
+    config = tmp_path / "site.toml"
+    config.write_text(CONFIG.format(path=results))
+    process = subprocess.Popen(
+        [sys.executable, "-m", "appliance.cli", "run", "--config", str(config), *extra_args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ},
+    )
+    return process, results
+
+
+def records(path):
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_run_for_a_duration_writes_results_at_configured_rates(tmp_path):
+    process, results = start(tmp_path, ["--duration", "4"])
+    _out, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err
+    lines = records(results)
+    by_name = {}
+    for record in lines:
+        if record["type"] == "result":
+            by_name.setdefault(record["estimator"], []).append(record)
+    for name, divisor in (("scene_stats", 3), ("oak_stats", 6)):
+        ticks = [r["tick"] for r in by_name[name]]
+        assert len(ticks) >= 3, (name, ticks)
+        assert all(t % divisor == 0 for t in ticks), (name, ticks)  # runs on its own grid
+    valid = [r for r in by_name["scene_stats"] if r["status"] == "valid"]
+    assert valid and 0 < valid[-1]["values"]["mean_r"] < 255
+    assert valid[-1]["data_time"] == pytest.approx(time.time(), abs=120)
+    assert any(r["type"] == "system" and r["devices"]["cam"] == "ok" for r in lines)
+    assert "stopped after" in err
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signals_stop_cleanly(tmp_path, signum):
+    process, results = start(tmp_path)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (results.exists() and results.read_text().count("\n") > 3):
+        time.sleep(0.1)
+    process.send_signal(signum)
+    _out, err = process.communicate(timeout=60)
+    assert process.returncode == 0, err
+    assert f"signal {signal.Signals(signum).name}: stopping" in err
+    assert all(line.endswith("}") for line in results.read_text().splitlines())  # whole records
+
+
+def test_bad_config_exits_2_with_the_problem(tmp_path):
+    config = tmp_path / "bad.toml"
+    config.write_text("[devices.cam]\nurl = 'sim://testcard?fps=fast'\n")
+    done = subprocess.run([sys.executable, "-m", "appliance.cli", "run", "--config", str(config)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "devices.cam.url" in done.stderr and "fps='fast'" in done.stderr

@@ -1,0 +1,42 @@
+"""The JSON-lines output: whole records only, and a full disk does not stop the appliance."""
+
+from __future__ import annotations
+
+import json
+
+from appliance.estimator import Result, Status
+from appliance.outputs.jsonl import JsonlConfig, JsonlOutput
+from appliance.status import ApplianceState, Snapshot, SystemStatus
+from tests.helpers import wait_for
+
+
+def snapshot(tick: int) -> Snapshot:
+    system = SystemStatus(ApplianceState.RUNNING, tick, tick / 30, 30.0, 30.0, 1.0, 1.0, 0.1,
+                          0, 0, 0, (), ())
+    result = Result({"mean_r": 1.5, "frame_sequence": tick}, Status.VALID, 0.9, 1000.0 + tick)
+    return Snapshot(tick, 2000.0 + tick, system, {"scene_stats": result}, {"scene_stats": result})
+
+
+def test_records_are_written_and_filtered(tmp_path):
+    path = tmp_path / "out.jsonl"
+    output = JsonlOutput(JsonlConfig(path=str(path), estimators=("scene_stats",)), None)
+    output.start()
+    for tick in range(5):
+        output.publish(snapshot(tick))
+    output.close()
+    output.close()
+    rows = [json.loads(line) for line in path.read_text().splitlines()]
+    assert [r["tick"] for r in rows] == [0, 1, 2, 3, 4]
+    assert rows[2] == {"type": "result", "estimator": "scene_stats", "tick": 2, "status": "valid",
+                       "quality": 0.9, "data_time": 1002.0,
+                       "values": {"mean_r": 1.5, "frame_sequence": 2}, "time": 2002.0}
+
+
+def test_full_disk_is_counted_and_never_raises():
+    output = JsonlOutput(JsonlConfig(path="/dev/full"), None)
+    output.start()
+    for tick in range(3):
+        output.publish(snapshot(tick))
+    assert wait_for(lambda: output.write_errors >= 1)
+    output.close()
+    assert output.written == 0

@@ -1,0 +1,174 @@
+"""The fixed-rate loop on the simulated clock: rates, latest-sample reads, overruns, failures."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import pytest
+
+from appliance.clock import SimClock
+from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
+from appliance.loop import EstimatorRunner, Loop
+from appliance.outputs.base import Output
+from drivers.samples import DeviceKind, Frame
+
+
+class FakeCamera:
+    """Stands in for a device: its latest frame is whatever the test set."""
+
+    def __init__(self) -> None:
+        self.sequence = 0
+        self.reads = 0
+
+    def sample_for(self, consumer: str) -> Frame:
+        self.reads += 1
+        self.sequence += 1
+        import numpy as np
+
+        return Frame(np.zeros((2, 2), np.uint8), timestamp=1000.0 + self.sequence,
+                     sequence=self.sequence)
+
+    def status(self):  # type: ignore[no-untyped-def]
+        from drivers.base import DeviceState, DeviceStatus
+
+        return DeviceStatus("cam", "fake://", DeviceKind.CAMERA, DeviceState.OK, self.sequence,
+                            0, 0, "", 0.0)
+
+
+@dataclass(frozen=True)
+class Busy:
+    seconds: float = 0.0
+    fail_every: int = 0
+
+
+class Probe(Estimator):
+    """Records when it ran; can take (simulated) time or raise."""
+
+    type_name = "probe"
+    inputs = {"camera": DeviceKind.CAMERA}
+    outputs = (OutputSpec("seen", "", "uint32", 0, 2**32 - 1, "sequence seen"),)
+    Params = Busy
+
+    def __init__(self, params: Busy, context: EstimatorContext) -> None:
+        super().__init__(params, context)
+        self.times: list[float] = []
+
+    def _estimate(self, inputs: Mapping[str, object], now: float) -> Result:
+        self.times.append(now)
+        if self.params.fail_every and len(self.times) % self.params.fail_every == 0:
+            raise ValueError("synthetic failure")
+        self.context.clock.advance(self.params.seconds)  # type: ignore[attr-defined]
+        return Result({"seen": inputs["camera"].sequence})  # type: ignore[union-attr]
+
+
+class Collect(Output):
+    def __init__(self) -> None:
+        super().__init__(None, None)  # type: ignore[arg-type]
+        self.snapshots = []
+
+    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+        self.snapshots.append(snapshot)
+
+
+def make_loop(rate=30.0, estimators=(("probe", 1, Busy()),), overrun="skip"):
+    clock = SimClock()
+    camera = FakeCamera()
+    runners = []
+    for name, divisor, params in estimators:
+        context = EstimatorContext(name, None, clock, rate / divisor)
+        runners.append(EstimatorRunner(name, Probe(params, context), divisor, {"camera": "cam"}))
+    out = Collect()
+    loop = Loop(clock, rate, runners, {"cam": camera}, [out], overrun=overrun)
+    return loop, clock, camera, out
+
+
+def test_each_estimator_runs_at_its_divisor_of_the_loop_rate():
+    loop, clock, _, _out = make_loop(estimators=[("fast", 1, Busy()), ("slow", 3, Busy()),
+                                                ("slower", 30, Busy())])
+    loop.run(duration=60.0)  # one simulated minute in well under a second
+    runs = {r.name: r.runs for r in loop.runners}
+    assert loop.executed == 1800
+    assert runs == {"fast": 1800, "slow": 600, "slower": 60}
+    slow = loop.runners[1].estimator.times
+    assert all(abs((b - a) - 0.1) < 1e-9 for a, b in itertools.pairwise(slow))
+    assert loop.overruns == 0 and clock.now() == pytest.approx(60.0)
+
+
+def test_ticks_run_on_absolute_deadlines():
+    loop, _, _, _out = make_loop(rate=10.0)
+    loop.run(duration=100.0)
+    starts = loop.runners[0].estimator.times
+    assert starts[-1] == pytest.approx(99.9)  # no accumulated drift after 1000 ticks
+    assert all(abs(t - i * 0.1) < 1e-6 for i, t in enumerate(starts))
+
+
+def test_estimator_reads_the_latest_sample_not_a_queue():
+    loop, _, _camera, out = make_loop(estimators=[("probe", 10, Busy())])
+    loop.run(duration=10.0)
+    seen = [s.published["probe"].values["seen"] for s in out.snapshots if "probe" in s.published]
+    assert len(seen) == 30 and seen == sorted(set(seen))  # one fresh sample per run
+
+
+def test_overrun_skips_ticks_and_keeps_phase():
+    period = 1 / 30
+    loop, clock, _, _ = make_loop(estimators=[("probe", 1, Busy(seconds=2.5 * period))])
+    loop.run(duration=10.0)
+    starts = loop.runners[0].estimator.times
+    # each tick ends 2.5 periods after it began: the next two deadlines have passed, so both
+    # slots are skipped and the tick after runs on time: one run every third slot
+    assert len(starts) == 100 and loop.overruns == 100
+    assert loop.skipped == 2 * loop.overruns
+    for t in starts:  # every tick still starts on the original grid
+        assert abs(t / period - round(t / period)) < 1e-6
+    assert clock.now() == pytest.approx(10.0, abs=4 * period)
+
+
+def test_restart_policy_re_anchors_the_schedule():
+    period = 1 / 30
+    loop, _, _, _ = make_loop(estimators=[("probe", 1, Busy(seconds=1.5 * period))],
+                              overrun="restart")
+    loop.run(duration=1.0)
+    starts = loop.runners[0].estimator.times
+    assert loop.overruns > 0 and loop.skipped == 0
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
+    assert all(g == pytest.approx(1.5 * period) for g in gaps)
+
+
+def test_failing_estimator_is_counted_and_the_loop_goes_on():
+    loop, _, _, out = make_loop(estimators=[("flaky", 1, Busy(fail_every=4)), ("steady", 1, Busy())])
+    loop.run(duration=2.0)
+    flaky, steady = loop.runners
+    assert flaky.errors == 15 and steady.errors == 0
+    assert steady.runs == 60 and flaky.runs == 60
+    assert "synthetic failure" in flaky.last_error
+    statuses = [s.published["flaky"].status for s in out.snapshots]
+    assert statuses.count(Status.ERROR) == 15 and statuses.count(Status.VALID) == 45
+    errored = next(s for s in out.snapshots if s.published["flaky"].status == Status.ERROR)
+    assert "seen" in errored.published["flaky"].values  # last good values kept, flagged
+    system = loop.system_status()
+    assert system.estimator_errors == 15
+    stats = {e.name: e for e in system.estimators}
+    assert stats["flaky"].errors == 15 and stats["steady"].runs == 60
+
+
+def test_latency_and_jitter_are_reported():
+    period = 1 / 30
+    loop, _, _, _ = make_loop(estimators=[("probe", 1, Busy(seconds=0.2 * period))])
+    loop.run(duration=5.0)
+    system = loop.system_status()
+    stats = system.estimators[0]
+    assert stats.last_ms == pytest.approx(0.2 * period * 1e3)
+    assert stats.mean_ms == pytest.approx(0.2 * period * 1e3)
+    assert stats.p99_ms == pytest.approx(0.2 * period * 1e3)
+    assert system.worst_tick_ms == pytest.approx(0.2 * period * 1e3)
+    assert system.rate_hz == pytest.approx(30.0)
+
+
+def test_disabled_estimator_does_not_run_and_reports_disabled():
+    loop, _, _, out = make_loop()
+    loop.set_enabled("probe", False)
+    loop.run(duration=1.0)
+    assert loop.runners[0].runs == 0
+    assert out.snapshots[-1].latest["probe"].status == Status.DISABLED
