@@ -68,8 +68,23 @@ def _free_run(seconds: float) -> dict[str, float]:
         "tick_median_us": statistics.median(ticks) * 1e6,
         "overhead_median_us": float(np.median(us)),
         "overhead_p99_us": float(np.percentile(us, 99)),
-        "estimator_median_us": statistics.median(runner.latencies) * 1e6,
+        "estimator_fresh_frame_us": _estimator_cost(appliance) * 1e6,
     }
+
+
+def _estimator_cost(appliance: Appliance, repeats: int = 200) -> float:
+    """Median seconds scene_stats takes on a fresh 640x480 frame (free-run ticks mostly see none)."""
+    from dataclasses import replace
+
+    runner = appliance.loop.runners[0]
+    frame = appliance.devices["cam"].read(timeout=10.0)
+    times = []
+    for i in range(repeats):
+        fresh = replace(frame, sequence=frame.sequence + 1000 + i)
+        t0 = time.perf_counter()
+        runner.estimator.step({"camera": fresh}, float(i))
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
 
 def _at_rate(seconds: float, rate: float) -> dict[str, float]:
@@ -95,7 +110,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"{free['ticks_per_s']:.0f} ticks/s ({free['cpu_cores']:.2f} cores busy)",
         f"per tick: median {free['tick_median_us']:.0f} us, of which loop overhead "
         f"median {free['overhead_median_us']:.0f} us, p99 {free['overhead_p99_us']:.0f} us "
-        f"(scene_stats median {free['estimator_median_us']:.0f} us)",
+        f"(scene_stats runs only on fresh frames, 30/s: {free['estimator_fresh_frame_us']:.0f} us each)",
         f"at 30 Hz: measured {paced['rate_hz']:.2f} Hz, p99 tick {paced['p99_tick_ms']:.2f} ms, "
         f"jitter median {paced['jitter_median_ms']:.3f} ms p99 {paced['jitter_p99_ms']:.3f} ms, "
         f"overruns {paced['overruns']}, {paced['cpu_cores']:.2f} cores busy",

@@ -113,3 +113,11 @@ def test_check_config_cli(tmp_path):
     assert done.returncode == 2
     assert "loop.rate_hz: 'fast' is not a number" in done.stderr
     assert str(bad) in done.stderr
+
+
+def test_deploy_example_documents_a_valid_config():
+    from pathlib import Path
+
+    example = Path(__file__).parents[2] / "deploy" / "fieldsense.example.toml"
+    config = config_module.load(example)
+    assert "scene_stats" in config.estimators and "jsonl" in config.outputs
