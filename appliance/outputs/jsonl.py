@@ -144,5 +144,10 @@ class JsonlOutput(Output):
             "worst_tick_ms": round(system.worst_tick_ms, 3),
             "overruns": system.overruns,
             "estimator_errors": system.estimator_errors,
+            "p99_tick_ms": round(system.p99_tick_ms, 3),
+            "jitter_p99_ms": round(system.jitter_p99_ms, 3),
             "devices": {d.name: d.state.name.lower() for d in system.devices},
+            "estimators": {e.name: {"runs": e.runs, "errors": e.errors,
+                                    "last_ms": round(e.last_ms, 3), "mean_ms": round(e.mean_ms, 3),
+                                    "p99_ms": round(e.p99_ms, 3)} for e in system.estimators},
         }
