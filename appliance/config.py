@@ -27,6 +27,11 @@ OUTPUTS: dict[str, tuple[str, str, str]] = {
 }
 
 
+# where an estimator's step runs: in the tick, or in its own thread so a slow step never
+# blocks the tick (its result is published at the first tick after it finishes)
+WORKERS = ("inline", "thread")
+
+
 @dataclass(frozen=True, slots=True)
 class SiteConfig:
     """Where the appliance stands: degrees north and east, metres above sea level."""
@@ -85,6 +90,7 @@ class EstimatorConfig:
     divisor: int
     devices: Mapping[str, str]
     params: Any
+    worker: str = "inline"
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,6 +183,9 @@ def _estimators(
         if not isinstance(enabled, bool):
             problems.append(f"{path}.enabled: {enabled!r} is not true or false")
         rate, divisor = _rate(table.pop("rate_hz", loop_rate), loop_rate, path, problems)
+        worker = table.pop("worker", "inline")
+        if worker not in WORKERS:
+            problems.append(f"{path}.worker: {worker!r} is not one of {', '.join(WORKERS)}")
         wiring = {}
         for role, kind in cls.inputs.items():
             device = table.pop(role, None)
@@ -192,7 +201,8 @@ def _estimators(
                 wiring[role] = device
         params = build(cls.Params, table, path, problems)
         if params is not None and isinstance(enabled, bool) and divisor:
-            result[name] = EstimatorConfig(name, type_name, enabled, rate, divisor, wiring, params)
+            result[name] = EstimatorConfig(name, type_name, enabled, rate, divisor, wiring, params,
+                                           worker)
     return result
 
 
@@ -241,7 +251,8 @@ def describe_config(config: Config) -> str:
     for est in config.estimators.values():
         lines += ["", f"[estimators.{est.name}]", f"type = {est.type!r}",
                   f"enabled = {est.enabled!r}",
-                  f"rate_hz = {est.rate_hz!r}  # every {est.divisor} loop tick(s)"]
+                  f"rate_hz = {est.rate_hz!r}  # every {est.divisor} loop tick(s)",
+                  f"worker = {est.worker!r}"]
         lines += [f"{role} = {dev!r}" for role, dev in est.devices.items()]
         lines += [f"{k} = {v!r}" for k, v in _fields(est.params).items()]
     for name, spec in config.outputs.items():

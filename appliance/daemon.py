@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 from appliance.clock import Clock, RealClock
@@ -63,8 +64,11 @@ class Appliance:
             cls = estimator_class(spec.type)
             context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
             estimator: Estimator = cls(spec.params, context)
-            runners.append(EstimatorRunner(name, estimator, spec.divisor, spec.devices,
-                                           enabled=spec.enabled))
+            runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
+                                     enabled=spec.enabled)
+            if spec.worker == "thread":
+                runner.worker = ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{name}")
+            runners.append(runner)
         return runners
 
     def start(self) -> Appliance:
@@ -107,6 +111,8 @@ class Appliance:
         for output in self.outputs:
             _quietly(output.close, f"output {type(output).__name__}")
         loop = getattr(self, "loop", None)
+        if loop is not None:
+            _quietly(loop.close, "estimator workers")
         for runner in loop.runners if loop else []:
             _quietly(runner.estimator.close, f"estimator {runner.name}")
         for device in self.devices.values():

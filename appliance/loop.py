@@ -13,6 +13,7 @@ import math
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,7 @@ from appliance.estimator import Estimator, Result, Status
 from appliance.outputs.base import Output
 from appliance.status import ApplianceState, EstimatorStats, Snapshot, SystemStatus
 from drivers.base import Device, DeviceState
+from drivers.samples import Sample
 
 log = logging.getLogger("fieldsense.loop")
 WINDOW = 1000  # samples kept for percentiles
@@ -48,6 +50,9 @@ class EstimatorRunner:
     latencies: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
     total_time: float = 0.0
     last_result: Result | None = None
+    worker: ThreadPoolExecutor | None = None  # None: runs inline in the tick
+    pending: Future[Result | None] | None = None
+    busy_skips: int = 0  # due while its worker was still busy with the previous data
     _p99: float = 0.0
     _p99_runs: int = -1
 
@@ -140,10 +145,7 @@ class Loop:
         self.tick_starts.append(began)
         published: dict[str, Result] = {}
         for runner in self.runners:
-            if self.slot < runner.next_slot or not runner.enabled:
-                continue
-            runner.next_slot = (self.slot // runner.divisor + 1) * runner.divisor
-            result = self._run_estimator(runner)
+            result = self._service(runner)
             if result is not None:
                 published[runner.name] = result
                 self._latest[runner.name] = result
@@ -172,10 +174,35 @@ class Loop:
                 return
         raise KeyError(name)
 
-    def _run_estimator(self, runner: EstimatorRunner) -> Result | None:
+    def close(self) -> None:
+        """Stop estimator workers (waiting for a step under way); safe to call twice."""
+        for runner in self.runners:
+            if runner.worker is not None:
+                runner.worker.shutdown(wait=True, cancel_futures=True)
+                runner.worker = None
+
+    def _service(self, runner: EstimatorRunner) -> Result | None:
+        """Collect a finished worker result and start the estimator when it is due."""
+        result = None
+        if runner.pending is not None and runner.pending.done():
+            result = runner.pending.result()
+            runner.pending = None
+        if self.slot < runner.next_slot or not runner.enabled:
+            return result
+        runner.next_slot = (self.slot // runner.divisor + 1) * runner.divisor
         inputs = {role: self.devices[dev].sample_for(runner.name)
                   for role, dev in runner.wiring.items()}
-        t0 = self.clock.now()
+        if runner.worker is None:
+            return self._execute(runner, inputs, self.clock.now())
+        if runner.pending is None:
+            runner.pending = runner.worker.submit(self._execute, runner, inputs, self.clock.now())
+        else:
+            runner.busy_skips += 1
+        return result
+
+    def _execute(self, runner: EstimatorRunner, inputs: Mapping[str, Sample | None],
+                 t0: float) -> Result | None:
+        """One step with its error handling and latency figures (inline or in the worker)."""
         try:
             result = runner.estimator.step(inputs, t0)
         except Exception as exc:

@@ -172,3 +172,37 @@ def test_disabled_estimator_does_not_run_and_reports_disabled():
     loop.run(duration=1.0)
     assert loop.runners[0].runs == 0
     assert out.snapshots[-1].latest["probe"].status == Status.DISABLED
+
+
+def test_thread_worker_never_blocks_the_tick():
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from tests.helpers import wait_for
+
+    gate = threading.Event()
+    loop, _, _camera, out = make_loop()
+    runner = loop.runners[0]
+    original = runner.estimator._estimate
+
+    def blocked(inputs, now):  # type: ignore[no-untyped-def]
+        gate.wait(30)
+        return original(inputs, now)
+
+    runner.estimator._estimate = blocked  # type: ignore[method-assign]
+    runner.worker = ThreadPoolExecutor(1, thread_name_prefix="estimator-probe")
+    try:
+        for _ in range(6):  # the step is stuck in its worker; ticks go on
+            loop.tick(loop.clock.now())
+            loop.slot += 1
+        assert loop.executed == 6 and runner.busy_skips == 5
+        assert not any(s.published for s in out.snapshots)
+        gate.set()
+        assert wait_for(lambda: runner.pending is None or runner.pending.done())
+        snapshot = loop.tick(loop.clock.now())
+        result = snapshot.published["probe"]
+        assert result.values["seen"] == 1  # the sample taken when the step started
+        assert result.data_time == 1001.0
+    finally:
+        gate.set()
+        loop.close()
