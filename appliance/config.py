@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
-from appliance.errors import ConfigError, FieldsenseError
+from appliance.errors import ConfigError, DriverNotAvailableError, FieldsenseError
 from appliance.estimator import estimator_class
 from appliance.validate import bounded, build
 from drivers.base import Supervision
@@ -75,10 +75,14 @@ class DeviceTable:
 
 @dataclass(frozen=True, slots=True)
 class DeviceConfig:
+    """A resolved device; ``kind`` is None and ``unavailable`` says why when its backend's
+    vendor library is missing here."""
+
     name: str
     url: str
-    kind: DeviceKind
+    kind: DeviceKind | None
     supervision: Supervision
+    unavailable: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,6 +157,10 @@ def _devices(tables: Any, problems: list[str]) -> dict[str, DeviceConfig]:
                                   spec.retry_initial_s, spec.retry_max_s)
         try:
             kind = open_device(spec.url, name=name).kind  # parses options; opens nothing
+        except DriverNotAvailableError as exc:
+            # not the config's fault: the appliance runs, this device reports FAILED
+            devices[name] = DeviceConfig(name, spec.url, None, supervision, str(exc))
+            continue
         except FieldsenseError as exc:
             problems.append(f"{path}.url: {exc}")
             continue
@@ -194,7 +202,7 @@ def _estimators(
             elif device not in devices:
                 known = ", ".join(sorted(devices)) or "none"
                 problems.append(f"{path}.{role}: no device {device!r}; devices: {known}")
-            elif devices[device].kind != kind:
+            elif devices[device].kind not in (kind, None):
                 problems.append(f"{path}.{role}: device {device!r} is a {devices[device].kind}, "
                                 f"{type_name} needs a {kind}")
             else:
@@ -246,7 +254,8 @@ def describe_config(config: Config) -> str:
     lines += [f"{k} = {v!r}" for k, v in _fields(config.site).items()]
     lines += ["", "[loop]"] + [f"{k} = {v!r}" for k, v in _fields(config.loop).items()]
     for device in config.devices.values():
-        lines += ["", f"[devices.{device.name}]  # {device.kind}", f"url = {device.url!r}"]
+        note = f"UNAVAILABLE: {device.unavailable}" if device.unavailable else device.kind
+        lines += ["", f"[devices.{device.name}]  # {note}", f"url = {device.url!r}"]
         lines += [f"{k} = {v!r}" for k, v in _fields(device.supervision).items()]
     for est in config.estimators.values():
         lines += ["", f"[estimators.{est.name}]", f"type = {est.type!r}",

@@ -14,7 +14,8 @@ from appliance.estimator import Estimator, EstimatorContext, estimator_class
 from appliance.loop import EstimatorRunner, Loop
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.status import Snapshot
-from drivers import Device, open_device
+from drivers import Device, DeviceKind, DeviceUrl, open_device
+from drivers.base import UnavailableDevice
 
 log = logging.getLogger("fieldsense.daemon")
 
@@ -55,8 +56,23 @@ class Appliance:
 
     def _build_devices(self) -> None:
         for name, device in self.config.devices.items():
+            if device.unavailable:
+                log.error("device %s (%s): %s; running without it", name, device.url,
+                          device.unavailable)
+                self.devices[name] = UnavailableDevice(
+                    DeviceUrl.parse(device.url), device.unavailable, self._wanted_kind(name),
+                    name=name, clock=self.clock, supervision=device.supervision)
+                continue
             self.devices[name] = open_device(device.url, name=name, clock=self.clock,
                                              supervision=device.supervision)
+
+    def _wanted_kind(self, device: str) -> DeviceKind:
+        """The kind the estimators wired to ``device`` expect (camera when none is)."""
+        for spec in self.config.estimators.values():
+            for role, name in spec.devices.items():
+                if name == device:
+                    return estimator_class(spec.type).inputs[role]
+        return DeviceKind.CAMERA
 
     def _build_runners(self) -> list[EstimatorRunner]:
         runners = []

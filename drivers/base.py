@@ -21,7 +21,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 
 from appliance.clock import Clock, RealClock
-from appliance.errors import DeviceReadError, DriverError, EndOfStream
+from appliance.errors import DeviceOpenError, DeviceReadError, DriverError, EndOfStream
 from drivers.samples import DeviceKind, Frame, Sample, StereoFrame, TrackerBatch, TrackerRecord
 from drivers.url import DeviceUrl, Option, parse_options
 
@@ -360,3 +360,20 @@ class Tracker(Device):
             sequence=latest.sequence,
             dropped=dropped,
         )
+
+
+class UnavailableDevice(Device):
+    """Stands in for a device whose backend cannot be used here (vendor library missing): it
+    never opens, so it reports FAILED with the reason while the rest of the appliance runs."""
+
+    def __init__(self, url: DeviceUrl, reason: str, kind: DeviceKind, **kwargs: Any) -> None:
+        self.kind = kind  # type: ignore[misc]
+        self.reason = reason
+        self.OPTIONS = {name: Option(str, None, "") for name in url.query}  # type: ignore[misc]
+        super().__init__(url, **kwargs)
+
+    def _open(self) -> None:
+        raise DeviceOpenError(self.reason)
+
+    def _read(self) -> Sample | None:
+        return None

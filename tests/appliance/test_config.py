@@ -121,3 +121,21 @@ def test_deploy_example_documents_a_valid_config():
     example = Path(__file__).parents[2] / "deploy" / "fieldsense.example.toml"
     config = config_module.load(example)
     assert "scene_stats" in config.estimators and "jsonl" in config.outputs
+
+
+def test_missing_vendor_library_leaves_the_appliance_running(monkeypatch):
+    from appliance.daemon import Appliance
+    from drivers import BACKENDS, DeviceState
+    from tests.helpers import wait_for
+
+    monkeypatch.setitem(BACKENDS, "oak", ("drivers.no_such_vendor_sdk", "open_oak"))
+    text = GOOD + '[devices.oak]\nurl = "oak://?stream=color"\n' \
+        '[estimators.oak_stats]\ntype = "scene_stats"\ncamera = "oak"\n'
+    config = config_module.loads(text)
+    assert "not available" in config.devices["oak"].unavailable
+    with Appliance(config) as appliance:
+        oak = appliance.devices["oak"]
+        assert wait_for(lambda: oak.status().state == DeviceState.FAILED)
+        assert "oak:// backend is not available" in oak.status().last_error
+        appliance.run(max_ticks=3)
+        assert appliance.loop.runners[1].last_result.status.name == "NO_DATA"
