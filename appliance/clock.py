@@ -41,15 +41,22 @@ class RealClock:
 class SimClock:
     """Simulated time, moved only by ``advance`` or by the thread that owns it sleeping.
 
-    The owner (the loop) jumps straight to its deadline; any other thread calling
-    ``sleep_until`` waits until the owner has moved time past its deadline (or ``stop``).
-    ``wall()`` is ``epoch + now()``.
+    The owner (the loop) jumps straight to its deadline. Other threads calling ``sleep_until``
+    wait until time has reached their deadline (or ``stop``). Threads that ``join()`` the clock
+    (simulated devices' readers) are waited for: before the owner moves time on, each of them
+    must be asleep with a deadline in the future, so a simulated camera delivers every frame
+    that falls due, in lockstep with the loop, however fast simulated time runs. A participant
+    busy outside the clock (a real-time backoff) is waited for at most ``lockstep_timeout_s``
+    seconds of real time. ``wall()`` is ``epoch + now()``.
     """
 
-    def __init__(self, start: float = 0.0, epoch: float = 1_767_225_600.0) -> None:
+    def __init__(self, start: float = 0.0, epoch: float = 1_767_225_600.0,
+                 lockstep_timeout_s: float = 1.0) -> None:
         self._now = start
         self._epoch = epoch
         self._cond = threading.Condition()
+        self._asleep: dict[int, float | None] = {}  # participant -> its deadline (None: busy)
+        self.lockstep_timeout_s = lockstep_timeout_s
         self.owner: int | None = None
 
     def now(self) -> float:
@@ -71,13 +78,40 @@ class SimClock:
         with self._cond:
             self._epoch += seconds
 
+    def join(self) -> None:
+        """Make the calling thread a participant the owner waits for."""
+        with self._cond:
+            self._asleep[threading.get_ident()] = None
+
+    def leave(self) -> None:
+        with self._cond:
+            self._asleep.pop(threading.get_ident(), None)
+            self._cond.notify_all()
+
     def sleep_until(self, deadline: float, stop: threading.Event | None = None) -> None:
-        if self.owner is None or threading.get_ident() == self.owner:
-            with self._cond:
-                if deadline > self._now:
-                    self._now = deadline
-                    self._cond.notify_all()
+        me = threading.get_ident()
+        if self.owner is None or me == self.owner:
+            self._owner_sleep(deadline)
             return
         with self._cond:
+            participant = me in self._asleep
+            if participant:
+                self._asleep[me] = deadline
+                self._cond.notify_all()
             while self._now < deadline and not (stop is not None and stop.is_set()):
                 self._cond.wait(0.05)
+            if participant and me in self._asleep:
+                self._asleep[me] = None
+
+    def _owner_sleep(self, deadline: float) -> None:
+        """Jump to ``deadline``, then let every participant finish what fell due by then."""
+        with self._cond:
+            if deadline > self._now:
+                self._now = deadline
+                self._cond.notify_all()
+            limit = time.monotonic() + self.lockstep_timeout_s
+            while not self._caught_up() and time.monotonic() < limit:
+                self._cond.wait(0.005)
+
+    def _caught_up(self) -> bool:
+        return all(d is not None and d > self._now for d in self._asleep.values())

@@ -190,6 +190,17 @@ class Device(ABC):
 
     # -- supervisor -------------------------------------------------------------------------
     def _supervise(self) -> None:
+        join = getattr(self.clock, "join", None)
+        if join is not None:  # a simulated clock waits for this reader before moving on
+            join()
+        try:
+            self._supervise_forever()
+        finally:
+            leave = getattr(self.clock, "leave", None)
+            if leave is not None:
+                leave()
+
+    def _supervise_forever(self) -> None:
         backoff = self.supervision.retry_initial_s
         first = True
         while not self._stop.is_set():
@@ -197,7 +208,7 @@ class Device(ABC):
                 self._open()
             except DriverError as exc:
                 self._note_error(f"open failed: {exc}", DeviceState.FAILED)
-                self._stop.wait(backoff)
+                self._pause(backoff)
                 backoff = min(backoff * 2, self.supervision.retry_max_s)
                 continue
             if not first:
@@ -212,8 +223,12 @@ class Device(ABC):
                 self._set_state(DeviceState.ENDED)
                 return
             if not self._stop.is_set():
-                self._stop.wait(backoff)
+                self._pause(backoff)
                 backoff = min(backoff * 2, self.supervision.retry_max_s)
+
+    def _pause(self, seconds: float) -> None:
+        """Wait on the device's clock (simulated time under a SimClock), waking on close."""
+        self.clock.sleep_until(self.clock.now() + seconds, self._stop)
 
     def _pump(self) -> bool:
         """Read until failure or stop; True when the stream ended."""

@@ -2,30 +2,36 @@
 
 from __future__ import annotations
 
+import math
 import threading
 
 from appliance.clock import Clock
 
+EPSILON = 1e-9  # seconds: a frame due within this of now counts as due
+
 
 class Pacer:
-    """Says when the next frame is due at ``fps``; never bursts to catch up after a stall."""
+    """Says when the next frame is due at ``fps``. Due times are ``origin + k * period`` (never
+    accumulated); after a stall it resumes at the next due time instead of bursting."""
 
     def __init__(self, clock: Clock, fps: float) -> None:
         self.clock = clock
         self.period = 1.0 / fps
-        self._due: float | None = None
+        self._origin: float | None = None
+        self._index = 0
 
     def ready(self, stop: threading.Event, max_wait: float = 0.2) -> bool:
         """Wait up to ``max_wait`` s for the next frame time; True when a frame is due now."""
         now = self.clock.now()
-        if self._due is None:
-            self._due = now
-        if now < self._due:
-            self.clock.sleep_until(min(self._due, now + max_wait), stop)
+        if self._origin is None:
+            self._origin = now
+        due = self._origin + self._index * self.period
+        if now + EPSILON < due:
+            self.clock.sleep_until(min(due, now + max_wait), stop)
             now = self.clock.now()
-            if now < self._due:
+            if now + EPSILON < due:
                 return False
-        self._due += self.period
-        if self._due < now - self.period:
-            self._due = now + self.period
+        self._index += 1
+        behind = math.floor((now - self._origin) / self.period + EPSILON) + 1
+        self._index = max(self._index, behind)  # skip frames missed while stalled
         return True

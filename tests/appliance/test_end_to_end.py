@@ -57,10 +57,14 @@ def test_run_for_a_duration_writes_results_at_configured_rates(tmp_path):
     for record in lines:
         if record["type"] == "result":
             by_name.setdefault(record["estimator"], []).append(record)
+    overruns = [r for r in lines if r["type"] == "system"][-1]["overruns"]
     for name, divisor in (("scene_stats", 3), ("oak_stats", 6)):
         ticks = [r["tick"] for r in by_name[name]]
         assert len(ticks) >= 3, (name, ticks)
-        assert all(t % divisor == 0 for t in ticks), (name, ticks)  # runs on its own grid
+        # runs on its own grid of loop slots; a run whose slot was skipped by an overrun
+        # happens at the next tick instead, so each overrun moves at most one run off it
+        off_grid = [t for t in ticks if t % divisor]
+        assert len(off_grid) <= overruns, (name, ticks, overruns)
     valid = [r for r in by_name["scene_stats"] if r["status"] == "valid"]
     assert valid and 0 < valid[-1]["values"]["mean_r"] < 255
     assert valid[-1]["data_time"] == pytest.approx(time.time(), abs=120)

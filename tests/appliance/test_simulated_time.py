@@ -1,0 +1,56 @@
+"""The whole appliance on the simulated clock: simulated devices keep in lockstep with the loop,
+so minutes of appliance time run in seconds with every frame delivered on time."""
+
+from __future__ import annotations
+
+import itertools
+
+from appliance import config as config_module
+from appliance.clock import SimClock
+from appliance.daemon import Appliance
+from appliance.estimator import Status
+from appliance.outputs.base import Output
+
+CONFIG = """
+[loop]
+rate_hz = 30
+[devices.cam]
+url = "sim://testcard?seed=5&fps=30&faults=disconnect@20:5"
+retry_initial_s = 0.5
+retry_max_s = 1.0
+[estimators.scene_stats]
+camera = "cam"
+rate_hz = 10
+"""
+
+
+class Collect(Output):
+    def __init__(self) -> None:
+        super().__init__(None, None)  # type: ignore[arg-type]
+        self.results = []
+
+    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+        if "scene_stats" in snapshot.published:
+            self.results.append((snapshot.tick, snapshot.published["scene_stats"]))
+
+
+def test_a_simulated_minute_with_a_disconnect_in_lockstep():
+    clock = SimClock()
+    out = Collect()
+    config = config_module.loads(CONFIG)
+    with Appliance(config, clock=clock, extra_outputs=[out]) as appliance:
+        appliance.run(duration=60.0)
+        device = appliance.devices["cam"].status()
+    assert clock.now() >= 60.0
+    valid = [(tick, r) for tick, r in out.results if r.status == Status.VALID]
+    sequences = [r.values["frame_sequence"] for _, r in valid]
+    assert sequences == sorted(sequences)
+    before = [(t, r) for t, r in valid if t < 20 * 30]
+    # before the fault: a fresh 30 fps frame for every 10 Hz run, three frames apart
+    gaps = {b[1].values["frame_sequence"] - a[1].values["frame_sequence"]
+            for a, b in itertools.pairwise(before[5:])}
+    assert gaps == {3}
+    stale = [t for t, r in out.results if r.status == Status.STALE]
+    assert stale and all(20 * 30 <= t <= 27 * 30 for t in stale)  # only while unplugged
+    assert valid[-1][0] > 50 * 30  # picked up again after the fault
+    assert device.reconnects >= 1 and device.errors >= 1
