@@ -23,12 +23,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop cleanly after this many seconds")
     parser.add_argument("--log-level", default="info",
                         choices=["debug", "info", "warning", "error"])
+    parser.add_argument("--log-format", default="text", choices=["text", "json"],
+                        help="json: one object per line (for journald or a log shipper)")
     parser.add_argument("--status", choices=["auto", "on", "off"], default="auto",
                         help="live status line on stderr (auto: when stderr is a terminal)")
 
 
 def main(args: argparse.Namespace) -> int:
-    setup_logging(args.log_level)
+    setup_logging(args.log_level, args.log_format)
     config = config_module.load(args.config)
     appliance = Appliance(config)
     notifier = Notifier(appliance.clock)

@@ -92,3 +92,12 @@ def test_bad_config_exits_2_with_the_problem(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert "devices.cam.url" in done.stderr and "fps='fast'" in done.stderr
+
+
+def test_json_logs(tmp_path):
+    process, _ = start(tmp_path, ["--duration", "1", "--log-format", "json"])
+    _out, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err
+    entries = [json.loads(line) for line in err.splitlines() if line.startswith("{")]
+    assert any(e["logger"] == "fieldsense.run" and "stopped after" in e["message"] for e in entries)
+    assert all({"time", "level", "logger", "message"} <= set(e) for e in entries)
