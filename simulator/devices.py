@@ -34,6 +34,14 @@ class SimulatedDevice:
 
     scenario: Scenario
     options: dict[str, Any]
+    OPTIONS = SIM_OPTIONS
+
+    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
+        super().__init__(url, **kwargs)  # type: ignore[call-arg]
+        self._setup_sim(scenario)
+
+    def _open(self) -> None:
+        self._sim_open()
 
     def _setup_sim(self, scenario: Scenario) -> None:
         self.scenario = scenario
@@ -74,15 +82,6 @@ class SimulatedDevice:
 
 
 class SimCamera(SimulatedDevice, Camera):
-    OPTIONS = SIM_OPTIONS
-
-    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
-        super().__init__(url, **kwargs)
-        self._setup_sim(scenario)
-
-    def _open(self) -> None:
-        self._sim_open()
-
     def _read(self) -> Frame | None:
         if not self._sim_gate():
             return None
@@ -95,15 +94,6 @@ class SimCamera(SimulatedDevice, Camera):
 
 
 class SimStereo(SimulatedDevice, StereoCamera):
-    OPTIONS = SIM_OPTIONS
-
-    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
-        super().__init__(url, **kwargs)
-        self._setup_sim(scenario)
-
-    def _open(self) -> None:
-        self._sim_open()
-
     def _read(self) -> StereoFrame | None:
         if not self._sim_gate():
             return None

@@ -11,10 +11,8 @@ from typing import Any
 import depthai as dai
 import numpy as np
 
-from drivers.oak import COLOR, LEFT, RIGHT, OakCamera, OakStereo
-from drivers.url import DeviceUrl
-from simulator.devices import SIM_OPTIONS, SimulatedDevice
-from simulator.scenario import Scenario
+from drivers.oak import COLOR, LEFT, RIGHT, OakCamera, OakStereo, _OakDevice
+from simulator.devices import SimulatedDevice
 
 
 def make_message(image: np.ndarray, sequence: int, socket: dai.CameraBoardSocket) -> dai.ImgFrame:
@@ -67,8 +65,6 @@ class SceneSource(dai.node.ThreadedHostNode):
 
 
 class _SimOak(SimulatedDevice):
-    OPTIONS = SIM_OPTIONS
-
     def _host_pipeline(self, names: tuple[str, ...]):  # type: ignore[no-untyped-def]
         pipeline = dai.Pipeline(False)
         source = pipeline.create(SceneSource)
@@ -82,7 +78,7 @@ class _SimOak(SimulatedDevice):
 
     def _open(self) -> None:
         self._sim_open()
-        super()._open()  # type: ignore[misc]
+        _OakDevice._open(self)  # type: ignore[arg-type]
 
     def _close(self) -> None:
         source = getattr(self, "_source", None)
@@ -99,10 +95,6 @@ class _SimOak(SimulatedDevice):
 
 
 class SimOakCamera(_SimOak, OakCamera):
-    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
-        OakCamera.__init__(self, url, **kwargs)
-        self._setup_sim(scenario)
-
     def _build_pipeline(self):  # type: ignore[no-untyped-def]
         return self._host_pipeline(("color",))
 
@@ -111,10 +103,6 @@ class SimOakCamera(_SimOak, OakCamera):
 
 
 class SimOakStereo(_SimOak, OakStereo):
-    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
-        OakStereo.__init__(self, url, **kwargs)
-        self._setup_sim(scenario)
-
     def _build_pipeline(self):  # type: ignore[no-untyped-def]
         return self._host_pipeline(("left", "right"))
 
