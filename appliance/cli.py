@@ -17,6 +17,7 @@ COMMANDS: dict[str, str] = {
     "check-config": "appliance.commands.check_config",
     "bench": "appliance.commands.bench",
     "simulate": "appliance.commands.simulate",
+    "soak": "appliance.commands.soak",
 }
 
 

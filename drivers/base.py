@@ -67,6 +67,9 @@ class Device(ABC):
 
     kind: ClassVar[DeviceKind]
     OPTIONS: ClassVar[Mapping[str, Option]] = {}
+    # True when ``_read`` waits only on ``self.clock`` (simulated sources): under a simulated
+    # clock the loop then waits for this reader to deliver what fell due before moving on
+    clock_paced: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -190,7 +193,7 @@ class Device(ABC):
 
     # -- supervisor -------------------------------------------------------------------------
     def _supervise(self) -> None:
-        join = getattr(self.clock, "join", None)
+        join = getattr(self.clock, "join", None) if self.clock_paced else None
         if join is not None:  # a simulated clock waits for this reader before moving on
             join()
         try:

@@ -35,6 +35,7 @@ class SimulatedDevice:
     scenario: Scenario
     options: dict[str, Any]
     OPTIONS = SIM_OPTIONS
+    clock_paced = True
 
     def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
         super().__init__(url, **kwargs)  # type: ignore[call-arg]

@@ -3,11 +3,13 @@ pipeline, read back by the real OAK driver's message half."""
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from datetime import timedelta
 from typing import Any
 
+os.environ.setdefault("DEPTHAI_LEVEL", "error")  # as in drivers.oak, which may come second
 import depthai as dai
 import numpy as np
 
@@ -65,6 +67,8 @@ class SceneSource(dai.node.ThreadedHostNode):
 
 
 class _SimOak(SimulatedDevice):
+    clock_paced = False  # frames arrive through depthai queues, read with real-time timeouts
+
     def _host_pipeline(self, names: tuple[str, ...]):  # type: ignore[no-untyped-def]
         pipeline = dai.Pipeline(False)
         source = pipeline.create(SceneSource)
