@@ -25,6 +25,7 @@ BACKENDS: dict[str, tuple[str, str]] = {
     "cv": ("drivers.opencv", "OpenCVCamera"),
     "oak": ("drivers.oak", "open_oak"),
     "sim": ("simulator.devices", "open_sim"),
+    "fastrak": ("drivers.fastrak", "FastrakTracker"),
 }
 
 __all__ = [
