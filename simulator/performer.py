@@ -149,3 +149,18 @@ class Performer:
         quaternion = np.array([w_last[3], w_last[0], w_last[1], w_last[2]])
         quaternions = np.broadcast_to(quaternion, (len(times), 4, 4)).copy()
         return positions, quaternions
+
+
+class StationSource:
+    """A take as a FASTRAK emulator's pose source: the pose at time t, looping over the take."""
+
+    def __init__(self, take: Take) -> None:
+        self.take = take
+        self.rate = (len(take.times) - 1) / (take.times[-1] - take.times[0])
+
+    def __call__(self, t: float):  # -> dict[int, StationPose]
+        from simulator.fastrak import StationPose
+
+        k = round(t * self.rate) % len(self.take.times)
+        p, q = self.take.positions[k], self.take.quaternions[k]
+        return {s + 1: StationPose(tuple(p[s]), tuple(q[s])) for s in range(4)}

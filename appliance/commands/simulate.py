@@ -8,6 +8,8 @@ import importlib
 # what -> module with ``add_simulate_arguments(parser)`` and ``simulate_main(args) -> int``
 SIMULATE: dict[str, str] = {
     "testcard": "simulator.writer",
+    "gestures": "simulator.gestures",
+    "tracker": "simulator.tracker",
 }
 
 

@@ -1,0 +1,193 @@
+"""Training a gesture model and recognising gestures with it.
+
+Training: each instance is trimmed to its movement, turned into arm angles, resampled to t in
+[0, 1]; per class, per-t statistics and key-frame primitives (``primitives.py``). Recognition
+(which the paper leaves for future work): the squared Mahalanobis distance of a resampled
+gesture to each class at that class's primitives, averaged over the primitives, with the per-t
+covariance plus ``floor_deg``^2 on the diagonal. The nearest class wins unless the distance
+exceeds that class's rejection threshold (calibrated on left-out training instances), which
+gives ``unknown``. Confidence: exp(-D/2) normalised over the classes (D: mean squared distance
+per primitive); for ``unknown``, how far past the threshold it is.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import chi2
+
+from appliance.errors import FieldsenseError
+from appliance.gesture.angles import arm_angles, frame_from_axes, hang_angle
+from appliance.gesture.primitives import ClassStats, class_stats, select_primitives
+from appliance.gesture.segment import Segment, SegmentParams, resample, segment_stream, trim_to_motion
+from appliance.gesture.trials import Trial
+
+UNKNOWN = "unknown"
+MODEL_VERSION = 1
+
+
+@dataclass(frozen=True, slots=True)
+class ModelParams:
+    samples: int = 50  # points on the t grid
+    primitives: int = 6
+    density: str = "inverse"
+    optimise: bool = False  # section 6.1 helps reconstruction, not necessarily recognition
+    floor_deg: float = 4.0
+    reject_factor: float = 3.0
+    frame: str = "x,y,z"
+    stations: str = "torso=1,shoulder=2,elbow=3,wrist=4"
+    segment: SegmentParams = field(default_factory=SegmentParams)
+
+
+@dataclass(frozen=True, slots=True)
+class Recognition:
+    label: str
+    confidence: float
+    distance: float
+    distances: dict[str, float]
+
+
+def trial_features(times: np.ndarray, positions: np.ndarray, torso_q: np.ndarray | None,
+                   frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Wrist position relative to the shoulder (n, 3) cm, arm angles (n, 4) deg, hang (n,) deg."""
+    angles = arm_angles(positions, torso_q, frame)
+    return positions[:, 3] - positions[:, 1], angles, hang_angle(positions, torso_q, frame)
+
+
+def trial_segment(trial: Trial, params: ModelParams) -> Segment:
+    """The one gesture a training file holds, without its rests."""
+    wrist, angles, hang = trial_features(trial.times, trial.positions, trial.torso_quaternion,
+                                         frame_from_axes(params.frame))
+    return trim_to_motion(trial.times, wrist, angles, hang, params.segment)
+
+
+@dataclass
+class GestureClass:
+    label: str
+    stats: ClassStats
+    primitives: tuple[int, ...]
+    errors: tuple[float, ...]
+    reject: float = float("inf")
+    count: int = 0
+
+    def _prepare(self, floor_deg: float) -> None:
+        idx = list(self.primitives)
+        cov = self.stats.cov[idx] + np.eye(self.stats.mean.shape[1]) * floor_deg**2
+        self._inv = np.linalg.inv(cov)
+        self._mu = self.stats.mean[idx]
+
+    def distance(self, trajectory: np.ndarray) -> float:
+        gap = trajectory[list(self.primitives)] - self._mu
+        return float(np.mean(np.einsum("ki,kij,kj->k", gap, self._inv, gap)))
+
+
+class GestureModel:
+    def __init__(self, classes: list[GestureClass], params: ModelParams) -> None:
+        if not classes:
+            raise FieldsenseError("a gesture model needs at least one class")
+        self.classes = classes
+        self.params = params
+        for c in classes:
+            c._prepare(params.floor_deg)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return tuple(c.label for c in self.classes)
+
+    def classify(self, trajectory: np.ndarray) -> Recognition:
+        """A resampled (samples, 4) gesture -> label (or ``unknown``), confidence, distances."""
+        distances = {c.label: c.distance(trajectory) for c in self.classes}
+        d = np.array(list(distances.values()))
+        best = int(np.argmin(d))
+        posterior = np.exp(-(d - d[best]) / 2.0)
+        confidence = float(posterior[best] / posterior.sum())
+        chosen = self.classes[best]
+        if d[best] > chosen.reject:
+            over = d[best] / chosen.reject - 1.0
+            return Recognition(UNKNOWN, float(1.0 - np.exp(-over)), float(d[best]), distances)
+        return Recognition(chosen.label, confidence, float(d[best]), distances)
+
+    def classify_segment(self, segment: Segment) -> Recognition:
+        return self.classify(resample(segment.times, segment.angles, self.params.samples))
+
+    def recognize_trial(self, trial: Trial) -> list[tuple[Segment, Recognition]]:
+        """Every gesture in a recording, each with its recognition."""
+        wrist, angles, hang = trial_features(trial.times, trial.positions, trial.torso_quaternion,
+                                             frame_from_axes(self.params.frame))
+        found = segment_stream(trial.times, wrist, angles, hang, self.params.segment)
+        return [(s, self.classify_segment(s)) for s in found]
+
+    # -- files ------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"version": MODEL_VERSION, "params": asdict(self.params),
+                "classes": [{"label": c.label, "primitives": list(c.primitives), "errors": list(c.errors),
+                             "reject": c.reject, "count": c.count, "mean": c.stats.mean.round(4).tolist(),
+                             "cov": c.stats.cov.round(4).tolist()} for c in self.classes]}
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict()), encoding="utf-8")
+
+    @classmethod
+    def load(cls, path: str | Path) -> GestureModel:
+        try:
+            raw = json.loads(Path(path).read_text(encoding="utf-8"))
+            if raw.get("version") != MODEL_VERSION:
+                raise ValueError(f"version {raw.get('version')!r} is not {MODEL_VERSION}")
+            params = dict(raw["params"])
+            params["segment"] = SegmentParams(**params["segment"])
+            classes = [GestureClass(c["label"], ClassStats(np.array(c["mean"]), np.array(c["cov"])),
+                                    tuple(c["primitives"]), tuple(c["errors"]), float(c["reject"]),
+                                    int(c["count"])) for c in raw["classes"]]
+            return cls(classes, ModelParams(**params))
+        except OSError as exc:
+            raise FieldsenseError(f"gesture model {path}: {exc.strerror}") from exc
+        except (ValueError, KeyError, TypeError) as exc:
+            raise FieldsenseError(f"gesture model {path}: not a gesture model ({exc})") from exc
+
+
+def train_resampled(data: dict[str, np.ndarray], params: ModelParams | None = None) -> GestureModel:
+    """{label: (m, samples, 4) resampled instances} -> model."""
+    params = params or ModelParams()
+    classes = []
+    for label, instances in data.items():
+        stats = class_stats(instances)
+        selection = select_primitives(stats, params.primitives, density=params.density,
+                                      optimise=params.optimise)
+        gesture = GestureClass(label, stats, selection.primitives, selection.errors, count=len(instances))
+        gesture.reject = _rejection(instances, selection.primitives, params)
+        classes.append(gesture)
+    return GestureModel(classes, params)
+
+
+def _rejection(instances: np.ndarray, primitives: tuple[int, ...], params: ModelParams) -> float:
+    """Rejection threshold from each instance's distance to its class trained without it."""
+    idx = list(primitives)
+    x = np.asarray(instances)[:, idx]
+    m = len(x)
+    floor = chi2.ppf(0.999, 4 * len(idx)) / len(idx)
+    if m < 3:
+        return float(params.reject_factor * floor)
+    out = []
+    for i in range(m):
+        rest = np.delete(x, i, axis=0)
+        mu = rest.mean(axis=0)
+        c = rest - mu
+        cov = np.einsum("mki,mkj->kij", c, c) / (m - 2) + np.eye(x.shape[2]) * params.floor_deg**2
+        gap = x[i] - mu
+        out.append(np.mean(np.einsum("ki,kij,kj->k", gap, np.linalg.inv(cov), gap)))
+    return float(max(params.reject_factor * np.quantile(out, 0.95), floor))
+
+
+def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None) -> GestureModel:
+    """{label: recordings, one gesture each} -> model."""
+    params = params or ModelParams()
+    data = {}
+    for label, items in trials.items():
+        if len(items) < 2:
+            raise FieldsenseError(f"class {label!r}: needs at least two instances, has {len(items)}")
+        segments = [trial_segment(t, params) for t in items]
+        data[label] = np.array([resample(s.times, s.angles, params.samples) for s in segments])
+    return train_resampled(data, params)

@@ -1,0 +1,135 @@
+"""Cutting a continuous arm stream into gestures between rest poses (paper 04, section 3), and
+resampling each gesture by cubic spline to t in [0, 1].
+
+A gesture starts when the wrist speed (relative to the shoulder) rises above ``start_speed``;
+its start is moved back to the last calm sample (speed below ``stop_speed``: the hysteresis).
+It ends when the speed has stayed below ``stop_speed`` for ``hold_s`` with the arm hanging
+(upper arm within ``rest_deg`` of straight down; 180 turns that check off).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from appliance.validate import bounded
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentParams:
+    start_speed: float = bounded(30.0, low=0.1, high=1000.0, help="wrist speed (cm/s) that starts a gesture")
+    stop_speed: float = bounded(12.0, low=0.1, high=1000.0, help="wrist speed (cm/s) below which it may end")
+    hold_s: float = bounded(0.2, low=0.0, high=5.0, help="seconds calm and at rest that end a gesture")
+    rest_deg: float = bounded(45.0, low=0.0, high=180.0,
+                              help="upper arm within this many degrees of hanging counts as rest")
+    min_duration_s: float = bounded(0.5, low=0.0, high=30.0, help="shorter movements are ignored")
+    max_duration_s: float = bounded(12.0, low=0.5, high=120.0, help="longer movements are dropped")
+    smooth_s: float = bounded(0.1, low=0.0, high=1.0, help="speed is measured over this many seconds")
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    start_s: float
+    end_s: float
+    times: np.ndarray  # (n,) s
+    angles: np.ndarray  # (n, 4) degrees
+
+
+class StreamingSegmenter:
+    """Feed samples one at a time with ``push``; it returns a Segment when one ends."""
+
+    def __init__(self, params: SegmentParams | None = None) -> None:
+        self.params = params or SegmentParams()
+        self._window: deque[tuple[float, np.ndarray]] = deque()  # for the speed
+        self._samples: list[tuple[float, np.ndarray]] = []  # since the last calm sample
+        self._moving = False
+        self._calm_since: int | None = None
+        self.speed = 0.0
+
+    def push(self, time_s: float, wrist_rel: np.ndarray, angles: np.ndarray,
+             hang_deg: float) -> Segment | None:
+        p = self.params
+        self.speed = self._speed(time_s, np.asarray(wrist_rel, float))
+        calm = self.speed < p.stop_speed
+        if not self._moving:
+            if calm or not self._samples:
+                self._samples = [(time_s, angles)]
+            else:
+                self._samples.append((time_s, angles))
+            if self.speed > p.start_speed:
+                self._moving, self._calm_since = True, None
+            return None
+        self._samples.append((time_s, angles))
+        if time_s - self._samples[0][0] > p.max_duration_s:
+            self._reset(time_s, angles)
+            return None
+        if calm and hang_deg <= p.rest_deg:
+            if self._calm_since is None:
+                self._calm_since = len(self._samples) - 1
+            if time_s - self._samples[self._calm_since][0] >= p.hold_s:
+                return self._finish(time_s, angles)
+        else:
+            self._calm_since = None
+        return None
+
+    def flush(self) -> Segment | None:
+        """End of data: a gesture still in progress ends at the last sample."""
+        if not self._moving or len(self._samples) < 4:
+            return None
+        self._calm_since = self._calm_since or len(self._samples) - 1
+        return self._finish(*self._samples[-1])
+
+    def _finish(self, time_s: float, angles: np.ndarray) -> Segment | None:
+        kept = self._samples[:self._calm_since + 1] if self._calm_since is not None else self._samples
+        self._reset(time_s, angles)
+        if len(kept) < 4 or kept[-1][0] - kept[0][0] < self.params.min_duration_s:
+            return None
+        times = np.array([t for t, _ in kept])
+        return Segment(float(times[0]), float(times[-1]), times, np.array([a for _, a in kept]))
+
+    def _reset(self, time_s: float, angles: np.ndarray) -> None:
+        self._moving, self._calm_since = False, None
+        self._samples = [(time_s, angles)]
+
+    def _speed(self, time_s: float, wrist_rel: np.ndarray) -> float:
+        self._window.append((time_s, wrist_rel))
+        while len(self._window) > 2 and time_s - self._window[1][0] >= self.params.smooth_s:
+            self._window.popleft()
+        t0, p0 = self._window[0]
+        return 0.0 if time_s <= t0 else float(np.linalg.norm(wrist_rel - p0) / (time_s - t0))
+
+
+def segment_stream(times: np.ndarray, wrist_rel: np.ndarray, angles: np.ndarray, hang_deg: np.ndarray,
+                   params: SegmentParams | None = None) -> list[Segment]:
+    """All gestures in a recorded stream."""
+    segmenter = StreamingSegmenter(params)
+    found = [s for k in range(len(times))
+             if (s := segmenter.push(float(times[k]), wrist_rel[k], angles[k], float(hang_deg[k])))]
+    last = segmenter.flush()
+    return [*found, last] if last else found
+
+
+def trim_to_motion(times: np.ndarray, wrist_rel: np.ndarray, angles: np.ndarray, hang_deg: np.ndarray,
+                   params: SegmentParams | None = None) -> Segment:
+    """One gesture per file: from the start of the first movement to the end of the last one
+    (the whole file when nothing moves)."""
+    found = segment_stream(times, wrist_rel, angles, hang_deg, params)
+    if not found:
+        return Segment(float(times[0]), float(times[-1]), np.asarray(times), np.asarray(angles))
+    start, end = found[0].start_s, found[-1].end_s
+    keep = (times >= start) & (times <= end)
+    return Segment(start, end, np.asarray(times)[keep], np.asarray(angles)[keep])
+
+
+def resample(times: np.ndarray, angles: np.ndarray, samples: int = 50) -> np.ndarray:
+    """(n,) times and (n, 4) angles (deg) -> (samples, 4) at t = 0 ... 1 by cubic spline."""
+    times = np.asarray(times, float)
+    keep = np.concatenate([[True], np.diff(times) > 1e-9])
+    times, values = times[keep], np.unwrap(np.asarray(angles, float)[keep], period=360.0, axis=0)
+    if len(times) < 2:
+        raise ValueError("a gesture needs at least two samples")
+    t = (times - times[0]) / (times[-1] - times[0])
+    return CubicSpline(t, values, axis=0)(np.linspace(0.0, 1.0, samples))
