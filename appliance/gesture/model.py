@@ -5,9 +5,10 @@ Training: each instance is trimmed to its movement, turned into arm angles, resa
 (which the paper leaves for future work): the squared Mahalanobis distance of a resampled
 gesture to each class at that class's primitives, averaged over the primitives, with the per-t
 covariance plus ``floor_deg``^2 on the diagonal. The nearest class wins unless the distance
-exceeds that class's rejection threshold (calibrated on left-out training instances), which
-gives ``unknown``. Confidence: exp(-D/2) normalised over the classes (D: mean squared distance
-per primitive); for ``unknown``, how far past the threshold it is.
+exceeds that class's rejection threshold (between its left-out training instances' distances
+and the other classes' distances), which gives ``unknown``. Confidence: exp(-D/2) normalised
+over the classes (D: mean squared distance per primitive); for ``unknown``, how far past the
+threshold it is.
 """
 
 from __future__ import annotations
@@ -156,29 +157,39 @@ def train_resampled(data: dict[str, np.ndarray], params: ModelParams | None = No
         stats = class_stats(instances)
         selection = select_primitives(stats, params.primitives, density=params.density,
                                       optimise=params.optimise)
-        gesture = GestureClass(label, stats, selection.primitives, selection.errors, count=len(instances))
-        gesture.reject = _rejection(instances, selection.primitives, params)
-        classes.append(gesture)
-    return GestureModel(classes, params)
+        classes.append(GestureClass(label, stats, selection.primitives, selection.errors,
+                                    count=len(instances)))
+    model = GestureModel(classes, params)
+    for gesture in classes:
+        others = [gesture.distance(x) for label, xs in data.items() if label != gesture.label for x in xs]
+        gesture.reject = _rejection(data[gesture.label], gesture.primitives, others, params)
+    return model
 
 
-def _rejection(instances: np.ndarray, primitives: tuple[int, ...], params: ModelParams) -> float:
-    """Rejection threshold from each instance's distance to its class trained without it."""
+def _rejection(instances: np.ndarray, primitives: tuple[int, ...], others: list[float],
+               params: ModelParams) -> float:
+    """Rejection threshold: the geometric mean of the 95th percentile of each instance's distance
+    to its class trained without it and the 5th percentile of the other classes' instances'
+    distances (``reject_factor`` x the former when there are no others); never below the
+    chi-square 99.9 % point."""
     idx = list(primitives)
     x = np.asarray(instances)[:, idx]
     m = len(x)
     floor = chi2.ppf(0.999, 4 * len(idx)) / len(idx)
     if m < 3:
         return float(params.reject_factor * floor)
-    out = []
+    own = []
     for i in range(m):
         rest = np.delete(x, i, axis=0)
         mu = rest.mean(axis=0)
         c = rest - mu
         cov = np.einsum("mki,mkj->kij", c, c) / (m - 2) + np.eye(x.shape[2]) * params.floor_deg**2
         gap = x[i] - mu
-        out.append(np.mean(np.einsum("ki,kij,kj->k", gap, np.linalg.inv(cov), gap)))
-    return float(max(params.reject_factor * np.quantile(out, 0.95), floor))
+        own.append(np.mean(np.einsum("ki,kij,kj->k", gap, np.linalg.inv(cov), gap)))
+    inside = float(np.quantile(own, 0.95))
+    if others and np.quantile(others, 0.05) > inside:
+        return float(max(floor, np.sqrt(inside * np.quantile(others, 0.05))))
+    return float(max(floor, params.reject_factor * inside))
 
 
 def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None) -> GestureModel:

@@ -1,0 +1,40 @@
+"""``fieldsense simulate gestures`` -> ``gesture train`` -> ``recognize`` / ``primitives``."""
+
+from __future__ import annotations
+
+from appliance.cli import main
+
+
+def test_simulate_train_recognize_primitives(tmp_path, capsys):
+    train, test, model = tmp_path / "train", tmp_path / "test", tmp_path / "model.json"
+    gestures = "point_right,raise_hand,stop,move_left"
+    assert main(["simulate", "gestures", "--persons", "2", "--reps", "3", "--out", str(train),
+                 "--gestures", gestures]) == 0
+    assert main(["simulate", "gestures", "--persons", "1", "--reps", "1", "--out", str(test),
+                 "--gestures", gestures, "--seed", "5"]) == 0
+    header = (train / "stop" / "p1_r1.csv").read_text().splitlines()[0]
+    assert header == "time_s,station,x_cm,y_cm,z_cm,azimuth_deg,elevation_deg,roll_deg"
+    assert main(["gesture", "train", str(train), "--out", str(model), "--primitives", "5"]) == 0
+    capsys.readouterr()
+    files = sorted(str(p) for p in test.glob("*/*.csv"))
+    assert main(["gesture", "recognize", "--model", str(model), *files]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0] == "file,start_s,end_s,label,confidence"
+    rows = [line.split(",") for line in lines[1:]]
+    assert len(rows) == len(files)
+    for path, start, end, label, confidence in rows:
+        assert f"/{label}/" in path and float(start) < float(end) and 0 <= float(confidence) <= 1
+    assert main(["gesture", "primitives", "--model", str(model)]) == 0
+    out = capsys.readouterr().out
+    assert "error_5" in out and out.count("raise_hand,") == 6  # 5 primitives + the error row
+
+
+def test_bad_input_names_the_file_and_line(tmp_path, capsys):
+    folder = tmp_path / "data" / "wave"
+    folder.mkdir(parents=True)
+    (folder / "a.csv").write_text("time_s,station,x_cm,y_cm,z_cm\n0.0,1,1,2,3\n0.1,2,x,2,3\n")
+    assert main(["gesture", "train", str(tmp_path / "data"), "--out", str(tmp_path / "m.json")]) == 1
+    assert f"{folder / 'a.csv'}:3: not a number" in capsys.readouterr().err
+    (tmp_path / "m.json").write_text("{}")
+    assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 1
+    assert "not a gesture model" in capsys.readouterr().err
