@@ -26,7 +26,8 @@ def parse_faults(text: str) -> tuple[Fault, ...]:
     for part in filter(None, (p.strip() for p in text.split(","))):
         try:
             kind, rest = part.split("@")
-            start, duration = rest.split("+")
+            # a URL query decodes "+" to a space: accept both
+            start, duration = rest.replace(" ", "+").split("+")
             fault = Fault(kind, float(start), float(duration))
         except ValueError:
             raise ValueError(f"{part!r} is not kind@start+duration") from None
