@@ -19,6 +19,7 @@ from drivers.samples import DeviceKind, Frame, StereoFrame
 from drivers.url import DeviceUrl, Option, choice, non_negative_int, positive_float
 from simulator.faults import FaultPlan, parse_faults
 from simulator.scenario import Scenario, load_scenario, scene_class
+from simulator.tracker import SimTracker
 
 SIM_OPTIONS = {
     "seed": Option(non_negative_int, 0, "random seed: the same seed gives the same frames"),
@@ -120,6 +121,7 @@ class SimStereo(SimulatedDevice, StereoCamera):
 KIND_CLASSES: dict[DeviceKind, tuple[type[Device], tuple[str, str] | None]] = {
     DeviceKind.CAMERA: (SimCamera, ("simulator.oak", "SimOakCamera")),
     DeviceKind.STEREO: (SimStereo, ("simulator.oak", "SimOakStereo")),
+    DeviceKind.TRACKER: (SimTracker, None),
 }
 
 

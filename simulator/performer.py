@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-GESTURES = ("stop", "point_forward", "point_right", "move_closer", "move_away", "move_right",
-            "move_left", "raise_hand")
+from appliance.gesture import PAPER_GESTURES as GESTURES
+
 STATIONS = {"torso": 1, "shoulder": 2, "elbow": 3, "wrist": 4}
 
 REST = ((0.05, 0.1, 1.0), (0.2, 0.05, 1.0))

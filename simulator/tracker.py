@@ -2,6 +2,12 @@
 
 ``fieldsense simulate tracker --pty`` prints the port path (open it with
 ``fastrak://<path>?format=binary``) and streams until interrupted.
+
+``sim://tracker`` is the same thing inside the appliance: :class:`SimTracker` starts the emulator
+on a pty and reads it with the real ``fastrak://`` driver, so the real start-up, framer and
+reconnection run on simulated data.
+
+    sim://tracker?seed=2&person=1&format=ascii&faults=disconnect@5+1,garbage@8+1
 """
 
 from __future__ import annotations
@@ -12,9 +18,14 @@ import signal
 import tempfile
 import threading
 from pathlib import Path
+from typing import Any
 
+from drivers.fastrak import FastrakTracker
+from drivers.url import DeviceUrl, Option, non_negative_int
 from simulator.fastrak import FastrakEmulator
+from simulator.faults import parse_faults
 from simulator.performer import GESTURES, Performer, Person, StationSource
+from simulator.scenario import Scenario
 
 
 def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -48,3 +59,73 @@ def simulate_main(args: argparse.Namespace) -> int:
         with contextlib.suppress(KeyboardInterrupt):
             done.wait(args.seconds if args.seconds > 0 else None)
     return 0
+
+
+class PerformerScene:
+    """Scene for tracker scenarios: ``render(t)`` = the sensors' poses at scene time t (s)."""
+
+    def __init__(self, scenario: Scenario, seed: int, **overrides: Any) -> None:
+        params = {**scenario.scene_params, **overrides}
+        self.fps = float(params.get("rate_hz", 120.0))
+        self.person = int(params.get("person", 0))
+        self.source = performer_source(self.person, seed, int(params.get("cycles", 4)))
+
+    def render(self, t: float, index: int = 0) -> dict:
+        return self.source(t)
+
+    def truth(self, t: float) -> str:
+        """The gesture being made at scene time t ("rest" between them)."""
+        take = self.source.take
+        t = t % take.times[-1]
+        return next((label for label, start, end in take.segments if start <= t <= end), "rest")
+
+
+class SimTracker(FastrakTracker):
+    """A FASTRAK emulator on a pty, read by the real FASTRAK driver."""
+
+    OPTIONS = {
+        **FastrakTracker.OPTIONS,
+        "seed": Option(non_negative_int, 0, "random seed of the performer and the faults"),
+        "person": Option(non_negative_int, None, "which simulated performer (default: the scenario's)"),
+        "faults": Option(parse_faults, (), "kind@start_s+duration_s,... (stall, disconnect, garbage)"),
+    }
+
+    def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
+        super().__init__(url, **kwargs)
+        overrides = {} if self.options["person"] is None else {"person": self.options["person"]}
+        self.scene = PerformerScene(scenario, self.options["seed"], **overrides)
+        self.emulator: FastrakEmulator | None = None  # made on first open: building opens nothing
+        self._link_dir: tempfile.TemporaryDirectory[str] | None = None
+        self._pending = sorted(self.options["faults"], key=lambda f: f.start_s)
+        self._started_at: float | None = None
+
+    def inject(self, kind: str, duration_s: float) -> None:
+        """Start a fault now: stall, disconnect or garbage (garbage also drops bytes)."""
+        if self.emulator is None:
+            raise RuntimeError("the simulated tracker has not been started")
+        if kind == "garbage":
+            self.emulator.inject("drop", duration_s)
+        self.emulator.inject(kind, duration_s)
+
+    def _open(self) -> None:
+        if self.emulator is None:
+            self._link_dir = tempfile.TemporaryDirectory(prefix="fieldsense-fastrak-")
+            self.emulator = FastrakEmulator(self.scene.render, link=str(Path(self._link_dir.name) / "tty"),
+                                            rate_hz=self.scene.fps, baud=self.options["baud"],
+                                            seed=self.options["seed"]).start()
+            self.port_path = self.emulator.path
+            self._started_at = self.clock.now()
+        super()._open()
+
+    def _read(self):  # -> TrackerBatch | None
+        while self._pending and self.clock.now() - (self._started_at or 0.0) >= self._pending[0].start_s:
+            fault = self._pending.pop(0)
+            self.inject(fault.kind, fault.duration_s)
+        return super()._read()
+
+    def close(self) -> None:
+        super().close()
+        if self.emulator is not None:
+            self.emulator.close()
+        if self._link_dir is not None:
+            self._link_dir.cleanup()

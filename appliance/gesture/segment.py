@@ -4,7 +4,8 @@ resampling each gesture by cubic spline to t in [0, 1].
 A gesture starts when the wrist speed (relative to the shoulder) rises above ``start_speed``;
 its start is moved back to the last calm sample (speed below ``stop_speed``: the hysteresis).
 It ends when the speed has stayed below ``stop_speed`` for ``hold_s`` with the arm hanging
-(upper arm within ``rest_deg`` of straight down; 180 turns that check off).
+(upper arm within ``rest_deg`` of straight down and the elbow bent at most ``rest_elbow_deg``;
+180 turns each check off), so a pause mid-gesture does not end it.
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ class SegmentParams:
     hold_s: float = bounded(0.2, low=0.0, high=5.0, help="seconds calm and at rest that end a gesture")
     rest_deg: float = bounded(45.0, low=0.0, high=180.0,
                               help="upper arm within this many degrees of hanging counts as rest")
+    rest_elbow_deg: float = bounded(60.0, low=0.0, high=180.0,
+                                    help="... with the elbow bent no more than this (180: any)")
     min_duration_s: float = bounded(0.5, low=0.0, high=30.0, help="shorter movements are ignored")
     max_duration_s: float = bounded(12.0, low=0.5, high=120.0, help="longer movements are dropped")
     smooth_s: float = bounded(0.1, low=0.0, high=1.0, help="speed is measured over this many seconds")
@@ -66,7 +69,7 @@ class StreamingSegmenter:
         if time_s - self._samples[0][0] > p.max_duration_s:
             self._reset(time_s, angles)
             return None
-        if calm and hang_deg <= p.rest_deg:
+        if calm and hang_deg <= p.rest_deg and angles[3] <= p.rest_elbow_deg:
             if self._calm_since is None:
                 self._calm_since = len(self._samples) - 1
             if time_s - self._samples[self._calm_since][0] >= p.hold_s:
@@ -74,6 +77,11 @@ class StreamingSegmenter:
         else:
             self._calm_since = None
         return None
+
+    @property
+    def moving(self) -> bool:
+        """True while a gesture is in progress."""
+        return self._moving
 
     def flush(self) -> Segment | None:
         """End of data: a gesture still in progress ends at the last sample."""

@@ -18,6 +18,7 @@ from appliance.gesture.primitives import (
 )
 from appliance.gesture.segment import resample, segment_stream
 from simulator.performer import GESTURES, Performer, Person
+from simulator.training import simulated_instances, simulated_training_set
 
 
 def _pose(upper, fore, shoulder=(0.0, 18.0, -20.0)):
@@ -104,26 +105,13 @@ def test_optimisation_never_makes_reconstruction_worse():
         assert len(set(tuned.primitives)) == 6 and 0 not in tuned.primitives and 39 not in tuned.primitives
 
 
-def _resampled(person: int, reps: int, gestures=GESTURES, samples: int = 50) -> dict[str, np.ndarray]:
-    from appliance.gesture.model import trial_features
-    from appliance.gesture.segment import trim_to_motion
-
-    performer = Performer(Person.random(person, 0))
-    out: dict[str, list] = {g: [] for g in gestures}
-    for _ in range(reps):
-        for g in gestures:
-            take = performer.take([g], rest_s=(0.5, 0.6), lead_s=0.5)
-            wrist, angles, hang = trial_features(take.times, take.positions, take.quaternions[:, 0],
-                                                 np.eye(3))
-            segment = trim_to_motion(take.times, wrist, angles, hang)
-            out[g].append(resample(segment.times, segment.angles, samples))
-    return {g: np.array(v) for g, v in out.items()}
+def _resampled(person: int, reps: int, gestures=GESTURES) -> dict[str, np.ndarray]:
+    return simulated_instances(person, reps, tuple(gestures))
 
 
 @pytest.fixture(scope="module")
 def training():
-    sets = [_resampled(p, 4) for p in range(3)]
-    return {g: np.concatenate([s[g] for s in sets]) for g in GESTURES}
+    return simulated_training_set(persons=3, reps=4)
 
 
 def test_recognition_of_simulated_gestures_by_a_new_person(training):
