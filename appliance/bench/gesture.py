@@ -1,0 +1,206 @@
+"""Gesture figures: leave-one-subject-out accuracy on UTD-MHAD arm trials for the key-frame
+primitive recogniser and a 1-nearest-neighbour DTW peer, recognition time per gesture, the
+reconstruction-error table for 1-10 primitives (paper 04 figure 6, four variants), and the
+records per second the FASTRAK driver sustains from the emulator.
+
+    fieldsense bench gesture --utd ../shared/datasets/gesture-utd-mhad
+
+The peer (built here): 1-NN by multi-dimensional DTW (dtaidistance, the ``bench`` extra) on
+shoulder-relative elbow and wrist positions of the same trimmed segments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appliance.gesture.model import ModelParams, train_resampled, trial_segment
+from appliance.gesture.primitives import class_stats, select_primitives
+from appliance.gesture.segment import Segment, resample
+from appliance.gesture.trials import Trial, read_folder
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_UTD = REPO.parent / "shared" / "datasets" / "gesture-utd-mhad"
+KINECT_FRAME = "-z,x,-y"  # body forward, side, down in Kinect camera axes (mirrored skeleton)
+FLOORS = (2.0, 4.0, 8.0, 12.0, 16.0)
+VARIANTS = (("none", False), ("inverse", False), ("none", True), ("inverse", True), ("volume", False))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--utd", type=Path, default=DEFAULT_UTD, help="UTD-MHAD arm trials folder")
+    parser.add_argument("--primitives", type=int, default=6, help="primitives per class for recognition")
+    parser.add_argument("--seconds", type=float, default=3.0, help="length of each driver run (s)")
+    parser.add_argument("--skip-driver", action="store_true", help="leave out the driver throughput runs")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    report: list[str] = []
+    out: dict[str, Any] = {"report": report}
+    if args.utd.is_dir():
+        segments = _utd_segments(args.utd)
+        out["utd"] = _loso(segments, args.primitives, report)
+        out["utd_reconstruction"] = _reconstruction({k: [resample(s.times, s.angles, 50) for _, s, _ in v]
+                                                     for k, v in segments.items()}, "UTD-MHAD", report)
+    else:
+        report.append(f"UTD-MHAD folder {args.utd} not found: accuracy and UTD table skipped")
+    from simulator.training import simulated_training_set
+
+    simulated = simulated_training_set(persons=3, reps=10)
+    out["sim_reconstruction"] = _reconstruction({k: list(v) for k, v in simulated.items()},
+                                                "simulated (3 persons x 10 reps x 8 gestures)", report)
+    if not args.skip_driver:
+        out["driver"] = _driver(args.seconds, report)
+    return out
+
+
+# -- recognition ------------------------------------------------------------------------------
+def _utd_segments(folder: Path) -> dict[str, list[tuple[int, Segment, Trial]]]:
+    params = ModelParams(frame=KINECT_FRAME)
+    out: dict[str, list[tuple[int, Segment, Trial]]] = {}
+    for label, trials in read_folder(folder).items():
+        for trial in trials:
+            match = re.match(r"s(\d+)_", Path(trial.path).name)
+            subject = int(match.group(1)) if match else 0
+            out.setdefault(label, []).append((subject, trial_segment(trial, params), trial))
+    return out
+
+
+def _peer_features(trial: Trial, segment: Segment) -> np.ndarray:
+    keep = (trial.times >= segment.start_s) & (trial.times <= segment.end_s)
+    p = trial.positions[keep]
+    features = np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]], axis=1)
+    return np.ascontiguousarray(features, dtype=np.double)
+
+
+def _train(segments, subjects: set[int], params: ModelParams):
+    data = {label: np.array([resample(s.times, s.angles, params.samples) for subj, s, _ in items
+                             if subj in subjects]) for label, items in segments.items()}
+    return train_resampled(data, params)
+
+
+def _choose_floor(segments, subjects: set[int], primitives: int) -> float:
+    """Inner leave-one-subject-out over the training subjects only."""
+    scores = []
+    for floor in FLOORS:
+        params = ModelParams(frame=KINECT_FRAME, primitives=primitives, floor_deg=floor)
+        right = total = 0
+        for held in subjects:
+            model = _train(segments, subjects - {held}, params)
+            for label, items in segments.items():
+                for subj, s, _ in items:
+                    if subj == held:
+                        right += min((d := model.classify_segment(s).distances), key=d.get) == label
+                        total += 1
+        scores.append(right / max(total, 1))
+    return FLOORS[int(np.argmax(scores))]
+
+
+def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
+    from dtaidistance import dtw_ndim
+
+    subjects = sorted({subj for items in segments.values() for subj, _, _ in items})
+    tally = {k: [0, 0] for k in ("ours", "ours_nearest", "ours_auto", "peer")}
+    unknown, times_ours, times_peer, floors = 0, [], [], []
+    for held in subjects:
+        train_subjects = set(subjects) - {held}
+        model = _train(segments, train_subjects, ModelParams(frame=KINECT_FRAME, primitives=primitives))
+        floor = _choose_floor(segments, train_subjects, primitives)
+        floors.append(floor)
+        auto = _train(segments, train_subjects,
+                      ModelParams(frame=KINECT_FRAME, primitives=primitives, floor_deg=floor))
+        library = [(label, _peer_features(t, s)) for label, items in segments.items()
+                   for subj, s, t in items if subj != held]
+        for label, items in segments.items():
+            for subj, segment, trial in items:
+                if subj != held:
+                    continue
+                t0 = time.perf_counter()
+                result = model.classify_segment(segment)
+                times_ours.append(time.perf_counter() - t0)
+                nearest = min(result.distances, key=result.distances.get)
+                unknown += result.label == "unknown"
+                auto_label = min((d := auto.classify_segment(segment).distances), key=d.get)
+                t0 = time.perf_counter()
+                query = _peer_features(trial, segment)
+                peer = min(library, key=lambda item: dtw_ndim.distance(query, item[1], use_c=True))[0]
+                times_peer.append(time.perf_counter() - t0)
+                for key, guess in (("ours", result.label), ("ours_nearest", nearest),
+                                   ("ours_auto", auto_label), ("peer", peer)):
+                    tally[key][0] += guess == label
+                    tally[key][1] += 1
+    acc = {k: right / total for k, (right, total) in tally.items()}
+    n = tally["ours"][1]
+    report += [
+        f"UTD-MHAD leave-one-subject-out, {len(segments)} classes, subjects {subjects}, {n} trials:",
+        f"  ours ({primitives} primitives, default params, unknown counts wrong): {acc['ours']:.3f} "
+        f"({unknown} rejected as unknown)",
+        f"  ours, nearest class (no rejection):                   {acc['ours_nearest']:.3f}",
+        f"  ours, covariance floor by inner LOSO (chose {floors}): {acc['ours_auto']:.3f}",
+        f"  peer 1-NN DTW (shoulder-relative elbow+wrist):         {acc['peer']:.3f}",
+        f"  recognition time per gesture: ours {1e3 * np.mean(times_ours):.2f} ms, "
+        f"peer {1e3 * np.mean(times_peer):.2f} ms (mean, this machine)",
+    ]
+    return {"accuracy": acc, "unknown": unknown, "trials": n, "floors": floors,
+            "ms_ours": 1e3 * float(np.mean(times_ours)), "ms_peer": 1e3 * float(np.mean(times_peer))}
+
+
+# -- reconstruction (figure 6) ----------------------------------------------------------------
+def _reconstruction(data: dict[str, list[np.ndarray]], name: str,
+                    report: list[str]) -> dict[str, list[float]]:
+    table: dict[str, list[float]] = {}
+    for density, optimise in VARIANTS:
+        per_class = [select_primitives(class_stats(np.array(v)), 10, density=density,
+                                       optimise=optimise).errors for v in data.values()]
+        table[f"{density}{'+opt' if optimise else ''}"] = list(np.mean(per_class, axis=0))
+    report.append(f"reconstruction error, {name}: mean over classes of sum_t sum_i delta^2 / n (deg^2)")
+    report.append("  primitives      " + "".join(f"{k:>9d}" for k in range(1, 11)))
+    for key, errors in table.items():
+        report.append(f"  {key:<15s} " + "".join(f"{e:9.1f}" for e in errors))
+    return table
+
+
+# -- driver throughput ------------------------------------------------------------------------
+def _driver(seconds: float, report: list[str]) -> dict[str, float]:
+    import tempfile
+
+    from drivers import open_device
+    from drivers.base import Supervision
+    from drivers.fastrak_protocol import OutputList
+    from simulator.fastrak import FastrakEmulator
+    from simulator.tracker import performer_source
+
+    source = performer_source(0, 0, cycles=1)
+    results: dict[str, float] = {}
+    report.append("FASTRAK driver from the emulator on a pty, 4 stations, position + quaternion + CR LF:")
+    for fmt in ("binary", "ascii"):
+        length = OutputList((2, 11, 1)).length(fmt)
+        wire = 115200 / 10 / length
+        for rate in (120.0, 0.0):
+            with tempfile.TemporaryDirectory() as folder:
+                emulator = FastrakEmulator(source, link=f"{folder}/tty", rate_hz=rate).start()
+                try:
+                    with open_device(f"fastrak://{emulator.path}?format={fmt}",
+                                     supervision=Supervision(reconnect_after_s=0)) as tracker:
+                        tracker.read(timeout=5.0)
+                        tracker.sample_for("bench")
+                        t0, count = time.perf_counter(), 0
+                        while time.perf_counter() - t0 < seconds:
+                            time.sleep(0.05)
+                            batch = tracker.sample_for("bench")
+                            count += len(batch.records) if batch else 0
+                        elapsed = time.perf_counter() - t0
+                        sent_check = tracker.framer.stats
+                finally:
+                    emulator.close()
+            key = f"{fmt}_{'120hz' if rate else 'saturated'}"
+            results[key] = count / elapsed
+            label = "120 records/s offered" if rate else f"wire saturated (max {wire:.0f}/s)"
+            report.append(f"  {fmt:6s} {length} B/record at 115200 baud, {label}: "
+                          f"{count / elapsed:.1f} records/s received, "
+                          f"{sent_check.skipped_bytes} bytes skipped")
+    return results
