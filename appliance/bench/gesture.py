@@ -14,12 +14,13 @@ from __future__ import annotations
 import argparse
 import re
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from appliance.gesture.model import ModelParams, train_resampled, trial_segment
+from appliance.gesture.model import ModelParams, choose_floor, train_resampled, trial_segment
 from appliance.gesture.primitives import class_stats, select_primitives
 from appliance.gesture.segment import Segment, resample
 from appliance.gesture.trials import Trial, read_folder
@@ -27,7 +28,6 @@ from appliance.gesture.trials import Trial, read_folder
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_UTD = REPO.parent / "shared" / "datasets" / "gesture-utd-mhad"
 KINECT_FRAME = "-z,x,-y"  # body forward, side, down in Kinect camera axes (mirrored skeleton)
-FLOORS = (2.0, 4.0, 8.0, 12.0, 16.0)
 VARIANTS = (("none", False), ("inverse", False), ("none", True), ("inverse", True), ("volume", False))
 
 
@@ -77,42 +77,27 @@ def _peer_features(trial: Trial, segment: Segment) -> np.ndarray:
     return np.ascontiguousarray(features, dtype=np.double)
 
 
-def _train(segments, subjects: set[int], params: ModelParams):
-    data = {label: np.array([resample(s.times, s.angles, params.samples) for subj, s, _ in items
+def _data(segments, subjects: set[int], samples: int = 50) -> tuple[dict, dict]:
+    data = {label: np.array([resample(s.times, s.angles, samples) for subj, s, _ in items
                              if subj in subjects]) for label, items in segments.items()}
-    return train_resampled(data, params)
-
-
-def _choose_floor(segments, subjects: set[int], primitives: int) -> float:
-    """Inner leave-one-subject-out over the training subjects only."""
-    scores = []
-    for floor in FLOORS:
-        params = ModelParams(frame=KINECT_FRAME, primitives=primitives, floor_deg=floor)
-        right = total = 0
-        for held in subjects:
-            model = _train(segments, subjects - {held}, params)
-            for label, items in segments.items():
-                for subj, s, _ in items:
-                    if subj == held:
-                        right += min((d := model.classify_segment(s).distances), key=d.get) == label
-                        total += 1
-        scores.append(right / max(total, 1))
-    return FLOORS[int(np.argmax(scores))]
+    groups = {label: [str(subj) for subj, _, _ in items if subj in subjects]
+              for label, items in segments.items()}
+    return data, groups
 
 
 def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
     from dtaidistance import dtw_ndim
 
     subjects = sorted({subj for items in segments.values() for subj, _, _ in items})
-    tally = {k: [0, 0] for k in ("ours", "ours_nearest", "ours_auto", "peer")}
+    tally = {k: [0, 0] for k in ("ours", "ours_nearest", "fixed", "fixed_nearest", "peer")}
     unknown, times_ours, times_peer, floors = 0, [], [], []
     for held in subjects:
-        train_subjects = set(subjects) - {held}
-        model = _train(segments, train_subjects, ModelParams(frame=KINECT_FRAME, primitives=primitives))
-        floor = _choose_floor(segments, train_subjects, primitives)
+        data, groups = _data(segments, set(subjects) - {held})
+        fixed_params = ModelParams(frame=KINECT_FRAME, primitives=primitives)
+        floor = choose_floor(data, groups, fixed_params)  # inner leave-one-subject-out
         floors.append(floor)
-        auto = _train(segments, train_subjects,
-                      ModelParams(frame=KINECT_FRAME, primitives=primitives, floor_deg=floor))
+        model = train_resampled(data, replace(fixed_params, floor_deg=floor))
+        fixed = train_resampled(data, fixed_params)
         library = [(label, _peer_features(t, s)) for label, items in segments.items()
                    for subj, s, t in items if subj != held]
         for label, items in segments.items():
@@ -122,31 +107,36 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
                 t0 = time.perf_counter()
                 result = model.classify_segment(segment)
                 times_ours.append(time.perf_counter() - t0)
-                nearest = min(result.distances, key=result.distances.get)
                 unknown += result.label == "unknown"
-                auto_label = min((d := auto.classify_segment(segment).distances), key=d.get)
+                other = fixed.classify_segment(segment)
                 t0 = time.perf_counter()
                 query = _peer_features(trial, segment)
                 peer = min(library, key=lambda item: dtw_ndim.distance(query, item[1], use_c=True))[0]
                 times_peer.append(time.perf_counter() - t0)
-                for key, guess in (("ours", result.label), ("ours_nearest", nearest),
-                                   ("ours_auto", auto_label), ("peer", peer)):
+                for key, guess in (("ours", result.label), ("ours_nearest", _nearest(result)),
+                                   ("fixed", other.label), ("fixed_nearest", _nearest(other)),
+                                   ("peer", peer)):
                     tally[key][0] += guess == label
                     tally[key][1] += 1
     acc = {k: right / total for k, (right, total) in tally.items()}
     n = tally["ours"][1]
     report += [
         f"UTD-MHAD leave-one-subject-out, {len(segments)} classes, subjects {subjects}, {n} trials:",
-        f"  ours ({primitives} primitives, default params, unknown counts wrong): {acc['ours']:.3f} "
-        f"({unknown} rejected as unknown)",
-        f"  ours, nearest class (no rejection):                   {acc['ours_nearest']:.3f}",
-        f"  ours, covariance floor by inner LOSO (chose {floors}): {acc['ours_auto']:.3f}",
-        f"  peer 1-NN DTW (shoulder-relative elbow+wrist):         {acc['peer']:.3f}",
+        f"  ours ({primitives} primitives, floor by inner LOSO {floors} deg, unknown = wrong): "
+        f"{acc['ours']:.3f} ({unknown} rejected as unknown)",
+        f"  ours, nearest class (no rejection):                 {acc['ours_nearest']:.3f}",
+        f"  ours, fixed floor 4 deg:                            {acc['fixed']:.3f} "
+        f"(nearest class {acc['fixed_nearest']:.3f})",
+        f"  peer 1-NN DTW (shoulder-relative elbow+wrist):       {acc['peer']:.3f}",
         f"  recognition time per gesture: ours {1e3 * np.mean(times_ours):.2f} ms, "
         f"peer {1e3 * np.mean(times_peer):.2f} ms (mean, this machine)",
     ]
     return {"accuracy": acc, "unknown": unknown, "trials": n, "floors": floors,
             "ms_ours": 1e3 * float(np.mean(times_ours)), "ms_peer": 1e3 * float(np.mean(times_peer))}
+
+
+def _nearest(result) -> str:
+    return min(result.distances, key=result.distances.get)
 
 
 # -- reconstruction (figure 6) ----------------------------------------------------------------

@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--density", choices=DENSITY_MODES, default="inverse",
                        help="density weighting of the criterion (default inverse)")
     train.add_argument("--optimise", action="store_true", help="local position optimisation (6.1)")
+    train.add_argument("--floor-deg", default="auto",
+                       help="covariance floor (deg) added to each variance, or 'auto': chosen by "
+                            "leave-one-person-out over file-name prefixes (default auto)")
     train.add_argument("--stations", default="torso=1,shoulder=2,elbow=3,wrist=4",
                        help="which station is which body part")
     train.add_argument("--frame", default="x,y,z",
@@ -59,12 +62,18 @@ def _train(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise FieldsenseError(f"--frame: {exc}") from exc
     stations = _stations(args.stations)
+    auto = args.floor_deg == "auto"
+    try:
+        floor = 4.0 if auto else float(args.floor_deg)
+    except ValueError:
+        raise FieldsenseError(f"--floor-deg: {args.floor_deg!r} is not a number or 'auto'") from None
     params = ModelParams(samples=args.samples, primitives=args.primitives, density=args.density,
-                         optimise=args.optimise, frame=args.frame, stations=args.stations)
-    model = train_trials(read_folder(args.data_dir, stations), params)
+                         optimise=args.optimise, frame=args.frame, stations=args.stations, floor_deg=floor)
+    model = train_trials(read_folder(args.data_dir, stations), params, auto_floor=auto)
     model.save(args.out)
     counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)
-    print(f"trained {len(model.classes)} classes ({counts}) -> {args.out}", file=sys.stderr)
+    print(f"trained {len(model.classes)} classes ({counts}), covariance floor {model.params.floor_deg:g} deg "
+          f"-> {args.out}", file=sys.stderr)
     return 0
 
 

@@ -14,7 +14,7 @@ threshold it is.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -192,13 +192,53 @@ def _rejection(instances: np.ndarray, primitives: tuple[int, ...], others: list[
     return float(max(floor, params.reject_factor * inside))
 
 
-def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None) -> GestureModel:
-    """{label: recordings, one gesture each} -> model."""
+FLOORS_DEG = (2.0, 4.0, 8.0, 12.0, 16.0)
+
+
+def person_of(path: str) -> str:
+    """The group a file belongs to: its name up to the first ``_`` (``s3_t2.csv`` -> ``s3``)."""
+    return Path(path).stem.split("_")[0]
+
+
+def choose_floor(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
+                 floors: tuple[float, ...] = FLOORS_DEG) -> float:
+    """The covariance floor (deg) that recognises left-out groups best (nearest class): leave one
+    group out when there are 3 or more groups, else 4 interleaved folds over the instances."""
+    names = sorted({g for gs in groups.values() for g in gs})
+    if len(names) >= 3:
+        folds = [{label: np.array([g == name for g in gs]) for label, gs in groups.items()} for name in names]
+    else:
+        folds = [{label: np.arange(len(gs)) % 4 == k for label, gs in groups.items()} for k in range(4)]
+    scores = []
+    for floor in floors:
+        trial = replace(params, floor_deg=floor)
+        right = total = 0
+        for held in folds:
+            train = {label: data[label][~held[label]] for label in data}
+            if any(len(v) < 2 for v in train.values()) or not any(h.any() for h in held.values()):
+                continue
+            model = train_resampled(train, trial)
+            for label in data:
+                for x in data[label][held[label]]:
+                    distances = model.classify(x).distances
+                    right += min(distances, key=distances.get) == label
+                    total += 1
+        scores.append(right / total if total else 0.0)
+    return floors[int(np.argmax(scores))]
+
+
+def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None,
+                 auto_floor: bool = False) -> GestureModel:
+    """{label: recordings, one gesture each} -> model; ``auto_floor`` picks ``floor_deg`` by
+    cross-validation over persons (file name prefixes)."""
     params = params or ModelParams()
-    data = {}
+    data, groups = {}, {}
     for label, items in trials.items():
         if len(items) < 2:
             raise FieldsenseError(f"class {label!r}: needs at least two instances, has {len(items)}")
         segments = [trial_segment(t, params) for t in items]
         data[label] = np.array([resample(s.times, s.angles, params.samples) for s in segments])
+        groups[label] = [person_of(t.path) for t in items]
+    if auto_floor:
+        params = replace(params, floor_deg=choose_floor(data, groups, params))
     return train_resampled(data, params)
