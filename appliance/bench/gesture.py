@@ -170,27 +170,30 @@ def _driver(seconds: float, report: list[str]) -> dict[str, float]:
     for fmt in ("binary", "ascii"):
         length = OutputList((2, 11, 1)).length(fmt)
         wire = 115200 / 10 / length
-        for rate in (120.0, 0.0):
+        for rate, baud in ((120.0, 115200), (0.0, 115200), (0.0, 0)):
             with tempfile.TemporaryDirectory() as folder:
-                emulator = FastrakEmulator(source, link=f"{folder}/tty", rate_hz=rate).start()
+                emulator = FastrakEmulator(source, link=f"{folder}/tty", rate_hz=rate,
+                                           baud=baud or 100_000_000).start()
                 try:
                     with open_device(f"fastrak://{emulator.path}?format={fmt}",
                                      supervision=Supervision(reconnect_after_s=0)) as tracker:
                         tracker.read(timeout=5.0)
                         tracker.sample_for("bench")
-                        t0, count = time.perf_counter(), 0
+                        t0, count, sent0 = time.perf_counter(), 0, emulator.records_sent
                         while time.perf_counter() - t0 < seconds:
                             time.sleep(0.05)
                             batch = tracker.sample_for("bench")
                             count += len(batch.records) if batch else 0
                         elapsed = time.perf_counter() - t0
+                        sent = emulator.records_sent - sent0
                         sent_check = tracker.framer.stats
                 finally:
                     emulator.close()
-            key = f"{fmt}_{'120hz' if rate else 'saturated'}"
+            key = f"{fmt}_{'120hz' if rate else 'saturated' if baud else 'unpaced'}"
             results[key] = count / elapsed
-            label = "120 records/s offered" if rate else f"wire saturated (max {wire:.0f}/s)"
-            report.append(f"  {fmt:6s} {length} B/record at 115200 baud, {label}: "
-                          f"{count / elapsed:.1f} records/s received, "
-                          f"{sent_check.skipped_bytes} bytes skipped")
+            label = ("at 115200 baud, 120 records/s offered" if rate else
+                     f"at 115200 baud, wire saturated (max {wire:.0f}/s)" if baud else
+                     "no wire limit (pty speed)")
+            report.append(f"  {fmt:6s} {length} B/record {label}: {count / elapsed:.1f} records/s received "
+                          f"of {sent / elapsed:.1f}/s sent, {sent_check.skipped_bytes} bytes skipped")
     return results
