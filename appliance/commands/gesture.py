@@ -10,10 +10,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+import numpy as np
+
 from appliance.errors import FieldsenseError
 from appliance.gesture.angles import ANGLE_NAMES, frame_from_axes
 from appliance.gesture.model import GestureModel, ModelParams, train_trials
-from appliance.gesture.primitives import DENSITY_MODES
+from appliance.gesture.primitives import DENSITY_MODES, select_primitives
 from appliance.gesture.trials import parse_stations, read_folder, read_trial
 
 
@@ -41,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     recognize.add_argument("files", nargs="+")
     primitives = sub.add_parser("primitives", help="the chosen primitives and reconstruction errors")
     primitives.add_argument("--model", required=True)
+    primitives.add_argument("--curves", type=int, default=0, metavar="N",
+                            help="also print the paper's figure 6 for 1..N primitives: reconstruction "
+                                 "error without/with density, without/with optimisation")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -101,5 +106,17 @@ def _primitives(args: argparse.Namespace) -> int:
     print("label," + ",".join(f"error_{n}" for n in range(1, p.primitives + 1)) + "  # deg^2 per sample")
     for c in model.classes:
         print(f"{c.label}," + ",".join(f"{e:.2f}" for e in c.errors))
+    if args.curves > 0:
+        _curves(model, args.curves)
     return 0
+
+
+def _curves(model: GestureModel, count: int) -> None:
+    print()
+    print("variant," + ",".join(f"error_{n}" for n in range(1, count + 1)) + "  # mean over classes, deg^2")
+    for density, optimise in (("none", False), ("inverse", False), ("none", True), ("inverse", True)):
+        errors = [select_primitives(c.stats, count, density=density, optimise=optimise).errors
+                  for c in model.classes]
+        name = f"{'density' if density != 'none' else 'no_density'}{'+optimised' if optimise else ''}"
+        print(f"{name}," + ",".join(f"{e:.2f}" for e in np.mean(errors, axis=0)))
 

@@ -24,9 +24,14 @@ def test_simulate_train_recognize_primitives(tmp_path, capsys):
     assert len(rows) == len(files)
     for path, start, end, label, confidence in rows:
         assert f"/{label}/" in path and float(start) < float(end) and 0 <= float(confidence) <= 1
-    assert main(["gesture", "primitives", "--model", str(model)]) == 0
+    assert main(["gesture", "primitives", "--model", str(model), "--curves", "4"]) == 0
     out = capsys.readouterr().out
     assert "error_5" in out and out.count("raise_hand,") == 6  # 5 primitives + the error row
+    curves = {line.split(",")[0]: [float(v) for v in line.split("#")[0].split(",")[1:]]
+              for line in out.splitlines() if line.startswith(("no_density", "density"))}
+    assert set(curves) == {"no_density", "density", "no_density+optimised", "density+optimised"}
+    assert all(len(v) == 4 for v in curves.values())
+    assert curves["no_density+optimised"][-1] <= curves["no_density"][-1] + 1e-6
 
 
 def test_bad_input_names_the_file_and_line(tmp_path, capsys):
