@@ -27,6 +27,7 @@ from drivers.url import DeviceUrl, Option, choice
 BAUDS = (2400, 4800, 9600, 19200, 38400, 57600, 115200)
 STATUS_LEN = 55
 READ_WINDOW_S = 0.2  # _read returns None after this long without a record
+MAX_JUNK_BYTES = 8192  # this many bytes without one record: re-run the start-up
 
 
 def _baud(text: str) -> int:
@@ -67,6 +68,7 @@ class FastrakTracker(Tracker):
         self.system_flags: int | None = None
         self._serial: serial.Serial | None = None
         self._batches = 0
+        self._junk = 0  # bytes read since the last record
 
     # -- open / close -----------------------------------------------------------------------
     def _open(self) -> None:
@@ -85,6 +87,7 @@ class FastrakTracker(Tracker):
             self._close()
             raise
         self.framer.reset()
+        self._junk = 0
 
     def _start_up(self) -> None:
         self._send(b"c")
@@ -176,7 +179,15 @@ class FastrakTracker(Tracker):
                     from exc
             if not data:
                 continue
+            skipped = self.framer.stats.skipped_bytes
             records = self.framer.feed(data, self.clock.wall())
+            self._junk = 0 if records else self._junk + len(data)
+            if self._junk > MAX_JUNK_BYTES:
+                self._junk = 0
+                raise DeviceReadError(
+                    f"{self.port_path}: {MAX_JUNK_BYTES} bytes without a valid record "
+                    f"({self.framer.stats.skipped_bytes - skipped} skipped in the last read): "
+                    f"wrong baud or format, or line noise; restarting")
             if records:
                 self._batches += 1
                 return TrackerBatch(tuple(records), timestamp=records[-1].timestamp,

@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from appliance.gesture import PAPER_GESTURES as GESTURES
+from simulator.fastrak import StationPose
 
 STATIONS = {"torso": 1, "shoulder": 2, "elbow": 3, "wrist": 4}
 
@@ -158,9 +159,7 @@ class StationSource:
         self.take = take
         self.rate = (len(take.times) - 1) / (take.times[-1] - take.times[0])
 
-    def __call__(self, t: float):  # -> dict[int, StationPose]
-        from simulator.fastrak import StationPose
-
+    def __call__(self, t: float) -> dict[int, StationPose]:
         k = round(t * self.rate) % len(self.take.times)
         p, q = self.take.positions[k], self.take.quaternions[k]
         return {s + 1: StationPose(tuple(p[s]), tuple(q[s])) for s in range(4)}

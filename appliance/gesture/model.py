@@ -74,7 +74,8 @@ class GestureClass:
     reject: float = float("inf")
     count: int = 0
 
-    def _prepare(self, floor_deg: float) -> None:
+    def prepare(self, floor_deg: float) -> None:
+        """Cache the mean and inverse regularised covariance at the primitives."""
         idx = list(self.primitives)
         cov = self.stats.cov[idx] + np.eye(self.stats.mean.shape[1]) * floor_deg**2
         self._inv = np.linalg.inv(cov)
@@ -92,7 +93,7 @@ class GestureModel:
         self.classes = classes
         self.params = params
         for c in classes:
-            c._prepare(params.floor_deg)
+            c.prepare(params.floor_deg)
 
     @property
     def labels(self) -> tuple[str, ...]:

@@ -87,6 +87,16 @@ def test_pulled_cable_reconnects_and_records_resume(emulator):
     assert "read failed" in status.last_error or "open failed" in status.last_error
 
 
+def test_a_storm_of_junk_restarts_the_tracker(emulator):
+    with open_device(f"fastrak://{emulator.path}", supervision=FAST) as tracker:
+        assert _collect(tracker, 0.3)
+        emulator.inject("stall", 0.5)
+        emulator.port.write(np.random.default_rng(0).integers(0, 256, 20000, dtype=np.uint8).tobytes())
+        assert _wait_for(lambda: "without a valid record" in tracker.status().last_error, 3.0)
+        assert _wait_for(lambda: tracker.status().reconnects >= 1, 5.0)
+        assert _collect(tracker, 0.4)
+
+
 def test_stall_then_resume(emulator):
     with open_device(f"fastrak://{emulator.path}", supervision=FAST) as tracker:
         assert _collect(tracker, 0.3)
