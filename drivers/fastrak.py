@@ -54,6 +54,8 @@ class FastrakTracker(Tracker):
         "stations": Option(_stations, (1, 2, 3, 4), "enabled stations, e.g. 1,2,3,4"),
         "orientation": Option(choice("quaternion", "euler"), "quaternion",
                               "orientation item: quaternion (11) or Euler az,el,roll (4)"),
+        "items": Option(OutputList.parse, None,
+                        "full output list instead, e.g. 0,2,0,0,11,1 (items 0,1,2,3,4,5,6,7,11,16,52,54,61)"),
     }
 
     def __init__(self, url: DeviceUrl, **kwargs: Any) -> None:
@@ -62,7 +64,7 @@ class FastrakTracker(Tracker):
             raise DeviceUrlError(f"device URL {url.text!r}: no serial port path")
         self.port_path = url.target
         angle_item = 11 if self.options["orientation"] == "quaternion" else 4
-        self.output_list = OutputList((2, angle_item, 1))
+        self.output_list = self.options["items"] or OutputList((2, angle_item, 1))
         self.framer = RecordFramer({s: self.output_list for s in self.options["stations"]},
                                    self.options["format"], self.options["units"])
         self.system_flags: int | None = None

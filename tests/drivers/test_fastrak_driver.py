@@ -43,9 +43,10 @@ def emulator(tmp_path):
     emu.close()
 
 
-@pytest.mark.parametrize("fmt, units", [("binary", "cm"), ("ascii", "in")])
-def test_driver_configures_the_tracker_and_reads_every_station(emulator, fmt, units):
-    url = f"fastrak://{emulator.path}?format={fmt}&units={units}&stations=1,2,4"
+@pytest.mark.parametrize("fmt, units, items", [("binary", "cm", ""), ("ascii", "in", ""),
+                                               ("ascii", "cm", "&items=0,2,0,0,11,1")])
+def test_driver_configures_the_tracker_and_reads_every_station(emulator, fmt, units, items):
+    url = f"fastrak://{emulator.path}?format={fmt}&units={units}&stations=1,2,4{items}"
     with open_device(url, supervision=FAST) as tracker:
         records = _collect(tracker, 0.8)
         assert tracker.status().state == DeviceState.OK
