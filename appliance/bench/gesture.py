@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--primitives", type=int, default=6, help="primitives per class for recognition")
     parser.add_argument("--seconds", type=float, default=3.0, help="length of each driver run (s)")
     parser.add_argument("--skip-driver", action="store_true", help="leave out the driver throughput runs")
+    parser.add_argument("--sweep", action="store_true",
+                        help="also: LOSO accuracy (nearest class) for 2-10 primitives, with and without "
+                             "density, and with/without optimisation (paper: density helps recognition)")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -44,6 +47,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.utd.is_dir():
         segments = _utd_segments(args.utd)
         out["utd"] = _loso(segments, args.primitives, report)
+        if args.sweep:
+            out["utd_sweep"] = _sweep(segments, out["utd"]["floors"], report)
         out["utd_reconstruction"] = _reconstruction({k: [resample(s.times, s.angles, 50) for _, s, _ in v]
                                                      for k, v in segments.items()}, "UTD-MHAD", report)
     else:
@@ -133,6 +138,35 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
     ]
     return {"accuracy": acc, "unknown": unknown, "trials": n, "floors": floors,
             "ms_ours": 1e3 * float(np.mean(times_ours)), "ms_peer": 1e3 * float(np.mean(times_peer))}
+
+
+def _sweep(segments, floors: list[float], report: list[str]) -> dict[str, list[float]]:
+    """Nearest-class LOSO accuracy by primitive count and selection variant (floors per fold as
+    chosen for the main run)."""
+    subjects = sorted({subj for items in segments.values() for subj, _, _ in items})
+    counts = (2, 4, 6, 8, 10)
+    table: dict[str, list[float]] = {}
+    for density, optimise in (("none", False), ("inverse", False), ("none", True), ("inverse", True)):
+        row = []
+        for count in counts:
+            right = total = 0
+            for held, floor in zip(subjects, floors, strict=True):
+                data, _ = _data(segments, set(subjects) - {held})
+                params = ModelParams(frame=KINECT_FRAME, primitives=count, floor_deg=floor,
+                                     density=density, optimise=optimise)
+                model = train_resampled(data, params)
+                for label, items in segments.items():
+                    for subj, segment, _ in items:
+                        if subj == held:
+                            right += _nearest(model.classify_segment(segment)) == label
+                            total += 1
+            row.append(right / total)
+        table[f"{density}{'+opt' if optimise else ''}"] = row
+    report.append("UTD-MHAD LOSO accuracy (nearest class) by number of primitives and selection:")
+    report.append("  primitives      " + "".join(f"{k:>7d}" for k in counts))
+    for key, row in table.items():
+        report.append(f"  {key:<15s} " + "".join(f"{a:7.3f}" for a in row))
+    return table
 
 
 def _nearest(result) -> str:
