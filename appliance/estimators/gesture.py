@@ -5,7 +5,8 @@ segmenter cuts gestures between rest poses and each finished gesture is classifi
 model (``model`` = a file from ``fieldsense gesture train``; empty = a model trained at start-up
 on the simulated performer's eight gestures). Outputs: the last gesture as a class number
 (labels: 0 none yet, 1 unknown, then the model's classes), its confidence, its end time, how many
-gestures so far, whether the arm is moving, and the four current arm angles.
+gestures so far, whether the arm is moving, and the four current arm angles. Operator command
+``reset`` clears the last gesture and the count.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ def _outputs(labels: tuple[str, ...]) -> tuple[OutputSpec, ...]:
 class GestureParams:
     model: str = bounded("", help="gesture model JSON from `fieldsense gesture train`; empty: built-in")
     stations: str = bounded("torso=1,shoulder=2,elbow=3,wrist=4", help="which station is which body part")
-    frame: str = bounded("x,y,z", help="body forward,side,down in tracker axes (without torso orientation)")
+    frame: str = bounded("", help="body forward,side,down in tracker axes, e.g. x,y,z, used without torso "
+                                  "orientation (empty: the model's)")
     torso_orientation: bool = bounded(True, help="use the torso sensor's orientation as the body frame")
 
 
@@ -77,7 +79,7 @@ class GestureEstimator(Estimator):
         try:
             self.model = GestureModel.load(params.model) if params.model else builtin_model()
             self.stations = parse_stations(params.stations)
-            self.frame = frame_from_axes(params.frame)
+            self.frame = frame_from_axes(params.frame or self.model.params.frame)
         except (FieldsenseError, ValueError) as exc:
             raise ConfigError(f"estimators.{context.name}: {exc}") from exc
         self.labels = (*FIXED_LABELS, *self.model.labels)
@@ -89,6 +91,12 @@ class GestureEstimator(Estimator):
         self._label, self._confidence, self._time, self._count = 0, 0.0, 0.0, 0
         self._angles = np.zeros(4)
         self._data_time: float | None = None
+
+    def command(self, name: str, value: int) -> None:
+        """``reset``: forget the last gesture and set the count to zero."""
+        if name != "reset":
+            super().command(name, value)
+        self._label, self._confidence, self._time, self._count = 0, 0.0, 0.0, 0
 
     def _estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
         batch = inputs["tracker"]

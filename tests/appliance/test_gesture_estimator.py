@@ -68,9 +68,21 @@ def test_inches_and_a_missing_station_are_handled():
     assert result.status == Status.NO_DATA
 
 
-def test_bad_model_path_is_a_config_error(tmp_path):
+def test_bad_model_path_or_frame_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="gesture model"):
         _estimator(model=str(tmp_path / "missing.json"))
+    with pytest.raises(ConfigError, match="three axes"):
+        _estimator(frame="x,y")
+
+
+def test_reset_command_clears_the_count():
+    estimator = _estimator()
+    take = Performer(Person.random(12, 0)).take(["point_right"])
+    for batch in _batches(take):
+        result = estimator.step({"tracker": batch}, 0.0)
+    assert result.values["gesture_count"] == 1
+    estimator.command("reset", 1)
+    assert estimator._count == 0 and estimator._label == 0
 
 
 def test_sim_tracker_runs_the_real_driver_on_a_pty():
