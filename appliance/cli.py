@@ -18,6 +18,7 @@ COMMANDS: dict[str, str] = {
     "bench": "appliance.commands.bench",
     "simulate": "appliance.commands.simulate",
     "soak": "appliance.commands.soak",
+    "gesture": "appliance.commands.gesture",
 }
 
 
