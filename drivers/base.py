@@ -209,8 +209,10 @@ class Device(ABC):
         while not self._stop.is_set():
             try:
                 self._open()
-            except DriverError as exc:
-                self._note_error(f"open failed: {exc}", DeviceState.FAILED)
+            except Exception as exc:  # a backend bug must not kill the supervisor either
+                what = exc if isinstance(exc, DriverError) else f"unexpected {type(exc).__name__}: {exc}"
+                self._note_error(f"open failed: {what}", DeviceState.FAILED)
+                self._safe_close()
                 self._pause(backoff)
                 backoff = min(backoff * 2, self.supervision.retry_max_s)
                 continue

@@ -73,3 +73,20 @@ def test_close_is_idempotent_and_prompt():
     camera.close()
     assert camera.status().state == DeviceState.CLOSED
     assert time.monotonic() - began < 10.0
+
+
+def test_a_backend_bug_in_open_is_reported_and_retried():
+    camera = open_device("sim://testcard?fps=50", supervision=FAST)
+    calls = []
+    original = camera._open
+
+    def buggy_open():  # type: ignore[no-untyped-def]
+        calls.append(1)
+        if len(calls) < 3:
+            raise KeyError("bug")
+        original()
+
+    camera._open = buggy_open  # type: ignore[method-assign]
+    with camera:
+        assert camera.read(timeout=15.0) is not None
+    assert len(calls) >= 3 and "unexpected KeyError" in camera.status().last_error
