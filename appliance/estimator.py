@@ -60,6 +60,18 @@ class OutputSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class CommandSpec:
+    """One operator command an estimator accepts through ``Estimator.command(name, value)``:
+    the integer values allowed (inclusive) and what it does. The bridge gives each one a
+    holding register and refuses values outside ``low``..``high``."""
+
+    name: str
+    low: int
+    high: int
+    description: str
+
+
+@dataclass(frozen=True, slots=True)
 class Result:
     """What one step produced. ``data_time`` is the epoch time of the newest data used;
     ``extra`` carries what does not fit registers (images, light descriptions)."""
@@ -98,6 +110,7 @@ class Estimator(ABC):
     type_name: ClassVar[str]
     inputs: ClassVar[Mapping[str, DeviceKind]] = {}
     outputs: ClassVar[tuple[OutputSpec, ...]] = ()
+    commands: ClassVar[tuple[CommandSpec, ...]] = ()
     Params: ClassVar[type] = NoParams
     needs_fresh_input: ClassVar[bool] = True
     stale_after_s: ClassVar[float] = 2.0
