@@ -16,6 +16,8 @@ COMMANDS: dict[str, str] = {
     "check-config": "appliance.commands.check_config",
     "bench": "appliance.commands.bench",
     "simulate": "appliance.commands.simulate",
+    "registers": "appliance.commands.registers",
+    "sentences": "appliance.commands.sentences",
 }
 
 

@@ -24,6 +24,11 @@ from drivers.samples import DeviceKind
 # output section name -> (module, config dataclass, output class)
 OUTPUTS: dict[str, tuple[str, str, str]] = {
     "jsonl": ("appliance.outputs.jsonl", "JsonlConfig", "JsonlOutput"),
+    "modbus": ("firmware_bridge.servers", "ModbusConfig", "ModbusSettingsOutput"),
+    "modbus_tcp": ("firmware_bridge.servers", "ModbusTcpConfig", "ModbusTcpOutput"),
+    "modbus_tls": ("firmware_bridge.servers", "ModbusTlsConfig", "ModbusTlsOutput"),
+    "modbus_rtu": ("firmware_bridge.servers", "ModbusRtuConfig", "ModbusRtuOutput"),
+    "serial": ("firmware_bridge.sentences", "SerialConfig", "SerialOutput"),
 }
 
 

@@ -1,0 +1,126 @@
+"""The bridge's config sections: ``[outputs.modbus]`` (the register map), ``[outputs.modbus_tcp]``,
+``[outputs.modbus_tls]`` (Modbus/TCP Security), ``[outputs.modbus_rtu]`` and ``[outputs.serial]``.
+
+Checks that need only the section itself live here (CIDR syntax, base syntax); checks against
+the estimators (a base naming an unknown instance) are made when the map is built.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+from dataclasses import dataclass
+from typing import Literal
+
+from appliance.validate import bounded
+
+COMMAND_BASE = 9000  # start of the command area (holding registers)
+BLOCK_STRIDE = 100  # estimator blocks start on multiples of this
+
+
+def parse_block_base(entry: str) -> tuple[str, int]:
+    """``"instance=address"`` -> (instance, address); raises ValueError saying what is wrong."""
+    name, sep, address = entry.partition("=")
+    name, address = name.strip(), address.strip()
+    if not sep or not name or not address.isdigit():
+        raise ValueError(f"block_bases: {entry!r} is not \"<estimator>=<address>\"")
+    base = int(address)
+    if base % BLOCK_STRIDE or not BLOCK_STRIDE <= base < COMMAND_BASE:
+        raise ValueError(f"block_bases: {entry!r}: the address must be a multiple of "
+                         f"{BLOCK_STRIDE} from {BLOCK_STRIDE} to {COMMAND_BASE - BLOCK_STRIDE}")
+    return name, base
+
+
+@dataclass(frozen=True, slots=True)
+class ModbusConfig:
+    """The register map shared by every Modbus server. ``word_order``: 32-bit values high word
+    first (``ABCD``) or low word first (``CDAB``); ``mirror_holding``: the input registers can
+    also be read as holding registers (function 3); ``allow_writes``: the command registers
+    accept writes; ``block_bases``: fixed bases, ``["<estimator>=<address>", ...]``."""
+
+    word_order: Literal["ABCD", "CDAB"] = "ABCD"
+    mirror_holding: bool = True
+    allow_writes: bool = False
+    block_bases: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        names = [parse_block_base(entry)[0] for entry in self.block_bases]
+        if len(set(names)) != len(names):
+            raise ValueError("block_bases: an estimator is named twice")
+
+    def bases(self) -> dict[str, int]:
+        return dict(parse_block_base(entry) for entry in self.block_bases)
+
+
+def _check_networks(networks: tuple[str, ...]) -> None:
+    for index, text in enumerate(networks):
+        try:
+            ipaddress.ip_network(text, strict=False)
+        except ValueError as exc:
+            raise ValueError(f"allowed_clients[{index}]: {text!r} is not a CIDR network "
+                             f"(e.g. \"192.168.10.0/24\")") from exc
+
+
+@dataclass(frozen=True, slots=True)
+class ModbusTcpConfig:
+    """A Modbus TCP server. ``port`` 0 picks a free port (tests); ``allowed_clients``: CIDR
+    networks whose clients are served (empty: any); connections beyond ``max_connections`` or
+    from elsewhere are closed at once and logged; ``idle_timeout_s``: a connection silent this
+    long is closed (0: never)."""
+
+    bind: str = "127.0.0.1"
+    port: int = bounded(5020, low=0, high=65535, help="TCP port (0: any free port)")
+    unit_id: int = bounded(1, low=0, high=255, help="Modbus unit id answered (0: any)")
+    allowed_clients: tuple[str, ...] = ()
+    max_connections: int = bounded(16, low=1, high=1024, help="concurrent connections")
+    idle_timeout_s: float = bounded(60.0, low=0.0, help="close connections silent this long (0: never)")
+
+    def __post_init__(self) -> None:
+        _check_networks(self.allowed_clients)
+
+
+@dataclass(frozen=True, slots=True)
+class ModbusTlsConfig:
+    """Modbus/TCP Security: TLS with mutual X.509 authentication (port 802 by convention).
+    ``cert``/``key``: the server's PEM certificate and key; ``ca``: the CA that signs clients'
+    certificates (a client without one is refused at the handshake)."""
+
+    cert: str = ""
+    key: str = ""
+    ca: str = ""
+    bind: str = "127.0.0.1"
+    port: int = bounded(802, low=0, high=65535, help="TCP port (0: any free port)")
+    unit_id: int = bounded(1, low=0, high=255, help="Modbus unit id answered (0: any)")
+    allowed_clients: tuple[str, ...] = ()
+    max_connections: int = bounded(16, low=1, high=1024, help="concurrent connections")
+    idle_timeout_s: float = bounded(60.0, low=0.0, help="close connections silent this long (0: never)")
+
+    def __post_init__(self) -> None:
+        for key in ("cert", "key", "ca"):
+            if not getattr(self, key):
+                raise ValueError(f"{key}: required (path of a PEM file)")
+        _check_networks(self.allowed_clients)
+
+
+@dataclass(frozen=True, slots=True)
+class ModbusRtuConfig:
+    """A Modbus RTU server on a serial port (8 data bits). The Modbus serial line spec makes
+    even parity the default; pseudo-terminals only take ``parity = "N"``."""
+
+    port: str
+    baud: int = bounded(19200, low=300, high=4_000_000, help="bits per second")
+    parity: Literal["N", "E", "O"] = "E"
+    stopbits: Literal[1, 2] = 1
+    unit_id: int = bounded(1, low=1, high=247, help="Modbus unit id of this server")
+
+
+@dataclass(frozen=True, slots=True)
+class SerialConfig:
+    """The sentence line: ``$FS<ID>,...*hh`` sentences on a serial port. ``estimators``: which
+    ones (empty: all); ``rate_hz``: sentences of each estimator per second; ``system``: also
+    send the ``$FSSYS`` sentence."""
+
+    port: str
+    baud: int = bounded(9600, low=300, high=4_000_000, help="bits per second")
+    estimators: tuple[str, ...] = ()
+    rate_hz: float = bounded(1.0, low=0.01, high=100.0, help="sentences per second per estimator")
+    system: bool = True

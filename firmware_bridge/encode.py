@@ -1,0 +1,129 @@
+"""Turning one published state into register values, and the state itself.
+
+``Published`` is immutable: the loop builds a new one per tick and swaps it in with one
+assignment; a server encodes it (once per state) into a register image it then serves, so a
+request is always answered from one tick.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from appliance.estimator import Result, Status
+from appliance.status import Snapshot
+from firmware_bridge.regmap import (
+    LIMITS,
+    MAP_VERSION,
+    Block,
+    CommandResult,
+    Field,
+    RegisterMap,
+)
+
+NAN_WORDS = (0x7FC0, 0x0000)  # float32 quiet NaN, high word first
+
+
+@dataclass(frozen=True, slots=True)
+class Published:
+    """What a server shows: the tick's snapshot, each block's sequence (heartbeat when its
+    result last changed), latched faults, command outcome, counters."""
+
+    snapshot: Snapshot | None
+    sequences: Mapping[str, int] = field(default_factory=dict)
+    faults: int = 0
+    command_result: int = CommandResult.NONE
+    commands_done: int = 0
+    command_address: int = 0
+    rejected: int = 0
+
+
+def words(value: float | int, dtype: str, word_order: str) -> list[int]:
+    """Registers for one value: NaN or out-of-type integers are handled here (integers
+    saturate at their type's range; a missing float is NaN)."""
+    if dtype == "float32":
+        if value is None or not math.isfinite(float(value)):
+            high, low = NAN_WORDS
+        else:
+            high, low = struct.unpack(">HH", struct.pack(">f", float(value)))
+        return [high, low] if word_order == "ABCD" else [low, high]
+    lo, hi = LIMITS[dtype]
+    number = 0 if value is None else int(min(max(round(float(value)), lo), hi))
+    if dtype in ("int16", "uint16"):
+        return [number & 0xFFFF]
+    raw = number & 0xFFFFFFFF
+    high, low = raw >> 16, raw & 0xFFFF
+    return [high, low] if word_order == "ABCD" else [low, high]
+
+
+class Encoder:
+    """Builds register images (a list indexed by address) from ``Published`` states."""
+
+    def __init__(self, register_map: RegisterMap) -> None:
+        self.map = register_map
+        self.size = max(c.address for c in register_map.commands) + 1
+        self.map_id = register_map.identity()
+
+    def image(self, state: Published, enabled: Mapping[str, bool] | None = None) -> list[int]:
+        image = [0] * self.size
+        snapshot = state.snapshot
+        if snapshot is None:
+            return image
+        order = self.map.word_order
+        for block in self.map.blocks:
+            values = self._system(block, state) if block.name == "system" else \
+                self._estimator(block, snapshot.latest.get(block.name), state)
+            at = block.base
+            for fld in block.fields:
+                chunk = words(values.get(fld.key), fld.dtype, order)
+                image[at:at + len(chunk)] = chunk
+                at += len(chunk)
+        for fld in self.map.status_fields:
+            image[fld.address] = int(self._command_status(fld, state)) & 0xFFFF
+        states = {e.name: e.enabled for e in snapshot.system.estimators}
+        for command in self.map.commands:
+            if command.action == "enable":
+                image[command.address] = int(states.get(command.estimator, False))
+        return image
+
+    def _command_status(self, fld: Field, state: Published) -> int:
+        return {"command_result": state.command_result, "command_count": state.commands_done,
+                "command_address": state.command_address}[fld.key]
+
+    def _system(self, block: Block, state: Published) -> dict[str, float | int]:
+        snapshot = state.snapshot
+        assert snapshot is not None
+        system = snapshot.system
+        values: dict[str, float | int] = {
+            "map_version": MAP_VERSION, "map_id": self.map_id, "heartbeat": system.tick & 0xFFFF,
+            "state": int(system.state), "faults": state.faults,
+            "device_count": len(self.map.devices),
+            "estimator_count": len(self.map.blocks) - 1, "zero": 0,
+            "uptime": int(system.uptime_s), "wall": int(snapshot.wall), "rate": system.rate_hz,
+            "target_rate": system.target_rate_hz, "worst": system.worst_tick_ms,
+            "p99": system.p99_tick_ms, "overruns": system.overruns,
+            "skipped": system.skipped_ticks, "estimator_errors": system.estimator_errors,
+            "rejected": state.rejected,
+        }
+        for index, device in enumerate(system.devices[:len(self.map.devices)]):
+            values[f"device:{index}"] = int(device.state)
+        return values
+
+    @staticmethod
+    def _estimator(block: Block, result: Result | None, state: Published) -> dict[str, float | int]:
+        if result is None:
+            return {"status": int(Status.NO_DATA), "quality": 0, "sequence": 0}
+        values: dict[str, float | int] = {
+            "status": int(result.status),
+            "quality": round(min(max(float(result.quality), 0.0), 1.0) * 1000),
+            "sequence": state.sequences.get(block.name, 0),
+        }
+        if result.data_time is not None:
+            seconds = math.floor(result.data_time)
+            values["data_time_s"] = seconds
+            values["data_time_ms"] = min(999, int((result.data_time - seconds) * 1000))
+        for name, value in result.values.items():
+            values[f"value:{name}"] = value
+        return values

@@ -1,0 +1,314 @@
+"""Modbus servers as appliance outputs: TCP, TCP with TLS (Modbus/TCP Security) and RTU.
+
+Each server runs on an asyncio loop in its own thread beside the fixed-rate loop; the loop's
+``publish`` only swaps in a new immutable state (see ``bridge``). A server that cannot listen
+(port taken, serial adapter missing) logs why and retries; the appliance keeps running.
+TCP connections from outside ``allowed_clients``, beyond ``max_connections`` or silent for
+``idle_timeout_s`` are closed at once and logged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import ipaddress
+import logging
+import ssl
+import threading
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+from pymodbus.server import ModbusSerialServer, ModbusTcpServer, ModbusTlsServer
+from pymodbus.server.requesthandler import ServerRequestHandler
+
+from appliance.errors import ConfigError, OutputError
+from appliance.outputs.base import ApplianceInfo, Output
+from appliance.status import Snapshot
+from firmware_bridge.bridge import Bridge, settings_of
+from firmware_bridge.config import ModbusConfig, ModbusRtuConfig, ModbusTcpConfig, ModbusTlsConfig
+from firmware_bridge.regmap import map_for_info
+
+log = logging.getLogger("fieldsense.bridge")
+RETRY_S = 5.0
+
+
+class Gate:
+    """Who may connect: allowed networks, connection limit, idle timeout; counts refusals."""
+
+    def __init__(self, what: str, allowed: tuple[str, ...], max_connections: int,
+                 idle_timeout_s: float) -> None:
+        self.what = what
+        self.networks = [ipaddress.ip_network(n, strict=False) for n in allowed]
+        self.max_connections = max_connections
+        self.idle_timeout_s = idle_timeout_s
+        self.active = 0
+        self.refused = 0
+
+    def refusal(self, peer: Any) -> str:
+        """Why a new connection from ``peer`` must be closed, or "" to serve it."""
+        if self.networks:
+            try:
+                address = ipaddress.ip_address(peer[0])
+            except (TypeError, ValueError, IndexError):
+                return f"unknown peer address {peer!r}"
+            mapped = getattr(address, "ipv4_mapped", None)
+            address = mapped or address
+            if not any(address in network for network in self.networks):
+                return "not in allowed_clients"
+        if self.active >= self.max_connections:
+            return f"max_connections ({self.max_connections}) reached"
+        return ""
+
+    def refuse(self, peer: Any, reason: str) -> None:
+        self.refused += 1
+        if self.refused <= 20 or self.refused % 1000 == 0:
+            log.warning("%s: refused connection from %s: %s (%d refused so far)", self.what,
+                        peer, reason, self.refused)
+
+
+class GatedHandler(ServerRequestHandler):
+    """pymodbus's per-connection handler, checked against the server's ``Gate`` on connect."""
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        super().connection_made(transport)
+        gate: Gate | None = getattr(self.server, "gate", None)
+        self._counted = False
+        self._idle: asyncio.TimerHandle | None = None
+        self._last_data = time.monotonic()
+        if gate is None:
+            return
+        peer = transport.get_extra_info("peername")
+        reason = gate.refusal(peer)
+        if reason:
+            gate.refuse(peer, reason)
+            self.close()
+            return
+        gate.active += 1
+        self._counted = True
+        if gate.idle_timeout_s > 0:
+            self._idle = self.loop.call_later(gate.idle_timeout_s, self._check_idle, gate, peer)
+
+    def data_received(self, data: bytes) -> None:
+        self._last_data = time.monotonic()
+        super().data_received(data)
+
+    def _check_idle(self, gate: Gate, peer: Any) -> None:
+        silent = time.monotonic() - self._last_data
+        if silent >= gate.idle_timeout_s:
+            log.info("%s: closing connection from %s, silent for %.0f s", gate.what, peer, silent)
+            self.close()
+            self._release()
+            return
+        self._idle = self.loop.call_later(gate.idle_timeout_s - silent, self._check_idle, gate, peer)
+
+    def _release(self) -> None:
+        if getattr(self, "_idle", None) is not None:
+            self._idle.cancel()  # type: ignore[union-attr]
+            self._idle = None
+        if getattr(self, "_counted", False):
+            self._counted = False
+            self.server.gate.active -= 1
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._release()
+        super().connection_lost(exc)
+
+
+class GatedTcpServer(ModbusTcpServer):
+    gate: Gate | None = None
+
+    def callback_new_connection(self) -> ServerRequestHandler:
+        return GatedHandler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
+
+
+class GatedTlsServer(ModbusTlsServer):
+    gate: Gate | None = None
+
+    def callback_new_connection(self) -> ServerRequestHandler:
+        return GatedHandler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
+
+
+class ServerThread:
+    """An asyncio loop in a thread serving one pymodbus server made by ``factory``."""
+
+    def __init__(self, name: str, what: str, factory: Callable[[], Awaitable[Any]]) -> None:
+        self.name = name
+        self.what = what
+        self._factory = factory
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._tried = threading.Event()
+        self.listening = threading.Event()
+        self.server: Any = None
+
+    def start(self, timeout: float = 10.0) -> None:
+        """Start; returns after the first attempt to listen (success or not)."""
+        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+        self._thread.start()
+        if not self._tried.wait(timeout):
+            raise OutputError(f"{self.what}: server did not start within {timeout} s")
+
+    def _run(self) -> None:
+        loop = asyncio.new_event_loop()
+        asyncio.set_event_loop(loop)
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._serve())
+            pending = [t for t in asyncio.all_tasks(loop) if not t.done()]
+            for task in pending:
+                task.cancel()
+            if pending:
+                loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+        finally:
+            asyncio.set_event_loop(None)
+            loop.close()
+            self._tried.set()
+
+    async def _serve(self) -> None:
+        self._stop = asyncio.Event()
+        while not self._stop.is_set():
+            try:
+                self.server = await self._factory()
+                await self.server.serve_forever(background=True)
+            except (RuntimeError, OSError) as exc:
+                log.error("%s: cannot listen (%s); retrying every %.0f s", self.what, exc, RETRY_S)
+                self._tried.set()
+                self.server = None
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._stop.wait(), RETRY_S)
+                continue
+            self.listening.set()
+            self._tried.set()
+            log.info("%s: serving on %s", self.what, self.address_text())
+            await self._stop.wait()
+        if self.server is not None:
+            await self.server.shutdown()
+
+    def address_text(self) -> str:
+        address = self.address
+        return f"{address[0]}:{address[1]}" if address else "?"
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        """(host, port) a TCP server listens on, once listening."""
+        transport = getattr(self.server, "transport", None)
+        sockets = getattr(transport, "sockets", None)
+        if not sockets:
+            return None
+        host, port = sockets[0].getsockname()[:2]
+        return host, port
+
+    def close(self) -> None:
+        thread, loop, stop = self._thread, self._loop, self._stop
+        if thread is None:
+            return
+        self._thread = None
+        if loop is not None and stop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+                loop.call_soon_threadsafe(stop.set)
+        thread.join(timeout=10.0)
+        if thread.is_alive():
+            log.error("%s: server thread did not stop", self.what)
+
+
+class ModbusOutput(Output):
+    """Base of the server outputs: one bridge (map, state, commands) and one server thread."""
+
+    what = "modbus"
+
+    def __init__(self, config: Any, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        self.settings: ModbusConfig = settings_of(info)
+        self.bridge = Bridge(map_for_info(info, self.settings), info.command)
+        self.thread = ServerThread(f"modbus-{self.what}", f"modbus {self.what}", self._make_server)
+
+    async def _make_server(self) -> Any:
+        raise NotImplementedError
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def publish(self, snapshot: Snapshot) -> None:
+        self.bridge.publish(snapshot)
+
+    def close(self) -> None:
+        self.thread.close()
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        return self.thread.address
+
+
+class ModbusTcpOutput(ModbusOutput):
+    """``[outputs.modbus_tcp]``."""
+
+    what = "tcp"
+
+    def __init__(self, config: ModbusTcpConfig, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        self.gate = Gate("modbus tcp", config.allowed_clients, config.max_connections,
+                         config.idle_timeout_s)
+
+    async def _make_server(self) -> Any:
+        server = GatedTcpServer(self.bridge.device(self.config.unit_id),
+                                address=(self.config.bind, self.config.port))
+        server.gate = self.gate
+        return server
+
+
+def tls_context(config: ModbusTlsConfig) -> ssl.SSLContext:
+    """Server context: TLS 1.2+, our certificate, clients must present one signed by ``ca``."""
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    context.minimum_version = ssl.TLSVersion.TLSv1_2
+    context.verify_mode = ssl.CERT_REQUIRED
+    for key, load in (("cert", lambda: context.load_cert_chain(config.cert, config.key)),
+                      ("ca", lambda: context.load_verify_locations(cafile=config.ca))):
+        try:
+            load()
+        except (OSError, ssl.SSLError) as exc:
+            path = config.ca if key == "ca" else f"{config.cert} / {config.key}"
+            raise ConfigError(f"outputs.modbus_tls.{key}: cannot load {path}: {exc}") from exc
+    return context
+
+
+class ModbusTlsOutput(ModbusOutput):
+    """``[outputs.modbus_tls]``: Modbus/TCP Security with mutual certificate authentication."""
+
+    what = "tls"
+
+    def __init__(self, config: ModbusTlsConfig, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        self.sslctx = tls_context(config)
+        self.gate = Gate("modbus tls", config.allowed_clients, config.max_connections,
+                         config.idle_timeout_s)
+
+    async def _make_server(self) -> Any:
+        server = GatedTlsServer(self.bridge.device(self.config.unit_id),
+                                address=(self.config.bind, self.config.port), sslctx=self.sslctx)
+        server.gate = self.gate
+        return server
+
+
+class ModbusRtuOutput(ModbusOutput):
+    """``[outputs.modbus_rtu]``: Modbus RTU on a serial port."""
+
+    what = "rtu"
+
+    async def _make_server(self) -> Any:
+        config: ModbusRtuConfig = self.config
+        return ModbusSerialServer(self.bridge.device(config.unit_id), port=config.port,
+                                  baudrate=config.baud, parity=config.parity,
+                                  stopbits=config.stopbits, bytesize=8)
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        return None
+
+
+class ModbusSettingsOutput(Output):
+    """``[outputs.modbus]`` holds the map settings the servers share; it serves nothing itself."""
+
+    def publish(self, snapshot: Snapshot) -> None:
+        return None
