@@ -19,8 +19,11 @@ import time
 from collections.abc import Awaitable, Callable
 from typing import Any
 
+from pymodbus.exceptions import NoSuchIdException
 from pymodbus.server import ModbusSerialServer, ModbusTcpServer, ModbusTlsServer
 from pymodbus.server.requesthandler import ServerRequestHandler
+from pymodbus.simulator import SimDevice
+from pymodbus.simulator.simcore import SimCore
 
 from appliance.errors import ConfigError, OutputError
 from appliance.outputs.base import ApplianceInfo, Output
@@ -31,6 +34,32 @@ from firmware_bridge.regmap import map_for_info
 
 log = logging.getLogger("fieldsense.bridge")
 RETRY_S = 5.0
+
+
+class UnitCore(SimCore):
+    """pymodbus's datastore for SimDevices, raising NoSuchIdException for a unit id it does
+    not serve (pymodbus 3.16 raises KeyError there and answers "device failure" with a traceback
+    in the log). The server then answers 0x0B (gateway target failed to respond) over TCP, and
+    stays silent over RTU, where another unit on the line may be the one addressed."""
+
+    def _check(self, device_id: int) -> None:
+        if device_id not in self.devices and 0 not in self.devices:
+            raise NoSuchIdException(f"unit id {device_id} is not served")
+
+    async def async_getValues(self, device_id: int, func_code: int, address: int,
+                              count: int = 1) -> Any:
+        self._check(device_id)
+        return await super().async_getValues(device_id, func_code, address, count)
+
+    async def async_setValues(self, device_id: int, func_code: int, address: int,
+                              values: Any) -> Any:
+        self._check(device_id)
+        return await super().async_setValues(device_id, func_code, address, values)
+
+
+def serve_unit(server: Any, device: SimDevice) -> Any:
+    server.context = UnitCore(device)
+    return server
 
 
 class Gate:
@@ -252,10 +281,10 @@ class ModbusTcpOutput(ModbusOutput):
                          config.idle_timeout_s)
 
     async def _make_server(self) -> Any:
-        server = GatedTcpServer(self.bridge.device(self.config.unit_id),
-                                address=(self.config.bind, self.config.port))
+        device = self.bridge.device(self.config.unit_id)
+        server = GatedTcpServer(device, address=(self.config.bind, self.config.port))
         server.gate = self.gate
-        return server
+        return serve_unit(server, device)
 
 
 def tls_context(config: ModbusTlsConfig) -> ssl.SSLContext:
@@ -285,10 +314,11 @@ class ModbusTlsOutput(ModbusOutput):
                          config.idle_timeout_s)
 
     async def _make_server(self) -> Any:
-        server = GatedTlsServer(self.bridge.device(self.config.unit_id),
-                                address=(self.config.bind, self.config.port), sslctx=self.sslctx)
+        device = self.bridge.device(self.config.unit_id)
+        server = GatedTlsServer(device, address=(self.config.bind, self.config.port),
+                                sslctx=self.sslctx)
         server.gate = self.gate
-        return server
+        return serve_unit(server, device)
 
 
 class ModbusRtuOutput(ModbusOutput):
@@ -298,9 +328,11 @@ class ModbusRtuOutput(ModbusOutput):
 
     async def _make_server(self) -> Any:
         config: ModbusRtuConfig = self.config
-        return ModbusSerialServer(self.bridge.device(config.unit_id), port=config.port,
-                                  baudrate=config.baud, parity=config.parity,
-                                  stopbits=config.stopbits, bytesize=8)
+        device = self.bridge.device(config.unit_id)
+        server = ModbusSerialServer(device, port=config.port, baudrate=config.baud,
+                                    parity=config.parity, stopbits=config.stopbits, bytesize=8,
+                                    ignore_missing_devices=True)
+        return serve_unit(server, device)
 
     @property
     def address(self) -> tuple[str, int] | None:

@@ -122,7 +122,8 @@ def test_other_unit_ids_get_an_exception(tcp_appliance):
     _, port = tcp_appliance
     client = _client(port)
     try:
-        assert client.read_input_registers(0, count=1, device_id=7).isError()
+        reply = client.read_input_registers(0, count=1, device_id=7)
+        assert reply.isError() and reply.exception_code == 0x0B  # gateway target did not respond
         assert not client.read_input_registers(0, count=1, device_id=1).isError()
     finally:
         client.close()

@@ -1,0 +1,75 @@
+"""Modbus RTU through a socat pseudo-terminal pair, read by mbpoll -m rtu and by pymodbus."""
+
+from __future__ import annotations
+
+import contextlib
+import re
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+from pymodbus.client import ModbusSerialClient
+from pymodbus.exceptions import ModbusException
+
+from appliance.estimator import Status
+from tests.firmware_bridge.conftest import floats, running, wait_for
+
+
+@contextlib.contextmanager
+def pty_pair(tmp_path: Path) -> Iterator[tuple[Path, Path]]:
+    """Two linked pseudo-terminals made by socat: (server side, client side)."""
+    a, b = tmp_path / "ttyV0", tmp_path / "ttyV1"
+    process = subprocess.Popen(["socat", "-d", "-d", f"pty,raw,echo=0,link={a}",
+                                f"pty,raw,echo=0,link={b}"], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: a.exists() and b.exists(), what="socat's ptys")
+        yield a, b
+    finally:
+        process.terminate()
+        process.wait(timeout=10)
+
+
+def _mbpoll_rtu(device: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["mbpoll", "-q", "-m", "rtu", "-b", "19200", "-P", "none", "-a", "1", "-0",
+                           "-1", "-o", "2", *args, str(device)], capture_output=True, text=True,
+                          timeout=30)
+
+
+def test_rtu_with_mbpoll_and_pymodbus(tmp_path):
+    with pty_pair(tmp_path) as (server_side, client_side):
+        text = f'[outputs.modbus_rtu]\nport = "{server_side}"\nbaud = 19200\nparity = "N"\n'
+        with running(text):
+            def heartbeat() -> int | None:
+                done = _mbpoll_rtu(client_side, "-t", "3", "-r", "2")
+                found = re.search(r"\[2\]:\s+(\d+)", done.stdout)
+                return int(found.group(1)) if done.returncode == 0 and found else None
+
+            first = wait_for(heartbeat, timeout=20, what="an RTU answer")
+            wait_for(lambda: (h := heartbeat()) is not None and h != first, what="heartbeat to move")
+            done = _mbpoll_rtu(client_side, "-t", "3", "-r", "116")
+            assert done.returncode != 0 and "Illegal data address" in done.stderr
+
+            client = ModbusSerialClient(str(client_side), baudrate=19200, parity="N", timeout=2)
+            assert client.connect()
+            try:
+                block = wait_for(lambda: (r := client.read_input_registers(100, count=16, device_id=1))
+                                 and not r.isError() and r.registers[0] == Status.VALID and r.registers,
+                                 what="a valid block over RTU")
+                assert all(0 < m < 255 for m in floats(block[6:12]))
+                held = client.read_holding_registers(0, count=3, device_id=1)
+                assert held.registers[0] == 1
+                reply = client.write_register(9010, 0, device_id=1)
+                assert reply.isError() and reply.exception_code == 2
+            finally:
+                client.close()
+            # another unit on the line: this server keeps quiet
+            client = ModbusSerialClient(str(client_side), baudrate=19200, parity="N", timeout=0.5,
+                                        retries=0)
+            assert client.connect()
+            try:
+                with contextlib.suppress(ModbusException):
+                    reply = client.read_input_registers(0, count=1, device_id=9)
+                    assert reply.isError() and not hasattr(reply, "exception_code")
+            finally:
+                client.close()
