@@ -125,7 +125,7 @@ class GatedHandler(ServerRequestHandler):
     def _check_idle(self, gate: Gate, peer: Any) -> None:
         silent = time.monotonic() - self._last_data
         if silent >= gate.idle_timeout_s:
-            log.info("%s: closing connection from %s, silent for %.0f s", gate.what, peer, silent)
+            log.info("%s: closing connection from %s, silent for %.1f s", gate.what, peer, silent)
             self.close()
             self._release()
             return
