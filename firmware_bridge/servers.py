@@ -34,6 +34,7 @@ from firmware_bridge.regmap import map_for_info
 
 log = logging.getLogger("fieldsense.bridge")
 RETRY_S = 5.0
+NEVER_MADE_S = 180.0  # longer than asyncio's TLS handshake timeout (60 s)
 
 
 class UnitCore(SimCore):
@@ -144,18 +145,31 @@ class GatedHandler(ServerRequestHandler):
         super().connection_lost(exc)
 
 
+def _new_handler(server: Any) -> ServerRequestHandler:
+    """A gated handler; also drops handlers of connections that never completed (a refused TLS
+    handshake never reaches the handler, and pymodbus would keep it forever)."""
+    now = time.monotonic()
+    dead = [key for key, handler in server.active_connections.items()
+            if handler.transport is None and now - getattr(handler, "created", now) > NEVER_MADE_S]
+    for key in dead:
+        del server.active_connections[key]
+    handler = GatedHandler(server, server.trace_packet, server.trace_pdu, server.trace_connect)
+    handler.created = now
+    return handler
+
+
 class GatedTcpServer(ModbusTcpServer):
     gate: Gate | None = None
 
     def callback_new_connection(self) -> ServerRequestHandler:
-        return GatedHandler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
+        return _new_handler(self)
 
 
 class GatedTlsServer(ModbusTlsServer):
     gate: Gate | None = None
 
     def callback_new_connection(self) -> ServerRequestHandler:
-        return GatedHandler(self, self.trace_packet, self.trace_pdu, self.trace_connect)
+        return _new_handler(self)
 
 
 class ServerThread:
@@ -287,9 +301,26 @@ class ModbusTcpOutput(ModbusOutput):
         return serve_unit(server, device)
 
 
-def tls_context(config: ModbusTlsConfig) -> ssl.SSLContext:
+class _LoggedHandshake(ssl.SSLObject):
+    """Logs why a client was refused at the TLS handshake (asyncio keeps that to itself)."""
+
+    gate: Gate | None = None
+
+    def do_handshake(self) -> None:
+        try:
+            super().do_handshake()
+        except (ssl.SSLWantReadError, ssl.SSLWantWriteError):
+            raise
+        except ssl.SSLError as exc:
+            if self.gate is not None:
+                self.gate.refuse("a TLS client", f"handshake failed: {exc.reason or exc}")
+            raise
+
+
+def tls_context(config: ModbusTlsConfig, gate: Gate | None = None) -> ssl.SSLContext:
     """Server context: TLS 1.2+, our certificate, clients must present one signed by ``ca``."""
     context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    context.sslobject_class = type("LoggedHandshake", (_LoggedHandshake,), {"gate": gate})
     context.minimum_version = ssl.TLSVersion.TLSv1_2
     context.verify_mode = ssl.CERT_REQUIRED
     for key, load in (("cert", lambda: context.load_cert_chain(config.cert, config.key)),
@@ -309,9 +340,9 @@ class ModbusTlsOutput(ModbusOutput):
 
     def __init__(self, config: ModbusTlsConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        self.sslctx = tls_context(config)
         self.gate = Gate("modbus tls", config.allowed_clients, config.max_connections,
                          config.idle_timeout_s)
+        self.sslctx = tls_context(config, self.gate)
 
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
