@@ -93,5 +93,5 @@ def test_tls_files_that_do_not_load_are_config_errors(pki, tmp_path):
     bad.write_text("")
     text = (f'[outputs.modbus_tls]\nport = 0\ncert = "{bad}"\n'
             f'key = "{pki / "server.key"}"\nca = "{pki / "ca.pem"}"\n')
-    with pytest.raises(ConfigError, match="outputs.modbus_tls.cert"), running(text):
+    with pytest.raises(ConfigError, match=r"outputs\.modbus_tls\.cert"), running(text):
         pass
