@@ -65,7 +65,8 @@ class ModbusTcpConfig:
     """A Modbus TCP server. ``port`` 0 picks a free port (tests); ``allowed_clients``: CIDR
     networks whose clients are served (empty: any); connections beyond ``max_connections`` or
     from elsewhere are closed at once and logged; ``idle_timeout_s``: a connection silent this
-    long is closed (0: never)."""
+    long is closed (0: never); ``max_requests_per_s``: a connection sending faster is read more
+    slowly (its requests wait in TCP buffers), so a flooding client cannot load the appliance."""
 
     bind: str = "127.0.0.1"
     port: int = bounded(5020, low=0, high=65535, help="TCP port (0: any free port)")
@@ -73,6 +74,8 @@ class ModbusTcpConfig:
     allowed_clients: tuple[str, ...] = ()
     max_connections: int = bounded(16, low=1, high=1024, help="concurrent connections")
     idle_timeout_s: float = bounded(60.0, low=0.0, help="close connections silent this long (0: never)")
+    max_requests_per_s: float = bounded(100.0, low=0.0, help="per connection; beyond it the "
+                                        "server stops reading that socket for a while (0: no limit)")
 
     def __post_init__(self) -> None:
         _check_networks(self.allowed_clients)
@@ -93,6 +96,8 @@ class ModbusTlsConfig:
     allowed_clients: tuple[str, ...] = ()
     max_connections: int = bounded(16, low=1, high=1024, help="concurrent connections")
     idle_timeout_s: float = bounded(60.0, low=0.0, help="close connections silent this long (0: never)")
+    max_requests_per_s: float = bounded(100.0, low=0.0, help="per connection; beyond it the "
+                                        "server stops reading that socket for a while (0: no limit)")
 
     def __post_init__(self) -> None:
         for key in ("cert", "key", "ca"):

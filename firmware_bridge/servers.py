@@ -67,11 +67,13 @@ class Gate:
     """Who may connect: allowed networks, connection limit, idle timeout; counts refusals."""
 
     def __init__(self, what: str, allowed: tuple[str, ...], max_connections: int,
-                 idle_timeout_s: float) -> None:
+                 idle_timeout_s: float, max_requests_per_s: float = 0.0) -> None:
         self.what = what
         self.networks = [ipaddress.ip_network(n, strict=False) for n in allowed]
         self.max_connections = max_connections
         self.idle_timeout_s = idle_timeout_s
+        self.max_requests_per_s = max_requests_per_s
+        self.throttled = 0
         self.active = 0
         self.refused = 0
 
@@ -120,8 +122,27 @@ class GatedHandler(ServerRequestHandler):
             self._idle = self.loop.call_later(gate.idle_timeout_s, self._check_idle, gate, peer)
 
     def data_received(self, data: bytes) -> None:
-        self._last_data = time.monotonic()
+        now = time.monotonic()
+        elapsed, self._last_data = now - self._last_data, now
         super().data_received(data)
+        gate: Gate | None = getattr(self.server, "gate", None)
+        if gate is not None and gate.max_requests_per_s > 0 and self.transport is not None:
+            self._throttle(gate, elapsed)
+
+    def _throttle(self, gate: Gate, elapsed: float) -> None:
+        """Token bucket per connection: past the rate, stop reading the socket for a while
+        (TCP backpressure); a flooding client slows itself, the server thread stays idle."""
+        rate = gate.max_requests_per_s
+        burst = max(5.0, rate / 5.0)
+        self._tokens = min(burst, getattr(self, "_tokens", burst) + elapsed * rate) - 1.0
+        if self._tokens < 0:
+            gate.throttled += 1
+            self.transport.pause_reading()
+            self.loop.call_later(-self._tokens / rate, self._resume)
+
+    def _resume(self) -> None:
+        if self.transport is not None and not self.is_closing:
+            self.transport.resume_reading()
 
     def _check_idle(self, gate: Gate, peer: Any) -> None:
         silent = time.monotonic() - self._last_data
@@ -292,7 +313,7 @@ class ModbusTcpOutput(ModbusOutput):
     def __init__(self, config: ModbusTcpConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
         self.gate = Gate("modbus tcp", config.allowed_clients, config.max_connections,
-                         config.idle_timeout_s)
+                         config.idle_timeout_s, config.max_requests_per_s)
 
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
@@ -341,7 +362,7 @@ class ModbusTlsOutput(ModbusOutput):
     def __init__(self, config: ModbusTlsConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
         self.gate = Gate("modbus tls", config.allowed_clients, config.max_connections,
-                         config.idle_timeout_s)
+                         config.idle_timeout_s, config.max_requests_per_s)
         self.sslctx = tls_context(config, self.gate)
 
     async def _make_server(self) -> Any:

@@ -66,16 +66,12 @@ def _phase(appliance: Appliance, seconds: float) -> dict[str, float]:
             "median_tick_ms": _ms(ticks, 50), "ticks": executed}
 
 
-def _workers(port: int, args: argparse.Namespace, probe: bool) -> subprocess.Popen:
+def _loaded_phase(appliance: Appliance, port: int, args: argparse.Namespace, clients: int,
+                  probe_ms: float) -> tuple[dict[str, float], dict[str, Any]]:
+    """Run the worker (``clients`` pollers and a probe every ``probe_ms``; -1: back to back)."""
     command = [sys.executable, "-m", "appliance.bench.bridge", "--worker", str(port),
-               str(args.clients), str(args.poll_hz), str(args.seconds),
-               str(args.probe_ms if probe else 0)]
-    return subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
-
-
-def _loaded_phase(appliance: Appliance, port: int, args: argparse.Namespace,
-                  probe: bool) -> tuple[dict[str, float], dict[str, Any]]:
-    process = _workers(port, args, probe)
+               str(clients), str(args.poll_hz), str(args.seconds), str(probe_ms)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(1.0)  # connections up
         figures = _phase(appliance, args.seconds - 1.5)
@@ -100,9 +96,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             port = server.address[1]
             time.sleep(2.0)
             idle = _phase(appliance, args.seconds)
-            loaded, clients = _loaded_phase(appliance, port, args, probe=False)
+            loaded, clients = _loaded_phase(appliance, port, args, args.clients, 0)
+            limit, server.gate.max_requests_per_s = server.gate.max_requests_per_s, 0.0
             published.clear()
-            probed, probe = _loaded_phase(appliance, port, args, probe=True)
+            probed, probe = _loaded_phase(appliance, port, args, args.clients, args.probe_ms)
+            flood_free, flood_free_client = _loaded_phase(appliance, port, args, 0, -1)
+            server.gate.max_requests_per_s = limit
+            flood, flood_client = _loaded_phase(appliance, port, args, 0, -1)
         finally:
             appliance.stop()
             thread.join(timeout=10)
@@ -125,8 +125,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"clients): median {latency['median_ms']:.2f} ms, p99 {latency['p99_ms']:.2f} ms "
         f"over {latency['samples']} results; loop then {probed['rate_hz']:.2f} ticks/s, "
         f"p99 tick {probed['p99_tick_ms']:.2f} ms",
+        f"one client flooding back to back, no rate limit: {flood_free_client['reads_per_s']:.0f} "
+        f"reads/s served; loop {flood_free['rate_hz']:.2f} ticks/s, p99 tick "
+        f"{flood_free['p99_tick_ms']:.2f} ms",
+        f"the same flood with max_requests_per_s = {limit:g}: {flood_client['reads_per_s']:.0f} "
+        f"reads/s served; loop {flood['rate_hz']:.2f} ticks/s, p99 tick {flood['p99_tick_ms']:.2f} ms",
     ]
     return {"idle": idle, "loaded": loaded, "clients": clients, "probed": probed,
+            "flood_unlimited": {**flood_free, "reads_per_s": flood_free_client["reads_per_s"]},
+            "flood_limited": {**flood, "reads_per_s": flood_client["reads_per_s"]},
             "latency": latency, "rate_ratio": loaded["rate_hz"] / idle["rate_hz"],
             "p99_ratio": loaded["p99_tick_ms"] / idle["p99_tick_ms"], "report": report}
 
@@ -153,7 +160,7 @@ async def _poll(port: int, period: float, phase: float, end: float, rtts: list[f
                         seen.setdefault(reply.registers[5], now)
             except Exception:  # a failed read is counted, the poller goes on
                 errors.append(1)
-            due += period
+            due = max(due + period, time.monotonic() - 1.0)  # a slow server is not caught up
             await asyncio.sleep(max(0.0, due - time.monotonic()))
     finally:
         client.close()
@@ -168,7 +175,11 @@ async def _worker(port: int, clients: int, hz: float, seconds: float, probe_ms: 
              for i in range(clients)]
     if probe_ms > 0:
         tasks.append(_poll(port, probe_ms / 1e3, 0.0, end, [], errors, seen))
+    flood: list[float] = []
+    if probe_ms < 0:
+        tasks.append(_poll(port, 0.0, 0.0, end, flood, errors, None))
     await asyncio.gather(*tasks)
+    rtts = rtts or flood
     return {"reads": len(rtts), "reads_per_s": len(rtts) / seconds, "errors": len(errors),
             "rtt_median_ms": _ms(rtts, 50), "rtt_p99_ms": _ms(rtts, 99),
             "first_seen": sorted(seen.items(), key=lambda item: item[1])}
