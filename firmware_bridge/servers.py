@@ -37,6 +37,33 @@ RETRY_S = 5.0
 NEVER_MADE_S = 180.0  # longer than asyncio's TLS handshake timeout (60 s)
 
 
+class LogBudget(logging.Filter):
+    """Passes at most ``budget`` records per ``window_s`` (pymodbus logs every bad frame at
+    ERROR, so a client sending garbage would otherwise flood the journal); says how many it
+    dropped when the next window opens."""
+
+    def __init__(self, budget: int = 20, window_s: float = 60.0) -> None:
+        super().__init__()
+        self.budget, self.window_s = budget, window_s
+        self.window_start, self.passed, self.dropped = float("-inf"), 0, 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        now = time.monotonic()
+        if now - self.window_start >= self.window_s:
+            if self.dropped:
+                log.warning("%d pymodbus messages suppressed in the last %.0f s", self.dropped,
+                            self.window_s)
+            self.window_start, self.passed, self.dropped = now, 0, 0
+        if self.passed < self.budget:
+            self.passed += 1
+            return True
+        self.dropped += 1
+        return False
+
+
+PYMODBUS_LOG_BUDGET = LogBudget()
+
+
 class UnitCore(SimCore):
     """pymodbus's datastore for SimDevices, raising NoSuchIdException for a unit id it does
     not serve (pymodbus 3.16 raises KeyError there and answers "device failure" with a traceback
@@ -209,6 +236,7 @@ class ServerThread:
 
     def start(self, timeout: float = 10.0) -> None:
         """Start; returns after the first attempt to listen (success or not)."""
+        logging.getLogger("pymodbus.logging").addFilter(PYMODBUS_LOG_BUDGET)
         self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
         self._thread.start()
         if not self._tried.wait(timeout):

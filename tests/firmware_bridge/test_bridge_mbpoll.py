@@ -77,8 +77,12 @@ def test_mbpoll_reads_the_running_daemon(tmp_path):
         assert rc != 0 and "Illegal data address" in err
 
 
-def test_mbpoll_commands_with_writes_on(tmp_path):
-    with daemon(tmp_path, "[outputs.modbus]\nallow_writes = true\n") as port:
+def test_mbpoll_commands_with_writes_on_and_low_word_first(tmp_path):
+    with daemon(tmp_path, '[outputs.modbus]\nallow_writes = true\nword_order = "CDAB"\n') as port:
+        # mbpoll's default float order is low word first: CDAB floats read right without -B
+        wait_for(lambda: read(port, "-t", "3", "-r", "100")[1].get(100) == 1, what="a valid result")
+        rc, block, _ = read(port, "-t", "3:float", "-r", "106", "-c", "3")
+        assert rc == 0 and all(10 < v < 255 for v in block.values()), block
         rc, err = write(port, "4", 9010, 7)
         assert rc != 0 and "Illegal data value" in err
         assert read(port, "-t", "4", "-r", "9010")[1] == {9010: 1}
