@@ -155,6 +155,43 @@ refused whole (nothing applied). An accepted command runs at the next loop tick,
 thread; `command.result` reads 3 until then. `acknowledge_faults` clears the latched
 `fault_flags` (faults still present are set again at once). Each server (TCP, TLS, RTU) keeps
 its own fault latch and command counters.
+
+## Servers
+
+Every server serves this same map and runs on its own asyncio loop in its own thread beside the
+fixed-rate loop; the loop only hands it each tick's snapshot. A server that cannot start (port
+taken, serial adapter missing) logs why and retries every 5 s; the appliance keeps running.
+
+```toml
+[outputs.modbus_tcp]          # Modbus TCP
+bind = "127.0.0.1"            # default: loopback only
+port = 5020                   # 502 is the Modbus standard (needs root or CAP_NET_BIND_SERVICE)
+unit_id = 1                   # other unit ids are answered 0x0B (gateway target failed); 0: any
+allowed_clients = ["192.168.10.0/24"]   # CIDR networks; empty: any. Others are closed at once, logged
+max_connections = 16          # more are closed at once, logged
+idle_timeout_s = 60.0         # a connection silent this long is closed (0: never)
+max_requests_per_s = 100.0    # per connection; past it the socket is read more slowly (0: no limit)
+
+[outputs.modbus_tls]          # Modbus/TCP Security: TLS 1.2+ with mutual X.509 authentication
+port = 802                    # by convention; same keys as modbus_tcp, plus:
+cert = "/etc/fieldsense/server.pem"
+key = "/etc/fieldsense/server.key"
+ca = "/etc/fieldsense/clients-ca.pem"   # clients must present a certificate this CA signed
+
+[outputs.modbus_rtu]          # Modbus RTU, 8 data bits
+port = "/dev/ttyUSB0"
+baud = 19200
+parity = "E"                  # the Modbus serial default; "N" / "O" (pseudo-terminals take "N" only)
+stopbits = 1
+unit_id = 1                   # requests for other units are ignored (multi-drop line)
+```
+
+- TLS: a client without a certificate, or with one from another CA, is refused at the handshake
+  and the reason is logged. The Modbus/TCP Security role extension (OID
+  1.3.6.1.4.1.50316.802.1) is **not** checked: every authenticated client has the rights of a
+  TCP client (reads; command writes when `allow_writes` is on).
+- A malformed frame gets an exception response or is dropped; pymodbus's own messages about
+  bad frames are limited to 20 a minute in the log.
 """
 
 
