@@ -51,6 +51,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--probe-ms", type=float, default=2.0, help="latency probe period (ms)")
 
 
+def _timed(method: Any, times: list[float]) -> Any:
+    def timed(snapshot: Any) -> None:
+        t0 = time.perf_counter()
+        method(snapshot)
+        times.append(time.perf_counter() - t0)
+    return timed
+
+
 def _ms(values: Any, q: float) -> float:
     data = np.asarray(list(values), dtype=float)
     return float(np.percentile(data, q) * 1e3) if data.size else float("nan")
@@ -90,6 +98,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         server = next(o for o in appliance.outputs if type(o).__name__ == "ModbusTcpOutput")
         server.bridge.publish_hook = lambda s: published.setdefault(s.system.tick & 0xFFFF,
                                                                     time.monotonic())
+        publish_times: list[float] = []
+        server.publish = _timed(server.publish, publish_times)  # what the loop pays per tick
         thread = threading.Thread(target=appliance.run, name="bench-loop", daemon=True)
         thread.start()
         try:
@@ -106,6 +116,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         finally:
             appliance.stop()
             thread.join(timeout=10)
+        encode_times = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            server.bridge.encoder.image(server.bridge.state)
+            encode_times.append(time.perf_counter() - t0)
     latencies = [seen - published[seq] for seq, seen in probe["first_seen"][1:]  # 1st: mid-tick
                  if seq in published and seen >= published[seq]]
     latency = {"median_ms": _ms(latencies, 50), "p99_ms": _ms(latencies, 99),
@@ -125,6 +140,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"clients): median {latency['median_ms']:.2f} ms, p99 {latency['p99_ms']:.2f} ms "
         f"over {latency['samples']} results; loop then {probed['rate_hz']:.2f} ticks/s, "
         f"p99 tick {probed['p99_tick_ms']:.2f} ms",
+        f"cost per tick: publish() in the loop thread median {_ms(publish_times, 50) * 1e3:.0f} us, "
+        f"p99 {_ms(publish_times, 99) * 1e3:.0f} us; register image encoding (server thread, "
+        f"once per tick read) median {_ms(encode_times, 50) * 1e3:.0f} us",
         f"one client flooding back to back, no rate limit: {flood_free_client['reads_per_s']:.0f} "
         f"reads/s served; loop {flood_free['rate_hz']:.2f} ticks/s, p99 tick "
         f"{flood_free['p99_tick_ms']:.2f} ms",
