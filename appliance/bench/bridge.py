@@ -48,6 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--clients", type=int, default=20, help="polling clients")
     parser.add_argument("--poll-hz", type=float, default=10.0, help="reads per second per client")
     parser.add_argument("--rate", type=float, default=30.0, help="loop rate (Hz)")
+    parser.add_argument("--repeats", type=int, default=3, help="no-client / client phase pairs")
     parser.add_argument("--probe-ms", type=float, default=2.0, help="latency probe period (ms)")
 
 
@@ -71,7 +72,17 @@ def _phase(appliance: Appliance, seconds: float) -> dict[str, float]:
     executed, elapsed = loop.executed - executed0, time.monotonic() - t0
     ticks = list(loop.tick_times)[-min(executed, len(loop.tick_times)):]
     return {"rate_hz": executed / elapsed, "p99_tick_ms": _ms(ticks, 99),
-            "median_tick_ms": _ms(ticks, 50), "ticks": executed}
+            "median_tick_ms": _ms(ticks, 50), "ticks": executed, "elapsed_s": elapsed,
+            "tick_s": ticks}
+
+
+def _pooled(phases: list[dict[str, Any]]) -> dict[str, Any]:
+    """Phases of one kind taken together: rate over all their time, percentiles of all ticks."""
+    ticks = [t for phase in phases for t in phase["tick_s"]]
+    executed = sum(phase["ticks"] for phase in phases)
+    return {"rate_hz": executed / sum(phase["elapsed_s"] for phase in phases),
+            "p99_tick_ms": _ms(ticks, 99), "median_tick_ms": _ms(ticks, 50), "ticks": executed,
+            "per_phase_p99_ms": [phase["p99_tick_ms"] for phase in phases]}
 
 
 def _loaded_phase(appliance: Appliance, port: int, args: argparse.Namespace, clients: int,
@@ -105,8 +116,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         try:
             port = server.address[1]
             time.sleep(2.0)
-            idle = _phase(appliance, args.seconds)
-            loaded, clients = _loaded_phase(appliance, port, args, args.clients, 0)
+            idles, loads, polls = [], [], []
+            for _ in range(args.repeats):  # alternate, so the machine's other load hits both
+                idles.append(_phase(appliance, args.seconds))
+                loaded_phase, poll = _loaded_phase(appliance, port, args, args.clients, 0)
+                loads.append(loaded_phase)
+                polls.append(poll)
+            idle, loaded = _pooled(idles), _pooled(loads)
+            clients = {"reads": sum(p["reads"] for p in polls),
+                       "reads_per_s": sum(p["reads_per_s"] for p in polls) / len(polls),
+                       "errors": sum(p["errors"] for p in polls),
+                       "rtt_median_ms": float(np.median([p["rtt_median_ms"] for p in polls])),
+                       "rtt_p99_ms": max(p["rtt_p99_ms"] for p in polls)}
             limit, server.gate.max_requests_per_s = server.gate.max_requests_per_s, 0.0
             published.clear()
             probed, probe = _loaded_phase(appliance, port, args, args.clients, args.probe_ms)
@@ -127,11 +148,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                "samples": len(latencies)}
     report = [
         f"machine: {os.cpu_count()} cores (shared); loop {args.rate:g} Hz with scene_stats on "
-        f"sim://testcard; phases of {args.seconds:g} s",
+        f"sim://testcard; phases of {args.seconds:g} s, no-client and client phases alternated "
+        f"{args.repeats} times",
         f"no clients: {idle['rate_hz']:.2f} ticks/s, p99 tick {idle['p99_tick_ms']:.2f} ms "
-        f"(median {idle['median_tick_ms']:.2f} ms)",
+        f"(median {idle['median_tick_ms']:.2f} ms) over {idle['ticks']} ticks; per phase p99 "
+        + ", ".join(f"{v:.2f}" for v in idle["per_phase_p99_ms"]) + " ms",
         f"{args.clients} clients x {args.poll_hz:g} Hz reading the 16-register scene_stats block: "
-        f"{loaded['rate_hz']:.2f} ticks/s, p99 tick {loaded['p99_tick_ms']:.2f} ms; ratios "
+        f"{loaded['rate_hz']:.2f} ticks/s, p99 tick {loaded['p99_tick_ms']:.2f} ms over "
+        f"{loaded['ticks']} ticks (per phase "
+        + ", ".join(f"{v:.2f}" for v in loaded["per_phase_p99_ms"]) + " ms); ratios "
         f"rate {loaded['rate_hz'] / idle['rate_hz']:.3f}, p99 tick "
         f"{loaded['p99_tick_ms'] / idle['p99_tick_ms']:.2f}",
         f"clients: {clients['reads']} reads ({clients['reads_per_s']:.0f}/s), {clients['errors']} "
@@ -149,6 +174,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"the same flood with max_requests_per_s = {limit:g}: {flood_client['reads_per_s']:.0f} "
         f"reads/s served; loop {flood['rate_hz']:.2f} ticks/s, p99 tick {flood['p99_tick_ms']:.2f} ms",
     ]
+    for phase in (probed, flood_free, flood):
+        phase.pop("tick_s")
     return {"idle": idle, "loaded": loaded, "clients": clients, "probed": probed,
             "flood_unlimited": {**flood_free, "reads_per_s": flood_free_client["reads_per_s"]},
             "flood_limited": {**flood, "reads_per_s": flood_client["reads_per_s"]},
