@@ -1,0 +1,185 @@
+"""Who may talk to a Modbus TCP/TLS server: allowed networks, a connection limit, an idle
+timeout, a per-connection request rate, and for TLS the certificate check at the handshake.
+
+A refused connection is closed at once and logged (the first 20, then every 1000th).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import ipaddress
+import logging
+import ssl
+import time
+from typing import Any
+
+from pymodbus.server import ModbusTcpServer, ModbusTlsServer
+from pymodbus.server.requesthandler import ServerRequestHandler
+
+from appliance.errors import ConfigError
+from firmware_bridge.config import ModbusTlsConfig
+
+log = logging.getLogger("fieldsense.bridge")
+NEVER_MADE_S = 180.0  # longer than asyncio's TLS handshake timeout (60 s)
+
+
+class Gate:
+    """Who may connect: allowed networks, connection limit, idle timeout; counts refusals."""
+
+    def __init__(self, what: str, allowed: tuple[str, ...], max_connections: int,
+                 idle_timeout_s: float, max_requests_per_s: float = 0.0) -> None:
+        self.what = what
+        self.networks = [ipaddress.ip_network(n, strict=False) for n in allowed]
+        self.max_connections = max_connections
+        self.idle_timeout_s = idle_timeout_s
+        self.max_requests_per_s = max_requests_per_s
+        self.throttled = 0
+        self.active = 0
+        self.refused = 0
+
+    def refusal(self, peer: Any) -> str:
+        """Why a new connection from ``peer`` must be closed, or "" to serve it."""
+        if self.networks:
+            try:
+                address = ipaddress.ip_address(peer[0])
+            except (TypeError, ValueError, IndexError):
+                return f"unknown peer address {peer!r}"
+            mapped = getattr(address, "ipv4_mapped", None)
+            address = mapped or address
+            if not any(address in network for network in self.networks):
+                return "not in allowed_clients"
+        if self.active >= self.max_connections:
+            return f"max_connections ({self.max_connections}) reached"
+        return ""
+
+    def refuse(self, peer: Any, reason: str) -> None:
+        self.refused += 1
+        if self.refused <= 20 or self.refused % 1000 == 0:
+            log.warning("%s: refused connection from %s: %s (%d refused so far)", self.what,
+                        peer, reason, self.refused)
+
+
+class GatedHandler(ServerRequestHandler):
+    """pymodbus's per-connection handler, checked against the server's ``Gate`` on connect."""
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        super().connection_made(transport)
+        gate: Gate | None = getattr(self.server, "gate", None)
+        self._counted = False
+        self._idle: asyncio.TimerHandle | None = None
+        self._last_data = time.monotonic()
+        if gate is None:
+            return
+        peer = transport.get_extra_info("peername")
+        reason = gate.refusal(peer)
+        if reason:
+            gate.refuse(peer, reason)
+            self.close()
+            return
+        gate.active += 1
+        self._counted = True
+        if gate.idle_timeout_s > 0:
+            self._idle = self.loop.call_later(gate.idle_timeout_s, self._check_idle, gate, peer)
+
+    def data_received(self, data: bytes) -> None:
+        now = time.monotonic()
+        elapsed, self._last_data = now - self._last_data, now
+        super().data_received(data)
+        gate: Gate | None = getattr(self.server, "gate", None)
+        if gate is not None and gate.max_requests_per_s > 0 and self.transport is not None:
+            self._throttle(gate, elapsed)
+
+    def _throttle(self, gate: Gate, elapsed: float) -> None:
+        """Token bucket per connection: past the rate, stop reading the socket for a while
+        (TCP backpressure); a flooding client slows itself, the server thread stays idle."""
+        rate = gate.max_requests_per_s
+        burst = max(5.0, rate / 5.0)
+        self._tokens = min(burst, getattr(self, "_tokens", burst) + elapsed * rate) - 1.0
+        if self._tokens < 0:
+            gate.throttled += 1
+            self.transport.pause_reading()
+            self.loop.call_later(-self._tokens / rate, self._resume)
+
+    def _resume(self) -> None:
+        if self.transport is not None and not self.is_closing:
+            self.transport.resume_reading()
+
+    def _check_idle(self, gate: Gate, peer: Any) -> None:
+        silent = time.monotonic() - self._last_data
+        if silent >= gate.idle_timeout_s:
+            log.info("%s: closing connection from %s, silent for %.1f s", gate.what, peer, silent)
+            self.close()
+            self._release()
+            return
+        self._idle = self.loop.call_later(gate.idle_timeout_s - silent, self._check_idle, gate, peer)
+
+    def _release(self) -> None:
+        if getattr(self, "_idle", None) is not None:
+            self._idle.cancel()  # type: ignore[union-attr]
+            self._idle = None
+        if getattr(self, "_counted", False):
+            self._counted = False
+            self.server.gate.active -= 1
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._release()
+        super().connection_lost(exc)
+
+
+def _new_handler(server: Any) -> ServerRequestHandler:
+    """A gated handler; also drops handlers of connections that never completed (a refused TLS
+    handshake never reaches the handler, and pymodbus would keep it forever)."""
+    now = time.monotonic()
+    dead = [key for key, handler in server.active_connections.items()
+            if handler.transport is None and now - getattr(handler, "created", now) > NEVER_MADE_S]
+    for key in dead:
+        del server.active_connections[key]
+    handler = GatedHandler(server, server.trace_packet, server.trace_pdu, server.trace_connect)
+    handler.created = now
+    return handler
+
+
+class GatedTcpServer(ModbusTcpServer):
+    gate: Gate | None = None
+
+    def callback_new_connection(self) -> ServerRequestHandler:
+        return _new_handler(self)
+
+
+class GatedTlsServer(ModbusTlsServer):
+    gate: Gate | None = None
+
+    def callback_new_connection(self) -> ServerRequestHandler:
+        return _new_handler(self)
+
+
+class _LoggedHandshake(ssl.SSLObject):
+    """Logs why a client was refused at the TLS handshake (asyncio keeps that to itself)."""
+
+    gate: Gate | None = None
+
+    def do_handshake(self) -> None:
+        try:
+            super().do_handshake()
+        except (ssl.SSLWantReadError, ssl.SSLWantWriteError):
+            raise
+        except ssl.SSLError as exc:
+            if self.gate is not None:
+                self.gate.refuse("a TLS client", f"handshake failed: {exc.reason or exc}")
+            raise
+
+
+def tls_context(config: ModbusTlsConfig, gate: Gate | None = None) -> ssl.SSLContext:
+    """Server context: TLS 1.2+, our certificate, clients must present one signed by ``ca``."""
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    context.sslobject_class = type("LoggedHandshake", (_LoggedHandshake,), {"gate": gate})
+    context.minimum_version = ssl.TLSVersion.TLSv1_2
+    context.verify_mode = ssl.CERT_REQUIRED
+    for key, load in (("cert", lambda: context.load_cert_chain(config.cert, config.key)),
+                      ("ca", lambda: context.load_verify_locations(cafile=config.ca))):
+        try:
+            load()
+        except (OSError, ssl.SSLError) as exc:
+            path = config.ca if key == "ca" else f"{config.cert} / {config.key}"
+            raise ConfigError(f"outputs.modbus_tls.{key}: cannot load {path}: {exc}") from exc
+    return context
