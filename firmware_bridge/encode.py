@@ -24,6 +24,7 @@ from firmware_bridge.regmap import (
 )
 
 NAN_WORDS = (0x7FC0, 0x0000)  # float32 quiet NaN, high word first
+DISABLED = Result({}, Status.DISABLED, 0.0, None, "disabled")
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,15 +67,21 @@ class Encoder:
         self.size = max(c.address for c in register_map.commands) + 1
         self.map_id = register_map.identity()
 
-    def image(self, state: Published, enabled: Mapping[str, bool] | None = None) -> list[int]:
+    def image(self, state: Published) -> list[int]:
         image = [0] * self.size
         snapshot = state.snapshot
         if snapshot is None:
             return image
         order = self.map.word_order
+        states = {e.name: e.enabled for e in snapshot.system.estimators}
         for block in self.map.blocks:
-            values = self._system(block, state) if block.name == "system" else \
-                self._estimator(block, snapshot.latest.get(block.name), state)
+            if block.name == "system":
+                values = self._system(block, state)
+            else:
+                result = snapshot.latest.get(block.name)
+                if result is None and not states.get(block.name, True):
+                    result = DISABLED  # configured with enabled = false
+                values = self._estimator(block, result, state)
             at = block.base
             for fld in block.fields:
                 chunk = words(values.get(fld.key), fld.dtype, order)
@@ -82,7 +89,6 @@ class Encoder:
                 at += len(chunk)
         for fld in self.map.status_fields:
             image[fld.address] = int(self._command_status(fld, state)) & 0xFFFF
-        states = {e.name: e.enabled for e in snapshot.system.estimators}
         for command in self.map.commands:
             if command.action == "enable":
                 image[command.address] = int(states.get(command.estimator, False))

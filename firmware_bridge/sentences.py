@@ -21,7 +21,7 @@ from typing import Any
 import serial
 
 from appliance.errors import ConfigError
-from appliance.estimator import OutputSpec, Result
+from appliance.estimator import OutputSpec, Result, Status
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.status import Snapshot
 from firmware_bridge.config import SerialConfig
@@ -58,6 +58,7 @@ SYSTEM_FIELDS = (
     ("overruns", "", "ticks that overran"),
     ("estimator_errors", "", "estimator steps that raised"),
 )
+DISABLED = Result({}, Status.DISABLED, 0.0, None, "disabled")
 FORBIDDEN = str.maketrans({c: "_" for c in ",*$\r\n!"})
 
 
@@ -171,10 +172,11 @@ class SerialOutput(Output):
     def lines(self, snapshot: Snapshot, sequences: Mapping[str, int]) -> bytes:
         """All sentences for one period, SYS first."""
         out = [system_sentence(snapshot)] if self.config.system else []
+        off = {e.name for e in snapshot.system.estimators if not e.enabled}
         for name in self.names:
             type_name, outputs = self.info.estimators[name]
-            out.append(estimator_sentence(name, type_name, outputs, snapshot.latest.get(name),
-                                          sequences.get(name, 0)))
+            result = snapshot.latest.get(name) or (DISABLED if name in off else None)
+            out.append(estimator_sentence(name, type_name, outputs, result, sequences.get(name, 0)))
         return b"".join(out)
 
     def _run(self) -> None:

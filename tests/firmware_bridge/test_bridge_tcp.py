@@ -127,3 +127,16 @@ def test_other_unit_ids_get_an_exception(tcp_appliance):
         assert not client.read_input_registers(0, count=1, device_id=1).isError()
     finally:
         client.close()
+
+
+def test_an_estimator_configured_off_reads_disabled():
+    text = ('[estimators.spare]\ntype = "scene_stats"\ncamera = "cam"\nenabled = false\n'
+            "[outputs.modbus_tcp]\nport = 0\n")
+    with running(text) as appliance:
+        port = wait_for(lambda: output(appliance, "ModbusTcpOutput").address, what="listening")[1]
+        client = _client(port)
+        try:
+            assert client.read_input_registers(200, count=1, device_id=1).registers == [Status.DISABLED]
+            assert client.read_holding_registers(9020, count=1, device_id=1).registers == [0]
+        finally:
+            client.close()
