@@ -149,12 +149,12 @@ def _labels(enum: type) -> tuple[str, ...]:
 # system block: (name, dtype, unit, low, high, description, key, labels); consecutive addresses
 SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...]], ...] = (
     ("map_version", "uint16", "", 0, 65535, "layout rules version (this document)", "map_version", ()),
-    ("map_id", "uint16", "", 0, 65535, "CRC-16/CCITT of this map's layout: changes when any "
-     "address moves", "map_id", ()),
     ("heartbeat", "uint16", "", 0, 65535, "loop ticks executed, wraps at 65536", "heartbeat", ()),
     ("appliance_state", "uint16", "", 0, 3, "appliance state", "state", _labels(ApplianceState)),
     ("fault_flags", "uint16", "", 0, 15, "latched faults since the last acknowledge: "
      "1 estimator error, 2 loop overrun, 4 device not OK, 8 degraded", "faults", ()),
+    ("map_id", "uint16", "", 0, 65535, "CRC-16/CCITT of this map's layout: changes when any "
+     "address moves", "map_id", ()),
     ("device_count", "uint16", "", 0, MAX_DEVICES, "devices configured", "device_count", ()),
     ("estimator_count", "uint16", "", 0, 100, "estimator instances configured",
      "estimator_count", ()),

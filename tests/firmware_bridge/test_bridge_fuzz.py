@@ -77,8 +77,8 @@ def test_malformed_frames_never_stop_the_server():
         try:
             assert client.connect()
             first = client.read_input_registers(0, count=3, device_id=1).registers
-            wait_for(lambda: client.read_input_registers(2, count=1, device_id=1).registers[0]
-                     != first[2], what="the heartbeat after the fuzz")
+            wait_for(lambda: client.read_input_registers(1, count=1, device_id=1).registers[0]
+                     != first[1], what="the heartbeat after the fuzz")
         finally:
             client.close()
         assert server.thread.listening.is_set()

@@ -9,7 +9,7 @@ from pymodbus.client import ModbusTcpClient
 
 from tests.firmware_bridge.conftest import output, running, wait_for
 
-READ_HEARTBEAT = struct.pack(">HHHBBHH", 1, 0, 6, 1, 4, 2, 1)  # MBAP + fc4 address 2 count 1
+READ_HEARTBEAT = struct.pack(">HHHBBHH", 1, 0, 6, 1, 4, 1, 1)  # MBAP + fc4 address 1 count 1
 
 
 def _raw(port: int, source: str = "127.0.0.1") -> socket.socket:

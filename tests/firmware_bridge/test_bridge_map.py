@@ -104,7 +104,8 @@ block_bases = ["front=500"]
     by_name = {r["name"]: r for r in document["registers"]}
     assert by_name["front.mean_r"] == {**by_name["front.mean_r"], "address": 506, "type": "float32",
                                        "unit": "DN", "table": "input+holding", "word_order": "CDAB"}
-    assert by_name["system.heartbeat"]["address"] == 2
+    assert by_name["system.heartbeat"]["address"] == 1
+    assert by_name["system.appliance_state"]["address"] == 2
     assert by_name["system.device.cam.state"]["address"] == 40
     assert by_name["front.enable"]["address"] == 9050
     rows = list(csv.DictReader(io.StringIO(_cli("registers", "--format", "csv", "--config", str(path)))))

@@ -57,7 +57,7 @@ def test_mbpoll_reads_the_running_daemon(tmp_path):
     with daemon(tmp_path, "") as port:
         rc, first, _ = read(port, "-t", "3", "-r", "0", "-c", "4")
         assert rc == 0 and first[0] == 1
-        wait_for(lambda: read(port, "-t", "3", "-r", "2")[1].get(2, first[2]) != first[2],
+        wait_for(lambda: read(port, "-t", "3", "-r", "1")[1].get(1, first[1]) != first[1],
                  what="the heartbeat to move")
         rc, block, _ = read(port, "-t", "3:float", "-B", "-r", "106", "-c", "4")
         assert rc == 0 and set(block) == {106, 108, 110, 112}

@@ -41,8 +41,8 @@ def test_rtu_with_mbpoll_and_pymodbus(tmp_path):
         text = f'[outputs.modbus_rtu]\nport = "{server_side}"\nbaud = 19200\nparity = "N"\n'
         with running(text):
             def heartbeat() -> int | None:
-                done = _mbpoll_rtu(client_side, "-t", "3", "-r", "2")
-                found = re.search(r"\[2\]:\s+(\d+)", done.stdout)
+                done = _mbpoll_rtu(client_side, "-t", "3", "-r", "1")
+                found = re.search(r"\[1\]:\s+(\d+)", done.stdout)
                 return int(found.group(1)) if done.returncode == 0 and found else None
 
             first = wait_for(heartbeat, timeout=20, what="an RTU answer")

@@ -25,7 +25,7 @@ def test_heartbeat_and_block_change_between_reads(tcp_appliance):
     try:
         first = client.read_input_registers(0, count=4, device_id=1).registers
         wait_for(lambda: client.read_input_registers(1, count=1, device_id=1).registers[0]
-                 != first[2], what="heartbeat to move")
+                 != first[1], what="heartbeat to move")
         assert first[0] == 1  # map version
         block = wait_for(lambda: (r := client.read_input_registers(100, count=16, device_id=1)
                                   .registers) and r[0] == Status.VALID and r, what="a valid result")

@@ -14,7 +14,7 @@ from appliance.errors import ConfigError
 from tests.firmware_bridge.conftest import output, running, wait_for
 
 ROLE_OID = "1.3.6.1.4.1.50316.802.1"  # Modbus/TCP Security role extension
-READ_HEARTBEAT = bytes.fromhex("000100000006010400020001")
+READ_HEARTBEAT = bytes.fromhex("000100000006010400010001")  # fc4 at 1, count 1
 
 
 def _openssl(*args: str, cwd: Path) -> None:
@@ -79,8 +79,8 @@ def test_tls_admits_only_clients_signed_by_the_ca(pki):
             assert client.connect()
             first = client.read_input_registers(0, count=3, device_id=1).registers
             assert first[0] == 1
-            wait_for(lambda: client.read_input_registers(2, count=1, device_id=1).registers[0]
-                     != first[2], what="the heartbeat over TLS")
+            wait_for(lambda: client.read_input_registers(1, count=1, device_id=1).registers[0]
+                     != first[1], what="the heartbeat over TLS")
         finally:
             client.close()
         assert _refused(port, _context(pki, None))
