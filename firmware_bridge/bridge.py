@@ -9,6 +9,7 @@ a server context from outside its request path through to clients; this does.
 
 from __future__ import annotations
 
+import contextvars
 import logging
 import queue
 from collections.abc import Callable
@@ -26,6 +27,10 @@ from firmware_bridge.regmap import Command, CommandResult, FaultBit, RegisterMap
 
 log = logging.getLogger("fieldsense.bridge")
 READ_CODES = (3, 4, 23)
+# the Modbus/TCP Security role of the client whose request is being served (set per connection
+# by the TLS gate; None over plain TCP and RTU)
+CLIENT_ROLE: contextvars.ContextVar[str | None] = contextvars.ContextVar("modbus_client_role",
+                                                                         default=None)
 BIT_CODES = (1, 2, 5, 15)
 
 
@@ -49,8 +54,10 @@ class Bridge:
     """Register map + current state + command path for one server."""
 
     def __init__(self, register_map: RegisterMap,
-                 command: Callable[[str, str, int], None] | None = None) -> None:
+                 command: Callable[[str, str, int], None] | None = None,
+                 write_roles: tuple[str, ...] = ()) -> None:
         self.map = register_map
+        self.write_roles = write_roles
         self.encoder = Encoder(register_map)
         self._command = command
         self._queue: queue.SimpleQueue[list[tuple[Command, int]]] = queue.SimpleQueue()
@@ -142,6 +149,11 @@ class Bridge:
         return None
 
     def _write(self, address: int, values: list[int]) -> ExcCodes | None:
+        if self.write_roles and CLIENT_ROLE.get() not in self.write_roles:
+            self._rejected += 1
+            log.warning("modbus write at %d refused: client role %r is not in write_roles", address,
+                        CLIENT_ROLE.get())
+            return ExcCodes.ILLEGAL_FUNCTION  # what Modbus/TCP Security says for an unauthorised role
         batch = []
         for offset, value in enumerate(values):
             command = self.map.by_address.get(address + offset)

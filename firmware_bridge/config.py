@@ -85,11 +85,14 @@ class ModbusTcpConfig:
 class ModbusTlsConfig:
     """Modbus/TCP Security: TLS with mutual X.509 authentication (port 802 by convention).
     ``cert``/``key``: the server's PEM certificate and key; ``ca``: the CA that signs clients'
-    certificates (a client without one is refused at the handshake)."""
+    certificates (a client without one is refused at the handshake); ``write_roles``: roles
+    (certificate extension 1.3.6.1.4.1.50316.802.1) whose clients may write commands, others
+    are answered ILLEGAL FUNCTION (empty: any authenticated client)."""
 
     cert: str = ""
     key: str = ""
     ca: str = ""
+    write_roles: tuple[str, ...] = ()
     bind: str = "127.0.0.1"
     port: int = bounded(802, low=0, high=65535, help="TCP port (0: any free port)")
     unit_id: int = bounded(1, low=0, high=255, help="Modbus unit id answered (0: any)")

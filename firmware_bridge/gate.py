@@ -17,10 +17,34 @@ from pymodbus.server import ModbusTcpServer, ModbusTlsServer
 from pymodbus.server.requesthandler import ServerRequestHandler
 
 from appliance.errors import ConfigError
+from firmware_bridge.bridge import CLIENT_ROLE
 from firmware_bridge.config import ModbusTlsConfig
 
 log = logging.getLogger("fieldsense.bridge")
 NEVER_MADE_S = 180.0  # longer than asyncio's TLS handshake timeout (60 s)
+ROLE_OID = "1.3.6.1.4.1.50316.802.1"  # Modbus/TCP Security: the client's role, a UTF8String
+
+
+def certificate_role(der: bytes | None) -> str:
+    """The Modbus/TCP Security role in a DER client certificate, or "" when it carries none."""
+    if not der:
+        return ""
+    from cryptography import x509
+    from cryptography.x509.oid import ObjectIdentifier
+
+    try:
+        extension = x509.load_der_x509_certificate(der).extensions.get_extension_for_oid(
+            ObjectIdentifier(ROLE_OID))
+    except (x509.ExtensionNotFound, ValueError):
+        return ""
+    raw = extension.value.value  # the extension's DER value: a UTF8String (tag 0x0C)
+    if len(raw) < 2 or raw[0] != 0x0C:
+        return ""
+    length, start = raw[1], 2
+    if length & 0x80:  # long form length
+        size = length & 0x7F
+        length, start = int.from_bytes(raw[2:2 + size], "big"), 2 + size
+    return raw[start:start + length].decode("utf-8", "replace")
 
 
 class Gate:
@@ -78,12 +102,18 @@ class GatedHandler(ServerRequestHandler):
             return
         gate.active += 1
         self._counted = True
+        ssl_object = transport.get_extra_info("ssl_object")
+        self._role = certificate_role(ssl_object.getpeercert(binary_form=True)) \
+            if ssl_object is not None else None
+        if ssl_object is not None:
+            log.info("%s: client %s authenticated, role %r", gate.what, peer, self._role)
         if gate.idle_timeout_s > 0:
             self._idle = self.loop.call_later(gate.idle_timeout_s, self._check_idle, gate, peer)
 
     def data_received(self, data: bytes) -> None:
         now = time.monotonic()
         elapsed, self._last_data = now - self._last_data, now
+        CLIENT_ROLE.set(getattr(self, "_role", None))  # seen by the request this data completes
         super().data_received(data)
         gate: Gate | None = getattr(self.server, "gate", None)
         if gate is not None and gate.max_requests_per_s > 0 and self.transport is not None:

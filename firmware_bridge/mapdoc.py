@@ -187,9 +187,10 @@ unit_id = 1                   # requests for other units are ignored (multi-drop
 ```
 
 - TLS: a client without a certificate, or with one from another CA, is refused at the handshake
-  and the reason is logged. The Modbus/TCP Security role extension (OID
-  1.3.6.1.4.1.50316.802.1) is **not** checked: every authenticated client has the rights of a
-  TCP client (reads; command writes when `allow_writes` is on).
+  and the reason is logged. The client's role is read from its certificate (Modbus/TCP Security
+  extension 1.3.6.1.4.1.50316.802.1, a UTF8String) and logged; with
+  `write_roles = ["operator"]` only clients of those roles may write commands, others are
+  answered 01 ILLEGAL FUNCTION. Reads are open to every authenticated client.
 - A malformed frame gets an exception response or is dropped; pymodbus's own messages about
   bad frames are limited to 20 a minute in the log.
 """

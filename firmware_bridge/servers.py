@@ -184,7 +184,8 @@ class ModbusOutput(Output):
     def __init__(self, config: Any, info: ApplianceInfo) -> None:
         super().__init__(config, info)
         self.settings: ModbusConfig = settings_of(info)
-        self.bridge = Bridge(map_for_info(info, self.settings), info.command)
+        self.bridge = Bridge(map_for_info(info, self.settings), info.command,
+                             tuple(getattr(config, "write_roles", ())))
         self.thread = ServerThread(f"modbus-{self.what}", f"modbus {self.what}", self._make_server)
 
     async def _make_server(self) -> Any:

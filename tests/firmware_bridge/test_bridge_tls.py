@@ -45,6 +45,7 @@ def pki(tmp_path_factory) -> Path:
     client_ext = f"extendedKeyUsage=clientAuth\n{ROLE_OID}=ASN1:UTF8String:operator\n"
     _signed(directory, "operator", "ca", client_ext)
     _signed(directory, "intruder", "rogue_ca", client_ext)
+    _signed(directory, "viewer", "ca", client_ext.replace("operator", "viewer"))
     return directory
 
 
@@ -86,6 +87,44 @@ def test_tls_admits_only_clients_signed_by_the_ca(pki):
         assert _refused(port, _context(pki, None))
         assert _refused(port, _context(pki, "intruder"))
         assert server.gate.refused == 2
+
+
+def test_only_listed_roles_may_write(pki):
+    text = (f'[outputs.modbus]\nallow_writes = true\n[outputs.modbus_tls]\nport = 0\n'
+            f'cert = "{pki / "server.pem"}"\nkey = "{pki / "server.key"}"\nca = "{pki / "ca.pem"}"\n'
+            'write_roles = ["operator"]\n')
+    with running(text) as appliance:
+        port = wait_for(lambda: output(appliance, "ModbusTlsOutput").address, what="listening")[1]
+        viewer = ModbusTlsClient("127.0.0.1", port=port, sslctx=_context(pki, "viewer"), timeout=3)
+        operator = ModbusTlsClient("127.0.0.1", port=port, sslctx=_context(pki, "operator"), timeout=3)
+        try:
+            assert viewer.connect() and operator.connect()
+            assert not viewer.read_input_registers(0, count=2, device_id=1).isError()
+            reply = viewer.write_register(9010, 0, device_id=1)
+            assert reply.isError() and reply.exception_code == 1  # unauthorised role
+            assert not operator.write_register(9010, 0, device_id=1).isError()
+            wait_for(lambda: not appliance.loop.runners[0].enabled, what="the operator's command")
+            reply = viewer.write_register(9010, 1, device_id=1)
+            assert reply.isError() and reply.exception_code == 1
+        finally:
+            viewer.close()
+            operator.close()
+
+
+def test_the_role_is_read_from_the_certificate(pki):
+    from cryptography import x509
+    from cryptography.hazmat.primitives.serialization import Encoding
+
+    from firmware_bridge.gate import certificate_role
+
+    def der(name: str) -> bytes:
+        return x509.load_pem_x509_certificate((pki / f"{name}.pem").read_bytes()).public_bytes(
+            Encoding.DER)
+
+    assert certificate_role(der("operator")) == "operator"
+    assert certificate_role(der("viewer")) == "viewer"
+    assert certificate_role(der("server")) == ""
+    assert certificate_role(None) == ""
 
 
 def test_tls_files_that_do_not_load_are_config_errors(pki, tmp_path):
