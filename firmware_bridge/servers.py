@@ -131,12 +131,16 @@ class ServerThread:
 
     async def _serve(self) -> None:
         self._stop = asyncio.Event()
+        failures = 0
         while not self._stop.is_set():
             try:
                 self.server = await self._factory()
                 await self.server.serve_forever(background=True)
             except (RuntimeError, OSError) as exc:
-                log.error("%s: cannot listen (%s); retrying every %.0f s", self.what, exc, RETRY_S)
+                failures += 1
+                if failures <= 3 or failures % 60 == 0:  # then every 5 minutes
+                    log.error("%s: cannot listen (%s; %d attempts); retrying every %.0f s",
+                              self.what, exc, failures, RETRY_S)
                 self._tried.set()
                 self.server = None
                 with contextlib.suppress(TimeoutError):
