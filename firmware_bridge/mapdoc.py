@@ -142,7 +142,8 @@ machine-readable contract: every register's name, address, type and unit).
   `sequence` names.
 - **Gaps** (addresses outside every block) answer exception 02 ILLEGAL DATA ADDRESS, also when
   a read runs off the end of a block. Coil and discrete-input functions (1, 2, 5, 15) answer
-  01 ILLEGAL FUNCTION. Writes to anything but a command register answer 02.
+  01 ILLEGAL FUNCTION. Writes to anything but a command register answer 02; the command
+  registers are holding registers only (function 4 there answers 02).
 
 ## Command area (holding registers from {command_base})
 
@@ -177,6 +178,7 @@ port = 802                    # by convention; same keys as modbus_tcp, plus:
 cert = "/etc/fieldsense/server.pem"
 key = "/etc/fieldsense/server.key"
 ca = "/etc/fieldsense/clients-ca.pem"   # clients must present a certificate this CA signed
+write_roles = ["operator"]    # roles that may write commands; empty: any authenticated client
 
 [outputs.modbus_rtu]          # Modbus RTU, 8 data bits
 port = "/dev/ttyUSB0"
