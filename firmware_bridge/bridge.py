@@ -18,7 +18,6 @@ from typing import Any
 from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from appliance.errors import FieldsenseError
 from appliance.status import Snapshot
 from drivers.base import DeviceState
 from firmware_bridge.config import COMMAND_BASE, ModbusConfig
@@ -85,7 +84,7 @@ class Bridge:
             except queue.Empty:
                 break
             for command, value in batch:
-                ok = self._execute(command, value, snapshot)
+                ok = self._execute(command, value)
                 if command.action == "acknowledge" and ok:
                     faults = current_faults(snapshot, self._previous)
                 result = CommandResult.DONE if ok else CommandResult.FAILED
@@ -102,7 +101,7 @@ class Bridge:
         if self.publish_hook is not None:
             self.publish_hook(snapshot)
 
-    def _execute(self, command: Command, value: int, snapshot: Snapshot) -> bool:
+    def _execute(self, command: Command, value: int) -> bool:
         if command.action == "acknowledge":
             log.info("modbus command: faults acknowledged")
             return True
@@ -111,7 +110,7 @@ class Bridge:
             return False
         try:
             self._command(command.action, command.estimator, value)
-        except (FieldsenseError, KeyError, ValueError) as exc:
+        except Exception as exc:  # an estimator's command code must not break the bridge
             log.error("modbus command %s=%d failed: %s", command.name, value, exc)
             return False
         log.info("modbus command %s=%d done", command.name, value)
