@@ -66,7 +66,8 @@ class ModbusTcpConfig:
     networks whose clients are served (empty: any); connections beyond ``max_connections`` or
     from elsewhere are closed at once and logged; ``idle_timeout_s``: a connection silent this
     long is closed (0: never); ``max_requests_per_s``: a connection sending faster is read more
-    slowly (its requests wait in TCP buffers), so a flooding client cannot load the appliance."""
+    slowly (its requests wait in TCP buffers), so a flooding client cannot load the appliance;
+    ``max_total_requests_per_s`` caps all connections together the same way."""
 
     bind: str = "127.0.0.1"
     port: int = bounded(5020, low=0, high=65535, help="TCP port (0: any free port)")
@@ -76,6 +77,8 @@ class ModbusTcpConfig:
     idle_timeout_s: float = bounded(60.0, low=0.0, help="close connections silent this long (0: never)")
     max_requests_per_s: float = bounded(100.0, low=0.0, help="per connection; beyond it the "
                                         "server stops reading that socket for a while (0: no limit)")
+    max_total_requests_per_s: float = bounded(500.0, low=0.0, help="all connections together "
+                                              "(0: no limit)")
 
     def __post_init__(self) -> None:
         _check_networks(self.allowed_clients)
@@ -101,6 +104,8 @@ class ModbusTlsConfig:
     idle_timeout_s: float = bounded(60.0, low=0.0, help="close connections silent this long (0: never)")
     max_requests_per_s: float = bounded(100.0, low=0.0, help="per connection; beyond it the "
                                         "server stops reading that socket for a while (0: no limit)")
+    max_total_requests_per_s: float = bounded(500.0, low=0.0, help="all connections together "
+                                              "(0: no limit)")
 
     def __post_init__(self) -> None:
         for key in ("cert", "key", "ca"):

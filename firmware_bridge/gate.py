@@ -47,16 +47,40 @@ def certificate_role(der: bytes | None) -> str:
     return raw[start:start + length].decode("utf-8", "replace")
 
 
+class TokenBucket:
+    """``rate`` requests a second with bursts of ``burst``; ``take(now)`` spends one token and
+    says how long (s) to wait before the next one may be read (0: go on)."""
+
+    def __init__(self, rate: float, burst: float) -> None:
+        self.rate, self.burst, self.tokens = rate, burst, burst
+        self.stamp: float | None = None
+
+    def take(self, now: float) -> float:
+        if self.rate <= 0:
+            return 0.0
+        if self.stamp is not None:
+            self.tokens = min(self.burst, self.tokens + (now - self.stamp) * self.rate)
+        self.stamp = now
+        self.tokens -= 1.0
+        return -self.tokens / self.rate if self.tokens < 0 else 0.0
+
+
+def _burst(rate: float) -> float:
+    return max(5.0, rate / 5.0)
+
+
 class Gate:
     """Who may connect: allowed networks, connection limit, idle timeout; counts refusals."""
 
     def __init__(self, what: str, allowed: tuple[str, ...], max_connections: int,
-                 idle_timeout_s: float, max_requests_per_s: float = 0.0) -> None:
+                 idle_timeout_s: float, max_requests_per_s: float = 0.0,
+                 max_total_requests_per_s: float = 0.0) -> None:
         self.what = what
         self.networks = [ipaddress.ip_network(n, strict=False) for n in allowed]
         self.max_connections = max_connections
         self.idle_timeout_s = idle_timeout_s
         self.max_requests_per_s = max_requests_per_s
+        self.total = TokenBucket(max_total_requests_per_s, _burst(max_total_requests_per_s))
         self.throttled = 0
         self.active = 0
         self.refused = 0
@@ -112,23 +136,27 @@ class GatedHandler(ServerRequestHandler):
 
     def data_received(self, data: bytes) -> None:
         now = time.monotonic()
-        elapsed, self._last_data = now - self._last_data, now
+        self._last_data = now
         CLIENT_ROLE.set(getattr(self, "_role", None))  # seen by the request this data completes
         super().data_received(data)
         gate: Gate | None = getattr(self.server, "gate", None)
-        if gate is not None and gate.max_requests_per_s > 0 and self.transport is not None:
-            self._throttle(gate, elapsed)
+        if gate is not None and self.transport is not None:
+            self._throttle(gate, now)
 
-    def _throttle(self, gate: Gate, elapsed: float) -> None:
-        """Token bucket per connection: past the rate, stop reading the socket for a while
-        (TCP backpressure); a flooding client slows itself, the server thread stays idle."""
-        rate = gate.max_requests_per_s
-        burst = max(5.0, rate / 5.0)
-        self._tokens = min(burst, getattr(self, "_tokens", burst) + elapsed * rate) - 1.0
-        if self._tokens < 0:
+    def _throttle(self, gate: Gate, now: float) -> None:
+        """Token buckets per connection and per server: past either rate, stop reading this
+        socket for a while (TCP backpressure); flooding clients slow themselves down and the
+        server thread stays idle."""
+        bucket = getattr(self, "_bucket", None)
+        if bucket is None:
+            bucket = self._bucket = TokenBucket(gate.max_requests_per_s,
+                                                _burst(gate.max_requests_per_s))
+        bucket.rate = gate.max_requests_per_s
+        wait = max(bucket.take(now), gate.total.take(now))
+        if wait > 0:
             gate.throttled += 1
             self.transport.pause_reading()
-            self.loop.call_later(-self._tokens / rate, self._resume)
+            self.loop.call_later(wait, self._resume)
 
     def _resume(self) -> None:
         if self.transport is not None and not self.is_closing:

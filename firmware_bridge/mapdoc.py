@@ -172,6 +172,7 @@ allowed_clients = ["192.168.10.0/24"]   # CIDR networks; empty: any. Others are 
 max_connections = 16          # more are closed at once, logged
 idle_timeout_s = 60.0         # a connection silent this long is closed (0: never)
 max_requests_per_s = 100.0    # per connection; past it the socket is read more slowly (0: no limit)
+max_total_requests_per_s = 500.0  # all connections together, the same way
 
 [outputs.modbus_tls]          # Modbus/TCP Security: TLS 1.2+ with mutual X.509 authentication
 port = 802                    # by convention; same keys as modbus_tcp, plus:

@@ -217,7 +217,8 @@ class ModbusTcpOutput(ModbusOutput):
     def __init__(self, config: ModbusTcpConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
         self.gate = Gate("modbus tcp", config.allowed_clients, config.max_connections,
-                         config.idle_timeout_s, config.max_requests_per_s)
+                         config.idle_timeout_s, config.max_requests_per_s,
+                         config.max_total_requests_per_s)
 
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
@@ -234,7 +235,8 @@ class ModbusTlsOutput(ModbusOutput):
     def __init__(self, config: ModbusTlsConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
         self.gate = Gate("modbus tls", config.allowed_clients, config.max_connections,
-                         config.idle_timeout_s, config.max_requests_per_s)
+                         config.idle_timeout_s, config.max_requests_per_s,
+                         config.max_total_requests_per_s)
         self.sslctx = tls_context(config, self.gate)
 
     async def _make_server(self) -> Any:

@@ -128,11 +128,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                        "errors": sum(p["errors"] for p in polls),
                        "rtt_median_ms": float(np.median([p["rtt_median_ms"] for p in polls])),
                        "rtt_p99_ms": max(p["rtt_p99_ms"] for p in polls)}
-            limit, server.gate.max_requests_per_s = server.gate.max_requests_per_s, 0.0
+            limit, total = server.gate.max_requests_per_s, server.gate.total.rate
+            server.gate.max_requests_per_s = server.gate.total.rate = 0.0  # the probe polls fast
             published.clear()
             probed, probe = _loaded_phase(appliance, port, args, args.clients, args.probe_ms)
             flood_free, flood_free_client = _loaded_phase(appliance, port, args, 0, -1)
-            server.gate.max_requests_per_s = limit
+            server.gate.max_requests_per_s, server.gate.total.rate = limit, total
             flood, flood_client = _loaded_phase(appliance, port, args, 0, -1)
         finally:
             appliance.stop()
@@ -171,8 +172,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"one client flooding back to back, no rate limit: {flood_free_client['reads_per_s']:.0f} "
         f"reads/s served; loop {flood_free['rate_hz']:.2f} ticks/s, p99 tick "
         f"{flood_free['p99_tick_ms']:.2f} ms",
-        f"the same flood with max_requests_per_s = {limit:g}: {flood_client['reads_per_s']:.0f} "
-        f"reads/s served; loop {flood['rate_hz']:.2f} ticks/s, p99 tick {flood['p99_tick_ms']:.2f} ms",
+        f"the same flood with max_requests_per_s = {limit:g} (total {total:g}): "
+        f"{flood_client['reads_per_s']:.0f} reads/s served; loop {flood['rate_hz']:.2f} ticks/s, "
+        f"p99 tick {flood['p99_tick_ms']:.2f} ms",
     ]
     for phase in (probed, flood_free, flood):
         phase.pop("tick_s")

@@ -96,3 +96,13 @@ def test_silent_connections_are_closed():
         finally:
             sock.close()
         wait_for(lambda: server.gate.active == 0, what="the slot to free")
+
+
+def test_token_bucket_paces_requests():
+    from firmware_bridge.gate import TokenBucket
+
+    bucket = TokenBucket(rate=100.0, burst=5.0)
+    waits = [bucket.take(0.0) for _ in range(7)]
+    assert waits[:5] == [0.0] * 5 and waits[5] == 0.01 and waits[6] == 0.02
+    assert bucket.take(1.0) == 0.0  # refilled, up to the burst
+    assert TokenBucket(rate=0.0, burst=5.0).take(0.0) == 0.0  # 0: no limit
