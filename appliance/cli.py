@@ -14,10 +14,10 @@ from appliance.errors import ConfigError, FieldsenseError
 COMMANDS: dict[str, str] = {
     "run": "appliance.commands.run",
     "check-config": "appliance.commands.check_config",
-    "bench": "appliance.commands.bench",
-    "simulate": "appliance.commands.simulate",
     "registers": "appliance.commands.registers",
     "sentences": "appliance.commands.sentences",
+    "bench": "appliance.commands.bench",
+    "simulate": "appliance.commands.simulate",
 }
 
 

@@ -2,6 +2,6 @@
 
 # bench name -> module with ``add_arguments(parser)`` and ``run(args) -> dict``
 BENCHES: dict[str, str] = {
-    "loop": "appliance.bench.loop",
     "bridge": "appliance.bench.bridge",
+    "loop": "appliance.bench.loop",
 }
