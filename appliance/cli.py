@@ -15,6 +15,8 @@ from appliance.errors import ConfigError, FieldsenseError
 COMMANDS: dict[str, str] = {
     "run": "appliance.commands.run",
     "check-config": "appliance.commands.check_config",
+    "registers": "appliance.commands.registers",
+    "sentences": "appliance.commands.sentences",
     "bench": "appliance.commands.bench",
     "simulate": "appliance.commands.simulate",
     "soak": "appliance.commands.soak",

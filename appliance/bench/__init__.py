@@ -2,6 +2,7 @@
 
 # bench name -> module with ``add_arguments(parser)`` and ``run(args) -> dict``
 BENCHES: dict[str, str] = {
+    "bridge": "appliance.bench.bridge",
     "loop": "appliance.bench.loop",
     "gesture": "appliance.bench.gesture",
 }

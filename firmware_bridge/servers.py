@@ -1,0 +1,272 @@
+"""Modbus servers as appliance outputs: TCP, TCP with TLS (Modbus/TCP Security) and RTU.
+
+Each server runs on an asyncio loop in its own thread beside the fixed-rate loop; the loop's
+``publish`` only swaps in a new immutable state (see ``bridge``). A server that cannot listen
+(port taken, serial adapter missing) logs why and retries; the appliance keeps running.
+TCP connections from outside ``allowed_clients``, beyond ``max_connections`` or silent for
+``idle_timeout_s`` are closed at once and logged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+from pymodbus.exceptions import NoSuchIdException
+from pymodbus.server import ModbusSerialServer
+from pymodbus.simulator import SimDevice
+from pymodbus.simulator.simcore import SimCore
+
+from appliance.errors import OutputError
+from appliance.outputs.base import ApplianceInfo, Output
+from appliance.status import Snapshot
+from firmware_bridge.bridge import Bridge, settings_of
+from firmware_bridge.config import ModbusConfig, ModbusRtuConfig, ModbusTcpConfig, ModbusTlsConfig
+from firmware_bridge.gate import Gate, GatedTcpServer, GatedTlsServer, tls_context
+from firmware_bridge.regmap import map_for_info
+
+# the config classes are named here too: OUTPUTS takes a section's config and output from one module
+__all__ = ["ModbusConfig", "ModbusRtuConfig", "ModbusRtuOutput", "ModbusSettingsOutput",
+           "ModbusTcpConfig", "ModbusTcpOutput", "ModbusTlsConfig", "ModbusTlsOutput", "ServerThread"]
+
+log = logging.getLogger("fieldsense.bridge")
+RETRY_S = 5.0
+
+
+class LogBudget(logging.Filter):
+    """Passes at most ``budget`` records per ``window_s`` (pymodbus logs every bad frame at
+    ERROR, so a client sending garbage would otherwise flood the journal); says how many it
+    dropped when the next window opens."""
+
+    def __init__(self, budget: int = 20, window_s: float = 60.0) -> None:
+        super().__init__()
+        self.budget, self.window_s = budget, window_s
+        self.window_start, self.passed, self.dropped = float("-inf"), 0, 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        now = time.monotonic()
+        if now - self.window_start >= self.window_s:
+            if self.dropped:
+                log.warning("%d pymodbus messages suppressed in the last %.0f s", self.dropped,
+                            self.window_s)
+            self.window_start, self.passed, self.dropped = now, 0, 0
+        if self.passed < self.budget:
+            self.passed += 1
+            return True
+        self.dropped += 1
+        return False
+
+
+PYMODBUS_LOG_BUDGET = LogBudget()
+
+
+class UnitCore(SimCore):
+    """pymodbus's datastore for SimDevices, raising NoSuchIdException for a unit id it does
+    not serve (pymodbus 3.16 raises KeyError there and answers "device failure" with a traceback
+    in the log). The server then answers 0x0B (gateway target failed to respond) over TCP, and
+    stays silent over RTU, where another unit on the line may be the one addressed."""
+
+    def _check(self, device_id: int) -> None:
+        if device_id not in self.devices and 0 not in self.devices:
+            raise NoSuchIdException(f"unit id {device_id} is not served")
+
+    async def async_getValues(self, device_id: int, func_code: int, address: int,
+                              count: int = 1) -> Any:
+        self._check(device_id)
+        return await super().async_getValues(device_id, func_code, address, count)
+
+    async def async_setValues(self, device_id: int, func_code: int, address: int,
+                              values: Any) -> Any:
+        self._check(device_id)
+        return await super().async_setValues(device_id, func_code, address, values)
+
+
+def serve_unit(server: Any, device: SimDevice) -> Any:
+    server.context = UnitCore(device)
+    return server
+
+
+class ServerThread:
+    """An asyncio loop in a thread serving one pymodbus server made by ``factory``."""
+
+    def __init__(self, name: str, what: str, factory: Callable[[], Awaitable[Any]]) -> None:
+        self.name = name
+        self.what = what
+        self._factory = factory
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self._tried = threading.Event()
+        self.listening = threading.Event()
+        self.server: Any = None
+
+    def start(self, timeout: float = 10.0) -> None:
+        """Start; returns after the first attempt to listen (success or not)."""
+        logging.getLogger("pymodbus.logging").addFilter(PYMODBUS_LOG_BUDGET)
+        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
+        self._thread.start()
+        if not self._tried.wait(timeout):
+            raise OutputError(f"{self.what}: server did not start within {timeout} s")
+
+    def _run(self) -> None:
+        loop = asyncio.new_event_loop()
+        asyncio.set_event_loop(loop)
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._serve())
+            pending = [t for t in asyncio.all_tasks(loop) if not t.done()]
+            for task in pending:
+                task.cancel()
+            if pending:
+                loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+        finally:
+            asyncio.set_event_loop(None)
+            loop.close()
+            self._tried.set()
+
+    async def _serve(self) -> None:
+        self._stop = asyncio.Event()
+        failures = 0
+        while not self._stop.is_set():
+            try:
+                self.server = await self._factory()
+                await self.server.serve_forever(background=True)
+            except (RuntimeError, OSError) as exc:
+                failures += 1
+                if failures <= 3 or failures % 60 == 0:  # then every 5 minutes
+                    log.error("%s: cannot listen (%s; %d attempts); retrying every %.0f s",
+                              self.what, exc, failures, RETRY_S)
+                self._tried.set()
+                self.server = None
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._stop.wait(), RETRY_S)
+                continue
+            self.listening.set()
+            self._tried.set()
+            log.info("%s: serving on %s", self.what, self.address_text())
+            await self._stop.wait()
+        if self.server is not None:
+            await self.server.shutdown()
+
+    def address_text(self) -> str:
+        address = self.address
+        return f"{address[0]}:{address[1]}" if address else "?"
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        """(host, port) a TCP server listens on, once listening."""
+        transport = getattr(self.server, "transport", None)
+        sockets = getattr(transport, "sockets", None)
+        if not sockets:
+            return None
+        host, port = sockets[0].getsockname()[:2]
+        return host, port
+
+    def close(self) -> None:
+        thread, loop, stop = self._thread, self._loop, self._stop
+        if thread is None:
+            return
+        self._thread = None
+        if loop is not None and stop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+                loop.call_soon_threadsafe(stop.set)
+        thread.join(timeout=10.0)
+        if thread.is_alive():
+            log.error("%s: server thread did not stop", self.what)
+
+
+class ModbusOutput(Output):
+    """Base of the server outputs: one bridge (map, state, commands) and one server thread."""
+
+    what = "modbus"
+
+    def __init__(self, config: Any, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        self.settings: ModbusConfig = settings_of(info)
+        self.bridge = Bridge(map_for_info(info, self.settings), info.command,
+                             tuple(getattr(config, "write_roles", ())))
+        self.thread = ServerThread(f"modbus-{self.what}", f"modbus {self.what}", self._make_server)
+
+    async def _make_server(self) -> Any:
+        raise NotImplementedError
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def publish(self, snapshot: Snapshot) -> None:
+        self.bridge.publish(snapshot)
+
+    def close(self) -> None:
+        self.thread.close()
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        return self.thread.address
+
+
+class ModbusTcpOutput(ModbusOutput):
+    """``[outputs.modbus_tcp]``."""
+
+    what = "tcp"
+
+    def __init__(self, config: ModbusTcpConfig, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        self.gate = Gate("modbus tcp", config.allowed_clients, config.max_connections,
+                         config.idle_timeout_s, config.max_requests_per_s,
+                         config.max_total_requests_per_s)
+
+    async def _make_server(self) -> Any:
+        device = self.bridge.device(self.config.unit_id)
+        server = GatedTcpServer(device, address=(self.config.bind, self.config.port))
+        server.gate = self.gate
+        return serve_unit(server, device)
+
+
+class ModbusTlsOutput(ModbusOutput):
+    """``[outputs.modbus_tls]``: Modbus/TCP Security with mutual certificate authentication."""
+
+    what = "tls"
+
+    def __init__(self, config: ModbusTlsConfig, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        self.gate = Gate("modbus tls", config.allowed_clients, config.max_connections,
+                         config.idle_timeout_s, config.max_requests_per_s,
+                         config.max_total_requests_per_s)
+        self.sslctx = tls_context(config, self.gate)
+
+    async def _make_server(self) -> Any:
+        device = self.bridge.device(self.config.unit_id)
+        server = GatedTlsServer(device, address=(self.config.bind, self.config.port),
+                                sslctx=self.sslctx)
+        server.gate = self.gate
+        return serve_unit(server, device)
+
+
+class ModbusRtuOutput(ModbusOutput):
+    """``[outputs.modbus_rtu]``: Modbus RTU on a serial port."""
+
+    what = "rtu"
+
+    async def _make_server(self) -> Any:
+        config: ModbusRtuConfig = self.config
+        device = self.bridge.device(config.unit_id)
+        server = ModbusSerialServer(device, port=config.port, baudrate=config.baud,
+                                    parity=config.parity, stopbits=config.stopbits, bytesize=8,
+                                    ignore_missing_devices=True)
+        return serve_unit(server, device)
+
+    @property
+    def address(self) -> tuple[str, int] | None:
+        return None
+
+
+class ModbusSettingsOutput(Output):
+    """``[outputs.modbus]`` holds the map settings the servers share; it serves nothing itself."""
+
+    def publish(self, snapshot: Snapshot) -> None:
+        return None
