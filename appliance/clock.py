@@ -6,6 +6,7 @@ epoch time (timestamps that leave the appliance).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Protocol
@@ -46,17 +47,18 @@ class SimClock:
     (simulated devices' readers) are waited for: before the owner moves time on, each of them
     must be asleep with a deadline in the future, so a simulated camera delivers every frame
     that falls due, in lockstep with the loop, however fast simulated time runs. A participant
-    busy outside the clock (a real-time backoff) is waited for at most ``lockstep_timeout_s``
+    stuck outside the clock is waited for at most ``lockstep_timeout_s``
     seconds of real time. ``wall()`` is ``epoch + now()``.
     """
 
     def __init__(self, start: float = 0.0, epoch: float = 1_767_225_600.0,
-                 lockstep_timeout_s: float = 1.0) -> None:
+                 lockstep_timeout_s: float = 10.0) -> None:
         self._now = start
         self._epoch = epoch
         self._cond = threading.Condition()
         self._asleep: dict[int, float | None] = {}  # participant -> its deadline (None: busy)
         self.lockstep_timeout_s = lockstep_timeout_s
+        self.lockstep_timeouts = 0
         self.owner: int | None = None
 
     def now(self) -> float:
@@ -110,7 +112,13 @@ class SimClock:
                 self._now = deadline
                 self._cond.notify_all()
             limit = time.monotonic() + self.lockstep_timeout_s
-            while not self._caught_up() and time.monotonic() < limit:
+            while not self._caught_up():
+                if time.monotonic() > limit:
+                    self.lockstep_timeouts += 1
+                    logging.getLogger("fieldsense.clock").warning(
+                        "simulated clock: a device reader took over %.0f s of real time; "
+                        "moving on without it", self.lockstep_timeout_s)
+                    break
                 self._cond.wait(0.005)
 
     def _caught_up(self) -> bool:
