@@ -1,0 +1,108 @@
+"""Features for stereo egomotion (OpenCV building blocks): FAST corners in the left image kept
+by spatial buckets, stereo matches along the epipolar line of a rectified pair (pyramidal KLT
+checked to stay on the row), and forward-backward pyramidal KLT tracking into the next frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FeatureParams:
+    fast_threshold: int = 12  # FAST intensity threshold (DN)
+    bucket_px: int = 48  # side of a bucket (px)
+    per_bucket: int = 4  # strongest corners kept per bucket
+    window_px: int = 21  # KLT window side (px)
+    levels: int = 4  # KLT pyramid levels above the base
+    forward_backward_px: float = 1.0  # max forward-backward KLT disagreement (px)
+    epipolar_px: float = 1.0  # max row difference of a stereo match (px)
+    min_disparity_px: float = 0.5  # closer to infinity than this: not triangulated
+
+
+KLT_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+
+
+def grey(image: np.ndarray) -> np.ndarray:
+    """8-bit grey image from grey or BGR input."""
+    if image.ndim == 3:
+        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    if image.dtype != np.uint8:
+        image = cv2.convertScaleAbs(image)
+    return image
+
+
+def bucket(points: np.ndarray, strength: np.ndarray, shape: tuple[int, int], bucket_px: int,
+           per_bucket: int) -> np.ndarray:
+    """Indices of the ``per_bucket`` strongest ``points`` (N, 2) in each ``bucket_px`` square."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=int)
+    columns = int(np.ceil(shape[1] / bucket_px))
+    cell = (points[:, 1] // bucket_px).astype(int) * columns + (points[:, 0] // bucket_px).astype(int)
+    order = np.lexsort((-strength, cell))
+    sorted_cells = cell[order]
+    first = np.searchsorted(sorted_cells, sorted_cells, side="left")
+    rank = np.arange(len(order)) - first
+    return order[rank < per_bucket]
+
+
+def detect(image: np.ndarray, params: FeatureParams, occupied: np.ndarray | None = None) -> np.ndarray:
+    """Bucketed FAST corners (N, 2) float32; ``occupied`` (M, 2) points count against buckets."""
+    detector = cv2.FastFeatureDetector_create(params.fast_threshold, True)
+    keypoints = detector.detect(image)
+    if not keypoints:
+        return np.zeros((0, 2), np.float32)
+    points = np.array([k.pt for k in keypoints], np.float32)
+    strength = np.array([k.response for k in keypoints], np.float32)
+    border = params.window_px // 2 + 1
+    h, w = image.shape[:2]
+    inside = ((points[:, 0] >= border) & (points[:, 0] < w - border)
+              & (points[:, 1] >= border) & (points[:, 1] < h - border))
+    points, strength = points[inside], strength[inside]
+    if occupied is not None and len(occupied):
+        points = np.vstack([occupied.astype(np.float32), points])
+        strength = np.concatenate([np.full(len(occupied), np.inf, np.float32), strength])
+        keep = bucket(points, strength, (h, w), params.bucket_px, params.per_bucket)
+        keep = keep[keep >= len(occupied)]
+        return points[keep]
+    return points[bucket(points, strength, (h, w), params.bucket_px, params.per_bucket)]
+
+
+def _klt(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,
+         guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    flags = cv2.OPTFLOW_USE_INITIAL_FLOW if guess is not None else 0
+    nxt = guess.astype(np.float32).copy() if guess is not None else None
+    moved, status, _ = cv2.calcOpticalFlowPyrLK(
+        image0, image1, points.reshape(-1, 1, 2).astype(np.float32), nxt,
+        winSize=(params.window_px, params.window_px), maxLevel=params.levels,
+        criteria=KLT_CRITERIA, flags=flags)
+    return moved.reshape(-1, 2), status.reshape(-1).astype(bool)
+
+
+def track(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,
+          guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Forward-backward KLT of ``points`` (N, 2) from ``image0`` into ``image1``: the positions
+    (N, 2) and a mask of tracks that return within ``forward_backward_px`` and stay inside."""
+    if len(points) == 0:
+        return np.zeros((0, 2), np.float32), np.zeros(0, bool)
+    forward, ok_f = _klt(image0, image1, points, params, guess)
+    backward, ok_b = _klt(image1, image0, forward, params, points)
+    h, w = image1.shape[:2]
+    ok = (ok_f & ok_b & (np.linalg.norm(backward - points, axis=1) < params.forward_backward_px)
+          & (forward[:, 0] >= 0) & (forward[:, 0] < w - 1) & (forward[:, 1] >= 0)
+          & (forward[:, 1] < h - 1))
+    return forward, ok
+
+
+def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray,
+                 params: FeatureParams) -> tuple[np.ndarray, np.ndarray]:
+    """Matches (N, 2) in the right image of left-image ``points`` along their epipolar row, and a
+    mask of those within ``epipolar_px`` of the row with disparity >= ``min_disparity_px``."""
+    matched, ok = track(left, right, points, params)
+    if len(points) == 0:
+        return matched, ok
+    disparity = points[:, 0] - matched[:, 0]
+    ok &= (np.abs(matched[:, 1] - points[:, 1]) < params.epipolar_px) & (disparity >= params.min_disparity_px)
+    return matched, ok

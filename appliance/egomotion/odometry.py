@@ -1,0 +1,126 @@
+"""Frame-to-key-frame stereo odometry: features of the key frame are triangulated, tracked into
+each new pair, and the robust solver gives the motion. The key frame moves on only when the rig
+has moved (median image motion of the inliers above ``still_px``), so standing still adds no drift.
+Too few inliers: status ``lost``, the previous motion is assumed and the key frame restarts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from appliance.egomotion import features, robust, twist
+from appliance.egomotion.features import FeatureParams
+from appliance.egomotion.rig import StereoRig
+from appliance.egomotion.robust import RansacParams
+
+
+class Motion(StrEnum):
+    START = "start"
+    MOVED = "moved"
+    STILL = "still"
+    LOST = "lost"
+
+
+@dataclass(frozen=True)
+class OdometryParams:
+    features: FeatureParams = field(default_factory=FeatureParams)
+    ransac: RansacParams = field(default_factory=RansacParams)
+    scaling: bool = True  # paper 10 eq. 7-8
+    min_inliers: int = 12  # fewer: lost
+    still_px: float = 0.3  # median inlier image motion (px) below which the rig counts as still
+    seed: int = 0
+
+
+@dataclass
+class KeyFrame:
+    left: np.ndarray
+    right: np.ndarray
+    pixels: np.ndarray  # (N, 2) left image
+    pixels_right: np.ndarray  # (N, 2)
+    points: np.ndarray  # (N, 3) left camera frame
+    pose: np.ndarray  # (4, 4) camera to origin
+
+
+@dataclass(frozen=True)
+class Step:
+    """One frame's result: ``pose`` (camera to origin), ``increment`` (this camera in the
+    previous frame's camera frame), status, inliers, RMS reprojection error (px), covariance of
+    the motion since the key frame (6x6, v then w), features tracked."""
+
+    pose: np.ndarray
+    increment: np.ndarray
+    motion: Motion
+    inliers: int
+    reprojection_px: float
+    covariance: np.ndarray
+    tracked: int
+
+
+class StereoOdometry:
+    """Feed rectified pairs with ``process``; poses are of the left camera in the origin frame."""
+
+    def __init__(self, rig: StereoRig, params: OdometryParams | None = None) -> None:
+        self.rig = rig
+        self.params = params or OdometryParams()
+        self.rng = np.random.default_rng(self.params.seed)
+        self.key: KeyFrame | None = None
+        self.pose = np.eye(4)
+        self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
+        self._key_motion = np.eye(4)  # motion key -> previous frame
+
+    def reset_origin(self) -> None:
+        """Make the current camera pose the origin."""
+        if self.key is not None:
+            self.key.pose = twist.invert(self.pose) @ self.key.pose
+        self.pose = np.eye(4)
+
+    def process(self, left: np.ndarray, right: np.ndarray) -> Step:
+        left, right = features.grey(left), features.grey(right)
+        if self.key is None:
+            self.key = self._key_frame(left, right, self.pose)
+            return Step(self.pose.copy(), np.eye(4), Motion.START, 0, 0.0, np.zeros((6, 6)),
+                        len(self.key.points))
+        key = self.key
+        tracked_l, ok_l = features.track(key.left, left, key.pixels, self.params.features)
+        tracked_r, ok_r = features.track(key.right, right, key.pixels_right, self.params.features)
+        ok = ok_l & ok_r
+        prior = self._velocity @ self._key_motion
+        estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
+                                   self.params.scaling, self.params.ransac, self.rng, prior)
+        previous = self.pose
+        if estimate is None or estimate.inlier_count < self.params.min_inliers:
+            return self._lost(left, right, previous, int(ok.sum()), estimate)
+        pose = key.pose @ twist.invert(estimate.transform)
+        flow = np.linalg.norm(tracked_l[ok][estimate.inliers] - key.pixels[ok][estimate.inliers], axis=1)
+        still = float(np.median(flow)) < self.params.still_px
+        increment = twist.invert(previous) @ pose
+        self._velocity = estimate.transform @ twist.invert(self._key_motion)
+        self.pose = pose
+        if still:
+            self._key_motion = estimate.transform
+        else:
+            self.key = self._key_frame(left, right, pose)
+            self._key_motion = np.eye(4)
+        return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
+                    estimate.reprojection_px, estimate.covariance, int(ok.sum()))
+
+    def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
+              estimate: robust.MotionEstimate | None) -> Step:
+        guess = previous @ twist.invert(self._velocity)
+        self.pose = guess
+        self.key = self._key_frame(left, right, guess)
+        self._key_motion = np.eye(4)
+        inliers = estimate.inlier_count if estimate else 0
+        return Step(guess, twist.invert(previous) @ guess, Motion.LOST, inliers, float("nan"),
+                    np.full((6, 6), np.inf), tracked)
+
+    def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray) -> KeyFrame:
+        params = self.params.features
+        pixels = features.detect(left, params)
+        matched, ok = features.stereo_match(left, right, pixels, params)
+        pixels, matched = pixels[ok], matched[ok]
+        points = self.rig.triangulate(pixels, matched)
+        front = points[:, 2] > 0
+        return KeyFrame(left, right, pixels[front], matched[front], points[front], pose.copy())
