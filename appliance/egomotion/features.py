@@ -17,6 +17,7 @@ class FeatureParams:
     per_bucket: int = 4  # strongest corners kept per bucket
     window_px: int = 21  # KLT window side (px)
     levels: int = 4  # KLT pyramid levels above the base
+    predicted_levels: int = 2  # levels when tracking starts from a predicted position
     forward_backward_px: float = 1.0  # max forward-backward KLT disagreement (px)
     epipolar_px: float = 1.0  # max row difference of a stereo match (px)
     min_disparity_px: float = 0.5  # closer to infinity than this: not triangulated
@@ -73,10 +74,11 @@ def detect(image: np.ndarray, params: FeatureParams, occupied: np.ndarray | None
 def _klt(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,
          guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     flags = cv2.OPTFLOW_USE_INITIAL_FLOW if guess is not None else 0
-    nxt = guess.astype(np.float32).copy() if guess is not None else None
+    nxt = guess.reshape(-1, 1, 2).astype(np.float32) if guess is not None else None
+    levels = params.levels if guess is None else params.predicted_levels
     moved, status, _ = cv2.calcOpticalFlowPyrLK(
         image0, image1, points.reshape(-1, 1, 2).astype(np.float32), nxt,
-        winSize=(params.window_px, params.window_px), maxLevel=params.levels,
+        winSize=(params.window_px, params.window_px), maxLevel=levels,
         criteria=KLT_CRITERIA, flags=flags)
     return moved.reshape(-1, 2), status.reshape(-1).astype(bool)
 
@@ -84,11 +86,12 @@ def _klt(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: Fea
 def track(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,
           guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Forward-backward KLT of ``points`` (N, 2) from ``image0`` into ``image1``: the positions
-    (N, 2) and a mask of tracks that return within ``forward_backward_px`` and stay inside."""
+    (N, 2) and a mask of tracks that return within ``forward_backward_px`` and stay inside.
+    A ``guess`` (N, 2) of the positions lets the search use ``predicted_levels`` only."""
     if len(points) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, bool)
     forward, ok_f = _klt(image0, image1, points, params, guess)
-    backward, ok_b = _klt(image1, image0, forward, params, points)
+    backward, ok_b = _klt(image1, image0, forward, params, None)  # unguided: an honest check
     h, w = image1.shape[:2]
     ok = (ok_f & ok_b & (np.linalg.norm(backward - points, axis=1) < params.forward_backward_px)
           & (forward[:, 0] >= 0) & (forward[:, 0] < w - 1) & (forward[:, 1] >= 0)
@@ -105,4 +108,5 @@ def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray,
         return matched, ok
     disparity = points[:, 0] - matched[:, 0]
     ok &= (np.abs(matched[:, 1] - points[:, 1]) < params.epipolar_px) & (disparity >= params.min_disparity_px)
+    matched[:, 1] = points[:, 1]  # rectified: the match lies on the row
     return matched, ok

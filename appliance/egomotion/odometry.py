@@ -83,20 +83,19 @@ class StereoOdometry:
             return Step(self.pose.copy(), np.eye(4), Motion.START, 0, 0.0, np.zeros((6, 6)),
                         len(self.key.points))
         key = self.key
-        tracked_l, ok_l = features.track(key.left, left, key.pixels, self.params.features)
-        tracked_r, ok_r = features.track(key.right, right, key.pixels_right, self.params.features)
-        ok = ok_l & ok_r
         prior = self._velocity @ self._key_motion
-        estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
-                                   self.params.scaling, self.params.ransac, self.rng, prior)
+        tracked_l, _, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        if estimate is None or estimate.inlier_count < self.params.min_inliers:
+            tracked_l, _, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
         previous = self.pose
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
-        pose = key.pose @ twist.invert(estimate.transform)
+        pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
         flow = np.linalg.norm(tracked_l[ok][estimate.inliers] - key.pixels[ok][estimate.inliers], axis=1)
         still = float(np.median(flow)) < self.params.still_px
         increment = twist.invert(previous) @ pose
-        self._velocity = estimate.transform @ twist.invert(self._key_motion)
+        # standing still: no velocity to extrapolate (a weakly observed direction would feed back)
+        self._velocity = np.eye(4) if still else estimate.transform @ twist.invert(self._key_motion)
         self.pose = pose
         if still:
             self._key_motion = estimate.transform
@@ -106,9 +105,30 @@ class StereoOdometry:
         return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
                     estimate.reprojection_px, estimate.covariance, int(ok.sum()))
 
+    def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
+        """Track the key frame's features into ``left``/``right`` (starting from their positions
+        predicted by ``prior`` when ``predict``) and solve the motion robustly."""
+        key = self.key
+        assert key is not None
+        guesses: list[np.ndarray | None] = [None, None]
+        if predict:
+            moved = twist.transform_points(prior, key.points)
+            for camera in (0, 1):
+                guess = self.rig.project(camera, moved)
+                fallback = key.pixels if camera == 0 else key.pixels_right
+                guesses[camera] = np.where(np.isfinite(guess), guess, fallback)
+        params = self.params.features
+        tracked_l, ok_l = features.track(key.left, left, key.pixels, params, guesses[0])
+        tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
+        ok = ok_l & ok_r
+        estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
+                                   self.params.scaling, self.params.ransac, self.rng, prior)
+        return tracked_l, tracked_r, ok, estimate
+
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
               estimate: robust.MotionEstimate | None) -> Step:
-        guess = previous @ twist.invert(self._velocity)
+        guess = twist.rigid(previous @ twist.invert(self._velocity))
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)

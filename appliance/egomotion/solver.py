@@ -85,7 +85,7 @@ def solve_batch(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarra
                 scaling: bool, iterations: int) -> np.ndarray:
     """Fixed-iteration solves of a batch: ``points`` (H, N, 3), lines (H, N, 3) per camera,
     ``initial`` (4, 4) or (H, 4, 4). Returns the transforms (H, 4, 4)."""
-    transforms = np.broadcast_to(initial, (points.shape[0], 4, 4)).copy()
+    transforms = np.broadcast_to(twist.rigid(initial), (points.shape[0], 4, 4)).copy()
     for _ in range(iterations):
         moved = np.einsum("hij,hnj->hni", transforms[:, :3, :3], points) + transforms[:, None, :3, 3]
         jac, res = _system(moved, lines, scaling)
@@ -96,7 +96,7 @@ def solve_batch(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarra
 def solve(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarray | None = None,
           scaling: bool = True, max_iterations: int = 30, tolerance: float = 1e-10) -> Solution:
     """Iterate the linearised constraints of ``points`` (N, 3) and ``lines`` to convergence."""
-    transform = np.eye(4) if initial is None else np.array(initial, dtype=float)
+    transform = np.eye(4) if initial is None else twist.rigid(initial)
     used = 0
     for used in range(1, max_iterations + 1):  # noqa: B007
         moved = twist.transform_points(transform, points)

@@ -86,6 +86,16 @@ def transform_points(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ transform[:3, :3].T + transform[:3, 3]
 
 
+def rigid(transform: np.ndarray) -> np.ndarray:
+    """``transform`` (..., 4, 4) with its rotation re-projected onto SO(3): products of many
+    transforms drift off it by rounding, and inverses by transposition would amplify that."""
+    out = np.array(transform, dtype=float)
+    flat = out.reshape(-1, 4, 4)
+    flat[:, :3, :3] = Rotation.from_matrix(flat[:, :3, :3]).as_matrix()
+    flat[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    return flat.reshape(out.shape)
+
+
 def invert(transform: np.ndarray) -> np.ndarray:
     """Inverse of a rigid 4x4 transform."""
     out = np.eye(4)

@@ -1,0 +1,321 @@
+"""A textured 3-D world seen by a moving rectified stereo rig with known poses.
+
+The world is a set of textured quads (ground tiles, walls, boxes, billboards); each is drawn with
+one ``cv2.warpPerspective`` of its texture by the plane's homography into its bounding box,
+far to near (painter's order), picking a texture pyramid level against aliasing. Quads crossing
+the near plane are clipped. Routes (paper 10's cases and a site camera):
+
+- ``motorway``: 20 m/s along a road with roadside objects and a far backdrop (3 m - 400 m deep),
+- ``lab``: a slow walk with turns in a room with boxes (1 m - 6 m deep),
+- ``pole``: a camera 6 m up a pole over a yard; it sways and is bumped once at ``bump_s``.
+
+Camera axes are OpenCV's (x right, y down, z forward); poses are KITTI's: left camera to the
+first frame's camera frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from appliance.errors import SimulatorError
+from drivers.samples import Intrinsics, StereoCalibration
+
+NEAR_M = 0.2
+NOISE_BANK = 8
+TEXTURE_PX = 256
+SKY_DN = 170
+MIN_AREA_PX = 2.0  # quads smaller than this (px^2) are not drawn
+MAX_LEVEL = 5  # coarsest texture pyramid level used (256 >> 5 = 8 px)
+
+
+@dataclass(frozen=True)
+class Quad:
+    """A planar rectangle ``origin + a * u + b * v`` (a, b in [0, 1]) with texture ``texture``."""
+
+    origin: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    texture: int
+
+    def corners(self) -> np.ndarray:
+        o, u, v = self.origin, self.u, self.v
+        return np.array([o, o + u, o + u + v, o + v])
+
+
+@dataclass(frozen=True)
+class Route:
+    fps: float
+    frames: int
+    baseline_m: float
+    fx: float = 450.0
+    width: int = 640
+    height: int = 400
+    params: dict[str, float] = field(default_factory=dict)
+
+
+ROUTES: dict[str, Route] = {
+    "motorway": Route(10.0, 60, 0.54, params={"speed_m_s": 20.0}),
+    "lab": Route(30.0, 90, 0.12, params={"speed_m_s": 0.6}),
+    "pole": Route(30.0, 180, 0.3, params={"bump_s": 3.0, "sway_deg": 0.15}),
+}
+
+
+def make_textures(rng: np.random.Generator, count: int) -> list[list[np.ndarray]]:
+    """Random multi-scale textures with blobs and rectangles (corners), each as a pyramid."""
+    textures = []
+    for _ in range(count):
+        image = np.zeros((TEXTURE_PX, TEXTURE_PX), np.float32)
+        for cells, weight in ((4, 60.0), (16, 45.0), (64, 30.0)):
+            coarse = rng.normal(0, 1, (cells, cells)).astype(np.float32)
+            image += weight * cv2.resize(coarse, (TEXTURE_PX, TEXTURE_PX), interpolation=cv2.INTER_CUBIC)
+        for _ in range(40):
+            x, y = rng.integers(0, TEXTURE_PX, 2)
+            w, h = rng.integers(4, 32, 2)
+            cv2.rectangle(image, (int(x), int(y)), (int(x + w), int(y + h)), float(rng.uniform(-90, 90)), -1)
+        image = np.clip(128 + image, 10, 245).astype(np.uint8)
+        pyramid = [image]
+        while pyramid[-1].shape[0] > 8:
+            pyramid.append(cv2.pyrDown(pyramid[-1]))
+        textures.append(pyramid)
+    return textures
+
+
+def _facing(quad: Quad, inside: np.ndarray, outward: bool = True) -> Quad:
+    """``quad`` with its front (u x v) pointing away from (or, not ``outward``, towards) ``inside``."""
+    middle = quad.origin + (quad.u + quad.v) / 2.0
+    away = float(np.cross(quad.u, quad.v) @ (middle - inside)) > 0
+    return quad if away == outward else Quad(quad.origin, quad.v, quad.u, quad.texture)
+
+
+def _box(centre: np.ndarray, size: np.ndarray, texture: int) -> list[Quad]:
+    """The four sides and the top of an axis-aligned box (y down: the top is at min y)."""
+    sx, sy, sz = size
+    c = centre - size / 2.0
+    ex, ey, ez = np.array([sx, 0, 0.0]), np.array([0, sy, 0.0]), np.array([0, 0, sz])
+    sides = [Quad(c, ex, ey, texture), Quad(c + ez, ex, ey, texture), Quad(c, ez, ey, texture),
+             Quad(c + ex, ez, ey, texture), Quad(c, ex, ez, texture)]
+    return [_facing(q, centre) for q in sides]
+
+
+def motorway_quads(rng: np.random.Generator, length_m: float) -> list[Quad]:
+    quads: list[Quad] = []
+    ground_y = 1.5
+    for z in np.arange(-10.0, length_m + 250.0, 6.0):
+        for x0, width, texture in ((-6.0, 12.0, 0), (-30.0, 24.0, 1), (6.0, 24.0, 1)):
+            quads.append(Quad(np.array([x0, ground_y, z]), np.array([width, 0, 0.0]),
+                              np.array([0, 0, 6.0]), texture))
+    for z in np.arange(5.0, length_m + 250.0, 9.0):
+        for side in (-1, 1):
+            x = side * rng.uniform(8.0, 28.0)
+            size = np.array([rng.uniform(1.0, 6.0), rng.uniform(2.0, 9.0), rng.uniform(1.0, 6.0)])
+            centre = np.array([x, ground_y - size[1] / 2.0, z + rng.uniform(-3, 3)])
+            quads += _box(centre, size, int(rng.integers(2, 6)))
+    for angle in np.linspace(-0.6, 0.6, 13):  # far backdrop: hills and buildings
+        distance = rng.uniform(250.0, 400.0)
+        centre = np.array([math.sin(angle) * distance, 0.0, math.cos(angle) * distance + length_m / 2])
+        width, height = 2.1 * distance * 0.05 + 40.0, rng.uniform(25.0, 60.0)
+        normal_free = np.array([math.cos(angle), 0.0, -math.sin(angle)])
+        origin = centre - normal_free * width / 2 + np.array([0, ground_y - height, 0])
+        quads.append(Quad(origin, normal_free * width, np.array([0, height, 0.0]), int(rng.integers(2, 6))))
+    return quads
+
+
+def lab_quads(rng: np.random.Generator) -> list[Quad]:
+    x0, x1, y0, y1, z0, z1 = -4.0, 4.0, -1.6, 1.4, -2.0, 6.0
+    room: list[Quad] = []
+    for z in np.arange(z0, z1, 2.0):  # floor and ceiling tiles
+        for x in np.arange(x0, x1, 2.0):
+            room.append(Quad(np.array([x, y1, z]), np.array([2.0, 0, 0]), np.array([0, 0, 2.0]), 0))
+            room.append(Quad(np.array([x, y0, z]), np.array([2.0, 0, 0]), np.array([0, 0, 2.0]), 1))
+    height = np.array([0, y1 - y0, 0])
+    for x in np.arange(x0, x1, 2.0):  # front and back walls
+        room.append(Quad(np.array([x, y0, z1]), np.array([2.0, 0, 0]), height, 2))
+        room.append(Quad(np.array([x, y0, z0]), np.array([2.0, 0, 0]), height, 3))
+    for z in np.arange(z0, z1, 2.0):  # side walls
+        room.append(Quad(np.array([x0, y0, z]), np.array([0, 0, 2.0]), height, 4))
+        room.append(Quad(np.array([x1, y0, z]), np.array([0, 0, 2.0]), height, 5))
+    middle = np.array([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2])
+    quads = [_facing(q, middle, outward=False) for q in room]
+    for _ in range(6):  # furniture
+        size = np.array([rng.uniform(0.4, 1.2), rng.uniform(0.4, 1.0), rng.uniform(0.4, 1.2)])
+        centre = np.array([rng.uniform(-3.0, 3.0), y1 - size[1] / 2, rng.uniform(2.5, 5.0)])
+        quads += _box(centre, size, int(rng.integers(2, 6)))
+    return quads
+
+
+def pole_quads(rng: np.random.Generator) -> list[Quad]:
+    ground_y = 6.0
+    quads = [Quad(np.array([x, ground_y, z]), np.array([8.0, 0, 0]), np.array([0, 0, 8.0]), 0)
+             for z in np.arange(0.0, 80.0, 8.0) for x in np.arange(-40.0, 40.0, 8.0)]
+    for _ in range(14):
+        size = np.array([rng.uniform(3.0, 12.0), rng.uniform(3.0, 15.0), rng.uniform(3.0, 10.0)])
+        centre = np.array([rng.uniform(-35, 35), ground_y - size[1] / 2, rng.uniform(15, 70)])
+        quads += _box(centre, size, int(rng.integers(1, 6)))
+    return quads
+
+
+class StereoWorld:
+    """A route: quads, trajectory, calibration and renderer. Deterministic for a seed."""
+
+    def __init__(self, route: str, seed: int = 0, **overrides: Any) -> None:
+        if route not in ROUTES:
+            raise SimulatorError(f"stereo route {route!r} is not one of {', '.join(ROUTES)}")
+        spec = ROUTES[route]
+        self.route = route
+        self.fps = float(overrides.get("fps", spec.fps))
+        self.frames = int(overrides.get("frames", spec.frames))
+        self.params = {**spec.params, **{k: float(v) for k, v in overrides.items()
+                                         if k in spec.params}}
+        width, height = int(overrides.get("width", spec.width)), int(overrides.get("height", spec.height))
+        fx = float(overrides.get("fx", spec.fx))
+        self.intrinsics = Intrinsics(fx, fx, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
+        self.calibration = StereoCalibration(self.intrinsics, float(overrides.get("baseline_m",
+                                                                                  spec.baseline_m)))
+        rng = np.random.default_rng(seed)
+        self.textures = make_textures(rng, 6)
+        length = self.params.get("speed_m_s", 0.0) * self.frames / self.fps
+        builders = {"motorway": lambda: motorway_quads(rng, length), "lab": lambda: lab_quads(rng),
+                    "pole": lambda: pole_quads(rng)}
+        self.quads = builders[route]()
+        self._corners = np.array([q.corners() for q in self.quads])  # (Q, 4, 3)
+        self._fronts = np.array([np.cross(q.u, q.v) for q in self.quads])  # (Q, 3)
+        self._origins = np.array([q.origin for q in self.quads])
+        self._us = np.array([q.u for q in self.quads])
+        self._vs = np.array([q.v for q in self.quads])
+        self._noise = rng.normal(0, 1.5, (NOISE_BANK, 2, height, width)).astype(np.float32)
+        self._origin = self.world_pose(0.0)
+
+    @classmethod
+    def for_route(cls, route: str, seed: int = 0, **overrides: Any) -> StereoWorld:
+        return cls(route, seed, **overrides)
+
+    # trajectories: camera-to-world 4x4 at time t (s)
+    def world_pose(self, t: float) -> np.ndarray:
+        p = self.params
+        if self.route == "motorway":
+            z = p["speed_m_s"] * t
+            x = 1.5 * math.sin(2 * math.pi * t / 6.0)  # a lane change and back
+            yaw = math.atan2(1.5 * 2 * math.pi / 6.0 * math.cos(2 * math.pi * t / 6.0), p["speed_m_s"])
+            rotvec = [0.004 * math.sin(2 * math.pi * 1.3 * t), yaw, 0.002 * math.sin(2 * math.pi * 0.7 * t)]
+            position = [x, -0.02 * math.sin(2 * math.pi * 1.3 * t), z]
+        elif self.route == "lab":
+            s = p["speed_m_s"] * t
+            rotvec = [0.05 * math.sin(1.1 * t), 0.35 * math.sin(0.9 * t), 0.03 * math.sin(0.7 * t)]
+            position = [0.8 * math.sin(0.6 * t), 0.1 * math.sin(1.3 * t), s]
+        else:  # pole: tilted down, swaying, bumped once (a step that stays)
+            sway = math.radians(p["sway_deg"])
+            bump = min(max((t - p["bump_s"]) * 15.0, 0.0), 1.0)  # over ~2 frames at 30 fps
+            rotvec = [math.radians(-15.0) + sway * math.sin(2 * math.pi * 0.5 * t)
+                      - math.radians(0.6) * bump,
+                      sway * math.sin(2 * math.pi * 0.37 * t + 1.0) + math.radians(1.5) * bump, 0.0]
+            position = [0.01 * math.sin(2 * math.pi * 0.5 * t) + 0.03 * bump, 0.0, 0.0]
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
+        pose[:3, 3] = position
+        return pose
+
+    def camera_pose(self, index: int) -> np.ndarray:
+        """KITTI pose of the left camera at frame ``index`` in the first frame's camera frame."""
+        origin_inverse = np.linalg.inv(self._origin)
+        return origin_inverse @ self.world_pose(index / self.fps)
+
+    def render_index(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.render(index / self.fps, index)
+
+    def render(self, t: float, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Grey (left, right) uint8 images at time ``t`` (s); ``index`` picks the noise."""
+        pose = self.world_pose(t)
+        right = pose.copy()
+        right[:3, 3] = pose[:3, 3] + pose[:3, 0] * self.calibration.baseline_m
+        noise = self._noise[index % NOISE_BANK]
+        return tuple(np.clip(self.draw(p).astype(np.float32) + n, 0, 255).astype(np.uint8)
+                     for p, n in ((pose, noise[0]), (right, noise[1])))  # type: ignore[return-value]
+
+    def truth(self, t: float) -> dict[str, float]:
+        pose = np.linalg.inv(self._origin) @ self.world_pose(t)
+        rotvec = Rotation.from_matrix(pose[:3, :3]).as_rotvec(degrees=True)
+        return {"x_m": pose[0, 3], "y_m": pose[1, 3], "z_m": pose[2, 3],
+                "rx_deg": rotvec[0], "ry_deg": rotvec[1], "rz_deg": rotvec[2]}
+
+    def draw(self, pose: np.ndarray) -> np.ndarray:
+        """Render the quads from a camera with camera-to-world ``pose``."""
+        k = self.intrinsics
+        width, height = k.width, k.height
+        image = np.full((height, width), SKY_DN, np.uint8)
+        rotation, centre = pose[:3, :3].T, pose[:3, 3]
+        camera = (self._corners - centre) @ rotation.T  # (Q, 4, 3)
+        depth = camera[..., 2]
+        facing = np.einsum("qi,qi->q", self._fronts, centre - self._origins) > 0
+        ahead = depth.min(axis=1) > NEAR_M
+        safe = np.where(depth > NEAR_M, depth, NEAR_M)[..., None]
+        pixels = np.clip(camera[..., :2] / safe * k.fx + [k.cx, k.cy], -1e6, 1e6)
+        low = np.floor(np.nan_to_num(pixels.min(axis=1))).astype(int)
+        high = np.ceil(np.nan_to_num(pixels.max(axis=1))).astype(int) + 1
+        low, high = np.maximum(low, 0), np.minimum(high, [width, height])
+        x, y = pixels[..., 0], pixels[..., 1]
+        area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
+        drawn = facing & (depth.max(axis=1) > NEAR_M) & ~(ahead & (
+            (low[:, 0] >= high[:, 0]) | (low[:, 1] >= high[:, 1]) | (area < MIN_AREA_PX)))
+        levels = np.clip(0.5 * np.log2(TEXTURE_PX**2 / np.maximum(area, 1.0)), 0, MAX_LEVEL).astype(int)
+        levels[~ahead] = 0
+        sizes = TEXTURE_PX >> levels
+        kmat = k.matrix()
+        planes = np.stack([self._us @ rotation.T / sizes[:, None], self._vs @ rotation.T / sizes[:, None],
+                           (self._origins - centre) @ rotation.T], axis=2)  # (Q, 3, 3) columns
+        homographies = kmat @ planes
+        homographies[:, 0] -= low[:, 0, None] * homographies[:, 2]
+        homographies[:, 1] -= low[:, 1, None] * homographies[:, 2]
+        distance = np.linalg.norm(camera.mean(axis=1), axis=1)
+        for q in np.nonzero(drawn)[0][np.argsort(-distance[drawn])]:
+            texture = self.textures[self.quads[q].texture][levels[q]]  # MAX_LEVEL < pyramid size
+            if ahead[q]:
+                (x0, y0), (x1, y1) = low[q], high[q]
+                roi = np.ascontiguousarray(image[y0:y1, x0:x1])
+                cv2.warpPerspective(texture, homographies[q], (x1 - x0, y1 - y0), dst=roi,
+                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+                image[y0:y1, x0:x1] = roi
+            else:
+                self._draw_clipped(image, camera[q], texture, planes[q], kmat)
+        return image
+
+    @staticmethod
+    def _draw_clipped(image: np.ndarray, corners: np.ndarray, texture: np.ndarray, plane: np.ndarray,
+                      kmat: np.ndarray) -> None:
+        """Draw the part of a quad in front of the near plane, through a polygon mask."""
+        height, width = image.shape
+        polygon = _clip_near(corners)
+        if len(polygon) < 3:
+            return
+        pixels = polygon @ kmat.T
+        pixels = pixels[:, :2] / pixels[:, 2:3]
+        x0, y0 = np.maximum(np.floor(pixels.min(axis=0)).astype(int), 0)
+        x1, y1 = np.minimum(np.ceil(pixels.max(axis=0)).astype(int) + 1, [width, height])
+        if x0 >= x1 or y0 >= y1:
+            return
+        homography = np.array([[1, 0, -x0], [0, 1, -y0], [0, 0, 1.0]]) @ kmat @ plane
+        roi = image[y0:y1, x0:x1].copy()
+        warped = cv2.warpPerspective(texture, homography, (x1 - x0, y1 - y0), dst=roi.copy(),
+                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+        mask = np.zeros_like(roi)
+        cv2.fillConvexPoly(mask, np.round(pixels - [x0, y0]).astype(np.int32), 1)
+        image[y0:y1, x0:x1] = np.where(mask > 0, warped, roi)
+
+
+def _clip_near(corners: np.ndarray) -> np.ndarray:
+    """The part of a polygon (camera coordinates) in front of the near plane (Sutherland-Hodgman)."""
+    out = []
+    for i in range(len(corners)):
+        a, b = corners[i], corners[(i + 1) % len(corners)]
+        a_in, b_in = a[2] >= NEAR_M, b[2] >= NEAR_M
+        if a_in:
+            out.append(a)
+        if a_in != b_in:
+            s = (NEAR_M - a[2]) / (b[2] - a[2])
+            out.append(a + s * (b - a))
+    return np.array(out)
