@@ -26,6 +26,7 @@ SIM_OPTIONS = {
     "faults": Option(parse_faults, (), "kind@start_s+duration_s,... (stall, disconnect, garbage)"),
     "transport": Option(choice("direct", "depthai"), "direct",
                         "direct, or through a host-only depthai pipeline like an OAK"),
+    "route": Option(str, None, "route of a scene that offers several (stereo: motorway, lab, pole)"),
 }
 
 
@@ -38,6 +39,8 @@ class SimulatedDevice:
     def _setup_sim(self, scenario: Scenario) -> None:
         self.scenario = scenario
         overrides = {"fps": self.options["fps"]} if self.options["fps"] else {}
+        if self.options["route"]:
+            overrides["route"] = self.options["route"]
         self.scene = scene_class(scenario.scene)(scenario, self.options["seed"], **overrides)
         self.faults = FaultPlan(self.clock, self.options["faults"])  # type: ignore[attr-defined]
         self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]
