@@ -319,3 +319,22 @@ def _clip_near(corners: np.ndarray) -> np.ndarray:
             s = (NEAR_M - a[2]) / (b[2] - a[2])
             out.append(a + s * (b - a))
     return np.array(out)
+
+
+class StereoRouteScene(StereoWorld):
+    """The ``stereo_world`` scene for ``sim://`` devices: the route comes from the URL option
+    ``route`` or the scenario's ``scene_params.route``; time wraps at the route's end (the pose
+    then jumps back to the start)."""
+
+    def __init__(self, scenario: Any, seed: int, **overrides: Any) -> None:
+        params = {**scenario.device, **scenario.scene_params,
+                  **{k: v for k, v in overrides.items() if v is not None}}
+        route = str(params.pop("route", "motorway"))
+        super().__init__(route, seed, **params)
+        self.duration_s = self.frames / self.fps
+
+    def render(self, t: float, index: int) -> tuple[np.ndarray, np.ndarray]:
+        return super().render(t % self.duration_s, index)
+
+    def truth(self, t: float) -> dict[str, float]:
+        return super().truth(t % self.duration_s)

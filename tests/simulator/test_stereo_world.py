@@ -1,0 +1,43 @@
+import numpy as np
+import pytest
+
+from appliance.egomotion import twist
+from drivers.url import DeviceUrl
+from simulator.devices import open_sim
+from simulator.stereo_world import ROUTES, StereoWorld
+
+
+@pytest.mark.parametrize("route", sorted(ROUTES))
+def test_routes_render_textured_pairs_with_known_poses(route):
+    world = StereoWorld(route, seed=1)
+    left, right = world.render_index(3)
+    k = world.intrinsics
+    assert left.shape == right.shape == (k.height, k.width) and left.dtype == np.uint8
+    assert left.std() > 20  # textured, not blank
+    np.testing.assert_allclose(world.camera_pose(0), np.eye(4), atol=1e-12)
+    again = StereoWorld(route, seed=1).render_index(3)
+    np.testing.assert_array_equal(again[0], left)
+
+
+def test_pole_is_bumped_once():
+    world = StereoWorld("pole")
+    bump = int(world.params["bump_s"] * world.fps)
+    angles = [twist.rotation_angle_deg(twist.invert(world.camera_pose(i - 1)) @ world.camera_pose(i))
+              for i in range(1, world.frames)]
+    assert max(angles) > 0.5 and abs(int(np.argmax(angles)) + 1 - bump) <= 2
+    assert sorted(angles)[-4] < 0.1
+
+
+def test_sim_stereo_url_serves_the_route():
+    device = open_sim(DeviceUrl.parse("sim://stereo?route=lab&fps=30"))
+    assert device.scene.route == "lab"
+    with device:
+        device.start()
+        frame = device.read(timeout=10.0)
+    assert frame is not None and frame.left.shape == (400, 640)
+    assert frame.calibration.baseline_m == pytest.approx(0.12)
+
+
+def test_unknown_route_is_refused():
+    with pytest.raises(Exception, match="route 'moon'"):
+        open_sim(DeviceUrl.parse("sim://stereo?route=moon"))
