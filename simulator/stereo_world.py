@@ -62,7 +62,7 @@ class Route:
 ROUTES: dict[str, Route] = {
     "motorway": Route(10.0, 60, 0.54, params={"speed_m_s": 20.0}),
     "lab": Route(30.0, 90, 0.12, params={"speed_m_s": 0.6}),
-    "pole": Route(30.0, 180, 0.3, params={"bump_s": 3.0, "sway_deg": 0.15}),
+    "pole": Route(30.0, 180, 0.3, params={"bump_s": 3.0, "sway_deg": 0.15, "sway_m": 0.01}),
 }
 
 
@@ -214,7 +214,7 @@ class StereoWorld:
             rotvec = [math.radians(-15.0) + sway * math.sin(2 * math.pi * 0.5 * t)
                       - math.radians(0.6) * bump,
                       sway * math.sin(2 * math.pi * 0.37 * t + 1.0) + math.radians(1.5) * bump, 0.0]
-            position = [0.01 * math.sin(2 * math.pi * 0.5 * t) + 0.03 * bump, 0.0, 0.0]
+            position = [p["sway_m"] * math.sin(2 * math.pi * 0.5 * t) + 0.03 * bump, 0.0, 0.0]
         pose = np.eye(4)
         pose[:3, :3] = Rotation.from_rotvec(rotvec).as_matrix()
         pose[:3, 3] = position

@@ -84,9 +84,9 @@ class StereoOdometry:
                         len(self.key.points))
         key = self.key
         prior = self._velocity @ self._key_motion
-        tracked_l, _, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
-            tracked_l, _, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
+            tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
         previous = self.pose
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
@@ -100,7 +100,8 @@ class StereoOdometry:
         if still:
             self._key_motion = estimate.transform
         else:
-            self.key = self._key_frame(left, right, pose)
+            carried = (tracked_l[ok][estimate.inliers], tracked_r[ok][estimate.inliers])
+            self.key = self._key_frame(left, right, pose, carried)
             self._key_motion = np.eye(4)
         return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
                     estimate.reprojection_px, estimate.covariance, int(ok.sum()))
@@ -136,11 +137,21 @@ class StereoOdometry:
         return Step(guess, twist.invert(previous) @ guess, Motion.LOST, inliers, float("nan"),
                     np.full((6, 6), np.inf), tracked)
 
-    def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray) -> KeyFrame:
+    def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray,
+                   carried: tuple[np.ndarray, np.ndarray] | None = None) -> KeyFrame:
+        """A key frame from ``left``/``right``: the ``carried`` stereo pairs (inliers tracked into
+        both images) that still lie on one row, topped up with new bucketed corners matched along
+        their rows."""
         params = self.params.features
-        pixels = features.detect(left, params)
+        old_left, old_right = (np.zeros((0, 2), np.float32),) * 2 if carried is None else carried
+        on_row = ((np.abs(old_left[:, 1] - old_right[:, 1]) < params.epipolar_px)
+                  & (old_left[:, 0] - old_right[:, 0] >= params.min_disparity_px))
+        old_left, old_right = old_left[on_row], old_right[on_row].copy()
+        old_right[:, 1] = old_left[:, 1]  # rectified: the match lies on the row
+        pixels = features.detect(left, params, occupied=old_left)
         matched, ok = features.stereo_match(left, right, pixels, params)
-        pixels, matched = pixels[ok], matched[ok]
+        pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
+        matched = np.vstack([old_right, matched[ok]]).astype(np.float32)
         points = self.rig.triangulate(pixels, matched)
-        front = points[:, 2] > 0
+        front = np.isfinite(points).all(axis=1) & (points[:, 2] > 0)
         return KeyFrame(left, right, pixels[front], matched[front], points[front], pose.copy())

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from appliance.errors import ConfigError
@@ -71,7 +70,13 @@ class StereoRig:
         """3-D points (N, 3) from matched pixels (N, 2) in the left and right image."""
         if len(left) == 0:
             return np.zeros((0, 3))
-        h = cv2.triangulatePoints(self.p_left, self.p_right,
-                                  np.ascontiguousarray(left.T, dtype=float),
-                                  np.ascontiguousarray(right.T, dtype=float))
-        return (h[:3] / h[3]).T
+        # the linear (DLT) method of cv2.triangulatePoints, batched: numpy's SVD of all the 4x4
+        # systems at once is an order of magnitude faster than OpenCV's per-point loop
+        rows = []
+        for p, pixels in ((self.p_left, left), (self.p_right, right)):
+            rows.append(pixels[:, 0:1] * p[2] - p[0])
+            rows.append(pixels[:, 1:2] * p[2] - p[1])
+        system = np.stack(rows, axis=1)  # (N, 4, 4)
+        h = np.linalg.svd(system)[2][:, -1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return h[:, :3] / h[:, 3:4]
