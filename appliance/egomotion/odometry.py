@@ -147,6 +147,10 @@ class StereoOdometry:
         on_row = ((np.abs(old_left[:, 1] - old_right[:, 1]) < params.epipolar_px)
                   & (old_left[:, 0] - old_right[:, 0] >= params.min_disparity_px))
         old_left, old_right = old_left[on_row], old_right[on_row].copy()
+        keep = features.bucket(old_left, np.zeros(len(old_left)), left.shape[:2], params.bucket_px,
+                               params.per_bucket)  # ties: the oldest tracks come first
+        keep.sort()
+        old_left, old_right = old_left[keep], old_right[keep]
         old_right[:, 1] = old_left[:, 1]  # rectified: the match lies on the row
         pixels = features.detect(left, params, occupied=old_left)
         matched, ok = features.stereo_match(left, right, pixels, params)
