@@ -14,11 +14,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from appliance.egomotion import features, kitti, twist
+from appliance.egomotion import features, kitti, robust, solver, twist
 from appliance.egomotion.cli import image_pairs, read_grey
 from appliance.egomotion.features import FeatureParams
 from appliance.egomotion.odometry import OdometryParams, StereoOdometry
 from appliance.egomotion.rig import StereoRig
+from appliance.egomotion.robust import RansacParams
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_KITTI = REPO.parent / "shared" / "datasets" / "kitti-06-excerpt"
@@ -36,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames", type=int, default=0,
                         help="frames of each simulated route (0: the route's own length)")
     parser.add_argument("--seed", type=int, default=0, help="simulator and RANSAC seed")
+    parser.add_argument("--subset-runs", type=int, default=20,
+                        help="random computing sets per size in the paper's experiment")
 
 
 class PnpPeer:
@@ -103,6 +106,56 @@ def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: in
             "frames": len(poses)}
 
 
+SUBSET_SIZES = (6, 8, 10, 15, 25)
+PAIR_STEP = 5  # every 5th frame pair enters the paper's experiment
+
+
+def correspondences(rig: StereoRig, pairs: Pairs, seed: int) -> list[tuple[np.ndarray, ...]]:
+    """Per frame pair (every PAIR_STEP-th): triangulated points at t and their tracked pixels in
+    both images at t+1, restricted to the RANSAC inliers (the pool the subsets are drawn from)."""
+    params, rng, pools = FeatureParams(), np.random.default_rng(seed), []
+    frames = list(pairs())
+    for index in range(0, len(frames) - 1, PAIR_STEP):
+        (l0, r0), (l1, r1) = frames[index], frames[index + 1]
+        l0, r0, l1, r1 = (features.grey(image) for image in (l0, r0, l1, r1))
+        pixels = features.detect(l0, params)
+        matched, ok = features.stereo_match(l0, r0, pixels, params)
+        pixels, matched = pixels[ok], matched[ok]
+        points = rig.triangulate(pixels, matched)
+        left, ok_l = features.track(l0, l1, pixels, params)
+        right, ok_r = features.track(r0, r1, matched, params)
+        ok = ok_l & ok_r & (points[:, 2] > 0)
+        estimate = robust.estimate(rig, points[ok], left[ok], right[ok], True, RansacParams(), rng)
+        if estimate is None or estimate.inlier_count < max(SUBSET_SIZES) + 10:
+            continue
+        keep = estimate.inliers
+        pools.append((points[ok][keep], left[ok][keep], right[ok][keep]))
+    return pools
+
+
+def paper_experiment(rig: StereoRig, pairs: Pairs, runs: int, seed: int) -> dict[str, dict[int, float]]:
+    """Paper 10 section 5: the motion solved from k correspondences (the computing set), mean
+    left-image distance (px) between the tracked points and the moved points of the test set
+    (all other inliers), averaged over ``runs`` random sets per k and over frame pairs."""
+    rng = np.random.default_rng(seed)
+    pools = correspondences(rig, pairs, seed)
+    errors: dict[str, dict[int, list[float]]] = {"scaled": {}, "unscaled": {}}
+    for points, left, right in pools:
+        for size in SUBSET_SIZES:
+            for _ in range(runs):
+                order = rng.permutation(len(points))
+                use, test = order[:size], order[size:]
+                lines = (solver.observation_lines(rig, 0, left[use]),
+                         solver.observation_lines(rig, 1, right[use]))
+                for name in errors:
+                    solution = solver.solve(points[use], lines, scaling=name == "scaled")
+                    moved = twist.transform_points(solution.transform, points[test])
+                    error = np.linalg.norm(rig.project(0, moved) - left[test], axis=1)
+                    errors[name].setdefault(size, []).append(float(np.nanmean(error)))
+    return {name: {size: float(np.mean(v)) for size, v in by_size.items()}
+            for name, by_size in errors.items()} | {"pairs": len(pools)}  # type: ignore[dict-item]
+
+
 def kitti_case(folder: Path) -> tuple[StereoRig, Pairs, np.ndarray]:
     rig = StereoRig(*kitti.read_calib(folder / "calib.txt"))
     files = image_pairs(folder / "image_l", folder / "image_r")
@@ -147,5 +200,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             report.append(f"{case:<24} {method:<9} {figures['end_drift_pct']:8.3f} "
                           f"{figures['end_rotation_deg']:8.3f} {figures['end_error_m']:7.3f} "
                           f"{figures['path_m']:7.2f} {figures['ms_per_frame']:9.1f}")
+        experiment = paper_experiment(rig, pairs, args.subset_runs, args.seed)
+        results[case]["paper_experiment_px"] = experiment
+        for name in ("scaled", "unscaled"):
+            report.append(f"{case:<24} paper test-set error, {name:<8} (px) for k = "
+                          + ", ".join(f"{k}: {v:.3f}" for k, v in experiment[name].items())
+                          + f"  ({experiment['pairs']} frame pairs x {args.subset_runs} sets)")
     results["report"] = report
     return results
