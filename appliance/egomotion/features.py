@@ -15,7 +15,7 @@ class FeatureParams:
     fast_threshold: int = 12  # FAST intensity threshold (DN)
     bucket_px: int = 48  # side of a bucket (px)
     per_bucket: int = 4  # strongest corners kept per bucket
-    window_px: int = 21  # KLT window side (px)
+    window_px: int = 15  # KLT window side (px)
     levels: int = 4  # KLT pyramid levels above the base
     predicted_levels: int = 2  # levels when tracking starts from a predicted position
     forward_backward_px: float = 1.0  # max forward-backward KLT disagreement (px)
