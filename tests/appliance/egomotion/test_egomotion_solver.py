@@ -87,3 +87,19 @@ def test_ransac_gives_up_on_too_few_points():
     stereo = rig()
     points = scene(rng, 3, 4.0, 10.0)
     assert robust.estimate(stereo, points, points[:, :2], points[:, :2], True, RansacParams(), rng) is None
+
+
+def test_covariance_is_consistent_with_the_errors_when_scaled():
+    """Normalised estimation error squared (6 degrees of freedom, ideal mean 6) over 60 trials:
+    with scaling the constraint weights match the image noise, without they do not."""
+    stereo, truth = rig(), motion()
+    nees = {True: [], False: []}
+    for seed in range(60):
+        rng = np.random.default_rng(1000 + seed)
+        points, left, right = observe(stereo, scene(rng, 100, 4.0, 40.0), truth, rng, 0.3)
+        for scaling in nees:
+            solution = solver.solve(points, lines(stereo, left, right), scaling=scaling)
+            error = twist.log(truth @ twist.invert(solution.transform))
+            nees[scaling].append(float(error @ np.linalg.solve(solution.covariance, error)))
+    assert 4.0 < np.mean(nees[True]) < 12.0
+    assert np.mean(nees[False]) > 1.5 * np.mean(nees[True])
