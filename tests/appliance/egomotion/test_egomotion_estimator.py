@@ -40,7 +40,7 @@ def test_registered_and_configurable():
 
 def test_pole_bump_raises_camera_moved_until_reset():
     world = StereoWorld("pole", seed=2, bump_s=0.4)
-    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), 30.0))
+    estimator = Egomotion(EgomotionParams(background=False), EstimatorContext("ego", None, RealClock(), 30.0))
     results = [estimator.step({"stereo": frame}, frame.timestamp) for frame in frames(world, 22)]
     names = [MOTION_LABELS[r.values["motion"]] for r in results]
     assert names[0] == "start" and all(r.status == Status.VALID for r in results)
@@ -63,10 +63,26 @@ def test_pole_bump_raises_camera_moved_until_reset():
 
 def test_too_few_points_is_reported_lost():
     world = StereoWorld("lab", seed=0)
-    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), 30.0))
+    estimator = Egomotion(EgomotionParams(background=False), EstimatorContext("ego", None, RealClock(), 30.0))
     first = next(iter(frames(world, 1)))
     estimator.step({"stereo": first}, 0.0)
     blank = np.full_like(first.left, 128)
     result = estimator.step({"stereo": StereoFrame(blank, blank, 1.0, 2, world.calibration)}, 1.0)
     assert result.status == Status.NOT_VISIBLE and MOTION_LABELS[result.values["motion"]] == "lost"
     assert "lost" in result.message
+
+
+def test_background_worker_publishes_each_result_once_and_closes():
+    world = StereoWorld("lab", seed=0)
+    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), 30.0))
+    try:
+        published = []
+        for frame in frames(world, 5):
+            published.append(estimator.step({"stereo": frame}, frame.timestamp))
+            assert estimator.wait_idle(30.0)
+        with_values = [r for r in published if r is not None and r.values]
+        # each step publishes the result of the previous frame: one frame of lag
+        assert [r.data_time for r in with_values] == [1000.0 + i / world.fps for i in range(4)]
+        assert with_values[-1].status == Status.VALID and with_values[-1].values["inliers"] > 50
+    finally:
+        estimator.close()
