@@ -208,6 +208,9 @@ class Egomotion(Estimator):
         frame = inputs["stereo"]
         if not isinstance(frame, StereoFrame):
             raise EstimatorError(f"{self.context.name}: input is not a stereo frame")
+        if frame.left.shape[:2] != frame.right.shape[:2] or frame.left.ndim not in (2, 3):
+            raise EstimatorError(f"{self.context.name}: left {frame.left.shape} and right "
+                                 f"{frame.right.shape} images do not form a pair")
         if not self.params.background:
             return self._compute(frame)
         if self._worker is None:
@@ -225,9 +228,6 @@ class Egomotion(Estimator):
             return self._compute_locked(frame)
 
     def _compute_locked(self, frame: StereoFrame) -> Result:
-        if frame.left.shape[:2] != frame.right.shape[:2] or frame.left.ndim not in (2, 3):
-            raise EstimatorError(f"{self.context.name}: left {frame.left.shape} and right "
-                                 f"{frame.right.shape} images do not form a pair")
         step = self._odometry_for(frame).process(frame.left, frame.right)
         dt = None if self._last_time is None else frame.timestamp - self._last_time
         self._last_time = frame.timestamp

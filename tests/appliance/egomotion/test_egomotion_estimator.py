@@ -70,6 +70,9 @@ def test_too_few_points_is_reported_lost():
     result = estimator.step({"stereo": StereoFrame(blank, blank, 1.0, 2, world.calibration)}, 1.0)
     assert result.status == Status.NOT_VISIBLE and MOTION_LABELS[result.values["motion"]] == "lost"
     assert "lost" in result.message
+    garbage = StereoFrame(first.left, np.zeros(1000, np.uint8), 2.0, 3, world.calibration)
+    with pytest.raises(EstimatorError, match="do not form a pair"):
+        estimator.step({"stereo": garbage}, 2.0)
 
 
 def test_background_worker_publishes_each_result_once_and_closes():
