@@ -100,10 +100,10 @@ def track(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: Fe
 
 
 def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray,
-                 params: FeatureParams) -> tuple[np.ndarray, np.ndarray]:
+                 params: FeatureParams, guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Matches (N, 2) in the right image of left-image ``points`` along their epipolar row, and a
     mask of those within ``epipolar_px`` of the row with disparity >= ``min_disparity_px``."""
-    matched, ok = track(left, right, points, params)
+    matched, ok = track(left, right, points, params, guess)
     if len(points) == 0:
         return matched, ok
     disparity = points[:, 0] - matched[:, 0]

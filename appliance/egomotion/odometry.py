@@ -140,18 +140,16 @@ class StereoOdometry:
     def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray,
                    carried: tuple[np.ndarray, np.ndarray] | None = None) -> KeyFrame:
         """A key frame from ``left``/``right``: the ``carried`` stereo pairs (inliers tracked into
-        both images) that still lie on one row, topped up with new bucketed corners matched along
-        their rows."""
+        both images), re-matched along their rows, topped up with new bucketed corners."""
         params = self.params.features
         old_left, old_right = (np.zeros((0, 2), np.float32),) * 2 if carried is None else carried
-        on_row = ((np.abs(old_left[:, 1] - old_right[:, 1]) < params.epipolar_px)
-                  & (old_left[:, 0] - old_right[:, 0] >= params.min_disparity_px))
-        old_left, old_right = old_left[on_row], old_right[on_row].copy()
         keep = features.bucket(old_left, np.zeros(len(old_left)), left.shape[:2], params.bucket_px,
                                params.per_bucket)  # ties: the oldest tracks come first
         keep.sort()
-        old_left, old_right = old_left[keep], old_right[keep]
-        old_right[:, 1] = old_left[:, 1]  # rectified: the match lies on the row
+        # matched again in this pair, starting from the tracked right position: two independent
+        # temporal tracks lose their stereo correspondence over frames
+        old_right, on_row = features.stereo_match(left, right, old_left[keep], params, old_right[keep])
+        old_left, old_right = old_left[keep][on_row], old_right[on_row]
         pixels = features.detect(left, params, occupied=old_left)
         matched, ok = features.stereo_match(left, right, pixels, params)
         pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
