@@ -81,10 +81,19 @@ def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: Odometr
 def _require(args: argparse.Namespace, names: tuple[str, ...], action: str) -> None:
     missing = [f"--{n.replace('_', '-')}" for n in names if getattr(args, n) is None]
     if missing:
-        raise ConfigError(f"egomotion {action}: missing {', '.join(missing)}")
+        raise ConfigError(f"missing {', '.join(missing)}")
 
 
 def main(args: argparse.Namespace) -> int:
+    try:
+        return _main(args)
+    except ConfigError as exc:
+        if exc.source:
+            raise
+        raise ConfigError(exc.problems, source=f"egomotion {args.action}") from exc
+
+
+def _main(args: argparse.Namespace) -> int:
     if args.action == "evaluate":
         _require(args, ("pred", "gt"), "evaluate")
         evaluation = kitti.evaluate(kitti.read_poses(args.pred), kitti.read_poses(args.gt))
