@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "appliance.commands.simulate",
     "soak": "appliance.commands.soak",
     "gesture": "appliance.commands.gesture",
+    "egomotion": "appliance.egomotion.cli",
 }
 
 

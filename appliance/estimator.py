@@ -23,6 +23,7 @@ from drivers.samples import DeviceKind, Sample
 ESTIMATORS: dict[str, tuple[str, str]] = {
     "scene_stats": ("appliance.estimators.scene_stats", "SceneStats"),
     "gesture": ("appliance.estimators.gesture", "GestureEstimator"),
+    "egomotion": ("appliance.egomotion.estimator", "Egomotion"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")

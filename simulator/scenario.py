@@ -30,6 +30,7 @@ SCENES: dict[str, tuple[str, str]] = {
     "testcard": ("simulator.testcard", "TestCard"),
     "testcard_stereo": ("simulator.testcard", "TestCardStereo"),
     "performer": ("simulator.tracker", "PerformerScene"),
+    "stereo_world": ("simulator.stereo_world", "StereoRouteScene"),
 }
 
 

@@ -5,4 +5,5 @@ BENCHES: dict[str, str] = {
     "bridge": "appliance.bench.bridge",
     "loop": "appliance.bench.loop",
     "gesture": "appliance.bench.gesture",
+    "egomotion": "appliance.bench.egomotion",
 }

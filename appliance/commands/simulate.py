@@ -10,6 +10,7 @@ SIMULATE: dict[str, str] = {
     "testcard": "simulator.writer",
     "gestures": "simulator.gestures",
     "tracker": "simulator.tracker",
+    "stereo": "simulator.stereo_writer",
 }
 
 
