@@ -25,7 +25,14 @@ from appliance.egomotion.odometry import Motion, OdometryParams, StereoOdometry
 from appliance.egomotion.rig import StereoRig
 from appliance.egomotion.robust import RansacParams
 from appliance.errors import ConfigError, EstimatorError
-from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
+from appliance.estimator import (
+    CommandSpec,
+    Estimator,
+    EstimatorContext,
+    OutputSpec,
+    Result,
+    Status,
+)
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Sample, StereoFrame
 
@@ -150,6 +157,8 @@ class Egomotion(Estimator):
     type_name = "egomotion"
     inputs = {"stereo": DeviceKind.STEREO}
     outputs = OUTPUTS
+    commands = (CommandSpec("reset_origin", 0, 1,
+                            "1: make the current pose the origin and clear the camera-moved flag"),)
     Params = EgomotionParams
 
     def __init__(self, params: EgomotionParams, context: EstimatorContext) -> None:

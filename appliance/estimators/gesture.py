@@ -18,7 +18,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from appliance.errors import ConfigError, EstimatorError, FieldsenseError
-from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
+from appliance.estimator import (
+    CommandSpec,
+    Estimator,
+    EstimatorContext,
+    OutputSpec,
+    Result,
+    Status,
+)
 from appliance.gesture import PAPER_GESTURES
 from appliance.gesture.angles import arm_angles, frame_from_axes, hang_angle
 from appliance.gesture.model import UNKNOWN, GestureModel, ModelParams
@@ -71,6 +78,7 @@ class GestureEstimator(Estimator):
     type_name = "gesture"
     inputs = {"tracker": DeviceKind.TRACKER}
     outputs = _outputs((*FIXED_LABELS, *PAPER_GESTURES))
+    commands = (CommandSpec("reset", 0, 1, "1: forget the last gesture and set the count to zero"),)
     Params = GestureParams
     stale_after_s = 2.0
 
