@@ -1,0 +1,63 @@
+"""One scene's estimator core, shared by the offline CLI, the live estimator and the benchmark:
+geometry and samples built once, then ``estimate(frame, time)`` per frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from appliance.errors import ConfigError
+from appliance.illumination.geometry import SceneGeometry
+from appliance.illumination.samples import choose_samples, observe
+from appliance.illumination.scene import Scene
+from appliance.illumination.solve import Estimate, Model, hemisphere_grid, solve_known, solve_unknown
+from appliance.illumination.sun import Site, solar_position, sun_vector, vector_angles
+
+
+class Illumination:
+    """Estimates the light of frames of one scene. ``albedos`` (n_surfaces, 3) override the scene
+    file's (from a calibration); ``site`` is used when the scene file has none."""
+
+    def __init__(self, scene: Scene, *, albedos: np.ndarray | None = None, site: Site | None = None,
+                 samples: int = 300, seed: int = 0, interreflection: bool = True,
+                 grid_directions: int = 300) -> None:
+        self.scene = scene
+        self.site = scene.site or site
+        self.geometry = SceneGeometry(scene)
+        self.samples = choose_samples(self.geometry, samples, seed=seed, interreflection=interreflection)
+        if len(self.samples) < 20:
+            raise ConfigError(f"only {len(self.samples)} usable sample pixels on diffuse surfaces "
+                              "(check camera pose and surfaces)", str(scene.path))
+        table = scene.albedos() if albedos is None else np.asarray(albedos, float)
+        for index in np.unique(self.samples.surface):
+            if np.isnan(table[index]).any():
+                raise ConfigError(f"surfaces[{index}].albedo: missing, and no calibration file gives "
+                                  f"it (surface {scene.surfaces[index].name!r})", str(scene.path))
+        self.model = Model(self.geometry, self.samples, table)
+        self.grid = hemisphere_grid(grid_directions)
+
+    def set_albedos(self, albedos: np.ndarray) -> None:
+        self.model = Model(self.geometry, self.samples, np.asarray(albedos, float))
+
+    def sun_at(self, epoch_s: float) -> tuple[np.ndarray, float, float]:
+        """(scene unit vector, azimuth_deg, elevation_deg) of the sun at a time."""
+        if self.site is None:
+            raise ConfigError("site: the scene file has no [site] and none was given", str(self.scene.path))
+        az, el = solar_position(epoch_s, self.site)
+        return sun_vector(az[0], el[0], self.scene.north_offset_deg), float(az[0]), float(el[0])
+
+    def angles(self, sun: np.ndarray) -> tuple[float, float]:
+        return vector_angles(sun, self.scene.north_offset_deg)
+
+    def estimate(self, image_bgr: np.ndarray, epoch_s: float | None, mode: str = "known", *,
+                 prior: np.ndarray | None = None, search: bool = True) -> Estimate:
+        """Light of one 8-bit BGR frame. ``mode`` known (sun from time and site) or estimate
+        (from the image; ``prior`` adds the last direction as a start, ``search`` runs the
+        coarse hemisphere search)."""
+        obs = observe(image_bgr, self.samples, self.scene.camera.response)
+        if mode == "known":
+            if epoch_s is None:
+                raise ValueError("known-sun mode needs the frame time")
+            sun, _, _ = self.sun_at(epoch_s)
+            return solve_known(self.model, obs, sun)
+        grid = self.grid if search or prior is None else np.zeros((0, 3))
+        return solve_unknown(self.model, obs, grid, prior=prior)

@@ -1,0 +1,302 @@
+"""An outdoor site for the illumination estimator: write frames, scene file, meshes, manifest, truth.
+
+    fieldsense simulate outdoor --out DIR --frames N --seed S [--start ISO] [--interval S]
+
+Rendered per pixel with the paper-01 model plus what the model leaves out: one bounce of
+interreflection, camera noise, the sRGB response, exposure steps, passing clouds, a sky that
+changes colour and a moving ball (which also casts a shadow). Per-pixel scene points, normals,
+sky visibility and bounce weights are ray cast once per scene; a frame is then array math plus
+one shadow ray per pixel when the sun has moved."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import trimesh
+
+from appliance.errors import SimulatorError
+from appliance.illumination.geometry import RAY_OFFSET_M, SceneGeometry, pixel_rays
+from appliance.illumination.interreflection import BounceOperator
+from appliance.illumination.scene import Camera, Response, Scene, Surface, look_at, parse_time
+from appliance.illumination.sun import Site, solar_position, sun_vector
+from drivers.samples import Intrinsics
+from simulator.scenario import Scenario, load_scenario
+
+NOISE_BANK = 6
+CAMERA_POSITION = (0.0, -16.0, 7.0)
+CAMERA_TARGET = (0.0, 6.0, 0.5)
+SUN_RGB = np.array([1.0, 0.93, 0.82]) * 1.3
+SKY_CLEAR = np.array([0.16, 0.22, 0.34])
+SKY_OVERCAST = np.array([0.30, 0.30, 0.31])
+BALL_ALBEDO = np.array([0.75, 0.62, 0.08])
+BALL_RADIUS = 0.8
+
+
+def _box(extents: tuple[float, float, float], centre: tuple[float, float, float], yaw_deg: float = 0.0):
+    mesh = trimesh.creation.box(extents=extents)
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(math.radians(yaw_deg), (0, 0, 1)))
+    mesh.apply_translation(centre)
+    return mesh
+
+
+def site_layout() -> list[tuple[str, trimesh.Trimesh, bool, tuple[float, float, float]]]:
+    """(name, mesh, diffuse, albedo) of every surface: a bright plaza, three buildings of different
+    albedos and orientations, a low wall, and a canopy and a column that only cast shadows."""
+    canopy = trimesh.util.concatenate([_box((3.0, 3.0, 0.2), (3.0, 1.0, 3.0))] + [
+        _box((0.2, 0.2, 3.0), (3.0 + dx, 1.0 + dy, 1.5)) for dx in (-1.3, 1.3) for dy in (-1.3, 1.3)])
+    return [
+        ("ground", _box((90.0, 90.0, 0.2), (0.0, 5.0, -0.1)), True, (0.48, 0.45, 0.40)),
+        ("brick", _box((8.0, 6.0, 7.0), (-8.0, 10.0, 3.5), 25.0), True, (0.42, 0.20, 0.14)),
+        ("render", _box((6.0, 7.0, 5.0), (8.5, 9.0, 2.5), -35.0), True, (0.70, 0.68, 0.62)),
+        ("wall", _box((7.0, 0.4, 2.5), (0.5, 14.0, 1.25), 5.0), True, (0.35, 0.40, 0.45)),
+        ("canopy", canopy, False, (0.25, 0.25, 0.25)),
+        ("column", _box((0.8, 0.8, 6.0), (-3.0, 4.0, 3.0)), False, (0.5, 0.5, 0.5)),
+    ]
+
+
+def _camera(device: dict[str, Any], scale: float) -> Camera:
+    width = round(int(device.get("width", 640)) * scale)
+    height = round(int(device.get("height", 480)) * scale)
+    fx, fy = float(device.get("fx", 520.0)) * scale, float(device.get("fy", 520.0)) * scale
+    matrix = np.array([[fx, 0, width / 2.0], [0, fy, height / 2.0], [0, 0, 1]])
+    pose = look_at(np.array(CAMERA_POSITION), np.array(CAMERA_TARGET), np.array([0.0, 0.0, 1.0]))
+    distortion = np.array(device.get("distortion", [0.0] * 5), float)
+    return Camera(width, height, matrix, distortion, pose, Response.srgb())
+
+
+class OutdoorScene:
+    """The outdoor site. ``render(t, index)`` gives a BGR frame at scene time ``t`` (s after start)."""
+
+    def __init__(self, scenario: Scenario, seed: int, **overrides: Any) -> None:
+        device = {**scenario.device, **{k: v for k, v in overrides.items() if k in ("fps",)}}
+        params = {**scenario.scene_params, **{k: v for k, v in overrides.items() if k != "fps"}}
+        self.params = params
+        self.fps = float(device.get("fps", 5.0))
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.site = Site(float(params.get("latitude", 57.0488)), float(params.get("longitude", 9.9217)),
+                         float(params.get("altitude_m", 10.0)))
+        self.north_offset_deg = float(params.get("north_offset_deg", 0.0))
+        start = params.get("start", "now")
+        self.start_epoch = time.time() if start == "now" else parse_time(str(start))
+        camera = _camera(device, float(params.get("scale", 1.0)))
+        self.layout = site_layout()
+        surfaces = tuple(Surface(name, Path(f"meshes/{name}.ply"), diffuse, np.array(albedo))
+                         for name, _, diffuse, albedo in self.layout)
+        self.scene = Scene(Path("scene.toml"), self.north_offset_deg, camera, self.site, surfaces)
+        self.albedos = np.array([a for *_, a in self.layout], float)
+        self.geometry = SceneGeometry(self.scene, [mesh for _, mesh, _, _ in self.layout])
+        k = camera.matrix
+        self.intrinsics = Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], camera.width, camera.height,
+                                     tuple(camera.distortion))
+        self._precompute(bool(params.get("interreflection", True)))
+        sigma = float(params.get("noise_dn", 1.5))
+        shape = (NOISE_BANK, camera.height, camera.width, 3)
+        self._noise = self.rng.normal(0, sigma, shape).astype(np.float32)
+        self._events = self._plan_events()
+        self._sun_key: tuple[float, ...] | None = None
+
+    def _precompute(self, interreflection: bool) -> None:
+        cam = self.scene.camera
+        us, vs = np.meshgrid(np.arange(cam.width), np.arange(cam.height))
+        pixels = np.column_stack([us.ravel(), vs.ravel()])
+        origins, self._view = pixel_rays(cam, pixels)
+        points, normals, surface, hit = self.geometry.cast(origins, self._view)
+        self._hit = np.flatnonzero(hit)
+        self._points, self._normals = points[self._hit], normals[self._hit]
+        self._k = self.albedos[surface[self._hit]]
+        self._sky = self.geometry.sky_visibility(self._points, self._normals, 48, self.seed, rotate=False)
+        self._bounce: BounceOperator | None = None
+        if interreflection:
+            anchor = (vs // 2 * 2 * cam.width + us // 2 * 2).ravel()[self._hit]  # 2x2 block's corner
+            anchors, self._anchor_of = np.unique(anchor, return_inverse=True)
+            lookup = np.full(cam.width * cam.height, -1)
+            lookup[self._hit] = np.arange(len(self._hit))
+            rows = lookup[anchors]
+            rows = np.where(rows >= 0, rows, np.arange(len(anchors)) * 0)  # sky anchors: any hit row
+            self._bounce = BounceOperator(self.geometry, self._points[rows], self._normals[rows], rays=32,
+                                          voxel_m=0.6, patch_rays=24, seed=self.seed + 3)
+
+    def _plan_events(self) -> dict[str, np.ndarray]:
+        p, rng = self.params, np.random.default_rng(self.seed + 11)
+        span = 3 * 86400.0
+        cloud_period = float(p.get("cloud_period_s", 2400.0))
+        clouds = np.cumsum(rng.exponential(cloud_period, int(span / cloud_period) + 2))
+        exposure_period = float(p.get("exposure_period_s", 1800.0))
+        steps = np.cumsum(rng.exponential(exposure_period, int(span / exposure_period) + 2))
+        return {"cloud_t": clouds, "cloud_depth": rng.uniform(0.3, 0.97, len(clouds)),
+                "cloud_width": rng.uniform(0.08, 0.2, len(clouds)) * cloud_period,
+                "exposure_t": steps, "exposure": rng.choice([0.7, 0.85, 1.0, 1.15, 1.3], len(steps)),
+                "sky_phase": rng.uniform(0, 2 * np.pi, 3)}
+
+    def conditions(self, t: float) -> dict[str, Any]:
+        """Sun direction, intensities (radiometric, before exposure), exposure and cloud at time t."""
+        epoch = self.start_epoch + t
+        az, el = solar_position(epoch, self.site)
+        sun = sun_vector(az[0], el[0], self.north_offset_deg)
+        ev = self._events
+        dips = ev["cloud_depth"] * np.exp(-((t - ev["cloud_t"]) / ev["cloud_width"]) ** 2)
+        cloud = 1.0 - float(np.sum(dips))
+        cloud = float(np.clip(cloud, 0.03, 1.0))
+        height = max(0.0, math.sin(math.radians(el[0])))
+        direct = SUN_RGB * cloud * height**0.3 * np.array([1.0, 0.97 + 0.03 * height, 0.9 + 0.1 * height])
+        period = float(self.params.get("sky_period_s", 5400.0))
+        drift = 1.0 + 0.18 * np.sin(2 * np.pi * t / period + ev["sky_phase"])
+        sky = (SKY_CLEAR * cloud + SKY_OVERCAST * (1 - cloud)) * drift * (0.3 + 0.7 * height**0.5)
+        step = np.searchsorted(ev["exposure_t"], t)
+        exposure = 1.0 if step == 0 else float(ev["exposure"][step - 1])
+        return {"epoch": epoch, "azimuth": float(az[0]), "elevation": float(el[0]), "sun": sun,
+                "direct": direct, "ambient": sky, "exposure": exposure, "cloud": cloud}
+
+    def _shadowing(self, sun: np.ndarray) -> np.ndarray:
+        key = tuple(np.round(sun, 5))
+        if key != self._sun_key:
+            self._lit = self.geometry.sun_visible(self._points, self._normals, sun)
+            self._cos = np.maximum(0.0, self._normals @ sun)
+            self._sun_key = key
+        return self._lit * self._cos
+
+    def ball_centre(self, t: float) -> np.ndarray:
+        angle = 2 * np.pi * t / float(self.params.get("ball_period_s", 1200.0))
+        return np.array([-1.0 + 4.0 * math.cos(angle), 4.0 + 2.5 * math.sin(angle), BALL_RADIUS])
+
+    def linear(self, t: float) -> np.ndarray:
+        """The noiseless linear RGB image (H, W, 3) in camera units at time t."""
+        c = self.conditions(t)
+        sun, direct, ambient = c["sun"], c["direct"], c["ambient"]
+        shade = self._shadowing(sun) if sun[2] > 0 else np.zeros(len(self._points))
+        centre = self.ball_centre(t)
+        if sun[2] > 0:
+            shade = shade * ~_ray_hits_sphere(self._points + self._normals * RAY_OFFSET_M, sun, centre)
+        irradiance = self._sky[:, None] * ambient + shade[:, None] * direct
+        if self._bounce is not None:
+            beta_a, beta_d = self._bounce.terms(self.albedos, sun if sun[2] > 0 else None)
+            irradiance += beta_a[self._anchor_of] * ambient + beta_d[self._anchor_of] * direct
+        cam = self.scene.camera
+        image = np.empty((cam.width * cam.height, 3))
+        image[:] = ambient * 2.2  # sky seen directly
+        image[self._hit] = self._k * irradiance
+        self._draw_ball(image, centre, sun, direct, ambient)
+        return image.reshape(cam.height, cam.width, 3) * c["exposure"]
+
+    def _draw_ball(self, image: np.ndarray, centre: np.ndarray, sun: np.ndarray, direct: np.ndarray,
+                   ambient: np.ndarray) -> None:
+        cam = self.scene.camera
+        origin = cam.centre
+        offset = origin - centre
+        b = self._view @ offset
+        disc = b**2 - (offset @ offset - BALL_RADIUS**2)
+        inside = np.flatnonzero(disc > 0)
+        distance = -b[inside] - np.sqrt(disc[inside])
+        depth = np.full(cam.width * cam.height, np.inf)
+        depth[self._hit] = np.linalg.norm(self._points - origin, axis=1)
+        front = (distance > 0) & (distance < depth[inside])
+        inside, distance = inside[front], distance[front]
+        normal = (origin + self._view[inside] * distance[:, None] - centre) / BALL_RADIUS
+        lit = np.maximum(0.0, normal @ sun) if sun[2] > 0 else 0.0
+        sky_part = (0.5 + 0.5 * normal[:, 2:3]) * ambient
+        image[inside] = BALL_ALBEDO * (sky_part + np.asarray(lit)[..., None] * direct)
+
+    def render(self, t: float, index: int) -> np.ndarray:
+        codes = self.scene.camera.response.encode(np.clip(self.linear(t), 0.0, 1.0))
+        return np.clip(np.rint(codes + self._noise[index % NOISE_BANK]), 0, 255).astype(np.uint8)
+
+    def truth(self, t: float) -> dict[str, float]:
+        c = self.conditions(t)
+        row = {"sun_azimuth_deg": c["azimuth"], "sun_elevation_deg": c["elevation"],
+               "sun_x": c["sun"][0], "sun_y": c["sun"][1], "sun_z": c["sun"][2]}
+        for name in ("direct", "ambient"):
+            for channel, value in zip("rgb", c[name] * c["exposure"], strict=True):
+                row[f"{name}_{channel}"] = float(value)
+        row.update(exposure=c["exposure"], cloud=c["cloud"])
+        return {key: float(value) for key, value in row.items()}
+
+
+def _ray_hits_sphere(origins: np.ndarray, direction: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    offset = origins - centre
+    b = offset @ direction
+    disc = b**2 - (np.einsum("ij,ij->i", offset, offset) - BALL_RADIUS**2)
+    return (disc > 0) & (-b + np.sqrt(np.maximum(disc, 0)) > 0)
+
+
+def write_scene(scene: OutdoorScene, out: Path, with_albedo: bool = True) -> Path:
+    """Meshes (PLY) and scene.toml in the issue's format; returns the scene file path."""
+    (out / "meshes").mkdir(parents=True, exist_ok=True)
+    cam = scene.scene.camera
+    k = cam.matrix
+    lines = ["# written by fieldsense simulate outdoor", f"north_offset_deg = {scene.north_offset_deg!r}",
+             "[camera]", f"width = {cam.width}", f"height = {cam.height}", f"fx = {float(k[0, 0])!r}",
+             f"fy = {float(k[1, 1])!r}", f"cx = {float(k[0, 2])!r}", f"cy = {float(k[1, 2])!r}",
+             f"distortion = {[float(v) for v in cam.distortion]}", f"position = {list(CAMERA_POSITION)}",
+             f"look_at = {list(CAMERA_TARGET)}", "up = [0.0, 0.0, 1.0]", 'response = "srgb"', "[site]",
+             f"latitude = {scene.site.latitude!r}", f"longitude = {scene.site.longitude!r}",
+             f"altitude_m = {scene.site.altitude_m!r}"]
+    for name, mesh, diffuse, albedo in scene.layout:
+        mesh.export(out / "meshes" / f"{name}.ply")
+        lines += ["[[surfaces]]", f'name = "{name}"', f'mesh = "meshes/{name}.ply"',
+                  f"diffuse = {'true' if diffuse else 'false'}"]
+        if with_albedo:
+            lines.append(f"albedo = {[float(v) for v in albedo]}")
+    path = out / "scene.toml"
+    path.write_text("\n".join(lines) + "\n", "utf-8")
+    return path
+
+
+def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, type=Path, help="folder to write")
+    parser.add_argument("--scenario", default="outdoor", help="shipped scenario name or .toml path")
+    parser.add_argument("--frames", type=int, default=24, help="number of frames")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--start", help="time of the first frame, ISO-8601 with offset "
+                        "(default: the scenario's sequence_start)")
+    parser.add_argument("--interval", type=float, help="seconds between frames (default: the scenario's)")
+    parser.add_argument("--scale", type=float, default=1.0, help="image size factor (0.5: 320x240)")
+    parser.add_argument("--no-albedo", action="store_true", help="leave albedos out of scene.toml "
+                        "(to exercise calibration)")
+
+
+def write_sequence(out: Path, frames: int, seed: int = 0, *, scenario: str = "outdoor",
+                   start: str | None = None, interval: float | None = None, scale: float = 1.0,
+                   with_albedo: bool = True) -> OutdoorScene:
+    """Write scene.toml, meshes, frames/*.png, manifest.csv (file,time) and truth.csv."""
+    spec = load_scenario(scenario)
+    start = start or str(spec.scene_params.get("sequence_start", "2026-06-21T08:00:00+02:00"))
+    try:
+        parse_time(start)
+    except ValueError as exc:
+        raise SimulatorError(f"--start: {exc}") from None
+    scene = OutdoorScene(spec, seed, start=start, scale=scale)
+    step = float(interval if interval is not None else spec.scene_params.get("frame_interval_s", 300.0))
+    write_scene(scene, out, with_albedo)
+    (out / "frames").mkdir(exist_ok=True)
+    with (out / "manifest.csv").open("w", newline="") as m, (out / "truth.csv").open("w", newline="") as g:
+        manifest, truth_writer = csv.writer(m), None
+        manifest.writerow(["file", "time"])
+        for index in range(frames):
+            t = index * step
+            name = f"frames/{index:06d}.png"
+            if not cv2.imwrite(str(out / name), scene.render(t, index)):
+                raise SimulatorError(f"cannot write {out / name}")
+            stamp = datetime.fromtimestamp(scene.start_epoch + t, UTC).isoformat().replace("+00:00", "Z")
+            manifest.writerow([name, stamp])
+            truth = scene.truth(t)
+            if truth_writer is None:
+                truth_writer = csv.DictWriter(g, ["file", "time", *truth])
+                truth_writer.writeheader()
+            truth_writer.writerow({"file": name, "time": stamp, **{k: f"{v:.6g}" for k, v in truth.items()}})
+    return scene
+
+
+def simulate_main(args: argparse.Namespace) -> int:
+    write_sequence(args.out, args.frames, args.seed, scenario=args.scenario, start=args.start,
+                   interval=args.interval, scale=args.scale, with_albedo=not args.no_albedo)
+    print(f"wrote {args.frames} frames, scene.toml, manifest.csv and truth.csv to {args.out}")
+    return 0
