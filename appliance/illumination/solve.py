@@ -17,6 +17,7 @@ MIN_LIT = 8
 HIDDEN_RATIO = 0.08  # direct/ambient (green) below this: the sun is hidden by cloud
 MAX_CONDITION = 1e4
 ROBUST_SCALE_CODES = 1.5  # soft-L1 loss scale floor, in 8-bit codes
+ANGLE_STEP = 2e-4  # rad, forward-difference step of the sun angles
 
 
 @dataclass
@@ -47,8 +48,10 @@ class Model:
     def k(self) -> np.ndarray:
         return self.albedos[self.samples.surface]
 
-    def columns(self, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(ambient column (n,3), direct column (n,3), lit (n,)) for a unit sun vector."""
+    def columns(self, sun: np.ndarray | None, bounce_sun: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ambient column (n,3), direct column (n,3), lit (n,)) for a unit sun vector; the bounce
+        terms are taken for ``bounce_sun`` when given (held fixed while the solver moves the sun)."""
         s = self.samples
         if sun is None or sun[2] <= 0:
             lit, cos = np.zeros(len(s), bool), np.zeros(len(s))
@@ -57,7 +60,7 @@ class Model:
             cos = np.maximum(0.0, s.normals @ sun)
         beta_a = beta_d = np.zeros((len(s), 3))
         if s.bounce is not None:
-            beta_a, beta_d = s.bounce.terms(self.albedos, sun)
+            beta_a, beta_d = s.bounce.terms(self.albedos, sun if bounce_sun is None else bounce_sun)
         k = self.k
         return k * (s.sky[:, None] + beta_a), k * ((lit * cos)[:, None] + beta_d), lit
 
@@ -165,8 +168,10 @@ def _coarse_search(model: Model, obs: Observations, grid: np.ndarray, used: np.n
     return best
 
 
-def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray) -> tuple[np.ndarray, float]:
-    """least_squares over (bearing, elevation, A rgb, D rgb) from a start direction."""
+def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray,
+            max_nfev: int = 40) -> tuple[np.ndarray, float]:
+    """least_squares over (bearing, elevation, A rgb, D rgb) from a start direction. The bounce
+    terms are held at the start direction (they change slowly with the sun)."""
     k_ok = used
     values, weights = obs.values[k_ok], obs.weights[k_ok]
     first = solve_known(model, obs, start, "estimate")
@@ -176,17 +181,35 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
     el0 = np.arcsin(np.clip(start[2], 0, 1))
     x0 = np.concatenate([[az0, el0], np.maximum(amb0, 1e-4), np.maximum(dir0, 1e-4)])
 
+    def columns(az: float, el: float) -> tuple[np.ndarray, np.ndarray]:
+        amb, dirc, _ = model.columns(_angles_vector(az, el), bounce_sun=start)
+        return amb[k_ok] * weights, dirc[k_ok] * weights
+
     def residuals(x: np.ndarray) -> np.ndarray:
-        amb, dirc, _ = model.columns(_angles_vector(x[0], x[1]))
-        predicted = amb[k_ok] * x[2:5] + dirc[k_ok] * x[5:8]
-        return ((predicted - values) * weights).ravel()
+        amb, dirc = columns(x[0], x[1])
+        return (amb * x[2:5] + dirc * x[5:8] - values * weights).ravel()
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        """Intensities enter linearly (exact columns); the angles by forward differences, which
+        re-run the shadow test."""
+        amb, dirc = columns(x[0], x[1])
+        base = amb * x[2:5] + dirc * x[5:8]
+        jac = np.zeros((base.size, 8))
+        for i, (daz, delv) in enumerate(((ANGLE_STEP, 0.0), (0.0, -ANGLE_STEP if x[1] > 1.0 else ANGLE_STEP))):
+            a2, d2 = columns(x[0] + daz, x[1] + delv)
+            jac[:, i] = ((a2 * x[2:5] + d2 * x[5:8]) - base).ravel() / (daz + delv)
+        rows = np.arange(base.size).reshape(base.shape)
+        for c in range(3):
+            jac[rows[:, c], 2 + c] = amb[:, c]
+            jac[rows[:, c], 5 + c] = dirc[:, c]
+        return jac
 
     low = [-np.inf, 0.0, *[0.0] * 6]
     high = [np.inf, np.pi / 2, *[np.inf] * 6]
     x0[1] = np.clip(x0[1], 1e-3, np.pi / 2 - 1e-3)
-    fit = least_squares(residuals, x0, bounds=(low, high), loss="soft_l1", f_scale=ROBUST_SCALE_CODES,
-                        x_scale=np.concatenate([[0.05, 0.05], np.maximum(x0[2:], 1e-2)]),
-                        diff_step=1e-4, max_nfev=60)
+    fit = least_squares(residuals, x0, jac=jacobian, bounds=(low, high), loss="soft_l1",
+                        f_scale=ROBUST_SCALE_CODES,
+                        x_scale=np.concatenate([[0.05, 0.05], np.maximum(x0[2:], 1e-2)]), max_nfev=max_nfev)
     return _angles_vector(fit.x[0], fit.x[1]), float(fit.cost)
 
 
@@ -208,6 +231,8 @@ def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: n
         if cost < best_cost:
             best, best_cost = direction, cost
     assert best is not None
+    if model.samples.bounce is not None:  # once more with the bounce at the found direction
+        best, best_cost = _refine(model, obs, best, used, max_nfev=15)
     result = solve_known(model, obs, best, "estimate")
     result.extra["cost"] = best_cost
     return result
