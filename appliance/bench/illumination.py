@@ -79,7 +79,8 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     sunny = [r for r in rows if r["true_ratio"] >= SCORED_RATIO]
     scored = [r for r in sunny if r["status"] == "ok"]
     hidden = [r for r in rows if r["true_ratio"] < HIDDEN_RATIO]
-    out: dict[str, Any] = {"frames": len(rows), "scored": len(scored), "sunny_not_ok": len(sunny) - len(scored),
+    out: dict[str, Any] = {"frames": len(rows), "scored": len(scored),
+                           "sunny_not_ok": len(sunny) - len(scored),
                            "hidden_frames": len(hidden),
                            "hidden_flagged": sum(r["status"] == "sun_hidden" for r in hidden)}
     if scored:
@@ -114,11 +115,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                       f"(true ratio < {HIDDEN_RATIO:g}) in {f['hidden_frames']}, flagged sun_hidden in "
                       f"{f['hidden_flagged']}")
         if f["scored"]:
-            ratio = ", ".join(f"{c} {f[f'ratio_{c}_median_pct']:.2f}/{f[f'ratio_{c}_p95_pct']:.2f}" for c in "rgb")
+            ratio = ", ".join(f"{c} {f[f'ratio_{c}_median_pct']:.2f}/{f[f'ratio_{c}_p95_pct']:.2f}"
+                              for c in "rgb")
             report.append(f"  direct/ambient ratio error % median/p95: {ratio}")
             report.append(f"  sun chromaticity error median/p95: {f['sun_chroma_median']:.4f}/"
-                          f"{f['sun_chroma_p95']:.4f}; sky: {f['sky_chroma_median']:.4f}/{f['sky_chroma_p95']:.4f}")
+                          f"{f['sun_chroma_p95']:.4f}; sky: {f['sky_chroma_median']:.4f}/"
+                          f"{f['sky_chroma_p95']:.4f}")
             report.append(f"  sun direction error deg median/p95: {f['direction_deg_median']:.3f}/"
                           f"{f['direction_deg_p95']:.3f}")
-        report.append(f"  {f['estimates_per_s']:.1f} estimates/s = {f['ratio_to_paper']:.2f} x the paper's 10/s")
+        report.append(f"  {f['estimates_per_s']:.1f} estimates/s = {f['ratio_to_paper']:.2f} x the paper's "
+                      "10/s")
     return {**figures, "report": report}

@@ -195,7 +195,8 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
         amb, dirc = columns(x[0], x[1])
         base = amb * x[2:5] + dirc * x[5:8]
         jac = np.zeros((base.size, 8))
-        for i, (daz, delv) in enumerate(((ANGLE_STEP, 0.0), (0.0, -ANGLE_STEP if x[1] > 1.0 else ANGLE_STEP))):
+        el_step = -ANGLE_STEP if x[1] > 1.0 else ANGLE_STEP  # stay below the zenith bound
+        for i, (daz, delv) in enumerate(((ANGLE_STEP, 0.0), (0.0, el_step))):
             a2, d2 = columns(x[0] + daz, x[1] + delv)
             jac[:, i] = ((a2 * x[2:5] + d2 * x[5:8]) - base).ravel() / (daz + delv)
         rows = np.arange(base.size).reshape(base.shape)
