@@ -115,33 +115,96 @@ def calibrate_known(illumination: Illumination,
 
 
 def calibrate_self(illumination: Illumination, frames: list[tuple[np.ndarray, np.ndarray]],
-                   rounds: int = 15, reference: float = START_ALBEDO) -> tuple[np.ndarray, list]:
-    """Alternating least squares over a time-lapse of (image, sun vector): per-frame light with the
-    albedos fixed, then albedos with the light fixed. The scale per channel is fixed by making the
-    mean albedo of the calibrated surfaces ``reference``."""
+                   rounds: int = 4, reference: float = START_ALBEDO) -> tuple[np.ndarray, np.ndarray]:
+    """Self-calibration from a time-lapse of (image, sun vector): per-surface albedos and per-frame
+    light together. A few rounds of alternating least squares (light per frame with the albedos
+    fixed, then albedos with the light fixed) start a joint robust least-squares solve per
+    channel over all of them (the problem is bilinear; ALS alone converges slowly). The bounce
+    terms are refreshed between rounds. One scale per channel is free; it is fixed by the
+    surfaces whose albedo the scene file gives (their mean keeps its value), else by making the
+    mean albedo of the calibrated surfaces ``reference``. The bounce terms grow with the absolute
+    albedo, so a wrong reference also bends the relative albedos a little (a few % on a bright
+    site). Returns (albedos, light (frames, 2, 3))."""
     table = illumination.model.albedos.copy()
-    measured = np.unique(illumination.samples.surface)
-    table[measured] = reference
+    surfaces = np.unique(illumination.samples.surface)
+    given = illumination.scene.albedos()[surfaces]
+    anchors = ~np.isnan(given).any(axis=1)
+    target = given[anchors].mean(axis=0) if anchors.any() else np.full(3, reference)
+    table[surfaces] = np.where(anchors[:, None], given, target)
     observations = [observe(f[0], illumination.samples, illumination.scene.camera.response) for f in frames]
-    lights: list = []
-    for _ in range(rounds):
+    suns = [f[1] for f in frames]
+    light = np.zeros((len(frames), 2, 3))
+    for round_ in range(rounds):
         illumination.set_albedos(table)
-        pairs, lights = [], []
-        for (_, sun), obs in zip(frames, observations, strict=True):
+        for f, (sun, obs) in enumerate(zip(suns, observations, strict=True)):
             estimate = solve_known(illumination.model, obs, sun)
-            if estimate.status not in ("ok", "sun_hidden", "sun_below_horizon"):
-                continue
-            direct = np.nan_to_num(estimate.direct)
-            lights.append((direct, estimate.ambient))
-            amb, dirc, _ = illumination.model.columns(sun)
-            irradiance, values = surface_fit((amb, dirc), (direct, estimate.ambient), obs,
-                                             illumination.model.k)
-            pairs.append((irradiance, values, obs.used))
-        if not pairs:
-            raise ConfigError("no frame gave a usable light estimate for self-calibration")
-        table = _albedos_from(pairs, illumination.samples.surface, len(table), table)
-        table[measured] *= reference / table[measured].mean(axis=0)
-    return table, lights
+            light[f] = np.nan_to_num(estimate.direct), np.nan_to_num(estimate.ambient)
+        if round_ == 0:
+            pairs = []
+            for f, (sun, obs) in enumerate(zip(suns, observations, strict=True)):
+                amb, dirc, _ = illumination.model.columns(sun)
+                irradiance, values = surface_fit((amb, dirc), (light[f, 0], light[f, 1]), obs,
+                                                 illumination.model.k)
+                pairs.append((irradiance, values, obs.used))
+            table = _albedos_from(pairs, illumination.samples.surface, len(table), table)
+        else:
+            table, light = _joint_fit(illumination, observations, suns, table, light, surfaces)
+        scale = target / (table[surfaces][anchors].mean(axis=0) if anchors.any()
+                          else table[surfaces].mean(axis=0))
+        table[surfaces] *= scale
+        light /= scale
+    return table, light
+
+
+def _joint_fit(illumination: Illumination, observations: list[Observations], suns: list[np.ndarray],
+               table: np.ndarray, light: np.ndarray, surfaces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Robust least squares per channel over (albedo per surface, A and D per frame), bounce fixed."""
+    samples = illumination.samples
+    owner = np.searchsorted(surfaces, samples.surface)
+    k = table[samples.surface]
+    geometry = []  # per frame: ambient and direct irradiance per unit A, D (n, 3), without albedo
+    for sun in suns:
+        amb, dirc, _ = illumination.model.columns(sun)
+        geometry.append((amb / k, dirc / k))
+    n_s, n_f = len(surfaces), len(suns)
+    table, light = table.copy(), light.copy()
+    for c in range(3):
+        used = [obs.used for obs in observations]
+        a = np.concatenate([g[0][u, c] for g, u in zip(geometry, used, strict=True)])
+        d = np.concatenate([g[1][u, c] for g, u in zip(geometry, used, strict=True)])
+        y = np.concatenate([obs.values[u, c] for obs, u in zip(observations, used, strict=True)])
+        w = np.concatenate([obs.weights[u, c] for obs, u in zip(observations, used, strict=True)])
+        s_idx = np.concatenate([owner[u] for u in used])
+        f_idx = np.concatenate([np.full(u.sum(), f) for f, u in enumerate(used)])
+        x0 = np.concatenate([table[surfaces, c], light[:, 1, c], light[:, 0, c]])
+        x = _bilinear_fit(a, d, y, w, s_idx, f_idx, x0, n_s)
+        table[surfaces, c], light[:, 1, c], light[:, 0, c] = x[:n_s], x[n_s:n_s + n_f], x[n_s + n_f:]
+    return table, light
+
+
+def _bilinear_fit(a: np.ndarray, d: np.ndarray, y: np.ndarray, w: np.ndarray, s_idx: np.ndarray,
+                  f_idx: np.ndarray, x0: np.ndarray, n_s: int) -> np.ndarray:
+    """Minimise sum rho(w (k_s (a A_f + d D_f) - y)) over x = (k per surface, A per frame, D per frame)."""
+    from scipy.optimize import least_squares
+
+    n_f = (len(x0) - n_s) // 2
+    rows = np.arange(len(y))
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        k, amb, dirc = x[:n_s], x[n_s:n_s + n_f], x[n_s + n_f:]
+        return w * (k[s_idx] * (a * amb[f_idx] + d * dirc[f_idx]) - y)
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        k, amb, dirc = x[:n_s], x[n_s:n_s + n_f], x[n_s + n_f:]
+        jac = np.zeros((len(y), len(x)))
+        jac[rows, s_idx] = w * (a * amb[f_idx] + d * dirc[f_idx])
+        jac[rows, n_s + f_idx] = w * k[s_idx] * a
+        jac[rows, n_s + n_f + f_idx] = w * k[s_idx] * d
+        return jac
+
+    fit = least_squares(residuals, np.maximum(x0, 1e-4), jac=jacobian, bounds=(0.0, np.inf), loss="soft_l1",
+                        f_scale=3.0, x_scale=np.maximum(x0, 1e-2), max_nfev=60)
+    return fit.x
 
 
 def camera_response(exposures: Path) -> np.ndarray:
@@ -218,8 +281,9 @@ def run_calibration(args: argparse.Namespace) -> int:
         albedos, method, scale = calibrate_known(illumination, frames), "known_light", "absolute"
     else:
         frames = [(read_image(p), illumination.sun_at(epoch)[0]) for p, _, epoch in manifest]
-        albedos, _ = calibrate_self(illumination, frames, args.iterations)
-        method, scale = "self", "relative"
+        albedos, _ = calibrate_self(illumination, frames, args.rounds)
+        method = "self"
+        scale = "absolute" if any(s.albedo is not None and s.diffuse for s in scene.surfaces) else "relative"
     for i, surface in enumerate(scene.surfaces):
         if not surface.diffuse and scene.surfaces[i].albedo is None:
             albedos[i] = np.nan

@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                      "ambient_g,ambient_b: frames with known light (else self-calibrate from the time-lapse)")
     cal.add_argument("--exposures", type=Path, help="CSV file,exposure_s of an exposure series: also "
                      "recover the camera response (OpenCV CalibrateDebevec), written next to CAL")
-    cal.add_argument("--iterations", type=int, default=15, help="alternating least-squares rounds")
+    cal.add_argument("--rounds", type=int, default=4, help="self-calibration rounds (the bounce "
+                     "terms are refreshed between rounds)")
     cal.add_argument("--out", required=True, type=Path, help="calibration file to write (JSON)")
     cal.set_defaults(run=calibrate_main)
 
