@@ -44,8 +44,7 @@ class BounceOperator:
                                          shape=(n, n_patch))
         self.patch_sky = (geometry.sky_visibility(self.patch_point, self.patch_normal, patch_rays, seed + 7)
                           if n_patch else np.zeros(0))
-        self._sun_key: tuple[float, ...] | None = None
-        self._patch_sun = np.zeros(n_patch)
+        self._cache: tuple[tuple[float, ...] | None, np.ndarray] = (None, np.zeros(n_patch))
 
     @property
     def patches(self) -> int:
@@ -56,11 +55,13 @@ class BounceOperator:
         if sun is None or sun[2] <= 0 or self.patches == 0:
             return np.zeros(self.patches)
         key = tuple(np.round(sun, 6))
-        if key != self._sun_key:
-            lit = self.geometry.sun_visible(self.patch_point, self.patch_normal, sun)
-            self._patch_sun = lit * np.maximum(0.0, self.patch_normal @ sun)
-            self._sun_key = key
-        return self._patch_sun
+        cached_key, cached = self._cache  # one tuple: safe to share with a calibration thread
+        if key == cached_key:
+            return cached
+        lit = self.geometry.sun_visible(self.patch_point, self.patch_normal, sun)
+        value = lit * np.maximum(0.0, self.patch_normal @ sun)
+        self._cache = (key, value)
+        return value
 
     def terms(self, albedos: np.ndarray, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """(beta_a, beta_d) for surface albedos (n_surfaces, 3) and the unit sun vector (or None)."""

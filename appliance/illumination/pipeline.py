@@ -49,11 +49,14 @@ class Illumination:
         return vector_angles(sun, self.scene.north_offset_deg)
 
     def estimate(self, image_bgr: np.ndarray, epoch_s: float | None, mode: str = "known", *,
-                 prior: np.ndarray | None = None, search: bool = True) -> Estimate:
+                 prior: np.ndarray | None = None, search: bool = True, sun: np.ndarray | None = None
+                 ) -> Estimate:
         """Light of one 8-bit BGR frame. ``mode`` known (sun from time and site) or estimate
         (from the image; ``prior`` adds the last direction as a start, ``search`` runs the
-        coarse hemisphere search)."""
+        coarse hemisphere search); ``sun`` fixes the direction (a smoothed one) in either mode."""
         obs = observe(image_bgr, self.samples, self.scene.camera.response)
+        if sun is not None:
+            return solve_known(self.model, obs, np.asarray(sun, float), mode)
         if mode == "known":
             if epoch_s is None:
                 raise ValueError("known-sun mode needs the frame time")
