@@ -132,7 +132,7 @@ class OutdoorScene:
         clouds = np.cumsum(rng.exponential(cloud_period, int(span / cloud_period) + 2))
         exposure_period = float(p.get("exposure_period_s", 1800.0))
         steps = np.cumsum(rng.exponential(exposure_period, int(span / exposure_period) + 2))
-        return {"cloud_t": clouds, "cloud_depth": rng.uniform(0.3, 0.97, len(clouds)),
+        return {"cloud_t": clouds, "cloud_depth": rng.uniform(0.3, 1.05, len(clouds)),
                 "cloud_width": rng.uniform(0.08, 0.2, len(clouds)) * cloud_period,
                 "exposure_t": steps, "exposure": rng.choice([0.7, 0.85, 1.0, 1.15, 1.3], len(steps)),
                 "sky_phase": rng.uniform(0, 2 * np.pi, 3)}
@@ -145,7 +145,7 @@ class OutdoorScene:
         ev = self._events
         dips = ev["cloud_depth"] * np.exp(-((t - ev["cloud_t"]) / ev["cloud_width"]) ** 2)
         cloud = 1.0 - float(np.sum(dips))
-        cloud = float(np.clip(cloud, 0.03, 1.0))
+        cloud = float(np.clip(cloud, 0.0, 1.0))
         height = max(0.0, math.sin(math.radians(el[0])))
         direct = SUN_RGB * cloud * height**0.3 * np.array([1.0, 0.97 + 0.03 * height, 0.9 + 0.1 * height])
         period = float(self.params.get("sky_period_s", 5400.0))

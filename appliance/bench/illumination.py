@@ -1,9 +1,12 @@
 """Illumination figures on simulated outdoor sequences with ground truth (paper 01).
 
-For known and unknown sun (and the known-sun fit without the interreflection term, to show what
-it buys): median and 95th-percentile error of the direct/ambient ratio per channel (%), of the
-sun and sky chromaticity (distance in rg chromaticity), and of the sun direction (deg); and
-estimates per second on this machine as a ratio to the paper's 10 per second."""
+For known and unknown sun (unknown: three refined starts from a full hemisphere search on every
+frame, and tracking from the previous frame's direction plus the best search start, as the live
+estimator does between full searches), and for the known-sun fit without the interreflection
+term (to show what it buys): median and 95th-percentile error of the direct/ambient ratio per
+channel (%), of the sun and sky chromaticity (distance in rg chromaticity), and of the sun
+direction (deg); and estimates per second on this machine as a ratio to the paper's 10 per
+second."""
 
 from __future__ import annotations
 
@@ -24,12 +27,12 @@ from simulator.scenario import load_scenario
 
 PAPER_RATE_HZ = 10.0
 STARTS = ("2026-06-21T08:00:00+02:00", "2026-06-21T12:30:00+02:00", "2026-09-22T16:00:00+02:00")
-SCORED_RATIO = 0.15  # frames whose true direct/ambient (green) is below this are scored for status only
-HIDDEN_RATIO = 0.08  # ... and below this the estimator should say sun_hidden
+SCORED_RATIO = 0.2  # frames whose true direct/ambient (green) is below this are scored for status only
+HIDDEN_RATIO = 0.1  # ... and below this the estimator should say sun_hidden
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--frames", type=int, default=12, help="frames per sequence")
+    parser.add_argument("--frames", type=int, default=16, help="frames per sequence")
     parser.add_argument("--sequences", type=int, default=3, help=f"sequences (up to {len(STARTS)} starts)")
     parser.add_argument("--interval", type=float, default=300.0, help="seconds between frames")
     parser.add_argument("--scale", type=float, default=0.5, help="image size factor (1.0: 640x480)")
@@ -44,8 +47,9 @@ def _score(estimate: Any, truth: dict[str, float]) -> dict[str, Any]:
     direct = np.array([truth[f"direct_{c}"] for c in "rgb"])
     ambient = np.array([truth[f"ambient_{c}"] for c in "rgb"])
     sun = np.array([truth[f"sun_{c}"] for c in "xyz"])
-    ratio = estimate.direct / estimate.ambient
-    return {"ratio_pct": 100 * np.abs(ratio / (direct / ambient) - 1), "true_ratio": direct[1] / ambient[1],
+    with np.errstate(divide="ignore", invalid="ignore"):  # a fully clouded sun has a true ratio of 0
+        error = 100 * np.abs((estimate.direct / estimate.ambient) / (direct / ambient) - 1)
+    return {"ratio_pct": error, "true_ratio": direct[1] / ambient[1],
             "sun_chroma": float(np.linalg.norm(chromaticity(estimate.direct) - chromaticity(direct))),
             "sky_chroma": float(np.linalg.norm(chromaticity(estimate.ambient) - chromaticity(ambient))),
             "direction_deg": angle_between_deg(estimate.sun, sun), "status": estimate.status}
@@ -57,8 +61,9 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
     loaded = load_scene(folder / f"seq{index}" / "scene.toml")
     runs = {"known": Illumination(loaded, samples=args.samples, seed=index),
             "known_no_bounce": Illumination(loaded, samples=args.samples, seed=index, interreflection=False)}
-    runs["estimate"] = runs["known"]
+    runs["estimate"] = runs["estimate_tracking"] = runs["known"]
     results: dict[str, list] = {name: [] for name in runs}
+    prior = None
     for frame in range(args.frames):
         t = frame * args.interval
         truth = scene.truth(t)
@@ -67,10 +72,14 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
         image = scene.render(t, frame)
         epoch = scene.start_epoch + t
         for name, illumination in runs.items():
-            mode = "estimate" if name == "estimate" else "known"
+            mode = "estimate" if name.startswith("estimate") else "known"
+            tracking = name == "estimate_tracking"
             start = time.perf_counter()
-            estimate = illumination.estimate(image, epoch, mode)
+            estimate = illumination.estimate(image, epoch, mode, prior=prior if tracking else None,
+                                             search=not tracking or prior is None)
             elapsed = time.perf_counter() - start
+            if tracking and estimate.status == "ok":
+                prior = estimate.sun
             results[name].append({**_score(estimate, truth), "seconds": elapsed})
     return results
 
@@ -98,6 +107,10 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _pct(value: float) -> str:
+    return f"{value:.2f}" if value < 1000 else ">1000"
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     combined: dict[str, list] = {}
     with tempfile.TemporaryDirectory(prefix="fieldsense-illum-") as folder:
@@ -115,7 +128,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                       f"(true ratio < {HIDDEN_RATIO:g}) in {f['hidden_frames']}, flagged sun_hidden in "
                       f"{f['hidden_flagged']}")
         if f["scored"]:
-            ratio = ", ".join(f"{c} {f[f'ratio_{c}_median_pct']:.2f}/{f[f'ratio_{c}_p95_pct']:.2f}"
+            ratio = ", ".join(f"{c} {_pct(f[f'ratio_{c}_median_pct'])}/{_pct(f[f'ratio_{c}_p95_pct'])}"
                               for c in "rgb")
             report.append(f"  direct/ambient ratio error % median/p95: {ratio}")
             report.append(f"  sun chromaticity error median/p95: {f['sun_chroma_median']:.4f}/"

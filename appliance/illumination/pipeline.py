@@ -52,8 +52,9 @@ class Illumination:
                  prior: np.ndarray | None = None, search: bool = True, sun: np.ndarray | None = None
                  ) -> Estimate:
         """Light of one 8-bit BGR frame. ``mode`` known (sun from time and site) or estimate
-        (from the image; ``prior`` adds the last direction as a start, ``search`` runs the
-        coarse hemisphere search); ``sun`` fixes the direction (a smoothed one) in either mode."""
+        (from the image; ``prior`` adds the last direction as a start; ``search`` refines the three
+        best directions of the coarse hemisphere search, else only the best one besides the prior);
+        ``sun`` fixes the direction (a smoothed one) in either mode."""
         obs = observe(image_bgr, self.samples, self.scene.camera.response)
         if sun is not None:
             return solve_known(self.model, obs, np.asarray(sun, float), mode)
@@ -62,5 +63,6 @@ class Illumination:
                 raise ValueError("known-sun mode needs the frame time")
             sun, _, _ = self.sun_at(epoch_s)
             return solve_known(self.model, obs, sun)
-        grid = self.grid if search or prior is None else np.zeros((0, 3))
-        return solve_unknown(self.model, obs, grid, prior=prior)
+        if search or prior is None:
+            return solve_unknown(self.model, obs, self.grid, prior=prior)
+        return solve_unknown(self.model, obs, self.grid, prior=prior, starts=1)

@@ -14,7 +14,7 @@ from appliance.illumination.samples import Observations, SampleSet
 
 MIN_SAMPLES = 20
 MIN_LIT = 8
-HIDDEN_RATIO = 0.08  # direct/ambient (green) below this: the sun is hidden by cloud
+HIDDEN_RATIO = 0.1  # direct/ambient (green) below this: the sun is hidden by cloud
 MAX_CONDITION = 1e4
 ROBUST_SCALE_CODES = 1.5  # soft-L1 loss scale floor, in 8-bit codes
 ANGLE_STEP = 2e-4  # rad, forward-difference step of the sun angles
@@ -43,6 +43,7 @@ class Model:
     geometry: SceneGeometry
     samples: SampleSet
     albedos: np.ndarray  # (n_surfaces, 3)
+    _bounce_cache: tuple = (None, None)
 
     @property
     def k(self) -> np.ndarray:
@@ -60,9 +61,20 @@ class Model:
             cos = np.maximum(0.0, s.normals @ sun)
         beta_a = beta_d = np.zeros((len(s), 3))
         if s.bounce is not None:
-            beta_a, beta_d = s.bounce.terms(self.albedos, sun if bounce_sun is None else bounce_sun)
+            beta_a, beta_d = self._bounce_terms(sun if bounce_sun is None else bounce_sun)
         k = self.k
         return k * (s.sky[:, None] + beta_a), k * ((lit * cos)[:, None] + beta_d), lit
+
+
+    def _bounce_terms(self, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        key = None if sun is None or sun[2] <= 0 else tuple(np.round(sun, 6))
+        cached_key, cached = self._bounce_cache
+        if cached is not None and cached_key == key:
+            return cached
+        assert self.samples.bounce is not None
+        terms = self.samples.bounce.terms(self.albedos, sun)
+        self._bounce_cache = (key, terms)
+        return terms
 
 
 def _robust_fit(x_cols: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -75,8 +87,8 @@ def _robust_fit(x_cols: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
     for loss in ("soft_l1", "cauchy", "cauchy", "cauchy"):
         residual = xw @ x - yw
         scale = max(ROBUST_SCALE_CODES, 1.4826 * float(np.median(np.abs(residual - np.median(residual)))))
-        x = least_squares(lambda p: xw @ p - yw, np.maximum(x, 1e-6), bounds=(0.0, np.inf), loss=loss,
-                          f_scale=scale, x_scale=np.maximum(x, 1e-3), method="trf").x
+        x = least_squares(lambda p: xw @ p - yw, np.maximum(x, 1e-6), jac=lambda p: xw, bounds=(0.0, np.inf),
+                          loss=loss, f_scale=scale, x_scale=np.maximum(x, 1e-3), method="trf").x
     return x
 
 
@@ -216,8 +228,9 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
 
 def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: np.ndarray | None = None,
                   starts: int = 3) -> Estimate:
-    """Sun direction and intensities from the image alone. ``prior`` (last frame's sun) adds a start
-    and, when given, the coarse search can be skipped by passing an empty grid."""
+    """Sun direction and intensities from the image alone: the ``starts`` best distinct directions
+    of a coarse search over ``grid`` (empty: no search) and ``prior`` (last frame's sun) are each
+    refined; the lowest cost wins."""
     used = obs.used & ~np.isnan(model.k).any(axis=1)
     if used.sum() < MIN_SAMPLES:
         nan3 = np.full(3, np.nan)
