@@ -31,6 +31,8 @@ from drivers.samples import Intrinsics
 from simulator.scenario import Scenario, load_scenario
 
 NOISE_BANK = 6
+ENCODE_LEVELS = 16384
+SHADOW_REUSE_RAD = 2e-4  # shadows are re-cast when the sun has moved more than this (0.011 deg)
 CAMERA_POSITION = (0.0, -16.0, 7.0)
 CAMERA_TARGET = (0.0, 6.0, 0.5)
 SUN_RGB = np.array([1.0, 0.93, 0.82]) * 1.3
@@ -102,7 +104,7 @@ class OutdoorScene:
         shape = (NOISE_BANK, camera.height, camera.width, 3)
         self._noise = self.rng.normal(0, sigma, shape).astype(np.float32)
         self._events = self._plan_events()
-        self._sun_key: tuple[float, ...] | None = None
+        self._shadow_sun: np.ndarray | None = None
 
     def _precompute(self, interreflection: bool) -> None:
         cam = self.scene.camera
@@ -112,8 +114,15 @@ class OutdoorScene:
         points, normals, surface, hit = self.geometry.cast(origins, self._view)
         self._hit = np.flatnonzero(hit)
         self._points, self._normals = points[self._hit], normals[self._hit]
-        self._k = self.albedos[surface[self._hit]]
-        self._sky = self.geometry.sky_visibility(self._points, self._normals, 48, self.seed, rotate=False)
+        self._k = self.albedos[surface[self._hit]].astype(np.float32)
+        self._depth = np.full(len(pixels), np.inf)
+        self._depth[self._hit] = np.linalg.norm(self._points - cam.centre, axis=1)
+        self._offset_points = (self._points + self._normals * RAY_OFFSET_M).astype(np.float32)
+        levels = np.linspace(0.0, 1.0, ENCODE_LEVELS)  # linear -> code lookup, fine enough for 8 bits
+        lut = cam.response.encode(np.repeat(levels[:, None], 3, axis=1))[:, ::-1]  # RGB columns
+        self._encode_lut = lut.astype(np.float32)
+        self._sky = self.geometry.sky_visibility(self._points, self._normals, 48, self.seed,
+                                                 rotate=False).astype(np.float32)
         self._bounce: BounceOperator | None = None
         if interreflection:
             anchor = (vs // 2 * 2 * cam.width + us // 2 * 2).ravel()[self._hit]  # 2x2 block's corner
@@ -157,12 +166,12 @@ class OutdoorScene:
                 "direct": direct, "ambient": sky, "exposure": exposure, "cloud": cloud}
 
     def _shadowing(self, sun: np.ndarray) -> np.ndarray:
-        key = tuple(np.round(sun, 5))
-        if key != self._sun_key:
-            self._lit = self.geometry.sun_visible(self._points, self._normals, sun)
-            self._cos = np.maximum(0.0, self._normals @ sun)
-            self._sun_key = key
-        return self._lit * self._cos
+        """S max(0, N . L) per hit pixel; shadow rays are re-cast only when the sun has moved."""
+        if self._shadow_sun is None or np.linalg.norm(sun - self._shadow_sun) > SHADOW_REUSE_RAD:
+            lit = self.geometry.sun_visible(self._points, self._normals, sun)
+            self._shade = (lit * np.maximum(0.0, self._normals @ sun)).astype(np.float32)
+            self._shadow_sun = sun
+        return self._shade
 
     def ball_centre(self, t: float) -> np.ndarray:
         angle = 2 * np.pi * t / float(self.params.get("ball_period_s", 1200.0))
@@ -172,16 +181,17 @@ class OutdoorScene:
         """The noiseless linear RGB image (H, W, 3) in camera units at time t."""
         c = self.conditions(t)
         sun, direct, ambient = c["sun"], c["direct"], c["ambient"]
-        shade = self._shadowing(sun) if sun[2] > 0 else np.zeros(len(self._points))
+        shade = self._shadowing(sun) if sun[2] > 0 else np.zeros(len(self._points), np.float32)
+        direct, ambient = direct.astype(np.float32), ambient.astype(np.float32)
         centre = self.ball_centre(t)
         if sun[2] > 0:
-            shade = shade * ~_ray_hits_sphere(self._points + self._normals * RAY_OFFSET_M, sun, centre)
+            shade = shade * ~_ray_hits_sphere(self._offset_points, sun, centre)
         irradiance = self._sky[:, None] * ambient + shade[:, None] * direct
         if self._bounce is not None:
             beta_a, beta_d = self._bounce.terms(self.albedos, sun if sun[2] > 0 else None)
-            irradiance += beta_a[self._anchor_of] * ambient + beta_d[self._anchor_of] * direct
+            irradiance += (beta_a * ambient + beta_d * direct).astype(np.float32)[self._anchor_of]
         cam = self.scene.camera
-        image = np.empty((cam.width * cam.height, 3))
+        image = np.empty((cam.width * cam.height, 3), np.float32)
         image[:] = ambient * 2.2  # sky seen directly
         image[self._hit] = self._k * irradiance
         self._draw_ball(image, centre, sun, direct, ambient)
@@ -196,9 +206,7 @@ class OutdoorScene:
         disc = b**2 - (offset @ offset - BALL_RADIUS**2)
         inside = np.flatnonzero(disc > 0)
         distance = -b[inside] - np.sqrt(disc[inside])
-        depth = np.full(cam.width * cam.height, np.inf)
-        depth[self._hit] = np.linalg.norm(self._points - origin, axis=1)
-        front = (distance > 0) & (distance < depth[inside])
+        front = (distance > 0) & (distance < self._depth[inside])
         inside, distance = inside[front], distance[front]
         normal = (origin + self._view[inside] * distance[:, None] - centre) / BALL_RADIUS
         lit = np.maximum(0.0, normal @ sun) if sun[2] > 0 else 0.0
@@ -206,8 +214,9 @@ class OutdoorScene:
         image[inside] = BALL_ALBEDO * (sky_part + np.asarray(lit)[..., None] * direct)
 
     def render(self, t: float, index: int) -> np.ndarray:
-        codes = self.scene.camera.response.encode(np.clip(self.linear(t), 0.0, 1.0))
-        return np.clip(np.rint(codes + self._noise[index % NOISE_BANK]), 0, 255).astype(np.uint8)
+        level = (np.clip(self.linear(t), 0.0, 1.0) * (ENCODE_LEVELS - 1) + 0.5).astype(np.intp)
+        codes = np.stack([self._encode_lut[level[..., c], c] for c in (2, 1, 0)], axis=-1)  # BGR
+        return np.clip(codes + self._noise[index % NOISE_BANK] + 0.5, 0, 255).astype(np.uint8)
 
     def truth(self, t: float) -> dict[str, float]:
         c = self.conditions(t)
@@ -221,10 +230,11 @@ class OutdoorScene:
 
 
 def _ray_hits_sphere(origins: np.ndarray, direction: np.ndarray, centre: np.ndarray) -> np.ndarray:
-    offset = origins - centre
-    b = offset @ direction
-    disc = b**2 - (np.einsum("ij,ij->i", offset, offset) - BALL_RADIUS**2)
-    return (disc > 0) & (-b + np.sqrt(np.maximum(disc, 0)) > 0)
+    """Whether rays from ``origins`` (float32) towards ``direction`` pass through the ball."""
+    offset = origins - centre.astype(np.float32)
+    b = offset @ direction.astype(np.float32)
+    disc = b * b - (np.einsum("ij,ij->i", offset, offset) - BALL_RADIUS**2)
+    return (disc > 0) & (b < 0)  # the origin is outside the ball, so the hit lies ahead iff b < 0
 
 
 def write_scene(scene: OutdoorScene, out: Path, with_albedo: bool = True) -> Path:

@@ -29,7 +29,7 @@ from appliance.illumination.calibrate import START_ALBEDO, calibrate_self, load_
 from appliance.illumination.pipeline import Illumination
 from appliance.illumination.scene import load_scene
 from appliance.illumination.solve import Estimate
-from appliance.illumination.sun import Site
+from appliance.illumination.sun import Site, angle_between_deg
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
 
@@ -42,6 +42,8 @@ LOOP_STATUS = {"ok": Status.VALID, "sun_hidden": Status.VALID, "ill_conditioned"
                "too_few_samples": Status.NOT_VISIBLE, "uncalibrated": Status.NOT_VISIBLE}
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_SUN_RATE_DEG_S = 0.25 / 60.0  # the sun moves at most 0.25 deg a minute
+JUMP_ALLOWANCE_DEG = 5.0  # estimate mode: a raw direction this much beyond the sun's motion is an outlier
+JUMPS_TO_RESET = 3  # ... unless it persists for this many frames in a row (then the track restarts)
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +104,7 @@ class IlluminationEstimator(Estimator):
                                  interreflection=params.interreflection)
         self._sun: np.ndarray | None = None
         self._sun_time: float | None = None
+        self._jumps = 0
         self._last_search: float | None = None
         self._capture: list[tuple[np.ndarray, np.ndarray]] | None = None
         self._capture_last: float | None = None
@@ -150,6 +153,14 @@ class IlluminationEstimator(Estimator):
             self._sun, self._sun_time = raw.sun, t
             return raw
         dt = max(t - self._sun_time, 0.0)
+        jump = angle_between_deg(raw.sun, self._sun) > MAX_SUN_RATE_DEG_S * dt + JUMP_ALLOWANCE_DEG
+        if jump:
+            self._jumps += 1
+            if self._jumps < JUMPS_TO_RESET:  # keep the track; intensities for the tracked direction
+                return self.core.estimate(frame.image, t, "estimate", sun=self._sun)
+            self._sun, self._sun_time, self._jumps = raw.sun, t, 0
+            return raw
+        self._jumps = 0
         alpha = dt / (self.params.smoothing_s + dt) if self.params.smoothing_s > 0 else 1.0
         blended = (1 - alpha) * self._sun + alpha * raw.sun
         self._sun, self._sun_time = blended / np.linalg.norm(blended), t

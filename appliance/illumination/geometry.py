@@ -21,7 +21,9 @@ def ray_engine_name(mesh: trimesh.Trimesh) -> str:
 class SceneGeometry:
     """All surfaces of a scene in one mesh; ``face_surface[f]`` is the surface index of face f."""
 
-    def __init__(self, scene: Scene, meshes: list[trimesh.Trimesh] | None = None) -> None:
+    def __init__(self, scene: Scene, meshes: list[trimesh.Trimesh] | None = None, *,
+                 engine: str = "auto") -> None:
+        """``engine``: auto (Embree when embreex is installed) or trimesh (its own intersector)."""
         if meshes is None:
             meshes = [load_mesh(scene, index) for index in range(len(scene.surfaces))]
         owners = [np.full(len(mesh.faces), index) for index, mesh in enumerate(meshes)]
@@ -30,6 +32,8 @@ class SceneGeometry:
         self.face_surface = np.concatenate(owners)
         self.face_normals = np.asarray(self.mesh.face_normals)
         self.diffuse = np.array([s.diffuse for s in scene.surfaces])
+        if engine == "trimesh":
+            self.mesh.ray = trimesh.ray.ray_triangle.RayMeshIntersector(self.mesh)
         self.engine = ray_engine_name(self.mesh)
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray,

@@ -62,6 +62,15 @@ def test_shadow_rays(geometry):
     assert lit.tolist() == [True, False]
 
 
+def test_trimesh_fallback_engine_agrees(geometry):
+    fallback = SceneGeometry(geometry.scene, engine="trimesh")
+    assert fallback.engine == "trimesh"
+    points = np.array([[0.0, 4.8, 0.0], [3.0, -2.0, 0.0]])
+    normals = np.tile([0.0, 0.0, 1.0], (2, 1))
+    np.testing.assert_allclose(fallback.sky_visibility(points, normals, rays=256),
+                               geometry.sky_visibility(points, normals, rays=256), atol=1e-9)
+
+
 def test_pixels_cast_through_the_distorted_lens(geometry):
     camera = geometry.scene.camera
     pixels = np.array([[5.0, 50.0], [40.0, 30.0], [70.0, 55.0]])

@@ -15,6 +15,8 @@ def test_nrel_spa_reference_case():
     assert abs(az[0] - 194.34024) < 1e-4
 
 
+@pytest.mark.filterwarnings("ignore:DatetimeIndex.dayofyear:DeprecationWarning")
+@pytest.mark.filterwarnings("ignore::Warning:pvlib.solarposition")
 @pytest.mark.parametrize("iso, lat, lon", [
     ("2026-06-21T10:00:00+00:00", 57.0488, 9.9217),
     ("2026-03-20T12:00:00+00:00", 0.0, 0.0),
