@@ -20,7 +20,7 @@ from appliance.errors import ConfigError
 from appliance.illumination.pipeline import Illumination
 from appliance.illumination.samples import Observations, observe
 from appliance.illumination.scene import Response, Scene, load_scene, read_manifest
-from appliance.illumination.solve import solve_known
+from appliance.illumination.solve import single_threaded_blas, solve_known
 
 FORMAT = "fieldsense.illumination.calibration"
 VERSION = 1
@@ -125,6 +125,12 @@ def calibrate_self(illumination: Illumination, frames: list[tuple[np.ndarray, np
     mean albedo of the calibrated surfaces ``reference``. The bounce terms grow with the absolute
     albedo, so a wrong reference also bends the relative albedos a little (a few % on a bright
     site). Returns (albedos, light (frames, 2, 3))."""
+    with single_threaded_blas():
+        return _calibrate_self(illumination, frames, rounds, reference)
+
+
+def _calibrate_self(illumination: Illumination, frames: list[tuple[np.ndarray, np.ndarray]],
+                    rounds: int, reference: float) -> tuple[np.ndarray, np.ndarray]:
     table = illumination.model.albedos.copy()
     surfaces = np.unique(illumination.samples.surface)
     given = illumination.scene.albedos()[surfaces]

@@ -9,7 +9,14 @@ from appliance.errors import ConfigError
 from appliance.illumination.geometry import SceneGeometry
 from appliance.illumination.samples import choose_samples, observe
 from appliance.illumination.scene import Scene
-from appliance.illumination.solve import Estimate, Model, hemisphere_grid, solve_known, solve_unknown
+from appliance.illumination.solve import (
+    Estimate,
+    Model,
+    hemisphere_grid,
+    single_threaded_blas,
+    solve_known,
+    solve_unknown,
+)
 from appliance.illumination.sun import Site, solar_position, sun_vector, vector_angles
 
 
@@ -19,11 +26,16 @@ class Illumination:
 
     def __init__(self, scene: Scene, *, albedos: np.ndarray | None = None, site: Site | None = None,
                  samples: int = 300, seed: int = 0, interreflection: bool = True,
-                 grid_directions: int = 300) -> None:
+                 grid_directions: int = 300, pool: int = 3) -> None:
+        """``samples`` per fit, picked per frame from a pool ``pool`` times larger (precomputed
+        once) so that shadowed points stay represented as the sun moves."""
         self.scene = scene
         self.site = scene.site or site
+        self.count = samples
         self.geometry = SceneGeometry(scene)
-        self.samples = choose_samples(self.geometry, samples, seed=seed, interreflection=interreflection)
+        self.samples = choose_samples(self.geometry, samples * pool, seed=seed,
+                                      interreflection=interreflection)
+        self._spread = self.samples.first(samples)
         if len(self.samples) < 20:
             raise ConfigError(f"only {len(self.samples)} usable sample pixels on diffuse surfaces "
                               "(check camera pose and surfaces)", str(scene.path))
@@ -34,6 +46,19 @@ class Illumination:
                                   f"it (surface {scene.surfaces[index].name!r})", str(scene.path))
         self.model = Model(self.geometry, self.samples, table)
         self.grid = hemisphere_grid(grid_directions)
+        self._balanced: tuple[np.ndarray | None, np.ndarray] = (None, self._spread)
+
+    def active(self, sun: np.ndarray) -> np.ndarray:
+        """The samples to fit for a sun direction: up to a third in shadow (re-chosen when the sun
+        has moved more than about half a degree)."""
+        cached_sun, mask = self._balanced
+        if cached_sun is not None and float(np.linalg.norm(sun - cached_sun)) < 0.01:
+            return mask
+        lit = self.geometry.sun_visible(self.samples.points, self.samples.normals, sun) if sun[2] > 0 \
+            else np.zeros(len(self.samples), bool)
+        mask = self.samples.balanced(lit, self.count)
+        self._balanced = (np.array(sun, float), mask)
+        return mask
 
     def set_albedos(self, albedos: np.ndarray) -> None:
         self.model = Model(self.geometry, self.samples, np.asarray(albedos, float))
@@ -55,14 +80,20 @@ class Illumination:
         (from the image; ``prior`` adds the last direction as a start; ``search`` refines the three
         best directions of the coarse hemisphere search, else only the best one besides the prior);
         ``sun`` fixes the direction (a smoothed one) in either mode."""
+        with single_threaded_blas():
+            return self._estimate(image_bgr, epoch_s, mode, prior, search, sun)
+
+    def _estimate(self, image_bgr: np.ndarray, epoch_s: float | None, mode: str, prior: np.ndarray | None,
+                  search: bool, sun: np.ndarray | None) -> Estimate:
         obs = observe(image_bgr, self.samples, self.scene.camera.response)
         if sun is not None:
-            return solve_known(self.model, obs, np.asarray(sun, float), mode)
+            sun = np.asarray(sun, float)
+            return solve_known(self.model, obs, sun, mode, self.active(sun))
         if mode == "known":
             if epoch_s is None:
                 raise ValueError("known-sun mode needs the frame time")
             sun, _, _ = self.sun_at(epoch_s)
-            return solve_known(self.model, obs, sun)
-        if search or prior is None:
-            return solve_unknown(self.model, obs, self.grid, prior=prior)
-        return solve_unknown(self.model, obs, self.grid, prior=prior, starts=1)
+            return solve_known(self.model, obs, sun, mask=self.active(sun))
+        starts = 3 if search or prior is None else 1
+        return solve_unknown(self.model, obs, self.grid, prior=prior, starts=starts, mask=None,
+                             final_mask=self.active)

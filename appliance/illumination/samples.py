@@ -25,9 +25,28 @@ class SampleSet:
     surface: np.ndarray  # (n,) surface index
     sky: np.ndarray  # (n,) C_j
     bounce: BounceOperator | None
+    rank: np.ndarray  # (n,) order of choice: the first k by rank are spread evenly over the faces
 
     def __len__(self) -> int:
         return len(self.pixels)
+
+    def first(self, count: int) -> np.ndarray:
+        """Mask of the ``count`` samples chosen first (evenly spread over the faces)."""
+        return self.rank < count
+
+    def balanced(self, lit: np.ndarray, count: int, shadow_share: float = 1 / 3) -> np.ndarray:
+        """Mask of ``count`` samples with up to ``shadow_share`` of them in shadow (as many as the
+        pool has), each class taken in rank order so it stays spread over the faces."""
+        order = np.argsort(self.rank)
+        shadowed = order[~lit[order]]
+        sunlit = order[lit[order]]
+        n_shadow = min(len(shadowed), round(count * shadow_share))
+        n_lit = min(len(sunlit), count - n_shadow)
+        n_shadow = min(len(shadowed), count - n_lit)
+        mask = np.zeros(len(self), bool)
+        mask[shadowed[:n_shadow]] = True
+        mask[sunlit[:n_lit]] = True
+        return mask
 
 
 def _candidates(geometry: SceneGeometry, count: int, grazing_deg: float) -> tuple[np.ndarray, ...]:
@@ -48,14 +67,14 @@ def _candidates(geometry: SceneGeometry, count: int, grazing_deg: float) -> tupl
     return pixels[keep], points[keep], normals[keep], surface[keep]
 
 
-def choose_samples(geometry: SceneGeometry, count: int = 300, *, seed: int = 0, grazing_deg: float = 75.0,
+def choose_samples(geometry: SceneGeometry, count: int = 900, *, seed: int = 0, grazing_deg: float = 75.0,
                    sky_rays: int = 256, interreflection: bool = True) -> SampleSet:
     """Pick ``count`` pixels spread evenly over the diffuse surfaces (equal shares per surface and
     face orientation, so that faces turned from the sun give shadowed samples; random within a
     face), dropping grazing views and surface edges."""
     pixels, points, normals, surface = _candidates(geometry, count, grazing_deg)
     if len(pixels) == 0:
-        return SampleSet(pixels.astype(int), points, normals, surface, np.zeros(0), None)
+        return SampleSet(pixels.astype(int), points, normals, surface, np.zeros(0), None, np.zeros(0, int))
     rng = np.random.default_rng(seed)
     facing = np.round(normals * 2).astype(int) @ np.array([25, 5, 1])  # which face of a box
     group = surface * 1000 + facing
@@ -65,11 +84,15 @@ def choose_samples(geometry: SceneGeometry, count: int = 300, *, seed: int = 0, 
         for pool in pools:
             if pool and len(chosen) < count:
                 chosen.append(pool.pop())
-    idx = np.sort(np.array(chosen))
+    order = np.array(chosen)
+    idx = np.sort(order)
+    rank = np.empty(len(pixels), int)
+    rank[order] = np.arange(len(order))
+    rank = rank[idx]
     pixels, points, normals, surface = pixels[idx], points[idx], normals[idx], surface[idx]
     sky = geometry.sky_visibility(points, normals, sky_rays, seed)
     bounce = BounceOperator(geometry, points, normals, voxel_m=0.25, seed=seed) if interreflection else None
-    return SampleSet(pixels.astype(int), points, normals, surface, sky, bounce)
+    return SampleSet(pixels.astype(int), points, normals, surface, sky, bounce, rank)
 
 
 @dataclass

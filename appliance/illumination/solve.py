@@ -4,10 +4,14 @@ intensities with the shadow test inside the model, paper section 5)."""
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 from scipy.optimize import least_squares
+from threadpoolctl import ThreadpoolController
 
 from appliance.illumination.geometry import RAY_OFFSET_M, SceneGeometry
 from appliance.illumination.samples import Observations, SampleSet
@@ -18,6 +22,19 @@ HIDDEN_RATIO = 0.1  # direct/ambient (green) below this: the sun is hidden by cl
 MAX_CONDITION = 1e4
 ROBUST_SCALE_CODES = 1.5  # soft-L1 loss scale floor, in 8-bit codes
 ANGLE_STEP = 2e-4  # rad, forward-difference step of the sun angles
+
+
+@cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Run BLAS on one thread: the fits here are small, and OpenBLAS's thread pool thrashes on a
+    busy two-core machine (an unknown-sun estimate took 3.7 s instead of 0.46 s)."""
+    with _blas().limit(limits=1, user_api="blas"):
+        yield
 
 
 @dataclass
@@ -78,24 +95,29 @@ class Model:
 
 
 def _robust_fit(x_cols: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Non-negative robust weighted least squares for one channel: a convex soft-L1 fit from the
-    plain solution, then a Cauchy (redescending) fit from there, so that outliers (a moving
-    object) lose their pull instead of only having it bounded. The loss scale is re-estimated
-    (MAD of the residuals) before each fit, so it shrinks as the outliers drop out."""
+    """Non-negative robust weighted least squares for one channel: a convex soft-L1 fit with a
+    small scale (close to L1, so the outliers of a moving object cannot drag it far), then
+    Cauchy (redescending) fits from there with the scale re-estimated from the MAD of the
+    residuals, so that outliers lose their pull instead of only having it bounded."""
     xw, yw = x_cols * w[:, None], y * w
     x = np.maximum(np.linalg.lstsq(xw, yw, rcond=None)[0], 1e-6)
     for loss in ("soft_l1", "cauchy", "cauchy", "cauchy"):
         residual = xw @ x - yw
-        scale = max(ROBUST_SCALE_CODES, 1.4826 * float(np.median(np.abs(residual - np.median(residual)))))
+        mad = 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
+        scale = ROBUST_SCALE_CODES if loss == "soft_l1" else max(ROBUST_SCALE_CODES, mad)
         x = least_squares(lambda p: xw @ p - yw, np.maximum(x, 1e-6), jac=lambda p: xw, bounds=(0.0, np.inf),
                           loss=loss, f_scale=scale, x_scale=np.maximum(x, 1e-3), method="trf").x
     return x
 
 
-def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "known") -> Estimate:
-    """Fit A and D per channel for a given sun vector; say why when D cannot be measured."""
+def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "known",
+                mask: np.ndarray | None = None) -> Estimate:
+    """Fit A and D per channel for a given sun vector on the samples in ``mask`` (default: all);
+    say why when D cannot be measured."""
     amb, dirc, lit = model.columns(sun)
     used = obs.used & ~np.isnan(model.k).any(axis=1)
+    if mask is not None:
+        used &= mask
     n_lit, n_shadow = int((lit & used).sum()), int((~lit & used).sum())
     nan3 = np.full(3, np.nan)
     if used.sum() < MIN_SAMPLES:
@@ -186,7 +208,7 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
     terms are held at the start direction (they change slowly with the sun)."""
     k_ok = used
     values, weights = obs.values[k_ok], obs.weights[k_ok]
-    first = solve_known(model, obs, start, "estimate")
+    first = solve_known(model, obs, start, "estimate", used)
     amb0 = np.nan_to_num(first.ambient, nan=0.1)
     dir0 = np.nan_to_num(first.direct, nan=0.1)
     az0 = np.arctan2(start[0], start[1])
@@ -227,11 +249,14 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
 
 
 def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: np.ndarray | None = None,
-                  starts: int = 3) -> Estimate:
+                  starts: int = 3, mask: np.ndarray | None = None, final_mask=None) -> Estimate:
     """Sun direction and intensities from the image alone: the ``starts`` best distinct directions
     of a coarse search over ``grid`` (empty: no search) and ``prior`` (last frame's sun) are each
-    refined; the lowest cost wins."""
+    refined; the lowest cost wins. The search uses the samples in ``mask``; the intensities at the
+    found direction come from ``final_mask(sun)`` (a set balanced between sun and shadow)."""
     used = obs.used & ~np.isnan(model.k).any(axis=1)
+    if mask is not None:
+        used &= mask
     if used.sum() < MIN_SAMPLES:
         nan3 = np.full(3, np.nan)
         return Estimate("estimate", np.array([0.0, 0.0, 1.0]), nan3, nan3, float("nan"), 0, 0,
@@ -247,6 +272,6 @@ def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: n
     assert best is not None
     if model.samples.bounce is not None:  # once more with the bounce at the found direction
         best, best_cost = _refine(model, obs, best, used, max_nfev=15)
-    result = solve_known(model, obs, best, "estimate")
+    result = solve_known(model, obs, best, "estimate", final_mask(best) if final_mask else mask)
     result.extra["cost"] = best_cost
     return result

@@ -1,7 +1,6 @@
 """Known illumination is recovered from simulated frames (rendered with one bounce of
 interreflection, sRGB, noise, exposure steps, clouds and a moving ball), in both modes."""
 
-import cv2
 import numpy as np
 
 from appliance.illumination.sun import angle_between_deg
@@ -34,9 +33,10 @@ def test_a_moving_object_barely_moves_the_estimate(frames, illumination):
     image, epoch, _ = frames[0]
     clean = illumination.estimate(image, epoch, "known")
     spoiled = image.copy()
-    u, v = illumination.samples.pixels[::7].T  # one sample in seven covered by a bright object
+    active = illumination.active(illumination.sun_at(epoch)[0])
+    u, v = illumination.samples.pixels[active][::7].T  # one fitted sample in seven covered
     for x, y in zip(u, v, strict=True):
-        cv2.circle(spoiled, (int(x), int(y)), 3, (40, 200, 230), -1)
+        spoiled[y - 1:y + 2, x - 1:x + 2] = (40, 200, 230)  # a bright yellow object
     moved = illumination.estimate(spoiled, epoch, "known")
     np.testing.assert_allclose(moved.direct, clean.direct, rtol=0.02)
     np.testing.assert_allclose(moved.ambient, clean.ambient, rtol=0.03)
@@ -65,4 +65,4 @@ def test_without_interreflection_the_ratio_is_off(sequence, frames):
     estimate = plain.estimate(image, epoch, "known")
     ratio = estimate.direct / estimate.ambient
     assert np.all(np.abs(ratio / (truth["direct"] / truth["ambient"]) - 1) > 0.1)
-    assert len(plain.samples) == 300
+    assert len(plain.samples) == 900 and plain.count == 300  # a pool three times the fit size
