@@ -208,9 +208,11 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
     terms are held at the start direction (they change slowly with the sun)."""
     k_ok = used
     values, weights = obs.values[k_ok], obs.weights[k_ok]
-    first = solve_known(model, obs, start, "estimate", used)
-    amb0 = np.nan_to_num(first.ambient, nan=0.1)
-    dir0 = np.nan_to_num(first.direct, nan=0.1)
+    amb_cols, dir_cols, _ = model.columns(start)
+    amb0, dir0 = np.full(3, 0.1), np.full(3, 0.1)
+    for c in range(3):  # a plain weighted fit is start enough; the robust loss is in the refinement
+        cols = np.column_stack([amb_cols[k_ok, c], dir_cols[k_ok, c]]) * weights[:, c:c + 1]
+        amb0[c], dir0[c] = np.linalg.lstsq(cols, values[:, c] * weights[:, c], rcond=None)[0]
     az0 = np.arctan2(start[0], start[1])
     el0 = np.arcsin(np.clip(start[2], 0, 1))
     x0 = np.concatenate([[az0, el0], np.maximum(amb0, 1e-4), np.maximum(dir0, 1e-4)])
