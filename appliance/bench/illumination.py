@@ -74,13 +74,13 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
         for name, illumination in runs.items():
             mode = "estimate" if name.startswith("estimate") else "known"
             tracking = name == "estimate_tracking"
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             estimate = illumination.estimate(image, epoch, mode, prior=prior if tracking else None,
                                              search=not tracking or prior is None)
-            elapsed = time.perf_counter() - start
+            elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
             if tracking and estimate.status == "ok":
                 prior = estimate.sun
-            results[name].append({**_score(estimate, truth), "seconds": elapsed})
+            results[name].append({**_score(estimate, truth), "seconds": elapsed, "cpu_seconds": cpu})
     return results
 
 
@@ -104,6 +104,8 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     seconds = np.array([r["seconds"] for r in rows])
     out["estimates_per_s"] = float(1.0 / np.median(seconds)) if len(seconds) else 0.0
     out["ratio_to_paper"] = out["estimates_per_s"] / PAPER_RATE_HZ
+    cpu = np.array([r["cpu_seconds"] for r in rows])
+    out["estimates_per_cpu_s"] = float(1.0 / max(np.median(cpu), 1e-9)) if len(cpu) else 0.0
     return out
 
 
@@ -118,7 +120,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             for name, rows in _sequence(index, args, Path(folder)).items():
                 combined.setdefault(name, []).extend(rows)
     figures = {name: _summary(rows) for name, rows in combined.items()}
-    report = [f"machine: {os.cpu_count()} cores; {min(args.sequences, len(STARTS))} simulated sequences x "
+    load = os.getloadavg()[0]
+    report = [f"machine: {os.cpu_count()} cores, load average {load:.1f} at the end; "
+              f"{min(args.sequences, len(STARTS))} simulated sequences x "
               f"{args.frames} frames, {args.interval:g} s apart, image scale {args.scale:g}, "
               f"{args.samples} samples; frames rendered with one bounce, sRGB, noise, exposure steps, "
               f"clouds, sky colour drift and a moving ball"]
@@ -136,6 +140,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                           f"{f['sky_chroma_p95']:.4f}")
             report.append(f"  sun direction error deg median/p95: {f['direction_deg_median']:.3f}/"
                           f"{f['direction_deg_p95']:.3f}")
-        report.append(f"  {f['estimates_per_s']:.1f} estimates/s = {f['ratio_to_paper']:.2f} x the paper's "
-                      "10/s")
+        report.append(f"  {f['estimates_per_s']:.1f} estimates/s (median wall time) = "
+                      f"{f['ratio_to_paper']:.2f} x the paper's 10/s; "
+                      f"{f['estimates_per_cpu_s']:.1f} per CPU second")
     return {**figures, "report": report}
