@@ -82,6 +82,7 @@ class OutdoorScene:
         params = {**scenario.scene_params, **{k: v for k, v in overrides.items() if k != "fps"}}
         self.params = params
         self.fps = float(device.get("fps", 5.0))
+        self.ball = bool(params.get("ball", True))  # the moving ball (set False to see its effect)
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.site = Site(float(params.get("latitude", 57.0488)), float(params.get("longitude", 9.9217)),
@@ -184,7 +185,7 @@ class OutdoorScene:
         shade = self._shadowing(sun) if sun[2] > 0 else np.zeros(len(self._points), np.float32)
         direct, ambient = direct.astype(np.float32), ambient.astype(np.float32)
         centre = self.ball_centre(t)
-        if sun[2] > 0:
+        if sun[2] > 0 and self.ball:
             shade = shade * ~_ray_hits_sphere(self._offset_points, sun, centre)
         irradiance = self._sky[:, None] * ambient + shade[:, None] * direct
         if self._bounce is not None:
@@ -194,7 +195,8 @@ class OutdoorScene:
         image = np.empty((cam.width * cam.height, 3), np.float32)
         image[:] = ambient * 2.2  # sky seen directly
         image[self._hit] = self._k * irradiance
-        self._draw_ball(image, centre, sun, direct, ambient)
+        if self.ball:
+            self._draw_ball(image, centre, sun, direct, ambient)
         return image.reshape(cam.height, cam.width, 3) * c["exposure"]
 
     def _draw_ball(self, image: np.ndarray, centre: np.ndarray, sun: np.ndarray, direct: np.ndarray,

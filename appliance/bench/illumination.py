@@ -63,6 +63,7 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
             "known_no_bounce": Illumination(loaded, samples=args.samples, seed=index, interreflection=False)}
     runs["estimate"] = runs["estimate_tracking"] = runs["known"]
     results: dict[str, list] = {name: [] for name in runs}
+    results["ball_effect"] = []
     prior = None
     for frame in range(args.frames):
         t = frame * args.interval
@@ -80,8 +81,36 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
             elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
             if tracking and estimate.status == "ok":
                 prior = estimate.sun
+            if name == "known":
+                results["ball_effect"].append(_ball_effect(scene, runs["known"], estimate, t, frame, epoch))
             results[name].append({**_score(estimate, truth), "seconds": elapsed, "cpu_seconds": cpu})
     return results
+
+
+def _ball_effect(scene: OutdoorScene, illumination: Illumination, with_ball: Any, t: float, frame: int,
+                 epoch: float) -> dict[str, Any]:
+    """Relative change of the known-sun estimate when the moving ball (and its shadow) is removed."""
+    scene.ball = False
+    try:
+        without = illumination.estimate(scene.render(t, frame), epoch, "known")
+    finally:
+        scene.ball = True
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return {"direct_pct": 100 * np.abs(with_ball.direct / without.direct - 1),
+                "ambient_pct": 100 * np.abs(with_ball.ambient / without.ambient - 1),
+                "ok": with_ball.status == without.status == "ok"}
+
+
+def _ball_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    rows = [r for r in rows if r["ok"]]
+    if not rows:
+        return {"frames": 0}
+    direct = np.concatenate([r["direct_pct"] for r in rows])
+    ambient = np.concatenate([r["ambient_pct"] for r in rows])
+    return {"frames": len(rows),
+            "direct_median_pct": float(np.median(direct)), "direct_p95_pct": float(np.percentile(direct, 95)),
+            "ambient_median_pct": float(np.median(ambient)),
+            "ambient_p95_pct": float(np.percentile(ambient, 95))}
 
 
 def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -119,6 +148,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for index in range(min(args.sequences, len(STARTS))):
             for name, rows in _sequence(index, args, Path(folder)).items():
                 combined.setdefault(name, []).extend(rows)
+    ball = _ball_summary(combined.pop("ball_effect"))
     figures = {name: _summary(rows) for name, rows in combined.items()}
     load = os.getloadavg()[0]
     report = [f"machine: {os.cpu_count()} cores, load average {load:.1f} at the end; "
@@ -143,4 +173,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         report.append(f"  {f['estimates_per_s']:.1f} estimates/s (median wall time) = "
                       f"{f['ratio_to_paper']:.2f} x the paper's 10/s; "
                       f"{f['estimates_per_cpu_s']:.1f} per CPU second")
-    return {**figures, "report": report}
+    if ball["frames"]:
+        report.append(f"moving ball (and its shadow) removed, known sun, {ball['frames']} frames: direct "
+                      f"changes {ball['direct_median_pct']:.2f}/{ball['direct_p95_pct']:.2f} % (median/p95 "
+                      f"over frames and channels), ambient {ball['ambient_median_pct']:.2f}/"
+                      f"{ball['ambient_p95_pct']:.2f} %")
+    return {**figures, "ball_effect": ball, "report": report}
