@@ -1,8 +1,8 @@
 """Illumination figures on simulated outdoor sequences with ground truth (paper 01).
 
 For known and unknown sun (unknown: three refined starts from a full hemisphere search on every
-frame, and tracking from the previous frame's direction plus the best search start, as the live
-estimator does between full searches), and for the known-sun fit without the interreflection
+frame, and tracking: the previous frame's direction and the best search start refined, as the
+live estimator does between full searches), and for the known-sun fit without the interreflection
 term (to show what it buys): median and 95th-percentile error of the direct/ambient ratio per
 channel (%), of the sun and sky chromaticity (distance in rg chromaticity), and of the sun
 direction (deg); and estimates per second on this machine as a ratio to the paper's 10 per
@@ -79,8 +79,8 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
             estimate = illumination.estimate(image, epoch, mode, prior=prior if tracking else None,
                                              search=not tracking or prior is None)
             elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
-            if tracking and estimate.status == "ok":
-                prior = estimate.sun
+            if tracking:  # a frame that is not ok sends the next one back to a full search
+                prior = estimate.sun if estimate.status == "ok" else None
             if name == "known":
                 results["ball_effect"].append(_ball_effect(scene, runs["known"], estimate, t, frame, epoch))
             results[name].append({**_score(estimate, truth), "seconds": elapsed, "cpu_seconds": cpu})

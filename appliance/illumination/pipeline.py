@@ -94,6 +94,8 @@ class Illumination:
                 raise ValueError("known-sun mode needs the frame time")
             sun, _, _ = self.sun_at(epoch_s)
             return solve_known(self.model, obs, sun, mask=self.active(sun))
+        # between full searches the prior and the best coarse start are refined: the prior alone
+        # gets stuck after a bad frame (bench: direction p95 18.7 deg instead of about 2)
         starts = 3 if search or prior is None else 1
         return solve_unknown(self.model, obs, self.grid, prior=prior, starts=starts, mask=None,
                              final_mask=self.active)
