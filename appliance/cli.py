@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "soak": "appliance.commands.soak",
     "gesture": "appliance.commands.gesture",
     "egomotion": "appliance.egomotion.cli",
+    "illumination": "appliance.illumination.cli",
 }
 
 

@@ -24,6 +24,7 @@ ESTIMATORS: dict[str, tuple[str, str]] = {
     "scene_stats": ("appliance.estimators.scene_stats", "SceneStats"),
     "gesture": ("appliance.estimators.gesture", "GestureEstimator"),
     "egomotion": ("appliance.egomotion.estimator", "Egomotion"),
+    "illumination": ("appliance.illumination.estimator", "IlluminationEstimator"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")

@@ -31,6 +31,7 @@ SCENES: dict[str, tuple[str, str]] = {
     "testcard_stereo": ("simulator.testcard", "TestCardStereo"),
     "performer": ("simulator.tracker", "PerformerScene"),
     "stereo_world": ("simulator.stereo_world", "StereoRouteScene"),
+    "outdoor": ("simulator.outdoor", "OutdoorScene"),
 }
 
 

@@ -6,4 +6,5 @@ BENCHES: dict[str, str] = {
     "loop": "appliance.bench.loop",
     "gesture": "appliance.bench.gesture",
     "egomotion": "appliance.bench.egomotion",
+    "illumination": "appliance.bench.illumination",
 }

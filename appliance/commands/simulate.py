@@ -11,6 +11,7 @@ SIMULATE: dict[str, str] = {
     "gestures": "simulator.gestures",
     "tracker": "simulator.tracker",
     "stereo": "simulator.stereo_writer",
+    "outdoor": "simulator.outdoor",
 }
 
 
