@@ -24,7 +24,14 @@ from typing import Literal
 import numpy as np
 
 from appliance.errors import ConfigError, EstimatorError
-from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
+from appliance.estimator import (
+    CommandSpec,
+    Estimator,
+    EstimatorContext,
+    OutputSpec,
+    Result,
+    Status,
+)
 from appliance.illumination.calibrate import START_ALBEDO, calibrate_self, load_calibration, save_calibration
 from appliance.illumination.pipeline import Illumination
 from appliance.illumination.scene import load_scene
@@ -86,6 +93,8 @@ class IlluminationEstimator(Estimator):
     type_name = "illumination"
     inputs = {"camera": DeviceKind.CAMERA}
     outputs = _outputs()
+    commands = (CommandSpec("calibrate_albedo", 0, 1,
+                            "1: capture frames and self-calibrate the albedos; 0: cancel a capture"),)
     Params = IlluminationParams
     stale_after_s = 10.0
 
