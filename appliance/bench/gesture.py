@@ -20,7 +20,16 @@ from typing import Any
 
 import numpy as np
 
-from appliance.gesture.model import ModelParams, choose_floor, train_resampled, trial_segment
+from appliance.gesture.model import (
+    V1_PARAMS,
+    ModelParams,
+    calibrate,
+    choose_floor,
+    choose_settings,
+    cross_validate,
+    train_resampled,
+    trial_segment,
+)
 from appliance.gesture.primitives import class_stats, select_primitives
 from appliance.gesture.segment import Segment, resample
 from appliance.gesture.trials import Trial, read_folder
@@ -37,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=3.0, help="length of each driver run (s)")
     parser.add_argument("--skip-driver", action="store_true", help="leave out the driver throughput runs")
     parser.add_argument("--sweep", action="store_true",
-                        help="also: LOSO accuracy (nearest class) for 2-10 primitives, with and without "
+                        help="also: LOSO accuracy (nearest class) at 2-10 primitives, with and without "
                              "density, and with/without optimisation (paper: density helps recognition)")
 
 
@@ -48,15 +57,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         segments = _utd_segments(args.utd)
         out["utd"] = _loso(segments, args.primitives, report)
         if args.sweep:
-            out["utd_sweep"] = _sweep(segments, out["utd"]["floors"], report)
-        out["utd_reconstruction"] = _reconstruction({k: [resample(s.times, s.angles, 50) for _, s, _ in v]
-                                                     for k, v in segments.items()}, "UTD-MHAD", report)
+            out["utd_sweep"] = _sweep(segments, report)
+        angles = {k: [resample(s.times, s.angles[:, :4], 50) for _, s, _ in v] for k, v in segments.items()}
+        out["utd_reconstruction"] = _reconstruction(angles, "UTD-MHAD", report)
     else:
         report.append(f"UTD-MHAD folder {args.utd} not found: accuracy and UTD table skipped")
     from simulator.training import simulated_training_set
 
     simulated = simulated_training_set(persons=3, reps=10)
-    out["sim_reconstruction"] = _reconstruction({k: list(v) for k, v in simulated.items()},
+    out["sim_reconstruction"] = _reconstruction({k: list(v[..., :4]) for k, v in simulated.items()},
                                                 "simulated (3 persons x 10 reps x 8 gestures)", report)
     if not args.skip_driver:
         out["driver"] = _driver(args.seconds, report)
@@ -83,6 +92,7 @@ def _peer_features(trial: Trial, segment: Segment) -> np.ndarray:
 
 
 def _data(segments, subjects: set[int], samples: int = 50) -> tuple[dict, dict]:
+    """Resampled (m, samples, 10) features and subject groups of the given subjects."""
     data = {label: np.array([resample(s.times, s.angles, samples) for subj, s, _ in items
                              if subj in subjects]) for label, items in segments.items()}
     groups = {label: [str(subj) for subj, _, _ in items if subj in subjects]
@@ -90,59 +100,94 @@ def _data(segments, subjects: set[int], samples: int = 50) -> tuple[dict, dict]:
     return data, groups
 
 
+# (key, description, params replacements, settings grid searched by inner LOSO)
+ABLATIONS = (
+    ("no_align", "no time alignment (linear t), dense", {"align": False}, ()),
+    ("angles", "angle features only, aligned, dense", {"features": "angles"}, ()),
+    ("positions", "position features only, aligned, dense", {"features": "positions"}, ()),
+    ("floor", "floor 4 instead of shrinkage, aligned, dense", {"shrink": 0.0, "floor_deg": 4.0}, ()),
+)
+
+
+def _fold_models(data, groups, primitives: int) -> dict[str, Any]:
+    """Every model of one outer fold, each trained and calibrated on the training subjects only."""
+    base = ModelParams(frame=KINECT_FRAME, primitives=primitives)
+    v1 = replace(base, **V1_PARAMS)
+    models = {"v1": train_resampled(data, replace(v1, floor_deg=choose_floor(data, groups, v1)))}
+    chosen, held = choose_settings(data, groups, base)  # features and shrinkage by inner LOSO
+    models["ours"] = calibrate(train_resampled(data, chosen), held)
+    at_primitives = replace(chosen, at="primitives")
+    models["primitives"] = calibrate(train_resampled(data, at_primitives),
+                                     cross_validate(data, groups, at_primitives))
+    for key, _, change, _ in ABLATIONS:
+        models[key] = train_resampled(data, replace(base, **change), select=False)
+    return models
+
+
 def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
     from dtaidistance import dtw_ndim
 
     subjects = sorted({subj for items in segments.values() for subj, _, _ in items})
-    tally = {k: [0, 0] for k in ("ours", "ours_nearest", "fixed", "fixed_nearest", "peer")}
-    unknown, times_ours, times_peer, floors = 0, [], [], []
+    keys = ("ours", "primitives", "v1", *(k for k, *_ in ABLATIONS))
+    right = {k: [0, 0] for k in (*keys, "peer")}  # [with rejection, nearest]
+    unknown = {k: 0 for k in keys}
+    times = {"ours": [], "primitives": [], "peer": []}
+    chosen, confidences = [], []
     for held in subjects:
         data, groups = _data(segments, set(subjects) - {held})
-        fixed_params = ModelParams(frame=KINECT_FRAME, primitives=primitives)
-        floor = choose_floor(data, groups, fixed_params)  # inner leave-one-subject-out
-        floors.append(floor)
-        model = train_resampled(data, replace(fixed_params, floor_deg=floor))
-        fixed = train_resampled(data, fixed_params)
+        models = _fold_models(data, groups, primitives)
+        p = models["ours"].params
+        chosen.append(f"{p.features}/shrink {p.shrink:g}/T {p.temperature:.2g}")
         library = [(label, _peer_features(t, s)) for label, items in segments.items()
                    for subj, s, t in items if subj != held]
         for label, items in segments.items():
             for subj, segment, trial in items:
                 if subj != held:
                     continue
-                t0 = time.perf_counter()
-                result = model.classify_segment(segment)
-                times_ours.append(time.perf_counter() - t0)
-                unknown += result.label == "unknown"
-                other = fixed.classify_segment(segment)
+                for key in keys:
+                    t0 = time.perf_counter()
+                    result = models[key].classify_segment(segment)
+                    if key in times:
+                        times[key].append(time.perf_counter() - t0)
+                    unknown[key] += result.label == "unknown"
+                    right[key][0] += result.label == label
+                    right[key][1] += _nearest(result) == label
+                    if key == "ours":
+                        confidences.append((result.confidence, _nearest(result) == label))
                 t0 = time.perf_counter()
                 query = _peer_features(trial, segment)
                 peer = min(library, key=lambda item: dtw_ndim.distance(query, item[1], use_c=True))[0]
-                times_peer.append(time.perf_counter() - t0)
-                for key, guess in (("ours", result.label), ("ours_nearest", _nearest(result)),
-                                   ("fixed", other.label), ("fixed_nearest", _nearest(other)),
-                                   ("peer", peer)):
-                    tally[key][0] += guess == label
-                    tally[key][1] += 1
-    acc = {k: right / total for k, (right, total) in tally.items()}
-    n = tally["ours"][1]
+                times["peer"].append(time.perf_counter() - t0)
+                right["peer"][0] += peer == label
+                right["peer"][1] += peer == label
+    n = sum(1 for items in segments.values() for _ in items)
+    acc = {k: right[k][0] / n for k in right}
+    nearest = {k: right[k][1] / n for k in right}
+    ms = {k: 1e3 * float(np.mean(v)) for k, v in times.items()}
+    conf = np.array(confidences)
     report += [
-        f"UTD-MHAD leave-one-subject-out, {len(segments)} classes, subjects {subjects}, {n} trials:",
-        f"  ours ({primitives} primitives, floor by inner LOSO {floors} deg, unknown = wrong): "
-        f"{acc['ours']:.3f} ({unknown} rejected as unknown)",
-        f"  ours, nearest class (no rejection):                 {acc['ours_nearest']:.3f}",
-        f"  ours, fixed floor 4 deg:                            {acc['fixed']:.3f} "
-        f"(nearest class {acc['fixed_nearest']:.3f})",
-        f"  peer 1-NN DTW (shoulder-relative elbow+wrist):       {acc['peer']:.3f}",
-        f"  recognition time per gesture: ours {1e3 * np.mean(times_ours):.2f} ms, "
-        f"peer {1e3 * np.mean(times_peer):.2f} ms (mean, this machine)",
+        f"UTD-MHAD leave-one-subject-out, {len(segments)} classes, subjects {subjects}, {n} trials "
+        "(accuracy with unknown counted wrong / nearest class):",
+        f"  ours: DTW-aligned, every t sample, features+shrinkage by inner LOSO {chosen}, calibrated "
+        f"unknown: {acc['ours']:.3f} ({unknown['ours']} unknown) / {nearest['ours']:.3f}",
+        f"  ours at the {primitives} primitives only (same settings): {acc['primitives']:.3f} "
+        f"({unknown['primitives']} unknown) / {nearest['primitives']:.3f}",
+        *(f"  ablation, {desc}: {nearest[key]:.3f}" for key, desc, _, _ in ABLATIONS),
+        f"  version 1 (paper: angles, linear t, {primitives} primitives, floor by inner LOSO): "
+        f"{acc['v1']:.3f} ({unknown['v1']} unknown) / {nearest['v1']:.3f}",
+        f"  peer 1-NN DTW (shoulder-relative elbow+wrist): {acc['peer']:.3f}",
+        f"  confidence (ours): mean {conf[:, 0].mean():.2f} when right, "
+        f"{conf[conf[:, 1] == 0, 0].mean() if (conf[:, 1] == 0).any() else float('nan'):.2f} when wrong",
+        f"  recognition time per gesture: ours {ms['ours']:.2f} ms, at primitives {ms['primitives']:.2f} ms, "
+        f"peer {ms['peer']:.2f} ms (mean, this machine)",
     ]
-    return {"accuracy": acc, "unknown": unknown, "trials": n, "floors": floors,
-            "ms_ours": 1e3 * float(np.mean(times_ours)), "ms_peer": 1e3 * float(np.mean(times_peer))}
+    return {"accuracy": acc, "nearest": nearest, "unknown": unknown, "trials": n, "chosen": chosen,
+            "ms": ms}
 
 
-def _sweep(segments, floors: list[float], report: list[str]) -> dict[str, list[float]]:
-    """Nearest-class LOSO accuracy by primitive count and selection variant (floors per fold as
-    chosen for the main run)."""
+def _sweep(segments, report: list[str]) -> dict[str, list[float]]:
+    """Nearest-class LOSO accuracy at the primitives by their count and selection variant
+    (default settings: aligned, angles+positions, shrinkage 0.3)."""
     subjects = sorted({subj for items in segments.values() for subj, _, _ in items})
     counts = (2, 4, 6, 8, 10)
     table: dict[str, list[float]] = {}
@@ -150,9 +195,9 @@ def _sweep(segments, floors: list[float], report: list[str]) -> dict[str, list[f
         row = []
         for count in counts:
             right = total = 0
-            for held, floor in zip(subjects, floors, strict=True):
+            for held in subjects:
                 data, _ = _data(segments, set(subjects) - {held})
-                params = ModelParams(frame=KINECT_FRAME, primitives=count, floor_deg=floor,
+                params = ModelParams(frame=KINECT_FRAME, primitives=count, at="primitives",
                                      density=density, optimise=optimise)
                 model = train_resampled(data, params)
                 for label, items in segments.items():

@@ -20,7 +20,7 @@ import numpy as np
 from appliance.errors import ConfigError, EstimatorError, FieldsenseError
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
 from appliance.gesture import PAPER_GESTURES
-from appliance.gesture.angles import arm_angles, frame_from_axes, hang_angle
+from appliance.gesture.angles import arm_features, frame_from_axes, hang_angle
 from appliance.gesture.model import UNKNOWN, GestureModel, ModelParams
 from appliance.gesture.segment import StreamingSegmenter
 from appliance.gesture.trials import PARTS, parse_stations
@@ -131,13 +131,13 @@ class GestureEstimator(Estimator):
             positions[0, part] = np.asarray(record.position) * scale
             if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
                 torso_q = np.array([record.quaternion])
-        angles = arm_angles(positions, torso_q, self.frame)[0]
+        features = arm_features(positions, torso_q, self.frame)[0]
         hang = float(hang_angle(positions, torso_q, self.frame)[0])
-        if not np.all(np.isfinite(angles)):
+        if not np.all(np.isfinite(features)):
             return
-        self._angles = angles
+        self._angles = features[:4]
         self._data_time = timestamp
-        segment = self.segmenter.push(timestamp, positions[0, 3] - positions[0, 1], angles, hang)
+        segment = self.segmenter.push(timestamp, positions[0, 3] - positions[0, 1], features, hang)
         if segment is not None:
             result = self.model.classify_segment(segment)
             self._label = self.labels.index(result.label)

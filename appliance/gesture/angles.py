@@ -22,6 +22,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 ANGLE_NAMES = ("shoulder_lift", "shoulder_side", "shoulder_twist", "elbow")
+POSITION_NAMES = ("elbow_x", "elbow_y", "elbow_z", "wrist_x", "wrist_y", "wrist_z")
+FEATURE_NAMES = ANGLE_NAMES + POSITION_NAMES
 AXIS_NAMES = {"x": 0, "y": 1, "z": 2}
 
 
@@ -84,3 +86,23 @@ def hang_angle(positions: np.ndarray, torso_quaternion: np.ndarray | None = None
     frame = np.eye(3) if frame is None else frame
     upper = _unit(to_body(np.asarray(positions, float)[:, 2] - positions[:, 1], torso_quaternion, frame))
     return np.degrees(np.arccos(np.clip(upper[:, 2], -1.0, 1.0)))
+
+
+def arm_positions(positions: np.ndarray, torso_quaternion: np.ndarray | None = None,
+                  frame: np.ndarray | None = None) -> np.ndarray:
+    """(n, 4, 3) positions -> (n, 6): elbow and wrist relative to the shoulder in the body frame, in
+    percent of the arm's length (upper arm + forearm, per sample): free of body size and of the
+    angles' singular poses (what the DTW peer compares, normalised)."""
+    positions = np.asarray(positions, float)
+    frame = np.eye(3) if frame is None else frame
+    upper = to_body(positions[:, 2] - positions[:, 1], torso_quaternion, frame)
+    wrist = to_body(positions[:, 3] - positions[:, 1], torso_quaternion, frame)
+    length = np.linalg.norm(upper, axis=1) + np.linalg.norm(positions[:, 3] - positions[:, 2], axis=1)
+    return 100.0 * np.concatenate([upper, wrist], axis=1) / np.maximum(length, 1e-9)[:, None]
+
+
+def arm_features(positions: np.ndarray, torso_quaternion: np.ndarray | None = None,
+                 frame: np.ndarray | None = None) -> np.ndarray:
+    """(n, 4, 3) positions -> (n, 10) FEATURE_NAMES: the four angles (deg), then arm_positions (%)."""
+    return np.concatenate([arm_angles(positions, torso_quaternion, frame),
+                           arm_positions(positions, torso_quaternion, frame)], axis=1)
