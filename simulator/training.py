@@ -29,3 +29,9 @@ def simulated_training_set(persons: int = 3, reps: int = 5, gestures: tuple[str,
     """Instances of ``persons`` simulated persons pooled per gesture."""
     sets = [simulated_instances(p, reps, gestures, seed) for p in range(first_person, first_person + persons)]
     return {g: np.concatenate([s[g] for s in sets]) for g in gestures}
+
+
+def simulated_groups(training: dict[str, np.ndarray], reps: int) -> dict[str, list[str]]:
+    """The person of each instance of ``simulated_training_set(..., reps=reps)`` (for
+    leave-one-person-out calibration)."""
+    return {g: [f"p{k // reps}" for k in range(len(v))] for g, v in training.items()}

@@ -61,10 +61,11 @@ class GestureParams:
 @functools.lru_cache(maxsize=1)
 def builtin_model() -> GestureModel:
     """The paper's eight gestures, trained on three simulated persons (deterministic)."""
-    from appliance.gesture.model import train_resampled
-    from simulator.training import simulated_training_set
+    from appliance.gesture.model import fit
+    from simulator.training import simulated_groups, simulated_training_set
 
-    return train_resampled(simulated_training_set(persons=3, reps=5), ModelParams())
+    training = simulated_training_set(persons=3, reps=5)
+    return fit(training, simulated_groups(training, reps=5), ModelParams())
 
 
 class GestureEstimator(Estimator):

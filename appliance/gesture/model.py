@@ -340,12 +340,17 @@ def fit_temperature(held: Held) -> float:
 
 
 def calibrate(model: GestureModel, held: Held) -> GestureModel:
-    """Temperature and rejection threshold from left-out instances: ``unknown`` beyond the
-    ``reject_quantile`` of their distances to their own class."""
+    """Temperature and rejection threshold from left-out instances. ``unknown`` beyond the
+    ``reject_quantile`` of their distances to their own class, or, when their distances to the
+    other classes lie beyond that (well separated classes, few instances), beyond the geometric
+    mean of it and the (1 - ``reject_quantile``) quantile of those."""
     own = [d[label] for label, d in held if label in d]
+    others = [v for label, d in held for k, v in d.items() if k != label]
     model.params = replace(model.params, temperature=fit_temperature(held))
     if own:
         threshold = float(np.quantile(own, model.params.reject_quantile))
+        if others and (apart := float(np.quantile(others, 1.0 - model.params.reject_quantile))) > threshold:
+            threshold = float(np.sqrt(threshold * apart))
         for c in model.classes:
             c.reject = threshold
     return model

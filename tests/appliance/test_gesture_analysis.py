@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from appliance.gesture.angles import arm_angles, frame_from_axes, hang_angle
-from appliance.gesture.model import UNKNOWN, ModelParams, train_resampled
+from appliance.gesture.model import UNKNOWN, ModelParams, fit, train_resampled
 from appliance.gesture.primitives import (
     angle_weights,
     class_stats,
@@ -18,7 +18,7 @@ from appliance.gesture.primitives import (
 )
 from appliance.gesture.segment import resample, segment_stream
 from simulator.performer import GESTURES, Performer, Person
-from simulator.training import simulated_instances, simulated_training_set
+from simulator.training import simulated_groups, simulated_instances, simulated_training_set
 
 
 def _pose(upper, fore, shoulder=(0.0, 18.0, -20.0)):
@@ -125,7 +125,7 @@ def test_recognition_of_simulated_gestures_by_a_new_person(training):
 
 def test_a_gesture_outside_the_model_is_unknown(training):
     known = {g: v for g, v in training.items() if g != "raise_hand"}
-    model = train_resampled(known, ModelParams(primitives=6))
+    model = fit(known, simulated_groups(known, reps=4), ModelParams(primitives=6))
     unseen = _resampled(8, 2, ("raise_hand",))["raise_hand"]
     assert all(model.classify(x).label == UNKNOWN for x in unseen)
 
