@@ -27,6 +27,7 @@ from appliance.gesture.model import (
     choose_floor,
     choose_settings,
     cross_validate,
+    fit,
     train_resampled,
     trial_segment,
 )
@@ -64,6 +65,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         report.append(f"UTD-MHAD folder {args.utd} not found: accuracy and UTD table skipped")
     from simulator.training import simulated_training_set
 
+    out["sim_loso"] = _simulated_loso(report)
     simulated = simulated_training_set(persons=3, reps=10)
     out["sim_reconstruction"] = _reconstruction({k: list(v[..., :4]) for k, v in simulated.items()},
                                                 "simulated (3 persons x 10 reps x 8 gestures)", report)
@@ -132,11 +134,18 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
     right = {k: [0, 0] for k in (*keys, "peer")}  # [with rejection, nearest]
     unknown = {k: 0 for k in keys}
     times = {"ours": [], "primitives": [], "peer": []}
-    chosen, confidences = [], []
-    for held in subjects:
+    chosen, confidences, novel = [], [], [0, 0]
+    labels = sorted(segments)
+    for fold, held in enumerate(subjects):
         data, groups = _data(segments, set(subjects) - {held})
         models = _fold_models(data, groups, primitives)
         p = models["ours"].params
+        for left_out in labels[fold::len(subjects)]:  # each class left out of training once
+            known = [k for k in labels if k != left_out]
+            model = fit({k: data[k] for k in known}, {k: groups[k] for k in known}, p)
+            results = [model.classify_segment(s).label for subj, s, _ in segments[left_out] if subj == held]
+            novel[0] += sum(r == "unknown" for r in results)
+            novel[1] += len(results)
         chosen.append(f"{p.features}/shrink {p.shrink:g}/T {p.temperature:.2g}")
         library = [(label, _peer_features(t, s)) for label, items in segments.items()
                    for subj, s, t in items if subj != held]
@@ -176,12 +185,15 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
         f"  version 1 (paper: angles, linear t, {primitives} primitives, floor by inner LOSO): "
         f"{acc['v1']:.3f} ({unknown['v1']} unknown) / {nearest['v1']:.3f}",
         f"  peer 1-NN DTW (shoulder-relative elbow+wrist): {acc['peer']:.3f}",
+        f"  unknown check: a class left out of training (each once) comes out unknown in {novel[0]} "
+        f"of {novel[1]} of its test trials; known classes in {unknown['ours']} of {n}",
         f"  confidence (ours): mean {conf[:, 0].mean():.2f} when right, "
         f"{conf[conf[:, 1] == 0, 0].mean() if (conf[:, 1] == 0).any() else float('nan'):.2f} when wrong",
         f"  recognition time per gesture: ours {ms['ours']:.2f} ms, at primitives {ms['primitives']:.2f} ms, "
         f"peer {ms['peer']:.2f} ms (mean, this machine)",
     ]
     return {"accuracy": acc, "nearest": nearest, "unknown": unknown, "trials": n, "chosen": chosen,
+            "novel_unknown": novel,
             "ms": ms}
 
 
@@ -212,6 +224,41 @@ def _sweep(segments, report: list[str]) -> dict[str, list[float]]:
     for key, row in table.items():
         report.append(f"  {key:<15s} " + "".join(f"{a:7.3f}" for a in row))
     return table
+
+
+def _simulated_loso(report: list[str], persons: int = 4, reps: int = 3) -> dict[str, float]:
+    """Leave-one-person-out nearest-class accuracy on the simulated performer, version 1 against
+    version 2 defaults and each of version 2's switches, on a speed-warped copy of each test
+    gesture too (a person with another speed profile)."""
+    from simulator.training import simulated_instances
+
+    sets = [simulated_instances(p, reps, seed=1) for p in range(persons)]
+    variants = {"v1": {**V1_PARAMS, "floor_deg": 4.0}, "v2": {}, "v2 no align": {"align": False},
+                "v2 angles": {"features": "angles"}, "v2 at primitives": {"at": "primitives"}}
+    scores: dict[str, float] = {}
+    for name, change in variants.items():
+        right = [0, 0]
+        total = 0
+        for held in range(persons):
+            train = {g: np.concatenate([s[g] for k, s in enumerate(sets) if k != held]) for g in sets[0]}
+            model = train_resampled(train, replace(ModelParams(), **change))
+            for g, xs in sets[held].items():
+                for x in xs:
+                    right[0] += _nearest(model.classify(x)) == g
+                    right[1] += _nearest(model.classify(_speed_warp(x))) == g
+                    total += 1
+        scores[name], scores[name + " warped"] = right[0] / total, right[1] / total
+    report.append(f"simulated performer, leave-one-person-out ({persons} persons x {reps} reps x 8 "
+                  "gestures), nearest class, as recorded / with a slow-start speed profile (t^1.5):")
+    report += [f"  {name:<18s} {scores[name]:.3f} / {scores[name + ' warped']:.3f}" for name in variants]
+    return scores
+
+
+def _speed_warp(trajectory: np.ndarray, power: float = 1.5) -> np.ndarray:
+    from scipy.interpolate import CubicSpline
+
+    grid = np.linspace(0.0, 1.0, len(trajectory))
+    return CubicSpline(grid, trajectory, axis=0)(grid**power)
 
 
 def _nearest(result) -> str:
