@@ -164,8 +164,8 @@ class GestureModel:
 
     def resample(self, segment: Segment) -> np.ndarray:
         """A segment's features, the model's columns, on the model's t grid."""
-        features = select_features(segment.angles, self.params.features)
-        return resample(segment.times, features, self.params.samples)
+        resampled = resample(segment.times, segment.angles, self.params.samples)
+        return select_features(resampled, self.params.features)
 
     def classify_segment(self, segment: Segment) -> Recognition:
         return self.classify(self.resample(segment))

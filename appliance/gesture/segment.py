@@ -6,6 +6,10 @@ its start is moved back to the last calm sample (speed below ``stop_speed``: the
 It ends when the speed has stayed below ``stop_speed`` for ``hold_s`` with the arm hanging
 (upper arm within ``rest_deg`` of straight down and the elbow bent at most ``rest_elbow_deg``;
 180 turns each check off), so a pause mid-gesture does not end it.
+
+The per-sample ``angles`` vector starts with the four arm angles (index 3: the elbow, used for the
+rest check); it may carry more feature columns after them (``angles.arm_features``: the elbow and
+wrist positions), which the segments keep and the resampling treats alike.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ class Segment:
     start_s: float
     end_s: float
     times: np.ndarray  # (n,) s
-    angles: np.ndarray  # (n, 4) degrees
+    angles: np.ndarray  # (n, 4) degrees, or (n, 10) with angles.FEATURE_NAMES
 
 
 class StreamingSegmenter:
@@ -133,10 +137,12 @@ def trim_to_motion(times: np.ndarray, wrist_rel: np.ndarray, angles: np.ndarray,
 
 
 def resample(times: np.ndarray, angles: np.ndarray, samples: int = 50) -> np.ndarray:
-    """(n,) times and (n, 4) angles (deg) -> (samples, 4) at t = 0 ... 1 by cubic spline."""
+    """(n,) times and (n, 4) angles (deg; or (n, 10) features, the first four unwrapped as angles)
+    -> (samples, 4 or 10) at t = 0 ... 1 by cubic spline."""
     times = np.asarray(times, float)
     keep = np.concatenate([[True], np.diff(times) > 1e-9])
-    times, values = times[keep], np.unwrap(np.asarray(angles, float)[keep], period=360.0, axis=0)
+    times, values = times[keep], np.asarray(angles, float)[keep].copy()
+    values[:, :4] = np.unwrap(values[:, :4], period=360.0, axis=0)
     if len(times) < 2:
         raise ValueError("a gesture needs at least two samples")
     t = (times - times[0]) / (times[-1] - times[0])
