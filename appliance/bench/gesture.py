@@ -226,35 +226,37 @@ def _sweep(segments, report: list[str]) -> dict[str, list[float]]:
     return table
 
 
-def _simulated_loso(report: list[str], persons: int = 4, reps: int = 3) -> dict[str, float]:
+def _simulated_loso(report: list[str], persons: int = 4, reps: int = 3,
+                    powers: tuple[float, ...] = (1.5, 3.0)) -> dict[str, list[float]]:
     """Leave-one-person-out nearest-class accuracy on the simulated performer, version 1 against
-    version 2 defaults and each of version 2's switches, on a speed-warped copy of each test
-    gesture too (a person with another speed profile)."""
+    version 2 defaults and each of version 2's switches, as recorded and on copies of each test
+    gesture with a slow-start speed profile (sampled at t^power: a person with another rhythm)."""
     from simulator.training import simulated_instances
 
     sets = [simulated_instances(p, reps, seed=1) for p in range(persons)]
     variants = {"v1": {**V1_PARAMS, "floor_deg": 4.0}, "v2": {}, "v2 no align": {"align": False},
                 "v2 angles": {"features": "angles"}, "v2 at primitives": {"at": "primitives"}}
-    scores: dict[str, float] = {}
+    scores: dict[str, list[float]] = {}
     for name, change in variants.items():
-        right = [0, 0]
+        right = np.zeros(1 + len(powers))
         total = 0
         for held in range(persons):
             train = {g: np.concatenate([s[g] for k, s in enumerate(sets) if k != held]) for g in sets[0]}
             model = train_resampled(train, replace(ModelParams(), **change))
             for g, xs in sets[held].items():
                 for x in xs:
-                    right[0] += _nearest(model.classify(x)) == g
-                    right[1] += _nearest(model.classify(_speed_warp(x))) == g
+                    versions = [x, *(_speed_warp(x, p) for p in powers)]
+                    right += [_nearest(model.classify(v)) == g for v in versions]
                     total += 1
-        scores[name], scores[name + " warped"] = right[0] / total, right[1] / total
+        scores[name] = list(right / total)
+    columns = " / ".join(["as recorded", *(f"t^{p:g}" for p in powers)])
     report.append(f"simulated performer, leave-one-person-out ({persons} persons x {reps} reps x 8 "
-                  "gestures), nearest class, as recorded / with a slow-start speed profile (t^1.5):")
-    report += [f"  {name:<18s} {scores[name]:.3f} / {scores[name + ' warped']:.3f}" for name in variants]
+                  f"gestures), nearest class, {columns}:")
+    report += [f"  {name:<18s} " + " / ".join(f"{a:.3f}" for a in row) for name, row in scores.items()]
     return scores
 
 
-def _speed_warp(trajectory: np.ndarray, power: float = 1.5) -> np.ndarray:
+def _speed_warp(trajectory: np.ndarray, power: float) -> np.ndarray:
     from scipy.interpolate import CubicSpline
 
     grid = np.linspace(0.0, 1.0, len(trajectory))
