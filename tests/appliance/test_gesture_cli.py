@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 from appliance.cli import main
 
 
@@ -43,3 +45,21 @@ def test_bad_input_names_the_file_and_line(tmp_path, capsys):
     (tmp_path / "m.json").write_text("{}")
     assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 1
     assert "not a gesture model" in capsys.readouterr().err
+    assert main(["gesture", "train", str(tmp_path / "data"), "--out", str(tmp_path / "m.json"),
+                 "--shrink", "1.5"]) == 1
+    assert "--shrink: 1.5 is not in [0, 1]" in capsys.readouterr().err
+    (tmp_path / "m.json").write_text('{"version": 7}')
+    assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 1
+    assert "version 7 is not supported (1 or 2)" in capsys.readouterr().err
+
+
+def test_train_with_fixed_settings_writes_them_into_the_model(tmp_path, capsys):
+    train, model = tmp_path / "train", tmp_path / "model.json"
+    assert main(["simulate", "gestures", "--persons", "3", "--reps", "2", "--out", str(train),
+                 "--gestures", "point_right,stop"]) == 0
+    assert main(["gesture", "train", str(train), "--out", str(model), "--features", "angles",
+                 "--shrink", "0.5", "--no-align", "--at", "primitives"]) == 0
+    assert "features angles, shrink 0.5" in capsys.readouterr().err
+    params = json.loads(model.read_text())["params"]
+    assert (params["features"], params["shrink"], params["align"], params["at"]) == ("angles", 0.5, False,
+                                                                                     "primitives")
