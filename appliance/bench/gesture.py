@@ -1,5 +1,8 @@
 """Gesture figures: leave-one-subject-out accuracy on UTD-MHAD arm trials for the key-frame
-primitive recogniser and a 1-nearest-neighbour DTW peer, recognition time per gesture, the
+primitive recogniser (version 2 with its settings chosen by leave-one-subject-out inside each
+training fold, each of its switches as an ablation, and version 1) and a 1-nearest-neighbour DTW
+peer, an unknown-class check (a class left out of training), a simulated leave-one-person-out
+check per switch, recognition time per gesture, the
 reconstruction-error table for 1-10 primitives (paper 04 figure 6, four variants), and the
 records per second the FASTRAK driver sustains from the emulator.
 
