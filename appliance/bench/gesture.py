@@ -30,7 +30,7 @@ from appliance.gesture.model import (
     choose_floor,
     choose_settings,
     cross_validate,
-    fit,
+    reject_threshold,
     train_resampled,
     trial_segment,
 )
@@ -114,8 +114,9 @@ ABLATIONS = (
 )
 
 
-def _fold_models(data, groups, primitives: int) -> dict[str, Any]:
-    """Every model of one outer fold, each trained and calibrated on the training subjects only."""
+def _fold_models(data, groups, primitives: int) -> tuple[dict[str, Any], list]:
+    """Every model of one outer fold, each trained and calibrated on the training subjects only,
+    and the inner left-out distances of the chosen settings."""
     base = ModelParams(frame=KINECT_FRAME, primitives=primitives)
     v1 = replace(base, **V1_PARAMS)
     models = {"v1": train_resampled(data, replace(v1, floor_deg=choose_floor(data, groups, v1)))}
@@ -126,7 +127,7 @@ def _fold_models(data, groups, primitives: int) -> dict[str, Any]:
                                      cross_validate(data, groups, at_primitives))
     for key, _, change, _ in ABLATIONS:
         models[key] = train_resampled(data, replace(base, **change), select=False)
-    return models
+    return models, held
 
 
 def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
@@ -138,17 +139,24 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
     unknown = {k: 0 for k in keys}
     times = {"ours": [], "primitives": [], "peer": []}
     chosen, confidences, novel = [], [], [0, 0]
+    quantiles = (0.9, 0.95, 0.99)
+    rejected = {"known": np.zeros(len(quantiles)), "novel": np.zeros(len(quantiles)), "novel_n": 0}
     labels = sorted(segments)
     for fold, held in enumerate(subjects):
         data, groups = _data(segments, set(subjects) - {held})
-        models = _fold_models(data, groups, primitives)
+        models, held_ours = _fold_models(data, groups, primitives)
         p = models["ours"].params
+        limits = np.array([reject_threshold(held_ours, q) for q in quantiles])
         for left_out in labels[fold::len(subjects)]:  # each class left out of training once
             known = [k for k in labels if k != left_out]
-            model = fit({k: data[k] for k in known}, {k: groups[k] for k in known}, p)
-            results = [model.classify_segment(s).label for subj, s, _ in segments[left_out] if subj == held]
-            novel[0] += sum(r == "unknown" for r in results)
+            inner = cross_validate({k: data[k] for k in known}, {k: groups[k] for k in known}, p)
+            model = calibrate(train_resampled({k: data[k] for k in known}, p, select=False), inner)
+            results = [model.classify_segment(s) for subj, s, _ in segments[left_out] if subj == held]
+            novel[0] += sum(r.label == "unknown" for r in results)
             novel[1] += len(results)
+            own_limits = np.array([reject_threshold(inner, q) for q in quantiles])
+            rejected["novel"] += [sum(r.distance > lim for r in results) for lim in own_limits]
+            rejected["novel_n"] += len(results)
         chosen.append(f"{p.features}/shrink {p.shrink:g}/T {p.temperature:.2g}")
         library = [(label, _peer_features(t, s)) for label, items in segments.items()
                    for subj, s, t in items if subj != held]
@@ -166,6 +174,7 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
                     right[key][1] += _nearest(result) == label
                     if key == "ours":
                         confidences.append((result.confidence, _nearest(result) == label))
+                        rejected["known"] += result.distance > limits
                 t0 = time.perf_counter()
                 query = _peer_features(trial, segment)
                 peer = min(library, key=lambda item: dtw_ndim.distance(query, item[1], use_c=True))[0]
@@ -190,6 +199,9 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
         f"  peer 1-NN DTW (shoulder-relative elbow+wrist): {acc['peer']:.3f}",
         f"  unknown check: a class left out of training (each once) comes out unknown in {novel[0]} "
         f"of {novel[1]} of its test trials; known classes in {unknown['ours']} of {n}",
+        "  unknown threshold at other quantiles of the inner left-out own-class distances: "
+        + ", ".join(f"q {q:g}: known {int(k)}/{n}, novel {int(v)}/{rejected['novel_n']}"
+                    for q, k, v in zip(quantiles, rejected["known"], rejected["novel"], strict=True)),
         f"  confidence (ours): mean {conf[:, 0].mean():.2f} when right, "
         f"{conf[conf[:, 1] == 0, 0].mean() if (conf[:, 1] == 0).any() else float('nan'):.2f} when wrong",
         f"  recognition time per gesture: ours {ms['ours']:.2f} ms, at primitives {ms['primitives']:.2f} ms, "

@@ -339,20 +339,27 @@ def fit_temperature(held: Held) -> float:
     return float(np.exp(minimize_scalar(nll, bounds=(np.log(1e-2), np.log(1e4)), method="bounded").x))
 
 
-def calibrate(model: GestureModel, held: Held) -> GestureModel:
-    """Temperature and rejection threshold from left-out instances. ``unknown`` beyond the
-    ``reject_quantile`` of their distances to their own class, or, when their distances to the
-    other classes lie beyond that (well separated classes, few instances), beyond the geometric
-    mean of it and the (1 - ``reject_quantile``) quantile of those."""
+def reject_threshold(held: Held, quantile: float) -> float:
+    """The ``unknown`` threshold from left-out instances: the ``quantile`` of their distances to
+    their own class, or, when their distances to the other classes lie beyond that (well separated
+    classes, few instances), the geometric mean of it and the (1 - ``quantile``) quantile of those."""
     own = [d[label] for label, d in held if label in d]
     others = [v for label, d in held for k, v in d.items() if k != label]
+    if not own:
+        return float("inf")
+    threshold = float(np.quantile(own, quantile))
+    if others and (apart := float(np.quantile(others, 1.0 - quantile))) > threshold:
+        threshold = float(np.sqrt(threshold * apart))
+    return threshold
+
+
+def calibrate(model: GestureModel, held: Held) -> GestureModel:
+    """Temperature (``fit_temperature``) and rejection threshold (``reject_threshold`` at the
+    model's ``reject_quantile``) from left-out instances."""
     model.params = replace(model.params, temperature=fit_temperature(held))
-    if own:
-        threshold = float(np.quantile(own, model.params.reject_quantile))
-        if others and (apart := float(np.quantile(others, 1.0 - model.params.reject_quantile))) > threshold:
-            threshold = float(np.sqrt(threshold * apart))
-        for c in model.classes:
-            c.reject = threshold
+    threshold = reject_threshold(held, model.params.reject_quantile)
+    for c in model.classes:
+        c.reject = threshold
     return model
 
 
