@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             f"(one of {FLOORS_DEG} by leave-one-person-out)")
     train.add_argument("--no-align", action="store_true",
                        help="linear time as in the paper instead of DTW alignment to the class means")
+    train.add_argument("--reject-quantile", type=float, default=0.99,
+                       help="unknown beyond this quantile of left-out persons' distances to their own "
+                            "class (default 0.99; lower rejects more novel and more known gestures)")
     train.add_argument("--at", choices=COMPARE_AT, default="all",
                        help="compare at every t sample (default) or only at the primitives")
     train.add_argument("--stations", default="torso=1,shoulder=2,elbow=3,wrist=4",
@@ -84,7 +87,9 @@ def _train(args: argparse.Namespace) -> int:
                  for f in features for a in shrinks for b in floors)
     params = ModelParams(samples=args.samples, primitives=args.primitives, density=args.density,
                          optimise=args.optimise, frame=args.frame, stations=args.stations,
-                         align=not args.no_align, at=args.at, **grid[0])
+                         align=not args.no_align, at=args.at,
+                         reject_quantile=_number("--reject-quantile", str(args.reject_quantile), 0.5, 1.0),
+                         **grid[0])
     model = train_trials(read_folder(args.data_dir, stations), params, auto=len(grid) > 1, grid=grid)
     model.save(args.out)
     counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)

@@ -58,8 +58,9 @@ def test_train_with_fixed_settings_writes_them_into_the_model(tmp_path, capsys):
     assert main(["simulate", "gestures", "--persons", "3", "--reps", "2", "--out", str(train),
                  "--gestures", "point_right,stop"]) == 0
     assert main(["gesture", "train", str(train), "--out", str(model), "--features", "angles",
-                 "--shrink", "0.5", "--no-align", "--at", "primitives"]) == 0
+                 "--shrink", "0.5", "--no-align", "--at", "primitives", "--reject-quantile", "0.9"]) == 0
     assert "features angles, shrink 0.5" in capsys.readouterr().err
     params = json.loads(model.read_text())["params"]
+    assert params["reject_quantile"] == 0.9
     assert (params["features"], params["shrink"], params["align"], params["at"]) == ("angles", 0.5, False,
                                                                                      "primitives")
