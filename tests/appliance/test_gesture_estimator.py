@@ -124,3 +124,26 @@ def test_gesture_estimator_in_the_loop_on_sim_tracker():
     assert valid, [r.message for r in results[-3:]]
     assert any(r.values["moving"] for r in valid)  # the performer starts a gesture within 4 s
     assert any(r.values["gesture_count"] >= 1 for r in valid)
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_a_model_file_of_either_version_runs_live(tmp_path, version):
+    import json
+
+    from appliance.gesture.model import V1_PARAMS, ModelParams, train_resampled
+    from simulator.training import simulated_training_set
+
+    gestures = ("point_right", "stop")
+    training = simulated_training_set(persons=2, reps=3, gestures=gestures)
+    params = ModelParams(**V1_PARAMS, floor_deg=4.0) if version == 1 else ModelParams()
+    raw = train_resampled(training, params).to_dict()
+    raw["version"] = version
+    (tmp_path / "m.json").write_text(json.dumps(raw))
+    estimator = _estimator(model=str(tmp_path / "m.json"))
+    take = Performer(Person.random(13, 0)).take(["stop", "point_right"])
+    seen = []
+    for batch in _batches(take):
+        result = estimator.step({"tracker": batch}, 0.0)
+        if result.values["gesture_count"] > len(seen):
+            seen.append(estimator.labels[result.values["gesture"]])
+    assert seen == ["stop", "point_right"]
