@@ -107,6 +107,7 @@ def _data(segments, subjects: set[int], samples: int = 50) -> tuple[dict, dict]:
 
 # (key, description, params replacements, settings grid searched by inner LOSO)
 ABLATIONS = (
+    ("defaults", "v2 defaults (angles+positions, shrink 0.3), aligned, dense", {}, ()),
     ("no_align", "no time alignment (linear t), dense", {"align": False}, ()),
     ("angles", "angle features only, aligned, dense", {"features": "angles"}, ()),
     ("positions", "position features only, aligned, dense", {"features": "positions"}, ()),
