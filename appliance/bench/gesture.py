@@ -203,7 +203,8 @@ def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
         "  unknown threshold at other quantiles of the inner left-out own-class distances: "
         + ", ".join(f"q {q:g}: known {int(k)}/{n}, novel {int(v)}/{rejected['novel_n']}"
                     for q, k, v in zip(quantiles, rejected["known"], rejected["novel"], strict=True)),
-        f"  confidence (ours): mean {conf[:, 0].mean():.2f} when right, "
+        f"  confidence (ours): mean {conf[:, 0].mean():.2f} over all (nearest-class accuracy "
+        f"{conf[:, 1].mean():.3f}), {conf[conf[:, 1] == 1, 0].mean():.2f} when right, "
         f"{conf[conf[:, 1] == 0, 0].mean() if (conf[:, 1] == 0).any() else float('nan'):.2f} when wrong",
         f"  recognition time per gesture: ours {ms['ours']:.2f} ms, at primitives {ms['primitives']:.2f} ms, "
         f"peer {ms['peer']:.2f} ms (mean, this machine)",
