@@ -1,6 +1,7 @@
 """``gesture``: one-arm gestures from a four-sensor tracker (paper 04 primitives + recognition).
 
-Every tracker cycle (a record from each mapped station) gives the four arm angles; the streaming
+Every tracker cycle (a record from each mapped station) gives the four arm angles and the
+shoulder-relative elbow and wrist positions (the model picks its features); the streaming
 segmenter cuts gestures between rest poses and each finished gesture is classified with the
 model (``model`` = a file from ``fieldsense gesture train``; empty = a model trained at start-up
 on the simulated performer's eight gestures). Outputs: the last gesture as a class number
