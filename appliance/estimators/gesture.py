@@ -1,6 +1,7 @@
 """``gesture``: one-arm gestures from a four-sensor tracker (paper 04 primitives + recognition).
 
-Every tracker cycle (a record from each mapped station) gives the four arm angles; the streaming
+Every tracker cycle (a record from each mapped station) gives the four arm angles and the
+shoulder-relative elbow and wrist positions (the model picks its features); the streaming
 segmenter cuts gestures between rest poses and each finished gesture is classified with the
 model (``model`` = a file from ``fieldsense gesture train``; empty = a model trained at start-up
 on the simulated performer's eight gestures). Outputs: the last gesture as a class number
@@ -27,7 +28,7 @@ from appliance.estimator import (
     Status,
 )
 from appliance.gesture import PAPER_GESTURES
-from appliance.gesture.angles import arm_angles, frame_from_axes, hang_angle
+from appliance.gesture.angles import arm_features, frame_from_axes, hang_angle
 from appliance.gesture.model import UNKNOWN, GestureModel, ModelParams
 from appliance.gesture.segment import StreamingSegmenter
 from appliance.gesture.trials import PARTS, parse_stations
@@ -68,10 +69,11 @@ class GestureParams:
 @functools.lru_cache(maxsize=1)
 def builtin_model() -> GestureModel:
     """The paper's eight gestures, trained on three simulated persons (deterministic)."""
-    from appliance.gesture.model import train_resampled
-    from simulator.training import simulated_training_set
+    from appliance.gesture.model import fit
+    from simulator.training import simulated_groups, simulated_training_set
 
-    return train_resampled(simulated_training_set(persons=3, reps=5), ModelParams())
+    training = simulated_training_set(persons=3, reps=5)
+    return fit(training, simulated_groups(training, reps=5), ModelParams())
 
 
 class GestureEstimator(Estimator):
@@ -139,13 +141,13 @@ class GestureEstimator(Estimator):
             positions[0, part] = np.asarray(record.position) * scale
             if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
                 torso_q = np.array([record.quaternion])
-        angles = arm_angles(positions, torso_q, self.frame)[0]
+        features = arm_features(positions, torso_q, self.frame)[0]
         hang = float(hang_angle(positions, torso_q, self.frame)[0])
-        if not np.all(np.isfinite(angles)):
+        if not np.all(np.isfinite(features)):
             return
-        self._angles = angles
+        self._angles = features[:4]
         self._data_time = timestamp
-        segment = self.segmenter.push(timestamp, positions[0, 3] - positions[0, 1], angles, hang)
+        segment = self.segmenter.push(timestamp, positions[0, 3] - positions[0, 1], features, hang)
         if segment is not None:
             result = self.model.classify_segment(segment)
             self._label = self.labels.index(result.label)
