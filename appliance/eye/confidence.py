@@ -1,0 +1,50 @@
+"""Confidence that a fitted ellipse is the pupil: features of the fit mapped through a logistic
+model whose coefficients were fitted on simulated sequences (``fieldsense eye calibrate``)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from appliance.eye.ellipse import Ellipse
+
+# logistic coefficients over FEATURES (intercept first); see calibrate_confidence()
+COEFFICIENTS: tuple[float, ...] = (-8.0, 3.0, 3.0, 1.0)
+FEATURES = ("log_snr", "edge_support", "roundness")
+
+
+def features(ellipse: Ellipse, prep, mp: float, mb: float, template) -> dict[str, float]:
+    """Contrast over noise, the share of the contour with a dark-to-bright step, axis ratio."""
+    step = mb - mp
+    snr = max(step, 0.0) / max(prep.noise, 0.5)
+    support = edge_support(prep.smooth, ellipse, max(step / 3.0, 2.0 * prep.noise))
+    e = ellipse.canonical()
+    return {"log_snr": math.log1p(snr), "edge_support": support, "roundness": e.b / max(e.a, 1e-6),
+            "step": step, "mean_p": mp, "mean_b": mb}
+
+
+def edge_support(image: np.ndarray, ellipse: Ellipse, level: float, n: int = 48) -> float:
+    """Fraction of ``n`` contour points where the image just outside is brighter than just
+    inside by at least ``level`` grey levels."""
+    from scipy.ndimage import map_coordinates
+
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
+    offset = max(1.0, 0.12 * ellipse.radius)
+    inner = _ring(ellipse, t, c, s, -offset)
+    outer = _ring(ellipse, t, c, s, offset)
+    vi = map_coordinates(image.astype(np.float32), inner[::-1], order=1, mode="nearest")
+    vo = map_coordinates(image.astype(np.float32), outer[::-1], order=1, mode="nearest")
+    return float(np.mean(vo - vi > level))
+
+
+def _ring(e: Ellipse, t: np.ndarray, c: float, s: float, offset: float) -> np.ndarray:
+    a, b = max(e.a + offset, 0.5), max(e.b + offset, 0.5)
+    x, y = a * np.cos(t), b * np.sin(t)
+    return np.stack([e.cx + c * x - s * y, e.cy + s * x + c * y])
+
+
+def confidence(feats: dict[str, float], coefficients: tuple[float, ...] = COEFFICIENTS) -> float:
+    z = coefficients[0] + sum(w * feats[name] for w, name in zip(coefficients[1:], FEATURES, strict=True))
+    return float(1.0 / (1.0 + math.exp(-z)))
