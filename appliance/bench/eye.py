@@ -1,0 +1,185 @@
+"""Eye figures: detection rate (centre within 5 px, misses count), median centre error and
+frames per second for each pupil method and for the peer (Pupil Labs ``pupil-detectors``,
+native and half size), on the real crops of ``--inp`` and on simulated sequences.
+
+    fieldsense bench eye [--inp ../shared/datasets/eye-inp] [--methods dt,ac,ac-em,ac-dt]
+                         [--sim-frames 150] [--sim-seeds 2] [--half]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from appliance.eye.detect import Detection
+from appliance.eye.ellipse import Ellipse
+from appliance.eye.tracker import METHODS, make_tracker
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_INP = REPO.parent / "shared" / "datasets" / "eye-inp"
+HIT_PX = 5.0
+
+# a frame: (name, grey image, truth (cx, cy) or None when no pupil is visible)
+Frame = tuple[str, np.ndarray, tuple[float, float] | None]
+Detect = Callable[[np.ndarray], Detection]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--inp", type=Path, default=DEFAULT_INP, help="eye-inp folder (ground_truth.csv)")
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods")
+    parser.add_argument("--particles", type=int, default=200)
+    parser.add_argument("--sim-frames", type=int, default=150, help="frames per simulated sequence")
+    parser.add_argument("--sim-seeds", type=int, default=2, help="simulated sequences")
+    parser.add_argument("--limit", type=int, default=0, help="use only the first N real crops (0: all)")
+    parser.add_argument("--no-peer", action="store_true", help="skip pupil-detectors")
+
+
+def real_frames(folder: Path, limit: int = 0) -> list[Frame]:
+    rows = list(csv.DictReader((folder / "ground_truth.csv").open()))
+    if limit:
+        rows = rows[:limit]
+    frames = []
+    for r in rows:
+        image = cv2.imread(str(folder / r["image"]), cv2.IMREAD_GRAYSCALE)
+        frames.append((r["image"], image, (float(r["cx"]), float(r["cy"]))))
+    return frames
+
+
+def sim_frames(count: int, seed: int) -> list[Frame]:
+    from simulator.eye import EyeScene
+    from simulator.scenario import load_scenario
+
+    scene = EyeScene(load_scenario("eye"), seed)
+    frames = []
+    for index in range(count):
+        t = index / scene.fps
+        truth = scene.truth(t)
+        visible = (truth["cx"], truth["cy"]) if truth["found"] else None
+        frames.append((f"sim{seed}:{index}", scene.render(t, index + 1), visible))
+    return frames
+
+
+def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
+    """Detection rate over frames with a visible pupil (a miss or a far guess fails), median
+    error over found frames, false detections on frames without a pupil, frames per second."""
+    errors, hits, visible, false_found, confidences = [], 0, 0, 0, []
+    start = time.perf_counter()
+    results = [detect(image) for _, image, _ in frames]
+    elapsed = time.perf_counter() - start
+    for (_, _, truth), d in zip(frames, results, strict=True):
+        if truth is None:
+            false_found += int(d.found)
+            continue
+        visible += 1
+        if d.found and d.ellipse is not None:
+            error = math.hypot(d.ellipse.cx - truth[0], d.ellipse.cy - truth[1])
+            errors.append(error)
+            hits += int(error <= HIT_PX)
+            confidences.append((d.confidence, error <= HIT_PX))
+    blinks = len(frames) - visible
+    return {"rate": hits / max(visible, 1), "median_px": float(np.median(errors)) if errors else math.nan,
+            "found": len(errors), "visible": visible, "blink_frames": blinks, "false_found": false_found,
+            "fps": len(frames) / elapsed, "reliability": reliability(confidences)}
+
+
+def reliability(pairs: list[tuple[float, bool]]) -> list[tuple[str, int, float]]:
+    """Share of hits per confidence band, for the found frames."""
+    bands = [(0.5, 0.8), (0.8, 0.95), (0.95, 1.01)]
+    out = []
+    for lo, hi in bands:
+        inside = [hit for c, hit in pairs if lo <= c < hi]
+        out.append((f"{lo:.2f}-{min(hi, 1.0):.2f}", len(inside),
+                    float(np.mean(inside)) if inside else math.nan))
+    return out
+
+
+def ours(method: str, sequence: bool, particles: int) -> Detect:
+    tracker = make_tracker(method, sequence=sequence, particles=particles)
+    if sequence:
+        return tracker.track
+
+    def independent(image: np.ndarray) -> Detection:
+        tracker.reset()
+        return tracker.track(image)
+
+    return independent
+
+
+def peer(half: bool) -> Detect:
+    """Pupil Labs Detector2D, one frame at a time; confidence 0 means it found nothing."""
+    from pupil_detectors import Detector2D
+
+    detector = Detector2D()
+
+    def detect(image: np.ndarray) -> Detection:
+        scale = 0.5 if half else 1.0
+        small = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if half else image
+        result = detector.detect(np.ascontiguousarray(small))
+        confidence = float(result["confidence"])
+        (cx, cy), (w, h) = result["ellipse"]["center"], result["ellipse"]["axes"]
+        if confidence <= 0.0:
+            return Detection(False, None, 0.0)
+        e = Ellipse(cx, cy, w / 2, h / 2, math.radians(result["ellipse"]["angle"])).scaled(1 / scale)
+        return Detection(True, e, confidence)
+
+    return detect
+
+
+def _line(label: str, s: dict[str, Any]) -> str:
+    extra = f", false detections on {s['false_found']}/{s['blink_frames']} blink frames" \
+        if s["blink_frames"] else ""
+    return (f"  {label:<28} rate@5px {100 * s['rate']:5.1f} %  median {s['median_px']:.2f} px  "
+            f"found {s['found']}/{s['visible']}{extra}  {s['fps']:.1f} frames/s")
+
+
+def _peers(no_peer: bool) -> Iterable[tuple[str, Detect]]:
+    if no_peer:
+        return []
+    try:
+        import pupil_detectors  # noqa: F401
+    except ImportError:
+        return []
+    return [("pupil-detectors native", peer(False)), ("pupil-detectors half size", peer(True))]
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    report, results = [], {}
+    peers = list(_peers(args.no_peer))
+    if args.no_peer is False and not peers:
+        report.append("peer skipped: pupil-detectors is not installed (pip install -e '.[bench]')")
+    if (args.inp / "ground_truth.csv").is_file():
+        frames = real_frames(args.inp, args.limit)
+        report.append(f"real crops: {args.inp} ({len(frames)} frames, {frames[0][1].shape[1]}x"
+                      f"{frames[0][1].shape[0]}, each frame on its own)")
+        for method in methods:
+            results[f"real/{method}"] = s = score(frames, ours(method, False, args.particles))
+            report.append(_line(method, s))
+        for label, detect in peers:
+            results[f"real/{label}"] = s = score(frames, detect)
+            report.append(_line(label, s))
+        for method in methods:
+            bands = ", ".join(f"{b} {100 * r:.0f} % of {n}"
+                              for b, n, r in results[f"real/{method}"]["reliability"])
+            report.append(f"  confidence bands {method}: hits {bands}")
+    else:
+        report.append(f"real crops skipped: {args.inp}/ground_truth.csv not found")
+    for seed in range(args.sim_seeds):
+        frames = sim_frames(args.sim_frames, seed)
+        report.append(f"simulated sequence seed {seed}: {len(frames)} frames "
+                      f"{frames[0][1].shape[1]}x{frames[0][1].shape[0]} at 30 Hz (tracked as a sequence)")
+        for method in methods:
+            results[f"sim{seed}/{method}"] = s = score(frames, ours(method, True, args.particles))
+            report.append(_line(method, s))
+        for label, detect in peers:
+            results[f"sim{seed}/{label}"] = s = score(frames, detect)
+            report.append(_line(label, s))
+    return {"results": results, "report": report}
