@@ -43,9 +43,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     learn.add_argument("--gain", type=float, default=0.5, help="K relative to the template contrast")
     learn.add_argument("--out", required=True, type=Path, help="prior JSON to write")
     learn.set_defaults(eye_main=learn_main)
-    from appliance.eye import gaze
+    from appliance.eye import calibrate, gaze
 
     gaze.add_arguments(sub)
+    calibrate.add_arguments(sub)
 
 
 def main(args: argparse.Namespace) -> int:

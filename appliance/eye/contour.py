@@ -153,7 +153,7 @@ class ContourTracker:
         return particles
 
     def _prior(self, radius: float) -> ShapePrior:
-        return self.prior or ShapePrior.around(radius, radius, 0.5, 1.0)
+        return self.prior or ShapePrior.around(radius, radius, 0.5, 0.2)
 
     def _step(self, model: ContourModel, particles: np.ndarray,
               broadening: float) -> tuple[np.ndarray, Ellipse]:
@@ -175,7 +175,7 @@ class ContourTracker:
         return moved[keep], estimate
 
     def track(self, grey: np.ndarray) -> Detection:
-        prep = prepare(grey)
+        prep = prepare(grey, compression=self.settings.compression)
         model = ContourModel(prep, self.contour)
         fresh = self.particles is None or not self.sequence or self.lost
         if fresh:
@@ -198,9 +198,10 @@ class ContourTracker:
 
     def _refine(self, prep: Prepared, model: ContourModel, estimate: Ellipse) -> Ellipse:
         if self.refine_kind == "dt":
-            prior = self.prior or ShapePrior.around(estimate.a, estimate.b, self.settings.prior_rel_sd,
-                                                    self.settings.prior_gain)
-            return fit_template(Template(prep.smooth), estimate, prior).ellipse
+            s = self.settings
+            prior = self.prior or ShapePrior.around(estimate.a, estimate.b, s.prior_size_sd,
+                                                    s.prior_shape_sd, s.prior_gain)
+            return fit_template(Template(prep.fit_image), estimate, prior).ellipse
         if self.refine_kind == "em":
             return em_refine(model, estimate, self.contour.em_iterations)
         return estimate

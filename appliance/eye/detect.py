@@ -29,9 +29,21 @@ class Prepared:
     dark: float
     median: float
     noise: float
+    fit_image: np.ndarray  # what the template is fitted on: ``smooth`` with bright levels compressed
 
 
-def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 1.0) -> Prepared:
+def compress(smooth: np.ndarray, dark: float, median: float, factor: float) -> np.ndarray:
+    """``s tanh((I - dark) / s)`` with ``s = factor (median - dark)``: dark levels (pupil, iris)
+    keep their steps, bright ones (lids, sclera, glints) saturate, so the ring B cannot buy
+    contrast by reaching out to bright skin. ``factor`` 0 turns it off."""
+    if factor <= 0:
+        return smooth.astype(np.float32)
+    s = max(factor * (median - dark), 2.0)
+    return (s * np.tanh((smooth.astype(np.float32) - dark) / s)).astype(np.float32)
+
+
+def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 1.0,
+            compression: float = 0.5) -> Prepared:
     grey = to_grey(image)
     valid = valid_mask(grey)
     scale = pupil_scale or default_pupil_scale(grey.shape)
@@ -43,8 +55,9 @@ def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 
     smooth = cv2.GaussianBlur(clean, (0, 0), sigma) if sigma > 0 else clean
     lap = cv2.Laplacian(clean.astype(np.float32), cv2.CV_32F)[valid]
     noise = float(np.median(np.abs(lap - np.median(lap)))) * 1.4826 / math.sqrt(20.0) if lap.size else 1.0
-    return Prepared(grey, valid, glints, clean, smooth, float(np.percentile(values, 0.5)), median,
-                    max(noise, 0.5))
+    dark = float(np.percentile(values, 0.5))
+    return Prepared(grey, valid, glints, clean, smooth, dark, median, max(noise, 0.5),
+                    compress(smooth, dark, median, compression))
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,15 +78,18 @@ NOT_FOUND = Detection(False, None, 0.0)
 class DTSettings:
     candidates: int = 4  # blob candidates refined by the template
     prior_gain: float = 0.5  # K relative to the start contrast
-    prior_rel_sd: float = 0.4  # width of the start-anchored prior when none was learned
+    prior_size_sd: float = 0.4  # start-anchored prior (no training sequence): size sd / radius
+    prior_shape_sd: float = 0.15  # and elongation sd / radius
     found_threshold: float = 0.5  # confidence at and above which the pupil counts as found
+    compression: float = 0.5  # bright-level compression of the fitted image (see compress)
     blobs: BlobSettings = field(default_factory=BlobSettings)
 
 
-def selection_score(fit: Fit, prep: Prepared, template: Template) -> tuple[float, float, float]:
+def selection_score(ellipse: Ellipse, prep: Prepared, template: Template) -> tuple[float, float, float]:
     """(score, mean P, mean B): a strong step at the edge and an interior near the darkest level
     of the image (the pupil, not the iris around it, which also steps to the sclera)."""
-    mp, mb = template.contrast(fit.ellipse.vector())
+    template.set_samples(int(np.clip(ellipse.area, 150, 400)))
+    mp, mb = template.contrast(ellipse.vector())
     step = mb - mp
     darkness = np.clip((prep.median - mp) / max(prep.median - prep.dark, 1.0), 0.0, 1.0)
     return step * darkness**2, mp, mb
@@ -105,7 +121,7 @@ class TemplateDetector:
         return find_blobs(prep.clean, prep.valid, self.settings.blobs)
 
     def detect(self, image: np.ndarray, extra_starts: tuple[Ellipse, ...] = ()) -> Detection:
-        prep = prepare(image)
+        prep = prepare(image, compression=self.settings.compression)
         return self.detect_prepared(prep, extra_starts)
 
     def detect_prepared(self, prep: Prepared, extra_starts: tuple[Ellipse, ...] = ()) -> Detection:
@@ -113,23 +129,27 @@ class TemplateDetector:
         if not starts:
             return NOT_FOUND
         scale = min(1.0, COARSE_SIDE_PX / min(prep.smooth.shape))
-        coarse = prep.smooth if scale == 1.0 else cv2.resize(
-            prep.smooth, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        coarse = prep.fit_image if scale == 1.0 else cv2.resize(
+            prep.fit_image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         template = Template(coarse)
+        plain = Template(prep.smooth, n=300)  # grey levels as they are, for scores and confidence
         scored = []
         for start in starts:
             fit = self.refine(template, start.scaled(scale))
-            score, mp, mb = selection_score(fit, prep, template)
+            score, mp, mb = selection_score(fit.ellipse.scaled(1.0 / scale), prep, plain)
             scored.append((score, fit.ellipse, mb - mp))
         chosen = pick_pupil(scored, prep.noise)
-        template = template if scale == 1.0 else Template(prep.smooth)
-        fit = self.refine(template, chosen.scaled(1.0 / scale))
-        mp, mb = template.contrast(fit.ellipse.vector())
-        features = confidence_model.features(fit.ellipse, prep, mp, mb, template)
+        template = template if scale == 1.0 else Template(prep.fit_image)
+        fit = self.refine(template, chosen.scaled(1.0 / scale), round_mean=False)
+        mp, mb = plain.contrast(fit.ellipse.vector())
+        features = confidence_model.features(fit.ellipse, prep, mp, mb, plain)
         conf = confidence_model.confidence(features)
         return Detection(conf >= self.settings.found_threshold, fit.ellipse, conf, features)
 
-    def refine(self, template: Template, start: Ellipse) -> Fit:
-        prior = self.prior or ShapePrior.around(start.a, start.b, self.settings.prior_rel_sd,
-                                                self.settings.prior_gain)
+    def refine(self, template: Template, start: Ellipse, round_mean: bool = True) -> Fit:
+        """Template fit from ``start``; without a learned prior, one anchored at the start (a
+        round one for blob starts, the start's own shape for the final full-size pass)."""
+        s = self.settings
+        prior = self.prior or ShapePrior.around(start.a, start.b, s.prior_size_sd, s.prior_shape_sd,
+                                                s.prior_gain, round_mean)
         return fit_template(template, start, prior)

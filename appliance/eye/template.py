@@ -41,11 +41,16 @@ class ShapePrior:
     gain: float = 0.5
 
     @classmethod
-    def around(cls, a: float, b: float, rel_sd: float = 0.4, gain: float = 0.5) -> ShapePrior:
-        """A broad prior centred on a start shape (used when no training sequence is given):
-        it only stops runaway growth or collapse away from the double-threshold estimate."""
-        sd = rel_sd * (a + b) / 2
-        return cls(np.array([a, b]), np.diag([sd**2, sd**2]), gain)
+    def around(cls, a: float, b: float, size_sd: float = 0.4, shape_sd: float = 0.15,
+               gain: float = 0.5, round_mean: bool = True) -> ShapePrior:
+        """A prior centred on a start shape, used when no training sequence is given: a round
+        pupil of the start's size (or the start's own axes), size free within ``size_sd`` and
+        elongation within ``shape_sd`` (both relative to the size). It stops runaway growth,
+        collapse and stretching."""
+        r = math.sqrt(max(a * b, 1.0))
+        vs, vd = (size_sd * r) ** 2, (shape_sd * r) ** 2  # of (a + b) / 2 and (a - b) / 2
+        mean = np.array([r, r]) if round_mean else np.array([a, b])
+        return cls(mean, np.array([[vs + vd, vs - vd], [vs - vd, vs + vd]]), gain)
 
     @classmethod
     def learn(cls, axes: np.ndarray, gain: float = 0.5, min_sd: float = 0.5) -> ShapePrior:

@@ -25,7 +25,7 @@ class DTTracker:
         self.previous: Detection | None = None
 
     def track(self, grey: np.ndarray) -> Detection:
-        prep = prepare(grey)
+        prep = prepare(grey, compression=self.detector.settings.compression)
         extra = ()
         if self.sequence and self.previous is not None and self.previous.found:
             extra = (self.previous.ellipse,)
