@@ -9,8 +9,10 @@ import numpy as np
 
 from appliance.eye.ellipse import Ellipse
 
-# logistic coefficients over FEATURES (intercept first); see calibrate_confidence()
-COEFFICIENTS: tuple[float, ...] = (-8.0, 3.0, 3.0, 1.0, 0.0)
+# logistic coefficients over FEATURES (intercept first), fitted on simulated sequences by
+#   fieldsense eye calibrate-confidence --frames 100 --seeds 2
+# (scenarios eye and eye-hard, methods dt and ac: 800 fits, 762 right)
+COEFFICIENTS: tuple[float, ...] = (-13.659, 2.088, 1.586, 7.739, 6.195)
 FEATURES = ("log_snr", "edge_support", "roundness", "darkness")
 
 
@@ -47,7 +49,7 @@ def _ring(e: Ellipse, t: np.ndarray, c: float, s: float, offset: float) -> np.nd
     return np.stack([e.cx + c * x - s * y, e.cy + s * x + c * y])
 
 
-def fit_logistic(x: np.ndarray, y: np.ndarray, l2: float = 1e-2) -> tuple[float, ...]:
+def fit_logistic(x: np.ndarray, y: np.ndarray, l2: float = 1e-4) -> tuple[float, ...]:
     """Logistic regression (intercept first) by minimising the mean log loss with a small ridge."""
     from scipy.optimize import minimize
 
