@@ -33,6 +33,7 @@ class ContourSettings:
     temper: float = 0.25  # likelihood exponent (lines are not independent)
     single_frame_iterations: int = 4  # filter steps on one image when frames are independent
     em_iterations: int = 3
+    relock_confidence: float = 0.9  # below this the next frame starts afresh from the blobs
 
 
 def line_geometry(ellipses: np.ndarray, points: int, samples: int, half_length: np.ndarray
@@ -193,7 +194,7 @@ class ContourTracker:
         if self.refine_kind is not None and self.particles is not None:
             centre = np.median(self.particles[:, :2], axis=0)
             self.particles[:, :2] += np.array([estimate.cx, estimate.cy]) - centre
-        self.lost = not detection.found
+        self.lost = detection.confidence < self.contour.relock_confidence
         return detection
 
     def _refine(self, prep: Prepared, model: ContourModel, estimate: Ellipse) -> Ellipse:
@@ -201,7 +202,8 @@ class ContourTracker:
             s = self.settings
             prior = self.prior or ShapePrior.around(estimate.a, estimate.b, s.prior_size_sd,
                                                     s.prior_shape_sd, s.prior_gain)
-            return fit_template(Template(prep.fit_image), estimate, prior).ellipse
+            refined = fit_template(Template(prep.fit_image), estimate, prior).ellipse
+            return refined if _close(refined, estimate) else estimate
         if self.refine_kind == "em":
             return em_refine(model, estimate, self.contour.em_iterations)
         return estimate
@@ -212,6 +214,13 @@ class ContourTracker:
         feats = confidence_model.features(estimate, prep, mp, mb, template)
         conf = confidence_model.confidence(feats)
         return Detection(conf >= self.settings.found_threshold, estimate, conf, feats)
+
+
+def _close(refined: Ellipse, estimate: Ellipse) -> bool:
+    """A refinement is kept only near the contour estimate (it may not jump to the iris)."""
+    moved = math.hypot(refined.cx - estimate.cx, refined.cy - estimate.cy)
+    ratio = refined.radius / max(estimate.radius, 1e-6)
+    return moved < 0.5 * estimate.radius and 0.7 < ratio < 1.4
 
 
 def em_refine(model: ContourModel, estimate: Ellipse, iterations: int) -> Ellipse:
@@ -231,7 +240,7 @@ def em_refine(model: ContourModel, estimate: Ellipse, iterations: int) -> Ellips
             break
         box = cv2.fitEllipse(points[keep].astype(np.float32))
         fitted = Ellipse.from_cv(box)
-        if not np.isfinite(fitted.vector()).all() or fitted.radius > 2 * current.radius + 2:
+        if not np.isfinite(fitted.vector()).all() or not _close(fitted, current):
             break
         current = fitted
     return current
