@@ -113,6 +113,16 @@ def ours(method: str, sequence: bool, particles: int) -> Detect:
     return independent
 
 
+def halved(detect: Detect) -> Detect:
+    """Run ``detect`` on the image halved (area averaging); answer in full-size pixels."""
+
+    def run_half(image: np.ndarray) -> Detection:
+        d = detect(cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
+        return Detection(d.found, d.ellipse.scaled(2.0) if d.ellipse else None, d.confidence, d.features)
+
+    return run_half
+
+
 def peer(half: bool) -> Detect:
     """Pupil Labs Detector2D, one frame at a time; confidence 0 means it found nothing."""
     from pupil_detectors import Detector2D
@@ -163,6 +173,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for method in methods:
             results[f"real/{method}"] = s = score(frames, ours(method, False, args.particles))
             report.append(_line(method, s))
+        if "dt" in methods:
+            results["real/dt half size"] = s = score(frames, halved(ours("dt", False, args.particles)))
+            report.append(_line("dt half size", s))
         for label, detect in peers:
             results[f"real/{label}"] = s = score(frames, detect)
             report.append(_line(label, s))
