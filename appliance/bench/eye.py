@@ -37,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods")
     parser.add_argument("--particles", type=int, default=200)
     parser.add_argument("--sim-frames", type=int, default=150, help="frames per simulated sequence")
-    parser.add_argument("--sim-seeds", type=int, default=2, help="simulated sequences")
+    parser.add_argument("--sim-seeds", type=int, default=1, help="simulated sequences per scenario")
+    parser.add_argument("--sim-scenarios", default="eye,eye-hard", help="comma-separated eye scenarios")
     parser.add_argument("--limit", type=int, default=0, help="use only the first N real crops (0: all)")
     parser.add_argument("--no-peer", action="store_true", help="skip pupil-detectors")
 
@@ -53,11 +54,11 @@ def real_frames(folder: Path, limit: int = 0) -> list[Frame]:
     return frames
 
 
-def sim_frames(count: int, seed: int) -> list[Frame]:
+def sim_frames(count: int, seed: int, scenario: str = "eye") -> list[Frame]:
     from simulator.eye import EyeScene
     from simulator.scenario import load_scenario
 
-    scene = EyeScene(load_scenario("eye"), seed)
+    scene = EyeScene(load_scenario(scenario), seed)
     frames = []
     for index in range(count):
         t = index / scene.fps
@@ -185,14 +186,16 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             report.append(f"  confidence bands {method}: hits {bands}")
     else:
         report.append(f"real crops skipped: {args.inp}/ground_truth.csv not found")
-    for seed in range(args.sim_seeds):
-        frames = sim_frames(args.sim_frames, seed)
-        report.append(f"simulated sequence seed {seed}: {len(frames)} frames "
-                      f"{frames[0][1].shape[1]}x{frames[0][1].shape[0]} at 30 Hz (tracked as a sequence)")
-        for method in methods:
-            results[f"sim{seed}/{method}"] = s = score(frames, ours(method, True, args.particles))
-            report.append(_line(method, s))
-        for label, detect in peers:
-            results[f"sim{seed}/{label}"] = s = score(frames, detect)
-            report.append(_line(label, s))
+    for scenario in [name.strip() for name in args.sim_scenarios.split(",") if name.strip()]:
+        for seed in range(args.sim_seeds):
+            frames = sim_frames(args.sim_frames, seed, scenario)
+            key = f"sim:{scenario}:{seed}"
+            report.append(f"simulated {scenario} seed {seed}: {len(frames)} frames {frames[0][1].shape[1]}x"
+                          f"{frames[0][1].shape[0]} at 30 Hz (tracked as a sequence)")
+            for method in methods:
+                results[f"{key}/{method}"] = s = score(frames, ours(method, True, args.particles))
+                report.append(_line(method, s))
+            for label, detect in peers:
+                results[f"{key}/{label}"] = s = score(frames, detect)
+                report.append(_line(label, s))
     return {"results": results, "report": report}

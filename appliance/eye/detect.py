@@ -135,7 +135,7 @@ class TemplateDetector:
         plain = Template(prep.smooth, n=300)  # grey levels as they are, for scores and confidence
         scored = []
         for start in starts:
-            fit = self.refine(template, start.scaled(scale))
+            fit = self.refine(template, start.scaled(scale), scale=scale)
             score, mp, mb = selection_score(fit.ellipse.scaled(1.0 / scale), prep, plain)
             scored.append((score, fit.ellipse, mb - mp))
         chosen = pick_pupil(scored, prep.noise)
@@ -146,10 +146,13 @@ class TemplateDetector:
         conf = confidence_model.confidence(features)
         return Detection(conf >= self.settings.found_threshold, fit.ellipse, conf, features)
 
-    def refine(self, template: Template, start: Ellipse, round_mean: bool = True) -> Fit:
-        """Template fit from ``start``; without a learned prior, one anchored at the start (a
-        round one for blob starts, the start's own shape for the final full-size pass)."""
+    def refine(self, template: Template, start: Ellipse, round_mean: bool = True,
+               scale: float = 1.0) -> Fit:
+        """Template fit from ``start`` on an image ``scale`` times the original size; without a
+        learned prior, one anchored at the start (a round one for blob starts, the start's own
+        shape for the final full-size pass)."""
         s = self.settings
-        prior = self.prior or ShapePrior.around(start.a, start.b, s.prior_size_sd, s.prior_shape_sd,
+        learned = self.prior.scaled(scale) if self.prior is not None else None
+        prior = learned or ShapePrior.around(start.a, start.b, s.prior_size_sd, s.prior_shape_sd,
                                                 s.prior_gain, round_mean)
         return fit_template(template, start, prior)

@@ -68,6 +68,10 @@ class ShapePrior:
         p = math.exp(-0.5 * q)
         return 1.0 - p, p * (inv @ d)
 
+    def scaled(self, s: float) -> ShapePrior:
+        """The same prior for an image resized by ``s``."""
+        return ShapePrior(self.mean * s, self.cov * s * s, self.gain)
+
     def to_dict(self) -> dict:
         return {"mean": self.mean.tolist(), "cov": self.cov.tolist(), "gain": self.gain}
 

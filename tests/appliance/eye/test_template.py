@@ -64,3 +64,15 @@ def test_no_pupil_is_reported_as_not_found():
     detection = TemplateDetector().detect(image)
     assert not detection.found
     assert 0.0 <= detection.confidence < 0.5
+
+
+def test_learned_prior_is_used_at_the_coarse_scale_too():
+    pupil = (101.2, 96.7, 16.0, 15.0, 0.2)
+    iris = (100.0, 97.0, 45.0, 43.0, 0.0)
+    image = draw((200, 200), [(iris, 80.0), (pupil, 20.0)], background=160.0, noise=2.0,
+                 glints=((106.0, 104.0, 2.5),))
+    prior = ShapePrior.learn(np.array([[15.5, 15.2], [16.4, 14.8], [15.8, 15.6], [16.1, 14.6]]))
+    detection = TemplateDetector(prior=prior).detect(image)
+    assert detection.found
+    assert math.hypot(detection.ellipse.cx - 101.2, detection.ellipse.cy - 96.7) < 0.3
+    assert detection.ellipse.radius == pytest.approx(math.sqrt(16 * 15), abs=0.5)
