@@ -14,7 +14,16 @@ import numpy as np
 from scipy.ndimage import map_coordinates
 
 from appliance.eye import confidence as confidence_model
-from appliance.eye.detect import NOT_FOUND, Detection, DTSettings, Prepared, TemplateDetector, prepare
+from appliance.eye.detect import (
+    NOT_FOUND,
+    Detection,
+    DTSettings,
+    Prepared,
+    TemplateDetector,
+    pick_pupil,
+    prepare,
+    selection_score,
+)
 from appliance.eye.ellipse import Ellipse
 from appliance.eye.template import ShapePrior, Template, fit_template
 
@@ -144,9 +153,11 @@ class ContourTracker:
         blobs = self.detector.blobs(prep)[: self.settings.candidates]
         if not blobs:
             return None
-        starts = np.array([b.ellipse.vector() for b in blobs])
-        pick = self.rng.integers(0, len(starts), self.n)
-        spread = np.array([b.ellipse.radius for b in blobs])[pick]
+        ranked = _rank_for_pupil([b.ellipse for b in blobs], prep)
+        starts = np.array([e.vector() for e in ranked])
+        # half the particles on the most pupil-like candidate, the rest spread over all
+        pick = np.where(self.rng.random(self.n) < 0.5, 0, self.rng.integers(0, len(starts), self.n))
+        spread = np.array([e.radius for e in ranked])[pick]
         particles = starts[pick].copy()
         particles[:, :2] += self.rng.normal(0, 1, (self.n, 2)) * 0.25 * spread[:, None]
         particles[:, 2:4] *= np.exp(self.rng.normal(0, 0.15, (self.n, 2)))
@@ -214,6 +225,15 @@ class ContourTracker:
         feats = confidence_model.features(estimate, prep, mp, mb, template)
         conf = confidence_model.confidence(feats)
         return Detection(conf >= self.settings.found_threshold, estimate, conf, feats)
+
+
+def _rank_for_pupil(starts: list[Ellipse], prep: Prepared) -> list[Ellipse]:
+    """Blob starts ordered as the template detector would choose them: the darkest clearly
+    stepped nested region first (the pupil rather than the iris around it)."""
+    plain = Template(prep.smooth, n=300)
+    scored = [(selection_score(e, prep, plain)[0], e, plain.contrast(e.vector())) for e in starts]
+    best = pick_pupil([(sc, e, mb - mp) for sc, e, (mp, mb) in scored], prep.noise)
+    return [best, *(e for e in starts if e is not best)]
 
 
 def _close(refined: Ellipse, estimate: Ellipse) -> bool:
