@@ -23,7 +23,15 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-bench: $(STAMP)
+BENCH_STAMP := $(VENV)/.bench-installed
+
+# pupil-detectors (the eye benchmark's peer) declares opencv-python, which must never be
+# installed: take it without dependencies; it runs on opencv-python-headless's cv2.
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet --no-deps 'pupil-detectors==2.0.2' 'cysignals>=1.11'
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
 	$(BIN)/fieldsense bench all $(ARGS)
 
 clean:

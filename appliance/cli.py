@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "gesture": "appliance.commands.gesture",
     "egomotion": "appliance.egomotion.cli",
     "illumination": "appliance.illumination.cli",
+    "eye": "appliance.eye.cli",
 }
 
 

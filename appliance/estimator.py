@@ -25,6 +25,7 @@ ESTIMATORS: dict[str, tuple[str, str]] = {
     "gesture": ("appliance.estimators.gesture", "GestureEstimator"),
     "egomotion": ("appliance.egomotion.estimator", "Egomotion"),
     "illumination": ("appliance.illumination.estimator", "IlluminationEstimator"),
+    "eye": ("appliance.eye.estimator", "EyeEstimator"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")

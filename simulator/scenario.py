@@ -32,6 +32,7 @@ SCENES: dict[str, tuple[str, str]] = {
     "performer": ("simulator.tracker", "PerformerScene"),
     "stereo_world": ("simulator.stereo_world", "StereoRouteScene"),
     "outdoor": ("simulator.outdoor", "OutdoorScene"),
+    "eye": ("simulator.eye", "EyeScene"),
 }
 
 

@@ -7,4 +7,5 @@ BENCHES: dict[str, str] = {
     "gesture": "appliance.bench.gesture",
     "egomotion": "appliance.bench.egomotion",
     "illumination": "appliance.bench.illumination",
+    "eye": "appliance.bench.eye",
 }

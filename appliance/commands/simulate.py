@@ -12,6 +12,7 @@ SIMULATE: dict[str, str] = {
     "tracker": "simulator.tracker",
     "stereo": "simulator.stereo_writer",
     "outdoor": "simulator.outdoor",
+    "eye": "simulator.eye",
 }
 
 
