@@ -16,6 +16,7 @@ COMMANDS: dict[str, str] = {
     "check-config": "appliance.commands.check_config",
     "bench": "appliance.commands.bench",
     "simulate": "appliance.commands.simulate",
+    "shadow": "appliance.shadow.cli",
 }
 
 

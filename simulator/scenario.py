@@ -29,6 +29,7 @@ SPEC_MAJOR = 1
 SCENES: dict[str, tuple[str, str]] = {
     "testcard": ("simulator.testcard", "TestCard"),
     "testcard_stereo": ("simulator.testcard", "TestCardStereo"),
+    "surveillance": ("simulator.surveillance", "SurveillanceScene"),
 }
 
 

@@ -8,6 +8,7 @@ import importlib
 # what -> module with ``add_simulate_arguments(parser)`` and ``simulate_main(args) -> int``
 SIMULATE: dict[str, str] = {
     "testcard": "simulator.writer",
+    "surveillance": "simulator.surveillance",
 }
 
 

@@ -1,0 +1,188 @@
+"""Javed's statistical segmentation of shadow candidates (paper 02, section 2.1).
+
+Foreground pixels darker than the background are candidates. They are colour-segmented by the
+K-means approximation of EM: a pixel joins the nearest of the K Gaussians (common covariance
+sigma^2 I) when its Mahalanobis distance is below a threshold, otherwise it seeds a new one;
+each mean is the running mean of its members (eq. 1). Segments are split into connected
+components, small ones merged into their largest neighbour, and each region gets the
+correlation of gradient direction (eq. 2) between frame and background.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class JavedConfig:
+    """``darker_margin`` DN the frame's luminance must lie below the background's;
+    ``sigma`` DN fixed colour standard deviation; ``mahalanobis`` new-cluster distance (in sigma);
+    ``batch`` pixels assigned per step of the online clustering; ``min_region`` px: smaller
+    segments are merged into their largest neighbour; ``gradient_min`` DN/px: gradients weaker
+    than this (after undoing the region's darkening) carry no direction."""
+
+    darker_margin: float = 0.0
+    sigma: float = 8.0
+    mahalanobis: float = 3.0
+    batch: int = 256
+    kmeans_passes: int = 1
+    min_region: int = 40
+    gradient_min: float = 6.0
+    flat_agreement: float = 0.5
+
+
+def luminance(image: np.ndarray) -> np.ndarray:
+    """Mean of the three channels (float32)."""
+    return image.astype(np.float32).mean(axis=2)
+
+
+def candidates(frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
+               config: JavedConfig) -> np.ndarray:
+    """Foreground pixels darker than the background (boolean mask)."""
+    return foreground & (luminance(frame) < luminance(background) - config.darker_margin)
+
+
+def cluster_colours(colours: np.ndarray, config: JavedConfig) -> np.ndarray:
+    """Online K-means with a Mahalanobis threshold on N x 3 colours; returns N cluster ids.
+
+    Pixels are taken in batches: each batch is assigned to the current means; the pixels left
+    over seed new clusters one at a time (leader clustering); the means are then the running
+    means of all members so far (eq. 1 applied to the whole batch). Optional Lloyd passes refine.
+    """
+    n = len(colours)
+    ids = np.empty(n, np.int32)
+    if n == 0:
+        return ids
+    radius2 = (config.mahalanobis * config.sigma) ** 2
+    sums = np.zeros((0, 3), np.float64)
+    counts = np.zeros(0, np.int64)
+    for start in range(0, n, config.batch):
+        block = colours[start:start + config.batch].astype(np.float64)
+        block_ids = np.full(len(block), -1, np.int32)
+        if len(counts):
+            block_ids = _nearest(block, sums / counts[:, None], radius2)
+        left = np.flatnonzero(block_ids < 0)
+        while len(left):
+            seed = block[left[0]]
+            near = ((block[left] - seed) ** 2).sum(axis=1) < radius2
+            near[0] = True
+            block_ids[left[near]] = len(counts)
+            sums = np.vstack([sums, np.zeros(3)])
+            counts = np.append(counts, 0)
+            left = left[~near]
+        np.add.at(sums, block_ids, block)
+        counts += np.bincount(block_ids, minlength=len(counts))
+        ids[start:start + len(block)] = block_ids
+    for _ in range(config.kmeans_passes):
+        means = sums / np.maximum(counts, 1)[:, None]
+        ids = _nearest(colours.astype(np.float64), means, np.inf)
+        sums = np.zeros_like(sums)
+        np.add.at(sums, ids, colours.astype(np.float64))
+        counts = np.bincount(ids, minlength=len(counts))
+    return ids
+
+
+def _nearest(points: np.ndarray, means: np.ndarray, radius2: float) -> np.ndarray:
+    d2 = ((points[:, None, :] - means[None, :, :]) ** 2).sum(axis=2)
+    best = d2.argmin(axis=1).astype(np.int32)
+    best[d2[np.arange(len(points)), best] >= radius2] = -1
+    return best
+
+
+def segment_regions(frame: np.ndarray, mask: np.ndarray, config: JavedConfig) -> np.ndarray:
+    """Label image (int32, 0 = not a candidate) of colour-segmented, connected, merged regions."""
+    ys, xs = np.nonzero(mask)
+    labels = np.zeros(mask.shape, np.int32)
+    if len(ys) == 0:
+        return labels
+    colour_ids = cluster_colours(frame[ys, xs], config)
+    colour_image = np.full(mask.shape, -1, np.int32)
+    colour_image[ys, xs] = colour_ids
+    next_label = 1
+    for cid in range(int(colour_ids.max()) + 1):
+        count, comp = cv2.connectedComponents((colour_image == cid).astype(np.uint8), connectivity=8)
+        if count > 1:
+            inside = comp > 0
+            labels[inside] = comp[inside] + next_label - 1
+            next_label += count - 1
+    return merge_small_regions(labels, config.min_region)
+
+
+def merge_small_regions(labels: np.ndarray, min_size: int, passes: int = 4) -> np.ndarray:
+    """Merge regions smaller than ``min_size`` px into their largest 4-neighbour region."""
+    labels = labels.copy()
+    for _ in range(passes):
+        sizes = np.bincount(labels.ravel())
+        sizes[0] = 0
+        small = (sizes > 0) & (sizes < min_size)
+        if not small.any():
+            break
+        a = np.concatenate([labels[:, :-1].ravel(), labels[:-1, :].ravel()])
+        b = np.concatenate([labels[:, 1:].ravel(), labels[1:, :].ravel()])
+        touch = (a > 0) & (b > 0) & (a != b)
+        a, b = a[touch], b[touch]
+        src = np.concatenate([a, b])
+        dst = np.concatenate([b, a])
+        keep = small[src]
+        src, dst = src[keep], dst[keep]
+        if len(src) == 0:
+            break
+        order = np.lexsort((-sizes[dst], src))  # per source, largest neighbour first
+        src, dst = src[order], dst[order]
+        first = np.concatenate([[True], src[1:] != src[:-1]])
+        target = np.arange(len(sizes))
+        # only merge into a region at least as large, so chains cannot swap labels
+        ok = sizes[dst[first]] >= sizes[src[first]]
+        target[src[first][ok]] = dst[first][ok]
+        for _ in range(8):  # resolve chains small -> small -> large
+            target = target[target]
+        labels = target[labels]
+    return _compact(labels)
+
+
+def _compact(labels: np.ndarray) -> np.ndarray:
+    present = np.unique(labels)
+    lookup = np.zeros(int(present.max()) + 1, np.int32)
+    nonzero = present[present > 0]
+    lookup[nonzero] = np.arange(1, len(nonzero) + 1, dtype=np.int32)
+    return lookup[labels]
+
+
+def gradients(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sobel derivatives f_x, f_y (DN per pixel, 3x3 kernel scaled by 1/8)."""
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    return gx, gy
+
+
+def region_correlation(frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
+                       config: JavedConfig) -> np.ndarray:
+    """Per region (index = label), the correlation of gradient direction frame vs background.
+
+    Per pixel the agreement is cos(theta_frame - theta_background) where both gradients are
+    strong, 0 where only one is, ``flat_agreement`` where both are flat; the frame's gradient is
+    first scaled by the region's background/frame luminance ratio, so a shadow's weaker copy
+    of the background texture counts as the same texture. Returns the region means.
+    """
+    count = int(labels.max()) + 1
+    if count == 1:
+        return np.zeros(1)
+    lf, lb = luminance(frame), luminance(background)
+    inside = labels > 0
+    lab = labels[inside]
+    ratio_sum = np.bincount(lab, (lb[inside] + 1.0) / (lf[inside] + 1.0), count)
+    ratio = ratio_sum / np.maximum(np.bincount(lab, minlength=count), 1)
+    fx, fy = gradients(lf)
+    bx, by = gradients(lb)
+    scale = ratio[lab]
+    fx, fy = fx[inside] * scale, fy[inside] * scale
+    bx, by = bx[inside], by[inside]
+    mf, mb = np.hypot(fx, fy), np.hypot(bx, by)
+    strong_f, strong_b = mf > config.gradient_min, mb > config.gradient_min
+    cos = (fx * bx + fy * by) / np.maximum(mf * mb, 1e-6)
+    agree = np.where(strong_f & strong_b, cos, 0.0)
+    agree = np.where(~strong_f & ~strong_b, config.flat_agreement, agree)
+    return np.bincount(lab, agree, count) / np.maximum(np.bincount(lab, minlength=count), 1)

@@ -1,0 +1,119 @@
+"""The new similarity feature CS (paper 02, section 2.3).
+
+The log image's gradients are suppressed along the dilated edge of the foreground mask
+(optionally only where the illumination-invariant image has no edge, Finlayson's eq. 15), the
+log image is re-integrated (Poisson, cosine transform) and exponentiated; a cast shadow that
+touches the mask edge comes back at the surrounding background's level, an object keeps its
+own texture. CS per region = sum (R - BG)^2 / (sigma_hat^2 (K - 1)) over its pixels x 3 bands.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from appliance.shadow.invariant import PAPER_ANGLE_DEG, invariant_image
+from appliance.shadow.poisson import forward_gradient, reintegrate
+
+ANCHORS = ("top5", "background")
+
+
+@dataclass(frozen=True, slots=True)
+class PhysicsConfig:
+    """``edge_dilate`` px half-width of the suppressed band around the mask edge;
+    ``invariant_gate``: suppress only where |grad gs| < ``t2`` too; ``anchor`` fixes the unknown
+    constant: ``top5`` maps the mean of the top 5 % to the frame's maximum per band (the paper),
+    ``background`` matches the frame on background pixels of the crop; ``margin`` px around the
+    foreground's bounding box that is re-integrated."""
+
+    angle_deg: float = PAPER_ANGLE_DEG
+    edge_dilate: int = 1
+    invariant_gate: bool = False
+    t2: float = 0.02
+    anchor: str = "top5"
+    margin: int = 12
+    variance_frames: int = 50
+
+
+def edge_band(foreground: np.ndarray, half_width: int) -> np.ndarray:
+    """The foreground mask's edge (inner and outer 1-px rims) dilated by ``half_width`` px."""
+    mask = foreground.astype(np.uint8)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    edge = cv2.morphologyEx(mask, cv2.MORPH_GRADIENT, kernel)
+    if half_width > 0:
+        size = 2 * half_width + 1
+        edge = cv2.dilate(edge, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    return edge > 0
+
+
+def reconstruct(frame: np.ndarray, foreground: np.ndarray, config: PhysicsConfig) -> np.ndarray:
+    """The 'shadow-free' re-integrated frame (float32 BGR, 0-255) inside the foreground's
+    bounding box plus margin; outside it, the frame itself."""
+    out = frame.astype(np.float32).copy()
+    ys, xs = np.nonzero(foreground)
+    if len(ys) == 0:
+        return out
+    h, w = foreground.shape
+    m = config.margin
+    y0, y1 = max(0, ys.min() - m), min(h, ys.max() + m + 1)
+    x0, x1 = max(0, xs.min() - m), min(w, xs.max() + m + 1)
+    crop = frame[y0:y1, x0:x1].astype(np.float64)
+    fg = foreground[y0:y1, x0:x1]
+    band = edge_band(fg, config.edge_dilate)
+    if config.invariant_gate:
+        gx, gy = forward_gradient(invariant_image(crop, config.angle_deg))
+        band &= np.hypot(gx, gy) < config.t2
+    outside = ~(fg | band)
+    log_crop = np.log(crop + 1.0)
+    for c in range(3):
+        gx, gy = forward_gradient(log_crop[..., c])
+        gx[band] = 0.0
+        gy[band] = 0.0
+        q = reintegrate(gx, gy)
+        out[y0:y1, x0:x1, c] = _anchor(q, log_crop[..., c], crop[..., c], outside, config.anchor)
+    return np.clip(out, 0.0, 255.0)
+
+
+def _anchor(q: np.ndarray, log_band: np.ndarray, band: np.ndarray, outside: np.ndarray,
+            anchor: str) -> np.ndarray:
+    if anchor == "background" and outside.any():
+        return np.exp(q + np.median(log_band[outside] - q[outside])) - 1.0
+    image = np.exp(q)
+    top = image >= np.percentile(image, 95)
+    return image * (band.max() / max(float(image[top].mean()), 1e-9))
+
+
+class SimilarityFeature:
+    """Keeps the variance normaliser sigma_hat^2: the median, over the last frames, of the
+    mean squared frame-background difference on pixels away from any foreground (the paper's
+    'frame containing no foreground objects')."""
+
+    def __init__(self, config: PhysicsConfig) -> None:
+        self.config = config
+        self._variances: deque[float] = deque(maxlen=config.variance_frames)
+
+    @property
+    def variance(self) -> float:
+        return float(np.median(self._variances)) if self._variances else 1.0
+
+    def observe(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray) -> None:
+        away = ~cv2.dilate(foreground.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+        if away.sum() > 100:
+            diff = frame.astype(np.float32)[away] - background[away]
+            self._variances.append(max(float((diff * diff).mean()), 1e-3))
+
+    def per_region(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
+                   labels: np.ndarray) -> np.ndarray:
+        """CS for each region label (index = label; entry 0 unused)."""
+        count = int(labels.max()) + 1
+        if count == 1:
+            return np.zeros(1)
+        rebuilt = reconstruct(frame, foreground, self.config)
+        inside = labels > 0
+        sq = ((rebuilt[inside] - background[inside]) ** 2).sum(axis=1)
+        lab = labels[inside]
+        k = 3 * np.bincount(lab, minlength=count)
+        return np.bincount(lab, sq, count) / (self.variance * np.maximum(k - 1, 1))

@@ -1,0 +1,256 @@
+"""A surveillance scene: people and vehicles moving over textured ground under sun and sky.
+
+Light follows paper 02's model: sun and sky are Planckian (Wien) illuminants seen through three
+Gaussian camera sensitivities; a lit ground pixel gets albedo x (sun + sky), a cast-shadow pixel
+albedo x sky, so shadows are darker and bluer. Shadows are the objects' silhouettes sheared along
+the sun's image direction from their foot line. The camera adds noise on a Bayer (RGGB) mosaic,
+demosaics and quantises to 8 bits. ``labels(t)`` is the CDnet-coded ground truth.
+
+    fieldsense simulate surveillance --out DIR [--frames 200] [--seed 0]
+
+writes ``input/in000001.png``..., ``groundtruth/gt000001.png``... and ``temporalROI.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from appliance.errors import SimulatorError
+from drivers.samples import Intrinsics
+from simulator.scenario import Scenario, load_scenario, scene_class
+
+C2 = 1.4388e-2  # m K, Planck's second radiation constant
+PEAKS_NM = (460.0, 540.0, 610.0)  # B, G, R sensitivity peaks
+WIDTH_NM = 30.0
+OBJECT, SHADOW = 255, 50
+
+
+def camera_rgb(temperature_k: float) -> np.ndarray:
+    """B, G, R response (relative) of the camera to a Wien illuminant of ``temperature_k``."""
+    lam = np.linspace(400e-9, 700e-9, 61)
+    spectrum = lam ** -5 * np.exp(-C2 / (temperature_k * lam))
+    out = []
+    for peak in PEAKS_NM:
+        q = np.exp(-0.5 * ((lam * 1e9 - peak) / WIDTH_NM) ** 2)
+        out.append(float((spectrum * q).sum()))
+    return np.array(out)
+
+
+@dataclass(frozen=True, slots=True)
+class Mover:
+    """One person or vehicle: foot point moves x0 + vx t (wrapping), y fixed."""
+
+    kind: str
+    x0: float
+    y: float
+    vx: float
+    width: int
+    height: int
+    sprite: np.ndarray  # height x width x 3 albedo
+    mask: np.ndarray  # height x width bool
+
+
+class SurveillanceScene:
+    def __init__(self, scenario: Scenario, seed: int, **overrides: Any) -> None:
+        device = {**scenario.device, **overrides}
+        self.params = dict(scenario.scene_params)
+        width, height = int(device.get("width", 360)), int(device.get("height", 240))
+        self.intrinsics = Intrinsics(float(device.get("fx", 400.0)), float(device.get("fy", 400.0)),
+                                     width / 2.0, height / 2.0, width, height)
+        self.fps = float(device.get("fps", 25.0))
+        if width < 64 or height < 48:
+            raise SimulatorError(f"surveillance scene: {width}x{height} is too small (>= 64x48)")
+        self._rng = np.random.default_rng(seed)
+        self._ground = self._make_ground(height, width)
+        scale = height / 240.0
+        self._movers = [self._person(scale, width, height) for _ in range(int(self.params.get("people", 4)))]
+        self._movers += [self._vehicle(scale, width, height) for _ in range(int(self.params.get("vehicles", 1)))]
+        self._noise_seed = seed
+
+    # --- scene content -------------------------------------------------------------------
+    def _make_ground(self, h: int, w: int) -> np.ndarray:
+        rng = self._rng
+        albedo = np.zeros((h, w, 3), np.float32)
+        for size, amp in ((4, 0.10), (16, 0.12), (64, 0.10)):
+            coarse = rng.normal(0, 1, (h // size + 2, w // size + 2)).astype(np.float32)
+            albedo += amp * cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)[..., None]
+        albedo += 0.06 * rng.normal(0, 1, (h, w, 1)).astype(np.float32)
+        base = np.array([0.30, 0.32, 0.35], np.float32)  # B, G, R: grey-brown pavement
+        ground = base * (1.0 + albedo)
+        ys = np.arange(h)[:, None]
+        xs = np.arange(w)[None, :]
+        tiles = ((ys + xs // 3) % 24 < 1) | (xs % 32 < 1)  # grout lines
+        ground[tiles & (ys > h // 3)] *= 0.6
+        grass = np.array([0.10, 0.35, 0.22], np.float32)
+        ground[: h // 3] = grass * (1.0 + albedo[: h // 3])
+        return np.clip(ground, 0.02, 0.9)
+
+    def _texture(self, h: int, w: int, colour: np.ndarray) -> np.ndarray:
+        stripes = 1.0 + 0.25 * np.sin(np.arange(h)[:, None] * self._rng.uniform(0.4, 1.2))
+        noise = 1.0 + 0.15 * self._rng.normal(0, 1, (h, w))
+        return np.clip(colour[None, None, :] * (stripes * noise)[..., None], 0.01, 0.95).astype(np.float32)
+
+    def _person(self, scale: float, width: int, height: int) -> Mover:
+        rng = self._rng
+        h = int(rng.uniform(36, 50) * scale)
+        w = max(4, int(h * rng.uniform(0.25, 0.32)))
+        mask = np.zeros((h, w), np.uint8)
+        cv2.ellipse(mask, (w // 2, h // 2 + h // 10), (w // 2, int(h * 0.42)), 0, 0, 360, 1, -1)
+        cv2.circle(mask, (w // 2, max(2, h // 9)), max(2, w // 3), 1, -1)
+        colour = rng.uniform(0.05, 0.7, 3)
+        y = rng.uniform(height * 0.45, height * 0.95)
+        speed = rng.uniform(12, 30) * scale * rng.choice([-1, 1])
+        return Mover("person", rng.uniform(0, width), y, speed, w, h,
+                     self._texture(h, w, colour), mask.astype(bool))
+
+    def _vehicle(self, scale: float, width: int, height: int) -> Mover:
+        rng = self._rng
+        h, w = int(28 * scale), int(70 * scale)
+        mask = np.zeros((h, w), np.uint8)
+        cv2.rectangle(mask, (0, h // 3), (w - 1, h - 1), 1, -1)
+        cv2.rectangle(mask, (w // 5, 0), (4 * w // 5, h // 3), 1, -1)
+        sprite = self._texture(h, w, rng.uniform(0.1, 0.8, 3))
+        sprite[1: h // 3, w // 5 + 2: 4 * w // 5 - 2] = 0.08  # windows
+        y = rng.uniform(height * 0.6, height * 0.9)
+        speed = rng.uniform(40, 70) * scale * rng.choice([-1, 1])
+        return Mover("vehicle", rng.uniform(0, width), y, speed, w, h, sprite, mask.astype(bool))
+
+    # --- light ---------------------------------------------------------------------------
+    def illuminants(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Sun and sky B, G, R irradiance on the ground, white-balanced so that sun + sky at the
+        nominal temperatures is grey."""
+        p = self.params
+        t_sun = float(p.get("sun_temperature_k", 5500.0))
+        swing = float(p.get("temperature_swing_k", 0.0))
+        period = float(p.get("swing_period_s", 60.0))
+        t_now = t_sun + swing * math.sin(2 * math.pi * t / period)
+        ratio = float(p.get("sky_to_sun", 0.35))
+        sun0, sky0 = camera_rgb(t_sun), camera_rgb(float(p.get("sky_temperature_k", 11000.0)))
+        sun, sky = camera_rgb(t_now), sky0
+        sun_n = sun / sun0.sum()
+        sky_n = ratio * sky / sky0.sum()
+        balance = 1.0 / (sun0 / sun0.sum() + ratio * sky0 / sky0.sum())
+        balance /= balance.mean()
+        return (sun_n * balance).astype(np.float32), (sky_n * balance).astype(np.float32)
+
+    # --- rendering -----------------------------------------------------------------------
+    def _layout(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Albedo image (objects over ground), object mask and cast-shadow mask at ``t``."""
+        h, w = self._ground.shape[:2]
+        albedo = self._ground.copy()
+        objects = np.zeros((h, w), bool)
+        shadow = np.zeros((h, w), np.uint8)
+        angle = math.radians(float(self.params.get("shadow_direction_deg", 150.0)))
+        length = float(self.params.get("shadow_length", 0.9))
+        sx, sy = length * math.cos(angle), length * math.sin(angle)
+        warm = float(self.params.get("warmup_s", 4.0))
+        for mover in sorted(self._movers, key=lambda m: m.y):
+            if t < warm:
+                continue
+            span = w + 2 * mover.width + 40
+            xc = (mover.x0 + mover.vx * (t - warm)) % span - mover.width - 20
+            x0, yf = round(xc - mover.width / 2), round(mover.y)
+            y0 = yf - mover.height
+            full = np.zeros((h, w), np.uint8)
+            _paste(full, mover.mask.astype(np.uint8), x0, y0)
+            # shadow: (x, y) -> (x + (yf - y) sx, yf + (yf - y) sy)
+            affine = np.array([[1.0, -sx, sx * yf], [0.0, -sy, yf + sy * yf]], np.float32)
+            shadow |= cv2.warpAffine(full, affine, (w, h), flags=cv2.INTER_NEAREST)
+            inside = full.astype(bool)
+            sprite = np.zeros((h, w, 3), np.float32)
+            _paste(sprite, mover.sprite, x0, y0)
+            albedo[inside] = sprite[inside]
+            objects |= inside
+        return albedo, objects, shadow.astype(bool) & ~objects
+
+    def labels(self, t: float) -> np.ndarray:
+        """CDnet-coded ground truth: 0 background, 50 cast shadow, 255 moving object."""
+        _, objects, shadow = self._layout(t)
+        out = np.zeros(objects.shape, np.uint8)
+        out[shadow] = SHADOW
+        out[objects] = OBJECT
+        return out
+
+    def render(self, t: float, index: int) -> np.ndarray:
+        albedo, objects, shadow = self._layout(t)
+        sun, sky = self.illuminants(t)
+        lit = 1.0 - cv2.GaussianBlur(shadow.astype(np.float32), (3, 3), 0.7)
+        lit[objects] = 0.8  # objects: sun at a slant (self shading)
+        radiance = albedo * (sun[None, None, :] * lit[..., None] + sky[None, None, :])
+        linear = np.clip(radiance * float(self.params.get("exposure", 1.6)), 0.0, 1.0)
+        return self._camera(linear, index)
+
+    def _camera(self, linear: np.ndarray, index: int) -> np.ndarray:
+        h, w = linear.shape[:2]
+        rng = np.random.default_rng((self._noise_seed, index))
+        encoded = 255.0 * linear ** (1 / 2.2)
+        mosaic = np.empty((h, w), np.float32)  # RGGB: R at (0,0), B at (1,1)
+        mosaic[0::2, 0::2] = encoded[0::2, 0::2, 2]
+        mosaic[0::2, 1::2] = encoded[0::2, 1::2, 1]
+        mosaic[1::2, 0::2] = encoded[1::2, 0::2, 1]
+        mosaic[1::2, 1::2] = encoded[1::2, 1::2, 0]
+        mosaic += rng.normal(0, float(self.params.get("noise_dn", 2.0)), (h, w)).astype(np.float32)
+        raw = np.clip(np.round(mosaic), 0, 255).astype(np.uint8)
+        return cv2.cvtColor(raw, cv2.COLOR_BayerRG2BGR)
+
+    def truth(self, t: float) -> dict[str, float]:
+        labels = self.labels(t)
+        return {"object_fraction": float((labels == OBJECT).mean()),
+                "shadow_fraction": float((labels == SHADOW).mean())}
+
+
+def _paste(target: np.ndarray, patch: np.ndarray, x0: int, y0: int) -> None:
+    h, w = target.shape[:2]
+    ph, pw = patch.shape[:2]
+    ya, yb, xa, xb = max(0, y0), min(h, y0 + ph), max(0, x0), min(w, x0 + pw)
+    if ya < yb and xa < xb:
+        target[ya:yb, xa:xb] = patch[ya - y0: yb - y0, xa - x0: xb - x0]
+
+
+def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, type=Path, help="folder to write (CDnet layout)")
+    parser.add_argument("--scenario", default="surveillance", help="shipped scenario or .toml path")
+    parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--width", type=int, help="override the scenario's width")
+    parser.add_argument("--height", type=int, help="override the scenario's height")
+
+
+def open_scene(name: str, seed: int, **overrides: Any) -> SurveillanceScene:
+    scenario = load_scenario(name)
+    scene = scene_class(scenario.scene)(scenario, seed, **overrides)
+    if not isinstance(scene, SurveillanceScene):
+        raise SimulatorError(f"scenario {name}: scene {scenario.scene!r} is not a surveillance scene")
+    return scene
+
+
+def write_clip(out: Path, frames: int, seed: int = 0, scenario: str = "surveillance",
+               **overrides: Any) -> Path:
+    """Write a CDnet-style folder: input/, groundtruth/, temporalROI.txt (first frame with
+    objects to the last). Returns ``out``."""
+    scene = open_scene(scenario, seed, **overrides)
+    (out / "input").mkdir(parents=True, exist_ok=True)
+    (out / "groundtruth").mkdir(exist_ok=True)
+    for index in range(1, frames + 1):
+        t = (index - 1) / scene.fps
+        for path, image in ((out / "input" / f"in{index:06d}.png", scene.render(t, index)),
+                            (out / "groundtruth" / f"gt{index:06d}.png", scene.labels(t))):
+            if not cv2.imwrite(str(path), image):
+                raise SimulatorError(f"cannot write {path}")
+    first = min(frames, int(float(scene.params.get("warmup_s", 4.0)) * scene.fps) + 1)
+    (out / "temporalROI.txt").write_text(f"{first} {frames}\n")
+    return out
+
+
+def simulate_main(args: argparse.Namespace) -> int:
+    overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v}
+    write_clip(args.out, args.frames, args.seed, args.scenario, **overrides)
+    print(f"wrote {args.frames} frames and ground truth to {args.out}")
+    return 0
