@@ -70,8 +70,9 @@ class SurveillanceScene:
         self._rng = np.random.default_rng(seed)
         self._ground = self._make_ground(height, width)
         scale = height / 240.0
-        self._movers = [self._person(scale, width, height) for _ in range(int(self.params.get("people", 4)))]
-        self._movers += [self._vehicle(scale, width, height) for _ in range(int(self.params.get("vehicles", 1)))]
+        people, vehicles = int(self.params.get("people", 4)), int(self.params.get("vehicles", 1))
+        self._movers = [self._person(scale, width, height) for _ in range(people)]
+        self._movers += [self._vehicle(scale, width, height) for _ in range(vehicles)]
         self._noise_seed = seed
 
     # --- scene content -------------------------------------------------------------------

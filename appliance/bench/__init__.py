@@ -3,4 +3,5 @@
 # bench name -> module with ``add_arguments(parser)`` and ``run(args) -> dict``
 BENCHES: dict[str, str] = {
     "loop": "appliance.bench.loop",
+    "shadow": "appliance.bench.shadow",
 }

@@ -98,7 +98,7 @@ class ShadowSegmenter:
             self.similarity.observe(frame, background, fg)
             reject = (corr > cfg.reject_k * cfg.corr_threshold) & ~is_shadow
             if reject[1:].any():
-                cs = self.similarity.per_region(frame, background, fg, regions)
+                cs = self.similarity.per_region(frame, background, fg, regions, reject)
                 is_shadow = is_shadow | (reject & (cs <= cfg.cs_threshold))
         is_shadow[0] = False
         labels = np.full(fg.shape, BACKGROUND, np.uint8)

@@ -31,7 +31,9 @@ class JavedConfig:
     kmeans_passes: int = 1
     min_region: int = 40
     gradient_min: float = 6.0
-    flat_agreement: float = 0.5
+    frame_gradient_min: float = 1.5
+    interior_only: bool = True
+    flat_agreement: float = 1.0
 
 
 def luminance(image: np.ndarray) -> np.ndarray:
@@ -99,20 +101,35 @@ def segment_regions(frame: np.ndarray, mask: np.ndarray, config: JavedConfig) ->
     if len(ys) == 0:
         return labels
     colour_ids = cluster_colours(frame[ys, xs], config)
-    colour_image = np.full(mask.shape, -1, np.int32)
-    colour_image[ys, xs] = colour_ids
     next_label = 1
-    for cid in range(int(colour_ids.max()) + 1):
-        count, comp = cv2.connectedComponents((colour_image == cid).astype(np.uint8), connectivity=8)
-        if count > 1:
-            inside = comp > 0
-            labels[inside] = comp[inside] + next_label - 1
-            next_label += count - 1
+    order = np.argsort(colour_ids, kind="stable")
+    bounds = np.searchsorted(colour_ids[order], np.arange(int(colour_ids.max()) + 2))
+    for cid in range(len(bounds) - 1):
+        members = order[bounds[cid]:bounds[cid + 1]]
+        if len(members) == 0:
+            continue
+        cy, cx = ys[members], xs[members]
+        y0, x0 = int(cy.min()), int(cx.min())
+        patch = np.zeros((int(cy.max()) - y0 + 1, int(cx.max()) - x0 + 1), np.uint8)
+        patch[cy - y0, cx - x0] = 1
+        count, comp = cv2.connectedComponents(patch, connectivity=8)
+        labels[cy, cx] = comp[cy - y0, cx - x0] + next_label - 1
+        next_label += count - 1
     return merge_small_regions(labels, config.min_region)
 
 
 def merge_small_regions(labels: np.ndarray, min_size: int, passes: int = 4) -> np.ndarray:
     """Merge regions smaller than ``min_size`` px into their largest 4-neighbour region."""
+    ys, xs = np.nonzero(labels)
+    if len(ys) == 0:
+        return labels.copy()
+    out = np.zeros_like(labels)
+    box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+    out[box] = _merge(labels[box], min_size, passes)
+    return out
+
+
+def _merge(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
     labels = labels.copy()
     for _ in range(passes):
         sizes = np.bincount(labels.ravel())
@@ -122,14 +139,16 @@ def merge_small_regions(labels: np.ndarray, min_size: int, passes: int = 4) -> n
             break
         a = np.concatenate([labels[:, :-1].ravel(), labels[:-1, :].ravel()])
         b = np.concatenate([labels[:, 1:].ravel(), labels[1:, :].ravel()])
-        touch = (a > 0) & (b > 0) & (a != b)
+        touch = (a != b) & (a > 0) & (b > 0)
         a, b = a[touch], b[touch]
         src = np.concatenate([a, b])
         dst = np.concatenate([b, a])
         keep = small[src]
-        src, dst = src[keep], dst[keep]
-        if len(src) == 0:
+        if not keep.any():
             break
+        n = len(sizes)
+        pairs = np.unique(src[keep].astype(np.int64) * n + dst[keep])
+        src, dst = pairs // n, pairs % n
         order = np.lexsort((-sizes[dst], src))  # per source, largest neighbour first
         src, dst = src[order], dst[order]
         first = np.concatenate([[True], src[1:] != src[:-1]])
@@ -162,27 +181,31 @@ def region_correlation(frame: np.ndarray, background: np.ndarray, labels: np.nda
                        config: JavedConfig) -> np.ndarray:
     """Per region (index = label), the correlation of gradient direction frame vs background.
 
-    Per pixel the agreement is cos(theta_frame - theta_background) where both gradients are
-    strong, 0 where only one is, ``flat_agreement`` where both are flat; the frame's gradient is
-    first scaled by the region's background/frame luminance ratio, so a shadow's weaker copy
-    of the background texture counts as the same texture. Returns the region means.
+    Per pixel: where the background has a gradient above ``gradient_min`` (DN/px) the agreement
+    is cos(theta_frame - theta_background) if the frame has one above ``frame_gradient_min``
+    (a shadow keeps the direction of a weaker copy), else 0; where the background is flat the
+    agreement is ``flat_agreement`` if the frame is flat too (below ``gradient_min``), 0 if a
+    new texture appeared. With ``interior_only`` the candidate mask's 1-px rim (the shadow's own
+    outline) is left out of regions that have an interior. Returns the region means.
     """
     count = int(labels.max()) + 1
     if count == 1:
         return np.zeros(1)
-    lf, lb = luminance(frame), luminance(background)
-    inside = labels > 0
-    lab = labels[inside]
-    ratio_sum = np.bincount(lab, (lb[inside] + 1.0) / (lf[inside] + 1.0), count)
-    ratio = ratio_sum / np.maximum(np.bincount(lab, minlength=count), 1)
-    fx, fy = gradients(lf)
-    bx, by = gradients(lb)
-    scale = ratio[lab]
-    fx, fy = fx[inside] * scale, fy[inside] * scale
-    bx, by = bx[inside], by[inside]
+    ys, xs = np.nonzero(labels)
+    box = (slice(ys.min(), ys.max() + 2), slice(xs.min(), xs.max() + 2))
+    sub = labels[box]
+    inside = sub > 0
+    if config.interior_only:  # a region's own outline is not texture: skip its rim
+        core = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=0) > 0
+        has_core = np.bincount(sub[core], minlength=count) > 0
+        inside = core | (inside & ~has_core[sub])
+    lab = sub[inside]
+    fx, fy = gradients(luminance(frame[box]))
+    bx, by = gradients(luminance(background[box]))
+    fx, fy, bx, by = fx[inside], fy[inside], bx[inside], by[inside]
     mf, mb = np.hypot(fx, fy), np.hypot(bx, by)
-    strong_f, strong_b = mf > config.gradient_min, mb > config.gradient_min
+    strong_b = mb > config.gradient_min
     cos = (fx * bx + fy * by) / np.maximum(mf * mb, 1e-6)
-    agree = np.where(strong_f & strong_b, cos, 0.0)
-    agree = np.where(~strong_f & ~strong_b, config.flat_agreement, agree)
+    agree = np.where(strong_b & (mf > config.frame_gradient_min), cos, 0.0)
+    agree = np.where(~strong_b & (mf <= config.gradient_min), config.flat_agreement, agree)
     return np.bincount(lab, agree, count) / np.maximum(np.bincount(lab, minlength=count), 1)

@@ -36,6 +36,8 @@ class PhysicsConfig:
     anchor: str = "top5"
     margin: int = 12
     variance_frames: int = 50
+    observe_every: int = 5
+    min_pixels: int = 20  # regions smaller than this get no CS (NaN: not rejected to shadow)
 
 
 def edge_band(foreground: np.ndarray, half_width: int) -> np.ndarray:
@@ -56,24 +58,34 @@ def reconstruct(frame: np.ndarray, foreground: np.ndarray, config: PhysicsConfig
     ys, xs = np.nonzero(foreground)
     if len(ys) == 0:
         return out
-    h, w = foreground.shape
-    m = config.margin
-    y0, y1 = max(0, ys.min() - m), min(h, ys.max() + m + 1)
-    x0, x1 = max(0, xs.min() - m), min(w, xs.max() + m + 1)
-    crop = frame[y0:y1, x0:x1].astype(np.float64)
-    fg = foreground[y0:y1, x0:x1]
+    box = _box(int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max()), foreground.shape, config.margin)
+    out[box] = reconstruct_box(frame, foreground, box, config)
+    return out
+
+
+def _box(y0: int, y1: int, x0: int, x1: int, shape: tuple[int, ...], margin: int) -> tuple[slice, slice]:
+    return (slice(max(0, y0 - margin), min(shape[0], y1 + margin + 1)),
+            slice(max(0, x0 - margin), min(shape[1], x1 + margin + 1)))
+
+
+def reconstruct_box(frame: np.ndarray, foreground: np.ndarray, box: tuple[slice, slice],
+                    config: PhysicsConfig) -> np.ndarray:
+    """Re-integrate the crop ``box`` of ``frame`` with gradients suppressed along the mask edge."""
+    crop = frame[box].astype(np.float64)
+    fg = foreground[box]
     band = edge_band(fg, config.edge_dilate)
     if config.invariant_gate:
         gx, gy = forward_gradient(invariant_image(crop, config.angle_deg))
         band &= np.hypot(gx, gy) < config.t2
     outside = ~(fg | band)
     log_crop = np.log(crop + 1.0)
+    out = np.empty(crop.shape, np.float32)
     for c in range(3):
         gx, gy = forward_gradient(log_crop[..., c])
         gx[band] = 0.0
         gy[band] = 0.0
         q = reintegrate(gx, gy)
-        out[y0:y1, x0:x1, c] = _anchor(q, log_crop[..., c], crop[..., c], outside, config.anchor)
+        out[..., c] = _anchor(q, log_crop[..., c], crop[..., c], outside, config.anchor)
     return np.clip(out, 0.0, 255.0)
 
 
@@ -94,26 +106,51 @@ class SimilarityFeature:
     def __init__(self, config: PhysicsConfig) -> None:
         self.config = config
         self._variances: deque[float] = deque(maxlen=config.variance_frames)
+        self._calls = 0
 
     @property
     def variance(self) -> float:
         return float(np.median(self._variances)) if self._variances else 1.0
 
     def observe(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray) -> None:
-        away = ~cv2.dilate(foreground.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool)
+        """Update sigma_hat^2 from this frame (every ``observe_every``-th call, on a 2-px grid)."""
+        self._calls += 1
+        if (self._calls - 1) % self.config.observe_every:
+            return
+        fg = foreground[::2, ::2].astype(np.uint8)
+        away = ~cv2.dilate(fg, np.ones((7, 7), np.uint8)).astype(bool)
         if away.sum() > 100:
-            diff = frame.astype(np.float32)[away] - background[away]
+            diff = frame[::2, ::2].astype(np.float32)[away] - background[::2, ::2][away]
             self._variances.append(max(float((diff * diff).mean()), 1e-3))
 
     def per_region(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
-                   labels: np.ndarray) -> np.ndarray:
-        """CS for each region label (index = label; entry 0 unused)."""
+                   labels: np.ndarray, wanted: np.ndarray | None = None) -> np.ndarray:
+        """CS for each region label (index = label; entry 0 unused); only the regions flagged in
+        ``wanted`` (default all) are computed, the others are NaN. Each foreground blob holding a
+        wanted region is re-integrated on its own bounding box plus margin."""
         count = int(labels.max()) + 1
+        cs = np.full(count, np.nan)
         if count == 1:
-            return np.zeros(1)
-        rebuilt = reconstruct(frame, foreground, self.config)
-        inside = labels > 0
-        sq = ((rebuilt[inside] - background[inside]) ** 2).sum(axis=1)
-        lab = labels[inside]
+            return cs
+        wanted = np.ones(count, bool) if wanted is None else wanted.copy()
+        wanted[0] = False
+        ry, rx = np.nonzero(labels)
+        lab = labels[ry, rx]
         k = 3 * np.bincount(lab, minlength=count)
-        return np.bincount(lab, sq, count) / (self.variance * np.maximum(k - 1, 1))
+        wanted &= k >= 3 * self.config.min_pixels
+        if not wanted.any():
+            return cs
+        _, blobs, stats, _ = cv2.connectedComponentsWithStats(foreground.astype(np.uint8), connectivity=8)
+        region_blob = np.zeros(count, np.int64)
+        region_blob[lab] = blobs[ry, rx]
+        sq_sum = np.zeros(count)
+        for blob in np.unique(region_blob[wanted]):
+            x, y, w, h = stats[blob, :4]
+            box = _box(int(y), int(y + h - 1), int(x), int(x + w - 1), foreground.shape, self.config.margin)
+            rebuilt = reconstruct_box(frame, foreground, box, self.config)
+            sub = labels[box]
+            pick = wanted[sub] & (region_blob[sub] == blob)
+            sq = ((rebuilt[pick] - background[box][pick]) ** 2).sum(axis=1)
+            sq_sum += np.bincount(sub[pick], sq, count)
+        cs[wanted] = sq_sum[wanted] / (self.variance * np.maximum(k[wanted] - 1, 1))
+        return cs

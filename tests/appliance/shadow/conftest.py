@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 
-def textured_background(h: int = 96, w: int = 128, seed: int = 0) -> np.ndarray:
+def textured_background(h: int = 96, w: int = 128, seed: int = 0, cell: int = 4) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    coarse = rng.uniform(0, 1, (h // 4, w // 4, 3)).astype(np.float32)
+    coarse = rng.uniform(0, 1, (h // cell, w // cell, 3)).astype(np.float32)
     texture = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
     return np.clip(90 + 110 * texture, 0, 255).astype(np.float32)
 
@@ -26,7 +26,7 @@ def scene() -> dict[str, np.ndarray]:
     obj[20:70, 75:115] = True
     frame = bg.copy()
     frame[shadow] *= np.array([0.6, 0.5, 0.45], np.float32)  # B, G, R: darker and bluer
-    other = textured_background(seed=7)
+    other = textured_background(seed=7, cell=2)
     frame[obj] = 0.45 * other[obj]
     noise = np.random.default_rng(1).normal(0, 1.0, frame.shape)
     frame = np.clip(frame + noise, 0, 255).astype(np.uint8)

@@ -48,7 +48,7 @@ def test_cs_is_lower_for_shadow_than_for_object(scene):
 def test_enhanced_uses_cs_for_the_reject_class(scene):
     fg = scene["shadow"] | scene["object"]
     # thresholds that put every region in the reject class: CS alone decides
-    config = ShadowConfig(method="enhanced", corr_threshold=1.01, reject_k=0.0, cs_threshold=400.0,
+    config = ShadowConfig(method="enhanced", corr_threshold=1.01, reject_k=0.0, cs_threshold=1000.0,
                           physics=PhysicsConfig(anchor="background"))
     segmenter = ShadowSegmenter(config)
     segmenter.similarity.observe(scene["background"].astype(np.uint8), scene["background"],
