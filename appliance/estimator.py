@@ -22,6 +22,7 @@ from drivers.samples import DeviceKind, Sample
 # type name -> (module, class). Later estimators add one line each.
 ESTIMATORS: dict[str, tuple[str, str]] = {
     "scene_stats": ("appliance.estimators.scene_stats", "SceneStats"),
+    "shadow": ("appliance.shadow.estimator", "ShadowEstimator"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")
