@@ -95,7 +95,8 @@ class SurveillanceScene:
 
     def _texture(self, h: int, w: int, colour: np.ndarray) -> np.ndarray:
         stripes = 1.0 + 0.25 * np.sin(np.arange(h)[:, None] * self._rng.uniform(0.4, 1.2))
-        noise = 1.0 + 0.15 * self._rng.normal(0, 1, (h, w))
+        folds = cv2.resize(self._rng.normal(0, 1, (max(1, h // 3), max(1, w // 3))).astype(np.float32), (w, h))
+        noise = 1.0 + 0.2 * folds + 0.12 * self._rng.normal(0, 1, (h, w))
         return np.clip(colour[None, None, :] * (stripes * noise)[..., None], 0.01, 0.95).astype(np.float32)
 
     def _person(self, scale: float, width: int, height: int) -> Mover:
@@ -132,7 +133,7 @@ class SurveillanceScene:
         swing = float(p.get("temperature_swing_k", 0.0))
         period = float(p.get("swing_period_s", 60.0))
         t_now = t_sun + swing * math.sin(2 * math.pi * t / period)
-        ratio = float(p.get("sky_to_sun", 0.35))
+        ratio = float(p.get("sky_to_sun", 0.5))
         sun0, sky0 = camera_rgb(t_sun), camera_rgb(float(p.get("sky_temperature_k", 11000.0)))
         sun, sky = camera_rgb(t_now), sky0
         sun_n = sun / sun0.sum()

@@ -31,7 +31,7 @@ class ShadowConfig:
     method: str = "enhanced"
     corr_threshold: float = 0.5
     reject_k: float = 0.5
-    cs_threshold: float = 4.0
+    cs_threshold: float = 30.0
     foreground: ForegroundConfig = field(default_factory=ForegroundConfig)
     javed: JavedConfig = field(default_factory=JavedConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
@@ -90,7 +90,7 @@ class ShadowSegmenter:
         """Label one frame given its foreground mask and the background image (float BGR)."""
         cfg = self.config
         cand = candidates(frame, background, fg, cfg.javed)
-        regions = segment_regions(frame, cand, cfg.javed)
+        regions = segment_regions(frame, cand, cfg.javed, background)
         corr = region_correlation(frame, background, regions, cfg.javed)
         is_shadow = corr > cfg.corr_threshold
         cs = None

@@ -27,18 +27,22 @@ class JavedConfig:
     darker_margin: float = 0.0
     sigma: float = 8.0
     mahalanobis: float = 3.0
-    batch: int = 256
+    batch: int = 1024
     kmeans_passes: int = 1
     min_region: int = 40
     gradient_min: float = 6.0
     frame_gradient_min: float = 1.5
+    cluster_on: str = "colour"
     interior_only: bool = True
     flat_agreement: float = 1.0
 
 
+_THIRDS = np.full((1, 3), 1.0 / 3.0, np.float32)
+
+
 def luminance(image: np.ndarray) -> np.ndarray:
     """Mean of the three channels (float32)."""
-    return image.astype(np.float32).mean(axis=2)
+    return cv2.transform(np.ascontiguousarray(image, dtype=np.float32), _THIRDS)
 
 
 def candidates(frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
@@ -88,19 +92,29 @@ def cluster_colours(colours: np.ndarray, config: JavedConfig) -> np.ndarray:
 
 
 def _nearest(points: np.ndarray, means: np.ndarray, radius2: float) -> np.ndarray:
-    d2 = ((points[:, None, :] - means[None, :, :]) ** 2).sum(axis=2)
+    """Index of the nearest mean per point (-1 when its squared distance is >= radius2)."""
+    p, m = points.astype(np.float32), means.astype(np.float32)
+    d2 = (p * p).sum(axis=1)[:, None] - 2.0 * (p @ m.T) + (m * m).sum(axis=1)[None, :]
     best = d2.argmin(axis=1).astype(np.int32)
     best[d2[np.arange(len(points)), best] >= radius2] = -1
     return best
 
 
-def segment_regions(frame: np.ndarray, mask: np.ndarray, config: JavedConfig) -> np.ndarray:
-    """Label image (int32, 0 = not a candidate) of colour-segmented, connected, merged regions."""
+def segment_regions(frame: np.ndarray, mask: np.ndarray, config: JavedConfig,
+                    background: np.ndarray | None = None) -> np.ndarray:
+    """Label image (int32, 0 = not a candidate) of colour-segmented, connected, merged regions.
+
+    ``cluster_on="colour"`` clusters the frame's colours (the paper); ``"ratio"`` (beyond the
+    paper) clusters the per-channel frame/background ratios in percent, which a cast shadow
+    keeps nearly constant over any ground."""
     ys, xs = np.nonzero(mask)
     labels = np.zeros(mask.shape, np.int32)
     if len(ys) == 0:
         return labels
-    colour_ids = cluster_colours(frame[ys, xs], config)
+    features = frame[ys, xs].astype(np.float32)
+    if config.cluster_on == "ratio" and background is not None:
+        features = 100.0 * (features + 1.0) / (background[ys, xs] + 1.0)
+    colour_ids = cluster_colours(features, config)
     next_label = 1
     order = np.argsort(colour_ids, kind="stable")
     bounds = np.searchsorted(colour_ids[order], np.arange(int(colour_ids.max()) + 2))
@@ -130,42 +144,54 @@ def merge_small_regions(labels: np.ndarray, min_size: int, passes: int = 4) -> n
 
 
 def _merge(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
-    labels = labels.copy()
-    for _ in range(passes):
-        sizes = np.bincount(labels.ravel())
-        sizes[0] = 0
-        small = (sizes > 0) & (sizes < min_size)
-        if not small.any():
-            break
-        a = np.concatenate([labels[:, :-1].ravel(), labels[:-1, :].ravel()])
-        b = np.concatenate([labels[:, 1:].ravel(), labels[1:, :].ravel()])
+    """Merging on the region adjacency graph: the image is read once for its neighbour pairs
+    and relabelled once at the end."""
+    n = int(labels.max()) + 1
+    base = np.bincount(labels.ravel(), minlength=n).astype(np.int64)
+    base[0] = 0
+    sizes = base.copy()
+    pairs = []
+    for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1, :], labels[1:, :])):
         touch = (a != b) & (a > 0) & (b > 0)
-        a, b = a[touch], b[touch]
-        src = np.concatenate([a, b])
-        dst = np.concatenate([b, a])
-        keep = small[src]
+        ta, tb = a[touch], b[touch]
+        pairs.append(np.minimum(ta, tb).astype(np.int64) * n + np.maximum(ta, tb))
+    codes = _sorted_unique(np.concatenate(pairs))
+    src0, dst0 = codes // n, codes % n
+    target = np.arange(n)
+    for _ in range(passes):
+        small = (sizes > 0) & (sizes < min_size)
+        if not small.any() or len(src0) == 0:
+            break
+        src, dst = target[np.concatenate([src0, dst0])], target[np.concatenate([dst0, src0])]
+        keep = (src != dst) & small[src]
         if not keep.any():
             break
-        n = len(sizes)
-        pairs = np.unique(src[keep].astype(np.int64) * n + dst[keep])
-        src, dst = pairs // n, pairs % n
-        order = np.lexsort((-sizes[dst], src))  # per source, largest neighbour first
-        src, dst = src[order], dst[order]
-        first = np.concatenate([[True], src[1:] != src[:-1]])
-        target = np.arange(len(sizes))
-        # only merge into a region at least as large, so chains cannot swap labels
-        ok = sizes[dst[first]] >= sizes[src[first]]
-        target[src[first][ok]] = dst[first][ok]
+        src, dst = src[keep], dst[keep]
+        best = np.zeros(n, np.int64)
+        np.maximum.at(best, src, sizes[dst])  # per source, the size of its largest neighbour
+        pick = sizes[dst] == best[src]
+        src, dst = src[pick], dst[pick]
+        # only into a larger region (ties: the higher label), so no two regions swap
+        ok = (sizes[dst] > sizes[src]) | ((sizes[dst] == sizes[src]) & (dst > src))
+        step = np.arange(n)
+        step[src[ok]] = dst[ok]
         for _ in range(8):  # resolve chains small -> small -> large
-            target = target[target]
-        labels = target[labels]
-    return _compact(labels)
+            step = step[step]
+        target = step[target]
+        sizes = np.bincount(target, weights=base, minlength=n).astype(np.int64)
+    return _compact(target[labels])
+
+
+def _sorted_unique(values: np.ndarray) -> np.ndarray:
+    """np.unique by sorting (numpy 2's hash-based unique is slow on these arrays)."""
+    ordered = np.sort(values)
+    return ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])] if len(ordered) else ordered
 
 
 def _compact(labels: np.ndarray) -> np.ndarray:
-    present = np.unique(labels)
-    lookup = np.zeros(int(present.max()) + 1, np.int32)
-    nonzero = present[present > 0]
+    present = np.bincount(labels.ravel()) > 0
+    lookup = np.zeros(len(present), np.int32)
+    nonzero = np.flatnonzero(present[1:]) + 1
     lookup[nonzero] = np.arange(1, len(nonzero) + 1, dtype=np.int32)
     return lookup[labels]
 

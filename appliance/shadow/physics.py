@@ -37,6 +37,7 @@ class PhysicsConfig:
     margin: int = 12
     variance_frames: int = 50
     observe_every: int = 5
+    skip_band: bool = False  # beyond the paper: leave the re-integration's smeared band out of CS
     min_pixels: int = 20  # regions smaller than this get no CS (NaN: not rejected to shadow)
 
 
@@ -144,13 +145,19 @@ class SimilarityFeature:
         region_blob = np.zeros(count, np.int64)
         region_blob[lab] = blobs[ry, rx]
         sq_sum = np.zeros(count)
+        count_sum = np.zeros(count)
         for blob in np.unique(region_blob[wanted]):
             x, y, w, h = stats[blob, :4]
             box = _box(int(y), int(y + h - 1), int(x), int(x + w - 1), foreground.shape, self.config.margin)
             rebuilt = reconstruct_box(frame, foreground, box, self.config)
             sub = labels[box]
             pick = wanted[sub] & (region_blob[sub] == blob)
+            if self.config.skip_band:
+                pick &= ~edge_band(foreground[box], self.config.edge_dilate)
             sq = ((rebuilt[pick] - background[box][pick]) ** 2).sum(axis=1)
             sq_sum += np.bincount(sub[pick], sq, count)
+            count_sum += np.bincount(sub[pick], minlength=count)
+        if self.config.skip_band:
+            k = 3 * count_sum
         cs[wanted] = sq_sum[wanted] / (self.variance * np.maximum(k[wanted] - 1, 1))
         return cs

@@ -10,9 +10,13 @@ from appliance.errors import ConfigError
 from appliance.shadow.classify import ShadowConfig, with_overrides
 
 PRESETS: dict[str, dict[str, object]] = {
+    # MOG2 at OpenCV's defaults (the peer's subtractor) with its shadow flag off
     "javed": {"method": "javed"},
     "enhanced": {"method": "enhanced"},
-    "best": {"method": "enhanced"},
+    # KNN with a 1000-frame history and a 5x5 median on the mask; holes in objects filled,
+    # foreground specks under 30 px dropped
+    "best": {"method": "enhanced", "foreground.subtractor": "knn", "foreground.history": 1000,
+             "foreground.median": 5, "post.fill_holes": True, "post.speckle_min": 30},
 }
 
 
