@@ -95,7 +95,8 @@ class SurveillanceScene:
 
     def _texture(self, h: int, w: int, colour: np.ndarray) -> np.ndarray:
         stripes = 1.0 + 0.25 * np.sin(np.arange(h)[:, None] * self._rng.uniform(0.4, 1.2))
-        folds = cv2.resize(self._rng.normal(0, 1, (max(1, h // 3), max(1, w // 3))).astype(np.float32), (w, h))
+        coarse = self._rng.normal(0, 1, (max(1, h // 3), max(1, w // 3))).astype(np.float32)
+        folds = cv2.resize(coarse, (w, h))  # cloth folds: a few pixels across
         noise = 1.0 + 0.2 * folds + 0.12 * self._rng.normal(0, 1, (h, w))
         return np.clip(colour[None, None, :] * (stripes * noise)[..., None], 0.01, 0.95).astype(np.float32)
 
