@@ -201,7 +201,7 @@ class SurveillanceScene:
         mosaic[1::2, 1::2] = encoded[1::2, 1::2, 0]
         mosaic += rng.normal(0, float(self.params.get("noise_dn", 2.0)), (h, w)).astype(np.float32)
         raw = np.clip(np.round(mosaic), 0, 255).astype(np.uint8)
-        return cv2.cvtColor(raw, cv2.COLOR_BayerRG2BGR)
+        return cv2.cvtColor(raw, cv2.COLOR_BayerBG2BGR)  # OpenCV names RGGB "BG"
 
     def truth(self, t: float) -> dict[str, float]:
         labels = self.labels(t)

@@ -38,11 +38,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (quick runs)")
 
 
-def make_method(name: str) -> Any:
+def make_method(name: str, shadow_direction_deg: float | None = None) -> Any:
     if name == "mog2-peer":
         return OpenCVShadowPeer(ForegroundConfig(subtractor="mog2"))
     if name == "knn-peer":
         return OpenCVShadowPeer(ForegroundConfig(subtractor="knn"))
+    if name == "best+sun":
+        return ShadowSegmenter(preset("best", {"post.shadow_direction_deg": shadow_direction_deg}))
     return ShadowSegmenter(preset(name))
 
 
@@ -52,9 +54,13 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def run_clip(frames: list[Path], truth: dict[int, Path], roi: np.ndarray | None, scored: range,
-             size: tuple[int, int] | None, methods: list[str]) -> dict[str, dict[str, float]]:
-    """Run each method over ``frames`` (1-based numbers), score the numbers in ``scored``."""
-    runners = {name: make_method(name) for name in methods}
+             size: tuple[int, int] | None, methods: list[str],
+             shadow_direction_deg: float | None = None) -> dict[str, dict[str, float]]:
+    """Run each method over ``frames`` (1-based numbers), score the numbers in ``scored``.
+    ``best+sun`` (the best configuration told the shadow direction) runs when it is known."""
+    if shadow_direction_deg is not None and "best" in methods:
+        methods = [*methods, "best+sun"]
+    runners = {name: make_method(name, shadow_direction_deg) for name in methods}
     counts = {name: Counts() for name in methods}
     seconds = dict.fromkeys(methods, 0.0)
     roi_sized = roi
@@ -126,13 +132,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.sim_frames > 0:
         import tempfile
 
-        from simulator.surveillance import write_clip
+        from simulator.surveillance import open_scene, write_clip
+
+        direction = float(open_scene("surveillance", args.sim_seed).params["shadow_direction_deg"])
 
         for size in sizes:
             with tempfile.TemporaryDirectory() as tmp:
                 clip = write_clip(Path(tmp), args.sim_frames, args.sim_seed, width=size[0], height=size[1])
                 frames, truth, roi, scored = cdnet_clip(clip, 0)
                 key = f"sim surveillance seed {args.sim_seed} {size[0]}x{size[1]}"
-                figures[key] = run_clip(frames, truth, roi, scored, None, methods)
+                figures[key] = run_clip(frames, truth, roi, scored, None, methods, direction)
             figures["report"] += _lines(f"{key}: frames {scored.start}-{scored.stop - 1}", figures[key])
     return figures

@@ -14,7 +14,7 @@ import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.shadow import BACKGROUND, OBJECT, SHADOW
-from appliance.shadow.enhance import PostConfig, postprocess, sun_side_test
+from appliance.shadow.enhance import PostConfig, postprocess, skylight_test, sun_side_test
 from appliance.shadow.foreground import Foreground, ForegroundConfig
 from appliance.shadow.javed import JavedConfig, candidates, region_correlation, segment_regions
 from appliance.shadow.physics import PhysicsConfig, SimilarityFeature
@@ -101,6 +101,8 @@ class ShadowSegmenter:
                 cs = self.similarity.per_region(frame, background, fg, regions, reject)
                 is_shadow = is_shadow | (reject & (cs <= cfg.cs_threshold))
         is_shadow[0] = False
+        if cfg.post.skylight_test:
+            is_shadow = skylight_test(frame, background, regions, is_shadow, cfg.post.skylight_tolerance)
         labels = np.full(fg.shape, BACKGROUND, np.uint8)
         labels[fg] = OBJECT
         if cfg.post.shadow_direction_deg is not None:

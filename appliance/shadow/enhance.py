@@ -17,13 +17,18 @@ class PostConfig:
     ``smooth`` odd px: median filter of the object and foreground masks (0 = off);
     ``shadow_direction_deg``: image direction (x right, y down) from an object to its cast
     shadow, from the sun's position; a shadow region lying on the sun's side of its blob's
-    object part becomes object (None = off); ``sun_margin`` px of tolerance."""
+    object part becomes object (None = off); ``sun_margin`` px of tolerance;
+    ``skylight_test``: a region lit by the sky alone gets bluer, so a shadow region whose mean
+    blue ratio (frame / background) falls below its red ratio by more than
+    ``skylight_tolerance`` becomes object."""
 
     speckle_min: int = 0
     fill_holes: bool = False
     smooth: int = 0
     shadow_direction_deg: float | None = None
     sun_margin: float = 2.0
+    skylight_test: bool = False
+    skylight_tolerance: float = 0.02
 
 
 def postprocess(labels: np.ndarray, config: PostConfig) -> np.ndarray:
@@ -96,3 +101,17 @@ def sun_side_test(labels: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray
     out = is_shadow.copy()
     out[against] = False
     return out
+
+
+def skylight_test(frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
+                  is_shadow: np.ndarray, tolerance: float) -> np.ndarray:
+    """Flip to False the shadow regions that got redder rather than bluer (BGR images)."""
+    ys, xs = np.nonzero(regions)
+    if len(ys) == 0:
+        return is_shadow
+    lab = regions[ys, xs]
+    count = len(is_shadow)
+    ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
+    n = np.maximum(np.bincount(lab, minlength=count), 1)
+    blue_minus_red = np.bincount(lab, ratio[:, 0] - ratio[:, 2], count) / n
+    return is_shadow & ~(blue_minus_red < -tolerance)

@@ -13,10 +13,11 @@ PRESETS: dict[str, dict[str, object]] = {
     # MOG2 at OpenCV's defaults (the peer's subtractor) with its shadow flag off
     "javed": {"method": "javed"},
     "enhanced": {"method": "enhanced"},
-    # KNN with a 1000-frame history and a 5x5 median on the mask; holes in objects filled,
-    # foreground specks under 30 px dropped
+    # KNN with a 1000-frame history and a 5x5 median on the mask; shadow regions that got redder
+    # (not sky-lit) rejected; 5x5 label smoothing, holes in objects filled, specks < 30 px dropped
     "best": {"method": "enhanced", "foreground.subtractor": "knn", "foreground.history": 1000,
-             "foreground.median": 5, "post.fill_holes": True, "post.speckle_min": 30},
+             "foreground.median": 5, "post.skylight_test": True, "post.smooth": 5,
+             "post.fill_holes": True, "post.speckle_min": 30},
 }
 
 
