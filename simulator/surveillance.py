@@ -91,7 +91,19 @@ class SurveillanceScene:
         ground[tiles & (ys > h // 3)] *= 0.6
         grass = np.array([0.10, 0.35, 0.22], np.float32)
         ground[: h // 3] = grass * (1.0 + albedo[: h // 3])
+        self._draw_chart(ground, int(self.params.get("chart_patches", 0)))
         return np.clip(ground, 0.02, 0.9)
+
+    def _draw_chart(self, ground: np.ndarray, patches: int) -> None:
+        """A colour chart of ``patches`` random matte colours (6 a row) for calibration clips."""
+        if patches <= 0:
+            return
+        h, w = ground.shape[:2]
+        size = max(4, min(w // 8, h // 6))
+        colours = self._rng.uniform(0.05, 0.85, (patches, 3)).astype(np.float32)
+        for i, colour in enumerate(colours):
+            y0, x0 = h // 3 + 4 + (i // 6) * size, 4 + (i % 6) * size
+            ground[y0:y0 + size - 2, x0:x0 + size - 2] = colour
 
     def _texture(self, h: int, w: int, colour: np.ndarray) -> np.ndarray:
         stripes = 1.0 + 0.25 * np.sin(np.arange(h)[:, None] * self._rng.uniform(0.4, 1.2))

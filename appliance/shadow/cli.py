@@ -17,7 +17,7 @@ from appliance.errors import FieldsenseError
 from appliance.shadow.classify import ShadowSegmenter
 from appliance.shadow.evaluate import Counts, format_scores
 from appliance.shadow.frames import frame_number, list_frames, read_colour, read_grey, read_roi, write_png
-from appliance.shadow.invariant import calibrate_angle
+from appliance.shadow.invariant import calibrate_angle, calibrate_angle_spread
 from appliance.shadow.presets import PRESETS, parse_overrides, preset
 
 
@@ -43,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cal = sub.add_parser("calibrate", help="projection angle of the invariant image (entropy minimum)")
     cal.add_argument("--frames", required=True, help="frames of one scene under changing daylight")
     cal.add_argument("--every", type=int, default=1, help="use every N-th frame")
+    cal.add_argument("--method", choices=("spread", "entropy"), default="spread",
+                     help="spread: orthogonal to the pooled temporal spread of block chromaticities; "
+                          "entropy: least entropy of the projected pixels (Finlayson et al.)")
     cal.add_argument("--out", type=Path, help="write {angle_deg, entropy_bits} JSON here")
     cal.set_defaults(step=calibrate_main)
 
@@ -94,9 +97,16 @@ def evaluate_main(args: argparse.Namespace) -> int:
 
 def calibrate_main(args: argparse.Namespace) -> int:
     files = list_frames(args.frames)[:: max(1, args.every)]
-    angle, curve = calibrate_angle([read_colour(p) for p in files])
-    entropy = float(curve[curve[:, 0] == angle, 1][0])
-    print(f"projection angle {angle:.1f} deg (entropy {entropy:.3f} bits) from {len(files)} frames")
+    frames = [read_colour(p) for p in files]
+    if len(frames) < 2:
+        raise FieldsenseError(f"--frames {args.frames}: calibration needs at least two frames")
+    if args.method == "spread":
+        angle, _ = calibrate_angle_spread(frames)
+        detail: dict[str, float] = {}
+    else:
+        angle, curve = calibrate_angle(frames)
+        detail = {"entropy_bits": float(curve[curve[:, 0] == angle, 1][0])}
+    print(f"projection angle {angle:.1f} deg ({args.method}) from {len(files)} frames")
     if args.out is not None:
-        args.out.write_text(json.dumps({"angle_deg": angle, "entropy_bits": entropy}) + "\n")
+        args.out.write_text(json.dumps({"angle_deg": angle, "method": args.method, **detail}) + "\n")
     return 0

@@ -61,3 +61,30 @@ def calibrate_angle(frames: list[np.ndarray], step_deg: float = 0.5, max_pixels:
     angles = np.arange(0.0, 180.0, step_deg)
     curve = np.array([[a, projection_entropy(chi, a)] for a in angles])
     return float(angles[int(curve[:, 1].argmin())]), curve
+
+
+def calibrate_angle_spread(frames: list[np.ndarray], block: int = 8,
+                           min_level: float = 12.0) -> tuple[float, np.ndarray]:
+    """The projection angle (deg, 0-180) orthogonal to the direction along which the scene's
+    log-chromaticities move from frame to frame (pooled covariance of each block's deviation
+    from its own mean over time: a static scene under changing daylight moves along the
+    illuminant line). Blocks of ``block`` px are averaged first against noise. Returns the
+    angle and the 2 x 2 pooled covariance."""
+    if len(frames) < 2:
+        raise ValueError("calibration needs at least two frames")
+    h, w = frames[0].shape[:2]
+    hb, wb = h // block, w // block
+    stack = []
+    for frame in frames:
+        cropped = frame[: hb * block, : wb * block].astype(np.float32)
+        means = cropped.reshape(hb, block, wb, block, 3).mean(axis=(1, 3))
+        stack.append(means)
+    blocks = np.stack(stack)  # T x hb x wb x 3
+    ok = (blocks.min(axis=(0, 3)) >= min_level) & (blocks.max(axis=(0, 3)) < 250)
+    chi = log_chromaticity(blocks)[:, ok]  # T x N x 2
+    dev = (chi - chi.mean(axis=0, keepdims=True)).reshape(-1, 2).astype(np.float64)
+    cov = dev.T @ dev / max(1, len(dev))
+    values, vectors = np.linalg.eigh(cov)
+    light = vectors[:, int(values.argmax())]
+    angle = (np.degrees(np.arctan2(light[1], light[0])) + 90.0) % 180.0
+    return float(angle), cov

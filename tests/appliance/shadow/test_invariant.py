@@ -1,6 +1,6 @@
 import numpy as np
 
-from appliance.shadow.invariant import calibrate_angle, invariant_image
+from appliance.shadow.invariant import calibrate_angle, calibrate_angle_spread, invariant_image
 from simulator.surveillance import camera_rgb
 
 
@@ -25,3 +25,11 @@ def test_calibrated_angle_makes_patches_invariant_to_colour_temperature():
     spread = stack.std(axis=0).mean()
     wrong = np.stack([invariant_image(f, angle + 90)[0, ::8] for f in frames]).std(axis=0).mean()
     assert spread < wrong / 3
+
+
+def test_spread_calibration_is_near_the_narrow_band_angle():
+    frames = patches_under_daylight([3000, 4000, 5500, 7000, 10000])
+    angle, _ = calibrate_angle_spread(frames, block=8)
+    e = -1.0 / np.array([460.0, 540.0, 610.0])  # B, G, R peaks of the simulated camera
+    narrow = np.degrees(np.arctan(-(e[2] - e[1]) / (e[0] - e[1])))  # eq. 14
+    assert abs(angle - narrow) < 3.0
