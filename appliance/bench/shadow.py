@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cdnet", type=Path, default=DEFAULT_CDNET, help="a CDnet video folder")
     parser.add_argument("--sizes", default="360x240,640x480", help="frame sizes WxH, comma-separated")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"subset of {','.join(METHODS)}")
-    parser.add_argument("--sim-frames", type=int, default=400, help="simulated clip length (0 = skip)")
+    parser.add_argument("--sim-frames", type=int, default=300, help="simulated clip length (0 = skip)")
     parser.add_argument("--sim-seed", type=int, default=11)
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (quick runs)")
+    parser.add_argument("--jobs", type=int, default=2, help="clips run in parallel processes")
 
 
 def make_method(name: str, shadow_direction_deg: float | None = None) -> Any:
@@ -78,9 +80,9 @@ def run_clip(frames: list[Path], truth: dict[int, Path], roi: np.ndarray | None,
             if gt.shape != frame.shape[:2]:
                 gt = cv2.resize(gt, frame.shape[1::-1], interpolation=cv2.INTER_NEAREST)
         for name, runner in runners.items():
-            start = time.perf_counter()
+            start = time.process_time()
             labels = runner.segment(frame)
-            seconds[name] += time.perf_counter() - start
+            seconds[name] += time.process_time() - start
             if gt is not None:
                 if roi_sized is not None:
                     labels = np.where(roi_sized, labels, 0).astype(np.uint8)
@@ -113,6 +115,32 @@ def _lines(title: str, results: dict[str, dict[str, float]]) -> list[str]:
     return lines
 
 
+def _cdnet_job(folder: Path, size: tuple[int, int], methods: list[str],
+               max_frames: int) -> tuple[str, list[str], Any]:
+    cv2.setNumThreads(1)
+    frames, truth, roi, scored = cdnet_clip(folder, max_frames)
+    key = f"cdnet {folder.name} {size[0]}x{size[1]}"
+    results = run_clip(frames, truth, roi, scored, size, methods)
+    title = f"{key}: frames {scored.start}-{scored.stop - 1} in ROI ({len(frames)} processed)"
+    return key, _lines(title, results), results
+
+
+def _sim_job(frames_count: int, seed: int, size: tuple[int, int],
+             methods: list[str]) -> tuple[str, list[str], Any]:
+    import tempfile
+
+    from simulator.surveillance import open_scene, write_clip
+
+    cv2.setNumThreads(1)
+    direction = float(open_scene("surveillance", seed).params["shadow_direction_deg"])
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = write_clip(Path(tmp), frames_count, seed, width=size[0], height=size[1])
+        frames, truth, roi, scored = cdnet_clip(clip, 0)
+        results = run_clip(frames, truth, roi, scored, None, methods, direction)
+    key = f"sim surveillance seed {seed} {size[0]}x{size[1]}"
+    return key, _lines(f"{key}: frames {scored.start}-{scored.stop - 1}", results), results
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     methods = [m for m in args.methods.split(",") if m]
     unknown = sorted(set(methods) - set(METHODS))
@@ -120,27 +148,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise SystemExit(f"bench shadow: unknown methods {unknown}; known {METHODS}")
     sizes = [parse_size(s) for s in args.sizes.split(",") if s]
     figures: dict[str, Any] = {"report": []}
+    jobs: list[tuple[Any, ...]] = []
     if (args.cdnet / "input").is_dir():
-        frames, truth, roi, scored = cdnet_clip(args.cdnet, args.max_frames)
-        for size in sizes:
-            key = f"cdnet {args.cdnet.name} {size[0]}x{size[1]}"
-            figures[key] = run_clip(frames, truth, roi, scored, size, methods)
-            figures["report"] += _lines(f"{key}: frames {scored.start}-{scored.stop - 1} in ROI "
-                                        f"({len(frames)} processed)", figures[key])
+        jobs += [(_cdnet_job, args.cdnet, size, methods, args.max_frames) for size in sizes]
     else:
         figures["report"].append(f"cdnet: {args.cdnet} not found, skipped")
     if args.sim_frames > 0:
-        import tempfile
-
-        from simulator.surveillance import open_scene, write_clip
-
-        direction = float(open_scene("surveillance", args.sim_seed).params["shadow_direction_deg"])
-
-        for size in sizes:
-            with tempfile.TemporaryDirectory() as tmp:
-                clip = write_clip(Path(tmp), args.sim_frames, args.sim_seed, width=size[0], height=size[1])
-                frames, truth, roi, scored = cdnet_clip(clip, 0)
-                key = f"sim surveillance seed {args.sim_seed} {size[0]}x{size[1]}"
-                figures[key] = run_clip(frames, truth, roi, scored, None, methods, direction)
-            figures["report"] += _lines(f"{key}: frames {scored.start}-{scored.stop - 1}", figures[key])
+        jobs += [(_sim_job, args.sim_frames, args.sim_seed, size, methods) for size in sizes]
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        futures = [pool.submit(job[0], *job[1:]) for job in jobs]
+        for future in futures:
+            key, lines, results = future.result()
+            figures[key] = results
+            figures["report"] += lines
+    figures["report"].append("ms/frame: CPU time of the method's process per frame (one OpenCV thread)")
     return figures
