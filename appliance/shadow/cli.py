@@ -2,7 +2,7 @@
 
     fieldsense shadow segment --frames DIR_OR_GLOB [--roi MASK.png] --out DIR [--preset best]
     fieldsense shadow evaluate --pred DIR --gt DIR [--roi ROI] [--range FIRST LAST]
-    fieldsense shadow calibrate --frames DIR_OR_GLOB [--every N] [--out angle.json]
+    fieldsense shadow calibrate --frames DIR_OR_GLOB [--every N] [--method spread|entropy] [--out angle.json]
 
 Labels are CDnet codes: 0 background, 50 cast shadow, 255 moving object.
 """
@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     help="frame numbers scored (inclusive), e.g. CDnet's temporalROI.txt")
     ev.add_argument("--json", action="store_true")
     ev.set_defaults(step=evaluate_main)
-    cal = sub.add_parser("calibrate", help="projection angle of the invariant image (entropy minimum)")
+    cal = sub.add_parser("calibrate", help="projection angle of the invariant image from daylight frames")
     cal.add_argument("--frames", required=True, help="frames of one scene under changing daylight")
     cal.add_argument("--every", type=int, default=1, help="use every N-th frame")
     cal.add_argument("--method", choices=("spread", "entropy"), default="spread",
@@ -72,8 +72,8 @@ def segment_main(args: argparse.Namespace) -> int:
 
 
 def evaluate_main(args: argparse.Namespace) -> int:
-    preds = {frame_number(p): p for p in list_frames(str(args.pred))}
-    gts = {frame_number(p): p for p in list_frames(str(args.gt))}
+    preds = {frame_number(p): p for p in list_frames(str(args.pred), "--pred")}
+    gts = {frame_number(p): p for p in list_frames(str(args.gt), "--gt")}
     numbers = sorted(n for n in gts if n is not None and n in preds)
     if args.range:
         first, last = args.range

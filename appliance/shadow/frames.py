@@ -14,15 +14,16 @@ from appliance.errors import FieldsenseError
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm"}
 
 
-def list_frames(spec: str) -> list[Path]:
-    """Image files of a folder or a glob pattern, in name order."""
+def list_frames(spec: str, option: str = "--frames") -> list[Path]:
+    """Image files of a folder or a glob pattern, in name order (``option`` names the argument
+    in errors)."""
     path = Path(spec)
     if path.is_dir():
         files = [p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES]
     else:
         files = [Path(p) for p in glob.glob(spec) if Path(p).suffix.lower() in IMAGE_SUFFIXES]
     if not files:
-        raise FieldsenseError(f"--frames {spec}: no image files there")
+        raise FieldsenseError(f"{option} {spec}: no image files there")
     return sorted(files, key=lambda p: p.name)
 
 
