@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "egomotion": "appliance.egomotion.cli",
     "illumination": "appliance.illumination.cli",
     "eye": "appliance.eye.cli",
+    "shadow": "appliance.shadow.cli",
 }
 
 

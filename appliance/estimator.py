@@ -26,6 +26,7 @@ ESTIMATORS: dict[str, tuple[str, str]] = {
     "egomotion": ("appliance.egomotion.estimator", "Egomotion"),
     "illumination": ("appliance.illumination.estimator", "IlluminationEstimator"),
     "eye": ("appliance.eye.estimator", "EyeEstimator"),
+    "shadow": ("appliance.shadow.estimator", "ShadowEstimator"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")

@@ -33,6 +33,7 @@ SCENES: dict[str, tuple[str, str]] = {
     "stereo_world": ("simulator.stereo_world", "StereoRouteScene"),
     "outdoor": ("simulator.outdoor", "OutdoorScene"),
     "eye": ("simulator.eye", "EyeScene"),
+    "surveillance": ("simulator.surveillance", "SurveillanceScene"),
 }
 
 

@@ -8,4 +8,5 @@ BENCHES: dict[str, str] = {
     "egomotion": "appliance.bench.egomotion",
     "illumination": "appliance.bench.illumination",
     "eye": "appliance.bench.eye",
+    "shadow": "appliance.bench.shadow",
 }

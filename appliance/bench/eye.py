@@ -166,7 +166,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     report, results = [], {}
     peers = list(_peers(args.no_peer))
     if args.no_peer is False and not peers:
-        report.append("peer skipped: pupil-detectors is not installed (make bench installs it: pip install --no-deps pupil-detectors==2.0.2 cysignals)")
+        report.append("peer skipped: pupil-detectors is not installed (make bench installs it: "
+                      "pip install --no-deps pupil-detectors==2.0.2 cysignals)")
     if (args.inp / "ground_truth.csv").is_file():
         frames = real_frames(args.inp, args.limit)
         report.append(f"real crops: {args.inp} ({len(frames)} frames, {frames[0][1].shape[1]}x"

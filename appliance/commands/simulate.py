@@ -13,6 +13,7 @@ SIMULATE: dict[str, str] = {
     "stereo": "simulator.stereo_writer",
     "outdoor": "simulator.outdoor",
     "eye": "simulator.eye",
+    "surveillance": "simulator.surveillance",
 }
 
 

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
-from egomotion_synthetic import motion, observe, rig, scene
 
 from appliance.egomotion import robust, solver, twist
 from appliance.egomotion.robust import RansacParams
+from tests.appliance.egomotion.egomotion_synthetic import motion, observe, rig, scene
 
 
 def lines(stereo, left, right):

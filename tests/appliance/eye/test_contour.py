@@ -1,9 +1,9 @@
 import math
 
 import numpy as np
-from eye_synth import draw
 
 from appliance.eye.contour import ContourTracker, canonical, systematic_resample
+from tests.appliance.eye.eye_synth import draw
 
 
 def frame(cx: float, cy: float, seed: int) -> np.ndarray:

@@ -2,11 +2,11 @@ import math
 
 import numpy as np
 import pytest
-from eye_synth import draw
 
 from appliance.eye.detect import TemplateDetector
 from appliance.eye.ellipse import Ellipse
 from appliance.eye.template import ShapePrior, Template, fit_template
+from tests.appliance.eye.eye_synth import draw
 
 TRUE = (41.3, 37.8, 11.0, 8.5, 0.4)
 

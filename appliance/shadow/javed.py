@@ -1,0 +1,240 @@
+"""Javed's statistical segmentation of shadow candidates (paper 02, section 2.1).
+
+Foreground pixels darker than the background are candidates. They are colour-segmented by the
+K-means approximation of EM: a pixel joins the nearest of the K Gaussians (common covariance
+sigma^2 I) when its Mahalanobis distance is below a threshold, otherwise it seeds a new one;
+each mean is the running mean of its members (eq. 1). Segments are split into connected
+components, small ones merged into their largest neighbour, and each region gets the
+correlation of gradient direction (eq. 2) between frame and background.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class JavedConfig:
+    """``darker_margin`` DN the frame's luminance must lie below the background's;
+    ``sigma`` DN fixed colour standard deviation; ``mahalanobis`` new-cluster distance (in sigma);
+    ``batch`` pixels assigned per step of the online clustering; ``min_region`` px: smaller
+    segments are merged into their largest neighbour; ``gradient_min`` DN/px: gradients weaker
+    than this (after undoing the region's darkening) carry no direction."""
+
+    darker_margin: float = 0.0
+    sigma: float = 8.0
+    mahalanobis: float = 3.0
+    batch: int = 1024
+    kmeans_passes: int = 1
+    min_region: int = 40
+    gradient_min: float = 6.0
+    frame_gradient_min: float = 1.5
+    cluster_on: str = "colour"
+    interior_only: bool = True
+    reference_width: int = 0  # > 0: gradient thresholds hold at this frame width, scaled by ref / width
+    flat_agreement: float = 1.0
+
+
+_THIRDS = np.full((1, 3), 1.0 / 3.0, np.float32)
+
+
+def luminance(image: np.ndarray) -> np.ndarray:
+    """Mean of the three channels (float32)."""
+    return cv2.transform(np.ascontiguousarray(image, dtype=np.float32), _THIRDS)
+
+
+def candidates(frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
+               config: JavedConfig) -> np.ndarray:
+    """Foreground pixels darker than the background (boolean mask)."""
+    return foreground & (luminance(frame) < luminance(background) - config.darker_margin)
+
+
+def cluster_colours(colours: np.ndarray, config: JavedConfig) -> np.ndarray:
+    """Online K-means with a Mahalanobis threshold on N x 3 colours; returns N cluster ids.
+
+    Pixels are taken in batches: each batch is assigned to the current means; the pixels left
+    over seed new clusters one at a time (leader clustering); the means are then the running
+    means of all members so far (eq. 1 applied to the whole batch). Optional Lloyd passes refine.
+    """
+    n = len(colours)
+    ids = np.empty(n, np.int32)
+    if n == 0:
+        return ids
+    radius2 = (config.mahalanobis * config.sigma) ** 2
+    sums = np.zeros((0, 3), np.float64)
+    counts = np.zeros(0, np.int64)
+    for start in range(0, n, config.batch):
+        block = colours[start:start + config.batch].astype(np.float64)
+        block_ids = np.full(len(block), -1, np.int32)
+        if len(counts):
+            block_ids = _nearest(block, sums / counts[:, None], radius2)
+        left = np.flatnonzero(block_ids < 0)
+        while len(left):
+            seed = block[left[0]]
+            near = ((block[left] - seed) ** 2).sum(axis=1) < radius2
+            near[0] = True
+            block_ids[left[near]] = len(counts)
+            sums = np.vstack([sums, np.zeros(3)])
+            counts = np.append(counts, 0)
+            left = left[~near]
+        np.add.at(sums, block_ids, block)
+        counts += np.bincount(block_ids, minlength=len(counts))
+        ids[start:start + len(block)] = block_ids
+    for _ in range(config.kmeans_passes):
+        means = sums / np.maximum(counts, 1)[:, None]
+        ids = _nearest(colours.astype(np.float64), means, np.inf)
+        sums = np.zeros_like(sums)
+        np.add.at(sums, ids, colours.astype(np.float64))
+        counts = np.bincount(ids, minlength=len(counts))
+    return ids
+
+
+def _nearest(points: np.ndarray, means: np.ndarray, radius2: float) -> np.ndarray:
+    """Index of the nearest mean per point (-1 when its squared distance is >= radius2)."""
+    p, m = points.astype(np.float32), means.astype(np.float32)
+    d2 = (p * p).sum(axis=1)[:, None] - 2.0 * (p @ m.T) + (m * m).sum(axis=1)[None, :]
+    best = d2.argmin(axis=1).astype(np.int32)
+    best[d2[np.arange(len(points)), best] >= radius2] = -1
+    return best
+
+
+def segment_regions(frame: np.ndarray, mask: np.ndarray, config: JavedConfig,
+                    background: np.ndarray | None = None) -> np.ndarray:
+    """Label image (int32, 0 = not a candidate) of colour-segmented, connected, merged regions.
+
+    ``cluster_on="colour"`` clusters the frame's colours (the paper); ``"ratio"`` (beyond the
+    paper) clusters the per-channel frame/background ratios in percent, which a cast shadow
+    keeps nearly constant over any ground."""
+    ys, xs = np.nonzero(mask)
+    labels = np.zeros(mask.shape, np.int32)
+    if len(ys) == 0:
+        return labels
+    features = frame[ys, xs].astype(np.float32)
+    if config.cluster_on == "ratio" and background is not None:
+        features = 100.0 * (features + 1.0) / (background[ys, xs] + 1.0)
+    colour_ids = cluster_colours(features, config)
+    next_label = 1
+    order = np.argsort(colour_ids, kind="stable")
+    bounds = np.searchsorted(colour_ids[order], np.arange(int(colour_ids.max()) + 2))
+    for cid in range(len(bounds) - 1):
+        members = order[bounds[cid]:bounds[cid + 1]]
+        if len(members) == 0:
+            continue
+        cy, cx = ys[members], xs[members]
+        y0, x0 = int(cy.min()), int(cx.min())
+        patch = np.zeros((int(cy.max()) - y0 + 1, int(cx.max()) - x0 + 1), np.uint8)
+        patch[cy - y0, cx - x0] = 1
+        count, comp = cv2.connectedComponents(patch, connectivity=8)
+        labels[cy, cx] = comp[cy - y0, cx - x0] + next_label - 1
+        next_label += count - 1
+    return merge_small_regions(labels, config.min_region)
+
+
+def merge_small_regions(labels: np.ndarray, min_size: int, passes: int = 4) -> np.ndarray:
+    """Merge regions smaller than ``min_size`` px into their largest 4-neighbour region."""
+    ys, xs = np.nonzero(labels)
+    if len(ys) == 0:
+        return labels.copy()
+    out = np.zeros_like(labels)
+    box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+    out[box] = _merge(labels[box], min_size, passes)
+    return out
+
+
+def _merge(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
+    """Merging on the region adjacency graph: the image is read once for its neighbour pairs
+    and relabelled once at the end."""
+    n = int(labels.max()) + 1
+    base = np.bincount(labels.ravel(), minlength=n).astype(np.int64)
+    base[0] = 0
+    sizes = base.copy()
+    pairs = []
+    for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1, :], labels[1:, :])):
+        touch = (a != b) & (a > 0) & (b > 0)
+        ta, tb = a[touch], b[touch]
+        pairs.append(np.minimum(ta, tb).astype(np.int64) * n + np.maximum(ta, tb))
+    codes = _sorted_unique(np.concatenate(pairs))
+    src0, dst0 = codes // n, codes % n
+    target = np.arange(n)
+    for _ in range(passes):
+        small = (sizes > 0) & (sizes < min_size)
+        if not small.any() or len(src0) == 0:
+            break
+        src, dst = target[np.concatenate([src0, dst0])], target[np.concatenate([dst0, src0])]
+        keep = (src != dst) & small[src]
+        if not keep.any():
+            break
+        src, dst = src[keep], dst[keep]
+        best = np.zeros(n, np.int64)
+        np.maximum.at(best, src, sizes[dst])  # per source, the size of its largest neighbour
+        pick = sizes[dst] == best[src]
+        src, dst = src[pick], dst[pick]
+        # only into a larger region (ties: the higher label), so no two regions swap
+        ok = (sizes[dst] > sizes[src]) | ((sizes[dst] == sizes[src]) & (dst > src))
+        step = np.arange(n)
+        step[src[ok]] = dst[ok]
+        for _ in range(8):  # resolve chains small -> small -> large
+            step = step[step]
+        target = step[target]
+        sizes = np.bincount(target, weights=base, minlength=n).astype(np.int64)
+    return _compact(target[labels])
+
+
+def _sorted_unique(values: np.ndarray) -> np.ndarray:
+    """np.unique by sorting (numpy 2's hash-based unique is slow on these arrays)."""
+    ordered = np.sort(values)
+    return ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])] if len(ordered) else ordered
+
+
+def _compact(labels: np.ndarray) -> np.ndarray:
+    present = np.bincount(labels.ravel()) > 0
+    lookup = np.zeros(len(present), np.int32)
+    nonzero = np.flatnonzero(present[1:]) + 1
+    lookup[nonzero] = np.arange(1, len(nonzero) + 1, dtype=np.int32)
+    return lookup[labels]
+
+
+def gradients(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sobel derivatives f_x, f_y (DN per pixel, 3x3 kernel scaled by 1/8)."""
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+    return gx, gy
+
+
+def region_correlation(frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
+                       config: JavedConfig) -> np.ndarray:
+    """Per region (index = label), the correlation of gradient direction frame vs background.
+
+    Per pixel: where the background has a gradient above ``gradient_min`` (DN/px) the agreement
+    is cos(theta_frame - theta_background) if the frame has one above ``frame_gradient_min``
+    (a shadow keeps the direction of a weaker copy), else 0; where the background is flat the
+    agreement is ``flat_agreement`` if the frame is flat too (below ``gradient_min``), 0 if a
+    new texture appeared. With ``interior_only`` the candidate mask's 1-px rim (the shadow's own
+    outline) is left out of regions that have an interior. Returns the region means.
+    """
+    count = int(labels.max()) + 1
+    if count == 1:
+        return np.zeros(1)
+    ys, xs = np.nonzero(labels)
+    box = (slice(ys.min(), ys.max() + 2), slice(xs.min(), xs.max() + 2))
+    sub = labels[box]
+    inside = sub > 0
+    if config.interior_only:  # a region's own outline is not texture: skip its rim
+        core = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=0) > 0
+        has_core = np.bincount(sub[core], minlength=count) > 0
+        inside = core | (inside & ~has_core[sub])
+    lab = sub[inside]
+    fx, fy = gradients(luminance(frame[box]))
+    bx, by = gradients(luminance(background[box]))
+    fx, fy, bx, by = fx[inside], fy[inside], bx[inside], by[inside]
+    mf, mb = np.hypot(fx, fy), np.hypot(bx, by)
+    scale = config.reference_width / labels.shape[1] if config.reference_width > 0 else 1.0
+    g_min, f_min = config.gradient_min * scale, config.frame_gradient_min * scale
+    strong_b = mb > g_min
+    cos = (fx * bx + fy * by) / np.maximum(mf * mb, 1e-6)
+    agree = np.where(strong_b & (mf > f_min), cos, 0.0)
+    agree = np.where(~strong_b & (mf <= g_min), config.flat_agreement, agree)
+    return np.bincount(lab, agree, count) / np.maximum(np.bincount(lab, minlength=count), 1)
