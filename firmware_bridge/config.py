@@ -85,27 +85,19 @@ class ModbusTcpConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class ModbusTlsConfig:
-    """Modbus/TCP Security: TLS with mutual X.509 authentication (port 802 by convention).
-    ``cert``/``key``: the server's PEM certificate and key; ``ca``: the CA that signs clients'
-    certificates (a client without one is refused at the handshake); ``write_roles``: roles
-    (certificate extension 1.3.6.1.4.1.50316.802.1) whose clients may write commands, others
-    are answered ILLEGAL FUNCTION (empty: any authenticated client)."""
+class ModbusTlsConfig(ModbusTcpConfig):
+    """Modbus/TCP Security: TLS with mutual X.509 authentication (port 802 by convention), with
+    every setting of a TCP server besides. ``cert``/``key``: the server's PEM certificate and
+    key; ``ca``: the CA that signs clients' certificates (a client without one is refused at the
+    handshake); ``write_roles``: roles (certificate extension 1.3.6.1.4.1.50316.802.1) whose
+    clients may write commands, others are answered ILLEGAL FUNCTION (empty: any authenticated
+    client)."""
 
+    port: int = bounded(802, low=0, high=65535, help="TCP port (0: any free port)")
     cert: str = ""
     key: str = ""
     ca: str = ""
     write_roles: tuple[str, ...] = ()
-    bind: str = "127.0.0.1"
-    port: int = bounded(802, low=0, high=65535, help="TCP port (0: any free port)")
-    unit_id: int = bounded(1, low=0, high=255, help="Modbus unit id answered (0: any)")
-    allowed_clients: tuple[str, ...] = ()
-    max_connections: int = bounded(16, low=1, high=1024, help="concurrent connections")
-    idle_timeout_s: float = bounded(60.0, low=0.0, help="close connections silent this long (0: never)")
-    max_requests_per_s: float = bounded(100.0, low=0.0, help="per connection; beyond it the "
-                                        "server stops reading that socket for a while (0: no limit)")
-    max_total_requests_per_s: float = bounded(500.0, low=0.0, help="all connections together "
-                                              "(0: no limit)")
 
     def __post_init__(self) -> None:
         for key in ("cert", "key", "ca"):
