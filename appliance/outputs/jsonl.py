@@ -7,6 +7,7 @@ line, so the file never holds half a record, and writing resumes when space retu
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import json
 import os
@@ -15,6 +16,9 @@ import sys
 import threading
 from dataclasses import dataclass
 from typing import Any
+
+import cv2
+import numpy as np
 
 from appliance.estimator import Result
 from appliance.outputs.base import ApplianceInfo, Output
@@ -25,16 +29,42 @@ from appliance.validate import bounded
 @dataclass(frozen=True, slots=True)
 class JsonlConfig:
     """``path``: a file (appended to) or ``-`` for stdout; ``estimators``: which ones (all when
-    empty); ``system_interval_s``: also write a system record this often (0: never)."""
+    empty); ``extras``: also write what estimators publish beside their values (the AR light
+    description, label images as base64 PNG); ``system_interval_s``: also write a system record
+    this often (0: never)."""
 
     path: str = "-"
     estimators: tuple[str, ...] = ()
+    extras: bool = True
     system_interval_s: float = bounded(0.0, low=0.0, help="seconds between system records")
     queue_size: int = bounded(10000, low=1, help="lines held while the writer is behind")
 
 
-def result_record(name: str, tick: int, result: Result) -> dict[str, Any]:
-    return {
+def encode_extra(value: Any) -> Any:
+    """JSON form of an extra: numbers, strings, lists and dicts as they are; 8-bit images as
+    base64 PNG; other arrays as lists when small. None when it has no JSON form."""
+    if isinstance(value, np.ndarray):
+        if value.dtype == np.uint8 and value.ndim in (2, 3):
+            ok, png = cv2.imencode(".png", value)
+            if ok:
+                return {"encoding": "png/base64", "shape": list(value.shape),
+                        "data": base64.b64encode(png.tobytes()).decode("ascii")}
+            return None
+        return value.tolist() if value.size <= 64 else None
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        encoded = {str(k): encode_extra(v) for k, v in value.items()}
+        return {k: v for k, v in encoded.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [encode_extra(v) for v in value]
+    if value is None or isinstance(value, str | int | float | bool):
+        return value
+    return None
+
+
+def result_record(name: str, tick: int, result: Result, extras: bool = False) -> dict[str, Any]:
+    record = {
         "type": "result",
         "estimator": name,
         "tick": tick,
@@ -44,6 +74,11 @@ def result_record(name: str, tick: int, result: Result) -> dict[str, Any]:
         "values": {k: (float(v) if isinstance(v, float) else v) for k, v in result.values.items()},
         **({"message": result.message} if result.message else {}),
     }
+    if extras and result.extra:
+        encoded = encode_extra(dict(result.extra))
+        if encoded:
+            record["extra"] = encoded
+    return record
 
 
 class JsonlOutput(Output):
@@ -70,7 +105,7 @@ class JsonlOutput(Output):
         lines = []
         for name, result in snapshot.published.items():
             if not self.config.estimators or name in self.config.estimators:
-                record = result_record(name, snapshot.tick, result)
+                record = result_record(name, snapshot.tick, result, self.config.extras)
                 record["time"] = snapshot.wall
                 lines.append(json.dumps(record, separators=(",", ":")))
         interval = self.config.system_interval_s

@@ -40,3 +40,29 @@ def test_full_disk_is_counted_and_never_raises():
     assert wait_for(lambda: output.write_errors >= 1)
     output.close()
     assert output.written == 0
+
+
+def test_extras_are_written_with_images_as_png(tmp_path):
+    import base64
+
+    import cv2
+    import numpy as np
+
+    labels = np.zeros((12, 16), np.uint8)
+    labels[2:6, 3:9] = 255
+    labels[6:9, 3:9] = 50
+    result = Result({"mean_r": 1.0}, Status.VALID, 1.0, 5.0,
+                    extra={"labels": labels, "light": {"sun": np.array([0.0, 0.6, 0.8])},
+                           "handle": object()})
+    snap = snapshot(1)
+    snap = Snapshot(1, 2001.0, snap.system, {"shadow": result}, {"shadow": result})
+    path = tmp_path / "out.jsonl"
+    output = JsonlOutput(JsonlConfig(path=str(path)), None)
+    output.start()
+    output.publish(snap)
+    output.close()
+    extra = json.loads(path.read_text())["extra"]
+    assert extra["light"] == {"sun": [0.0, 0.6, 0.8]} and "handle" not in extra
+    png = base64.b64decode(extra["labels"]["data"])
+    decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert np.array_equal(decoded, labels)
