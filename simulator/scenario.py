@@ -33,6 +33,7 @@ SCENES: dict[str, tuple[str, str]] = {
     "stereo_world": ("simulator.stereo_world", "StereoRouteScene"),
     "outdoor": ("simulator.outdoor", "OutdoorScene"),
     "eye": ("simulator.eye", "EyeScene"),
+    "face_eye": ("simulator.face_eye", "FaceEyeScene"),
     "surveillance": ("simulator.surveillance", "SurveillanceScene"),
 }
 
