@@ -71,7 +71,7 @@ def sim_frames(count: int, seed: int, scenario: str = "eye") -> list[Frame]:
 def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
     """Detection rate over frames with a visible pupil (a miss or a far guess fails), median
     error over found frames, false detections on frames without a pupil, frames per second."""
-    errors, hits, visible, false_found, confidences = [], 0, 0, 0, []
+    errors, hits, visible, false_found, confidences, fits = [], 0, 0, 0, [], []
     start = time.perf_counter()
     results = [detect(image) for _, image, _ in frames]
     elapsed = time.perf_counter() - start
@@ -80,6 +80,10 @@ def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
             false_found += int(d.found)
             continue
         visible += 1
+        if d.ellipse is not None:  # every fit, found or not, for the reliability table
+            fits.append((d.confidence, math.hypot(d.ellipse.cx - truth[0], d.ellipse.cy - truth[1]) <= HIT_PX))
+        else:
+            fits.append((0.0, False))
         if d.found and d.ellipse is not None:
             error = math.hypot(d.ellipse.cx - truth[0], d.ellipse.cy - truth[1])
             errors.append(error)
@@ -88,7 +92,8 @@ def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
     blinks = len(frames) - visible
     return {"rate": hits / max(visible, 1), "median_px": float(np.median(errors)) if errors else math.nan,
             "found": len(errors), "visible": visible, "blink_frames": blinks, "false_found": false_found,
-            "fps": len(frames) / elapsed, "reliability": reliability(confidences)}
+            "fps": len(frames) / elapsed, "reliability": reliability(confidences),
+            "calibration": calibration(fits, visible)}
 
 
 def reliability(pairs: list[tuple[float, bool]]) -> list[tuple[str, int, float]]:
@@ -100,6 +105,29 @@ def reliability(pairs: list[tuple[float, bool]]) -> list[tuple[str, int, float]]
         out.append((f"{lo:.2f}-{min(hi, 1.0):.2f}", len(inside),
                     float(np.mean(inside)) if inside else math.nan))
     return out
+
+
+CAL_BANDS = ((0.0, 0.2), (0.2, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 0.95), (0.95, 1.01))
+THRESHOLDS = (0.5, 0.8, 0.9)
+
+
+def calibration(fits: list[tuple[float, bool]], visible: int) -> dict[str, Any]:
+    """Reliability of every fit on a frame with a pupil (found or not; no fit counts as
+    confidence 0 and a miss): per band the count, the share of hits and the mean confidence;
+    the expected calibration error (count-weighted mean |hits - confidence|); the detection rate
+    when fits below each threshold count as not found."""
+    conf = np.array([c for c, _ in fits], float)
+    hit = np.array([h for _, h in fits], float)
+    bands, ece = [], 0.0
+    for lo, hi in CAL_BANDS:
+        inside = (conf >= lo) & (conf < hi)
+        n = int(inside.sum())
+        if n:
+            ece += n * abs(hit[inside].mean() - conf[inside].mean())
+        bands.append((f"{lo:.2f}-{min(hi, 1.0):.2f}", n, float(hit[inside].mean()) if n else math.nan))
+    at = {t: float(((conf >= t) & (hit > 0)).sum()) / max(visible, 1) for t in THRESHOLDS}
+    return {"bands": bands, "ece": ece / max(len(conf), 1), "rate_at": at,
+            "kept_at": {t: int((conf >= t).sum()) for t in THRESHOLDS}}
 
 
 def ours(method: str, sequence: bool, particles: int) -> Detect:
@@ -151,6 +179,12 @@ def _line(label: str, s: dict[str, Any]) -> str:
             f"found {s['found']}/{s['visible']}{extra}  {s['fps']:.1f} frames/s")
 
 
+def _calibration_lines(method: str, cal: dict[str, Any]) -> list[str]:
+    bands = ", ".join(f"{b}: {100 * r:.0f} % of {n}" for b, n, r in cal["bands"] if n)
+    rates = ", ".join(f"conf>={t}: {100 * r:.1f} % ({cal['kept_at'][t]} kept)" for t, r in cal["rate_at"].items())
+    return [f"  {method:<6} {bands}; ECE {cal['ece']:.3f}", f"  {'':<6} rate@5px with {rates}"]
+
+
 def _peers(no_peer: bool) -> Iterable[tuple[str, Detect]]:
     if no_peer:
         return []
@@ -181,10 +215,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for label, detect in peers:
             results[f"real/{label}"] = s = score(frames, detect)
             report.append(_line(label, s))
+        report.append("  reliability on the real crops (every fit, found or not): hits per confidence band")
         for method in methods:
-            bands = ", ".join(f"{b} {100 * r:.0f} % of {n}"
-                              for b, n, r in results[f"real/{method}"]["reliability"])
-            report.append(f"  confidence bands {method}: hits {bands}")
+            report.extend(_calibration_lines(method, results[f"real/{method}"]["calibration"]))
     else:
         report.append(f"real crops skipped: {args.inp}/ground_truth.csv not found")
     for scenario in [name.strip() for name in args.sim_scenarios.split(",") if name.strip()]:
