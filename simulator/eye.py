@@ -87,6 +87,9 @@ class EyeScene:
         self.iris_r = float(self.params.get("iris_radius_frac", 0.27)) * s
         self.pupil_r = float(self.params.get("pupil_radius_frac", 0.38)) * self.iris_r
         self.range_px = (0.2 * self.width, 0.12 * self.height)
+        get = self.params.get
+        self.centre = (float(get("centre_x_frac", 0.5)), float(get("centre_y_frac", 0.5)))  # eye centre
+        self.lid_open = (float(get("lid_top_frac", 0.42)), float(get("lid_bottom_frac", 0.36)))  # of height
         self.glints = int(self.params.get("glints", 2))
         self.glint_offsets = rng.uniform(-0.25, 0.25, (2, 2)) * self.iris_r + [[0, 0.2 * self.iris_r]] * 2
         self.glint_offsets[1] = self.glint_offsets[0] + [0.35 * self.iris_r, 0.0]
@@ -109,8 +112,8 @@ class EyeScene:
 
     def pupil(self, state: EyeState) -> tuple[float, float, float, float, float]:
         """Pupil (cx, cy, semi-major, semi-minor, angle rad) in output pixels."""
-        cx = self.width / 2 + state.gaze_x * self.range_px[0]
-        cy = self.height / 2 + state.gaze_y * self.range_px[1]
+        cx = self.width * self.centre[0] + state.gaze_x * self.range_px[0]
+        cy = self.height * self.centre[1] + state.gaze_y * self.range_px[1]
         tilt = math.hypot(state.gaze_x * 0.6, state.gaze_y * 0.5)  # rad off the camera axis
         angle = math.atan2(state.gaze_y, state.gaze_x) if tilt > 1e-6 else 0.0
         r = self.pupil_r
@@ -120,10 +123,11 @@ class EyeScene:
         """Upper and lower lid heights (output px) for each subsample column."""
         x = self._x[0]
         w, h = self.width, self.height
-        u = (x - w / 2) / (0.48 * w)
+        u = (x - w * self.centre[0]) / (0.48 * w)
         shape = np.clip(1 - u**2, 0, None)
-        top = h / 2 - 0.42 * h * shape
-        bottom = h / 2 + 0.36 * h * shape
+        middle = h * self.centre[1]
+        top = middle - self.lid_open[0] * h * shape
+        bottom = middle + self.lid_open[1] * h * shape
         closed = bottom
         upper = top + (closed - top) * (1 - state.openness)
         return upper, np.maximum(bottom, upper)

@@ -81,7 +81,8 @@ def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
             continue
         visible += 1
         if d.ellipse is not None:  # every fit, found or not, for the reliability table
-            fits.append((d.confidence, math.hypot(d.ellipse.cx - truth[0], d.ellipse.cy - truth[1]) <= HIT_PX))
+            error = math.hypot(d.ellipse.cx - truth[0], d.ellipse.cy - truth[1])
+            fits.append((d.confidence, error <= HIT_PX))
         else:
             fits.append((0.0, False))
         if d.found and d.ellipse is not None:
@@ -181,7 +182,8 @@ def _line(label: str, s: dict[str, Any]) -> str:
 
 def _calibration_lines(method: str, cal: dict[str, Any]) -> list[str]:
     bands = ", ".join(f"{b}: {100 * r:.0f} % of {n}" for b, n, r in cal["bands"] if n)
-    rates = ", ".join(f"conf>={t}: {100 * r:.1f} % ({cal['kept_at'][t]} kept)" for t, r in cal["rate_at"].items())
+    rates = ", ".join(f"conf>={t}: {100 * r:.1f} % ({cal['kept_at'][t]} kept)"
+                      for t, r in cal["rate_at"].items())
     return [f"  {method:<6} {bands}; ECE {cal['ece']:.3f}", f"  {'':<6} rate@5px with {rates}"]
 
 

@@ -1,9 +1,12 @@
-"""``fieldsense eye calibrate-confidence``: fit the confidence model on simulated sequences.
+"""``fieldsense eye calibrate-confidence``: fit the confidence model on varied simulated eyes.
 
-Every method's fit on every frame (found or not) gives a feature row; it counts as right when
-the frame shows a pupil and the centre is within 5 px of the truth. The logistic coefficients
-printed go into ``confidence.COEFFICIENTS``. Simulated data only: the real crops stay for
-evaluation.
+Each calibration scene draws its own look (size, pupil and iris size, an iris nearly as dark as
+the pupil, heavy lids, an off-centre eye, blur, noise) and each frame its own gain, offset and a
+cast shadow, so that the set holds wrong fits of the kinds that happen on real crops (locked on
+the iris, on a shadow, on the lid line). Every method's fit on every frame (found or not) gives
+a feature row; it counts as right when the frame shows a pupil and the centre is within 5 px of
+the truth. The logistic coefficients printed go into ``confidence.COEFFICIENTS``. Simulated data
+only: the real crops stay for evaluation.
 """
 
 from __future__ import annotations
@@ -22,25 +25,59 @@ HIT_PX = 5.0
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:
     cal = sub.add_parser("calibrate-confidence", help="fit the confidence model on simulated eyes")
-    cal.add_argument("--scenarios", default="eye,eye-hard", help="comma-separated eye scenarios")
-    cal.add_argument("--frames", type=int, default=150, help="frames per sequence")
-    cal.add_argument("--seeds", type=int, default=3, help="sequences per scenario")
+    cal.add_argument("--scenes", type=int, default=48, help="varied simulated scenes")
+    cal.add_argument("--frames", type=int, default=8, help="independent frames per scene")
     cal.add_argument("--methods", default="dt,ac")
     cal.set_defaults(eye_main=calibrate_main)
 
 
-def collect(scenario: str, seed: int, frames: int, method: str) -> tuple[list[list[float]], list[int]]:
-    from simulator.eye import EyeScene
-    from simulator.scenario import load_scenario
+SIZES = ((96, 72), (160, 120), (200, 200), (240, 180))
 
-    scene = EyeScene(load_scenario(scenario), seed)
+
+def varied_scene(seed: int):
+    """An eye scene with its look drawn at random (seeded)."""
+    from simulator.eye import EyeScene
+    from simulator.scenario import Scenario, load_scenario
+
+    rng = np.random.default_rng(seed)
+    base = load_scenario("eye")
+    pupil = float(rng.uniform(12, 55))
+    width, height = SIZES[int(rng.integers(len(SIZES)))]
+    u = rng.uniform
+    iris_step = float(rng.choice([u(6, 20), u(20, 80)]))  # half the scenes: iris nearly as dark as the pupil
+    params = {**base.scene_params,
+              "pupil_dn": pupil, "iris_dn": pupil + iris_step,
+              "sclera_dn": float(rng.uniform(110, 210)), "skin_dn": float(rng.uniform(80, 180)),
+              "iris_radius_frac": float(u(0.2, 0.36)), "pupil_radius_frac": float(u(0.25, 0.6)),
+              "noise_dn": float(rng.uniform(0.5, 8)), "blur_px": float(rng.uniform(0.4, 2.0)),
+              "glints": int(rng.integers(0, 3)), "lashes": int(rng.integers(5, 45)),
+              "lid_top_frac": float(u(0.15, 0.45)), "lid_bottom_frac": float(u(0.15, 0.4)),
+              "centre_x_frac": float(u(0.35, 0.65)), "centre_y_frac": float(u(0.35, 0.65)),
+              "blink_every_s": 1.0, "blink_s": 0.3}
+    scenario = Scenario("eye-calibration", base.kind, "eye", "varied calibration eye", base.device, params)
+    return EyeScene(scenario, seed, width=width, height=height), rng
+
+
+def shade(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A random gain and offset and a soft cast shadow (a darkened half-plane) over the frame."""
+    h, w = image.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    angle = rng.uniform(0, 2 * np.pi)
+    d = (xx - w * rng.uniform(0.2, 0.8)) * np.cos(angle) + (yy - h * rng.uniform(0.2, 0.8)) * np.sin(angle)
+    shadow = 1.0 - rng.uniform(0.0, 0.6) / (1.0 + np.exp(-d / (0.05 * max(h, w))))
+    out = image.astype(np.float32) * shadow * rng.uniform(0.5, 1.4) + rng.uniform(-15, 30)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def collect(seed: int, frames: int, method: str) -> tuple[list[list[float]], list[int]]:
+    scene, rng = varied_scene(seed)
     tracker = make_tracker(method, found_threshold=0.0, seed=seed)
     rows, labels = [], []
     for index in range(frames):
-        t = index / scene.fps
+        t = float(rng.uniform(0, 30))
         truth = scene.truth(t)
         tracker.reset()
-        d = tracker.track(scene.render(t, index + 1))
+        d = tracker.track(shade(scene.render(t, index + 1), rng))
         if d.ellipse is None or not d.features:
             continue
         right = bool(truth["found"]) and math.hypot(d.ellipse.cx - truth["cx"],
@@ -52,12 +89,11 @@ def collect(scenario: str, seed: int, frames: int, method: str) -> tuple[list[li
 
 def calibrate_main(args: argparse.Namespace) -> int:
     x, y = [], []
-    for scenario in args.scenarios.split(","):
-        for seed in range(args.seeds):
-            for method in args.methods.split(","):
-                rows, labels = collect(scenario.strip(), 100 + seed, args.frames, method.strip())
-                x += rows
-                y += labels
+    for seed in range(args.scenes):
+        for method in args.methods.split(","):
+            rows, labels = collect(1000 + seed, args.frames, method.strip())
+            x += rows
+            y += labels
     x_arr, y_arr = np.array(x), np.array(y, float)
     coefficients = confidence_model.fit_logistic(x_arr, y_arr)
     p = np.array([confidence_model.confidence(dict(zip(confidence_model.FEATURES, r, strict=True)),

@@ -9,23 +9,57 @@ import numpy as np
 
 from appliance.eye.ellipse import Ellipse
 
-# logistic coefficients over FEATURES (intercept first), fitted on simulated sequences by
-#   fieldsense eye calibrate-confidence --frames 100 --seeds 2
-# (scenarios eye and eye-hard, methods dt and ac: 800 fits, 762 right)
-COEFFICIENTS: tuple[float, ...] = (-13.659, 2.088, 1.586, 7.739, 6.195)
-FEATURES = ("log_snr", "edge_support", "roundness", "darkness")
+# logistic coefficients over FEATURES (intercept first), fitted on varied simulated eyes by
+#   fieldsense eye calibrate-confidence --scenes 40 --frames 6
+# (40 varied scenes x 6 independent frames, methods dt and ac: 480 fits, 306 right)
+COEFFICIENTS: tuple[float, ...] = (-9.306, -2.068, 6.115, 5.324, 2.221, -2.539, -1.816)
+FEATURES = ("contrast", "edge_support", "roundness", "darkness", "inside_spread", "ring_off")
 
 
 def features(ellipse: Ellipse, prep, mp: float, mb: float, template) -> dict[str, float]:
-    """Contrast over noise, the share of the contour with a dark-to-bright step, axis ratio, and
-    how near the inside is to the darkest grey of the image (the pupil, not the iris)."""
+    """Fit-quality measures that do not depend on the image's scale, gain or noise level:
+    ``contrast`` the step mean(B) - mean(P) over the crop's grey span (95th - 0.5th percentile);
+    ``edge_support`` the share of the contour with a clear dark-to-bright step outward;
+    ``roundness`` the axis ratio; ``darkness`` how near the inside is to the darkest grey (the
+    pupil, not the iris); ``inside_spread`` the interquartile range inside the ellipse over the
+    step (a fit locked on the iris holds the pupil too); ``ring_off`` the share of the ring
+    just outside the contour that falls off the image or on padding."""
     step = mb - mp
-    snr = max(step, 0.0) / max(prep.noise, 0.5)
+    span = max(prep.bright - prep.dark, 1.0)
     support = edge_support(prep.smooth, ellipse, max(step / 3.0, 2.0 * prep.noise))
     e = ellipse.canonical()
     darkness = (prep.median - mp) / max(prep.median - prep.dark, 1.0)
-    return {"log_snr": math.log1p(snr), "edge_support": support, "roundness": e.b / max(e.a, 1e-6),
-            "darkness": float(np.clip(darkness, -1.0, 1.5)), "step": step, "mean_p": mp, "mean_b": mb}
+    inside = _inside_values(prep.smooth, ellipse)
+    q25, q75 = np.percentile(inside, (25, 75))
+    return {"contrast": float(np.clip(step / span, -1.0, 1.5)), "edge_support": support,
+            "roundness": e.b / max(e.a, 1e-6), "darkness": float(np.clip(darkness, -1.0, 1.5)),
+            "inside_spread": float(np.clip((q75 - q25) / max(step, 1.0), 0.0, 2.0)),
+            "ring_off": _ring_off(prep.valid, ellipse), "step": step, "mean_p": mp, "mean_b": mb}
+
+
+def _inside_values(image: np.ndarray, ellipse: Ellipse) -> np.ndarray:
+    """Grey levels at points spread over the inner 85 % of the ellipse (bilinear)."""
+    from scipy.ndimage import map_coordinates
+
+    r, t = np.meshgrid(np.linspace(0.1, 0.85, 6), np.linspace(0, 2 * np.pi, 24, endpoint=False))
+    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
+    x, y = ellipse.a * r * np.cos(t), ellipse.b * r * np.sin(t)
+    pts = np.stack([(ellipse.cy + s * x + c * y).ravel(), (ellipse.cx + c * x - s * y).ravel()])
+    return map_coordinates(image.astype(np.float32), pts, order=1, mode="nearest")
+
+
+def _ring_off(valid: np.ndarray, ellipse: Ellipse, n: int = 48) -> float:
+    """Share of points at 1.3 times the contour outside the image or on padding."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    c, s = math.cos(ellipse.theta), math.sin(ellipse.theta)
+    x, y = 1.3 * ellipse.a * np.cos(t), 1.3 * ellipse.b * np.sin(t)
+    px = np.round(ellipse.cx + c * x - s * y).astype(int)
+    py = np.round(ellipse.cy + s * x + c * y).astype(int)
+    h, w = valid.shape
+    on = (px >= 0) & (px < w) & (py >= 0) & (py < h)
+    ok = np.zeros(n, bool)
+    ok[on] = valid[py[on], px[on]]
+    return float(1.0 - ok.mean())
 
 
 def edge_support(image: np.ndarray, ellipse: Ellipse, level: float, n: int = 48) -> float:

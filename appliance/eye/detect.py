@@ -29,6 +29,7 @@ class Prepared:
     dark: float
     median: float
     noise: float
+    bright: float  # 95th percentile of the valid pixels (DN): with ``dark``, the crop's grey span
     fit_image: np.ndarray  # what the template is fitted on: ``smooth`` with bright levels compressed
 
 
@@ -55,8 +56,8 @@ def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 
     smooth = cv2.GaussianBlur(clean, (0, 0), sigma) if sigma > 0 else clean
     lap = cv2.Laplacian(clean.astype(np.float32), cv2.CV_32F)[valid]
     noise = float(np.median(np.abs(lap - np.median(lap)))) * 1.4826 / math.sqrt(20.0) if lap.size else 1.0
-    dark = float(np.percentile(values, 0.5))
-    return Prepared(grey, valid, glints, clean, smooth, dark, median, max(noise, 0.5),
+    dark, bright = (float(v) for v in np.percentile(values, (0.5, 95.0)))
+    return Prepared(grey, valid, glints, clean, smooth, dark, median, max(noise, 0.5), bright,
                     compress(smooth, dark, median, compression))
 
 
