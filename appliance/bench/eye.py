@@ -109,7 +109,7 @@ def reliability(pairs: list[tuple[float, bool]]) -> list[tuple[str, int, float]]
 
 
 CAL_BANDS = ((0.0, 0.2), (0.2, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 0.95), (0.95, 1.01))
-THRESHOLDS = (0.5, 0.8, 0.9)
+THRESHOLDS = (0.0, 0.3, 0.5, 0.8, 0.9)  # 0: every fit counts (the rate before confidence gating)
 
 
 def calibration(fits: list[tuple[float, bool]], visible: int) -> dict[str, Any]:

@@ -21,6 +21,7 @@ from appliance.eye import confidence as confidence_model
 from appliance.eye.tracker import make_tracker
 
 HIT_PX = 5.0
+KEEP_RIGHT = 0.98  # the found threshold printed keeps this share of the right fits
 
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:
@@ -104,5 +105,9 @@ def calibrate_main(args: argparse.Namespace) -> int:
         if inside.any():
             share = 100 * y_arr[inside].mean()
             print(f"  confidence {lo:.2f}-{min(hi, 1):.2f}: {inside.sum()} fits, {share:.0f} % right")
+    keep = float(np.percentile(p[y_arr > 0], 100 * (1 - KEEP_RIGHT))) if y_arr.any() else 0.5
+    wrong = int(((p >= keep) & (y_arr == 0)).sum())
+    print(f"found threshold keeping {100 * KEEP_RIGHT:.0f} % of right fits: {keep:.3f} "
+          f"({wrong} of {int((y_arr == 0).sum())} wrong fits kept)")
     print(f"COEFFICIENTS = {coefficients}", file=sys.stdout)
     return 0
