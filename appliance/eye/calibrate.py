@@ -26,8 +26,10 @@ KEEP_RIGHT = 0.98  # the found threshold printed keeps this share of the right f
 
 def add_arguments(sub: argparse._SubParsersAction) -> None:
     cal = sub.add_parser("calibrate-confidence", help="fit the confidence model on simulated eyes")
-    cal.add_argument("--scenes", type=int, default=48, help="varied simulated scenes")
-    cal.add_argument("--frames", type=int, default=8, help="independent frames per scene")
+    cal.add_argument("--scenes", type=int, default=40, help="varied simulated scenes")
+    cal.add_argument("--frames", type=int, default=6, help="independent frames per scene")
+    cal.add_argument("--scenarios", default="eye,eye-hard", help="shipped eye scenarios added as they are")
+    cal.add_argument("--scenario-frames", type=int, default=30, help="frames per shipped scenario")
     cal.add_argument("--methods", default="dt,ac")
     cal.set_defaults(eye_main=calibrate_main)
 
@@ -70,15 +72,25 @@ def shade(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def collect(seed: int, frames: int, method: str) -> tuple[list[list[float]], list[int]]:
-    scene, rng = varied_scene(seed)
+def shipped_scene(name: str, seed: int):
+    from simulator.eye import EyeScene
+    from simulator.scenario import load_scenario
+
+    return EyeScene(load_scenario(name), seed), np.random.default_rng(seed)
+
+
+def collect(seed: int, frames: int, method: str, scenario: str = "") -> tuple[list[list[float]], list[int]]:
+    """Feature rows and right/wrong labels of ``frames`` independent frames of a varied scene
+    (shaded), or of the shipped ``scenario`` as it is."""
+    scene, rng = shipped_scene(scenario, seed) if scenario else varied_scene(seed)
     tracker = make_tracker(method, found_threshold=0.0, seed=seed)
     rows, labels = [], []
     for index in range(frames):
         t = float(rng.uniform(0, 30))
         truth = scene.truth(t)
         tracker.reset()
-        d = tracker.track(shade(scene.render(t, index + 1), rng))
+        image = scene.render(t, index + 1)
+        d = tracker.track(image if scenario else shade(image, rng))
         if d.ellipse is None or not d.features:
             continue
         right = bool(truth["found"]) and math.hypot(d.ellipse.cx - truth["cx"],
@@ -93,6 +105,11 @@ def calibrate_main(args: argparse.Namespace) -> int:
     for seed in range(args.scenes):
         for method in args.methods.split(","):
             rows, labels = collect(1000 + seed, args.frames, method.strip())
+            x += rows
+            y += labels
+    for scenario in (name.strip() for name in args.scenarios.split(",") if name.strip()):
+        for method in args.methods.split(","):
+            rows, labels = collect(100, args.scenario_frames, method.strip(), scenario)
             x += rows
             y += labels
     x_arr, y_arr = np.array(x), np.array(y, float)

@@ -10,9 +10,9 @@ import numpy as np
 from appliance.eye.ellipse import Ellipse
 
 # logistic coefficients over FEATURES (intercept first), fitted on varied simulated eyes by
-#   fieldsense eye calibrate-confidence --scenes 40 --frames 6
-# (40 varied scenes x 6 independent frames, methods dt and ac: 480 fits, 306 right)
-COEFFICIENTS: tuple[float, ...] = (-9.306, -2.068, 6.115, 5.324, 2.221, -2.539, -1.816)
+#   fieldsense eye calibrate-confidence   (defaults: 40 varied scenes x 6 frames + eye, eye-hard x 30)
+# (independent frames, methods dt and ac: 600 fits, 418 right)
+COEFFICIENTS: tuple[float, ...] = (-11.373, -1.675, 6.693, 6.18, 2.723, -0.497, -2.896)
 FEATURES = ("contrast", "edge_support", "roundness", "darkness", "inside_spread", "ring_off")
 
 
