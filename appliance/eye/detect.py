@@ -81,7 +81,7 @@ class DTSettings:
     prior_gain: float = 0.5  # K relative to the start contrast
     prior_size_sd: float = 0.4  # start-anchored prior (no training sequence): size sd / radius
     prior_shape_sd: float = 0.15  # and elongation sd / radius
-    found_threshold: float = 0.5  # confidence at and above which the pupil counts as found
+    found_threshold: float = 0.2  # pupil counts as found at and above; keeps 98 % of right simulated fits
     compression: float = 0.5  # bright-level compression of the fitted image (see compress)
     blobs: BlobSettings = field(default_factory=BlobSettings)
 
