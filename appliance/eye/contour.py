@@ -42,7 +42,7 @@ class ContourSettings:
     temper: float = 0.25  # likelihood exponent (lines are not independent)
     single_frame_iterations: int = 4  # filter steps on one image when frames are independent
     em_iterations: int = 3
-    relock_confidence: float = 0.5  # below this (more likely wrong than right) the next frame starts afresh
+    relock_confidence: float = 0.9  # below this the next frame starts afresh from the blobs
 
 
 def line_geometry(ellipses: np.ndarray, points: int, samples: int, half_length: np.ndarray
