@@ -11,7 +11,14 @@ from pathlib import Path
 from typing import Literal
 
 from appliance.errors import EstimatorError
-from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
+from appliance.estimator import (
+    CommandSpec,
+    Estimator,
+    EstimatorContext,
+    OutputSpec,
+    Result,
+    Status,
+)
 from appliance.eye.cli import load_prior
 from appliance.eye.frames import crop
 from appliance.eye.gaze import GazeMap
@@ -50,6 +57,10 @@ class EyeEstimator(Estimator):
         OutputSpec("blink_count", "", "uint32", 0, 2**32 - 1, "blinks since start or reset"),
         OutputSpec("gaze_x", "target", "float32", -1e6, 1e6, "gaze point x in calibration units"),
         OutputSpec("gaze_y", "target", "float32", -1e6, 1e6, "gaze point y in calibration units"),
+    )
+    commands = (
+        CommandSpec("reset_blinks", 1, 1, "1: set the blink count to zero"),
+        CommandSpec("reset", 1, 1, "1: forget the tracked pupil (and eye region) and search afresh"),
     )
     Params = EyeParams
 
