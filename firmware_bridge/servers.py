@@ -216,7 +216,7 @@ class ModbusTcpOutput(ModbusOutput):
 
     def __init__(self, config: ModbusTcpConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        self.gate = Gate("modbus tcp", config.allowed_clients, config.max_connections,
+        self.gate = Gate(f"modbus {self.what}", config.allowed_clients, config.max_connections,
                          config.idle_timeout_s, config.max_requests_per_s,
                          config.max_total_requests_per_s)
 
@@ -227,16 +227,14 @@ class ModbusTcpOutput(ModbusOutput):
         return serve_unit(server, device)
 
 
-class ModbusTlsOutput(ModbusOutput):
-    """``[outputs.modbus_tls]``: Modbus/TCP Security with mutual certificate authentication."""
+class ModbusTlsOutput(ModbusTcpOutput):
+    """``[outputs.modbus_tls]``: Modbus/TCP Security with mutual certificate authentication, and
+    the TCP server's connection gate."""
 
     what = "tls"
 
     def __init__(self, config: ModbusTlsConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        self.gate = Gate("modbus tls", config.allowed_clients, config.max_connections,
-                         config.idle_timeout_s, config.max_requests_per_s,
-                         config.max_total_requests_per_s)
         self.sslctx = tls_context(config, self.gate)
 
     async def _make_server(self) -> Any:
