@@ -12,6 +12,7 @@ method sees every frame from the first (background learning) and is timed on all
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -155,7 +156,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         figures["report"].append(f"cdnet: {args.cdnet} not found, skipped")
     if args.sim_frames > 0:
         jobs += [(_sim_job, args.sim_frames, args.sim_seed, size, methods) for size in sizes]
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+    # spawn, not fork: benchmarks run before this one (``bench all``) leave native threads
+    # (OpenCV, BLAS, servers) whose locks a forked child would inherit held, and hang
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=spawn) as pool:
         futures = [pool.submit(job[0], *job[1:]) for job in jobs]
         for future in futures:
             key, lines, results = future.result()
