@@ -122,10 +122,12 @@ class ModbusRtuConfig:
 class SerialConfig:
     """The sentence line: ``$FS<ID>,...*hh`` sentences on a serial port. ``estimators``: which
     ones (empty: all); ``rate_hz``: sentences of each estimator per second; ``system``: also
-    send the ``$FSSYS`` sentence."""
+    send the ``$FSSYS`` sentence. ``port = "pty"`` makes a pseudo-terminal instead of opening
+    a device (a simulated site); its path is logged and symlinked at ``link`` when given."""
 
     port: str
     baud: int = bounded(9600, low=300, high=4_000_000, help="bits per second")
     estimators: tuple[str, ...] = ()
     rate_hz: float = bounded(1.0, low=0.01, high=100.0, help="sentences per second per estimator")
     system: bool = True
+    link: str = ""

@@ -25,6 +25,7 @@ from appliance.estimator import OutputSpec, Result, Status
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.status import Snapshot
 from firmware_bridge.config import SerialConfig
+from firmware_bridge.ptyline import PtyLine
 
 __all__ = ["SerialConfig", "SerialOutput", "checksum", "grammar", "sentence"]
 
@@ -58,6 +59,7 @@ SYSTEM_FIELDS = (
     ("overruns", "", "ticks that overran"),
     ("estimator_errors", "", "estimator steps that raised"),
 )
+PTY = "pty"  # the port value that makes a pseudo-terminal
 DISABLED = Result({}, Status.DISABLED, 0.0, None, "disabled")
 FORBIDDEN = str.maketrans({c: "_" for c in ",*$\r\n!"})
 
@@ -150,8 +152,12 @@ class SerialOutput(Output):
         self._thread: threading.Thread | None = None
         self.sent = 0
         self.dropped = 0
+        self.pty_path = ""  # the reader's end when port = "pty"
+        self._pty: PtyLine | None = None
 
     def start(self) -> None:
+        if self.config.port == PTY:
+            self._open_pty()  # here, so a bad link is an error at start and the path is known
         self._thread = threading.Thread(target=self._run, name="serial-sentences", daemon=True)
         self._thread.start()
 
@@ -208,11 +214,20 @@ class SerialOutput(Output):
                 port.close()
 
     def _open(self) -> Any:
+        if self.config.port == PTY:
+            return self._pty if self._pty and self._pty.master >= 0 else self._open_pty()
         try:
             return serial.Serial(self.config.port, self.config.baud, write_timeout=1.0)
         except (serial.SerialException, OSError) as exc:
             log.error("serial sentences: cannot open %s: %s; retrying", self.config.port, exc)
             return None
+
+    def _open_pty(self) -> PtyLine:
+        self._pty = PtyLine(self.config.link)
+        self.pty_path = self._pty.path
+        log.info("serial sentences on pseudo-terminal %s%s", self.pty_path,
+                 f" (linked at {self.config.link})" if self.config.link else "")
+        return self._pty
 
     def _write(self, port: Any, data: bytes) -> bool:
         try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import time
 from functools import reduce
+from pathlib import Path
 
 from appliance.estimator import Status
 from simulator.pty import PtyPort
@@ -73,3 +74,23 @@ def test_docs_serial_md_shows_the_current_grammar(capsys):
     assert printed in docs, "docs/serial.md is stale: paste `fieldsense sentences` into it"
     for line in re.findall(r"^    (\$FS.*)$", docs, re.MULTILINE):  # the examples' checksums
         parse(line.encode() + b"\r\n")
+
+
+def test_pty_port_serves_sentences_at_its_link(tmp_path):
+    import serial
+
+    link = tmp_path / "sentences"
+    with running(f'[outputs.serial]\nport = "pty"\nlink = "{link}"\nrate_hz = 20.0\n') as app:
+        output = next(o for o in app.outputs if type(o).__name__ == "SerialOutput")
+        assert link.resolve() == Path(output.pty_path)
+        time.sleep(0.5)  # unread sentences pile up and are discarded, never block the writer
+        with serial.Serial(str(link), 9600, timeout=0.2) as reader:
+            reader.reset_input_buffer()
+            buffer = b""
+            deadline = time.monotonic() + 20.0
+            while buffer.count(b"\n") < 6 and time.monotonic() < deadline:
+                buffer += reader.read(4096)
+    assert not link.exists()  # removed with the output
+    lines = [line + b"\n" for line in buffer.split(b"\n")[1:-1]]  # the first may be cut
+    assert len(lines) >= 4
+    assert {parse(line)[0] for line in lines} >= {"FSSYS", "FSSCN"}
