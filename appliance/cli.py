@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "bench": "appliance.commands.bench",
     "simulate": "appliance.commands.simulate",
     "soak": "appliance.commands.soak",
+    "status": "appliance.commands.status",
     "gesture": "appliance.commands.gesture",
     "egomotion": "appliance.egomotion.cli",
     "illumination": "appliance.illumination.cli",

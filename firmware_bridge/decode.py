@@ -1,0 +1,49 @@
+"""Register values back into named values: the reading side of ``encode`` (status, soak checks).
+
+Each block is read whole in one request, so its values come from one tick. Conversion is
+pymodbus's own ``convert_from_registers``; labels turn state words back into names.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from pymodbus.client.mixin import ModbusClientMixin
+
+from firmware_bridge.regmap import Block, Field
+
+DATATYPES = {
+    "float32": ModbusClientMixin.DATATYPE.FLOAT32,
+    "int32": ModbusClientMixin.DATATYPE.INT32,
+    "uint32": ModbusClientMixin.DATATYPE.UINT32,
+    "int16": ModbusClientMixin.DATATYPE.INT16,
+    "uint16": ModbusClientMixin.DATATYPE.UINT16,
+}
+
+
+def value(fld: Field, registers: Sequence[int], word_order: str) -> float | int:
+    """One field from its registers (NaN for a missing float32)."""
+    order = "big" if word_order == "ABCD" or fld.registers == 1 else "little"
+    return ModbusClientMixin.convert_from_registers(list(registers), DATATYPES[fld.dtype], order)  # type: ignore[return-value]
+
+
+def decode_block(block: Block, registers: Sequence[int], word_order: str) -> dict[str, float | int]:
+    """``registers`` read from ``block.base`` on -> {field name without the block prefix: value}."""
+    if len(registers) < block.size:
+        raise ValueError(f"block {block.name}: {len(registers)} registers, needs {block.size}")
+    values = {}
+    for fld in block.fields:
+        at = fld.address - block.base
+        values[fld.name.removeprefix(f"{block.name}.")] = value(
+            fld, registers[at:at + fld.registers], word_order)
+    return values
+
+
+def label(fld: Field, number: float | int) -> str:
+    """The name a labelled field's value stands for (``2`` -> ``ok``), else the number."""
+    prefix = f"{int(number)}=" if not (isinstance(number, float) and math.isnan(number)) else None
+    for text in fld.labels:
+        if prefix and text.startswith(prefix):
+            return text[len(prefix):]
+    return str(number)
