@@ -27,6 +27,7 @@ from drivers.samples import Sample
 
 log = logging.getLogger("fieldsense.loop")
 WINDOW = 1000  # samples kept for percentiles
+CLOCK_STEP_S = 1.0  # wall minus monotonic moving by more than this between ticks: a clock step
 
 
 def percentile(values: Iterable[float], q: float) -> float:
@@ -105,6 +106,10 @@ class Loop:
         self._percentiles_at = float("-inf")
         self._latest: dict[str, Result] = {}
         self.state = ApplianceState.STARTING
+        self.clock_step_s = CLOCK_STEP_S
+        self.clock_steps = 0
+        self.last_clock_step_s = 0.0
+        self._wall_offset: float | None = None
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -141,6 +146,7 @@ class Loop:
     def tick(self, due: float) -> Snapshot:
         """Run one tick scheduled at ``due``; returns what was published."""
         began = self.clock.now()
+        self._check_wall_step(began)
         self.jitters.append(max(0.0, began - due))
         self.tick_starts.append(began)
         published: dict[str, Result] = {}
@@ -222,6 +228,36 @@ class Loop:
             runner.last_result = result
         return result
 
+    def _check_wall_step(self, now: float) -> None:
+        """Count and log a step of the wall clock against the monotonic one (an NTP step); the
+        schedule runs on the monotonic clock, so only timestamps move with it."""
+        offset = self.clock.wall() - now
+        previous, self._wall_offset = self._wall_offset, offset
+        if previous is None or abs(offset - previous) <= self.clock_step_s:
+            return
+        self.clock_steps += 1
+        self.last_clock_step_s = offset - previous
+        log.warning("clock: the wall clock stepped by %+.3f s at tick %d (step %d); the loop keeps "
+                    "its schedule on the monotonic clock, timestamps follow the new wall time",
+                    self.last_clock_step_s, self.executed, self.clock_steps)
+
+    def counters(self) -> dict[str, int]:
+        """Fault counters: the loop's clock steps, plus the ``counters()`` of every output and
+        device that has them (summed by name)."""
+        totals = {"clock_steps": self.clock_steps}
+        for source in (*self.outputs, *self.devices.values()):
+            method = getattr(source, "counters", None)
+            if method is None:
+                continue
+            try:
+                values = method()
+            except Exception as exc:  # a counter must never stop the tick
+                log.error("counters of %s failed: %s", type(source).__name__, exc)
+                continue
+            for name, value in values.items():
+                totals[name] = totals.get(name, 0) + int(value)
+        return totals
+
     def _skip(self, now: float, due: float) -> None:
         """Late for the next deadline: skip every slot whose deadline has passed."""
         self.overruns += 1
@@ -250,5 +286,5 @@ class Loop:
             target_rate_hz=self.rate_hz, worst_tick_ms=worst * 1e3, p99_tick_ms=p99 * 1e3,
             jitter_p99_ms=jitter * 1e3, overruns=self.overruns, skipped_ticks=self.skipped,
             estimator_errors=sum(r.errors for r in self.runners), devices=devices,
-            estimators=estimators,
+            estimators=estimators, counters=self.counters(),
         )

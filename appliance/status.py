@@ -51,6 +51,8 @@ class SystemStatus:
     estimator_errors: int
     devices: tuple[DeviceStatus, ...]
     estimators: tuple[EstimatorStats, ...]
+    # fault counters by name (clock steps, outputs' and devices' own counters; see Loop.counters)
+    counters: Mapping[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
