@@ -22,7 +22,7 @@ from appliance.status import Snapshot
 from drivers.base import DeviceState
 from firmware_bridge.config import COMMAND_BASE, ModbusConfig
 from firmware_bridge.encode import Encoder, Published
-from firmware_bridge.regmap import Command, CommandResult, FaultBit, RegisterMap
+from firmware_bridge.regmap import COUNTER_FAULTS, Command, CommandResult, FaultBit, RegisterMap
 
 log = logging.getLogger("fieldsense.bridge")
 READ_CODES = (3, 4, 23)
@@ -42,6 +42,11 @@ def current_faults(snapshot: Snapshot, previous: Snapshot | None) -> int:
             bits |= FaultBit.ESTIMATOR_ERROR
         if system.overruns > previous.system.overruns:
             bits |= FaultBit.OVERRUN
+        if sum(d.reconnects for d in system.devices) > sum(d.reconnects for d in previous.system.devices):
+            bits |= FaultBit.DEVICE_RECONNECT
+        for name, bit in COUNTER_FAULTS.items():
+            if system.counters.get(name, 0) > previous.system.counters.get(name, 0):
+                bits |= bit
     if any(d.state != DeviceState.OK for d in system.devices):
         bits |= FaultBit.DEVICE_NOT_OK
     if system.state.name == "DEGRADED":

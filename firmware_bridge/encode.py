@@ -113,6 +113,10 @@ class Encoder:
             "skipped": system.skipped_ticks, "estimator_errors": system.estimator_errors,
             "rejected": state.rejected,
         }
+        counters = {"device_reconnects": sum(d.reconnects for d in system.devices),
+                    **system.counters}
+        for name, value in counters.items():
+            values[f"counter:{name}"] = value
         for index, device in enumerate(system.devices[:len(self.map.devices)]):
             values[f"device:{index}"] = int(device.state)
         return values

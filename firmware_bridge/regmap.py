@@ -66,6 +66,23 @@ class FaultBit:
     OVERRUN = 2
     DEVICE_NOT_OK = 4
     DEGRADED = 8
+    CLOCK_STEP = 16  # the wall clock stepped (NTP)
+    OUTPUT_ERROR = 32  # an output failed to write (disk full) or dropped lines
+    MODBUS_THROTTLED = 64  # a Modbus client went over its request rate
+    MODBUS_MALFORMED = 128  # a Modbus client sent a malformed frame
+    LINE_NOISE = 256  # a serial device sent bytes that were not records (skipped, resynced)
+    DEVICE_RECONNECT = 512  # a device was reopened
+
+
+# counter (SystemStatus.counters key) -> the fault bit latched when it grows between ticks
+COUNTER_FAULTS: dict[str, int] = {
+    "clock_steps": FaultBit.CLOCK_STEP,
+    "output_write_errors": FaultBit.OUTPUT_ERROR,
+    "output_lines_dropped": FaultBit.OUTPUT_ERROR,
+    "modbus_throttled": FaultBit.MODBUS_THROTTLED,
+    "modbus_malformed": FaultBit.MODBUS_MALFORMED,
+    "serial_skipped_bytes": FaultBit.LINE_NOISE,
+}  # DEVICE_RECONNECT: from the devices' own reconnect counts
 
 
 @dataclass(frozen=True, slots=True)
@@ -151,8 +168,10 @@ SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...
     ("map_version", "uint16", "", 0, 65535, "layout rules version (this document)", "map_version", ()),
     ("heartbeat", "uint16", "", 0, 65535, "loop ticks executed, wraps at 65536", "heartbeat", ()),
     ("appliance_state", "uint16", "", 0, 3, "appliance state", "state", _labels(ApplianceState)),
-    ("fault_flags", "uint16", "", 0, 15, "latched faults since the last acknowledge: "
-     "1 estimator error, 2 loop overrun, 4 device not OK, 8 degraded", "faults", ()),
+    ("fault_flags", "uint16", "", 0, 1023, "latched faults since the last acknowledge: "
+     "1 estimator error, 2 loop overrun, 4 device not OK, 8 degraded, 16 clock step, "
+     "32 output write error or lines dropped, 64 Modbus client throttled, 128 malformed Modbus "
+     "frame, 256 serial line noise, 512 device reconnected", "faults", ()),
     ("map_id", "uint16", "", 0, 65535, "CRC-16/CCITT of this map's layout: changes when any "
      "address moves", "map_id", ()),
     ("device_count", "uint16", "", 0, MAX_DEVICES, "devices configured", "device_count", ()),
@@ -171,6 +190,22 @@ SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...
      "estimator_errors", ()),
     ("commands_rejected", "uint32", "", 0, 2**32 - 1, "command writes refused as ILLEGAL "
      "DATA VALUE (this server)", "rejected", ()),
+    ("clock_steps", "uint16", "", 0, 65535, "wall-clock steps (NTP) detected by the loop, "
+     "saturates", "counter:clock_steps", ()),
+    ("device_reconnects", "uint16", "", 0, 65535, "device reopenings after a failure or stall, "
+     "all devices, saturates", "counter:device_reconnects", ()),
+    ("serial_skipped_bytes", "uint32", "", 0, 2**32 - 1, "bytes of serial devices skipped as "
+     "line noise while resynchronising", "counter:serial_skipped_bytes", ()),
+    ("output_lines_held", "uint16", "", 0, 65535, "JSON-lines records waiting to be written "
+     "(now; saturates)", "counter:output_lines_held", ()),
+    ("output_write_errors", "uint16", "", 0, 65535, "failed output writes (disk full, ...), "
+     "saturates", "counter:output_write_errors", ()),
+    ("output_lines_dropped", "uint32", "", 0, 2**32 - 1, "JSON-lines records dropped because "
+     "the queue was full", "counter:output_lines_dropped", ()),
+    ("modbus_throttled", "uint32", "", 0, 2**32 - 1, "Modbus TCP requests over a rate limit "
+     "(delayed), all servers", "counter:modbus_throttled", ()),
+    ("modbus_malformed", "uint32", "", 0, 2**32 - 1, "malformed Modbus TCP frames (bad MBAP "
+     "header or length, unknown function, truncated), all servers", "counter:modbus_malformed", ()),
 )
 
 HEADER: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...]], ...] = (
