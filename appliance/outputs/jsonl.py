@@ -1,8 +1,9 @@
 """``[outputs.jsonl]``: every published result as one JSON object per line, to a file or stdout.
 
 A writer thread does the I/O so a slow disk or pipe never stalls the loop. Each batch of lines
-is written with one ``os.write``; a failed write (disk full) is cut back to the last complete
-line, so the file never holds half a record, and writing resumes when space returns.
+is written with one ``os.write``; a failed write (disk full) is cut back to where it began, so
+the file never holds half a record; lines wait in the bounded queue meanwhile, and the writer
+reopens its path and writes them when space returns (see ``JsonlOutput``).
 """
 
 from __future__ import annotations
@@ -14,12 +15,14 @@ import os
 import queue
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 
+from appliance.errors import OutputError
 from appliance.estimator import Result
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.status import Snapshot
@@ -82,22 +85,45 @@ def result_record(name: str, tick: int, result: Result, extras: bool = False) ->
 
 
 class JsonlOutput(Output):
+    """Lines wait in a bounded queue (one record an item) for the writer thread. A write that
+    fails (ENOSPC, EIO) is cut back to where it began, so no line is ever torn; the writer then
+    keeps the failed batch, stops taking lines from the queue (which holds what the loop goes on
+    publishing, up to ``queue_size``; beyond it lines are dropped and counted), reopens its path
+    and retries every ``RETRY_S`` s. Before each write it also reopens the path when the path
+    names another file than the one open (log rotation, a remounted disk)."""
+
+    RETRY_S = 0.5
+    BATCH = 4096  # lines at most per write
+
     def __init__(self, config: JsonlConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        self._queue: queue.Queue[str | None] = queue.Queue(maxsize=config.queue_size)
+        self._queue: queue.Queue[str] = queue.Queue(maxsize=config.queue_size)
         self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
         self._fd: int | None = None
+        self._file_id: tuple[int, int] | None = None  # (st_dev, st_ino) of the open file
         self._last_system = float("-inf")
+        self._failing_since: float | None = None
+        self._pending_lines = 0
+        self._dropped_at_failure = 0
         self.dropped = 0
         self.write_errors = 0
         self.written = 0
+
+    def counters(self) -> dict[str, int]:
+        """Fault counters for the status registers (see ``Loop.counters``)."""
+        return {"output_lines_held": self._queue.qsize() + self._pending_lines,
+                "output_write_errors": self.write_errors, "output_lines_dropped": self.dropped}
 
     def start(self) -> None:
         if self.config.path == "-":
             self._fd = sys.stdout.fileno()
         else:
-            flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND
-            self._fd = os.open(self.config.path, flags, 0o644)
+            try:
+                self._open()
+            except OSError as exc:
+                raise OutputError(f"outputs.jsonl.path: cannot open {self.config.path}: "
+                                  f"{exc.strerror}") from exc
         self._thread = threading.Thread(target=self._write_loop, name="jsonl-writer", daemon=True)
         self._thread.start()
 
@@ -112,60 +138,129 @@ class JsonlOutput(Output):
         if interval > 0 and snapshot.system.uptime_s - self._last_system >= interval:
             self._last_system = snapshot.system.uptime_s
             lines.append(json.dumps(self._system_record(snapshot), separators=(",", ":")))
-        if lines:
+        for index, line in enumerate(lines):
             try:
-                self._queue.put_nowait("\n".join(lines) + "\n")
+                self._queue.put_nowait(line + "\n")
             except queue.Full:
-                self.dropped += len(lines)
+                self._drop(len(lines) - index)
+                return
 
     def close(self) -> None:
+        """Write what is queued (one last attempt when failing), then stop; safe twice."""
         if self._thread is None:
             return
-        self._queue.put(None)
+        self._stop.set()
         self._thread.join(timeout=10.0)
         self._thread = None
         if self._fd is not None and self.config.path != "-":
-            os.close(self._fd)
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
         self._fd = None
 
+    def _drop(self, lines: int) -> None:
+        self.dropped += lines
+        if self.dropped == lines or self.dropped // 1000 != (self.dropped - lines) // 1000:
+            self.log.error("jsonl %s: queue full (%d lines held): %d lines dropped so far",
+                           self.config.path, self.config.queue_size, self.dropped)
+
+    # ---- writer thread
     def _write_loop(self) -> None:
         pending = b""
         while True:
-            try:
-                item = self._queue.get(timeout=1.0 if pending else None)
-            except queue.Empty:
-                item = ""
-            if item is None:
-                if pending:
-                    self._write(pending)
-                return
-            pending += item.encode()
-            if self._write(pending):
-                pending = b""
+            if not pending:
+                batch = self._take()
+                if not batch:
+                    if self._stop.is_set():
+                        return
+                    continue
+                pending = "".join(batch).encode()
+                self._pending_lines = len(batch)
+            pending = self._write(pending)
+            self._pending_lines = pending.count(b"\n")
+            if pending:
+                if self._stop.is_set():  # closing while the disk is still full
+                    lost = self._pending_lines + self._queue.qsize()
+                    self.dropped += lost
+                    self.log.error("jsonl %s: closing while writes fail: %d lines not written",
+                                   self.config.path, lost)
+                    return
+                self._stop.wait(self.RETRY_S)
 
-    def _write(self, data: bytes) -> bool:
-        assert self._fd is not None
+    def _take(self) -> list[str]:
+        try:
+            batch = [self._queue.get(timeout=0.1)]
+        except queue.Empty:
+            return []
+        with contextlib.suppress(queue.Empty):
+            while len(batch) < self.BATCH:
+                batch.append(self._queue.get_nowait())
+        return batch
+
+    def _open(self) -> None:
+        flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND
+        fd = os.open(self.config.path, flags, 0o644)
+        old, self._fd = self._fd, fd
+        info = os.fstat(fd)
+        self._file_id = (info.st_dev, info.st_ino)
+        if old is not None:
+            with contextlib.suppress(OSError):
+                os.close(old)
+
+    def _reopen_if_moved(self) -> None:
+        """Reopen after a failure, or when the path now names another file."""
+        if self._failing_since is None and self._fd is not None:
+            try:
+                info = os.stat(self.config.path)
+                if (info.st_dev, info.st_ino) == self._file_id:
+                    return
+            except OSError:
+                pass  # gone: reopening creates it
+            self.log.info("jsonl %s: the path names another file now; reopening it", self.config.path)
+        self._open()
+
+    def _write(self, data: bytes) -> bytes:
+        """Write ``data``; returns what is still to be written (b"" when all went out)."""
+        view = memoryview(data)
         start = None
         try:
             if self.config.path != "-":
-                start = os.lseek(self._fd, 0, os.SEEK_END)
-            view = memoryview(data)
+                self._reopen_if_moved()
+                start = os.lseek(self._fd, 0, os.SEEK_END)  # type: ignore[arg-type]
             while view:
-                view = view[os.write(self._fd, view):]
-            self.written += data.count(b"\n")
-            return True
+                view = view[os.write(self._fd, view):]  # type: ignore[arg-type]
         except OSError as exc:
-            self.write_errors += 1
-            if self.write_errors == 1 or self.write_errors % 100 == 0:
-                self.log.error("jsonl %s: write failed (%s); holding %d bytes",
-                               self.config.path, exc.strerror, len(data))
-            if start is not None:
-                with contextlib.suppress(OSError):
+            return self._failed(data, view, start, exc)
+        self.written += data.count(b"\n")
+        if self._failing_since is not None:
+            self.log.warning("jsonl %s: writing again after %.1f s; %d held lines going out, %d "
+                             "dropped while failing", self.config.path,
+                             time.monotonic() - self._failing_since,
+                             data.count(b"\n") + self._queue.qsize(),
+                             self.dropped - self._dropped_at_failure)
+            self._failing_since = None
+        return b""
+
+    def _failed(self, data: bytes, rest: memoryview, start: int | None, exc: OSError) -> bytes:
+        """Cut a failed write back to whole lines; what is returned is retried later."""
+        self.write_errors += 1
+        if self._failing_since is None:
+            self._failing_since = time.monotonic()
+            self._dropped_at_failure = self.dropped
+            self.log.error("jsonl %s: write failed (%s); holding lines in the queue (room for %d) "
+                           "and retrying every %.1f s", self.config.path, exc.strerror or exc,
+                           self.config.queue_size, self.RETRY_S)
+        if start is not None and self._fd is not None:
+            try:
+                if os.fstat(self._fd).st_size > start:
                     os.ftruncate(self._fd, start)
-            if len(data) > 16 * 1024 * 1024:
-                self.dropped += data.count(b"\n")
-                return True
-            return False
+                return data
+            except OSError:
+                pass  # not a regular file (/dev/full): nothing of it was kept
+            if len(rest) == len(data) or start is None:
+                return data
+        done = len(data) - len(rest)  # a pipe took part of it: finish that line, no repeat
+        self.written += data[:done].count(b"\n")
+        return bytes(rest)
 
     @staticmethod
     def _system_record(snapshot: Snapshot) -> dict[str, Any]:

@@ -66,3 +66,55 @@ def test_extras_are_written_with_images_as_png(tmp_path):
     png = base64.b64decode(extra["labels"]["data"])
     decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
     assert np.array_equal(decoded, labels)
+
+
+def _point(link, target) -> None:
+    """Repoint a symlink in one rename (what the fault suite does to the output path)."""
+    import os
+
+    os.symlink(target, f"{link}.new")
+    os.replace(f"{link}.new", link)
+
+
+def test_a_full_disk_holds_lines_and_writes_them_when_space_returns(tmp_path):
+    real, link = tmp_path / "real.jsonl", tmp_path / "out.jsonl"
+    link.symlink_to(real)
+    output = JsonlOutput(JsonlConfig(path=str(link), queue_size=100), None)
+    output.start()
+    try:
+        for tick in range(10):
+            output.publish(snapshot(tick))
+        assert wait_for(lambda: output.written == 10)
+        _point(link, "/dev/full")  # a real ENOSPC on the next write
+        for tick in range(10, 40):
+            output.publish(snapshot(tick))
+        assert wait_for(lambda: output.write_errors >= 1)
+        assert output.counters()["output_lines_held"] >= 1
+        _point(link, real)
+        assert wait_for(lambda: output.written == 40)
+    finally:
+        output.close()
+    ticks = [json.loads(line)["tick"] for line in real.read_text().splitlines()]
+    assert ticks == list(range(40))
+    assert output.counters() == {"output_lines_held": 0, "output_write_errors":
+                                 output.write_errors, "output_lines_dropped": 0}
+
+
+def test_lines_beyond_the_queue_are_dropped_and_counted(tmp_path):
+    real, link = tmp_path / "real.jsonl", tmp_path / "out.jsonl"
+    link.symlink_to("/dev/full")
+    output = JsonlOutput(JsonlConfig(path=str(link), queue_size=5), None)
+    output.start()
+    try:
+        output.publish(snapshot(0))
+        assert wait_for(lambda: output.write_errors >= 1)  # tick 0 is the batch being retried
+        for tick in range(1, 20):
+            output.publish(snapshot(tick))
+        assert output.dropped == 14
+        _point(link, real)
+        assert wait_for(lambda: output.written == 6)
+    finally:
+        output.close()
+    lines = real.read_text().splitlines(keepends=True)
+    assert all(line.endswith("\n") for line in lines)
+    assert [json.loads(line)["tick"] for line in lines] == list(range(6))
