@@ -28,6 +28,7 @@ BAUDS = (2400, 4800, 9600, 19200, 38400, 57600, 115200)
 STATUS_LEN = 55
 READ_WINDOW_S = 0.2  # _read returns None after this long without a record
 MAX_JUNK_BYTES = 8192  # this many bytes without one record: re-run the start-up
+CLEAN_AFTER_S = 1.0  # line noise is over after this long (device clock) without skipped bytes
 
 
 def _baud(text: str) -> int:
@@ -71,6 +72,28 @@ class FastrakTracker(Tracker):
         self._serial: serial.Serial | None = None
         self._batches = 0
         self._junk = 0  # bytes read since the last record
+        self._noise_since: float | None = None  # device clock time of the first skipped byte
+        self._noise_last = 0.0
+        self._noise_from = 0  # skipped_bytes when the noise began
+
+    def counters(self) -> dict[str, int]:
+        """Fault counters for the status registers (see ``appliance.loop.Loop.counters``)."""
+        return {"serial_skipped_bytes": self.framer.stats.skipped_bytes}
+
+    def _watch_noise(self, skipped_before: int) -> None:
+        """Log once when bytes that are not records arrive and once when the line is clean."""
+        stats, now = self.framer.stats, self.clock.now()
+        if stats.skipped_bytes > skipped_before:
+            self._noise_last = now
+            if self._noise_since is None:
+                self._noise_since, self._noise_from = now, skipped_before
+                self.log.warning("device %s (%s): line noise: bytes that are not records, "
+                                 "resynchronising on record headers", self.name, self.port_path)
+        elif self._noise_since is not None and now - self._noise_last > CLEAN_AFTER_S:
+            self.log.warning("device %s (%s): line clean again after %.1f s; %d bytes skipped, "
+                             "records parse", self.name, self.port_path, self._noise_last -
+                             self._noise_since, stats.skipped_bytes - self._noise_from)
+            self._noise_since = None
 
     # -- open / close -----------------------------------------------------------------------
     def _open(self) -> None:
@@ -183,6 +206,7 @@ class FastrakTracker(Tracker):
                 continue
             skipped = self.framer.stats.skipped_bytes
             records = self.framer.feed(data, self.clock.wall())
+            self._watch_noise(skipped)
             self._junk = 0 if records else self._junk + len(data)
             if self._junk > MAX_JUNK_BYTES:
                 self._junk = 0

@@ -220,6 +220,10 @@ class ModbusTcpOutput(ModbusOutput):
                          config.idle_timeout_s, config.max_requests_per_s,
                          config.max_total_requests_per_s)
 
+    def counters(self) -> dict[str, int]:
+        """Fault counters for the status registers (see ``Loop.counters``)."""
+        return {"modbus_throttled": self.gate.throttled, "modbus_malformed": self.gate.malformed}
+
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
         server = GatedTcpServer(device, address=(self.config.bind, self.config.port))

@@ -7,10 +7,10 @@ and ``O<n>`` (output lists), ``^Y`` (power-on defaults); other known parameteris
 accepted and ignored, unknown ones answer an error record. Bytes go out no faster than the baud
 rate allows (10 bits a byte); a cycle that does not fit the wire is discarded, like the tracker.
 
-Faults (``inject(kind, seconds)``): ``garbage`` (random bytes between records), ``drop`` (bytes of
-records lost at random), ``stall`` (nothing sent), ``disconnect`` (the cable is pulled: the pty is
-hung up, and re-created when the fault ends; ``link`` is a symlink that follows it, like a udev
-``/dev/serial/by-id`` name).
+Faults (``inject(kind, seconds)``, timed on ``fault_clock``, real time by default): ``garbage``
+(random bytes between records), ``drop`` (bytes of records lost at random), ``stall`` (nothing
+sent), ``disconnect`` (the cable is pulled: the pty is hung up, and re-created when the fault ends;
+``link`` is a symlink that follows it, like a udev ``/dev/serial/by-id`` name).
 """
 
 from __future__ import annotations
@@ -58,8 +58,10 @@ class FastrakEmulator:
 
     def __init__(self, source: PoseSource = still_source, *, link: str | None = None,
                  baud: int = 115200, rate_hz: float = CYCLE_HZ, seed: int = 0,
-                 stations_present: tuple[int, ...] = (1, 2, 3, 4), drop_probability: float = 0.01) -> None:
+                 stations_present: tuple[int, ...] = (1, 2, 3, 4), drop_probability: float = 0.01,
+                 fault_clock: Callable[[], float] = time.monotonic) -> None:
         self.source = source
+        self.fault_clock = fault_clock  # fault windows run on this (the appliance's clock in sim://)
         self.port = PtyPort()
         self.link = link
         self.baud = baud
@@ -111,10 +113,10 @@ class FastrakEmulator:
         if kind not in FAULT_KINDS:
             raise ValueError(f"fault {kind!r} is not one of {', '.join(FAULT_KINDS)}")
         with self._lock:
-            self._faults.append((kind, time.monotonic() + duration_s))
+            self._faults.append((kind, self.fault_clock() + duration_s))
 
     def active(self, kind: str) -> bool:
-        now = time.monotonic()
+        now = self.fault_clock()
         with self._lock:
             return any(k == kind and now < end for k, end in self._faults)
 

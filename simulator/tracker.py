@@ -112,7 +112,8 @@ class SimTracker(FastrakTracker):
             self._link_dir = tempfile.TemporaryDirectory(prefix="fieldsense-fastrak-")
             self.emulator = FastrakEmulator(self.scene.render, link=str(Path(self._link_dir.name) / "tty"),
                                             rate_hz=self.scene.fps, baud=self.options["baud"],
-                                            seed=self.options["seed"]).start()
+                                            seed=self.options["seed"],
+                                            fault_clock=self.clock.now).start()
             self.port_path = self.emulator.path
             self._started_at = self.clock.now()
         super()._open()
