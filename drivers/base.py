@@ -96,6 +96,7 @@ class Device(ABC):
         self._errors = 0
         self._last_error = ""
         self._last_sample_at: float | None = None
+        self._stalled_since: float | None = None  # set (and logged) once a stall is seen
         self._closed = False
 
     # -- public -----------------------------------------------------------------------------
@@ -253,6 +254,7 @@ class Device(ABC):
                 self._note_error(f"unexpected {type(exc).__name__}: {exc}", DeviceState.RECONNECTING)
                 return False
             if sample is None:
+                self._watch_stall(opened_at)
                 if self._stalled_too_long(opened_at):
                     self._note_error("no sample, reopening", DeviceState.RECONNECTING)
                     return False
@@ -262,7 +264,19 @@ class Device(ABC):
                 self._samples += 1
                 self._last_sample_at = self.clock.now()
                 self._fresh.notify_all()
+            if self._stalled_since is not None:
+                self.log.warning("device %s (%s): samples again after %.1f s stalled", self.name,
+                                 self.url.text, self._last_sample_at - self._stalled_since)
+                self._stalled_since = None
         return False
+
+    def _watch_stall(self, opened_at: float) -> None:
+        """Log once when no sample has come for ``stall_timeout_s`` (the state reads STALLED)."""
+        last = self._last_sample_at if self._last_sample_at is not None else opened_at
+        if self._stalled_since is None and self.clock.now() - last > self.supervision.stall_timeout_s:
+            self._stalled_since = last
+            self.log.warning("device %s (%s): no sample for %.1f s: stalled", self.name, self.url.text,
+                             self.clock.now() - last)
 
     def _stalled_too_long(self, opened_at: float) -> bool:
         limit = self.supervision.reconnect_after_s
