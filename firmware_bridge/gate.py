@@ -164,7 +164,7 @@ class GatedHandler(ServerRequestHandler):
         self._last_data = time.monotonic()
         if gate is None:
             return
-        peer = transport.get_extra_info("peername")
+        peer = self._peer_name = transport.get_extra_info("peername")
         reason = gate.refusal(peer)
         if reason:
             gate.refuse(peer, reason)
@@ -205,7 +205,7 @@ class GatedHandler(ServerRequestHandler):
         return check
 
     def _peer(self) -> Any:
-        return self.transport.get_extra_info("peername") if self.transport is not None else "?"
+        return getattr(self, "_peer_name", "?")
 
     def _drop(self, gate: Gate, problem: str) -> None:
         gate.note_malformed(self._peer(), problem, "connection closed")

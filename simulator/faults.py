@@ -2,11 +2,17 @@
 
 Schedule them in the URL, ``faults=stall@5:2,disconnect@10:3,garbage@20:1`` (kind @ seconds
 after the device first opens : seconds it lasts), or inject them at run time with ``inject``.
+
+Also faults from the network side for the fault suite (``appliance.faultsuite``): a Modbus TCP
+client that floods requests, and malformed Modbus TCP frames.
 """
 
 from __future__ import annotations
 
+import socket
+import struct
 import threading
+import time
 from dataclasses import dataclass
 
 from appliance.clock import Clock
@@ -67,3 +73,86 @@ class FaultPlan:
         with self._lock:
             return any(f.kind == kind and f.start_s <= elapsed < f.start_s + f.duration_s
                        for f in self._faults)
+
+
+# ---- faults of the network side: a Modbus TCP client that floods, one that sends bad frames
+
+
+class ModbusFlood:
+    """A Modbus TCP client (pymodbus) reading as fast as it can for ``seconds`` of real time,
+    in a thread: ``start()``, then ``join()``; counts replies and failed requests."""
+
+    def __init__(self, host: str, port: int, unit: int = 1, seconds: float = 2.0) -> None:
+        self.host, self.port, self.unit, self.seconds = host, port, unit, seconds
+        self.replies = 0
+        self.failures = 0
+        self.elapsed_s = 0.0
+        self._thread = threading.Thread(target=self._run, name="fault-modbus-flood", daemon=True)
+
+    def start(self) -> ModbusFlood:
+        self._thread.start()
+        return self
+
+    def done(self) -> bool:
+        return not self._thread.is_alive()
+
+    def join(self) -> None:
+        self._thread.join(timeout=self.seconds + 10.0)
+
+    def _run(self) -> None:
+        from pymodbus.client import ModbusTcpClient
+        from pymodbus.exceptions import ModbusException
+
+        client = ModbusTcpClient(self.host, port=self.port, timeout=2.0, retries=0)
+        began = time.monotonic()
+        try:
+            client.connect()
+            while time.monotonic() - began < self.seconds:
+                try:
+                    reply = client.read_input_registers(0, count=10, device_id=self.unit)
+                    self.replies += 0 if reply.isError() else 1
+                except ModbusException:
+                    self.failures += 1
+                    client.connect()
+        finally:
+            client.close()
+            self.elapsed_s = time.monotonic() - began
+
+
+def _mbap(transaction: int, protocol: int, length: int, unit: int) -> bytes:
+    return struct.pack(">HHHB", transaction, protocol, length, unit)
+
+
+def malformed_frames(unit: int = 1) -> dict[str, tuple[bytes, str]]:
+    """Bad Modbus TCP frames -> (bytes, what a sound server does): ``closed`` (it drops the
+    connection) or ``exception`` (it answers with an exception response)."""
+    read = bytes([4, 0, 0, 0, 1])  # read input registers 0..0
+    return {
+        "bad protocol id": (_mbap(1, 7, 1 + len(read), unit) + read, "closed"),
+        "bad length": (_mbap(2, 0, 0, unit) + read, "closed"),
+        "unknown function": (_mbap(3, 0, 2, unit) + bytes([0x41]), "exception"),
+        "truncated": ((_mbap(4, 0, 1 + len(read), unit) + read)[:9], "closed"),
+    }
+
+
+def send_malformed(host: str, port: int, unit: int = 1, wait_s: float = 3.0) -> dict[str, str]:
+    """Send each of ``malformed_frames`` on its own connection; frame name -> what happened
+    (``closed``, ``exception``, ``answered`` or ``no answer``)."""
+    outcomes = {}
+    for name, (frame, _) in malformed_frames(unit).items():
+        with socket.create_connection((host, port), timeout=wait_s) as sock:
+            sock.sendall(frame)
+            try:
+                reply = sock.recv(260)
+            except TimeoutError:
+                outcomes[name] = "no answer"
+                continue
+            except ConnectionResetError:
+                reply = b""
+            if not reply:
+                outcomes[name] = "closed"
+            elif len(reply) >= 9 and reply[7] & 0x80:
+                outcomes[name] = "exception"
+            else:
+                outcomes[name] = "answered"
+    return outcomes
