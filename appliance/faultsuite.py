@@ -180,7 +180,7 @@ class ModbusFloodStep(Step):
     "other client") goes on reading every tick and must be served throughout."""
 
     name = "modbus client floods requests"
-    log_words = ("request rate",)
+    log_words = ("request rate", "requests throttled")
 
     def __init__(self, seconds: float) -> None:
         self.lasts_s = seconds
@@ -199,9 +199,13 @@ class ModbusFloodStep(Step):
         return ""
 
     def recovered(self, run: FaultRun) -> str:
-        if not self.flood.done() or run.client_failures:
-            return ""
+        """Over once the flooder stopped and nothing was throttled for 1.2 s (the gate logs the
+        end of a flood after 1 s)."""
         grown = run.register("modbus_throttled") - self.throttled
+        if grown != getattr(self, "_last", None):
+            self._last, self._steady_since = grown, run.now()
+        if not self.flood.done() or run.client_failures or run.now() - self._steady_since < 1.2:
+            return ""
         rate = self.flood.replies / max(self.flood.elapsed_s, 1e-9)
         return (f"flood over: {self.flood.replies} replies to the flooder in {self.flood.elapsed_s:.1f} s "
                 f"({rate:.0f}/s, limit {run.server.gate.max_requests_per_s:g}/s), {grown} requests "
@@ -464,6 +468,7 @@ class FaultRun:
             logger.setLevel(old_level)
         if self.error is not None:
             raise self.error
+        self._collect_log()
         self.records.append(self._integrity())
         return self.records
 
@@ -569,6 +574,7 @@ class FaultRun:
             self._watch(now)
 
     def _inject(self, now: float) -> None:
+        self._collect_log()
         self.step = self.steps[self.index]
         self.flags_before = self.flags()
         self.injected_at, self.injected_wall = now, self.clock.wall()
@@ -600,13 +606,22 @@ class FaultRun:
         elif self.since_injection() > self.recover_timeout_s + step.lasts_s:
             self._finish(ok=False)
 
+    def _collect_log(self) -> None:
+        """The log lines of the fault that ended, up to the next injection: it is ok only when
+        the log told of it."""
+        record, self.open_record = getattr(self, "open_record", None), None
+        if record is None:
+            return
+        words = self.step.log_words
+        record["log"] = [text for _, text in self.log_lines[self.log_from:]
+                         if any(word in text for word in words) and log.name not in text][:8]
+        record["ok"] = record["ok"] and bool(record["log"])
+
     def _finish(self, ok: bool) -> None:
         step = self.step
         if not self.undone:
             step.undo(self)
             self.undone = True
-        lines = [text for _, text in self.log_lines[self.log_from:]
-                 if any(word in text for word in step.log_words) and log.name not in text]
         record = {
             "fault": step.name,
             "injected_at_s": round(self.injected_at, 3),
@@ -618,11 +633,12 @@ class FaultRun:
             "register_evidence": {"fault_flags_before": self.flags_before,
                                   "detected": self.detection,
                                   "recovered": self.recovery or getattr(step, "problem", "not recovered")},
-            "log": lines[:6],
+            "log": [],  # filled by _collect_log when the next fault begins
             "published_before": sum(1 for tick, _ in self.published if tick < self.injected_tick),
-            "ok": bool(ok and self.detection and lines),
+            "ok": bool(ok and self.detection),
         }
         self.records.append(record)
+        self.open_record = record
         level = logging.INFO if record["ok"] else logging.ERROR
         log.log(level, "fault suite: %r %s (detected after %s s, recovered after %s s)", step.name,
                 "ok" if record["ok"] else "FAILED", record["detected_after_s"], record["recovered_after_s"])

@@ -17,7 +17,7 @@ def test_every_fault_is_detected_reported_and_recovered_in_one_run(tmp_path):
     run = FaultRun(workdir=tmp_path)
     records = run.run()
     by_fault = {r["fault"]: r for r in records}
-    assert FAULTS <= set(by_fault)
+    assert set(by_fault) >= FAULTS
     for name in FAULTS:
         record = by_fault[name]
         assert record["ok"], record
