@@ -561,6 +561,7 @@ class FaultRun:
                 self._enter("settle")
         elif self.phase == "settle":
             if self.index >= len(self.steps):
+                self.blocks_check = self._check_blocks()
                 self.appliance.stop()
             elif waited >= self.settle_s and (self._all_ok() or waited > self.warmup_timeout_s):
                 self._acknowledge()
@@ -645,8 +646,41 @@ class FaultRun:
         self.index += 1
         self._enter("settle")
 
+    def _check_blocks(self) -> tuple[bool, str]:
+        """Every estimator block, read through Modbus at the end, holds the latest result the
+        loop published for it (status and data time): none was lost or reset by a fault."""
+        from pymodbus.exceptions import ModbusException
+
+        problems, checked = [], 0
+        for block in self.map.blocks[1:]:
+            result = self.snapshot.latest.get(block.name)
+            try:
+                reply = self.client.read_input_registers(block.base, count=block.size,
+                                                         device_id=self.unit)
+            except ModbusException as exc:
+                problems.append(f"{block.name}: read failed ({exc})")
+                continue
+            if reply.isError():
+                problems.append(f"{block.name}: read refused ({reply})")
+                continue
+            values = decode_block(block, reply.registers, self.map.word_order)
+            status = values[f"{block.name}.status"]
+            if result is None:
+                problems.append(f"{block.name}: never published")
+                continue
+            checked += 1
+            if status != int(result.status):
+                problems.append(f"{block.name}: status {status}, published {int(result.status)}")
+            elif result.data_time is not None and \
+                    values[f"{block.name}.data_time"] != int(result.data_time // 1):
+                problems.append(f"{block.name}: data_time {values[f'{block.name}.data_time']}, "
+                                f"published {result.data_time:.3f}")
+        return not problems, f"{checked} estimator blocks match the latest results" + \
+            (f"; {'; '.join(problems)}" if problems else "")
+
     def _integrity(self) -> dict[str, Any]:
-        """Every published result is in the JSON-lines file once, every line whole."""
+        """Every published result is in the JSON-lines file once, every line whole; the estimator
+        blocks hold the latest results."""
         data = self.jsonl_file.read_bytes()
         lines = data.split(b"\n")
         torn = lines[-1] != b""
@@ -664,10 +698,11 @@ class FaultRun:
         missing = [key for key in self.published if key not in seen]
         doubled = sum(1 for count in seen.values() if count > 1)
         dropped = self.jsonl.dropped
-        ok = not torn and not bad and not missing and not doubled and not dropped
+        blocks_ok, blocks = getattr(self, "blocks_check", (False, "registers not checked"))
+        ok = not torn and not bad and not missing and not doubled and not dropped and blocks_ok
         evidence = (f"{len(lines) - 1} lines, {bad} unparsable, torn tail: {torn}; "
                     f"{len(self.published)} published results, {len(missing)} missing, "
-                    f"{doubled} written twice, {dropped} dropped from the queue")
+                    f"{doubled} written twice, {dropped} dropped from the queue; Modbus: {blocks}")
         return {"fault": "integrity: published results kept", "injected_at_s": None,
                 "lasts_s": 0.0, "detected_after_s": None, "recovered_after_s": None,
                 "how_detected": "JSON-lines file read back after the run",

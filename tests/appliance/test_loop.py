@@ -206,3 +206,16 @@ def test_thread_worker_never_blocks_the_tick():
     finally:
         gate.set()
         loop.close()
+
+
+def test_a_wall_clock_step_is_counted_and_the_schedule_stays_monotonic():
+    from appliance.clock import SimClock
+    from appliance.loop import Loop
+
+    clock = SimClock()
+    loop = Loop(clock, 10.0, [], {})
+    loop.tick_hooks.append(lambda snap: clock.step_wall(-30.0) if snap.tick == 5 else None)
+    loop.run(duration=2.0)
+    assert loop.clock_steps == 1 and round(loop.last_clock_step_s) == -30
+    assert loop.executed == 20 and loop.skipped == 0
+    assert loop.system_status().counters["clock_steps"] == 1
