@@ -40,7 +40,7 @@ from appliance.outputs.jsonl import JsonlConfig, JsonlOutput
 from appliance.status import Snapshot
 from drivers.base import DeviceState
 from firmware_bridge.config import ModbusConfig, ModbusTcpConfig
-from firmware_bridge.encode import decode_block
+from firmware_bridge.decode import decode_block
 from firmware_bridge.servers import ModbusTcpOutput
 
 log = logging.getLogger("fieldsense.faultsuite")

@@ -29,14 +29,13 @@ def value(fld: Field, registers: Sequence[int], word_order: str) -> float | int:
 
 
 def decode_block(block: Block, registers: Sequence[int], word_order: str) -> dict[str, float | int]:
-    """``registers`` read from ``block.base`` on -> {field name without the block prefix: value}."""
+    """``registers`` read from ``block.base`` on -> {field name: value} (``system.heartbeat``)."""
     if len(registers) < block.size:
         raise ValueError(f"block {block.name}: {len(registers)} registers, needs {block.size}")
     values = {}
     for fld in block.fields:
         at = fld.address - block.base
-        values[fld.name.removeprefix(f"{block.name}.")] = value(
-            fld, registers[at:at + fld.registers], word_order)
+        values[fld.name] = value(fld, registers[at:at + fld.registers], word_order)
     return values
 
 

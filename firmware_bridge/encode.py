@@ -137,24 +137,3 @@ class Encoder:
         for name, value in result.values.items():
             values[f"value:{name}"] = value
         return values
-
-
-def value_of(registers: list[int], dtype: str, word_order: str) -> float | int:
-    """The value ``words`` encoded into ``registers`` (the inverse, for clients and checks)."""
-    if dtype in ("uint16", "int16"):
-        raw = registers[0]
-        return raw - 0x10000 if dtype == "int16" and raw & 0x8000 else raw
-    high, low = (registers[0], registers[1]) if word_order == "ABCD" else (registers[1], registers[0])
-    if dtype == "float32":
-        return struct.unpack(">f", struct.pack(">HH", high, low))[0]
-    raw = (high << 16) | low
-    return raw - 0x1_0000_0000 if dtype == "int32" and raw & 0x8000_0000 else raw
-
-
-def decode_block(block: Block, registers: list[int], word_order: str) -> dict[str, float | int]:
-    """Field name -> value for a block read whole from its base."""
-    values = {}
-    for fld in block.fields:
-        at = fld.address - block.base
-        values[fld.name] = value_of(registers[at:at + fld.registers], fld.dtype, word_order)
-    return values

@@ -19,12 +19,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     names = list(BENCHES) if args.name == "all" else [args.name]
+    args.json = args.json or "--json" in args.rest  # also after the name: bench NAME --json
     figures: dict[str, Any] = {}
     for name in names:
         module = importlib.import_module(BENCHES[name])
         parser = argparse.ArgumentParser(prog=f"fieldsense bench {name}", description=module.__doc__)
         module.add_arguments(parser)
-        own = parser.parse_args(args.rest if args.name != "all" else [])
+        rest = [a for a in args.rest if a != "--json"] if args.name != "all" else []
+        own = parser.parse_args(rest)
         figures[name] = module.run(own)
     if args.json:
         print(json.dumps(figures if len(names) > 1 else figures[names[0]], indent=2))

@@ -107,7 +107,9 @@ def _read(client: ModbusTcpClient, block: Block, unit: int, word_order: str,
     if reply.isError():
         raise StatusError(f"{where}: reading {block.name} (registers {block.base}.."
                           f"{block.base + block.size - 1}) answered {reply}")
-    return decode_block(block, reply.registers, word_order)
+    prefix = f"{block.name}."
+    return {name.removeprefix(prefix): v
+            for name, v in decode_block(block, reply.registers, word_order).items()}
 
 
 def _named_system(block: Block, values: dict[str, float | int], register_map: RegisterMap,
