@@ -81,6 +81,8 @@ class EyeScene:
             raise SimulatorError(f"eye scene: {self.width}x{self.height} is too small (min 32x24)")
         self.intrinsics = Intrinsics(float(device.get("fx", 200.0)), float(device.get("fy", 200.0)),
                                      self.width / 2, self.height / 2, self.width, self.height)
+        # subsamples per output pixel: 4 at 160 px wide, fewer on bigger frames (same detail per eye)
+        self.ss = max(1, min(SUPERSAMPLE, round(SUPERSAMPLE * 160 / self.width)))
         rng = np.random.default_rng(seed)
         self.schedule = GazeSchedule(rng, self.params)
         s = min(self.width, self.height)
@@ -99,14 +101,15 @@ class EyeScene:
         self._skin = self._texture(rng, 6, 12.0) + float(self.params.get("skin_dn", 140.0))
         self._iris_tex = rng.normal(0, 1, 72)
         self._lashes = rng.uniform(0, 1, (int(self.params.get("lashes", 28)), 3))
-        hs, ws = self.height * SUPERSAMPLE, self.width * SUPERSAMPLE
+        hs, ws = self.height * self.ss, self.width * self.ss
         yy, xx = np.mgrid[0:hs, 0:ws].astype(np.float32)
-        self._x = (xx + 0.5) / SUPERSAMPLE - 0.5  # output-pixel coordinates of each subsample
-        self._y = (yy + 0.5) / SUPERSAMPLE - 0.5
+        self._x = (xx + 0.5) / self.ss - 0.5  # output-pixel coordinates of each subsample
+        self._y = (yy + 0.5) / self.ss - 0.5
+        self._sclera = np.float32(self.params.get("sclera_dn", 175.0))
 
     def _texture(self, rng: np.random.Generator, cells: int, amplitude: float) -> np.ndarray:
         coarse = rng.normal(0, amplitude, (cells, cells)).astype(np.float32)
-        big = cv2.resize(coarse, (self.width * SUPERSAMPLE, self.height * SUPERSAMPLE),
+        big = cv2.resize(coarse, (self.width * self.ss, self.height * self.ss),
                          interpolation=cv2.INTER_CUBIC)
         return big
 
@@ -133,41 +136,56 @@ class EyeScene:
         return upper, np.maximum(bottom, upper)
 
     def render_clean(self, state: EyeState) -> tuple[np.ndarray, float]:
-        """The noiseless supersampled-then-averaged image, and the visible share of the pupil."""
-        x, y = self._x, self._y
+        """The noiseless supersampled-then-averaged image, and the visible share of the pupil.
+        Iris, pupil and glints are computed only inside their bounding boxes."""
         upper, lower = self._lids(state)
-        inside = (y > upper[None, :]) & (y < lower[None, :])
+        inside = (self._y > upper[None, :]) & (self._y < lower[None, :])
         image = self._skin.copy()
-        image[inside] = float(self.params.get("sclera_dn", 175.0))
+        image[inside] = self._sclera
         cx, cy, a, b, th = self.pupil(state)
         scale = self.iris_r / self.pupil_r
+        box = self._box(cx, cy, a * scale)
+        x, y, roi, seen = self._x[box], self._y[box], image[box], inside[box]
         iris_q, phi = _ellipse_q(x, y, cx, cy, a * scale, b * scale, th)
         k = (phi / (2 * np.pi) * len(self._iris_tex)).astype(int) % len(self._iris_tex)
         iris_dn = float(self.params.get("iris_dn", 85.0)) + 8 * self._iris_tex[k] + 15 * np.sqrt(iris_q)
-        iris = inside & (iris_q < 1)
-        image[iris] = iris_dn[iris]
+        iris = seen & (iris_q < 1)
+        roi[iris] = iris_dn[iris]
         pupil_q, _ = _ellipse_q(x, y, cx, cy, a, b, th)
         pupil_all = pupil_q < 1
-        pupil = pupil_all & inside
-        image[pupil] = float(self.params.get("pupil_dn", 25.0))
+        pupil = pupil_all & seen
+        roi[pupil] = float(self.params.get("pupil_dn", 25.0))
         visible = float(pupil.sum()) / max(float(pupil_all.sum()), 1.0)
+        radius = 0.06 * self.iris_r + 0.6
         for gx, gy in self.glint_offsets[: self.glints]:
             px, py = cx * 0.6 + self.width / 2 * 0.4 + gx, cy * 0.6 + self.height / 2 * 0.4 + gy
-            spot = (x - px) ** 2 + (y - py) ** 2 < (0.06 * self.iris_r + 0.6) ** 2
-            image[spot & inside] = 250.0
+            spot_box = self._box(px, py, radius)
+            sx, sy = self._x[spot_box], self._y[spot_box]
+            spot = (sx - px) ** 2 + (sy - py) ** 2 < radius**2
+            image[spot_box][spot & inside[spot_box]] = 250.0
         self._draw_lashes(image, upper)
-        small = cv2.resize(image, (self.width, self.height), interpolation=cv2.INTER_AREA)
+        small = image if self.ss == 1 else cv2.resize(image, (self.width, self.height),
+                                                      interpolation=cv2.INTER_AREA)
         if self.blur > 0:
             small = cv2.GaussianBlur(small, (0, 0), self.blur)
         return small, visible
 
+    def _box(self, cx: float, cy: float, radius: float) -> tuple[slice, slice]:
+        """Subsample rows and columns covering the disc of ``radius`` (output px) about (cx, cy)."""
+        ss, r = self.ss, radius + 1.0
+        rows = slice(max(0, int((cy - r) * ss)), max(0, math.ceil((cy + r + 1) * ss)))
+        cols = slice(max(0, int((cx - r) * ss)), max(0, math.ceil((cx + r + 1) * ss)))
+        return rows, cols
+
     def _draw_lashes(self, image: np.ndarray, upper: np.ndarray) -> None:
-        ws = self.width * SUPERSAMPLE
+        ss, ws = self.ss, self.width * self.ss
+        grow = self.width / 160 * ss / SUPERSAMPLE  # lashes keep their size relative to the eye
         for u, length, lean in self._lashes:
             col = int(ws * (0.15 + 0.7 * u))
-            y0 = upper[col] * SUPERSAMPLE
-            tip = (int(col + (lean - 0.5) * 6 * SUPERSAMPLE), int(y0 - (2 + 5 * length) * SUPERSAMPLE))
-            cv2.line(image, (col, int(y0)), tip, 45.0, max(1, SUPERSAMPLE // 2))
+            y0 = upper[col] * ss
+            tip = (int(col + (lean - 0.5) * 6 * SUPERSAMPLE * grow),
+                   int(y0 - (2 + 5 * length) * SUPERSAMPLE * grow))
+            cv2.line(image, (col, int(y0)), tip, 45.0, max(1, round(SUPERSAMPLE * grow / 2)))
 
     def render(self, t: float, index: int) -> np.ndarray:
         clean, _ = self.render_clean(self.schedule.state(t))
