@@ -28,6 +28,8 @@ SIM_OPTIONS = {
     "transport": Option(choice("direct", "depthai"), "direct",
                         "direct, or through a host-only depthai pipeline like an OAK"),
     "route": Option(str, None, "route of a scene that offers several (stereo: motorway, lab, pole)"),
+    "width": Option(non_negative_int, None, "image width (px) for scenes that take it (eye, stereo)"),
+    "height": Option(non_negative_int, None, "image height (px) for scenes that take it (eye, stereo)"),
 }
 
 
@@ -51,6 +53,9 @@ class SimulatedDevice:
         overrides = {"fps": self.options["fps"]} if self.options["fps"] else {}
         if self.options["route"]:
             overrides["route"] = self.options["route"]
+        for size in ("width", "height"):
+            if self.options.get(size):
+                overrides[size] = self.options[size]
         self.scene = scene_class(scenario.scene)(scenario, self.options["seed"], **overrides)
         self.faults = FaultPlan(self.clock, self.options["faults"])  # type: ignore[attr-defined]
         self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]
