@@ -10,6 +10,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import cv2
+import numpy as np
+
 from appliance.errors import EstimatorError
 from appliance.estimator import (
     CommandSpec,
@@ -40,6 +43,9 @@ class EyeParams:
     blink_min_frames: int = bounded(2, low=1, high=100, help="frames without a pupil that make a blink")
     prior_file: str = bounded("", help="shape prior JSON from 'fieldsense eye learn-prior' (optional)")
     gaze_file: str = bounded("", help="gaze calibration JSON from 'fieldsense eye calibrate-gaze'")
+    work_px: int = bounded(160, low=0, high=4096,
+                           help="eye regions wider than this (px) are scaled down to it (INTER_AREA) "
+                                "for the pupil search; results stay in frame pixels (0: never)")
 
 
 class EyeEstimator(Estimator):
@@ -100,13 +106,14 @@ class EyeEstimator(Estimator):
                 return self._missed(frame, "no eye region found on the face")
             grey = crop(grey, box, "frame")
             offset = (box[0], box[1])
+        grey, scale = self._working(grey)
         detection = self.tracker.track(grey)
         if not detection.found or detection.ellipse is None:
             return self._missed(frame, "no pupil (blink or miss)", detection.confidence)
         if self.missing >= self.params.blink_min_frames:
             self.blinks += 1
         self.missing = 0
-        e = detection.ellipse.shifted(*offset)
+        e = detection.ellipse.scaled(1.0 / scale).shifted(*offset)
         major, minor = e.axes_full
         values: dict[str, float | int] = {
             "found": 1, "pupil_x": e.cx, "pupil_y": e.cy, "axis_major": major, "axis_minor": minor,
@@ -114,6 +121,15 @@ class EyeEstimator(Estimator):
         if self.gaze is not None:
             values["gaze_x"], values["gaze_y"] = self.gaze.apply(e.cx, e.cy)
         return Result(values, Status.VALID, detection.confidence, frame.timestamp)
+
+    def _working(self, grey: np.ndarray) -> tuple[np.ndarray, float]:
+        """The eye region at the working width, and the scale applied (1: unchanged)."""
+        width = grey.shape[1]
+        if not self.params.work_px or width <= self.params.work_px:
+            return grey, 1.0
+        scale = self.params.work_px / width
+        size = (self.params.work_px, max(1, round(grey.shape[0] * scale)))
+        return cv2.resize(grey, size, interpolation=cv2.INTER_AREA), size[0] / width
 
     def _missed(self, frame: Frame, message: str, confidence: float = 0.0) -> Result:
         self.missing += 1
