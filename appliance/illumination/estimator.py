@@ -50,6 +50,7 @@ LOOP_STATUS = {"ok": Status.VALID, "sun_hidden": Status.VALID, "ill_conditioned"
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 MAX_SUN_RATE_DEG_S = 0.25 / 60.0  # the sun moves at most 0.25 deg a minute
 JUMP_ALLOWANCE_DEG = 5.0  # estimate mode: a raw direction this much beyond the sun's motion is an outlier
+BUILTIN = "builtin:"
 JUMPS_TO_RESET = 3  # ... unless it persists for this many frames in a row (then the track restarts)
 
 
@@ -89,6 +90,16 @@ def _outputs() -> tuple[OutputSpec, ...]:
                        STATUS_LABELS))
 
 
+def scene_path(text: str) -> Path:
+    """A scene file path; ``builtin:NAME`` is a scene shipped in ``appliance/data/NAME/`` (the
+    built-in simulated site's ``builtin:outdoor_site`` matches ``sim://outdoor``)."""
+    if not text.startswith(BUILTIN):
+        return Path(text)
+    from importlib import resources
+
+    return Path(str(resources.files("appliance.data").joinpath(text[len(BUILTIN):], "scene.toml")))
+
+
 class IlluminationEstimator(Estimator):
     type_name = "illumination"
     inputs = {"camera": DeviceKind.CAMERA}
@@ -102,7 +113,7 @@ class IlluminationEstimator(Estimator):
         super().__init__(params, context)
         if not params.scene:
             raise ConfigError(f"estimators.{context.name}.scene: required (path to scene.toml)")
-        scene = load_scene(Path(params.scene))
+        scene = load_scene(scene_path(params.scene))
         albedos = (load_calibration(Path(params.calibration), scene) if params.calibration
                    else scene.albedos())
         self.calibrated = not np.isnan(albedos[[s.diffuse for s in scene.surfaces]]).any()
