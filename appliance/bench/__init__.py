@@ -9,4 +9,5 @@ BENCHES: dict[str, str] = {
     "illumination": "appliance.bench.illumination",
     "eye": "appliance.bench.eye",
     "shadow": "appliance.bench.shadow",
+    "appliance": "appliance.bench.appliance",
 }

@@ -1,0 +1,210 @@
+"""The whole appliance at camera rate: the built-in site (or ``--config``) on the real clock.
+
+Reports the tick rate, p99 and worst tick time, jitter, overruns and skipped ticks, each
+estimator's milliseconds (mean, p99, runs, achieved rate, busy skips) and CPU use (process CPU
+seconds per wall second, and per thread from ``/proc/self/task/*/stat``). Simulated devices render
+in this process, so their cost counts. ``run()`` builds its dict from sections (``SECTIONS``):
+each takes the parsed arguments and the figures so far and returns its own part.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appliance import config as config_module
+from appliance.config import Config
+from appliance.daemon import Appliance
+from appliance.loop import Loop
+
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, default=None,
+                        help="site config (default: the built-in simulated site)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="measured run length (s)")
+    parser.add_argument("--warmup", type=float, default=5.0,
+                        help="seconds run before measuring (first frames, estimator warm-up)")
+    parser.add_argument("--modbus-port", type=int, default=0,
+                        help="Modbus TCP port for the run (default 0: any free port, so a running "
+                             "daemon on 5020 does not collide; -1: keep the config's)")
+
+
+def load_config(path: Path | None, modbus_port: int) -> Config:
+    """The config to run, with the Modbus TCP port replaced unless ``modbus_port`` is -1."""
+    config = config_module.load(path)
+    if modbus_port < 0 or "modbus_tcp" not in config.outputs:
+        return config
+    outputs = dict(config.outputs)
+    outputs["modbus_tcp"] = dataclasses.replace(outputs["modbus_tcp"], port=modbus_port)
+    return dataclasses.replace(config, outputs=outputs)
+
+
+class TickRecorder:
+    """Every tick's duration and lateness (s), not just the loop's last-1000 window."""
+
+    def __init__(self, loop: Loop) -> None:
+        self.loop = loop
+        self.times: list[float] = []
+        self.jitters: list[float] = []
+        self._tick = loop.tick
+        loop.tick = self._timed  # type: ignore[method-assign]
+
+    def _timed(self, due: float) -> Any:
+        snapshot = self._tick(due)
+        self.times.append(self.loop.tick_times[-1])
+        self.jitters.append(self.loop.jitters[-1])
+        return snapshot
+
+    def detach(self) -> None:
+        self.loop.tick = self._tick  # type: ignore[method-assign]
+
+
+def thread_cpu() -> dict[int, float]:
+    """CPU seconds (user + system) of each thread of this process, by native thread id."""
+    result = {}
+    for task in Path("/proc/self/task").glob("*"):
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # the thread ended meanwhile
+            continue
+        result[int(task.name)] = (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
+    return result
+
+
+def _thread_names() -> dict[int, str]:
+    return {t.native_id: t.name for t in threading.enumerate() if t.native_id is not None}
+
+
+def _counters(loop: Loop) -> dict[str, Any]:
+    return {"executed": loop.executed, "overruns": loop.overruns, "skipped": loop.skipped,
+            "runners": {r.name: (r.runs, r.total_time, r.busy_skips, r.errors) for r in loop.runners}}
+
+
+def measure(config: Config, seconds: float, warmup: float = 0.0) -> dict[str, Any]:
+    """Run ``config`` on the real clock; figures of the measured ``seconds`` after ``warmup``."""
+    with Appliance(config) as appliance:
+        loop = appliance.loop
+        if warmup > 0:
+            appliance.run(duration=warmup)
+        recorder = TickRecorder(loop)
+        before, threads0 = _counters(loop), thread_cpu()
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        appliance.run(duration=seconds)
+        wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
+        threads1, names = thread_cpu(), _thread_names()
+        after = _counters(loop)
+        recorder.detach()
+        figures = {
+            "seconds": wall,
+            **_tick_figures(recorder, after["executed"] - before["executed"], wall),
+            "overruns": after["overruns"] - before["overruns"],
+            "skipped_ticks": after["skipped"] - before["skipped"],
+            "estimators": _estimator_figures(loop, before["runners"], after["runners"], wall),
+            "cpu": _cpu_figures(cpu, wall, threads0, threads1, names),
+            "devices": {d.name: {"state": d.state.name, "samples": d.samples, "errors": d.errors}
+                        for d in (dev.status() for dev in appliance.devices.values())},
+        }
+    return figures
+
+
+def _pct(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if values.size else 0.0
+
+
+def _tick_figures(recorder: TickRecorder, ticks: int, wall: float) -> dict[str, Any]:
+    times = np.array(recorder.times) * 1e3
+    jitter = np.array(recorder.jitters) * 1e3
+    return {"ticks": ticks, "tick_rate_hz": ticks / wall if wall > 0 else 0.0,
+            "mean_tick_ms": float(times.mean()) if times.size else 0.0,
+            "p99_tick_ms": _pct(times, 99), "worst_tick_ms": float(times.max()) if times.size else 0.0,
+            "ticks_over_33ms": int((times > 1e3 / 30).sum()),
+            "jitter_median_ms": _pct(jitter, 50), "jitter_p99_ms": _pct(jitter, 99)}
+
+
+def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tuple],
+                       wall: float) -> dict[str, dict[str, Any]]:
+    figures = {}
+    for runner in loop.runners:
+        runs0, total0, busy0, errors0 = before[runner.name]
+        runs1, total1, busy1, errors1 = after[runner.name]
+        runs = runs1 - runs0
+        recent = np.array(list(runner.latencies)[-runs:]) * 1e3 if runs else np.zeros(0)
+        figures[runner.name] = {
+            "type": runner.estimator.type_name,
+            "worker": "thread" if runner.worker is not None else "inline",
+            "declared_rate_hz": loop.rate_hz / runner.divisor,
+            "runs": runs, "achieved_rate_hz": runs / wall if wall > 0 else 0.0,
+            "mean_ms": (total1 - total0) / runs * 1e3 if runs else 0.0,
+            "p99_ms": float(np.percentile(recent, 99)) if recent.size else 0.0,
+            "busy_skips": busy1 - busy0, "errors": errors1 - errors0,
+            "status": runner.last_result.status.name if runner.last_result else "NO_DATA",
+        }
+    return figures
+
+
+def _cpu_figures(cpu: float, wall: float, threads0: dict[int, float], threads1: dict[int, float],
+                 names: dict[int, str]) -> dict[str, Any]:
+    per_thread: dict[str, float] = {}
+    for tid, seconds in threads1.items():
+        name = names.get(tid, f"native-{tid}")
+        used = (seconds - threads0.get(tid, 0.0)) / wall
+        per_thread[name] = per_thread.get(name, 0.0) + used
+    busy = {k: round(v, 3) for k, v in sorted(per_thread.items(), key=lambda kv: -kv[1]) if v >= 0.005}
+    return {"process_cores": cpu / wall if wall > 0 else 0.0, "machine_cores": os.cpu_count(),
+            "load_average": os.getloadavg(), "threads_cores": busy}
+
+
+def _site_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
+    config = load_config(args.config, args.modbus_port)
+    return {"config": config.source, "warmup_s": args.warmup, **measure(config, args.seconds, args.warmup)}
+
+
+# section name -> function(args, figures so far) -> its figures; the site's are merged at the top
+SECTIONS: dict[str, Callable[[argparse.Namespace, dict[str, Any]], dict[str, Any]]] = {
+    "site": _site_section,
+}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    figures: dict[str, Any] = {}
+    for name, section in SECTIONS.items():
+        part = section(args, figures)
+        if name == "site":
+            figures.update(part)
+        else:
+            figures[name] = part
+    figures["report"] = report(figures)
+    return figures
+
+
+def report(f: dict[str, Any]) -> list[str]:
+    lines = [
+        f"{f['config']}: {f['seconds']:.1f} s on the real clock after {f.get('warmup_s', 0):g} s warm-up; "
+        f"{f['cpu']['machine_cores']} cores, load average {f['cpu']['load_average'][0]:.2f} "
+        "(other work on the machine makes these figures noisy)",
+        f"ticks: {f['tick_rate_hz']:.2f} Hz, mean {f['mean_tick_ms']:.2f} ms, p99 {f['p99_tick_ms']:.2f} ms, "
+        f"worst {f['worst_tick_ms']:.2f} ms, {f['ticks_over_33ms']} over 33 ms; jitter median "
+        f"{f['jitter_median_ms']:.2f} ms p99 {f['jitter_p99_ms']:.2f} ms; overruns {f['overruns']}, "
+        f"skipped ticks {f['skipped_ticks']}",
+        f"{'estimator':14s} {'worker':7s} {'rate':>6s} {'achieved':>8s} {'runs':>5s} {'mean ms':>8s} "
+        f"{'p99 ms':>8s} {'busy':>5s} {'errors':>6s} status",
+    ]
+    for name, e in f["estimators"].items():
+        lines.append(f"{name:14s} {e['worker']:7s} {e['declared_rate_hz']:6.1f} {e['achieved_rate_hz']:8.2f} "
+                     f"{e['runs']:5d} {e['mean_ms']:8.2f} {e['p99_ms']:8.2f} {e['busy_skips']:5d} "
+                     f"{e['errors']:6d} {e['status']}")
+    cpu = f["cpu"]
+    lines.append(f"CPU: {cpu['process_cores']:.2f} cores busy (process CPU s per wall s); by thread: "
+                 + ", ".join(f"{k} {v:.2f}" for k, v in cpu["threads_cores"].items()))
+    return lines
