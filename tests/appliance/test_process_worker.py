@@ -1,0 +1,92 @@
+"""``worker = "process"``: the step runs in a child process, results keep their data time,
+commands reach the child, errors come back as estimator errors, a dead child is replaced."""
+
+import os
+
+import numpy as np
+import pytest
+
+from appliance import config as config_module
+from appliance.clock import RealClock
+from appliance.daemon import Appliance
+from appliance.errors import EstimatorError
+from appliance.estimator import EstimatorContext, Status, estimator_class
+from appliance.workers import run_in_process
+from drivers.samples import Frame, Intrinsics
+
+CONFIG = """
+[loop]
+rate_hz = 30.0
+[devices.cam]
+url = "sim://testcard?seed=1&fps=30"
+[estimators.stats]
+type = "scene_stats"
+camera = "cam"
+rate_hz = 10.0
+worker = "process"
+"""
+
+
+def _frame(sequence: int, stamp: float, level: int = 100) -> Frame:
+    image = np.full((48, 64, 3), level, np.uint8)
+    return Frame(image, stamp, sequence, Intrinsics(50.0, 50.0, 32.0, 24.0, 64, 48), "test")
+
+
+def _scene_stats():
+    cls = estimator_class("scene_stats")
+    return cls(cls.Params(), EstimatorContext("stats", None, RealClock(), 10.0))
+
+
+def test_steps_run_in_a_child_and_keep_the_data_time():
+    estimator = _scene_stats()
+    worker = run_in_process(estimator)
+    try:
+        result = estimator.step({"camera": _frame(1, 1234.5, level=80)}, 0.0)
+        assert worker._process is not None and worker._process.pid != os.getpid()
+        assert result.status == Status.VALID
+        assert result.data_time == 1234.5
+        assert abs(result.values["mean_r"] - 80) < 1e-3
+        with pytest.raises(EstimatorError, match="no command"):
+            estimator.command("no_such_command", 1)  # raised in the child, reported here
+    finally:
+        estimator.close()
+    assert worker._process is None
+
+
+def test_a_dead_child_is_replaced_by_the_next_step():
+    estimator = _scene_stats()
+    worker = run_in_process(estimator)
+    try:
+        estimator.step({"camera": _frame(1, 1.0)}, 0.0)
+        first = worker._process.pid
+        worker._process.kill()
+        worker._process.wait()
+        result = estimator.step({"camera": _frame(2, 2.0)}, 0.1)
+        assert result.data_time == 2.0 and worker.restarts == 1 and worker._process.pid != first
+    finally:
+        estimator.close()
+
+
+def test_a_child_that_cannot_build_the_estimator_is_an_estimator_error():
+    estimator = _scene_stats()
+    estimator.type_name = "no_such_type"  # the child looks the type up by name
+    run_in_process(estimator)
+    try:
+        with pytest.raises(EstimatorError, match="could not build"):
+            estimator.step({"camera": _frame(1, 1.0)}, 0.0)
+    finally:
+        estimator.close()
+
+
+def test_the_loop_runs_a_process_worker():
+    config = config_module.loads(CONFIG, source="test")
+    assert config.estimators["stats"].worker == "process"
+    with Appliance(config) as appliance:
+        appliance.devices["cam"].read(timeout=10.0)
+        appliance.run(duration=4.0)  # the child's start (a fresh interpreter) takes a second or two
+        runner = appliance.loop.runners[0]
+        assert runner.worker is not None and runner.estimator.process_worker is not None
+        result = runner.last_result
+    assert runner.errors == 0, runner.last_error
+    assert result is not None and result.status == Status.VALID
+    assert result.data_time is not None and result.values["frame_sequence"] > 0
