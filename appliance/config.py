@@ -34,7 +34,7 @@ OUTPUTS: dict[str, tuple[str, str, str]] = {
 
 # where an estimator's step runs: in the tick, or in its own thread so a slow step never
 # blocks the tick (its result is published at the first tick after it finishes)
-WORKERS = ("inline", "thread")
+WORKERS = ("inline", "thread", "process")
 
 
 @dataclass(frozen=True, slots=True)

@@ -82,9 +82,13 @@ class Appliance:
             estimator: Estimator = cls(spec.params, context)
             runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
                                      enabled=spec.enabled)
-            if spec.worker == "thread":
-                runner.worker = ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{name}")
             runners.append(runner)
+            if spec.worker in ("thread", "process"):
+                runner.worker = ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{name}")
+            if spec.worker == "process":  # the thread only hands the step to a child process
+                from appliance.workers import run_in_process
+
+                run_in_process(estimator)
         return runners
 
     def start(self) -> Appliance:
