@@ -69,15 +69,34 @@ class TickRecorder:
         self.loop.tick = self._tick  # type: ignore[method-assign]
 
 
+def _stat_cpu(stat: Path) -> float | None:
+    """User + system CPU seconds from a /proc .../stat file (None when it is gone)."""
+    try:
+        fields = stat.read_text().rsplit(")", 1)[1].split()
+    except OSError:  # the thread or process ended meanwhile
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
+
+
 def thread_cpu() -> dict[int, float]:
-    """CPU seconds (user + system) of each thread of this process, by native thread id."""
+    """CPU seconds of each thread of this process, by native thread id."""
     result = {}
     for task in Path("/proc/self/task").glob("*"):
-        try:
-            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:  # the thread ended meanwhile
-            continue
-        result[int(task.name)] = (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
+        seconds = _stat_cpu(task / "stat")
+        if seconds is not None:
+            result[int(task.name)] = seconds
+    return result
+
+
+def child_cpu() -> dict[str, float]:
+    """CPU seconds of each live process worker, as ``process estimator-<name>``."""
+    from appliance.workers import LIVE
+
+    result = {}
+    for name, pid in list(LIVE.items()):
+        seconds = _stat_cpu(Path(f"/proc/{pid}/stat"))
+        if seconds is not None:
+            result[f"process estimator-{name}"] = seconds
     return result
 
 
@@ -97,12 +116,12 @@ def measure(config: Config, seconds: float, warmup: float = 0.0) -> dict[str, An
         if warmup > 0:
             appliance.run(duration=warmup)
         recorder = TickRecorder(loop)
-        before, threads0 = _counters(loop), thread_cpu()
+        before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu()
         cpu0, wall0 = time.process_time(), time.perf_counter()
         appliance.run(duration=seconds)
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
-        threads1, names = thread_cpu(), _thread_names()
+        threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu()
         after = _counters(loop)
         recorder.detach()
         figures = {
@@ -111,10 +130,11 @@ def measure(config: Config, seconds: float, warmup: float = 0.0) -> dict[str, An
             "overruns": after["overruns"] - before["overruns"],
             "skipped_ticks": after["skipped"] - before["skipped"],
             "estimators": _estimator_figures(loop, before["runners"], after["runners"], wall),
-            "cpu": _cpu_figures(cpu, wall, threads0, threads1, names),
+            "cpu": _cpu_figures(cpu, wall, threads0, threads1, names, children0, children1),
             "devices": {d.name: {"state": d.state.name, "samples": d.samples, "errors": d.errors}
                         for d in (dev.status() for dev in appliance.devices.values())},
         }
+        _add_worker_cpu(figures["estimators"], figures["cpu"]["threads_cores"], wall)
     return figures
 
 
@@ -132,6 +152,12 @@ def _tick_figures(recorder: TickRecorder, ticks: int, wall: float) -> dict[str, 
             "jitter_median_ms": _pct(jitter, 50), "jitter_p99_ms": _pct(jitter, 99)}
 
 
+def _worker_kind(runner: Any) -> str:
+    if runner.worker is None:
+        return "inline"
+    return "process" if getattr(runner.estimator, "process_worker", None) is not None else "thread"
+
+
 def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tuple],
                        wall: float) -> dict[str, dict[str, Any]]:
     figures = {}
@@ -142,7 +168,7 @@ def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tu
         recent = np.array(list(runner.latencies)[-runs:]) * 1e3 if runs else np.zeros(0)
         figures[runner.name] = {
             "type": runner.estimator.type_name,
-            "worker": "thread" if runner.worker is not None else "inline",
+            "worker": _worker_kind(runner),
             "declared_rate_hz": loop.rate_hz / runner.divisor,
             "runs": runs, "achieved_rate_hz": runs / wall if wall > 0 else 0.0,
             "mean_ms": (total1 - total0) / runs * 1e3 if runs else 0.0,
@@ -153,15 +179,29 @@ def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tu
     return figures
 
 
+def _add_worker_cpu(estimators: dict[str, dict[str, Any]], busy: dict[str, float], wall: float) -> None:
+    """CPU ms per run of estimators with a worker of their own (a figure the machine's load
+    hardly changes, unlike the wall-clock ms): the worker thread's or process's CPU time."""
+    for name, e in estimators.items():
+        cores = busy.get(f"process estimator-{name}" if e["worker"] == "process" else f"estimator-{name}_0")
+        e["cpu_ms_per_run"] = cores * wall / e["runs"] * 1e3 if cores is not None and e["runs"] else None
+
+
 def _cpu_figures(cpu: float, wall: float, threads0: dict[int, float], threads1: dict[int, float],
-                 names: dict[int, str]) -> dict[str, Any]:
+                 names: dict[int, str], children0: dict[str, float],
+                 children1: dict[str, float]) -> dict[str, Any]:
+    """Cores busy: the process, its children (process workers), and each thread or child.
+    Threads Python does not know (OpenCV's pool, ...) are named by native id."""
     per_thread: dict[str, float] = {}
     for tid, seconds in threads1.items():
         name = names.get(tid, f"native-{tid}")
-        used = (seconds - threads0.get(tid, 0.0)) / wall
-        per_thread[name] = per_thread.get(name, 0.0) + used
-    busy = {k: round(v, 3) for k, v in sorted(per_thread.items(), key=lambda kv: -kv[1]) if v >= 0.005}
-    return {"process_cores": cpu / wall if wall > 0 else 0.0, "machine_cores": os.cpu_count(),
+        per_thread[name] = per_thread.get(name, 0.0) + (seconds - threads0.get(tid, 0.0)) / wall
+    children = {name: (seconds - children0.get(name, 0.0)) / wall for name, seconds in children1.items()}
+    busy = {k: round(v, 4) for k, v in sorted({**per_thread, **children}.items(), key=lambda kv: -kv[1])
+            if v >= 0.005}
+    own = cpu / wall if wall > 0 else 0.0
+    return {"process_cores": own, "children_cores": sum(children.values()),
+            "total_cores": own + sum(children.values()), "machine_cores": os.cpu_count(),
             "load_average": os.getloadavg(), "threads_cores": busy}
 
 
@@ -198,13 +238,15 @@ def report(f: dict[str, Any]) -> list[str]:
         f"{f['jitter_median_ms']:.2f} ms p99 {f['jitter_p99_ms']:.2f} ms; overruns {f['overruns']}, "
         f"skipped ticks {f['skipped_ticks']}",
         f"{'estimator':14s} {'worker':7s} {'rate':>6s} {'achieved':>8s} {'runs':>5s} {'mean ms':>8s} "
-        f"{'p99 ms':>8s} {'busy':>5s} {'errors':>6s} status",
+        f"{'p99 ms':>8s} {'cpu ms':>7s} {'busy':>5s} {'errors':>6s} status",
     ]
     for name, e in f["estimators"].items():
+        cpu_ms = f"{e['cpu_ms_per_run']:7.1f}" if e.get("cpu_ms_per_run") is not None else f"{'-':>7s}"
         lines.append(f"{name:14s} {e['worker']:7s} {e['declared_rate_hz']:6.1f} {e['achieved_rate_hz']:8.2f} "
-                     f"{e['runs']:5d} {e['mean_ms']:8.2f} {e['p99_ms']:8.2f} {e['busy_skips']:5d} "
+                     f"{e['runs']:5d} {e['mean_ms']:8.2f} {e['p99_ms']:8.2f} {cpu_ms} {e['busy_skips']:5d} "
                      f"{e['errors']:6d} {e['status']}")
     cpu = f["cpu"]
-    lines.append(f"CPU: {cpu['process_cores']:.2f} cores busy (process CPU s per wall s); by thread: "
+    lines.append(f"CPU: {cpu['total_cores']:.2f} cores busy (CPU s per wall s: this process "
+                 f"{cpu['process_cores']:.2f}, worker processes {cpu['children_cores']:.2f}); by thread: "
                  + ", ".join(f"{k} {v:.2f}" for k, v in cpu["threads_cores"].items()))
     return lines
