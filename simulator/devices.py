@@ -74,7 +74,9 @@ class SimulatedDevice:
 
     def _sim_open(self) -> None:
         self.faults.begin()
-        self.scene_time()
+        t = self.scene_time()
+        if getattr(self.scene, "live_start", False):  # a scene that plays "now": the device clock's now
+            self.scene.start_epoch = self.clock.wall() - t  # type: ignore[attr-defined]
         if self.faults.active("disconnect"):
             raise DeviceOpenError("simulated device unplugged")
 

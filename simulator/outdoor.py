@@ -90,6 +90,7 @@ class OutdoorScene:
         self.north_offset_deg = float(params.get("north_offset_deg", 0.0))
         start = params.get("start", "now")
         self.start_epoch = time.time() if start == "now" else parse_time(str(start))
+        self.live_start = start == "now"  # sim:// devices set start_epoch from their clock
         camera = _camera(device, float(params.get("scale", 1.0)))
         self.layout = site_layout()
         surfaces = tuple(Surface(name, Path(f"meshes/{name}.ply"), diffuse, np.array(albedo))
