@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from appliance import config as config_module
+from appliance.clock import RealClock
 from appliance.config import Config
 from appliance.daemon import Appliance
 from appliance.loop import Loop
@@ -34,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=60.0, help="measured run length (s)")
     parser.add_argument("--warmup", type=float, default=5.0,
                         help="seconds run before measuring (first frames, estimator warm-up)")
+    parser.add_argument("--wall-offset-h", type=float, default=0.0,
+                        help="run with the wall clock moved this many hours (e.g. to daylight at the "
+                             "site: the simulated outdoor scene and the sun follow the wall clock)")
     parser.add_argument("--modbus-port", type=int, default=0,
                         help="Modbus TCP port for the run (default 0: any free port, so a running "
                              "daemon on 5020 does not collide; -1: keep the config's)")
@@ -47,6 +51,16 @@ def load_config(path: Path | None, modbus_port: int) -> Config:
     outputs = dict(config.outputs)
     outputs["modbus_tcp"] = dataclasses.replace(outputs["modbus_tcp"], port=modbus_port)
     return dataclasses.replace(config, outputs=outputs)
+
+
+class OffsetClock(RealClock):
+    """The real clock with the wall clock moved by ``offset_s`` (monotonic time unchanged)."""
+
+    def __init__(self, offset_s: float) -> None:
+        self.offset_s = offset_s
+
+    def wall(self) -> float:
+        return time.time() + self.offset_s
 
 
 class TickRecorder:
@@ -109,9 +123,12 @@ def _counters(loop: Loop) -> dict[str, Any]:
             "runners": {r.name: (r.runs, r.total_time, r.busy_skips, r.errors) for r in loop.runners}}
 
 
-def measure(config: Config, seconds: float, warmup: float = 0.0) -> dict[str, Any]:
-    """Run ``config`` on the real clock; figures of the measured ``seconds`` after ``warmup``."""
-    with Appliance(config) as appliance:
+def measure(config: Config, seconds: float, warmup: float = 0.0,
+            wall_offset_s: float = 0.0) -> dict[str, Any]:
+    """Run ``config`` on the real clock (its wall clock moved by ``wall_offset_s``); figures of
+    the measured ``seconds`` after ``warmup``."""
+    clock = OffsetClock(wall_offset_s) if wall_offset_s else RealClock()
+    with Appliance(config, clock=clock) as appliance:
         loop = appliance.loop
         if warmup > 0:
             appliance.run(duration=warmup)
@@ -207,7 +224,9 @@ def _cpu_figures(cpu: float, wall: float, threads0: dict[int, float], threads1: 
 
 def _site_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
     config = load_config(args.config, args.modbus_port)
-    return {"config": config.source, "warmup_s": args.warmup, **measure(config, args.seconds, args.warmup)}
+    offset = args.wall_offset_h * 3600.0
+    return {"config": config.source, "warmup_s": args.warmup, "wall_offset_h": args.wall_offset_h,
+            **measure(config, args.seconds, args.warmup, offset)}
 
 
 # section name -> function(args, figures so far) -> its figures; the site's are merged at the top
@@ -230,7 +249,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def report(f: dict[str, Any]) -> list[str]:
     lines = [
-        f"{f['config']}: {f['seconds']:.1f} s on the real clock after {f.get('warmup_s', 0):g} s warm-up; "
+        f"{f['config']}: {f['seconds']:.1f} s on the real clock after {f.get('warmup_s', 0):g} s warm-up"
+        + (f" (wall clock moved {f['wall_offset_h']:+g} h)" if f.get("wall_offset_h") else "") + "; "
         f"{f['cpu']['machine_cores']} cores, load average {f['cpu']['load_average'][0]:.2f} "
         "(other work on the machine makes these figures noisy)",
         f"ticks: {f['tick_rate_hz']:.2f} Hz, mean {f['mean_tick_ms']:.2f} ms, p99 {f['p99_tick_ms']:.2f} ms, "
