@@ -32,6 +32,7 @@ from simulator.scenario import Scenario, load_scenario
 
 NOISE_BANK = 6
 ENCODE_LEVELS = 16384
+BGR_COLUMNS = np.array([2, 1, 0], np.int32)  # RGB table column of each BGR output channel
 SHADOW_REUSE_RAD = 2e-4  # shadows are re-cast when the sun has moved more than this (0.011 deg)
 CAMERA_POSITION = (0.0, -16.0, 7.0)
 CAMERA_TARGET = (0.0, 6.0, 0.5)
@@ -175,6 +176,19 @@ class OutdoorScene:
             self._shadow_sun = sun
         return self._shade
 
+    def _bounce_terms(self, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The first-bounce terms; like the shadows, re-cast only when the sun has moved."""
+        key = None if sun is None else sun.copy()
+        cached = getattr(self, "_bounce_cache", None)
+        if cached is not None and (
+                (key is None and cached[0] is None) or
+                (key is not None and cached[0] is not None
+                 and np.linalg.norm(key - cached[0]) <= SHADOW_REUSE_RAD)):
+            return cached[1]
+        terms = self._bounce.terms(self.albedos, sun)  # type: ignore[union-attr]
+        self._bounce_cache = (key, terms)
+        return terms
+
     def ball_centre(self, t: float) -> np.ndarray:
         angle = 2 * np.pi * t / float(self.params.get("ball_period_s", 1200.0))
         return np.array([-1.0 + 4.0 * math.cos(angle), 4.0 + 2.5 * math.sin(angle), BALL_RADIUS])
@@ -182,15 +196,17 @@ class OutdoorScene:
     def linear(self, t: float) -> np.ndarray:
         """The noiseless linear RGB image (H, W, 3) in camera units at time t."""
         c = self.conditions(t)
-        sun, direct, ambient = c["sun"], c["direct"], c["ambient"]
+        sun = c["sun"]
         shade = self._shadowing(sun) if sun[2] > 0 else np.zeros(len(self._points), np.float32)
-        direct, ambient = direct.astype(np.float32), ambient.astype(np.float32)
+        # the exposure scales the light here rather than the whole image afterwards
+        direct = (c["direct"] * c["exposure"]).astype(np.float32)
+        ambient = (c["ambient"] * c["exposure"]).astype(np.float32)
         centre = self.ball_centre(t)
         if sun[2] > 0 and self.ball:
             shade = shade * ~_ray_hits_sphere(self._offset_points, sun, centre)
         irradiance = self._sky[:, None] * ambient + shade[:, None] * direct
         if self._bounce is not None:
-            beta_a, beta_d = self._bounce.terms(self.albedos, sun if sun[2] > 0 else None)
+            beta_a, beta_d = self._bounce_terms(sun if sun[2] > 0 else None)
             irradiance += (beta_a * ambient + beta_d * direct).astype(np.float32)[self._anchor_of]
         cam = self.scene.camera
         image = np.empty((cam.width * cam.height, 3), np.float32)
@@ -198,7 +214,7 @@ class OutdoorScene:
         image[self._hit] = self._k * irradiance
         if self.ball:
             self._draw_ball(image, centre, sun, direct, ambient)
-        return image.reshape(cam.height, cam.width, 3) * c["exposure"]
+        return image.reshape(cam.height, cam.width, 3)
 
     def _draw_ball(self, image: np.ndarray, centre: np.ndarray, sun: np.ndarray, direct: np.ndarray,
                    ambient: np.ndarray) -> None:
@@ -217,9 +233,15 @@ class OutdoorScene:
         image[inside] = BALL_ALBEDO * (sky_part + np.asarray(lit)[..., None] * direct)
 
     def render(self, t: float, index: int) -> np.ndarray:
-        level = (np.clip(self.linear(t), 0.0, 1.0) * (ENCODE_LEVELS - 1) + 0.5).astype(np.intp)
-        codes = np.stack([self._encode_lut[level[..., c], c] for c in (2, 1, 0)], axis=-1)  # BGR
-        return np.clip(codes + self._noise[index % NOISE_BANK] + 0.5, 0, 255).astype(np.uint8)
+        linear = np.clip(self.linear(t), 0.0, 1.0)
+        linear *= ENCODE_LEVELS - 1
+        linear += 0.5
+        # one gather from the (levels, RGB) table: output channel j (BGR) reads input channel 2 - j
+        cells = linear[..., ::-1].astype(np.int32) * 3 + BGR_COLUMNS
+        codes = np.take(self._encode_lut, cells)
+        codes += self._noise[index % NOISE_BANK]
+        codes += 0.5
+        return np.clip(codes, 0, 255).astype(np.uint8)
 
     def truth(self, t: float) -> dict[str, float]:
         c = self.conditions(t)
