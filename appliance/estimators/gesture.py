@@ -28,7 +28,7 @@ from appliance.estimator import (
     Status,
 )
 from appliance.gesture import PAPER_GESTURES
-from appliance.gesture.angles import arm_features, frame_from_axes, hang_angle
+from appliance.gesture.angles import arm_features, frame_from_axes, hang_angle, torso_rotation
 from appliance.gesture.model import UNKNOWN, GestureModel, ModelParams
 from appliance.gesture.segment import StreamingSegmenter
 from appliance.gesture.trials import PARTS, parse_stations
@@ -141,8 +141,9 @@ class GestureEstimator(Estimator):
             positions[0, part] = np.asarray(record.position) * scale
             if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
                 torso_q = np.array([record.quaternion])
-        features = arm_features(positions, torso_q, self.frame)[0]
-        hang = float(hang_angle(positions, torso_q, self.frame)[0])
+        torso = torso_rotation(torso_q) if torso_q is not None else None  # converted once, used 6 times
+        features = arm_features(positions, torso, self.frame)[0]
+        hang = float(hang_angle(positions, torso, self.frame)[0])
         if not np.all(np.isfinite(features)):
             return
         self._angles = features[:4]

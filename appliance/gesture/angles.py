@@ -52,16 +52,24 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
-def to_body(vectors: np.ndarray, torso_quaternion: np.ndarray | None, frame: np.ndarray) -> np.ndarray:
+def torso_rotation(torso_quaternion: np.ndarray | Rotation) -> Rotation:
+    """Tracker -> body rotation(s) from (n, 4) torso quaternions (w, x, y, z); a Rotation from
+    here passes through, so callers that need it several times convert once."""
+    if isinstance(torso_quaternion, Rotation):
+        return torso_quaternion
+    q = np.asarray(torso_quaternion, float)
+    return Rotation.from_quat(q[:, [1, 2, 3, 0]]).inv()  # from_quat: sensor -> tracker
+
+
+def to_body(vectors: np.ndarray, torso_quaternion: np.ndarray | Rotation | None,
+            frame: np.ndarray) -> np.ndarray:
     """(n, 3) tracker-frame vectors in the body frame."""
     if torso_quaternion is None:
         return vectors @ frame.T
-    q = np.asarray(torso_quaternion, float)
-    rotation = Rotation.from_quat(q[:, [1, 2, 3, 0]])  # sensor -> tracker
-    return rotation.inv().apply(vectors)
+    return torso_rotation(torso_quaternion).apply(vectors)
 
 
-def arm_angles(positions: np.ndarray, torso_quaternion: np.ndarray | None = None,
+def arm_angles(positions: np.ndarray, torso_quaternion: np.ndarray | Rotation | None = None,
                frame: np.ndarray | None = None) -> np.ndarray:
     """(n, 4, 3) positions of torso, shoulder, elbow, wrist -> (n, 4) angles in degrees."""
     positions = np.asarray(positions, float)
@@ -80,7 +88,7 @@ def arm_angles(positions: np.ndarray, torso_quaternion: np.ndarray | None = None
     return np.degrees(np.stack([rotvec[:, 1], rotvec[:, 2], twist * np.sin(elbow), elbow], axis=1))
 
 
-def hang_angle(positions: np.ndarray, torso_quaternion: np.ndarray | None = None,
+def hang_angle(positions: np.ndarray, torso_quaternion: np.ndarray | Rotation | None = None,
                frame: np.ndarray | None = None) -> np.ndarray:
     """(n,) degrees between the upper arm and straight down (0: arm hanging)."""
     frame = np.eye(3) if frame is None else frame
@@ -88,7 +96,7 @@ def hang_angle(positions: np.ndarray, torso_quaternion: np.ndarray | None = None
     return np.degrees(np.arccos(np.clip(upper[:, 2], -1.0, 1.0)))
 
 
-def arm_positions(positions: np.ndarray, torso_quaternion: np.ndarray | None = None,
+def arm_positions(positions: np.ndarray, torso_quaternion: np.ndarray | Rotation | None = None,
                   frame: np.ndarray | None = None) -> np.ndarray:
     """(n, 4, 3) positions -> (n, 6): elbow and wrist relative to the shoulder in the body frame, in
     percent of the arm's length (upper arm + forearm, per sample): free of body size and of the
@@ -101,8 +109,10 @@ def arm_positions(positions: np.ndarray, torso_quaternion: np.ndarray | None = N
     return 100.0 * np.concatenate([upper, wrist], axis=1) / np.maximum(length, 1e-9)[:, None]
 
 
-def arm_features(positions: np.ndarray, torso_quaternion: np.ndarray | None = None,
+def arm_features(positions: np.ndarray, torso_quaternion: np.ndarray | Rotation | None = None,
                  frame: np.ndarray | None = None) -> np.ndarray:
     """(n, 4, 3) positions -> (n, 10) FEATURE_NAMES: the four angles (deg), then arm_positions (%)."""
+    if torso_quaternion is not None:
+        torso_quaternion = torso_rotation(torso_quaternion)
     return np.concatenate([arm_angles(positions, torso_quaternion, frame),
                            arm_positions(positions, torso_quaternion, frame)], axis=1)
