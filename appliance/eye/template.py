@@ -94,37 +94,40 @@ class Template:
         self.inner = disc_samples(int(n), 0.0, 1.0)
         self.outer = disc_samples(int(n), 1.0, math.sqrt(2.0))
 
-    def _points(self, x: np.ndarray, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _points(self, x: np.ndarray, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Image coordinates (px, py), clipped to the image, of the unit points mapped through x."""
         cx, cy, a, b, th = x
         c, s = math.cos(th), math.sin(th)
         u, v = unit[:, 0], unit[:, 1]
-        px = cx + c * a * u - s * b * v
-        py = cy + s * a * u + c * b * v
-        # d(px, py)/d(cx, cy, a, b, theta), shape (5, 2, n)
-        jac = np.array([
-            [np.ones_like(u), np.zeros_like(u)],
-            [np.zeros_like(u), np.ones_like(u)],
-            [c * u, s * u],
-            [-s * v, c * v],
-            [-s * a * u - c * b * v, c * a * u - s * b * v],
-        ])
-        return px, py, jac
+        h, w = self.shape
+        px = np.clip(cx + c * a * u - s * b * v, 0, w - 1)
+        py = np.clip(cy + s * a * u + c * b * v, 0, h - 1)
+        return px, py
 
     def region_mean(self, x: np.ndarray, unit: np.ndarray) -> tuple[float, np.ndarray]:
-        """Mean of the interpolated image over the region and its gradient over the 5 parameters."""
-        px, py, jac = self._points(x, unit)
-        h, w = self.shape
-        px = np.clip(px, 0, w - 1)
-        py = np.clip(py, 0, h - 1)
+        """Mean of the interpolated image over the region and its gradient over the 5 parameters
+        (the chain rule through d(px, py)/d(cx, cy, a, b, theta), written out per parameter)."""
+        px, py = self._points(x, unit)
         values = self.spline.ev(py, px)
         gy = self.spline.ev(py, px, dx=1)
         gx = self.spline.ev(py, px, dx=0, dy=1)
-        grad = (jac[:, 0] * gx + jac[:, 1] * gy).mean(axis=1)
+        _, _, a, b, th = x
+        c, s = math.cos(th), math.sin(th)
+        u, v = unit[:, 0], unit[:, 1]
+        along = c * gx + s * gy  # image gradient along and across the ellipse's axis
+        across = c * gy - s * gx
+        grad = np.array([gx.mean(), gy.mean(), (u * along).mean(), (v * across).mean(),
+                         (a * u * across - b * v * along).mean()])
         return float(values.mean()), grad
+
+    def region_value(self, x: np.ndarray, unit: np.ndarray) -> float:
+        """Mean of the interpolated image over the region (no gradient: one spline evaluation)."""
+        px, py = self._points(x, unit)
+        return float(self.spline.ev(py, px).mean())
 
     def contrast(self, x: np.ndarray) -> tuple[float, float]:
         """(mean(P), mean(B)) in grey levels."""
-        return self.region_mean(x, self.inner)[0], self.region_mean(x, self.outer)[0]
+        return self.region_value(x, self.inner), self.region_value(x, self.outer)
 
     def cost(self, x: np.ndarray, prior: ShapePrior | None = None,
              gain_dn: float = 0.0) -> tuple[float, np.ndarray]:
