@@ -75,20 +75,25 @@ class Appliance:
         return DeviceKind.CAMERA
 
     def _build_runners(self) -> list[EstimatorRunner]:
-        runners = []
-        for name, spec in self.config.estimators.items():
-            cls = estimator_class(spec.type)
-            context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
-            estimator: Estimator = cls(spec.params, context)
-            runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
-                                     enabled=spec.enabled)
-            runners.append(runner)
-            if spec.worker in ("thread", "process"):
-                runner.worker = ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{name}")
-            if spec.worker == "process":  # the thread only hands the step to a child process
-                from appliance.workers import run_in_process
+        runners: list[EstimatorRunner] = []
+        try:
+            for name, spec in self.config.estimators.items():
+                cls = estimator_class(spec.type)
+                context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
+                estimator: Estimator = cls(spec.params, context)
+                runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
+                                         enabled=spec.enabled)
+                runners.append(runner)
+                if spec.worker in ("thread", "process"):
+                    runner.worker = ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{name}")
+                if spec.worker == "process":  # the thread only hands the step to a child process
+                    from appliance.workers import run_in_process
 
-                run_in_process(estimator)
+                    run_in_process(estimator)
+        except BaseException:  # a later estimator failed: stop the ones built (worker processes)
+            for runner in runners:
+                _quietly(runner.estimator.close, f"estimator {runner.name}")
+            raise
         return runners
 
     def start(self) -> Appliance:

@@ -90,3 +90,18 @@ def test_the_loop_runs_a_process_worker():
     assert runner.errors == 0, runner.last_error
     assert result is not None and result.status == Status.VALID
     assert result.data_time is not None and result.values["frame_sequence"] > 0
+
+
+def test_a_failing_later_estimator_stops_the_worker_processes_already_started(tmp_path):
+    from appliance.errors import ConfigError
+
+    broken = CONFIG + f"""
+[estimators.light]
+type = "illumination"
+camera = "cam"
+scene = "{tmp_path / 'missing' / 'scene.toml'}"
+"""
+    config = config_module.loads(broken, source="test")
+    with pytest.raises(ConfigError, match="cannot read"):
+        Appliance(config)
+    # the suite's guard fails this test if the stats worker process were left running
