@@ -1,8 +1,9 @@
 """The whole appliance at camera rate: the built-in site (or ``--config``) on the real clock.
 
-Reports the tick rate, p99 and worst tick time, jitter, overruns and skipped ticks, each
-estimator's milliseconds (mean, p99, runs, achieved rate, busy skips) and CPU use (process CPU
-seconds per wall second, and per thread from ``/proc/self/task/*/stat``). Simulated devices render
+Reports the tick rate, p99 and worst tick time (every tick of the run), jitter, overruns and
+skipped ticks, each estimator's milliseconds (mean over the run; p99 over its last 1000 runs at
+most), runs, achieved rate, busy skips, and CPU use (CPU seconds per wall second of the process,
+its worker processes, and per thread from ``/proc/self/task/*/stat``). Simulated devices render
 in this process, so their cost counts. ``run()`` builds its dict from sections (``SECTIONS``):
 each takes the parsed arguments and the figures so far and returns its own part.
 """
@@ -269,4 +270,7 @@ def report(f: dict[str, Any]) -> list[str]:
     lines.append(f"CPU: {cpu['total_cores']:.2f} cores busy (CPU s per wall s: this process "
                  f"{cpu['process_cores']:.2f}, worker processes {cpu['children_cores']:.2f}); by thread: "
                  + ", ".join(f"{k} {v:.2f}" for k, v in cpu["threads_cores"].items()))
+    for name, part in f.items():  # sections added to SECTIONS bring their own report lines
+        if isinstance(part, dict) and isinstance(part.get("report"), list):
+            lines += [f"{name}:", *(f"  {line}" for line in part["report"])]
     return lines
