@@ -10,4 +10,5 @@ BENCHES: dict[str, str] = {
     "eye": "appliance.bench.eye",
     "shadow": "appliance.bench.shadow",
     "faults": "appliance.bench.faults",
+    "appliance": "appliance.bench.appliance",
 }
