@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import signal
 import socket
 import subprocess
 import sys
@@ -187,4 +188,9 @@ def run_in_process(estimator: Estimator) -> ProcessWorker:
 
 
 if __name__ == "__main__":
+    # The parent owns this process's life (it ends on "close" or when the socket closes): a
+    # SIGTERM to the whole group (systemctl stop, timeout) or Ctrl-C on the terminal must not
+    # kill a step under way before the parent has stopped asking for them.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     _serve(Connection(int(sys.argv[1])))

@@ -16,6 +16,7 @@ import json
 import logging
 import math
 import sys
+import time
 from datetime import UTC, datetime
 from typing import Any
 
@@ -73,7 +74,7 @@ def query(host: str, port: int, unit: int, register_map: RegisterMap,
     where = f"{host}:{port} unit {unit}"
     client = ModbusTcpClient(host, port=port, timeout=timeout, retries=1)
     try:
-        if not client.connect():
+        if not _connect(client):
             raise StatusError(f"cannot connect to {where} (is the daemon running with "
                               "[outputs.modbus_tcp]?)")
         system_block = register_map.blocks[0]
@@ -95,6 +96,16 @@ def query(host: str, port: int, unit: int, register_map: RegisterMap,
         return report
     finally:
         client.close()
+
+
+def _connect(client: ModbusTcpClient, attempts: int = 3) -> bool:
+    """Connect, trying again after a second (a daemon still starting or busy accepting)."""
+    for attempt in range(attempts):
+        if client.connect():
+            return True
+        if attempt + 1 < attempts:
+            time.sleep(1.0)
+    return False
 
 
 def _read(client: ModbusTcpClient, block: Block, unit: int, word_order: str,
