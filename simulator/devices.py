@@ -28,6 +28,8 @@ SIM_OPTIONS = {
     "transport": Option(choice("direct", "depthai"), "direct",
                         "direct, or through a host-only depthai pipeline like an OAK"),
     "route": Option(str, None, "route of a scene that offers several (stereo: motorway, lab, pole)"),
+    "cycle": Option(non_negative_int, 0, "re-serve a cycle of this many rendered frames (0: render "
+                    "every frame); a cheap source for long soaks"),
 }
 
 
@@ -56,6 +58,7 @@ class SimulatedDevice:
         self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]
         self.frame_index = 0
         self._t0: float | None = None
+        self._cycle: dict[int, Any] = {}  # frame slot -> rendered image(s), with ``cycle``
 
     def inject(self, kind: str, duration_s: float) -> None:
         """Start a fault now: stall, disconnect or garbage, for ``duration_s`` seconds."""
@@ -81,6 +84,20 @@ class SimulatedDevice:
             return False
         return not self.faults.active("stall")
 
+    def _render(self) -> Any:
+        """The scene at this frame: rendered now, or with ``cycle=N`` the rendering of slot
+        ``frame_index % N`` (rendered once, at that slot's scene time, then re-served)."""
+        cycle = self.options["cycle"]
+        if not cycle:
+            return self.scene.render(self.scene_time(), self.frame_index)
+        slot = (self.frame_index - 1) % cycle
+        if slot not in self._cycle:
+            rendered = self.scene.render(slot / self.scene.fps, slot + 1)
+            for image in rendered if isinstance(rendered, tuple) else (rendered,):
+                image.flags.writeable = False  # re-served: a consumer must not draw on it
+            self._cycle[slot] = rendered
+        return self._cycle[slot]
+
     def _garbage(self) -> np.ndarray:
         rng = np.random.default_rng(self.frame_index)
         return rng.integers(0, 256, 1000, dtype=np.uint8)  # a truncated buffer
@@ -91,9 +108,7 @@ class SimCamera(SimulatedDevice, Camera):
         if not self._sim_gate():
             return None
         self.frame_index += 1
-        t = self.scene_time()
-        image = self._garbage() if self.faults.active("garbage") else \
-            self.scene.render(t, self.frame_index)
+        image = self._garbage() if self.faults.active("garbage") else self._render()
         return Frame(image, self.clock.wall(), self.frame_index, self.scene.intrinsics,
                      f"sim://{self.scenario.name}")
 
@@ -103,8 +118,7 @@ class SimStereo(SimulatedDevice, StereoCamera):
         if not self._sim_gate():
             return None
         self.frame_index += 1
-        t = self.scene_time()
-        left, right = self.scene.render(t, self.frame_index)
+        left, right = self._render()
         if self.faults.active("garbage"):
             right = self._garbage()
         return StereoFrame(left, right, self.clock.wall(), self.frame_index,
