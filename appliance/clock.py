@@ -39,6 +39,16 @@ class RealClock:
             stop.wait(delay)
 
 
+class _Participant:
+    """A thread the owner waits for: its deadline (None while it is busy) and its own wake-up."""
+
+    __slots__ = ("deadline", "wake")
+
+    def __init__(self, lock: threading.Lock) -> None:
+        self.deadline: float | None = None
+        self.wake = threading.Condition(lock)
+
+
 class SimClock:
     """Simulated time, moved only by ``advance`` or by the thread that owns it sleeping.
 
@@ -48,78 +58,103 @@ class SimClock:
     must be asleep with a deadline in the future, so a simulated camera delivers every frame
     that falls due, in lockstep with the loop, however fast simulated time runs. A participant
     stuck outside the clock is waited for at most ``lockstep_timeout_s``
-    seconds of real time. ``wall()`` is ``epoch + now()``.
+    seconds of real time. ``wall()`` is ``epoch + now()``. Until an owner is set, a thread that
+    is not a participant owns the clock when it sleeps.
+
+    The handoff is cheap: each participant sleeps on its own condition and is woken only when
+    its deadline falls due, and a participant going to sleep wakes the owner, so a tick where no
+    device is due costs the owner one pass over the participants' deadlines.
     """
+
+    POLL_S = 0.05  # real seconds between checks of a ``stop`` event while asleep
 
     def __init__(self, start: float = 0.0, epoch: float = 1_767_225_600.0,
                  lockstep_timeout_s: float = 10.0) -> None:
         self._now = start
         self._epoch = epoch
-        self._cond = threading.Condition()
-        self._asleep: dict[int, float | None] = {}  # participant -> its deadline (None: busy)
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)  # non-participants sleep here
+        self._owner_wake = threading.Condition(self._lock)
+        self._participants: dict[int, _Participant] = {}
         self.lockstep_timeout_s = lockstep_timeout_s
         self.lockstep_timeouts = 0
+        self.handoffs = 0  # participants woken because their deadline fell due
         self.owner: int | None = None
 
     def now(self) -> float:
-        with self._cond:
-            return self._now
+        return self._now  # one attribute read: atomic, no lock needed
 
     def wall(self) -> float:
-        with self._cond:
+        with self._lock:
             return self._epoch + self._now
 
     def advance(self, seconds: float) -> None:
         """Move time forward by ``seconds`` (a busy estimator in a test calls this)."""
-        with self._cond:
+        with self._lock:
             self._now += max(0.0, seconds)
-            self._cond.notify_all()
+            self._wake_due()
 
     def step_wall(self, seconds: float) -> None:
         """Step the wall clock only (an NTP step); monotonic time is unaffected."""
-        with self._cond:
+        with self._lock:
             self._epoch += seconds
 
     def join(self) -> None:
         """Make the calling thread a participant the owner waits for."""
-        with self._cond:
-            self._asleep[threading.get_ident()] = None
+        with self._lock:
+            self._participants[threading.get_ident()] = _Participant(self._lock)
 
     def leave(self) -> None:
-        with self._cond:
-            self._asleep.pop(threading.get_ident(), None)
-            self._cond.notify_all()
+        with self._lock:
+            self._participants.pop(threading.get_ident(), None)
+            self._owner_wake.notify()
 
     def sleep_until(self, deadline: float, stop: threading.Event | None = None) -> None:
         me = threading.get_ident()
-        if self.owner is None or me == self.owner:
+        with self._lock:
+            participant = self._participants.get(me)
+        # a participant never moves time, not even before the owner has started (the devices
+        # start before the loop: one acting as owner would wait for the others for ever)
+        if me == self.owner or (self.owner is None and participant is None):
             self._owner_sleep(deadline)
             return
-        with self._cond:
-            participant = me in self._asleep
-            if participant:
-                self._asleep[me] = deadline
-                self._cond.notify_all()
+        with self._lock:
+            wake = self._cond if participant is None else participant.wake
+            if participant is not None:
+                participant.deadline = deadline
+                self._owner_wake.notify()
             while self._now < deadline and not (stop is not None and stop.is_set()):
-                self._cond.wait(0.05)
-            if participant and me in self._asleep:
-                self._asleep[me] = None
+                wake.wait(self.POLL_S)
+            if participant is not None:
+                participant.deadline = None
+
+    def _wake_due(self) -> None:
+        """Wake the participants whose deadline has come, and every other sleeper (lock held)."""
+        for participant in self._participants.values():
+            if participant.deadline is not None and participant.deadline <= self._now:
+                participant.wake.notify()
+                self.handoffs += 1
+        self._cond.notify_all()
 
     def _owner_sleep(self, deadline: float) -> None:
         """Jump to ``deadline``, then let every participant finish what fell due by then."""
-        with self._cond:
+        with self._lock:
             if deadline > self._now:
                 self._now = deadline
-                self._cond.notify_all()
+                self._wake_due()
+            if self._caught_up():
+                return
             limit = time.monotonic() + self.lockstep_timeout_s
             while not self._caught_up():
-                if time.monotonic() > limit:
+                left = limit - time.monotonic()
+                if left <= 0:
                     self.lockstep_timeouts += 1
                     logging.getLogger("fieldsense.clock").warning(
                         "simulated clock: a device reader took over %.0f s of real time; "
                         "moving on without it", self.lockstep_timeout_s)
                     break
-                self._cond.wait(0.005)
+                self._owner_wake.wait(min(left, self.POLL_S))
 
     def _caught_up(self) -> bool:
-        return all(d is not None and d > self._now for d in self._asleep.values())
+        now = self._now
+        return all(p.deadline is not None and p.deadline > now for p in self._participants.values())

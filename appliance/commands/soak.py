@@ -1,41 +1,89 @@
-"""Soak the appliance on the simulated clock and report memory growth, tick drift and errors."""
+"""Soak the appliance on the simulated clock and report memory growth, tick drift, errors and
+register consistency."""
 
 from __future__ import annotations
 
 import argparse
 import json
 
-from appliance import config as config_module
 from appliance.cli import setup_logging
-from appliance.soak import soak
+from appliance.soak import soak_figures
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hours", type=float, default=1.0, help="simulated hours to run")
-    parser.add_argument("--config", metavar="FILE", help="TOML config (default: built-in site)")
+    parser.add_argument("--config", metavar="FILE",
+                        help="TOML config (default: the built-in soak site, appliance/data/soak.toml)")
     parser.add_argument("--sample-minutes", type=float, default=10.0,
-                        help="simulated minutes between samples")
+                        help="simulated minutes between memory and tick-time samples")
+    parser.add_argument("--check-s", type=float, default=30.0,
+                        help="simulated seconds between in-tick register checks over Modbus TCP")
+    parser.add_argument("--no-live-reads", action="store_true",
+                        help="skip the Modbus client that reads blocks while the loop runs")
     parser.add_argument("--max-growth-mb", type=float, default=20.0,
                         help="resident memory growth that fails the soak (MiB)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
 
 
+def verdict(figures: dict, max_growth_mb: float) -> list[str]:
+    """Why the soak failed (empty: passed)."""
+    registers = figures["registers"]
+    problems = []
+    if figures["rss_growth_mb"] > max_growth_mb:
+        problems.append(f"memory grew {figures['rss_growth_mb']:.1f} MiB > {max_growth_mb:g} MiB")
+    if figures["estimator_errors"] or figures["lockstep_timeouts"]:
+        problems.append("estimator errors or lockstep timeouts")
+    wrong = registers["mismatches"] + registers["heartbeat_errors"] + registers["map_id_changes"] + \
+        registers["live_torn"] + registers["live_heartbeat_backwards"] + registers["read_errors"]
+    if wrong:
+        problems.append(f"{wrong} register inconsistencies or read errors")
+    return problems
+
+
 def main(args: argparse.Namespace) -> int:
     setup_logging("warning")
-    config = config_module.load(args.config)
-    figures = soak(config, args.hours, args.sample_minutes)
+    figures = soak_figures(args.config, args.hours, sample_minutes=args.sample_minutes,
+                           check_s=args.check_s, live_reads=not args.no_live_reads)
+    problems = verdict(figures, args.max_growth_mb)
     figures["max_growth_mb"] = args.max_growth_mb
-    figures["passed"] = figures["rss_growth_mb"] <= args.max_growth_mb
+    figures["problems"] = problems
+    figures["passed"] = not problems
     if args.json:
         print(json.dumps(figures, indent=2))
     else:
-        print(f"soak of {figures['sim_hours']:g} simulated h in {figures['real_s']:.0f} s "
-              f"({figures['speedup']:.1f}x real time), {figures['ticks']} ticks")
-        print(f"resident memory {figures['rss_start_mb']:.1f} -> {figures['rss_end_mb']:.1f} MiB "
-              f"(growth {figures['rss_growth_mb']:+.1f} MiB, bound {args.max_growth_mb:g} MiB: "
-              f"{'ok' if figures['passed'] else 'EXCEEDED'})")
-        print(f"real time per tick {figures['tick_ms_first']:.2f} -> {figures['tick_ms_last']:.2f} ms "
-              f"(drift {figures['tick_drift_pct']:+.1f} %)")
-        print(f"estimator errors {figures['estimator_errors']}, device errors "
-              f"{figures['device_errors']}, overruns {figures['overruns']}")
+        print("\n".join(report(figures)))
     return 0 if figures["passed"] else 1
+
+
+def report(f: dict) -> list[str]:
+    r = f["registers"]
+    lines = [
+        f"soak of {f['sim_hours']:g} simulated h: run {f['run_s']:.0f} s real "
+        f"({f['speedup']:.1f}x real time; {f['speedup_with_startup']:.1f}x with {f['startup_s']:.0f} s "
+        f"start-up), {f['ticks']} ticks at {f['loop_rate_hz']:g} Hz",
+        f"resident memory {f['rss_start_mb']:.1f} -> {f['rss_end_mb']:.1f} MiB (growth "
+        f"{f['rss_growth_mb']:+.1f} MiB, trend {f['rss_trend_mb_per_h']:+.2f} MiB/h, bound "
+        f"{f['max_growth_mb']:g} MiB), peak {f['peak_rss_mb']:.0f} MiB",
+        f"real time per tick: median {f['tick_ms_first']:.3f} -> {f['tick_ms_last']:.3f} ms "
+        f"({f['tick_drift_pct']:+.1f} %), mean {f['tick_ms_mean_first']:.3f} -> "
+        f"{f['tick_ms_mean_last']:.3f} ms ({f['tick_mean_drift_pct']:+.1f} %)",
+        f"errors: estimator {f['estimator_errors']}, device {f['device_errors']} "
+        f"(reconnects {f['device_reconnects']}), overruns {f['overruns']}, lockstep timeouts "
+        f"{f['lockstep_timeouts']}; logged {sum(f['log_warnings_errors'].values())} warnings/errors",
+        f"registers: {r['checks']} in-tick checks ({r['blocks_read']} blocks, {r['fields_checked']} "
+        f"fields): {r['mismatches']} mismatches, {r['heartbeat_errors']} heartbeat errors, "
+        f"{r['map_id_changes']} map_id changes; {r['live_reads']} live reads: {r['live_torn']} torn, "
+        f"{r['live_heartbeat_backwards']} heartbeat backwards; {r['read_errors']} read errors",
+        "devices:",
+    ]
+    for name, d in f["devices"].items():
+        lines.append(f"  {name:12s} {d['url']}: {d['samples']} samples ({d['rate_hz']:.2f}/s), "
+                     f"{d['errors']} errors, {d['state']}")
+    lines.append("estimators (real ms per step):")
+    for name, e in f["estimators"].items():
+        lines.append(f"  {name:12s} declared {e['declared_rate_hz']:g} Hz, ran {e['runs']} "
+                     f"({e['achieved_rate_hz']:.3f} Hz, {e['worker']}), {e['real_ms_mean']:.1f} ms "
+                     f"mean, {e['real_ms_p99']:.1f} p99, errors {e['errors']}, last {e['status']}")
+    lines.append(f"outputs: {', '.join(f['outputs'])}; JSON lines written: {f['jsonl_lines']}")
+    lines += [f"PROBLEM: {p}" for p in f["problems"]] or ["passed"]
+    return lines
