@@ -78,8 +78,8 @@ class SoakWatch:
     _last_real: float | None = None
     _costs: list[float] = field(default_factory=list)
     _next_sample: float = 0.0
-    _window_real: float = 0.0
     _window_sim: float = 0.0
+    progress: Callable[[Window], None] | None = None  # called with each new window
 
     def on_tick(self, snapshot: Snapshot) -> None:
         real = time.perf_counter()
@@ -89,10 +89,12 @@ class SoakWatch:
         now = self.clock.now()
         if now >= self._next_sample and self._costs:
             self._next_sample = now + self.sample_s
-            self.windows.append(self._window(now, real, snapshot))
+            self.windows.append(self._window(now, snapshot))
             self._costs = []
+            if self.progress is not None:
+                self.progress(self.windows[-1])
 
-    def _window(self, now: float, real: float, snapshot: Snapshot) -> Window:
+    def _window(self, now: float, snapshot: Snapshot) -> Window:
         costs = sorted(self._costs)
         system = snapshot.system
         spent = sum(costs)
@@ -136,10 +138,11 @@ class LogCount(logging.Handler):
 
 
 def soak(config: Config, hours: float, sample_minutes: float = 10.0, check_s: float = 30.0,
-         live_reads: bool = True) -> dict[str, Any]:
-    """Run ``config`` for ``hours`` of simulated time; returns the figures (see the module)."""
+         live_reads: bool = True, progress: Callable[[Window], None] | None = None) -> dict[str, Any]:
+    """Run ``config`` for ``hours`` of simulated time; returns the figures (see the module).
+    ``progress`` is called with each sample window as it is taken."""
     clock = SimClock()
-    watch = SoakWatch(clock, sample_minutes * 60.0)
+    watch = SoakWatch(clock, sample_minutes * 60.0, progress=progress)
     logs = LogCount()
     logging.getLogger("fieldsense").addHandler(logs)
     began = time.perf_counter()

@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import time
 
 from appliance.cli import setup_logging
-from appliance.soak import soak_figures
+from appliance.soak import Window, soak_figures
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,6 +25,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-growth-mb", type=float, default=20.0,
                         help="resident memory growth that fails the soak (MiB)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--progress", action="store_true",
+                        help="print a line per sample window to stderr while the soak runs")
+
+
+def show_progress(window: Window) -> None:
+    print(f"{time.strftime('%H:%M:%S')} sim {window.sim_hours:6.2f} h  rss {window.rss_mb:7.1f} MiB  "
+          f"tick median {window.tick_ms_median:.3f} ms mean {window.tick_ms_mean:.3f} ms  "
+          f"real s per sim s {window.real_s_per_sim_s:.4f}  errors {window.estimator_errors}/"
+          f"{window.device_errors}", file=sys.stderr, flush=True)
 
 
 def verdict(figures: dict, max_growth_mb: float) -> list[str]:
@@ -43,7 +54,8 @@ def verdict(figures: dict, max_growth_mb: float) -> list[str]:
 def main(args: argparse.Namespace) -> int:
     setup_logging("warning")
     figures = soak_figures(args.config, args.hours, sample_minutes=args.sample_minutes,
-                           check_s=args.check_s, live_reads=not args.no_live_reads)
+                           check_s=args.check_s, live_reads=not args.no_live_reads,
+                           progress=show_progress if args.progress else None)
     problems = verdict(figures, args.max_growth_mb)
     figures["max_growth_mb"] = args.max_growth_mb
     figures["problems"] = problems

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import itertools
 
+import pytest
+
 from appliance import config as config_module
 from appliance.clock import SimClock
 from appliance.daemon import Appliance
@@ -54,3 +56,40 @@ def test_a_simulated_minute_with_a_disconnect_in_lockstep():
     assert stale and all(20 * 30 <= t <= 27 * 30 for t in stale)  # only while unplugged
     assert valid[-1][0] > 50 * 30  # picked up again after the fault
     assert device.reconnects >= 1 and device.errors >= 1
+
+
+CYCLE = """
+[loop]
+rate_hz = 10
+[devices.cam]
+url = "sim://testcard?seed=2&fps=10&cycle=4"
+[estimators.scene_stats]
+camera = "cam"
+"""
+
+
+class Frames(Output):
+    def __init__(self, device) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(None, None)  # type: ignore[arg-type]
+        self.device, self.frames = device, []
+
+    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+        frame = self.device.sample_for("test")
+        if frame is not None and (not self.frames or frame.sequence != self.frames[-1].sequence):
+            self.frames.append(frame)
+
+
+def test_a_cycle_of_rendered_frames_is_re_served_read_only_with_advancing_sequence():
+    clock = SimClock()
+    with Appliance(config_module.loads(CYCLE), clock=clock) as appliance:
+        out = Frames(appliance.devices["cam"])
+        appliance.loop.outputs.append(out)
+        appliance.run(duration=2.0)
+    frames = out.frames
+    sequences = [f.sequence for f in frames]  # the first tick may come before the first frame
+    assert sequences == list(range(sequences[0], sequences[0] + len(frames))) and len(frames) >= 19
+    by_slot = {}
+    for f in frames:  # frame k shows cycle slot (k - 1) % 4, rendered once
+        assert by_slot.setdefault((f.sequence - 1) % 4, f.image) is f.image
+    assert not any(f.image.flags.writeable for f in frames)
+    assert frames[1].timestamp - frames[0].timestamp == pytest.approx(0.1, abs=1e-6)
