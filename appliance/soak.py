@@ -17,7 +17,7 @@ import resource
 import statistics
 import tempfile
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from importlib import resources
@@ -112,9 +112,13 @@ class SoakWatch:
 
 @dataclass
 class StepCost:
-    """Real seconds an estimator's steps took."""
+    """Real seconds an estimator's steps took: count, total, worst and the recent ones (a
+    bounded window, so the soak's own bookkeeping does not grow)."""
 
-    costs: list[float] = field(default_factory=list)
+    runs: int = 0
+    total: float = 0.0
+    worst: float = 0.0
+    recent: deque[float] = field(default_factory=lambda: deque(maxlen=10_000))
 
     def wrap(self, step: Callable[..., Any]) -> Callable[..., Any]:
         def timed(*args: Any, **kwargs: Any) -> Any:
@@ -122,8 +126,18 @@ class StepCost:
             try:
                 return step(*args, **kwargs)
             finally:
-                self.costs.append(time.perf_counter() - began)
+                spent = time.perf_counter() - began
+                self.runs += 1
+                self.total += spent
+                self.worst = max(self.worst, spent)
+                self.recent.append(spent)
         return timed
+
+    def figures(self) -> dict[str, float]:
+        recent = np.array(self.recent or [0.0]) * 1e3
+        return {"real_ms_mean": self.total / self.runs * 1e3 if self.runs else 0.0,
+                "real_ms_p99_recent": float(np.percentile(recent, 99)),
+                "real_ms_max": self.worst * 1e3, "real_s_total": self.total}
 
 
 class LogCount(logging.Handler):
@@ -178,6 +192,7 @@ def soak(config: Config, hours: float, sample_minutes: float = 10.0, check_s: fl
         "lockstep_timeouts": clock.lockstep_timeouts, "lockstep_handoffs": clock.handoffs,
         "log_warnings_errors": dict(logs.counts),
         "registers": {"checked": checker.enabled, "check_every_sim_s": check_s,
+                      "history_entries": checker.history.size(),
                       **asdict(checker.figures)},
         **inventory,
         "windows": [vars(w) for w in watch.windows],
@@ -223,15 +238,13 @@ def _inventory(appliance: Appliance, system: Any, steps: dict[str, StepCost],
                                 "reconnects": status.reconnects, "state": status.state.name}
     estimators = {}
     for runner, stats in zip(appliance.loop.runners, system.estimators, strict=True):
-        costs = np.array(steps[runner.name].costs or [0.0]) * 1e3
         estimators[runner.name] = {
             "type": runner.estimator.type_name, "enabled": runner.enabled,
             "declared_rate_hz": appliance.loop.rate_hz / runner.divisor,
             "runs": runner.runs, "achieved_rate_hz": runner.runs / sim_s,
             "worker": "inline" if runner.worker is None else "thread", "busy_skips": runner.busy_skips,
             "errors": runner.errors, "status": stats.status.name,
-            "real_ms_mean": float(costs.mean()), "real_ms_p99": float(np.percentile(costs, 99)),
-            "real_ms_max": float(costs.max()), "real_s_total": float(costs.sum() / 1e3),
+            **steps[runner.name].figures(),
         }
     outputs = [type(o).__name__ for o in appliance.outputs]
     return {"devices": devices, "estimators": estimators, "outputs": outputs,

@@ -20,7 +20,7 @@ import struct
 import threading
 from collections import OrderedDict
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from pymodbus.client import ModbusTcpClient
@@ -30,7 +30,7 @@ from appliance.status import Snapshot
 from firmware_bridge.regmap import LIMITS, MAP_VERSION, Block, Field, RegisterMap
 
 log = logging.getLogger("fieldsense.soak")
-HISTORY = 8192  # published results remembered per estimator for live reads (ticks)
+HISTORY = 4096  # ticks of published results remembered for live reads
 UNCHECKED = {"faults"}  # latched bits: their own tests cover them
 MAX_REPORTED = 20  # mismatch descriptions kept for the report
 
@@ -138,32 +138,46 @@ class CheckFigures:
         log.error("soak register check: %s", text)
 
 
+@dataclass(frozen=True, slots=True)
+class Published:
+    """What a block shows of a result (not its extras: label images would fill memory)."""
+
+    tick: int
+    result: Result
+
+
 class History:
-    """Per estimator: the result published at each recent tick (tick & 0xFFFF -> Result)."""
+    """Per estimator: the results published in the last ``HISTORY`` ticks (always at least the
+    current one), found by block sequence (tick & 0xFFFF)."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._seen: dict[str, Result] = {}
-        self._by_sequence: dict[str, OrderedDict[int, Result]] = {}
+        self._by_sequence: dict[str, OrderedDict[int, Published]] = {}
         self.sequences: dict[str, int] = {}  # estimator -> sequence of its current result
 
     def record(self, snapshot: Snapshot) -> None:
-        tick = snapshot.system.tick & 0xFFFF
+        tick = snapshot.system.tick
         with self._lock:
             for name, result in snapshot.latest.items():
                 if self._seen.get(name) is result:
                     continue
                 self._seen[name] = result
-                self.sequences[name] = tick
+                self.sequences[name] = tick & 0xFFFF
                 entries = self._by_sequence.setdefault(name, OrderedDict())
-                entries[tick] = result
-                entries.move_to_end(tick)
-                while len(entries) > HISTORY:
+                entries.pop(tick & 0xFFFF, None)
+                entries[tick & 0xFFFF] = Published(tick, replace(result, extra={}))
+                while len(entries) > 1 and next(iter(entries.values())).tick < tick - HISTORY:
                     entries.popitem(last=False)
 
     def at(self, name: str, sequence: int) -> Result | None:
         with self._lock:
-            return self._by_sequence.get(name, {}).get(sequence)
+            entry = self._by_sequence.get(name, {}).get(sequence)
+        return None if entry is None else entry.result
+
+    def size(self) -> int:
+        with self._lock:
+            return sum(len(e) for e in self._by_sequence.values())
 
 
 class RegisterReader:

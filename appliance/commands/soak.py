@@ -91,11 +91,12 @@ def report(f: dict) -> list[str]:
     for name, d in f["devices"].items():
         lines.append(f"  {name:12s} {d['url']}: {d['samples']} samples ({d['rate_hz']:.2f}/s), "
                      f"{d['errors']} errors, {d['state']}")
-    lines.append("estimators (real ms per step):")
+    lines.append("estimators (real ms per step; p99 of the last 10000 steps):")
     for name, e in f["estimators"].items():
         lines.append(f"  {name:12s} declared {e['declared_rate_hz']:g} Hz, ran {e['runs']} "
                      f"({e['achieved_rate_hz']:.3f} Hz, {e['worker']}), {e['real_ms_mean']:.1f} ms "
-                     f"mean, {e['real_ms_p99']:.1f} p99, errors {e['errors']}, last {e['status']}")
+                     f"mean, {e['real_ms_p99_recent']:.1f} p99, {e['real_ms_max']:.0f} max, "
+                     f"errors {e['errors']}, last {e['status']}")
     lines.append(f"outputs: {', '.join(f['outputs'])}; JSON lines written: {f['jsonl_lines']}")
     lines += [f"PROBLEM: {p}" for p in f["problems"]] or ["passed"]
     return lines
