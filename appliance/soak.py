@@ -183,7 +183,8 @@ def soak(config: Config, hours: float, sample_minutes: float = 10.0, check_s: fl
     figures = {
         "sim_hours": hours, "real_s": total, "startup_s": started - began, "run_s": ran,
         "speedup": hours * 3600.0 / ran, "speedup_with_startup": hours * 3600.0 / total,
-        "ticks": system.tick, "loop_rate_hz": config.loop.rate_hz,
+        "ticks": system.tick, "ticks_scheduled": round(hours * 3600.0 * config.loop.rate_hz),
+        "loop_rate_hz": config.loop.rate_hz, "sim_s_end": clock.now(),
         **_memory(watch.windows), **_drift(watch.windows),
         "estimator_errors": system.estimator_errors,
         "device_errors": sum(d.errors for d in system.devices),

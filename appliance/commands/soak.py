@@ -42,6 +42,8 @@ def verdict(figures: dict, max_growth_mb: float) -> list[str]:
     problems = []
     if figures["rss_growth_mb"] > max_growth_mb:
         problems.append(f"memory grew {figures['rss_growth_mb']:.1f} MiB > {max_growth_mb:g} MiB")
+    if figures["ticks"] != figures["ticks_scheduled"]:
+        problems.append(f"{figures['ticks']} ticks ran of {figures['ticks_scheduled']} scheduled")
     if figures["estimator_errors"] or figures["lockstep_timeouts"]:
         problems.append("estimator errors or lockstep timeouts")
     wrong = registers["mismatches"] + registers["heartbeat_errors"] + registers["map_id_changes"] + \
@@ -72,7 +74,7 @@ def report(f: dict) -> list[str]:
     lines = [
         f"soak of {f['sim_hours']:g} simulated h: run {f['run_s']:.0f} s real "
         f"({f['speedup']:.1f}x real time; {f['speedup_with_startup']:.1f}x with {f['startup_s']:.0f} s "
-        f"start-up), {f['ticks']} ticks at {f['loop_rate_hz']:g} Hz",
+        f"start-up), {f['ticks']} of {f['ticks_scheduled']} scheduled ticks at {f['loop_rate_hz']:g} Hz",
         f"resident memory {f['rss_start_mb']:.1f} -> {f['rss_end_mb']:.1f} MiB (growth "
         f"{f['rss_growth_mb']:+.1f} MiB, trend {f['rss_trend_mb_per_h']:+.2f} MiB/h, bound "
         f"{f['max_growth_mb']:g} MiB), peak {f['peak_rss_mb']:.0f} MiB",

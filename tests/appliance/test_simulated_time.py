@@ -4,6 +4,7 @@ so minutes of appliance time run in seconds with every frame delivered on time."
 from __future__ import annotations
 
 import itertools
+import threading
 
 import pytest
 
@@ -93,3 +94,29 @@ def test_a_cycle_of_rendered_frames_is_re_served_read_only_with_advancing_sequen
         assert by_slot.setdefault((f.sequence - 1) % 4, f.image) is f.image
     assert not any(f.image.flags.writeable for f in frames)
     assert frames[1].timestamp - frames[0].timestamp == pytest.approx(0.1, abs=1e-6)
+
+
+def test_a_device_reader_never_moves_simulated_time_before_the_loop_owns_the_clock():
+    clock = SimClock()
+    joined, stop = threading.Event(), threading.Event()
+
+    def reader() -> None:
+        clock.join()
+        joined.set()
+        try:
+            clock.sleep_until(1.0, stop)
+        finally:
+            clock.leave()
+
+    thread = threading.Thread(target=reader)
+    thread.start()
+    try:
+        joined.wait(5.0)
+        stop.wait(0.2)
+        assert clock.now() == 0.0  # it waits for an owner instead of jumping time itself
+        clock.sleep_until(1.0)  # this thread (not a participant) owns the clock while none is set
+        thread.join(5.0)
+        assert not thread.is_alive() and clock.now() == 1.0 and clock.lockstep_timeouts == 0
+    finally:
+        stop.set()
+        thread.join()
