@@ -20,6 +20,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from appliance import config as config_module
 from appliance.clock import SimClock
 from appliance.config import Config
 from appliance.daemon import Appliance
+from appliance.illumination.scene import parse_time
 from appliance.soakcheck import RegisterCheck
 from appliance.status import Snapshot
 
@@ -152,10 +154,12 @@ class LogCount(logging.Handler):
 
 
 def soak(config: Config, hours: float, sample_minutes: float = 10.0, check_s: float = 30.0,
-         live_reads: bool = True, progress: Callable[[Window], None] | None = None) -> dict[str, Any]:
+         live_reads: bool = True, progress: Callable[[Window], None] | None = None,
+         start: str | None = None) -> dict[str, Any]:
     """Run ``config`` for ``hours`` of simulated time; returns the figures (see the module).
-    ``progress`` is called with each sample window as it is taken."""
-    clock = SimClock()
+    ``progress`` is called with each sample window as it is taken; ``start`` (ISO-8601 with an
+    offset) is the simulated wall time the soak begins at (default: SimClock's)."""
+    clock = SimClock() if start is None else SimClock(epoch=parse_time(start))
     watch = SoakWatch(clock, sample_minutes * 60.0, progress=progress)
     logs = LogCount()
     logging.getLogger("fieldsense").addHandler(logs)
@@ -183,6 +187,7 @@ def soak(config: Config, hours: float, sample_minutes: float = 10.0, check_s: fl
     figures = {
         "sim_hours": hours, "real_s": total, "startup_s": started - began, "run_s": ran,
         "speedup": hours * 3600.0 / ran, "speedup_with_startup": hours * 3600.0 / total,
+        "sim_start": datetime.fromtimestamp(clock.wall() - clock.now(), UTC).isoformat(),
         "ticks": system.tick, "ticks_scheduled": round(hours * 3600.0 * config.loop.rate_hz),
         "loop_rate_hz": config.loop.rate_hz, "sim_s_end": clock.now(),
         **_memory(watch.windows), **_drift(watch.windows),

@@ -21,6 +21,15 @@ from simulator.faults import FaultPlan, parse_faults
 from simulator.scenario import Scenario, load_scenario, scene_class
 from simulator.tracker import SimTracker
 
+
+def _iso_start(text: str) -> str:
+    """``text`` when it is an ISO-8601 time with an offset (ValueError otherwise)."""
+    from appliance.illumination.scene import parse_time
+
+    parse_time(text)
+    return text
+
+
 SIM_OPTIONS = {
     "seed": Option(non_negative_int, 0, "random seed: the same seed gives the same frames"),
     "fps": Option(positive_float, None, "frames per second (default: the scenario's)"),
@@ -28,6 +37,8 @@ SIM_OPTIONS = {
     "transport": Option(choice("direct", "depthai"), "direct",
                         "direct, or through a host-only depthai pipeline like an OAK"),
     "route": Option(str, None, "route of a scene that offers several (stereo: motorway, lab, pole)"),
+    "start": Option(_iso_start, None, "scene start, ISO-8601 with offset, e.g. 2026-06-21T10:00:00Z "
+                    "(outdoor: the sun's date and time; default: the scenario's)"),
     "cycle": Option(non_negative_int, 0, "re-serve a cycle of this many rendered frames (0: render "
                     "every frame); a cheap source for long soaks"),
 }
@@ -53,6 +64,8 @@ class SimulatedDevice:
         overrides = {"fps": self.options["fps"]} if self.options["fps"] else {}
         if self.options["route"]:
             overrides["route"] = self.options["route"]
+        if self.options["start"]:
+            overrides["start"] = self.options["start"]
         self.scene = scene_class(scenario.scene)(scenario, self.options["seed"], **overrides)
         self.faults = FaultPlan(self.clock, self.options["faults"])  # type: ignore[attr-defined]
         self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]

@@ -9,13 +9,19 @@ import sys
 import time
 
 from appliance.cli import setup_logging
+from appliance.illumination.scene import parse_time
 from appliance.soak import Window, soak_figures
+
+SOAK_START = "2026-06-21T02:00:00Z"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hours", type=float, default=1.0, help="simulated hours to run")
     parser.add_argument("--config", metavar="FILE",
                         help="TOML config (default: the built-in soak site, appliance/data/soak.toml)")
+    parser.add_argument("--start", default=SOAK_START,
+                        help="simulated wall time the soak begins at, ISO-8601 with offset "
+                        "(default: %(default)s, before sunrise at the built-in soak site)")
     parser.add_argument("--sample-minutes", type=float, default=10.0,
                         help="simulated minutes between memory and tick-time samples")
     parser.add_argument("--check-s", type=float, default=30.0,
@@ -55,9 +61,14 @@ def verdict(figures: dict, max_growth_mb: float) -> list[str]:
 
 def main(args: argparse.Namespace) -> int:
     setup_logging("warning")
+    try:
+        parse_time(args.start)
+    except ValueError as exc:
+        print(f"fieldsense soak: --start {args.start!r}: {exc}", file=sys.stderr)
+        return 2
     figures = soak_figures(args.config, args.hours, sample_minutes=args.sample_minutes,
                            check_s=args.check_s, live_reads=not args.no_live_reads,
-                           progress=show_progress if args.progress else None)
+                           progress=show_progress if args.progress else None, start=args.start)
     problems = verdict(figures, args.max_growth_mb)
     figures["max_growth_mb"] = args.max_growth_mb
     figures["problems"] = problems
