@@ -230,9 +230,9 @@ class RegisterCheck:
         if now < self._next:
             return
         self._next = now + self.check_s
-        if self.reader is None and not self._connect():
-            return
         try:
+            if self.reader is None and not self._connect():
+                return
             self._check(snapshot)
         except (ConnectionError, OSError) as exc:
             self.figures.read_errors += 1
