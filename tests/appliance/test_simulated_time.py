@@ -4,6 +4,9 @@ so minutes of appliance time run in seconds with every frame delivered on time."
 from __future__ import annotations
 
 import itertools
+import threading
+
+import pytest
 
 from appliance import config as config_module
 from appliance.clock import SimClock
@@ -54,3 +57,66 @@ def test_a_simulated_minute_with_a_disconnect_in_lockstep():
     assert stale and all(20 * 30 <= t <= 27 * 30 for t in stale)  # only while unplugged
     assert valid[-1][0] > 50 * 30  # picked up again after the fault
     assert device.reconnects >= 1 and device.errors >= 1
+
+
+CYCLE = """
+[loop]
+rate_hz = 10
+[devices.cam]
+url = "sim://testcard?seed=2&fps=10&cycle=4"
+[estimators.scene_stats]
+camera = "cam"
+"""
+
+
+class Frames(Output):
+    def __init__(self, device) -> None:  # type: ignore[no-untyped-def]
+        super().__init__(None, None)  # type: ignore[arg-type]
+        self.device, self.frames = device, []
+
+    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+        frame = self.device.sample_for("test")
+        if frame is not None and (not self.frames or frame.sequence != self.frames[-1].sequence):
+            self.frames.append(frame)
+
+
+def test_a_cycle_of_rendered_frames_is_re_served_read_only_with_advancing_sequence():
+    clock = SimClock()
+    with Appliance(config_module.loads(CYCLE), clock=clock) as appliance:
+        out = Frames(appliance.devices["cam"])
+        appliance.loop.outputs.append(out)
+        appliance.run(duration=2.0)
+    frames = out.frames
+    sequences = [f.sequence for f in frames]  # the first tick may come before the first frame
+    assert sequences == list(range(sequences[0], sequences[0] + len(frames))) and len(frames) >= 19
+    by_slot = {}
+    for f in frames:  # frame k shows cycle slot (k - 1) % 4, rendered once
+        assert by_slot.setdefault((f.sequence - 1) % 4, f.image) is f.image
+    assert not any(f.image.flags.writeable for f in frames)
+    assert frames[1].timestamp - frames[0].timestamp == pytest.approx(0.1, abs=1e-6)
+
+
+def test_a_device_reader_never_moves_simulated_time_before_the_loop_owns_the_clock():
+    clock = SimClock()
+    joined, stop = threading.Event(), threading.Event()
+
+    def reader() -> None:
+        clock.join()
+        joined.set()
+        try:
+            clock.sleep_until(1.0, stop)
+        finally:
+            clock.leave()
+
+    thread = threading.Thread(target=reader)
+    thread.start()
+    try:
+        joined.wait(5.0)
+        stop.wait(0.2)
+        assert clock.now() == 0.0  # it waits for an owner instead of jumping time itself
+        clock.sleep_until(1.0)  # this thread (not a participant) owns the clock while none is set
+        thread.join(5.0)
+        assert not thread.is_alive() and clock.now() == 1.0 and clock.lockstep_timeouts == 0
+    finally:
+        stop.set()
+        thread.join()
