@@ -27,6 +27,7 @@ from pymodbus.client import ModbusTcpClient
 
 from appliance.estimator import Result
 from appliance.status import Snapshot
+from firmware_bridge.decode import value
 from firmware_bridge.regmap import LIMITS, MAP_VERSION, Block, Field, RegisterMap
 
 log = logging.getLogger("fieldsense.soak")
@@ -38,14 +39,7 @@ MAX_REPORTED = 20  # mismatch descriptions kept for the report
 def decode(registers: list[int], fld: Field, base: int, word_order: str) -> float | int:
     """The value of ``fld`` in a block read starting at ``base``."""
     at = fld.address - base
-    if fld.registers == 1:
-        raw = registers[at]
-        return raw - 0x10000 if fld.dtype == "int16" and raw >= 0x8000 else raw
-    first, second = registers[at], registers[at + 1]
-    high, low = (first, second) if word_order == "ABCD" else (second, first)
-    packed = struct.pack(">HH", high, low)
-    code = {"float32": ">f", "int32": ">i", "uint32": ">I"}[fld.dtype]
-    return struct.unpack(code, packed)[0]
+    return value(fld, registers[at:at + fld.registers], word_order)
 
 
 def expected_number(value: Any, dtype: str) -> float | int:
