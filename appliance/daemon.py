@@ -7,6 +7,8 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from appliance.clock import Clock, RealClock
 from appliance.config import Config, output_class
 from appliance.errors import FieldsenseError
@@ -30,6 +32,7 @@ class Appliance:
         tick_hooks: list[Callable[[Snapshot], None]] | None = None,
         extra_outputs: list[Output] | None = None,
     ) -> None:
+        one_blas_thread()
         self.config = config
         self.clock = clock or RealClock()
         self.devices: dict[str, Device] = {}
@@ -148,6 +151,13 @@ class Appliance:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+def one_blas_thread() -> None:
+    """BLAS single-threaded for the whole process: the appliance spreads its work over device
+    threads, estimator workers and processes itself, and BLAS threads on top only oversubscribe
+    the cores (OpenBLAS's idle threads spin: a third of a core on the built-in site)."""
+    threadpool_limits(limits=1, user_api="blas")
 
 
 def _quietly(action: Callable[[], None], what: str) -> None:

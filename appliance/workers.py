@@ -44,7 +44,10 @@ def _serve(conn: Connection) -> None:
     """The child: receive (type name, params, instance name, site, rate), build the estimator,
     then answer ("estimate", inputs, now) and ("command", name, value) until ("close",)."""
     from appliance.clock import RealClock
+    from appliance.daemon import one_blas_thread
     from appliance.estimator import estimator_class
+
+    one_blas_thread()
 
     type_name, params, name, site, rate_hz = conn.recv()
     try:
