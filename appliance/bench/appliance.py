@@ -42,6 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--modbus-port", type=int, default=0,
                         help="Modbus TCP port for the run (default 0: any free port, so a running "
                              "daemon on 5020 does not collide; -1: keep the config's)")
+    parser.add_argument("--soak-hours", type=float, default=1.0,
+                        help="simulated hours of the built-in soak site (`fieldsense soak`; 0: skip)")
+    parser.add_argument("--no-faults", action="store_true",
+                        help="skip the fault suite (`fieldsense bench faults`) on the site")
 
 
 def load_config(path: Path | None, modbus_port: int) -> Config:
@@ -231,8 +235,34 @@ def _site_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str
 
 
 # section name -> function(args, figures so far) -> its figures; the site's are merged at the top
+def _soak_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
+    """The built-in soak site for ``--soak-hours`` on the simulated clock (``fieldsense soak``)."""
+    from appliance.commands.soak import report, verdict
+    from appliance.soak import soak_figures
+
+    if args.soak_hours <= 0:
+        return {"skipped": True, "report": ["skipped (--soak-hours 0)"]}
+    soaked = soak_figures(None, args.soak_hours)
+    soaked["max_growth_mb"] = bound = 20.0
+    soaked["problems"] = verdict(soaked, bound)
+    soaked["passed"] = not soaked["problems"]
+    soaked["report"] = report(soaked)
+    return soaked
+
+
+def _faults_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
+    """Every field fault in one simulated-clock run of the site (``fieldsense bench faults``)."""
+    from appliance.bench.faults import section
+
+    if args.no_faults:
+        return {"skipped": True, "report": ["skipped (--no-faults)"]}
+    return section(config_module.load(args.config))
+
+
 SECTIONS: dict[str, Callable[[argparse.Namespace, dict[str, Any]], dict[str, Any]]] = {
     "site": _site_section,
+    "soak": _soak_section,
+    "faults": _faults_section,
 }
 
 

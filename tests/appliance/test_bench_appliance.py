@@ -43,10 +43,11 @@ def test_the_bench_reports_ticks_estimators_and_cpu(tmp_path):
     bench.add_arguments(parser)
     # the warm-up covers the process worker's start (a fresh interpreter)
     args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "3",
-                              "--wall-offset-h", "1.5"])
+                              "--wall-offset-h", "1.5", "--soak-hours", "0", "--no-faults"])
     figures = bench.run(args)
     assert BENCHES["appliance"] == "appliance.bench.appliance"
     json.dumps(figures)  # --json prints it as one object
+    assert figures["soak"]["skipped"] and figures["faults"]["skipped"]  # their own tests run them
     assert 0 < figures["tick_rate_hz"] <= 31.0
     assert 0 < figures["p99_tick_ms"] <= figures["worst_tick_ms"]
     assert figures["ticks"] > 10 and figures["overruns"] >= 0 and figures["skipped_ticks"] >= 0
