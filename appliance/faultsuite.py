@@ -73,6 +73,9 @@ port = 0
 path = "faults.jsonl"
 """
 JSONL_NAME = "faults.jsonl"
+# statuses that are an estimator answering on its input (not waiting, stale or failing): the sun
+# below the horizon and a background being relearnt after a gap are answers, not faults
+ANSWERS = (Status.VALID, Status.NOT_VISIBLE, Status.CALIBRATING)
 
 
 def adapt(config: Config, workdir: Path) -> Config:
@@ -136,15 +139,16 @@ class FaultRun:
         return next(d for d in self.snapshot.system.devices if d.name == name)
 
     def fresh_results(self, device: str) -> str | None:
-        """", <estimators> valid again" once every estimator reading ``device`` has published a
-        valid result on data from after the fault ended; None before; "" when none reads it."""
+        """", answering again ..." once every estimator reading ``device`` has published an answer
+        (``ANSWERS``) on data from after the fault ended; None before; "" when none reads it."""
         wired = [name for name, spec in self.config.estimators.items()
                  if device in spec.devices.values() and spec.enabled]
         if not wired:
             return ""
         since = self.injected_wall + self.step.lasts_s
-        if all(self.last_valid.get(name, -1.0) >= since for name in wired):
-            return f", {', '.join(wired)} valid again on fresh data"
+        if all(self.last_valid.get(name, (-1.0, Status.NO_DATA))[0] >= since for name in wired):
+            answers = ", ".join(f"{name} {self.last_valid[name][1].name.lower()}" for name in wired)
+            return f", answering again on fresh data: {answers}"
         return None
 
     def reset_client_figures(self) -> None:
@@ -212,7 +216,7 @@ class FaultRun:
         self.client.connect()
         self.steps = self.make_steps(self.appliance)
         self.filter = self.jsonl.config.estimators
-        self.last_valid: dict[str, float] = {}
+        self.last_valid: dict[str, tuple[float, Status]] = {}  # last fresh answer: (data time, status)
         self.phase, self.phase_at, self.index = "warmup", 0.0, 0
         self.real_start: float | None = None
 
@@ -227,8 +231,8 @@ class FaultRun:
             for name, result in snapshot.published.items():
                 if not self.filter or name in self.filter:
                     self.published.append((snapshot.tick, name))
-                if result.status == Status.VALID and result.data_time is not None:
-                    self.last_valid[name] = result.data_time
+                if result.status in ANSWERS and result.data_time is not None:
+                    self.last_valid[name] = (result.data_time, result.status)
             self._read_registers()
             self._advance()
         except BaseException as exc:  # the loop would only log it: stop the run and raise it

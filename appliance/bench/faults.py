@@ -5,6 +5,7 @@ injected in one run on the simulated clock, with its detection and recovery time
 from __future__ import annotations
 
 import argparse
+import logging
 from typing import Any
 
 from appliance import config as config_module
@@ -14,14 +15,24 @@ from appliance.faultsuite import run_faults
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", default=None,
-                        help="site to run the faults on (default: the suite's light CI site)")
+                        help="site to run the faults on (default: the built-in site)")
+    parser.add_argument("--light", action="store_true",
+                        help="run on the fault suite's light CI site instead")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="simulated time at most this many times real time")
 
 
 def section(config: Config | None = None, speed: float = 1.0) -> dict[str, Any]:
     """{"faults": records, "all_ok": bool, "report": lines}."""
-    records = run_faults(config, speed=speed)
+    # the malformed-frame step's client is answered with exceptions on purpose: its pymodbus
+    # decoding complaints are not the suite's findings (the gate's own log lines are)
+    client_log = logging.getLogger("pymodbus.logging")
+    level = client_log.level
+    client_log.setLevel(logging.CRITICAL)
+    try:
+        records = run_faults(config, speed=speed)
+    finally:
+        client_log.setLevel(level)
     lines = [f"{'fault':40s} {'injected s':>10s} {'detected s':>10s} {'recovered s':>11s}  ok"]
     for r in records:
         def figure(value: float | None) -> str:
@@ -36,5 +47,5 @@ def section(config: Config | None = None, speed: float = 1.0) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    config = config_module.load(args.config) if args.config else None
+    config = None if args.light else config_module.load(args.config)
     return section(config, args.speed)
