@@ -104,6 +104,7 @@ class Device(ABC):
         """Start the reader thread (opening happens there, so a missing device never blocks)."""
         if self._thread is None and not self._closed:
             self._set_state(DeviceState.STARTING)
+            self._prepare()
             self._thread = threading.Thread(
                 target=self._supervise, name=f"device-{self.name}", daemon=True
             )
@@ -182,6 +183,10 @@ class Device(ABC):
 
         Raise DeviceReadError when the device fails or sends garbage, EndOfStream at the end
         of a recording."""
+
+    def _prepare(self) -> None:
+        """Costly set-up that only a started device needs (a simulated scene's tables), done
+        in ``start`` before the reader runs; building a device (a config check) skips it."""
 
     def _close(self) -> None:
         """Release the device; called after a failure too, so it must tolerate a half-open one."""

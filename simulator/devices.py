@@ -61,6 +61,11 @@ class SimulatedDevice:
     def _open(self) -> None:
         self._sim_open()
 
+    def _prepare(self) -> None:
+        prepare = getattr(self.scene, "prepare", None)  # e.g. the outdoor scene's ray casts
+        if prepare is not None:
+            prepare()
+
     def _setup_sim(self, scenario: Scenario) -> None:
         self.scenario = scenario
         overrides = {"fps": self.options["fps"]} if self.options["fps"] else {}

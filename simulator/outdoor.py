@@ -102,12 +102,20 @@ class OutdoorScene:
         k = camera.matrix
         self.intrinsics = Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], camera.width, camera.height,
                                      tuple(camera.distortion))
-        self._precompute(bool(params.get("interreflection", True)))
+        self._interreflection = bool(params.get("interreflection", True))
+        self._tables_ready = False  # the ray-cast tables: see prepare()
         sigma = float(params.get("noise_dn", 1.5))
         shape = (NOISE_BANK, camera.height, camera.width, 3)
         self._noise = self.rng.normal(0, sigma, shape).astype(np.float32)
         self._events = self._plan_events()
         self._shadow_sun: np.ndarray | None = None
+
+    def prepare(self) -> None:
+        """Build the ray-cast tables (~6 s) once, before the first frame; a device calls it when
+        started, so a scene built only to check a config (its kind, its options) never pays it."""
+        if not self._tables_ready:
+            self._precompute(self._interreflection)
+            self._tables_ready = True
 
     def _precompute(self, interreflection: bool) -> None:
         cam = self.scene.camera
@@ -195,6 +203,7 @@ class OutdoorScene:
 
     def linear(self, t: float) -> np.ndarray:
         """The noiseless linear RGB image (H, W, 3) in camera units at time t."""
+        self.prepare()
         c = self.conditions(t)
         sun = c["sun"]
         shade = self._shadowing(sun) if sun[2] > 0 else np.zeros(len(self._points), np.float32)
