@@ -2,8 +2,8 @@
 
 The appliance holds the master end and writes sentences to it; a reader opens the slave path
 (logged, and symlinked at ``link`` when set) with pyserial, ``cat`` or a terminal program, as it
-would open a USB adapter. Bytes nobody reads are discarded when the pty's buffer fills, as on a
-real line with no listener, so the writer never blocks.
+would open a USB adapter. Bytes nobody read by the next write are discarded, as on a real line
+with no listener, so the writer never blocks and a reader that opens late gets current sentences.
 """
 
 from __future__ import annotations
@@ -48,7 +48,12 @@ class PtyLine:
                               f"{exc.strerror}") from exc
 
     def write(self, data: bytes) -> int:
-        """Write ``data``; when the buffer is full, discard what is waiting unread and retry."""
+        """Write ``data`` after discarding what the last write left unread (nobody is
+        listening: a reader that opens later gets current sentences, not a backlog)."""
+        waiting = _unread(self.slave)
+        if waiting:
+            termios.tcflush(self.slave, termios.TCIFLUSH)
+            self.discarded += waiting
         view = memoryview(data)
         for _ in range(2):
             try:
