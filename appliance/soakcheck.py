@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import math
-import struct
 import threading
 from collections import OrderedDict
 from collections.abc import Mapping
@@ -28,7 +27,8 @@ from pymodbus.client import ModbusTcpClient
 from appliance.estimator import Result
 from appliance.status import Snapshot
 from firmware_bridge.decode import value
-from firmware_bridge.regmap import LIMITS, MAP_VERSION, Block, Field, RegisterMap
+from firmware_bridge.encode import estimator_values, system_values, words
+from firmware_bridge.regmap import Block, Field, RegisterMap
 
 log = logging.getLogger("fieldsense.soak")
 HISTORY = 4096  # ticks of published results remembered for live reads
@@ -42,55 +42,10 @@ def decode(registers: list[int], fld: Field, base: int, word_order: str) -> floa
     return value(fld, registers[at:at + fld.registers], word_order)
 
 
-def expected_number(value: Any, dtype: str) -> float | int:
-    """What a register of ``dtype`` should hold for ``value`` (float32 rounding, saturation)."""
-    if dtype == "float32":
-        if value is None or not math.isfinite(float(value)):
-            return math.nan
-        return struct.unpack(">f", struct.pack(">f", float(value)))[0]
-    low, high = LIMITS[dtype]
-    return 0 if value is None else int(min(max(round(float(value)), low), high))
-
-
 def same(read: float | int, wanted: float | int) -> bool:
     if isinstance(wanted, float) and math.isnan(wanted):
         return isinstance(read, float) and math.isnan(read)
     return read == wanted
-
-
-def estimator_expectation(result: Result | None, sequence: int) -> dict[str, Any]:
-    """Field key -> value for an estimator block holding ``result``."""
-    if result is None:
-        return {"status": 0, "quality": 0, "sequence": 0}
-    wanted: dict[str, Any] = {
-        "status": int(result.status),
-        "quality": round(min(max(float(result.quality), 0.0), 1.0) * 1000),
-        "sequence": sequence & 0xFFFF,
-    }
-    if result.data_time is not None:
-        seconds = math.floor(result.data_time)
-        wanted["data_time_s"] = seconds
-        wanted["data_time_ms"] = min(999, int((result.data_time - seconds) * 1000))
-    else:
-        wanted["data_time_s"] = wanted["data_time_ms"] = 0
-    wanted.update({f"value:{k}": v for k, v in result.values.items()})
-    return wanted
-
-
-def system_expectation(snapshot: Snapshot, map_id: int, blocks: int, devices: int) -> dict[str, Any]:
-    system = snapshot.system
-    wanted: dict[str, Any] = {
-        "map_version": MAP_VERSION, "map_id": map_id, "heartbeat": system.tick & 0xFFFF,
-        "state": int(system.state), "device_count": devices, "estimator_count": blocks - 1,
-        "zero": 0, "uptime": int(system.uptime_s), "wall": int(snapshot.wall),
-        "rate": system.rate_hz, "target_rate": system.target_rate_hz,
-        "worst": system.worst_tick_ms, "p99": system.p99_tick_ms, "overruns": system.overruns,
-        "skipped": system.skipped_ticks, "estimator_errors": system.estimator_errors,
-        "rejected": 0,
-    }
-    for index, device in enumerate(system.devices[:devices]):
-        wanted[f"device:{index}"] = int(device.state)
-    return wanted
 
 
 def compare(block: Block, registers: list[int], wanted: Mapping[str, Any], word_order: str,
@@ -103,7 +58,8 @@ def compare(block: Block, registers: list[int], wanted: Mapping[str, Any], word_
                 wrong.append(f"{fld.name} (no value published)")
             continue
         read = decode(registers, fld, block.base, word_order)
-        target = expected_number(wanted[fld.key], fld.dtype)
+        # what the published value becomes in registers (float32 rounding, integer saturation)
+        target = value(fld, words(wanted[fld.key], fld.dtype, word_order), word_order)
         if not same(read, target):
             wrong.append(f"{fld.name}: read {read!r}, published {target!r}")
     return wrong
@@ -255,12 +211,11 @@ class RegisterCheck:
             registers = self.reader.read(block)
             figures.blocks_read += 1
             if block.name == "system":
-                wanted = system_expectation(snapshot, reg_map.identity(), len(reg_map.blocks),
-                                            len(reg_map.devices))
+                wanted = system_values(snapshot, reg_map, reg_map.identity())
                 self._check_identity(block, registers, tick)
             else:
                 result = snapshot.latest.get(block.name)
-                wanted = estimator_expectation(result, self.history.sequences.get(block.name, 0))
+                wanted = estimator_values(result, self.history.sequences.get(block.name, 0))
             figures.fields_checked += sum(1 for f in block.fields if f.key in wanted)
             wrong = compare(block, registers, wanted, order)
             if wrong:
@@ -346,7 +301,7 @@ class LiveReader(threading.Thread):
         if result is None:
             self.figures.live_unmatched += 1
             return
-        wrong = compare(block, registers, estimator_expectation(result, sequence), order)
+        wrong = compare(block, registers, estimator_values(result, sequence), order)
         if wrong:
             self.figures.live_torn += 1
             self.figures.note(f"live: block {block.name} sequence {sequence} is torn: "

@@ -99,41 +99,53 @@ class Encoder:
                 "command_address": state.command_address}[fld.key]
 
     def _system(self, block: Block, state: Published) -> dict[str, float | int]:
-        snapshot = state.snapshot
-        assert snapshot is not None
-        system = snapshot.system
-        values: dict[str, float | int] = {
-            "map_version": MAP_VERSION, "map_id": self.map_id, "heartbeat": system.tick & 0xFFFF,
-            "state": int(system.state), "faults": state.faults,
-            "device_count": len(self.map.devices),
-            "estimator_count": len(self.map.blocks) - 1, "zero": 0,
-            "uptime": int(system.uptime_s), "wall": int(snapshot.wall), "rate": system.rate_hz,
-            "target_rate": system.target_rate_hz, "worst": system.worst_tick_ms,
-            "p99": system.p99_tick_ms, "overruns": system.overruns,
-            "skipped": system.skipped_ticks, "estimator_errors": system.estimator_errors,
-            "rejected": state.rejected,
-        }
-        counters = {"device_reconnects": sum(d.reconnects for d in system.devices),
-                    **system.counters}
-        for name, value in counters.items():
-            values[f"counter:{name}"] = value
-        for index, device in enumerate(system.devices[:len(self.map.devices)]):
-            values[f"device:{index}"] = int(device.state)
-        return values
+        assert state.snapshot is not None
+        return system_values(state.snapshot, self.map, self.map_id, state.faults, state.rejected)
 
     @staticmethod
     def _estimator(block: Block, result: Result | None, state: Published) -> dict[str, float | int]:
-        if result is None:
-            return {"status": int(Status.NO_DATA), "quality": 0, "sequence": 0}
-        values: dict[str, float | int] = {
-            "status": int(result.status),
-            "quality": round(min(max(float(result.quality), 0.0), 1.0) * 1000),
-            "sequence": state.sequences.get(block.name, 0),
-        }
-        if result.data_time is not None:
-            seconds = math.floor(result.data_time)
-            values["data_time_s"] = seconds
-            values["data_time_ms"] = min(999, int((result.data_time - seconds) * 1000))
-        for name, value in result.values.items():
-            values[f"value:{name}"] = value
-        return values
+        return estimator_values(result, state.sequences.get(block.name, 0))
+
+
+def system_values(snapshot: Snapshot, register_map: RegisterMap, map_id: int, faults: int = 0,
+                  rejected: int = 0) -> dict[str, float | int]:
+    """Field key -> value of the system block for ``snapshot`` (what a server shows; the soak's
+    register check compares the registers it reads against it)."""
+    system = snapshot.system
+    values: dict[str, float | int] = {
+        "map_version": MAP_VERSION, "map_id": map_id, "heartbeat": system.tick & 0xFFFF,
+        "state": int(system.state), "faults": faults,
+        "device_count": len(register_map.devices),
+        "estimator_count": len(register_map.blocks) - 1, "zero": 0,
+        "uptime": int(system.uptime_s), "wall": int(snapshot.wall), "rate": system.rate_hz,
+        "target_rate": system.target_rate_hz, "worst": system.worst_tick_ms,
+        "p99": system.p99_tick_ms, "overruns": system.overruns,
+        "skipped": system.skipped_ticks, "estimator_errors": system.estimator_errors,
+        "rejected": rejected,
+    }
+    counters = {"device_reconnects": sum(d.reconnects for d in system.devices), **system.counters}
+    for name, value in counters.items():
+        values[f"counter:{name}"] = value
+    for index, device in enumerate(system.devices[:len(register_map.devices)]):
+        values[f"device:{index}"] = int(device.state)
+    return values
+
+
+def estimator_values(result: Result | None, sequence: int) -> dict[str, float | int]:
+    """Field key -> value of an estimator block showing ``result``, published at heartbeat
+    ``sequence`` (no result yet: status NO_DATA, everything else 0)."""
+    if result is None:
+        return {"status": int(Status.NO_DATA), "quality": 0, "sequence": 0}
+    values: dict[str, float | int] = {
+        "status": int(result.status),
+        "quality": round(min(max(float(result.quality), 0.0), 1.0) * 1000),
+        "sequence": sequence,
+        "data_time_s": 0, "data_time_ms": 0,
+    }
+    if result.data_time is not None:
+        seconds = math.floor(result.data_time)
+        values["data_time_s"] = seconds
+        values["data_time_ms"] = min(999, int((result.data_time - seconds) * 1000))
+    for name, value in result.values.items():
+        values[f"value:{name}"] = value
+    return values

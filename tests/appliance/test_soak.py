@@ -11,9 +11,9 @@ from appliance.clock import SimClock
 from appliance.commands.soak import report, verdict
 from appliance.estimator import OutputSpec, Result, Status
 from appliance.soak import soak, soak_figures
-from appliance.soakcheck import compare, decode, estimator_expectation
+from appliance.soakcheck import compare, decode
 from appliance.status import ApplianceState, Snapshot, SystemStatus
-from firmware_bridge.encode import Encoder, Published
+from firmware_bridge.encode import Encoder, Published, estimator_values
 from firmware_bridge.regmap import build_map
 
 CONFIG = """
@@ -62,7 +62,7 @@ def test_register_comparison_finds_a_value_that_differs_from_the_published_one()
     reg_map = build_map({"thing": ("scene_stats", outputs)}, ["cam"])
     block = reg_map.block("thing")
     result = Result({"level": 0.1, "count": 7}, Status.VALID, 0.5, 1_767_225_600.25)
-    wanted = estimator_expectation(result, 42)
+    wanted = estimator_values(result, 42)
     # the registers the real encoder writes for this result at sequence 42
     image = Encoder(reg_map).image(Published(_snapshot(result), {"thing": 42}))
     registers = image[block.base:block.base + block.size]
