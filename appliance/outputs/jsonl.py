@@ -256,7 +256,7 @@ class JsonlOutput(Output):
                 return data
             except OSError:
                 pass  # not a regular file (/dev/full): nothing of it was kept
-            if len(rest) == len(data) or start is None:
+            if len(rest) == len(data):
                 return data
         done = len(data) - len(rest)  # a pipe took part of it: finish that line, no repeat
         self.written += data[:done].count(b"\n")
