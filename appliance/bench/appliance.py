@@ -25,7 +25,7 @@ from appliance import config as config_module
 from appliance.clock import RealClock
 from appliance.config import Config
 from appliance.daemon import Appliance
-from appliance.loop import Loop
+from appliance.loop import Loop, percentile
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
@@ -160,18 +160,14 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
     return figures
 
 
-def _pct(values: np.ndarray, q: float) -> float:
-    return float(np.percentile(values, q)) if values.size else 0.0
-
-
 def _tick_figures(recorder: TickRecorder, ticks: int, wall: float) -> dict[str, Any]:
     times = np.array(recorder.times) * 1e3
     jitter = np.array(recorder.jitters) * 1e3
     return {"ticks": ticks, "tick_rate_hz": ticks / wall if wall > 0 else 0.0,
             "mean_tick_ms": float(times.mean()) if times.size else 0.0,
-            "p99_tick_ms": _pct(times, 99), "worst_tick_ms": float(times.max()) if times.size else 0.0,
+            "p99_tick_ms": percentile(times, 99), "worst_tick_ms": float(times.max()) if times.size else 0.0,
             "ticks_over_33ms": int((times > 1e3 / 30).sum()),
-            "jitter_median_ms": _pct(jitter, 50), "jitter_p99_ms": _pct(jitter, 99)}
+            "jitter_median_ms": percentile(jitter, 50), "jitter_p99_ms": percentile(jitter, 99)}
 
 
 def _worker_kind(runner: Any) -> str:
@@ -194,7 +190,7 @@ def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tu
             "declared_rate_hz": loop.rate_hz / runner.divisor,
             "runs": runs, "achieved_rate_hz": runs / wall if wall > 0 else 0.0,
             "mean_ms": (total1 - total0) / runs * 1e3 if runs else 0.0,
-            "p99_ms": float(np.percentile(recent, 99)) if recent.size else 0.0,
+            "p99_ms": percentile(recent, 99),
             "busy_skips": busy1 - busy0, "errors": errors1 - errors0,
             "status": runner.last_result.status.name if runner.last_result else "NO_DATA",
         }
