@@ -19,6 +19,15 @@ if TYPE_CHECKING:
     from appliance.faultsuite import FaultRun
 
 
+def counter_fault(run: FaultRun, counter: str, since: int, bit: int, note: str = "") -> str:
+    """The evidence once the system-block ``counter`` has grown past ``since`` and latched
+    ``bit`` in ``fault_flags``; "" before."""
+    grown = run.register(counter) - since
+    if grown > 0 and run.flags() & bit:
+        return f"{counter} +{grown}, fault_flags bit {bit}" + (f" ({note})" if note else "")
+    return ""
+
+
 class Step:
     """One fault: ``inject``, then ``detected`` and ``recovered`` are asked every tick; each
     returns "" while not yet, else the register evidence. ``lasts_s``: how long the fault itself
@@ -91,10 +100,7 @@ class LineNoise(DeviceFault):
         super().inject(run)
 
     def detected(self, run: FaultRun) -> str:
-        grown = run.register("serial_skipped_bytes") - self.skipped
-        if grown > 0 and run.flags() & FaultBit.LINE_NOISE:
-            return f"serial_skipped_bytes +{grown}, fault_flags bit {FaultBit.LINE_NOISE} (line noise)"
-        return ""
+        return counter_fault(run, "serial_skipped_bytes", self.skipped, FaultBit.LINE_NOISE, "line noise")
 
     def recovered(self, run: FaultRun) -> str:
         skipped = run.register("serial_skipped_bytes")
@@ -134,10 +140,7 @@ class ModbusFloodStep(Step):
         run.helpers.append(self.flood)
 
     def detected(self, run: FaultRun) -> str:
-        grown = run.register("modbus_throttled") - self.throttled
-        if grown > 0 and run.flags() & FaultBit.MODBUS_THROTTLED:
-            return f"modbus_throttled +{grown}, fault_flags bit {FaultBit.MODBUS_THROTTLED}"
-        return ""
+        return counter_fault(run, "modbus_throttled", self.throttled, FaultBit.MODBUS_THROTTLED)
 
     def recovered(self, run: FaultRun) -> str:
         """Over once the flooder stopped and nothing was throttled for 1.2 s (the gate logs the
@@ -176,10 +179,7 @@ class MalformedStep(Step):
         run.helpers.append(self.thread)
 
     def detected(self, run: FaultRun) -> str:
-        grown = run.register("modbus_malformed") - self.malformed
-        if grown > 0 and run.flags() & FaultBit.MODBUS_MALFORMED:
-            return f"modbus_malformed +{grown}, fault_flags bit {FaultBit.MODBUS_MALFORMED}"
-        return ""
+        return counter_fault(run, "modbus_malformed", self.malformed, FaultBit.MODBUS_MALFORMED)
 
     def recovered(self, run: FaultRun) -> str:
         grown = run.register("modbus_malformed") - self.malformed
@@ -247,10 +247,7 @@ class ClockStep(Step):
         run.clock.step_wall(self.seconds)
 
     def detected(self, run: FaultRun) -> str:
-        grown = run.register("clock_steps") - self.steps
-        if grown > 0 and run.flags() & FaultBit.CLOCK_STEP:
-            return f"clock_steps +{grown}, fault_flags bit {FaultBit.CLOCK_STEP} (clock step)"
-        return ""
+        return counter_fault(run, "clock_steps", self.steps, FaultBit.CLOCK_STEP, "clock step")
 
     def recovered(self, run: FaultRun) -> str:
         system = run.snapshot.system
