@@ -21,11 +21,11 @@ COMMANDS: dict[str, str] = {
     "simulate": "appliance.commands.simulate",
     "soak": "appliance.commands.soak",
     "status": "appliance.commands.status",
-    "gesture": "appliance.commands.gesture",
-    "egomotion": "appliance.egomotion.cli",
-    "illumination": "appliance.illumination.cli",
-    "eye": "appliance.eye.cli",
-    "shadow": "appliance.shadow.cli",
+    "gesture": "appliance.estimators.gesture.cli",
+    "egomotion": "appliance.estimators.egomotion.cli",
+    "illumination": "appliance.estimators.illumination.cli",
+    "eye": "appliance.estimators.eye.cli",
+    "shadow": "appliance.estimators.shadow.cli",
 }
 
 

@@ -15,7 +15,7 @@ from appliance.errors import FieldsenseError
 from appliance.estimator import Estimator, EstimatorContext, estimator_class
 from appliance.loop import EstimatorRunner, Loop
 from appliance.outputs.base import ApplianceInfo, Output
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 from drivers import Device, DeviceKind, DeviceUrl, open_device
 from drivers.base import UnavailableDevice
 

@@ -22,11 +22,11 @@ from drivers.samples import DeviceKind, Sample
 # type name -> (module, class). Later estimators add one line each.
 ESTIMATORS: dict[str, tuple[str, str]] = {
     "scene_stats": ("appliance.estimators.scene_stats", "SceneStats"),
-    "gesture": ("appliance.estimators.gesture", "GestureEstimator"),
-    "egomotion": ("appliance.egomotion.estimator", "Egomotion"),
-    "illumination": ("appliance.illumination.estimator", "IlluminationEstimator"),
-    "eye": ("appliance.eye.estimator", "EyeEstimator"),
-    "shadow": ("appliance.shadow.estimator", "ShadowEstimator"),
+    "gesture": ("appliance.estimators.gesture.estimator", "GestureEstimator"),
+    "egomotion": ("appliance.estimators.egomotion.estimator", "Egomotion"),
+    "illumination": ("appliance.estimators.illumination.estimator", "IlluminationEstimator"),
+    "eye": ("appliance.estimators.eye.estimator", "EyeEstimator"),
+    "shadow": ("appliance.estimators.shadow.estimator", "ShadowEstimator"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")

@@ -21,7 +21,7 @@ import numpy as np
 from appliance.clock import Clock, SimClock
 from appliance.estimator import Estimator, Result, Status
 from appliance.outputs.base import Output
-from appliance.status import ApplianceState, EstimatorStats, Snapshot, SystemStatus
+from appliance.snapshot import ApplianceState, EstimatorStats, Snapshot, SystemStatus
 from drivers.base import Device, DeviceState
 from drivers.samples import Sample
 

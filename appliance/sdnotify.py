@@ -11,7 +11,7 @@ import os
 import socket
 
 from appliance.clock import Clock
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 
 
 class Notifier:

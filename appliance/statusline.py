@@ -9,7 +9,7 @@ from typing import TextIO
 
 from appliance.clock import Clock
 from appliance.estimator import Result
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 
 
 def summarise(result: Result, limit: int = 3) -> str:

@@ -18,7 +18,7 @@ from typing import Any
 from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 from drivers.base import DeviceState
 from firmware_bridge.config import COMMAND_BASE, ModbusConfig
 from firmware_bridge.encode import Encoder, Published

@@ -13,7 +13,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from appliance.estimator import Result, Status
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 from firmware_bridge.regmap import (
     LIMITS,
     MAP_VERSION,

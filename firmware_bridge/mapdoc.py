@@ -8,7 +8,7 @@ import json
 from typing import Any
 
 from appliance.estimator import Status
-from appliance.status import ApplianceState
+from appliance.snapshot import ApplianceState
 from drivers.base import DeviceState
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE
 from firmware_bridge.regmap import (

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 from appliance.errors import ConfigError
 from appliance.estimator import CommandSpec, OutputSpec, Status, estimator_class
-from appliance.status import ApplianceState
+from appliance.snapshot import ApplianceState
 from drivers.base import DeviceState
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE, ModbusConfig
 

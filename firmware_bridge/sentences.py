@@ -23,7 +23,7 @@ import serial
 from appliance.errors import ConfigError
 from appliance.estimator import OutputSpec, Result, Status
 from appliance.outputs.base import ApplianceInfo, Output
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 from firmware_bridge.config import SerialConfig
 from firmware_bridge.ptyline import PtyLine
 

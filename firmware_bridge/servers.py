@@ -24,7 +24,7 @@ from pymodbus.simulator.simcore import SimCore
 
 from appliance.errors import OutputError
 from appliance.outputs.base import ApplianceInfo, Output
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 from firmware_bridge.bridge import Bridge, settings_of
 from firmware_bridge.config import ModbusConfig, ModbusRtuConfig, ModbusTcpConfig, ModbusTlsConfig
 from firmware_bridge.gate import Gate, GatedTcpServer, GatedTlsServer, tls_context

@@ -24,7 +24,7 @@ from simulator.tracker import SimTracker
 
 def _iso_start(text: str) -> str:
     """``text`` when it is an ISO-8601 time with an offset (ValueError otherwise)."""
-    from appliance.illumination.scene import parse_time
+    from appliance.estimators.illumination.scene import parse_time
 
     parse_time(text)
     return text

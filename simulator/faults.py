@@ -3,7 +3,7 @@
 Schedule them in the URL, ``faults=stall@5:2,disconnect@10:3,garbage@20:1`` (kind @ seconds
 after the device first opens : seconds it lasts), or inject them at run time with ``inject``.
 
-Also faults from the network side for the fault suite (``appliance.faultsuite``): a Modbus TCP
+Also faults from the network side for the fault suite (``appliance.harness.faults.suite``): a Modbus TCP
 client that floods requests, and malformed Modbus TCP frames.
 """
 

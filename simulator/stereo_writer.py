@@ -13,8 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from appliance.egomotion import kitti
 from appliance.errors import SimulatorError
+from appliance.estimators.egomotion import kitti
 from simulator.stereo_world import ROUTES, StereoWorld
 
 

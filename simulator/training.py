@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from appliance.gesture.model import trial_features
-from appliance.gesture.segment import resample, trim_to_motion
+from appliance.estimators.gesture.model import trial_features
+from appliance.estimators.gesture.segment import resample, trim_to_motion
 from simulator.performer import GESTURES, Performer, Person
 
 

@@ -8,7 +8,7 @@ import json
 import sys
 from typing import Any
 
-from appliance.bench import BENCHES
+from appliance.harness.bench import BENCHES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -9,8 +9,8 @@ import sys
 import time
 
 from appliance.cli import setup_logging
-from appliance.illumination.scene import parse_time
-from appliance.soak import Window, soak_figures
+from appliance.estimators.illumination.scene import parse_time
+from appliance.harness.soak.run import Window, soak_figures
 
 SOAK_START = "2026-06-21T02:00:00Z"
 
@@ -18,7 +18,8 @@ SOAK_START = "2026-06-21T02:00:00Z"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hours", type=float, default=1.0, help="simulated hours to run")
     parser.add_argument("--config", metavar="FILE",
-                        help="TOML config (default: the built-in soak site, appliance/data/soak.toml)")
+                        help="TOML config (default: the built-in soak site, "
+                             "appliance/harness/soak/soak.toml)")
     parser.add_argument("--start", default=SOAK_START,
                         help="simulated wall time the soak begins at, ISO-8601 with offset "
                         "(default: %(default)s, before sunrise at the built-in soak site)")

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from appliance.estimator import OutputSpec
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 
 
 @dataclass(frozen=True, slots=True)

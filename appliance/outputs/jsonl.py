@@ -25,7 +25,7 @@ import numpy as np
 from appliance.errors import OutputError
 from appliance.estimator import Result
 from appliance.outputs.base import ApplianceInfo, Output
-from appliance.status import Snapshot
+from appliance.snapshot import Snapshot
 from appliance.validate import bounded
 
 

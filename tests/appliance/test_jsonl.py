@@ -6,7 +6,7 @@ import json
 
 from appliance.estimator import Result, Status
 from appliance.outputs.jsonl import JsonlConfig, JsonlOutput
-from appliance.status import ApplianceState, Snapshot, SystemStatus
+from appliance.snapshot import ApplianceState, Snapshot, SystemStatus
 from tests.helpers import wait_for
 
 

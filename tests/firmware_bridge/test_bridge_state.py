@@ -10,7 +10,7 @@ from pymodbus.client import ModbusTcpClient
 from pymodbus.constants import ExcCodes
 
 from appliance.estimator import OutputSpec, Result, Status
-from appliance.status import ApplianceState, Snapshot, SystemStatus
+from appliance.snapshot import ApplianceState, Snapshot, SystemStatus
 from drivers.base import DeviceState, DeviceStatus
 from drivers.samples import DeviceKind
 from firmware_bridge.bridge import Bridge

@@ -2,7 +2,7 @@ import csv
 
 import numpy as np
 
-from appliance.illumination.scene import load_scene, read_manifest
+from appliance.estimators.illumination.scene import load_scene, read_manifest
 from simulator.scenario import load_scenario, scene_class
 
 

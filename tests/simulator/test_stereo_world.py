@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from appliance.egomotion import twist
+from appliance.estimators.egomotion import twist
 from drivers.url import DeviceUrl
 from simulator.devices import open_sim
 from simulator.stereo_world import ROUTES, StereoWorld

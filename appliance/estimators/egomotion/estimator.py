@@ -1,0 +1,267 @@
+"""``egomotion``: how a stereo rig moved, live, from a ``StereoCamera`` (an OAK pair with the
+device's calibration, or ``sim://stereo?route=...``).
+
+Publishes the motion since the previous frame and since the origin (translation m, rotation
+vector deg, of the left camera, in the previous / origin camera frame), speed, inliers, RMS
+reprojection error, 1-sigma uncertainties from the motion covariance, the motion status
+(moved / still / lost) and a latched ``camera_moved`` flag that a fixed site camera raises when it
+has moved or turned beyond ``moved_m`` / ``moved_deg`` from its origin (its calibration to the
+site is then no longer valid). Command ``reset_origin`` (value 1) makes the current pose the
+origin and clears the flag.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from appliance.errors import ConfigError, EstimatorError
+from appliance.estimator import (
+    CommandSpec,
+    Estimator,
+    EstimatorContext,
+    OutputSpec,
+    Result,
+    Status,
+)
+from appliance.estimators.egomotion.features import FeatureParams
+from appliance.estimators.egomotion.odometry import Motion, OdometryParams, StereoOdometry
+from appliance.estimators.egomotion.rig import StereoRig
+from appliance.estimators.egomotion.robust import RansacParams
+from appliance.validate import bounded
+from drivers.samples import DeviceKind, Sample, StereoFrame
+
+MOTION_LABELS = tuple(m.value for m in Motion)  # start, moved, still, lost
+
+
+@dataclass(frozen=True, slots=True)
+class EgomotionParams:
+    scaling: bool = bounded(True, help="scale constraints by 1/distance (paper 10 eq. 7-8)")
+    bucket_px: int = bounded(48, low=8, high=512, help="feature bucket side (px)")
+    per_bucket: int = bounded(4, low=1, high=64, help="corners kept per bucket")
+    fast_threshold: int = bounded(12, low=1, high=255, help="FAST corner threshold (DN)")
+    ransac_threshold_px: float = bounded(1.5, low=0.1, high=20.0,
+                                         help="reprojection error (px) of a RANSAC inlier")
+    min_inliers: int = bounded(12, low=4, high=10000, help="fewer inliers: status lost")
+    still_px: float = bounded(0.3, low=0.0, high=20.0,
+                              help="median image motion (px) below which the rig is still")
+    moved_m: float = bounded(0.05, low=0.0, high=1e6,
+                             help="translation from the origin (m) that raises camera_moved")
+    moved_deg: float = bounded(0.5, low=0.0, high=180.0,
+                               help="rotation from the origin (deg) that raises camera_moved")
+    background: bool = bounded(True, help="run the odometry in a worker thread so the loop tick "
+                                          "does not wait for it; results then lag one step")
+
+
+
+OUTPUTS = (
+    OutputSpec("dx_m", "m", "float32", -100.0, 100.0, "translation since the previous frame, x (right)"),
+    OutputSpec("dy_m", "m", "float32", -100.0, 100.0, "translation since the previous frame, y (down)"),
+    OutputSpec("dz_m", "m", "float32", -100.0, 100.0, "translation since the previous frame, z (forward)"),
+    OutputSpec("drx_deg", "deg", "float32", -180.0, 180.0, "rotation vector since the previous frame, x"),
+    OutputSpec("dry_deg", "deg", "float32", -180.0, 180.0, "rotation vector since the previous frame, y"),
+    OutputSpec("drz_deg", "deg", "float32", -180.0, 180.0, "rotation vector since the previous frame, z"),
+    OutputSpec("x_m", "m", "float32", -1e6, 1e6, "position in the origin camera frame, x (right)"),
+    OutputSpec("y_m", "m", "float32", -1e6, 1e6, "position in the origin camera frame, y (down)"),
+    OutputSpec("z_m", "m", "float32", -1e6, 1e6, "position in the origin camera frame, z (forward)"),
+    OutputSpec("rx_deg", "deg", "float32", -180.0, 180.0, "rotation vector from the origin frame, x"),
+    OutputSpec("ry_deg", "deg", "float32", -180.0, 180.0, "rotation vector from the origin frame, y"),
+    OutputSpec("rz_deg", "deg", "float32", -180.0, 180.0, "rotation vector from the origin frame, z"),
+    OutputSpec("speed_m_s", "m/s", "float32", 0.0, 1000.0, "speed over the last frame interval"),
+    OutputSpec("inliers", "", "uint16", 0, 65535, "points supporting the motion"),
+    OutputSpec("reprojection_px", "px", "float32", 0.0, 100.0, "RMS reprojection error of the inliers"),
+    OutputSpec("translation_sigma_m", "m", "float32", 0.0, 1e6,
+               "1-sigma translation uncertainty of the last motion estimate"),
+    OutputSpec("rotation_sigma_deg", "deg", "float32", 0.0, 360.0,
+               "1-sigma rotation uncertainty of the last motion estimate"),
+    OutputSpec("motion", "", "uint16", 0, len(MOTION_LABELS) - 1, "what the rig did this frame",
+               MOTION_LABELS),
+    OutputSpec("camera_moved", "", "uint16", 0, 1,
+               "1 when the camera moved beyond moved_m / moved_deg from its origin (latched)",
+               ("no", "yes")),
+)
+
+
+class Worker:
+    """One background thread running ``process`` on the newest submitted frame (older pending
+    frames are dropped); ``take`` returns the newest finished result once, or None."""
+
+    def __init__(self, name: str, process: Callable[[StereoFrame], Result]) -> None:
+        self._process = process
+        self._wake = threading.Condition()
+        self._pending: StereoFrame | None = None
+        self._done: Result | None = None
+        self._error: Exception | None = None
+        self._stopping = False
+        self._busy = False
+        self._thread = threading.Thread(target=self._run, name=f"egomotion-{name}", daemon=True)
+        self._thread.start()
+
+    def submit(self, frame: StereoFrame) -> None:
+        with self._wake:
+            self._pending = frame
+            self._wake.notify()
+
+    def take(self) -> Result | None:
+        with self._wake:
+            error, self._error = self._error, None
+            done, self._done = self._done, None
+        if error is not None:
+            raise error
+        return done
+
+    def wait_idle(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until the submitted frames are processed."""
+        with self._wake:
+            return self._wake.wait_for(lambda: self._pending is None and not self._busy, timeout)
+
+    def close(self) -> None:
+        with self._wake:
+            self._stopping = True
+            self._wake.notify()
+        self._thread.join(timeout=10.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                self._wake.wait_for(lambda: self._pending is not None or self._stopping)
+                if self._stopping:
+                    return
+                frame, self._pending = self._pending, None
+                self._busy = True
+            result: Result | None = None
+            error: Exception | None = None
+            try:
+                result = self._process(frame)  # type: ignore[arg-type]
+            except Exception as exc:  # handed to the loop thread by take()
+                error = exc
+            with self._wake:
+                self._busy = False
+                if error is not None:
+                    self._error = error
+                else:
+                    self._done = result
+                self._wake.notify_all()
+
+
+def _rotvec_deg(transform: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(transform[:3, :3]).as_rotvec(degrees=True)
+
+
+class Egomotion(Estimator):
+    type_name = "egomotion"
+    inputs = {"stereo": DeviceKind.STEREO}
+    outputs = OUTPUTS
+    commands = (CommandSpec("reset_origin", 0, 1,
+                            "1: make the current pose the origin and clear the camera-moved flag"),)
+    Params = EgomotionParams
+
+    def __init__(self, params: EgomotionParams, context: EstimatorContext) -> None:
+        super().__init__(params, context)
+        self._odometry: StereoOdometry | None = None
+        self._calibration = None
+        self._last_time: float | None = None
+        self._moved = False
+        self._lock = threading.Lock()  # odometry state: worker steps vs operator commands
+        self._worker: Worker | None = None
+        self._published: Result | None = None
+
+    def step(self, inputs: Mapping[str, Sample | None], now: float) -> Result | None:
+        result = super().step(inputs, now)
+        if result is not None and result is self._published:
+            return None  # the worker has nothing newer yet
+        self._published = result
+        return result
+
+    def wait_idle(self, timeout: float = 30.0) -> bool:
+        """Wait until the background worker has processed what it was given (tests, shutdown)."""
+        return self._worker is None or self._worker.wait_idle(timeout)
+
+    def close(self) -> None:
+        if self._worker is not None:
+            self._worker.close()
+            self._worker = None
+
+    def _odometry_for(self, frame: StereoFrame) -> StereoOdometry:
+        if self._odometry is None or frame.calibration != self._calibration:
+            try:
+                rig = StereoRig.from_calibration(frame.calibration)
+            except ConfigError as exc:
+                raise EstimatorError(f"{self.context.name}: stereo calibration: {exc}") from exc
+            p = self.params
+            params = OdometryParams(
+                features=FeatureParams(fast_threshold=p.fast_threshold, bucket_px=p.bucket_px,
+                                       per_bucket=p.per_bucket),
+                ransac=RansacParams(threshold_px=p.ransac_threshold_px), scaling=p.scaling,
+                min_inliers=p.min_inliers, still_px=p.still_px)
+            self._odometry = StereoOdometry(rig, params)
+            self._calibration = frame.calibration
+            self._last_time = None
+        return self._odometry
+
+    def command(self, name: str, value: int) -> None:
+        if name != "reset_origin":
+            super().command(name, value)
+        with self._lock:
+            if value and self._odometry is not None:
+                self._odometry.reset_origin()
+            if value:
+                self._moved = False
+
+    def _estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
+        frame = inputs["stereo"]
+        if not isinstance(frame, StereoFrame):
+            raise EstimatorError(f"{self.context.name}: input is not a stereo frame")
+        if frame.left.shape[:2] != frame.right.shape[:2] or frame.left.ndim not in (2, 3):
+            raise EstimatorError(f"{self.context.name}: left {frame.left.shape} and right "
+                                 f"{frame.right.shape} images do not form a pair")
+        if not self.params.background:
+            return self._compute(frame)
+        if self._worker is None:
+            self._worker = Worker(self.context.name, self._compute)
+        self._worker.submit(frame)
+        done = self._worker.take()
+        if done is not None:
+            return done
+        if self._published is not None:
+            return self._published
+        return Result({}, Status.NO_DATA, 0.0, None, "first motion being computed")
+
+    def _compute(self, frame: StereoFrame) -> Result:
+        with self._lock:
+            return self._compute_locked(frame)
+
+    def _compute_locked(self, frame: StereoFrame) -> Result:
+        step = self._odometry_for(frame).process(frame.left, frame.right)
+        dt = None if self._last_time is None else frame.timestamp - self._last_time
+        self._last_time = frame.timestamp
+        translation = float(np.linalg.norm(step.pose[:3, 3]))
+        turned = float(np.linalg.norm(_rotvec_deg(step.pose)))
+        if translation > self.params.moved_m or turned > self.params.moved_deg:
+            self._moved = True
+        lost = step.motion == Motion.LOST
+        covariance = np.nan_to_num(step.covariance, nan=0.0, posinf=0.0)
+        values: dict[str, float | int] = {
+            **dict(zip(("dx_m", "dy_m", "dz_m"), map(float, step.increment[:3, 3]), strict=True)),
+            **dict(zip(("drx_deg", "dry_deg", "drz_deg"), map(float, _rotvec_deg(step.increment)),
+                       strict=True)),
+            **dict(zip(("x_m", "y_m", "z_m"), map(float, step.pose[:3, 3]), strict=True)),
+            **dict(zip(("rx_deg", "ry_deg", "rz_deg"), map(float, _rotvec_deg(step.pose)), strict=True)),
+            "speed_m_s": float(np.linalg.norm(step.increment[:3, 3]) / dt) if dt and dt > 0 else 0.0,
+            "inliers": min(step.inliers, 65535),
+            "reprojection_px": 0.0 if lost else min(float(step.reprojection_px), 100.0),
+            "translation_sigma_m": math.sqrt(max(float(np.trace(covariance[:3, :3])), 0.0)),
+            "rotation_sigma_deg": math.degrees(math.sqrt(max(float(np.trace(covariance[3:, 3:])), 0.0))),
+            "motion": MOTION_LABELS.index(step.motion.value),
+            "camera_moved": int(self._moved),
+        }
+        status = Status.NOT_VISIBLE if lost else Status.VALID
+        message = (f"lost: {step.inliers} inliers of {step.tracked} tracked (< {self.params.min_inliers})"
+                   if lost else step.motion.value)
+        quality = 0.0 if lost else min(1.0, step.inliers / max(step.tracked, 1))
+        return Result(values, status, quality, frame.timestamp, message)

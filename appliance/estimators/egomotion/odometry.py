@@ -1,0 +1,159 @@
+"""Frame-to-key-frame stereo odometry: features of the key frame are triangulated, tracked into
+each new pair, and the robust solver gives the motion. The key frame moves on only when the rig
+has moved (median image motion of the inliers above ``still_px``), so standing still adds no drift.
+Too few inliers: status ``lost``, the previous motion is assumed and the key frame restarts."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from appliance.estimators.egomotion import features, robust, twist
+from appliance.estimators.egomotion.features import FeatureParams
+from appliance.estimators.egomotion.rig import StereoRig
+from appliance.estimators.egomotion.robust import RansacParams
+
+
+class Motion(StrEnum):
+    START = "start"
+    MOVED = "moved"
+    STILL = "still"
+    LOST = "lost"
+
+
+@dataclass(frozen=True)
+class OdometryParams:
+    features: FeatureParams = field(default_factory=FeatureParams)
+    ransac: RansacParams = field(default_factory=RansacParams)
+    scaling: bool = True  # paper 10 eq. 7-8
+    min_inliers: int = 12  # fewer: lost
+    still_px: float = 0.3  # median inlier image motion (px) below which the rig counts as still
+    seed: int = 0
+
+
+@dataclass
+class KeyFrame:
+    left: np.ndarray
+    right: np.ndarray
+    pixels: np.ndarray  # (N, 2) left image
+    pixels_right: np.ndarray  # (N, 2)
+    points: np.ndarray  # (N, 3) left camera frame
+    pose: np.ndarray  # (4, 4) camera to origin
+
+
+@dataclass(frozen=True)
+class Step:
+    """One frame's result: ``pose`` (camera to origin), ``increment`` (this camera in the
+    previous frame's camera frame), status, inliers, RMS reprojection error (px), covariance of
+    the motion since the key frame (6x6, v then w), features tracked."""
+
+    pose: np.ndarray
+    increment: np.ndarray
+    motion: Motion
+    inliers: int
+    reprojection_px: float
+    covariance: np.ndarray
+    tracked: int
+
+
+class StereoOdometry:
+    """Feed rectified pairs with ``process``; poses are of the left camera in the origin frame."""
+
+    def __init__(self, rig: StereoRig, params: OdometryParams | None = None) -> None:
+        self.rig = rig
+        self.params = params or OdometryParams()
+        self.rng = np.random.default_rng(self.params.seed)
+        self.key: KeyFrame | None = None
+        self.pose = np.eye(4)
+        self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
+        self._key_motion = np.eye(4)  # motion key -> previous frame
+
+    def reset_origin(self) -> None:
+        """Make the current camera pose the origin."""
+        if self.key is not None:
+            self.key.pose = twist.invert(self.pose) @ self.key.pose
+        self.pose = np.eye(4)
+
+    def process(self, left: np.ndarray, right: np.ndarray) -> Step:
+        left, right = features.grey(left), features.grey(right)
+        if self.key is None:
+            self.key = self._key_frame(left, right, self.pose)
+            return Step(self.pose.copy(), np.eye(4), Motion.START, 0, 0.0, np.zeros((6, 6)),
+                        len(self.key.points))
+        key = self.key
+        prior = self._velocity @ self._key_motion
+        tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        if estimate is None or estimate.inlier_count < self.params.min_inliers:
+            tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
+        previous = self.pose
+        if estimate is None or estimate.inlier_count < self.params.min_inliers:
+            return self._lost(left, right, previous, int(ok.sum()), estimate)
+        pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
+        flow = np.linalg.norm(tracked_l[ok][estimate.inliers] - key.pixels[ok][estimate.inliers], axis=1)
+        still = float(np.median(flow)) < self.params.still_px
+        increment = twist.invert(previous) @ pose
+        # standing still: no velocity to extrapolate (a weakly observed direction would feed back)
+        self._velocity = np.eye(4) if still else estimate.transform @ twist.invert(self._key_motion)
+        self.pose = pose
+        if still:
+            self._key_motion = estimate.transform
+        else:
+            carried = (tracked_l[ok][estimate.inliers], tracked_r[ok][estimate.inliers])
+            self.key = self._key_frame(left, right, pose, carried)
+            self._key_motion = np.eye(4)
+        return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
+                    estimate.reprojection_px, estimate.covariance, int(ok.sum()))
+
+    def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
+        """Track the key frame's features into ``left``/``right`` (starting from their positions
+        predicted by ``prior`` when ``predict``) and solve the motion robustly."""
+        key = self.key
+        assert key is not None
+        guesses: list[np.ndarray | None] = [None, None]
+        if predict:
+            moved = twist.transform_points(prior, key.points)
+            for camera in (0, 1):
+                guess = self.rig.project(camera, moved)
+                fallback = key.pixels if camera == 0 else key.pixels_right
+                guesses[camera] = np.where(np.isfinite(guess), guess, fallback)
+        params = self.params.features
+        tracked_l, ok_l = features.track(key.left, left, key.pixels, params, guesses[0])
+        tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
+        ok = ok_l & ok_r
+        estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
+                                   self.params.scaling, self.params.ransac, self.rng, prior)
+        return tracked_l, tracked_r, ok, estimate
+
+    def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
+              estimate: robust.MotionEstimate | None) -> Step:
+        guess = twist.rigid(previous @ twist.invert(self._velocity))
+        self.pose = guess
+        self.key = self._key_frame(left, right, guess)
+        self._key_motion = np.eye(4)
+        inliers = estimate.inlier_count if estimate else 0
+        return Step(guess, twist.invert(previous) @ guess, Motion.LOST, inliers, float("nan"),
+                    np.full((6, 6), np.inf), tracked)
+
+    def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray,
+                   carried: tuple[np.ndarray, np.ndarray] | None = None) -> KeyFrame:
+        """A key frame from ``left``/``right``: the ``carried`` stereo pairs (inliers tracked into
+        both images), re-matched along their rows, topped up with new bucketed corners."""
+        params = self.params.features
+        old_left, old_right = (np.zeros((0, 2), np.float32),) * 2 if carried is None else carried
+        keep = features.bucket(old_left, np.zeros(len(old_left)), left.shape[:2], params.bucket_px,
+                               params.per_bucket)  # ties: the oldest tracks come first
+        keep.sort()
+        # matched again in this pair, starting from the tracked right position: two independent
+        # temporal tracks lose their stereo correspondence over frames
+        old_right, on_row = features.stereo_match(left, right, old_left[keep], params, old_right[keep])
+        old_left, old_right = old_left[keep][on_row], old_right[on_row]
+        pixels = features.detect(left, params, occupied=old_left)
+        matched, ok = features.stereo_match(left, right, pixels, params)
+        pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
+        matched = np.vstack([old_right, matched[ok]]).astype(np.float32)
+        points = self.rig.triangulate(pixels, matched)
+        front = np.isfinite(points).all(axis=1) & (points[:, 2] > 0)
+        return KeyFrame(left, right, pixels[front], matched[front], points[front], pose.copy())

@@ -1,0 +1,114 @@
+"""RANSAC around the point-to-line solver: minimal sets of three points (twelve constraints),
+solved in batches, scored by reprojection error in both images at t+1, then the paper's solver
+refined on the inliers (twice, re-selecting inliers in between)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from appliance.estimators.egomotion import solver
+from appliance.estimators.egomotion.rig import StereoRig
+from appliance.estimators.egomotion.solver import Lines
+
+SAMPLE_SIZE = 3
+BATCH = 64  # hypotheses solved together
+MINIMAL_ITERATIONS = 6
+
+
+@dataclass(frozen=True)
+class RansacParams:
+    threshold_px: float = 1.5  # reprojection error (px) below which a point is an inlier
+    max_hypotheses: int = 256
+    confidence: float = 0.999
+    refinements: int = 2
+
+
+@dataclass(frozen=True)
+class MotionEstimate:
+    """Motion of points from frame t into frame t+1 (4x4), its covariance (6x6), the inlier mask,
+    the RMS reprojection error of the inliers (px) and the hypotheses tried."""
+
+    transform: np.ndarray
+    covariance: np.ndarray
+    inliers: np.ndarray
+    reprojection_px: float
+    hypotheses: int
+
+    @property
+    def inlier_count(self) -> int:
+        return int(self.inliers.sum())
+
+
+def reprojection_errors(rig: StereoRig, transforms: np.ndarray, points: np.ndarray,
+                        left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """Worse of the left and right reprojection errors (px), shape (H, N), for transforms (H, 4, 4)."""
+    moved = np.einsum("hij,nj->hni", transforms[:, :3, :3], points) + transforms[:, None, :3, 3]
+    err_left = np.linalg.norm(rig.project(0, moved) - left, axis=-1)
+    err_right = np.linalg.norm(rig.project(1, moved) - right, axis=-1)
+    return np.nan_to_num(np.maximum(err_left, err_right), nan=np.inf)
+
+
+def _hypotheses_needed(inlier_ratio: float, confidence: float) -> float:
+    if inlier_ratio <= 0:
+        return np.inf
+    good = inlier_ratio**SAMPLE_SIZE
+    if good >= 1.0:
+        return 0.0
+    return np.log(1.0 - confidence) / np.log(1.0 - good)
+
+
+def estimate(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.ndarray,
+             scaling: bool, params: RansacParams, rng: np.random.Generator,
+             prior: np.ndarray | None = None) -> MotionEstimate | None:
+    """Robust motion of ``points`` (N, 3, frame t) observed at ``left``/``right`` (N, 2, t+1);
+    None when fewer than a minimal set or no hypothesis has enough support."""
+    n = len(points)
+    if n < SAMPLE_SIZE + 1:
+        return None
+    lines = (solver.observation_lines(rig, 0, left), solver.observation_lines(rig, 1, right))
+    initial = np.eye(4) if prior is None else prior
+    best = np.zeros(n, dtype=bool)
+    best_transform = initial
+    if prior is not None:
+        best = reprojection_errors(rig, prior[None], points, left, right)[0] < params.threshold_px
+    tried = 0
+    while tried < params.max_hypotheses:
+        count = min(BATCH, params.max_hypotheses - tried)
+        sample = np.argsort(rng.random((count, n)), axis=1)[:, :SAMPLE_SIZE]
+        batch_lines = tuple(Lines(ln.r[sample], ln.m[sample], ln.centre) for ln in lines)
+        transforms = solver.solve_batch(points[sample], batch_lines, initial, scaling,
+                                        MINIMAL_ITERATIONS)
+        errors = reprojection_errors(rig, transforms, points, left, right)
+        support = errors < params.threshold_px
+        counts = support.sum(axis=1)
+        top = int(np.argmax(counts))
+        if counts[top] > best.sum():
+            best, best_transform = support[top], transforms[top]
+        tried += count
+        if tried >= _hypotheses_needed(best.sum() / n, params.confidence):
+            break
+    if best.sum() < SAMPLE_SIZE + 1:
+        return None
+    return refine(rig, points, left, right, lines, best, best_transform, scaling, params, tried)
+
+
+def refine(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.ndarray,
+           lines: tuple[Lines, ...], inliers: np.ndarray, transform: np.ndarray, scaling: bool,
+           params: RansacParams, tried: int) -> MotionEstimate | None:
+    """The paper's solver on the inliers, re-selecting inliers after each round."""
+    solution = None
+    for _ in range(max(params.refinements, 1)):
+        solution = solver.solve(points[inliers], tuple(ln.take(inliers) for ln in lines),
+                                transform, scaling)
+        transform = solution.transform
+        errors = reprojection_errors(rig, transform[None], points, left, right)[0]
+        updated = errors < params.threshold_px
+        if updated.sum() < SAMPLE_SIZE + 1:
+            break
+        inliers = updated
+    assert solution is not None
+    errors = reprojection_errors(rig, transform[None], points[inliers], left[inliers], right[inliers])[0]
+    rms = float(np.sqrt(np.mean(errors**2))) if inliers.any() else float("nan")
+    return MotionEstimate(transform, solution.covariance, inliers, rms, tried)

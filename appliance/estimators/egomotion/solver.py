@@ -1,0 +1,116 @@
+"""Paper 10's 3-D point / 3-D line pose solver.
+
+Each observation at t+1 (a pixel of the left or right camera) becomes the Plücker line
+(r, m = o_c x r) through that camera's optical centre ``o_c``; a point p (triangulated at t) moved
+by the rigid motion M lies on it when ``F(M p) = M p x r - m = 0`` (eq. 5-6; the norm is the
+point-to-line distance, m). The motion is a twist, linearised as ``I + xi~`` around the current
+estimate and iterated (Gauss-Newton on all constraints of both cameras). With ``scaling`` each
+constraint is multiplied by ``1 / ||o_c - M p||`` (eq. 7-8): a constant image uncertainty then
+weighs the same at every depth. The solver runs on a batch of problems at once (RANSAC).
+
+Note on the paper's text: eq. 5 and the third row of the twist matrix carry typesetting slips; the
+cross-product form above is the one its prose describes. Eq. 7 divides by ``w_p`` while eq. 8 and
+figure 1c make the factor ``d_I / d_p``; we multiply by ``1 / ||o_c - RBM(p)||`` as figure 1c says.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from appliance.estimators.egomotion import twist
+from appliance.estimators.egomotion.rig import StereoRig
+
+DAMPING = 1e-9  # relative Levenberg term: keeps degenerate minimal sets solvable
+
+
+@dataclass(frozen=True)
+class Lines:
+    """Plücker lines of the observations of one camera: unit directions ``r`` and moments ``m``
+    (..., N, 3), and the camera centre ``centre`` (3,)."""
+
+    r: np.ndarray
+    m: np.ndarray
+    centre: np.ndarray
+
+    def take(self, index: np.ndarray) -> Lines:
+        return Lines(self.r[index], self.m[index], self.centre)
+
+
+def observation_lines(rig: StereoRig, camera: int, pixels: np.ndarray) -> Lines:
+    """The lines from ``camera``'s centre through ``pixels`` (N, 2)."""
+    r = rig.rays(camera, pixels)
+    centre = rig.centres[camera]
+    return Lines(r, np.cross(centre, r), centre)
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A solved motion (4x4, maps points of frame t into frame t+1), its covariance (6x6, twist
+    order v then w, m and rad), the RMS constraint residual and the iterations used."""
+
+    transform: np.ndarray
+    covariance: np.ndarray
+    rms_residual: float
+    iterations: int
+
+
+def _system(points: np.ndarray, lines: tuple[Lines, ...], scaling: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked Jacobian (..., 3 K N, 6) and residuals (..., 3 K N) at the moved ``points``."""
+    jacobians, residuals = [], []
+    for line in lines:
+        error = np.cross(points, line.r) - line.m  # (..., N, 3)
+        r_hat = twist.hat(line.r)
+        # d(p x r)/dp = -[r]x ; p -> p + dv + dw x p gives dp/d(v, w) = [I, -[p]x]
+        jac = np.concatenate([-r_hat, r_hat @ twist.hat(points)], axis=-1)  # (..., N, 3, 6)
+        if scaling:
+            weight = 1.0 / np.maximum(np.linalg.norm(points - line.centre, axis=-1), 1e-6)
+            error = error * weight[..., None]
+            jac = jac * weight[..., None, None]
+        jacobians.append(jac.reshape(*jac.shape[:-3], -1, 6))
+        residuals.append(error.reshape(*error.shape[:-2], -1))
+    return np.concatenate(jacobians, axis=-2), np.concatenate(residuals, axis=-1)
+
+
+def _step(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
+    normal = np.swapaxes(jac, -1, -2) @ jac
+    rhs = -np.einsum("...ki,...k->...i", jac, res)
+    scale = np.trace(normal, axis1=-2, axis2=-1)[..., None, None] / 6.0 + 1e-12
+    normal = normal + DAMPING * scale * np.eye(6)
+    return np.linalg.solve(normal, rhs[..., None])[..., 0]
+
+
+def solve_batch(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarray,
+                scaling: bool, iterations: int) -> np.ndarray:
+    """Fixed-iteration solves of a batch: ``points`` (H, N, 3), lines (H, N, 3) per camera,
+    ``initial`` (4, 4) or (H, 4, 4). Returns the transforms (H, 4, 4)."""
+    transforms = np.broadcast_to(twist.rigid(initial), (points.shape[0], 4, 4)).copy()
+    for _ in range(iterations):
+        moved = np.einsum("hij,hnj->hni", transforms[:, :3, :3], points) + transforms[:, None, :3, 3]
+        jac, res = _system(moved, lines, scaling)
+        transforms = twist.exp(_step(jac, res)) @ transforms
+    return transforms
+
+
+def solve(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarray | None = None,
+          scaling: bool = True, max_iterations: int = 30, tolerance: float = 1e-10) -> Solution:
+    """Iterate the linearised constraints of ``points`` (N, 3) and ``lines`` to convergence."""
+    transform = np.eye(4) if initial is None else twist.rigid(initial)
+    used = 0
+    for used in range(1, max_iterations + 1):  # noqa: B007
+        moved = twist.transform_points(transform, points)
+        jac, res = _system(moved, lines, scaling)
+        delta = _step(jac, res)
+        transform = twist.exp(delta) @ transform
+        if float(np.linalg.norm(delta)) < tolerance:
+            break
+    moved = twist.transform_points(transform, points)
+    jac, res = _system(moved, lines, scaling)
+    dof = max(2 * len(lines) * len(points) - 6, 1)  # each line constraint has rank 2
+    sigma2 = float(res @ res) / dof
+    try:
+        covariance = sigma2 * np.linalg.inv(jac.T @ jac)
+    except np.linalg.LinAlgError:
+        covariance = np.full((6, 6), np.inf)
+    return Solution(transform, covariance, float(np.sqrt(float(res @ res) / max(len(res), 1))), used)

@@ -1,0 +1,115 @@
+"""Eye tracking offline: ``fieldsense eye track`` (pupil per frame to CSV), ``eye learn-prior``
+(shape prior from a training sequence), ``eye calibrate-gaze`` (pupil -> screen polynomial).
+
+    fieldsense eye track --frames DIR_OR_GLOB_OR_VIDEO [--method dt|ac|ac-em|ac-dt]
+                         [--roi x,y,w,h] [--sequence] [--prior PRIOR.json] --out OUT.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from appliance.errors import ConfigError, OutputError
+from appliance.estimators.eye.detect import Detection
+from appliance.estimators.eye.frames import crop, parse_roi, read_frames
+from appliance.estimators.eye.template import ShapePrior
+from appliance.estimators.eye.tracker import METHODS, make_tracker
+
+COLUMNS = ("file", "found", "cx", "cy", "axis1", "axis2", "angle_deg", "confidence")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="eye_command", metavar="ACTION")
+    sub.required = True
+    track = sub.add_parser("track", help="find the pupil in every frame, write a CSV")
+    track.add_argument("--frames", required=True, help="folder of images, glob pattern, or video file")
+    track.add_argument("--method", choices=METHODS, default="dt")
+    track.add_argument("--roi", help="eye region x,y,w,h in input pixels (default: whole frame)")
+    track.add_argument("--sequence", action="store_true",
+                       help="frames are a video sequence: carry the state from frame to frame")
+    track.add_argument("--prior", type=Path, help="shape prior JSON from 'eye learn-prior'")
+    track.add_argument("--particles", type=int, default=200, help="particles for the ac methods")
+    track.add_argument("--out", required=True, type=Path, help="CSV to write")
+    track.set_defaults(eye_main=track_main)
+    learn = sub.add_parser("learn-prior", help="learn the Gaussian shape prior from a training sequence")
+    learn.add_argument("--frames", required=True, help="training frames (folder, glob or video)")
+    learn.add_argument("--roi")
+    learn.add_argument("--gain", type=float, default=0.5, help="K relative to the template contrast")
+    learn.add_argument("--out", required=True, type=Path, help="prior JSON to write")
+    learn.set_defaults(eye_main=learn_main)
+    from appliance.estimators.eye import calibrate, gaze
+
+    gaze.add_arguments(sub)
+    calibrate.add_arguments(sub)
+
+
+def main(args: argparse.Namespace) -> int:
+    return int(args.eye_main(args) or 0)
+
+
+def load_prior(path: Path | None) -> ShapePrior | None:
+    if path is None:
+        return None
+    try:
+        return ShapePrior.from_dict(json.loads(path.read_text("utf-8")))
+    except OSError as exc:
+        raise ConfigError(f"--prior {path}: {exc.strerror}") from exc
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"--prior {path}: not a shape prior file ({exc})") from exc
+
+
+def row(name: str, detection: Detection, offset: tuple[int, int]) -> dict[str, str]:
+    e = detection.ellipse
+    if e is None or not detection.found:
+        return {"file": name, "found": "0", "cx": "", "cy": "", "axis1": "", "axis2": "",
+                "angle_deg": "", "confidence": f"{detection.confidence:.3f}"}
+    axis1, axis2 = e.axes_full
+    return {"file": name, "found": "1", "cx": f"{e.cx + offset[0]:.3f}", "cy": f"{e.cy + offset[1]:.3f}",
+            "axis1": f"{axis1:.3f}", "axis2": f"{axis2:.3f}", "angle_deg": f"{e.angle_deg:.2f}",
+            "confidence": f"{detection.confidence:.3f}"}
+
+
+def track_main(args: argparse.Namespace) -> int:
+    roi = parse_roi(args.roi)
+    offset = (roi[0], roi[1]) if roi else (0, 0)
+    tracker = make_tracker(args.method, load_prior(args.prior), args.sequence, args.particles)
+    count = found = 0
+    try:
+        handle = args.out.open("w", newline="")
+    except OSError as exc:
+        raise OutputError(f"--out {args.out}: {exc.strerror}") from exc
+    with handle:
+        writer = csv.DictWriter(handle, COLUMNS)
+        writer.writeheader()
+        for name, image in read_frames(args.frames):
+            detection = tracker.track(crop(image, roi, name))
+            writer.writerow(row(name, detection, offset))
+            count += 1
+            found += int(detection.found)
+    print(f"{count} frames, pupil found in {found}; wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+def learn_main(args: argparse.Namespace) -> int:
+    """Fit the template without a learned prior on each training frame; the confident fits give
+    the mean and covariance of the semi-axes."""
+    roi = parse_roi(args.roi)
+    tracker = make_tracker("dt")
+    axes = []
+    for name, image in read_frames(args.frames):
+        detection = tracker.track(crop(image, roi, name))
+        if detection.found and detection.ellipse is not None:
+            axes.append((detection.ellipse.a, detection.ellipse.b))
+    if len(axes) < 3:
+        raise ConfigError(f"--frames {args.frames}: only {len(axes)} frames with a pupil; need 3")
+    prior = ShapePrior.learn(np.array(axes), gain=args.gain)
+    args.out.write_text(json.dumps({**prior.to_dict(), "frames": len(axes)}, indent=1) + "\n", "utf-8")
+    print(f"prior from {len(axes)} frames: mean semi-axes {prior.mean.round(2).tolist()} px; "
+          f"wrote {args.out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,272 @@
+"""Active contour pupil tracking (paper 05, section 4, after Hansen & Pece): a particle filter
+over the ellipse ``(cx, cy, a, b, theta)`` with Brownian dynamics scaled by the pupil size, an
+observation model on measurement lines normal to the contour, robust clipping of outlier lines
+(glint edges), the sigmoid dark-inside weighting of eq. (11), and the Gaussian shape prior (MAP,
+section 4.5). Optional refinement of the estimate by EM on the lines, or by the template.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import map_coordinates
+
+from appliance.estimators.eye import confidence as confidence_model
+from appliance.estimators.eye.detect import (
+    NOT_FOUND,
+    Detection,
+    DTSettings,
+    Prepared,
+    TemplateDetector,
+    pick_pupil,
+    prepare,
+    selection_score,
+)
+from appliance.estimators.eye.ellipse import Ellipse
+from appliance.estimators.eye.template import ShapePrior, Template, fit_template
+
+
+@dataclass(frozen=True, slots=True)
+class ContourSettings:
+    points: int = 32  # contour points (measurement lines) per hypothesis
+    line_frac: float = 0.35  # half-length of a measurement line, fraction of the pupil radius
+    geometric_sd_frac: float = 0.12  # sd of the contour deformation along the normal / radius
+    position_sd_frac: float = 0.12  # Brownian sd of the centre per frame / radius (eq. 8)
+    axis_sd_frac: float = 0.05  # Brownian sd of the semi-axes per frame / radius
+    angle_sd: float = 0.12  # rad per frame
+    lost_broadening: float = 3.0  # dynamics sd factor while the pupil is lost
+    sigmoid_dn: float = 4.0  # sigma_w of eq. (11), grey levels
+    outlier_mad: float = 3.0  # lines scoring above median + this * MAD are clipped there
+    temper: float = 0.25  # likelihood exponent (lines are not independent)
+    single_frame_iterations: int = 4  # filter steps on one image when frames are independent
+    em_iterations: int = 3
+    relock_confidence: float = 0.9  # below this the next frame starts afresh from the blobs
+
+
+def line_geometry(ellipses: np.ndarray, points: int, samples: int, half_length: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Sample coordinates of the measurement lines, shape (N, points, samples) for x and y,
+    from inside to outside along the outward normal; ``half_length`` per hypothesis (px)."""
+    cx, cy, a, b, th = (ellipses[:, k, None] for k in range(5))
+    t = np.linspace(0, 2 * np.pi, points, endpoint=False)[None, :]
+    c, s = np.cos(th), np.sin(th)
+    ex, ey = a * np.cos(t), b * np.sin(t)
+    px, py = cx + c * ex - s * ey, cy + s * ex + c * ey
+    nx_l, ny_l = b * np.cos(t), a * np.sin(t)  # outward normal in the ellipse frame
+    nx, ny = c * nx_l - s * ny_l, s * nx_l + c * ny_l
+    norm = np.hypot(nx, ny) + 1e-9
+    nx, ny = nx / norm, ny / norm
+    offsets = np.linspace(-1, 1, samples)[None, None, :] * half_length[:, None, None]
+    return px[..., None] + nx[..., None] * offsets, py[..., None] + ny[..., None] * offsets
+
+
+class ContourModel:
+    """Line likelihoods on one prepared image."""
+
+    def __init__(self, prep: Prepared, settings: ContourSettings) -> None:
+        self.image = prep.smooth.astype(np.float32)
+        self.noise = prep.noise
+        self.settings = settings
+
+    def sample_lines(self, ellipses: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+        s = self.settings
+        samples = max(7, 2 * math.ceil(s.line_frac * radius) + 1)
+        half = np.full(len(ellipses), max(2.0, s.line_frac * radius))
+        x, y = line_geometry(ellipses, s.points, samples, half)
+        values = map_coordinates(self.image, [y.ravel(), x.ravel()], order=1, mode="nearest")
+        offsets = np.linspace(-1, 1, samples) * half[0]
+        return values.reshape(x.shape), offsets
+
+    def line_scores(self, ellipses: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per hypothesis and line: log evidence of an edge near the contour (marginalised over
+        its offset with a Gaussian deformation prior), dark-inside weight W (eq. 11), and the
+        posterior edge offset (used by EM). Shapes (N, points)."""
+        s = self.settings
+        values, offsets = self.sample_lines(ellipses, radius)
+        diffs = np.diff(values, axis=2)  # outward grey-level differences
+        mids = (offsets[1:] + offsets[:-1]) / 2
+        scale = max(2.0 * self.noise, 1.0)
+        evidence = np.minimum(np.abs(diffs), 60.0) / scale  # log ratio edge / no edge
+        geo_sd = max(0.7, s.geometric_sd_frac * radius)
+        log_geo = -0.5 * (mids / geo_sd) ** 2
+        log_geo -= np.log(np.exp(log_geo).sum())
+        joint = evidence + log_geo[None, None, :]
+        peak = joint.max(axis=2, keepdims=True)
+        weights = np.exp(joint - peak)
+        score = peak[..., 0] + np.log(weights.sum(axis=2))
+        edge = (weights * mids).sum(axis=2) / weights.sum(axis=2)
+        half = values.shape[2] // 2
+        inner, outer = values[..., :half].mean(axis=2), values[..., half + 1:].mean(axis=2)
+        dark_inside = 1.0 / (1.0 + np.exp(np.clip((inner - outer) / s.sigmoid_dn, -50, 50)))
+        return score, dark_inside, edge
+
+    def log_likelihood(self, ellipses: np.ndarray, radius: float) -> np.ndarray:
+        score, dark_inside, _ = self.line_scores(ellipses, radius)
+        median = np.median(score, axis=1, keepdims=True)
+        mad = np.median(np.abs(score - median), axis=1, keepdims=True) * 1.4826 + 1e-6
+        robust = np.minimum(score, median + self.settings.outlier_mad * mad)  # reject outliers
+        return self.settings.temper * (robust * dark_inside).sum(axis=1)
+
+
+def canonical(ellipses: np.ndarray) -> np.ndarray:
+    """Major semi-axis first, angle in [0, pi)."""
+    out = ellipses.copy()
+    out[:, 2:4] = np.abs(out[:, 2:4])
+    swap = out[:, 3] > out[:, 2]
+    out[swap, 2], out[swap, 3] = out[swap, 3], out[swap, 2].copy()
+    out[swap, 4] += np.pi / 2
+    out[:, 4] %= np.pi
+    return out
+
+
+def weighted_mean(particles: np.ndarray, weights: np.ndarray) -> Ellipse:
+    p = canonical(particles)
+    cx, cy, a, b = (weights[:, None] * p[:, :4]).sum(axis=0)
+    angle = 0.5 * math.atan2((weights * np.sin(2 * p[:, 4])).sum(), (weights * np.cos(2 * p[:, 4])).sum())
+    return Ellipse(float(cx), float(cy), float(a), float(b), angle % math.pi)
+
+
+class ContourTracker:
+    """Methods ``ac`` (refine None), ``ac-em`` (refine "em"), ``ac-dt`` (refine "dt")."""
+
+    def __init__(self, particles: int = 200, refine: str | None = None, prior: ShapePrior | None = None,
+                 sequence: bool = False, seed: int = 0, settings: DTSettings | None = None,
+                 contour: ContourSettings | None = None) -> None:
+        self.n = particles
+        self.refine_kind = refine
+        self.prior = prior
+        self.sequence = sequence
+        self.settings = settings or DTSettings()
+        self.contour = contour or ContourSettings()
+        self.detector = TemplateDetector(self.settings, prior)
+        self.rng = np.random.default_rng(seed)
+        self.particles: np.ndarray | None = None
+        self.lost = True
+
+    def reset(self) -> None:
+        self.particles = None
+        self.lost = True
+
+    def _initial(self, prep: Prepared) -> np.ndarray | None:
+        blobs = self.detector.blobs(prep)[: self.settings.candidates]
+        if not blobs:
+            return None
+        ranked = _rank_for_pupil([b.ellipse for b in blobs], prep)
+        starts = np.array([e.vector() for e in ranked])
+        # half the particles on the most pupil-like candidate, the rest spread over all
+        pick = np.where(self.rng.random(self.n) < 0.5, 0, self.rng.integers(0, len(starts), self.n))
+        spread = np.array([e.radius for e in ranked])[pick]
+        particles = starts[pick].copy()
+        particles[:, :2] += self.rng.normal(0, 1, (self.n, 2)) * 0.25 * spread[:, None]
+        particles[:, 2:4] *= np.exp(self.rng.normal(0, 0.15, (self.n, 2)))
+        particles[:, 4] += self.rng.normal(0, 0.3, self.n)
+        return particles
+
+    def _prior(self, radius: float) -> ShapePrior:
+        return self.prior or ShapePrior.around(radius, radius, 0.5, 0.2)
+
+    def _step(self, model: ContourModel, particles: np.ndarray,
+              broadening: float) -> tuple[np.ndarray, Ellipse]:
+        s = self.contour
+        radius = float(np.median(np.sqrt(np.abs(particles[:, 2] * particles[:, 3]))))
+        sd = np.array([s.position_sd_frac * radius, s.position_sd_frac * radius,
+                       s.axis_sd_frac * radius, s.axis_sd_frac * radius, s.angle_sd]) * broadening
+        moved = particles + self.rng.normal(0, 1, particles.shape) * sd  # eq. (8)
+        moved[:, 2:4] = np.clip(np.abs(moved[:, 2:4]), 1.5, max(model.image.shape) / 2)
+        log_w = model.log_likelihood(moved, radius)
+        prior = self._prior(radius)
+        d = moved[:, 2:4] - prior.mean
+        inv = np.linalg.inv(prior.cov)
+        log_w -= 0.5 * np.einsum("ni,ij,nj->n", d, inv, d)  # MAP shape prior (4.5)
+        w = np.exp(log_w - log_w.max())
+        w /= w.sum()
+        estimate = weighted_mean(moved, w)
+        keep = systematic_resample(w, self.rng)
+        return moved[keep], estimate
+
+    def track(self, grey: np.ndarray) -> Detection:
+        prep = prepare(grey, compression=self.settings.compression)
+        model = ContourModel(prep, self.contour)
+        fresh = self.particles is None or not self.sequence or self.lost
+        if fresh:
+            self.particles = self._initial(prep)
+            if self.particles is None:
+                return NOT_FOUND
+        steps = self.contour.single_frame_iterations if fresh else 1
+        estimate = None
+        for k in range(steps):
+            broadening = (1.0 / (k + 1)) if fresh else (self.contour.lost_broadening if self.lost else 1.0)
+            self.particles, estimate = self._step(model, self.particles, broadening)
+        assert estimate is not None
+        estimate = self._refine(prep, model, estimate)
+        detection = self._judge(prep, estimate)
+        if self.refine_kind is not None and self.particles is not None:
+            centre = np.median(self.particles[:, :2], axis=0)
+            self.particles[:, :2] += np.array([estimate.cx, estimate.cy]) - centre
+        self.lost = detection.confidence < self.contour.relock_confidence
+        return detection
+
+    def _refine(self, prep: Prepared, model: ContourModel, estimate: Ellipse) -> Ellipse:
+        if self.refine_kind == "dt":
+            s = self.settings
+            prior = self.prior or ShapePrior.around(estimate.a, estimate.b, s.prior_size_sd,
+                                                    s.prior_shape_sd, s.prior_gain)
+            refined = fit_template(Template(prep.fit_image), estimate, prior).ellipse
+            return refined if _close(refined, estimate) else estimate
+        if self.refine_kind == "em":
+            return em_refine(model, estimate, self.contour.em_iterations)
+        return estimate
+
+    def _judge(self, prep: Prepared, estimate: Ellipse) -> Detection:
+        template = Template(prep.smooth, n=int(np.clip(estimate.area, 150, 600)))
+        mp, mb = template.contrast(estimate.vector())
+        feats = confidence_model.features(estimate, prep, mp, mb, template)
+        conf = confidence_model.confidence(feats)
+        return Detection(conf >= self.settings.found_threshold, estimate, conf, feats)
+
+
+def _rank_for_pupil(starts: list[Ellipse], prep: Prepared) -> list[Ellipse]:
+    """Blob starts ordered as the template detector would choose them: the darkest clearly
+    stepped nested region first (the pupil rather than the iris around it)."""
+    plain = Template(prep.smooth, n=300)
+    scored = [(selection_score(e, prep, plain)[0], e, plain.contrast(e.vector())) for e in starts]
+    best = pick_pupil([(sc, e, mb - mp) for sc, e, (mp, mb) in scored], prep.noise)
+    return [best, *(e for e in starts if e is not best)]
+
+
+def _close(refined: Ellipse, estimate: Ellipse) -> bool:
+    """A refinement is kept only near the contour estimate (it may not jump to the iris)."""
+    moved = math.hypot(refined.cx - estimate.cx, refined.cy - estimate.cy)
+    ratio = refined.radius / max(estimate.radius, 1e-6)
+    return moved < 0.5 * estimate.radius and 0.7 < ratio < 1.4
+
+
+def em_refine(model: ContourModel, estimate: Ellipse, iterations: int) -> Ellipse:
+    """EM contour fitting: E step, each line's expected edge offset (posterior over positions);
+    M step, the ellipse fitted (OpenCV) to the moved contour points of dark-inside lines."""
+    import cv2
+
+    current = estimate
+    for _ in range(iterations):
+        x = current.vector()[None, :]
+        _, dark_inside, edge = model.line_scores(x, current.radius)
+        px, py = line_geometry(x, model.settings.points, 3, np.array([1.0]))
+        nx, ny = px[0, :, 2] - px[0, :, 1], py[0, :, 2] - py[0, :, 1]
+        points = np.stack([px[0, :, 1] + nx * edge[0], py[0, :, 1] + ny * edge[0]], axis=1)
+        keep = dark_inside[0] > 0.5
+        if keep.sum() < 6:
+            break
+        box = cv2.fitEllipse(points[keep].astype(np.float32))
+        fitted = Ellipse.from_cv(box)
+        if not np.isfinite(fitted.vector()).all() or not _close(fitted, current):
+            break
+        current = fitted
+    return current
+
+
+def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    n = len(weights)
+    positions = (rng.random() + np.arange(n)) / n
+    return np.minimum(np.searchsorted(np.cumsum(weights), positions), n - 1)

@@ -1,0 +1,160 @@
+"""Gesture models offline: train from labelled recordings, recognise, show the primitives.
+
+    fieldsense gesture train DATA_DIR --out MODEL.json [--primitives N]
+    fieldsense gesture recognize --model MODEL.json FILE.csv ...
+    fieldsense gesture primitives --model MODEL.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from appliance.errors import FieldsenseError
+from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
+from appliance.estimators.gesture.model import (
+    COMPARE_AT,
+    FEATURES,
+    FLOORS_DEG,
+    GestureModel,
+    ModelParams,
+    train_trials,
+)
+from appliance.estimators.gesture.primitives import DENSITY_MODES, select_primitives
+from appliance.estimators.gesture.trials import parse_stations, read_folder, read_trial
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="gesture_command", metavar="ACTION")
+    sub.required = True
+    train = sub.add_parser("train", help="train a model from DATA_DIR/<label>/<name>.csv")
+    train.add_argument("data_dir")
+    train.add_argument("--out", required=True, help="model file to write (JSON)")
+    train.add_argument("--primitives", type=int, default=6, help="primitives per class (default 6)")
+    train.add_argument("--samples", type=int, default=50, help="points on the t grid (default 50)")
+    train.add_argument("--density", choices=DENSITY_MODES, default="inverse",
+                       help="density weighting of the criterion (default inverse)")
+    train.add_argument("--optimise", action="store_true", help="local position optimisation (6.1)")
+    train.add_argument("--features", choices=("auto", *FEATURES), default="auto",
+                       help="arm angles, shoulder-relative elbow+wrist positions (%% of arm length), or "
+                            "both; auto: chosen by leave-one-person-out over file-name prefixes (default)")
+    train.add_argument("--shrink", default="auto",
+                       help="weight (0-1) of the covariance pooled over classes, or auto (0.1, 0.3, 0.6 "
+                            "by leave-one-person-out; default)")
+    train.add_argument("--floor-deg", default="1",
+                       help="added to each variance (deg or %% of arm length; default 1), or auto "
+                            f"(one of {FLOORS_DEG} by leave-one-person-out)")
+    train.add_argument("--no-align", action="store_true",
+                       help="linear time as in the paper instead of DTW alignment to the class means")
+    train.add_argument("--reject-quantile", type=float, default=0.99,
+                       help="unknown beyond this quantile of left-out persons' distances to their own "
+                            "class (default 0.99; lower rejects more novel and more known gestures)")
+    train.add_argument("--at", choices=COMPARE_AT, default="all",
+                       help="compare at every t sample (default) or only at the primitives")
+    train.add_argument("--stations", default="torso=1,shoulder=2,elbow=3,wrist=4",
+                       help="which station is which body part")
+    train.add_argument("--frame", default="x,y,z",
+                       help="body forward,side,down in tracker axes when there is no torso orientation")
+    recognize = sub.add_parser("recognize", help="print file,start_s,end_s,label,confidence per gesture")
+    recognize.add_argument("--model", required=True)
+    recognize.add_argument("--stations", default=None, help="station mapping (default: the model's)")
+    recognize.add_argument("files", nargs="+")
+    primitives = sub.add_parser("primitives", help="the chosen primitives and reconstruction errors")
+    primitives.add_argument("--model", required=True)
+    primitives.add_argument("--curves", type=int, default=0, metavar="N",
+                            help="also print the paper's figure 6 for 1..N primitives: reconstruction "
+                                 "error without/with density, without/with optimisation")
+
+
+def main(args: argparse.Namespace) -> int:
+    return {"train": _train, "recognize": _recognize, "primitives": _primitives}[args.gesture_command](args)
+
+
+def _stations(text: str) -> dict[str, int]:
+    try:
+        return parse_stations(text)
+    except ValueError as exc:
+        raise FieldsenseError(f"--stations: {exc}") from exc
+
+
+def _train(args: argparse.Namespace) -> int:
+    if not 1 <= args.primitives <= args.samples - 2:
+        raise FieldsenseError(f"--primitives must be 1 ... {args.samples - 2}")
+    try:
+        frame_from_axes(args.frame)
+    except ValueError as exc:
+        raise FieldsenseError(f"--frame: {exc}") from exc
+    stations = _stations(args.stations)
+    features = tuple(FEATURES) if args.features == "auto" else (args.features,)
+    shrinks = (0.1, 0.3, 0.6) if args.shrink == "auto" else (_number("--shrink", args.shrink, 0.0, 1.0),)
+    floors = FLOORS_DEG if args.floor_deg == "auto" else (_number("--floor-deg", args.floor_deg, 0.0, 90.0),)
+    grid = tuple({"features": f, "shrink": a, "floor_deg": b}
+                 for f in features for a in shrinks for b in floors)
+    params = ModelParams(samples=args.samples, primitives=args.primitives, density=args.density,
+                         optimise=args.optimise, frame=args.frame, stations=args.stations,
+                         align=not args.no_align, at=args.at,
+                         reject_quantile=_number("--reject-quantile", str(args.reject_quantile), 0.5, 1.0),
+                         **grid[0])
+    model = train_trials(read_folder(args.data_dir, stations), params, auto=len(grid) > 1, grid=grid)
+    model.save(args.out)
+    counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)
+    p = model.params
+    print(f"trained {len(model.classes)} classes ({counts}), features {p.features}, shrink {p.shrink:g}, "
+          f"floor {p.floor_deg:g}, align {p.align}, at {p.at}, temperature {p.temperature:.3g} "
+          f"-> {args.out}", file=sys.stderr)
+    return 0
+
+
+def _number(option: str, text: str, low: float, high: float) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise FieldsenseError(f"{option}: {text!r} is not a number or 'auto'") from None
+    if not low <= value <= high:
+        raise FieldsenseError(f"{option}: {value:g} is not in [{low:g}, {high:g}]")
+    return value
+
+
+def _recognize(args: argparse.Namespace) -> int:
+    model = GestureModel.load(args.model)
+    stations = _stations(args.stations or model.params.stations)
+    print("file,start_s,end_s,label,confidence")
+    for path in args.files:
+        for segment, result in model.recognize_trial(read_trial(path, stations)):
+            print(f"{path},{segment.start_s:.3f},{segment.end_s:.3f},{result.label},{result.confidence:.3f}")
+    return 0
+
+
+def _primitives(args: argparse.Namespace) -> int:
+    model = GestureModel.load(args.model)
+    p = model.params
+    names = FEATURE_NAMES[FEATURES[p.features]]
+    print(f"# {len(model.classes)} classes, t grid of {p.samples} points, density={p.density}, "
+          f"optimise={p.optimise}, features {p.features} (angles deg, positions % of arm length)")
+    print("label,t," + ",".join(names))
+    grid = [k / (p.samples - 1) for k in range(p.samples)]
+    for c in model.classes:
+        for k in c.primitives:
+            print(f"{c.label},{grid[k]:.3f}," + ",".join(f"{v:.1f}" for v in c.stats.mean[k]))
+    print()
+    errors = ",".join(f"error_{n}" for n in range(1, p.primitives + 1))
+    print(f"label,{errors}  # squared units per sample")
+    for c in model.classes:
+        print(f"{c.label}," + ",".join(f"{e:.2f}" for e in c.errors))
+    if args.curves > 0:
+        _curves(model, args.curves)
+    return 0
+
+
+def _curves(model: GestureModel, count: int) -> None:
+    print()
+    print("variant," + ",".join(f"error_{n}" for n in range(1, count + 1)) + "  # mean over classes, deg^2")
+    for density, optimise in (("none", False), ("inverse", False), ("none", True), ("inverse", True)):
+        dims = model.classes[0].stats.mean.shape[1]
+        errors = [select_primitives(c.stats, count, density=density, optimise=optimise,
+                                    weights=tuple(np.full(dims, 1.0 / dims))).errors for c in model.classes]
+        name = f"{'density' if density != 'none' else 'no_density'}{'+optimised' if optimise else ''}"
+        print(f"{name}," + ",".join(f"{e:.2f}" for e in np.mean(errors, axis=0)))
+

@@ -1,0 +1,157 @@
+"""``gesture``: one-arm gestures from a four-sensor tracker (paper 04 primitives + recognition).
+
+Every tracker cycle (a record from each mapped station) gives the four arm angles and the
+shoulder-relative elbow and wrist positions (the model picks its features); the streaming
+segmenter cuts gestures between rest poses and each finished gesture is classified with the
+model (``model`` = a file from ``fieldsense gesture train``; empty = a model trained at start-up
+on the simulated performer's eight gestures). Outputs: the last gesture as a class number
+(labels: 0 none yet, 1 unknown, then the model's classes), its confidence, its end time, how many
+gestures so far, whether the arm is moving, and the four current arm angles. Operator command
+``reset`` clears the last gesture and the count.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from appliance.errors import ConfigError, EstimatorError, FieldsenseError
+from appliance.estimator import (
+    CommandSpec,
+    Estimator,
+    EstimatorContext,
+    OutputSpec,
+    Result,
+    Status,
+)
+from appliance.estimators.gesture import PAPER_GESTURES
+from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle, torso_rotation
+from appliance.estimators.gesture.model import UNKNOWN, GestureModel, ModelParams
+from appliance.estimators.gesture.segment import StreamingSegmenter
+from appliance.estimators.gesture.trials import PARTS, parse_stations
+from appliance.validate import bounded
+from drivers.samples import DeviceKind, Sample, TrackerBatch, TrackerRecord
+
+INCH_CM = 2.54
+FIXED_LABELS = ("none", UNKNOWN)
+
+
+def _outputs(labels: tuple[str, ...]) -> tuple[OutputSpec, ...]:
+    return (
+        OutputSpec("gesture", "", "uint16", 0, len(labels) - 1, "last gesture recognised (class number)",
+                   labels=labels),
+        OutputSpec("confidence", "", "float32", 0.0, 1.0, "confidence of the last gesture"),
+        OutputSpec("gesture_time", "s", "uint32", 0, 2**32 - 1, "epoch time the last gesture ended"),
+        OutputSpec("gesture_count", "", "uint32", 0, 2**32 - 1, "gestures recognised since start"),
+        OutputSpec("moving", "", "uint16", 0, 1, "1 while a gesture is in progress"),
+        OutputSpec("shoulder_lift", "deg", "float32", -180.0, 180.0,
+                   "shoulder swing about the body's side axis"),
+        OutputSpec("shoulder_side", "deg", "float32", -180.0, 180.0,
+                   "shoulder swing about the vertical axis"),
+        OutputSpec("shoulder_twist", "deg", "float32", -180.0, 180.0,
+                   "forearm twist about the upper arm x sin(elbow)"),
+        OutputSpec("elbow", "deg", "float32", 0.0, 180.0, "elbow flexion (0 straight)"),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class GestureParams:
+    model: str = bounded("", help="gesture model JSON from `fieldsense gesture train`; empty: built-in")
+    stations: str = bounded("torso=1,shoulder=2,elbow=3,wrist=4", help="which station is which body part")
+    frame: str = bounded("", help="body forward,side,down in tracker axes, e.g. x,y,z, used without torso "
+                                  "orientation (empty: the model's)")
+    torso_orientation: bool = bounded(True, help="use the torso sensor's orientation as the body frame")
+
+
+@functools.lru_cache(maxsize=1)
+def builtin_model() -> GestureModel:
+    """The paper's eight gestures, trained on three simulated persons (deterministic)."""
+    from appliance.estimators.gesture.model import fit
+    from simulator.training import simulated_groups, simulated_training_set
+
+    training = simulated_training_set(persons=3, reps=5)
+    return fit(training, simulated_groups(training, reps=5), ModelParams())
+
+
+class GestureEstimator(Estimator):
+    type_name = "gesture"
+    inputs = {"tracker": DeviceKind.TRACKER}
+    outputs = _outputs((*FIXED_LABELS, *PAPER_GESTURES))
+    commands = (CommandSpec("reset", 0, 1, "1: forget the last gesture and set the count to zero"),)
+    Params = GestureParams
+    stale_after_s = 2.0
+
+    def __init__(self, params: GestureParams, context: EstimatorContext) -> None:
+        super().__init__(params, context)
+        try:
+            self.model = GestureModel.load(params.model) if params.model else builtin_model()
+            self.stations = parse_stations(params.stations)
+            self.frame = frame_from_axes(params.frame or self.model.params.frame)
+        except (FieldsenseError, ValueError) as exc:
+            raise ConfigError(f"estimators.{context.name}: {exc}") from exc
+        self.labels = (*FIXED_LABELS, *self.model.labels)
+        self.outputs = _outputs(self.labels)
+        self.segmenter = StreamingSegmenter(self.model.params.segment)
+        self._part_of = {station: PARTS.index(part) for part, station in self.stations.items()}
+        self._cycle_station = max(s for p, s in self.stations.items() if p != "torso")
+        self._latest: dict[int, TrackerRecord] = {}
+        self._label, self._confidence, self._time, self._count = 0, 0.0, 0.0, 0
+        self._angles = np.zeros(4)
+        self._data_time: float | None = None
+
+    def command(self, name: str, value: int) -> None:
+        """``reset``: forget the last gesture and set the count to zero."""
+        if name != "reset":
+            super().command(name, value)
+        self._label, self._confidence, self._time, self._count = 0, 0.0, 0.0, 0
+
+    def _estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
+        batch = inputs["tracker"]
+        if not isinstance(batch, TrackerBatch):
+            raise EstimatorError(f"{self.context.name}: expected tracker records")
+        for record in batch.records:
+            if record.station not in self._part_of:
+                continue
+            self._latest[record.station] = record
+            if record.station == self._cycle_station:
+                self._pose(record.timestamp)
+        values = {"gesture": self._label, "confidence": self._confidence,
+                  "gesture_time": int(self._time), "gesture_count": self._count,
+                  "moving": int(self.segmenter.moving),
+                  **dict(zip(("shoulder_lift", "shoulder_side", "shoulder_twist", "elbow"),
+                             (float(a) for a in self._angles), strict=True))}
+        if self._data_time is None:
+            return Result(values, Status.NO_DATA, 0.0, None, "waiting for a record from every station")
+        message = f"last gesture {self.labels[self._label]}" if self._count else "no gesture yet"
+        return Result(values, Status.VALID, 1.0, self._data_time, message)
+
+    def _pose(self, timestamp: float) -> None:
+        positions = np.full((1, 4, 3), np.nan)
+        torso_q = None
+        for station, part in self._part_of.items():
+            record = self._latest.get(station)
+            if record is None:
+                if PARTS[part] != "torso":
+                    return
+                continue
+            scale = INCH_CM if record.units == "in" else 1.0
+            positions[0, part] = np.asarray(record.position) * scale
+            if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
+                torso_q = np.array([record.quaternion])
+        torso = torso_rotation(torso_q) if torso_q is not None else None  # converted once, used 6 times
+        features = arm_features(positions, torso, self.frame)[0]
+        hang = float(hang_angle(positions, torso, self.frame)[0])
+        if not np.all(np.isfinite(features)):
+            return
+        self._angles = features[:4]
+        self._data_time = timestamp
+        segment = self.segmenter.push(timestamp, positions[0, 3] - positions[0, 1], features, hang)
+        if segment is not None:
+            result = self.model.classify_segment(segment)
+            self._label = self.labels.index(result.label)
+            self._confidence = result.confidence
+            self._time = segment.end_s
+            self._count += 1

@@ -1,0 +1,403 @@
+"""Training a gesture model and recognising gestures with it.
+
+Training: each instance is trimmed to its movement, turned into features (``features``: the four
+arm angles, the shoulder-relative elbow and wrist positions in % of arm length, or both) and
+resampled to t in [0, 1]. With ``align`` each class's repetitions are warped by DTW onto their
+common mean (``align.py``) before the per-t statistics and the key-frame primitives
+(``primitives.py``); the paper compares linearly resampled repetitions.
+
+Recognition (which the paper leaves for future work): the gesture (warped onto each class mean
+when ``align``) is compared with each class by the squared Mahalanobis distance, averaged over the
+comparison points: the class's primitives (``at = "primitives"``) or every t sample (``"all"``;
+the primitives then compress the model and the dense set recognises). The covariance is
+``(1 - shrink) C(t) + shrink P + floor^2 I`` with P the covariance pooled over classes and t
+(Ledoit-Wolf style shrinkage; version 1 models: shrink 0, floor only). The nearest class wins
+unless its distance exceeds its rejection threshold, which gives ``unknown``. Confidence: the
+softmax of -D / (2 T); T and the threshold are calibrated on left-out persons inside the training
+set (``calibrate``); for ``unknown``, how far past the threshold it is.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.stats import chi2
+
+from appliance.errors import FieldsenseError
+from appliance.estimators.gesture.align import align_class, warp_onto
+from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
+from appliance.estimators.gesture.primitives import ClassStats, class_stats, select_primitives
+from appliance.estimators.gesture.segment import (
+    Segment,
+    SegmentParams,
+    resample,
+    segment_stream,
+    trim_to_motion,
+)
+from appliance.estimators.gesture.trials import Trial
+
+UNKNOWN = "unknown"
+MODEL_VERSION = 2
+FEATURES = {"angles": slice(0, 4), "positions": slice(4, 10), "angles+positions": slice(0, 10)}
+COMPARE_AT = ("all", "primitives")
+V1_PARAMS = {"features": "angles", "align": False, "shrink": 0.0, "at": "primitives", "temperature": 1.0}
+
+
+@dataclass(frozen=True, slots=True)
+class ModelParams:
+    samples: int = 50  # points on the t grid
+    primitives: int = 6
+    density: str = "inverse"
+    optimise: bool = False  # section 6.1 helps reconstruction, not necessarily recognition
+    floor_deg: float = 1.0  # added to every variance (deg or % of arm length), keeps C invertible
+    reject_factor: float = 3.0
+    frame: str = "x,y,z"
+    stations: str = "torso=1,shoulder=2,elbow=3,wrist=4"
+    segment: SegmentParams = field(default_factory=SegmentParams)
+    features: str = "angles+positions"
+    align: bool = True
+    window: int = 10  # DTW band, samples of the t grid (20 % of 50)
+    shrink: float = 0.3  # weight of the pooled covariance
+    at: str = "all"
+    temperature: float = 1.0  # confidence softmax temperature (calibrated by ``calibrate``)
+    reject_quantile: float = 0.99  # of left-out known gestures' distances, for ``unknown``
+
+    def __post_init__(self) -> None:
+        if self.features not in FEATURES:
+            raise ValueError(f"features {self.features!r} is not one of {tuple(FEATURES)}")
+        if self.at not in COMPARE_AT:
+            raise ValueError(f"at {self.at!r} is not one of {COMPARE_AT}")
+        if not 0.0 <= self.shrink <= 1.0:
+            raise ValueError(f"shrink {self.shrink} is not in [0, 1]")
+
+
+@dataclass(frozen=True, slots=True)
+class Recognition:
+    label: str
+    confidence: float
+    distance: float
+    distances: dict[str, float]
+
+
+def trial_features(times: np.ndarray, positions: np.ndarray, torso_q: np.ndarray | None,
+                   frame: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Wrist position relative to the shoulder (n, 3) cm, features (n, 10) (the four arm angles in
+    deg, then elbow and wrist in % of arm length, ``angles.FEATURE_NAMES``), hang (n,) deg."""
+    return (positions[:, 3] - positions[:, 1], arm_features(positions, torso_q, frame),
+            hang_angle(positions, torso_q, frame))
+
+
+def select_features(x: np.ndarray, features: str) -> np.ndarray:
+    """The ``features`` columns of (..., 10) feature arrays ((..., 4) angle arrays pass as angles)."""
+    x = np.asarray(x, float)
+    if x.shape[-1] == 4 and features == "angles":
+        return x
+    if x.shape[-1] != 10:
+        raise FieldsenseError(f"features {features!r} need 10 feature columns, got {x.shape[-1]}")
+    return x[..., FEATURES[features]]
+
+
+def trial_segment(trial: Trial, params: ModelParams) -> Segment:
+    """The one gesture a training file holds, without its rests."""
+    wrist, features, hang = trial_features(trial.times, trial.positions, trial.torso_quaternion,
+                                           frame_from_axes(params.frame))
+    return trim_to_motion(trial.times, wrist, features, hang, params.segment)
+
+
+@dataclass
+class GestureClass:
+    label: str
+    stats: ClassStats
+    primitives: tuple[int, ...]
+    errors: tuple[float, ...]
+    reject: float = float("inf")
+    count: int = 0
+
+    def prepare(self, params: ModelParams, pooled: np.ndarray, scale: np.ndarray) -> None:
+        """Cache the comparison points, the mean and the inverse shrunk covariance there."""
+        self._idx = list(self.primitives) if params.at == "primitives" else list(range(len(self.stats.mean)))
+        eye = np.eye(self.stats.mean.shape[1])
+        cov = ((1.0 - params.shrink) * self.stats.cov[self._idx] + params.shrink * pooled
+               + eye * params.floor_deg**2)
+        self._inv = np.linalg.inv(cov)
+        self._mu = self.stats.mean[self._idx]
+        self._align = (scale, params.window) if params.align else None
+
+    def distance(self, trajectory: np.ndarray) -> float:
+        """Mean squared Mahalanobis distance of a resampled (samples, d) gesture at the points."""
+        if self._align is not None:
+            trajectory = warp_onto(self.stats.mean, trajectory, *self._align)
+        gap = trajectory[self._idx] - self._mu
+        return float(np.mean(np.einsum("ki,kij,kj->k", gap, self._inv, gap)))
+
+
+class GestureModel:
+    def __init__(self, classes: list[GestureClass], params: ModelParams,
+                 scale: np.ndarray | None = None) -> None:
+        if not classes:
+            raise FieldsenseError("a gesture model needs at least one class")
+        self.classes = classes
+        self.params = params
+        dims = classes[0].stats.mean.shape[1]
+        self.scale = np.ones(dims) if scale is None else np.asarray(scale, float)
+        pooled = np.mean([c.stats.cov.mean(axis=0) for c in classes], axis=0)
+        for c in classes:
+            c.prepare(params, pooled, self.scale)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return tuple(c.label for c in self.classes)
+
+    def classify(self, trajectory: np.ndarray) -> Recognition:
+        """A resampled (samples, d) gesture (d: the model's features, or all 10) -> label (or
+        ``unknown``), confidence, distances."""
+        if np.shape(trajectory)[-1] != len(self.scale):
+            trajectory = select_features(trajectory, self.params.features)
+        distances = {c.label: c.distance(trajectory) for c in self.classes}
+        d = np.array(list(distances.values()))
+        best = int(np.argmin(d))
+        posterior = np.exp(-(d - d[best]) / (2.0 * self.params.temperature))
+        confidence = float(posterior[best] / posterior.sum())
+        chosen = self.classes[best]
+        if d[best] > chosen.reject:
+            over = d[best] / chosen.reject - 1.0
+            return Recognition(UNKNOWN, float(1.0 - np.exp(-over)), float(d[best]), distances)
+        return Recognition(chosen.label, confidence, float(d[best]), distances)
+
+    def resample(self, segment: Segment) -> np.ndarray:
+        """A segment's features, the model's columns, on the model's t grid."""
+        resampled = resample(segment.times, segment.angles, self.params.samples)
+        return select_features(resampled, self.params.features)
+
+    def classify_segment(self, segment: Segment) -> Recognition:
+        return self.classify(self.resample(segment))
+
+    def recognize_trial(self, trial: Trial) -> list[tuple[Segment, Recognition]]:
+        """Every gesture in a recording, each with its recognition."""
+        wrist, features, hang = trial_features(trial.times, trial.positions, trial.torso_quaternion,
+                                               frame_from_axes(self.params.frame))
+        found = segment_stream(trial.times, wrist, features, hang, self.params.segment)
+        return [(s, self.classify_segment(s)) for s in found]
+
+    # -- files ------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"version": MODEL_VERSION, "params": asdict(self.params), "scale": self.scale.tolist(),
+                "classes": [{"label": c.label, "primitives": list(c.primitives), "errors": list(c.errors),
+                             "reject": c.reject, "count": c.count, "mean": c.stats.mean.round(4).tolist(),
+                             "cov": c.stats.cov.round(4).tolist()} for c in self.classes]}
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict()), encoding="utf-8")
+
+    @classmethod
+    def load(cls, path: str | Path) -> GestureModel:
+        """Versions 2 and 1 (angles, linear time, floor-only covariance at the primitives)."""
+        try:
+            raw = json.loads(Path(path).read_text(encoding="utf-8"))
+            version = raw.get("version") if isinstance(raw, dict) else None
+            if version not in (1, MODEL_VERSION):
+                raise ValueError(f"version {version!r} is not supported (1 or {MODEL_VERSION})")
+            params = dict(raw["params"])
+            if version == 1:
+                params.update(V1_PARAMS)
+            params["segment"] = SegmentParams(**params["segment"])
+            classes = [GestureClass(c["label"], ClassStats(np.array(c["mean"]), np.array(c["cov"])),
+                                    tuple(c["primitives"]), tuple(c["errors"]), float(c["reject"]),
+                                    int(c["count"])) for c in raw["classes"]]
+            return cls(classes, ModelParams(**params), raw.get("scale"))
+        except OSError as exc:
+            raise FieldsenseError(f"gesture model {path}: {exc.strerror}") from exc
+        except (ValueError, KeyError, TypeError, IndexError, np.linalg.LinAlgError) as exc:
+            raise FieldsenseError(f"gesture model {path}: not a gesture model ({exc})") from exc
+
+
+def train_resampled(data: dict[str, np.ndarray], params: ModelParams | None = None,
+                    select: bool = True) -> GestureModel:
+    """{label: (m, samples, 10 or 4) resampled instances} -> model (``select=False`` skips the
+    primitive selection when the model compares at every sample, for cross-validation)."""
+    params = params or ModelParams()
+    data = {label: select_features(x, params.features) for label, x in data.items()}
+    scale = np.concatenate([x.reshape(-1, x.shape[-1]) for x in data.values()]).std(axis=0) + 1e-9
+    classes = []
+    for label, instances in data.items():
+        if len(instances) < 2:
+            raise FieldsenseError(f"class {label!r}: needs at least two instances, has {len(instances)}")
+        stats = class_stats(align_class(instances, scale, params.window) if params.align else instances)
+        if select or params.at == "primitives":
+            dims = stats.mean.shape[1]
+            selection = select_primitives(stats, params.primitives, density=params.density,
+                                          optimise=params.optimise, weights=tuple(np.full(dims, 1.0 / dims)))
+            primitives, errors = selection.primitives, selection.errors
+        else:
+            primitives, errors = (), ()
+        classes.append(GestureClass(label, stats, primitives, errors, count=len(instances)))
+    model = GestureModel(classes, params, scale)
+    if _is_v1(params):
+        for gesture in classes:
+            others = [gesture.distance(x) for label, xs in data.items() if label != gesture.label for x in xs]
+            gesture.reject = _rejection(data[gesture.label], gesture.primitives, others, params)
+    return model
+
+
+def _is_v1(params: ModelParams) -> bool:
+    return not params.align and params.shrink == 0.0 and params.at == "primitives"
+
+
+def _rejection(instances: np.ndarray, primitives: tuple[int, ...], others: list[float],
+               params: ModelParams) -> float:
+    """Version 1 rejection threshold: the geometric mean of the 95th percentile of each instance's
+    distance to its class trained without it and the 5th percentile of the other classes'
+    instances' distances (``reject_factor`` x the former when there are no others); never below
+    the chi-square 99.9 % point."""
+    idx = list(primitives)
+    x = np.asarray(instances)[:, idx]
+    m, dims = len(x), x.shape[2]
+    floor = chi2.ppf(0.999, dims * len(idx)) / len(idx)
+    if m < 3:
+        return float(params.reject_factor * floor)
+    own = []
+    for i in range(m):
+        rest = np.delete(x, i, axis=0)
+        mu = rest.mean(axis=0)
+        c = rest - mu
+        cov = np.einsum("mki,mkj->kij", c, c) / (m - 2) + np.eye(dims) * params.floor_deg**2
+        gap = x[i] - mu
+        own.append(np.mean(np.einsum("ki,kij,kj->k", gap, np.linalg.inv(cov), gap)))
+    inside = float(np.quantile(own, 0.95))
+    if others and np.quantile(others, 0.05) > inside:
+        return float(max(floor, np.sqrt(inside * np.quantile(others, 0.05))))
+    return float(max(floor, params.reject_factor * inside))
+
+
+# -- choosing settings and calibrating on left-out persons ----------------------------------------
+FLOORS_DEG = (2.0, 4.0, 8.0, 12.0, 16.0)
+SETTINGS_GRID = tuple({"features": f, "shrink": a} for f in ("angles+positions", "positions", "angles")
+                      for a in (0.1, 0.3, 0.6))
+Held = list[tuple[str, dict[str, float]]]  # (true label, distances) per left-out instance
+
+
+def person_of(path: str) -> str:
+    """The group a file belongs to: its name up to the first ``_`` (``s3_t2.csv`` -> ``s3``)."""
+    return Path(path).stem.split("_")[0]
+
+
+def _folds(groups: dict[str, list[str]]) -> list[dict[str, np.ndarray]]:
+    """Leave one group out when there are 3 or more groups, else 4 interleaved folds."""
+    names = sorted({g for gs in groups.values() for g in gs})
+    if len(names) >= 3:
+        return [{label: np.array([g == name for g in gs]) for label, gs in groups.items()} for name in names]
+    return [{label: np.arange(len(gs)) % 4 == k for label, gs in groups.items()} for k in range(4)]
+
+
+def cross_validate(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams) -> Held:
+    """Distances of every left-out instance to every class of a model trained without its group."""
+    held: Held = []
+    for fold in _folds(groups):
+        train = {label: data[label][~fold[label]] for label in data}
+        if any(len(v) < 2 for v in train.values()) or not any(f.any() for f in fold.values()):
+            continue
+        model = train_resampled(train, params, select=False)
+        held += [(label, model.classify(x).distances) for label in data for x in data[label][fold[label]]]
+    return held
+
+
+def nearest_accuracy(held: Held) -> float:
+    return float(np.mean([min(d, key=d.get) == label for label, d in held])) if held else 0.0
+
+
+def choose_settings(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
+                    grid: tuple[dict, ...] = SETTINGS_GRID) -> tuple[ModelParams, Held]:
+    """The grid entry whose left-out groups are recognised best (nearest class; first on ties)."""
+    best: tuple[float, ModelParams, Held] | None = None
+    for entry in grid:
+        trial = replace(params, **entry)
+        held = cross_validate(data, groups, trial)
+        score = nearest_accuracy(held)
+        if best is None or score > best[0]:
+            best = (score, trial, held)
+    return best[1], best[2]
+
+
+def choose_floor(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
+                 floors: tuple[float, ...] = FLOORS_DEG) -> float:
+    """The covariance floor (deg) that recognises left-out groups best (version 1 models)."""
+    return choose_settings(data, groups, params, tuple({"floor_deg": f} for f in floors))[0].floor_deg
+
+
+def fit_temperature(held: Held) -> float:
+    """The softmax temperature T that maximises the likelihood of the true labels of left-out
+    instances under p(c) ~ exp(-D_c / (2 T))."""
+    usable = [(list(d).index(label), np.array(list(d.values()))) for label, d in held if label in d]
+    if not usable:
+        return 1.0
+
+    def nll(log_t: float) -> float:
+        total = 0.0
+        for k, d in usable:
+            z = -(d - d.min()) / (2.0 * np.exp(log_t))
+            total -= z[k] - np.log(np.sum(np.exp(z)))
+        return total
+
+    return float(np.exp(minimize_scalar(nll, bounds=(np.log(1e-2), np.log(1e4)), method="bounded").x))
+
+
+def reject_threshold(held: Held, quantile: float) -> float:
+    """The ``unknown`` threshold from left-out instances: the ``quantile`` of their distances to
+    their own class, or, when their distances to the other classes lie beyond that (well separated
+    classes, few instances), the geometric mean of it and the (1 - ``quantile``) quantile of those."""
+    own = [d[label] for label, d in held if label in d]
+    others = [v for label, d in held for k, v in d.items() if k != label]
+    if not own:
+        return float("inf")
+    threshold = float(np.quantile(own, quantile))
+    if others and (apart := float(np.quantile(others, 1.0 - quantile))) > threshold:
+        threshold = float(np.sqrt(threshold * apart))
+    return threshold
+
+
+def calibrate(model: GestureModel, held: Held) -> GestureModel:
+    """Temperature (``fit_temperature``) and rejection threshold (``reject_threshold`` at the
+    model's ``reject_quantile``) from left-out instances."""
+    model.params = replace(model.params, temperature=fit_temperature(held))
+    threshold = reject_threshold(held, model.params.reject_quantile)
+    for c in model.classes:
+        c.reject = threshold
+    return model
+
+
+def fit(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams | None = None,
+        grid: tuple[dict, ...] = ()) -> GestureModel:
+    """Train on {label: (m, samples, 10)} and calibrate on left-out groups; with a ``grid``, the
+    settings too (chosen by the same left-out groups, never by test data)."""
+    params = params or ModelParams()
+    if grid:
+        params, held = choose_settings(data, groups, params, grid)
+    else:
+        held = cross_validate(data, groups, params)
+    model = train_resampled(data, params)
+    return model if _is_v1(params) else calibrate(model, held)
+
+
+def trial_data(trials: dict[str, list[Trial]], params: ModelParams) -> tuple[dict, dict]:
+    """{label: recordings} -> ({label: (m, samples, 10) resampled features}, {label: persons})."""
+    data, groups = {}, {}
+    for label, items in trials.items():
+        if len(items) < 2:
+            raise FieldsenseError(f"class {label!r}: needs at least two instances, has {len(items)}")
+        segments = [trial_segment(t, params) for t in items]
+        data[label] = np.array([resample(s.times, s.angles, params.samples) for s in segments])
+        groups[label] = [person_of(t.path) for t in items]
+    return data, groups
+
+
+def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None,
+                 auto: bool = False, grid: tuple[dict, ...] = SETTINGS_GRID) -> GestureModel:
+    """{label: recordings, one gesture each} -> calibrated model; ``auto`` also picks the settings
+    in ``grid`` by cross-validation over persons (file name prefixes)."""
+    params = params or ModelParams()
+    data, groups = trial_data(trials, params)
+    return fit(data, groups, params, grid if auto else ())

@@ -1,0 +1,1 @@
+"""Shipped scene models (the built-in outdoor site)."""

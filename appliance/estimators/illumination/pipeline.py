@@ -1,0 +1,101 @@
+"""One scene's estimator core, shared by the offline CLI, the live estimator and the benchmark:
+geometry and samples built once, then ``estimate(frame, time)`` per frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from appliance.errors import ConfigError
+from appliance.estimators.illumination.geometry import SceneGeometry
+from appliance.estimators.illumination.samples import choose_samples, observe
+from appliance.estimators.illumination.scene import Scene
+from appliance.estimators.illumination.solve import (
+    Estimate,
+    Model,
+    hemisphere_grid,
+    single_threaded_blas,
+    solve_known,
+    solve_unknown,
+)
+from appliance.estimators.illumination.sun import Site, solar_position, sun_vector, vector_angles
+
+
+class Illumination:
+    """Estimates the light of frames of one scene. ``albedos`` (n_surfaces, 3) override the scene
+    file's (from a calibration); ``site`` is used when the scene file has none."""
+
+    def __init__(self, scene: Scene, *, albedos: np.ndarray | None = None, site: Site | None = None,
+                 samples: int = 300, seed: int = 0, interreflection: bool = True,
+                 grid_directions: int = 300, pool: int = 3) -> None:
+        """``samples`` per fit, picked per frame from a pool ``pool`` times larger (precomputed
+        once) so that shadowed points stay represented as the sun moves."""
+        self.scene = scene
+        self.site = scene.site or site
+        self.count = samples
+        self.geometry = SceneGeometry(scene)
+        self.samples = choose_samples(self.geometry, samples * pool, seed=seed,
+                                      interreflection=interreflection)
+        self._spread = self.samples.first(samples)
+        if len(self.samples) < 20:
+            raise ConfigError(f"only {len(self.samples)} usable sample pixels on diffuse surfaces "
+                              "(check camera pose and surfaces)", str(scene.path))
+        table = scene.albedos() if albedos is None else np.asarray(albedos, float)
+        for index in np.unique(self.samples.surface):
+            if np.isnan(table[index]).any():
+                raise ConfigError(f"surfaces[{index}].albedo: missing, and no calibration file gives "
+                                  f"it (surface {scene.surfaces[index].name!r})", str(scene.path))
+        self.model = Model(self.geometry, self.samples, table)
+        self.grid = hemisphere_grid(grid_directions)
+        self._balanced: tuple[np.ndarray | None, np.ndarray] = (None, self._spread)
+
+    def active(self, sun: np.ndarray) -> np.ndarray:
+        """The samples to fit for a sun direction: up to a third in shadow (re-chosen when the sun
+        has moved more than about half a degree)."""
+        cached_sun, mask = self._balanced
+        if cached_sun is not None and float(np.linalg.norm(sun - cached_sun)) < 0.01:
+            return mask
+        lit = self.geometry.sun_visible(self.samples.points, self.samples.normals, sun) if sun[2] > 0 \
+            else np.zeros(len(self.samples), bool)
+        mask = self.samples.balanced(lit, self.count)
+        self._balanced = (np.array(sun, float), mask)
+        return mask
+
+    def set_albedos(self, albedos: np.ndarray) -> None:
+        self.model = Model(self.geometry, self.samples, np.asarray(albedos, float))
+
+    def sun_at(self, epoch_s: float) -> tuple[np.ndarray, float, float]:
+        """(scene unit vector, azimuth_deg, elevation_deg) of the sun at a time."""
+        if self.site is None:
+            raise ConfigError("site: the scene file has no [site] and none was given", str(self.scene.path))
+        az, el = solar_position(epoch_s, self.site)
+        return sun_vector(az[0], el[0], self.scene.north_offset_deg), float(az[0]), float(el[0])
+
+    def angles(self, sun: np.ndarray) -> tuple[float, float]:
+        return vector_angles(sun, self.scene.north_offset_deg)
+
+    def estimate(self, image_bgr: np.ndarray, epoch_s: float | None, mode: str = "known", *,
+                 prior: np.ndarray | None = None, search: bool = True, sun: np.ndarray | None = None
+                 ) -> Estimate:
+        """Light of one 8-bit BGR frame. ``mode`` known (sun from time and site) or estimate
+        (from the image; ``prior`` adds the last direction as a start; ``search`` refines the three
+        best directions of the coarse hemisphere search, else only the best one besides the prior);
+        ``sun`` fixes the direction (a smoothed one) in either mode."""
+        with single_threaded_blas():
+            return self._estimate(image_bgr, epoch_s, mode, prior, search, sun)
+
+    def _estimate(self, image_bgr: np.ndarray, epoch_s: float | None, mode: str, prior: np.ndarray | None,
+                  search: bool, sun: np.ndarray | None) -> Estimate:
+        obs = observe(image_bgr, self.samples, self.scene.camera.response)
+        if sun is not None:
+            sun = np.asarray(sun, float)
+            return solve_known(self.model, obs, sun, mode, self.active(sun))
+        if mode == "known":
+            if epoch_s is None:
+                raise ValueError("known-sun mode needs the frame time")
+            sun, _, _ = self.sun_at(epoch_s)
+            return solve_known(self.model, obs, sun, mask=self.active(sun))
+        # between full searches the prior and the best coarse start are refined: the prior alone
+        # gets stuck after a bad frame (bench: direction p95 18.7 deg instead of about 2)
+        starts = 3 if search or prior is None else 1
+        return solve_unknown(self.model, obs, self.grid, prior=prior, starts=starts, mask=None,
+                             final_mask=self.active)

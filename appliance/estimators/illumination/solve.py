@@ -1,0 +1,279 @@
+"""Solvers: known sun (robust weighted linear least squares per channel, paper section 4) and
+unknown sun (coarse hemisphere search, then scipy ``least_squares`` over sun angles and both RGB
+intensities with the shadow test inside the model, paper section 5)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from functools import cache
+
+import numpy as np
+from scipy.optimize import least_squares
+from threadpoolctl import ThreadpoolController
+
+from appliance.estimators.illumination.geometry import RAY_OFFSET_M, SceneGeometry
+from appliance.estimators.illumination.samples import Observations, SampleSet
+
+MIN_SAMPLES = 20
+MIN_LIT = 8
+HIDDEN_RATIO = 0.1  # direct/ambient (green) below this: the sun is hidden by cloud
+MAX_CONDITION = 1e4
+ROBUST_SCALE_CODES = 1.5  # soft-L1 loss scale floor, in 8-bit codes
+ANGLE_STEP = 2e-4  # rad, forward-difference step of the sun angles
+
+
+@cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+@contextlib.contextmanager
+def single_threaded_blas() -> Iterator[None]:
+    """Run BLAS on one thread: the fits here are small, and OpenBLAS's thread pool thrashes on a
+    busy two-core machine (an unknown-sun estimate took 3.7 s instead of 0.46 s)."""
+    with _blas().limit(limits=1, user_api="blas"):
+        yield
+
+
+@dataclass
+class Estimate:
+    """One frame's light. Intensities are camera units per unit albedo (see the model)."""
+
+    mode: str
+    sun: np.ndarray  # unit vector to the sun, scene frame
+    direct: np.ndarray  # (3,) RGB, NaN when it cannot be measured
+    ambient: np.ndarray  # (3,) RGB
+    rms_residual: float  # linear camera units
+    n_lit: int
+    n_shadow: int
+    condition: float
+    status: str  # ok | sun_hidden | sun_below_horizon | no_sunlit_samples | too_few_samples | ill_conditioned
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class Model:
+    """Everything fixed for a frame except the light: samples, per-sample albedos, geometry."""
+
+    geometry: SceneGeometry
+    samples: SampleSet
+    albedos: np.ndarray  # (n_surfaces, 3)
+    _bounce_cache: tuple = (None, None)
+
+    @property
+    def k(self) -> np.ndarray:
+        return self.albedos[self.samples.surface]
+
+    def columns(self, sun: np.ndarray | None, bounce_sun: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(ambient column (n,3), direct column (n,3), lit (n,)) for a unit sun vector; the bounce
+        terms are taken for ``bounce_sun`` when given (held fixed while the solver moves the sun)."""
+        s = self.samples
+        if sun is None or sun[2] <= 0:
+            lit, cos = np.zeros(len(s), bool), np.zeros(len(s))
+        else:
+            lit = self.geometry.sun_visible(s.points, s.normals, sun)
+            cos = np.maximum(0.0, s.normals @ sun)
+        beta_a = beta_d = np.zeros((len(s), 3))
+        if s.bounce is not None:
+            beta_a, beta_d = self._bounce_terms(sun if bounce_sun is None else bounce_sun)
+        k = self.k
+        return k * (s.sky[:, None] + beta_a), k * ((lit * cos)[:, None] + beta_d), lit
+
+
+    def _bounce_terms(self, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        key = None if sun is None or sun[2] <= 0 else tuple(np.round(sun, 6))
+        cached_key, cached = self._bounce_cache
+        if cached is not None and cached_key == key:
+            return cached
+        assert self.samples.bounce is not None
+        terms = self.samples.bounce.terms(self.albedos, sun)
+        self._bounce_cache = (key, terms)
+        return terms
+
+
+def _robust_fit(x_cols: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Non-negative robust weighted least squares for one channel: a convex soft-L1 fit with a
+    small scale (close to L1, so the outliers of a moving object cannot drag it far), then
+    Cauchy (redescending) fits from there with the scale re-estimated from the MAD of the
+    residuals, so that outliers lose their pull instead of only having it bounded."""
+    xw, yw = x_cols * w[:, None], y * w
+    x = np.maximum(np.linalg.lstsq(xw, yw, rcond=None)[0], 1e-6)
+    for loss in ("soft_l1", "cauchy", "cauchy", "cauchy"):
+        residual = xw @ x - yw
+        mad = 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
+        scale = ROBUST_SCALE_CODES if loss == "soft_l1" else max(ROBUST_SCALE_CODES, mad)
+        x = least_squares(lambda p: xw @ p - yw, np.maximum(x, 1e-6), jac=lambda p: xw, bounds=(0.0, np.inf),
+                          loss=loss, f_scale=scale, x_scale=np.maximum(x, 1e-3), method="trf").x
+    return x
+
+
+def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "known",
+                mask: np.ndarray | None = None) -> Estimate:
+    """Fit A and D per channel for a given sun vector on the samples in ``mask`` (default: all);
+    say why when D cannot be measured."""
+    amb, dirc, lit = model.columns(sun)
+    used = obs.used & ~np.isnan(model.k).any(axis=1)
+    if mask is not None:
+        used &= mask
+    n_lit, n_shadow = int((lit & used).sum()), int((~lit & used).sum())
+    nan3 = np.full(3, np.nan)
+    if used.sum() < MIN_SAMPLES:
+        return Estimate(mode, sun, nan3, nan3, float("nan"), n_lit, n_shadow, float("nan"), "too_few_samples")
+    with_direct = sun[2] > 0 and n_lit >= MIN_LIT
+    direct, ambient, fitted = np.zeros(3), np.zeros(3), np.zeros((used.sum(), 3))
+    for c in range(3):
+        cols = np.column_stack([amb[used, c], dirc[used, c]]) if with_direct else amb[used, c:c + 1]
+        x = _robust_fit(cols, obs.values[used, c], obs.weights[used, c])
+        ambient[c] = x[0]
+        direct[c] = x[1] if with_direct else 0.0
+        fitted[:, c] = cols @ x
+    rms = float(np.sqrt(np.mean((fitted - obs.values[used]) ** 2)))
+    cols_g = np.column_stack([amb[used, 1], dirc[used, 1]]) if with_direct else amb[used, 1:2]
+    norms = np.linalg.norm(cols_g, axis=0)
+    condition = float(np.linalg.cond(cols_g / np.where(norms > 0, norms, 1.0)))
+    if sun[2] <= 0:
+        status = "sun_below_horizon"
+    elif not with_direct:
+        status, direct = "no_sunlit_samples", nan3
+    elif condition > MAX_CONDITION:
+        status = "ill_conditioned"
+    elif direct[1] < HIDDEN_RATIO * max(ambient[1], 1e-9):
+        status = "sun_hidden"
+    else:
+        status = "ok"
+    return Estimate(mode, sun, direct, ambient, rms, n_lit, n_shadow, condition, status)
+
+
+def hemisphere_grid(count: int = 300, min_elevation_deg: float = 1.0) -> np.ndarray:
+    """Roughly even unit directions over the upper hemisphere (Fibonacci spiral)."""
+    z_low = np.sin(np.radians(min_elevation_deg))
+    i = np.arange(count) + 0.5
+    z = z_low + (1 - z_low) * i / count
+    phi = i * np.pi * (3 - np.sqrt(5))
+    r = np.sqrt(1 - z**2)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def _angles_vector(az: float, el: float) -> np.ndarray:
+    """Scene-frame unit vector from a bearing clockwise from scene +y and an elevation (radians)."""
+    return np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
+
+
+def _coarse_search(model: Model, obs: Observations, grid: np.ndarray, used: np.ndarray,
+                   keep: int) -> list[np.ndarray]:
+    """Closed-form per-channel fits for every grid direction; the ``keep`` best distinct ones."""
+    s = model.samples
+    amb, _, _ = model.columns(None)
+    n, g = len(s), len(grid)
+    cos = s.normals @ grid.T  # (n, g)
+    pair_point, pair_dir = np.nonzero(cos > 0)
+    origins = s.points[pair_point] + s.normals[pair_point] * RAY_OFFSET_M
+    lit = np.zeros((n, g), bool)
+    lit[pair_point, pair_dir] = ~model.geometry.blocked(origins, grid[pair_dir])
+    shade = lit * np.maximum(0.0, cos)
+    k = model.k
+    cost = np.zeros(g)
+    for c in range(3):
+        w = obs.weights[:, c] * used
+        x1 = (amb[:, c] * w)[:, None]  # (n, 1)
+        x2 = k[:, c:c + 1] * shade * w[:, None]  # (n, g)
+        y = (obs.values[:, c] * w)[:, None]
+        a, b, d = (x1 * x1).sum(0), (x1 * x2).sum(0), (x2 * x2).sum(0)
+        e1, e2 = (x1 * y).sum(0), (x2 * y).sum(0)
+        det = a * d - b * b
+        ok = det > 1e-12 * np.maximum(a * d, 1e-30)
+        amb_i = np.where(ok, (d * e1 - b * e2) / np.where(ok, det, 1), e1 / a)
+        dir_i = np.where(ok, (a * e2 - b * e1) / np.where(ok, det, 1), 0.0)
+        negative = dir_i < 0
+        amb_i = np.where(negative, e1 / a, amb_i)
+        dir_i = np.where(negative, 0.0, dir_i)
+        r = x1 * amb_i + x2 * dir_i - y
+        cost += (2 * (np.sqrt(1 + (r / ROBUST_SCALE_CODES) ** 2) - 1)).sum(0)
+    order = np.argsort(cost)
+    best: list[np.ndarray] = []
+    for j in order:
+        if all(grid[j] @ other < np.cos(np.radians(15)) for other in best):
+            best.append(grid[j])
+        if len(best) == keep:
+            break
+    return best
+
+
+def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray,
+            max_nfev: int = 40) -> tuple[np.ndarray, float]:
+    """least_squares over (bearing, elevation, A rgb, D rgb) from a start direction. The bounce
+    terms are held at the start direction (they change slowly with the sun)."""
+    k_ok = used
+    values, weights = obs.values[k_ok], obs.weights[k_ok]
+    amb_cols, dir_cols, _ = model.columns(start)
+    amb0, dir0 = np.full(3, 0.1), np.full(3, 0.1)
+    for c in range(3):  # a plain weighted fit is start enough; the robust loss is in the refinement
+        cols = np.column_stack([amb_cols[k_ok, c], dir_cols[k_ok, c]]) * weights[:, c:c + 1]
+        amb0[c], dir0[c] = np.linalg.lstsq(cols, values[:, c] * weights[:, c], rcond=None)[0]
+    az0 = np.arctan2(start[0], start[1])
+    el0 = np.arcsin(np.clip(start[2], 0, 1))
+    x0 = np.concatenate([[az0, el0], np.maximum(amb0, 1e-4), np.maximum(dir0, 1e-4)])
+
+    def columns(az: float, el: float) -> tuple[np.ndarray, np.ndarray]:
+        amb, dirc, _ = model.columns(_angles_vector(az, el), bounce_sun=start)
+        return amb[k_ok] * weights, dirc[k_ok] * weights
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        amb, dirc = columns(x[0], x[1])
+        return (amb * x[2:5] + dirc * x[5:8] - values * weights).ravel()
+
+    def jacobian(x: np.ndarray) -> np.ndarray:
+        """Intensities enter linearly (exact columns); the angles by forward differences, which
+        re-run the shadow test."""
+        amb, dirc = columns(x[0], x[1])
+        base = amb * x[2:5] + dirc * x[5:8]
+        jac = np.zeros((base.size, 8))
+        el_step = -ANGLE_STEP if x[1] > 1.0 else ANGLE_STEP  # stay below the zenith bound
+        for i, (daz, delv) in enumerate(((ANGLE_STEP, 0.0), (0.0, el_step))):
+            a2, d2 = columns(x[0] + daz, x[1] + delv)
+            jac[:, i] = ((a2 * x[2:5] + d2 * x[5:8]) - base).ravel() / (daz + delv)
+        rows = np.arange(base.size).reshape(base.shape)
+        for c in range(3):
+            jac[rows[:, c], 2 + c] = amb[:, c]
+            jac[rows[:, c], 5 + c] = dirc[:, c]
+        return jac
+
+    low = [-np.inf, 0.0, *[0.0] * 6]
+    high = [np.inf, np.pi / 2, *[np.inf] * 6]
+    x0[1] = np.clip(x0[1], 1e-3, np.pi / 2 - 1e-3)
+    fit = least_squares(residuals, x0, jac=jacobian, bounds=(low, high), loss="soft_l1",
+                        f_scale=ROBUST_SCALE_CODES,
+                        x_scale=np.concatenate([[0.05, 0.05], np.maximum(x0[2:], 1e-2)]), max_nfev=max_nfev)
+    return _angles_vector(fit.x[0], fit.x[1]), float(fit.cost)
+
+
+def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: np.ndarray | None = None,
+                  starts: int = 3, mask: np.ndarray | None = None, final_mask=None) -> Estimate:
+    """Sun direction and intensities from the image alone: the ``starts`` best distinct directions
+    of a coarse search over ``grid`` (empty: no search) and ``prior`` (last frame's sun) are each
+    refined; the lowest cost wins. The search uses the samples in ``mask``; the intensities at the
+    found direction come from ``final_mask(sun)`` (a set balanced between sun and shadow)."""
+    used = obs.used & ~np.isnan(model.k).any(axis=1)
+    if mask is not None:
+        used &= mask
+    if used.sum() < MIN_SAMPLES:
+        nan3 = np.full(3, np.nan)
+        return Estimate("estimate", np.array([0.0, 0.0, 1.0]), nan3, nan3, float("nan"), 0, 0,
+                        float("nan"), "too_few_samples")
+    candidates = _coarse_search(model, obs, grid, used, starts) if len(grid) else []
+    if prior is not None:
+        candidates.append(np.asarray(prior, float))
+    best, best_cost = None, np.inf
+    for start in candidates:
+        direction, cost = _refine(model, obs, start, used)
+        if cost < best_cost:
+            best, best_cost = direction, cost
+    assert best is not None
+    if model.samples.bounce is not None:  # once more with the bounce at the found direction
+        best, best_cost = _refine(model, obs, best, used, max_nfev=15)
+    result = solve_known(model, obs, best, "estimate", final_mask(best) if final_mask else mask)
+    result.extra["cost"] = best_cost
+    return result

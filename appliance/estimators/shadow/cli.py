@@ -1,0 +1,119 @@
+"""Cast shadows vs moving objects offline: segment frames, score labels, calibrate the camera.
+
+    fieldsense shadow segment --frames DIR_OR_GLOB [--roi MASK.png] --out DIR [--preset best]
+    fieldsense shadow evaluate --pred DIR --gt DIR [--roi ROI] [--range FIRST LAST]
+    fieldsense shadow calibrate --frames DIR_OR_GLOB [--every N] [--method spread|entropy] [--out angle.json]
+
+Labels are CDnet codes: 0 background, 50 cast shadow, 255 moving object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from appliance.errors import FieldsenseError
+from appliance.estimators.shadow.classify import ShadowSegmenter
+from appliance.estimators.shadow.evaluate import Counts, format_scores
+from appliance.estimators.shadow.frames import (
+    frame_number,
+    list_frames,
+    read_colour,
+    read_grey,
+    read_roi,
+    write_png,
+)
+from appliance.estimators.shadow.invariant import calibrate_angle, calibrate_angle_spread
+from appliance.estimators.shadow.presets import PRESETS, parse_overrides, preset
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="shadow_command", metavar="STEP")
+    sub.required = True
+    seg = sub.add_parser("segment", help="label frames (0 background, 50 shadow, 255 object)")
+    seg.add_argument("--frames", required=True, help="folder or glob of frames, taken in name order")
+    seg.add_argument("--roi", type=Path, help="mask image: pixels outside (0) are labelled background")
+    seg.add_argument("--out", required=True, type=Path, help="folder for one PNG per frame")
+    seg.add_argument("--preset", default="best", choices=list(PRESETS), help="configuration")
+    seg.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a setting, e.g. javed.sigma=10 or post.fill_holes=true")
+    seg.set_defaults(step=segment_main)
+    ev = sub.add_parser("evaluate", help="score predicted labels against CDnet ground truth")
+    ev.add_argument("--pred", required=True, type=Path)
+    ev.add_argument("--gt", required=True, type=Path)
+    ev.add_argument("--roi", type=Path)
+    ev.add_argument("--range", nargs=2, type=int, metavar=("FIRST", "LAST"),
+                    help="frame numbers scored (inclusive), e.g. CDnet's temporalROI.txt")
+    ev.add_argument("--json", action="store_true")
+    ev.set_defaults(step=evaluate_main)
+    cal = sub.add_parser("calibrate", help="projection angle of the invariant image from daylight frames")
+    cal.add_argument("--frames", required=True, help="frames of one scene under changing daylight")
+    cal.add_argument("--every", type=int, default=1, help="use every N-th frame")
+    cal.add_argument("--method", choices=("spread", "entropy"), default="spread",
+                     help="spread: orthogonal to the pooled temporal spread of block chromaticities; "
+                          "entropy: least entropy of the projected pixels (Finlayson et al.)")
+    cal.add_argument("--out", type=Path, help="write {angle_deg, entropy_bits} JSON here")
+    cal.set_defaults(step=calibrate_main)
+
+
+def main(args: argparse.Namespace) -> int:
+    return int(args.step(args) or 0)
+
+
+def segment_main(args: argparse.Namespace) -> int:
+    files = list_frames(args.frames)
+    segmenter = ShadowSegmenter(preset(args.preset, parse_overrides(args.set)))
+    args.out.mkdir(parents=True, exist_ok=True)
+    roi = None
+    for path in files:
+        frame = read_colour(path)
+        if roi is None and args.roi is not None:
+            roi = read_roi(args.roi, frame.shape[:2])
+        labels = segmenter.segment(frame)
+        if roi is not None:
+            labels[~roi] = 0
+        write_png(args.out / f"{path.stem}.png", labels)
+    print(f"wrote {len(files)} label images to {args.out}")
+    return 0
+
+
+def evaluate_main(args: argparse.Namespace) -> int:
+    preds = {frame_number(p): p for p in list_frames(str(args.pred), "--pred")}
+    gts = {frame_number(p): p for p in list_frames(str(args.gt), "--gt")}
+    numbers = sorted(n for n in gts if n is not None and n in preds)
+    if args.range:
+        first, last = args.range
+        numbers = [n for n in numbers if first <= n <= last]
+    if not numbers:
+        raise FieldsenseError(f"no frame numbers common to {args.pred} and {args.gt} in range")
+    counts, roi = Counts(), None
+    for n in numbers:
+        gt = read_grey(gts[n])
+        if roi is None and args.roi is not None:
+            roi = read_roi(args.roi, gt.shape)
+        pred = read_grey(preds[n])
+        if pred.shape != gt.shape:
+            raise FieldsenseError(f"{preds[n]}: {pred.shape[1]}x{pred.shape[0]} but {gts[n]} is "
+                                  f"{gt.shape[1]}x{gt.shape[0]}")
+        counts.add(pred, gt, roi)
+    scores = counts.scores()
+    print(json.dumps(scores, indent=2) if args.json else format_scores(scores))
+    return 0
+
+
+def calibrate_main(args: argparse.Namespace) -> int:
+    files = list_frames(args.frames)[:: max(1, args.every)]
+    frames = [read_colour(p) for p in files]
+    if len(frames) < 2:
+        raise FieldsenseError(f"--frames {args.frames}: calibration needs at least two frames")
+    if args.method == "spread":
+        angle, _ = calibrate_angle_spread(frames)
+        detail: dict[str, float] = {}
+    else:
+        angle, curve = calibrate_angle(frames)
+        detail = {"entropy_bits": float(curve[curve[:, 0] == angle, 1][0])}
+    print(f"projection angle {angle:.1f} deg ({args.method}) from {len(files)} frames")
+    if args.out is not None:
+        args.out.write_text(json.dumps({"angle_deg": angle, "method": args.method, **detail}) + "\n")
+    return 0

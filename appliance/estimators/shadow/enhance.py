@@ -1,0 +1,117 @@
+"""Beyond the paper, each switchable: mask post-processing and the sun-direction test."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+
+
+@dataclass(frozen=True, slots=True)
+class PostConfig:
+    """``speckle_min`` px: foreground blobs smaller than this become background (0 = off);
+    ``fill_holes``: background or shadow pixels enclosed by object become object;
+    ``smooth`` odd px: median filter of the object and foreground masks (0 = off);
+    ``shadow_direction_deg``: image direction (x right, y down) from an object to its cast
+    shadow, from the sun's position; a shadow region lying on the sun's side of its blob's
+    object part becomes object (None = off); ``sun_margin`` px of tolerance;
+    ``skylight_test``: a region lit by the sky alone gets bluer, so a shadow region whose mean
+    blue ratio (frame / background) falls below its red ratio by more than
+    ``skylight_tolerance`` becomes object."""
+
+    speckle_min: int = 0
+    fill_holes: bool = False
+    smooth: int = 0
+    shadow_direction_deg: float | None = None
+    sun_margin: float = 2.0
+    skylight_test: bool = False
+    skylight_tolerance: float = 0.02
+
+
+def postprocess(labels: np.ndarray, config: PostConfig) -> np.ndarray:
+    """Apply the switched-on steps to a CDnet-coded label image."""
+    out = labels
+    if config.smooth > 1:
+        out = _smooth(out, config.smooth)
+    if config.speckle_min > 0:
+        out = _remove_speckle(out, config.speckle_min)
+    if config.fill_holes:
+        out = _fill_object_holes(out)
+    return out
+
+
+def _smooth(labels: np.ndarray, size: int) -> np.ndarray:
+    fg = cv2.medianBlur((labels > 0).astype(np.uint8) * 255, size) > 0
+    obj = cv2.medianBlur((labels == OBJECT).astype(np.uint8) * 255, size) > 0
+    out = np.full(labels.shape, BACKGROUND, np.uint8)
+    out[fg] = SHADOW
+    out[fg & obj] = OBJECT
+    return out
+
+
+def _remove_speckle(labels: np.ndarray, min_size: int) -> np.ndarray:
+    _count, comp, stats, _ = cv2.connectedComponentsWithStats((labels > 0).astype(np.uint8), connectivity=8)
+    small = stats[:, cv2.CC_STAT_AREA] < min_size
+    small[0] = False
+    out = labels.copy()
+    out[small[comp]] = BACKGROUND
+    return out
+
+
+def _fill_object_holes(labels: np.ndarray) -> np.ndarray:
+    obj = (labels == OBJECT).astype(np.uint8)
+    h, w = obj.shape
+    flood = np.zeros((h + 2, w + 2), np.uint8)
+    flood[1:-1, 1:-1] = obj
+    reach = flood.copy()
+    cv2.floodFill(reach, np.zeros((h + 4, w + 4), np.uint8), (0, 0), 2)
+    holes = reach[1:-1, 1:-1] == 0
+    out = labels.copy()
+    out[holes] = OBJECT
+    return out
+
+
+def sun_side_test(labels: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray,
+                  direction_deg: float, margin: float) -> np.ndarray:
+    """Flip to False the shadow regions whose centroid lies against ``direction_deg`` from the
+    centroid of the object pixels of their foreground blob. ``regions`` is the region label
+    image, ``is_shadow`` the per-region decision (index = region label)."""
+    d = np.array([np.cos(np.deg2rad(direction_deg)), np.sin(np.deg2rad(direction_deg))])
+    _, blobs = cv2.connectedComponents((labels > 0).astype(np.uint8), connectivity=8)
+    ys, xs = np.nonzero(labels == OBJECT)
+    if len(ys) == 0:
+        return is_shadow
+    nblob = int(blobs.max()) + 1
+    b = blobs[ys, xs]
+    n_obj = np.bincount(b, minlength=nblob)
+    cx = np.bincount(b, xs, nblob) / np.maximum(n_obj, 1)
+    cy = np.bincount(b, ys, nblob) / np.maximum(n_obj, 1)
+    ry, rx = np.nonzero(regions)
+    r = regions[ry, rx]
+    nreg = len(is_shadow)
+    n_reg = np.maximum(np.bincount(r, minlength=nreg), 1)
+    rcx, rcy = np.bincount(r, rx, nreg) / n_reg, np.bincount(r, ry, nreg) / n_reg
+    rblob = np.zeros(nreg, np.int64)
+    rblob[r] = blobs[ry, rx]
+    along = (rcx - cx[rblob]) * d[0] + (rcy - cy[rblob]) * d[1]
+    against = (n_obj[rblob] > 0) & (along < -margin)
+    out = is_shadow.copy()
+    out[against] = False
+    return out
+
+
+def skylight_test(frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
+                  is_shadow: np.ndarray, tolerance: float) -> np.ndarray:
+    """Flip to False the shadow regions that got redder rather than bluer (BGR images)."""
+    ys, xs = np.nonzero(regions)
+    if len(ys) == 0:
+        return is_shadow
+    lab = regions[ys, xs]
+    count = len(is_shadow)
+    ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
+    n = np.maximum(np.bincount(lab, minlength=count), 1)
+    blue_minus_red = np.bincount(lab, ratio[:, 0] - ratio[:, 2], count) / n
+    return is_shadow & ~(blue_minus_red < -tolerance)

@@ -1,0 +1,163 @@
+"""The new similarity feature CS (paper 02, section 2.3).
+
+The log image's gradients are suppressed along the dilated edge of the foreground mask
+(optionally only where the illumination-invariant image has no edge, Finlayson's eq. 15), the
+log image is re-integrated (Poisson, cosine transform) and exponentiated; a cast shadow that
+touches the mask edge comes back at the surrounding background's level, an object keeps its
+own texture. CS per region = sum (R - BG)^2 / (sigma_hat^2 (K - 1)) over its pixels x 3 bands.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from appliance.estimators.shadow.invariant import PAPER_ANGLE_DEG, invariant_image
+from appliance.estimators.shadow.poisson import forward_gradient, reintegrate
+
+ANCHORS = ("top5", "background")
+
+
+@dataclass(frozen=True, slots=True)
+class PhysicsConfig:
+    """``edge_dilate`` px half-width of the suppressed band around the mask edge;
+    ``invariant_gate``: suppress only where |grad gs| < ``t2`` too; ``anchor`` fixes the unknown
+    constant: ``top5`` maps the mean of the top 5 % to the frame's maximum per band (the paper),
+    ``background`` matches the frame on background pixels of the crop; ``margin`` px around the
+    foreground's bounding box that is re-integrated."""
+
+    angle_deg: float = PAPER_ANGLE_DEG
+    edge_dilate: int = 1
+    invariant_gate: bool = False
+    t2: float = 0.02
+    anchor: str = "top5"
+    margin: int = 12
+    variance_frames: int = 50
+    observe_every: int = 5
+    skip_band: bool = False  # beyond the paper: leave the re-integration's smeared band out of CS
+    min_pixels: int = 20  # regions smaller than this get no CS (NaN: not rejected to shadow)
+
+
+def edge_band(foreground: np.ndarray, half_width: int) -> np.ndarray:
+    """The foreground mask's edge (inner and outer 1-px rims) dilated by ``half_width`` px."""
+    mask = foreground.astype(np.uint8)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    edge = cv2.morphologyEx(mask, cv2.MORPH_GRADIENT, kernel)
+    if half_width > 0:
+        size = 2 * half_width + 1
+        edge = cv2.dilate(edge, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    return edge > 0
+
+
+def reconstruct(frame: np.ndarray, foreground: np.ndarray, config: PhysicsConfig) -> np.ndarray:
+    """The 'shadow-free' re-integrated frame (float32 BGR, 0-255) inside the foreground's
+    bounding box plus margin; outside it, the frame itself."""
+    out = frame.astype(np.float32).copy()
+    ys, xs = np.nonzero(foreground)
+    if len(ys) == 0:
+        return out
+    box = _box(int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max()), foreground.shape, config.margin)
+    out[box] = reconstruct_box(frame, foreground, box, config)
+    return out
+
+
+def _box(y0: int, y1: int, x0: int, x1: int, shape: tuple[int, ...], margin: int) -> tuple[slice, slice]:
+    return (slice(max(0, y0 - margin), min(shape[0], y1 + margin + 1)),
+            slice(max(0, x0 - margin), min(shape[1], x1 + margin + 1)))
+
+
+def reconstruct_box(frame: np.ndarray, foreground: np.ndarray, box: tuple[slice, slice],
+                    config: PhysicsConfig) -> np.ndarray:
+    """Re-integrate the crop ``box`` of ``frame`` with gradients suppressed along the mask edge."""
+    crop = frame[box].astype(np.float64)
+    fg = foreground[box]
+    band = edge_band(fg, config.edge_dilate)
+    if config.invariant_gate:
+        gx, gy = forward_gradient(invariant_image(crop, config.angle_deg))
+        band &= np.hypot(gx, gy) < config.t2
+    outside = ~(fg | band)
+    log_crop = np.log(crop + 1.0)
+    out = np.empty(crop.shape, np.float32)
+    for c in range(3):
+        gx, gy = forward_gradient(log_crop[..., c])
+        gx[band] = 0.0
+        gy[band] = 0.0
+        q = reintegrate(gx, gy)
+        out[..., c] = _anchor(q, log_crop[..., c], crop[..., c], outside, config.anchor)
+    return np.clip(out, 0.0, 255.0)
+
+
+def _anchor(q: np.ndarray, log_band: np.ndarray, band: np.ndarray, outside: np.ndarray,
+            anchor: str) -> np.ndarray:
+    if anchor == "background" and outside.any():
+        return np.exp(q + np.median(log_band[outside] - q[outside])) - 1.0
+    image = np.exp(q)
+    top = image >= np.percentile(image, 95)
+    return image * (band.max() / max(float(image[top].mean()), 1e-9))
+
+
+class SimilarityFeature:
+    """Keeps the variance normaliser sigma_hat^2: the median, over the last frames, of the
+    mean squared frame-background difference on pixels away from any foreground (the paper's
+    'frame containing no foreground objects')."""
+
+    def __init__(self, config: PhysicsConfig) -> None:
+        self.config = config
+        self._variances: deque[float] = deque(maxlen=config.variance_frames)
+        self._calls = 0
+
+    @property
+    def variance(self) -> float:
+        return float(np.median(self._variances)) if self._variances else 1.0
+
+    def observe(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray) -> None:
+        """Update sigma_hat^2 from this frame (every ``observe_every``-th call, on a 2-px grid)."""
+        self._calls += 1
+        if (self._calls - 1) % self.config.observe_every:
+            return
+        fg = foreground[::2, ::2].astype(np.uint8)
+        away = ~cv2.dilate(fg, np.ones((7, 7), np.uint8)).astype(bool)
+        if away.sum() > 100:
+            diff = frame[::2, ::2].astype(np.float32)[away] - background[::2, ::2][away]
+            self._variances.append(max(float((diff * diff).mean()), 1e-3))
+
+    def per_region(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
+                   labels: np.ndarray, wanted: np.ndarray | None = None) -> np.ndarray:
+        """CS for each region label (index = label; entry 0 unused); only the regions flagged in
+        ``wanted`` (default all) are computed, the others are NaN. Each foreground blob holding a
+        wanted region is re-integrated on its own bounding box plus margin."""
+        count = int(labels.max()) + 1
+        cs = np.full(count, np.nan)
+        if count == 1:
+            return cs
+        wanted = np.ones(count, bool) if wanted is None else wanted.copy()
+        wanted[0] = False
+        ry, rx = np.nonzero(labels)
+        lab = labels[ry, rx]
+        k = 3 * np.bincount(lab, minlength=count)
+        wanted &= k >= 3 * self.config.min_pixels
+        if not wanted.any():
+            return cs
+        _, blobs, stats, _ = cv2.connectedComponentsWithStats(foreground.astype(np.uint8), connectivity=8)
+        region_blob = np.zeros(count, np.int64)
+        region_blob[lab] = blobs[ry, rx]
+        sq_sum = np.zeros(count)
+        count_sum = np.zeros(count)
+        for blob in np.unique(region_blob[wanted]):
+            x, y, w, h = stats[blob, :4]
+            box = _box(int(y), int(y + h - 1), int(x), int(x + w - 1), foreground.shape, self.config.margin)
+            rebuilt = reconstruct_box(frame, foreground, box, self.config)
+            sub = labels[box]
+            pick = wanted[sub] & (region_blob[sub] == blob)
+            if self.config.skip_band:
+                pick &= ~edge_band(foreground[box], self.config.edge_dilate)
+            sq = ((rebuilt[pick] - background[box][pick]) ** 2).sum(axis=1)
+            sq_sum += np.bincount(sub[pick], sq, count)
+            count_sum += np.bincount(sub[pick], minlength=count)
+        if self.config.skip_band:
+            k = 3 * count_sum
+        cs[wanted] = sq_sum[wanted] / (self.variance * np.maximum(k[wanted] - 1, 1))
+        return cs

@@ -1,0 +1,56 @@
+"""Named configurations: the paper's two methods and the best configuration measured here.
+
+``javed`` and ``enhanced`` keep the paper's choices (MOG2 foreground, correlation threshold,
+k = 0.5, CS with the top-5 % anchor); ``best`` adds what the benchmark showed helps.
+"""
+
+from __future__ import annotations
+
+from appliance.errors import ConfigError
+from appliance.estimators.shadow.classify import ShadowConfig, with_overrides
+
+PRESETS: dict[str, dict[str, object]] = {
+    # MOG2 at OpenCV's defaults (the peer's subtractor) with its shadow flag off
+    "javed": {"method": "javed"},
+    "enhanced": {"method": "enhanced"},
+    # KNN with a 1000-frame history and a 5x5 median on the mask; shadow regions that got redder
+    # (not sky-lit) rejected; 5x5 label smoothing, holes in objects filled, specks < 30 px dropped
+    "best": {"method": "enhanced", "foreground.subtractor": "knn", "foreground.history": 1000,
+             "foreground.median": 5, "post.skylight_test": True, "post.smooth": 5,
+             "post.fill_holes": True, "post.speckle_min": 30,
+             # gradients per pixel fall as the same view is sampled finer: thresholds hold at 360 px
+             "javed.reference_width": 360},
+}
+
+
+def preset(name: str, overrides: dict[str, object] | None = None) -> ShadowConfig:
+    try:
+        base = PRESETS[name]
+    except KeyError:
+        raise ConfigError(f"unknown shadow preset {name!r}; known: {', '.join(PRESETS)}") from None
+    return with_overrides(ShadowConfig(), {**base, **(overrides or {})})
+
+
+def parse_overrides(pairs: list[str]) -> dict[str, object]:
+    """``["javed.sigma=10", "post.fill_holes=true"]`` -> typed values (bool, int, float, None, str)."""
+    out: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {pair!r}: expected KEY=VALUE")
+        out[key.strip()] = _value(text.strip())
+    return out
+
+
+def _value(text: str) -> object:
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    if lowered in ("none", "off"):
+        return None
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text

@@ -1,0 +1,302 @@
+"""The whole appliance at camera rate: the built-in site (or ``--config``) on the real clock.
+
+Reports the tick rate, p99 and worst tick time (every tick of the run), jitter, overruns and
+skipped ticks, each estimator's milliseconds (mean over the run; p99 over its last 1000 runs at
+most), runs, achieved rate, busy skips, and CPU use (CPU seconds per wall second of the process,
+its worker processes, and per thread from ``/proc/self/task/*/stat``). Simulated devices render
+in this process, so their cost counts. ``run()`` builds its dict from sections (``SECTIONS``):
+each takes the parsed arguments and the figures so far and returns its own part.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appliance import config as config_module
+from appliance.clock import RealClock
+from appliance.config import Config
+from appliance.daemon import Appliance
+from appliance.loop import Loop, percentile
+
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, default=None,
+                        help="site config (default: the built-in simulated site)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="measured run length (s)")
+    parser.add_argument("--warmup", type=float, default=5.0,
+                        help="seconds run before measuring (first frames, estimator warm-up)")
+    parser.add_argument("--wall-offset-h", type=float, default=0.0,
+                        help="run with the wall clock moved this many hours (e.g. to daylight at the "
+                             "site: the simulated outdoor scene and the sun follow the wall clock)")
+    parser.add_argument("--modbus-port", type=int, default=0,
+                        help="Modbus TCP port for the run (default 0: any free port, so a running "
+                             "daemon on 5020 does not collide; -1: keep the config's)")
+    parser.add_argument("--soak-hours", type=float, default=1.0,
+                        help="simulated hours of the built-in soak site (`fieldsense soak`; 0: skip)")
+    parser.add_argument("--no-faults", action="store_true",
+                        help="skip the fault suite (`fieldsense bench faults`) on the site")
+
+
+def load_config(path: Path | None, modbus_port: int) -> Config:
+    """The config to run, with the Modbus TCP port replaced unless ``modbus_port`` is -1."""
+    config = config_module.load(path)
+    if modbus_port < 0 or "modbus_tcp" not in config.outputs:
+        return config
+    outputs = dict(config.outputs)
+    outputs["modbus_tcp"] = dataclasses.replace(outputs["modbus_tcp"], port=modbus_port)
+    return dataclasses.replace(config, outputs=outputs)
+
+
+class OffsetClock(RealClock):
+    """The real clock with the wall clock moved by ``offset_s`` (monotonic time unchanged)."""
+
+    def __init__(self, offset_s: float) -> None:
+        self.offset_s = offset_s
+
+    def wall(self) -> float:
+        return time.time() + self.offset_s
+
+
+class TickRecorder:
+    """Every tick's duration and lateness (s), not just the loop's last-1000 window."""
+
+    def __init__(self, loop: Loop) -> None:
+        self.loop = loop
+        self.times: list[float] = []
+        self.jitters: list[float] = []
+        self._tick = loop.tick
+        loop.tick = self._timed  # type: ignore[method-assign]
+
+    def _timed(self, due: float) -> Any:
+        snapshot = self._tick(due)
+        self.times.append(self.loop.tick_times[-1])
+        self.jitters.append(self.loop.jitters[-1])
+        return snapshot
+
+    def detach(self) -> None:
+        self.loop.tick = self._tick  # type: ignore[method-assign]
+
+
+def _stat_cpu(stat: Path) -> float | None:
+    """User + system CPU seconds from a /proc .../stat file (None when it is gone)."""
+    try:
+        fields = stat.read_text().rsplit(")", 1)[1].split()
+    except OSError:  # the thread or process ended meanwhile
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
+
+
+def thread_cpu() -> dict[int, float]:
+    """CPU seconds of each thread of this process, by native thread id."""
+    result = {}
+    for task in Path("/proc/self/task").glob("*"):
+        seconds = _stat_cpu(task / "stat")
+        if seconds is not None:
+            result[int(task.name)] = seconds
+    return result
+
+
+def child_cpu() -> dict[str, float]:
+    """CPU seconds of each live process worker, as ``process estimator-<name>``."""
+    from appliance.workers import LIVE
+
+    result = {}
+    for name, pid in list(LIVE.items()):
+        seconds = _stat_cpu(Path(f"/proc/{pid}/stat"))
+        if seconds is not None:
+            result[f"process estimator-{name}"] = seconds
+    return result
+
+
+def _thread_names() -> dict[int, str]:
+    return {t.native_id: t.name for t in threading.enumerate() if t.native_id is not None}
+
+
+def _counters(loop: Loop) -> dict[str, Any]:
+    return {"executed": loop.executed, "overruns": loop.overruns, "skipped": loop.skipped,
+            "runners": {r.name: (r.runs, r.total_time, r.busy_skips, r.errors) for r in loop.runners}}
+
+
+def measure(config: Config, seconds: float, warmup: float = 0.0,
+            wall_offset_s: float = 0.0) -> dict[str, Any]:
+    """Run ``config`` on the real clock (its wall clock moved by ``wall_offset_s``); figures of
+    the measured ``seconds`` after ``warmup``."""
+    clock = OffsetClock(wall_offset_s) if wall_offset_s else RealClock()
+    with Appliance(config, clock=clock) as appliance:
+        loop = appliance.loop
+        if warmup > 0:
+            appliance.run(duration=warmup)
+        recorder = TickRecorder(loop)
+        before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu()
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        appliance.run(duration=seconds)
+        wall = time.perf_counter() - wall0
+        cpu = time.process_time() - cpu0
+        threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu()
+        after = _counters(loop)
+        recorder.detach()
+        figures = {
+            "seconds": wall,
+            **_tick_figures(recorder, after["executed"] - before["executed"], wall),
+            "overruns": after["overruns"] - before["overruns"],
+            "skipped_ticks": after["skipped"] - before["skipped"],
+            "estimators": _estimator_figures(loop, before["runners"], after["runners"], wall),
+            "cpu": _cpu_figures(cpu, wall, threads0, threads1, names, children0, children1),
+            "devices": {d.name: {"state": d.state.name, "samples": d.samples, "errors": d.errors}
+                        for d in (dev.status() for dev in appliance.devices.values())},
+        }
+        _add_worker_cpu(figures["estimators"], figures["cpu"]["threads_cores"], wall)
+    return figures
+
+
+def _tick_figures(recorder: TickRecorder, ticks: int, wall: float) -> dict[str, Any]:
+    times = np.array(recorder.times) * 1e3
+    jitter = np.array(recorder.jitters) * 1e3
+    return {"ticks": ticks, "tick_rate_hz": ticks / wall if wall > 0 else 0.0,
+            "mean_tick_ms": float(times.mean()) if times.size else 0.0,
+            "p99_tick_ms": percentile(times, 99), "worst_tick_ms": float(times.max()) if times.size else 0.0,
+            "ticks_over_33ms": int((times > 1e3 / 30).sum()),
+            "jitter_median_ms": percentile(jitter, 50), "jitter_p99_ms": percentile(jitter, 99)}
+
+
+def _worker_kind(runner: Any) -> str:
+    if runner.worker is None:
+        return "inline"
+    return "process" if getattr(runner.estimator, "process_worker", None) is not None else "thread"
+
+
+def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tuple],
+                       wall: float) -> dict[str, dict[str, Any]]:
+    figures = {}
+    for runner in loop.runners:
+        runs0, total0, busy0, errors0 = before[runner.name]
+        runs1, total1, busy1, errors1 = after[runner.name]
+        runs = runs1 - runs0
+        recent = np.array(list(runner.latencies)[-runs:]) * 1e3 if runs else np.zeros(0)
+        figures[runner.name] = {
+            "type": runner.estimator.type_name,
+            "worker": _worker_kind(runner),
+            "declared_rate_hz": loop.rate_hz / runner.divisor,
+            "runs": runs, "achieved_rate_hz": runs / wall if wall > 0 else 0.0,
+            "mean_ms": (total1 - total0) / runs * 1e3 if runs else 0.0,
+            "p99_ms": percentile(recent, 99),
+            "busy_skips": busy1 - busy0, "errors": errors1 - errors0,
+            "status": runner.last_result.status.name if runner.last_result else "NO_DATA",
+        }
+    return figures
+
+
+def _add_worker_cpu(estimators: dict[str, dict[str, Any]], busy: dict[str, float], wall: float) -> None:
+    """CPU ms per run of estimators with a worker of their own (a figure the machine's load
+    hardly changes, unlike the wall-clock ms): the worker thread's or process's CPU time."""
+    for name, e in estimators.items():
+        cores = busy.get(f"process estimator-{name}" if e["worker"] == "process" else f"estimator-{name}_0")
+        e["cpu_ms_per_run"] = cores * wall / e["runs"] * 1e3 if cores is not None and e["runs"] else None
+
+
+def _cpu_figures(cpu: float, wall: float, threads0: dict[int, float], threads1: dict[int, float],
+                 names: dict[int, str], children0: dict[str, float],
+                 children1: dict[str, float]) -> dict[str, Any]:
+    """Cores busy: the process, its children (process workers), and each thread or child.
+    Threads Python does not know (OpenCV's pool, ...) are named by native id."""
+    per_thread: dict[str, float] = {}
+    for tid, seconds in threads1.items():
+        name = names.get(tid, f"native-{tid}")
+        per_thread[name] = per_thread.get(name, 0.0) + (seconds - threads0.get(tid, 0.0)) / wall
+    children = {name: (seconds - children0.get(name, 0.0)) / wall for name, seconds in children1.items()}
+    busy = {k: round(v, 4) for k, v in sorted({**per_thread, **children}.items(), key=lambda kv: -kv[1])
+            if v >= 0.005}
+    own = cpu / wall if wall > 0 else 0.0
+    return {"process_cores": own, "children_cores": sum(children.values()),
+            "total_cores": own + sum(children.values()), "machine_cores": os.cpu_count(),
+            "load_average": os.getloadavg(), "threads_cores": busy}
+
+
+def _site_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
+    config = load_config(args.config, args.modbus_port)
+    offset = args.wall_offset_h * 3600.0
+    return {"config": config.source, "warmup_s": args.warmup, "wall_offset_h": args.wall_offset_h,
+            **measure(config, args.seconds, args.warmup, offset)}
+
+
+# section name -> function(args, figures so far) -> its figures; the site's are merged at the top
+def _soak_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
+    """The built-in soak site for ``--soak-hours`` on the simulated clock (``fieldsense soak``)."""
+    from appliance.commands.soak import report, verdict
+    from appliance.harness.soak.run import soak_figures
+
+    if args.soak_hours <= 0:
+        return {"skipped": True, "report": ["skipped (--soak-hours 0)"]}
+    soaked = soak_figures(None, args.soak_hours)
+    soaked["max_growth_mb"] = bound = 20.0
+    soaked["problems"] = verdict(soaked, bound)
+    soaked["passed"] = not soaked["problems"]
+    soaked["report"] = report(soaked)
+    return soaked
+
+
+def _faults_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
+    """Every field fault in one simulated-clock run of the site (``fieldsense bench faults``)."""
+    from appliance.harness.bench.faults import section
+
+    if args.no_faults:
+        return {"skipped": True, "report": ["skipped (--no-faults)"]}
+    return section(config_module.load(args.config))
+
+
+SECTIONS: dict[str, Callable[[argparse.Namespace, dict[str, Any]], dict[str, Any]]] = {
+    "site": _site_section,
+    "soak": _soak_section,
+    "faults": _faults_section,
+}
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    figures: dict[str, Any] = {}
+    for name, section in SECTIONS.items():
+        part = section(args, figures)
+        if name == "site":
+            figures.update(part)
+        else:
+            figures[name] = part
+    figures["report"] = report(figures)
+    return figures
+
+
+def report(f: dict[str, Any]) -> list[str]:
+    lines = [
+        f"{f['config']}: {f['seconds']:.1f} s on the real clock after {f.get('warmup_s', 0):g} s warm-up"
+        + (f" (wall clock moved {f['wall_offset_h']:+g} h)" if f.get("wall_offset_h") else "") + "; "
+        f"{f['cpu']['machine_cores']} cores, load average {f['cpu']['load_average'][0]:.2f} "
+        "(other work on the machine makes these figures noisy)",
+        f"ticks: {f['tick_rate_hz']:.2f} Hz, mean {f['mean_tick_ms']:.2f} ms, p99 {f['p99_tick_ms']:.2f} ms, "
+        f"worst {f['worst_tick_ms']:.2f} ms, {f['ticks_over_33ms']} over 33 ms; jitter median "
+        f"{f['jitter_median_ms']:.2f} ms p99 {f['jitter_p99_ms']:.2f} ms; overruns {f['overruns']}, "
+        f"skipped ticks {f['skipped_ticks']}",
+        f"{'estimator':14s} {'worker':7s} {'rate':>6s} {'achieved':>8s} {'runs':>5s} {'mean ms':>8s} "
+        f"{'p99 ms':>8s} {'cpu ms':>7s} {'busy':>5s} {'errors':>6s} status",
+    ]
+    for name, e in f["estimators"].items():
+        cpu_ms = f"{e['cpu_ms_per_run']:7.1f}" if e.get("cpu_ms_per_run") is not None else f"{'-':>7s}"
+        lines.append(f"{name:14s} {e['worker']:7s} {e['declared_rate_hz']:6.1f} {e['achieved_rate_hz']:8.2f} "
+                     f"{e['runs']:5d} {e['mean_ms']:8.2f} {e['p99_ms']:8.2f} {cpu_ms} {e['busy_skips']:5d} "
+                     f"{e['errors']:6d} {e['status']}")
+    cpu = f["cpu"]
+    lines.append(f"CPU: {cpu['total_cores']:.2f} cores busy (CPU s per wall s: this process "
+                 f"{cpu['process_cores']:.2f}, worker processes {cpu['children_cores']:.2f}); by thread: "
+                 + ", ".join(f"{k} {v:.2f}" for k, v in cpu["threads_cores"].items()))
+    for name, part in f.items():  # sections added to SECTIONS bring their own report lines
+        if isinstance(part, dict) and isinstance(part.get("report"), list):
+            lines += [f"{name}:", *(f"  {line}" for line in part["report"])]
+    return lines

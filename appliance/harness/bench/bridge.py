@@ -1,0 +1,239 @@
+"""Modbus bridge figures: the loop's tick rate and p99 tick time with N TCP clients polling a
+full estimator block (ratio to no clients), and the latency from a result being published to a
+client reading it.
+
+The appliance (30 Hz loop, scene_stats on sim://testcard every tick, Modbus TCP on a free
+port) runs in this process; the clients run in a child process (``--worker``), as remote PLCs
+would not share the appliance's interpreter. Both share the machine's cores, which makes the
+figures pessimistic. Latency: a probe client polls the block every ``--probe-ms``; for each new
+``sequence`` it sees, latency = time it first read it - time ``publish`` was called for that
+tick (CLOCK_MONOTONIC, shared by both processes); it includes up to one probe period.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from appliance import config as config_module
+from appliance.daemon import Appliance
+
+CONFIG = """
+[site]
+name = "bench-bridge"
+[loop]
+rate_hz = {rate}
+[devices.cam]
+url = "sim://testcard?seed=1&fps=30"
+[estimators.scene_stats]
+camera = "cam"
+rate_hz = {rate}
+[outputs.modbus_tcp]
+port = 0
+max_connections = 64
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of each phase (s)")
+    parser.add_argument("--clients", type=int, default=20, help="polling clients")
+    parser.add_argument("--poll-hz", type=float, default=10.0, help="reads per second per client")
+    parser.add_argument("--rate", type=float, default=30.0, help="loop rate (Hz)")
+    parser.add_argument("--repeats", type=int, default=3, help="no-client / client phase pairs")
+    parser.add_argument("--probe-ms", type=float, default=2.0, help="latency probe period (ms)")
+
+
+def _timed(method: Any, times: list[float]) -> Any:
+    def timed(snapshot: Any) -> None:
+        t0 = time.perf_counter()
+        method(snapshot)
+        times.append(time.perf_counter() - t0)
+    return timed
+
+
+def _ms(values: Any, q: float) -> float:
+    data = np.asarray(list(values), dtype=float)
+    return float(np.percentile(data, q) * 1e3) if data.size else float("nan")
+
+
+def _phase(appliance: Appliance, seconds: float) -> dict[str, float]:
+    loop = appliance.loop
+    executed0, t0 = loop.executed, time.monotonic()
+    time.sleep(seconds)
+    executed, elapsed = loop.executed - executed0, time.monotonic() - t0
+    ticks = list(loop.tick_times)[-min(executed, len(loop.tick_times)):]
+    return {"rate_hz": executed / elapsed, "p99_tick_ms": _ms(ticks, 99),
+            "median_tick_ms": _ms(ticks, 50), "ticks": executed, "elapsed_s": elapsed,
+            "tick_s": ticks}
+
+
+def _pooled(phases: list[dict[str, Any]]) -> dict[str, Any]:
+    """Phases of one kind taken together: rate over all their time, percentiles of all ticks."""
+    ticks = [t for phase in phases for t in phase["tick_s"]]
+    executed = sum(phase["ticks"] for phase in phases)
+    return {"rate_hz": executed / sum(phase["elapsed_s"] for phase in phases),
+            "p99_tick_ms": _ms(ticks, 99), "median_tick_ms": _ms(ticks, 50), "ticks": executed,
+            "per_phase_p99_ms": [phase["p99_tick_ms"] for phase in phases]}
+
+
+def _loaded_phase(appliance: Appliance, port: int, args: argparse.Namespace, clients: int,
+                  probe_ms: float) -> tuple[dict[str, float], dict[str, Any]]:
+    """Run the worker (``clients`` pollers and a probe every ``probe_ms``; -1: back to back)."""
+    command = [sys.executable, "-m", "appliance.harness.bench.bridge", "--worker", str(port),
+               str(clients), str(args.poll_hz), str(args.seconds), str(probe_ms)]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(1.0)  # connections up
+        figures = _phase(appliance, args.seconds - 1.5)
+        out, _ = process.communicate(timeout=args.seconds + 60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    return figures, json.loads(out)
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    config = config_module.loads(CONFIG.format(rate=args.rate), source="bench")
+    published: dict[int, float] = {}
+    with Appliance(config) as appliance:
+        server = next(o for o in appliance.outputs if type(o).__name__ == "ModbusTcpOutput")
+        server.bridge.publish_hook = lambda s: published.setdefault(s.system.tick & 0xFFFF,
+                                                                    time.monotonic())
+        publish_times: list[float] = []
+        server.publish = _timed(server.publish, publish_times)  # what the loop pays per tick
+        thread = threading.Thread(target=appliance.run, name="bench-loop", daemon=True)
+        thread.start()
+        try:
+            port = server.address[1]
+            time.sleep(2.0)
+            idles, loads, polls = [], [], []
+            for _ in range(args.repeats):  # alternate, so the machine's other load hits both
+                idles.append(_phase(appliance, args.seconds))
+                loaded_phase, poll = _loaded_phase(appliance, port, args, args.clients, 0)
+                loads.append(loaded_phase)
+                polls.append(poll)
+            idle, loaded = _pooled(idles), _pooled(loads)
+            clients = {"reads": sum(p["reads"] for p in polls),
+                       "reads_per_s": sum(p["reads_per_s"] for p in polls) / len(polls),
+                       "errors": sum(p["errors"] for p in polls),
+                       "rtt_median_ms": float(np.median([p["rtt_median_ms"] for p in polls])),
+                       "rtt_p99_ms": max(p["rtt_p99_ms"] for p in polls)}
+            limit, total = server.gate.max_requests_per_s, server.gate.total.rate
+            server.gate.max_requests_per_s = server.gate.total.rate = 0.0  # the probe polls fast
+            published.clear()
+            probed, probe = _loaded_phase(appliance, port, args, args.clients, args.probe_ms)
+            flood_free, flood_free_client = _loaded_phase(appliance, port, args, 0, -1)
+            server.gate.max_requests_per_s, server.gate.total.rate = limit, total
+            flood, flood_client = _loaded_phase(appliance, port, args, 0, -1)
+        finally:
+            appliance.stop()
+            thread.join(timeout=10)
+        encode_times = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            server.bridge.encoder.image(server.bridge.state)
+            encode_times.append(time.perf_counter() - t0)
+    latencies = [seen - published[seq] for seq, seen in probe["first_seen"][1:]  # 1st: mid-tick
+                 if seq in published and seen >= published[seq]]
+    latency = {"median_ms": _ms(latencies, 50), "p99_ms": _ms(latencies, 99),
+               "samples": len(latencies)}
+    report = [
+        f"machine: {os.cpu_count()} cores (shared); loop {args.rate:g} Hz with scene_stats on "
+        f"sim://testcard; phases of {args.seconds:g} s, no-client and client phases alternated "
+        f"{args.repeats} times",
+        f"no clients: {idle['rate_hz']:.2f} ticks/s, p99 tick {idle['p99_tick_ms']:.2f} ms "
+        f"(median {idle['median_tick_ms']:.2f} ms) over {idle['ticks']} ticks; per phase p99 "
+        + ", ".join(f"{v:.2f}" for v in idle["per_phase_p99_ms"]) + " ms",
+        f"{args.clients} clients x {args.poll_hz:g} Hz reading the 16-register scene_stats block: "
+        f"{loaded['rate_hz']:.2f} ticks/s, p99 tick {loaded['p99_tick_ms']:.2f} ms over "
+        f"{loaded['ticks']} ticks (per phase "
+        + ", ".join(f"{v:.2f}" for v in loaded["per_phase_p99_ms"]) + " ms); ratios "
+        f"rate {loaded['rate_hz'] / idle['rate_hz']:.3f}, p99 tick "
+        f"{loaded['p99_tick_ms'] / idle['p99_tick_ms']:.2f}",
+        f"clients: {clients['reads']} reads ({clients['reads_per_s']:.0f}/s), {clients['errors']} "
+        f"errors, round trip median {clients['rtt_median_ms']:.2f} ms p99 {clients['rtt_p99_ms']:.2f} ms",
+        f"publish -> readable (probe every {args.probe_ms:g} ms, alongside the {args.clients} "
+        f"clients): median {latency['median_ms']:.2f} ms, p99 {latency['p99_ms']:.2f} ms "
+        f"over {latency['samples']} results; loop then {probed['rate_hz']:.2f} ticks/s, "
+        f"p99 tick {probed['p99_tick_ms']:.2f} ms",
+        f"cost per tick: publish() in the loop thread median {_ms(publish_times, 50) * 1e3:.0f} us, "
+        f"p99 {_ms(publish_times, 99) * 1e3:.0f} us; register image encoding (server thread, "
+        f"once per tick read) median {_ms(encode_times, 50) * 1e3:.0f} us",
+        f"one client flooding back to back, no rate limit: {flood_free_client['reads_per_s']:.0f} "
+        f"reads/s served; loop {flood_free['rate_hz']:.2f} ticks/s, p99 tick "
+        f"{flood_free['p99_tick_ms']:.2f} ms",
+        f"the same flood with max_requests_per_s = {limit:g} (total {total:g}): "
+        f"{flood_client['reads_per_s']:.0f} reads/s served; loop {flood['rate_hz']:.2f} ticks/s, "
+        f"p99 tick {flood['p99_tick_ms']:.2f} ms",
+    ]
+    for phase in (probed, flood_free, flood):
+        phase.pop("tick_s")
+    return {"idle": idle, "loaded": loaded, "clients": clients, "probed": probed,
+            "flood_unlimited": {**flood_free, "reads_per_s": flood_free_client["reads_per_s"]},
+            "flood_limited": {**flood, "reads_per_s": flood_client["reads_per_s"]},
+            "latency": latency, "rate_ratio": loaded["rate_hz"] / idle["rate_hz"],
+            "p99_ratio": loaded["p99_tick_ms"] / idle["p99_tick_ms"], "report": report}
+
+
+async def _poll(port: int, period: float, phase: float, end: float, rtts: list[float],
+                errors: list[int], seen: dict[int, float] | None) -> None:
+    from pymodbus.client import AsyncModbusTcpClient
+
+    client = AsyncModbusTcpClient("127.0.0.1", port=port, timeout=2, retries=0)
+    await client.connect()
+    due = time.monotonic() + phase  # clients spread over the period, as independent PLCs are
+    await asyncio.sleep(phase)
+    try:
+        while time.monotonic() < end:
+            t0 = time.monotonic()
+            try:
+                reply = await client.read_input_registers(100, count=16, device_id=1)
+                now = time.monotonic()
+                if reply.isError():
+                    errors.append(1)
+                else:
+                    rtts.append(now - t0)
+                    if seen is not None:
+                        seen.setdefault(reply.registers[5], now)
+            except Exception:  # a failed read is counted, the poller goes on
+                errors.append(1)
+            due = max(due + period, time.monotonic() - 1.0)  # a slow server is not caught up
+            await asyncio.sleep(max(0.0, due - time.monotonic()))
+    finally:
+        client.close()
+
+
+async def _worker(port: int, clients: int, hz: float, seconds: float, probe_ms: float) -> dict:
+    end = time.monotonic() + seconds
+    rtts: list[float] = []
+    errors: list[int] = []
+    seen: dict[int, float] = {}
+    tasks = [_poll(port, 1.0 / hz, i / (hz * clients), end, rtts, errors, None)
+             for i in range(clients)]
+    if probe_ms > 0:
+        tasks.append(_poll(port, probe_ms / 1e3, 0.0, end, [], errors, seen))
+    flood: list[float] = []
+    if probe_ms < 0:
+        tasks.append(_poll(port, 0.0, 0.0, end, flood, errors, None))
+    await asyncio.gather(*tasks)
+    rtts = rtts or flood
+    return {"reads": len(rtts), "reads_per_s": len(rtts) / seconds, "errors": len(errors),
+            "rtt_median_ms": _ms(rtts, 50), "rtt_p99_ms": _ms(rtts, 99),
+            "first_seen": sorted(seen.items(), key=lambda item: item[1])}
+
+
+if __name__ == "__main__" and sys.argv[1:2] == ["--worker"]:
+    port_, clients_, hz_, seconds_, probe_ = sys.argv[2:7]
+    result = asyncio.run(_worker(int(port_), int(clients_), float(hz_), float(seconds_),
+                                 float(probe_)))
+    print(json.dumps(result))

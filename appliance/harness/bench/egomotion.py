@@ -1,0 +1,210 @@
+"""Egomotion figures: end-point drift (% of path), end rotation error (deg) and milliseconds a
+frame of paper 10's solver with and without constraint scaling, next to an OpenCV frame-to-frame
+peer (FAST with bucketing, forward-backward KLT, stereo KLT, solvePnPRansac then
+solvePnPRefineLM), on a real KITTI excerpt and on the simulated routes."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from appliance.estimators.egomotion import features, kitti, robust, solver, twist
+from appliance.estimators.egomotion.cli import image_pairs, read_grey
+from appliance.estimators.egomotion.features import FeatureParams
+from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
+from appliance.estimators.egomotion.rig import StereoRig
+from appliance.estimators.egomotion.robust import RansacParams
+
+REPO = Path(__file__).resolve().parents[3]
+DEFAULT_KITTI = REPO.parent / "shared" / "datasets" / "kitti-06-excerpt"
+ROUTES = ("motorway", "lab", "pole")
+
+Pairs = Callable[[], Iterator[tuple[np.ndarray, np.ndarray]]]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--kitti", type=Path, default=DEFAULT_KITTI,
+                        help="KITTI-format folder (calib.txt, poses.txt, image_l, image_r); "
+                             "skipped when absent")
+    parser.add_argument("--routes", default=",".join(ROUTES),
+                        help="simulated routes to run, comma separated ('' for none)")
+    parser.add_argument("--frames", type=int, default=0,
+                        help="frames of each simulated route (0: the route's own length)")
+    parser.add_argument("--seed", type=int, default=0, help="simulator and RANSAC seed")
+    parser.add_argument("--subset-runs", type=int, default=20,
+                        help="random computing sets per size in the paper's experiment")
+
+
+class PnpPeer:
+    """The OpenCV frame-to-frame baseline: triangulate bucketed FAST corners of frame t with a
+    stereo KLT, track them into the left image of t+1 (forward-backward KLT), solvePnPRansac and
+    solvePnPRefineLM on the inliers."""
+
+    def __init__(self, rig: StereoRig, params: FeatureParams | None = None,
+                 threshold_px: float = 1.5) -> None:
+        self.rig = rig
+        self.params = params or FeatureParams()
+        self.threshold_px = threshold_px
+        self.camera = rig.p_left[:, :3]
+        self.pose = np.eye(4)
+        self._previous: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def process(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        if self._previous is not None:
+            self.pose = self.pose @ twist.invert(self._motion(left))
+        pixels = features.detect(left, self.params)
+        matched, ok = features.stereo_match(left, right, pixels, self.params)
+        points = self.rig.triangulate(pixels[ok], matched[ok])
+        self._previous = (left, pixels[ok], points)
+        return self.pose
+
+    def _motion(self, left: np.ndarray) -> np.ndarray:
+        image, pixels, points = self._previous  # type: ignore[misc]
+        tracked, ok = features.track(image, left, pixels, self.params)
+        if ok.sum() < 6:
+            return np.eye(4)
+        objects, observed = points[ok].astype(np.float64), tracked[ok].astype(np.float64)
+        found, rvec, tvec, inliers = cv2.solvePnPRansac(
+            objects, observed, self.camera, None, iterationsCount=256,
+            reprojectionError=self.threshold_px, confidence=0.999, flags=cv2.SOLVEPNP_ITERATIVE)
+        if not found or inliers is None or len(inliers) < 6:
+            return np.eye(4)
+        index = inliers.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(objects[index], observed[index], self.camera, None, rvec, tvec)
+        motion = np.eye(4)
+        motion[:3, :3] = cv2.Rodrigues(rvec)[0]
+        motion[:3, 3] = tvec.ravel()
+        return motion
+
+
+def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: int) -> dict[str, Any]:
+    if name == "peer":
+        method: Any = PnpPeer(rig)
+        step = method.process
+    else:
+        odometry = StereoOdometry(rig, OdometryParams(scaling=name == "scaled", seed=seed))
+
+        def step(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+            return odometry.process(left, right).pose
+
+    poses, times = [], []
+    for left, right in pairs():
+        start = time.perf_counter()
+        poses.append(step(left, right))
+        times.append(time.perf_counter() - start)
+    evaluation = kitti.evaluate(np.array(poses), gt)
+    return {"end_drift_pct": evaluation.end_drift_pct, "end_rotation_deg": evaluation.end_rotation_deg,
+            "end_error_m": evaluation.end_error_m, "path_m": evaluation.path_length_m,
+            "segment_translation_pct": evaluation.segment_translation_pct,
+            "ms_per_frame": 1000.0 * float(np.mean(times[1:])) if len(times) > 1 else float("nan"),
+            "frames": len(poses)}
+
+
+SUBSET_SIZES = (6, 8, 10, 15, 25)
+PAIR_STEP = 5  # every 5th frame pair enters the paper's experiment
+
+
+def correspondences(rig: StereoRig, pairs: Pairs, seed: int) -> list[tuple[np.ndarray, ...]]:
+    """Per frame pair (every PAIR_STEP-th): triangulated points at t and their tracked pixels in
+    both images at t+1, restricted to the RANSAC inliers (the pool the subsets are drawn from)."""
+    params, rng, pools = FeatureParams(), np.random.default_rng(seed), []
+    frames = list(pairs())
+    for index in range(0, len(frames) - 1, PAIR_STEP):
+        (l0, r0), (l1, r1) = frames[index], frames[index + 1]
+        l0, r0, l1, r1 = (features.grey(image) for image in (l0, r0, l1, r1))
+        pixels = features.detect(l0, params)
+        matched, ok = features.stereo_match(l0, r0, pixels, params)
+        pixels, matched = pixels[ok], matched[ok]
+        points = rig.triangulate(pixels, matched)
+        left, ok_l = features.track(l0, l1, pixels, params)
+        right, ok_r = features.track(r0, r1, matched, params)
+        ok = ok_l & ok_r & (points[:, 2] > 0)
+        estimate = robust.estimate(rig, points[ok], left[ok], right[ok], True, RansacParams(), rng)
+        if estimate is None or estimate.inlier_count < max(SUBSET_SIZES) + 10:
+            continue
+        keep = estimate.inliers
+        pools.append((points[ok][keep], left[ok][keep], right[ok][keep]))
+    return pools
+
+
+def paper_experiment(rig: StereoRig, pairs: Pairs, runs: int, seed: int) -> dict[str, dict[int, float]]:
+    """Paper 10 section 5: the motion solved from k correspondences (the computing set), mean
+    left-image distance (px) between the tracked points and the moved points of the test set
+    (all other inliers), averaged over ``runs`` random sets per k and over frame pairs."""
+    rng = np.random.default_rng(seed)
+    pools = correspondences(rig, pairs, seed)
+    errors: dict[str, dict[int, list[float]]] = {"scaled": {}, "unscaled": {}}
+    for points, left, right in pools:
+        for size in SUBSET_SIZES:
+            for _ in range(runs):
+                order = rng.permutation(len(points))
+                use, test = order[:size], order[size:]
+                lines = (solver.observation_lines(rig, 0, left[use]),
+                         solver.observation_lines(rig, 1, right[use]))
+                for name in errors:
+                    solution = solver.solve(points[use], lines, scaling=name == "scaled")
+                    moved = twist.transform_points(solution.transform, points[test])
+                    error = np.linalg.norm(rig.project(0, moved) - left[test], axis=1)
+                    errors[name].setdefault(size, []).append(float(np.nanmean(error)))
+    return {name: {size: float(np.mean(v)) for size, v in by_size.items()}
+            for name, by_size in errors.items()} | {"pairs": len(pools)}  # type: ignore[dict-item]
+
+
+def kitti_case(folder: Path) -> tuple[StereoRig, Pairs, np.ndarray]:
+    rig = StereoRig(*kitti.read_calib(folder / "calib.txt"))
+    files = image_pairs(folder / "image_l", folder / "image_r")
+    gt = kitti.read_poses(folder / "poses.txt")
+    files = files[:len(gt)]
+
+    def pairs() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for left, right in files:
+            yield read_grey(left), read_grey(right)
+
+    return rig, pairs, gt
+
+
+def simulated_case(route: str, frames: int, seed: int) -> tuple[StereoRig, Pairs, np.ndarray]:
+    from simulator.stereo_world import StereoWorld
+
+    world = StereoWorld.for_route(route, seed)
+    count = frames or world.frames
+    rendered = [world.render_index(i) for i in range(count)]
+    gt = np.array([world.camera_pose(i) for i in range(count)])
+    return StereoRig.from_calibration(world.calibration), lambda: iter(rendered), gt
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    cases: dict[str, Callable[[], tuple[StereoRig, Pairs, np.ndarray]]] = {}
+    report: list[str] = []
+    if (args.kitti / "poses.txt").is_file():
+        cases[f"kitti:{args.kitti.name}"] = lambda: kitti_case(args.kitti)
+    else:
+        report.append(f"kitti: {args.kitti} not found, skipped")
+    for route in filter(None, (r.strip() for r in args.routes.split(","))):
+        cases[f"sim:{route}"] = lambda route=route: simulated_case(route, args.frames, args.seed)
+    results: dict[str, Any] = {}
+    report.append(f"{'case':<24} {'method':<9} {'drift %':>8} {'rot deg':>8} {'end m':>7} "
+                  f"{'path m':>7} {'ms/frame':>9}")
+    for case, build in cases.items():
+        rig, pairs, gt = build()
+        results[case] = {}
+        for method in ("scaled", "unscaled", "peer"):
+            figures = run_method(method, rig, pairs, gt, args.seed)
+            results[case][method] = figures
+            report.append(f"{case:<24} {method:<9} {figures['end_drift_pct']:8.3f} "
+                          f"{figures['end_rotation_deg']:8.3f} {figures['end_error_m']:7.3f} "
+                          f"{figures['path_m']:7.2f} {figures['ms_per_frame']:9.1f}")
+        experiment = paper_experiment(rig, pairs, args.subset_runs, args.seed)
+        results[case]["paper_experiment_px"] = experiment
+        for name in ("scaled", "unscaled"):
+            report.append(f"{case:<24} paper test-set error, {name:<8} (px) for k = "
+                          + ", ".join(f"{k}: {v:.3f}" for k, v in experiment[name].items())
+                          + f"  ({experiment['pairs']} frame pairs x {args.subset_runs} sets)")
+    results["report"] = report
+    return results

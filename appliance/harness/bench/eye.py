@@ -1,0 +1,237 @@
+"""Eye figures: detection rate (centre within 5 px, misses count), median centre error and
+frames per second for each pupil method and for the peer (Pupil Labs ``pupil-detectors``,
+native and half size), on the real crops of ``--inp`` and on simulated sequences.
+
+    fieldsense bench eye [--inp ../shared/datasets/eye-inp] [--methods dt,ac,ac-em,ac-dt]
+                         [--sim-frames 150] [--sim-seeds 2] [--half]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from appliance.estimators.eye.detect import Detection
+from appliance.estimators.eye.ellipse import Ellipse
+from appliance.estimators.eye.tracker import METHODS, make_tracker
+
+REPO = Path(__file__).resolve().parents[3]
+DEFAULT_INP = REPO.parent / "shared" / "datasets" / "eye-inp"
+HIT_PX = 5.0
+
+# a frame: (name, grey image, truth (cx, cy) or None when no pupil is visible)
+Frame = tuple[str, np.ndarray, tuple[float, float] | None]
+Detect = Callable[[np.ndarray], Detection]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--inp", type=Path, default=DEFAULT_INP, help="eye-inp folder (ground_truth.csv)")
+    parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods")
+    parser.add_argument("--particles", type=int, default=200)
+    parser.add_argument("--sim-frames", type=int, default=150, help="frames per simulated sequence")
+    parser.add_argument("--sim-seeds", type=int, default=1, help="simulated sequences per scenario")
+    parser.add_argument("--sim-scenarios", default="eye,eye-hard", help="comma-separated eye scenarios")
+    parser.add_argument("--limit", type=int, default=0, help="use only the first N real crops (0: all)")
+    parser.add_argument("--no-peer", action="store_true", help="skip pupil-detectors")
+
+
+def real_frames(folder: Path, limit: int = 0) -> list[Frame]:
+    rows = list(csv.DictReader((folder / "ground_truth.csv").open()))
+    if limit:
+        rows = rows[:limit]
+    frames = []
+    for r in rows:
+        image = cv2.imread(str(folder / r["image"]), cv2.IMREAD_GRAYSCALE)
+        frames.append((r["image"], image, (float(r["cx"]), float(r["cy"]))))
+    return frames
+
+
+def sim_frames(count: int, seed: int, scenario: str = "eye") -> list[Frame]:
+    from simulator.eye import EyeScene
+    from simulator.scenario import load_scenario
+
+    scene = EyeScene(load_scenario(scenario), seed)
+    frames = []
+    for index in range(count):
+        t = index / scene.fps
+        truth = scene.truth(t)
+        visible = (truth["cx"], truth["cy"]) if truth["found"] else None
+        frames.append((f"sim{seed}:{index}", scene.render(t, index + 1), visible))
+    return frames
+
+
+def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
+    """Detection rate over frames with a visible pupil (a miss or a far guess fails), median
+    error over found frames, false detections on frames without a pupil, frames per second."""
+    errors, hits, visible, false_found, confidences, fits = [], 0, 0, 0, [], []
+    start = time.perf_counter()
+    results = [detect(image) for _, image, _ in frames]
+    elapsed = time.perf_counter() - start
+    for (_, _, truth), d in zip(frames, results, strict=True):
+        if truth is None:
+            false_found += int(d.found)
+            continue
+        visible += 1
+        if d.ellipse is not None:  # every fit, found or not, for the reliability table
+            error = math.hypot(d.ellipse.cx - truth[0], d.ellipse.cy - truth[1])
+            fits.append((d.confidence, error <= HIT_PX))
+        else:
+            fits.append((0.0, False))
+        if d.found and d.ellipse is not None:
+            error = math.hypot(d.ellipse.cx - truth[0], d.ellipse.cy - truth[1])
+            errors.append(error)
+            hits += int(error <= HIT_PX)
+            confidences.append((d.confidence, error <= HIT_PX))
+    blinks = len(frames) - visible
+    return {"rate": hits / max(visible, 1), "median_px": float(np.median(errors)) if errors else math.nan,
+            "found": len(errors), "visible": visible, "blink_frames": blinks, "false_found": false_found,
+            "fps": len(frames) / elapsed, "reliability": reliability(confidences),
+            "calibration": calibration(fits, visible)}
+
+
+def reliability(pairs: list[tuple[float, bool]]) -> list[tuple[str, int, float]]:
+    """Share of hits per confidence band, for the found frames."""
+    bands = [(0.5, 0.8), (0.8, 0.95), (0.95, 1.01)]
+    out = []
+    for lo, hi in bands:
+        inside = [hit for c, hit in pairs if lo <= c < hi]
+        out.append((f"{lo:.2f}-{min(hi, 1.0):.2f}", len(inside),
+                    float(np.mean(inside)) if inside else math.nan))
+    return out
+
+
+CAL_BANDS = ((0.0, 0.2), (0.2, 0.4), (0.4, 0.6), (0.6, 0.8), (0.8, 0.95), (0.95, 1.01))
+THRESHOLDS = (0.0, 0.3, 0.5, 0.8, 0.9)  # 0: every fit counts (the rate before confidence gating)
+
+
+def calibration(fits: list[tuple[float, bool]], visible: int) -> dict[str, Any]:
+    """Reliability of every fit on a frame with a pupil (found or not; no fit counts as
+    confidence 0 and a miss): per band the count, the share of hits and the mean confidence;
+    the expected calibration error (count-weighted mean |hits - confidence|); the detection rate
+    when fits below each threshold count as not found."""
+    conf = np.array([c for c, _ in fits], float)
+    hit = np.array([h for _, h in fits], float)
+    bands, ece = [], 0.0
+    for lo, hi in CAL_BANDS:
+        inside = (conf >= lo) & (conf < hi)
+        n = int(inside.sum())
+        if n:
+            ece += n * abs(hit[inside].mean() - conf[inside].mean())
+        bands.append((f"{lo:.2f}-{min(hi, 1.0):.2f}", n, float(hit[inside].mean()) if n else math.nan))
+    at = {t: float(((conf >= t) & (hit > 0)).sum()) / max(visible, 1) for t in THRESHOLDS}
+    return {"bands": bands, "ece": ece / max(len(conf), 1), "rate_at": at,
+            "kept_at": {t: int((conf >= t).sum()) for t in THRESHOLDS}}
+
+
+def ours(method: str, sequence: bool, particles: int) -> Detect:
+    tracker = make_tracker(method, sequence=sequence, particles=particles)
+    if sequence:
+        return tracker.track
+
+    def independent(image: np.ndarray) -> Detection:
+        tracker.reset()
+        return tracker.track(image)
+
+    return independent
+
+
+def halved(detect: Detect) -> Detect:
+    """Run ``detect`` on the image halved (area averaging); answer in full-size pixels."""
+
+    def run_half(image: np.ndarray) -> Detection:
+        d = detect(cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA))
+        return Detection(d.found, d.ellipse.scaled(2.0) if d.ellipse else None, d.confidence, d.features)
+
+    return run_half
+
+
+def peer(half: bool) -> Detect:
+    """Pupil Labs Detector2D, one frame at a time; confidence 0 means it found nothing."""
+    from pupil_detectors import Detector2D
+
+    detector = Detector2D()
+
+    def detect(image: np.ndarray) -> Detection:
+        scale = 0.5 if half else 1.0
+        small = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if half else image
+        result = detector.detect(np.ascontiguousarray(small))
+        confidence = float(result["confidence"])
+        (cx, cy), (w, h) = result["ellipse"]["center"], result["ellipse"]["axes"]
+        if confidence <= 0.0:
+            return Detection(False, None, 0.0)
+        e = Ellipse(cx, cy, w / 2, h / 2, math.radians(result["ellipse"]["angle"])).scaled(1 / scale)
+        return Detection(True, e, confidence)
+
+    return detect
+
+
+def _line(label: str, s: dict[str, Any]) -> str:
+    extra = f", false detections on {s['false_found']}/{s['blink_frames']} blink frames" \
+        if s["blink_frames"] else ""
+    return (f"  {label:<28} rate@5px {100 * s['rate']:5.1f} %  median {s['median_px']:.2f} px  "
+            f"found {s['found']}/{s['visible']}{extra}  {s['fps']:.1f} frames/s")
+
+
+def _calibration_lines(method: str, cal: dict[str, Any]) -> list[str]:
+    bands = ", ".join(f"{b}: {100 * r:.0f} % of {n}" for b, n, r in cal["bands"] if n)
+    rates = ", ".join(f"conf>={t}: {100 * r:.1f} % ({cal['kept_at'][t]} kept)"
+                      for t, r in cal["rate_at"].items())
+    return [f"  {method:<6} {bands}; ECE {cal['ece']:.3f}", f"  {'':<6} rate@5px with {rates}"]
+
+
+def _peers(no_peer: bool) -> Iterable[tuple[str, Detect]]:
+    if no_peer:
+        return []
+    try:
+        import pupil_detectors  # noqa: F401
+    except ImportError:
+        return []
+    return [("pupil-detectors native", peer(False)), ("pupil-detectors half size", peer(True))]
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    report, results = [], {}
+    peers = list(_peers(args.no_peer))
+    if args.no_peer is False and not peers:
+        report.append("peer skipped: pupil-detectors is not installed (make bench installs it: "
+                      "pip install --no-deps pupil-detectors==2.0.2 cysignals)")
+    if (args.inp / "ground_truth.csv").is_file():
+        frames = real_frames(args.inp, args.limit)
+        report.append(f"real crops: {args.inp} ({len(frames)} frames, {frames[0][1].shape[1]}x"
+                      f"{frames[0][1].shape[0]}, each frame on its own)")
+        for method in methods:
+            results[f"real/{method}"] = s = score(frames, ours(method, False, args.particles))
+            report.append(_line(method, s))
+        if "dt" in methods:
+            results["real/dt half size"] = s = score(frames, halved(ours("dt", False, args.particles)))
+            report.append(_line("dt half size", s))
+        for label, detect in peers:
+            results[f"real/{label}"] = s = score(frames, detect)
+            report.append(_line(label, s))
+        report.append("  reliability on the real crops (every fit, found or not): hits per confidence band")
+        for method in methods:
+            report.extend(_calibration_lines(method, results[f"real/{method}"]["calibration"]))
+    else:
+        report.append(f"real crops skipped: {args.inp}/ground_truth.csv not found")
+    for scenario in [name.strip() for name in args.sim_scenarios.split(",") if name.strip()]:
+        for seed in range(args.sim_seeds):
+            frames = sim_frames(args.sim_frames, seed, scenario)
+            key = f"sim:{scenario}:{seed}"
+            report.append(f"simulated {scenario} seed {seed}: {len(frames)} frames {frames[0][1].shape[1]}x"
+                          f"{frames[0][1].shape[0]} at 30 Hz (tracked as a sequence)")
+            for method in methods:
+                results[f"{key}/{method}"] = s = score(frames, ours(method, True, args.particles))
+                report.append(_line(method, s))
+            for label, detect in peers:
+                results[f"{key}/{label}"] = s = score(frames, detect)
+                report.append(_line(label, s))
+    return {"results": results, "report": report}

@@ -1,0 +1,181 @@
+"""Illumination figures on simulated outdoor sequences with ground truth (paper 01).
+
+For known and unknown sun (unknown: three refined starts from a full hemisphere search on every
+frame, and tracking: the previous frame's direction and the best search start refined, as the
+live estimator does between full searches), and for the known-sun fit without the interreflection
+term (to show what it buys): median and 95th-percentile error of the direct/ambient ratio per
+channel (%), of the sun and sky chromaticity (distance in rg chromaticity), and of the sun
+direction (deg); and estimates per second on this machine as a ratio to the paper's 10 per
+second."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appliance.estimators.illumination.pipeline import Illumination
+from appliance.estimators.illumination.scene import load_scene
+from appliance.estimators.illumination.sun import angle_between_deg
+from simulator.outdoor import OutdoorScene, write_scene
+from simulator.scenario import load_scenario
+
+PAPER_RATE_HZ = 10.0
+STARTS = ("2026-06-21T08:00:00+02:00", "2026-06-21T12:30:00+02:00", "2026-09-22T16:00:00+02:00")
+SCORED_RATIO = 0.2  # frames whose true direct/ambient (green) is below this are scored for status only
+HIDDEN_RATIO = 0.1  # ... and below this the estimator should say sun_hidden
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--frames", type=int, default=16, help="frames per sequence")
+    parser.add_argument("--sequences", type=int, default=3, help=f"sequences (up to {len(STARTS)} starts)")
+    parser.add_argument("--interval", type=float, default=300.0, help="seconds between frames")
+    parser.add_argument("--scale", type=float, default=0.5, help="image size factor (1.0: 640x480)")
+    parser.add_argument("--samples", type=int, default=300)
+
+
+def chromaticity(rgb: np.ndarray) -> np.ndarray:
+    return np.asarray(rgb)[:2] / max(float(np.sum(rgb)), 1e-12)
+
+
+def _score(estimate: Any, truth: dict[str, float]) -> dict[str, Any]:
+    direct = np.array([truth[f"direct_{c}"] for c in "rgb"])
+    ambient = np.array([truth[f"ambient_{c}"] for c in "rgb"])
+    sun = np.array([truth[f"sun_{c}"] for c in "xyz"])
+    with np.errstate(divide="ignore", invalid="ignore"):  # a fully clouded sun has a true ratio of 0
+        error = 100 * np.abs((estimate.direct / estimate.ambient) / (direct / ambient) - 1)
+    return {"ratio_pct": error, "true_ratio": direct[1] / ambient[1],
+            "sun_chroma": float(np.linalg.norm(chromaticity(estimate.direct) - chromaticity(direct))),
+            "sky_chroma": float(np.linalg.norm(chromaticity(estimate.ambient) - chromaticity(ambient))),
+            "direction_deg": angle_between_deg(estimate.sun, sun), "status": estimate.status}
+
+
+def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, list]:
+    scene = OutdoorScene(load_scenario("outdoor"), index, start=STARTS[index % len(STARTS)], scale=args.scale)
+    write_scene(scene, folder / f"seq{index}")
+    loaded = load_scene(folder / f"seq{index}" / "scene.toml")
+    runs = {"known": Illumination(loaded, samples=args.samples, seed=index),
+            "known_no_bounce": Illumination(loaded, samples=args.samples, seed=index, interreflection=False)}
+    runs["estimate"] = runs["estimate_tracking"] = runs["known"]
+    results: dict[str, list] = {name: [] for name in runs}
+    results["ball_effect"] = []
+    prior = None
+    for frame in range(args.frames):
+        t = frame * args.interval
+        truth = scene.truth(t)
+        if truth["sun_elevation_deg"] < 2.0:
+            continue
+        image = scene.render(t, frame)
+        epoch = scene.start_epoch + t
+        for name, illumination in runs.items():
+            mode = "estimate" if name.startswith("estimate") else "known"
+            tracking = name == "estimate_tracking"
+            start, cpu = time.perf_counter(), time.process_time()
+            estimate = illumination.estimate(image, epoch, mode, prior=prior if tracking else None,
+                                             search=not tracking or prior is None)
+            elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
+            if tracking:  # a frame that is not ok sends the next one back to a full search
+                prior = estimate.sun if estimate.status == "ok" else None
+            if name == "known":
+                results["ball_effect"].append(_ball_effect(scene, runs["known"], estimate, t, frame, epoch))
+            results[name].append({**_score(estimate, truth), "seconds": elapsed, "cpu_seconds": cpu})
+    return results
+
+
+def _ball_effect(scene: OutdoorScene, illumination: Illumination, with_ball: Any, t: float, frame: int,
+                 epoch: float) -> dict[str, Any]:
+    """Relative change of the known-sun estimate when the moving ball (and its shadow) is removed."""
+    scene.ball = False
+    try:
+        without = illumination.estimate(scene.render(t, frame), epoch, "known")
+    finally:
+        scene.ball = True
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return {"direct_pct": 100 * np.abs(with_ball.direct / without.direct - 1),
+                "ambient_pct": 100 * np.abs(with_ball.ambient / without.ambient - 1),
+                "ok": with_ball.status == without.status == "ok"}
+
+
+def _ball_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    rows = [r for r in rows if r["ok"]]
+    if not rows:
+        return {"frames": 0}
+    direct = np.concatenate([r["direct_pct"] for r in rows])
+    ambient = np.concatenate([r["ambient_pct"] for r in rows])
+    return {"frames": len(rows),
+            "direct_median_pct": float(np.median(direct)), "direct_p95_pct": float(np.percentile(direct, 95)),
+            "ambient_median_pct": float(np.median(ambient)),
+            "ambient_p95_pct": float(np.percentile(ambient, 95))}
+
+
+def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    sunny = [r for r in rows if r["true_ratio"] >= SCORED_RATIO]
+    scored = [r for r in sunny if r["status"] == "ok"]
+    hidden = [r for r in rows if r["true_ratio"] < HIDDEN_RATIO]
+    out: dict[str, Any] = {"frames": len(rows), "scored": len(scored),
+                           "sunny_not_ok": len(sunny) - len(scored),
+                           "hidden_frames": len(hidden),
+                           "hidden_flagged": sum(r["status"] == "sun_hidden" for r in hidden)}
+    if scored:
+        ratio = np.array([r["ratio_pct"] for r in scored])
+        for i, channel in enumerate("rgb"):
+            out[f"ratio_{channel}_median_pct"] = float(np.median(ratio[:, i]))
+            out[f"ratio_{channel}_p95_pct"] = float(np.percentile(ratio[:, i], 95))
+        for key in ("sun_chroma", "sky_chroma", "direction_deg"):
+            values = np.array([r[key] for r in scored])
+            out[f"{key}_median"] = float(np.median(values))
+            out[f"{key}_p95"] = float(np.percentile(values, 95))
+    seconds = np.array([r["seconds"] for r in rows])
+    out["estimates_per_s"] = float(1.0 / np.median(seconds)) if len(seconds) else 0.0
+    out["ratio_to_paper"] = out["estimates_per_s"] / PAPER_RATE_HZ
+    cpu = np.array([r["cpu_seconds"] for r in rows])
+    out["estimates_per_cpu_s"] = float(1.0 / max(np.median(cpu), 1e-9)) if len(cpu) else 0.0
+    return out
+
+
+def _pct(value: float) -> str:
+    return f"{value:.2f}" if value < 1000 else ">1000"
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    combined: dict[str, list] = {}
+    with tempfile.TemporaryDirectory(prefix="fieldsense-illum-") as folder:
+        for index in range(min(args.sequences, len(STARTS))):
+            for name, rows in _sequence(index, args, Path(folder)).items():
+                combined.setdefault(name, []).extend(rows)
+    ball = _ball_summary(combined.pop("ball_effect"))
+    figures = {name: _summary(rows) for name, rows in combined.items()}
+    load = os.getloadavg()[0]
+    report = [f"machine: {os.cpu_count()} cores, load average {load:.1f} at the end; "
+              f"{min(args.sequences, len(STARTS))} simulated sequences x "
+              f"{args.frames} frames, {args.interval:g} s apart, image scale {args.scale:g}, "
+              f"{args.samples} samples; frames rendered with one bounce, sRGB, noise, exposure steps, "
+              f"clouds, sky colour drift and a moving ball"]
+    for name, f in figures.items():
+        report.append(f"{name}: {f['scored']} of {f['frames']} frames scored (true direct/ambient >= "
+                      f"{SCORED_RATIO:g} and status ok; {f['sunny_not_ok']} such frames not ok); sun hidden "
+                      f"(true ratio < {HIDDEN_RATIO:g}) in {f['hidden_frames']}, flagged sun_hidden in "
+                      f"{f['hidden_flagged']}")
+        if f["scored"]:
+            ratio = ", ".join(f"{c} {_pct(f[f'ratio_{c}_median_pct'])}/{_pct(f[f'ratio_{c}_p95_pct'])}"
+                              for c in "rgb")
+            report.append(f"  direct/ambient ratio error % median/p95: {ratio}")
+            report.append(f"  sun chromaticity error median/p95: {f['sun_chroma_median']:.4f}/"
+                          f"{f['sun_chroma_p95']:.4f}; sky: {f['sky_chroma_median']:.4f}/"
+                          f"{f['sky_chroma_p95']:.4f}")
+            report.append(f"  sun direction error deg median/p95: {f['direction_deg_median']:.3f}/"
+                          f"{f['direction_deg_p95']:.3f}")
+        report.append(f"  {f['estimates_per_s']:.1f} estimates/s (median wall time) = "
+                      f"{f['ratio_to_paper']:.2f} x the paper's 10/s; "
+                      f"{f['estimates_per_cpu_s']:.1f} per CPU second")
+    if ball["frames"]:
+        report.append(f"moving ball (and its shadow) removed, known sun, {ball['frames']} frames: direct "
+                      f"changes {ball['direct_median_pct']:.2f}/{ball['direct_p95_pct']:.2f} % (median/p95 "
+                      f"over frames and channels), ambient {ball['ambient_median_pct']:.2f}/"
+                      f"{ball['ambient_p95_pct']:.2f} %")
+    return {**figures, "ball_effect": ball, "report": report}

@@ -1,0 +1,1 @@
+"""The field-fault suite and its steps."""

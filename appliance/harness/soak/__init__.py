@@ -1,0 +1,1 @@
+"""The simulated-clock soak and its register check."""

@@ -1,0 +1,55 @@
+"""The offline CLI end to end on a short simulated route written in KITTI layout."""
+
+import numpy as np
+import pytest
+
+from appliance.cli import main
+from appliance.estimators.egomotion import kitti
+
+
+@pytest.fixture(scope="module")
+def route(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lab")
+    assert main(["simulate", "stereo", "--route", "lab", "--out", str(out), "--frames", "12"]) == 0
+    return out
+
+
+def test_simulated_route_is_written_in_kitti_layout(route):
+    assert len(list((route / "image_l").glob("*.png"))) == 12
+    assert len(list((route / "image_r").glob("*.png"))) == 12
+    p0, p1 = kitti.read_calib(route / "calib.txt")
+    assert p1[0, 3] < 0 and p0[0, 3] == 0
+    assert len(kitti.read_poses(route / "poses.txt")) == 12
+
+
+@pytest.mark.parametrize("flags", [[], ["--no-scaling"]])
+def test_cli_poses_follow_ground_truth(route, tmp_path, capsys, flags):
+    out = tmp_path / "poses.txt"
+    code = main(["egomotion", "--calib", str(route / "calib.txt"), "--left", str(route / "image_l"),
+                 "--right", str(route / "image_r"), "--out", str(out), *flags])
+    assert code == 0
+    pred, gt = kitti.read_poses(out), kitti.read_poses(route / "poses.txt")
+    assert len(pred) == len(gt)
+    np.testing.assert_allclose(pred[0], np.eye(4), atol=1e-12)
+    evaluation = kitti.evaluate(pred, gt)
+    assert evaluation.end_error_m < 0.02 and evaluation.end_rotation_deg < 0.3
+    capsys.readouterr()
+    assert main(["egomotion", "evaluate", "--pred", str(out), "--gt", str(route / "poses.txt")]) == 0
+    report = capsys.readouterr().out
+    assert "drift" in report and "end rotation error" in report
+
+
+def test_cli_errors_name_what_is_wrong(route, tmp_path, capsys):
+    assert main(["egomotion", "--calib", str(route / "calib.txt"), "--left", str(route / "image_l")]) == 2
+    assert "--right" in capsys.readouterr().err
+    bad = tmp_path / "calib.txt"
+    bad.write_text("P0: 1 2\n")
+    code = main(["egomotion", "--calib", str(bad), "--left", str(route / "image_l"),
+                 "--right", str(route / "image_r"), "--out", str(tmp_path / "p.txt")])
+    assert code == 2
+    assert "calib.txt:1" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code = main(["egomotion", "--calib", str(route / "calib.txt"), "--left", str(empty),
+                 "--right", str(route / "image_r"), "--out", str(tmp_path / "p.txt")])
+    assert code == 2 and "no images" in capsys.readouterr().err

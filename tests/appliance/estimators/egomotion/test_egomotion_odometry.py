@@ -1,0 +1,35 @@
+"""Odometry on simulated routes: standing still keeps the key frame (no drift), driving follows."""
+
+import numpy as np
+
+from appliance.estimators.egomotion import twist
+from appliance.estimators.egomotion.odometry import Motion, StereoOdometry
+from appliance.estimators.egomotion.rig import StereoRig
+from simulator.stereo_world import StereoWorld
+
+
+def run(world, count):
+    odometry = StereoOdometry(StereoRig.from_calibration(world.calibration))
+    steps = [odometry.process(*world.render_index(i)) for i in range(count)]
+    return odometry, steps
+
+
+def test_standing_still_keeps_the_key_frame_and_does_not_drift():
+    world = StereoWorld("pole", seed=3, sway_deg=0.0, sway_m=0.0, bump_s=1e9)
+    odometry = StereoOdometry(StereoRig.from_calibration(world.calibration))
+    odometry.process(*world.render_index(0))
+    first_key = odometry.key
+    steps = [odometry.process(*world.render_index(i)) for i in range(1, 12)]
+    assert [s.motion for s in steps] == [Motion.STILL] * 11
+    assert odometry.key is first_key
+    assert np.linalg.norm(steps[-1].pose[:3, 3]) < 0.002
+    assert twist.rotation_angle_deg(steps[-1].pose) < 0.01
+
+
+def test_motorway_follows_ground_truth():
+    world = StereoWorld("motorway", seed=1)
+    _, steps = run(world, 10)
+    assert all(s.motion == Motion.MOVED for s in steps[1:])
+    error = twist.invert(steps[-1].pose) @ world.camera_pose(9)
+    assert np.linalg.norm(error[:3, 3]) < 0.1 * np.linalg.norm(world.camera_pose(9)[:3, 3]) / 18
+    assert twist.rotation_angle_deg(error) < 0.2

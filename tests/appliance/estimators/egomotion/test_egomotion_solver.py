@@ -1,0 +1,105 @@
+import numpy as np
+import pytest
+
+from appliance.estimators.egomotion import robust, solver, twist
+from appliance.estimators.egomotion.robust import RansacParams
+from tests.appliance.estimators.egomotion.egomotion_synthetic import motion, observe, rig, scene
+
+
+def lines(stereo, left, right):
+    return (solver.observation_lines(stereo, 0, left), solver.observation_lines(stereo, 1, right))
+
+
+def motion_error(estimated, truth):
+    error = twist.invert(estimated) @ truth
+    return float(np.linalg.norm(error[:3, 3])), twist.rotation_angle_deg(error)
+
+
+@pytest.mark.parametrize("scaling", [False, True])
+def test_exact_correspondences_give_the_motion(scaling):
+    rng = np.random.default_rng(0)
+    stereo, truth = rig(), motion()
+    points = scene(rng, 30, 4.0, 60.0)
+    moved = twist.transform_points(truth, points)
+    left, right = stereo.project(0, moved), stereo.project(1, moved)
+    solution = solver.solve(points, lines(stereo, left, right), scaling=scaling)
+    np.testing.assert_allclose(solution.transform, truth, atol=1e-9)
+    assert solution.rms_residual < 1e-9
+    assert solution.iterations < 15
+
+
+def test_noisy_correspondences_give_the_motion_with_a_covariance():
+    rng = np.random.default_rng(1)
+    stereo, truth = rig(), motion()
+    points, left, right = observe(stereo, scene(rng, 200, 4.0, 40.0), truth, rng, 0.3)
+    solution = solver.solve(points, lines(stereo, left, right), scaling=True)
+    translation_error, rotation_error = motion_error(solution.transform, truth)
+    assert translation_error < 0.03
+    assert rotation_error < 0.05
+    sigma = np.sqrt(np.diag(solution.covariance))
+    assert np.all(sigma > 0) and np.all(sigma[:3] < 0.05) and np.all(sigma[3:] < 0.005)
+
+
+def scaled_vs_unscaled(near, far, trials=12):
+    """Mean image error (px) on held-out points of motions solved from 12 correspondences,
+    as in the paper's experiment, without and with scaling."""
+    stereo, truth = rig(), motion()
+    errors = {False: [], True: []}
+    for seed in range(trials):
+        rng = np.random.default_rng(100 + seed)
+        points, left, right = observe(stereo, scene(rng, 60, near, far), truth, rng, 0.5)
+        use, test = np.arange(12), np.arange(12, 60)
+        for scaling in (False, True):
+            solution = solver.solve(points[use], lines(stereo, left[use], right[use]), scaling=scaling)
+            moved = twist.transform_points(solution.transform, points[test])
+            clean = twist.transform_points(truth, points[test])
+            errors[scaling].append(np.mean(np.linalg.norm(stereo.project(0, moved)
+                                                          - stereo.project(0, clean), axis=1)))
+    return float(np.mean(errors[False])), float(np.mean(errors[True]))
+
+
+def test_scaling_helps_with_large_depth_range_and_not_hurts_with_a_small_one():
+    unscaled, scaled = scaled_vs_unscaled(3.0, 150.0)
+    assert scaled < 0.8 * unscaled
+    unscaled, scaled = scaled_vs_unscaled(4.0, 5.0)
+    assert scaled < 1.05 * unscaled
+
+
+def test_ransac_rejects_injected_outliers():
+    rng = np.random.default_rng(2)
+    stereo, truth = rig(), motion()
+    points, left, right = observe(stereo, scene(rng, 150, 4.0, 50.0), truth, rng, 0.3)
+    bad = rng.choice(150, 45, replace=False)
+    left[bad] += rng.uniform(5, 60, (45, 2)) * rng.choice([-1, 1], (45, 2))
+    right[bad] = left[bad] - rng.uniform(0, 50, (45, 1)) * [1, 0]
+    estimate = robust.estimate(stereo, points, left, right, True, RansacParams(), rng)
+    assert estimate is not None
+    assert not estimate.inliers[bad].any()
+    assert estimate.inliers.sum() > 0.75 * 105  # genuine points with large noise may fall out too
+    translation_error, rotation_error = motion_error(estimate.transform, truth)
+    assert translation_error < 0.03 and rotation_error < 0.05
+    plain = solver.solve(points, lines(stereo, left, right))
+    assert motion_error(plain.transform, truth)[0] > 3 * translation_error
+
+
+def test_ransac_gives_up_on_too_few_points():
+    rng = np.random.default_rng(3)
+    stereo = rig()
+    points = scene(rng, 3, 4.0, 10.0)
+    assert robust.estimate(stereo, points, points[:, :2], points[:, :2], True, RansacParams(), rng) is None
+
+
+def test_covariance_is_consistent_with_the_errors_when_scaled():
+    """Normalised estimation error squared (6 degrees of freedom, ideal mean 6) over 60 trials:
+    with scaling the constraint weights match the image noise, without they do not."""
+    stereo, truth = rig(), motion()
+    nees = {True: [], False: []}
+    for seed in range(60):
+        rng = np.random.default_rng(1000 + seed)
+        points, left, right = observe(stereo, scene(rng, 100, 4.0, 40.0), truth, rng, 0.3)
+        for scaling in nees:
+            solution = solver.solve(points, lines(stereo, left, right), scaling=scaling)
+            error = twist.log(truth @ twist.invert(solution.transform))
+            nees[scaling].append(float(error @ np.linalg.solve(solution.covariance, error)))
+    assert 4.0 < np.mean(nees[True]) < 12.0
+    assert np.mean(nees[False]) > 1.5 * np.mean(nees[True])

@@ -1,0 +1,100 @@
+import json
+import re
+
+import cv2
+import numpy as np
+import pytest
+
+from appliance.cli import main
+from appliance.errors import ConfigError
+from appliance.estimators.illumination.calibrate import FORMAT, camera_response, load_calibration
+from appliance.estimators.illumination.scene import Response, load_scene
+
+TRUE = {"ground": (0.48, 0.45, 0.40), "brick": (0.42, 0.20, 0.14), "render": (0.70, 0.68, 0.62),
+        "wall": (0.35, 0.40, 0.45)}
+
+
+@pytest.fixture(scope="module")
+def bare_scene(sequence):
+    """The sequence's scene file without albedos."""
+    path = sequence / "scene_bare.toml"
+    path.write_text(re.sub(r"^albedo = .*$\n", "", (sequence / "scene.toml").read_text(), flags=re.M))
+    return path
+
+
+def _albedos(path, scene_path):
+    scene = load_scene(scene_path)
+    table = load_calibration(path, scene)
+    return {s.name: table[i] for i, s in enumerate(scene.surfaces) if s.name in TRUE}
+
+
+def test_known_light_calibration_round_trip(sequence, bare_scene, tmp_path):
+    cal = tmp_path / "cal.json"
+    assert main(["illumination", "calibrate", "--scene", str(bare_scene), "--frames",
+                 str(sequence / "manifest.csv"), "--known-light", str(sequence / "truth.csv"),
+                 "--out", str(cal)]) == 0
+    body = json.loads(cal.read_text())
+    assert body["format"] == FORMAT and body["version"] == 1 and body["method"] == "known_light"
+    for name, albedo in _albedos(cal, bare_scene).items():
+        np.testing.assert_allclose(albedo, TRUE[name], rtol=0.04, err_msg=name)
+    out = tmp_path / "light.csv"
+    assert main(["illumination", "estimate", "--scene", str(bare_scene), "--frames",
+                 str(sequence / "manifest.csv"), "--calibration", str(cal), "--out", str(out)]) == 0
+    assert "ok" in out.read_text()
+    assert not list(tmp_path.glob(".cal.json.*"))  # no temporary left behind
+
+
+def test_self_calibration_up_to_one_scale_per_channel(sequence, bare_scene, tmp_path):
+    cal = tmp_path / "self.json"
+    assert main(["illumination", "calibrate", "--scene", str(bare_scene), "--frames",
+                 str(sequence / "manifest.csv"), "--out", str(cal)]) == 0
+    found = _albedos(cal, bare_scene)
+    ratios = np.array([np.array(found[name]) / TRUE[name] for name in TRUE])  # (surfaces, 3)
+    spread = ratios / ratios.mean(axis=0)
+    np.testing.assert_allclose(spread, 1.0, atol=0.08)  # the bounce ties albedos to the absolute scale
+    assert json.loads(cal.read_text())["scale"] == "relative"
+
+
+def test_self_calibration_anchored_by_one_known_albedo(sequence, bare_scene, tmp_path):
+    anchored = bare_scene.with_name("scene_ground.toml")
+    text = bare_scene.read_text().replace('mesh = "meshes/ground.ply"',
+                                          'mesh = "meshes/ground.ply"\nalbedo = [0.48, 0.45, 0.40]')
+    anchored.write_text(text)
+    cal = tmp_path / "anchored.json"
+    assert main(["illumination", "calibrate", "--scene", str(anchored), "--frames",
+                 str(sequence / "manifest.csv"), "--out", str(cal)]) == 0
+    for name, albedo in _albedos(cal, anchored).items():
+        np.testing.assert_allclose(albedo, TRUE[name], rtol=0.05, err_msg=name)
+    assert json.loads(cal.read_text())["scale"] == "absolute"
+
+
+def test_bad_calibration_files_name_the_key(sequence, tmp_path):
+    scene = load_scene(sequence / "scene.toml")
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"format": FORMAT, "version": 9, "surfaces": []}))
+    with pytest.raises(ConfigError, match="version"):
+        load_calibration(path, scene)
+    roof = [{"name": "roof", "albedo": [1, 1, 1]}]
+    path.write_text(json.dumps({"format": FORMAT, "version": 1, "surfaces": roof}))
+    with pytest.raises(ConfigError, match=r"surfaces\[0\]\.name"):
+        load_calibration(path, scene)
+    path.write_text("{")
+    with pytest.raises(ConfigError, match="line 1"):
+        load_calibration(path, scene)
+
+
+def test_camera_response_from_an_exposure_series(tmp_path):
+    srgb = Response.srgb()
+    radiance = np.linspace(0.002, 1.0, 64 * 64).reshape(64, 64)
+    rng = np.random.default_rng(0)
+    radiance = rng.permutation(radiance.ravel()).reshape(64, 64)
+    lines = ["file,exposure_s"]
+    for i, exposure in enumerate((0.25, 0.5, 1.0, 2.0, 4.0)):
+        linear = np.clip(np.repeat(radiance[..., None] * exposure, 3, axis=2), 0, 1)
+        cv2.imwrite(str(tmp_path / f"e{i}.png"), np.rint(srgb.encode(linear)).astype(np.uint8))
+        lines.append(f"e{i}.png,{exposure}")
+    (tmp_path / "exposures.csv").write_text("\n".join(lines) + "\n")
+    table = camera_response(tmp_path / "exposures.csv")
+    recovered = table[40:220, 1] / table[128, 1]
+    expected = srgb.table[40:220, 1] / srgb.table[128, 1]
+    np.testing.assert_allclose(recovered, expected, rtol=0.15)

@@ -1,0 +1,36 @@
+import numpy as np
+
+from appliance.estimators.shadow import OBJECT, SHADOW
+from appliance.estimators.shadow.enhance import PostConfig, postprocess, skylight_test, sun_side_test
+
+
+def test_sun_side_test_rejects_a_shadow_on_the_sun_side():
+    labels = np.zeros((40, 60), np.uint8)
+    labels[10:30, 25:35] = OBJECT
+    regions = np.zeros(labels.shape, np.int32)
+    regions[20:30, 35:50] = 1  # right of the object: the shadow side for direction 0 deg
+    regions[20:30, 10:25] = 2  # left of it: the sun's side
+    labels[regions > 0] = SHADOW
+    kept = sun_side_test(labels, regions, np.array([False, True, True]), 0.0, 2.0)
+    assert kept.tolist() == [False, True, False]
+
+
+def test_skylight_test_rejects_a_region_that_got_redder():
+    background = np.full((10, 20, 3), 100.0, np.float32)
+    frame = background.copy()
+    frame[:, :10] *= np.array([0.6, 0.5, 0.4], np.float32)  # B, G, R: bluer -> shadow-like
+    frame[:, 10:] *= np.array([0.4, 0.5, 0.6], np.float32)  # redder -> not sky-lit
+    regions = np.zeros((10, 20), np.int32)
+    regions[:, :10], regions[:, 10:] = 1, 2
+    kept = skylight_test(frame.astype(np.uint8), background, regions, np.array([False, True, True]), 0.02)
+    assert kept.tolist() == [False, True, False]
+
+
+def test_postprocess_drops_specks_and_fills_object_holes():
+    labels = np.zeros((30, 30), np.uint8)
+    labels[5:20, 5:20] = OBJECT
+    labels[10:13, 10:13] = 0  # a hole
+    labels[25, 25] = OBJECT  # a speck
+    out = postprocess(labels, PostConfig(speckle_min=5, fill_holes=True))
+    assert out[11, 11] == OBJECT and out[25, 25] == 0
+    assert postprocess(labels, PostConfig()) is labels  # all off: untouched

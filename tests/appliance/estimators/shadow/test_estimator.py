@@ -1,0 +1,63 @@
+import numpy as np
+import pytest
+
+from appliance import config as config_module
+from appliance.clock import RealClock
+from appliance.errors import ConfigError
+from appliance.estimator import EstimatorContext, Status, estimator_class
+from appliance.estimators.shadow.estimator import summarise
+from drivers.samples import Frame
+from simulator.scenario import load_scenario, scene_class
+
+CONFIG = """
+[site]
+name = "test"
+[loop]
+rate_hz = 10
+[devices.cam]
+url = "sim://surveillance?seed=1"
+[estimators.shadow]
+camera = "cam"
+preset = "{preset}"
+warmup_frames = 5
+"""
+
+
+def test_config_builds_the_shadow_estimator_and_rejects_a_bad_preset():
+    config = config_module.loads(CONFIG.format(preset="enhanced"))
+    assert config.estimators["shadow"].params.preset == "enhanced"
+    with pytest.raises(ConfigError):
+        config_module.loads(CONFIG.format(preset="nonsense"))
+
+
+def test_estimator_counts_objects_and_publishes_labels():
+    scenario = load_scenario("surveillance")
+    scene = scene_class(scenario.scene)(scenario, 5, width=160, height=120, fps=10.0)
+    cls = estimator_class("shadow")
+    params = cls.Params(preset="enhanced", warmup_frames=20, label_every=5)
+    estimator = cls(params, EstimatorContext("shadow", None, RealClock(), 10.0))
+    results = []
+    for index in range(1, 71):
+        t = (index - 1) / scene.fps
+        frame = Frame(scene.render(t, index), 1000.0 + t, index)
+        results.append(estimator.step({"camera": frame}, t))
+    assert results[0].status == Status.CALIBRATING
+    last = results[-1]
+    assert last.status == Status.VALID
+    assert last.values["objects"] >= 1
+    assert 0 < last.values["object_fraction"] < 0.5
+    labelled = [r for r in results if "labels" in r.extra]
+    assert len(labelled) == 14 and labelled[-1].extra["labels"].shape == (120, 160)
+
+
+def test_summary_boxes_with_and_without_shadow():
+    labels = np.zeros((40, 60), np.uint8)
+    labels[5:25, 10:20] = 255
+    labels[25:30, 10:40] = 50  # its shadow, attached
+    labels[30:35, 50:55] = 255  # a small second object
+    values = summarise(labels, min_object_px=10)
+    assert values["objects"] == 2
+    assert (values["obj1_x"], values["obj1_y"], values["obj1_w"], values["obj1_h"]) == (10, 5, 10, 20)
+    assert (values["objsh1_x"], values["objsh1_y"], values["objsh1_w"], values["objsh1_h"]) == (10, 5, 30, 25)
+    assert values["obj2_w"] == 5 and values["obj3_w"] == 0
+    assert values["shadow_fraction"] == pytest.approx(150 / 2400)

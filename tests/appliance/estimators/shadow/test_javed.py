@@ -1,0 +1,60 @@
+import numpy as np
+
+from appliance.estimators.shadow import OBJECT, SHADOW
+from appliance.estimators.shadow.classify import ShadowConfig, ShadowSegmenter
+from appliance.estimators.shadow.javed import (
+    JavedConfig,
+    candidates,
+    cluster_colours,
+    merge_small_regions,
+    region_correlation,
+    segment_regions,
+)
+
+
+def test_candidates_are_darker_foreground(scene):
+    fg = scene["shadow"] | scene["object"]
+    cand = candidates(scene["frame"], scene["background"], fg, JavedConfig())
+    assert cand[scene["shadow"]].all()
+    assert cand[scene["object"]].mean() > 0.95
+    assert not cand[~fg].any()
+
+
+def test_clustering_seeds_a_cluster_per_distant_colour():
+    colours = np.array([[10, 10, 10]] * 50 + [[200, 10, 10]] * 50 + [[12, 9, 11]] * 5, float)
+    ids = cluster_colours(colours, JavedConfig(sigma=5.0, mahalanobis=3.0, batch=16))
+    assert len(set(ids[:50])) == 1 and len(set(ids[50:100])) == 1
+    assert ids[0] != ids[50] and ids[-1] == ids[0]
+
+
+def test_small_regions_merge_into_largest_neighbour():
+    labels = np.zeros((10, 10), np.int32)
+    labels[:, :5] = 1
+    labels[:, 5:] = 2
+    labels[0:2, 4:6] = 3  # 4 px touching both
+    labels[:, :3] = 4  # 1 is now 2 columns (20 px) minus corner
+    merged = merge_small_regions(labels, min_size=10)
+    sizes = np.bincount(merged.ravel())[1:]
+    assert (sizes >= 10).all()
+    assert merged[0, 4] == merged[5, 9]  # the 4 px region went to the largest neighbour (2)
+
+
+def test_shadow_region_correlates_and_object_does_not(scene):
+    fg = scene["shadow"] | scene["object"]
+    cfg = JavedConfig()
+    cand = candidates(scene["frame"], scene["background"], fg, cfg)
+    regions = segment_regions(scene["frame"], cand, cfg)
+    corr = region_correlation(scene["frame"], scene["background"], regions, cfg)
+    shadow_corr = corr[np.unique(regions[scene["shadow"]])]
+    object_corr = corr[np.unique(regions[scene["object"]])]
+    assert np.median(shadow_corr) > 0.6
+    assert np.median(object_corr) < 0.3
+
+
+def test_javed_labels_shadow_and_object(scene):
+    fg = scene["shadow"] | scene["object"]
+    segmenter = ShadowSegmenter(ShadowConfig(method="javed"))
+    labels = segmenter.classify(scene["frame"], fg, scene["background"]).labels
+    assert (labels[scene["shadow"]] == SHADOW).mean() > 0.9
+    assert (labels[scene["object"]] == OBJECT).mean() > 0.9
+    assert not labels[~fg].any()

@@ -1,0 +1,78 @@
+"""``fieldsense bench appliance`` on a light site for about two seconds: keys and sane values."""
+
+import argparse
+import json
+
+from appliance.harness.bench import BENCHES
+from appliance.harness.bench import appliance as bench
+
+CONFIG = """
+[site]
+name = "bench-test"
+[loop]
+rate_hz = 30.0
+[devices.cam]
+url = "sim://testcard?seed=1&fps=30"
+[devices.arm]
+url = "sim://tracker"
+[estimators.scene_stats]
+camera = "cam"
+rate_hz = 10.0
+[estimators.slow_stats]
+type = "scene_stats"
+camera = "cam"
+rate_hz = 5.0
+worker = "thread"
+[estimators.proc_stats]
+type = "scene_stats"
+camera = "cam"
+rate_hz = 5.0
+worker = "process"
+[estimators.gesture]
+tracker = "arm"
+[outputs.modbus_tcp]
+bind = "127.0.0.1"
+port = 5020
+"""
+
+
+def test_the_bench_reports_ticks_estimators_and_cpu(tmp_path):
+    path = tmp_path / "site.toml"
+    path.write_text(CONFIG)
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    # the warm-up covers the process worker's start (a fresh interpreter)
+    args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "3",
+                              "--wall-offset-h", "1.5", "--soak-hours", "0", "--no-faults"])
+    figures = bench.run(args)
+    assert BENCHES["appliance"] == "appliance.harness.bench.appliance"
+    json.dumps(figures)  # --json prints it as one object
+    assert figures["soak"]["skipped"] and figures["faults"]["skipped"]  # their own tests run them
+    assert 0 < figures["tick_rate_hz"] <= 31.0
+    assert 0 < figures["p99_tick_ms"] <= figures["worst_tick_ms"]
+    assert figures["ticks"] > 10 and figures["overruns"] >= 0 and figures["skipped_ticks"] >= 0
+    assert set(figures["estimators"]) == {"scene_stats", "slow_stats", "proc_stats", "gesture"}
+    for name, e in figures["estimators"].items():
+        assert e["runs"] > 0 and e["mean_ms"] > 0 and e["p99_ms"] >= 0, name
+        assert 0 < e["achieved_rate_hz"] <= e["declared_rate_hz"] * 1.1, name
+        assert e["errors"] == 0 and e["busy_skips"] >= 0, name
+    kinds = {name: e["worker"] for name, e in figures["estimators"].items()}
+    assert kinds == {"scene_stats": "inline", "slow_stats": "thread", "proc_stats": "process",
+                     "gesture": "inline"}
+    assert figures["estimators"]["proc_stats"]["cpu_ms_per_run"] is None or \
+        figures["estimators"]["proc_stats"]["cpu_ms_per_run"] >= 0
+    assert figures["wall_offset_h"] == 1.5
+    cpu = figures["cpu"]
+    assert cpu["process_cores"] > 0 and cpu["machine_cores"] >= 1
+    assert cpu["children_cores"] >= 0 and cpu["total_cores"] >= cpu["process_cores"]
+    assert "MainThread" in cpu["threads_cores"] or cpu["threads_cores"]
+    assert set(figures["devices"]) == {"cam", "arm"}
+    assert any("ticks:" in line for line in figures["report"])
+
+
+def test_the_modbus_port_is_replaced_unless_kept(tmp_path):
+    path = tmp_path / "site.toml"
+    path.write_text(CONFIG)
+    assert bench.load_config(path, 0).outputs["modbus_tcp"].port == 0
+    assert bench.load_config(path, -1).outputs["modbus_tcp"].port == 5020
+    assert bench.load_config(None, 0).outputs["modbus_tcp"].port == 0  # the built-in site
