@@ -24,6 +24,8 @@ from drivers.samples import DeviceKind
 # output section name -> (module, config dataclass, output class)
 OUTPUTS: dict[str, tuple[str, str, str]] = {
     "jsonl": ("appliance.outputs.jsonl", "JsonlConfig", "JsonlOutput"),
+    "mqtt": ("appliance.outputs.mqtt", "MqttConfig", "MqttOutput"),
+    "opcua": ("appliance.outputs.opcua", "OpcuaConfig", "OpcuaOutput"),
     "modbus": ("firmware_bridge.servers", "ModbusConfig", "ModbusSettingsOutput"),
     "modbus_tcp": ("firmware_bridge.servers", "ModbusTcpConfig", "ModbusTcpOutput"),
     "modbus_tls": ("firmware_bridge.servers", "ModbusTlsConfig", "ModbusTlsOutput"),

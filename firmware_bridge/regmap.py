@@ -79,6 +79,7 @@ COUNTER_FAULTS: dict[str, int] = {
     "clock_steps": FaultBit.CLOCK_STEP,
     "output_write_errors": FaultBit.OUTPUT_ERROR,
     "output_lines_dropped": FaultBit.OUTPUT_ERROR,
+    "mqtt_records_dropped": FaultBit.OUTPUT_ERROR,  # [outputs.mqtt] store-and-forward bound hit
     "modbus_throttled": FaultBit.MODBUS_THROTTLED,
     "modbus_malformed": FaultBit.MODBUS_MALFORMED,
     "serial_skipped_bytes": FaultBit.LINE_NOISE,
