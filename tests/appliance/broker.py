@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
 import socket
 import subprocess
@@ -32,17 +33,25 @@ class Broker:
     an mqtts listener that requires client certificates signed by ``ca``."""
 
     def __init__(self, directory: Path, port: int | None = None,
-                 tls: tuple[Path, Path, Path] | None = None, password_file: Path | None = None) -> None:
+                 tls: tuple[Path, Path, Path] | None = None, password_file: Path | None = None,
+                 persistent: bool = False) -> None:
         self.directory = directory
         self.port = port or free_port()
         self.tls = tls
         self.password_file = password_file
+        self.persistent = persistent  # keep queued messages of persistent sessions across restarts
         self.process: subprocess.Popen[bytes] | None = None
         self.log = directory / f"mosquitto-{self.port}.log"
 
     def config(self) -> str:
-        lines = [f"listener {self.port} 127.0.0.1", "persistence false",
-                 f"log_dest file {self.log}", "log_type all"]
+        lines = [f"listener {self.port} 127.0.0.1", f"log_dest file {self.log}", "log_type all"]
+        if os.geteuid() == 0:
+            lines += ["user root"]  # else it drops to user mosquitto, who cannot write here
+        if self.persistent:
+            lines += ["persistence true", f"persistence_location {self.directory}/",
+                      f"persistence_file mosquitto-{self.port}.db"]
+        else:
+            lines += ["persistence false"]
         if self.password_file:
             lines += ["allow_anonymous false", f"password_file {self.password_file}"]
         else:
@@ -101,12 +110,14 @@ class Subscriber:
     """``mosquitto_sub -v`` on a topic filter, writing each message (topic, payload as hex) to a
     file; ``messages()`` reads what arrived so far."""
 
-    def __init__(self, port: int, topic: str, out: Path, *extra: str) -> None:
+    def __init__(self, port: int, topic: str, out: Path, *extra: str, session: str = "") -> None:
         self.out = out
-        self.handle = out.open("wb")
+        self.handle = out.open("ab")
+        persistent = ("-c", "-i", session) if session else ()  # queued for it while away
         self.process = subprocess.Popen(
             [need("mosquitto_sub"), "-h", "127.0.0.1", "-p", str(port), "-t", topic, "-t", PROBE,
-             "-F", "%t %x", "-q", "1", *extra], stdout=self.handle, stderr=subprocess.DEVNULL)
+             "-F", "%t %x", "-q", "1", *persistent, *extra], stdout=self.handle,
+            stderr=subprocess.DEVNULL)
         self.port = port
         self.extra = extra
 
@@ -143,8 +154,9 @@ class Subscriber:
 
 
 @contextlib.contextmanager
-def subscribed(port: int, topic: str, out: Path, *extra: str) -> Iterator[Subscriber]:
-    sub = Subscriber(port, topic, out, *extra)
+def subscribed(port: int, topic: str, out: Path, *extra: str,
+               session: str = "") -> Iterator[Subscriber]:
+    sub = Subscriber(port, topic, out, *extra, session=session)
     try:
         sub.wait_subscribed()
         yield sub
