@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "simulate": "appliance.commands.simulate",
     "soak": "appliance.commands.soak",
     "status": "appliance.commands.status",
+    "fleet": "appliance.commands.fleet",
     "gesture": "appliance.estimators.gesture.cli",
     "egomotion": "appliance.estimators.egomotion.cli",
     "illumination": "appliance.estimators.illumination.cli",
