@@ -18,6 +18,7 @@ import json
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from appliance.estimator import Status
@@ -190,7 +191,8 @@ def listen(view: FleetView, host: str, port: int, tls: bool, args: argparse.Name
 
     client = mqtt.Client(client_id="", clean_session=True)
     if args.username:
-        password = open(args.password_file).read().strip() if args.password_file else None
+        password = (Path(args.password_file).read_text("utf-8").strip()
+                    if args.password_file else None)
         client.username_pw_set(args.username, password)
     if tls:
         context = ssl.create_default_context(cafile=args.ca or None)
