@@ -152,6 +152,11 @@ class Bridge:
                 registers[COMMAND_BASE - start] = CommandResult.PENDING
         return None
 
+    def write(self, address: int, values: list[int]) -> ExcCodes | None:
+        """A command write from another front end (OPC UA methods), checked and queued exactly
+        as a Modbus write; the exception code a Modbus client would get, or None."""
+        return self._write(address, values)
+
     def _write(self, address: int, values: list[int]) -> ExcCodes | None:
         if self.write_roles and CLIENT_ROLE.get() not in self.write_roles:
             self._rejected += 1

@@ -1,0 +1,246 @@
+"""``[outputs.opcua]``: an OPC UA server (asyncua) with the register map's values as variables.
+
+Address space: ``Objects/<site name>/system/<field>`` and ``Objects/<site name>/<estimator>/<output>``
+(node ids ``ns=<urn:fieldsense:<site>>;s=<block>/<name>``), one variable per point of the map
+(``points``) with its data type, ``EngineeringUnits`` (EUInformation, UNECE codes), ``EURange``,
+``EnumStrings`` for labelled values, the description, the value's StatusCode from the result
+status and its SourceTimestamp from the data time. The commands of the map (enable, each
+estimator's declared commands, acknowledge_faults on the site object) are methods taking one
+integer, executed at the next loop tick like Modbus writes and refused with BadUserAccessDenied
+unless ``allow_writes``, BadOutOfRange outside their range.
+
+Security: the listed ``security_policies`` only (``Basic256Sha256_SignAndEncrypt`` by default,
+``None`` only when listed) with the server's ``cert``/``key``; client application certificates
+must be in (or signed by a CA in) ``trusted_clients``; the user identity is the client's
+certificate (X509 token), anonymous sessions only with ``allow_anonymous``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import threading
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from appliance.errors import OutputError
+from appliance.outputs.base import ApplianceInfo, Output
+from appliance.outputs.points import block_values, points
+from appliance.snapshot import Snapshot
+from firmware_bridge.bridge import Bridge, settings_of
+from firmware_bridge.regmap import Command, build_map
+
+log = logging.getLogger("fieldsense.output.opcua")
+POLICIES = ("Basic256Sha256_SignAndEncrypt", "Basic256Sha256_Sign", "None")
+COMMAND_WAIT_S = 5.0
+
+
+@dataclass(frozen=True, slots=True)
+class OpcuaConfig:
+    """``endpoint``: ``opc.tcp://host:port``; ``security_policies``: of ``POLICIES``;
+    ``allow_anonymous``; ``cert``/``key``: the server's certificate (DER or PEM) and PEM key,
+    required with any Basic256Sha256 policy; ``trusted_clients``: a folder of trusted client (or
+    CA) certificates, empty: any client certificate (logged as a warning); ``allow_writes``:
+    the command methods act."""
+
+    endpoint: str = "opc.tcp://127.0.0.1:4840"
+    security_policies: tuple[Literal["Basic256Sha256_SignAndEncrypt", "Basic256Sha256_Sign",
+                                     "None"], ...] = ("Basic256Sha256_SignAndEncrypt",)
+    allow_anonymous: bool = False
+    cert: str = ""
+    key: str = ""
+    trusted_clients: str = ""
+    allow_writes: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.endpoint.startswith("opc.tcp://"):
+            raise ValueError(f"endpoint: {self.endpoint!r} is not opc.tcp://host:port")
+        if not self.security_policies:
+            raise ValueError("security_policies: at least one")
+        secure = [p for p in self.security_policies if p != "None"]
+        if secure and not (self.cert and self.key):
+            raise ValueError(f"cert and key: required for {', '.join(secure)}")
+
+
+def _format(path: str) -> str:
+    """``pem`` or ``der`` from the file's first bytes (asyncua goes by the file name's end)."""
+    try:
+        with open(path, "rb") as handle:
+            return "pem" if handle.read(11) == b"-----BEGIN " else "der"
+    except OSError:
+        return "der"  # the load reports the missing file
+
+
+class OpcuaOutput(Output):
+    """The server runs on an asyncio loop in its own thread; ``publish`` hands it each tick's
+    state (one assignment and a wake-up), commands wait in the bridge for the next tick."""
+
+    def __init__(self, config: OpcuaConfig, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        settings = replace(settings_of(info), allow_writes=config.allow_writes)
+        self.map = build_map(info.estimators, info.devices, settings)
+        self.bridge = Bridge(self.map, info.command)
+        self.points = points(self.map)
+        self.site = getattr(getattr(info.config, "site", None), "name", "site")
+        self._thread: threading.Thread | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._wake: asyncio.Event | None = None
+        self._stop: asyncio.Event | None = None
+        self._started = threading.Event()
+        self._error: BaseException | None = None
+        self._waiting: list[tuple[asyncio.Future[int], int]] = []  # (future, commands done before)
+        self.endpoint = config.endpoint
+        self.updates = 0
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="opcua-server", daemon=True)
+        self._thread.start()
+        self._started.wait(60.0)
+        if self._error is not None:
+            self._thread.join(timeout=10.0)
+            self._thread = None
+            raise OutputError(f"outputs.opcua: cannot serve {self.config.endpoint}: "
+                              f"{self._error}") from self._error
+
+    def publish(self, snapshot: Snapshot) -> None:
+        self.bridge.publish(snapshot)
+        loop, wake = self._loop, self._wake
+        if loop is not None and wake is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # closing meanwhile
+                loop.call_soon_threadsafe(wake.set)
+
+    def close(self) -> None:
+        thread, loop, stop = self._thread, self._loop, self._stop
+        if thread is None:
+            return
+        self._thread = None
+        if loop is not None and stop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(stop.set)
+        thread.join(timeout=15.0)
+        if thread.is_alive():
+            log.error("opcua: server thread did not stop")
+
+    # ---- server thread
+    def _run(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._serve())
+        except BaseException as exc:  # reported by start() when it happens there
+            self._error = exc
+            if self._started.is_set():
+                log.exception("opcua: server stopped")
+        finally:
+            self._started.set()
+            with contextlib.suppress(Exception):
+                loop.run_until_complete(loop.shutdown_asyncgens())
+            loop.close()
+
+    async def _serve(self) -> None:
+        from asyncua import Server
+
+        self._wake, self._stop = asyncio.Event(), asyncio.Event()
+        server = Server()
+        await server.init()
+        await self._secure(server)
+        from appliance.outputs.opcua_space import AddressSpace
+
+        space = AddressSpace(server, self)
+        await space.build()
+        async with server:
+            log.info("opcua: serving %s (%s; anonymous %s; commands %s)", self.config.endpoint,
+                     ", ".join(self.config.security_policies),
+                     "allowed" if self.config.allow_anonymous else "refused",
+                     "allowed" if self.config.allow_writes else "refused")
+            self._started.set()
+            updater = asyncio.create_task(self._update(space))
+            await self._stop.wait()
+            updater.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await updater
+
+    async def _secure(self, server: Any) -> None:
+        from asyncua import ua
+        from asyncua.crypto.truststore import TrustStore
+        from asyncua.crypto.validator import CertificateValidator, CertificateValidatorOptions
+
+        config = self.config
+        server.set_endpoint(config.endpoint)
+        server.set_server_name(f"fieldsense {self.site}")
+        await server.set_application_uri(f"urn:fieldsense:{self.site}:server")
+        server.set_security_policy([getattr(ua.SecurityPolicyType,
+                                            "NoSecurity" if p == "None" else p)
+                                    for p in config.security_policies])
+        tokens = [ua.X509IdentityToken] + ([ua.AnonymousIdentityToken]
+                                           if config.allow_anonymous else [])
+        server.set_identity_tokens(tokens)
+        if config.cert:
+            try:
+                await server.load_certificate(config.cert, format=_format(config.cert))
+                await server.load_private_key(config.key, format=_format(config.key))
+            except (OSError, ValueError) as exc:
+                raise OutputError(f"outputs.opcua.cert: cannot load {config.cert} / {config.key}: "
+                                  f"{exc}") from exc
+        options = CertificateValidatorOptions.TIME_RANGE | CertificateValidatorOptions.PEER_CLIENT
+        store = None
+        if config.trusted_clients:
+            if not Path(config.trusted_clients).is_dir():
+                raise OutputError(f"outputs.opcua.trusted_clients: {config.trusted_clients} is "
+                                  "not a folder")
+            store = TrustStore([Path(config.trusted_clients)], [])
+            await store.load()
+            options |= CertificateValidatorOptions.TRUSTED
+        else:
+            log.warning("opcua: no trusted_clients folder: any client certificate is accepted")
+        server.set_certificate_validator(CertificateValidator(options, store))
+
+    async def _update(self, space: Any) -> None:
+        assert self._wake is not None
+        shown = None
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            state = self.bridge.state
+            if state is shown or state.snapshot is None:
+                continue
+            shown = state
+            values = block_values(state, self.map, self.bridge.encoder.map_id, self.points)
+            await space.show(values, state.snapshot.wall)
+            self.updates += 1
+            self._settle(state.commands_done, state.command_result)
+
+    # ---- commands (server thread)
+    async def command(self, command: Command, value: Any) -> Any:
+        """A method call: queue it like a Modbus write, wait for the tick that runs it."""
+        from asyncua import ua
+
+        try:
+            number = int(value)
+        except (TypeError, ValueError):
+            return ua.StatusCode(ua.StatusCodes.BadTypeMismatch)
+        done = self.bridge.state.commands_done
+        refused = self.bridge.write(command.address, [number])
+        if refused is not None:
+            code = "BadOutOfRange" if refused.name == "ILLEGAL_VALUE" else "BadUserAccessDenied"
+            return ua.StatusCode(getattr(ua.StatusCodes, code))
+        future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+        self._waiting.append((future, done))
+        try:
+            result = await asyncio.wait_for(future, COMMAND_WAIT_S)
+        except TimeoutError:
+            return ua.StatusCode(ua.StatusCodes.BadTimeout)
+        from firmware_bridge.regmap import CommandResult
+
+        return ua.StatusCode(ua.StatusCodes.Good if result == CommandResult.DONE
+                             else ua.StatusCodes.BadRequestNotAllowed)
+
+    def _settle(self, done: int, result: int) -> None:
+        waiting, self._waiting = self._waiting, []
+        for future, before in waiting:
+            if done > before and not future.done():
+                future.set_result(result)
+            elif not future.done():
+                self._waiting.append((future, before))
