@@ -11,4 +11,5 @@ BENCHES: dict[str, str] = {
     "shadow": "appliance.harness.bench.shadow",
     "faults": "appliance.harness.bench.faults",
     "appliance": "appliance.harness.bench.appliance",
+    "fleet": "appliance.harness.bench.fleet",
 }

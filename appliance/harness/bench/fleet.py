@@ -1,0 +1,251 @@
+"""Fleet figures: N simulated edge nodes publishing Sparkplug B through a local Mosquitto.
+
+Each node is the real ``[outputs.mqtt]`` output (its bridge, points, on-disk store, paho
+session and Sparkplug encoding), fed a synthetic tick of a scene_stats site (system block and
+one estimator block, values changing every tick) at ``--tick-hz``, publishing every
+``--interval`` s: an NDATA and a DDATA per node and interval, as a real site does. Nodes run in
+``--procs`` child processes (``--worker``); a subscriber in this process hears every DDATA.
+
+Per fleet size: messages/s heard; end-to-end latency p50/p99 = time heard - the tick's wall
+time (``publish`` called; same machine clock, includes waiting for the publisher thread, the
+broker and the subscriber); CPU (user+sys) of the broker, of all publisher processes and of the
+subscriber, as % of one core, over the measured seconds. Everything shares the machine's cores
+(2 here, with other work): figures are pessimistic and loaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--nodes", default="10,100,300", help="fleet sizes, comma separated")
+    parser.add_argument("--seconds", type=float, default=10.0, help="measured seconds per size")
+    parser.add_argument("--interval", type=float, default=1.0, help="seconds between a node's data")
+    parser.add_argument("--tick-hz", type=float, default=5.0, help="synthetic loop ticks per second")
+    parser.add_argument("--procs", type=int, default=2, help="publisher processes")
+    parser.add_argument("--worker", nargs=3, metavar=("PORT", "FIRST", "COUNT"), help=argparse.SUPPRESS)
+
+
+def _cpu_s(pid: int) -> float:
+    """user + sys seconds of a process so far (from /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def _broker(directory: Path) -> tuple[subprocess.Popen[bytes], int]:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    config = directory / "mosquitto.conf"
+    lines = [f"listener {port} 127.0.0.1", "allow_anonymous true", "persistence false",
+             "max_queued_messages 100000"] + (["user root"] if os.geteuid() == 0 else [])
+    config.write_text("\n".join(lines) + "\n")
+    binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    process = subprocess.Popen([binary, "-c", str(config)], stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), 0.2):
+                return process, port
+        except OSError:
+            time.sleep(0.05)
+    process.kill()
+    raise RuntimeError("mosquitto did not start (apt-get install mosquitto)")
+
+
+class Listener:
+    """A paho subscriber recording (arrival time, payload timestamp) of every DDATA."""
+
+    def __init__(self, port: int) -> None:
+        import paho.mqtt.client as mqtt
+
+        from appliance.outputs import sparkplug
+
+        self.arrivals: list[tuple[float, float]] = []
+        self.lock = threading.Lock()
+        self.client = mqtt.Client(client_id="bench-fleet-listener", clean_session=True)
+
+        def heard(_c: Any, _u: Any, message: Any) -> None:
+            now = time.time()
+            decoded = sparkplug.decode(message.topic, message.payload)
+            with self.lock:
+                self.arrivals.append((now, (decoded.timestamp or 0) / 1000.0))
+
+        subscribed = threading.Event()
+        self.client.on_message = heard
+        self.client.on_connect = lambda c, u, f, rc: c.subscribe("spBv1.0/bench/DDATA/#", qos=1)
+        self.client.on_subscribe = lambda *a: subscribed.set()
+        self.client.connect("127.0.0.1", port, keepalive=30)
+        self.client.loop_start()
+        if not subscribed.wait(10):
+            raise RuntimeError("the bench subscriber did not subscribe")
+
+    def take(self) -> list[tuple[float, float]]:
+        with self.lock:
+            got, self.arrivals = self.arrivals, []
+        return got
+
+    def close(self) -> None:
+        self.client.disconnect()
+        self.client.loop_stop()
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.worker:
+        return _worker(args)
+    sizes = [int(n) for n in str(args.nodes).split(",") if n.strip()]
+    directory = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
+    broker, port = _broker(directory)
+    listener = Listener(port)
+    rows = []
+    try:
+        for size in sizes:
+            rows.append(_phase(size, port, broker.pid, listener, directory, args))
+            print(_row_text(rows[-1]), file=sys.stderr, flush=True)
+    finally:
+        listener.close()
+        broker.terminate()
+        broker.wait(timeout=10)
+        shutil.rmtree(directory, ignore_errors=True)
+    header = ("nodes  msgs/s heard (expected)  latency p50 ms  p99 ms  broker CPU %  "
+              "publishers CPU %  subscriber CPU %")
+    report = [f"machine: {os.cpu_count()} cores shared with other work; Mosquitto "
+              f"{_mosquitto_version()}; one NDATA + one DDATA per node every {args.interval:g} s; "
+              f"{args.procs} publisher processes; {args.seconds:g} s measured per size",
+              header] + [_row_text(r) for r in rows]
+    return {"rows": rows, "report": report}
+
+
+def _mosquitto_version() -> str:
+    binary = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+    out = subprocess.run([binary, "-h"], capture_output=True, text=True, check=False).stdout
+    return out.split("version", 1)[1].split()[0] if "version" in out else "?"
+
+
+def _row_text(row: dict[str, Any]) -> str:
+    return (f"{row['nodes']:>5}  {row['heard_per_s']:>8.1f} ({row['expected_per_s']:>6.1f})     "
+            f"{row['latency_p50_ms']:>10.1f}  {row['latency_p99_ms']:>6.1f}  "
+            f"{row['broker_cpu_pct']:>12.1f}  {row['publishers_cpu_pct']:>16.1f}  "
+            f"{row['subscriber_cpu_pct']:>16.1f}")
+
+
+def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory: Path,
+           args: argparse.Namespace) -> dict[str, Any]:
+    procs = max(1, min(args.procs, size))
+    shares = [size // procs + (1 if i < size % procs else 0) for i in range(procs)]
+    workers, first = [], 0
+    env = {**os.environ, "FIELDSENSE_BENCH_SECONDS": str(args.seconds + 30),
+           "FIELDSENSE_BENCH_BUFFER": str(directory / f"buf-{size}"),
+           "FIELDSENSE_BENCH_INTERVAL": str(args.interval), "FIELDSENSE_BENCH_TICK": str(args.tick_hz)}
+    for share in shares:
+        workers.append(subprocess.Popen(
+            [sys.executable, "-m", "appliance.cli", "bench", "fleet", "--worker", str(port),
+             str(first), str(share)], stdout=subprocess.PIPE, stdin=subprocess.PIPE, env=env,
+            text=True))
+        first += share
+    for worker in workers:  # each says "ready" once all its nodes are connected
+        line = worker.stdout.readline()  # type: ignore[union-attr]
+        if not line.startswith("ready"):
+            raise RuntimeError(f"a fleet worker failed to start: {line!r}")
+    time.sleep(2 * args.interval)  # let births pass and data settle
+    listener.take()
+    start_wall, start = time.monotonic(), os.times()
+    cpu0 = {"broker": _cpu_s(broker_pid), "pub": sum(_cpu_s(w.pid) for w in workers)}
+    time.sleep(args.seconds)
+    cpu1 = {"broker": _cpu_s(broker_pid), "pub": sum(_cpu_s(w.pid) for w in workers)}
+    end = os.times()
+    elapsed = time.monotonic() - start_wall
+    arrivals = listener.take()
+    for worker in workers:
+        worker.stdin.close()  # type: ignore[union-attr]  # the worker's signal to stop
+    for worker in workers:
+        worker.wait(timeout=60)
+    latency = np.array([(heard - stamp) * 1000.0 for heard, stamp in arrivals]) if arrivals \
+        else np.array([np.nan])
+    own = (end.user - start.user) + (end.system - start.system)
+    return {"nodes": size, "heard_per_s": 2 * len(arrivals) / elapsed,  # DDATA heard, NDATA alike
+            "expected_per_s": 2 * size / args.interval,
+            "latency_p50_ms": float(np.percentile(latency, 50)),
+            "latency_p99_ms": float(np.percentile(latency, 99)),
+            "broker_cpu_pct": 100 * (cpu1["broker"] - cpu0["broker"]) / elapsed,
+            "publishers_cpu_pct": 100 * (cpu1["pub"] - cpu0["pub"]) / elapsed,
+            "subscriber_cpu_pct": 100 * own / elapsed, "ddata_heard": len(arrivals)}
+
+
+def _worker(args: argparse.Namespace) -> dict[str, Any]:
+    """Child process: COUNT nodes named site<FIRST..>, ticking until stdin closes."""
+    from appliance.estimator import Result, Status
+    from appliance.estimators.scene_stats import SceneStats
+    from appliance.outputs.base import ApplianceInfo
+    from appliance.outputs.mqtt import MqttConfig, MqttOutput
+    from appliance.snapshot import ApplianceState, EstimatorStats, Snapshot, SystemStatus
+    from drivers.base import DeviceState, DeviceStatus
+    from drivers.samples import DeviceKind
+
+    port, first, count = (int(v) for v in args.worker)
+    interval = float(os.environ["FIELDSENSE_BENCH_INTERVAL"])
+    tick_hz = float(os.environ["FIELDSENSE_BENCH_TICK"])
+    buffer = os.environ["FIELDSENSE_BENCH_BUFFER"]
+    config = MqttConfig(url=f"mqtt://127.0.0.1:{port}", group_id="bench", interval_s=interval,
+                        buffer_dir=buffer, reconnect_min_s=0.5, reconnect_max_s=5.0)
+    nodes = []
+    for index in range(first, first + count):
+        info = ApplianceInfo({"scene_stats": ("scene_stats", SceneStats.outputs)}, ("cam",),
+                             SimpleNamespace(site=SimpleNamespace(name=f"site{index:05d}"),
+                                             outputs={}))
+        nodes.append(MqttOutput(config, info))
+    rng = np.random.default_rng(first)
+    device = DeviceStatus("cam", "sim://testcard", DeviceKind.CAMERA, DeviceState.OK, 0, 0, 0, "",
+                          0.0)
+    t0 = time.monotonic()
+
+    def snapshot(tick: int) -> Snapshot:
+        now = time.time()
+        stats = EstimatorStats("scene_stats", True, tick, 0, 1.0, 1.0, 2.0, Status.VALID)
+        system = SystemStatus(ApplianceState.RUNNING, tick, time.monotonic() - t0, tick_hz,
+                              tick_hz, 3.0, 2.5, 0.5, 0, 0, 0, (device,), (stats,))
+        values = {spec.name: float(rng.uniform(spec.low, spec.high)) if spec.dtype == "float32"
+                  else int(rng.integers(spec.low, min(spec.high, 1000) + 1))
+                  for spec in SceneStats.outputs}
+        result = Result(values, Status.VALID, 0.9, now)
+        return Snapshot(tick, now, system, {"scene_stats": result}, {"scene_stats": result})
+
+    for node in nodes:
+        node.publish(snapshot(0))  # first values: the sessions connect once they have them
+        node.start()
+    deadline = time.monotonic() + 60
+    while not all(n.publisher.connected for n in nodes) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    print("ready" if all(n.publisher.connected for n in nodes) else "not all connected", flush=True)
+    stop = threading.Event()
+    threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+    tick, due = 1, time.monotonic()
+    limit = time.monotonic() + float(os.environ["FIELDSENSE_BENCH_SECONDS"])
+    while not stop.is_set() and time.monotonic() < limit:
+        shot = snapshot(tick)
+        for node in nodes:
+            node.publish(shot)
+        tick += 1
+        due += 1.0 / tick_hz
+        stop.wait(max(0.0, due - time.monotonic()))
+    for node in nodes:
+        node.close()
+    return {"report": [], "nodes": count}
