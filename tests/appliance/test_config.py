@@ -139,3 +139,23 @@ def test_missing_vendor_library_leaves_the_appliance_running(monkeypatch):
         assert "oak:// backend is not available" in oak.status().last_error
         appliance.run(max_ticks=3)
         assert appliance.loop.runners[1].last_result.status.name == "NO_DATA"
+
+
+def test_deploy_example_commented_mqtt_and_opcua_sections_are_valid():
+    from pathlib import Path
+
+    example = Path(__file__).parents[2] / "deploy" / "fieldsense.example.toml"
+    text, section = example.read_text(), None
+    kept = []
+    for line in text.splitlines():
+        if line.startswith("# [outputs."):
+            section = line[2:].strip()
+            kept.append(section)
+        elif section and line.startswith("# ") and "=" in line.split("#")[1]:
+            kept.append(line[2:])
+        elif not line.startswith("#"):
+            section = None
+    wanted = "\n".join(kept[kept.index("[outputs.mqtt]"):])
+    config = config_module.loads(wanted)
+    assert config.outputs["mqtt"].url.startswith("mqtts://")
+    assert config.outputs["opcua"].security_policies == ("Basic256Sha256_SignAndEncrypt",)
