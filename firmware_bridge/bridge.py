@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextvars
 import logging
 import queue
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -22,7 +23,15 @@ from appliance.snapshot import Snapshot
 from drivers.base import DeviceState
 from firmware_bridge.config import COMMAND_BASE, ModbusConfig
 from firmware_bridge.encode import Encoder, Published
-from firmware_bridge.regmap import COUNTER_FAULTS, Command, CommandResult, FaultBit, RegisterMap
+from firmware_bridge.regmap import (
+    COUNTER_FAULTS,
+    FREEZE_ADDRESS,
+    FREEZE_S,
+    Command,
+    CommandResult,
+    FaultBit,
+    RegisterMap,
+)
 
 log = logging.getLogger("fieldsense.bridge")
 READ_CODES = (3, 4, 23)
@@ -31,6 +40,10 @@ READ_CODES = (3, 4, 23)
 CLIENT_ROLE: contextvars.ContextVar[str | None] = contextvars.ContextVar("modbus_client_role",
                                                                          default=None)
 BIT_CODES = (1, 2, 5, 15)
+# the connection whose request is being served (set per connection by the TCP gate; None over
+# RTU, where one master polls): the key of a frozen view
+CONNECTION: contextvars.ContextVar[object | None] = contextvars.ContextVar("modbus_connection",
+                                                                          default=None)
 
 
 def current_faults(snapshot: Snapshot, previous: Snapshot | None) -> int:
@@ -72,6 +85,7 @@ class Bridge:
         self._rejected = 0  # written by the server thread only
         self._image_state: Published | None = None
         self._image: list[int] = []
+        self._frozen: dict[object | None, tuple[list[int], float]] = {}  # server thread only
         self.publish_hook: Callable[[Snapshot], None] | None = None  # bench: time of publish
 
     @property
@@ -145,11 +159,36 @@ class Bridge:
         if values is not None:
             return self._write(address, [int(v) for v in values])
         if function_code in READ_CODES:
-            image = self.image()
+            frozen = self._frozen_image()
+            image = frozen if frozen is not None else self.image()
             offset = address - start
             registers[offset:offset + count] = image[address:address + count]
             if address <= COMMAND_BASE < address + count and self.pending():
                 registers[COMMAND_BASE - start] = CommandResult.PENDING
+            if address <= FREEZE_ADDRESS < address + count:
+                registers[FREEZE_ADDRESS - start] = int(frozen is not None)
+        return None
+
+    def _frozen_image(self) -> list[int] | None:
+        held = self._frozen.get(CONNECTION.get())
+        if held is None:
+            return None
+        if time.monotonic() > held[1]:
+            del self._frozen[CONNECTION.get()]
+            return None
+        return held[0]
+
+    def _freeze(self, value: int) -> ExcCodes | None:
+        """``command.freeze``: 1 keeps this connection's view at the current tick, 0 lets go."""
+        if value not in (0, 1):
+            self._rejected += 1
+            return ExcCodes.ILLEGAL_VALUE
+        now = time.monotonic()
+        self._frozen = {k: v for k, v in self._frozen.items() if v[1] >= now}
+        if value:
+            self._frozen[CONNECTION.get()] = (self.image(), now + FREEZE_S)
+        else:
+            self._frozen.pop(CONNECTION.get(), None)
         return None
 
     def write(self, address: int, values: list[int]) -> ExcCodes | None:
@@ -158,6 +197,8 @@ class Bridge:
         return self._write(address, values)
 
     def _write(self, address: int, values: list[int]) -> ExcCodes | None:
+        if address == FREEZE_ADDRESS and len(values) == 1:
+            return self._freeze(values[0])
         if self.write_roles and CLIENT_ROLE.get() not in self.write_roles:
             self._rejected += 1
             log.warning("modbus write at %d refused: client role %r is not in write_roles", address,
@@ -187,7 +228,7 @@ class Bridge:
             blocks.append(SimData(fld.address, values=0, datatype=DataType.REGISTERS, readonly=True))
         for command in self.map.commands:
             blocks.append(SimData(command.address, values=0, datatype=DataType.REGISTERS,
-                                  readonly=not self.map.allow_writes))
+                                  readonly=not (self.map.allow_writes or command.action == "freeze")))
         return SimDevice(id=unit_id, simdata=blocks, action=self.action)
 
 

@@ -33,11 +33,12 @@ def parse_block_base(entry: str) -> tuple[str, int]:
 @dataclass(frozen=True, slots=True)
 class ModbusConfig:
     """The register map shared by every Modbus server. ``word_order``: 32-bit values high word
-    first (``ABCD``) or low word first (``CDAB``); ``mirror_holding``: the input registers can
+    first (``ABCD``), low word first (``CDAB``), or either with the bytes of each register
+    swapped (``BADC``, ``DCBA``); ``mirror_holding``: the input registers can
     also be read as holding registers (function 3); ``allow_writes``: the command registers
     accept writes; ``block_bases``: fixed bases, ``["<estimator>=<address>", ...]``."""
 
-    word_order: Literal["ABCD", "CDAB"] = "ABCD"
+    word_order: Literal["ABCD", "CDAB", "BADC", "DCBA"] = "ABCD"
     mirror_holding: bool = True
     allow_writes: bool = False
     block_bases: tuple[str, ...] = ()
@@ -60,9 +61,16 @@ def _check_networks(networks: tuple[str, ...]) -> None:
                              f"(e.g. \"192.168.10.0/24\")") from exc
 
 
+def _check_units(units: tuple[int, ...], low: int, high: int) -> None:
+    for index, unit in enumerate(units):
+        if not low <= unit <= high:
+            raise ValueError(f"unit_ids[{index}]: {unit} is not a unit id {low}..{high}")
+
+
 @dataclass(frozen=True, slots=True)
 class ModbusTcpConfig:
-    """A Modbus TCP server. ``port`` 0 picks a free port (tests); ``allowed_clients``: CIDR
+    """A Modbus TCP server. ``port`` 0 picks a free port (tests); ``unit_ids``: further unit ids
+    answered like ``unit_id`` (default 255); ``allowed_clients``: CIDR
     networks whose clients are served (empty: any); connections beyond ``max_connections`` or
     from elsewhere are closed at once and logged; ``idle_timeout_s``: a connection silent this
     long is closed (0: never); ``max_requests_per_s``: a connection sending faster is read more
@@ -79,9 +87,13 @@ class ModbusTcpConfig:
                                         "server stops reading that socket for a while (0: no limit)")
     max_total_requests_per_s: float = bounded(500.0, low=0.0, help="all connections together "
                                               "(0: no limit)")
+    # further unit ids answered like unit_id: 255 is what many PLCs and gateways send to a
+    # Modbus TCP device (0 is broadcast on serial lines, so it is not among them by default)
+    unit_ids: tuple[int, ...] = (255,)
 
     def __post_init__(self) -> None:
         _check_networks(self.allowed_clients)
+        _check_units(self.unit_ids, 0, 255)
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +116,7 @@ class ModbusTlsConfig(ModbusTcpConfig):
             if not getattr(self, key):
                 raise ValueError(f"{key}: required (path of a PEM file)")
         _check_networks(self.allowed_clients)
+        _check_units(self.unit_ids, 0, 255)
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,6 +129,10 @@ class ModbusRtuConfig:
     parity: Literal["N", "E", "O"] = "E"
     stopbits: Literal[1, 2] = 1
     unit_id: int = bounded(1, low=1, high=247, help="Modbus unit id of this server")
+    unit_ids: tuple[int, ...] = ()  # further unit ids this server answers on the line
+
+    def __post_init__(self) -> None:
+        _check_units(self.unit_ids, 1, 247)
 
 
 @dataclass(frozen=True, slots=True)

@@ -23,9 +23,13 @@ DATATYPES = {
 
 
 def value(fld: Field, registers: Sequence[int], word_order: str) -> float | int:
-    """One field from its registers (NaN for a missing float32)."""
-    order = "big" if word_order == "ABCD" or fld.registers == 1 else "little"
-    return ModbusClientMixin.convert_from_registers(list(registers), DATATYPES[fld.dtype], order)  # type: ignore[return-value]
+    """One field from its registers (NaN for a missing float32), in any of the word orders
+    ``encode.ordered`` writes (byte-swapped ones are swapped back first)."""
+    words = list(registers)
+    if fld.registers == 2 and word_order in ("BADC", "DCBA"):
+        words = [((w & 0xFF) << 8) | (w >> 8) for w in words]
+    order = "big" if word_order in ("ABCD", "BADC") or fld.registers == 1 else "little"
+    return ModbusClientMixin.convert_from_registers(words, DATATYPES[fld.dtype], order)  # type: ignore[return-value]
 
 
 def decode_block(block: Block, registers: Sequence[int], word_order: str) -> dict[str, float | int]:

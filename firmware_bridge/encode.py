@@ -41,22 +41,32 @@ class Published:
     rejected: int = 0
 
 
+def ordered(high: int, low: int, word_order: str) -> list[int]:
+    """The two registers of a 32-bit value (bytes A B C D, A most significant) in
+    ``word_order``: ABCD high word first, CDAB low word first, BADC and DCBA the same with the
+    two bytes of each register swapped."""
+    pair = [high, low] if word_order in ("ABCD", "BADC") else [low, high]
+    if word_order in ("BADC", "DCBA"):
+        pair = [((w & 0xFF) << 8) | (w >> 8) for w in pair]
+    return pair
+
+
 def words(value: float | int, dtype: str, word_order: str) -> list[int]:
     """Registers for one value: NaN or out-of-type integers are handled here (integers
-    saturate at their type's range; a missing float is NaN)."""
+    saturate at their type's range; a missing float is NaN). 16-bit values are big-endian
+    whatever the word order."""
     if dtype == "float32":
         if value is None or not math.isfinite(float(value)):
             high, low = NAN_WORDS
         else:
             high, low = struct.unpack(">HH", struct.pack(">f", float(value)))
-        return [high, low] if word_order == "ABCD" else [low, high]
+        return ordered(high, low, word_order)
     lo, hi = LIMITS[dtype]
     number = 0 if value is None else int(min(max(round(float(value)), lo), hi))
     if dtype in ("int16", "uint16"):
         return [number & 0xFFFF]
     raw = number & 0xFFFFFFFF
-    high, low = raw >> 16, raw & 0xFFFF
-    return [high, low] if word_order == "ABCD" else [low, high]
+    return ordered(raw >> 16, raw & 0xFFFF, word_order)
 
 
 class Encoder:

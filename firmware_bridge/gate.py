@@ -22,7 +22,7 @@ from pymodbus.server import ModbusTcpServer, ModbusTlsServer
 from pymodbus.server.requesthandler import ServerRequestHandler
 
 from appliance.errors import ConfigError
-from firmware_bridge.bridge import CLIENT_ROLE
+from firmware_bridge.bridge import CLIENT_ROLE, CONNECTION
 from firmware_bridge.config import ModbusTlsConfig
 
 log = logging.getLogger("fieldsense.bridge")
@@ -192,6 +192,7 @@ class GatedHandler(ServerRequestHandler):
                 return
             self._bad_pdus(gate, pdus)
         CLIENT_ROLE.set(getattr(self, "_role", None))  # seen by the request this data completes
+        CONNECTION.set(self)  # the key of this connection's frozen view (command.freeze)
         super().data_received(data)
         if gate is not None and self.transport is not None:
             self._watch_partial(gate)

@@ -12,6 +12,8 @@ from appliance.snapshot import ApplianceState
 from drivers.base import DeviceState
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE
 from firmware_bridge.regmap import (
+    FREEZE_ADDRESS,
+    FREEZE_S,
     MAP_VERSION,
     TYPE_RANGE,
     TYPE_SLOTS,
@@ -112,9 +114,11 @@ machine-readable contract: every register's name, address, type and unit).
   **read-only holding registers (function 3)** at the same addresses, for PLCs that cannot
   read function 4.
 - **32-bit values** (float32, int32, uint32) take two registers. Word order is the setting
-  `[outputs.modbus] word_order`: `"ABCD"` (default, high word first, like SICK) or `"CDAB"`
-  (low word first). Bytes within a register are big-endian, as Modbus says. With mbpoll use
-  `-t 3:float -B` for ABCD. A float32 with no value (no result yet, estimator disabled) reads NaN.
+  `[outputs.modbus] word_order`: `"ABCD"` (default, high word first, like SICK), `"CDAB"`
+  (low word first), or the byte-swapped `"BADC"` and `"DCBA"` (the two bytes of each of the
+  two registers swapped, for PLCs that read them so). 16-bit values are always big-endian, as
+  Modbus says. With mbpoll use `-t 3:float -B` for ABCD. A float32 with no value (no result
+  yet, estimator disabled) reads NaN.
   Integers saturate at their type's range.
 - **System block at 0** ({stride} registers reserved): `heartbeat` increments every executed
   loop tick and wraps at 65536; device state words from address {devices_at}, one per configured
@@ -139,7 +143,16 @@ machine-readable contract: every register's name, address, type and unit).
 
 - **Consistency**: every request is answered from one tick's snapshot, swapped in whole by the
   loop. Read a whole block in one request and its values all belong to the tick its
-  `sequence` names.
+  `sequence` names. To read several blocks as of one tick, write 1 to `command.freeze`
+  (holding register {freeze}, accepted even with writes off): that connection's reads are then
+  all answered from the tick of the write (the system block's `heartbeat` names it) until it
+  writes 0 or {freeze_s:.0f} s pass; the register reads 1 while frozen. Other connections are
+  not affected (over RTU the one master's view is frozen).
+- **Unit ids**: TCP and TLS servers answer their `unit_id` and the `unit_ids` set (default
+  `[255]`, which many PLCs and gateways send to a TCP device); other ids answer 0x0B (gateway
+  target failed to respond); RTU answers `unit_id` and its `unit_ids` and stays silent for
+  others. **Device identification** (function 43/14): VendorName `fieldsense`, ProductCode
+  `FS`, MajorMinorRevision the software version, UserApplicationName the site name.
 - **Gaps** (addresses outside every block) answer exception 02 ILLEGAL DATA ADDRESS, also when
   a read runs off the end of a block. Coil and discrete-input functions (1, 2, 5, 15) answer
   01 ILLEGAL FUNCTION. Writes to anything but a command register answer 02; the command
@@ -203,7 +216,8 @@ def to_markdown(register_map: RegisterMap) -> str:
     slots = ", ".join(f"`{t}` {b}..{b + TYPE_RANGE - 1}" for t, b in TYPE_SLOTS.items())
     lines = [INTRO.format(version=MAP_VERSION, stride=BLOCK_STRIDE, devices_at=40, slots=slots,
                           unlisted=UNLISTED_BASE, command_end=COMMAND_BASE - 1,
-                          command_base=COMMAND_BASE).rstrip(), ""]
+                          command_base=COMMAND_BASE, freeze=FREEZE_ADDRESS,
+                          freeze_s=FREEZE_S).rstrip(), ""]
     lines += [f"## This config: word order {register_map.word_order}, "
               f"tables {_tables(register_map)}, writes "
               f"{'on' if register_map.allow_writes else 'off'}, map_id {register_map.identity()}", ""]

@@ -29,6 +29,8 @@ from drivers.base import DeviceState
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE, ModbusConfig
 
 MAP_VERSION = 1  # bumped when the layout rules (not the config) change
+FREEZE_ADDRESS = COMMAND_BASE + 4  # holding register: freeze this connection's view
+FREEZE_S = 10.0  # a freeze not released ends after this long
 
 # estimator type -> first address of its range; instances take slots of BLOCK_STRIDE registers.
 # Later estimator types add one line each; types not listed take slots from UNLISTED_BASE.
@@ -293,7 +295,12 @@ def _commands(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], base
     )
     result = [Command("command.acknowledge_faults", COMMAND_BASE + 3, 1, 1,
                       "write 1: clear the latched fault_flags (faults still present stay set)",
-                      "acknowledge")]
+                      "acknowledge"),
+              Command("command.freeze", FREEZE_ADDRESS, 0, 1,
+                      f"write 1: this connection's reads are answered from the tick of that "
+                      f"moment (several blocks in separate requests then agree) until it writes 0 "
+                      f"or {FREEZE_S:.0f} s pass; reads 1 while frozen; accepted even with writes off",
+                      "freeze")]
     for name in estimators:
         at = COMMAND_BASE + bases[name] // 10
         result.append(Command(f"{name}.enable", at, 0, 1,

@@ -18,6 +18,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from pymodbus.exceptions import NoSuchIdException
+from pymodbus.pdu.device import ModbusDeviceIdentification
 from pymodbus.server import ModbusSerialServer
 from pymodbus.simulator import SimDevice
 from pymodbus.simulator.simcore import SimCore
@@ -71,24 +72,41 @@ class UnitCore(SimCore):
     in the log). The server then answers 0x0B (gateway target failed to respond) over TCP, and
     stays silent over RTU, where another unit on the line may be the one addressed."""
 
-    def _check(self, device_id: int) -> None:
-        if device_id not in self.devices and 0 not in self.devices:
-            raise NoSuchIdException(f"unit id {device_id} is not served")
+    aliases: frozenset[int] = frozenset()  # further unit ids answered as the device's own
+
+    def _check(self, device_id: int) -> int:
+        if device_id in self.devices or 0 in self.devices:
+            return device_id
+        if device_id in self.aliases:
+            return next(iter(self.devices))
+        raise NoSuchIdException(f"unit id {device_id} is not served")
 
     async def async_getValues(self, device_id: int, func_code: int, address: int,
                               count: int = 1) -> Any:
-        self._check(device_id)
+        device_id = self._check(device_id)
         return await super().async_getValues(device_id, func_code, address, count)
 
     async def async_setValues(self, device_id: int, func_code: int, address: int,
                               values: Any) -> Any:
-        self._check(device_id)
+        device_id = self._check(device_id)
         return await super().async_setValues(device_id, func_code, address, values)
 
 
-def serve_unit(server: Any, device: SimDevice) -> Any:
+def serve_unit(server: Any, device: SimDevice, aliases: tuple[int, ...] = ()) -> Any:
     server.context = UnitCore(device)
+    server.context.aliases = frozenset(aliases)
     return server
+
+
+def identity(info: ApplianceInfo) -> ModbusDeviceIdentification:
+    """What function 43/14 (read device identification) answers."""
+    from appliance import __version__
+
+    site = getattr(getattr(info.config, "site", None), "name", "site")
+    return ModbusDeviceIdentification(info_name={
+        "VendorName": "fieldsense", "ProductCode": "FS", "MajorMinorRevision": __version__,
+        "ProductName": "fieldsense perception appliance", "ModelName": "fieldsense",
+        "UserApplicationName": site})
 
 
 class ServerThread:
@@ -226,9 +244,10 @@ class ModbusTcpOutput(ModbusOutput):
 
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
-        server = GatedTcpServer(device, address=(self.config.bind, self.config.port))
+        server = GatedTcpServer(device, address=(self.config.bind, self.config.port),
+                                identity=identity(self.info))
         server.gate = self.gate
-        return serve_unit(server, device)
+        return serve_unit(server, device, self.config.unit_ids)
 
 
 class ModbusTlsOutput(ModbusTcpOutput):
@@ -244,9 +263,9 @@ class ModbusTlsOutput(ModbusTcpOutput):
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
         server = GatedTlsServer(device, address=(self.config.bind, self.config.port),
-                                sslctx=self.sslctx)
+                                sslctx=self.sslctx, identity=identity(self.info))
         server.gate = self.gate
-        return serve_unit(server, device)
+        return serve_unit(server, device, self.config.unit_ids)
 
 
 class ModbusRtuOutput(ModbusOutput):
@@ -259,8 +278,8 @@ class ModbusRtuOutput(ModbusOutput):
         device = self.bridge.device(config.unit_id)
         server = ModbusSerialServer(device, port=config.port, baudrate=config.baud,
                                     parity=config.parity, stopbits=config.stopbits, bytesize=8,
-                                    ignore_missing_devices=True)
-        return serve_unit(server, device)
+                                    ignore_missing_devices=True, identity=identity(self.info))
+        return serve_unit(server, device, config.unit_ids)
 
     @property
     def address(self) -> tuple[str, int] | None:

@@ -80,6 +80,8 @@ class AddressSpace:
                 variant = getattr(ua.VariantType, VARIANTS[point.field.dtype])
                 self.nodes[(block, point.name)] = (node, variant, point.field.dtype)
         for command in output.map.commands:
+            if command.action == "freeze":
+                continue  # a Modbus connection's view; OPC UA reads are each consistent already
             parent = objects.get(command.estimator, site)
             await self._method(parent, command)
 

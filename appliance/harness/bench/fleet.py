@@ -16,6 +16,7 @@ subscriber, as % of one core, over the measured seconds. Everything shares the m
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import shutil
 import subprocess
@@ -144,7 +145,7 @@ def _row_text(row: dict[str, Any]) -> str:
     return (f"{row['nodes']:>5}  {row['heard_per_s']:>8.1f} ({row['expected_per_s']:>6.1f})     "
             f"{row['latency_p50_ms']:>10.1f}  {row['latency_p99_ms']:>6.1f}  "
             f"{row['broker_cpu_pct']:>12.1f}  {row['publishers_cpu_pct']:>16.1f}  "
-            f"{row['subscriber_cpu_pct']:>16.1f}")
+            f"{row['subscriber_cpu_pct']:>16.1f}" + (f"  ({row['problem']})" if row["problem"] else ""))
 
 
 def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory: Path,
@@ -161,10 +162,13 @@ def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory:
              str(first), str(share)], stdout=subprocess.PIPE, stdin=subprocess.PIPE, env=env,
             text=True))
         first += share
+    failed = ""
     for worker in workers:  # each says "ready" once all its nodes are connected
         line = worker.stdout.readline()  # type: ignore[union-attr]
         if not line.startswith("ready"):
-            raise RuntimeError(f"a fleet worker failed to start: {line!r}")
+            failed = line.strip() or "a worker exited"
+    if failed:  # measured anyway: the row says so
+        print(f"fleet of {size}: {failed}", file=sys.stderr, flush=True)
     time.sleep(2 * args.interval)  # let births pass and data settle
     listener.take()
     start_wall, start = time.monotonic(), os.times()
@@ -187,7 +191,8 @@ def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory:
             "latency_p99_ms": float(np.percentile(latency, 99)),
             "broker_cpu_pct": 100 * (cpu1["broker"] - cpu0["broker"]) / elapsed,
             "publishers_cpu_pct": 100 * (cpu1["pub"] - cpu0["pub"]) / elapsed,
-            "subscriber_cpu_pct": 100 * own / elapsed, "ddata_heard": len(arrivals)}
+            "subscriber_cpu_pct": 100 * own / elapsed, "ddata_heard": len(arrivals),
+            "problem": failed}
 
 
 def _worker(args: argparse.Namespace) -> dict[str, Any]:
@@ -234,7 +239,10 @@ def _worker(args: argparse.Namespace) -> dict[str, Any]:
     deadline = time.monotonic() + 60
     while not all(n.publisher.connected for n in nodes) and time.monotonic() < deadline:
         time.sleep(0.05)
-    print("ready" if all(n.publisher.connected for n in nodes) else "not all connected", flush=True)
+    up = sum(n.publisher.connected for n in nodes)
+    print("ready" if up == len(nodes) else f"{up} of {len(nodes)} nodes connected after 60 s",
+          flush=True)
+    logging.getLogger("fieldsense.output.mqtt").setLevel(logging.CRITICAL)  # the row says it
     stop = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
     tick, due = 1, time.monotonic()
