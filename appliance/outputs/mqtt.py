@@ -105,7 +105,7 @@ class MqttOutput(Output):
         self.points = points(self.map)
         self.inbox: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
         self._queued: dict[str, Mapping[str, Any]] = {}
-        self._last_sample = float("-inf")
+        self._due = float("-inf")  # uptime (s) of the next record
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.publisher: Publisher | None = None
@@ -127,9 +127,10 @@ class MqttOutput(Output):
     def publish(self, snapshot: Snapshot) -> None:
         self.bridge.publish(snapshot)
         now = snapshot.system.uptime_s
-        if now - self._last_sample < self.config.interval_s:
+        if now < self._due:
             return
-        self._last_sample = now
+        interval = self.config.interval_s  # keep the phase (due += interval) unless far behind
+        self._due = self._due + interval if now - self._due < interval else now + interval
         record = self._record(snapshot, block_values(self.bridge.state, self.map,
                                                      self.bridge.encoder.map_id, self.points))
         if record is None:

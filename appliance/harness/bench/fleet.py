@@ -31,6 +31,9 @@ from typing import Any
 import numpy as np
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+# paho-mqtt 1.6 waits in select(), which takes file descriptors below 1024 only; a node holds
+# about six (socket, paho's wake-up pair, the SQLite file and its WAL/SHM)
+NODES_PER_PROCESS = 120
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="measured seconds per size")
     parser.add_argument("--interval", type=float, default=1.0, help="seconds between a node's data")
     parser.add_argument("--tick-hz", type=float, default=5.0, help="synthetic loop ticks per second")
-    parser.add_argument("--procs", type=int, default=2, help="publisher processes")
+    parser.add_argument("--procs", type=int, default=0,
+                        help=f"publisher processes (0: one per {NODES_PER_PROCESS} nodes, at least 2)")
     parser.add_argument("--worker", nargs=3, metavar=("PORT", "FIRST", "COUNT"), help=argparse.SUPPRESS)
 
 
@@ -130,7 +134,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
               "publishers CPU %  subscriber CPU %")
     report = [f"machine: {os.cpu_count()} cores shared with other work; Mosquitto "
               f"{_mosquitto_version()}; one NDATA + one DDATA per node every {args.interval:g} s; "
-              f"{args.procs} publisher processes; {args.seconds:g} s measured per size",
+              f"{args.procs or f'one publisher process per {NODES_PER_PROCESS} nodes (at least 2)'}"
+              f" publisher processes; {args.seconds:g} s measured per size",
               header] + [_row_text(r) for r in rows]
     return {"rows": rows, "report": report}
 
@@ -150,7 +155,8 @@ def _row_text(row: dict[str, Any]) -> str:
 
 def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory: Path,
            args: argparse.Namespace) -> dict[str, Any]:
-    procs = max(1, min(args.procs, size))
+    procs = args.procs or max(2, -(-size // NODES_PER_PROCESS))
+    procs = max(1, min(procs, size))
     shares = [size // procs + (1 if i < size % procs else 0) for i in range(procs)]
     workers, first = [], 0
     env = {**os.environ, "FIELDSENSE_BENCH_SECONDS": str(args.seconds + 30),
@@ -181,11 +187,16 @@ def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory:
     for worker in workers:
         worker.stdin.close()  # type: ignore[union-attr]  # the worker's signal to stop
     for worker in workers:
-        worker.wait(timeout=60)
+        try:
+            worker.wait(timeout=60)
+        except subprocess.TimeoutExpired:  # never leave a worker behind
+            worker.kill()
+            worker.wait()
     latency = np.array([(heard - stamp) * 1000.0 for heard, stamp in arrivals]) if arrivals \
         else np.array([np.nan])
     own = (end.user - start.user) + (end.system - start.system)
-    return {"nodes": size, "heard_per_s": 2 * len(arrivals) / elapsed,  # DDATA heard, NDATA alike
+    # DDATA heard, and NDATA as many
+    return {"nodes": size, "processes": procs, "heard_per_s": 2 * len(arrivals) / elapsed,
             "expected_per_s": 2 * size / args.interval,
             "latency_p50_ms": float(np.percentile(latency, 50)),
             "latency_p99_ms": float(np.percentile(latency, 99)),
@@ -254,6 +265,8 @@ def _worker(args: argparse.Namespace) -> dict[str, Any]:
         tick += 1
         due += 1.0 / tick_hz
         stop.wait(max(0.0, due - time.monotonic()))
+    for node in nodes:  # all stop at once, then each is waited for
+        node._stop.set()
     for node in nodes:
         node.close()
     return {"report": [], "nodes": count}
