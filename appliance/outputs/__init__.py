@@ -1,4 +1,5 @@
-"""Outputs the loop publishes to: JSON lines here; Modbus and serial in ``firmware_bridge``."""
+"""Outputs the loop publishes to: JSON lines, MQTT (Sparkplug B or JSON) and OPC UA here; Modbus
+and serial in ``firmware_bridge``."""
 
 from appliance.outputs.base import ApplianceInfo, Output
 

@@ -25,6 +25,7 @@ from appliance.outputs.spool import Spool
 log = logging.getLogger("fieldsense.output.mqtt")
 INFLIGHT = 100  # messages sent and not yet acknowledged, at most
 FLUSH_S = 3.0  # on close: time given to stored records and the death to go out
+CONNACK_S = 10.0  # a connection not accepted within this long is given up and retried
 CONNACK = {1: "unacceptable protocol version", 2: "client id rejected", 3: "broker unavailable",
            4: "bad username or password", 5: "not authorised"}
 
@@ -87,6 +88,7 @@ class Publisher:
         self.birth_ms = 0
         self.attempts = 0
         self.generation = 0
+        self.connect_started = 0.0
         self.connections = 0
         self.sent = 0
         self.password = ""
@@ -133,6 +135,8 @@ class Publisher:
     def _step(self) -> None:
         if self.client is None and self.current and time.monotonic() >= self.next_attempt:
             self._connect()  # once the first values are in: births carry values
+        elif self.client is not None:
+            self._watch()
         timeout = 0.5 if self.client is not None else max(
             0.01, min(0.5, self.next_attempt - time.monotonic()))
         self._handle_events(timeout)
@@ -213,7 +217,23 @@ class Publisher:
             self._failed(f"cannot connect to {self.host}:{self.port}: {exc}")
             return
         self.client = client
+        self.connect_started = time.monotonic()
         client.loop_start()
+
+    def _watch(self) -> None:
+        """Give up a connection whose network thread died (paho 1.6 lets an SSLError after the
+        handshake end it: a TLS 1.3 broker refusing our certificate) or that had no CONNACK."""
+        thread = getattr(self.client, "_thread", None)  # paho's loop_start thread
+        dead = thread is not None and not thread.is_alive()
+        late = not self.connected and time.monotonic() - self.connect_started > CONNACK_S
+        if dead or late:
+            was = self.connected
+            self._drop_client()
+            self._next_bd_seq()
+            self._failed(f"connection to {self.host}:{self.port} "
+                         + ("ended by an error in its network thread (see above)" if dead
+                            else f"not accepted within {CONNACK_S:.0f} s")
+                         + ("" if not was else "; storing records meanwhile"))
 
     def _will(self) -> tuple[str, bytes, bool]:
         if self.sparkplug:

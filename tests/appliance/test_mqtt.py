@@ -219,7 +219,7 @@ def test_tls_with_client_certificates(tmp_path, pki):
         text = mqtt_section(b.url, tmp_path / "buf2", f'ca = "{pki / "ca.pem"}"\n')
         with running(text) as appliance:
             mqtt = output(appliance, "MqttOutput")
-            wait_for(lambda: mqtt.publisher.attempts >= 2, what="a second attempt")
+            wait_for(lambda: mqtt.publisher.attempts >= 3, what="attempts going on")
             assert mqtt.publisher.connections == 0
             ticks = appliance.loop.executed
             wait_for(lambda: appliance.loop.executed > ticks + 3, what="the loop going on")
