@@ -116,9 +116,9 @@ async def _property(parent, name: str):
     raise AssertionError(f"no property {name}")
 
 
-def test_anonymous_and_untrusted_clients_are_refused(pki):
+def test_anonymous_and_untrusted_clients_and_commands_are_refused(pki):
     port = free_port()
-    with running(section(pki, port)):
+    with running(section(pki, port)) as appliance:
         async def attempt(**kwargs) -> bool:
             client = await secure_client(pki, port, **kwargs)
             try:
@@ -138,6 +138,10 @@ def test_anonymous_and_untrusted_clients_are_refused(pki):
         assert not asyncio.run(attempt(user_cert=False))  # anonymous session: off
         assert not asyncio.run(attempt(who="stranger"))  # not in trusted_clients
         assert not asyncio.run(plain())  # security policy None is not listed
+        # commands: refused while allow_writes is off (the default)
+        wait_for(lambda: output(appliance, "OpcuaOutput").updates > 1, what="values")
+        assert asyncio.run(call_enable(pki, port, 0)).value == ua.StatusCodes.BadUserAccessDenied
+        assert all(e.enabled for e in appliance.loop.system_status().estimators)
 
 
 def test_policy_none_and_anonymous_when_configured(pki):
@@ -173,14 +177,6 @@ async def read_status(pki: Path, port: int) -> tuple[int, ua.StatusCode]:
         mean = await (await node(client, SITE, "scene_stats", "mean_r")
                       ).read_data_value(raise_on_bad_status=False)
         return word, mean.StatusCode
-
-
-def test_methods_are_refused_unless_writes_are_allowed(pki):
-    port = free_port()
-    with running(section(pki, port)) as appliance:
-        wait_for(lambda: output(appliance, "OpcuaOutput").updates > 1, what="values")
-        assert asyncio.run(call_enable(pki, port, 0)).value == ua.StatusCodes.BadUserAccessDenied
-        assert all(e.enabled for e in appliance.loop.system_status().estimators)
 
 
 def test_methods_act_at_the_next_tick_when_allowed(pki):
