@@ -19,6 +19,7 @@ import argparse
 import logging
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -117,19 +118,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.worker:
         return _worker(args)
     sizes = [int(n) for n in str(args.nodes).split(",") if n.strip()]
+    previous = signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # finally: runs then
     directory = Path(tempfile.mkdtemp(prefix="bench-fleet-"))
-    broker, port = _broker(directory)
-    listener = Listener(port)
+    broker: subprocess.Popen[bytes] | None = None
+    listener: Listener | None = None
     rows = []
     try:
+        broker, port = _broker(directory)
+        listener = Listener(port)
         for size in sizes:
             rows.append(_phase(size, port, broker.pid, listener, directory, args))
             print(_row_text(rows[-1]), file=sys.stderr, flush=True)
     finally:
-        listener.close()
-        broker.terminate()
-        broker.wait(timeout=10)
+        if listener is not None:
+            listener.close()
+        if broker is not None:
+            broker.terminate()
+            broker.wait(timeout=10)
         shutil.rmtree(directory, ignore_errors=True)
+        signal.signal(signal.SIGTERM, previous)
     header = ("nodes  msgs/s heard (expected)  latency p50 ms  p99 ms  broker CPU %  "
               "publishers CPU %  subscriber CPU %")
     report = [f"machine: {os.cpu_count()} cores shared with other work; Mosquitto "
@@ -158,16 +165,23 @@ def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory:
     procs = args.procs or max(2, -(-size // NODES_PER_PROCESS))
     procs = max(1, min(procs, size))
     shares = [size // procs + (1 if i < size % procs else 0) for i in range(procs)]
-    workers, first = [], 0
     env = {**os.environ, "FIELDSENSE_BENCH_SECONDS": str(args.seconds + 30),
            "FIELDSENSE_BENCH_BUFFER": str(directory / f"buf-{size}"),
            "FIELDSENSE_BENCH_INTERVAL": str(args.interval), "FIELDSENSE_BENCH_TICK": str(args.tick_hz)}
-    for share in shares:
-        workers.append(subprocess.Popen(
-            [sys.executable, "-m", "appliance.cli", "bench", "fleet", "--worker", str(port),
-             str(first), str(share)], stdout=subprocess.PIPE, stdin=subprocess.PIPE, env=env,
-            text=True))
-        first += share
+    workers: list[subprocess.Popen[str]] = []
+    try:
+        for index, share in enumerate(shares):
+            workers.append(subprocess.Popen(
+                [sys.executable, "-m", "appliance.cli", "bench", "fleet", "--worker", str(port),
+                 str(sum(shares[:index])), str(share)], stdout=subprocess.PIPE,
+                stdin=subprocess.PIPE, env=env, text=True))
+        return _measure(size, procs, broker_pid, listener, workers, args)
+    finally:
+        _stop_workers(workers)
+
+
+def _measure(size: int, procs: int, broker_pid: int, listener: Listener,
+             workers: list[subprocess.Popen[str]], args: argparse.Namespace) -> dict[str, Any]:
     failed = ""
     for worker in workers:  # each says "ready" once all its nodes are connected
         line = worker.stdout.readline()  # type: ignore[union-attr]
@@ -184,14 +198,6 @@ def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory:
     end = os.times()
     elapsed = time.monotonic() - start_wall
     arrivals = listener.take()
-    for worker in workers:
-        worker.stdin.close()  # type: ignore[union-attr]  # the worker's signal to stop
-    for worker in workers:
-        try:
-            worker.wait(timeout=60)
-        except subprocess.TimeoutExpired:  # never leave a worker behind
-            worker.kill()
-            worker.wait()
     latency = np.array([(heard - stamp) * 1000.0 for heard, stamp in arrivals]) if arrivals \
         else np.array([np.nan])
     own = (end.user - start.user) + (end.system - start.system)
@@ -204,6 +210,21 @@ def _phase(size: int, port: int, broker_pid: int, listener: Listener, directory:
             "publishers_cpu_pct": 100 * (cpu1["pub"] - cpu0["pub"]) / elapsed,
             "subscriber_cpu_pct": 100 * own / elapsed, "ddata_heard": len(arrivals),
             "problem": failed}
+
+
+def _stop_workers(workers: list[subprocess.Popen[str]]) -> None:
+    """Close their stdin (the signal to stop), wait, kill what does not stop: none is left."""
+    for worker in workers:
+        if worker.stdin is not None:
+            worker.stdin.close()
+    for worker in workers:
+        try:
+            worker.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            worker.kill()
+            worker.wait()
+        if worker.stdout is not None:
+            worker.stdout.close()
 
 
 def _worker(args: argparse.Namespace) -> dict[str, Any]:
