@@ -35,6 +35,7 @@ from firmware_bridge.regmap import Command, build_map
 log = logging.getLogger("fieldsense.output.opcua")
 POLICIES = ("Basic256Sha256_SignAndEncrypt", "Basic256Sha256_Sign", "None")
 COMMAND_WAIT_S = 5.0
+RETRY_S = 30.0  # between attempts to listen (building the address space costs seconds of CPU)
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,6 +90,7 @@ class OpcuaOutput(Output):
         self._wake: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
         self._started = threading.Event()
+        self.listening = threading.Event()
         self._error: BaseException | None = None
         self._waiting: list[tuple[asyncio.Future[int], int]] = []  # (future, commands done before)
         self.endpoint = config.endpoint
@@ -140,27 +142,54 @@ class OpcuaOutput(Output):
             loop.close()
 
     async def _serve(self) -> None:
+        """Serve until closed; a server that cannot listen (port taken) is logged and tried
+        again every ``RETRY_S`` (start returns after the first attempt); a bad certificate or
+        trust folder is a start error."""
+        self._wake, self._stop = asyncio.Event(), asyncio.Event()
+        failures = 0
+        while not self._stop.is_set():
+            server, space = await self._build()
+            try:
+                await server.start()
+            except OSError as exc:
+                failures += 1
+                if failures <= 3 or failures % 20 == 0:
+                    log.error("opcua: cannot listen on %s (%s; %d attempts); retrying every "
+                              "%.0f s", self.config.endpoint, exc, failures, RETRY_S)
+                self._started.set()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._stop.wait(), RETRY_S)
+                continue
+            try:
+                await self._run_server(space)
+            finally:
+                await server.stop()
+
+    async def _build(self) -> tuple[Any, Any]:
         from asyncua import Server
 
-        self._wake, self._stop = asyncio.Event(), asyncio.Event()
+        from appliance.outputs.opcua_space import AddressSpace
+
         server = Server()
         await server.init()
         await self._secure(server)
-        from appliance.outputs.opcua_space import AddressSpace
-
         space = AddressSpace(server, self)
         await space.build()
-        async with server:
-            log.info("opcua: serving %s (%s; anonymous %s; commands %s)", self.config.endpoint,
-                     ", ".join(self.config.security_policies),
-                     "allowed" if self.config.allow_anonymous else "refused",
-                     "allowed" if self.config.allow_writes else "refused")
-            self._started.set()
-            updater = asyncio.create_task(self._update(space))
-            await self._stop.wait()
-            updater.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await updater
+        return server, space
+
+    async def _run_server(self, space: Any) -> None:
+        assert self._stop is not None
+        log.info("opcua: serving %s (%s; anonymous %s; commands %s)", self.config.endpoint,
+                 ", ".join(self.config.security_policies),
+                 "allowed" if self.config.allow_anonymous else "refused",
+                 "allowed" if self.config.allow_writes else "refused")
+        self.listening.set()
+        self._started.set()
+        updater = asyncio.create_task(self._update(space))
+        await self._stop.wait()
+        updater.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await updater
 
     async def _secure(self, server: Any) -> None:
         from asyncua import ua

@@ -189,3 +189,19 @@ def test_methods_act_at_the_next_tick_when_allowed(pki):
         _, code = wait_for(lambda: (s := asyncio.run(read_status(pki, port)))[0] == 5 and s,
                            what="status disabled")
         assert code.value == ua.StatusCodes.BadOutOfService
+
+
+def test_a_taken_port_is_logged_and_the_appliance_runs_on(caplog):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        text = (f'[outputs.opcua]\nendpoint = "opc.tcp://127.0.0.1:{port}"\n'
+                'security_policies = ["None"]\nallow_anonymous = true\n')
+        with running(text) as appliance:
+            ticks = appliance.loop.executed
+            wait_for(lambda: appliance.loop.executed > ticks + 3, what="the loop going on")
+            assert not output(appliance, "OpcuaOutput").listening.is_set()
+    assert any("cannot listen" in r.getMessage() for r in caplog.records)
