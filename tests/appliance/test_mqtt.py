@@ -205,6 +205,9 @@ def pki(tmp_path_factory) -> Path:
     return directory
 
 
+# paho-mqtt 1.6's network thread dies on the SSLError a TLS 1.3 broker sends after the handshake
+# when it refuses a client without a certificate; the publisher sees the thread gone and retries
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 def test_tls_with_client_certificates(tmp_path, pki):
     tls = (pki / "ca.pem", pki / "broker.pem", pki / "broker.key")
     client_tls = ("--cafile", str(pki / "ca.pem"), "--cert", str(pki / "site.pem"), "--key",
