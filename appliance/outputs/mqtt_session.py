@@ -13,6 +13,7 @@ import json
 import logging
 import queue
 import random
+import sqlite3
 import ssl
 import time
 from pathlib import Path
@@ -167,7 +168,13 @@ class Publisher:
             for name, block in record["b"].items():
                 self.current[name] = block
         assert self.spool is not None
-        self.spool.append(records)
+        try:
+            self.spool.append(records)
+        except sqlite3.Error as exc:  # disk full, file gone: these records are lost, counted
+            self.spool.dropped += len(records)
+            if self.spool.dropped == len(records) or self.spool.dropped % 1000 < len(records):
+                log.error("mqtt: cannot store records in %s (%s): %d dropped so far",
+                          self.spool.path, exc, self.spool.dropped)
 
     def _event(self, item: tuple[Any, ...]) -> None:
         kind, generation, *args = item
