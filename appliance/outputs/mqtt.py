@@ -119,7 +119,12 @@ class MqttOutput(Output):
 
     def start(self) -> None:
         self.publisher = Publisher(self.config, self.edge, self.points, self.inbox, self._stop)
-        self.publisher.open()
+        try:
+            self.publisher.open()
+        except BaseException:
+            if self.publisher.spool is not None:
+                self.publisher.spool.close()
+            raise
         self._thread = threading.Thread(target=self.publisher.run, name="mqtt-publisher",
                                         daemon=True)
         self._thread.start()

@@ -244,3 +244,16 @@ def test_username_and_password(tmp_path):
                 wait_for(lambda m=mqtt: m.publisher.attempts >= 2 or m.publisher.connected,
                          what="an answer")
                 assert mqtt.publisher.connected is expect
+
+
+def test_a_missing_password_file_is_a_start_error_naming_the_key(tmp_path):
+    from appliance import config as config_module
+    from appliance.daemon import Appliance
+    from appliance.errors import OutputError
+
+    text = BASE_CONFIG + mqtt_section("mqtt://127.0.0.1:1", tmp_path / "buf",
+                                      f'username = "u"\npassword_file = "{tmp_path / "nope"}"\n')
+    appliance = Appliance(config_module.loads(text))
+    with pytest.raises(OutputError, match=r"outputs\.mqtt\.password_file"):
+        appliance.start()
+    appliance.close()
