@@ -155,7 +155,7 @@ def test_a_full_store_drops_the_oldest_and_counts_them(tmp_path):
             wait_for(lambda: mqtt.publisher.connected, what="connected")
             first.stop()
             wait_for(lambda: mqtt.counters()["mqtt_records_dropped"] > 0, what="records dropped")
-            assert mqtt.counters()["mqtt_records_held"] <= 10 + 1  # + one waiting in the inbox
+            assert len(mqtt.publisher.spool) <= 10  # the bound on disk (the inbox may hold more)
             faults = wait_for(lambda: appliance.loop.system_status().counters.get(
                 "mqtt_records_dropped", 0), what="the dropped counter in the status")
             assert faults > 0
