@@ -11,36 +11,49 @@ import sys
 from appliance import __version__
 from appliance.errors import ConfigError, FieldsenseError
 
-# subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int``
-COMMANDS: dict[str, str] = {
-    "run": "appliance.commands.run",
-    "check-config": "appliance.commands.check_config",
-    "registers": "appliance.commands.registers",
-    "sentences": "appliance.commands.sentences",
-    "bench": "appliance.commands.bench",
-    "simulate": "appliance.commands.simulate",
-    "soak": "appliance.commands.soak",
-    "status": "appliance.commands.status",
-    "gesture": "appliance.estimators.gesture.cli",
-    "egomotion": "appliance.estimators.egomotion.cli",
-    "illumination": "appliance.estimators.illumination.cli",
-    "eye": "appliance.estimators.eye.cli",
-    "shadow": "appliance.estimators.shadow.cli",
+# subcommand -> (module with ``add_arguments(parser)`` and ``main(args) -> int``, one-line help).
+# A command's module is imported only when that command runs (or is asked for its --help), so
+# ``fieldsense --help`` and ``fieldsense status`` stay free of cv2, scipy and the like.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("appliance.commands.run", "run the daemon (the built-in simulated site without --config)"),
+    "check-config": ("appliance.commands.check_config", "validate a config and print it resolved"),
+    "registers": ("appliance.commands.registers", "print the Modbus register map of a config"),
+    "sentences": ("appliance.commands.sentences", "print the serial sentence grammar of a config"),
+    "status": ("appliance.commands.status", "ask a running daemon how it is, over Modbus TCP"),
+    "bench": ("appliance.commands.bench", "run a benchmark and print its figures"),
+    "simulate": ("appliance.commands.simulate", "write simulated data sets with ground truth"),
+    "soak": ("appliance.commands.soak", "soak the appliance on the simulated clock"),
+    "illumination": ("appliance.estimators.illumination.cli", "sun and sky light from a fixed camera"),
+    "shadow": ("appliance.estimators.shadow.cli", "cast shadows vs moving objects offline"),
+    "eye": ("appliance.estimators.eye.cli", "pupil ellipse per frame offline"),
+    "egomotion": ("appliance.estimators.egomotion.cli", "stereo rig motion to KITTI poses"),
+    "gesture": ("appliance.estimators.gesture.cli", "gesture models: train, recognise, primitives"),
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def chosen_command(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is not an option), if any."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s module is imported (to add its arguments)."""
     parser = argparse.ArgumentParser(prog="fieldsense", description=__doc__)
     parser.add_argument("--version", action="version", version=f"fieldsense {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name, module_name in COMMANDS.items():
+    for name, (module_name, help_text) in COMMANDS.items():
+        if name != command:
+            sub.add_parser(name, help=help_text)
+            continue
         module = importlib.import_module(module_name)
-        doc = (module.__doc__ or "").strip().splitlines()[0] if module.__doc__ else ""
-        command = sub.add_parser(name, help=doc, description=module.__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-        module.add_arguments(command)
-        command.set_defaults(handler=module.main)
+        chosen = sub.add_parser(name, help=help_text, description=module.__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+        module.add_arguments(chosen)
+        chosen.set_defaults(handler=module.main)
     return parser
 
 
@@ -67,7 +80,8 @@ def setup_logging(level: str, style: str = "text") -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser(chosen_command(argv)).parse_args(argv)
     try:
         return int(args.handler(args) or 0)
     except ConfigError as exc:

@@ -110,6 +110,8 @@ class Loop:
         self.clock_steps = 0
         self.last_clock_step_s = 0.0
         self._wall_offset: float | None = None
+        self.output_errors: dict[str, int] = {}  # output class name -> failed publishes
+        self._failing_outputs: set[str] = set()
 
     def stop(self) -> None:
         self.stop_event.set()
@@ -159,10 +161,7 @@ class Loop:
         snapshot = Snapshot(self.slot, self.clock.wall(), self.system_status(), published,
                             dict(self._latest))
         for output in self.outputs:
-            try:
-                output.publish(snapshot)
-            except Exception as exc:  # an output bug must not stop the loop
-                log.error("output %s failed: %s", type(output).__name__, exc)
+            self._publish(output, snapshot)
         for hook in self.tick_hooks:
             try:
                 hook(snapshot)
@@ -170,6 +169,22 @@ class Loop:
                 log.error("tick hook failed: %s", exc)
         self.tick_times.append(self.clock.now() - began)
         return snapshot
+
+    def _publish(self, output: Output, snapshot: Snapshot) -> None:
+        """Hand ``snapshot`` to ``output``; a failing output is counted and logged at its 1st,
+        2nd, 3rd and every 100th failure, and once when it publishes again."""
+        name = type(output).__name__
+        try:
+            output.publish(snapshot)
+        except Exception as exc:  # an output bug must not stop the loop
+            count = self.output_errors[name] = self.output_errors.get(name, 0) + 1
+            self._failing_outputs.add(name)
+            if count <= 3 or count % 100 == 0:
+                log.error("output %s failed (%d so far): %s", name, count, exc)
+            return
+        if name in self._failing_outputs:
+            self._failing_outputs.discard(name)
+            log.info("output %s publishes again (%d failures so far)", name, self.output_errors[name])
 
     def set_enabled(self, name: str, enabled: bool) -> None:
         for runner in self.runners:

@@ -18,7 +18,7 @@ from typing import Any
 from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from appliance.snapshot import Snapshot
+from appliance.snapshot import ApplianceState, Snapshot
 from drivers.base import DeviceState
 from firmware_bridge.config import COMMAND_BASE, ModbusConfig
 from firmware_bridge.encode import Encoder, Published
@@ -49,7 +49,7 @@ def current_faults(snapshot: Snapshot, previous: Snapshot | None) -> int:
                 bits |= bit
     if any(d.state != DeviceState.OK for d in system.devices):
         bits |= FaultBit.DEVICE_NOT_OK
-    if system.state.name == "DEGRADED":
+    if system.state == ApplianceState.DEGRADED:
         bits |= FaultBit.DEGRADED
     return bits
 

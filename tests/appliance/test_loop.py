@@ -219,3 +219,33 @@ def test_a_wall_clock_step_is_counted_and_the_schedule_stays_monotonic():
     assert loop.clock_steps == 1 and round(loop.last_clock_step_s) == -30
     assert loop.executed == 20 and loop.skipped == 0
     assert loop.system_status().counters["clock_steps"] == 1
+
+
+class Flaky(Output):
+    """Fails while ``broken`` is set."""
+
+    def __init__(self) -> None:
+        super().__init__(None, None)  # type: ignore[arg-type]
+        self.broken = True
+        self.published = 0
+
+    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+        if self.broken:
+            raise OSError("disk gone")
+        self.published += 1
+
+
+def test_a_broken_output_is_counted_and_logged_sparingly(caplog):
+    loop, _, _, out = make_loop()
+    flaky = Flaky()
+    loop.outputs.append(flaky)
+    with caplog.at_level("INFO", logger="fieldsense.loop"):
+        loop.run(max_ticks=250)
+        flaky.broken = False
+        loop.run(max_ticks=260)
+    failures = [r for r in caplog.records if "output Flaky failed" in r.getMessage()]
+    assert loop.output_errors == {"Flaky": 250}
+    assert len(failures) == 5  # 1st, 2nd, 3rd, 100th, 200th
+    assert any("publishes again" in r.getMessage() for r in caplog.records)
+    assert flaky.published == 10
+    assert len(out.snapshots) == 260  # the other output never missed a tick

@@ -16,9 +16,9 @@ import math
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from appliance.errors import ConfigError, EstimatorError
 from appliance.estimator import (
@@ -29,12 +29,12 @@ from appliance.estimator import (
     Result,
     Status,
 )
-from appliance.estimators.egomotion.features import FeatureParams
-from appliance.estimators.egomotion.odometry import Motion, OdometryParams, StereoOdometry
-from appliance.estimators.egomotion.rig import StereoRig
-from appliance.estimators.egomotion.robust import RansacParams
+from appliance.estimators.egomotion import Motion
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Sample, StereoFrame
+
+if TYPE_CHECKING:
+    from appliance.estimators.egomotion.odometry import StereoOdometry
 
 MOTION_LABELS = tuple(m.value for m in Motion)  # start, moved, still, lost
 
@@ -150,6 +150,8 @@ class Worker:
 
 
 def _rotvec_deg(transform: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
     return Rotation.from_matrix(transform[:3, :3]).as_rotvec(degrees=True)
 
 
@@ -188,6 +190,12 @@ class Egomotion(Estimator):
             self._worker = None
 
     def _odometry_for(self, frame: StereoFrame) -> StereoOdometry:
+        # cv2 and scipy are imported when the first pair arrives, not with the declarations
+        from appliance.estimators.egomotion.features import FeatureParams
+        from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
+        from appliance.estimators.egomotion.rig import StereoRig
+        from appliance.estimators.egomotion.robust import RansacParams
+
         if self._odometry is None or frame.calibration != self._calibration:
             try:
                 rig = StereoRig.from_calibration(frame.calibration)

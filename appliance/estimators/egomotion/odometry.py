@@ -6,21 +6,13 @@ Too few inliers: status ``lost``, the previous motion is assumed and the key fra
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from enum import StrEnum
 
 import numpy as np
 
-from appliance.estimators.egomotion import features, robust, twist
+from appliance.estimators.egomotion import Motion, features, robust, twist
 from appliance.estimators.egomotion.features import FeatureParams
 from appliance.estimators.egomotion.rig import StereoRig
 from appliance.estimators.egomotion.robust import RansacParams
-
-
-class Motion(StrEnum):
-    START = "start"
-    MOVED = "moved"
-    STILL = "still"
-    LOST = "lost"
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from appliance.errors import EstimatorError
@@ -22,11 +21,6 @@ from appliance.estimator import (
     Result,
     Status,
 )
-from appliance.estimators.eye.cli import load_prior
-from appliance.estimators.eye.frames import crop
-from appliance.estimators.eye.gaze import GazeMap
-from appliance.estimators.eye.image import to_grey
-from appliance.estimators.eye.tracker import make_tracker
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
 
@@ -72,6 +66,10 @@ class EyeEstimator(Estimator):
 
     def __init__(self, params: EyeParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
+        from appliance.estimators.eye.cli import load_prior  # cv2, scipy: not at import
+        from appliance.estimators.eye.gaze import GazeMap
+        from appliance.estimators.eye.tracker import make_tracker
+
         prior = load_prior(Path(params.prior_file)) if params.prior_file else None
         self.tracker = make_tracker(params.method, prior, sequence=True, particles=params.particles,
                                     found_threshold=params.found_threshold)
@@ -98,6 +96,9 @@ class EyeEstimator(Estimator):
         frame = inputs["camera"]
         if not isinstance(frame, Frame):
             raise EstimatorError(f"{self.context.name}: camera input is not a frame")
+        from appliance.estimators.eye.frames import crop
+        from appliance.estimators.eye.image import to_grey
+
         grey = to_grey(frame.image)
         offset = (0, 0)
         if self.region is not None:
@@ -127,6 +128,8 @@ class EyeEstimator(Estimator):
         width = grey.shape[1]
         if not self.params.work_px or width <= self.params.work_px:
             return grey, 1.0
+        import cv2
+
         scale = self.params.work_px / width
         size = (self.params.work_px, max(1, round(grey.shape[0] * scale)))
         return cv2.resize(grey, size, interpolation=cv2.INTER_AREA), size[0] / width

@@ -13,14 +13,11 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
 from appliance.estimators.shadow import OBJECT
-from appliance.estimators.shadow.classify import ShadowSegmenter
-from appliance.estimators.shadow.presets import preset
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
 
@@ -62,6 +59,9 @@ class ShadowEstimator(Estimator):
 
     def __init__(self, params: ShadowParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
+        from appliance.estimators.shadow.classify import ShadowSegmenter  # cv2, scipy: not at import
+        from appliance.estimators.shadow.presets import preset
+
         overrides = {} if params.shadow_direction_deg is None else \
             {"post.shadow_direction_deg": params.shadow_direction_deg}
         self._segmenter = ShadowSegmenter(preset(params.preset, overrides))
@@ -71,6 +71,8 @@ class ShadowEstimator(Estimator):
         frame = inputs["camera"]
         if not isinstance(frame, Frame):
             raise EstimatorError(f"{self.context.name}: camera input is not a frame")
+        import cv2
+
         image = frame.image
         if image.ndim == 2:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
@@ -88,6 +90,8 @@ class ShadowEstimator(Estimator):
 
 def summarise(labels: np.ndarray, min_object_px: int) -> dict[str, float | int]:
     """Counts, fractions and the boxes of the largest objects of a CDnet label image."""
+    import cv2
+
     total = labels.size
     obj = labels == OBJECT
     values: dict[str, float | int] = {

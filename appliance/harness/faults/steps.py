@@ -36,6 +36,7 @@ class Step:
     name = ""
     lasts_s = 0.0
     log_words: tuple[str, ...] = ()  # log lines naming what this fault touches
+    problem = ""  # set by a step whose recovery failed in a way worth reporting
 
     def inject(self, run: FaultRun) -> None:
         raise NotImplementedError

@@ -121,6 +121,15 @@ class FaultRun:
         self.client_reads = self.client_failures = 0
         self.client_worst_s = 0.0
         self.error: BaseException | None = None
+        # the fault under way (set by _inject) and the record waiting for its log lines
+        self.step: Step | None = None
+        self.flags_before = self.injected_tick = self.log_from = 0
+        self.injected_at = self.injected_wall = 0.0
+        self.detected_at: float | None = None
+        self.undone = False
+        self.detection = self.recovery = ""
+        self.open_record: dict[str, Any] | None = None
+        self.blocks_check: tuple[bool, str] = (False, "registers not checked")
 
     # ---- what steps use
     def now(self) -> float:
@@ -309,7 +318,7 @@ class FaultRun:
         self.injected_tick = self.snapshot.tick
         self.undone = False
         self.detection = self.recovery = ""
-        self.detected_at: float | None = None
+        self.detected_at = None
         self.log_from = len(self.log_lines)
         log.info("fault suite: injecting %r", self.step.name)
         self.step.inject(self)
@@ -337,7 +346,7 @@ class FaultRun:
     def _collect_log(self) -> None:
         """The log lines of the fault that ended, up to the next injection: it is ok only when
         the log told of it."""
-        record, self.open_record = getattr(self, "open_record", None), None
+        record, self.open_record = self.open_record, None
         if record is None:
             return
         words = self.step.log_words
@@ -347,6 +356,7 @@ class FaultRun:
 
     def _finish(self, ok: bool) -> None:
         step = self.step
+        assert step is not None
         if not self.undone:
             step.undo(self)
             self.undone = True
@@ -360,7 +370,7 @@ class FaultRun:
             "how_detected": self.detection or "not detected",
             "register_evidence": {"fault_flags_before": self.flags_before,
                                   "detected": self.detection,
-                                  "recovered": self.recovery or getattr(step, "problem", "not recovered")},
+                                  "recovered": self.recovery or step.problem or "not recovered"},
             "log": [],  # filled by _collect_log when the next fault begins
             "published_before": sum(1 for tick, _ in self.published if tick < self.injected_tick),
             "ok": bool(ok and self.detection),
@@ -425,7 +435,7 @@ class FaultRun:
         missing = [key for key in self.published if key not in seen]
         doubled = sum(1 for count in seen.values() if count > 1)
         dropped = self.jsonl.dropped
-        blocks_ok, blocks = getattr(self, "blocks_check", (False, "registers not checked"))
+        blocks_ok, blocks = self.blocks_check
         ok = not torn and not bad and not missing and not doubled and not dropped and blocks_ok
         evidence = (f"{len(lines) - 1} lines, {bad} unparsable, torn tail: {torn}; "
                     f"{len(self.published)} published results, {len(missing)} missing, "
