@@ -37,6 +37,11 @@ class DeviceReadError(DriverError):
     """A device failed while reading, or delivered garbage; the supervisor reconnects."""
 
 
+class FrameSourceError(DriverError, ConfigError):
+    """Frames named by a folder, glob, manifest or video cannot be listed or read. The file://
+    camera treats it as a device that failed (and retries); offline commands as bad input."""
+
+
 class EndOfStream(DriverError):
     """A finite source (a recording) has no more samples."""
 

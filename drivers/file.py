@@ -4,28 +4,25 @@
     file:///data/site/*.png?manifest=/data/site/manifest.csv
     file:///data/site/clip.mp4?fps=25
 
-Timestamps come from an optional CSV manifest (``file,timestamp``: epoch seconds or ISO-8601
-with an offset; paths relative to the manifest), else from the clock when a frame is emitted.
+Timestamps come from an optional CSV manifest (``file,timestamp`` or ``file,time``: epoch
+seconds or ISO-8601 with an offset; paths relative to the manifest), else from the clock when a
+frame is emitted. Listing, manifests and image reading are ``drivers.frames``, shared with the
+offline commands.
 """
 
 from __future__ import annotations
 
-import csv
-import glob
-import os
-from datetime import datetime
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from appliance.errors import DeviceOpenError, DeviceReadError, EndOfStream
+from appliance.errors import DeviceReadError, EndOfStream
 from drivers.base import Camera
+from drivers.frames import is_video, list_images, open_video, read_image, read_manifest
 from drivers.pacing import Pacer
 from drivers.samples import Frame, Intrinsics
 from drivers.url import DeviceUrl, Option, boolean, positive_float
-
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm"}
 
 
 def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
@@ -35,63 +32,13 @@ def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
     return values  # type: ignore[return-value]
 
 
-def parse_time(text: str) -> float:
-    """Epoch seconds from a number or an ISO-8601 string with an offset (or ``Z``)."""
-    text = text.strip()
-    try:
-        return float(text)
-    except ValueError:
-        pass
-    stamp = datetime.fromisoformat(text.replace("Z", "+00:00"))
-    if stamp.tzinfo is None:
-        raise ValueError(f"time {text!r} has no UTC offset")
-    return stamp.timestamp()
-
-
-def read_manifest(path: Path) -> list[tuple[Path, float]]:
-    """Rows of a ``file,timestamp`` CSV; errors name the file and line."""
-    rows: list[tuple[Path, float]] = []
-    try:
-        handle = path.open(newline="", encoding="utf-8")
-    except OSError as exc:
-        raise DeviceOpenError(f"manifest {path}: {exc.strerror}") from exc
-    with handle:
-        reader = csv.reader(handle)
-        for line_no, row in enumerate(reader, start=1):
-            if not row or row[0].startswith("#"):
-                continue
-            if line_no == 1 and row[0].strip().lower() == "file":
-                continue
-            if len(row) < 2:
-                raise DeviceOpenError(f"manifest {path} line {line_no}: expected file,timestamp")
-            try:
-                stamp = parse_time(row[1])
-            except ValueError as exc:
-                raise DeviceOpenError(f"manifest {path} line {line_no}: {exc}") from exc
-            rows.append((path.parent / row[0].strip(), stamp))
-    if not rows:
-        raise DeviceOpenError(f"manifest {path}: no frames listed")
-    return rows
-
-
-def list_images(target: str) -> list[Path]:
-    """Images of a folder or a glob, in name order."""
-    if any(ch in target for ch in "*?["):
-        paths = [Path(p) for p in glob.glob(target)]
-    elif os.path.isdir(target):
-        paths = list(Path(target).iterdir())
-    else:
-        return []
-    return sorted(p for p in paths if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
-
-
 class FileCamera(Camera):
     """Recorded frames played back as a camera."""
 
     OPTIONS = {
         "fps": Option(positive_float, 10.0, "frames per second"),
         "loop": Option(boolean, False, "start again at the end instead of ending"),
-        "manifest": Option(str, "", "CSV file,timestamp giving frame order and times"),
+        "manifest": Option(str, "", "CSV file,timestamp (or file,time) giving frame order and times"),
         "intrinsics": Option(parse_intrinsics, None, "fx,fy,cx,cy in pixels"),
         "grey": Option(boolean, False, "deliver single-channel frames"),
     }
@@ -108,16 +55,11 @@ class FileCamera(Camera):
         target = self.url.target
         manifest = self.options["manifest"]
         if manifest:
-            self._items = [(p, t) for p, t in read_manifest(Path(manifest))]
-        elif os.path.isfile(target) and Path(target).suffix.lower() not in IMAGE_SUFFIXES:
-            video = cv2.VideoCapture(target)
-            if not video.isOpened():
-                raise DeviceOpenError(f"{target}: OpenCV cannot open this video")
-            self._video = video
+            self._items = [(row.path, row.epoch) for row in read_manifest(manifest)]
+        elif is_video(target):
+            self._video = open_video(target)
         else:
             self._items = [(p, None) for p in list_images(target)]
-            if not self._items:
-                raise DeviceOpenError(f"{target}: no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
 
     def _close(self) -> None:
         if self._video is not None:
@@ -156,10 +98,7 @@ class FileCamera(Camera):
             self._index = 0
         path, stamp = self._items[self._index]
         self._index += 1
-        flags = cv2.IMREAD_UNCHANGED if self.options["grey"] else cv2.IMREAD_COLOR
-        image = cv2.imread(str(path), flags)
-        if image is None:
-            raise DeviceReadError(f"{path}: not a readable image")
+        image = read_image(path, "unchanged" if self.options["grey"] else "colour")
         if image.dtype != "uint8":
             image = cv2.convertScaleAbs(image, alpha=255.0 / max(1, int(image.max())))
         return image, stamp, str(path)
