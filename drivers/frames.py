@@ -3,7 +3,8 @@
 A frame source is a folder of images (taken in name order), a glob pattern, one image file, a
 video file, or a CSV manifest ``file,timestamp`` (``file,time`` is accepted as the same header)
 giving the order and the time of each frame: epoch seconds or ISO-8601 with an offset or ``Z``,
-paths relative to the manifest. Every error is a FrameSourceError naming the file (and line).
+paths relative to the manifest. Every error is a FrameSourceError whose ``source`` names the file
+(or the option and path) and whose problem names the line where there is one.
 """
 
 from __future__ import annotations
@@ -57,22 +58,22 @@ def list_images(spec: str | Path, label: str = "") -> list[Path]:
     if glob.has_magic(text):
         folder = _fixed_part(Path(text))
         if not folder.is_dir():
-            raise FrameSourceError(f"{where}: folder {folder} does not exist")
+            raise FrameSourceError(f"folder {folder} does not exist", where)
         files = sorted(Path(p) for p in glob.glob(text) if is_image(Path(p)) and Path(p).is_file())
         if not files:
-            raise FrameSourceError(f"{where}: no images match the pattern")
+            raise FrameSourceError("no images match the pattern", where)
         return files
     path = Path(text)
     if path.is_dir():
         files = sorted(p for p in path.iterdir() if is_image(p) and p.is_file())
         if not files:
-            raise FrameSourceError(f"{where}: no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
+            raise FrameSourceError(f"no images ({', '.join(sorted(IMAGE_SUFFIXES))})", where)
         return files
     if path.is_file():
         if not is_image(path):
-            raise FrameSourceError(f"{where}: not an image file ({', '.join(sorted(IMAGE_SUFFIXES))})")
+            raise FrameSourceError(f"not an image file ({', '.join(sorted(IMAGE_SUFFIXES))})", where)
         return [path]
-    raise FrameSourceError(f"{where}: no such file or folder")
+    raise FrameSourceError("no such file or folder", where)
 
 
 def _fixed_part(pattern: Path) -> Path:
@@ -91,7 +92,7 @@ def read_image(path: Path | str, mode: ReadMode = "colour") -> np.ndarray:
     image = cv2.imread(str(path), READ_FLAGS[mode])
     if image is None:
         reason = "not a readable image" if path.is_file() else "no such file"
-        raise FrameSourceError(f"{path}: {reason}")
+        raise FrameSourceError(reason, str(path))
     return image
 
 
@@ -100,7 +101,7 @@ def open_video(spec: str | Path) -> cv2.VideoCapture:
     capture = cv2.VideoCapture(str(spec))
     if not capture.isOpened():
         capture.release()
-        raise FrameSourceError(f"{spec}: OpenCV cannot open this video")
+        raise FrameSourceError("OpenCV cannot open this video", str(spec))
     return capture
 
 
@@ -130,7 +131,7 @@ def _video_frames(spec: str | Path, mode: ReadMode) -> Iterator[Named]:
             yield f"{spec}:{index}", frame
             index += 1
         if index == 0:
-            raise FrameSourceError(f"{spec}: the video has no readable frames")
+            raise FrameSourceError("the video has no readable frames", str(spec))
     finally:
         capture.release()
 

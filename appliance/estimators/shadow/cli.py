@@ -16,16 +16,10 @@ from pathlib import Path
 from appliance.errors import FieldsenseError
 from appliance.estimators.shadow.classify import ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts, format_scores
-from appliance.estimators.shadow.frames import (
-    frame_number,
-    list_frames,
-    read_colour,
-    read_grey,
-    read_roi,
-    write_png,
-)
 from appliance.estimators.shadow.invariant import calibrate_angle, calibrate_angle_spread
+from appliance.estimators.shadow.labels import frame_number, read_roi, write_png
 from appliance.estimators.shadow.presets import PRESETS, parse_overrides, preset
+from drivers.frames import list_images, read_image
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,12 +56,12 @@ def main(args: argparse.Namespace) -> int:
 
 
 def segment_main(args: argparse.Namespace) -> int:
-    files = list_frames(args.frames)
+    files = list_images(args.frames, "--frames")
     segmenter = ShadowSegmenter(preset(args.preset, parse_overrides(args.set)))
     args.out.mkdir(parents=True, exist_ok=True)
     roi = None
     for path in files:
-        frame = read_colour(path)
+        frame = read_image(path)
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
         labels = segmenter.segment(frame)
@@ -79,8 +73,8 @@ def segment_main(args: argparse.Namespace) -> int:
 
 
 def evaluate_main(args: argparse.Namespace) -> int:
-    preds = {frame_number(p): p for p in list_frames(str(args.pred), "--pred")}
-    gts = {frame_number(p): p for p in list_frames(str(args.gt), "--gt")}
+    preds = {frame_number(p): p for p in list_images(args.pred, "--pred")}
+    gts = {frame_number(p): p for p in list_images(args.gt, "--gt")}
     numbers = sorted(n for n in gts if n is not None and n in preds)
     if args.range:
         first, last = args.range
@@ -89,10 +83,10 @@ def evaluate_main(args: argparse.Namespace) -> int:
         raise FieldsenseError(f"no frame numbers common to {args.pred} and {args.gt} in range")
     counts, roi = Counts(), None
     for n in numbers:
-        gt = read_grey(gts[n])
+        gt = read_image(gts[n], "grey")
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, gt.shape)
-        pred = read_grey(preds[n])
+        pred = read_image(preds[n], "grey")
         if pred.shape != gt.shape:
             raise FieldsenseError(f"{preds[n]}: {pred.shape[1]}x{pred.shape[0]} but {gts[n]} is "
                                   f"{gt.shape[1]}x{gt.shape[0]}")
@@ -103,8 +97,8 @@ def evaluate_main(args: argparse.Namespace) -> int:
 
 
 def calibrate_main(args: argparse.Namespace) -> int:
-    files = list_frames(args.frames)[:: max(1, args.every)]
-    frames = [read_colour(p) for p in files]
+    files = list_images(args.frames, "--frames")[:: max(1, args.every)]
+    frames = [read_image(p) for p in files]
     if len(frames) < 2:
         raise FieldsenseError(f"--frames {args.frames}: calibration needs at least two frames")
     if args.method == "spread":

@@ -24,8 +24,8 @@ import numpy as np
 from appliance.estimators.shadow.classify import ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts
 from appliance.estimators.shadow.foreground import ForegroundConfig, OpenCVShadowPeer
-from appliance.estimators.shadow.frames import list_frames, read_colour, read_grey
 from appliance.estimators.shadow.presets import preset
+from drivers.frames import list_images, read_image
 
 DEFAULT_CDNET = Path(__file__).resolve().parents[3].parent / "shared" / "datasets" / "cdnet-busStation"
 METHODS = ("mog2-peer", "knn-peer", "javed", "enhanced", "best")
@@ -68,7 +68,7 @@ def run_clip(frames: list[Path], truth: dict[int, Path], roi: np.ndarray | None,
     seconds = dict.fromkeys(methods, 0.0)
     roi_sized = roi
     for number, path in enumerate(frames, start=1):
-        frame = read_colour(path)
+        frame = read_image(path)
         native = frame.shape[1::-1]
         if size is not None and size != native:
             frame = cv2.resize(frame, size, interpolation=cv2.INTER_LINEAR)
@@ -77,7 +77,7 @@ def run_clip(frames: list[Path], truth: dict[int, Path], roi: np.ndarray | None,
                                    interpolation=cv2.INTER_NEAREST) > 0
         gt = None
         if number in scored and number in truth:
-            gt = read_grey(truth[number])
+            gt = read_image(truth[number], "grey")
             if gt.shape != frame.shape[:2]:
                 gt = cv2.resize(gt, frame.shape[1::-1], interpolation=cv2.INTER_NEAREST)
         for name, runner in runners.items():
@@ -97,13 +97,13 @@ def run_clip(frames: list[Path], truth: dict[int, Path], roi: np.ndarray | None,
 
 
 def cdnet_clip(folder: Path, max_frames: int) -> tuple[list[Path], dict[int, Path], np.ndarray | None, range]:
-    frames = list_frames(str(folder / "input"))
+    frames = list_images(folder / "input")
     if max_frames:
         frames = frames[:max_frames]
-    truth = {int(p.stem[2:]): p for p in list_frames(str(folder / "groundtruth"))}
+    truth = {int(p.stem[2:]): p for p in list_images(folder / "groundtruth")}
     first, last = (int(v) for v in (folder / "temporalROI.txt").read_text().split()[:2])
     roi_path = folder / "ROI.bmp"
-    roi = read_grey(roi_path) > 0 if roi_path.exists() else None
+    roi = read_image(roi_path, "grey") > 0 if roi_path.exists() else None
     return frames, truth, roi, range(first, last + 1)
 
 
