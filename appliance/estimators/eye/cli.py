@@ -17,9 +17,10 @@ import numpy as np
 
 from appliance.errors import ConfigError, OutputError
 from appliance.estimators.eye.detect import Detection
-from appliance.estimators.eye.frames import crop, parse_roi, read_frames
+from appliance.estimators.eye.region import crop, parse_roi
 from appliance.estimators.eye.template import ShapePrior
 from appliance.estimators.eye.tracker import METHODS, make_tracker
+from drivers.frames import read_frames
 
 COLUMNS = ("file", "found", "cx", "cy", "axis1", "axis2", "angle_deg", "confidence")
 
@@ -87,7 +88,7 @@ def track_main(args: argparse.Namespace) -> int:
     with handle:
         writer = csv.DictWriter(handle, COLUMNS)
         writer.writeheader()
-        for name, image in read_frames(args.frames):
+        for name, image in read_frames(args.frames, "grey", "--frames"):
             detection = tracker.track(crop(image, roi, name))
             writer.writerow(row(name, detection, offset))
             count += 1
@@ -102,7 +103,7 @@ def learn_main(args: argparse.Namespace) -> int:
     roi = parse_roi(args.roi)
     tracker = make_tracker("dt")
     axes = []
-    for name, image in read_frames(args.frames):
+    for name, image in read_frames(args.frames, "grey", "--frames"):
         detection = tracker.track(crop(image, roi, name))
         if detection.found and detection.ellipse is not None:
             axes.append((detection.ellipse.a, detection.ellipse.b))

@@ -1,6 +1,6 @@
 """Eye regions: from a face camera, OpenCV's Haar cascades (face, then eyes in its upper half),
 tracked between frames by searching near the last region first and smoothing the box; from an
-eye camera, the whole frame is the eye region.
+eye camera, the whole frame is the eye region, or the box ``x,y,w,h`` the user gives.
 
 OpenCV's pip wheels of the 4.x line ship the cascades under ``cv2.data.haarcascades`` (else the
 Debian ``opencv-data`` folder is used). OpenCV 5 dropped ``CascadeClassifier`` altogether: there
@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from appliance.errors import EstimatorError
+from appliance.errors import ConfigError, EstimatorError
 
 FACE = "haarcascade_frontalface_default.xml"
 EYE = "haarcascade_eye.xml"
@@ -108,3 +108,25 @@ def _grow(box: Box, margin: float, shape: tuple[int, ...]) -> Box:
     x0, y0 = max(0, x - dx), max(0, y - dy)
     x1, y1 = min(shape[1], x + w + dx), min(shape[0], y + h + dy)
     return x0, y0, x1 - x0, y1 - y0
+
+
+def parse_roi(text: str | None) -> Box | None:
+    """``x,y,w,h`` in pixels of the input image."""
+    if text is None:
+        return None
+    try:
+        x, y, w, h = (int(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--roi {text!r}: expected four integers x,y,w,h") from None
+    if w < 8 or h < 8 or x < 0 or y < 0:
+        raise ConfigError(f"--roi {text!r}: needs x, y >= 0 and w, h >= 8")
+    return x, y, w, h
+
+
+def crop(image: np.ndarray, roi: Box | None, name: str) -> np.ndarray:
+    if roi is None:
+        return image
+    x, y, w, h = roi
+    if x + w > image.shape[1] or y + h > image.shape[0]:
+        raise ConfigError(f"--roi {x},{y},{w},{h} is outside {name} ({image.shape[1]}x{image.shape[0]})")
+    return image[y:y + h, x:x + w]

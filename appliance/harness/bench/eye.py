@@ -22,6 +22,7 @@ import numpy as np
 from appliance.estimators.eye.detect import Detection
 from appliance.estimators.eye.ellipse import Ellipse
 from appliance.estimators.eye.tracker import METHODS, make_tracker
+from drivers.frames import read_image
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_INP = REPO.parent / "shared" / "datasets" / "eye-inp"
@@ -49,7 +50,7 @@ def real_frames(folder: Path, limit: int = 0) -> list[Frame]:
         rows = rows[:limit]
     frames = []
     for r in rows:
-        image = cv2.imread(str(folder / r["image"]), cv2.IMREAD_GRAYSCALE)
+        image = read_image(folder / r["image"], "grey")
         frames.append((r["image"], image, (float(r["cx"]), float(r["cy"]))))
     return frames
 
