@@ -15,15 +15,13 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from appliance.errors import ConfigError, OutputError
 from appliance.estimators.egomotion import kitti
 from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
 from appliance.estimators.egomotion.rig import StereoRig
-
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".pgm", ".tif", ".tiff")
+from drivers.frames import list_images, read_image
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,25 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def image_pairs(left: Path, right: Path) -> list[tuple[Path, Path]]:
-    """Sorted image pairs of two folders; the folders must hold the same number of images."""
-    lists = []
-    for folder in (left, right):
-        if not folder.is_dir():
-            raise ConfigError(f"image folder {folder}: not a directory")
-        lists.append(sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES))
-    if not lists[0]:
-        raise ConfigError(f"image folder {left}: no images ({', '.join(IMAGE_SUFFIXES)})")
+    """Image pairs of two folders in name order; the folders must hold the same number of images."""
+    lists = [list_images(left, "--left"), list_images(right, "--right")]
     if len(lists[0]) != len(lists[1]):
         raise ConfigError(f"image folders {left} and {right}: {len(lists[0])} left but "
                           f"{len(lists[1])} right images")
     return list(zip(*lists, strict=True))
-
-
-def read_grey(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if image is None:
-        raise ConfigError(f"image {path}: cannot be read as an image")
-    return image
 
 
 def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: OdometryParams) -> Iterator:
@@ -69,7 +54,7 @@ def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: Odometr
     odometry = StereoOdometry(rig, params)
     shape = None
     for left_path, right_path in pairs:
-        left, right = read_grey(left_path), read_grey(right_path)
+        left, right = read_image(left_path, "grey"), read_image(right_path, "grey")
         if shape is None:
             shape = left.shape
         if left.shape != shape or right.shape != shape:

@@ -15,11 +15,12 @@ import cv2
 import numpy as np
 
 from appliance.estimators.egomotion import features, kitti, robust, solver, twist
-from appliance.estimators.egomotion.cli import image_pairs, read_grey
+from appliance.estimators.egomotion.cli import image_pairs
 from appliance.estimators.egomotion.features import FeatureParams
 from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
 from appliance.estimators.egomotion.rig import StereoRig
 from appliance.estimators.egomotion.robust import RansacParams
+from drivers.frames import read_image
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_KITTI = REPO.parent / "shared" / "datasets" / "kitti-06-excerpt"
@@ -164,7 +165,7 @@ def kitti_case(folder: Path) -> tuple[StereoRig, Pairs, np.ndarray]:
 
     def pairs() -> Iterator[tuple[np.ndarray, np.ndarray]]:
         for left, right in files:
-            yield read_grey(left), read_grey(right)
+            yield read_image(left, "grey"), read_image(right, "grey")
 
     return rig, pairs, gt
 
