@@ -23,8 +23,8 @@ from simulator.tracker import SimTracker
 
 
 def _iso_start(text: str) -> str:
-    """``text`` when it is an ISO-8601 time with an offset (ValueError otherwise)."""
-    from appliance.estimators.illumination.scene import parse_time
+    """``text`` when it is a time: ISO-8601 with an offset, or epoch seconds (ValueError otherwise)."""
+    from drivers.frames import parse_time
 
     parse_time(text)
     return text

@@ -25,8 +25,9 @@ import trimesh
 from appliance.errors import SimulatorError
 from appliance.estimators.illumination.geometry import RAY_OFFSET_M, SceneGeometry, pixel_rays
 from appliance.estimators.illumination.interreflection import BounceOperator
-from appliance.estimators.illumination.scene import Camera, Response, Scene, Surface, look_at, parse_time
+from appliance.estimators.illumination.scene import Camera, Response, Scene, Surface, look_at
 from appliance.estimators.illumination.sun import Site, solar_position, sun_vector
+from drivers.frames import parse_time
 from drivers.samples import Intrinsics
 from simulator.scenario import Scenario, load_scenario
 

@@ -9,8 +9,8 @@ import sys
 import time
 
 from appliance.cli import setup_logging
-from appliance.estimators.illumination.scene import parse_time
 from appliance.harness.soak.run import Window, soak_figures
+from drivers.frames import parse_time
 
 SOAK_START = "2026-06-21T02:00:00Z"
 

@@ -2,7 +2,8 @@ import csv
 
 import numpy as np
 
-from appliance.estimators.illumination.scene import load_scene, read_manifest
+from appliance.estimators.illumination.scene import load_scene
+from drivers.frames import read_manifest
 from simulator.scenario import load_scenario, scene_class
 
 

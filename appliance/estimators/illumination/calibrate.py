@@ -16,11 +16,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from appliance.errors import ConfigError
+from appliance.errors import ConfigError, FrameSourceError
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.samples import Observations, observe
-from appliance.estimators.illumination.scene import Response, Scene, load_scene, read_manifest
+from appliance.estimators.illumination.scene import Response, Scene, load_scene
 from appliance.estimators.illumination.solve import single_threaded_blas, solve_known
+from drivers.frames import read_image, read_manifest
 
 FORMAT = "fieldsense.illumination.calibration"
 VERSION = 1
@@ -225,10 +226,10 @@ def camera_response(exposures: Path) -> np.ndarray:
             seconds = float(row[1])
         except (IndexError, ValueError):
             raise ConfigError(f"line {number}: expected file,exposure_s", str(exposures)) from None
-        image = cv2.imread(str(exposures.parent / row[0].strip()), cv2.IMREAD_COLOR)
-        if image is None:
-            raise ConfigError(f"line {number}: cannot read image {row[0]}", str(exposures))
-        images.append(image)
+        try:
+            images.append(read_image(exposures.parent / row[0].strip()))
+        except FrameSourceError as exc:
+            raise ConfigError(f"line {number}: {exc}", str(exposures)) from exc
         times.append(seconds)
     if len(images) < 2:
         raise ConfigError("an exposure series needs at least two images", str(exposures))
@@ -255,8 +256,6 @@ def _known_light(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def run_calibration(args: argparse.Namespace) -> int:
-    from appliance.estimators.illumination.cli import read_image
-
     scene = load_scene(args.scene)
     response_name = None
     if args.exposures:

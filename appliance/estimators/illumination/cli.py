@@ -13,12 +13,9 @@ import os
 import tempfile
 from pathlib import Path
 
-import cv2
-import numpy as np
-
-from appliance.errors import ConfigError
 from appliance.estimators.illumination.pipeline import Illumination
-from appliance.estimators.illumination.scene import load_scene, read_manifest
+from appliance.estimators.illumination.scene import load_scene
+from drivers.frames import read_image, read_manifest
 
 COLUMNS = ["file", "time", "mode", "sun_azimuth_deg", "sun_elevation_deg", "direct_r", "direct_g", "direct_b",
            "ambient_r", "ambient_g", "ambient_b", "rms_residual", "n_lit", "n_shadow", "status"]
@@ -48,7 +45,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", required=True, type=Path, help="scene.toml")
-    parser.add_argument("--frames", required=True, type=Path, help="manifest CSV file,time")
+    parser.add_argument("--frames", required=True, type=Path,
+                        help="manifest CSV file,time (or file,timestamp)")
     parser.add_argument("--samples", type=int, default=300, help="sample pixels")
     parser.add_argument("--seed", type=int, default=0, help="sample selection seed")
     parser.add_argument("--no-interreflection", action="store_true", help="two-term model only")
@@ -56,13 +54,6 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     return int(args.run(args) or 0)
-
-
-def read_image(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ConfigError(f"cannot read image {path}", str(path))
-    return image
 
 
 def write_atomically(path: Path, text: str) -> None:

@@ -1,12 +1,11 @@
-"""Scene files (``scene.toml``), camera responses and frame manifests, with errors naming the key
-or line. The format is fixed by issue 4; see ``docs/illumination.md``."""
+"""Scene files (``scene.toml``) and camera responses, with errors naming the key or line. The
+format is fixed by issue 4; see ``docs/illumination.md``. Frame manifests are read by
+``drivers.frames.read_manifest``."""
 
 from __future__ import annotations
 
-import csv
 import tomllib
 from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -254,40 +253,3 @@ def load_scene(path: Path | str) -> Scene:
         return Scene(path, offset, camera, _site(raw.get("site")), surfaces)
     except ValueError as exc:
         raise ConfigError(str(exc), str(path)) from None
-
-
-def parse_time(text: str) -> float:
-    """Epoch seconds from ISO-8601 with an offset or ``Z``."""
-    stamp = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
-    if stamp.tzinfo is None:
-        raise ValueError(f"time {text!r} has no UTC offset (add +hh:mm or Z)")
-    return stamp.timestamp()
-
-
-def read_manifest(path: Path | str) -> list[tuple[Path, str, float]]:
-    """Rows (image path, time text, epoch s) of a ``file,time`` CSV; errors name the line."""
-    path = Path(path)
-    try:
-        text = path.read_text("utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", str(path)) from exc
-    rows = []
-    lines = list(csv.reader(text.splitlines()))
-    if not lines or [c.strip().lower() for c in lines[0][:2]] != ["file", "time"]:
-        raise ConfigError("line 1: expected the header file,time", str(path))
-    for number, row in enumerate(lines[1:], start=2):
-        if not row or row[0].startswith("#"):
-            continue
-        if len(row) < 2:
-            raise ConfigError(f"line {number}: expected file,time", str(path))
-        try:
-            stamp = parse_time(row[1])
-        except ValueError as exc:
-            raise ConfigError(f"line {number}: {exc}", str(path)) from None
-        image = path.parent / row[0].strip()
-        if not image.is_file():
-            raise ConfigError(f"line {number}: {image} does not exist", str(path))
-        rows.append((image, row[1].strip(), stamp))
-    if not rows:
-        raise ConfigError("no frames listed", str(path))
-    return rows

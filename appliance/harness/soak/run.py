@@ -31,9 +31,9 @@ from appliance import config as config_module
 from appliance.clock import SimClock
 from appliance.config import Config
 from appliance.daemon import Appliance
-from appliance.estimators.illumination.scene import parse_time
 from appliance.harness.soak.check import RegisterCheck
 from appliance.snapshot import Snapshot
+from drivers.frames import parse_time
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
 WORKDIR = "{workdir}"  # placeholder in soak.toml: a temporary folder the soak fills in

@@ -36,7 +36,7 @@ def frames(sequence: Path) -> list:
     """(BGR image, epoch s, truth row) of every frame of the sequence."""
     import cv2
 
-    from appliance.estimators.illumination.scene import read_manifest
+    from drivers.frames import read_manifest
 
     manifest = read_manifest(sequence / "manifest.csv")
     return [(cv2.imread(str(p)), epoch, truth)

@@ -44,3 +44,23 @@ def test_bad_scene_gives_exit_code_and_key(sequence, tmp_path, capsys):
                  "--out", str(tmp_path / "x.csv")])
     assert code == 2
     assert "camera.fz" in capsys.readouterr().err
+
+
+def test_estimate_reads_a_manifest_with_the_drivers_header(sequence, tmp_path):
+    """One manifest format: ``file,timestamp`` (the file:// driver's name) works like ``file,time``."""
+    lines = (sequence / "manifest.csv").read_text().splitlines()
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("\n".join(["file,timestamp", f"{sequence}/{lines[1]}"]) + "\n")
+    out = tmp_path / "light.csv"
+    assert main(["illumination", "estimate", "--scene", str(sequence / "scene.toml"), "--frames",
+                 str(manifest), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert [r["time"] for r in rows] == [lines[1].split(",")[1]]
+
+
+def test_missing_manifest_is_named(sequence, tmp_path, capsys):
+    code = main(["illumination", "estimate", "--scene", str(sequence / "scene.toml"), "--frames",
+                 str(tmp_path / "none.csv"), "--out", str(tmp_path / "x.csv")])
+    assert code == 2
+    assert "none.csv" in (err := capsys.readouterr().err) and "cannot read" in err
+    assert not (tmp_path / "x.csv").exists()

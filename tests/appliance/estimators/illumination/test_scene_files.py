@@ -4,7 +4,7 @@ import pytest
 import trimesh
 
 from appliance.errors import ConfigError
-from appliance.estimators.illumination.scene import load_scene, read_manifest
+from appliance.estimators.illumination.scene import load_scene
 
 GOOD = """
 north_offset_deg = 0.0
@@ -69,23 +69,3 @@ def test_bad_scene_names_the_key(folder, change, key):
 def test_not_toml_names_the_file(folder):
     with pytest.raises(ConfigError, match=r"scene\.toml: not valid TOML"):
         load_scene(_write(folder, "camera = [\n"))
-
-
-def test_manifest_errors_name_the_line(tmp_path):
-    (tmp_path / "a.png").write_bytes(b"")
-    manifest = tmp_path / "manifest.csv"
-    manifest.write_text("file,time\na.png,2026-06-21T10:00:00Z\na.png,2026-06-21T10:00:00\n")
-    with pytest.raises(ConfigError, match=r"line 3: .*no UTC offset"):
-        read_manifest(manifest)
-    manifest.write_text("file,time\na.png,2026-06-21T10:00:00+02:00\nb.png,2026-06-21T10:00:00Z\n")
-    with pytest.raises(ConfigError, match=r"line 3: .*b\.png does not exist"):
-        read_manifest(manifest)
-    manifest.write_text("name,stamp\n")
-    with pytest.raises(ConfigError, match=r"line 1: expected the header file,time"):
-        read_manifest(manifest)
-    manifest.write_text("file,time\na.png,yesterday\n")
-    with pytest.raises(ConfigError, match="line 2"):
-        read_manifest(manifest)
-    manifest.write_text("file,time\na.png,2026-06-21T08:00:00Z\n")
-    rows = read_manifest(manifest)
-    assert rows[0][2] == pytest.approx(1782028800.0)
