@@ -53,17 +53,7 @@ def list_images(spec: str | Path, label: str = "") -> list[Path]:
     """Image files of a folder, a glob pattern or one image file, in path (name) order.
 
     ``label`` (an option name such as ``--frames``) leads each error message."""
-    text = str(spec)
-    where = _where(spec, label)
-    if glob.has_magic(text):
-        folder = _fixed_part(Path(text))
-        if not folder.is_dir():
-            raise FrameSourceError(f"folder {folder} does not exist", where)
-        files = sorted(Path(p) for p in glob.glob(text) if is_image(Path(p)) and Path(p).is_file())
-        if not files:
-            raise FrameSourceError("no images match the pattern", where)
-        return files
-    path = Path(text)
+    path, where = Path(spec), _where(spec, label)
     if path.is_dir():
         files = sorted(p for p in path.iterdir() if is_image(p) and p.is_file())
         if not files:
@@ -73,14 +63,30 @@ def list_images(spec: str | Path, label: str = "") -> list[Path]:
         if not is_image(path):
             raise FrameSourceError(f"not an image file ({', '.join(sorted(IMAGE_SUFFIXES))})", where)
         return [path]
-    raise FrameSourceError("no such file or folder", where)
+    if not _has_wildcard(str(spec)):
+        raise FrameSourceError("no such file or folder", where)
+    return _matching_images(path, where)
+
+
+def _matching_images(pattern: Path, where: str) -> list[Path]:
+    folder = _fixed_part(pattern)
+    if not folder.is_dir():
+        raise FrameSourceError(f"folder {folder} does not exist", where)
+    files = sorted(Path(p) for p in glob.glob(str(pattern)) if is_image(Path(p)) and Path(p).is_file())
+    if not files:
+        raise FrameSourceError("no images match the pattern", where)
+    return files
+
+
+def _has_wildcard(text: str) -> bool:
+    return any(ch in text for ch in "*?[")
 
 
 def _fixed_part(pattern: Path) -> Path:
     """The leading folders of a glob pattern that hold no wildcard."""
     parts = []
     for part in pattern.parent.parts:
-        if glob.has_magic(part):
+        if _has_wildcard(part):
             break
         parts.append(part)
     return Path(*parts) if parts else Path(".")

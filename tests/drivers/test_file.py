@@ -235,3 +235,10 @@ def test_read_frames_of_images_and_of_a_video(tmp_path):
     (tmp_path / "notes.txt").write_text("not a video")
     with pytest.raises(FrameSourceError, match=r"notes\.txt: OpenCV cannot open this video"):
         list(read_frames(tmp_path / "notes.txt"))
+
+
+def test_a_folder_whose_name_looks_like_a_pattern_is_a_folder(tmp_path):
+    from drivers.frames import list_images
+
+    paths = write_frames(tmp_path / "run[1]", 2)
+    assert list_images(tmp_path / "run[1]") == paths
