@@ -96,8 +96,8 @@ class EyeEstimator(Estimator):
         frame = inputs["camera"]
         if not isinstance(frame, Frame):
             raise EstimatorError(f"{self.context.name}: camera input is not a frame")
-        from appliance.estimators.eye.region import crop
         from appliance.estimators.eye.image import to_grey
+        from appliance.estimators.eye.region import crop
 
         grey = to_grey(frame.image)
         offset = (0, 0)
