@@ -32,8 +32,9 @@ OUTPUTS: dict[str, tuple[str, str, str]] = {
 }
 
 
-# where an estimator's step runs: in the tick, or in its own thread so a slow step never
-# blocks the tick (its result is published at the first tick after it finishes)
+# where an estimator's step runs (appliance/workers.py): in the tick, or in its own thread (and
+# for "process" a child process) so a slow step never blocks the tick (its result is published
+# at the first tick after it finishes). An estimator's default_worker applies when none is given.
 WORKERS = ("inline", "thread", "process")
 
 
@@ -196,7 +197,7 @@ def _estimators(
         if not isinstance(enabled, bool):
             problems.append(f"{path}.enabled: {enabled!r} is not true or false")
         rate, divisor = _rate(table.pop("rate_hz", loop_rate), loop_rate, path, problems)
-        worker = table.pop("worker", "inline")
+        worker = table.pop("worker", cls.default_worker)
         if worker not in WORKERS:
             problems.append(f"{path}.worker: {worker!r} is not one of {', '.join(WORKERS)}")
         wiring = {}

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-from threadpoolctl import threadpool_limits
-
+from appliance.blas import one_blas_thread
 from appliance.clock import Clock, RealClock
 from appliance.config import Config, output_class
 from appliance.errors import FieldsenseError
@@ -85,16 +83,12 @@ class Appliance:
                 context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
                 estimator: Estimator = cls(spec.params, context)
                 runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
-                                         enabled=spec.enabled)
+                                         enabled=spec.enabled, worker_kind=spec.worker)
                 runners.append(runner)
-                if spec.worker in ("thread", "process"):
-                    runner.worker = ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{name}")
-                if spec.worker == "process":  # the thread only hands the step to a child process
-                    from appliance.workers import run_in_process
-
-                    run_in_process(estimator)
+                runner.worker.start()
         except BaseException:  # a later estimator failed: stop the ones built (worker processes)
             for runner in runners:
+                _quietly(runner.worker.close, f"worker of estimator {runner.name}")
                 _quietly(runner.estimator.close, f"estimator {runner.name}")
             raise
         return runners
@@ -122,14 +116,15 @@ class Appliance:
         self.loop.stop()
 
     def command(self, name: str, estimator: str, value: int) -> None:
-        """Operator commands: ``enable`` (value 1/0) or one the estimator knows."""
+        """Operator commands: ``enable`` (value 1/0) or one the estimator declares (run by its
+        worker: now, or after the step under way)."""
         if estimator not in self.info.estimators:
             raise FieldsenseError(f"no estimator {estimator!r}")
         if name == "enable":
             self.loop.set_enabled(estimator, bool(value))
             return
         runner = next(r for r in self.loop.runners if r.name == estimator)
-        runner.estimator.command(name, value)
+        runner.worker.command(name, value)
 
     def close(self) -> None:
         """Stop outputs, estimators and devices; safe to call twice."""
@@ -151,13 +146,6 @@ class Appliance:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
-
-
-def one_blas_thread() -> None:
-    """BLAS single-threaded for the whole process: the appliance spreads its work over device
-    threads, estimator workers and processes itself, and BLAS threads on top only oversubscribe
-    the cores (OpenBLAS's idle threads spin: a third of a core on the built-in site)."""
-    threadpool_limits(limits=1, user_api="blas")
 
 
 def _quietly(action: Callable[[], None], what: str) -> None:

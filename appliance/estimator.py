@@ -2,7 +2,9 @@
 
 An estimator declares its inputs (role -> device kind), its outputs (name, unit, type, valid
 range: the Modbus register map is built from these) and parameters (a frozen dataclass). The
-public ``step`` lives here; an estimator fills in ``_estimate``.
+public ``step`` lives here; an estimator fills in ``_estimate``. Estimators start no threads of
+their own: the loop's worker (``appliance/workers.py``) decides where steps run, and never runs a
+command while a step is under way.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from __future__ import annotations
 import importlib
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, ClassVar
@@ -119,6 +121,7 @@ class Estimator(ABC):
     Params: ClassVar[type] = NoParams
     needs_fresh_input: ClassVar[bool] = True
     stale_after_s: ClassVar[float] = 2.0
+    default_worker: ClassVar[str] = "inline"  # when the config names none (config.WORKERS)
 
     def __init__(self, params: Any, context: EstimatorContext) -> None:
         self.params = params
@@ -127,8 +130,11 @@ class Estimator(ABC):
         self._last_result: Result | None = None
         self._last_fresh: float | None = None
 
-    def step(self, inputs: Mapping[str, Sample | None], now: float) -> Result | None:
-        """Run once on the latest ``inputs`` (role -> sample) at loop time ``now`` (s)."""
+    def step(self, inputs: Mapping[str, Sample | None], now: float,
+             estimate: Callable[[Mapping[str, Sample | None], float], Result] | None = None,
+             ) -> Result | None:
+        """Run once on the latest ``inputs`` (role -> sample) at loop time ``now`` (s).
+        ``estimate`` stands in for ``_estimate`` (a process worker's, which runs it in a child)."""
         missing = [role for role in self.inputs if inputs.get(role) is None]
         if missing:
             return self._idle(Status.NO_DATA, f"waiting for {', '.join(missing)}", now)
@@ -136,7 +142,7 @@ class Estimator(ABC):
         if self.needs_fresh_input and self.inputs and sequences == self._last_sequences:
             return self._idle(Status.STALE, "inputs stopped", now)
         self._last_sequences = sequences
-        result = self._estimate(inputs, now)
+        result = (estimate or self._estimate)(inputs, now)
         self._check(result)
         if result.data_time is None:
             stamps = [inputs[role].timestamp for role in self.inputs]  # type: ignore[union-attr]

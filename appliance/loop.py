@@ -3,7 +3,8 @@
 Ticks run on absolute deadlines (``due += period``) of an injectable clock. Each estimator runs
 every ``divisor`` ticks on the latest sample of each device it reads. A tick that overruns its
 deadline makes the loop skip the ticks it missed (counted) instead of drifting; an estimator
-that raises is logged, counted and reported, and the loop goes on.
+that raises is logged, counted and reported, and the loop goes on. Where a step runs (in the
+tick, a thread, a child process) is its runner's ``Worker`` (``appliance/workers.py``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import math
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +23,7 @@ from appliance.clock import Clock, SimClock
 from appliance.estimator import Estimator, Result, Status
 from appliance.outputs.base import Output
 from appliance.snapshot import ApplianceState, EstimatorStats, Snapshot, SystemStatus
+from appliance.workers import Worker
 from drivers.base import Device, DeviceState
 from drivers.samples import Sample
 
@@ -37,13 +39,15 @@ def percentile(values: Iterable[float], q: float) -> float:
 
 @dataclass
 class EstimatorRunner:
-    """One estimator instance in the loop, with its wiring and latency figures (seconds)."""
+    """One estimator instance in the loop, with its wiring, its worker (built from
+    ``worker_kind``: "inline", "thread" or "process") and latency figures (seconds)."""
 
     name: str
     estimator: Estimator
     divisor: int
     wiring: Mapping[str, str]
     enabled: bool = True
+    worker_kind: str = "inline"
     runs: int = 0
     errors: int = 0
     last_error: str = ""
@@ -51,11 +55,14 @@ class EstimatorRunner:
     latencies: deque[float] = field(default_factory=lambda: deque(maxlen=WINDOW))
     total_time: float = 0.0
     last_result: Result | None = None
-    worker: ThreadPoolExecutor | None = None  # None: runs inline in the tick
-    pending: Future[Result | None] | None = None
+    worker: Worker = field(init=False, repr=False)
+    pending: Future[Result | None] | None = None  # the step under way in the worker's thread
     busy_skips: int = 0  # due while its worker was still busy with the previous data
     _p99: float = 0.0
     _p99_runs: int = -1
+
+    def __post_init__(self) -> None:
+        self.worker = Worker(self.estimator, self.worker_kind)
 
     def stats(self) -> EstimatorStats:
         """Figures in ms; the p99 is refreshed every 16 runs (it costs a sort)."""
@@ -183,22 +190,23 @@ class Loop:
     def close(self) -> None:
         """Stop estimator workers (waiting for a step under way); safe to call twice."""
         for runner in self.runners:
-            if runner.worker is not None:
-                runner.worker.shutdown(wait=True, cancel_futures=True)
-                runner.worker = None
+            runner.worker.close()
 
     def _service(self, runner: EstimatorRunner) -> Result | None:
-        """Collect a finished worker result and start the estimator when it is due."""
+        """Collect a finished worker result, run commands queued during it, and start the
+        estimator when it is due."""
         result = None
         if runner.pending is not None and runner.pending.done():
             result = runner.pending.result()
             runner.pending = None
+        if runner.pending is None:
+            runner.worker.flush()
         if self.slot < runner.next_slot or not runner.enabled:
             return result
         runner.next_slot = (self.slot // runner.divisor + 1) * runner.divisor
         inputs = {role: self.devices[dev].sample_for(runner.name)
                   for role, dev in runner.wiring.items()}
-        if runner.worker is None:
+        if runner.worker.kind == "inline":
             return self._execute(runner, inputs, self.clock.now())
         if runner.pending is None:
             runner.pending = runner.worker.submit(self._execute, runner, inputs, self.clock.now())
@@ -210,7 +218,7 @@ class Loop:
                  t0: float) -> Result | None:
         """One step with its error handling and latency figures (inline or in the worker)."""
         try:
-            result = runner.estimator.step(inputs, t0)
+            result = runner.worker.step(inputs, t0)
         except Exception as exc:
             runner.errors += 1
             runner.last_error = f"{type(exc).__name__}: {exc}"

@@ -1,10 +1,16 @@
-"""``worker = "process"``: an estimator whose steps run in a child process of their own.
+"""Where an estimator's steps and commands run: the loop's one worker mechanism.
 
-A thread worker keeps a slow step off the tick, but an estimator that spends its time in Python
-(the eye's template fits: BFGS over scipy splines, GIL held throughout) still takes the GIL from
-the tick and from the device threads. In a process it has an interpreter of its own. The loop
-treats it like a thread worker (a one-thread executor runs the step); that thread only sends
-the inputs to the child and waits on the socket, which releases the GIL.
+``worker = "inline"`` runs each step in the tick. ``"thread"`` runs it in a thread of the
+estimator's own: the tick hands over the inputs and takes the result at the first tick after
+the step finishes, so a slow step never holds up the tick. ``"process"`` is a thread worker
+whose ``_estimate`` and ``command`` run in a child process: an estimator that spends its time in
+Python (the eye's template fits: BFGS over scipy splines, GIL held throughout) has an
+interpreter of its own there, and the thread only waits on the socket, which releases the GIL.
+Estimators start no threads of their own.
+
+A step and a command never overlap, whichever thread sends the command (the bridge runs them in
+the loop thread, a test from its own): a command sent while a step is under way waits in a
+queue and runs before the next step, or at the next tick if the worker is idle by then.
 
 The child is a fresh interpreter (``python -m appliance.workers FD``: forking a process with
 running threads is unsafe, and multiprocessing's spawn would leave its resource tracker process
@@ -26,15 +32,19 @@ import socket
 import subprocess
 import sys
 import threading
-from collections.abc import Mapping
+from collections import deque
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from multiprocessing.connection import Connection
-from typing import Any
+from typing import Any, TypeVar
 
+from appliance.blas import one_blas_thread
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, Result
 from drivers.samples import Sample
 
 log = logging.getLogger("fieldsense.workers")
+KINDS = ("inline", "thread", "process")
 START_TIMEOUT_S = 120.0  # importing and building the estimator in a fresh interpreter
 STEP_TIMEOUT_S = 60.0  # a step that takes longer than this is a hung child
 CLOSE_TIMEOUT_S = 5.0
@@ -44,7 +54,6 @@ def _serve(conn: Connection) -> None:
     """The child: receive (type name, params, instance name, site, rate), build the estimator,
     then answer ("estimate", inputs, now) and ("command", name, value) until ("close",)."""
     from appliance.clock import RealClock
-    from appliance.daemon import one_blas_thread
     from appliance.estimator import estimator_class
 
     one_blas_thread()
@@ -75,7 +84,102 @@ def _serve(conn: Connection) -> None:
         estimator.close()
 
 
-LIVE: dict[str, int] = {}  # instance name -> pid of its live worker process (for CPU figures)
+T = TypeVar("T")
+
+
+class Worker:
+    """Runs one estimator's steps and operator commands, one at a time, as ``kind`` (KINDS) says."""
+
+    def __init__(self, estimator: Estimator, kind: str = "inline") -> None:
+        if kind not in KINDS:
+            raise ValueError(f"worker kind {kind!r} is not one of {', '.join(KINDS)}")
+        self.estimator = estimator
+        self.kind = kind
+        self.name = estimator.context.name
+        self._lock = threading.Lock()  # held by the step or the command under way
+        self._queued: deque[tuple[str, int]] = deque()  # commands sent during a step
+        self._executor = (None if kind == "inline" else
+                          ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{self.name}"))
+        self._process = ProcessWorker(estimator) if kind == "process" else None
+
+    @property
+    def pid(self) -> int | None:
+        """The process id of a ``process`` worker's live child (None otherwise)."""
+        return self._process.pid if self._process is not None else None
+
+    @property
+    def restarts(self) -> int:
+        """Children started again after one ended (``process`` workers)."""
+        return self._process.restarts if self._process is not None else 0
+
+    def start(self) -> None:
+        """Start a ``process`` worker's child now (it builds the estimator while the caller goes
+        on); otherwise the first step starts it."""
+        if self._process is not None:
+            self._process.start()
+
+    def step(self, inputs: Mapping[str, Sample | None], now: float) -> Result | None:
+        """One step in the calling thread (the tick's, or this worker's through ``submit``),
+        after the commands queued meanwhile."""
+        with self._lock:
+            self._run_queued()
+            if self._process is None:
+                return self.estimator.step(inputs, now)
+            return self.estimator.step(inputs, now, estimate=self._process.estimate)
+
+    def submit(self, call: Callable[..., T], *args: Any) -> Future[T]:
+        """Run ``call(*args)`` (a function that calls ``step``) in this worker's thread."""
+        if self._executor is None:
+            raise RuntimeError(f"{self.name}: an inline worker has no thread")
+        return self._executor.submit(call, *args)
+
+    def command(self, name: str, value: int) -> None:
+        """Run an operator command now; while a step is under way, queue it for the next pause
+        (an error of a queued command is logged, as the sender has gone on)."""
+        if name not in {spec.name for spec in self.estimator.commands}:
+            known = ", ".join(spec.name for spec in self.estimator.commands) or "none"
+            raise EstimatorError(f"{self.name}: no command {name!r}; commands: {known}")
+        if not self._lock.acquire(blocking=False):
+            self._queued.append((name, value))
+            log.info("%s: command %s=%d waits for the step under way", self.name, name, value)
+            return
+        try:
+            self._run_queued()
+            self._command(name, value)
+        finally:
+            self._lock.release()
+
+    def flush(self) -> None:
+        """Run queued commands unless a step is under way (the loop calls this every tick)."""
+        if self._queued and self._lock.acquire(blocking=False):
+            try:
+                self._run_queued()
+            finally:
+                self._lock.release()
+
+    def close(self) -> None:
+        """Wait for a step under way, then stop the thread and the child; safe to call twice."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+        if self._process is not None:
+            self._process.close()
+        if self._queued:
+            log.warning("%s: %d queued command(s) dropped at close", self.name, len(self._queued))
+            self._queued.clear()
+
+    def _run_queued(self) -> None:
+        while self._queued:
+            name, value = self._queued.popleft()
+            try:
+                self._command(name, value)
+            except Exception as exc:  # the sender has gone on: report it here
+                log.error("%s: queued command %s=%d failed: %s", self.name, name, value, exc)
+
+    def _command(self, name: str, value: int) -> None:
+        if self._process is None:
+            self.estimator.command(name, value)
+        else:
+            self._process.command(name, value)
 
 
 class ProcessWorker:
@@ -102,7 +206,12 @@ class ProcessWorker:
         self._conn, self._ready = Connection(ours.detach()), False
         e = self.estimator
         self._conn.send((e.type_name, e.params, self.name, e.context.site, e.context.rate_hz))
-        LIVE[self.name] = self._process.pid
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id while it runs (CPU figures read /proc with it)."""
+        process = self._process
+        return process.pid if process is not None and process.poll() is None else None
 
     def estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
         result = self._call(("estimate", dict(inputs), now), STEP_TIMEOUT_S)
@@ -159,7 +268,6 @@ class ProcessWorker:
             with contextlib.suppress(BrokenPipeError, OSError):
                 conn.send(("close",))
         if process is not None:
-            LIVE.pop(self.name, None)
             try:
                 process.wait(CLOSE_TIMEOUT_S)
             except subprocess.TimeoutExpired:
@@ -171,23 +279,6 @@ class ProcessWorker:
     def close(self) -> None:
         with self._lock:
             self._stop()
-
-
-def run_in_process(estimator: Estimator) -> ProcessWorker:
-    """Route ``estimator``'s ``_estimate``, ``command`` and ``close`` to a child process."""
-    worker = ProcessWorker(estimator)
-    own_close = estimator.close
-
-    def close() -> None:
-        worker.close()
-        own_close()
-
-    estimator._estimate = worker.estimate  # type: ignore[method-assign]
-    estimator.command = worker.command  # type: ignore[method-assign]
-    estimator.close = close  # type: ignore[method-assign]
-    estimator.process_worker = worker  # type: ignore[attr-defined]
-    worker.start()
-    return worker
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from appliance.clock import SimClock
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
 from appliance.loop import EstimatorRunner, Loop
 from appliance.outputs.base import Output
+from appliance.workers import Worker
 from drivers.samples import DeviceKind, Frame
 
 
@@ -176,7 +177,6 @@ def test_disabled_estimator_does_not_run_and_reports_disabled():
 
 def test_thread_worker_never_blocks_the_tick():
     import threading
-    from concurrent.futures import ThreadPoolExecutor
 
     from tests.helpers import wait_for
 
@@ -190,7 +190,7 @@ def test_thread_worker_never_blocks_the_tick():
         return original(inputs, now)
 
     runner.estimator._estimate = blocked  # type: ignore[method-assign]
-    runner.worker = ThreadPoolExecutor(1, thread_name_prefix="estimator-probe")
+    runner.worker = Worker(runner.estimator, "thread")
     try:
         for _ in range(6):  # the step is stuck in its worker; ticks go on
             loop.tick(loop.clock.now())

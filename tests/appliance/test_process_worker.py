@@ -1,5 +1,5 @@
 """``worker = "process"``: the step runs in a child process, results keep their data time,
-commands reach the child, errors come back as estimator errors, a dead child is replaced."""
+errors come back as estimator errors, a dead child is replaced, the loop exposes its pid."""
 
 import os
 
@@ -11,8 +11,9 @@ from appliance.clock import RealClock
 from appliance.daemon import Appliance
 from appliance.errors import EstimatorError
 from appliance.estimator import EstimatorContext, Status, estimator_class
-from appliance.workers import run_in_process
-from drivers.samples import Frame, Intrinsics
+from appliance.workers import Worker
+from drivers.samples import Frame, Intrinsics, TrackerBatch
+from tests.helpers import wait_for
 
 CONFIG = """
 [loop]
@@ -38,44 +39,46 @@ def _scene_stats():
 
 
 def test_steps_run_in_a_child_and_keep_the_data_time():
-    estimator = _scene_stats()
-    worker = run_in_process(estimator)
+    worker = Worker(_scene_stats(), "process")
     try:
-        result = estimator.step({"camera": _frame(1, 1234.5, level=80)}, 0.0)
-        assert worker._process is not None and worker._process.pid != os.getpid()
+        result = worker.step({"camera": _frame(1, 1234.5, level=80)}, 0.0)
+        assert worker.pid is not None and worker.pid != os.getpid()
         assert result.status == Status.VALID
         assert result.data_time == 1234.5
         assert abs(result.values["mean_r"] - 80) < 1e-3
         with pytest.raises(EstimatorError, match="no command"):
-            estimator.command("no_such_command", 1)  # raised in the child, reported here
+            worker.command("no_such_command", 1)  # not declared: refused before it is sent
+        records = TrackerBatch((), timestamp=2.0, sequence=2)  # not a frame
+        with pytest.raises(EstimatorError, match="AssertionError"):
+            worker.step({"camera": records}, 0.1)  # raised in the child, reported here
     finally:
-        estimator.close()
-    assert worker._process is None
+        worker.close()
+    assert worker.pid is None
 
 
 def test_a_dead_child_is_replaced_by_the_next_step():
-    estimator = _scene_stats()
-    worker = run_in_process(estimator)
+    worker = Worker(_scene_stats(), "process")
     try:
-        estimator.step({"camera": _frame(1, 1.0)}, 0.0)
-        first = worker._process.pid
-        worker._process.kill()
-        worker._process.wait()
-        result = estimator.step({"camera": _frame(2, 2.0)}, 0.1)
-        assert result.data_time == 2.0 and worker.restarts == 1 and worker._process.pid != first
+        worker.step({"camera": _frame(1, 1.0)}, 0.0)
+        first = worker.pid
+        os.kill(first, 9)
+        assert wait_for(lambda: worker.pid is None)
+        result = worker.step({"camera": _frame(2, 2.0)}, 0.1)
+        assert result.data_time == 2.0 and worker.restarts == 1 and worker.pid not in (None, first)
     finally:
-        estimator.close()
+        worker.close()
 
 
 def test_a_child_that_cannot_build_the_estimator_is_an_estimator_error():
     estimator = _scene_stats()
     estimator.type_name = "no_such_type"  # the child looks the type up by name
-    run_in_process(estimator)
+    worker = Worker(estimator, "process")
+    worker.start()
     try:
         with pytest.raises(EstimatorError, match="could not build"):
-            estimator.step({"camera": _frame(1, 1.0)}, 0.0)
+            worker.step({"camera": _frame(1, 1.0)}, 0.0)
     finally:
-        estimator.close()
+        worker.close()
 
 
 def test_the_loop_runs_a_process_worker():
@@ -85,7 +88,7 @@ def test_the_loop_runs_a_process_worker():
         appliance.devices["cam"].read(timeout=10.0)
         appliance.run(duration=4.0)  # the child's start (a fresh interpreter) takes a second or two
         runner = appliance.loop.runners[0]
-        assert runner.worker is not None and runner.estimator.process_worker is not None
+        assert runner.worker.kind == "process" and runner.worker.pid not in (None, os.getpid())
         result = runner.last_result
     assert runner.errors == 0, runner.last_error
     assert result is not None and result.status == Status.VALID

@@ -7,14 +7,14 @@ reprojection error, 1-sigma uncertainties from the motion covariance, the motion
 (moved / still / lost) and a latched ``camera_moved`` flag that a fixed site camera raises when it
 has moved or turned beyond ``moved_m`` / ``moved_deg`` from its origin (its calibration to the
 site is then no longer valid). Command ``reset_origin`` (value 1) makes the current pose the
-origin and clears the flag.
+origin and clears the flag. A step costs tens of ms, so the loop runs it in a worker thread
+unless the config names another worker (``default_worker``).
 """
 
 from __future__ import annotations
 
 import math
-import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -54,9 +54,6 @@ class EgomotionParams:
                              help="translation from the origin (m) that raises camera_moved")
     moved_deg: float = bounded(0.5, low=0.0, high=180.0,
                                help="rotation from the origin (deg) that raises camera_moved")
-    background: bool = bounded(True, help="run the odometry in a worker thread so the loop tick "
-                                          "does not wait for it; results then lag one step")
-
 
 
 OUTPUTS = (
@@ -87,68 +84,6 @@ OUTPUTS = (
 )
 
 
-class Worker:
-    """One background thread running ``process`` on the newest submitted frame (older pending
-    frames are dropped); ``take`` returns the newest finished result once, or None."""
-
-    def __init__(self, name: str, process: Callable[[StereoFrame], Result]) -> None:
-        self._process = process
-        self._wake = threading.Condition()
-        self._pending: StereoFrame | None = None
-        self._done: Result | None = None
-        self._error: Exception | None = None
-        self._stopping = False
-        self._busy = False
-        self._thread = threading.Thread(target=self._run, name=f"egomotion-{name}", daemon=True)
-        self._thread.start()
-
-    def submit(self, frame: StereoFrame) -> None:
-        with self._wake:
-            self._pending = frame
-            self._wake.notify()
-
-    def take(self) -> Result | None:
-        with self._wake:
-            error, self._error = self._error, None
-            done, self._done = self._done, None
-        if error is not None:
-            raise error
-        return done
-
-    def wait_idle(self, timeout: float) -> bool:
-        """Wait up to ``timeout`` s until the submitted frames are processed."""
-        with self._wake:
-            return self._wake.wait_for(lambda: self._pending is None and not self._busy, timeout)
-
-    def close(self) -> None:
-        with self._wake:
-            self._stopping = True
-            self._wake.notify()
-        self._thread.join(timeout=10.0)
-
-    def _run(self) -> None:
-        while True:
-            with self._wake:
-                self._wake.wait_for(lambda: self._pending is not None or self._stopping)
-                if self._stopping:
-                    return
-                frame, self._pending = self._pending, None
-                self._busy = True
-            result: Result | None = None
-            error: Exception | None = None
-            try:
-                result = self._process(frame)  # type: ignore[arg-type]
-            except Exception as exc:  # handed to the loop thread by take()
-                error = exc
-            with self._wake:
-                self._busy = False
-                if error is not None:
-                    self._error = error
-                else:
-                    self._done = result
-                self._wake.notify_all()
-
-
 def _rotvec_deg(transform: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(transform[:3, :3]).as_rotvec(degrees=True)
 
@@ -160,6 +95,7 @@ class Egomotion(Estimator):
     commands = (CommandSpec("reset_origin", 0, 1,
                             "1: make the current pose the origin and clear the camera-moved flag"),)
     Params = EgomotionParams
+    default_worker = "thread"  # tens of ms a pair: off the tick unless the config says otherwise
 
     def __init__(self, params: EgomotionParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
@@ -167,25 +103,6 @@ class Egomotion(Estimator):
         self._calibration = None
         self._last_time: float | None = None
         self._moved = False
-        self._lock = threading.Lock()  # odometry state: worker steps vs operator commands
-        self._worker: Worker | None = None
-        self._published: Result | None = None
-
-    def step(self, inputs: Mapping[str, Sample | None], now: float) -> Result | None:
-        result = super().step(inputs, now)
-        if result is not None and result is self._published:
-            return None  # the worker has nothing newer yet
-        self._published = result
-        return result
-
-    def wait_idle(self, timeout: float = 30.0) -> bool:
-        """Wait until the background worker has processed what it was given (tests, shutdown)."""
-        return self._worker is None or self._worker.wait_idle(timeout)
-
-    def close(self) -> None:
-        if self._worker is not None:
-            self._worker.close()
-            self._worker = None
 
     def _odometry_for(self, frame: StereoFrame) -> StereoOdometry:
         if self._odometry is None or frame.calibration != self._calibration:
@@ -207,11 +124,10 @@ class Egomotion(Estimator):
     def command(self, name: str, value: int) -> None:
         if name != "reset_origin":
             super().command(name, value)
-        with self._lock:
-            if value and self._odometry is not None:
-                self._odometry.reset_origin()
-            if value:
-                self._moved = False
+        if value and self._odometry is not None:
+            self._odometry.reset_origin()
+        if value:
+            self._moved = False
 
     def _estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
         frame = inputs["stereo"]
@@ -220,23 +136,9 @@ class Egomotion(Estimator):
         if frame.left.shape[:2] != frame.right.shape[:2] or frame.left.ndim not in (2, 3):
             raise EstimatorError(f"{self.context.name}: left {frame.left.shape} and right "
                                  f"{frame.right.shape} images do not form a pair")
-        if not self.params.background:
-            return self._compute(frame)
-        if self._worker is None:
-            self._worker = Worker(self.context.name, self._compute)
-        self._worker.submit(frame)
-        done = self._worker.take()
-        if done is not None:
-            return done
-        if self._published is not None:
-            return self._published
-        return Result({}, Status.NO_DATA, 0.0, None, "first motion being computed")
+        return self._compute(frame)
 
     def _compute(self, frame: StereoFrame) -> Result:
-        with self._lock:
-            return self._compute_locked(frame)
-
-    def _compute_locked(self, frame: StereoFrame) -> Result:
         step = self._odometry_for(frame).process(frame.left, frame.right)
         dt = None if self._last_time is None else frame.timestamp - self._last_time
         self._last_time = frame.timestamp

@@ -9,14 +9,15 @@
 The site comes from the scene file's [site], else from the appliance's [site]. ``Result.extra
 ["light"]`` is what an AR renderer takes directly: the unit direction to the sun in scene
 coordinates and the direct and ambient RGB intensities. Operator command ``calibrate_albedo``
-(1 starts, 0 cancels) captures a time-lapse and self-calibrates the albedos in a worker thread.
+(1 starts, 0 cancels) captures a time-lapse and self-calibrates the albedos in the step that
+takes its last frame (about 1.3 s for 12 frames: give the estimator ``worker = "thread"`` so the
+tick goes on meanwhile).
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Mapping
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -134,23 +135,16 @@ class IlluminationEstimator(Estimator):
         self._last_search: float | None = None
         self._capture: list[tuple[np.ndarray, np.ndarray]] | None = None
         self._capture_last: float | None = None
-        self._worker: ThreadPoolExecutor | None = None
-        self._job: Future | None = None
 
     def command(self, name: str, value: int) -> None:
         if name != "calibrate_albedo":
             super().command(name, value)
         if value == 0:
             self._capture = None
-        elif self._job is None:
+        else:
             self._capture, self._capture_last = [], None
             log.info("%s: albedo calibration capture started (%d frames)", self.context.name,
                      self.params.calibration_frames)
-
-    def close(self) -> None:
-        if self._worker is not None:
-            self._worker.shutdown(wait=True, cancel_futures=True)
-            self._worker = None
 
     def _estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
         frame = inputs["camera"]
@@ -218,19 +212,6 @@ class IlluminationEstimator(Estimator):
         return Result(values, LOOP_STATUS[status], quality, stamp, message, extra)
 
     def _calibration_step(self, frame: Frame) -> None:
-        if self._job is not None and self._job.done():
-            job, self._job = self._job, None
-            try:
-                albedos, _ = job.result()
-            except Exception as exc:  # the worker's error is reported, the estimator carries on
-                log.error("%s: albedo calibration failed: %s", self.context.name, exc)
-                return
-            self.core.set_albedos(albedos)
-            self.calibrated = True
-            if self.params.calibration_out:
-                save_calibration(Path(self.params.calibration_out), self.core.scene, albedos, "self",
-                                 "relative", self.params.calibration_frames)
-            log.info("%s: albedos calibrated", self.context.name)
         if self._capture is None:
             return
         due = self._capture_last is None or \
@@ -242,12 +223,25 @@ class IlluminationEstimator(Estimator):
                 self._capture_last = frame.timestamp
         if len(self._capture) >= self.params.calibration_frames:
             frames, self._capture = self._capture, None
-            if self._worker is None:
-                self._worker = ThreadPoolExecutor(1, thread_name_prefix=f"{self.context.name}-calibrate")
-            self._job = self._worker.submit(calibrate_self, self._calibration_copy(), frames)
+            self._calibrate(frames)
+
+    def _calibrate(self, frames: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """Self-calibrate the albedos from the captured frames; a failure is logged and the
+        estimator carries on with the albedos it had."""
+        try:
+            albedos, _ = calibrate_self(self._calibration_copy(), frames)
+        except Exception as exc:
+            log.error("%s: albedo calibration failed: %s", self.context.name, exc)
+            return
+        self.core.set_albedos(albedos)
+        self.calibrated = True
+        if self.params.calibration_out:
+            save_calibration(Path(self.params.calibration_out), self.core.scene, albedos, "self",
+                             "relative", self.params.calibration_frames)
+        log.info("%s: albedos calibrated", self.context.name)
 
     def _calibration_copy(self) -> Illumination:
-        """The worker calibrates on its own core, so the live one keeps estimating meanwhile."""
+        """The solve works on a core of its own: a failed one leaves the live albedos as they were."""
         import copy
 
         worker = copy.copy(self.core)

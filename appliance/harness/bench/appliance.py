@@ -107,15 +107,14 @@ def thread_cpu() -> dict[int, float]:
     return result
 
 
-def child_cpu() -> dict[str, float]:
-    """CPU seconds of each live process worker, as ``process estimator-<name>``."""
-    from appliance.workers import LIVE
-
+def child_cpu(loop: Loop) -> dict[str, float]:
+    """CPU seconds of each live process worker of ``loop``, as ``process estimator-<name>``."""
     result = {}
-    for name, pid in list(LIVE.items()):
-        seconds = _stat_cpu(Path(f"/proc/{pid}/stat"))
+    for runner in loop.runners:
+        pid = runner.worker.pid
+        seconds = None if pid is None else _stat_cpu(Path(f"/proc/{pid}/stat"))
         if seconds is not None:
-            result[f"process estimator-{name}"] = seconds
+            result[f"process estimator-{runner.name}"] = seconds
     return result
 
 
@@ -138,12 +137,12 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
         if warmup > 0:
             appliance.run(duration=warmup)
         recorder = TickRecorder(loop)
-        before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu()
+        before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu(loop)
         cpu0, wall0 = time.process_time(), time.perf_counter()
         appliance.run(duration=seconds)
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
-        threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu()
+        threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu(loop)
         after = _counters(loop)
         recorder.detach()
         figures = {
@@ -170,12 +169,6 @@ def _tick_figures(recorder: TickRecorder, ticks: int, wall: float) -> dict[str, 
             "jitter_median_ms": percentile(jitter, 50), "jitter_p99_ms": percentile(jitter, 99)}
 
 
-def _worker_kind(runner: Any) -> str:
-    if runner.worker is None:
-        return "inline"
-    return "process" if getattr(runner.estimator, "process_worker", None) is not None else "thread"
-
-
 def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tuple],
                        wall: float) -> dict[str, dict[str, Any]]:
     figures = {}
@@ -186,7 +179,7 @@ def _estimator_figures(loop: Loop, before: dict[str, tuple], after: dict[str, tu
         recent = np.array(list(runner.latencies)[-runs:]) * 1e3 if runs else np.zeros(0)
         figures[runner.name] = {
             "type": runner.estimator.type_name,
-            "worker": _worker_kind(runner),
+            "worker": runner.worker.kind,
             "declared_rate_hz": loop.rate_hz / runner.divisor,
             "runs": runs, "achieved_rate_hz": runs / wall if wall > 0 else 0.0,
             "mean_ms": (total1 - total0) / runs * 1e3 if runs else 0.0,

@@ -248,7 +248,7 @@ def _inventory(appliance: Appliance, system: Any, steps: dict[str, StepCost],
             "type": runner.estimator.type_name, "enabled": runner.enabled,
             "declared_rate_hz": appliance.loop.rate_hz / runner.divisor,
             "runs": runner.runs, "achieved_rate_hz": runner.runs / sim_s,
-            "worker": "inline" if runner.worker is None else "thread", "busy_skips": runner.busy_skips,
+            "worker": runner.worker.kind, "busy_skips": runner.busy_skips,
             "errors": runner.errors, "status": stats.status.name,
             **steps[runner.name].figures(),
         }

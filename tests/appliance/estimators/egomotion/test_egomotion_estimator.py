@@ -8,6 +8,7 @@ from appliance.clock import RealClock
 from appliance.errors import ConfigError, EstimatorError
 from appliance.estimator import EstimatorContext, Status, estimator_class
 from appliance.estimators.egomotion.estimator import MOTION_LABELS, Egomotion, EgomotionParams
+from appliance.workers import Worker
 from drivers.samples import StereoFrame
 from simulator.stereo_world import StereoWorld
 
@@ -40,7 +41,7 @@ def test_registered_and_configurable():
 
 def test_pole_bump_raises_camera_moved_until_reset():
     world = StereoWorld("pole", seed=2, bump_s=0.4)
-    estimator = Egomotion(EgomotionParams(background=False), EstimatorContext("ego", None, RealClock(), 30.0))
+    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), 30.0))
     results = [estimator.step({"stereo": frame}, frame.timestamp) for frame in frames(world, 22)]
     names = [MOTION_LABELS[r.values["motion"]] for r in results]
     assert names[0] == "start" and all(r.status == Status.VALID for r in results)
@@ -63,7 +64,7 @@ def test_pole_bump_raises_camera_moved_until_reset():
 
 def test_too_few_points_is_reported_lost():
     world = StereoWorld("lab", seed=0)
-    estimator = Egomotion(EgomotionParams(background=False), EstimatorContext("ego", None, RealClock(), 30.0))
+    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), 30.0))
     first = next(iter(frames(world, 1)))
     estimator.step({"stereo": first}, 0.0)
     blank = np.full_like(first.left, 128)
@@ -75,17 +76,27 @@ def test_too_few_points_is_reported_lost():
         estimator.step({"stereo": garbage}, 2.0)
 
 
-def test_background_worker_publishes_each_result_once_and_closes():
-    world = StereoWorld("lab", seed=0)
-    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), 30.0))
+def test_runs_in_a_thread_worker_unless_the_config_names_one():
+    config = config_module.loads(CONFIG.format(extra=""))
+    assert config.estimators["egomotion"].worker == "thread"
+    inline = config_module.loads(CONFIG.format(extra='worker = "inline"'))
+    assert inline.estimators["egomotion"].worker == "inline"
+    with pytest.raises(ConfigError, match="background: unknown key"):  # its own thread is gone
+        config_module.loads(CONFIG.format(extra="background = true"))
+
+
+def test_steps_and_reset_origin_through_a_thread_worker():
+    world = StereoWorld("pole", seed=2, bump_s=0.4)
+    worker = Worker(Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), 30.0)),
+                    "thread")
     try:
-        published = []
-        for frame in frames(world, 5):
-            published.append(estimator.step({"stereo": frame}, frame.timestamp))
-            assert estimator.wait_idle(30.0)
-        with_values = [r for r in published if r is not None and r.values]
-        # each step publishes the result of the previous frame: one frame of lag
-        assert [r.data_time for r in with_values] == [1000.0 + i / world.fps for i in range(4)]
-        assert with_values[-1].status == Status.VALID and with_values[-1].values["inliers"] > 50
+        results = [worker.submit(worker.step, {"stereo": frame}, frame.timestamp).result(timeout=60)
+                   for frame in frames(world, 22)]
+        assert results[-1].values["camera_moved"] == 1  # the bump at 0.4 s
+        worker.command("reset_origin", 1)  # idle: runs now
+        left, right = world.render_index(21)
+        pair = StereoFrame(left, right, 2000.0, 99, world.calibration)
+        again = worker.submit(worker.step, {"stereo": pair}, 2000.0).result(timeout=60)
+        assert again.values["camera_moved"] == 0 and abs(again.values["x_m"]) < 0.005
     finally:
-        estimator.close()
+        worker.close()

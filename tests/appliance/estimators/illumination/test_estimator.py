@@ -71,17 +71,46 @@ def test_calibrate_albedo_command_captures_and_solves(sequence, frames, tmp_path
         first = estimator.step({"camera": frame}, 0.0)
         assert first.status == Status.NOT_VISIBLE and first.message.startswith("uncalibrated")
         estimator.command("calibrate_albedo", 1)
-        for i in range(1, 8):
+        for i in range(1, 5):  # the fourth frame completes the capture and solves in its step
             frame, _ = _frame(frames, i)
             estimator.step({"camera": frame}, float(i))
-            if estimator._job is not None:
-                estimator._job.result(timeout=60)
         frame, _ = _frame(frames, 0, 99)
         result = estimator.step({"camera": frame}, 9.0)
         assert estimator.calibrated and out.exists()
         assert result.status == Status.VALID
     finally:
         estimator.close()
+
+
+def test_calibrate_albedo_commands_hammered_during_thread_steps(sequence, frames):
+    """Starting and cancelling captures while the worker's thread steps: each command lands
+    between steps, so no step sees its capture vanish half-way (before the loop's worker it
+    could: ``_capture`` set to None by a cancel between the step's check and its append)."""
+    import threading
+
+    from appliance.workers import Worker
+
+    estimator = _make({"scene": str(sequence / "scene.toml"), "samples": 200,
+                       "calibration_frames": 500, "calibration_interval_s": 0.0})
+    worker = Worker(estimator, "thread")
+    stop = threading.Event()
+    sent = [0]
+
+    def operator() -> None:
+        while not stop.is_set():
+            worker.command("calibrate_albedo", sent[0] % 2 == 0)
+            sent[0] += 1
+
+    sender = threading.Thread(target=operator, name="test-operator")
+    try:
+        sender.start()
+        results = [worker.submit(worker.step, {"camera": _frame(frames, i % 8, i + 1)[0]},
+                                 float(i)).result(timeout=60) for i in range(24)]
+    finally:
+        stop.set()
+        sender.join(30)
+        worker.close()
+    assert sent[0] > len(results) and all(r.status == Status.VALID for r in results)
 
 
 def test_bad_params_name_the_key(sequence):
