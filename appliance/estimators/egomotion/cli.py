@@ -15,12 +15,14 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from appliance.errors import ConfigError, OutputError
 from appliance.estimators.egomotion import kitti
 from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
 from appliance.estimators.egomotion.rig import StereoRig
+from appliance.progress import Progress
 from drivers.frames import list_images, read_image
 
 
@@ -35,9 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--no-scaling", action="store_true",
                      help="switch off the 1/distance constraint scaling (paper 10 eq. 7-8)")
     run.add_argument("--seed", type=int, default=0, help="RANSAC seed")
+    run.add_argument("--plot", type=Path, metavar="PNG",
+                     help="draw the trajectory seen from above (against --gt when given) into this PNG")
     evaluate = parser.add_argument_group("evaluate")
     evaluate.add_argument("--pred", type=Path, help="predicted KITTI pose file")
-    evaluate.add_argument("--gt", type=Path, help="ground-truth KITTI pose file")
+    evaluate.add_argument("--gt", type=Path,
+                          help="ground-truth KITTI pose file (run: evaluated and plotted against it)")
 
 
 def image_pairs(left: Path, right: Path) -> list[tuple[Path, Path]]:
@@ -88,11 +93,61 @@ def _main(args: argparse.Namespace) -> int:
     rig = StereoRig(*kitti.read_calib(args.calib))
     pairs = image_pairs(args.left, args.right)
     params = OdometryParams(scaling=not args.no_scaling, seed=args.seed)
-    steps = list(run_sequence(rig, pairs, params))
-    try:
-        kitti.write_poses(args.out, np.array([s.pose for s in steps]))
-    except OSError as exc:
-        raise OutputError(f"pose file {args.out}: {exc.strerror}") from exc
-    lost = sum(s.motion == "lost" for s in steps)
-    print(f"{len(steps)} poses written to {args.out} ({lost} frames lost)", file=sys.stderr)
+    poses, lost = write_streaming(args.out, run_sequence(rig, pairs, params), len(pairs))
+    print(f"{len(poses)} poses written to {args.out} ({lost} frames lost)", file=sys.stderr)
+    truth = kitti.read_poses(args.gt) if args.gt is not None else None
+    if truth is not None:
+        count = min(len(truth), len(poses))
+        print("\n".join(kitti.evaluate(np.array(poses[:count]), truth[:count]).report()))
+    if args.plot is not None:
+        plot_trajectory(args.plot, np.array(poses), truth)
+        print(f"trajectory drawn to {args.plot}", file=sys.stderr)
     return 0
+
+
+def write_streaming(path: Path, steps: Iterator, total: int) -> tuple[list[np.ndarray], int]:
+    """Write each pose to ``path`` as it is computed (flushed: a crash keeps what was done), with a
+    progress line on a terminal; the poses and the count of frames lost."""
+    progress = Progress(total, "egomotion")
+    poses, lost = [], 0
+    try:
+        with open(path, "w", encoding="utf-8") as handle:
+            for step in steps:
+                handle.write(kitti.format_pose(step.pose) + "\n")
+                handle.flush()
+                poses.append(step.pose)
+                lost += step.motion == "lost"
+                progress.update(len(poses), f"{lost} lost")
+    except OSError as exc:
+        raise OutputError(f"pose file {path}: {exc.strerror}") from exc
+    finally:
+        progress.close()
+    return poses, lost
+
+
+def plot_trajectory(path: Path, poses: np.ndarray, truth: np.ndarray | None, size: int = 800) -> None:
+    """A PNG of the camera path from above (x right, z forward: KITTI's ground plane), ours in red
+    and the ground truth in green, with a 10 m scale bar."""
+    paths = [("estimate", poses[:, :3, 3][:, [0, 2]], (40, 40, 220))]
+    if truth is not None:
+        paths.insert(0, ("ground truth", truth[:, :3, 3][:, [0, 2]], (60, 170, 60)))
+    every = np.vstack([p for _, p, _ in paths])
+    low, high = every.min(axis=0), every.max(axis=0)
+    span = max(float(np.max(high - low)), 1.0)
+    margin = 60
+    scale = (size - 2 * margin) / span
+    canvas = np.full((size, size, 3), 255, np.uint8)
+
+    def to_pixels(xz: np.ndarray) -> np.ndarray:
+        u = margin + (xz[:, 0] - low[0]) * scale
+        v = size - margin - (xz[:, 1] - low[1]) * scale
+        return np.stack([u, v], axis=1).round().astype(np.int32)
+
+    for row, (name, xz, colour) in enumerate(paths):
+        cv2.polylines(canvas, [to_pixels(xz).reshape(-1, 1, 2)], False, colour, 2, cv2.LINE_AA)
+        cv2.putText(canvas, name, (margin, 25 + 22 * row), cv2.FONT_HERSHEY_SIMPLEX, 0.6, colour, 2)
+    bar = round(10.0 * scale)
+    cv2.line(canvas, (size - margin - bar, size - 25), (size - margin, size - 25), (0, 0, 0), 2)
+    cv2.putText(canvas, "10 m", (size - margin - bar, size - 32), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1)
+    if not cv2.imwrite(str(path), canvas):
+        raise OutputError(f"plot {path}: cannot be written")

@@ -1,6 +1,8 @@
 """KITTI odometry files and metrics: ``calib.txt`` (``P0:``/``P1:`` lines, or two bare lines of
 12 numbers), pose files (one row-major 3x4 camera-to-first-frame pose per line), and the errors:
-end-point drift (% of path length), end rotation error (deg) and the devkit's segment errors."""
+end-point drift (% of path length), end rotation error (deg), the absolute and relative pose
+errors as ``evo`` defines them (APE without alignment, RPE between consecutive frames; a test
+checks both against evo on the same files) and the devkit's segment errors."""
 
 from __future__ import annotations
 
@@ -102,11 +104,17 @@ class Evaluation:
     segment_translation_pct: float | None  # KITTI t_err averaged over 100-800 m segments
     segment_rotation_deg_per_m: float | None
     segments: int
+    ape_rmse_m: float = float("nan")  # RMS of ||t_pred - t_gt|| over frames (evo APE, no alignment)
+    rpe_translation_rmse_m: float = float("nan")  # frame-to-frame (evo RPE, delta 1 frame)
+    rpe_rotation_rmse_deg: float = float("nan")
 
     def report(self) -> list[str]:
         lines = [f"frames {self.frames}, path {self.path_length_m:.2f} m",
                  f"end-point error {self.end_error_m:.3f} m = drift {self.end_drift_pct:.3f} % of path",
-                 f"end rotation error {self.end_rotation_deg:.3f} deg"]
+                 f"end rotation error {self.end_rotation_deg:.3f} deg",
+                 f"APE translation RMSE {self.ape_rmse_m:.4f} m (no alignment)",
+                 f"RPE per frame: translation RMSE {self.rpe_translation_rmse_m:.4f} m, rotation RMSE "
+                 f"{self.rpe_rotation_rmse_deg:.4f} deg"]
         if self.segment_translation_pct is None:
             lines.append(f"KITTI segment errors: path shorter than {SEGMENT_LENGTHS_M[0]} m, none")
         else:
@@ -139,6 +147,21 @@ def segment_errors(pred: np.ndarray, gt: np.ndarray) -> list[tuple[float, float]
     return errors
 
 
+def relative_errors(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per consecutive frame pair: translation (m) and rotation (deg) of
+    ``(gt_i^-1 gt_i+1)^-1 (pred_i^-1 pred_i+1)``, evo's RPE with delta 1 frame."""
+    translations, rotations = [], []
+    for i in range(len(gt) - 1):
+        error = twist.invert(twist.invert(gt[i]) @ gt[i + 1]) @ (twist.invert(pred[i]) @ pred[i + 1])
+        translations.append(float(np.linalg.norm(error[:3, 3])))
+        rotations.append(twist.rotation_angle_deg(error))
+    return np.array(translations), np.array(rotations)
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(values)))) if len(values) else float("nan")
+
+
 def evaluate(pred: np.ndarray, gt: np.ndarray) -> Evaluation:
     """Compare predicted and ground-truth poses (same frames, first frames aligned)."""
     if len(pred) != len(gt):
@@ -151,5 +174,8 @@ def evaluate(pred: np.ndarray, gt: np.ndarray) -> Evaluation:
     if segments:
         seg_t = 100.0 * float(np.mean([s[0] for s in segments]))
         seg_r = float(np.degrees(np.mean([s[1] for s in segments])))
+    ape = np.linalg.norm(pred[:, :3, 3] - gt[:, :3, 3], axis=1)
+    rpe_t, rpe_r = relative_errors(pred, gt)
     return Evaluation(len(gt), length, end_error, 100.0 * end_error / length if length > 0 else float("nan"),
-                      twist.rotation_angle_deg(end), seg_t, seg_r, len(segments))
+                      twist.rotation_angle_deg(end), seg_t, seg_r, len(segments),
+                      _rms(ape), _rms(rpe_t), _rms(rpe_r))

@@ -53,3 +53,38 @@ def test_cli_errors_name_what_is_wrong(route, tmp_path, capsys):
     code = main(["egomotion", "--calib", str(route / "calib.txt"), "--left", str(empty),
                  "--right", str(route / "image_r"), "--out", str(tmp_path / "p.txt")])
     assert code == 2 and "no images" in capsys.readouterr().err
+
+
+def test_cli_evaluates_and_plots_against_ground_truth(route, tmp_path, capsys):
+    out, plot = tmp_path / "poses.txt", tmp_path / "path.png"
+    code = main(["egomotion", "--calib", str(route / "calib.txt"), "--left", str(route / "image_l"),
+                 "--right", str(route / "image_r"), "--out", str(out), "--gt", str(route / "poses.txt"),
+                 "--plot", str(plot)])
+    assert code == 0
+    assert "APE translation RMSE" in capsys.readouterr().out
+    import cv2
+
+    picture = cv2.imread(str(plot))
+    assert picture is not None and picture.shape == (800, 800, 3)
+    red = (picture[..., 2] > 180) & (picture[..., 1] < 90)
+    green = (picture[..., 1] > 140) & (picture[..., 2] < 100)
+    assert red.sum() > 50 and green.sum() > 50  # both paths drawn
+
+
+def test_poses_are_written_as_they_are_computed(route, tmp_path):
+    """A run that dies half-way keeps the poses computed before."""
+    from appliance.estimators.egomotion import cli
+
+    def dying(count):
+        for index, step in enumerate(cli.run_sequence(rig, pairs, params)):
+            if index == count:
+                raise RuntimeError("power cut")
+            yield step
+
+    rig = cli.StereoRig(*kitti.read_calib(route / "calib.txt"))
+    pairs = cli.image_pairs(route / "image_l", route / "image_r")
+    params = cli.OdometryParams()
+    out = tmp_path / "poses.txt"
+    with pytest.raises(RuntimeError):
+        cli.write_streaming(out, dying(7), len(pairs))
+    assert len(kitti.read_poses(out)) == 7
