@@ -13,6 +13,7 @@ from appliance.estimators.egomotion import Motion, features, robust, twist
 from appliance.estimators.egomotion.features import FeatureParams
 from appliance.estimators.egomotion.rig import StereoRig
 from appliance.estimators.egomotion.robust import RansacParams
+from appliance.estimators.egomotion.window import SlidingWindow, WindowFrame, WindowParams
 
 
 @dataclass(frozen=True)
@@ -22,6 +23,7 @@ class OdometryParams:
     scaling: bool = True  # paper 10 eq. 7-8
     min_inliers: int = 12  # fewer: lost
     still_px: float = 0.3  # median inlier image motion (px) below which the rig counts as still
+    window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     seed: int = 0
 
 
@@ -33,6 +35,7 @@ class KeyFrame:
     pixels_right: np.ndarray  # (N, 2)
     points: np.ndarray  # (N, 3) left camera frame
     pose: np.ndarray  # (4, 4) camera to origin
+    ids: np.ndarray  # (N,) track ids: a point carried into the next key frame keeps its id
 
 
 @dataclass(frozen=True)
@@ -61,17 +64,23 @@ class StereoOdometry:
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
         self._key_motion = np.eye(4)  # motion key -> previous frame
+        self.window = SlidingWindow(rig, self.params.window)
+        self._next_id = 0
 
     def reset_origin(self) -> None:
         """Make the current camera pose the origin."""
         if self.key is not None:
             self.key.pose = twist.invert(self.pose) @ self.key.pose
         self.pose = np.eye(4)
+        self.window.reset()  # its poses are in the old origin's frame
+        if self.key is not None:
+            self._to_window(self.key)
 
     def process(self, left: np.ndarray, right: np.ndarray) -> Step:
         left, right = features.grey(left), features.grey(right)
         if self.key is None:
             self.key = self._key_frame(left, right, self.pose)
+            self._to_window(self.key)
             return Step(self.pose.copy(), np.eye(4), Motion.START, 0, 0.0, np.zeros((6, 6)),
                         len(self.key.points))
         key = self.key
@@ -92,9 +101,15 @@ class StereoOdometry:
         if still:
             self._key_motion = estimate.transform
         else:
-            carried = (tracked_l[ok][estimate.inliers], tracked_r[ok][estimate.inliers])
+            inliers = np.flatnonzero(ok)[estimate.inliers]
+            carried = (tracked_l[inliers], tracked_r[inliers], key.ids[inliers])
             self.key = self._key_frame(left, right, pose, carried)
             self._key_motion = np.eye(4)
+            self._to_window(self.key)
+            refined = self.window.refine()
+            if refined is not None:
+                pose = self.pose = self.key.pose = refined
+                increment = twist.invert(previous) @ pose
         return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
                     estimate.reprojection_px, estimate.covariance, int(ok.sum()))
 
@@ -125,27 +140,42 @@ class StereoOdometry:
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)
+        self.window.reset()
+        self._to_window(self.key)
         inliers = estimate.inlier_count if estimate else 0
         return Step(guess, twist.invert(previous) @ guess, Motion.LOST, inliers, float("nan"),
                     np.full((6, 6), np.inf), tracked)
 
+    def _to_window(self, key: KeyFrame) -> None:
+        """Hand a new key frame to the window; its ``points`` array is shared, so the window's
+        refinement of the newest points is what the next pair is tracked from."""
+        if self.window.enabled:
+            self.window.add(WindowFrame(key.pose.copy(), key.ids, key.pixels, key.pixels_right, key.points))
+
     def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray,
-                   carried: tuple[np.ndarray, np.ndarray] | None = None) -> KeyFrame:
+                   carried: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> KeyFrame:
         """A key frame from ``left``/``right``: the ``carried`` stereo pairs (inliers tracked into
         both images), re-matched along their rows, topped up with new bucketed corners."""
         params = self.params.features
-        old_left, old_right = (np.zeros((0, 2), np.float32),) * 2 if carried is None else carried
+        if carried is None:
+            old_left, old_right, old_ids = np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32), \
+                np.zeros(0, int)
+        else:
+            old_left, old_right, old_ids = carried
         keep = features.bucket(old_left, np.zeros(len(old_left)), left.shape[:2], params.bucket_px,
                                params.per_bucket)  # ties: the oldest tracks come first
         keep.sort()
         # matched again in this pair, starting from the tracked right position: two independent
         # temporal tracks lose their stereo correspondence over frames
         old_right, on_row = features.stereo_match(left, right, old_left[keep], params, old_right[keep])
-        old_left, old_right = old_left[keep][on_row], old_right[on_row]
+        old_left, old_right, old_ids = old_left[keep][on_row], old_right[on_row], old_ids[keep][on_row]
         pixels = features.detect(left, params, occupied=old_left)
         matched, ok = features.stereo_match(left, right, pixels, params)
         pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
         matched = np.vstack([old_right, matched[ok]]).astype(np.float32)
+        fresh = int(ok.sum())
+        ids = np.concatenate([old_ids, np.arange(self._next_id, self._next_id + fresh)])
+        self._next_id += fresh
         points = self.rig.triangulate(pixels, matched)
         front = np.isfinite(points).all(axis=1) & (points[:, 2] > 0)
-        return KeyFrame(left, right, pixels[front], matched[front], points[front], pose.copy())
+        return KeyFrame(left, right, pixels[front], matched[front], points[front], pose.copy(), ids[front])
