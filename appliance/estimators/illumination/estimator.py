@@ -20,7 +20,7 @@ import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -33,18 +33,12 @@ from appliance.estimator import (
     Result,
     Status,
 )
-from appliance.estimators.illumination.calibrate import (
-    START_ALBEDO,
-    calibrate_self,
-    load_calibration,
-    save_calibration,
-)
-from appliance.estimators.illumination.pipeline import Illumination
-from appliance.estimators.illumination.scene import load_scene
-from appliance.estimators.illumination.solve import Estimate
-from appliance.estimators.illumination.sun import Site, angle_between_deg
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
+
+if TYPE_CHECKING:  # the algorithms (scipy, trimesh, pvlib) are imported when the estimator is built
+    from appliance.estimators.illumination.pipeline import Illumination
+    from appliance.estimators.illumination.solve import Estimate
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +112,11 @@ class IlluminationEstimator(Estimator):
 
     def __init__(self, params: IlluminationParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
+        from appliance.estimators.illumination.calibrate import START_ALBEDO, load_calibration
+        from appliance.estimators.illumination.pipeline import Illumination
+        from appliance.estimators.illumination.scene import load_scene
+        from appliance.estimators.illumination.sun import Site
+
         if not params.scene:
             raise ConfigError(f"estimators.{context.name}.scene: required (path to scene.toml)")
         scene = load_scene(scene_path(params.scene))
@@ -160,6 +159,8 @@ class IlluminationEstimator(Estimator):
         return self._result(estimate, frame.timestamp)
 
     def _light(self, frame: Frame) -> Estimate:
+        from appliance.estimators.illumination.sun import angle_between_deg
+
         if self.params.sun == "known":
             return self.core.estimate(frame.image, frame.timestamp, "known")
         t = frame.timestamp
@@ -228,6 +229,8 @@ class IlluminationEstimator(Estimator):
     def _calibrate(self, frames: list[tuple[np.ndarray, np.ndarray]]) -> None:
         """Self-calibrate the albedos from the captured frames; a failure is logged and the
         estimator carries on with the albedos it had."""
+        from appliance.estimators.illumination.calibrate import calibrate_self, save_calibration
+
         try:
             albedos, _ = calibrate_self(self._calibration_copy(), frames)
         except Exception as exc:
