@@ -160,6 +160,7 @@ class Device(ABC):
             self._thread.join(timeout=10.0)
             if self._thread.is_alive():
                 self.log.error("reader thread did not stop within 10 s")
+        self._release()
         self._set_state(DeviceState.CLOSED)
 
     def __enter__(self) -> Self:
@@ -190,6 +191,10 @@ class Device(ABC):
 
     def _close(self) -> None:
         """Release the device; called after a failure too, so it must tolerate a half-open one."""
+
+    def _release(self) -> None:
+        """Called once by ``close()`` after the reader stopped: let go of what ``_prepare`` took
+        (a shared device's stream registration)."""
 
     def _validate(self, sample: Sample) -> None:
         """Check a sample before it is published; raise DeviceReadError on garbage."""

@@ -3,11 +3,13 @@
     oak://?stream=color&width=640&height=480&fps=30
     oak://14442C10D13EABCE00?stream=stereo&width=640&height=400
 
-Two halves. The message half (``frame_from_message``, ``StereoPairer``, the calibration
-readers) turns ``dai.ImgFrame`` messages and a ``dai.CalibrationHandler`` into our samples; it
-is tested through host-only pipelines and is what the simulated OAK uses too. The device half
-(``_build_pipeline`` of ``OakCamera``/``OakStereo``) is written against the depthai 3 API and is
-untested without hardware.
+Every URL naming one device id is a stream of one shared ``dai.Device`` and pipeline
+(``drivers.oak_board``): colour and stereo of one OAK-D open together. Two halves here. The
+message half (``frame_from_message``, ``intrinsics_from_message``, ``StereoPairer``) turns
+``dai.ImgFrame`` messages into our samples, intrinsics from each frame's transformation (exact
+under the ISP's crop and scaling); it is tested through host-only pipelines and is what the
+simulated OAK uses too. The device half (``OakCamera``/``OakStereo``) attaches to its board;
+only ``DeviceLink`` (the nodes built on a real device) is untested without hardware.
 """
 
 from __future__ import annotations
@@ -27,20 +29,37 @@ import numpy as np
 from appliance.clock import Clock
 from appliance.errors import DeviceOpenError, DeviceReadError, DeviceUrlError
 from drivers.base import Camera, Device, StereoCamera
+from drivers.oak_board import (
+    COLOR,
+    LEFT,
+    RIGHT,
+    Attachment,
+    Board,
+    Connector,
+    DeviceLink,
+    StreamSpec,
+    board_for,
+)
 from drivers.samples import Frame, Intrinsics, StereoCalibration, StereoFrame
 from drivers.url import DeviceUrl, Option, choice, non_negative_int, positive_float
 
-LEFT = dai.CameraBoardSocket.CAM_B
-RIGHT = dai.CameraBoardSocket.CAM_C
-COLOR = dai.CameraBoardSocket.CAM_A
-POLL = timedelta(milliseconds=200)
+__all__ = ["COLOR", "LEFT", "RIGHT", "OakCamera", "OakStereo", "StereoPairer", "open_oak"]
 
-OAK_OPTIONS = {
-    "stream": Option(choice("color", "stereo"), "color", "colour camera or rectified mono pair"),
-    "width": Option(non_negative_int, 640, "output width in pixels"),
-    "height": Option(non_negative_int, 480, "output height in pixels"),
-    "fps": Option(positive_float, 30.0, "frames per second"),
-}
+POLL = timedelta(milliseconds=200)
+DISTORTION_TERMS = 14  # OpenCV's rational model with thin prism and tilt: k1 k2 p1 p2 k3 k4..k6 s1..s4 tx ty
+
+
+def _options(width: int, height: int) -> dict[str, Option]:
+    return {
+        "stream": Option(choice("color", "stereo"), "color", "colour camera or rectified mono pair"),
+        "width": Option(non_negative_int, width, "output width in pixels"),
+        "height": Option(non_negative_int, height, "output height in pixels"),
+        "fps": Option(positive_float, 30.0, "frames per second"),
+    }
+
+
+COLOR_OPTIONS = _options(640, 480)
+STEREO_OPTIONS = _options(640, 400)  # the mono sensors' 16:10 aspect (1280x800 OV9282)
 
 
 # -- the message half ---------------------------------------------------------------------------
@@ -55,6 +74,27 @@ def image_from_message(message: dai.ImgFrame) -> np.ndarray:
     if image.dtype != np.uint8:
         raise DeviceReadError(f"ImgFrame {message.getSequenceNum()}: unsupported dtype {image.dtype}")
     return np.ascontiguousarray(image)
+
+
+def _distortion(coefficients: Any) -> tuple[float, ...]:
+    values = tuple(float(d) for d in coefficients)[:DISTORTION_TERMS]
+    return values + (0.0,) * (DISTORTION_TERMS - len(values))
+
+
+def intrinsics_from_message(message: dai.ImgFrame) -> Intrinsics | None:
+    """The frame's own intrinsics (source calibration times every crop and scale the device
+    applied) with all 14 distortion terms; None when the frame carries no transformation."""
+    transformation = message.getTransformation()
+    if not transformation.isValid():
+        return None
+    model = transformation.getDistortionModel()
+    if model != dai.CameraModel.Perspective:
+        raise DeviceReadError(f"ImgFrame {message.getSequenceNum()}: camera model {model.name} "
+                              "is not the pinhole (Perspective) model the estimators use")
+    k = np.asarray(transformation.getIntrinsicMatrix(), dtype=float)
+    width, height = transformation.getSize()
+    return Intrinsics(fx=k[0, 0], fy=k[1, 1], cx=k[0, 2], cy=k[1, 2], width=int(width),
+                      height=int(height), distortion=_distortion(transformation.getDistortionCoefficients()))
 
 
 def frame_from_message(
@@ -72,29 +112,31 @@ def frame_from_message(
 def intrinsics_from_calibration(
     handler: dai.CalibrationHandler, socket: dai.CameraBoardSocket, width: int, height: int
 ) -> Intrinsics:
+    """The EEPROM calibration scaled to ``width`` x ``height`` (for frames with no transformation)."""
     try:
         k = np.asarray(handler.getCameraIntrinsics(socket, width, height), dtype=float)
-        distortion = tuple(float(d) for d in handler.getDistortionCoefficients(socket)[:5])
+        distortion = _distortion(handler.getDistortionCoefficients(socket))
     except RuntimeError as exc:
         raise DeviceOpenError(f"calibration has no intrinsics for {socket}: {exc}") from exc
-    return Intrinsics(
-        fx=k[0, 0], fy=k[1, 1], cx=k[0, 2], cy=k[1, 2], width=width, height=height,
-        distortion=distortion + (0.0,) * (5 - len(distortion)),
-    )
+    return Intrinsics(fx=k[0, 0], fy=k[1, 1], cx=k[0, 2], cy=k[1, 2], width=width, height=height,
+                      distortion=distortion)
+
+
+def baseline_from_calibration(handler: dai.CalibrationHandler) -> float:
+    """The calibrated left-right distance in metres (depthai gives cm)."""
+    baseline_cm = handler.getBaselineDistance(RIGHT, LEFT, useSpecTranslation=False)
+    if not baseline_cm > 0:
+        raise DeviceOpenError(f"calibration gives a baseline of {baseline_cm} cm")
+    return baseline_cm / 100.0
 
 
 def stereo_calibration_from_handler(
     handler: dai.CalibrationHandler, width: int, height: int
 ) -> StereoCalibration:
-    """Rectified pair calibration: depthai rectifies both images to the right camera's
-    intrinsics; the baseline is the calibrated left-right distance (cm in depthai, m here)."""
-    intrinsics = intrinsics_from_calibration(handler, RIGHT, width, height)
-    baseline_cm = handler.getBaselineDistance(RIGHT, LEFT, useSpecTranslation=False)
-    if not baseline_cm > 0:
-        raise DeviceOpenError(f"calibration gives a baseline of {baseline_cm} cm")
-    rectified = Intrinsics(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy,
-                           width, height)
-    return StereoCalibration(intrinsics=rectified, baseline_m=baseline_cm / 100.0)
+    """Pair calibration from the EEPROM alone (the right camera's intrinsics, scaled)."""
+    k = intrinsics_from_calibration(handler, RIGHT, width, height)
+    rectified = Intrinsics(k.fx, k.fy, k.cx, k.cy, width, height)
+    return StereoCalibration(intrinsics=rectified, baseline_m=baseline_from_calibration(handler))
 
 
 class StereoPairer:
@@ -123,120 +165,103 @@ class StereoPairer:
 
 # -- devices ------------------------------------------------------------------------------------
 class _OakDevice(Device):
-    """Shared pipeline handling; subclasses say which queues to build and how to read them."""
+    """A stream of a shared OAK: registered with its board on start, attached on open,
+    detached on close (the board closes the device when no stream holds it)."""
 
-    OPTIONS = OAK_OPTIONS
+    OPTIONS = COLOR_OPTIONS
 
     def __init__(self, url: DeviceUrl, **kwargs: Any) -> None:
         super().__init__(url, **kwargs)
-        self._pipeline: dai.Pipeline | None = None
-        self._queues: dict[str, dai.MessageQueue] = {}
-        self._handler: dai.CalibrationHandler | None = None
+        self._board: Board | None = None
+        self._attachment: Attachment | None = None
+        self._stream_id = f"{self.name}#{id(self):x}"
+
+    def _connector(self) -> Connector:
+        """How the board makes a link: a real device here, host-only pipelines in the simulator."""
+        return DeviceLink.open
+
+    def _spec(self) -> StreamSpec:
+        o = self.options
+        return StreamSpec(o["stream"], o["width"], o["height"], o["fps"])
+
+    def _prepare(self) -> None:
+        self._board = board_for(self.url.target.strip("/"), self._connector())
+        self._board.register(self._stream_id, self._spec())
+
+    def _release(self) -> None:
+        if self._board is not None:
+            self._board.unregister(self._stream_id)
 
     def _open(self) -> None:
-        try:
-            self._pipeline, self._queues, self._handler = self._build_pipeline()
-            self._pipeline.start()
-        except RuntimeError as exc:
-            self._close()
-            raise DeviceOpenError(f"depthai: {exc}") from exc
+        if self._board is None:
+            self._prepare()
+        assert self._board is not None
+        self._attachment = self._board.attach(self._stream_id)
         self._opened()
 
     def _close(self) -> None:
-        pipeline, self._pipeline = self._pipeline, None
-        self._queues = {}
-        if pipeline is not None:
-            try:
-                pipeline.stop()
-                pipeline.wait()
-            except RuntimeError as exc:
-                self.log.warning("depthai pipeline stop: %s", exc)
+        attachment, self._attachment = self._attachment, None
+        if attachment is not None and self._board is not None:
+            self._board.detach(self._stream_id, attachment.generation)
 
     def _opened(self) -> None:
-        """Called after the pipeline started (read calibration)."""
+        """Called after attaching (read calibration)."""
 
     def _get(self, name: str, timeout: timedelta = POLL) -> dai.ImgFrame | None:
-        if self._pipeline is None or not self._pipeline.isRunning():
-            raise DeviceReadError("depthai pipeline is not running (device gone?)")
+        attachment = self._attachment
+        if attachment is None or not attachment.pipeline.isRunning():
+            raise DeviceReadError("depthai pipeline is not running (device lost?)")
         try:
-            message = self._queues[name].get(timeout)
+            message = attachment.queues[name].get(timeout)
+        except dai.MessageQueue.QueueException as exc:
+            raise DeviceReadError(f"depthai queue {name} closed (device lost?): {exc}") from exc
         except RuntimeError as exc:
             raise DeviceReadError(f"depthai queue {name}: {exc}") from exc
         if message is not None and not isinstance(message, dai.ImgFrame):
             raise DeviceReadError(f"depthai queue {name}: unexpected {type(message).__name__}")
         return message
 
-    def _device_pipeline(self) -> dai.Pipeline:
-        """Open the named device (or the first one) and make a pipeline on it. Untested."""
-        target = self.url.target.strip("/")
-        try:
-            device = dai.Device(dai.DeviceInfo(target)) if target else dai.Device()
-        except RuntimeError as exc:
-            raise DeviceOpenError(f"no OAK device {target or '(any)'}: {exc}") from exc
-        return dai.Pipeline(device)
-
-    def _build_pipeline(self) -> tuple[dai.Pipeline, dict[str, dai.MessageQueue], Any]:
-        raise NotImplementedError
-
 
 class OakCamera(_OakDevice, Camera):
-    """The OAK colour camera, BGR frames with the factory calibration's intrinsics."""
+    """The OAK colour camera: BGR frames, intrinsics from each frame."""
 
     def __init__(self, url: DeviceUrl, **kwargs: Any) -> None:
         super().__init__(url, **kwargs)
-        self._intrinsics: Intrinsics | None = None
-
-    def _build_pipeline(self):  # type: ignore[no-untyped-def]
-        pipeline = self._device_pipeline()
-        size = (self.options["width"], self.options["height"])
-        camera = pipeline.create(dai.node.Camera).build(COLOR)
-        output = camera.requestOutput(size, dai.ImgFrame.Type.BGR888i, fps=self.options["fps"])
-        queue = output.createOutputQueue(maxSize=2, blocking=False)
-        return pipeline, {"color": queue}, pipeline.getDefaultDevice().readCalibration()
+        self._fallback: Intrinsics | None = None  # from the EEPROM, for frames without a transformation
 
     def _opened(self) -> None:
-        if self._handler is not None:
-            self._intrinsics = intrinsics_from_calibration(
-                self._handler, COLOR, self.options["width"], self.options["height"]
-            )
+        handler = self._attachment.calibration if self._attachment else None
+        self._fallback = None if handler is None else intrinsics_from_calibration(
+            handler, COLOR, self.options["width"], self.options["height"])
 
     def _read(self) -> Frame | None:
         message = self._get("color")
         if message is None:
             return None
-        return frame_from_message(message, self._intrinsics, self.clock, self.url.text)
+        intrinsics = intrinsics_from_message(message) or self._fallback
+        return frame_from_message(message, intrinsics, self.clock, self.url.text)
 
 
 class OakStereo(_OakDevice, StereoCamera):
-    """The rectified mono pair (StereoDepth's rectified outputs), paired by sequence number."""
+    """The rectified mono pair, paired by sequence number; intrinsics from the rectified left
+    frame, baseline from the device calibration."""
+
+    OPTIONS = STEREO_OPTIONS
 
     def __init__(self, url: DeviceUrl, **kwargs: Any) -> None:
         super().__init__(url, **kwargs)
         self._pairer = StereoPairer()
+        self._baseline_m = 0.0
         self._calibration: StereoCalibration | None = None
-
-    def _build_pipeline(self):  # type: ignore[no-untyped-def]
-        pipeline = self._device_pipeline()
-        size = (self.options["width"], self.options["height"])
-        fps = self.options["fps"]
-        left = pipeline.create(dai.node.Camera).build(LEFT)
-        right = pipeline.create(dai.node.Camera).build(RIGHT)
-        stereo = pipeline.create(dai.node.StereoDepth)
-        left.requestOutput(size, dai.ImgFrame.Type.GRAY8, fps=fps).link(stereo.left)
-        right.requestOutput(size, dai.ImgFrame.Type.GRAY8, fps=fps).link(stereo.right)
-        queues = {
-            "left": stereo.rectifiedLeft.createOutputQueue(maxSize=4, blocking=False),
-            "right": stereo.rectifiedRight.createOutputQueue(maxSize=4, blocking=False),
-        }
-        return pipeline, queues, pipeline.getDefaultDevice().readCalibration()
 
     def _opened(self) -> None:
         self._pairer = StereoPairer()
-        if self._handler is None:
-            raise DeviceOpenError("stereo needs a calibration")
+        handler = self._attachment.calibration if self._attachment else None
+        if handler is None:
+            raise DeviceOpenError("stereo needs the device calibration (baseline)")
+        self._baseline_m = baseline_from_calibration(handler)
         self._calibration = stereo_calibration_from_handler(
-            self._handler, self.options["width"], self.options["height"]
-        )
+            handler, self.options["width"], self.options["height"])
 
     def _read(self) -> StereoFrame | None:
         for side in ("left", "right"):
@@ -248,14 +273,23 @@ class OakStereo(_OakDevice, StereoCamera):
                 return self._pair_to_frame(*pair)
         return None
 
-    def _pair_to_frame(self, left: dai.ImgFrame, right: dai.ImgFrame) -> StereoFrame:
+    def _pair_calibration(self, left: dai.ImgFrame) -> StereoCalibration:
         assert self._calibration is not None
+        k = intrinsics_from_message(left)
+        if k is None:
+            return self._calibration
+        rectified = Intrinsics(k.fx, k.fy, k.cx, k.cy, k.width, k.height)  # rectified: no distortion
+        if rectified != self._calibration.intrinsics:
+            self._calibration = StereoCalibration(rectified, self._baseline_m)
+        return self._calibration
+
+    def _pair_to_frame(self, left: dai.ImgFrame, right: dai.ImgFrame) -> StereoFrame:
         return StereoFrame(
             left=image_from_message(left),
             right=image_from_message(right),
             timestamp=stamp_to_wall(left.getTimestamp(), self.clock),
             sequence=int(left.getSequenceNum()),
-            calibration=self._calibration,
+            calibration=self._pair_calibration(left),
             source=self.url.text,
         )
 

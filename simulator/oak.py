@@ -13,18 +13,27 @@ os.environ.setdefault("DEPTHAI_LEVEL", "error")  # as in drivers.oak, which may 
 import depthai as dai
 import numpy as np
 
-from drivers.oak import COLOR, LEFT, RIGHT, OakCamera, OakStereo, _OakDevice
+from appliance.errors import DeviceReadError
+from drivers.oak import COLOR, LEFT, RIGHT, OakCamera, OakStereo, StereoPairer, _OakDevice
+from drivers.oak_board import Connector, StreamSpec, stop_pipeline
 from simulator.devices import SimulatedDevice
 
 
-def make_message(image: np.ndarray, sequence: int, socket: dai.CameraBoardSocket) -> dai.ImgFrame:
-    """An ImgFrame as a device would send it, stamped on the host's steady clock."""
+def make_message(image: np.ndarray, sequence: int, socket: dai.CameraBoardSocket,
+                 intrinsics: Any = None) -> dai.ImgFrame:
+    """An ImgFrame as a device would send it, stamped on the host's steady clock; with
+    ``intrinsics`` it carries the transformation a device attaches (pinhole, 14 terms)."""
     message = dai.ImgFrame()
     kind = dai.ImgFrame.Type.GRAY8 if image.ndim == 2 else dai.ImgFrame.Type.BGR888i
     message.setCvFrame(image, kind)
     message.setSequenceNum(sequence)
     message.setTimestamp(timedelta(seconds=time.monotonic()))
     message.setInstanceNum(socket)
+    if intrinsics is not None:
+        distortion = [float(d) for d in intrinsics.distortion]
+        message.setTransformation(dai.ImgTransformation(
+            intrinsics.width, intrinsics.height, intrinsics.matrix().tolist(),
+            dai.CameraModel.Perspective, distortion + [0.0] * (14 - len(distortion))))
     return message
 
 
@@ -41,7 +50,8 @@ def calibration_handler(intrinsics: Any, baseline_m: float = 0.075) -> dai.Calib
 
 
 class SceneSource(dai.node.ThreadedHostNode):
-    """Host node that renders the scene and sends frames on ``out`` (and ``out_right``)."""
+    """Host node that renders a simulated device's scene and sends frames on ``out`` (and
+    ``out_right``), each with the scene's intrinsics as its transformation."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -60,59 +70,76 @@ class SceneSource(dai.node.ThreadedHostNode):
             device.frame_index += 1
             image = device.scene.render(device.scene_time(), device.frame_index)
             if isinstance(image, tuple):
-                self.out.send(make_message(image[0], device.frame_index, LEFT))
-                self.out_right.send(make_message(image[1], device.frame_index, RIGHT))
+                k = device.scene.calibration.intrinsics
+                self.out.send(make_message(image[0], device.frame_index, LEFT, k))
+                self.out_right.send(make_message(image[1], device.frame_index, RIGHT, k))
             else:
-                self.out.send(make_message(image, device.frame_index, COLOR))
+                self.out.send(make_message(image, device.frame_index, COLOR, device.scene.intrinsics))
+
+
+class HostLink:
+    """The host-only stand-in for an OAK: one pipeline with a SceneSource per stream, each
+    rendering its own simulated device's scene. No calibration: the scenes know theirs."""
+
+    calibration = None
+
+    def __init__(self) -> None:
+        self.pipeline = dai.Pipeline(False)
+        self.sources: list[SceneSource] = []
+
+    @classmethod
+    def open(cls, target: str) -> HostLink:
+        return cls()
+
+    def add_stream(self, spec: StreamSpec) -> dict[str, dai.MessageQueue]:
+        source = self.pipeline.create(SceneSource)
+        source.device = spec.source
+        self.sources.append(source)
+        if spec.stream == "color":
+            return {"color": source.out.createOutputQueue(maxSize=4, blocking=False)}
+        return {"left": source.out.createOutputQueue(maxSize=4, blocking=False),
+                "right": source.out_right.createOutputQueue(maxSize=4, blocking=False)}
+
+    def close(self) -> None:
+        for source in self.sources:
+            source.halt.set()
+        stop_pipeline(self.pipeline)
 
 
 class _SimOak(SimulatedDevice):
-    clock_paced = False  # frames arrive through depthai queues, read with real-time timeouts
+    """A simulated OAK stream on a host-only board (one per scenario name, as one OAK per id)."""
 
-    def _host_pipeline(self, names: tuple[str, ...]):  # type: ignore[no-untyped-def]
-        pipeline = dai.Pipeline(False)
-        source = pipeline.create(SceneSource)
-        source.device = self
-        self._source = source
-        outputs = {"color": source.out, "left": source.out, "right": source.out_right}
-        queues = {n: outputs[n].createOutputQueue(maxSize=4, blocking=False) for n in names}
-        baseline = getattr(getattr(self.scene, "calibration", None), "baseline_m", 0.075)
-        intrinsics = getattr(self.scene, "intrinsics", None) or self.scene.calibration.intrinsics
-        return pipeline, queues, calibration_handler(intrinsics, baseline)
+    clock_paced = False  # frames arrive through depthai queues, read with real-time timeouts
+    STREAM = "color"
+
+    def _connector(self) -> Connector:
+        return HostLink.open
+
+    def _spec(self) -> StreamSpec:
+        return StreamSpec(self.STREAM, 0, 0, self.scene.fps, source=self)
+
+    def _prepare(self) -> None:
+        SimulatedDevice._prepare(self)
+        _OakDevice._prepare(self)  # type: ignore[arg-type]
 
     def _open(self) -> None:
         self._sim_open()
         _OakDevice._open(self)  # type: ignore[arg-type]
 
-    def _close(self) -> None:
-        source = getattr(self, "_source", None)
-        if source is not None:
-            source.halt.set()
-        super()._close()  # type: ignore[misc]
-
     def _read(self):  # type: ignore[no-untyped-def]
         if self.faults.active("disconnect"):
-            from appliance.errors import DeviceReadError
-
             raise DeviceReadError("simulated OAK unplugged")
         return super()._read()  # type: ignore[misc]
 
 
 class SimOakCamera(_SimOak, OakCamera):
-    def _build_pipeline(self):  # type: ignore[no-untyped-def]
-        return self._host_pipeline(("color",))
-
-    def _opened(self) -> None:
-        self._intrinsics = self.scene.intrinsics
+    pass
 
 
 class SimOakStereo(_SimOak, OakStereo):
-    def _build_pipeline(self):  # type: ignore[no-untyped-def]
-        return self._host_pipeline(("left", "right"))
+    STREAM = "stereo"
 
     def _opened(self) -> None:
-        from drivers.oak import StereoPairer, stereo_calibration_from_handler
-
         self._pairer = StereoPairer()
-        k = self.scene.calibration.intrinsics
-        self._calibration = stereo_calibration_from_handler(self._handler, k.width, k.height)
+        self._calibration = self.scene.calibration
+        self._baseline_m = self._calibration.baseline_m
