@@ -162,7 +162,8 @@ def test_intrinsics_come_from_each_frame(links, devices):
     frame, pair = camera.read(timeout=15.0), rig.read(timeout=15.0)
     assert frame is not None and pair is not None
     k = frame.intrinsics
-    assert (k.fx, k.fy, k.cx, k.cy, k.width, k.height) == pytest.approx((500.0, 500.5, 320.0, 240.0, 640, 480))
+    assert (k.fx, k.fy, k.cx, k.cy) == pytest.approx((500.0, 500.5, 320.0, 240.0))
+    assert (k.width, k.height) == (640, 480)
     assert k.distortion == pytest.approx(DISTORTION)  # all 14 terms
     rectified = pair.calibration.intrinsics  # 1280x960 scaled to 640x400: x by 1/2, y by 5/12
     assert (rectified.fx, rectified.fy, rectified.cy) == pytest.approx((500.0, 1001.0 * 400 / 960, 200.0))
