@@ -115,6 +115,11 @@ class Appliance:
     def stop(self) -> None:
         self.loop.stop()
 
+    def reopen_outputs(self) -> None:
+        """Ask every output to reopen its files (SIGHUP after logrotate); returns at once."""
+        for output in self.outputs:
+            output.reopen()
+
     def command(self, name: str, estimator: str, value: int) -> None:
         """Operator commands: ``enable`` (value 1/0) or one the estimator declares (run by its
         worker: now, or after the step under way)."""

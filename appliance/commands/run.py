@@ -46,7 +46,12 @@ def main(args: argparse.Namespace) -> int:
         log.info("signal %s: stopping", signal.Signals(signum).name)
         appliance.stop()
 
+    def reopen(_signum: int, _frame: FrameType | None) -> None:
+        log.info("SIGHUP: reopening output files")
+        appliance.reopen_outputs()
+
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous[signal.SIGHUP] = signal.signal(signal.SIGHUP, reopen)
     try:
         appliance.start()
         log.info("running %s: %d device(s), %d estimator(s), loop %.3g Hz (%s)",

@@ -37,5 +37,8 @@ class Output(ABC):
     def publish(self, snapshot: Snapshot) -> None:
         """Take one tick's snapshot; must return at once."""
 
+    def reopen(self) -> None:
+        """Reopen files (SIGHUP, after log rotation); must return at once. Default: nothing."""
+
     def close(self) -> None:
         """Flush and stop; safe to call twice."""

@@ -4,6 +4,12 @@ A writer thread does the I/O so a slow disk or pipe never stalls the loop. Each 
 is written with one ``os.write``; a failed write (disk full) is cut back to where it began, so
 the file never holds half a record; lines wait in the bounded queue meanwhile, and the writer
 reopens its path and writes them when space returns (see ``JsonlOutput``).
+
+Rotation, either way, loses nothing: with ``rotate_bytes`` the writer itself renames the file
+to ``.1`` (older ones to ``.2`` ... ``.<rotate_keep>``) between two whole batches; under
+logrotate (``deploy/logrotate/fieldsense``, create mode) the file is renamed under the writer,
+which goes on appending to the renamed file until SIGHUP (``reopen``) or its next check of the
+path, then opens the new one.
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ class JsonlConfig:
     extras: bool = True
     system_interval_s: float = bounded(0.0, low=0.0, help="seconds between system records")
     queue_size: int = bounded(10000, low=1, help="lines held while the writer is behind")
+    rotate_bytes: int = bounded(0, low=0, help="rotate the file past this size in bytes (0: never)")
+    rotate_keep: int = bounded(5, low=1, high=1000, help="rotated files kept (.1 newest)")
 
 
 def encode_extra(value: Any) -> Any:
@@ -100,6 +108,7 @@ class JsonlOutput(Output):
         self._queue: queue.Queue[str] = queue.Queue(maxsize=config.queue_size)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self._reopen = threading.Event()  # set by reopen() (SIGHUP): the writer reopens the path
         self._fd: int | None = None
         self._file_id: tuple[int, int] | None = None  # (st_dev, st_ino) of the open file
         self._last_system = float("-inf")
@@ -144,6 +153,10 @@ class JsonlOutput(Output):
             except queue.Full:
                 self._drop(len(lines) - index)
                 return
+
+    def reopen(self) -> None:
+        """Reopen the path before the next write (after logrotate moved the file); returns at once."""
+        self._reopen.set()
 
     def close(self) -> None:
         """Write what is queued (one last attempt when failing), then stop; safe twice."""
@@ -206,8 +219,28 @@ class JsonlOutput(Output):
             with contextlib.suppress(OSError):
                 os.close(old)
 
+    def _rotate_if_full(self, size: int) -> None:
+        """With ``rotate_bytes``: shift path.N to path.N+1 (the oldest goes), path to path.1,
+        and open a new path, when ``size`` more bytes would take a non-empty file past it."""
+        limit = self.config.rotate_bytes
+        if not limit or self._fd is None:
+            return
+        current = os.fstat(self._fd).st_size
+        if current == 0 or current + size <= limit:
+            return
+        path, keep = self.config.path, self.config.rotate_keep
+        for number in range(keep - 1, 0, -1):
+            if os.path.exists(f"{path}.{number}"):
+                os.replace(f"{path}.{number}", f"{path}.{number + 1}")
+        os.replace(path, f"{path}.1")
+        self._open()
+
     def _reopen_if_moved(self) -> None:
-        """Reopen after a failure, or when the path now names another file."""
+        """Reopen after a failure, on request (SIGHUP), or when the path names another file."""
+        if self._reopen.is_set():
+            self._reopen.clear()
+            self._open()
+            return
         if self._failing_since is None and self._fd is not None:
             try:
                 info = os.stat(self.config.path)
@@ -225,6 +258,7 @@ class JsonlOutput(Output):
         try:
             if self.config.path != "-":
                 self._reopen_if_moved()
+                self._rotate_if_full(len(data))
                 start = os.lseek(self._fd, 0, os.SEEK_END)  # type: ignore[arg-type]
             while view:
                 view = view[os.write(self._fd, view):]  # type: ignore[arg-type]

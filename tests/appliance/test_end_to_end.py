@@ -101,3 +101,25 @@ def test_json_logs(tmp_path):
     entries = [json.loads(line) for line in err.splitlines() if line.startswith("{")]
     assert any(e["logger"] == "fieldsense.run" and "stopped after" in e["message"] for e in entries)
     assert all({"time", "level", "logger", "message"} <= set(e) for e in entries)
+
+
+def test_sighup_reopens_the_results_file_after_logrotate_renamed_it(tmp_path):
+    process, results = start(tmp_path)
+    rotated = tmp_path / "results.jsonl.1"
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (results.exists() and results.read_text().count("\n") > 3):
+            time.sleep(0.1)
+        os.rename(results, rotated)  # logrotate, create mode
+        process.send_signal(signal.SIGHUP)
+        while time.monotonic() < deadline and not (results.exists() and results.read_text().count("\n") > 3):
+            time.sleep(0.1)
+    finally:
+        process.send_signal(signal.SIGTERM)
+        _out, err = process.communicate(timeout=60)
+    assert process.returncode == 0, err
+    assert "SIGHUP: reopening output files" in err
+    old, new = records(rotated), records(results)
+    assert old and new
+    ticks = [r["tick"] for r in old + new if r.get("estimator") == "scene_stats"]
+    assert ticks == sorted(set(ticks))  # no line twice, none out of order across the rotation

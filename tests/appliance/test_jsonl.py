@@ -118,3 +118,82 @@ def test_lines_beyond_the_queue_are_dropped_and_counted(tmp_path):
     lines = real.read_text().splitlines(keepends=True)
     assert all(line.endswith("\n") for line in lines)
     assert [json.loads(line)["tick"] for line in lines] == list(range(6))
+
+
+def _ticks(*paths) -> list[int]:
+    ticks = []
+    for path in paths:
+        lines = path.read_text().splitlines(keepends=True)
+        assert all(line.endswith("}\n") for line in lines)  # whole records only
+        ticks += [json.loads(line)["tick"] for line in lines]
+    return ticks
+
+
+def test_size_rotation_keeps_every_line_in_order(tmp_path):
+    path = tmp_path / "out.jsonl"
+    output = JsonlOutput(JsonlConfig(path=str(path), rotate_bytes=2000, rotate_keep=50), None)
+    output.start()
+    try:
+        for tick in range(200):
+            output.publish(snapshot(tick))
+            if tick % 10 == 9:  # let the writer take batches of ten
+                assert wait_for(lambda n=tick + 1: output.written == n)
+    finally:
+        output.close()
+    rotated = sorted(tmp_path.glob("out.jsonl.*"), key=lambda p: -int(p.suffix[1:]))
+    assert len(rotated) >= 10
+    assert _ticks(*rotated, path) == list(range(200))  # .N oldest ... .1, then the live file
+    batch = max(len(line) for line in path.read_text().splitlines(keepends=True)) * 10
+    assert all(p.stat().st_size <= 2000 + batch for p in rotated)
+
+
+def test_size_rotation_keeps_only_rotate_keep_files(tmp_path):
+    path = tmp_path / "out.jsonl"
+    output = JsonlOutput(JsonlConfig(path=str(path), rotate_bytes=500, rotate_keep=2), None)
+    output.start()
+    try:
+        for tick in range(60):
+            output.publish(snapshot(tick))
+            assert wait_for(lambda n=tick + 1: output.written == n)
+    finally:
+        output.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.jsonl", "out.jsonl.1", "out.jsonl.2"]
+    ticks = _ticks(path.with_name("out.jsonl.2"), path.with_name("out.jsonl.1"), path)
+    assert ticks == list(range(ticks[0], 60))  # the oldest files went, the rest is whole
+
+
+def test_logrotate_create_mode_and_reopen_lose_nothing(tmp_path):
+    """logrotate renames the file and creates a new one, then postrotate sends SIGHUP (reopen):
+    lines written in between go to the renamed file, the rest to the new one."""
+    import os
+    import threading
+
+    path = tmp_path / "results.jsonl"
+    output = JsonlOutput(JsonlConfig(path=str(path)), None)
+    output.start()
+    published = [0]
+    done = threading.Event()
+
+    def publisher() -> None:
+        while not done.is_set() and published[0] < 5000:
+            output.publish(snapshot(published[0]))
+            published[0] += 1
+            done.wait(0.001)
+
+    thread = threading.Thread(target=publisher, name="publisher")
+    thread.start()
+    try:
+        assert wait_for(lambda: output.written > 50)
+        os.rename(path, tmp_path / "results.jsonl.1")
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o640)  # logrotate's "create"
+        os.close(fd)
+        output.reopen()
+        mark = published[0]
+        assert wait_for(lambda: published[0] > mark + 50 and output.written >= mark + 50)
+    finally:
+        done.set()
+        thread.join()
+        output.close()
+    old = _ticks(tmp_path / "results.jsonl.1")
+    new = _ticks(path)
+    assert old and new and old + new == list(range(published[0]))
