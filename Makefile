@@ -31,8 +31,11 @@ $(BENCH_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet --no-deps 'pupil-detectors==2.0.2' 'cysignals>=1.11'
 	touch $(BENCH_STAMP)
 
+# The real datasets are found by argument only (an installed appliance has no source tree).
+DATASETS ?= ../shared/datasets
+
 bench: $(BENCH_STAMP)
-	$(BIN)/fieldsense bench all $(ARGS)
+	$(BIN)/fieldsense bench all --datasets $(DATASETS) $(ARGS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

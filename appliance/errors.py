@@ -56,3 +56,7 @@ class OutputError(FieldsenseError):
 
 class SimulatorError(FieldsenseError):
     """A simulator scenario file or request is invalid."""
+
+
+class DatasetError(FieldsenseError):
+    """A benchmark was given a dataset folder that is missing or lacks what it needs."""

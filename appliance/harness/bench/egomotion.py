@@ -20,19 +20,19 @@ from appliance.estimators.egomotion.features import FeatureParams
 from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
 from appliance.estimators.egomotion.rig import StereoRig
 from appliance.estimators.egomotion.robust import RansacParams
+from appliance.harness.bench import dataset_folder
 from drivers.frames import read_image
 
-REPO = Path(__file__).resolve().parents[3]
-DEFAULT_KITTI = REPO.parent / "shared" / "datasets" / "kitti-06-excerpt"
+KITTI = "kitti-06-excerpt"  # the dataset's folder name under --datasets
 ROUTES = ("motorway", "lab", "pole")
 
 Pairs = Callable[[], Iterator[tuple[np.ndarray, np.ndarray]]]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--kitti", type=Path, default=DEFAULT_KITTI,
-                        help="KITTI-format folder (calib.txt, poses.txt, image_l, image_r); "
-                             "skipped when absent")
+    parser.add_argument("--kitti", type=Path, default=None,
+                        help=f"KITTI-format folder (calib.txt, poses.txt, image_l, image_r); default "
+                             f"<--datasets>/{KITTI}, skipped when neither is given")
     parser.add_argument("--routes", default=",".join(ROUTES),
                         help="simulated routes to run, comma separated ('' for none)")
     parser.add_argument("--frames", type=int, default=0,
@@ -183,10 +183,11 @@ def simulated_case(route: str, frames: int, seed: int) -> tuple[StereoRig, Pairs
 def run(args: argparse.Namespace) -> dict[str, Any]:
     cases: dict[str, Callable[[], tuple[StereoRig, Pairs, np.ndarray]]] = {}
     report: list[str] = []
-    if (args.kitti / "poses.txt").is_file():
-        cases[f"kitti:{args.kitti.name}"] = lambda: kitti_case(args.kitti)
+    folder, skipped = dataset_folder(args, "kitti", KITTI, "poses.txt")
+    if folder is not None:
+        cases[f"kitti:{folder.name}"] = lambda: kitti_case(folder)
     else:
-        report.append(f"kitti: {args.kitti} not found, skipped")
+        report.append(skipped)
     for route in filter(None, (r.strip() for r in args.routes.split(","))):
         cases[f"sim:{route}"] = lambda route=route: simulated_case(route, args.frames, args.seed)
     results: dict[str, Any] = {}

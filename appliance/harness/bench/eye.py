@@ -22,10 +22,10 @@ import numpy as np
 from appliance.estimators.eye.detect import Detection
 from appliance.estimators.eye.ellipse import Ellipse
 from appliance.estimators.eye.tracker import METHODS, make_tracker
+from appliance.harness.bench import dataset_folder
 from drivers.frames import read_image
 
-REPO = Path(__file__).resolve().parents[3]
-DEFAULT_INP = REPO.parent / "shared" / "datasets" / "eye-inp"
+INP = "eye-inp"  # the dataset's folder name under --datasets
 HIT_PX = 5.0
 
 # a frame: (name, grey image, truth (cx, cy) or None when no pupil is visible)
@@ -34,7 +34,8 @@ Detect = Callable[[np.ndarray], Detection]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--inp", type=Path, default=DEFAULT_INP, help="eye-inp folder (ground_truth.csv)")
+    parser.add_argument("--inp", type=Path, default=None,
+                        help=f"eye-inp folder (ground_truth.csv); default <--datasets>/{INP}")
     parser.add_argument("--methods", default=",".join(METHODS), help="comma-separated methods")
     parser.add_argument("--particles", type=int, default=200)
     parser.add_argument("--sim-frames", type=int, default=150, help="frames per simulated sequence")
@@ -205,9 +206,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.no_peer is False and not peers:
         report.append("peer skipped: pupil-detectors is not installed (make bench installs it: "
                       "pip install --no-deps pupil-detectors==2.0.2 cysignals)")
-    if (args.inp / "ground_truth.csv").is_file():
-        frames = real_frames(args.inp, args.limit)
-        report.append(f"real crops: {args.inp} ({len(frames)} frames, {frames[0][1].shape[1]}x"
+    inp, skipped = dataset_folder(args, "inp", INP, "ground_truth.csv")
+    if inp is not None:
+        frames = real_frames(inp, args.limit)
+        report.append(f"real crops: {inp} ({len(frames)} frames, {frames[0][1].shape[1]}x"
                       f"{frames[0][1].shape[0]}, each frame on its own)")
         for method in methods:
             results[f"real/{method}"] = s = score(frames, ours(method, False, args.particles))
@@ -222,7 +224,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for method in methods:
             report.extend(_calibration_lines(method, results[f"real/{method}"]["calibration"]))
     else:
-        report.append(f"real crops skipped: {args.inp}/ground_truth.csv not found")
+        report.append(skipped)
     for scenario in [name.strip() for name in args.sim_scenarios.split(",") if name.strip()]:
         for seed in range(args.sim_seeds):
             frames = sim_frames(args.sim_frames, seed, scenario)

@@ -37,15 +37,16 @@ from appliance.estimators.gesture.model import (
 from appliance.estimators.gesture.primitives import class_stats, select_primitives
 from appliance.estimators.gesture.segment import Segment, resample
 from appliance.estimators.gesture.trials import Trial, read_folder
+from appliance.harness.bench import dataset_folder
 
-REPO = Path(__file__).resolve().parents[3]
-DEFAULT_UTD = REPO.parent / "shared" / "datasets" / "gesture-utd-mhad"
+UTD = "gesture-utd-mhad"  # the dataset's folder name under --datasets
 KINECT_FRAME = "-z,x,-y"  # body forward, side, down in Kinect camera axes (mirrored skeleton)
 VARIANTS = (("none", False), ("inverse", False), ("none", True), ("inverse", True), ("volume", False))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--utd", type=Path, default=DEFAULT_UTD, help="UTD-MHAD arm trials folder")
+    parser.add_argument("--utd", type=Path, default=None,
+                        help=f"UTD-MHAD arm trials folder; default <--datasets>/{UTD}")
     parser.add_argument("--primitives", type=int, default=6, help="primitives per class for recognition")
     parser.add_argument("--seconds", type=float, default=3.0, help="length of each driver run (s)")
     parser.add_argument("--skip-driver", action="store_true", help="leave out the driver throughput runs")
@@ -57,15 +58,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     report: list[str] = []
     out: dict[str, Any] = {"report": report}
-    if args.utd.is_dir():
-        segments = _utd_segments(args.utd)
+    utd, skipped = dataset_folder(args, "utd", UTD, ".")
+    if utd is not None:
+        segments = _utd_segments(utd)
         out["utd"] = _loso(segments, args.primitives, report)
         if args.sweep:
             out["utd_sweep"] = _sweep(segments, report)
         angles = {k: [resample(s.times, s.angles[:, :4], 50) for _, s, _ in v] for k, v in segments.items()}
         out["utd_reconstruction"] = _reconstruction(angles, "UTD-MHAD", report)
     else:
-        report.append(f"UTD-MHAD folder {args.utd} not found: accuracy and UTD table skipped")
+        report.append(f"{skipped}: accuracy and UTD table")
     from simulator.training import simulated_training_set
 
     out["sim_loso"] = _simulated_loso(report)

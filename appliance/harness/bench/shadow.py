@@ -25,14 +25,16 @@ from appliance.estimators.shadow.classify import ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts
 from appliance.estimators.shadow.foreground import ForegroundConfig, OpenCVShadowPeer
 from appliance.estimators.shadow.presets import preset
+from appliance.harness.bench import dataset_folder
 from drivers.frames import list_images, read_image
 
-DEFAULT_CDNET = Path(__file__).resolve().parents[3].parent / "shared" / "datasets" / "cdnet-busStation"
+CDNET = "cdnet-busStation"  # the dataset's folder name under --datasets
 METHODS = ("mog2-peer", "knn-peer", "javed", "enhanced", "best")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--cdnet", type=Path, default=DEFAULT_CDNET, help="a CDnet video folder")
+    parser.add_argument("--cdnet", type=Path, default=None,
+                        help=f"a CDnet video folder (input/, groundtruth/); default <--datasets>/{CDNET}")
     parser.add_argument("--sizes", default="360x240,640x480", help="frame sizes WxH, comma-separated")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"subset of {','.join(METHODS)}")
     parser.add_argument("--sim-frames", type=int, default=300, help="simulated clip length (0 = skip)")
@@ -150,10 +152,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     sizes = [parse_size(s) for s in args.sizes.split(",") if s]
     figures: dict[str, Any] = {"report": []}
     jobs: list[tuple[Any, ...]] = []
-    if (args.cdnet / "input").is_dir():
-        jobs += [(_cdnet_job, args.cdnet, size, methods, args.max_frames) for size in sizes]
+    cdnet, skipped = dataset_folder(args, "cdnet", CDNET, "input")
+    if cdnet is not None:
+        jobs += [(_cdnet_job, cdnet, size, methods, args.max_frames) for size in sizes]
     else:
-        figures["report"].append(f"cdnet: {args.cdnet} not found, skipped")
+        figures["report"].append(skipped)
     if args.sim_frames > 0:
         jobs += [(_sim_job, args.sim_frames, args.sim_seed, size, methods) for size in sizes]
     # spawn, not fork: benchmarks run before this one (``bench all``) leave native threads
