@@ -28,7 +28,7 @@ albedo = [0.5, 0.5, 0.5]
 
 
 @pytest.fixture(scope="module")
-def geometry(tmp_path_factory) -> SceneGeometry:
+def scene_folder(tmp_path_factory) -> Path:
     folder: Path = tmp_path_factory.mktemp("geometry")
     ground = trimesh.creation.box(extents=(200, 200, 0.2))
     ground.apply_translation((0, 0, -0.1))
@@ -37,7 +37,12 @@ def geometry(tmp_path_factory) -> SceneGeometry:
     wall.apply_translation((0, 5, 10))
     wall.export(folder / "wall.ply")
     (folder / "scene.toml").write_text(SCENE)
-    return SceneGeometry(load_scene(folder / "scene.toml"))
+    return folder
+
+
+@pytest.fixture(scope="module")
+def geometry(scene_folder) -> SceneGeometry:
+    return SceneGeometry(load_scene(scene_folder / "scene.toml"))
 
 
 def test_open_ground_sees_the_whole_sky(geometry):
@@ -80,3 +85,55 @@ def test_pixels_cast_through_the_distorted_lens(geometry):
     np.testing.assert_allclose(project(camera, points), pixels, atol=1e-3)
     assert np.all(np.einsum("ij,ij->i", normals, directions) < 0)  # normals face the camera
     assert geometry.engine in ("embree", "trimesh")
+
+
+WITHOUT_EMBREEX = """
+import json, sys
+sys.modules["embreex"] = None  # as on Linux ARM, where the platform marker leaves it out
+import numpy as np
+from appliance.estimators.illumination.geometry import SceneGeometry
+from appliance.estimators.illumination.scene import load_scene
+geometry = SceneGeometry(load_scene(sys.argv[1]))
+points = np.array([[0.0, 4.8, 0.0], [3.0, -2.0, 0.0]])
+normals = np.tile([0.0, 0.0, 1.0], (2, 1))
+print(json.dumps([geometry.engine, geometry.sky_visibility(points, normals, rays=256).tolist()]))
+"""
+
+
+def test_embree_where_embreex_installs_and_the_rtree_engine_where_it_does_not(geometry, scene_folder):
+    """Both ways of the platform marker: with embreex (x86_64 here) ``auto`` is Embree; with it
+    missing, ``auto`` falls back to trimesh's rtree-based engine, with the same sky visibility."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from importlib.util import find_spec
+
+    if find_spec("embreex") is not None:
+        assert geometry.engine == "embree"
+    done = subprocess.run([sys.executable, "-c", WITHOUT_EMBREEX, str(scene_folder / "scene.toml")],
+                          capture_output=True, text=True, timeout=120, env={**os.environ})
+    assert done.returncode == 0, done.stderr
+    engine, sky = json.loads(done.stdout.splitlines()[-1])
+    assert engine == "trimesh"
+    points = np.array([[0.0, 4.8, 0.0], [3.0, -2.0, 0.0]])
+    normals = np.tile([0.0, 0.0, 1.0], (2, 1))
+    np.testing.assert_allclose(sky, geometry.sky_visibility(points, normals, rays=256), atol=1e-9)
+
+
+def test_embreex_is_left_out_on_linux_arm_only():
+    import tomllib
+
+    from packaging.markers import Marker
+    from packaging.requirements import Requirement
+
+    pyproject = Path(__file__).resolve().parents[4] / "pyproject.toml"
+    requirements = [Requirement(r) for r in tomllib.loads(pyproject.read_text())["project"]["dependencies"]]
+    marker: Marker = next(r.marker for r in requirements if r.name == "embreex")
+    assert any(r.name == "rtree" and r.marker is None for r in requirements)
+
+    def installs(sys_platform: str, machine: str) -> bool:
+        return marker.evaluate({"sys_platform": sys_platform, "platform_machine": machine})
+
+    assert installs("linux", "x86_64") and installs("win32", "AMD64") and installs("darwin", "arm64")
+    assert not installs("linux", "aarch64") and not installs("linux", "armv7l")
