@@ -62,6 +62,7 @@ def test_unit_allows_the_devices_and_ports_the_example_config_uses():
     assert settings["AmbientCapabilities"] == ["CAP_NET_BIND_SERVICE"]  # Modbus 502, 802
     assert settings["RuntimeDirectory"] == ["fieldsense"]  # /run/fieldsense
     assert settings["RestartPreventExitStatus"] == ["2"]  # what a configuration error exits with
+    assert "ExecStartPre" not in settings  # its exit status would not count: restarts forever
     assert "AF_NETLINK" in settings["RestrictAddressFamilies"][0].split()  # USB hot-plug
 
 
