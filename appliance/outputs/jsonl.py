@@ -8,8 +8,9 @@ reopens its path and writes them when space returns (see ``JsonlOutput``).
 Rotation, either way, loses nothing: with ``rotate_bytes`` the writer itself renames the file
 to ``.1`` (older ones to ``.2`` ... ``.<rotate_keep>``) between two whole batches; under
 logrotate (``deploy/logrotate/fieldsense``, create mode) the file is renamed under the writer,
-which goes on appending to the renamed file until SIGHUP (``reopen``) or its next check of the
-path, then opens the new one.
+which goes on appending to the renamed file until SIGHUP (``reopen``) or until the path names
+the new file logrotate created, then opens that; a path that stays missing is recreated after
+``GONE_GRACE_S``.
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ class JsonlOutput(Output):
     names another file than the one open (log rotation, a remounted disk)."""
 
     RETRY_S = 0.5
+    GONE_GRACE_S = 2.0  # a vanished path is recreated after this long (s)
     BATCH = 4096  # lines at most per write
 
     def __init__(self, config: JsonlConfig, info: ApplianceInfo) -> None:
@@ -111,6 +113,7 @@ class JsonlOutput(Output):
         self._reopen = threading.Event()  # set by reopen() (SIGHUP): the writer reopens the path
         self._fd: int | None = None
         self._file_id: tuple[int, int] | None = None  # (st_dev, st_ino) of the open file
+        self._gone_since: float | None = None  # when the path was first seen missing
         self._last_system = float("-inf")
         self._failing_since: float | None = None
         self._pending_lines = 0
@@ -213,6 +216,7 @@ class JsonlOutput(Output):
         flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND
         fd = os.open(self.config.path, flags, 0o644)
         old, self._fd = self._fd, fd
+        self._gone_since = None
         info = os.fstat(fd)
         self._file_id = (info.st_dev, info.st_ino)
         if old is not None:
@@ -236,7 +240,9 @@ class JsonlOutput(Output):
         self._open()
 
     def _reopen_if_moved(self) -> None:
-        """Reopen after a failure, on request (SIGHUP), or when the path names another file."""
+        """Reopen after a failure, on request (SIGHUP), or when the path names another file.
+        A path that vanished is recreated only after ``GONE_GRACE_S``: logrotate renames the
+        file and then creates the new one itself (creating it first would race it)."""
         if self._reopen.is_set():
             self._reopen.clear()
             self._open()
@@ -244,11 +250,17 @@ class JsonlOutput(Output):
         if self._failing_since is None and self._fd is not None:
             try:
                 info = os.stat(self.config.path)
+            except OSError:  # gone: keep appending to the open (renamed) file for a moment
+                now = time.monotonic()
+                self._gone_since = self._gone_since or now
+                if now - self._gone_since < self.GONE_GRACE_S:
+                    return
+                self.log.info("jsonl %s: the path is gone; creating it", self.config.path)
+            else:
+                self._gone_since = None
                 if (info.st_dev, info.st_ino) == self._file_id:
                     return
-            except OSError:
-                pass  # gone: reopening creates it
-            self.log.info("jsonl %s: the path names another file now; reopening it", self.config.path)
+                self.log.info("jsonl %s: the path names another file now; reopening it", self.config.path)
         self._open()
 
     def _write(self, data: bytes) -> bytes:

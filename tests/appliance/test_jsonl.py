@@ -197,3 +197,25 @@ def test_logrotate_create_mode_and_reopen_lose_nothing(tmp_path):
     old = _ticks(tmp_path / "results.jsonl.1")
     new = _ticks(path)
     assert old and new and old + new == list(range(published[0]))
+
+
+def test_a_vanished_path_is_written_on_then_recreated_after_the_grace(tmp_path):
+    import os
+
+    path = tmp_path / "results.jsonl"
+    output = JsonlOutput(JsonlConfig(path=str(path)), None)
+    output.GONE_GRACE_S = 0.5
+    output.start()
+    try:
+        output.publish(snapshot(0))
+        assert wait_for(lambda: output.written == 1)
+        os.rename(path, tmp_path / "moved.jsonl")  # renamed, nothing created (no SIGHUP either)
+        tick = 1
+        while not path.exists() and tick < 2000:
+            output.publish(snapshot(tick))
+            assert wait_for(lambda n=tick + 1: output.written == n)
+            tick += 1
+    finally:
+        output.close()
+    moved, new = _ticks(tmp_path / "moved.jsonl"), _ticks(path)
+    assert len(moved) > 1 and moved + new == list(range(tick))  # kept writing, then the new file
