@@ -141,7 +141,6 @@ class Board:
         self._queues: dict[str, dict[str, dai.MessageQueue]] = {}  # of the current link
         self._generation = 0
         self._attached: dict[str, int] = {}  # stream id -> generation it attached to
-        self.connects = 0  # links made (a reconnect or a rebuild makes one more)
 
     def register(self, stream_id: str, spec: StreamSpec) -> None:
         with self._wanted_lock:
@@ -176,10 +175,6 @@ class Board:
                 self._drop_link()
 
     @property
-    def generation(self) -> int:
-        return self._generation
-
-    @property
     def is_open(self) -> bool:
         return self._link is not None
 
@@ -204,7 +199,6 @@ class Board:
             raise
         self._link, self._queues = link, queues
         self._generation += 1
-        self.connects += 1
         log.info("OAK %s: pipeline %d started with %s", self.target or "(any)", self._generation,
                  ", ".join(spec.stream for spec in wanted.values()))
 

@@ -16,7 +16,8 @@ class DeviceKind(StrEnum):
 
 @dataclass(frozen=True, slots=True)
 class Intrinsics:
-    """Pinhole intrinsics in pixels; ``distortion`` in OpenCV order (k1 k2 p1 p2 k3)."""
+    """Pinhole intrinsics in pixels; ``distortion`` in OpenCV order, 4, 5, 8, 12 or 14 terms
+    (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tx ty]]]]); an OAK gives all 14."""
 
     fx: float
     fy: float
