@@ -78,7 +78,7 @@ def test_logrotate_snippet_rotates_a_running_appliance_with_whole_lines_in_order
     snippet = (DEPLOY / "logrotate" / "fieldsense").read_text()
     snippet = snippet.replace("/var/lib/fieldsense/results.jsonl", str(results))
     snippet = snippet.replace("fieldsense fieldsense", f"{user} {group}")
-    snippet = re.sub(r"systemctl kill .*", f"kill -HUP {process.pid}", snippet)
+    snippet = re.sub(r"systemctl reload .*", f"kill -HUP {process.pid}", snippet)
     (tmp_path / "logrotate.conf").write_text(snippet)
     try:
         assert wait_lines(results, 4)
