@@ -4,6 +4,13 @@ A writer thread does the I/O so a slow disk or pipe never stalls the loop. Each 
 is written with one ``os.write``; a failed write (disk full) is cut back to where it began, so
 the file never holds half a record; lines wait in the bounded queue meanwhile, and the writer
 reopens its path and writes them when space returns (see ``JsonlOutput``).
+
+Rotation, either way, loses nothing: with ``rotate_bytes`` the writer itself renames the file
+to ``.1`` (older ones to ``.2`` ... ``.<rotate_keep>``) between two whole batches; under
+logrotate (``deploy/logrotate/fieldsense``, create mode) the file is renamed under the writer,
+which goes on appending to the renamed file until SIGHUP (``reopen``) or until the path names
+the new file logrotate created, then opens that; a path that stays missing is recreated after
+``GONE_GRACE_S``.
 """
 
 from __future__ import annotations
@@ -41,6 +48,8 @@ class JsonlConfig:
     extras: bool = True
     system_interval_s: float = bounded(0.0, low=0.0, help="seconds between system records")
     queue_size: int = bounded(10000, low=1, help="lines held while the writer is behind")
+    rotate_bytes: int = bounded(0, low=0, help="rotate the file past this size in bytes (0: never)")
+    rotate_keep: int = bounded(5, low=1, high=1000, help="rotated files kept (.1 newest)")
 
 
 def encode_extra(value: Any) -> Any:
@@ -93,6 +102,7 @@ class JsonlOutput(Output):
     names another file than the one open (log rotation, a remounted disk)."""
 
     RETRY_S = 0.5
+    GONE_GRACE_S = 2.0  # a vanished path is recreated after this long (s)
     BATCH = 4096  # lines at most per write
 
     def __init__(self, config: JsonlConfig, info: ApplianceInfo) -> None:
@@ -100,8 +110,10 @@ class JsonlOutput(Output):
         self._queue: queue.Queue[str] = queue.Queue(maxsize=config.queue_size)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self._reopen = threading.Event()  # set by reopen() (SIGHUP): the writer reopens the path
         self._fd: int | None = None
         self._file_id: tuple[int, int] | None = None  # (st_dev, st_ino) of the open file
+        self._gone_since: float | None = None  # when the path was first seen missing
         self._last_system = float("-inf")
         self._failing_since: float | None = None
         self._pending_lines = 0
@@ -144,6 +156,10 @@ class JsonlOutput(Output):
             except queue.Full:
                 self._drop(len(lines) - index)
                 return
+
+    def reopen(self) -> None:
+        """Reopen the path before the next write (after logrotate moved the file); returns at once."""
+        self._reopen.set()
 
     def close(self) -> None:
         """Write what is queued (one last attempt when failing), then stop; safe twice."""
@@ -200,22 +216,51 @@ class JsonlOutput(Output):
         flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND
         fd = os.open(self.config.path, flags, 0o644)
         old, self._fd = self._fd, fd
+        self._gone_since = None
         info = os.fstat(fd)
         self._file_id = (info.st_dev, info.st_ino)
         if old is not None:
             with contextlib.suppress(OSError):
                 os.close(old)
 
+    def _rotate_if_full(self, size: int) -> None:
+        """With ``rotate_bytes``: shift path.N to path.N+1 (the oldest goes), path to path.1,
+        and open a new path, when ``size`` more bytes would take a non-empty file past it."""
+        limit = self.config.rotate_bytes
+        if not limit or self._fd is None:
+            return
+        current = os.fstat(self._fd).st_size
+        if current == 0 or current + size <= limit:
+            return
+        path, keep = self.config.path, self.config.rotate_keep
+        for number in range(keep - 1, 0, -1):
+            if os.path.exists(f"{path}.{number}"):
+                os.replace(f"{path}.{number}", f"{path}.{number + 1}")
+        os.replace(path, f"{path}.1")
+        self._open()
+
     def _reopen_if_moved(self) -> None:
-        """Reopen after a failure, or when the path now names another file."""
+        """Reopen after a failure, on request (SIGHUP), or when the path names another file.
+        A path that vanished is recreated only after ``GONE_GRACE_S``: logrotate renames the
+        file and then creates the new one itself (creating it first would race it)."""
+        if self._reopen.is_set():
+            self._reopen.clear()
+            self._open()
+            return
         if self._failing_since is None and self._fd is not None:
             try:
                 info = os.stat(self.config.path)
+            except OSError:  # gone: keep appending to the open (renamed) file for a moment
+                now = time.monotonic()
+                self._gone_since = self._gone_since or now
+                if now - self._gone_since < self.GONE_GRACE_S:
+                    return
+                self.log.info("jsonl %s: the path is gone; creating it", self.config.path)
+            else:
+                self._gone_since = None
                 if (info.st_dev, info.st_ino) == self._file_id:
                     return
-            except OSError:
-                pass  # gone: reopening creates it
-            self.log.info("jsonl %s: the path names another file now; reopening it", self.config.path)
+                self.log.info("jsonl %s: the path names another file now; reopening it", self.config.path)
         self._open()
 
     def _write(self, data: bytes) -> bytes:
@@ -225,6 +270,7 @@ class JsonlOutput(Output):
         try:
             if self.config.path != "-":
                 self._reopen_if_moved()
+                self._rotate_if_full(len(data))
                 start = os.lseek(self._fd, 0, os.SEEK_END)  # type: ignore[arg-type]
             while view:
                 view = view[os.write(self._fd, view):]  # type: ignore[arg-type]
