@@ -1,6 +1,6 @@
 """Gesture models offline: train from labelled recordings, recognise, show the primitives.
 
-    fieldsense gesture train DATA_DIR --out MODEL.json [--primitives N]
+    fieldsense gesture train DATA_DIR --out MODEL.json [--primitives N] [--recogniser exemplars|mahalanobis]
     fieldsense gesture recognize --model MODEL.json FILE.csv ...
     fieldsense gesture primitives --model MODEL.json
 """
@@ -14,6 +14,7 @@ import numpy as np
 
 from appliance.errors import FieldsenseError
 from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
+from appliance.estimators.gesture.exemplars import ExemplarSettings
 from appliance.estimators.gesture.model import (
     COMPARE_AT,
     FEATURES,
@@ -25,6 +26,8 @@ from appliance.estimators.gesture.model import (
 from appliance.estimators.gesture.primitives import DENSITY_MODES, select_primitives
 from appliance.estimators.gesture.trials import parse_stations, read_folder, read_trial
 
+RECOGNISERS = ("exemplars", "mahalanobis")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="gesture_command", metavar="ACTION")
@@ -32,6 +35,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train = sub.add_parser("train", help="train a model from DATA_DIR/<label>/<name>.csv")
     train.add_argument("data_dir")
     train.add_argument("--out", required=True, help="model file to write (JSON)")
+    train.add_argument("--recogniser", choices=RECOGNISERS, default="exemplars",
+                       help="exemplars: nearest training gesture by DTW decides, the primitives explain "
+                            "(model version 3, default); mahalanobis: the class statistics decide (version 2)")
+    train.add_argument("--velocity", default="auto",
+                       help="exemplars: weight of the velocity against the positions, or auto "
+                            "(1, 2, 4 by leave-one-person-out; default)")
+    train.add_argument("--window", default="auto",
+                       help="exemplars: DTW band in samples, or auto (5, 10 by leave-one-person-out; default)")
+    train.add_argument("--known-loss", type=float, default=0.04,
+                       help="exemplars: share of left-out persons' correctly recognised gestures the "
+                            "unknown threshold may reject (default 0.04; higher rejects more novel ones)")
     train.add_argument("--primitives", type=int, default=6, help="primitives per class (default 6)")
     train.add_argument("--samples", type=int, default=50, help="points on the t grid (default 50)")
     train.add_argument("--density", choices=DENSITY_MODES, default="inverse",
@@ -39,7 +53,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--optimise", action="store_true", help="local position optimisation (6.1)")
     train.add_argument("--features", choices=("auto", *FEATURES), default="auto",
                        help="arm angles, shoulder-relative elbow+wrist positions (%% of arm length), or "
-                            "both; auto: chosen by leave-one-person-out over file-name prefixes (default)")
+                            "both; auto: chosen by leave-one-person-out over file-name prefixes (default; "
+                            "with exemplars, where these settings only shape the primitives: both)")
     train.add_argument("--shrink", default="auto",
                        help="weight (0-1) of the covariance pooled over classes, or auto (0.1, 0.3, 0.6 "
                             "by leave-one-person-out; default)")
@@ -87,24 +102,52 @@ def _train(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise FieldsenseError(f"--frame: {exc}") from exc
     stations = _stations(args.stations)
-    features = tuple(FEATURES) if args.features == "auto" else (args.features,)
-    shrinks = (0.1, 0.3, 0.6) if args.shrink == "auto" else (_number("--shrink", args.shrink, 0.0, 1.0),)
-    floors = FLOORS_DEG if args.floor_deg == "auto" else (_number("--floor-deg", args.floor_deg, 0.0, 90.0),)
-    grid = tuple({"features": f, "shrink": a, "floor_deg": b}
-                 for f in features for a in shrinks for b in floors)
+    grid = _mahalanobis_grid(args)
+    exemplars, exemplar_grid = _exemplar_settings(args)
     params = ModelParams(samples=args.samples, primitives=args.primitives, density=args.density,
                          optimise=args.optimise, frame=args.frame, stations=args.stations,
                          align=not args.no_align, at=args.at,
                          reject_quantile=_number("--reject-quantile", str(args.reject_quantile), 0.5, 1.0),
                          **grid[0])
-    model = train_trials(read_folder(args.data_dir, stations), params, auto=len(grid) > 1, grid=grid)
+    model = train_trials(read_folder(args.data_dir, stations), params, auto=len(grid) > 1, grid=grid,
+                         exemplars=exemplars, exemplar_grid=exemplar_grid)
     model.save(args.out)
     counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)
     p = model.params
+    decides = ""
+    if (e := model.exemplars) is not None:
+        decides = (f"; decided by exemplars: velocity {e.settings.velocity:g}, window {e.settings.window}, "
+                   f"threshold {e.threshold:.3f}, temperature {e.temperature:.3g}")
     print(f"trained {len(model.classes)} classes ({counts}), features {p.features}, shrink {p.shrink:g}, "
-          f"floor {p.floor_deg:g}, align {p.align}, at {p.at}, temperature {p.temperature:.3g} "
+          f"floor {p.floor_deg:g}, align {p.align}, at {p.at}, temperature {p.temperature:.3g}{decides} "
           f"-> {args.out}", file=sys.stderr)
     return 0
+
+
+def _mahalanobis_grid(args: argparse.Namespace) -> tuple[dict, ...]:
+    """The version 2 settings searched (one entry: fixed; ``auto`` means the default with exemplars,
+    where these settings shape only the explaining primitives)."""
+    defaults = ModelParams()
+    search = args.recogniser == "mahalanobis"
+    features = ((tuple(FEATURES) if search else (defaults.features,)) if args.features == "auto"
+                else (args.features,))
+    shrinks = (((0.1, 0.3, 0.6) if search else (defaults.shrink,)) if args.shrink == "auto"
+               else (_number("--shrink", args.shrink, 0.0, 1.0),))
+    floors = (((FLOORS_DEG if search else (defaults.floor_deg,))) if args.floor_deg == "auto"
+              else (_number("--floor-deg", args.floor_deg, 0.0, 90.0),))
+    return tuple({"features": f, "shrink": a, "floor_deg": b} for f in features for a in shrinks for b in floors)
+
+
+def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | None, tuple[dict, ...]]:
+    """Version 3 settings and the grid searched over ``auto`` ones (None: version 2)."""
+    if args.recogniser != "exemplars":
+        return None, ()
+    velocities = ((1.0, 2.0, 4.0) if args.velocity == "auto"
+                  else (_number("--velocity", args.velocity, 0.0, 100.0),))
+    windows = (5, 10) if args.window == "auto" else (int(_number("--window", args.window, 1, 1000)),)
+    loss = _number("--known-loss", str(args.known_loss), 0.001, 0.5)
+    grid = tuple({"velocity": v, "window": w} for v in velocities for w in windows)
+    return ExemplarSettings(known_loss=loss, **grid[0]), grid
 
 
 def _number(option: str, text: str, low: float, high: float) -> float:

@@ -15,6 +15,11 @@ the primitives then compress the model and the dense set recognises). The covari
 unless its distance exceeds its rejection threshold, which gives ``unknown``. Confidence: the
 softmax of -D / (2 T); T and the threshold are calibrated on left-out persons inside the training
 set (``calibrate``); for ``unknown``, how far past the threshold it is.
+
+Version 3 (``exemplars.py``, the default of ``train_trials``) decides by DTW to every training
+gesture on size- and extent-free positions with their velocity, with one relative-distance
+threshold for ``unknown``; the version 2 statistics and primitives above stay in the file as the
+compressed model and the explanation of each class (``gesture primitives``).
 """
 
 from __future__ import annotations
@@ -24,12 +29,19 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 from scipy.stats import chi2
 
 from appliance.errors import FieldsenseError
 from appliance.estimators.gesture.align import align_class, warp_onto
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
+from appliance.estimators.gesture.calibration import Held, fit_temperature
+from appliance.estimators.gesture.exemplars import (
+    POSITIONS,
+    Exemplars,
+    ExemplarSettings,
+    fit_exemplars,
+)
+from appliance.estimators.gesture.exemplars import SETTINGS_GRID as EXEMPLAR_GRID
 from appliance.estimators.gesture.primitives import ClassStats, class_stats, select_primitives
 from appliance.estimators.gesture.segment import (
     Segment,
@@ -41,7 +53,8 @@ from appliance.estimators.gesture.segment import (
 from appliance.estimators.gesture.trials import Trial
 
 UNKNOWN = "unknown"
-MODEL_VERSION = 2
+MODEL_VERSION = 3
+VERSIONS = (1, 2, 3)
 FEATURES = {"angles": slice(0, 4), "positions": slice(4, 10), "angles+positions": slice(0, 10)}
 COMPARE_AT = ("all", "primitives")
 V1_PARAMS = {"features": "angles", "align": False, "shrink": 0.0, "at": "primitives", "temperature": 1.0}
@@ -81,6 +94,19 @@ class Recognition:
     confidence: float
     distance: float
     distances: dict[str, float]
+
+
+def decide(distances: dict[str, float], reject: dict[str, float], temperature: float) -> Recognition:
+    """The nearest class, or ``unknown`` past its threshold. Confidence: the softmax of -D / (2 T)
+    for the nearest class; for ``unknown``, how far past the threshold it is (1 - exp(-excess))."""
+    d = np.array(list(distances.values()))
+    best = int(np.argmin(d))
+    label = list(distances)[best]
+    if d[best] > reject[label]:
+        over = d[best] / reject[label] - 1.0
+        return Recognition(UNKNOWN, float(1.0 - np.exp(-over)), float(d[best]), distances)
+    posterior = np.exp(-(d - d[best]) / (2.0 * temperature))
+    return Recognition(label, float(posterior[best] / posterior.sum()), float(d[best]), distances)
 
 
 def trial_features(times: np.ndarray, positions: np.ndarray, torso_q: np.ndarray | None,
@@ -137,11 +163,12 @@ class GestureClass:
 
 class GestureModel:
     def __init__(self, classes: list[GestureClass], params: ModelParams,
-                 scale: np.ndarray | None = None) -> None:
+                 scale: np.ndarray | None = None, exemplars: Exemplars | None = None) -> None:
         if not classes:
             raise FieldsenseError("a gesture model needs at least one class")
         self.classes = classes
         self.params = params
+        self.exemplars = exemplars  # version 3: these decide; the classes explain
         dims = classes[0].stats.mean.shape[1]
         self.scale = np.ones(dims) if scale is None else np.asarray(scale, float)
         pooled = np.mean([c.stats.cov.mean(axis=0) for c in classes], axis=0)
@@ -152,29 +179,24 @@ class GestureModel:
     def labels(self) -> tuple[str, ...]:
         return tuple(c.label for c in self.classes)
 
+    @property
+    def version(self) -> int:
+        return MODEL_VERSION if self.exemplars is not None else 2
+
     def classify(self, trajectory: np.ndarray) -> Recognition:
-        """A resampled (samples, d) gesture (d: the model's features, or all 10) -> label (or
-        ``unknown``), confidence, distances."""
+        """A resampled (samples, d) gesture (d: the model's features, or all 10; version 3 needs
+        all 10) -> label (or ``unknown``), confidence, distances."""
+        if self.exemplars is not None:
+            return decide(self.exemplars.distances(trajectory), {c: self.exemplars.threshold for c in
+                                                                 self.exemplars.classes},
+                          self.exemplars.temperature)
         if np.shape(trajectory)[-1] != len(self.scale):
             trajectory = select_features(trajectory, self.params.features)
         distances = {c.label: c.distance(trajectory) for c in self.classes}
-        d = np.array(list(distances.values()))
-        best = int(np.argmin(d))
-        posterior = np.exp(-(d - d[best]) / (2.0 * self.params.temperature))
-        confidence = float(posterior[best] / posterior.sum())
-        chosen = self.classes[best]
-        if d[best] > chosen.reject:
-            over = d[best] / chosen.reject - 1.0
-            return Recognition(UNKNOWN, float(1.0 - np.exp(-over)), float(d[best]), distances)
-        return Recognition(chosen.label, confidence, float(d[best]), distances)
-
-    def resample(self, segment: Segment) -> np.ndarray:
-        """A segment's features, the model's columns, on the model's t grid."""
-        resampled = resample(segment.times, segment.angles, self.params.samples)
-        return select_features(resampled, self.params.features)
+        return decide(distances, {c.label: c.reject for c in self.classes}, self.params.temperature)
 
     def classify_segment(self, segment: Segment) -> Recognition:
-        return self.classify(self.resample(segment))
+        return self.classify(resample(segment.times, segment.angles, self.params.samples))
 
     def recognize_trial(self, trial: Trial) -> list[tuple[Segment, Recognition]]:
         """Every gesture in a recording, each with its recognition."""
@@ -185,22 +207,25 @@ class GestureModel:
 
     # -- files ------------------------------------------------------------------------------
     def to_dict(self) -> dict:
-        return {"version": MODEL_VERSION, "params": asdict(self.params), "scale": self.scale.tolist(),
-                "classes": [{"label": c.label, "primitives": list(c.primitives), "errors": list(c.errors),
-                             "reject": c.reject, "count": c.count, "mean": c.stats.mean.round(4).tolist(),
-                             "cov": c.stats.cov.round(4).tolist()} for c in self.classes]}
+        raw = {"version": self.version, "params": asdict(self.params), "scale": self.scale.tolist(),
+               "classes": [{"label": c.label, "primitives": list(c.primitives), "errors": list(c.errors),
+                            "reject": c.reject, "count": c.count, "mean": c.stats.mean.round(4).tolist(),
+                            "cov": c.stats.cov.round(4).tolist()} for c in self.classes]}
+        if self.exemplars is not None:
+            raw["exemplars"] = self.exemplars.to_dict()
+        return raw
 
     def save(self, path: str | Path) -> None:
         Path(path).write_text(json.dumps(self.to_dict()), encoding="utf-8")
 
     @classmethod
     def load(cls, path: str | Path) -> GestureModel:
-        """Versions 2 and 1 (angles, linear time, floor-only covariance at the primitives)."""
+        """Versions 3, 2 and 1 (angles, linear time, floor-only covariance at the primitives)."""
         try:
             raw = json.loads(Path(path).read_text(encoding="utf-8"))
             version = raw.get("version") if isinstance(raw, dict) else None
-            if version not in (1, MODEL_VERSION):
-                raise ValueError(f"version {version!r} is not supported (1 or {MODEL_VERSION})")
+            if version not in VERSIONS:
+                raise ValueError(f"version {version!r} is not supported (1, 2 or 3)")
             params = dict(raw["params"])
             if version == 1:
                 params.update(V1_PARAMS)
@@ -208,10 +233,11 @@ class GestureModel:
             classes = [GestureClass(c["label"], ClassStats(np.array(c["mean"]), np.array(c["cov"])),
                                     tuple(c["primitives"]), tuple(c["errors"]), float(c["reject"]),
                                     int(c["count"])) for c in raw["classes"]]
-            return cls(classes, ModelParams(**params), raw.get("scale"))
+            exemplars = Exemplars.from_dict(raw["exemplars"]) if version == 3 else None
+            return cls(classes, ModelParams(**params), raw.get("scale"), exemplars)
         except OSError as exc:
             raise FieldsenseError(f"gesture model {path}: {exc.strerror}") from exc
-        except (ValueError, KeyError, TypeError, IndexError, np.linalg.LinAlgError) as exc:
+        except (ValueError, KeyError, TypeError, IndexError, np.linalg.LinAlgError, FieldsenseError) as exc:
             raise FieldsenseError(f"gesture model {path}: not a gesture model ({exc})") from exc
 
 
@@ -277,7 +303,6 @@ def _rejection(instances: np.ndarray, primitives: tuple[int, ...], others: list[
 FLOORS_DEG = (2.0, 4.0, 8.0, 12.0, 16.0)
 SETTINGS_GRID = tuple({"features": f, "shrink": a} for f in ("angles+positions", "positions", "angles")
                       for a in (0.1, 0.3, 0.6))
-Held = list[tuple[str, dict[str, float]]]  # (true label, distances) per left-out instance
 
 
 def person_of(path: str) -> str:
@@ -326,23 +351,6 @@ def choose_floor(data: dict[str, np.ndarray], groups: dict[str, list[str]], para
                  floors: tuple[float, ...] = FLOORS_DEG) -> float:
     """The covariance floor (deg) that recognises left-out groups best (version 1 models)."""
     return choose_settings(data, groups, params, tuple({"floor_deg": f} for f in floors))[0].floor_deg
-
-
-def fit_temperature(held: Held) -> float:
-    """The softmax temperature T that maximises the likelihood of the true labels of left-out
-    instances under p(c) ~ exp(-D_c / (2 T))."""
-    usable = [(list(d).index(label), np.array(list(d.values()))) for label, d in held if label in d]
-    if not usable:
-        return 1.0
-
-    def nll(log_t: float) -> float:
-        total = 0.0
-        for k, d in usable:
-            z = -(d - d.min()) / (2.0 * np.exp(log_t))
-            total -= z[k] - np.log(np.sum(np.exp(z)))
-        return total
-
-    return float(np.exp(minimize_scalar(nll, bounds=(np.log(1e-2), np.log(1e4)), method="bounded").x))
 
 
 def reject_threshold(held: Held, quantile: float) -> float:
@@ -394,10 +402,29 @@ def trial_data(trials: dict[str, list[Trial]], params: ModelParams) -> tuple[dic
     return data, groups
 
 
+def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
+                       settings: ExemplarSettings | None = None,
+                       grid: tuple[dict, ...] = EXEMPLAR_GRID) -> GestureModel:
+    """Version 3 from {label: (m, samples, 10)}: the exemplars decide (their settings from ``grid``,
+    temperature and threshold by leave-one-person-out, ``exemplars.fit_exemplars``); the version 2
+    classes at ``params`` (uncalibrated) hold the primitives that explain each class."""
+    model = train_resampled(data, params)
+    positions = np.concatenate([np.asarray(data[label])[..., POSITIONS] for label in model.labels])
+    labels = [label for label in model.labels for _ in data[label]]
+    persons = [g for label in model.labels for g in groups[label]]
+    model.exemplars, _ = fit_exemplars(positions, labels, persons, settings, grid)
+    return model
+
+
 def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None,
-                 auto: bool = False, grid: tuple[dict, ...] = SETTINGS_GRID) -> GestureModel:
-    """{label: recordings, one gesture each} -> calibrated model; ``auto`` also picks the settings
-    in ``grid`` by cross-validation over persons (file name prefixes)."""
+                 auto: bool = False, grid: tuple[dict, ...] = SETTINGS_GRID,
+                 exemplars: ExemplarSettings | None = None,
+                 exemplar_grid: tuple[dict, ...] = EXEMPLAR_GRID) -> GestureModel:
+    """{label: recordings, one gesture each} -> calibrated model: version 3 with ``exemplars``
+    (settings from ``exemplar_grid`` by cross-validation over persons, file-name prefixes), else
+    version 2 (``auto``: its settings in ``grid`` by the same cross-validation)."""
     params = params or ModelParams()
     data, groups = trial_data(trials, params)
+    if exemplars is not None:
+        return fit_exemplar_model(data, groups, params, exemplars, exemplar_grid)
     return fit(data, groups, params, grid if auto else ())

@@ -59,6 +59,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out: dict[str, Any] = {"report": report}
     if args.utd.is_dir():
         segments = _utd_segments(args.utd)
+        from appliance.harness.bench.gesture_loso import evaluate
+
+        out["utd_v3"] = evaluate(segments, args.utd, KINECT_FRAME, report)
         out["utd"] = _loso(segments, args.primitives, report)
         if args.sweep:
             out["utd_sweep"] = _sweep(segments, report)

@@ -1,0 +1,211 @@
+"""Nearest-exemplar recognition (model version 3): dynamic time warping to every training gesture,
+on trajectories freed of body size, position and extent, with a relative distance for ``unknown``.
+
+A resampled gesture (samples x 10 columns, ``angles.FEATURE_NAMES``) becomes ``exemplar_features``:
+the shoulder-relative elbow and wrist positions in the body frame (% of arm length: free of arm
+length), centred on their mean over the gesture and scaled to a total spread of ``SPREAD`` (a small
+and a large wave, or one made higher up, look alike), followed by their rate of change over t
+times ``velocity`` / 5 (the direction of travel, which tells a throw from a swipe and a knock from
+a wave). Resampling to t in [0, 1] removes the overall speed, the DTW band (dtaidistance,
+Sakoe-Chiba, ``window`` samples) the rhythm.
+
+The distance of a gesture to a class is the smallest DTW distance to the class's exemplars divided
+by the norm of the gesture's own features: a relative misfit (0: identical, about 1: as far as from
+standing still), comparable across gestures, on which the ``unknown`` threshold is set.
+
+Training (``fit_exemplars``) chooses ``velocity`` and ``window`` by leave-one-person-out accuracy
+over the training persons, fits the confidence temperature on the same left-out distances, and sets
+the threshold at the (1 - ``known_loss``) quantile of the left-out distances of correctly recognised
+gestures (Neyman-Pearson: at most ``known_loss`` of them lost to ``unknown``; every gesture of an
+unseen class that lies beyond it is rejected). ``open_set_curve`` is the trade-off measured by
+leaving class pairs out in turn.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from appliance.errors import FieldsenseError
+from appliance.estimators.gesture.calibration import fit_temperature
+
+POSITIONS = slice(4, 10)  # elbow_x ... wrist_z in angles.FEATURE_NAMES
+SPREAD = 50.0  # total spread the centred positions are scaled to (% of arm length)
+SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))
+
+
+@dataclass(frozen=True, slots=True)
+class ExemplarSettings:
+    velocity: float = 2.0  # weight of the rate of change against the positions
+    window: int = 10  # DTW band, samples of the t grid
+    known_loss: float = 0.04  # share of correctly recognised left-out gestures the threshold may reject
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.velocity <= 100.0:
+            raise ValueError(f"velocity {self.velocity} is not in [0, 100]")
+        if not 1 <= self.window <= 1000:
+            raise ValueError(f"window {self.window} is not in [1, 1000]")
+        if not 0.0 < self.known_loss < 1.0:
+            raise ValueError(f"known_loss {self.known_loss} is not in (0, 1)")
+
+
+def position_features(positions: np.ndarray, velocity: float) -> np.ndarray:
+    """(..., samples, 6) shoulder-relative elbow and wrist positions -> (..., samples, 12)."""
+    x = np.asarray(positions, float)
+    x = x - x.mean(axis=-2, keepdims=True)
+    spread = np.sqrt(x.var(axis=-2).sum(axis=-1))[..., None, None]
+    x = x * (SPREAD / (spread + 1.0))
+    rate = np.gradient(x, axis=-2) * (x.shape[-2] - 1) * velocity / 5.0
+    return np.concatenate([x, rate], axis=-1)
+
+
+def exemplar_features(resampled: np.ndarray, velocity: float) -> np.ndarray:
+    """(..., samples, 10) resampled features -> (..., samples, 12) exemplar features."""
+    resampled = np.asarray(resampled, float)
+    if resampled.shape[-1] != 10:
+        raise FieldsenseError(f"exemplar features need 10 feature columns, got {resampled.shape[-1]}")
+    return position_features(resampled[..., POSITIONS], velocity)
+
+
+def _series(features: np.ndarray) -> list[np.ndarray]:
+    return [np.ascontiguousarray(f, dtype=np.double) for f in features]
+
+
+def relative_distances(features: np.ndarray, window: int) -> np.ndarray:
+    """(m, samples, 12) -> (m, m) DTW distance of each row's gesture to each column's, divided by
+    the row gesture's norm."""
+    from dtaidistance import dtw_ndim
+
+    matrix = np.asarray(dtw_ndim.distance_matrix(_series(features), window=window, use_c=True), float)
+    norms = np.linalg.norm(np.asarray(features).reshape(len(features), -1), axis=1)
+    return matrix / np.maximum(norms, 1e-9)[:, None]
+
+
+class Exemplars:
+    """Training gestures (their six position columns on the t grid), their labels, the settings,
+    and the calibrated threshold and temperature."""
+
+    def __init__(self, positions: np.ndarray, labels: list[str], settings: ExemplarSettings,
+                 threshold: float = float("inf"), temperature: float = 1.0) -> None:
+        self.positions = np.asarray(positions, float)
+        self.labels = np.asarray(labels)
+        if self.positions.ndim != 3 or self.positions.shape[-1] != 6 or len(self.positions) != len(labels):
+            raise FieldsenseError(f"exemplars: expected (m, samples, 6) positions and m labels, got "
+                                  f"{self.positions.shape} and {len(labels)}")
+        self.settings, self.threshold, self.temperature = settings, threshold, temperature
+        self.classes = tuple(sorted(set(self.labels.tolist())))
+        self._index = {c: np.flatnonzero(self.labels == c) for c in self.classes}
+        self._series = _series(position_features(self.positions, settings.velocity))
+
+    def distances(self, resampled: np.ndarray) -> dict[str, float]:
+        """A (samples, 10) resampled gesture -> {class: relative distance}."""
+        from dtaidistance import dtw_ndim
+
+        query = np.ascontiguousarray(exemplar_features(resampled, self.settings.velocity), dtype=np.double)
+        n = len(self._series)
+        d = np.asarray(dtw_ndim.distance_matrix([query, *self._series], window=self.settings.window,
+                                                use_c=True, block=((0, 1), (1, n + 1)), compact=True), float)
+        d /= max(float(np.linalg.norm(query)), 1e-9)
+        return {c: float(d[idx].min()) for c, idx in self._index.items()}
+
+    def to_dict(self) -> dict:
+        return {"settings": asdict(self.settings), "threshold": self.threshold,
+                "temperature": self.temperature, "labels": self.labels.tolist(),
+                "positions": self.positions.round(2).tolist()}
+
+    @classmethod
+    def from_dict(cls, raw: dict) -> Exemplars:
+        return cls(np.array(raw["positions"], float), list(raw["labels"]),
+                   ExemplarSettings(**raw["settings"]), float(raw["threshold"]), float(raw["temperature"]))
+
+
+# -- training: settings, temperature and threshold from left-out persons ----------------------------
+def left_out(relative: np.ndarray, labels: np.ndarray, groups: np.ndarray,
+             classes: tuple[str, ...]) -> np.ndarray:
+    """(m, k) distance of each instance to each class over the instances of the other groups
+    (of the other instances when there is only one group; inf when a class has none there)."""
+    if len(set(groups.tolist())) > 1:
+        others = groups[:, None] != groups[None, :]
+    else:
+        others = ~np.eye(len(labels), dtype=bool)
+    out = np.full((len(labels), len(classes)), np.inf)
+    for k, c in enumerate(classes):
+        masked = np.where(others & (labels == c)[None, :], relative, np.inf)
+        out[:, k] = masked.min(axis=1)
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class LeftOut:
+    """Left-out distances (m, k) to the classes, with the instances' true labels."""
+
+    distances: np.ndarray
+    labels: np.ndarray
+    classes: tuple[str, ...]
+
+    def accuracy(self) -> float:
+        return float(np.mean(np.array(self.classes)[self.distances.argmin(axis=1)] == self.labels))
+
+    def held(self) -> list[tuple[str, dict[str, float]]]:
+        return [(str(label), dict(zip(self.classes, map(float, row), strict=True)))
+                for label, row in zip(self.labels, self.distances, strict=True) if np.isfinite(row).all()]
+
+
+def left_out_distances(positions: np.ndarray, labels: list[str], groups: list[str],
+                       settings: ExemplarSettings) -> LeftOut:
+    labels_a = np.asarray(labels)
+    relative = relative_distances(position_features(positions, settings.velocity), settings.window)
+    classes = tuple(sorted(set(labels)))
+    return LeftOut(left_out(relative, labels_a, np.asarray(groups), classes), labels_a, classes)
+
+
+def known_threshold(held: LeftOut, known_loss: float) -> float:
+    """The (1 - known_loss) quantile of the nearest-class distance of correctly recognised
+    left-out gestures."""
+    best = held.distances.argmin(axis=1)
+    right = np.array(held.classes)[best] == held.labels
+    scores = held.distances[np.arange(len(best)), best][right]
+    scores = scores[np.isfinite(scores)]
+    return float(np.quantile(scores, 1.0 - known_loss)) if len(scores) else float("inf")
+
+
+def open_set_scores(held: LeftOut) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Leaving each pair of classes out in turn: the nearest remaining class's distance of every
+    known gesture and whether it is right, and that of every gesture of the left-out pair."""
+    known, right, novel = [], [], []
+    names = np.array(held.classes)
+    for pair in itertools.combinations(range(len(names)), 2):
+        keep = np.setdiff1d(np.arange(len(names)), pair)
+        best = keep[held.distances[:, keep].argmin(axis=1)]
+        score = held.distances[np.arange(len(best)), best]
+        out = np.isin(held.labels, names[list(pair)])
+        known += list(score[~out])
+        right += list(names[best][~out] == held.labels[~out])
+        novel += list(score[out])
+    return np.array(known), np.array(right, bool), np.array(novel)
+
+
+def fit_exemplars(positions: np.ndarray, labels: list[str], groups: list[str],
+                  settings: ExemplarSettings | None = None,
+                  grid: tuple[dict, ...] = SETTINGS_GRID) -> tuple[Exemplars, LeftOut]:
+    """Training gestures -> calibrated exemplars and the left-out distances of the chosen settings
+    (velocity and window from ``grid`` by left-out accuracy, first on ties; no grid: ``settings``)."""
+    settings = settings or ExemplarSettings()
+    if len(set(labels)) < 2:
+        raise FieldsenseError("a gesture model needs at least two classes")
+    best: tuple[float, ExemplarSettings, LeftOut] | None = None
+    for entry in grid or ({},):
+        trial = _replace(settings, entry)
+        held = left_out_distances(positions, labels, groups, trial)
+        if best is None or held.accuracy() > best[0]:
+            best = (held.accuracy(), trial, held)
+    _, chosen, held = best
+    exemplars = Exemplars(positions, labels, chosen, known_threshold(held, chosen.known_loss),
+                          fit_temperature(held.held()))
+    return exemplars, held
+
+
+def _replace(settings: ExemplarSettings, entry: dict) -> ExemplarSettings:
+    return ExemplarSettings(**{**asdict(settings), **entry})

@@ -1,0 +1,234 @@
+"""The gesture headline table: model version 3 (nearest exemplar by DTW, ``exemplars.py``) against
+its peers on UTD-MHAD, leave-one-subject-out, in one run.
+
+* Closed set: every outer fold trains on three subjects; the settings, temperature and threshold
+  come from leave-one-subject-out inside those three (``fit_exemplars``); the fourth is tested.
+* Open set: in every outer fold each of the 45 class pairs is left out of training in turn (the
+  whole fit, threshold included, on the other eight classes of the three training subjects); the
+  held-out subject's trials of the eight are scored (``unknown`` counted wrong) and those of the
+  pair should come out ``unknown``. The threshold curve scales the learned threshold.
+* Confidence reliability: accuracy per confidence band of the closed-set recognitions.
+* Peers: 1-NN DTW on the raw shoulder-relative elbow and wrist positions of the same trimmed
+  segments (dtaidistance; its ``unknown``: the same rule on its raw distances, inside the same
+  folds), and MiniRocket (sktime, the ``bench`` extra) with a ridge classifier on the elbow and
+  wrist positions in % of arm length resampled to 50 samples (closed set only: no rejection).
+* Speed: ms per trial inside this process (resampling + decision) and for the whole
+  ``fieldsense gesture recognize`` process over all trials, start-up excluded (the run on one file
+  subtracted), wall and CPU.
+"""
+
+from __future__ import annotations
+
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from appliance.estimators.gesture.exemplars import (
+    POSITIONS,
+    LeftOut,
+    fit_exemplars,
+    known_threshold,
+    left_out,
+)
+from appliance.estimators.gesture.model import decide
+from appliance.estimators.gesture.segment import resample
+
+SCALES = (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, float("inf"))
+BANDS = ((0.0, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 1.01))
+
+
+def evaluate(segments: dict, folder: Path, frame: str, report: list[str]) -> dict[str, Any]:
+    """``segments``: {label: [(subject, Segment, Trial)]} -> the table's figures."""
+    items = [(label, subj, s, t) for label, rows in segments.items() for subj, s, t in rows]
+    labels = np.array([i[0] for i in items])
+    subjects = np.array([i[1] for i in items])
+    resampled = np.array([resample(s.times, s.angles, 50) for _, _, s, _ in items])
+    out: dict[str, Any] = {"trials": len(items)}
+    ours = _ours(resampled, labels, subjects)
+    peer = _dtw_peer([_raw_positions(t, s) for _, _, s, t in items], labels, subjects)
+    rocket = _minirocket(resampled[..., POSITIONS], labels, subjects)
+    process = _recognize_process(folder, frame, [str(t.path) for _, _, _, t in items])
+    out.update(ours=ours, peer=peer, minirocket=rocket, process=process)
+    _report(out, report)
+    return out
+
+
+# -- ours ---------------------------------------------------------------------------------------
+def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> dict[str, Any]:
+    right, times, cpu, confidences, chosen = 0, [], [], [], []
+    open_rows: list[tuple[bool, float, bool]] = []  # (novel, score / threshold, nearest right)
+    for held in sorted(set(subjects.tolist())):
+        train, test = subjects != held, subjects == held
+        exemplars, _ = _fit(resampled[train], labels[train], subjects[train])
+        s = exemplars.settings
+        chosen.append(f"v {s.velocity:g}/w {s.window}/T {exemplars.temperature:.2g}/th {exemplars.threshold:.2f}")
+        for x, label in zip(resampled[test], labels[test], strict=True):
+            t0, c0 = time.perf_counter(), time.process_time()
+            result = decide(exemplars.distances(x), {c: exemplars.threshold for c in exemplars.classes},
+                            exemplars.temperature)
+            times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+            right += result.label == label
+            if result.label != "unknown":
+                confidences.append((result.confidence, result.label == label))
+        open_rows += _open_set_fold(resampled, labels, subjects, train, test)
+    rows = np.array(open_rows, dtype=float)
+    return {"accuracy": right / len(labels), "ms": 1e3 * float(np.mean(times)),
+            "cpu_ms": 1e3 * float(np.mean(cpu)), "chosen": chosen, "bands": _bands(confidences),
+            "curve": _curve(rows)}
+
+
+def _fit(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray):
+    return fit_exemplars(resampled[..., POSITIONS], labels.tolist(), [str(s) for s in subjects])
+
+
+def _open_set_fold(resampled, labels, subjects, train, test) -> list[tuple[bool, float, bool]]:
+    rows = []
+    classes = sorted(set(labels.tolist()))
+    for a in range(len(classes)):
+        for b in range(a + 1, len(classes)):
+            pair = {classes[a], classes[b]}
+            keep = train & ~np.isin(labels, list(pair))
+            exemplars, _ = _fit(resampled[keep], labels[keep], subjects[keep])
+            for x, label in zip(resampled[test], labels[test], strict=True):
+                d = exemplars.distances(x)
+                nearest = min(d, key=d.get)
+                rows.append((label in pair, d[nearest] / exemplars.threshold, nearest == label))
+    return rows
+
+
+def _curve(rows: np.ndarray) -> list[tuple[float, float, float]]:
+    """(scale of the learned threshold, known accuracy with unknown wrong, novel rejected)."""
+    novel, score, right = rows[:, 0] == 1, rows[:, 1], rows[:, 2] == 1
+    return [(scale, float(np.mean(right[~novel] & (score[~novel] <= scale))),
+             float(np.mean(score[novel] > scale))) for scale in SCALES]
+
+
+def _bands(confidences: list[tuple[float, bool]]) -> list[tuple[str, int, float, float]]:
+    conf = np.array(confidences, dtype=float)
+    out = []
+    for low, high in BANDS:
+        m = (conf[:, 0] >= low) & (conf[:, 0] < high)
+        out.append((f"{low:.1f}-{min(high, 1.0):.1f}", int(m.sum()),
+                    float(conf[m, 0].mean()) if m.any() else float("nan"),
+                    float(conf[m, 1].mean()) if m.any() else float("nan")))
+    return out
+
+
+# -- peers --------------------------------------------------------------------------------------
+def _raw_positions(trial, segment) -> np.ndarray:
+    keep = (trial.times >= segment.start_s) & (trial.times <= segment.end_s)
+    p = trial.positions[keep]
+    return np.ascontiguousarray(np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]], axis=1), dtype=np.double)
+
+
+def _dtw_peer(series: list[np.ndarray], labels: np.ndarray, subjects: np.ndarray) -> dict[str, Any]:
+    """1-NN DTW (no band) on raw positions; open set by the same threshold rule on its distances."""
+    from dtaidistance import dtw_ndim
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    matrix = np.asarray(dtw_ndim.distance_matrix(series, use_c=True), float)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    pairs = len(series) * (len(series) - 1) / 2
+    per_query = np.mean([np.sum(subjects != s) for s in subjects])  # library size of a test trial
+    right, rows = 0, []
+    classes = sorted(set(labels.tolist()))
+    for held in sorted(set(subjects.tolist())):
+        train, test = subjects != held, subjects == held
+        nearest = labels[train][matrix[np.ix_(test, train)].argmin(axis=1)]
+        right += int(np.sum(nearest == labels[test]))
+        for a in range(len(classes)):
+            for b in range(a + 1, len(classes)):
+                keep = train & ~np.isin(labels, [classes[a], classes[b]])
+                known = tuple(c for c in classes if c not in (classes[a], classes[b]))
+                inner = LeftOut(left_out(matrix[np.ix_(keep, keep)], labels[keep], subjects[keep], known),
+                                labels[keep], known)
+                threshold = known_threshold(inner, 0.04)
+                sub = matrix[np.ix_(test, keep)]
+                best = sub.argmin(axis=1)
+                score = sub[np.arange(len(best)), best] / threshold
+                for label, guess, s in zip(labels[test], labels[keep][best], score, strict=True):
+                    rows.append((label in (classes[a], classes[b]), s, guess == label))
+    return {"accuracy": right / len(labels), "ms": 1e3 * wall / pairs * per_query,
+            "cpu_ms": 1e3 * cpu / pairs * per_query, "curve": _curve(np.array(rows, dtype=float))}
+
+
+def _minirocket(positions: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> dict[str, Any]:
+    try:
+        from sklearn.linear_model import RidgeClassifierCV
+        from sklearn.preprocessing import StandardScaler
+        from sktime.transformations.panel.rocket import MiniRocketMultivariate
+    except ImportError as exc:
+        return {"skipped": f"sktime not installed ({exc}); `pip install -e .[bench]`"}
+    x = np.transpose(positions, (0, 2, 1))  # (n, channels, time)
+    right, wall, cpu = 0, 0.0, 0.0
+    for held in sorted(set(subjects.tolist())):
+        train, test = subjects != held, subjects == held
+        rocket, scaler = MiniRocketMultivariate(random_state=0), StandardScaler()
+        ridge = RidgeClassifierCV(alphas=np.logspace(-3, 3, 10))
+        ridge.fit(scaler.fit_transform(np.asarray(rocket.fit_transform(x[train]))), labels[train])
+        t0, c0 = time.perf_counter(), time.process_time()
+        guess = ridge.predict(scaler.transform(np.asarray(rocket.transform(x[test]))))
+        wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+        right += int(np.sum(guess == labels[test]))
+    return {"accuracy": right / len(labels), "ms": 1e3 * wall / len(labels), "cpu_ms": 1e3 * cpu / len(labels)}
+
+
+# -- the whole recognize process ----------------------------------------------------------------
+def _recognize_process(folder: Path, frame: str, files: list[str]) -> dict[str, float]:
+    """ms per trial of ``fieldsense gesture recognize`` (trained by ``gesture train`` on the same
+    folder: a speed figure only), start-up excluded: (all files - one file) / (n - 1)."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[3])}
+    cli = [sys.executable, "-m", "appliance.cli", "gesture"]
+    with tempfile.TemporaryDirectory() as tmp:
+        model = f"{tmp}/model.json"
+        subprocess.run([*cli, "train", str(folder), "--out", model, f"--frame={frame}"], env=env, check=True,
+                       capture_output=True)
+        runs = {}
+        for key, chosen in (("one", files[:1]), ("all", files)):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            subprocess.run([*cli, "recognize", "--model", model, *chosen], env=env, check=True,
+                           capture_output=True)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            runs[key] = (time.perf_counter() - t0, (after.ru_utime + after.ru_stime)
+                         - (before.ru_utime + before.ru_stime))
+    n = len(files) - 1
+    return {"ms": 1e3 * (runs["all"][0] - runs["one"][0]) / n, "cpu_ms": 1e3 * (runs["all"][1] - runs["one"][1]) / n,
+            "startup_s": runs["one"][0]}
+
+
+def _report(out: dict[str, Any], report: list[str]) -> None:
+    ours, peer, rocket, process = out["ours"], out["peer"], out["minirocket"], out["process"]
+    at = SCALES.index(1.0)
+    report += [
+        f"UTD-MHAD, {out['trials']} trials, 10 classes, leave-one-subject-out (held-out subjects); open set: "
+        "each class pair left out of training in turn in every fold (known accuracy with unknown "
+        "counted wrong / share of the pair's trials unknown):",
+        "  | recogniser | LOSO accuracy | open set: known acc / novel rejected | ms per trial (CPU) |",
+        "  |---|---|---|---|",
+        f"  | ours (v3, nearest exemplar, DTW) | {ours['accuracy']:.3f} | {ours['curve'][at][1]:.3f} / "
+        f"{ours['curve'][at][2]:.3f} | {ours['ms']:.2f} ({ours['cpu_ms']:.2f}) in process; "
+        f"{process['ms']:.2f} ({process['cpu_ms']:.2f}) `gesture recognize` |",
+        f"  | peer 1-NN DTW, raw positions | {peer['accuracy']:.3f} | {peer['curve'][at][1]:.3f} / "
+        f"{peer['curve'][at][2]:.3f} | {peer['ms']:.2f} ({peer['cpu_ms']:.2f}) |",
+        (f"  | peer MiniRocket + ridge (sktime) | {rocket['accuracy']:.3f} | no unknown | "
+         f"{rocket['ms']:.2f} ({rocket['cpu_ms']:.2f}) |") if "accuracy" in rocket
+        else f"  | peer MiniRocket | {rocket['skipped']} | | |",
+        f"  ours: settings per fold by inner LOSO: {ours['chosen']}; `gesture recognize` start-up "
+        f"{process['startup_s']:.2f} s",
+        "  threshold curve (x the learned threshold): scale, ours known acc / novel rejected, peer DTW known / novel:",
+        *(f"    {s:>5g}  {k:.3f} / {r:.3f}    {pk:.3f} / {pr:.3f}" for (s, k, r), (_, pk, pr)
+          in zip(ours["curve"], peer["curve"], strict=True)),
+        "  confidence reliability (ours, closed set, recognitions not unknown): band, trials, mean "
+        "confidence, accuracy:",
+        *(f"    {band}  {n:4d}  {c:.2f}  {a:.3f}" for band, n, c, a in ours["bands"]),
+    ]
