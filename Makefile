@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench clean gesture-model
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,10 +29,19 @@ BENCH_STAMP := $(VENV)/.bench-installed
 # installed: take it without dependencies; it runs on opencv-python-headless's cv2.
 $(BENCH_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet --no-deps 'pupil-detectors==2.0.2' 'cysignals>=1.11'
+	$(BIN)/pip install --quiet -e '.[bench]'
 	touch $(BENCH_STAMP)
 
 bench: $(BENCH_STAMP)
 	$(BIN)/fieldsense bench all $(ARGS)
+
+# The gesture estimator's built-in model: simulated trials, trained by the offline command
+# (tests/appliance/estimators/gesture/test_builtin_model.py checks the shipped file is what this writes).
+GESTURE_MODEL := appliance/estimators/gesture/data/builtin_model.json
+gesture-model: $(STAMP)
+	rm -rf build/gesture-sim
+	$(BIN)/fieldsense simulate gestures --persons 3 --reps 5 --seed 0 --out build/gesture-sim
+	$(BIN)/fieldsense gesture train build/gesture-sim --out $(GESTURE_MODEL)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

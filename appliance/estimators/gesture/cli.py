@@ -37,12 +37,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--out", required=True, help="model file to write (JSON)")
     train.add_argument("--recogniser", choices=RECOGNISERS, default="exemplars",
                        help="exemplars: nearest training gesture by DTW decides, the primitives explain "
-                            "(model version 3, default); mahalanobis: the class statistics decide (version 2)")
+                            "(model version 3, default); mahalanobis: the class statistics decide "
+                            "(version 2)")
     train.add_argument("--velocity", default="auto",
                        help="exemplars: weight of the velocity against the positions, or auto "
                             "(1, 2, 4 by leave-one-person-out; default)")
     train.add_argument("--window", default="auto",
-                       help="exemplars: DTW band in samples, or auto (5, 10 by leave-one-person-out; default)")
+                       help="exemplars: DTW band in samples, or auto (5, 10 by leave-one-person-out; "
+                            "default)")
     train.add_argument("--known-loss", type=float, default=0.04,
                        help="exemplars: share of left-out persons' correctly recognised gestures the "
                             "unknown threshold may reject (default 0.04; higher rejects more novel ones)")
@@ -133,9 +135,10 @@ def _mahalanobis_grid(args: argparse.Namespace) -> tuple[dict, ...]:
                 else (args.features,))
     shrinks = (((0.1, 0.3, 0.6) if search else (defaults.shrink,)) if args.shrink == "auto"
                else (_number("--shrink", args.shrink, 0.0, 1.0),))
-    floors = (((FLOORS_DEG if search else (defaults.floor_deg,))) if args.floor_deg == "auto"
+    floors = ((FLOORS_DEG if search else (defaults.floor_deg,)) if args.floor_deg == "auto"
               else (_number("--floor-deg", args.floor_deg, 0.0, 90.0),))
-    return tuple({"features": f, "shrink": a, "floor_deg": b} for f in features for a in shrinks for b in floors)
+    return tuple({"features": f, "shrink": a, "floor_deg": b}
+                 for f in features for a in shrinks for b in floors)
 
 
 def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | None, tuple[dict, ...]]:

@@ -3,8 +3,9 @@
 Every tracker cycle (a record from each mapped station) gives the four arm angles and the
 shoulder-relative elbow and wrist positions (the model picks its features); the streaming
 segmenter cuts gestures between rest poses and each finished gesture is classified with the
-model (``model`` = a file from ``fieldsense gesture train``; empty = a model trained at start-up
-on the simulated performer's eight gestures). Outputs: the last gesture as a class number
+model (``model`` = a file from ``fieldsense gesture train``; empty = the built-in model shipped in
+``data/builtin_model.json``, the simulated performer's eight gestures, written by ``make
+gesture-model``). Outputs: the last gesture as a class number
 (labels: 0 none yet, 1 unknown, then the model's classes), its confidence, its end time, how many
 gestures so far, whether the arm is moving, and the four current arm angles. Operator command
 ``reset`` clears the last gesture and the count.
@@ -15,6 +16,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -29,7 +31,7 @@ from appliance.estimator import (
 )
 from appliance.estimators.gesture import PAPER_GESTURES
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle, torso_rotation
-from appliance.estimators.gesture.model import UNKNOWN, GestureModel, ModelParams
+from appliance.estimators.gesture.model import UNKNOWN, GestureModel
 from appliance.estimators.gesture.segment import StreamingSegmenter
 from appliance.estimators.gesture.trials import PARTS, parse_stations
 from appliance.validate import bounded
@@ -66,14 +68,14 @@ class GestureParams:
     torso_orientation: bool = bounded(True, help="use the torso sensor's orientation as the body frame")
 
 
+BUILTIN_MODEL = Path(__file__).resolve().parent / "data" / "builtin_model.json"
+
+
 @functools.lru_cache(maxsize=1)
 def builtin_model() -> GestureModel:
-    """The paper's eight gestures, trained on three simulated persons (deterministic)."""
-    from appliance.estimators.gesture.model import fit
-    from simulator.training import simulated_groups, simulated_training_set
-
-    training = simulated_training_set(persons=3, reps=5)
-    return fit(training, simulated_groups(training, reps=5), ModelParams())
+    """The paper's eight gestures by three simulated persons x 5 repetitions (``make gesture-model``:
+    ``fieldsense simulate gestures`` then ``fieldsense gesture train``)."""
+    return GestureModel.load(BUILTIN_MODEL)
 
 
 class GestureEstimator(Estimator):

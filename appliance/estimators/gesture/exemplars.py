@@ -11,14 +11,16 @@ Sakoe-Chiba, ``window`` samples) the rhythm.
 
 The distance of a gesture to a class is the smallest DTW distance to the class's exemplars divided
 by the norm of the gesture's own features: a relative misfit (0: identical, about 1: as far as from
-standing still), comparable across gestures, on which the ``unknown`` threshold is set.
+standing still), comparable across gestures. The nearest class wins. Its novelty score is
+d1 (d1 / d2) ^ ``contrast`` (d1, d2: the nearest and second-nearest class distances): far from
+every class, or no nearer to the best than to the runner-up; past the threshold it is ``unknown``.
 
-Training (``fit_exemplars``) chooses ``velocity`` and ``window`` by leave-one-person-out accuracy
-over the training persons, fits the confidence temperature on the same left-out distances, and sets
-the threshold at the (1 - ``known_loss``) quantile of the left-out distances of correctly recognised
-gestures (Neyman-Pearson: at most ``known_loss`` of them lost to ``unknown``; every gesture of an
-unseen class that lies beyond it is rejected). ``open_set_curve`` is the trade-off measured by
-leaving class pairs out in turn.
+Training (``fit_exemplars``), all by leave-one-person-out over the training persons: ``velocity``
+and ``window`` by accuracy; the confidence temperature by likelihood; then, leaving each pair of
+classes out in turn, ``contrast`` by the share of the left-out pairs' gestures rejected when the
+threshold sits at the (1 - ``known_loss``) quantile of the scores of correctly recognised gestures
+of the other classes (Neyman-Pearson: at most ``known_loss`` of those lost to ``unknown``); the
+threshold itself is that quantile over all classes.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from appliance.estimators.gesture.calibration import fit_temperature
 POSITIONS = slice(4, 10)  # elbow_x ... wrist_z in angles.FEATURE_NAMES
 SPREAD = 50.0  # total spread the centred positions are scaled to (% of arm length)
 SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))
+CONTRASTS = (0.0, 0.5, 1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +44,7 @@ class ExemplarSettings:
     velocity: float = 2.0  # weight of the rate of change against the positions
     window: int = 10  # DTW band, samples of the t grid
     known_loss: float = 0.04  # share of correctly recognised left-out gestures the threshold may reject
+    contrast: float = 0.5  # exponent of d1 / d2 in the novelty score
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.velocity <= 100.0:
@@ -49,6 +53,16 @@ class ExemplarSettings:
             raise ValueError(f"window {self.window} is not in [1, 1000]")
         if not 0.0 < self.known_loss < 1.0:
             raise ValueError(f"known_loss {self.known_loss} is not in (0, 1)")
+        if not 0.0 <= self.contrast <= 4.0:
+            raise ValueError(f"contrast {self.contrast} is not in [0, 4]")
+
+
+def novelty(distances: np.ndarray, contrast: float) -> np.ndarray:
+    """(..., k) class distances -> (...) d1 (d1 / d2) ^ contrast (d1 alone with one class)."""
+    d = np.sort(np.asarray(distances, float), axis=-1)
+    if d.shape[-1] < 2 or contrast == 0.0:
+        return d[..., 0]
+    return d[..., 0] * (d[..., 0] / np.maximum(d[..., 1], 1e-12)) ** contrast
 
 
 def position_features(positions: np.ndarray, velocity: float) -> np.ndarray:
@@ -110,6 +124,9 @@ class Exemplars:
         d /= max(float(np.linalg.norm(query)), 1e-9)
         return {c: float(d[idx].min()) for c, idx in self._index.items()}
 
+    def novelty(self, distances: dict[str, float]) -> float:
+        return float(novelty(np.array(list(distances.values())), self.settings.contrast))
+
     def to_dict(self) -> dict:
         return {"settings": asdict(self.settings), "threshold": self.threshold,
                 "temperature": self.temperature, "labels": self.labels.tolist(),
@@ -161,37 +178,49 @@ def left_out_distances(positions: np.ndarray, labels: list[str], groups: list[st
     return LeftOut(left_out(relative, labels_a, np.asarray(groups), classes), labels_a, classes)
 
 
-def known_threshold(held: LeftOut, known_loss: float) -> float:
-    """The (1 - known_loss) quantile of the nearest-class distance of correctly recognised
-    left-out gestures."""
-    best = held.distances.argmin(axis=1)
-    right = np.array(held.classes)[best] == held.labels
-    scores = held.distances[np.arange(len(best)), best][right]
+def known_threshold(held: LeftOut, known_loss: float, contrast: float = 0.0) -> float:
+    """The (1 - known_loss) quantile of the novelty of correctly recognised left-out gestures."""
+    right = np.array(held.classes)[held.distances.argmin(axis=1)] == held.labels
+    scores = novelty(held.distances[right], contrast)
     scores = scores[np.isfinite(scores)]
     return float(np.quantile(scores, 1.0 - known_loss)) if len(scores) else float("inf")
 
 
-def open_set_scores(held: LeftOut) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Leaving each pair of classes out in turn: the nearest remaining class's distance of every
-    known gesture and whether it is right, and that of every gesture of the left-out pair."""
+def open_set_scores(held: LeftOut, contrast: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Leaving each pair of classes out in turn: the novelty of every known gesture and whether
+    its nearest remaining class is right, and the novelty of every gesture of the left-out pair."""
     known, right, novel = [], [], []
     names = np.array(held.classes)
     for pair in itertools.combinations(range(len(names)), 2):
         keep = np.setdiff1d(np.arange(len(names)), pair)
-        best = keep[held.distances[:, keep].argmin(axis=1)]
-        score = held.distances[np.arange(len(best)), best]
+        d = held.distances[:, keep]
+        score = novelty(d, contrast)
         out = np.isin(held.labels, names[list(pair)])
         known += list(score[~out])
-        right += list(names[best][~out] == held.labels[~out])
+        right += list(names[keep][d.argmin(axis=1)][~out] == held.labels[~out])
         novel += list(score[out])
     return np.array(known), np.array(right, bool), np.array(novel)
 
 
+def open_set_rejection(held: LeftOut, contrast: float, known_loss: float) -> float:
+    """Share of left-out pairs' gestures rejected at the threshold that loses ``known_loss`` of
+    the correctly recognised others (``open_set_scores``); 0 with fewer than 4 classes."""
+    if len(held.classes) < 4:
+        return 0.0
+    known, right, novel = open_set_scores(held, contrast)
+    scores = known[right & np.isfinite(known)]
+    if not len(scores):
+        return 0.0
+    return float(np.mean(novel > np.quantile(scores, 1.0 - known_loss)))
+
+
 def fit_exemplars(positions: np.ndarray, labels: list[str], groups: list[str],
                   settings: ExemplarSettings | None = None,
-                  grid: tuple[dict, ...] = SETTINGS_GRID) -> tuple[Exemplars, LeftOut]:
+                  grid: tuple[dict, ...] = SETTINGS_GRID,
+                  contrasts: tuple[float, ...] = CONTRASTS) -> tuple[Exemplars, LeftOut]:
     """Training gestures -> calibrated exemplars and the left-out distances of the chosen settings
-    (velocity and window from ``grid`` by left-out accuracy, first on ties; no grid: ``settings``)."""
+    (velocity and window from ``grid`` by left-out accuracy, contrast from ``contrasts`` by left-out
+    open-set rejection, first on ties; empty: as in ``settings``)."""
     settings = settings or ExemplarSettings()
     if len(set(labels)) < 2:
         raise FieldsenseError("a gesture model needs at least two classes")
@@ -202,7 +231,10 @@ def fit_exemplars(positions: np.ndarray, labels: list[str], groups: list[str],
         if best is None or held.accuracy() > best[0]:
             best = (held.accuracy(), trial, held)
     _, chosen, held = best
-    exemplars = Exemplars(positions, labels, chosen, known_threshold(held, chosen.known_loss),
+    contrast = max(contrasts, key=lambda c: open_set_rejection(held, c, chosen.known_loss)) if contrasts \
+        else chosen.contrast
+    chosen = _replace(chosen, {"contrast": contrast})
+    exemplars = Exemplars(positions, labels, chosen, known_threshold(held, chosen.known_loss, contrast),
                           fit_temperature(held.held()))
     return exemplars, held
 

@@ -96,17 +96,19 @@ class Recognition:
     distances: dict[str, float]
 
 
-def decide(distances: dict[str, float], reject: dict[str, float], temperature: float) -> Recognition:
-    """The nearest class, or ``unknown`` past its threshold. Confidence: the softmax of -D / (2 T)
-    for the nearest class; for ``unknown``, how far past the threshold it is (1 - exp(-excess))."""
+def decide(distances: dict[str, float], temperature: float, novelty: float,
+           threshold: float) -> Recognition:
+    """The nearest class, or ``unknown`` when ``novelty`` exceeds ``threshold``. Confidence: the
+    softmax of -D / (2 T) for the nearest class; for ``unknown``, how far past the threshold it is
+    (1 - exp(-excess))."""
     d = np.array(list(distances.values()))
     best = int(np.argmin(d))
-    label = list(distances)[best]
-    if d[best] > reject[label]:
-        over = d[best] / reject[label] - 1.0
-        return Recognition(UNKNOWN, float(1.0 - np.exp(-over)), float(d[best]), distances)
+    if novelty > threshold:
+        excess = novelty / threshold - 1.0
+        return Recognition(UNKNOWN, float(1.0 - np.exp(-excess)), float(d[best]), distances)
     posterior = np.exp(-(d - d[best]) / (2.0 * temperature))
-    return Recognition(label, float(posterior[best] / posterior.sum()), float(d[best]), distances)
+    confidence = float(posterior[best] / posterior.sum())
+    return Recognition(list(distances)[best], confidence, float(d[best]), distances)
 
 
 def trial_features(times: np.ndarray, positions: np.ndarray, torso_q: np.ndarray | None,
@@ -186,14 +188,15 @@ class GestureModel:
     def classify(self, trajectory: np.ndarray) -> Recognition:
         """A resampled (samples, d) gesture (d: the model's features, or all 10; version 3 needs
         all 10) -> label (or ``unknown``), confidence, distances."""
-        if self.exemplars is not None:
-            return decide(self.exemplars.distances(trajectory), {c: self.exemplars.threshold for c in
-                                                                 self.exemplars.classes},
-                          self.exemplars.temperature)
+        if (e := self.exemplars) is not None:
+            distances = e.distances(trajectory)
+            return decide(distances, e.temperature, e.novelty(distances), e.threshold)
         if np.shape(trajectory)[-1] != len(self.scale):
             trajectory = select_features(trajectory, self.params.features)
         distances = {c.label: c.distance(trajectory) for c in self.classes}
-        return decide(distances, {c.label: c.reject for c in self.classes}, self.params.temperature)
+        nearest = min(distances, key=distances.get)
+        reject = next(c.reject for c in self.classes if c.label == nearest)
+        return decide(distances, self.params.temperature, distances[nearest], reject)
 
     def classify_segment(self, segment: Segment) -> Recognition:
         return self.classify(resample(segment.times, segment.angles, self.params.samples))

@@ -68,11 +68,12 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> di
         train, test = subjects != held, subjects == held
         exemplars, _ = _fit(resampled[train], labels[train], subjects[train])
         s = exemplars.settings
-        chosen.append(f"v {s.velocity:g}/w {s.window}/T {exemplars.temperature:.2g}/th {exemplars.threshold:.2f}")
+        chosen.append(f"v {s.velocity:g}/w {s.window}/c {s.contrast:g}/T {exemplars.temperature:.2g}/"
+                      f"th {exemplars.threshold:.2f}")
         for x, label in zip(resampled[test], labels[test], strict=True):
             t0, c0 = time.perf_counter(), time.process_time()
-            result = decide(exemplars.distances(x), {c: exemplars.threshold for c in exemplars.classes},
-                            exemplars.temperature)
+            d = exemplars.distances(x)
+            result = decide(d, exemplars.temperature, exemplars.novelty(d), exemplars.threshold)
             times.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
             right += result.label == label
@@ -100,7 +101,7 @@ def _open_set_fold(resampled, labels, subjects, train, test) -> list[tuple[bool,
             for x, label in zip(resampled[test], labels[test], strict=True):
                 d = exemplars.distances(x)
                 nearest = min(d, key=d.get)
-                rows.append((label in pair, d[nearest] / exemplars.threshold, nearest == label))
+                rows.append((label in pair, exemplars.novelty(d) / exemplars.threshold, nearest == label))
     return rows
 
 
@@ -126,7 +127,8 @@ def _bands(confidences: list[tuple[float, bool]]) -> list[tuple[str, int, float,
 def _raw_positions(trial, segment) -> np.ndarray:
     keep = (trial.times >= segment.start_s) & (trial.times <= segment.end_s)
     p = trial.positions[keep]
-    return np.ascontiguousarray(np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]], axis=1), dtype=np.double)
+    relative = np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]], axis=1)
+    return np.ascontiguousarray(relative, dtype=np.double)
 
 
 def _dtw_peer(series: list[np.ndarray], labels: np.ndarray, subjects: np.ndarray) -> dict[str, Any]:
@@ -179,7 +181,8 @@ def _minirocket(positions: np.ndarray, labels: np.ndarray, subjects: np.ndarray)
         wall += time.perf_counter() - t0
         cpu += time.process_time() - c0
         right += int(np.sum(guess == labels[test]))
-    return {"accuracy": right / len(labels), "ms": 1e3 * wall / len(labels), "cpu_ms": 1e3 * cpu / len(labels)}
+    n = len(labels)
+    return {"accuracy": right / n, "ms": 1e3 * wall / n, "cpu_ms": 1e3 * cpu / n}
 
 
 # -- the whole recognize process ----------------------------------------------------------------
@@ -190,8 +193,8 @@ def _recognize_process(folder: Path, frame: str, files: list[str]) -> dict[str, 
     cli = [sys.executable, "-m", "appliance.cli", "gesture"]
     with tempfile.TemporaryDirectory() as tmp:
         model = f"{tmp}/model.json"
-        subprocess.run([*cli, "train", str(folder), "--out", model, f"--frame={frame}"], env=env, check=True,
-                       capture_output=True)
+        subprocess.run([*cli, "train", str(folder), "--out", model, f"--frame={frame}"], env=env,
+                       check=True, capture_output=True)
         runs = {}
         for key, chosen in (("one", files[:1]), ("all", files)):
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -202,8 +205,8 @@ def _recognize_process(folder: Path, frame: str, files: list[str]) -> dict[str, 
             runs[key] = (time.perf_counter() - t0, (after.ru_utime + after.ru_stime)
                          - (before.ru_utime + before.ru_stime))
     n = len(files) - 1
-    return {"ms": 1e3 * (runs["all"][0] - runs["one"][0]) / n, "cpu_ms": 1e3 * (runs["all"][1] - runs["one"][1]) / n,
-            "startup_s": runs["one"][0]}
+    return {"ms": 1e3 * (runs["all"][0] - runs["one"][0]) / n,
+            "cpu_ms": 1e3 * (runs["all"][1] - runs["one"][1]) / n, "startup_s": runs["one"][0]}
 
 
 def _report(out: dict[str, Any], report: list[str]) -> None:
@@ -225,7 +228,8 @@ def _report(out: dict[str, Any], report: list[str]) -> None:
         else f"  | peer MiniRocket | {rocket['skipped']} | | |",
         f"  ours: settings per fold by inner LOSO: {ours['chosen']}; `gesture recognize` start-up "
         f"{process['startup_s']:.2f} s",
-        "  threshold curve (x the learned threshold): scale, ours known acc / novel rejected, peer DTW known / novel:",
+        "  threshold curve (x the learned threshold): scale, ours known acc / novel rejected, "
+        "peer DTW known / novel:",
         *(f"    {s:>5g}  {k:.3f} / {r:.3f}    {pk:.3f} / {pr:.3f}" for (s, k, r), (_, pk, pr)
           in zip(ours["curve"], peer["curve"], strict=True)),
         "  confidence reliability (ours, closed set, recognitions not unknown): band, trials, mean "

@@ -50,7 +50,7 @@ def test_bad_input_names_the_file_and_line(tmp_path, capsys):
     assert "--shrink: 1.5 is not in [0, 1]" in capsys.readouterr().err
     (tmp_path / "m.json").write_text('{"version": 7}')
     assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 1
-    assert "version 7 is not supported (1 or 2)" in capsys.readouterr().err
+    assert "version 7 is not supported (1, 2 or 3)" in capsys.readouterr().err
 
 
 def test_train_with_fixed_settings_writes_them_into_the_model(tmp_path, capsys):

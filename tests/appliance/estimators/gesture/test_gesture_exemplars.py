@@ -1,0 +1,125 @@
+"""Model version 3: nearest exemplar by DTW on size- and extent-free positions with their velocity,
+the novelty score, the calibrated threshold and the file round trip."""
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from appliance.errors import FieldsenseError
+from appliance.estimators.gesture.exemplars import (
+    ExemplarSettings,
+    LeftOut,
+    exemplar_features,
+    fit_exemplars,
+    known_threshold,
+    novelty,
+    open_set_rejection,
+    position_features,
+)
+from appliance.estimators.gesture.model import UNKNOWN, GestureModel, ModelParams, fit_exemplar_model
+from simulator.training import simulated_groups, simulated_instances, simulated_training_set
+
+
+def _warp(trajectory: np.ndarray, power: float) -> np.ndarray:
+    grid = np.linspace(0.0, 1.0, len(trajectory))
+    return CubicSpline(grid, trajectory, axis=0)(grid**power)
+
+
+def test_features_ignore_where_and_how_large_the_movement_is():
+    t = np.linspace(0.0, 1.0, 50)[:, None]
+    path = np.concatenate([10 * np.sin(np.pi * t), 5 * t, 0 * t, 30 * np.sin(2 * np.pi * t), 20 * t, 5 * t], axis=1)
+    bigger_and_higher = 1.6 * path + np.array([3.0, -20.0, 8.0, 1.0, 2.0, -40.0])
+    assert position_features(bigger_and_higher, 2.0) == pytest.approx(position_features(path, 2.0), rel=0.02)
+    assert position_features(path, 2.0).shape == (50, 12)
+    reversed_path = position_features(path[::-1], 2.0)
+    assert not np.allclose(reversed_path[:, 6:], position_features(path, 2.0)[:, 6:], atol=1.0)  # velocity
+
+
+def test_features_need_all_ten_columns():
+    with pytest.raises(FieldsenseError, match="10 feature columns"):
+        exemplar_features(np.zeros((50, 4)), 2.0)
+
+
+def test_novelty_is_the_nearest_distance_sharpened_by_its_margin():
+    d = np.array([0.2, 0.8, 0.4])
+    assert novelty(d, 0.0) == pytest.approx(0.2)
+    assert novelty(d, 1.0) == pytest.approx(0.2 * 0.2 / 0.4)
+    assert novelty(np.array([[0.5, 0.5]]), 0.5) == pytest.approx([0.5])
+
+
+def test_threshold_loses_at_most_the_known_loss_of_correct_left_out_gestures():
+    rng = np.random.default_rng(1)
+    classes = ("a", "b", "c", "d")
+    labels = np.array([classes[k % 4] for k in range(400)])
+    distances = rng.uniform(0.5, 1.0, (400, 4))
+    distances[np.arange(400), np.arange(400) % 4] = rng.uniform(0.05, 0.4, 400)
+    held = LeftOut(distances, labels, classes)
+    threshold = known_threshold(held, 0.05)
+    best = distances.min(axis=1)
+    assert np.mean(best > threshold) == pytest.approx(0.05, abs=0.01)
+    # the left-out pairs lie beyond the known distances: nearly all of them are rejected
+    assert open_set_rejection(held, 0.0, 0.05) > 0.9
+
+
+@pytest.fixture(scope="module")
+def training():
+    data = simulated_training_set(persons=3, reps=3)
+    return data, simulated_groups(data, reps=3)
+
+
+def _arrays(data, groups, keep=None):
+    keep = keep or sorted(data)
+    positions = np.concatenate([data[g][..., 4:10] for g in keep])
+    labels = [g for g in keep for _ in data[g]]
+    persons = [p for g in keep for p in groups[g]]
+    return positions, labels, persons
+
+
+def test_a_new_person_with_another_rhythm_is_recognised(training):
+    data, groups = training
+    model = fit_exemplar_model(data, groups, ModelParams())
+    assert model.version == 3 and model.exemplars.settings.window in (5, 10)
+    for gesture, xs in simulated_instances(7, 1).items():
+        result = model.classify(xs[0])
+        assert result.label == gesture and 0.5 < result.confidence <= 1.0
+        # a rhythm none of the training persons had: still nearest to its class (the threshold,
+        # set on the training persons' rhythms, may call it unknown)
+        slow_start = model.classify(_warp(xs[0], 1.5))
+        assert min(slow_start.distances, key=slow_start.distances.get) == gesture
+
+
+def test_gestures_of_a_class_left_out_of_training_come_out_unknown(training):
+    data, groups = training
+    known = [g for g in sorted(data) if g not in ("stop", "raise_hand")]
+    exemplars, held = fit_exemplars(*_arrays(data, groups, known))
+    assert held.accuracy() == 1.0 and np.isfinite(exemplars.threshold)
+    test = simulated_instances(8, 2)
+    novel = [exemplars.novelty(exemplars.distances(x)) > exemplars.threshold
+             for g in ("stop", "raise_hand") for x in test[g]]
+    kept = [exemplars.novelty(exemplars.distances(x)) <= exemplars.threshold for g in known for x in test[g]]
+    assert np.mean(novel) >= 0.75 and np.mean(kept) >= 0.75
+
+
+def test_fixed_settings_are_kept_and_a_single_class_is_refused(training):
+    data, groups = training
+    settings = ExemplarSettings(velocity=1.0, window=5, contrast=1.0, known_loss=0.1)
+    exemplars, _ = fit_exemplars(*_arrays(data, groups), settings, grid=(), contrasts=())
+    assert exemplars.settings == settings
+    with pytest.raises(FieldsenseError, match="at least two classes"):
+        fit_exemplars(*_arrays(data, groups, ["stop"]))
+    with pytest.raises(ValueError, match="window 0"):
+        ExemplarSettings(window=0)
+
+
+def test_version_3_round_trip(tmp_path, training):
+    data, groups = training
+    model = fit_exemplar_model(data, groups, ModelParams())
+    model.save(tmp_path / "m.json")
+    loaded = GestureModel.load(tmp_path / "m.json")
+    assert loaded.version == 3 and loaded.exemplars.settings == model.exemplars.settings
+    assert loaded.exemplars.threshold == model.exemplars.threshold
+    for x in simulated_instances(4, 1).values():
+        a, b = loaded.classify(x[0]), model.classify(x[0])
+        assert a.label == b.label != UNKNOWN
+        assert a.distances == pytest.approx(b.distances, rel=1e-3, abs=1e-3)
+    assert [c.primitives for c in loaded.classes] == [c.primitives for c in model.classes]
