@@ -18,7 +18,8 @@ from simulator.training import simulated_instances
 
 def test_the_shipped_file_is_what_the_commands_write(tmp_path):
     sim, written = tmp_path / "sim", tmp_path / "model.json"
-    assert main(["simulate", "gestures", "--persons", "3", "--reps", "5", "--seed", "0", "--out", str(sim)]) == 0
+    assert main(["simulate", "gestures", "--persons", "3", "--reps", "5", "--seed", "0",
+                 "--out", str(sim)]) == 0
     assert main(["gesture", "train", str(sim), "--out", str(written)]) == 0
     fresh, shipped = GestureModel.load(written), GestureModel.load(BUILTIN_MODEL)
     assert shipped.version == 3 and shipped.labels == fresh.labels

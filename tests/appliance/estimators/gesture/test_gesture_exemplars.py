@@ -27,7 +27,8 @@ def _warp(trajectory: np.ndarray, power: float) -> np.ndarray:
 
 def test_features_ignore_where_and_how_large_the_movement_is():
     t = np.linspace(0.0, 1.0, 50)[:, None]
-    path = np.concatenate([10 * np.sin(np.pi * t), 5 * t, 0 * t, 30 * np.sin(2 * np.pi * t), 20 * t, 5 * t], axis=1)
+    path = np.concatenate([10 * np.sin(np.pi * t), 5 * t, 0 * t, 30 * np.sin(2 * np.pi * t), 20 * t, 5 * t],
+                          axis=1)
     bigger_and_higher = 1.6 * path + np.array([3.0, -20.0, 8.0, 1.0, 2.0, -40.0])
     assert position_features(bigger_and_higher, 2.0) == pytest.approx(position_features(path, 2.0), rel=0.02)
     assert position_features(path, 2.0).shape == (50, 12)
