@@ -119,7 +119,8 @@ def _train(args: argparse.Namespace) -> int:
     decides = ""
     if (e := model.exemplars) is not None:
         decides = (f"; decided by exemplars: velocity {e.settings.velocity:g}, window {e.settings.window}, "
-                   f"threshold {e.threshold:.3f}, temperature {e.temperature:.3g}")
+                   f"contrast {e.settings.contrast:g}, threshold {e.threshold:.3f}, "
+                   f"temperature {e.temperature:.3g}")
     print(f"trained {len(model.classes)} classes ({counts}), features {p.features}, shrink {p.shrink:g}, "
           f"floor {p.floor_deg:g}, align {p.align}, at {p.at}, temperature {p.temperature:.3g}{decides} "
           f"-> {args.out}", file=sys.stderr)

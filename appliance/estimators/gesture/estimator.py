@@ -143,9 +143,10 @@ class GestureEstimator(Estimator):
             positions[0, part] = np.asarray(record.position) * scale
             if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
                 torso_q = np.array([record.quaternion])
-        torso = torso_rotation(torso_q) if torso_q is not None else None  # converted once, used 6 times
-        features = arm_features(positions, torso, self.frame)[0]
-        hang = float(hang_angle(positions, torso, self.frame)[0])
+        # one sample: the body frame as one matrix (tracker -> body), cheaper than rotating 6 times
+        frame = torso_rotation(torso_q).as_matrix()[0] if torso_q is not None else self.frame
+        features = arm_features(positions, None, frame)[0]
+        hang = float(hang_angle(positions, None, frame)[0])
         if not np.all(np.isfinite(features)):
             return
         self._angles = features[:4]

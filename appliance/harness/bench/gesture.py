@@ -71,6 +71,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         report.append(f"UTD-MHAD folder {args.utd} not found: accuracy and UTD table skipped")
     from simulator.training import simulated_training_set
 
+    out["live_step"] = _live_step(report)
     out["sim_loso"] = _simulated_loso(report)
     simulated = simulated_training_set(persons=3, reps=10)
     out["sim_reconstruction"] = _reconstruction({k: list(v[..., :4]) for k, v in simulated.items()},
@@ -274,6 +275,46 @@ def _simulated_loso(report: list[str], persons: int = 4, reps: int = 3,
                   f"gestures), nearest class, {columns}:")
     report += [f"  {name:<18s} " + " / ".join(f"{a:.3f}" for a in row) for name, row in scores.items()]
     return scores
+
+
+def _live_step(report: list[str], repeats: int = 3) -> dict[str, float]:
+    """The live estimator (built-in model) fed one 30 Hz tracker cycle per step by the simulated
+    performer making all eight gestures: step time per cycle, and at the cycles a gesture ends."""
+    from appliance.clock import RealClock
+    from appliance.estimator import EstimatorContext
+    from appliance.estimators.gesture import PAPER_GESTURES
+    from appliance.estimators.gesture.estimator import GestureEstimator, GestureParams
+    from drivers.samples import TrackerBatch, TrackerRecord
+    from simulator.performer import Performer, Person
+
+    steps, ends, recognised = [], [], 0
+    for k in range(repeats):
+        estimator = GestureEstimator(GestureParams(), EstimatorContext("gesture", None, RealClock(), 30.0))
+        take = Performer(Person.random(20 + k, 0)).take(list(PAPER_GESTURES))
+        for i, t in enumerate(take.times):
+            records = tuple(TrackerRecord(s + 1, tuple(take.positions[i, s]), 1000.0 + float(t),
+                                          tuple(take.quaternions[i, s])) for s in range(4))
+            batch = TrackerBatch(records, timestamp=1000.0 + float(t), sequence=i + 1)
+            before = estimator._count
+            t0, c0 = time.perf_counter(), time.thread_time()
+            result = estimator.step({"tracker": batch}, 0.0)
+            elapsed = (time.perf_counter() - t0, time.thread_time() - c0)
+            (ends if estimator._count > before else steps).append(elapsed)
+            if estimator._count > before:
+                label = estimator.labels[result.values["gesture"]]
+                recognised += label == PAPER_GESTURES[estimator._count - 1]
+    plain, ending = 1e3 * np.array(steps), 1e3 * np.array(ends)  # ms, columns wall and CPU
+    ms = {"mean": float(plain[:, 0].mean()), "cpu_mean": float(plain[:, 1].mean()),
+          "p99": float(np.percentile(plain[:, 0], 99)), "cpu_p99": float(np.percentile(plain[:, 1], 99)),
+          "end_mean": float(ending[:, 0].mean()), "end_cpu_mean": float(ending[:, 1].mean()),
+          "end_max": float(ending[:, 0].max())}
+    report.append(
+        f"live gesture estimator, built-in model, one 30 Hz tracker cycle per step, simulated performer "
+        f"({len(steps)} steps), wall (CPU) ms: mean {ms['mean']:.3f} ({ms['cpu_mean']:.3f}), p99 "
+        f"{ms['p99']:.3f} ({ms['cpu_p99']:.3f}); the {len(ends)} steps where a gesture ends and is "
+        f"classified: mean {ms['end_mean']:.2f} ({ms['end_cpu_mean']:.2f}), max {ms['end_max']:.2f}; "
+        f"{recognised} of {len(ends)} recognised")
+    return ms
 
 
 def _speed_warp(trajectory: np.ndarray, power: float) -> np.ndarray:
