@@ -12,7 +12,7 @@ its peers on UTD-MHAD, leave-one-subject-out, in one run.
   segments (dtaidistance; its ``unknown``: the same rule on its raw distances, inside the same
   folds), and MiniRocket (sktime, the ``bench`` extra) with a ridge classifier on the elbow and
   wrist positions in % of arm length resampled to 50 samples (closed set only: no rejection).
-* Speed: ms per trial inside this process (resampling + decision) and for the whole
+* Speed: ms per trial inside this process (the decision on a resampled gesture) and for the whole
   ``fieldsense gesture recognize`` process over all trials, start-up excluded (the run on one file
   subtracted), wall and CPU.
 """
@@ -62,7 +62,7 @@ def evaluate(segments: dict, folder: Path, frame: str, report: list[str]) -> dic
 
 # -- ours ---------------------------------------------------------------------------------------
 def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> dict[str, Any]:
-    right, times, cpu, confidences, chosen = 0, [], [], [], []
+    right, nearest, times, cpu, confidences, chosen = 0, 0, [], [], [], []
     open_rows: list[tuple[bool, float, bool]] = []  # (novel, score / threshold, nearest right)
     for held in sorted(set(subjects.tolist())):
         train, test = subjects != held, subjects == held
@@ -77,13 +77,13 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> di
             times.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
             right += result.label == label
+            nearest += min(d, key=d.get) == label
             if result.label != "unknown":
                 confidences.append((result.confidence, result.label == label))
         open_rows += _open_set_fold(resampled, labels, subjects, train, test)
-    rows = np.array(open_rows, dtype=float)
-    return {"accuracy": right / len(labels), "ms": 1e3 * float(np.mean(times)),
-            "cpu_ms": 1e3 * float(np.mean(cpu)), "chosen": chosen, "bands": _bands(confidences),
-            "curve": _curve(rows)}
+    return {"accuracy": right / len(labels), "nearest": nearest / len(labels),
+            "ms": 1e3 * float(np.mean(times)), "cpu_ms": 1e3 * float(np.mean(cpu)), "chosen": chosen,
+            "bands": _bands(confidences), "curve": _curve(np.array(open_rows, dtype=float))}
 
 
 def _fit(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray):
@@ -216,14 +216,17 @@ def _report(out: dict[str, Any], report: list[str]) -> None:
         f"UTD-MHAD, {out['trials']} trials, 10 classes, leave-one-subject-out (held-out subjects); open set: "
         "each class pair left out of training in turn in every fold (known accuracy with unknown "
         "counted wrong / share of the pair's trials unknown):",
-        "  | recogniser | LOSO accuracy | open set: known acc / novel rejected | ms per trial (CPU) |",
+        "  | recogniser | LOSO accuracy (unknown counted wrong; nearest class) | open set: known acc / novel "
+        "rejected | ms per trial (CPU) |",
         "  |---|---|---|---|",
-        f"  | ours (v3, nearest exemplar, DTW) | {ours['accuracy']:.3f} | {ours['curve'][at][1]:.3f} / "
+        f"  | ours (v3, nearest exemplar, DTW) | {ours['accuracy']:.3f}; {ours['nearest']:.3f} | "
+        f"{ours['curve'][at][1]:.3f} / "
         f"{ours['curve'][at][2]:.3f} | {ours['ms']:.2f} ({ours['cpu_ms']:.2f}) in process; "
         f"{process['ms']:.2f} ({process['cpu_ms']:.2f}) `gesture recognize` |",
-        f"  | peer 1-NN DTW, raw positions | {peer['accuracy']:.3f} | {peer['curve'][at][1]:.3f} / "
+        f"  | peer 1-NN DTW, raw positions | no unknown; {peer['accuracy']:.3f} | "
+        f"{peer['curve'][at][1]:.3f} / "
         f"{peer['curve'][at][2]:.3f} | {peer['ms']:.2f} ({peer['cpu_ms']:.2f}) |",
-        (f"  | peer MiniRocket + ridge (sktime) | {rocket['accuracy']:.3f} | no unknown | "
+        (f"  | peer MiniRocket + ridge (sktime) | no unknown; {rocket['accuracy']:.3f} | no unknown | "
          f"{rocket['ms']:.2f} ({rocket['cpu_ms']:.2f}) |") if "accuracy" in rocket
         else f"  | peer MiniRocket | {rocket['skipped']} | | |",
         f"  ours: settings per fold by inner LOSO: {ours['chosen']}; `gesture recognize` start-up "
