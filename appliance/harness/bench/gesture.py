@@ -1,10 +1,10 @@
-"""Gesture figures. First the issue 14 table (``gesture_loso.py``: model version 3 against a 1-NN DTW
-peer and MiniRocket, leave-one-subject-out, open set by class pairs, threshold curve, confidence
-reliability, ms per trial), the live estimator's step time, then: leave-one-subject-out accuracy on
-UTD-MHAD arm trials for the key-frame primitive recogniser (version 2 with its settings chosen by
-leave-one-subject-out inside each training fold, each of its switches as an ablation, and version 1) and a 1-nearest-neighbour DTW
-peer, an unknown-class check (a class left out of training), a simulated leave-one-person-out
-check per switch, recognition time per gesture, the
+"""Gesture figures. First the issue 14 table (``gesture_loso.py``: model version 3 against a 1-NN
+DTW peer and MiniRocket, leave-one-subject-out, open set by class pairs, threshold curve, confidence
+reliability, ms per trial) and the live estimator's step time; then leave-one-subject-out accuracy
+on UTD-MHAD arm trials for the key-frame primitive recogniser (version 2 with its settings chosen
+by leave-one-subject-out inside each training fold, each of its switches as an ablation, and
+version 1) and a 1-nearest-neighbour DTW peer, an unknown-class check (a class left out of
+training), a simulated leave-one-person-out check per switch, recognition time per gesture, the
 reconstruction-error table for 1-10 primitives (paper 04 figure 6, four variants), and the
 records per second the FASTRAK driver sustains from the emulator.
 
