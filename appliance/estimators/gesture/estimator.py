@@ -94,7 +94,8 @@ class GestureEstimator(Estimator):
             self.frame = frame_from_axes(params.frame or self.model.params.frame)
         except (FieldsenseError, ValueError) as exc:
             raise ConfigError(f"estimators.{context.name}: {exc}") from exc
-        self.labels = (*FIXED_LABELS, *self.model.labels)
+        # the built-in model's classes keep the paper's order (docs/registers.md numbers them)
+        self.labels = (*FIXED_LABELS, *(self.model.labels if params.model else PAPER_GESTURES))
         self.outputs = _outputs(self.labels)
         self.segmenter = StreamingSegmenter(self.model.params.segment)
         self._part_of = {station: PARTS.index(part) for part, station in self.stations.items()}

@@ -40,6 +40,7 @@ def test_outputs_declare_the_label_table():
     estimator = _estimator()
     spec = {s.name: s for s in estimator.outputs}
     assert spec["gesture"].labels[:2] == ("none", "unknown")
+    assert spec["gesture"].labels == GestureEstimator.outputs[0].labels  # the built-in model: paper order
     assert "raise_hand" in spec["gesture"].labels and spec["gesture"].dtype == "uint16"
     assert {"confidence", "gesture_time", "gesture_count", "shoulder_lift", "shoulder_side",
             "shoulder_twist", "elbow"} <= set(spec)
