@@ -56,6 +56,7 @@ def evaluate(segments: dict, folder: Path, frame: str, report: list[str]) -> dic
     rocket = _minirocket(resampled[..., POSITIONS], labels, subjects)
     process = _recognize_process(folder, frame, [str(t.path) for _, _, _, t in items])
     out.update(ours=ours, peer=peer, minirocket=rocket, process=process)
+    _progress("")
     _report(out, report)
     return out
 
@@ -65,6 +66,7 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> di
     right, nearest, times, cpu, confidences, chosen = 0, 0, [], [], [], []
     open_rows: list[tuple[bool, float, bool]] = []  # (novel, score / threshold, nearest right)
     for held in sorted(set(subjects.tolist())):
+        _progress(f"gesture LOSO: held-out subject {held}")
         train, test = subjects != held, subjects == held
         exemplars, _ = _fit(resampled[train], labels[train], subjects[train])
         s = exemplars.settings
@@ -86,6 +88,12 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> di
             "bands": _bands(confidences), "curve": _curve(np.array(open_rows, dtype=float))}
 
 
+def _progress(text: str) -> None:
+    """One overwritten status line on a terminal (the open-set runs take minutes)."""
+    if sys.stderr.isatty():
+        print(f"\r{text[:100]:<100}", end="", file=sys.stderr, flush=True)
+
+
 def _fit(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray):
     return fit_exemplars(resampled[..., POSITIONS], labels.tolist(), [str(s) for s in subjects])
 
@@ -96,6 +104,7 @@ def _open_set_fold(resampled, labels, subjects, train, test) -> list[tuple[bool,
     for a in range(len(classes)):
         for b in range(a + 1, len(classes)):
             pair = {classes[a], classes[b]}
+            _progress(f"gesture open set: {classes[a]} + {classes[b]} left out")
             keep = train & ~np.isin(labels, list(pair))
             exemplars, _ = _fit(resampled[keep], labels[keep], subjects[keep])
             for x, label in zip(resampled[test], labels[test], strict=True):

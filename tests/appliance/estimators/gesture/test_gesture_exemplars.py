@@ -124,3 +124,14 @@ def test_version_3_round_trip(tmp_path, training):
         assert a.label == b.label != UNKNOWN
         assert a.distances == pytest.approx(b.distances, rel=1e-3, abs=1e-3)
     assert [c.primitives for c in loaded.classes] == [c.primitives for c in model.classes]
+
+
+def test_a_damaged_version_3_file_is_refused_by_name(tmp_path, training):
+    import json
+
+    data, groups = training
+    raw = fit_exemplar_model(data, groups, ModelParams()).to_dict()
+    raw["exemplars"]["positions"] = raw["exemplars"]["positions"][:3]
+    (tmp_path / "m.json").write_text(json.dumps(raw))
+    with pytest.raises(FieldsenseError, match=r"m\.json: not a gesture model \(exemplars: expected"):
+        GestureModel.load(tmp_path / "m.json")
