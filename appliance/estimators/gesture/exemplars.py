@@ -111,16 +111,21 @@ class Exemplars:
         self.settings, self.threshold, self.temperature = settings, threshold, temperature
         self.classes = tuple(sorted(set(self.labels.tolist())))
         self._index = {c: np.flatnonzero(self.labels == c) for c in self.classes}
-        self._series = _series(position_features(self.positions, settings.velocity))
+        self._features = np.ascontiguousarray(position_features(self.positions, settings.velocity))
 
     def distances(self, resampled: np.ndarray) -> dict[str, float]:
         """A (samples, 10) resampled gesture -> {class: relative distance}."""
         from dtaidistance import dtw_ndim
 
-        query = np.ascontiguousarray(exemplar_features(resampled, self.settings.velocity), dtype=np.double)
-        n = len(self._series)
-        d = np.asarray(dtw_ndim.distance_matrix([query, *self._series], window=self.settings.window,
-                                                use_c=True, block=((0, 1), (1, n + 1)), compact=True), float)
+        query = exemplar_features(resampled, self.settings.velocity)
+        if query.shape != self._features.shape[1:]:
+            raise FieldsenseError(f"exemplars: a gesture of {query.shape[0]} samples against "
+                                  f"{self._features.shape[1]}")
+        n = len(self._features)
+        stack = np.empty((n + 1, *query.shape))  # one array: no per-series conversion in dtaidistance
+        stack[0], stack[1:] = query, self._features
+        d = np.asarray(dtw_ndim.distance_matrix(stack, window=self.settings.window, use_c=True,
+                                                block=((0, 1), (1, n + 1)), compact=True), float)
         d /= max(float(np.linalg.norm(query)), 1e-9)
         return {c: float(d[idx].min()) for c, idx in self._index.items()}
 
