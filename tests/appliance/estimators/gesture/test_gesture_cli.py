@@ -64,3 +64,20 @@ def test_train_with_fixed_settings_writes_them_into_the_model(tmp_path, capsys):
     assert params["reject_quantile"] == 0.9
     assert (params["features"], params["shrink"], params["align"], params["at"]) == ("angles", 0.5, False,
                                                                                      "primitives")
+
+
+def test_train_writes_the_exemplar_settings_and_refuses_bad_ones(tmp_path, capsys):
+    train, model = tmp_path / "train", tmp_path / "model.json"
+    assert main(["simulate", "gestures", "--persons", "2", "--reps", "2", "--out", str(train),
+                 "--gestures", "point_right,stop,raise_hand"]) == 0
+    assert main(["gesture", "train", str(train), "--out", str(model), "--velocity", "4", "--window", "7",
+                 "--known-loss", "0.1"]) == 0
+    assert "decided by exemplars: velocity 4, window 7" in capsys.readouterr().err
+    raw = json.loads(model.read_text())
+    assert raw["version"] == 3
+    assert {k: raw["exemplars"]["settings"][k] for k in ("velocity", "window", "known_loss")} == {
+        "velocity": 4.0, "window": 7, "known_loss": 0.1}
+    assert main(["gesture", "train", str(train), "--out", str(model), "--window", "0"]) == 1
+    assert "--window: 0 is not in [1, 1000]" in capsys.readouterr().err
+    assert main(["gesture", "train", str(train), "--out", str(model), "--recogniser", "mahalanobis"]) == 0
+    assert json.loads(model.read_text())["version"] == 2
