@@ -1,6 +1,7 @@
 """Gestures from a four-sensor arm tracker: arm angles, segmentation, key-frame primitives
-(paper 04: density measure, lambda criterion, greedy selection, local optimisation) and
-recognition by Mahalanobis distance at each class's primitives."""
+(paper 04: density measure, lambda criterion, greedy selection, local optimisation) that explain
+each class, and recognition by the nearest training gesture under DTW with a calibrated
+``unknown`` (model version 3, ``exemplars.py``; version 2: Mahalanobis distance to the classes)."""
 
 PAPER_GESTURES = ("stop", "point_forward", "point_right", "move_closer", "move_away", "move_right",
                   "move_left", "raise_hand")
