@@ -113,20 +113,22 @@ class Config:
     source: str = ""
 
 
-def load(path: str | Path | None = None) -> Config:
-    """Load and validate a config file, or the built-in simulated site when ``path`` is None."""
+def load(path: str | Path | None = None, check_devices: bool = True) -> Config:
+    """Load and validate a config file, or the built-in simulated site when ``path`` is None.
+    ``check_devices=False`` (commands that only read the register map: status, registers,
+    sentences) leaves the device backends unbuilt: URLs are parsed, kinds are not checked."""
     if path is None:
         text = resources.files("appliance.data").joinpath("default.toml").read_text("utf-8")
-        return loads(text, source="built-in default.toml")
+        return loads(text, source="built-in default.toml", check_devices=check_devices)
     path = Path(path)
     try:
         text = path.read_text("utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read config: {exc.strerror}", source=str(path)) from exc
-    return loads(text, source=str(path))
+    return loads(text, source=str(path), check_devices=check_devices)
 
 
-def loads(text: str, source: str = "<string>") -> Config:
+def loads(text: str, source: str = "<string>", check_devices: bool = True) -> Config:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -138,7 +140,7 @@ def loads(text: str, source: str = "<string>") -> Config:
             problems.append(f"{key}: unknown section; allowed: {', '.join(sorted(allowed))}")
     site = build(SiteConfig, raw.get("site", {}), "site", problems)
     loop = build(LoopConfig, raw.get("loop", {}), "loop", problems)
-    devices = _devices(raw.get("devices", {}), problems)
+    devices = _devices(raw.get("devices", {}), problems, check_devices)
     rate = loop.rate_hz if loop is not None else 30.0
     estimators = _estimators(raw.get("estimators", {}), devices, rate, problems)
     outputs = _outputs(raw.get("outputs", {}), problems)
@@ -147,8 +149,8 @@ def loads(text: str, source: str = "<string>") -> Config:
     return Config(site, loop, devices, estimators, outputs, source)
 
 
-def _devices(tables: Any, problems: list[str]) -> dict[str, DeviceConfig]:
-    from drivers import open_device  # drivers import appliance.errors only
+def _devices(tables: Any, problems: list[str], check: bool = True) -> dict[str, DeviceConfig]:
+    from drivers import DeviceUrl, open_device  # drivers import appliance.errors only
 
     devices: dict[str, DeviceConfig] = {}
     if not isinstance(tables, Mapping):
@@ -162,7 +164,11 @@ def _devices(tables: Any, problems: list[str]) -> dict[str, DeviceConfig]:
         supervision = Supervision(spec.stall_timeout_s, spec.reconnect_after_s,
                                   spec.retry_initial_s, spec.retry_max_s)
         try:
-            kind = open_device(spec.url, name=name).kind  # parses options; opens nothing
+            if check:
+                kind = open_device(spec.url, name=name).kind  # parses its options; opens nothing
+            else:
+                DeviceUrl.parse(spec.url)  # the URL's syntax only; the backend is not built
+                kind = None
         except DriverNotAvailableError as exc:
             # not the config's fault: the appliance runs, this device reports FAILED
             devices[name] = DeviceConfig(name, spec.url, None, supervision, str(exc))

@@ -21,6 +21,6 @@ def main(args: argparse.Namespace) -> int:
     from firmware_bridge.mapdoc import FORMATS
     from firmware_bridge.regmap import map_for_config
 
-    register_map = map_for_config(config_module.load(args.config))
+    register_map = map_for_config(config_module.load(args.config, check_devices=False))
     sys.stdout.write(FORMATS[args.format](register_map))
     return 0

@@ -21,7 +21,7 @@ def main(args: argparse.Namespace) -> int:
     os.environ.setdefault("DEPTHAI_LEVEL", "error")
     from firmware_bridge.sentences import grammar
 
-    config = config_module.load(args.config)
+    config = config_module.load(args.config, check_devices=False)
     estimators = {name: (spec.type, estimator_class(spec.type).outputs)
                   for name, spec in config.estimators.items()}
     types = grammar(estimators)

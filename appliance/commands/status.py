@@ -46,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # its errors are reported below
-    config = config_module.load(args.config)
+    config = config_module.load(args.config, check_devices=False)
     register_map = map_for_config(config)
     host, port, unit = _address(config, args)
     try:

@@ -3,5 +3,7 @@
 each class, and recognition by the nearest training gesture under DTW with a calibrated
 ``unknown`` (model version 3, ``exemplars.py``; version 2: Mahalanobis distance to the classes)."""
 
+UNKNOWN = "unknown"  # the label of a gesture unlike any the model knows
+PARTS = ("torso", "shoulder", "elbow", "wrist")  # the tracker stations' body parts, in order
 PAPER_GESTURES = ("stop", "point_forward", "point_right", "move_closer", "move_away", "move_right",
                   "move_left", "raise_hand")

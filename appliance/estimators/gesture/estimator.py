@@ -17,6 +17,7 @@ import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,13 +30,12 @@ from appliance.estimator import (
     Result,
     Status,
 )
-from appliance.estimators.gesture import PAPER_GESTURES
-from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle, torso_rotation
-from appliance.estimators.gesture.model import UNKNOWN, GestureModel
-from appliance.estimators.gesture.segment import StreamingSegmenter
-from appliance.estimators.gesture.trials import PARTS, parse_stations
+from appliance.estimators.gesture import PAPER_GESTURES, PARTS, UNKNOWN
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Sample, TrackerBatch, TrackerRecord
+
+if TYPE_CHECKING:
+    from appliance.estimators.gesture.model import GestureModel
 
 INCH_CM = 2.54
 FIXED_LABELS = ("none", UNKNOWN)
@@ -75,6 +75,8 @@ BUILTIN_MODEL = Path(__file__).resolve().parent / "data" / "builtin_model.json"
 def builtin_model() -> GestureModel:
     """The paper's eight gestures by three simulated persons x 5 repetitions (``make gesture-model``:
     ``fieldsense simulate gestures`` then ``fieldsense gesture train``)."""
+    from appliance.estimators.gesture.model import GestureModel  # scipy: not at import
+
     return GestureModel.load(BUILTIN_MODEL)
 
 
@@ -88,6 +90,12 @@ class GestureEstimator(Estimator):
 
     def __init__(self, params: GestureParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
+        # the algorithms (scipy) are imported when the estimator is built, not with its declarations
+        from appliance.estimators.gesture.angles import frame_from_axes
+        from appliance.estimators.gesture.model import GestureModel
+        from appliance.estimators.gesture.segment import StreamingSegmenter
+        from appliance.estimators.gesture.trials import parse_stations
+
         try:
             self.model = GestureModel.load(params.model) if params.model else builtin_model()
             self.stations = parse_stations(params.stations)
@@ -145,6 +153,8 @@ class GestureEstimator(Estimator):
             if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
                 torso_q = np.array([record.quaternion])
         # one sample: the body frame as one matrix (tracker -> body), cheaper than rotating 6 times
+        from appliance.estimators.gesture.angles import arm_features, hang_angle, torso_rotation
+
         frame = torso_rotation(torso_q).as_matrix()[0] if torso_q is not None else self.frame
         features = arm_features(positions, None, frame)[0]
         hang = float(hang_angle(positions, None, frame)[0])

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from appliance.errors import FieldsenseError
+from appliance.estimators.gesture import UNKNOWN
 from appliance.estimators.gesture.align import align_class, warp_onto
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
 from appliance.estimators.gesture.calibration import Held, fit_temperature
@@ -52,7 +53,6 @@ from appliance.estimators.gesture.segment import (
 )
 from appliance.estimators.gesture.trials import Trial
 
-UNKNOWN = "unknown"
 MODEL_VERSION = 3
 VERSIONS = (1, 2, 3)
 FEATURES = {"angles": slice(0, 4), "positions": slice(4, 10), "angles+positions": slice(0, 10)}

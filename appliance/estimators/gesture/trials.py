@@ -12,10 +12,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from appliance.errors import FieldsenseError
+from appliance.estimators.gesture import PARTS
 
 REQUIRED = ("time_s", "station", "x_cm", "y_cm", "z_cm")
 EULER = ("azimuth_deg", "elevation_deg", "roll_deg")
-PARTS = ("torso", "shoulder", "elbow", "wrist")
 DEFAULT_STATIONS = {"torso": 1, "shoulder": 2, "elbow": 3, "wrist": 4}
 
 
