@@ -152,6 +152,16 @@ class Bridge:
                 registers[COMMAND_BASE - start] = CommandResult.PENDING
         return None
 
+    @property
+    def rejected(self) -> int:
+        """Command writes refused so far (server thread)."""
+        return self._rejected
+
+    def note_rejected(self) -> None:
+        """A write refused before ``_write`` saw it (a write function not served, a gap, a
+        role check): the TCP/TLS connection counts it here."""
+        self._rejected += 1
+
     def _write(self, address: int, values: list[int]) -> ExcCodes | None:
         if self.write_roles and CLIENT_ROLE.get() not in self.write_roles:
             self._rejected += 1
@@ -175,14 +185,15 @@ class Bridge:
         return None
 
     def device(self, unit_id: int) -> SimDevice:
-        """A pymodbus SimDevice with this map's registers (gaps answer ILLEGAL ADDRESS)."""
-        blocks = [SimData(b.base, count=b.size, values=0, datatype=DataType.REGISTERS,
-                          readonly=True) for b in self.map.blocks]
+        """A pymodbus SimDevice with this map's registers (gaps answer ILLEGAL ADDRESS). No
+        block is marked read-only: pymodbus would refuse such writes before ``action`` sees
+        them, uncounted; ``action`` refuses (and counts) every write but a command's."""
+        blocks = [SimData(b.base, count=b.size, values=0, datatype=DataType.REGISTERS)
+                  for b in self.map.blocks]
         for fld in self.map.status_fields:
-            blocks.append(SimData(fld.address, values=0, datatype=DataType.REGISTERS, readonly=True))
+            blocks.append(SimData(fld.address, values=0, datatype=DataType.REGISTERS))
         for command in self.map.commands:
-            blocks.append(SimData(command.address, values=0, datatype=DataType.REGISTERS,
-                                  readonly=not self.map.allow_writes))
+            blocks.append(SimData(command.address, values=0, datatype=DataType.REGISTERS))
         return SimDevice(id=unit_id, simdata=blocks, action=self.action)
 
 

@@ -91,9 +91,13 @@ class ModbusTlsConfig(ModbusTcpConfig):
     key; ``ca``: the CA that signs clients' certificates (a client without one is refused at the
     handshake); ``write_roles``: roles (certificate extension 1.3.6.1.4.1.50316.802.1) whose
     clients may write commands, others are answered ILLEGAL FUNCTION (empty: any authenticated
-    client)."""
+    client); ``handshake_timeout_s``: a client that has not finished its TLS handshake this long
+    after connecting is closed (connections are checked against ``allowed_clients`` and
+    ``max_connections`` before the handshake)."""
 
     port: int = bounded(802, low=0, high=65535, help="TCP port (0: any free port)")
+    handshake_timeout_s: float = bounded(10.0, low=0.1, high=120.0,
+                                         help="seconds a client has to finish the TLS handshake")
     cert: str = ""
     key: str = ""
     ca: str = ""

@@ -177,7 +177,9 @@ SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...
     ("device_count", "uint16", "", 0, MAX_DEVICES, "devices configured", "device_count", ()),
     ("estimator_count", "uint16", "", 0, 100, "estimator instances configured",
      "estimator_count", ()),
-    ("reserved_7", "uint16", "", 0, 0, "reserved, reads 0", "zero", ()),
+    ("modbus_refused", "uint16", "", 0, 65535, "Modbus TCP/TLS connections refused (not "
+     "allowed, limit reached with none idle, TLS handshake failed), all servers, saturates",
+     "counter:modbus_refused", ()),
     ("uptime", "uint32", "s", 0, 2**32 - 1, "seconds since the loop started", "uptime", ()),
     ("wall_time", "uint32", "s", 0, 2**32 - 1, "appliance clock, Unix seconds", "wall", ()),
     ("loop_rate", "float32", "Hz", 0, 1000, "measured loop tick rate", "rate", ()),
@@ -188,8 +190,8 @@ SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...
     ("skipped_ticks", "uint32", "", 0, 2**32 - 1, "ticks skipped after overruns", "skipped", ()),
     ("estimator_errors", "uint32", "", 0, 2**32 - 1, "estimator steps that raised",
      "estimator_errors", ()),
-    ("commands_rejected", "uint32", "", 0, 2**32 - 1, "command writes refused as ILLEGAL "
-     "DATA VALUE (this server)", "rejected", ()),
+    ("commands_rejected", "uint32", "", 0, 2**32 - 1, "writes refused (writes off, no "
+     "command there, value out of range, role not allowed; this server)", "rejected", ()),
     ("clock_steps", "uint16", "", 0, 65535, "wall-clock steps (NTP) detected by the loop, "
      "saturates", "counter:clock_steps", ()),
     ("device_reconnects", "uint16", "", 0, 65535, "device reopenings after a failure or stall, "

@@ -3,8 +3,8 @@
 Each server runs on an asyncio loop in its own thread beside the fixed-rate loop; the loop's
 ``publish`` only swaps in a new immutable state (see ``bridge``). A server that cannot listen
 (port taken, serial adapter missing) logs why and retries; the appliance keeps running.
-TCP connections from outside ``allowed_clients``, beyond ``max_connections`` or silent for
-``idle_timeout_s`` are closed at once and logged.
+TCP and TLS connections pass a ``gate.Gate`` (allowed networks, connection limit, idle
+timeout, request rates) and are served by ``connection.Connection``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ from appliance.outputs.base import ApplianceInfo, Output
 from appliance.snapshot import Snapshot
 from firmware_bridge.bridge import Bridge, settings_of
 from firmware_bridge.config import ModbusConfig, ModbusRtuConfig, ModbusTcpConfig, ModbusTlsConfig
-from firmware_bridge.gate import Gate, GatedTcpServer, GatedTlsServer, tls_context
+from firmware_bridge.connection import GatedTcpServer, GatedTlsServer
+from firmware_bridge.gate import Gate, tls_context
 from firmware_bridge.regmap import map_for_info
 
 # the config classes are named here too: OUTPUTS takes a section's config and output from one module
@@ -218,16 +219,18 @@ class ModbusTcpOutput(ModbusOutput):
         super().__init__(config, info)
         self.gate = Gate(f"modbus {self.what}", config.allowed_clients, config.max_connections,
                          config.idle_timeout_s, config.max_requests_per_s,
-                         config.max_total_requests_per_s)
+                         config.max_total_requests_per_s,
+                         getattr(config, "handshake_timeout_s", 10.0))
 
     def counters(self) -> dict[str, int]:
         """Fault counters for the status registers (see ``Loop.counters``)."""
-        return {"modbus_throttled": self.gate.throttled, "modbus_malformed": self.gate.malformed}
+        return {"modbus_throttled": self.gate.throttled, "modbus_malformed": self.gate.malformed,
+                "modbus_refused": self.gate.refused}
 
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
         server = GatedTcpServer(device, address=(self.config.bind, self.config.port))
-        server.gate = self.gate
+        server.gate, server.bridge = self.gate, self.bridge
         return serve_unit(server, device)
 
 
@@ -239,13 +242,13 @@ class ModbusTlsOutput(ModbusTcpOutput):
 
     def __init__(self, config: ModbusTlsConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        self.sslctx = tls_context(config, self.gate)
+        self.sslctx = tls_context(config)
 
     async def _make_server(self) -> Any:
         device = self.bridge.device(self.config.unit_id)
         server = GatedTlsServer(device, address=(self.config.bind, self.config.port),
                                 sslctx=self.sslctx)
-        server.gate = self.gate
+        server.gate, server.bridge = self.gate, self.bridge
         return serve_unit(server, device)
 
 

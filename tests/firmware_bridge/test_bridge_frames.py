@@ -15,9 +15,9 @@ def test_frames_are_cut_across_reads():
     check = FrameCheck()
     stream = frame(1, bytes([4, 0, 0, 0, 2])) + frame(2, bytes([3, 0, 9, 0, 1]))
     pdus, problem = check.feed(stream[:15])
-    assert (pdus, problem, check.partial) == ([bytes([4, 0, 0, 0, 2])], "", 3)
+    assert (pdus, problem, check.partial) == ([(1, 1, bytes([4, 0, 0, 0, 2]))], "", 3)
     pdus, problem = check.feed(stream[15:])
-    assert (pdus, problem, check.partial) == ([bytes([3, 0, 9, 0, 1])], "", 0)
+    assert (pdus, problem, check.partial) == ([(2, 1, bytes([3, 0, 9, 0, 1]))], "", 0)
 
 
 def test_bad_headers_are_named():
