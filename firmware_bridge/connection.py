@@ -130,7 +130,7 @@ class Connection(ServerRequestHandler):
             transport = await self.loop.start_tls(
                 self.transport, self, sslctx, server_side=True,  # type: ignore[arg-type]
                 ssl_handshake_timeout=self.gate.handshake_timeout_s)
-        except (ssl.SSLError, OSError, asyncio.TimeoutError) as exc:
+        except (TimeoutError, ssl.SSLError, OSError) as exc:
             reason = getattr(exc, "reason", None) or str(exc) or type(exc).__name__
             self.gate.refuse(self.peer, f"TLS handshake failed: {reason}")
             self._drop()
