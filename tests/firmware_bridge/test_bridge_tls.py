@@ -134,3 +134,43 @@ def test_tls_files_that_do_not_load_are_config_errors(pki, tmp_path):
             f'key = "{pki / "server.key"}"\nca = "{pki / "ca.pem"}"\n')
     with pytest.raises(ConfigError, match=r"outputs\.modbus_tls\.cert"), running(text):
         pass
+
+
+def _tls_text(pki: Path, extra: str = "") -> str:
+    return (f'[outputs.modbus_tls]\nport = 0\ncert = "{pki / "server.pem"}"\n'
+            f'key = "{pki / "server.key"}"\nca = "{pki / "ca.pem"}"\n{extra}')
+
+
+def test_outsiders_are_refused_before_the_handshake(pki):
+    with running(_tls_text(pki, 'allowed_clients = ["127.0.0.1/32"]\n')) as appliance:
+        server = output(appliance, "ModbusTlsOutput")
+        port = wait_for(lambda: server.address, what="listening")[1]
+        with socket.socket() as raw:
+            raw.settimeout(5)
+            raw.bind(("127.0.0.2", 0))
+            raw.connect(("127.0.0.1", port))
+            assert raw.recv(64) == b""  # closed at once, before any ClientHello was sent
+        assert server.gate.refused == 1
+
+
+def test_handshakes_time_out_and_free_their_slot(pki):
+    extra = "handshake_timeout_s = 0.5\nmax_connections = 2\nidle_timeout_s = 0\n"
+    with running(_tls_text(pki, extra)) as appliance:
+        server = output(appliance, "ModbusTlsOutput")
+        port = wait_for(lambda: server.address, what="listening")[1]
+        silent = [socket.create_connection(("127.0.0.1", port), timeout=5) for _ in range(2)]
+        try:
+            for sock in silent:  # bare TCP, no ClientHello: closed after handshake_timeout_s
+                assert sock.recv(64) == b""
+            wait_for(lambda: server.gate.active == 0, what="the handshakes' slots to free")
+            assert server.gate.refused == 2
+            client = ModbusTlsClient("127.0.0.1", port=port, sslctx=_context(pki, "operator"),
+                                     timeout=3)
+            try:
+                assert client.connect()
+                assert not client.read_input_registers(0, count=1, device_id=1).isError()
+            finally:
+                client.close()
+        finally:
+            for sock in silent:
+                sock.close()
