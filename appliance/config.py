@@ -77,6 +77,11 @@ class DeviceTable:
     retry_initial_s: float = bounded(0.5, low=0.01, help="first reconnection delay, s")
     retry_max_s: float = bounded(30.0, low=0.01, help="longest reconnection delay, s")
 
+    def __post_init__(self) -> None:
+        if self.retry_initial_s > self.retry_max_s:
+            raise ValueError(f"retry_initial_s ({self.retry_initial_s:g}) is longer than "
+                             f"retry_max_s ({self.retry_max_s:g})")
+
 
 @dataclass(frozen=True, slots=True)
 class DeviceConfig:
@@ -141,6 +146,8 @@ def loads(text: str, source: str = "<string>") -> Config:
     rate = loop.rate_hz if loop is not None else 30.0
     estimators = _estimators(raw.get("estimators", {}), devices, rate, problems)
     outputs = _outputs(raw.get("outputs", {}), problems)
+    named = raw.get("estimators", {})
+    _cross_check(outputs, list(named) if isinstance(named, Mapping) else [], problems)
     if problems:
         raise ConfigError(problems, source=source)
     return Config(site, loop, devices, estimators, outputs, source)
@@ -246,6 +253,30 @@ def _outputs(tables: Any, problems: list[str]) -> dict[str, Any]:
         if spec is not None:
             outputs[name] = spec
     return outputs
+
+
+def _cross_check(outputs: Mapping[str, Any], estimators: list[str], problems: list[str]) -> None:
+    """Checks of the outputs against each other, the estimators and the file system."""
+    known = ", ".join(estimators) or "none"
+    modbus = outputs.get("modbus")
+    for name in sorted(set(modbus.bases()) - set(estimators)) if modbus is not None else ():
+        problems.append(f"outputs.modbus.block_bases: no estimator {name!r}; estimators: {known}")
+    for section, spec in outputs.items():
+        for name in getattr(spec, "estimators", ()):
+            if name not in estimators:
+                problems.append(f"outputs.{section}.estimators: no estimator {name!r}; "
+                                f"estimators: {known}")
+    tls = outputs.get("modbus_tls")
+    for key in ("cert", "key", "ca") if tls is not None else ():
+        path = Path(getattr(tls, key))
+        if not path.is_file():
+            problems.append(f"outputs.modbus_tls.{key}: {str(path)!r}: "
+                            f"{'not a file' if path.exists() else 'no such file'}")
+    tcp = outputs.get("modbus_tcp")
+    if tcp is not None and tls is not None and tcp.port and tcp.port == tls.port and \
+            (tcp.bind == tls.bind or "0.0.0.0" in (tcp.bind, tls.bind) or "::" in (tcp.bind, tls.bind)):
+        problems.append(f"outputs.modbus_tls.port: {tls.port} is also outputs.modbus_tcp.port "
+                        "(the two servers need their own ports)")
 
 
 def output_class(name: str) -> type:

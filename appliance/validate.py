@@ -8,6 +8,7 @@ these (``tuple[float, ...]`` or fixed length), and ``X | None``. Field metadata 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -69,6 +70,8 @@ def coerce(value: Any, tp: Any, path: str) -> Any:
         raise bad
     if tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
+            if not math.isfinite(value):
+                raise ValueError(f"{path}: {value!r} is not a finite number")
             return float(value)
         raise bad
     if tp is str:

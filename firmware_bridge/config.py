@@ -104,10 +104,14 @@ class ModbusTlsConfig(ModbusTcpConfig):
     write_roles: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        for key in ("cert", "key", "ca"):
-            if not getattr(self, key):
-                raise ValueError(f"{key}: required (path of a PEM file)")
-        _check_networks(self.allowed_clients)
+        problems = [f"{key}: required (path of a PEM file)" for key in ("cert", "key", "ca")
+                    if not getattr(self, key)]
+        try:
+            _check_networks(self.allowed_clients)
+        except ValueError as exc:
+            problems.append(str(exc))
+        if problems:
+            raise ValueError("; ".join(problems))
 
 
 @dataclass(frozen=True, slots=True)

@@ -139,3 +139,37 @@ def test_missing_vendor_library_leaves_the_appliance_running(monkeypatch):
         assert "oak:// backend is not available" in oak.status().last_error
         appliance.run(max_ticks=3)
         assert appliance.loop.runners[1].last_result.status.name == "NO_DATA"
+
+
+def test_check_config_lists_every_problem_in_one_run(tmp_path):
+    text = GOOD.replace("latitude = 57.0", "latitude = nan").replace("rate_hz = 30", "rate_hz = nan") + f"""
+retry_initial_s = 40.0
+[outputs.modbus]
+block_bases = ["nowhere=1200"]
+[outputs.serial]
+port = "pty"
+estimators = ["ghost"]
+[outputs.modbus_tcp]
+port = 5802
+[outputs.modbus_tls]
+port = 5802
+bind = "127.0.0.1"
+cert = "{tmp_path / 'missing.pem'}"
+key = "{tmp_path}"
+ca = "{tmp_path / 'ca.pem'}"
+""".replace("\nretry_initial_s", "\n[devices.cam2]\nurl = \"sim://testcard?seed=2\"\nretry_initial_s")
+    found = "\n".join(problems(text))
+    for expected in ("site.latitude: nan is not a finite number", "loop.rate_hz: nan",
+                     "devices.cam2: retry_initial_s (40) is longer than retry_max_s (30)",
+                     "outputs.modbus.block_bases: no estimator 'nowhere'",
+                     "outputs.serial.estimators: no estimator 'ghost'",
+                     "outputs.modbus_tls.cert", "no such file", "outputs.modbus_tls.key",
+                     "not a file", "outputs.modbus_tls.ca",
+                     "outputs.modbus_tls.port: 5802 is also outputs.modbus_tcp.port"):
+        assert expected in found, (expected, found)
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    run = subprocess.run([sys.executable, "-m", "appliance.cli", "check-config", str(path)],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
+    assert "nowhere" in run.stderr and "5802" in run.stderr and "nan" in run.stderr
