@@ -9,7 +9,7 @@ import logging
 import sys
 
 from appliance import __version__
-from appliance.errors import ConfigError, FieldsenseError
+from appliance.errors import ConfigError, FieldsenseError, InputError
 
 # subcommand -> module with ``add_arguments(parser)`` and ``main(args) -> int``
 COMMANDS: dict[str, str] = {
@@ -71,9 +71,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.handler(args) or 0)
     except ConfigError as exc:
-        print(f"fieldsense: configuration error in {exc.source or 'config'}:", file=sys.stderr)
-        for problem in exc.problems:
-            print(f"  {problem}", file=sys.stderr)
+        if exc.source:
+            print(f"fieldsense: configuration error in {exc.source}:", file=sys.stderr)
+            for problem in exc.problems:
+                print(f"  {problem}", file=sys.stderr)
+        else:  # an argument of the command line
+            for problem in exc.problems:
+                print(f"fieldsense: {problem}", file=sys.stderr)
+        return 2
+    except InputError as exc:
+        print(f"fieldsense: {exc}", file=sys.stderr)
         return 2
     except FieldsenseError as exc:
         print(f"fieldsense: {exc}", file=sys.stderr)

@@ -17,6 +17,11 @@ class ConfigError(FieldsenseError):
         super().__init__(where + "; ".join(self.problems))
 
 
+class InputError(FieldsenseError):
+    """Input data an offline command cannot use (a missing path, an unreadable frame, a bad
+    argument value); the command line exits with 2, as for a configuration error."""
+
+
 class DriverError(FieldsenseError):
     """Base of device errors."""
 

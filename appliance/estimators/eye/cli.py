@@ -13,11 +13,13 @@ import json
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 
-from appliance.errors import ConfigError, OutputError
+from appliance.batch import BadInputs, positive_int
+from appliance.errors import ConfigError, FieldsenseError, OutputError
 from appliance.estimators.eye.detect import Detection
-from appliance.estimators.eye.frames import crop, parse_roi, read_frames
+from appliance.estimators.eye.frames import crop, frame_files, parse_roi, read_frames
 from appliance.estimators.eye.template import ShapePrior
 from appliance.estimators.eye.tracker import METHODS, make_tracker
 
@@ -34,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     track.add_argument("--sequence", action="store_true",
                        help="frames are a video sequence: carry the state from frame to frame")
     track.add_argument("--prior", type=Path, help="shape prior JSON from 'eye learn-prior'")
-    track.add_argument("--particles", type=int, default=200, help="particles for the ac methods")
+    track.add_argument("--particles", type=positive_int, default=200,
+                       help="particles for the ac methods")
     track.add_argument("--out", required=True, type=Path, help="CSV to write")
     track.set_defaults(eye_main=track_main)
     learn = sub.add_parser("learn-prior", help="learn the Gaussian shape prior from a training sequence")
@@ -79,7 +82,9 @@ def track_main(args: argparse.Namespace) -> int:
     roi = parse_roi(args.roi)
     offset = (roi[0], roi[1]) if roi else (0, 0)
     tracker = make_tracker(args.method, load_prior(args.prior), args.sequence, args.particles)
+    frame_files(args.frames)  # a missing input is an error before any output is made
     count = found = 0
+    bad = BadInputs("frames")
     try:
         handle = args.out.open("w", newline="")
     except OSError as exc:
@@ -87,12 +92,17 @@ def track_main(args: argparse.Namespace) -> int:
     with handle:
         writer = csv.DictWriter(handle, COLUMNS)
         writer.writeheader()
-        for name, image in read_frames(args.frames):
-            detection = tracker.track(crop(image, roi, name))
+        for name, image in read_frames(args.frames, bad=bad.skip):
+            try:
+                detection = tracker.track(crop(image, roi, name))
+            except (FieldsenseError, ValueError, cv2.error) as exc:
+                bad.skip(name, exc)
+                continue
             writer.writerow(row(name, detection, offset))
             count += 1
             found += int(detection.found)
     print(f"{count} frames, pupil found in {found}; wrote {args.out}", file=sys.stderr)
+    bad.check(count + len(bad.skipped))
     return 0
 
 

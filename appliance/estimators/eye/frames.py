@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import glob
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from appliance.errors import ConfigError, DeviceReadError
+from appliance.errors import ConfigError, InputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".pgm", ".ppm", ".tif", ".tiff")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm", ".mpg", ".mpeg")
@@ -33,8 +33,10 @@ def frame_files(spec: str) -> list[Path] | None:
     return matches
 
 
-def read_frames(spec: str) -> Iterator[tuple[str, np.ndarray]]:
-    """(name, grey image) pairs in order. Names are paths as found, or ``video:index``."""
+def read_frames(spec: str, bad: Callable[[str, str], None] | None = None
+                ) -> Iterator[tuple[str, np.ndarray]]:
+    """(name, grey image) pairs in order. Names are paths as found, or ``video:index``. An
+    unreadable image raises, or with ``bad`` is passed to it (name, why) and skipped."""
     files = frame_files(spec)
     if files is None:
         yield from _video(spec)
@@ -42,14 +44,17 @@ def read_frames(spec: str) -> Iterator[tuple[str, np.ndarray]]:
     for path in files:
         image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         if image is None:
-            raise DeviceReadError(f"{path}: not a readable image")
+            if bad is None:
+                raise InputError(f"{path}: not a readable image")
+            bad(str(path), "not a readable image")
+            continue
         yield str(path), image
 
 
 def _video(spec: str) -> Iterator[tuple[str, np.ndarray]]:
     capture = cv2.VideoCapture(spec)
     if not capture.isOpened():
-        raise DeviceReadError(f"{spec}: cannot open the video")
+        raise InputError(f"{spec}: cannot open the video")
     try:
         index = 0
         while True:
@@ -59,7 +64,7 @@ def _video(spec: str) -> Iterator[tuple[str, np.ndarray]]:
             yield f"{spec}:{index}", cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
             index += 1
         if index == 0:
-            raise DeviceReadError(f"{spec}: the video has no readable frames")
+            raise InputError(f"{spec}: the video has no readable frames")
     finally:
         capture.release()
 

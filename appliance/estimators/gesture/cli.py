@@ -12,7 +12,8 @@ import sys
 
 import numpy as np
 
-from appliance.errors import FieldsenseError
+from appliance.batch import BadInputs
+from appliance.errors import InputError
 from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
 from appliance.estimators.gesture.model import (
     COMPARE_AT,
@@ -76,16 +77,16 @@ def _stations(text: str) -> dict[str, int]:
     try:
         return parse_stations(text)
     except ValueError as exc:
-        raise FieldsenseError(f"--stations: {exc}") from exc
+        raise InputError(f"--stations: {exc}") from exc
 
 
 def _train(args: argparse.Namespace) -> int:
     if not 1 <= args.primitives <= args.samples - 2:
-        raise FieldsenseError(f"--primitives must be 1 ... {args.samples - 2}")
+        raise InputError(f"--primitives must be 1 ... {args.samples - 2}")
     try:
         frame_from_axes(args.frame)
     except ValueError as exc:
-        raise FieldsenseError(f"--frame: {exc}") from exc
+        raise InputError(f"--frame: {exc}") from exc
     stations = _stations(args.stations)
     features = tuple(FEATURES) if args.features == "auto" else (args.features,)
     shrinks = (0.1, 0.3, 0.6) if args.shrink == "auto" else (_number("--shrink", args.shrink, 0.0, 1.0),)
@@ -111,9 +112,9 @@ def _number(option: str, text: str, low: float, high: float) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise FieldsenseError(f"{option}: {text!r} is not a number or 'auto'") from None
+        raise InputError(f"{option}: {text!r} is not a number or 'auto'") from None
     if not low <= value <= high:
-        raise FieldsenseError(f"{option}: {value:g} is not in [{low:g}, {high:g}]")
+        raise InputError(f"{option}: {value:g} is not in [{low:g}, {high:g}]")
     return value
 
 
@@ -121,9 +122,16 @@ def _recognize(args: argparse.Namespace) -> int:
     model = GestureModel.load(args.model)
     stations = _stations(args.stations or model.params.stations)
     print("file,start_s,end_s,label,confidence")
+    bad = BadInputs("files")
     for path in args.files:
-        for segment, result in model.recognize_trial(read_trial(path, stations)):
+        try:
+            found = model.recognize_trial(read_trial(path, stations))
+        except (InputError, ValueError) as exc:
+            bad.skip(path, exc)
+            continue
+        for segment, result in found:
             print(f"{path},{segment.start_s:.3f},{segment.end_s:.3f},{result.label},{result.confidence:.3f}")
+    bad.check(len(args.files))
     return 0
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.stats import chi2
 
-from appliance.errors import FieldsenseError
+from appliance.errors import FieldsenseError, InputError
 from appliance.estimators.gesture.align import align_class, warp_onto
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
 from appliance.estimators.gesture.primitives import ClassStats, class_stats, select_primitives
@@ -210,9 +210,9 @@ class GestureModel:
                                     int(c["count"])) for c in raw["classes"]]
             return cls(classes, ModelParams(**params), raw.get("scale"))
         except OSError as exc:
-            raise FieldsenseError(f"gesture model {path}: {exc.strerror}") from exc
+            raise InputError(f"gesture model {path}: {exc.strerror}") from exc
         except (ValueError, KeyError, TypeError, IndexError, np.linalg.LinAlgError) as exc:
-            raise FieldsenseError(f"gesture model {path}: not a gesture model ({exc})") from exc
+            raise InputError(f"gesture model {path}: not a gesture model ({exc})") from exc
 
 
 def train_resampled(data: dict[str, np.ndarray], params: ModelParams | None = None,

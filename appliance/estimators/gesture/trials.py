@@ -5,13 +5,14 @@ A training folder holds ``<label>/<name>.csv``, one gesture instance per file.""
 from __future__ import annotations
 
 import csv
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from appliance.errors import FieldsenseError
+from appliance.errors import InputError
 
 REQUIRED = ("time_s", "station", "x_cm", "y_cm", "z_cm")
 EULER = ("azimuth_deg", "elevation_deg", "roll_deg")
@@ -19,7 +20,7 @@ PARTS = ("torso", "shoulder", "elbow", "wrist")
 DEFAULT_STATIONS = {"torso": 1, "shoulder": 2, "elbow": 3, "wrist": 4}
 
 
-class TrialError(FieldsenseError):
+class TrialError(InputError):
     """A gesture file that cannot be read; the message names the file and line."""
 
 
@@ -69,10 +70,14 @@ def read_trial(path: str | Path, stations: dict[str, int] | None = None) -> Tria
                     euler = [float(row[c]) for c in EULER] if has_euler and row.get(EULER[0]) else None
                 except (TypeError, ValueError) as exc:
                     raise TrialError(f"{path}:{line}: not a number ({exc})") from None
+                if not all(math.isfinite(v) for v in (t, *xyz, *(euler or ()))):
+                    raise TrialError(f"{path}:{line}: not a finite number (NaN or infinity)")
                 if station in part_of:
                     rows.setdefault(round(t, 6), {})[part_of[station]] = (xyz, euler)
     except OSError as exc:
         raise TrialError(f"{path}: {exc.strerror}") from exc
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise TrialError(f"{path}: not a CSV text file ({exc})") from exc
     return _assemble(str(path), rows, "torso" in stations)
 
 

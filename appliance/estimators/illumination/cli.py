@@ -16,7 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from appliance.errors import ConfigError
+from appliance.batch import BadInputs, positive_int
+from appliance.errors import FieldsenseError, InputError
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.scene import load_scene, read_manifest
 
@@ -49,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", required=True, type=Path, help="scene.toml")
     parser.add_argument("--frames", required=True, type=Path, help="manifest CSV file,time")
-    parser.add_argument("--samples", type=int, default=300, help="sample pixels")
+    parser.add_argument("--samples", type=positive_int, default=300, help="sample pixels")
     parser.add_argument("--seed", type=int, default=0, help="sample selection seed")
     parser.add_argument("--no-interreflection", action="store_true", help="two-term model only")
 
@@ -61,7 +62,7 @@ def main(args: argparse.Namespace) -> int:
 def read_image(path: Path) -> np.ndarray:
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
-        raise ConfigError(f"cannot read image {path}", str(path))
+        raise InputError(f"{path}: not a readable image")
     return image
 
 
@@ -103,15 +104,26 @@ def estimate_main(args: argparse.Namespace) -> int:
     manifest = read_manifest(args.frames)
     lines = [",".join(COLUMNS)]
     prior = None
+    bad = BadInputs("frames")
+    camera = illumination.scene.camera
     for image_path, time_text, epoch in manifest:
-        estimate = illumination.estimate(read_image(image_path), epoch, args.sun, prior=prior)
+        try:
+            image = read_image(image_path)
+            if image.shape[:2] != (camera.height, camera.width):
+                raise InputError(f"{image.shape[1]}x{image.shape[0]}, the scene's camera is "
+                                 f"{camera.width}x{camera.height}")
+            estimate = illumination.estimate(image, epoch, args.sun, prior=prior)
+        except (FieldsenseError, ValueError, cv2.error) as exc:
+            bad.skip(str(image_path), exc)
+            continue
         if args.sun == "estimate" and estimate.status == "ok":
             prior = estimate.sun
         relative = os.path.relpath(image_path, args.frames.parent)
         lines.append(_csv_line(row_of(estimate, illumination, relative, time_text)))
     write_atomically(args.out, "\n".join(lines) + "\n")
-    print(f"wrote {len(manifest)} estimates to {args.out} ({illumination.geometry.engine} ray engine, "
-          f"{len(illumination.samples)} samples)")
+    print(f"wrote {len(lines) - 1} estimates to {args.out} ({illumination.geometry.engine} ray "
+          f"engine, {len(illumination.samples)} samples)")
+    bad.check(len(manifest))
     return 0
 
 

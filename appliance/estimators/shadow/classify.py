@@ -7,6 +7,7 @@ correlation <= k*threshold object, >= threshold shadow, in between CS decides).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -44,6 +45,24 @@ class ShadowConfig:
             raise ConfigError(f"shadow reject_k {self.reject_k} is not in [0, 1]")
 
 
+def _same_kind(key: str, current: Any, value: Any) -> Any:
+    """``value`` for a setting now ``current``, refused when of another kind (a word for a
+    number, a number for a switch)."""
+    if current is None or value is None:
+        return value
+    if isinstance(current, bool):
+        ok = isinstance(value, bool)
+    elif isinstance(current, int | float):
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and \
+            math.isfinite(value) and (isinstance(value, int) or isinstance(current, float))
+    else:
+        ok = isinstance(value, type(current))
+    if not ok:
+        raise ConfigError(f"--set {key}={value!r}: expected {type(current).__name__} like "
+                          f"{current!r}")
+    return value
+
+
 def with_overrides(config: ShadowConfig, overrides: dict[str, Any]) -> ShadowConfig:
     """``{"javed.sigma": 10, "method": "javed"}`` -> a new config (dotted keys for sub-configs)."""
     top: dict[str, Any] = {}
@@ -51,9 +70,10 @@ def with_overrides(config: ShadowConfig, overrides: dict[str, Any]) -> ShadowCon
     for key, value in overrides.items():
         if "." in key:
             part, name = key.split(".", 1)
-            subs.setdefault(part, {})[name] = value
+            current = getattr(getattr(config, part, None), name, None)
+            subs.setdefault(part, {})[name] = _same_kind(key, current, value)
         else:
-            top[key] = value
+            top[key] = _same_kind(key, getattr(config, key, None), value)
     try:
         for part, values in subs.items():
             top[part] = replace(getattr(config, part), **values)

@@ -13,7 +13,8 @@ import argparse
 import json
 from pathlib import Path
 
-from appliance.errors import FieldsenseError
+from appliance.batch import BadInputs
+from appliance.errors import FieldsenseError, InputError
 from appliance.estimators.shadow.classify import ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts, format_scores
 from appliance.estimators.shadow.frames import (
@@ -65,16 +66,25 @@ def segment_main(args: argparse.Namespace) -> int:
     files = list_frames(args.frames)
     segmenter = ShadowSegmenter(preset(args.preset, parse_overrides(args.set)))
     args.out.mkdir(parents=True, exist_ok=True)
-    roi = None
+    roi, shape, bad = None, None, BadInputs("frames")
     for path in files:
-        frame = read_colour(path)
+        try:
+            frame = read_colour(path)
+            if shape is not None and frame.shape != shape:
+                raise InputError(f"{frame.shape[1]}x{frame.shape[0]}, the first frame is "
+                                 f"{shape[1]}x{shape[0]}")
+        except InputError as exc:
+            bad.skip(str(path), exc)
+            continue
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
+        shape = frame.shape
         labels = segmenter.segment(frame)
         if roi is not None:
             labels[~roi] = 0
         write_png(args.out / f"{path.stem}.png", labels)
-    print(f"wrote {len(files)} label images to {args.out}")
+    print(f"wrote {len(files) - len(bad.skipped)} label images to {args.out}")
+    bad.check(len(files))
     return 0
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from appliance.errors import FieldsenseError
+from appliance.errors import FieldsenseError, InputError
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm"}
 
@@ -23,21 +23,27 @@ def list_frames(spec: str, option: str = "--frames") -> list[Path]:
     else:
         files = [Path(p) for p in glob.glob(spec) if Path(p).suffix.lower() in IMAGE_SUFFIXES]
     if not files:
-        raise FieldsenseError(f"{option} {spec}: no image files there")
+        if path.is_dir():
+            raise InputError(f"{option} {spec}: the folder has no image files ({', '.join(IMAGE_SUFFIXES)})")
+        if path.exists():
+            raise InputError(f"{option} {spec}: not a folder or a glob pattern of images")
+        if glob.has_magic(spec):
+            raise InputError(f"{option} {spec}: no image files match the pattern")
+        raise InputError(f"{option} {spec}: no such folder")
     return sorted(files, key=lambda p: p.name)
 
 
 def read_colour(path: Path) -> np.ndarray:
     image = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if image is None:
-        raise FieldsenseError(f"{path}: not a readable image")
+        raise InputError(f"{path}: not a readable image")
     return image
 
 
 def read_grey(path: Path) -> np.ndarray:
     image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if image is None:
-        raise FieldsenseError(f"{path}: not a readable image")
+        raise InputError(f"{path}: not a readable image")
     return image
 
 
@@ -47,7 +53,7 @@ def read_roi(path: Path | None, shape: tuple[int, int]) -> np.ndarray | None:
         return None
     roi = read_grey(path) > 0
     if roi.shape != shape:
-        raise FieldsenseError(f"{path}: ROI is {roi.shape[1]}x{roi.shape[0]}, frames are "
+        raise InputError(f"{path}: ROI is {roi.shape[1]}x{roi.shape[0]}, frames are "
                               f"{shape[1]}x{shape[0]}")
     return roi
 

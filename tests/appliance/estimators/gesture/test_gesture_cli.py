@@ -40,16 +40,16 @@ def test_bad_input_names_the_file_and_line(tmp_path, capsys):
     folder = tmp_path / "data" / "wave"
     folder.mkdir(parents=True)
     (folder / "a.csv").write_text("time_s,station,x_cm,y_cm,z_cm\n0.0,1,1,2,3\n0.1,2,x,2,3\n")
-    assert main(["gesture", "train", str(tmp_path / "data"), "--out", str(tmp_path / "m.json")]) == 1
+    assert main(["gesture", "train", str(tmp_path / "data"), "--out", str(tmp_path / "m.json")]) == 2
     assert f"{folder / 'a.csv'}:3: not a number" in capsys.readouterr().err
     (tmp_path / "m.json").write_text("{}")
-    assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 1
+    assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 2
     assert "not a gesture model" in capsys.readouterr().err
     assert main(["gesture", "train", str(tmp_path / "data"), "--out", str(tmp_path / "m.json"),
-                 "--shrink", "1.5"]) == 1
+                 "--shrink", "1.5"]) == 2
     assert "--shrink: 1.5 is not in [0, 1]" in capsys.readouterr().err
     (tmp_path / "m.json").write_text('{"version": 7}')
-    assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 1
+    assert main(["gesture", "primitives", "--model", str(tmp_path / "m.json")]) == 2
     assert "version 7 is not supported (1 or 2)" in capsys.readouterr().err
 
 

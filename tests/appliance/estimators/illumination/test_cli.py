@@ -1,5 +1,8 @@
 import csv
+import shutil
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -44,3 +47,18 @@ def test_bad_scene_gives_exit_code_and_key(sequence, tmp_path, capsys):
                  "--out", str(tmp_path / "x.csv")])
     assert code == 2
     assert "camera.fz" in capsys.readouterr().err
+
+
+def test_illumination_estimate_checks_the_frame_size(sequence, tmp_path, capsys):
+    copy = tmp_path / "seq"
+    shutil.copytree(sequence, copy)
+    frame = sorted((copy / "frames").glob("*.png"))[3]
+    image = cv2.imread(str(frame))
+    cv2.imwrite(str(frame), cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2)))
+    out = tmp_path / "light.csv"
+    assert main(["illumination", "estimate", "--scene", str(copy / "scene.toml"), "--frames",
+                 str(copy / "manifest.csv"), "--samples", "60", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"skipped {frame}: 160x120, the scene's camera is 320x240" in err
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 7 and frame.name not in {Path(r["file"]).name for r in rows}

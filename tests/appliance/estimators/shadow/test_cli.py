@@ -31,8 +31,9 @@ def test_segment_then_evaluate_a_simulated_clip(tmp_path: Path, capsys):
 
 def test_segment_reports_a_missing_folder(tmp_path: Path, capsys):
     assert main(["shadow", "segment", "--frames", str(tmp_path / "nothing"), "--out",
-                 str(tmp_path / "o")]) == 1
-    assert "no image files" in capsys.readouterr().err
+                 str(tmp_path / "o")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_calibrate_writes_an_angle(tmp_path: Path, capsys):

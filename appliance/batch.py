@@ -1,0 +1,46 @@
+"""Helpers of the offline batch commands: argument types, and bad inputs reported and skipped.
+
+A batch command (``eye track``, ``shadow segment``, ``illumination estimate``, ``gesture
+recognize``) reports each input it cannot use on stderr as it meets it, goes on with the rest,
+writes the full output for the good ones, and ends with ``BadInputs.check``: an ``InputError``
+(exit 2) with the count when any input was skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from appliance.errors import InputError
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not a positive number (at least 1)")
+    return value
+
+
+class BadInputs:
+    """Counts the inputs (frames, files) a batch command skipped; ``what`` names them."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+        self.skipped: list[str] = []
+
+    def skip(self, name: str, reason: object) -> None:
+        self.skipped.append(name)
+        text = str(reason)
+        where = text if text.startswith(f"{name}:") else f"{name}: {text}"  # keeps "path:line:"
+        print(f"fieldsense: skipped {where}", file=sys.stderr)
+
+    def check(self, total: int) -> None:
+        """Raise ``InputError`` when anything was skipped (call after writing the output)."""
+        if self.skipped:
+            raise InputError(f"{len(self.skipped)} of {total} {self.what} skipped as bad input "
+                             f"(listed above); the output holds the other "
+                             f"{total - len(self.skipped)}")
