@@ -194,6 +194,9 @@ def _estimators(
             continue
         table = dict(table)
         type_name = table.pop("type", name)
+        if not isinstance(type_name, str):
+            problems.append(f"{path}.type: {type_name!r} is not an estimator type name")
+            continue
         try:
             cls = estimator_class(type_name)
         except ConfigError as exc:
@@ -211,6 +214,8 @@ def _estimators(
             device = table.pop(role, None)
             if device is None:
                 problems.append(f"{path}.{role}: required: the name of a {kind} device")
+            elif not isinstance(device, str):
+                problems.append(f"{path}.{role}: {device!r} is not a device name")
             elif device not in devices:
                 known = ", ".join(sorted(devices)) or "none"
                 problems.append(f"{path}.{role}: no device {device!r}; devices: {known}")

@@ -199,7 +199,9 @@ class Gate:
         rate = min(rates)
         bucket = self.buckets.get(address)
         if bucket is None:
-            bucket = self.buckets[address] = TokenBucket(rate, _burst(rate))
+            bucket = TokenBucket(rate, _burst(rate))
+            if address in self.connections.values():  # buckets live as long as connections
+                self.buckets[address] = bucket
         bucket.rate, bucket.burst = rate, _burst(rate)
         wait = bucket.take(now)
         if wait > 0:

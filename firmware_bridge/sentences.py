@@ -74,6 +74,23 @@ def sentence(talker_id: str, fields: Sequence[str]) -> bytes:
     return f"${body}*{checksum(body)}\r\n".encode("ascii")
 
 
+def parse_sentence(line: bytes) -> tuple[str, list[str]]:
+    """``$FS<ID>,f1,f2*hh\\r\\n`` -> (ID, fields): what a receiver of the line does (the tests
+    read the line back with it). Raises ValueError naming what is wrong: framing, characters
+    outside printable ASCII, or the checksum."""
+    text = line.removesuffix(b"\r\n")
+    if not text.startswith(b"$FS") or b"*" not in text:
+        raise ValueError("not a $FS sentence (no '$FS' start or no '*' before the checksum)")
+    body, _, given = text[1:].rpartition(b"*")
+    if any(not 0x20 <= byte < 0x7F for byte in body) or b"$" in body or b"*" in body:
+        raise ValueError("characters outside printable ASCII or a second '$'/'*' in the body")
+    decoded = body.decode("ascii")
+    if given.decode("ascii", "replace").upper() != checksum(decoded) or len(given) != 2:
+        raise ValueError(f"checksum {given!r} does not match {checksum(decoded)}")
+    ident, _, rest = decoded[2:].partition(",")
+    return ident, rest.split(",")
+
+
 def sentence_id(type_name: str) -> str:
     if type_name in SENTENCE_IDS:
         return SENTENCE_IDS[type_name]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import struct
 from pathlib import Path
 
@@ -126,3 +127,23 @@ def test_framer_recovers_every_intact_record_after_garbage_and_drops(seed, fmt, 
         cursor += 1
     # nothing lost: every undamaged record came out
     assert {i for i, ok in enumerate(intact) if ok} <= set(matched)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, database=None)
+@given(stream=st.binary(max_size=400), fmt=st.sampled_from(["ascii", "binary"]),
+       items=st.sampled_from([(2, 11, 1), (2, 4, 1), (52, 61, 1), (2, 0, 16)]),
+       cuts=st.lists(st.integers(0, 400), max_size=12))
+def test_framer_takes_any_bytes_in_any_pieces(stream, fmt, items, cuts):
+    """Arbitrary bytes: no exception, every byte counted once (a record or skipped or still
+    buffered), the buffer never holds more than one record, every record is plausible."""
+    output_list = OutputList(items)
+    framer = RecordFramer({s: output_list for s in (1, 2, 3, 4)}, fmt, "cm")
+    points = sorted({c % (len(stream) + 1) for c in cuts} | {0, len(stream)})
+    records = []
+    for a, b in itertools.pairwise(points):
+        records += framer.feed(stream[a:b], float(b))
+        assert len(framer._buffer) < output_list.length(fmt) + 3
+    used = framer.stats.skipped_bytes + len(records) * output_list.length(fmt) + len(framer._buffer)
+    assert used == len(stream) and framer.stats.records == len(records)
+    assert all(r.station in (1, 2, 3, 4) and all(abs(v) <= 2000.0 for v in r.position)
+               for r in records)
