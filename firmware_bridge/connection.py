@@ -257,7 +257,7 @@ class Connection(ServerRequestHandler):
     def _note_throttled(self) -> None:
         self.throttled_here += 1
         if self.throttled_here == 1:
-            log.warning("%s: client %s is over its request rate: its requests wait",
+            log.warning("%s: client %s is over the request rate: its requests wait",
                         self.gate.what, self.peer)
 
     def _busy_worker(self) -> bool:
@@ -284,7 +284,8 @@ class Connection(ServerRequestHandler):
                 task.cancel()
         self.gate.release(self)
         if self.throttled_here:
-            log.warning("%s: client %s disconnected; %d of its requests waited for its rate",
+            log.warning("%s: client %s disconnected; %d of its requests throttled (waited for "
+                        "its rate)",
                         self.gate.what, self.peer, self.throttled_here)
 
 

@@ -82,8 +82,10 @@ class ModbusFlood:
     """A Modbus TCP client (pymodbus) reading as fast as it can for ``seconds`` of real time,
     in a thread: ``start()``, then ``join()``; counts replies and failed requests."""
 
-    def __init__(self, host: str, port: int, unit: int = 1, seconds: float = 2.0) -> None:
+    def __init__(self, host: str, port: int, unit: int = 1, seconds: float = 2.0,
+                 source: str = "") -> None:
         self.host, self.port, self.unit, self.seconds = host, port, unit, seconds
+        self.source = source  # local address to connect from ("": any)
         self.replies = 0
         self.failures = 0
         self.elapsed_s = 0.0
@@ -103,7 +105,8 @@ class ModbusFlood:
         from pymodbus.client import ModbusTcpClient
         from pymodbus.exceptions import ModbusException
 
-        client = ModbusTcpClient(self.host, port=self.port, timeout=2.0, retries=0)
+        client = ModbusTcpClient(self.host, port=self.port, timeout=2.0, retries=0,
+                                 source_address=(self.source, 0) if self.source else None)
         began = time.monotonic()
         try:
             client.connect()

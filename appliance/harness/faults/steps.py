@@ -14,6 +14,7 @@ from drivers.base import DeviceState
 from drivers.samples import DeviceKind
 from firmware_bridge.regmap import FaultBit
 from simulator.faults import ModbusFlood, malformed_frames, send_malformed
+from simulator.hostile import Burst, Hostile, IdleHorde, Pipeliner, Slowloris
 
 if TYPE_CHECKING:
     from appliance.harness.faults.suite import FaultRun
@@ -136,7 +137,7 @@ class ModbusFloodStep(Step):
         self.throttled = run.register("modbus_throttled")
         run.reset_client_figures()
         host, port = run.server.address  # type: ignore[misc]
-        self.flood = ModbusFlood(host, port, run.unit, self.lasts_s).start()
+        self.flood = ModbusFlood(host, port, run.unit, self.lasts_s, source="127.0.0.2").start()
         run.helpers.append(self.flood)
 
     def detected(self, run: FaultRun) -> str:
@@ -191,6 +192,63 @@ class MalformedStep(Step):
         text = ", ".join(f"{name}: {how}" for name, how in self.outcomes.items())
         return (f"modbus_malformed +{grown} ({text}); the other client: {run.client_reads} reads "
                 f"meanwhile, 0 failed")
+
+
+class HostileStep(Step):
+    """A hostile Modbus TCP client (``simulator.hostile``) for ``lasts_s`` real seconds, from its
+    own address; the suite's client reads every tick meanwhile and must never fail. Detected by
+    ``counter`` growing past its value at injection (with ``bit`` latched when it has one), or
+    for the pipeliner by every request answered once, in order; over when the client is gone,
+    its slots are free and the suite's client was served throughout."""
+
+    log_words = ("modbus tcp",)
+
+    def __init__(self, name: str, make: type[Hostile], lasts_s: float, counter: str = "",
+                 bit: int = 0, **options: float) -> None:
+        self.name, self.make, self.lasts_s = name, make, lasts_s
+        self.counter, self.bit, self.options = counter, bit, options
+
+    def inject(self, run: FaultRun) -> None:
+        self.since = run.register(self.counter) if self.counter else 0
+        run.reset_client_figures()
+        host, port = run.server.address  # type: ignore[misc]
+        self.client = self.make(host, port, self.lasts_s, "127.0.0.3", run.unit, **self.options)
+        self.client.start()
+        run.helpers.append(self.client)
+        self.most_slots = 0
+
+    def detected(self, run: FaultRun) -> str:
+        self.most_slots = max(self.most_slots, run.server.gate.active)
+        if not self.counter:
+            figures = self.client.figures
+            if figures and figures["answered"] == figures["sent"] and figures["in_order"]:
+                return f"{figures['sent']} pipelined requests, each answered once in order"
+            return ""
+        grown = run.register(self.counter) - self.since
+        if grown > 0 and (not self.bit or run.flags() & self.bit):
+            return f"{self.counter} +{grown}" + (f", fault_flags bit {self.bit}" if self.bit else "")
+        return ""
+
+    def recovered(self, run: FaultRun) -> str:
+        self.most_slots = max(self.most_slots, run.server.gate.active)
+        if not self.client.done() or run.server.gate.active > 1 or run.client_failures:
+            return ""
+        return (f"{self.client.name} client: {self.client.figures}; at most {self.most_slots} "
+                f"connections; the other client: {run.client_reads} reads, 0 failed, slowest "
+                f"{run.client_worst_s * 1e3:.0f} ms")
+
+
+def hostile_steps() -> list[Step]:
+    """The hostile clients of issue 22, one after another."""
+    return [
+        HostileStep("modbus client pipelines requests", Pipeliner, 1.0, batch=200),
+        HostileStep("modbus client bursts 64 KiB and leaves", Burst, 1.0, "modbus_throttled",
+                    FaultBit.MODBUS_THROTTLED, clients=4),
+        HostileStep("modbus slowloris clients", Slowloris, 2.5, "modbus_malformed",
+                    FaultBit.MODBUS_MALFORMED, connections=16, interval_s=0.3),
+        HostileStep("modbus idle connections hold every slot", IdleHorde, 2.0, "modbus_refused",
+                    connections=40),
+    ]
 
 
 class DiskFull(Step):
@@ -286,5 +344,6 @@ def default_steps(appliance: Appliance) -> list[Step]:
         steps.append(LineNoise(tracker, 2.0))
     if stereo:
         steps.append(DeviceFault("stereo rig stalls", stereo, "stall", 3.0, (DeviceState.STALLED,)))
-    steps += [ModbusFloodStep(2.0), MalformedStep(), DiskFull(2.0), ClockStep(-45.0)]
+    steps += [ModbusFloodStep(2.0), MalformedStep(), *hostile_steps(), DiskFull(2.0),
+              ClockStep(-45.0)]
     return steps

@@ -10,7 +10,9 @@ from appliance.harness.faults.suite import JSONL_NAME, FaultRun
 
 FAULTS = {"camera disappears and returns", "tracker cable pulled", "tracker garbage on the line",
           "stereo rig stalls", "modbus client floods requests",
-          "modbus client sends malformed frames", "JSON-lines disk full", "clock step (NTP)"}
+          "modbus client sends malformed frames", "JSON-lines disk full", "clock step (NTP)",
+          "modbus client pipelines requests", "modbus client bursts 64 KiB and leaves",
+          "modbus slowloris clients", "modbus idle connections hold every slot"}
 
 
 def test_every_fault_is_detected_reported_and_recovered_in_one_run(tmp_path):
