@@ -26,6 +26,7 @@ import numpy as np
 
 from appliance import config as config_module
 from appliance.daemon import Appliance
+from appliance.harness.bench import hostile
 
 CONFIG = """
 [site]
@@ -50,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=30.0, help="loop rate (Hz)")
     parser.add_argument("--repeats", type=int, default=3, help="no-client / client phase pairs")
     parser.add_argument("--probe-ms", type=float, default=2.0, help="latency probe period (ms)")
+    parser.add_argument("--hostile-seconds", type=float, default=10.0,
+                        help="length of each hostile-client phase (s; 0: none)")
 
 
 def _timed(method: Any, times: list[float]) -> Any:
@@ -102,8 +105,24 @@ def _loaded_phase(appliance: Appliance, port: int, args: argparse.Namespace, cli
     return figures, json.loads(out)
 
 
+TLS = """
+[outputs.modbus_tls]
+port = 0
+cert = "{server.pem}"
+key = "{server.key}"
+ca = "{ca.pem}"
+"""
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    config = config_module.loads(CONFIG.format(rate=args.rate), source="bench")
+    pki_dir, pki = hostile.temporary_pki()
+    with pki_dir:
+        return _run(args, pki)
+
+
+def _run(args: argparse.Namespace, pki: dict[str, Any] | None) -> dict[str, Any]:
+    tls = TLS.format_map({k: str(v) for k, v in pki.items()}) if pki else ""
+    config = config_module.loads(CONFIG.format(rate=args.rate) + tls, source="bench")
     published: dict[int, float] = {}
     with Appliance(config) as appliance:
         server = next(o for o in appliance.outputs if type(o).__name__ == "ModbusTcpOutput")
@@ -128,13 +147,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                        "errors": sum(p["errors"] for p in polls),
                        "rtt_median_ms": float(np.median([p["rtt_median_ms"] for p in polls])),
                        "rtt_p99_ms": max(p["rtt_p99_ms"] for p in polls)}
-            limit, total = server.gate.max_requests_per_s, server.gate.total.rate
-            server.gate.max_requests_per_s = server.gate.total.rate = 0.0  # the probe polls fast
+            gate = server.gate
+            limit, total = gate.max_requests_per_s, gate.max_total_requests_per_s
+            gate.max_requests_per_s = gate.max_total_requests_per_s = 0.0  # the probe polls fast
             published.clear()
             probed, probe = _loaded_phase(appliance, port, args, args.clients, args.probe_ms)
             flood_free, flood_free_client = _loaded_phase(appliance, port, args, 0, -1)
-            server.gate.max_requests_per_s, server.gate.total.rate = limit, total
+            gate.max_requests_per_s, gate.max_total_requests_per_s = limit, total
             flood, flood_client = _loaded_phase(appliance, port, args, 0, -1)
+            attacks = _hostile_phases(appliance, args, pki)
         finally:
             appliance.stop()
             thread.join(timeout=10)
@@ -176,13 +197,31 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"{flood_client['reads_per_s']:.0f} reads/s served; loop {flood['rate_hz']:.2f} ticks/s, "
         f"p99 tick {flood['p99_tick_ms']:.2f} ms",
     ]
+    if attacks:
+        report.append(f"hostile clients, {args.hostile_seconds:g} s each, max_connections "
+                      f"{hostile.LIMIT}, honest client polling 5 Hz from its own address:")
+        report += ["  " + hostile.report_line(a) for a in attacks]
     for phase in (probed, flood_free, flood):
         phase.pop("tick_s")
     return {"idle": idle, "loaded": loaded, "clients": clients, "probed": probed,
             "flood_unlimited": {**flood_free, "reads_per_s": flood_free_client["reads_per_s"]},
             "flood_limited": {**flood, "reads_per_s": flood_client["reads_per_s"]},
             "latency": latency, "rate_ratio": loaded["rate_hz"] / idle["rate_hz"],
+            "hostile": attacks,
             "p99_ratio": loaded["p99_tick_ms"] / idle["p99_tick_ms"], "report": report}
+
+
+def _hostile_phases(appliance: Appliance, args: argparse.Namespace,
+                    pki: dict[str, Any] | None) -> list[dict[str, Any]]:
+    if args.hostile_seconds <= 0:
+        return []
+    servers = [o for o in appliance.outputs if type(o).__name__ in ("ModbusTcpOutput",
+                                                                     "ModbusTlsOutput")]
+    tcp = next(o for o in servers if type(o).__name__ == "ModbusTcpOutput").address[1]
+    tls = next((o.address[1] for o in servers if type(o).__name__ == "ModbusTlsOutput"), 0)
+    folder = next(iter(pki.values())).parent if pki else None
+    return [hostile.run_attack(appliance, servers, attack, tcp, tls, folder, args.hostile_seconds)
+            for attack in hostile.ATTACKS if tls or attack != "tls-handshake"]
 
 
 async def _poll(port: int, period: float, phase: float, end: float, rtts: list[float],
