@@ -57,7 +57,8 @@ class Connection(ServerRequestHandler):
         self.role: str | None = None
         self.frames = FrameCheck()
         self.pending: collections.deque[tuple[int, int, bytes]] = collections.deque()
-        self.last_request = self.last_data = time.monotonic()
+        self.started = self.last_request = self.last_data = self.last_reply = time.monotonic()
+        self.requests = 0
         self.throttled_here = 0
         self._worker: asyncio.Task[None] | None = None
         self._handshake: asyncio.Task[None] | None = None
@@ -86,6 +87,7 @@ class Connection(ServerRequestHandler):
         frames, problem = self.frames.feed(data)
         if frames:
             self.last_request = now
+            self.requests += len(frames)
             self.pending.extend(frames)
         if problem:
             self.gate.note_malformed(self.peer, problem, "connection closed")
@@ -118,7 +120,9 @@ class Connection(ServerRequestHandler):
 
     # ---- gate hooks
     def busy(self) -> bool:
-        return bool(self.pending) or self._busy_worker()
+        """Requests queued or being answered, and the client reading its replies (one that
+        does not read is not busy on our side: it may be evicted)."""
+        return (bool(self.pending) or self._busy_worker()) and self._writable.is_set()
 
     def evict(self, reason: str) -> None:
         log.info("%s: closing connection from %s: %s", self.gate.what, self.peer, reason)
@@ -164,7 +168,7 @@ class Connection(ServerRequestHandler):
                 return
             if reply:
                 self.transport.write(reply)  # type: ignore[attr-defined]
-            self.last_request = time.monotonic()
+            self.last_request = self.last_reply = time.monotonic()
             if self._paused and len(self.pending) <= MAX_PENDING // 2:
                 self._paused = False
                 self.transport.resume_reading()  # type: ignore[attr-defined]
@@ -229,10 +233,12 @@ class Connection(ServerRequestHandler):
             self._drop()
 
     def _check_idle(self) -> None:
-        silent = time.monotonic() - self.last_data
+        """Close a connection with nothing received and no reply sent for idle_timeout_s (a
+        client that stopped reading its replies is idle too)."""
+        silent = time.monotonic() - max(self.last_data, self.last_reply)
         if self._gone:
             return
-        if silent >= self.gate.idle_timeout_s and not self.busy():
+        if silent >= self.gate.idle_timeout_s:
             log.info("%s: closing connection from %s, silent for %.1f s", self.gate.what,
                      self.peer, silent)
             self._drop()

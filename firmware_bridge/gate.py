@@ -2,8 +2,9 @@
 timeout, request rates per client address, and for TLS the certificate check at the handshake.
 
 A refused connection is closed at once and logged (the first 20, then every 1000th); at the
-connection limit the connection idle longest (no complete request for ``EVICT_IDLE_S``) is
-closed to make room for the new client, and only when none is idle is the new one refused.
+connection limit a connection that never sent a whole request (``SILENT_GRACE_S`` old), else
+the one idle longest (no complete request for ``EVICT_IDLE_S``), is closed to make room for
+the new client; only when every connection is at work is the new one refused.
 Refusals count in ``Gate.refused``, requests delayed by a rate in ``Gate.throttled``, bad frames
 (see ``connection``) in ``Gate.malformed``. ``FrameCheck`` cuts each connection's byte stream
 into frames by their MBAP headers.
@@ -23,6 +24,7 @@ log = logging.getLogger("fieldsense.bridge")
 MBAP_BYTES = 7  # transaction id, protocol id, length, unit id
 MAX_LENGTH = 254  # MBAP length field: unit id + a PDU of at most 253 bytes
 EVICT_IDLE_S = 1.0  # a connection without a complete request this long may be evicted
+SILENT_GRACE_S = 0.25  # a connection that never sent a whole request may be evicted this old
 ROLE_OID = "1.3.6.1.4.1.50316.802.1"  # Modbus/TCP Security: the client's role, a UTF8String
 
 
@@ -105,6 +107,8 @@ class Admitted(Protocol):
     """What the gate needs of a connection it admitted."""
 
     last_request: float  # monotonic s of its last complete request (or of its start)
+    started: float  # monotonic s it was accepted
+    requests: int  # complete requests received
 
     def busy(self) -> bool: ...
 
@@ -161,14 +165,13 @@ class Gate:
         least ``EVICT_IDLE_S``) when the limit is reached; False (and logged) when refused."""
         reason = self.not_allowed(peer)
         if not reason and len(self.connections) >= self.max_connections:
-            idle = [c for c in self.connections if not c.busy()
-                    and now - c.last_request >= EVICT_IDLE_S]
-            if idle:
-                oldest = min(idle, key=lambda c: c.last_request)
+            victim = self._evictable(now)
+            if victim is not None:
                 self.evicted += 1
-                oldest.evict(f"idle for {now - oldest.last_request:.1f} s, making room for "
+                victim.evict(f"{victim.requests} requests, idle for "
+                             f"{now - victim.last_request:.1f} s, making room for "
                              f"{peer[0] if peer else '?'}")
-                self.release(oldest)
+                self.release(victim)
             else:
                 reason = f"max_connections ({self.max_connections}) reached, none idle"
         if reason:
@@ -176,6 +179,18 @@ class Gate:
             return False
         self.connections[connection] = str(peer[0]) if peer else "?"
         return True
+
+    def _evictable(self, now: float) -> Admitted | None:
+        """The connection to close for a newcomer: the oldest that never sent a whole request
+        (``SILENT_GRACE_S`` old at least: slowloris, idle hordes, TLS handshakes never made),
+        else the one idle longest (``EVICT_IDLE_S`` at least); None when every one is at work."""
+        silent = [c for c in self.connections if not c.requests and not c.busy()
+                  and now - c.started >= SILENT_GRACE_S]
+        if silent:
+            return min(silent, key=lambda c: c.started)
+        idle = [c for c in self.connections if not c.busy()
+                and now - c.last_request >= EVICT_IDLE_S]
+        return min(idle, key=lambda c: c.last_request) if idle else None
 
     def release(self, connection: Admitted) -> None:
         address = self.connections.pop(connection, None)

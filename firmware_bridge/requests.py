@@ -66,8 +66,7 @@ def _problem(pdu: bytes) -> str:
     if function == 23:
         return _read_write(pdu)
     if function == 43:
-        return "" if len(pdu) == 4 and pdu[1] == 0x0E else \
-            f"MEI type {pdu[1] if len(pdu) > 1 else '?'} / {len(pdu)} bytes (read device id has 4)"
+        return "" if len(pdu) == 4 else f"{len(pdu)} bytes (read device identification has 4)"
     return ""
 
 
@@ -80,6 +79,8 @@ def check_request(pdu: bytes) -> tuple[int, str]:
         return ILLEGAL_FUNCTION, f"function {function:#04x} is an exception code, not a request"
     if function not in SERVED_FUNCTIONS:
         return ILLEGAL_FUNCTION, f"function {function} is not served"
+    if function == 43 and (len(pdu) < 2 or pdu[1] != 0x0E):
+        return ILLEGAL_FUNCTION, "function 43: only MEI type 14 (read device identification)"
     problem = _problem(pdu)
     return (ILLEGAL_VALUE, f"function {function}: {problem}") if problem else (0, "")
 

@@ -161,7 +161,7 @@ def test_idle_connections_make_room_and_refusals_are_counted():
         idle = [connect(port, "127.0.0.2") for _ in range(3)]
         try:
             wait_for(lambda: server.gate.active == 3, what="three idle connections")
-            time.sleep(1.1)  # older than the eviction age (gate.EVICT_IDLE_S)
+            time.sleep(0.5)  # older than gate.SILENT_GRACE_S: evictable, never having asked
             with connect(port) as fresh:
                 assert register(fresh, 0)  # served: the idle-longest connection made room
                 assert closed(idle[0])
@@ -192,3 +192,20 @@ def test_a_frame_dribbled_byte_by_byte_is_cut_off():
             assert closed(sock)
         assert server.gate.malformed >= 1
         wait_for(lambda: server.gate.active == 0, what="the slot to free")
+
+
+def test_clients_at_work_are_never_evicted():
+    text = "[outputs.modbus_tcp]\nport = 0\nmax_connections = 2\nidle_timeout_s = 0\n"
+    with running(text) as appliance:
+        server = output(appliance, "ModbusTcpOutput")
+        port = wait_for(lambda: server.address, what="listening")[1]
+        with connect(port, "127.0.0.2") as poller, connect(port, "127.0.0.3") as silent:
+            assert register(poller, 0)
+            time.sleep(0.5)
+            with connect(port, "127.0.0.4") as newcomer:
+                assert register(newcomer, 0) and register(poller, 0)
+                assert closed(silent)  # the one that never asked made room
+                with connect(port, "127.0.0.5") as third:
+                    assert closed(third)  # both connections at work: refused
+                assert register(poller, 0) and register(newcomer, 0)
+        assert server.gate.evicted == 1 and server.gate.refused == 1

@@ -73,6 +73,7 @@ class Peer:
 
     def __init__(self, stamp: float, busy: bool) -> None:
         self.last_request, self._busy, self.evicted = stamp, busy, False
+        self.started, self.requests = stamp, int(busy)
 
     def busy(self) -> bool:
         return self._busy

@@ -108,9 +108,9 @@ def _loaded_phase(appliance: Appliance, port: int, args: argparse.Namespace, cli
 TLS = """
 [outputs.modbus_tls]
 port = 0
-cert = "{server.pem}"
-key = "{server.key}"
-ca = "{ca.pem}"
+cert = "{cert}"
+key = "{key}"
+ca = "{ca}"
 """
 
 
@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _run(args: argparse.Namespace, pki: dict[str, Any] | None) -> dict[str, Any]:
-    tls = TLS.format_map({k: str(v) for k, v in pki.items()}) if pki else ""
+    tls = TLS.format(cert=pki["server.pem"], key=pki["server.key"], ca=pki["ca.pem"]) if pki else ""
     config = config_module.loads(CONFIG.format(rate=args.rate) + tls, source="bench")
     published: dict[int, float] = {}
     with Appliance(config) as appliance:
