@@ -169,10 +169,10 @@ bind = "127.0.0.1"            # default: loopback only
 port = 5020                   # 502 is the Modbus standard (needs root or CAP_NET_BIND_SERVICE)
 unit_id = 1                   # other unit ids are answered 0x0B (gateway target failed); 0: any
 allowed_clients = ["192.168.10.0/24"]   # CIDR networks; empty: any. Others are closed at once, logged
-max_connections = 16          # more are closed at once, logged
+max_connections = 16          # at the limit an idle connection makes room, else refused
 idle_timeout_s = 60.0         # a connection silent this long is closed (0: never)
-max_requests_per_s = 100.0    # per connection; past it the socket is read more slowly (0: no limit)
-max_total_requests_per_s = 500.0  # all connections together, the same way
+max_requests_per_s = 100.0    # per client address; past it its requests wait (0: no limit)
+max_total_requests_per_s = 500.0  # all clients: each address gets at most its share
 
 [outputs.modbus_tls]          # Modbus/TCP Security: TLS 1.2+ with mutual X.509 authentication
 port = 802                    # by convention; same keys as modbus_tcp, plus:
@@ -180,6 +180,7 @@ cert = "/etc/fieldsense/server.pem"
 key = "/etc/fieldsense/server.key"
 ca = "/etc/fieldsense/clients-ca.pem"   # clients must present a certificate this CA signed
 write_roles = ["operator"]    # roles that may write commands; empty: any authenticated client
+handshake_timeout_s = 10.0    # a client that has not finished its handshake by then is closed
 
 [outputs.modbus_rtu]          # Modbus RTU, 8 data bits
 port = "/dev/ttyUSB0"
@@ -194,8 +195,22 @@ unit_id = 1                   # requests for other units are ignored (multi-drop
   extension 1.3.6.1.4.1.50316.802.1, a UTF8String) and logged; with
   `write_roles = ["operator"]` only clients of those roles may write commands, others are
   answered 01 ILLEGAL FUNCTION. Reads are open to every authenticated client.
-- A malformed frame gets an exception response or is dropped; pymodbus's own messages about
-  bad frames are limited to 20 a minute in the log.
+- Requests may be pipelined (sent without waiting): each gets exactly one reply, in order,
+  however the bytes arrive. Function codes served: 3, 4, 6, 16, 23 and 43/14; any other is
+  answered 01 ILLEGAL FUNCTION (codes 0x80-0xFF too), a bad count or a PDU longer or shorter
+  than its counts say 03 ILLEGAL DATA VALUE; both count in `modbus_malformed` (a defined but
+  unserved function such as coils is answered 01 and not counted). A bad MBAP header (protocol
+  id not 0, length outside 2..254), or a frame not complete 1 s after its first byte, closes
+  the connection. Every refused write (writes off, no command there, value out of range, role,
+  unserved write function such as FC21) counts in `commands_rejected`.
+- Who may connect: `allowed_clients` is checked when the TCP connection is accepted, before
+  any TLS handshake. At `max_connections` a new client takes the slot of a connection that
+  never sent a whole request (0.25 s old), else of the one idle longest (1 s at least); only
+  when every connection is at work is it refused. Refusals count in `modbus_refused`.
+- Rates are per client address: a client past `max_requests_per_s` (or its share of
+  `max_total_requests_per_s` among the connected addresses) has its own requests wait, no
+  other client's; at 256 requests queued its socket is no longer read, and a client that
+  leaves meanwhile is noticed within 0.5 s and its slot freed.
 """
 
 

@@ -121,16 +121,16 @@ def test_replies_follow_the_standard(unthrottled):
 
 
 def test_writes_while_writes_are_off_are_refused_and_counted(unthrottled):
-    _, port = unthrottled
+    server, port = unthrottled
     fc21 = bytes([21, 7, 6, 0, 1, 0, 0, 0, 1, 0x12, 0x34])  # write file record, one register
     with connect(port) as sock:
-        before = register(sock, REJECTED_AT, 2)
+        before = server.bridge.rejected  # the register may lag it by a tick
         sock.sendall(request(1, fc21) + request(2, struct.pack(">BHH", 6, 9010, 0))
                      + request(3, struct.pack(">BHHB", 16, 100, 1, 2) + b"\x00\x01")
                      + request(4, struct.pack(">BHH", 5, 0, 0xFF00)))
         answers = [pdu for _, pdu in replies(sock, 4)]
         assert answers == [bytes([0x95, 1]), bytes([0x86, 2]), bytes([0x90, 2]), bytes([0x85, 1])]
-        wait_for(lambda: register(sock, REJECTED_AT, 2)[1] == before[1] + 4,
+        wait_for(lambda: register(sock, REJECTED_AT, 2) == [0, before + 4],
                  what="commands_rejected to count four refused writes")
 
 
@@ -209,3 +209,17 @@ def test_clients_at_work_are_never_evicted():
                     assert closed(third)  # both connections at work: refused
                 assert register(poller, 0) and register(newcomer, 0)
         assert server.gate.evicted == 1 and server.gate.refused == 1
+
+
+def test_bad_frames_log_one_line_each_without_dumps(unthrottled, caplog):
+    _, port = unthrottled
+    caplog.set_level("DEBUG")
+    bad = [struct.pack(">BHH", 0x80 + n, 0, 1) for n in range(0, 128, 9)]
+    bad += [bytes([3]), struct.pack(">BHHH", 4, 0, 1, 0xBEEF), struct.pack(">BHH", 0x41, 0, 1)]
+    with connect(port) as sock:
+        sock.sendall(b"".join(request(tid, pdu) for tid, pdu in enumerate(bad, 1)))
+        assert len(replies(sock, len(bad))) == len(bad)
+    texts = [r.getMessage() for r in caplog.records if r.levelno >= 30]
+    assert texts and all("malformed frame" in t for t in texts)
+    assert not [r for r in caplog.records if r.name.startswith("pymodbus") and r.levelno >= 30]
+    assert all("\n" not in t and "beef" not in t.lower() for t in texts)
