@@ -146,6 +146,7 @@ class Connection(ServerRequestHandler):
         ssl_object = transport.get_extra_info("ssl_object")
         self.role = certificate_role(ssl_object.getpeercert(binary_form=True))
         log.info("%s: client %s authenticated, role %r", self.gate.what, self.peer, self.role)
+        self.requests += 1  # a finished handshake counts as the first sign of a real client
         self._serving()
 
     def _serving(self) -> None:

@@ -2,9 +2,9 @@
 timeout, request rates per client address, and for TLS the certificate check at the handshake.
 
 A refused connection is closed at once and logged (the first 20, then every 1000th); at the
-connection limit a connection that never sent a whole request (``SILENT_GRACE_S`` old), else
-the one idle longest (no complete request for ``EVICT_IDLE_S``), is closed to make room for
-the new client; only when every connection is at work is the new one refused.
+connection limit a connection is closed to make room for the new client (``Gate._evictable``:
+first one of an address holding several slots, then one that never sent a whole request, then
+the one idle longest); only when every connection is at work is the new one refused.
 Refusals count in ``Gate.refused``, requests delayed by a rate in ``Gate.throttled``, bad frames
 (see ``connection``) in ``Gate.malformed``. ``FrameCheck`` cuts each connection's byte stream
 into frames by their MBAP headers.
@@ -15,6 +15,7 @@ from __future__ import annotations
 import ipaddress
 import logging
 import ssl
+from collections import Counter
 from typing import Any, Protocol
 
 from appliance.errors import ConfigError
@@ -161,35 +162,43 @@ class Gate:
         return ""
 
     def admit(self, connection: Admitted, peer: Any, now: float) -> bool:
-        """Count ``connection`` in, making room by evicting the connection idle longest (at
-        least ``EVICT_IDLE_S``) when the limit is reached; False (and logged) when refused."""
+        """Count ``connection`` in, making room at the limit (``_evictable``); False (and
+        logged) when refused."""
         reason = self.not_allowed(peer)
+        address = str(peer[0]) if peer else "?"
         if not reason and len(self.connections) >= self.max_connections:
-            victim = self._evictable(now)
+            victim = self._evictable(address, now)
             if victim is not None:
                 self.evicted += 1
                 victim.evict(f"{victim.requests} requests, idle for "
-                             f"{now - victim.last_request:.1f} s, making room for "
-                             f"{peer[0] if peer else '?'}")
+                             f"{now - victim.last_request:.1f} s, making room for {address}")
                 self.release(victim)
             else:
                 reason = f"max_connections ({self.max_connections}) reached, none idle"
         if reason:
             self.refuse(peer, reason)
             return False
-        self.connections[connection] = str(peer[0]) if peer else "?"
+        self.connections[connection] = address
         return True
 
-    def _evictable(self, now: float) -> Admitted | None:
-        """The connection to close for a newcomer: the oldest that never sent a whole request
-        (``SILENT_GRACE_S`` old at least: slowloris, idle hordes, TLS handshakes never made),
-        else the one idle longest (``EVICT_IDLE_S`` at least); None when every one is at work."""
-        silent = [c for c in self.connections if not c.requests and not c.busy()
-                  and now - c.started >= SILENT_GRACE_S]
+    def _evictable(self, newcomer: str, now: float) -> Admitted | None:
+        """The connection to close for a newcomer from ``newcomer``, or None when every one is
+        at work. A client address holding several slots gives one up to a newcomer from
+        elsewhere (its oldest not at work, one that never sent a request first); otherwise
+        (a newcomer from that address, or one connection per address) the oldest that never
+        sent a whole request or finished its handshake (``SILENT_GRACE_S`` old: slowloris,
+        idle hordes, TLS handshakes never made), else the one idle longest (``EVICT_IDLE_S``)."""
+        held = Counter(self.connections.values())
+        top, most = held.most_common(1)[0]
+        free = [c for c in self.connections if not c.busy()]
+        if most > 1 and top != newcomer:
+            hogged = [c for c in free if self.connections[c] == top]
+            if hogged:
+                return min(hogged, key=lambda c: (bool(c.requests), c.last_request))
+        silent = [c for c in free if not c.requests and now - c.started >= SILENT_GRACE_S]
         if silent:
             return min(silent, key=lambda c: c.started)
-        idle = [c for c in self.connections if not c.busy()
-                and now - c.last_request >= EVICT_IDLE_S]
+        idle = [c for c in free if now - c.last_request >= EVICT_IDLE_S]
         return min(idle, key=lambda c: c.last_request) if idle else None
 
     def release(self, connection: Admitted) -> None:

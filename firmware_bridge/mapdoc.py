@@ -204,9 +204,11 @@ unit_id = 1                   # requests for other units are ignored (multi-drop
   the connection. Every refused write (writes off, no command there, value out of range, role,
   unserved write function such as FC21) counts in `commands_rejected`.
 - Who may connect: `allowed_clients` is checked when the TCP connection is accepted, before
-  any TLS handshake. At `max_connections` a new client takes the slot of a connection that
-  never sent a whole request (0.25 s old), else of the one idle longest (1 s at least); only
-  when every connection is at work is it refused. Refusals count in `modbus_refused`.
+  any TLS handshake. At `max_connections` a new client takes the slot of a connection not at
+  work: first of a client address holding several slots (when the newcomer is from another),
+  then of one that never sent a whole request or finished its TLS handshake (0.25 s old), then
+  of the one idle longest (1 s at least); only when every connection is at work is it refused.
+  Refusals count in `modbus_refused`.
 - Rates are per client address: a client past `max_requests_per_s` (or its share of
   `max_total_requests_per_s` among the connected addresses) has its own requests wait, no
   other client's; at 256 requests queued its socket is no longer read, and a client that

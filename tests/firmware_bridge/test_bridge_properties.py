@@ -204,3 +204,17 @@ def test_the_config_loader_raises_only_config_errors(document):
         assert exc.problems and all(isinstance(p, str) and p for p in exc.problems)
         return
     assert config_module.describe_config(config)
+
+
+def test_an_address_hogging_slots_gives_one_up_to_a_newcomer_from_elsewhere():
+    gate = Gate("test", (), 3, 0.0)
+    flood = [Peer(0.0, False) for _ in range(2)]
+    honest = Peer(0.0, False)  # handshaking: no request yet, not at work
+    assert gate.admit(flood[0], ("10.0.0.9", 1), 0.0) and gate.admit(honest, ("10.0.0.1", 1), 0.0)
+    assert gate.admit(flood[1], ("10.0.0.9", 1), 0.0)
+    newcomer = Peer(0.1, False)
+    assert gate.admit(newcomer, ("10.0.0.2", 1), 0.1)  # young, yet the hog gives a slot up
+    assert flood[0].evicted and not honest.evicted
+    honest.requests = newcomer.requests = 1  # their handshakes done
+    assert gate.admit(Peer(0.5, False), ("10.0.0.9", 1), 0.5)  # silent ones go first
+    assert flood[1].evicted and not honest.evicted and not newcomer.evicted
