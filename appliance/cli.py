@@ -30,7 +30,11 @@ COMMANDS: dict[str, str] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fieldsense", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="fieldsense", description=__doc__,
+        epilog="exit status: 0 done; 1 a failure while running; 2 bad configuration, arguments "
+               "or input (batch commands: after writing the output for the good inputs); "
+               "130 interrupted")
     parser.add_argument("--version", action="version", version=f"fieldsense {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
