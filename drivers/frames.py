@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import csv
 import glob
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from datetime import datetime
 from pathlib import Path
 from typing import Literal, NamedTuple
@@ -114,14 +114,23 @@ def open_video(spec: str | Path) -> cv2.VideoCapture:
 Named = tuple[str, np.ndarray]
 
 
-def read_frames(spec: str | Path, mode: ReadMode = "colour", label: str = "") -> Iterator[Named]:
+def read_frames(spec: str | Path, mode: ReadMode = "colour", label: str = "",
+                bad: Callable[[str, object], None] | None = None) -> Iterator[Named]:
     """(name, image) of every frame of a folder, glob, image or video, in order. Names are the
-    paths as found, or ``video:index``; ``grey`` video frames are converted from colour."""
+    paths as found, or ``video:index``; ``grey`` video frames are converted from colour. An
+    unreadable image raises, or with ``bad`` is handed to it (name, error) and skipped."""
     if is_video(spec):
         yield from _video_frames(spec, mode)
         return
     for path in list_images(spec, label):
-        yield str(path), read_image(path, mode)
+        try:
+            image = read_image(path, mode)
+        except FrameSourceError as exc:
+            if bad is None:
+                raise
+            bad(str(path), exc)
+            continue
+        yield str(path), image
 
 
 def _video_frames(spec: str | Path, mode: ReadMode) -> Iterator[Named]:

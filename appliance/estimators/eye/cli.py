@@ -13,14 +13,16 @@ import json
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 
-from appliance.errors import ConfigError, OutputError
+from appliance.batch import BadInputs, positive_int
+from appliance.errors import ConfigError, FieldsenseError, OutputError
 from appliance.estimators.eye.detect import Detection
 from appliance.estimators.eye.region import crop, parse_roi
 from appliance.estimators.eye.template import ShapePrior
 from appliance.estimators.eye.tracker import METHODS, make_tracker
-from drivers.frames import read_frames
+from drivers.frames import is_video, list_images, read_frames
 
 COLUMNS = ("file", "found", "cx", "cy", "axis1", "axis2", "angle_deg", "confidence")
 
@@ -35,7 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     track.add_argument("--sequence", action="store_true",
                        help="frames are a video sequence: carry the state from frame to frame")
     track.add_argument("--prior", type=Path, help="shape prior JSON from 'eye learn-prior'")
-    track.add_argument("--particles", type=int, default=200, help="particles for the ac methods")
+    track.add_argument("--particles", type=positive_int, default=200,
+                       help="particles for the ac methods")
     track.add_argument("--out", required=True, type=Path, help="CSV to write")
     track.set_defaults(eye_main=track_main)
     learn = sub.add_parser("learn-prior", help="learn the Gaussian shape prior from a training sequence")
@@ -80,7 +83,10 @@ def track_main(args: argparse.Namespace) -> int:
     roi = parse_roi(args.roi)
     offset = (roi[0], roi[1]) if roi else (0, 0)
     tracker = make_tracker(args.method, load_prior(args.prior), args.sequence, args.particles)
+    if not is_video(args.frames):
+        list_images(args.frames, "--frames")  # a missing input is an error before any output is made
     count = found = 0
+    bad = BadInputs("frames")
     try:
         handle = args.out.open("w", newline="")
     except OSError as exc:
@@ -88,12 +94,17 @@ def track_main(args: argparse.Namespace) -> int:
     with handle:
         writer = csv.DictWriter(handle, COLUMNS)
         writer.writeheader()
-        for name, image in read_frames(args.frames, "grey", "--frames"):
-            detection = tracker.track(crop(image, roi, name))
+        for name, image in read_frames(args.frames, "grey", "--frames", bad=bad.skip):
+            try:
+                detection = tracker.track(crop(image, roi, name))
+            except (FieldsenseError, ValueError, cv2.error) as exc:
+                bad.skip(name, exc)
+                continue
             writer.writerow(row(name, detection, offset))
             count += 1
             found += int(detection.found)
     print(f"{count} frames, pupil found in {found}; wrote {args.out}", file=sys.stderr)
+    bad.check(count + len(bad.skipped))
     return 0
 
 

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import chi2
 
-from appliance.errors import FieldsenseError
+from appliance.errors import FieldsenseError, InputError
 from appliance.estimators.gesture import UNKNOWN
 from appliance.estimators.gesture.align import align_class, warp_onto
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
@@ -239,9 +239,9 @@ class GestureModel:
             exemplars = Exemplars.from_dict(raw["exemplars"]) if version == 3 else None
             return cls(classes, ModelParams(**params), raw.get("scale"), exemplars)
         except OSError as exc:
-            raise FieldsenseError(f"gesture model {path}: {exc.strerror}") from exc
+            raise InputError(f"gesture model {path}: {exc.strerror}") from exc
         except (ValueError, KeyError, TypeError, IndexError, np.linalg.LinAlgError, FieldsenseError) as exc:
-            raise FieldsenseError(f"gesture model {path}: not a gesture model ({exc})") from exc
+            raise InputError(f"gesture model {path}: not a gesture model ({exc})") from exc
 
 
 def train_resampled(data: dict[str, np.ndarray], params: ModelParams | None = None,

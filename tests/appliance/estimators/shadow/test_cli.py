@@ -34,6 +34,7 @@ def test_segment_reports_a_missing_folder(tmp_path: Path, capsys):
                  str(tmp_path / "o")]) == 2
     assert "--frames" in (err := capsys.readouterr().err) and "nothing" in err
     assert "no such file or folder" in err  # reported as missing, not as an empty folder
+    assert not (tmp_path / "o").exists()
 
 
 def test_calibrate_writes_an_angle(tmp_path: Path, capsys):
