@@ -17,6 +17,11 @@ class ConfigError(FieldsenseError):
         super().__init__(where + "; ".join(self.problems))
 
 
+class InputError(FieldsenseError):
+    """Input data an offline command cannot use (a missing path, an unreadable frame, a bad
+    argument value); the command line exits with 2, as for a configuration error."""
+
+
 class DriverError(FieldsenseError):
     """Base of device errors."""
 
@@ -37,6 +42,11 @@ class DeviceReadError(DriverError):
     """A device failed while reading, or delivered garbage; the supervisor reconnects."""
 
 
+class FrameSourceError(DriverError, ConfigError):
+    """Frames named by a folder, glob, manifest or video cannot be listed or read. The file://
+    camera treats it as a device that failed (and retries); offline commands as bad input."""
+
+
 class EndOfStream(DriverError):
     """A finite source (a recording) has no more samples."""
 
@@ -51,3 +61,7 @@ class OutputError(FieldsenseError):
 
 class SimulatorError(FieldsenseError):
     """A simulator scenario file or request is invalid."""
+
+
+class DatasetError(FieldsenseError):
+    """A benchmark was given a dataset folder that is missing or lacks what it needs."""

@@ -19,7 +19,7 @@ from typing import Any
 from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from appliance.snapshot import Snapshot
+from appliance.snapshot import ApplianceState, Snapshot
 from drivers.base import DeviceState
 from firmware_bridge.config import COMMAND_BASE, ModbusConfig
 from firmware_bridge.encode import Encoder, Published
@@ -62,7 +62,7 @@ def current_faults(snapshot: Snapshot, previous: Snapshot | None) -> int:
                 bits |= bit
     if any(d.state != DeviceState.OK for d in system.devices):
         bits |= FaultBit.DEVICE_NOT_OK
-    if system.state.name == "DEGRADED":
+    if system.state == ApplianceState.DEGRADED:
         bits |= FaultBit.DEGRADED
     return bits
 
@@ -196,6 +196,16 @@ class Bridge:
         as a Modbus write; the exception code a Modbus client would get, or None."""
         return self._write(address, values)
 
+    @property
+    def rejected(self) -> int:
+        """Command writes refused so far (server thread)."""
+        return self._rejected
+
+    def note_rejected(self) -> None:
+        """A write refused before ``_write`` saw it (a write function not served, a gap, a
+        role check): the TCP/TLS connection counts it here."""
+        self._rejected += 1
+
     def _write(self, address: int, values: list[int]) -> ExcCodes | None:
         if address == FREEZE_ADDRESS and len(values) == 1:
             return self._freeze(values[0])
@@ -221,14 +231,15 @@ class Bridge:
         return None
 
     def device(self, unit_id: int) -> SimDevice:
-        """A pymodbus SimDevice with this map's registers (gaps answer ILLEGAL ADDRESS)."""
-        blocks = [SimData(b.base, count=b.size, values=0, datatype=DataType.REGISTERS,
-                          readonly=True) for b in self.map.blocks]
+        """A pymodbus SimDevice with this map's registers (gaps answer ILLEGAL ADDRESS). No
+        block is marked read-only: pymodbus would refuse such writes before ``action`` sees
+        them, uncounted; ``action`` refuses (and counts) every write but a command's."""
+        blocks = [SimData(b.base, count=b.size, values=0, datatype=DataType.REGISTERS)
+                  for b in self.map.blocks]
         for fld in self.map.status_fields:
-            blocks.append(SimData(fld.address, values=0, datatype=DataType.REGISTERS, readonly=True))
+            blocks.append(SimData(fld.address, values=0, datatype=DataType.REGISTERS))
         for command in self.map.commands:
-            blocks.append(SimData(command.address, values=0, datatype=DataType.REGISTERS,
-                                  readonly=not (self.map.allow_writes or command.action == "freeze")))
+            blocks.append(SimData(command.address, values=0, datatype=DataType.REGISTERS))
         return SimDevice(id=unit_id, simdata=blocks, action=self.action)
 
 

@@ -3,8 +3,9 @@
 Every tracker cycle (a record from each mapped station) gives the four arm angles and the
 shoulder-relative elbow and wrist positions (the model picks its features); the streaming
 segmenter cuts gestures between rest poses and each finished gesture is classified with the
-model (``model`` = a file from ``fieldsense gesture train``; empty = a model trained at start-up
-on the simulated performer's eight gestures). Outputs: the last gesture as a class number
+model (``model`` = a file from ``fieldsense gesture train``; empty = the built-in model shipped in
+``data/builtin_model.json``, the simulated performer's eight gestures, written by ``make
+gesture-model``). Outputs: the last gesture as a class number
 (labels: 0 none yet, 1 unknown, then the model's classes), its confidence, its end time, how many
 gestures so far, whether the arm is moving, and the four current arm angles. Operator command
 ``reset`` clears the last gesture and the count.
@@ -15,6 +16,8 @@ from __future__ import annotations
 import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,13 +30,12 @@ from appliance.estimator import (
     Result,
     Status,
 )
-from appliance.estimators.gesture import PAPER_GESTURES
-from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle, torso_rotation
-from appliance.estimators.gesture.model import UNKNOWN, GestureModel, ModelParams
-from appliance.estimators.gesture.segment import StreamingSegmenter
-from appliance.estimators.gesture.trials import PARTS, parse_stations
+from appliance.estimators.gesture import PAPER_GESTURES, PARTS, UNKNOWN
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Sample, TrackerBatch, TrackerRecord
+
+if TYPE_CHECKING:
+    from appliance.estimators.gesture.model import GestureModel
 
 INCH_CM = 2.54
 FIXED_LABELS = ("none", UNKNOWN)
@@ -66,14 +68,16 @@ class GestureParams:
     torso_orientation: bool = bounded(True, help="use the torso sensor's orientation as the body frame")
 
 
+BUILTIN_MODEL = Path(__file__).resolve().parent / "data" / "builtin_model.json"
+
+
 @functools.lru_cache(maxsize=1)
 def builtin_model() -> GestureModel:
-    """The paper's eight gestures, trained on three simulated persons (deterministic)."""
-    from appliance.estimators.gesture.model import fit
-    from simulator.training import simulated_groups, simulated_training_set
+    """The paper's eight gestures by three simulated persons x 5 repetitions (``make gesture-model``:
+    ``fieldsense simulate gestures`` then ``fieldsense gesture train``)."""
+    from appliance.estimators.gesture.model import GestureModel  # scipy: not at import
 
-    training = simulated_training_set(persons=3, reps=5)
-    return fit(training, simulated_groups(training, reps=5), ModelParams())
+    return GestureModel.load(BUILTIN_MODEL)
 
 
 class GestureEstimator(Estimator):
@@ -86,13 +90,20 @@ class GestureEstimator(Estimator):
 
     def __init__(self, params: GestureParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
+        # the algorithms (scipy) are imported when the estimator is built, not with its declarations
+        from appliance.estimators.gesture.angles import frame_from_axes
+        from appliance.estimators.gesture.model import GestureModel
+        from appliance.estimators.gesture.segment import StreamingSegmenter
+        from appliance.estimators.gesture.trials import parse_stations
+
         try:
             self.model = GestureModel.load(params.model) if params.model else builtin_model()
             self.stations = parse_stations(params.stations)
             self.frame = frame_from_axes(params.frame or self.model.params.frame)
         except (FieldsenseError, ValueError) as exc:
             raise ConfigError(f"estimators.{context.name}: {exc}") from exc
-        self.labels = (*FIXED_LABELS, *self.model.labels)
+        # the built-in model's classes keep the paper's order (docs/registers.md numbers them)
+        self.labels = (*FIXED_LABELS, *(self.model.labels if params.model else PAPER_GESTURES))
         self.outputs = _outputs(self.labels)
         self.segmenter = StreamingSegmenter(self.model.params.segment)
         self._part_of = {station: PARTS.index(part) for part, station in self.stations.items()}
@@ -141,9 +152,12 @@ class GestureEstimator(Estimator):
             positions[0, part] = np.asarray(record.position) * scale
             if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
                 torso_q = np.array([record.quaternion])
-        torso = torso_rotation(torso_q) if torso_q is not None else None  # converted once, used 6 times
-        features = arm_features(positions, torso, self.frame)[0]
-        hang = float(hang_angle(positions, torso, self.frame)[0])
+        # one sample: the body frame as one matrix (tracker -> body), cheaper than rotating 6 times
+        from appliance.estimators.gesture.angles import arm_features, hang_angle, torso_rotation
+
+        frame = torso_rotation(torso_q).as_matrix()[0] if torso_q is not None else self.frame
+        features = arm_features(positions, None, frame)[0]
+        hang = float(hang_angle(positions, None, frame)[0])
         if not np.all(np.isfinite(features)):
             return
         self._angles = features[:4]

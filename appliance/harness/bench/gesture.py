@@ -1,8 +1,10 @@
-"""Gesture figures: leave-one-subject-out accuracy on UTD-MHAD arm trials for the key-frame
-primitive recogniser (version 2 with its settings chosen by leave-one-subject-out inside each
-training fold, each of its switches as an ablation, and version 1) and a 1-nearest-neighbour DTW
-peer, an unknown-class check (a class left out of training), a simulated leave-one-person-out
-check per switch, recognition time per gesture, the
+"""Gesture figures. First the issue 14 table (``gesture_loso.py``: model version 3 against a 1-NN
+DTW peer and MiniRocket, leave-one-subject-out, open set by class pairs, threshold curve, confidence
+reliability, ms per trial) and the live estimator's step time; then leave-one-subject-out accuracy
+on UTD-MHAD arm trials for the key-frame primitive recogniser (version 2 with its settings chosen
+by leave-one-subject-out inside each training fold, each of its switches as an ablation, and
+version 1) and a 1-nearest-neighbour DTW peer, an unknown-class check (a class left out of
+training), a simulated leave-one-person-out check per switch, recognition time per gesture, the
 reconstruction-error table for 1-10 primitives (paper 04 figure 6, four variants), and the
 records per second the FASTRAK driver sustains from the emulator.
 
@@ -37,15 +39,16 @@ from appliance.estimators.gesture.model import (
 from appliance.estimators.gesture.primitives import class_stats, select_primitives
 from appliance.estimators.gesture.segment import Segment, resample
 from appliance.estimators.gesture.trials import Trial, read_folder
+from appliance.harness.bench import dataset_folder
 
-REPO = Path(__file__).resolve().parents[3]
-DEFAULT_UTD = REPO.parent / "shared" / "datasets" / "gesture-utd-mhad"
+UTD = "gesture-utd-mhad"  # the dataset's folder name under --datasets
 KINECT_FRAME = "-z,x,-y"  # body forward, side, down in Kinect camera axes (mirrored skeleton)
 VARIANTS = (("none", False), ("inverse", False), ("none", True), ("inverse", True), ("volume", False))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--utd", type=Path, default=DEFAULT_UTD, help="UTD-MHAD arm trials folder")
+    parser.add_argument("--utd", type=Path, default=None,
+                        help=f"UTD-MHAD arm trials folder; default <--datasets>/{UTD}")
     parser.add_argument("--primitives", type=int, default=6, help="primitives per class for recognition")
     parser.add_argument("--seconds", type=float, default=3.0, help="length of each driver run (s)")
     parser.add_argument("--skip-driver", action="store_true", help="leave out the driver throughput runs")
@@ -57,17 +60,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> dict[str, Any]:
     report: list[str] = []
     out: dict[str, Any] = {"report": report}
-    if args.utd.is_dir():
-        segments = _utd_segments(args.utd)
+    utd, skipped = dataset_folder(args, "utd", UTD, ".")
+    if utd is not None:
+        segments = _utd_segments(utd)
+        from appliance.harness.bench.gesture_loso import evaluate
+
+        out["utd_v3"] = evaluate(segments, utd, KINECT_FRAME, report)
         out["utd"] = _loso(segments, args.primitives, report)
         if args.sweep:
             out["utd_sweep"] = _sweep(segments, report)
         angles = {k: [resample(s.times, s.angles[:, :4], 50) for _, s, _ in v] for k, v in segments.items()}
         out["utd_reconstruction"] = _reconstruction(angles, "UTD-MHAD", report)
     else:
-        report.append(f"UTD-MHAD folder {args.utd} not found: accuracy and UTD table skipped")
+        report.append(f"{skipped}: accuracy and UTD table")
     from simulator.training import simulated_training_set
 
+    out["live_step"] = _live_step(report)
     out["sim_loso"] = _simulated_loso(report)
     simulated = simulated_training_set(persons=3, reps=10)
     out["sim_reconstruction"] = _reconstruction({k: list(v[..., :4]) for k, v in simulated.items()},
@@ -271,6 +279,46 @@ def _simulated_loso(report: list[str], persons: int = 4, reps: int = 3,
                   f"gestures), nearest class, {columns}:")
     report += [f"  {name:<18s} " + " / ".join(f"{a:.3f}" for a in row) for name, row in scores.items()]
     return scores
+
+
+def _live_step(report: list[str], repeats: int = 3) -> dict[str, float]:
+    """The live estimator (built-in model) fed one 30 Hz tracker cycle per step by the simulated
+    performer making all eight gestures: step time per cycle, and at the cycles a gesture ends."""
+    from appliance.clock import RealClock
+    from appliance.estimator import EstimatorContext
+    from appliance.estimators.gesture import PAPER_GESTURES
+    from appliance.estimators.gesture.estimator import GestureEstimator, GestureParams
+    from drivers.samples import TrackerBatch, TrackerRecord
+    from simulator.performer import Performer, Person
+
+    steps, ends, recognised = [], [], 0
+    for k in range(repeats):
+        estimator = GestureEstimator(GestureParams(), EstimatorContext("gesture", None, RealClock(), 30.0))
+        take = Performer(Person.random(20 + k, 0)).take(list(PAPER_GESTURES))
+        for i, t in enumerate(take.times):
+            records = tuple(TrackerRecord(s + 1, tuple(take.positions[i, s]), 1000.0 + float(t),
+                                          tuple(take.quaternions[i, s])) for s in range(4))
+            batch = TrackerBatch(records, timestamp=1000.0 + float(t), sequence=i + 1)
+            before = estimator._count
+            t0, c0 = time.perf_counter(), time.thread_time()
+            result = estimator.step({"tracker": batch}, 0.0)
+            elapsed = (time.perf_counter() - t0, time.thread_time() - c0)
+            (ends if estimator._count > before else steps).append(elapsed)
+            if estimator._count > before:
+                label = estimator.labels[result.values["gesture"]]
+                recognised += label == PAPER_GESTURES[estimator._count - 1]
+    plain, ending = 1e3 * np.array(steps), 1e3 * np.array(ends)  # ms, columns wall and CPU
+    ms = {"mean": float(plain[:, 0].mean()), "cpu_mean": float(plain[:, 1].mean()),
+          "p99": float(np.percentile(plain[:, 0], 99)), "cpu_p99": float(np.percentile(plain[:, 1], 99)),
+          "end_mean": float(ending[:, 0].mean()), "end_cpu_mean": float(ending[:, 1].mean()),
+          "end_max": float(ending[:, 0].max())}
+    report.append(
+        f"live gesture estimator, built-in model, one 30 Hz tracker cycle per step, simulated performer "
+        f"({len(steps)} steps), wall (CPU) ms: mean {ms['mean']:.3f} ({ms['cpu_mean']:.3f}), p99 "
+        f"{ms['p99']:.3f} ({ms['cpu_p99']:.3f}); the {len(ends)} steps where a gesture ends and is "
+        f"classified: mean {ms['end_mean']:.2f} ({ms['end_cpu_mean']:.2f}), max {ms['end_max']:.2f}; "
+        f"{recognised} of {len(ends)} recognised")
+    return ms
 
 
 def _speed_warp(trajectory: np.ndarray, power: float) -> np.ndarray:

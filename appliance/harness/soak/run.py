@@ -31,9 +31,9 @@ from appliance import config as config_module
 from appliance.clock import SimClock
 from appliance.config import Config
 from appliance.daemon import Appliance
-from appliance.estimators.illumination.scene import parse_time
 from appliance.harness.soak.check import RegisterCheck
 from appliance.snapshot import Snapshot
+from drivers.frames import parse_time
 
 PAGE = os.sysconf("SC_PAGE_SIZE")
 WORKDIR = "{workdir}"  # placeholder in soak.toml: a temporary folder the soak fills in
@@ -248,7 +248,7 @@ def _inventory(appliance: Appliance, system: Any, steps: dict[str, StepCost],
             "type": runner.estimator.type_name, "enabled": runner.enabled,
             "declared_rate_hz": appliance.loop.rate_hz / runner.divisor,
             "runs": runner.runs, "achieved_rate_hz": runner.runs / sim_s,
-            "worker": "inline" if runner.worker is None else "thread", "busy_skips": runner.busy_skips,
+            "worker": runner.worker.kind, "busy_skips": runner.busy_skips,
             "errors": runner.errors, "status": stats.status.name,
             **steps[runner.name].figures(),
         }
