@@ -1,9 +1,9 @@
 """Deformable template (paper 05, section 3): ellipse P and the equal-area ring B out to sqrt(2)
 times the axes; cost ``mean(P) - mean(B) + K (1 - p(x))`` with a Gaussian shape prior p.
 
-Region means are averages of the image's bicubic spline (scipy ``RectBivariateSpline``) at fixed
-equal-area sample points of the unit disc and unit ring mapped through the ellipse, so the cost is
-smooth in the five parameters and its gradient is exact; it is minimised by L-BFGS-B.
+Region means are averages of the image's cubic-convolution interpolant at fixed equal-area sample
+points of the unit disc and unit ring mapped through the ellipse, so the cost is smooth in the five
+parameters and its gradient is exact; it is minimised by BFGS. The loops are compiled (kernels.py).
 """
 
 from __future__ import annotations
@@ -13,12 +13,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import RectBivariateSpline
-from scipy.optimize import minimize
 
+from appliance.estimators.eye import kernels
 from appliance.estimators.eye.ellipse import Ellipse
 
-MIN_AXIS_PX = 1.0
+MIN_AXIS_PX = kernels.MIN_AXIS_PX
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
 
@@ -81,12 +80,12 @@ class ShapePrior:
 
 
 class Template:
-    """The template cost over one image (its bicubic spline), ``n`` sample points per region."""
+    """The template cost over one image (its cubic-convolution interpolant, see kernels.py),
+    ``n`` sample points per region."""
 
     def __init__(self, image: np.ndarray, n: int = 600) -> None:
-        h, w = image.shape
-        self.shape = (h, w)
-        self.spline = RectBivariateSpline(np.arange(h), np.arange(w), image.astype(float), kx=3, ky=3)
+        self.image = np.ascontiguousarray(image, dtype=np.float32)
+        self.shape = self.image.shape
         self.set_samples(n)
 
     def set_samples(self, n: int) -> None:
@@ -94,36 +93,14 @@ class Template:
         self.inner = disc_samples(int(n), 0.0, 1.0)
         self.outer = disc_samples(int(n), 1.0, math.sqrt(2.0))
 
-    def _points(self, x: np.ndarray, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Image coordinates (px, py), clipped to the image, of the unit points mapped through x."""
-        cx, cy, a, b, th = x
-        c, s = math.cos(th), math.sin(th)
-        u, v = unit[:, 0], unit[:, 1]
-        h, w = self.shape
-        px = np.clip(cx + c * a * u - s * b * v, 0, w - 1)
-        py = np.clip(cy + s * a * u + c * b * v, 0, h - 1)
-        return px, py
-
     def region_mean(self, x: np.ndarray, unit: np.ndarray) -> tuple[float, np.ndarray]:
-        """Mean of the interpolated image over the region and its gradient over the 5 parameters
-        (the chain rule through d(px, py)/d(cx, cy, a, b, theta), written out per parameter)."""
-        px, py = self._points(x, unit)
-        values = self.spline.ev(py, px)
-        gy = self.spline.ev(py, px, dx=1)
-        gx = self.spline.ev(py, px, dx=0, dy=1)
-        _, _, a, b, th = x
-        c, s = math.cos(th), math.sin(th)
-        u, v = unit[:, 0], unit[:, 1]
-        along = c * gx + s * gy  # image gradient along and across the ellipse's axis
-        across = c * gy - s * gx
-        grad = np.array([gx.mean(), gy.mean(), (u * along).mean(), (v * across).mean(),
-                         (a * u * across - b * v * along).mean()])
-        return float(values.mean()), grad
+        """Mean of the interpolated image over the region and its gradient over the 5 parameters."""
+        grad = np.empty(5)
+        return kernels.region_mean(self.image, np.asarray(x, float), unit, grad), grad
 
     def region_value(self, x: np.ndarray, unit: np.ndarray) -> float:
-        """Mean of the interpolated image over the region (no gradient: one spline evaluation)."""
-        px, py = self._points(x, unit)
-        return float(self.spline.ev(py, px).mean())
+        """Mean of the interpolated image over the region (no gradient)."""
+        return kernels.region_value(self.image, np.asarray(x, float), unit)
 
     def contrast(self, x: np.ndarray) -> tuple[float, float]:
         """(mean(P), mean(B)) in grey levels."""
@@ -132,14 +109,10 @@ class Template:
     def cost(self, x: np.ndarray, prior: ShapePrior | None = None,
              gain_dn: float = 0.0) -> tuple[float, np.ndarray]:
         """Equation (4): mean(P) - mean(B) + K (1 - p(x)); ``gain_dn`` is K in grey levels."""
-        mp, gp = self.region_mean(x, self.inner)
-        mb, gb = self.region_mean(x, self.outer)
-        value, grad = mp - mb, gp - gb
-        if prior is not None and gain_dn > 0:
-            pen, pgrad = prior.penalty(x[2], x[3])
-            value += gain_dn * pen
-            grad = grad.copy()
-            grad[2:4] += gain_dn * pgrad
+        mean, inv, gain = _prior_arrays(prior, gain_dn)
+        grad = np.empty(5)
+        value = kernels.cost(self.image, np.asarray(x, float), self.inner, self.outer, mean, inv,
+                             gain, False, grad)
         return value, grad
 
 
@@ -151,32 +124,28 @@ class Fit:
 
 
 def fit_template(template: Template, start: Ellipse, prior: ShapePrior | None = None,
-                 n: int | None = None, max_iter: int = 60) -> Fit:
-    """Deform the template from ``start`` by BFGS (quasi-Newton, exact gradient)."""
+                 n: int | None = None, max_iter: int = 40, ftol: float = 1e-3) -> Fit:
+    """Deform the template from ``start`` by BFGS (exact gradient, kernels.minimise); it stops
+    early when two steps in a row lower the cost by less than ``ftol`` times the start's
+    contrast (grey levels)."""
     template.set_samples(n or int(np.clip(start.area, 150, 600)))
     x0 = start.vector()
     x0[2:4] = np.maximum(x0[2:4], 1.5)
-    gain_dn = 0.0
-    if prior is not None:
-        mp, mb = template.contrast(x0)
-        gain_dn = prior.gain * max(abs(mp - mb), 5.0)
-    result = minimize(_bounded_cost, x0, args=(template, prior, gain_dn), jac=True, method="BFGS",
-                      options={"maxiter": max_iter, "gtol": 1e-3})
-    x = result.x
+    mp, mb = template.contrast(x0)
+    contrast = max(abs(mp - mb), 5.0)
+    gain_dn = prior.gain * contrast if prior is not None else 0.0
+    mean, inv, gain = _prior_arrays(prior, gain_dn)
+    x, _, iterations = kernels.minimise(template.image, x0, template.inner, template.outer, mean, inv,
+                                        gain, max_iter, 1e-3, ftol * contrast)
     mp, mb = template.contrast(x)
-    return Fit(Ellipse.from_vector(x), mp - mb, int(result.nit))
+    return Fit(Ellipse.from_vector(x), mp - mb, int(iterations))
 
 
-def _bounded_cost(x: np.ndarray, template: Template, prior: ShapePrior | None,
-                  gain_dn: float) -> tuple[float, np.ndarray]:
-    """The template cost plus a steep wall keeping both semi-axes above MIN_AXIS_PX."""
-    value, grad = template.cost(x, prior, gain_dn)
-    short = MIN_AXIS_PX - x[2:4]
-    if (short > 0).any():
-        grad = grad.copy()
-        value += 10.0 * float(np.sum(np.maximum(short, 0) ** 2))
-        grad[2:4] -= 20.0 * np.maximum(short, 0)
-    return value, grad
+def _prior_arrays(prior: ShapePrior | None, gain_dn: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """(mean, inverse covariance, K in grey levels) for the kernels; K 0 without a prior."""
+    if prior is None or gain_dn <= 0:
+        return np.zeros(2), np.eye(2), 0.0
+    return prior.mean.astype(float), np.linalg.inv(prior.cov), float(gain_dn)
 
 
 def fit_image(image: np.ndarray, start: Ellipse, prior: ShapePrior | None = None) -> Fit:

@@ -1,0 +1,194 @@
+"""Compiled kernels of the deformable template (numba): the region means of paper 05's cost
+sampled on the image's cubic-convolution interpolant (Keys, a = -0.5: C1, so the cost is smooth
+and its gradient exact), the cost (eq. 4) with its analytic gradient, and a small BFGS with
+backtracking and an early exit when the cost stops moving.
+
+Parameters ``x = (cx, cy, a, b, theta)``: centre (px), semi-axes (px), angle (rad). Images are
+float32 (H, W); sample points ``unit`` (n, 2) are fixed points of the unit disc or ring mapped
+through the ellipse. Points outside the image are clamped to its border (zero gradient across it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+MIN_AXIS_PX = 1.0
+WALL = 10.0  # steepness of the wall keeping both semi-axes above MIN_AXIS_PX (grey levels / px^2)
+
+
+@njit(cache=True, inline="always")
+def _weights(t: float) -> tuple[float, float, float, float, float, float, float, float]:
+    """Keys cubic-convolution weights of taps -1, 0, 1, 2 at fraction ``t`` and their derivatives."""
+    t2 = t * t
+    t3 = t2 * t
+    w0 = -0.5 * t3 + t2 - 0.5 * t
+    w1 = 1.5 * t3 - 2.5 * t2 + 1.0
+    w2 = -1.5 * t3 + 2.0 * t2 + 0.5 * t
+    w3 = 0.5 * t3 - 0.5 * t2
+    d0 = -1.5 * t2 + 2.0 * t - 0.5
+    d1 = 4.5 * t2 - 5.0 * t
+    d2 = -4.5 * t2 + 4.0 * t + 0.5
+    d3 = 1.5 * t2 - t
+    return w0, w1, w2, w3, d0, d1, d2, d3
+
+
+@njit(cache=True)
+def sample(image: np.ndarray, px: float, py: float) -> tuple[float, float, float]:
+    """Interpolated value at (px, py) and its derivatives along x and y."""
+    h, w = image.shape
+    gx_on, gy_on = 1.0, 1.0
+    if px <= 0.0:
+        px, gx_on = 0.0, 0.0
+    elif px >= w - 1.0:
+        px, gx_on = w - 1.0, 0.0
+    if py <= 0.0:
+        py, gy_on = 0.0, 0.0
+    elif py >= h - 1.0:
+        py, gy_on = h - 1.0, 0.0
+    ix, iy = int(px), int(py)
+    fx, fy = px - ix, py - iy
+    wx0, wx1, wx2, wx3, dx0, dx1, dx2, dx3 = _weights(fx)
+    wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3 = _weights(fy)
+    value = 0.0
+    gx = 0.0
+    gy = 0.0
+    for j in range(4):
+        row = min(max(iy + j - 1, 0), h - 1)
+        wy = wy0 if j == 0 else wy1 if j == 1 else wy2 if j == 2 else wy3
+        dy = dy0 if j == 0 else dy1 if j == 1 else dy2 if j == 2 else dy3
+        c0 = image[row, min(max(ix - 1, 0), w - 1)]
+        c1 = image[row, min(ix, w - 1)]
+        c2 = image[row, min(ix + 1, w - 1)]
+        c3 = image[row, min(ix + 2, w - 1)]
+        along = wx0 * c0 + wx1 * c1 + wx2 * c2 + wx3 * c3
+        slope = dx0 * c0 + dx1 * c1 + dx2 * c2 + dx3 * c3
+        value += wy * along
+        gx += wy * slope
+        gy += dy * along
+    return value, gx * gx_on, gy * gy_on
+
+
+@njit(cache=True)
+def region_mean(image: np.ndarray, x: np.ndarray, unit: np.ndarray, grad: np.ndarray) -> float:
+    """Mean of the interpolant over the mapped points; its gradient over x is written to ``grad``."""
+    cx, cy, a, b, th = x[0], x[1], x[2], x[3], x[4]
+    c, s = math.cos(th), math.sin(th)
+    n = unit.shape[0]
+    total = 0.0
+    g0 = g1 = g2 = g3 = g4 = 0.0
+    for k in range(n):
+        u, v = unit[k, 0], unit[k, 1]
+        value, gx, gy = sample(image, cx + c * a * u - s * b * v, cy + s * a * u + c * b * v)
+        along = c * gx + s * gy  # image gradient along and across the ellipse's axis
+        across = c * gy - s * gx
+        total += value
+        g0 += gx
+        g1 += gy
+        g2 += u * along
+        g3 += v * across
+        g4 += a * u * across - b * v * along
+    grad[0], grad[1], grad[2], grad[3], grad[4] = g0 / n, g1 / n, g2 / n, g3 / n, g4 / n
+    return total / n
+
+
+@njit(cache=True)
+def region_value(image: np.ndarray, x: np.ndarray, unit: np.ndarray) -> float:
+    """Mean of the interpolant over the mapped points."""
+    cx, cy, a, b, th = x[0], x[1], x[2], x[3], x[4]
+    c, s = math.cos(th), math.sin(th)
+    total = 0.0
+    for k in range(unit.shape[0]):
+        u, v = unit[k, 0], unit[k, 1]
+        total += sample(image, cx + c * a * u - s * b * v, cy + s * a * u + c * b * v)[0]
+    return total / unit.shape[0]
+
+
+@njit(cache=True)
+def cost(image: np.ndarray, x: np.ndarray, inner: np.ndarray, outer: np.ndarray,
+         prior_mean: np.ndarray, prior_inv: np.ndarray, gain: float, wall: bool,
+         grad: np.ndarray) -> float:
+    """Eq. (4): mean(P) - mean(B) + K (1 - p(a, b)), plus (``wall``) the minimum-axis wall;
+    ``gain`` K in grey levels (0: no prior). The gradient is written to ``grad``."""
+    gp = np.empty(5)
+    gb = np.empty(5)
+    value = region_mean(image, x, inner, gp) - region_mean(image, x, outer, gb)
+    for k in range(5):
+        grad[k] = gp[k] - gb[k]
+    if gain > 0.0:
+        da, db = x[2] - prior_mean[0], x[3] - prior_mean[1]
+        ia = prior_inv[0, 0] * da + prior_inv[0, 1] * db
+        ib = prior_inv[1, 0] * da + prior_inv[1, 1] * db
+        p = math.exp(-0.5 * (da * ia + db * ib))
+        value += gain * (1.0 - p)
+        grad[2] += gain * p * ia
+        grad[3] += gain * p * ib
+    if wall:
+        for k in (2, 3):
+            short = MIN_AXIS_PX - x[k]
+            if short > 0.0:
+                value += WALL * short * short
+                grad[k] -= 2.0 * WALL * short
+    return value
+
+
+@njit(cache=True)
+def minimise(image: np.ndarray, x0: np.ndarray, inner: np.ndarray, outer: np.ndarray,
+             prior_mean: np.ndarray, prior_inv: np.ndarray, gain: float, max_iter: int,
+             gtol: float, ftol: float) -> tuple[np.ndarray, float, int]:
+    """BFGS from ``x0`` with an Armijo backtracking line search; stops when the gradient is
+    below ``gtol``, or when two steps in a row lower the cost by less than ``ftol`` (grey
+    levels). Returns (x, cost, iterations)."""
+    x = x0.copy()
+    g = np.empty(5)
+    f = cost(image, x, inner, outer, prior_mean, prior_inv, gain, True, g)
+    hinv = np.eye(5)
+    # first step: scale the unit-matrix guess so that it moves about a pixel
+    gnorm = math.sqrt((g * g).sum())
+    if gnorm > 0:
+        hinv *= 1.0 / gnorm
+    g_new = np.empty(5)
+    still = 0
+    it = 0
+    while it < max_iter:
+        it += 1
+        if math.sqrt((g * g).sum()) < gtol:
+            break
+        direction = -(hinv @ g)
+        slope = (direction * g).sum()
+        if slope >= 0.0:  # not a descent direction: restart from the gradient
+            hinv = np.eye(5) / max(math.sqrt((g * g).sum()), 1e-12)
+            direction = -(hinv @ g)
+            slope = (direction * g).sum()
+        step = 1.0
+        accepted = False
+        for _ in range(12):
+            trial = x + step * direction
+            f_new = cost(image, trial, inner, outer, prior_mean, prior_inv, gain, True, g_new)
+            if f_new <= f + 1e-4 * step * slope:
+                accepted = True
+                break
+            step *= 0.4
+        if not accepted:
+            break
+        s_vec = trial - x
+        y_vec = g_new - g
+        sy = (s_vec * y_vec).sum()
+        if sy > 1e-12:
+            if it == 1:  # Nocedal-Wright scaling of the first inverse Hessian guess
+                hinv = np.eye(5) * (sy / (y_vec * y_vec).sum())
+            rho = 1.0 / sy
+            hy = hinv @ y_vec
+            yhy = (y_vec * hy).sum()
+            hinv += ((sy + yhy) * rho * rho) * np.outer(s_vec, s_vec) \
+                - rho * (np.outer(hy, s_vec) + np.outer(s_vec, hy))
+        drop = f - f_new
+        x = trial
+        f = f_new
+        g[:] = g_new
+        still = still + 1 if drop < ftol else 0
+        if still >= 2:
+            break
+    return x, f, it
