@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from appliance.estimators.eye.ellipse import Ellipse
+from appliance.estimators.eye.image import grey_stats, uint8_median
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,9 +37,8 @@ def find_blobs(grey: np.ndarray, valid: np.ndarray, settings: BlobSettings = Blo
     h, w = grey.shape
     short = min(h, w)
     smooth = cv2.GaussianBlur(grey, (0, 0), max(1.0, short / 100.0))
-    values = smooth[valid] if valid.any() else smooth.ravel()
-    dark = float(np.percentile(values, 0.5))
-    median = float(np.median(values))
+    stats = grey_stats(smooth, valid)
+    dark, median = stats.dark, stats.median
     span = max(median - dark, 4.0)
     r_min, r_max = settings.min_radius_frac * short, settings.max_radius_frac * short
     blobs: list[Blob] = []
@@ -69,14 +69,17 @@ def _threshold_pair(smooth: np.ndarray, valid: np.ndarray, strong_level: float, 
     for label in seeded:
         if label == 0 or stats[label, cv2.CC_STAT_AREA] < max(6, math.pi * r_min**2 * 0.5):
             continue
-        blob = _describe(labels == label, smooth, median, r_min, r_max)
+        x, y, w, h = stats[label, :4]
+        box = (slice(y, y + h), slice(x, x + w))  # the region's bounding box: per-label work stays small
+        blob = _describe(labels[box] == label, smooth[box], median, r_min, r_max, min(smooth.shape))
         if blob is not None:
-            found.append(blob)
+            found.append(Blob(blob.ellipse.shifted(float(x), float(y)), blob.area_px, blob.darkness,
+                              blob.score))
     return found
 
 
 def _describe(mask: np.ndarray, smooth: np.ndarray, median: float, r_min: float,
-              r_max: float) -> Blob | None:
+              r_max: float, short: int) -> Blob | None:
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     contour = max(contours, key=cv2.contourArea)
     area = float(mask.sum())
@@ -95,7 +98,7 @@ def _describe(mask: np.ndarray, smooth: np.ndarray, median: float, r_min: float,
         return None
     solidity = area / hull_area
     elong = min(ellipse.a, ellipse.b) / max(ellipse.a, ellipse.b, 1e-6)
-    darkness = median - float(np.median(smooth[mask]))
-    size = math.exp(-0.5 * (math.log(radius / (0.1 * min(smooth.shape))) / 0.8) ** 2)
+    darkness = median - uint8_median(smooth[mask])
+    size = math.exp(-0.5 * (math.log(radius / (0.1 * short)) / 0.8) ** 2)
     score = darkness * solidity**2 * elong * size
     return Blob(ellipse, area, darkness, score)

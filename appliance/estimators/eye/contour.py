@@ -18,13 +18,12 @@ from appliance.estimators.eye.detect import (
     NOT_FOUND,
     Detection,
     DTSettings,
-    Prepared,
     TemplateDetector,
     pick_pupil,
-    prepare,
     selection_score,
 )
 from appliance.estimators.eye.ellipse import Ellipse
+from appliance.estimators.eye.image import Prepared, prepare
 from appliance.estimators.eye.template import ShapePrior, Template, fit_template
 
 

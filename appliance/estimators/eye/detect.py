@@ -1,8 +1,11 @@
-"""Deformable-template pupil detection on one eye image: prepare, double-threshold candidates,
-template fit per candidate, pick the pupil, say how sure we are (or that there is none)."""
+"""Deformable-template pupil detection on one eye image: a coarse search (double-threshold
+candidates fitted on a copy of about 100 px, the pupil picked among them), then the template at
+full resolution in a small window around the pick; when tracking, the full-resolution fit from
+the last frame's ellipse alone, with the search as the fallback."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -12,64 +15,33 @@ import numpy as np
 from appliance.estimators.eye import confidence as confidence_model
 from appliance.estimators.eye.blob import Blob, BlobSettings, find_blobs
 from appliance.estimators.eye.ellipse import Ellipse
-from appliance.estimators.eye.image import default_pupil_scale, remove_glints, to_grey, valid_mask
+from appliance.estimators.eye.image import (
+    GreyStats,
+    Prepared,
+    default_pupil_scale,
+    grey_stats,
+    prepare,
+    to_grey,
+    valid_mask,
+)
 from appliance.estimators.eye.template import Fit, ShapePrior, Template, fit_template
 
-
-@dataclass(frozen=True, slots=True)
-class Prepared:
-    """An eye image ready for fitting: padding filled with the median, glints in-painted,
-    lightly smoothed. ``dark`` is the 0.5th percentile and ``noise`` a robust noise sd (DN)."""
-
-    grey: np.ndarray
-    valid: np.ndarray
-    glints: np.ndarray
-    clean: np.ndarray
-    smooth: np.ndarray
-    dark: float
-    median: float
-    noise: float
-    bright: float  # 95th percentile of the valid pixels (DN): with ``dark``, the crop's grey span
-    fit_image: np.ndarray  # what the template is fitted on: ``smooth`` with bright levels compressed
-
-
-def compress(smooth: np.ndarray, dark: float, median: float, factor: float) -> np.ndarray:
-    """``s tanh((I - dark) / s)`` with ``s = factor (median - dark)``: dark levels (pupil, iris)
-    keep their steps, bright ones (lids, sclera, glints) saturate, so the ring B cannot buy
-    contrast by reaching out to bright skin. ``factor`` 0 turns it off."""
-    if factor <= 0:
-        return smooth.astype(np.float32)
-    s = max(factor * (median - dark), 2.0)
-    return (s * np.tanh((smooth.astype(np.float32) - dark) / s)).astype(np.float32)
-
-
-def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 1.0,
-            compression: float = 0.5) -> Prepared:
-    grey = to_grey(image)
-    valid = valid_mask(grey)
-    scale = pupil_scale or default_pupil_scale(grey.shape)
-    filled = grey.copy()
-    values = grey[valid] if valid.any() else grey.ravel()
-    median = float(np.median(values))
-    filled[~valid] = int(median)
-    clean, glints = remove_glints(filled, scale)
-    smooth = cv2.GaussianBlur(clean, (0, 0), sigma) if sigma > 0 else clean
-    lap = cv2.Laplacian(clean.astype(np.float32), cv2.CV_32F)[valid]
-    noise = float(np.median(np.abs(lap - np.median(lap)))) * 1.4826 / math.sqrt(20.0) if lap.size else 1.0
-    dark, bright = (float(v) for v in np.percentile(values, (0.5, 95.0)))
-    return Prepared(grey, valid, glints, clean, smooth, dark, median, max(noise, 0.5), bright,
-                    compress(smooth, dark, median, compression))
+COARSE_SIDE_PX = 100.0  # candidates are found and compared on a copy of about this short side
+WINDOW_AXES = 2.2  # the final fit's window: half-size in larger semi-axes, plus WINDOW_MARGIN_PX
+WINDOW_MARGIN_PX = 6
 
 
 @dataclass(frozen=True, slots=True)
 class Detection:
     """One frame's answer. ``found`` False means a blink or a miss: the ellipse is then only
-    the best guess, for diagnostics. ``confidence`` in [0, 1] (calibrated, see confidence.py)."""
+    the best guess, for diagnostics. ``confidence`` in [0, 1] (calibrated, see confidence.py).
+    ``glints`` are the corneal reflections (x, y) px near the pupil, for overlays."""
 
     found: bool
     ellipse: Ellipse | None
     confidence: float
     features: dict[str, float] = field(default_factory=dict)
+    glints: tuple[tuple[float, float], ...] = ()
 
 
 NOT_FOUND = Detection(False, None, 0.0)
@@ -83,7 +55,54 @@ class DTSettings:
     prior_shape_sd: float = 0.15  # and elongation sd / radius
     found_threshold: float = 0.2  # pupil counts as found at and above; keeps 98 % of right simulated fits
     compression: float = 0.5  # bright-level compression of the fitted image (see compress)
+    track_confidence: float = 0.8  # a fit from the last ellipse this sure skips the search
     blobs: BlobSettings = field(default_factory=BlobSettings)
+
+
+class EyeImage:
+    """One eye region: full-resolution grey, padding mask, grey statistics, and (computed when
+    first needed) the prepared coarse copy the search runs on."""
+
+    def __init__(self, image: np.ndarray, compression: float) -> None:
+        self.grey = to_grey(image)
+        self.valid = valid_mask(self.grey)
+        step = max(1, min(self.grey.shape) // 200)  # a subsample is enough for percentiles
+        self.stats: GreyStats = grey_stats(self.grey[::step, ::step], self.valid[::step, ::step])
+        self.scale = min(1.0, COARSE_SIDE_PX / min(self.grey.shape))
+        self.compression = compression
+
+    @functools.cached_property
+    def coarse(self) -> Prepared:
+        if self.scale == 1.0:
+            return prepare(self.grey, compression=self.compression, stats=self.stats, valid=self.valid)
+        h, w = self.grey.shape
+        size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
+        small = cv2.resize(self.grey, size, interpolation=cv2.INTER_AREA)
+        valid = cv2.resize(self.valid.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+        return prepare(small, compression=self.compression, stats=self.stats, valid=valid)
+
+    def window(self, e: Ellipse) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1): the full-resolution window around ``e`` (clipped to the image)."""
+        h, w = self.grey.shape
+        half = WINDOW_AXES * max(e.a, e.b, 2.0) + WINDOW_MARGIN_PX
+        x0, y0 = max(0, math.floor(e.cx - half)), max(0, math.floor(e.cy - half))
+        x1, y1 = min(w, math.ceil(e.cx + half) + 1), min(h, math.ceil(e.cy + half) + 1)
+        return x0, y0, max(x1, x0 + 8), max(y1, y0 + 8)
+
+    def prepared_window(self, box: tuple[int, int, int, int], pupil_scale: float) -> Prepared:
+        x0, y0, x1, y1 = box
+        return prepare(self.grey[y0:y1, x0:x1], pupil_scale=pupil_scale, compression=self.compression,
+                       stats=self.stats, valid=self.valid[y0:y1, x0:x1], origin=(x0, y0))
+
+
+def inside_window(e: Ellipse, box: tuple[int, int, int, int], shape: tuple[int, int]) -> bool:
+    """True when the template's ring (sqrt 2 x the axes) lies in the window, or the window
+    reaches the image's edge on the side where it does not."""
+    reach = math.sqrt(2.0) * max(e.a, e.b) + 1.0
+    x0, y0, x1, y1 = box
+    h, w = shape
+    return ((x0 == 0 or e.cx - reach >= x0) and (y0 == 0 or e.cy - reach >= y0)
+            and (x1 == w or e.cx + reach <= x1 - 1) and (y1 == h or e.cy + reach <= y1 - 1))
 
 
 def selection_score(ellipse: Ellipse, prep: Prepared, template: Template) -> tuple[float, float, float]:
@@ -94,9 +113,6 @@ def selection_score(ellipse: Ellipse, prep: Prepared, template: Template) -> tup
     step = mb - mp
     darkness = np.clip((prep.median - mp) / max(prep.median - prep.dark, 1.0), 0.0, 1.0)
     return step * darkness**2, mp, mb
-
-
-COARSE_SIDE_PX = 100.0  # candidates are compared on an image of about this short side
 
 
 def pick_pupil(scored: list[tuple[float, Ellipse, float]], noise: float) -> Ellipse:
@@ -118,34 +134,56 @@ class TemplateDetector:
         self.settings = settings
         self.prior = prior
 
+    def eye_image(self, image: np.ndarray) -> EyeImage:
+        return EyeImage(image, self.settings.compression)
+
     def blobs(self, prep: Prepared) -> list[Blob]:
         return find_blobs(prep.clean, prep.valid, self.settings.blobs)
 
     def detect(self, image: np.ndarray, extra_starts: tuple[Ellipse, ...] = ()) -> Detection:
-        prep = prepare(image, compression=self.settings.compression)
-        return self.detect_prepared(prep, extra_starts)
+        return self.detect_eye(self.eye_image(image), extra_starts)
 
-    def detect_prepared(self, prep: Prepared, extra_starts: tuple[Ellipse, ...] = ()) -> Detection:
-        starts = [*extra_starts, *(b.ellipse for b in self.blobs(prep)[: self.settings.candidates])]
+    def detect_eye(self, eye: EyeImage, extra_starts: tuple[Ellipse, ...] = ()) -> Detection:
+        """Search, then the full-resolution fit; ``extra_starts`` in full-resolution pixels."""
+        chosen = self.search(eye, extra_starts)
+        return NOT_FOUND if chosen is None else self.final(eye, chosen)
+
+    def search(self, eye: EyeImage, extra_starts: tuple[Ellipse, ...] = ()) -> Ellipse | None:
+        """The pupil candidate (full-resolution pixels) among the blob starts fitted on the
+        coarse copy, or None when there is no candidate."""
+        coarse, scale = eye.coarse, eye.scale
+        starts = [*(e.scaled(scale) for e in extra_starts),
+                  *(b.ellipse for b in self.blobs(coarse)[: self.settings.candidates])]
         if not starts:
-            return NOT_FOUND
-        scale = min(1.0, COARSE_SIDE_PX / min(prep.smooth.shape))
-        coarse = prep.fit_image if scale == 1.0 else cv2.resize(
-            prep.fit_image, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        template = Template(coarse)
-        plain = Template(prep.smooth, n=300)  # grey levels as they are, for scores and confidence
+            return None
+        template = Template(coarse.fit_image)
+        plain = Template(coarse.smooth, n=300)  # grey levels as they are, for the scores
         scored = []
         for start in starts:
-            fit = self.refine(template, start.scaled(scale), scale=scale)
-            score, mp, mb = selection_score(fit.ellipse.scaled(1.0 / scale), prep, plain)
+            fit = self.refine(template, start, scale=scale)
+            score, mp, mb = selection_score(fit.ellipse, coarse, plain)
             scored.append((score, fit.ellipse, mb - mp))
-        chosen = pick_pupil(scored, prep.noise)
-        template = template if scale == 1.0 else Template(prep.fit_image)
-        fit = self.refine(template, chosen.scaled(1.0 / scale), round_mean=False)
-        mp, mb = plain.contrast(fit.ellipse.vector())
-        features = confidence_model.features(fit.ellipse, prep, mp, mb, plain)
+        return pick_pupil(scored, coarse.noise).scaled(1.0 / scale)
+
+    def final(self, eye: EyeImage, start: Ellipse) -> Detection:
+        """The template at full resolution in a window around ``start`` (moved once if the fit
+        leaves it), with its confidence."""
+        box = eye.window(start)
+        for _ in range(2):
+            prep = eye.prepared_window(box, default_pupil_scale(eye.grey.shape))
+            x0, y0 = prep.origin
+            fit = self.refine(Template(prep.fit_image), start.shifted(-x0, -y0), round_mean=False)
+            ellipse = fit.ellipse.shifted(x0, y0)
+            if inside_window(ellipse, box, eye.grey.shape) or not np.isfinite(ellipse.vector()).all():
+                break
+            start, box = ellipse, eye.window(ellipse)
+        local = fit.ellipse
+        plain = Template(prep.smooth, n=300)
+        mp, mb = plain.contrast(local.vector())
+        features = confidence_model.features(local, prep, mp, mb, plain)
         conf = confidence_model.confidence(features)
-        return Detection(conf >= self.settings.found_threshold, fit.ellipse, conf, features)
+        glints = near_glints(prep, local)
+        return Detection(conf >= self.settings.found_threshold, ellipse, conf, features, glints)
 
     def refine(self, template: Template, start: Ellipse, round_mean: bool = True,
                scale: float = 1.0) -> Fit:
@@ -155,5 +193,19 @@ class TemplateDetector:
         s = self.settings
         learned = self.prior.scaled(scale) if self.prior is not None else None
         prior = learned or ShapePrior.around(start.a, start.b, s.prior_size_sd, s.prior_shape_sd,
-                                                s.prior_gain, round_mean)
+                                             s.prior_gain, round_mean)
         return fit_template(template, start, prior)
+
+
+def near_glints(prep: Prepared, local: Ellipse, limit: int = 4) -> tuple[tuple[float, float], ...]:
+    """Centres (eye-region px) of the glint spots within twice the pupil's radius, largest first."""
+    if not prep.glints.any():
+        return ()
+    count, _, stats, centres = cv2.connectedComponentsWithStats(prep.glints.astype(np.uint8))
+    x0, y0 = prep.origin
+    spots = []
+    for k in range(1, count):
+        x, y = centres[k]
+        if math.hypot(x - local.cx, y - local.cy) <= 2.0 * max(local.a, local.b):
+            spots.append((int(stats[k, cv2.CC_STAT_AREA]), float(x + x0), float(y + y0)))
+    return tuple((x, y) for _, x, y in sorted(spots, reverse=True)[:limit])

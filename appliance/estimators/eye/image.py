@@ -1,6 +1,10 @@
-"""Image preparation shared by the pupil finders: grey conversion, padding mask, glint removal."""
+"""Image preparation shared by the pupil finders: grey conversion, padding mask, glint removal,
+grey statistics, and the prepared image the template and the contour are fitted on."""
 
 from __future__ import annotations
+
+import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -31,13 +35,20 @@ def valid_mask(grey: np.ndarray) -> np.ndarray:
     return valid
 
 
+def uint8_median(values: np.ndarray) -> float:
+    """Median of uint8 values (any shape) from their histogram."""
+    cumulative = np.cumsum(np.bincount(values.ravel(), minlength=256))
+    return float(np.searchsorted(cumulative, 0.5 * cumulative[-1]))
+
+
 def glint_mask(grey: np.ndarray, pupil_scale_px: float) -> np.ndarray:
     """Corneal reflections: small spots much brighter than their surround (white top-hat),
     dilated by a pixel or two. ``pupil_scale_px`` is a rough pupil radius setting the spot size."""
     size = int(max(5, round(pupil_scale_px * 0.6)) | 1)
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    tophat = cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, kernel).astype(np.float32)
-    spread = float(np.median(np.abs(tophat - np.median(tophat)))) * 1.4826 + 1.0
+    tophat = cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, kernel)
+    centre = uint8_median(tophat)
+    spread = uint8_median(cv2.absdiff(tophat, np.full_like(tophat, round(centre)))) * 1.4826 + 1.0
     mask = (tophat > max(25.0, 8.0 * spread)).astype(np.uint8)
     if not mask.any():
         return mask.astype(bool)
@@ -58,3 +69,85 @@ def remove_glints(grey: np.ndarray, pupil_scale_px: float) -> tuple[np.ndarray, 
 def default_pupil_scale(shape: tuple[int, ...]) -> float:
     """A rough pupil radius (px) for an eye-region crop of this size: a tenth of the short side."""
     return max(3.0, min(shape[:2]) / 10.0)
+
+
+@dataclass(frozen=True, slots=True)
+class GreyStats:
+    """Grey levels of the eye region's content (DN): 0.5th percentile (``dark``), median, 95th
+    percentile (``bright``); with ``dark`` the span the confidence features are relative to."""
+
+    dark: float
+    median: float
+    bright: float
+
+
+def grey_stats(grey: np.ndarray, valid: np.ndarray) -> GreyStats:
+    """Percentiles of the valid pixels from their histogram (uint8)."""
+    values = grey[valid] if not valid.all() else grey.ravel()
+    if values.size == 0:
+        values = grey.ravel()
+    cumulative = np.cumsum(np.bincount(values, minlength=256))
+    total = cumulative[-1]
+    dark, median, bright = (float(np.searchsorted(cumulative, q * total)) for q in (0.005, 0.5, 0.95))
+    return GreyStats(dark, median, bright)
+
+
+@dataclass(frozen=True, slots=True)
+class Prepared:
+    """An eye image (or a window of one) ready for fitting: padding filled with the median,
+    glints in-painted, lightly smoothed. Grey statistics are those of the whole eye region
+    (``stats``); ``noise`` is a robust noise sd of this image (DN); ``origin`` the window's
+    top-left corner in the eye region (px)."""
+
+    grey: np.ndarray
+    valid: np.ndarray
+    glints: np.ndarray
+    clean: np.ndarray
+    smooth: np.ndarray
+    dark: float
+    median: float
+    noise: float
+    bright: float
+    fit_image: np.ndarray  # what the template is fitted on: ``smooth`` with bright levels compressed
+    origin: tuple[int, int] = (0, 0)
+
+
+def compress(smooth: np.ndarray, dark: float, median: float, factor: float) -> np.ndarray:
+    """``s tanh((I - dark) / s)`` with ``s = factor (median - dark)``: dark levels (pupil, iris)
+    keep their steps, bright ones (lids, sclera, glints) saturate, so the ring B cannot buy
+    contrast by reaching out to bright skin. ``factor`` 0 turns it off."""
+    if factor <= 0:
+        return smooth.astype(np.float32)
+    s = max(factor * (median - dark), 2.0)
+    return (s * np.tanh((smooth.astype(np.float32) - dark) / s)).astype(np.float32)
+
+
+def noise_sd(clean: np.ndarray, valid: np.ndarray) -> float:
+    """Robust noise sd (DN) from the median absolute deviation of the Laplacian."""
+    lap = cv2.Laplacian(clean, cv2.CV_32F)[valid] if not valid.all() else \
+        cv2.Laplacian(clean, cv2.CV_32F).ravel()
+    if lap.size == 0:
+        return 1.0
+    centre = np.partition(lap, lap.size // 2)[lap.size // 2]
+    spread = np.abs(lap - centre)
+    return float(np.partition(spread, spread.size // 2)[spread.size // 2]) * 1.4826 / math.sqrt(20.0)
+
+
+def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 1.0,
+            compression: float = 0.5, stats: GreyStats | None = None,
+            valid: np.ndarray | None = None, origin: tuple[int, int] = (0, 0)) -> Prepared:
+    """Prepare ``image`` (the eye region, or a window of it at ``origin`` with the region's
+    ``stats`` and ``valid`` mask); ``pupil_scale`` a rough pupil radius (px) for the glint size."""
+    grey = to_grey(image)
+    valid = valid_mask(grey) if valid is None else valid
+    stats = stats or grey_stats(grey, valid)
+    scale = pupil_scale or default_pupil_scale(grey.shape)
+    filled = grey
+    if not valid.all():
+        filled = grey.copy()
+        filled[~valid] = int(stats.median)
+    clean, glints = remove_glints(filled, scale)
+    smooth = cv2.GaussianBlur(clean, (0, 0), sigma) if sigma > 0 else clean
+    noise = noise_sd(clean, valid)
+    return Prepared(grey, valid, glints, clean, smooth, stats.dark, stats.median, max(noise, 0.5),
+                    stats.bright, compress(smooth, stats.dark, stats.median, compression), origin)

@@ -19,7 +19,7 @@ MIN_AXIS_PX = 1.0
 WALL = 10.0  # steepness of the wall keeping both semi-axes above MIN_AXIS_PX (grey levels / px^2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def _weights(t: float) -> tuple[float, float, float, float, float, float, float, float]:
     """Keys cubic-convolution weights of taps -1, 0, 1, 2 at fraction ``t`` and their derivatives."""
     t2 = t * t
@@ -35,7 +35,15 @@ def _weights(t: float) -> tuple[float, float, float, float, float, float, float,
     return w0, w1, w2, w3, d0, d1, d2, d3
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def _row(image: np.ndarray, row: int, xm: int, x0: int, x1: int, x2: int, w0: float, w1: float,
+         w2: float, w3: float, d0: float, d1: float, d2: float, d3: float) -> tuple[float, float]:
+    """One row of the 4x4 taps: the interpolated value along x and its x derivative."""
+    c0, c1, c2, c3 = image[row, xm], image[row, x0], image[row, x1], image[row, x2]
+    return w0 * c0 + w1 * c1 + w2 * c2 + w3 * c3, d0 * c0 + d1 * c1 + d2 * c2 + d3 * c3
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 def sample(image: np.ndarray, px: float, py: float) -> tuple[float, float, float]:
     """Interpolated value at (px, py) and its derivatives along x and y."""
     h, w = image.shape
@@ -52,26 +60,19 @@ def sample(image: np.ndarray, px: float, py: float) -> tuple[float, float, float
     fx, fy = px - ix, py - iy
     wx0, wx1, wx2, wx3, dx0, dx1, dx2, dx3 = _weights(fx)
     wy0, wy1, wy2, wy3, dy0, dy1, dy2, dy3 = _weights(fy)
-    value = 0.0
-    gx = 0.0
-    gy = 0.0
-    for j in range(4):
-        row = min(max(iy + j - 1, 0), h - 1)
-        wy = wy0 if j == 0 else wy1 if j == 1 else wy2 if j == 2 else wy3
-        dy = dy0 if j == 0 else dy1 if j == 1 else dy2 if j == 2 else dy3
-        c0 = image[row, min(max(ix - 1, 0), w - 1)]
-        c1 = image[row, min(ix, w - 1)]
-        c2 = image[row, min(ix + 1, w - 1)]
-        c3 = image[row, min(ix + 2, w - 1)]
-        along = wx0 * c0 + wx1 * c1 + wx2 * c2 + wx3 * c3
-        slope = dx0 * c0 + dx1 * c1 + dx2 * c2 + dx3 * c3
-        value += wy * along
-        gx += wy * slope
-        gy += dy * along
+    xm, x1, x2 = max(ix - 1, 0), min(ix + 1, w - 1), min(ix + 2, w - 1)
+    ym, y1, y2 = max(iy - 1, 0), min(iy + 1, h - 1), min(iy + 2, h - 1)
+    a0, s0 = _row(image, ym, xm, ix, x1, x2, wx0, wx1, wx2, wx3, dx0, dx1, dx2, dx3)
+    a1, s1 = _row(image, iy, xm, ix, x1, x2, wx0, wx1, wx2, wx3, dx0, dx1, dx2, dx3)
+    a2, s2 = _row(image, y1, xm, ix, x1, x2, wx0, wx1, wx2, wx3, dx0, dx1, dx2, dx3)
+    a3, s3 = _row(image, y2, xm, ix, x1, x2, wx0, wx1, wx2, wx3, dx0, dx1, dx2, dx3)
+    value = wy0 * a0 + wy1 * a1 + wy2 * a2 + wy3 * a3
+    gx = wy0 * s0 + wy1 * s1 + wy2 * s2 + wy3 * s3
+    gy = dy0 * a0 + dy1 * a1 + dy2 * a2 + dy3 * a3
     return value, gx * gx_on, gy * gy_on
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def region_mean(image: np.ndarray, x: np.ndarray, unit: np.ndarray, grad: np.ndarray) -> float:
     """Mean of the interpolant over the mapped points; its gradient over x is written to ``grad``."""
     cx, cy, a, b, th = x[0], x[1], x[2], x[3], x[4]
@@ -94,7 +95,7 @@ def region_mean(image: np.ndarray, x: np.ndarray, unit: np.ndarray, grad: np.nda
     return total / n
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def region_value(image: np.ndarray, x: np.ndarray, unit: np.ndarray) -> float:
     """Mean of the interpolant over the mapped points."""
     cx, cy, a, b, th = x[0], x[1], x[2], x[3], x[4]
@@ -106,7 +107,7 @@ def region_value(image: np.ndarray, x: np.ndarray, unit: np.ndarray) -> float:
     return total / unit.shape[0]
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def cost(image: np.ndarray, x: np.ndarray, inner: np.ndarray, outer: np.ndarray,
          prior_mean: np.ndarray, prior_inv: np.ndarray, gain: float, wall: bool,
          grad: np.ndarray) -> float:
@@ -134,7 +135,7 @@ def cost(image: np.ndarray, x: np.ndarray, inner: np.ndarray, outer: np.ndarray,
     return value
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True, error_model="numpy")
 def minimise(image: np.ndarray, x0: np.ndarray, inner: np.ndarray, outer: np.ndarray,
              prior_mean: np.ndarray, prior_inv: np.ndarray, gain: float, max_iter: int,
              gtol: float, ftol: float) -> tuple[np.ndarray, float, int]:

@@ -3,12 +3,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
 from appliance.errors import ConfigError
-from appliance.estimators.eye.detect import Detection, DTSettings, TemplateDetector, prepare
+from appliance.estimators.eye.detect import Detection, DTSettings, TemplateDetector
+from appliance.estimators.eye.ellipse import Ellipse
 from appliance.estimators.eye.template import ShapePrior
 
 METHODS = ("dt", "ac", "ac-em", "ac-dt")
@@ -16,7 +18,9 @@ METHODS = ("dt", "ac", "ac-em", "ac-dt")
 
 class DTTracker:
     """Each frame from its own double-threshold start; with ``sequence`` the previous fit is
-    one more start (the blob start still guards against fast saccades)."""
+    tried first at full resolution (accepted when at least ``track_confidence`` sure and still
+    near it), and is one more start of the search otherwise (the blob starts guard against
+    saccades)."""
 
     def __init__(self, prior: ShapePrior | None = None, sequence: bool = False,
                  settings: DTSettings | None = None) -> None:
@@ -25,13 +29,22 @@ class DTTracker:
         self.previous: Detection | None = None
 
     def track(self, grey: np.ndarray) -> Detection:
-        prep = prepare(grey, compression=self.detector.settings.compression)
-        extra = ()
-        if self.sequence and self.previous is not None and self.previous.found:
-            extra = (self.previous.ellipse,)
-        detection = self.detector.detect_prepared(prep, extra)
+        eye = self.detector.eye_image(grey)
+        last = self.previous if self.sequence and self.previous is not None and self.previous.found else None
+        detection = self._follow(eye, last.ellipse) if last is not None and last.ellipse is not None else None
+        if detection is None:
+            detection = self.detector.detect_eye(eye, (last.ellipse,) if last and last.ellipse else ())
         self.previous = detection
         return detection
+
+    def _follow(self, eye, last: Ellipse) -> Detection | None:
+        """The fit from the last ellipse, or None when it is unsure or moved off it."""
+        detection = self.detector.final(eye, last)
+        e = detection.ellipse
+        if e is None or detection.confidence < self.detector.settings.track_confidence:
+            return None
+        near = math.hypot(e.cx - last.cx, e.cy - last.cy) < last.radius
+        return detection if near and 0.7 < e.radius / max(last.radius, 1e-6) < 1.4 else None
 
     def reset(self) -> None:
         self.previous = None

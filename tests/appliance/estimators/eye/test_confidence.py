@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from appliance.estimators.eye import confidence as confidence_model
-from appliance.estimators.eye.detect import prepare
 from appliance.estimators.eye.ellipse import Ellipse
+from appliance.estimators.eye.image import prepare
 from appliance.estimators.eye.template import Template
 from simulator.eye import EyeScene
 from simulator.scenario import load_scenario
