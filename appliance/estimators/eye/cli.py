@@ -2,7 +2,8 @@
 (shape prior from a training sequence), ``eye calibrate-gaze`` (pupil -> screen polynomial).
 
     fieldsense eye track --frames DIR_OR_GLOB_OR_VIDEO [--method dt|ac|ac-em|ac-dt]
-                         [--roi x,y,w,h] [--sequence] [--prior PRIOR.json] --out OUT.csv
+                         [--roi x,y,w,h] [--sequence] [--prior PRIOR.json] [--overlay DIR]
+                         --out OUT.csv
 """
 
 from __future__ import annotations
@@ -11,11 +12,13 @@ import argparse
 import csv
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 from appliance.errors import ConfigError, OutputError
+from appliance.estimators.eye import overlay
 from appliance.estimators.eye.detect import Detection
 from appliance.estimators.eye.frames import crop, parse_roi, read_frames
 from appliance.estimators.eye.template import ShapePrior
@@ -36,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     track.add_argument("--prior", type=Path, help="shape prior JSON from 'eye learn-prior'")
     track.add_argument("--particles", type=int, default=200, help="particles for the ac methods")
     track.add_argument("--out", required=True, type=Path, help="CSV to write")
+    track.add_argument("--overlay", type=Path,
+                       help="folder to write each frame into with the fitted ellipse, confidence and glints")
     track.set_defaults(eye_main=track_main)
     learn = sub.add_parser("learn-prior", help="learn the Gaussian shape prior from a training sequence")
     learn.add_argument("--frames", required=True, help="training frames (folder, glob or video)")
@@ -79,7 +84,8 @@ def track_main(args: argparse.Namespace) -> int:
     roi = parse_roi(args.roi)
     offset = (roi[0], roi[1]) if roi else (0, 0)
     tracker = make_tracker(args.method, load_prior(args.prior), args.sequence, args.particles)
-    count = found = 0
+    overlay_dir = _overlay_folder(args.overlay)
+    progress = Progress(sys.stderr)
     try:
         handle = args.out.open("w", newline="")
     except OSError as exc:
@@ -88,12 +94,70 @@ def track_main(args: argparse.Namespace) -> int:
         writer = csv.DictWriter(handle, COLUMNS)
         writer.writeheader()
         for name, image in read_frames(args.frames):
-            detection = tracker.track(crop(image, roi, name))
+            region = crop(image, roi, name)
+            detection = tracker.track(region)
             writer.writerow(row(name, detection, offset))
-            count += 1
-            found += int(detection.found)
-    print(f"{count} frames, pupil found in {found}; wrote {args.out}", file=sys.stderr)
+            if overlay_dir is not None:
+                overlay.write(overlay_dir, name, overlay.draw(image, detection, offset))
+            progress.frame(detection.found, handle)
+    progress.close()
+    print(f"{progress.count} frames, pupil found in {progress.found}; {progress.summary()}; wrote {args.out}",
+          file=sys.stderr)
     return 0
+
+
+def _overlay_folder(folder: Path | None) -> Path | None:
+    if folder is None:
+        return None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--overlay {folder}: {exc.strerror}") from exc
+    return folder
+
+
+class Progress:
+    """Frame count, share found and frame rate: a line rewritten on a terminal (only when the
+    stream is one), the CSV flushed as it goes, and a summary timed from the first frame on
+    (start-up excluded)."""
+
+    EVERY_S = 0.5
+
+    def __init__(self, stream) -> None:
+        self.stream = stream
+        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+        self.count = self.found = 0
+        self.start_wall = self.start_cpu = self.last = 0.0
+
+    def frame(self, found: bool, handle) -> None:
+        now = time.perf_counter()
+        if self.count == 0:
+            self.start_wall, self.start_cpu, self.last = now, time.process_time(), now
+        self.count += 1
+        self.found += int(found)
+        if now - self.last >= self.EVERY_S:
+            self.last = now
+            handle.flush()
+            if self.tty:
+                self.stream.write(f"\r{self.count} frames, pupil found in {self.found}, "
+                                  f"{self._rate():.0f} frames/s")
+                self.stream.flush()
+
+    def _rate(self) -> float:
+        return self.count / max(time.perf_counter() - self.start_wall, 1e-9)
+
+    def summary(self) -> str:
+        """Wall and CPU ms a frame from the first frame to the last (start-up excluded)."""
+        if self.count < 2:
+            return "too few frames to time"
+        wall = (time.perf_counter() - self.start_wall) / self.count * 1e3
+        cpu = (time.process_time() - self.start_cpu) / self.count * 1e3
+        return f"{wall:.2f} ms a frame ({cpu:.2f} ms CPU) after start-up"
+
+    def close(self) -> None:
+        if self.tty and self.count:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
 
 
 def learn_main(args: argparse.Namespace) -> int:

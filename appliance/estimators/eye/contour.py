@@ -11,9 +11,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import map_coordinates
 
 from appliance.estimators.eye import confidence as confidence_model
+from appliance.estimators.eye import kernels
 from appliance.estimators.eye.detect import (
     NOT_FOUND,
     Detection,
@@ -69,44 +69,23 @@ class ContourModel:
         self.noise = prep.noise
         self.settings = settings
 
-    def sample_lines(self, ellipses: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
-        s = self.settings
-        samples = max(7, 2 * math.ceil(s.line_frac * radius) + 1)
-        half = np.full(len(ellipses), max(2.0, s.line_frac * radius))
-        x, y = line_geometry(ellipses, s.points, samples, half)
-        values = map_coordinates(self.image, [y.ravel(), x.ravel()], order=1, mode="nearest")
-        offsets = np.linspace(-1, 1, samples) * half[0]
-        return values.reshape(x.shape), offsets
-
     def line_scores(self, ellipses: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per hypothesis and line: log evidence of an edge near the contour (marginalised over
         its offset with a Gaussian deformation prior), dark-inside weight W (eq. 11), and the
-        posterior edge offset (used by EM). Shapes (N, points)."""
+        posterior edge offset (used by EM). Shapes (N, points). Compiled: kernels.line_scores."""
         s = self.settings
-        values, offsets = self.sample_lines(ellipses, radius)
-        diffs = np.diff(values, axis=2)  # outward grey-level differences
-        mids = (offsets[1:] + offsets[:-1]) / 2
-        scale = max(2.0 * self.noise, 1.0)
-        evidence = np.minimum(np.abs(diffs), 60.0) / scale  # log ratio edge / no edge
-        geo_sd = max(0.7, s.geometric_sd_frac * radius)
-        log_geo = -0.5 * (mids / geo_sd) ** 2
-        log_geo -= np.log(np.exp(log_geo).sum())
-        joint = evidence + log_geo[None, None, :]
-        peak = joint.max(axis=2, keepdims=True)
-        weights = np.exp(joint - peak)
-        score = peak[..., 0] + np.log(weights.sum(axis=2))
-        edge = (weights * mids).sum(axis=2) / weights.sum(axis=2)
-        half = values.shape[2] // 2
-        inner, outer = values[..., :half].mean(axis=2), values[..., half + 1:].mean(axis=2)
-        dark_inside = 1.0 / (1.0 + np.exp(np.clip((inner - outer) / s.sigmoid_dn, -50, 50)))
-        return score, dark_inside, edge
+        samples = max(7, 2 * math.ceil(s.line_frac * radius) + 1)
+        half = max(2.0, s.line_frac * radius)
+        ellipses = np.ascontiguousarray(ellipses, dtype=float)
+        score, dark, edge = (np.empty((len(ellipses), s.points)) for _ in range(3))
+        kernels.line_scores(self.image, ellipses, s.points, samples, half, max(2.0 * self.noise, 1.0),
+                            max(0.7, s.geometric_sd_frac * radius), s.sigmoid_dn, score, dark, edge)
+        return score, dark, edge
 
     def log_likelihood(self, ellipses: np.ndarray, radius: float) -> np.ndarray:
         score, dark_inside, _ = self.line_scores(ellipses, radius)
-        median = np.median(score, axis=1, keepdims=True)
-        mad = np.median(np.abs(score - median), axis=1, keepdims=True) * 1.4826 + 1e-6
-        robust = np.minimum(score, median + self.settings.outlier_mad * mad)  # reject outliers
-        return self.settings.temper * (robust * dark_inside).sum(axis=1)
+        return kernels.robust_log_likelihood(score, dark_inside, self.settings.outlier_mad,
+                                             self.settings.temper)
 
 
 def canonical(ellipses: np.ndarray) -> np.ndarray:
@@ -186,7 +165,8 @@ class ContourTracker:
         return moved[keep], estimate
 
     def track(self, grey: np.ndarray) -> Detection:
-        prep = prepare(grey, compression=self.settings.compression)
+        prep = prepare(grey, compression=self.settings.compression,
+                       compression_noise=self.settings.compression_noise)
         model = ContourModel(prep, self.contour)
         fresh = self.particles is None or not self.sequence or self.lost
         if fresh:

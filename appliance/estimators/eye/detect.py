@@ -26,7 +26,6 @@ from appliance.estimators.eye.image import (
 )
 from appliance.estimators.eye.template import Fit, ShapePrior, Template, fit_template
 
-COARSE_SIDE_PX = 100.0  # candidates are found and compared on a copy of about this short side
 WINDOW_AXES = 2.2  # the final fit's window: half-size in larger semi-axes, plus WINDOW_MARGIN_PX
 WINDOW_MARGIN_PX = 6
 
@@ -54,7 +53,13 @@ class DTSettings:
     prior_size_sd: float = 0.4  # start-anchored prior (no training sequence): size sd / radius
     prior_shape_sd: float = 0.15  # and elongation sd / radius
     found_threshold: float = 0.2  # pupil counts as found at and above; keeps 98 % of right simulated fits
-    compression: float = 0.5  # bright-level compression of the fitted image (see compress)
+    # compression of the fitted image (see compress) and the search copy's short side (px):
+    # chosen by leave-one-subject-out cross-validation on eye-inp (`fieldsense bench eye --cv`);
+    # the noise floor on the simulated eye-hard scenario (the real crops are at the noise floor)
+    compression: float = 0.15
+    compression_noise: float = 6.0
+    final_compression: float = 0.5  # the full-resolution fit: milder, strong compression shrinks the fit
+    coarse_px: float = 100.0
     track_confidence: float = 0.8  # a fit from the last ellipse this sure skips the search
     blobs: BlobSettings = field(default_factory=BlobSettings)
 
@@ -63,23 +68,25 @@ class EyeImage:
     """One eye region: full-resolution grey, padding mask, grey statistics, and (computed when
     first needed) the prepared coarse copy the search runs on."""
 
-    def __init__(self, image: np.ndarray, compression: float) -> None:
+    def __init__(self, image: np.ndarray, settings: DTSettings) -> None:
         self.grey = to_grey(image)
         self.valid = valid_mask(self.grey)
         step = max(1, min(self.grey.shape) // 200)  # a subsample is enough for percentiles
         self.stats: GreyStats = grey_stats(self.grey[::step, ::step], self.valid[::step, ::step])
-        self.scale = min(1.0, COARSE_SIDE_PX / min(self.grey.shape))
-        self.compression = compression
+        self.scale = min(1.0, settings.coarse_px / min(self.grey.shape))
+        self.compress = {"compression": settings.compression, "compression_noise": settings.compression_noise}
+        self.final_compress = {"compression": settings.final_compression,
+                               "compression_noise": settings.compression_noise}
 
     @functools.cached_property
     def coarse(self) -> Prepared:
         if self.scale == 1.0:
-            return prepare(self.grey, compression=self.compression, stats=self.stats, valid=self.valid)
+            return prepare(self.grey, stats=self.stats, valid=self.valid, **self.compress)
         h, w = self.grey.shape
         size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
         small = cv2.resize(self.grey, size, interpolation=cv2.INTER_AREA)
         valid = cv2.resize(self.valid.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
-        return prepare(small, compression=self.compression, stats=self.stats, valid=valid)
+        return prepare(small, stats=self.stats, valid=valid, **self.compress)
 
     def window(self, e: Ellipse) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1): the full-resolution window around ``e`` (clipped to the image)."""
@@ -91,8 +98,8 @@ class EyeImage:
 
     def prepared_window(self, box: tuple[int, int, int, int], pupil_scale: float) -> Prepared:
         x0, y0, x1, y1 = box
-        return prepare(self.grey[y0:y1, x0:x1], pupil_scale=pupil_scale, compression=self.compression,
-                       stats=self.stats, valid=self.valid[y0:y1, x0:x1], origin=(x0, y0))
+        return prepare(self.grey[y0:y1, x0:x1], pupil_scale=pupil_scale, stats=self.stats,
+                       valid=self.valid[y0:y1, x0:x1], origin=(x0, y0), **self.final_compress)
 
 
 def inside_window(e: Ellipse, box: tuple[int, int, int, int], shape: tuple[int, int]) -> bool:
@@ -135,7 +142,7 @@ class TemplateDetector:
         self.prior = prior
 
     def eye_image(self, image: np.ndarray) -> EyeImage:
-        return EyeImage(image, self.settings.compression)
+        return EyeImage(image, self.settings)
 
     def blobs(self, prep: Prepared) -> list[Blob]:
         return find_blobs(prep.clean, prep.valid, self.settings.blobs)

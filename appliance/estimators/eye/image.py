@@ -112,13 +112,15 @@ class Prepared:
     origin: tuple[int, int] = (0, 0)
 
 
-def compress(smooth: np.ndarray, dark: float, median: float, factor: float) -> np.ndarray:
-    """``s tanh((I - dark) / s)`` with ``s = factor (median - dark)``: dark levels (pupil, iris)
-    keep their steps, bright ones (lids, sclera, glints) saturate, so the ring B cannot buy
-    contrast by reaching out to bright skin. ``factor`` 0 turns it off."""
+def compress(smooth: np.ndarray, dark: float, median: float, factor: float, noise: float = 0.0,
+             noise_factor: float = 0.0) -> np.ndarray:
+    """``s tanh((I - dark) / s)`` with ``s = max(factor (median - dark), noise_factor noise)``:
+    the darkest levels (the pupil) keep their steps, brighter ones (iris, lids, sclera, glints)
+    saturate, so the ring B cannot buy contrast by reaching out to the iris or bright skin; the
+    noise floor keeps a noisy pupil from saturating too. ``factor`` 0 turns it off."""
     if factor <= 0:
         return smooth.astype(np.float32)
-    s = max(factor * (median - dark), 2.0)
+    s = max(factor * (median - dark), noise_factor * noise, 2.0)
     return (s * np.tanh((smooth.astype(np.float32) - dark) / s)).astype(np.float32)
 
 
@@ -134,7 +136,7 @@ def noise_sd(clean: np.ndarray, valid: np.ndarray) -> float:
 
 
 def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 1.0,
-            compression: float = 0.5, stats: GreyStats | None = None,
+            compression: float = 0.5, compression_noise: float = 0.0, stats: GreyStats | None = None,
             valid: np.ndarray | None = None, origin: tuple[int, int] = (0, 0)) -> Prepared:
     """Prepare ``image`` (the eye region, or a window of it at ``origin`` with the region's
     ``stats`` and ``valid`` mask); ``pupil_scale`` a rough pupil radius (px) for the glint size."""
@@ -148,6 +150,7 @@ def prepare(image: np.ndarray, pupil_scale: float | None = None, sigma: float = 
         filled[~valid] = int(stats.median)
     clean, glints = remove_glints(filled, scale)
     smooth = cv2.GaussianBlur(clean, (0, 0), sigma) if sigma > 0 else clean
-    noise = noise_sd(clean, valid)
-    return Prepared(grey, valid, glints, clean, smooth, stats.dark, stats.median, max(noise, 0.5),
-                    stats.bright, compress(smooth, stats.dark, stats.median, compression), origin)
+    noise = max(noise_sd(clean, valid), 0.5)
+    fit_image = compress(smooth, stats.dark, stats.median, compression, noise, compression_noise)
+    return Prepared(grey, valid, glints, clean, smooth, stats.dark, stats.median, noise, stats.bright,
+                    fit_image, origin)

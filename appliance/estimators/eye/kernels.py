@@ -193,3 +193,100 @@ def minimise(image: np.ndarray, x0: np.ndarray, inner: np.ndarray, outer: np.nda
         if still >= 2:
             break
     return x, f, it
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+def bilinear(image: np.ndarray, px: float, py: float) -> float:
+    """Bilinear value at (px, py), coordinates clamped to the image (OpenCV/scipy 'nearest')."""
+    h, w = image.shape
+    px = min(max(px, 0.0), w - 1.0)
+    py = min(max(py, 0.0), h - 1.0)
+    ix, iy = min(int(px), w - 2), min(int(py), h - 2)
+    ix, iy = max(ix, 0), max(iy, 0)
+    fx, fy = px - ix, py - iy
+    x1, y1 = min(ix + 1, w - 1), min(iy + 1, h - 1)
+    top = image[iy, ix] * (1.0 - fx) + image[iy, x1] * fx
+    bottom = image[y1, ix] * (1.0 - fx) + image[y1, x1] * fx
+    return top * (1.0 - fy) + bottom * fy
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def line_scores(image: np.ndarray, ellipses: np.ndarray, points: int, samples: int, half: float,
+                scale: float, geo_sd: float, sigmoid_dn: float, score: np.ndarray, dark: np.ndarray,
+                edge: np.ndarray) -> None:
+    """The active contour's measurement lines (paper 05, section 4): for each hypothesis (N, 5)
+    and each of ``points`` lines normal to its contour (``samples`` bilinear samples from
+    ``-half`` to ``+half`` px, inside to outside), the log evidence of an edge marginalised over
+    its offset with a Gaussian deformation prior (sd ``geo_sd`` px; evidence |step| / ``scale``,
+    steps capped at 60 DN), the dark-inside weight of eq. (11) and the posterior edge offset,
+    written to ``score``, ``dark`` and ``edge`` (N, points)."""
+    offsets = np.empty(samples)
+    for k in range(samples):
+        offsets[k] = (-1.0 + 2.0 * k / (samples - 1)) * half
+    mids = np.empty(samples - 1)
+    log_geo = np.empty(samples - 1)
+    total = 0.0
+    for k in range(samples - 1):
+        mids[k] = 0.5 * (offsets[k] + offsets[k + 1])
+        log_geo[k] = -0.5 * (mids[k] / geo_sd) ** 2
+        total += math.exp(log_geo[k])
+    log_total = math.log(total)
+    for k in range(samples - 1):
+        log_geo[k] -= log_total
+    values = np.empty(samples)
+    joint = np.empty(samples - 1)
+    inner_n = samples // 2
+    for i in range(ellipses.shape[0]):
+        cx, cy, a, b, th = ellipses[i, 0], ellipses[i, 1], ellipses[i, 2], ellipses[i, 3], ellipses[i, 4]
+        c, s = math.cos(th), math.sin(th)
+        for j in range(points):
+            t = 2.0 * math.pi * j / points
+            ct, st = math.cos(t), math.sin(t)
+            ex, ey = a * ct, b * st
+            px, py = cx + c * ex - s * ey, cy + s * ex + c * ey
+            nxl, nyl = b * ct, a * st  # outward normal in the ellipse frame
+            nx, ny = c * nxl - s * nyl, s * nxl + c * nyl
+            norm = math.sqrt(nx * nx + ny * ny) + 1e-9
+            nx, ny = nx / norm, ny / norm
+            for k in range(samples):
+                values[k] = bilinear(image, px + nx * offsets[k], py + ny * offsets[k])
+            peak = -1e300
+            for k in range(samples - 1):
+                joint[k] = min(abs(values[k + 1] - values[k]), 60.0) / scale + log_geo[k]
+                peak = max(peak, joint[k])
+            wsum = 0.0
+            esum = 0.0
+            for k in range(samples - 1):
+                weight = math.exp(joint[k] - peak)
+                wsum += weight
+                esum += weight * mids[k]
+            score[i, j] = peak + math.log(wsum)
+            edge[i, j] = esum / wsum
+            inner = 0.0
+            outer = 0.0
+            for k in range(inner_n):
+                inner += values[k]
+            for k in range(inner_n + 1, samples):
+                outer += values[k]
+            z = (inner / inner_n - outer / (samples - inner_n - 1)) / sigmoid_dn
+            dark[i, j] = 1.0 / (1.0 + math.exp(min(max(z, -50.0), 50.0)))
+
+
+@njit(cache=True, fastmath=True, error_model="numpy")
+def robust_log_likelihood(score: np.ndarray, dark: np.ndarray, outlier_mad: float,
+                          temper: float) -> np.ndarray:
+    """Per hypothesis: ``temper`` x the sum over lines of score x dark-inside weight, each score
+    clipped at the hypothesis' median + ``outlier_mad`` MADs (robust rejection of glint edges)."""
+    n, m = score.shape
+    out = np.empty(n)
+    spread = np.empty(m)
+    for i in range(n):
+        median = np.median(score[i])
+        for j in range(m):
+            spread[j] = abs(score[i, j] - median)
+        cap = median + outlier_mad * (np.median(spread) * 1.4826 + 1e-6)
+        total = 0.0
+        for j in range(m):
+            total += min(score[i, j], cap) * dark[i, j]
+        out[i] = temper * total
+    return out

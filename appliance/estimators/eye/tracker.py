@@ -22,11 +22,15 @@ class DTTracker:
     near it), and is one more start of the search otherwise (the blob starts guard against
     saccades)."""
 
+    PATIENCE = 5  # frames in a row brighter than the tracked pupil after which it is forgotten
+
     def __init__(self, prior: ShapePrior | None = None, sequence: bool = False,
                  settings: DTSettings | None = None) -> None:
         self.detector = TemplateDetector(settings or DTSettings(), prior)
         self.sequence = sequence
         self.previous: Detection | None = None
+        self.pupil_grey: tuple[float, float] | None = None  # (mean P, step) of sure fits, smoothed
+        self.bright_fits = 0
 
     def track(self, grey: np.ndarray) -> Detection:
         eye = self.detector.eye_image(grey)
@@ -34,7 +38,26 @@ class DTTracker:
         detection = self._follow(eye, last.ellipse) if last is not None and last.ellipse is not None else None
         if detection is None:
             detection = self.detector.detect_eye(eye, (last.ellipse,) if last and last.ellipse else ())
+        if self.sequence:
+            detection = self._grey_check(detection)
         self.previous = detection
+        return detection
+
+    def _grey_check(self, detection: Detection) -> Detection:
+        """In a sequence the pupil keeps its grey level: a fit whose inside is brighter than the
+        tracked pupil by its step (lashes in a blink, a lid) is reported as not found."""
+        if not detection.found or "mean_p" not in detection.features:
+            return detection
+        mp, step = detection.features["mean_p"], detection.features["step"]
+        if self.pupil_grey is not None and mp > self.pupil_grey[0] + self.pupil_grey[1]:
+            self.bright_fits += 1
+            if self.bright_fits < self.PATIENCE:
+                return replace(detection, found=False)
+            self.pupil_grey = None
+        self.bright_fits = 0
+        if detection.confidence >= self.detector.settings.track_confidence:
+            old = self.pupil_grey or (mp, step)
+            self.pupil_grey = (0.8 * old[0] + 0.2 * mp, 0.8 * old[1] + 0.2 * step)
         return detection
 
     def _follow(self, eye, last: Ellipse) -> Detection | None:
@@ -48,6 +71,8 @@ class DTTracker:
 
     def reset(self) -> None:
         self.previous = None
+        self.pupil_grey = None
+        self.bright_fits = 0
 
 
 def make_tracker(method: str, prior: ShapePrior | None = None, sequence: bool = False,

@@ -41,6 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-scenarios", default="eye,eye-hard", help="comma-separated eye scenarios")
     parser.add_argument("--limit", type=int, default=0, help="use only the first N real crops (0: all)")
     parser.add_argument("--no-peer", action="store_true", help="skip pupil-detectors")
+    parser.add_argument("--cv", action="store_true",
+                        help="also cross-validate the dt settings, leaving one subject out (minutes)")
 
 
 def real_frames(folder: Path, limit: int = 0) -> list[Frame]:
@@ -72,9 +74,9 @@ def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
     """Detection rate over frames with a visible pupil (a miss or a far guess fails), median
     error over found frames, false detections on frames without a pupil, frames per second."""
     errors, hits, visible, false_found, confidences, fits = [], 0, 0, 0, [], []
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     results = [detect(image) for _, image, _ in frames]
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - start_cpu
     for (_, _, truth), d in zip(frames, results, strict=True):
         if truth is None:
             false_found += int(d.found)
@@ -93,7 +95,9 @@ def score(frames: list[Frame], detect: Detect) -> dict[str, Any]:
     blinks = len(frames) - visible
     return {"rate": hits / max(visible, 1), "median_px": float(np.median(errors)) if errors else math.nan,
             "found": len(errors), "visible": visible, "blink_frames": blinks, "false_found": false_found,
-            "fps": len(frames) / elapsed, "reliability": reliability(confidences),
+            "fps": len(frames) / elapsed, "ms": 1e3 * elapsed / len(frames),
+            "cpu_ms": 1e3 * cpu / len(frames),
+            "reliability": reliability(confidences),
             "calibration": calibration(fits, visible)}
 
 
@@ -173,11 +177,44 @@ def peer(half: bool) -> Detect:
     return detect
 
 
+def head_to_head(frames: list[Frame], detectors: dict[str, Detect], passes: int = 3) -> dict[str, Any]:
+    """Per-frame wall and CPU ms of each detector, the detectors taking turns on every frame
+    (so a loaded machine slows them alike), OpenCV on one thread."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    wall = dict.fromkeys(detectors, 0.0)
+    cpu = dict.fromkeys(detectors, 0.0)
+    try:
+        for _ in range(passes):
+            for _, image, _ in frames:
+                for label, detect in detectors.items():
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    detect(image)
+                    wall[label] += time.perf_counter() - t0
+                    cpu[label] += time.process_time() - c0
+    finally:
+        cv2.setNumThreads(threads)
+    count = passes * len(frames)
+    return {label: {"ms": 1e3 * wall[label] / count, "cpu_ms": 1e3 * cpu[label] / count}
+            for label in detectors}
+
+
+def _speed_lines(speed: dict[str, Any]) -> list[str]:
+    lines = ["  speed, taking turns frame by frame (3 passes, one OpenCV thread):"]
+    base = speed.get("pupil-detectors native")
+    for label, s in speed.items():
+        ratio = f"  {s['cpu_ms'] / base['cpu_ms']:.2f}x the peer's CPU" if base and label != \
+            "pupil-detectors native" else ""
+        lines.append(f"    {label:<28} {s['ms']:.2f} ms a frame, {s['cpu_ms']:.2f} ms CPU, "
+                     f"{1e3 / max(s['cpu_ms'], 1e-9):.0f} frames/s of CPU{ratio}")
+    return lines
+
+
 def _line(label: str, s: dict[str, Any]) -> str:
     extra = f", false detections on {s['false_found']}/{s['blink_frames']} blink frames" \
         if s["blink_frames"] else ""
     return (f"  {label:<28} rate@5px {100 * s['rate']:5.1f} %  median {s['median_px']:.2f} px  "
-            f"found {s['found']}/{s['visible']}{extra}  {s['fps']:.1f} frames/s")
+            f"found {s['found']}/{s['visible']}{extra}  {s['ms']:.2f} ms a frame ({s['cpu_ms']:.2f} ms CPU)")
 
 
 def _calibration_lines(method: str, cal: dict[str, Any]) -> list[str]:
@@ -207,7 +244,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if (args.inp / "ground_truth.csv").is_file():
         frames = real_frames(args.inp, args.limit)
         report.append(f"real crops: {args.inp} ({len(frames)} frames, {frames[0][1].shape[1]}x"
-                      f"{frames[0][1].shape[0]}, each frame on its own)")
+                      f"{frames[0][1].shape[0]}, each frame on its own; our settings were chosen on "
+                      f"these crops, so these rates are tuned: --cv gives the held-out ones)")
+        for _, image, _ in frames[:2]:  # compile (numba) and warm caches outside the timing
+            for method in methods:
+                ours(method, False, args.particles)(image)
         for method in methods:
             results[f"real/{method}"] = s = score(frames, ours(method, False, args.particles))
             report.append(_line(method, s))
@@ -217,6 +258,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for label, detect in peers:
             results[f"real/{label}"] = s = score(frames, detect)
             report.append(_line(label, s))
+        contenders = {m: ours(m, False, args.particles) for m in methods}
+        contenders.update({label: detect for label, detect in peers if label.endswith("native")})
+        results["real/speed"] = speed = head_to_head(frames, contenders)
+        report.extend(_speed_lines(speed))
+        if args.cv:
+            from appliance.harness.bench import eye_cv
+
+            results["real/cv"] = cv = eye_cv.cross_validate(frames)
+            report.extend(eye_cv.report(cv))
         report.append("  reliability on the real crops (every fit, found or not): hits per confidence band")
         for method in methods:
             report.extend(_calibration_lines(method, results[f"real/{method}"]["calibration"]))
