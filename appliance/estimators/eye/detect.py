@@ -58,7 +58,7 @@ class DTSettings:
     # the noise floor on the simulated eye-hard scenario (the real crops are at the noise floor)
     compression: float = 0.15
     compression_noise: float = 6.0
-    final_compression: float = 0.5  # the full-resolution fit: milder, strong compression shrinks the fit
+    final_compression: float = 0.3  # the full-resolution fit: milder (strong compression shrinks the fit)
     coarse_px: float = 100.0
     track_confidence: float = 0.8  # a fit from the last ellipse this sure skips the search
     blobs: BlobSettings = field(default_factory=BlobSettings)

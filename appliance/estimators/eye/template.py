@@ -21,7 +21,7 @@ MIN_AXIS_PX = kernels.MIN_AXIS_PX
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=128)
 def disc_samples(n: int, inner: float = 0.0, outer: float = 1.0) -> np.ndarray:
     """``n`` equal-area (Vogel spiral) points of the ring inner <= r <= outer; shape (n, 2)."""
     i = np.arange(n) + 0.5
@@ -89,9 +89,11 @@ class Template:
         self.set_samples(n)
 
     def set_samples(self, n: int) -> None:
-        """Use ``n`` points per region (fixed during one minimisation so the cost stays smooth)."""
-        self.inner = disc_samples(int(n), 0.0, 1.0)
-        self.outer = disc_samples(int(n), 1.0, math.sqrt(2.0))
+        """Use about ``n`` points per region (fixed during one minimisation so the cost stays
+        smooth; rounded to a multiple of 25 so the point sets are reused)."""
+        n = max(25, 25 * round(n / 25))
+        self.inner = disc_samples(n, 0.0, 1.0)
+        self.outer = disc_samples(n, 1.0, math.sqrt(2.0))
 
     def region_mean(self, x: np.ndarray, unit: np.ndarray) -> tuple[float, np.ndarray]:
         """Mean of the interpolated image over the region and its gradient over the 5 parameters."""
@@ -124,7 +126,7 @@ class Fit:
 
 
 def fit_template(template: Template, start: Ellipse, prior: ShapePrior | None = None,
-                 n: int | None = None, max_iter: int = 40, ftol: float = 1e-3) -> Fit:
+                 n: int | None = None, max_iter: int = 40, ftol: float = 3e-3) -> Fit:
     """Deform the template from ``start`` by BFGS (exact gradient, kernels.minimise); it stops
     early when two steps in a row lower the cost by less than ``ftol`` times the start's
     contrast (grey levels)."""
