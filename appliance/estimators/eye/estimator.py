@@ -43,9 +43,10 @@ class EyeParams:
     blink_min_frames: int = bounded(2, low=1, high=100, help="frames without a pupil that make a blink")
     prior_file: str = bounded("", help="shape prior JSON from 'fieldsense eye learn-prior' (optional)")
     gaze_file: str = bounded("", help="gaze calibration JSON from 'fieldsense eye calibrate-gaze'")
-    work_px: int = bounded(160, low=0, high=4096,
-                           help="eye regions wider than this (px) are scaled down to it (INTER_AREA) "
-                                "for the pupil search; results stay in frame pixels (0: never)")
+    work_px: int = bounded(0, low=0, high=4096,
+                           help="0 (default): full resolution (the search runs on a ~100 px copy, the "
+                                "fit at full resolution in a window around the pupil); otherwise eye "
+                                "regions wider than this (px) are first scaled down to it (INTER_AREA)")
 
 
 class EyeEstimator(Estimator):

@@ -77,3 +77,37 @@ def test_calibrate_gaze_from_a_track_and_targets(tmp_path):
     from appliance.estimators.eye.gaze import GazeMap
 
     assert GazeMap.load(out).apply(90, 50) == pytest.approx((1080, 490), abs=1e-6)
+
+
+def test_eye_track_overlay_draws_the_fit_on_every_frame(tmp_path):
+    import cv2
+    import numpy as np
+
+    frames = tmp_path / "frames"
+    write_eye_frames(frames, 3, seed=2)
+    out, overlay = tmp_path / "track.csv", tmp_path / "overlay"
+    assert cli.main(["eye", "track", "--frames", str(frames), "--out", str(out),
+                     "--overlay", str(overlay)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    drawn = sorted(p.name for p in overlay.iterdir())
+    assert drawn == sorted(r["file"].rsplit("/", 1)[-1] for r in rows)
+    for r in rows:
+        picture = cv2.imread(str(overlay / r["file"].rsplit("/", 1)[-1]), cv2.IMREAD_COLOR)
+        b, g, r_ = (picture[..., k].astype(int) for k in range(3))
+        green = (g > b + 60) & (g > r_ + 60)
+        green[:20, :] = False  # the label
+        ys, xs = np.nonzero(green)
+        if r["found"] == "1":  # green pixels lie on the fitted ellipse (and its centre mark)
+            distance = np.hypot(xs - float(r["cx"]), ys - float(r["cy"]))
+            ring = distance[distance > 4]
+            assert ring.size > 20
+            assert float(r["axis2"]) / 2 - 2 < np.median(ring) < float(r["axis1"]) / 2 + 2
+
+
+def test_eye_track_prints_a_timed_summary_and_no_progress_line_off_a_terminal(tmp_path, capsys):
+    frames = tmp_path / "frames"
+    write_eye_frames(frames, 3, seed=2)
+    assert cli.main(["eye", "track", "--frames", str(frames), "--out", str(tmp_path / "t.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err
+    assert "3 frames, pupil found in" in err and "ms a frame" in err and "ms CPU" in err

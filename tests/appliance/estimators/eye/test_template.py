@@ -76,3 +76,22 @@ def test_learned_prior_is_used_at_the_coarse_scale_too():
     assert detection.found
     assert math.hypot(detection.ellipse.cx - 101.2, detection.ellipse.cy - 96.7) < 0.3
     assert detection.ellipse.radius == pytest.approx(math.sqrt(16 * 15), abs=0.5)
+
+
+def test_a_blink_in_a_sequence_is_not_found():
+    """Lashes of a closing lid are dark too: in a sequence, a fit brighter inside than the
+    tracked pupil by its step is reported as not found, and the pupil is found again after."""
+    from appliance.estimators.eye.tracker import DTTracker
+    from simulator.eye import EyeScene
+    from simulator.scenario import load_scenario
+
+    scene = EyeScene(load_scenario("eye"), 0)
+    tracker = DTTracker(sequence=True)
+    seen = []
+    for index in range(40, 70):
+        t = index / scene.fps
+        detection = tracker.track(scene.render(t, index + 1))
+        seen.append((bool(scene.truth(t)["found"]), detection.found))
+    blinks = [found for visible, found in seen if not visible]
+    assert blinks and not any(blinks)
+    assert all(found for visible, found in seen if visible)
