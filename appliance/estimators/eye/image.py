@@ -45,8 +45,8 @@ def glint_mask(grey: np.ndarray, pupil_scale_px: float) -> np.ndarray:
     """Corneal reflections: small spots much brighter than their surround (white top-hat),
     dilated by a pixel or two. ``pupil_scale_px`` is a rough pupil radius setting the spot size."""
     size = int(max(5, round(pupil_scale_px * 0.6)) | 1)
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    tophat = cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, kernel)
+    # a square opening (separable, so its cost does not grow with the size) removes the spots
+    tophat = cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, np.ones((size, size), np.uint8))
     centre = uint8_median(tophat)
     spread = uint8_median(cv2.absdiff(tophat, np.full_like(tophat, round(centre)))) * 1.4826 + 1.0
     mask = (tophat > max(25.0, 8.0 * spread)).astype(np.uint8)
@@ -58,12 +58,26 @@ def glint_mask(grey: np.ndarray, pupil_scale_px: float) -> np.ndarray:
 
 
 def remove_glints(grey: np.ndarray, pupil_scale_px: float) -> tuple[np.ndarray, np.ndarray]:
-    """The image with glints in-painted from their surround (OpenCV Telea), and the glint mask."""
+    """The image with glints filled from their surround, and the glint mask. The fill is a
+    normalised convolution (Gaussian-weighted mean of the unmasked neighbours, sd 0.15 pupil
+    radii): like in-painting, at a cost that does not grow with the glints' area."""
     mask = glint_mask(grey, pupil_scale_px)
     if not mask.any():
         return grey, mask
-    radius = max(2.0, pupil_scale_px * 0.15)
-    return cv2.inpaint(grey, mask.astype(np.uint8), radius, cv2.INPAINT_TELEA), mask
+    sigma = max(2.0, pupil_scale_px * 0.15)
+    x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
+    m = math.ceil(3 * sigma)  # only the glints' box and the reach of the kernel
+    box = (slice(max(0, y - m), y + h + m), slice(max(0, x - m), x + w + m))
+    part, hole = grey[box], mask[box]
+    keep = (~hole).astype(np.float32)
+    total = cv2.GaussianBlur(part.astype(np.float32) * keep, (0, 0), sigma)
+    weight = cv2.GaussianBlur(keep, (0, 0), sigma)[hole]
+    fill = total[hole] / np.maximum(weight, 1e-3)
+    if (weight <= 1e-3).any():  # a hole wider than the kernel: the surround's median
+        fill[weight <= 1e-3] = float(np.median(part[~hole])) if (~hole).any() else float(part.mean())
+    out = grey.copy()
+    out[box][hole] = np.clip(np.round(fill), 0, 255).astype(np.uint8)
+    return out, mask
 
 
 def default_pupil_scale(shape: tuple[int, ...]) -> float:

@@ -35,9 +35,12 @@ class DTTracker:
     def track(self, grey: np.ndarray) -> Detection:
         eye = self.detector.eye_image(grey)
         last = self.previous if self.sequence and self.previous is not None and self.previous.found else None
-        detection = self._follow(eye, last.ellipse) if last is not None and last.ellipse is not None else None
+        followed = self._follow(eye, last.ellipse) if last is not None and last.ellipse is not None else None
+        detection = followed if followed is not None and self._steady(followed, last.ellipse) else None
         if detection is None:
             detection = self.detector.detect_eye(eye, (last.ellipse,) if last and last.ellipse else ())
+            if followed is not None and followed.confidence > detection.confidence:
+                detection = followed
         if self.sequence:
             detection = self._grey_check(detection)
         self.previous = detection
@@ -68,6 +71,15 @@ class DTTracker:
             return None
         near = math.hypot(e.cx - last.cx, e.cy - last.cy) < last.radius
         return detection if near and 0.7 < e.radius / max(last.radius, 1e-6) < 1.4 else None
+
+    @staticmethod
+    def _steady(detection: Detection, last: Ellipse) -> bool:
+        """A followed fit that kept the pupil's size and stayed within half a radius is taken
+        as it is; otherwise (the pupil moved far, the fit may hang between) the search runs too."""
+        e = detection.ellipse
+        assert e is not None
+        moved = math.hypot(e.cx - last.cx, e.cy - last.cy)
+        return moved < 0.5 * last.radius and 0.87 < e.radius / max(last.radius, 1e-6) < 1.15
 
     def reset(self) -> None:
         self.previous = None
