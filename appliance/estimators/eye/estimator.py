@@ -26,7 +26,7 @@ from appliance.estimators.eye.cli import load_prior
 from appliance.estimators.eye.frames import crop
 from appliance.estimators.eye.gaze import GazeMap
 from appliance.estimators.eye.image import to_grey
-from appliance.estimators.eye.tracker import make_tracker
+from appliance.estimators.eye.tracker import make_tracker, warm_up
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
 
@@ -76,6 +76,7 @@ class EyeEstimator(Estimator):
         prior = load_prior(Path(params.prior_file)) if params.prior_file else None
         self.tracker = make_tracker(params.method, prior, sequence=True, particles=params.particles,
                                     found_threshold=params.found_threshold)
+        warm_up(self.tracker)
         self.gaze = GazeMap.load(Path(params.gaze_file)) if params.gaze_file else None
         self.region = None
         if params.camera_type == "face":

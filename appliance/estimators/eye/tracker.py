@@ -102,3 +102,15 @@ def make_tracker(method: str, prior: ShapePrior | None = None, sequence: bool = 
         return ContourTracker(particles=particles, refine=refine, prior=prior, sequence=sequence,
                               seed=seed, settings=settings)
     raise ConfigError(f"unknown eye method {method!r}; known: {', '.join(METHODS)}")
+
+
+def warm_up(tracker) -> None:
+    """Track one small drawn eye and forget it: compiles (or loads from numba's cache) the
+    kernels, so that the first real frame is not seconds late."""
+    import cv2
+
+    image = np.full((60, 80), 160, np.uint8)
+    cv2.circle(image, (40, 30), 14, 90, -1)
+    cv2.circle(image, (40, 30), 6, 30, -1)
+    tracker.track(cv2.GaussianBlur(image, (0, 0), 1.0))
+    tracker.reset()

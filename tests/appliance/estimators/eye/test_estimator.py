@@ -15,15 +15,15 @@ name = "test"
 [loop]
 rate_hz = 10
 [devices.eyecam]
-url = "sim://eye?seed=4&fps=10"
+url = "sim://eye?seed=4&fps=10{size}"
 [estimators.eye]
 camera = "eyecam"
 {extra}
 """
 
 
-def run_eye(extra: str = "", seconds: float = 1.2):
-    config = config_module.loads(CONFIG.format(extra=extra), source="test")
+def run_eye(extra: str = "", seconds: float = 1.2, size: str = ""):
+    config = config_module.loads(CONFIG.format(extra=extra, size=size), source="test")
     seen = []
     with Appliance(config, tick_hooks=[lambda snap: seen.extend(snap.published.values())]) as app:
         app.devices["eyecam"].read(timeout=10.0)
@@ -41,6 +41,17 @@ def test_live_eye_estimator_reports_the_pupil():
     assert 20 < values["pupil_x"] < 140 and 10 < values["pupil_y"] < 110
     assert values["axis_major"] >= values["axis_minor"] > 5
     assert "gaze_x" not in values
+
+
+def test_live_eye_estimator_at_640x480_reports_frame_pixels():
+    """Full resolution (work_px 0): the same simulated eye four times larger gives the pupil in
+    640x480 pixels."""
+    valid = [r for r in run_eye(size="&width=640&height=480") if r.status == Status.VALID]
+    assert valid
+    values = valid[-1].values
+    assert values["found"] == 1 and values["confidence"] >= 0.5
+    assert 80 < values["pupil_x"] < 560 and 40 < values["pupil_y"] < 440
+    assert values["axis_major"] >= values["axis_minor"] > 20
 
 
 def test_live_eye_estimator_maps_gaze_when_calibrated(tmp_path):
