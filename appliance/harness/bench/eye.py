@@ -39,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-frames", type=int, default=150, help="frames per simulated sequence")
     parser.add_argument("--sim-seeds", type=int, default=1, help="simulated sequences per scenario")
     parser.add_argument("--sim-scenarios", default="eye,eye-hard", help="comma-separated eye scenarios")
+    parser.add_argument("--sim-size", default="", metavar="WxH",
+                        help="render the simulated eyes at this size (default: the scenario's own)")
     parser.add_argument("--limit", type=int, default=0, help="use only the first N real crops (0: all)")
     parser.add_argument("--no-peer", action="store_true", help="skip pupil-detectors")
     parser.add_argument("--cv", action="store_true",
@@ -56,11 +58,15 @@ def real_frames(folder: Path, limit: int = 0) -> list[Frame]:
     return frames
 
 
-def sim_frames(count: int, seed: int, scenario: str = "eye") -> list[Frame]:
+def sim_frames(count: int, seed: int, scenario: str = "eye", size: str = "") -> list[Frame]:
     from simulator.eye import EyeScene
     from simulator.scenario import load_scenario
 
-    scene = EyeScene(load_scenario(scenario), seed)
+    overrides = {}
+    if size:
+        width, _, height = size.lower().partition("x")
+        overrides = {"width": int(width), "height": int(height)}
+    scene = EyeScene(load_scenario(scenario), seed, **overrides)
     frames = []
     for index in range(count):
         t = index / scene.fps
@@ -274,7 +280,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         report.append(f"real crops skipped: {args.inp}/ground_truth.csv not found")
     for scenario in [name.strip() for name in args.sim_scenarios.split(",") if name.strip()]:
         for seed in range(args.sim_seeds):
-            frames = sim_frames(args.sim_frames, seed, scenario)
+            frames = sim_frames(args.sim_frames, seed, scenario, args.sim_size)
             key = f"sim:{scenario}:{seed}"
             report.append(f"simulated {scenario} seed {seed}: {len(frames)} frames {frames[0][1].shape[1]}x"
                           f"{frames[0][1].shape[0]} at 30 Hz (tracked as a sequence)")
