@@ -21,7 +21,7 @@ import numpy as np
 
 from appliance.estimators.eye.detect import Detection
 from appliance.estimators.eye.ellipse import Ellipse
-from appliance.estimators.eye.tracker import METHODS, make_tracker
+from appliance.estimators.eye.tracker import METHODS, make_tracker, warm_up
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_INP = REPO.parent / "shared" / "datasets" / "eye-inp"
@@ -247,14 +247,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.no_peer is False and not peers:
         report.append("peer skipped: pupil-detectors is not installed (make bench installs it: "
                       "pip install --no-deps pupil-detectors==2.0.2 cysignals)")
+    for method in methods:  # compile (or load numba's cache) outside the timing
+        warm_up(make_tracker(method, particles=args.particles))
     if (args.inp / "ground_truth.csv").is_file():
         frames = real_frames(args.inp, args.limit)
         report.append(f"real crops: {args.inp} ({len(frames)} frames, {frames[0][1].shape[1]}x"
                       f"{frames[0][1].shape[0]}, each frame on its own; our settings were chosen on "
                       f"these crops, so these rates are tuned: --cv gives the held-out ones)")
-        for _, image, _ in frames[:2]:  # compile (numba) and warm caches outside the timing
-            for method in methods:
-                ours(method, False, args.particles)(image)
         for method in methods:
             results[f"real/{method}"] = s = score(frames, ours(method, False, args.particles))
             report.append(_line(method, s))
