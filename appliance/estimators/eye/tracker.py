@@ -29,7 +29,7 @@ class DTTracker:
         self.detector = TemplateDetector(settings or DTSettings(), prior)
         self.sequence = sequence
         self.previous: Detection | None = None
-        self.pupil_grey: tuple[float, float] | None = None  # (mean P, step) of sure fits, smoothed
+        self.pupil_grey: tuple[float, ...] | None = None  # (mean P, step, radius) of sure fits, smoothed
         self.bright_fits = 0
 
     def track(self, grey: np.ndarray) -> Detection:
@@ -48,19 +48,25 @@ class DTTracker:
 
     def _grey_check(self, detection: Detection) -> Detection:
         """In a sequence the pupil keeps its grey level: a fit whose inside is brighter than the
-        tracked pupil by its step (lashes in a blink, a lid) is reported as not found."""
-        if not detection.found or "mean_p" not in detection.features:
+        tracked pupil by its step, or by half of it while under half its radius (lashes in a
+        blink, a lid), is reported as not found."""
+        e = detection.ellipse
+        if not detection.found or e is None or "mean_p" not in detection.features:
             return detection
         mp, step = detection.features["mean_p"], detection.features["step"]
-        if self.pupil_grey is not None and mp > self.pupil_grey[0] + self.pupil_grey[1]:
-            self.bright_fits += 1
-            if self.bright_fits < self.PATIENCE:
-                return replace(detection, found=False)
-            self.pupil_grey = None
+        if self.pupil_grey is not None:
+            pupil_mp, pupil_step, pupil_r = self.pupil_grey
+            small = e.radius < 0.5 * pupil_r
+            if mp > pupil_mp + (0.5 if small else 1.0) * pupil_step:
+                self.bright_fits += 1
+                if self.bright_fits < self.PATIENCE:
+                    return replace(detection, found=False)
+                self.pupil_grey = None
         self.bright_fits = 0
         if detection.confidence >= self.detector.settings.track_confidence:
-            old = self.pupil_grey or (mp, step)
-            self.pupil_grey = (0.8 * old[0] + 0.2 * mp, 0.8 * old[1] + 0.2 * step)
+            now = (mp, step, e.radius)
+            old = self.pupil_grey or now
+            self.pupil_grey = tuple(0.8 * o + 0.2 * n for o, n in zip(old, now, strict=True))
         return detection
 
     def _follow(self, eye, last: Ellipse) -> Detection | None:
