@@ -127,11 +127,14 @@ class ContourTracker:
         self.particles = None
         self.lost = True
 
-    def _initial(self, prep: Prepared) -> np.ndarray | None:
-        blobs = self.detector.blobs(prep)[: self.settings.candidates]
+    def _initial(self, grey: np.ndarray) -> np.ndarray | None:
+        """Particles around the blob candidates, found and ranked on the search copy of about
+        100 px that the template detector uses (detect.EyeImage)."""
+        eye = self.detector.eye_image(grey)
+        blobs = self.detector.blobs(eye.coarse)[: self.settings.candidates]
         if not blobs:
             return None
-        ranked = _rank_for_pupil([b.ellipse for b in blobs], prep)
+        ranked = [e.scaled(1.0 / eye.scale) for e in _rank_for_pupil([b.ellipse for b in blobs], eye.coarse)]
         starts = np.array([e.vector() for e in ranked])
         # half the particles on the most pupil-like candidate, the rest spread over all
         pick = np.where(self.rng.random(self.n) < 0.5, 0, self.rng.integers(0, len(starts), self.n))
@@ -170,7 +173,7 @@ class ContourTracker:
         model = ContourModel(prep, self.contour)
         fresh = self.particles is None or not self.sequence or self.lost
         if fresh:
-            self.particles = self._initial(prep)
+            self.particles = self._initial(grey)
             if self.particles is None:
                 return NOT_FOUND
         steps = self.contour.single_frame_iterations if fresh else 1
