@@ -3,12 +3,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
 from appliance.errors import ConfigError
-from appliance.estimators.eye.detect import Detection, DTSettings, TemplateDetector, prepare
+from appliance.estimators.eye.detect import Detection, DTSettings, TemplateDetector
+from appliance.estimators.eye.ellipse import Ellipse
 from appliance.estimators.eye.template import ShapePrior
 
 METHODS = ("dt", "ac", "ac-em", "ac-dt")
@@ -16,25 +18,79 @@ METHODS = ("dt", "ac", "ac-em", "ac-dt")
 
 class DTTracker:
     """Each frame from its own double-threshold start; with ``sequence`` the previous fit is
-    one more start (the blob start still guards against fast saccades)."""
+    tried first at full resolution (accepted when at least ``track_confidence`` sure and still
+    near it), and is one more start of the search otherwise (the blob starts guard against
+    saccades)."""
+
+    PATIENCE = 5  # frames in a row brighter than the tracked pupil after which it is forgotten
 
     def __init__(self, prior: ShapePrior | None = None, sequence: bool = False,
                  settings: DTSettings | None = None) -> None:
         self.detector = TemplateDetector(settings or DTSettings(), prior)
         self.sequence = sequence
         self.previous: Detection | None = None
+        self.pupil_grey: tuple[float, ...] | None = None  # (mean P, step, radius) of sure fits, smoothed
+        self.bright_fits = 0
 
     def track(self, grey: np.ndarray) -> Detection:
-        prep = prepare(grey, compression=self.detector.settings.compression)
-        extra = ()
-        if self.sequence and self.previous is not None and self.previous.found:
-            extra = (self.previous.ellipse,)
-        detection = self.detector.detect_prepared(prep, extra)
+        eye = self.detector.eye_image(grey)
+        last = self.previous if self.sequence and self.previous is not None and self.previous.found else None
+        followed = self._follow(eye, last.ellipse) if last is not None and last.ellipse is not None else None
+        detection = followed if followed is not None and self._steady(followed, last.ellipse) else None
+        if detection is None:
+            detection = self.detector.detect_eye(eye, (last.ellipse,) if last and last.ellipse else ())
+            if followed is not None and followed.confidence > detection.confidence:
+                detection = followed
+        if self.sequence:
+            detection = self._grey_check(detection)
         self.previous = detection
         return detection
 
+    def _grey_check(self, detection: Detection) -> Detection:
+        """In a sequence the pupil keeps its grey level: a fit whose inside is brighter than the
+        tracked pupil by its step, or by half of it while under half its radius (lashes in a
+        blink, a lid), is reported as not found."""
+        e = detection.ellipse
+        if not detection.found or e is None or "mean_p" not in detection.features:
+            return detection
+        mp, step = detection.features["mean_p"], detection.features["step"]
+        if self.pupil_grey is not None:
+            pupil_mp, pupil_step, pupil_r = self.pupil_grey
+            small = e.radius < 0.5 * pupil_r
+            if mp > pupil_mp + (0.5 if small else 1.0) * pupil_step:
+                self.bright_fits += 1
+                if self.bright_fits < self.PATIENCE:
+                    return replace(detection, found=False)
+                self.pupil_grey = None
+        self.bright_fits = 0
+        if detection.confidence >= self.detector.settings.track_confidence:
+            now = (mp, step, e.radius)
+            old = self.pupil_grey or now
+            self.pupil_grey = tuple(0.8 * o + 0.2 * n for o, n in zip(old, now, strict=True))
+        return detection
+
+    def _follow(self, eye, last: Ellipse) -> Detection | None:
+        """The fit from the last ellipse, or None when it is unsure or moved off it."""
+        detection = self.detector.final(eye, last)
+        e = detection.ellipse
+        if e is None or detection.confidence < self.detector.settings.track_confidence:
+            return None
+        near = math.hypot(e.cx - last.cx, e.cy - last.cy) < last.radius
+        return detection if near and 0.7 < e.radius / max(last.radius, 1e-6) < 1.4 else None
+
+    @staticmethod
+    def _steady(detection: Detection, last: Ellipse) -> bool:
+        """A followed fit that kept the pupil's size and stayed within half a radius is taken
+        as it is; otherwise (the pupil moved far, the fit may hang between) the search runs too."""
+        e = detection.ellipse
+        assert e is not None
+        moved = math.hypot(e.cx - last.cx, e.cy - last.cy)
+        return moved < 0.5 * last.radius and 0.87 < e.radius / max(last.radius, 1e-6) < 1.15
+
     def reset(self) -> None:
         self.previous = None
+        self.pupil_grey = None
+        self.bright_fits = 0
 
 
 def make_tracker(method: str, prior: ShapePrior | None = None, sequence: bool = False,
@@ -52,3 +108,15 @@ def make_tracker(method: str, prior: ShapePrior | None = None, sequence: bool = 
         return ContourTracker(particles=particles, refine=refine, prior=prior, sequence=sequence,
                               seed=seed, settings=settings)
     raise ConfigError(f"unknown eye method {method!r}; known: {', '.join(METHODS)}")
+
+
+def warm_up(tracker) -> None:
+    """Track one small drawn eye and forget it: compiles (or loads from numba's cache) the
+    kernels, so that the first real frame is not seconds late."""
+    import cv2
+
+    image = np.full((60, 80), 160, np.uint8)
+    cv2.circle(image, (40, 30), 14, 90, -1)
+    cv2.circle(image, (40, 30), 6, 30, -1)
+    tracker.track(cv2.GaussianBlur(image, (0, 0), 1.0))
+    tracker.reset()
