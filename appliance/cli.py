@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "registers": ("appliance.commands.registers", "print the Modbus register map of a config"),
     "sentences": ("appliance.commands.sentences", "print the serial sentence grammar of a config"),
     "status": ("appliance.commands.status", "ask a running daemon how it is, over Modbus TCP"),
+    "fleet": ("appliance.commands.fleet", "every site on an MQTT broker, one line each"),
     "bench": ("appliance.commands.bench", "run a benchmark and print its figures"),
     "simulate": ("appliance.commands.simulate", "write simulated data sets with ground truth"),
     "soak": ("appliance.commands.soak", "soak the appliance on the simulated clock"),

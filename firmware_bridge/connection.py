@@ -30,7 +30,7 @@ from pymodbus.pdu import ExceptionResponse
 from pymodbus.server import ModbusTcpServer
 from pymodbus.server.requesthandler import ServerRequestHandler
 
-from firmware_bridge.bridge import CLIENT_ROLE
+from firmware_bridge.bridge import CLIENT_ROLE, CONNECTION
 from firmware_bridge.gate import FrameCheck, Gate, certificate_role
 from firmware_bridge.requests import (
     ILLEGAL_VALUE,
@@ -157,6 +157,7 @@ class Connection(ServerRequestHandler):
     async def _serve(self) -> None:
         """Answer the queued requests one by one, each client address at its own rate."""
         CLIENT_ROLE.set(self.role)
+        CONNECTION.set(self)  # the key of this connection's frozen view (command.freeze)
         while self.pending and not self._gone:
             transaction, unit, pdu = self.pending.popleft()
             wait = self.gate.delay(self.address, time.monotonic())

@@ -173,3 +173,23 @@ ca = "{tmp_path / 'ca.pem'}"
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 2 and "Traceback" not in run.stderr, run.stderr
     assert "nowhere" in run.stderr and "5802" in run.stderr and "nan" in run.stderr
+
+
+def test_deploy_example_commented_mqtt_and_opcua_sections_are_valid():
+    from pathlib import Path
+
+    example = Path(__file__).parents[2] / "deploy" / "fieldsense.example.toml"
+    text, section = example.read_text(), None
+    kept = []
+    for line in text.splitlines():
+        if line.startswith("# [outputs."):
+            section = line[2:].strip()
+            kept.append(section)
+        elif section and line.startswith("# ") and "=" in line.split("#")[1]:
+            kept.append(line[2:])
+        elif not line.startswith("#"):
+            section = None
+    wanted = "\n".join(kept[kept.index("[outputs.mqtt]"):])
+    config = config_module.loads(wanted)
+    assert config.outputs["mqtt"].url.startswith("mqtts://")
+    assert config.outputs["opcua"].security_policies == ("Basic256Sha256_SignAndEncrypt",)
