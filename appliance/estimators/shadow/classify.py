@@ -18,6 +18,7 @@ from appliance.estimators.shadow.enhance import PostConfig, postprocess, skyligh
 from appliance.estimators.shadow.foreground import Foreground, ForegroundConfig
 from appliance.estimators.shadow.javed import JavedConfig, candidates, region_correlation, segment_regions
 from appliance.estimators.shadow.physics import PhysicsConfig, SimilarityFeature
+from appliance.estimators.shadow.scale import at_width
 
 METHODS = ("javed", "enhanced")
 
@@ -72,23 +73,34 @@ class FrameResult:
 
 
 class ShadowSegmenter:
-    """Feed frames in order; ``segment`` returns the labels of each."""
+    """Feed frames in order; ``segment`` returns the labels of each. ``config`` is written for a
+    frame ``scale.NOMINAL_WIDTH`` px wide; ``sized`` is it scaled to the first frame's width."""
 
     def __init__(self, config: ShadowConfig = ShadowConfig()) -> None:
         self.config = config
-        self.foreground = Foreground(config.foreground)
+        self.sized: ShadowConfig | None = None
+        self.foreground: Foreground | None = None
         self.similarity = SimilarityFeature(config.physics)
+
+    def _size_to(self, width: int) -> ShadowConfig:
+        if self.sized is None:
+            self.sized = at_width(self.config, width)
+            self.similarity.config = self.sized.physics
+        return self.sized
 
     def segment(self, frame: np.ndarray) -> np.ndarray:
         return self.process(frame).labels
 
     def process(self, frame: np.ndarray) -> FrameResult:
+        cfg = self._size_to(frame.shape[1])
+        if self.foreground is None:
+            self.foreground = Foreground(cfg.foreground)
         fg, background = self.foreground.apply(frame)
         return self.classify(frame, fg, background)
 
     def classify(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray) -> FrameResult:
         """Label one frame given its foreground mask and the background image (float BGR)."""
-        cfg = self.config
+        cfg = self._size_to(frame.shape[1])
         cand = candidates(frame, background, fg, cfg.javed)
         regions = segment_regions(frame, cand, cfg.javed, background)
         corr = region_correlation(frame, background, regions, cfg.javed)

@@ -34,7 +34,6 @@ class JavedConfig:
     frame_gradient_min: float = 1.5
     cluster_on: str = "colour"
     interior_only: bool = True
-    reference_width: int = 0  # > 0: gradient thresholds hold at this frame width, scaled by ref / width
     flat_agreement: float = 1.0
 
 
@@ -231,8 +230,7 @@ def region_correlation(frame: np.ndarray, background: np.ndarray, labels: np.nda
     bx, by = gradients(luminance(background[box]))
     fx, fy, bx, by = fx[inside], fy[inside], bx[inside], by[inside]
     mf, mb = np.hypot(fx, fy), np.hypot(bx, by)
-    scale = config.reference_width / labels.shape[1] if config.reference_width > 0 else 1.0
-    g_min, f_min = config.gradient_min * scale, config.frame_gradient_min * scale
+    g_min, f_min = config.gradient_min, config.frame_gradient_min
     strong_b = mb > g_min
     cos = (fx * bx + fy * by) / np.maximum(mf * mb, 1e-6)
     agree = np.where(strong_b & (mf > f_min), cos, 0.0)

@@ -17,9 +17,7 @@ PRESETS: dict[str, dict[str, object]] = {
     # (not sky-lit) rejected; 5x5 label smoothing, holes in objects filled, specks < 30 px dropped
     "best": {"method": "enhanced", "foreground.subtractor": "knn", "foreground.history": 1000,
              "foreground.median": 5, "post.skylight_test": True, "post.smooth": 5,
-             "post.fill_holes": True, "post.speckle_min": 30,
-             # gradients per pixel fall as the same view is sampled finer: thresholds hold at 360 px
-             "javed.reference_width": 360},
+             "post.fill_holes": True, "post.speckle_min": 30},
 }
 
 

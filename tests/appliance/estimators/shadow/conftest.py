@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 
-def textured_background(h: int = 96, w: int = 128, seed: int = 0, cell: int = 4) -> np.ndarray:
+def textured_background(h: int = 192, w: int = 320, seed: int = 0, cell: int = 4) -> np.ndarray:
     rng = np.random.default_rng(seed)
     coarse = rng.uniform(0, 1, (h // cell, w // cell, 3)).astype(np.float32)
     texture = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)
@@ -17,13 +17,14 @@ def textured_background(h: int = 96, w: int = 128, seed: int = 0, cell: int = 4)
 
 @pytest.fixture
 def scene() -> dict[str, np.ndarray]:
-    """background (float BGR), frame (uint8), shadow mask, object mask."""
+    """background (float BGR), frame (uint8), shadow mask, object mask; 320 px wide (the
+    nominal width the size-dependent settings are written for)."""
     bg = textured_background()
     h, w = bg.shape[:2]
     shadow = np.zeros((h, w), bool)
-    shadow[20:70, 10:50] = True
+    shadow[40:140, 25:125] = True
     obj = np.zeros((h, w), bool)
-    obj[20:70, 75:115] = True
+    obj[40:140, 190:290] = True
     frame = bg.copy()
     frame[shadow] *= np.array([0.6, 0.5, 0.45], np.float32)  # B, G, R: darker and bluer
     other = textured_background(seed=7, cell=2)
