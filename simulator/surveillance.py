@@ -79,11 +79,14 @@ class SurveillanceScene:
     def _make_ground(self, h: int, w: int) -> np.ndarray:
         rng = self._rng
         albedo = np.zeros((h, w, 3), np.float32)
+        gain = float(self.params.get("texture_gain", 1.0))  # > 1: a strongly textured road
         for size, amp in ((4, 0.10), (16, 0.12), (64, 0.10)):
             coarse = rng.normal(0, 1, (h // size + 2, w // size + 2)).astype(np.float32)
-            albedo += amp * cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)[..., None]
-        albedo += 0.06 * rng.normal(0, 1, (h, w, 1)).astype(np.float32)
-        base = np.array([0.30, 0.32, 0.35], np.float32)  # B, G, R: grey-brown pavement
+            albedo += gain * amp * cv2.resize(coarse, (w, h), interpolation=cv2.INTER_CUBIC)[..., None]
+        albedo += gain * 0.06 * rng.normal(0, 1, (h, w, 1)).astype(np.float32)
+        albedo = np.maximum(albedo, -0.9)
+        # B, G, R: grey-brown pavement (ground_albedo < 1: dark asphalt)
+        base = float(self.params.get("ground_albedo", 1.0)) * np.array([0.30, 0.32, 0.35], np.float32)
         ground = base * (1.0 + albedo)
         ys = np.arange(h)[:, None]
         xs = np.arange(w)[None, :]
@@ -119,7 +122,8 @@ class SurveillanceScene:
         mask = np.zeros((h, w), np.uint8)
         cv2.ellipse(mask, (w // 2, h // 2 + h // 10), (w // 2, int(h * 0.42)), 0, 0, 360, 1, -1)
         cv2.circle(mask, (w // 2, max(2, h // 9)), max(2, w // 3), 1, -1)
-        colour = rng.uniform(0.05, 0.7, 3)
+        low, high = (float(v) for v in self.params.get("object_albedo", (0.05, 0.7)))
+        colour = rng.uniform(low, high, 3)
         y = rng.uniform(height * 0.45, height * 0.95)
         speed = rng.uniform(12, 30) * scale * rng.choice([-1, 1])
         return Mover("person", rng.uniform(0, width), y, speed, w, h,
@@ -131,7 +135,8 @@ class SurveillanceScene:
         mask = np.zeros((h, w), np.uint8)
         cv2.rectangle(mask, (0, h // 3), (w - 1, h - 1), 1, -1)
         cv2.rectangle(mask, (w // 5, 0), (4 * w // 5, h // 3), 1, -1)
-        sprite = self._texture(h, w, rng.uniform(0.1, 0.8, 3))
+        low, high = (float(v) for v in self.params.get("object_albedo", (0.1, 0.8)))
+        sprite = self._texture(h, w, rng.uniform(low, high, 3))
         sprite[1: h // 3, w // 5 + 2: 4 * w // 5 - 2] = 0.08  # windows
         y = rng.uniform(height * 0.6, height * 0.9)
         speed = rng.uniform(40, 70) * scale * rng.choice([-1, 1])
@@ -162,15 +167,17 @@ class SurveillanceScene:
         albedo = self._ground.copy()
         objects = np.zeros((h, w), bool)
         shadow = np.zeros((h, w), np.uint8)
-        angle = math.radians(float(self.params.get("shadow_direction_deg", 150.0)))
-        length = float(self.params.get("shadow_length", 0.9))
+        direction, length = self.shadow_geometry()
+        angle = math.radians(direction)
         sx, sy = length * math.cos(angle), length * math.sin(angle)
         warm = float(self.params.get("warmup_s", 4.0))
-        for mover in sorted(self._movers, key=lambda m: m.y):
+        stoppers = int(self.params.get("stoppers", 0))  # the first N movers stop for a while
+        for number, mover in sorted(enumerate(self._movers), key=lambda item: item[1].y):
             if t < warm:
                 continue
             span = w + 2 * mover.width + 40
-            xc = (mover.x0 + mover.vx * (t - warm)) % span - mover.width - 20
+            moving = self._moving_time(t - warm) if number < stoppers else t - warm
+            xc = (mover.x0 + mover.vx * moving) % span - mover.width - 20
             x0, yf = round(xc - mover.width / 2), round(mover.y)
             y0 = yf - mover.height
             full = np.zeros((h, w), np.uint8)
@@ -185,6 +192,50 @@ class SurveillanceScene:
             objects |= inside
         return albedo, objects, shadow.astype(bool) & ~objects
 
+    def _moving_time(self, elapsed: float) -> float:
+        """Seconds a stopping mover has moved: it stands still ``stop_for_s`` from ``stop_after_s``."""
+        after, hold = float(self.params.get("stop_after_s", 2.0)), float(self.params.get("stop_for_s", 0.0))
+        return elapsed if elapsed < after else max(after, elapsed - hold)
+
+    def shadow_geometry(self) -> tuple[float, float]:
+        """Image direction (deg, x right, y down) from a foot to its shadow, and the shadow's
+        length per unit object height: from ``sun_azimuth_deg``/``sun_elevation_deg`` seen by a
+        camera looking along ``camera_heading_deg`` when given, else from
+        ``shadow_direction_deg``/``shadow_length``."""
+        p = self.params
+        if "sun_elevation_deg" not in p:
+            return float(p.get("shadow_direction_deg", 150.0)), float(p.get("shadow_length", 0.9))
+        away = math.radians(float(p["sun_azimuth_deg"]) + 180.0 - float(p.get("camera_heading_deg", 0.0)))
+        direction = math.degrees(math.atan2(-math.cos(away), math.sin(away))) % 360.0
+        cot = 1.0 / math.tan(math.radians(float(p["sun_elevation_deg"])))
+        length = min(float(p.get("max_shadow_length", 3.0)), cot)
+        return direction, length
+
+    def sun_angles(self) -> tuple[float, float]:
+        """Sun azimuth and elevation (deg) that cast this scene's shadows for the camera heading
+        ``camera_heading_deg`` (inverting ``shadow_geometry`` when only the image direction is given)."""
+        p = self.params
+        if "sun_elevation_deg" in p:
+            return float(p["sun_azimuth_deg"]), float(p["sun_elevation_deg"])
+        direction, length = self.shadow_geometry()
+        theta = math.radians(direction)
+        away = math.degrees(math.atan2(math.cos(theta), -math.sin(theta)))
+        azimuth = (away - 180.0 + float(p.get("camera_heading_deg", 0.0))) % 360.0
+        return azimuth, math.degrees(math.atan2(1.0, length))
+
+    def light_truth(self, t: float) -> dict[str, float]:
+        """The light as the illumination estimator reports it: direct (per unit albedo, normal
+        to the sun) and ambient R, G, B in linear camera units, and the sun's angles."""
+        sun, sky = self.illuminants(t)
+        azimuth, elevation = self.sun_angles()
+        exposure = float(self.params.get("exposure", 1.6))
+        direct = exposure * sun / math.sin(math.radians(elevation))  # ground gets direct sin(el)
+        values = {"sun_azimuth_deg": azimuth, "sun_elevation_deg": elevation}
+        for index, channel in ((2, "r"), (1, "g"), (0, "b")):
+            values[f"direct_{channel}"] = float(direct[index])
+            values[f"ambient_{channel}"] = float(exposure * sky[index])
+        return values
+
     def labels(self, t: float) -> np.ndarray:
         """CDnet-coded ground truth: 0 background, 50 cast shadow, 255 moving object."""
         _, objects, shadow = self._layout(t)
@@ -196,7 +247,11 @@ class SurveillanceScene:
     def render(self, t: float, index: int) -> np.ndarray:
         albedo, objects, shadow = self._layout(t)
         sun, sky = self.illuminants(t)
-        lit = 1.0 - cv2.GaussianBlur(shadow.astype(np.float32), (3, 3), 0.7)
+        penumbra = float(self.params.get("penumbra_px", 0.0)) * self._ground.shape[0] / 240.0
+        if penumbra > 0:  # a soft shadow edge (extended sun, high objects): sigma in px
+            lit = 1.0 - cv2.GaussianBlur(shadow.astype(np.float32), (0, 0), penumbra)
+        else:
+            lit = 1.0 - cv2.GaussianBlur(shadow.astype(np.float32), (3, 3), 0.7)
         lit[objects] = 0.8  # objects: sun at a slant (self shading)
         radiance = albedo * (sun[None, None, :] * lit[..., None] + sky[None, None, :])
         linear = np.clip(radiance * float(self.params.get("exposure", 1.6)), 0.0, 1.0)
@@ -261,7 +316,26 @@ def write_clip(out: Path, frames: int, seed: int = 0, scenario: str = "surveilla
                 raise SimulatorError(f"cannot write {path}")
     first = min(frames, int(float(scene.params.get("warmup_s", 4.0)) * scene.fps) + 1)
     (out / "temporalROI.txt").write_text(f"{first} {frames}\n")
+    _write_light(out / "light.csv", scene, frames)
     return out
+
+
+# the columns of `fieldsense illumination estimate` (appliance/estimators/illumination/cli.py)
+LIGHT_COLUMNS = ("file", "time", "mode", "sun_azimuth_deg", "sun_elevation_deg", "direct_r", "direct_g",
+                 "direct_b", "ambient_r", "ambient_g", "ambient_b", "rms_residual", "n_lit", "n_shadow",
+                 "status")
+
+
+def _write_light(path: Path, scene: SurveillanceScene, frames: int) -> None:
+    """The true light of every frame, in the illumination estimator's CSV layout."""
+    lines = [",".join(LIGHT_COLUMNS)]
+    for index in range(1, frames + 1):
+        t = (index - 1) / scene.fps
+        row = {"file": f"input/in{index:06d}.png", "time": f"{t:.3f}", "mode": "truth",
+               **{k: f"{v:.6g}" for k, v in scene.light_truth(t).items()},
+               "rms_residual": "0", "n_lit": "0", "n_shadow": "0", "status": "ok"}
+        lines.append(",".join(row[c] for c in LIGHT_COLUMNS))
+    path.write_text("\n".join(lines) + "\n")
 
 
 def simulate_main(args: argparse.Namespace) -> int:

@@ -14,9 +14,17 @@ import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
-from appliance.estimators.shadow.enhance import PostConfig, postprocess, skylight_test, sun_side_test
+from appliance.estimators.shadow.enhance import (
+    LightConfig,
+    PostConfig,
+    postprocess,
+    ratio_distance,
+    skylight_test,
+    sun_side_test,
+)
 from appliance.estimators.shadow.foreground import Foreground, ForegroundConfig
 from appliance.estimators.shadow.javed import JavedConfig, candidates, region_correlation, segment_regions
+from appliance.estimators.shadow.light import Light
 from appliance.estimators.shadow.physics import PhysicsConfig, SimilarityFeature
 from appliance.estimators.shadow.scale import at_width
 
@@ -37,6 +45,7 @@ class ShadowConfig:
     javed: JavedConfig = field(default_factory=JavedConfig)
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     post: PostConfig = field(default_factory=PostConfig)
+    light: LightConfig = field(default_factory=LightConfig)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -88,18 +97,20 @@ class ShadowSegmenter:
             self.similarity.config = self.sized.physics
         return self.sized
 
-    def segment(self, frame: np.ndarray) -> np.ndarray:
-        return self.process(frame).labels
+    def segment(self, frame: np.ndarray, light: Light | None = None) -> np.ndarray:
+        return self.process(frame, light).labels
 
-    def process(self, frame: np.ndarray) -> FrameResult:
+    def process(self, frame: np.ndarray, light: Light | None = None) -> FrameResult:
         cfg = self._size_to(frame.shape[1])
         if self.foreground is None:
             self.foreground = Foreground(cfg.foreground)
         fg, background = self.foreground.apply(frame)
-        return self.classify(frame, fg, background)
+        return self.classify(frame, fg, background, light)
 
-    def classify(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray) -> FrameResult:
-        """Label one frame given its foreground mask and the background image (float BGR)."""
+    def classify(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray,
+                 light: Light | None = None) -> FrameResult:
+        """Label one frame given its foreground mask, the background image (float BGR) and
+        what the light says about shadows in it (see ``light.py``)."""
         cfg = self._size_to(frame.shape[1])
         cand = candidates(frame, background, fg, cfg.javed)
         regions = segment_regions(frame, cand, cfg.javed, background)
@@ -115,13 +126,31 @@ class ShadowSegmenter:
         is_shadow[0] = False
         if cfg.post.skylight_test:
             is_shadow = skylight_test(frame, background, regions, is_shadow, cfg.post.skylight_tolerance)
+        if light is not None and light.ratio is not None:
+            is_shadow = self._ratio_tests(frame, background, regions, corr, is_shadow, light.ratio)
+        direction = cfg.post.shadow_direction_deg
+        if light is not None and light.direction_deg is not None:
+            direction = light.direction_deg
         labels = np.full(fg.shape, BACKGROUND, np.uint8)
         labels[fg] = OBJECT
-        if cfg.post.shadow_direction_deg is not None:
+        if direction is not None:
             labels[is_shadow[regions]] = SHADOW
-            is_shadow = sun_side_test(labels, regions, is_shadow, cfg.post.shadow_direction_deg,
-                                      cfg.post.sun_margin)
+            is_shadow = sun_side_test(labels, regions, is_shadow, direction, cfg.post.sun_margin)
             labels[fg] = OBJECT
         labels[is_shadow[regions]] = SHADOW
         labels = postprocess(labels, cfg.post)
         return FrameResult(labels, regions, corr, cs, background)
+
+    def _ratio_tests(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
+                     corr: np.ndarray, is_shadow: np.ndarray,
+                     expected: tuple[float, float, float]) -> np.ndarray:
+        lc = self.config.light
+        if lc.reject_distance is None and lc.accept_distance is None:
+            return is_shadow
+        distance = ratio_distance(frame, background, regions, expected)
+        if lc.reject_distance is not None:
+            is_shadow = is_shadow & ~(distance > lc.reject_distance)
+        if lc.accept_distance is not None:
+            is_shadow = is_shadow | ((distance < lc.accept_distance) & (corr > lc.accept_corr_min))
+        is_shadow[0] = False
+        return is_shadow

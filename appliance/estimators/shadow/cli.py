@@ -1,6 +1,7 @@
 """Cast shadows vs moving objects offline: segment frames, score labels, calibrate the camera.
 
     fieldsense shadow segment --frames DIR_OR_GLOB [--roi MASK.png] --out DIR [--preset best]
+        [--overlay DIR] [--light CSV | --sun AZ,EL --ratio R,G,B] [--heading DEG]
     fieldsense shadow evaluate --pred DIR --gt DIR [--roi ROI] [--range FIRST LAST]
     fieldsense shadow calibrate --frames DIR_OR_GLOB [--every N] [--method spread|entropy] [--out angle.json]
 
@@ -11,14 +12,24 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
-from appliance.errors import FieldsenseError
+import numpy as np
+
+from appliance.errors import ConfigError, FieldsenseError
+from appliance.estimators.shadow import OBJECT, SHADOW
 from appliance.estimators.shadow.classify import ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts, format_scores
 from appliance.estimators.shadow.invariant import calibrate_angle, calibrate_angle_spread
 from appliance.estimators.shadow.labels import frame_number, read_roi, write_png
+from appliance.estimators.shadow.light import Light, image_direction, parse_numbers, read_light_csv
+from appliance.estimators.shadow.overlay import draw_overlay
 from appliance.estimators.shadow.presets import PRESETS, parse_overrides, preset
+from appliance.progress import Progress
 from drivers.frames import list_images, read_image
 
 
@@ -32,6 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     seg.add_argument("--preset", default="best", choices=list(PRESETS), help="configuration")
     seg.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a setting, e.g. javed.sigma=10 or post.fill_holes=true")
+    seg.add_argument("--overlay", type=Path, metavar="DIR",
+                     help="also write each frame with objects (red) and shadows (blue) tinted, boxes drawn")
+    _light_arguments(seg)
     seg.set_defaults(step=segment_main)
     ev = sub.add_parser("evaluate", help="score predicted labels against CDnet ground truth")
     ev.add_argument("--pred", required=True, type=Path)
@@ -51,6 +65,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cal.set_defaults(step=calibrate_main)
 
 
+def _light_arguments(seg: argparse.ArgumentParser) -> None:
+    seg.add_argument("--light", type=Path, metavar="CSV",
+                     help="the `illumination estimate` CSV of these frames (rows matched by file name)")
+    seg.add_argument("--sun", metavar="AZ,EL", help="sun azimuth and elevation, deg (with --ratio or alone)")
+    seg.add_argument("--ratio", metavar="R,G,B", help="shadow / lit pixel-value ratio per channel")
+    seg.add_argument("--heading", type=float, metavar="DEG",
+                     help="compass heading the camera looks along (gives the shadow's side from the sun)")
+
+
+def light_source(args: argparse.Namespace) -> Callable[[Path], Light | None]:
+    """Frame path -> what the light says about its shadows, from --light or --sun/--ratio."""
+    if args.light is not None:
+        if args.sun or args.ratio:
+            raise ConfigError("--light: give either --light or --sun/--ratio, not both")
+        table = read_light_csv(args.light, args.heading)
+        return lambda path: table.get(path.stem)
+    ratio = direction = None
+    if args.ratio:
+        r, g, b = parse_numbers(args.ratio, 3, "--ratio")
+        ratio = (b, g, r)
+    if args.sun:
+        azimuth, _elevation = parse_numbers(args.sun, 2, "--sun")
+        if args.heading is not None:
+            direction = image_direction(azimuth, args.heading)
+    fixed = Light(ratio, direction) if ratio or direction is not None else None
+    return lambda path: fixed
+
+
 def main(args: argparse.Namespace) -> int:
     return int(args.step(args) or 0)
 
@@ -58,18 +100,52 @@ def main(args: argparse.Namespace) -> int:
 def segment_main(args: argparse.Namespace) -> int:
     files = list_images(args.frames, "--frames")
     segmenter = ShadowSegmenter(preset(args.preset, parse_overrides(args.set)))
+    light_of = light_source(args)
     args.out.mkdir(parents=True, exist_ok=True)
-    roi = None
-    for path in files:
+    if args.overlay is not None:
+        args.overlay.mkdir(parents=True, exist_ok=True)
+    roi, summary = None, SegmentSummary()
+    progress = Progress(len(files), "shadow segment")
+    for done, path in enumerate(files, start=1):
         frame = read_image(path)
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
-        labels = segmenter.segment(frame)
+        start = time.process_time()
+        labels = segmenter.segment(frame, light_of(path))
+        summary.cpu_s += time.process_time() - start
         if roi is not None:
             labels[~roi] = 0
         write_png(args.out / f"{path.stem}.png", labels)
-    print(f"wrote {len(files)} label images to {args.out}")
+        if args.overlay is not None:
+            write_png(args.overlay / f"{path.stem}.png", draw_overlay(frame, labels))
+        summary.add(labels)
+        progress.update(done, path.name)
+    progress.close()
+    print(summary.text(args.out), file=sys.stderr)
     return 0
+
+
+@dataclass(slots=True)
+class SegmentSummary:
+    """What ``segment`` tells at the end: frames, label shares, CPU time per frame."""
+
+    frames: int = 0
+    object_px: int = 0
+    shadow_px: int = 0
+    total_px: int = 0
+    cpu_s: float = 0.0
+
+    def add(self, labels: np.ndarray) -> None:
+        self.frames += 1
+        self.object_px += int(np.count_nonzero(labels == OBJECT))
+        self.shadow_px += int(np.count_nonzero(labels == SHADOW))
+        self.total_px += labels.size
+
+    def text(self, out: Path) -> str:
+        total = max(self.total_px, 1)
+        return (f"wrote {self.frames} label images to {out}: object {100.0 * self.object_px / total:.2f} %, "
+                f"shadow {100.0 * self.shadow_px / total:.2f} % of pixels; "
+                f"{1000.0 * self.cpu_s / max(self.frames, 1):.1f} ms CPU per frame")
 
 
 def evaluate_main(args: argparse.Namespace) -> int:

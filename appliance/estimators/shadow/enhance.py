@@ -115,3 +115,33 @@ def skylight_test(frame: np.ndarray, background: np.ndarray, regions: np.ndarray
     n = np.maximum(np.bincount(lab, minlength=count), 1)
     blue_minus_red = np.bincount(lab, ratio[:, 0] - ratio[:, 2], count) / n
     return is_shadow & ~(blue_minus_red < -tolerance)
+
+
+@dataclass(frozen=True, slots=True)
+class LightConfig:
+    """Use of the expected shadow / lit ratio (``light.Light``), when one is known.
+    ``gamma`` turns the illumination's linear ratio into a pixel-value ratio; the distance of a
+    region is the RMS over B, G, R of ln(mean frame / background ratio) - ln(expected);
+    ``reject_distance``: a shadow region farther than this becomes object; ``accept_distance``:
+    an object candidate region nearer than this whose correlation exceeds ``accept_corr_min``
+    becomes shadow (None = off)."""
+
+    gamma: float = 2.2
+    reject_distance: float | None = None
+    accept_distance: float | None = None
+    accept_corr_min: float = 0.0
+
+
+def ratio_distance(frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
+                   expected_bgr: tuple[float, float, float]) -> np.ndarray:
+    """Per region (index = label), RMS over channels of ln(mean ratio) - ln(expected)."""
+    count = int(regions.max()) + 1
+    ys, xs = np.nonzero(regions)
+    if len(ys) == 0:
+        return np.full(count, np.inf)
+    lab = regions[ys, xs]
+    ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
+    n = np.maximum(np.bincount(lab, minlength=count), 1)
+    means = np.stack([np.bincount(lab, ratio[:, c], count) / n for c in range(3)], axis=1)
+    diff = np.log(np.maximum(means, 1e-3)) - np.log(np.asarray(expected_bgr))[None, :]
+    return np.sqrt((diff * diff).mean(axis=1))
