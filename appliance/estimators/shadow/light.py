@@ -45,7 +45,8 @@ def shadow_ratio(direct_rgb: RGB, ambient_rgb: RGB, elevation_deg: float, gamma:
 def image_direction(sun_azimuth_deg: float, heading_deg: float) -> float:
     """Image direction (deg, x right, y down) from an object to its shadow on the ground."""
     away = math.radians(sun_azimuth_deg + 180.0 - heading_deg)
-    return math.degrees(math.atan2(-math.cos(away), math.sin(away))) % 360.0
+    degrees = math.degrees(math.atan2(-math.cos(away), math.sin(away))) % 360.0
+    return 0.0 if degrees > 360.0 - 1e-9 else degrees
 
 
 def light_from_values(values: Mapping[str, float], heading_deg: float | None,
@@ -74,17 +75,17 @@ def read_light_csv(path: Path, heading_deg: float | None, gamma: float = 2.2) ->
         with path.open(newline="", encoding="utf-8") as stream:
             rows = list(csv.DictReader(stream))
     except OSError as exc:
-        raise FieldsenseError(f"--light {path}: {exc.strerror}") from exc
+        raise ConfigError(f"--light {path}: {exc.strerror}") from exc
     needed = {"file", "sun_azimuth_deg", "sun_elevation_deg", "direct_r", "ambient_r", "status"}
     if not rows or not needed <= set(rows[0]):
-        raise FieldsenseError(f"--light {path}: expected the `illumination estimate` columns "
+        raise ConfigError(f"--light {path}: expected the `illumination estimate` columns "
                               f"({', '.join(sorted(needed))}, ...)")
     out: dict[str, Light] = {}
     for number, row in enumerate(rows, start=2):
         try:
             light = light_from_values(row, heading_deg, gamma) if row["status"] == "ok" else Light()
         except FieldsenseError as exc:
-            raise FieldsenseError(f"--light {path} line {number}: {exc}") from None
+            raise ConfigError(f"--light {path} line {number}: {exc}") from None
         out[Path(row["file"]).stem] = light
     return out
 

@@ -41,3 +41,36 @@ def test_calibrate_writes_an_angle(tmp_path: Path, capsys):
     assert main(["shadow", "calibrate", "--frames", str(clip / "input"),
                  "--out", str(tmp_path / "angle.json")]) == 0
     assert "angle_deg" in (tmp_path / "angle.json").read_text()
+
+
+def test_segment_writes_overlays_and_a_summary_on_stderr(tmp_path: Path, capsys):
+    clip = write_clip(tmp_path / "clip", frames=50, seed=3, width=160, height=120, fps=10.0)
+    out, overlay = tmp_path / "labels", tmp_path / "overlay"
+    assert main(["shadow", "segment", "--frames", str(clip / "input"), "--out", str(out),
+                 "--overlay", str(overlay), "--light", str(clip / "light.csv")]) == 0
+    captured = capsys.readouterr()
+    assert "wrote 50 label images" in captured.err and "ms CPU per frame" in captured.err
+    assert captured.out == ""
+    names = sorted(p.name for p in overlay.iterdir())
+    assert names == sorted(p.name for p in out.iterdir())
+    frame = cv2.imread(str(clip / "input" / names[-1]))
+    labels = cv2.imread(str(out / names[-1]), cv2.IMREAD_UNCHANGED)
+    picture = cv2.imread(str(overlay / names[-1]))
+    assert picture.shape == frame.shape
+    obj = labels == 255
+    assert obj.any()
+    # object pixels tinted red: red up, blue down against the frame
+    assert picture[obj][:, 2].mean() > frame[obj][:, 2].mean()
+    assert picture[labels == 0][:, 1].mean() >= frame[labels == 0][:, 1].mean() - 1  # boxes only
+
+
+def test_segment_rejects_a_bad_ratio_and_light_with_ratio(tmp_path: Path, capsys):
+    clip = write_clip(tmp_path / "clip", frames=2, seed=3, width=96, height=64)
+    args = ["shadow", "segment", "--frames", str(clip / "input"), "--out", str(tmp_path / "o")]
+    assert main([*args, "--ratio", "0.5,0.6"]) == 2
+    assert "--ratio" in capsys.readouterr().err
+    assert main([*args, "--light", str(clip / "light.csv"), "--ratio", "0.5,0.6,0.7"]) == 2
+    assert "--light" in capsys.readouterr().err
+    (tmp_path / "bad.csv").write_text("file,time\nx.png,0\n")
+    assert main([*args, "--light", str(tmp_path / "bad.csv")]) == 2
+    assert "illumination estimate" in capsys.readouterr().err
