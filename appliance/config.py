@@ -101,6 +101,7 @@ class EstimatorConfig:
     devices: Mapping[str, str]
     params: Any
     worker: str = "inline"
+    results: Mapping[str, str] = field(default_factory=dict)  # role -> estimator instance read
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,11 +214,50 @@ def _estimators(
                                 f"{type_name} needs a {kind}")
             else:
                 wiring[role] = device
+        results = {role: table.pop(role) for role in cls.result_inputs if role in table}
+        for role, other in list(results.items()):
+            if not isinstance(other, str):
+                problems.append(f"{path}.{role}: {other!r} is not the name of an estimator")
+                del results[role]
         params = build(cls.Params, table, path, problems)
         if params is not None and isinstance(enabled, bool) and divisor:
             result[name] = EstimatorConfig(name, type_name, enabled, rate, divisor, wiring, params,
-                                           worker)
-    return result
+                                           worker, results)
+    return _in_result_order(result, problems)
+
+
+def _in_result_order(estimators: dict[str, EstimatorConfig],
+                     problems: list[str]) -> dict[str, EstimatorConfig]:
+    """Check each result input names an estimator of the declared type, and order the estimators
+    so that every one comes after those whose results it reads (else: file order)."""
+    for est in estimators.values():
+        wanted = estimator_class(est.type).result_inputs
+        for role, other in est.results.items():
+            path = f"estimators.{est.name}.{role}"
+            if other not in estimators:
+                known = ", ".join(sorted(estimators)) or "none"
+                problems.append(f"{path}: no estimator {other!r}; estimators: {known}")
+            elif estimators[other].type != wanted[role]:
+                problems.append(f"{path}: estimator {other!r} is a {estimators[other].type}, "
+                                f"{est.type} reads a {wanted[role]}")
+    ordered: dict[str, EstimatorConfig] = {}
+    visiting: set[str] = set()
+
+    def place(name: str) -> None:
+        if name in ordered or name not in estimators:
+            return
+        if name in visiting:
+            problems.append(f"estimators.{name}: its result inputs form a cycle")
+            return
+        visiting.add(name)
+        for other in estimators[name].results.values():
+            place(other)
+        visiting.discard(name)
+        ordered.setdefault(name, estimators[name])
+
+    for name in estimators:
+        place(name)
+    return ordered
 
 
 def _rate(value: Any, loop_rate: float, path: str, problems: list[str]) -> tuple[float, int]:
@@ -269,6 +309,7 @@ def describe_config(config: Config) -> str:
                   f"rate_hz = {est.rate_hz!r}  # every {est.divisor} loop tick(s)",
                   f"worker = {est.worker!r}"]
         lines += [f"{role} = {dev!r}" for role, dev in est.devices.items()]
+        lines += [f"{role} = {other!r}  # reads its results" for role, other in est.results.items()]
         lines += [f"{k} = {v!r}" for k, v in _fields(est.params).items()]
     for name, spec in config.outputs.items():
         lines += ["", f"[outputs.{name}]"] + [f"{k} = {v!r}" for k, v in _fields(spec).items()]

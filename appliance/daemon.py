@@ -83,7 +83,8 @@ class Appliance:
                 context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
                 estimator: Estimator = cls(spec.params, context)
                 runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
-                                         enabled=spec.enabled, worker_kind=spec.worker)
+                                         enabled=spec.enabled, worker_kind=spec.worker,
+                                         results=spec.results)
                 runners.append(runner)
                 runner.worker.start()
         except BaseException:  # a later estimator failed: stop the ones built (worker processes)

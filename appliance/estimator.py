@@ -1,6 +1,8 @@
 """The estimator interface every estimator implements, and the registry of estimator types.
 
-An estimator declares its inputs (role -> device kind), its outputs (name, unit, type, valid
+An estimator declares its inputs (role -> device kind), the results of other estimators it reads
+(role -> estimator type; the config names the instance, the loop runs that one first and passes
+its latest Result, or None before it has one), its outputs (name, unit, type, valid
 range: the Modbus register map is built from these) and parameters (a frozen dataclass). The
 public ``step`` lives here; an estimator fills in ``_estimate``. Estimators start no threads of
 their own: the loop's worker (``appliance/workers.py``) decides where steps run, and never runs a
@@ -116,6 +118,7 @@ class Estimator(ABC):
 
     type_name: ClassVar[str]
     inputs: ClassVar[Mapping[str, DeviceKind]] = {}
+    result_inputs: ClassVar[Mapping[str, str]] = {}  # role -> estimator type; optional inputs
     outputs: ClassVar[tuple[OutputSpec, ...]] = ()
     commands: ClassVar[tuple[CommandSpec, ...]] = ()
     Params: ClassVar[type] = NoParams
@@ -130,10 +133,11 @@ class Estimator(ABC):
         self._last_result: Result | None = None
         self._last_fresh: float | None = None
 
-    def step(self, inputs: Mapping[str, Sample | None], now: float,
-             estimate: Callable[[Mapping[str, Sample | None], float], Result] | None = None,
+    def step(self, inputs: Mapping[str, Sample | Result | None], now: float,
+             estimate: Callable[[Mapping[str, Any], float], Result] | None = None,
              ) -> Result | None:
-        """Run once on the latest ``inputs`` (role -> sample) at loop time ``now`` (s).
+        """Run once on the latest ``inputs`` (role -> sample; result-input role -> the other
+        estimator's latest Result or None) at loop time ``now`` (s).
         ``estimate`` stands in for ``_estimate`` (a process worker's, which runs it in a child)."""
         missing = [role for role in self.inputs if inputs.get(role) is None]
         if missing:

@@ -48,6 +48,7 @@ class EstimatorRunner:
     wiring: Mapping[str, str]
     enabled: bool = True
     worker_kind: str = "inline"
+    results: Mapping[str, str] = field(default_factory=dict)  # role -> runner whose Result it reads
     runs: int = 0
     errors: int = 0
     last_error: str = ""
@@ -219,8 +220,9 @@ class Loop:
         if self.slot < runner.next_slot or not runner.enabled:
             return result
         runner.next_slot = (self.slot // runner.divisor + 1) * runner.divisor
-        inputs = {role: self.devices[dev].sample_for(runner.name)
-                  for role, dev in runner.wiring.items()}
+        inputs: dict[str, Sample | Result | None] = {
+            role: self.devices[dev].sample_for(runner.name) for role, dev in runner.wiring.items()}
+        inputs.update({role: self._latest.get(other) for role, other in runner.results.items()})
         if runner.worker.kind == "inline":
             return self._execute(runner, inputs, self.clock.now())
         if runner.pending is None:
@@ -229,7 +231,7 @@ class Loop:
             runner.busy_skips += 1
         return result
 
-    def _execute(self, runner: EstimatorRunner, inputs: Mapping[str, Sample | None],
+    def _execute(self, runner: EstimatorRunner, inputs: Mapping[str, Sample | Result | None],
                  t0: float) -> Result | None:
         """One step with its error handling and latency figures (inline or in the worker)."""
         try:

@@ -118,7 +118,7 @@ class Worker:
         if self._process is not None:
             self._process.start()
 
-    def step(self, inputs: Mapping[str, Sample | None], now: float) -> Result | None:
+    def step(self, inputs: Mapping[str, Sample | Result | None], now: float) -> Result | None:
         """One step in the calling thread (the tick's, or this worker's through ``submit``),
         after the commands queued meanwhile."""
         with self._lock:
@@ -213,7 +213,7 @@ class ProcessWorker:
         process = self._process
         return process.pid if process is not None and process.poll() is None else None
 
-    def estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
+    def estimate(self, inputs: Mapping[str, Sample | Result | None], now: float) -> Result:
         result = self._call(("estimate", dict(inputs), now), STEP_TIMEOUT_S)
         if not isinstance(result, Result):
             raise EstimatorError(f"{self.name}: worker process answered {type(result).__name__}")

@@ -5,6 +5,10 @@ largest ``TOP`` objects, the bounding box of the object alone and of the object 
 shadow (pixels; all zero when there is no such object). The latest CDnet label image
 (0 background, 50 shadow, 255 object) is in ``Result.extra["labels"]`` every
 ``label_every``-th step.
+
+With ``light = "<illumination estimator>"`` in its table it reads that estimator's latest valid
+result: the expected shadow / lit colour ratio from its direct and ambient RGB and sun elevation,
+and (given ``camera_heading_deg``) the side shadows fall on from the sun's azimuth (``light.py``).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import numpy as np
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
 from appliance.estimators.shadow import OBJECT
+from appliance.estimators.shadow.light import Light, light_from_values
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
 
@@ -34,6 +39,8 @@ class ShadowParams:
     label_every: int = bounded(10, low=1, high=10_000, help="publish the label image every N steps")
     shadow_direction_deg: float | None = bounded(None, low=-360.0, high=360.0,
                                                  help="image direction object -> shadow, from the sun")
+    camera_heading_deg: float | None = bounded(None, low=-360.0, high=360.0,
+                                               help="compass heading the camera looks along (with light)")
 
 
 def _box_outputs() -> tuple[OutputSpec, ...]:
@@ -49,6 +56,7 @@ def _box_outputs() -> tuple[OutputSpec, ...]:
 class ShadowEstimator(Estimator):
     type_name = "shadow"
     inputs = {"camera": DeviceKind.CAMERA}
+    result_inputs = {"light": "illumination"}
     outputs = (
         OutputSpec("objects", "", "uint16", 0, 65535, "moving objects in view (shadows removed)"),
         OutputSpec("object_fraction", "", "float32", 0.0, 1.0, "share of pixels that are object"),
@@ -79,13 +87,23 @@ class ShadowEstimator(Estimator):
         if image.ndim != 3 or image.shape[2] < 3 or image.dtype != np.uint8:
             raise EstimatorError(f"{self.context.name}: expected 8-bit colour frames, got "
                                  f"{image.dtype} {image.shape}")
-        labels = self._segmenter.segment(np.ascontiguousarray(image[..., :3]))
+        light = self._light(inputs.get("light"))
+        labels = self._segmenter.segment(np.ascontiguousarray(image[..., :3]), light)
         self._frames += 1
         values = summarise(labels, self.params.min_object_px)
         extra = {"labels": labels} if self._frames % self.params.label_every == 0 else {}
         warm = self._frames > self.params.warmup_frames
         return Result(values, Status.VALID if warm else Status.CALIBRATING, 1.0 if warm else 0.0,
                       frame.timestamp, "" if warm else "learning the background", extra)
+
+
+    def _light(self, result: object) -> Light | None:
+        """What the illumination estimator's latest result says, if it is valid."""
+        if not isinstance(result, Result) or result.status != Status.VALID:
+            return None
+        light = light_from_values(result.values, self.params.camera_heading_deg,
+                                  self._segmenter.config.light.gamma)
+        return light if light.ratio is not None else None
 
 
 def summarise(labels: np.ndarray, min_object_px: int) -> dict[str, float | int]:

@@ -4,7 +4,7 @@ import pytest
 from appliance import config as config_module
 from appliance.clock import RealClock
 from appliance.errors import ConfigError
-from appliance.estimator import EstimatorContext, Status, estimator_class
+from appliance.estimator import EstimatorContext, Result, Status, estimator_class
 from appliance.estimators.shadow.estimator import summarise
 from drivers.samples import Frame
 from simulator.scenario import load_scenario, scene_class
@@ -61,3 +61,19 @@ def test_summary_boxes_with_and_without_shadow():
     assert (values["objsh1_x"], values["objsh1_y"], values["objsh1_w"], values["objsh1_h"]) == (10, 5, 30, 25)
     assert values["obj2_w"] == 5 and values["obj3_w"] == 0
     assert values["shadow_fraction"] == pytest.approx(150 / 2400)
+
+
+def test_estimator_reads_the_light_of_a_valid_illumination_result():
+    scenario = load_scenario("surveillance")
+    scene = scene_class(scenario.scene)(scenario, 5, width=160, height=120, fps=10.0)
+    cls = estimator_class("shadow")
+    assert cls.result_inputs == {"light": "illumination"}
+    estimator = cls(cls.Params(camera_heading_deg=0.0), EstimatorContext("shadow", None, RealClock(), 10.0))
+    truth = scene.light_truth(5.0)
+    light = estimator._light(Result(truth))
+    assert light is not None and light.ratio[0] > light.ratio[2]  # bluer in shadow
+    assert light.direction_deg == pytest.approx(float(scene.params["shadow_direction_deg"]))
+    assert estimator._light(Result(truth, Status.NOT_VISIBLE)) is None
+    assert estimator._light(None) is None
+    frame = Frame(scene.render(5.0, 1), 1000.0, 1)
+    assert estimator.step({"camera": frame, "light": Result(truth)}, 0.0).status == Status.CALIBRATING
