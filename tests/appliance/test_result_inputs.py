@@ -39,7 +39,7 @@ def test_config_orders_an_estimator_after_the_one_whose_results_it_reads():
     names = list(config.estimators)
     assert names.index("sun") < names.index("shadow")
     plain = config_module.loads(BASE.format(light=""))
-    assert list(plain.estimators)[0] == "shadow" and plain.estimators["shadow"].results == {}
+    assert next(iter(plain.estimators)) == "shadow" and plain.estimators["shadow"].results == {}
     assert "light = 'sun'  # reads its results" in config_module.describe_config(config)
 
 

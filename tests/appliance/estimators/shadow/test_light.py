@@ -24,8 +24,8 @@ def test_shadow_falls_away_from_the_sun_in_the_image():
 
 
 def test_no_usable_sun_gives_an_unknown_light():
-    values = {"sun_azimuth_deg": 90, "sun_elevation_deg": -5, **{f"{k}_{c}": 1.0 for k in ("direct", "ambient")
-                                                                for c in "rgb"}}
+    light = {f"{k}_{c}": 1.0 for k in ("direct", "ambient") for c in "rgb"}
+    values = {"sun_azimuth_deg": 90, "sun_elevation_deg": -5, **light}
     assert light_from_values(values, 0.0).ratio is None
 
 
