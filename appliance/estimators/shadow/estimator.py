@@ -28,6 +28,7 @@ from drivers.samples import DeviceKind, Frame, Sample
 
 TOP = 3
 BOX_FIELDS = ("x", "y", "w", "h")
+BOX_SUFFIXES = tuple(f"_{name}" for name in BOX_FIELDS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +40,8 @@ class ShadowParams:
     label_every: int = bounded(10, low=1, high=10_000, help="publish the label image every N steps")
     shadow_direction_deg: float | None = bounded(None, low=-360.0, high=360.0,
                                                  help="image direction object -> shadow, from the sun")
+    work_width: int = bounded(320, low=0, high=10_000,
+                              help="px: frames wider than this are segmented at this width (0 = full size)")
     camera_heading_deg: float | None = bounded(None, low=-360.0, high=360.0,
                                                help="compass heading the camera looks along (with light)")
 
@@ -88,14 +91,30 @@ class ShadowEstimator(Estimator):
             raise EstimatorError(f"{self.context.name}: expected 8-bit colour frames, got "
                                  f"{image.dtype} {image.shape}")
         light = self._light(inputs.get("light"))
-        labels = self._segmenter.segment(np.ascontiguousarray(image[..., :3]), light)
+        labels, factor = self._segment(np.ascontiguousarray(image[..., :3]), light)
         self._frames += 1
-        values = summarise(labels, self.params.min_object_px)
-        extra = {"labels": labels} if self._frames % self.params.label_every == 0 else {}
+        values = summarise(labels, max(1, round(self.params.min_object_px / factor ** 2)))
+        if factor != 1.0:  # boxes in the frame's pixels
+            values = {k: (round(v * factor) if k.endswith(BOX_SUFFIXES) else v) for k, v in values.items()}
+        extra = {}
+        if self._frames % self.params.label_every == 0:
+            extra = {"labels": cv2.resize(labels, image.shape[1::-1], interpolation=cv2.INTER_NEAREST)
+                     if factor != 1.0 else labels}
         warm = self._frames > self.params.warmup_frames
         return Result(values, Status.VALID if warm else Status.CALIBRATING, 1.0 if warm else 0.0,
                       frame.timestamp, "" if warm else "learning the background", extra)
 
+
+    def _segment(self, image: np.ndarray, light: Light | None) -> tuple[np.ndarray, float]:
+        """Labels segmented at ``work_width`` when the frame is wider, and frame px per label px."""
+        import cv2
+
+        h, w = image.shape[:2]
+        work = self.params.work_width
+        if work <= 0 or w <= work:
+            return self._segmenter.segment(image, light), 1.0
+        small = cv2.resize(image, (work, max(1, round(h * work / w))), interpolation=cv2.INTER_AREA)
+        return self._segmenter.segment(small, light), w / work
 
     def _light(self, result: object) -> Light | None:
         """What the illumination estimator's latest result says, if it is valid."""

@@ -1,18 +1,22 @@
-"""Shadow figures: CDnet F, precision, recall, Prati's eta and xi, the paper's AC, and ms per
+"""Shadow figures: CDnet F, precision, recall, Prati's eta and xi, the paper's AC, and CPU ms per
 frame for OpenCV's MOG2 shadow detection (the peer), paper-faithful Javed, the enhanced method
-(CS for the reject class) and the best configuration, on a CDnet video at its native size and
-upscaled, and on a simulated clip with ground truth.
+and the `best` configuration, on a CDnet video at 320x240 and 640x480, on one simulated clip per
+way eta and xi are lost (``CASES``: without and with the true light the illumination estimator
+would report), the live estimator at 640x480, and (``--cv``) settings chosen by cross-validation
+across the two sources (``shadow_cv.py``).
 
-    fieldsense bench shadow --cdnet ../shared/datasets/cdnet-busStation [--sizes 360x240,640x480]
+    fieldsense bench shadow --cdnet ../shared/datasets/cdnet-busStation [--sizes 320x240,640x480] [--cv]
 
 CDnet scoring: frames of temporalROI.txt only, pixels inside ROI.bmp, 85/170 skipped. Every
 method sees every frame from the first (background learning) and is timed on all of them.
+ms/frame is the CPU time (user + sys of the process) per frame with one OpenCV thread.
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -24,31 +28,44 @@ import numpy as np
 from appliance.estimators.shadow.classify import ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts
 from appliance.estimators.shadow.foreground import ForegroundConfig, OpenCVShadowPeer
+from appliance.estimators.shadow.light import read_light_csv
 from appliance.estimators.shadow.presets import preset
 from drivers.frames import list_images, read_image
 
 DEFAULT_CDNET = Path(__file__).resolve().parents[3].parent / "shared" / "datasets" / "cdnet-busStation"
 METHODS = ("mog2-peer", "knn-peer", "javed", "enhanced", "best")
+SIM_METHODS = ("mog2-peer", "best", "best+light")
+# simulated case -> what it tests (simulator/scenarios/<case>.toml)
+CASES = {
+    "surveillance": "people and a car on pavement, sun at 48 deg",
+    "surveillance-penumbra": "soft shadow edges",
+    "surveillance-dark": "dark objects on dark ground",
+    "surveillance-road": "cars on strongly textured road",
+    "surveillance-stopping": "people who stop for 5 s",
+    "surveillance-lowsun": "low sun (18 deg): long shadows",
+    "surveillance-overcast": "overcast: faint, soft shadows",
+    "surveillance-walkway": "a walkway: many people",
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cdnet", type=Path, default=DEFAULT_CDNET, help="a CDnet video folder")
-    parser.add_argument("--sizes", default="360x240,640x480", help="frame sizes WxH, comma-separated")
+    parser.add_argument("--sizes", default="320x240,640x480", help="CDnet frame sizes WxH, comma-separated")
     parser.add_argument("--methods", default=",".join(METHODS), help=f"subset of {','.join(METHODS)}")
-    parser.add_argument("--sim-frames", type=int, default=300, help="simulated clip length (0 = skip)")
+    parser.add_argument("--cases", default=",".join(CASES), help="simulated cases (empty = none)")
+    parser.add_argument("--sim-frames", type=int, default=300, help="simulated clip length")
     parser.add_argument("--sim-seed", type=int, default=11)
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (quick runs)")
+    parser.add_argument("--cv", action="store_true", help="cross-validate settings across the sources")
     parser.add_argument("--jobs", type=int, default=2, help="clips run in parallel processes")
 
 
-def make_method(name: str, shadow_direction_deg: float | None = None) -> Any:
+def make_method(name: str, overrides: dict[str, Any] | None = None) -> Any:
     if name == "mog2-peer":
         return OpenCVShadowPeer(ForegroundConfig(subtractor="mog2"))
     if name == "knn-peer":
         return OpenCVShadowPeer(ForegroundConfig(subtractor="knn"))
-    if name == "best+sun":
-        return ShadowSegmenter(preset("best", {"post.shadow_direction_deg": shadow_direction_deg}))
-    return ShadowSegmenter(preset(name))
+    return ShadowSegmenter(preset(name.removesuffix("+light"), overrides))
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -56,90 +73,120 @@ def parse_size(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
-def run_clip(frames: list[Path], truth: dict[int, Path], roi: np.ndarray | None, scored: range,
-             size: tuple[int, int] | None, methods: list[str],
-             shadow_direction_deg: float | None = None) -> dict[str, dict[str, float]]:
-    """Run each method over ``frames`` (1-based numbers), score the numbers in ``scored``.
-    ``best+sun`` (the best configuration told the shadow direction) runs when it is known."""
-    if shadow_direction_deg is not None and "best" in methods:
-        methods = [*methods, "best+sun"]
-    runners = {name: make_method(name, shadow_direction_deg) for name in methods}
+class Clip:
+    """A CDnet-layout folder: frames, ground truth by number, ROI, scored range, and the light
+    of each frame when the folder has a ``light.csv`` (the simulator writes the true one)."""
+
+    def __init__(self, folder: Path, max_frames: int = 0, heading_deg: float | None = None) -> None:
+        self.name = folder.name
+        self.frames = list_images(folder / "input")[: max_frames or None]
+        self.truth = {int(p.stem[2:]): p for p in list_images(folder / "groundtruth")}
+        first, last = (int(v) for v in (folder / "temporalROI.txt").read_text().split()[:2])
+        self.scored = range(first, last + 1)
+        roi_path = folder / "ROI.bmp"
+        self.roi = read_image(roi_path, "grey") > 0 if roi_path.exists() else None
+        light_path = folder / "light.csv"
+        self.lights = read_light_csv(light_path, heading_deg) if light_path.exists() else {}
+
+
+def run_clip(clip: Clip, size: tuple[int, int] | None, methods: list[str],
+             overrides: dict[str, Any] | None = None) -> dict[str, dict[str, float]]:
+    """Run each method over the clip's frames (resized to ``size``), score the scored range.
+    A ``+light`` method is told each frame's light."""
+    runners = {name: make_method(name, overrides) for name in methods}
     counts = {name: Counts() for name in methods}
     seconds = dict.fromkeys(methods, 0.0)
-    roi_sized = roi
-    for number, path in enumerate(frames, start=1):
+    roi = None
+    for number, path in enumerate(clip.frames, start=1):
         frame = read_image(path)
-        native = frame.shape[1::-1]
-        if size is not None and size != native:
+        if size is not None and size != frame.shape[1::-1]:
             frame = cv2.resize(frame, size, interpolation=cv2.INTER_LINEAR)
-        if roi is not None and roi_sized is roi and roi.shape[1::-1] != frame.shape[1::-1]:
-            roi_sized = cv2.resize(roi.astype(np.uint8), frame.shape[1::-1],
-                                   interpolation=cv2.INTER_NEAREST) > 0
+        if roi is None and clip.roi is not None:
+            roi = cv2.resize(clip.roi.astype(np.uint8), frame.shape[1::-1],
+                             interpolation=cv2.INTER_NEAREST) > 0
         gt = None
-        if number in scored and number in truth:
-            gt = read_image(truth[number], "grey")
+        if number in clip.scored and number in clip.truth:
+            gt = read_image(clip.truth[number], "grey")
             if gt.shape != frame.shape[:2]:
                 gt = cv2.resize(gt, frame.shape[1::-1], interpolation=cv2.INTER_NEAREST)
+        light = clip.lights.get(path.stem)
         for name, runner in runners.items():
             start = time.process_time()
-            labels = runner.segment(frame)
+            labels = runner.segment(frame, light) if name.endswith("+light") else runner.segment(frame)
             seconds[name] += time.process_time() - start
             if gt is not None:
-                if roi_sized is not None:
-                    labels = np.where(roi_sized, labels, 0).astype(np.uint8)
-                counts[name].add(labels, gt, roi_sized)
+                if roi is not None:
+                    labels = np.where(roi, labels, 0).astype(np.uint8)
+                counts[name].add(labels, gt, roi)
     out = {}
     for name in methods:
         scores = counts[name].scores()
-        scores["ms_per_frame"] = 1000.0 * seconds[name] / max(1, len(frames))
+        scores["ms_per_frame"] = 1000.0 * seconds[name] / max(1, len(clip.frames))
+        scores["counts"] = counts[name]  # type: ignore[assignment]
         out[name] = scores
     return out
 
 
-def cdnet_clip(folder: Path, max_frames: int) -> tuple[list[Path], dict[int, Path], np.ndarray | None, range]:
-    frames = list_images(folder / "input")
-    if max_frames:
-        frames = frames[:max_frames]
-    truth = {int(p.stem[2:]): p for p in list_images(folder / "groundtruth")}
-    first, last = (int(v) for v in (folder / "temporalROI.txt").read_text().split()[:2])
-    roi_path = folder / "ROI.bmp"
-    roi = read_image(roi_path, "grey") > 0 if roi_path.exists() else None
-    return frames, truth, roi, range(first, last + 1)
-
-
-def _lines(title: str, results: dict[str, dict[str, float]]) -> list[str]:
-    lines = [title, f"  {'method':<10} {'F':>6} {'prec':>6} {'recall':>6} {'eta':>6} {'xi':>6} "
-                    f"{'AC':>6} {'ms/frame':>9}"]
+def lines(title: str, results: dict[str, dict[str, Any]]) -> list[str]:
+    out = [title, f"  {'method':<11} {'F':>6} {'prec':>6} {'recall':>6} {'eta':>6} {'xi':>6} "
+                  f"{'AC':>6} {'ms/frame':>9}"]
     for name, s in results.items():
-        lines.append(f"  {name:<10} {s['F']:6.3f} {s['precision']:6.3f} {s['recall']:6.3f} "
-                     f"{s['eta']:6.3f} {s['xi']:6.3f} {s['AC']:6.3f} {s['ms_per_frame']:9.1f}")
-    return lines
+        out.append(f"  {name:<11} {s['F']:6.3f} {s['precision']:6.3f} {s['recall']:6.3f} "
+                   f"{s['eta']:6.3f} {s['xi']:6.3f} {s['AC']:6.3f} {s['ms_per_frame']:9.1f}")
+    return out
 
 
-def _cdnet_job(folder: Path, size: tuple[int, int], methods: list[str],
-               max_frames: int) -> tuple[str, list[str], Any]:
+def cdnet_job(folder: Path, size: tuple[int, int], methods: list[str], max_frames: int,
+              overrides: dict[str, Any] | None = None) -> tuple[str, list[str], Any]:
     cv2.setNumThreads(1)
-    frames, truth, roi, scored = cdnet_clip(folder, max_frames)
+    clip = Clip(folder, max_frames)
     key = f"cdnet {folder.name} {size[0]}x{size[1]}"
-    results = run_clip(frames, truth, roi, scored, size, methods)
-    title = f"{key}: frames {scored.start}-{scored.stop - 1} in ROI ({len(frames)} processed)"
-    return key, _lines(title, results), results
+    results = run_clip(clip, size, methods, overrides)
+    title = f"{key}: frames {clip.scored.start}-{clip.scored.stop - 1} in ROI ({len(clip.frames)} processed)"
+    return key, lines(title, results), results
 
 
-def _sim_job(frames_count: int, seed: int, size: tuple[int, int],
-             methods: list[str]) -> tuple[str, list[str], Any]:
-    import tempfile
-
+def sim_job(case: str, frames: int, seed: int, size: tuple[int, int], methods: list[str],
+            overrides: dict[str, Any] | None = None) -> tuple[str, list[str], Any]:
     from simulator.surveillance import open_scene, write_clip
 
     cv2.setNumThreads(1)
-    direction = float(open_scene("surveillance", seed).params["shadow_direction_deg"])
+    heading = float(open_scene(case, seed).params.get("camera_heading_deg", 0.0))
     with tempfile.TemporaryDirectory() as tmp:
-        clip = write_clip(Path(tmp), frames_count, seed, width=size[0], height=size[1])
-        frames, truth, roi, scored = cdnet_clip(clip, 0)
-        results = run_clip(frames, truth, roi, scored, None, methods, direction)
-    key = f"sim surveillance seed {seed} {size[0]}x{size[1]}"
-    return key, _lines(f"{key}: frames {scored.start}-{scored.stop - 1}", results), results
+        folder = write_clip(Path(tmp) / case, frames, seed, case, width=size[0], height=size[1])
+        clip = Clip(folder, 0, heading)
+        results = run_clip(clip, None, methods, overrides)
+    key = f"sim {case} seed {seed} {size[0]}x{size[1]}"
+    return key, lines(f"{key} ({CASES.get(case, '')}): frames {clip.scored.start}-{clip.scored.stop - 1}",
+                      results), results
+
+
+def live_job(frames: int = 120) -> tuple[str, list[str], Any]:
+    """CPU ms per step of the live estimator (default parameters) at 640x480 beside MOG2's."""
+    from appliance.clock import RealClock
+    from appliance.estimator import EstimatorContext, estimator_class
+    from drivers.samples import Frame
+    from simulator.surveillance import open_scene
+
+    cv2.setNumThreads(1)
+    scene = open_scene("surveillance", 3, width=640, height=480)
+    cls = estimator_class("shadow")
+    estimator = cls(cls.Params(), EstimatorContext("shadow", None, RealClock(), 15.0))
+    peer = OpenCVShadowPeer(ForegroundConfig(subtractor="mog2"))
+    spent = {"live estimator": 0.0, "mog2-peer": 0.0}
+    for index in range(1, frames + 1):
+        t = 3.0 + index / 15.0
+        frame = Frame(scene.render(t, index), 1000.0 + t, index)
+        start = time.process_time()
+        estimator.step({"camera": frame}, t)
+        spent["live estimator"] += time.process_time() - start
+        start = time.process_time()
+        peer.segment(frame.image)
+        spent["mog2-peer"] += time.process_time() - start
+    ms = {k: 1000.0 * v / frames for k, v in spent.items()}
+    text = [f"live 640x480 (sim surveillance, {frames} frames, default parameters, work_width 320): "
+            + ", ".join(f"{k} {v:.1f} ms CPU/frame" for k, v in ms.items())]
+    return "live 640x480", text, ms
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -147,23 +194,35 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise SystemExit(f"bench shadow: unknown methods {unknown}; known {METHODS}")
+    cases = [c for c in args.cases.split(",") if c]
     sizes = [parse_size(s) for s in args.sizes.split(",") if s]
     figures: dict[str, Any] = {"report": []}
-    jobs: list[tuple[Any, ...]] = []
+    jobs: list[tuple[Any, ...]] = [(live_job,)]
     if (args.cdnet / "input").is_dir():
-        jobs += [(_cdnet_job, args.cdnet, size, methods, args.max_frames) for size in sizes]
+        jobs += [(cdnet_job, args.cdnet, size, methods, args.max_frames) for size in sizes]
     else:
         figures["report"].append(f"cdnet: {args.cdnet} not found, skipped")
-    if args.sim_frames > 0:
-        jobs += [(_sim_job, args.sim_frames, args.sim_seed, size, methods) for size in sizes]
+    jobs += [(sim_job, case, args.sim_frames, args.sim_seed, (320, 240), list(SIM_METHODS)) for case in cases]
     # spawn, not fork: benchmarks run before this one (``bench all``) leave native threads
     # (OpenCV, BLAS, servers) whose locks a forked child would inherit held, and hang
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=spawn) as pool:
         futures = [pool.submit(job[0], *job[1:]) for job in jobs]
         for future in futures:
-            key, lines, results = future.result()
-            figures[key] = results
-            figures["report"] += lines
+            key, text, results = future.result()
+            figures[key] = _plain(results)
+            figures["report"] += text
+        if args.cv:
+            from appliance.harness.bench.shadow_cv import cross_validate
+
+            figures["cv"], text = cross_validate(pool, args, cases)
+            figures["report"] += text
     figures["report"].append("ms/frame: CPU time of the method's process per frame (one OpenCV thread)")
     return figures
+
+
+def _plain(results: Any) -> Any:
+    """Results without the Counts objects (for the JSON figures)."""
+    if isinstance(results, dict):
+        return {k: _plain(v) for k, v in results.items() if k != "counts"}
+    return results

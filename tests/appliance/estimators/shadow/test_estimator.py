@@ -77,3 +77,21 @@ def test_estimator_reads_the_light_of_a_valid_illumination_result():
     assert estimator._light(None) is None
     frame = Frame(scene.render(5.0, 1), 1000.0, 1)
     assert estimator.step({"camera": frame, "light": Result(truth)}, 0.0).status == Status.CALIBRATING
+
+
+def test_a_wide_frame_is_segmented_at_the_work_width_and_reported_in_frame_pixels():
+    scenario = load_scenario("surveillance")
+    scene = scene_class(scenario.scene)(scenario, 5, width=640, height=480, fps=10.0)
+    cls = estimator_class("shadow")
+    estimator = cls(cls.Params(preset="enhanced", warmup_frames=20, label_every=1, work_width=320),
+                    EstimatorContext("shadow", None, RealClock(), 10.0))
+    for index in range(1, 61):
+        t = (index - 1) / scene.fps
+        result = estimator.step({"camera": Frame(scene.render(t, index), 1000.0 + t, index)}, t)
+    assert result.extra["labels"].shape == (480, 640)
+    assert result.values["objects"] >= 1
+    truth = scene.labels(t) == 255
+    x, w = result.values["obj1_x"], result.values["obj1_w"]
+    assert x >= 0 and x + w <= 640 and w > 4
+    # the largest object's box overlaps a true object
+    assert truth[result.values["obj1_y"]:result.values["obj1_y"] + result.values["obj1_h"], x:x + w].any()

@@ -1,0 +1,70 @@
+"""Settings chosen by cross-validation across two sources: the CDnet video and the simulated
+cases (each case told its true light). Each candidate in ``GRID`` (overrides of ``best``) runs on
+both; the candidate with the highest mean of F, eta and xi on one source is reported on the
+other (held out), and the figure on the choosing source is labelled a training figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import Executor
+from typing import Any
+
+from appliance.estimators.shadow.evaluate import Counts
+
+SIZE = (320, 240)
+LIGHT = {"light.reject_distance": 0.3, "light.accept_distance": 0.12}
+# candidate -> overrides of the `best` preset
+GRID: dict[str, dict[str, Any]] = {
+    "h1000": {},
+    "h1000 light": LIGHT,
+    "h3000": {"foreground.history": 3000},
+    "h3000 light": {"foreground.history": 3000, **LIGHT},
+    "h1000 t250": {"foreground.threshold": 250.0},
+    "h1000 t250 light": {"foreground.threshold": 250.0, **LIGHT},
+    "h3000 t250 light": {"foreground.history": 3000, "foreground.threshold": 250.0, **LIGHT},
+    "javed h1000 light": {"method": "javed", **LIGHT},
+}
+
+
+def score(s: dict[str, float]) -> float:
+    return (s["F"] + s["eta"] + s["xi"]) / 3.0
+
+
+def cross_validate(pool: Executor, args: argparse.Namespace,
+                   cases: list[str]) -> tuple[dict[str, Any], list[str]]:
+    from appliance.harness.bench.shadow import cdnet_job, sim_job
+
+    futures: dict[tuple[str, str], list[Any]] = {}
+    for name, overrides in GRID.items():
+        if (args.cdnet / "input").is_dir():
+            futures[(name, "cdnet")] = [pool.submit(cdnet_job, args.cdnet, SIZE, ["best+light"],
+                                                    args.max_frames, overrides)]
+        futures[(name, "sim")] = [pool.submit(sim_job, case, args.sim_frames, args.sim_seed, SIZE,
+                                              ["best+light"], overrides) for case in cases]
+    table: dict[str, dict[str, dict[str, float]]] = {}
+    for (name, source), items in futures.items():
+        total = Counts()
+        for future in items:
+            total.merge(future.result()[2]["best+light"]["counts"])
+        table.setdefault(name, {})[source] = total.scores()
+    text = [f"cross-validation at {SIZE[0]}x{SIZE[1]} (score = mean of F, eta, xi; sim = "
+            f"{len(cases)} cases pooled, told the true light)",
+            f"  {'candidate':<20} {'source':<6} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6}"]
+    for name, sources in table.items():
+        for source, s in sources.items():
+            text.append(f"  {name:<20} {source:<6} {s['F']:6.3f} {s['eta']:6.3f} {s['xi']:6.3f} "
+                        f"{score(s):6.3f}")
+    folds = {}
+    sources = sorted({src for v in table.values() for src in v})
+    for chooser in sources:
+        for held in sources:
+            if held == chooser:
+                continue
+            best = max(table, key=lambda n: score(table[n][chooser]))
+            s, train = table[best][held], table[best][chooser]
+            folds[f"chosen on {chooser}, held-out {held}"] = {"candidate": best, **s}
+            text.append(f"  chosen on {chooser}: {best!r} -> held-out {held} F {s['F']:.3f} eta "
+                        f"{s['eta']:.3f} xi {s['xi']:.3f} (training figure on {chooser}: F "
+                        f"{train['F']:.3f} eta {train['eta']:.3f} xi {train['xi']:.3f})")
+    return {"table": table, "folds": folds}, text
