@@ -34,7 +34,9 @@ from drivers.frames import list_images, read_image
 
 DEFAULT_CDNET = Path(__file__).resolve().parents[3].parent / "shared" / "datasets" / "cdnet-busStation"
 METHODS = ("mog2-peer", "knn-peer", "javed", "enhanced", "best")
+DEFAULT_METHODS = ("mog2-peer", "knn-peer", "javed", "best")
 SIM_METHODS = ("mog2-peer", "best", "best+light")
+SIM_SIZE = (320, 240)
 # simulated case -> what it tests (simulator/scenarios/<case>.toml)
 CASES = {
     "surveillance": "people and a car on pavement, sun at 48 deg",
@@ -50,10 +52,10 @@ CASES = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cdnet", type=Path, default=DEFAULT_CDNET, help="a CDnet video folder")
-    parser.add_argument("--sizes", default="320x240,640x480", help="CDnet frame sizes WxH, comma-separated")
-    parser.add_argument("--methods", default=",".join(METHODS), help=f"subset of {','.join(METHODS)}")
+    parser.add_argument("--sizes", default="320x240", help="CDnet frame sizes WxH, comma-separated")
+    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"subset of {','.join(METHODS)}")
     parser.add_argument("--cases", default=",".join(CASES), help="simulated cases (empty = none)")
-    parser.add_argument("--sim-frames", type=int, default=300, help="simulated clip length")
+    parser.add_argument("--sim-frames", type=int, default=250, help="simulated clip length")
     parser.add_argument("--sim-seed", type=int, default=11)
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (quick runs)")
     parser.add_argument("--cv", action="store_true", help="cross-validate settings across the sources")
@@ -146,17 +148,24 @@ def cdnet_job(folder: Path, size: tuple[int, int], methods: list[str], max_frame
     return key, lines(title, results), results
 
 
-def sim_job(case: str, frames: int, seed: int, size: tuple[int, int], methods: list[str],
-            overrides: dict[str, Any] | None = None) -> tuple[str, list[str], Any]:
+def write_cases(root: Path, cases: list[str], frames: int, seed: int) -> dict[str, tuple[Path, float]]:
+    """Write each simulated case once at ``SIM_SIZE``: case -> (folder, camera heading deg)."""
     from simulator.surveillance import open_scene, write_clip
 
+    out = {}
+    for case in cases:
+        heading = float(open_scene(case, seed).params.get("camera_heading_deg", 0.0))
+        out[case] = (write_clip(root / case, frames, seed, case, width=SIM_SIZE[0], height=SIM_SIZE[1]),
+                     heading)
+    return out
+
+
+def sim_job(case: str, folder: Path, heading: float, methods: list[str],
+            overrides: dict[str, Any] | None = None) -> tuple[str, list[str], Any]:
     cv2.setNumThreads(1)
-    heading = float(open_scene(case, seed).params.get("camera_heading_deg", 0.0))
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = write_clip(Path(tmp) / case, frames, seed, case, width=size[0], height=size[1])
-        clip = Clip(folder, 0, heading)
-        results = run_clip(clip, None, methods, overrides)
-    key = f"sim {case} seed {seed} {size[0]}x{size[1]}"
+    clip = Clip(folder, 0, heading)
+    results = run_clip(clip, None, methods, overrides)
+    key = f"sim {case} {SIM_SIZE[0]}x{SIM_SIZE[1]}"
     return key, lines(f"{key} ({CASES.get(case, '')}): frames {clip.scored.start}-{clip.scored.stop - 1}",
                       results), results
 
@@ -202,20 +211,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         jobs += [(cdnet_job, args.cdnet, size, methods, args.max_frames) for size in sizes]
     else:
         figures["report"].append(f"cdnet: {args.cdnet} not found, skipped")
-    jobs += [(sim_job, case, args.sim_frames, args.sim_seed, (320, 240), list(SIM_METHODS)) for case in cases]
     # spawn, not fork: benchmarks run before this one (``bench all``) leave native threads
     # (OpenCV, BLAS, servers) whose locks a forked child would inherit held, and hang
     spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=spawn) as pool:
-        futures = [pool.submit(job[0], *job[1:]) for job in jobs]
+    with tempfile.TemporaryDirectory() as tmp, \
+            ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=spawn) as pool:
+        futures = [pool.submit(job[0], *job[1:]) for job in jobs]  # run while the clips are written
+        clips = write_cases(Path(tmp), cases, args.sim_frames, args.sim_seed)
+        futures += [pool.submit(sim_job, case, folder, heading, list(SIM_METHODS))
+                    for case, (folder, heading) in clips.items()]
+        if args.cv:
+            from appliance.harness.bench.shadow_cv import collect, submit
+
+            pending = submit(pool, args, clips)
         for future in futures:
             key, text, results = future.result()
             figures[key] = _plain(results)
             figures["report"] += text
         if args.cv:
-            from appliance.harness.bench.shadow_cv import cross_validate
-
-            figures["cv"], text = cross_validate(pool, args, cases)
+            figures["cv"], text = collect(pending)
             figures["report"] += text
     figures["report"].append("ms/frame: CPU time of the method's process per frame (one OpenCV thread)")
     return figures

@@ -7,23 +7,20 @@ other (held out), and the figure on the choosing source is labelled a training f
 from __future__ import annotations
 
 import argparse
-from concurrent.futures import Executor
+from concurrent.futures import Executor, Future
+from pathlib import Path
 from typing import Any
 
 from appliance.estimators.shadow.evaluate import Counts
 
-SIZE = (320, 240)
+SIZE = (320, 240)  # the simulated cases are written at the bench's SIM_SIZE, the same
 LIGHT = {"light.reject_distance": 0.3, "light.accept_distance": 0.12}
 # candidate -> overrides of the `best` preset
 GRID: dict[str, dict[str, Any]] = {
     "h1000": {},
     "h1000 light": LIGHT,
-    "h3000": {"foreground.history": 3000},
     "h3000 light": {"foreground.history": 3000, **LIGHT},
-    "h1000 t250": {"foreground.threshold": 250.0},
     "h1000 t250 light": {"foreground.threshold": 250.0, **LIGHT},
-    "h3000 t250 light": {"foreground.history": 3000, "foreground.threshold": 250.0, **LIGHT},
-    "javed h1000 light": {"method": "javed", **LIGHT},
 }
 
 
@@ -31,8 +28,11 @@ def score(s: dict[str, float]) -> float:
     return (s["F"] + s["eta"] + s["xi"]) / 3.0
 
 
-def cross_validate(pool: Executor, args: argparse.Namespace,
-                   cases: list[str]) -> tuple[dict[str, Any], list[str]]:
+Pending = dict[tuple[str, str], list[Future[Any]]]
+
+
+def submit(pool: Executor, args: argparse.Namespace, clips: dict[str, tuple[Path, float]]) -> Pending:
+    """Start every candidate on the CDnet video and on each simulated case."""
     from appliance.harness.bench.shadow import cdnet_job, sim_job
 
     futures: dict[tuple[str, str], list[Any]] = {}
@@ -40,8 +40,14 @@ def cross_validate(pool: Executor, args: argparse.Namespace,
         if (args.cdnet / "input").is_dir():
             futures[(name, "cdnet")] = [pool.submit(cdnet_job, args.cdnet, SIZE, ["best+light"],
                                                     args.max_frames, overrides)]
-        futures[(name, "sim")] = [pool.submit(sim_job, case, args.sim_frames, args.sim_seed, SIZE,
-                                              ["best+light"], overrides) for case in cases]
+        futures[(name, "sim")] = [pool.submit(sim_job, case, folder, heading, ["best+light"], overrides)
+                                  for case, (folder, heading) in clips.items()]
+    return futures
+
+
+def collect(futures: Pending) -> tuple[dict[str, Any], list[str]]:
+    """Pool each candidate's counts per source, choose on one source, report on the other."""
+    cases = len(next(items for (_, source), items in futures.items() if source == "sim"))
     table: dict[str, dict[str, dict[str, float]]] = {}
     for (name, source), items in futures.items():
         total = Counts()
@@ -49,7 +55,7 @@ def cross_validate(pool: Executor, args: argparse.Namespace,
             total.merge(future.result()[2]["best+light"]["counts"])
         table.setdefault(name, {})[source] = total.scores()
     text = [f"cross-validation at {SIZE[0]}x{SIZE[1]} (score = mean of F, eta, xi; sim = "
-            f"{len(cases)} cases pooled, told the true light)",
+            f"{cases} cases pooled, told the true light)",
             f"  {'candidate':<20} {'source':<6} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6}"]
     for name, sources in table.items():
         for source, s in sources.items():
