@@ -7,6 +7,7 @@ correlation <= k*threshold object, >= threshold shadow, in between CS decides).
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -19,6 +20,7 @@ from appliance.estimators.shadow.enhance import (
     PostConfig,
     postprocess,
     ratio_distance,
+    region_ratios,
     skylight_test,
     sun_side_test,
 )
@@ -90,6 +92,7 @@ class ShadowSegmenter:
         self.sized: ShadowConfig | None = None
         self.foreground: Foreground | None = None
         self.similarity = SimilarityFeature(config.physics)
+        self._ratios: deque[np.ndarray] = deque(maxlen=20 * config.light.learn_regions)
 
     def _size_to(self, width: int) -> ShadowConfig:
         if self.sized is None:
@@ -126,8 +129,11 @@ class ShadowSegmenter:
         is_shadow[0] = False
         if cfg.post.skylight_test:
             is_shadow = skylight_test(frame, background, regions, is_shadow, cfg.post.skylight_tolerance)
-        if light is not None and light.ratio is not None:
-            is_shadow = self._ratio_tests(frame, background, regions, corr, is_shadow, light.ratio)
+        ratio = light.ratio if light is not None else None
+        if ratio is None and cfg.light.learn:
+            ratio = self._learnt_ratio(frame, background, regions, is_shadow)
+        if ratio is not None:
+            is_shadow = self._ratio_tests(frame, background, regions, corr, is_shadow, ratio)
         direction = cfg.post.shadow_direction_deg
         if light is not None and light.direction_deg is not None:
             direction = light.direction_deg
@@ -140,6 +146,19 @@ class ShadowSegmenter:
         labels[is_shadow[regions]] = SHADOW
         labels = postprocess(labels, cfg.post)
         return FrameResult(labels, regions, corr, cs, background)
+
+    def _learnt_ratio(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
+                      is_shadow: np.ndarray) -> tuple[float, float, float] | None:
+        """The median ratio of the regions labelled shadow so far (each at least twice
+        ``min_region`` px), once ``learn_regions`` have been seen; None before."""
+        cfg = self._size_to(frame.shape[1])
+        means, n = region_ratios(frame, background, regions)
+        big = is_shadow & (n >= 2 * cfg.javed.min_region)
+        self._ratios.extend(np.log(np.maximum(means[big], 1e-3)))
+        if len(self._ratios) < cfg.light.learn_regions:
+            return None
+        b, g, r = np.exp(np.median(np.asarray(self._ratios), axis=0))
+        return (float(b), float(g), float(r))
 
     def _ratio_tests(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
                      corr: np.ndarray, is_shadow: np.ndarray,

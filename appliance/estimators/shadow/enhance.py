@@ -130,18 +130,29 @@ class LightConfig:
     reject_distance: float | None = None
     accept_distance: float | None = None
     accept_corr_min: float = 0.0
+    learn: bool = False  # no light given: use the median ratio of the regions labelled shadow so far
+    learn_regions: int = 20  # ... once this many have been seen (the last 20x this many are kept)
+
+
+def region_ratios(frame: np.ndarray, background: np.ndarray,
+                  regions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per region (index = label): mean frame / background ratio (B, G, R) and pixel count."""
+    count = int(regions.max()) + 1
+    ys, xs = np.nonzero(regions)
+    if len(ys) == 0:
+        return np.ones((count, 3)), np.zeros(count, np.int64)
+    lab = regions[ys, xs]
+    ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
+    n = np.bincount(lab, minlength=count)
+    means = np.stack([np.bincount(lab, ratio[:, c], count) for c in range(3)], axis=1)
+    return means / np.maximum(n, 1)[:, None], n
 
 
 def ratio_distance(frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
                    expected_bgr: tuple[float, float, float]) -> np.ndarray:
     """Per region (index = label), RMS over channels of ln(mean ratio) - ln(expected)."""
-    count = int(regions.max()) + 1
-    ys, xs = np.nonzero(regions)
-    if len(ys) == 0:
-        return np.full(count, np.inf)
-    lab = regions[ys, xs]
-    ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
-    n = np.maximum(np.bincount(lab, minlength=count), 1)
-    means = np.stack([np.bincount(lab, ratio[:, c], count) / n for c in range(3)], axis=1)
+    means, n = region_ratios(frame, background, regions)
     diff = np.log(np.maximum(means, 1e-3)) - np.log(np.asarray(expected_bgr))[None, :]
-    return np.sqrt((diff * diff).mean(axis=1))
+    distance = np.sqrt((diff * diff).mean(axis=1))
+    distance[n == 0] = np.inf
+    return distance

@@ -46,3 +46,19 @@ def test_the_simulators_true_light_predicts_its_shadows(tmp_path):
     distance = ratio_distance(frame, empty, regions, light.ratio)
     assert distance[1] < 0.1 < distance[2]
     assert light.direction_deg == pytest.approx(float(scene.params["shadow_direction_deg"]), abs=1e-6)
+
+
+def test_without_a_light_the_ratio_is_learnt_from_regions_labelled_shadow(scene):
+    from appliance.estimators.shadow.classify import ShadowConfig, ShadowSegmenter
+    from appliance.estimators.shadow.enhance import LightConfig
+
+    segmenter = ShadowSegmenter(ShadowConfig(method="javed", light=LightConfig(learn=True, learn_regions=3)))
+    fg = scene["shadow"] | scene["object"]
+    regions = np.zeros(fg.shape, np.int32)
+    regions[scene["shadow"]] = 1
+    regions[scene["object"]] = 2
+    is_shadow = np.array([False, True, False])
+    learnt = [segmenter._learnt_ratio(scene["frame"], scene["background"], regions, is_shadow)
+              for _ in range(3)]
+    assert learnt[0] is None and learnt[1] is None
+    assert learnt[2] == pytest.approx((0.6, 0.5, 0.45), abs=0.02)  # the shadow's B, G, R darkening
