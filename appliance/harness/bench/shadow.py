@@ -30,6 +30,7 @@ from appliance.estimators.shadow.evaluate import Counts
 from appliance.estimators.shadow.foreground import ForegroundConfig, OpenCVShadowPeer
 from appliance.estimators.shadow.light import read_light_csv
 from appliance.estimators.shadow.presets import preset
+from appliance.harness.bench import shadow_cv
 from drivers.frames import list_images, read_image
 
 DEFAULT_CDNET = Path(__file__).resolve().parents[3].parent / "shared" / "datasets" / "cdnet-busStation"
@@ -221,15 +222,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         futures += [pool.submit(sim_job, case, folder, heading, list(SIM_METHODS))
                     for case, (folder, heading) in clips.items()]
         if args.cv:
-            from appliance.harness.bench.shadow_cv import collect, submit
-
-            pending = submit(pool, args, clips)
+            pending = shadow_cv.submit(pool, args, clips, cdnet_job, sim_job)
         for future in futures:
             key, text, results = future.result()
             figures[key] = _plain(results)
             figures["report"] += text
         if args.cv:
-            figures["cv"], text = collect(pending)
+            figures["cv"], text = shadow_cv.collect(pending)
             figures["report"] += text
     figures["report"].append("ms/frame: CPU time of the method's process per frame (one OpenCV thread)")
     return figures

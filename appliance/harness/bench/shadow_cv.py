@@ -7,6 +7,7 @@ other (held out), and the figure on the choosing source is labelled a training f
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from concurrent.futures import Executor, Future
 from pathlib import Path
 from typing import Any
@@ -31,9 +32,9 @@ def score(s: dict[str, float]) -> float:
 Pending = dict[tuple[str, str], list[Future[Any]]]
 
 
-def submit(pool: Executor, args: argparse.Namespace, clips: dict[str, tuple[Path, float]]) -> Pending:
-    """Start every candidate on the CDnet video and on each simulated case."""
-    from appliance.harness.bench.shadow import cdnet_job, sim_job
+def submit(pool: Executor, args: argparse.Namespace, clips: dict[str, tuple[Path, float]],
+           cdnet_job: Callable[..., Any], sim_job: Callable[..., Any]) -> Pending:
+    """Start every candidate on the CDnet video and on each simulated case (the bench's jobs)."""
 
     futures: dict[tuple[str, str], list[Any]] = {}
     for name, overrides in GRID.items():
