@@ -51,17 +51,19 @@ def collect(futures: Pending) -> tuple[dict[str, Any], list[str]]:
     cases = len(next(items for (_, source), items in futures.items() if source == "sim"))
     table: dict[str, dict[str, dict[str, float]]] = {}
     for (name, source), items in futures.items():
-        total = Counts()
+        total, ms = Counts(), []
         for future in items:
-            total.merge(future.result()[2]["best+light"]["counts"])
-        table.setdefault(name, {})[source] = total.scores()
+            result = future.result()[2]["best+light"]
+            total.merge(result["counts"])
+            ms.append(result["ms_per_frame"])
+        table.setdefault(name, {})[source] = {**total.scores(), "ms_per_frame": sum(ms) / len(ms)}
     text = [f"cross-validation at {SIZE[0]}x{SIZE[1]} (score = mean of F, eta, xi; sim = "
             f"{cases} cases pooled, told the true light)",
-            f"  {'candidate':<20} {'source':<6} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6}"]
+            f"  {'candidate':<20} {'source':<6} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6} {'ms/frame':>9}"]
     for name, sources in table.items():
         for source, s in sources.items():
             text.append(f"  {name:<20} {source:<6} {s['F']:6.3f} {s['eta']:6.3f} {s['xi']:6.3f} "
-                        f"{score(s):6.3f}")
+                        f"{score(s):6.3f} {s['ms_per_frame']:9.1f}")
     folds = {}
     sources = sorted({src for v in table.values() for src in v})
     for chooser in sources:
