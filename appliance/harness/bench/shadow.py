@@ -60,6 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sim-seed", type=int, default=11)
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (quick runs)")
     parser.add_argument("--cv", action="store_true", help="cross-validate settings across the sources")
+    parser.add_argument("--cv-candidates", default=",".join(shadow_cv.DEFAULT_CANDIDATES),
+                        help=f"candidates of --cv, from: {', '.join(shadow_cv.GRID)}")
     parser.add_argument("--jobs", type=int, default=2, help="clips run in parallel processes")
 
 

@@ -22,7 +22,9 @@ GRID: dict[str, dict[str, Any]] = {
     "h1000 light": LIGHT,
     "h3000 light": {"foreground.history": 3000, **LIGHT},
     "h1000 t250 light": {"foreground.threshold": 250.0, **LIGHT},
+    "javed h1000": {"method": "javed"},
 }
+DEFAULT_CANDIDATES = ("h1000", "h1000 light", "h3000 light", "h1000 t250 light")
 
 
 def score(s: dict[str, float]) -> float:
@@ -37,18 +39,24 @@ def submit(pool: Executor, args: argparse.Namespace, clips: dict[str, tuple[Path
     """Start every candidate on the CDnet video and on each simulated case (the bench's jobs)."""
 
     futures: dict[tuple[str, str], list[Any]] = {}
-    for name, overrides in GRID.items():
+    names = [n.strip() for n in args.cv_candidates.split(",") if n.strip()]
+    unknown = sorted(set(names) - set(GRID))
+    if unknown:
+        raise SystemExit(f"bench shadow: unknown --cv-candidates {unknown}; known {sorted(GRID)}")
+    for name in names:
+        overrides = GRID[name]
         if (args.cdnet / "input").is_dir():
             futures[(name, "cdnet")] = [pool.submit(cdnet_job, args.cdnet, SIZE, ["best+light"],
                                                     args.max_frames, overrides)]
-        futures[(name, "sim")] = [pool.submit(sim_job, case, folder, heading, ["best+light"], overrides)
-                                  for case, (folder, heading) in clips.items()]
+        if clips:
+            futures[(name, "sim")] = [pool.submit(sim_job, case, folder, heading, ["best+light"], overrides)
+                                      for case, (folder, heading) in clips.items()]
     return futures
 
 
 def collect(futures: Pending) -> tuple[dict[str, Any], list[str]]:
     """Pool each candidate's counts per source, choose on one source, report on the other."""
-    cases = len(next(items for (_, source), items in futures.items() if source == "sim"))
+    cases = max((len(items) for (_, source), items in futures.items() if source == "sim"), default=0)
     table: dict[str, dict[str, dict[str, float]]] = {}
     for (name, source), items in futures.items():
         total, ms = Counts(), []
