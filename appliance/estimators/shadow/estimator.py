@@ -5,6 +5,10 @@ largest ``TOP`` objects, the bounding box of the object alone and of the object 
 shadow (pixels; all zero when there is no such object). The latest CDnet label image
 (0 background, 50 shadow, 255 object) is in ``Result.extra["labels"]`` every
 ``label_every``-th step.
+
+With ``light = "<illumination estimator>"`` in its table it reads that estimator's latest valid
+result: the expected shadow / lit colour ratio from its direct and ambient RGB and sun elevation,
+and (given ``camera_heading_deg``) the side shadows fall on from the sun's azimuth (``light.py``).
 """
 
 from __future__ import annotations
@@ -18,11 +22,13 @@ import numpy as np
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
 from appliance.estimators.shadow import OBJECT
+from appliance.estimators.shadow.light import Light, light_from_values
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
 
 TOP = 3
 BOX_FIELDS = ("x", "y", "w", "h")
+BOX_SUFFIXES = tuple(f"_{name}" for name in BOX_FIELDS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +40,10 @@ class ShadowParams:
     label_every: int = bounded(10, low=1, high=10_000, help="publish the label image every N steps")
     shadow_direction_deg: float | None = bounded(None, low=-360.0, high=360.0,
                                                  help="image direction object -> shadow, from the sun")
+    work_width: int = bounded(320, low=0, high=10_000,
+                              help="px: frames wider than this are segmented at this width (0 = full size)")
+    camera_heading_deg: float | None = bounded(None, low=-360.0, high=360.0,
+                                               help="compass heading the camera looks along (with light)")
 
 
 def _box_outputs() -> tuple[OutputSpec, ...]:
@@ -49,6 +59,7 @@ def _box_outputs() -> tuple[OutputSpec, ...]:
 class ShadowEstimator(Estimator):
     type_name = "shadow"
     inputs = {"camera": DeviceKind.CAMERA}
+    result_inputs = {"light": "illumination"}
     outputs = (
         OutputSpec("objects", "", "uint16", 0, 65535, "moving objects in view (shadows removed)"),
         OutputSpec("object_fraction", "", "float32", 0.0, 1.0, "share of pixels that are object"),
@@ -79,13 +90,39 @@ class ShadowEstimator(Estimator):
         if image.ndim != 3 or image.shape[2] < 3 or image.dtype != np.uint8:
             raise EstimatorError(f"{self.context.name}: expected 8-bit colour frames, got "
                                  f"{image.dtype} {image.shape}")
-        labels = self._segmenter.segment(np.ascontiguousarray(image[..., :3]))
+        light = self._light(inputs.get("light"))
+        labels, factor = self._segment(np.ascontiguousarray(image[..., :3]), light)
         self._frames += 1
-        values = summarise(labels, self.params.min_object_px)
-        extra = {"labels": labels} if self._frames % self.params.label_every == 0 else {}
+        values = summarise(labels, max(1, round(self.params.min_object_px / factor ** 2)))
+        if factor != 1.0:  # boxes in the frame's pixels
+            values = {k: (round(v * factor) if k.endswith(BOX_SUFFIXES) else v) for k, v in values.items()}
+        extra = {}
+        if self._frames % self.params.label_every == 0:
+            extra = {"labels": cv2.resize(labels, image.shape[1::-1], interpolation=cv2.INTER_NEAREST)
+                     if factor != 1.0 else labels}
         warm = self._frames > self.params.warmup_frames
         return Result(values, Status.VALID if warm else Status.CALIBRATING, 1.0 if warm else 0.0,
                       frame.timestamp, "" if warm else "learning the background", extra)
+
+
+    def _segment(self, image: np.ndarray, light: Light | None) -> tuple[np.ndarray, float]:
+        """Labels segmented at ``work_width`` when the frame is wider, and frame px per label px."""
+        import cv2
+
+        h, w = image.shape[:2]
+        work = self.params.work_width
+        if work <= 0 or w <= work:
+            return self._segmenter.segment(image, light), 1.0
+        small = cv2.resize(image, (work, max(1, round(h * work / w))), interpolation=cv2.INTER_AREA)
+        return self._segmenter.segment(small, light), w / work
+
+    def _light(self, result: object) -> Light | None:
+        """What the illumination estimator's latest result says, if it is valid."""
+        if not isinstance(result, Result) or result.status != Status.VALID:
+            return None
+        light = light_from_values(result.values, self.params.camera_heading_deg,
+                                  self._segmenter.config.light.gamma)
+        return light if light.ratio is not None else None
 
 
 def summarise(labels: np.ndarray, min_object_px: int) -> dict[str, float | int]:

@@ -1,0 +1,87 @@
+"""Settings chosen by cross-validation across two sources: the CDnet video and the simulated
+cases (each case told its true light). Each candidate in ``GRID`` (overrides of ``best``) runs on
+both; the candidate with the highest mean of F, eta and xi on one source is reported on the
+other (held out), and the figure on the choosing source is labelled a training figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from concurrent.futures import Executor, Future
+from pathlib import Path
+from typing import Any
+
+from appliance.estimators.shadow.evaluate import Counts
+
+SIZE = (320, 240)  # the simulated cases are written at the bench's SIM_SIZE, the same
+LIGHT = {"light.reject_distance": 0.3, "light.accept_distance": 0.12}
+# candidate -> overrides of the `best` preset
+GRID: dict[str, dict[str, Any]] = {
+    "h1000": {},
+    "h1000 light": LIGHT,
+    "h3000 light": {"foreground.history": 3000, **LIGHT},
+    "h1000 t250 light": {"foreground.threshold": 250.0, **LIGHT},
+    "javed h1000": {"method": "javed"},
+}
+DEFAULT_CANDIDATES = ("h1000", "h1000 light", "h3000 light", "h1000 t250 light")
+
+
+def score(s: dict[str, float]) -> float:
+    return (s["F"] + s["eta"] + s["xi"]) / 3.0
+
+
+Pending = dict[tuple[str, str], list[Future[Any]]]
+
+
+def submit(pool: Executor, args: argparse.Namespace, clips: dict[str, tuple[Path, float]],
+           cdnet_job: Callable[..., Any], sim_job: Callable[..., Any]) -> Pending:
+    """Start every candidate on the CDnet video and on each simulated case (the bench's jobs)."""
+
+    futures: dict[tuple[str, str], list[Any]] = {}
+    names = [n.strip() for n in args.cv_candidates.split(",") if n.strip()]
+    unknown = sorted(set(names) - set(GRID))
+    if unknown:
+        raise SystemExit(f"bench shadow: unknown --cv-candidates {unknown}; known {sorted(GRID)}")
+    for name in names:
+        overrides = GRID[name]
+        if args.cdnet is not None and (args.cdnet / "input").is_dir():
+            futures[(name, "cdnet")] = [pool.submit(cdnet_job, args.cdnet, SIZE, ["best+light"],
+                                                    args.max_frames, overrides)]
+        if clips:
+            futures[(name, "sim")] = [pool.submit(sim_job, case, folder, heading, ["best+light"], overrides)
+                                      for case, (folder, heading) in clips.items()]
+    return futures
+
+
+def collect(futures: Pending) -> tuple[dict[str, Any], list[str]]:
+    """Pool each candidate's counts per source, choose on one source, report on the other."""
+    cases = max((len(items) for (_, source), items in futures.items() if source == "sim"), default=0)
+    table: dict[str, dict[str, dict[str, float]]] = {}
+    for (name, source), items in futures.items():
+        total, ms = Counts(), []
+        for future in items:
+            result = future.result()[2]["best+light"]
+            total.merge(result["counts"])
+            ms.append(result["ms_per_frame"])
+        table.setdefault(name, {})[source] = {**total.scores(), "ms_per_frame": sum(ms) / len(ms)}
+    text = [f"cross-validation at {SIZE[0]}x{SIZE[1]} (score = mean of F, eta, xi; sim = "
+            f"{cases} cases pooled, told the true light)",
+            f"  {'candidate':<20} {'source':<6} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6} {'ms/frame':>9}"]
+    for name, sources in table.items():
+        for source, s in sources.items():
+            text.append(f"  {name:<20} {source:<6} {s['F']:6.3f} {s['eta']:6.3f} {s['xi']:6.3f} "
+                        f"{score(s):6.3f} {s['ms_per_frame']:9.1f}")
+    folds = {}
+    sources = sorted({src for v in table.values() for src in v})
+    for chooser in sources:
+        for held in sources:
+            if held == chooser:
+                continue
+            best = max(table, key=lambda n: score(table[n][chooser]))
+            s, train = table[best][held], table[best][chooser]
+            folds[f"chosen on {chooser}, held-out {held}"] = {"candidate": best, **s}
+            text.append(f"  chosen on {chooser}: {best!r} -> held-out {held} F {s['F']:.3f} eta "
+                        f"{s['eta']:.3f} xi {s['xi']:.3f} (training figure on {chooser}: F "
+                        f"{train['F']:.3f} eta {train['eta']:.3f} xi {train['xi']:.3f})")
+    return {"table": table, "folds": folds}, text
