@@ -6,9 +6,7 @@ Calibration files are JSON, versioned (``format``/``version``) and written atomi
 
 from __future__ import annotations
 
-import argparse
 import csv
-import dataclasses
 import json
 from datetime import UTC, datetime
 from pathlib import Path
@@ -17,9 +15,10 @@ import cv2
 import numpy as np
 
 from appliance.errors import ConfigError
+from appliance.estimators.illumination.files import write_atomically
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.samples import Observations, observe
-from appliance.estimators.illumination.scene import Response, Scene, load_scene, read_manifest
+from appliance.estimators.illumination.scene import Scene
 from appliance.estimators.illumination.solve import single_threaded_blas, solve_known
 
 FORMAT = "fieldsense.illumination.calibration"
@@ -29,8 +28,6 @@ START_ALBEDO = 0.5
 
 def save_calibration(path: Path, scene: Scene, albedos: np.ndarray, method: str, scale: str,
                      frames: int, response: str | None = None) -> None:
-    from appliance.estimators.illumination.cli import write_atomically
-
     body = {"format": FORMAT, "version": VERSION, "created": datetime.now(UTC).isoformat(),
             "scene": str(scene.path), "method": method, "scale": scale, "frames": frames,
             "response": response,
@@ -235,67 +232,3 @@ def camera_response(exposures: Path) -> np.ndarray:
     curve = cv2.createCalibrateDebevec().process(images, np.array(times, np.float32))  # (256, 1, 3) BGR
     rgb = curve[:, 0, ::-1].astype(float)
     return rgb / rgb[255].mean()
-
-
-def _known_light(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    table = {}
-    try:
-        rows = list(csv.DictReader(path.read_text("utf-8").splitlines()))
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", str(path)) from exc
-    for number, row in enumerate(rows, start=2):
-        try:
-            direct = np.array([float(row[f"direct_{c}"]) for c in "rgb"])
-            ambient = np.array([float(row[f"ambient_{c}"]) for c in "rgb"])
-            table[row["file"].strip()] = (direct, ambient)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(f"line {number}: expected file,direct_r,direct_g,direct_b,ambient_r,"
-                              f"ambient_g,ambient_b ({exc})", str(path)) from None
-    return table
-
-
-def run_calibration(args: argparse.Namespace) -> int:
-    from appliance.estimators.illumination.cli import read_image
-
-    scene = load_scene(args.scene)
-    response_name = None
-    if args.exposures:
-        table = camera_response(args.exposures)
-        response_path = args.out.with_suffix(".response.csv")
-        lines = ["code,r,g,b"] + [f"{i},{r:.6g},{g:.6g},{b:.6g}" for i, (r, g, b) in enumerate(table)]
-        from appliance.estimators.illumination.cli import write_atomically
-
-        write_atomically(response_path, "\n".join(lines) + "\n")
-        response_name = response_path.name
-        camera = dataclasses.replace(scene.camera, response=Response(table, str(response_path)))
-        scene = dataclasses.replace(scene, camera=camera)
-    start = scene.albedos()
-    start[np.isnan(start).any(axis=1) & np.array([s.diffuse for s in scene.surfaces])] = START_ALBEDO
-    illumination = Illumination(scene, albedos=start, samples=args.samples, seed=args.seed,
-                                interreflection=not args.no_interreflection)
-    manifest = read_manifest(args.frames)
-    if args.known_light:
-        light = _known_light(args.known_light)
-        frames = []
-        for image_path, _, epoch in manifest:
-            key = str(Path(image_path).relative_to(args.frames.parent))
-            if key in light:
-                frames.append((read_image(image_path), illumination.sun_at(epoch)[0], *light[key]))
-        if not frames:
-            raise ConfigError("no frame of the manifest is listed in the known-light file",
-                              str(args.known_light))
-        albedos, method, scale = calibrate_known(illumination, frames), "known_light", "absolute"
-    else:
-        frames = [(read_image(p), illumination.sun_at(epoch)[0]) for p, _, epoch in manifest]
-        albedos, _ = calibrate_self(illumination, frames, args.rounds)
-        method = "self"
-        scale = "absolute" if any(s.albedo is not None and s.diffuse for s in scene.surfaces) else "relative"
-    for i, surface in enumerate(scene.surfaces):
-        if not surface.diffuse and scene.surfaces[i].albedo is None:
-            albedos[i] = np.nan
-    save_calibration(args.out, scene, albedos, method, scale, len(frames), response_name)
-    print(f"wrote {args.out}: {method} calibration from {len(frames)} frames")
-    for i, surface in enumerate(scene.surfaces):
-        if surface.diffuse:
-            print(f"  {surface.name}: albedo {np.round(albedos[i], 3).tolist()}")
-    return 0

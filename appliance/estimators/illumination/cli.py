@@ -9,16 +9,17 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import os
-import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from appliance.errors import ConfigError
+from appliance.estimators.illumination import calibrate
+from appliance.estimators.illumination.files import read_image, write_atomically
 from appliance.estimators.illumination.pipeline import Illumination
-from appliance.estimators.illumination.scene import load_scene, read_manifest
+from appliance.estimators.illumination.scene import Response, load_scene, read_manifest
 
 COLUMNS = ["file", "time", "mode", "sun_azimuth_deg", "sun_elevation_deg", "direct_r", "direct_g", "direct_b",
            "ambient_r", "ambient_g", "ambient_b", "rms_residual", "n_lit", "n_shadow", "status"]
@@ -58,35 +59,11 @@ def main(args: argparse.Namespace) -> int:
     return int(args.run(args) or 0)
 
 
-def read_image(path: Path) -> np.ndarray:
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if image is None:
-        raise ConfigError(f"cannot read image {path}", str(path))
-    return image
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8", newline="") as stream:
-            stream.write(text)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-
-
 def build(args: argparse.Namespace) -> Illumination:
-    from appliance.estimators.illumination.calibrate import load_calibration
-
     scene = load_scene(args.scene)
     albedos = None
     if getattr(args, "calibration", None):
-        albedos = load_calibration(args.calibration, scene)
+        albedos = calibrate.load_calibration(args.calibration, scene)
     return Illumination(scene, albedos=albedos, samples=args.samples, seed=args.seed,
                         interreflection=not args.no_interreflection)
 
@@ -123,7 +100,62 @@ def _csv_line(cells: list[str]) -> str:
     return buffer.getvalue()
 
 
-def calibrate_main(args: argparse.Namespace) -> int:
-    from appliance.estimators.illumination.calibrate import run_calibration
+def _known_light(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    table = {}
+    try:
+        rows = list(csv.DictReader(path.read_text("utf-8").splitlines()))
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror}", str(path)) from exc
+    for number, row in enumerate(rows, start=2):
+        try:
+            direct = np.array([float(row[f"direct_{c}"]) for c in "rgb"])
+            ambient = np.array([float(row[f"ambient_{c}"]) for c in "rgb"])
+            table[row["file"].strip()] = (direct, ambient)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"line {number}: expected file,direct_r,direct_g,direct_b,ambient_r,"
+                              f"ambient_g,ambient_b ({exc})", str(path)) from None
+    return table
 
-    return run_calibration(args)
+
+def calibrate_main(args: argparse.Namespace) -> int:
+    scene = load_scene(args.scene)
+    response_name = None
+    if args.exposures:
+        table = calibrate.camera_response(args.exposures)
+        response_path = args.out.with_suffix(".response.csv")
+        lines = ["code,r,g,b"] + [f"{i},{r:.6g},{g:.6g},{b:.6g}" for i, (r, g, b) in enumerate(table)]
+        write_atomically(response_path, "\n".join(lines) + "\n")
+        response_name = response_path.name
+        camera = dataclasses.replace(scene.camera, response=Response(table, str(response_path)))
+        scene = dataclasses.replace(scene, camera=camera)
+    start = scene.albedos()
+    unknown = np.isnan(start).any(axis=1) & np.array([s.diffuse for s in scene.surfaces])
+    start[unknown] = calibrate.START_ALBEDO
+    illumination = Illumination(scene, albedos=start, samples=args.samples, seed=args.seed,
+                                interreflection=not args.no_interreflection)
+    manifest = read_manifest(args.frames)
+    if args.known_light:
+        light = _known_light(args.known_light)
+        frames = []
+        for image_path, _, epoch in manifest:
+            key = str(Path(image_path).relative_to(args.frames.parent))
+            if key in light:
+                frames.append((read_image(image_path), illumination.sun_at(epoch)[0], *light[key]))
+        if not frames:
+            raise ConfigError("no frame of the manifest is listed in the known-light file",
+                              str(args.known_light))
+        albedos, method, scale = calibrate.calibrate_known(illumination, frames), "known_light", "absolute"
+    else:
+        frames = [(read_image(p), illumination.sun_at(epoch)[0]) for p, _, epoch in manifest]
+        albedos, _ = calibrate.calibrate_self(illumination, frames, args.rounds)
+        method = "self"
+        scale = "absolute" if any(s.albedo is not None and s.diffuse for s in scene.surfaces) else "relative"
+    for i, surface in enumerate(scene.surfaces):
+        if not surface.diffuse and scene.surfaces[i].albedo is None:
+            albedos[i] = np.nan
+    calibrate.save_calibration(args.out, scene, albedos, method, scale, len(frames), response_name)
+    print(f"wrote {args.out}: {method} calibration from {len(frames)} frames")
+    for i, surface in enumerate(scene.surfaces):
+        if surface.diffuse:
+            print(f"  {surface.name}: albedo {np.round(albedos[i], 3).tolist()}")
+    return 0
