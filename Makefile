@@ -25,9 +25,11 @@ test: lint
 
 BENCH_STAMP := $(VENV)/.bench-installed
 
-# pupil-detectors (the eye benchmark's peer) declares opencv-python, which must never be
-# installed: take it without dependencies; it runs on opencv-python-headless's cv2.
+# The bench extra (Mitsuba 3 for the illumination ground truth), then pupil-detectors (the eye
+# benchmark's peer), which declares opencv-python, which must never be installed: take it
+# without dependencies; it runs on opencv-python-headless's cv2.
 $(BENCH_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	$(BIN)/pip install --quiet --no-deps 'pupil-detectors==2.0.2' 'cysignals>=1.11'
 	touch $(BENCH_STAMP)
 

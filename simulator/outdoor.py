@@ -1,12 +1,14 @@
 """An outdoor site for the illumination estimator: write frames, scene file, meshes, manifest, truth.
 
-    fieldsense simulate outdoor --out DIR --frames N --seed S [--start ISO] [--interval S]
+    fieldsense simulate outdoor --out DIR --frames N --seed S [--start ISO] [--interval S] [--renderer R]
 
-Rendered per pixel with the paper-01 model plus what the model leaves out: one bounce of
-interreflection, camera noise, the sRGB response, exposure steps, passing clouds, a sky that
-changes colour and a moving ball (which also casts a shadow). Per-pixel scene points, normals,
-sky visibility and bounce weights are ray cast once per scene; a frame is then array math plus
-one shadow ray per pixel when the sun has moved."""
+The light is rendered by one of two renderers, neither of which is the estimator's model (issue 13):
+``mitsuba`` (Mitsuba 3 path tracing with full diffuse interreflection, ``simulator/site_mitsuba.py``;
+the benchmark's ground truth, a bench extra) or ``fast`` (the simulator's own ray casting, sky
+visibility and one bounce, ``simulator/site_rays.py``; ray-cast tables once per scene, then array
+math per frame: what ``sim://outdoor`` serves live). On top of either: camera noise, the sRGB
+encoding, exposure steps, passing clouds, a sky that changes colour and a moving ball (which also
+casts a shadow). The sun's position is NREL SPA (pvlib), called here on its own."""
 
 from __future__ import annotations
 
@@ -20,27 +22,27 @@ from typing import Any
 
 import cv2
 import numpy as np
+import pandas as pd
+import pvlib
 import trimesh
 
 from appliance.errors import SimulatorError
-from appliance.estimators.illumination.geometry import RAY_OFFSET_M, SceneGeometry, pixel_rays
-from appliance.estimators.illumination.interreflection import BounceOperator
-from appliance.estimators.illumination.scene import Camera, Response, Scene, Surface, look_at, parse_time
-from appliance.estimators.illumination.sun import Site, solar_position, sun_vector
 from drivers.samples import Intrinsics
 from simulator.scenario import Scenario, load_scenario
+from simulator.site_rays import SURFACE_OFFSET_M, OneBounce, SiteCamera, SiteRays
 
 NOISE_BANK = 6
 ENCODE_LEVELS = 16384
-BGR_COLUMNS = np.array([2, 1, 0], np.int32)  # RGB table column of each BGR output channel
 SHADOW_REUSE_RAD = 2e-4  # shadows are re-cast when the sun has moved more than this (0.011 deg)
 CAMERA_POSITION = (0.0, -16.0, 7.0)
 CAMERA_TARGET = (0.0, 6.0, 0.5)
+CAMERA_UP = (0.0, 0.0, 1.0)
 SUN_RGB = np.array([1.0, 0.93, 0.82]) * 1.3
 SKY_CLEAR = np.array([0.16, 0.22, 0.34])
 SKY_OVERCAST = np.array([0.30, 0.30, 0.31])
 BALL_ALBEDO = np.array([0.75, 0.62, 0.08])
 BALL_RADIUS = 0.8
+RENDERERS = ("fast", "mitsuba")
 
 
 def _box(extents: tuple[float, float, float], centre: tuple[float, float, float], yaw_deg: float = 0.0):
@@ -65,14 +67,29 @@ def site_layout() -> list[tuple[str, trimesh.Trimesh, bool, tuple[float, float, 
     ]
 
 
-def _camera(device: dict[str, Any], scale: float) -> Camera:
+def _camera(device: dict[str, Any], scale: float) -> SiteCamera:
     width = round(int(device.get("width", 640)) * scale)
     height = round(int(device.get("height", 480)) * scale)
     fx, fy = float(device.get("fx", 520.0)) * scale, float(device.get("fy", 520.0)) * scale
     matrix = np.array([[fx, 0, width / 2.0], [0, fy, height / 2.0], [0, 0, 1]])
-    pose = look_at(np.array(CAMERA_POSITION), np.array(CAMERA_TARGET), np.array([0.0, 0.0, 1.0]))
     distortion = np.array(device.get("distortion", [0.0] * 5), float)
-    return Camera(width, height, matrix, distortion, pose, Response.srgb())
+    return SiteCamera(width, height, matrix, distortion, np.array(CAMERA_POSITION), np.array(CAMERA_TARGET),
+                      np.array(CAMERA_UP))
+
+
+def parse_time(text: str) -> float:
+    """Epoch seconds from ISO-8601 with an offset or ``Z``."""
+    stamp = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
+    if stamp.tzinfo is None:
+        raise ValueError(f"time {text!r} has no UTC offset (add +hh:mm or Z)")
+    return stamp.timestamp()
+
+
+def srgb_codes(linear: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 sRGB encoding of linear values in [0, 1] to 8-bit code values (float)."""
+    linear = np.clip(linear, 0.0, 1.0)
+    encoded = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
+    return 255.0 * encoded
 
 
 class OutdoorScene:
@@ -84,66 +101,71 @@ class OutdoorScene:
         self.params = params
         self.fps = float(device.get("fps", 5.0))
         self.ball = bool(params.get("ball", True))  # the moving ball (set False to see its effect)
+        self.renderer = str(params.get("renderer", "fast"))
+        if self.renderer not in RENDERERS:
+            raise SimulatorError(f"renderer: {self.renderer!r} is not one of {', '.join(RENDERERS)}")
         self.seed = seed
         self.rng = np.random.default_rng(seed)
-        self.site = Site(float(params.get("latitude", 57.0488)), float(params.get("longitude", 9.9217)),
-                         float(params.get("altitude_m", 10.0)))
+        self.latitude = float(params.get("latitude", 57.0488))
+        self.longitude = float(params.get("longitude", 9.9217))
+        self.altitude_m = float(params.get("altitude_m", 10.0))
         self.north_offset_deg = float(params.get("north_offset_deg", 0.0))
         start = params.get("start", "now")
         self.start_epoch = time.time() if start == "now" else parse_time(str(start))
         self.live_start = start == "now"  # sim:// devices set start_epoch from their clock
-        camera = _camera(device, float(params.get("scale", 1.0)))
+        self.camera = camera = _camera(device, float(params.get("scale", 1.0)))
         self.layout = site_layout()
-        surfaces = tuple(Surface(name, Path(f"meshes/{name}.ply"), diffuse, np.array(albedo))
-                         for name, _, diffuse, albedo in self.layout)
-        self.scene = Scene(Path("scene.toml"), self.north_offset_deg, camera, self.site, surfaces)
         self.albedos = np.array([a for *_, a in self.layout], float)
-        self.geometry = SceneGeometry(self.scene, [mesh for _, mesh, _, _ in self.layout])
         k = camera.matrix
         self.intrinsics = Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], camera.width, camera.height,
                                      tuple(camera.distortion))
         self._interreflection = bool(params.get("interreflection", True))
-        self._tables_ready = False  # the ray-cast tables: see prepare()
+        self._tables_ready = False  # the ray-cast tables or the Mitsuba scene: see prepare()
         sigma = float(params.get("noise_dn", 1.5))
         shape = (NOISE_BANK, camera.height, camera.width, 3)
         self._noise = self.rng.normal(0, sigma, shape).astype(np.float32)
         self._events = self._plan_events()
         self._shadow_sun: np.ndarray | None = None
+        self._bounce_cache: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray]] | None = None
+        levels = np.linspace(0.0, 1.0, ENCODE_LEVELS)  # linear -> code lookup, fine enough for 8 bits
+        self._encode_lut = srgb_codes(levels).astype(np.float32)
 
     def prepare(self) -> None:
-        """Build the ray-cast tables (~6 s) once, before the first frame; a device calls it when
-        started, so a scene built only to check a config (its kind, its options) never pays it."""
-        if not self._tables_ready:
+        """Build the ray-cast tables (~6 s) or load the Mitsuba scene once, before the first frame; a
+        device calls it when started, so a scene built only to check a config never pays it."""
+        if self._tables_ready:
+            return
+        if self.renderer == "mitsuba":
+            from simulator.site_mitsuba import MitsubaSite
+
+            self._mitsuba = MitsubaSite(self.layout, self.camera,
+                                        sun_spp=int(self.params.get("sun_spp", 16)),
+                                        sky_spp=int(self.params.get("sky_spp", 64)))
+        else:
             self._precompute(self._interreflection)
-            self._tables_ready = True
+        self._tables_ready = True
 
     def _precompute(self, interreflection: bool) -> None:
-        cam = self.scene.camera
-        us, vs = np.meshgrid(np.arange(cam.width), np.arange(cam.height))
-        pixels = np.column_stack([us.ravel(), vs.ravel()])
-        origins, self._view = pixel_rays(cam, pixels)
-        points, normals, surface, hit = self.geometry.cast(origins, self._view)
-        self._hit = np.flatnonzero(hit)
+        cam = self.camera
+        self._view = cam.pixel_directions()
+        self._rays = SiteRays([mesh for _, mesh, _, _ in self.layout])
+        origins = np.tile(cam.position, (len(self._view), 1))
+        points, normals, surface = self._rays.first_hit(origins, self._view)
+        self._hit = np.flatnonzero(surface >= 0)
         self._points, self._normals = points[self._hit], normals[self._hit]
         self._k = self.albedos[surface[self._hit]].astype(np.float32)
-        self._depth = np.full(len(pixels), np.inf)
-        self._depth[self._hit] = np.linalg.norm(self._points - cam.centre, axis=1)
-        self._offset_points = (self._points + self._normals * RAY_OFFSET_M).astype(np.float32)
-        levels = np.linspace(0.0, 1.0, ENCODE_LEVELS)  # linear -> code lookup, fine enough for 8 bits
-        lut = cam.response.encode(np.repeat(levels[:, None], 3, axis=1))[:, ::-1]  # RGB columns
-        self._encode_lut = lut.astype(np.float32)
-        self._sky = self.geometry.sky_visibility(self._points, self._normals, 48, self.seed,
-                                                 rotate=False).astype(np.float32)
-        self._bounce: BounceOperator | None = None
-        if interreflection:
-            anchor = (vs // 2 * 2 * cam.width + us // 2 * 2).ravel()[self._hit]  # 2x2 block's corner
-            anchors, self._anchor_of = np.unique(anchor, return_inverse=True)
-            lookup = np.full(cam.width * cam.height, -1)
-            lookup[self._hit] = np.arange(len(self._hit))
-            rows = lookup[anchors]
-            rows = np.where(rows >= 0, rows, np.arange(len(anchors)) * 0)  # sky anchors: any hit row
-            self._bounce = BounceOperator(self.geometry, self._points[rows], self._normals[rows], rays=32,
-                                          voxel_m=0.6, patch_rays=24, seed=self.seed + 3)
+        self._depth = np.full(len(self._view), np.inf)
+        self._depth[self._hit] = np.linalg.norm(self._points - cam.position, axis=1)
+        self._offset_points = (self._points + self._normals * SURFACE_OFFSET_M).astype(np.float32)
+        self._sky = self._rays.open_sky(self._points, self._normals, 48).astype(np.float32)
+        self._bounce: OneBounce | None = None
+        if interreflection:  # gathered at one pixel of each 2x2 block, shared by the block
+            us, vs = np.meshgrid(np.arange(cam.width), np.arange(cam.height))
+            block = (vs // 2 * 2 * cam.width + us // 2 * 2).ravel()[self._hit]
+            blocks, self._block_of = np.unique(block, return_inverse=True)
+            first = np.zeros(len(blocks), int)
+            first[self._block_of] = np.arange(len(self._hit))  # one hit pixel of each block
+            self._bounce = OneBounce(self._rays, self._points[first], self._normals[first])
 
     def _plan_events(self) -> dict[str, np.ndarray]:
         p, rng = self.params, np.random.default_rng(self.seed + 11)
@@ -157,69 +179,87 @@ class OutdoorScene:
                 "exposure_t": steps, "exposure": rng.choice([0.7, 0.85, 1.0, 1.15, 1.3], len(steps)),
                 "sky_phase": rng.uniform(0, 2 * np.pi, 3)}
 
+    def sun_position(self, epoch: float) -> tuple[float, float, np.ndarray]:
+        """(azimuth deg from north, apparent elevation deg, scene unit vector) by NREL SPA (pvlib),
+        standard atmosphere at the site's altitude, 12 C."""
+        times = pd.DatetimeIndex(pd.to_datetime([epoch], unit="s", utc=True))
+        frame = pvlib.solarposition.spa_python(times, self.latitude, self.longitude, altitude=self.altitude_m,
+                                               pressure=float(pvlib.atmosphere.alt2pres(self.altitude_m)),
+                                               temperature=12.0, delta_t=67.0)
+        azimuth, elevation = float(frame["azimuth"].iloc[0]), float(frame["apparent_elevation"].iloc[0])
+        bearing, up = math.radians(azimuth + self.north_offset_deg), math.radians(elevation)
+        vector = np.array([math.sin(bearing) * math.cos(up), math.cos(bearing) * math.cos(up), math.sin(up)])
+        return azimuth, elevation, vector
+
     def conditions(self, t: float) -> dict[str, Any]:
         """Sun direction, intensities (radiometric, before exposure), exposure and cloud at time t."""
         epoch = self.start_epoch + t
-        az, el = solar_position(epoch, self.site)
-        sun = sun_vector(az[0], el[0], self.north_offset_deg)
+        azimuth, elevation, sun = self.sun_position(epoch)
         ev = self._events
         dips = ev["cloud_depth"] * np.exp(-((t - ev["cloud_t"]) / ev["cloud_width"]) ** 2)
-        cloud = 1.0 - float(np.sum(dips))
-        cloud = float(np.clip(cloud, 0.0, 1.0))
-        height = max(0.0, math.sin(math.radians(el[0])))
+        cloud = float(np.clip(1.0 - float(np.sum(dips)), 0.0, 1.0))
+        height = max(0.0, math.sin(math.radians(elevation)))
         direct = SUN_RGB * cloud * height**0.3 * np.array([1.0, 0.97 + 0.03 * height, 0.9 + 0.1 * height])
         period = float(self.params.get("sky_period_s", 5400.0))
         drift = 1.0 + 0.18 * np.sin(2 * np.pi * t / period + ev["sky_phase"])
         sky = (SKY_CLEAR * cloud + SKY_OVERCAST * (1 - cloud)) * drift * (0.3 + 0.7 * height**0.5)
         step = np.searchsorted(ev["exposure_t"], t)
         exposure = 1.0 if step == 0 else float(ev["exposure"][step - 1])
-        return {"epoch": epoch, "azimuth": float(az[0]), "elevation": float(el[0]), "sun": sun,
+        return {"epoch": epoch, "azimuth": azimuth, "elevation": elevation, "sun": sun,
                 "direct": direct, "ambient": sky, "exposure": exposure, "cloud": cloud}
 
     def _shadowing(self, sun: np.ndarray) -> np.ndarray:
         """S max(0, N . L) per hit pixel; shadow rays are re-cast only when the sun has moved."""
         if self._shadow_sun is None or np.linalg.norm(sun - self._shadow_sun) > SHADOW_REUSE_RAD:
-            lit = self.geometry.sun_visible(self._points, self._normals, sun)
-            self._shade = (lit * np.maximum(0.0, self._normals @ sun)).astype(np.float32)
+            self._shade = self._rays.sunlit(self._points, self._normals, sun).astype(np.float32)
             self._shadow_sun = sun
         return self._shade
 
     def _bounce_terms(self, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """The first-bounce terms; like the shadows, re-cast only when the sun has moved."""
-        key = None if sun is None else sun.copy()
-        cached = getattr(self, "_bounce_cache", None)
-        if cached is not None and (
-                (key is None and cached[0] is None) or
-                (key is not None and cached[0] is not None
-                 and np.linalg.norm(key - cached[0]) <= SHADOW_REUSE_RAD)):
-            return cached[1]
-        terms = self._bounce.terms(self.albedos, sun)  # type: ignore[union-attr]
-        self._bounce_cache = (key, terms)
+        cached = self._bounce_cache
+        if cached is not None:
+            key = cached[0]
+            if (sun is None and key is None) or (sun is not None and key is not None
+                                                 and np.linalg.norm(sun - key) <= SHADOW_REUSE_RAD):
+                return cached[1]
+        assert self._bounce is not None
+        terms = self._bounce.terms(self.albedos, sun)
+        self._bounce_cache = (None if sun is None else sun.copy(), terms)
         return terms
 
     def ball_centre(self, t: float) -> np.ndarray:
         angle = 2 * np.pi * t / float(self.params.get("ball_period_s", 1200.0))
         return np.array([-1.0 + 4.0 * math.cos(angle), 4.0 + 2.5 * math.sin(angle), BALL_RADIUS])
 
-    def linear(self, t: float) -> np.ndarray:
-        """The noiseless linear RGB image (H, W, 3) in camera units at time t."""
+    def linear(self, t: float, index: int = 0) -> np.ndarray:
+        """The noiseless linear RGB image (H, W, 3) in camera units at time t (``index`` seeds the
+        Mitsuba renderer's sampler)."""
         self.prepare()
         c = self.conditions(t)
-        sun = c["sun"]
-        shade = self._shadowing(sun) if sun[2] > 0 else np.zeros(len(self._points), np.float32)
         # the exposure scales the light here rather than the whole image afterwards
         direct = (c["direct"] * c["exposure"]).astype(np.float32)
         ambient = (c["ambient"] * c["exposure"]).astype(np.float32)
         centre = self.ball_centre(t)
-        if sun[2] > 0 and self.ball:
+        if self.renderer == "mitsuba":
+            ball = (centre, BALL_RADIUS, BALL_ALBEDO) if self.ball else None
+            sun_part, sky_part = self._mitsuba.parts(c["sun"], ball, self.seed * 100_003 + index)
+            return sun_part * direct + sky_part * ambient
+        return self._fast_linear(c["sun"], direct, ambient, centre)
+
+    def _fast_linear(self, sun: np.ndarray, direct: np.ndarray, ambient: np.ndarray,
+                     centre: np.ndarray) -> np.ndarray:
+        up = sun[2] > 0
+        shade = self._shadowing(sun) if up else np.zeros(len(self._points), np.float32)
+        if up and self.ball:
             shade = shade * ~_ray_hits_sphere(self._offset_points, sun, centre)
         irradiance = self._sky[:, None] * ambient + shade[:, None] * direct
         if self._bounce is not None:
-            beta_a, beta_d = self._bounce_terms(sun if sun[2] > 0 else None)
-            irradiance += (beta_a * ambient + beta_d * direct).astype(np.float32)[self._anchor_of]
-        cam = self.scene.camera
+            beta_a, beta_d = self._bounce_terms(sun if up else None)
+            irradiance += (beta_a * ambient + beta_d * direct).astype(np.float32)[self._block_of]
+        cam = self.camera
         image = np.empty((cam.width * cam.height, 3), np.float32)
-        image[:] = ambient * 2.2  # sky seen directly
+        image[:] = ambient  # the sky seen directly: its radiance
         image[self._hit] = self._k * irradiance
         if self.ball:
             self._draw_ball(image, centre, sun, direct, ambient)
@@ -227,8 +267,7 @@ class OutdoorScene:
 
     def _draw_ball(self, image: np.ndarray, centre: np.ndarray, sun: np.ndarray, direct: np.ndarray,
                    ambient: np.ndarray) -> None:
-        cam = self.scene.camera
-        origin = cam.centre
+        origin = self.camera.position
         offset = origin - centre
         b = self._view @ offset
         disc = b**2 - (offset @ offset - BALL_RADIUS**2)
@@ -242,12 +281,11 @@ class OutdoorScene:
         image[inside] = BALL_ALBEDO * (sky_part + np.asarray(lit)[..., None] * direct)
 
     def render(self, t: float, index: int) -> np.ndarray:
-        linear = np.clip(self.linear(t), 0.0, 1.0)
+        """An 8-bit BGR frame: linear light, sRGB-encoded, camera noise added, quantised."""
+        linear = np.clip(self.linear(t, index), 0.0, 1.0)
         linear *= ENCODE_LEVELS - 1
         linear += 0.5
-        # one gather from the (levels, RGB) table: output channel j (BGR) reads input channel 2 - j
-        cells = linear[..., ::-1].astype(np.int32) * 3 + BGR_COLUMNS
-        codes = np.take(self._encode_lut, cells)
+        codes = np.take(self._encode_lut, linear[..., ::-1].astype(np.int32))  # RGB -> BGR
         codes += self._noise[index % NOISE_BANK]
         codes += 0.5
         return np.clip(codes, 0, 255).astype(np.uint8)
@@ -274,15 +312,16 @@ def _ray_hits_sphere(origins: np.ndarray, direction: np.ndarray, centre: np.ndar
 def write_scene(scene: OutdoorScene, out: Path, with_albedo: bool = True) -> Path:
     """Meshes (PLY) and scene.toml in the issue's format; returns the scene file path."""
     (out / "meshes").mkdir(parents=True, exist_ok=True)
-    cam = scene.scene.camera
+    cam = scene.camera
     k = cam.matrix
     lines = ["# written by fieldsense simulate outdoor", f"north_offset_deg = {scene.north_offset_deg!r}",
              "[camera]", f"width = {cam.width}", f"height = {cam.height}", f"fx = {float(k[0, 0])!r}",
              f"fy = {float(k[1, 1])!r}", f"cx = {float(k[0, 2])!r}", f"cy = {float(k[1, 2])!r}",
-             f"distortion = {[float(v) for v in cam.distortion]}", f"position = {list(CAMERA_POSITION)}",
-             f"look_at = {list(CAMERA_TARGET)}", "up = [0.0, 0.0, 1.0]", 'response = "srgb"', "[site]",
-             f"latitude = {scene.site.latitude!r}", f"longitude = {scene.site.longitude!r}",
-             f"altitude_m = {scene.site.altitude_m!r}"]
+             f"distortion = {[float(v) for v in cam.distortion]}",
+             f"position = {[float(v) for v in cam.position]}", f"look_at = {[float(v) for v in cam.target]}",
+             f"up = {[float(v) for v in cam.up]}", 'response = "srgb"', "[site]",
+             f"latitude = {scene.latitude!r}", f"longitude = {scene.longitude!r}",
+             f"altitude_m = {scene.altitude_m!r}"]
     for name, mesh, diffuse, albedo in scene.layout:
         mesh.export(out / "meshes" / f"{name}.ply")
         lines += ["[[surfaces]]", f'name = "{name}"', f'mesh = "meshes/{name}.ply"',
@@ -305,11 +344,13 @@ def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scale", type=float, default=1.0, help="image size factor (0.5: 320x240)")
     parser.add_argument("--no-albedo", action="store_true", help="leave albedos out of scene.toml "
                         "(to exercise calibration)")
+    parser.add_argument("--renderer", choices=RENDERERS, default="fast", help="fast: the simulator's own "
+                        "ray casting and one bounce; mitsuba: Mitsuba 3 path tracing (needs the bench extra)")
 
 
 def write_sequence(out: Path, frames: int, seed: int = 0, *, scenario: str = "outdoor",
                    start: str | None = None, interval: float | None = None, scale: float = 1.0,
-                   with_albedo: bool = True) -> OutdoorScene:
+                   with_albedo: bool = True, renderer: str = "fast") -> OutdoorScene:
     """Write scene.toml, meshes, frames/*.png, manifest.csv (file,time) and truth.csv."""
     spec = load_scenario(scenario)
     start = start or str(spec.scene_params.get("sequence_start", "2026-06-21T08:00:00+02:00"))
@@ -317,7 +358,7 @@ def write_sequence(out: Path, frames: int, seed: int = 0, *, scenario: str = "ou
         parse_time(start)
     except ValueError as exc:
         raise SimulatorError(f"--start: {exc}") from None
-    scene = OutdoorScene(spec, seed, start=start, scale=scale)
+    scene = OutdoorScene(spec, seed, start=start, scale=scale, renderer=renderer)
     step = float(interval if interval is not None else spec.scene_params.get("frame_interval_s", 300.0))
     write_scene(scene, out, with_albedo)
     (out / "frames").mkdir(exist_ok=True)
@@ -341,6 +382,7 @@ def write_sequence(out: Path, frames: int, seed: int = 0, *, scenario: str = "ou
 
 def simulate_main(args: argparse.Namespace) -> int:
     write_sequence(args.out, args.frames, args.seed, scenario=args.scenario, start=args.start,
-                   interval=args.interval, scale=args.scale, with_albedo=not args.no_albedo)
+                   interval=args.interval, scale=args.scale, with_albedo=not args.no_albedo,
+                   renderer=args.renderer)
     print(f"wrote {args.frames} frames, scene.toml, manifest.csv and truth.csv to {args.out}")
     return 0

@@ -1,4 +1,10 @@
-"""Illumination figures on simulated outdoor sequences with ground truth (paper 01).
+"""Illumination figures on rendered outdoor sequences with ground truth (paper 01).
+
+The sequences are rendered by Mitsuba 3 (``--renderer mitsuba``, the default: physically based
+path tracing with full diffuse interreflection, none of the estimator's model; needs the bench
+extra) or by the simulator's own fast renderer (``--renderer fast``: its own ray casting and one
+bounce). Rendered sequences are written to ``--work`` as they go (scene.toml, frames, manifest,
+truth) and reused by a later run with the same settings.
 
 For known and unknown sun (unknown: three refined starts from a full hemisphere search on every
 frame, and tracking: the previous frame's direction and the best search start refined, as the
@@ -11,24 +17,29 @@ second."""
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.scene import load_scene
 from appliance.estimators.illumination.sun import angle_between_deg
-from simulator.outdoor import OutdoorScene, write_scene
-from simulator.scenario import load_scenario
 
 PAPER_RATE_HZ = 10.0
 STARTS = ("2026-06-21T08:00:00+02:00", "2026-06-21T12:30:00+02:00", "2026-09-22T16:00:00+02:00")
 SCORED_RATIO = 0.2  # frames whose true direct/ambient (green) is below this are scored for status only
 HIDDEN_RATIO = 0.1  # ... and below this the estimator should say sun_hidden
+RENDER_FORMAT = 1  # bump when the rendering changes, so kept sequences are rendered again
+RENDERED_BY = {"mitsuba": "Mitsuba 3 (path tracing, full diffuse interreflection)",
+               "fast": "the simulator's fast renderer (own ray casting, one bounce)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -37,6 +48,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--interval", type=float, default=300.0, help="seconds between frames")
     parser.add_argument("--scale", type=float, default=0.5, help="image size factor (1.0: 640x480)")
     parser.add_argument("--samples", type=int, default=300)
+    parser.add_argument("--renderer", choices=("mitsuba", "fast"), default="mitsuba",
+                        help="mitsuba: independent path-traced ground truth (bench extra); fast: the "
+                        "simulator's own one-bounce renderer")
+    parser.add_argument("--work", type=Path, help="folder to keep rendered sequences in and reuse "
+                        "(default: a temporary folder, removed at the end)")
 
 
 def chromaticity(rgb: np.ndarray) -> np.ndarray:
@@ -55,23 +71,67 @@ def _score(estimate: Any, truth: dict[str, float]) -> dict[str, Any]:
             "direction_deg": angle_between_deg(estimate.sun, sun), "status": estimate.status}
 
 
+def _progress(text: str) -> None:
+    if sys.stderr.isatty():
+        sys.stderr.write(f"\r{text}\033[K")
+        sys.stderr.flush()
+
+
+def render_sequence(index: int, args: argparse.Namespace, folder: Path) -> Path:
+    """Render sequence ``index`` (frames with and without the moving ball, truth) into a folder, or
+    reuse one rendered before with the same settings; returns the folder."""
+    from simulator.outdoor import OutdoorScene, write_scene
+    from simulator.scenario import load_scenario
+
+    start = STARTS[index % len(STARTS)]
+    stamp = {"format": RENDER_FORMAT, "renderer": args.renderer, "scale": args.scale, "start": start,
+             "frames": args.frames, "interval": args.interval, "seed": index}
+    out = folder / f"seq{index}-{args.renderer}-{args.scale:g}"
+    if (out / "render.json").is_file() and json.loads((out / "render.json").read_text()) == stamp:
+        return out
+    scene = OutdoorScene(load_scenario("outdoor"), index, start=start, scale=args.scale,
+                         renderer=args.renderer)
+    write_scene(scene, out)
+    for sub in ("frames", "frames_noball"):
+        (out / sub).mkdir(exist_ok=True)
+    with (out / "truth.csv").open("w", newline="") as stream:
+        writer = None
+        for frame in range(args.frames):
+            _progress(f"rendering sequence {index + 1} ({args.renderer}): frame {frame + 1}/{args.frames}")
+            t = frame * args.interval
+            truth = scene.truth(t)
+            name = f"{frame:06d}.png"
+            if truth["sun_elevation_deg"] >= 2.0:
+                cv2.imwrite(str(out / "frames" / name), scene.render(t, frame))
+                scene.ball = False
+                cv2.imwrite(str(out / "frames_noball" / name), scene.render(t, frame))
+                scene.ball = True
+            if writer is None:
+                writer = csv.DictWriter(stream, ["file", "time", *truth])
+                writer.writeheader()
+            writer.writerow({"file": f"frames/{name}", "time": f"{scene.start_epoch + t:.3f}",
+                             **{k: repr(v) for k, v in truth.items()}})
+    (out / "render.json").write_text(json.dumps(stamp))
+    return out
+
+
 def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, list]:
-    scene = OutdoorScene(load_scenario("outdoor"), index, start=STARTS[index % len(STARTS)], scale=args.scale)
-    write_scene(scene, folder / f"seq{index}")
-    loaded = load_scene(folder / f"seq{index}" / "scene.toml")
+    out = render_sequence(index, args, folder)
+    loaded = load_scene(out / "scene.toml")
     runs = {"known": Illumination(loaded, samples=args.samples, seed=index),
             "known_no_bounce": Illumination(loaded, samples=args.samples, seed=index, interreflection=False)}
     runs["estimate"] = runs["estimate_tracking"] = runs["known"]
     results: dict[str, list] = {name: [] for name in runs}
     results["ball_effect"] = []
     prior = None
-    for frame in range(args.frames):
-        t = frame * args.interval
-        truth = scene.truth(t)
-        if truth["sun_elevation_deg"] < 2.0:
+    rows = list(csv.DictReader((out / "truth.csv").open()))
+    for frame, row in enumerate(rows):
+        truth = {k: float(v) for k, v in row.items() if k != "file"}
+        path = out / row["file"]
+        if truth["sun_elevation_deg"] < 2.0 or not path.is_file():
             continue
-        image = scene.render(t, frame)
-        epoch = scene.start_epoch + t
+        _progress(f"estimating sequence {index + 1}: frame {frame + 1}/{len(rows)}")
+        image, epoch = cv2.imread(str(path)), truth["time"]
         for name, illumination in runs.items():
             mode = "estimate" if name.startswith("estimate") else "known"
             tracking = name == "estimate_tracking"
@@ -82,19 +142,15 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
             if tracking:  # a frame that is not ok sends the next one back to a full search
                 prior = estimate.sun if estimate.status == "ok" else None
             if name == "known":
-                results["ball_effect"].append(_ball_effect(scene, runs["known"], estimate, t, frame, epoch))
+                plain = cv2.imread(str(out / "frames_noball" / path.name))
+                without = illumination.estimate(plain, epoch, mode)
+                results["ball_effect"].append(_ball_effect(estimate, without))
             results[name].append({**_score(estimate, truth), "seconds": elapsed, "cpu_seconds": cpu})
     return results
 
 
-def _ball_effect(scene: OutdoorScene, illumination: Illumination, with_ball: Any, t: float, frame: int,
-                 epoch: float) -> dict[str, Any]:
+def _ball_effect(with_ball: Any, without: Any) -> dict[str, Any]:
     """Relative change of the known-sun estimate when the moving ball (and its shadow) is removed."""
-    scene.ball = False
-    try:
-        without = illumination.estimate(scene.render(t, frame), epoch, "known")
-    finally:
-        scene.ball = True
     with np.errstate(divide="ignore", invalid="ignore"):
         return {"direct_pct": 100 * np.abs(with_ball.direct / without.direct - 1),
                 "ambient_pct": 100 * np.abs(with_ball.ambient / without.ambient - 1),
@@ -144,18 +200,20 @@ def _pct(value: float) -> str:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     combined: dict[str, list] = {}
-    with tempfile.TemporaryDirectory(prefix="fieldsense-illum-") as folder:
+    with tempfile.TemporaryDirectory(prefix="fieldsense-illum-") as temporary:
+        folder = args.work or Path(temporary)
         for index in range(min(args.sequences, len(STARTS))):
-            for name, rows in _sequence(index, args, Path(folder)).items():
+            for name, rows in _sequence(index, args, folder).items():
                 combined.setdefault(name, []).extend(rows)
+    _progress("")
     ball = _ball_summary(combined.pop("ball_effect"))
     figures = {name: _summary(rows) for name, rows in combined.items()}
     load = os.getloadavg()[0]
     report = [f"machine: {os.cpu_count()} cores, load average {load:.1f} at the end; "
               f"{min(args.sequences, len(STARTS))} simulated sequences x "
               f"{args.frames} frames, {args.interval:g} s apart, image scale {args.scale:g}, "
-              f"{args.samples} samples; frames rendered with one bounce, sRGB, noise, exposure steps, "
-              f"clouds, sky colour drift and a moving ball"]
+              f"{args.samples} samples; frames rendered by {RENDERED_BY[args.renderer]}, sRGB, noise, "
+              f"exposure steps, clouds, sky colour drift and a moving ball"]
     for name, f in figures.items():
         report.append(f"{name}: {f['scored']} of {f['frames']} frames scored (true direct/ambient >= "
                       f"{SCORED_RATIO:g} and status ok; {f['sunny_not_ok']} such frames not ok); sun hidden "

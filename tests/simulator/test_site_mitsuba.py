@@ -1,0 +1,40 @@
+"""The Mitsuba 3 renderer of the benchmark's ground truth (skipped where mitsuba is not installed)."""
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+pytest.importorskip("mitsuba")
+
+from simulator.outdoor import OutdoorScene  # noqa: E402
+from simulator.scenario import load_scenario  # noqa: E402
+from simulator.site_mitsuba import MitsubaSite  # noqa: E402
+from simulator.site_rays import SiteCamera  # noqa: E402
+
+
+def test_open_ground_radiance_is_albedo_times_sky_plus_sun_cosine():
+    ground = trimesh.creation.box(extents=(4000.0, 4000.0, 0.2))
+    ground.apply_translation((0.0, 0.0, -0.1))
+    albedo = (0.5, 0.3, 0.2)
+    camera = SiteCamera(48, 36, np.array([[40.0, 0, 24.0], [0, 40.0, 18.0], [0, 0, 1]]),
+                        np.array([-0.05, 0.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, 10.0]),
+                        np.array([0.0, 10.0, 0.0]), np.array([0.0, 0.0, 1.0]))
+    site = MitsubaSite([("ground", ground, True, albedo)], camera, sun_spp=4, sky_spp=32)
+    elevation = math.radians(40.0)
+    sun = np.array([0.0, math.cos(elevation), math.sin(elevation)])
+    sun_part, sky_part = site.parts(sun, None, seed=1)
+    assert sun_part.shape == sky_part.shape == (36, 48, 3)
+    np.testing.assert_allclose(np.median(sky_part, axis=(0, 1)), albedo, rtol=0.03)
+    np.testing.assert_allclose(np.median(sun_part, axis=(0, 1)), np.array(albedo) * math.sin(elevation),
+                               rtol=0.01)
+
+
+def test_mitsuba_and_fast_renderers_agree_on_the_open_plaza():
+    kw = {"start": "2026-06-21T12:00:00+02:00", "scale": 0.25, "ball": False, "sky_spp": 16, "sun_spp": 4}
+    mitsuba = OutdoorScene(load_scenario("outdoor"), 1, renderer="mitsuba", **kw).linear(0.0)
+    fast = OutdoorScene(load_scenario("outdoor"), 1, renderer="fast", **kw).linear(0.0)
+    foreground = (slice(90, 120), slice(20, 140))  # the plaza in front of the camera
+    ratio = np.median(mitsuba[foreground] / fast[foreground], axis=(0, 1))
+    np.testing.assert_allclose(ratio, 1.0, atol=0.03)
