@@ -8,10 +8,10 @@ import trimesh
 
 pytest.importorskip("mitsuba")
 
-from simulator.outdoor import OutdoorScene  # noqa: E402
-from simulator.scenario import load_scenario  # noqa: E402
-from simulator.site_mitsuba import MitsubaSite  # noqa: E402
-from simulator.site_rays import SiteCamera  # noqa: E402
+from simulator.outdoor import OutdoorScene
+from simulator.scenario import load_scenario
+from simulator.site_mitsuba import MitsubaSite
+from simulator.site_rays import SiteCamera
 
 
 def test_open_ground_radiance_is_albedo_times_sky_plus_sun_cosine():
