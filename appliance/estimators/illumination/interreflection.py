@@ -44,7 +44,13 @@ class BounceOperator:
                                          shape=(n, n_patch))
         self.patch_sky = (geometry.sky_visibility(self.patch_point, self.patch_normal, patch_rays, seed + 7)
                           if n_patch else np.zeros(0))
+        n_surfaces = len(geometry.scene.surfaces)
+        self._onehot = np.zeros((n_patch, n_surfaces))
+        self._onehot[np.arange(n_patch), self.patch_surface] = 1.0
+        # per point and surface: the sky-lit bounce per unit albedo of that surface, (n, n_surfaces)
+        self._sky_gather = np.asarray(self.weights @ (self._onehot * self.patch_sky[:, None]))
         self._cache: tuple[tuple[float, ...] | None, np.ndarray] = (None, np.zeros(n_patch))
+        self._sun_gather: tuple[tuple[float, ...] | None, np.ndarray] = (None, np.zeros((n, n_surfaces)))
 
     @property
     def patches(self) -> int:
@@ -64,11 +70,21 @@ class BounceOperator:
         return value
 
     def terms(self, albedos: np.ndarray, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(beta_a, beta_d) for surface albedos (n_surfaces, 3) and the unit sun vector (or None)."""
-        k = fill_albedos(albedos)[self.patch_surface]
-        beta_a = self.weights @ (k * self.patch_sky[:, None])
-        beta_d = self.weights @ (k * self.patch_sunlight(sun)[:, None])
-        return np.asarray(beta_a), np.asarray(beta_d)
+        """(beta_a, beta_d) for surface albedos (n_surfaces, 3) and the unit sun vector (or None).
+        The gathers are kept per surface, so new albedos (calibration rounds) cost two small
+        products and a new sun one sparse product."""
+        k = fill_albedos(albedos)
+        return self._sky_gather @ k, self.sun_gather(sun) @ k
+
+    def sun_gather(self, sun: np.ndarray | None) -> np.ndarray:
+        """Per point and surface, the sunlit bounce per unit albedo of that surface (cached)."""
+        key = None if sun is None or sun[2] <= 0 else tuple(np.round(sun, 6))
+        cached_key, cached = self._sun_gather
+        if key == cached_key and key is not None:
+            return cached
+        value = np.asarray(self.weights @ (self._onehot * self.patch_sunlight(sun)[:, None]))
+        self._sun_gather = (key, value)
+        return value
 
 
 def fill_albedos(albedos: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from appliance.estimators.illumination.solve import (
     solve_known,
     solve_unknown,
 )
-from appliance.estimators.illumination.sun import Site, solar_position, sun_vector, vector_angles
+from appliance.estimators.illumination.sun import Site, SunTrack, sun_vector, vector_angles
 
 
 class Illumination:
@@ -47,6 +47,7 @@ class Illumination:
         self.model = Model(self.geometry, self.samples, table)
         self.grid = hemisphere_grid(grid_directions)
         self._balanced: tuple[np.ndarray | None, np.ndarray] = (None, self._spread)
+        self._track: SunTrack | None = None
 
     def active(self, sun: np.ndarray) -> np.ndarray:
         """The samples to fit for a sun direction: up to a third in shadow (re-chosen when the sun
@@ -67,8 +68,10 @@ class Illumination:
         """(scene unit vector, azimuth_deg, elevation_deg) of the sun at a time."""
         if self.site is None:
             raise ConfigError("site: the scene file has no [site] and none was given", str(self.scene.path))
-        az, el = solar_position(epoch_s, self.site)
-        return sun_vector(az[0], el[0], self.scene.north_offset_deg), float(az[0]), float(el[0])
+        if self._track is None or self._track.site != self.site:
+            self._track = SunTrack(self.site)
+        az, el = self._track.angles(epoch_s)
+        return sun_vector(az, el, self.scene.north_offset_deg), az, el
 
     def angles(self, sun: np.ndarray) -> tuple[float, float]:
         return vector_angles(sun, self.scene.north_offset_deg)

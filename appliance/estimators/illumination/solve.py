@@ -22,6 +22,9 @@ HIDDEN_RATIO = 0.1  # direct/ambient (green) below this: the sun is hidden by cl
 MAX_CONDITION = 1e4
 ROBUST_SCALE_CODES = 1.5  # soft-L1 loss scale floor, in 8-bit codes
 ANGLE_STEP = 2e-4  # rad, forward-difference step of the sun angles
+CAUCHY_STAGES = 3  # Cauchy fits after the soft-L1 one, each with the MAD scale re-estimated
+IRLS_STEPS = 30  # reweighting steps per stage at most (they stop when the fit no longer moves)
+IRLS_TOLERANCE = 1e-6  # relative change of the fit below which reweighting stops
 
 
 @cache
@@ -95,19 +98,50 @@ class Model:
 
 
 def _robust_fit(x_cols: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Non-negative robust weighted least squares for one channel: a convex soft-L1 fit with a
-    small scale (close to L1, so the outliers of a moving object cannot drag it far), then
-    Cauchy (redescending) fits from there with the scale re-estimated from the MAD of the
-    residuals, so that outliers lose their pull instead of only having it bounded."""
-    xw, yw = x_cols * w[:, None], y * w
-    x = np.maximum(np.linalg.lstsq(xw, yw, rcond=None)[0], 1e-6)
-    for loss in ("soft_l1", "cauchy", "cauchy", "cauchy"):
-        residual = xw @ x - yw
-        mad = 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
-        scale = ROBUST_SCALE_CODES if loss == "soft_l1" else max(ROBUST_SCALE_CODES, mad)
-        x = least_squares(lambda p: xw @ p - yw, np.maximum(x, 1e-6), jac=lambda p: xw, bounds=(0.0, np.inf),
-                          loss=loss, f_scale=scale, x_scale=np.maximum(x, 1e-3), method="trf").x
+    """Non-negative robust weighted least squares, every channel at once: ``x_cols`` (channels, n,
+    m) with m = 1 or 2 columns, ``y`` and ``w`` (channels, n); returns (channels, m). A convex
+    soft-L1 fit with a small scale (close to L1, so the outliers of a moving object cannot drag it
+    far), then Cauchy (redescending) fits from there with the scale re-estimated from the MAD of
+    the residuals, so that outliers lose their pull instead of only having it bounded. Each is
+    solved by iteratively reweighted least squares on the closed-form normal equations: the
+    minimisers a general solver finds (to 1e-6 relative), about 100 times faster."""
+    xw, yw = x_cols * w[..., None], y * w
+    x = _nonnegative_fit(xw, yw, np.ones_like(yw))
+    for stage in range(1 + CAUCHY_STAGES):
+        residual = (xw @ x[:, :, None])[..., 0] - yw
+        scale = np.full(len(yw), ROBUST_SCALE_CODES)
+        if stage > 0:
+            mad = 1.4826 * np.median(np.abs(residual - np.median(residual, axis=1, keepdims=True)), axis=1)
+            scale = np.maximum(scale, mad)
+        for _ in range(IRLS_STEPS):
+            ratio = ((xw @ x[:, :, None])[..., 0] - yw) / scale[:, None]
+            weight = 1.0 / np.sqrt(1.0 + ratio**2) if stage == 0 else 1.0 / (1.0 + ratio**2)
+            previous, x = x, _nonnegative_fit(xw, yw, weight)
+            if np.all(np.abs(x - previous) <= IRLS_TOLERANCE * np.maximum(np.abs(x), 1e-9)):
+                break
     return x
+
+
+def _nonnegative_fit(xw: np.ndarray, yw: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """argmin over x >= 0 of sum weight (xw x - yw)^2 per channel, for one or two columns."""
+    weighted = (xw * weight[..., None]).transpose(0, 2, 1)
+    normal = weighted @ xw
+    right = (weighted @ yw[..., None])[..., 0]
+    diagonal = np.diagonal(normal, axis1=1, axis2=2)
+    alone = np.maximum(right / np.where(diagonal > 0, diagonal, np.inf), 0.0)  # each column by itself
+    if xw.shape[2] == 1:
+        return alone
+    n00, n01, n11 = normal[:, 0, 0], normal[:, 0, 1], normal[:, 1, 1]
+    det = n00 * n11 - n01**2
+    safe = np.where(det > 1e-12 * n00 * n11, det, np.inf)
+    both = np.stack([n11 * right[:, 0] - n01 * right[:, 1], n00 * right[:, 1] - n01 * right[:, 0]], 1)
+    both /= safe[:, None]
+    inside = np.isfinite(safe) & np.all(both >= 0.0, axis=1)
+    # on the boundary: the better of the two single-column fits (cost relative to x = 0)
+    gain = alone * (2.0 * right - diagonal * alone)
+    first = gain[:, 0] >= gain[:, 1]
+    edge = np.where(first[:, None], [[1.0, 0.0]], [[0.0, 1.0]]) * alone
+    return np.where(inside[:, None], both, edge)
 
 
 def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "known",
@@ -123,13 +157,11 @@ def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "k
     if used.sum() < MIN_SAMPLES:
         return Estimate(mode, sun, nan3, nan3, float("nan"), n_lit, n_shadow, float("nan"), "too_few_samples")
     with_direct = sun[2] > 0 and n_lit >= MIN_LIT
-    direct, ambient, fitted = np.zeros(3), np.zeros(3), np.zeros((used.sum(), 3))
-    for c in range(3):
-        cols = np.column_stack([amb[used, c], dirc[used, c]]) if with_direct else amb[used, c:c + 1]
-        x = _robust_fit(cols, obs.values[used, c], obs.weights[used, c])
-        ambient[c] = x[0]
-        direct[c] = x[1] if with_direct else 0.0
-        fitted[:, c] = cols @ x
+    cols = np.stack([amb[used].T, dirc[used].T], axis=2) if with_direct else amb[used].T[..., None]
+    x = _robust_fit(cols, obs.values[used].T, obs.weights[used].T)  # (3, 2 or 1)
+    ambient = x[:, 0].copy()
+    direct = x[:, 1].copy() if with_direct else np.zeros(3)
+    fitted = np.einsum("cnm,cm->nc", cols, x)
     rms = float(np.sqrt(np.mean((fitted - obs.values[used]) ** 2)))
     cols_g = np.column_stack([amb[used, 1], dirc[used, 1]]) if with_direct else amb[used, 1:2]
     norms = np.linalg.norm(cols_g, axis=0)

@@ -53,3 +53,16 @@ def test_north_offset_round_trip():
     assert az == pytest.approx(135.0) and el == pytest.approx(30.0)
     moved = angle_between_deg(v, sun_vector(136.0, 30.0, 20.0))
     assert moved == pytest.approx(np.cos(np.radians(30)), abs=1e-3)
+
+
+def test_sun_track_interpolates_spa_to_within_1e_5_deg():
+    from appliance.estimators.illumination.sun import Site, SunTrack, solar_position, sun_vector
+
+    for site in (Site(57.0488, 9.9217, 10.0), Site(-33.92, 18.42, 20.0)):
+        track = SunTrack(site)
+        times = 1782000000.0 + np.random.default_rng(3).uniform(0, 3 * 86400, 120)
+        azimuth, elevation = solar_position(times, site)
+        for t, az, el in zip(times, azimuth, elevation, strict=True):
+            if el > 0:
+                a2, e2 = track.angles(t)
+                assert angle_between_deg(sun_vector(az, el), sun_vector(a2, e2)) < 1e-5
