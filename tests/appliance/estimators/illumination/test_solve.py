@@ -27,7 +27,7 @@ def test_robust_fit_ignores_outliers_and_matches_a_general_solver():
 
 
 def test_nonnegative_fit_puts_a_negative_term_on_the_boundary():
-    cols, rng = _columns(seed=1)
+    cols, _ = _columns(seed=1)
     y = cols[:, :, 0] * 1.0 - cols[:, :, 1] * 0.05  # a "negative sun": the best non-negative fit has D = 0
     x = _nonnegative_fit(cols, y, np.ones_like(y))
     assert np.all(x[:, 1] == 0.0) and np.all(x[:, 0] > 0)
