@@ -24,18 +24,16 @@ import cv2
 import numpy as np
 import pandas as pd
 import pvlib
-import trimesh
 
 from appliance.errors import SimulatorError
 from drivers.samples import Intrinsics
 from simulator.scenario import Scenario, load_scenario
 from simulator.site_rays import SURFACE_OFFSET_M, OneBounce, SiteCamera, SiteRays
+from simulator.sites import site
 
 NOISE_BANK = 6
 ENCODE_LEVELS = 16384
 SHADOW_REUSE_RAD = 2e-4  # shadows are re-cast when the sun has moved more than this (0.011 deg)
-CAMERA_POSITION = (0.0, -16.0, 7.0)
-CAMERA_TARGET = (0.0, 6.0, 0.5)
 CAMERA_UP = (0.0, 0.0, 1.0)
 SUN_RGB = np.array([1.0, 0.93, 0.82]) * 1.3
 SKY_CLEAR = np.array([0.16, 0.22, 0.34])
@@ -45,35 +43,13 @@ BALL_RADIUS = 0.8
 RENDERERS = ("fast", "mitsuba")
 
 
-def _box(extents: tuple[float, float, float], centre: tuple[float, float, float], yaw_deg: float = 0.0):
-    mesh = trimesh.creation.box(extents=extents)
-    mesh.apply_transform(trimesh.transformations.rotation_matrix(math.radians(yaw_deg), (0, 0, 1)))
-    mesh.apply_translation(centre)
-    return mesh
-
-
-def site_layout() -> list[tuple[str, trimesh.Trimesh, bool, tuple[float, float, float]]]:
-    """(name, mesh, diffuse, albedo) of every surface: a bright plaza, three buildings of different
-    albedos and orientations, a low wall, and a canopy and a column that only cast shadows."""
-    canopy = trimesh.util.concatenate([_box((3.0, 3.0, 0.2), (3.0, 1.0, 3.0))] + [
-        _box((0.2, 0.2, 3.0), (3.0 + dx, 1.0 + dy, 1.5)) for dx in (-1.3, 1.3) for dy in (-1.3, 1.3)])
-    return [
-        ("ground", _box((90.0, 90.0, 0.2), (0.0, 5.0, -0.1)), True, (0.48, 0.45, 0.40)),
-        ("brick", _box((8.0, 6.0, 7.0), (-8.0, 10.0, 3.5), 25.0), True, (0.42, 0.20, 0.14)),
-        ("render", _box((6.0, 7.0, 5.0), (8.5, 9.0, 2.5), -35.0), True, (0.70, 0.68, 0.62)),
-        ("wall", _box((7.0, 0.4, 2.5), (0.5, 14.0, 1.25), 5.0), True, (0.35, 0.40, 0.45)),
-        ("canopy", canopy, False, (0.25, 0.25, 0.25)),
-        ("column", _box((0.8, 0.8, 6.0), (-3.0, 4.0, 3.0)), False, (0.5, 0.5, 0.5)),
-    ]
-
-
-def _camera(device: dict[str, Any], scale: float) -> SiteCamera:
+def _camera(device: dict[str, Any], scale: float, position: tuple, target: tuple) -> SiteCamera:
     width = round(int(device.get("width", 640)) * scale)
     height = round(int(device.get("height", 480)) * scale)
     fx, fy = float(device.get("fx", 520.0)) * scale, float(device.get("fy", 520.0)) * scale
     matrix = np.array([[fx, 0, width / 2.0], [0, fy, height / 2.0], [0, 0, 1]])
     distortion = np.array(device.get("distortion", [0.0] * 5), float)
-    return SiteCamera(width, height, matrix, distortion, np.array(CAMERA_POSITION), np.array(CAMERA_TARGET),
+    return SiteCamera(width, height, matrix, distortion, np.array(position, float), np.array(target, float),
                       np.array(CAMERA_UP))
 
 
@@ -113,8 +89,10 @@ class OutdoorScene:
         start = params.get("start", "now")
         self.start_epoch = time.time() if start == "now" else parse_time(str(start))
         self.live_start = start == "now"  # sim:// devices set start_epoch from their clock
-        self.camera = camera = _camera(device, float(params.get("scale", 1.0)))
-        self.layout = site_layout()
+        self.site = site(str(params.get("site", "plaza")))
+        self.camera = camera = _camera(device, float(params.get("scale", 1.0)), self.site.camera_position,
+                                       self.site.camera_target)
+        self.layout = self.site.layout()
         self.albedos = np.array([a for *_, a in self.layout], float)
         k = camera.matrix
         self.intrinsics = Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], camera.width, camera.height,
@@ -230,7 +208,8 @@ class OutdoorScene:
 
     def ball_centre(self, t: float) -> np.ndarray:
         angle = 2 * np.pi * t / float(self.params.get("ball_period_s", 1200.0))
-        return np.array([-1.0 + 4.0 * math.cos(angle), 4.0 + 2.5 * math.sin(angle), BALL_RADIUS])
+        x, y, rx, ry = self.site.ball_path
+        return np.array([x + rx * math.cos(angle), y + ry * math.sin(angle), BALL_RADIUS])
 
     def linear(self, t: float, index: int = 0) -> np.ndarray:
         """The noiseless linear RGB image (H, W, 3) in camera units at time t (``index`` seeds the

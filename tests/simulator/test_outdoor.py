@@ -35,3 +35,14 @@ def test_outdoor_scene_is_registered_and_deterministic():
     brighter = a.linear(10.0) - b.linear(10.0)
     assert brighter.min() >= -1e-9 and brighter.mean() > 0.005  # the bounce only adds light
     assert 0.0 < a.truth(10.0)["cloud"] <= 1.0
+
+
+def test_held_out_sites_write_scenes_the_estimator_can_use(tmp_path):
+    from appliance.estimators.illumination.pipeline import Illumination
+    from simulator.outdoor import write_sequence
+
+    for name, first in (("outdoor_courtyard", "asphalt"), ("outdoor_street", "grass")):
+        scene = write_sequence(tmp_path / name, 1, scenario=name, scale=0.25)
+        loaded = load_scene(tmp_path / name / "scene.toml")
+        assert loaded.surfaces[0].name == first and loaded.site.latitude == scene.latitude
+        assert Illumination(loaded, samples=60).samples.surface.size >= 60

@@ -51,6 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--renderer", choices=("mitsuba", "fast"), default="mitsuba",
                         help="mitsuba: independent path-traced ground truth (bench extra); fast: the "
                         "simulator's own one-bounce renderer")
+    parser.add_argument("--scenario", default="outdoor", help="outdoor (the built-in plaza) or a held-out "
+                        "site: outdoor_courtyard, outdoor_street (simulator/scenarios)")
     parser.add_argument("--work", type=Path, help="folder to keep rendered sequences in and reuse "
                         "(default: a temporary folder, removed at the end)")
 
@@ -83,14 +85,16 @@ def render_sequence(index: int, args: argparse.Namespace, folder: Path) -> Path:
     from simulator.outdoor import OutdoorScene, write_scene
     from simulator.scenario import load_scenario
 
-    start = STARTS[index % len(STARTS)]
-    stamp = {"format": RENDER_FORMAT, "renderer": args.renderer, "scale": args.scale, "start": start,
-             "frames": args.frames, "interval": args.interval, "seed": index}
-    out = folder / f"seq{index}-{args.renderer}-{args.scale:g}"
+    scenario = load_scenario(args.scenario)
+    starts = scenario.scene_params.get("bench_starts", STARTS)
+    start = starts[index % len(starts)]
+    stamp = {"format": RENDER_FORMAT, "scenario": args.scenario, "renderer": args.renderer,
+             "scale": args.scale, "start": start, "frames": args.frames, "interval": args.interval,
+             "seed": index}
+    out = folder / f"{Path(args.scenario).stem}-seq{index}-{args.renderer}-{args.scale:g}"
     if (out / "render.json").is_file() and json.loads((out / "render.json").read_text()) == stamp:
         return out
-    scene = OutdoorScene(load_scenario("outdoor"), index, start=start, scale=args.scale,
-                         renderer=args.renderer)
+    scene = OutdoorScene(scenario, index, start=start, scale=args.scale, renderer=args.renderer)
     write_scene(scene, out)
     for sub in ("frames", "frames_noball"):
         (out / sub).mkdir(exist_ok=True)
@@ -210,7 +214,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     figures = {name: _summary(rows) for name, rows in combined.items()}
     load = os.getloadavg()[0]
     report = [f"machine: {os.cpu_count()} cores, load average {load:.1f} at the end; "
-              f"{min(args.sequences, len(STARTS))} simulated sequences x "
+              f"scenario {args.scenario}, {min(args.sequences, len(STARTS))} rendered sequences x "
               f"{args.frames} frames, {args.interval:g} s apart, image scale {args.scale:g}, "
               f"{args.samples} samples; frames rendered by {RENDERED_BY[args.renderer]}, sRGB, noise, "
               f"exposure steps, clouds, sky colour drift and a moving ball"]
