@@ -12,6 +12,7 @@ from appliance.estimators.illumination.scene import Scene
 from appliance.estimators.illumination.solve import (
     Estimate,
     Model,
+    grid_shading,
     hemisphere_grid,
     single_threaded_blas,
     solve_known,
@@ -46,8 +47,10 @@ class Illumination:
                                   f"it (surface {scene.surfaces[index].name!r})", str(scene.path))
         self.model = Model(self.geometry, self.samples, table)
         self.grid = hemisphere_grid(grid_directions)
+        self._grid_shade = grid_shading(self.model, self.grid)  # depends on geometry only
         self._balanced: tuple[np.ndarray | None, np.ndarray] = (None, self._spread)
         self._track: SunTrack | None = None
+        self.refine_on_spread = False  # True: refine the unknown sun on the spread fit set only
 
     def active(self, sun: np.ndarray) -> np.ndarray:
         """The samples to fit for a sun direction: up to a third in shadow (re-chosen when the sun
@@ -101,4 +104,5 @@ class Illumination:
         # gets stuck after a bad frame (bench: direction p95 18.7 deg instead of about 2)
         starts = 3 if search or prior is None else 1
         return solve_unknown(self.model, obs, self.grid, prior=prior, starts=starts, mask=None,
-                             final_mask=self.active)
+                             final_mask=self.active, grid_shade=self._grid_shade,
+                             refine_mask=self._spread if self.refine_on_spread else None)

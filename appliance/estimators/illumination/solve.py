@@ -97,6 +97,14 @@ class Model:
         return terms
 
 
+def _shading(model: Model, sun: np.ndarray) -> np.ndarray:
+    """S max(0, N . L) of every sample."""
+    s = model.samples
+    if sun[2] <= 0:
+        return np.zeros(len(s))
+    return model.geometry.sun_visible(s.points, s.normals, sun) * np.maximum(0.0, s.normals @ sun)
+
+
 def _robust_fit(x_cols: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Non-negative robust weighted least squares, every channel at once: ``x_cols`` (channels, n,
     m) with m = 1 or 2 columns, ``y`` and ``w`` (channels, n); returns (channels, m). A convex
@@ -194,20 +202,27 @@ def _angles_vector(az: float, el: float) -> np.ndarray:
     return np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
 
 
-def _coarse_search(model: Model, obs: Observations, grid: np.ndarray, used: np.ndarray,
-                   keep: int) -> list[np.ndarray]:
-    """Closed-form per-channel fits for every grid direction; the ``keep`` best distinct ones."""
+def grid_shading(model: Model, grid: np.ndarray) -> np.ndarray:
+    """S max(0, N . L) of every sample for every grid direction, (n, g): the geometry is fixed, so
+    the coarse search's shadow rays are cast once per scene, not per frame."""
     s = model.samples
-    amb, _, _ = model.columns(None)
-    n, g = len(s), len(grid)
     cos = s.normals @ grid.T  # (n, g)
     pair_point, pair_dir = np.nonzero(cos > 0)
     origins = s.points[pair_point] + s.normals[pair_point] * RAY_OFFSET_M
-    lit = np.zeros((n, g), bool)
+    lit = np.zeros(cos.shape, bool)
     lit[pair_point, pair_dir] = ~model.geometry.blocked(origins, grid[pair_dir])
-    shade = lit * np.maximum(0.0, cos)
+    return (lit * np.maximum(0.0, cos)).astype(np.float32)
+
+
+def _coarse_search(model: Model, obs: Observations, grid: np.ndarray, used: np.ndarray,
+                   keep: int, shade: np.ndarray | None = None) -> list[np.ndarray]:
+    """Closed-form per-channel fits for every grid direction; the ``keep`` best distinct ones.
+    ``shade`` is ``grid_shading(model, grid)`` when it was kept."""
+    amb, _, _ = model.columns(None)
+    if shade is None:
+        shade = grid_shading(model, grid)
     k = model.k
-    cost = np.zeros(g)
+    cost = np.zeros(len(grid))
     for c in range(3):
         w = obs.weights[:, c] * used
         x1 = (amb[:, c] * w)[:, None]  # (n, 1)
@@ -249,9 +264,17 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
     el0 = np.arcsin(np.clip(start[2], 0, 1))
     x0 = np.concatenate([[az0, el0], np.maximum(amb0, 1e-4), np.maximum(dir0, 1e-4)])
 
+    # only the direct column's shadow test moves with the sun: the rest is fixed for the refinement
+    rows = np.flatnonzero(k_ok)
+    points, normals = model.samples.points[rows], model.samples.normals[rows]
+    k_w = model.k[rows] * weights
+    amb_w = amb_cols[rows] * weights
+    bounce_w = (dir_cols[rows] - model.k[rows] * _shading(model, start)[rows, None]) * weights
+
     def columns(az: float, el: float) -> tuple[np.ndarray, np.ndarray]:
-        amb, dirc, _ = model.columns(_angles_vector(az, el), bounce_sun=start)
-        return amb[k_ok] * weights, dirc[k_ok] * weights
+        sun = _angles_vector(az, el)
+        shade = model.geometry.sun_visible(points, normals, sun) * np.maximum(0.0, normals @ sun)
+        return amb_w, k_w * shade[:, None] + bounce_w
 
     def residuals(x: np.ndarray) -> np.ndarray:
         amb, dirc = columns(x[0], x[1])
@@ -283,11 +306,14 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
 
 
 def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: np.ndarray | None = None,
-                  starts: int = 3, mask: np.ndarray | None = None, final_mask=None) -> Estimate:
+                  starts: int = 3, mask: np.ndarray | None = None, final_mask=None,
+                  grid_shade: np.ndarray | None = None, refine_mask: np.ndarray | None = None) -> Estimate:
     """Sun direction and intensities from the image alone: the ``starts`` best distinct directions
     of a coarse search over ``grid`` (empty: no search) and ``prior`` (last frame's sun) are each
     refined; the lowest cost wins. The search uses the samples in ``mask``; the intensities at the
-    found direction come from ``final_mask(sun)`` (a set balanced between sun and shadow)."""
+    found direction come from ``final_mask(sun)`` (a set balanced between sun and shadow).
+    ``grid_shade`` is the kept ``grid_shading``; ``refine_mask`` limits the refinement's samples
+    (each of its steps re-casts their shadow rays)."""
     used = obs.used & ~np.isnan(model.k).any(axis=1)
     if mask is not None:
         used &= mask
@@ -295,17 +321,18 @@ def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: n
         nan3 = np.full(3, np.nan)
         return Estimate("estimate", np.array([0.0, 0.0, 1.0]), nan3, nan3, float("nan"), 0, 0,
                         float("nan"), "too_few_samples")
-    candidates = _coarse_search(model, obs, grid, used, starts) if len(grid) else []
+    candidates = _coarse_search(model, obs, grid, used, starts, grid_shade) if len(grid) else []
     if prior is not None:
         candidates.append(np.asarray(prior, float))
+    refined = used if refine_mask is None else used & refine_mask
     best, best_cost = None, np.inf
     for start in candidates:
-        direction, cost = _refine(model, obs, start, used)
+        direction, cost = _refine(model, obs, start, refined)
         if cost < best_cost:
             best, best_cost = direction, cost
     assert best is not None
     if model.samples.bounce is not None:  # once more with the bounce at the found direction
-        best, best_cost = _refine(model, obs, best, used, max_nfev=15)
+        best, best_cost = _refine(model, obs, best, refined, max_nfev=15)
     result = solve_known(model, obs, best, "estimate", final_mask(best) if final_mask else mask)
     result.extra["cost"] = best_cost
     return result

@@ -53,6 +53,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "simulator's own one-bounce renderer")
     parser.add_argument("--scenario", default="outdoor", help="outdoor (the built-in plaza) or a held-out "
                         "site: outdoor_courtyard, outdoor_street (simulator/scenarios)")
+    parser.add_argument("--no-ball-effect", action="store_true", help="skip the frames without the "
+                        "moving ball (half the rendering) and the figure they give")
     parser.add_argument("--work", type=Path, help="folder to keep rendered sequences in and reuse "
                         "(default: a temporary folder, removed at the end)")
 
@@ -90,7 +92,7 @@ def render_sequence(index: int, args: argparse.Namespace, folder: Path) -> Path:
     start = starts[index % len(starts)]
     stamp = {"format": RENDER_FORMAT, "scenario": args.scenario, "renderer": args.renderer,
              "scale": args.scale, "start": start, "frames": args.frames, "interval": args.interval,
-             "seed": index}
+             "seed": index, "ball_effect": not args.no_ball_effect}
     out = folder / f"{Path(args.scenario).stem}-seq{index}-{args.renderer}-{args.scale:g}"
     if (out / "render.json").is_file() and json.loads((out / "render.json").read_text()) == stamp:
         return out
@@ -107,9 +109,10 @@ def render_sequence(index: int, args: argparse.Namespace, folder: Path) -> Path:
             name = f"{frame:06d}.png"
             if truth["sun_elevation_deg"] >= 2.0:
                 cv2.imwrite(str(out / "frames" / name), scene.render(t, frame))
-                scene.ball = False
-                cv2.imwrite(str(out / "frames_noball" / name), scene.render(t, frame))
-                scene.ball = True
+                if not args.no_ball_effect:
+                    scene.ball = False
+                    cv2.imwrite(str(out / "frames_noball" / name), scene.render(t, frame))
+                    scene.ball = True
             if writer is None:
                 writer = csv.DictWriter(stream, ["file", "time", *truth])
                 writer.writeheader()
@@ -145,7 +148,7 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
             elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
             if tracking:  # a frame that is not ok sends the next one back to a full search
                 prior = estimate.sun if estimate.status == "ok" else None
-            if name == "known":
+            if name == "known" and not args.no_ball_effect:
                 plain = cv2.imread(str(out / "frames_noball" / path.name))
                 without = illumination.estimate(plain, epoch, mode)
                 results["ball_effect"].append(_ball_effect(estimate, without))
