@@ -5,7 +5,7 @@
 The light is rendered by one of two renderers, neither of which is the estimator's model (issue 13):
 ``mitsuba`` (Mitsuba 3 path tracing with full diffuse interreflection, ``simulator/site_mitsuba.py``;
 the benchmark's ground truth, a bench extra) or ``fast`` (the simulator's own ray casting, sky
-visibility and one bounce, ``simulator/site_rays.py``; ray-cast tables once per scene, then array
+visibility and three bounces, ``simulator/site_rays.py``; ray-cast tables once per scene, then array
 math per frame: what ``sim://outdoor`` serves live). On top of either: camera noise, the sRGB
 encoding, exposure steps, passing clouds, a sky that changes colour and a moving ball (which also
 casts a shadow). The sun's position is NREL SPA (pvlib), called here on its own."""
@@ -28,7 +28,7 @@ import pvlib
 from appliance.errors import SimulatorError
 from drivers.samples import Intrinsics
 from simulator.scenario import Scenario, load_scenario
-from simulator.site_rays import SURFACE_OFFSET_M, OneBounce, SiteCamera, SiteRays
+from simulator.site_rays import SURFACE_OFFSET_M, Bounces, SiteCamera, SiteRays
 from simulator.sites import site
 
 NOISE_BANK = 6
@@ -136,14 +136,14 @@ class OutdoorScene:
         self._depth[self._hit] = np.linalg.norm(self._points - cam.position, axis=1)
         self._offset_points = (self._points + self._normals * SURFACE_OFFSET_M).astype(np.float32)
         self._sky = self._rays.open_sky(self._points, self._normals, 48).astype(np.float32)
-        self._bounce: OneBounce | None = None
+        self._bounce: Bounces | None = None
         if interreflection:  # gathered at one pixel of each 2x2 block, shared by the block
             us, vs = np.meshgrid(np.arange(cam.width), np.arange(cam.height))
             block = (vs // 2 * 2 * cam.width + us // 2 * 2).ravel()[self._hit]
             blocks, self._block_of = np.unique(block, return_inverse=True)
             first = np.zeros(len(blocks), int)
             first[self._block_of] = np.arange(len(self._hit))  # one hit pixel of each block
-            self._bounce = OneBounce(self._rays, self._points[first], self._normals[first])
+            self._bounce = Bounces(self._rays, self._points[first], self._normals[first])
 
     def _plan_events(self) -> dict[str, np.ndarray]:
         p, rng = self.params, np.random.default_rng(self.seed + 11)
@@ -324,7 +324,7 @@ def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-albedo", action="store_true", help="leave albedos out of scene.toml "
                         "(to exercise calibration)")
     parser.add_argument("--renderer", choices=RENDERERS, default="fast", help="fast: the simulator's own "
-                        "ray casting and one bounce; mitsuba: Mitsuba 3 path tracing (needs the bench extra)")
+                        "ray casting, three bounces; mitsuba: Mitsuba 3 path tracing (needs the bench extra)")
 
 
 def write_sequence(out: Path, frames: int, seed: int = 0, *, scenario: str = "outdoor",

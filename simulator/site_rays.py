@@ -1,4 +1,4 @@
-"""The outdoor simulator's own fast renderer: ray queries, sky visibility and one bounce of
+"""The outdoor simulator's own fast renderer: ray queries, sky visibility and three bounces of
 interreflection, written apart from the illumination estimator (which must not share them, or the
 simulator could not show an error of theirs; issue 13). Independent ground truth for the benchmark
 comes from Mitsuba 3 (``simulator/site_mitsuba.py``); this renderer serves ``sim://outdoor`` live.
@@ -6,7 +6,8 @@ comes from Mitsuba 3 (``simulator/site_mitsuba.py``); this renderer serves ``sim
 Ray casting is trimesh's (Embree through embreex when installed). A frame is
 ``radiance = k (V A + S max(0, N . L) D + bounce)`` per pixel and channel, with V the
 cosine-weighted open-sky fraction (below the horizon is ground), S the shadow test and the bounce
-gathered from patches (surface x 0.6 m cell) that leave ``k_q (V_q A + S_q cos_q D)``.
+gathered from patches (surface x 0.6 m cell) that leave ``k_q (V_q A + S_q cos_q D)`` and pass on
+what they receive from each other, three bounces in all.
 A and D are sky radiance and sun irradiance / pi in camera units."""
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import cv2
 import numpy as np
 import trimesh
 from scipy import sparse
+from scipy.spatial import cKDTree
 
 SURFACE_OFFSET_M = 2e-3  # secondary rays start this far off the surface, against self-hits
 
@@ -127,12 +129,14 @@ def lattice_hemisphere(normals: np.ndarray, rays: int, turn: bool = True) -> np.
             + local[None, :, 2:] * normals[:, None])
 
 
-class OneBounce:
-    """First-bounce light at ``receivers``: ``terms(albedos, sun)`` -> (b_a, b_d), each (n, 3), with the
-    bounce radiance per unit albedo of the receiver ``b_a A + b_d D``."""
+class Bounces:
+    """Interreflected light at receiver points: ``terms(albedos, sun)`` -> (b_a, b_d), each (n, 3),
+    with the bounce radiance per unit albedo of the receiver ``b_a A + b_d D``. The receivers
+    gather patches (surface x cell); a patch leaves ``k (V A + S cos D)`` plus what it receives
+    from the patches its own rays reach (nearest patch of the surface hit), ``bounces`` in all."""
 
     def __init__(self, rays: SiteRays, points: np.ndarray, normals: np.ndarray, *, gather: int = 32,
-                 cell_m: float = 0.6, patch_rays: int = 24) -> None:
+                 cell_m: float = 0.6, patch_rays: int = 24, bounces: int = 3) -> None:
         self.rays = rays
         n = len(points)
         directions = lattice_hemisphere(normals, gather).reshape(-1, 3)
@@ -155,9 +159,35 @@ class OneBounce:
         self.gather = sparse.csr_matrix((np.full(len(receiver), 1.0 / gather), (receiver, patch)),
                                         shape=(n, len(size)))
         self.sky = rays.open_sky(self.point, self.normal, patch_rays)
+        self.bounces = bounces
+        self.between = self._between(patch_rays // 2 * 2)
+
+    def _between(self, count: int) -> sparse.csr_matrix:
+        """(patches x patches): the fraction of each patch's cosine-weighted rays that end nearest
+        each other patch of the surface they hit."""
+        directions = lattice_hemisphere(self.normal, count).reshape(-1, 3)
+        origins = np.repeat(self.point + self.normal * SURFACE_OFFSET_M, count, axis=0)
+        hit_point, _, hit_surface = self.rays.first_hit(origins, directions)
+        source = np.repeat(np.arange(len(self.point)), count)
+        rows, cols = [np.zeros(0, int)], [np.zeros(0, int)]
+        for surface in np.unique(self.surface):
+            members = np.flatnonzero(self.surface == surface)
+            found = np.flatnonzero(hit_surface == surface)
+            rows.append(source[found])
+            cols.append(members[cKDTree(self.point[members]).query(hit_point[found])[1]])
+        rows_all, cols_all = np.concatenate(rows), np.concatenate(cols)
+        return sparse.csr_matrix((np.full(len(rows_all), 1.0 / count), (rows_all, cols_all)),
+                                 shape=(len(self.point),) * 2)
 
     def terms(self, albedos: np.ndarray, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         k = np.asarray(albedos, float)[self.surface]
         lit = np.zeros(len(self.surface)) if sun is None else self.rays.sunlit(self.point, self.normal, sun)
-        return (np.asarray(self.gather @ (k * self.sky[:, None])),
-                np.asarray(self.gather @ (k * lit[:, None])))
+        out = []
+        for first in (self.sky, lit):
+            term = k * first[:, None]
+            leaving = term.copy()
+            for _ in range(self.bounces - 1):
+                term = k * (self.between @ term)
+                leaving += term
+            out.append(np.asarray(self.gather @ leaving))
+        return out[0], out[1]

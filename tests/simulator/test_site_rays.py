@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import trimesh
 
-from simulator.site_rays import OneBounce, SiteRays, lattice_hemisphere
+from simulator.site_rays import Bounces, SiteRays, lattice_hemisphere
 
 
 def _ground(size_m: float = 2000.0) -> trimesh.Trimesh:
@@ -23,7 +23,7 @@ def test_open_ground_sees_the_whole_sky_and_the_sun_by_its_cosine():
     np.testing.assert_allclose(rays.open_sky(points, up, 48), 1.0)
     sun = np.array([math.cos(math.radians(30.0)), 0.0, math.sin(math.radians(30.0))])
     np.testing.assert_allclose(rays.sunlit(points, up, sun), math.sin(math.radians(30.0)), atol=1e-12)
-    bounce = OneBounce(rays, points, up)  # a plane does not light itself
+    bounce = Bounces(rays, points, up)  # a plane does not light itself
     for term in bounce.terms(np.array([[0.5, 0.5, 0.5]]), sun):
         np.testing.assert_allclose(term, 0.0)
 
@@ -38,7 +38,7 @@ def test_a_wall_hides_half_the_sky_at_its_foot_and_its_shadow_hides_the_sun():
     behind_wall = np.array([0.0, 1.0, 1.0]) / math.sqrt(2.0)  # the sun beyond the wall
     assert rays.sunlit(foot, up, behind_wall)[0] == 0.0
     k = np.array([[0.4, 0.4, 0.4], [0.6, 0.6, 0.6]])
-    b_a, b_d = OneBounce(rays, foot, up, gather=256).terms(k, behind_wall)
+    b_a, b_d = Bounces(rays, foot, up, gather=256).terms(k, behind_wall)
     # half the hemisphere is wall (albedo 0.6) seeing about half the sky from low down: 0.5 * 0.6 * ~0.5
     assert 0.1 < b_a[0, 0] < 0.2 and b_d[0, 0] == 0.0
 

@@ -1,15 +1,19 @@
-"""First bounce of interreflection from the scene geometry and the albedos.
+"""Interreflection from the scene geometry and the albedos, to a few bounces.
 
 Each point's hemisphere is sampled with cosine-weighted rays; the surfaces the rays hit are
 gathered into patches (surface, voxel, facing). A patch q with albedo k_q leaves radiosity
-``k_q (C_q A + S_q D max(0, N_q . L))``; the point then receives ``sum_q W_jq * radiosity_q``
-on top of ``C_j A + S_j D cos``, with ``W_jq`` the fraction of the point's cosine-weighted rays
-that end on q. Both terms stay linear in A and D, so the solvers keep their form."""
+``B_q = k_q (C_q A + S_q D max(0, N_q . L) + sum_r F_qr B_r)``; the point then receives
+``sum_q W_jq B_q`` on top of ``C_j A + S_j D cos``, with ``W_jq`` the fraction of the point's
+cosine-weighted rays that end on q. ``F`` is the patches' own gather (each ray's hit counted for
+the nearest patch of that surface and facing); the series is cut after ``orders`` bounces (3:
+the first bounce alone left red ambient 15-20 % high on Mitsuba renders of the plaza). All terms
+stay linear in A and D, so the solvers keep their form."""
 
 from __future__ import annotations
 
 import numpy as np
 from scipy import sparse
+from scipy.spatial import cKDTree
 
 from appliance.estimators.illumination.geometry import RAY_OFFSET_M, SceneGeometry, hemisphere_rays
 
@@ -19,7 +23,8 @@ class BounceOperator:
     such that the irradiance is ``(C + beta_a) A + (S cos + beta_d) D`` per channel."""
 
     def __init__(self, geometry: SceneGeometry, points: np.ndarray, normals: np.ndarray, *,
-                 rays: int = 128, voxel_m: float = 0.5, patch_rays: int = 32, seed: int = 0) -> None:
+                 rays: int = 128, voxel_m: float = 0.5, patch_rays: int = 32, seed: int = 0,
+                 orders: int = 3) -> None:
         self.geometry = geometry
         n = len(points)
         directions = hemisphere_rays(normals, rays, seed).reshape(-1, 3)
@@ -44,13 +49,29 @@ class BounceOperator:
                                          shape=(n, n_patch))
         self.patch_sky = (geometry.sky_visibility(self.patch_point, self.patch_normal, patch_rays, seed + 7)
                           if n_patch else np.zeros(0))
-        n_surfaces = len(geometry.scene.surfaces)
-        self._onehot = np.zeros((n_patch, n_surfaces))
-        self._onehot[np.arange(n_patch), self.patch_surface] = 1.0
-        # per point and surface: the sky-lit bounce per unit albedo of that surface, (n, n_surfaces)
-        self._sky_gather = np.asarray(self.weights @ (self._onehot * self.patch_sky[:, None]))
+        self.orders = orders
+        self.patch_gather = self._patch_gather(patch_rays, seed + 11) if orders > 1 and n_patch else None
         self._cache: tuple[tuple[float, ...] | None, np.ndarray] = (None, np.zeros(n_patch))
-        self._sun_gather: tuple[tuple[float, ...] | None, np.ndarray] = (None, np.zeros((n, n_surfaces)))
+        self._terms: dict[str, tuple[bytes, np.ndarray]] = {}
+
+    def _patch_gather(self, rays: int, seed: int) -> sparse.csr_matrix:
+        """(patches x patches) cosine-weighted gather of each patch's hemisphere for the bounces after
+        the first: each ray's hit counts for the nearest patch of the same surface and facing."""
+        directions = hemisphere_rays(self.patch_normal, rays, seed).reshape(-1, 3)
+        origins = np.repeat(self.patch_point + self.patch_normal * RAY_OFFSET_M, rays, axis=0)
+        points, normals, surface, hit = self.geometry.cast(origins, directions)
+        owner = np.repeat(np.arange(len(self.patch_point)), rays)[hit]
+        group = _facing_group(surface[hit], normals[hit])
+        patch_group = _facing_group(self.patch_surface, self.patch_normal)
+        target = np.full(len(owner), -1)
+        for g in np.unique(group):
+            members = np.flatnonzero(patch_group == g)
+            rows = np.flatnonzero(group == g)
+            if len(members):
+                target[rows] = members[cKDTree(self.patch_point[members]).query(points[hit][rows])[1]]
+        keep = target >= 0
+        return sparse.csr_matrix((np.full(int(keep.sum()), 1.0 / rays), (owner[keep], target[keep])),
+                                 shape=(len(self.patch_point),) * 2)
 
     @property
     def patches(self) -> int:
@@ -70,21 +91,35 @@ class BounceOperator:
         return value
 
     def terms(self, albedos: np.ndarray, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """(beta_a, beta_d) for surface albedos (n_surfaces, 3) and the unit sun vector (or None).
-        The gathers are kept per surface, so new albedos (calibration rounds) cost two small
-        products and a new sun one sparse product."""
+        """(beta_a, beta_d) for surface albedos (n_surfaces, 3) and the unit sun vector (or None):
+        the patches' radiosity ``k_q (C_q A + S_q cos_q D)`` plus, for ``orders`` > 1, what they pass
+        on of each other's (``k_q F B``, a Neumann series), gathered at the points. Cached per light
+        (sky, or sun direction) and albedos."""
         k = fill_albedos(albedos)
-        return self._sky_gather @ k, self.sun_gather(sun) @ k
+        tag = k.tobytes()
+        sky = self._gathered("sky", tag, k, self.patch_sky)
+        sun_tag = tag + (b"" if sun is None or sun[2] <= 0 else np.round(sun, 6).tobytes())
+        return sky, self._gathered("sun", sun_tag, k, self.patch_sunlight(sun))
 
-    def sun_gather(self, sun: np.ndarray | None) -> np.ndarray:
-        """Per point and surface, the sunlit bounce per unit albedo of that surface (cached)."""
-        key = None if sun is None or sun[2] <= 0 else tuple(np.round(sun, 6))
-        cached_key, cached = self._sun_gather
-        if key == cached_key and key is not None:
-            return cached
-        value = np.asarray(self.weights @ (self._onehot * self.patch_sunlight(sun)[:, None]))
-        self._sun_gather = (key, value)
+    def _gathered(self, light: str, tag: bytes, k: np.ndarray, first: np.ndarray) -> np.ndarray:
+        cached = self._terms.get(light)
+        if cached is not None and cached[0] == tag:
+            return cached[1]
+        k_patch = k[self.patch_surface]
+        order = k_patch * first[:, None]
+        radiosity = order.copy()
+        for _ in range(self.orders - 1 if self.patch_gather is not None else 0):
+            order = k_patch * (self.patch_gather @ order)
+            radiosity += order
+        value = np.asarray(self.weights @ radiosity)
+        self._terms[light] = (tag, value)
         return value
+
+
+def _facing_group(surface: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """One integer per (surface, face orientation rounded to the axes' half steps)."""
+    facing = np.round(normals * 2).astype(np.int64) + 2
+    return surface * 125 + facing @ np.array([25, 5, 1])
 
 
 def fill_albedos(albedos: np.ndarray) -> np.ndarray:

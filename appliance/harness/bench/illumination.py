@@ -39,7 +39,7 @@ SCORED_RATIO = 0.2  # frames whose true direct/ambient (green) is below this are
 HIDDEN_RATIO = 0.1  # ... and below this the estimator should say sun_hidden
 RENDER_FORMAT = 1  # bump when the rendering changes, so kept sequences are rendered again
 RENDERED_BY = {"mitsuba": "Mitsuba 3 (path tracing, full diffuse interreflection)",
-               "fast": "the simulator's fast renderer (own ray casting, one bounce)"}
+               "fast": "the simulator's fast renderer (own ray casting, three bounces)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
