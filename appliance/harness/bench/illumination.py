@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import os
 import sys
@@ -55,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "site: outdoor_courtyard, outdoor_street (simulator/scenarios)")
     parser.add_argument("--no-ball-effect", action="store_true", help="skip the frames without the "
                         "moving ball (half the rendering) and the figure they give")
+    parser.add_argument("--self-calibrate", action="store_true", help="also: every albedo unknown, "
+                        "self-calibrated from all the frames (as illumination calibrate does), then "
+                        "known sun")
     parser.add_argument("--work", type=Path, help="folder to keep rendered sequences in and reuse "
                         "(default: a temporary folder, removed at the end)")
 
@@ -156,6 +160,37 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
     return results
 
 
+def _self_calibrated(args: argparse.Namespace, folder: Path) -> list[dict[str, Any]]:
+    """Known-sun scores with every albedo unknown: ``calibrate_self`` on the frames of all the
+    sequences (albedos start at 0.5, as ``illumination calibrate`` starts them), then estimates."""
+    from appliance.estimators.illumination.calibrate import START_ALBEDO, calibrate_self
+
+    frames = []
+    for index in range(min(args.sequences, len(STARTS))):
+        out = render_sequence(index, args, folder)
+        for row in csv.DictReader((out / "truth.csv").open()):
+            truth = {k: float(v) for k, v in row.items() if k != "file"}
+            if truth["sun_elevation_deg"] >= 2.0 and (out / row["file"]).is_file():
+                frames.append((cv2.imread(str(out / row["file"])), truth))
+    scene = load_scene(render_sequence(0, args, folder) / "scene.toml")
+    diffuse = np.array([s.diffuse for s in scene.surfaces])
+    start = np.where(diffuse[:, None], np.full((len(diffuse), 3), START_ALBEDO), np.nan)
+    bare = dataclasses.replace(scene, surfaces=tuple(dataclasses.replace(s, albedo=None)
+                                                     for s in scene.surfaces))
+    illumination = Illumination(bare, albedos=start, samples=args.samples)
+    _progress("self-calibrating")
+    lapse = [(image, illumination.sun_at(t["time"])[0]) for image, t in frames]
+    albedos, _ = calibrate_self(illumination, lapse)
+    illumination.set_albedos(albedos)
+    rows = []
+    for image, truth in frames:
+        start_s, cpu = time.perf_counter(), time.process_time()
+        estimate = illumination.estimate(image, truth["time"], "known")
+        rows.append({**_score(estimate, truth), "seconds": time.perf_counter() - start_s,
+                     "cpu_seconds": time.process_time() - cpu})
+    return rows
+
+
 def _ball_effect(with_ball: Any, without: Any) -> dict[str, Any]:
     """Relative change of the known-sun estimate when the moving ball (and its shadow) is removed."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -212,6 +247,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for index in range(min(args.sequences, len(STARTS))):
             for name, rows in _sequence(index, args, folder).items():
                 combined.setdefault(name, []).extend(rows)
+        if args.self_calibrate:
+            combined["known_self_calibrated"] = _self_calibrated(args, folder)
     _progress("")
     ball = _ball_summary(combined.pop("ball_effect"))
     figures = {name: _summary(rows) for name, rows in combined.items()}
