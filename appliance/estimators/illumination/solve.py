@@ -21,7 +21,6 @@ MIN_LIT = 8
 HIDDEN_RATIO = 0.1  # direct/ambient (green) below this: the sun is hidden by cloud
 MAX_CONDITION = 1e4
 ROBUST_SCALE_CODES = 1.5  # soft-L1 loss scale floor, in 8-bit codes
-ANGLE_STEP = 2e-4  # rad, forward-difference step of the sun angles
 CAUCHY_STAGES = 3  # Cauchy fits after the soft-L1 one, each with the MAD scale re-estimated
 IRLS_STEPS = 30  # reweighting steps per stage at most (they stop when the fit no longer moves)
 IRLS_TOLERANCE = 1e-6  # relative change of the fit below which reweighting stops
@@ -271,9 +270,17 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
     amb_w = amb_cols[rows] * weights
     bounce_w = (dir_cols[rows] - model.k[rows] * _shading(model, start)[rows, None]) * weights
 
+    seen: dict[tuple[float, float], np.ndarray] = {}  # the last angles' shadow test, for the jacobian
+
+    def visible(az: float, el: float) -> np.ndarray:
+        if (az, el) not in seen:
+            seen.clear()
+            seen[(az, el)] = model.geometry.sun_visible(points, normals, _angles_vector(az, el))
+        return seen[(az, el)]
+
     def columns(az: float, el: float) -> tuple[np.ndarray, np.ndarray]:
         sun = _angles_vector(az, el)
-        shade = model.geometry.sun_visible(points, normals, sun) * np.maximum(0.0, normals @ sun)
+        shade = visible(az, el) * np.maximum(0.0, normals @ sun)
         return amb_w, k_w * shade[:, None] + bounce_w
 
     def residuals(x: np.ndarray) -> np.ndarray:
@@ -281,16 +288,18 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
         return (amb * x[2:5] + dirc * x[5:8] - values * weights).ravel()
 
     def jacobian(x: np.ndarray) -> np.ndarray:
-        """Intensities enter linearly (exact columns); the angles by forward differences, which
-        re-run the shadow test."""
+        """Intensities enter linearly (exact columns); the angles through the cosine with the
+        shadow test held (the residuals re-run it at every step, so the refinement still sees
+        shadows move; forward differences of it cost two more shadow tests a step)."""
         amb, dirc = columns(x[0], x[1])
-        base = amb * x[2:5] + dirc * x[5:8]
-        jac = np.zeros((base.size, 8))
-        el_step = -ANGLE_STEP if x[1] > 1.0 else ANGLE_STEP  # stay below the zenith bound
-        for i, (daz, delv) in enumerate(((ANGLE_STEP, 0.0), (0.0, el_step))):
-            a2, d2 = columns(x[0] + daz, x[1] + delv)
-            jac[:, i] = ((a2 * x[2:5] + d2 * x[5:8]) - base).ravel() / (daz + delv)
-        rows = np.arange(base.size).reshape(base.shape)
+        az, el = x[0], x[1]
+        facing = visible(az, el) * (normals @ _angles_vector(az, el) > 0)
+        d_az = np.array([np.cos(az) * np.cos(el), -np.sin(az) * np.cos(el), 0.0])
+        d_el = np.array([-np.sin(az) * np.sin(el), -np.cos(az) * np.sin(el), np.cos(el)])
+        jac = np.zeros((amb.size, 8))
+        for i, derivative in enumerate((d_az, d_el)):
+            jac[:, i] = (k_w * (facing * (normals @ derivative))[:, None] * x[5:8]).ravel()
+        rows = np.arange(amb.size).reshape(amb.shape)
         for c in range(3):
             jac[rows[:, c], 2 + c] = amb[:, c]
             jac[rows[:, c], 5 + c] = dirc[:, c]
