@@ -38,7 +38,7 @@ PAPER_RATE_HZ = 10.0
 STARTS = ("2026-06-21T08:00:00+02:00", "2026-06-21T12:30:00+02:00", "2026-09-22T16:00:00+02:00")
 SCORED_RATIO = 0.2  # frames whose true direct/ambient (green) is below this are scored for status only
 HIDDEN_RATIO = 0.1  # ... and below this the estimator should say sun_hidden
-RENDER_FORMAT = 1  # bump when the rendering changes, so kept sequences are rendered again
+RENDER_FORMAT = {"mitsuba": 1, "fast": 2}  # bump when a renderer changes: kept sequences are redone
 RENDERED_BY = {"mitsuba": "Mitsuba 3 (path tracing, full diffuse interreflection)",
                "fast": "the simulator's fast renderer (own ray casting, three bounces)"}
 
@@ -94,7 +94,7 @@ def render_sequence(index: int, args: argparse.Namespace, folder: Path) -> Path:
     scenario = load_scenario(args.scenario)
     starts = scenario.scene_params.get("bench_starts", STARTS)
     start = starts[index % len(starts)]
-    stamp = {"format": RENDER_FORMAT, "scenario": args.scenario, "renderer": args.renderer,
+    stamp = {"format": RENDER_FORMAT[args.renderer], "scenario": args.scenario, "renderer": args.renderer,
              "scale": args.scale, "start": start, "frames": args.frames, "interval": args.interval,
              "seed": index, "ball_effect": not args.no_ball_effect}
     out = folder / f"{Path(args.scenario).stem}-seq{index}-{args.renderer}-{args.scale:g}"
