@@ -12,12 +12,13 @@ from appliance.estimators.illumination.scene import Scene
 from appliance.estimators.illumination.solve import (
     Estimate,
     Model,
+    grid_shading,
     hemisphere_grid,
     single_threaded_blas,
     solve_known,
     solve_unknown,
 )
-from appliance.estimators.illumination.sun import Site, solar_position, sun_vector, vector_angles
+from appliance.estimators.illumination.sun import Site, SunTrack, sun_vector, vector_angles
 
 
 class Illumination:
@@ -46,7 +47,10 @@ class Illumination:
                                   f"it (surface {scene.surfaces[index].name!r})", str(scene.path))
         self.model = Model(self.geometry, self.samples, table)
         self.grid = hemisphere_grid(grid_directions)
+        self._grid_shade = grid_shading(self.model, self.grid)  # depends on geometry only
         self._balanced: tuple[np.ndarray | None, np.ndarray] = (None, self._spread)
+        self._track: SunTrack | None = None
+        self.refine_on_spread = False  # True: refine the unknown sun on the spread fit set only
 
     def active(self, sun: np.ndarray) -> np.ndarray:
         """The samples to fit for a sun direction: up to a third in shadow (re-chosen when the sun
@@ -67,8 +71,10 @@ class Illumination:
         """(scene unit vector, azimuth_deg, elevation_deg) of the sun at a time."""
         if self.site is None:
             raise ConfigError("site: the scene file has no [site] and none was given", str(self.scene.path))
-        az, el = solar_position(epoch_s, self.site)
-        return sun_vector(az[0], el[0], self.scene.north_offset_deg), float(az[0]), float(el[0])
+        if self._track is None or self._track.site != self.site:
+            self._track = SunTrack(self.site)
+        az, el = self._track.angles(epoch_s)
+        return sun_vector(az, el, self.scene.north_offset_deg), az, el
 
     def angles(self, sun: np.ndarray) -> tuple[float, float]:
         return vector_angles(sun, self.scene.north_offset_deg)
@@ -98,4 +104,5 @@ class Illumination:
         # gets stuck after a bad frame (bench: direction p95 18.7 deg instead of about 2)
         starts = 3 if search or prior is None else 1
         return solve_unknown(self.model, obs, self.grid, prior=prior, starts=starts, mask=None,
-                             final_mask=self.active)
+                             final_mask=self.active, grid_shade=self._grid_shade,
+                             refine_mask=self._spread if self.refine_on_spread else None)

@@ -21,7 +21,9 @@ MIN_LIT = 8
 HIDDEN_RATIO = 0.1  # direct/ambient (green) below this: the sun is hidden by cloud
 MAX_CONDITION = 1e4
 ROBUST_SCALE_CODES = 1.5  # soft-L1 loss scale floor, in 8-bit codes
-ANGLE_STEP = 2e-4  # rad, forward-difference step of the sun angles
+CAUCHY_STAGES = 3  # Cauchy fits after the soft-L1 one, each with the MAD scale re-estimated
+IRLS_STEPS = 30  # reweighting steps per stage at most (they stop when the fit no longer moves)
+IRLS_TOLERANCE = 1e-6  # relative change of the fit below which reweighting stops
 
 
 @cache
@@ -94,20 +96,59 @@ class Model:
         return terms
 
 
+def _shading(model: Model, sun: np.ndarray) -> np.ndarray:
+    """S max(0, N . L) of every sample."""
+    s = model.samples
+    if sun[2] <= 0:
+        return np.zeros(len(s))
+    return model.geometry.sun_visible(s.points, s.normals, sun) * np.maximum(0.0, s.normals @ sun)
+
+
 def _robust_fit(x_cols: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Non-negative robust weighted least squares for one channel: a convex soft-L1 fit with a
-    small scale (close to L1, so the outliers of a moving object cannot drag it far), then
-    Cauchy (redescending) fits from there with the scale re-estimated from the MAD of the
-    residuals, so that outliers lose their pull instead of only having it bounded."""
-    xw, yw = x_cols * w[:, None], y * w
-    x = np.maximum(np.linalg.lstsq(xw, yw, rcond=None)[0], 1e-6)
-    for loss in ("soft_l1", "cauchy", "cauchy", "cauchy"):
-        residual = xw @ x - yw
-        mad = 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
-        scale = ROBUST_SCALE_CODES if loss == "soft_l1" else max(ROBUST_SCALE_CODES, mad)
-        x = least_squares(lambda p: xw @ p - yw, np.maximum(x, 1e-6), jac=lambda p: xw, bounds=(0.0, np.inf),
-                          loss=loss, f_scale=scale, x_scale=np.maximum(x, 1e-3), method="trf").x
+    """Non-negative robust weighted least squares, every channel at once: ``x_cols`` (channels, n,
+    m) with m = 1 or 2 columns, ``y`` and ``w`` (channels, n); returns (channels, m). A convex
+    soft-L1 fit with a small scale (close to L1, so the outliers of a moving object cannot drag it
+    far), then Cauchy (redescending) fits from there with the scale re-estimated from the MAD of
+    the residuals, so that outliers lose their pull instead of only having it bounded. Each is
+    solved by iteratively reweighted least squares on the closed-form normal equations: the
+    minimisers a general solver finds (to 1e-6 relative), about 100 times faster."""
+    xw, yw = x_cols * w[..., None], y * w
+    x = _nonnegative_fit(xw, yw, np.ones_like(yw))
+    for stage in range(1 + CAUCHY_STAGES):
+        residual = (xw @ x[:, :, None])[..., 0] - yw
+        scale = np.full(len(yw), ROBUST_SCALE_CODES)
+        if stage > 0:
+            mad = 1.4826 * np.median(np.abs(residual - np.median(residual, axis=1, keepdims=True)), axis=1)
+            scale = np.maximum(scale, mad)
+        for _ in range(IRLS_STEPS):
+            ratio = ((xw @ x[:, :, None])[..., 0] - yw) / scale[:, None]
+            weight = 1.0 / np.sqrt(1.0 + ratio**2) if stage == 0 else 1.0 / (1.0 + ratio**2)
+            previous, x = x, _nonnegative_fit(xw, yw, weight)
+            if np.all(np.abs(x - previous) <= IRLS_TOLERANCE * np.maximum(np.abs(x), 1e-9)):
+                break
     return x
+
+
+def _nonnegative_fit(xw: np.ndarray, yw: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """argmin over x >= 0 of sum weight (xw x - yw)^2 per channel, for one or two columns."""
+    weighted = (xw * weight[..., None]).transpose(0, 2, 1)
+    normal = weighted @ xw
+    right = (weighted @ yw[..., None])[..., 0]
+    diagonal = np.diagonal(normal, axis1=1, axis2=2)
+    alone = np.maximum(right / np.where(diagonal > 0, diagonal, np.inf), 0.0)  # each column by itself
+    if xw.shape[2] == 1:
+        return alone
+    n00, n01, n11 = normal[:, 0, 0], normal[:, 0, 1], normal[:, 1, 1]
+    det = n00 * n11 - n01**2
+    safe = np.where(det > 1e-12 * n00 * n11, det, np.inf)
+    both = np.stack([n11 * right[:, 0] - n01 * right[:, 1], n00 * right[:, 1] - n01 * right[:, 0]], 1)
+    both /= safe[:, None]
+    inside = np.isfinite(safe) & np.all(both >= 0.0, axis=1)
+    # on the boundary: the better of the two single-column fits (cost relative to x = 0)
+    gain = alone * (2.0 * right - diagonal * alone)
+    first = gain[:, 0] >= gain[:, 1]
+    edge = np.where(first[:, None], [[1.0, 0.0]], [[0.0, 1.0]]) * alone
+    return np.where(inside[:, None], both, edge)
 
 
 def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "known",
@@ -123,13 +164,11 @@ def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "k
     if used.sum() < MIN_SAMPLES:
         return Estimate(mode, sun, nan3, nan3, float("nan"), n_lit, n_shadow, float("nan"), "too_few_samples")
     with_direct = sun[2] > 0 and n_lit >= MIN_LIT
-    direct, ambient, fitted = np.zeros(3), np.zeros(3), np.zeros((used.sum(), 3))
-    for c in range(3):
-        cols = np.column_stack([amb[used, c], dirc[used, c]]) if with_direct else amb[used, c:c + 1]
-        x = _robust_fit(cols, obs.values[used, c], obs.weights[used, c])
-        ambient[c] = x[0]
-        direct[c] = x[1] if with_direct else 0.0
-        fitted[:, c] = cols @ x
+    cols = np.stack([amb[used].T, dirc[used].T], axis=2) if with_direct else amb[used].T[..., None]
+    x = _robust_fit(cols, obs.values[used].T, obs.weights[used].T)  # (3, 2 or 1)
+    ambient = x[:, 0].copy()
+    direct = x[:, 1].copy() if with_direct else np.zeros(3)
+    fitted = np.einsum("cnm,cm->nc", cols, x)
     rms = float(np.sqrt(np.mean((fitted - obs.values[used]) ** 2)))
     cols_g = np.column_stack([amb[used, 1], dirc[used, 1]]) if with_direct else amb[used, 1:2]
     norms = np.linalg.norm(cols_g, axis=0)
@@ -162,20 +201,27 @@ def _angles_vector(az: float, el: float) -> np.ndarray:
     return np.array([np.sin(az) * np.cos(el), np.cos(az) * np.cos(el), np.sin(el)])
 
 
-def _coarse_search(model: Model, obs: Observations, grid: np.ndarray, used: np.ndarray,
-                   keep: int) -> list[np.ndarray]:
-    """Closed-form per-channel fits for every grid direction; the ``keep`` best distinct ones."""
+def grid_shading(model: Model, grid: np.ndarray) -> np.ndarray:
+    """S max(0, N . L) of every sample for every grid direction, (n, g): the geometry is fixed, so
+    the coarse search's shadow rays are cast once per scene, not per frame."""
     s = model.samples
-    amb, _, _ = model.columns(None)
-    n, g = len(s), len(grid)
     cos = s.normals @ grid.T  # (n, g)
     pair_point, pair_dir = np.nonzero(cos > 0)
     origins = s.points[pair_point] + s.normals[pair_point] * RAY_OFFSET_M
-    lit = np.zeros((n, g), bool)
+    lit = np.zeros(cos.shape, bool)
     lit[pair_point, pair_dir] = ~model.geometry.blocked(origins, grid[pair_dir])
-    shade = lit * np.maximum(0.0, cos)
+    return (lit * np.maximum(0.0, cos)).astype(np.float32)
+
+
+def _coarse_search(model: Model, obs: Observations, grid: np.ndarray, used: np.ndarray,
+                   keep: int, shade: np.ndarray | None = None) -> list[np.ndarray]:
+    """Closed-form per-channel fits for every grid direction; the ``keep`` best distinct ones.
+    ``shade`` is ``grid_shading(model, grid)`` when it was kept."""
+    amb, _, _ = model.columns(None)
+    if shade is None:
+        shade = grid_shading(model, grid)
     k = model.k
-    cost = np.zeros(g)
+    cost = np.zeros(len(grid))
     for c in range(3):
         w = obs.weights[:, c] * used
         x1 = (amb[:, c] * w)[:, None]  # (n, 1)
@@ -217,25 +263,43 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
     el0 = np.arcsin(np.clip(start[2], 0, 1))
     x0 = np.concatenate([[az0, el0], np.maximum(amb0, 1e-4), np.maximum(dir0, 1e-4)])
 
+    # only the direct column's shadow test moves with the sun: the rest is fixed for the refinement
+    rows = np.flatnonzero(k_ok)
+    points, normals = model.samples.points[rows], model.samples.normals[rows]
+    k_w = model.k[rows] * weights
+    amb_w = amb_cols[rows] * weights
+    bounce_w = (dir_cols[rows] - model.k[rows] * _shading(model, start)[rows, None]) * weights
+
+    seen: dict[tuple[float, float], np.ndarray] = {}  # the last angles' shadow test, for the jacobian
+
+    def visible(az: float, el: float) -> np.ndarray:
+        if (az, el) not in seen:
+            seen.clear()
+            seen[(az, el)] = model.geometry.sun_visible(points, normals, _angles_vector(az, el))
+        return seen[(az, el)]
+
     def columns(az: float, el: float) -> tuple[np.ndarray, np.ndarray]:
-        amb, dirc, _ = model.columns(_angles_vector(az, el), bounce_sun=start)
-        return amb[k_ok] * weights, dirc[k_ok] * weights
+        sun = _angles_vector(az, el)
+        shade = visible(az, el) * np.maximum(0.0, normals @ sun)
+        return amb_w, k_w * shade[:, None] + bounce_w
 
     def residuals(x: np.ndarray) -> np.ndarray:
         amb, dirc = columns(x[0], x[1])
         return (amb * x[2:5] + dirc * x[5:8] - values * weights).ravel()
 
     def jacobian(x: np.ndarray) -> np.ndarray:
-        """Intensities enter linearly (exact columns); the angles by forward differences, which
-        re-run the shadow test."""
+        """Intensities enter linearly (exact columns); the angles through the cosine with the
+        shadow test held (the residuals re-run it at every step, so the refinement still sees
+        shadows move; forward differences of it cost two more shadow tests a step)."""
         amb, dirc = columns(x[0], x[1])
-        base = amb * x[2:5] + dirc * x[5:8]
-        jac = np.zeros((base.size, 8))
-        el_step = -ANGLE_STEP if x[1] > 1.0 else ANGLE_STEP  # stay below the zenith bound
-        for i, (daz, delv) in enumerate(((ANGLE_STEP, 0.0), (0.0, el_step))):
-            a2, d2 = columns(x[0] + daz, x[1] + delv)
-            jac[:, i] = ((a2 * x[2:5] + d2 * x[5:8]) - base).ravel() / (daz + delv)
-        rows = np.arange(base.size).reshape(base.shape)
+        az, el = x[0], x[1]
+        facing = visible(az, el) * (normals @ _angles_vector(az, el) > 0)
+        d_az = np.array([np.cos(az) * np.cos(el), -np.sin(az) * np.cos(el), 0.0])
+        d_el = np.array([-np.sin(az) * np.sin(el), -np.cos(az) * np.sin(el), np.cos(el)])
+        jac = np.zeros((amb.size, 8))
+        for i, derivative in enumerate((d_az, d_el)):
+            jac[:, i] = (k_w * (facing * (normals @ derivative))[:, None] * x[5:8]).ravel()
+        rows = np.arange(amb.size).reshape(amb.shape)
         for c in range(3):
             jac[rows[:, c], 2 + c] = amb[:, c]
             jac[rows[:, c], 5 + c] = dirc[:, c]
@@ -251,11 +315,14 @@ def _refine(model: Model, obs: Observations, start: np.ndarray, used: np.ndarray
 
 
 def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: np.ndarray | None = None,
-                  starts: int = 3, mask: np.ndarray | None = None, final_mask=None) -> Estimate:
+                  starts: int = 3, mask: np.ndarray | None = None, final_mask=None,
+                  grid_shade: np.ndarray | None = None, refine_mask: np.ndarray | None = None) -> Estimate:
     """Sun direction and intensities from the image alone: the ``starts`` best distinct directions
     of a coarse search over ``grid`` (empty: no search) and ``prior`` (last frame's sun) are each
     refined; the lowest cost wins. The search uses the samples in ``mask``; the intensities at the
-    found direction come from ``final_mask(sun)`` (a set balanced between sun and shadow)."""
+    found direction come from ``final_mask(sun)`` (a set balanced between sun and shadow).
+    ``grid_shade`` is the kept ``grid_shading``; ``refine_mask`` limits the refinement's samples
+    (each of its steps re-casts their shadow rays)."""
     used = obs.used & ~np.isnan(model.k).any(axis=1)
     if mask is not None:
         used &= mask
@@ -263,17 +330,18 @@ def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: n
         nan3 = np.full(3, np.nan)
         return Estimate("estimate", np.array([0.0, 0.0, 1.0]), nan3, nan3, float("nan"), 0, 0,
                         float("nan"), "too_few_samples")
-    candidates = _coarse_search(model, obs, grid, used, starts) if len(grid) else []
+    candidates = _coarse_search(model, obs, grid, used, starts, grid_shade) if len(grid) else []
     if prior is not None:
         candidates.append(np.asarray(prior, float))
+    refined = used if refine_mask is None else used & refine_mask
     best, best_cost = None, np.inf
     for start in candidates:
-        direction, cost = _refine(model, obs, start, used)
+        direction, cost = _refine(model, obs, start, refined)
         if cost < best_cost:
             best, best_cost = direction, cost
     assert best is not None
     if model.samples.bounce is not None:  # once more with the bounce at the found direction
-        best, best_cost = _refine(model, obs, best, used, max_nfev=15)
+        best, best_cost = _refine(model, obs, best, refined, max_nfev=15)
     result = solve_known(model, obs, best, "estimate", final_mask(best) if final_mask else mask)
     result.extra["cost"] = best_cost
     return result
