@@ -5,7 +5,11 @@ one ``cv2.warpPerspective`` of its texture by the plane's homography into its bo
 far to near (painter's order), picking a texture pyramid level against aliasing. Quads crossing
 the near plane are clipped. Routes (paper 10's cases and a site camera):
 
-- ``motorway``: 20 m/s along a road with roadside objects and a far backdrop (3 m - 400 m deep),
+- ``motorway``: a KITTI-like rig (1241x376, fx 718, 0.54 m, 10 Hz) at 27-33 m/s on a motorway as
+  hard as a real one (``simulator/motorway.py``: low-texture asphalt, lane dashes and guard-rail
+  posts, a backdrop 200-1000 m away, vehicles moving both ways),
+- ``road``: the earlier easy road, 20 m/s with a lane change, roadside boxes every 9 m and a
+  backdrop 250-400 m away (3 m - 400 m deep), 640x400, fx 450,
 - ``lab``: a slow walk with turns in a room with boxes (1 m - 6 m deep),
 - ``pole``: a camera 6 m up a pole over a yard; it sways and is bumped once at ``bump_s``.
 
@@ -25,27 +29,14 @@ from scipy.spatial.transform import Rotation
 
 from appliance.errors import SimulatorError
 from drivers.samples import Intrinsics, StereoCalibration
+from simulator.motorway import motorway_quads, motorway_textures
+from simulator.stereo_scenes import TEXTURE_PX, Quad, lab_quads, make_textures, pole_quads, road_quads
 
 NEAR_M = 0.2
 NOISE_BANK = 8
-TEXTURE_PX = 256
 SKY_DN = 170
 MIN_AREA_PX = 2.0  # quads smaller than this (px^2) are not drawn
 MAX_LEVEL = 5  # coarsest texture pyramid level used (256 >> 5 = 8 px)
-
-
-@dataclass(frozen=True)
-class Quad:
-    """A planar rectangle ``origin + a * u + b * v`` (a, b in [0, 1]) with texture ``texture``."""
-
-    origin: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-    texture: int
-
-    def corners(self) -> np.ndarray:
-        o, u, v = self.origin, self.u, self.v
-        return np.array([o, o + u, o + u + v, o + v])
 
 
 @dataclass(frozen=True)
@@ -60,104 +51,12 @@ class Route:
 
 
 ROUTES: dict[str, Route] = {
-    "motorway": Route(10.0, 60, 0.54, params={"speed_m_s": 20.0}),
+    "motorway": Route(10.0, 80, 0.54, fx=718.0, width=1241, height=376,
+                      params={"speed_m_s": 30.0, "speed_swing_m_s": 3.0}),
+    "road": Route(10.0, 60, 0.54, params={"speed_m_s": 20.0}),
     "lab": Route(30.0, 90, 0.12, params={"speed_m_s": 0.6}),
     "pole": Route(30.0, 180, 0.3, params={"bump_s": 3.0, "sway_deg": 0.15, "sway_m": 0.01}),
 }
-
-
-def make_textures(rng: np.random.Generator, count: int) -> list[list[np.ndarray]]:
-    """Random multi-scale textures with blobs and rectangles (corners), each as a pyramid."""
-    textures = []
-    for _ in range(count):
-        image = np.zeros((TEXTURE_PX, TEXTURE_PX), np.float32)
-        for cells, weight in ((4, 60.0), (16, 45.0), (64, 30.0)):
-            coarse = rng.normal(0, 1, (cells, cells)).astype(np.float32)
-            image += weight * cv2.resize(coarse, (TEXTURE_PX, TEXTURE_PX), interpolation=cv2.INTER_CUBIC)
-        for _ in range(40):
-            x, y = rng.integers(0, TEXTURE_PX, 2)
-            w, h = rng.integers(4, 32, 2)
-            cv2.rectangle(image, (int(x), int(y)), (int(x + w), int(y + h)), float(rng.uniform(-90, 90)), -1)
-        image = np.clip(128 + image, 10, 245).astype(np.uint8)
-        pyramid = [image]
-        while pyramid[-1].shape[0] > 8:
-            pyramid.append(cv2.pyrDown(pyramid[-1]))
-        textures.append(pyramid)
-    return textures
-
-
-def _facing(quad: Quad, inside: np.ndarray, outward: bool = True) -> Quad:
-    """``quad`` with its front (u x v) pointing away from (or, not ``outward``, towards) ``inside``."""
-    middle = quad.origin + (quad.u + quad.v) / 2.0
-    away = float(np.cross(quad.u, quad.v) @ (middle - inside)) > 0
-    return quad if away == outward else Quad(quad.origin, quad.v, quad.u, quad.texture)
-
-
-def _box(centre: np.ndarray, size: np.ndarray, texture: int) -> list[Quad]:
-    """The four sides and the top of an axis-aligned box (y down: the top is at min y)."""
-    sx, sy, sz = size
-    c = centre - size / 2.0
-    ex, ey, ez = np.array([sx, 0, 0.0]), np.array([0, sy, 0.0]), np.array([0, 0, sz])
-    sides = [Quad(c, ex, ey, texture), Quad(c + ez, ex, ey, texture), Quad(c, ez, ey, texture),
-             Quad(c + ex, ez, ey, texture), Quad(c, ex, ez, texture)]
-    return [_facing(q, centre) for q in sides]
-
-
-def motorway_quads(rng: np.random.Generator, length_m: float) -> list[Quad]:
-    quads: list[Quad] = []
-    ground_y = 1.5
-    for z in np.arange(-10.0, length_m + 250.0, 6.0):
-        for x0, width, texture in ((-6.0, 12.0, 0), (-30.0, 24.0, 1), (6.0, 24.0, 1)):
-            quads.append(Quad(np.array([x0, ground_y, z]), np.array([width, 0, 0.0]),
-                              np.array([0, 0, 6.0]), texture))
-    for z in np.arange(5.0, length_m + 250.0, 9.0):
-        for side in (-1, 1):
-            x = side * rng.uniform(8.0, 28.0)
-            size = np.array([rng.uniform(1.0, 6.0), rng.uniform(2.0, 9.0), rng.uniform(1.0, 6.0)])
-            centre = np.array([x, ground_y - size[1] / 2.0, z + rng.uniform(-3, 3)])
-            quads += _box(centre, size, int(rng.integers(2, 6)))
-    for angle in np.linspace(-0.6, 0.6, 13):  # far backdrop: hills and buildings
-        distance = rng.uniform(250.0, 400.0)
-        centre = np.array([math.sin(angle) * distance, 0.0, math.cos(angle) * distance + length_m / 2])
-        width, height = 2.1 * distance * 0.05 + 40.0, rng.uniform(25.0, 60.0)
-        normal_free = np.array([math.cos(angle), 0.0, -math.sin(angle)])
-        origin = centre - normal_free * width / 2 + np.array([0, ground_y - height, 0])
-        quads.append(Quad(origin, normal_free * width, np.array([0, height, 0.0]), int(rng.integers(2, 6))))
-    return quads
-
-
-def lab_quads(rng: np.random.Generator) -> list[Quad]:
-    x0, x1, y0, y1, z0, z1 = -4.0, 4.0, -1.6, 1.4, -2.0, 6.0
-    room: list[Quad] = []
-    for z in np.arange(z0, z1, 2.0):  # floor and ceiling tiles
-        for x in np.arange(x0, x1, 2.0):
-            room.append(Quad(np.array([x, y1, z]), np.array([2.0, 0, 0]), np.array([0, 0, 2.0]), 0))
-            room.append(Quad(np.array([x, y0, z]), np.array([2.0, 0, 0]), np.array([0, 0, 2.0]), 1))
-    height = np.array([0, y1 - y0, 0])
-    for x in np.arange(x0, x1, 2.0):  # front and back walls
-        room.append(Quad(np.array([x, y0, z1]), np.array([2.0, 0, 0]), height, 2))
-        room.append(Quad(np.array([x, y0, z0]), np.array([2.0, 0, 0]), height, 3))
-    for z in np.arange(z0, z1, 2.0):  # side walls
-        room.append(Quad(np.array([x0, y0, z]), np.array([0, 0, 2.0]), height, 4))
-        room.append(Quad(np.array([x1, y0, z]), np.array([0, 0, 2.0]), height, 5))
-    middle = np.array([(x0 + x1) / 2, (y0 + y1) / 2, (z0 + z1) / 2])
-    quads = [_facing(q, middle, outward=False) for q in room]
-    for _ in range(6):  # furniture
-        size = np.array([rng.uniform(0.4, 1.2), rng.uniform(0.4, 1.0), rng.uniform(0.4, 1.2)])
-        centre = np.array([rng.uniform(-3.0, 3.0), y1 - size[1] / 2, rng.uniform(2.5, 5.0)])
-        quads += _box(centre, size, int(rng.integers(2, 6)))
-    return quads
-
-
-def pole_quads(rng: np.random.Generator) -> list[Quad]:
-    ground_y = 6.0
-    quads = [Quad(np.array([x, ground_y, z]), np.array([8.0, 0, 0]), np.array([0, 0, 8.0]), 0)
-             for z in np.arange(0.0, 80.0, 8.0) for x in np.arange(-40.0, 40.0, 8.0)]
-    for _ in range(14):
-        size = np.array([rng.uniform(3.0, 12.0), rng.uniform(3.0, 15.0), rng.uniform(3.0, 10.0)])
-        centre = np.array([rng.uniform(-35, 35), ground_y - size[1] / 2, rng.uniform(15, 70)])
-        quads += _box(centre, size, int(rng.integers(1, 6)))
-    return quads
 
 
 class StereoWorld:
@@ -180,14 +79,19 @@ class StereoWorld:
         rng = np.random.default_rng(seed)
         self.textures = make_textures(rng, 6)
         length = self.params.get("speed_m_s", 0.0) * self.frames / self.fps
-        builders = {"motorway": lambda: motorway_quads(rng, length), "lab": lambda: lab_quads(rng),
+        if route == "motorway":
+            base = len(self.textures)
+            self.textures += motorway_textures(rng)
+        builders = {"motorway": lambda: motorway_quads(rng, length, self.params["speed_m_s"], base),
+                    "road": lambda: road_quads(rng, length), "lab": lambda: lab_quads(rng),
                     "pole": lambda: pole_quads(rng)}
-        self.quads = builders[route]()
+        self.quads: list[Quad] = builders[route]()
         self._corners = np.array([q.corners() for q in self.quads])  # (Q, 4, 3)
         self._fronts = np.array([np.cross(q.u, q.v) for q in self.quads])  # (Q, 3)
         self._origins = np.array([q.origin for q in self.quads])
         self._us = np.array([q.u for q in self.quads])
         self._vs = np.array([q.v for q in self.quads])
+        self._velocities = np.array([q.velocity for q in self.quads])  # (Q, 3) m/s
         self._noise = rng.normal(0, 1.5, (NOISE_BANK, 2, height, width)).astype(np.float32)
         self._origin = self.world_pose(0.0)
 
@@ -199,6 +103,8 @@ class StereoWorld:
     def world_pose(self, t: float) -> np.ndarray:
         p = self.params
         if self.route == "motorway":
+            return self._motorway_pose(t)
+        if self.route == "road":
             z = p["speed_m_s"] * t
             x = 1.5 * math.sin(2 * math.pi * t / 6.0)  # a lane change and back
             yaw = math.atan2(1.5 * 2 * math.pi / 6.0 * math.cos(2 * math.pi * t / 6.0), p["speed_m_s"])
@@ -220,6 +126,22 @@ class StereoWorld:
         pose[:3, 3] = position
         return pose
 
+    def _motorway_pose(self, t: float) -> np.ndarray:
+        """Speed swinging by ``speed_swing_m_s`` over 9 s, weaving 0.3 m in the lane, pitching and
+        rolling on the suspension."""
+        p = self.params
+        mean, swing, period = p["speed_m_s"], p["speed_swing_m_s"], 9.0
+        z = mean * t + swing * period / (2 * math.pi) * (1.0 - math.cos(2 * math.pi * t / period))
+        speed = mean + swing * math.sin(2 * math.pi * t / period)
+        x = 0.3 * math.sin(2 * math.pi * t / 7.0)
+        yaw = math.atan2(0.3 * 2 * math.pi / 7.0 * math.cos(2 * math.pi * t / 7.0), speed)
+        pitch = 0.003 * math.sin(2 * math.pi * 1.3 * t) + 0.0015 * math.sin(2 * math.pi * 2.9 * t + 1.0)
+        roll = 0.002 * math.sin(2 * math.pi * 0.7 * t)
+        pose = np.eye(4)
+        pose[:3, :3] = Rotation.from_rotvec([pitch, yaw, roll]).as_matrix()
+        pose[:3, 3] = [x, -0.02 * math.sin(2 * math.pi * 1.3 * t), z]
+        return pose
+
     def camera_pose(self, index: int) -> np.ndarray:
         """KITTI pose of the left camera at frame ``index`` in the first frame's camera frame."""
         origin_inverse = np.linalg.inv(self._origin)
@@ -234,7 +156,7 @@ class StereoWorld:
         right = pose.copy()
         right[:3, 3] = pose[:3, 3] + pose[:3, 0] * self.calibration.baseline_m
         noise = self._noise[index % NOISE_BANK]
-        return tuple(np.clip(self.draw(p).astype(np.float32) + n, 0, 255).astype(np.uint8)
+        return tuple(np.clip(self.draw(p, t).astype(np.float32) + n, 0, 255).astype(np.uint8)
                      for p, n in ((pose, noise[0]), (right, noise[1])))  # type: ignore[return-value]
 
     def truth(self, t: float) -> dict[str, float]:
@@ -243,15 +165,18 @@ class StereoWorld:
         return {"x_m": pose[0, 3], "y_m": pose[1, 3], "z_m": pose[2, 3],
                 "rx_deg": rotvec[0], "ry_deg": rotvec[1], "rz_deg": rotvec[2]}
 
-    def draw(self, pose: np.ndarray) -> np.ndarray:
-        """Render the quads from a camera with camera-to-world ``pose``."""
+    def draw(self, pose: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """Render the quads, moved to where they are at ``t`` (s), from a camera with
+        camera-to-world ``pose``."""
         k = self.intrinsics
         width, height = k.width, k.height
         image = np.full((height, width), SKY_DN, np.uint8)
         rotation, centre = pose[:3, :3].T, pose[:3, 3]
-        camera = (self._corners - centre) @ rotation.T  # (Q, 4, 3)
+        shift = self._velocities * t  # (Q, 3): where the moving quads have gone
+        corners, origins = self._corners + shift[:, None, :], self._origins + shift
+        camera = (corners - centre) @ rotation.T  # (Q, 4, 3)
         depth = camera[..., 2]
-        facing = np.einsum("qi,qi->q", self._fronts, centre - self._origins) > 0
+        facing = np.einsum("qi,qi->q", self._fronts, centre - origins) > 0
         ahead = depth.min(axis=1) > NEAR_M
         safe = np.where(depth > NEAR_M, depth, NEAR_M)[..., None]
         pixels = np.clip(camera[..., :2] / safe * k.fx + [k.cx, k.cy], -1e6, 1e6)
@@ -267,7 +192,7 @@ class StereoWorld:
         sizes = TEXTURE_PX >> levels
         kmat = k.matrix()
         planes = np.stack([self._us @ rotation.T / sizes[:, None], self._vs @ rotation.T / sizes[:, None],
-                           (self._origins - centre) @ rotation.T], axis=2)  # (Q, 3, 3) columns
+                           (origins - centre) @ rotation.T], axis=2)  # (Q, 3, 3) columns
         homographies = kmat @ planes
         homographies[:, 0] -= low[:, 0, None] * homographies[:, 2]
         homographies[:, 1] -= low[:, 1, None] * homographies[:, 2]

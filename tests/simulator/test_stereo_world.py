@@ -41,3 +41,25 @@ def test_sim_stereo_url_serves_the_route():
 def test_unknown_route_is_refused():
     with pytest.raises(Exception, match="route 'moon'"):
         open_sim(DeviceUrl.parse("sim://stereo?route=moon"))
+
+
+def test_motorway_has_a_kitti_rig_fast_motion_and_far_depth():
+    world = StereoWorld("motorway", seed=2)
+    k = world.intrinsics
+    assert (k.width, k.height, k.fx) == (1241, 376, 718.0) and world.fps == 10.0
+    assert world.calibration.baseline_m == pytest.approx(0.54)
+    steps = [np.linalg.norm((twist.invert(world.camera_pose(i - 1)) @ world.camera_pose(i))[:3, 3])
+             for i in range(1, world.frames)]
+    assert 2.5 <= min(steps) and max(steps) <= 3.3 + 1e-9
+    far = [np.linalg.norm(q.origin) for q in world.quads if q.origin[1] < -5.0]
+    assert max(far) > 600.0  # the backdrop: well under a pixel of disparity
+
+
+def test_motorway_vehicles_move_in_the_picture():
+    world = StereoWorld("motorway", seed=2)
+    moving = [q for q in world.quads if np.any(q.velocity)]
+    assert {float(np.sign(q.velocity[2])) for q in moving} == {-1.0, 1.0}  # both directions
+    pose = world.world_pose(0.0)
+    still = world.draw(pose, 0.0), world.draw(pose, 0.0)
+    np.testing.assert_array_equal(*still)
+    assert np.any(world.draw(pose, 0.5) != still[0])  # the camera stood still: only vehicles moved

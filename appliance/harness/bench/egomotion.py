@@ -24,7 +24,7 @@ from drivers.frames import read_image
 
 REPO = Path(__file__).resolve().parents[3]
 DEFAULT_KITTI = REPO.parent / "shared" / "datasets" / "kitti-06-excerpt"
-ROUTES = ("motorway", "lab", "pole")
+ROUTES = ("motorway", "road", "lab", "pole")
 
 Pairs = Callable[[], Iterator[tuple[np.ndarray, np.ndarray]]]
 
