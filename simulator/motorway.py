@@ -44,8 +44,8 @@ def _asphalt(rng: np.random.Generator) -> np.ndarray:
 
 def _paint(image: np.ndarray, left: str, right: str) -> np.ndarray:
     """Lane markings on the tile's left and right edges: 'dash', 'line' or ''."""
-    width = int(round(0.075 / LANE_M * TEXTURE_PX))  # half of a 0.15 m line (the neighbour has the rest)
-    dash = int(round(DASH_M / TILE_M * TEXTURE_PX))
+    width = round(0.075 / LANE_M * TEXTURE_PX)  # half of a 0.15 m line (the neighbour has the rest)
+    dash = round(DASH_M / TILE_M * TEXTURE_PX)
     for kind, columns in ((left, slice(0, width)), (right, slice(TEXTURE_PX - width, TEXTURE_PX))):
         if kind == "dash":
             image[:dash, columns] = 215.0
@@ -99,11 +99,11 @@ def _guard_rails(z_range: np.ndarray, base: int) -> list[Quad]:
         for z in z_range:
             beam = Quad(np.array([x, GROUND_Y - 0.75, z]), np.array([0, 0, TILE_M]),
                         np.array([0, 0.3, 0.0]), base + RAIL)
-            quads.append(facing(beam, road + [0, 0, z + TILE_M / 2], outward=False))
+            quads.append(facing(beam, road + np.array([0, 0, z + TILE_M / 2]), outward=False))
         for z in np.arange(z_range[0], z_range[-1] + TILE_M, POST_SPACING_M):
             post = Quad(np.array([x, GROUND_Y - 0.75, z]), np.array([0, 0, 0.12]),
                         np.array([0, 0.75, 0.0]), base + POST)
-            quads.append(facing(post, road + [0, 0, z], outward=False))
+            quads.append(facing(post, road + np.array([0, 0, z]), outward=False))
     return quads
 
 

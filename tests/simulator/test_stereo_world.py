@@ -50,7 +50,7 @@ def test_motorway_has_a_kitti_rig_fast_motion_and_far_depth():
     assert world.calibration.baseline_m == pytest.approx(0.54)
     steps = [np.linalg.norm((twist.invert(world.camera_pose(i - 1)) @ world.camera_pose(i))[:3, 3])
              for i in range(1, world.frames)]
-    assert 2.5 <= min(steps) and max(steps) <= 3.3 + 1e-9
+    assert min(steps) >= 2.5 and max(steps) <= 3.3 + 1e-9
     far = [np.linalg.norm(q.origin) for q in world.quads if q.origin[1] < -5.0]
     assert max(far) > 600.0  # the backdrop: well under a pixel of disparity
 
