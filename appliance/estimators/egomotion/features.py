@@ -21,6 +21,8 @@ class FeatureParams:
     forward_backward_px: float = 1.0  # max forward-backward KLT disagreement (px)
     epipolar_px: float = 1.0  # max row difference of a stereo match (px)
     min_disparity_px: float = 0.5  # closer to infinity than this: not triangulated
+    spread_grid: tuple[int, int] = (8, 4)  # columns, rows of the cells RANSAC's spread score counts
+    near_disparity_px: float = 16.0  # at least this disparity: the cell's near band, else far
 
 
 KLT_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -69,6 +71,17 @@ def detect(image: np.ndarray, params: FeatureParams, occupied: np.ndarray | None
         keep = keep[keep >= len(occupied)]
         return points[keep]
     return points[bucket(points, strength, (h, w), params.bucket_px, params.per_bucket)]
+
+
+def cells(pixels: np.ndarray, disparity: np.ndarray, shape: tuple[int, int],
+          params: FeatureParams) -> np.ndarray:
+    """Cell id (N,) of each left-image point: its ``spread_grid`` cell and depth band (near when
+    ``disparity`` >= ``near_disparity_px``)."""
+    columns, rows = params.spread_grid
+    column = np.clip((pixels[:, 0] * columns / shape[1]).astype(int), 0, columns - 1)
+    row = np.clip((pixels[:, 1] * rows / shape[0]).astype(int), 0, rows - 1)
+    near = (disparity >= params.near_disparity_px).astype(int)
+    return (row * columns + column) * 2 + near
 
 
 def _klt(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,

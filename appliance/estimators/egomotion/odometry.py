@@ -36,6 +36,7 @@ class KeyFrame:
     points: np.ndarray  # (N, 3) left camera frame
     pose: np.ndarray  # (4, 4) camera to origin
     ids: np.ndarray  # (N,) track ids: a point carried into the next key frame keeps its id
+    cells: np.ndarray  # (N,) image cell and depth band (features.cells), for RANSAC's spread score
 
 
 @dataclass(frozen=True)
@@ -131,7 +132,8 @@ class StereoOdometry:
         tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
         ok = ok_l & ok_r
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
-                                   self.params.scaling, self.params.ransac, self.rng, prior)
+                                   self.params.scaling, self.params.ransac, self.rng, prior,
+                                   key.cells[ok])
         return tracked_l, tracked_r, ok, estimate
 
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
@@ -178,4 +180,6 @@ class StereoOdometry:
         self._next_id += fresh
         points = self.rig.triangulate(pixels, matched)
         front = np.isfinite(points).all(axis=1) & (points[:, 2] > 0)
-        return KeyFrame(left, right, pixels[front], matched[front], points[front], pose.copy(), ids[front])
+        pixels, matched = pixels[front], matched[front]
+        cells = features.cells(pixels, pixels[:, 0] - matched[:, 0], left.shape[:2], params)
+        return KeyFrame(left, right, pixels, matched, points[front], pose.copy(), ids[front], cells)

@@ -1,6 +1,16 @@
 """RANSAC around the point-to-line solver: minimal sets of three points (twelve constraints),
 solved in batches, scored by reprojection error in both images at t+1, then the paper's solver
-refined on the inliers (twice, re-selecting inliers in between)."""
+refined on the inliers (twice, re-selecting inliers in between).
+
+With ``cells`` (a cell id per point: where it lies in the image and in depth), a hypothesis is
+scored first by the number of cells its inliers occupy, then by their count: the static world
+is spread over the picture, a vehicle alongside is not, however many corners it has.
+
+With a ``prior`` (the constant-velocity prediction), hypotheses outside a motion gate around it
+are not scored: a rig cannot change its step by more than ``gate_fraction`` of the predicted
+step plus ``gate_m``, nor turn ``gate_deg`` more, in one frame. This keeps a lorry overtaken at
+a walking pace from winning against a static world with fewer corners. When nothing inside the
+gate has enough support, the caller solves again without a prior (ungated)."""
 
 from __future__ import annotations
 
@@ -23,6 +33,11 @@ class RansacParams:
     max_hypotheses: int = 256
     confidence: float = 0.999
     refinements: int = 2
+    spread: bool = False  # score by occupied cells first (needs cells), else by inlier count
+    gate: bool = True  # only hypotheses near the prior count (needs a prior)
+    gate_fraction: float = 0.3  # of the predicted step's length
+    gate_m: float = 0.05  # plus this (m)
+    gate_deg: float = 3.0  # rotation away from the predicted one (deg)
 
 
 @dataclass(frozen=True)
@@ -50,6 +65,25 @@ def reprojection_errors(rig: StereoRig, transforms: np.ndarray, points: np.ndarr
     return np.nan_to_num(np.maximum(err_left, err_right), nan=np.inf)
 
 
+def _scores(support: np.ndarray, cells: np.ndarray | None) -> np.ndarray:
+    """Per hypothesis (H,): occupied cells * (N + 1) + inliers, or inliers without ``cells``."""
+    counts = support.sum(axis=-1)
+    if cells is None:
+        return counts
+    occupied = (support.astype(np.float32) @ cells) > 0  # (H, C)
+    return occupied.sum(axis=-1) * (support.shape[-1] + 1) + counts
+
+
+def in_gate(transforms: np.ndarray, prior: np.ndarray, params: RansacParams) -> np.ndarray:
+    """Mask (H,) of ``transforms`` (H, 4, 4) inside the motion gate around ``prior`` (4, 4)."""
+    step = float(np.linalg.norm(prior[:3, 3]))
+    near = np.linalg.norm(transforms[:, :3, 3] - prior[:3, 3], axis=1) <= (
+        params.gate_fraction * step + params.gate_m)
+    relative = np.einsum("hij,kj->hik", transforms[:, :3, :3], prior[:3, :3])  # R_h R_prior^T
+    cos = np.clip((np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    return near & (np.degrees(np.arccos(cos)) <= params.gate_deg)
+
+
 def _hypotheses_needed(inlier_ratio: float, confidence: float) -> float:
     if inlier_ratio <= 0:
         return np.inf
@@ -61,18 +95,24 @@ def _hypotheses_needed(inlier_ratio: float, confidence: float) -> float:
 
 def estimate(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.ndarray,
              scaling: bool, params: RansacParams, rng: np.random.Generator,
-             prior: np.ndarray | None = None) -> MotionEstimate | None:
+             prior: np.ndarray | None = None, cells: np.ndarray | None = None) -> MotionEstimate | None:
     """Robust motion of ``points`` (N, 3, frame t) observed at ``left``/``right`` (N, 2, t+1);
-    None when fewer than a minimal set or no hypothesis has enough support."""
+    None when fewer than a minimal set or no hypothesis has enough support. ``cells`` (N,) int
+    are the points' cells for the spread score (``params.spread``)."""
     n = len(points)
     if n < SAMPLE_SIZE + 1:
         return None
     lines = (solver.observation_lines(rig, 0, left), solver.observation_lines(rig, 1, right))
     initial = np.eye(4) if prior is None else prior
+    onehot = None
+    if cells is not None and params.spread:
+        onehot = np.zeros((n, int(cells.max()) + 1), np.float32)
+        onehot[np.arange(n), cells] = 1.0
     best = np.zeros(n, dtype=bool)
     best_transform = initial
     if prior is not None:
         best = reprojection_errors(rig, prior[None], points, left, right)[0] < params.threshold_px
+    best_score = _scores(best[None], onehot)[0]
     tried = 0
     while tried < params.max_hypotheses:
         count = min(BATCH, params.max_hypotheses - tried)
@@ -82,10 +122,12 @@ def estimate(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.nda
                                         MINIMAL_ITERATIONS)
         errors = reprojection_errors(rig, transforms, points, left, right)
         support = errors < params.threshold_px
-        counts = support.sum(axis=1)
-        top = int(np.argmax(counts))
-        if counts[top] > best.sum():
-            best, best_transform = support[top], transforms[top]
+        scores = _scores(support, onehot)
+        if prior is not None and params.gate:
+            scores = np.where(in_gate(transforms, prior, params), scores, -1)
+        top = int(np.argmax(scores))
+        if scores[top] > best_score:
+            best, best_transform, best_score = support[top], transforms[top], scores[top]
         tried += count
         if tried >= _hypotheses_needed(best.sum() / n, params.confidence):
             break
