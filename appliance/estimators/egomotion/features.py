@@ -12,7 +12,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class FeatureParams:
-    fast_threshold: int = 12  # FAST intensity threshold (DN)
+    fast_threshold: int = 8  # FAST intensity threshold (DN); 12 left low-texture asphalt bare
     bucket_px: int = 48  # side of a bucket (px)
     per_bucket: int = 4  # strongest corners kept per bucket
     window_px: int = 15  # KLT window side (px)

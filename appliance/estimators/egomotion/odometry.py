@@ -64,6 +64,7 @@ class StereoOdometry:
         self.key: KeyFrame | None = None
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
+        self._velocity_seen = False  # the velocity was measured while moving: gate RANSAC by it
         self._key_motion = np.eye(4)  # motion key -> previous frame
         self.window = SlidingWindow(rig, self.params.window)
         self._next_id = 0
@@ -98,6 +99,7 @@ class StereoOdometry:
         increment = twist.invert(previous) @ pose
         # standing still: no velocity to extrapolate (a weakly observed direction would feed back)
         self._velocity = np.eye(4) if still else estimate.transform @ twist.invert(self._key_motion)
+        self._velocity_seen = not still
         self.pose = pose
         if still:
             self._key_motion = estimate.transform
@@ -133,12 +135,13 @@ class StereoOdometry:
         ok = ok_l & ok_r
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
                                    self.params.scaling, self.params.ransac, self.rng, prior,
-                                   key.cells[ok])
+                                   key.cells[ok], gated=predict and self._velocity_seen)
         return tracked_l, tracked_r, ok, estimate
 
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
               estimate: robust.MotionEstimate | None) -> Step:
         guess = twist.rigid(previous @ twist.invert(self._velocity))
+        self._velocity_seen = False
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)

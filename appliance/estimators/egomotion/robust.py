@@ -95,10 +95,12 @@ def _hypotheses_needed(inlier_ratio: float, confidence: float) -> float:
 
 def estimate(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.ndarray,
              scaling: bool, params: RansacParams, rng: np.random.Generator,
-             prior: np.ndarray | None = None, cells: np.ndarray | None = None) -> MotionEstimate | None:
+             prior: np.ndarray | None = None, cells: np.ndarray | None = None,
+             gated: bool = False) -> MotionEstimate | None:
     """Robust motion of ``points`` (N, 3, frame t) observed at ``left``/``right`` (N, 2, t+1);
     None when fewer than a minimal set or no hypothesis has enough support. ``cells`` (N,) int
-    are the points' cells for the spread score (``params.spread``)."""
+    are the points' cells for the spread score (``params.spread``); ``gated``: only hypotheses
+    in the motion gate around ``prior`` count (``params.gate``)."""
     n = len(points)
     if n < SAMPLE_SIZE + 1:
         return None
@@ -123,7 +125,7 @@ def estimate(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.nda
         errors = reprojection_errors(rig, transforms, points, left, right)
         support = errors < params.threshold_px
         scores = _scores(support, onehot)
-        if prior is not None and params.gate:
+        if gated and prior is not None and params.gate:
             scores = np.where(in_gate(transforms, prior, params), scores, -1)
         top = int(np.argmax(scores))
         if scores[top] > best_score:
