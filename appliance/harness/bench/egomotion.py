@@ -37,9 +37,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated routes to run, comma separated ('' for none)")
     parser.add_argument("--frames", type=int, default=0,
                         help="frames of each simulated route (0: the route's own length)")
-    parser.add_argument("--seed", type=int, default=0, help="simulator and RANSAC seed")
+    parser.add_argument("--seed", type=int, default=0, help="RANSAC seed and simulator seed")
+    parser.add_argument("--seeds", default="",
+                        help="simulator seeds to run each route with, comma separated (default: "
+                             "--seed); the motorway was tuned on 0-1, report 2-4 as held out")
     parser.add_argument("--subset-runs", type=int, default=20,
-                        help="random computing sets per size in the paper's experiment")
+                        help="random computing sets per size in the paper's experiment (0: skip it)")
 
 
 class PnpPeer:
@@ -94,16 +97,18 @@ def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: in
         def step(left: np.ndarray, right: np.ndarray) -> np.ndarray:
             return odometry.process(left, right).pose
 
-    poses, times = [], []
+    poses, times, cpu = [], [], []
     for left, right in pairs():
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         poses.append(step(left, right))
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
     evaluation = kitti.evaluate(np.array(poses), gt)
     return {"end_drift_pct": evaluation.end_drift_pct, "end_rotation_deg": evaluation.end_rotation_deg,
             "end_error_m": evaluation.end_error_m, "path_m": evaluation.path_length_m,
             "segment_translation_pct": evaluation.segment_translation_pct,
             "ms_per_frame": 1000.0 * float(np.mean(times[1:])) if len(times) > 1 else float("nan"),
+            "cpu_ms_per_frame": 1000.0 * float(np.mean(cpu[1:])) if len(cpu) > 1 else float("nan"),
             "frames": len(poses)}
 
 
@@ -187,11 +192,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         cases[f"kitti:{args.kitti.name}"] = lambda: kitti_case(args.kitti)
     else:
         report.append(f"kitti: {args.kitti} not found, skipped")
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()] or [args.seed]
     for route in filter(None, (r.strip() for r in args.routes.split(","))):
-        cases[f"sim:{route}"] = lambda route=route: simulated_case(route, args.frames, args.seed)
+        for seed in seeds:
+            cases[f"sim:{route}" + (f"#{seed}" if args.seeds else "")] = (
+                lambda route=route, seed=seed: simulated_case(route, args.frames, seed))
     results: dict[str, Any] = {}
     report.append(f"{'case':<24} {'method':<9} {'drift %':>8} {'rot deg':>8} {'end m':>7} "
-                  f"{'path m':>7} {'ms/frame':>9}")
+                  f"{'path m':>7} {'ms/frame':>9} {'cpu ms':>7}")
     for case, build in cases.items():
         rig, pairs, gt = build()
         results[case] = {}
@@ -200,12 +208,29 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             results[case][method] = figures
             report.append(f"{case:<24} {method:<9} {figures['end_drift_pct']:8.3f} "
                           f"{figures['end_rotation_deg']:8.3f} {figures['end_error_m']:7.3f} "
-                          f"{figures['path_m']:7.2f} {figures['ms_per_frame']:9.1f}")
+                          f"{figures['path_m']:7.2f} {figures['ms_per_frame']:9.1f} "
+                          f"{figures['cpu_ms_per_frame']:7.1f}")
+        if args.subset_runs <= 0:
+            continue
         experiment = paper_experiment(rig, pairs, args.subset_runs, args.seed)
         results[case]["paper_experiment_px"] = experiment
         for name in ("scaled", "unscaled"):
             report.append(f"{case:<24} paper test-set error, {name:<8} (px) for k = "
                           + ", ".join(f"{k}: {v:.3f}" for k, v in experiment[name].items())
                           + f"  ({experiment['pairs']} frame pairs x {args.subset_runs} sets)")
+    report += _means(results)
     results["report"] = report
     return results
+
+
+def _means(results: dict[str, Any]) -> list[str]:
+    """Mean drift and end rotation over the seeds of each route run with several seeds."""
+    lines, routes = [], sorted({case.split("#")[0] for case in results if "#" in case})
+    for route in routes:
+        runs = [results[case] for case in results if case.split("#")[0] == route]
+        for method in ("scaled", "unscaled", "peer"):
+            drift = [run[method]["end_drift_pct"] for run in runs]
+            rotation = [run[method]["end_rotation_deg"] for run in runs]
+            lines.append(f"{route + ' mean':<24} {method:<9} {np.mean(drift):8.3f} {np.mean(rotation):8.3f}"
+                         f"  (max {max(drift):.3f} %, {max(rotation):.3f} deg over {len(runs)} seeds)")
+    return lines
