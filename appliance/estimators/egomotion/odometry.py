@@ -118,20 +118,24 @@ class StereoOdometry:
 
     def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
-        """Track the key frame's features into ``left``/``right`` (starting from their positions
-        predicted by ``prior`` when ``predict``) and solve the motion robustly."""
+        """Track the key frame's left features into ``left`` (starting from their positions
+        predicted by ``prior`` when ``predict``), match them into ``right`` along their rows, and
+        solve the motion robustly."""
         key = self.key
         assert key is not None
+        params = self.params.features
         guesses: list[np.ndarray | None] = [None, None]
         if predict:
             moved = twist.transform_points(prior, key.points)
-            for camera in (0, 1):
+            for camera, fallback in ((0, key.pixels), (1, key.pixels_right)):
                 guess = self.rig.project(camera, moved)
-                fallback = key.pixels if camera == 0 else key.pixels_right
                 guesses[camera] = np.where(np.isfinite(guess), guess, fallback)
-        params = self.params.features
         tracked_l, ok_l = features.track(key.left, left, key.pixels, params, guesses[0])
-        tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
+        # the right observation: the tracked left point matched along its row in the new pair
+        # (one stereo match serves the solver and the next key frame), starting from the
+        # predicted disparity
+        guess_r = None if guesses[0] is None else tracked_l - (guesses[0] - guesses[1])
+        tracked_r, ok_r = features.stereo_match(left, right, tracked_l, params, guess_r)
         ok = ok_l & ok_r
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
                                    self.params.scaling, self.params.ransac, self.rng, prior,
@@ -160,7 +164,7 @@ class StereoOdometry:
     def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray,
                    carried: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> KeyFrame:
         """A key frame from ``left``/``right``: the ``carried`` stereo pairs (inliers tracked into
-        both images), re-matched along their rows, topped up with new bucketed corners."""
+        ``left`` and matched into ``right``), topped up with new bucketed corners."""
         params = self.params.features
         if carried is None:
             old_left, old_right, old_ids = np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32), \
@@ -170,10 +174,7 @@ class StereoOdometry:
         keep = features.bucket(old_left, np.zeros(len(old_left)), left.shape[:2], params.bucket_px,
                                params.per_bucket)  # ties: the oldest tracks come first
         keep.sort()
-        # matched again in this pair, starting from the tracked right position: two independent
-        # temporal tracks lose their stereo correspondence over frames
-        old_right, on_row = features.stereo_match(left, right, old_left[keep], params, old_right[keep])
-        old_left, old_right, old_ids = old_left[keep][on_row], old_right[on_row], old_ids[keep][on_row]
+        old_left, old_right, old_ids = old_left[keep], old_right[keep], old_ids[keep]
         pixels = features.detect(left, params, occupied=old_left)
         matched, ok = features.stereo_match(left, right, pixels, params)
         pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
