@@ -19,6 +19,7 @@ class FeatureParams:
     levels: int = 4  # KLT pyramid levels above the base
     predicted_levels: int = 2  # levels when tracking starts from a predicted position
     forward_backward_px: float = 1.0  # max forward-backward KLT disagreement (px)
+    tracked_stereo_backward: bool = False  # also check tracked points' stereo match backward
     epipolar_px: float = 1.0  # max row difference of a stereo match (px)
     min_disparity_px: float = 0.5  # closer to infinity than this: not triangulated
     spread_grid: tuple[int, int] = (8, 4)  # columns, rows of the cells RANSAC's spread score counts
@@ -97,26 +98,28 @@ def _klt(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: Fea
 
 
 def track(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,
-          guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+          guess: np.ndarray | None = None, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Forward-backward KLT of ``points`` (N, 2) from ``image0`` into ``image1``: the positions
-    (N, 2) and a mask of tracks that return within ``forward_backward_px`` and stay inside.
-    A ``guess`` (N, 2) of the positions lets the search use ``predicted_levels`` only."""
+    (N, 2) and a mask of tracks that return within ``forward_backward_px`` (when ``backward``)
+    and stay inside. A ``guess`` (N, 2) of the positions lets the search use ``predicted_levels``."""
     if len(points) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, bool)
-    forward, ok_f = _klt(image0, image1, points, params, guess)
-    backward, ok_b = _klt(image1, image0, forward, params, None)  # unguided: an honest check
+    forward, ok = _klt(image0, image1, points, params, guess)
+    if backward:
+        back, ok_b = _klt(image1, image0, forward, params, None)  # unguided: an honest check
+        ok &= ok_b & (np.linalg.norm(back - points, axis=1) < params.forward_backward_px)
     h, w = image1.shape[:2]
-    ok = (ok_f & ok_b & (np.linalg.norm(backward - points, axis=1) < params.forward_backward_px)
-          & (forward[:, 0] >= 0) & (forward[:, 0] < w - 1) & (forward[:, 1] >= 0)
-          & (forward[:, 1] < h - 1))
+    ok &= ((forward[:, 0] >= 0) & (forward[:, 0] < w - 1) & (forward[:, 1] >= 0)
+           & (forward[:, 1] < h - 1))
     return forward, ok
 
 
-def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray,
-                 params: FeatureParams, guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray, params: FeatureParams,
+                 guess: np.ndarray | None = None, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Matches (N, 2) in the right image of left-image ``points`` along their epipolar row, and a
-    mask of those within ``epipolar_px`` of the row with disparity >= ``min_disparity_px``."""
-    matched, ok = track(left, right, points, params, guess)
+    mask of those within ``epipolar_px`` of the row with disparity >= ``min_disparity_px``
+    (and forward-backward consistent when ``backward``)."""
+    matched, ok = track(left, right, points, params, guess, backward)
     if len(points) == 0:
         return matched, ok
     disparity = points[:, 0] - matched[:, 0]

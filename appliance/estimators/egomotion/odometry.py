@@ -133,9 +133,11 @@ class StereoOdometry:
         tracked_l, ok_l = features.track(key.left, left, key.pixels, params, guesses[0])
         # the right observation: the tracked left point matched along its row in the new pair
         # (one stereo match serves the solver and the next key frame), starting from the
-        # predicted disparity
+        # predicted disparity; its checks are the row, the disparity and RANSAC's right-image
+        # reprojection (the left track was checked forward-backward)
         guess_r = None if guesses[0] is None else tracked_l - (guesses[0] - guesses[1])
-        tracked_r, ok_r = features.stereo_match(left, right, tracked_l, params, guess_r)
+        tracked_r, ok_r = features.stereo_match(left, right, tracked_l, params, guess_r,
+                                                backward=params.tracked_stereo_backward)
         ok = ok_l & ok_r
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
                                    self.params.scaling, self.params.ransac, self.rng, prior,

@@ -23,7 +23,7 @@ from appliance.estimators.egomotion.rig import StereoRig
 from appliance.estimators.egomotion.solver import Lines
 
 SAMPLE_SIZE = 3
-BATCH = 64  # hypotheses solved together
+BATCH = 16  # hypotheses solved together (adaptive stopping is checked after each batch)
 MINIMAL_ITERATIONS = 6
 
 
