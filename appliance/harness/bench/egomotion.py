@@ -41,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", default="",
                         help="simulator seeds to run each route with, comma separated (default: "
                              "--seed); the motorway was tuned on 0-1, report 2-4 as held out")
+    parser.add_argument("--live", default="lab,motorway",
+                        help="routes rendered at 640x480 through the live estimator, timed per "
+                             "pair ('' for none)")
     parser.add_argument("--subset-runs", type=int, default=20,
                         help="random computing sets per size in the paper's experiment (0: skip it)")
 
@@ -219,8 +222,42 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                           + ", ".join(f"{k}: {v:.3f}" for k, v in experiment[name].items())
                           + f"  ({experiment['pairs']} frame pairs x {args.subset_runs} sets)")
     report += _means(results)
+    for route in filter(None, (r.strip() for r in args.live.split(","))):
+        results[f"live:{route}"] = figures = live_timing(route, args.seed)
+        report.append(f"{'live 640x480 ' + route:<24} estimator ms/pair wall mean {figures['wall_ms']:.1f} "
+                      f"(p95 {figures['wall_p95_ms']:.1f}), CPU mean {figures['cpu_ms']:.1f} "
+                      f"(p95 {figures['cpu_p95_ms']:.1f}) over {figures['pairs']} pairs")
     results["report"] = report
     return results
+
+
+LIVE_SIZE = (640, 480)
+LIVE_FX = {"motorway": 370.0}  # KITTI's field of view at 640 px; other routes keep their own
+
+
+def live_timing(route: str, seed: int, count: int = 40) -> dict[str, float]:
+    """Wall and CPU time (ms) of the live estimator's step on ``route`` rendered at 640x480."""
+    from appliance.clock import RealClock
+    from appliance.estimator import EstimatorContext
+    from appliance.estimators.egomotion.estimator import Egomotion, EgomotionParams
+    from drivers.samples import StereoFrame
+    from simulator.stereo_world import StereoWorld
+
+    extra = {"fx": LIVE_FX[route]} if route in LIVE_FX else {}
+    world = StereoWorld(route, seed, width=LIVE_SIZE[0], height=LIVE_SIZE[1], **extra)
+    pairs = [world.render_index(i) for i in range(min(count, world.frames))]
+    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), world.fps))
+    wall, cpu = [], []
+    for index, (left, right) in enumerate(pairs):
+        frame = StereoFrame(left, right, index / world.fps, index + 1, world.calibration, "bench")
+        start, start_cpu = time.perf_counter(), time.process_time()
+        estimator.step({"stereo": frame}, frame.timestamp)
+        wall.append(1000.0 * (time.perf_counter() - start))
+        cpu.append(1000.0 * (time.process_time() - start_cpu))
+    wall, cpu = wall[1:], cpu[1:]  # the first pair only detects
+    return {"wall_ms": float(np.mean(wall)), "wall_p95_ms": float(np.percentile(wall, 95)),
+            "cpu_ms": float(np.mean(cpu)), "cpu_p95_ms": float(np.percentile(cpu, 95)),
+            "pairs": len(wall)}
 
 
 def _means(results: dict[str, Any]) -> list[str]:
