@@ -103,3 +103,22 @@ def test_covariance_is_consistent_with_the_errors_when_scaled():
             nees[scaling].append(float(error @ np.linalg.solve(solution.covariance, error)))
     assert 4.0 < np.mean(nees[True]) < 12.0
     assert np.mean(nees[False]) > 1.5 * np.mean(nees[True])
+
+
+def test_the_motion_gate_keeps_a_vehicle_with_more_corners_from_winning():
+    rng = np.random.default_rng(4)
+    stereo, truth = rig(), motion()
+    static = observe(stereo, scene(rng, 40, 5.0, 300.0), truth, rng, 0.2)
+    alongside = twist.exp(np.array([0.0, 0.0, -0.2, 0.0, 0.0, 0.0]))  # a lorry overtaken slowly
+    lorry = observe(stereo, scene(rng, 90, 4.0, 12.0), alongside, rng, 0.2)
+    points, left, right = (np.vstack([a, b]) for a, b in zip(static, lorry, strict=True))
+    prior = twist.exp(np.array([0.1, -0.02, -0.95, 0.005, 0.035, 0.003]))  # last frame's velocity
+    params = RansacParams()
+    free = robust.estimate(stereo, points, left, right, True, params, np.random.default_rng(0), prior)
+    gated = robust.estimate(stereo, points, left, right, True, params, np.random.default_rng(0), prior,
+                            gated=True)
+    assert free is not None and gated is not None
+    assert free.inliers[40:].mean() > 0.9  # ungated, the bigger group wins
+    assert gated.inliers[:40].mean() > 0.9 and not gated.inliers[40:].any()
+    np.testing.assert_allclose(gated.transform[:3, 3], truth[:3, 3], atol=0.05)
+    assert robust.in_gate(np.stack([truth, alongside]), prior, params).tolist() == [True, False]
