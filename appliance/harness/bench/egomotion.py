@@ -6,6 +6,8 @@ solvePnPRefineLM), on a real KITTI excerpt and on the simulated routes."""
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -14,6 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from appliance.errors import ConfigError
 from appliance.estimators.egomotion import features, kitti, robust, solver, twist
 from appliance.estimators.egomotion.cli import image_pairs
 from appliance.estimators.egomotion.features import FeatureParams
@@ -41,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", default="",
                         help="simulator seeds to run each route with, comma separated (default: "
                              "--seed); the motorway was tuned on 0-1, report 2-4 as held out")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="an OdometryParams setting for our methods (not the peer), e.g. "
+                             "ransac.gate=False, window.size=5, features.fast_threshold=12")
     parser.add_argument("--live", default="lab,motorway",
                         help="routes rendered at 640x480 through the live estimator, timed per "
                              "pair ('' for none)")
@@ -90,12 +96,38 @@ class PnpPeer:
         return motion
 
 
-def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: int) -> dict[str, Any]:
+def with_settings(params: Any, settings: list[str]) -> Any:
+    """``params`` (a frozen dataclass) with ``KEY=VALUE`` settings applied; keys may be dotted
+    (``ransac.gate=False``, ``window.size=5``), values are Python literals."""
+    for setting in settings:
+        key, _, text = setting.partition("=")
+        path = key.strip().split(".")
+        try:
+            value = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError) as exc:
+            raise ConfigError(f"--set {setting!r}: {text!r} is not a Python literal") from exc
+        params = _replace(params, path, value, setting)
+    return params
+
+
+def _replace(params: Any, path: list[str], value: Any, setting: str) -> Any:
+    names = {f.name for f in dataclasses.fields(params)}
+    if path[0] not in names:
+        raise ConfigError(f"--set {setting!r}: {type(params).__name__} has no {path[0]!r} "
+                          f"(one of {', '.join(sorted(names))})")
+    if len(path) > 1:
+        value = _replace(getattr(params, path[0]), path[1:], value, setting)
+    return dataclasses.replace(params, **{path[0]: value})
+
+
+def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: int,
+               settings: list[str] | None = None) -> dict[str, Any]:
     if name == "peer":
         method: Any = PnpPeer(rig)
         step = method.process
     else:
-        odometry = StereoOdometry(rig, OdometryParams(scaling=name == "scaled", seed=seed))
+        params = with_settings(OdometryParams(seed=seed), settings or [])
+        odometry = StereoOdometry(rig, dataclasses.replace(params, scaling=name == "scaled"))
 
         def step(left: np.ndarray, right: np.ndarray) -> np.ndarray:
             return odometry.process(left, right).pose
@@ -207,7 +239,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         rig, pairs, gt = build()
         results[case] = {}
         for method in ("scaled", "unscaled", "peer"):
-            figures = run_method(method, rig, pairs, gt, args.seed)
+            figures = run_method(method, rig, pairs, gt, args.seed, args.set)
             results[case][method] = figures
             report.append(f"{case:<24} {method:<9} {figures['end_drift_pct']:8.3f} "
                           f"{figures['end_rotation_deg']:8.3f} {figures['end_error_m']:7.3f} "
