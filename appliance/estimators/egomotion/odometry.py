@@ -23,6 +23,8 @@ class OdometryParams:
     scaling: bool = True  # paper 10 eq. 7-8
     min_inliers: int = 12  # fewer: lost
     still_px: float = 0.3  # median inlier image motion (px) below which the rig counts as still
+    keyframe_parallax_px: float = 0.0  # moving, the key frame stays while the median inlier
+    keyframe_share: float = 0.6  # image motion is below this and this share of its points are inliers
     window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     seed: int = 0
 
@@ -95,13 +97,16 @@ class StereoOdometry:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
         pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
         flow = np.linalg.norm(tracked_l[ok][estimate.inliers] - key.pixels[ok][estimate.inliers], axis=1)
-        still = float(np.median(flow)) < self.params.still_px
+        parallax = float(np.median(flow))
+        still = parallax < self.params.still_px
+        keep = still or (parallax < self.params.keyframe_parallax_px
+                         and estimate.inlier_count >= self.params.keyframe_share * len(key.points))
         increment = twist.invert(previous) @ pose
         # standing still: no velocity to extrapolate (a weakly observed direction would feed back)
         self._velocity = np.eye(4) if still else estimate.transform @ twist.invert(self._key_motion)
         self._velocity_seen = not still
         self.pose = pose
-        if still:
+        if keep:
             self._key_motion = estimate.transform
         else:
             inliers = np.flatnonzero(ok)[estimate.inliers]
