@@ -20,6 +20,8 @@ class FeatureParams:
     predicted_levels: int = 2  # levels when tracking starts from a predicted position
     forward_backward_px: float = 1.0  # max forward-backward KLT disagreement (px)
     tracked_stereo_backward: bool = False  # also check tracked points' stereo match backward
+    right_by_stereo: bool = True  # right observation at t+1: the tracked left point matched along
+    # its row (else the key frame's right point tracked on its own, then re-matched for the next key)
     epipolar_px: float = 1.0  # max row difference of a stereo match (px)
     min_disparity_px: float = 0.5  # closer to infinity than this: not triangulated
     spread_grid: tuple[int, int] = (8, 4)  # columns, rows of the cells RANSAC's spread score counts

@@ -140,9 +140,12 @@ class StereoOdometry:
         # (one stereo match serves the solver and the next key frame), starting from the
         # predicted disparity; its checks are the row, the disparity and RANSAC's right-image
         # reprojection (the left track was checked forward-backward)
-        guess_r = None if guesses[0] is None else tracked_l - (guesses[0] - guesses[1])
-        tracked_r, ok_r = features.stereo_match(left, right, tracked_l, params, guess_r,
-                                                backward=params.tracked_stereo_backward)
+        if params.right_by_stereo:
+            guess_r = None if guesses[0] is None else tracked_l - (guesses[0] - guesses[1])
+            tracked_r, ok_r = features.stereo_match(left, right, tracked_l, params, guess_r,
+                                                    backward=params.tracked_stereo_backward)
+        else:  # an independent right observation
+            tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
         ok = ok_l & ok_r
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
                                    self.params.scaling, self.params.ransac, self.rng, prior,
@@ -182,6 +185,9 @@ class StereoOdometry:
                                params.per_bucket)  # ties: the oldest tracks come first
         keep.sort()
         old_left, old_right, old_ids = old_left[keep], old_right[keep], old_ids[keep]
+        if not params.right_by_stereo:  # two independent temporal tracks: match them again
+            old_right, on_row = features.stereo_match(left, right, old_left, params, old_right)
+            old_left, old_right, old_ids = old_left[on_row], old_right[on_row], old_ids[on_row]
         pixels = features.detect(left, params, occupied=old_left)
         matched, ok = features.stereo_match(left, right, pixels, params)
         pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)

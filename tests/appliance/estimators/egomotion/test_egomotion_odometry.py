@@ -1,15 +1,17 @@
 """Odometry on simulated routes: standing still keeps the key frame (no drift), driving follows."""
 
 import numpy as np
+import pytest
 
 from appliance.estimators.egomotion import twist
-from appliance.estimators.egomotion.odometry import Motion, StereoOdometry
+from appliance.estimators.egomotion.features import FeatureParams
+from appliance.estimators.egomotion.odometry import Motion, OdometryParams, StereoOdometry
 from appliance.estimators.egomotion.rig import StereoRig
 from simulator.stereo_world import StereoWorld
 
 
-def run(world, count):
-    odometry = StereoOdometry(StereoRig.from_calibration(world.calibration))
+def run(world, count, params=None):
+    odometry = StereoOdometry(StereoRig.from_calibration(world.calibration), params)
     steps = [odometry.process(*world.render_index(i)) for i in range(count)]
     return odometry, steps
 
@@ -26,9 +28,11 @@ def test_standing_still_keeps_the_key_frame_and_does_not_drift():
     assert twist.rotation_angle_deg(steps[-1].pose) < 0.01
 
 
-def test_road_follows_ground_truth():
+@pytest.mark.parametrize("right_by_stereo", [True, False])
+def test_road_follows_ground_truth(right_by_stereo):
     world = StereoWorld("road", seed=1)  # the easy road (the motorway is hard on purpose)
-    _, steps = run(world, 10)
+    params = OdometryParams(features=FeatureParams(right_by_stereo=right_by_stereo))
+    _, steps = run(world, 10, params)
     assert all(s.motion == Motion.MOVED for s in steps[1:])
     error = twist.invert(steps[-1].pose) @ world.camera_pose(9)
     assert np.linalg.norm(error[:3, 3]) < 0.1 * np.linalg.norm(world.camera_pose(9)[:3, 3]) / 18
