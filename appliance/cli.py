@@ -9,7 +9,7 @@ import logging
 import sys
 
 from appliance import __version__
-from appliance.errors import ConfigError, FieldsenseError
+from appliance.errors import ConfigError, FieldsenseError, InputError
 
 # subcommand -> (module with ``add_arguments(parser)`` and ``main(args) -> int``, one-line help).
 # A command's module is imported only when that command runs (or is asked for its --help), so
@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "registers": ("appliance.commands.registers", "print the Modbus register map of a config"),
     "sentences": ("appliance.commands.sentences", "print the serial sentence grammar of a config"),
     "status": ("appliance.commands.status", "ask a running daemon how it is, over Modbus TCP"),
+    "fleet": ("appliance.commands.fleet", "every site on an MQTT broker, one line each"),
     "bench": ("appliance.commands.bench", "run a benchmark and print its figures"),
     "simulate": ("appliance.commands.simulate", "write simulated data sets with ground truth"),
     "soak": ("appliance.commands.soak", "soak the appliance on the simulated clock"),
@@ -41,7 +42,11 @@ def chosen_command(argv: list[str]) -> str | None:
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; only ``command``'s module is imported (to add its arguments)."""
-    parser = argparse.ArgumentParser(prog="fieldsense", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="fieldsense", description=__doc__,
+        epilog="exit status: 0 done; 1 a failure while running; 2 bad configuration, arguments "
+               "or input (batch commands: after writing the output for the good inputs); "
+               "130 interrupted")
     parser.add_argument("--version", action="version", version=f"fieldsense {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -85,9 +90,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.handler(args) or 0)
     except ConfigError as exc:
-        print(f"fieldsense: configuration error in {exc.source or 'config'}:", file=sys.stderr)
-        for problem in exc.problems:
-            print(f"  {problem}", file=sys.stderr)
+        if exc.source:
+            print(f"fieldsense: configuration error in {exc.source}:", file=sys.stderr)
+            for problem in exc.problems:
+                print(f"  {problem}", file=sys.stderr)
+        else:  # an argument of the command line
+            for problem in exc.problems:
+                print(f"fieldsense: {problem}", file=sys.stderr)
+        return 2
+    except InputError as exc:
+        print(f"fieldsense: {exc}", file=sys.stderr)
         return 2
     except FieldsenseError as exc:
         print(f"fieldsense: {exc}", file=sys.stderr)

@@ -24,6 +24,8 @@ from drivers.samples import DeviceKind
 # output section name -> (module, config dataclass, output class)
 OUTPUTS: dict[str, tuple[str, str, str]] = {
     "jsonl": ("appliance.outputs.jsonl", "JsonlConfig", "JsonlOutput"),
+    "mqtt": ("appliance.outputs.mqtt", "MqttConfig", "MqttOutput"),
+    "opcua": ("appliance.outputs.opcua", "OpcuaConfig", "OpcuaOutput"),
     "modbus": ("firmware_bridge.servers", "ModbusConfig", "ModbusSettingsOutput"),
     "modbus_tcp": ("firmware_bridge.servers", "ModbusTcpConfig", "ModbusTcpOutput"),
     "modbus_tls": ("firmware_bridge.servers", "ModbusTlsConfig", "ModbusTlsOutput"),
@@ -78,6 +80,11 @@ class DeviceTable:
     retry_initial_s: float = bounded(0.5, low=0.01, help="first reconnection delay, s")
     retry_max_s: float = bounded(30.0, low=0.01, help="longest reconnection delay, s")
 
+    def __post_init__(self) -> None:
+        if self.retry_initial_s > self.retry_max_s:
+            raise ValueError(f"retry_initial_s ({self.retry_initial_s:g}) is longer than "
+                             f"retry_max_s ({self.retry_max_s:g})")
+
 
 @dataclass(frozen=True, slots=True)
 class DeviceConfig:
@@ -113,20 +120,22 @@ class Config:
     source: str = ""
 
 
-def load(path: str | Path | None = None) -> Config:
-    """Load and validate a config file, or the built-in simulated site when ``path`` is None."""
+def load(path: str | Path | None = None, check_devices: bool = True) -> Config:
+    """Load and validate a config file, or the built-in simulated site when ``path`` is None.
+    ``check_devices=False`` (commands that only read the register map: status, registers,
+    sentences) leaves the device backends unbuilt: URLs are parsed, kinds are not checked."""
     if path is None:
         text = resources.files("appliance.data").joinpath("default.toml").read_text("utf-8")
-        return loads(text, source="built-in default.toml")
+        return loads(text, source="built-in default.toml", check_devices=check_devices)
     path = Path(path)
     try:
         text = path.read_text("utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read config: {exc.strerror}", source=str(path)) from exc
-    return loads(text, source=str(path))
+    return loads(text, source=str(path), check_devices=check_devices)
 
 
-def loads(text: str, source: str = "<string>") -> Config:
+def loads(text: str, source: str = "<string>", check_devices: bool = True) -> Config:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -138,17 +147,19 @@ def loads(text: str, source: str = "<string>") -> Config:
             problems.append(f"{key}: unknown section; allowed: {', '.join(sorted(allowed))}")
     site = build(SiteConfig, raw.get("site", {}), "site", problems)
     loop = build(LoopConfig, raw.get("loop", {}), "loop", problems)
-    devices = _devices(raw.get("devices", {}), problems)
+    devices = _devices(raw.get("devices", {}), problems, check_devices)
     rate = loop.rate_hz if loop is not None else 30.0
     estimators = _estimators(raw.get("estimators", {}), devices, rate, problems)
     outputs = _outputs(raw.get("outputs", {}), problems)
+    named = raw.get("estimators", {})
+    _cross_check(outputs, list(named) if isinstance(named, Mapping) else [], problems)
     if problems:
         raise ConfigError(problems, source=source)
     return Config(site, loop, devices, estimators, outputs, source)
 
 
-def _devices(tables: Any, problems: list[str]) -> dict[str, DeviceConfig]:
-    from drivers import open_device  # drivers import appliance.errors only
+def _devices(tables: Any, problems: list[str], check: bool = True) -> dict[str, DeviceConfig]:
+    from drivers import DeviceUrl, open_device  # drivers import appliance.errors only
 
     devices: dict[str, DeviceConfig] = {}
     if not isinstance(tables, Mapping):
@@ -162,7 +173,11 @@ def _devices(tables: Any, problems: list[str]) -> dict[str, DeviceConfig]:
         supervision = Supervision(spec.stall_timeout_s, spec.reconnect_after_s,
                                   spec.retry_initial_s, spec.retry_max_s)
         try:
-            kind = open_device(spec.url, name=name).kind  # parses options; opens nothing
+            if check:
+                kind = open_device(spec.url, name=name).kind  # parses its options; opens nothing
+            else:
+                DeviceUrl.parse(spec.url)  # the URL's syntax only; the backend is not built
+                kind = None
         except DriverNotAvailableError as exc:
             # not the config's fault: the appliance runs, this device reports FAILED
             devices[name] = DeviceConfig(name, spec.url, None, supervision, str(exc))
@@ -188,6 +203,9 @@ def _estimators(
             continue
         table = dict(table)
         type_name = table.pop("type", name)
+        if not isinstance(type_name, str):
+            problems.append(f"{path}.type: {type_name!r} is not an estimator type name")
+            continue
         try:
             cls = estimator_class(type_name)
         except ConfigError as exc:
@@ -205,6 +223,8 @@ def _estimators(
             device = table.pop(role, None)
             if device is None:
                 problems.append(f"{path}.{role}: required: the name of a {kind} device")
+            elif not isinstance(device, str):
+                problems.append(f"{path}.{role}: {device!r} is not a device name")
             elif device not in devices:
                 known = ", ".join(sorted(devices)) or "none"
                 problems.append(f"{path}.{role}: no device {device!r}; devices: {known}")
@@ -247,6 +267,30 @@ def _outputs(tables: Any, problems: list[str]) -> dict[str, Any]:
         if spec is not None:
             outputs[name] = spec
     return outputs
+
+
+def _cross_check(outputs: Mapping[str, Any], estimators: list[str], problems: list[str]) -> None:
+    """Checks of the outputs against each other, the estimators and the file system."""
+    known = ", ".join(estimators) or "none"
+    modbus = outputs.get("modbus")
+    for name in sorted(set(modbus.bases()) - set(estimators)) if modbus is not None else ():
+        problems.append(f"outputs.modbus.block_bases: no estimator {name!r}; estimators: {known}")
+    for section, spec in outputs.items():
+        for name in getattr(spec, "estimators", ()):
+            if name not in estimators:
+                problems.append(f"outputs.{section}.estimators: no estimator {name!r}; "
+                                f"estimators: {known}")
+    tls = outputs.get("modbus_tls")
+    for key in ("cert", "key", "ca") if tls is not None else ():
+        path = Path(getattr(tls, key))
+        if not path.is_file():
+            problems.append(f"outputs.modbus_tls.{key}: {str(path)!r}: "
+                            f"{'not a file' if path.exists() else 'no such file'}")
+    tcp = outputs.get("modbus_tcp")
+    if tcp is not None and tls is not None and tcp.port and tcp.port == tls.port and \
+            (tcp.bind == tls.bind or "0.0.0.0" in (tcp.bind, tls.bind) or "::" in (tcp.bind, tls.bind)):
+        problems.append(f"outputs.modbus_tls.port: {tls.port} is also outputs.modbus_tcp.port "
+                        "(the two servers need their own ports)")
 
 
 def output_class(name: str) -> type:

@@ -12,6 +12,8 @@ from appliance.snapshot import ApplianceState
 from drivers.base import DeviceState
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE
 from firmware_bridge.regmap import (
+    FREEZE_ADDRESS,
+    FREEZE_S,
     MAP_VERSION,
     TYPE_RANGE,
     TYPE_SLOTS,
@@ -112,9 +114,11 @@ machine-readable contract: every register's name, address, type and unit).
   **read-only holding registers (function 3)** at the same addresses, for PLCs that cannot
   read function 4.
 - **32-bit values** (float32, int32, uint32) take two registers. Word order is the setting
-  `[outputs.modbus] word_order`: `"ABCD"` (default, high word first, like SICK) or `"CDAB"`
-  (low word first). Bytes within a register are big-endian, as Modbus says. With mbpoll use
-  `-t 3:float -B` for ABCD. A float32 with no value (no result yet, estimator disabled) reads NaN.
+  `[outputs.modbus] word_order`: `"ABCD"` (default, high word first, like SICK), `"CDAB"`
+  (low word first), or the byte-swapped `"BADC"` and `"DCBA"` (the two bytes of each of the
+  two registers swapped, for PLCs that read them so). 16-bit values are always big-endian, as
+  Modbus says. With mbpoll use `-t 3:float -B` for ABCD. A float32 with no value (no result
+  yet, estimator disabled) reads NaN.
   Integers saturate at their type's range.
 - **System block at 0** ({stride} registers reserved): `heartbeat` increments every executed
   loop tick and wraps at 65536; device state words from address {devices_at}, one per configured
@@ -139,7 +143,16 @@ machine-readable contract: every register's name, address, type and unit).
 
 - **Consistency**: every request is answered from one tick's snapshot, swapped in whole by the
   loop. Read a whole block in one request and its values all belong to the tick its
-  `sequence` names.
+  `sequence` names. To read several blocks as of one tick, write 1 to `command.freeze`
+  (holding register {freeze}, accepted even with writes off): that connection's reads are then
+  all answered from the tick of the write (the system block's `heartbeat` names it) until it
+  writes 0 or {freeze_s:.0f} s pass; the register reads 1 while frozen. Other connections are
+  not affected (over RTU the one master's view is frozen).
+- **Unit ids**: TCP and TLS servers answer their `unit_id` and the `unit_ids` set (default
+  `[255]`, which many PLCs and gateways send to a TCP device); other ids answer 0x0B (gateway
+  target failed to respond); RTU answers `unit_id` and its `unit_ids` and stays silent for
+  others. **Device identification** (function 43/14): VendorName `fieldsense`, ProductCode
+  `FS`, MajorMinorRevision the software version, UserApplicationName the site name.
 - **Gaps** (addresses outside every block) answer exception 02 ILLEGAL DATA ADDRESS, also when
   a read runs off the end of a block. Coil and discrete-input functions (1, 2, 5, 15) answer
   01 ILLEGAL FUNCTION. Writes to anything but a command register answer 02; the command
@@ -169,10 +182,10 @@ bind = "127.0.0.1"            # default: loopback only
 port = 5020                   # 502 is the Modbus standard (needs root or CAP_NET_BIND_SERVICE)
 unit_id = 1                   # other unit ids are answered 0x0B (gateway target failed); 0: any
 allowed_clients = ["192.168.10.0/24"]   # CIDR networks; empty: any. Others are closed at once, logged
-max_connections = 16          # more are closed at once, logged
+max_connections = 16          # at the limit an idle connection makes room, else refused
 idle_timeout_s = 60.0         # a connection silent this long is closed (0: never)
-max_requests_per_s = 100.0    # per connection; past it the socket is read more slowly (0: no limit)
-max_total_requests_per_s = 500.0  # all connections together, the same way
+max_requests_per_s = 100.0    # per client address; past it its requests wait (0: no limit)
+max_total_requests_per_s = 500.0  # all clients: each address gets at most its share
 
 [outputs.modbus_tls]          # Modbus/TCP Security: TLS 1.2+ with mutual X.509 authentication
 port = 802                    # by convention; same keys as modbus_tcp, plus:
@@ -180,6 +193,7 @@ cert = "/etc/fieldsense/server.pem"
 key = "/etc/fieldsense/server.key"
 ca = "/etc/fieldsense/clients-ca.pem"   # clients must present a certificate this CA signed
 write_roles = ["operator"]    # roles that may write commands; empty: any authenticated client
+handshake_timeout_s = 10.0    # a client that has not finished its handshake by then is closed
 
 [outputs.modbus_rtu]          # Modbus RTU, 8 data bits
 port = "/dev/ttyUSB0"
@@ -194,8 +208,24 @@ unit_id = 1                   # requests for other units are ignored (multi-drop
   extension 1.3.6.1.4.1.50316.802.1, a UTF8String) and logged; with
   `write_roles = ["operator"]` only clients of those roles may write commands, others are
   answered 01 ILLEGAL FUNCTION. Reads are open to every authenticated client.
-- A malformed frame gets an exception response or is dropped; pymodbus's own messages about
-  bad frames are limited to 20 a minute in the log.
+- Requests may be pipelined (sent without waiting): each gets exactly one reply, in order,
+  however the bytes arrive. Function codes served: 3, 4, 6, 16, 23 and 43/14; any other is
+  answered 01 ILLEGAL FUNCTION (codes 0x80-0xFF too), a bad count or a PDU longer or shorter
+  than its counts say 03 ILLEGAL DATA VALUE; both count in `modbus_malformed` (a defined but
+  unserved function such as coils is answered 01 and not counted). A bad MBAP header (protocol
+  id not 0, length outside 2..254), or a frame not complete 1 s after its first byte, closes
+  the connection. Every refused write (writes off, no command there, value out of range, role,
+  unserved write function such as FC21) counts in `commands_rejected`.
+- Who may connect: `allowed_clients` is checked when the TCP connection is accepted, before
+  any TLS handshake. At `max_connections` a new client takes the slot of a connection not at
+  work: first of a client address holding several slots (when the newcomer is from another),
+  then of one that never sent a whole request or finished its TLS handshake (0.25 s old), then
+  of the one idle longest (1 s at least); only when every connection is at work is it refused.
+  Refusals count in `modbus_refused`.
+- Rates are per client address: a client past `max_requests_per_s` (or its share of
+  `max_total_requests_per_s` among the connected addresses) has its own requests wait, no
+  other client's; at 256 requests queued its socket is no longer read, and a client that
+  leaves meanwhile is noticed within 0.5 s and its slot freed.
 """
 
 
@@ -203,7 +233,8 @@ def to_markdown(register_map: RegisterMap) -> str:
     slots = ", ".join(f"`{t}` {b}..{b + TYPE_RANGE - 1}" for t, b in TYPE_SLOTS.items())
     lines = [INTRO.format(version=MAP_VERSION, stride=BLOCK_STRIDE, devices_at=40, slots=slots,
                           unlisted=UNLISTED_BASE, command_end=COMMAND_BASE - 1,
-                          command_base=COMMAND_BASE).rstrip(), ""]
+                          command_base=COMMAND_BASE, freeze=FREEZE_ADDRESS,
+                          freeze_s=FREEZE_S).rstrip(), ""]
     lines += [f"## This config: word order {register_map.word_order}, "
               f"tables {_tables(register_map)}, writes "
               f"{'on' if register_map.allow_writes else 'off'}, map_id {register_map.identity()}", ""]

@@ -29,6 +29,8 @@ from drivers.base import DeviceState
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE, ModbusConfig
 
 MAP_VERSION = 1  # bumped when the layout rules (not the config) change
+FREEZE_ADDRESS = COMMAND_BASE + 4  # holding register: freeze this connection's view
+FREEZE_S = 10.0  # a freeze not released ends after this long
 
 # estimator type -> first address of its range; instances take slots of BLOCK_STRIDE registers.
 # Later estimator types add one line each; types not listed take slots from UNLISTED_BASE.
@@ -79,6 +81,7 @@ COUNTER_FAULTS: dict[str, int] = {
     "clock_steps": FaultBit.CLOCK_STEP,
     "output_write_errors": FaultBit.OUTPUT_ERROR,
     "output_lines_dropped": FaultBit.OUTPUT_ERROR,
+    "mqtt_records_dropped": FaultBit.OUTPUT_ERROR,  # [outputs.mqtt] store-and-forward bound hit
     "modbus_throttled": FaultBit.MODBUS_THROTTLED,
     "modbus_malformed": FaultBit.MODBUS_MALFORMED,
     "serial_skipped_bytes": FaultBit.LINE_NOISE,
@@ -177,7 +180,9 @@ SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...
     ("device_count", "uint16", "", 0, MAX_DEVICES, "devices configured", "device_count", ()),
     ("estimator_count", "uint16", "", 0, 100, "estimator instances configured",
      "estimator_count", ()),
-    ("reserved_7", "uint16", "", 0, 0, "reserved, reads 0", "zero", ()),
+    ("modbus_refused", "uint16", "", 0, 65535, "Modbus TCP/TLS connections refused (not "
+     "allowed, limit reached with none idle, TLS handshake failed), all servers, saturates",
+     "counter:modbus_refused", ()),
     ("uptime", "uint32", "s", 0, 2**32 - 1, "seconds since the loop started", "uptime", ()),
     ("wall_time", "uint32", "s", 0, 2**32 - 1, "appliance clock, Unix seconds", "wall", ()),
     ("loop_rate", "float32", "Hz", 0, 1000, "measured loop tick rate", "rate", ()),
@@ -188,8 +193,8 @@ SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...
     ("skipped_ticks", "uint32", "", 0, 2**32 - 1, "ticks skipped after overruns", "skipped", ()),
     ("estimator_errors", "uint32", "", 0, 2**32 - 1, "estimator steps that raised",
      "estimator_errors", ()),
-    ("commands_rejected", "uint32", "", 0, 2**32 - 1, "command writes refused as ILLEGAL "
-     "DATA VALUE (this server)", "rejected", ()),
+    ("commands_rejected", "uint32", "", 0, 2**32 - 1, "writes refused (writes off, no "
+     "command there, value out of range, role not allowed; this server)", "rejected", ()),
     ("clock_steps", "uint16", "", 0, 65535, "wall-clock steps (NTP) detected by the loop, "
      "saturates", "counter:clock_steps", ()),
     ("device_reconnects", "uint16", "", 0, 65535, "device reopenings after a failure or stall, "
@@ -292,7 +297,12 @@ def _commands(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], base
     )
     result = [Command("command.acknowledge_faults", COMMAND_BASE + 3, 1, 1,
                       "write 1: clear the latched fault_flags (faults still present stay set)",
-                      "acknowledge")]
+                      "acknowledge"),
+              Command("command.freeze", FREEZE_ADDRESS, 0, 1,
+                      f"write 1: this connection's reads are answered from the tick of that "
+                      f"moment (several blocks in separate requests then agree) until it writes 0 "
+                      f"or {FREEZE_S:.0f} s pass; reads 1 while frozen; accepted even with writes off",
+                      "freeze")]
     for name in estimators:
         at = COMMAND_BASE + bases[name] // 10
         result.append(Command(f"{name}.enable", at, 0, 1,

@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from appliance.errors import FieldsenseError
+from appliance.errors import FieldsenseError, InputError
 from drivers.frames import read_image
 
 
@@ -18,8 +18,8 @@ def read_roi(path: Path | None, shape: tuple[int, int]) -> np.ndarray | None:
         return None
     roi = read_image(path, "grey") > 0
     if roi.shape != shape:
-        raise FieldsenseError(f"{path}: ROI is {roi.shape[1]}x{roi.shape[0]}, frames are "
-                              f"{shape[1]}x{shape[0]}")
+        raise InputError(f"{path}: ROI is {roi.shape[1]}x{roi.shape[0]}, frames are "
+                         f"{shape[1]}x{shape[0]}")
     return roi
 
 
