@@ -12,15 +12,20 @@ import numpy as np
 
 @dataclass(frozen=True)
 class FeatureParams:
-    fast_threshold: int = 12  # FAST intensity threshold (DN)
+    fast_threshold: int = 8  # FAST intensity threshold (DN); 12 left low-texture asphalt bare
     bucket_px: int = 48  # side of a bucket (px)
     per_bucket: int = 4  # strongest corners kept per bucket
     window_px: int = 15  # KLT window side (px)
     levels: int = 4  # KLT pyramid levels above the base
     predicted_levels: int = 2  # levels when tracking starts from a predicted position
     forward_backward_px: float = 1.0  # max forward-backward KLT disagreement (px)
+    tracked_stereo_backward: bool = False  # also check tracked points' stereo match backward
+    right_by_stereo: bool = True  # right observation at t+1: the tracked left point matched along
+    # its row (else the key frame's right point tracked on its own, then re-matched for the next key)
     epipolar_px: float = 1.0  # max row difference of a stereo match (px)
     min_disparity_px: float = 0.5  # closer to infinity than this: not triangulated
+    spread_grid: tuple[int, int] = (8, 4)  # columns, rows of the cells RANSAC's spread score counts
+    near_disparity_px: float = 16.0  # at least this disparity: the cell's near band, else far
 
 
 KLT_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
@@ -71,6 +76,17 @@ def detect(image: np.ndarray, params: FeatureParams, occupied: np.ndarray | None
     return points[bucket(points, strength, (h, w), params.bucket_px, params.per_bucket)]
 
 
+def cells(pixels: np.ndarray, disparity: np.ndarray, shape: tuple[int, int],
+          params: FeatureParams) -> np.ndarray:
+    """Cell id (N,) of each left-image point: its ``spread_grid`` cell and depth band (near when
+    ``disparity`` >= ``near_disparity_px``)."""
+    columns, rows = params.spread_grid
+    column = np.clip((pixels[:, 0] * columns / shape[1]).astype(int), 0, columns - 1)
+    row = np.clip((pixels[:, 1] * rows / shape[0]).astype(int), 0, rows - 1)
+    near = (disparity >= params.near_disparity_px).astype(int)
+    return (row * columns + column) * 2 + near
+
+
 def _klt(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,
          guess: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     flags = cv2.OPTFLOW_USE_INITIAL_FLOW if guess is not None else 0
@@ -84,26 +100,28 @@ def _klt(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: Fea
 
 
 def track(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: FeatureParams,
-          guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+          guess: np.ndarray | None = None, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Forward-backward KLT of ``points`` (N, 2) from ``image0`` into ``image1``: the positions
-    (N, 2) and a mask of tracks that return within ``forward_backward_px`` and stay inside.
-    A ``guess`` (N, 2) of the positions lets the search use ``predicted_levels`` only."""
+    (N, 2) and a mask of tracks that return within ``forward_backward_px`` (when ``backward``)
+    and stay inside. A ``guess`` (N, 2) of the positions lets the search use ``predicted_levels``."""
     if len(points) == 0:
         return np.zeros((0, 2), np.float32), np.zeros(0, bool)
-    forward, ok_f = _klt(image0, image1, points, params, guess)
-    backward, ok_b = _klt(image1, image0, forward, params, None)  # unguided: an honest check
+    forward, ok = _klt(image0, image1, points, params, guess)
+    if backward:
+        back, ok_b = _klt(image1, image0, forward, params, None)  # unguided: an honest check
+        ok &= ok_b & (np.linalg.norm(back - points, axis=1) < params.forward_backward_px)
     h, w = image1.shape[:2]
-    ok = (ok_f & ok_b & (np.linalg.norm(backward - points, axis=1) < params.forward_backward_px)
-          & (forward[:, 0] >= 0) & (forward[:, 0] < w - 1) & (forward[:, 1] >= 0)
-          & (forward[:, 1] < h - 1))
+    ok &= ((forward[:, 0] >= 0) & (forward[:, 0] < w - 1) & (forward[:, 1] >= 0)
+           & (forward[:, 1] < h - 1))
     return forward, ok
 
 
-def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray,
-                 params: FeatureParams, guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray, params: FeatureParams,
+                 guess: np.ndarray | None = None, backward: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Matches (N, 2) in the right image of left-image ``points`` along their epipolar row, and a
-    mask of those within ``epipolar_px`` of the row with disparity >= ``min_disparity_px``."""
-    matched, ok = track(left, right, points, params, guess)
+    mask of those within ``epipolar_px`` of the row with disparity >= ``min_disparity_px``
+    (and forward-backward consistent when ``backward``)."""
+    matched, ok = track(left, right, points, params, guess, backward)
     if len(points) == 0:
         return matched, ok
     disparity = points[:, 0] - matched[:, 0]

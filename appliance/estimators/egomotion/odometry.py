@@ -23,6 +23,8 @@ class OdometryParams:
     scaling: bool = True  # paper 10 eq. 7-8
     min_inliers: int = 12  # fewer: lost
     still_px: float = 0.3  # median inlier image motion (px) below which the rig counts as still
+    keyframe_parallax_px: float = 0.0  # moving, the key frame stays while the median inlier
+    keyframe_share: float = 0.6  # image motion is below this and this share of its points are inliers
     window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     seed: int = 0
 
@@ -36,6 +38,7 @@ class KeyFrame:
     points: np.ndarray  # (N, 3) left camera frame
     pose: np.ndarray  # (4, 4) camera to origin
     ids: np.ndarray  # (N,) track ids: a point carried into the next key frame keeps its id
+    cells: np.ndarray  # (N,) image cell and depth band (features.cells), for RANSAC's spread score
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,7 @@ class StereoOdometry:
         self.key: KeyFrame | None = None
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
+        self._velocity_seen = False  # the velocity was measured while moving: gate RANSAC by it
         self._key_motion = np.eye(4)  # motion key -> previous frame
         self.window = SlidingWindow(rig, self.params.window)
         self._next_id = 0
@@ -93,12 +97,16 @@ class StereoOdometry:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
         pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
         flow = np.linalg.norm(tracked_l[ok][estimate.inliers] - key.pixels[ok][estimate.inliers], axis=1)
-        still = float(np.median(flow)) < self.params.still_px
+        parallax = float(np.median(flow))
+        still = parallax < self.params.still_px
+        keep = still or (parallax < self.params.keyframe_parallax_px
+                         and estimate.inlier_count >= self.params.keyframe_share * len(key.points))
         increment = twist.invert(previous) @ pose
         # standing still: no velocity to extrapolate (a weakly observed direction would feed back)
         self._velocity = np.eye(4) if still else estimate.transform @ twist.invert(self._key_motion)
+        self._velocity_seen = not still
         self.pose = pose
-        if still:
+        if keep:
             self._key_motion = estimate.transform
         else:
             inliers = np.flatnonzero(ok)[estimate.inliers]
@@ -115,28 +123,39 @@ class StereoOdometry:
 
     def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
-        """Track the key frame's features into ``left``/``right`` (starting from their positions
-        predicted by ``prior`` when ``predict``) and solve the motion robustly."""
+        """Track the key frame's left features into ``left`` (starting from their positions
+        predicted by ``prior`` when ``predict``), match them into ``right`` along their rows, and
+        solve the motion robustly."""
         key = self.key
         assert key is not None
+        params = self.params.features
         guesses: list[np.ndarray | None] = [None, None]
         if predict:
             moved = twist.transform_points(prior, key.points)
-            for camera in (0, 1):
+            for camera, fallback in ((0, key.pixels), (1, key.pixels_right)):
                 guess = self.rig.project(camera, moved)
-                fallback = key.pixels if camera == 0 else key.pixels_right
                 guesses[camera] = np.where(np.isfinite(guess), guess, fallback)
-        params = self.params.features
         tracked_l, ok_l = features.track(key.left, left, key.pixels, params, guesses[0])
-        tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
+        # the right observation: the tracked left point matched along its row in the new pair
+        # (one stereo match serves the solver and the next key frame), starting from the
+        # predicted disparity; its checks are the row, the disparity and RANSAC's right-image
+        # reprojection (the left track was checked forward-backward)
+        if params.right_by_stereo:
+            guess_r = None if guesses[0] is None else tracked_l - (guesses[0] - guesses[1])
+            tracked_r, ok_r = features.stereo_match(left, right, tracked_l, params, guess_r,
+                                                    backward=params.tracked_stereo_backward)
+        else:  # an independent right observation
+            tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
         ok = ok_l & ok_r
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
-                                   self.params.scaling, self.params.ransac, self.rng, prior)
+                                   self.params.scaling, self.params.ransac, self.rng, prior,
+                                   key.cells[ok], gated=predict and self._velocity_seen)
         return tracked_l, tracked_r, ok, estimate
 
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
               estimate: robust.MotionEstimate | None) -> Step:
         guess = twist.rigid(previous @ twist.invert(self._velocity))
+        self._velocity_seen = False
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)
@@ -155,7 +174,7 @@ class StereoOdometry:
     def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray,
                    carried: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> KeyFrame:
         """A key frame from ``left``/``right``: the ``carried`` stereo pairs (inliers tracked into
-        both images), re-matched along their rows, topped up with new bucketed corners."""
+        ``left`` and matched into ``right``), topped up with new bucketed corners."""
         params = self.params.features
         if carried is None:
             old_left, old_right, old_ids = np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32), \
@@ -165,10 +184,10 @@ class StereoOdometry:
         keep = features.bucket(old_left, np.zeros(len(old_left)), left.shape[:2], params.bucket_px,
                                params.per_bucket)  # ties: the oldest tracks come first
         keep.sort()
-        # matched again in this pair, starting from the tracked right position: two independent
-        # temporal tracks lose their stereo correspondence over frames
-        old_right, on_row = features.stereo_match(left, right, old_left[keep], params, old_right[keep])
-        old_left, old_right, old_ids = old_left[keep][on_row], old_right[on_row], old_ids[keep][on_row]
+        old_left, old_right, old_ids = old_left[keep], old_right[keep], old_ids[keep]
+        if not params.right_by_stereo:  # two independent temporal tracks: match them again
+            old_right, on_row = features.stereo_match(left, right, old_left, params, old_right)
+            old_left, old_right, old_ids = old_left[on_row], old_right[on_row], old_ids[on_row]
         pixels = features.detect(left, params, occupied=old_left)
         matched, ok = features.stereo_match(left, right, pixels, params)
         pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
@@ -178,4 +197,6 @@ class StereoOdometry:
         self._next_id += fresh
         points = self.rig.triangulate(pixels, matched)
         front = np.isfinite(points).all(axis=1) & (points[:, 2] > 0)
-        return KeyFrame(left, right, pixels[front], matched[front], points[front], pose.copy(), ids[front])
+        pixels, matched = pixels[front], matched[front]
+        cells = features.cells(pixels, pixels[:, 0] - matched[:, 0], left.shape[:2], params)
+        return KeyFrame(left, right, pixels, matched, points[front], pose.copy(), ids[front], cells)

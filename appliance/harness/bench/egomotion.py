@@ -6,6 +6,8 @@ solvePnPRefineLM), on a real KITTI excerpt and on the simulated routes."""
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -14,6 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from appliance.errors import ConfigError
 from appliance.estimators.egomotion import features, kitti, robust, solver, twist
 from appliance.estimators.egomotion.cli import image_pairs
 from appliance.estimators.egomotion.features import FeatureParams
@@ -24,7 +27,7 @@ from appliance.harness.bench import dataset_folder
 from drivers.frames import read_image
 
 KITTI = "kitti-06-excerpt"  # the dataset's folder name under --datasets
-ROUTES = ("motorway", "lab", "pole")
+ROUTES = ("motorway", "road", "lab", "pole")
 
 Pairs = Callable[[], Iterator[tuple[np.ndarray, np.ndarray]]]
 
@@ -37,9 +40,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated routes to run, comma separated ('' for none)")
     parser.add_argument("--frames", type=int, default=0,
                         help="frames of each simulated route (0: the route's own length)")
-    parser.add_argument("--seed", type=int, default=0, help="simulator and RANSAC seed")
+    parser.add_argument("--seed", type=int, default=0, help="RANSAC seed and simulator seed")
+    parser.add_argument("--seeds", default="",
+                        help="simulator seeds to run each route with, comma separated (default: "
+                             "--seed); the motorway was tuned on 0-1, report 2-4 as held out")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="an OdometryParams setting for our methods (not the peer), e.g. "
+                             "ransac.gate=False, window.size=5, features.fast_threshold=12")
+    parser.add_argument("--live", default="lab,motorway",
+                        help="routes rendered at 640x480 through the live estimator, timed per "
+                             "pair ('' for none)")
     parser.add_argument("--subset-runs", type=int, default=20,
-                        help="random computing sets per size in the paper's experiment")
+                        help="random computing sets per size in the paper's experiment (0: skip it)")
 
 
 class PnpPeer:
@@ -84,26 +96,54 @@ class PnpPeer:
         return motion
 
 
-def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: int) -> dict[str, Any]:
+def with_settings(params: Any, settings: list[str]) -> Any:
+    """``params`` (a frozen dataclass) with ``KEY=VALUE`` settings applied; keys may be dotted
+    (``ransac.gate=False``, ``window.size=5``), values are Python literals."""
+    for setting in settings:
+        key, _, text = setting.partition("=")
+        path = key.strip().split(".")
+        try:
+            value = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError) as exc:
+            raise ConfigError(f"--set {setting!r}: {text!r} is not a Python literal") from exc
+        params = _replace(params, path, value, setting)
+    return params
+
+
+def _replace(params: Any, path: list[str], value: Any, setting: str) -> Any:
+    names = {f.name for f in dataclasses.fields(params)}
+    if path[0] not in names:
+        raise ConfigError(f"--set {setting!r}: {type(params).__name__} has no {path[0]!r} "
+                          f"(one of {', '.join(sorted(names))})")
+    if len(path) > 1:
+        value = _replace(getattr(params, path[0]), path[1:], value, setting)
+    return dataclasses.replace(params, **{path[0]: value})
+
+
+def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: int,
+               settings: list[str] | None = None) -> dict[str, Any]:
     if name == "peer":
         method: Any = PnpPeer(rig)
         step = method.process
     else:
-        odometry = StereoOdometry(rig, OdometryParams(scaling=name == "scaled", seed=seed))
+        params = with_settings(OdometryParams(seed=seed), settings or [])
+        odometry = StereoOdometry(rig, dataclasses.replace(params, scaling=name == "scaled"))
 
         def step(left: np.ndarray, right: np.ndarray) -> np.ndarray:
             return odometry.process(left, right).pose
 
-    poses, times = [], []
+    poses, times, cpu = [], [], []
     for left, right in pairs():
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         poses.append(step(left, right))
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
     evaluation = kitti.evaluate(np.array(poses), gt)
     return {"end_drift_pct": evaluation.end_drift_pct, "end_rotation_deg": evaluation.end_rotation_deg,
             "end_error_m": evaluation.end_error_m, "path_m": evaluation.path_length_m,
             "segment_translation_pct": evaluation.segment_translation_pct,
             "ms_per_frame": 1000.0 * float(np.mean(times[1:])) if len(times) > 1 else float("nan"),
+            "cpu_ms_per_frame": 1000.0 * float(np.mean(cpu[1:])) if len(cpu) > 1 else float("nan"),
             "frames": len(poses)}
 
 
@@ -188,25 +228,79 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         cases[f"kitti:{folder.name}"] = lambda: kitti_case(folder)
     else:
         report.append(skipped)
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()] or [args.seed]
     for route in filter(None, (r.strip() for r in args.routes.split(","))):
-        cases[f"sim:{route}"] = lambda route=route: simulated_case(route, args.frames, args.seed)
+        for seed in seeds:
+            cases[f"sim:{route}" + (f"#{seed}" if args.seeds else "")] = (
+                lambda route=route, seed=seed: simulated_case(route, args.frames, seed))
     results: dict[str, Any] = {}
     report.append(f"{'case':<24} {'method':<9} {'drift %':>8} {'rot deg':>8} {'end m':>7} "
-                  f"{'path m':>7} {'ms/frame':>9}")
+                  f"{'path m':>7} {'ms/frame':>9} {'cpu ms':>7}")
     for case, build in cases.items():
         rig, pairs, gt = build()
         results[case] = {}
         for method in ("scaled", "unscaled", "peer"):
-            figures = run_method(method, rig, pairs, gt, args.seed)
+            figures = run_method(method, rig, pairs, gt, args.seed, args.set)
             results[case][method] = figures
             report.append(f"{case:<24} {method:<9} {figures['end_drift_pct']:8.3f} "
                           f"{figures['end_rotation_deg']:8.3f} {figures['end_error_m']:7.3f} "
-                          f"{figures['path_m']:7.2f} {figures['ms_per_frame']:9.1f}")
+                          f"{figures['path_m']:7.2f} {figures['ms_per_frame']:9.1f} "
+                          f"{figures['cpu_ms_per_frame']:7.1f}")
+        if args.subset_runs <= 0:
+            continue
         experiment = paper_experiment(rig, pairs, args.subset_runs, args.seed)
         results[case]["paper_experiment_px"] = experiment
         for name in ("scaled", "unscaled"):
             report.append(f"{case:<24} paper test-set error, {name:<8} (px) for k = "
                           + ", ".join(f"{k}: {v:.3f}" for k, v in experiment[name].items())
                           + f"  ({experiment['pairs']} frame pairs x {args.subset_runs} sets)")
+    report += _means(results)
+    for route in filter(None, (r.strip() for r in args.live.split(","))):
+        results[f"live:{route}"] = figures = live_timing(route, args.seed)
+        report.append(f"{'live 640x480 ' + route:<24} estimator ms/pair wall mean {figures['wall_ms']:.1f} "
+                      f"(p95 {figures['wall_p95_ms']:.1f}), CPU mean {figures['cpu_ms']:.1f} "
+                      f"(p95 {figures['cpu_p95_ms']:.1f}) over {figures['pairs']} pairs")
     results["report"] = report
     return results
+
+
+LIVE_SIZE = (640, 480)
+LIVE_FX = {"motorway": 370.0}  # KITTI's field of view at 640 px; other routes keep their own
+
+
+def live_timing(route: str, seed: int, count: int = 40) -> dict[str, float]:
+    """Wall and CPU time (ms) of the live estimator's step on ``route`` rendered at 640x480."""
+    from appliance.clock import RealClock
+    from appliance.estimator import EstimatorContext
+    from appliance.estimators.egomotion.estimator import Egomotion, EgomotionParams
+    from drivers.samples import StereoFrame
+    from simulator.stereo_world import StereoWorld
+
+    extra = {"fx": LIVE_FX[route]} if route in LIVE_FX else {}
+    world = StereoWorld(route, seed, width=LIVE_SIZE[0], height=LIVE_SIZE[1], **extra)
+    pairs = [world.render_index(i) for i in range(min(count, world.frames))]
+    estimator = Egomotion(EgomotionParams(), EstimatorContext("ego", None, RealClock(), world.fps))
+    wall, cpu = [], []
+    for index, (left, right) in enumerate(pairs):
+        frame = StereoFrame(left, right, index / world.fps, index + 1, world.calibration, "bench")
+        start, start_cpu = time.perf_counter(), time.process_time()
+        estimator.step({"stereo": frame}, frame.timestamp)
+        wall.append(1000.0 * (time.perf_counter() - start))
+        cpu.append(1000.0 * (time.process_time() - start_cpu))
+    wall, cpu = wall[1:], cpu[1:]  # the first pair only detects
+    return {"wall_ms": float(np.mean(wall)), "wall_p95_ms": float(np.percentile(wall, 95)),
+            "cpu_ms": float(np.mean(cpu)), "cpu_p95_ms": float(np.percentile(cpu, 95)),
+            "pairs": len(wall)}
+
+
+def _means(results: dict[str, Any]) -> list[str]:
+    """Mean drift and end rotation over the seeds of each route run with several seeds."""
+    lines, routes = [], sorted({case.split("#")[0] for case in results if "#" in case})
+    for route in routes:
+        runs = [results[case] for case in results if case.split("#")[0] == route]
+        for method in ("scaled", "unscaled", "peer"):
+            drift = [run[method]["end_drift_pct"] for run in runs]
+            rotation = [run[method]["end_rotation_deg"] for run in runs]
+            lines.append(f"{route + ' mean':<24} {method:<9} {np.mean(drift):8.3f} {np.mean(rotation):8.3f}"
+                         f"  (max {max(drift):.3f} %, {max(rotation):.3f} deg over {len(runs)} seeds)")
+    return lines
