@@ -73,6 +73,9 @@ class JsonFormatter(logging.Formatter):
         return json.dumps(entry)
 
 
+CHATTY_LOGGERS = ("be.kuleuven.dtai",)  # dtaidistance: two lines per gesture recognised
+
+
 def setup_logging(level: str, style: str = "text") -> None:
     handler = logging.StreamHandler(sys.stderr)
     if style == "json":
@@ -82,6 +85,8 @@ def setup_logging(level: str, style: str = "text") -> None:
     root = logging.getLogger()
     root.handlers[:] = [handler]
     root.setLevel(getattr(logging, level.upper(), logging.INFO))
+    for chatty in CHATTY_LOGGERS:  # libraries that log every call at INFO
+        logging.getLogger(chatty).setLevel(max(root.level, logging.WARNING))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -58,3 +58,11 @@ def test_an_unknown_command_is_an_error(capsys):
         cli.main(["frobnicate"])
     assert stop.value.code == 2
     assert "invalid choice: 'frobnicate'" in capsys.readouterr().err
+
+
+def test_chatty_libraries_are_quiet_at_info():
+    import logging
+
+    cli.setup_logging("info")
+    assert not logging.getLogger("be.kuleuven.dtai.distance").isEnabledFor(logging.INFO)
+    assert logging.getLogger("fieldsense.loop").isEnabledFor(logging.INFO)
