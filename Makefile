@@ -25,13 +25,12 @@ test: lint
 
 BENCH_STAMP := $(VENV)/.bench-installed
 
-# The bench extra (Mitsuba 3 for the illumination ground truth), then pupil-detectors (the eye
+# The bench extra (Mitsuba 3 for the illumination ground truth, sktime's MiniRocket), then pupil-detectors (the eye
 # benchmark's peer), which declares opencv-python, which must never be installed: take it
 # without dependencies; it runs on opencv-python-headless's cv2.
 $(BENCH_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	$(BIN)/pip install --quiet --no-deps 'pupil-detectors==2.0.2' 'cysignals>=1.11'
-	$(BIN)/pip install --quiet -e '.[bench]'
 	touch $(BENCH_STAMP)
 
 # The real datasets are found by argument only (an installed appliance has no source tree).
