@@ -14,6 +14,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import TextIO
 
 import cv2
 import numpy as np
@@ -25,6 +26,7 @@ from appliance.estimators.eye.detect import Detection
 from appliance.estimators.eye.region import crop, parse_roi
 from appliance.estimators.eye.template import ShapePrior
 from appliance.estimators.eye.tracker import METHODS, make_tracker
+from appliance.progress import Progress
 from drivers.frames import is_video, list_images, read_frames
 
 COLUMNS = ("file", "found", "cx", "cy", "axis1", "axis2", "angle_deg", "confidence")
@@ -88,11 +90,11 @@ def track_main(args: argparse.Namespace) -> int:
     roi = parse_roi(args.roi)
     offset = (roi[0], roi[1]) if roi else (0, 0)
     tracker = make_tracker(args.method, load_prior(args.prior), args.sequence, args.particles)
-    if not is_video(args.frames):
-        list_images(args.frames, "--frames")  # a missing input is an error before any output is made
+    # a missing input is an error before any output is made
+    total = None if is_video(args.frames) else len(list_images(args.frames, "--frames"))
     bad = BadInputs("frames")
     overlay_dir = _overlay_folder(args.overlay)
-    progress = Progress(sys.stderr)
+    progress = TrackRun(total, sys.stderr)
     try:
         handle = args.out.open("w", newline="")
     except OSError as exc:
@@ -127,35 +129,27 @@ def _overlay_folder(folder: Path | None) -> Path | None:
     return folder
 
 
-class Progress:
-    """Frame count, share found and frame rate: a line rewritten on a terminal (only when the
-    stream is one), the CSV flushed as it goes, and a summary timed from the first frame on
-    (start-up excluded)."""
+class TrackRun:
+    """Frame count and share found, the progress line on a terminal, the CSV flushed as it goes,
+    and a summary timed from the first frame on (start-up excluded)."""
 
-    EVERY_S = 0.5
+    FLUSH_S = 0.5
 
-    def __init__(self, stream) -> None:
-        self.stream = stream
-        self.tty = bool(getattr(stream, "isatty", lambda: False)())
+    def __init__(self, total: int | None, stream: TextIO) -> None:
+        self.progress = Progress(total, "eye track", stream)
         self.count = self.found = 0
-        self.start_wall = self.start_cpu = self.last = 0.0
+        self.start_wall = self.start_cpu = self.flushed = 0.0
 
-    def frame(self, found: bool, handle) -> None:
+    def frame(self, found: bool, handle: TextIO) -> None:
         now = time.perf_counter()
         if self.count == 0:
-            self.start_wall, self.start_cpu, self.last = now, time.process_time(), now
+            self.start_wall, self.start_cpu, self.flushed = now, time.process_time(), now
         self.count += 1
         self.found += int(found)
-        if now - self.last >= self.EVERY_S:
-            self.last = now
+        if now - self.flushed >= self.FLUSH_S:
+            self.flushed = now
             handle.flush()
-            if self.tty:
-                self.stream.write(f"\r{self.count} frames, pupil found in {self.found}, "
-                                  f"{self._rate():.0f} frames/s")
-                self.stream.flush()
-
-    def _rate(self) -> float:
-        return self.count / max(time.perf_counter() - self.start_wall, 1e-9)
+        self.progress.update(self.count, f"pupil found in {self.found}")
 
     def summary(self) -> str:
         """Wall and CPU ms a frame from the first frame to the last (start-up excluded)."""
@@ -166,9 +160,7 @@ class Progress:
         return f"{wall:.2f} ms a frame ({cpu:.2f} ms CPU) after start-up"
 
     def close(self) -> None:
-        if self.tty and self.count:
-            self.stream.write("\r\033[K")
-            self.stream.flush()
+        self.progress.close()
 
 
 def learn_main(args: argparse.Namespace) -> int:

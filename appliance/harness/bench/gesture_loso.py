@@ -39,6 +39,7 @@ from appliance.estimators.gesture.exemplars import (
 )
 from appliance.estimators.gesture.model import decide
 from appliance.estimators.gesture.segment import resample
+from appliance.progress import show as show_progress
 
 SCALES = (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.25, 1.5, float("inf"))
 BANDS = ((0.0, 0.5), (0.5, 0.7), (0.7, 0.9), (0.9, 1.01))
@@ -56,7 +57,7 @@ def evaluate(segments: dict, folder: Path, frame: str, report: list[str]) -> dic
     rocket = _minirocket(resampled[..., POSITIONS], labels, subjects)
     process = _recognize_process(folder, frame, [str(t.path) for _, _, _, t in items])
     out.update(ours=ours, peer=peer, minirocket=rocket, process=process)
-    _progress("")
+    show_progress("")
     _report(out, report)
     return out
 
@@ -66,7 +67,7 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> di
     right, nearest, times, cpu, confidences, chosen = 0, 0, [], [], [], []
     open_rows: list[tuple[bool, float, bool]] = []  # (novel, score / threshold, nearest right)
     for held in sorted(set(subjects.tolist())):
-        _progress(f"gesture LOSO: held-out subject {held}")
+        show_progress(f"gesture LOSO: held-out subject {held}")
         train, test = subjects != held, subjects == held
         exemplars, _ = _fit(resampled[train], labels[train], subjects[train])
         s = exemplars.settings
@@ -88,12 +89,6 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> di
             "bands": _bands(confidences), "curve": _curve(np.array(open_rows, dtype=float))}
 
 
-def _progress(text: str) -> None:
-    """One overwritten status line on a terminal (the open-set runs take minutes)."""
-    if sys.stderr.isatty():
-        print(f"\r{text[:100]:<100}", end="", file=sys.stderr, flush=True)
-
-
 def _fit(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray):
     return fit_exemplars(resampled[..., POSITIONS], labels.tolist(), [str(s) for s in subjects])
 
@@ -104,7 +99,7 @@ def _open_set_fold(resampled, labels, subjects, train, test) -> list[tuple[bool,
     for a in range(len(classes)):
         for b in range(a + 1, len(classes)):
             pair = {classes[a], classes[b]}
-            _progress(f"gesture open set: {classes[a]} + {classes[b]} left out")
+            show_progress(f"gesture open set: {classes[a]} + {classes[b]} left out")
             keep = train & ~np.isin(labels, list(pair))
             exemplars, _ = _fit(resampled[keep], labels[keep], subjects[keep])
             for x, label in zip(resampled[test], labels[test], strict=True):

@@ -21,7 +21,6 @@ import csv
 import dataclasses
 import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.scene import load_scene
 from appliance.estimators.illumination.sun import angle_between_deg
+from appliance.progress import show as show_progress
 
 PAPER_RATE_HZ = 10.0
 STARTS = ("2026-06-21T08:00:00+02:00", "2026-06-21T12:30:00+02:00", "2026-09-22T16:00:00+02:00")
@@ -79,12 +79,6 @@ def _score(estimate: Any, truth: dict[str, float]) -> dict[str, Any]:
             "direction_deg": angle_between_deg(estimate.sun, sun), "status": estimate.status}
 
 
-def _progress(text: str) -> None:
-    if sys.stderr.isatty():
-        sys.stderr.write(f"\r{text}\033[K")
-        sys.stderr.flush()
-
-
 def render_sequence(index: int, args: argparse.Namespace, folder: Path) -> Path:
     """Render sequence ``index`` (frames with and without the moving ball, truth) into a folder, or
     reuse one rendered before with the same settings; returns the folder."""
@@ -107,7 +101,8 @@ def render_sequence(index: int, args: argparse.Namespace, folder: Path) -> Path:
     with (out / "truth.csv").open("w", newline="") as stream:
         writer = None
         for frame in range(args.frames):
-            _progress(f"rendering sequence {index + 1} ({args.renderer}): frame {frame + 1}/{args.frames}")
+            show_progress(f"rendering sequence {index + 1} ({args.renderer}): "
+                          f"frame {frame + 1}/{args.frames}")
             t = frame * args.interval
             truth = scene.truth(t)
             name = f"{frame:06d}.png"
@@ -141,7 +136,7 @@ def _sequence(index: int, args: argparse.Namespace, folder: Path) -> dict[str, l
         path = out / row["file"]
         if truth["sun_elevation_deg"] < 2.0 or not path.is_file():
             continue
-        _progress(f"estimating sequence {index + 1}: frame {frame + 1}/{len(rows)}")
+        show_progress(f"estimating sequence {index + 1}: frame {frame + 1}/{len(rows)}")
         image, epoch = cv2.imread(str(path)), truth["time"]
         for name, illumination in runs.items():
             mode = "estimate" if name.startswith("estimate") else "known"
@@ -178,7 +173,7 @@ def _self_calibrated(args: argparse.Namespace, folder: Path) -> list[dict[str, A
     bare = dataclasses.replace(scene, surfaces=tuple(dataclasses.replace(s, albedo=None)
                                                      for s in scene.surfaces))
     illumination = Illumination(bare, albedos=start, samples=args.samples)
-    _progress("self-calibrating")
+    show_progress("self-calibrating")
     lapse = [(image, illumination.sun_at(t["time"])[0]) for image, t in frames]
     albedos, _ = calibrate_self(illumination, lapse)
     illumination.set_albedos(albedos)
@@ -249,7 +244,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 combined.setdefault(name, []).extend(rows)
         if args.self_calibrate:
             combined["known_self_calibrated"] = _self_calibrated(args, folder)
-    _progress("")
+    show_progress("")
     ball = _ball_summary(combined.pop("ball_effect"))
     figures = {name: _summary(rows) for name, rows in combined.items()}
     load = os.getloadavg()[0]
