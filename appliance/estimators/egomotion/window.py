@@ -46,6 +46,7 @@ class SlidingWindow:
         self.rig = rig
         self.params = params or WindowParams()
         self.frames: deque[WindowFrame] = deque(maxlen=max(self.params.size, 1))
+        self.last_cost = (0.0, 0.0)  # the graph's robust error before, after the last refine
         if not self.enabled:
             return
         import gtsam  # the [ba] extra: imported only when a window is asked for
@@ -53,7 +54,6 @@ class SlidingWindow:
         self._gtsam = gtsam
         p = rig.p_left
         self._calibration = gtsam.Cal3_S2Stereo(p[0, 0], p[1, 1], p[0, 1], p[0, 2], p[1, 2], rig.baseline_m)
-        self.last_cost = (0.0, 0.0)  # the graph's robust error before, after
 
     @property
     def enabled(self) -> bool:
