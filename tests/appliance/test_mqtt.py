@@ -147,22 +147,30 @@ def test_store_and_forward_across_a_broker_restart_loses_nothing(tmp_path, monke
 
 
 def test_a_full_store_drops_the_oldest_and_counts_them(tmp_path):
-    with broker(tmp_path) as first:
-        port = first.port
-        text = mqtt_section(first.url, tmp_path / "buf", "buffer_max_messages = 10\n")
+    first = broker(tmp_path, persistent=True)
+    b = first.__enter__()
+    port = b.port
+    # a persistent session that outlives the broker's restart: the new NBIRTH, published as soon
+    # as the output reconnects, cannot slip past a subscriber that comes too late
+    sub = Subscriber(port, "spBv1.0/#", tmp_path / "sub.txt", session="full-store")
+    try:
+        sub.wait_subscribed()
+        text = mqtt_section(b.url, tmp_path / "buf", "buffer_max_messages = 10\n")
         with running(text) as appliance:
             mqtt = output(appliance, "MqttOutput")
-            wait_for(lambda: mqtt.publisher.connected, what="connected")
-            first.stop()
+            wait_for(lambda: kinds(decoded(sub), "NBIRTH"), what="the first birth")
+            first.__exit__(None, None, None)
             wait_for(lambda: mqtt.counters()["mqtt_records_dropped"] > 0, what="records dropped")
             assert len(mqtt.publisher.spool) <= 10  # the bound on disk (the inbox may hold more)
             faults = wait_for(lambda: appliance.loop.system_status().counters.get(
                 "mqtt_records_dropped", 0), what="the dropped counter in the status")
             assert faults > 0
-            with broker(tmp_path, port=port) as b, \
-                    subscribed(b.port, "spBv1.0/#", tmp_path / "sub.txt") as sub:
-                wait_for(lambda: kinds(decoded(sub), "NBIRTH"), what="a new birth")
+            with broker(tmp_path, port=port, persistent=True):
+                wait_for(lambda: len(kinds(decoded(sub), "NBIRTH")) >= 2, what="a new birth")
                 wait_for(lambda: mqtt.counters()["mqtt_records_held"] == 0, what="the store sent")
+    finally:
+        if sub.process.poll() is None:
+            sub.close()
     assert FaultBit.OUTPUT_ERROR  # the dropped counter latches this bit (COUNTER_FAULTS)
 
 
