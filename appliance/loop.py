@@ -24,7 +24,7 @@ from appliance.estimator import Estimator, Result, Status
 from appliance.outputs.base import Output
 from appliance.snapshot import ApplianceState, EstimatorStats, Snapshot, SystemStatus
 from appliance.workers import Worker
-from drivers.base import Device, DeviceState
+from drivers.base import HEALTHY_STATES, Device
 from drivers.samples import Sample
 
 log = logging.getLogger("fieldsense.loop")
@@ -322,7 +322,7 @@ class Loop:
             starts[-1] > starts[0] else 0.0
         devices = tuple(d.status() for d in self.devices.values())
         estimators = tuple(r.stats() for r in self.runners)
-        degraded = any(d.state != DeviceState.OK for d in devices) or any(
+        degraded = any(d.state not in HEALTHY_STATES for d in devices) or any(
             e.status == Status.ERROR for e in estimators)
         state = ApplianceState.DEGRADED if degraded and self.state == ApplianceState.RUNNING \
             else self.state

@@ -38,6 +38,12 @@ class DeviceState(IntEnum):
     ENDED = 6
 
 
+# STARTING is the first open still under way (within its grace, see DeviceBase.status): not a
+# fault, so a daemon's start-up does not latch "device not OK" on every restart
+HEALTHY_STATES = frozenset({DeviceState.OK, DeviceState.STARTING})
+START_GRACE_S = 10.0  # a first open longer than this (or reconnect_after_s if longer) reads STALLED
+
+
 @dataclass(frozen=True, slots=True)
 class Supervision:
     """How a device is watched: seconds without a sample before it counts as stalled, before
@@ -90,6 +96,7 @@ class Device(ABC):
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._state = DeviceState.CLOSED
+        self._started_at: float | None = None
         self._latest: Sample | None = None
         self._samples = 0
         self._reconnects = 0
@@ -104,6 +111,7 @@ class Device(ABC):
         """Start the reader thread (opening happens there, so a missing device never blocks)."""
         if self._thread is None and not self._closed:
             self._set_state(DeviceState.STARTING)
+            self._started_at = self.clock.now()
             self._prepare()
             self._thread = threading.Thread(
                 target=self._supervise, name=f"device-{self.name}", daemon=True
@@ -134,7 +142,7 @@ class Device(ABC):
         with self._lock:
             age = None if self._last_sample_at is None else self.clock.now() - self._last_sample_at
             state = self._state
-            if state == DeviceState.OK and age is not None and age > self.supervision.stall_timeout_s:
+            if self._stalled(state, age):
                 state = DeviceState.STALLED
             return DeviceStatus(
                 name=self.name,
@@ -147,6 +155,14 @@ class Device(ABC):
                 last_error=self._last_error,
                 sample_age_s=age,
             )
+
+    def _stalled(self, state: DeviceState, age: float | None) -> bool:
+        """OK but no sample for ``stall_timeout_s``, or a first open past its grace (hung)."""
+        if state == DeviceState.OK:
+            return age is not None and age > self.supervision.stall_timeout_s
+        grace = max(START_GRACE_S, self.supervision.reconnect_after_s)
+        return state == DeviceState.STARTING and self._started_at is not None \
+            and self.clock.now() - self._started_at > grace
 
     def close(self) -> None:
         """Stop the reader and close the device; safe to call twice."""

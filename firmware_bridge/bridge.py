@@ -20,7 +20,7 @@ from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData, SimDevice
 
 from appliance.snapshot import ApplianceState, Snapshot
-from drivers.base import DeviceState
+from drivers.base import HEALTHY_STATES
 from firmware_bridge.config import COMMAND_BASE, ModbusConfig
 from firmware_bridge.encode import Encoder, Published
 from firmware_bridge.regmap import (
@@ -60,7 +60,7 @@ def current_faults(snapshot: Snapshot, previous: Snapshot | None) -> int:
         for name, bit in COUNTER_FAULTS.items():
             if system.counters.get(name, 0) > previous.system.counters.get(name, 0):
                 bits |= bit
-    if any(d.state != DeviceState.OK for d in system.devices):
+    if any(d.state not in HEALTHY_STATES for d in system.devices):
         bits |= FaultBit.DEVICE_NOT_OK
     if system.state == ApplianceState.DEGRADED:
         bits |= FaultBit.DEGRADED

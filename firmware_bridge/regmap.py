@@ -172,9 +172,10 @@ SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...
     ("heartbeat", "uint16", "", 0, 65535, "loop ticks executed, wraps at 65536", "heartbeat", ()),
     ("appliance_state", "uint16", "", 0, 3, "appliance state", "state", _labels(ApplianceState)),
     ("fault_flags", "uint16", "", 0, 1023, "latched faults since the last acknowledge: "
-     "1 estimator error, 2 loop overrun, 4 device not OK, 8 degraded, 16 clock step, "
-     "32 output write error or lines dropped, 64 Modbus client throttled, 128 malformed Modbus "
-     "frame, 256 serial line noise, 512 device reconnected", "faults", ()),
+     "1 estimator error, 2 loop overrun, 4 device not OK (a first open still within its "
+     "grace is not), 8 degraded, 16 clock step, 32 output write error or lines dropped, "
+     "64 Modbus client throttled, 128 malformed Modbus frame, 256 serial line noise, "
+     "512 device reconnected", "faults", ()),
     ("map_id", "uint16", "", 0, 65535, "CRC-16/CCITT of this map's layout: changes when any "
      "address moves", "map_id", ()),
     ("device_count", "uint16", "", 0, MAX_DEVICES, "devices configured", "device_count", ()),

@@ -3,9 +3,13 @@ backoff and picked up again, while readers never block."""
 
 from __future__ import annotations
 
+import threading
 import time
 
 from drivers import DeviceState, Supervision, open_device
+from drivers.base import HEALTHY_STATES, START_GRACE_S, Device
+from drivers.samples import DeviceKind
+from drivers.url import DeviceUrl
 from tests.helpers import wait_for
 
 FAST = Supervision(stall_timeout_s=0.3, reconnect_after_s=0.0, retry_initial_s=0.05, retry_max_s=0.2)
@@ -90,3 +94,50 @@ def test_a_backend_bug_in_open_is_reported_and_retried():
     with camera:
         assert camera.read(timeout=15.0) is not None
     assert len(calls) >= 3 and "unexpected KeyError" in camera.status().last_error
+
+
+class _ManualClock:
+    """Time that moves only when the test says so."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def now(self) -> float:
+        return self.t
+
+    def wall(self) -> float:
+        return 1.7e9 + self.t
+
+    def sleep_until(self, deadline, stop=None) -> None:
+        time.sleep(0.01)
+
+
+class _SlowToOpen(Device):
+    """A camera whose first open hangs until the test lets it go."""
+
+    kind = DeviceKind.CAMERA
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.release = threading.Event()
+
+    def _open(self) -> None:
+        self.release.wait(10.0)
+
+    def _read(self):
+        time.sleep(0.01)
+        return None
+
+
+def test_a_first_open_is_starting_not_a_fault_until_it_hangs_past_its_grace():
+    clock = _ManualClock()
+    camera = _SlowToOpen(DeviceUrl.parse("sim://slow"), clock=clock,
+                         supervision=Supervision(reconnect_after_s=0.0))
+    with camera:
+        assert camera.status().state == DeviceState.STARTING
+        assert DeviceState.STARTING in HEALTHY_STATES  # start-up latches no fault
+        clock.t += START_GRACE_S + 1
+        assert camera.status().state == DeviceState.STALLED  # hung while opening
+        assert camera.status().state not in HEALTHY_STATES
+        camera.release.set()
+        assert wait_for(lambda: camera.status().state == DeviceState.OK)

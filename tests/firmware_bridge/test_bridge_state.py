@@ -115,3 +115,10 @@ def test_servers_that_cannot_listen_leave_the_appliance_running(tmp_path):
             wait_for(lambda: appliance.loop.executed > executed + 5, what="the loop to go on")
             assert not output(appliance, "ModbusTcpOutput").thread.listening.is_set()
             assert not output(appliance, "ModbusRtuOutput").thread.listening.is_set()
+
+
+def test_a_device_still_opening_at_start_up_latches_no_fault():
+    bridge, _ = _bridge()
+    bridge.publish(_snapshot(1, DeviceState.STARTING))
+    bridge.publish(_snapshot(2))
+    assert bridge.state.faults == 0
