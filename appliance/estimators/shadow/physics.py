@@ -113,8 +113,26 @@ def reconstruct_box(frame: np.ndarray, foreground: np.ndarray, box: tuple[slice,
 
 def _top5_scaled(image: np.ndarray, band: np.ndarray) -> np.ndarray:
     """``image`` scaled so the mean of its top 5 % is ``band``'s maximum (the paper's anchor)."""
-    top = image >= np.percentile(image, 95)
+    top = image >= percentile95(image)
     return image * (band.max() / max(float(image[top].mean()), 1e-9))
+
+
+def percentile95(values: np.ndarray) -> np.floating:
+    """``np.percentile(values, 95)`` (linear interpolation), the same value in the same float
+    type, by one partial sort of a copy: numpy's general quantile costs 6x more on a crop."""
+    flat = values.flatten()
+    n = flat.size
+    virtual = (n - 1) * 0.95
+    lower = int(np.floor(virtual))
+    if lower >= n - 1:
+        return flat.max()
+    flat.partition(lower)
+    a, b = flat[lower], flat[lower + 1:].min()
+    gamma = virtual - lower
+    # numpy's _lerp, in the array's float type
+    if gamma >= 0.5:
+        return b - (b - a) * flat.dtype.type(1.0 - gamma)
+    return a + (b - a) * flat.dtype.type(gamma)
 
 
 class SimilarityFeature:
