@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from appliance.estimators.shadow.kernels import cluster, label_clusters
+from appliance.estimators.shadow.kernels import cluster, label_clusters, merge_regions
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,73 +100,23 @@ def segment_regions(frame: np.ndarray, mask: np.ndarray, config: JavedConfig,
     # each cluster's 8-connected components, numbered as cv2.connectedComponents would on each
     # cluster's own patch, in one compiled pass over the foreground's box
     y0, x0 = int(ys.min()), int(xs.min())
-    labels[ys, xs] = label_clusters(ys - y0, xs - x0, colour_ids, int(ys.max()) - y0 + 1,
-                                    int(xs.max()) - x0 + 1)
-    return merge_small_regions(labels, config.min_region)
+    h, w = int(ys.max()) - y0 + 1, int(xs.max()) - x0 + 1
+    patch = np.zeros((h, w), np.int32)
+    patch[ys - y0, xs - x0] = label_clusters(ys - y0, xs - x0, colour_ids, h, w)
+    # small regions merged on the same box (merge_small_regions without its search for it)
+    labels[y0:y0 + h, x0:x0 + w] = merge_regions(patch, config.min_region, 4)
+    return labels
 
 
 def merge_small_regions(labels: np.ndarray, min_size: int, passes: int = 4) -> np.ndarray:
-    """Merge regions smaller than ``min_size`` px into their largest 4-neighbour region."""
-    ys, xs = nonzero_in_box(labels)
-    if len(ys) == 0:
-        return labels.copy()
+    """Merge regions smaller than ``min_size`` px into their largest 4-neighbour region, on the
+    region adjacency graph (compiled: ``kernels.merge_regions``), inside the regions' box."""
+    x, y, w, h = cv2.boundingRect((labels != 0).view(np.uint8))
     out = np.zeros_like(labels)
-    box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
-    out[box] = _merge(labels[box], min_size, passes)
+    if w and h:
+        box = (slice(y, y + h), slice(x, x + w))
+        out[box] = merge_regions(np.ascontiguousarray(labels[box], dtype=np.int32), min_size, passes)
     return out
-
-
-def _merge(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
-    """Merging on the region adjacency graph: the image is read once for its neighbour pairs
-    and relabelled once at the end."""
-    n = int(labels.max()) + 1
-    base = np.bincount(labels.ravel(), minlength=n).astype(np.int64)
-    base[0] = 0
-    sizes = base.copy()
-    pairs = []
-    for a, b in ((labels[:, :-1], labels[:, 1:]), (labels[:-1, :], labels[1:, :])):
-        touch = (a != b) & (a > 0) & (b > 0)
-        ta, tb = a[touch], b[touch]
-        pairs.append(np.minimum(ta, tb).astype(np.int64) * n + np.maximum(ta, tb))
-    codes = _sorted_unique(np.concatenate(pairs))
-    src0, dst0 = codes // n, codes % n
-    target = np.arange(n)
-    for _ in range(passes):
-        small = (sizes > 0) & (sizes < min_size)
-        if not small.any() or len(src0) == 0:
-            break
-        src, dst = target[np.concatenate([src0, dst0])], target[np.concatenate([dst0, src0])]
-        keep = (src != dst) & small[src]
-        if not keep.any():
-            break
-        src, dst = src[keep], dst[keep]
-        best = np.zeros(n, np.int64)
-        np.maximum.at(best, src, sizes[dst])  # per source, the size of its largest neighbour
-        pick = sizes[dst] == best[src]
-        src, dst = src[pick], dst[pick]
-        # only into a larger region (ties: the higher label), so no two regions swap
-        ok = (sizes[dst] > sizes[src]) | ((sizes[dst] == sizes[src]) & (dst > src))
-        step = np.arange(n)
-        step[src[ok]] = dst[ok]
-        for _ in range(8):  # resolve chains small -> small -> large
-            step = step[step]
-        target = step[target]
-        sizes = np.bincount(target, weights=base, minlength=n).astype(np.int64)
-    return _compact(target[labels])
-
-
-def _sorted_unique(values: np.ndarray) -> np.ndarray:
-    """np.unique by sorting (numpy 2's hash-based unique is slow on these arrays)."""
-    ordered = np.sort(values)
-    return ordered[np.concatenate([[True], ordered[1:] != ordered[:-1]])] if len(ordered) else ordered
-
-
-def _compact(labels: np.ndarray) -> np.ndarray:
-    present = np.bincount(labels.ravel()) > 0
-    lookup = np.zeros(len(present), np.int32)
-    nonzero = np.flatnonzero(present[1:]) + 1
-    lookup[nonzero] = np.arange(1, len(nonzero) + 1, dtype=np.int32)
-    return lookup[labels]
 
 
 def gradients(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,6 +1,7 @@
 """Compiled kernels of the colour segmentation (numba): Javed's online K-means approximation of
-EM (``javed.cluster_colours``) in one pass over the pixels instead of per-batch array passes, and
-the per-cluster connected components in one pass (``label_clusters``).
+EM (``javed.cluster_colours``) in one pass over the pixels instead of per-batch array passes,
+the per-cluster connected components in one pass (``label_clusters``) and the merging of small
+regions on the region adjacency graph (``merge_regions``).
 
 The algorithm is the same: pixels in batches of ``batch``; each batch is first assigned to the
 nearest current mean within ``radius2`` (squared DN); the leftovers seed new clusters one at a
@@ -91,6 +92,7 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels now, not inside the first frame's step."""
     cluster(np.zeros((2, 3), np.float32), 1.0, 1024, 1)
     label_clusters(np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(1, np.int32), 1, 1)
+    merge_regions(np.ones((1, 2), np.int32), 1, 1)
 
 
 @njit(cache=True)
@@ -149,4 +151,101 @@ def label_clusters(ys: np.ndarray, xs: np.ndarray, ids: np.ndarray, h: int, w: i
                 last = first[r]
             number[r] = label
         out[i] = number[r]
+    return out
+
+
+@njit(cache=True)
+def _region_pairs(labels: np.ndarray, n: int) -> np.ndarray:
+    """Sorted distinct codes min * n + max of the 4-adjacent pairs of different regions."""
+    h, w = labels.shape
+    codes = np.empty(2 * h * w, np.int64)
+    m = 0
+    for y in range(h):
+        for x in range(w):
+            a = labels[y, x]
+            if a == 0:
+                continue
+            for yy, xx in ((y, x + 1), (y + 1, x)):
+                if yy < h and xx < w:
+                    b = labels[yy, xx]
+                    if b > 0 and b != a:
+                        codes[m] = min(a, b) * n + max(a, b)
+                        m += 1
+    ordered = np.sort(codes[:m])
+    keep = 0
+    for i in range(m):
+        if i == 0 or ordered[i] != ordered[i - 1]:
+            ordered[keep] = ordered[i]
+            keep += 1
+    return ordered[:keep]
+
+
+@njit(cache=True)
+def _merge_step(src: np.ndarray, dst: np.ndarray, target: np.ndarray, sizes: np.ndarray,
+                small: np.ndarray) -> tuple[bool, np.ndarray]:
+    """One merging pass: each small region's move to its largest neighbour (only into a larger
+    region, ties to the higher label; among equal candidates the last pair in order), chains
+    followed 2^8 steps. Returns (whether any small region had a neighbour, the new target)."""
+    n = len(sizes)
+    best = np.zeros(n, np.int64)
+    moved = False
+    for e in range(len(src)):
+        s, d = target[src[e]], target[dst[e]]
+        if s != d and small[s]:
+            moved = True
+            best[s] = max(best[s], sizes[d])
+    if not moved:
+        return False, target
+    step = np.arange(n)
+    for e in range(len(src)):
+        s, d = target[src[e]], target[dst[e]]
+        if s != d and small[s] and sizes[d] == best[s] and \
+                (sizes[d] > sizes[s] or (sizes[d] == sizes[s] and d > s)):
+            step[s] = d
+    for _ in range(8):
+        step = step[step]
+    return True, step[target]
+
+
+@njit(cache=True)
+def merge_regions(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
+    """Regions (int32 label image, 0 = none) smaller than ``min_size`` px merged into their
+    largest 4-neighbour on the region adjacency graph, at most ``passes`` rounds; the result
+    numbered 1, 2, ... in the order of the surviving labels (``javed.merge_small_regions``)."""
+    h, w = labels.shape
+    n = labels.max() + 1
+    base = np.zeros(n, np.int64)
+    for y in range(h):
+        for x in range(w):
+            base[labels[y, x]] += 1
+    base[0] = 0
+    sizes = base.copy()
+    codes = _region_pairs(labels, n)
+    src = np.concatenate((codes // n, codes % n))
+    dst = np.concatenate((codes % n, codes // n))
+    target = np.arange(n)
+    for _ in range(passes):
+        small = (sizes > 0) & (sizes < min_size)
+        if not small.any() or len(codes) == 0:
+            break
+        moved, target = _merge_step(src, dst, target, sizes, small)
+        if not moved:
+            break
+        sizes = np.zeros(n, np.int64)
+        for i in range(n):
+            sizes[target[i]] += base[i]
+    lookup = np.zeros(n, np.int32)
+    for y in range(h):
+        for x in range(w):
+            lookup[target[labels[y, x]]] = 1
+    label = 0
+    for i in range(1, n):
+        if lookup[i]:
+            label += 1
+            lookup[i] = label
+    lookup[0] = 0
+    out = np.empty((h, w), np.int32)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = lookup[target[labels[y, x]]]
     return out

@@ -73,7 +73,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         return {"report": [skipped]}
     size = parse_size(args.size)
     labels = labels_of(folder, args.preset, size, args.frames)
-    figures: dict[str, Any] = {"report": [f"{args.preset} on {folder.name} {args.size}: {len(labels)} frames"]}
+    title = f"{args.preset} on {folder.name} {args.size}: {len(labels)} frames"
+    figures: dict[str, Any] = {"report": [title]}
     if args.write:
         np.savez_compressed(args.write, labels=labels)
         figures["report"].append(f"label images written to {args.write}")
