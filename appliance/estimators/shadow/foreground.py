@@ -24,6 +24,7 @@ import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow.kernels import slow_difference
 
 SUBTRACTORS = ("mog2", "knn")
 
@@ -48,9 +49,6 @@ class ForegroundConfig:
     slow_max_share: float = 0.5
     slow_warmup: int = 100  # frames
     background_every: int = 1  # frames between reads of the subtractor's background image
-
-
-_ONES = np.ones((1, 3), np.float32)
 
 
 def make_subtractor(config: ForegroundConfig, detect_shadows: bool = False) -> cv2.BackgroundSubtractor:
@@ -83,6 +81,8 @@ class Foreground:
         self._slow: np.ndarray | None = None  # float32 BGR, the slow background
         self._calls = 0
         self._background: np.ndarray | None = None  # float32 BGR, the subtractor's, last read
+        self._away: np.ndarray | None = None  # uint8 0/255 buffers of the slow background's test
+        self._standing: np.ndarray | None = None
 
     def apply(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raw = self._sub.apply(frame, learningRate=self.config.learning_rate)
@@ -116,15 +116,15 @@ class Foreground:
         if self._slow is None or self._frames <= cfg.slow_warmup:
             self._slow = background.copy()
             return raw
-        diff = cv2.absdiff(frame.astype(np.float32), self._slow)
-        distance2 = cv2.transform(cv2.multiply(diff, diff), _ONES)
-        away = cv2.compare(distance2, cfg.slow_threshold, cv2.CMP_GT)
-        if cv2.countNonZero(away) > cfg.slow_max_share * away.size:  # the light changed
+        if self._away is None or self._away.shape != raw.shape:
+            self._away, self._standing = np.empty_like(raw), np.empty_like(raw)
+        away, standing = self._away, self._standing
+        count = slow_difference(frame, self._slow, raw, cfg.slow_threshold, away, standing)
+        if count > cfg.slow_max_share * away.size:  # the light changed
             self._frames = 0
             self._slow = background.copy()
             return raw
         fg = cv2.compare(raw, 127, cv2.CMP_GT)
-        standing = cv2.bitwise_and(away, cv2.bitwise_not(fg))
         if cfg.median > 1:
             standing = _median_in_box(standing, cfg.median)
         if cfg.slow_ghosts:

@@ -1,7 +1,8 @@
 """Compiled kernels of the colour segmentation (numba): Javed's online K-means approximation of
 EM (``javed.cluster_colours``) in one pass over the pixels instead of per-batch array passes,
 the per-cluster connected components in one pass (``label_clusters``) and the merging of small
-regions on the region adjacency graph (``merge_regions``).
+regions on the region adjacency graph (``merge_regions``); and the foreground's test against
+its slow background in one pass over the frame (``slow_difference``).
 
 The algorithm is the same: pixels in batches of ``batch``; each batch is first assigned to the
 nearest current mean within ``radius2`` (squared DN); the leftovers seed new clusters one at a
@@ -93,6 +94,8 @@ def warm_up() -> None:
     cluster(np.zeros((2, 3), np.float32), 1.0, 1024, 1)
     label_clusters(np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(1, np.int32), 1, 1)
     merge_regions(np.ones((1, 2), np.int32), 1, 1)
+    one = np.zeros((1, 1), np.uint8)
+    slow_difference(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.float32), one, 1.0, one, one.copy())
 
 
 @njit(cache=True)
@@ -249,3 +252,30 @@ def merge_regions(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
         for x in range(w):
             out[y, x] = lookup[target[labels[y, x]]]
     return out
+
+
+@njit(cache=True)
+def slow_difference(frame: np.ndarray, slow: np.ndarray, raw: np.ndarray, threshold: float,
+                    away: np.ndarray, standing: np.ndarray) -> int:
+    """One pass of the slow background's test (``foreground.Foreground``): ``away`` = 255 where
+    the squared distance over B, G, R of the uint8 ``frame`` from the float32 ``slow`` exceeds
+    ``threshold`` (float32 arithmetic, summed B, G, R: the values of cv2.absdiff, multiply and
+    transform), ``standing`` = 255 where away and the subtractor's ``raw`` mask <= 127 (both
+    written, uint8); returns the number of away pixels."""
+    h, w = raw.shape
+    limit = np.float32(threshold)
+    count = 0
+    for y in range(h):
+        for x in range(w):
+            distance2 = np.float32(0.0)
+            for c in range(3):
+                d = np.float32(frame[y, x, c]) - slow[y, x, c]
+                distance2 = distance2 + d * d
+            if distance2 > limit:
+                count += 1
+                away[y, x] = 255
+                standing[y, x] = 255 if raw[y, x] <= 127 else 0
+            else:
+                away[y, x] = 0
+                standing[y, x] = 0
+    return count

@@ -75,3 +75,31 @@ def test_compiled_merging_of_ties_and_chains():
     chain = np.array([[1] * 9 + [2] * 3 + [3]], np.int32)
     np.testing.assert_array_equal(merge_regions(chain, 5, 4), np.ones((1, 13), np.int32))
     np.testing.assert_array_equal(merge_regions(np.zeros((3, 4), np.int32), 5, 4), np.zeros((3, 4), np.int32))
+
+
+def _slow_difference_with_opencv(frame, slow, raw, threshold):
+    """The reference: round 3's OpenCV passes (absdiff, multiply, transform, compare)."""
+    import cv2
+
+    diff = cv2.absdiff(frame.astype(np.float32), slow)
+    distance2 = cv2.transform(cv2.multiply(diff, diff), np.ones((1, 3), np.float32))
+    away = cv2.compare(distance2, threshold, cv2.CMP_GT)
+    standing = cv2.bitwise_and(away, cv2.bitwise_not(cv2.compare(raw, 127, cv2.CMP_GT)))
+    return away, standing
+
+
+def test_compiled_slow_background_test_equals_the_opencv_passes():
+    from appliance.estimators.shadow.kernels import slow_difference
+
+    rng = np.random.default_rng(6)
+    for threshold in (900.0, 400.0, 30.5):
+        frame = rng.integers(0, 256, (60, 80, 3)).astype(np.uint8)
+        slow = (frame + rng.normal(0, 18, frame.shape)).astype(np.float32)
+        slow[:5] = frame[:5]  # exactly equal rows
+        raw = rng.choice(np.array([0, 127, 255], np.uint8), (60, 80))
+        away, standing = np.empty_like(raw), np.empty_like(raw)
+        count = slow_difference(frame, slow, raw, threshold, away, standing)
+        want_away, want_standing = _slow_difference_with_opencv(frame, slow, raw, threshold)
+        np.testing.assert_array_equal(away, want_away)
+        np.testing.assert_array_equal(standing, want_standing)
+        assert count == np.count_nonzero(want_away) and 0 < count < away.size
