@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow.foreground import binary_median
 from appliance.estimators.shadow.javed import nonzero_in_box
 
 
@@ -59,8 +60,8 @@ def _post_steps(labels: np.ndarray, config: PostConfig) -> np.ndarray:
 
 
 def _smooth(labels: np.ndarray, size: int) -> np.ndarray:
-    fg = cv2.medianBlur((labels > 0).astype(np.uint8) * 255, size) > 0
-    obj = cv2.medianBlur((labels == OBJECT).astype(np.uint8) * 255, size) > 0
+    fg = binary_median((labels > 0).view(np.uint8) * np.uint8(255), size) > 0
+    obj = binary_median((labels == OBJECT).view(np.uint8) * np.uint8(255), size) > 0
     out = np.full(labels.shape, BACKGROUND, np.uint8)
     out[fg] = SHADOW
     out[fg & obj] = OBJECT

@@ -146,8 +146,17 @@ def _median_in_box(mask: np.ndarray, size: int) -> np.ndarray:
     pad = size // 2 + 1
     crop = (slice(max(y - pad, 0), y + h + pad), slice(max(x - pad, 0), x + w + pad))
     out = np.zeros_like(mask)
-    out[crop] = cv2.medianBlur(np.ascontiguousarray(mask[crop]), size)
+    out[crop] = binary_median(mask[crop], size)
     return out
+
+
+def binary_median(mask: np.ndarray, size: int) -> np.ndarray:
+    """``cv2.medianBlur(mask, size)`` of a mask holding only 0 and 255 (uint8), by counting: a
+    pixel is 255 when more than half of its size x size window is (replicated border, as
+    medianBlur's); a box filter costs a quarter of the median at 5 px, a fortieth at 11 px."""
+    depth = cv2.CV_16U if size * size * 255 <= 65535 else cv2.CV_32F
+    total = cv2.boxFilter(mask, depth, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
+    return (total > (size * size // 2) * 255).view(np.uint8) * np.uint8(255)
 
 
 class OpenCVShadowPeer:

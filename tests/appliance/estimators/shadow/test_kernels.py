@@ -103,3 +103,16 @@ def test_compiled_slow_background_test_equals_the_opencv_passes():
         np.testing.assert_array_equal(away, want_away)
         np.testing.assert_array_equal(standing, want_standing)
         assert count == np.count_nonzero(want_away) and 0 < count < away.size
+
+
+def test_binary_median_equals_opencvs_median_of_a_mask():
+    import cv2
+
+    from appliance.estimators.shadow.foreground import binary_median
+
+    rng = np.random.default_rng(7)
+    for _ in range(150):
+        h, w = (int(v) for v in rng.integers(1, 60, 2))
+        mask = (rng.random((h, w)) < rng.uniform(0.1, 0.9)).astype(np.uint8) * 255
+        for size in (3, 5, 11, 17, 21):  # 17 and 21 sum in float32 (16 bits would overflow)
+            np.testing.assert_array_equal(binary_median(mask, size), cv2.medianBlur(mask, size))
