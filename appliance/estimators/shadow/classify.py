@@ -12,6 +12,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import cv2
 import numpy as np
 
 from appliance.errors import ConfigError
@@ -157,14 +158,10 @@ class ShadowSegmenter:
         direction = cfg.post.shadow_direction_deg
         if light is not None and light.direction_deg is not None:
             direction = light.direction_deg
-        labels = np.full(fg.shape, BACKGROUND, np.uint8)
-        labels[fg] = OBJECT
         if direction is not None:
-            labels[is_shadow[regions]] = SHADOW
+            labels = _painted(fg, regions, is_shadow)
             is_shadow = sun_side_test(labels, regions, is_shadow, direction, cfg.post.sun_margin)
-            labels[fg] = OBJECT
-        labels[is_shadow[regions]] = SHADOW
-        labels = postprocess(labels, cfg.post)
+        labels = postprocess(_painted(fg, regions, is_shadow), cfg.post)
         return FrameResult(labels, regions, corr, cs, background)
 
     def _learnt_ratio(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
@@ -193,3 +190,16 @@ class ShadowSegmenter:
             is_shadow = is_shadow | ((distance < lc.accept_distance) & (corr > lc.accept_corr_min))
         is_shadow[0] = False
         return is_shadow
+
+
+def _painted(fg: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray) -> np.ndarray:
+    """The CDnet label image: foreground OBJECT, the pixels of shadow regions SHADOW, painted
+    inside the foreground's box only (regions lie inside the foreground)."""
+    labels = np.full(fg.shape, BACKGROUND, np.uint8)
+    x, y, w, h = cv2.boundingRect(np.asarray(fg, bool).view(np.uint8))
+    if w and h:
+        box = (slice(y, y + h), slice(x, x + w))
+        inside = labels[box]
+        inside[fg[box]] = OBJECT
+        inside[is_shadow[regions[box]]] = SHADOW
+    return labels

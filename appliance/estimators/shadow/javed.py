@@ -140,8 +140,8 @@ def region_correlation(frame: np.ndarray, background: np.ndarray, labels: np.nda
     count = int(labels.max()) + 1
     if count == 1:
         return np.zeros(1)
-    ys, xs = nonzero_in_box(labels)
-    box = (slice(ys.min(), ys.max() + 2), slice(xs.min(), xs.max() + 2))
+    x, y, w, h = cv2.boundingRect((labels != 0).view(np.uint8))
+    box = (slice(y, y + h + 1), slice(x, x + w + 1))
     sub = labels[box]
     inside = sub > 0
     if config.interior_only:  # a region's own outline is not texture: skip its rim
