@@ -10,6 +10,7 @@ import numpy as np
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
 from appliance.estimators.shadow.foreground import binary_median
 from appliance.estimators.shadow.javed import nonzero_in_box
+from appliance.estimators.shadow.kernels import blue_minus_red_sums
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,15 +124,16 @@ def sun_side_test(labels: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray
 
 def skylight_test(frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
                   is_shadow: np.ndarray, tolerance: float) -> np.ndarray:
-    """Flip to False the shadow regions that got redder rather than bluer (BGR images)."""
-    ys, xs = nonzero_in_box(regions)
-    if len(ys) == 0:
+    """Flip to False the shadow regions that got redder rather than bluer (BGR images): per
+    region, the mean of blue minus red ratio (frame + 1) / (background + 1) below -tolerance
+    (one compiled pass over the regions' box, ``kernels.blue_minus_red_sums``)."""
+    x, y, w, h = cv2.boundingRect((regions != 0).view(np.uint8))
+    if not (w and h):
         return is_shadow
-    lab = regions[ys, xs]
-    count = len(is_shadow)
-    ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
-    n = np.maximum(np.bincount(lab, minlength=count), 1)
-    blue_minus_red = np.bincount(lab, ratio[:, 0] - ratio[:, 2], count) / n
+    box = (slice(y, y + h), slice(x, x + w))
+    sums, n = blue_minus_red_sums(np.ascontiguousarray(frame[box]), np.ascontiguousarray(background[box]),
+                                  np.ascontiguousarray(regions[box]), len(is_shadow))
+    blue_minus_red = sums / np.maximum(n, 1)
     return is_shadow & ~(blue_minus_red < -tolerance)
 
 

@@ -2,7 +2,8 @@
 EM (``javed.cluster_colours``) in one pass over the pixels instead of per-batch array passes,
 the per-cluster connected components in one pass (``label_clusters``) and the merging of small
 regions on the region adjacency graph (``merge_regions``); and the foreground's test against
-its slow background in one pass over the frame (``slow_difference``).
+its slow background in one pass over the frame (``slow_difference``) and the skylight test's
+per-region sums (``blue_minus_red_sums``).
 
 The algorithm is the same: pixels in batches of ``batch``; each batch is first assigned to the
 nearest current mean within ``radius2`` (squared DN); the leftovers seed new clusters one at a
@@ -96,6 +97,8 @@ def warm_up() -> None:
     merge_regions(np.ones((1, 2), np.int32), 1, 1)
     one = np.zeros((1, 1), np.uint8)
     slow_difference(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.float32), one, 1.0, one, one.copy())
+    blue_minus_red_sums(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.float32),
+                        np.ones((1, 1), np.int32), 2)
 
 
 @njit(cache=True)
@@ -279,3 +282,25 @@ def slow_difference(frame: np.ndarray, slow: np.ndarray, raw: np.ndarray, thresh
                 away[y, x] = 0
                 standing[y, x] = 0
     return count
+
+
+@njit(cache=True)
+def blue_minus_red_sums(frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
+                        count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per region label (< ``count``): the sum over its pixels of the blue minus the red ratio
+    (frame + 1) / (background + 1) (float32 per pixel, summed in float64 in raster order, as
+    ``np.bincount`` sums them) and its pixel count; uint8 BGR ``frame``, float32 ``background``."""
+    sums = np.zeros(count)
+    counts = np.zeros(count, np.int64)
+    one = np.float32(1.0)
+    h, w = regions.shape
+    for y in range(h):
+        for x in range(w):
+            label = regions[y, x]
+            if label == 0:
+                continue
+            blue = (np.float32(frame[y, x, 0]) + one) / (background[y, x, 0] + one)
+            red = (np.float32(frame[y, x, 2]) + one) / (background[y, x, 2] + one)
+            sums[label] += np.float64(blue - red)
+            counts[label] += 1
+    return sums, counts

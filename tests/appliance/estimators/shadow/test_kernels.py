@@ -116,3 +116,20 @@ def test_binary_median_equals_opencvs_median_of_a_mask():
         mask = (rng.random((h, w)) < rng.uniform(0.1, 0.9)).astype(np.uint8) * 255
         for size in (3, 5, 11, 17, 21):  # 17 and 21 sum in float32 (16 bits would overflow)
             np.testing.assert_array_equal(binary_median(mask, size), cv2.medianBlur(mask, size))
+
+
+def test_compiled_blue_minus_red_sums_equal_numpys():
+    from appliance.estimators.shadow.kernels import blue_minus_red_sums
+
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        h, w = (int(v) for v in rng.integers(1, 50, 2))
+        frame = rng.integers(0, 256, (h, w, 3)).astype(np.uint8)
+        background = rng.uniform(0, 255, (h, w, 3)).astype(np.float32)
+        regions = rng.integers(0, 6, (h, w)).astype(np.int32)
+        sums, counts = blue_minus_red_sums(frame, background, regions, 8)
+        ys, xs = np.nonzero(regions)  # the reference: round 3's gather and bincount
+        ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
+        lab = regions[ys, xs]
+        np.testing.assert_array_equal(sums, np.bincount(lab, ratio[:, 0] - ratio[:, 2], 8))
+        np.testing.assert_array_equal(counts, np.bincount(lab, minlength=8))
