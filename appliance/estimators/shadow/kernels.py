@@ -3,7 +3,8 @@ EM (``javed.cluster_colours``) in one pass over the pixels instead of per-batch 
 the per-cluster connected components in one pass (``label_clusters``) and the merging of small
 regions on the region adjacency graph (``merge_regions``); and the foreground's test against
 its slow background in one pass over the frame (``slow_difference``) and the skylight test's
-per-region sums (``blue_minus_red_sums``).
+per-region sums (``blue_minus_red_sums``) and CS's blob boxes and per-region sums
+(``blob_boxes``, ``add_square_distances``).
 
 The algorithm is the same: pixels in batches of ``batch``; each batch is first assigned to the
 nearest current mean within ``radius2`` (squared DN); the leftovers seed new clusters one at a
@@ -99,6 +100,10 @@ def warm_up() -> None:
     slow_difference(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.float32), one, 1.0, one, one.copy())
     blue_minus_red_sums(np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.float32),
                         np.ones((1, 1), np.int32), 2)
+    blob_boxes(np.ones((1, 1), np.int32), np.ones((1, 1), np.int32), 2, 2)
+    add_square_distances(np.zeros((1, 1, 3), np.float32), np.zeros((1, 1, 3), np.float32),
+                         np.ones((1, 1), np.int32), 0, 0, np.ones(2, np.bool_), np.zeros((0, 0), np.bool_),
+                         np.zeros(2), np.zeros(2, np.int64))
 
 
 @njit(cache=True)
@@ -304,3 +309,46 @@ def blue_minus_red_sums(frame: np.ndarray, background: np.ndarray, regions: np.n
             sums[label] += np.float64(blue - red)
             counts[label] += 1
     return sums, counts
+
+
+@njit(cache=True)
+def blob_boxes(blobs: np.ndarray, labels: np.ndarray, blob_count: int,
+               count: int) -> tuple[np.ndarray, np.ndarray]:
+    """For the CS step: each blob's box (x0, y0, x1, y1 inclusive; empty: x1 < x0) in the
+    ``blobs`` label image and each region's blob (that of its last pixel in raster order, as
+    NumPy's fancy assignment leaves it), from same-shaped label images."""
+    h, w = blobs.shape
+    boxes = np.empty((blob_count, 4), np.int64)
+    for b in range(blob_count):
+        boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3] = w, h, -1, -1
+    region_blob = np.zeros(count, np.int64)
+    for y in range(h):
+        for x in range(w):
+            b = blobs[y, x]
+            boxes[b, 0], boxes[b, 1] = min(boxes[b, 0], x), min(boxes[b, 1], y)
+            boxes[b, 2], boxes[b, 3] = max(boxes[b, 2], x), max(boxes[b, 3], y)
+            region_blob[labels[y, x]] = b
+    return boxes, region_blob
+
+
+@njit(cache=True)
+def add_square_distances(rebuilt: np.ndarray, background: np.ndarray, labels: np.ndarray,
+                         y0: int, x0: int, take: np.ndarray, skip: np.ndarray,
+                         sums: np.ndarray, counts: np.ndarray) -> None:
+    """Add, per region label flagged in ``take``, the squared B, G, R distance (float32, summed
+    B + G then R, as NumPy's ``((a - b) ** 2).sum(axis=1)``) of the float32 crop ``rebuilt``
+    from ``background`` (the whole image; the crop starts at ``y0``, ``x0``) to ``sums``
+    (float64, in raster order, as ``np.bincount``) and its pixels to ``counts``; pixels set in
+    ``skip`` (the crop's shape, or 0 x 0: none) are left out."""
+    h, w = rebuilt.shape[:2]
+    masked = skip.shape[0] > 0
+    for y in range(h):
+        for x in range(w):
+            label = labels[y0 + y, x0 + x]
+            if not take[label] or (masked and skip[y, x]):
+                continue
+            d0 = rebuilt[y, x, 0] - background[y0 + y, x0 + x, 0]
+            d1 = rebuilt[y, x, 1] - background[y0 + y, x0 + x, 1]
+            d2 = rebuilt[y, x, 2] - background[y0 + y, x0 + x, 2]
+            sums[label] += np.float64((d0 * d0 + d1 * d1) + d2 * d2)
+            counts[label] += 1

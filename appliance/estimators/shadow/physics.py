@@ -17,6 +17,7 @@ import numpy as np
 from scipy import fft
 
 from appliance.estimators.shadow.invariant import PAPER_ANGLE_DEG, invariant_image
+from appliance.estimators.shadow.kernels import add_square_distances, blob_boxes
 from appliance.estimators.shadow.poisson import forward_gradient, reintegrate
 
 ANCHORS = ("top5", "background")
@@ -144,10 +145,11 @@ class SimilarityFeature:
         self.config = config
         self._variances: deque[float] = deque(maxlen=config.variance_frames)
         self._calls = 0
+        self._variance = 1.0  # the median of _variances (1 while there is none)
 
     @property
     def variance(self) -> float:
-        return float(np.median(self._variances)) if self._variances else 1.0
+        return self._variance
 
     def observe(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray) -> None:
         """Update sigma_hat^2 from this frame (every ``observe_every``-th call, on a 2-px grid)."""
@@ -159,6 +161,7 @@ class SimilarityFeature:
         if away.sum() > 100:
             diff = frame[::2, ::2].astype(np.float32)[away] - background[::2, ::2][away]
             self._variances.append(max(float((diff * diff).mean()), 1e-3))
+            self._variance = float(np.median(self._variances))
 
     def per_region(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
                    labels: np.ndarray, wanted: np.ndarray | None = None) -> np.ndarray:
@@ -172,34 +175,28 @@ class SimilarityFeature:
         wanted = np.ones(count, bool) if wanted is None else wanted.copy()
         wanted[0] = False
         # regions lie inside the foreground, so everything is found inside the foreground's box
-        fx, fy, fw, fh = cv2.boundingRect(foreground.astype(np.uint8))
+        mask = np.asarray(foreground, bool).view(np.uint8)
+        fx, fy, fw, fh = cv2.boundingRect(mask)
         crop = (slice(fy, fy + fh), slice(fx, fx + fw))
-        lab = labels[crop].ravel()
-        k = 3 * np.bincount(lab, minlength=count)
+        lab = np.ascontiguousarray(labels[crop])
+        k = 3 * np.bincount(lab.ravel(), minlength=count)
         wanted &= k >= 3 * self.config.min_pixels
         if not wanted.any():
             return cs
-        blobs = np.zeros(foreground.shape, np.int32)
-        _, blobs[crop], stats, _ = cv2.connectedComponentsWithStats(
-            foreground[crop].astype(np.uint8), connectivity=8)
-        stats[:, 0] += fx
-        stats[:, 1] += fy
-        region_blob = np.zeros(count, np.int64)
-        region_blob[lab] = blobs[crop].ravel()
+        # each blob's box and each region's blob (a region lies inside one blob)
+        blob_count, blobs = cv2.connectedComponents(mask[crop], connectivity=8)
+        boxes, region_blob = blob_boxes(blobs, lab, blob_count, count)
         sq_sum = np.zeros(count)
-        count_sum = np.zeros(count)
+        count_sum = np.zeros(count, np.int64)
+        no_skip = np.zeros((0, 0), bool)
         for blob in np.unique(region_blob[wanted]):
-            x, y, w, h = stats[blob, :4]
-            box = _box(int(y), int(y + h - 1), int(x), int(x + w - 1), foreground.shape, self.config.margin,
+            x0, y0, x1, y1 = (int(v) for v in boxes[blob])
+            box = _box(fy + y0, fy + y1, fx + x0, fx + x1, foreground.shape, self.config.margin,
                        self.config.fast_sizes)
             rebuilt = reconstruct_box(frame, foreground, box, self.config)
-            sub = labels[box]
-            pick = wanted[sub] & (region_blob[sub] == blob)
-            if self.config.skip_band:
-                pick &= ~edge_band(foreground[box], self.config.edge_dilate)
-            sq = ((rebuilt[pick] - background[box][pick]) ** 2).sum(axis=1)
-            sq_sum += np.bincount(sub[pick], sq, count)
-            count_sum += np.bincount(sub[pick], minlength=count)
+            skip = edge_band(foreground[box], self.config.edge_dilate) if self.config.skip_band else no_skip
+            add_square_distances(rebuilt, background, labels, box[0].start, box[1].start,
+                                 wanted & (region_blob == blob), skip, sq_sum, count_sum)
         if self.config.skip_band:
             k = 3 * count_sum
         cs[wanted] = sq_sum[wanted] / (self.variance * np.maximum(k[wanted] - 1, 1))

@@ -133,3 +133,44 @@ def test_compiled_blue_minus_red_sums_equal_numpys():
         lab = regions[ys, xs]
         np.testing.assert_array_equal(sums, np.bincount(lab, ratio[:, 0] - ratio[:, 2], 8))
         np.testing.assert_array_equal(counts, np.bincount(lab, minlength=8))
+
+
+def test_compiled_blob_boxes_equal_opencvs_statistics():
+    import cv2
+
+    from appliance.estimators.shadow.kernels import blob_boxes
+
+    rng = np.random.default_rng(9)
+    for _ in range(40):
+        h, w = (int(v) for v in rng.integers(1, 60, 2))
+        mask = (rng.random((h, w)) < rng.uniform(0.1, 0.7)).astype(np.uint8)
+        labels = np.where(mask > 0, rng.integers(1, 9, (h, w)), 0).astype(np.int32)
+        n, blobs, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        boxes, region_blob = blob_boxes(blobs, labels, n, 9)
+        x, y, bw, bh = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3]
+        present = stats[:, 4] > 0
+        want = np.stack([x, y, x + bw - 1, y + bh - 1], axis=1)
+        np.testing.assert_array_equal(boxes[present], want[present])
+        reference = np.zeros(9, np.int64)
+        reference[labels.ravel()] = blobs.ravel()  # round 3's fancy assignment: the last pixel's
+        np.testing.assert_array_equal(region_blob, reference)
+
+
+def test_compiled_square_distances_equal_numpys():
+    from appliance.estimators.shadow.kernels import add_square_distances
+
+    rng = np.random.default_rng(10)
+    background = rng.uniform(0, 255, (40, 50, 3)).astype(np.float32)
+    labels = rng.integers(0, 7, (40, 50)).astype(np.int32)
+    y0, x0, h, w = 5, 7, 20, 30
+    rebuilt = rng.uniform(0, 255, (h, w, 3)).astype(np.float32)
+    take = np.array([False, True, True, False, True, True, True])
+    skip = rng.random((h, w)) < 0.3
+    for band in (np.zeros((0, 0), bool), skip):
+        sums, counts = np.zeros(7), np.zeros(7, np.int64)
+        add_square_distances(rebuilt, background, labels, y0, x0, take, band, sums, counts)
+        sub = labels[y0:y0 + h, x0:x0 + w]  # the reference: round 3's mask, gather and bincount
+        pick = take[sub] & ~(skip if band.size else np.zeros((h, w), bool))
+        sq = ((rebuilt[pick] - background[y0:y0 + h, x0:x0 + w][pick]) ** 2).sum(axis=1)
+        np.testing.assert_array_equal(sums, np.bincount(sub[pick], sq, 7))
+        np.testing.assert_array_equal(counts, np.bincount(sub[pick], minlength=7))
