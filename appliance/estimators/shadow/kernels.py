@@ -4,7 +4,8 @@ the per-cluster connected components in one pass (``label_clusters``) and the me
 regions on the region adjacency graph (``merge_regions``); and the foreground's test against
 its slow background in one pass over the frame (``slow_difference``) and the skylight test's
 per-region sums (``blue_minus_red_sums``) and CS's blob boxes and per-region sums
-(``blob_boxes``, ``add_square_distances``).
+(``blob_boxes``, ``add_square_distances``), and the variance normaliser's differences
+(``squared_differences``).
 
 The algorithm is the same: pixels in batches of ``batch``; each batch is first assigned to the
 nearest current mean within ``radius2`` (squared DN); the leftovers seed new clusters one at a
@@ -104,6 +105,7 @@ def warm_up() -> None:
     add_square_distances(np.zeros((1, 1, 3), np.float32), np.zeros((1, 1, 3), np.float32),
                          np.ones((1, 1), np.int32), 0, 0, np.ones(2, np.bool_), np.zeros((0, 0), np.bool_),
                          np.zeros(2), np.zeros(2, np.int64))
+    squared_differences(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2, 3), np.float32), one, 2)
 
 
 @njit(cache=True)
@@ -352,3 +354,22 @@ def add_square_distances(rebuilt: np.ndarray, background: np.ndarray, labels: np
             d2 = rebuilt[y, x, 2] - background[y0 + y, x0 + x, 2]
             sums[label] += np.float64((d0 * d0 + d1 * d1) + d2 * d2)
             counts[label] += 1
+
+
+@njit(cache=True)
+def squared_differences(frame: np.ndarray, background: np.ndarray, near: np.ndarray, step: int) -> np.ndarray:
+    """N x 3 float32 squared differences frame - background (uint8 and float32 BGR) of the
+    pixels (step * i, step * j) where ``near[i, j]`` is 0, in raster order (the values and
+    order of ``((frame[::step, ::step].astype(float32) - background[::step, ::step])[near == 0]) ** 2``)."""
+    h, w = near.shape
+    out = np.empty((h * w, 3), np.float32)
+    n = 0
+    for i in range(h):
+        for j in range(w):
+            if near[i, j]:
+                continue
+            for c in range(3):
+                d = np.float32(frame[step * i, step * j, c]) - background[step * i, step * j, c]
+                out[n, c] = d * d
+            n += 1
+    return out[:n]

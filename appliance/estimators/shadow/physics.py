@@ -17,7 +17,7 @@ import numpy as np
 from scipy import fft
 
 from appliance.estimators.shadow.invariant import PAPER_ANGLE_DEG, invariant_image
-from appliance.estimators.shadow.kernels import add_square_distances, blob_boxes
+from appliance.estimators.shadow.kernels import add_square_distances, blob_boxes, squared_differences
 from appliance.estimators.shadow.poisson import forward_gradient, reintegrate
 
 ANCHORS = ("top5", "background")
@@ -156,11 +156,10 @@ class SimilarityFeature:
         self._calls += 1
         if (self._calls - 1) % self.config.observe_every:
             return
-        fg = foreground[::2, ::2].astype(np.uint8)
-        away = ~cv2.dilate(fg, np.ones((7, 7), np.uint8)).astype(bool)
-        if away.sum() > 100:
-            diff = frame[::2, ::2].astype(np.float32)[away] - background[::2, ::2][away]
-            self._variances.append(max(float((diff * diff).mean()), 1e-3))
+        near = cv2.dilate(foreground[::2, ::2].astype(np.uint8), np.ones((7, 7), np.uint8))
+        squares = squared_differences(frame, background, near, 2)  # pixels away from any foreground
+        if len(squares) > 100:
+            self._variances.append(max(float(squares.mean()), 1e-3))
             self._variance = float(np.median(self._variances))
 
     def per_region(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,

@@ -174,3 +174,18 @@ def test_compiled_square_distances_equal_numpys():
         sq = ((rebuilt[pick] - background[y0:y0 + h, x0:x0 + w][pick]) ** 2).sum(axis=1)
         np.testing.assert_array_equal(sums, np.bincount(sub[pick], sq, 7))
         np.testing.assert_array_equal(counts, np.bincount(sub[pick], minlength=7))
+
+
+def test_compiled_squared_differences_equal_numpys():
+    from appliance.estimators.shadow.kernels import squared_differences
+
+    rng = np.random.default_rng(11)
+    for h, w in ((41, 60), (40, 61), (2, 2), (3, 5)):
+        frame = rng.integers(0, 256, (h, w, 3)).astype(np.uint8)
+        background = rng.uniform(0, 255, (h, w, 3)).astype(np.float32)
+        near = (rng.random(((h + 1) // 2, (w + 1) // 2)) < 0.4).astype(np.uint8)
+        away = near == 0  # the reference: round 3's strided copy and boolean gathers
+        diff = frame[::2, ::2].astype(np.float32)[away] - background[::2, ::2][away]
+        got = squared_differences(frame, background, near, 2)
+        np.testing.assert_array_equal(got, diff * diff)
+        assert len(got) == 0 or got.mean() == (diff * diff).mean()
