@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from appliance.estimators.shadow.kernels import cluster, label_clusters, merge_regions
+from appliance.estimators.shadow.kernels import agreement_sums, cluster, label_clusters, merge_regions
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,14 +148,8 @@ def region_correlation(frame: np.ndarray, background: np.ndarray, labels: np.nda
         core = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=0) > 0
         has_core = np.bincount(sub[core], minlength=count) > 0
         inside = core | (inside & ~has_core[sub])
-    lab = sub[inside]
     fx, fy = gradients(luminance(frame[box]))
     bx, by = gradients(luminance(background[box]))
-    fx, fy, bx, by = fx[inside], fy[inside], bx[inside], by[inside]
-    mf, mb = np.hypot(fx, fy), np.hypot(bx, by)
-    g_min, f_min = config.gradient_min, config.frame_gradient_min
-    strong_b = mb > g_min
-    cos = (fx * bx + fy * by) / np.maximum(mf * mb, 1e-6)
-    agree = np.where(strong_b & (mf > f_min), cos, 0.0)
-    agree = np.where(~strong_b & (mf <= g_min), config.flat_agreement, agree)
-    return np.bincount(lab, agree, count) / np.maximum(np.bincount(lab, minlength=count), 1)
+    sums, n = agreement_sums(fx, fy, bx, by, np.ascontiguousarray(sub), inside, config.gradient_min,
+                             config.frame_gradient_min, config.flat_agreement, count)
+    return sums / np.maximum(n, 1)

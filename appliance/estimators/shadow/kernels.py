@@ -4,8 +4,8 @@ the per-cluster connected components in one pass (``label_clusters``) and the me
 regions on the region adjacency graph (``merge_regions``); and the foreground's test against
 its slow background in one pass over the frame (``slow_difference``) and the skylight test's
 per-region sums (``blue_minus_red_sums``) and CS's blob boxes and per-region sums
-(``blob_boxes``, ``add_square_distances``), and the variance normaliser's differences
-(``squared_differences``).
+(``blob_boxes``, ``add_square_distances``), the variance normaliser's differences
+(``squared_differences``); and the correlation's per-region sums (``agreement_sums``).
 
 The algorithm is the same: pixels in batches of ``batch``; each batch is first assigned to the
 nearest current mean within ``radius2`` (squared DN); the leftovers seed new clusters one at a
@@ -106,6 +106,9 @@ def warm_up() -> None:
                          np.ones((1, 1), np.int32), 0, 0, np.ones(2, np.bool_), np.zeros((0, 0), np.bool_),
                          np.zeros(2), np.zeros(2, np.int64))
     squared_differences(np.zeros((2, 2, 3), np.uint8), np.zeros((2, 2, 3), np.float32), one, 2)
+    grid = np.zeros((1, 1), np.float32)
+    agreement_sums(grid, grid, grid, grid, np.ones((1, 1), np.int32), np.ones((1, 1), np.bool_),
+                   1.0, 1.0, 1.0, 2)
 
 
 @njit(cache=True)
@@ -373,3 +376,34 @@ def squared_differences(frame: np.ndarray, background: np.ndarray, near: np.ndar
                 out[n, c] = d * d
             n += 1
     return out[:n]
+
+
+@njit(cache=True)
+def agreement_sums(fx: np.ndarray, fy: np.ndarray, bx: np.ndarray, by: np.ndarray, labels: np.ndarray,
+                   inside: np.ndarray, gradient_min: float, frame_gradient_min: float,
+                   flat_agreement: float, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per region label (< ``count``), the sum over its ``inside`` pixels of the gradient
+    direction agreement of ``javed.region_correlation`` (float32 per pixel from the float32
+    derivatives of frame f and background b, thresholds in float32 as NumPy compares them,
+    summed in float64 in raster order as ``np.bincount``) and the pixel count."""
+    sums = np.zeros(count)
+    counts = np.zeros(count, np.int64)
+    g_min, f_min = np.float32(gradient_min), np.float32(frame_gradient_min)
+    flat, zero, tiny = np.float32(flat_agreement), np.float32(0.0), np.float32(1e-6)
+    h, w = labels.shape
+    for y in range(h):
+        for x in range(w):
+            if not inside[y, x]:
+                continue
+            mf = np.hypot(fx[y, x], fy[y, x])
+            mb = np.hypot(bx[y, x], by[y, x])
+            agree = zero
+            if mb > g_min:
+                if mf > f_min:
+                    agree = (fx[y, x] * bx[y, x] + fy[y, x] * by[y, x]) / max(mf * mb, tiny)
+            elif mf <= g_min:
+                agree = flat
+            label = labels[y, x]
+            sums[label] += np.float64(agree)
+            counts[label] += 1
+    return sums, counts

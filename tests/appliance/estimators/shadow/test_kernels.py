@@ -189,3 +189,36 @@ def test_compiled_squared_differences_equal_numpys():
         got = squared_differences(frame, background, near, 2)
         np.testing.assert_array_equal(got, diff * diff)
         assert len(got) == 0 or got.mean() == (diff * diff).mean()
+
+
+def _agreement_with_numpy(fx, fy, bx, by, labels, inside, g_min, f_min, flat, count):
+    """The reference: round 3's per-pixel agreement on the gathered pixels and bincount."""
+    lab = labels[inside]
+    fx, fy, bx, by = fx[inside], fy[inside], bx[inside], by[inside]
+    mf, mb = np.hypot(fx, fy), np.hypot(bx, by)
+    strong_b = mb > g_min
+    cos = (fx * bx + fy * by) / np.maximum(mf * mb, 1e-6)
+    agree = np.where(strong_b & (mf > f_min), cos, 0.0)
+    agree = np.where(~strong_b & (mf <= g_min), flat, agree)
+    return np.bincount(lab, agree, count), np.bincount(lab, minlength=count)
+
+
+def test_compiled_agreement_sums_equal_numpys():
+    from appliance.estimators.shadow.kernels import agreement_sums
+
+    rng = np.random.default_rng(12)
+    g_min, f_min = 6.0 / 1.7, 1.5 / 1.7  # not float32 numbers: compared as NumPy compares them
+    for trial in range(20):
+        h, w = (int(v) for v in rng.integers(1, 50, 2))
+        fx, fy, bx, by = (rng.normal(0, 4, (h, w)).astype(np.float32) for _ in range(4))
+        bx[::3] = np.float32(g_min)  # magnitudes exactly at the thresholds
+        by[::3] = 0.0
+        fx[::4], fy[::4] = np.float32(f_min), 0.0
+        fx[::5], fy[::5], bx[::5], by[::5] = 0.0, 0.0, 0.0, 0.0  # zero magnitudes
+        labels = rng.integers(0, 5, (h, w)).astype(np.int32)
+        inside = (labels > 0) & (rng.random((h, w)) < 0.8)
+        flat = 1.0 if trial % 2 else 0.3
+        sums, counts = agreement_sums(fx, fy, bx, by, labels, inside, g_min, f_min, flat, 5)
+        want_sums, want_counts = _agreement_with_numpy(fx, fy, bx, by, labels, inside, g_min, f_min, flat, 5)
+        np.testing.assert_array_equal(sums, want_sums)
+        np.testing.assert_array_equal(counts, want_counts)
