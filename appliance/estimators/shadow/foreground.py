@@ -69,7 +69,8 @@ def make_subtractor(config: ForegroundConfig, detect_shadows: bool = False) -> c
 
 class Foreground:
     """Feed BGR uint8 frames in order; ``apply`` returns the boolean foreground mask and the
-    current background image (float32 BGR, 0-255)."""
+    current background image (float32 BGR, 0-255; read it, do not write it: with
+    ``background_every`` > 1 the same image serves the next frames)."""
 
     def __init__(self, config: ForegroundConfig = ForegroundConfig()) -> None:
         if not (0.0 <= config.slow_rate <= 1.0 and 0.0 <= config.slow_hold <= 1.0):
@@ -89,10 +90,8 @@ class Foreground:
         if self.config.median > 1:
             raw = _median_in_box(raw, self.config.median)
         background = self._subtractor_background(frame)
-        if self.config.background_every > 1:
-            background = background.copy()  # the kept one is overwritten below
         if self.config.slow_rate > 0.0:
-            raw = self._with_slow(frame, raw, background)
+            raw, background = self._with_slow(frame, raw, background)
         return raw > 127, background
 
     def _subtractor_background(self, frame: np.ndarray) -> np.ndarray:
@@ -107,15 +106,17 @@ class Foreground:
             self._background = background.astype(np.float32)
         return self._background
 
-    def _with_slow(self, frame: np.ndarray, raw: np.ndarray, background: np.ndarray) -> np.ndarray:
+    def _with_slow(self, frame: np.ndarray, raw: np.ndarray,
+                   background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The foreground mask (uint8 0/255) with the standing objects added (and ghosts
-        removed); ``background`` is overwritten in place with the slow background under the
-        standing objects."""
+        removed), and the background with the slow background under the standing objects
+        (written into ``background``, or into a copy when the subtractor's is kept between
+        reads)."""
         cfg = self.config
         self._frames += 1
         if self._slow is None or self._frames <= cfg.slow_warmup:
             self._slow = background.copy()
-            return raw
+            return raw, background
         if self._away is None or self._away.shape != raw.shape:
             self._away, self._standing = np.empty_like(raw), np.empty_like(raw)
         away, standing = self._away, self._standing
@@ -123,7 +124,7 @@ class Foreground:
         if count > cfg.slow_max_share * away.size:  # the light changed
             self._frames = 0
             self._slow = background.copy()
-            return raw
+            return raw, background
         fg = cv2.compare(raw, 127, cv2.CMP_GT)
         if cfg.median > 1:
             standing = _median_in_box(standing, cfg.median)
@@ -133,8 +134,11 @@ class Foreground:
         cv2.accumulateWeighted(frame, self._slow, cfg.slow_rate, mask=cv2.bitwise_not(out))
         if cfg.slow_hold > 0.0:
             cv2.accumulateWeighted(frame, self._slow, cfg.slow_hold, mask=out)
-        cv2.copyTo(self._slow, standing, background)
-        return out
+        if cv2.countNonZero(standing):
+            if cfg.background_every > 1:  # the subtractor's image is kept until the next read
+                background = background.copy()
+            cv2.copyTo(self._slow, standing, background)
+        return out, background
 
 
 def _median_in_box(mask: np.ndarray, size: int) -> np.ndarray:
