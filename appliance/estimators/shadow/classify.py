@@ -159,9 +159,9 @@ class ShadowSegmenter:
         if light is not None and light.direction_deg is not None:
             direction = light.direction_deg
         if direction is not None:
-            labels = _painted(fg, regions, is_shadow)
-            is_shadow = sun_side_test(labels, regions, is_shadow, direction, cfg.post.sun_margin)
-        labels = postprocess(_painted(fg, regions, is_shadow), cfg.post)
+            is_shadow = sun_side_test(_label_image(fg, regions, is_shadow), regions, is_shadow, direction,
+                                      cfg.post.sun_margin)
+        labels = postprocess(_label_image(fg, regions, is_shadow), cfg.post)
         return FrameResult(labels, regions, corr, cs, background)
 
     def _learnt_ratio(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
@@ -192,14 +192,15 @@ class ShadowSegmenter:
         return is_shadow
 
 
-def _painted(fg: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray) -> np.ndarray:
-    """The CDnet label image: foreground OBJECT, the pixels of shadow regions SHADOW, painted
-    inside the foreground's box only (regions lie inside the foreground)."""
+
+def _label_image(fg: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray) -> np.ndarray:
+    """CDnet codes: foreground object, the regions decided shadow shadow, the rest background
+    (set inside the foreground's box only: regions lie inside the foreground)."""
     labels = np.full(fg.shape, BACKGROUND, np.uint8)
-    x, y, w, h = cv2.boundingRect(np.asarray(fg, bool).view(np.uint8))
+    x, y, w, h = cv2.boundingRect(fg.view(np.uint8))
     if w and h:
         box = (slice(y, y + h), slice(x, x + w))
-        inside = labels[box]
-        inside[fg[box]] = OBJECT
-        inside[is_shadow[regions[box]]] = SHADOW
+        sub = np.where(fg[box], OBJECT, BACKGROUND).astype(np.uint8)
+        sub[is_shadow[regions[box]]] = SHADOW
+        labels[box] = sub
     return labels
