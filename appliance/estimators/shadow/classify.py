@@ -192,7 +192,6 @@ class ShadowSegmenter:
         return is_shadow
 
 
-
 def _label_image(fg: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray) -> np.ndarray:
     """CDnet codes: foreground object, the regions decided shadow shadow, the rest background
     (set inside the foreground's box only: regions lie inside the foreground)."""
