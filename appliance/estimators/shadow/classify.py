@@ -12,6 +12,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import cv2
 import numpy as np
 
 from appliance.errors import ConfigError
@@ -157,14 +158,10 @@ class ShadowSegmenter:
         direction = cfg.post.shadow_direction_deg
         if light is not None and light.direction_deg is not None:
             direction = light.direction_deg
-        labels = np.full(fg.shape, BACKGROUND, np.uint8)
-        labels[fg] = OBJECT
         if direction is not None:
-            labels[is_shadow[regions]] = SHADOW
-            is_shadow = sun_side_test(labels, regions, is_shadow, direction, cfg.post.sun_margin)
-            labels[fg] = OBJECT
-        labels[is_shadow[regions]] = SHADOW
-        labels = postprocess(labels, cfg.post)
+            is_shadow = sun_side_test(_label_image(fg, regions, is_shadow), regions, is_shadow, direction,
+                                      cfg.post.sun_margin)
+        labels = postprocess(_label_image(fg, regions, is_shadow), cfg.post)
         return FrameResult(labels, regions, corr, cs, background)
 
     def _learnt_ratio(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
@@ -193,3 +190,16 @@ class ShadowSegmenter:
             is_shadow = is_shadow | ((distance < lc.accept_distance) & (corr > lc.accept_corr_min))
         is_shadow[0] = False
         return is_shadow
+
+
+def _label_image(fg: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray) -> np.ndarray:
+    """CDnet codes: foreground object, the regions decided shadow shadow, the rest background
+    (set inside the foreground's box only: regions lie inside the foreground)."""
+    labels = np.full(fg.shape, BACKGROUND, np.uint8)
+    x, y, w, h = cv2.boundingRect(fg.view(np.uint8))
+    if w and h:
+        box = (slice(y, y + h), slice(x, x + w))
+        sub = np.where(fg[box], OBJECT, BACKGROUND).astype(np.uint8)
+        sub[is_shadow[regions[box]]] = SHADOW
+        labels[box] = sub
+    return labels

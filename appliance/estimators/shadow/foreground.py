@@ -24,6 +24,7 @@ import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow.kernels import slow_difference
 
 SUBTRACTORS = ("mog2", "knn")
 
@@ -50,9 +51,6 @@ class ForegroundConfig:
     background_every: int = 1  # frames between reads of the subtractor's background image
 
 
-_ONES = np.ones((1, 3), np.float32)
-
-
 def make_subtractor(config: ForegroundConfig, detect_shadows: bool = False) -> cv2.BackgroundSubtractor:
     if config.subtractor == "mog2":
         sub = cv2.createBackgroundSubtractorMOG2(history=config.history, detectShadows=detect_shadows)
@@ -71,7 +69,8 @@ def make_subtractor(config: ForegroundConfig, detect_shadows: bool = False) -> c
 
 class Foreground:
     """Feed BGR uint8 frames in order; ``apply`` returns the boolean foreground mask and the
-    current background image (float32 BGR, 0-255)."""
+    current background image (float32 BGR, 0-255; read it, do not write it: with
+    ``background_every`` > 1 the same image serves the next frames)."""
 
     def __init__(self, config: ForegroundConfig = ForegroundConfig()) -> None:
         if not (0.0 <= config.slow_rate <= 1.0 and 0.0 <= config.slow_hold <= 1.0):
@@ -83,16 +82,16 @@ class Foreground:
         self._slow: np.ndarray | None = None  # float32 BGR, the slow background
         self._calls = 0
         self._background: np.ndarray | None = None  # float32 BGR, the subtractor's, last read
+        self._away: np.ndarray | None = None  # uint8 0/255 buffers of the slow background's test
+        self._standing: np.ndarray | None = None
 
     def apply(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raw = self._sub.apply(frame, learningRate=self.config.learning_rate)
         if self.config.median > 1:
             raw = _median_in_box(raw, self.config.median)
         background = self._subtractor_background(frame)
-        if self.config.background_every > 1:
-            background = background.copy()  # the kept one is overwritten below
         if self.config.slow_rate > 0.0:
-            raw = self._with_slow(frame, raw, background)
+            raw, background = self._with_slow(frame, raw, background)
         return raw > 127, background
 
     def _subtractor_background(self, frame: np.ndarray) -> np.ndarray:
@@ -107,24 +106,26 @@ class Foreground:
             self._background = background.astype(np.float32)
         return self._background
 
-    def _with_slow(self, frame: np.ndarray, raw: np.ndarray, background: np.ndarray) -> np.ndarray:
+    def _with_slow(self, frame: np.ndarray, raw: np.ndarray,
+                   background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The foreground mask (uint8 0/255) with the standing objects added (and ghosts
-        removed); ``background`` is overwritten in place with the slow background under the
-        standing objects."""
+        removed), and the background with the slow background under the standing objects
+        (written into ``background``, or into a copy when the subtractor's is kept between
+        reads)."""
         cfg = self.config
         self._frames += 1
         if self._slow is None or self._frames <= cfg.slow_warmup:
             self._slow = background.copy()
-            return raw
-        diff = cv2.absdiff(frame.astype(np.float32), self._slow)
-        distance2 = cv2.transform(cv2.multiply(diff, diff), _ONES)
-        away = cv2.compare(distance2, cfg.slow_threshold, cv2.CMP_GT)
-        if cv2.countNonZero(away) > cfg.slow_max_share * away.size:  # the light changed
+            return raw, background
+        if self._away is None or self._away.shape != raw.shape:
+            self._away, self._standing = np.empty_like(raw), np.empty_like(raw)
+        away, standing = self._away, self._standing
+        count = slow_difference(frame, self._slow, raw, cfg.slow_threshold, away, standing)
+        if count > cfg.slow_max_share * away.size:  # the light changed
             self._frames = 0
             self._slow = background.copy()
-            return raw
+            return raw, background
         fg = cv2.compare(raw, 127, cv2.CMP_GT)
-        standing = cv2.bitwise_and(away, cv2.bitwise_not(fg))
         if cfg.median > 1:
             standing = _median_in_box(standing, cfg.median)
         if cfg.slow_ghosts:
@@ -133,8 +134,11 @@ class Foreground:
         cv2.accumulateWeighted(frame, self._slow, cfg.slow_rate, mask=cv2.bitwise_not(out))
         if cfg.slow_hold > 0.0:
             cv2.accumulateWeighted(frame, self._slow, cfg.slow_hold, mask=out)
-        cv2.copyTo(self._slow, standing, background)
-        return out
+        if cv2.countNonZero(standing):
+            if cfg.background_every > 1:  # the subtractor's image is kept until the next read
+                background = background.copy()
+            cv2.copyTo(self._slow, standing, background)
+        return out, background
 
 
 def _median_in_box(mask: np.ndarray, size: int) -> np.ndarray:
@@ -146,8 +150,17 @@ def _median_in_box(mask: np.ndarray, size: int) -> np.ndarray:
     pad = size // 2 + 1
     crop = (slice(max(y - pad, 0), y + h + pad), slice(max(x - pad, 0), x + w + pad))
     out = np.zeros_like(mask)
-    out[crop] = cv2.medianBlur(np.ascontiguousarray(mask[crop]), size)
+    out[crop] = binary_median(mask[crop], size)
     return out
+
+
+def binary_median(mask: np.ndarray, size: int) -> np.ndarray:
+    """``cv2.medianBlur(mask, size)`` of a mask holding only 0 and 255 (uint8), by counting: a
+    pixel is 255 when more than half of its size x size window is (replicated border, as
+    medianBlur's); a box filter costs a quarter of the median at 5 px, a fortieth at 11 px."""
+    depth = cv2.CV_16U if size * size * 255 <= 65535 else cv2.CV_32F
+    total = cv2.boxFilter(mask, depth, (size, size), normalize=False, borderType=cv2.BORDER_REPLICATE)
+    return (total > (size * size // 2) * 255).view(np.uint8) * np.uint8(255)
 
 
 class OpenCVShadowPeer:

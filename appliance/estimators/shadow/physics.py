@@ -17,6 +17,7 @@ import numpy as np
 from scipy import fft
 
 from appliance.estimators.shadow.invariant import PAPER_ANGLE_DEG, invariant_image
+from appliance.estimators.shadow.kernels import add_square_distances, blob_boxes, squared_differences
 from appliance.estimators.shadow.poisson import forward_gradient, reintegrate
 
 ANCHORS = ("top5", "background")
@@ -94,13 +95,14 @@ def reconstruct_box(frame: np.ndarray, foreground: np.ndarray, box: tuple[slice,
     if config.invariant_gate:
         gx, gy = forward_gradient(invariant_image(crop.astype(np.float64), config.angle_deg))
         band &= np.hypot(gx, gy) < config.t2
-    outside = ~(fg | band)
     log_crop = cv2.log(crop + 1.0).reshape(crop.shape)
     gx, gy = forward_gradient(log_crop)  # all three channels at once
-    gx[band] = 0.0
-    gy[band] = 0.0
+    suppressed = np.flatnonzero(band)  # by flat index: a third of the time of gx[band] = 0
+    gx.reshape(-1, 3)[suppressed] = 0.0
+    gy.reshape(-1, 3)[suppressed] = 0.0
     q = reintegrate(gx, gy)
     out = np.empty(crop.shape, np.float32)
+    outside = ~(fg | band)
     if config.anchor == "background" and outside.any():
         for c in range(3):
             out[..., c] = np.exp(q[..., c] + np.median(log_crop[..., c][outside] - q[..., c][outside])) - 1.0
@@ -113,8 +115,26 @@ def reconstruct_box(frame: np.ndarray, foreground: np.ndarray, box: tuple[slice,
 
 def _top5_scaled(image: np.ndarray, band: np.ndarray) -> np.ndarray:
     """``image`` scaled so the mean of its top 5 % is ``band``'s maximum (the paper's anchor)."""
-    top = image >= np.percentile(image, 95)
+    top = image >= percentile95(image)
     return image * (band.max() / max(float(image[top].mean()), 1e-9))
+
+
+def percentile95(values: np.ndarray) -> np.floating:
+    """``np.percentile(values, 95)`` (linear interpolation), the same value in the same float
+    type, by one partial sort of a copy: numpy's general quantile costs 6x more on a crop."""
+    flat = values.flatten()
+    n = flat.size
+    virtual = (n - 1) * 0.95
+    lower = int(np.floor(virtual))
+    if lower >= n - 1:
+        return flat.max()
+    flat.partition(lower)
+    a, b = flat[lower], flat[lower + 1:].min()
+    gamma = virtual - lower
+    # numpy's _lerp, in the array's float type
+    if gamma >= 0.5:
+        return b - (b - a) * flat.dtype.type(1.0 - gamma)
+    return a + (b - a) * flat.dtype.type(gamma)
 
 
 class SimilarityFeature:
@@ -126,21 +146,22 @@ class SimilarityFeature:
         self.config = config
         self._variances: deque[float] = deque(maxlen=config.variance_frames)
         self._calls = 0
+        self._variance = 1.0  # the median of _variances (1 while there is none)
 
     @property
     def variance(self) -> float:
-        return float(np.median(self._variances)) if self._variances else 1.0
+        return self._variance
 
     def observe(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray) -> None:
         """Update sigma_hat^2 from this frame (every ``observe_every``-th call, on a 2-px grid)."""
         self._calls += 1
         if (self._calls - 1) % self.config.observe_every:
             return
-        fg = foreground[::2, ::2].astype(np.uint8)
-        away = ~cv2.dilate(fg, np.ones((7, 7), np.uint8)).astype(bool)
-        if away.sum() > 100:
-            diff = frame[::2, ::2].astype(np.float32)[away] - background[::2, ::2][away]
-            self._variances.append(max(float((diff * diff).mean()), 1e-3))
+        near = cv2.dilate(foreground[::2, ::2].astype(np.uint8), np.ones((7, 7), np.uint8))
+        squares = squared_differences(frame, background, near, 2)  # pixels away from any foreground
+        if len(squares) > 100:
+            self._variances.append(max(float(squares.mean()), 1e-3))
+            self._variance = float(np.median(self._variances))
 
     def per_region(self, frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,
                    labels: np.ndarray, wanted: np.ndarray | None = None) -> np.ndarray:
@@ -154,34 +175,28 @@ class SimilarityFeature:
         wanted = np.ones(count, bool) if wanted is None else wanted.copy()
         wanted[0] = False
         # regions lie inside the foreground, so everything is found inside the foreground's box
-        fx, fy, fw, fh = cv2.boundingRect(foreground.astype(np.uint8))
+        mask = np.asarray(foreground, bool).view(np.uint8)
+        fx, fy, fw, fh = cv2.boundingRect(mask)
         crop = (slice(fy, fy + fh), slice(fx, fx + fw))
-        lab = labels[crop].ravel()
-        k = 3 * np.bincount(lab, minlength=count)
+        lab = np.ascontiguousarray(labels[crop])
+        k = 3 * np.bincount(lab.ravel(), minlength=count)
         wanted &= k >= 3 * self.config.min_pixels
         if not wanted.any():
             return cs
-        blobs = np.zeros(foreground.shape, np.int32)
-        _, blobs[crop], stats, _ = cv2.connectedComponentsWithStats(
-            foreground[crop].astype(np.uint8), connectivity=8)
-        stats[:, 0] += fx
-        stats[:, 1] += fy
-        region_blob = np.zeros(count, np.int64)
-        region_blob[lab] = blobs[crop].ravel()
+        # each blob's box and each region's blob (a region lies inside one blob)
+        blob_count, blobs = cv2.connectedComponents(mask[crop], connectivity=8)
+        boxes, region_blob = blob_boxes(blobs, lab, blob_count, count)
         sq_sum = np.zeros(count)
-        count_sum = np.zeros(count)
+        count_sum = np.zeros(count, np.int64)
+        no_skip = np.zeros((0, 0), bool)
         for blob in np.unique(region_blob[wanted]):
-            x, y, w, h = stats[blob, :4]
-            box = _box(int(y), int(y + h - 1), int(x), int(x + w - 1), foreground.shape, self.config.margin,
+            x0, y0, x1, y1 = (int(v) for v in boxes[blob])
+            box = _box(fy + y0, fy + y1, fx + x0, fx + x1, foreground.shape, self.config.margin,
                        self.config.fast_sizes)
             rebuilt = reconstruct_box(frame, foreground, box, self.config)
-            sub = labels[box]
-            pick = wanted[sub] & (region_blob[sub] == blob)
-            if self.config.skip_band:
-                pick &= ~edge_band(foreground[box], self.config.edge_dilate)
-            sq = ((rebuilt[pick] - background[box][pick]) ** 2).sum(axis=1)
-            sq_sum += np.bincount(sub[pick], sq, count)
-            count_sum += np.bincount(sub[pick], minlength=count)
+            skip = edge_band(foreground[box], self.config.edge_dilate) if self.config.skip_band else no_skip
+            add_square_distances(rebuilt, background, labels, box[0].start, box[1].start,
+                                 wanted & (region_blob == blob), skip, sq_sum, count_sum)
         if self.config.skip_band:
             k = 3 * count_sum
         cs[wanted] = sq_sum[wanted] / (self.variance * np.maximum(k[wanted] - 1, 1))
