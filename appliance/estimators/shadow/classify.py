@@ -12,10 +12,13 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import cv2
 import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow.consistency import ConsistencyConfig, ShadowRatio, consistency_test
+from appliance.estimators.shadow.consistency import warm_up as consistency_warm_up
 from appliance.estimators.shadow.enhance import (
     LightConfig,
     PostConfig,
@@ -49,6 +52,7 @@ class ShadowConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     post: PostConfig = field(default_factory=PostConfig)
     light: LightConfig = field(default_factory=LightConfig)
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -113,6 +117,9 @@ class ShadowSegmenter:
         self.foreground: Foreground | None = None
         self.similarity = SimilarityFeature(config.physics)
         self._ratios: deque[np.ndarray] = deque(maxlen=20 * config.light.learn_regions)
+        self.shadow_ratio = ShadowRatio(config.consistency)
+        if config.consistency.on:
+            consistency_warm_up()
 
     def _size_to(self, width: int) -> ShadowConfig:
         if self.sized is None:
@@ -149,6 +156,9 @@ class ShadowSegmenter:
         is_shadow[0] = False
         if cfg.post.skylight_test:
             is_shadow = skylight_test(frame, background, regions, is_shadow, cfg.post.skylight_tolerance)
+        if cfg.consistency.on and is_shadow[1:].any():
+            is_shadow = consistency_test(frame, background, fg, regions, is_shadow, self.shadow_ratio,
+                                         cfg.javed.min_region)
         ratio = light.ratio if light is not None else None
         if ratio is None and cfg.light.learn:
             ratio = self._learnt_ratio(frame, background, regions, is_shadow)
@@ -157,14 +167,10 @@ class ShadowSegmenter:
         direction = cfg.post.shadow_direction_deg
         if light is not None and light.direction_deg is not None:
             direction = light.direction_deg
-        labels = np.full(fg.shape, BACKGROUND, np.uint8)
-        labels[fg] = OBJECT
         if direction is not None:
-            labels[is_shadow[regions]] = SHADOW
-            is_shadow = sun_side_test(labels, regions, is_shadow, direction, cfg.post.sun_margin)
-            labels[fg] = OBJECT
-        labels[is_shadow[regions]] = SHADOW
-        labels = postprocess(labels, cfg.post)
+            is_shadow = sun_side_test(_label_image(fg, regions, is_shadow), regions, is_shadow, direction,
+                                      cfg.post.sun_margin)
+        labels = postprocess(_label_image(fg, regions, is_shadow), cfg.post)
         return FrameResult(labels, regions, corr, cs, background)
 
     def _learnt_ratio(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
@@ -193,3 +199,16 @@ class ShadowSegmenter:
             is_shadow = is_shadow | ((distance < lc.accept_distance) & (corr > lc.accept_corr_min))
         is_shadow[0] = False
         return is_shadow
+
+
+def _label_image(fg: np.ndarray, regions: np.ndarray, is_shadow: np.ndarray) -> np.ndarray:
+    """CDnet codes: foreground object, the regions decided shadow shadow, the rest background
+    (set inside the foreground's box only: regions lie inside the foreground)."""
+    labels = np.full(fg.shape, BACKGROUND, np.uint8)
+    x, y, w, h = cv2.boundingRect(fg.view(np.uint8))
+    if w and h:
+        box = (slice(y, y + h), slice(x, x + w))
+        sub = np.where(fg[box], OBJECT, BACKGROUND).astype(np.uint8)
+        sub[is_shadow[regions[box]]] = SHADOW
+        labels[box] = sub
+    return labels
