@@ -55,6 +55,11 @@ class Mover:
     height: int
     sprite: np.ndarray  # height x width x 3 albedo
     mask: np.ndarray  # height x width bool
+    wait_at_s: float | None = None  # a waiter stands still from here (s after the warm-up) ...
+    wait_for_s: float = 0.0  # ... for this long, swaying ``sway_px`` over ``sway_period_s``
+    sway_px: float = 0.0
+    sway_period_s: float = 6.0
+    leave_at_s: float | None = None  # parked from the first frame; drives off at this time (s)
 
 
 class SurveillanceScene:
@@ -73,6 +78,10 @@ class SurveillanceScene:
         people, vehicles = int(self.params.get("people", 4)), int(self.params.get("vehicles", 1))
         self._movers = [self._person(scale, width, height) for _ in range(people)]
         self._movers += [self._vehicle(scale, width, height) for _ in range(vehicles)]
+        waiters, parked = int(self.params.get("waiters", 0)), int(self.params.get("parked", 0))
+        self._movers += [self._waiter(scale, width, height) for _ in range(waiters)]
+        self._movers += [self._parked(scale, width, height) for _ in range(parked)]
+        self._sunlit = self._make_shade(height, width)
         self._noise_seed = seed
 
     # --- scene content -------------------------------------------------------------------
@@ -93,7 +102,9 @@ class SurveillanceScene:
         tiles = ((ys + xs // 3) % 24 < 1) | (xs % 32 < 1)  # grout lines
         ground[tiles & (ys > h // 3)] *= 0.6
         grass = np.array([0.10, 0.35, 0.22], np.float32)
-        ground[: h // 3] = grass * (1.0 + albedo[: h // 3])
+        share = self.params.get("grass_share")  # 1: a lawn
+        top = h // 3 if share is None else round(h * float(share))
+        ground[:top] = grass * (1.0 + albedo[:top])
         self._draw_chart(ground, int(self.params.get("chart_patches", 0)))
         return np.clip(ground, 0.02, 0.9)
 
@@ -142,6 +153,42 @@ class SurveillanceScene:
         speed = rng.uniform(40, 70) * scale * rng.choice([-1, 1])
         return Mover("vehicle", rng.uniform(0, width), y, speed, w, h, sprite, mask.astype(bool))
 
+    def _waiter(self, scale: float, width: int, height: int) -> Mover:
+        """A person who walks to a place in the queue (``queue_y``: a band of rows, fractions
+        of the height), waits there ``wait_s`` (a range, s) swaying, then walks on; arrivals
+        spread over ``arrive_s`` (a range, s after the warm-up)."""
+        rng, p = self._rng, self.params
+        person = self._person(scale, width, height)
+        low, high = (float(v) for v in p.get("queue_y", (0.55, 0.75)))
+        y = rng.uniform(low * height, high * height)
+        stop_x = rng.uniform(0.12 * width, 0.88 * width)
+        arrive = rng.uniform(*(float(v) for v in p.get("arrive_s", (0.5, 6.0))))
+        wait = rng.uniform(*(float(v) for v in p.get("wait_s", (12.0, 20.0))))
+        span = width + 2 * person.width + 40
+        x0 = (stop_x + person.width + 20 - person.vx * arrive) % span
+        return Mover("person", x0, y, person.vx, person.width, person.height, person.sprite, person.mask,
+                     wait_at_s=arrive, wait_for_s=wait, sway_px=float(p.get("sway_px", 2.0)) * scale,
+                     sway_period_s=rng.uniform(4.0, 8.0))
+
+    def _parked(self, scale: float, width: int, height: int) -> Mover:
+        """A vehicle standing in the scene from the first frame (part of the background the
+        detectors learn) that drives off at ``leave_s`` (s from the first frame)."""
+        car = self._vehicle(scale, width, height)
+        x = self._rng.uniform(0.2 * width, 0.6 * width)
+        return Mover("vehicle", x, car.y, car.vx, car.width, car.height, car.sprite, car.mask,
+                     leave_at_s=float(self.params.get("leave_s", 10.0)))
+
+    def _make_shade(self, h: int, w: int) -> np.ndarray:
+        """Share of the sun each pixel gets: 0 inside ``shade`` (x0, y0, x1, y1 as fractions of
+        the frame: a building's shadow), soft-edged; 1 elsewhere."""
+        box = self.params.get("shade")
+        sunlit = np.ones((h, w), np.float32)
+        if box:
+            x0, y0, x1, y1 = (float(v) for v in box)
+            sunlit[round(y0 * h):round(y1 * h), round(x0 * w):round(x1 * w)] = 0.0
+            sunlit = cv2.GaussianBlur(sunlit, (0, 0), 2.0 * h / 240.0)
+        return sunlit
+
     # --- light ---------------------------------------------------------------------------
     def illuminants(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Sun and sky B, G, R irradiance on the ground, white-balanced so that sun + sky at the
@@ -161,36 +208,60 @@ class SurveillanceScene:
         return (sun_n * balance).astype(np.float32), (sky_n * balance).astype(np.float32)
 
     # --- rendering -----------------------------------------------------------------------
-    def _layout(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Albedo image (objects over ground), object mask and cast-shadow mask at ``t``."""
+    def _layout(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Albedo image (objects over ground), object mask and cast-shadow mask at ``t``, and
+        the mask of what has not moved yet (a parked vehicle and its shadow: background)."""
         h, w = self._ground.shape[:2]
         albedo = self._ground.copy()
         objects = np.zeros((h, w), bool)
         shadow = np.zeros((h, w), np.uint8)
+        still = np.zeros((h, w), bool)
         direction, length = self.shadow_geometry()
         angle = math.radians(direction)
         sx, sy = length * math.cos(angle), length * math.sin(angle)
         warm = float(self.params.get("warmup_s", 4.0))
         stoppers = int(self.params.get("stoppers", 0))  # the first N movers stop for a while
         for number, mover in sorted(enumerate(self._movers), key=lambda item: item[1].y):
-            if t < warm:
+            xc = self._position(number, mover, t, w, warm, stoppers)
+            if xc is None:
                 continue
-            span = w + 2 * mover.width + 40
-            moving = self._moving_time(t - warm) if number < stoppers else t - warm
-            xc = (mover.x0 + mover.vx * moving) % span - mover.width - 20
             x0, yf = round(xc - mover.width / 2), round(mover.y)
             y0 = yf - mover.height
             full = np.zeros((h, w), np.uint8)
             _paste(full, mover.mask.astype(np.uint8), x0, y0)
             # shadow: (x, y) -> (x + (yf - y) sx, yf + (yf - y) sy)
             affine = np.array([[1.0, -sx, sx * yf], [0.0, -sy, yf + sy * yf]], np.float32)
-            shadow |= cv2.warpAffine(full, affine, (w, h), flags=cv2.INTER_NEAREST)
+            cast = cv2.warpAffine(full, affine, (w, h), flags=cv2.INTER_NEAREST)
+            shadow |= cast
             inside = full.astype(bool)
             sprite = np.zeros((h, w, 3), np.float32)
             _paste(sprite, mover.sprite, x0, y0)
             albedo[inside] = sprite[inside]
             objects |= inside
-        return albedo, objects, shadow.astype(bool) & ~objects
+            if mover.leave_at_s is not None and t < mover.leave_at_s:
+                still |= inside | (cast > 0)
+            else:  # what moves in front of a parked vehicle is labelled as it is
+                still &= ~(inside | (cast > 0))
+        return albedo, objects, shadow.astype(bool) & ~objects, still
+
+    def _position(self, number: int, mover: Mover, t: float, w: int, warm: float,
+                  stoppers: int) -> float | None:
+        """The mover's centre column at ``t``, None when it is not in the scene."""
+        if mover.leave_at_s is not None:  # parked from the first frame, then gone
+            xc = mover.x0 + mover.vx * max(0.0, t - mover.leave_at_s)
+            return xc if -mover.width < xc < w + mover.width else None
+        if t < warm:
+            return None
+        span = w + 2 * mover.width + 40
+        elapsed, sway = t - warm, 0.0
+        if mover.wait_at_s is not None:
+            moving = min(elapsed, mover.wait_at_s) + max(0.0, elapsed - mover.wait_at_s - mover.wait_for_s)
+            if mover.wait_at_s < elapsed < mover.wait_at_s + mover.wait_for_s:
+                phase = (elapsed - mover.wait_at_s) / mover.sway_period_s
+                sway = mover.sway_px * math.sin(2 * math.pi * phase)
+        else:
+            moving = self._moving_time(elapsed) if number < stoppers else elapsed
+        return (mover.x0 + mover.vx * moving) % span - mover.width - 20 + sway
 
     def _moving_time(self, elapsed: float) -> float:
         """Seconds a stopping mover has moved: it stands still ``stop_for_s`` from ``stop_after_s``."""
@@ -238,14 +309,15 @@ class SurveillanceScene:
 
     def labels(self, t: float) -> np.ndarray:
         """CDnet-coded ground truth: 0 background, 50 cast shadow, 255 moving object."""
-        _, objects, shadow = self._layout(t)
+        _, objects, shadow, still = self._layout(t)
         out = np.zeros(objects.shape, np.uint8)
-        out[shadow] = SHADOW
+        out[shadow & (self._sunlit > 0.5)] = SHADOW  # no cast shadow where the sun does not reach
         out[objects] = OBJECT
+        out[still] = 0  # a vehicle parked since the first frame is background until it moves
         return out
 
     def render(self, t: float, index: int) -> np.ndarray:
-        albedo, objects, shadow = self._layout(t)
+        albedo, objects, shadow, _ = self._layout(t)
         sun, sky = self.illuminants(t)
         penumbra = float(self.params.get("penumbra_px", 0.0)) * self._ground.shape[0] / 240.0
         if penumbra > 0:  # a soft shadow edge (extended sun, high objects): sigma in px
@@ -253,6 +325,7 @@ class SurveillanceScene:
         else:
             lit = 1.0 - cv2.GaussianBlur(shadow.astype(np.float32), (3, 3), 0.7)
         lit[objects] = 0.8  # objects: sun at a slant (self shading)
+        lit *= self._sunlit  # in a building's shade only the sky lights anything
         radiance = albedo * (sun[None, None, :] * lit[..., None] + sky[None, None, :])
         linear = np.clip(radiance * float(self.params.get("exposure", 1.6)), 0.0, 1.0)
         return self._camera(linear, index)

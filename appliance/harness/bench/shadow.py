@@ -1,11 +1,12 @@
 """Shadow figures: CDnet F, precision, recall, Prati's eta and xi, the paper's AC, and CPU ms per
 frame for OpenCV's MOG2 shadow detection (the peer), paper-faithful Javed, the enhanced method
-and the `best` configuration, on a CDnet video at 320x240 and 640x480, on one simulated clip per
+and the `best` configuration, on a CDnet video at its own size (what `shadow segment` gives a
+user) and at 320x240 (and any other ``--sizes``), on one simulated clip per
 way eta and xi are lost (``CASES``: without and with the true light the illumination estimator
 would report), the live estimator at 640x480, and (``--cv``) settings chosen by cross-validation
 across the two sources (``shadow_cv.py``).
 
-    fieldsense bench shadow --cdnet ../shared/datasets/cdnet-busStation [--sizes 320x240,640x480] [--cv]
+    fieldsense bench shadow --cdnet ../shared/datasets/cdnet-busStation [--sizes native,320x240] [--cv]
 
 CDnet scoring: frames of temporalROI.txt only, pixels inside ROI.bmp, 85/170 skipped. Every
 method sees every frame from the first (background learning) and is timed on all of them.
@@ -49,13 +50,19 @@ CASES = {
     "surveillance-lowsun": "low sun (18 deg): long shadows",
     "surveillance-overcast": "overcast: faint, soft shadows",
     "surveillance-walkway": "a walkway: many people",
+    "surveillance-busstop": "a bus stop: people wait 12-20 s, shifting; a parked car leaves",
+    "surveillance-shade": "people walking into a building's shade (faint or no cast shadow there)",
+    "surveillance-indoor": "indoor: neutral ambient, soft shadows on a smooth floor",
+    "surveillance-lawn": "strong shadows on grass",
 }
+NATIVE = "native"  # --sizes entry: the video's own frame size
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cdnet", type=Path, default=None,
                         help=f"a CDnet video folder (input/, groundtruth/); default <--datasets>/{CDNET}")
-    parser.add_argument("--sizes", default="320x240", help="CDnet frame sizes WxH, comma-separated")
+    parser.add_argument("--sizes", default=f"{NATIVE},320x240",
+                        help=f"CDnet frame sizes WxH or '{NATIVE}' (the video's own), comma-separated")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"subset of {','.join(METHODS)}")
     parser.add_argument("--cases", default=",".join(CASES), help="simulated cases (empty = none)")
     parser.add_argument("--sim-frames", type=int, default=250, help="simulated clip length")
@@ -75,9 +82,15 @@ def make_method(name: str, overrides: dict[str, Any] | None = None) -> Any:
     return ShadowSegmenter(preset(name.removesuffix("+light"), overrides))
 
 
-def parse_size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int] | None:
+    """``"320x240"`` -> (320, 240); ``"native"`` -> None (the video's own size)."""
+    if text.strip().lower() == NATIVE:
+        return None
     w, _, h = text.lower().partition("x")
-    return int(w), int(h)
+    try:
+        return int(w), int(h)
+    except ValueError:
+        raise SystemExit(f"bench shadow: --sizes {text!r} is not WxH or {NATIVE!r}") from None
 
 
 class Clip:
@@ -145,11 +158,13 @@ def lines(title: str, results: dict[str, dict[str, Any]]) -> list[str]:
     return out
 
 
-def cdnet_job(folder: Path, size: tuple[int, int], methods: list[str], max_frames: int,
+def cdnet_job(folder: Path, size: tuple[int, int] | None, methods: list[str], max_frames: int,
               overrides: dict[str, Any] | None = None) -> tuple[str, list[str], Any]:
+    """Every method on a CDnet video resized to ``size`` (None: at its own size)."""
     cv2.setNumThreads(1)
     clip = Clip(folder, max_frames)
-    key = f"cdnet {folder.name} {size[0]}x{size[1]}"
+    width, height = size or read_image(clip.frames[0]).shape[1::-1]
+    key = f"cdnet {folder.name} {width}x{height}" + (f" ({NATIVE})" if size is None else "")
     results = run_clip(clip, size, methods, overrides)
     title = f"{key}: frames {clip.scored.start}-{clip.scored.stop - 1} in ROI ({len(clip.frames)} processed)"
     return key, lines(title, results), results
@@ -161,8 +176,11 @@ def write_cases(root: Path, cases: list[str], frames: int, seed: int) -> dict[st
 
     out = {}
     for case in cases:
-        heading = float(open_scene(case, seed).params.get("camera_heading_deg", 0.0))
-        out[case] = (write_clip(root / case, frames, seed, case, width=SIM_SIZE[0], height=SIM_SIZE[1]),
+        scene = open_scene(case, seed)
+        heading = float(scene.params.get("camera_heading_deg", 0.0))
+        # a case whose story is longer than the clip (``clip_s``: people waiting) gets its length
+        length = max(frames, round(float(scene.params.get("clip_s", 0.0)) * scene.fps))
+        out[case] = (write_clip(root / case, length, seed, case, width=SIM_SIZE[0], height=SIM_SIZE[1]),
                      heading)
     return out
 

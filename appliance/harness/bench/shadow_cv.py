@@ -1,7 +1,13 @@
 """Settings chosen by cross-validation across two sources: the CDnet video and the simulated
-cases (each case told its true light). Each candidate in ``GRID`` (overrides of ``best``) runs on
-both; the candidate with the highest mean of F, eta and xi on one source is reported on the
-other (held out), and the figure on the choosing source is labelled a training figure.
+cases. Each candidate in ``GRID`` (overrides of ``best``) runs on both; the candidate with the
+highest mean of F, eta and xi on one source is reported on the other (held out), and the figure
+on the choosing source is labelled a training figure.
+
+The choosing sources are what a user runs: the CDnet video at its own size (``cdnet``) and the
+simulated cases pooled without their light (``sim``: `shadow segment` without ``--light``).
+Reported beside, never chosen on: the video at 320x240 (``cdnet@320``, the same video: held out
+only when the simulated cases choose) and the simulated cases told their true light (``sim+light``,
+held out only when the video chooses).
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ from typing import Any
 from appliance.estimators.shadow.evaluate import Counts
 
 SIZE = (320, 240)  # the simulated cases are written at the bench's SIM_SIZE, the same
+CHOOSERS = ("cdnet", "sim")
+SAME_SOURCE = {"cdnet@320": "cdnet", "sim+light": "sim"}  # reported source -> the one it is part of
 LIGHT = {"light.reject_distance": 0.3, "light.accept_distance": 0.12}
 NO_SLOW = {"foreground.slow_rate": 0.0}
 # candidate -> overrides of the `best` preset (which has the slow background at 0.01 / 900 DN^2)
@@ -38,6 +46,12 @@ GRID: dict[str, dict[str, Any]] = {
     # fewer objects called shadow (xi: busStation's largest loss of F is object pixels labelled shadow)
     "slow t900 bg2 corr0.6": {"corr_threshold": 0.6},
     "slow t900 bg2 cs20": {"cs_threshold": 20.0},
+    # one shadow ratio per scene (consistency.py): enclosed regions of another ratio are object
+    "cons": {"consistency.on": True},  # distance 0.2, enclosed 0.6
+    "cons d0.3": {"consistency.on": True, "consistency.distance": 0.3},
+    "cons e0.5": {"consistency.on": True, "consistency.enclosed": 0.5},
+    "cons e0.7": {"consistency.on": True, "consistency.enclosed": 0.7},
+    "cons ratio d0.3": {"consistency.on": True, "consistency.enclosed": None, "consistency.distance": 0.3},
 }
 DEFAULT_CANDIDATES = ("h1000", "slow t400", "slow t900", "slow t900 bg2", "slow t1600", "slow t900 ghosts",
                       "slow t900 javed")
@@ -47,14 +61,15 @@ def score(s: dict[str, float]) -> float:
     return (s["F"] + s["eta"] + s["xi"]) / 3.0
 
 
-Pending = dict[tuple[str, str], list[Future[Any]]]
+Pending = dict[tuple[str, str], list[tuple[Future[Any], str]]]
 
 
 def submit(pool: Executor, args: argparse.Namespace, clips: dict[str, tuple[Path, float]],
            cdnet_job: Callable[..., Any], sim_job: Callable[..., Any]) -> Pending:
-    """Start every candidate on the CDnet video and on each simulated case (the bench's jobs)."""
+    """Start every candidate on the CDnet video (its own size and 320x240) and on each
+    simulated case (without and with the light, in one job): the bench's jobs."""
 
-    futures: dict[tuple[str, str], list[Any]] = {}
+    futures: Pending = {}
     names = [n.strip() for n in args.cv_candidates.split(",") if n.strip()]
     unknown = sorted(set(names) - set(GRID))
     if unknown:
@@ -62,40 +77,45 @@ def submit(pool: Executor, args: argparse.Namespace, clips: dict[str, tuple[Path
     for name in names:
         overrides = GRID[name]
         if args.cdnet is not None and (args.cdnet / "input").is_dir():
-            futures[(name, "cdnet")] = [pool.submit(cdnet_job, args.cdnet, SIZE, ["best+light"],
-                                                    args.max_frames, overrides)]
+            for source, size in (("cdnet", None), ("cdnet@320", SIZE)):
+                futures[(name, source)] = [(pool.submit(cdnet_job, args.cdnet, size, ["best"],
+                                                        args.max_frames, overrides), "best")]
         if clips:
-            futures[(name, "sim")] = [pool.submit(sim_job, case, folder, heading, ["best+light"], overrides)
-                                      for case, (folder, heading) in clips.items()]
+            jobs = [pool.submit(sim_job, case, folder, heading, ["best", "best+light"], overrides)
+                    for case, (folder, heading) in clips.items()]
+            futures[(name, "sim")] = [(job, "best") for job in jobs]
+            futures[(name, "sim+light")] = [(job, "best+light") for job in jobs]
     return futures
 
 
 def collect(futures: Pending) -> tuple[dict[str, Any], list[str]]:
-    """Pool each candidate's counts per source, choose on one source, report on the other."""
+    """Pool each candidate's counts per source, choose on one source, report on the others."""
     cases = max((len(items) for (_, source), items in futures.items() if source == "sim"), default=0)
     table: dict[str, dict[str, dict[str, float]]] = {}
     for (name, source), items in futures.items():
         total, ms = Counts(), []
-        for future in items:
-            result = future.result()[2]["best+light"]
+        for future, method in items:
+            result = future.result()[2][method]
             total.merge(result["counts"])
             ms.append(result["ms_per_frame"])
         table.setdefault(name, {})[source] = {**total.scores(), "ms_per_frame": sum(ms) / len(ms)}
-    text = [f"cross-validation at {SIZE[0]}x{SIZE[1]} (score = mean of F, eta, xi; sim = "
-            f"{cases} cases pooled, told the true light)",
-            f"  {'candidate':<20} {'source':<6} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6} {'ms/frame':>9}"]
+    text = [f"cross-validation (score = mean of F, eta, xi; cdnet = the video at its own size, "
+            f"cdnet@320 at {SIZE[0]}x{SIZE[1]}; sim = {cases} cases pooled without their light, "
+            "sim+light told it)",
+            f"  {'candidate':<24} {'source':<10} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6} {'ms/frame':>9}"]
     for name, sources in table.items():
         for source, s in sources.items():
-            text.append(f"  {name:<20} {source:<6} {s['F']:6.3f} {s['eta']:6.3f} {s['xi']:6.3f} "
+            text.append(f"  {name:<24} {source:<10} {s['F']:6.3f} {s['eta']:6.3f} {s['xi']:6.3f} "
                         f"{score(s):6.3f} {s['ms_per_frame']:9.1f}")
-    folds = {}
-    sources = sorted({src for v in table.values() for src in v})
-    for chooser in sources:
-        for held in sources:
-            if held == chooser:
+    folds: dict[str, Any] = {}
+    present = {src for v in table.values() for src in v}
+    for chooser in (c for c in CHOOSERS if c in present):
+        best = max(table, key=lambda n: score(table[n][chooser]))
+        train = table[best][chooser]
+        for held in sorted(present):
+            if chooser in (held, SAME_SOURCE.get(held)):
                 continue
-            best = max(table, key=lambda n: score(table[n][chooser]))
-            s, train = table[best][held], table[best][chooser]
+            s = table[best][held]
             folds[f"chosen on {chooser}, held-out {held}"] = {"candidate": best, **s}
             text.append(f"  chosen on {chooser}: {best!r} -> held-out {held} F {s['F']:.3f} eta "
                         f"{s['eta']:.3f} xi {s['xi']:.3f} (training figure on {chooser}: F "
