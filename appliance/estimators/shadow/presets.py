@@ -18,12 +18,14 @@ PRESETS: dict[str, dict[str, object]] = {
     # docs/shadow.md; KNN's background image read every 2nd frame, also chosen by it); shadow
     # regions that got redder (not sky-lit) rejected; 5x5 label smoothing, holes in objects
     # filled, specks < 30 px dropped; CS re-integration crops widened to fast transform sizes
-    # (round 3 of issue 16: 2 ms a frame, chosen by cross-validation)
+    # (round 3 of issue 16: 2 ms a frame, chosen by cross-validation); one shadow ratio per scene:
+    # shadow regions outlined mostly by their object whose ratio is not the scene's are object
+    # (round 4: both folds of the cross-validation chose it, docs/shadow.md)
     "best": {"method": "enhanced", "foreground.subtractor": "knn", "foreground.history": 1000,
              "foreground.median": 5, "foreground.slow_rate": 0.01, "foreground.slow_threshold": 900.0,
              "foreground.background_every": 2,
              "post.skylight_test": True, "post.smooth": 5, "post.fill_holes": True,
-             "post.speckle_min": 30, "physics.fast_sizes": True},
+             "post.speckle_min": 30, "physics.fast_sizes": True, "consistency.on": True},
 }
 
 

@@ -47,14 +47,23 @@ GRID: dict[str, dict[str, Any]] = {
     "slow t900 bg2 corr0.6": {"corr_threshold": 0.6},
     "slow t900 bg2 cs20": {"cs_threshold": 20.0},
     # one shadow ratio per scene (consistency.py): enclosed regions of another ratio are object
-    "cons": {"consistency.on": True},  # distance 0.2, enclosed 0.6
-    "cons d0.3": {"consistency.on": True, "consistency.distance": 0.3},
-    "cons e0.5": {"consistency.on": True, "consistency.enclosed": 0.5},
-    "cons e0.7": {"consistency.on": True, "consistency.enclosed": 0.7},
-    "cons ratio d0.3": {"consistency.on": True, "consistency.enclosed": None, "consistency.distance": 0.3},
+    # (round 4; `cons` = the test at distance 0.2, enclosed 0.6, below)
+    "cons d0.3": {"consistency.distance": 0.3},
+    "cons e0.5": {"consistency.enclosed": 0.5},
+    "cons e0.7": {"consistency.enclosed": 0.7},
+    "cons ratio d0.3": {"consistency.enclosed": None, "consistency.distance": 0.3},
 }
-DEFAULT_CANDIDATES = ("h1000", "slow t400", "slow t900", "slow t900 bg2", "slow t1600", "slow t900 ghosts",
-                      "slow t900 javed")
+# `best` has the consistency test on since 2026-12-17 round 4: the candidates drawn up before it
+# keep their meaning (they are the former `best` with their overrides, the test off)
+for _name in [n for n in GRID if not n.startswith("cons")]:
+    GRID[_name] = {"consistency.on": False, **GRID[_name]}
+GRID.update({
+    "cons": {},  # best since round 4
+    "cons hold1e-4": {"foreground.slow_hold": 1e-4},  # the slow background forgets what left
+    "cons hold3e-4": {"foreground.slow_hold": 3e-4},
+    "cons ghosts": {"foreground.slow_ghosts": True},
+})
+DEFAULT_CANDIDATES = ("slow t900 bg2 fast", "cons", "cons d0.3", "cons e0.7", "cons hold1e-4", "cons ghosts")
 
 
 def score(s: dict[str, float]) -> float:
