@@ -146,9 +146,13 @@ def region_evidence(regions: np.ndarray, foreground: np.ndarray, is_shadow: np.n
 
 
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the kernel now, not inside the first frame."""
-    region_evidence(np.zeros((1, 1), np.int32), np.zeros((1, 1), np.bool_), np.zeros(1, np.bool_),
-                    np.zeros((1, 1, 3), np.uint8), np.zeros((1, 1, 3), np.float32))
+    """Compile (or load from numba's cache) the kernel now, not inside the first frame: for
+    whole arrays and for the boxes cut out of frames (another memory layout to numba)."""
+    for cut in (slice(None), slice(0, 1)):
+        box = (cut, cut)
+        region_evidence(np.zeros((2, 2), np.int32)[box], np.zeros((2, 2), np.bool_)[box],
+                        np.zeros(1, np.bool_), np.zeros((2, 2, 3), np.uint8)[box],
+                        np.zeros((2, 2, 3), np.float32)[box])
 
 
 def consistency_test(frame: np.ndarray, background: np.ndarray, foreground: np.ndarray,

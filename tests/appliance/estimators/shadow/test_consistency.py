@@ -106,3 +106,14 @@ def test_the_segmenter_applies_the_switch(scene):
     labels = result.labels
     assert (labels[scene["shadow"]] == SHADOW).mean() > 0.8
     assert (labels[scene["object"]] == OBJECT).mean() > 0.8
+
+
+def test_building_a_segmenter_with_the_test_on_compiles_the_kernel_for_frame_boxes():
+    from appliance.estimators.shadow import consistency
+
+    ShadowSegmenter(preset("best"))
+    known = len(consistency.region_evidence.signatures)
+    s = _scene()
+    consistency_test(s["frame"], s["background"], s["fg"], s["regions"],
+                     np.array([False, True, True, True]), _learnt(), min_region=40)
+    assert len(consistency.region_evidence.signatures) == known  # nothing compiled in a frame
