@@ -17,6 +17,8 @@ import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow.consistency import ConsistencyConfig, ShadowRatio, consistency_test
+from appliance.estimators.shadow.consistency import warm_up as consistency_warm_up
 from appliance.estimators.shadow.enhance import (
     LightConfig,
     PostConfig,
@@ -50,6 +52,7 @@ class ShadowConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     post: PostConfig = field(default_factory=PostConfig)
     light: LightConfig = field(default_factory=LightConfig)
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -114,6 +117,9 @@ class ShadowSegmenter:
         self.foreground: Foreground | None = None
         self.similarity = SimilarityFeature(config.physics)
         self._ratios: deque[np.ndarray] = deque(maxlen=20 * config.light.learn_regions)
+        self.shadow_ratio = ShadowRatio(config.consistency)
+        if config.consistency.on:
+            consistency_warm_up()
 
     def _size_to(self, width: int) -> ShadowConfig:
         if self.sized is None:
@@ -150,6 +156,9 @@ class ShadowSegmenter:
         is_shadow[0] = False
         if cfg.post.skylight_test:
             is_shadow = skylight_test(frame, background, regions, is_shadow, cfg.post.skylight_tolerance)
+        if cfg.consistency.on and is_shadow[1:].any():
+            is_shadow = consistency_test(frame, background, fg, regions, is_shadow, self.shadow_ratio,
+                                         cfg.javed.min_region)
         ratio = light.ratio if light is not None else None
         if ratio is None and cfg.light.learn:
             ratio = self._learnt_ratio(frame, background, regions, is_shadow)
