@@ -66,6 +66,12 @@ class SimulatedDevice:
         if prepare is not None:
             prepare()
 
+    def _release(self) -> None:
+        close = getattr(self.scene, "close", None)  # e.g. the outdoor scene's shadow cast ahead
+        if close is not None:
+            close()
+        super()._release()  # type: ignore[misc]
+
     def _setup_sim(self, scenario: Scenario) -> None:
         self.scenario = scenario
         overrides = {"fps": self.options["fps"]} if self.options["fps"] else {}

@@ -28,20 +28,19 @@ import pvlib
 from appliance.errors import SimulatorError
 from drivers.frames import parse_time
 from drivers.samples import Intrinsics
+from simulator.outdoor_light import BALL_RADIUS, SHADOW_STEP_S, PlaneCaster, Planes, shadow_step
 from simulator.scenario import Scenario, load_scenario
 from simulator.site_rays import SURFACE_OFFSET_M, Bounces, SiteCamera, SiteRays
 from simulator.sites import site
 
 NOISE_BANK = 6
 ENCODE_LEVELS = 16384
-SHADOW_REUSE_RAD = 2e-4  # shadows are re-cast when the sun has moved more than this (0.011 deg)
 SUN_TABLE_S = 64  # NREL SPA is evaluated for this many whole seconds at once, then interpolated
 CAMERA_UP = (0.0, 0.0, 1.0)
 SUN_RGB = np.array([1.0, 0.93, 0.82]) * 1.3
 SKY_CLEAR = np.array([0.16, 0.22, 0.34])
 SKY_OVERCAST = np.array([0.30, 0.30, 0.31])
 BALL_ALBEDO = np.array([0.75, 0.62, 0.08])
-BALL_RADIUS = 0.8
 RENDERERS = ("fast", "mitsuba")
 
 
@@ -97,11 +96,12 @@ class OutdoorScene:
         shape = (NOISE_BANK, camera.height, camera.width, 3)
         self._noise = self.rng.normal(0, sigma, shape).astype(np.float32)
         self._events = self._plan_events()
-        self._sun_table: tuple[int, np.ndarray, np.ndarray] | None = None
-        self._shadow_sun: np.ndarray | None = None
-        self._planes: _Planes | None = None
+        self._sun_tables: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # first second -> SPA angles
+        # shadows and bounces cast per shadow step, the next one ahead in a thread while frames
+        # come in sequence (``cast_ahead = false``: every cast on the rendering thread)
+        self.caster = PlaneCaster(self._cast_planes, lambda epoch: self.sun_position(epoch)[2],
+                                  ahead=bool(params.get("cast_ahead", True)))
         self._work: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._bounce_cache: tuple[np.ndarray | None, tuple[np.ndarray, np.ndarray]] | None = None
         levels = np.linspace(0.0, 1.0, ENCODE_LEVELS)  # linear -> code lookup, fine enough for 8 bits
         self._encode_lut = srgb_codes(levels).astype(np.float32)
 
@@ -158,13 +158,18 @@ class OutdoorScene:
     def sun_position(self, epoch: float) -> tuple[float, float, np.ndarray]:
         """(azimuth deg from north, apparent elevation deg, scene unit vector) by NREL SPA (pvlib),
         standard atmosphere at the site's altitude, 12 C. SPA runs for ``SUN_TABLE_S`` whole
-        seconds at a time; between two of them the angles are interpolated linearly (the sun
-        moves ~0.004 deg a second, so the error is far below 1e-6 deg)."""
+        seconds at a time (tables start at multiples of it; the last two are kept, so a frame
+        and the shadow step ahead of it do not take turns rebuilding one); between two seconds
+        the angles are interpolated linearly (the sun moves ~0.004 deg a second, so the error
+        is far below 1e-6 deg)."""
         second = math.floor(epoch)
-        table = self._sun_table
-        if table is None or not table[0] <= second < table[0] + SUN_TABLE_S:
-            table = self._sun_table = (second, *self._spa(second + np.arange(SUN_TABLE_S + 1.0)))
-        first, azimuths, elevations = table
+        first = second - second % SUN_TABLE_S
+        table = self._sun_tables.get(first)
+        if table is None:
+            table = self._spa(first + np.arange(SUN_TABLE_S + 1.0))
+            self._sun_tables = {**{k: v for k, v in self._sun_tables.items() if k == first - SUN_TABLE_S
+                                   or k == first + SUN_TABLE_S}, first: table}
+        azimuths, elevations = table
         k, w = second - first, epoch - second
         step = (azimuths[k + 1] - azimuths[k] + 180.0) % 360.0 - 180.0  # across north
         azimuth = float((azimuths[k] + w * step) % 360.0)
@@ -198,25 +203,17 @@ class OutdoorScene:
         return {"epoch": epoch, "azimuth": azimuth, "elevation": elevation, "sun": sun,
                 "direct": direct, "ambient": sky, "exposure": exposure, "cloud": cloud}
 
-    def _shadowing(self, sun: np.ndarray) -> np.ndarray:
-        """S max(0, N . L) per hit pixel; shadow rays are re-cast only when the sun has moved."""
-        if self._shadow_sun is None or np.linalg.norm(sun - self._shadow_sun) > SHADOW_REUSE_RAD:
-            self._shade = self._rays.sunlit(self._points, self._normals, sun).astype(np.float32)
-            self._shadow_sun = sun
-        return self._shade
+    def shadow_sun(self, t: float) -> np.ndarray | None:
+        """The sun a frame at scene time ``t`` is shaded for (shadows, bounces and the ball's
+        shadow): the sun of its shadow step, within SHADOW_REUSE_RAD of its own; None at night."""
+        epoch = self.start_epoch + t
+        if self.sun_position(epoch)[2][2] <= 0:
+            return None
+        return self.sun_position(shadow_step(epoch) * SHADOW_STEP_S)[2]
 
-    def _bounce_terms(self, sun: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-        """The first-bounce terms; like the shadows, re-cast only when the sun has moved."""
-        cached = self._bounce_cache
-        if cached is not None:
-            key = cached[0]
-            if (sun is None and key is None) or (sun is not None and key is not None
-                                                 and np.linalg.norm(sun - key) <= SHADOW_REUSE_RAD):
-                return cached[1]
-        assert self._bounce is not None
-        terms = self._bounce.terms(self.albedos, sun)
-        self._bounce_cache = (None if sun is None else sun.copy(), terms)
-        return terms
+    def close(self) -> None:
+        """Wait for a shadow cast under way (a device calls it when closed)."""
+        self.caster.close()
 
     def ball_centre(self, t: float) -> np.ndarray:
         angle = 2 * np.pi * t / float(self.params.get("ball_period_s", 1200.0))
@@ -242,14 +239,15 @@ class OutdoorScene:
             sun_part, sky_part = self._mitsuba.parts(c["sun"], ball, self.seed * 100_003 + index)
             out[:] = (sun_part * direct + sky_part * ambient)[..., ::-1]
             return out
-        return self._fast_linear(c["sun"], direct, ambient, centre, out)
+        return self._fast_linear(c["epoch"], c["sun"], direct, ambient, centre, out)
 
-    def _fast_linear(self, sun: np.ndarray, direct: np.ndarray, ambient: np.ndarray,
+    def _fast_linear(self, epoch: float, sun: np.ndarray, direct: np.ndarray, ambient: np.ndarray,
                      centre: np.ndarray, out: np.ndarray) -> np.ndarray:
         """BGR linear image (H, W, 3) float32: ``A ambient + D direct`` with the planes of the
-        current sun (:class:`_Planes`), the ball's shadow taken out of D where it falls and the
-        ball drawn over. Every term is linear in the light (RGB ``direct`` and ``ambient``)."""
-        planes = self._light_planes(sun)
+        frame's shadow step (:class:`Planes`), the ball's shadow taken out of D where it falls
+        and the ball drawn over. Every term is linear in the light (RGB ``direct`` and
+        ``ambient``)."""
+        planes = self.caster.planes(epoch, bool(sun[2] > 0))
         bgr_direct, bgr_ambient = direct[::-1].copy(), ambient[::-1].copy()
         light = np.zeros((6, 3), np.float32)  # (A | D) @ light = A ambient + D direct, per channel
         light[[0, 1, 2], [0, 1, 2]], light[[3, 4, 5], [0, 1, 2]] = bgr_ambient, bgr_direct
@@ -262,28 +260,23 @@ class OutdoorScene:
             self._draw_ball(flat, centre, sun, bgr_direct, bgr_ambient, BALL_ALBEDO[::-1])
         return out
 
-    def _light_planes(self, sun: np.ndarray) -> _Planes:
-        """The planes for this sun, rebuilt (with the shadows and bounces) only when it moved."""
-        up = bool(sun[2] > 0)
-        planes = self._planes
-        if planes is not None and planes.up == up and (
-                not up or np.linalg.norm(sun - planes.sun) <= SHADOW_REUSE_RAD):
-            return planes
-        shade = self._shadowing(sun) if up else np.zeros(len(self._points), np.float32)
+    def _cast_planes(self, sun: np.ndarray, up: bool) -> Planes:
+        """The planes for ``sun`` (the sky only when not ``up``): shadow rays, bounces, shares.
+        It only reads the scene's tables, so the caster may run it in a thread of its own."""
+        shade = (self._rays.sunlit(self._points, self._normals, sun).astype(np.float32) if up
+                 else np.zeros(len(self._points), np.float32))
         cam = self.camera
         ambient = np.ones((cam.width * cam.height, 3), np.float32)  # the sky seen directly
         direct = np.zeros((cam.width * cam.height, 3), np.float32)
         sky, lit = self._k * self._sky[:, None], self._k * shade[:, None]
         if self._bounce is not None:
-            beta_a, beta_d = self._bounce_terms(sun if up else None)
+            beta_a, beta_d = self._bounce.terms(self.albedos, sun if up else None)
             ambient[self._hit] = self._k * (self._sky[:, None] + beta_a.astype(np.float32)[self._block_of])
             direct[self._hit] = self._k * (shade[:, None] + beta_d.astype(np.float32)[self._block_of])
         else:
             ambient[self._hit], direct[self._hit] = sky, lit
         shares = np.concatenate([ambient[:, ::-1], direct[:, ::-1]], axis=1)  # BGR
-        self._planes = planes = _Planes(sun.copy(), up, shares, np.ascontiguousarray(lit[:, ::-1]),
-                                        self._offset_points)
-        return planes
+        return Planes(sun.copy(), up, shares, np.ascontiguousarray(lit[:, ::-1]), self._offset_points)
 
     def _draw_ball(self, image: np.ndarray, centre: np.ndarray, sun: np.ndarray, direct: np.ndarray,
                    ambient: np.ndarray, albedo: np.ndarray) -> None:
@@ -344,38 +337,6 @@ class OutdoorScene:
         return {key: float(value) for key, value in row.items()}
 
 
-class _Planes:
-    """The light of the fast renderer for one sun position. ``shares`` (H*W, 6) float32 holds
-    per pixel A (B, G, R) then D (B, G, R): the frame is ``A ambient + D direct`` (A: the sky's
-    share, 1 where the sky is seen directly; D: the sun's, shadows and bounces included).
-    ``sunlit_k`` (hits, 3) is each hit pixel's direct share before the bounce (k S max(0, N . L)),
-    which the ball's shadow takes away. For that shadow the shading points are held in a frame
-    along the sun (u, v across it, sorted by u; s along it)."""
-
-    def __init__(self, sun: np.ndarray, up: bool, shares: np.ndarray, sunlit_k: np.ndarray,
-                 points: np.ndarray) -> None:
-        self.sun, self.up = sun, up
-        self.shares, self.sunlit_k = shares, sunlit_k
-        if not up:
-            return
-        across = np.cross(sun, (1.0, 0.0, 0.0) if abs(sun[0]) < 0.9 else (0.0, 1.0, 0.0))
-        across /= np.linalg.norm(across)
-        self._frame = np.column_stack([across, np.cross(sun, across), sun]).astype(np.float32)
-        local = points @ self._frame
-        self._order = np.argsort(local[:, 0], kind="stable")
-        self._u = np.ascontiguousarray(local[self._order, 0])
-        self._vs = np.ascontiguousarray(local[self._order, 1:])
-
-    def ball_shadow(self, centre: np.ndarray) -> np.ndarray:
-        """Indices of the shading points whose ray towards the sun passes through the ball."""
-        uc, vc, sc = centre.astype(np.float32) @ self._frame
-        lo, hi = np.searchsorted(self._u, (uc - BALL_RADIUS, uc + BALL_RADIUS))
-        du = self._u[lo:hi] - uc
-        dv = self._vs[lo:hi, 0] - vc
-        hit = (du * du + dv * dv < BALL_RADIUS**2) & (self._vs[lo:hi, 1] < sc)  # the ball lies sunward
-        return self._order[lo:hi][hit]
-
-
 def write_scene(scene: OutdoorScene, out: Path, with_albedo: bool = True) -> Path:
     """Meshes (PLY) and scene.toml in the issue's format; returns the scene file path."""
     (out / "meshes").mkdir(parents=True, exist_ok=True)
@@ -425,7 +386,8 @@ def write_sequence(out: Path, frames: int, seed: int = 0, *, scenario: str = "ou
         parse_time(start)
     except ValueError as exc:
         raise SimulatorError(f"--start: {exc}") from None
-    scene = OutdoorScene(spec, seed, start=start, scale=scale, renderer=renderer)
+    # frames minutes apart: no shadow step is cast ahead for a next frame that is not the next step
+    scene = OutdoorScene(spec, seed, start=start, scale=scale, renderer=renderer, cast_ahead=False)
     step = float(interval if interval is not None else spec.scene_params.get("frame_interval_s", 300.0))
     write_scene(scene, out, with_albedo)
     (out / "frames").mkdir(exist_ok=True)

@@ -5,6 +5,7 @@ import numpy as np
 from appliance.estimators.illumination.scene import load_scene
 from drivers.frames import read_manifest
 from simulator.outdoor import BALL_ALBEDO, BALL_RADIUS, OutdoorScene
+from simulator.outdoor_light import SHADOW_REUSE_RAD
 from simulator.scenario import load_scenario, scene_class
 
 
@@ -52,17 +53,22 @@ def test_held_out_sites_write_scenes_the_estimator_can_use(tmp_path):
 
 def _reference_linear(scene, t):
     """The frame by the per-pixel formula, every term recomputed (RGB): k (V A + S D + bounce),
-    the ball's shadow tested for every shading point, the ball intersected for every pixel."""
+    the ball's shadow tested for every shading point, the ball intersected for every pixel.
+    Shadows, bounces and the ball's shadow are cast for the sun of the frame's shadow step
+    (``shadow_sun``, within SHADOW_REUSE_RAD of the frame's sun), the ball lit by the frame's."""
     scene.prepare()
     c = scene.conditions(t)
     sun, centre = c["sun"], scene.ball_centre(t)
+    cast = scene.shadow_sun(t)
+    assert (cast is None) == (sun[2] <= 0)
+    assert cast is None or np.linalg.norm(cast - sun) <= SHADOW_REUSE_RAD
     direct, ambient = c["direct"] * c["exposure"], c["ambient"] * c["exposure"]
-    shade = scene._rays.sunlit(scene._points, scene._normals, sun) if sun[2] > 0 else 0 * scene._sky
+    shade = scene._rays.sunlit(scene._points, scene._normals, cast) if cast is not None else 0 * scene._sky
     offset = scene._offset_points - centre
-    b = offset @ sun
+    b = offset @ (sun if cast is None else cast)
     in_ball_shadow = (b * b - (np.einsum("ij,ij->i", offset, offset) - BALL_RADIUS**2) > 0) & (b < 0)
     shade = shade * ~in_ball_shadow
-    beta_a, beta_d = scene._bounce.terms(scene.albedos, sun if sun[2] > 0 else None)
+    beta_a, beta_d = scene._bounce.terms(scene.albedos, cast)
     irradiance = scene._sky[:, None] * ambient + shade[:, None] * direct
     irradiance += (beta_a * ambient + beta_d * direct)[scene._block_of]
     image = np.tile(ambient, (len(scene._view), 1))
@@ -86,7 +92,7 @@ def test_the_fast_renderer_equals_the_per_pixel_formula():
     scene = OutdoorScene(load_scenario("outdoor"), 2, start="2026-06-21T10:00:00Z", scale=0.25,
                          ball_period_s=60.0)
     shadows = balls = 0
-    for t in np.linspace(0.0, 60.0, 13):
+    for t in np.linspace(0.0, 60.0, 13) + 1.7:  # 1.7 s after a shadow step's time
         reference, ball_pixels, shadowed = _reference_linear(scene, float(t))
         np.testing.assert_allclose(scene.linear(float(t)), reference, atol=2e-6, rtol=1e-5)
         balls, shadows = balls + ball_pixels, shadows + shadowed
