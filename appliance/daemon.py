@@ -11,6 +11,7 @@ from appliance.clock import Clock, RealClock
 from appliance.config import Config, output_class
 from appliance.errors import FieldsenseError
 from appliance.estimator import Estimator, EstimatorContext, estimator_class
+from appliance.heap import freeze_start_up, thaw
 from appliance.loop import EstimatorRunner, Loop
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.snapshot import Snapshot
@@ -113,6 +114,8 @@ class Appliance:
             self.outputs = []
             self.close()
             raise
+        frozen = freeze_start_up()  # the start-up's objects out of the collector's way
+        log.info("start-up done: %d objects frozen for the garbage collector", frozen)
         return self
 
     def run(self, duration: float | None = None, max_ticks: int | None = None) -> None:
@@ -151,6 +154,7 @@ class Appliance:
             _quietly(runner.estimator.close, f"estimator {runner.name}")
         for device in self.devices.values():
             _quietly(device.close, f"device {device.name}")
+        thaw()
 
     def __enter__(self) -> Appliance:
         return self.start()

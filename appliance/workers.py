@@ -41,6 +41,7 @@ from typing import Any, TypeVar
 from appliance.blas import one_blas_thread
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, Result
+from appliance.heap import freeze_start_up
 from drivers.samples import Sample
 
 log = logging.getLogger("fieldsense.workers")
@@ -64,6 +65,7 @@ def _serve(conn: Connection) -> None:
     except Exception as exc:
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
+    freeze_start_up()  # the interpreter, its imports and the estimator: never scanned again
     conn.send(("ready", None))
     try:
         while True:

@@ -8,6 +8,8 @@ faults and transport.
 
 from __future__ import annotations
 
+import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -44,6 +46,9 @@ SIM_OPTIONS = {
     "cycle": Option(non_negative_int, 0, "re-serve a cycle of this many rendered frames (0: render "
                     "every frame); a cheap source for long soaks"),
 }
+
+
+RENDER_WINDOW = 4096  # renders whose times are kept (over two minutes at 30 frames/s)
 
 
 class SimulatedDevice:
@@ -88,6 +93,7 @@ class SimulatedDevice:
         self.frame_index = 0
         self._t0: float | None = None
         self._cycle: dict[int, Any] = {}  # frame slot -> rendered image(s), with ``cycle``
+        self.render_times: deque[tuple[float, float]] = deque(maxlen=RENDER_WINDOW)  # (wall s, CPU s)
 
     def inject(self, kind: str, duration_s: float) -> None:
         """Start a fault now: stall, disconnect or garbage, for ``duration_s`` seconds."""
@@ -115,9 +121,31 @@ class SimulatedDevice:
             return False
         return not self.faults.active("stall")
 
+    def render_figures(self) -> dict[str, Any]:
+        """The renders in ``render_times`` (the last RENDER_WINDOW): count, p99 and longest, in
+        wall ms and in CPU ms of the reader thread (which other work on the machine hardly
+        changes), and the scene's own counters where it has them (the outdoor shadow casts)."""
+        times = np.array(self.render_times, float).reshape(-1, 2) * 1e3
+        figures: dict[str, Any] = {"renders": len(times)}
+        for column, unit in ((0, "ms"), (1, "cpu_ms")):
+            values = times[:, column]
+            figures[f"p99_render_{unit}"] = float(np.percentile(values, 99)) if len(values) else 0.0
+            figures[f"longest_render_{unit}"] = float(values.max()) if len(values) else 0.0
+        counters = getattr(self.scene, "counters", None)
+        if counters is not None:
+            figures.update(counters())
+        return figures
+
     def _render(self) -> Any:
         """The scene at this frame: rendered now, or with ``cycle=N`` the rendering of slot
-        ``frame_index % N`` (rendered once, at that slot's scene time, then re-served)."""
+        ``frame_index % N`` (rendered once, at that slot's scene time, then re-served); its
+        wall and thread CPU time go to ``render_times``."""
+        wall, cpu = time.perf_counter(), time.thread_time()
+        rendered = self._render_frame()
+        self.render_times.append((time.perf_counter() - wall, time.thread_time() - cpu))
+        return rendered
+
+    def _render_frame(self) -> Any:
         cycle = self.options["cycle"]
         if not cycle:
             return self.scene.render(self.scene_time(), self.frame_index)

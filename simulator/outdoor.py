@@ -215,6 +215,13 @@ class OutdoorScene:
         """Wait for a shadow cast under way (a device calls it when closed)."""
         self.caster.close()
 
+    def counters(self) -> dict[str, float]:
+        """Shadow casts so far: on the rendering thread, ahead in the caster's thread, and the
+        wall ms the rendering thread spent casting or waiting for a cast."""
+        c = self.caster
+        return {"casts_inline": c.cast_inline, "casts_ahead": c.cast_ahead,
+                "casts_ahead_taken": c.ahead_taken, "cast_wait_ms": c.inline_s * 1e3}
+
     def ball_centre(self, t: float) -> np.ndarray:
         angle = 2 * np.pi * t / float(self.params.get("ball_period_s", 1200.0))
         x, y, rx, ry = self.site.ball_path

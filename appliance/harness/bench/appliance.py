@@ -29,6 +29,7 @@ from appliance import config as config_module
 from appliance.clock import RealClock
 from appliance.config import Config
 from appliance.daemon import Appliance
+from appliance.harness.bench.stalls import FrameGaps, GcPauses
 from appliance.loop import Loop, percentile
 from appliance.snapshot import Snapshot
 from drivers.base import Device, Tracker
@@ -194,18 +195,22 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
         loop = appliance.loop
         if warmup > 0:
             appliance.run(duration=warmup)
-        recorder, watch = TickRecorder(loop), RunWatch(loop)
-        loop.tick_hooks.append(watch.on_tick)
+        recorder, watch, gaps = TickRecorder(loop), RunWatch(loop), FrameGaps(appliance.devices)
+        loop.tick_hooks += [watch.on_tick, gaps.on_tick]
         before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu(loop)
         devices0 = _device_counts(appliance.devices)
+        for device in appliance.devices.values():  # renders of simulated devices, from here on
+            getattr(device, "render_times", []).clear()
         cpu0, wall0 = time.process_time(), time.perf_counter()
-        appliance.run(duration=seconds)
+        with GcPauses() as pauses:
+            appliance.run(duration=seconds)
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
         threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu(loop)
         after = _counters(loop)
         watch.finish()
         loop.tick_hooks.remove(watch.on_tick)
+        loop.tick_hooks.remove(gaps.on_tick)
         recorder.detach()
         estimators = _estimator_figures(loop, before["runners"], after["runners"], wall)
         _add_result_ages(estimators, watch)
@@ -218,8 +223,9 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
             "result_ages_ok": not stale, "stale_results": stale,
             "estimators": estimators,
             "cpu": _cpu_figures(cpu, wall, threads0, threads1, names, children0, children1),
-            "devices": _device_figures(appliance.devices, devices0, wall),
+            "devices": _device_figures(appliance.devices, devices0, wall, gaps),
             "memory": _memory_figures(watch.memory),
+            "gc": pauses.figures(),
         }
         _add_worker_cpu(figures["estimators"], figures["cpu"]["threads_cores"], wall)
     return figures
@@ -233,9 +239,10 @@ def _device_counts(devices: dict[str, Device]) -> dict[str, tuple[int, int]]:
 
 
 def _device_figures(devices: dict[str, Device], before: dict[str, tuple[int, int]],
-                    wall: float) -> dict[str, dict[str, Any]]:
+                    wall: float, gaps: FrameGaps) -> dict[str, dict[str, Any]]:
     """Each device's state, delivered rate over the measured run (frames, pairs or tracker
-    batches a second; a tracker's records too) and frame size (width x height)."""
+    batches a second; a tracker's records too), frame size (width x height), the longest gap
+    between its frames and, for simulated devices, their render times (``render``)."""
     figures = {}
     for name, device in devices.items():
         status, (samples0, records0) = device.status(), before[name]
@@ -250,6 +257,11 @@ def _device_figures(devices: dict[str, Device], before: dict[str, tuple[int, int
         }
         if isinstance(device, Tracker):
             entry["records_per_s"] = (device.records_received() - records0) / wall if wall > 0 else 0.0
+        if name in gaps.longest:
+            entry["longest_frame_gap_ms"] = gaps.longest[name] * 1e3
+        render = getattr(device, "render_figures", None)
+        if render is not None and getattr(device, "render_times", None):
+            entry["render"] = render()
         figures[name] = entry
     return figures
 
@@ -431,6 +443,20 @@ def _age_device_memory_lines(f: dict[str, Any]) -> list[str]:
         f"{name} {d['rate_hz']:.2f}/s" + (f" {d['size']}" if d["size"] else "")
         + (f" ({d['records_per_s']:.0f} records/s)" if "records_per_s" in d else "")
         for name, d in f["devices"].items()))
+    lines += [f"stalls: {name} longest gap between frames {d['longest_frame_gap_ms']:.0f} ms"
+              + (f", longest render {d['render']['longest_render_ms']:.1f} ms (CPU "
+                 f"{d['render']['longest_render_cpu_ms']:.1f} ms), p99 {d['render']['p99_render_ms']:.1f} "
+                 f"ms (CPU {d['render']['p99_render_cpu_ms']:.1f})" if "render" in d else "")
+              + (f"; shadow casts {d['render']['casts_inline']} on its thread, "
+                 f"{d['render']['casts_ahead_taken']} taken from ahead, {d['render']['cast_wait_ms']:.0f} ms "
+                 "spent on them there" if "casts_inline" in d.get("render", {}) else "")
+              for name, d in f["devices"].items() if "longest_frame_gap_ms" in d]
+    if "gc" in f:
+        g = f["gc"]
+        lines.append("garbage collector: " + ", ".join(
+            f"gen{n} {g[f'gen{n}']['collections']}x longest {g[f'gen{n}']['longest_ms']:.1f} ms "
+            f"(CPU {g[f'gen{n}']['longest_cpu_ms']:.1f})" for n in range(3))
+            + f"; {g['frozen_objects']} objects frozen at start-up")
     m = f["memory"]
     lines.append(f"memory: this process {m['rss_start_mb']:.1f} -> {m['rss_end_mb']:.1f} MiB "
                  f"({m['rss_slope_mb_per_min']:+.2f} MiB/min), workers {m['workers_rss_start_mb']:.1f} "

@@ -97,6 +97,31 @@ def test_the_bench_reports_device_rates_result_ages_and_memory(tmp_path):
     assert "result ages" in report and "devices: cam" in report and "memory: this process" in report
 
 
+def test_the_bench_reports_frame_gaps_render_times_and_collector_pauses(tmp_path):
+    path = tmp_path / "site.toml"
+    path.write_text(CONFIG)
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "2",
+                              "--soak-hours", "0", "--no-faults"])
+    figures = bench.run(args)
+    cam, arm = figures["devices"]["cam"], figures["devices"]["arm"]
+    assert cam["longest_frame_gap_ms"] >= 1000.0 / 30 * 0.5  # frames 1/30 s apart, or more
+    assert "longest_frame_gap_ms" not in arm and "render" not in arm
+    render = cam["render"]
+    assert 30 <= render["renders"] <= 2 * 33  # the measured run's renders only
+    assert 0 < render["p99_render_ms"] <= render["longest_render_ms"]
+    assert 0 <= render["p99_render_cpu_ms"] <= render["longest_render_cpu_ms"]
+    gc_figures = figures["gc"]
+    assert gc_figures["frozen_objects"] > 1000  # the start-up's objects, frozen by Appliance.start
+    for generation in range(3):
+        pauses = gc_figures[f"gen{generation}"]
+        assert pauses["collections"] >= 0 and pauses["total_ms"] >= pauses["longest_ms"] >= 0
+    assert gc_figures["gen0"]["collections"] > 0  # two seconds of ticks allocate
+    report = "\n".join(figures["report"])
+    assert "stalls: cam longest gap between frames" in report and "garbage collector: gen0" in report
+
+
 def test_the_modbus_port_is_replaced_unless_kept(tmp_path):
     path = tmp_path / "site.toml"
     path.write_text(CONFIG)
