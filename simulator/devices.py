@@ -121,19 +121,21 @@ class SimulatedDevice:
             return False
         return not self.faults.active("stall")
 
+    def scene_counters(self) -> dict[str, float]:
+        """The scene's own counters where it has them (the outdoor scene's shadow casts)."""
+        counters = getattr(self.scene, "counters", None)
+        return counters() if counters is not None else {}
+
     def render_figures(self) -> dict[str, Any]:
         """The renders in ``render_times`` (the last RENDER_WINDOW): count, p99 and longest, in
         wall ms and in CPU ms of the reader thread (which other work on the machine hardly
-        changes), and the scene's own counters where it has them (the outdoor shadow casts)."""
+        changes)."""
         times = np.array(self.render_times, float).reshape(-1, 2) * 1e3
         figures: dict[str, Any] = {"renders": len(times)}
         for column, unit in ((0, "ms"), (1, "cpu_ms")):
             values = times[:, column]
             figures[f"p99_render_{unit}"] = float(np.percentile(values, 99)) if len(values) else 0.0
             figures[f"longest_render_{unit}"] = float(values.max()) if len(values) else 0.0
-        counters = getattr(self.scene, "counters", None)
-        if counters is not None:
-            figures.update(counters())
         return figures
 
     def _render(self) -> Any:

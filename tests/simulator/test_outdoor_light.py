@@ -96,3 +96,19 @@ def test_a_failed_cast_ahead_is_raised_by_the_frame_that_needs_it():
             caster.planes(105.0, True)
     finally:
         caster.close()
+
+
+def test_the_outdoor_device_reports_render_times_and_shadow_casts():
+    from drivers import open_device
+
+    with open_device("sim://outdoor_small?fps=20&seed=3&start=2026-06-21T10:00:00Z") as device:
+        sequence = -1
+        for _ in range(3):
+            frame = device.read(timeout=30.0, after=sequence)
+            assert frame is not None
+            sequence = frame.sequence
+        counters, render = device.scene_counters(), device.render_figures()
+    assert counters["casts_inline"] == 1 and counters["casts_ahead"] >= 1  # the next step, ahead
+    assert counters["cast_wait_ms"] > 0
+    assert render["renders"] >= 3 and render["longest_render_ms"] >= render["p99_render_ms"] > 0
+    assert render["longest_render_cpu_ms"] > 0

@@ -201,6 +201,7 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
         devices0 = _device_counts(appliance.devices)
         for device in appliance.devices.values():  # renders of simulated devices, from here on
             getattr(device, "render_times", []).clear()
+        scenes0 = _scene_counters(appliance.devices)
         cpu0, wall0 = time.process_time(), time.perf_counter()
         with GcPauses() as pauses:
             appliance.run(duration=seconds)
@@ -223,7 +224,7 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
             "result_ages_ok": not stale, "stale_results": stale,
             "estimators": estimators,
             "cpu": _cpu_figures(cpu, wall, threads0, threads1, names, children0, children1),
-            "devices": _device_figures(appliance.devices, devices0, wall, gaps),
+            "devices": _device_figures(appliance.devices, devices0, wall, gaps, scenes0),
             "memory": _memory_figures(watch.memory),
             "gc": pauses.figures(),
         }
@@ -238,11 +239,19 @@ def _device_counts(devices: dict[str, Device]) -> dict[str, tuple[int, int]]:
             for name, device in devices.items()}
 
 
+def _scene_counters(devices: dict[str, Device]) -> dict[str, dict[str, float]]:
+    """The counters of each simulated device's scene (the outdoor scene's shadow casts)."""
+    return {name: device.scene_counters() for name, device in devices.items()
+            if hasattr(device, "scene_counters")}
+
+
 def _device_figures(devices: dict[str, Device], before: dict[str, tuple[int, int]],
-                    wall: float, gaps: FrameGaps) -> dict[str, dict[str, Any]]:
+                    wall: float, gaps: FrameGaps,
+                    scenes0: dict[str, dict[str, float]]) -> dict[str, dict[str, Any]]:
     """Each device's state, delivered rate over the measured run (frames, pairs or tracker
     batches a second; a tracker's records too), frame size (width x height), the longest gap
-    between its frames and, for simulated devices, their render times (``render``)."""
+    between its frames and, for simulated devices, their render times and the scene's
+    counters over the run (``render``)."""
     figures = {}
     for name, device in devices.items():
         status, (samples0, records0) = device.status(), before[name]
@@ -262,6 +271,8 @@ def _device_figures(devices: dict[str, Device], before: dict[str, tuple[int, int
         render = getattr(device, "render_figures", None)
         if render is not None and getattr(device, "render_times", None):
             entry["render"] = render()
+            for key, value in _scene_counters({name: device}).get(name, {}).items():
+                entry["render"][key] = value - scenes0.get(name, {}).get(key, 0.0)
         figures[name] = entry
     return figures
 
