@@ -49,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wall-offset-h", type=float, default=0.0,
                         help="run with the wall clock moved this many hours (e.g. to daylight at the "
                              "site: the simulated outdoor scene and the sun follow the wall clock)")
+    parser.add_argument("--wall-time", type=_utc_time_of_day, default=None, metavar="HH:MM",
+                        help="run with the wall clock moved to this UTC time of day, today (replaces "
+                             "--wall-offset-h; e.g. 11:30 for the sun near its highest at the built-in "
+                             "site, whenever the bench is run)")
     parser.add_argument("--modbus-port", type=int, default=0,
                         help="Modbus TCP port for the run (default 0: any free port, so a running "
                              "daemon on 5020 does not collide; -1: keep the config's)")
@@ -56,6 +60,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated hours of the built-in soak site (`fieldsense soak`; 0: skip)")
     parser.add_argument("--no-faults", action="store_true",
                         help="skip the fault suite (`fieldsense bench faults`) on the site")
+
+
+def _utc_time_of_day(text: str) -> float:
+    """Seconds after UTC midnight of ``HH:MM``."""
+    try:
+        hours, minutes = (int(part) for part in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not HH:MM") from None
+    if not (0 <= hours < 24 and 0 <= minutes < 60):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a time of day (00:00-23:59)")
+    return hours * 3600.0 + minutes * 60.0
+
+
+def wall_offset_h(args: argparse.Namespace, now: float | None = None) -> float:
+    """The hours the wall clock is moved: to ``--wall-time`` today (UTC) when given, else
+    ``--wall-offset-h``."""
+    if args.wall_time is None:
+        return args.wall_offset_h
+    now = time.time() if now is None else now
+    return (args.wall_time - now % 86400.0) / 3600.0
 
 
 def load_config(path: Path | None, modbus_port: int) -> Config:
@@ -363,8 +387,9 @@ def _cpu_figures(cpu: float, wall: float, threads0: dict[int, float], threads1: 
 
 def _site_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
     config = load_config(args.config, args.modbus_port)
-    offset = args.wall_offset_h * 3600.0
-    return {"config": config.source, "warmup_s": args.warmup, "wall_offset_h": args.wall_offset_h,
+    hours = wall_offset_h(args)
+    offset = hours * 3600.0
+    return {"config": config.source, "warmup_s": args.warmup, "wall_offset_h": hours,
             **measure(config, args.seconds, args.warmup, offset)}
 
 

@@ -3,6 +3,8 @@
 import argparse
 import json
 
+import pytest
+
 from appliance.harness.bench import BENCHES
 from appliance.harness.bench import appliance as bench
 
@@ -128,3 +130,15 @@ def test_the_modbus_port_is_replaced_unless_kept(tmp_path):
     assert bench.load_config(path, 0).outputs["modbus_tcp"].port == 0
     assert bench.load_config(path, -1).outputs["modbus_tcp"].port == 5020
     assert bench.load_config(None, 0).outputs["modbus_tcp"].port == 0  # the built-in site
+
+
+def test_the_wall_time_moves_the_wall_clock_to_a_utc_time_of_day():
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    noon = bench.wall_offset_h(parser.parse_args(["--wall-time", "11:30"]), now=86400.0 * 20000 + 3600.0)
+    assert noon == 10.5  # from 01:00 UTC
+    late = bench.wall_offset_h(parser.parse_args(["--wall-time", "00:15"]), now=86400.0 * 20000 + 3600.0)
+    assert late == -0.75  # the same day, earlier
+    assert bench.wall_offset_h(parser.parse_args(["--wall-offset-h", "3"])) == 3.0
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--wall-time", "25:00"])
