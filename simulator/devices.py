@@ -67,12 +67,13 @@ class SimulatedDevice:
         self._sim_open()
 
     def _prepare(self) -> None:
-        prepare = getattr(self.scene, "prepare", None)  # e.g. the outdoor scene's ray casts
-        if prepare is not None:
-            prepare()
+        for hook in ("prepare", "start"):  # e.g. the outdoor scene's ray casts, then its cast-ahead
+            method = getattr(self.scene, hook, None)
+            if method is not None:
+                method()
 
     def _release(self) -> None:
-        close = getattr(self.scene, "close", None)  # e.g. the outdoor scene's shadow cast ahead
+        close = getattr(self.scene, "close", None)  # e.g. the outdoor scene's cast-ahead thread
         if close is not None:
             close()
         super()._release()  # type: ignore[misc]

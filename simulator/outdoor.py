@@ -97,10 +97,8 @@ class OutdoorScene:
         self._noise = self.rng.normal(0, sigma, shape).astype(np.float32)
         self._events = self._plan_events()
         self._sun_tables: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # first second -> SPA angles
-        # shadows and bounces cast per shadow step, the next one ahead in a thread while frames
-        # come in sequence (``cast_ahead = false``: every cast on the rendering thread)
-        self.caster = PlaneCaster(self._cast_planes, lambda epoch: self.sun_position(epoch)[2],
-                                  ahead=bool(params.get("cast_ahead", True)))
+        # shadows and bounces cast per shadow step; after start() the next one ahead in a thread
+        self.caster = PlaneCaster(self._cast_planes, lambda epoch: self.sun_position(epoch)[2])
         self._work: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         levels = np.linspace(0.0, 1.0, ENCODE_LEVELS)  # linear -> code lookup, fine enough for 8 bits
         self._encode_lut = srgb_codes(levels).astype(np.float32)
@@ -211,8 +209,13 @@ class OutdoorScene:
             return None
         return self.sun_position(shadow_step(epoch) * SHADOW_STEP_S)[2]
 
+    def start(self) -> None:
+        """A live device's scene (the device calls it when started): from now on the next
+        shadow step is cast ahead in a thread, until ``close``."""
+        self.caster.start()
+
     def close(self) -> None:
-        """Wait for a shadow cast under way (a device calls it when closed)."""
+        """Stop casting ahead (the device calls it when closed)."""
         self.caster.close()
 
     def counters(self) -> dict[str, float]:
@@ -393,8 +396,7 @@ def write_sequence(out: Path, frames: int, seed: int = 0, *, scenario: str = "ou
         parse_time(start)
     except ValueError as exc:
         raise SimulatorError(f"--start: {exc}") from None
-    # frames minutes apart: no shadow step is cast ahead for a next frame that is not the next step
-    scene = OutdoorScene(spec, seed, start=start, scale=scale, renderer=renderer, cast_ahead=False)
+    scene = OutdoorScene(spec, seed, start=start, scale=scale, renderer=renderer)
     step = float(interval if interval is not None else spec.scene_params.get("frame_interval_s", 300.0))
     write_scene(scene, out, with_albedo)
     (out / "frames").mkdir(exist_ok=True)

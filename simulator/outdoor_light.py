@@ -4,19 +4,18 @@ Shadows and bounces are cast for the sun at whole shadow steps of the epoch
 (``SHADOW_STEP_S``): a frame uses the step nearest its time, so the sun it is shaded for is
 within ``SHADOW_REUSE_RAD`` of the sun of the frame (the sun turns at most ``SUN_RATE_RAD_S``).
 The frame depends only on its time, never on which frames came before. Casting a step's
-planes takes ~130 ms CPU at 640x480; the sun's path is known, so while frames come in
-sequence :class:`PlaneCaster` casts the next step's planes in a thread of its own (the ray
-casts and array work release the GIL in short pieces) and swaps them in at the first frame of
-that step, instead of stalling the camera's render thread there.
+planes takes 70-130 ms CPU at 640x480; the sun's path is known, so on a live device, while
+frames come in sequence, :class:`PlaneCaster` casts the next step's planes in a thread of its
+own (the ray casts and array work release the GIL in short pieces) and swaps them in at the
+first frame of that step, instead of stalling the camera's render thread there.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -68,17 +67,20 @@ class Planes:
 class PlaneCaster:
     """The planes for each frame: ``planes(epoch, up)``. ``cast(sun, up)`` builds them (sun a
     unit vector, ``up`` whether the frame's sun is above the horizon) and ``sun_at(epoch)`` is
-    the ephemeris. With ``ahead``, after a frame of step k that came in sequence (the first
-    frame, or one step after the previous), step k + 1 is cast in a thread; its first frame
-    takes that result (waiting if the cast is not done). One cast runs at a time, so every
-    frame's planes are the ones a cast on the calling thread would give.
+    the ephemeris. Between ``start()`` and ``close()`` (a live device), after a frame of step
+    k that came in sequence (the first frame, or one step after the previous), step k + 1 is
+    cast in the caster's one thread; its first frame takes that result (waiting if the cast
+    is not done). One cast runs at a time, so every frame's planes are the ones a cast on the
+    calling thread would give. (One long-lived thread rather than one a cast: its allocations
+    come back to the same malloc arena, so the process's memory stays flat.)
 
     ``cast_inline`` and ``cast_ahead`` count the casts made each way (``ahead_taken`` those
     used), ``inline_s`` the wall time the caller spent casting or waiting for a cast."""
 
-    def __init__(self, cast: Callable[[np.ndarray, bool], Planes], sun_at: Callable[[float], np.ndarray],
-                 ahead: bool = True) -> None:
-        self._cast, self._sun_at, self.ahead = cast, sun_at, ahead
+    def __init__(self, cast: Callable[[np.ndarray, bool], Planes],
+                 sun_at: Callable[[float], np.ndarray]) -> None:
+        self._cast, self._sun_at = cast, sun_at
+        self._thread: ThreadPoolExecutor | None = None  # casting ahead between start() and close()
         self._current: tuple[Key, Planes] | None = None
         self._pending: tuple[Key, Future[Planes]] | None = None
         self.cast_inline = self.cast_ahead = self.ahead_taken = 0
@@ -93,15 +95,23 @@ class PlaneCaster:
         planes = self._take(key)
         self._current = (key, planes)
         step = key[0]
-        if self.ahead and step is not None and (current is None or current[0][0] == step - 1):
-            self._start((step + 1, True))
+        if self._thread is not None and step is not None and (current is None or current[0][0] == step - 1):
+            self._ahead((step + 1, True))
         return planes
 
+    def start(self) -> None:
+        """Cast ahead from now on (in a thread of the caster's own, until ``close``)."""
+        if self._thread is None:
+            self._thread = ThreadPoolExecutor(1, thread_name_prefix="outdoor-cast-ahead")
+
     def close(self) -> None:
-        """Wait for a cast under way (its result is dropped)."""
+        """Stop casting ahead: wait for a cast under way (its result is dropped), end the thread."""
+        thread, self._thread = self._thread, None
         pending, self._pending = self._pending, None
         if pending is not None:
             pending[1].exception()
+        if thread is not None:
+            thread.shutdown(wait=True)
 
     def _take(self, key: Key) -> Planes:
         """The cast ahead for ``key``, or a cast now (after any other cast under way)."""
@@ -118,19 +128,11 @@ class PlaneCaster:
         finally:
             self.inline_s += time.perf_counter() - began
 
-    def _start(self, key: Key) -> None:
+    def _ahead(self, key: Key) -> None:
+        assert self._thread is not None
         sun = self._sun_of(key)  # the ephemeris on the caller's thread (its tables are not shared)
-        future: Future[Planes] = Future()
-
-        def run() -> None:
-            try:
-                future.set_result(self._cast(sun, key[1]))
-            except BaseException as exc:  # handed to the frame that needs these planes
-                future.set_exception(exc)
-
-        self._pending = (key, future)
+        self._pending = (key, self._thread.submit(self._cast, sun, key[1]))  # errors: to _take
         self.cast_ahead += 1
-        threading.Thread(target=run, name="outdoor-cast-ahead", daemon=True).start()
 
     def _sun_of(self, key: Key) -> np.ndarray:
         step = key[0]

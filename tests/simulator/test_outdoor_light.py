@@ -16,10 +16,11 @@ def _scene(start: str, **params) -> OutdoorScene:
 
 
 def test_a_frame_cast_ahead_equals_the_synchronous_frame():
-    """Frames across three shadow steps: the planes cast in the caster's thread give the very
-    frames the planes cast on the rendering thread give."""
+    """Frames across three shadow steps: the planes cast in the caster's thread (a started
+    scene, as a live device's) give the very frames the planes cast on the rendering thread give."""
     ahead = _scene("2026-06-21T10:00:00Z")
-    inline = _scene("2026-06-21T10:00:00Z", cast_ahead=False)
+    inline = _scene("2026-06-21T10:00:00Z")
+    ahead.start()
     try:
         for index, t in enumerate(np.arange(0.0, 12.01, 0.5)):
             np.testing.assert_array_equal(ahead.render(float(t), index), inline.render(float(t), index))
@@ -42,6 +43,19 @@ def test_shadow_steps_keep_the_sun_within_the_reuse_angle():
                 epoch = (step + edge) * SHADOW_STEP_S
                 assert shadow_step(epoch) == step
                 assert np.linalg.norm(scene.sun_position(epoch)[2] - sun) <= SHADOW_REUSE_RAD
+
+
+def test_a_scene_not_started_casts_on_the_rendering_thread_only():
+    casts = _Casts()
+    caster = PlaneCaster(casts, _sun_at)
+    for epoch in (100.0, 103.0, 108.0):
+        caster.planes(epoch, True)
+    assert [sun for sun, _, _ in casts.calls] == [100.0, 105.0, 110.0]
+    assert {name for _, _, name in casts.calls} == {threading.current_thread().name}
+    caster.start()
+    caster.close()
+    caster.planes(113.0, True)  # closed: on this thread again
+    assert casts.calls[-1][2] == threading.current_thread().name and caster.cast_ahead == 0
 
 
 def test_night_frames_share_one_cast():
@@ -73,6 +87,7 @@ def _sun_at(epoch: float) -> np.ndarray:
 def test_the_caster_casts_ahead_only_for_frames_in_sequence():
     casts = _Casts()
     caster = PlaneCaster(casts, _sun_at)
+    caster.start()
     try:
         assert caster.planes(100.0, True) == (100.0, True)  # step 20, on this thread
         assert caster.planes(101.0, True) == (100.0, True)  # the same step: no cast
@@ -83,13 +98,14 @@ def test_the_caster_casts_ahead_only_for_frames_in_sequence():
         caster.close()
     threads = [name for _, _, name in casts.calls]
     assert [sun for sun, _, _ in casts.calls] == [100.0, 105.0, 110.0, 500.0, 0.0]
-    assert threads[1] == threads[2] == "outdoor-cast-ahead"
+    assert threads[1] == threads[2] == "outdoor-cast-ahead_0"
     assert threads[0] == threads[3] == threads[4] == threading.current_thread().name
     assert (caster.cast_inline, caster.cast_ahead, caster.ahead_taken) == (3, 2, 1)
 
 
 def test_a_failed_cast_ahead_is_raised_by_the_frame_that_needs_it():
     caster = PlaneCaster(_Casts(fail_after=1), _sun_at)
+    caster.start()
     try:
         caster.planes(100.0, True)
         with pytest.raises(RuntimeError, match="ray cast failed"):

@@ -36,9 +36,9 @@ def _clouded(scene: OutdoorScene, t: float, index: int, covered: float
     direct, ambient = c["direct"] * c["exposure"], c["ambient"] * c["exposure"]
     centre = scene.ball_centre(t)
     shape = (scene.camera.height, scene.camera.width, 3)
-    sun_part = scene._fast_linear(c["sun"], direct.astype(np.float32), np.zeros(3, np.float32),
+    sun_part = scene._fast_linear(c["epoch"], c["sun"], direct.astype(np.float32), np.zeros(3, np.float32),
                                   centre, np.empty(shape, np.float32))[..., ::-1]  # BGR -> RGB
-    sky_part = scene._fast_linear(c["sun"], np.zeros(3, np.float32), ambient.astype(np.float32),
+    sky_part = scene._fast_linear(c["epoch"], c["sun"], np.zeros(3, np.float32), ambient.astype(np.float32),
                                   centre, np.empty(shape, np.float32))[..., ::-1]
     mask = np.ones(sun_part.shape[:2], np.float32)
     mask[:, : int(covered * mask.shape[1])] = 0.0
