@@ -8,6 +8,8 @@ faults and transport.
 
 from __future__ import annotations
 
+import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -46,6 +48,9 @@ SIM_OPTIONS = {
 }
 
 
+RENDER_WINDOW = 4096  # renders whose times are kept (over two minutes at 30 frames/s)
+
+
 class SimulatedDevice:
     """Mixin: the scenario, its scene renderer, the fault plan and the scene clock."""
 
@@ -62,9 +67,16 @@ class SimulatedDevice:
         self._sim_open()
 
     def _prepare(self) -> None:
-        prepare = getattr(self.scene, "prepare", None)  # e.g. the outdoor scene's ray casts
-        if prepare is not None:
-            prepare()
+        for hook in ("prepare", "start"):  # e.g. the outdoor scene's ray casts, then its cast-ahead
+            method = getattr(self.scene, hook, None)
+            if method is not None:
+                method()
+
+    def _release(self) -> None:
+        close = getattr(self.scene, "close", None)  # e.g. the outdoor scene's cast-ahead thread
+        if close is not None:
+            close()
+        super()._release()  # type: ignore[misc]
 
     def _setup_sim(self, scenario: Scenario) -> None:
         self.scenario = scenario
@@ -82,6 +94,7 @@ class SimulatedDevice:
         self.frame_index = 0
         self._t0: float | None = None
         self._cycle: dict[int, Any] = {}  # frame slot -> rendered image(s), with ``cycle``
+        self.render_times: deque[tuple[float, float]] = deque(maxlen=RENDER_WINDOW)  # (wall s, CPU s)
 
     def inject(self, kind: str, duration_s: float) -> None:
         """Start a fault now: stall, disconnect or garbage, for ``duration_s`` seconds."""
@@ -109,9 +122,33 @@ class SimulatedDevice:
             return False
         return not self.faults.active("stall")
 
+    def scene_counters(self) -> dict[str, float]:
+        """The scene's own counters where it has them (the outdoor scene's shadow casts)."""
+        counters = getattr(self.scene, "counters", None)
+        return counters() if counters is not None else {}
+
+    def render_figures(self) -> dict[str, Any]:
+        """The renders in ``render_times`` (the last RENDER_WINDOW): count, p99 and longest, in
+        wall ms and in CPU ms of the reader thread (which other work on the machine hardly
+        changes)."""
+        times = np.array(self.render_times, float).reshape(-1, 2) * 1e3
+        figures: dict[str, Any] = {"renders": len(times)}
+        for column, unit in ((0, "ms"), (1, "cpu_ms")):
+            values = times[:, column]
+            figures[f"p99_render_{unit}"] = float(np.percentile(values, 99)) if len(values) else 0.0
+            figures[f"longest_render_{unit}"] = float(values.max()) if len(values) else 0.0
+        return figures
+
     def _render(self) -> Any:
         """The scene at this frame: rendered now, or with ``cycle=N`` the rendering of slot
-        ``frame_index % N`` (rendered once, at that slot's scene time, then re-served)."""
+        ``frame_index % N`` (rendered once, at that slot's scene time, then re-served); its
+        wall and thread CPU time go to ``render_times``."""
+        wall, cpu = time.perf_counter(), time.thread_time()
+        rendered = self._render_frame()
+        self.render_times.append((time.perf_counter() - wall, time.thread_time() - cpu))
+        return rendered
+
+    def _render_frame(self) -> Any:
         cycle = self.options["cycle"]
         if not cycle:
             return self.scene.render(self.scene_time(), self.frame_index)

@@ -29,6 +29,7 @@ from appliance import config as config_module
 from appliance.clock import RealClock
 from appliance.config import Config
 from appliance.daemon import Appliance
+from appliance.harness.bench.stalls import FrameGaps, GcPauses
 from appliance.loop import Loop, percentile
 from appliance.snapshot import Snapshot
 from drivers.base import Device, Tracker
@@ -48,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--wall-offset-h", type=float, default=0.0,
                         help="run with the wall clock moved this many hours (e.g. to daylight at the "
                              "site: the simulated outdoor scene and the sun follow the wall clock)")
+    parser.add_argument("--wall-time", type=_utc_time_of_day, default=None, metavar="HH:MM",
+                        help="run with the wall clock moved to this UTC time of day, today (replaces "
+                             "--wall-offset-h; e.g. 11:30 for the sun near its highest at the built-in "
+                             "site, whenever the bench is run)")
     parser.add_argument("--modbus-port", type=int, default=0,
                         help="Modbus TCP port for the run (default 0: any free port, so a running "
                              "daemon on 5020 does not collide; -1: keep the config's)")
@@ -55,6 +60,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated hours of the built-in soak site (`fieldsense soak`; 0: skip)")
     parser.add_argument("--no-faults", action="store_true",
                         help="skip the fault suite (`fieldsense bench faults`) on the site")
+
+
+def _utc_time_of_day(text: str) -> float:
+    """Seconds after UTC midnight of ``HH:MM``."""
+    try:
+        hours, minutes = (int(part) for part in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not HH:MM") from None
+    if not (0 <= hours < 24 and 0 <= minutes < 60):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a time of day (00:00-23:59)")
+    return hours * 3600.0 + minutes * 60.0
+
+
+def wall_offset_h(args: argparse.Namespace, now: float | None = None) -> float:
+    """The hours the wall clock is moved: to ``--wall-time`` today (UTC) when given, else
+    ``--wall-offset-h``."""
+    if args.wall_time is None:
+        return args.wall_offset_h
+    now = time.time() if now is None else now
+    return (args.wall_time - now % 86400.0) / 3600.0
 
 
 def load_config(path: Path | None, modbus_port: int) -> Config:
@@ -194,18 +219,23 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
         loop = appliance.loop
         if warmup > 0:
             appliance.run(duration=warmup)
-        recorder, watch = TickRecorder(loop), RunWatch(loop)
-        loop.tick_hooks.append(watch.on_tick)
+        recorder, watch, gaps = TickRecorder(loop), RunWatch(loop), FrameGaps(appliance.devices)
+        loop.tick_hooks += [watch.on_tick, gaps.on_tick]
         before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu(loop)
         devices0 = _device_counts(appliance.devices)
+        for device in appliance.devices.values():  # renders of simulated devices, from here on
+            getattr(device, "render_times", []).clear()
+        scenes0 = _scene_counters(appliance.devices)
         cpu0, wall0 = time.process_time(), time.perf_counter()
-        appliance.run(duration=seconds)
+        with GcPauses() as pauses:
+            appliance.run(duration=seconds)
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
         threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu(loop)
         after = _counters(loop)
         watch.finish()
         loop.tick_hooks.remove(watch.on_tick)
+        loop.tick_hooks.remove(gaps.on_tick)
         recorder.detach()
         estimators = _estimator_figures(loop, before["runners"], after["runners"], wall)
         _add_result_ages(estimators, watch)
@@ -218,8 +248,9 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
             "result_ages_ok": not stale, "stale_results": stale,
             "estimators": estimators,
             "cpu": _cpu_figures(cpu, wall, threads0, threads1, names, children0, children1),
-            "devices": _device_figures(appliance.devices, devices0, wall),
+            "devices": _device_figures(appliance.devices, devices0, wall, gaps, scenes0),
             "memory": _memory_figures(watch.memory),
+            "gc": pauses.figures(),
         }
         _add_worker_cpu(figures["estimators"], figures["cpu"]["threads_cores"], wall)
     return figures
@@ -232,10 +263,19 @@ def _device_counts(devices: dict[str, Device]) -> dict[str, tuple[int, int]]:
             for name, device in devices.items()}
 
 
+def _scene_counters(devices: dict[str, Device]) -> dict[str, dict[str, float]]:
+    """The counters of each simulated device's scene (the outdoor scene's shadow casts)."""
+    return {name: device.scene_counters() for name, device in devices.items()
+            if hasattr(device, "scene_counters")}
+
+
 def _device_figures(devices: dict[str, Device], before: dict[str, tuple[int, int]],
-                    wall: float) -> dict[str, dict[str, Any]]:
+                    wall: float, gaps: FrameGaps,
+                    scenes0: dict[str, dict[str, float]]) -> dict[str, dict[str, Any]]:
     """Each device's state, delivered rate over the measured run (frames, pairs or tracker
-    batches a second; a tracker's records too) and frame size (width x height)."""
+    batches a second; a tracker's records too), frame size (width x height), the longest gap
+    between its frames and, for simulated devices, their render times and the scene's
+    counters over the run (``render``)."""
     figures = {}
     for name, device in devices.items():
         status, (samples0, records0) = device.status(), before[name]
@@ -250,6 +290,13 @@ def _device_figures(devices: dict[str, Device], before: dict[str, tuple[int, int
         }
         if isinstance(device, Tracker):
             entry["records_per_s"] = (device.records_received() - records0) / wall if wall > 0 else 0.0
+        if name in gaps.longest:
+            entry["longest_frame_gap_ms"] = gaps.longest[name] * 1e3
+        render = getattr(device, "render_figures", None)
+        if render is not None and getattr(device, "render_times", None):
+            entry["render"] = render()
+            for key, value in _scene_counters({name: device}).get(name, {}).items():
+                entry["render"][key] = value - scenes0.get(name, {}).get(key, 0.0)
         figures[name] = entry
     return figures
 
@@ -340,8 +387,9 @@ def _cpu_figures(cpu: float, wall: float, threads0: dict[int, float], threads1: 
 
 def _site_section(args: argparse.Namespace, figures: dict[str, Any]) -> dict[str, Any]:
     config = load_config(args.config, args.modbus_port)
-    offset = args.wall_offset_h * 3600.0
-    return {"config": config.source, "warmup_s": args.warmup, "wall_offset_h": args.wall_offset_h,
+    hours = wall_offset_h(args)
+    offset = hours * 3600.0
+    return {"config": config.source, "warmup_s": args.warmup, "wall_offset_h": hours,
             **measure(config, args.seconds, args.warmup, offset)}
 
 
@@ -431,6 +479,20 @@ def _age_device_memory_lines(f: dict[str, Any]) -> list[str]:
         f"{name} {d['rate_hz']:.2f}/s" + (f" {d['size']}" if d["size"] else "")
         + (f" ({d['records_per_s']:.0f} records/s)" if "records_per_s" in d else "")
         for name, d in f["devices"].items()))
+    lines += [f"stalls: {name} longest gap between frames {d['longest_frame_gap_ms']:.0f} ms"
+              + (f", longest render {d['render']['longest_render_ms']:.1f} ms (CPU "
+                 f"{d['render']['longest_render_cpu_ms']:.1f} ms), p99 {d['render']['p99_render_ms']:.1f} "
+                 f"ms (CPU {d['render']['p99_render_cpu_ms']:.1f})" if "render" in d else "")
+              + (f"; shadow casts {d['render']['casts_inline']} on its thread, "
+                 f"{d['render']['casts_ahead_taken']} taken from ahead, {d['render']['cast_wait_ms']:.0f} ms "
+                 "spent on them there" if "casts_inline" in d.get("render", {}) else "")
+              for name, d in f["devices"].items() if "longest_frame_gap_ms" in d]
+    if "gc" in f:
+        g = f["gc"]
+        lines.append("garbage collector: " + ", ".join(
+            f"gen{n} {g[f'gen{n}']['collections']}x longest {g[f'gen{n}']['longest_ms']:.1f} ms "
+            f"(CPU {g[f'gen{n}']['longest_cpu_ms']:.1f})" for n in range(3))
+            + f"; {g['frozen_objects']} objects frozen at start-up")
     m = f["memory"]
     lines.append(f"memory: this process {m['rss_start_mb']:.1f} -> {m['rss_end_mb']:.1f} MiB "
                  f"({m['rss_slope_mb_per_min']:+.2f} MiB/min), workers {m['workers_rss_start_mb']:.1f} "
