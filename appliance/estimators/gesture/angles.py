@@ -18,6 +18,8 @@ The angles, degrees:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -116,3 +118,72 @@ def arm_features(positions: np.ndarray, torso_quaternion: np.ndarray | Rotation 
         torso_quaternion = torso_rotation(torso_quaternion)
     return np.concatenate([arm_angles(positions, torso_quaternion, frame),
                            arm_positions(positions, torso_quaternion, frame)], axis=1)
+
+
+# -- one pose at a time (the live estimator's step: plain floats, no array set-up per sample) ------
+Vector = tuple[float, float, float]
+
+
+def quaternion_frame(quaternion: tuple[float, float, float, float]) -> tuple[Vector, Vector, Vector]:
+    """A torso sensor's (w, x, y, z) -> the rows of the tracker -> body matrix (as ``torso_rotation``:
+    the transpose of the sensor's rotation; the quaternion need not be unit length)."""
+    w, x, y, z = (float(c) for c in quaternion)
+    n = w * w + x * x + y * y + z * z
+    if not n > 0.0:
+        raise ValueError(f"torso quaternion {quaternion} has no length")
+    s = 2.0 / n
+    return ((1 - s * (y * y + z * z), s * (x * y + w * z), s * (x * z - w * y)),
+            (s * (x * y - w * z), 1 - s * (x * x + z * z), s * (y * z + w * x)),
+            (s * (x * z + w * y), s * (y * z - w * x), 1 - s * (x * x + y * y)))
+
+
+def _rotate(frame, v: Vector) -> Vector:
+    return tuple(r[0] * v[0] + r[1] * v[1] + r[2] * v[2] for r in frame)  # type: ignore[return-value]
+
+
+def _dot(a: Vector, b: Vector) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a: Vector, b: Vector) -> Vector:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _scaled(v: Vector, k: float) -> Vector:
+    return (v[0] * k, v[1] * k, v[2] * k)
+
+
+def pose_features(shoulder: Vector, elbow: Vector, wrist: Vector, frame) -> tuple[list[float], float]:
+    """One pose (tracker-frame positions, cm) -> (``arm_features`` as a list of 10 floats, ``hang_angle``
+    deg), the same numbers as the array functions for one sample; ``frame``: 3 rows, tracker -> body
+    (``frame_from_axes`` or ``quaternion_frame``)."""
+    upper_b = _rotate(frame, (elbow[0] - shoulder[0], elbow[1] - shoulder[1], elbow[2] - shoulder[2]))
+    fore_t = (wrist[0] - elbow[0], wrist[1] - elbow[1], wrist[2] - elbow[2])
+    wrist_b = _rotate(frame, (wrist[0] - shoulder[0], wrist[1] - shoulder[1], wrist[2] - shoulder[2]))
+    upper_len, fore_len = math.sqrt(_dot(upper_b, upper_b)), math.sqrt(_dot(fore_t, fore_t))
+    upper = _scaled(upper_b, 1.0 / max(upper_len, 1e-12))
+    fore = _scaled(_rotate(frame, fore_t), 1.0 / max(fore_len, 1e-12))
+    sin_swing = math.hypot(upper[1], upper[2])
+    swing = math.atan2(sin_swing, upper[0])
+    scale = swing / max(sin_swing, 1e-12) if sin_swing > 1e-9 else 1.0
+    rotvec = (0.0, -upper[2] * scale, upper[1] * scale)
+    reference = _rodrigues(rotvec, (0.0, 0.0, -1.0))
+    along = _dot(fore, upper)
+    across = (fore[0] - along * upper[0], fore[1] - along * upper[1], fore[2] - along * upper[2])
+    twist = math.atan2(_dot(_cross(reference, across), upper), _dot(reference, across))
+    bend = math.acos(min(1.0, max(-1.0, _dot(upper, fore))))
+    percent = 100.0 / max(upper_len + fore_len, 1e-9)
+    features = [math.degrees(rotvec[1]), math.degrees(rotvec[2]), math.degrees(twist * math.sin(bend)),
+                math.degrees(bend), *(c * percent for c in upper_b), *(c * percent for c in wrist_b)]
+    return features, math.degrees(math.acos(min(1.0, max(-1.0, upper[2]))))
+
+
+def _rodrigues(rotvec: Vector, v: Vector) -> Vector:
+    """v rotated by the rotation vector (radians)."""
+    angle = math.sqrt(_dot(rotvec, rotvec))
+    if angle < 1e-12:
+        return v
+    k = _scaled(rotvec, 1.0 / angle)
+    c, s = math.cos(angle), math.sin(angle)
+    kv, kxv = _dot(k, v), _cross(k, v)
+    return tuple(v[i] * c + kxv[i] * s + k[i] * kv * (1.0 - c) for i in range(3))  # type: ignore[return-value]

@@ -14,6 +14,7 @@ gestures so far, whether the arm is moving, and the four current arm angles. Ope
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,6 +112,7 @@ class GestureEstimator(Estimator):
         self._latest: dict[int, TrackerRecord] = {}
         self._label, self._confidence, self._time, self._count = 0, 0.0, 0.0, 0
         self._angles = np.zeros(4)
+        self._frame_rows = tuple(tuple(float(c) for c in row) for row in self.frame)
         self._data_time: float | None = None
 
     def command(self, name: str, value: int) -> None:
@@ -140,8 +142,11 @@ class GestureEstimator(Estimator):
         return Result(values, Status.VALID, 1.0, self._data_time, message)
 
     def _pose(self, timestamp: float) -> None:
-        positions = np.full((1, 4, 3), np.nan)
-        torso_q = None
+        # one sample in plain floats (angles.pose_features): a tenth of the array functions' cost
+        from appliance.estimators.gesture.angles import pose_features, quaternion_frame
+
+        points: list[tuple[float, float, float] | None] = [None] * len(PARTS)
+        frame = self._frame_rows
         for station, part in self._part_of.items():
             record = self._latest.get(station)
             if record is None:
@@ -149,20 +154,22 @@ class GestureEstimator(Estimator):
                     return
                 continue
             scale = INCH_CM if record.units == "in" else 1.0
-            positions[0, part] = np.asarray(record.position) * scale
+            points[part] = (record.position[0] * scale, record.position[1] * scale,
+                            record.position[2] * scale)
             if PARTS[part] == "torso" and self.params.torso_orientation and record.quaternion is not None:
-                torso_q = np.array([record.quaternion])
-        # one sample: the body frame as one matrix (tracker -> body), cheaper than rotating 6 times
-        from appliance.estimators.gesture.angles import arm_features, hang_angle, torso_rotation
-
-        frame = torso_rotation(torso_q).as_matrix()[0] if torso_q is not None else self.frame
-        features = arm_features(positions, None, frame)[0]
-        hang = float(hang_angle(positions, None, frame)[0])
-        if not np.all(np.isfinite(features)):
+                try:
+                    frame = quaternion_frame(record.quaternion)
+                except ValueError as exc:
+                    raise EstimatorError(f"{self.context.name}: station {station}: {exc}") from exc
+        shoulder, elbow, wrist = points[1], points[2], points[3]
+        features_list, hang = pose_features(shoulder, elbow, wrist, frame)
+        if not all(map(math.isfinite, features_list)):
             return
+        features = np.array(features_list)
         self._angles = features[:4]
         self._data_time = timestamp
-        segment = self.segmenter.push(timestamp, positions[0, 3] - positions[0, 1], features, hang)
+        wrist_rel = np.array((wrist[0] - shoulder[0], wrist[1] - shoulder[1], wrist[2] - shoulder[2]))
+        segment = self.segmenter.push(timestamp, wrist_rel, features, hang)
         if segment is not None:
             result = self.model.classify_segment(segment)
             self._label = self.labels.index(result.label)

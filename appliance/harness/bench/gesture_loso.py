@@ -6,7 +6,10 @@ its peers on UTD-MHAD, leave-one-subject-out, in one run.
 * Open set: in every outer fold each of the 45 class pairs is left out of training in turn (the
   whole fit, threshold included, on the other eight classes of the three training subjects); the
   held-out subject's trials of the eight are scored (``unknown`` counted wrong) and those of the
-  pair should come out ``unknown``. The threshold curve scales the learned threshold.
+  pair should come out ``unknown``. The threshold curve scales the learned threshold; the open-set
+  AUC (``open_set_auc``) is the separation of the score itself, free of the threshold: the chance
+  that a left-out pair's trial scores above a correctly recognised known one, pooled over the folds
+  (each score over its fold's learned threshold) and per held-out subject.
 * Confidence reliability: accuracy per confidence band of the closed-set recognitions.
 * Peers: 1-NN DTW on the raw shoulder-relative elbow and wrist positions of the same trimmed
   segments (dtaidistance; its ``unknown``: the same rule on its raw distances, inside the same
@@ -71,7 +74,7 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray,
           settings: ExemplarSettings) -> dict[str, Any]:
     right, nearest, times, cpu, confidences, chosen = 0, 0, [], [], [], []
     closed: list[tuple[float, bool]] = []  # (score / threshold, nearest right) per held-out trial
-    open_rows: list[tuple[bool, float, bool]] = []  # (novel, score / threshold, nearest right)
+    open_rows: list[tuple[bool, float, bool, int]] = []  # (novel, score / threshold, right, subject)
     for held in sorted(set(subjects.tolist())):
         show_progress(f"gesture LOSO: held-out subject {held}")
         train, test = subjects != held, subjects == held
@@ -95,6 +98,7 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray,
     return {"accuracy": right / len(labels), "nearest": nearest / len(labels),
             "ms": 1e3 * float(np.mean(times)), "cpu_ms": 1e3 * float(np.mean(cpu)), "chosen": chosen,
             "bands": _bands(confidences), "curve": _curve(np.array(open_rows, dtype=float)),
+            "auc": open_set_auc(np.array(open_rows, dtype=float)),
             "closed_curve": _closed_curve(np.array(closed, dtype=float))}
 
 
@@ -103,7 +107,7 @@ def _fit(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray, settin
 
 
 def _open_set_fold(resampled, labels, subjects, train, test,
-                   settings: ExemplarSettings) -> list[tuple[bool, float, bool]]:
+                   settings: ExemplarSettings) -> list[tuple[bool, float, bool, int]]:
     rows = []
     classes = sorted(set(labels.tolist()))
     for a in range(len(classes)):
@@ -112,10 +116,11 @@ def _open_set_fold(resampled, labels, subjects, train, test,
             show_progress(f"gesture open set: {classes[a]} + {classes[b]} left out")
             keep = train & ~np.isin(labels, list(pair))
             exemplars, _ = _fit(resampled[keep], labels[keep], subjects[keep], settings)
-            for x, label in zip(resampled[test], labels[test], strict=True):
+            for x, label, subject in zip(resampled[test], labels[test], subjects[test], strict=True):
                 d = exemplars.distances(x)
                 nearest = min(d, key=d.get)
-                rows.append((label in pair, exemplars.novelty(d) / exemplars.threshold, nearest == label))
+                rows.append((label in pair, exemplars.novelty(d) / exemplars.threshold, nearest == label,
+                             int(subject)))
     return rows
 
 
@@ -124,6 +129,22 @@ def _curve(rows: np.ndarray) -> list[tuple[float, float, float]]:
     novel, score, right = rows[:, 0] == 1, rows[:, 1], rows[:, 2] == 1
     return [(scale, float(np.mean(right[~novel] & (score[~novel] <= scale))),
              float(np.mean(score[novel] > scale))) for scale in SCALES]
+
+
+def open_set_auc(rows: np.ndarray) -> dict[str, float]:
+    """Rows (novel, score, nearest right, subject) -> the chance that a novel trial scores above a
+    correctly recognised known one (Mann-Whitney U / n1 n2, ties counted half): pooled, and per
+    subject (``s1`` ...). Wrongly recognised known trials are left out: they count wrong either way."""
+    from scipy.stats import mannwhitneyu
+
+    def auc(m: np.ndarray) -> float:
+        novel, known = rows[m & (rows[:, 0] == 1), 1], rows[m & (rows[:, 0] == 0) & (rows[:, 2] == 1), 1]
+        if not len(novel) or not len(known):
+            return float("nan")
+        return float(mannwhitneyu(novel, known).statistic / (len(novel) * len(known)))
+    out = {"pooled": auc(np.ones(len(rows), bool))}
+    out.update({f"s{int(s)}": auc(rows[:, 3] == s) for s in np.unique(rows[:, 3])})
+    return out
 
 
 def _closed_curve(rows: np.ndarray) -> list[float]:
@@ -175,10 +196,12 @@ def _dtw_peer(series: list[np.ndarray], labels: np.ndarray, subjects: np.ndarray
                 sub = matrix[np.ix_(test, keep)]
                 best = sub.argmin(axis=1)
                 score = sub[np.arange(len(best)), best] / threshold
-                for label, guess, s in zip(labels[test], labels[keep][best], score, strict=True):
-                    rows.append((label in (classes[a], classes[b]), s, guess == label))
+                for label, guess, s, subject in zip(labels[test], labels[keep][best], score, subjects[test],
+                                                    strict=True):
+                    rows.append((label in (classes[a], classes[b]), s, guess == label, int(subject)))
     return {"accuracy": right / len(labels), "ms": 1e3 * wall / pairs * per_query,
-            "cpu_ms": 1e3 * cpu / pairs * per_query, "curve": _curve(np.array(rows, dtype=float))}
+            "cpu_ms": 1e3 * cpu / pairs * per_query, "curve": _curve(np.array(rows, dtype=float)),
+            "auc": open_set_auc(np.array(rows, dtype=float))}
 
 
 def _minirocket(positions: np.ndarray, labels: np.ndarray, subjects: np.ndarray) -> dict[str, Any]:
@@ -239,18 +262,23 @@ def _report(out: dict[str, Any], report: list[str]) -> None:
         "each class pair left out of training in turn in every fold (known accuracy with unknown "
         "counted wrong / share of the pair's trials unknown):",
         "  | recogniser | LOSO accuracy (unknown counted wrong; nearest class) | open set: known acc / novel "
-        "rejected | ms per trial (CPU) |",
-        "  |---|---|---|---|",
+        "rejected | open-set AUC | ms per trial (CPU) |",
+        "  |---|---|---|---|---|",
         f"  | ours (v4, nearest exemplars, DTW) | {ours['accuracy']:.3f}; {ours['nearest']:.3f} | "
         f"{ours['curve'][at][1]:.3f} / "
-        f"{ours['curve'][at][2]:.3f} | {ours['ms']:.2f} ({ours['cpu_ms']:.2f}) in process; "
+        f"{ours['curve'][at][2]:.3f} | {ours['auc']['pooled']:.3f} | "
+        f"{ours['ms']:.2f} ({ours['cpu_ms']:.2f}) in process; "
         f"{process['ms']:.2f} ({process['cpu_ms']:.2f}) `gesture recognize` |",
         f"  | peer 1-NN DTW, raw positions | no unknown; {peer['accuracy']:.3f} | "
         f"{peer['curve'][at][1]:.3f} / "
-        f"{peer['curve'][at][2]:.3f} | {peer['ms']:.2f} ({peer['cpu_ms']:.2f}) |",
-        (f"  | peer MiniRocket + ridge (sktime) | no unknown; {rocket['accuracy']:.3f} | no unknown | "
+        f"{peer['curve'][at][2]:.3f} | {peer['auc']['pooled']:.3f} | "
+        f"{peer['ms']:.2f} ({peer['cpu_ms']:.2f}) |",
+        (f"  | peer MiniRocket + ridge (sktime) | no unknown; {rocket['accuracy']:.3f} | no unknown | - | "
          f"{rocket['ms']:.2f} ({rocket['cpu_ms']:.2f}) |") if "accuracy" in rocket
-        else f"  | peer MiniRocket | {rocket['skipped']} | | |",
+        else f"  | peer MiniRocket | {rocket['skipped']} | | | |",
+        "  open-set AUC per held-out subject (novel vs correctly recognised known, score / the fold's "
+        "threshold): ours " + ", ".join(f"{k} {v:.3f}" for k, v in ours["auc"].items() if k != "pooled")
+        + "; peer DTW " + ", ".join(f"{k} {v:.3f}" for k, v in peer["auc"].items() if k != "pooled"),
         f"  ours: settings per fold by inner LOSO: {ours['chosen']}; `gesture recognize` start-up "
         f"{process['startup_s']:.2f} s",
         "  threshold curve (x the learned threshold): scale, ours closed-set accuracy (10 classes), "

@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from appliance.estimators.gesture.angles import arm_angles, frame_from_axes, hang_angle
+from appliance.estimators.gesture.angles import (
+    arm_angles,
+    arm_features,
+    frame_from_axes,
+    hang_angle,
+    pose_features,
+    quaternion_frame,
+)
 from appliance.estimators.gesture.model import UNKNOWN, ModelParams, fit, train_resampled
 from appliance.estimators.gesture.primitives import (
     angle_weights,
@@ -39,6 +46,20 @@ def _pose(upper, fore, shoulder=(0.0, 18.0, -20.0)):
 ])
 def test_angles_on_hand_made_poses(upper, fore, expected):
     assert arm_angles(_pose(upper, fore))[0] == pytest.approx(expected, abs=1e-6)
+
+
+def test_one_pose_in_floats_gives_the_array_functions_numbers():
+    rng = np.random.default_rng(4)
+    kinect = frame_from_axes("-z,x,-y")
+    for _ in range(200):
+        pose = rng.normal(size=(1, 4, 3)) * 30
+        quaternion = rng.normal(size=4) * rng.uniform(0.5, 2.0)  # not unit length, as a sensor may send
+        for frame, torso in ((kinect, None), (quaternion_frame(quaternion), quaternion[None])):
+            features, hang = pose_features(*(tuple(p) for p in pose[0, 1:]), frame)
+            assert features == pytest.approx(arm_features(pose, torso, kinect)[0], abs=1e-9)
+            assert hang == pytest.approx(hang_angle(pose, torso, kinect)[0], abs=1e-9)
+    with pytest.raises(ValueError, match="no length"):
+        quaternion_frame((0.0, 0.0, 0.0, 0.0))
 
 
 def test_torso_orientation_gives_the_body_frame():

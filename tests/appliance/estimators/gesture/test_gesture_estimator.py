@@ -11,7 +11,7 @@ import pytest
 from appliance import config as config_module
 from appliance.clock import RealClock
 from appliance.daemon import Appliance
-from appliance.errors import ConfigError
+from appliance.errors import ConfigError, EstimatorError
 from appliance.estimator import EstimatorContext, Status
 from appliance.estimators.gesture.estimator import GestureEstimator, GestureParams
 from drivers import open_device
@@ -67,6 +67,15 @@ def test_inches_and_a_missing_station_are_handled():
     record = TrackerRecord(2, (0.0, 7.0, -8.0), 5.0, units="in")
     result = estimator.step({"tracker": TrackerBatch((record,), sequence=1)}, 0.0)
     assert result.status == Status.NO_DATA
+
+
+def test_a_torso_quaternion_without_length_is_an_error_naming_the_station():
+    estimator = _estimator()
+    records = tuple(TrackerRecord(s, (0.0, 18.0 * (s > 1), 20.0 * s), 5.0,
+                                  (0.0, 0.0, 0.0, 0.0) if s == 1 else (1.0, 0.0, 0.0, 0.0))
+                    for s in range(1, 5))
+    with pytest.raises(EstimatorError, match=r"station 1.*no length"):
+        estimator.step({"tracker": TrackerBatch(records, sequence=1)}, 0.0)
 
 
 def test_bad_model_path_or_frame_is_a_config_error(tmp_path):
