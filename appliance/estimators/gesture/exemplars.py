@@ -115,13 +115,20 @@ def _relative_matrix(features: np.ndarray, window: int) -> np.ndarray:
     return matrix / np.maximum(norms, 1e-9)[:, None]
 
 
+def channel_distances(resampled: np.ndarray, settings: ExemplarSettings) -> tuple[np.ndarray, np.ndarray]:
+    """(m, samples, 10) -> the (m, m) relative distances of the position and of the angle
+    trajectories, each row's gesture to each column's."""
+    positions, angles = exemplar_features(resampled, settings.velocity)
+    return _relative_matrix(positions, settings.window), _relative_matrix(angles, settings.window)
+
+
 def relative_distances(resampled: np.ndarray, settings: ExemplarSettings) -> np.ndarray:
     """(m, samples, 10) -> (m, m) relative distance of each row's gesture to each column's."""
-    positions, angles = exemplar_features(resampled, settings.velocity)
-    matrix = _relative_matrix(positions, settings.window)
-    if settings.angles:
-        matrix = matrix + settings.angles * _relative_matrix(angles, settings.window)
-    return matrix
+    if not settings.angles:
+        positions, _ = exemplar_features(resampled, settings.velocity)
+        return _relative_matrix(positions, settings.window)
+    positions, angles = channel_distances(resampled, settings)
+    return positions + settings.angles * angles
 
 
 def _query_distances(query: np.ndarray, library: np.ndarray, window: int) -> np.ndarray:

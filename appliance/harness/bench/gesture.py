@@ -11,6 +11,8 @@ records per second the FASTRAK driver sustains from the emulator.
     fieldsense bench gesture --utd ../shared/datasets/gesture-utd-mhad
     fieldsense bench gesture --utd ... --skip-driver --threshold-rules   # only the unknown-threshold
                                                                           # rules (gesture_threshold.py)
+    fieldsense bench gesture --utd ... --skip-driver --novelty-scores    # only the novelty scores
+                                                                          # (gesture_novelty.py)
 
 The peer (built here): 1-NN by multi-dimensional DTW (dtaidistance, the ``bench`` extra) on
 shoulder-relative elbow and wrist positions of the same trimmed segments.
@@ -61,6 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sweep", action="store_true",
                         help="also: LOSO accuracy (nearest class) at 2-10 primitives, with and without "
                              "density, and with/without optimisation (paper: density helps recognition)")
+    parser.add_argument("--novelty-scores", action="store_true",
+                        help="only: novelty scores for unknown compared by held-out open-set AUC on "
+                             "UTD-MHAD, leave one subject out (gesture_novelty.py)")
     parser.add_argument("--threshold-rules", action="store_true",
                         help="only: the unknown-threshold rules compared on UTD-MHAD, leave one subject "
                              "out (gesture_threshold.py)")
@@ -73,7 +78,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if utd is not None:
         segments = _utd_segments(utd)
         if args.threshold_rules:
-            return {**out, "utd_threshold_rules": _threshold_rules(segments, args.known_loss, report)}
+            return {**out, "utd_threshold_rules": _study(segments, args.known_loss, report)}
+        if args.novelty_scores:
+            return {**out, "utd_novelty_scores": _study(segments, args.known_loss, report,
+                                                                  "gesture_novelty")}
         from appliance.harness.bench.gesture_loso import evaluate
 
         settings = ExemplarSettings(known_loss=args.known_loss)
@@ -97,8 +105,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def _threshold_rules(segments, known_loss: float, report: list[str]) -> dict[str, Any]:
-    from appliance.harness.bench.gesture_threshold import study
+def _study(segments, known_loss: float, report: list[str],
+          module: str = "gesture_threshold") -> dict[str, Any]:
+    """The study of ``module`` (gesture_threshold: the threshold rules; gesture_novelty: the
+    novelty scores) on the UTD segments."""
+    import importlib
+
+    study = importlib.import_module(f"appliance.harness.bench.{module}").study
 
     items = [(label, subject, s) for label, rows in segments.items() for subject, s, _ in rows]
     resampled = np.array([resample(s.times, s.angles, 50) for _, _, s in items])
