@@ -75,6 +75,7 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray,
     right, nearest, times, cpu, confidences, chosen = 0, 0, [], [], [], []
     closed: list[tuple[float, bool]] = []  # (score / threshold, nearest right) per held-out trial
     open_rows: list[tuple[bool, float, bool, int]] = []  # (novel, score / threshold, right, subject)
+    open_labels: list[str] = []  # the true label of each open-set row
     for held in sorted(set(subjects.tolist())):
         show_progress(f"gesture LOSO: held-out subject {held}")
         train, test = subjects != held, subjects == held
@@ -94,11 +95,14 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray,
             closed.append((exemplars.novelty(d) / exemplars.threshold, min(d, key=d.get) == label))
             if result.label != "unknown":
                 confidences.append((result.confidence, result.label == label))
-        open_rows += _open_set_fold(resampled, labels, subjects, train, test, settings)
+        rows = _open_set_fold(resampled, labels, subjects, train, test, settings)
+        open_rows += rows
+        open_labels += [str(label) for label in labels[test]] * (len(rows) // int(np.sum(test)))
     return {"accuracy": right / len(labels), "nearest": nearest / len(labels),
             "ms": 1e3 * float(np.mean(times)), "cpu_ms": 1e3 * float(np.mean(cpu)), "chosen": chosen,
             "bands": _bands(confidences), "curve": _curve(np.array(open_rows, dtype=float)),
             "auc": open_set_auc(np.array(open_rows, dtype=float)),
+            "novel_rejected": novel_rejected(np.array(open_rows, dtype=float), np.array(open_labels)),
             "closed_curve": _closed_curve(np.array(closed, dtype=float))}
 
 
@@ -145,6 +149,14 @@ def open_set_auc(rows: np.ndarray) -> dict[str, float]:
     out = {"pooled": auc(np.ones(len(rows), bool))}
     out.update({f"s{int(s)}": auc(rows[:, 3] == s) for s in np.unique(rows[:, 3])})
     return out
+
+
+def novel_rejected(rows: np.ndarray, labels: np.ndarray) -> dict[str, float]:
+    """Rows (novel, score / threshold, ...) and their true labels -> share of the left-out trials
+    rejected at the learned threshold, per left-out class."""
+    novel = rows[:, 0] == 1
+    return {str(c): float(np.mean(rows[novel & (labels == c), 1] > 1.0))
+            for c in sorted(set(labels[novel].tolist()))}
 
 
 def _closed_curve(rows: np.ndarray) -> list[float]:
@@ -279,6 +291,8 @@ def _report(out: dict[str, Any], report: list[str]) -> None:
         "  open-set AUC per held-out subject (novel vs correctly recognised known, score / the fold's "
         "threshold): ours " + ", ".join(f"{k} {v:.3f}" for k, v in ours["auc"].items() if k != "pooled")
         + "; peer DTW " + ", ".join(f"{k} {v:.3f}" for k, v in peer["auc"].items() if k != "pooled"),
+        "  ours, left-out trials rejected at the learned threshold per left-out class: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in ours["novel_rejected"].items()),
         f"  ours: settings per fold by inner LOSO: {ours['chosen']}; `gesture recognize` start-up "
         f"{process['startup_s']:.2f} s",
         "  threshold curve (x the learned threshold): scale, ours closed-set accuracy (10 classes), "

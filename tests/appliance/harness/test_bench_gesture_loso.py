@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from appliance.harness.bench.gesture_loso import open_set_auc
+from appliance.harness.bench.gesture_loso import novel_rejected, open_set_auc
 
 
 def _rows(novel, known, subject, wrong=()):
@@ -24,3 +24,9 @@ def test_auc_is_the_share_of_novel_known_pairs_ordered_right():
 def test_ties_count_half_and_wrongly_recognised_known_trials_are_left_out():
     rows = np.array(_rows([1.0], [1.0], 3, wrong=[5.0]), float)
     assert open_set_auc(rows) == {"pooled": pytest.approx(0.5), "s3": pytest.approx(0.5)}
+
+
+def test_novel_rejected_per_left_out_class_counts_only_its_novel_rows():
+    rows = np.array([(1, 1.5, 0, 1), (1, 0.5, 0, 1), (1, 2.0, 0, 1), (0, 3.0, 1, 1)], float)
+    labels = np.array(["wave", "wave", "knock", "wave"])  # the last: a known wave, not counted
+    assert novel_rejected(rows, labels) == {"knock": 1.0, "wave": 0.5}
