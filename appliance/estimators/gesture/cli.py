@@ -15,7 +15,7 @@ import numpy as np
 from appliance.batch import BadInputs
 from appliance.errors import InputError
 from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
-from appliance.estimators.gesture.exemplars import ExemplarSettings
+from appliance.estimators.gesture.exemplars import TANGENTS, ExemplarSettings
 from appliance.estimators.gesture.model import (
     COMPARE_AT,
     FEATURES,
@@ -54,6 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--angles", type=float, default=EXEMPLAR_DEFAULTS.angles,
                        help="exemplars: weight of the arm-angle trajectories against the positions "
                             f"(default {EXEMPLAR_DEFAULTS.angles:g}; 0: positions only, as version 3)")
+    train.add_argument("--tangent", default="auto",
+                       help="exemplars: weight of the direction of travel in the unknown score, or auto "
+                            f"({', '.join(f'{t:g}' for t in TANGENTS)} with the contrast by left-out "
+                            "open-set rejection; 0: the second round's score)")
     train.add_argument("--nearest", type=int, default=EXEMPLAR_DEFAULTS.nearest,
                        help="exemplars: a class's distance is the mean over this many of its closest "
                             f"training gestures (default {EXEMPLAR_DEFAULTS.nearest})")
@@ -114,14 +118,14 @@ def _train(args: argparse.Namespace) -> int:
         raise InputError(f"--frame: {exc}") from exc
     stations = _stations(args.stations)
     grid = _mahalanobis_grid(args)
-    exemplars, exemplar_grid = _exemplar_settings(args)
+    exemplars, exemplar_grid, tangents = _exemplar_settings(args)
     params = ModelParams(samples=args.samples, primitives=args.primitives, density=args.density,
                          optimise=args.optimise, frame=args.frame, stations=args.stations,
                          align=not args.no_align, at=args.at,
                          reject_quantile=_number("--reject-quantile", str(args.reject_quantile), 0.5, 1.0),
                          **grid[0])
     model = train_trials(read_folder(args.data_dir, stations), params, auto=len(grid) > 1, grid=grid,
-                         exemplars=exemplars, exemplar_grid=exemplar_grid)
+                         exemplars=exemplars, exemplar_grid=exemplar_grid, exemplar_tangents=tangents)
     model.save(args.out)
     counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)
     p = model.params
@@ -129,7 +133,8 @@ def _train(args: argparse.Namespace) -> int:
     if (e := model.exemplars) is not None:
         decides = (f"; decided by exemplars: velocity {e.settings.velocity:g}, window {e.settings.window}, "
                    f"angles {e.settings.angles:g}, nearest {e.settings.nearest}, "
-                   f"contrast {e.settings.contrast:g}, threshold {e.threshold:.3f}, "
+                   f"tangent {e.settings.tangent:g}, contrast {e.settings.contrast:g}, "
+                   f"threshold {e.threshold:.3f}, "
                    f"temperature {e.temperature:.3g}")
     print(f"trained {len(model.classes)} classes ({counts}), features {p.features}, shrink {p.shrink:g}, "
           f"floor {p.floor_deg:g}, align {p.align}, at {p.at}, temperature {p.temperature:.3g}{decides} "
@@ -152,10 +157,13 @@ def _mahalanobis_grid(args: argparse.Namespace) -> tuple[dict, ...]:
                  for f in features for a in shrinks for b in floors)
 
 
-def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | None, tuple[dict, ...]]:
-    """Version 4 settings and the grid searched over ``auto`` ones (None: version 2)."""
+def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | None, tuple[dict, ...],
+                                                          tuple[float, ...]]:
+    """Version 4 settings, the grid searched over ``auto`` ones and the tangent weights searched
+    (None: version 2)."""
     if args.recogniser != "exemplars":
-        return None, ()
+        return None, (), ()
+    tangents = TANGENTS if args.tangent == "auto" else (_number("--tangent", args.tangent, 0.0, 10.0),)
     velocities = ((1.0, 2.0, 4.0) if args.velocity == "auto"
                   else (_number("--velocity", args.velocity, 0.0, 100.0),))
     windows = (5, 10) if args.window == "auto" else (int(_number("--window", args.window, 1, 1000)),)
@@ -163,7 +171,7 @@ def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | Non
     angles = _number("--angles", str(args.angles), 0.0, 10.0)
     nearest = int(_number("--nearest", str(args.nearest), 1, 100))
     grid = tuple({"velocity": v, "window": w} for v in velocities for w in windows)
-    return ExemplarSettings(known_loss=loss, angles=angles, nearest=nearest, **grid[0]), grid
+    return ExemplarSettings(known_loss=loss, angles=angles, nearest=nearest, **grid[0]), grid, tangents
 
 
 def _number(option: str, text: str, low: float, high: float) -> float:

@@ -17,14 +17,17 @@ twist the positions do not show). A class's distance is the mean over its ``near
 exemplars (one odd repetition does not make a class near). The nearest class wins. Its novelty
 score is d1 (d1 / dr) ^ ``contrast`` (d1: the nearest class's distance, dr: that of the class
 ranked ``reference``): far from every class, or no nearer to the best than to the others; past
-the threshold it is ``unknown``.
+the threshold it is ``unknown``. With ``tangent`` > 0 the novelty's class distances add ``tangent``
+x the relative DTW distance of the direction of travel (``tangent_features``: the elbow's and the
+wrist's unit tangents, free of speed), which keeps the corners a shape-and-rate distance lets the
+warping smooth away (a triangle against a circle); the decision stays on the distances above.
 
 Training (``fit_exemplars``), all by leave-one-person-out over the training persons: ``velocity``
 and ``window`` by accuracy; the confidence temperature by likelihood; then, leaving each pair of
-classes out in turn, ``contrast`` by the share of the left-out pairs' gestures rejected when the
-threshold sits at the (1 - ``known_loss``) quantile of the scores of correctly recognised gestures
-of the other classes (Neyman-Pearson: at most ``known_loss`` of those lost to ``unknown``); the
-threshold itself is that quantile over all classes.
+classes out in turn, ``tangent`` and ``contrast`` together by the share of the left-out pairs'
+gestures rejected when the threshold sits at the (1 - ``known_loss``) quantile of the scores of
+correctly recognised gestures of the other classes (Neyman-Pearson: at most ``known_loss`` of those
+lost to ``unknown``); the threshold itself is that quantile over all classes.
 """
 
 from __future__ import annotations
@@ -42,7 +45,8 @@ POSITIONS = slice(4, 10)  # elbow_x ... wrist_z
 SPREAD = 50.0  # total spread a centred trajectory is scaled to (% of arm length or deg)
 SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))
 CONTRASTS = (0.0, 0.5, 1.0, 2.0)
-VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2}  # what version 3 files decided with
+TANGENTS = (0.0, 0.5, 1.0)  # weights of the direction of travel in the novelty searched in training
+VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0}  # what version 3 files decided with
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +58,7 @@ class ExemplarSettings:
     angles: float = 0.5  # weight of the angle trajectories' relative distance
     nearest: int = 3  # a class's distance: mean over this many of its closest exemplars
     reference: int = 3  # rank of the class the nearest one is contrasted with (2: the runner-up)
+    tangent: float = 0.0  # weight of the direction-of-travel distance in the novelty (0: v4 as before)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.velocity <= 100.0:
@@ -70,16 +75,27 @@ class ExemplarSettings:
             raise ValueError(f"nearest {self.nearest} is not in [1, 100]")
         if not 2 <= self.reference <= 100:
             raise ValueError(f"reference {self.reference} is not in [2, 100]")
+        if not 0.0 <= self.tangent <= 10.0:
+            raise ValueError(f"tangent {self.tangent} is not in [0, 10]")
 
 
-def novelty(distances: np.ndarray, contrast: float, reference: int = 2) -> np.ndarray:
+def novelty(distances: np.ndarray, contrast: float, reference: int = 2,
+            scored: np.ndarray | None = None) -> np.ndarray:
     """(..., k) class distances -> (...) d1 (d1 / dr) ^ contrast, dr the ``reference``-th smallest
-    (the largest when there are fewer classes; d1 alone with one class)."""
-    d = np.sort(np.asarray(distances, float), axis=-1)
+    (the largest when there are fewer classes; d1 alone with one class). ``scored``: other (..., k)
+    class distances the score is taken on (the novelty's, with the direction of travel), d1 that
+    of the class nearest by ``distances``."""
+    d = np.asarray(distances, float)
+    if scored is None:
+        d = np.sort(d, axis=-1)
+        first = d[..., 0]
+    else:
+        first = np.take_along_axis(np.asarray(scored, float), d.argmin(axis=-1)[..., None], axis=-1)[..., 0]
+        d = np.sort(np.asarray(scored, float), axis=-1)
     if d.shape[-1] < 2 or contrast == 0.0:
-        return d[..., 0]
+        return first
     ref = d[..., min(reference, d.shape[-1]) - 1]
-    return d[..., 0] * (d[..., 0] / np.maximum(ref, 1e-12)) ** contrast
+    return first * (first / np.maximum(ref, 1e-12)) ** contrast
 
 
 def shape_features(trajectory: np.ndarray, velocity: float) -> np.ndarray:
@@ -104,6 +120,23 @@ def exemplar_features(resampled: np.ndarray, velocity: float) -> tuple[np.ndarra
         raise FieldsenseError(f"exemplar features need 10 feature columns, got {resampled.shape[-1]}")
     return (shape_features(resampled[..., POSITIONS], velocity),
             shape_features(resampled[..., ANGLES], velocity))
+
+
+def tangent_features(resampled: np.ndarray) -> np.ndarray:
+    """(..., samples, 10) resampled features -> (..., samples, 6): the elbow's and the wrist's
+    direction of travel over t (unit vectors; where the arm stops, shrunk toward 0 by a floor of
+    1e-3 x the gesture's mean speed)."""
+    rate = np.gradient(np.asarray(resampled, float)[..., POSITIONS], axis=-2)
+    parts = []
+    for joint in (slice(0, 3), slice(3, 6)):
+        speed = np.linalg.norm(rate[..., joint], axis=-1, keepdims=True)
+        parts.append(rate[..., joint] / (speed + 1e-3 * speed.mean(axis=-2, keepdims=True) + 1e-12))
+    return np.concatenate(parts, axis=-1)
+
+
+def tangent_distances(resampled: np.ndarray, window: int) -> np.ndarray:
+    """(m, samples, 10) -> (m, m) relative DTW distance of the directions of travel."""
+    return _relative_matrix(tangent_features(resampled), window)
 
 
 def _relative_matrix(features: np.ndarray, window: int) -> np.ndarray:
@@ -170,6 +203,8 @@ class Exemplars:
         positions, angles = exemplar_features(self.resampled, settings.velocity)
         self._positions = np.ascontiguousarray(positions)
         self._angles = np.ascontiguousarray(angles)
+        self._tangents = (np.ascontiguousarray(tangent_features(self.resampled)) if settings.tangent
+                          else None)
 
     @property
     def positions(self) -> np.ndarray:
@@ -177,18 +212,25 @@ class Exemplars:
 
     def distances(self, resampled: np.ndarray) -> dict[str, float]:
         """A (samples, 10) resampled gesture -> {class: relative distance}."""
-        positions, angles = exemplar_features(resampled, self.settings.velocity)
+        return self.recognise(resampled)[0]
+
+    def recognise(self, resampled: np.ndarray) -> tuple[dict[str, float], float]:
+        """A (samples, 10) resampled gesture -> ({class: relative distance}, novelty score)."""
+        s = self.settings
+        positions, angles = exemplar_features(resampled, s.velocity)
         if positions.shape != self._positions.shape[1:]:
             raise FieldsenseError(f"exemplars: a gesture of {positions.shape[0]} samples against "
                                   f"{self._positions.shape[1]}")
-        d = _query_distances(positions, self._positions, self.settings.window)
-        if self.settings.angles:
-            d += self.settings.angles * _query_distances(angles, self._angles, self.settings.window)
-        return {c: float(nearest_mean(d[idx], self.settings.nearest)) for c, idx in self._index.items()}
-
-    def novelty(self, distances: dict[str, float]) -> float:
-        return float(novelty(np.array(list(distances.values())), self.settings.contrast,
-                             self.settings.reference))
+        d = _query_distances(positions, self._positions, s.window)
+        if s.angles:
+            d += s.angles * _query_distances(angles, self._angles, s.window)
+        rows = d[None]  # the decision's distances, then (with a tangent) the novelty's
+        if self._tangents is not None:
+            travel = _query_distances(tangent_features(resampled), self._tangents, s.window)
+            rows = np.stack([d, d + s.tangent * travel])
+        classes = np.stack([nearest_mean(rows[:, idx], s.nearest) for idx in self._index.values()], axis=1)
+        score = float(novelty(classes[0], s.contrast, s.reference, classes[1] if len(classes) > 1 else None))
+        return dict(zip(self.classes, map(float, classes[0]), strict=True)), score
 
     def to_dict(self) -> dict:
         return {"settings": asdict(self.settings), "threshold": self.threshold,
@@ -232,11 +274,13 @@ def left_out(relative: np.ndarray, labels: np.ndarray, groups: np.ndarray,
 
 @dataclass(frozen=True, slots=True)
 class LeftOut:
-    """Left-out distances (m, k) to the classes, with the instances' true labels."""
+    """Left-out distances (m, k) to the classes, with the instances' true labels, and the
+    novelty's class distances when they differ (``scored``: with the direction of travel)."""
 
     distances: np.ndarray
     labels: np.ndarray
     classes: tuple[str, ...]
+    scored: np.ndarray | None = None
 
     def accuracy(self) -> float:
         return float(np.mean(np.array(self.classes)[self.distances.argmin(axis=1)] == self.labels))
@@ -263,7 +307,8 @@ def left_out_distances(resampled: np.ndarray, labels: list[str], groups: list[st
 def known_threshold(held: LeftOut, known_loss: float, contrast: float = 0.0, reference: int = 2) -> float:
     """The (1 - known_loss) quantile of the novelty of correctly recognised left-out gestures."""
     right = np.array(held.classes)[held.distances.argmin(axis=1)] == held.labels
-    scores = novelty(held.distances[right], contrast, reference)
+    scored = None if held.scored is None else held.scored[right]
+    scores = novelty(held.distances[right], contrast, reference, scored)
     scores = scores[np.isfinite(scores)]
     return float(np.quantile(scores, 1.0 - known_loss)) if len(scores) else float("inf")
 
@@ -277,7 +322,7 @@ def open_set_scores(held: LeftOut, contrast: float,
     for pair in itertools.combinations(range(len(names)), 2):
         keep = np.setdiff1d(np.arange(len(names)), pair)
         d = held.distances[:, keep]
-        score = novelty(d, contrast, reference)
+        score = novelty(d, contrast, reference, None if held.scored is None else held.scored[:, keep])
         out = np.isin(held.labels, names[list(pair)])
         known += list(score[~out])
         right += list(names[keep][d.argmin(axis=1)][~out] == held.labels[~out])
@@ -300,11 +345,12 @@ def open_set_rejection(held: LeftOut, contrast: float, known_loss: float, refere
 def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
                   settings: ExemplarSettings | None = None,
                   grid: tuple[dict, ...] = SETTINGS_GRID,
-                  contrasts: tuple[float, ...] = CONTRASTS) -> tuple[Exemplars, LeftOut]:
+                  contrasts: tuple[float, ...] = CONTRASTS,
+                  tangents: tuple[float, ...] = TANGENTS) -> tuple[Exemplars, LeftOut]:
     """Training gestures (m, samples, 10) -> calibrated exemplars and the left-out distances of the
-    chosen settings (the entries of ``grid``, e.g. velocity and window, by left-out accuracy,
-    contrast from ``contrasts`` by left-out open-set rejection, first on ties; empty: as in
-    ``settings``)."""
+    chosen settings (the entries of ``grid``, e.g. velocity and window, by left-out accuracy;
+    tangent from ``tangents`` and contrast from ``contrasts`` together by left-out open-set
+    rejection, first on ties; empty: as in ``settings``)."""
     settings = settings or ExemplarSettings()
     if len(set(labels)) < 2:
         raise FieldsenseError("a gesture model needs at least two classes")
@@ -316,13 +362,30 @@ def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
         if best is None or held.accuracy() > best[0]:
             best = (held.accuracy(), trial, held)
     _, chosen, held = best
-    if contrasts:
-        contrast = max(contrasts, key=lambda c: open_set_rejection(held, c, chosen.known_loss,
-                                                                   chosen.reference))
-        chosen = _replace(chosen, {"contrast": contrast})
+    weights = tangents or (chosen.tangent,)
+    scored = {t: _with_tangent(held, resampled, groups, chosen, t, cache) for t in weights}
+    options = [(t, c) for t in weights for c in contrasts or (chosen.contrast,)]
+    tangent, contrast = max(options, key=lambda o: open_set_rejection(
+        scored[o[0]], o[1], chosen.known_loss, chosen.reference)) if len(options) > 1 else options[0]
+    chosen = _replace(chosen, {"tangent": tangent, "contrast": contrast})
+    held = scored[chosen.tangent]
     threshold = known_threshold(held, chosen.known_loss, chosen.contrast, chosen.reference)
     exemplars = Exemplars(resampled, labels, chosen, threshold, fit_temperature(held.held()))
     return exemplars, held
+
+
+def _with_tangent(held: LeftOut, resampled: np.ndarray, groups: list[str], settings: ExemplarSettings,
+                  tangent: float, cache: dict) -> LeftOut:
+    """``held`` with the novelty's left-out class distances at ``tangent`` x the direction of
+    travel (none at 0)."""
+    if not tangent:
+        return held
+    key = ("tangent", settings.window)
+    if key not in cache:
+        cache[key] = tangent_distances(resampled, settings.window)
+    relative = cache[(settings.velocity, settings.window, settings.angles)] + tangent * cache[key]
+    scored = left_out(relative, held.labels, np.asarray(groups), held.classes, settings.nearest)
+    return LeftOut(held.distances, held.labels, held.classes, scored)
 
 
 def _replace(settings: ExemplarSettings, entry: dict) -> ExemplarSettings:

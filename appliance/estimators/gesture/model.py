@@ -38,6 +38,7 @@ from appliance.estimators.gesture.align import align_class, warp_onto
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
 from appliance.estimators.gesture.calibration import Held, fit_temperature
 from appliance.estimators.gesture.exemplars import SETTINGS_GRID as EXEMPLAR_GRID
+from appliance.estimators.gesture.exemplars import TANGENTS as EXEMPLAR_TANGENTS
 from appliance.estimators.gesture.exemplars import (
     Exemplars,
     ExemplarSettings,
@@ -189,8 +190,8 @@ class GestureModel:
         """A resampled (samples, d) gesture (d: the model's features, or all 10; versions 3 and 4
         need all 10) -> label (or ``unknown``), confidence, distances."""
         if (e := self.exemplars) is not None:
-            distances = e.distances(trajectory)
-            return decide(distances, e.temperature, e.novelty(distances), e.threshold)
+            distances, score = e.recognise(trajectory)
+            return decide(distances, e.temperature, score, e.threshold)
         if np.shape(trajectory)[-1] != len(self.scale):
             trajectory = select_features(trajectory, self.params.features)
         distances = {c.label: c.distance(trajectory) for c in self.classes}
@@ -408,27 +409,30 @@ def trial_data(trials: dict[str, list[Trial]], params: ModelParams) -> tuple[dic
 
 def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
                        settings: ExemplarSettings | None = None,
-                       grid: tuple[dict, ...] = EXEMPLAR_GRID) -> GestureModel:
-    """Version 4 from {label: (m, samples, 10)}: the exemplars decide (their settings from ``grid``,
+                       grid: tuple[dict, ...] = EXEMPLAR_GRID,
+                       tangents: tuple[float, ...] = EXEMPLAR_TANGENTS) -> GestureModel:
+    """Version 4 from {label: (m, samples, 10)}: the exemplars decide (their settings from ``grid``
+    and ``tangents``,
     temperature and threshold by leave-one-person-out, ``exemplars.fit_exemplars``); the version 2
     classes at ``params`` (uncalibrated) hold the primitives that explain each class."""
     model = train_resampled(data, params)
     resampled = np.concatenate([np.asarray(data[label]) for label in model.labels])
     labels = [label for label in model.labels for _ in data[label]]
     persons = [g for label in model.labels for g in groups[label]]
-    model.exemplars, _ = fit_exemplars(resampled, labels, persons, settings, grid)
+    model.exemplars, _ = fit_exemplars(resampled, labels, persons, settings, grid, tangents=tangents)
     return model
 
 
 def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None,
                  auto: bool = False, grid: tuple[dict, ...] = SETTINGS_GRID,
                  exemplars: ExemplarSettings | None = None,
-                 exemplar_grid: tuple[dict, ...] = EXEMPLAR_GRID) -> GestureModel:
+                 exemplar_grid: tuple[dict, ...] = EXEMPLAR_GRID,
+                 exemplar_tangents: tuple[float, ...] = EXEMPLAR_TANGENTS) -> GestureModel:
     """{label: recordings, one gesture each} -> calibrated model: version 4 with ``exemplars``
     (settings from ``exemplar_grid`` by cross-validation over persons, file-name prefixes), else
     version 2 (``auto``: its settings in ``grid`` by the same cross-validation)."""
     params = params or ModelParams()
     data, groups = trial_data(trials, params)
     if exemplars is not None:
-        return fit_exemplar_model(data, groups, params, exemplars, exemplar_grid)
+        return fit_exemplar_model(data, groups, params, exemplars, exemplar_grid, exemplar_tangents)
     return fit(data, groups, params, grid if auto else ())

@@ -81,18 +81,19 @@ def _ours(resampled: np.ndarray, labels: np.ndarray, subjects: np.ndarray,
         train, test = subjects != held, subjects == held
         exemplars, _ = _fit(resampled[train], labels[train], subjects[train], settings)
         s = exemplars.settings
-        chosen.append(f"v {s.velocity:g}/w {s.window}/a {s.angles:g}/k {s.nearest}/c {s.contrast:g}/"
+        chosen.append(f"v {s.velocity:g}/w {s.window}/a {s.angles:g}/k {s.nearest}/t {s.tangent:g}/"
+                      f"c {s.contrast:g}/"
                       f"T {exemplars.temperature:.2g}/"
                       f"th {exemplars.threshold:.2f}")
         for x, label in zip(resampled[test], labels[test], strict=True):
             t0, c0 = time.perf_counter(), time.process_time()
-            d = exemplars.distances(x)
-            result = decide(d, exemplars.temperature, exemplars.novelty(d), exemplars.threshold)
+            d, score = exemplars.recognise(x)
+            result = decide(d, exemplars.temperature, score, exemplars.threshold)
             times.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
             right += result.label == label
             nearest += min(d, key=d.get) == label
-            closed.append((exemplars.novelty(d) / exemplars.threshold, min(d, key=d.get) == label))
+            closed.append((score / exemplars.threshold, min(d, key=d.get) == label))
             if result.label != "unknown":
                 confidences.append((result.confidence, result.label == label))
         rows = _open_set_fold(resampled, labels, subjects, train, test, settings)
@@ -121,9 +122,9 @@ def _open_set_fold(resampled, labels, subjects, train, test,
             keep = train & ~np.isin(labels, list(pair))
             exemplars, _ = _fit(resampled[keep], labels[keep], subjects[keep], settings)
             for x, label, subject in zip(resampled[test], labels[test], subjects[test], strict=True):
-                d = exemplars.distances(x)
+                d, score = exemplars.recognise(x)
                 nearest = min(d, key=d.get)
-                rows.append((label in pair, exemplars.novelty(d) / exemplars.threshold, nearest == label,
+                rows.append((label in pair, score / exemplars.threshold, nearest == label,
                              int(subject)))
     return rows
 

@@ -4,11 +4,11 @@ held-out open-set separation in one leave-one-subject-out run on UTD-MHAD.
 The threshold rules (``gesture_threshold.py``) move along one curve; this compares the scores the
 threshold applies to. The position and angle distance matrices of the settings grid are computed
 once and the nested folds of ``gesture_loso.py`` replayed: settings by inner leave-one-subject-out
-accuracy exactly as ``fit_exemplars``, the threshold always v4's (the (1 - known_loss) quantile of
-the scores of correctly recognised inner left-out gestures); only the score changes, with its free
-parameters (at most three weights) fitted inside the training subjects. Scores, from the left-out
-distances of a gesture to each class (``all``: v4's position + 0.5 x angle distance, the mean of
-the 3 nearest exemplars):
+accuracy exactly as ``fit_exemplars`` (the second round's score, ``tangents=(0,)``), the threshold
+always v4's (the (1 - known_loss) quantile of the scores of correctly recognised inner left-out
+gestures); only the score changes, with its free parameters (at most three weights) fitted inside
+the training subjects. Scores, from the left-out distances of a gesture to each class (``all``: v4's
+position + 0.5 x angle distance, the mean of the 3 nearest exemplars):
 
 * ``v4``: d1 (d1 / d3) ^ contrast, contrast by inner open-set rejection (pairs of classes left out).
 * ``nearest exemplar``: the same with d1 the single nearest exemplar's distance of the nearest class.

@@ -3,9 +3,10 @@ one leave-one-subject-out run on UTD-MHAD with every rule learned inside the tra
 
 The distance matrices of the settings grid are computed once; the nested folds of
 ``gesture_loso.py`` (settings and contrast by inner leave-one-subject-out exactly as
-``fit_exemplars``, the 45 class pairs left out of training in turn for the open set) are then
-replayed per rule, which changes only how the threshold, and for two rules the score it applies
-to, is set from the inner left-out distances. Rules (each one number per fold):
+``fit_exemplars`` with ``tangents=(0,)``, the second round's score; the 45 class pairs left out of
+training in turn for the open set) are then replayed per rule, which changes only how the threshold,
+and for two rules the score it applies to, is set from the inner left-out distances. Rules (each one
+number per fold):
 
 * ``pooled quantile`` (version 4): the (1 - known_loss) quantile of the novelty of correctly
   recognised left-out gestures.

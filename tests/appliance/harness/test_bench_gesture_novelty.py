@@ -41,7 +41,8 @@ def test_v4_score_learns_the_models_settings_and_threshold():
                 for e in SETTINGS_GRID}
     classes = np.array(sorted(set(labels.tolist())))
     key, _, threshold = _fit(v4, matrices, labels, subjects, np.arange(len(labels)), classes, settings)
-    model, _ = fit_exemplars(resampled, labels.tolist(), [str(s) for s in subjects], settings)
+    model, _ = fit_exemplars(resampled, labels.tolist(), [str(s) for s in subjects], settings,
+                             tangents=(0.0,))  # the replay is the second round's score
     assert key == (model.settings.velocity, model.settings.window)
     assert threshold == pytest.approx(model.threshold)
 

@@ -34,7 +34,8 @@ def test_pooled_rule_learns_the_models_settings_and_threshold():
     classes = np.array(sorted(set(labels.tolist())))
     key, contrast, threshold, _ = _fit(pooled_quantile, matrices, labels, subjects,
                                        np.arange(len(labels)), classes, settings)
-    model, _ = fit_exemplars(resampled, labels.tolist(), [str(s) for s in subjects], settings)
+    model, _ = fit_exemplars(resampled, labels.tolist(), [str(s) for s in subjects], settings,
+                             tangents=(0.0,))  # the replay is the second round's score
     assert key == (model.settings.velocity, model.settings.window)
     assert contrast == model.settings.contrast
     assert threshold == pytest.approx(model.threshold)

@@ -71,13 +71,16 @@ def test_train_writes_the_exemplar_settings_and_refuses_bad_ones(tmp_path, capsy
     assert main(["simulate", "gestures", "--persons", "2", "--reps", "2", "--out", str(train),
                  "--gestures", "point_right,stop,raise_hand"]) == 0
     assert main(["gesture", "train", str(train), "--out", str(model), "--velocity", "4", "--window", "7",
-                 "--known-loss", "0.1", "--angles", "1", "--nearest", "2"]) == 0
-    assert "decided by exemplars: velocity 4, window 7, angles 1, nearest 2" in capsys.readouterr().err
+                 "--known-loss", "0.1", "--angles", "1", "--nearest", "2", "--tangent", "0.5"]) == 0
+    assert "decided by exemplars: velocity 4, window 7, angles 1, nearest 2, tangent 0.5" in \
+        capsys.readouterr().err
     raw = json.loads(model.read_text())
     assert raw["version"] == 4
-    keys = ("velocity", "window", "known_loss", "angles", "nearest")
+    keys = ("velocity", "window", "known_loss", "angles", "nearest", "tangent")
     assert {k: raw["exemplars"]["settings"][k] for k in keys} == {
-        "velocity": 4.0, "window": 7, "known_loss": 0.1, "angles": 1.0, "nearest": 2}
+        "velocity": 4.0, "window": 7, "known_loss": 0.1, "angles": 1.0, "nearest": 2, "tangent": 0.5}
+    assert main(["gesture", "train", str(train), "--out", str(model), "--tangent", "much"]) == 2
+    assert "--tangent" in capsys.readouterr().err
     assert main(["gesture", "train", str(train), "--out", str(model), "--window", "0"]) == 2
     assert "--window: 0 is not in [1, 1000]" in capsys.readouterr().err
     assert main(["gesture", "train", str(train), "--out", str(model), "--nearest", "0"]) == 2

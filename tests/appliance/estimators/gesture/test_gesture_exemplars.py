@@ -17,6 +17,7 @@ from appliance.estimators.gesture.exemplars import (
     novelty,
     open_set_rejection,
     position_features,
+    tangent_features,
 )
 from appliance.estimators.gesture.model import UNKNOWN, GestureModel, ModelParams, fit_exemplar_model
 from simulator.training import simulated_groups, simulated_instances, simulated_training_set
@@ -50,6 +51,57 @@ def test_novelty_is_the_nearest_distance_sharpened_by_its_margin():
     assert novelty(d, 1.0, reference=3) == pytest.approx(0.2 * 0.2 / 0.8)  # against the third class
     assert novelty(np.array([0.2, 0.4]), 1.0, reference=3) == pytest.approx(0.2 * 0.2 / 0.4)  # only two
     assert novelty(np.array([[0.5, 0.5]]), 0.5) == pytest.approx([0.5])
+
+
+def test_novelty_on_other_distances_is_taken_at_the_decisions_nearest_class():
+    decision = np.array([[0.2, 0.3, 0.9]])
+    scored = np.array([[0.5, 0.4, 1.0]])  # the novelty's distances may rank the classes otherwise
+    assert novelty(decision, 0.0, 3, scored) == pytest.approx([0.5])
+    assert novelty(decision, 1.0, 3, scored) == pytest.approx([0.5 * 0.5 / 1.0])
+    assert novelty(decision, 1.0, 3, decision) == pytest.approx(novelty(decision, 1.0, 3))
+
+
+def _drawn(shape: str, n: int = 50, phase: float = 0.0) -> np.ndarray:
+    """A (n, 10) gesture whose wrist draws a ccw circle or triangle in the body's side-up plane at
+    an even speed (angles and elbow fixed)."""
+    s = (np.linspace(0.0, 1.0, n) + phase) % 1.0
+    if shape == "circle":
+        y, z = np.cos(2 * np.pi * s), np.sin(2 * np.pi * s)
+    else:
+        corners = np.array([[1.0, 0.0], [-0.5, 0.87], [-0.5, -0.87], [1.0, 0.0]])
+        k = np.minimum((s * 3).astype(int), 2)
+        f = (s * 3 - k)[:, None]
+        y, z = ((1 - f) * corners[k] + f * corners[k + 1]).T
+    out = np.zeros((n, 10))
+    out[:, 3], out[:, 4], out[:, 6] = 60.0, 40.0, 30.0  # elbow bent, elbow forward of the shoulder
+    out[:, 7], out[:, 8] = 20.0 * y, -60.0 + 20.0 * z
+    return out
+
+
+def test_tangents_are_unit_directions_free_of_size_and_position():
+    circle = _drawn("circle")
+    moved = circle.copy()
+    moved[:, 4:] = 1.7 * circle[:, 4:] + 5.0
+    t = tangent_features(circle)
+    assert t.shape == (50, 6)
+    assert np.linalg.norm(t[:, 3:], axis=1) == pytest.approx(np.ones(50), abs=1e-2)  # the wrist moves
+    assert np.linalg.norm(t[:, :3], axis=1) == pytest.approx(np.zeros(50))  # the elbow does not
+    assert tangent_features(moved) == pytest.approx(t, abs=1e-9)
+
+
+def test_the_direction_of_travel_puts_a_triangle_further_from_circles():
+    library = np.array([_drawn("circle", phase=p) for p in (0.0, 0.01, 0.02)]
+                       + [_drawn("circle")[::-1] for _ in range(3)])  # a cw circle class beside it
+    labels = ["ccw", "ccw", "ccw", "cw", "cw", "cw"]
+
+    new_circle = _warp(_drawn("circle", phase=0.005), 1.3)  # another person's rhythm
+
+    def ratio(tangent: float) -> float:  # novelty of a triangle over that of a new circle
+        model = Exemplars(library, labels, ExemplarSettings(velocity=1.0, contrast=0.0, tangent=tangent))
+        return model.recognise(_drawn("triangle"))[1] / model.recognise(new_circle)[1]
+    assert ratio(1.0) > 1.4 * ratio(0.0)  # the corners count: about 3.5 against 2.2
+    assert Exemplars(library, labels, ExemplarSettings(tangent=1.0)).distances(_drawn("triangle")) == \
+        pytest.approx(Exemplars(library, labels, ExemplarSettings()).distances(_drawn("triangle")))
 
 
 def test_a_class_distance_is_the_mean_of_its_nearest_exemplars():
@@ -120,16 +172,15 @@ def test_gestures_of_a_class_left_out_of_training_come_out_unknown(training):
     exemplars, held = fit_exemplars(*_arrays(data, groups, known))
     assert held.accuracy() == 1.0 and np.isfinite(exemplars.threshold)
     test = simulated_instances(8, 2)
-    novel = [exemplars.novelty(exemplars.distances(x)) > exemplars.threshold
-             for g in ("stop", "raise_hand") for x in test[g]]
-    kept = [exemplars.novelty(exemplars.distances(x)) <= exemplars.threshold for g in known for x in test[g]]
+    novel = [exemplars.recognise(x)[1] > exemplars.threshold for g in ("stop", "raise_hand") for x in test[g]]
+    kept = [exemplars.recognise(x)[1] <= exemplars.threshold for g in known for x in test[g]]
     assert np.mean(novel) >= 0.75 and np.mean(kept) >= 0.75
 
 
 def test_fixed_settings_are_kept_and_a_single_class_is_refused(training):
     data, groups = training
     settings = ExemplarSettings(velocity=1.0, window=5, contrast=1.0, known_loss=0.1)
-    exemplars, _ = fit_exemplars(*_arrays(data, groups), settings, grid=(), contrasts=())
+    exemplars, _ = fit_exemplars(*_arrays(data, groups), settings, grid=(), contrasts=(), tangents=())
     assert exemplars.settings == settings
     with pytest.raises(FieldsenseError, match="at least two classes"):
         fit_exemplars(*_arrays(data, groups, ["stop"]))
@@ -149,6 +200,28 @@ def test_version_4_round_trip(tmp_path, training):
         assert a.label == b.label != UNKNOWN
         assert a.distances == pytest.approx(b.distances, rel=1e-3, abs=1e-3)
     assert [c.primitives for c in loaded.classes] == [c.primitives for c in model.classes]
+
+
+def test_the_tangent_is_chosen_in_training_kept_in_the_file_and_absent_means_none(tmp_path, training):
+    import json
+
+    data, groups = training
+    model = fit_exemplar_model(data, groups, ModelParams(), tangents=(0.0, 1.0))
+    assert model.exemplars.settings.tangent in (0.0, 1.0)
+    forced = fit_exemplar_model(data, groups, ModelParams(), tangents=(1.0,))
+    forced.save(tmp_path / "t.json")
+    loaded = GestureModel.load(tmp_path / "t.json")
+    x = simulated_instances(6, 1)["stop"][0]
+    assert loaded.exemplars.settings.tangent == 1.0
+    assert loaded.exemplars.recognise(x)[1] == pytest.approx(forced.exemplars.recognise(x)[1], rel=1e-3)
+    raw = json.loads((tmp_path / "t.json").read_text())
+    del raw["exemplars"]["settings"]["tangent"]  # a file from before the tangent: scored without it
+    (tmp_path / "old.json").write_text(json.dumps(raw))
+    old = GestureModel.load(tmp_path / "old.json").exemplars
+    distances, score = old.recognise(x)
+    assert old.settings.tangent == 0.0
+    assert score == pytest.approx(float(novelty(np.array(list(distances.values())), old.settings.contrast,
+                                                old.settings.reference)))
 
 
 def test_a_damaged_version_4_file_is_refused_by_name(tmp_path, training):
@@ -173,11 +246,11 @@ def test_a_version_3_file_still_loads_and_decides_by_positions_alone(tmp_path, t
 
     data, groups = training
     v3 = fit_exemplar_model(data, groups, ModelParams(), ExemplarSettings(angles=0.0, nearest=1, reference=2),
-                            grid=({"velocity": 2.0, "window": 10},))
+                            grid=({"velocity": 2.0, "window": 10},), tangents=(0.0,))
     raw = v3.to_dict()
     raw["version"] = 3
     del raw["exemplars"]["angles"]
-    for key in ("angles", "nearest", "reference"):
+    for key in ("angles", "nearest", "reference", "tangent"):
         del raw["exemplars"]["settings"][key]
     (tmp_path / "v3.json").write_text(json.dumps(raw))
     loaded = GestureModel.load(tmp_path / "v3.json")
