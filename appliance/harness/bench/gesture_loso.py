@@ -277,7 +277,8 @@ def _report(out: dict[str, Any], report: list[str]) -> None:
         "  | recogniser | LOSO accuracy (unknown counted wrong; nearest class) | open set: known acc / novel "
         "rejected | open-set AUC | ms per trial (CPU) |",
         "  |---|---|---|---|---|",
-        f"  | ours (v4, nearest exemplars, DTW) | {ours['accuracy']:.3f}; {ours['nearest']:.3f} | "
+        f"  | ours (v4, nearest exemplars, DTW; direction of travel in the novelty) | "
+        f"{ours['accuracy']:.3f}; {ours['nearest']:.3f} | "
         f"{ours['curve'][at][1]:.3f} / "
         f"{ours['curve'][at][2]:.3f} | {ours['auc']['pooled']:.3f} | "
         f"{ours['ms']:.2f} ({ours['cpu_ms']:.2f}) in process; "
