@@ -212,10 +212,23 @@ class Exemplars:
 
     def distances(self, resampled: np.ndarray) -> dict[str, float]:
         """A (samples, 10) resampled gesture -> {class: relative distance}."""
-        return self.recognise(resampled)[0]
+        d = self._exemplar_distances(resampled)
+        return {c: float(nearest_mean(d[idx], self.settings.nearest)) for c, idx in self._index.items()}
 
     def recognise(self, resampled: np.ndarray) -> tuple[dict[str, float], float]:
         """A (samples, 10) resampled gesture -> ({class: relative distance}, novelty score)."""
+        s = self.settings
+        d = self._exemplar_distances(resampled)
+        rows = d[None]  # the decision's distances, then (with a tangent) the novelty's
+        if self._tangents is not None:
+            travel = _query_distances(tangent_features(resampled), self._tangents, s.window)
+            rows = np.stack([d, d + s.tangent * travel])
+        classes = np.stack([nearest_mean(rows[:, idx], s.nearest) for idx in self._index.values()], axis=1)
+        score = float(novelty(classes[0], s.contrast, s.reference, classes[1] if len(classes) > 1 else None))
+        return dict(zip(self.classes, map(float, classes[0]), strict=True)), score
+
+    def _exemplar_distances(self, resampled: np.ndarray) -> np.ndarray:
+        """(n,) relative distance of a gesture to each exemplar: positions + ``angles`` x angles."""
         s = self.settings
         positions, angles = exemplar_features(resampled, s.velocity)
         if positions.shape != self._positions.shape[1:]:
@@ -224,13 +237,7 @@ class Exemplars:
         d = _query_distances(positions, self._positions, s.window)
         if s.angles:
             d += s.angles * _query_distances(angles, self._angles, s.window)
-        rows = d[None]  # the decision's distances, then (with a tangent) the novelty's
-        if self._tangents is not None:
-            travel = _query_distances(tangent_features(resampled), self._tangents, s.window)
-            rows = np.stack([d, d + s.tangent * travel])
-        classes = np.stack([nearest_mean(rows[:, idx], s.nearest) for idx in self._index.values()], axis=1)
-        score = float(novelty(classes[0], s.contrast, s.reference, classes[1] if len(classes) > 1 else None))
-        return dict(zip(self.classes, map(float, classes[0]), strict=True)), score
+        return d
 
     def to_dict(self) -> dict:
         return {"settings": asdict(self.settings), "threshold": self.threshold,
