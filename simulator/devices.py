@@ -43,6 +43,10 @@ SIM_OPTIONS = {
     "height": Option(non_negative_int, None, "image height (px) for scenes that take it (eye, stereo)"),
     "start": Option(_iso_start, None, "scene start, ISO-8601 with offset, e.g. 2026-06-21T10:00:00Z "
                     "(outdoor: the sun's date and time; default: the scenario's)"),
+    "render": Option(choice("thread", "process"), "thread",
+                     "where cameras and stereo rigs render: on the reader thread, or in a child "
+                     "process of their own (frames from outside the daemon's interpreter, as a real "
+                     "camera's come)"),
     "cycle": Option(non_negative_int, 0, "re-serve a cycle of this many rendered frames (0: render "
                     "every frame); a cheap source for long soaks"),
 }
@@ -64,7 +68,15 @@ class SimulatedDevice:
         self._setup_sim(scenario)
 
     def _open(self) -> None:
+        restart = getattr(self.scene, "restart", None)  # render=process: a child that died
+        if restart is not None:
+            restart()
         self._sim_open()
+
+    @property
+    def render_pid(self) -> int | None:
+        """The render process's id with ``render=process`` while it runs (None otherwise)."""
+        return getattr(self.scene, "pid", None)
 
     def _prepare(self) -> None:
         for hook in ("prepare", "start"):  # e.g. the outdoor scene's ray casts, then its cast-ahead
@@ -76,6 +88,9 @@ class SimulatedDevice:
         close = getattr(self.scene, "close", None)  # e.g. the outdoor scene's cast-ahead thread
         if close is not None:
             close()
+        close_process = getattr(self.scene, "close_process", None)  # render=process: the child
+        if close_process is not None:
+            close_process()
         super()._release()  # type: ignore[misc]
 
     def _setup_sim(self, scenario: Scenario) -> None:
@@ -88,7 +103,12 @@ class SimulatedDevice:
                 overrides[size] = self.options[size]
         if self.options["start"]:
             overrides["start"] = self.options["start"]
-        self.scene = scene_class(scenario.scene)(scenario, self.options["seed"], **overrides)
+        if self.options.get("render") == "process":
+            from simulator.render_process import SceneProcess
+
+            self.scene = SceneProcess(scenario, self.options["seed"], overrides)
+        else:
+            self.scene = scene_class(scenario.scene)(scenario, self.options["seed"], **overrides)
         self.faults = FaultPlan(self.clock, self.options["faults"])  # type: ignore[attr-defined]
         self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]
         self.frame_index = 0
@@ -145,7 +165,8 @@ class SimulatedDevice:
         wall and thread CPU time go to ``render_times``."""
         wall, cpu = time.perf_counter(), time.thread_time()
         rendered = self._render_frame()
-        self.render_times.append((time.perf_counter() - wall, time.thread_time() - cpu))
+        elsewhere = getattr(self.scene, "last_render_cpu_s", 0.0)  # render=process: the child's
+        self.render_times.append((time.perf_counter() - wall, time.thread_time() - cpu + elsewhere))
         return rendered
 
     def _render_frame(self) -> Any:
