@@ -36,13 +36,13 @@ from typing import Any
 
 import numpy as np
 
-from appliance.errors import DeviceReadError, SimulatorError
+from appliance.errors import DeviceOpenError, DeviceReadError
 
 START_TIMEOUT_S = 120.0  # importing and building the scene in a fresh interpreter
 CALL_TIMEOUT_S = 120.0  # a render or hook (the outdoor scene's prepare takes ~6 s) longer: hung
 CLOSE_TIMEOUT_S = 5.0
 HOOKS = ("prepare", "start", "close", "counters")
-SHAPE_ATTRIBUTES = ("fps", "intrinsics", "calibration", "live_start", "start_epoch")
+SCENE_ATTRIBUTES = ("fps", "intrinsics", "calibration", "live_start", "start_epoch")
 
 
 class _Buffer:
@@ -71,7 +71,7 @@ def _serve(conn: Connection) -> None:
     except Exception as exc:
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
-    conn.send(("ready", {name: getattr(scene, name) for name in SHAPE_ATTRIBUTES if hasattr(scene, name)}))
+    conn.send(("ready", {name: getattr(scene, name) for name in SCENE_ATTRIBUTES if hasattr(scene, name)}))
     buffer: _Buffer | None = None
     try:
         while True:
@@ -130,24 +130,32 @@ class SceneProcess:
     """The parent's end: a scene whose renders run in a child process (see the module)."""
 
     def __init__(self, scenario: Any, seed: int, overrides: dict[str, Any]) -> None:
+        from simulator.scenario import scene_class
+
         self._build = (scenario, seed, dict(overrides))
         self._lock = threading.Lock()
         self._process: subprocess.Popen | None = None
         self._conn: Connection | None = None
         self._buffer: _Buffer | None = None
-        self._attributes: dict[str, Any] = {}
         self._hooks_run: list[str] = []  # prepare/start as called: run again in a new child
-        self.restarts = 0
+        self._started = False
+        self._exit_code: int | None = None  # of the last child, once it ended
+        self.restarts = 0  # children started again after one died
         self.last_render_cpu_s = 0.0  # the child's CPU time of the last render
-        self._start()
+        # the scene's attributes from one built here and dropped (as a device built only to
+        # check a config builds it today); the child starts at the first hook or render
+        local = scene_class(scenario.scene)(scenario, seed, **overrides)
+        self._attributes = {name: getattr(local, name) for name in SCENE_ATTRIBUTES if hasattr(local, name)}
+        self._scene_hooks = tuple(h for h in HOOKS if callable(getattr(local, h, None)))
+        del local
 
     # -- the scene's interface ---------------------------------------------------------------
     def __getattr__(self, name: str) -> Any:
-        if name in SHAPE_ATTRIBUTES:
+        if name in SCENE_ATTRIBUTES:
             attributes = self.__dict__.get("_attributes", {})
             if name in attributes:
                 return attributes[name]
-        if name in HOOKS and name in self.__dict__.get("_scene_hooks", ()):
+        if name in HOOKS and name in self.__dict__.get("_scene_hooks", ()):  # as the scene has them
             return lambda: self._hook(name)
         raise AttributeError(name)
 
@@ -163,8 +171,9 @@ class SceneProcess:
     def render(self, t: float, index: int) -> Any:
         """The scene's frame at scene time ``t``: rendered by the child, copied out here."""
         with self._lock:
-            if not self._alive():
-                raise DeviceReadError(self._gone("is not running"))
+            if self._started and not self._alive():  # died: the device reopens (``restart``)
+                raise DeviceReadError(self._gone("ended"))
+            self._ensure()
             layout, cpu, grown = self._call(("render", t, index), expect="frame")
             if grown:
                 self._take_buffer(grown)
@@ -182,25 +191,25 @@ class SceneProcess:
         return process.pid if process is not None and process.poll() is None else None
 
     def restart(self) -> None:
-        """Start a new child when the last one died (the device's next open), running the hooks
-        the last one had run."""
+        """Start the child if it is not running (the device's open): after one died, a new one
+        that runs the hooks the last one had run."""
         with self._lock:
-            if self._alive():
-                return
-            self.restarts += 1
-            self._stop()
-            self._start_locked()
-            for hook in list(self._hooks_run):
-                self._call(("hook", hook))
+            self._ensure()
 
     def close_process(self) -> None:
         """Stop the child (after the scene's own ``close``); safe to call twice."""
         with self._lock:
             self._stop()
 
-    def _start(self) -> None:
-        with self._lock:
-            self._start_locked()
+    def _ensure(self) -> None:
+        if self._alive():
+            return
+        if self._started:
+            self.restarts += 1
+        self._stop()
+        self._start_locked()
+        for hook in list(self._hooks_run):
+            self._call(("hook", hook))
 
     def _start_locked(self) -> None:
         ours, theirs = socket.socketpair()
@@ -215,17 +224,10 @@ class SceneProcess:
         kind, payload = self._receive(START_TIMEOUT_S, "start")
         if kind != "ready":
             self._stop()
-            raise SimulatorError(f"render process could not build the scene: {payload}")
-        epoch = self._attributes.get("start_epoch")
-        self._attributes.update(payload)
-        if epoch is not None and payload.get("live_start"):  # a restart keeps the device's start
-            self._attributes["start_epoch"] = epoch
-            self._call(("set", "start_epoch", epoch))
-        scenario = self._build[0]
-        from simulator.scenario import scene_class
-
-        cls = scene_class(scenario.scene)  # which hooks the scene has (its class, not built here)
-        super().__setattr__("_scene_hooks", tuple(h for h in HOOKS if hasattr(cls, h)))
+            raise DeviceOpenError(f"render process could not build the scene: {payload}")
+        self._started = True
+        if "start_epoch" in self._attributes:  # the device's start (live scenes), or the same
+            self._call(("set", "start_epoch", self._attributes["start_epoch"]))
 
     def _hook(self, name: str) -> Any:
         with self._lock:
@@ -234,10 +236,9 @@ class SceneProcess:
                     self._call(("hook", name))
                 self._hooks_run.clear()
                 return None
-            if not self._alive():
-                if name == "counters":
-                    return {}
-                raise DeviceReadError(self._gone("is not running"))
+            if name == "counters" and not self._alive():
+                return {}
+            self._ensure()
             answer = self._call(("hook", name))
             if name in ("prepare", "start") and name not in self._hooks_run:
                 self._hooks_run.append(name)
@@ -247,7 +248,7 @@ class SceneProcess:
         return self._process is not None and self._process.poll() is None and self._conn is not None
 
     def _gone(self, what: str) -> str:
-        code = None if self._process is None else self._process.poll()
+        code = self._exit_code if self._process is None else self._process.poll()
         return f"render process {what}" + (f" (exit code {code})" if code is not None else "")
 
     def _call(self, message: tuple, expect: str = "ok") -> Any:
@@ -293,6 +294,7 @@ class SceneProcess:
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait(CLOSE_TIMEOUT_S)
+            self._exit_code = process.returncode
         if conn is not None:
             conn.close()
         if buffer is not None:

@@ -4,10 +4,11 @@ Reports the tick rate, p99 and worst tick time (every tick of the run), jitter, 
 skipped ticks, each estimator's milliseconds (mean over the run; p99 over its last 1000 runs at
 most), runs, achieved rate, busy skips, result ages (the longest any of its results stayed the
 newest, against two of its periods, and the age of the data a result was about), and CPU use
-(CPU seconds per wall second of the process, its worker processes, and per thread from
+(CPU seconds per wall second of the process, its child processes, and per thread from
 ``/proc/self/task/*/stat``); each device's delivered rate and frame size (a tracker's records a
-second); resident memory of the process and its workers at the start and end of the measured
-run and its fitted slope. Simulated devices render in this process, so their cost counts.
+second); resident memory of the process and its children at the start and end of the measured
+run and its fitted slope. Simulated devices render in this process or, with ``render=process``,
+in a child whose CPU and memory are counted with the workers' (``process render-<device>``).
 ``run()`` builds its dict from sections (``SECTIONS``):
 each takes the parsed arguments and the figures so far and returns its own part.
 """
@@ -105,8 +106,9 @@ class OffsetClock(RealClock):
 class TickRecorder:
     """Every tick's duration and lateness (s), not just the loop's last-1000 window."""
 
-    def __init__(self, loop: Loop) -> None:
+    def __init__(self, loop: Loop, devices: dict[str, Device] | None = None) -> None:
         self.loop = loop
+        self.devices = devices or {}
         self.times: list[float] = []
         self.jitters: list[float] = []
         self._tick = loop.tick
@@ -141,14 +143,23 @@ def thread_cpu() -> dict[int, float]:
     return result
 
 
-def child_cpu(loop: Loop) -> dict[str, float]:
-    """CPU seconds of each live process worker of ``loop``, as ``process estimator-<name>``."""
+def child_pids(loop: Loop, devices: dict[str, Device] | None = None) -> dict[str, int]:
+    """The live child processes: ``loop``'s process workers (``process estimator-<name>``) and
+    the render processes of simulated devices with ``render=process`` (``process
+    render-<device>``), by name."""
+    pids = {f"process estimator-{r.name}": r.worker.pid for r in loop.runners}
+    for name, device in (devices or {}).items():
+        pids[f"process render-{name}"] = getattr(device, "render_pid", None)
+    return {name: pid for name, pid in pids.items() if pid is not None}
+
+
+def child_cpu(loop: Loop, devices: dict[str, Device] | None = None) -> dict[str, float]:
+    """CPU seconds of each live child process (``child_pids``), by name."""
     result = {}
-    for runner in loop.runners:
-        pid = runner.worker.pid
-        seconds = None if pid is None else _stat_cpu(Path(f"/proc/{pid}/stat"))
+    for name, pid in child_pids(loop, devices).items():
+        seconds = _stat_cpu(Path(f"/proc/{pid}/stat"))
         if seconds is not None:
-            result[f"process estimator-{runner.name}"] = seconds
+            result[name] = seconds
     return result
 
 
@@ -172,8 +183,9 @@ class RunWatch:
     the data each result was about (wall time minus its ``data_time``), and resident memory of
     this process and the loop's worker processes about once a second."""
 
-    def __init__(self, loop: Loop) -> None:
+    def __init__(self, loop: Loop, devices: dict[str, Device] | None = None) -> None:
         self.loop = loop
+        self.devices = devices or {}
         self.started = loop.slot * loop.period
         self.published: dict[str, float] = {r.name: self.started for r in loop.runners}
         self.longest: dict[str, float] = dict.fromkeys(self.published, 0.0)
@@ -195,7 +207,7 @@ class RunWatch:
             self.sample_memory(now)
 
     def sample_memory(self, now: float) -> None:
-        workers = [_rss_mb(r.worker.pid) for r in self.loop.runners if r.worker.pid is not None]
+        workers = [_rss_mb(pid) for pid in child_pids(self.loop, self.devices).values()]
         self.memory.append((now - self.started, _rss_mb() or 0.0, sum(m for m in workers if m)))
 
     def finish(self) -> None:
@@ -219,9 +231,10 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
         loop = appliance.loop
         if warmup > 0:
             appliance.run(duration=warmup)
-        recorder, watch, gaps = TickRecorder(loop), RunWatch(loop), FrameGaps(appliance.devices)
+        devices = appliance.devices
+        recorder, watch, gaps = TickRecorder(loop), RunWatch(loop, devices), FrameGaps(devices)
         loop.tick_hooks += [watch.on_tick, gaps.on_tick]
-        before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu(loop)
+        before, threads0, children0 = _counters(loop), thread_cpu(), child_cpu(loop, appliance.devices)
         devices0 = _device_counts(appliance.devices)
         for device in appliance.devices.values():  # renders of simulated devices, from here on
             getattr(device, "render_times", []).clear()
@@ -231,7 +244,7 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
             appliance.run(duration=seconds)
         wall = time.perf_counter() - wall0
         cpu = time.process_time() - cpu0
-        threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu(loop)
+        threads1, names, children1 = thread_cpu(), _thread_names(), child_cpu(loop, appliance.devices)
         after = _counters(loop)
         watch.finish()
         loop.tick_hooks.remove(watch.on_tick)
@@ -368,7 +381,8 @@ def _add_worker_cpu(estimators: dict[str, dict[str, Any]], busy: dict[str, float
 def _cpu_figures(cpu: float, wall: float, threads0: dict[int, float], threads1: dict[int, float],
                  names: dict[int, str], children0: dict[str, float],
                  children1: dict[str, float]) -> dict[str, Any]:
-    """Cores busy: the process, its children (process workers), and each thread or child.
+    """Cores busy: the process, its children (process workers, render processes of simulated
+    devices), and each thread or child.
     Threads Python does not know (OpenCV's pool, ...) are named by native id."""
     per_thread: dict[str, float] = {}
     for tid, seconds in threads1.items():
@@ -495,6 +509,6 @@ def _age_device_memory_lines(f: dict[str, Any]) -> list[str]:
             + f"; {g['frozen_objects']} objects frozen at start-up")
     m = f["memory"]
     lines.append(f"memory: this process {m['rss_start_mb']:.1f} -> {m['rss_end_mb']:.1f} MiB "
-                 f"({m['rss_slope_mb_per_min']:+.2f} MiB/min), workers {m['workers_rss_start_mb']:.1f} "
+                 f"({m['rss_slope_mb_per_min']:+.2f} MiB/min), children {m['workers_rss_start_mb']:.1f} "
                  f"-> {m['workers_rss_end_mb']:.1f} MiB ({m['workers_rss_slope_mb_per_min']:+.2f} MiB/min)")
     return lines

@@ -110,7 +110,9 @@ def device_costs(config: Config, frames: int, start: str) -> dict[str, Any]:
     for name, spec in config.devices.items():
         if not spec.url.startswith("sim://") or spec.kind is None or spec.kind.value not in SIM_CAMERAS:
             continue
-        device = open_device(spec.url, name=name)
+        # on this thread, so process_time holds the render's CPU (render=process would move it
+        # to a child); the frames are the same either way
+        device = open_device(spec.url.replace("render=process", "render=thread"), name=name)
         scene = device.scene  # type: ignore[attr-defined]
         if getattr(scene, "live_start", False):
             scene.start_epoch = epoch
