@@ -124,6 +124,25 @@ def test_the_bench_reports_frame_gaps_render_times_and_collector_pauses(tmp_path
     assert "stalls: cam longest gap between frames" in report and "garbage collector: gen0" in report
 
 
+def test_the_bench_counts_the_cpu_and_memory_of_render_processes(tmp_path):
+    path = tmp_path / "site.toml"
+    path.write_text(CONFIG.replace("fps=30", "fps=30&render=process"))
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "3",
+                              "--soak-hours", "0", "--no-faults"])
+    figures = bench.run(args)
+    cpu = figures["cpu"]
+    assert cpu["threads_cores"].get("process render-cam", 0) > 0  # the child renders the frames
+    assert "device-cam" not in cpu["threads_cores"] or \
+        cpu["threads_cores"]["device-cam"] < cpu["threads_cores"]["process render-cam"]
+    assert cpu["children_cores"] >= cpu["threads_cores"]["process render-cam"]
+    assert cpu["total_cores"] == cpu["process_cores"] + cpu["children_cores"]
+    assert figures["memory"]["workers_rss_end_mb"] > 20  # proc_stats's worker and the render child
+    render = figures["devices"]["cam"]["render"]
+    assert render["renders"] >= 30 and render["longest_render_cpu_ms"] > 0  # the child's CPU
+
+
 def test_the_modbus_port_is_replaced_unless_kept(tmp_path):
     path = tmp_path / "site.toml"
     path.write_text(CONFIG)
