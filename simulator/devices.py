@@ -163,9 +163,12 @@ class SimulatedDevice:
         """The scene at this frame: rendered now, or with ``cycle=N`` the rendering of slot
         ``frame_index % N`` (rendered once, at that slot's scene time, then re-served); its
         wall and thread CPU time go to ``render_times``."""
+        child = hasattr(self.scene, "last_render_cpu_s")  # render=process: the child's CPU too
+        if child:
+            self.scene.last_render_cpu_s = 0.0  # stays 0 for a frame re-served with ``cycle``
         wall, cpu = time.perf_counter(), time.thread_time()
         rendered = self._render_frame()
-        elsewhere = getattr(self.scene, "last_render_cpu_s", 0.0)  # render=process: the child's
+        elsewhere = self.scene.last_render_cpu_s if child else 0.0
         self.render_times.append((time.perf_counter() - wall, time.thread_time() - cpu + elsewhere))
         return rendered
 
