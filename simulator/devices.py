@@ -231,6 +231,9 @@ def open_sim(url: DeviceUrl, **kwargs: Any) -> Device:
     if url.query.get("transport", "direct") == "depthai":
         if via_depthai is None:
             raise DeviceUrlError(f"device URL {url.text!r}: {scenario.kind} has no depthai transport")
+        if url.query.get("render", "thread") == "process":  # its host node renders, not a reader
+            raise DeviceUrlError(f"device URL {url.text!r}: render=process works with "
+                                 "transport=direct only")
         import importlib
 
         module, name = via_depthai

@@ -162,3 +162,5 @@ def test_a_simulated_clock_keeps_lockstep_with_a_child_renderer():
 def test_render_takes_thread_or_process():
     with pytest.raises(DeviceUrlError, match="render"):
         open_device(EYE + "&render=fork")
+    with pytest.raises(DeviceUrlError, match="transport=direct only"):
+        open_device(EYE + "&render=process&transport=depthai")
