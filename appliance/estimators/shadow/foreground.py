@@ -9,7 +9,9 @@ foreground and under what stands still), so it keeps the empty scene for about 1
 frames. A pixel the subtractor calls background but that differs from the slow background by
 more than ``slow_threshold`` is a standing object (or its shadow): foreground, compared against
 the slow background. With ``slow_ghosts`` a pixel the subtractor calls foreground that matches
-the slow background is a ghost (the place a standing object left) and is background. A frame
+the slow background is a ghost (the place a standing object left) and is background. With
+``ghost_edges`` a region (moving or standing) whose outline the background holds and the frame
+lacks is a ghost (``ghosts.py``): background, and the slow background takes the frame there. A frame
 that differs from the slow background over more than ``slow_max_share`` of its pixels shows a
 change of light, not objects: the slow background then follows the subtractor's again for
 ``slow_warmup`` frames, as it does on the first frames.
@@ -24,6 +26,7 @@ import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow.ghosts import ghost_mask
 from appliance.estimators.shadow.kernels import slow_difference
 
 SUBTRACTORS = ("mog2", "knn")
@@ -46,6 +49,9 @@ class ForegroundConfig:
     slow_hold: float = 0.0  # per frame under foreground and standing objects
     slow_threshold: float = 400.0  # DN^2, squared distance over B, G, R (KNN's default)
     slow_ghosts: bool = False
+    # ghost test (ghosts.py): a foreground region whose outline the background holds and the
+    # frame lacks is background, and the slow background takes the frame there; None = off
+    ghost_edges: float | None = None
     slow_max_share: float = 0.5
     slow_warmup: int = 100  # frames
     background_every: int = 1  # frames between reads of the subtractor's background image
@@ -76,6 +82,8 @@ class Foreground:
         if not (0.0 <= config.slow_rate <= 1.0 and 0.0 <= config.slow_hold <= 1.0):
             raise ConfigError(f"foreground slow_rate {config.slow_rate} and slow_hold "
                               f"{config.slow_hold} must be in [0, 1]")
+        if config.ghost_edges is not None and config.ghost_edges <= 0.0:
+            raise ConfigError(f"foreground ghost_edges {config.ghost_edges} must be > 0 (or None: off)")
         self.config = config
         self._sub = make_subtractor(config, detect_shadows=False)
         self._frames = 0
@@ -138,7 +146,17 @@ class Foreground:
             if cfg.background_every > 1:  # the subtractor's image is kept until the next read
                 background = background.copy()
             cv2.copyTo(self._slow, standing, background)
+        if cfg.ghost_edges is not None:
+            out = self._without_ghosts(frame, out, background)
         return out, background
+
+    def _without_ghosts(self, frame: np.ndarray, out: np.ndarray, background: np.ndarray) -> np.ndarray:
+        """``out`` without its ghost regions; the slow background is the frame there."""
+        ghosts = ghost_mask(frame, background, out, float(self.config.ghost_edges))
+        if ghosts is None:
+            return out
+        cv2.accumulateWeighted(frame, self._slow, 1.0, mask=ghosts)
+        return cv2.bitwise_and(out, cv2.bitwise_not(ghosts))
 
 
 def _median_in_box(mask: np.ndarray, size: int) -> np.ndarray:

@@ -62,6 +62,11 @@ GRID.update({
     "cons hold1e-4": {"foreground.slow_hold": 1e-4},  # the slow background forgets what left
     "cons hold3e-4": {"foreground.slow_hold": 3e-4},
     "cons ghosts": {"foreground.slow_ghosts": True},
+    # the ghost test by outlines (ghosts.py; round 5: the bus stop's parked car that leaves)
+    "cons ghost0.7": {"foreground.ghost_edges": 0.7},
+    "cons ghost0.85": {"foreground.ghost_edges": 0.85},
+    # a lower KNN threshold (round 5: people in the shade, near the shaded ground's colour)
+    "cons t250": {"foreground.threshold": 250.0},
 })
 DEFAULT_CANDIDATES = ("slow t900 bg2 fast", "cons", "cons d0.3", "cons e0.7", "cons hold1e-4", "cons ghosts")
 
