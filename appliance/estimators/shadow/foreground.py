@@ -28,6 +28,7 @@ from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
 from appliance.estimators.shadow.ghosts import ghost_mask
 from appliance.estimators.shadow.kernels import slow_difference
+from appliance.estimators.shadow.noise import NoiseThreshold
 
 SUBTRACTORS = ("mog2", "knn")
 
@@ -52,6 +53,8 @@ class ForegroundConfig:
     # ghost test (ghosts.py): a foreground region whose outline the background holds and the
     # frame lacks is background, and the slow background takes the frame there; None = off
     ghost_edges: float | None = None
+    # KNN's threshold = this x the noise's 90th percentile of squared distance (noise.py); None = off
+    noise_threshold: float | None = None
     slow_max_share: float = 0.5
     slow_warmup: int = 100  # frames
     background_every: int = 1  # frames between reads of the subtractor's background image
@@ -84,8 +87,13 @@ class Foreground:
                               f"{config.slow_hold} must be in [0, 1]")
         if config.ghost_edges is not None and config.ghost_edges <= 0.0:
             raise ConfigError(f"foreground ghost_edges {config.ghost_edges} must be > 0 (or None: off)")
+        noise = config.noise_threshold
+        if noise is not None and not (noise > 0.0 and config.subtractor == "knn"):
+            raise ConfigError(f"foreground noise_threshold {config.noise_threshold} needs the knn subtractor "
+                              "and a factor > 0 (or None: off)")
         self.config = config
         self._sub = make_subtractor(config, detect_shadows=False)
+        self._noise = NoiseThreshold(config.noise_threshold) if config.noise_threshold else None
         self._frames = 0
         self._slow: np.ndarray | None = None  # float32 BGR, the slow background
         self._calls = 0
@@ -98,6 +106,10 @@ class Foreground:
         if self.config.median > 1:
             raw = _median_in_box(raw, self.config.median)
         background = self._subtractor_background(frame)
+        if self._noise is not None:
+            threshold = self._noise.update(frame, background, raw)
+            if threshold is not None:
+                self._sub.setDist2Threshold(threshold)
         if self.config.slow_rate > 0.0:
             raw, background = self._with_slow(frame, raw, background)
         return raw > 127, background

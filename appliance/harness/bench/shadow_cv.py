@@ -67,6 +67,10 @@ GRID.update({
     "cons ghost0.85": {"foreground.ghost_edges": 0.85},
     # a lower KNN threshold (round 5: people in the shade, near the shaded ground's colour)
     "cons t250": {"foreground.threshold": 250.0},
+    # KNN's threshold from the camera's noise (noise.py; round 5: MOG2's per-pixel variance)
+    "cons noise3": {"foreground.noise_threshold": 3.0},
+    "cons noise4": {"foreground.noise_threshold": 4.0},
+    "cons noise4 ghost0.85": {"foreground.noise_threshold": 4.0, "foreground.ghost_edges": 0.85},
 })
 DEFAULT_CANDIDATES = ("slow t900 bg2 fast", "cons", "cons d0.3", "cons e0.7", "cons hold1e-4", "cons ghosts")
 
