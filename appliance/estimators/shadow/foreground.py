@@ -31,6 +31,7 @@ from appliance.estimators.shadow.kernels import slow_difference
 from appliance.estimators.shadow.noise import NoiseThreshold
 
 SUBTRACTORS = ("mog2", "knn")
+GHOST_EVERY = 2  # frames between ghost tests (``ghost_edges``)
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,6 +101,8 @@ class Foreground:
         self._background: np.ndarray | None = None  # float32 BGR, the subtractor's, last read
         self._away: np.ndarray | None = None  # uint8 0/255 buffers of the slow background's test
         self._standing: np.ndarray | None = None
+        self._ghost_calls = 0
+        self._ghosts: np.ndarray | None = None  # uint8 0/255, the last ghost test's regions
 
     def apply(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raw = self._sub.apply(frame, learningRate=self.config.learning_rate)
@@ -163,12 +166,17 @@ class Foreground:
         return out, background
 
     def _without_ghosts(self, frame: np.ndarray, out: np.ndarray, background: np.ndarray) -> np.ndarray:
-        """``out`` without its ghost regions; the slow background is the frame there."""
-        ghosts = ghost_mask(frame, background, out, float(self.config.ghost_edges))
-        if ghosts is None:
+        """``out`` without its ghost regions; the slow background is the frame there. The test
+        runs every ``GHOST_EVERY`` frames; between, the last ghosts are held (a ghost lasts
+        hundreds of frames)."""
+        self._ghost_calls += 1
+        if (self._ghost_calls - 1) % GHOST_EVERY == 0:
+            self._ghosts = ghost_mask(frame, background, out, float(self.config.ghost_edges))
+            if self._ghosts is not None:
+                cv2.accumulateWeighted(frame, self._slow, 1.0, mask=self._ghosts)
+        if self._ghosts is None or self._ghosts.shape != out.shape:
             return out
-        cv2.accumulateWeighted(frame, self._slow, 1.0, mask=ghosts)
-        return cv2.bitwise_and(out, cv2.bitwise_not(ghosts))
+        return cv2.bitwise_and(out, cv2.bitwise_not(self._ghosts))
 
 
 def _median_in_box(mask: np.ndarray, size: int) -> np.ndarray:

@@ -24,10 +24,10 @@ def _edges(grey: np.ndarray) -> np.ndarray:
 
 
 def ghost_mask(frame: np.ndarray, background: np.ndarray, mask: np.ndarray, ratio: float,
-               min_area: int = 20) -> np.ndarray | None:
+               min_band: int = 20) -> np.ndarray | None:
     """uint8 0/255 mask of the ghost regions of ``mask`` (uint8 0/255), or None when there are
     none. ``frame`` BGR uint8, ``background`` BGR float32 (0-255), all the same size. Regions
-    under ``min_area`` px are left alone (specks the later stages drop anyway)."""
+    whose outline band has under ``min_band`` px are left alone (specks the later stages drop)."""
     x, y, w, h = cv2.boundingRect(mask)
     if not (w and h):
         return None
@@ -37,7 +37,7 @@ def ghost_mask(frame: np.ndarray, background: np.ndarray, mask: np.ndarray, rati
     crop = mask[box]
     kernel = np.ones((BAND, BAND), np.uint8)
     grown = cv2.dilate(crop, kernel)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(grown, connectivity=8)
+    count, labels = cv2.connectedComponents(grown, connectivity=8)
     if count < 2:
         return None
     band = cv2.subtract(grown, cv2.erode(crop, kernel)) > 0
@@ -46,7 +46,7 @@ def ghost_mask(frame: np.ndarray, background: np.ndarray, mask: np.ndarray, rati
     bg_edges = _edges(cv2.cvtColor(background[box], cv2.COLOR_BGR2GRAY))[band]
     in_frame = np.bincount(ids, weights=frame_edges, minlength=count)
     in_background = np.bincount(ids, weights=bg_edges, minlength=count)
-    ghost = (in_frame < ratio * in_background) & (stats[:, cv2.CC_STAT_AREA] >= min_area)
+    ghost = (in_frame < ratio * in_background) & (np.bincount(ids, minlength=count) >= min_band)
     ghost[0] = False
     if not ghost.any():
         return None
