@@ -65,6 +65,8 @@ GRID.update({
     # the ghost test by outlines (ghosts.py; round 5: the bus stop's parked car that leaves)
     "cons ghost0.7": {"foreground.ghost_edges": 0.7},
     "cons ghost0.85": {"foreground.ghost_edges": 0.85},
+    "cons ghostS0.7": {"foreground.ghost_edges": 0.7, "foreground.ghost_standing_only": True},
+    "cons ghostS0.85": {"foreground.ghost_edges": 0.85, "foreground.ghost_standing_only": True},
     # a lower KNN threshold (round 5: people in the shade, near the shaded ground's colour)
     "cons t250": {"foreground.threshold": 250.0},
     # KNN's threshold from the camera's noise (noise.py; round 5: MOG2's per-pixel variance)
