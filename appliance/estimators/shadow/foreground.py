@@ -54,7 +54,7 @@ class ForegroundConfig:
     # ghost test (ghosts.py): a foreground region whose outline the background holds and the
     # frame lacks is background, and the slow background takes the frame there; None = off
     ghost_edges: float | None = None
-    ghost_standing_only: bool = False  # test the standing objects only, not the subtractor's regions
+    ghost_standing_only: bool = False  # only regions that are mostly standing objects can be ghosts
     # KNN's threshold = this x the noise's 90th percentile of squared distance (noise.py); None = off
     noise_threshold: float | None = None
     slow_max_share: float = 0.5
@@ -163,18 +163,18 @@ class Foreground:
                 background = background.copy()
             cv2.copyTo(self._slow, standing, background)
         if cfg.ghost_edges is not None:
-            out = self._without_ghosts(frame, out, standing if cfg.ghost_standing_only else out, background)
+            out = self._without_ghosts(frame, out, standing if cfg.ghost_standing_only else None, background)
         return out, background
 
-    def _without_ghosts(self, frame: np.ndarray, out: np.ndarray, tested: np.ndarray,
+    def _without_ghosts(self, frame: np.ndarray, out: np.ndarray, within: np.ndarray | None,
                         background: np.ndarray) -> np.ndarray:
-        """``out`` without the ghost regions of ``tested`` (``out`` or the standing objects); the
-        slow background is the frame there. The test
+        """``out`` without its ghost regions (with ``within``: only regions that are mostly the
+        standing objects); the slow background is the frame there. The test
         runs every ``GHOST_EVERY`` frames; between, the last ghosts are held (a ghost lasts
         hundreds of frames)."""
         self._ghost_calls += 1
         if (self._ghost_calls - 1) % GHOST_EVERY == 0:
-            self._ghosts = ghost_mask(frame, background, tested, float(self.config.ghost_edges))
+            self._ghosts = ghost_mask(frame, background, out, float(self.config.ghost_edges), within=within)
             if self._ghosts is not None:
                 cv2.accumulateWeighted(frame, self._slow, 1.0, mask=self._ghosts)
         if self._ghosts is None or self._ghosts.shape != out.shape:

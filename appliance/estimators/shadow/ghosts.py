@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 BAND = 5  # px: the outline's band (a morphological gradient of this size)
+WITHIN = 0.9  # share of a region that must lie in ``within``
 
 
 def _edges(grey: np.ndarray) -> np.ndarray:
@@ -24,10 +25,12 @@ def _edges(grey: np.ndarray) -> np.ndarray:
 
 
 def ghost_mask(frame: np.ndarray, background: np.ndarray, mask: np.ndarray, ratio: float,
-               min_band: int = 20) -> np.ndarray | None:
+               min_band: int = 20, within: np.ndarray | None = None) -> np.ndarray | None:
     """uint8 0/255 mask of the ghost regions of ``mask`` (uint8 0/255), or None when there are
     none. ``frame`` BGR uint8, ``background`` BGR float32 (0-255), all the same size. Regions
-    whose outline band has under ``min_band`` px are left alone (specks the later stages drop)."""
+    whose outline band has under ``min_band`` px are left alone (specks the later stages drop);
+    with ``within`` (uint8 0/255, inside ``mask``) so are regions less than ``WITHIN`` of which
+    it holds (each region is still tested on its whole outline)."""
     x, y, w, h = cv2.boundingRect(mask)
     if not (w and h):
         return None
@@ -47,6 +50,9 @@ def ghost_mask(frame: np.ndarray, background: np.ndarray, mask: np.ndarray, rati
     in_frame = np.bincount(ids, weights=frame_edges, minlength=count)
     in_background = np.bincount(ids, weights=bg_edges, minlength=count)
     ghost = (in_frame < ratio * in_background) & (np.bincount(ids, minlength=count) >= min_band)
+    if within is not None:
+        inside = np.bincount(labels[within[box] > 0], minlength=count)
+        ghost &= inside >= WITHIN * np.bincount(labels[crop > 0], minlength=count)
     ghost[0] = False
     if not ghost.any():
         return None

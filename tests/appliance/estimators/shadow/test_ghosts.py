@@ -67,16 +67,28 @@ def _last_share(config: ForegroundConfig, frames) -> float:
     return float(fg[CAR].mean())
 
 
-def test_the_slow_background_forgets_a_car_that_left_with_the_ghost_test():
+@pytest.mark.parametrize("standing_only", [False, True])
+def test_the_slow_background_forgets_a_car_that_left_with_the_ghost_test(standing_only):
     plain = _last_share(ForegroundConfig(**SLOW), _frames(60, 150))
     assert plain > 0.5  # learnt during the warm-up, the car's place stays a standing object
-    tested = _last_share(ForegroundConfig(**SLOW, ghost_edges=0.7), _frames(60, 150))
-    assert tested < 0.05
+    config = ForegroundConfig(**SLOW, ghost_edges=0.7, ghost_standing_only=standing_only)
+    assert _last_share(config, _frames(60, 150)) < 0.05
 
 
-def test_a_car_that_arrives_and_stands_stays_foreground_with_the_ghost_test():
-    kept = _last_share(ForegroundConfig(**SLOW, ghost_edges=0.7), _frames(60, 150, arrives=40))
-    assert kept > 0.95
+@pytest.mark.parametrize("standing_only", [False, True])
+def test_a_car_that_arrives_and_stands_stays_foreground_with_the_ghost_test(standing_only):
+    config = ForegroundConfig(**SLOW, ghost_edges=0.7, ghost_standing_only=standing_only)
+    assert _last_share(config, _frames(60, 150, arrives=40)) > 0.95
+
+
+def test_standing_only_leaves_the_subtractors_own_ghost_alone():
+    """Right after the car leaves the subtractor still holds it: its place is the subtractor's
+    foreground, which only the full test drops."""
+    full = _last_share(ForegroundConfig(**SLOW, ghost_edges=0.7), _frames(60, 4))
+    only = ForegroundConfig(**SLOW, ghost_edges=0.7, ghost_standing_only=True)
+    standing = _last_share(only, _frames(60, 4))
+    assert full < 0.05
+    assert standing > 0.9
 
 
 def test_a_ghost_ratio_must_be_positive():
