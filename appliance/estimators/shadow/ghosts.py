@@ -31,6 +31,8 @@ def ghost_mask(frame: np.ndarray, background: np.ndarray, mask: np.ndarray, rati
     whose outline band has under ``min_band`` px are left alone (specks the later stages drop);
     with ``within`` (uint8 0/255, inside ``mask``) so are regions less than ``WITHIN`` of which
     it holds (each region is still tested on its whole outline)."""
+    if within is not None and not cv2.countNonZero(within):
+        return None  # no region can be mostly standing objects
     x, y, w, h = cv2.boundingRect(mask)
     if not (w and h):
         return None
