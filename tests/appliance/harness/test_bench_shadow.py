@@ -50,3 +50,15 @@ def test_each_fold_chooses_on_a_users_source_and_reports_only_held_out_sources()
     assert folds["chosen on sim, held-out cdnet"]["candidate"] == "b"
     assert folds["chosen on sim, held-out cdnet"]["F"] == pytest.approx(figures["table"]["b"]["cdnet"]["F"])
     assert any("training figure on sim" in line for line in text)
+
+
+def test_every_cross_validation_candidate_is_a_valid_configuration():
+    from appliance.estimators.shadow.foreground import Foreground
+    from appliance.estimators.shadow.presets import preset
+
+    for name, overrides in shadow_cv.GRID.items():
+        config = preset("best", overrides)
+        Foreground(config.foreground)  # raises ConfigError on a bad value
+        for key, value in overrides.items():
+            part, _, field = key.rpartition(".")
+            assert getattr(getattr(config, part) if part else config, field) == value, name
