@@ -9,7 +9,9 @@ foreground and under what stands still), so it keeps the empty scene for about 1
 frames. A pixel the subtractor calls background but that differs from the slow background by
 more than ``slow_threshold`` is a standing object (or its shadow): foreground, compared against
 the slow background. With ``slow_ghosts`` a pixel the subtractor calls foreground that matches
-the slow background is a ghost (the place a standing object left) and is background. A frame
+the slow background is a ghost (the place a standing object left) and is background. With
+``ghost_edges`` a region (moving or standing) whose outline the background holds and the frame
+lacks is a ghost (``ghosts.py``): background, and the slow background takes the frame there. A frame
 that differs from the slow background over more than ``slow_max_share`` of its pixels shows a
 change of light, not objects: the slow background then follows the subtractor's again for
 ``slow_warmup`` frames, as it does on the first frames.
@@ -24,9 +26,12 @@ import numpy as np
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow.ghosts import ghost_mask
 from appliance.estimators.shadow.kernels import slow_difference
+from appliance.estimators.shadow.noise import NoiseThreshold
 
 SUBTRACTORS = ("mog2", "knn")
+GHOST_EVERY = 2  # frames between ghost tests (``ghost_edges``)
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +51,12 @@ class ForegroundConfig:
     slow_hold: float = 0.0  # per frame under foreground and standing objects
     slow_threshold: float = 400.0  # DN^2, squared distance over B, G, R (KNN's default)
     slow_ghosts: bool = False
+    # ghost test (ghosts.py): a foreground region whose outline the background holds and the
+    # frame lacks is background, and the slow background takes the frame there; None = off
+    ghost_edges: float | None = None
+    ghost_standing_only: bool = False  # only regions that are mostly standing objects can be ghosts
+    # KNN's threshold = this x the noise's 90th percentile of squared distance (noise.py); None = off
+    noise_threshold: float | None = None
     slow_max_share: float = 0.5
     slow_warmup: int = 100  # frames
     background_every: int = 1  # frames between reads of the subtractor's background image
@@ -76,20 +87,33 @@ class Foreground:
         if not (0.0 <= config.slow_rate <= 1.0 and 0.0 <= config.slow_hold <= 1.0):
             raise ConfigError(f"foreground slow_rate {config.slow_rate} and slow_hold "
                               f"{config.slow_hold} must be in [0, 1]")
+        if config.ghost_edges is not None and config.ghost_edges <= 0.0:
+            raise ConfigError(f"foreground ghost_edges {config.ghost_edges} must be > 0 (or None: off)")
+        noise = config.noise_threshold
+        if noise is not None and not (noise > 0.0 and config.subtractor == "knn"):
+            raise ConfigError(f"foreground noise_threshold {config.noise_threshold} needs the knn subtractor "
+                              "and a factor > 0 (or None: off)")
         self.config = config
         self._sub = make_subtractor(config, detect_shadows=False)
+        self._noise = NoiseThreshold(config.noise_threshold) if config.noise_threshold else None
         self._frames = 0
         self._slow: np.ndarray | None = None  # float32 BGR, the slow background
         self._calls = 0
         self._background: np.ndarray | None = None  # float32 BGR, the subtractor's, last read
         self._away: np.ndarray | None = None  # uint8 0/255 buffers of the slow background's test
         self._standing: np.ndarray | None = None
+        self._ghost_calls = 0
+        self._ghosts: np.ndarray | None = None  # uint8 0/255, the last ghost test's regions
 
     def apply(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         raw = self._sub.apply(frame, learningRate=self.config.learning_rate)
         if self.config.median > 1:
             raw = _median_in_box(raw, self.config.median)
         background = self._subtractor_background(frame)
+        if self._noise is not None:
+            threshold = self._noise.update(frame, background, raw)
+            if threshold is not None:
+                self._sub.setDist2Threshold(threshold)
         if self.config.slow_rate > 0.0:
             raw, background = self._with_slow(frame, raw, background)
         return raw > 127, background
@@ -138,7 +162,24 @@ class Foreground:
             if cfg.background_every > 1:  # the subtractor's image is kept until the next read
                 background = background.copy()
             cv2.copyTo(self._slow, standing, background)
+        if cfg.ghost_edges is not None:
+            out = self._without_ghosts(frame, out, standing if cfg.ghost_standing_only else None, background)
         return out, background
+
+    def _without_ghosts(self, frame: np.ndarray, out: np.ndarray, within: np.ndarray | None,
+                        background: np.ndarray) -> np.ndarray:
+        """``out`` without its ghost regions (with ``within``: only regions that are mostly the
+        standing objects); the slow background is the frame there. The test
+        runs every ``GHOST_EVERY`` frames; between, the last ghosts are held (a ghost lasts
+        hundreds of frames)."""
+        self._ghost_calls += 1
+        if (self._ghost_calls - 1) % GHOST_EVERY == 0:
+            self._ghosts = ghost_mask(frame, background, out, float(self.config.ghost_edges), within=within)
+            if self._ghosts is not None:
+                cv2.accumulateWeighted(frame, self._slow, 1.0, mask=self._ghosts)
+        if self._ghosts is None or self._ghosts.shape != out.shape:
+            return out
+        return cv2.bitwise_and(out, cv2.bitwise_not(self._ghosts))
 
 
 def _median_in_box(mask: np.ndarray, size: int) -> np.ndarray:
