@@ -25,12 +25,8 @@ answering is an estimator error; the next step starts a new one.
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import signal
-import socket
 import subprocess
-import sys
 import threading
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -39,6 +35,7 @@ from multiprocessing.connection import Connection
 from typing import Any, TypeVar
 
 from appliance.blas import one_blas_thread
+from appliance.child_process import serve_child, spawn, stop
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, Result
 from appliance.heap import freeze_start_up
@@ -198,14 +195,8 @@ class ProcessWorker:
 
     def start(self) -> None:
         """Start the child (it builds the estimator while the caller goes on)."""
-        ours, theirs = socket.socketpair()
-        try:
-            self._process = subprocess.Popen(
-                [sys.executable, "-m", "appliance.workers", str(theirs.fileno())],
-                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
-        finally:
-            theirs.close()
-        self._conn, self._ready = Connection(ours.detach()), False
+        self._process, self._conn = spawn("appliance.workers")
+        self._ready = False
         e = self.estimator
         self._conn.send((e.type_name, e.params, self.name, e.context.site, e.context.rate_hz))
 
@@ -266,27 +257,12 @@ class ProcessWorker:
         """Ask the child to finish, then make sure it has."""
         process, conn = self._process, self._conn
         self._process = self._conn = None
-        if conn is not None:
-            with contextlib.suppress(BrokenPipeError, OSError):
-                conn.send(("close",))
-        if process is not None:
-            try:
-                process.wait(CLOSE_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait(CLOSE_TIMEOUT_S)
-        if conn is not None:
-            conn.close()
+        stop(process, conn, CLOSE_TIMEOUT_S)
 
     def close(self) -> None:
         with self._lock:
             self._stop()
 
 
-if __name__ == "__main__":
-    # The parent owns this process's life (it ends on "close" or when the socket closes): a
-    # SIGTERM to the whole group (systemctl stop, timeout) or Ctrl-C on the terminal must not
-    # kill a step under way before the parent has stopped asking for them.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    _serve(Connection(int(sys.argv[1])))
+if __name__ == "__main__":  # a step under way is not killed before the parent stops asking
+    serve_child(_serve)

@@ -24,10 +24,7 @@ from __future__ import annotations
 import contextlib
 import mmap
 import os
-import signal
-import socket
 import subprocess
-import sys
 import threading
 import time
 from multiprocessing.connection import Connection
@@ -36,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from appliance.child_process import serve_child, spawn, stop
 from appliance.errors import DeviceOpenError, DeviceReadError
 
 START_TIMEOUT_S = 120.0  # importing and building the scene in a fresh interpreter
@@ -212,14 +210,7 @@ class SceneProcess:
             self._call(("hook", hook))
 
     def _start_locked(self) -> None:
-        ours, theirs = socket.socketpair()
-        try:
-            process = subprocess.Popen([sys.executable, "-m", "simulator.render_process",
-                                        str(theirs.fileno())],
-                                       pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
-        finally:
-            theirs.close()
-        self._process, self._conn = process, Connection(ours.detach())
+        self._process, self._conn = spawn("simulator.render_process")
         self._conn.send(self._build)
         kind, payload = self._receive(START_TIMEOUT_S, "start")
         if kind != "ready":
@@ -285,18 +276,9 @@ class SceneProcess:
         """Ask the child to finish, then make sure it has; let go of the buffer."""
         process, conn, buffer = self._process, self._conn, self._buffer
         self._process = self._conn = self._buffer = None
-        if conn is not None:
-            with contextlib.suppress(OSError):
-                conn.send(("close",))
+        code = stop(process, conn, CLOSE_TIMEOUT_S)
         if process is not None:
-            try:
-                process.wait(CLOSE_TIMEOUT_S)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait(CLOSE_TIMEOUT_S)
-            self._exit_code = process.returncode
-        if conn is not None:
-            conn.close()
+            self._exit_code = code
         if buffer is not None:
             buffer.close()
 
@@ -306,8 +288,4 @@ class SceneProcess:
 
 
 if __name__ == "__main__":
-    # The parent owns this process's life (it ends on "close" or when the socket closes): a
-    # SIGTERM to the whole group or Ctrl-C on the terminal must not end it first.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    _serve(Connection(int(sys.argv[1])))
+    serve_child(_serve)
