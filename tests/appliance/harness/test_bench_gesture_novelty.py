@@ -14,28 +14,20 @@ from appliance.estimators.gesture.exemplars import (
     relative_distances,
 )
 from appliance.harness.bench.gesture_novelty import SCORES, _fit, study, v4
-from simulator.training import simulated_training_set
+from tests.appliance.harness.gesture_sets import simulated_rows
 
 GESTURES = ("stop", "point_forward", "point_right", "move_closer", "raise_hand")
 
 
-def _data(persons: int, reps: int, gestures=None):
-    kw = {"gestures": gestures} if gestures else {}
-    training = simulated_training_set(persons=persons, reps=reps, **kw)
-    labels = np.array([g for g, v in training.items() for _ in v])
-    subjects = np.array([k // reps for v in training.values() for k in range(len(v))])
-    return np.concatenate(list(training.values())), labels, subjects
-
-
 def test_channel_distances_add_up_to_the_models_distances():
-    resampled, _, _ = _data(2, 1, GESTURES)
+    resampled, _, _ = simulated_rows(2, 1, GESTURES)
     settings = ExemplarSettings()
     positions, angles = channel_distances(resampled, settings)
     assert positions + settings.angles * angles == pytest.approx(relative_distances(resampled, settings))
 
 
 def test_v4_score_learns_the_models_settings_and_threshold():
-    resampled, labels, subjects = _data(3, 2)
+    resampled, labels, subjects = simulated_rows(3, 2)
     settings = ExemplarSettings()
     matrices = {(e["velocity"], e["window"]): channel_distances(resampled, replace(settings, **e))
                 for e in SETTINGS_GRID}
@@ -48,7 +40,7 @@ def test_v4_score_learns_the_models_settings_and_threshold():
 
 
 def test_every_score_gives_shares_and_an_auc_from_the_nested_folds():
-    resampled, labels, subjects = _data(3, 2, GESTURES)
+    resampled, labels, subjects = simulated_rows(3, 2, GESTURES)
     report: list[str] = []
     out = study(resampled, labels, subjects, report, ExemplarSettings())
     assert set(out) == set(SCORES) and len(report) == 1 + len(SCORES)

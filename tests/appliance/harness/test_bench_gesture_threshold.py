@@ -13,21 +13,13 @@ from appliance.estimators.gesture.exemplars import (
     relative_distances,
 )
 from appliance.harness.bench.gesture_threshold import RULES, _fit, pooled_quantile, study
-from simulator.training import simulated_training_set
+from tests.appliance.harness.gesture_sets import simulated_rows
 
 GESTURES = ("stop", "point_forward", "point_right", "move_closer")
 
 
-def _data(persons: int, reps: int, gestures=None):
-    kw = {"gestures": gestures} if gestures else {}
-    training = simulated_training_set(persons=persons, reps=reps, **kw)
-    labels = np.array([g for g, v in training.items() for _ in v])
-    subjects = np.array([k // reps for v in training.values() for k in range(len(v))])
-    return np.concatenate(list(training.values())), labels, subjects
-
-
 def test_pooled_rule_learns_the_models_settings_and_threshold():
-    resampled, labels, subjects = _data(3, 2)
+    resampled, labels, subjects = simulated_rows(3, 2)
     settings = ExemplarSettings()
     matrices = {(e["velocity"], e["window"]): relative_distances(resampled, replace(settings, **e))
                 for e in SETTINGS_GRID}
@@ -42,7 +34,7 @@ def test_pooled_rule_learns_the_models_settings_and_threshold():
 
 
 def test_every_rule_gives_shares_from_the_nested_folds():
-    resampled, labels, subjects = _data(3, 2, GESTURES)
+    resampled, labels, subjects = simulated_rows(3, 2, GESTURES)
     report: list[str] = []
     out = study(resampled, labels, subjects, report, ExemplarSettings())
     assert set(out) == set(RULES)
