@@ -38,15 +38,19 @@ port = 5020
 """
 
 
-def test_the_bench_reports_ticks_estimators_and_cpu(tmp_path):
+def _bench(tmp_path, *extra: str, warmup: str = "3", config: str = CONFIG) -> dict:
+    """The bench on ``config`` for 2 s after ``warmup`` s (which covers the process worker's
+    start, a fresh interpreter), without the soak and fault suites (their own tests run them)."""
     path = tmp_path / "site.toml"
-    path.write_text(CONFIG)
+    path.write_text(config)
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)
-    # the warm-up covers the process worker's start (a fresh interpreter)
-    args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "3",
-                              "--wall-offset-h", "1.5", "--soak-hours", "0", "--no-faults"])
-    figures = bench.run(args)
+    return bench.run(parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", warmup,
+                                        *extra, "--soak-hours", "0", "--no-faults"]))
+
+
+def test_the_bench_reports_ticks_estimators_and_cpu(tmp_path):
+    figures = _bench(tmp_path, "--wall-offset-h", "1.5")
     assert BENCHES["appliance"] == "appliance.harness.bench.appliance"
     json.dumps(figures)  # --json prints it as one object
     assert figures["soak"]["skipped"] and figures["faults"]["skipped"]  # their own tests run them
@@ -74,13 +78,7 @@ def test_the_bench_reports_ticks_estimators_and_cpu(tmp_path):
 
 
 def test_the_bench_reports_device_rates_result_ages_and_memory(tmp_path):
-    path = tmp_path / "site.toml"
-    path.write_text(CONFIG)
-    parser = argparse.ArgumentParser()
-    bench.add_arguments(parser)
-    args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "3",
-                              "--soak-hours", "0", "--no-faults"])
-    figures = bench.run(args)
+    figures = _bench(tmp_path)
     cam, arm = figures["devices"]["cam"], figures["devices"]["arm"]
     assert cam["kind"] == "camera" and cam["size"] == "640x480" and 0 < cam["rate_hz"] <= 33
     assert arm["kind"] == "tracker" and arm["size"] is None and 0 < arm["records_per_s"] <= 130
@@ -100,13 +98,7 @@ def test_the_bench_reports_device_rates_result_ages_and_memory(tmp_path):
 
 
 def test_the_bench_reports_frame_gaps_render_times_and_collector_pauses(tmp_path):
-    path = tmp_path / "site.toml"
-    path.write_text(CONFIG)
-    parser = argparse.ArgumentParser()
-    bench.add_arguments(parser)
-    args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "2",
-                              "--soak-hours", "0", "--no-faults"])
-    figures = bench.run(args)
+    figures = _bench(tmp_path, warmup="2")
     cam, arm = figures["devices"]["cam"], figures["devices"]["arm"]
     assert cam["longest_frame_gap_ms"] >= 1000.0 / 30 * 0.5  # frames 1/30 s apart, or more
     assert "longest_frame_gap_ms" not in arm and "render" not in arm
@@ -125,13 +117,7 @@ def test_the_bench_reports_frame_gaps_render_times_and_collector_pauses(tmp_path
 
 
 def test_the_bench_counts_the_cpu_and_memory_of_render_processes(tmp_path):
-    path = tmp_path / "site.toml"
-    path.write_text(CONFIG.replace("fps=30", "fps=30&render=process"))
-    parser = argparse.ArgumentParser()
-    bench.add_arguments(parser)
-    args = parser.parse_args(["--config", str(path), "--seconds", "2", "--warmup", "3",
-                              "--soak-hours", "0", "--no-faults"])
-    figures = bench.run(args)
+    figures = _bench(tmp_path, config=CONFIG.replace("fps=30", "fps=30&render=process"))
     cpu = figures["cpu"]
     assert cpu["threads_cores"].get("process render-cam", 0) > 0  # the child renders the frames
     assert "device-cam" not in cpu["threads_cores"] or \

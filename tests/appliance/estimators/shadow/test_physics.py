@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from appliance.estimators.shadow import OBJECT, SHADOW
 from appliance.estimators.shadow.classify import ShadowConfig, ShadowSegmenter
@@ -34,9 +35,10 @@ def test_edge_band_surrounds_the_mask_edge():
     assert not band[15, 15] and not band[2, 2]
 
 
-def test_cs_is_lower_for_shadow_than_for_object(scene):
+@pytest.mark.parametrize("fast_sizes", [False, True])
+def test_cs_is_lower_for_shadow_than_for_object(scene, fast_sizes):
     fg = scene["shadow"] | scene["object"]
-    feature = SimilarityFeature(PhysicsConfig(anchor="background"))
+    feature = SimilarityFeature(PhysicsConfig(anchor="background", fast_sizes=fast_sizes))
     feature.observe(scene["background"].astype(np.uint8), scene["background"], np.zeros_like(fg))
     regions = np.zeros(fg.shape, np.int32)
     regions[scene["shadow"]] = 1
@@ -78,12 +80,3 @@ def test_fast_sizes_widen_crops_to_fast_lengths_inside_the_frame():
     assert (whole.start, whole.stop) == (0, 233)  # no fast length fits: the whole side
 
 
-def test_cs_separates_shadow_from_object_with_fast_sizes(scene):
-    fg = scene["shadow"] | scene["object"]
-    feature = SimilarityFeature(PhysicsConfig(anchor="background", fast_sizes=True))
-    feature.observe(scene["background"].astype(np.uint8), scene["background"], np.zeros_like(fg))
-    regions = np.zeros(fg.shape, np.int32)
-    regions[scene["shadow"]] = 1
-    regions[scene["object"]] = 2
-    cs = feature.per_region(scene["frame"], scene["background"], fg, regions)
-    assert cs[1] < cs[2] / 3
