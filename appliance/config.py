@@ -7,7 +7,6 @@ All problems of a file are reported together.
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import os
 import tomllib
 import zoneinfo
@@ -19,22 +18,10 @@ from typing import Any, Literal
 
 from appliance.errors import ConfigError, DriverNotAvailableError, FieldsenseError
 from appliance.estimator import estimator_class
+from appliance.outputs import config_class
 from appliance.validate import bounded, build
 from drivers.base import Supervision
 from drivers.samples import DeviceKind
-
-# output section name -> (module, config dataclass, output class)
-OUTPUTS: dict[str, tuple[str, str, str]] = {
-    "jsonl": ("appliance.outputs.jsonl", "JsonlConfig", "JsonlOutput"),
-    "mqtt": ("appliance.outputs.mqtt", "MqttConfig", "MqttOutput"),
-    "opcua": ("appliance.outputs.opcua", "OpcuaConfig", "OpcuaOutput"),
-    "modbus": ("firmware_bridge.servers", "ModbusConfig", "ModbusSettingsOutput"),
-    "modbus_tcp": ("firmware_bridge.servers", "ModbusTcpConfig", "ModbusTcpOutput"),
-    "modbus_tls": ("firmware_bridge.servers", "ModbusTlsConfig", "ModbusTlsOutput"),
-    "modbus_rtu": ("firmware_bridge.servers", "ModbusRtuConfig", "ModbusRtuOutput"),
-    "serial": ("firmware_bridge.sentences", "SerialConfig", "SerialOutput"),
-}
-
 
 # where an estimator's step runs (appliance/workers.py): in the tick, or in its own thread (and
 # for "process" a child process) so a slow step never blocks the tick (its result is published
@@ -393,11 +380,11 @@ def _outputs(tables: Any, problems: list[str]) -> dict[str, Any]:
         problems.append("outputs: expected tables [outputs.<kind>]")
         return outputs
     for name, table in tables.items():
-        if name not in OUTPUTS:
-            problems.append(f"outputs.{name}: unknown output; allowed: {', '.join(sorted(OUTPUTS))}")
+        try:
+            config_cls = config_class(name)
+        except ConfigError as exc:
+            problems.append(str(exc))
             continue
-        module, config_name, _ = OUTPUTS[name]
-        config_cls = getattr(importlib.import_module(module), config_name)
         spec = build(config_cls, table, f"outputs.{name}", problems)
         if spec is not None:
             outputs[name] = spec
@@ -426,11 +413,6 @@ def _cross_check(outputs: Mapping[str, Any], estimators: list[str], problems: li
             (tcp.bind == tls.bind or "0.0.0.0" in (tcp.bind, tls.bind) or "::" in (tcp.bind, tls.bind)):
         problems.append(f"outputs.modbus_tls.port: {tls.port} is also outputs.modbus_tcp.port "
                         "(the two servers need their own ports)")
-
-
-def output_class(name: str) -> type:
-    module, _, class_name = OUTPUTS[name]
-    return getattr(importlib.import_module(module), class_name)
 
 
 def describe_config(config: Config) -> str:

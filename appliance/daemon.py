@@ -8,12 +8,13 @@ from typing import Any
 
 from appliance.blas import one_blas_thread
 from appliance.clock import Clock, RealClock
-from appliance.config import Config, output_class
+from appliance.config import Config
 from appliance.errors import FieldsenseError
 from appliance.estimator import Estimator, EstimatorContext, estimator_class
 from appliance.heap import freeze_start_up, thaw
 from appliance.loop import EstimatorRunner, Loop
-from appliance.outputs.base import ApplianceInfo, Output
+from appliance.outputs import ApplianceInfo, Output, output_class
+from appliance.outputs.state import PublishedState, build_catalogue
 from appliance.snapshot import Snapshot
 from drivers import Device, DeviceKind, DeviceUrl, open_device
 from drivers.base import UnavailableDevice
@@ -35,26 +36,27 @@ class Appliance:
         self.config = config
         self.clock = clock or RealClock()
         self.devices: dict[str, Device] = {}
+        self.runners: list[EstimatorRunner] = []
         self.outputs: list[Output] = []
         self._closed = False
-        try:
+        try:  # whatever fails, what was built so far is closed (worker children, devices)
             self._build_devices()
-            runners = self._build_runners()
-            self.info = ApplianceInfo(
-                estimators={r.name: (r.estimator.type_name, r.estimator.outputs)
-                            for r in runners},
-                devices=tuple(self.devices),
-                config=config,
-                command=self.command,
-            )
-            self.outputs = [output_class(name)(spec, self.info)
-                            for name, spec in config.outputs.items()]
+            self._build_runners()
+            estimators = {r.name: (r.estimator.type_name, r.estimator.outputs) for r in self.runners}
+            self.published = PublishedState(build_catalogue(estimators, tuple(self.devices)),
+                                            self.command)
+            self.info = ApplianceInfo(estimators, tuple(self.devices), config, self.command,
+                                      self.published)
+            for name, spec in config.outputs.items():
+                cls = output_class(name)
+                if cls is not None:  # a settings section ([outputs.modbus])
+                    self.outputs.append(cls(spec, self.info))
             self.outputs += extra_outputs or []
+            self.loop = Loop(self.clock, config.loop.rate_hz, self.runners, self.devices,
+                             self.outputs, config.loop.overrun, tick_hooks, self.published)
         except BaseException:
             self.close()
             raise
-        self.loop = Loop(self.clock, config.loop.rate_hz, runners, self.devices, self.outputs,
-                         config.loop.overrun, tick_hooks)
 
     def _build_devices(self) -> None:
         for name, device in self.config.devices.items():
@@ -79,26 +81,20 @@ class Appliance:
                     return estimator_class(spec.type).inputs[role]
         return DeviceKind.CAMERA
 
-    def _build_runners(self) -> list[EstimatorRunner]:
-        runners: list[EstimatorRunner] = []
-        try:
-            for name, spec in self.config.estimators.items():
-                cls = estimator_class(spec.type)
-                context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
-                estimator: Estimator = cls(spec.params, context)
-                runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
-                                         enabled=spec.enabled, worker_kind=spec.worker,
-                                         results=spec.results, rate_rule=spec.rate_rule)
-                if spec.rate_rule:  # a declared degradation: said at start-up, never silent
-                    log.warning("estimator %s runs at a declared lower rate: %s", name, spec.rate_rule)
-                runners.append(runner)
-                runner.worker.start()
-        except BaseException:  # a later estimator failed: stop the ones built (worker processes)
-            for runner in runners:
-                _quietly(runner.worker.close, f"worker of estimator {runner.name}")
-                _quietly(runner.estimator.close, f"estimator {runner.name}")
-            raise
-        return runners
+    def _build_runners(self) -> None:
+        """Each estimator and its worker, started, into ``self.runners`` (so ``close`` stops
+        the ones built when a later one fails)."""
+        for name, spec in self.config.estimators.items():
+            cls = estimator_class(spec.type)
+            context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
+            estimator: Estimator = cls(spec.params, context)
+            runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
+                                     enabled=spec.enabled, worker_kind=spec.worker,
+                                     results=spec.results, rate_rule=spec.rate_rule)
+            if spec.rate_rule:  # a declared degradation: said at start-up, never silent
+                log.warning("estimator %s runs at a declared lower rate: %s", name, spec.rate_rule)
+            self.runners.append(runner)
+            runner.worker.start()
 
     def start(self) -> Appliance:
         for device in self.devices.values():
@@ -150,7 +146,10 @@ class Appliance:
         loop = getattr(self, "loop", None)
         if loop is not None:
             _quietly(loop.close, "estimator workers")
-        for runner in loop.runners if loop else []:
+        else:  # the constructor failed before the loop: stop the workers it started
+            for runner in self.runners:
+                _quietly(runner.worker.close, f"worker of estimator {runner.name}")
+        for runner in self.runners:
             _quietly(runner.estimator.close, f"estimator {runner.name}")
         for device in self.devices.values():
             _quietly(device.close, f"device {device.name}")

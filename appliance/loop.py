@@ -16,6 +16,7 @@ from collections import deque
 from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import Future
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,9 @@ from appliance.snapshot import ApplianceState, EstimatorStats, Snapshot, SystemS
 from appliance.workers import Worker
 from drivers.base import HEALTHY_STATES, Device
 from drivers.samples import Sample
+
+if TYPE_CHECKING:
+    from appliance.outputs.state import PublishedState
 
 log = logging.getLogger("fieldsense.loop")
 WINDOW = 1000  # samples kept for percentiles
@@ -94,13 +98,16 @@ class Loop:
         outputs: list[Output] | None = None,
         overrun: str = "skip",
         tick_hooks: list[Callable[[Snapshot], None]] | None = None,
+        published: PublishedState | None = None,
     ) -> None:
+        """``published``: the state the outputs read, published before them each tick."""
         self.clock = clock
         self.period = 1.0 / rate_hz
         self.rate_hz = rate_hz
         self.runners = runners
         self.devices = devices
         self.outputs = outputs or []
+        self.published = published
         self.overrun = overrun
         self.tick_hooks = tick_hooks or []
         self.stop_event = threading.Event()
@@ -170,7 +177,7 @@ class Loop:
         self.executed += 1
         snapshot = Snapshot(self.slot, self.clock.wall(), self.system_status(), published,
                             dict(self._latest))
-        for output in self.outputs:
+        for output in ([self.published] if self.published else []) + self.outputs:
             self._publish(output, snapshot)
         for hook in self.tick_hooks:
             try:
@@ -180,7 +187,7 @@ class Loop:
         self.tick_times.append(self.clock.now() - began)
         return snapshot
 
-    def _publish(self, output: Output, snapshot: Snapshot) -> None:
+    def _publish(self, output: Output | PublishedState, snapshot: Snapshot) -> None:
         """Hand ``snapshot`` to ``output``; a failing output is counted and logged at its 1st,
         2nd, 3rd and every 100th failure, and once when it publishes again."""
         name = type(output).__name__

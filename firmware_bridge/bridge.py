@@ -1,37 +1,27 @@
-"""The state one Modbus server serves: published by the loop, read by the server's thread.
+"""What one Modbus server serves: the published state (``appliance.outputs.state``) as registers.
 
-``publish`` (loop thread) runs the commands accepted since the last tick, then swaps in a new
-immutable ``Published``. The pymodbus ``SimDevice`` action (server thread) copies the requested
-range of the current state's register image into the registers pymodbus replies from, just
-before each reply, and range-checks command writes. pymodbus 3.16 does not pass updates made to
-a server context from outside its request path through to clients; this does.
+The loop publishes each tick into the ``PublishedState`` (latched faults, sequences, commands).
+The pymodbus ``SimDevice`` action (server thread) copies the requested range of the current
+state's register image into the registers pymodbus replies from, just before each reply, and
+turns command writes into commands by name. pymodbus 3.16 does not pass updates made to a
+server context from outside its request path through to clients; this does.
 """
 
 from __future__ import annotations
 
 import contextvars
 import logging
-import queue
 import time
 from collections.abc import Callable
-from typing import Any
 
 from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData, SimDevice
 
-from appliance.snapshot import ApplianceState, Snapshot
-from drivers.base import HEALTHY_STATES
-from firmware_bridge.config import COMMAND_BASE, ModbusConfig
-from firmware_bridge.encode import Encoder, Published
-from firmware_bridge.regmap import (
-    COUNTER_FAULTS,
-    FREEZE_ADDRESS,
-    FREEZE_S,
-    Command,
-    CommandResult,
-    FaultBit,
-    RegisterMap,
-)
+from appliance.outputs.state import CommandResult, Published, PublishedState, Refusal
+from appliance.snapshot import Snapshot
+from firmware_bridge.config import COMMAND_BASE
+from firmware_bridge.encode import Encoder
+from firmware_bridge.regmap import FREEZE_ADDRESS, FREEZE_S, RegisterMap
 
 log = logging.getLogger("fieldsense.bridge")
 READ_CODES = (3, 4, 23)
@@ -46,105 +36,46 @@ CONNECTION: contextvars.ContextVar[object | None] = contextvars.ContextVar("modb
                                                                           default=None)
 
 
-def current_faults(snapshot: Snapshot, previous: Snapshot | None) -> int:
-    """Fault bits present in this tick (counters that grew since the previous tick)."""
-    system = snapshot.system
-    bits = 0
-    if previous is not None:
-        if system.estimator_errors > previous.system.estimator_errors:
-            bits |= FaultBit.ESTIMATOR_ERROR
-        if system.overruns > previous.system.overruns:
-            bits |= FaultBit.OVERRUN
-        if sum(d.reconnects for d in system.devices) > sum(d.reconnects for d in previous.system.devices):
-            bits |= FaultBit.DEVICE_RECONNECT
-        for name, bit in COUNTER_FAULTS.items():
-            if system.counters.get(name, 0) > previous.system.counters.get(name, 0):
-                bits |= bit
-    if any(d.state not in HEALTHY_STATES for d in system.devices):
-        bits |= FaultBit.DEVICE_NOT_OK
-    if system.state == ApplianceState.DEGRADED:
-        bits |= FaultBit.DEGRADED
-    return bits
-
-
 class Bridge:
-    """Register map + current state + command path for one server."""
+    """Register map + the published state for one server. ``shared``: the appliance's state
+    (it publishes each tick itself); without it the bridge keeps one of its own, published by
+    ``publish`` (tests, benches)."""
 
     def __init__(self, register_map: RegisterMap,
                  command: Callable[[str, str, int], None] | None = None,
-                 write_roles: tuple[str, ...] = ()) -> None:
+                 write_roles: tuple[str, ...] = (), shared: PublishedState | None = None) -> None:
         self.map = register_map
         self.write_roles = write_roles
         self.encoder = Encoder(register_map)
-        self._command = command
-        self._queue: queue.SimpleQueue[list[tuple[Command, int]]] = queue.SimpleQueue()
-        self._state = Published(None)
-        self._previous: Snapshot | None = None
-        self._latest: dict[str, Any] = {}
-        self._accepted = 0  # written by the server thread only
+        self.published = shared or PublishedState(register_map.catalogue, command)
+        self._owns = shared is None
         self._rejected = 0  # written by the server thread only
-        self._image_state: Published | None = None
+        self._image_key: tuple[Published, int] | None = None
         self._image: list[int] = []
         self._frozen: dict[object | None, tuple[list[int], float]] = {}  # server thread only
         self.publish_hook: Callable[[Snapshot], None] | None = None  # bench: time of publish
 
     @property
     def state(self) -> Published:
-        return self._state
+        return self.published.state
 
     # ---- loop thread
     def publish(self, snapshot: Snapshot) -> None:
-        state = self._state
-        result, done, address = state.command_result, state.commands_done, state.command_address
-        faults = state.faults | current_faults(snapshot, self._previous)
-        while True:
-            try:
-                batch = self._queue.get_nowait()
-            except queue.Empty:
-                break
-            for command, value in batch:
-                ok = self._execute(command, value)
-                if command.action == "acknowledge" and ok:
-                    faults = current_faults(snapshot, self._previous)
-                result = CommandResult.DONE if ok else CommandResult.FAILED
-                done, address = done + 1, command.address
-        sequences = state.sequences
-        changed = {name: snapshot.system.tick & 0xFFFF for name, r in snapshot.latest.items()
-                   if self._latest.get(name) is not r}
-        if changed:
-            sequences = {**sequences, **changed}
-            self._latest = dict(snapshot.latest)
-        self._previous = snapshot
-        self._state = Published(snapshot, sequences, faults, result, done, address,
-                                self._rejected)
+        if self._owns:
+            self.published.publish(snapshot)
         if self.publish_hook is not None:
             self.publish_hook(snapshot)
 
-    def _execute(self, command: Command, value: int) -> bool:
-        if command.action == "acknowledge":
-            log.info("modbus command: faults acknowledged")
-            return True
-        if self._command is None:
-            log.error("modbus command %s=%d: this appliance takes no commands", command.name, value)
-            return False
-        try:
-            self._command(command.action, command.estimator, value)
-        except Exception as exc:  # an estimator's command code must not break the bridge
-            log.error("modbus command %s=%d failed: %s", command.name, value, exc)
-            return False
-        log.info("modbus command %s=%d done", command.name, value)
-        return True
-
     # ---- server thread
     def image(self) -> list[int]:
-        state = self._state
-        if state is not self._image_state:
-            self._image = self.encoder.image(state)
-            self._image_state = state
+        key = (self.published.state, self._rejected)
+        if self._image_key is None or key[0] is not self._image_key[0] or key[1] != self._image_key[1]:
+            self._image = self.encoder.image(*key)
+            self._image_key = key
         return self._image
 
     def pending(self) -> bool:
-        return self._accepted > self._state.commands_done
+        return self.published.pending()
 
     async def action(self, function_code: int, start: int, address: int, count: int,
                      registers: list[int], values: list[int] | list[bool] | None) -> ExcCodes | None:
@@ -191,11 +122,6 @@ class Bridge:
             self._frozen.pop(CONNECTION.get(), None)
         return None
 
-    def write(self, address: int, values: list[int]) -> ExcCodes | None:
-        """A command write from another front end (OPC UA methods), checked and queued exactly
-        as a Modbus write; the exception code a Modbus client would get, or None."""
-        return self._write(address, values)
-
     @property
     def rejected(self) -> int:
         """Command writes refused so far (server thread)."""
@@ -220,14 +146,12 @@ class Bridge:
             if command is None or not self.map.allow_writes:
                 self._rejected += 1
                 return ExcCodes.ILLEGAL_ADDRESS
-            if not command.low <= value <= command.high:
+            refused = self.published.refusal(command.name, value)
+            if refused is not None:  # UNKNOWN: freeze inside a longer write
                 self._rejected += 1
-                log.warning("modbus write %s=%d refused: allowed %d..%d", command.name, value,
-                            command.low, command.high)
-                return ExcCodes.ILLEGAL_VALUE
-            batch.append((command, value))
-        self._accepted += len(batch)
-        self._queue.put(batch)
+                return ExcCodes.ILLEGAL_ADDRESS if refused is Refusal.UNKNOWN else ExcCodes.ILLEGAL_VALUE
+            batch.append((command.name, value))
+        self.published.submit(batch)
         return None
 
     def device(self, unit_id: int) -> SimDevice:
@@ -242,9 +166,3 @@ class Bridge:
             blocks.append(SimData(command.address, values=0, datatype=DataType.REGISTERS))
         return SimDevice(id=unit_id, simdata=blocks, action=self.action)
 
-
-def settings_of(info: Any) -> ModbusConfig:
-    """The ``[outputs.modbus]`` section of the appliance's config, or its defaults."""
-    config = getattr(info, "config", None)
-    outputs = getattr(config, "outputs", {}) if config is not None else {}
-    return outputs.get("modbus") or ModbusConfig()

@@ -8,6 +8,7 @@ import json
 from typing import Any
 
 from appliance.estimator import Status
+from appliance.outputs.state import OVERRUN_SHARE, OVERRUN_WINDOW_S
 from appliance.snapshot import ApplianceState
 from drivers.base import DeviceState
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE
@@ -167,8 +168,29 @@ report the last command. Each estimator has ten registers at `{command_base} + b
 command's range answers 03 ILLEGAL DATA VALUE, and a multi-register write with any bad value is
 refused whole (nothing applied). An accepted command runs at the next loop tick, in the loop's
 thread; `command.result` reads 3 until then. `acknowledge_faults` clears the latched
-`fault_flags` (faults still present are set again at once). Each server (TCP, TLS, RTU) keeps
-its own fault latch and command counters.
+`fault_flags` (faults still present are set again at once). The fault latch and the command
+counters are the appliance's, shared by every server (TCP, TLS, RTU), MQTT and OPC UA (an
+acknowledge through any of them clears it for all); `commands_rejected` counts each server's own.
+
+## Fault flags
+
+`fault_flags` latches a fault from the tick it is first present until `acknowledge_faults`:
+
+- A device that has not yet delivered its first sample is *starting*: it latches nothing, nor
+  does the degraded state it causes, however long it takes to come up (its state word and
+  `appliance_state` still show it). From its first sample on, its faults latch: a device that
+  stalls, fails or is pulled later sets 4 (device not OK) and 8 (degraded), a reopening 512.
+- An overrun latches 2 only when overruns are sustained: more than {overrun_share} of the ticks
+  the loop should run in {overrun_window} s (at 30 Hz, more than 15 late ticks within 10 s). A
+  late tick now and then on a shared machine (one a minute is 0.06 % of the ticks at 30 Hz) is
+  counted in `overruns` but is not a fault; a loop that misses this many deadlines cannot hold
+  its rate.
+- The other bits latch when their counter grows between two ticks.
+
+Every latch is logged (`fieldsense.faults`, warning) with its reason, e.g. `fault latched:
+device not ok (cam stalled)`; every acknowledge with what it cleared and what stays set; and
+each device's first sample (`device cam delivered its first sample: its faults latch from now
+on; every device is up`).
 
 ## Servers
 
@@ -234,7 +256,8 @@ def to_markdown(register_map: RegisterMap) -> str:
     lines = [INTRO.format(version=MAP_VERSION, stride=BLOCK_STRIDE, devices_at=40, slots=slots,
                           unlisted=UNLISTED_BASE, command_end=COMMAND_BASE - 1,
                           command_base=COMMAND_BASE, freeze=FREEZE_ADDRESS,
-                          freeze_s=FREEZE_S).rstrip(), ""]
+                          freeze_s=FREEZE_S, overrun_share=f"{OVERRUN_SHARE:.0%}",
+                          overrun_window=f"{OVERRUN_WINDOW_S:.0f}").rstrip(), ""]
     lines += [f"## This config: word order {register_map.word_order}, "
               f"tables {_tables(register_map)}, writes "
               f"{'on' if register_map.allow_writes else 'off'}, map_id {register_map.identity()}", ""]

@@ -23,12 +23,27 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from appliance.errors import ConfigError
-from appliance.estimator import CommandSpec, OutputSpec, Status, estimator_class
-from appliance.snapshot import ApplianceState
-from drivers.base import DeviceState
+from appliance.estimator import CommandSpec, OutputSpec, estimator_class
+from appliance.outputs.base import ApplianceInfo
+from appliance.outputs.state import (  # the catalogue this map places; named here for its users
+    CATALOGUE_VERSION,
+    COUNTER_FAULTS,
+    LIMITS,
+    MAX_DEVICES,
+    Catalogue,
+    CommandResult,
+    FaultBit,
+    Value,
+    ValueBlock,
+    build_catalogue,
+)
 from firmware_bridge.config import BLOCK_STRIDE, COMMAND_BASE, ModbusConfig
 
-MAP_VERSION = 1  # bumped when the layout rules (not the config) change
+__all__ = ["COUNTER_FAULTS", "LIMITS", "MAP_VERSION", "Block", "Command", "CommandResult",
+           "FaultBit", "Field", "RegisterMap", "build_map", "map_for_config", "map_for_info",
+           "place"]
+
+MAP_VERSION = CATALOGUE_VERSION  # bumped when the layout rules (not the config) change
 FREEZE_ADDRESS = COMMAND_BASE + 4  # holding register: freeze this connection's view
 FREEZE_S = 10.0  # a freeze not released ends after this long
 
@@ -46,46 +61,10 @@ TYPE_RANGE = 900  # registers each listed type owns from its slot (scene_stats: 
 UNLISTED_BASE = 6000
 HEADER_REGISTERS = 6
 DEVICE_STATES_AT = 40  # system block: device state words from here
-MAX_DEVICES = BLOCK_STRIDE - DEVICE_STATES_AT
+assert DEVICE_STATES_AT + MAX_DEVICES <= BLOCK_STRIDE
 REGISTERS = {"float32": 2, "int32": 2, "uint32": 2, "int16": 1, "uint16": 1}
-LIMITS = {"int16": (-(2**15), 2**15 - 1), "uint16": (0, 2**16 - 1),
-          "int32": (-(2**31), 2**31 - 1), "uint32": (0, 2**32 - 1)}
-
-
-class CommandResult:
-    """Values of the ``command_result`` register."""
-
-    NONE = 0  # no command since start
-    DONE = 1
-    FAILED = 2  # accepted, but the appliance refused it (see the log)
-    PENDING = 3  # accepted, runs at the next loop tick
-
-
-class FaultBit:
-    """Bits of the latched ``fault_flags`` word (cleared by ``acknowledge_faults``)."""
-
-    ESTIMATOR_ERROR = 1
-    OVERRUN = 2
-    DEVICE_NOT_OK = 4
-    DEGRADED = 8
-    CLOCK_STEP = 16  # the wall clock stepped (NTP)
-    OUTPUT_ERROR = 32  # an output failed to write (disk full) or dropped lines
-    MODBUS_THROTTLED = 64  # a Modbus client went over its request rate
-    MODBUS_MALFORMED = 128  # a Modbus client sent a malformed frame
-    LINE_NOISE = 256  # a serial device sent bytes that were not records (skipped, resynced)
-    DEVICE_RECONNECT = 512  # a device was reopened
-
-
-# counter (SystemStatus.counters key) -> the fault bit latched when it grows between ticks
-COUNTER_FAULTS: dict[str, int] = {
-    "clock_steps": FaultBit.CLOCK_STEP,
-    "output_write_errors": FaultBit.OUTPUT_ERROR,
-    "output_lines_dropped": FaultBit.OUTPUT_ERROR,
-    "mqtt_records_dropped": FaultBit.OUTPUT_ERROR,  # [outputs.mqtt] store-and-forward bound hit
-    "modbus_throttled": FaultBit.MODBUS_THROTTLED,
-    "modbus_malformed": FaultBit.MODBUS_MALFORMED,
-    "serial_skipped_bytes": FaultBit.LINE_NOISE,
-}  # DEVICE_RECONNECT: from the devices' own reconnect counts
+# the command area: acknowledge at COMMAND_BASE + 3, freeze at + 4, an estimator's at + base / 10
+ACKNOWLEDGE_ADDRESS = COMMAND_BASE + 3
 
 
 @dataclass(frozen=True, slots=True)
@@ -105,6 +84,12 @@ class Field:
     @property
     def registers(self) -> int:
         return REGISTERS[self.dtype]
+
+    @classmethod
+    def at(cls, value: Value, address: int) -> Field:
+        """The catalogue's ``value`` placed at ``address``."""
+        return cls(value.name, address, value.dtype, value.unit, value.low, value.high,
+                   value.description, value.key, value.labels)
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,6 +130,7 @@ class RegisterMap:
     mirror_holding: bool
     allow_writes: bool
     devices: tuple[str, ...]
+    catalogue: Catalogue
     by_address: Mapping[int, Command] = field(default_factory=dict)
 
     def block(self, name: str) -> Block:
@@ -162,98 +148,30 @@ class RegisterMap:
         return binascii.crc_hqx(text.encode(), 0xFFFF)
 
 
-def _labels(enum: type) -> tuple[str, ...]:
-    return tuple(f"{m.value}={m.name.lower()}" for m in enum)  # type: ignore[attr-defined]
-
-
-# system block: (name, dtype, unit, low, high, description, key, labels); consecutive addresses
-SYSTEM_FIELDS: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...]], ...] = (
-    ("map_version", "uint16", "", 0, 65535, "layout rules version (this document)", "map_version", ()),
-    ("heartbeat", "uint16", "", 0, 65535, "loop ticks executed, wraps at 65536", "heartbeat", ()),
-    ("appliance_state", "uint16", "", 0, 3, "appliance state", "state", _labels(ApplianceState)),
-    ("fault_flags", "uint16", "", 0, 1023, "latched faults since the last acknowledge: "
-     "1 estimator error, 2 loop overrun, 4 device not OK (a first open still within its "
-     "grace is not), 8 degraded, 16 clock step, 32 output write error or lines dropped, "
-     "64 Modbus client throttled, 128 malformed Modbus frame, 256 serial line noise, "
-     "512 device reconnected", "faults", ()),
-    ("map_id", "uint16", "", 0, 65535, "CRC-16/CCITT of this map's layout: changes when any "
-     "address moves", "map_id", ()),
-    ("device_count", "uint16", "", 0, MAX_DEVICES, "devices configured", "device_count", ()),
-    ("estimator_count", "uint16", "", 0, 100, "estimator instances configured",
-     "estimator_count", ()),
-    ("modbus_refused", "uint16", "", 0, 65535, "Modbus TCP/TLS connections refused (not "
-     "allowed, limit reached with none idle, TLS handshake failed), all servers, saturates",
-     "counter:modbus_refused", ()),
-    ("uptime", "uint32", "s", 0, 2**32 - 1, "seconds since the loop started", "uptime", ()),
-    ("wall_time", "uint32", "s", 0, 2**32 - 1, "appliance clock, Unix seconds", "wall", ()),
-    ("loop_rate", "float32", "Hz", 0, 1000, "measured loop tick rate", "rate", ()),
-    ("target_rate", "float32", "Hz", 0, 1000, "configured loop tick rate", "target_rate", ()),
-    ("worst_tick", "float32", "ms", 0, 1e6, "longest tick over the recent window", "worst", ()),
-    ("p99_tick", "float32", "ms", 0, 1e6, "99th percentile tick time, recent window", "p99", ()),
-    ("overruns", "uint32", "", 0, 2**32 - 1, "ticks that overran their deadline", "overruns", ()),
-    ("skipped_ticks", "uint32", "", 0, 2**32 - 1, "ticks skipped after overruns", "skipped", ()),
-    ("estimator_errors", "uint32", "", 0, 2**32 - 1, "estimator steps that raised",
-     "estimator_errors", ()),
-    ("commands_rejected", "uint32", "", 0, 2**32 - 1, "writes refused (writes off, no "
-     "command there, value out of range, role not allowed; this server)", "rejected", ()),
-    ("clock_steps", "uint16", "", 0, 65535, "wall-clock steps (NTP) detected by the loop, "
-     "saturates", "counter:clock_steps", ()),
-    ("device_reconnects", "uint16", "", 0, 65535, "device reopenings after a failure or stall, "
-     "all devices, saturates", "counter:device_reconnects", ()),
-    ("serial_skipped_bytes", "uint32", "", 0, 2**32 - 1, "bytes of serial devices skipped as "
-     "line noise while resynchronising", "counter:serial_skipped_bytes", ()),
-    ("output_lines_held", "uint16", "", 0, 65535, "JSON-lines records waiting to be written "
-     "(now; saturates)", "counter:output_lines_held", ()),
-    ("output_write_errors", "uint16", "", 0, 65535, "failed output writes (disk full, ...), "
-     "saturates", "counter:output_write_errors", ()),
-    ("output_lines_dropped", "uint32", "", 0, 2**32 - 1, "JSON-lines records dropped because "
-     "the queue was full", "counter:output_lines_dropped", ()),
-    ("modbus_throttled", "uint32", "", 0, 2**32 - 1, "Modbus TCP requests over a rate limit "
-     "(delayed), all servers", "counter:modbus_throttled", ()),
-    ("modbus_malformed", "uint32", "", 0, 2**32 - 1, "malformed Modbus TCP frames (bad MBAP "
-     "header or length, unknown function, truncated), all servers", "counter:modbus_malformed", ()),
-)
-
-HEADER: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...]], ...] = (
-    ("status", "uint16", "", 0, 6, "result status", "status", _labels(Status)),
-    ("quality", "uint16", "1/1000", 0, 1000, "result quality, per mille", "quality", ()),
-    ("data_time", "uint32", "s", 0, 2**32 - 1, "time of the data used, Unix seconds",
-     "data_time_s", ()),
-    ("data_time_ms", "uint16", "ms", 0, 999, "milliseconds part of data_time", "data_time_ms", ()),
-    ("sequence", "uint16", "", 0, 65535, "heartbeat of the tick that published this result "
-     "(a whole-block read never mixes two ticks)", "sequence", ()),
-)
-
-
-def _system_block(devices: Sequence[str]) -> Block:
+def _system_block(values: ValueBlock) -> Block:
     fields, address = [], 0
-    for name, dtype, unit, low, high, text, key, labels in SYSTEM_FIELDS:
-        fields.append(Field(f"system.{name}", address, dtype, unit, low, high, text, key, labels))
-        address += REGISTERS[dtype]
+    states = [v for v in values.values if v.key.startswith("device:")]
+    for value in values.values:
+        if value in states:
+            continue
+        fields.append(Field.at(value, address))
+        address += REGISTERS[value.dtype]
     assert address <= DEVICE_STATES_AT
     for spare in range(address, DEVICE_STATES_AT):
         fields.append(Field(f"system.reserved_{spare}", spare, "uint16", "", 0, 0,
                             "reserved, reads 0", "zero"))
-    for index, device in enumerate(devices):
-        fields.append(Field(f"system.device.{device}.state", DEVICE_STATES_AT + index, "uint16",
-                            "", 0, 6, f"state of device {device}", f"device:{index}",
-                            _labels(DeviceState)))
+    fields += [Field.at(value, DEVICE_STATES_AT + index) for index, value in enumerate(states)]
     return Block("system", "system", 0, tuple(fields))
 
 
-def _estimator_block(name: str, type_name: str, base: int, outputs: Sequence[OutputSpec]) -> Block:
+def _estimator_block(values: ValueBlock, base: int) -> Block:
     fields, address = [], base
-    for field_name, dtype, unit, low, high, text, key, labels in HEADER:
-        fields.append(Field(f"{name}.{field_name}", address, dtype, unit, low, high, text, key, labels))
-        address += REGISTERS[dtype]
-    for spec in outputs:
-        labels = tuple(f"{i}={label}" for i, label in enumerate(spec.labels))
-        fields.append(Field(f"{name}.{spec.name}", address, spec.dtype, spec.unit, spec.low,
-                            spec.high, spec.description, f"value:{spec.name}", labels))
-        address += REGISTERS[spec.dtype]
-    block = Block(name, type_name, base, tuple(fields))
+    for value in values.values:
+        fields.append(Field.at(value, address))
+        address += REGISTERS[value.dtype]
+    block = Block(values.name, values.type, base, tuple(fields))
     if block.size > BLOCK_STRIDE:
-        raise ConfigError(f"outputs.modbus: estimator {name}: its block needs {block.size} "
+        raise ConfigError(f"outputs.modbus: estimator {values.name}: its block needs {block.size} "
                           f"registers, more than the {BLOCK_STRIDE} of a slot")
     return block
 
@@ -286,8 +204,7 @@ def _assign_bases(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]],
     return bases
 
 
-def _commands(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], bases: Mapping[str, int],
-              commands: Mapping[str, tuple[CommandSpec, ...]]) -> tuple[tuple[Field, ...], list[Command]]:
+def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Field, ...], list[Command]]:
     status = (
         Field("command.result", COMMAND_BASE, "uint16", "", 0, 3, "result of the last command",
               "command_result", ("0=none", "1=done", "2=failed", "3=pending")),
@@ -296,26 +213,23 @@ def _commands(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], base
         Field("command.address", COMMAND_BASE + 2, "uint16", "", 0, 65535,
               "register of the last command executed", "command_address"),
     )
-    result = [Command("command.acknowledge_faults", COMMAND_BASE + 3, 1, 1,
-                      "write 1: clear the latched fault_flags (faults still present stay set)",
-                      "acknowledge"),
-              Command("command.freeze", FREEZE_ADDRESS, 0, 1,
+    result = [Command("command.freeze", FREEZE_ADDRESS, 0, 1,
                       f"write 1: this connection's reads are answered from the tick of that "
                       f"moment (several blocks in separate requests then agree) until it writes 0 "
                       f"or {FREEZE_S:.0f} s pass; reads 1 while frozen; accepted even with writes off",
                       "freeze")]
-    for name in estimators:
-        at = COMMAND_BASE + bases[name] // 10
-        result.append(Command(f"{name}.enable", at, 0, 1,
-                              f"1: run {name}, 0: stop it (its block then reads status disabled); "
-                              "reads the current state", "enable", name))
-        specs = commands.get(name, ())
-        if len(specs) > 9:
-            raise ConfigError(f"outputs.modbus: estimator {name} declares {len(specs)} commands; "
-                              "the command area has room for 9")
-        for offset, spec in enumerate(specs, start=1):
-            result.append(Command(f"{name}.{spec.name}", at + offset, spec.low, spec.high,
-                                  spec.description, spec.name, name))
+    offsets: dict[str, int] = {}
+    for command in catalogue.commands:
+        if not command.estimator:
+            at = ACKNOWLEDGE_ADDRESS
+        else:
+            offset = offsets[command.estimator] = offsets.get(command.estimator, -1) + 1
+            if offset > 9:
+                raise ConfigError(f"outputs.modbus: estimator {command.estimator} declares "
+                                  f"{offset} commands; the command area has room for 9")
+            at = COMMAND_BASE + bases[command.estimator] // 10 + offset
+        result.append(Command(command.name, at, command.low, command.high, command.description,
+                              command.action, command.estimator))
     return status, result
 
 
@@ -324,27 +238,31 @@ def build_map(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], devi
               commands: Mapping[str, tuple[CommandSpec, ...]] | None = None) -> RegisterMap:
     """The map for these estimator instances (name -> (type, outputs)) and devices, in order.
     ``commands``: each instance's declared commands (default: from its class)."""
-    settings = settings or ModbusConfig()
     if len(devices) > MAX_DEVICES:
         raise ConfigError(f"outputs.modbus: {len(devices)} devices; the system block has room "
                           f"for {MAX_DEVICES}")
-    if commands is None:
-        commands = {name: estimator_class(type_name).commands
-                    for name, (type_name, _) in estimators.items()}
+    return place(build_catalogue(estimators, devices, commands), settings)
+
+
+def place(catalogue: Catalogue, settings: ModbusConfig | None = None) -> RegisterMap:
+    """The register map: ``catalogue``'s values and commands at addresses (see the module
+    docstring), with the ``[outputs.modbus]`` settings."""
+    settings = settings or ModbusConfig()
+    estimators = {b.name: (b.type, ()) for b in catalogue.blocks[1:]}
     bases = _assign_bases(estimators, settings.bases())
-    blocks = [_system_block(devices)]
-    for name, (type_name, outputs) in sorted(estimators.items(), key=lambda item: bases[item[0]]):
-        blocks.append(_estimator_block(name, type_name, bases[name], outputs))
-    status, command_list = _commands(estimators, bases, commands)
+    blocks = [_system_block(catalogue.blocks[0])]
+    blocks += [_estimator_block(b, bases[b.name])
+               for b in sorted(catalogue.blocks[1:], key=lambda b: bases[b.name])]
+    status, command_list = _commands(catalogue, bases)
     command_list.sort(key=lambda c: c.address)
     return RegisterMap(tuple(blocks), status, tuple(command_list), settings.word_order,
-                       settings.mirror_holding, settings.allow_writes, tuple(devices),
-                       {c.address: c for c in command_list})
+                       settings.mirror_holding, settings.allow_writes, catalogue.devices,
+                       catalogue, {c.address: c for c in command_list})
 
 
-def map_for_info(info: object, settings: ModbusConfig | None) -> RegisterMap:
-    """The map for a running appliance (``appliance.outputs.ApplianceInfo``)."""
-    return build_map(info.estimators, info.devices, settings)  # type: ignore[attr-defined]
+def map_for_info(info: ApplianceInfo, settings: ModbusConfig | None = None) -> RegisterMap:
+    """The map for a running appliance, with ``settings`` (default: its ``[outputs.modbus]``)."""
+    return build_map(info.estimators, info.devices, settings or info.section("modbus"))
 
 
 def map_for_config(config: object) -> RegisterMap:

@@ -23,6 +23,7 @@ import serial
 from appliance.errors import ConfigError
 from appliance.estimator import OutputSpec, Result, Status
 from appliance.outputs.base import ApplianceInfo, Output
+from appliance.outputs.state import state_for
 from appliance.snapshot import Snapshot
 from firmware_bridge.config import SerialConfig
 from firmware_bridge.ptyline import PtyLine
@@ -164,7 +165,8 @@ class SerialOutput(Output):
             raise ConfigError(f"outputs.serial.estimators: no estimator {', '.join(unknown)}; "
                               f"estimators: {', '.join(info.estimators) or 'none'}")
         self.names = list(config.estimators) or list(info.estimators)
-        self._current: tuple[Snapshot, dict[str, int]] | None = None
+        self.state, self._owns_state = state_for(info)
+        self._current: tuple[Snapshot, Mapping[str, int]] | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.sent = 0
@@ -179,11 +181,9 @@ class SerialOutput(Output):
         self._thread.start()
 
     def publish(self, snapshot: Snapshot) -> None:
-        sequences = self._current[1] if self._current else {}
-        if snapshot.published:
-            tick = snapshot.system.tick & 0xFFFF
-            sequences = {**sequences, **dict.fromkeys(snapshot.published, tick)}
-        self._current = (snapshot, sequences)
+        if self._owns_state:
+            self.state.publish(snapshot)
+        self._current = (snapshot, self.state.state.sequences)
 
     def close(self) -> None:
         if self._thread is None:

@@ -26,15 +26,15 @@ from pymodbus.simulator.simcore import SimCore
 from appliance.errors import OutputError
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.snapshot import Snapshot
-from firmware_bridge.bridge import Bridge, settings_of
+from firmware_bridge.bridge import Bridge
 from firmware_bridge.config import ModbusConfig, ModbusRtuConfig, ModbusTcpConfig, ModbusTlsConfig
 from firmware_bridge.connection import GatedTcpServer, GatedTlsServer
 from firmware_bridge.gate import Gate, tls_context
 from firmware_bridge.regmap import map_for_info
 
 # the config classes are named here too: OUTPUTS takes a section's config and output from one module
-__all__ = ["ModbusConfig", "ModbusRtuConfig", "ModbusRtuOutput", "ModbusSettingsOutput",
-           "ModbusTcpConfig", "ModbusTcpOutput", "ModbusTlsConfig", "ModbusTlsOutput", "ServerThread"]
+__all__ = ["ModbusConfig", "ModbusRtuConfig", "ModbusRtuOutput", "ModbusTcpConfig",
+           "ModbusTcpOutput", "ModbusTlsConfig", "ModbusTlsOutput", "ServerThread"]
 
 log = logging.getLogger("fieldsense.bridge")
 RETRY_S = 5.0
@@ -103,7 +103,7 @@ def identity(info: ApplianceInfo) -> ModbusDeviceIdentification:
     """What function 43/14 (read device identification) answers."""
     from appliance import __version__
 
-    site = getattr(getattr(info.config, "site", None), "name", "site")
+    site = info.site
     return ModbusDeviceIdentification(info_name={
         "VendorName": "fieldsense", "ProductCode": "FS", "MajorMinorRevision": __version__,
         "ProductName": "fieldsense perception appliance", "ModelName": "fieldsense",
@@ -206,9 +206,8 @@ class ModbusOutput(Output):
 
     def __init__(self, config: Any, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        self.settings: ModbusConfig = settings_of(info)
-        self.bridge = Bridge(map_for_info(info, self.settings), info.command,
-                             tuple(getattr(config, "write_roles", ())))
+        self.bridge = Bridge(map_for_info(info), info.command,
+                             tuple(getattr(config, "write_roles", ())), shared=info.state)
         self.thread = ServerThread(f"modbus-{self.what}", f"modbus {self.what}", self._make_server)
 
     async def _make_server(self) -> Any:
@@ -288,9 +287,3 @@ class ModbusRtuOutput(ModbusOutput):
     def address(self) -> tuple[str, int] | None:
         return None
 
-
-class ModbusSettingsOutput(Output):
-    """``[outputs.modbus]`` holds the map settings the servers share; it serves nothing itself."""
-
-    def publish(self, snapshot: Snapshot) -> None:
-        return None

@@ -5,23 +5,36 @@ from __future__ import annotations
 import logging
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from appliance.estimator import OutputSpec
 from appliance.snapshot import Snapshot
+
+if TYPE_CHECKING:
+    from appliance.outputs.state import PublishedState
 
 
 @dataclass(frozen=True, slots=True)
 class ApplianceInfo:
     """What an output knows of the appliance: each estimator instance's type and declared
-    outputs, the device names, and a way to send it commands (name, estimator, value)."""
+    outputs, the device names, the config, a way to send it commands (name, estimator, value)
+    and the published state the appliance keeps (None: an output built alone keeps its own)."""
 
     estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]]
     devices: tuple[str, ...]
     config: Any = None
     command: Callable[[str, str, int], None] | None = None
-    extras: Mapping[str, Any] = field(default_factory=dict)
+    state: PublishedState | None = None
+
+    @property
+    def site(self) -> str:
+        """The site's name (``site`` when there is no config)."""
+        return self.config.site.name if self.config is not None else "site"
+
+    def section(self, kind: str) -> Any:
+        """The ``[outputs.<kind>]`` settings of the config, or None."""
+        return self.config.outputs.get(kind) if self.config is not None else None
 
 
 class Output(ABC):
@@ -42,3 +55,4 @@ class Output(ABC):
 
     def close(self) -> None:
         """Flush and stop; safe to call twice."""
+

@@ -1,6 +1,6 @@
 """``[outputs.mqtt]``: the site's values to an MQTT broker, as Sparkplug B or as plain JSON.
 
-The loop's ``publish`` only compares this tick's values (the register map's, see ``points``)
+The loop's ``publish`` only compares this tick's values (the catalogue's, see ``points``)
 with the last ones queued and puts the changes in a bounded in-memory queue, at most once per
 ``interval_s``. A publisher thread moves them into the on-disk store (``Spool``) and sends
 them from there in order; a record leaves the store when the broker has acknowledged every
@@ -33,10 +33,9 @@ from appliance.errors import ConfigError
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.outputs.mqtt_session import Publisher, parse_url
 from appliance.outputs.points import BlockValues, block_values, points
+from appliance.outputs.state import state_for
 from appliance.snapshot import Snapshot
 from appliance.validate import bounded
-from firmware_bridge.bridge import Bridge, settings_of
-from firmware_bridge.regmap import map_for_info
 
 QUEUE = 10000  # records waiting for the publisher thread
 
@@ -94,15 +93,13 @@ class MqttOutput(Output):
 
     def __init__(self, config: MqttConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        site = getattr(getattr(info.config, "site", None), "name", "site")
-        self.edge = config.edge_node or site
+        self.edge = config.edge_node or info.site
         try:
             _check_name("edge_node (the site name)", self.edge)
         except ValueError as exc:
             raise ConfigError(f"outputs.mqtt.{exc}") from exc
-        self.map = map_for_info(info, settings_of(info))
-        self.bridge = Bridge(self.map)  # latched faults and block sequences, as Modbus shows
-        self.points = points(self.map)
+        self.state, self._owns_state = state_for(info)  # latched faults, block sequences
+        self.points = points(self.state.catalogue)
         self.inbox: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
         self._queued: dict[str, Mapping[str, Any]] = {}
         self._due = float("-inf")  # uptime (s) of the next record
@@ -130,14 +127,15 @@ class MqttOutput(Output):
         self._thread.start()
 
     def publish(self, snapshot: Snapshot) -> None:
-        self.bridge.publish(snapshot)
+        if self._owns_state:
+            self.state.publish(snapshot)
         now = snapshot.system.uptime_s
         if now < self._due:
             return
         interval = self.config.interval_s  # keep the phase (due += interval) unless far behind
         self._due = self._due + interval if now - self._due < interval else now + interval
-        record = self._record(snapshot, block_values(self.bridge.state, self.map,
-                                                     self.bridge.encoder.map_id, self.points))
+        record = self._record(snapshot, block_values(self.state.state, self.state.catalogue,
+                                                     self.points, self.state.map_id))
         if record is None:
             return
         if self.inbox.qsize() < QUEUE:

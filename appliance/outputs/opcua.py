@@ -1,13 +1,13 @@
-"""``[outputs.opcua]``: an OPC UA server (asyncua) with the register map's values as variables.
+"""``[outputs.opcua]``: an OPC UA server (asyncua) with the published values as variables.
 
 Address space: ``Objects/<site name>/system/<field>`` and ``Objects/<site name>/<estimator>/<output>``
-(node ids ``ns=<urn:fieldsense:<site>>;s=<block>/<name>``), one variable per point of the map
+(node ids ``ns=<urn:fieldsense:<site>>;s=<block>/<name>``), one variable per point of the catalogue
 (``points``) with its data type, ``EngineeringUnits`` (EUInformation, UNECE codes), ``EURange``,
 ``EnumStrings`` for labelled values, the description, the value's StatusCode from the result
-status and its SourceTimestamp from the data time. The commands of the map (enable, each
+status and its SourceTimestamp from the data time. The commands of the catalogue (enable, each
 estimator's declared commands, acknowledge_faults on the site object) are methods taking one
-integer, executed at the next loop tick like Modbus writes and refused with BadUserAccessDenied
-unless ``allow_writes``, BadOutOfRange outside their range.
+integer, queued by name in the published state and executed at the next loop tick, refused
+with BadUserAccessDenied unless ``allow_writes``, BadOutOfRange outside their range.
 
 Security: the listed ``security_policies`` only (``Basic256Sha256_SignAndEncrypt`` by default,
 ``None`` only when listed) with the server's ``cert``/``key``; client application certificates
@@ -21,16 +21,15 @@ import asyncio
 import contextlib
 import logging
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 from appliance.errors import OutputError
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.outputs.points import block_values, points
+from appliance.outputs.state import CommandDef, CommandResult, Refusal, state_for
 from appliance.snapshot import Snapshot
-from firmware_bridge.bridge import Bridge, settings_of
-from firmware_bridge.regmap import Command, build_map
 
 log = logging.getLogger("fieldsense.output.opcua")
 POLICIES = ("Basic256Sha256_SignAndEncrypt", "Basic256Sha256_Sign", "None")
@@ -76,15 +75,15 @@ def _format(path: str) -> str:
 
 class OpcuaOutput(Output):
     """The server runs on an asyncio loop in its own thread; ``publish`` hands it each tick's
-    state (one assignment and a wake-up), commands wait in the bridge for the next tick."""
+    state (a wake-up), commands wait in the published state for the next tick."""
 
     def __init__(self, config: OpcuaConfig, info: ApplianceInfo) -> None:
         super().__init__(config, info)
-        settings = replace(settings_of(info), allow_writes=config.allow_writes)
-        self.map = build_map(info.estimators, info.devices, settings)
-        self.bridge = Bridge(self.map, info.command)
-        self.points = points(self.map)
-        self.site = getattr(getattr(info.config, "site", None), "name", "site")
+        self.state, self._owns_state = state_for(info)
+        self.catalogue = self.state.catalogue
+        self.points = points(self.catalogue)
+        self.site = info.site
+        self.rejected = 0  # method calls refused (server thread)
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._wake: asyncio.Event | None = None
@@ -107,7 +106,8 @@ class OpcuaOutput(Output):
                               f"{self._error}") from self._error
 
     def publish(self, snapshot: Snapshot) -> None:
-        self.bridge.publish(snapshot)
+        if self._owns_state:
+            self.state.publish(snapshot)
         loop, wake = self._loop, self._wake
         if loop is not None and wake is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):  # closing meanwhile
@@ -232,28 +232,34 @@ class OpcuaOutput(Output):
         while True:
             await self._wake.wait()
             self._wake.clear()
-            state = self.bridge.state
+            state = self.state.state
             if state is shown or state.snapshot is None:
                 continue
             shown = state
-            values = block_values(state, self.map, self.bridge.encoder.map_id, self.points)
+            values = block_values(state, self.catalogue, self.points, self.state.map_id,
+                                  self.rejected)
             await space.show(values, state.snapshot.wall)
             self.updates += 1
             self._settle(state.commands_done, state.command_result)
 
     # ---- commands (server thread)
-    async def command(self, command: Command, value: Any) -> Any:
-        """A method call: queue it like a Modbus write, wait for the tick that runs it."""
+    async def command(self, command: CommandDef, value: Any) -> Any:
+        """A method call: queue the command by name, wait for the tick that runs it."""
         from asyncua import ua
 
         try:
             number = int(value)
         except (TypeError, ValueError):
             return ua.StatusCode(ua.StatusCodes.BadTypeMismatch)
-        done = self.bridge.state.commands_done
-        refused = self.bridge.write(command.address, [number])
+        done = self.state.state.commands_done
+        if not self.config.allow_writes:
+            self.rejected += 1
+            log.warning("opcua: command %s=%d refused: allow_writes is off", command.name, number)
+            return ua.StatusCode(ua.StatusCodes.BadUserAccessDenied)
+        refused = self.state.submit([(command.name, number)])
         if refused is not None:
-            code = "BadOutOfRange" if refused.name == "ILLEGAL_VALUE" else "BadUserAccessDenied"
+            self.rejected += 1
+            code = "BadOutOfRange" if refused is Refusal.OUT_OF_RANGE else "BadUserAccessDenied"
             return ua.StatusCode(getattr(ua.StatusCodes, code))
         future: asyncio.Future[int] = asyncio.get_running_loop().create_future()
         self._waiting.append((future, done))
@@ -261,8 +267,6 @@ class OpcuaOutput(Output):
             result = await asyncio.wait_for(future, COMMAND_WAIT_S)
         except TimeoutError:
             return ua.StatusCode(ua.StatusCodes.BadTimeout)
-        from firmware_bridge.regmap import CommandResult
-
         return ua.StatusCode(ua.StatusCodes.Good if result == CommandResult.DONE
                              else ua.StatusCodes.BadRequestNotAllowed)
 

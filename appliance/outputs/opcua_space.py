@@ -10,7 +10,7 @@ from asyncua import Server, ua
 
 from appliance.estimator import Status
 from appliance.outputs.points import BlockValues, Point
-from firmware_bridge.regmap import Command
+from appliance.outputs.state import CommandDef
 
 VARIANTS = {"float32": "Float", "int16": "Int16", "uint16": "UInt16", "int32": "Int32",
             "uint32": "UInt32"}
@@ -59,7 +59,7 @@ class AddressSpace:
     """Builds the nodes once; ``show`` writes a tick's values (only those that changed)."""
 
     def __init__(self, server: Server, output: Any) -> None:
-        """``output``: the ``OpcuaOutput`` (site, points, map, ``command``)."""
+        """``output``: the ``OpcuaOutput`` (site, points, catalogue, ``command``)."""
         self.server = server
         self.output = output
         self.nodes: dict[tuple[str, str], tuple[Any, Any, str]] = {}  # -> (node, variant, dtype)
@@ -79,9 +79,7 @@ class AddressSpace:
                 node = await self._variable(objects[block], point)
                 variant = getattr(ua.VariantType, VARIANTS[point.field.dtype])
                 self.nodes[(block, point.name)] = (node, variant, point.field.dtype)
-        for command in output.map.commands:
-            if command.action == "freeze":
-                continue  # a Modbus connection's view; OPC UA reads are each consistent already
+        for command in output.catalogue.commands:
             parent = objects.get(command.estimator, site)
             await self._method(parent, command)
 
@@ -107,7 +105,7 @@ class AddressSpace:
         await node.add_property(self.ns, "EngineeringUnits", info)
         return node
 
-    async def _method(self, parent: Any, command: Command) -> None:
+    async def _method(self, parent: Any, command: CommandDef) -> None:
         short = command.name.rpartition(".")[2]
         output = self.output
 

@@ -1,10 +1,10 @@
-"""The named values MQTT (Sparkplug B) and OPC UA publish, taken from the Modbus register map.
+"""The named values MQTT (Sparkplug B) and OPC UA publish, taken from the catalogue.
 
-The register map (``firmware_bridge.regmap``) is the one source of names, types, units, ranges
-and labels: each of its fields is a point here, except reserved words (nothing to publish) and
-the data time words, which travel as each value's timestamp (Sparkplug metric timestamp, OPC UA
-SourceTimestamp). Values come from the same functions that fill the registers
-(``firmware_bridge.encode``), so the three protocols show the same numbers.
+The catalogue (``state.Catalogue``) is the one source of names, types, units, ranges and
+labels, for the Modbus register map too: each of its values is a point here, except the data
+time words, which travel as each value's timestamp (Sparkplug metric timestamp, OPC UA
+SourceTimestamp). Numbers come from the same functions that fill the registers
+(``state.system_values``, ``state.estimator_values``), so every protocol shows the same ones.
 """
 
 from __future__ import annotations
@@ -14,8 +14,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from appliance.estimator import Status
-from firmware_bridge.encode import Published, estimator_values, system_values
-from firmware_bridge.regmap import LIMITS, Field, RegisterMap
+from appliance.outputs.state import (
+    LIMITS,
+    Catalogue,
+    Published,
+    Value,
+    estimator_values,
+    system_values,
+)
 
 AS_TIMESTAMP = ("data_time", "data_time_ms")  # header words carried as the values' time
 
@@ -27,7 +33,7 @@ class Point:
 
     block: str
     name: str
-    field: Field
+    field: Value
 
     @property
     def path(self) -> str:
@@ -35,19 +41,17 @@ class Point:
         return f"{self.block}/{self.name.replace('.', '/')}"
 
 
-def is_published(fld: Field, block: str) -> bool:
-    short = fld.name.removeprefix(f"{block}.")
-    return not short.startswith("reserved") and short not in AS_TIMESTAMP
+def points(catalogue: Catalogue) -> dict[str, tuple[Point, ...]]:
+    """Block name -> its points, in catalogue order (system first)."""
+    table = {}
+    for block in catalogue.blocks:
+        named = ((v.name.removeprefix(f"{block.name}."), v) for v in block.values)
+        table[block.name] = tuple(Point(block.name, short, v) for short, v in named
+                                  if short not in AS_TIMESTAMP)
+    return table
 
 
-def points(register_map: RegisterMap) -> dict[str, tuple[Point, ...]]:
-    """Block name -> its points, in register order (system first)."""
-    return {block.name: tuple(Point(block.name, f.name.removeprefix(f"{block.name}."), f)
-                              for f in block.fields if is_published(f, block.name))
-            for block in register_map.blocks}
-
-
-def typed(fld: Field, value: float | int | None) -> float | int | None:
+def typed(fld: Value, value: float | int | None) -> float | int | None:
     """A value as its field's type: float32 as float (None when missing or not finite),
     integers saturated at their type's range as the registers are."""
     if value is None:
@@ -69,13 +73,15 @@ class BlockValues:
     data_time: float | None
 
 
-def block_values(state: Published, register_map: RegisterMap, map_id: int,
-                 table: Mapping[str, tuple[Point, ...]]) -> dict[str, BlockValues]:
-    """Every block's values in ``state`` (what the registers show)."""
+def block_values(state: Published, catalogue: Catalogue, table: Mapping[str, tuple[Point, ...]],
+                 map_id: int, rejected: int = 0) -> dict[str, BlockValues]:
+    """Every block's values in ``state``; ``map_id`` is the catalogue's identity, ``rejected``
+    the commands this front end refused."""
     snapshot = state.snapshot
     assert snapshot is not None
     out: dict[str, BlockValues] = {}
-    raw = system_values(snapshot, register_map, map_id, state.faults, state.rejected)
+    raw = system_values(snapshot, len(catalogue.devices), len(catalogue.blocks) - 1,
+                        map_id, state.faults, rejected)
     out["system"] = BlockValues({p.name: typed(p.field, raw.get(p.field.key))
                                  for p in table["system"]}, None, snapshot.wall)
     enabled = {e.name: e.enabled for e in snapshot.system.estimators}

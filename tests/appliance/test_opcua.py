@@ -69,7 +69,7 @@ def test_address_space_from_the_register_map(pki):
     with running(section(pki, port)) as appliance:
         opcua = output(appliance, "OpcuaOutput")
         wait_for(lambda: opcua.updates > 3, what="values shown")
-        table = points(opcua.map)
+        table = points(opcua.catalogue)
 
         async def read() -> dict:
             client = await secure_client(pki, port)

@@ -1,4 +1,4 @@
-"""The register map is the one source of names, types and units for Modbus, Sparkplug B and OPC UA."""
+"""The catalogue is the one source of names, types and units for Modbus, Sparkplug B and OPC UA."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from firmware_bridge.regmap import REGISTERS, map_for_config
 
 def test_every_register_field_is_published_or_said_why_not():
     register_map = map_for_config(config_module.load(None))  # the built-in site: all estimators
-    table = points(register_map)
+    table = points(register_map.catalogue)
     for block in register_map.blocks:
         named = {p.name for p in table[block.name]}
         for fld in block.fields:
@@ -22,7 +22,7 @@ def test_every_register_field_is_published_or_said_why_not():
 
 def test_sparkplug_births_carry_the_maps_names_types_units_and_ranges():
     register_map = map_for_config(config_module.load(None))
-    table = points(register_map)
+    table = points(register_map.catalogue)
     for block, pts in table.items():
         values = {p.name: None for p in pts}
         raw = (sparkplug.node_birth(1, 7, pts, values) if block == "system"

@@ -108,3 +108,15 @@ scene = "{tmp_path / 'missing' / 'scene.toml'}"
     with pytest.raises(ConfigError, match="cannot read"):
         Appliance(config)
     # the suite's guard fails this test if the stats worker process were left running
+
+
+def test_an_output_that_fails_to_build_stops_the_workers_and_devices_started():
+    from appliance.errors import ConfigError
+
+    # a site name MQTT cannot use as its edge node: the output refuses it when built, after the
+    # device and the worker process have started
+    config = config_module.loads('[site]\nname = "north/gate"\n' + CONFIG +
+                                 '[outputs.mqtt]\nurl = "mqtt://127.0.0.1:1"\n', source="test")
+    with pytest.raises(ConfigError, match="edge_node"):
+        Appliance(config)
+    # the suite's guard fails this test if the worker process or a device thread were left
