@@ -10,7 +10,7 @@ from appliance.blas import one_blas_thread
 from appliance.clock import Clock, RealClock
 from appliance.config import Config
 from appliance.errors import FieldsenseError
-from appliance.estimator import Estimator, EstimatorContext, estimator_class
+from appliance.estimator import EstimatorContext, EstimatorRecipe, estimator_class
 from appliance.heap import freeze_start_up, thaw
 from appliance.loop import EstimatorRunner, Loop
 from appliance.outputs import ApplianceInfo, Output, output_class
@@ -42,7 +42,8 @@ class Appliance:
         try:  # whatever fails, what was built so far is closed (worker children, devices)
             self._build_devices()
             self._build_runners()
-            estimators = {r.name: (r.estimator.type_name, r.estimator.outputs) for r in self.runners}
+            estimators = {name: (spec.type, estimator_class(spec.type).declared_outputs(spec.params))
+                          for name, spec in config.estimators.items()}
             self.published = PublishedState(build_catalogue(estimators, tuple(self.devices)),
                                             self.command)
             self.info = ApplianceInfo(estimators, tuple(self.devices), config, self.command,
@@ -87,8 +88,8 @@ class Appliance:
         for name, spec in self.config.estimators.items():
             cls = estimator_class(spec.type)
             context = EstimatorContext(name, self.config.site, self.clock, spec.rate_hz)
-            estimator: Estimator = cls(spec.params, context)
-            runner = EstimatorRunner(name, estimator, spec.divisor, spec.devices,
+            recipe = EstimatorRecipe(cls, spec.params, context)  # a process worker: built in its child
+            runner = EstimatorRunner(name, recipe, spec.divisor, spec.devices,
                                      enabled=spec.enabled, worker_kind=spec.worker,
                                      results=spec.results, rate_rule=spec.rate_rule)
             if spec.rate_rule:  # a declared degradation: said at start-up, never silent

@@ -112,9 +112,81 @@ class EstimatorContext:
     rate_hz: float
 
 
+class Steps:
+    """The step bookkeeping of one estimator instance, from its class's declarations alone:
+    inputs missing (NO_DATA), unchanged (STALE after ``stale_after_s``), the result checked
+    against the declared outputs and given the data time. A process worker keeps one in the
+    parent while the estimator itself lives in the child."""
+
+    def __init__(self, declared: type[Estimator] | Estimator, context: EstimatorContext) -> None:
+        """``declared``: the class, or the instance (whose attributes may stand in for it)."""
+        self.declared = declared
+        self.context = context
+        self._last_sequences: dict[str, int] = {}
+        self._last_result: Result | None = None
+        self._last_fresh: float | None = None
+
+    def step(self, inputs: Mapping[str, Sample | Result | None], now: float,
+             estimate: Callable[[Mapping[str, Any], float], Result]) -> Result | None:
+        """Run once on the latest ``inputs`` (role -> sample; result-input role -> the other
+        estimator's latest Result or None) at loop time ``now`` (s); ``estimate`` computes the
+        Result from fresh inputs."""
+        roles = self.declared.inputs
+        missing = [role for role in roles if inputs.get(role) is None]
+        if missing:
+            return self._idle(Status.NO_DATA, f"waiting for {', '.join(missing)}", now)
+        if self.unchanged(inputs):
+            return self._idle(Status.STALE, "inputs stopped", now)
+        self._last_sequences = {role: inputs[role].sequence for role in roles}  # type: ignore[union-attr]
+        result = estimate(inputs, now)
+        self._check(result)
+        if result.data_time is None:
+            stamps = [inputs[role].timestamp for role in roles]  # type: ignore[union-attr]
+            result = Result(result.values, result.status, result.quality,
+                            max(stamps) if stamps else self.context.clock.wall(),
+                            result.message, result.extra)
+        self._last_result = result
+        self._last_fresh = now
+        return result
+
+    def unchanged(self, inputs: Mapping[str, Sample | Result | None]) -> bool:
+        """True when the estimator needs fresh input and every device input in ``inputs`` is
+        the sample its last step was handed (same sequence numbers)."""
+        roles = self.declared.inputs
+        if not self.declared.needs_fresh_input or not roles:
+            return False
+        samples = [inputs.get(role) for role in roles]
+        return all(sample is not None for sample in samples) and self._last_sequences == {
+            role: sample.sequence for role, sample in zip(roles, samples, strict=True)}  # type: ignore[union-attr]
+
+    def _idle(self, status: Status, message: str, now: float) -> Result | None:
+        if self._last_result is None:
+            if self._last_fresh is None:
+                self._last_fresh = now
+                return Result({}, status, 0.0, None, message)
+            return None
+        if self._last_fresh is not None and now - self._last_fresh > self.declared.stale_after_s:
+            if self._last_result.status == Status.STALE:
+                return None
+            self._last_result = self._last_result.with_status(Status.STALE, message)
+            return self._last_result
+        return None
+
+    def _check(self, result: Result) -> None:
+        declared = {spec.name for spec in self.declared.outputs}
+        unknown = set(result.values) - declared
+        if unknown:
+            raise EstimatorError(f"{self.context.name}: undeclared outputs {sorted(unknown)}")
+        for name, value in result.values.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise EstimatorError(f"{self.context.name}: output {name} is {value}")
+
+
 class Estimator(ABC):
     """Base of all estimators. ``step`` returns a Result to publish, or None when there is
-    nothing new (inputs unchanged and not yet stale)."""
+    nothing new (inputs unchanged and not yet stale). Everything the rest of the appliance needs
+    to know (inputs, outputs, commands, labels) is declared on the class: ``declared_outputs``
+    gives the outputs for a set of parameters without building the estimator."""
 
     type_name: ClassVar[str]
     inputs: ClassVar[Mapping[str, DeviceKind]] = {}
@@ -129,41 +201,26 @@ class Estimator(ABC):
     def __init__(self, params: Any, context: EstimatorContext) -> None:
         self.params = params
         self.context = context
-        self._last_sequences: dict[str, int] = {}
-        self._last_result: Result | None = None
-        self._last_fresh: float | None = None
+        self._steps = Steps(self, context)
 
-    def step(self, inputs: Mapping[str, Sample | Result | None], now: float,
-             estimate: Callable[[Mapping[str, Any], float], Result] | None = None,
-             ) -> Result | None:
-        """Run once on the latest ``inputs`` (role -> sample; result-input role -> the other
-        estimator's latest Result or None) at loop time ``now`` (s).
-        ``estimate`` stands in for ``_estimate`` (a process worker's, which runs it in a child)."""
-        missing = [role for role in self.inputs if inputs.get(role) is None]
-        if missing:
-            return self._idle(Status.NO_DATA, f"waiting for {', '.join(missing)}", now)
-        if self.unchanged(inputs):
-            return self._idle(Status.STALE, "inputs stopped", now)
-        self._last_sequences = {role: inputs[role].sequence for role in self.inputs}  # type: ignore[union-attr]
-        result = (estimate or self._estimate)(inputs, now)
-        self._check(result)
-        if result.data_time is None:
-            stamps = [inputs[role].timestamp for role in self.inputs]  # type: ignore[union-attr]
-            result = Result(result.values, result.status, result.quality,
-                            max(stamps) if stamps else self.context.clock.wall(),
-                            result.message, result.extra)
-        self._last_result = result
-        self._last_fresh = now
-        return result
+    @classmethod
+    def declared_outputs(cls, params: Any) -> tuple[OutputSpec, ...]:
+        """The outputs an instance with ``params`` publishes (default: ``outputs``); cheap, and
+        the same numbers and labels the built instance publishes."""
+        return cls.outputs
+
+    def step(self, inputs: Mapping[str, Sample | Result | None], now: float) -> Result | None:
+        """Run once on the latest ``inputs`` at loop time ``now`` (s); see ``Steps.step``."""
+        return self._steps.step(inputs, now, self._estimate)
 
     def unchanged(self, inputs: Mapping[str, Sample | Result | None]) -> bool:
-        """True when the estimator needs fresh input and every device input in ``inputs`` is
-        the sample its last step was handed (same sequence numbers)."""
-        if not self.needs_fresh_input or not self.inputs:
-            return False
-        samples = [inputs.get(role) for role in self.inputs]
-        return all(sample is not None for sample in samples) and self._last_sequences == {
-            role: sample.sequence for role, sample in zip(self.inputs, samples, strict=True)}  # type: ignore[union-attr]
+        """True when every device input is the sample the last step was handed."""
+        return self._steps.unchanged(inputs)
+
+    def estimate(self, inputs: Mapping[str, Sample | Result | None], now: float) -> Result:
+        """Compute a Result from fresh inputs, without the step bookkeeping (what a process
+        worker's child runs; its parent keeps the ``Steps``)."""
+        return self._estimate(inputs, now)
 
     def command(self, name: str, value: int) -> None:
         """Act on an operator command (the bridge's command area); unknown ones raise."""
@@ -176,27 +233,28 @@ class Estimator(ABC):
     def _estimate(self, inputs: Mapping[str, Sample | None], now: float) -> Result:
         """Compute a Result from fresh inputs; raise EstimatorError on bad input."""
 
-    def _idle(self, status: Status, message: str, now: float) -> Result | None:
-        if self._last_result is None:
-            if self._last_fresh is None:
-                self._last_fresh = now
-                return Result({}, status, 0.0, None, message)
-            return None
-        if self._last_fresh is not None and now - self._last_fresh > self.stale_after_s:
-            if self._last_result.status == Status.STALE:
-                return None
-            self._last_result = self._last_result.with_status(Status.STALE, message)
-            return self._last_result
-        return None
 
-    def _check(self, result: Result) -> None:
-        declared = {spec.name for spec in self.outputs}
-        unknown = set(result.values) - declared
-        if unknown:
-            raise EstimatorError(f"{self.context.name}: undeclared outputs {sorted(unknown)}")
-        for name, value in result.values.items():
-            if isinstance(value, float) and not math.isfinite(value):
-                raise EstimatorError(f"{self.context.name}: output {name} is {value}")
+@dataclass(frozen=True, slots=True)
+class EstimatorRecipe:
+    """An estimator not built yet: its class (the declarations), parameters and context. A
+    process worker builds it only in its child."""
+
+    cls: type[Estimator]
+    params: Any
+    context: EstimatorContext
+    type_name: str = ""  # the registry name the child looks up (default: the class's)
+
+    @classmethod
+    def of(cls, estimator: Estimator) -> EstimatorRecipe:
+        """The recipe of an estimator already built (tests hand workers instances)."""
+        return cls(type(estimator), estimator.params, estimator.context, estimator.type_name)
+
+    @property
+    def registered(self) -> str:
+        return self.type_name or self.cls.type_name
+
+    def build(self) -> Estimator:
+        return self.cls(self.params, self.context)
 
 
 def estimator_class(type_name: str) -> type[Estimator]:

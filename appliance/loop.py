@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from appliance.clock import Clock, SimClock
-from appliance.estimator import Estimator, Result, Status
+from appliance.estimator import Estimator, EstimatorRecipe, Result, Status
 from appliance.outputs.base import Output
 from appliance.snapshot import ApplianceState, EstimatorStats, Snapshot, SystemStatus
-from appliance.workers import Worker
+from appliance.workers import RemoteEstimator, Worker
 from drivers.base import HEALTHY_STATES, Device
 from drivers.samples import Sample
 
@@ -44,10 +44,12 @@ def percentile(values: Iterable[float], q: float) -> float:
 @dataclass
 class EstimatorRunner:
     """One estimator instance in the loop, with its wiring, its worker (built from
-    ``worker_kind``: "inline", "thread" or "process") and latency figures (seconds)."""
+    ``worker_kind``: "inline", "thread" or "process") and latency figures (seconds).
+    ``estimator``: built, or a recipe the worker builds (a process worker only in its child);
+    after construction the worker's estimator (for ``process`` its ``RemoteEstimator``)."""
 
     name: str
-    estimator: Estimator
+    estimator: Estimator | EstimatorRecipe | RemoteEstimator
     divisor: int
     wiring: Mapping[str, str]
     enabled: bool = True
@@ -69,7 +71,8 @@ class EstimatorRunner:
     _p99_runs: int = -1
 
     def __post_init__(self) -> None:
-        self.worker = Worker(self.estimator, self.worker_kind)
+        self.worker = Worker(self.estimator, self.worker_kind)  # type: ignore[arg-type]
+        self.estimator = self.worker.estimator
 
     def stats(self) -> EstimatorStats:
         """Figures in ms; the p99 is refreshed every 16 runs (it costs a sort)."""

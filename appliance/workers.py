@@ -3,7 +3,7 @@
 ``worker = "inline"`` runs each step in the tick. ``"thread"`` runs it in a thread of the
 estimator's own: the tick hands over the inputs and takes the result at the first tick after
 the step finishes, so a slow step never holds up the tick. ``"process"`` is a thread worker
-whose ``_estimate`` and ``command`` run in a child process: an estimator that spends its time in
+whose ``estimate`` and ``command`` run in a child process: an estimator that spends its time in
 Python (the eye's template fits: BFGS over scipy splines, GIL held throughout) has an
 interpreter of its own there, and the thread only waits on the socket, which releases the GIL.
 Estimators start no threads of their own.
@@ -14,10 +14,10 @@ queue and runs before the next step, or at the next tick if the worker is idle b
 
 The child is a fresh interpreter (``python -m appliance.workers FD``: forking a process with
 running threads is unsafe, and multiprocessing's spawn would leave its resource tracker process
-behind) talking over a socket pair with multiprocessing's ``Connection`` (pickled messages). It
-builds its own instance of the estimator from the same parameters, so ``_estimate`` and
-``command`` run there with the state they need; the parent's instance keeps the declarations
-(outputs, commands) and the step bookkeeping of ``Estimator.step``. Results keep the
+behind) talking over a socket pair with multiprocessing's ``Connection`` (pickled messages). Only
+the child builds the estimator (from its class, parameters and context: ``EstimatorRecipe``), so
+``estimate`` and ``command`` run there with the state they need; the parent holds a
+``RemoteEstimator``: the class's declarations and the step bookkeeping (``Steps``). Results keep the
 ``data_time`` of the data they used. The child reads the real clock for anything it asks
 ``context.clock`` itself (the loop's time of each step is passed in). A child that dies or stops
 answering is an estimator error; the next step starts a new one.
@@ -37,7 +37,7 @@ from typing import Any, TypeVar
 from appliance.blas import one_blas_thread
 from appliance.child_process import serve_child, spawn, stop
 from appliance.errors import EstimatorError
-from appliance.estimator import Estimator, EstimatorContext, Result
+from appliance.estimator import Estimator, EstimatorContext, EstimatorRecipe, Result, Steps
 from appliance.heap import freeze_start_up
 from drivers.samples import Sample
 
@@ -71,7 +71,7 @@ def _serve(conn: Connection) -> None:
                 break
             try:
                 if message[0] == "estimate":
-                    answer = estimator._estimate(message[1], message[2])
+                    answer = estimator.estimate(message[1], message[2])
                 else:
                     answer = estimator.command(message[1], message[2])
                 conn.send(("ok", answer))
@@ -86,20 +86,54 @@ def _serve(conn: Connection) -> None:
 T = TypeVar("T")
 
 
-class Worker:
-    """Runs one estimator's steps and operator commands, one at a time, as ``kind`` (KINDS) says."""
+class RemoteEstimator:
+    """The parent's stand-in for an estimator that only a process worker's child builds: its
+    class's declarations, the step bookkeeping, and ``estimate``/``command`` sent to the child."""
 
-    def __init__(self, estimator: Estimator, kind: str = "inline") -> None:
+    def __init__(self, recipe: EstimatorRecipe) -> None:
+        declared = recipe.cls
+        self.type_name = recipe.registered
+        self.inputs, self.commands = declared.inputs, declared.commands
+        self.outputs = declared.declared_outputs(recipe.params)
+        self.params, self.context = recipe.params, recipe.context
+        self.process = ProcessWorker(recipe)
+        self._steps = Steps(declared, recipe.context)
+
+    def step(self, inputs: Mapping[str, Sample | Result | None], now: float) -> Result | None:
+        return self._steps.step(inputs, now, self.process.estimate)
+
+    def unchanged(self, inputs: Mapping[str, Sample | Result | None]) -> bool:
+        return self._steps.unchanged(inputs)
+
+    def command(self, name: str, value: int) -> None:
+        self.process.command(name, value)
+
+    def close(self) -> None:
+        self.process.close()
+
+
+class Worker:
+    """Runs one estimator's steps and operator commands, one at a time, as ``kind`` (KINDS) says.
+    ``estimator``: built, or a recipe (built here, or for ``process`` only in the child);
+    ``self.estimator`` is then the built one or its ``RemoteEstimator``."""
+
+    def __init__(self, estimator: Estimator | EstimatorRecipe, kind: str = "inline") -> None:
         if kind not in KINDS:
             raise ValueError(f"worker kind {kind!r} is not one of {', '.join(KINDS)}")
-        self.estimator = estimator
+        self._process: ProcessWorker | None = None
+        if kind == "process":
+            remote = RemoteEstimator(estimator if isinstance(estimator, EstimatorRecipe)
+                                     else EstimatorRecipe.of(estimator))
+            self._process = remote.process
+            self.estimator: Estimator | RemoteEstimator = remote
+        else:
+            self.estimator = estimator.build() if isinstance(estimator, EstimatorRecipe) else estimator
         self.kind = kind
-        self.name = estimator.context.name
+        self.name = self.estimator.context.name
         self._lock = threading.Lock()  # held by the step or the command under way
         self._queued: deque[tuple[str, int]] = deque()  # commands sent during a step
         self._executor = (None if kind == "inline" else
                           ThreadPoolExecutor(1, thread_name_prefix=f"estimator-{self.name}"))
-        self._process = ProcessWorker(estimator) if kind == "process" else None
 
     @property
     def pid(self) -> int | None:
@@ -122,9 +156,7 @@ class Worker:
         after the commands queued meanwhile."""
         with self._lock:
             self._run_queued()
-            if self._process is None:
-                return self.estimator.step(inputs, now)
-            return self.estimator.step(inputs, now, estimate=self._process.estimate)
+            return self.estimator.step(inputs, now)
 
     def submit(self, call: Callable[..., T], *args: Any) -> Future[T]:
         """Run ``call(*args)`` (a function that calls ``step``) in this worker's thread."""
@@ -175,18 +207,15 @@ class Worker:
                 log.error("%s: queued command %s=%d failed: %s", self.name, name, value, exc)
 
     def _command(self, name: str, value: int) -> None:
-        if self._process is None:
-            self.estimator.command(name, value)
-        else:
-            self._process.command(name, value)
+        self.estimator.command(name, value)
 
 
 class ProcessWorker:
     """The parent's end: one child process running one estimator instance."""
 
-    def __init__(self, estimator: Estimator) -> None:
-        self.estimator = estimator
-        self.name = estimator.context.name
+    def __init__(self, recipe: EstimatorRecipe) -> None:
+        self.recipe = recipe
+        self.name = recipe.context.name
         self._lock = threading.Lock()
         self._process: subprocess.Popen | None = None
         self._conn: Connection | None = None
@@ -197,8 +226,8 @@ class ProcessWorker:
         """Start the child (it builds the estimator while the caller goes on)."""
         self._process, self._conn = spawn("appliance.workers")
         self._ready = False
-        e = self.estimator
-        self._conn.send((e.type_name, e.params, self.name, e.context.site, e.context.rate_hz))
+        r = self.recipe
+        self._conn.send((r.registered, r.params, self.name, r.context.site, r.context.rate_hz))
 
     @property
     def pid(self) -> int | None:

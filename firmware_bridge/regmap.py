@@ -267,7 +267,7 @@ def map_for_info(info: ApplianceInfo, settings: ModbusConfig | None = None) -> R
 
 def map_for_config(config: object) -> RegisterMap:
     """The map a config file gives (``fieldsense registers --config``), opening nothing."""
-    estimators = {name: (spec.type, estimator_class(spec.type).outputs)
+    estimators = {name: (spec.type, estimator_class(spec.type).declared_outputs(spec.params))
                   for name, spec in config.estimators.items()}  # type: ignore[attr-defined]
     settings = config.outputs.get("modbus")  # type: ignore[attr-defined]
     return build_map(estimators, tuple(config.devices), settings)  # type: ignore[attr-defined]

@@ -22,7 +22,7 @@ def main(args: argparse.Namespace) -> int:
     from firmware_bridge.sentences import grammar
 
     config = config_module.load(args.config, check_devices=False)
-    estimators = {name: (spec.type, estimator_class(spec.type).outputs)
+    estimators = {name: (spec.type, estimator_class(spec.type).declared_outputs(spec.params))
                   for name, spec in config.estimators.items()}
     types = grammar(estimators)
     if args.format == "json":

@@ -73,3 +73,23 @@ def test_registry_and_declarations_are_consistent():
         cls = estimator_class(name)
         assert cls.type_name == name
         assert cls.outputs and len({o.name for o in cls.outputs}) == len(cls.outputs)
+
+
+def test_a_gesture_model_files_labels_are_declared_from_the_class(tmp_path):
+    """The register map of a config (no estimator built) and the running estimator agree."""
+    import json
+
+    from appliance.clock import RealClock
+    from appliance.estimators.gesture.estimator import BUILTIN_MODEL, GestureEstimator, GestureParams
+
+    raw = json.loads(BUILTIN_MODEL.read_text())
+    for index, cls in enumerate(raw["classes"]):
+        cls["label"] = f"sign_{index}"
+    path = tmp_path / "model.json"
+    path.write_text(json.dumps(raw))
+    params = GestureParams(model=str(path))
+    declared = GestureEstimator.declared_outputs(params)
+    built = GestureEstimator(params, EstimatorContext("g", None, RealClock(), 30.0))
+    gesture = next(o for o in declared if o.name == "gesture")
+    assert gesture.labels == built.labels == ("none", "unknown", *(c["label"] for c in raw["classes"]))
+    assert "outputs" not in vars(built)  # the class declares them; no instance overwrites them

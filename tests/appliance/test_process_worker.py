@@ -110,6 +110,24 @@ scene = "{tmp_path / 'missing' / 'scene.toml'}"
     # the suite's guard fails this test if the stats worker process were left running
 
 
+def test_with_a_process_worker_only_the_child_builds_the_estimator(monkeypatch):
+    cls = estimator_class("scene_stats")
+
+    def refuse(*_args, **_kwargs):
+        raise AssertionError("the parent built the estimator")
+
+    monkeypatch.setattr(cls, "__init__", refuse)  # this interpreter only; the child is a fresh one
+    config = config_module.loads(CONFIG, source="test")
+    with Appliance(config) as appliance:
+        appliance.devices["cam"].read(timeout=10.0)
+        appliance.run(duration=4.0)
+        runner = appliance.loop.runners[0]
+        assert runner.estimator.outputs == cls.outputs  # the declarations, from the class
+        result = runner.last_result
+    assert runner.errors == 0, runner.last_error
+    assert result is not None and result.status == Status.VALID
+
+
 def test_an_output_that_fails_to_build_stops_the_workers_and_devices_started():
     from appliance.errors import ConfigError
 

@@ -14,6 +14,7 @@ gestures so far, whether the arm is moving, and the four current arm angles. Ope
 from __future__ import annotations
 
 import functools
+import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -81,6 +82,18 @@ def builtin_model() -> GestureModel:
     return GestureModel.load(BUILTIN_MODEL)
 
 
+def _labels(params: GestureParams) -> tuple[str, ...]:
+    """The ``gesture`` output's labels: fixed ones, then the model's classes in its order (the
+    built-in model's keep the paper's order: docs/registers.md numbers them)."""
+    if not params.model:
+        return (*FIXED_LABELS, *PAPER_GESTURES)
+    try:
+        classes = json.loads(Path(params.model).read_text(encoding="utf-8"))["classes"]
+        return (*FIXED_LABELS, *(str(c["label"]) for c in classes))
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"gesture model {params.model}: cannot read its classes ({exc})") from exc
+
+
 class GestureEstimator(Estimator):
     type_name = "gesture"
     inputs = {"tracker": DeviceKind.TRACKER}
@@ -88,6 +101,11 @@ class GestureEstimator(Estimator):
     commands = (CommandSpec("reset", 0, 1, "1: forget the last gesture and set the count to zero"),)
     Params = GestureParams
     stale_after_s = 2.0
+
+    @classmethod
+    def declared_outputs(cls, params: GestureParams) -> tuple[OutputSpec, ...]:
+        """With a model file, the ``gesture`` labels are its classes (read from the file alone)."""
+        return _outputs(_labels(params))
 
     def __init__(self, params: GestureParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
@@ -103,9 +121,7 @@ class GestureEstimator(Estimator):
             self.frame = frame_from_axes(params.frame or self.model.params.frame)
         except (FieldsenseError, ValueError) as exc:
             raise ConfigError(f"estimators.{context.name}: {exc}") from exc
-        # the built-in model's classes keep the paper's order (docs/registers.md numbers them)
         self.labels = (*FIXED_LABELS, *(self.model.labels if params.model else PAPER_GESTURES))
-        self.outputs = _outputs(self.labels)
         self.segmenter = StreamingSegmenter(self.model.params.segment)
         self._part_of = {station: PARTS.index(part) for part, station in self.stations.items()}
         self._cycle_station = max(s for p, s in self.stations.items() if p != "torso")
