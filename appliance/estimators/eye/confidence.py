@@ -1,5 +1,5 @@
 """Confidence that a fitted ellipse is the pupil: features of the fit mapped through a logistic
-model whose coefficients were fitted on simulated sequences (``fieldsense bench eye-confidence``)."""
+model whose coefficients were fitted on simulated sequences (``fieldsense bench eye --fit-confidence``)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from appliance.estimators.eye import feature_kernels as kernels
 from appliance.estimators.eye.ellipse import Ellipse
 
 # logistic coefficients over FEATURES (intercept first), fitted on varied simulated eyes by
-#   fieldsense bench eye-confidence   (defaults: 40 varied scenes x 6 frames + eye, eye-hard x 30)
-# (independent frames, methods dt and ac: 600 fits, 455 right; refitted after issue 17's faster dt and ac)
+#   fieldsense bench eye --fit-confidence   (defaults: 40 varied scenes x 6 frames + eye, eye-hard x 30;
+#   independent frames, methods dt and ac: 600 fits, 455 right)
 COEFFICIENTS: tuple[float, ...] = (-8.217, -2.555, 5.113, 6.823, 1.444, -2.681, -4.959)
 FEATURES = ("contrast", "edge_support", "roundness", "darkness", "inside_spread", "ring_off")
 

@@ -240,7 +240,7 @@ class HostileStep(Step):
 
 
 def hostile_steps() -> list[Step]:
-    """The hostile clients of issue 22, one after another."""
+    """The hostile clients of ``simulator.hostile``, one after another."""
     return [
         HostileStep("modbus client pipelines requests", Pipeliner, 1.0, batch=200),
         HostileStep("modbus client bursts 64 KiB and leaves", Burst, 1.0, "modbus_throttled",

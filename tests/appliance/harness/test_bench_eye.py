@@ -3,7 +3,7 @@
 import numpy as np
 
 from appliance.estimators.eye.detect import Detection
-from appliance.harness.bench import eye, eye_cv
+from appliance.harness.bench import eye
 
 
 def _frames():
@@ -14,17 +14,17 @@ def _frames():
 
 
 def test_leave_one_subject_out_scores_each_subject_with_settings_chosen_without_it(monkeypatch):
-    monkeypatch.setattr(eye_cv, "GRID", {"compression": (0.15,), "coarse_px": (20.0, 100.0)})
-    cv = eye_cv.cross_validate(_frames())
+    monkeypatch.setattr(eye, "GRID", {"compression": (0.15,), "coarse_px": (20.0, 100.0)})
+    cv = eye.cross_validate(_frames())
     assert cv["grid"] == 2
     assert [subject for subject, _, _ in cv["folds"]] == ["1", "2"]
     assert 0.0 <= cv["held_rate"] <= 1.0 and cv["tuned_rate"] >= cv["held_rate"] - 1e-9
     assert cv["tuned_settings"]["coarse_px"] in (20.0, 100.0)
-    assert any("held-out" in line for line in eye_cv.report(cv))
+    assert any("held-out" in line for line in eye.cv_report(cv))
 
 
 def test_subject_of_reads_the_eye_inp_name():
-    assert eye_cv.subject_of("images/40_Right_247.png") == "40"
+    assert eye.subject_of("images/40_Right_247.png") == "40"
 
 
 def test_head_to_head_times_every_detector_on_every_frame():

@@ -1,8 +1,8 @@
-"""The stall figures of ``bench appliance`` (``appliance/harness/bench/stalls.py``)."""
+"""The stall figures of ``bench appliance`` (``appliance/harness/bench/appliance.py``)."""
 
 import gc
 
-from appliance.harness.bench.stalls import GcPauses
+from appliance.harness.bench.appliance import GcPauses
 
 
 class _Node:

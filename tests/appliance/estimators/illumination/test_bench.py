@@ -36,11 +36,9 @@ def test_rendered_sequences_are_kept_and_reused(tmp_path):
 
 
 def test_speed_bench_runs_each_mode_over_a_sequence(sequence):
-    from appliance.harness.bench import illumination_speed
-
     parser = argparse.ArgumentParser()
-    illumination_speed.add_arguments(parser)
-    figures = illumination_speed.run(parser.parse_args(["--sequence", str(sequence), "--samples", "120"]))
+    illumination.add_arguments(parser)
+    figures = illumination.run(parser.parse_args(["--speed", str(sequence), "--samples", "120"]))
     for mode in ("known", "cold", "tracking"):
         assert figures[mode]["per_cpu_s_median"] > 0 and figures[mode]["direction_p95_deg"] < 5
     assert figures["known"]["direction_median_deg"] < 0.01  # the sun from time and site
