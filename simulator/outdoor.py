@@ -2,7 +2,7 @@
 
     fieldsense simulate outdoor --out DIR --frames N --seed S [--start ISO] [--interval S] [--renderer R]
 
-The light is rendered by one of two renderers, neither of which is the estimator's model (issue 13):
+The light is rendered by one of two renderers, neither of which is the estimator's model:
 ``mitsuba`` (Mitsuba 3 path tracing with full diffuse interreflection, ``simulator/site_mitsuba.py``;
 the benchmark's ground truth, a bench extra) or ``fast`` (the simulator's own ray casting, sky
 visibility and three bounces, ``simulator/site_rays.py``; ray-cast tables once per scene, then array

@@ -1,6 +1,6 @@
 """The outdoor simulator's own fast renderer: ray queries, sky visibility and three bounces of
 interreflection, written apart from the illumination estimator (which must not share them, or the
-simulator could not show an error of theirs; issue 13). Independent ground truth for the benchmark
+simulator could not show an error of theirs). Independent ground truth for the benchmark
 comes from Mitsuba 3 (``simulator/site_mitsuba.py``); this renderer serves ``sim://outdoor`` live.
 
 Ray casting is trimesh's (Embree through embreex when installed). A frame is

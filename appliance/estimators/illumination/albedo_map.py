@@ -1,4 +1,4 @@
-"""Per-pixel albedo where a surface is not uniform (issue 18): after the per-surface
+"""Per-pixel albedo where a surface is not uniform: after the per-surface
 self-calibration, each sample pixel's albedo relative to its surface's, the median over the
 calibration frames of observed / predicted (predicted with the surface albedo and each frame's
 fitted light; saturated, black and cloud-shadowed samples left out), clipped to ``RATIO_RANGE``.

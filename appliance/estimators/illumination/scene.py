@@ -1,5 +1,5 @@
 """Scene files (``scene.toml``) and camera responses, with errors naming the key or line. The
-format is fixed by issue 4; see ``docs/illumination.md``. Frame manifests are read by
+format is described in ``docs/illumination.md``. Frame manifests are read by
 ``drivers.frames.read_manifest``."""
 
 from __future__ import annotations
