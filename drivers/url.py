@@ -98,7 +98,3 @@ def choice(*allowed: str) -> Callable[[str], str]:
         return text
 
     return parse
-
-
-def int_list(text: str) -> tuple[int, ...]:
-    return tuple(int(part) for part in text.split(",") if part.strip())

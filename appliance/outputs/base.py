@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from appliance.estimator import OutputSpec
@@ -21,7 +21,6 @@ class ApplianceInfo:
     devices: tuple[str, ...]
     config: Any = None
     command: Callable[[str, str, int], None] | None = None
-    extras: Mapping[str, Any] = field(default_factory=dict)
 
 
 class Output(ABC):

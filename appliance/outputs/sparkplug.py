@@ -92,10 +92,6 @@ def node_death(bd_seq: int) -> bytes:
     return spb.NDeath(None, spb.Metric(None, BD_SEQ, spb.DataType.UINT64, value=bd_seq)).encode()
 
 
-def device_death(timestamp_ms: int, seq: int) -> bytes:
-    return spb.DDeath(timestamp_ms, seq).encode()
-
-
 def rebirth_command(timestamp_ms: int) -> bytes:
     """What a host sends (NCMD) to ask a node to publish its births again."""
     return spb.NCmd(timestamp_ms, (spb.Metric(timestamp_ms, REBIRTH, spb.DataType.BOOLEAN,

@@ -21,7 +21,6 @@ from appliance.estimators.illumination.files import write_atomically
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.samples import Observations, observe
 from appliance.estimators.illumination.scene import Scene
-from appliance.estimators.illumination.selfcal import self_calibrate
 from drivers.frames import read_image
 
 FORMAT = "fieldsense.illumination.calibration"
@@ -145,14 +144,6 @@ def calibrate_known(illumination: Illumination,
             pairs.append((irradiance, values, obs.used))
         albedos = _albedos_from(pairs, illumination.samples.surface, len(albedos), albedos)
     return albedos
-
-
-def calibrate_self(illumination: Illumination, frames: list[tuple[np.ndarray, np.ndarray]],
-                   rounds: int = 8, reference: float = START_ALBEDO) -> tuple[np.ndarray, np.ndarray]:
-    """Self-calibration from a time-lapse of (image, sun vector): (albedos, light (frames, 2, 3)).
-    See ``selfcal.self_calibrate`` (which also reports each albedo's uncertainty)."""
-    result = self_calibrate(illumination, frames, rounds, reference)
-    return result.albedos, result.light
 
 
 def camera_response(exposures: Path) -> np.ndarray:
