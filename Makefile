@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean gesture-model
+.PHONY: run test lint typecheck bench clean gesture-model
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,11 @@ run: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check appliance drivers simulator firmware_bridge tests
 
-test: lint
+# mypy over the runtime packages (pyproject's [tool.mypy] says which and why)
+typecheck: $(STAMP)
+	$(BIN)/mypy
+
+test: lint typecheck
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 BENCH_STAMP := $(VENV)/.bench-installed

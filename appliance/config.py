@@ -384,7 +384,7 @@ def _rate_rule(table: Any, loop_rate: float, cores: int, path: str,
         return (rate, divisor) if divisor else None
 
     rule = _core_rule(table, cores, f"{path}.rate_hz_at_cores", problems, rate_of)
-    return None if rule is None else (rule[0], *rule[1])
+    return None if rule is None else (rule[0], rule[1][0], rule[1][1])
 
 
 def _outputs(tables: Any, problems: list[str]) -> dict[str, Any]:

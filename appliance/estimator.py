@@ -144,11 +144,12 @@ class Estimator(ABC):
             return self._idle(Status.NO_DATA, f"waiting for {', '.join(missing)}", now)
         if self.unchanged(inputs):
             return self._idle(Status.STALE, "inputs stopped", now)
-        self._last_sequences = {role: inputs[role].sequence for role in self.inputs}  # type: ignore[union-attr]
-        result = (estimate or self._estimate)(inputs, now)
+        # device roles hold samples (None ruled out above); only result_inputs roles hold Results
+        self._last_sequences = {role: inputs[role].sequence for role in self.inputs}  # type: ignore[union-attr]  # see above
+        result = (estimate or self._estimate)(inputs, now)  # type: ignore[arg-type]  # Results only in result_inputs roles
         self._check(result)
         if result.data_time is None:
-            stamps = [inputs[role].timestamp for role in self.inputs]  # type: ignore[union-attr]
+            stamps = [inputs[role].timestamp for role in self.inputs]  # type: ignore[union-attr]  # samples, as above
             result = Result(result.values, result.status, result.quality,
                             max(stamps) if stamps else self.context.clock.wall(),
                             result.message, result.extra)
@@ -163,7 +164,7 @@ class Estimator(ABC):
             return False
         samples = [inputs.get(role) for role in self.inputs]
         return all(sample is not None for sample in samples) and self._last_sequences == {
-            role: sample.sequence for role, sample in zip(self.inputs, samples, strict=True)}  # type: ignore[union-attr]
+            role: sample.sequence for role, sample in zip(self.inputs, samples, strict=True)}  # type: ignore[union-attr]  # device roles: samples
 
     def command(self, name: str, value: int) -> None:
         """Act on an operator command (the bridge's command area); unknown ones raise."""

@@ -150,7 +150,7 @@ class Loop:
                     self._skip(now, due)
                     due = start + (self.slot - first_slot) * self.period
             if self.slot >= last_slot:
-                self.clock.sleep_until(self.started_at + duration, self.stop_event)  # type: ignore[operator]
+                self.clock.sleep_until(self.started_at + duration, self.stop_event)  # type: ignore[operator]  # a finite last_slot means a duration
                 break
             self.clock.sleep_until(due, self.stop_event)
         self.state = ApplianceState.STOPPING

@@ -70,10 +70,11 @@ def _serve(conn: Connection) -> None:
             if message[0] == "close":
                 break
             try:
+                answer: Result | None = None
                 if message[0] == "estimate":
                     answer = estimator._estimate(message[1], message[2])
                 else:
-                    answer = estimator.command(message[1], message[2])
+                    estimator.command(message[1], message[2])
                 conn.send(("ok", answer))
             except Exception as exc:  # reported to the parent, which raises it as an estimator error
                 conn.send(("error", f"{type(exc).__name__}: {exc}"))

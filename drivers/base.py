@@ -432,9 +432,9 @@ class UnavailableDevice(Device):
     never opens, so it reports FAILED with the reason while the rest of the appliance runs."""
 
     def __init__(self, url: DeviceUrl, reason: str, kind: DeviceKind, **kwargs: Any) -> None:
-        self.kind = kind  # type: ignore[misc]
+        self.kind = kind  # type: ignore[misc]  # the kind of the device it stands in for, per instance
         self.reason = reason
-        self.OPTIONS = {name: Option(str, None, "") for name in url.query}  # type: ignore[misc]
+        self.OPTIONS = {name: Option(str, None, "") for name in url.query}  # type: ignore[misc]  # accepts whatever options the URL names
         super().__init__(url, **kwargs)
 
     def _open(self) -> None:

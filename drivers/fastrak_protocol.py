@@ -36,6 +36,14 @@ ITEMS: dict[int, tuple[str, int, int, int]] = {
     61: ("quaternion", 52, 16, 4),
 }
 HEADER_LEN = 3
+
+
+def _item_length(item: int, fmt: str) -> int:
+    """Bytes of one output-list item in an ASCII or binary record."""
+    _, ascii_len, binary_len, _ = ITEMS[item]
+    return ascii_len if fmt == "ascii" else binary_len
+
+
 STATUS_BYTES = frozenset(b" " + bytes(range(ord("A"), ord("Z") + 1)) + bytes(range(ord("a"), ord("z") + 1)))
 _ASCII_VALUE = re.compile(rb"^ *[-+ ]?\d*\.?\d+(?:[Ee][-+ ]?\d+)? *$")
 MAX_POSITION = 2000.0  # cm or in; anything larger is garbage
@@ -62,18 +70,16 @@ class OutputList:
 
     def length(self, fmt: str) -> int:
         """Record length in bytes, header included."""
-        column = 1 if fmt == "ascii" else 2
-        return HEADER_LEN + sum(ITEMS[i][column] for i in self.items)
+        return HEADER_LEN + sum(_item_length(i, fmt) for i in self.items)
 
     def command(self, station: int) -> bytes:
         return f"O{station},{','.join(str(i) for i in self.items)}\r".encode()
 
     def layout(self, fmt: str) -> list[tuple[int, int, int]]:
         """(item, offset, length) of each item inside a record."""
-        column = 1 if fmt == "ascii" else 2
         offset, out = HEADER_LEN, []
         for item in self.items:
-            size = ITEMS[item][column]
+            size = _item_length(item, fmt)
             out.append((item, offset, size))
             offset += size
         return out
@@ -128,7 +134,8 @@ def decode_record(record: bytes, output_list: OutputList, fmt: str, units: str,
         station=record[1] - 0x30,
         position=(position[0], position[1], position[2]),
         timestamp=timestamp,
-        quaternion=None if quaternion is None else tuple(quaternion[:4]),  # type: ignore[arg-type]
+        quaternion=None if quaternion is None else (quaternion[0], quaternion[1], quaternion[2],
+                                                    quaternion[3]),
         euler_deg=None if euler is None else (euler[0], euler[1], euler[2]),
         status=chr(record[2]),
         units=units,

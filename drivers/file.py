@@ -29,7 +29,8 @@ def parse_intrinsics(text: str) -> tuple[float, float, float, float]:
     values = tuple(float(part) for part in text.split(","))
     if len(values) != 4:
         raise ValueError("expected fx,fy,cx,cy")
-    return values  # type: ignore[return-value]
+    fx, fy, cx, cy = values
+    return fx, fy, cx, cy
 
 
 class FileCamera(Camera):
@@ -44,7 +45,7 @@ class FileCamera(Camera):
     }
 
     def __init__(self, url: DeviceUrl, **kwargs: object) -> None:
-        super().__init__(url, **kwargs)  # type: ignore[arg-type]
+        super().__init__(url, **kwargs)  # type: ignore[arg-type]  # Camera's keywords (name, clock), passed through
         self._items: list[tuple[Path, float | None]] = []
         self._video: cv2.VideoCapture | None = None
         self._index = 0

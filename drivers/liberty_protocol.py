@@ -109,7 +109,7 @@ class LibertyFramer:
         position = fields.get("position", (float("nan"),) * 3)
         quaternion = fields.get("quaternion")
         euler = fields.get("euler")
-        return TrackerRecord(station, tuple(position), arrival,  # type: ignore[arg-type]
-                             quaternion=tuple(quaternion) if quaternion else None,  # type: ignore[arg-type]
-                             euler_deg=tuple(euler) if euler else None,  # type: ignore[arg-type]
+        return TrackerRecord(station, tuple(position), arrival,
+                             quaternion=tuple(quaternion) if quaternion else None,
+                             euler_deg=tuple(euler) if euler else None,
                              status=" " if error == 0 else chr(error), units=self.units)

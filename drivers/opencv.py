@@ -26,7 +26,7 @@ class OpenCVCamera(Camera):
     }
 
     def __init__(self, url: DeviceUrl, **kwargs: object) -> None:
-        super().__init__(url, **kwargs)  # type: ignore[arg-type]
+        super().__init__(url, **kwargs)  # type: ignore[arg-type]  # Camera's keywords (name, clock), passed through
         target = url.target
         self._source: int | str = int(target) if target.isdigit() else target
         if not target:

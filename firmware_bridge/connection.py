@@ -98,10 +98,10 @@ class Connection(ServerRequestHandler):
             self._worker = self.loop.create_task(self._serve())
         if len(self.pending) > MAX_PENDING and not self._paused:
             self._paused = True
-            self.transport.pause_reading()  # type: ignore[attr-defined]
+            self.transport.pause_reading()  # type: ignore[attr-defined]  # pymodbus types it BaseTransport; a server's is a socket transport
             self._later("peer", PEER_CHECK_S, self._check_peer)
 
-    def eof_received(self) -> bool | None:
+    def eof_received(self) -> bool | None:  # type: ignore[override]  # asyncio lets it return True (keep open); pymodbus annotates None
         """The client finished sending: answer what it sent, then close."""
         self._eof = True
         if getattr(self.server, "sslctx", None) is not None:
@@ -132,7 +132,7 @@ class Connection(ServerRequestHandler):
     async def _start_tls(self, sslctx: ssl.SSLContext) -> None:
         try:
             transport = await self.loop.start_tls(
-                self.transport, self, sslctx, server_side=True,  # type: ignore[arg-type]
+                self.transport, self, sslctx, server_side=True,  # type: ignore[arg-type]  # as above
                 ssl_handshake_timeout=self.gate.handshake_timeout_s)
         except (TimeoutError, ssl.SSLError, OSError) as exc:
             reason = getattr(exc, "reason", None) or str(exc) or type(exc).__name__
@@ -169,11 +169,11 @@ class Connection(ServerRequestHandler):
             if self._gone:
                 return
             if reply:
-                self.transport.write(reply)  # type: ignore[attr-defined]
+                self.transport.write(reply)  # type: ignore[attr-defined]  # as above
             self.last_request = self.last_reply = time.monotonic()
             if self._paused and len(self.pending) <= MAX_PENDING // 2:
                 self._paused = False
-                self.transport.resume_reading()  # type: ignore[attr-defined]
+                self.transport.resume_reading()  # type: ignore[attr-defined]  # as above
         if self._eof and not self._gone:
             self.close()
 
@@ -275,7 +275,7 @@ class Connection(ServerRequestHandler):
         """Close at once, unsent replies and queued requests dropped."""
         self._release()
         if self.transport is not None:
-            self.transport.abort()  # type: ignore[attr-defined]
+            self.transport.abort()  # type: ignore[attr-defined]  # as above
         self.close()
 
     def _release(self) -> None:

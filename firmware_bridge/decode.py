@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Literal
 
 from pymodbus.client.mixin import ModbusClientMixin
 
@@ -28,8 +29,12 @@ def value(fld: Field, registers: Sequence[int], word_order: str) -> float | int:
     words = list(registers)
     if fld.registers == 2 and word_order in ("BADC", "DCBA"):
         words = [((w & 0xFF) << 8) | (w >> 8) for w in words]
-    order = "big" if word_order in ("ABCD", "BADC") or fld.registers == 1 else "little"
-    return ModbusClientMixin.convert_from_registers(words, DATATYPES[fld.dtype], order)  # type: ignore[return-value]
+    big = word_order in ("ABCD", "BADC") or fld.registers == 1
+    order: Literal["big", "little"] = "big" if big else "little"
+    decoded = ModbusClientMixin.convert_from_registers(words, DATATYPES[fld.dtype], order)
+    if not isinstance(decoded, int | float):  # the map holds numeric fields only
+        raise TypeError(f"{fld.name}: {fld.dtype} decodes to {type(decoded).__name__}")
+    return decoded
 
 
 def decode_block(block: Block, registers: Sequence[int], word_order: str) -> dict[str, float | int]:

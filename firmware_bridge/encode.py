@@ -51,7 +51,7 @@ def ordered(high: int, low: int, word_order: str) -> list[int]:
     return pair
 
 
-def words(value: float | int, dtype: str, word_order: str) -> list[int]:
+def words(value: float | int | None, dtype: str, word_order: str) -> list[int]:
     """Registers for one value: NaN or out-of-type integers are handled here (integers
     saturate at their type's range; a missing float is NaN). 16-bit values are big-endian
     whatever the word order."""

@@ -41,7 +41,10 @@ def certificate_role(der: bytes | None) -> str:
             ObjectIdentifier(ROLE_OID))
     except (x509.ExtensionNotFound, ValueError):
         return ""
-    raw = extension.value.value  # the extension's DER value: a UTF8String (tag 0x0C)
+    value = extension.value
+    if not isinstance(value, x509.UnrecognizedExtension):  # the role OID is not one cryptography knows
+        return ""
+    raw = value.value  # the extension's DER value: a UTF8String (tag 0x0C)
     if len(raw) < 2 or raw[0] != 0x0C:
         return ""
     length, start = raw[1], 2

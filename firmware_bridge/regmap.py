@@ -155,7 +155,7 @@ class RegisterMap:
 
     def identity(self) -> int:
         """CRC-16/CCITT of the layout (names, addresses, types): changes when any field moves."""
-        layout = [(f.name, f.address, f.dtype) for f in self.fields()]
+        layout: list[tuple[str | int, ...]] = [(f.name, f.address, f.dtype) for f in self.fields()]
         layout += [(f.name, f.address, f.dtype) for f in self.status_fields]
         layout += [(c.name, c.address, c.low, c.high) for c in self.commands]
         text = json.dumps([self.word_order, self.mirror_holding, layout])
@@ -163,7 +163,7 @@ class RegisterMap:
 
 
 def _labels(enum: type) -> tuple[str, ...]:
-    return tuple(f"{m.value}={m.name.lower()}" for m in enum)  # type: ignore[attr-defined]
+    return tuple(f"{m.value}={m.name.lower()}" for m in enum)  # type: ignore[attr-defined]  # enum is an Enum class; type[Enum] is not iterable to mypy
 
 
 # system block: (name, dtype, unit, low, high, description, key, labels); consecutive addresses
@@ -344,12 +344,12 @@ def build_map(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], devi
 
 def map_for_info(info: object, settings: ModbusConfig | None) -> RegisterMap:
     """The map for a running appliance (``appliance.outputs.ApplianceInfo``)."""
-    return build_map(info.estimators, info.devices, settings)  # type: ignore[attr-defined]
+    return build_map(info.estimators, info.devices, settings)  # type: ignore[attr-defined]  # an ApplianceInfo, typed object to keep the import downward
 
 
 def map_for_config(config: object) -> RegisterMap:
     """The map a config file gives (``fieldsense registers --config``), opening nothing."""
     estimators = {name: (spec.type, estimator_class(spec.type).outputs)
-                  for name, spec in config.estimators.items()}  # type: ignore[attr-defined]
-    settings = config.outputs.get("modbus")  # type: ignore[attr-defined]
-    return build_map(estimators, tuple(config.devices), settings)  # type: ignore[attr-defined]
+                  for name, spec in config.estimators.items()}  # type: ignore[attr-defined]  # a config.Config, typed object as above
+    settings = config.outputs.get("modbus")  # type: ignore[attr-defined]  # as above
+    return build_map(estimators, tuple(config.devices), settings)  # type: ignore[attr-defined]  # as above

@@ -64,7 +64,7 @@ class SimulatedDevice:
     clock_paced = True
 
     def __init__(self, url: DeviceUrl, scenario: Scenario, **kwargs: Any) -> None:
-        super().__init__(url, **kwargs)  # type: ignore[call-arg]
+        super().__init__(url, **kwargs)  # type: ignore[call-arg]  # a mixin: the device class it is mixed into takes url
         self._setup_sim(scenario)
 
     def _open(self) -> None:
@@ -91,7 +91,7 @@ class SimulatedDevice:
         close_process = getattr(self.scene, "close_process", None)  # render=process: the child
         if close_process is not None:
             close_process()
-        super()._release()  # type: ignore[misc]
+        super()._release()  # type: ignore[misc]  # the device class it is mixed into has _release
 
     def _setup_sim(self, scenario: Scenario) -> None:
         self.scenario = scenario
@@ -109,8 +109,8 @@ class SimulatedDevice:
             self.scene = SceneProcess(scenario, self.options["seed"], overrides)
         else:
             self.scene = scene_class(scenario.scene)(scenario, self.options["seed"], **overrides)
-        self.faults = FaultPlan(self.clock, self.options["faults"])  # type: ignore[attr-defined]
-        self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]
+        self.faults = FaultPlan(self.clock, self.options["faults"])  # type: ignore[attr-defined]  # clock: the mixed-in Device's
+        self.pacer = Pacer(self.clock, self.scene.fps)  # type: ignore[attr-defined]  # as above
         self.frame_index = 0
         self._t0: float | None = None
         self._cycle: dict[int, Any] = {}  # frame slot -> rendered image(s), with ``cycle``
@@ -121,7 +121,7 @@ class SimulatedDevice:
         self.faults.inject(kind, duration_s)
 
     def scene_time(self) -> float:
-        now = self.clock.now()  # type: ignore[attr-defined]
+        now = self.clock.now()  # type: ignore[attr-defined]  # as above
         if self._t0 is None:
             self._t0 = now
         return now - self._t0
@@ -130,7 +130,7 @@ class SimulatedDevice:
         self.faults.begin()
         t = self.scene_time()
         if getattr(self.scene, "live_start", False):  # a scene that plays "now": the device clock's now
-            self.scene.start_epoch = self.clock.wall() - t  # type: ignore[attr-defined]
+            self.scene.start_epoch = self.clock.wall() - t  # type: ignore[attr-defined]  # as above
         if self.faults.active("disconnect"):
             raise DeviceOpenError("simulated device unplugged")
 
@@ -138,7 +138,7 @@ class SimulatedDevice:
         """Apply faults before a frame; False when no frame is due (stall or pacing)."""
         if self.faults.active("disconnect"):
             raise DeviceReadError("simulated cable pulled")
-        if not self.pacer.ready(self._stop):  # type: ignore[attr-defined]
+        if not self.pacer.ready(self._stop):  # type: ignore[attr-defined]  # _stop: the mixed-in Device's
             return False
         return not self.faults.active("stall")
 

@@ -51,7 +51,7 @@ class Hostile:
         try:
             self._attack()
         except OSError as exc:
-            self.figures["error"] = str(exc)  # type: ignore[assignment]
+            self.figures["error"] = str(exc)  # type: ignore[assignment]  # the one text figure
 
     def _attack(self) -> None:
         raise NotImplementedError
@@ -67,7 +67,7 @@ class Pipeliner(Hostile):
     name = "pipelining"
 
     def __init__(self, *args: object, batch: int = 200, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]  # Hostile's own arguments
         self.batch = batch
 
     def _attack(self) -> None:
@@ -105,7 +105,7 @@ class Burst(Hostile):
     name = "burst"
 
     def __init__(self, *args: object, clients: int = 4, size: int = 65536, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]  # Hostile's own arguments
         self.clients, self.size = clients, size
 
     def _attack(self) -> None:
@@ -126,7 +126,7 @@ class Slowloris(Hostile):
 
     def __init__(self, *args: object, connections: int = 16, interval_s: float = 0.8,
                  **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]  # Hostile's own arguments
         self.connections, self.interval_s = connections, interval_s
 
     def _attack(self) -> None:
@@ -162,7 +162,7 @@ class IdleHorde(Hostile):
     name = "idle"
 
     def __init__(self, *args: object, connections: int = 200, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]  # Hostile's own arguments
         self.connections = connections
 
     def _attack(self) -> None:

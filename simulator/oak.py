@@ -120,16 +120,16 @@ class _SimOak(SimulatedDevice):
 
     def _prepare(self) -> None:
         SimulatedDevice._prepare(self)
-        _OakDevice._prepare(self)  # type: ignore[arg-type]
+        _OakDevice._prepare(self)  # type: ignore[arg-type]  # both bases' hooks, explicitly
 
     def _open(self) -> None:
         self._sim_open()
-        _OakDevice._open(self)  # type: ignore[arg-type]
+        _OakDevice._open(self)  # type: ignore[arg-type]  # as above
 
-    def _read(self):  # type: ignore[no-untyped-def]
+    def _read(self):
         if self.faults.active("disconnect"):
             raise DeviceReadError("simulated OAK unplugged")
-        return super()._read()  # type: ignore[misc]
+        return super()._read()
 
 
 class SimOakCamera(_SimOak, OakCamera):

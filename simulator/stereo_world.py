@@ -157,7 +157,7 @@ class StereoWorld:
         right[:3, 3] = pose[:3, 3] + pose[:3, 0] * self.calibration.baseline_m
         noise = self._noise[index % NOISE_BANK]  # less 0.5: OpenCV's saturating add rounds, we floor
         return tuple(cv2.add(self.draw(p, t), n, dtype=cv2.CV_8U)
-                     for p, n in ((pose, noise[0]), (right, noise[1])))  # type: ignore[return-value]
+                     for p, n in ((pose, noise[0]), (right, noise[1])))
 
     def truth(self, t: float) -> dict[str, float]:
         pose = np.linalg.inv(self._origin) @ self.world_pose(t)

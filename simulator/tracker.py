@@ -127,7 +127,7 @@ class SimTracker(FastrakTracker):
             self._unstored = bool(records)
             return records
 
-        self.framer.feed = counted_feed  # type: ignore[method-assign]
+        self.framer.feed = counted_feed  # type: ignore[method-assign]  # counts the bytes fed, on this instance
 
     def _delivered(self) -> bool:
         """Everything the emulator wrote is read, framed and stored by the driver (or the driver
@@ -166,7 +166,7 @@ class SimTracker(FastrakTracker):
                 self.port_path = self.emulator.path
                 self._started_at = self.clock.now()
             super()._open()
-            self._serial = _CountedPort(self._serial)  # type: ignore[assignment]
+            self._serial = _CountedPort(self._serial)
             self._fed = 0
             self._await_lockstep()
         finally:

@@ -54,7 +54,7 @@ def write_frames(scenario_name: str, out: Path, frames: int, seed: int) -> Path:
     return manifest
 
 
-def _write(path: Path, image) -> None:  # type: ignore[no-untyped-def]
+def _write(path: Path, image) -> None:
     if not cv2.imwrite(str(path), image):
         raise SimulatorError(f"cannot write {path}")
 

@@ -65,8 +65,8 @@ def main(args: argparse.Namespace) -> int:
             status.clear()
         appliance.close()
         notifier.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        for sig, earlier in previous.items():
+            signal.signal(sig, earlier)
     system = appliance.loop.system_status()
     log.info("stopped after %d ticks: %d overruns, %d estimator errors",
              system.tick, system.overruns, system.estimator_errors)

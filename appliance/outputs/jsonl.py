@@ -271,9 +271,9 @@ class JsonlOutput(Output):
             if self.config.path != "-":
                 self._reopen_if_moved()
                 self._rotate_if_full(len(data))
-                start = os.lseek(self._fd, 0, os.SEEK_END)  # type: ignore[arg-type]
+                start = os.lseek(self._fd, 0, os.SEEK_END)  # type: ignore[arg-type]  # _fd is open from start() on
             while view:
-                view = view[os.write(self._fd, view):]  # type: ignore[arg-type]
+                view = view[os.write(self._fd, view):]  # type: ignore[arg-type]  # as above
         except OSError as exc:
             return self._failed(data, view, start, exc)
         self.written += data.count(b"\n")

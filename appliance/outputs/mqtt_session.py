@@ -361,7 +361,7 @@ class Publisher:
                         "values": block["v"], **({"historical": True} if historical else {})}
                 self._publish(self._json_topic(name), json.dumps(body).encode(), row, retain=True)
         if row not in self.remaining:  # nothing of it is sent any more
-            self.spool.remove([row])  # type: ignore[union-attr]
+            self.spool.remove([row])  # type: ignore[union-attr]  # the spool is open while rows are sent
 
     def _sparkplug_data(self, row: int, stamp: int, name: str, block: dict[str, Any],
                         historical: bool) -> None:
@@ -403,7 +403,7 @@ class Publisher:
             self._drop_client()
             return
         deadline = time.monotonic() + FLUSH_S
-        while self.connected and (self.inflight or self.spool.head(1, self.sent_upto)) \
+        while self.connected and (self.inflight or (self.spool and self.spool.head(1, self.sent_upto))) \
                 and time.monotonic() < deadline:
             self._send()
             self._handle_events(0.05)

@@ -70,7 +70,7 @@ class Broker:
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
-                raise RuntimeError(f"mosquitto exited: {self.process.stderr.read().decode()}")  # type: ignore[union-attr]
+                raise RuntimeError(f"mosquitto exited: {self.process.stderr.read().decode()}")  # type: ignore[union-attr]  # started with stderr=PIPE
             with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", self.port), 0.2):
                 return self
             time.sleep(0.05)
@@ -96,7 +96,7 @@ class Broker:
 
 @contextlib.contextmanager
 def broker(directory: Path, **kwargs: object) -> Iterator[Broker]:
-    running = Broker(directory, **kwargs).start()  # type: ignore[arg-type]
+    running = Broker(directory, **kwargs).start()  # type: ignore[arg-type]  # the keywords are Broker's
     try:
         yield running
     finally:

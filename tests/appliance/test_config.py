@@ -96,7 +96,7 @@ def test_all_problems_reported_together():
 def test_config_is_frozen():
     config = config_module.loads(GOOD)
     with pytest.raises(AttributeError):
-        config.loop.rate_hz = 1.0  # type: ignore[misc]
+        config.loop.rate_hz = 1.0
 
 
 def test_check_config_cli(tmp_path):
@@ -316,7 +316,7 @@ def test_a_lowered_frame_rate_is_logged_and_the_device_runs_at_it(caplog):
     with caplog.at_level("WARNING", logger="fieldsense.daemon"):
         appliance = Appliance(config, clock=SimClock())
     try:
-        assert appliance.devices["cam"].scene.fps == 10.0  # type: ignore[attr-defined]
+        assert appliance.devices["cam"].scene.fps == 10.0
     finally:
         appliance.close()
     warned = [r.getMessage() for r in caplog.records]

@@ -60,10 +60,10 @@ def test_undeclared_or_non_finite_outputs_are_errors():
     estimator = make()
     from appliance.estimator import Result
 
-    estimator._estimate = lambda inputs, now: Result({"bogus": 1.0})  # type: ignore[method-assign]
+    estimator._estimate = lambda inputs, now: Result({"bogus": 1.0})
     with pytest.raises(EstimatorError, match="undeclared outputs"):
         estimator.step({"camera": frame(1)}, 0.0)
-    estimator._estimate = lambda inputs, now: Result({"mean_r": float("nan")})  # type: ignore[method-assign]
+    estimator._estimate = lambda inputs, now: Result({"mean_r": float("nan")})
     with pytest.raises(EstimatorError, match="mean_r is nan"):
         estimator.step({"camera": frame(2)}, 0.1)
 

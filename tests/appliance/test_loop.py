@@ -31,7 +31,7 @@ class FakeCamera:
         return Frame(np.zeros((2, 2), np.uint8), timestamp=1000.0 + self.sequence,
                      sequence=self.sequence)
 
-    def status(self):  # type: ignore[no-untyped-def]
+    def status(self):
         from drivers.base import DeviceState, DeviceStatus
 
         return DeviceStatus("cam", "fake://", DeviceKind.CAMERA, DeviceState.OK, self.sequence,
@@ -60,16 +60,16 @@ class Probe(Estimator):
         self.times.append(now)
         if self.params.fail_every and len(self.times) % self.params.fail_every == 0:
             raise ValueError("synthetic failure")
-        self.context.clock.advance(self.params.seconds)  # type: ignore[attr-defined]
-        return Result({"seen": inputs["camera"].sequence})  # type: ignore[union-attr]
+        self.context.clock.advance(self.params.seconds)  # type: ignore[attr-defined]  # a SimClock here
+        return Result({"seen": inputs["camera"].sequence})
 
 
 class Collect(Output):
     def __init__(self) -> None:
-        super().__init__(None, None)  # type: ignore[arg-type]
+        super().__init__(None, None)  # type: ignore[arg-type]  # a bare test output: no config, no info
         self.snapshots = []
 
-    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+    def publish(self, snapshot) -> None:
         self.snapshots.append(snapshot)
 
 
@@ -185,11 +185,11 @@ def test_thread_worker_never_blocks_the_tick():
     runner = loop.runners[0]
     original = runner.estimator._estimate
 
-    def blocked(inputs, now):  # type: ignore[no-untyped-def]
+    def blocked(inputs, now):
         gate.wait(30)
         return original(inputs, now)
 
-    runner.estimator._estimate = blocked  # type: ignore[method-assign]
+    runner.estimator._estimate = blocked
     runner.worker = Worker(runner.estimator, "thread")
     try:
         for _ in range(6):  # the step is stuck in its worker; ticks go on
@@ -225,11 +225,11 @@ class Flaky(Output):
     """Fails while ``broken`` is set."""
 
     def __init__(self) -> None:
-        super().__init__(None, None)  # type: ignore[arg-type]
+        super().__init__(None, None)  # type: ignore[arg-type]  # a bare test output: no config, no info
         self.broken = True
         self.published = 0
 
-    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+    def publish(self, snapshot) -> None:
         if self.broken:
             raise OSError("disk gone")
         self.published += 1

@@ -51,7 +51,7 @@ def test_watchdog_is_not_fed_while_the_loop_is_stuck(tmp_path, monkeypatch):
     notifier = Notifier(clock)
     pinged_at: list[float] = []
 
-    def hook(snapshot):  # type: ignore[no-untyped-def]
+    def hook(snapshot):
         before = notifier._last_ping
         notifier.on_tick(snapshot)
         if notifier._last_ping != before:
@@ -61,12 +61,12 @@ def test_watchdog_is_not_fed_while_the_loop_is_stuck(tmp_path, monkeypatch):
     probe = loop.runners[0].estimator
     stuck = probe._estimate
 
-    def hang_once(inputs, now):  # type: ignore[no-untyped-def]
+    def hang_once(inputs, now):
         if len(probe.times) == 3:  # the fourth run hangs for 5 simulated seconds
             clock.advance(5.0)
         return stuck(inputs, now)
 
-    probe._estimate = hang_once  # type: ignore[method-assign]
+    probe._estimate = hang_once
     try:
         loop.run(duration=12.0)
         received = []

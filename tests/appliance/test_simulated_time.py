@@ -29,10 +29,10 @@ rate_hz = 10
 
 class Collect(Output):
     def __init__(self) -> None:
-        super().__init__(None, None)  # type: ignore[arg-type]
+        super().__init__(None, None)  # type: ignore[arg-type]  # a bare test output: no config, no info
         self.results = []
 
-    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+    def publish(self, snapshot) -> None:
         if "scene_stats" in snapshot.published:
             self.results.append((snapshot.tick, snapshot.published["scene_stats"]))
 
@@ -70,11 +70,11 @@ camera = "cam"
 
 
 class Frames(Output):
-    def __init__(self, device) -> None:  # type: ignore[no-untyped-def]
-        super().__init__(None, None)  # type: ignore[arg-type]
+    def __init__(self, device) -> None:
+        super().__init__(None, None)  # type: ignore[arg-type]  # a bare test output: no config, no info
         self.device, self.frames = device, []
 
-    def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
+    def publish(self, snapshot) -> None:
         frame = self.device.sample_for("test")
         if frame is not None and (not self.frames or frame.sequence != self.frames[-1].sequence):
             self.frames.append(frame)
@@ -139,15 +139,15 @@ def test_the_simulated_tracker_streams_120_records_a_simulated_second():
     clock = SimClock()
     statuses: list[Status] = []
 
-    def on_tick(snapshot) -> None:  # type: ignore[no-untyped-def]
+    def on_tick(snapshot) -> None:
         statuses.extend(r.status for r in snapshot.latest.values())
 
     appliance = Appliance(config_module.loads(TRACKER_SITE), clock=clock, tick_hooks=[on_tick])
     with appliance:
         appliance.run(duration=20.0)
         tracker = appliance.devices["arm"]
-        records = list(tracker._records)  # type: ignore[attr-defined]
-        emulator = tracker.emulator  # type: ignore[attr-defined]
+        records = list(tracker._records)
+        emulator = tracker.emulator
         sent, discarded = emulator.records_sent, emulator.cycles_discarded
     assert clock.lockstep_timeouts == 0 and discarded == 0
     assert 0.98 * 2400 <= len(records) <= sent <= 2400 + 8  # 4 stations x 30 cycles x 20 s

@@ -72,7 +72,7 @@ def _frame(sequence: int = 1) -> Frame:
     return Frame(np.zeros((2, 2), np.uint8), 1000.0 + sequence, sequence)
 
 
-def _ledger(clock=None) -> Ledger:  # type: ignore[no-untyped-def]
+def _ledger(clock=None) -> Ledger:
     return Ledger(LedgerParams(), EstimatorContext("ledger", None, clock or SimClock(), 30.0))
 
 
@@ -84,7 +84,7 @@ class OneCamera:
         self.sequence += 1
         return _frame(self.sequence)
 
-    def status(self):  # type: ignore[no-untyped-def]
+    def status(self):
         from drivers.base import DeviceState, DeviceStatus
 
         return DeviceStatus("cam", "fake://", DeviceKind.CAMERA, DeviceState.OK, self.sequence,

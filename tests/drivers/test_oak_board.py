@@ -121,14 +121,14 @@ def devices(links):
     made = []
 
     class HostCamera(OakCamera):
-        def _connector(self):  # type: ignore[no-untyped-def]
+        def _connector(self):
             return links
 
     class HostStereo(OakStereo):
-        def _connector(self):  # type: ignore[no-untyped-def]
+        def _connector(self):
             return links
 
-    def build(stream: str):  # type: ignore[no-untyped-def]
+    def build(stream: str):
         cls = HostCamera if stream == "color" else HostStereo
         device = cls(DeviceUrl.parse(f"oak://DEV1?stream={stream}"), name=stream, supervision=FAST)
         made.append(device)
@@ -139,7 +139,7 @@ def devices(links):
         device.close()
 
 
-def start_together(links: Links, *devices):  # type: ignore[no-untyped-def]
+def start_together(links: Links, *devices):
     """Start devices while the device is still booting, as the daemon does: one link for all."""
     links.hold.clear()
     for device in devices:

@@ -84,13 +84,13 @@ def test_a_backend_bug_in_open_is_reported_and_retried():
     calls = []
     original = camera._open
 
-    def buggy_open():  # type: ignore[no-untyped-def]
+    def buggy_open():
         calls.append(1)
         if len(calls) < 3:
             raise KeyError("bug")
         original()
 
-    camera._open = buggy_open  # type: ignore[method-assign]
+    camera._open = buggy_open
     with camera:
         assert camera.read(timeout=15.0) is not None
     assert len(calls) >= 3 and "unexpected KeyError" in camera.status().last_error

@@ -38,7 +38,7 @@ def _running(pid: int) -> bool:
     return state != "Z"
 
 
-def _wait_for(condition, what: str) -> None:  # type: ignore[no-untyped-def]
+def _wait_for(condition, what: str) -> None:
     deadline = time.monotonic() + WAIT_S
     while not condition():
         assert time.monotonic() < deadline, f"still waiting for {what}"

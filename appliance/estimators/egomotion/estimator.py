@@ -31,7 +31,7 @@ from appliance.estimator import (
 )
 from appliance.estimators.egomotion import Motion
 from appliance.validate import bounded
-from drivers.samples import DeviceKind, Sample, StereoFrame
+from drivers.samples import DeviceKind, Sample, StereoCalibration, StereoFrame
 
 if TYPE_CHECKING:
     from appliance.estimators.egomotion.odometry import StereoOdometry
@@ -102,7 +102,7 @@ class Egomotion(Estimator):
     def __init__(self, params: EgomotionParams, context: EstimatorContext) -> None:
         super().__init__(params, context)
         self._odometry: StereoOdometry | None = None
-        self._calibration = None
+        self._calibration: StereoCalibration | None = None
         self._last_time: float | None = None
         self._moved = False
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from appliance.errors import ConfigError
+from drivers.samples import StereoCalibration
 
 
 @dataclass(frozen=True)
@@ -36,9 +37,9 @@ class StereoRig:
         object.__setattr__(self, "_inverse", inverse)
 
     @classmethod
-    def from_calibration(cls, calibration: object) -> StereoRig:
+    def from_calibration(cls, calibration: StereoCalibration) -> StereoRig:
         """From a ``drivers.samples.StereoCalibration``."""
-        p0, p1 = calibration.projection_matrices()  # type: ignore[attr-defined]
+        p0, p1 = calibration.projection_matrices()
         return cls(p0, p1)
 
     @property

@@ -188,29 +188,31 @@ class ContourTracker:
         fresh = self.particles is None or not self.sequence or self.lost
         if fresh:
             self.particles = self._initial(eye)
-            if self.particles is None:
-                return NOT_FOUND
-        centre = Ellipse.from_vector(np.median(self.particles, axis=0))
+        particles = self.particles
+        if particles is None:
+            return NOT_FOUND
+        centre = Ellipse.from_vector(np.median(particles, axis=0))
         prep = eye.prepared_window(eye.window(centre), default_pupil_scale(eye.grey.shape))
         origin = np.array(prep.origin, float)
-        self.particles[:, :2] -= origin
+        particles[:, :2] -= origin
         model = ContourModel(prep, self.contour)
         steps = self.contour.single_frame_iterations if fresh else 1
         estimate = None
         for k in range(steps):
             broadening = (1.0 / (k + 1)) if fresh else (self.contour.lost_broadening if self.lost else 1.0)
-            self.particles, new = self._step(model, self.particles, broadening)
+            particles, new = self._step(model, particles, broadening)
             settled = estimate is not None and _moved(new, estimate) < self.contour.settle_frac * new.radius
             estimate = new
             if settled:
                 break
         assert estimate is not None
+        self.particles = particles
         estimate = self._refine(prep, model, estimate)
         detection = self._judge(prep, estimate)
         if self.refine_kind is not None:
-            centre_now = np.median(self.particles[:, :2], axis=0)
-            self.particles[:, :2] += np.array([estimate.cx, estimate.cy]) - centre_now
-        self.particles[:, :2] += origin
+            centre_now = np.median(particles[:, :2], axis=0)
+            particles[:, :2] += np.array([estimate.cx, estimate.cy]) - centre_now
+        particles[:, :2] += origin
         self.lost = detection.confidence < self.contour.relock_confidence
         if self.sequence:  # lashes and lids in a blink are brighter than the pupil
             detection = self.grey_check.check(detection)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import cv2
 import numpy as np
@@ -75,9 +76,10 @@ class EyeImage:
         step = max(1, min(self.grey.shape) // 200)  # a subsample is enough for percentiles
         self.stats: GreyStats = grey_stats(self.grey[::step, ::step], self.valid[::step, ::step])
         self.scale = min(1.0, settings.coarse_px / min(self.grey.shape))
-        self.compress = {"compression": settings.compression, "compression_noise": settings.compression_noise}
-        self.final_compress = {"compression": settings.final_compression,
-                               "compression_noise": settings.compression_noise}
+        self.compress: dict[str, Any] = {"compression": settings.compression,
+                                         "compression_noise": settings.compression_noise}
+        self.final_compress: dict[str, Any] = {"compression": settings.final_compression,
+                                               "compression_noise": settings.compression_noise}
 
     @functools.cached_property
     def coarse(self) -> Prepared:

@@ -33,10 +33,12 @@ class DTTracker:
     def track(self, grey: np.ndarray) -> Detection:
         eye = self.detector.eye_image(grey)
         last = self.previous if self.sequence and self.previous is not None and self.previous.found else None
-        followed = self._follow(eye, last.ellipse) if last is not None and last.ellipse is not None else None
-        detection = followed if followed is not None and self._steady(followed, last.ellipse) else None
+        last_ellipse = last.ellipse if last is not None else None
+        followed = self._follow(eye, last_ellipse) if last_ellipse is not None else None
+        steady = followed is not None and last_ellipse is not None and self._steady(followed, last_ellipse)
+        detection = followed if steady else None
         if detection is None:
-            detection = self.detector.detect_eye(eye, (last.ellipse,) if last and last.ellipse else ())
+            detection = self.detector.detect_eye(eye, (last_ellipse,) if last_ellipse is not None else ())
             if followed is not None and followed.confidence > detection.confidence:
                 detection = followed
         if self.sequence:

@@ -138,7 +138,7 @@ def quaternion_frame(quaternion: tuple[float, float, float, float]) -> tuple[Vec
 
 
 def _rotate(frame, v: Vector) -> Vector:
-    return tuple(r[0] * v[0] + r[1] * v[1] + r[2] * v[2] for r in frame)  # type: ignore[return-value]
+    return tuple(r[0] * v[0] + r[1] * v[1] + r[2] * v[2] for r in frame)
 
 
 def _dot(a: Vector, b: Vector) -> float:
@@ -186,4 +186,5 @@ def _rodrigues(rotvec: Vector, v: Vector) -> Vector:
     k = _scaled(rotvec, 1.0 / angle)
     c, s = math.cos(angle), math.sin(angle)
     kv, kxv = _dot(k, v), _cross(k, v)
-    return tuple(v[i] * c + kxv[i] * s + k[i] * kv * (1.0 - c) for i in range(3))  # type: ignore[return-value]
+    x, y, z = (v[i] * c + kxv[i] * s + k[i] * kv * (1.0 - c) for i in range(3))
+    return x, y, z

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -170,7 +171,8 @@ def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | Non
     loss = _number("--known-loss", str(args.known_loss), 0.001, 0.5)
     angles = _number("--angles", str(args.angles), 0.0, 10.0)
     nearest = int(_number("--nearest", str(args.nearest), 1, 100))
-    grid = tuple({"velocity": v, "window": w} for v in velocities for w in windows)
+    grid: tuple[dict[str, Any], ...] = tuple({"velocity": v, "window": w}
+                                             for v in velocities for w in windows)
     return ExemplarSettings(known_loss=loss, angles=angles, nearest=nearest, **grid[0]), grid, tangents
 
 

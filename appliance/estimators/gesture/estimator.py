@@ -105,7 +105,7 @@ class GestureEstimator(Estimator):
             raise ConfigError(f"estimators.{context.name}: {exc}") from exc
         # the built-in model's classes keep the paper's order (docs/registers.md numbers them)
         self.labels = (*FIXED_LABELS, *(self.model.labels if params.model else PAPER_GESTURES))
-        self.outputs = _outputs(self.labels)
+        self.outputs = _outputs(self.labels)  # type: ignore[misc]  # the labels depend on the model
         self.segmenter = StreamingSegmenter(self.model.params.segment)
         self._part_of = {station: PARTS.index(part) for part, station in self.stations.items()}
         self._cycle_station = max(s for p, s in self.stations.items() if p != "torso")
@@ -162,6 +162,7 @@ class GestureEstimator(Estimator):
                 except ValueError as exc:
                     raise EstimatorError(f"{self.context.name}: station {station}: {exc}") from exc
         shoulder, elbow, wrist = points[1], points[2], points[3]
+        assert shoulder is not None and elbow is not None and wrist is not None  # or returned above
         features_list, hang = pose_features(shoulder, elbow, wrist, frame)
         if not all(map(math.isfinite, features_list)):
             return

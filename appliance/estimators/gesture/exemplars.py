@@ -368,6 +368,7 @@ def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
         held = left_out_distances(resampled, labels, groups, trial, cache)
         if best is None or held.accuracy() > best[0]:
             best = (held.accuracy(), trial, held)
+    assert best is not None  # the grid has at least one entry
     _, chosen, held = best
     weights = tangents or (chosen.tangent,)
     scored = {t: _with_tangent(held, resampled, groups, chosen, t, cache) for t in weights}

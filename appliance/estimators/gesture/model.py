@@ -195,7 +195,7 @@ class GestureModel:
         if np.shape(trajectory)[-1] != len(self.scale):
             trajectory = select_features(trajectory, self.params.features)
         distances = {c.label: c.distance(trajectory) for c in self.classes}
-        nearest = min(distances, key=distances.get)
+        nearest = min(distances, key=distances.__getitem__)
         reject = next(c.reject for c in self.classes if c.label == nearest)
         return decide(distances, self.params.temperature, distances[nearest], reject)
 
@@ -336,7 +336,7 @@ def cross_validate(data: dict[str, np.ndarray], groups: dict[str, list[str]], pa
 
 
 def nearest_accuracy(held: Held) -> float:
-    return float(np.mean([min(d, key=d.get) == label for label, d in held])) if held else 0.0
+    return float(np.mean([min(d, key=d.__getitem__) == label for label, d in held])) if held else 0.0
 
 
 def choose_settings(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
@@ -349,6 +349,7 @@ def choose_settings(data: dict[str, np.ndarray], groups: dict[str, list[str]], p
         score = nearest_accuracy(held)
         if best is None or score > best[0]:
             best = (score, trial, held)
+    assert best is not None  # the grid has at least one entry
     return best[1], best[2]
 
 

@@ -13,6 +13,7 @@ import csv
 import dataclasses
 import os
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -78,7 +79,7 @@ def build(args: argparse.Namespace) -> Illumination:
                         interreflection=not args.no_interreflection, albedo_map=texture)
 
 
-def row_of(estimate, illumination: Illumination, file: str, time_text: str) -> list[str]:  # type: ignore[no-untyped-def]
+def row_of(estimate: Any, illumination: Illumination, file: str, time_text: str) -> list[str]:
     az, el = illumination.angles(estimate.sun)
     values = [az, el, *estimate.direct, *estimate.ambient, estimate.rms_residual]
     return [file, time_text, estimate.mode, *(f"{v:.6g}" for v in values), str(estimate.n_lit),
@@ -157,17 +158,17 @@ def calibrate_main(args: argparse.Namespace) -> int:
     manifest = read_manifest(args.frames)
     if args.known_light:
         light = _known_light(args.known_light)
-        frames = []
+        known: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         for image_path, _, epoch in manifest:
             key = str(Path(image_path).relative_to(args.frames.parent))
             if key in light:
-                frames.append((read_image(image_path), illumination.sun_at(epoch)[0], *light[key]))
-        if not frames:
+                known.append((read_image(image_path), illumination.sun_at(epoch)[0], *light[key]))
+        if not known:
             raise ConfigError("no frame of the manifest is listed in the known-light file",
                               str(args.known_light))
-        albedos, method, scale = calibrate.calibrate_known(illumination, frames), "known_light", "absolute"
-        sd, lights = None, np.array([[f[2], f[3]] for f in frames])
-        frames = [f[:2] for f in frames]
+        albedos, method, scale = calibrate.calibrate_known(illumination, known), "known_light", "absolute"
+        sd, lights = None, np.array([[f[2], f[3]] for f in known])
+        frames = [(f[0], f[1]) for f in known]
     else:
         frames = [(read_image(p), illumination.sun_at(epoch)[0]) for p, _, epoch in manifest]
         result = self_calibrate(illumination, frames, args.rounds)

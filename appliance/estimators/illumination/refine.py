@@ -28,7 +28,7 @@ class DirectionFit:
     """The samples of one frame with everything but the sun's shading fixed: ``at(az, el)`` gives
     the cost and what the step needs."""
 
-    def __init__(self, geometry, points: np.ndarray, normals: np.ndarray, k_w: np.ndarray,  # type: ignore[no-untyped-def]
+    def __init__(self, geometry, points: np.ndarray, normals: np.ndarray, k_w: np.ndarray,
                  amb_w: np.ndarray, bounce_w: np.ndarray, y_w: np.ndarray) -> None:
         self.geometry, self.points, self.normals = geometry, points, normals
         self.k_w, self.amb_w, self.bounce_w, self.y_w = k_w, amb_w, bounce_w, y_w

@@ -97,7 +97,7 @@ class FrameSet:
         k = table[self.surface]
         amb = np.broadcast_to(self.sky[:, None], k.shape)
         dirc = np.broadcast_to(self.shade[:, :, None], (len(self), *k.shape))
-        if self.bounce is not None:
+        if self.bounce is not None and self.patch_sun is not None:
             amb = amb + gather_many(self.bounce, table, self.bounce.patch_sky[:, None])[:, 0]
             dirc = dirc + gather_many(self.bounce, table, self.patch_sun).transpose(1, 0, 2)
         return np.broadcast_to(k * amb, dirc.shape), k * dirc

@@ -364,7 +364,8 @@ def solve_unknown(model: Model, obs: Observations, grid: np.ndarray, *, prior: n
     if prior is not None:
         candidates.insert(0, np.asarray(prior, float))
     refined = used if refine_mask is None else used & refine_mask
-    best, best_cost, done = None, np.inf, []
+    best, best_cost = None, np.inf
+    done: list[np.ndarray] = []
     for start in candidates:
         if any(start @ other > np.cos(np.radians(SAME_START_DEG)) for other in done):
             continue

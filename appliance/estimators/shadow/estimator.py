@@ -76,7 +76,7 @@ class ShadowEstimator(Estimator):
 
         warm_up()
 
-        overrides = {} if params.shadow_direction_deg is None else \
+        overrides: dict[str, object] = {} if params.shadow_direction_deg is None else \
             {"post.shadow_direction_deg": params.shadow_direction_deg}
         self._segmenter = ShadowSegmenter(preset(params.preset, overrides))
         self._frames = 0

@@ -123,7 +123,7 @@ class Foreground:
         (it changes over hundreds of frames; reading it costs about half a subtractor step)."""
         self._calls += 1
         stale = self._background is None or self._background.shape != frame.shape
-        if stale or (self._calls - 1) % max(self.config.background_every, 1) == 0:
+        if self._background is None or stale or (self._calls - 1) % max(self.config.background_every, 1) == 0:
             background = self._sub.getBackgroundImage()
             if background is None or background.shape != frame.shape:
                 background = frame
@@ -141,7 +141,7 @@ class Foreground:
         if self._slow is None or self._frames <= cfg.slow_warmup:
             self._slow = background.copy()
             return raw, background
-        if self._away is None or self._away.shape != raw.shape:
+        if self._away is None or self._standing is None or self._away.shape != raw.shape:
             self._away, self._standing = np.empty_like(raw), np.empty_like(raw)
         away, standing = self._away, self._standing
         count = slow_difference(frame, self._slow, raw, cfg.slow_threshold, away, standing)
@@ -174,7 +174,8 @@ class Foreground:
         hundreds of frames)."""
         self._ghost_calls += 1
         if (self._ghost_calls - 1) % GHOST_EVERY == 0:
-            self._ghosts = ghost_mask(frame, background, out, float(self.config.ghost_edges), within=within)
+            edges = float(self.config.ghost_edges)  # type: ignore[arg-type]  # called only when ghost_edges is set
+            self._ghosts = ghost_mask(frame, background, out, edges, within=within)
             if self._ghosts is not None:
                 cv2.accumulateWeighted(frame, self._slow, 1.0, mask=self._ghosts)
         if self._ghosts is None or self._ghosts.shape != out.shape:

@@ -49,7 +49,7 @@ def image_direction(sun_azimuth_deg: float, heading_deg: float) -> float:
     return 0.0 if degrees > 360.0 - 1e-9 else degrees
 
 
-def light_from_values(values: Mapping[str, float], heading_deg: float | None,
+def light_from_values(values: Mapping[str, float | str], heading_deg: float | None,
                       gamma: float = 2.2) -> Light:
     """A Light from the illumination estimate's values (its outputs or a CSV row): the ratio
     from ``direct_*``/``ambient_*`` and the elevation, the direction from the azimuth when the
@@ -63,7 +63,7 @@ def light_from_values(values: Mapping[str, float], heading_deg: float | None,
         raise FieldsenseError(f"illumination values: {exc} missing or not a number") from exc
     if not elevation >= MIN_ELEVATION_DEG or not all(math.isfinite(v) for v in (*direct, *ambient)):
         return Light()
-    ratio = shadow_ratio(direct, ambient, elevation, gamma)  # type: ignore[arg-type]
+    ratio = shadow_ratio(direct, ambient, elevation, gamma)  # type: ignore[arg-type]  # three channels each, built above
     direction = None if heading_deg is None else image_direction(azimuth, heading_deg)
     return Light(ratio, direction)
 

@@ -174,7 +174,7 @@ class TickRecorder:
         self.times: list[float] = []
         self.jitters: list[float] = []
         self._tick = loop.tick
-        loop.tick = self._timed  # type: ignore[method-assign]
+        loop.tick = self._timed  # type: ignore[method-assign]  # timed on this instance
 
     def _timed(self, due: float) -> Any:
         snapshot = self._tick(due)
@@ -183,7 +183,7 @@ class TickRecorder:
         return snapshot
 
     def detach(self) -> None:
-        self.loop.tick = self._tick  # type: ignore[method-assign]
+        self.loop.tick = self._tick  # type: ignore[method-assign]  # put back
 
 
 def _stat_cpu(stat: Path) -> float | None:

@@ -79,7 +79,7 @@ def estimator_costs(config: Config, seconds: float, warmup: float, start: str) -
     appliance = Appliance(_inline(config), clock=clock)
     cpu = {runner.name: StepCpu() for runner in appliance.loop.runners}
     for runner in appliance.loop.runners:
-        runner.estimator.step = cpu[runner.name].wrap(runner.estimator.step)  # type: ignore[method-assign]
+        runner.estimator.step = cpu[runner.name].wrap(runner.estimator.step)  # type: ignore[method-assign]  # timed on this instance
     with appliance:
         appliance.run(duration=warmup)
         for meter in cpu.values():
@@ -113,7 +113,7 @@ def device_costs(config: Config, frames: int, start: str) -> dict[str, Any]:
         # on this thread, so process_time holds the render's CPU (render=process would move it
         # to a child); the frames are the same either way
         device = open_device(spec.url.replace("render=process", "render=thread"), name=name)
-        scene = device.scene  # type: ignore[attr-defined]
+        scene = device.scene  # type: ignore[attr-defined]  # sim:// devices have a scene
         if getattr(scene, "live_start", False):
             scene.start_epoch = epoch
         prepare = getattr(scene, "prepare", None)

@@ -88,7 +88,7 @@ class PnpPeer:
         return self.pose
 
     def _motion(self, left: np.ndarray) -> np.ndarray:
-        image, pixels, points = self._previous  # type: ignore[misc]
+        image, pixels, points = self._previous  # type: ignore[misc]  # set by the first frame
         tracked, ok = features.track(image, left, pixels, self.params)
         if ok.sum() < 6:
             return np.eye(4)
@@ -204,7 +204,7 @@ def paper_experiment(rig: StereoRig, pairs: Pairs, runs: int, seed: int) -> dict
                     error = np.linalg.norm(rig.project(0, moved) - left[test], axis=1)
                     errors[name].setdefault(size, []).append(float(np.nanmean(error)))
     return {name: {size: float(np.mean(v)) for size, v in by_size.items()}
-            for name, by_size in errors.items()} | {"pairs": len(pools)}  # type: ignore[dict-item]
+            for name, by_size in errors.items()} | {"pairs": len(pools)}  # type: ignore[dict-item]  # one count beside the error tables
 
 
 def kitti_case(folder: Path) -> tuple[StereoRig, Pairs, np.ndarray]:

@@ -184,7 +184,7 @@ def _measure(size: int, procs: int, broker_pid: int, listener: Listener,
              workers: list[subprocess.Popen[str]], args: argparse.Namespace) -> dict[str, Any]:
     failed = ""
     for worker in workers:  # each says "ready" once all its nodes are connected
-        line = worker.stdout.readline()  # type: ignore[union-attr]
+        line = worker.stdout.readline()  # type: ignore[union-attr]  # started with stdout=PIPE
         if not line.startswith("ready"):
             failed = line.strip() or "a worker exited"
     if failed:  # measured anyway: the row says so

@@ -144,7 +144,7 @@ def run_clip(clip: Clip, size: tuple[int, int] | None, methods: list[str],
     for name in methods:
         scores = counts[name].scores()
         scores["ms_per_frame"] = 1000.0 * seconds[name] / max(1, len(clip.frames))
-        scores["counts"] = counts[name]  # type: ignore[assignment]
+        scores["counts"] = counts[name]  # type: ignore[assignment]  # the counts beside the scores
         out[name] = scores
     return out
 

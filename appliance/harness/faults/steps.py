@@ -65,7 +65,7 @@ class DeviceFault(Step):
     def inject(self, run: FaultRun) -> None:
         self.reconnects = run.register("device_reconnects")
         self.samples = run.device_status(self.device).samples
-        run.appliance.devices[self.device].inject(self.kind, self.lasts_s)  # type: ignore[attr-defined]
+        run.appliance.devices[self.device].inject(self.kind, self.lasts_s)  # type: ignore[attr-defined]  # a sim:// device
 
     def detected(self, run: FaultRun) -> str:
         state = run.register(f"device.{self.device}.state")
@@ -137,7 +137,7 @@ class ModbusFloodStep(Step):
     def inject(self, run: FaultRun) -> None:
         self.throttled = run.register("modbus_throttled")
         run.reset_client_figures()
-        host, port = run.server.address  # type: ignore[misc]
+        host, port = run.server.address  # type: ignore[misc]  # bound once the appliance runs
         self.flood = ModbusFlood(host, port, run.unit, self.lasts_s, source="127.0.0.2").start()
         run.helpers.append(self.flood)
 
@@ -171,7 +171,7 @@ class MalformedStep(Step):
         self.expected = {name: want for name, (_, want) in malformed_frames(run.unit).items()}
         self.outcomes: dict[str, str] = {}
         run.reset_client_figures()
-        host, port = run.server.address  # type: ignore[misc]
+        host, port = run.server.address  # type: ignore[misc]  # bound once the appliance runs
 
         def send() -> None:
             self.outcomes = send_malformed(host, port, run.unit)
@@ -212,7 +212,7 @@ class HostileStep(Step):
     def inject(self, run: FaultRun) -> None:
         self.since = run.register(self.counter) if self.counter else 0
         run.reset_client_figures()
-        host, port = run.server.address  # type: ignore[misc]
+        host, port = run.server.address  # type: ignore[misc]  # bound once the appliance runs
         self.client = self.make(host, port, self.lasts_s, "127.0.0.3", run.unit, **self.options)
         self.client.start()
         run.helpers.append(self.client)

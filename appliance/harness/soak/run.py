@@ -170,7 +170,7 @@ def soak(config: Config, hours: float, sample_minutes: float = 10.0, check_s: fl
         appliance.loop.tick_hooks.append(checker.on_tick)
         steps = {r.name: StepCost() for r in appliance.loop.runners}
         for runner in appliance.loop.runners:
-            runner.estimator.step = steps[runner.name].wrap(runner.estimator.step)  # type: ignore[method-assign]
+            runner.estimator.step = steps[runner.name].wrap(runner.estimator.step)  # type: ignore[method-assign]  # timed on this instance
         try:
             appliance.start()
             started = time.perf_counter()

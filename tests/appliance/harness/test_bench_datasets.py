@@ -11,7 +11,7 @@ from appliance.errors import DatasetError
 from appliance.harness.bench import dataset_folder
 
 
-def args(**options):  # type: ignore[no-untyped-def]
+def args(**options):
     return argparse.Namespace(**{"kitti": None, "datasets": None, **options})
 
 

@@ -29,7 +29,7 @@ def draw(shape: tuple[int, int], ellipses: list[tuple[tuple[float, float, float,
     return np.clip(small, 0, 255).astype(np.uint8)
 
 
-def blink_sequence(tracker) -> list[tuple[bool, bool]]:  # type: ignore[no-untyped-def]
+def blink_sequence(tracker) -> list[tuple[bool, bool]]:
     """(pupil visible in truth, tracker found it) for frames 40-69 of the simulated ``eye``
     scene (seed 0), which hold a blink, fed to ``tracker`` in order."""
     from simulator.eye import EyeScene
