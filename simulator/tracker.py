@@ -19,14 +19,16 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from drivers.fastrak import FastrakTracker
 from drivers.url import DeviceUrl, Option, non_negative_int
 from simulator.fastrak import FastrakEmulator
 from simulator.faults import parse_faults
-from simulator.performer import GESTURES, Performer, Person, StationSource
 from simulator.scenario import Scenario
+
+if TYPE_CHECKING:
+    from simulator.performer import StationSource
 
 
 def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +44,10 @@ def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def performer_source(person: int = 0, seed: int = 0, cycles: int = 4) -> StationSource:
-    """The eight gestures in turn, ``cycles`` times, looping."""
+    """The eight gestures in turn, ``cycles`` times, looping (imported here: opening another
+    ``sim://`` device builds no performer)."""
+    from simulator.performer import GESTURES, Performer, Person, StationSource
+
     performer = Performer(Person.random(person, seed))
     take = performer.take(list(GESTURES) * cycles, rate_hz=120.0)
     return StationSource(take)

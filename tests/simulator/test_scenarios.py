@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import csv
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -97,3 +99,13 @@ def test_writer_makes_frames_manifest_and_truth(tmp_path):
     assert (tmp_path / "st" / "left" / "000001.png").exists()
     assert (tmp_path / "st" / "right" / "000001.png").exists()
     assert stereo.exists()
+
+
+def test_opening_sim_cameras_imports_no_estimator_code():
+    """The simulator stands below the estimators: a bug in an estimator cannot shift the truth."""
+    code = ("import sys; from drivers import open_device\n"
+            "for url in ('sim://testcard?seed=1', 'sim://outdoor?seed=1', 'sim://eye', 'sim://stereo'):\n"
+            "    open_device(url, name='x')\n"
+            "print([m for m in sys.modules if m.startswith('appliance.estimators')])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stderr
