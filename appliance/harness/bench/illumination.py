@@ -3,7 +3,7 @@
 By default: rendered sequences, scored. They are rendered by Mitsuba 3 (``--renderer mitsuba``,
 the default: physically based path tracing with full diffuse interreflection, none of the
 estimator's model; needs the bench extra) or by the simulator's own fast renderer (``--renderer
-fast``: its own ray casting and one bounce), written to ``--work`` as they go (scene.toml,
+fast``: its own ray casting and three bounces), written to ``--work`` as they go (scene.toml,
 frames, manifest, truth) and reused by a later run with the same settings. For known and unknown
 sun (unknown: three refined starts from a full hemisphere search on every frame, and tracking:
 the previous frame's direction and the best search start refined, as the live estimator does
@@ -75,7 +75,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=300)
     parser.add_argument("--renderer", choices=("mitsuba", "fast"), default="mitsuba",
                         help="mitsuba: independent path-traced ground truth (bench extra); fast: the "
-                        "simulator's own one-bounce renderer")
+                        "simulator's own renderer (three bounces)")
     parser.add_argument("--scenario", default=None, help="outdoor (the built-in plaza) or a held-out "
                         "site: outdoor_courtyard, outdoor_street (simulator/scenarios); default outdoor, "
                         "with --clouds outdoor_courtyard")
