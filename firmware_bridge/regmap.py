@@ -141,7 +141,7 @@ class RegisterMap:
 
     def identity(self) -> int:
         """CRC-16/CCITT of the layout (names, addresses, types): changes when any field moves."""
-        layout = [(f.name, f.address, f.dtype) for f in self.fields()]
+        layout: list[tuple[str | int, ...]] = [(f.name, f.address, f.dtype) for f in self.fields()]
         layout += [(f.name, f.address, f.dtype) for f in self.status_fields]
         layout += [(c.name, c.address, c.low, c.high) for c in self.commands]
         text = json.dumps([self.word_order, self.mirror_holding, layout])

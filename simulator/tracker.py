@@ -19,14 +19,16 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from drivers.fastrak import FastrakTracker
 from drivers.url import DeviceUrl, Option, non_negative_int
 from simulator.fastrak import FastrakEmulator
 from simulator.faults import parse_faults
-from simulator.performer import GESTURES, Performer, Person, StationSource
 from simulator.scenario import Scenario
+
+if TYPE_CHECKING:
+    from simulator.performer import StationSource
 
 
 def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,7 +44,10 @@ def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def performer_source(person: int = 0, seed: int = 0, cycles: int = 4) -> StationSource:
-    """The eight gestures in turn, ``cycles`` times, looping."""
+    """The eight gestures in turn, ``cycles`` times, looping (imported here: opening another
+    ``sim://`` device builds no performer)."""
+    from simulator.performer import GESTURES, Performer, Person, StationSource
+
     performer = Performer(Person.random(person, seed))
     take = performer.take(list(GESTURES) * cycles, rate_hz=120.0)
     return StationSource(take)
@@ -127,7 +132,7 @@ class SimTracker(FastrakTracker):
             self._unstored = bool(records)
             return records
 
-        self.framer.feed = counted_feed  # type: ignore[method-assign]
+        self.framer.feed = counted_feed  # type: ignore[method-assign]  # counts the bytes fed, on this instance
 
     def _delivered(self) -> bool:
         """Everything the emulator wrote is read, framed and stored by the driver (or the driver
@@ -166,7 +171,7 @@ class SimTracker(FastrakTracker):
                 self.port_path = self.emulator.path
                 self._started_at = self.clock.now()
             super()._open()
-            self._serial = _CountedPort(self._serial)  # type: ignore[assignment]
+            self._serial = _CountedPort(self._serial)
             self._fed = 0
             self._await_lockstep()
         finally:

@@ -178,6 +178,7 @@ class GestureEstimator(Estimator):
                 except ValueError as exc:
                     raise EstimatorError(f"{self.context.name}: station {station}: {exc}") from exc
         shoulder, elbow, wrist = points[1], points[2], points[3]
+        assert shoulder is not None and elbow is not None and wrist is not None  # or returned above
         features_list, hang = pose_features(shoulder, elbow, wrist, frame)
         if not all(map(math.isfinite, features_list)):
             return
