@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean gesture-model
+.PHONY: run test lint bench clean gesture-model system-tools readme
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -20,7 +20,12 @@ run: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check appliance drivers simulator firmware_bridge tests
 
-test: lint
+# The system tools the tests run (deploy/system-tools.txt): installed when this is root with apt,
+# else the tests that need them are skipped with a line saying what to install.
+system-tools:
+	@deploy/install-system-tools
+
+test: lint system-tools
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 BENCH_STAMP := $(VENV)/.bench-installed

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shutil
 import socket
 import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import pytest
+from tests.system_tools import need_tool
 
 
 def free_port() -> int:
@@ -20,12 +19,7 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-def need(tool: str) -> str:
-    path = shutil.which(tool) or (f"/usr/sbin/{tool}" if Path(f"/usr/sbin/{tool}").exists() else "")
-    if not path:
-        pytest.fail(f"{tool} is not installed (apt-get install mosquitto mosquitto-clients; "
-                    ".ci/run does it)")
-    return path
+need = need_tool  # mosquitto, mosquitto_sub, mosquitto_pub: skipped (CI: failed) when missing
 
 
 class Broker:

@@ -8,25 +8,20 @@ import grp
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import pytest
+from tests.system_tools import need_tool
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 UNIT = DEPLOY / "fieldsense.service"
 EXPOSURE_LIMIT = 2.0  # the unit scores 1.8 ("OK") with systemd 252; see deploy/INSTALL.md
 
 
-def tool(name: str) -> str:
-    path = shutil.which(name) or (f"/usr/sbin/{name}" if os.path.exists(f"/usr/sbin/{name}") else None)
-    if path is None:
-        pytest.skip(f"{name} is not installed (.ci/run installs it)")
-    return path
+tool = need_tool  # skipped (CI: failed) when missing
 
 
 def unit_settings() -> dict[str, list[str]]:

@@ -12,19 +12,20 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from tests.firmware_bridge.conftest import BASE_CONFIG, free_port, wait_for
+from tests.system_tools import need_tool
 
 VALUE = re.compile(r"^\[(\d+)\]:\s+(\S+)", re.MULTILINE)
 
 
 def read(port: int, *args: str) -> tuple[int, dict[int, float], str]:
     """mbpoll once against 127.0.0.1:port; (exit code, {address: value}, stderr)."""
-    done = subprocess.run(["mbpoll", "-q", "-m", "tcp", "-p", str(port), "-a", "1", "-0", "-1",
+    done = subprocess.run([need_tool("mbpoll"), "-q", "-m", "tcp", "-p", str(port), "-a", "1", "-0", "-1",
                            "-o", "2", *args, "127.0.0.1"], capture_output=True, text=True, timeout=30)
     return done.returncode, {int(a): float(v) for a, v in VALUE.findall(done.stdout)}, done.stderr
 
 
 def write(port: int, table: str, address: int, value: int) -> tuple[int, str]:
-    done = subprocess.run(["mbpoll", "-q", "-m", "tcp", "-p", str(port), "-a", "1", "-0", "-1",
+    done = subprocess.run([need_tool("mbpoll"), "-q", "-m", "tcp", "-p", str(port), "-a", "1", "-0", "-1",
                            "-o", "2", "-t", table, "-r", str(address), "127.0.0.1", str(value)],
                           capture_output=True, text=True, timeout=30)
     return done.returncode, done.stderr
@@ -32,6 +33,7 @@ def write(port: int, table: str, address: int, value: int) -> tuple[int, str]:
 
 @contextlib.contextmanager
 def daemon(tmp_path: Path, extra: str) -> Iterator[int]:
+    need_tool("mbpoll")  # before the daemon starts: skipped (CI: failed) when missing
     port = free_port()
     config = tmp_path / "site.toml"
     config.write_text(BASE_CONFIG + extra + f"\n[outputs.modbus_tcp]\nport = {port}\n")

@@ -13,13 +13,14 @@ from pymodbus.exceptions import ModbusException
 
 from appliance.estimator import Status
 from tests.firmware_bridge.conftest import floats, running, wait_for
+from tests.system_tools import need_tool
 
 
 @contextlib.contextmanager
 def pty_pair(tmp_path: Path) -> Iterator[tuple[Path, Path]]:
     """Two linked pseudo-terminals made by socat: (server side, client side)."""
     a, b = tmp_path / "ttyV0", tmp_path / "ttyV1"
-    process = subprocess.Popen(["socat", "-d", "-d", f"pty,raw,echo=0,link={a}",
+    process = subprocess.Popen([need_tool("socat"), "-d", "-d", f"pty,raw,echo=0,link={a}",
                                 f"pty,raw,echo=0,link={b}"], stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
     try:
@@ -31,12 +32,13 @@ def pty_pair(tmp_path: Path) -> Iterator[tuple[Path, Path]]:
 
 
 def _mbpoll_rtu(device: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["mbpoll", "-q", "-m", "rtu", "-b", "19200", "-P", "none", "-a", "1", "-0",
-                           "-1", "-o", "2", *args, str(device)], capture_output=True, text=True,
+    return subprocess.run([need_tool("mbpoll"), "-q", "-m", "rtu", "-b", "19200", "-P", "none", "-a",
+                           "1", "-0", "-1", "-o", "2", *args, str(device)], capture_output=True, text=True,
                           timeout=30)
 
 
 def test_rtu_with_mbpoll_and_pymodbus(tmp_path):
+    need_tool("mbpoll")  # before the daemon starts: skipped (CI: failed) when missing
     with pty_pair(tmp_path) as (server_side, client_side):
         text = f'[outputs.modbus_rtu]\nport = "{server_side}"\nbaud = 19200\nparity = "N"\n'
         with running(text):

@@ -12,13 +12,14 @@ from pymodbus.client import ModbusTlsClient
 
 from appliance.errors import ConfigError
 from tests.firmware_bridge.conftest import output, running, wait_for
+from tests.system_tools import need_tool
 
 ROLE_OID = "1.3.6.1.4.1.50316.802.1"  # Modbus/TCP Security role extension
 READ_HEARTBEAT = bytes.fromhex("000100000006010400010001")  # fc4 at 1, count 1
 
 
 def _openssl(*args: str, cwd: Path) -> None:
-    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=60)
+    subprocess.run([need_tool("openssl"), *args], cwd=cwd, check=True, capture_output=True, timeout=60)
 
 
 def _ca(directory: Path, name: str) -> None:
