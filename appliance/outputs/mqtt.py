@@ -54,8 +54,9 @@ class MqttConfig:
     ``username`` with ``password_file`` (a file holding the password); ``ca`` (PEM CA of the
     broker for mqtts, empty: the system's), ``cert``/``key`` (client certificate); ``qos`` of
     data and births (the will is QoS 1); ``interval_s``: values are compared and sent at most
-    this often (0: every tick); ``buffer_dir``: where the store-and-forward file is kept (relative
-    paths from the working directory, /var/lib/fieldsense under systemd)."""
+    this often (0: every tick); ``buffer_dir``: where the store-and-forward file is kept (a
+    relative path is under the state directory: $STATE_DIRECTORY, /var/lib/fieldsense under
+    systemd, else ~/.local/state/fieldsense; appliance/statedir.py)."""
 
     url: str = "mqtt://127.0.0.1:1883"
     mode: Literal["sparkplug", "json"] = "sparkplug"

@@ -22,6 +22,7 @@ from urllib.parse import urlsplit
 
 from appliance.errors import OutputError
 from appliance.outputs.spool import Spool
+from appliance.statedir import state_path
 
 log = logging.getLogger("fieldsense.output.mqtt")
 INFLIGHT = 100  # messages sent and not yet acknowledged, at most
@@ -96,7 +97,7 @@ class Publisher:
 
     # ---- setup
     def open(self) -> None:
-        path = Path(self.config.buffer_dir) / f"{self.config.group_id}-{self.edge}.sqlite"
+        path = state_path(self.config.buffer_dir) / f"{self.config.group_id}-{self.edge}.sqlite"
         self.spool = Spool(path, self.config.buffer_max_messages)
         self.bd_seq = int(self.spool.setting("bdSeq", "0"))
         if self.config.password_file:
