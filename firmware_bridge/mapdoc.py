@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from typing import Any
 
+from appliance import strict_json
 from appliance.estimator import Status
 from appliance.snapshot import ApplianceState
 from drivers.base import DeviceState
@@ -76,7 +76,7 @@ def to_json(register_map: RegisterMap) -> str:
             "command_result": {0: "none", 1: "done", 2: "failed", 3: "pending"},
         },
     }
-    return json.dumps(document, indent=2) + "\n"
+    return strict_json.dumps(document) + "\n"  # null, never NaN, where a value is missing
 
 
 def to_csv(register_map: RegisterMap) -> str:

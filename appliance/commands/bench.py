@@ -8,38 +8,55 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
-from appliance.errors import DatasetError
+from appliance.commands.dialect import add_format, output_format, print_json
+from appliance.errors import ConfigError, DatasetError
 from appliance.harness.bench import BENCHES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=[*BENCHES, "all"], help="which benchmark")
-    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    add_format(parser, ("text", "json"), help_text="text: the report lines (default); json: the "
+               "figures as one object, missing values as null")
     parser.add_argument("--datasets", type=Path, default=None, metavar="DIR",
                         help="folder holding the real datasets under their usual names")
     parser.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own options")
 
 
-def _take_datasets(rest: list[str]) -> tuple[Path | None, list[str]]:
-    """``--datasets DIR`` (or ``--datasets=DIR``) given after the bench name, and the rest."""
+def _take(option: str, rest: list[str]) -> tuple[str | None, list[str]]:
+    """The value of ``option VALUE`` (or ``option=VALUE``) given after the bench name, and the rest."""
     for index, arg in enumerate(rest):
-        if arg == "--datasets":
+        if arg == option:
             if index + 1 >= len(rest):
-                raise DatasetError("--datasets needs a folder")
-            return Path(rest[index + 1]), rest[:index] + rest[index + 2:]
-        if arg.startswith("--datasets="):
-            return Path(arg.split("=", 1)[1]), rest[:index] + rest[index + 1:]
+                raise DatasetError(f"{option} needs a value")
+            return rest[index + 1], rest[:index] + rest[index + 2:]
+        if arg.startswith(f"{option}="):
+            return arg.split("=", 1)[1], rest[:index] + rest[index + 1:]
     return None, rest
+
+
+def _take_datasets(rest: list[str]) -> tuple[Path | None, list[str]]:
+    """``--datasets DIR`` given after the bench name, and the rest."""
+    folder, rest = _take("--datasets", rest)
+    return (Path(folder) if folder is not None else None), rest
+
+
+def _take_format(args: argparse.Namespace) -> None:
+    """``--json`` or ``--format FORMAT`` also after the bench name (bench NAME --json)."""
+    args.json = args.json or "--json" in args.rest
+    chosen, args.rest = _take("--format", [a for a in args.rest if a != "--json"])
+    if chosen is not None:
+        if chosen not in ("text", "json"):
+            raise ConfigError(f"--format {chosen}: choose text or json")
+        args.format = chosen
 
 
 def main(args: argparse.Namespace) -> int:
     names = list(BENCHES) if args.name == "all" else [args.name]
-    args.json = args.json or "--json" in args.rest  # also after the name: bench NAME --json
+    _take_format(args)
     datasets, args.rest = _take_datasets(list(args.rest))
     datasets = datasets or args.datasets
     if datasets is not None and not datasets.is_dir():
@@ -49,12 +66,12 @@ def main(args: argparse.Namespace) -> int:
         module = importlib.import_module(BENCHES[name])
         parser = argparse.ArgumentParser(prog=f"fieldsense bench {name}", description=module.__doc__)
         module.add_arguments(parser)
-        rest = [a for a in args.rest if a != "--json"] if args.name != "all" else []
+        rest = list(args.rest) if args.name != "all" else []
         own = parser.parse_args(rest)
         own.datasets = datasets
         figures[name] = module.run(own)
-    if args.json:
-        print(json.dumps(figures if len(names) > 1 else figures[names[0]], indent=2))
+    if output_format(args) == "json":
+        print_json(figures if len(names) > 1 else figures[names[0]])
     else:
         for name, result in figures.items():
             print(f"== bench {name}")

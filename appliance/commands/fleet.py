@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.estimator import Status
 from appliance.snapshot import ApplianceState
 from firmware_bridge.regmap import FaultBit
@@ -150,9 +151,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     status.add_argument("--wait", type=float, default=3.0, help="seconds to listen")
     status.add_argument("--no-rebirth", action="store_true",
                         help="do not ask sites heard without a birth to publish one")
-    status.add_argument("--json", action="store_true", help="print the sites as JSON")
-    for name in ("ca", "cert", "key", "username", "password-file"):
-        status.add_argument(f"--{name}", default="")
+    add_format(status, ("text", "json"), help_text="text: one line a site (default); json: the sites, "
+               "missing values as null")
+    for name, text in (("ca", "PEM CA of the broker (mqtts; default: the system's)"),
+                       ("cert", "PEM client certificate (mqtts)"), ("key", "its private key"),
+                       ("username", "broker user name"),
+                       ("password-file", "file holding the broker password")):
+        status.add_argument(f"--{name}", default="", metavar="FILE" if name != "username" else "NAME",
+                            help=text)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -170,8 +176,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"fieldsense fleet: cannot reach the broker at {host}:{port}: {exc}", file=sys.stderr)
         return UNREACHABLE
     rows = view.rows()
-    if args.json:
-        print(json.dumps(rows, indent=2))
+    if output_format(args) == "json":
+        print_json(rows)
     else:
         for row in rows:
             print(line(row))

@@ -7,12 +7,14 @@ import os
 import sys
 
 from appliance import config as config_module
+from appliance.commands.dialect import add_config, add_format, config_path, output_format
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="TOML config (default: built-in site)")
-    parser.add_argument("--format", choices=["markdown", "json", "csv"], default="markdown",
-                        help="markdown (docs/registers.md), json (the integrators' contract), csv")
+    add_config(parser)
+    add_format(parser, ("markdown", "text", "json", "csv"), default="markdown",
+               help_text="markdown (default) or text: the tables of the register reference; json: "
+               "the integrators' contract; csv: one row a register")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -21,6 +23,7 @@ def main(args: argparse.Namespace) -> int:
     from firmware_bridge.mapdoc import FORMATS
     from firmware_bridge.regmap import map_for_config
 
-    register_map = map_for_config(config_module.load(args.config, check_devices=False))
-    sys.stdout.write(FORMATS[args.format](register_map))
+    register_map = map_for_config(config_module.load(config_path(args), check_devices=False))
+    chosen = output_format(args)
+    sys.stdout.write(FORMATS["markdown" if chosen == "text" else chosen](register_map))
     return 0

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import sys
 
 from appliance import config as config_module
+from appliance.commands.dialect import add_config, add_format, config_path, output_format, print_json
 from appliance.estimator import estimator_class
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="TOML config (default: built-in site)")
-    parser.add_argument("--format", choices=["text", "json"], default="text")
+    add_config(parser)
+    add_format(parser, ("text", "json"), help_text="text: one paragraph a sentence (default); json: "
+               "the sentences and their fields")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -21,15 +21,15 @@ def main(args: argparse.Namespace) -> int:
     os.environ.setdefault("DEPTHAI_LEVEL", "error")
     from firmware_bridge.sentences import grammar
 
-    config = config_module.load(args.config, check_devices=False)
+    config = config_module.load(config_path(args), check_devices=False)
     estimators = {name: (spec.type, estimator_class(spec.type).outputs)
                   for name, spec in config.estimators.items()}
     types = grammar(estimators)
-    if args.format == "json":
+    if output_format(args) == "json":
         document = [{"sentence": f"$FS{t.ident}", "type": t.type_name,
                      "fields": [{"name": n, "unit": u, "description": d} for n, u, d in t.fields]}
                     for t in types]
-        sys.stdout.write(json.dumps(document, indent=2) + "\n")
+        print_json(document)
         return 0
     for t in types:
         names = ",".join(f"<{n}>" for n, _, _ in t.fields)

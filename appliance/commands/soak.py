@@ -4,11 +4,11 @@ register consistency."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
 from appliance.cli import setup_logging
+from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.harness.soak.run import Window, soak_figures
 from drivers.frames import parse_time
 
@@ -31,9 +31,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip the Modbus client that reads blocks while the loop runs")
     parser.add_argument("--max-growth-mb", type=float, default=20.0,
                         help="resident memory growth that fails the soak (MiB)")
-    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
-    parser.add_argument("--progress", action="store_true",
-                        help="print a line per sample window to stderr while the soak runs")
+    add_format(parser, ("text", "json"), help_text="text: the report (default); json: the figures, "
+               "missing values as null")
+    parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", nargs="?",
+                        const="on", help="a line per sample window on stderr (auto, the default: "
+                        "when stderr is a terminal; --progress alone: on)")
 
 
 def show_progress(window: Window) -> None:
@@ -41,6 +43,10 @@ def show_progress(window: Window) -> None:
           f"tick median {window.tick_ms_median:.3f} ms mean {window.tick_ms_mean:.3f} ms  "
           f"real s per sim s {window.real_s_per_sim_s:.4f}  errors {window.estimator_errors}/"
           f"{window.device_errors}", file=sys.stderr, flush=True)
+
+
+def _progress_on(choice: str) -> bool:
+    return choice == "on" or (choice == "auto" and sys.stderr.isatty())
 
 
 def verdict(figures: dict, max_growth_mb: float) -> list[str]:
@@ -69,13 +75,14 @@ def main(args: argparse.Namespace) -> int:
         return 2
     figures = soak_figures(args.config, args.hours, sample_minutes=args.sample_minutes,
                            check_s=args.check_s, live_reads=not args.no_live_reads,
-                           progress=show_progress if args.progress else None, start=args.start)
+                           progress=show_progress if _progress_on(args.progress) else None,
+                           start=args.start)
     problems = verdict(figures, args.max_growth_mb)
     figures["max_growth_mb"] = args.max_growth_mb
     figures["problems"] = problems
     figures["passed"] = not problems
-    if args.json:
-        print(json.dumps(figures, indent=2))
+    if output_format(args) == "json":
+        print_json(figures)
     else:
         print("\n".join(report(figures)))
     return 0 if figures["passed"] else 1

@@ -12,7 +12,6 @@ daemon whose ``map_id`` differs is reported and only its system block is shown. 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import sys
@@ -24,6 +23,7 @@ from pymodbus.client import ModbusTcpClient
 from pymodbus.exceptions import ModbusException
 
 from appliance import config as config_module
+from appliance.commands.dialect import add_config, add_format, config_path, output_format, print_json
 from firmware_bridge.decode import decode_block, label
 from firmware_bridge.regmap import MAP_VERSION, Block, FaultBit, RegisterMap, map_for_config
 
@@ -36,17 +36,18 @@ class StatusError(Exception):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", help="the daemon's config (default: built-in site)")
+    add_config(parser, "the daemon's config, to decode its blocks by name (default: the built-in site)")
     parser.add_argument("--host", help="daemon address (default: the config's modbus_tcp bind)")
     parser.add_argument("--port", type=int, help="Modbus TCP port (default: the config's)")
     parser.add_argument("--unit", type=int, help="unit id (default: the config's)")
     parser.add_argument("--timeout", type=float, default=3.0, help="seconds per request")
-    parser.add_argument("--json", action="store_true", help="print the decoded registers as JSON")
+    add_format(parser, ("text", "json"), help_text="text: a summary (default); json: every decoded "
+               "register, missing values as null")
 
 
 def main(args: argparse.Namespace) -> int:
     logging.getLogger("pymodbus").setLevel(logging.CRITICAL)  # its errors are reported below
-    config = config_module.load(args.config, check_devices=False)
+    config = config_module.load(config_path(args), check_devices=False)
     register_map = map_for_config(config)
     host, port, unit = _address(config, args)
     try:
@@ -54,10 +55,37 @@ def main(args: argparse.Namespace) -> int:
     except StatusError as exc:
         print(f"fieldsense status: {exc}", file=sys.stderr)
         return UNREACHABLE
-    print(json.dumps(report, indent=2, default=str) if args.json else summary(report))
+    report["rates"] = rate_rules(config)
+    if output_format(args) == "json":
+        print_json(report)
+    else:
+        print(summary(report))
     if not report["map_matches"]:
         return WARNING
     return OK if report["system"]["appliance_state"] == "running" else WARNING
+
+
+def rate_rules(config: Any) -> dict[str, Any]:
+    """The rate rules of the config as they resolve here: ``[loop] cores``, each estimator's
+    worker, declared rate, ``rate_hz_at_cores`` table and the rate that runs."""
+    return {
+        "cores": config.loop.cores, "cores_in_force": config.loop.available_cores(),
+        "estimators": {name: {"worker": e.worker, "declared_rate_hz": e.declared_rate_hz,
+                              "rate_hz_at_cores": dict(e.rate_hz_at_cores), "rate_hz": e.rate_hz,
+                              "rule": e.rate_rule}
+                       for name, e in config.estimators.items()},
+    }
+
+
+def _rate_lines(rates: dict[str, Any]) -> list[str]:
+    setting = f"[loop] cores = {rates['cores']}" if rates["cores"] else "[loop] cores = 0: detected"
+    lines = [f"rate rules of the config with {rates['cores_in_force']} core(s) ({setting}):"]
+    for name, e in rates["estimators"].items():
+        table = ", ".join(f"{k} core(s): {v:g} Hz" for k, v in e["rate_hz_at_cores"].items())
+        lowered = f", lowered from {e['declared_rate_hz']:g} Hz" if e["rule"] else ""
+        lines.append(f"  {name}: {e['rate_hz']:g} Hz{lowered}, worker {e['worker']}"
+                     + (f"; rate_hz_at_cores {table}" if table else ""))
+    return lines
 
 
 def _address(config: Any, args: argparse.Namespace) -> tuple[str, int, int]:
@@ -165,6 +193,8 @@ def summary(report: dict[str, Any]) -> str:
         f"faults latched: {_faults(s['fault_flags'])}",
     ]
     lines += _extra_counters(s)
+    if "rates" in report:
+        lines += _rate_lines(report["rates"])
     if not report["map_matches"]:
         lines.append(f"register map id {report['map_id']} is not this config's "
                      f"({report['expected_map_id']}): pass --config with the daemon's config "

@@ -36,7 +36,9 @@ def test_status_prints_the_running_daemon(tmp_path, capsys):
         code = status.main(ask(tmp_path, port))
         text = capsys.readouterr().out
         assert status.main(ask(tmp_path, port, "--json")) in (0, 1)
-        report = json.loads(capsys.readouterr().out)
+        report = json.loads(capsys.readouterr().out, parse_constant=_not_strict)
+        assert status.main(ask(tmp_path, port, "--format", "json")) in (0, 1)
+        assert json.loads(capsys.readouterr().out, parse_constant=_not_strict)["map_matches"]
     assert code in (0, 1)  # running, or degraded while a device starts
     assert f"127.0.0.1:{port}" in text and "loop" in text and "Hz" in text
     assert "cam ok" in text and "cam2 ok" in text
@@ -45,6 +47,12 @@ def test_status_prints_the_running_daemon(tmp_path, capsys):
     scene = report["estimators"]["scene_stats"]
     assert scene["status"] == "valid" and 0 < scene["values"]["mean_r"] < 255
     assert report["system"]["target_rate"] == 30.0 and report["system"]["heartbeat"] > 0
+    assert "rate rules of the config" in text and "  second: 10 Hz, worker inline" in text
+    assert report["rates"]["estimators"]["second"]["rate_hz"] == 10.0
+
+
+def _not_strict(word: str) -> None:
+    raise AssertionError(f"status --json wrote {word}: not strict JSON")
 
 
 def test_status_says_when_the_map_is_not_the_configs(tmp_path, capsys):

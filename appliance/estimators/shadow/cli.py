@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from appliance.batch import BadInputs
+from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import ConfigError, FieldsenseError, FrameSourceError, InputError
 from appliance.estimators.shadow import OBJECT, SHADOW
 from appliance.estimators.shadow.classify import ShadowSegmenter
@@ -54,7 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ev.add_argument("--roi", type=Path)
     ev.add_argument("--range", nargs=2, type=int, metavar=("FIRST", "LAST"),
                     help="frame numbers scored (inclusive), e.g. CDnet's temporalROI.txt")
-    ev.add_argument("--json", action="store_true")
+    add_format(ev, ("text", "json"), help_text="text: a table of scores (default); json: the scores, "
+               "missing values as null")
     ev.set_defaults(step=evaluate_main)
     cal = sub.add_parser("calibrate", help="projection angle of the invariant image from daylight frames")
     cal.add_argument("--frames", required=True, help="frames of one scene under changing daylight")
@@ -178,7 +180,10 @@ def evaluate_main(args: argparse.Namespace) -> int:
                                   f"{gt.shape[1]}x{gt.shape[0]}")
         counts.add(pred, gt, roi)
     scores = counts.scores()
-    print(json.dumps(scores, indent=2) if args.json else format_scores(scores))
+    if output_format(args) == "json":
+        print_json(scores)
+    else:
+        print(format_scores(scores))
     return 0
 
 
