@@ -55,7 +55,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             sub.add_parser(name, help=help_text)
             continue
         module = importlib.import_module(module_name)
-        chosen = sub.add_parser(name, help=help_text, description=module.__doc__,
+        chosen = sub.add_parser(name, help=help_text,
+                                description=getattr(module, "DESCRIPTION", module.__doc__),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(chosen)
         chosen.set_defaults(handler=module.main)

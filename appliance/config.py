@@ -110,6 +110,8 @@ class DeviceConfig:
     supervision: Supervision
     unavailable: str = ""
     rate_rule: str = ""  # why ``url`` asks a lower fps than written (an fps_at_cores rule), or ""
+    declared_url: str = ""  # ``url`` as written (before an fps_at_cores rule)
+    fps_at_cores: Mapping[str, float] = field(default_factory=dict)  # the rule table as written
 
 
 @dataclass(frozen=True, slots=True)
@@ -125,6 +127,7 @@ class EstimatorConfig:
     results: Mapping[str, str] = field(default_factory=dict)  # role -> estimator instance read
     declared_rate_hz: float = 0.0  # ``rate_hz`` as written; ``rate_hz`` is what runs
     rate_rule: str = ""  # why ``rate_hz`` is lower (a rate_hz_at_cores rule), "" at full rate
+    rate_hz_at_cores: Mapping[str, float] = field(default_factory=dict)  # the rule table as written
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,8 +198,10 @@ def _devices(tables: Any, problems: list[str], check: bool = True, cores: int = 
             continue
         supervision = Supervision(spec.stall_timeout_s, spec.reconnect_after_s,
                                   spec.retry_initial_s, spec.retry_max_s)
+        declared_url = spec.url
         url, rule_text = _device_rate(spec.url, fps_rule, cores, cores_setting, path, problems)
         spec = dataclasses.replace(spec, url=url)
+        written = dict(fps_rule) if isinstance(fps_rule, Mapping) else {}
         try:
             if check:
                 kind = open_device(spec.url, name=name).kind  # parses its options; opens nothing
@@ -205,12 +210,14 @@ def _devices(tables: Any, problems: list[str], check: bool = True, cores: int = 
                 kind = None
         except DriverNotAvailableError as exc:
             # not the config's fault: the appliance runs, this device reports FAILED
-            devices[name] = DeviceConfig(name, spec.url, None, supervision, str(exc))
+            devices[name] = DeviceConfig(name, spec.url, None, supervision, str(exc),
+                                         declared_url=declared_url, fps_at_cores=written)
             continue
         except FieldsenseError as exc:
             problems.append(f"{path}.url: {exc}")
             continue
-        devices[name] = DeviceConfig(name, spec.url, kind, supervision, rate_rule=rule_text)
+        devices[name] = DeviceConfig(name, spec.url, kind, supervision, rate_rule=rule_text,
+                                     declared_url=declared_url, fps_at_cores=written)
     return devices
 
 
@@ -288,7 +295,8 @@ def _estimators(
             problems.append(f"{path}.enabled: {enabled!r} is not true or false")
         rate, divisor = _rate(table.pop("rate_hz", loop_rate), loop_rate, path, problems)
         declared = rate
-        rule = _rate_rule(table.pop("rate_hz_at_cores", {}), loop_rate, cores, path, problems)
+        rule_table = table.pop("rate_hz_at_cores", {})
+        rule = _rate_rule(rule_table, loop_rate, cores, path, problems)
         if rule is not None and divisor and rule[1] < rate:
             at_most, rate, divisor = rule
             setting = f"loop.cores = {cores_setting}" if cores_setting else "detected"
@@ -322,7 +330,8 @@ def _estimators(
         params = build(cls.Params, table, path, problems)
         if params is not None and isinstance(enabled, bool) and divisor:
             result[name] = EstimatorConfig(name, type_name, enabled, rate, divisor, wiring, params,
-                                           worker, results, declared, rule_text)
+                                           worker, results, declared, rule_text,
+                                           dict(rule_table) if isinstance(rule_table, Mapping) else {})
     return _in_result_order(result, problems)
 
 
@@ -433,33 +442,58 @@ def output_class(name: str) -> type:
     return getattr(importlib.import_module(module), class_name)
 
 
+def config_tables(config: Config) -> dict[str, Any]:
+    """The config as TOML tables that ``loads`` validates to an equal config: every key with
+    its value in force (defaults written out), rates and URLs as declared with their rules."""
+    devices = {}
+    for device in config.devices.values():
+        table = {"url": device.declared_url or device.url, **_fields(device.supervision)}
+        if device.fps_at_cores:
+            table["fps_at_cores"] = dict(device.fps_at_cores)
+        devices[device.name] = table
+    estimators = {}
+    for est in config.estimators.values():
+        table = {"type": est.type, "enabled": est.enabled,
+                 "rate_hz": est.declared_rate_hz or est.rate_hz}
+        if est.rate_hz_at_cores:
+            table["rate_hz_at_cores"] = dict(est.rate_hz_at_cores)
+        table |= {"worker": est.worker, **est.devices, **est.results, **_fields(est.params)}
+        estimators[est.name] = table
+    tables = {"site": _fields(config.site), "loop": _fields(config.loop), "devices": devices,
+              "estimators": estimators,
+              "outputs": {name: _fields(spec) for name, spec in config.outputs.items()}}
+    return _without_none(tables)
+
+
+def _without_none(value: Any) -> Any:
+    """TOML has no null: a key whose value is None (its default) is left out."""
+    if isinstance(value, Mapping):
+        return {k: _without_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, tuple):
+        return [_without_none(v) for v in value]
+    return value
+
+
 def describe_config(config: Config) -> str:
-    """The resolved config as TOML-like text (what check-config prints)."""
-    lines = [f"# resolved from {config.source}", "[site]"]
-    lines += [f"{k} = {v!r}" for k, v in _fields(config.site).items()]
-    lines += ["", "[loop]"] + [f"{k} = {v!r}" for k, v in _fields(config.loop).items()]
+    """The resolved config as TOML (what check-config prints; ``run --config`` accepts it as it
+    is), after comments saying what runs here: device kinds, the rates and URLs the core rules
+    chose."""
+    import tomli_w
+
+    lines = [f"# resolved from {config.source}",
+             f"# {config.loop.available_cores()} core(s); what runs here:"]
     for device in config.devices.values():
         note = f"UNAVAILABLE: {device.unavailable}" if device.unavailable else device.kind
-        lines += ["", f"[devices.{device.name}]  # {note}", f"url = {device.url!r}"
-                  + (f"  # {device.rate_rule}" if device.rate_rule else "")]
-        lines += [f"{k} = {v!r}" for k, v in _fields(device.supervision).items()]
+        lines.append(f"#   devices.{device.name}: {note}, {device.url}"
+                     + (f" ({device.rate_rule})" if device.rate_rule else ""))
     for est in config.estimators.values():
-        lines += ["", f"[estimators.{est.name}]", f"type = {est.type!r}",
-                  f"enabled = {est.enabled!r}",
-                  f"rate_hz = {est.rate_hz!r}  # every {est.divisor} loop tick(s)"
-                  + (f"; {est.rate_rule}" if est.rate_rule else ""),
-                  f"worker = {est.worker!r}"]
-        lines += [f"{role} = {dev!r}" for role, dev in est.devices.items()]
-        lines += [f"{role} = {other!r}  # reads its results" for role, other in est.results.items()]
-        lines += [f"{k} = {v!r}" for k, v in _fields(est.params).items()]
-    for name, spec in config.outputs.items():
-        lines += ["", f"[outputs.{name}]"] + [f"{k} = {v!r}" for k, v in _fields(spec).items()]
-    return "\n".join(lines) + "\n"
+        lines.append(f"#   estimators.{est.name}: {est.rate_hz:g} Hz, every {est.divisor} loop "
+                     f"tick(s), {est.worker}" + (f" ({est.rate_rule})" if est.rate_rule else "")
+                     + ("" if est.enabled else ", disabled"))
+    return "\n".join(lines) + "\n\n" + tomli_w.dumps(config_tables(config))
 
 
 def _fields(obj: Any) -> dict[str, Any]:
-    import dataclasses
-
-    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init}
 
 

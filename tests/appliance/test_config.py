@@ -226,7 +226,7 @@ def test_rate_rules_lower_the_declared_rate_on_smaller_machines(cores, rate, div
     other = config.estimators["other"]  # a rule never raises a rate
     assert (other.rate_hz, other.rate_rule) == (6.0, "")
     described = config_module.describe_config(config)
-    assert (f"# every {divisor} loop tick(s); " in described) == (rate < 15)
+    assert (f": {rate:g} Hz, every {divisor} loop tick(s), inline (" in described) == (rate < 15)
 
 
 def test_rate_rules_follow_the_detected_cores_by_default():

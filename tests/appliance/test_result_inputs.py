@@ -40,7 +40,7 @@ def test_config_orders_an_estimator_after_the_one_whose_results_it_reads():
     assert names.index("sun") < names.index("shadow")
     plain = config_module.loads(BASE.format(light=""))
     assert next(iter(plain.estimators)) == "shadow" and plain.estimators["shadow"].results == {}
-    assert "light = 'sun'  # reads its results" in config_module.describe_config(config)
+    assert 'light = "sun"' in config_module.describe_config(config)
 
 
 @pytest.mark.parametrize(("light", "problem"), [
