@@ -21,13 +21,17 @@ class Clock(Protocol):
 
 
 class RealClock:
-    """The machine's clocks; ``sleep_until`` wakes early when ``stop`` is set."""
+    """The machine's clocks; ``sleep_until`` wakes early when ``stop`` is set. ``offset_s``:
+    seconds ``wall()`` runs ahead of the machine's time (a demo site's clock, ``site_time``)."""
+
+    def __init__(self, offset_s: float = 0.0) -> None:
+        self.offset_s = offset_s
 
     def now(self) -> float:
         return time.monotonic()
 
     def wall(self) -> float:
-        return time.time()
+        return time.time() + self.offset_s
 
     def sleep_until(self, deadline: float, stop: threading.Event | None = None) -> None:
         delay = deadline - time.monotonic()

@@ -9,10 +9,12 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import os
+import time
 import tomllib
 import zoneinfo
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from datetime import datetime
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -44,19 +46,46 @@ WORKERS = ("inline", "thread", "process")
 
 @dataclass(frozen=True, slots=True)
 class SiteConfig:
-    """Where the appliance stands: degrees north and east, metres above sea level."""
+    """Where the appliance stands: degrees north and east, metres above sea level.
+
+    ``site_time``: a simulated demo site's clock starts at this local time (``HH:MM`` today, or
+    ``YYYY-MM-DDTHH:MM``, in ``timezone``) and runs on at the real rate, so it is in daylight
+    whatever the hour; every time the appliance gives out is on that clock. Empty (the
+    default): the real time, as a real site must keep."""
 
     name: str = "site"
     latitude: float = bounded(0.0, low=-90.0, high=90.0, help="degrees north")
     longitude: float = bounded(0.0, low=-180.0, high=180.0, help="degrees east")
     altitude_m: float = bounded(0.0, low=-500.0, high=9000.0, help="metres above sea level")
     timezone: str = "UTC"
+    site_time: str = ""
 
     def __post_init__(self) -> None:
         try:
             zoneinfo.ZoneInfo(self.timezone)
         except (zoneinfo.ZoneInfoNotFoundError, ValueError) as exc:
             raise ValueError(f"timezone {self.timezone!r} is not an IANA time zone") from exc
+        if self.site_time:
+            self.clock_offset_s()  # raises ValueError naming the key
+
+    def clock_offset_s(self, now: float | None = None) -> float:
+        """Seconds the site's clock is ahead of the real one (0 without ``site_time``)."""
+        if not self.site_time:
+            return 0.0
+        zone = zoneinfo.ZoneInfo(self.timezone)
+        now = time.time() if now is None else now
+        text = self.site_time.strip()
+        try:
+            if "T" in text:
+                start = datetime.fromisoformat(text)
+                start = start if start.tzinfo else start.replace(tzinfo=zone)
+            else:
+                clock = datetime.strptime(text, "%H:%M").time()
+                start = datetime.combine(datetime.fromtimestamp(now, zone).date(), clock, zone)
+        except ValueError:
+            raise ValueError(f"site_time: {self.site_time!r} is not HH:MM or YYYY-MM-DDTHH:MM "
+                             "(local time at the site)") from None
+        return start.timestamp() - now
 
 
 @dataclass(frozen=True, slots=True)

@@ -33,7 +33,7 @@ class Appliance:
     ) -> None:
         one_blas_thread()
         self.config = config
-        self.clock = clock or RealClock()
+        self.clock = clock or RealClock(config.site.clock_offset_s())  # site_time: a demo clock
         self.devices: dict[str, Device] = {}
         self.outputs: list[Output] = []
         self._closed = False

@@ -36,7 +36,8 @@ def main(args: argparse.Namespace) -> int:
     notifier = Notifier(appliance.clock)
     show = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
     if show:
-        status = StatusLine(appliance.clock, config.loop.status_interval_s)
+        status = StatusLine(appliance.clock, config.loop.status_interval_s,
+                            site_zone=config.site.timezone if config.site.site_time else "")
         appliance.loop.tick_hooks.append(status.on_tick)
         for handler in logging.getLogger().handlers:
             handler.addFilter(status.filter)
@@ -57,6 +58,10 @@ def main(args: argparse.Namespace) -> int:
         log.info("running %s: %d device(s), %d estimator(s), loop %.3g Hz, %d core(s) (%s)",
                  config.site.name, len(appliance.devices), len(appliance.loop.runners),
                  config.loop.rate_hz, config.loop.available_cores(), config.source)
+        if config.site.site_time:
+            log.info("site clock: starts at %s local time (site_time), %+.2f h from the real "
+                     "clock; every time given out is on it", config.site.site_time,
+                     config.site.clock_offset_s() / 3600.0)
         notifier.ready()
         appliance.run(duration=args.duration)
     finally:

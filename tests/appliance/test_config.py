@@ -322,3 +322,38 @@ def test_a_lowered_frame_rate_is_logged_and_the_device_runs_at_it(caplog):
     warned = [r.getMessage() for r in caplog.records]
     assert any(m.startswith("device cam runs at a declared lower frame rate: 1 core(s)") for m in warned)
     assert "# 1 core(s)" in config_module.describe_config(config)
+
+
+def test_site_time_starts_a_demo_clock_at_the_local_time_given():
+    from datetime import datetime
+    from zoneinfo import ZoneInfo
+
+    now = datetime(2026, 12, 25, 2, 0, tzinfo=ZoneInfo("UTC")).timestamp()  # night in Copenhagen
+    site = config_module.loads('[site]\ntimezone = "Europe/Copenhagen"\nsite_time = "11:30"\n').site
+    start = datetime.fromtimestamp(now + site.clock_offset_s(now), ZoneInfo("Europe/Copenhagen"))
+    assert (start.date().isoformat(), start.hour, start.minute) == ("2026-12-25", 11, 30)
+    dated = config_module.loads('[site]\ntimezone = "Europe/Copenhagen"\n'
+                                'site_time = "2026-06-21T10:00"\n').site
+    assert now + dated.clock_offset_s(now) == datetime(2026, 6, 21, 8, 0, tzinfo=ZoneInfo("UTC")).timestamp()
+    assert config_module.loads("[site]\n").site.clock_offset_s(now) == 0.0  # a real site: real time
+
+
+def test_a_bad_site_time_is_named():
+    assert any("site_time: '25:00' is not HH:MM" in p for p in problems('[site]\nsite_time = "25:00"\n'))
+
+
+def test_a_site_time_runs_the_appliance_on_a_daylight_clock_and_the_status_line_shows_it():
+    from appliance.clock import RealClock
+    from appliance.daemon import Appliance
+    from appliance.statusline import site_clock
+
+    assert config_module.load(None).site.site_time  # the built-in demo site has one
+    config = config_module.loads(GOOD.replace('name = "t"', 'name = "t"\ntimezone = "Europe/Copenhagen"\n'
+                                              'site_time = "2026-06-21T10:00"'))
+    appliance = Appliance(config)
+    try:
+        assert isinstance(appliance.clock, RealClock)
+        snapshot = type("S", (), {"wall": appliance.clock.wall()})()
+        assert site_clock(snapshot, config.site.timezone).startswith("site time 10:0")
+    finally:
+        appliance.close()
