@@ -1,4 +1,6 @@
-"""The ``fieldsense`` command line. Each subcommand lives in its own module, listed once here."""
+"""The ``fieldsense`` command line. Each subcommand lives in its own module, listed once here;
+its ``DESCRIPTION`` is its --help text (written for users), its ``add_arguments`` and ``main``
+its options and its work."""
 
 from __future__ import annotations
 
@@ -32,6 +34,20 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+DESCRIPTION = """\
+fieldsense: the perception appliance's daemon and its tools. `run` starts the daemon (the
+built-in simulated demo site without --config); the other commands check a config, show
+what it serves, ask a running daemon, and work offline on recorded or simulated data.
+Every command takes --help; those with a config take --config FILE, those with
+machine-readable output --format (--json for --format json).
+
+examples:
+  fieldsense run
+  fieldsense status --json
+  fieldsense check-config --config /etc/fieldsense/site.toml
+"""
+
+
 def chosen_command(argv: list[str]) -> str | None:
     """The subcommand named in ``argv`` (the first word that is not an option), if any."""
     for word in argv:
@@ -43,7 +59,7 @@ def chosen_command(argv: list[str]) -> str | None:
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; only ``command``'s module is imported (to add its arguments)."""
     parser = argparse.ArgumentParser(
-        prog="fieldsense", description=__doc__,
+        prog="fieldsense", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="exit status: 0 done; 1 a failure while running; 2 bad configuration, arguments "
                "or input (batch commands: after writing the output for the good inputs); "
                "130 interrupted")
@@ -55,8 +71,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
             sub.add_parser(name, help=help_text)
             continue
         module = importlib.import_module(module_name)
-        chosen = sub.add_parser(name, help=help_text,
-                                description=getattr(module, "DESCRIPTION", module.__doc__),
+        description = getattr(module, "DESCRIPTION", module.__doc__)  # a new command: write one
+        chosen = sub.add_parser(name, help=help_text, description=description,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
         module.add_arguments(chosen)
         chosen.set_defaults(handler=module.main)
@@ -90,9 +106,27 @@ def setup_logging(level: str, style: str = "text") -> None:
         logging.getLogger(chatty).setLevel(max(root.level, logging.WARNING))
 
 
+def with_default_action(argv: list[str], command: str | None) -> list[str]:
+    """``argv`` with the command's ``DEFAULT_ACTION`` put in when the older form without an
+    action is used (``egomotion --calib ...`` for ``egomotion run --calib ...``), with a warning."""
+    if command is None:
+        return argv
+    default = getattr(importlib.import_module(COMMANDS[command][0]), "DEFAULT_ACTION", None)
+    at = argv.index(command) + 1
+    following = argv[at] if at < len(argv) else None
+    if default is None or following is None or not following.startswith("-") or \
+            following in ("-h", "--help"):
+        return argv
+    print(f"fieldsense: warning: '{command} {following} ...' without an action is deprecated; "
+          f"use '{command} {default} {following} ...'", file=sys.stderr)
+    return [*argv[:at], default, *argv[at:]]
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    args = build_parser(chosen_command(argv)).parse_args(argv)
+    command = chosen_command(argv)
+    argv = with_default_action(argv, command)
+    args = build_parser(command).parse_args(argv)
     try:
         return int(args.handler(args) or 0)
     except ConfigError as exc:

@@ -16,6 +16,20 @@ from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import ConfigError, DatasetError
 from appliance.harness.bench import BENCHES
 
+DESCRIPTION = """\
+Run a benchmark and print its figures: each bench measures the appliance or an estimator
+on simulated data and, given the real datasets, on those; `all` runs every bench with its
+defaults. A bench's own options follow its name (fieldsense bench NAME --help lists them).
+
+--datasets DIR (anywhere on the line) names the folder holding the real datasets under their
+usual names (kitti-06-excerpt, eye-inp, gesture-utd-mhad, cdnet-busStation); a bench's own
+option (such as --kitti DIR) overrides it. Without either, the real-data parts are skipped.
+
+examples:
+  fieldsense bench eye --datasets ~/datasets
+  fieldsense bench all --datasets ~/datasets --json > figures.json
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=[*BENCHES, "all"], help="which benchmark")

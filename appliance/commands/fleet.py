@@ -31,6 +31,18 @@ FAULT_NAMES = {bit: name.lower() for name, bit in vars(FaultBit).items()
                if isinstance(bit, int) and not name.startswith("_")}
 
 
+DESCRIPTION = """\
+Every site on an MQTT broker, one line each, from its Sparkplug B or JSON messages. It
+listens for --wait seconds; a site heard only by its data is asked for its births (unless
+--no-rebirth). A site is online from its birth (or data) and offline from its death message.
+Exit status: 0 every site seen is online, 1 some are offline, 2 broker unreachable or no site.
+
+examples:
+  fieldsense fleet status --broker mqtt://broker.example:1883
+  fieldsense fleet status --broker mqtts://broker:8883 --ca ca.pem --cert me.pem --key me.key --json
+"""
+
+
 @dataclass
 class Site:
     """What is known of one edge node."""

@@ -9,6 +9,15 @@ import sys
 from appliance import config as config_module
 from appliance.commands.dialect import add_config, add_format, config_path, output_format
 
+DESCRIPTION = """\
+Print the Modbus register map a config produces: every block, register address, type,
+unit and meaning. The map follows from the config alone (no daemon is asked).
+
+examples:
+  fieldsense registers --config /etc/fieldsense/site.toml
+  fieldsense registers --format json > register-map.json
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config(parser)

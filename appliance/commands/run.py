@@ -17,6 +17,19 @@ from appliance.statusline import StatusLine
 log = logging.getLogger("fieldsense.run")
 
 
+DESCRIPTION = """\
+Run the appliance: read the site's devices, run its estimators at fixed rates and serve the
+results on the outputs its config names (Modbus, serial sentences, MQTT, OPC UA, JSON lines),
+until stopped (Ctrl-C, SIGTERM) or --duration has passed. Without --config it runs the
+built-in simulated demo site: every device simulated, Modbus TCP on 127.0.0.1:5020. On a
+terminal a status line shows the loop, each estimator's latest result and the devices.
+
+examples:
+  fieldsense run
+  fieldsense run --config /etc/fieldsense/site.toml --log-format json
+"""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help="TOML config (default: built-in site)")
     parser.add_argument("--duration", type=float, metavar="SECONDS",

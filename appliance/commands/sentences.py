@@ -9,6 +9,15 @@ from appliance import config as config_module
 from appliance.commands.dialect import add_config, add_format, config_path, output_format, print_json
 from appliance.estimator import estimator_class
 
+DESCRIPTION = """\
+Print the serial sentence grammar a config produces: one $FS sentence type an estimator
+type, its fields in order with units.
+
+examples:
+  fieldsense sentences
+  fieldsense sentences --config /etc/fieldsense/site.toml --format json
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config(parser)

@@ -8,18 +8,28 @@ import sys
 import time
 
 from appliance.cli import setup_logging
-from appliance.commands.dialect import add_format, output_format, print_json
+from appliance.commands.dialect import add_config, add_format, config_path, output_format, print_json
 from appliance.harness.soak.run import Window, soak_figures
 from drivers.frames import parse_time
 
 SOAK_START = "2026-06-21T02:00:00Z"
 
 
+DESCRIPTION = """\
+Soak the appliance: run a site on a simulated clock (hours in minutes) and report memory
+growth, tick-time drift, errors and register consistency read over Modbus TCP while it runs.
+Exit status 1 when a bound is broken. On a terminal a line is shown per sample window.
+
+examples:
+  fieldsense soak --hours 2
+  fieldsense soak --config /etc/fieldsense/site.toml --hours 24 --json > soak.json
+"""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hours", type=float, default=1.0, help="simulated hours to run")
-    parser.add_argument("--config", metavar="FILE",
-                        help="TOML config (default: the built-in soak site, "
-                             "appliance/harness/soak/soak.toml)")
+    add_config(parser, "TOML config of the site to soak (default: the built-in soak site: every "
+               "estimator of the demo site, JSON lines and Modbus TCP)")
     parser.add_argument("--start", default=SOAK_START,
                         help="simulated wall time the soak begins at, ISO-8601 with offset "
                         "(default: %(default)s, before sunrise at the built-in soak site)")
@@ -73,7 +83,7 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"fieldsense soak: --start {args.start!r}: {exc}", file=sys.stderr)
         return 2
-    figures = soak_figures(args.config, args.hours, sample_minutes=args.sample_minutes,
+    figures = soak_figures(config_path(args), args.hours, sample_minutes=args.sample_minutes,
                            check_s=args.check_s, live_reads=not args.no_live_reads,
                            progress=show_progress if _progress_on(args.progress) else None,
                            start=args.start)

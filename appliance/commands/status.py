@@ -31,6 +31,20 @@ OK, WARNING, UNREACHABLE = 0, 1, 2
 HEADER = ("status", "quality", "data_time", "data_time_ms", "sequence")
 
 
+DESCRIPTION = """\
+Ask a running daemon how it is, over its Modbus TCP port, and print a summary: state,
+uptime, loop rate and overruns, latched faults, devices, each estimator's latest result, and
+the rate rules of the config. Give the daemon's own config, so the blocks decode by name; a
+daemon with another register map is reported and only its system block is shown. Exit
+status: 0 running, 1 degraded or not running yet, 2 unreachable or not a fieldsense map.
+
+examples:
+  fieldsense status
+  fieldsense status --config /etc/fieldsense/site.toml --host 10.0.0.7
+  fieldsense status --json
+"""
+
+
 class StatusError(Exception):
     """The daemon could not be asked (what and where in the message)."""
 

@@ -37,3 +37,29 @@ def test_nothing_off_a_terminal():
     progress.close()
     show("rendering", stream)
     assert stream.getvalue() == ""
+
+
+def test_working_draws_stage_count_and_time_on_a_terminal_and_stops_its_thread():
+    import threading
+    import time
+
+    from appliance.progress import Working
+
+    stream = Terminal()
+    with Working("gesture train", lambda: "3 files written", stream, interval_s=0.01) as working:
+        working.stage = "training"
+        deadline = time.monotonic() + 5
+        while "training" not in stream.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert "\rgesture train (training): 3 files written, 0 s" in stream.getvalue()
+    assert stream.getvalue().endswith("\r\033[K")
+    assert not any(t.name == "progress" for t in threading.enumerate())
+
+
+def test_working_is_silent_off_a_terminal():
+    from appliance.progress import Working
+
+    stream = io.StringIO()
+    with Working("simulate eye", stream=stream, interval_s=0.01):
+        pass
+    assert stream.getvalue() == ""

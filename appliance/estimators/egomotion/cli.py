@@ -27,26 +27,39 @@ from appliance.estimators.egomotion.rig import StereoRig
 from appliance.progress import Progress
 from drivers.frames import list_images, read_image
 
+DESCRIPTION = """\
+Stereo camera motion offline. `run` estimates the pose of every image pair of a rectified
+stereo sequence and writes a KITTI pose file (one line a frame: the left camera's 3x4 pose in
+the first frame's camera frame); `evaluate` compares a pose file with ground truth (KITTI
+translation and rotation errors).
+
+examples:
+  fieldsense egomotion run --calib calib.txt --left image_l --right image_r --out poses.txt
+  fieldsense egomotion evaluate --pred poses.txt --gt ground_truth.txt
+"""
+DEFAULT_ACTION = "run"  # `fieldsense egomotion --calib ...` (no action) still runs, with a warning
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("action", nargs="?", choices=("run", "evaluate"), default="run",
-                        help="run (default): estimate poses; evaluate: compare a pose file to ground truth")
-    run = parser.add_argument_group("run")
-    run.add_argument("--calib", type=Path, help="KITTI calib.txt with P0 and P1")
+    sub = parser.add_subparsers(dest="action", metavar="ACTION")
+    sub.required = True
+    run = sub.add_parser("run", help="estimate the poses of a stereo sequence, write a KITTI pose file")
+    run.add_argument("--calib", type=Path, help="KITTI calib.txt with the P0 and P1 projection "
+                     "matrices (or two lines of 12 numbers)")
     run.add_argument("--left", type=Path, help="folder of left images (sorted by name)")
     run.add_argument("--right", type=Path, help="folder of right images (same names or count)")
     run.add_argument("--out", type=Path, help="KITTI pose file to write")
     run.add_argument("--no-scaling", action="store_true",
-                     help="switch off the 1/distance constraint scaling (paper 10 eq. 7-8)")
+                     help="switch off the scaling of each constraint by 1/distance (on by default)")
     run.add_argument("--learn-disparity-offset", action="store_true",
-                     help="estimate the rig's disparity offset online (disparity.py; off by default)")
+                     help="estimate the rig's disparity offset online (off by default)")
     run.add_argument("--seed", type=int, default=0, help="RANSAC seed")
     run.add_argument("--plot", type=Path, metavar="PNG",
                      help="draw the trajectory seen from above (against --gt when given) into this PNG")
-    evaluate = parser.add_argument_group("evaluate")
+    run.add_argument("--gt", type=Path, help="ground-truth KITTI pose file: evaluated and plotted against")
+    evaluate = sub.add_parser("evaluate", help="compare a KITTI pose file with ground truth")
     evaluate.add_argument("--pred", type=Path, help="predicted KITTI pose file")
-    evaluate.add_argument("--gt", type=Path,
-                          help="ground-truth KITTI pose file (run: evaluated and plotted against it)")
+    evaluate.add_argument("--gt", type=Path, help="ground-truth KITTI pose file")
 
 
 def image_pairs(left: Path, right: Path) -> list[tuple[Path, Path]]:

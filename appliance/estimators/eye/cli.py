@@ -32,6 +32,17 @@ from drivers.frames import is_video, list_images, read_frames
 COLUMNS = ("file", "found", "cx", "cy", "axis1", "axis2", "angle_deg", "confidence")
 
 
+DESCRIPTION = """\
+The pupil offline. `track` finds the pupil ellipse in every frame (a folder, glob or video)
+and writes a CSV (centre, axes, angle, confidence); `learn-prior` learns the pupil-shape
+prior from a training sequence; `calibrate-gaze` fits pupil position to screen position.
+
+examples:
+  fieldsense eye track --frames eye.mp4 --sequence --out pupils.csv
+  fieldsense eye track --frames 'frames/*.png' --roi 100,80,320,240 --overlay check --out pupils.csv
+"""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="eye_command", metavar="ACTION")
     sub.required = True

@@ -26,9 +26,22 @@ from appliance.estimators.gesture.model import (
 )
 from appliance.estimators.gesture.primitives import DENSITY_MODES, select_primitives
 from appliance.estimators.gesture.trials import parse_stations, read_folder, read_trial
+from appliance.progress import Working
 
 RECOGNISERS = ("exemplars", "mahalanobis")
 EXEMPLAR_DEFAULTS = ExemplarSettings()
+
+
+DESCRIPTION = """\
+Arm gesture models from magnetic-tracker recordings. `train` builds a model from a folder
+of labelled recordings (DATA_DIR/<label>/<name>.csv), choosing its settings by
+leave-one-person-out; `recognize` prints each gesture found in recordings; `primitives`
+shows the movement primitives a model chose and their reconstruction errors.
+
+examples:
+  fieldsense gesture train sim-gestures --out model.json
+  fieldsense gesture recognize --model model.json session1.csv
+"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -124,8 +137,12 @@ def _train(args: argparse.Namespace) -> int:
                          align=not args.no_align, at=args.at,
                          reject_quantile=_number("--reject-quantile", str(args.reject_quantile), 0.5, 1.0),
                          **grid[0])
-    model = train_trials(read_folder(args.data_dir, stations), params, auto=len(grid) > 1, grid=grid,
-                         exemplars=exemplars, exemplar_grid=exemplar_grid, exemplar_tangents=tangents)
+    with Working("gesture train") as working:
+        working.stage = "reading the recordings"
+        trials = read_folder(args.data_dir, stations)
+        working.stage = f"training on {sum(map(len, trials.values()))} recordings of {len(trials)} classes"
+        model = train_trials(trials, params, auto=len(grid) > 1, grid=grid, exemplars=exemplars,
+                             exemplar_grid=exemplar_grid, exemplar_tangents=tangents)
     model.save(args.out)
     counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)
     p = model.params

@@ -24,10 +24,24 @@ from appliance.estimators.illumination.files import write_atomically
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.scene import Response, load_scene
 from appliance.estimators.illumination.selfcal import self_calibrate
+from appliance.progress import Progress, Working
 from drivers.frames import read_image, read_manifest
 
 COLUMNS = ["file", "time", "mode", "sun_azimuth_deg", "sun_elevation_deg", "direct_r", "direct_g", "direct_b",
            "ambient_r", "ambient_g", "ambient_b", "rms_residual", "n_lit", "n_shadow", "status"]
+
+
+DESCRIPTION = """\
+Sun and sky light from a fixed camera whose scene geometry is known. `estimate` writes the
+direct and ambient light of every frame of a manifest into a CSV; `calibrate` fits the
+surfaces' albedos from frames under known light or from a time-lapse, for `estimate`.
+Inputs: a scene.toml (geometry, camera, site) and a manifest CSV of file,time rows.
+
+examples:
+  fieldsense illumination calibrate --scene scene.toml --frames manifest.csv --out albedo.json
+  fieldsense illumination estimate --scene scene.toml --frames manifest.csv \\
+      --calibration albedo.json --out light.csv
+"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,7 +106,9 @@ def estimate_main(args: argparse.Namespace) -> int:
     prior = None
     bad = BadInputs("frames")
     camera = illumination.scene.camera
-    for image_path, time_text, epoch in manifest:
+    progress = Progress(len(manifest), "illumination estimate")
+    for done, (image_path, time_text, epoch) in enumerate(manifest, start=1):
+        progress.update(done - 1, Path(image_path).name)
         try:
             image = read_image(image_path)
             if image.shape[:2] != (camera.height, camera.width):
@@ -106,6 +122,7 @@ def estimate_main(args: argparse.Namespace) -> int:
             prior = estimate.sun
         relative = os.path.relpath(image_path, args.frames.parent)
         lines.append(_csv_line(row_of(estimate, illumination, relative, time_text)))
+    progress.close()
     write_atomically(args.out, "\n".join(lines) + "\n")
     print(f"wrote {len(lines) - 1} estimates to {args.out} ({illumination.geometry.engine} ray "
           f"engine, {len(illumination.samples)} samples)")
@@ -139,6 +156,12 @@ def _known_light(path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def calibrate_main(args: argparse.Namespace) -> int:
+    with Working("illumination calibrate") as working:
+        return _calibrate(args, working)
+
+
+def _calibrate(args: argparse.Namespace, working: Working) -> int:
+    working.stage = "loading the scene"
     scene = load_scene(args.scene)
     response_name = None
     if args.exposures:
@@ -155,6 +178,7 @@ def calibrate_main(args: argparse.Namespace) -> int:
     illumination = Illumination(scene, albedos=start, samples=args.samples, seed=args.seed,
                                 interreflection=not args.no_interreflection)
     manifest = read_manifest(args.frames)
+    working.stage = f"fitting albedos to {len(manifest)} frames"
     if args.known_light:
         light = _known_light(args.known_light)
         frames = []
@@ -174,6 +198,7 @@ def calibrate_main(args: argparse.Namespace) -> int:
         albedos, sd, method, scale = result.albedos, result.albedo_sd, "self", result.scale_source
         lights = result.light
     map_name = None
+    working.stage = "writing the calibration"
     if args.per_pixel:
         ratio = albedo_map.pixel_ratios(illumination, frames, albedos, lights)
         map_name = albedo_map.save_map(args.out, illumination, ratio)
@@ -182,6 +207,7 @@ def calibrate_main(args: argparse.Namespace) -> int:
             albedos[i] = np.nan
     calibrate.save_calibration(args.out, scene, albedos, method, scale, len(frames), response_name, sd,
                                map_name)
+    working.done()
     print(f"wrote {args.out}: {method} calibration from {len(frames)} frames (scale: {scale})")
     if map_name is not None:
         print(f"  per-pixel albedo map: {map_name} ({len(ratio)} pixels, ratio median "

@@ -34,6 +34,17 @@ from appliance.estimators.shadow.presets import PRESETS, parse_overrides, preset
 from appliance.progress import Progress
 from drivers.frames import list_images, read_image
 
+DESCRIPTION = """\
+Cast shadows against moving objects, offline. `segment` labels every frame (0 background,
+50 cast shadow, 255 moving object, CDnet's codes) into one PNG a frame; `evaluate` scores
+such labels against CDnet ground truth; `calibrate` finds the camera's invariant-image angle
+from frames of one scene under changing daylight.
+
+examples:
+  fieldsense shadow segment --frames 'input/*.jpg' --roi ROI.bmp --out labels
+  fieldsense shadow evaluate --pred labels --gt groundtruth --range 300 1250 --json
+"""
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="shadow_command", metavar="STEP")
