@@ -52,5 +52,9 @@ gesture-model: $(STAMP)
 	$(BIN)/fieldsense simulate gestures --persons 3 --reps 5 --seed 0 --out build/gesture-sim
 	$(BIN)/fieldsense gesture train build/gesture-sim --out $(GESTURE_MODEL)
 
+# The README's bench list and config keys, generated from the bench and config tables
+readme: $(STAMP)
+	$(BIN)/python -m appliance.harness.readme
+
 clean:
 	rm -rf $(VENV) build *.egg-info
