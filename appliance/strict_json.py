@@ -26,6 +26,13 @@ def finite_or_none(value: Any) -> Any:
     return value
 
 
-def dumps(value: Any, indent: int | None = 2, default: Any = str) -> str:
-    """``value`` as strict JSON; objects json cannot write go through ``default`` (text)."""
-    return json.dumps(finite_or_none(value), indent=indent, allow_nan=False, default=default)
+def dumps(value: Any, indent: int | None = 2, default: Any = str,
+          separators: tuple[str, str] | None = None) -> str:
+    """``value`` as strict JSON; objects json cannot write go through ``default`` (text). The
+    common case (every number finite) is written straight away, the rest after conversion."""
+    try:
+        return json.dumps(value, indent=indent, allow_nan=False, default=default,
+                          separators=separators)
+    except ValueError:  # a NaN or infinity somewhere
+        return json.dumps(finite_or_none(value), indent=indent, allow_nan=False, default=default,
+                          separators=separators)

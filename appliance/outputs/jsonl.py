@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import base64
 import contextlib
-import json
 import os
 import queue
 import sys
@@ -29,6 +28,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from appliance import strict_json
 from appliance.errors import OutputError
 from appliance.estimator import Result
 from appliance.outputs.base import ApplianceInfo, Output
@@ -145,11 +145,11 @@ class JsonlOutput(Output):
             if not self.config.estimators or name in self.config.estimators:
                 record = result_record(name, snapshot.tick, result, self.config.extras)
                 record["time"] = snapshot.wall
-                lines.append(json.dumps(record, separators=(",", ":")))
+                lines.append(strict_json.dumps(record, None, separators=(",", ":")))
         interval = self.config.system_interval_s
         if interval > 0 and snapshot.system.uptime_s - self._last_system >= interval:
             self._last_system = snapshot.system.uptime_s
-            lines.append(json.dumps(self._system_record(snapshot), separators=(",", ":")))
+            lines.append(strict_json.dumps(self._system_record(snapshot), None, separators=(",", ":")))
         for index, line in enumerate(lines):
             try:
                 self._queue.put_nowait(line + "\n")

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
+from appliance import strict_json
 from appliance.errors import OutputError
 from appliance.outputs.spool import Spool
 from appliance.statedir import state_path
@@ -360,7 +361,8 @@ class Publisher:
                 body = {"site": self.edge, "block": name, "time": record["t"] / 1000,
                         "status": block["s"], "data_time": block["d"] / 1000 if block["d"] else None,
                         "values": block["v"], **({"historical": True} if historical else {})}
-                self._publish(self._json_topic(name), json.dumps(body).encode(), row, retain=True)
+                self._publish(self._json_topic(name), strict_json.dumps(body, None).encode(), row,
+                              retain=True)
         if row not in self.remaining:  # nothing of it is sent any more
             self.spool.remove([row])  # type: ignore[union-attr]
 

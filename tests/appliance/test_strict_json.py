@@ -32,3 +32,12 @@ def test_finite_values_are_kept_as_they_are():
 def test_python_json_would_have_written_nan():
     with pytest.raises(ValueError):
         _strict(json.dumps({"a": math.nan}))
+
+
+def test_a_json_lines_record_of_an_unmeasured_value_is_strict():
+    from appliance.estimator import Result, Status
+    from appliance.outputs.jsonl import result_record
+
+    record = result_record("x", 3, Result({"mean_r": math.nan}, Status.NO_DATA, 0.0))
+    line = dumps(record, None, separators=(",", ":"))
+    assert _strict(line)["values"] == {"mean_r": None}
