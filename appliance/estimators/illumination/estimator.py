@@ -239,6 +239,7 @@ class IlluminationEstimator(Estimator):
         estimator carries on with the albedos it had."""
         from appliance.estimators.illumination.calibrate import save_calibration
         from appliance.estimators.illumination.selfcal import self_calibrate
+        from appliance.statedir import state_path
 
         try:
             result = self_calibrate(self._calibration_copy(), frames)
@@ -248,8 +249,10 @@ class IlluminationEstimator(Estimator):
         self.core.set_albedos(result.albedos)
         self.calibrated = True
         if self.params.calibration_out:
-            save_calibration(Path(self.params.calibration_out), self.core.scene, result.albedos, "self",
-                             result.scale_source, self.params.calibration_frames, albedo_sd=result.albedo_sd)
+            # a relative path is under the state directory, never the working directory
+            save_calibration(state_path(self.params.calibration_out), self.core.scene, result.albedos,
+                             "self", result.scale_source, self.params.calibration_frames,
+                             albedo_sd=result.albedo_sd)
         log.info("%s: albedos calibrated", self.context.name)
 
     def _calibration_copy(self) -> Illumination:
