@@ -23,19 +23,20 @@ def packages(path: Path = LIST) -> dict[str, str]:
     return found
 
 
-def find_tool(name: str, search: str | None = None, extra: tuple[str, ...] = SBIN) -> str | None:
-    """The path of an executable ``name`` on ``search`` (default PATH) or in ``extra``, or None."""
+def find_tool(name: str, search: str | None = None, extra: tuple[str, ...] | None = None) -> str | None:
+    """The path of an executable ``name`` on ``search`` (default PATH) or in ``extra`` (default
+    SBIN), or None."""
     path = shutil.which(name, path=search)
     if path:
         return path
-    for folder in extra:
+    for folder in SBIN if extra is None else extra:
         candidate = os.path.join(folder, name)
         if os.path.isfile(candidate) and os.access(candidate, os.X_OK):
             return candidate
     return None
 
 
-def need_tool(name: str, search: str | None = None, extra: tuple[str, ...] = SBIN) -> str:
+def need_tool(name: str, search: str | None = None, extra: tuple[str, ...] | None = None) -> str:
     """The path of ``name``; skips the test (fails it under CI=true) when it is missing."""
     path = find_tool(name, search, extra)
     if path:
