@@ -13,6 +13,7 @@ import sys
 import numpy as np
 
 from appliance.batch import BadInputs
+from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import InputError
 from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
 from appliance.estimators.gesture.exemplars import TANGENTS, ExemplarSettings
@@ -104,6 +105,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     recognize.add_argument("--model", required=True)
     recognize.add_argument("--stations", default=None, help="station mapping (default: the model's)")
     recognize.add_argument("files", nargs="+")
+    add_format(recognize, ("csv", "json"), default="csv",
+               help_text="csv: one line a gesture as it is found (default); json: a list of them")
     primitives = sub.add_parser("primitives", help="the chosen primitives and reconstruction errors")
     primitives.add_argument("--model", required=True)
     primitives.add_argument("--curves", type=int, default=0, metavar="N",
@@ -204,8 +207,11 @@ def _number(option: str, text: str, low: float, high: float) -> float:
 def _recognize(args: argparse.Namespace) -> int:
     model = GestureModel.load(args.model)
     stations = _stations(args.stations or model.params.stations)
-    print("file,start_s,end_s,label,confidence")
+    as_json = output_format(args) == "json"
+    if not as_json:
+        print("file,start_s,end_s,label,confidence")
     bad = BadInputs("files")
+    gestures = []
     for path in args.files:
         try:
             found = model.recognize_trial(read_trial(path, stations))
@@ -213,7 +219,15 @@ def _recognize(args: argparse.Namespace) -> int:
             bad.skip(path, exc)
             continue
         for segment, result in found:
-            print(f"{path},{segment.start_s:.3f},{segment.end_s:.3f},{result.label},{result.confidence:.3f}")
+            if as_json:
+                gestures.append({"file": path, "start_s": round(segment.start_s, 3),
+                                 "end_s": round(segment.end_s, 3), "label": result.label,
+                                 "confidence": round(result.confidence, 3)})
+            else:
+                print(f"{path},{segment.start_s:.3f},{segment.end_s:.3f},{result.label},"
+                      f"{result.confidence:.3f}")
+    if as_json:
+        print_json(gestures)
     bad.check(len(args.files))
     return 0
 

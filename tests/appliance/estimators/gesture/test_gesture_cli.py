@@ -26,6 +26,10 @@ def test_simulate_train_recognize_primitives(tmp_path, capsys):
     assert len(rows) == len(files)
     for path, start, end, label, confidence in rows:
         assert f"/{label}/" in path and float(start) < float(end) and 0 <= float(confidence) <= 1
+    assert main(["gesture", "recognize", "--model", str(model), "--json", *files]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert [[g["file"], f"{g['start_s']:.3f}", g["label"]] for g in found] == \
+        [[path, start, label] for path, start, _, label, _ in rows]
     assert main(["gesture", "primitives", "--model", str(model), "--curves", "4"]) == 0
     out = capsys.readouterr().out
     assert "error_5" in out and out.count("raise_hand,") == 6  # 5 primitives + the error row
