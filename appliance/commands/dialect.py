@@ -1,6 +1,20 @@
 """The options every command spells the same way: ``--config FILE``, ``--format`` (with
-``--json`` as its alias), strict JSON printing and a progress line. A new command uses these
-instead of its own spellings, so ``fieldsense`` speaks one dialect."""
+``--json`` as its alias), strict JSON printing and the progress lines. A new command uses these
+instead of its own spellings, so ``fieldsense`` speaks one dialect:
+
+    def add_arguments(parser):
+        add_config(parser)
+        add_format(parser, ("text", "json"))
+
+    def main(args):
+        config = config_module.load(config_path(args))
+        ...
+        if output_format(args) == "json":
+            print_json(figures)
+
+and a module-level ``DESCRIPTION`` (what it does, its inputs and outputs, an example) is its
+--help text. Work of more than a few seconds shows ``Progress`` (counted items) or ``Working``
+(a stage and the time spent) on a terminal."""
 
 from __future__ import annotations
 
@@ -9,10 +23,10 @@ import sys
 from typing import Any
 
 from appliance.errors import ConfigError
-from appliance.progress import Progress
+from appliance.progress import Progress, Working
 from appliance.strict_json import dumps
 
-__all__ = ["Progress", "add_config", "add_format", "config_path", "dumps", "output_format",
+__all__ = ["Progress", "Working", "add_config", "add_format", "config_path", "dumps", "output_format",
            "print_json"]
 
 DEFAULT_CONFIG_HELP = "TOML config (default: the built-in simulated site)"
@@ -63,7 +77,3 @@ def print_json(value: Any) -> None:
     """``value`` on stdout as strict JSON (null for missing or non-finite numbers)."""
     sys.stdout.write(dumps(value) + "\n")
 
-
-def progress(total: int | None, label: str) -> Progress:
-    """A progress line on stderr when it is a terminal (``update(done)``, then ``close()``)."""
-    return Progress(total, label)
