@@ -26,9 +26,14 @@ def finite_or_none(value: Any) -> Any:
     return value
 
 
-def dumps(value: Any, indent: int | None = 2, default: Any = str,
+def plain(value: Any) -> Any:
+    """What json cannot write itself: NumPy values as Python ones, anything else as text."""
+    return value.tolist() if hasattr(value, "tolist") else str(value)
+
+
+def dumps(value: Any, indent: int | None = 2, default: Any = plain,
           separators: tuple[str, str] | None = None) -> str:
-    """``value`` as strict JSON; objects json cannot write go through ``default`` (text). The
+    """``value`` as strict JSON; objects json cannot write go through ``default``. The
     common case (every number finite) is written straight away, the rest after conversion."""
     try:
         return json.dumps(value, indent=indent, allow_nan=False, default=default,

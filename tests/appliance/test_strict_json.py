@@ -27,6 +27,7 @@ def test_non_finite_numbers_become_null_at_any_depth():
 def test_finite_values_are_kept_as_they_are():
     assert finite_or_none({"x": 1, "y": 2.5, "z": True}) == {"x": 1, "y": 2.5, "z": True}
     assert _strict(dumps({"path": __import__("pathlib").Path("/tmp")})) == {"path": "/tmp"}
+    assert _strict(dumps({"n": np.float32(0.5), "a": np.arange(2)})) == {"n": 0.5, "a": [0, 1]}
 
 
 def test_python_json_would_have_written_nan():
