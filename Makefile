@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint typecheck bench clean gesture-model
+.PHONY: run test lint typecheck bench clean gesture-model system-tools readme
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,7 +24,12 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
-test: lint typecheck
+# The system tools the tests run (deploy/system-tools.txt): installed when this is root with apt,
+# else the tests that need them are skipped with a line saying what to install.
+system-tools:
+	@deploy/install-system-tools
+
+test: lint typecheck system-tools
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 BENCH_STAMP := $(VENV)/.bench-installed
@@ -50,6 +55,10 @@ gesture-model: $(STAMP)
 	rm -rf build/gesture-sim
 	$(BIN)/fieldsense simulate gestures --persons 3 --reps 5 --seed 0 --out build/gesture-sim
 	$(BIN)/fieldsense gesture train build/gesture-sim --out $(GESTURE_MODEL)
+
+# The README's bench list and config keys, generated from the bench and config tables
+readme: $(STAMP)
+	$(BIN)/python -m appliance.harness.readme
 
 clean:
 	rm -rf $(VENV) build *.egg-info

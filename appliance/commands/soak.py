@@ -4,22 +4,32 @@ register consistency."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
 from appliance.cli import setup_logging
+from appliance.commands.dialect import add_config, add_format, config_path, output_format, print_json
 from appliance.harness.soak.run import Window, soak_figures
 from drivers.frames import parse_time
 
 SOAK_START = "2026-06-21T02:00:00Z"
 
 
+DESCRIPTION = """\
+Soak the appliance: run a site on a simulated clock (hours in minutes) and report memory
+growth, tick-time drift, errors and register consistency read over Modbus TCP while it runs.
+Exit status 1 when a bound is broken. On a terminal a line is shown per sample window.
+
+examples:
+  fieldsense soak --hours 2
+  fieldsense soak --config /etc/fieldsense/site.toml --hours 24 --json > soak.json
+"""
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hours", type=float, default=1.0, help="simulated hours to run")
-    parser.add_argument("--config", metavar="FILE",
-                        help="TOML config (default: the built-in soak site, "
-                             "appliance/harness/soak/soak.toml)")
+    add_config(parser, "TOML config of the site to soak (default: the built-in soak site: every "
+               "estimator of the demo site, JSON lines and Modbus TCP)")
     parser.add_argument("--start", default=SOAK_START,
                         help="simulated wall time the soak begins at, ISO-8601 with offset "
                         "(default: %(default)s, before sunrise at the built-in soak site)")
@@ -31,9 +41,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip the Modbus client that reads blocks while the loop runs")
     parser.add_argument("--max-growth-mb", type=float, default=20.0,
                         help="resident memory growth that fails the soak (MiB)")
-    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
-    parser.add_argument("--progress", action="store_true",
-                        help="print a line per sample window to stderr while the soak runs")
+    add_format(parser, ("text", "json"), help_text="text: the report (default); json: the figures, "
+               "missing values as null")
+    parser.add_argument("--progress", choices=("auto", "on", "off"), default="auto", nargs="?",
+                        const="on", help="a line per sample window on stderr (auto, the default: "
+                        "when stderr is a terminal; --progress alone: on)")
 
 
 def show_progress(window: Window) -> None:
@@ -41,6 +53,10 @@ def show_progress(window: Window) -> None:
           f"tick median {window.tick_ms_median:.3f} ms mean {window.tick_ms_mean:.3f} ms  "
           f"real s per sim s {window.real_s_per_sim_s:.4f}  errors {window.estimator_errors}/"
           f"{window.device_errors}", file=sys.stderr, flush=True)
+
+
+def _progress_on(choice: str) -> bool:
+    return choice == "on" or (choice == "auto" and sys.stderr.isatty())
 
 
 def verdict(figures: dict, max_growth_mb: float) -> list[str]:
@@ -67,15 +83,16 @@ def main(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"fieldsense soak: --start {args.start!r}: {exc}", file=sys.stderr)
         return 2
-    figures = soak_figures(args.config, args.hours, sample_minutes=args.sample_minutes,
+    figures = soak_figures(config_path(args), args.hours, sample_minutes=args.sample_minutes,
                            check_s=args.check_s, live_reads=not args.no_live_reads,
-                           progress=show_progress if args.progress else None, start=args.start)
+                           progress=show_progress if _progress_on(args.progress) else None,
+                           start=args.start)
     problems = verdict(figures, args.max_growth_mb)
     figures["max_growth_mb"] = args.max_growth_mb
     figures["problems"] = problems
     figures["passed"] = not problems
-    if args.json:
-        print(json.dumps(figures, indent=2))
+    if output_format(args) == "json":
+        print_json(figures)
     else:
         print("\n".join(report(figures)))
     return 0 if figures["passed"] else 1

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from appliance.batch import BadInputs
+from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import InputError
 from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
 from appliance.estimators.gesture.exemplars import TANGENTS, ExemplarSettings
@@ -27,9 +28,22 @@ from appliance.estimators.gesture.model import (
 )
 from appliance.estimators.gesture.primitives import DENSITY_MODES, select_primitives
 from appliance.estimators.gesture.trials import parse_stations, read_folder, read_trial
+from appliance.progress import Working
 
 RECOGNISERS = ("exemplars", "mahalanobis")
 EXEMPLAR_DEFAULTS = ExemplarSettings()
+
+
+DESCRIPTION = """\
+Arm gesture models from magnetic-tracker recordings. `train` builds a model from a folder
+of labelled recordings (DATA_DIR/<label>/<name>.csv), choosing its settings by
+leave-one-person-out; `recognize` prints each gesture found in recordings; `primitives`
+shows the movement primitives a model chose and their reconstruction errors.
+
+examples:
+  fieldsense gesture train sim-gestures --out model.json
+  fieldsense gesture recognize --model model.json session1.csv
+"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -92,6 +106,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     recognize.add_argument("--model", required=True)
     recognize.add_argument("--stations", default=None, help="station mapping (default: the model's)")
     recognize.add_argument("files", nargs="+")
+    add_format(recognize, ("csv", "json"), default="csv",
+               help_text="csv: one line a gesture as it is found (default); json: a list of them")
     primitives = sub.add_parser("primitives", help="the chosen primitives and reconstruction errors")
     primitives.add_argument("--model", required=True)
     primitives.add_argument("--curves", type=int, default=0, metavar="N",
@@ -125,8 +141,12 @@ def _train(args: argparse.Namespace) -> int:
                          align=not args.no_align, at=args.at,
                          reject_quantile=_number("--reject-quantile", str(args.reject_quantile), 0.5, 1.0),
                          **grid[0])
-    model = train_trials(read_folder(args.data_dir, stations), params, auto=len(grid) > 1, grid=grid,
-                         exemplars=exemplars, exemplar_grid=exemplar_grid, exemplar_tangents=tangents)
+    with Working("gesture train") as working:
+        working.stage = "reading the recordings"
+        trials = read_folder(args.data_dir, stations)
+        working.stage = f"training on {sum(map(len, trials.values()))} recordings of {len(trials)} classes"
+        model = train_trials(trials, params, auto=len(grid) > 1, grid=grid, exemplars=exemplars,
+                             exemplar_grid=exemplar_grid, exemplar_tangents=tangents)
     model.save(args.out)
     counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)
     p = model.params
@@ -189,8 +209,11 @@ def _number(option: str, text: str, low: float, high: float) -> float:
 def _recognize(args: argparse.Namespace) -> int:
     model = GestureModel.load(args.model)
     stations = _stations(args.stations or model.params.stations)
-    print("file,start_s,end_s,label,confidence")
+    as_json = output_format(args) == "json"
+    if not as_json:
+        print("file,start_s,end_s,label,confidence")
     bad = BadInputs("files")
+    gestures = []
     for path in args.files:
         try:
             found = model.recognize_trial(read_trial(path, stations))
@@ -198,7 +221,15 @@ def _recognize(args: argparse.Namespace) -> int:
             bad.skip(path, exc)
             continue
         for segment, result in found:
-            print(f"{path},{segment.start_s:.3f},{segment.end_s:.3f},{result.label},{result.confidence:.3f}")
+            if as_json:
+                gestures.append({"file": path, "start_s": round(segment.start_s, 3),
+                                 "end_s": round(segment.end_s, 3), "label": result.label,
+                                 "confidence": round(result.confidence, 3)})
+            else:
+                print(f"{path},{segment.start_s:.3f},{segment.end_s:.3f},{result.label},"
+                      f"{result.confidence:.3f}")
+    if as_json:
+        print_json(gestures)
     bad.check(len(args.files))
     return 0
 
