@@ -189,7 +189,7 @@ def listen(view: FleetView, host: str, port: int, tls: bool, args: argparse.Name
 
     from appliance.outputs import sparkplug
 
-    client = mqtt.Client(client_id="", clean_session=True)
+    client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="", clean_session=True)
     if args.username:
         password = (Path(args.password_file).read_text("utf-8").strip()
                     if args.password_file else None)
@@ -200,9 +200,9 @@ def listen(view: FleetView, host: str, port: int, tls: bool, args: argparse.Name
             context.load_cert_chain(args.cert, args.key or None)
         client.tls_set_context(context)
     client.on_message = lambda c, u, m: view.feed(m.topic, m.payload)
-    refused: list[int] = []
-    client.on_connect = lambda c, u, f, rc: refused.append(rc) if rc else c.subscribe(
-        [(f"spBv1.0/{args.group}/#", 1), (f"{args.group}/+/+", 1)])
+    refused: list[str] = []
+    client.on_connect = lambda c, u, f, rc, p: refused.append(str(rc)) if rc.is_failure else \
+        c.subscribe([(f"spBv1.0/{args.group}/#", 1), (f"{args.group}/+/+", 1)])
     client.connect(host, port, keepalive=30)
     client.loop_start()
     try:
@@ -216,7 +216,7 @@ def listen(view: FleetView, host: str, port: int, tls: bool, args: argparse.Name
                     client.publish(sparkplug.topic(args.group, "NCMD", edge),
                                    sparkplug.rebirth_command(round(time.time() * 1000)), qos=1)
         if refused:
-            raise OSError(f"the broker refused the connection (CONNACK {refused[0]})")
+            raise OSError(f"the broker refused the connection ({refused[0]})")
     finally:
         client.disconnect()
         client.loop_stop()

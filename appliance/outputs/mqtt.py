@@ -4,17 +4,18 @@ The loop's ``publish`` only compares this tick's values (the register map's, see
 with the last ones queued and puts the changes in a bounded in-memory queue, at most once per
 ``interval_s``. A publisher thread moves them into the on-disk store (``Spool``) and sends
 them from there in order; a record leaves the store when the broker has acknowledged every
-message of it (QoS 1), so nothing within ``buffer_max_messages`` is lost while the broker is
-away or across a restart; beyond it the oldest are dropped and counted.
+message of it (PUBACK, at the default QoS 1), so nothing within ``buffer_max_messages`` is lost
+while the broker is away or across a restart; beyond it the oldest are dropped and counted.
 
 Sparkplug B (``spBv1.0/<group_id>/...``): the edge node is the site; NBIRTH carries the system
 block's metrics, ``bdSeq`` and ``Node Control/Rebirth``; each estimator instance is a device
 with a DBIRTH of its outputs (units, ranges, labels as properties); NDATA/DDATA carry the
 metrics that changed (report by exception); NDEATH with the session's ``bdSeq`` is the will,
-and is also sent on a clean close. ``seq`` runs 0..255 from each NBIRTH; ``bdSeq`` counts
-connections, kept in the store across restarts. Records made before the current NBIRTH (while
-the broker was away) are sent with ``is_historical``. An NCMD ``Node Control/Rebirth`` makes
-the node publish its births again.
+and is also sent on a clean close. ``seq`` runs 0..255 from each NBIRTH; ``bdSeq`` (Int64) counts
+connections, kept in the store across restarts. Births go at QoS 0, the death at QoS 1, data at
+``qos`` (see ``mqtt_session``). Records stored while the broker was away, or left by an earlier
+run, are sent with ``is_historical``. An NCMD ``Node Control/Rebirth`` makes the node publish its
+births again.
 
 JSON (``mode = "json"``): one retained topic per block, ``<group_id>/<edge_node>/<block>``
 (``system`` and each estimator), holding its latest values, and ``<group_id>/<edge_node>/online``
@@ -53,7 +54,9 @@ class MqttConfig:
     (empty: the site name); ``client_id`` (empty: ``fieldsense-<group_id>-<edge_node>``);
     ``username`` with ``password_file`` (a file holding the password); ``ca`` (PEM CA of the
     broker for mqtts, empty: the system's), ``cert``/``key`` (client certificate); ``qos`` of
-    data and births (the will is QoS 1); ``interval_s``: values are compared and sent at most
+    NDATA/DDATA and JSON messages (1: a record leaves the store on the broker's PUBACK; 0 is what
+    Sparkplug 3.0 asks for data, a record then counts sent once written to the socket; births
+    are always QoS 0, the will QoS 1); ``interval_s``: values are compared and sent at most
     this often (0: every tick); ``buffer_dir``: where the store-and-forward file is kept (relative
     paths from the working directory, /var/lib/fieldsense under systemd)."""
 

@@ -1,10 +1,19 @@
 """The publisher thread of ``[outputs.mqtt]``: the broker session, births, the store, the death.
 
-paho-mqtt's network thread (``loop_start``) only turns broker events into items of the
-publisher's inbox; everything else (store, sequence numbers, what to send next) happens in
-the publisher thread, in the order the inbox gives, so no state is shared between threads.
-A new paho client is made for every connection, with the will (NDEATH) of that connection's
-``bdSeq``.
+paho-mqtt's network thread (``loop_start``, VERSION2 callbacks) only turns broker events into
+items of the publisher's inbox; everything else (store, sequence numbers, what to send next)
+happens in the publisher thread, in the order the inbox gives, so no state is shared between
+threads. A new paho client is made for every connection, with the will (NDEATH) of that
+connection's ``bdSeq``: each CONNECT takes the next bdSeq (0..255, wrapping), kept in the store
+across restarts.
+
+QoS (Sparkplug 3.0): NBIRTH and DBIRTH at 0, the NDEATH will (and the NDEATH of a clean close) at
+1, NDATA/DDATA (and JSON mode's messages) at the configured ``qos``. A stored record leaves the
+store when paho reports every message of it published: at QoS 1 that is the broker's PUBACK, so a
+record is kept until the broker has it; at QoS 0 (what Sparkplug 3.0 asks for NDATA/DDATA) it is
+when paho has written it to the socket, and a connection that breaks meanwhile loses it.
+Records stored while the broker was away (a connection lost or not yet made after a failed
+attempt) and records left from an earlier run are sent with ``is_historical``.
 """
 
 from __future__ import annotations
@@ -27,8 +36,8 @@ log = logging.getLogger("fieldsense.output.mqtt")
 INFLIGHT = 100  # messages sent and not yet acknowledged, at most
 FLUSH_S = 3.0  # on close: time given to stored records and the death to go out
 CONNACK_S = 10.0  # a connection not accepted within this long is given up and retried
-CONNACK = {1: "unacceptable protocol version", 2: "client id rejected", 3: "broker unavailable",
-           4: "bad username or password", 5: "not authorised"}
+BIRTH_QOS = 0  # NBIRTH and DBIRTH (Sparkplug 3.0: tck-id-topics-nbirth-mqtt, -dbirth-mqtt)
+DEATH_QOS = 1  # the NDEATH will (tck-id-payloads-ndeath-will-message-qos)
 
 
 def parse_url(url: str) -> tuple[str, int, bool]:
@@ -64,7 +73,7 @@ class Backoff:
 
 class Publisher:
     """One edge node's broker session. ``inbox`` items: ("record", r) from the loop, and
-    ("connack", rc), ("ack", mid), ("gone", rc), ("message", topic, payload) from paho."""
+    ("connack", failed, why), ("ack", mid), ("gone", why), ("message", topic, payload) from paho."""
 
     def __init__(self, config: Any, edge: str, points: Any, inbox: queue.SimpleQueue,
                  stop: Any) -> None:
@@ -84,9 +93,9 @@ class Publisher:
         self.inflight: dict[int, int] = {}  # mid -> spool row (0: a birth or death)
         self.remaining: dict[int, int] = {}  # spool row -> messages not yet acknowledged
         self.sent_upto = 0
+        self.restored_upto = 0  # spool rows left by an earlier run: sent as historical
         self.seq = 0
         self.bd_seq = 0
-        self.birth_ms = 0
         self.attempts = 0
         self.generation = 0
         self.connect_started = 0.0
@@ -98,7 +107,7 @@ class Publisher:
     def open(self) -> None:
         path = Path(self.config.buffer_dir) / f"{self.config.group_id}-{self.edge}.sqlite"
         self.spool = Spool(path, self.config.buffer_max_messages)
-        self.bd_seq = int(self.spool.setting("bdSeq", "0"))
+        self.restored_upto = self.spool.last_id()
         if self.config.password_file:
             try:
                 self.password = Path(self.config.password_file).read_text("utf-8").strip()
@@ -163,10 +172,17 @@ class Publisher:
                 break
         self._store(records)
 
+    def _broker_away(self) -> bool:
+        """Not connected after a connection was lost or an attempt failed (start-up is not)."""
+        return not self.connected and (self.connections > 0 or self.backoff.failures > 0)
+
     def _store(self, records: list[dict[str, Any]]) -> None:
+        away = self._broker_away()
         for record in records:
             for name, block in record["b"].items():
                 self.current[name] = block
+            if away:
+                record["h"] = True
         assert self.spool is not None
         try:
             self.spool.append(records)
@@ -189,7 +205,7 @@ class Publisher:
                     assert self.spool is not None
                     self.spool.remove([row])
         elif kind == "connack":
-            self._connack(args[0])
+            self._connack(args[0], args[1])
         elif kind == "gone":
             self._gone(args[0])
         elif kind == "message":
@@ -202,25 +218,29 @@ class Publisher:
     def _connect(self) -> None:
         import paho.mqtt.client as mqtt
 
-        client = mqtt.Client(client_id=self._client_id(), clean_session=True)
+        client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=self._client_id(),
+                             clean_session=True, protocol=mqtt.MQTTv311)
         client.enable_logger(logging.getLogger("fieldsense.output.mqtt.paho"))
         self.generation += 1  # events of an earlier client are ignored
         gen, put = self.generation, self.inbox.put
-        client.on_connect = lambda c, u, f, rc: put(("connack", gen, rc))
-        client.on_disconnect = lambda c, u, rc: put(("gone", gen, rc))
-        client.on_publish = lambda c, u, mid: put(("ack", gen, mid))
+        client.on_connect = lambda c, u, f, rc, p: put(("connack", gen, rc.is_failure, str(rc)))
+        client.on_disconnect = lambda c, u, f, rc, p: put(("gone", gen, str(rc)))
+        client.on_publish = lambda c, u, mid, rc, p: put(("ack", gen, mid))
         client.on_message = lambda c, u, m: put(("message", gen, m.topic, m.payload))
         client.max_inflight_messages_set(INFLIGHT)
         if self.config.username:
             client.username_pw_set(self.config.username, self.password or None)
         if self.tls:
             client.tls_set_context(self._tls_context())
+        self._next_bd_seq()
         topic, payload, retain = self._will()
-        client.will_set(topic, payload, qos=1, retain=retain)
+        client.will_set(topic, payload, qos=DEATH_QOS, retain=retain)
         self.attempts += 1
         try:
             client.connect(self.host, self.port, keepalive=self.config.keepalive_s)
         except (OSError, ssl.SSLError, ValueError) as exc:
+            assert self.spool is not None  # no CONNECT went out: the next one takes this bdSeq
+            self.spool.set_setting("bdSeq", str(self.bd_seq))
             self._failed(f"cannot connect to {self.host}:{self.port}: {exc}")
             return
         self.client = client
@@ -228,15 +248,14 @@ class Publisher:
         client.loop_start()
 
     def _watch(self) -> None:
-        """Give up a connection whose network thread died (paho 1.6 lets an SSLError after the
-        handshake end it: a TLS 1.3 broker refusing our certificate) or that had no CONNACK."""
+        """Give up a connection whose network thread died (an SSLError after the handshake can
+        end it: a TLS 1.3 broker refusing our certificate) or that had no CONNACK."""
         thread = getattr(self.client, "_thread", None)  # paho's loop_start thread
         dead = thread is not None and not thread.is_alive()
         late = not self.connected and time.monotonic() - self.connect_started > CONNACK_S
         if dead or late:
             was = self.connected
             self._drop_client()
-            self._next_bd_seq()
             self._failed(f"connection to {self.host}:{self.port} "
                          + ("ended by an error in its network thread (see above)" if dead
                             else f"not accepted within {CONNACK_S:.0f} s")
@@ -258,16 +277,15 @@ class Publisher:
                       why, delay, self.backoff.failures, len(self.spool or ()))
 
     def _next_bd_seq(self) -> None:
-        """A new connection gets the next bdSeq (0..255), kept in the store across restarts."""
-        self.bd_seq = (self.bd_seq + 1) % 256
+        """This CONNECT's bdSeq: the stored one, and the store keeps the next (0..255)."""
         assert self.spool is not None
-        self.spool.set_setting("bdSeq", str(self.bd_seq))
+        self.bd_seq = int(self.spool.setting("bdSeq", "0")) % 256
+        self.spool.set_setting("bdSeq", str((self.bd_seq + 1) % 256))
 
-    def _connack(self, rc: int) -> None:
-        if rc != 0:
+    def _connack(self, failed: bool, why: str) -> None:
+        if failed:
             self._drop_client()
-            self._next_bd_seq()
-            self._failed(f"broker refused the connection: {CONNACK.get(rc, rc)}")
+            self._failed(f"broker refused the connection: {why}")
             return
         self.connected = True
         self.connections += 1
@@ -283,15 +301,14 @@ class Publisher:
             self.client.subscribe(sparkplug.topic(self.config.group_id, "NCMD", self.edge), qos=1)
         self._births()
 
-    def _gone(self, rc: int) -> None:
+    def _gone(self, why: str) -> None:
         was = self.connected
         self._drop_client()
-        self._next_bd_seq()
         if was:
             delay = self.backoff.next()
             self.next_attempt = time.monotonic() + delay
             log.warning("mqtt: connection to %s:%d lost (rc %s); reconnecting in %.1f s, storing "
-                        "records meanwhile", self.host, self.port, rc, delay)
+                        "records meanwhile", self.host, self.port, why, delay)
         else:
             self._failed(f"connection to {self.host}:{self.port} closed before it was accepted")
 
@@ -303,8 +320,11 @@ class Publisher:
             client.loop_stop()
 
     # ---- sending
-    def _publish(self, topic: str, payload: bytes, row: int, retain: bool = False) -> None:
-        info = self.client.publish(topic, payload, qos=self.config.qos, retain=retain)
+    def _publish(self, topic: str, payload: bytes, row: int, retain: bool = False,
+                 qos: int | None = None) -> None:
+        """Send; ``row``: the spool row it belongs to (0: none); ``qos``: None is the data QoS."""
+        info = self.client.publish(topic, payload, qos=self.config.qos if qos is None else qos,
+                                   retain=retain)
         self.inflight[info.mid] = row
         self.sent += 1
         if row:
@@ -316,7 +336,6 @@ class Publisher:
 
     def _births(self) -> None:
         now = round(time.time() * 1000)
-        self.birth_ms = now
         if not self.sparkplug:
             self._publish(self._json_topic("online"),
                           json.dumps({"online": True, "time": now / 1000}).encode(), 0, retain=True)
@@ -328,7 +347,7 @@ class Publisher:
         system = self.current.get("system", {})
         self._publish(sparkplug.topic(group, "NBIRTH", self.edge),
                       sparkplug.node_birth(now, self.bd_seq, self.points["system"],
-                                           system.get("v", {})), 0)
+                                           system.get("v", {})), 0, qos=BIRTH_QOS)
         self._next_seq()
         for name, pts in self.points.items():
             if name == "system":
@@ -336,7 +355,7 @@ class Publisher:
             block = self.current.get(name, {})
             self._publish(sparkplug.topic(group, "DBIRTH", self.edge, name),
                           sparkplug.device_birth(now, self._next_seq(), pts, block.get("v", {}),
-                                                 block.get("d")), 0)
+                                                 block.get("d")), 0, qos=BIRTH_QOS)
 
     def _send(self) -> None:
         assert self.spool is not None
@@ -349,7 +368,7 @@ class Publisher:
                 self.sent_upto = row
 
     def _send_record(self, row: int, record: dict[str, Any]) -> None:
-        historical = record["t"] < self.birth_ms
+        historical = bool(record.get("h")) or row <= self.restored_upto
         for name, block in record["b"].items():
             if name not in self.points:
                 continue  # stored by an earlier configuration
@@ -409,7 +428,7 @@ class Publisher:
             self._handle_events(0.05)
         if self.connected:
             topic, payload, retain = self._will()
-            self._publish(topic, payload, 0, retain)
+            self._publish(topic, payload, 0, retain, qos=DEATH_QOS)
             while self.connected and self.inflight and time.monotonic() < deadline + 1.0:
                 self._handle_events(0.05)
         self._drop_client()

@@ -1,11 +1,15 @@
-"""Sparkplug B payloads through ``pysparkplug`` (Eclipse Tahu's ``sparkplug_b.proto`` compiled).
+"""Sparkplug B payloads, encoded with Eclipse Tahu's ``sparkplug_b.proto`` (compiled by protobuf).
 
-Births carry every metric's name, Sparkplug data type and current value, and as metric
-properties its unit (``engUnit``), valid range (``engLow``/``engHigh``), description
-(``Documentation``) and, for enumerations, ``labels`` (``"0=no_data,1=valid,..."``): the
-property names Ignition's MQTT Engine reads. pysparkplug's metric class has no properties, so
-they are added to its encoded birth through the same protobuf schema. Imported only when
-``[outputs.mqtt]`` (or ``fieldsense fleet``) is used.
+Values go in the fields Tahu's encoders fill and its decoders read: Int8/Int16/Int32/UInt8/UInt16
+in ``int_value`` (signed ones as two's complement, 32 bit), Int64/UInt32/UInt64/DateTime in
+``long_value`` (signed as 64-bit two's complement), Float, Double, Boolean and String in their own
+fields. ``bdSeq`` is an Int64 metric. DATA messages keep each metric's ``datatype``: Tahu's
+JavaScript decoder reads a value only through it.
+
+Births carry every metric's name, data type and current value, and as metric properties its unit
+(``engUnit``), valid range (``engLow``/``engHigh``), description (``Documentation``) and, for
+enumerations, ``labels`` (``"0=no_data,1=valid,..."``): the property names Ignition's MQTT Engine
+reads. Imported only when ``[outputs.mqtt]`` (or ``fieldsense fleet``) is used.
 """
 
 from __future__ import annotations
@@ -14,17 +18,23 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-import pysparkplug as spb
-from pysparkplug import _protobuf as pb  # the compiled Tahu schema (PropertySet is not wrapped)
+from google.protobuf.message import DecodeError
 
 from appliance.outputs.points import Point
+from appliance.outputs.tahu import sparkplug_b_pb2 as pb
 
 NAMESPACE = "spBv1.0"
 BD_SEQ = "bdSeq"
 REBIRTH = "Node Control/Rebirth"
-DATATYPES = {"float32": spb.DataType.FLOAT, "int16": spb.DataType.INT16,
-             "uint16": spb.DataType.UINT16, "int32": spb.DataType.INT32,
-             "uint32": spb.DataType.UINT32}
+DATATYPES = {"float32": pb.Float, "int16": pb.Int16, "uint16": pb.UInt16, "int32": pb.Int32,
+             "uint32": pb.UInt32}
+INT_FIELD = frozenset({pb.Int8, pb.Int16, pb.Int32, pb.UInt8, pb.UInt16})  # int_value (uint32)
+LONG_FIELD = frozenset({pb.Int64, pb.UInt32, pb.UInt64, pb.DateTime})  # long_value (uint64)
+SIGNED_BITS = {pb.Int8: 8, pb.Int16: 16, pb.Int32: 32, pb.Int64: 64}
+OTHER_FIELD = {pb.Float: "float_value", pb.Double: "double_value", pb.Boolean: "boolean_value",
+               pb.String: "string_value", pb.Text: "string_value", pb.UUID: "string_value"}
+
+Metric = pb.Payload.Metric
 
 
 def topic(group: str, kind: str, edge: str, device: str = "") -> str:
@@ -32,74 +42,122 @@ def topic(group: str, kind: str, edge: str, device: str = "") -> str:
     return "/".join([NAMESPACE, group, kind, edge] + ([device] if device else []))
 
 
+def _field(dtype: int) -> str:
+    if dtype in INT_FIELD:
+        return "int_value"
+    if dtype in LONG_FIELD:
+        return "long_value"
+    return OTHER_FIELD[dtype]
+
+
+def _set_value(target: Any, dtype: int, value: Any) -> None:
+    """Put ``value`` in the field Tahu uses for ``dtype`` (``target``: a Metric or PropertyValue)."""
+    if value is None:
+        target.is_null = True
+        return
+    name = _field(dtype)
+    if name == "int_value":
+        value = int(value) & 0xFFFFFFFF
+    elif name == "long_value":
+        value = int(value) & 0xFFFFFFFFFFFFFFFF
+    setattr(target, name, value)
+
+
+def _value(dtype: int, source: Any) -> Any:
+    """The value of a decoded Metric or PropertyValue, as the type says (None when null)."""
+    which = source.WhichOneof("value")
+    if source.is_null or which is None:
+        return None
+    value = getattr(source, which)
+    bits = SIGNED_BITS.get(dtype)
+    if bits and which in ("int_value", "long_value"):
+        value &= (1 << bits) - 1
+        if value >= 1 << (bits - 1):
+            value -= 1 << bits
+    return value
+
+
+def new_metric(name: str, dtype: int, value: Any, timestamp_ms: int | None,
+               historical: bool = False) -> Metric:
+    out = Metric(name=name, datatype=dtype)
+    if timestamp_ms is not None:
+        out.timestamp = timestamp_ms
+    if historical:
+        out.is_historical = True
+    _set_value(out, dtype, value)
+    return out
+
+
 def metric(point: Point, value: float | int | None, timestamp_ms: int,
-           historical: bool = False) -> spb.Metric:
-    return spb.Metric(timestamp=timestamp_ms, name=point.name, datatype=DATATYPES[point.field.dtype],
-                      value=value, is_null=value is None, is_historical=historical)
+           historical: bool = False) -> Metric:
+    return new_metric(point.name, DATATYPES[point.field.dtype], value, timestamp_ms, historical)
 
 
-def _properties(point: Point) -> list[tuple[str, spb.DataType, Any]]:
+def _properties(point: Point) -> list[tuple[str, int, Any]]:
     fld = point.field
-    props: list[tuple[str, spb.DataType, Any]] = [
-        ("engUnit", spb.DataType.STRING, fld.unit),
-        ("engLow", spb.DataType.DOUBLE, float(fld.low)),
-        ("engHigh", spb.DataType.DOUBLE, float(fld.high)),
-        ("Documentation", spb.DataType.STRING, fld.description),
+    props: list[tuple[str, int, Any]] = [
+        ("engUnit", pb.String, fld.unit),
+        ("engLow", pb.Double, float(fld.low)),
+        ("engHigh", pb.Double, float(fld.high)),
+        ("Documentation", pb.String, fld.description),
     ]
     if fld.labels:
-        props.append(("labels", spb.DataType.STRING, ",".join(fld.labels)))
+        props.append(("labels", pb.String, ",".join(fld.labels)))
     return props
 
 
-def _add_properties(raw: bytes, points: Mapping[str, Point]) -> bytes:
-    payload = pb.Payload.FromString(raw)
-    for pbm in payload.metrics:
-        point = points.get(pbm.name)
-        if point is None:
-            continue
-        for key, dtype, value in _properties(point):
-            pbm.properties.keys.append(key)
-            prop = pbm.properties.values.add()
-            prop.type = dtype
-            setattr(prop, "string_value" if dtype == spb.DataType.STRING else "double_value", value)
+def _described(point: Point, value: float | int | None, timestamp_ms: int) -> Metric:
+    out = metric(point, value, timestamp_ms)
+    for key, dtype, prop_value in _properties(point):
+        out.properties.keys.append(key)
+        prop = out.properties.values.add(type=dtype)
+        _set_value(prop, dtype, prop_value)
+    return out
+
+
+def _payload(timestamp_ms: int | None, seq: int | None, metrics: Iterable[Metric]) -> bytes:
+    payload = pb.Payload()
+    if timestamp_ms is not None:
+        payload.timestamp = timestamp_ms
+    if seq is not None:
+        payload.seq = seq
+    payload.metrics.extend(metrics)
     return payload.SerializeToString()
 
 
 def node_birth(timestamp_ms: int, bd_seq: int, points: Iterable[Point],
                values: Mapping[str, float | int | None]) -> bytes:
-    """NBIRTH: seq 0, bdSeq, the rebirth control, every system metric."""
-    pts = {p.name: p for p in points}
-    metrics = [spb.Metric(timestamp_ms, BD_SEQ, spb.DataType.UINT64, value=bd_seq),
-               spb.Metric(timestamp_ms, REBIRTH, spb.DataType.BOOLEAN, value=False)]
-    metrics += [metric(p, values.get(p.name), timestamp_ms) for p in pts.values()]
-    return _add_properties(spb.NBirth(timestamp_ms, 0, tuple(metrics)).encode(), pts)
+    """NBIRTH: seq 0, bdSeq (Int64), the rebirth control, every system metric."""
+    metrics = [new_metric(BD_SEQ, pb.Int64, bd_seq, timestamp_ms),
+               new_metric(REBIRTH, pb.Boolean, False, timestamp_ms)]
+    metrics += [_described(p, values.get(p.name), timestamp_ms) for p in points]
+    return _payload(timestamp_ms, 0, metrics)
 
 
 def device_birth(timestamp_ms: int, seq: int, points: Iterable[Point],
                  values: Mapping[str, float | int | None], data_ms: int | None) -> bytes:
-    pts = {p.name: p for p in points}
-    metrics = tuple(metric(p, values.get(p.name), data_ms or timestamp_ms) for p in pts.values())
-    return _add_properties(spb.DBirth(timestamp_ms, seq, metrics).encode(), pts)
+    metrics = [_described(p, values.get(p.name), data_ms or timestamp_ms) for p in points]
+    return _payload(timestamp_ms, seq, metrics)
 
 
-def data(kind: str, timestamp_ms: int, seq: int, metrics: Iterable[spb.Metric]) -> bytes:
-    cls = spb.NData if kind == "NDATA" else spb.DData
-    return cls(timestamp_ms, seq, tuple(metrics)).encode(include_dtypes=True)
+def data(kind: str, timestamp_ms: int, seq: int, metrics: Iterable[Metric]) -> bytes:
+    """NDATA or DDATA (``kind``) of ``metrics``."""
+    del kind  # one payload shape for both; the topic says which
+    return _payload(timestamp_ms, seq, metrics)
 
 
 def node_death(bd_seq: int) -> bytes:
-    """NDEATH (the MQTT will): only the bdSeq of the session it ends."""
-    return spb.NDeath(None, spb.Metric(None, BD_SEQ, spb.DataType.UINT64, value=bd_seq)).encode()
+    """NDEATH (the MQTT will): only the bdSeq of the session it ends, no seq."""
+    return _payload(None, None, [new_metric(BD_SEQ, pb.Int64, bd_seq, None)])
 
 
 def device_death(timestamp_ms: int, seq: int) -> bytes:
-    return spb.DDeath(timestamp_ms, seq).encode()
+    return _payload(timestamp_ms, seq, [])
 
 
 def rebirth_command(timestamp_ms: int) -> bytes:
     """What a host sends (NCMD) to ask a node to publish its births again."""
-    return spb.NCmd(timestamp_ms, (spb.Metric(timestamp_ms, REBIRTH, spb.DataType.BOOLEAN,
-                                              value=True),)).encode(include_dtypes=True)
+    return _payload(timestamp_ms, None, [new_metric(REBIRTH, pb.Boolean, True, timestamp_ms)])
 
 
 @dataclass(frozen=True, slots=True)
@@ -116,6 +174,7 @@ class Decoded:
     historical: dict[str, bool] = field(default_factory=dict)
     timestamps: dict[str, int | None] = field(default_factory=dict)
     properties: dict[str, dict[str, Any]] = field(default_factory=dict)
+    datatypes: dict[str, int] = field(default_factory=dict)
 
 
 def decode(topic_text: str, raw: bytes) -> Decoded:
@@ -125,19 +184,18 @@ def decode(topic_text: str, raw: bytes) -> Decoded:
         raise ValueError(f"{topic_text}: not a Sparkplug B topic")
     try:
         payload = pb.Payload.FromString(raw)
-    except Exception as exc:  # protobuf's DecodeError is not exported under one name
+    except DecodeError as exc:
         raise ValueError(f"{topic_text}: not a Sparkplug B payload: {exc}") from exc
     out = Decoded(parts[2], parts[1], parts[3], parts[4] if len(parts) == 5 else "",
                   payload.timestamp if payload.HasField("timestamp") else None,
                   payload.seq if payload.HasField("seq") else None)
     for pbm in payload.metrics:
-        metric_ = spb.Metric.from_pb(pbm)
-        name = metric_.name or f"alias:{metric_.alias}"
-        out.metrics[name] = None if metric_.is_null else metric_.value
-        out.historical[name] = metric_.is_historical
-        out.timestamps[name] = metric_.timestamp
+        name = pbm.name or f"alias:{pbm.alias}"
+        out.metrics[name] = _value(pbm.datatype, pbm)
+        out.datatypes[name] = pbm.datatype
+        out.historical[name] = pbm.is_historical
+        out.timestamps[name] = pbm.timestamp if pbm.HasField("timestamp") else None
         if pbm.HasField("properties"):
-            out.properties[name] = {
-                key: getattr(value, value.WhichOneof("value")) if value.WhichOneof("value") else None
-                for key, value in zip(pbm.properties.keys, pbm.properties.values, strict=False)}
+            out.properties[name] = {key: _value(value.type, value) for key, value in
+                                    zip(pbm.properties.keys, pbm.properties.values, strict=False)}
     return out

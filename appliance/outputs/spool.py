@@ -63,6 +63,10 @@ class Spool:
                                 (after, limit)).fetchall()
         return [(row_id, json.loads(body)) for row_id, body in rows]
 
+    def last_id(self) -> int:
+        """The id of the newest stored record (0: none)."""
+        return self._db.execute("SELECT COALESCE(MAX(id), 0) FROM records").fetchone()[0]
+
     def remove(self, ids: Iterable[int]) -> None:
         ids = list(ids)
         if not ids:

@@ -48,8 +48,10 @@ class Broker:
         if os.geteuid() == 0:
             lines += ["user root"]  # else it drops to user mosquitto, who cannot write here
         if self.persistent:
+            # queue_qos0_messages: a persistent subscriber that reconnects after the output still
+            # gets the births, which Sparkplug sends at QoS 0
             lines += ["persistence true", f"persistence_location {self.directory}/",
-                      f"persistence_file mosquitto-{self.port}.db"]
+                      f"persistence_file mosquitto-{self.port}.db", "queue_qos0_messages true"]
         else:
             lines += ["persistence false"]
         if self.password_file:
