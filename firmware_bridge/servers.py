@@ -18,7 +18,9 @@ from collections.abc import Awaitable, Callable
 from typing import Any
 
 from pymodbus.exceptions import NoSuchIdException
+from pymodbus.pdu.decoders import DecodePDU
 from pymodbus.pdu.device import ModbusDeviceIdentification
+from pymodbus.pdu.mei_message import ReadDeviceInformationRequest, ReadDeviceInformationResponse
 from pymodbus.server import ModbusSerialServer
 from pymodbus.simulator import SimDevice
 from pymodbus.simulator.simcore import SimCore
@@ -96,7 +98,35 @@ class UnitCore(SimCore):
 def serve_unit(server: Any, device: SimDevice, aliases: tuple[int, ...] = ()) -> Any:
     server.context = UnitCore(device)
     server.context.aliases = frozenset(aliases)
+    answer_device_id(server, conformity(server.control.Identity))  # where ``identity`` is kept
     return server
+
+
+def conformity(ident: ModbusDeviceIdentification) -> int:
+    """Function 43/14's conformity level (MODBUS Application Protocol 1.1b3, 6.21) for the objects
+    offered: 0x81 basic (0x00-0x02 only), 0x82 regular (up to 0x06), 0x83 extended (0x80 and
+    above); the 0x80 bit: objects can also be read one at a time (read code 04)."""
+    offered = [key for key, value in ident if value]
+    if any(key >= 0x80 for key in offered):
+        return 0x83
+    return 0x82 if any(0x03 <= key <= 0x06 for key in offered) else 0x81
+
+
+def answer_device_id(server: Any, level: int) -> None:
+    """Make ``server`` answer function 43/14 with conformity ``level`` (pymodbus always says 0x83)."""
+
+    class DeviceIdRequest(ReadDeviceInformationRequest):
+        async def datastore_update(self, context: Any, device_id: int) -> Any:
+            answer = await super().datastore_update(context, device_id)
+            if isinstance(answer, ReadDeviceInformationResponse):
+                answer.conformity = level
+            return answer
+
+    decoder = server.decoder  # this server's table only: pymodbus' class-level one stays as it is
+    table = {code: dict(subs) for code, subs in DecodePDU.pdu_sub_table.items()}
+    table[DeviceIdRequest.function_code][DeviceIdRequest.sub_function_code] = (
+        DeviceIdRequest, ReadDeviceInformationResponse)
+    decoder.pdu_sub_table = table
 
 
 def identity(info: ApplianceInfo) -> ModbusDeviceIdentification:

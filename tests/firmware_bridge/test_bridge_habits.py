@@ -50,8 +50,11 @@ def test_device_identification_function_43_14(tcp_appliance):
         assert reply.information[0] == b"fieldsense"  # VendorName
         assert reply.information[1] == b"FS"  # ProductCode
         assert reply.information[2] == __version__.encode()  # MajorMinorRevision
+        assert reply.conformity == 0x82  # regular objects (4-6), individual access; no extended
         regular = client.read_device_information(read_code=2, object_id=0, device_id=1)
         assert regular.information[6] == b"bridge-test"  # UserApplicationName: the site
+        one = client.read_device_information(read_code=4, object_id=4, device_id=1)
+        assert one.information == {4: b"fieldsense perception appliance"}  # ProductName
     finally:
         client.close()
 
