@@ -1,4 +1,8 @@
-"""The OPC UA address space of ``[outputs.opcua]``: objects, variables, properties, methods."""
+"""The OPC UA address space of ``[outputs.opcua]``: objects, variables, properties, methods.
+
+Variables are of OPC UA Part 8's types: AnalogItemType (``0:EURange``, ``0:EngineeringUnits``
+with a UNECE code) for values with a range, MultiStateDiscreteType (``0:EnumStrings``, no units)
+for enumerations."""
 
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from firmware_bridge.regmap import Command
 
 VARIANTS = {"float32": "Float", "int16": "Int16", "uint16": "UInt16", "int32": "Int32",
             "uint32": "UInt32"}
+UNSIGNED = frozenset({"uint16", "uint32"})  # MultiStateDiscreteType's value is a UInteger
 # unit text of the declared outputs -> UNECE Recommendation 20 common code (OPC UA Part 8)
 UNECE = {"Hz": "HTZ", "m/s": "MTS", "s": "SEC", "ms": "C26", "deg": "DD", "m": "MTR", "1": "C62",
          "1/1000": "NX"}
@@ -86,6 +91,9 @@ class AddressSpace:
             await self._method(parent, command)
 
     async def _variable(self, parent: Any, point: Point) -> Any:
+        """One point: a MultiStateDiscreteType (EnumStrings) for an enumeration, else an
+        AnalogItemType (EURange, and EngineeringUnits when it has a unit); the standard
+        properties carry namespace 0 browse names, as clients look them up."""
         fld = point.field
         variant = getattr(ua.VariantType, VARIANTS[fld.dtype])
         zero = 0.0 if fld.dtype == "float32" else 0
@@ -95,17 +103,40 @@ class AddressSpace:
         await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(
             ua.Variant(ua.LocalizedText(fld.description), ua.VariantType.LocalizedText)))
         names = enum_strings(fld.labels)
+        if fld.labels and not (names and fld.dtype in UNSIGNED):
+            raise ValueError(f"{point.path}: labels {fld.labels} are not an enumeration 0..n-1 "
+                             "of an unsigned integer")
         if names:
-            await node.add_property(self.ns, "EnumStrings",
-                                    [ua.LocalizedText(n) for n in names], ua.VariantType.LocalizedText)
-        else:
-            await node.add_property(self.ns, "EURange", ua.Range(float(fld.low), float(fld.high)))
-        code = UNECE.get(fld.unit)
-        info = ua.EUInformation(NamespaceUri=UNITS_URI, UnitId=unit_id(code) if code else -1,
-                                DisplayName=ua.LocalizedText(fld.unit),
-                                Description=ua.LocalizedText(fld.unit))
-        await node.add_property(self.ns, "EngineeringUnits", info)
+            await self._type(node, ua.ObjectIds.MultiStateDiscreteType)
+            strings = await self._standard(node, "EnumStrings", ua.Variant(
+                [ua.LocalizedText(n) for n in names], ua.VariantType.LocalizedText))
+            await strings.write_attribute(ua.AttributeIds.ValueRank, ua.DataValue(
+                ua.Variant(ua.ValueRank.OneDimension, ua.VariantType.Int32)))
+            await strings.write_attribute(ua.AttributeIds.ArrayDimensions, ua.DataValue(
+                ua.Variant([0], ua.VariantType.UInt32)))
+            return node
+        await self._type(node, ua.ObjectIds.AnalogItemType)
+        await self._standard(node, "EURange", ua.Variant(ua.Range(float(fld.low), float(fld.high))))
+        if fld.unit:
+            code = UNECE.get(fld.unit)
+            info = ua.EUInformation(NamespaceUri=UNITS_URI, UnitId=unit_id(code) if code else -1,
+                                    DisplayName=ua.LocalizedText(fld.unit),
+                                    Description=ua.LocalizedText(fld.unit))
+            await self._standard(node, "EngineeringUnits", ua.Variant(info))
         return node
+
+    async def _standard(self, node: Any, name: str, value: ua.Variant) -> Any:
+        """A property defined by OPC UA itself: browse name in namespace 0, node id in ours."""
+        return await node.add_property(ua.NodeId(0, self.ns), ua.QualifiedName(name, 0), value.Value,
+                                       value.VariantType)
+
+    @staticmethod
+    async def _type(node: Any, type_id: int) -> None:
+        """Make ``node`` an instance of the standard variable type ``type_id``."""
+        await node.delete_reference(ua.NodeId(ua.ObjectIds.BaseDataVariableType),
+                                    ua.ObjectIds.HasTypeDefinition, forward=True, bidirectional=False)
+        await node.add_reference(ua.NodeId(type_id), ua.ObjectIds.HasTypeDefinition, forward=True,
+                                 bidirectional=False)
 
     async def _method(self, parent: Any, command: Command) -> None:
         short = command.name.rpartition(".")[2]

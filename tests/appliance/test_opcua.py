@@ -93,6 +93,11 @@ def test_address_space_from_the_register_map(pki):
                     "units": units,
                     "enum": await _property(status, "EnumStrings"),
                     "status": await status.read_value(),
+                    "types": [(await n.read_type_definition()).Identifier
+                              for n in (mean, rate, status)],
+                    "status_props": await child_names(client, status),
+                    "counter_props": await child_names(client, await node(
+                        client, SITE, "system", "heartbeat")),
                 }
         got = asyncio.run(read())
     assert got["system"] == {p.name for p in table["system"]}  # the register map's fields
@@ -107,11 +112,16 @@ def test_address_space_from_the_register_map(pki):
     assert got["units"].DisplayName.Text == "Hz" and got["units"].UnitId == 4740186  # "HTZ"
     assert [t.Text for t in got["enum"]][:2] == ["no_data", "valid"]
     assert got["status"] == 1
+    assert got["types"] == [ua.ObjectIds.AnalogItemType, ua.ObjectIds.AnalogItemType,
+                            ua.ObjectIds.MultiStateDiscreteType]
+    assert got["status_props"] == {"EnumStrings"}  # no units, no range on an enumeration
+    assert got["counter_props"] == {"EURange"}  # no unit, no EngineeringUnits
 
 
 async def _property(parent, name: str):
+    """The standard property ``name``: its browse name is in namespace 0 (0:EURange, ...)."""
     for child in await parent.get_properties():
-        if (await child.read_browse_name()).Name == name:
+        if await child.read_browse_name() == ua.QualifiedName(name, 0):
             return await child.read_value()
     raise AssertionError(f"no property {name}")
 
