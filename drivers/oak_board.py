@@ -61,6 +61,24 @@ class Link(Protocol):
 Connector = Callable[[str], Link]
 
 
+def rectified_pair(pipeline: dai.Pipeline, left: dai.Node.Output, right: dai.Node.Output,
+                   size: tuple[int, int], platform: dai.Platform,
+                   on_host: bool = False) -> tuple[dai.Node.Output, dai.Node.Output]:
+    """The rectified (left, right) outputs made from the two mono outputs: a Rectification node on
+    RVC4, the only platform depthai implements it on for a device; elsewhere (RVC2: the OAK-D
+    family) a StereoDepth node's rectifiedLeft/rectifiedRight, its depth output left unread.
+    ``on_host``: run the Rectification node on the host (host-only pipelines)."""
+    if platform == dai.Platform.RVC4:
+        rectify = pipeline.create(dai.node.Rectification).setOutputSize(size)
+        if on_host:
+            rectify.setRunOnHost(True)
+        left.link(rectify.input1)
+        right.link(rectify.input2)
+        return rectify.output1, rectify.output2
+    stereo = pipeline.create(dai.node.StereoDepth).build(left, right)
+    return stereo.rectifiedLeft, stereo.rectifiedRight
+
+
 def stop_pipeline(pipeline: dai.Pipeline) -> None:
     """Stop and wait for ``pipeline`` (a stopped one too), logging what depthai raises."""
     try:
@@ -68,6 +86,11 @@ def stop_pipeline(pipeline: dai.Pipeline) -> None:
         pipeline.wait()
     except (RuntimeError, dai.MessageQueue.QueueException) as exc:
         log.warning("depthai pipeline stop: %s", exc)
+
+
+def pair_queues(left: dai.Node.Output, right: dai.Node.Output) -> dict[str, dai.MessageQueue]:
+    return {"left": left.createOutputQueue(maxSize=4, blocking=False),
+            "right": right.createOutputQueue(maxSize=4, blocking=False)}
 
 
 class DeviceLink:
@@ -79,6 +102,7 @@ class DeviceLink:
         self.pipeline = dai.Pipeline(device)
         self.pipeline.setStopOnDeviceLoss(True)
         self.calibration: dai.CalibrationHandler | None = device.readCalibration()
+        self.platform = device.getPlatform()
 
     @classmethod
     def open(cls, target: str) -> DeviceLink:
@@ -99,16 +123,9 @@ class DeviceLink:
             camera = self.pipeline.create(dai.node.Camera).build(COLOR)
             output = camera.requestOutput(size, dai.ImgFrame.Type.BGR888i, fps=spec.fps)
             return {"color": output.createOutputQueue(maxSize=2, blocking=False)}
-        # the rectified pair only: a Rectification node, no StereoDepth computing unread depth
-        left = self.pipeline.create(dai.node.Camera).build(LEFT)
-        right = self.pipeline.create(dai.node.Camera).build(RIGHT)
-        rectify = self.pipeline.create(dai.node.Rectification).setOutputSize(size)
-        left.requestOutput(size, dai.ImgFrame.Type.GRAY8, fps=spec.fps).link(rectify.input1)
-        right.requestOutput(size, dai.ImgFrame.Type.GRAY8, fps=spec.fps).link(rectify.input2)
-        return {
-            "left": rectify.output1.createOutputQueue(maxSize=4, blocking=False),
-            "right": rectify.output2.createOutputQueue(maxSize=4, blocking=False),
-        }
+        left, right = (self.pipeline.create(dai.node.Camera).build(socket).requestOutput(
+            size, dai.ImgFrame.Type.GRAY8, fps=spec.fps) for socket in (LEFT, RIGHT))
+        return pair_queues(*rectified_pair(self.pipeline, left, right, size, self.platform))
 
     def close(self) -> None:
         stop_pipeline(self.pipeline)

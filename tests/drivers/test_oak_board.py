@@ -15,7 +15,15 @@ import pytest
 from appliance.errors import DeviceOpenError, DeviceReadError
 from drivers.base import Supervision
 from drivers.oak import OakCamera, OakStereo, intrinsics_from_message
-from drivers.oak_board import StreamSpec, board_for, stop_pipeline
+from drivers.oak_board import (
+    LEFT,
+    RIGHT,
+    StreamSpec,
+    board_for,
+    pair_queues,
+    rectified_pair,
+    stop_pipeline,
+)
 from drivers.samples import Intrinsics
 from drivers.url import DeviceUrl
 from simulator.oak import calibration_handler
@@ -36,7 +44,7 @@ class Feed(dai.node.ThreadedHostNode):
         self.spec: StreamSpec | None = None
         self.first = 0
 
-    def _message(self, image: np.ndarray, sequence: int) -> dai.ImgFrame:
+    def _message(self, image: np.ndarray, sequence: int, x_cm: float = 0.0) -> dai.ImgFrame:
         message = dai.ImgFrame()
         kind = dai.ImgFrame.Type.GRAY8 if image.ndim == 2 else dai.ImgFrame.Type.BGR888i
         message.setCvFrame(image, kind)
@@ -45,6 +53,9 @@ class Feed(dai.node.ThreadedHostNode):
         transformation = dai.ImgTransformation(SENSOR.width, SENSOR.height, SENSOR.matrix().tolist(),
                                                dai.CameraModel.Perspective, DISTORTION)
         transformation.addScale(image.shape[1] / SENSOR.width, image.shape[0] / SENSOR.height)
+        # where the camera sits relative to the right one (the pair's rectification needs it)
+        transformation.setExtrinsics(dai.Extrinsics([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]],
+                                                    dai.Point3f(x_cm, 0, 0), RIGHT))
         message.setTransformation(transformation)
         return message
 
@@ -58,7 +69,7 @@ class Feed(dai.node.ThreadedHostNode):
                 self.out.send(self._message(np.full((spec.height, spec.width, 3), 90, np.uint8), sequence))
             else:
                 image = np.full((spec.height, spec.width), 60, np.uint8)
-                self.out.send(self._message(image, sequence))
+                self.out.send(self._message(image, sequence, -7.5))
                 self.out_right.send(self._message(image, sequence))
             time.sleep(0.02)
 
@@ -231,3 +242,53 @@ def test_frames_without_a_transformation_have_no_intrinsics_and_other_models_are
                                                     [0.0] * 4))
     with pytest.raises(DeviceReadError, match="Fisheye"):
         intrinsics_from_message(message)
+
+
+def test_the_rvc4_pair_goes_through_a_rectification_node_host_only():
+    """The RVC4 shape as depthai builds it, with the Rectification node run on the host."""
+    pipeline = dai.Pipeline(False)
+    feed = pipeline.create(Feed)
+    feed.spec = StreamSpec("stereo", 320, 200, 30.0)
+    left, right = rectified_pair(pipeline, feed.out, feed.out_right, (320, 200), dai.Platform.RVC4,
+                                 on_host=True)
+    rectifiers = [n for n in pipeline.getAllNodes() if isinstance(n, dai.node.Rectification)]
+    assert len(rectifiers) == 1 and (left, right) == (rectifiers[0].output1, rectifiers[0].output2)
+    queues = pair_queues(left, right)
+    pipeline.start()
+    try:
+        pair = [queues[side].get() for side in ("left", "right")]
+    finally:
+        stop_pipeline(pipeline)
+    assert [(m.getWidth(), m.getHeight()) for m in pair] == [(320, 200), (320, 200)]
+    assert pair[0].getSequenceNum() == pair[1].getSequenceNum()
+
+
+class NodeRecorder:
+    """Stands in for a device pipeline: depthai builds no device node (Camera, StereoDepth)
+    without a device, so the RVC2 choice is checked on what is asked of the pipeline."""
+
+    def __init__(self) -> None:
+        self.created: list[type] = []
+
+    def create(self, node_type: type):  # type: ignore[no-untyped-def]
+        self.created.append(node_type)
+        recorder = self
+
+        class Built:
+            rectifiedLeft, rectifiedRight = "rectifiedLeft", "rectifiedRight"
+
+            def build(self, *outputs):  # type: ignore[no-untyped-def]
+                recorder.inputs = outputs
+                return self
+
+        return Built()
+
+
+@pytest.mark.parametrize("platform", [dai.Platform.RVC2, dai.Platform.RVC3])
+def test_off_rvc4_the_pair_is_stereo_depths_rectified_outputs(platform):
+    recorder = NodeRecorder()
+    pair = rectified_pair(recorder, "mono left", "mono right", (640, 400), platform)  # type: ignore[arg-type]
+    assert recorder.created == [dai.node.StereoDepth]  # no Rectification node (RVC4 only)
+    assert recorder.inputs == ("mono left", "mono right")
+    assert pair == ("rectifiedLeft", "rectifiedRight")
+    assert (LEFT, RIGHT) == (dai.CameraBoardSocket.CAM_B, dai.CameraBoardSocket.CAM_C)
