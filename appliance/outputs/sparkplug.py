@@ -26,13 +26,15 @@ from appliance.outputs.tahu import sparkplug_b_pb2 as pb
 NAMESPACE = "spBv1.0"
 BD_SEQ = "bdSeq"
 REBIRTH = "Node Control/Rebirth"
-DATATYPES = {"float32": pb.Float, "int16": pb.Int16, "uint16": pb.UInt16, "int32": pb.Int32,
-             "uint32": pb.UInt32}
-INT_FIELD = frozenset({pb.Int8, pb.Int16, pb.Int32, pb.UInt8, pb.UInt16})  # int_value (uint32)
-LONG_FIELD = frozenset({pb.Int64, pb.UInt32, pb.UInt64, pb.DateTime})  # long_value (uint64)
-SIGNED_BITS = {pb.Int8: 8, pb.Int16: 16, pb.Int32: 32, pb.Int64: 64}
-OTHER_FIELD = {pb.Float: "float_value", pb.Double: "double_value", pb.Boolean: "boolean_value",
-               pb.String: "string_value", pb.Text: "string_value", pb.UUID: "string_value"}
+DATATYPES: dict[str, int] = {"float32": pb.Float, "int16": pb.Int16, "uint16": pb.UInt16,
+                             "int32": pb.Int32, "uint32": pb.UInt32}
+# int_value (a uint32 field) and long_value (uint64): which types Tahu puts in which
+INT_FIELD: frozenset[int] = frozenset({pb.Int8, pb.Int16, pb.Int32, pb.UInt8, pb.UInt16})
+LONG_FIELD: frozenset[int] = frozenset({pb.Int64, pb.UInt32, pb.UInt64, pb.DateTime})
+SIGNED_BITS: dict[int, int] = {pb.Int8: 8, pb.Int16: 16, pb.Int32: 32, pb.Int64: 64}
+OTHER_FIELD: dict[int, str] = {pb.Float: "float_value", pb.Double: "double_value",
+                               pb.Boolean: "boolean_value", pb.String: "string_value",
+                               pb.Text: "string_value", pb.UUID: "string_value"}
 
 Metric = pb.Payload.Metric
 

@@ -28,9 +28,10 @@ def test_the_committed_module_is_what_protoc_makes_of_the_schema(tmp_path):
     protoc = shutil.which("protoc")
     if protoc is None:
         pytest.fail("protoc is not installed (apt-get install protobuf-compiler; .ci/run does it)")
-    subprocess.run([protoc, f"--proto_path={TAHU}", f"--python_out={tmp_path}", "sparkplug_b.proto"],
-                   check=True, timeout=60)
-    assert (tmp_path / "sparkplug_b_pb2.py").read_text() == (TAHU / "sparkplug_b_pb2.py").read_text()
+    subprocess.run([protoc, f"--proto_path={TAHU}", f"--python_out={tmp_path}",
+                    f"--pyi_out={tmp_path}", "sparkplug_b.proto"], check=True, timeout=60)
+    for made in ("sparkplug_b_pb2.py", "sparkplug_b_pb2.pyi"):
+        assert (tmp_path / made).read_text() == (TAHU / made).read_text(), made
     assert "SPDX-License-Identifier: EPL-2.0" in (TAHU / "sparkplug_b.proto").read_text()
 
 
