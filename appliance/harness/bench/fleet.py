@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-# paho-mqtt 1.6 waits in select(), which takes file descriptors below 1024 only; a node holds
+# paho-mqtt (1.6 and 2.x) waits in select(), which takes file descriptors below 1024 only; a node holds
 # about six (socket, paho's wake-up pair, the SQLite file and its WAL/SHM)
 NODES_PER_PROCESS = 120
 
@@ -87,7 +87,8 @@ class Listener:
 
         self.arrivals: list[tuple[float, float]] = []
         self.lock = threading.Lock()
-        self.client = mqtt.Client(client_id="bench-fleet-listener", clean_session=True)
+        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="bench-fleet-listener",
+                                  clean_session=True)
 
         def heard(_c: Any, _u: Any, message: Any) -> None:
             now = time.time()
@@ -97,7 +98,7 @@ class Listener:
 
         subscribed = threading.Event()
         self.client.on_message = heard
-        self.client.on_connect = lambda c, u, f, rc: c.subscribe("spBv1.0/bench/DDATA/#", qos=1)
+        self.client.on_connect = lambda c, u, f, rc, p: c.subscribe("spBv1.0/bench/DDATA/#", qos=1)
         self.client.on_subscribe = lambda *a: subscribed.set()
         self.client.connect("127.0.0.1", port, keepalive=30)
         self.client.loop_start()
