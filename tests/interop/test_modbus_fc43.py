@@ -3,9 +3,14 @@ conformity level matches the objects offered."""
 
 from __future__ import annotations
 
+import pytest
+
 from appliance import __version__
 from tests.firmware_bridge.conftest import output, running, wait_for
 from tests.interop.node import run
+
+# the first run installs the locked npm packages (npm ci: a minute or more)
+pytestmark = pytest.mark.timeout(900)
 
 
 def test_modbus_serial_reads_device_identification_and_its_conformity_level():

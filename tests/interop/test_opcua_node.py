@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from cryptography import x509
 from cryptography.hazmat.primitives.serialization import Encoding
 
@@ -13,6 +14,9 @@ from tests.appliance.broker import free_port
 from tests.appliance.test_opcua import CLIENT_URI, SITE, pki, section  # noqa: F401 (pki: fixture)
 from tests.firmware_bridge.conftest import output, running, wait_for
 from tests.interop.node import run
+
+# the first run installs the locked npm packages (npm ci: a minute or more)
+pytestmark = pytest.mark.timeout(900)
 
 ANALOG, MULTISTATE = "ns=0;i=2368", "ns=0;i=2376"  # AnalogItemType, MultiStateDiscreteType
 

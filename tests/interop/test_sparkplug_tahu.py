@@ -5,11 +5,16 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from appliance.outputs import sparkplug
 from tests.appliance.broker import broker, subscribed
 from tests.appliance.test_mqtt import decoded, kinds, mqtt_section
 from tests.firmware_bridge.conftest import output, running, wait_for
 from tests.interop.node import run
+
+# the first run installs the locked npm packages (npm ci: a minute or more)
+pytestmark = pytest.mark.timeout(900)
 
 UINT32 = ("uptime", "wall_time", "overruns", "skipped_ticks")  # system metrics of type UInt32
 
