@@ -213,7 +213,7 @@ def pki(tmp_path_factory) -> Path:
     return directory
 
 
-# paho-mqtt 1.6's network thread dies on the SSLError a TLS 1.3 broker sends after the handshake
+# paho-mqtt's network thread can die on the SSLError a TLS 1.3 broker sends after the handshake
 # when it refuses a client without a certificate; the publisher sees the thread gone and retries
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 def test_tls_with_client_certificates(tmp_path, pki):
