@@ -28,6 +28,7 @@ OUTPUTS: dict[str, tuple[str, str, str]] = {
     "jsonl": ("appliance.outputs.jsonl", "JsonlConfig", "JsonlOutput"),
     "mqtt": ("appliance.outputs.mqtt", "MqttConfig", "MqttOutput"),
     "opcua": ("appliance.outputs.opcua", "OpcuaConfig", "OpcuaOutput"),
+    "web": ("appliance.outputs.web", "WebConfig", "WebOutput"),
     "modbus": ("firmware_bridge.servers", "ModbusConfig", "ModbusSettingsOutput"),
     "modbus_tcp": ("firmware_bridge.servers", "ModbusTcpConfig", "ModbusTcpOutput"),
     "modbus_tls": ("firmware_bridge.servers", "ModbusTlsConfig", "ModbusTlsOutput"),

@@ -8,7 +8,7 @@ from typing import Any
 
 from appliance.blas import one_blas_thread
 from appliance.clock import Clock, RealClock
-from appliance.config import Config, output_class
+from appliance.config import Config, describe_config, output_class
 from appliance.errors import FieldsenseError
 from appliance.estimator import Estimator, EstimatorContext, estimator_class
 from appliance.heap import freeze_start_up, thaw
@@ -46,6 +46,9 @@ class Appliance:
                 devices=tuple(self.devices),
                 config=config,
                 command=self.command,
+                samples=self._sample_of,
+                documents={"registers": self._register_map_json,
+                           "config": lambda: describe_config(config)},
             )
             self.outputs = [output_class(name)(spec, self.info)
                             for name, spec in config.outputs.items()]
@@ -128,6 +131,17 @@ class Appliance:
         """Ask every output to reopen its files (SIGHUP after logrotate); returns at once."""
         for output in self.outputs:
             output.reopen()
+
+    def _sample_of(self, device: str, consumer: str) -> Any:
+        """``device``'s newest sample for ``consumer`` (never blocks; None before the first)."""
+        return self.devices[device].sample_for(consumer)
+
+    def _register_map_json(self) -> str:
+        from firmware_bridge.mapdoc import to_json
+        from firmware_bridge.regmap import build_map
+
+        return to_json(build_map(self.info.estimators, self.info.devices,
+                                 self.config.outputs.get("modbus")))
 
     def command(self, name: str, estimator: str, value: int) -> None:
         """Operator commands: ``enable`` (value 1/0) or one the estimator declares (run by its

@@ -15,12 +15,18 @@ from appliance.snapshot import Snapshot
 @dataclass(frozen=True, slots=True)
 class ApplianceInfo:
     """What an output knows of the appliance: each estimator instance's type and declared
-    outputs, the device names, and a way to send it commands (name, estimator, value)."""
+    outputs, the device names, and a way to send it commands (name, estimator, value);
+    ``samples(device, consumer)`` reads a device's newest sample without blocking (a tracker's
+    records since that consumer's last read); ``documents`` name -> text of what the appliance
+    can describe of itself (``registers``: the register map's JSON, ``config``: the resolved
+    config)."""
 
     estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]]
     devices: tuple[str, ...]
     config: Any = None
     command: Callable[[str, str, int], None] | None = None
+    samples: Callable[[str, str], Any] | None = None
+    documents: Mapping[str, Callable[[], str]] = field(default_factory=dict)
     extras: Mapping[str, Any] = field(default_factory=dict)
 
 

@@ -174,4 +174,6 @@ class Egomotion(Estimator):
         message = (f"lost: {step.inliers} inliers of {step.tracked} tracked (< {self.params.min_inliers})"
                    if lost else step.motion.value)
         quality = 0.0 if lost else min(1.0, step.inliers / max(step.tracked, 1))
-        return Result(values, status, quality, frame.timestamp, message)
+        features = np.zeros((0, 2), np.float32) if lost else \
+            np.asarray(self._odometry_for(frame).inlier_pixels, np.float32)
+        return Result(values, status, quality, frame.timestamp, message, {"features": features})

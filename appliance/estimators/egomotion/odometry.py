@@ -69,6 +69,7 @@ class StereoOdometry:
         self.params = params or OdometryParams()
         self.disparity = DisparityOffset(rig, self.params.disparity)
         self.rng = np.random.default_rng(self.params.seed)
+        self.inlier_pixels = np.zeros((0, 2), np.float32)  # left-image px of the last solve's inliers
         self.key: KeyFrame | None = None
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
@@ -107,7 +108,8 @@ class StereoOdometry:
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
         pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
-        flow = np.linalg.norm(tracked_l[ok][estimate.inliers] - key.pixels[ok][estimate.inliers], axis=1)
+        self.inlier_pixels = tracked_l[ok][estimate.inliers]
+        flow = np.linalg.norm(self.inlier_pixels - key.pixels[ok][estimate.inliers], axis=1)
         parallax = float(np.median(flow))
         still = parallax < self.params.still_px
         keep = still or (parallax < self.params.keyframe_parallax_px

@@ -84,12 +84,16 @@ def wall_offset_h(args: argparse.Namespace, now: float | None = None) -> float:
 
 
 def load_config(path: Path | None, modbus_port: int) -> Config:
-    """The config to run, with the Modbus TCP port replaced unless ``modbus_port`` is -1."""
+    """The config to run, with the Modbus TCP port replaced unless ``modbus_port`` is -1 (and
+    the page's port, then, by any free one)."""
     config = config_module.load(path)
-    if modbus_port < 0 or "modbus_tcp" not in config.outputs:
+    if modbus_port < 0:
         return config
     outputs = dict(config.outputs)
-    outputs["modbus_tcp"] = dataclasses.replace(outputs["modbus_tcp"], port=modbus_port)
+    if "modbus_tcp" in outputs:
+        outputs["modbus_tcp"] = dataclasses.replace(outputs["modbus_tcp"], port=modbus_port)
+    if "web" in outputs:
+        outputs["web"] = dataclasses.replace(outputs["web"], port=0)
     return dataclasses.replace(config, outputs=outputs)
 
 
