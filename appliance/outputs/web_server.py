@@ -76,8 +76,8 @@ class Site:
                     headers={"WWW-Authenticate": 'Basic realm="fieldsense"'})
             else:
                 response = await handler(request)
-        except web.HTTPException as exc:
-            response = exc
+        except web.HTTPException as exc:  # answered as a plain response, with our headers
+            response = web.Response(status=exc.status, text=exc.text, headers=exc.headers)
         finally:
             self.connections.end(key)
         _secure_headers(response)
