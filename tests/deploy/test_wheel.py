@@ -112,3 +112,37 @@ def test_an_installed_bench_finds_data_only_by_argument(installed, tmp_path):
                cwd=tmp_path)
     assert done.returncode == 1
     assert f"--kitti {tmp_path / 'nowhere'}: no poses.txt there" in done.stderr
+
+
+def test_the_installed_wheel_serves_the_page_with_its_own_scripts_and_styles(installed, tmp_path):
+    import re
+    import time
+    import urllib.request
+
+    code = ("from importlib import resources; "
+            "print(resources.files('appliance.data').joinpath('default.toml').read_text())")
+    text = run(installed / "bin" / "python", "-c", code, cwd=tmp_path).stdout
+    text = re.sub(r"(?m)^port = \d+$", "port = 0", text)  # every server on a free port
+    text = text.replace('link = "/tmp/fieldsense-sentences"', f'link = "{tmp_path / "sentences"}"')
+    (tmp_path / "site.toml").write_text(text)
+    log = tmp_path / "daemon.log"
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    with log.open("w") as sink:
+        process = subprocess.Popen([str(installed / "bin" / "fieldsense"), "run", "--config", "site.toml",
+                                    "--status", "off", "--duration", "240"], cwd=tmp_path, env=env,
+                                   stdout=sink, stderr=subprocess.STDOUT)
+    try:
+        deadline, url = time.monotonic() + 200, None
+        while url is None and time.monotonic() < deadline and process.poll() is None:
+            found = re.search(r"installer's page is at (http://\S+)", log.read_text())
+            url = found.group(1) if found else None
+            time.sleep(0.5)
+        assert url, log.read_text()[-2000:]
+        for path, kind in (("", "text/html"), ("static/app.js", "text/javascript"),
+                           ("static/style.css", "text/css")):
+            with urllib.request.urlopen(url + path, timeout=30) as reply:
+                assert reply.status == 200 and reply.headers["Content-Type"].startswith(kind)
+                assert reply.read()
+    finally:
+        process.terminate()
+        process.wait(60)
