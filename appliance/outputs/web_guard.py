@@ -99,6 +99,7 @@ class Connections:
         self.open: dict[int, Connection] = {}  # id(aiohttp handler) -> connection
         self.refused = 0
         self.evicted = 0
+        self.peak = 0  # most connections open at once
         self.timed_out = 0
 
     def opened(self, key: int, transport: asyncio.Transport) -> None:
@@ -113,6 +114,7 @@ class Connections:
             self.evicted += 1
             self.open.pop(oldest).transport.abort()
         self.open[key] = Connection(transport, now, now)
+        self.peak = max(self.peak, len(self.open))
 
     def data(self, key: int) -> None:
         connection = self.open.get(key)

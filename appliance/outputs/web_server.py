@@ -215,7 +215,7 @@ class Site:
         return web.Response(body=data, content_type="image/jpeg")
 
     def counters(self) -> dict[str, int]:
-        return {"web_connections": len(self.connections.open),
+        return {"web_connections": len(self.connections.open), "web_connections_peak": self.connections.peak,
                 "web_refused": self.connections.refused + self.connections.evicted,
                 "web_timed_out": self.connections.timed_out,
                 "web_viewers_dropped": self.dropped_viewers}

@@ -16,6 +16,7 @@ each takes the parsed arguments and the figures so far and returns its own part.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import threading
@@ -227,11 +228,15 @@ def _counters(loop: Loop) -> dict[str, Any]:
 
 
 def measure(config: Config, seconds: float, warmup: float = 0.0,
-            wall_offset_s: float = 0.0) -> dict[str, Any]:
+            wall_offset_s: float = 0.0,
+            around: Callable[[Appliance], contextlib.AbstractContextManager[Any]] | None = None,
+            ) -> dict[str, Any]:
     """Run ``config`` on the real clock (its wall clock moved by ``wall_offset_s``); figures of
-    the measured ``seconds`` after ``warmup``."""
+    the measured ``seconds`` after ``warmup``. ``around(appliance)``, when given, is entered
+    before the warm-up and left after the measured run (clients of the page, say)."""
     clock = OffsetClock(wall_offset_s) if wall_offset_s else RealClock()
-    with Appliance(config, clock=clock) as appliance:
+    with Appliance(config, clock=clock) as appliance, \
+            (around(appliance) if around else contextlib.nullcontext()):
         loop = appliance.loop
         if warmup > 0:
             appliance.run(duration=warmup)
