@@ -19,17 +19,31 @@ function fmt(v) {
   return String(v);
 }
 
+// A browser opens at most 6 connections to one host: the first devices stream, the rest refresh.
+const STREAMED = 4;
+
+function refresh(img, name) {
+  img.src = `/snapshot/${encodeURIComponent(name)}?t=${Date.now()}`;
+}
+
 function buildViews() {
   const views = $("views");
-  for (const device of info.devices) {
+  info.devices.forEach((device, index) => {
     const figure = el("figure", {id: `view-${device.name}`, class: device.kind === "stereo" ? "stereo" : ""});
-    const img = el("img", {src: `/stream/${encodeURIComponent(device.name)}`, alt: `live view of ${device.name}`});
+    const img = el("img", {alt: `live view of ${device.name}`});
+    if (index < STREAMED) {
+      img.src = `/stream/${encodeURIComponent(device.name)}`;
+    } else {
+      img.addEventListener("load", () => setTimeout(() => refresh(img, device.name), 500));
+      img.addEventListener("error", () => setTimeout(() => refresh(img, device.name), 2000));
+      refresh(img, device.name);
+    }
     const caption = el("figcaption");
     caption.append(el("b", {}, device.name), ` ${device.kind}: `, el("span", {id: `device-${device.name}`}, "--"));
     if (device.readers.length) caption.append(" | " + device.readers.join(", "));
     figure.append(img, caption);
     views.append(figure);
-  }
+  });
 }
 
 function buildTable() {
