@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("fieldsense.output.web")
 STATIC = {"app.js": "text/javascript", "style.css": "text/css", "index.html": "text/html"}
-EVENT_PERIOD_S = 0.5  # server-sent events: twice a second
+EVENT_PERIOD_S = 0.4  # server-sent events: at least twice a second
 JANITOR_S = 0.5
 BOUNDARY = "fieldsenseframe"
 CSP = ("default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self'; "
