@@ -8,7 +8,7 @@ from typing import Any
 
 from appliance.blas import one_blas_thread
 from appliance.clock import Clock, RealClock
-from appliance.config import Config
+from appliance.config import Config, describe_config
 from appliance.errors import FieldsenseError
 from appliance.estimator import EstimatorContext, EstimatorRecipe, estimator_class
 from appliance.heap import freeze_start_up, thaw
@@ -47,7 +47,9 @@ class Appliance:
             self.published = PublishedState(build_catalogue(estimators, tuple(self.devices)),
                                             self.command)
             self.info = ApplianceInfo(estimators, tuple(self.devices), config, self.command,
-                                      self.published)
+                                      self.published, samples=self._sample_of,
+                                      documents={"registers": self._register_map_json,
+                                                 "config": lambda: describe_config(config)})
             for name, spec in config.outputs.items():
                 cls = output_class(name)
                 if cls is not None:  # a settings section ([outputs.modbus])
@@ -125,6 +127,16 @@ class Appliance:
         """Ask every output to reopen its files (SIGHUP after logrotate); returns at once."""
         for output in self.outputs:
             output.reopen()
+
+    def _sample_of(self, device: str, consumer: str) -> Any:
+        """``device``'s newest sample for ``consumer`` (never blocks; None before the first)."""
+        return self.devices[device].sample_for(consumer)
+
+    def _register_map_json(self) -> str:
+        from firmware_bridge.mapdoc import to_json
+        from firmware_bridge.regmap import map_for_info
+
+        return to_json(map_for_info(self.info))
 
     def command(self, name: str, estimator: str, value: int) -> None:
         """Operator commands: ``enable`` (value 1/0) or one the estimator declares (run by its

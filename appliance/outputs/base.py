@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from appliance.estimator import OutputSpec
@@ -18,14 +18,20 @@ if TYPE_CHECKING:
 @dataclass(frozen=True, slots=True)
 class ApplianceInfo:
     """What an output knows of the appliance: each estimator instance's type and declared
-    outputs, the device names, the config, a way to send it commands (name, estimator, value)
-    and the published state the appliance keeps (None: an output built alone keeps its own)."""
+    outputs, the device names, the config, a way to send it commands (name, estimator, value),
+    the published state the appliance keeps (None: an output built alone keeps its own),
+    ``samples(device, consumer)``, which reads a device's newest sample without blocking (a
+    tracker's records since that consumer's last read), and ``documents``: name -> text of what
+    the appliance can describe of itself (``registers``: the register map's JSON, ``config``:
+    the resolved config)."""
 
     estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]]
     devices: tuple[str, ...]
     config: Any = None
     command: Callable[[str, str, int], None] | None = None
     state: PublishedState | None = None
+    samples: Callable[[str, str], Any] | None = None
+    documents: Mapping[str, Callable[[], str]] = field(default_factory=dict)
 
     @property
     def site(self) -> str:

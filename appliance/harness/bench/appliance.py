@@ -16,6 +16,7 @@ each takes the parsed arguments and the figures so far and returns its own part.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import gc
 import os
@@ -146,12 +147,16 @@ def wall_offset_h(args: argparse.Namespace, now: float | None = None) -> float:
 
 
 def load_config(path: Path | None, modbus_port: int) -> Config:
-    """The config to run, with the Modbus TCP port replaced unless ``modbus_port`` is -1."""
+    """The config to run, with the Modbus TCP port replaced unless ``modbus_port`` is -1 (and
+    the page's port, then, by any free one)."""
     config = config_module.load(path)
-    if modbus_port < 0 or "modbus_tcp" not in config.outputs:
+    if modbus_port < 0:
         return config
     outputs = dict(config.outputs)
-    outputs["modbus_tcp"] = dataclasses.replace(outputs["modbus_tcp"], port=modbus_port)
+    if "modbus_tcp" in outputs:
+        outputs["modbus_tcp"] = dataclasses.replace(outputs["modbus_tcp"], port=modbus_port)
+    if "web" in outputs:
+        outputs["web"] = dataclasses.replace(outputs["web"], port=0)
     return dataclasses.replace(config, outputs=outputs)
 
 
@@ -285,11 +290,15 @@ def _counters(loop: Loop) -> dict[str, Any]:
 
 
 def measure(config: Config, seconds: float, warmup: float = 0.0,
-            wall_offset_s: float = 0.0) -> dict[str, Any]:
+            wall_offset_s: float = 0.0,
+            around: Callable[[Appliance], contextlib.AbstractContextManager[Any]] | None = None,
+            ) -> dict[str, Any]:
     """Run ``config`` on the real clock (its wall clock moved by ``wall_offset_s``); figures of
-    the measured ``seconds`` after ``warmup``."""
+    the measured ``seconds`` after ``warmup``. ``around(appliance)``, when given, is entered
+    before the warm-up and left after the measured run (clients of the page, say)."""
     clock = OffsetClock(wall_offset_s) if wall_offset_s else RealClock()
-    with Appliance(config, clock=clock) as appliance:
+    with Appliance(config, clock=clock) as appliance, \
+            (around(appliance) if around else contextlib.nullcontext()):
         loop = appliance.loop
         if warmup > 0:
             appliance.run(duration=warmup)
