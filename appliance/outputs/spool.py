@@ -1,7 +1,8 @@
 """A bounded first-in first-out store on disk (SQLite) for records waiting for a broker.
 
 Records are kept until ``remove`` says they were delivered, across broker outages and daemon
-restarts. Beyond ``max_records`` the oldest are deleted and counted in ``dropped``. Small
+restarts. Beyond ``max_records`` the oldest are deleted and counted in ``dropped``; the count of
+records stored is the file's (read at open, changed only by committed transactions). Small
 key/value settings (the Sparkplug bdSeq) live in the same file. One thread uses a spool.
 """
 
@@ -42,20 +43,21 @@ class Spool:
         return self._count
 
     def append(self, records: Sequence[Any]) -> None:
-        """Store records (JSON-able) at the tail; drop the oldest beyond the bound."""
+        """Store records (JSON-able) at the tail; drop the oldest beyond the bound. The counts
+        change only once the transaction is committed: a failed commit (disk full) raises
+        sqlite3.Error with the file and the counts as they were."""
         if not records:
             return
+        excess = max(0, self._count + len(records) - self.max_records)
         with self._db:
             self._db.execute("BEGIN")
             self._db.executemany("INSERT INTO records (body) VALUES (?)",
                                  [(json.dumps(r, separators=(",", ":")),) for r in records])
-            self._count += len(records)
-            excess = self._count - self.max_records
             if excess > 0:
                 self._db.execute("DELETE FROM records WHERE id IN (SELECT id FROM records "
                                  "ORDER BY id LIMIT ?)", (excess,))
-                self._count -= excess
-                self.dropped += excess
+        self._count += len(records) - excess
+        self.dropped += excess
 
     def head(self, limit: int, after: int = 0) -> list[tuple[int, Any]]:
         """Up to ``limit`` oldest records with an id above ``after``: (id, record)."""
@@ -70,7 +72,8 @@ class Spool:
         with self._db:
             self._db.execute("BEGIN")
             cursor = self._db.executemany("DELETE FROM records WHERE id = ?", [(i,) for i in ids])
-            self._count -= cursor.rowcount if cursor.rowcount >= 0 else len(ids)
+            removed = cursor.rowcount if cursor.rowcount >= 0 else len(ids)
+        self._count -= removed  # once committed
 
     def setting(self, key: str, default: str = "") -> str:
         row = self._db.execute("SELECT value FROM settings WHERE key = ?", (key,)).fetchone()
