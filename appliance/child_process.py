@@ -47,8 +47,11 @@ def stop(process: subprocess.Popen | None, conn: Connection | None, timeout_s: f
 
 def serve_child(serve: Callable[[Connection], None]) -> None:
     """A child's ``__main__``: serve the connection named by argv[1]. The parent owns this
-    process's life (it ends on "close" or when the socket closes): a SIGTERM to the whole group
+    process's life (it ends on "close" or, quietly, when the socket closes): a SIGTERM to the whole group
     (systemctl stop, timeout) or Ctrl-C on the terminal must not end it first."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    serve(Connection(int(sys.argv[1])))
+    try:
+        serve(Connection(int(sys.argv[1])))
+    except (EOFError, OSError):  # the parent closed its end (it stopped while we started): quietly
+        pass

@@ -91,6 +91,10 @@ def setup_logging(level: str, style: str = "text") -> None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if chosen_command(argv) == "run":  # a stop while starting is honoured, not fatal
+        from appliance import stop_signals
+
+        stop_signals.install()
     args = build_parser(chosen_command(argv)).parse_args(argv)
     try:
         return int(args.handler(args) or 0)

@@ -37,6 +37,15 @@ class PtyLine:
         self.discarded = 0  # bytes dropped because nobody read them
 
     def _make_link(self, link: str) -> None:
+        """Point ``link`` at the pty, atomically; a link left by a run that was killed (its pty
+        gone) is replaced, but never a file or folder that is not a link."""
+        where = Path(link)
+        if where.exists() and not where.is_symlink() or where.is_dir():
+            self.close()
+            raise OutputError(f"outputs.serial.link: {link} exists and is not a symbolic link; "
+                              "remove it or choose another link")
+        if where.is_symlink() and not where.exists():
+            log.info("serial: replacing the stale link %s (to %s, gone)", link, os.readlink(link))
         temporary = Path(f"{link}.{os.getpid()}.tmp")
         try:
             temporary.unlink(missing_ok=True)

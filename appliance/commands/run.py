@@ -9,6 +9,7 @@ import sys
 from types import FrameType
 
 from appliance import config as config_module
+from appliance import stop_signals
 from appliance.cli import setup_logging
 from appliance.daemon import Appliance
 from appliance.sdnotify import Notifier
@@ -30,9 +31,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    stop_signals.install()  # again, in case main was called without the CLI's early install
     setup_logging(args.log_level, args.log_format)
+    try:
+        return _run(args)
+    finally:
+        stop_signals.restore()
+
+
+def _run(args: argparse.Namespace) -> int:
     config = config_module.load(args.config)
-    appliance = Appliance(config)
+    if stop_signals.requested.is_set():
+        log.info("stop asked for before start-up: not starting")
+        return 0
+    appliance = Appliance(config)  # closes what it started if it fails
+    stop_signals.on_stop(lambda signum: _stop(appliance, signum))
     notifier = Notifier(appliance.clock)
     show = args.status == "on" or (args.status == "auto" and sys.stderr.isatty())
     if show:
@@ -42,32 +55,35 @@ def main(args: argparse.Namespace) -> int:
             handler.addFilter(status.filter)
     appliance.loop.tick_hooks.append(notifier.on_tick)
 
-    def stop(signum: int, _frame: FrameType | None) -> None:
-        log.info("signal %s: stopping", signal.Signals(signum).name)
-        appliance.stop()
-
     def reopen(_signum: int, _frame: FrameType | None) -> None:
         log.info("SIGHUP: reopening output files")
         appliance.reopen_outputs()
 
-    previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    previous[signal.SIGHUP] = signal.signal(signal.SIGHUP, reopen)
+    previous = signal.signal(signal.SIGHUP, reopen)
     try:
-        appliance.start()
-        log.info("running %s: %d device(s), %d estimator(s), loop %.3g Hz, %d core(s) (%s)",
-                 config.site.name, len(appliance.devices), len(appliance.loop.runners),
-                 config.loop.rate_hz, config.loop.available_cores(), config.source)
-        notifier.ready()
-        appliance.run(duration=args.duration)
+        if not stop_signals.requested.is_set():
+            appliance.start()
+        if stop_signals.requested.is_set():
+            log.info("stop asked for during start-up: closing what was started")
+        else:
+            log.info("running %s: %d device(s), %d estimator(s), loop %.3g Hz, %d core(s) (%s)",
+                     config.site.name, len(appliance.devices), len(appliance.loop.runners),
+                     config.loop.rate_hz, config.loop.available_cores(), config.source)
+            notifier.ready()
+            appliance.run(duration=args.duration)
     finally:
         notifier.stopping()
         if show:
             status.clear()
         appliance.close()
         notifier.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        signal.signal(signal.SIGHUP, previous)
     system = appliance.loop.system_status()
     log.info("stopped after %d ticks: %d overruns, %d estimator errors",
              system.tick, system.overruns, system.estimator_errors)
     return 0
+
+
+def _stop(appliance: Appliance, signum: int) -> None:
+    log.info("signal %s: stopping", signal.Signals(signum).name)
+    appliance.stop()
