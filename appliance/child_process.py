@@ -51,7 +51,5 @@ def serve_child(serve: Callable[[Connection], None]) -> None:
     (systemctl stop, timeout) or Ctrl-C on the terminal must not end it first."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    try:
+    with contextlib.suppress(EOFError, OSError):  # the parent closed its end: end quietly
         serve(Connection(int(sys.argv[1])))
-    except (EOFError, OSError):  # the parent closed its end (it stopped while we started): quietly
-        pass

@@ -40,7 +40,7 @@ class PtyLine:
         """Point ``link`` at the pty, atomically; a link left by a run that was killed (its pty
         gone) is replaced, but never a file or folder that is not a link."""
         where = Path(link)
-        if where.exists() and not where.is_symlink() or where.is_dir():
+        if (where.exists() and not where.is_symlink()) or where.is_dir():
             self.close()
             raise OutputError(f"outputs.serial.link: {link} exists and is not a symbolic link; "
                               "remove it or choose another link")

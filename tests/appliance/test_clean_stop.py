@@ -57,7 +57,7 @@ def test_sigterm_at_any_moment_of_start_up_exits_0_quietly(tmp_path, delay_s):
                                text=True)
     time.sleep(delay_s)
     process.send_signal(signal.SIGTERM)
-    out, err = process.communicate(timeout=120)
+    _, err = process.communicate(timeout=120)
     assert process.returncode == 0, err[-3000:]
     assert "Traceback" not in err and "Error" not in err.replace("estimator errors", ""), err[-3000:]
     assert not (tmp_path / "sentences").is_symlink()  # removed at close
