@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import threading
 import time
 from collections.abc import Awaitable, Callable
@@ -37,7 +38,15 @@ __all__ = ["ModbusConfig", "ModbusRtuConfig", "ModbusRtuOutput", "ModbusSettings
            "ModbusTcpConfig", "ModbusTcpOutput", "ModbusTlsConfig", "ModbusTlsOutput", "ServerThread"]
 
 log = logging.getLogger("fieldsense.bridge")
-RETRY_S = 5.0
+RETRY_S = 5.0  # longest wait between attempts to open a server
+RETRY_INITIAL_S = 0.5  # first wait; doubled after each failure
+WATCH_S = 0.5  # how often a serving server's liveness is checked
+LOST_GRACE_S = 1.5  # pymodbus reopens a lost serial port once after 1 s: give it that first
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc) or repr(exc)
+    return text if isinstance(exc, OSError | RuntimeError) else f"{type(exc).__name__}: {text}"
 
 
 class LogBudget(logging.Filter):
@@ -111,12 +120,22 @@ def identity(info: ApplianceInfo) -> ModbusDeviceIdentification:
 
 
 class ServerThread:
-    """An asyncio loop in a thread serving one pymodbus server made by ``factory``."""
+    """An asyncio loop in a thread serving one pymodbus server made by ``factory``. A server
+    that cannot open (port taken, adapter missing, a setting the port refuses) is logged with
+    ``where`` and tried again with backoff up to ``retry_max_s``; one whose ``alive(server)``
+    stays false for ``LOST_GRACE_S`` (a serial port that vanished) is closed and reopened the
+    same way, each reopening counted in ``reopens``."""
 
-    def __init__(self, name: str, what: str, factory: Callable[[], Awaitable[Any]]) -> None:
+    def __init__(self, name: str, what: str, factory: Callable[[], Awaitable[Any]],
+                 where: str = "", alive: Callable[[Any], bool] | None = None,
+                 retry_max_s: float = RETRY_S) -> None:
         self.name = name
         self.what = what
+        self.where = where
         self._factory = factory
+        self._alive = alive
+        self.retry_max_s = retry_max_s
+        self.reopens = 0
         self._thread: threading.Thread | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -155,22 +174,53 @@ class ServerThread:
             try:
                 self.server = await self._factory()
                 await self.server.serve_forever(background=True)
-            except (RuntimeError, OSError) as exc:
+            except Exception as exc:  # port taken, adapter missing, parity a pty refuses: logged
                 failures += 1
-                if failures <= 3 or failures % 60 == 0:  # then every 5 minutes
-                    log.error("%s: cannot listen (%s; %d attempts); retrying every %.0f s",
-                              self.what, exc, failures, RETRY_S)
+                wait = min(self.retry_max_s, RETRY_INITIAL_S * 2 ** (failures - 1))
+                if failures <= 3 or failures % 60 == 0:
+                    log.error("%s: cannot open%s: %s (%d attempts); retrying every %.1f s at most",
+                              self.what, f" {self.where}" if self.where else "", _reason(exc),
+                              failures, self.retry_max_s)
                 self._tried.set()
-                self.server = None
+                await self._discard()
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self._stop.wait(), RETRY_S)
+                    await asyncio.wait_for(self._stop.wait(), wait)
                 continue
+            if failures or self.reopens:
+                log.warning("%s: serving again on %s after %d failed attempts", self.what,
+                            self.where or self.address_text(), failures)
+            failures = 0
             self.listening.set()
             self._tried.set()
-            log.info("%s: serving on %s", self.what, self.address_text())
-            await self._stop.wait()
-        if self.server is not None:
-            await self.server.shutdown()
+            log.info("%s: serving on %s", self.what, self.where or self.address_text())
+            if await self._watch():
+                self.reopens += 1
+                log.warning("%s: %s is gone; closing and reopening (reopen %d)", self.what,
+                            self.where or "the server", self.reopens)
+            await self._discard()
+
+    async def _watch(self) -> bool:
+        """Wait for the stop; True when the server died first (``alive`` false too long)."""
+        assert self._stop is not None
+        lost_since: float | None = None
+        while not self._stop.is_set():
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._stop.wait(), WATCH_S)
+            if self._alive is None or self._stop.is_set():
+                continue
+            if self._alive(self.server):
+                lost_since = None
+            elif lost_since is None:
+                lost_since = time.monotonic()
+            elif time.monotonic() - lost_since > LOST_GRACE_S:
+                return True
+        return False
+
+    async def _discard(self) -> None:
+        server, self.server = self.server, None
+        if server is not None:
+            with contextlib.suppress(Exception):  # a half-open server: nothing more to release
+                await server.shutdown()
 
     def address_text(self) -> str:
         address = self.address
@@ -272,9 +322,22 @@ class ModbusTlsOutput(ModbusTcpOutput):
 
 
 class ModbusRtuOutput(ModbusOutput):
-    """``[outputs.modbus_rtu]``: Modbus RTU on a serial port."""
+    """``[outputs.modbus_rtu]``: Modbus RTU on a serial port, reopened (backoff up to 2 s) when
+    it vanishes and returns, as a device is."""
 
     what = "rtu"
+
+    def __init__(self, config: ModbusRtuConfig, info: ApplianceInfo) -> None:
+        super().__init__(config, info)
+        where = (f"{config.port} ({config.baud} baud, parity {config.parity}, "
+                 f"{config.stopbits} stop bit{'s' if config.stopbits != 1 else ''})")
+        self.thread = ServerThread(f"modbus-{self.what}", f"modbus {self.what}", self._make_server,
+                                   where=where, alive=_serial_open(config.port),
+                                   retry_max_s=RTU_RETRY_MAX_S)
+
+    def counters(self) -> dict[str, int]:
+        """Reopenings of the port after it vanished (see ``Loop.counters``)."""
+        return {"modbus_rtu_reopens": self.thread.reopens}
 
     async def _make_server(self) -> Any:
         config: ModbusRtuConfig = self.config
@@ -287,6 +350,27 @@ class ModbusRtuOutput(ModbusOutput):
     @property
     def address(self) -> tuple[str, int] | None:
         return None
+
+
+RTU_RETRY_MAX_S = 2.0  # a serial port that returns answers again within about this
+
+
+def _serial_open(port: str) -> Callable[[Any], bool]:
+    """A liveness test of a serial server on ``port``: it holds the port open and the path still
+    names the device it opened (an unplugged adapter's node goes, a pty pair's link goes or
+    names another pty; a hung-up port need not raise on read)."""
+    def alive(server: Any) -> bool:
+        transport = getattr(server, "transport", None)
+        if transport is None or transport.is_closing():
+            return False
+        serial = getattr(transport, "sync_serial", None)  # pymodbus' SerialTransport's port,
+        if serial is None:  # None once it closed it (its is_closing() stays False)
+            return False
+        try:
+            return os.fstat(serial.fileno()).st_rdev == os.stat(port).st_rdev
+        except (OSError, ValueError, AttributeError):  # the path is gone, or the port closed
+            return False
+    return alive
 
 
 class ModbusSettingsOutput(Output):

@@ -328,4 +328,5 @@ class JsonlOutput(Output):
                                     "p99_ms": round(e.p99_ms, 3),
                                     **({"rate_rule": e.rate_rule} if e.rate_rule else {})}
                            for e in system.estimators},
+            "counters": dict(system.counters),
         }

@@ -73,3 +73,39 @@ def test_rtu_with_mbpoll_and_pymodbus(tmp_path):
                     assert reply.isError() and not hasattr(reply, "exception_code")
             finally:
                 client.close()
+
+
+def _heartbeat(client_side: Path) -> int | None:
+    done = _mbpoll_rtu(client_side, "-t", "3", "-r", "1")
+    found = re.search(r"\[1\]:\s+(\d+)", done.stdout)
+    return int(found.group(1)) if done.returncode == 0 and found else None
+
+
+def test_a_port_that_vanishes_and_returns_is_reopened(tmp_path):
+    from tests.firmware_bridge.conftest import output
+
+    with contextlib.ExitStack() as adapter:
+        server_side, client_side = adapter.enter_context(pty_pair(tmp_path))
+        text = f'[outputs.modbus_rtu]\nport = "{server_side}"\nbaud = 19200\nparity = "N"\n'
+        with running(text) as appliance:
+            rtu = output(appliance, "ModbusRtuOutput")
+            wait_for(lambda: _heartbeat(client_side), timeout=20, what="an RTU answer")
+            adapter.close()  # the adapter is unplugged
+            wait_for(lambda: rtu.thread.reopens >= 1, timeout=20, what="the loss noticed")
+            with pty_pair(tmp_path) as (again_server, again_client):  # and plugged in again
+                assert again_server == server_side
+                wait_for(lambda: _heartbeat(again_client), timeout=30, what="an answer after it returned")
+            assert appliance.loop.counters()["modbus_rtu_reopens"] >= 1
+
+
+def test_a_parity_the_port_refuses_is_one_clear_line_and_the_appliance_runs(tmp_path, caplog):
+    with pty_pair(tmp_path) as (server_side, _):
+        text = f'[outputs.modbus_rtu]\nport = "{server_side}"\nbaud = 19200\nparity = "E"\n'
+        with running(text) as appliance:
+            wait_for(lambda: any("cannot open" in r.getMessage() for r in caplog.records), timeout=20,
+                     what="the open error logged")
+            ticks = appliance.loop.executed
+            wait_for(lambda: appliance.loop.executed > ticks + 5, what="the loop ticking on")
+    lines = [r.getMessage() for r in caplog.records if "cannot open" in r.getMessage()]
+    assert str(server_side) in lines[0] and "parity E" in lines[0] and "\n" not in lines[0]
+    assert not any(r.exc_info for r in caplog.records if r.name == "fieldsense.bridge")
