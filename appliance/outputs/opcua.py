@@ -29,6 +29,7 @@ from appliance.errors import OutputError
 from appliance.outputs.base import ApplianceInfo, Output
 from appliance.outputs.points import block_values, points
 from appliance.snapshot import Snapshot
+from appliance.validate import bounded
 from firmware_bridge.bridge import Bridge, settings_of
 from firmware_bridge.regmap import Command, build_map
 
@@ -54,6 +55,11 @@ class OpcuaConfig:
     key: str = ""
     trusted_clients: str = ""
     allow_writes: bool = False
+    max_message_bytes: int = bounded(1 << 20, low=8192, high=1 << 30,
+                                     help="largest message chunk a client may send, bytes")
+    max_connections: int = bounded(64, low=1, high=10_000, help="client connections at once")
+    hello_timeout_s: float = bounded(10.0, low=0.5, high=300.0,
+                                     help="seconds a new connection has to send its Hello")
 
     def __post_init__(self) -> None:
         if not self.endpoint.startswith("opc.tcp://"):
@@ -63,6 +69,14 @@ class OpcuaConfig:
         secure = [p for p in self.security_policies if p != "None"]
         if secure and not (self.cert and self.key):
             raise ValueError(f"cert and key: required for {', '.join(secure)}")
+
+
+def _host_port(endpoint: str) -> tuple[str, int]:
+    """(host, port) of ``opc.tcp://host:port`` (port 4840 when none is given)."""
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(endpoint)
+    return parts.hostname or "0.0.0.0", parts.port or 4840
 
 
 def _format(path: str) -> str:
@@ -95,6 +109,7 @@ class OpcuaOutput(Output):
         self._waiting: list[tuple[asyncio.Future[int], int]] = []  # (future, commands done before)
         self.endpoint = config.endpoint
         self.updates = 0
+        self.guard: Any = None  # opcua_guard.Guard once listening
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._run, name="opcua-server", daemon=True)
@@ -141,16 +156,23 @@ class OpcuaOutput(Output):
                 loop.run_until_complete(loop.shutdown_asyncgens())
             loop.close()
 
+    def counters(self) -> dict[str, int]:
+        """Clients refused and connections dropped by the guard (see ``Loop.counters``)."""
+        guard = self.guard
+        return {"opcua_refused": guard.counters.refused if guard else 0,
+                "opcua_dropped": guard.counters.dropped if guard else 0}
+
     async def _serve(self) -> None:
         """Serve until closed; a server that cannot listen (port taken) is logged and tried
         again every ``RETRY_S`` (start returns after the first attempt); a bad certificate or
-        trust folder is a start error."""
+        trust folder is a start error. asyncua listens on a loopback port; the guard
+        (``opcua_guard``) on the endpoint."""
         self._wake, self._stop = asyncio.Event(), asyncio.Event()
         failures = 0
         while not self._stop.is_set():
             server, space = await self._build()
             try:
-                await server.start()
+                await self._listen(server)
             except OSError as exc:
                 failures += 1
                 if failures <= 3 or failures % 20 == 0:
@@ -163,7 +185,29 @@ class OpcuaOutput(Output):
             try:
                 await self._run_server(space)
             finally:
+                if self.guard is not None:
+                    await self.guard.stop()
                 await server.stop()
+
+    async def _listen(self, server: Any) -> None:
+        """asyncua on 127.0.0.1 (a free port), then the guard on the endpoint's address."""
+        from appliance.outputs.opcua_guard import Guard
+
+        server.socket_address = ("127.0.0.1", 0)
+        # the guard holds the limit; asyncua may briefly see closed relays still open
+        server.iserver.max_connections = 2 * self.config.max_connections
+        await server.start()
+        inner = ("127.0.0.1", server.bserver.port)
+        guard = Guard(inner, self.config.max_message_bytes, self.config.max_connections,
+                      self.config.hello_timeout_s)
+        if self.guard is not None:  # a reopened server keeps counting
+            guard.counters = self.guard.counters
+        try:
+            await guard.start(*_host_port(self.config.endpoint))
+        except OSError:
+            await server.stop()
+            raise
+        self.guard = guard
 
     async def _build(self) -> tuple[Any, Any]:
         from asyncua import Server

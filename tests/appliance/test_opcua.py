@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import socket
 from pathlib import Path
 
 import pytest
@@ -205,3 +207,58 @@ def test_a_taken_port_is_logged_and_the_appliance_runs_on(caplog):
             wait_for(lambda: appliance.loop.executed > ticks + 3, what="the loop going on")
             assert not output(appliance, "OpcuaOutput").listening.is_set()
     assert any("cannot listen" in r.getMessage() for r in caplog.records)
+
+
+def _raw(port: int) -> socket.socket:
+    return socket.create_connection(("127.0.0.1", port), timeout=10)
+
+
+def test_an_oversized_message_is_cut_at_its_header_and_honest_clients_go_on(pki):
+    import time
+
+    port = free_port()
+    with running(section(pki, port)) as appliance:
+        opcua = output(appliance, "OpcuaOutput")
+        wait_for(lambda: opcua.listening.is_set(), what="listening")
+        attacker = _raw(port)
+        attacker.sendall(b"HELF" + (2**32 - 1).to_bytes(4, "little"))  # a 4 GiB Hello
+        closed, deadline = False, time.monotonic() + 10
+        while not closed and time.monotonic() < deadline:
+            try:
+                attacker.sendall(b"\0" * 65536)
+            except OSError:
+                closed = True
+        attacker.close()
+        assert closed, "the server kept reading a 4 GiB Hello"
+        assert opcua.counters()["opcua_dropped"] >= 1
+        garbage = _raw(port)
+        garbage.sendall(b"GET / HTTP/1.1\r\n\r\n")  # not OPC UA
+        garbage.settimeout(10)
+        with contextlib.suppress(ConnectionResetError):
+            assert garbage.recv(100) == b""
+        garbage.close()
+        assert opcua.counters()["opcua_dropped"] >= 2
+
+        async def read() -> int:
+            client = await secure_client(pki, port)
+            async with client:
+                return await (await node(client, SITE, "system", "heartbeat")).read_value()
+        assert asyncio.run(read()) >= 0
+
+
+def test_a_connection_flood_leaves_room_for_an_honest_client(pki):
+    port = free_port()
+    with running(section(pki, port, "max_connections = 20\n")) as appliance:
+        opcua = output(appliance, "OpcuaOutput")
+        wait_for(lambda: opcua.listening.is_set(), what="listening")
+        idle = [_raw(port) for _ in range(60)]  # never say Hello
+
+        async def read() -> int:
+            client = await secure_client(pki, port)
+            async with client:
+                return await (await node(client, SITE, "system", "heartbeat")).read_value()
+        assert asyncio.run(read()) >= 0
+        assert opcua.counters()["opcua_refused"] >= 40
+        assert len(opcua.guard.open) <= 20
+        for sock in idle:
+            sock.close()
