@@ -20,6 +20,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run on the fault suite's light CI site instead")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="simulated time at most this many times real time")
+    parser.add_argument("--no-containment", action="store_true",
+                        help="skip the containment section (hostile OPC UA clients, a vanishing "
+                             "RTU port, a full spool disk, SIGTERM at start-up; real clock)")
+    parser.add_argument("--attack-s", type=float, default=15.0,
+                        help="seconds the oversized OPC UA message is streamed")
 
 
 def section(config: Config | None = None, speed: float = 1.0) -> dict[str, Any]:
@@ -48,4 +53,10 @@ def section(config: Config | None = None, speed: float = 1.0) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     config = None if args.light else config_module.load(args.config)
-    return section(config, args.speed)
+    figures = section(config, args.speed)
+    if not args.no_containment:
+        from appliance.harness.faults.containment import containment
+
+        figures["containment"] = contained = containment(args.attack_s)
+        figures["report"] += ["", "containment (real clock):", *contained["report"]]
+    return figures
