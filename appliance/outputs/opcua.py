@@ -60,6 +60,8 @@ class OpcuaConfig:
     max_connections: int = bounded(64, low=1, high=10_000, help="client connections at once")
     hello_timeout_s: float = bounded(10.0, low=0.5, high=300.0,
                                      help="seconds a new connection has to send its Hello")
+    max_messages_per_s: int = bounded(200, low=1, high=100_000,
+                                      help="message chunks a client may send a second (more wait)")
 
     def __post_init__(self) -> None:
         if not self.endpoint.startswith("opc.tcp://"):
@@ -160,7 +162,8 @@ class OpcuaOutput(Output):
         """Clients refused and connections dropped by the guard (see ``Loop.counters``)."""
         guard = self.guard
         return {"opcua_refused": guard.counters.refused if guard else 0,
-                "opcua_dropped": guard.counters.dropped if guard else 0}
+                "opcua_dropped": guard.counters.dropped if guard else 0,
+                "opcua_throttled": guard.counters.throttled if guard else 0}
 
     async def _serve(self) -> None:
         """Serve until closed; a server that cannot listen (port taken) is logged and tried
@@ -199,7 +202,7 @@ class OpcuaOutput(Output):
         await server.start()
         inner = ("127.0.0.1", server.bserver.port)
         guard = Guard(inner, self.config.max_message_bytes, self.config.max_connections,
-                      self.config.hello_timeout_s)
+                      self.config.hello_timeout_s, self.config.max_messages_per_s)
         if self.guard is not None:  # a reopened server keeps counting
             guard.counters = self.guard.counters
         try:

@@ -9,7 +9,9 @@ than 8 KiB), or a header that is not OPC UA's, ends the connection before its bo
 asyncua sees a connection only once its Hello is complete. Past ``max_connections`` the oldest
 connection that has not finished its Hello is closed for the new one (the new one is refused
 when every connection is past it), and a connection that sends no complete Hello within
-``hello_timeout_s`` is closed. Counters: refused, dropped (oversized, malformed, slow).
+``hello_timeout_s`` is closed; a client sending more than ``max_messages_per_s`` chunks in a
+second is not read until the next. Counters: refused, dropped (oversized, malformed, slow),
+throttled.
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ class ChunkScanner:
 class Counters:
     refused: int = 0  # connections refused or closed for a newer one
     dropped: int = 0  # connections ended for an oversized or malformed chunk, or a slow Hello
+    throttled: int = 0  # times a client over its message rate was made to wait
 
 
 class Relay(asyncio.Protocol):
@@ -93,6 +96,7 @@ class Relay(asyncio.Protocol):
         self.pending: list[bytes] = []
         self.opened = time.monotonic()
         self.peer = ""
+        self.window_start, self.window_chunks = self.opened, 0  # the throttle's second
 
     @property
     def greeted(self) -> bool:
@@ -128,12 +132,28 @@ class Relay(asyncio.Protocol):
         if not greeted and self.scanner.first != b"HEL":
             self.guard.drop(self, f"the first message is {self.scanner.first!r}, not a Hello")
             return
+        self._throttle()
         if self.inner is not None:
             self.inner.write(data)
             return
         self.pending.append(data)
         if not greeted and self.greeted:  # the Hello is complete: now asyncua sees the client
             asyncio.get_running_loop().create_task(self._connect_inner())
+
+    def _throttle(self) -> None:
+        """Past ``max_messages_per_s`` chunks in a second, stop reading until the next one (the
+        client's requests wait, as the Modbus gate delays a client over its rate)."""
+        now = time.monotonic()
+        if now - self.window_start >= 1.0:
+            self.window_start, self.window_chunks = now, self.scanner.chunks
+        if self.scanner.chunks - self.window_chunks > self.guard.max_messages_per_s and self.transport:
+            self.guard.counters.throttled += 1
+            self.transport.pause_reading()
+            asyncio.get_running_loop().call_later(self.window_start + 1.0 - now, self._resume)
+
+    def _resume(self) -> None:
+        if self.transport is not None and not self.transport.is_closing():
+            self.transport.resume_reading()
 
     def connection_lost(self, exc: Exception | None) -> None:
         self.guard.forget(self)
@@ -182,9 +202,10 @@ class Guard:
     """Listens on ``public`` (host, port) and relays to asyncua on ``inner``."""
 
     def __init__(self, inner: tuple[str, int], max_message_bytes: int, max_connections: int,
-                 hello_timeout_s: float) -> None:
+                 hello_timeout_s: float, max_messages_per_s: int = 1000) -> None:
         self.inner = inner
         self.max_message_bytes = max_message_bytes
+        self.max_messages_per_s = max_messages_per_s
         self.max_connections = max_connections
         self.hello_timeout_s = hello_timeout_s
         self.open: list[Relay] = []
