@@ -125,6 +125,10 @@ def with_default_action(argv: list[str], command: str | None) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     command = chosen_command(argv)
+    if command == "run":  # a stop while starting is honoured, not fatal
+        from appliance import stop_signals
+
+        stop_signals.install()
     argv = with_default_action(argv, command)
     args = build_parser(command).parse_args(argv)
     try:
