@@ -71,10 +71,12 @@ def config_sections() -> list[str]:
         params = _keys(cls.Params) or "none"
         lines.append(f"  - `{type_name}`: inputs {', '.join(f'`{i}`' for i in inputs)}; "
                      f"parameters {params}.")
-    lines.append("- `[outputs.<kind>]`, one table per output:")
-    for name, (module, config_name, _) in config.OUTPUTS.items():
-        cls = getattr(importlib.import_module(module), config_name)
-        lines.append(f"  - `{name}`: {_keys(cls) or 'no keys'}.")
+    from appliance.outputs import OUTPUTS, SETTINGS, config_class
+
+    lines.append("- `[outputs.<kind>]`, one table per output (`modbus`: the settings every Modbus "
+                 "server shares):")
+    for name in [*OUTPUTS, *SETTINGS]:
+        lines.append(f"  - `{name}`: {_keys(config_class(name)) or 'no keys'}.")
     return lines
 
 

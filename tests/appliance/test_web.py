@@ -8,7 +8,6 @@ import json
 import socket
 import ssl
 import subprocess
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -187,7 +186,7 @@ def test_a_credential_file_others_can_read_is_refused(tmp_path):
     token = tmp_path / "token"
     token.write_text("s3cret\n")
     token.chmod(0o644)
-    with pytest.raises(Exception, match="outputs.web.token_file.*readable by others"), \
+    with pytest.raises(Exception, match=r"outputs\.web\.token_file.*readable by others"), \
             running(f'[outputs.web]\nport = 0\ntoken_file = "{token}"\n', SITE):
         pass
 
