@@ -21,6 +21,7 @@ import contextlib
 import logging
 import time
 from dataclasses import dataclass
+from typing import cast
 
 log = logging.getLogger("fieldsense.output.opcua")
 MESSAGE_TYPES = frozenset({b"HEL", b"ACK", b"OPN", b"MSG", b"CLO", b"ERR", b"RHE"})
@@ -103,10 +104,10 @@ class Relay(asyncio.Protocol):
         return self.scanner.chunks > 0
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]  # a stream transport
-        self.peer = str(transport.get_extra_info("peername"))
+        self.transport = stream = cast(asyncio.Transport, transport)  # a TCP server's: a stream
+        self.peer = str(stream.get_extra_info("peername"))
         if not self.guard.admit(self):
-            transport.abort()
+            stream.abort()
 
     async def _connect_inner(self) -> None:
         loop = asyncio.get_running_loop()
@@ -119,9 +120,9 @@ class Relay(asyncio.Protocol):
         if self.transport is None or self.transport.is_closing():
             inner.close()
             return
-        self.inner = inner  # type: ignore[assignment]
+        self.inner = inner
         for data in self.pending:
-            inner.write(data)  # type: ignore[attr-defined]
+            inner.write(data)
         self.pending.clear()
 
     def data_received(self, data: bytes) -> None:

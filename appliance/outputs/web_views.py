@@ -15,6 +15,8 @@ from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from appliance.outputs import web_overlay
 
 if TYPE_CHECKING:
@@ -98,6 +100,7 @@ class LiveView:
 
     def _encode(self, sample: Any) -> bytes | None:
         output = self.output
+        image: np.ndarray | None
         if self.wrist is not None:
             latest = output.latest.latest if output.latest is not None else {}
             label = "--"
