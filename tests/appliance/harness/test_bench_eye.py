@@ -1,9 +1,24 @@
-"""The eye benchmark's cross-validation and speed comparison on simulated frames."""
+"""``fieldsense bench eye``: the cross-validation and speed comparison on simulated frames, the
+confidence fit (``--fit-confidence``) and the whole-process timing (``--whole-process``)."""
+
+import argparse
+import csv
 
 import numpy as np
+import pytest
 
+from appliance.estimators.eye import confidence as confidence_model
 from appliance.estimators.eye.detect import Detection
-from appliance.harness.bench import eye
+from appliance.harness.bench import BENCHES, eye
+from simulator.eye import write_eye_frames
+
+
+def _args(*argv: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    eye.add_arguments(parser)
+    args = parser.parse_args(list(argv))
+    args.datasets = None
+    return args
 
 
 def _frames():
@@ -40,3 +55,36 @@ def test_head_to_head_times_every_detector_on_every_frame():
     speed = eye.head_to_head(frames, {"a": counting("a"), "b": counting("b")}, passes=2)
     assert calls == {"a": 6, "b": 6}
     assert set(speed) == {"a", "b"} and all(s["ms"] >= 0 and s["cpu_ms"] >= 0 for s in speed.values())
+
+
+def test_eye_track_bench_reads_the_closing_line_of_each_run(tmp_path):
+    assert BENCHES["eye"] == "appliance.harness.bench.eye"
+    frames = tmp_path / "frames"
+    write_eye_frames(frames, 4, seed=1)
+    result = eye.run(_args("--whole-process", "--frames", str(frames), "--methods", "dt", "--runs", "2",
+                           "--no-peer"))
+    assert list(result["results"]) == ["dt"]
+    assert len(result["results"]["dt"]) == 2 and all(m["cpu_ms"] > 0 for m in result["results"]["dt"])
+    assert result["report"][1].strip().startswith("dt")
+
+
+def test_eye_track_bench_without_frames_is_skipped():
+    assert "skipped" in eye.run(_args("--whole-process", "--runs", "1"))["report"][0]
+
+
+def test_peer_loop_writes_a_row_a_frame(tmp_path):
+    pytest.importorskip("pupil_detectors")
+    frames = tmp_path / "frames"
+    write_eye_frames(frames, 3, seed=2)
+    line = eye.peer_loop(frames, tmp_path / "peer.csv")
+    assert eye.SUMMARY.search(line)
+    assert len(list(csv.DictReader((tmp_path / "peer.csv").open()))) == 3
+
+
+def test_eye_confidence_bench_fits_one_coefficient_per_feature():
+    result = eye.run(_args("--fit-confidence", "--scenes", "3", "--scene-frames", "3",
+                           "--scenarios", "eye", "--scenario-frames", "4", "--methods", "dt"))
+    assert len(result["coefficients"]) == len(confidence_model.FEATURES) + 1
+    assert 0 < result["right"] <= result["fits"] <= 3 * 3 + 4
+    assert any(line.startswith("COEFFICIENTS = ") for line in result["report"])
+    assert 0.0 <= result["found_threshold"] <= 1.0
