@@ -31,13 +31,13 @@ from appliance import config as config_module
 from appliance.clock import RealClock
 from appliance.config import Config
 from appliance.daemon import Appliance
+from appliance.harness.memory import rss_mb
 from appliance.loop import Loop, percentile
 from appliance.snapshot import Snapshot
 from drivers.base import Device, Tracker
 from drivers.samples import Frame, StereoFrame
 
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-PAGE_MB = os.sysconf("SC_PAGE_SIZE") / 2**20 if hasattr(os, "sysconf") else 4096 / 2**20
 AGE_PERIODS = 2.0  # no result may stay the newest for longer than this many of its periods
 
 
@@ -229,15 +229,6 @@ def _thread_names() -> dict[int, str]:
     return {t.native_id: t.name for t in threading.enumerate() if t.native_id is not None}
 
 
-def _rss_mb(pid: int | str = "self") -> float | None:
-    """Resident set size of a process (MiB), None when it is gone."""
-    try:
-        with open(f"/proc/{pid}/statm") as handle:
-            return int(handle.read().split()[1]) * PAGE_MB
-    except (OSError, ValueError, IndexError):
-        return None
-
-
 class RunWatch:
     """Tick hook over the measured run: how long each estimator's newest result stayed the
     newest (s between publications on the loop's schedule, slot x period, from the start of
@@ -269,8 +260,8 @@ class RunWatch:
             self.sample_memory(now)
 
     def sample_memory(self, now: float) -> None:
-        workers = [_rss_mb(pid) for pid in child_pids(self.loop, self.devices).values()]
-        self.memory.append((now - self.started, _rss_mb() or 0.0, sum(m for m in workers if m)))
+        workers = [rss_mb(pid) for pid in child_pids(self.loop, self.devices).values()]
+        self.memory.append((now - self.started, rss_mb() or 0.0, sum(m for m in workers if m)))
 
     def finish(self) -> None:
         now = self.loop.slot * self.loop.period

@@ -37,6 +37,7 @@ import numpy as np
 
 from appliance import config as config_module
 from appliance.daemon import Appliance
+from appliance.harness.memory import rss_mb
 
 CONFIG = """
 [site]
@@ -140,13 +141,6 @@ def make_pki(directory: Path) -> dict[str, Path] | None:
                                        "client.key")}
 
 
-def _rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
-
-
 def run_attack(appliance: Any, servers: list[Any], attack: str, tcp_port: int, tls_port: int,
                pki: Path | None, seconds: float) -> dict[str, Any]:
     """One hostile phase; the gates of ``servers`` are sampled every 50 ms."""
@@ -154,18 +148,18 @@ def run_attack(appliance: Any, servers: list[Any], attack: str, tcp_port: int, t
         server.gate.max_connections = LIMIT
     command = [sys.executable, "-m", "appliance.harness.bench.bridge", "--hostile", attack, str(tcp_port),
                str(tls_port), str(pki or ""), str(seconds)]
-    rss0, most, peak = _rss_mb(), 0, 0.0
+    rss0, most, peak = rss_mb() or 0.0, 0, 0.0
     executed0, t0 = appliance.loop.executed, time.monotonic()
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     while process.poll() is None:
         most = max(most, max(s.gate.active for s in servers))
-        peak = max(peak, _rss_mb())
+        peak = max(peak, rss_mb() or 0.0)
         time.sleep(0.05)
     rate = (appliance.loop.executed - executed0) / (time.monotonic() - t0)
     out = json.loads(process.stdout.read() if process.stdout else "{}")
     time.sleep(1.0)
     return {**out, "attack": attack, "most_connections": most, "rss_before_mb": rss0,
-            "rss_peak_mb": peak, "rss_after_mb": _rss_mb(), "loop_rate_hz": rate,
+            "rss_peak_mb": peak, "rss_after_mb": rss_mb() or 0.0, "loop_rate_hz": rate,
             "slots_after": max(s.gate.active for s in servers)}
 
 

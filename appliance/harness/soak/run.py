@@ -12,7 +12,6 @@ simulated time, which does not pass during a step).
 from __future__ import annotations
 
 import logging
-import os
 import resource
 import statistics
 import tempfile
@@ -31,18 +30,12 @@ from appliance import config as config_module
 from appliance.clock import SimClock
 from appliance.config import Config
 from appliance.daemon import Appliance
+from appliance.harness.memory import rss_mb
 from appliance.harness.soak.check import RegisterCheck
 from appliance.snapshot import Snapshot
 from drivers.frames import parse_time
 
-PAGE = os.sysconf("SC_PAGE_SIZE")
 WORKDIR = "{workdir}"  # placeholder in soak.toml: a temporary folder the soak fills in
-
-
-def rss_mb() -> float:
-    """Resident set size of this process, MiB."""
-    with open("/proc/self/statm") as handle:
-        return int(handle.read().split()[1]) * PAGE / 2**20
 
 
 def soak_site(workdir: Path) -> Config:
@@ -103,7 +96,7 @@ class SoakWatch:
         pace = spent / (now - self._window_sim) if now > self._window_sim else 0.0
         self._window_sim = now
         return Window(
-            sim_hours=now / 3600, rss_mb=rss_mb(),
+            sim_hours=now / 3600, rss_mb=rss_mb() or 0.0,
             tick_ms_median=statistics.median(costs) * 1e3,
             tick_ms_p99=costs[min(len(costs) - 1, int(0.99 * len(costs)))] * 1e3,
             tick_ms_mean=spent / len(costs) * 1e3, real_s_per_sim_s=pace,

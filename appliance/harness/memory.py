@@ -1,0 +1,16 @@
+"""Resident memory of a process, as the benches and the soak report it."""
+
+from __future__ import annotations
+
+import os
+
+PAGE_MB = os.sysconf("SC_PAGE_SIZE") / 2**20 if hasattr(os, "sysconf") else 4096 / 2**20
+
+
+def rss_mb(pid: int | str = "self") -> float | None:
+    """Resident set size of a process (MiB, from ``/proc/<pid>/statm``), None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/statm") as handle:
+            return int(handle.read().split()[1]) * PAGE_MB
+    except (OSError, ValueError, IndexError):
+        return None
