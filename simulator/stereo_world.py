@@ -50,9 +50,19 @@ class Route:
     params: dict[str, float] = field(default_factory=dict)
 
 
+# The camera's faults a real rig has, measured on the KITTI 06 excerpt (see
+# docs/egomotion.md, "The simulated motorway"): optics blur (px, Gaussian sigma), frame-to-frame
+# exposure steps (sd of the log gain), the right camera's gain against the left's (sd per frame),
+# sensor noise (DN) and the rectification's disparity bias (px: the right image sits this much
+# right of where the calibration says, so disparities measure short).
+CAMERA_FAULTS = {"blur_px": 0.0, "exposure_step": 0.0, "right_gain_sd": 0.0, "noise_dn": 1.5,
+                 "disparity_bias_px": 0.0}
+KITTI_CAMERA = {"blur_px": 0.5, "exposure_step": 0.025, "right_gain_sd": 0.018, "noise_dn": 2.5,
+                "disparity_bias_px": 0.2}
+
 ROUTES: dict[str, Route] = {
     "motorway": Route(10.0, 80, 0.54, fx=718.0, width=1241, height=376,
-                      params={"speed_m_s": 30.0, "speed_swing_m_s": 3.0}),
+                      params={"speed_m_s": 30.0, "speed_swing_m_s": 3.0} | KITTI_CAMERA),
     "road": Route(10.0, 60, 0.54, params={"speed_m_s": 20.0}),
     "lab": Route(30.0, 90, 0.12, params={"speed_m_s": 0.6}),
     "pole": Route(30.0, 180, 0.3, params={"bump_s": 3.0, "sway_deg": 0.15, "sway_m": 0.01}),
@@ -69,8 +79,8 @@ class StereoWorld:
         self.route = route
         self.fps = float(overrides.get("fps", spec.fps))
         self.frames = int(overrides.get("frames", spec.frames))
-        self.params = {**spec.params, **{k: float(v) for k, v in overrides.items()
-                                         if k in spec.params}}
+        self.params = {**CAMERA_FAULTS, **spec.params, **{
+            k: float(v) for k, v in overrides.items() if k in spec.params or k in CAMERA_FAULTS}}
         width, height = int(overrides.get("width", spec.width)), int(overrides.get("height", spec.height))
         fx = float(overrides.get("fx", spec.fx))
         self.intrinsics = Intrinsics(fx, fx, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
@@ -92,8 +102,21 @@ class StereoWorld:
         self._us = np.array([q.u for q in self.quads])
         self._vs = np.array([q.v for q in self.quads])
         self._velocities = np.array([q.velocity for q in self.quads])  # (Q, 3) m/s
-        self._noise = rng.normal(0, 1.5, (NOISE_BANK, 2, height, width)).astype(np.float32) - 0.5
+        self._noise = rng.normal(0, self.params["noise_dn"], (NOISE_BANK, 2, height, width)
+                                 ).astype(np.float32) - 0.5
+        self._gains = self._exposure(np.random.default_rng([seed, 1]))  # (frames, 2) left, right
         self._origin = self.world_pose(0.0)
+
+    def _exposure(self, rng: np.random.Generator) -> np.ndarray:
+        """Per frame, the left and right images' gains: an exposure random walk (pulled back to
+        1) and the right camera's own gain wobble around the left's."""
+        count = max(self.frames, 1)
+        steps = rng.normal(0.0, self.params["exposure_step"], count)
+        log_gain = np.zeros(count)
+        for i in range(1, count):
+            log_gain[i] = 0.8 * log_gain[i - 1] + steps[i]
+        right = log_gain + rng.normal(0.0, self.params["right_gain_sd"], count)
+        return np.exp(np.stack([log_gain, right], axis=1))
 
     @classmethod
     def for_route(cls, route: str, seed: int = 0, **overrides: Any) -> StereoWorld:
@@ -156,8 +179,17 @@ class StereoWorld:
         right = pose.copy()
         right[:3, 3] = pose[:3, 3] + pose[:3, 0] * self.calibration.baseline_m
         noise = self._noise[index % NOISE_BANK]  # less 0.5: OpenCV's saturating add rounds, we floor
-        return tuple(cv2.add(self.draw(p, t), n, dtype=cv2.CV_8U)
-                     for p, n in ((pose, noise[0]), (right, noise[1])))  # type: ignore[return-value]
+        gains = self._gains[index % len(self._gains)]
+        bias, blur = self.params["disparity_bias_px"], self.params["blur_px"]
+        images = []
+        for camera, (p, shift) in enumerate(((pose, 0.0), (right, bias))):
+            image = self.draw(p, t, shift)
+            if blur > 0 or gains[camera] != 1.0:
+                image = image.astype(np.float32) * np.float32(gains[camera])
+                if blur > 0:
+                    image = cv2.GaussianBlur(image, (0, 0), blur)
+            images.append(cv2.add(image, noise[camera], dtype=cv2.CV_8U))
+        return images[0], images[1]
 
     def truth(self, t: float) -> dict[str, float]:
         pose = np.linalg.inv(self._origin) @ self.world_pose(t)
@@ -165,9 +197,9 @@ class StereoWorld:
         return {"x_m": pose[0, 3], "y_m": pose[1, 3], "z_m": pose[2, 3],
                 "rx_deg": rotvec[0], "ry_deg": rotvec[1], "rz_deg": rotvec[2]}
 
-    def draw(self, pose: np.ndarray, t: float = 0.0) -> np.ndarray:
+    def draw(self, pose: np.ndarray, t: float = 0.0, cx_shift: float = 0.0) -> np.ndarray:
         """Render the quads, moved to where they are at ``t`` (s), from a camera with
-        camera-to-world ``pose``."""
+        camera-to-world ``pose`` and its principal point ``cx_shift`` px right of the calibration's."""
         k = self.intrinsics
         width, height = k.width, k.height
         image = np.full((height, width), SKY_DN, np.uint8)
@@ -179,7 +211,7 @@ class StereoWorld:
         facing = np.einsum("qi,qi->q", self._fronts, centre - origins) > 0
         ahead = depth.min(axis=1) > NEAR_M
         safe = np.where(depth > NEAR_M, depth, NEAR_M)[..., None]
-        pixels = np.clip(camera[..., :2] / safe * k.fx + [k.cx, k.cy], -1e6, 1e6)
+        pixels = np.clip(camera[..., :2] / safe * k.fx + [k.cx + cx_shift, k.cy], -1e6, 1e6)
         low = np.floor(np.nan_to_num(pixels.min(axis=1))).astype(int)
         high = np.ceil(np.nan_to_num(pixels.max(axis=1))).astype(int) + 1
         low, high = np.maximum(low, 0), np.minimum(high, [width, height])
@@ -192,6 +224,7 @@ class StereoWorld:
         levels[~ahead] = 0
         sizes = TEXTURE_PX >> levels
         kmat = k.matrix()
+        kmat[0, 2] += cx_shift
         planes = np.stack([self._us @ rotation.T / sizes[:, None], self._vs @ rotation.T / sizes[:, None],
                            (origins - centre) @ rotation.T], axis=2)  # (Q, 3, 3) columns
         homographies = kmat @ planes

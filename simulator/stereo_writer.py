@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from appliance.errors import SimulatorError
-from appliance.estimators.egomotion import kitti
+from drivers import kitti_files as kitti
 from simulator.stereo_world import ROUTES, StereoWorld
 
 

@@ -60,6 +60,20 @@ class Step:
     reprojection_px: float
     covariance: np.ndarray
     tracked: int
+    evidence: Evidence | None = None  # the inliers behind the motion (for diagnostics and pictures)
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """The inliers of one frame's motion: their 3-D points in the key frame (N, 3), their pixels
+    in the key pair and in the new pair (N, 2 each), and the frame number of the key frame."""
+
+    points: np.ndarray
+    key_left: np.ndarray
+    key_right: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    key_frame: int
 
 
 class StereoOdometry:
@@ -76,6 +90,8 @@ class StereoOdometry:
         self._key_motion = np.eye(4)  # motion key -> previous frame
         self.window = SlidingWindow(rig, self.params.window)
         self._next_id = 0
+        self._frame = -1  # frames processed, less one
+        self._key_number = 0  # frame number of the key frame
 
     @property
     def rig(self) -> StereoRig:
@@ -93,7 +109,9 @@ class StereoOdometry:
 
     def process(self, left: np.ndarray, right: np.ndarray) -> Step:
         left, right = features.grey(left), features.grey(right)
+        self._frame += 1
         if self.key is None:
+            self._key_number = self._frame
             self.key = self._key_frame(left, right, self.pose)
             self._to_window(self.key)
             return Step(self.pose.copy(), np.eye(4), Motion.START, 0, 0.0, np.zeros((6, 6)),
@@ -121,20 +139,23 @@ class StereoOdometry:
             inliers = np.flatnonzero(ok)[estimate.inliers]
             self.disparity.observe(key.pixels[inliers], key.pixels_right[inliers],
                                    tracked_l[inliers], tracked_r[inliers], estimate.transform)
+        inliers = np.flatnonzero(ok)[estimate.inliers]
+        evidence = Evidence(key.points[inliers].copy(), key.pixels[inliers], key.pixels_right[inliers],
+                            tracked_l[inliers], tracked_r[inliers], self._key_number)
         if keep:
             self._key_motion = estimate.transform
         else:
-            inliers = np.flatnonzero(ok)[estimate.inliers]
             carried = (tracked_l[inliers], tracked_r[inliers], key.ids[inliers])
             self.key = self._key_frame(left, right, pose, carried)
             self._key_motion = np.eye(4)
+            self._key_number = self._frame
             self._to_window(self.key)
             refined = self.window.refine()
             if refined is not None:
                 pose = self.pose = self.key.pose = refined
                 increment = twist.invert(previous) @ pose
         return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
-                    estimate.reprojection_px, estimate.covariance, int(ok.sum()))
+                    estimate.reprojection_px, estimate.covariance, int(ok.sum()), evidence)
 
     def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
@@ -177,6 +198,7 @@ class StereoOdometry:
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)
+        self._key_number = self._frame
         self.window.reset()
         self._to_window(self.key)
         inliers = estimate.inlier_count if estimate else 0

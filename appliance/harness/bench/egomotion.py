@@ -43,21 +43,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="RANSAC seed and simulator seed")
     parser.add_argument("--seeds", default="",
                         help="simulator seeds to run each route with, comma separated (default: "
-                             "--seed); the motorway was tuned on 0-1, report 2-4 as held out")
+                             "--seed); the motorway is tuned on 0-1, seeds 2-4 are held out")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="an OdometryParams setting for our methods (not the peer), e.g. "
                              "ransac.gate=False, window.size=5, features.fast_threshold=12")
     parser.add_argument("--live", default="lab,pole,motorway",
                         help="routes rendered at 640x480 through the live estimator, timed per "
                              "pair ('' for none)")
+    parser.add_argument("--diagnose", type=Path, default=None, metavar="DIR",
+                        help="write each case's per-frame log (CSV), its trajectory against the "
+                             "ground truth and its five worst frames with their inliers drawn (PNG) "
+                             "into DIR; skips the peer and the paper's experiment")
     parser.add_argument("--subset-runs", type=int, default=20,
                         help="random computing sets per size in the paper's experiment (0: skip it)")
 
 
-# The peer's own front end, fixed at our defaults from before issue 15 (FAST threshold 12, 4
-# corners a 48 px bucket, 15 px KLT windows, 4 pyramid levels, 1 px forward-backward and epipolar
-# checks), spelled out so that tuning our FeatureParams defaults no longer moves the baseline we
-# are measured against (issue 15's second round changed ours to 2 a bucket and the peer with it).
+# The peer's own front end (FAST threshold 12, 4 corners a 48 px bucket, 15 px KLT windows, 4
+# pyramid levels, 1 px forward-backward and epipolar checks), spelled out so that tuning our
+# FeatureParams defaults does not move the baseline we are measured against.
 PEER_FEATURES = FeatureParams(fast_threshold=12, bucket_px=48, per_bucket=4, window_px=15,
                               stereo_window_px=15, levels=4, predicted_levels=2,
                               forward_backward_px=1.0, backward_window_px=0, klt_iterations=30,
@@ -248,6 +251,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                   f"{'path m':>7} {'ms/frame':>9} {'cpu ms':>7}")
     for case, build in cases.items():
         rig, pairs, gt = build()
+        if args.diagnose is not None:
+            results[case] = diagnose(case, rig, pairs, gt, args)
+            report += results[case]["report"]
+            continue
         results[case] = {}
         for method in ("scaled", "unscaled", "peer"):
             figures = run_method(method, rig, pairs, gt, args.seed, args.set)
@@ -264,7 +271,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             report.append(f"{case:<24} paper test-set error, {name:<8} (px) for k = "
                           + ", ".join(f"{k}: {v:.3f}" for k, v in experiment[name].items())
                           + f"  ({experiment['pairs']} frame pairs x {args.subset_runs} sets)")
-    report += _means(results)
+    report += [] if args.diagnose is not None else _means(results)
     for route in filter(None, (r.strip() for r in args.live.split(","))):
         results[f"live:{route}"] = figures = live_timing(route, args.seed)
         report.append(f"{'live 640x480 ' + route:<24} estimator ms/pair wall mean {figures['wall_ms']:.1f} "
@@ -272,6 +279,38 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                       f"(p95 {figures['cpu_p95_ms']:.1f}) over {figures['pairs']} pairs")
     results["report"] = report
     return results
+
+
+def diagnose(case: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, args: argparse.Namespace
+             ) -> dict[str, Any]:
+    """Per-frame log, trajectory and worst-frame pictures of our method on one case."""
+    from appliance.estimators.egomotion.cli import plot_trajectory
+    from appliance.harness import egomotion_diagnosis as diagnosis
+
+    odometry = StereoOdometry(rig, with_settings(OdometryParams(seed=args.seed), args.set))
+    frames = [(features.grey(left), features.grey(right)) for left, right in pairs()][:len(gt)]
+    steps = [odometry.process(left, right) for left, right in frames]
+    logs = diagnosis.frame_logs(rig, frames, steps, gt)
+    out = args.diagnose / case.replace(":", "_").replace("#", "_")
+    out.mkdir(parents=True, exist_ok=True)
+    diagnosis.write_csv(out / "frames.csv", logs)
+    poses = np.array([s.pose for s in steps])
+    plot_trajectory(out / "trajectory.png", poses, gt)
+    evaluation = kitti.evaluate(poses, gt)
+    report = [f"{case}: drift {evaluation.end_drift_pct:.3f} % ({evaluation.end_error_m:.3f} m of "
+              f"{evaluation.path_length_m:.1f} m), end rotation {evaluation.end_rotation_deg:.3f} deg; "
+              f"log {out / 'frames.csv'}"]
+    report.append("  means: inliers {:.0f}, spread {:.2f}, far {:.2f}, repeated {:.2f}, off truth {:.3f}"
+                  .format(*(np.mean([getattr(log, k) for log in logs[1:]]) for k in
+                            ("inliers", "spread", "far_share", "repeated_share", "off_truth_share"))))
+    for log in diagnosis.worst(logs):
+        diagnosis.draw_inliers(out / f"frame_{log.frame:04d}.png", rig, frames, steps[log.frame], gt,
+                               log.frame)
+        report.append(f"  frame {log.frame:4d} carries {log.carried_m:+.3f} m, step error "
+                      f"{log.translation_error_m:.3f} m ({log.translation_error_pct:.2f} %), "
+                      f"{log.inliers} inliers: {diagnosis.cause(log)}")
+    return {"end_drift_pct": evaluation.end_drift_pct, "report": report,
+            "worst": [dataclasses.asdict(log) for log in diagnosis.worst(logs)]}
 
 
 LIVE_SIZE = (640, 480)

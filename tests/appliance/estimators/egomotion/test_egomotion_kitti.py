@@ -53,5 +53,12 @@ def test_evaluation_figures():
     assert evaluation.path_length_m == pytest.approx(118.0, rel=1e-4)
     assert evaluation.end_drift_pct == pytest.approx(1.0, rel=1e-4)
     assert evaluation.segments > 0
-    short = kitti.evaluate(truth[:10], truth[:10])
-    assert short.segment_translation_pct is None and "none" in short.report()[-1]
+    assert evaluation.segment_lengths_m == (100,)
+    longer = truth[:40].copy()
+    longer[:, :3, 3] *= 1.01  # 1 % too long everywhere
+    short = kitti.evaluate(longer, truth[:40])  # 78 m, under 100 m: a tenth of the lengths
+    assert short.segment_lengths_m == (10, 20, 30, 40, 50, 60, 70)
+    assert 1.0 < short.segment_translation_pct < 1.25  # over the nominal length, as the devkit
+    assert "10, 20" in short.report()[-1]
+    tiny = kitti.evaluate(truth[:2], truth[:2])
+    assert tiny.segment_translation_pct is None and "none" in tiny.report()[-1]
