@@ -29,6 +29,9 @@ class OdometryParams:
     keyframe_parallax_px: float = 8.0  # moving, the key frame stays while the median inlier
     keyframe_share: float = 0.6  # image motion is below this and this share of its points are inliers
     # (slow rigs, a swaying pole, the lab: fewer chained steps; never on KITTI or the motorway)
+    coast_frames: int = 5  # when only motions outside RANSAC's gate fit (a vehicle alongside: a
+    # rig cannot change its step that much in one frame), coast on the predicted motion for up to
+    # this many frames in a row before accepting one (0: accept at once)
     window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     disparity: DisparityParams = field(default_factory=DisparityParams)  # online disparity offset
     seed: int = 0
@@ -87,6 +90,7 @@ class StereoOdometry:
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
         self._velocity_seen = False  # the velocity was measured while moving: gate RANSAC by it
+        self._coasted = 0  # frames in a row on the predicted motion (only ungated motions fitted)
         self._key_motion = np.eye(4)  # motion key -> previous frame
         self.window = SlidingWindow(rig, self.params.window)
         self._next_id = 0
@@ -119,11 +123,17 @@ class StereoOdometry:
         key = self.key
         prior = self._velocity @ self._key_motion
         tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        gated = self._velocity_seen
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
+            if (estimate is not None and gated and self._coasted < self.params.coast_frames
+                    and not robust.in_gate(estimate.transform[None], prior, self.params.ransac)[0]):
+                self._coasted += 1
+                return self._lost(left, right, self.pose, int(ok.sum()), estimate, coast=True)
         previous = self.pose
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
+        self._coasted = 0
         pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
         flow = np.linalg.norm(tracked_l[ok][estimate.inliers] - key.pixels[ok][estimate.inliers], axis=1)
         parallax = float(np.median(flow))
@@ -192,9 +202,11 @@ class StereoOdometry:
         return tracked_l, tracked_r, ok, estimate
 
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
-              estimate: robust.MotionEstimate | None) -> Step:
+              estimate: robust.MotionEstimate | None, coast: bool = False) -> Step:
+        """The previous motion assumed, the key frame restarted; ``coast``: the velocity stays
+        trusted (the next pair is gated by it again)."""
         guess = twist.rigid(previous @ twist.invert(self._velocity))
-        self._velocity_seen = False
+        self._velocity_seen = coast
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)

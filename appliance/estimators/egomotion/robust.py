@@ -44,6 +44,8 @@ class RansacParams:
     gate_fraction: float = 0.3  # of the predicted step's length
     gate_m: float = 0.05  # plus this (m)
     gate_deg: float = 3.0  # rotation away from the predicted one (deg)
+    depth_uncertainty: float = 0.0  # disparity noise / image noise: the refinement weighs each
+    # point by its depth uncertainty (solver.depth_weights; 0: off)
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,13 @@ def estimate(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.nda
     return refine(rig, points, left, right, lines, best, best_transform, scaling, params, tried)
 
 
+def _weights(rig: StereoRig, points: np.ndarray, lines: tuple[Lines, ...], transform: np.ndarray,
+             params: RansacParams) -> tuple[np.ndarray, ...] | None:
+    if params.depth_uncertainty <= 0:
+        return None
+    return solver.depth_weights(points, lines, transform, rig.baseline_m, params.depth_uncertainty)
+
+
 def _threshold(errors: np.ndarray, params: RansacParams) -> float:
     """Inlier threshold (px) for a refinement round, from the current inliers' ``errors``."""
     if params.threshold_medians <= 0 or len(errors) == 0:
@@ -158,8 +167,9 @@ def refine(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.ndarr
     """The paper's solver on the inliers, re-selecting inliers after each round."""
     solution = None
     for _ in range(max(params.refinements, 1)):
-        solution = solver.solve(points[inliers], tuple(ln.take(inliers) for ln in lines),
-                                transform, scaling)
+        chosen = tuple(ln.take(inliers) for ln in lines)
+        solution = solver.solve(points[inliers], chosen, transform, scaling,
+                                weights=_weights(rig, points[inliers], chosen, transform, params))
         transform = solution.transform
         errors = reprojection_errors(rig, transform[None], points, left, right)[0]
         updated = errors < _threshold(errors[inliers], params)

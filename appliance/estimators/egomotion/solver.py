@@ -63,10 +63,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _system(points: np.ndarray, lines: tuple[Lines, ...], scaling: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Stacked Jacobian (..., 3 K N, 6) and residuals (..., 3 K N) at the moved ``points``."""
+def _system(points: np.ndarray, lines: tuple[Lines, ...], scaling: bool,
+            weights: tuple[np.ndarray, ...] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked Jacobian (..., 3 K N, 6) and residuals (..., 3 K N) at the moved ``points``,
+    each camera's constraints multiplied by its ``weights`` (N,) when given."""
     jacobians, residuals = [], []
-    for line in lines:
+    for k, line in enumerate(lines):
         error = _cross(points, line.r) - line.m  # (..., N, 3)
         r_hat = twist.hat(line.r)
         # d(p x r)/dp = -[r]x ; p -> p + dv + dw x p gives dp/d(v, w) = [I, -[p]x], and
@@ -79,6 +81,9 @@ def _system(points: np.ndarray, lines: tuple[Lines, ...], scaling: bool) -> tupl
             weight = 1.0 / np.maximum(np.sqrt(np.einsum("...i,...i->...", offset, offset)), 1e-6)
             error = error * weight[..., None]
             jac = jac * weight[..., None, None]
+        if weights is not None:
+            error = error * weights[k][..., None]
+            jac = jac * weights[k][..., None, None]
         jacobians.append(jac.reshape(*jac.shape[:-3], -1, 6))
         residuals.append(error.reshape(*error.shape[:-2], -1))
     return np.concatenate(jacobians, axis=-2), np.concatenate(residuals, axis=-1)
@@ -104,20 +109,42 @@ def solve_batch(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarra
     return transforms
 
 
+def depth_weights(points: np.ndarray, lines: tuple[Lines, ...], transform: np.ndarray,
+                  baseline_m: float, ratio: float) -> tuple[np.ndarray, ...]:
+    """Per camera (N,): the weight of each point's constraint once its depth uncertainty is
+    counted beside the image's. A point triangulated at depth z from disparity d = f b / z is
+    uncertain along its ray by |p| z sigma_d / (f b); moved by ``transform``, that spreads the
+    constraint by the ray's share across the new line of sight, over the distance (an angle,
+    like the scaled constraint's image noise sigma_px / f). The weight is
+    1 / sqrt(1 + (depth angle / image angle)^2), with ``ratio`` = sigma_d / sigma_px."""
+    rotation, moved = transform[:3, :3], twist.transform_points(transform, points)
+    reach = np.linalg.norm(points, axis=1)
+    along = (points / np.maximum(reach, 1e-9)[:, None]) @ rotation.T  # the old ray, turned
+    spread = reach * points[:, 2] * ratio / baseline_m  # (N,) sigma_range * f / sigma_px
+    out = []
+    for line in lines:
+        across = np.linalg.norm(_cross(along, line.r), axis=1)
+        distance = np.maximum(np.linalg.norm(moved - line.centre, axis=1), 1e-6)
+        out.append(1.0 / np.sqrt(1.0 + (spread * across / distance) ** 2))
+    return tuple(out)
+
+
 def solve(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarray | None = None,
-          scaling: bool = True, max_iterations: int = 30, tolerance: float = 1e-8) -> Solution:
-    """Iterate the linearised constraints of ``points`` (N, 3) and ``lines`` to convergence."""
+          scaling: bool = True, max_iterations: int = 30, tolerance: float = 1e-8,
+          weights: tuple[np.ndarray, ...] | None = None) -> Solution:
+    """Iterate the linearised constraints of ``points`` (N, 3) and ``lines`` to convergence
+    (each camera's constraints multiplied by ``weights``, when given)."""
     transform = np.eye(4) if initial is None else twist.rigid(initial)
     used = 0
     for used in range(1, max_iterations + 1):  # noqa: B007
         moved = twist.transform_points(transform, points)
-        jac, res = _system(moved, lines, scaling)
+        jac, res = _system(moved, lines, scaling, weights)
         delta = _step(jac, res)
         transform = twist.exp(delta) @ transform
         if float(np.linalg.norm(delta)) < tolerance:
             break
     moved = twist.transform_points(transform, points)
-    jac, res = _system(moved, lines, scaling)
+    jac, res = _system(moved, lines, scaling, weights)
     dof = max(2 * len(lines) * len(points) - 6, 1)  # each line constraint has rank 2
     sigma2 = float(res @ res) / dof
     try:

@@ -50,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--live", default="lab,pole,motorway",
                         help="routes rendered at 640x480 through the live estimator, timed per "
                              "pair ('' for none)")
+    parser.add_argument("--methods", default="scaled,unscaled,peer",
+                        help="methods to run, comma separated: scaled, unscaled (ours with and "
+                             "without the 1/distance scaling), peer (OpenCV PnP)")
     parser.add_argument("--diagnose", type=Path, default=None, metavar="DIR",
                         help="write each case's per-frame log (CSV), its trajectory against the "
                              "ground truth and its five worst frames with their inliers drawn (PNG) "
@@ -256,7 +259,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             report += results[case]["report"]
             continue
         results[case] = {}
-        for method in ("scaled", "unscaled", "peer"):
+        for method in filter(None, (m.strip() for m in args.methods.split(","))):
             figures = run_method(method, rig, pairs, gt, args.seed, args.set)
             results[case][method] = figures
             report.append(f"{case:<24} {method:<9} {figures['end_drift_pct']:8.3f} "
@@ -347,7 +350,7 @@ def _means(results: dict[str, Any]) -> list[str]:
     lines, routes = [], sorted({case.split("#")[0] for case in results if "#" in case})
     for route in routes:
         runs = [results[case] for case in results if case.split("#")[0] == route]
-        for method in ("scaled", "unscaled", "peer"):
+        for method in sorted({m for run in runs for m in run if m in ("scaled", "unscaled", "peer")}):
             drift = [run[method]["end_drift_pct"] for run in runs]
             rotation = [run[method]["end_rotation_deg"] for run in runs]
             lines.append(f"{route + ' mean':<24} {method:<9} {np.mean(drift):8.3f} {np.mean(rotation):8.3f}"

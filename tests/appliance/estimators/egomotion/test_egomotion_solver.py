@@ -153,3 +153,28 @@ def test_triangulation_matches_opencv():
     h = cv2.triangulatePoints(stereo.p_left, stereo.p_right, left.T, right.T)
     assert np.allclose(stereo.triangulate(left, right), (h[:3] / h[3]).T, rtol=1e-7, atol=1e-7)
     assert np.allclose(stereo.triangulate(left, right), points, rtol=1e-7)
+
+
+def test_depth_weights_follow_the_depth_uncertainty_across_the_new_ray():
+    stereo = rig()
+    forward = twist.exp(np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0]))  # points come 1 m closer
+    points = np.array([[0.0, 0.0, 60.0], [0.0, 0.0, 8.0], [4.0, 0.0, 8.0], [8.0, 0.0, 8.0]])
+    moved = twist.transform_points(forward, points)
+    observed = lines(stereo, stereo.project(0, moved), stereo.project(1, moved))
+    left, right = solver.depth_weights(points, observed, forward, stereo.baseline_m, 1.4)
+    assert left[:2] == pytest.approx([1.0, 1.0], abs=1e-6)  # on the motion's axis: error along the ray
+    assert 1.0 > left[2] > left[3]  # off the axis the depth error shows, the more the farther off
+    assert right[0] < 0.9 and right[0] == pytest.approx(right[1], rel=0.25)  # seen across the
+    # baseline, a depth error is a disparity error: about the same share at 8 and 60 m, scaled
+    assert np.all(solver.depth_weights(points, observed, forward, stereo.baseline_m, 0.0)[0] == 1.0)
+
+
+def test_weighted_solve_still_gives_the_exact_motion():
+    rng = np.random.default_rng(0)
+    stereo, truth = rig(), motion()
+    points = scene(rng, 30, 4.0, 60.0)
+    moved = twist.transform_points(truth, points)
+    observed = lines(stereo, stereo.project(0, moved), stereo.project(1, moved))
+    weights = solver.depth_weights(points, observed, truth, stereo.baseline_m, 1.4)
+    solution = solver.solve(points, observed, scaling=True, weights=weights)
+    np.testing.assert_allclose(solution.transform, truth, atol=1e-9)
