@@ -160,7 +160,8 @@ def write_csv(path: Path, logs: list[FrameLog]) -> None:
             writer = csv.DictWriter(handle, fieldnames=list(asdict(logs[0])))
             writer.writeheader()
             for log in logs:
-                writer.writerow({k: round(v, 5) if isinstance(v, float) else v for k, v in asdict(log).items()})
+                row = asdict(log)
+                writer.writerow({k: round(v, 5) if isinstance(v, float) else v for k, v in row.items()})
     except OSError as exc:
         raise OutputError(f"frame log {path}: {exc.strerror}") from exc
 
@@ -182,7 +183,7 @@ def draw_inliers(path: Path, rig: StereoRig, frames: list[tuple[np.ndarray, np.n
             a, b = tuple(np.round(now).astype(int)), tuple(np.round(then).astype(int))
             cv2.line(image, b, a, colour, 1, cv2.LINE_AA)
             cv2.circle(image, a, 3, colour, 1, cv2.LINE_AA)
-    cv2.putText(image, f"frame {index}: {step.inliers} inliers  green static, red off truth, "
-                       "yellow repeated, blue far", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
+    legend = f"frame {index}: {step.inliers} inliers  green static, red off truth, yellow repeated, blue far"
+    cv2.putText(image, legend, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
     if not cv2.imwrite(str(path), image):
         raise OutputError(f"picture {path}: cannot be written")
