@@ -39,7 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--no-scaling", action="store_true",
                      help="switch off the 1/distance constraint scaling (paper 10 eq. 7-8)")
     run.add_argument("--learn-disparity-offset", action="store_true",
-                     help="estimate the rig's disparity offset online (disparity.py; off by default)")
+                     help="estimate the rig's disparity offset online (disparity.py; the default)")
+    run.add_argument("--calibrated-disparity", action="store_true",
+                     help="trust the calibration's disparities: do not learn an offset online")
     run.add_argument("--seed", type=int, default=0, help="RANSAC seed")
     run.add_argument("--plot", type=Path, metavar="PNG",
                      help="draw the trajectory seen from above (against --gt when given) into this PNG")
@@ -97,7 +99,7 @@ def _main(args: argparse.Namespace) -> int:
     rig = StereoRig(*kitti.read_calib(args.calib))
     pairs = image_pairs(args.left, args.right)
     params = OdometryParams(scaling=not args.no_scaling, seed=args.seed,
-                            disparity=DisparityParams(estimate=args.learn_disparity_offset))
+                            disparity=DisparityParams(estimate=not args.calibrated_disparity))
     poses, lost = write_streaming(args.out, run_sequence(rig, pairs, params), len(pairs))
     print(f"{len(poses)} poses written to {args.out} ({lost} frames lost)", file=sys.stderr)
     truth = kitti.read_poses(args.gt) if args.gt is not None else None

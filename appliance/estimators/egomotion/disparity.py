@@ -13,8 +13,9 @@ Each moving pair contributes a quadratic: the motion is solved again on (a subsa
 inliers with the offset set a step below, at and above the current estimate, the robust
 reprojection cost (px^2, both images) of each fitted; the curves are summed over pairs and the
 estimate is their minimum. A curve carries its own weight (its curvature), so pairs that see
-little depth or little motion barely move the estimate. Off by default (``estimate``): other
-model errors (the translation-only KLT on near, expanding patches) also lean on it.
+little depth or little motion barely move the estimate. On by default (``estimate``): KITTI's
+rig measures disparities ~0.2 px short, which on a road whose inliers are mostly far (a
+motorway) is several per cent of scale.
 """
 
 from __future__ import annotations
@@ -29,9 +30,7 @@ from appliance.estimators.egomotion.rig import StereoRig
 
 @dataclass(frozen=True)
 class DisparityParams:
-    estimate: bool = False  # learn the offset online (off: the calibration's, plus initial_px);
-    # off by default: it finds KITTI 06's offset but is biased by ~0.03 px on the simulated
-    # motorway, whose far backdrop makes that cost 1 % of scale (docs/egomotion.md)
+    estimate: bool = True  # learn the offset online (off: the calibration's, plus initial_px)
     initial_px: float = 0.0  # offset (px) assumed before any pair has been seen
     step_px: float = 0.25  # spacing (px) of the three offsets each pair's curve is fitted at
     max_px: float = 3.0  # the estimate is held within +-max_px (px)

@@ -31,10 +31,10 @@ class Evaluation:
     segment_translation_pct: float | None  # KITTI t_err averaged over the segment lengths
     segment_rotation_deg_per_m: float | None
     segments: int
-    segment_lengths_m: tuple[int, ...] = ()  # the lengths that fit the path
     ape_rmse_m: float = float("nan")  # RMS of ||t_pred - t_gt|| over frames (evo APE, no alignment)
     rpe_translation_rmse_m: float = float("nan")  # frame-to-frame (evo RPE, delta 1 frame)
     rpe_rotation_rmse_deg: float = float("nan")
+    segment_lengths_m: tuple[int, ...] = ()  # the segment lengths that fit the path
 
     def report(self) -> list[str]:
         lines = [f"frames {self.frames}, path {self.path_length_m:.2f} m",

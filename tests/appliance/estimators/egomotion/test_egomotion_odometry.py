@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from appliance.estimators.egomotion import twist
+from appliance.estimators.egomotion.disparity import DisparityParams
 from appliance.estimators.egomotion.features import FeatureParams
 from appliance.estimators.egomotion.odometry import Motion, OdometryParams, StereoOdometry
 from appliance.estimators.egomotion.rig import StereoRig
@@ -31,7 +32,10 @@ def test_standing_still_keeps_the_key_frame_and_does_not_drift():
 @pytest.mark.parametrize("right_by_stereo", [True, False])
 def test_road_follows_ground_truth(right_by_stereo):
     world = StereoWorld("road", seed=1)  # the easy road (the motorway is hard on purpose)
-    params = OdometryParams(features=FeatureParams(right_by_stereo=right_by_stereo))
+    # independent right tracks bias the learnt disparity offset over 10 frames (docs: limits):
+    # that front end is tested with the calibration trusted
+    params = OdometryParams(features=FeatureParams(right_by_stereo=right_by_stereo),
+                            disparity=DisparityParams(estimate=right_by_stereo))
     _, steps = run(world, 10, params)
     assert all(s.motion == Motion.MOVED for s in steps[1:])
     error = twist.invert(steps[-1].pose) @ world.camera_pose(9)
