@@ -63,3 +63,33 @@ def test_motorway_vehicles_move_in_the_picture():
     still = world.draw(pose, 0.0), world.draw(pose, 0.0)
     np.testing.assert_array_equal(*still)
     assert np.any(world.draw(pose, 0.5) != still[0])  # the camera stood still: only vehicles moved
+
+
+def _shift_px(a, b):
+    """Horizontal shift (px) of image ``b`` against ``a`` (phase correlation, sub-pixel)."""
+    import cv2
+
+    (dx, _), _ = cv2.phaseCorrelate(a.astype(np.float64), b.astype(np.float64))
+    return dx
+
+
+def test_camera_faults_bias_the_disparity_and_change_the_exposure():
+    clean = StereoWorld("road", seed=2, noise_dn=0.0)
+    assert np.all(clean._gains == 1.0)  # the easy road keeps a perfect camera
+    biased = StereoWorld("road", seed=2, noise_dn=0.0, disparity_bias_px=0.5)
+    left, right = clean.render_index(4)
+    left_b, right_b = biased.render_index(4)
+    np.testing.assert_array_equal(left, left_b)  # only the right camera is off
+    assert _shift_px(right, right_b) == pytest.approx(0.5, abs=0.1)  # right image moved right
+    exposed = StereoWorld("road", seed=2, noise_dn=0.0, exposure_step=0.05, right_gain_sd=0.03)
+    gains = exposed._gains
+    assert gains.shape == (exposed.frames, 2) and 0.01 < np.std(np.log(gains[:, 0])) < 0.2
+    assert np.std(np.log(gains[:, 1] / gains[:, 0])) == pytest.approx(0.03, rel=0.5)
+    ratio = exposed.render_index(7)[0].astype(float).mean() / clean.render_index(7)[0].astype(float).mean()
+    assert ratio == pytest.approx(gains[7, 0], rel=0.02)  # the left image is brighter by its gain
+
+
+def test_motorway_camera_has_kitti_faults():
+    world = StereoWorld("motorway", seed=0, frames=4)
+    assert world.params["disparity_bias_px"] > 0 and world.params["blur_px"] > 0
+    assert world.params["exposure_step"] > 0 and world.params["noise_dn"] > 1.5

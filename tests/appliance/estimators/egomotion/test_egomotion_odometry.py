@@ -41,3 +41,20 @@ def test_road_follows_ground_truth(right_by_stereo):
     error = twist.invert(steps[-1].pose) @ world.camera_pose(9)
     assert np.linalg.norm(error[:3, 3]) < 0.1 * np.linalg.norm(world.camera_pose(9)[:3, 3]) / 18
     assert twist.rotation_angle_deg(error) < 0.2
+
+
+@pytest.mark.parametrize("coast_frames", [5, 0])
+def test_a_jump_no_rig_makes_in_one_frame_is_coasted_over(coast_frames):
+    """Frames 0-5 of the road, then frame 8: only a motion far outside the gate fits (what a
+    lorry alongside looks like). Coasting keeps the predicted step; without it a motion outside the gate is taken."""
+    world = StereoWorld("road", seed=1)
+    params = OdometryParams(coast_frames=coast_frames, disparity=DisparityParams(estimate=False))
+    odometry = StereoOdometry(StereoRig.from_calibration(world.calibration), params)
+    steps = [odometry.process(*world.render_index(i)) for i in (0, 1, 2, 3, 4, 5, 8)]
+    assert all(s.motion == Motion.MOVED for s in steps[1:-1])
+    true_step = np.linalg.norm((twist.invert(world.camera_pose(4)) @ world.camera_pose(5))[:3, 3])
+    taken = np.linalg.norm(steps[-1].increment[:3, 3])
+    if coast_frames:
+        assert steps[-1].motion == Motion.LOST and taken == pytest.approx(true_step, rel=0.1)
+    else:
+        assert steps[-1].motion == Motion.MOVED and abs(taken - true_step) > 0.5 * true_step
