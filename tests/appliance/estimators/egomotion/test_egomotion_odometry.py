@@ -46,7 +46,7 @@ def test_road_follows_ground_truth(right_by_stereo):
 @pytest.mark.parametrize("coast_frames", [5, 0])
 def test_a_jump_no_rig_makes_in_one_frame_is_coasted_over(coast_frames):
     """Frames 0-5 of the road, then frame 8: only a motion far outside the gate fits (what a
-    lorry alongside looks like). Coasting keeps the predicted step; without it a motion outside the gate is taken."""
+    lorry alongside looks like). Coasting keeps the predicted step; without it that motion is taken."""
     world = StereoWorld("road", seed=1)
     params = OdometryParams(coast_frames=coast_frames, disparity=DisparityParams(estimate=False))
     odometry = StereoOdometry(StereoRig.from_calibration(world.calibration), params)
