@@ -72,8 +72,8 @@ class DisparityOffset:
         pick = np.linspace(0, len(key_left) - 1, min(p.max_points, len(key_left))).astype(int)
         key_left, key_right, left, right = key_left[pick], key_right[pick], left[pick], right[pick]
         centre = self.offset_px
-        costs = [self._cost(centre + k * p.step_px, key_left, key_right, left, right, transform)
-                 for k in (-1, 0, 1)]
+        costs = self._costs([centre + k * p.step_px for k in (-1, 0, 1)], key_left, key_right, left,
+                            right, transform)
         curvature = (costs[0] + costs[2] - 2.0 * costs[1]) / (2.0 * p.step_px**2)
         if not np.isfinite(curvature) or curvature <= 0:
             return
@@ -85,15 +85,23 @@ class DisparityOffset:
             self.offset_px = offset
             self.rig = shifted(self.base, offset)
 
-    def _cost(self, offset: float, key_left: np.ndarray, key_right: np.ndarray, left: np.ndarray,
-              right: np.ndarray, transform: np.ndarray) -> float:
-        """Robust reprojection cost (px^2) of the motion re-solved with the disparity ``offset``."""
-        rig = shifted(self.base, offset)
-        points = rig.triangulate(key_left, key_right)
-        lines = (solver.observation_lines(rig, 0, left), solver.observation_lines(rig, 1, right))
-        solution = solver.solve(points, lines, transform, True, self.params.iterations, 0.0)
-        moved = points @ solution.transform[:3, :3].T + solution.transform[:3, 3]
-        error2 = (np.sum((rig.project(0, moved) - left) ** 2, axis=1)
-                  + np.sum((rig.project(1, moved) - right) ** 2, axis=1))
-        error2 = np.nan_to_num(error2, nan=np.inf)
-        return float(np.sum(np.minimum(error2, 2.0 * self.params.cost_cap_px**2)))
+    def _costs(self, offsets: list[float], key_left: np.ndarray, key_right: np.ndarray,
+               left: np.ndarray, right: np.ndarray, transform: np.ndarray) -> list[float]:
+        """Robust reprojection cost (px^2) of the motion re-solved with each disparity offset
+        (the offsets solved together as one batch)."""
+        rigs = [shifted(self.base, offset) for offset in offsets]
+        points = np.stack([rig.triangulate(key_left, key_right) for rig in rigs])  # (3, N, 3)
+        lines = []
+        for camera, pixels in ((0, left), (1, right)):
+            each = [solver.observation_lines(rig, camera, pixels) for rig in rigs]
+            lines.append(solver.Lines(np.stack([ln.r for ln in each]), np.stack([ln.m for ln in each]),
+                                      each[0].centre))
+        solved = solver.solve_batch(points, tuple(lines), transform, True, self.params.iterations)
+        costs = []
+        for rig, moved_from, motion in zip(rigs, points, solved, strict=True):
+            moved = moved_from @ motion[:3, :3].T + motion[:3, 3]
+            error2 = (np.sum((rig.project(0, moved) - left) ** 2, axis=1)
+                      + np.sum((rig.project(1, moved) - right) ** 2, axis=1))
+            error2 = np.nan_to_num(error2, nan=np.inf)
+            costs.append(float(np.sum(np.minimum(error2, 2.0 * self.params.cost_cap_px**2))))
+        return costs
