@@ -135,7 +135,9 @@ def frame_logs(rig: StereoRig, frames: list[tuple[np.ndarray, np.ndarray]], step
 def cause(log: FrameLog) -> str:
     """The most likely reason a frame went wrong, from its log."""
     reasons = []
-    if log.motion == "lost" or log.inliers < 30:
+    if log.motion == "lost":
+        reasons.append("lost or coasting: no motion with enough inliers inside the gate")
+    elif log.inliers < 30:
         reasons.append(f"few inliers ({log.inliers})")
     if log.off_truth_share > 0.1:
         reasons.append(f"{100 * log.off_truth_share:.0f} % of inliers off the true motion "

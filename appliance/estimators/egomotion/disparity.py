@@ -39,6 +39,10 @@ class DisparityParams:
     cost_cap_px: float = 1.5  # per-point reprojection error (px) above which the cost is flat
     forget: float = 1.0  # weight kept by the past curves per pair (1: never forget)
     min_disparity_px: float = 0.0  # points of the key pair with less disparity are left out
+    max_disparity_px: float = 32.0  # ... and those with more: near patches deform most between
+    # frames (KLT's translation model is biased there) and the offset barely moves their depth
+    # (0.2 px of 32 is 0.6 %); chosen among 16 / 32 / 64 / none on KITTI 06 and motorway, road
+    # and lab seed 0
 
 
 def shifted(rig: StereoRig, offset_px: float) -> StereoRig:
@@ -65,7 +69,8 @@ class DisparityOffset:
         """Add one pair's curve: inliers' pixels (N, 2) in the key pair and in the new pair, and
         the motion solved for them (4x4, key frame to new frame)."""
         p = self.params
-        near = key_left[:, 0] - key_right[:, 0] >= p.min_disparity_px
+        disparity = key_left[:, 0] - key_right[:, 0]
+        near = (disparity >= p.min_disparity_px) & (disparity <= p.max_disparity_px)
         key_left, key_right, left, right = key_left[near], key_right[near], left[near], right[near]
         if not p.estimate or len(key_left) < 12:
             return
