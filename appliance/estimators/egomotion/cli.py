@@ -1,7 +1,7 @@
 """Stereo egomotion offline: poses of a rectified image sequence, and their evaluation.
 
     fieldsense egomotion --calib calib.txt --left image_l --right image_r --out poses.txt [--no-scaling]
-                         [--learn-disparity-offset]
+                         [--calibrated-disparity]
     fieldsense egomotion evaluate --pred poses.txt --gt ground_truth.txt
 
 CALIB is a KITTI calib.txt (``P0:``/``P1:`` lines, or two bare lines of 12 numbers); the pose

@@ -22,7 +22,8 @@ def test_simulated_route_is_written_in_kitti_layout(route):
     assert len(kitti.read_poses(route / "poses.txt")) == 12
 
 
-@pytest.mark.parametrize("flags", [[], ["--no-scaling"], ["--learn-disparity-offset"]])
+@pytest.mark.parametrize("flags", [[], ["--no-scaling"], ["--learn-disparity-offset"],
+                                   ["--calibrated-disparity"]])
 def test_cli_poses_follow_ground_truth(route, tmp_path, capsys, flags):
     out = tmp_path / "poses.txt"
     code = main(["egomotion", "--calib", str(route / "calib.txt"), "--left", str(route / "image_l"),
