@@ -57,6 +57,7 @@ class Route:
 # right of where the calibration says, so disparities measure short).
 CAMERA_FAULTS = {"blur_px": 0.0, "exposure_step": 0.0, "right_gain_sd": 0.0, "noise_dn": 1.5,
                  "disparity_bias_px": 0.0}
+PIXEL_FAULTS = ("blur_px", "disparity_bias_px")  # scale with the focal length (px)
 KITTI_CAMERA = {"blur_px": 0.5, "exposure_step": 0.025, "right_gain_sd": 0.018, "noise_dn": 2.5,
                 "disparity_bias_px": 0.2}
 
@@ -83,6 +84,9 @@ class StereoWorld:
             k: float(v) for k, v in overrides.items() if k in spec.params or k in CAMERA_FAULTS}}
         width, height = int(overrides.get("width", spec.width)), int(overrides.get("height", spec.height))
         fx = float(overrides.get("fx", spec.fx))
+        for name in PIXEL_FAULTS:  # the route's own camera at another resolution: same optics
+            if name not in overrides:
+                self.params[name] *= fx / spec.fx
         self.intrinsics = Intrinsics(fx, fx, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
         self.calibration = StereoCalibration(self.intrinsics, float(overrides.get("baseline_m",
                                                                                   spec.baseline_m)))

@@ -93,3 +93,7 @@ def test_motorway_camera_has_kitti_faults():
     world = StereoWorld("motorway", seed=0, frames=4)
     assert world.params["disparity_bias_px"] > 0 and world.params["blur_px"] > 0
     assert world.params["exposure_step"] > 0 and world.params["noise_dn"] > 1.5
+    small = StereoWorld("motorway", seed=0, frames=4, width=640, height=480, fx=359.0)
+    assert small.params["blur_px"] == pytest.approx(world.params["blur_px"] / 2)  # same optics,
+    assert small.params["disparity_bias_px"] == pytest.approx(world.params["disparity_bias_px"] / 2)
+    assert small.params["noise_dn"] == world.params["noise_dn"]  # half the pixels
