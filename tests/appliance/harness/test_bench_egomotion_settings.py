@@ -26,7 +26,7 @@ def test_bad_settings_are_refused_by_name(setting, message):
 
 
 def test_peer_front_end_is_its_own_not_our_defaults():
-    """The PnP peer keeps the pre-issue-15 front end (FAST 12, 4 corners a bucket, 15 px KLT),
+    """The PnP peer keeps its own front end (FAST 12, 4 corners a bucket, 15 px KLT),
     not our tuned FeatureParams defaults, and finds up to 4 corners a bucket with it."""
     p0 = np.array([[700.0, 0, 320, 0], [0, 700, 240, 0], [0, 0, 1, 0]])
     p1 = p0.copy()

@@ -64,3 +64,17 @@ def test_a_short_run_is_logged_and_its_worst_frame_drawn(tmp_path):
     assert (tmp_path / "frames.csv").read_text().count("\n") == 5
     diagnosis.draw_inliers(tmp_path / "worst.png", rig, frames, steps[worst.frame], truth, worst.frame)
     assert (tmp_path / "worst.png").stat().st_size > 1000
+
+
+def test_bench_diagnose_writes_the_log_the_path_and_the_worst_frames(tmp_path):
+    import argparse
+
+    from appliance.harness.bench.egomotion import diagnose, simulated_case
+
+    rig, pairs, truth = simulated_case("road", 4, 0)
+    args = argparse.Namespace(seed=0, set=[], diagnose=tmp_path)
+    figures = diagnose("sim:road", rig, pairs, truth, args)
+    out = tmp_path / "sim_road"
+    assert (out / "frames.csv").exists() and (out / "trajectory.png").exists()
+    assert len(list(out.glob("frame_*.png"))) == len(figures["worst"]) == 4  # 4 frames: all drawn
+    assert figures["end_drift_pct"] < 5 and "carries" in figures["report"][2]
