@@ -13,8 +13,9 @@ Each moving pair contributes a quadratic: the motion is solved again on (a subsa
 inliers with the offset set a step below, at and above the current estimate, the robust
 reprojection cost (px^2, both images) of each fitted; the curves are summed over pairs and the
 estimate is their minimum. A curve carries its own weight (its curvature), so pairs that see
-little depth or little motion barely move the estimate. Off by default (``estimate``): other
-model errors (the translation-only KLT on near, expanding patches) also lean on it.
+little depth or little motion barely move the estimate. On by default (``estimate``): KITTI's
+rig measures disparities ~0.2 px short, which on a road whose inliers are mostly far (a
+motorway) is several per cent of scale.
 """
 
 from __future__ import annotations
@@ -29,9 +30,7 @@ from appliance.estimators.egomotion.rig import StereoRig
 
 @dataclass(frozen=True)
 class DisparityParams:
-    estimate: bool = False  # learn the offset online (off: the calibration's, plus initial_px);
-    # off by default: it finds KITTI 06's offset but is biased by ~0.03 px on the simulated
-    # motorway, whose far backdrop makes that cost 1 % of scale (docs/egomotion.md)
+    estimate: bool = True  # learn the offset online (off: the calibration's, plus initial_px)
     initial_px: float = 0.0  # offset (px) assumed before any pair has been seen
     step_px: float = 0.25  # spacing (px) of the three offsets each pair's curve is fitted at
     max_px: float = 3.0  # the estimate is held within +-max_px (px)
@@ -40,6 +39,10 @@ class DisparityParams:
     cost_cap_px: float = 1.5  # per-point reprojection error (px) above which the cost is flat
     forget: float = 1.0  # weight kept by the past curves per pair (1: never forget)
     min_disparity_px: float = 0.0  # points of the key pair with less disparity are left out
+    max_disparity_px: float = 32.0  # ... and those with more: near patches deform most between
+    # frames (KLT's translation model is biased there) and the offset barely moves their depth
+    # (0.2 px of 32 is 0.6 %); chosen among 16 / 32 / 64 / none on KITTI 06 and motorway, road
+    # and lab seed 0
 
 
 def shifted(rig: StereoRig, offset_px: float) -> StereoRig:
@@ -66,15 +69,16 @@ class DisparityOffset:
         """Add one pair's curve: inliers' pixels (N, 2) in the key pair and in the new pair, and
         the motion solved for them (4x4, key frame to new frame)."""
         p = self.params
-        near = key_left[:, 0] - key_right[:, 0] >= p.min_disparity_px
+        disparity = key_left[:, 0] - key_right[:, 0]
+        near = (disparity >= p.min_disparity_px) & (disparity <= p.max_disparity_px)
         key_left, key_right, left, right = key_left[near], key_right[near], left[near], right[near]
         if not p.estimate or len(key_left) < 12:
             return
         pick = np.linspace(0, len(key_left) - 1, min(p.max_points, len(key_left))).astype(int)
         key_left, key_right, left, right = key_left[pick], key_right[pick], left[pick], right[pick]
         centre = self.offset_px
-        costs = [self._cost(centre + k * p.step_px, key_left, key_right, left, right, transform)
-                 for k in (-1, 0, 1)]
+        costs = self._costs([centre + k * p.step_px for k in (-1, 0, 1)], key_left, key_right, left,
+                            right, transform)
         curvature = (costs[0] + costs[2] - 2.0 * costs[1]) / (2.0 * p.step_px**2)
         if not np.isfinite(curvature) or curvature <= 0:
             return
@@ -86,15 +90,23 @@ class DisparityOffset:
             self.offset_px = offset
             self.rig = shifted(self.base, offset)
 
-    def _cost(self, offset: float, key_left: np.ndarray, key_right: np.ndarray, left: np.ndarray,
-              right: np.ndarray, transform: np.ndarray) -> float:
-        """Robust reprojection cost (px^2) of the motion re-solved with the disparity ``offset``."""
-        rig = shifted(self.base, offset)
-        points = rig.triangulate(key_left, key_right)
-        lines = (solver.observation_lines(rig, 0, left), solver.observation_lines(rig, 1, right))
-        solution = solver.solve(points, lines, transform, True, self.params.iterations, 0.0)
-        moved = points @ solution.transform[:3, :3].T + solution.transform[:3, 3]
-        error2 = (np.sum((rig.project(0, moved) - left) ** 2, axis=1)
-                  + np.sum((rig.project(1, moved) - right) ** 2, axis=1))
-        error2 = np.nan_to_num(error2, nan=np.inf)
-        return float(np.sum(np.minimum(error2, 2.0 * self.params.cost_cap_px**2)))
+    def _costs(self, offsets: list[float], key_left: np.ndarray, key_right: np.ndarray,
+               left: np.ndarray, right: np.ndarray, transform: np.ndarray) -> list[float]:
+        """Robust reprojection cost (px^2) of the motion re-solved with each disparity offset
+        (the offsets solved together as one batch)."""
+        rigs = [shifted(self.base, offset) for offset in offsets]
+        points = np.stack([rig.triangulate(key_left, key_right) for rig in rigs])  # (3, N, 3)
+        lines = []
+        for camera, pixels in ((0, left), (1, right)):
+            each = [solver.observation_lines(rig, camera, pixels) for rig in rigs]
+            lines.append(solver.Lines(np.stack([ln.r for ln in each]), np.stack([ln.m for ln in each]),
+                                      each[0].centre))
+        solved = solver.solve_batch(points, tuple(lines), transform, True, self.params.iterations)
+        costs = []
+        for rig, moved_from, motion in zip(rigs, points, solved, strict=True):
+            moved = moved_from @ motion[:3, :3].T + motion[:3, 3]
+            error2 = (np.sum((rig.project(0, moved) - left) ** 2, axis=1)
+                      + np.sum((rig.project(1, moved) - right) ** 2, axis=1))
+            error2 = np.nan_to_num(error2, nan=np.inf)
+            costs.append(float(np.sum(np.minimum(error2, 2.0 * self.params.cost_cap_px**2))))
+        return costs

@@ -29,6 +29,9 @@ class OdometryParams:
     keyframe_parallax_px: float = 8.0  # moving, the key frame stays while the median inlier
     keyframe_share: float = 0.6  # image motion is below this and this share of its points are inliers
     # (slow rigs, a swaying pole, the lab: fewer chained steps; never on KITTI or the motorway)
+    coast_frames: int = 5  # when only motions outside RANSAC's gate fit (a vehicle alongside: a
+    # rig cannot change its step that much in one frame), coast on the predicted motion for up to
+    # this many frames in a row before accepting one (0: accept at once)
     window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     disparity: DisparityParams = field(default_factory=DisparityParams)  # online disparity offset
     seed: int = 0
@@ -60,6 +63,20 @@ class Step:
     reprojection_px: float
     covariance: np.ndarray
     tracked: int
+    evidence: Evidence | None = None  # the inliers behind the motion (for diagnostics and pictures)
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """The inliers of one frame's motion: their 3-D points in the key frame (N, 3), their pixels
+    in the key pair and in the new pair (N, 2 each), and the frame number of the key frame."""
+
+    points: np.ndarray
+    key_left: np.ndarray
+    key_right: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    key_frame: int
 
 
 class StereoOdometry:
@@ -74,9 +91,12 @@ class StereoOdometry:
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
         self._velocity_seen = False  # the velocity was measured while moving: gate RANSAC by it
+        self._coasted = 0  # frames in a row on the predicted motion (only ungated motions fitted)
         self._key_motion = np.eye(4)  # motion key -> previous frame
         self.window = SlidingWindow(rig, self.params.window)
         self._next_id = 0
+        self._frame = -1  # frames processed, less one
+        self._key_number = 0  # frame number of the key frame
 
     @property
     def rig(self) -> StereoRig:
@@ -94,7 +114,9 @@ class StereoOdometry:
 
     def process(self, left: np.ndarray, right: np.ndarray) -> Step:
         left, right = features.grey(left), features.grey(right)
+        self._frame += 1
         if self.key is None:
+            self._key_number = self._frame
             self.key = self._key_frame(left, right, self.pose)
             self._to_window(self.key)
             return Step(self.pose.copy(), np.eye(4), Motion.START, 0, 0.0, np.zeros((6, 6)),
@@ -102,11 +124,17 @@ class StereoOdometry:
         key = self.key
         prior = self._velocity @ self._key_motion
         tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        gated = self._velocity_seen
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
+            if (estimate is not None and gated and self._coasted < self.params.coast_frames
+                    and not robust.in_gate(estimate.transform[None], prior, self.params.ransac)[0]):
+                self._coasted += 1
+                return self._lost(left, right, self.pose, int(ok.sum()), estimate, coast=True)
         previous = self.pose
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
+        self._coasted = 0
         pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
         self.inlier_pixels = tracked_l[ok][estimate.inliers]
         flow = np.linalg.norm(self.inlier_pixels - key.pixels[ok][estimate.inliers], axis=1)
@@ -123,20 +151,23 @@ class StereoOdometry:
             inliers = np.flatnonzero(ok)[estimate.inliers]
             self.disparity.observe(key.pixels[inliers], key.pixels_right[inliers],
                                    tracked_l[inliers], tracked_r[inliers], estimate.transform)
+        inliers = np.flatnonzero(ok)[estimate.inliers]
+        evidence = Evidence(key.points[inliers].copy(), key.pixels[inliers], key.pixels_right[inliers],
+                            tracked_l[inliers], tracked_r[inliers], self._key_number)
         if keep:
             self._key_motion = estimate.transform
         else:
-            inliers = np.flatnonzero(ok)[estimate.inliers]
             carried = (tracked_l[inliers], tracked_r[inliers], key.ids[inliers])
             self.key = self._key_frame(left, right, pose, carried)
             self._key_motion = np.eye(4)
+            self._key_number = self._frame
             self._to_window(self.key)
             refined = self.window.refine()
             if refined is not None:
                 pose = self.pose = self.key.pose = refined
                 increment = twist.invert(previous) @ pose
         return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
-                    estimate.reprojection_px, estimate.covariance, int(ok.sum()))
+                    estimate.reprojection_px, estimate.covariance, int(ok.sum()), evidence)
 
     def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
@@ -173,12 +204,15 @@ class StereoOdometry:
         return tracked_l, tracked_r, ok, estimate
 
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
-              estimate: robust.MotionEstimate | None) -> Step:
+              estimate: robust.MotionEstimate | None, coast: bool = False) -> Step:
+        """The previous motion assumed, the key frame restarted; ``coast``: the velocity stays
+        trusted (the next pair is gated by it again)."""
         guess = twist.rigid(previous @ twist.invert(self._velocity))
-        self._velocity_seen = False
+        self._velocity_seen = coast
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)
+        self._key_number = self._frame
         self.window.reset()
         self._to_window(self.key)
         inliers = estimate.inlier_count if estimate else 0
