@@ -80,7 +80,8 @@ class RoadScene(SurveillanceScene):
         p = self.params
         pitch, yaw = math.radians(float(p.get("camera_pitch_deg", 12.0))), \
             math.radians(float(p.get("camera_yaw_deg", 0.0)))
-        forward = np.array([math.sin(yaw) * math.cos(pitch), math.cos(yaw) * math.cos(pitch), -math.sin(pitch)])
+        forward = np.array([math.sin(yaw) * math.cos(pitch), math.cos(yaw) * math.cos(pitch),
+                            -math.sin(pitch)])
         right = np.array([math.cos(yaw), -math.sin(yaw), 0.0])
         down = np.cross(forward, right)
         centre = np.array([float(p.get("camera_offset_m", 0.0)), 0.0, float(p.get("camera_height_m", 10.0))])
@@ -119,7 +120,8 @@ class RoadScene(SurveillanceScene):
         x, y = self._xy[..., 0], self._xy[..., 1]
         rng = self._rng
         grain = cv2.resize(rng.normal(0, 1, (h // 2, w // 2)).astype(np.float32), (w, h))
-        patches = cv2.resize(rng.normal(0, 1, (8, 8)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
+        patches = cv2.resize(rng.normal(0, 1, (8, 8)).astype(np.float32), (w, h),
+                             interpolation=cv2.INTER_CUBIC)
         grain_share = float(self.params.get("asphalt_grain", 0.04))
         grey = float(self.params.get("asphalt_albedo", 0.16)) * (1.0 + grain_share * grain + 0.08 * patches)
         albedo = np.repeat(grey[..., None], 3, axis=2) * np.array([1.0, 1.0, 1.03], np.float32)
@@ -247,7 +249,8 @@ class RoadScene(SurveillanceScene):
         for index in np.argsort(distance)[::-1]:  # far to near
             vehicle, boxes = placed[index]
             for lo, hi, scale in boxes:
-                self._draw_box(lo, hi, np.array(vehicle.albedo, np.float32) * scale, s, albedo, sun_share, objects)
+                colour = np.array(vehicle.albedo, np.float32) * scale
+                self._draw_box(lo, hi, colour, s, albedo, sun_share, objects)
         obj = objects.astype(bool)
         self._sky_seen = 1.0 - float(self.params.get("occlusion", 0.3)) * cv2.GaussianBlur(
             near.astype(np.float32), (0, 0), 2.0)

@@ -32,6 +32,7 @@ from appliance.estimators.shadow.foreground import Foreground, ForegroundConfig
 from appliance.estimators.shadow.javed import JavedConfig, candidates, region_correlation, segment_regions
 from appliance.estimators.shadow.light import Light
 from appliance.estimators.shadow.physics import PhysicsConfig, SimilarityFeature
+from appliance.estimators.shadow.ratio import RatioConfig, RatioModel
 from appliance.estimators.shadow.scale import at_width
 
 METHODS = ("javed", "enhanced")
@@ -53,6 +54,7 @@ class ShadowConfig:
     post: PostConfig = field(default_factory=PostConfig)
     light: LightConfig = field(default_factory=LightConfig)
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
+    ratio: RatioConfig = field(default_factory=RatioConfig)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -118,6 +120,7 @@ class ShadowSegmenter:
         self.similarity = SimilarityFeature(config.physics)
         self._ratios: deque[np.ndarray] = deque(maxlen=20 * config.light.learn_regions)
         self.shadow_ratio = ShadowRatio(config.consistency)
+        self.ratio_model = RatioModel(config.ratio)
         if config.consistency.on:
             consistency_warm_up()
 
@@ -170,7 +173,11 @@ class ShadowSegmenter:
         if direction is not None:
             is_shadow = sun_side_test(_label_image(fg, regions, is_shadow), regions, is_shadow, direction,
                                       cfg.post.sun_margin)
-        labels = postprocess(_label_image(fg, regions, is_shadow), cfg.post)
+        labels = _label_image(fg, regions, is_shadow)
+        if cfg.ratio.on:
+            labels = self.ratio_model.relabel(frame, background, labels, light.ratio if light else None,
+                                              direction)
+        labels = postprocess(labels, cfg.post)
         return FrameResult(labels, regions, corr, cs, background)
 
     def _learnt_ratio(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,

@@ -25,7 +25,6 @@ BENCHES: dict[str, str] = {
     "eye-confidence": "appliance.harness.bench.eye_confidence",
     "eye-track": "appliance.harness.bench.eye_track",
     "shadow": "appliance.harness.bench.shadow",
-    "shadow-labels": "appliance.harness.bench.shadow_labels",
     "faults": "appliance.harness.bench.faults",
     "appliance": "appliance.harness.bench.appliance",
     "budget": "appliance.harness.bench.budget",

@@ -1,12 +1,19 @@
-"""Shadow figures: CDnet F, precision, recall, Prati's eta and xi, the paper's AC, and CPU ms per
-frame for OpenCV's MOG2 shadow detection (the peer), paper-faithful Javed, the enhanced method
-and the `best` configuration, on a CDnet video at its own size (what `shadow segment` gives a
-user) and at 320x240 (and any other ``--sizes``), on one simulated clip per
-way eta and xi are lost (``CASES``: without and with the true light the illumination estimator
-would report), the live estimator at 640x480, and (``--cv``) settings chosen by cross-validation
-across the two sources (``shadow_cv.py``).
+"""Shadow figures, per scene: CDnet F, precision, recall, Prati's eta and xi, the paper's AC and
+CPU ms per frame for OpenCV's MOG2 shadow detection (the peer), paper-faithful Javed and the
+`best` configuration, on a CDnet video (at its own size and at 320x240, ``--sizes``) and on the
+simulated scenes (``CASES``: the people family ``surveillance-*`` and the road family
+``road-*``, without and with the true light), and the live estimator at 640x480. Options:
 
-    fieldsense bench shadow --cdnet ../shared/datasets/cdnet-busStation [--sizes native,320x240] [--cv]
+- ``--loso``: settings chosen leave-one-scene-out: for each scene, the candidate (``CANDIDATES``,
+  overrides of ``best``) with the highest mean over the *other* scenes of (F + eta + xi) / 3 is
+  reported on that scene (held out); every candidate's figure on every scene is printed beside
+  (training figures: they chose).
+- ``--labels-write FILE`` / ``--labels-against FILE``: the label check for speed work: a preset's
+  label images over the video's first frames written, or compared pixel by pixel with ones
+  written before (a change that claims to keep the labels must report 0 pixels differing).
+
+    fieldsense bench shadow --cdnet ../shared/datasets/cdnet-busStation [--sizes native,320x240] [--loso]
+    fieldsense bench shadow --cdnet DIR --labels-write /tmp/labels.npz   (then --labels-against)
 
 CDnet scoring: frames of temporalROI.txt only, pixels inside ROI.bmp, 85/170 skipped. Every
 method sees every frame from the first (background learning) and is timed on all of them.
@@ -19,7 +26,7 @@ import argparse
 import multiprocessing
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +39,7 @@ from appliance.estimators.shadow.foreground import ForegroundConfig, OpenCVShado
 from appliance.estimators.shadow.kernels import warm_up
 from appliance.estimators.shadow.light import read_light_csv
 from appliance.estimators.shadow.presets import preset
-from appliance.harness.bench import dataset_folder, shadow_cv
+from appliance.harness.bench import dataset_folder
 from drivers.frames import list_images, read_image
 
 CDNET = "cdnet-busStation"  # the dataset's folder name under --datasets
@@ -54,6 +61,20 @@ CASES = {
     "surveillance-shade": "people walking into a building's shade (faint or no cast shadow there)",
     "surveillance-indoor": "indoor: neutral ambient, soft shadows on a smooth floor",
     "surveillance-lawn": "strong shadows on grass",
+    "road-morning": "motorway, low morning sun: long shadows sideways",
+    "road-evening": "motorway, low evening sun ahead: long shadows sideways and towards the camera",
+    "road-steep": "motorway from a tall pole looking down steeply, half the cars dark",
+    "road-slow": "motorway, slow dense traffic",
+    "road-cloud": "motorway, a cloud's shadow drifts over the road",
+    "road-noon": "motorway, high sun: short attached shadows",
+}
+# leave-one-scene-out candidates: overrides of `best`
+CANDIDATES: dict[str, dict[str, Any]] = {
+    "best": {},
+    "no-consistency": {"consistency.on": False},
+    "ratio-split": {"ratio.on": True},
+    "ratio-recover": {"ratio.on": True, "ratio.mode": "recover"},
+    "ratio-split no-consistency": {"ratio.on": True, "consistency.on": False},
 }
 NATIVE = "native"  # --sizes entry: the video's own frame size
 
@@ -66,11 +87,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"subset of {','.join(METHODS)}")
     parser.add_argument("--cases", default=",".join(CASES), help="simulated cases (empty = none)")
     parser.add_argument("--sim-frames", type=int, default=250, help="simulated clip length")
-    parser.add_argument("--sim-seed", type=int, default=11)
+    parser.add_argument("--sim-seed", type=int, default=11,
+                        help="simulated clips' seed (11 chose the settings; report others as held out)")
+    parser.add_argument("--sim-dir", type=Path,
+                        help="folder for the simulated clips (those there are reused)")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (quick runs)")
-    parser.add_argument("--cv", action="store_true", help="cross-validate settings across the sources")
-    parser.add_argument("--cv-candidates", default=",".join(shadow_cv.DEFAULT_CANDIDATES),
-                        help=f"candidates of --cv, from: {', '.join(shadow_cv.GRID)}")
+    parser.add_argument("--no-live", action="store_true", help="leave out the live estimator's timing")
+    parser.add_argument("--loso", action="store_true", help="choose settings leave-one-scene-out")
+    parser.add_argument("--candidates", default=",".join(CANDIDATES),
+                        help=f"candidates of --loso, from: {', '.join(CANDIDATES)}")
+    parser.add_argument("--labels-write", metavar="FILE", help="write best's label images to this .npz")
+    parser.add_argument("--labels-against", metavar="FILE", help="compare them with this .npz")
+    parser.add_argument("--labels-frames", type=int, default=600, help="frames of the label check")
     parser.add_argument("--jobs", type=int, default=2, help="clips run in parallel processes")
 
 
@@ -171,13 +199,17 @@ def cdnet_job(folder: Path, size: tuple[int, int] | None, methods: list[str], ma
 
 
 def write_cases(root: Path, cases: list[str], frames: int, seed: int) -> dict[str, tuple[Path, float]]:
-    """Write each simulated case once at ``SIM_SIZE``: case -> (folder, camera heading deg)."""
+    """Write each simulated case once at ``SIM_SIZE`` (a folder already holding one is reused):
+    case -> (folder, camera heading deg)."""
     from simulator.surveillance import open_scene, write_clip
 
     out = {}
     for case in cases:
         scene = open_scene(case, seed)
         heading = float(scene.params.get("camera_heading_deg", 0.0))
+        if (root / case / "temporalROI.txt").exists():
+            out[case] = (root / case, heading)
+            continue
         # a case whose story is longer than the clip (``clip_s``: people waiting) gets its length
         length = max(frames, round(float(scene.params.get("clip_s", 0.0)) * scene.fps))
         out[case] = (write_clip(root / case, length, seed, case, width=SIM_SIZE[0], height=SIM_SIZE[1]),
@@ -228,13 +260,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise SystemExit(f"bench shadow: unknown methods {unknown}; known {METHODS}")
+    cdnet, skipped = dataset_folder(args, "cdnet", CDNET, "input")
+    if args.labels_write or args.labels_against:
+        return label_check(args, cdnet, skipped)
     cases = [c for c in args.cases.split(",") if c]
     sizes = [parse_size(s) for s in args.sizes.split(",") if s]
+    candidates = [n.strip() for n in args.candidates.split(",") if n.strip()]
+    if sorted(set(candidates) - set(CANDIDATES)):
+        raise SystemExit(f"bench shadow: unknown --candidates; known {', '.join(CANDIDATES)}")
     figures: dict[str, Any] = {"report": []}
-    jobs: list[tuple[Any, ...]] = [(live_job,)]
-    cdnet, skipped = dataset_folder(args, "cdnet", CDNET, "input")
+    jobs: list[tuple[Any, ...]] = [] if args.no_live else [(live_job,)]
     if cdnet is not None:
-        args.cdnet = cdnet  # the cross-validation below reads it too
         jobs += [(cdnet_job, cdnet, size, methods, args.max_frames) for size in sizes]
     else:
         figures["report"].append(skipped)
@@ -244,19 +280,119 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp, \
             ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=spawn) as pool:
         futures = [pool.submit(job[0], *job[1:]) for job in jobs]  # run while the clips are written
-        clips = write_cases(Path(tmp), cases, args.sim_frames, args.sim_seed)
+        clips = write_cases(args.sim_dir or Path(tmp), cases, args.sim_frames, args.sim_seed)
         futures += [pool.submit(sim_job, case, folder, heading, list(SIM_METHODS))
                     for case, (folder, heading) in clips.items()]
-        if args.cv:
-            pending = shadow_cv.submit(pool, args, clips, cdnet_job, sim_job)
+        pending = loso_submit(pool, cdnet, args.max_frames, clips, candidates) if args.loso else {}
         for future in futures:
             key, text, results = future.result()
             figures[key] = _plain(results)
             figures["report"] += text
-        if args.cv:
-            figures["cv"], text = shadow_cv.collect(pending)
+        if args.loso:
+            figures["loso"], text = loso_collect(pending)
             figures["report"] += text
     figures["report"].append("ms/frame: CPU time of the method's process per frame (one OpenCV thread)")
+    return figures
+
+
+Pending = dict[tuple[str, str], Future[Any]]  # (candidate, scene) -> job
+
+
+def loso_submit(pool: Executor, cdnet: Path | None, max_frames: int,
+                clips: dict[str, tuple[Path, float]], candidates: list[str]) -> Pending:
+    """Every candidate (and MOG2, as candidate ``mog2-peer``) on every scene: the CDnet video
+    at its own size and each simulated case without its light (what `shadow segment` gives)."""
+    pending: Pending = {}
+    for name in [*candidates, "mog2-peer"]:
+        method = "mog2-peer" if name == "mog2-peer" else "best"
+        overrides = CANDIDATES.get(name, {})
+        if cdnet is not None:
+            pending[(name, f"cdnet {cdnet.name}")] = pool.submit(cdnet_job, cdnet, None, [method], max_frames,
+                                                                 overrides)
+        for case, (folder, heading) in clips.items():
+            pending[(name, case)] = pool.submit(sim_job, case, folder, heading, [method], overrides)
+    return pending
+
+
+def score(s: dict[str, float]) -> float:
+    return (s["F"] + s["eta"] + s["xi"]) / 3.0
+
+
+def loso_collect(pending: Pending) -> tuple[dict[str, Any], list[str]]:
+    """Per scene: the candidate chosen on the other scenes and its figures there (held out)."""
+    table: dict[str, dict[str, dict[str, float]]] = {}
+    for (name, scene), future in pending.items():
+        result = future.result()[2]
+        table.setdefault(name, {})[scene] = {k: v for k, v in next(iter(result.values())).items()
+                                             if k != "counts"}
+    mog2 = table.pop("mog2-peer", {})
+    scenes = sorted({scene for row in table.values() for scene in row})
+    text = ["leave-one-scene-out (score = (F + eta + xi) / 3; every candidate on every scene: training)",
+            f"  {'candidate':<27} {'scene':<24} {'F':>6} {'eta':>6} {'xi':>6} {'score':>6}"]
+    for name, row in table.items():
+        for scene in scenes:
+            s = row[scene]
+            text.append(f"  {name:<27} {scene:<24} {s['F']:6.3f} {s['eta']:6.3f} {s['xi']:6.3f} "
+                        f"{score(s):6.3f}")
+    held: dict[str, Any] = {}
+    text.append("  held out (chosen on the other scenes):")
+    for scene in scenes:
+        others = [o for o in scenes if o != scene]
+        chosen = max(table, key=lambda n: sum(score(table[n][o]) for o in others) / max(len(others), 1))
+        s = table[chosen][scene]
+        peer = mog2.get(scene, {}).get("F", float("nan"))
+        held[scene] = {"candidate": chosen, **s, "mog2_F": peer}
+        text.append(f"  {scene:<24} {chosen:<27} F {s['F']:.3f} eta {s['eta']:.3f} xi {s['xi']:.3f} "
+                    f"(MOG2 F {peer:.3f})")
+    return {"table": table, "mog2": mog2, "held_out": held}, text
+
+
+def labels_of(folder: Path, preset_name: str, size: tuple[int, int] | None, frames: int) -> np.ndarray:
+    """frames x H x W uint8 label images of ``preset_name`` over the video's first frames."""
+    cv2.setNumThreads(1)
+    cv2.setRNGSeed(0)
+    warm_up()
+    segmenter = ShadowSegmenter(preset(preset_name))
+    paths = list_images(folder / "input")[:frames]
+    images = []
+    for path in paths:
+        frame = read_image(path)
+        if size is not None:
+            frame = cv2.resize(frame, size, interpolation=cv2.INTER_LINEAR)
+        images.append(segmenter.segment(frame))
+    return np.stack(images)
+
+
+def compare(labels: np.ndarray, reference: np.ndarray) -> dict[str, Any]:
+    """Pixels and frames that differ, and how the differing pixels moved between classes."""
+    if labels.shape != reference.shape:
+        return {"same_shape": False, "shape": list(labels.shape), "reference_shape": list(reference.shape)}
+    differ = labels != reference
+    moves: dict[str, int] = {}
+    for was, now in zip(reference[differ].tolist(), labels[differ].tolist(), strict=True):
+        moves[f"{was}->{now}"] = moves.get(f"{was}->{now}", 0) + 1
+    return {"same_shape": True, "pixels": int(labels.size), "pixels_differ": int(differ.sum()),
+            "frames_differ": int(differ.reshape(len(labels), -1).any(axis=1).sum()), "moves": moves}
+
+
+def label_check(args: argparse.Namespace, folder: Path | None, skipped: str) -> dict[str, Any]:
+    """``--labels-write`` / ``--labels-against``: best's labels at the first ``--sizes`` entry."""
+    if folder is None:
+        return {"report": [skipped]}
+    size = parse_size(args.sizes.split(",")[0])
+    labels = labels_of(folder, "best", size, args.labels_frames)
+    figures: dict[str, Any] = {"report": [f"best on {folder.name}: {len(labels)} frames"]}
+    if args.labels_write:
+        np.savez_compressed(args.labels_write, labels=labels)
+        figures["report"].append(f"label images written to {args.labels_write}")
+    if args.labels_against:
+        with np.load(args.labels_against) as stored:
+            result = compare(labels, stored["labels"])
+        figures["compare"] = result
+        figures["report"].append(f"against {args.labels_against}: {result.get('pixels_differ')} of "
+                                 f"{result.get('pixels')} pixels differ, in {result.get('frames_differ')} "
+                                 f"frames; moves {result.get('moves')}" if result["same_shape"] else
+                                 f"shapes differ: {result['shape']} vs {result['reference_shape']}")
     return figures
 
 

@@ -1,10 +1,12 @@
+import argparse
 from concurrent.futures import Future
 
 import numpy as np
 import pytest
 
 from appliance.estimators.shadow.evaluate import Counts
-from appliance.harness.bench import shadow, shadow_cv
+from appliance.harness.bench import BENCHES, shadow
+from simulator.surveillance import write_clip
 
 
 def test_sizes_take_the_videos_own_size_by_name():
@@ -14,8 +16,8 @@ def test_sizes_take_the_videos_own_size_by_name():
         shadow.parse_size("big")
 
 
-def _counts(object_right: float, shadow_right: float) -> Counts:
-    """Counts of one frame: 100 object and 100 shadow pixels, the given shares labelled right."""
+def _scores(object_right: float, shadow_right: float) -> dict[str, float]:
+    """Scores of one frame: 100 object and 100 shadow pixels, the given shares labelled right."""
     gt = np.zeros((10, 30), np.uint8)
     gt[:, :10], gt[:, 10:20] = 255, 50
     pred = gt.copy()
@@ -23,42 +25,64 @@ def _counts(object_right: float, shadow_right: float) -> Counts:
     pred[: round(10 * (1 - shadow_right)), 10:20] = 255
     counts = Counts()
     counts.add(pred, gt)
-    return counts
+    return {**counts.scores(), "ms_per_frame": 1.0}
 
 
-def _done(method_counts: dict[str, Counts]) -> Future:
+def _done(method: str, scores: dict[str, float]) -> Future:
     future: Future = Future()
-    future.set_result(("key", [], {m: {"counts": c, "ms_per_frame": 1.0} for m, c in method_counts.items()}))
+    future.set_result(("key", [], {method: scores}))
     return future
 
 
-def test_each_fold_chooses_on_a_users_source_and_reports_only_held_out_sources():
-    # candidate a is better on the video, b on the simulated cases
-    good, bad = _counts(0.9, 0.9), _counts(0.6, 0.6)
-    pending = {}
-    for name, video, sim in (("a", good, bad), ("b", bad, good)):
-        pending[(name, "cdnet")] = [(_done({"best": video}), "best")]
-        pending[(name, "cdnet@320")] = [(_done({"best": video}), "best")]
-        job = _done({"best": sim, "best+light": sim})
-        pending[(name, "sim")] = [(job, "best")]
-        pending[(name, "sim+light")] = [(job, "best+light")]
-    figures, text = shadow_cv.collect(pending)
-    folds = figures["folds"]
-    assert set(folds) == {"chosen on cdnet, held-out sim", "chosen on cdnet, held-out sim+light",
-                          "chosen on sim, held-out cdnet", "chosen on sim, held-out cdnet@320"}
-    assert folds["chosen on cdnet, held-out sim"]["candidate"] == "a"
-    assert folds["chosen on sim, held-out cdnet"]["candidate"] == "b"
-    assert folds["chosen on sim, held-out cdnet"]["F"] == pytest.approx(figures["table"]["b"]["cdnet"]["F"])
-    assert any("training figure on sim" in line for line in text)
+def test_each_scene_is_scored_with_the_candidate_chosen_on_the_others():
+    good, bad = _scores(0.9, 0.9), _scores(0.5, 0.5)
+    # a wins on scenes x and y, b on z: held-out z and x both get a (it wins on what is left)
+    wins = {"a": "xy", "b": "z"}
+    pending = {(name, scene): _done("best", good if scene in wins[name] else bad)
+               for name in wins for scene in "xyz"}
+    for scene in "xyz":
+        pending[("mog2-peer", scene)] = _done("mog2-peer", bad)
+    figures, text = shadow.loso_collect(pending)
+    held = figures["held_out"]
+    assert held["z"]["candidate"] == "a" and held["z"]["F"] == pytest.approx(bad["F"])
+    assert held["x"]["candidate"] == "a" and held["x"]["mog2_F"] == pytest.approx(bad["F"])
+    assert set(figures["table"]) == {"a", "b"}  # MOG2 is reported beside, never chosen
+    assert any("training" in line for line in text)
 
 
-def test_every_cross_validation_candidate_is_a_valid_configuration():
+def test_every_candidate_is_a_valid_configuration():
     from appliance.estimators.shadow.foreground import Foreground
     from appliance.estimators.shadow.presets import preset
 
-    for name, overrides in shadow_cv.GRID.items():
+    for name, overrides in shadow.CANDIDATES.items():
         config = preset("best", overrides)
         Foreground(config.foreground)  # raises ConfigError on a bad value
         for key, value in overrides.items():
             part, _, field = key.rpartition(".")
             assert getattr(getattr(config, part) if part else config, field) == value, name
+
+
+def _args(**given):
+    parser = argparse.ArgumentParser()
+    shadow.add_arguments(parser)
+    args = parser.parse_args([])
+    args.datasets = None
+    for key, value in given.items():
+        setattr(args, key, value)
+    return args
+
+
+def test_label_check_finds_its_own_labels_equal_and_reports_a_changed_pixel(tmp_path):
+    assert BENCHES["shadow"] == "appliance.harness.bench.shadow"
+    clip = write_clip(tmp_path / "clip", frames=12, seed=3, width=96, height=64)
+    reference = tmp_path / "labels.npz"
+    common = {"cdnet": str(clip), "sizes": "96x64", "labels_frames": 12}
+    shadow.run(_args(labels_write=str(reference), **common))
+    assert shadow.run(_args(labels_against=str(reference), **common))["compare"]["pixels_differ"] == 0
+    with np.load(reference) as stored:
+        labels = stored["labels"].copy()
+    labels[5, 10, 20] = 50 if labels[5, 10, 20] != 50 else 255
+    np.savez_compressed(reference, labels=labels)
+    result = shadow.run(_args(labels_against=str(reference), **common))["compare"]
+    assert result["pixels_differ"] == 1 and result["frames_differ"] == 1
+    assert sum(result["moves"].values()) == 1

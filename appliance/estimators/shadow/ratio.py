@@ -1,0 +1,233 @@
+"""The scene's shadow ratio, learnt online, and the split of a blob from its attached shadow.
+
+Paper 02's physics: a cast shadow on the ground is the ground lit by the ambient light alone,
+so per channel frame / background = A / (D cos i + A) (to the power 1/gamma in pixel values),
+one ratio over the whole level scene at one time, whatever the ground's albedo. An object's
+pixels have the ratio of their own colour to the ground behind them: anything.
+
+- **The ratio** is the mode of the log ratios (B, G, R) of foreground pixels darker than their
+  background in every channel, pooled over the last ``memory`` frames: shadows on one ground all
+  fall in one narrow cluster, objects spread. The mode is refined by the median of the samples
+  near it, and its spread (robust sigma, 1.4826 x MAD) sets how near a pixel must be:
+  ``tolerance`` robust sigmas (a statistical, not a fitted, bound), never below the camera noise's
+  share ``floor``. Where the illumination estimator runs, its ratio is the mode's start and is
+  used until enough samples have come in.
+- **Texture continuity**: a shadow keeps the background's texture; where the background has
+  texture (local standard deviation above ``texture_min`` DN), a pixel whose 5x5 neighbourhood
+  does not correlate with the background's (normalised correlation below ``texture_corr``) is
+  not shadow-like, whatever its ratio.
+- **The split**: the object is on the sun's side of its shadow. Each foreground blob is turned so
+  that the image direction object -> shadow runs along +x; on every row the cut c maximises
+  sum over i >= c of (+1 shadow-like, -1 not): what lies beyond the cut is shadow, the rest
+  object. The direction is the light's (sun azimuth and camera heading), a configured one, or
+  learnt: the pixel-count-weighted mean direction from the object to the shadow centroid of the
+  blobs the region tests split into enough of both.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from appliance.errors import ConfigError
+from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+
+MODES = ("split", "recover", "pixels")
+
+
+@dataclass(frozen=True, slots=True)
+class RatioConfig:
+    """``on``: the ratio model relabels the foreground (after the region tests);
+    ``mode``: ``split`` (cut each blob along the sun's direction: beyond the cut shadow, before
+    it object), ``recover`` (the same cut, but only shadow-like object pixels beyond it become
+    shadow: the region tests' shadows stay) or ``pixels`` (shadow-like pixels are shadow);
+    ``tolerance`` robust sigmas; ``floor``: least tolerance (RMS log ratio);
+    ``texture_min`` DN, ``texture_corr``: texture continuity (None = off); ``memory`` frames;
+    ``samples`` per frame; ``min_samples`` before the learnt ratio is used; ``darker``: the
+    largest log ratio a learning sample may have in any channel (darker than this)."""
+
+    on: bool = False
+    mode: str = "split"
+    tolerance: float = 3.0
+    floor: float = 0.06
+    texture_min: float | None = 4.0
+    texture_corr: float = 0.2
+    memory: int = 50
+    samples: int = 400
+    min_samples: int = 2000
+    darker: float = -0.1
+    direction_min_px: int = 40
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"ratio mode {self.mode!r} is not one of {', '.join(MODES)}")
+        if self.tolerance <= 0 or self.floor <= 0 or self.memory < 1 or self.samples < 1:
+            raise ConfigError("ratio tolerance, floor, memory and samples must be > 0")
+
+
+BIN = 0.05  # log-ratio histogram bin of the mode search
+LOW = -2.5  # log ratios below this (a shadow passing under 8 % of the light) are not learnt
+WINDOW = 3 * BIN  # RMS log ratio round the peak whose samples refine it
+
+
+class SceneRatio:
+    """The scene's shadow log ratio (B, G, R) and its tolerance, learnt from the frames."""
+
+    def __init__(self, config: RatioConfig, seed: int = 0) -> None:
+        self.config = config
+        self._pool: deque[np.ndarray] = deque(maxlen=config.memory)
+        self._rng = np.random.default_rng(seed)
+        self._centre: np.ndarray | None = None
+        self._tolerance = config.floor
+        self._frames = 0
+
+    def observe(self, logs: np.ndarray) -> None:
+        """Offer this frame's foreground log ratios (N x 3); the darker ones are sampled."""
+        darker = logs[(logs.max(axis=1) < self.config.darker) & (logs.min(axis=1) > LOW)]
+        if len(darker) > self.config.samples:
+            darker = darker[self._rng.choice(len(darker), self.config.samples, replace=False)]
+        self._pool.append(darker.astype(np.float32))
+        self._frames += 1
+
+    def estimate(self, prior: np.ndarray | None) -> tuple[np.ndarray, float] | None:
+        """(log ratio, tolerance) or None while neither enough samples nor a prior are there;
+        refreshed every 5th frame."""
+        total = sum(len(p) for p in self._pool)
+        if total < self.config.min_samples:
+            return None if prior is None else (prior, max(self.config.floor, self._tolerance))
+        if self._centre is None or self._frames % 5 == 0:
+            self._centre, self._tolerance = self._mode(np.concatenate(self._pool), prior)
+        return self._centre, self._tolerance
+
+    def _mode(self, samples: np.ndarray, prior: np.ndarray | None) -> tuple[np.ndarray, float]:
+        edges = np.arange(LOW, self.config.darker + BIN, BIN)
+        hist, _ = np.histogramdd(samples, bins=(edges,) * 3)
+        hist = cv2.blur(hist.reshape(hist.shape[0], -1).astype(np.float32), (3, 1)).reshape(hist.shape)
+        index = np.unravel_index(int(np.argmax(hist)), hist.shape)
+        centre = edges[list(index)] + BIN / 2
+        if prior is not None and np.sqrt(((centre - prior) ** 2).mean()) > 0.3:
+            centre = prior  # the light's ratio, when the histogram's peak is far from it
+        tolerance = self._tolerance
+        for _ in range(2):
+            near = samples[np.sqrt(((samples - centre) ** 2).mean(axis=1)) < WINDOW]
+            if len(near) < 20:
+                break
+            centre = np.median(near, axis=0)
+            sigma = 1.4826 * np.median(np.abs(near - centre), axis=0)
+            tolerance = max(self.config.floor, self.config.tolerance * float(np.sqrt((sigma ** 2).mean())))
+        return centre, tolerance
+
+
+class RatioModel:
+    """Relabels the foreground of a CDnet label image from the scene's shadow ratio."""
+
+    def __init__(self, config: RatioConfig) -> None:
+        self.config = config
+        self.ratio = SceneRatio(config)
+        self._direction = np.zeros(2)
+
+    def relabel(self, frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
+                light_ratio: tuple[float, float, float] | None,
+                direction_deg: float | None) -> np.ndarray:
+        fg = labels > 0
+        x, y, w, h = cv2.boundingRect(fg.view(np.uint8))
+        if not (w and h):
+            return labels
+        pad = 3
+        box = (slice(max(y - pad, 0), y + h + pad), slice(max(x - pad, 0), x + w + pad))
+        f = frame[box].astype(np.float32)
+        b = background[box].astype(np.float32)
+        logs = np.log((f + 1.0) / (b + 1.0))
+        mask = fg[box]
+        self.ratio.observe(logs[mask])
+        prior = None if light_ratio is None else np.log(np.asarray(light_ratio, np.float64))
+        estimate = self.ratio.estimate(prior)
+        if estimate is None:
+            return labels
+        centre, tolerance = estimate
+        like = np.sqrt(((logs - centre.astype(np.float32)) ** 2).mean(axis=2)) < tolerance
+        if self.config.texture_min is not None:
+            like &= ~_texture_broken(f, b, self.config.texture_min, self.config.texture_corr)
+        like &= mask
+        out = labels.copy()
+        sub = out[box]
+        if self.config.mode == "pixels":
+            sub[mask] = np.where(like[mask], SHADOW, OBJECT)
+        else:
+            angle = direction_deg if direction_deg is not None else \
+                self._learnt_direction(mask, labels[box] == SHADOW)
+            if angle is None:
+                return labels
+            split = _split(mask, like, angle)
+            if self.config.mode == "recover":  # only object pixels beyond the cut become shadow
+                sub[split & like & (sub == OBJECT)] = SHADOW
+            else:
+                sub[mask] = np.where(split[mask], SHADOW, OBJECT)
+        out[box] = sub
+        out[~fg] = BACKGROUND
+        return out
+
+    def _learnt_direction(self, mask: np.ndarray, like: np.ndarray) -> float | None:
+        """Image direction object -> shadow (deg) learnt from the blobs seen so far: from the
+        centroid of their object pixels to that of the pixels ``like`` marks (the region tests'
+        shadow, which does not depend on this model)."""
+        count, blobs = cv2.connectedComponents(mask.view(np.uint8), connectivity=8)
+        if count > 1:
+            ys, xs = np.nonzero(mask)
+            lab, shadowy = blobs[ys, xs], like[ys, xs]
+            n_s = np.bincount(lab, shadowy, count)
+            n_o = np.bincount(lab, ~shadowy, count)
+            for coord, slot in ((xs, 0), (ys, 1)):
+                mean_s = np.bincount(lab, coord * shadowy, count) / np.maximum(n_s, 1)
+                mean_o = np.bincount(lab, coord * ~shadowy, count) / np.maximum(n_o, 1)
+                enough = np.minimum(n_s, n_o) >= self.config.direction_min_px
+                self._direction[slot] += float((np.minimum(n_s, n_o) * (mean_s - mean_o))[enough].sum())
+        if not self._direction.any():
+            return None
+        return math.degrees(math.atan2(self._direction[1], self._direction[0]))
+
+
+def _texture_broken(frame: np.ndarray, background: np.ndarray, texture_min: float,
+                    corr_min: float) -> np.ndarray:
+    """Pixels where the background has texture that the frame does not carry."""
+    f = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    b = cv2.cvtColor(background, cv2.COLOR_BGR2GRAY)
+    size = (5, 5)
+    mf, mb = cv2.blur(f, size), cv2.blur(b, size)
+    vf = cv2.blur(f * f, size) - mf * mf
+    vb = cv2.blur(b * b, size) - mb * mb
+    cov = cv2.blur(f * b, size) - mf * mb
+    corr = cov / np.sqrt(np.maximum(vf, 1e-3) * np.maximum(vb, 1e-3))
+    return (vb > texture_min ** 2) & (corr < corr_min)
+
+
+def _split(mask: np.ndarray, like: np.ndarray, angle_deg: float) -> np.ndarray:
+    """Shadow pixels of each blob of ``mask``: on each line along ``angle_deg`` (image
+    direction object -> shadow) the part beyond the cut that best separates shadow-like
+    pixels (beyond) from the others (before)."""
+    out = np.zeros(mask.shape, bool)
+    count, blobs, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    for blob in range(1, count):
+        x, y, w, h = (int(v) for v in stats[blob, :4])
+        inside = blobs[y:y + h, x:x + w] == blob
+        vote = np.where(inside, np.where(like[y:y + h, x:x + w], 1.0, -1.0), 0.0).astype(np.float32)
+        out[y:y + h, x:x + w] |= _split_box(vote, angle_deg) & inside
+    return out
+
+
+def _split_box(vote: np.ndarray, angle_deg: float) -> np.ndarray:
+    h, w = vote.shape
+    side = math.ceil(math.hypot(h, w)) + 2
+    turn = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), angle_deg, 1.0)  # direction -> +x
+    turn[:, 2] += (side / 2.0 - w / 2.0, side / 2.0 - h / 2.0)
+    turned = cv2.warpAffine(vote, turn, (side, side), flags=cv2.INTER_NEAREST)
+    suffix = np.cumsum(turned[:, ::-1], axis=1)[:, ::-1]  # sum over i >= c
+    scores = np.concatenate([suffix, np.zeros((side, 1), np.float32)], axis=1)
+    cut = np.argmax(scores, axis=1)
+    beyond = (np.arange(side)[None, :] >= cut[:, None]).astype(np.uint8)
+    back = cv2.warpAffine(beyond, turn, (w, h), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
+    return back.astype(bool)

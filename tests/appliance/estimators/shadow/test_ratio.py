@@ -1,0 +1,75 @@
+"""The ratio model: the scene's shadow ratio learnt from the frames, and the split of a blob
+from its attached shadow along the sun's direction."""
+
+import numpy as np
+import pytest
+
+from appliance.errors import ConfigError
+from appliance.estimators.shadow import OBJECT, SHADOW
+from appliance.estimators.shadow.ratio import RatioConfig, RatioModel, SceneRatio
+
+RATIO = np.array([0.55, 0.5, 0.45])  # B, G, R: shadows are bluer
+
+
+def _scene(rng: np.random.Generator, dark_object: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Textured background, a box object with its shadow to the right (+x), labels all object."""
+    background = 100.0 + 8.0 * rng.normal(0, 1, (60, 80, 3))
+    frame = background.copy()
+    frame[20:40, 50:70] *= RATIO  # the shadow: the background, darker by the ratio
+    colour = (30.0, 28.0, 26.0) if dark_object else (40.0, 160.0, 200.0)
+    frame[15:45, 30:50] = colour + rng.normal(0, 2.0, (30, 20, 3))
+    labels = np.zeros((60, 80), np.uint8)
+    labels[15:45, 30:50] = OBJECT
+    labels[20:40, 50:70] = OBJECT
+    return np.clip(frame, 0, 255).astype(np.uint8), background.astype(np.float32), labels
+
+
+@pytest.mark.parametrize("dark_object", [False, True])
+def test_the_split_along_the_sun_direction_finds_the_attached_shadow(dark_object: bool) -> None:
+    rng = np.random.default_rng(1)
+    model = RatioModel(RatioConfig(on=True, min_samples=500))
+    for _ in range(5):
+        frame, background, labels = _scene(rng, dark_object)
+        out = model.relabel(frame, background, labels, None, 0.0)
+    assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
+
+
+def test_the_learnt_ratio_is_the_shadows_not_the_dark_objects() -> None:
+    rng = np.random.default_rng(2)
+    learnt = SceneRatio(RatioConfig(min_samples=100))
+    for _ in range(5):
+        shadows = np.log(RATIO) + rng.normal(0, 0.02, (300, 3))
+        objects = rng.uniform(-1.5, -0.2, (300, 3))  # dark objects of any colour
+        learnt.observe(np.vstack([shadows, objects]))
+    estimate = learnt.estimate(None)
+    assert estimate is not None
+    centre, tolerance = estimate
+    assert np.allclose(np.exp(centre), RATIO, atol=0.03)
+    assert tolerance < 0.15
+
+
+def test_before_enough_samples_the_lights_ratio_is_used_and_nothing_without_it() -> None:
+    learnt = SceneRatio(RatioConfig(min_samples=10_000))
+    learnt.observe(np.log(np.full((50, 3), 0.5)))
+    assert learnt.estimate(None) is None
+    prior = np.log(RATIO)
+    estimate = learnt.estimate(prior)
+    assert estimate is not None and np.array_equal(estimate[0], prior)
+
+
+def test_without_a_direction_it_is_learnt_from_the_region_tests_shadows() -> None:
+    rng = np.random.default_rng(3)
+    model = RatioModel(RatioConfig(on=True, min_samples=500))
+    for _ in range(5):
+        frame, background, labels = _scene(rng, False)
+        labels[20:30, 50:70] = SHADOW  # the region tests found half of the shadow
+        out = model.relabel(frame, background, labels, None, None)
+    assert (out[22:38, 52:68] == SHADOW).mean() > 0.9
+
+
+def test_bad_settings_are_refused() -> None:
+    with pytest.raises(ConfigError):
+        RatioConfig(mode="outline")
+    with pytest.raises(ConfigError):
+        RatioConfig(tolerance=0.0)

@@ -1,0 +1,43 @@
+"""The road scenes: vehicles with attached shadows, CDnet labels, the light they are lit by."""
+
+import numpy as np
+import pytest
+
+from simulator.road_shadows import UNKNOWN, RoadScene
+from simulator.surveillance import OBJECT, SHADOW, open_scene
+
+
+@pytest.fixture(scope="module")
+def scene() -> RoadScene:
+    road = open_scene("road-evening", 3, width=160, height=120)
+    assert isinstance(road, RoadScene)
+    return road
+
+
+def test_labels_hold_objects_attached_shadows_and_an_unknown_rim(scene: RoadScene) -> None:
+    labels = scene.labels(8.0)
+    assert set(np.unique(labels)) <= {0, SHADOW, UNKNOWN, OBJECT}
+    assert (labels == OBJECT).sum() > 50 and (labels == SHADOW).sum() > 50
+    import cv2
+    grown = cv2.dilate((labels == OBJECT).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    assert (grown & (labels == SHADOW)).any()  # shadows touch their vehicles' outline
+
+
+def test_shadow_pixels_are_darker_by_about_the_lights_ratio(scene: RoadScene) -> None:
+    t = 8.0
+    labels, frame = scene.labels(t), scene.render(t, 1).astype(float)
+    empty = RoadScene.__new__(RoadScene)
+    empty.__dict__.update(scene.__dict__)
+    empty._vehicles = []
+    empty._cached = None
+    lit = empty.render(t, 1).astype(float)
+    shadow = labels == SHADOW
+    ratio = np.median((frame[shadow] + 1) / (lit[shadow] + 1), axis=0)
+    assert np.all(ratio < 0.85) and np.all(ratio > 0.2)
+    assert ratio[0] > ratio[2]  # the sky lights shadows: bluer than the road (B, G, R)
+
+
+def test_the_same_seed_gives_the_same_frames() -> None:
+    a, b = (open_scene("road-noon", 5, width=96, height=72) for _ in range(2))
+    assert np.array_equal(a.render(5.0, 7), b.render(5.0, 7))
+    assert np.array_equal(a.labels(5.0), b.labels(5.0))
