@@ -14,18 +14,18 @@ PRESETS: dict[str, dict[str, object]] = {
     "javed": {"method": "javed"},
     "enhanced": {"method": "enhanced"},
     # KNN with a 1000-frame history and a 5x5 median on the mask, and a slow background beside it
-    # (rate 0.01 per frame, standing objects held; threshold 900 DN^2: chosen by cross-validation,
-    # docs/shadow.md; KNN's background image read every 2nd frame, also chosen by it); shadow
-    # regions that got redder (not sky-lit) rejected; 5x5 label smoothing, holes in objects
-    # filled, specks < 30 px dropped; CS re-integration crops widened to fast transform sizes
-    # (round 3 of issue 16: 2 ms a frame, chosen by cross-validation); one shadow ratio per scene:
-    # shadow regions outlined mostly by their object whose ratio is not the scene's are object
-    # (round 4: both folds of the cross-validation chose it, docs/shadow.md)
+    # (rate 0.01 per frame, standing objects held, threshold 900 DN^2; KNN's background image read
+    # every 2nd frame); shadow regions that got redder (not sky-lit) rejected; 5x5 label
+    # smoothing, holes in objects filled, specks < 30 px dropped; CS re-integration crops widened
+    # to fast transform sizes; one shadow ratio per scene (consistency.py); the ratio model
+    # recovering attached shadows called object (ratio.py, mode recover). Each chosen by
+    # cross-validation across the CDnet video and the simulated scenes (docs/shadow.md).
     "best": {"method": "enhanced", "foreground.subtractor": "knn", "foreground.history": 1000,
              "foreground.median": 5, "foreground.slow_rate": 0.01, "foreground.slow_threshold": 900.0,
              "foreground.background_every": 2,
              "post.skylight_test": True, "post.smooth": 5, "post.fill_holes": True,
-             "post.speckle_min": 30, "physics.fast_sizes": True, "consistency.on": True},
+             "post.speckle_min": 30, "physics.fast_sizes": True, "consistency.on": True,
+             "ratio.on": True},
 }
 
 

@@ -51,7 +51,7 @@ class RatioConfig:
     largest log ratio a learning sample may have in any channel (darker than this)."""
 
     on: bool = False
-    mode: str = "split"
+    mode: str = "recover"
     tolerance: float = 3.0
     floor: float = 0.06
     texture_min: float | None = 4.0

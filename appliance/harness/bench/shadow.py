@@ -70,11 +70,12 @@ CASES = {
 }
 # leave-one-scene-out candidates: overrides of `best`
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "best": {},
+    "best": {},  # the ratio model recovering attached shadows
+    "no-ratio": {"ratio.on": False},
+    "ratio-split": {"ratio.mode": "split"},
+    "ratio-pixels": {"ratio.mode": "pixels"},
     "no-consistency": {"consistency.on": False},
-    "ratio-split": {"ratio.on": True},
-    "ratio-recover": {"ratio.on": True, "ratio.mode": "recover"},
-    "ratio-split no-consistency": {"ratio.on": True, "consistency.on": False},
+    "ratio-split no-consistency": {"ratio.mode": "split", "consistency.on": False},
 }
 NATIVE = "native"  # --sizes entry: the video's own frame size
 

@@ -27,7 +27,7 @@ def _scene(rng: np.random.Generator, dark_object: bool) -> tuple[np.ndarray, np.
 @pytest.mark.parametrize("dark_object", [False, True])
 def test_the_split_along_the_sun_direction_finds_the_attached_shadow(dark_object: bool) -> None:
     rng = np.random.default_rng(1)
-    model = RatioModel(RatioConfig(on=True, min_samples=500))
+    model = RatioModel(RatioConfig(on=True, mode="split", min_samples=500))
     for _ in range(5):
         frame, background, labels = _scene(rng, dark_object)
         out = model.relabel(frame, background, labels, None, 0.0)
@@ -60,7 +60,7 @@ def test_before_enough_samples_the_lights_ratio_is_used_and_nothing_without_it()
 
 def test_without_a_direction_it_is_learnt_from_the_region_tests_shadows() -> None:
     rng = np.random.default_rng(3)
-    model = RatioModel(RatioConfig(on=True, min_samples=500))
+    model = RatioModel(RatioConfig(on=True, mode="split", min_samples=500))
     for _ in range(5):
         frame, background, labels = _scene(rng, False)
         labels[20:30, 50:70] = SHADOW  # the region tests found half of the shadow
@@ -73,3 +73,15 @@ def test_bad_settings_are_refused() -> None:
         RatioConfig(mode="outline")
     with pytest.raises(ConfigError):
         RatioConfig(tolerance=0.0)
+
+
+def test_recover_keeps_the_region_tests_shadows_and_adds_the_attached_ones() -> None:
+    rng = np.random.default_rng(4)
+    model = RatioModel(RatioConfig(on=True, mode="recover", min_samples=500))
+    for _ in range(5):
+        frame, background, labels = _scene(rng, True)
+        labels[5:10, 0:10] = SHADOW  # a shadow the region tests found elsewhere
+        out = model.relabel(frame, background, labels, None, 0.0)
+    assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
+    assert (out[5:10, 0:10] == SHADOW).all()
