@@ -72,6 +72,7 @@ class RatioConfig:
 BIN = 0.05  # log-ratio histogram bin of the mode search
 LOW = -2.5  # log ratios below this (a shadow passing under 8 % of the light) are not learnt
 WINDOW = 3 * BIN  # RMS log ratio round the peak whose samples refine it
+REFRESH = 5  # frames between estimates (the light moves slowly)
 
 
 class SceneRatio:
@@ -95,20 +96,22 @@ class SceneRatio:
 
     def estimate(self, prior: np.ndarray | None) -> tuple[np.ndarray, float] | None:
         """(log ratio, tolerance) or None while neither enough samples nor a prior are there;
-        refreshed every 5th frame."""
+        refreshed every ``REFRESH`` frames."""
         total = sum(len(p) for p in self._pool)
         if total < self.config.min_samples:
             return None if prior is None else (prior, max(self.config.floor, self._tolerance))
-        if self._centre is None or self._frames % 5 == 0:
+        if self._centre is None or self._frames % REFRESH == 0:
             self._centre, self._tolerance = self._mode(np.concatenate(self._pool), prior)
         return self._centre, self._tolerance
 
     def _mode(self, samples: np.ndarray, prior: np.ndarray | None) -> tuple[np.ndarray, float]:
-        edges = np.arange(LOW, self.config.darker + BIN, BIN)
-        hist, _ = np.histogramdd(samples, bins=(edges,) * 3)
-        hist = cv2.blur(hist.reshape(hist.shape[0], -1).astype(np.float32), (3, 1)).reshape(hist.shape)
-        index = np.unravel_index(int(np.argmax(hist)), hist.shape)
-        centre = edges[list(index)] + BIN / 2
+        bins = int(np.ceil((self.config.darker - LOW) / BIN))
+        index = np.clip(((samples - LOW) / BIN).astype(np.int64), 0, bins - 1)
+        flat = (index[:, 0] * bins + index[:, 1]) * bins + index[:, 2]
+        hist = np.bincount(flat, minlength=bins ** 3).astype(np.float32).reshape(bins, bins * bins)
+        hist = cv2.blur(hist, (3, 1)).reshape(bins, bins, bins)  # smoothed over neighbouring red bins
+        peak = np.unravel_index(int(np.argmax(hist)), hist.shape)
+        centre = LOW + (np.array(peak, np.float64) + 0.5) * BIN
         if prior is not None and np.sqrt(((centre - prior) ** 2).mean()) > 0.3:
             centre = prior  # the light's ratio, when the histogram's peak is far from it
         tolerance = self._tolerance
@@ -139,20 +142,26 @@ class RatioModel:
             return labels
         pad = 3
         box = (slice(max(y - pad, 0), y + h + pad), slice(max(x - pad, 0), x + w + pad))
-        f = frame[box].astype(np.float32)
-        b = background[box].astype(np.float32)
-        logs = np.log((f + 1.0) / (b + 1.0))
         mask = fg[box]
-        self.ratio.observe(logs[mask])
+        ys, xs = np.nonzero(mask)
+        f, b = frame[box], background[box]
+        logs = np.log((f[ys, xs].astype(np.float32) + 1.0) / (b[ys, xs].astype(np.float32) + 1.0))
+        self.ratio.observe(logs)
         prior = None if light_ratio is None else np.log(np.asarray(light_ratio, np.float64))
         estimate = self.ratio.estimate(prior)
         if estimate is None:
             return labels
         centre, tolerance = estimate
-        like = np.sqrt(((logs - centre.astype(np.float32)) ** 2).mean(axis=2)) < tolerance
-        if self.config.texture_min is not None:
-            like &= ~_texture_broken(f, b, self.config.texture_min, self.config.texture_corr)
-        like &= mask
+        diff = logs - centre.astype(np.float32)
+        near = np.einsum("ij,ij->i", diff, diff) < 3.0 * tolerance * tolerance
+        if self.config.texture_min is not None and near.any():
+            y0, y1 = max(int(ys[near].min()) - 2, 0), int(ys[near].max()) + 3  # the 5x5 windows of
+            x0, x1 = max(int(xs[near].min()) - 2, 0), int(xs[near].max()) + 3  # the near pixels
+            broken = _texture_broken(f[y0:y1, x0:x1], b[y0:y1, x0:x1], self.config.texture_min,
+                                     self.config.texture_corr)
+            near[near] &= ~broken[ys[near] - y0, xs[near] - x0]
+        like = np.zeros(mask.shape, bool)
+        like[ys[near], xs[near]] = True
         out = labels.copy()
         sub = out[box]
         if self.config.mode == "pixels":
@@ -194,8 +203,8 @@ class RatioModel:
 def _texture_broken(frame: np.ndarray, background: np.ndarray, texture_min: float,
                     corr_min: float) -> np.ndarray:
     """Pixels where the background has texture that the frame does not carry."""
-    f = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-    b = cv2.cvtColor(background, cv2.COLOR_BGR2GRAY)
+    f = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_BGR2GRAY).astype(np.float32)
+    b = cv2.cvtColor(np.ascontiguousarray(background, np.float32), cv2.COLOR_BGR2GRAY)
     size = (5, 5)
     mf, mb = cv2.blur(f, size), cv2.blur(b, size)
     vf = cv2.blur(f * f, size) - mf * mf
@@ -214,6 +223,8 @@ def _split(mask: np.ndarray, like: np.ndarray, angle_deg: float) -> np.ndarray:
     for blob in range(1, count):
         x, y, w, h = (int(v) for v in stats[blob, :4])
         inside = blobs[y:y + h, x:x + w] == blob
+        if not like[y:y + h, x:x + w][inside].any():
+            continue  # no shadow-like pixel: the cut falls past the end
         vote = np.where(inside, np.where(like[y:y + h, x:x + w], 1.0, -1.0), 0.0).astype(np.float32)
         out[y:y + h, x:x + w] |= _split_box(vote, angle_deg) & inside
     return out
