@@ -7,7 +7,7 @@ from appliance.estimators.shadow.kernels import merge_regions
 
 
 def _merge_with_numpy(labels: np.ndarray, min_size: int, passes: int = 4) -> np.ndarray:
-    """The reference: round 3's NumPy merging on the region adjacency graph."""
+    """The reference: NumPy merging on the region adjacency graph."""
     n = int(labels.max()) + 1
     base = np.bincount(labels.ravel(), minlength=n).astype(np.int64)
     base[0] = 0
@@ -78,7 +78,7 @@ def test_compiled_merging_of_ties_and_chains():
 
 
 def _slow_difference_with_opencv(frame, slow, raw, threshold):
-    """The reference: round 3's OpenCV passes (absdiff, multiply, transform, compare)."""
+    """The reference: OpenCV passes (absdiff, multiply, transform, compare)."""
     import cv2
 
     diff = cv2.absdiff(frame.astype(np.float32), slow)
@@ -128,7 +128,7 @@ def test_compiled_blue_minus_red_sums_equal_numpys():
         background = rng.uniform(0, 255, (h, w, 3)).astype(np.float32)
         regions = rng.integers(0, 6, (h, w)).astype(np.int32)
         sums, counts = blue_minus_red_sums(frame, background, regions, 8)
-        ys, xs = np.nonzero(regions)  # the reference: round 3's gather and bincount
+        ys, xs = np.nonzero(regions)  # the reference: gather and bincount
         ratio = (frame[ys, xs].astype(np.float32) + 1.0) / (background[ys, xs] + 1.0)
         lab = regions[ys, xs]
         np.testing.assert_array_equal(sums, np.bincount(lab, ratio[:, 0] - ratio[:, 2], 8))
@@ -152,7 +152,7 @@ def test_compiled_blob_boxes_equal_opencvs_statistics():
         want = np.stack([x, y, x + bw - 1, y + bh - 1], axis=1)
         np.testing.assert_array_equal(boxes[present], want[present])
         reference = np.zeros(9, np.int64)
-        reference[labels.ravel()] = blobs.ravel()  # round 3's fancy assignment: the last pixel's
+        reference[labels.ravel()] = blobs.ravel()  # fancy assignment: the last pixel's
         np.testing.assert_array_equal(region_blob, reference)
 
 
@@ -169,7 +169,7 @@ def test_compiled_square_distances_equal_numpys():
     for band in (np.zeros((0, 0), bool), skip):
         sums, counts = np.zeros(7), np.zeros(7, np.int64)
         add_square_distances(rebuilt, background, labels, y0, x0, take, band, sums, counts)
-        sub = labels[y0:y0 + h, x0:x0 + w]  # the reference: round 3's mask, gather and bincount
+        sub = labels[y0:y0 + h, x0:x0 + w]  # the reference: mask, gather and bincount
         pick = take[sub] & ~(skip if band.size else np.zeros((h, w), bool))
         sq = ((rebuilt[pick] - background[y0:y0 + h, x0:x0 + w][pick]) ** 2).sum(axis=1)
         np.testing.assert_array_equal(sums, np.bincount(sub[pick], sq, 7))
@@ -184,7 +184,7 @@ def test_compiled_squared_differences_equal_numpys():
         frame = rng.integers(0, 256, (h, w, 3)).astype(np.uint8)
         background = rng.uniform(0, 255, (h, w, 3)).astype(np.float32)
         near = (rng.random(((h + 1) // 2, (w + 1) // 2)) < 0.4).astype(np.uint8)
-        away = near == 0  # the reference: round 3's strided copy and boolean gathers
+        away = near == 0  # the reference: strided copy and boolean gathers
         diff = frame[::2, ::2].astype(np.float32)[away] - background[::2, ::2][away]
         got = squared_differences(frame, background, near, 2)
         np.testing.assert_array_equal(got, diff * diff)
@@ -192,7 +192,7 @@ def test_compiled_squared_differences_equal_numpys():
 
 
 def _agreement_with_numpy(fx, fy, bx, by, labels, inside, g_min, f_min, flat, count):
-    """The reference: round 3's per-pixel agreement on the gathered pixels and bincount."""
+    """The reference: per-pixel agreement on the gathered pixels and bincount."""
     lab = labels[inside]
     fx, fy, bx, by = fx[inside], fy[inside], bx[inside], by[inside]
     mf, mb = np.hypot(fx, fy), np.hypot(bx, by)
