@@ -41,3 +41,22 @@ def test_the_same_seed_gives_the_same_frames() -> None:
     a, b = (open_scene("road-noon", 5, width=96, height=72) for _ in range(2))
     assert np.array_equal(a.render(5.0, 7), b.render(5.0, 7))
     assert np.array_equal(a.labels(5.0), b.labels(5.0))
+
+
+def test_a_written_clip_is_scored_like_a_cdnet_video(tmp_path, capsys) -> None:
+    import argparse
+    import json
+
+    from appliance.estimators.shadow.cli import evaluate_main
+    from simulator.surveillance import write_clip
+
+    clip = write_clip(tmp_path / "road", frames=6, seed=2, scenario="road-evening", width=96, height=72)
+    first, last = (int(v) for v in (clip / "temporalROI.txt").read_text().split())
+    assert (clip / "input" / "in000006.png").exists() and (clip / "light.csv").exists()
+    # the ground truth scored against itself: everything right
+    args = argparse.Namespace(pred=clip / "groundtruth", gt=clip / "groundtruth", roi=None,
+                              range=[1, last], json=True)
+    evaluate_main(args)
+    scores = json.loads(capsys.readouterr().out)
+    assert scores["F"] == 1.0 and scores["eta"] == 1.0 and scores["xi"] == 1.0
+    assert first <= last
