@@ -204,11 +204,12 @@ class RoadScene(SurveillanceScene):
             c_lo = np.array([lo[0] + 0.1, y - cabin_share * length / 2 - 0.3 * np.sign(vehicle.speed), hi[2]])
             c_hi = np.array([hi[0] - 0.1, c_lo[1] + cabin_share * length, hi[2] + cabin_h])
             boxes.append((c_lo, c_hi, 0.5))  # windows: darker than the paint
-        wheels_lo, wheels_hi = lo.copy(), hi.copy()  # the dark gap under the body
-        wheels_lo[2], wheels_hi[2] = 0.0, lo[2]
-        wheels_lo[:2] += 0.15
-        wheels_hi[:2] -= 0.15
-        boxes.append((wheels_lo, wheels_hi, 0.15))
+        if self.params.get("under_body", "object") == "object":  # the gap under the body: dark object
+            wheels_lo, wheels_hi = lo.copy(), hi.copy()
+            wheels_lo[2], wheels_hi[2] = 0.0, lo[2]
+            wheels_lo[:2] += 0.15
+            wheels_hi[:2] -= 0.15
+            boxes.append((wheels_lo, wheels_hi, 0.15))
         return boxes
 
     def _layout(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -227,6 +228,7 @@ class RoadScene(SurveillanceScene):
         objects = np.zeros((h, w), np.uint8)
         shadow = np.zeros((h, w), np.uint8)
         near = np.zeros((h, w), np.uint8)
+        under = np.zeros((h, w), np.uint8)
         s = self.sun_vector()
         placed = []
         for vehicle in self._vehicles:
@@ -245,6 +247,8 @@ class RoadScene(SurveillanceScene):
             hi[:2] += 1.2
             footprint = _corners(lo, hi) * np.array([1.0, 1.0, 0.0])
             _ground_hull(near, self._xy, footprint[:, :2], self._pixel_box(footprint))
+            body = _corners(boxes[0][0], boxes[0][1]) * np.array([1.0, 1.0, 0.0])
+            _ground_hull(under, self._xy, body[:, :2], self._pixel_box(body))
         distance = [float(np.hypot(*(b[0][0][:2] - self._centre[:2]))) for _, b in placed]
         for index in np.argsort(distance)[::-1]:  # far to near
             vehicle, boxes = placed[index]
@@ -254,6 +258,7 @@ class RoadScene(SurveillanceScene):
         obj = objects.astype(bool)
         self._sky_seen = 1.0 - float(self.params.get("occlusion", 0.3)) * cv2.GaussianBlur(
             near.astype(np.float32), (0, 0), 2.0)
+        self._sky_seen[under.astype(bool)] = 1.0 - float(self.params.get("under_occlusion", 0.8))
         return sun_share, albedo, obj, shadow.astype(bool) & ~obj & self._on_ground
 
     def _draw_box(self, lo: np.ndarray, hi: np.ndarray, colour: np.ndarray, sun: np.ndarray,

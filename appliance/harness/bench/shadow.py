@@ -67,6 +67,7 @@ CASES = {
     "road-slow": "motorway, slow dense traffic",
     "road-cloud": "motorway, a cloud's shadow drifts over the road",
     "road-noon": "motorway, high sun: short attached shadows",
+    "road-under": "motorway, high side sun: short shadows, the road under each vehicle in shadow",
 }
 # leave-one-scene-out candidates: overrides of `best`
 CANDIDATES: dict[str, dict[str, Any]] = {
