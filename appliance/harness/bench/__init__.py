@@ -21,7 +21,6 @@ BENCHES: dict[str, str] = {
     "illumination": "appliance.harness.bench.illumination",
     "eye": "appliance.harness.bench.eye",
     "shadow": "appliance.harness.bench.shadow",
-    "shadow-labels": "appliance.harness.bench.shadow_labels",
     "faults": "appliance.harness.bench.faults",
     "appliance": "appliance.harness.bench.appliance",
     "budget": "appliance.harness.bench.budget",
