@@ -47,10 +47,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--window", default="auto",
                        help="exemplars: DTW band in samples, or auto (5, 10 by leave-one-person-out; "
                             "default)")
-    train.add_argument("--known-loss", type=float, default=EXEMPLAR_DEFAULTS.known_loss,
-                       help="exemplars: share of left-out persons' correctly recognised gestures the "
-                            f"unknown threshold may reject (default {EXEMPLAR_DEFAULTS.known_loss:g}; "
-                            "higher rejects more novel ones and more known ones)")
+    train.add_argument("--false-reject", type=float, default=EXEMPLAR_DEFAULTS.false_reject,
+                       metavar="RATE",
+                       help="exemplars: target share of known gestures of new people answered unknown; "
+                            "the threshold is the split-conformal quantile of left-out persons' scores "
+                            f"(default {EXEMPLAR_DEFAULTS.false_reject:g}; higher rejects more novel "
+                            "and more known gestures)")
     train.add_argument("--angles", type=float, default=EXEMPLAR_DEFAULTS.angles,
                        help="exemplars: weight of the arm-angle trajectories against the positions "
                             f"(default {EXEMPLAR_DEFAULTS.angles:g}; 0: positions only, as version 3)")
@@ -134,12 +136,18 @@ def _train(args: argparse.Namespace) -> int:
         decides = (f"; decided by exemplars: velocity {e.settings.velocity:g}, window {e.settings.window}, "
                    f"angles {e.settings.angles:g}, nearest {e.settings.nearest}, "
                    f"tangent {e.settings.tangent:g}, contrast {e.settings.contrast:g}, "
-                   f"threshold {e.threshold:.3f}, "
+                   f"threshold {e.threshold:.3f} (false_reject {e.settings.false_reject:g}, "
+                   f"{_calibrated(e)}), "
                    f"temperature {e.temperature:.3g}")
     print(f"trained {len(model.classes)} classes ({counts}), features {p.features}, shrink {p.shrink:g}, "
           f"floor {p.floor_deg:g}, align {p.align}, at {p.at}, temperature {p.temperature:.3g}{decides} "
           f"-> {args.out}", file=sys.stderr)
     return 0
+
+
+def _calibrated(exemplars) -> str:
+    c = exemplars.calibration
+    return f"conformal over {len(c.scores)} left-out scores of {c.persons} persons" if c else "uncalibrated"
 
 
 def _mahalanobis_grid(args: argparse.Namespace) -> tuple[dict, ...]:
@@ -167,11 +175,11 @@ def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | Non
     velocities = ((1.0, 2.0, 4.0) if args.velocity == "auto"
                   else (_number("--velocity", args.velocity, 0.0, 100.0),))
     windows = (5, 10) if args.window == "auto" else (int(_number("--window", args.window, 1, 1000)),)
-    loss = _number("--known-loss", str(args.known_loss), 0.001, 0.5)
+    loss = _number("--false-reject", str(args.false_reject), 0.001, 0.5)
     angles = _number("--angles", str(args.angles), 0.0, 10.0)
     nearest = int(_number("--nearest", str(args.nearest), 1, 100))
     grid = tuple({"velocity": v, "window": w} for v in velocities for w in windows)
-    return ExemplarSettings(known_loss=loss, angles=angles, nearest=nearest, **grid[0]), grid, tangents
+    return ExemplarSettings(false_reject=loss, angles=angles, nearest=nearest, **grid[0]), grid, tangents
 
 
 def _number(option: str, text: str, low: float, high: float) -> float:

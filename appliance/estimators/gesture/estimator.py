@@ -13,6 +13,7 @@ gestures so far, whether the arm is moving, and the four current arm angles. Ope
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from collections.abc import Mapping
@@ -67,6 +68,9 @@ class GestureParams:
     frame: str = bounded("", help="body forward,side,down in tracker axes, e.g. x,y,z, used without torso "
                                   "orientation (empty: the model's)")
     torso_orientation: bool = bounded(True, help="use the torso sensor's orientation as the body frame")
+    false_reject: float = bounded(0.02, low=0.001, high=0.5,
+                                  help="target share of known gestures of new people answered unknown "
+                                       "(the threshold from the model's calibration scores)")
 
 
 BUILTIN_MODEL = Path(__file__).resolve().parent / "data" / "builtin_model.json"
@@ -79,6 +83,18 @@ def builtin_model() -> GestureModel:
     from appliance.estimators.gesture.model import GestureModel  # scipy: not at import
 
     return GestureModel.load(BUILTIN_MODEL)
+
+
+def _at_rate(model: GestureModel, false_reject: float) -> GestureModel:
+    """A copy of ``model`` whose ``unknown`` threshold is the conformal one at ``false_reject``
+    (models without calibration scores keep their threshold)."""
+    exemplars = model.exemplars
+    if exemplars is None or exemplars.calibration is None or exemplars.settings.false_reject == false_reject:
+        return model
+    model, exemplars = copy.copy(model), copy.copy(exemplars)
+    exemplars.set_false_reject(false_reject)
+    model.exemplars = exemplars
+    return model
 
 
 class GestureEstimator(Estimator):
@@ -98,7 +114,8 @@ class GestureEstimator(Estimator):
         from appliance.estimators.gesture.trials import parse_stations
 
         try:
-            self.model = GestureModel.load(params.model) if params.model else builtin_model()
+            self.model = _at_rate(GestureModel.load(params.model) if params.model else builtin_model(),
+                                  params.false_reject)
             self.stations = parse_stations(params.stations)
             self.frame = frame_from_axes(params.frame or self.model.params.frame)
         except (FieldsenseError, ValueError) as exc:

@@ -25,9 +25,15 @@ warping smooth away (a triangle against a circle); the decision stays on the dis
 Training (``fit_exemplars``), all by leave-one-person-out over the training persons: ``velocity``
 and ``window`` by accuracy; the confidence temperature by likelihood; then, leaving each pair of
 classes out in turn, ``tangent`` and ``contrast`` together by the share of the left-out pairs'
-gestures rejected when the threshold sits at the (1 - ``known_loss``) quantile of the scores of
-correctly recognised gestures of the other classes (Neyman-Pearson: at most ``known_loss`` of those
-lost to ``unknown``); the threshold itself is that quantile over all classes.
+gestures rejected at the threshold the rule below sets on the other classes' scores.
+
+The threshold (``Calibration``) is a split-conformal quantile: the novelty scores of every known
+gesture scored by a model trained without its person are the nonconformity scores of people the fit
+never saw; the threshold is their ceil((n + 1)(1 - ``false_reject``))-th smallest, so a known
+gesture of a new person exchangeable with those is answered ``unknown`` with probability at most
+``false_reject``. The scores are pooled over classes (per class, a 2 % target would need about 50
+trials of each class). The model file keeps the sorted scores, so the threshold can be re-set at
+another rate without retraining (``Calibration.threshold_at``).
 """
 
 from __future__ import annotations
@@ -53,7 +59,7 @@ VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0}  # wha
 class ExemplarSettings:
     velocity: float = 2.0  # weight of the rate of change against the shape
     window: int = 10  # DTW band, samples of the t grid
-    known_loss: float = 0.01  # share of correctly recognised left-out gestures the threshold may reject
+    false_reject: float = 0.02  # target share of known gestures of new people answered unknown
     contrast: float = 0.5  # exponent of d1 / dr in the novelty score
     angles: float = 0.5  # weight of the angle trajectories' relative distance
     nearest: int = 3  # a class's distance: mean over this many of its closest exemplars
@@ -65,8 +71,8 @@ class ExemplarSettings:
             raise ValueError(f"velocity {self.velocity} is not in [0, 100]")
         if not 1 <= self.window <= 1000:
             raise ValueError(f"window {self.window} is not in [1, 1000]")
-        if not 0.0 < self.known_loss < 1.0:
-            raise ValueError(f"known_loss {self.known_loss} is not in (0, 1)")
+        if not 0.0 < self.false_reject < 1.0:
+            raise ValueError(f"false_reject {self.false_reject} is not in (0, 1)")
         if not 0.0 <= self.contrast <= 4.0:
             raise ValueError(f"contrast {self.contrast} is not in [0, 4]")
         if not 0.0 <= self.angles <= 10.0:
@@ -186,18 +192,57 @@ def nearest_mean(distances: np.ndarray, nearest: int) -> np.ndarray:
     return np.where(count > 0, total / np.maximum(count, 1), np.inf)
 
 
+def conformal_threshold(scores: np.ndarray, false_reject: float) -> float:
+    """The split-conformal threshold of nonconformity ``scores`` (finite ones) at a target
+    false-rejection rate: their ceil((n + 1)(1 - rate))-th smallest; inf when there are too few
+    scores for the rate (n < 1 / rate - 1) or none."""
+    s = np.sort(np.asarray(scores, float)[np.isfinite(scores)])
+    rank = int(np.ceil((len(s) + 1) * (1.0 - false_reject)))
+    return float(s[rank - 1]) if 1 <= rank <= len(s) else float("inf")
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """How the ``unknown`` threshold was set: the sorted leave-one-person-out novelty scores of the
+    known training gestures (``scores``), from how many ``persons``, and the target rate."""
+
+    scores: tuple[float, ...]
+    persons: int
+    false_reject: float
+    method: str = "split-conformal, pooled over classes, leave-one-person-out novelty scores"
+
+    @property
+    def threshold(self) -> float:
+        return self.threshold_at(self.false_reject)
+
+    def threshold_at(self, false_reject: float) -> float:
+        return conformal_threshold(np.array(self.scores), false_reject)
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "false_reject": self.false_reject, "persons": self.persons,
+                "n": len(self.scores), "threshold": self.threshold,
+                "scores": [round(v, 5) for v in self.scores]}
+
+    @classmethod
+    def from_dict(cls, raw: dict) -> Calibration:
+        scores = tuple(sorted(float(v) for v in raw["scores"]))
+        return cls(scores, int(raw["persons"]), float(raw["false_reject"]), str(raw["method"]))
+
+
 class Exemplars:
     """Training gestures (their six position and four angle columns on the t grid), their labels,
     the settings, and the calibrated threshold and temperature."""
 
     def __init__(self, resampled: np.ndarray, labels: list[str], settings: ExemplarSettings,
-                 threshold: float = float("inf"), temperature: float = 1.0) -> None:
+                 threshold: float = float("inf"), temperature: float = 1.0,
+                 calibration: Calibration | None = None) -> None:
         self.resampled = np.asarray(resampled, float)
         self.labels = np.asarray(labels)
         if self.resampled.ndim != 3 or self.resampled.shape[-1] != 10 or len(self.resampled) != len(labels):
             raise FieldsenseError(f"exemplars: expected (m, samples, 10) features and m labels, got "
                                   f"{self.resampled.shape} and {len(labels)}")
         self.settings, self.threshold, self.temperature = settings, threshold, temperature
+        self.calibration = calibration  # None: a file written before the conformal threshold
         self.classes = tuple(sorted(set(self.labels.tolist())))
         self._index = {c: np.flatnonzero(self.labels == c) for c in self.classes}
         positions, angles = exemplar_features(self.resampled, settings.velocity)
@@ -209,6 +254,16 @@ class Exemplars:
     @property
     def positions(self) -> np.ndarray:
         return self.resampled[..., POSITIONS]
+
+    def set_false_reject(self, false_reject: float) -> None:
+        """Re-set the threshold from the stored calibration scores at another target rate."""
+        if self.calibration is None:
+            raise FieldsenseError("this model file holds no calibration scores (written before the "
+                                  "conformal threshold): retrain it to set false_reject")
+        self.calibration = Calibration(self.calibration.scores, self.calibration.persons, false_reject,
+                                       self.calibration.method)
+        self.settings = _replace(self.settings, {"false_reject": false_reject})
+        self.threshold = self.calibration.threshold
 
     def distances(self, resampled: np.ndarray) -> dict[str, float]:
         """A (samples, 10) resampled gesture -> {class: relative distance}."""
@@ -240,16 +295,21 @@ class Exemplars:
         return d
 
     def to_dict(self) -> dict:
-        return {"settings": asdict(self.settings), "threshold": self.threshold,
-                "temperature": self.temperature, "labels": self.labels.tolist(),
-                "positions": self.resampled[..., POSITIONS].round(2).tolist(),
-                "angles": self.resampled[..., ANGLES].round(2).tolist()}
+        raw = {"settings": asdict(self.settings), "threshold": self.threshold,
+               "temperature": self.temperature, "labels": self.labels.tolist(),
+               "positions": self.resampled[..., POSITIONS].round(2).tolist(),
+               "angles": self.resampled[..., ANGLES].round(2).tolist()}
+        if self.calibration is not None:
+            raw["calibration"] = self.calibration.to_dict()
+        return raw
 
     @classmethod
     def from_dict(cls, raw: dict, version: int = 4) -> Exemplars:
         """A version 4 (or, deciding as before by positions alone, version 3) ``exemplars`` entry."""
         positions = np.array(raw["positions"], float)
         settings = dict(raw["settings"])
+        if "known_loss" in settings:  # files from before the conformal threshold
+            settings["false_reject"] = settings.pop("known_loss")
         if version == 3:
             settings.update(VERSION_3)
             angles = np.zeros((*positions.shape[:-1], 4))
@@ -258,8 +318,10 @@ class Exemplars:
         if angles.shape[:-1] != positions.shape[:-1] or positions.ndim != 3:
             raise FieldsenseError(f"exemplars: angles {angles.shape} do not match positions "
                                   f"{positions.shape}")
+        calibration = Calibration.from_dict(raw["calibration"]) if "calibration" in raw else None
         return cls(np.concatenate([angles, positions], axis=-1), list(raw["labels"]),
-                   ExemplarSettings(**settings), float(raw["threshold"]), float(raw["temperature"]))
+                   ExemplarSettings(**settings), float(raw["threshold"]), float(raw["temperature"]),
+                   calibration)
 
 
 # -- training: settings, temperature and threshold from left-out persons ----------------------------
@@ -311,13 +373,14 @@ def left_out_distances(resampled: np.ndarray, labels: list[str], groups: list[st
                    labels_a, classes)
 
 
-def known_threshold(held: LeftOut, known_loss: float, contrast: float = 0.0, reference: int = 2) -> float:
-    """The (1 - known_loss) quantile of the novelty of correctly recognised left-out gestures."""
-    right = np.array(held.classes)[held.distances.argmin(axis=1)] == held.labels
-    scored = None if held.scored is None else held.scored[right]
-    scores = novelty(held.distances[right], contrast, reference, scored)
-    scores = scores[np.isfinite(scores)]
-    return float(np.quantile(scores, 1.0 - known_loss)) if len(scores) else float("inf")
+def known_scores(held: LeftOut, contrast: float = 0.0, reference: int = 2) -> np.ndarray:
+    """The novelty (nonconformity) score of every left-out known gesture, right or wrong."""
+    return novelty(held.distances, contrast, reference, held.scored)
+
+
+def known_threshold(held: LeftOut, false_reject: float, contrast: float = 0.0, reference: int = 2) -> float:
+    """The split-conformal threshold of the left-out known gestures' scores at ``false_reject``."""
+    return conformal_threshold(known_scores(held, contrast, reference), false_reject)
 
 
 def open_set_scores(held: LeftOut, contrast: float,
@@ -337,32 +400,31 @@ def open_set_scores(held: LeftOut, contrast: float,
     return np.array(known), np.array(right, bool), np.array(novel)
 
 
-def open_set_rejection(held: LeftOut, contrast: float, known_loss: float, reference: int = 2) -> float:
-    """Share of left-out pairs' gestures rejected at the threshold that loses ``known_loss`` of
-    the correctly recognised others (``open_set_scores``); 0 with fewer than 4 classes."""
+def open_set_rejection(held: LeftOut, contrast: float, false_reject: float, reference: int = 2) -> float:
+    """Share of left-out pairs' gestures rejected at the conformal threshold of the other classes'
+    scores at ``false_reject`` (``open_set_scores``); 0 with fewer than 4 classes."""
     if len(held.classes) < 4:
         return 0.0
-    known, right, novel = open_set_scores(held, contrast, reference)
-    scores = known[right & np.isfinite(known)]
-    if not len(scores):
-        return 0.0
-    return float(np.mean(novel > np.quantile(scores, 1.0 - known_loss)))
+    known, _, novel = open_set_scores(held, contrast, reference)
+    return float(np.mean(novel > conformal_threshold(known, false_reject)))
 
 
 def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
                   settings: ExemplarSettings | None = None,
                   grid: tuple[dict, ...] = SETTINGS_GRID,
                   contrasts: tuple[float, ...] = CONTRASTS,
-                  tangents: tuple[float, ...] = TANGENTS) -> tuple[Exemplars, LeftOut]:
+                  tangents: tuple[float, ...] = TANGENTS,
+                  cache: dict | None = None) -> tuple[Exemplars, LeftOut]:
     """Training gestures (m, samples, 10) -> calibrated exemplars and the left-out distances of the
     chosen settings (the entries of ``grid``, e.g. velocity and window, by left-out accuracy;
     tangent from ``tangents`` and contrast from ``contrasts`` together by left-out open-set
-    rejection, first on ties; empty: as in ``settings``)."""
+    rejection, first on ties; empty: as in ``settings``; ``cache``: precomputed matrices of these
+    gestures, keyed as ``left_out_distances`` and ``_with_tangent`` do)."""
     settings = settings or ExemplarSettings()
     if len(set(labels)) < 2:
         raise FieldsenseError("a gesture model needs at least two classes")
     best: tuple[float, ExemplarSettings, LeftOut] | None = None
-    cache: dict = {}
+    cache = {} if cache is None else cache  # relative matrices by key (``left_out_distances``)
     for entry in grid or ({},):
         trial = _replace(settings, entry)
         held = left_out_distances(resampled, labels, groups, trial, cache)
@@ -373,11 +435,13 @@ def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
     scored = {t: _with_tangent(held, resampled, groups, chosen, t, cache) for t in weights}
     options = [(t, c) for t in weights for c in contrasts or (chosen.contrast,)]
     tangent, contrast = max(options, key=lambda o: open_set_rejection(
-        scored[o[0]], o[1], chosen.known_loss, chosen.reference)) if len(options) > 1 else options[0]
+        scored[o[0]], o[1], chosen.false_reject, chosen.reference)) if len(options) > 1 else options[0]
     chosen = _replace(chosen, {"tangent": tangent, "contrast": contrast})
     held = scored[chosen.tangent]
-    threshold = known_threshold(held, chosen.known_loss, chosen.contrast, chosen.reference)
-    exemplars = Exemplars(resampled, labels, chosen, threshold, fit_temperature(held.held()))
+    calibration = Calibration(tuple(np.sort(known_scores(held, chosen.contrast, chosen.reference))),
+                              len(set(groups)), chosen.false_reject)
+    exemplars = Exemplars(resampled, labels, chosen, calibration.threshold, fit_temperature(held.held()),
+                          calibration)
     return exemplars, held
 
 

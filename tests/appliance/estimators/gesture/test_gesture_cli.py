@@ -71,14 +71,17 @@ def test_train_writes_the_exemplar_settings_and_refuses_bad_ones(tmp_path, capsy
     assert main(["simulate", "gestures", "--persons", "2", "--reps", "2", "--out", str(train),
                  "--gestures", "point_right,stop,raise_hand"]) == 0
     assert main(["gesture", "train", str(train), "--out", str(model), "--velocity", "4", "--window", "7",
-                 "--known-loss", "0.1", "--angles", "1", "--nearest", "2", "--tangent", "0.5"]) == 0
+                 "--false-reject", "0.1", "--angles", "1", "--nearest", "2", "--tangent", "0.5"]) == 0
     assert "decided by exemplars: velocity 4, window 7, angles 1, nearest 2, tangent 0.5" in \
         capsys.readouterr().err
     raw = json.loads(model.read_text())
     assert raw["version"] == 4
-    keys = ("velocity", "window", "known_loss", "angles", "nearest", "tangent")
+    calibration = raw["exemplars"]["calibration"]
+    assert calibration["false_reject"] == 0.1 and calibration["persons"] == 2
+    assert calibration["n"] == len(calibration["scores"]) == 12  # every training gesture, left out
+    keys = ("velocity", "window", "false_reject", "angles", "nearest", "tangent")
     assert {k: raw["exemplars"]["settings"][k] for k in keys} == {
-        "velocity": 4.0, "window": 7, "known_loss": 0.1, "angles": 1.0, "nearest": 2, "tangent": 0.5}
+        "velocity": 4.0, "window": 7, "false_reject": 0.1, "angles": 1.0, "nearest": 2, "tangent": 0.5}
     assert main(["gesture", "train", str(train), "--out", str(model), "--tangent", "much"]) == 2
     assert "--tangent" in capsys.readouterr().err
     assert main(["gesture", "train", str(train), "--out", str(model), "--window", "0"]) == 2

@@ -141,7 +141,7 @@ def test_a_model_file_of_either_version_runs_live(tmp_path, version):
     import json
 
     from appliance.estimators.gesture.model import V1_PARAMS, ModelParams, train_resampled
-    from simulator.training import simulated_training_set
+    from appliance.harness.gesture_training import simulated_training_set
 
     gestures = ("point_right", "stop")
     training = simulated_training_set(persons=2, reps=3, gestures=gestures)
@@ -157,3 +157,16 @@ def test_a_model_file_of_either_version_runs_live(tmp_path, version):
         if result.values["gesture_count"] > len(seen):
             seen.append(estimator.labels[result.values["gesture"]])
     assert seen == ["stop", "point_right"]
+
+
+def test_false_reject_sets_the_threshold_from_the_model_calibration():
+    from appliance.estimators.gesture.estimator import builtin_model
+
+    default, looser = _estimator(), _estimator(false_reject=0.2)
+    calibration = builtin_model().exemplars.calibration
+    assert default.model.exemplars.threshold == pytest.approx(calibration.threshold_at(0.02), rel=1e-4)
+    assert looser.model.exemplars.threshold == pytest.approx(calibration.threshold_at(0.2))
+    assert looser.model.exemplars.threshold < default.model.exemplars.threshold
+    assert builtin_model().exemplars.settings.false_reject == 0.02  # the shared model is not changed
+    with pytest.raises(ConfigError, match="false_reject"):
+        config_module.loads(CONFIG + "false_reject = 0.9\n", source="test", check_devices=False)
