@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from appliance.estimators.gesture.trials import write_trial
+from drivers.arm_trial import write_trial
 from simulator.performer import GESTURES, Performer, Person
 
 

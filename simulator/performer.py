@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from appliance.estimators.gesture import PAPER_GESTURES as GESTURES
+from drivers.arm_trial import PAPER_GESTURES as GESTURES
 from simulator.fastrak import StationPose
 
 STATIONS = {"torso": 1, "shoulder": 2, "elbow": 3, "wrist": 4}

@@ -4,7 +4,8 @@ each class, and recognition by the nearest training gestures under DTW (position
 with a calibrated ``unknown`` (model version 4, ``exemplars.py``; version 3: positions only;
 version 2: Mahalanobis distance to the classes)."""
 
+from drivers.arm_trial import PAPER_GESTURES, PARTS
+
+__all__ = ["PAPER_GESTURES", "PARTS", "UNKNOWN"]
+
 UNKNOWN = "unknown"  # the label of a gesture unlike any the model knows
-PARTS = ("torso", "shoulder", "elbow", "wrist")  # the tracker stations' body parts, in order
-PAPER_GESTURES = ("stop", "point_forward", "point_right", "move_closer", "move_away", "move_right",
-                  "move_left", "raise_hand")

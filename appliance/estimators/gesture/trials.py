@@ -13,10 +13,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from appliance.errors import InputError
-from appliance.estimators.gesture import PARTS
+from drivers.arm_trial import EULER, PARTS, REQUIRED, write_trial
 
-REQUIRED = ("time_s", "station", "x_cm", "y_cm", "z_cm")
-EULER = ("azimuth_deg", "elevation_deg", "roll_deg")
+__all__ = ["Trial", "TrialError", "parse_stations", "read_folder", "read_trial", "write_trial"]
+
 DEFAULT_STATIONS = {"torso": 1, "shoulder": 2, "elbow": 3, "wrist": 4}
 
 
@@ -109,19 +109,3 @@ def read_folder(folder: str | Path, stations: dict[str, int] | None = None) -> d
     if not out:
         raise TrialError(f"{root}: no <label>/<name>.csv files")
     return out
-
-
-def write_trial(path: Path, times: np.ndarray, positions: np.ndarray, quaternions: np.ndarray | None) -> None:
-    """Write stations 1-4 (PARTS order) with the torso sensor's Euler angles when given."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="", encoding="utf-8") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(REQUIRED + (EULER if quaternions is not None else ()))
-        for k, t in enumerate(times):
-            for part in range(4):
-                row = [f"{t:.4f}", part + 1, *(f"{v:.2f}" for v in positions[k, part])]
-                if quaternions is not None:
-                    w, x, y, z = quaternions[k, part]
-                    euler = Rotation.from_quat([x, y, z, w]).as_euler("ZYX", degrees=True)
-                    row += [f"{v:.2f}" for v in euler]
-                writer.writerow(row)

@@ -13,7 +13,7 @@ from appliance.cli import main
 from appliance.estimators.gesture import PAPER_GESTURES
 from appliance.estimators.gesture.estimator import BUILTIN_MODEL, builtin_model
 from appliance.estimators.gesture.model import GestureModel
-from simulator.training import simulated_instances
+from appliance.harness.gesture_training import simulated_instances
 
 
 def test_the_shipped_file_is_what_the_commands_write(tmp_path):

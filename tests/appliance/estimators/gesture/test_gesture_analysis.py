@@ -24,8 +24,8 @@ from appliance.estimators.gesture.primitives import (
     volume,
 )
 from appliance.estimators.gesture.segment import resample, segment_stream
+from appliance.harness.gesture_training import simulated_groups, simulated_instances, simulated_training_set
 from simulator.performer import GESTURES, Performer, Person
-from simulator.training import simulated_groups, simulated_instances, simulated_training_set
 
 
 def _pose(upper, fore, shoulder=(0.0, 18.0, -20.0)):

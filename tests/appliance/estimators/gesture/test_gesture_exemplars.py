@@ -10,6 +10,7 @@ from appliance.estimators.gesture.exemplars import (
     Exemplars,
     ExemplarSettings,
     LeftOut,
+    conformal_threshold,
     exemplar_features,
     fit_exemplars,
     known_threshold,
@@ -20,7 +21,7 @@ from appliance.estimators.gesture.exemplars import (
     tangent_features,
 )
 from appliance.estimators.gesture.model import UNKNOWN, GestureModel, ModelParams, fit_exemplar_model
-from simulator.training import simulated_groups, simulated_instances, simulated_training_set
+from appliance.harness.gesture_training import simulated_groups, simulated_instances, simulated_training_set
 
 
 def _warp(trajectory: np.ndarray, power: float) -> np.ndarray:
@@ -125,7 +126,19 @@ def test_the_angles_tell_apart_what_the_positions_do_not():
     assert exemplar_features(gesture, 2.0)[1].shape == (50, 8)
 
 
-def test_threshold_loses_at_most_the_known_loss_of_correct_left_out_gestures():
+def test_conformal_threshold_is_the_rank_that_bounds_the_false_rejection():
+    scores = np.arange(1.0, 100.0)  # 99 scores: rank ceil(100 x 0.98) = 98
+    assert conformal_threshold(scores, 0.02) == 98.0
+    assert conformal_threshold(np.append(scores, np.inf), 0.02) == 98.0  # infinite scores ignored
+    assert conformal_threshold(scores[:20], 0.02) == float("inf")  # too few for 2 %: reject nothing
+    # exchangeable new scores from the same law are rejected at about the target rate, never much more
+    rng = np.random.default_rng(3)
+    rates = [np.mean(rng.gamma(2.0, size=2000) > conformal_threshold(rng.gamma(2.0, size=200), 0.05))
+             for _ in range(200)]
+    assert 0.04 < np.mean(rates) <= 0.05 + 0.005
+
+
+def test_threshold_rejects_the_target_share_of_all_left_out_known_gestures():
     rng = np.random.default_rng(1)
     classes = ("a", "b", "c", "d")
     labels = np.array([classes[k % 4] for k in range(400)])
@@ -179,7 +192,7 @@ def test_gestures_of_a_class_left_out_of_training_come_out_unknown(training):
 
 def test_fixed_settings_are_kept_and_a_single_class_is_refused(training):
     data, groups = training
-    settings = ExemplarSettings(velocity=1.0, window=5, contrast=1.0, known_loss=0.1)
+    settings = ExemplarSettings(velocity=1.0, window=5, contrast=1.0, false_reject=0.1)
     exemplars, _ = fit_exemplars(*_arrays(data, groups), settings, grid=(), contrasts=(), tangents=())
     assert exemplars.settings == settings
     with pytest.raises(FieldsenseError, match="at least two classes"):
@@ -195,6 +208,13 @@ def test_version_4_round_trip(tmp_path, training):
     loaded = GestureModel.load(tmp_path / "m.json")
     assert loaded.version == 4 and loaded.exemplars.settings == model.exemplars.settings
     assert loaded.exemplars.threshold == model.exemplars.threshold
+    calibration = loaded.exemplars.calibration
+    assert calibration.persons == 3 and len(calibration.scores) == 8 * 9  # every gesture, left out
+    assert calibration.threshold == pytest.approx(model.exemplars.threshold, rel=1e-4)
+    # another rate from the stored scores, without retraining: a higher rate, a lower threshold
+    loaded.exemplars.set_false_reject(0.2)
+    assert loaded.exemplars.threshold < model.exemplars.threshold
+    assert loaded.exemplars.threshold == calibration.threshold_at(0.2)
     for x in simulated_instances(4, 1).values():
         a, b = loaded.classify(x[0]), model.classify(x[0])
         assert a.label == b.label != UNKNOWN

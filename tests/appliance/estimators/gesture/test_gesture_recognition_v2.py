@@ -19,7 +19,7 @@ from appliance.estimators.gesture.model import (
     select_features,
     train_resampled,
 )
-from simulator.training import simulated_groups, simulated_instances, simulated_training_set
+from appliance.harness.gesture_training import simulated_groups, simulated_instances, simulated_training_set
 
 
 def _warp(trajectory: np.ndarray, power: float) -> np.ndarray:

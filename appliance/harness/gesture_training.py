@@ -1,4 +1,6 @@
-"""Simulated training data in memory: resampled arm-angle trajectories of the paper's gestures."""
+"""Simulated gesture training sets in memory (for benches and tests): the simulated performer's
+takes trimmed and resampled by the estimator's own feature code, which is what is under test
+there; the simulator itself writes only recordings (``simulator/gestures.py``)."""
 
 from __future__ import annotations
 
