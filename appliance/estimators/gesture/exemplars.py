@@ -13,7 +13,9 @@ overall speed, the DTW band (dtaidistance, Sakoe-Chiba, ``window`` samples) the 
 The distance of a gesture to an exemplar is the multi-dimensional DTW distance of the position
 trajectories divided by the norm of the gesture's own (a relative misfit: 0 identical, about 1 as
 far as from standing still), plus ``angles`` x the same for the angle trajectories (the forearm
-twist the positions do not show). A class's distance is the mean over its ``nearest`` closest
+twist the positions do not show), plus ``posture`` x the same for the four angles as measured, not
+centred or scaled (where the arm works: a wave overhead against one in front, a punch against a
+throw; angles are free of body size). A class's distance is the mean over its ``nearest`` closest
 exemplars (one odd repetition does not make a class near). The nearest class wins. Its novelty
 score is d1 (d1 / dr) ^ ``contrast`` (d1: the nearest class's distance, dr: that of the class
 ranked ``reference``): far from every class, or no nearer to the best than to the others; past
@@ -52,7 +54,8 @@ SPREAD = 50.0  # total spread a centred trajectory is scaled to (% of arm length
 SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))
 CONTRASTS = (0.0, 0.5, 1.0, 2.0)
 TANGENTS = (0.0, 0.5, 1.0)  # weights of the direction of travel in the novelty searched in training
-VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0}  # what version 3 files decided with
+VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0, "posture": 0.0}  # v3 decided so
+BEFORE_POSTURE = {"posture": 0.0}  # what files without a posture weight decided with
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +68,7 @@ class ExemplarSettings:
     nearest: int = 3  # a class's distance: mean over this many of its closest exemplars
     reference: int = 3  # rank of the class the nearest one is contrasted with (2: the runner-up)
     tangent: float = 0.0  # weight of the direction-of-travel distance in the novelty (0: v4 as before)
+    posture: float = 0.5  # weight of the arm angles as measured (not centred): where the arm works
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.velocity <= 100.0:
@@ -83,6 +87,8 @@ class ExemplarSettings:
             raise ValueError(f"reference {self.reference} is not in [2, 100]")
         if not 0.0 <= self.tangent <= 10.0:
             raise ValueError(f"tangent {self.tangent} is not in [0, 10]")
+        if not 0.0 <= self.posture <= 10.0:
+            raise ValueError(f"posture {self.posture} is not in [0, 10]")
 
 
 def novelty(distances: np.ndarray, contrast: float, reference: int = 2,
@@ -162,12 +168,26 @@ def channel_distances(resampled: np.ndarray, settings: ExemplarSettings) -> tupl
 
 
 def relative_distances(resampled: np.ndarray, settings: ExemplarSettings) -> np.ndarray:
-    """(m, samples, 10) -> (m, m) relative distance of each row's gesture to each column's."""
+    """(m, samples, 10) -> (m, m) relative distance of each row's gesture to each column's:
+    positions + ``angles`` x the centred angles + ``posture`` x the angles as measured."""
+    out = shape_distances(resampled, settings)
+    if settings.posture:
+        out = out + settings.posture * posture_distances(resampled, settings.window)
+    return out
+
+
+def shape_distances(resampled: np.ndarray, settings: ExemplarSettings) -> np.ndarray:
+    """(m, samples, 10) -> (m, m) positions + ``angles`` x the centred angles (no posture)."""
     if not settings.angles:
         positions, _ = exemplar_features(resampled, settings.velocity)
         return _relative_matrix(positions, settings.window)
     positions, angles = channel_distances(resampled, settings)
     return positions + settings.angles * angles
+
+
+def posture_distances(resampled: np.ndarray, window: int) -> np.ndarray:
+    """(m, samples, 10) -> (m, m) relative DTW distance of the four angles as measured."""
+    return _relative_matrix(np.asarray(resampled, float)[..., ANGLES], window)
 
 
 def _query_distances(query: np.ndarray, library: np.ndarray, window: int) -> np.ndarray:
@@ -248,6 +268,7 @@ class Exemplars:
         positions, angles = exemplar_features(self.resampled, settings.velocity)
         self._positions = np.ascontiguousarray(positions)
         self._angles = np.ascontiguousarray(angles)
+        self._posture = np.ascontiguousarray(self.resampled[..., ANGLES])
         self._tangents = (np.ascontiguousarray(tangent_features(self.resampled)) if settings.tangent
                           else None)
 
@@ -267,22 +288,28 @@ class Exemplars:
 
     def distances(self, resampled: np.ndarray) -> dict[str, float]:
         """A (samples, 10) resampled gesture -> {class: relative distance}."""
-        d = self._exemplar_distances(resampled)
-        return {c: float(nearest_mean(d[idx], self.settings.nearest)) for c, idx in self._index.items()}
+        return self.recognise(resampled)[0]
 
     def recognise(self, resampled: np.ndarray) -> tuple[dict[str, float], float]:
-        """A (samples, 10) resampled gesture -> ({class: relative distance}, novelty score)."""
+        """A (samples, 10) resampled gesture -> ({class: relative distance}, novelty score). The
+        decision's distances hold the posture; the novelty's do not, and add the direction of
+        travel (where the arm works says which known gesture it is, not whether it is one)."""
         s = self.settings
-        d = self._exemplar_distances(resampled)
-        rows = d[None]  # the decision's distances, then (with a tangent) the novelty's
+        shape = self._shape_distances(resampled)
+        d = shape
+        if s.posture:
+            measured = np.ascontiguousarray(np.asarray(resampled, float)[:, ANGLES])
+            d = shape + s.posture * _query_distances(measured, self._posture, s.window)
+        scored = shape
         if self._tangents is not None:
             travel = _query_distances(tangent_features(resampled), self._tangents, s.window)
-            rows = np.stack([d, d + s.tangent * travel])
+            scored = shape + s.tangent * travel
+        rows = np.stack([d, scored])
         classes = np.stack([nearest_mean(rows[:, idx], s.nearest) for idx in self._index.values()], axis=1)
-        score = float(novelty(classes[0], s.contrast, s.reference, classes[1] if len(classes) > 1 else None))
+        score = float(novelty(classes[0], s.contrast, s.reference, classes[1]))
         return dict(zip(self.classes, map(float, classes[0]), strict=True)), score
 
-    def _exemplar_distances(self, resampled: np.ndarray) -> np.ndarray:
+    def _shape_distances(self, resampled: np.ndarray) -> np.ndarray:
         """(n,) relative distance of a gesture to each exemplar: positions + ``angles`` x angles."""
         s = self.settings
         positions, angles = exemplar_features(resampled, s.velocity)
@@ -310,6 +337,7 @@ class Exemplars:
         settings = dict(raw["settings"])
         if "known_loss" in settings:  # files from before the conformal threshold
             settings["false_reject"] = settings.pop("known_loss")
+        settings = {**BEFORE_POSTURE, **settings}
         if version == 3:
             settings.update(VERSION_3)
             angles = np.zeros((*positions.shape[:-1], 4))
@@ -344,7 +372,8 @@ def left_out(relative: np.ndarray, labels: np.ndarray, groups: np.ndarray,
 @dataclass(frozen=True, slots=True)
 class LeftOut:
     """Left-out distances (m, k) to the classes, with the instances' true labels, and the
-    novelty's class distances when they differ (``scored``: with the direction of travel)."""
+    novelty's class distances when they differ (``scored``: without the posture, with the
+    direction of travel)."""
 
     distances: np.ndarray
     labels: np.ndarray
@@ -361,16 +390,24 @@ class LeftOut:
 
 def left_out_distances(resampled: np.ndarray, labels: list[str], groups: list[str],
                        settings: ExemplarSettings, cache: dict | None = None) -> LeftOut:
-    """Left-out class distances of (m, samples, 10) gestures (``cache``: relative matrices by
-    velocity, window and angle weight, reused across a grid)."""
-    labels_a = np.asarray(labels)
-    key = (settings.velocity, settings.window, settings.angles)
+    """Left-out class distances of (m, samples, 10) gestures, the decision's (``distances``, with
+    the posture) and the novelty's (``scored``, without; ``_with_tangent`` adds the direction of
+    travel). ``cache``: relative matrices by channel and settings, reused across a grid."""
+    labels_a, groups_a = np.asarray(labels), np.asarray(groups)
     cache = {} if cache is None else cache
-    if key not in cache:
-        cache[key] = relative_distances(resampled, settings)
+    shape_key = ("shape", settings.velocity, settings.window, settings.angles)
+    posture_key = ("posture", settings.window)
+    if shape_key not in cache:
+        cache[shape_key] = shape_distances(resampled, settings)
     classes = tuple(sorted(set(labels)))
-    return LeftOut(left_out(cache[key], labels_a, np.asarray(groups), classes, settings.nearest),
-                   labels_a, classes)
+    shape = left_out(cache[shape_key], labels_a, groups_a, classes, settings.nearest)
+    if not settings.posture:
+        return LeftOut(shape, labels_a, classes)
+    if posture_key not in cache:
+        cache[posture_key] = posture_distances(resampled, settings.window)
+    decision = cache[shape_key] + settings.posture * cache[posture_key]
+    distances = left_out(decision, labels_a, groups_a, classes, settings.nearest)
+    return LeftOut(distances, labels_a, classes, shape)
 
 
 def known_scores(held: LeftOut, contrast: float = 0.0, reference: int = 2) -> np.ndarray:
@@ -447,14 +484,14 @@ def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
 
 def _with_tangent(held: LeftOut, resampled: np.ndarray, groups: list[str], settings: ExemplarSettings,
                   tangent: float, cache: dict) -> LeftOut:
-    """``held`` with the novelty's left-out class distances at ``tangent`` x the direction of
-    travel (none at 0)."""
+    """``held`` with the novelty's left-out class distances (the shape's, without the posture)
+    plus ``tangent`` x the direction of travel (none at 0)."""
     if not tangent:
         return held
     key = ("tangent", settings.window)
     if key not in cache:
         cache[key] = tangent_distances(resampled, settings.window)
-    relative = cache[(settings.velocity, settings.window, settings.angles)] + tangent * cache[key]
+    relative = cache[("shape", settings.velocity, settings.window, settings.angles)] + tangent * cache[key]
     scored = left_out(relative, held.labels, np.asarray(groups), held.classes, settings.nearest)
     return LeftOut(held.distances, held.labels, held.classes, scored)
 

@@ -1,6 +1,8 @@
 """Model version 4: nearest exemplars by DTW on size- and extent-free positions and arm angles with
 their velocity, the novelty score, the calibrated threshold, the file round trip and version 3 files."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
@@ -105,6 +107,21 @@ def test_the_direction_of_travel_puts_a_triangle_further_from_circles():
         pytest.approx(Exemplars(library, labels, ExemplarSettings()).distances(_drawn("triangle")))
 
 
+def test_the_posture_tells_apart_the_same_movement_made_higher_up_but_not_whether_it_is_known():
+    t = np.linspace(0.0, 1.0, 50)[:, None]
+    low = np.concatenate([-60 + 20 * np.sin(2 * np.pi * t), 0 * t, 0 * t, 30 + 0 * t,
+                          20 * np.sin(2 * np.pi * t), 0 * t, 40 + 0 * t, 10 * t, 0 * t, 90 + 0 * t], axis=1)
+    high = low.copy()
+    high[:, 0] += 100.0  # the same swing with the arm raised: centred, the shapes are one
+    library, labels = np.array([low, low + 0.5, high, high + 0.5]), ["low", "low", "high", "high"]
+    shape_only = Exemplars(library, labels, ExemplarSettings(nearest=1, posture=0.0))
+    with_posture = Exemplars(library, labels, ExemplarSettings(nearest=1, posture=0.5))
+    assert shape_only.distances(high)["high"] == pytest.approx(shape_only.distances(high)["low"], abs=0.02)
+    assert with_posture.distances(high)["high"] < with_posture.distances(high)["low"] - 0.1
+    # the novelty is scored on the shape alone: the posture does not move it
+    assert with_posture.recognise(high)[1] == pytest.approx(shape_only.recognise(high)[1], abs=0.02)
+
+
 def test_a_class_distance_is_the_mean_of_its_nearest_exemplars():
     d = np.array([[0.9, 0.1, np.inf, 0.3, 0.5], [np.inf, np.inf, np.inf, 0.4, np.inf], [np.inf] * 5])
     assert nearest_mean(d, 3) == pytest.approx([0.3, 0.4, np.inf])
@@ -119,8 +136,8 @@ def test_the_angles_tell_apart_what_the_positions_do_not():
     twisted[:, 2] = -60 * np.sin(2 * np.pi * t[:, 0])  # the same path, the forearm turned the other way
     labels = ["a", "a", "b", "b"]
     library = np.array([gesture, gesture + 0.5, twisted, twisted + 0.5])
-    positions_only = Exemplars(library, labels, ExemplarSettings(angles=0.0, nearest=1))
-    both = Exemplars(library, labels, ExemplarSettings(angles=0.5, nearest=1))
+    positions_only = Exemplars(library, labels, ExemplarSettings(angles=0.0, nearest=1, posture=0.0))
+    both = Exemplars(library, labels, ExemplarSettings(angles=0.5, nearest=1, posture=0.0))
     assert positions_only.distances(gesture)["a"] == pytest.approx(positions_only.distances(gesture)["b"])
     assert both.distances(gesture)["a"] < 0.1 < both.distances(gesture)["b"]
     assert exemplar_features(gesture, 2.0)[1].shape == (50, 8)
@@ -208,6 +225,10 @@ def test_version_4_round_trip(tmp_path, training):
     loaded = GestureModel.load(tmp_path / "m.json")
     assert loaded.version == 4 and loaded.exemplars.settings == model.exemplars.settings
     assert loaded.exemplars.threshold == model.exemplars.threshold
+    raw = json.loads((tmp_path / "m.json").read_text())
+    del raw["exemplars"]["settings"]["posture"]  # a file written before the posture weight
+    (tmp_path / "old.json").write_text(json.dumps(raw))
+    assert GestureModel.load(tmp_path / "old.json").exemplars.settings.posture == 0.0
     calibration = loaded.exemplars.calibration
     assert calibration.persons == 3 and len(calibration.scores) == 8 * 9  # every gesture, left out
     assert calibration.threshold == pytest.approx(model.exemplars.threshold, rel=1e-4)
@@ -236,6 +257,7 @@ def test_the_tangent_is_chosen_in_training_kept_in_the_file_and_absent_means_non
     assert loaded.exemplars.recognise(x)[1] == pytest.approx(forced.exemplars.recognise(x)[1], rel=1e-3)
     raw = json.loads((tmp_path / "t.json").read_text())
     del raw["exemplars"]["settings"]["tangent"]  # a file from before the tangent: scored without it
+    del raw["exemplars"]["settings"]["posture"]  # (and before the posture)
     (tmp_path / "old.json").write_text(json.dumps(raw))
     old = GestureModel.load(tmp_path / "old.json").exemplars
     distances, score = old.recognise(x)
@@ -265,12 +287,13 @@ def test_a_version_3_file_still_loads_and_decides_by_positions_alone(tmp_path, t
     import json
 
     data, groups = training
-    v3 = fit_exemplar_model(data, groups, ModelParams(), ExemplarSettings(angles=0.0, nearest=1, reference=2),
+    v3 = fit_exemplar_model(data, groups, ModelParams(), ExemplarSettings(angles=0.0, nearest=1, reference=2,
+                                                                     posture=0.0),
                             grid=({"velocity": 2.0, "window": 10},), tangents=(0.0,))
     raw = v3.to_dict()
     raw["version"] = 3
     del raw["exemplars"]["angles"]
-    for key in ("angles", "nearest", "reference", "tangent"):
+    for key in ("angles", "nearest", "reference", "tangent", "posture"):
         del raw["exemplars"]["settings"][key]
     (tmp_path / "v3.json").write_text(json.dumps(raw))
     loaded = GestureModel.load(tmp_path / "v3.json")
