@@ -1,14 +1,22 @@
-"""Simulated gesture training sets in memory (for benches and tests): the simulated performer's
-takes trimmed and resampled by the estimator's own feature code, which is what is under test
-there; the simulator itself writes only recordings (``simulator/gestures.py``)."""
+"""Gesture training sets in memory for benches and tests: the real sets' trials (``load_set``) and
+the simulated performer's takes, trimmed and resampled by the estimator's own feature code (what is
+under test there; the simulator itself writes only recordings, ``simulator/gestures.py``)."""
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
-from appliance.estimators.gesture.model import trial_features
+from appliance.estimators.gesture.model import ModelParams, trial_features, trial_segment
 from appliance.estimators.gesture.segment import resample, trim_to_motion
+from appliance.estimators.gesture.trials import read_folder
 from simulator.performer import GESTURES, Performer, Person
+
+KINECT_FRAME = "-z,x,-y"  # body forward, side, down in Kinect camera axes (both real sets)
+NON_ARM = "other"  # MSR Action3D's folder of non-arm actions: to be answered unknown
 
 
 def simulated_instances(person: int, reps: int, gestures: tuple[str, ...] = GESTURES, seed: int = 0,
@@ -37,3 +45,26 @@ def simulated_groups(training: dict[str, np.ndarray], reps: int) -> dict[str, li
     """The person of each instance of ``simulated_training_set(..., reps=reps)`` (for
     leave-one-person-out calibration)."""
     return {g: [f"p{k // reps}" for k in range(len(v))] for g, v in training.items()}
+
+
+def load_set(folder: Path) -> list[dict[str, Any]]:
+    """Every trial of a set: label (``other/<action>`` files: ``other``), subject, action, its
+    trimmed segment resampled to 50 samples (``x``), raw shoulder-relative positions (``raw``)."""
+    params = ModelParams(frame=KINECT_FRAME)
+    groups = read_folder(folder)
+    if (folder / NON_ARM).is_dir():
+        groups.pop(NON_ARM, None)
+        groups.update({f"{NON_ARM}/{k}": v for k, v in read_folder(folder / NON_ARM).items()})
+    items = []
+    for label, trials in groups.items():
+        for trial in trials:
+            match = re.match(r"s(\d+)_", Path(trial.path).name)
+            segment = trial_segment(trial, params)
+            keep = (trial.times >= segment.start_s) & (trial.times <= segment.end_s)
+            p = trial.positions[keep]
+            items.append({"label": label.split("/")[0], "action": label, "path": str(trial.path),
+                          "subject": int(match.group(1)) if match else 0,
+                          "x": resample(segment.times, segment.angles, 50),
+                          "raw": np.ascontiguousarray(np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]],
+                                                                     axis=1), dtype=np.double)})
+    return items

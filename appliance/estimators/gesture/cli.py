@@ -56,10 +56,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--angles", type=float, default=EXEMPLAR_DEFAULTS.angles,
                        help="exemplars: weight of the arm-angle trajectories against the positions "
                             f"(default {EXEMPLAR_DEFAULTS.angles:g}; 0: positions only, as version 3)")
+    train.add_argument("--posture", type=float, default=EXEMPLAR_DEFAULTS.posture,
+                       help="exemplars: weight of the arm angles as measured (where the arm works) in the "
+                            f"decision (default {EXEMPLAR_DEFAULTS.posture:g}; 0: the shape alone)")
     train.add_argument("--tangent", default="auto",
                        help="exemplars: weight of the direction of travel in the unknown score, or auto "
                             f"({', '.join(f'{t:g}' for t in TANGENTS)} with the contrast by left-out "
-                            "open-set rejection; 0: the second round's score)")
+                            "open-set rejection; 0: the shape alone)")
     train.add_argument("--nearest", type=int, default=EXEMPLAR_DEFAULTS.nearest,
                        help="exemplars: a class's distance is the mean over this many of its closest "
                             f"training gestures (default {EXEMPLAR_DEFAULTS.nearest})")
@@ -134,7 +137,8 @@ def _train(args: argparse.Namespace) -> int:
     decides = ""
     if (e := model.exemplars) is not None:
         decides = (f"; decided by exemplars: velocity {e.settings.velocity:g}, window {e.settings.window}, "
-                   f"angles {e.settings.angles:g}, nearest {e.settings.nearest}, "
+                   f"angles {e.settings.angles:g}, posture {e.settings.posture:g}, "
+                   f"nearest {e.settings.nearest}, "
                    f"tangent {e.settings.tangent:g}, contrast {e.settings.contrast:g}, "
                    f"threshold {e.threshold:.3f} (false_reject {e.settings.false_reject:g}, "
                    f"{_calibrated(e)}), "
@@ -178,8 +182,10 @@ def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | Non
     loss = _number("--false-reject", str(args.false_reject), 0.001, 0.5)
     angles = _number("--angles", str(args.angles), 0.0, 10.0)
     nearest = int(_number("--nearest", str(args.nearest), 1, 100))
+    posture = _number("--posture", str(args.posture), 0.0, 10.0)
     grid = tuple({"velocity": v, "window": w} for v in velocities for w in windows)
-    return ExemplarSettings(false_reject=loss, angles=angles, nearest=nearest, **grid[0]), grid, tangents
+    return ExemplarSettings(false_reject=loss, angles=angles, nearest=nearest, posture=posture,
+                            **grid[0]), grid, tangents
 
 
 def _number(option: str, text: str, low: float, high: float) -> float:

@@ -1,320 +1,235 @@
-"""Gesture figures. First the issue 14 table (``gesture_loso.py``: model version 4 against a 1-NN
-DTW peer and MiniRocket, leave-one-subject-out, open set by class pairs, threshold curve, confidence
-reliability, ms per trial) and the live estimator's step time; then leave-one-subject-out accuracy
-on UTD-MHAD arm trials for the key-frame primitive recogniser (version 2 with its settings chosen
-by leave-one-subject-out inside each training fold, each of its switches as an ablation, and
-version 1) and a 1-nearest-neighbour DTW peer, an unknown-class check (a class left out of
-training), a simulated leave-one-person-out check per switch, recognition time per gesture, the
-reconstruction-error table for 1-10 primitives (paper 04 figure 6, four variants), and the
-records per second the FASTRAK driver sustains from the emulator.
+"""Gesture figures, on every real set given and on the simulator.
 
-    fieldsense bench gesture --utd ../shared/datasets/gesture-utd-mhad
-    fieldsense bench gesture --utd ... --skip-driver --threshold-rules   # only the unknown-threshold
-                                                                          # rules (gesture_threshold.py)
-    fieldsense bench gesture --utd ... --skip-driver --novelty-scores    # only the novelty scores
-                                                                          # (gesture_novelty.py)
+Default run: leave-one-subject-out over UTD-MHAD (subjects 1-4) and MSR Action3D (the odd
+subjects) in one loop (``gesture_figures``): each subject in turn is held out and its set's model
+is trained on that set's other subjects exactly as ``gesture train`` does at its defaults
+(settings, temperature and the conformal ``unknown`` threshold all from leave-one-subject-out
+inside the training subjects); the held-out subject's trials are scored. Per subject: accuracy
+with ``unknown`` counted wrong, nearest class, the achieved false-rejection rate against the
+target, the open set (UTD-MHAD: knock and draw_x left out of training; MSR Action3D: the non-arm
+actions in ``other/``), and the peers (1-NN DTW on raw positions, MiniRocket + ridge from sktime)
+on the same folds. Then ms per trial through ``fieldsense gesture recognize``, the live estimator's
+step time, and the FASTRAK driver's record rate from the emulator.
 
-The peer (built here): 1-NN by multi-dimensional DTW (dtaidistance, the ``bench`` extra) on
-shoulder-relative elbow and wrist positions of the same trimmed segments.
+    fieldsense bench gesture --utd DIR --msr DIR [--false-reject RATE] [--skip-driver]
+    fieldsense bench gesture --utd DIR --msr DIR --stream     # the continuous-stream score
+    fieldsense bench gesture --reconstruction                 # paper 04 figure 6 on both sets
 """
 
 from __future__ import annotations
 
 import argparse
-import re
+import os
+import resource
+import subprocess
+import sys
+import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from appliance.estimators.gesture.exemplars import ExemplarSettings
-from appliance.estimators.gesture.model import (
-    V1_PARAMS,
-    ModelParams,
-    calibrate,
-    choose_floor,
-    choose_settings,
-    cross_validate,
-    reject_threshold,
-    train_resampled,
-    trial_segment,
-)
+from appliance.estimators.gesture.exemplars import POSITIONS, ExemplarSettings, fit_exemplars
+from appliance.estimators.gesture.model import decide
 from appliance.estimators.gesture.primitives import class_stats, select_primitives
-from appliance.estimators.gesture.segment import Segment, resample
-from appliance.estimators.gesture.trials import Trial, read_folder
 from appliance.harness.bench import dataset_folder
+from appliance.harness.gesture_training import KINECT_FRAME, NON_ARM, load_set
+from appliance.progress import show as show_progress
 
-UTD = "gesture-utd-mhad"  # the dataset's folder name under --datasets
-KINECT_FRAME = "-z,x,-y"  # body forward, side, down in Kinect camera axes (mirrored skeleton)
+UTD, MSR = "gesture-utd-mhad", "gesture-msr-action3d"  # folder names under --datasets
+UTD_OPEN = ("draw_x", "knock")  # UTD-MHAD classes left out of training for the open set
 VARIANTS = (("none", False), ("inverse", False), ("none", True), ("inverse", True), ("volume", False))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--utd", type=Path, default=None,
-                        help=f"UTD-MHAD arm trials folder; default <--datasets>/{UTD}")
-    parser.add_argument("--primitives", type=int, default=6, help="primitives per class for recognition")
+                        help=f"UTD-MHAD folder; default <--datasets>/{UTD}")
+    parser.add_argument("--msr", type=Path, default=None,
+                        help=f"MSR Action3D folder; default <--datasets>/{MSR}")
+    parser.add_argument("--false-reject", type=float, default=ExemplarSettings().false_reject,
+                        metavar="RATE", help="target false-rejection rate the models are trained at "
+                                             "(default as `gesture train`)")
     parser.add_argument("--seconds", type=float, default=3.0, help="length of each driver run (s)")
     parser.add_argument("--skip-driver", action="store_true", help="leave out the driver throughput runs")
-    parser.add_argument("--known-loss", type=float, default=ExemplarSettings().known_loss,
-                        help="the exemplar model's known_loss in the issue 14 table (an operating point "
-                             "of the unknown threshold; default as `gesture train`)")
-    parser.add_argument("--sweep", action="store_true",
-                        help="also: LOSO accuracy (nearest class) at 2-10 primitives, with and without "
-                             "density, and with/without optimisation (paper: density helps recognition)")
-    parser.add_argument("--novelty-scores", action="store_true",
-                        help="only: novelty scores for unknown compared by held-out open-set AUC on "
-                             "UTD-MHAD, leave one subject out (gesture_novelty.py)")
-    parser.add_argument("--threshold-rules", action="store_true",
-                        help="only: the unknown-threshold rules compared on UTD-MHAD, leave one subject "
-                             "out (gesture_threshold.py)")
+    parser.add_argument("--stream", action="store_true",
+                        help="only: splice held-out trials and non-gesture motions into one 120 Hz "
+                             "FASTRAK emulator stream and score the live estimator's detections")
+    parser.add_argument("--reconstruction", action="store_true",
+                        help="only: reconstruction error by number of primitives (paper 04 figure 6)")
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     report: list[str] = []
     out: dict[str, Any] = {"report": report}
-    utd, skipped = dataset_folder(args, "utd", UTD, ".")
-    if utd is not None:
-        segments = _utd_segments(utd)
-        if args.threshold_rules:
-            return {**out, "utd_threshold_rules": _study(segments, args.known_loss, report)}
-        if args.novelty_scores:
-            return {**out, "utd_novelty_scores": _study(segments, args.known_loss, report,
-                                                                  "gesture_novelty")}
-        from appliance.harness.bench.gesture_loso import evaluate
+    sets = {}
+    for option, name, label in (("utd", UTD, "UTD-MHAD"), ("msr", MSR, "MSR Action3D")):
+        folder, skipped = dataset_folder(args, option, name, ".")
+        if folder is None:
+            report.append(skipped)
+        else:
+            sets[label] = (folder, load_set(folder))
+    if args.stream:
+        from appliance.harness.gesture_stream import stream_figures
 
-        settings = ExemplarSettings(known_loss=args.known_loss)
-        out["utd_exemplars"] = evaluate(segments, utd, KINECT_FRAME, report, settings)
-        out["utd"] = _loso(segments, args.primitives, report)
-        if args.sweep:
-            out["utd_sweep"] = _sweep(segments, report)
-        angles = {k: [resample(s.times, s.angles[:, :4], 50) for _, s, _ in v] for k, v in segments.items()}
-        out["utd_reconstruction"] = _reconstruction(angles, "UTD-MHAD", report)
-    else:
-        report.append(f"{skipped}: accuracy and UTD table")
-    from simulator.training import simulated_training_set
-
+        return {**out, "stream": stream_figures(sets, args.false_reject, report)}
+    if args.reconstruction:
+        return {**out, "reconstruction": _reconstruction(sets, report)}
+    settings = ExemplarSettings(false_reject=args.false_reject)
+    out["loso"] = {}
+    for name, (folder, items) in sets.items():
+        out["loso"][name] = gesture_figures(name, items, settings)
+        out["loso"][name]["process"] = _recognize_process(folder, items, settings)
+        show_progress("")
+        _report_set(name, out["loso"][name], settings.false_reject, report)
     out["live_step"] = _live_step(report)
-    out["sim_loso"] = _simulated_loso(report)
-    simulated = simulated_training_set(persons=3, reps=10)
-    out["sim_reconstruction"] = _reconstruction({k: list(v[..., :4]) for k, v in simulated.items()},
-                                                "simulated (3 persons x 10 reps x 8 gestures)", report)
     if not args.skip_driver:
         out["driver"] = _driver(args.seconds, report)
     return out
 
 
-def _study(segments, known_loss: float, report: list[str],
-          module: str = "gesture_threshold") -> dict[str, Any]:
-    """The study of ``module`` (gesture_threshold: the threshold rules; gesture_novelty: the
-    novelty scores) on the UTD segments."""
-    import importlib
-
-    study = importlib.import_module(f"appliance.harness.bench.{module}").study
-
-    items = [(label, subject, s) for label, rows in segments.items() for subject, s, _ in rows]
-    resampled = np.array([resample(s.times, s.angles, 50) for _, _, s in items])
-    return study(resampled, np.array([i[0] for i in items]), np.array([i[1] for i in items]), report,
-                 ExemplarSettings(known_loss=known_loss))
-
-
-# -- recognition ------------------------------------------------------------------------------
-def _utd_segments(folder: Path) -> dict[str, list[tuple[int, Segment, Trial]]]:
-    params = ModelParams(frame=KINECT_FRAME)
-    out: dict[str, list[tuple[int, Segment, Trial]]] = {}
-    for label, trials in read_folder(folder).items():
-        for trial in trials:
-            match = re.match(r"s(\d+)_", Path(trial.path).name)
-            subject = int(match.group(1)) if match else 0
-            out.setdefault(label, []).append((subject, trial_segment(trial, params), trial))
-    return out
-
-
-def _peer_features(trial: Trial, segment: Segment) -> np.ndarray:
-    keep = (trial.times >= segment.start_s) & (trial.times <= segment.end_s)
-    p = trial.positions[keep]
-    features = np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]], axis=1)
-    return np.ascontiguousarray(features, dtype=np.double)
-
-
-def _data(segments, subjects: set[int], samples: int = 50) -> tuple[dict, dict]:
-    """Resampled (m, samples, 10) features and subject groups of the given subjects."""
-    data = {label: np.array([resample(s.times, s.angles, samples) for subj, s, _ in items
-                             if subj in subjects]) for label, items in segments.items()}
-    groups = {label: [str(subj) for subj, _, _ in items if subj in subjects]
-              for label, items in segments.items()}
-    return data, groups
+# -- leave one subject out ----------------------------------------------------------------------
+def gesture_figures(name: str, items: list[dict[str, Any]], settings: ExemplarSettings) -> dict[str, Any]:
+    """Per held-out subject: ours (closed set, false rejection, open set), DTW and MiniRocket."""
+    known = [i for i in items if i["label"] != NON_ARM]
+    novel = [i for i in items if i["label"] == NON_ARM]
+    x = np.array([i["x"] for i in known])
+    labels = np.array([i["label"] for i in known])
+    subjects = np.array([i["subject"] for i in known])
+    peer = _dtw_matrix([i["raw"] for i in known])
+    per_subject = {}
+    for held in sorted(set(subjects.tolist())):
+        show_progress(f"gesture LOSO {name}: subject {held} held out")
+        train, test = subjects != held, subjects == held
+        row: dict[str, Any] = {"trials": int(test.sum())}
+        exemplars, _ = fit_exemplars(x[train], labels[train].tolist(), [str(s) for s in subjects[train]],
+                                     settings)
+        results = [_recognise(exemplars, v) for v in x[test]]
+        row["right"] = sum(r.label == g for r, g in zip(results, labels[test], strict=True))
+        row["nearest"] = sum(min(r.distances, key=r.distances.get) == g
+                             for r, g in zip(results, labels[test], strict=True))
+        row["rejected"] = sum(r.label == "unknown" for r in results)
+        row["threshold"] = exemplars.threshold
+        s = exemplars.settings
+        row["chosen"] = f"v {s.velocity:g}/w {s.window}/t {s.tangent:g}/c {s.contrast:g}"
+        others = [i["x"] for i in novel if i["subject"] == held]
+        if others:
+            row["novel"] = len(others)
+            row["novel_rejected"] = sum(_recognise(exemplars, v).label == "unknown" for v in others)
+        if name == "UTD-MHAD":
+            row.update(_open_set(x, labels, subjects, train, test, settings))
+        nearest = labels[train][peer[np.ix_(test, train)].argmin(axis=1)]
+        row["dtw_right"] = int(np.sum(nearest == labels[test]))
+        row["minirocket_right"] = _minirocket(x[..., POSITIONS], labels, train, test)
+        per_subject[held] = row
+    return {"subjects": per_subject}
 
 
-# (key, description, params replacements, settings grid searched by inner LOSO)
-ABLATIONS = (
-    ("defaults", "v2 defaults (angles+positions, shrink 0.3), aligned, dense", {}, ()),
-    ("no_align", "no time alignment (linear t), dense", {"align": False}, ()),
-    ("angles", "angle features only, aligned, dense", {"features": "angles"}, ()),
-    ("positions", "position features only, aligned, dense", {"features": "positions"}, ()),
-    ("floor", "floor 4 instead of shrinkage, aligned, dense", {"shrink": 0.0, "floor_deg": 4.0}, ()),
-)
+def _recognise(exemplars, x: np.ndarray):
+    distances, score = exemplars.recognise(x)
+    return decide(distances, exemplars.temperature, score, exemplars.threshold)
 
 
-def _fold_models(data, groups, primitives: int) -> tuple[dict[str, Any], list]:
-    """Every model of one outer fold, each trained and calibrated on the training subjects only,
-    and the inner left-out distances of the chosen settings."""
-    base = ModelParams(frame=KINECT_FRAME, primitives=primitives)
-    v1 = replace(base, **V1_PARAMS)
-    models = {"v1": train_resampled(data, replace(v1, floor_deg=choose_floor(data, groups, v1)))}
-    chosen, held = choose_settings(data, groups, base)  # features and shrinkage by inner LOSO
-    models["ours"] = calibrate(train_resampled(data, chosen), held)
-    at_primitives = replace(chosen, at="primitives")
-    models["primitives"] = calibrate(train_resampled(data, at_primitives),
-                                     cross_validate(data, groups, at_primitives))
-    for key, _, change, _ in ABLATIONS:
-        models[key] = train_resampled(data, replace(base, **change), select=False)
-    return models, held
+def _open_set(x, labels, subjects, train, test, settings: ExemplarSettings) -> dict[str, int]:
+    """The model of the fold trained without ``UTD_OPEN``: its known trials recognised (unknown
+    wrong) and the left-out classes' trials answered unknown."""
+    keep = train & ~np.isin(labels, UTD_OPEN)
+    exemplars, _ = fit_exemplars(x[keep], labels[keep].tolist(), [str(s) for s in subjects[keep]], settings)
+    results = [(_recognise(exemplars, v).label, g) for v, g in zip(x[test], labels[test], strict=True)]
+    return {"open_known": sum(g not in UTD_OPEN for _, g in results),
+            "open_known_right": sum(r == g for r, g in results if g not in UTD_OPEN),
+            "open_novel": sum(g in UTD_OPEN for _, g in results),
+            "open_novel_rejected": sum(r == "unknown" for r, g in results if g in UTD_OPEN)}
 
 
-def _loso(segments, primitives: int, report: list[str]) -> dict[str, Any]:
+def _dtw_matrix(series: list[np.ndarray]) -> np.ndarray:
     from dtaidistance import dtw_ndim
 
-    subjects = sorted({subj for items in segments.values() for subj, _, _ in items})
-    keys = ("ours", "primitives", "v1", *(k for k, *_ in ABLATIONS))
-    right = {k: [0, 0] for k in (*keys, "peer")}  # [with rejection, nearest]
-    unknown = {k: 0 for k in keys}
-    times = {"ours": [], "primitives": [], "peer": []}
-    chosen, confidences, novel = [], [], [0, 0]
-    quantiles = (0.9, 0.95, 0.99)
-    rejected = {"known": np.zeros(len(quantiles)), "novel": np.zeros(len(quantiles)), "novel_n": 0}
-    labels = sorted(segments)
-    for fold, held in enumerate(subjects):
-        data, groups = _data(segments, set(subjects) - {held})
-        models, held_ours = _fold_models(data, groups, primitives)
-        p = models["ours"].params
-        limits = np.array([reject_threshold(held_ours, q) for q in quantiles])
-        for left_out in labels[fold::len(subjects)]:  # each class left out of training once
-            known = [k for k in labels if k != left_out]
-            inner = cross_validate({k: data[k] for k in known}, {k: groups[k] for k in known}, p)
-            model = calibrate(train_resampled({k: data[k] for k in known}, p, select=False), inner)
-            results = [model.classify_segment(s) for subj, s, _ in segments[left_out] if subj == held]
-            novel[0] += sum(r.label == "unknown" for r in results)
-            novel[1] += len(results)
-            own_limits = np.array([reject_threshold(inner, q) for q in quantiles])
-            rejected["novel"] += [sum(r.distance > lim for r in results) for lim in own_limits]
-            rejected["novel_n"] += len(results)
-        chosen.append(f"{p.features}/shrink {p.shrink:g}/T {p.temperature:.2g}")
-        library = [(label, _peer_features(t, s)) for label, items in segments.items()
-                   for subj, s, t in items if subj != held]
-        for label, items in segments.items():
-            for subj, segment, trial in items:
-                if subj != held:
-                    continue
-                for key in keys:
-                    t0 = time.perf_counter()
-                    result = models[key].classify_segment(segment)
-                    if key in times:
-                        times[key].append(time.perf_counter() - t0)
-                    unknown[key] += result.label == "unknown"
-                    right[key][0] += result.label == label
-                    right[key][1] += _nearest(result) == label
-                    if key == "ours":
-                        confidences.append((result.confidence, _nearest(result) == label))
-                        rejected["known"] += result.distance > limits
-                t0 = time.perf_counter()
-                query = _peer_features(trial, segment)
-                peer = min(library, key=lambda item: dtw_ndim.distance(query, item[1], use_c=True))[0]
-                times["peer"].append(time.perf_counter() - t0)
-                right["peer"][0] += peer == label
-                right["peer"][1] += peer == label
-    n = sum(1 for items in segments.values() for _ in items)
-    acc = {k: right[k][0] / n for k in right}
-    nearest = {k: right[k][1] / n for k in right}
-    ms = {k: 1e3 * float(np.mean(v)) for k, v in times.items()}
-    conf = np.array(confidences)
-    report += [
-        f"UTD-MHAD leave-one-subject-out, {len(segments)} classes, subjects {subjects}, {n} trials "
-        "(accuracy with unknown counted wrong / nearest class):",
-        f"  ours: DTW-aligned, every t sample, features+shrinkage by inner LOSO {chosen}, calibrated "
-        f"unknown: {acc['ours']:.3f} ({unknown['ours']} unknown) / {nearest['ours']:.3f}",
-        f"  ours at the {primitives} primitives only (same settings): {acc['primitives']:.3f} "
-        f"({unknown['primitives']} unknown) / {nearest['primitives']:.3f}",
-        *(f"  ablation, {desc}: {nearest[key]:.3f}" for key, desc, _, _ in ABLATIONS),
-        f"  version 1 (paper: angles, linear t, {primitives} primitives, floor by inner LOSO): "
-        f"{acc['v1']:.3f} ({unknown['v1']} unknown) / {nearest['v1']:.3f}",
-        f"  peer 1-NN DTW (shoulder-relative elbow+wrist): {acc['peer']:.3f}",
-        f"  unknown check: a class left out of training (each once) comes out unknown in {novel[0]} "
-        f"of {novel[1]} of its test trials; known classes in {unknown['ours']} of {n}",
-        "  unknown threshold at other quantiles of the inner left-out own-class distances: "
-        + ", ".join(f"q {q:g}: known {int(k)}/{n}, novel {int(v)}/{rejected['novel_n']}"
-                    for q, k, v in zip(quantiles, rejected["known"], rejected["novel"], strict=True)),
-        f"  confidence (ours): mean {conf[:, 0].mean():.2f} over all (nearest-class accuracy "
-        f"{conf[:, 1].mean():.3f}), {conf[conf[:, 1] == 1, 0].mean():.2f} when right, "
-        f"{conf[conf[:, 1] == 0, 0].mean() if (conf[:, 1] == 0).any() else float('nan'):.2f} when wrong",
-        f"  recognition time per gesture: ours {ms['ours']:.2f} ms, at primitives {ms['primitives']:.2f} ms, "
-        f"peer {ms['peer']:.2f} ms (mean, this machine)",
-    ]
-    return {"accuracy": acc, "nearest": nearest, "unknown": unknown, "trials": n, "chosen": chosen,
-            "novel_unknown": novel,
-            "ms": ms}
+    return np.asarray(dtw_ndim.distance_matrix(series, use_c=True), float)
 
 
-def _sweep(segments, report: list[str]) -> dict[str, list[float]]:
-    """Nearest-class LOSO accuracy at the primitives by their count and selection variant
-    (default settings: aligned, angles+positions, shrinkage 0.3)."""
-    subjects = sorted({subj for items in segments.values() for subj, _, _ in items})
-    counts = (2, 4, 6, 8, 10)
-    table: dict[str, list[float]] = {}
-    for density, optimise in (("none", False), ("inverse", False), ("none", True), ("inverse", True)):
-        row = []
-        for count in counts:
-            right = total = 0
-            for held in subjects:
-                data, _ = _data(segments, set(subjects) - {held})
-                params = ModelParams(frame=KINECT_FRAME, primitives=count, at="primitives",
-                                     density=density, optimise=optimise)
-                model = train_resampled(data, params)
-                for label, items in segments.items():
-                    for subj, segment, _ in items:
-                        if subj == held:
-                            right += _nearest(model.classify_segment(segment)) == label
-                            total += 1
-            row.append(right / total)
-        table[f"{density}{'+opt' if optimise else ''}"] = row
-    report.append("UTD-MHAD LOSO accuracy (nearest class) by number of primitives and selection:")
-    report.append("  primitives      " + "".join(f"{k:>7d}" for k in counts))
-    for key, row in table.items():
-        report.append(f"  {key:<15s} " + "".join(f"{a:7.3f}" for a in row))
-    return table
+def _minirocket(positions: np.ndarray, labels: np.ndarray, train: np.ndarray, test: np.ndarray) -> int | None:
+    """Held-out trials MiniRocket + ridge gets right (None without sktime, the bench extra)."""
+    try:
+        from sklearn.linear_model import RidgeClassifierCV
+        from sklearn.preprocessing import StandardScaler
+        from sktime.transformations.panel.rocket import MiniRocketMultivariate
+    except ImportError:
+        return None
+    series = np.transpose(positions, (0, 2, 1))  # (n, channels, time)
+    rocket, scaler = MiniRocketMultivariate(random_state=0), StandardScaler()
+    ridge = RidgeClassifierCV(alphas=np.logspace(-3, 3, 10))
+    ridge.fit(scaler.fit_transform(np.asarray(rocket.fit_transform(series[train]))), labels[train])
+    guess = ridge.predict(scaler.transform(np.asarray(rocket.transform(series[test]))))
+    return int(np.sum(guess == labels[test]))
 
 
-def _simulated_loso(report: list[str], persons: int = 4, reps: int = 3,
-                    powers: tuple[float, ...] = (1.5, 3.0)) -> dict[str, list[float]]:
-    """Leave-one-person-out nearest-class accuracy on the simulated performer, version 1 against
-    version 2 defaults and each of version 2's switches, as recorded and on copies of each test
-    gesture with a slow-start speed profile (sampled at t^power: a person with another rhythm)."""
-    from simulator.training import simulated_instances
+def _recognize_process(folder: Path, items: list[dict[str, Any]],
+                       settings: ExemplarSettings) -> dict[str, float]:
+    """ms per trial of ``fieldsense gesture recognize`` with a model ``gesture train`` wrote from
+    the same folder (a speed figure only), start-up excluded: (all files - one file) / (n - 1)."""
+    files = [i["path"] for i in items if i["label"] != NON_ARM]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[3])}
+    cli = [sys.executable, "-m", "appliance.cli", "gesture"]
+    with tempfile.TemporaryDirectory() as tmp:
+        model = f"{tmp}/model.json"
+        train = Path(tmp) / "train"
+        train.mkdir()
+        for label in {i["label"] for i in items if i["label"] != NON_ARM}:
+            (train / label).symlink_to(folder / label)
+        show_progress("gesture: timing `gesture recognize`")
+        subprocess.run([*cli, "train", str(train), "--out", model, f"--frame={KINECT_FRAME}",
+                        f"--false-reject={settings.false_reject}"], env=env, check=True, capture_output=True)
+        runs = {}
+        for key, chosen in (("one", files[:1]), ("all", files)):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            t0 = time.perf_counter()
+            subprocess.run([*cli, "recognize", "--model", model, *chosen], env=env, check=True,
+                           capture_output=True)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            runs[key] = (time.perf_counter() - t0, (after.ru_utime + after.ru_stime)
+                         - (before.ru_utime + before.ru_stime))
+    n = len(files) - 1
+    return {"ms": 1e3 * (runs["all"][0] - runs["one"][0]) / n,
+            "cpu_ms": 1e3 * (runs["all"][1] - runs["one"][1]) / n, "startup_s": runs["one"][0]}
 
-    sets = [simulated_instances(p, reps, seed=1) for p in range(persons)]
-    variants = {"v1": {**V1_PARAMS, "floor_deg": 4.0}, "v2": {}, "v2 no align": {"align": False},
-                "v2 angles": {"features": "angles"}, "v2 at primitives": {"at": "primitives"}}
-    scores: dict[str, list[float]] = {}
-    for name, change in variants.items():
-        right = np.zeros(1 + len(powers))
-        total = 0
-        for held in range(persons):
-            train = {g: np.concatenate([s[g] for k, s in enumerate(sets) if k != held]) for g in sets[0]}
-            model = train_resampled(train, replace(ModelParams(), **change))
-            for g, xs in sets[held].items():
-                for x in xs:
-                    versions = [x, *(_speed_warp(x, p) for p in powers)]
-                    right += [_nearest(model.classify(v)) == g for v in versions]
-                    total += 1
-        scores[name] = list(right / total)
-    columns = " / ".join(["as recorded", *(f"t^{p:g}" for p in powers)])
-    report.append(f"simulated performer, leave-one-person-out ({persons} persons x {reps} reps x 8 "
-                  f"gestures), nearest class, {columns}:")
-    report += [f"  {name:<18s} " + " / ".join(f"{a:.3f}" for a in row) for name, row in scores.items()]
-    return scores
+
+def _share(a: int, b: int) -> str:
+    return f"{a / b:.3f} ({a}/{b})" if b else "-"
 
 
+def _threshold(row: dict[str, Any]) -> str:
+    return f"th {row['threshold']:.2f}" if "threshold" in row else ""
+
+
+def _report_set(name: str, figures: dict[str, Any], target: float, report: list[str]) -> None:
+    rows = figures["subjects"]
+    total = {k: sum(r.get(k) or 0 for r in rows.values()) for k in next(iter(rows.values()))
+             if k not in ("chosen", "threshold")}
+    rocket = all(r["minirocket_right"] is not None for r in rows.values())
+    utd = "open_novel" in total
+    report += [f"{name}, leave-one-subject-out (each subject held out; its set's model trained on the "
+               f"others at `gesture train` defaults, false_reject target {target:g}):",
+               "  | subject | trials | accuracy, unknown wrong | nearest class | false rejection | "
+               + ("open set: known acc / knock+draw_x unknown" if utd else "non-arm actions unknown")
+               + " | DTW 1-NN | MiniRocket | chosen |", "  |---|---|---|---|---|---|---|---|---|"]
+    for subject, r in [*rows.items(), ("all", total)]:
+        n = r["trials"]
+        if utd:
+            open_cell = (f"{_share(r['open_known_right'], r['open_known'])} / "
+                         f"{_share(r['open_novel_rejected'], r['open_novel'])}")
+        else:
+            open_cell = _share(r.get("novel_rejected", 0), r.get("novel", 0))
+        report.append(f"  | {subject} | {n} | {_share(r['right'], n)} | {_share(r['nearest'], n)} | "
+                      f"{_share(r['rejected'], n)} | {open_cell} | {_share(r['dtw_right'], n)} | "
+                      f"{_share(r['minirocket_right'], n) if rocket else 'no sktime'} | "
+                      f"{r.get('chosen', '')} {_threshold(r)} |")
+    p = figures["process"]
+    report.append(f"  `gesture recognize`: {p['ms']:.2f} ms a trial wall ({p['cpu_ms']:.2f} CPU), start-up "
+                  f"{p['startup_s']:.2f} s excluded")
+
+
+# -- live step ------------------------------------------------------------------------------------
 def _live_step(report: list[str], repeats: int = 3) -> dict[str, float]:
     """The live estimator (built-in model) fed one 30 Hz tracker cycle per step by the simulated
     performer making all eight gestures: step time per cycle, and at the cycles a gesture ends."""
@@ -355,36 +270,37 @@ def _live_step(report: list[str], repeats: int = 3) -> dict[str, float]:
     return ms
 
 
-def _speed_warp(trajectory: np.ndarray, power: float) -> np.ndarray:
-    from scipy.interpolate import CubicSpline
+# -- reconstruction (paper 04 figure 6) -------------------------------------------------------------
+def _reconstruction(sets: dict[str, tuple[Path, list[dict[str, Any]]]], report: list[str]) -> dict[str, Any]:
+    from appliance.harness.gesture_training import simulated_training_set
 
-    grid = np.linspace(0.0, 1.0, len(trajectory))
-    return CubicSpline(grid, trajectory, axis=0)(grid**power)
-
-
-def _nearest(result) -> str:
-    return min(result.distances, key=result.distances.get)
-
-
-# -- reconstruction (figure 6) ----------------------------------------------------------------
-def _reconstruction(data: dict[str, list[np.ndarray]], name: str,
-                    report: list[str]) -> dict[str, list[float]]:
-    table: dict[str, list[float]] = {}
-    for density, optimise in VARIANTS:
-        per_class = [select_primitives(class_stats(np.array(v)), 10, density=density,
-                                       optimise=optimise).errors for v in data.values()]
-        table[f"{density}{'+opt' if optimise else ''}"] = list(np.mean(per_class, axis=0))
-    report.append(f"reconstruction error, {name}: mean over classes of sum_t sum_i delta^2 / n (deg^2)")
-    report.append("  primitives      " + "".join(f"{k:>9d}" for k in range(1, 11)))
-    for key, errors in table.items():
-        report.append(f"  {key:<15s} " + "".join(f"{e:9.1f}" for e in errors))
-    return table
+    data = {name: _by_label(items) for name, (_, items) in sets.items()}
+    data["simulated (3 persons x 10 reps x 8 gestures)"] = {
+        k: list(v[..., :4]) for k, v in simulated_training_set(persons=3, reps=10).items()}
+    out: dict[str, Any] = {}
+    for name, classes in data.items():
+        table: dict[str, list[float]] = {}
+        for density, optimise in VARIANTS:
+            per_class = [select_primitives(class_stats(np.array(v)), 10, density=density,
+                                           optimise=optimise).errors for v in classes.values()]
+            table[f"{density}{'+opt' if optimise else ''}"] = list(np.mean(per_class, axis=0))
+        report.append(f"reconstruction error, {name}: mean over classes of sum_t sum_i delta^2 / n (deg^2)")
+        report.append("  primitives      " + "".join(f"{k:>9d}" for k in range(1, 11)))
+        report += [f"  {key:<15s} " + "".join(f"{e:9.1f}" for e in errors) for key, errors in table.items()]
+        out[name] = table
+    return out
 
 
-# -- driver throughput ------------------------------------------------------------------------
+def _by_label(items: list[dict[str, Any]]) -> dict[str, list[np.ndarray]]:
+    out: dict[str, list[np.ndarray]] = {}
+    for i in items:
+        if i["label"] != NON_ARM:
+            out.setdefault(i["label"], []).append(i["x"][:, :4])
+    return out
+
+
+# -- driver throughput ----------------------------------------------------------------------------
 def _driver(seconds: float, report: list[str]) -> dict[str, float]:
-    import tempfile
-
     from drivers import open_device
     from drivers.base import Supervision
     from drivers.fastrak_protocol import OutputList
@@ -413,7 +329,7 @@ def _driver(seconds: float, report: list[str]) -> dict[str, float]:
                             count += len(batch.records) if batch else 0
                         elapsed = time.perf_counter() - t0
                         sent = emulator.records_sent - sent0
-                        sent_check = tracker.framer.stats
+                        skipped = tracker.framer.stats.skipped_bytes
                 finally:
                     emulator.close()
             key = f"{fmt}_{'120hz' if rate else 'saturated' if baud else 'unpaced'}"
@@ -422,5 +338,5 @@ def _driver(seconds: float, report: list[str]) -> dict[str, float]:
                      f"at 115200 baud, wire saturated (max {wire:.0f}/s)" if baud else
                      "no wire limit (pty speed)")
             report.append(f"  {fmt:6s} {length} B/record {label}: {count / elapsed:.1f} records/s received "
-                          f"of {sent / elapsed:.1f}/s sent, {sent_check.skipped_bytes} bytes skipped")
+                          f"of {sent / elapsed:.1f}/s sent, {skipped} bytes skipped")
     return results

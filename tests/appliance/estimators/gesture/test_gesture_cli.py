@@ -71,8 +71,9 @@ def test_train_writes_the_exemplar_settings_and_refuses_bad_ones(tmp_path, capsy
     assert main(["simulate", "gestures", "--persons", "2", "--reps", "2", "--out", str(train),
                  "--gestures", "point_right,stop,raise_hand"]) == 0
     assert main(["gesture", "train", str(train), "--out", str(model), "--velocity", "4", "--window", "7",
-                 "--false-reject", "0.1", "--angles", "1", "--nearest", "2", "--tangent", "0.5"]) == 0
-    assert "decided by exemplars: velocity 4, window 7, angles 1, nearest 2, tangent 0.5" in \
+                 "--false-reject", "0.1", "--angles", "1", "--nearest", "2", "--tangent", "0.5",
+                 "--posture", "0"]) == 0
+    assert "decided by exemplars: velocity 4, window 7, angles 1, posture 0, nearest 2, tangent 0.5" in \
         capsys.readouterr().err
     raw = json.loads(model.read_text())
     assert raw["version"] == 4

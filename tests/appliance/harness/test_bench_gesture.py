@@ -1,0 +1,55 @@
+"""The gesture bench's continuous-stream splicing and scoring, and its per-subject leave-one-out
+on a small simulated set."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from appliance.estimators.gesture.exemplars import ExemplarSettings
+from appliance.harness.bench.gesture import gesture_figures
+from appliance.harness.gesture_stream import RATE_HZ, score, splice
+from appliance.harness.gesture_training import simulated_instances
+
+
+def test_score_counts_right_labels_inside_spans_and_ignores_unknown():
+    spans = [(0.0, 2.0, "wave"), (4.0, 6.0, "throw"), (8.0, 10.0, "other"), (12.0, 14.0, "knock")]
+    detections = [(1.9, "wave"), (2.5, "wave"),  # the second in the same span: a false detection
+                  (6.5, "knock"),  # inside the slack, wrong label
+                  (9.0, "wave"),  # on a non-arm action
+                  (13.0, "unknown")]  # not a detection of a gesture
+    s = score(spans, detections)
+    assert (s["known"], s["named"], s["matched"], s["right"], s["unknown"]) == (3, 4, 2, 1, 1)
+    assert s["precision"] == pytest.approx(1 / 4) and s["recall"] == pytest.approx(1 / 3)
+    assert s["label_accuracy"] == pytest.approx(0.5) and s["false_on_non_arm"] == 1
+    assert s["f1"] == pytest.approx(2 * (1 / 4) * (1 / 3) / (1 / 4 + 1 / 3))
+
+
+def test_splice_joins_trials_with_the_torso_continuing_and_spans_in_order():
+    def trial(label, x0, seconds):
+        times = np.arange(0.0, seconds, 1 / 15)
+        positions = np.zeros((len(times), 4, 3)) + np.array([x0, 0.0, 200.0])
+        positions[:, 3, 1] = 10 * np.sin(times)  # the wrist moves
+        return label, times, positions
+
+    trials = [trial("a", 0.0, 2.0), trial("b", 50.0, 3.0), trial("other", -20.0, 1.0)]
+    times, positions, spans = splice(trials)
+    assert np.allclose(np.diff(times), 4 / RATE_HZ)
+    assert sorted(label for *_, label in spans) == ["a", "b", "other"]
+    assert all(s1 >= e0 for (_, e0, _), (s1, _, _) in itertools.pairwise(spans))
+    assert times[-1] == pytest.approx(spans[-1][1] - 4 / RATE_HZ, abs=1e-6)
+    torso_steps = np.abs(np.diff(positions[:, 0], axis=0)).max()
+    assert torso_steps < 1e-6  # moved so the torso continues: no jump between trials
+
+
+def test_gesture_figures_report_each_held_out_subject():
+    items = []
+    for person in range(3):
+        for label, xs in simulated_instances(person, 2, ("stop", "raise_hand", "point_right")).items():
+            items += [{"label": label, "subject": person + 1, "x": x,
+                       "raw": np.ascontiguousarray(x[:, 4:], dtype=np.double)} for x in xs]
+    rows = gesture_figures("simulated", items, ExemplarSettings())["subjects"]
+    assert sorted(rows) == [1, 2, 3]
+    for row in rows.values():
+        assert row["trials"] == 6 and row["nearest"] == 6
+        assert row["right"] + row["rejected"] >= 6 and 0 <= row["dtw_right"] <= 6
