@@ -52,7 +52,10 @@ class Trial:
 def read_trial(path: str | Path, stations: dict[str, int] | None = None) -> Trial:
     stations = stations or DEFAULT_STATIONS
     part_of = {number: PARTS.index(part) for part, number in stations.items()}
-    rows: dict[float, dict[int, tuple[list[float], list[float] | None]]] = {}
+    rows = _positions_only(path, part_of)
+    if rows is not None:
+        return _assemble(str(path), rows, "torso" in stations)
+    rows = {}
     try:
         with open(path, newline="", encoding="utf-8") as handle:
             reader = csv.DictReader(handle)
@@ -79,6 +82,27 @@ def read_trial(path: str | Path, stations: dict[str, int] | None = None) -> Tria
     except (UnicodeDecodeError, csv.Error) as exc:
         raise TrialError(f"{path}: not a CSV text file ({exc})") from exc
     return _assemble(str(path), rows, "torso" in stations)
+
+
+def _positions_only(path: str | Path, part_of: dict[int, int]) -> dict | None:
+    """The rows of a clean positions-only file parsed in one numpy call (a recording of a few
+    hundred rows in well under a millisecond); None for anything else, which the line-by-line
+    reader then reads or names the bad line of."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            if handle.readline().strip() != ",".join(REQUIRED):
+                return None
+            data = np.loadtxt(handle, delimiter=",", ndmin=2)
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if data.shape[1] != len(REQUIRED) or not np.isfinite(data).all() or \
+            not np.array_equal(data[:, 1], np.round(data[:, 1])):
+        return None
+    rows: dict[float, dict[int, tuple[list[float], None]]] = {}
+    for t, station, x, y, z in data.tolist():
+        if int(station) in part_of:
+            rows.setdefault(round(t, 6), {})[part_of[int(station)]] = ([x, y, z], None)
+    return rows
 
 
 def _assemble(path: str, rows: dict, has_torso: bool) -> Trial:

@@ -82,6 +82,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         out["loso"][name]["process"] = _recognize_process(folder, items, settings)
         show_progress("")
         _report_set(name, out["loso"][name], settings.false_reject, report)
+    if out["loso"]:
+        out["pooled"] = _pooled(out["loso"], settings.false_reject, report)
     out["live_step"] = _live_step(report)
     if not args.skip_driver:
         out["driver"] = _driver(args.seconds, report)
@@ -196,6 +198,20 @@ def _recognize_process(folder: Path, items: list[dict[str, Any]],
 
 def _share(a: int, b: int) -> str:
     return f"{a / b:.3f} ({a}/{b})" if b else "-"
+
+
+def _pooled(loso: dict[str, Any], target: float, report: list[str]) -> dict[str, float]:
+    """The one figure over every held-out subject of every set (what design choices compare)."""
+    rows = [r for figures in loso.values() for r in figures["subjects"].values()]
+    n = sum(r["trials"] for r in rows)
+    pooled = {"subjects": len(rows), "trials": n,
+              **{key: sum(r[field] for r in rows) / n for key, field in
+                 (("accuracy", "right"), ("nearest", "nearest"), ("false_reject", "rejected"))}}
+    report.append(f"pooled over the {len(rows)} held-out subjects of {', '.join(loso)} ({n} known trials): "
+                  f"accuracy with unknown wrong {pooled['accuracy']:.3f}, nearest class "
+                  f"{pooled['nearest']:.3f}, false rejection {pooled['false_reject']:.3f} against the "
+                  f"target {target:g}")
+    return pooled
 
 
 def _threshold(row: dict[str, Any]) -> str:

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
+
 from appliance.cli import main
+from appliance.errors import InputError
 
 
 def test_simulate_train_recognize_primitives(tmp_path, capsys):
@@ -91,3 +95,24 @@ def test_train_writes_the_exemplar_settings_and_refuses_bad_ones(tmp_path, capsy
     assert "--nearest: 0 is not in [1, 100]" in capsys.readouterr().err
     assert main(["gesture", "train", str(train), "--out", str(model), "--recogniser", "mahalanobis"]) == 0
     assert json.loads(model.read_text())["version"] == 2
+
+
+def test_a_positions_only_file_reads_the_same_by_either_reader(tmp_path, monkeypatch):
+    from appliance.estimators.gesture import trials
+    from appliance.estimators.gesture.trials import read_trial, write_trial
+
+    rng = np.random.default_rng(0)
+    times = np.arange(20) / 30.0
+    positions = rng.normal(0.0, 30.0, (20, 4, 3)).round(2)
+    fast = tmp_path / "s1_t1.csv"
+    write_trial(fast, times, positions, None)
+    a = read_trial(fast)
+    monkeypatch.setattr(trials, "_positions_only", lambda path, part_of: None)  # line by line
+    b = read_trial(fast)
+    monkeypatch.undo()
+    assert np.array_equal(a.times, b.times) and np.allclose(a.positions, b.positions)
+    assert np.allclose(a.positions, positions) and a.torso_quaternion is None
+    bad = tmp_path / "s1_t3.csv"
+    bad.write_text(fast.read_text().replace("\n0.0333,", "\nnan,", 1), encoding="utf-8")
+    with pytest.raises(InputError, match=r"s1_t3\.csv:\d+: not a finite number"):
+        read_trial(bad)
