@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from appliance.progress import show as show_progress
+from simulator.fastrak import StationPose
 
 RATE_HZ = 120.0  # records a second, all stations (FASTRAK standard)
 BLEND_S, REST_S, SLACK_S = 1.5, 1.0, 1.0
@@ -66,9 +67,7 @@ class RecordingSource:
         self.wall_at_zero: float | None = None
         self.done = False
 
-    def __call__(self, t: float) -> dict:
-        from simulator.fastrak import StationPose
-
+    def __call__(self, t: float) -> dict[int, StationPose]:
         if self.wall_at_zero is None:
             self.wall_at_zero = time.time() - t
         k = round(t / (self.times[1] - self.times[0]))
