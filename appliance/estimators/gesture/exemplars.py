@@ -13,7 +13,9 @@ overall speed, the DTW band (dtaidistance, Sakoe-Chiba, ``window`` samples) the 
 The distance of a gesture to an exemplar is the multi-dimensional DTW distance of the position
 trajectories divided by the norm of the gesture's own (a relative misfit: 0 identical, about 1 as
 far as from standing still), plus ``angles`` x the same for the angle trajectories (the forearm
-twist the positions do not show). A class's distance is the mean over its ``nearest`` closest
+twist the positions do not show), plus ``posture`` x the same for the four angles as measured, not
+centred or scaled (where the arm works: a wave overhead against one in front, a punch against a
+throw; angles are free of body size). A class's distance is the mean over its ``nearest`` closest
 exemplars (one odd repetition does not make a class near). The nearest class wins. Its novelty
 score is d1 (d1 / dr) ^ ``contrast`` (d1: the nearest class's distance, dr: that of the class
 ranked ``reference``): far from every class, or no nearer to the best than to the others; past
@@ -25,9 +27,15 @@ warping smooth away (a triangle against a circle); the decision stays on the dis
 Training (``fit_exemplars``), all by leave-one-person-out over the training persons: ``velocity``
 and ``window`` by accuracy; the confidence temperature by likelihood; then, leaving each pair of
 classes out in turn, ``tangent`` and ``contrast`` together by the share of the left-out pairs'
-gestures rejected when the threshold sits at the (1 - ``known_loss``) quantile of the scores of
-correctly recognised gestures of the other classes (Neyman-Pearson: at most ``known_loss`` of those
-lost to ``unknown``); the threshold itself is that quantile over all classes.
+gestures rejected at the threshold the rule below sets on the other classes' scores.
+
+The threshold (``Calibration``) is a split-conformal quantile: the novelty scores of every known
+gesture scored by a model trained without its person are the nonconformity scores of people the fit
+never saw; the threshold is their ceil((n + 1)(1 - ``false_reject``))-th smallest, so a known
+gesture of a new person exchangeable with those is answered ``unknown`` with probability at most
+``false_reject``. The scores are pooled over classes (per class, a 2 % target would need about 50
+trials of each class). The model file keeps the sorted scores, so the threshold can be re-set at
+another rate without retraining (``Calibration.threshold_at``).
 """
 
 from __future__ import annotations
@@ -46,27 +54,29 @@ SPREAD = 50.0  # total spread a centred trajectory is scaled to (% of arm length
 SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))
 CONTRASTS = (0.0, 0.5, 1.0, 2.0)
 TANGENTS = (0.0, 0.5, 1.0)  # weights of the direction of travel in the novelty searched in training
-VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0}  # what version 3 files decided with
+VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0, "posture": 0.0}  # v3 decided so
+BEFORE_POSTURE = {"posture": 0.0}  # what files without a posture weight decided with
 
 
 @dataclass(frozen=True, slots=True)
 class ExemplarSettings:
     velocity: float = 2.0  # weight of the rate of change against the shape
     window: int = 10  # DTW band, samples of the t grid
-    known_loss: float = 0.01  # share of correctly recognised left-out gestures the threshold may reject
+    false_reject: float = 0.02  # target share of known gestures of new people answered unknown
     contrast: float = 0.5  # exponent of d1 / dr in the novelty score
     angles: float = 0.5  # weight of the angle trajectories' relative distance
     nearest: int = 3  # a class's distance: mean over this many of its closest exemplars
     reference: int = 3  # rank of the class the nearest one is contrasted with (2: the runner-up)
     tangent: float = 0.0  # weight of the direction-of-travel distance in the novelty (0: v4 as before)
+    posture: float = 0.5  # weight of the arm angles as measured (not centred): where the arm works
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.velocity <= 100.0:
             raise ValueError(f"velocity {self.velocity} is not in [0, 100]")
         if not 1 <= self.window <= 1000:
             raise ValueError(f"window {self.window} is not in [1, 1000]")
-        if not 0.0 < self.known_loss < 1.0:
-            raise ValueError(f"known_loss {self.known_loss} is not in (0, 1)")
+        if not 0.0 < self.false_reject < 1.0:
+            raise ValueError(f"false_reject {self.false_reject} is not in (0, 1)")
         if not 0.0 <= self.contrast <= 4.0:
             raise ValueError(f"contrast {self.contrast} is not in [0, 4]")
         if not 0.0 <= self.angles <= 10.0:
@@ -77,6 +87,8 @@ class ExemplarSettings:
             raise ValueError(f"reference {self.reference} is not in [2, 100]")
         if not 0.0 <= self.tangent <= 10.0:
             raise ValueError(f"tangent {self.tangent} is not in [0, 10]")
+        if not 0.0 <= self.posture <= 10.0:
+            raise ValueError(f"posture {self.posture} is not in [0, 10]")
 
 
 def novelty(distances: np.ndarray, contrast: float, reference: int = 2,
@@ -156,12 +168,26 @@ def channel_distances(resampled: np.ndarray, settings: ExemplarSettings) -> tupl
 
 
 def relative_distances(resampled: np.ndarray, settings: ExemplarSettings) -> np.ndarray:
-    """(m, samples, 10) -> (m, m) relative distance of each row's gesture to each column's."""
+    """(m, samples, 10) -> (m, m) relative distance of each row's gesture to each column's:
+    positions + ``angles`` x the centred angles + ``posture`` x the angles as measured."""
+    out = shape_distances(resampled, settings)
+    if settings.posture:
+        out = out + settings.posture * posture_distances(resampled, settings.window)
+    return out
+
+
+def shape_distances(resampled: np.ndarray, settings: ExemplarSettings) -> np.ndarray:
+    """(m, samples, 10) -> (m, m) positions + ``angles`` x the centred angles (no posture)."""
     if not settings.angles:
         positions, _ = exemplar_features(resampled, settings.velocity)
         return _relative_matrix(positions, settings.window)
     positions, angles = channel_distances(resampled, settings)
     return positions + settings.angles * angles
+
+
+def posture_distances(resampled: np.ndarray, window: int) -> np.ndarray:
+    """(m, samples, 10) -> (m, m) relative DTW distance of the four angles as measured."""
+    return _relative_matrix(np.asarray(resampled, float)[..., ANGLES], window)
 
 
 def _query_distances(query: np.ndarray, library: np.ndarray, window: int) -> np.ndarray:
@@ -186,23 +212,63 @@ def nearest_mean(distances: np.ndarray, nearest: int) -> np.ndarray:
     return np.where(count > 0, total / np.maximum(count, 1), np.inf)
 
 
+def conformal_threshold(scores: np.ndarray, false_reject: float) -> float:
+    """The split-conformal threshold of nonconformity ``scores`` (finite ones) at a target
+    false-rejection rate: their ceil((n + 1)(1 - rate))-th smallest; inf when there are too few
+    scores for the rate (n < 1 / rate - 1) or none."""
+    s = np.sort(np.asarray(scores, float)[np.isfinite(scores)])
+    rank = int(np.ceil((len(s) + 1) * (1.0 - false_reject)))
+    return float(s[rank - 1]) if 1 <= rank <= len(s) else float("inf")
+
+
+@dataclass(frozen=True, slots=True)
+class Calibration:
+    """How the ``unknown`` threshold was set: the sorted leave-one-person-out novelty scores of the
+    known training gestures (``scores``), from how many ``persons``, and the target rate."""
+
+    scores: tuple[float, ...]
+    persons: int
+    false_reject: float
+    method: str = "split-conformal, pooled over classes, leave-one-person-out novelty scores"
+
+    @property
+    def threshold(self) -> float:
+        return self.threshold_at(self.false_reject)
+
+    def threshold_at(self, false_reject: float) -> float:
+        return conformal_threshold(np.array(self.scores), false_reject)
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "false_reject": self.false_reject, "persons": self.persons,
+                "n": len(self.scores), "threshold": self.threshold,
+                "scores": [round(v, 5) for v in self.scores]}
+
+    @classmethod
+    def from_dict(cls, raw: dict) -> Calibration:
+        scores = tuple(sorted(float(v) for v in raw["scores"]))
+        return cls(scores, int(raw["persons"]), float(raw["false_reject"]), str(raw["method"]))
+
+
 class Exemplars:
     """Training gestures (their six position and four angle columns on the t grid), their labels,
     the settings, and the calibrated threshold and temperature."""
 
     def __init__(self, resampled: np.ndarray, labels: list[str], settings: ExemplarSettings,
-                 threshold: float = float("inf"), temperature: float = 1.0) -> None:
+                 threshold: float = float("inf"), temperature: float = 1.0,
+                 calibration: Calibration | None = None) -> None:
         self.resampled = np.asarray(resampled, float)
         self.labels = np.asarray(labels)
         if self.resampled.ndim != 3 or self.resampled.shape[-1] != 10 or len(self.resampled) != len(labels):
             raise FieldsenseError(f"exemplars: expected (m, samples, 10) features and m labels, got "
                                   f"{self.resampled.shape} and {len(labels)}")
         self.settings, self.threshold, self.temperature = settings, threshold, temperature
+        self.calibration = calibration  # None: a file written before the conformal threshold
         self.classes = tuple(sorted(set(self.labels.tolist())))
         self._index = {c: np.flatnonzero(self.labels == c) for c in self.classes}
         positions, angles = exemplar_features(self.resampled, settings.velocity)
         self._positions = np.ascontiguousarray(positions)
         self._angles = np.ascontiguousarray(angles)
+        self._posture = np.ascontiguousarray(self.resampled[..., ANGLES])
         self._tangents = (np.ascontiguousarray(tangent_features(self.resampled)) if settings.tangent
                           else None)
 
@@ -210,24 +276,40 @@ class Exemplars:
     def positions(self) -> np.ndarray:
         return self.resampled[..., POSITIONS]
 
+    def set_false_reject(self, false_reject: float) -> None:
+        """Re-set the threshold from the stored calibration scores at another target rate."""
+        if self.calibration is None:
+            raise FieldsenseError("this model file holds no calibration scores (written before the "
+                                  "conformal threshold): retrain it to set false_reject")
+        self.calibration = Calibration(self.calibration.scores, self.calibration.persons, false_reject,
+                                       self.calibration.method)
+        self.settings = _replace(self.settings, {"false_reject": false_reject})
+        self.threshold = self.calibration.threshold
+
     def distances(self, resampled: np.ndarray) -> dict[str, float]:
         """A (samples, 10) resampled gesture -> {class: relative distance}."""
-        d = self._exemplar_distances(resampled)
-        return {c: float(nearest_mean(d[idx], self.settings.nearest)) for c, idx in self._index.items()}
+        return self.recognise(resampled)[0]
 
     def recognise(self, resampled: np.ndarray) -> tuple[dict[str, float], float]:
-        """A (samples, 10) resampled gesture -> ({class: relative distance}, novelty score)."""
+        """A (samples, 10) resampled gesture -> ({class: relative distance}, novelty score). The
+        decision's distances hold the posture; the novelty's do not, and add the direction of
+        travel (where the arm works says which known gesture it is, not whether it is one)."""
         s = self.settings
-        d = self._exemplar_distances(resampled)
-        rows = d[None]  # the decision's distances, then (with a tangent) the novelty's
+        shape = self._shape_distances(resampled)
+        d = shape
+        if s.posture:
+            measured = np.ascontiguousarray(np.asarray(resampled, float)[:, ANGLES])
+            d = shape + s.posture * _query_distances(measured, self._posture, s.window)
+        scored = shape
         if self._tangents is not None:
             travel = _query_distances(tangent_features(resampled), self._tangents, s.window)
-            rows = np.stack([d, d + s.tangent * travel])
+            scored = shape + s.tangent * travel
+        rows = np.stack([d, scored])
         classes = np.stack([nearest_mean(rows[:, idx], s.nearest) for idx in self._index.values()], axis=1)
-        score = float(novelty(classes[0], s.contrast, s.reference, classes[1] if len(classes) > 1 else None))
+        score = float(novelty(classes[0], s.contrast, s.reference, classes[1]))
         return dict(zip(self.classes, map(float, classes[0]), strict=True)), score
 
-    def _exemplar_distances(self, resampled: np.ndarray) -> np.ndarray:
+    def _shape_distances(self, resampled: np.ndarray) -> np.ndarray:
         """(n,) relative distance of a gesture to each exemplar: positions + ``angles`` x angles."""
         s = self.settings
         positions, angles = exemplar_features(resampled, s.velocity)
@@ -240,16 +322,22 @@ class Exemplars:
         return d
 
     def to_dict(self) -> dict:
-        return {"settings": asdict(self.settings), "threshold": self.threshold,
-                "temperature": self.temperature, "labels": self.labels.tolist(),
-                "positions": self.resampled[..., POSITIONS].round(2).tolist(),
-                "angles": self.resampled[..., ANGLES].round(2).tolist()}
+        raw = {"settings": asdict(self.settings), "threshold": self.threshold,
+               "temperature": self.temperature, "labels": self.labels.tolist(),
+               "positions": self.resampled[..., POSITIONS].round(2).tolist(),
+               "angles": self.resampled[..., ANGLES].round(2).tolist()}
+        if self.calibration is not None:
+            raw["calibration"] = self.calibration.to_dict()
+        return raw
 
     @classmethod
     def from_dict(cls, raw: dict, version: int = 4) -> Exemplars:
         """A version 4 (or, deciding as before by positions alone, version 3) ``exemplars`` entry."""
         positions = np.array(raw["positions"], float)
         settings = dict(raw["settings"])
+        if "known_loss" in settings:  # files from before the conformal threshold
+            settings["false_reject"] = settings.pop("known_loss")
+        settings = {**BEFORE_POSTURE, **settings}
         if version == 3:
             settings.update(VERSION_3)
             angles = np.zeros((*positions.shape[:-1], 4))
@@ -258,8 +346,10 @@ class Exemplars:
         if angles.shape[:-1] != positions.shape[:-1] or positions.ndim != 3:
             raise FieldsenseError(f"exemplars: angles {angles.shape} do not match positions "
                                   f"{positions.shape}")
+        calibration = Calibration.from_dict(raw["calibration"]) if "calibration" in raw else None
         return cls(np.concatenate([angles, positions], axis=-1), list(raw["labels"]),
-                   ExemplarSettings(**settings), float(raw["threshold"]), float(raw["temperature"]))
+                   ExemplarSettings(**settings), float(raw["threshold"]), float(raw["temperature"]),
+                   calibration)
 
 
 # -- training: settings, temperature and threshold from left-out persons ----------------------------
@@ -282,7 +372,8 @@ def left_out(relative: np.ndarray, labels: np.ndarray, groups: np.ndarray,
 @dataclass(frozen=True, slots=True)
 class LeftOut:
     """Left-out distances (m, k) to the classes, with the instances' true labels, and the
-    novelty's class distances when they differ (``scored``: with the direction of travel)."""
+    novelty's class distances when they differ (``scored``: without the posture, with the
+    direction of travel)."""
 
     distances: np.ndarray
     labels: np.ndarray
@@ -299,25 +390,34 @@ class LeftOut:
 
 def left_out_distances(resampled: np.ndarray, labels: list[str], groups: list[str],
                        settings: ExemplarSettings, cache: dict | None = None) -> LeftOut:
-    """Left-out class distances of (m, samples, 10) gestures (``cache``: relative matrices by
-    velocity, window and angle weight, reused across a grid)."""
-    labels_a = np.asarray(labels)
-    key = (settings.velocity, settings.window, settings.angles)
+    """Left-out class distances of (m, samples, 10) gestures, the decision's (``distances``, with
+    the posture) and the novelty's (``scored``, without; ``_with_tangent`` adds the direction of
+    travel). ``cache``: relative matrices by channel and settings, reused across a grid."""
+    labels_a, groups_a = np.asarray(labels), np.asarray(groups)
     cache = {} if cache is None else cache
-    if key not in cache:
-        cache[key] = relative_distances(resampled, settings)
+    shape_key = ("shape", settings.velocity, settings.window, settings.angles)
+    posture_key = ("posture", settings.window)
+    if shape_key not in cache:
+        cache[shape_key] = shape_distances(resampled, settings)
     classes = tuple(sorted(set(labels)))
-    return LeftOut(left_out(cache[key], labels_a, np.asarray(groups), classes, settings.nearest),
-                   labels_a, classes)
+    shape = left_out(cache[shape_key], labels_a, groups_a, classes, settings.nearest)
+    if not settings.posture:
+        return LeftOut(shape, labels_a, classes)
+    if posture_key not in cache:
+        cache[posture_key] = posture_distances(resampled, settings.window)
+    decision = cache[shape_key] + settings.posture * cache[posture_key]
+    distances = left_out(decision, labels_a, groups_a, classes, settings.nearest)
+    return LeftOut(distances, labels_a, classes, shape)
 
 
-def known_threshold(held: LeftOut, known_loss: float, contrast: float = 0.0, reference: int = 2) -> float:
-    """The (1 - known_loss) quantile of the novelty of correctly recognised left-out gestures."""
-    right = np.array(held.classes)[held.distances.argmin(axis=1)] == held.labels
-    scored = None if held.scored is None else held.scored[right]
-    scores = novelty(held.distances[right], contrast, reference, scored)
-    scores = scores[np.isfinite(scores)]
-    return float(np.quantile(scores, 1.0 - known_loss)) if len(scores) else float("inf")
+def known_scores(held: LeftOut, contrast: float = 0.0, reference: int = 2) -> np.ndarray:
+    """The novelty (nonconformity) score of every left-out known gesture, right or wrong."""
+    return novelty(held.distances, contrast, reference, held.scored)
+
+
+def known_threshold(held: LeftOut, false_reject: float, contrast: float = 0.0, reference: int = 2) -> float:
+    """The split-conformal threshold of the left-out known gestures' scores at ``false_reject``."""
+    return conformal_threshold(known_scores(held, contrast, reference), false_reject)
 
 
 def open_set_scores(held: LeftOut, contrast: float,
@@ -337,32 +437,31 @@ def open_set_scores(held: LeftOut, contrast: float,
     return np.array(known), np.array(right, bool), np.array(novel)
 
 
-def open_set_rejection(held: LeftOut, contrast: float, known_loss: float, reference: int = 2) -> float:
-    """Share of left-out pairs' gestures rejected at the threshold that loses ``known_loss`` of
-    the correctly recognised others (``open_set_scores``); 0 with fewer than 4 classes."""
+def open_set_rejection(held: LeftOut, contrast: float, false_reject: float, reference: int = 2) -> float:
+    """Share of left-out pairs' gestures rejected at the conformal threshold of the other classes'
+    scores at ``false_reject`` (``open_set_scores``); 0 with fewer than 4 classes."""
     if len(held.classes) < 4:
         return 0.0
-    known, right, novel = open_set_scores(held, contrast, reference)
-    scores = known[right & np.isfinite(known)]
-    if not len(scores):
-        return 0.0
-    return float(np.mean(novel > np.quantile(scores, 1.0 - known_loss)))
+    known, _, novel = open_set_scores(held, contrast, reference)
+    return float(np.mean(novel > conformal_threshold(known, false_reject)))
 
 
 def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
                   settings: ExemplarSettings | None = None,
                   grid: tuple[dict, ...] = SETTINGS_GRID,
                   contrasts: tuple[float, ...] = CONTRASTS,
-                  tangents: tuple[float, ...] = TANGENTS) -> tuple[Exemplars, LeftOut]:
+                  tangents: tuple[float, ...] = TANGENTS,
+                  cache: dict | None = None) -> tuple[Exemplars, LeftOut]:
     """Training gestures (m, samples, 10) -> calibrated exemplars and the left-out distances of the
     chosen settings (the entries of ``grid``, e.g. velocity and window, by left-out accuracy;
     tangent from ``tangents`` and contrast from ``contrasts`` together by left-out open-set
-    rejection, first on ties; empty: as in ``settings``)."""
+    rejection, first on ties; empty: as in ``settings``; ``cache``: precomputed matrices of these
+    gestures, keyed as ``left_out_distances`` and ``_with_tangent`` do)."""
     settings = settings or ExemplarSettings()
     if len(set(labels)) < 2:
         raise FieldsenseError("a gesture model needs at least two classes")
     best: tuple[float, ExemplarSettings, LeftOut] | None = None
-    cache: dict = {}
+    cache = {} if cache is None else cache  # relative matrices by key (``left_out_distances``)
     for entry in grid or ({},):
         trial = _replace(settings, entry)
         held = left_out_distances(resampled, labels, groups, trial, cache)
@@ -374,24 +473,26 @@ def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
     scored = {t: _with_tangent(held, resampled, groups, chosen, t, cache) for t in weights}
     options = [(t, c) for t in weights for c in contrasts or (chosen.contrast,)]
     tangent, contrast = max(options, key=lambda o: open_set_rejection(
-        scored[o[0]], o[1], chosen.known_loss, chosen.reference)) if len(options) > 1 else options[0]
+        scored[o[0]], o[1], chosen.false_reject, chosen.reference)) if len(options) > 1 else options[0]
     chosen = _replace(chosen, {"tangent": tangent, "contrast": contrast})
     held = scored[chosen.tangent]
-    threshold = known_threshold(held, chosen.known_loss, chosen.contrast, chosen.reference)
-    exemplars = Exemplars(resampled, labels, chosen, threshold, fit_temperature(held.held()))
+    calibration = Calibration(tuple(np.sort(known_scores(held, chosen.contrast, chosen.reference))),
+                              len(set(groups)), chosen.false_reject)
+    exemplars = Exemplars(resampled, labels, chosen, calibration.threshold, fit_temperature(held.held()),
+                          calibration)
     return exemplars, held
 
 
 def _with_tangent(held: LeftOut, resampled: np.ndarray, groups: list[str], settings: ExemplarSettings,
                   tangent: float, cache: dict) -> LeftOut:
-    """``held`` with the novelty's left-out class distances at ``tangent`` x the direction of
-    travel (none at 0)."""
+    """``held`` with the novelty's left-out class distances (the shape's, without the posture)
+    plus ``tangent`` x the direction of travel (none at 0)."""
     if not tangent:
         return held
     key = ("tangent", settings.window)
     if key not in cache:
         cache[key] = tangent_distances(resampled, settings.window)
-    relative = cache[(settings.velocity, settings.window, settings.angles)] + tangent * cache[key]
+    relative = cache[("shape", settings.velocity, settings.window, settings.angles)] + tangent * cache[key]
     scored = left_out(relative, held.labels, np.asarray(groups), held.classes, settings.nearest)
     return LeftOut(held.distances, held.labels, held.classes, scored)
 

@@ -1,6 +1,8 @@
 """Model version 4: nearest exemplars by DTW on size- and extent-free positions and arm angles with
 their velocity, the novelty score, the calibrated threshold, the file round trip and version 3 files."""
 
+import json
+
 import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
@@ -10,6 +12,7 @@ from appliance.estimators.gesture.exemplars import (
     Exemplars,
     ExemplarSettings,
     LeftOut,
+    conformal_threshold,
     exemplar_features,
     fit_exemplars,
     known_threshold,
@@ -20,7 +23,7 @@ from appliance.estimators.gesture.exemplars import (
     tangent_features,
 )
 from appliance.estimators.gesture.model import UNKNOWN, GestureModel, ModelParams, fit_exemplar_model
-from simulator.training import simulated_groups, simulated_instances, simulated_training_set
+from appliance.harness.gesture_training import simulated_groups, simulated_instances, simulated_training_set
 
 
 def _warp(trajectory: np.ndarray, power: float) -> np.ndarray:
@@ -104,6 +107,21 @@ def test_the_direction_of_travel_puts_a_triangle_further_from_circles():
         pytest.approx(Exemplars(library, labels, ExemplarSettings()).distances(_drawn("triangle")))
 
 
+def test_the_posture_tells_apart_the_same_movement_made_higher_up_but_not_whether_it_is_known():
+    t = np.linspace(0.0, 1.0, 50)[:, None]
+    low = np.concatenate([-60 + 20 * np.sin(2 * np.pi * t), 0 * t, 0 * t, 30 + 0 * t,
+                          20 * np.sin(2 * np.pi * t), 0 * t, 40 + 0 * t, 10 * t, 0 * t, 90 + 0 * t], axis=1)
+    high = low.copy()
+    high[:, 0] += 100.0  # the same swing with the arm raised: centred, the shapes are one
+    library, labels = np.array([low, low + 0.5, high, high + 0.5]), ["low", "low", "high", "high"]
+    shape_only = Exemplars(library, labels, ExemplarSettings(nearest=1, posture=0.0))
+    with_posture = Exemplars(library, labels, ExemplarSettings(nearest=1, posture=0.5))
+    assert shape_only.distances(high)["high"] == pytest.approx(shape_only.distances(high)["low"], abs=0.02)
+    assert with_posture.distances(high)["high"] < with_posture.distances(high)["low"] - 0.1
+    # the novelty is scored on the shape alone: the posture does not move it
+    assert with_posture.recognise(high)[1] == pytest.approx(shape_only.recognise(high)[1], abs=0.02)
+
+
 def test_a_class_distance_is_the_mean_of_its_nearest_exemplars():
     d = np.array([[0.9, 0.1, np.inf, 0.3, 0.5], [np.inf, np.inf, np.inf, 0.4, np.inf], [np.inf] * 5])
     assert nearest_mean(d, 3) == pytest.approx([0.3, 0.4, np.inf])
@@ -118,14 +136,26 @@ def test_the_angles_tell_apart_what_the_positions_do_not():
     twisted[:, 2] = -60 * np.sin(2 * np.pi * t[:, 0])  # the same path, the forearm turned the other way
     labels = ["a", "a", "b", "b"]
     library = np.array([gesture, gesture + 0.5, twisted, twisted + 0.5])
-    positions_only = Exemplars(library, labels, ExemplarSettings(angles=0.0, nearest=1))
-    both = Exemplars(library, labels, ExemplarSettings(angles=0.5, nearest=1))
+    positions_only = Exemplars(library, labels, ExemplarSettings(angles=0.0, nearest=1, posture=0.0))
+    both = Exemplars(library, labels, ExemplarSettings(angles=0.5, nearest=1, posture=0.0))
     assert positions_only.distances(gesture)["a"] == pytest.approx(positions_only.distances(gesture)["b"])
     assert both.distances(gesture)["a"] < 0.1 < both.distances(gesture)["b"]
     assert exemplar_features(gesture, 2.0)[1].shape == (50, 8)
 
 
-def test_threshold_loses_at_most_the_known_loss_of_correct_left_out_gestures():
+def test_conformal_threshold_is_the_rank_that_bounds_the_false_rejection():
+    scores = np.arange(1.0, 100.0)  # 99 scores: rank ceil(100 x 0.98) = 98
+    assert conformal_threshold(scores, 0.02) == 98.0
+    assert conformal_threshold(np.append(scores, np.inf), 0.02) == 98.0  # infinite scores ignored
+    assert conformal_threshold(scores[:20], 0.02) == float("inf")  # too few for 2 %: reject nothing
+    # exchangeable new scores from the same law are rejected at about the target rate, never much more
+    rng = np.random.default_rng(3)
+    rates = [np.mean(rng.gamma(2.0, size=2000) > conformal_threshold(rng.gamma(2.0, size=200), 0.05))
+             for _ in range(200)]
+    assert 0.04 < np.mean(rates) <= 0.05 + 0.005
+
+
+def test_threshold_rejects_the_target_share_of_all_left_out_known_gestures():
     rng = np.random.default_rng(1)
     classes = ("a", "b", "c", "d")
     labels = np.array([classes[k % 4] for k in range(400)])
@@ -179,7 +209,7 @@ def test_gestures_of_a_class_left_out_of_training_come_out_unknown(training):
 
 def test_fixed_settings_are_kept_and_a_single_class_is_refused(training):
     data, groups = training
-    settings = ExemplarSettings(velocity=1.0, window=5, contrast=1.0, known_loss=0.1)
+    settings = ExemplarSettings(velocity=1.0, window=5, contrast=1.0, false_reject=0.1)
     exemplars, _ = fit_exemplars(*_arrays(data, groups), settings, grid=(), contrasts=(), tangents=())
     assert exemplars.settings == settings
     with pytest.raises(FieldsenseError, match="at least two classes"):
@@ -195,6 +225,17 @@ def test_version_4_round_trip(tmp_path, training):
     loaded = GestureModel.load(tmp_path / "m.json")
     assert loaded.version == 4 and loaded.exemplars.settings == model.exemplars.settings
     assert loaded.exemplars.threshold == model.exemplars.threshold
+    raw = json.loads((tmp_path / "m.json").read_text())
+    del raw["exemplars"]["settings"]["posture"]  # a file written before the posture weight
+    (tmp_path / "old.json").write_text(json.dumps(raw))
+    assert GestureModel.load(tmp_path / "old.json").exemplars.settings.posture == 0.0
+    calibration = loaded.exemplars.calibration
+    assert calibration.persons == 3 and len(calibration.scores) == 8 * 9  # every gesture, left out
+    assert calibration.threshold == pytest.approx(model.exemplars.threshold, rel=1e-4)
+    # another rate from the stored scores, without retraining: a higher rate, a lower threshold
+    loaded.exemplars.set_false_reject(0.2)
+    assert loaded.exemplars.threshold < model.exemplars.threshold
+    assert loaded.exemplars.threshold == calibration.threshold_at(0.2)
     for x in simulated_instances(4, 1).values():
         a, b = loaded.classify(x[0]), model.classify(x[0])
         assert a.label == b.label != UNKNOWN
@@ -216,6 +257,7 @@ def test_the_tangent_is_chosen_in_training_kept_in_the_file_and_absent_means_non
     assert loaded.exemplars.recognise(x)[1] == pytest.approx(forced.exemplars.recognise(x)[1], rel=1e-3)
     raw = json.loads((tmp_path / "t.json").read_text())
     del raw["exemplars"]["settings"]["tangent"]  # a file from before the tangent: scored without it
+    del raw["exemplars"]["settings"]["posture"]  # (and before the posture)
     (tmp_path / "old.json").write_text(json.dumps(raw))
     old = GestureModel.load(tmp_path / "old.json").exemplars
     distances, score = old.recognise(x)
@@ -245,12 +287,13 @@ def test_a_version_3_file_still_loads_and_decides_by_positions_alone(tmp_path, t
     import json
 
     data, groups = training
-    v3 = fit_exemplar_model(data, groups, ModelParams(), ExemplarSettings(angles=0.0, nearest=1, reference=2),
+    v3 = fit_exemplar_model(data, groups, ModelParams(), ExemplarSettings(angles=0.0, nearest=1, reference=2,
+                                                                     posture=0.0),
                             grid=({"velocity": 2.0, "window": 10},), tangents=(0.0,))
     raw = v3.to_dict()
     raw["version"] = 3
     del raw["exemplars"]["angles"]
-    for key in ("angles", "nearest", "reference", "tangent"):
+    for key in ("angles", "nearest", "reference", "tangent", "posture"):
         del raw["exemplars"]["settings"][key]
     (tmp_path / "v3.json").write_text(json.dumps(raw))
     loaded = GestureModel.load(tmp_path / "v3.json")
