@@ -91,7 +91,7 @@ class Appliance:
             recipe = EstimatorRecipe(cls, spec.params, context)  # a process worker: built in its child
             runner = EstimatorRunner(name, recipe, spec.divisor, spec.devices,
                                      enabled=spec.enabled, worker_kind=spec.worker,
-                                     results=spec.results, rate_rule=spec.rate_rule)
+                                     result_sources=spec.results, rate_rule=spec.rate_rule)
             if spec.rate_rule:  # a declared degradation: said at start-up, never silent
                 log.warning("estimator %s runs at a declared lower rate: %s", name, spec.rate_rule)
             self.runners.append(runner)

@@ -54,7 +54,8 @@ class EstimatorRunner:
     wiring: Mapping[str, str]
     enabled: bool = True
     worker_kind: str = "inline"
-    results: Mapping[str, str] = field(default_factory=dict)  # role -> runner whose Result it reads
+    # role -> the runner whose latest Result it reads (config: [estimators.X] role = "other")
+    result_sources: Mapping[str, str] = field(default_factory=dict)
     rate_rule: str = ""  # why it runs below its declared rate (config rate_hz_at_cores), or ""
     runs: int = 0
     errors: int = 0
@@ -235,7 +236,7 @@ class Loop:
             role: self.devices[dev].sample_for(runner.name) for role, dev in runner.wiring.items()}
         if self._wait_for_news(runner, inputs):  # (it sets the next slot)
             return result
-        inputs.update({role: self._latest.get(other) for role, other in runner.results.items()})
+        inputs.update({role: self._latest.get(other) for role, other in runner.result_sources.items()})
         if runner.worker.kind == "inline":
             return self._execute(runner, inputs, self.clock.now())
         if runner.pending is None:
@@ -337,7 +338,7 @@ class Loop:
         state = ApplianceState.DEGRADED if degraded and self.state == ApplianceState.RUNNING \
             else self.state
         return SystemStatus(
-            state=state, tick=self.executed, uptime_s=now - self.started_at, rate_hz=rate,
+            state=state, ticks_run=self.executed, uptime_s=now - self.started_at, rate_hz=rate,
             target_rate_hz=self.rate_hz, worst_tick_ms=worst * 1e3, p99_tick_ms=p99 * 1e3,
             jitter_p99_ms=jitter * 1e3, overruns=self.overruns, skipped_ticks=self.skipped,
             estimator_errors=sum(r.errors for r in self.runners), devices=devices,

@@ -40,7 +40,7 @@ class SystemStatus:
     """Loop figures: measured tick rate (Hz), tick times and jitter (ms) over the recent window."""
 
     state: ApplianceState
-    tick: int
+    ticks_run: int  # ticks executed since the loop started (the heartbeat)
     uptime_s: float
     rate_hz: float
     target_rate_hz: float
@@ -61,7 +61,7 @@ class Snapshot:
     """One tick: ``published`` holds the results produced this tick, ``latest`` every
     estimator's most recent result. ``wall`` is epoch seconds."""
 
-    tick: int
+    slot: int  # the schedule slot of this tick (ticks skipped after overruns count too)
     wall: float
     system: SystemStatus
     published: Mapping[str, Result] = field(default_factory=dict)

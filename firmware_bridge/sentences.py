@@ -149,7 +149,7 @@ def estimator_sentence(name: str, type_name: str, outputs: Sequence[OutputSpec],
 def system_sentence(snapshot: Snapshot) -> bytes:
     system = snapshot.system
     moment = datetime.fromtimestamp(snapshot.wall, UTC)
-    fields = [str(system.tick & 0xFFFF), system.state.name, _time(snapshot.wall),
+    fields = [str(system.ticks_run & 0xFFFF), system.state.name, _time(snapshot.wall),
               moment.strftime("%d%m%y"), str(int(system.uptime_s)), f"{system.rate_hz:.2f}",
               f"{system.worst_tick_ms:.2f}", str(system.overruns), str(system.estimator_errors)]
     return sentence("SYS", fields)

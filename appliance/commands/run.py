@@ -69,5 +69,5 @@ def main(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
     system = appliance.loop.system_status()
     log.info("stopped after %d ticks: %d overruns, %d estimator errors",
-             system.tick, system.overruns, system.estimator_errors)
+             system.ticks_run, system.overruns, system.estimator_errors)
     return 0

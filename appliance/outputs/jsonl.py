@@ -143,7 +143,7 @@ class JsonlOutput(Output):
         lines = []
         for name, result in snapshot.published.items():
             if not self.config.estimators or name in self.config.estimators:
-                record = result_record(name, snapshot.tick, result, self.config.extras)
+                record = result_record(name, snapshot.slot, result, self.config.extras)
                 record["time"] = snapshot.wall
                 lines.append(json.dumps(record, separators=(",", ":")))
         interval = self.config.system_interval_s
@@ -314,7 +314,7 @@ class JsonlOutput(Output):
         return {
             "type": "system",
             "time": snapshot.wall,
-            "tick": system.tick,
+            "tick": system.ticks_run,
             "state": system.state.name.lower(),
             "rate_hz": round(system.rate_hz, 3),
             "worst_tick_ms": round(system.worst_tick_ms, 3),

@@ -266,7 +266,7 @@ def system_values(snapshot: Snapshot, devices: int, estimators: int, map_id: int
     of what the front end shows (the register layout, or the catalogue)."""
     system = snapshot.system
     values: dict[str, float | int] = {
-        "map_version": CATALOGUE_VERSION, "map_id": map_id, "heartbeat": system.tick & 0xFFFF,
+        "map_version": CATALOGUE_VERSION, "map_id": map_id, "heartbeat": system.ticks_run & 0xFFFF,
         "state": int(system.state), "faults": faults, "device_count": devices,
         "estimator_count": estimators, "zero": 0,
         "uptime": int(system.uptime_s), "wall": int(snapshot.wall), "rate": system.rate_hz,
@@ -433,7 +433,7 @@ class PublishedState:
                 result = CommandResult.DONE if ok else CommandResult.FAILED
                 done, last = done + 1, command.name
         sequences = state.sequences
-        changed = {name: snapshot.system.tick & 0xFFFF for name, r in snapshot.latest.items()
+        changed = {name: snapshot.system.ticks_run & 0xFFFF for name, r in snapshot.latest.items()
                    if self._latest.get(name) is not r}
         if changed:
             sequences = {**sequences, **changed}

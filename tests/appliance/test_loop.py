@@ -214,7 +214,7 @@ def test_a_wall_clock_step_is_counted_and_the_schedule_stays_monotonic():
 
     clock = SimClock()
     loop = Loop(clock, 10.0, [], {})
-    loop.tick_hooks.append(lambda snap: clock.step_wall(-30.0) if snap.tick == 5 else None)
+    loop.tick_hooks.append(lambda snap: clock.step_wall(-30.0) if snap.slot == 5 else None)
     loop.run(duration=2.0)
     assert loop.clock_steps == 1 and round(loop.last_clock_step_s) == -30
     assert loop.executed == 20 and loop.skipped == 0
@@ -274,7 +274,7 @@ def test_a_camera_at_the_estimators_rate_is_not_missed_when_its_phase_slips():
     out = Collect()
     loop = Loop(clock, 30.0, [runner], {"cam": camera}, [out])
     loop.run(duration=60.0)
-    times = [s.tick / 30.0 for s in out.snapshots if "probe" in s.published]
+    times = [s.slot / 30.0 for s in out.snapshots if "probe" in s.published]
     seen = [s.published["probe"].values["seen"] for s in out.snapshots if "probe" in s.published]
     assert seen == sorted(set(seen)) and len(seen) >= int(60 * 14.9) - 1  # every frame once
     longest = max(b - a for a, b in itertools.pairwise(times))
@@ -304,5 +304,5 @@ def test_a_late_frame_is_taken_at_the_next_tick_not_a_period_later():
     out = Collect()
     loop = Loop(clock, 30.0, [runner], {"cam": LateFrameCamera(clock)}, [out])
     loop.run(duration=4.0)
-    ticks = [s.tick for s in out.snapshots if "probe" in s.published]
+    ticks = [s.slot for s in out.snapshots if "probe" in s.published]
     assert max(b - a for a, b in itertools.pairwise(ticks)) <= 4  # two periods of 15 Hz

@@ -80,7 +80,7 @@ def test_the_loop_passes_the_latest_result_of_the_same_tick():
     context = EstimatorContext("x", None, clock, 10.0)
     runners = [EstimatorRunner("src", Source(None, context), 1, {"camera": "cam"}),
                EstimatorRunner("reader", Reader(None, context), 2, {"camera": "cam"},
-                               results={"upstream": "src"})]
+                               result_sources={"upstream": "src"})]
     loop = Loop(clock, 10.0, runners, {"cam": FakeCamera()})
     counts = []
     for _ in range(6):

@@ -34,7 +34,7 @@ class Collect(Output):
 
     def publish(self, snapshot) -> None:  # type: ignore[no-untyped-def]
         if "scene_stats" in snapshot.published:
-            self.results.append((snapshot.tick, snapshot.published["scene_stats"]))
+            self.results.append((snapshot.slot, snapshot.published["scene_stats"]))
 
 
 def test_a_simulated_minute_with_a_disconnect_in_lockstep():

@@ -196,7 +196,7 @@ class RunWatch:
     def on_tick(self, snapshot: Snapshot) -> None:
         # ages on the loop's schedule (slot x period): the tick's own lateness is the jitter and
         # tick-time figures, reported beside these, not counted twice
-        now = snapshot.tick * self.loop.period
+        now = snapshot.slot * self.loop.period
         for name, result in snapshot.published.items():
             self.longest[name] = max(self.longest[name], now - self.published[name])
             self.published[name] = now

@@ -126,7 +126,7 @@ def _run(args: argparse.Namespace, pki: dict[str, Any] | None) -> dict[str, Any]
     published: dict[int, float] = {}
     with Appliance(config) as appliance:
         server = next(o for o in appliance.outputs if type(o).__name__ == "ModbusTcpOutput")
-        server.bridge.publish_hook = lambda s: published.setdefault(s.system.tick & 0xFFFF,
+        server.bridge.publish_hook = lambda s: published.setdefault(s.system.ticks_run & 0xFFFF,
                                                                     time.monotonic())
         publish_times: list[float] = []
         server.publish = _timed(server.publish, publish_times)  # what the loop pays per tick

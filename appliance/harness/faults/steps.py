@@ -301,7 +301,7 @@ class ClockStep(Step):
 
     def inject(self, run: FaultRun) -> None:
         self.steps = run.register("clock_steps")
-        self.tick = run.snapshot.system.tick
+        self.tick = run.snapshot.system.ticks_run
         self.skipped = run.snapshot.system.skipped_ticks
         run.clock.step_wall(self.seconds)
 
@@ -310,7 +310,7 @@ class ClockStep(Step):
 
     def recovered(self, run: FaultRun) -> str:
         system = run.snapshot.system
-        ticks = system.tick - self.tick
+        ticks = system.ticks_run - self.tick
         expected = round(run.since_injection() * system.target_rate_hz)
         wall_error = abs(run.register("wall_time") - run.clock.wall())
         if ticks < system.target_rate_hz or abs(ticks - expected) > 1 or wall_error > 1.5:

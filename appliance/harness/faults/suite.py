@@ -239,7 +239,7 @@ class FaultRun:
             self._pace()
             for name, result in snapshot.published.items():
                 if not self.filter or name in self.filter:
-                    self.published.append((snapshot.tick, name))
+                    self.published.append((snapshot.slot, name))
                 if result.status in ANSWERS and result.data_time is not None:
                     self.last_valid[name] = (result.data_time, result.status)
             self._read_registers()
@@ -315,7 +315,7 @@ class FaultRun:
         self.step = self.steps[self.index]
         self.flags_before = self.flags()
         self.injected_at, self.injected_wall = now, self.clock.wall()
-        self.injected_tick = self.snapshot.tick
+        self.injected_tick = self.snapshot.slot
         self.undone = False
         self.detection = self.recovery = ""
         self.detected_at = None

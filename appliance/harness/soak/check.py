@@ -107,7 +107,7 @@ class History:
         self.sequences: dict[str, int] = {}  # estimator -> sequence of its current result
 
     def record(self, snapshot: Snapshot) -> None:
-        tick = snapshot.system.tick
+        tick = snapshot.system.ticks_run
         with self._lock:
             for name, result in snapshot.latest.items():
                 if self._seen.get(name) is result:
@@ -186,7 +186,7 @@ class RegisterCheck:
             self._check(snapshot)
         except (ConnectionError, OSError) as exc:
             self.figures.read_errors += 1
-            self.figures.note(f"tick {snapshot.system.tick}: {exc}")
+            self.figures.note(f"tick {snapshot.system.ticks_run}: {exc}")
 
     def _connect(self) -> bool:
         address = self.server.address
@@ -206,7 +206,7 @@ class RegisterCheck:
         reg_map, figures = self.reader.map, self.figures
         order = reg_map.word_order
         figures.checks += 1
-        tick = snapshot.system.tick
+        tick = snapshot.system.ticks_run
         for block in reg_map.blocks:
             registers = self.reader.read(block)
             figures.blocks_read += 1

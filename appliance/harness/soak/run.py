@@ -107,7 +107,7 @@ class SoakWatch:
             tick_ms_median=statistics.median(costs) * 1e3,
             tick_ms_p99=costs[min(len(costs) - 1, int(0.99 * len(costs)))] * 1e3,
             tick_ms_mean=spent / len(costs) * 1e3, real_s_per_sim_s=pace,
-            ticks=system.tick, estimator_errors=system.estimator_errors,
+            ticks=system.ticks_run, estimator_errors=system.estimator_errors,
             device_errors=sum(d.errors for d in system.devices), overruns=system.overruns,
         )
 
@@ -188,7 +188,7 @@ def soak(config: Config, hours: float, sample_minutes: float = 10.0, check_s: fl
         "sim_hours": hours, "real_s": total, "startup_s": started - began, "run_s": ran,
         "speedup": hours * 3600.0 / ran, "speedup_with_startup": hours * 3600.0 / total,
         "sim_start": datetime.fromtimestamp(clock.wall() - clock.now(), UTC).isoformat(),
-        "ticks": system.tick, "ticks_scheduled": round(hours * 3600.0 * config.loop.rate_hz),
+        "ticks": system.ticks_run, "ticks_scheduled": round(hours * 3600.0 * config.loop.rate_hz),
         "loop_rate_hz": config.loop.rate_hz, "sim_s_end": clock.now(),
         **_memory(watch.windows), **_drift(watch.windows),
         "estimator_errors": system.estimator_errors,

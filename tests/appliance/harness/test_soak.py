@@ -74,7 +74,7 @@ def test_register_comparison_finds_a_value_that_differs_from_the_published_one()
 
 
 def _snapshot(result: Result) -> Snapshot:
-    system = SystemStatus(state=ApplianceState.RUNNING, tick=42, uptime_s=4.2, rate_hz=10.0,
+    system = SystemStatus(state=ApplianceState.RUNNING, ticks_run=42, uptime_s=4.2, rate_hz=10.0,
                           target_rate_hz=10.0, worst_tick_ms=1.0, p99_tick_ms=1.0, jitter_p99_ms=0.0,
                           overruns=0, skipped_ticks=0, estimator_errors=0, devices=(), estimators=())
     return Snapshot(42, 1_767_225_604.2, system, {"thing": result}, {"thing": result})
