@@ -109,7 +109,10 @@ def test_a_fresh_appliance_reads_fault_flags_zero_over_modbus():
         client = ModbusTcpClient("127.0.0.1", port=port, timeout=3)
         try:
             assert client.connect()
-            reply = client.read_input_registers(3, count=1, device_id=1)  # system.fault_flags
-            assert not reply.isError() and reply.registers == [0]
+            reply = client.read_input_registers(0, count=4, device_id=1)
+            assert not reply.isError()
+            version, heartbeat, _state, faults = reply.registers
+            assert version == 1 and heartbeat > 0  # a published tick, not the empty image
+            assert faults == 0  # system.fault_flags
         finally:
             client.close()
