@@ -98,7 +98,7 @@ def _run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGHUP, previous)
     system = appliance.loop.system_status()
     log.info("stopped after %d ticks: %d overruns, %d estimator errors",
-             system.tick, system.overruns, system.estimator_errors)
+             system.ticks_run, system.overruns, system.estimator_errors)
     return 0
 
 
