@@ -163,7 +163,7 @@ class Appliance:
             for runner in self.runners:
                 _quietly(runner.worker.close, f"worker of estimator {runner.name}")
         for runner in self.runners:
-            _quietly(runner.estimator.close, f"estimator {runner.name}")
+            _quietly(runner.worker.estimator.close, f"estimator {runner.name}")
         for device in self.devices.values():
             _quietly(device.close, f"device {device.name}")
         thaw()

@@ -220,7 +220,8 @@ class Estimator(ABC):
     def estimate(self, inputs: Mapping[str, Sample | Result | None], now: float) -> Result:
         """Compute a Result from fresh inputs, without the step bookkeeping (what a process
         worker's child runs; its parent keeps the ``Steps``)."""
-        return self._estimate(inputs, now)
+        # result-input roles hold Results (``result_inputs``); device roles hold samples
+        return self._estimate(inputs, now)  # type: ignore[arg-type]  # the declared roles, see above
 
     def command(self, name: str, value: int) -> None:
         """Act on an operator command (the bridge's command area); unknown ones raise."""

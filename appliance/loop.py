@@ -253,7 +253,7 @@ class Loop:
         taken within a tick and no result is older than two periods. While nothing new comes,
         the step still runs once a period (it reports STALE inputs as before) and the estimator
         keeps looking every tick."""
-        unchanged = runner.estimator.unchanged(inputs)
+        unchanged = runner.worker.estimator.unchanged(inputs)
         if unchanged and runner.waited < runner.divisor - 1:
             runner.waited += 1
             runner.next_slot = self.slot + 1

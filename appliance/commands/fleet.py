@@ -217,7 +217,7 @@ def listen(view: FleetView, host: str, port: int, tls: bool, args: argparse.Name
         if args.cert:
             context.load_cert_chain(args.cert, args.key or None)
         client.tls_set_context(context)
-    client.on_message = lambda c, u, m: view.feed(m.topic, m.payload)
+    client.on_message = lambda c, u, m: view.feed(m.topic, bytes(m.payload))
     refused: list[str] = []
     client.on_connect = lambda c, u, f, rc, p: refused.append(str(rc)) if rc.is_failure else \
         c.subscribe([(f"spBv1.0/{args.group}/#", 1), (f"{args.group}/+/+", 1)])

@@ -137,7 +137,7 @@ class Catalogue:
     def identity(self) -> int:
         """CRC-16/CCITT of the names and types published: changes when any value or command
         is added, removed, renamed or retyped."""
-        layout = [(v.name, v.dtype) for b in self.blocks for v in b.values]
+        layout: list[tuple[object, ...]] = [(v.name, v.dtype) for b in self.blocks for v in b.values]
         layout += [(c.name, c.low, c.high) for c in self.commands]
         return binascii.crc_hqx(json.dumps(layout).encode(), 0xFFFF)
 
@@ -207,7 +207,8 @@ HEADER: tuple[tuple[str, str, str, float, float, str, str, tuple[str, ...]], ...
 
 
 def system_block(devices: Sequence[str]) -> ValueBlock:
-    values = [Value(f"system.{name}", *rest) for name, *rest in SYSTEM_VALUES]
+    values = [Value(f"system.{name}", dtype, unit, low, high, text, key, labels)
+              for name, dtype, unit, low, high, text, key, labels in SYSTEM_VALUES]
     values += [Value(f"system.device.{device}.state", "uint16", "", 0, 6,
                      f"state of device {device}", f"device:{index}", _labels(DeviceState))
                for index, device in enumerate(devices)]
@@ -215,7 +216,8 @@ def system_block(devices: Sequence[str]) -> ValueBlock:
 
 
 def estimator_block(name: str, type_name: str, outputs: Sequence[OutputSpec]) -> ValueBlock:
-    values = [Value(f"{name}.{field_name}", *rest) for field_name, *rest in HEADER]
+    values = [Value(f"{name}.{field_name}", dtype, unit, low, high, text, key, labels)
+              for field_name, dtype, unit, low, high, text, key, labels in HEADER]
     values += [Value(f"{name}.{spec.name}", spec.dtype, spec.unit, spec.low, spec.high,
                      spec.description, f"value:{spec.name}",
                      tuple(f"{i}={label}" for i, label in enumerate(spec.labels)))

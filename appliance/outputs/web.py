@@ -174,7 +174,7 @@ class WebOutput(Output):
         self.view.update(snapshot)
         self.latest = snapshot
         for name, result in snapshot.published.items():
-            self.records.append((name, snapshot.tick, result))
+            self.records.append((name, snapshot.slot, result))
             labels = result.extra.get("labels") if result.extra else None
             if isinstance(labels, np.ndarray):
                 self.labels[name] = labels

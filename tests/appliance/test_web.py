@@ -117,7 +117,7 @@ def test_each_device_streams_jpeg_frames_and_a_stereo_pair_side_by_side():
 def test_frames_are_encoded_only_while_viewed_and_once_for_all_viewers():
     with running(WEB, SITE) as appliance:
         web = output(appliance, "WebOutput")
-        wait_for(lambda: web.latest is not None and web.latest.tick > 30, what="ticks")
+        wait_for(lambda: web.latest is not None and web.latest.slot > 30, what="ticks")
         assert web.site.views == {}  # nobody looked: nothing read or encoded
         import threading
 
