@@ -29,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eye": ("appliance.estimators.eye.cli", "pupil ellipse per frame offline"),
     "egomotion": ("appliance.estimators.egomotion.cli", "stereo rig motion to KITTI poses"),
     "gesture": ("appliance.estimators.gesture.cli", "gesture models: train, recognise, primitives"),
+    "visitor": ("appliance.estimators.visitor.cli", "kiosk visitors: enrol, remove, recognise faces"),
 }
 
 

@@ -31,6 +31,7 @@ ESTIMATORS: dict[str, tuple[str, str]] = {
     "illumination": ("appliance.estimators.illumination.estimator", "IlluminationEstimator"),
     "eye": ("appliance.estimators.eye.estimator", "EyeEstimator"),
     "shadow": ("appliance.estimators.shadow.estimator", "ShadowEstimator"),
+    "visitor": ("appliance.estimators.visitor.estimator", "VisitorEstimator"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")

@@ -30,6 +30,7 @@ BENCHES: dict[str, str] = {
     "appliance": "appliance.harness.bench.appliance",
     "budget": "appliance.harness.bench.budget",
     "fleet": "appliance.harness.bench.fleet",
+    "visitor": "appliance.harness.bench.visitor",
 }
 
 

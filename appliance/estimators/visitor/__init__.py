@@ -1,0 +1,1 @@
+"""``visitor``: faces at a kiosk recognised by one discriminative model per enrolled person."""

@@ -1,0 +1,184 @@
+"""Kiosk visitors offline: enrol people, remove one, recognise faces.
+
+    fieldsense visitor enroll --people DIR --out MODEL   # DIR/<person>/<images>; adds to MODEL if it exists
+    fieldsense visitor remove --model MODEL --person NAME
+    fieldsense visitor recognize --model MODEL --faces FILES --out CSV [--far 0.2]
+    fieldsense visitor recognize --model MODEL --frames FILES --out CSV   # find the faces first
+
+The model file keeps, per person, the LBP features of their enrolment faces and nothing else:
+no image is written anywhere (docs/visitor.md). ``recognize`` writes ``file,label,confidence``:
+the path as given, the person's folder name or ``unknown``, and the probability that a
+stranger's face scores lower (0-1). Example:
+
+    fieldsense visitor enroll --people staff/ --out /var/lib/fieldsense/visitors.npz
+    fieldsense visitor recognize --model /var/lib/fieldsense/visitors.npz --faces 'crops/*.png' --out who.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from appliance.batch import BadInputs
+from appliance.errors import InputError, OutputError
+from appliance.estimators.visitor import face, store
+from appliance.estimators.visitor.models import DEFAULT_FAR
+from appliance.estimators.visitor.recognizer import Recognizer, enrolment_features
+from appliance.progress import Progress
+from drivers.frames import list_images
+
+COLUMNS = ("file", "label", "confidence")
+
+
+def far_value(text: str) -> float:
+    """argparse type: a false-accept rate strictly between 0 and 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"{value} is not between 0 and 1 (exclusive)")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="visitor_command", metavar="ACTION")
+    sub.required = True
+    fmt = {"choices": ("text", "json"), "default": "text",
+           "help": "summary on stdout as text (default) or one JSON object"}
+    enroll = sub.add_parser(
+        "enroll", help="add people to a model file from DIR/<person>/<face images>",
+        description="Enrol every sub-folder of --people as a person (its name is the label); a person "
+                    "already in --out is replaced. Writes only features (mode 0600), never images.\n"
+                    "example: fieldsense visitor enroll --people staff/ --out visitors.npz")
+    enroll.add_argument("--people", required=True, type=Path, help="folder of per-person folders of face crops")
+    enroll.add_argument("--out", required=True, type=Path, help="model file to write (added to if it exists)")
+    enroll.add_argument("--format", **fmt)
+    enroll.set_defaults(visitor_main=enroll_main)
+    remove = sub.add_parser(
+        "remove", help="erase one person from a model file",
+        description="Delete every feature of --person from --model (rewritten in place, mode 0600).\n"
+                    "example: fieldsense visitor remove --model visitors.npz --person alice")
+    remove.add_argument("--model", required=True, type=Path)
+    remove.add_argument("--person", required=True, help="the person's name (their folder name at enrolment)")
+    remove.add_argument("--format", **fmt)
+    remove.set_defaults(visitor_main=remove_main)
+    recognize = sub.add_parser(
+        "recognize", help="who each face is: file,label,confidence to a CSV",
+        description="Label each face crop (--faces) or the largest face found in each frame "
+                    "(--frames) with a person's name or 'unknown'.\n"
+                    "example: fieldsense visitor recognize --model visitors.npz --faces 'crops/*.png' --out who.csv")
+    recognize.add_argument("--model", required=True, type=Path)
+    source = recognize.add_mutually_exclusive_group(required=True)
+    source.add_argument("--faces", help="face crops: folder, glob pattern or one image")
+    source.add_argument("--frames", help="whole frames: folder, glob or one image; faces found first")
+    recognize.add_argument("--far", type=far_value, default=DEFAULT_FAR,
+                           help=f"target false-accept rate for strangers (default {DEFAULT_FAR})")
+    recognize.add_argument("--out", required=True, type=Path, help="CSV to write")
+    recognize.add_argument("--format", **fmt)
+    recognize.set_defaults(visitor_main=recognize_main)
+
+
+def main(args: argparse.Namespace) -> int:
+    cv2.setNumThreads(1)  # small images: OpenCV's threads cost more than they save
+    return int(args.visitor_main(args) or 0)
+
+
+def _summary(args: argparse.Namespace, text: str, figures: dict[str, object]) -> None:
+    print(json.dumps(figures) if args.format == "json" else text)
+
+
+def person_folders(people: Path) -> list[Path]:
+    if not people.is_dir():
+        raise InputError(f"--people {people}: not a folder")
+    folders = sorted(p for p in people.iterdir() if p.is_dir() and not p.name.startswith("."))
+    if not folders:
+        raise InputError(f"--people {people}: no person folders in it (expected DIR/<person>/<images>)")
+    return folders
+
+
+def enroll_main(args: argparse.Namespace) -> int:
+    folders = person_folders(args.people)
+    enrolment = store.load(args.out, "--out") if args.out.exists() else store.EMPTY
+    files = {folder.name: list_images(folder, f"--people {folder.name}") for folder in folders}
+    progress = Progress(sum(len(v) for v in files.values()), "enrolling faces")
+    bad = BadInputs("face images")
+    done = 0
+    for name, images in files.items():
+        rows = []
+        for path in images:
+            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if grey is None:
+                bad.skip(str(path), "not a readable image")
+            else:
+                rows.append(enrolment_features(grey))
+            done += 1
+            progress.update(done, name)
+        if not rows:
+            raise InputError(f"--people {args.people}/{name}: no readable face image")
+        enrolment = enrolment.add(name, np.concatenate(rows))
+    progress.close()
+    Recognizer(enrolment)  # refuses too few people before anything is written
+    store.save(enrolment, args.out)
+    _summary(args, f"enrolled {', '.join(files)}; {args.out} holds {len(enrolment.names)} people",
+             {"enrolled": list(files), "people": list(enrolment.names), "model": str(args.out)})
+    bad.check(done)
+    return 0
+
+
+def remove_main(args: argparse.Namespace) -> int:
+    enrolment = store.load(args.model).remove(args.person)
+    store.save(enrolment, args.model)
+    _summary(args, f"removed {args.person}; {args.model} holds {len(enrolment.names)} people",
+             {"removed": args.person, "people": list(enrolment.names), "model": str(args.model)})
+    return 0
+
+
+def _face_of_frame(grey: np.ndarray) -> np.ndarray | None:
+    boxes = face.detect_faces(grey)
+    if not boxes:
+        return None
+    return face.face_crop(grey, boxes[0])
+
+
+def recognize_main(args: argparse.Namespace) -> int:
+    recognizer = Recognizer(store.load(args.model), args.far)
+    spec, option = (args.faces, "--faces") if args.faces is not None else (args.frames, "--frames")
+    paths = list_images(spec, option)
+    bad = BadInputs("images")
+    progress = Progress(len(paths), "recognising")
+    counts = {"faces": 0, "unknown": 0, "no_face": 0}
+    try:
+        handle = args.out.open("w", newline="")
+    except OSError as exc:
+        raise OutputError(f"--out {args.out}: {exc.strerror}") from exc
+    with handle:
+        writer = csv.DictWriter(handle, COLUMNS)
+        writer.writeheader()
+        for done, path in enumerate(paths, 1):
+            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if grey is None:
+                bad.skip(str(path), "not a readable image")
+                continue
+            crop = grey if args.faces is not None else _face_of_frame(grey)
+            if crop is None:
+                counts["no_face"] += 1
+                writer.writerow({"file": str(path), "label": "unknown", "confidence": "0.000"})
+                continue
+            answer = recognizer.identify(crop)
+            label = recognizer.label(answer)
+            counts["faces"] += 1
+            counts["unknown"] += label == "unknown"
+            writer.writerow({"file": str(path), "label": label, "confidence": f"{answer.confidence:.3f}"})
+            progress.update(done)
+    progress.close()
+    _summary(args, f"{counts['faces']} faces, {counts['unknown']} unknown, {counts['no_face']} frames "
+                   f"without a face; wrote {args.out}", {**counts, "out": str(args.out)})
+    bad.check(len(paths))
+    return 0
+
