@@ -35,6 +35,7 @@ SCENES: dict[str, tuple[str, str]] = {
     "eye": ("simulator.eye", "EyeScene"),
     "face_eye": ("simulator.face_eye", "FaceEyeScene"),
     "surveillance": ("simulator.surveillance", "SurveillanceScene"),
+    "kiosk": ("simulator.kiosk", "KioskScene"),
 }
 
 

@@ -2,6 +2,7 @@
 
     fieldsense visitor enroll --people DIR --out MODEL   # DIR/<person>/<images>; adds to MODEL if it exists
     fieldsense visitor remove --model MODEL --person NAME
+    fieldsense visitor erase --model MODEL               # every person: the file overwritten and deleted
     fieldsense visitor recognize --model MODEL --faces FILES --out CSV [--far 0.2]
     fieldsense visitor recognize --model MODEL --frames FILES --out CSV   # find the faces first
 
@@ -68,6 +69,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     remove.add_argument("--person", required=True, help="the person's name (their folder name at enrolment)")
     remove.add_argument("--format", **fmt)
     remove.set_defaults(visitor_main=remove_main)
+    erase = sub.add_parser(
+        "erase", help="delete a model file (every enrolled person)",
+        description="Overwrite --model with zeros and delete it: nobody stays enrolled.\n"
+                    "example: fieldsense visitor erase --model visitors.npz")
+    erase.add_argument("--model", required=True, type=Path)
+    erase.add_argument("--format", **fmt)
+    erase.set_defaults(visitor_main=erase_main)
     recognize = sub.add_parser(
         "recognize", help="who each face is: file,label,confidence to a CSV",
         description="Label each face crop (--faces) or the largest face found in each frame "
@@ -136,6 +144,14 @@ def remove_main(args: argparse.Namespace) -> int:
     store.save(enrolment, args.model)
     _summary(args, f"removed {args.person}; {args.model} holds {len(enrolment.names)} people",
              {"removed": args.person, "people": list(enrolment.names), "model": str(args.model)})
+    return 0
+
+
+def erase_main(args: argparse.Namespace) -> int:
+    people = store.load(args.model).names  # refuses a file that is not an enrolment
+    store.erase(args.model)
+    _summary(args, f"erased {args.model} ({len(people)} people)",
+             {"erased": str(args.model), "people": len(people)})
     return 0
 
 

@@ -76,6 +76,19 @@ def save(enrolment: Enrolment, path: Path) -> None:
         raise OutputError(f"{path}: {exc.strerror}") from exc
 
 
+def erase(path: Path) -> None:
+    """Overwrite the enrolment file with zeros, flush it to disk and delete it."""
+    try:
+        size = path.stat().st_size
+        with path.open("r+b") as stream:
+            stream.write(b"\0" * size)
+            stream.flush()
+            os.fsync(stream.fileno())
+        path.unlink()
+    except OSError as exc:
+        raise OutputError(f"{path}: {exc.strerror}") from exc
+
+
 def load(path: Path, label: str = "--model") -> Enrolment:
     """Read an enrolment file; a missing or foreign file is an InputError naming it."""
     try:
