@@ -59,10 +59,10 @@ def draw_face(image: np.ndarray, who: Identity, cx: float, cy: float, height: fl
     half_w, half_h = who.width * h / 2, h / 2
 
     def p(x: float, y: float) -> tuple[int, int]:
-        return int(round(cx + x * h)), int(round(cy + y * h))
+        return round(cx + x * h), round(cy + y * h)
 
     def size(v: float) -> int:
-        return max(1, int(round(v * h)))
+        return max(1, round(v * h))
 
     cv2.ellipse(image, p(0, -0.05), (int(half_w * 1.08), int(half_h * 1.02)), 0, 180, 360, who.hair, -1)
     cv2.ellipse(image, p(0, 0), (int(half_w), int(half_h)), 0, 0, 360, who.skin, -1)
@@ -83,7 +83,7 @@ def draw_face(image: np.ndarray, who: Identity, cx: float, cy: float, height: fl
     cv2.ellipse(image, p(0, who.mouth_y), (size(who.mouth_w / 2), size(0.015 + 0.03 * smile)), 0, 0, 360,
                 who.skin * 0.45, -1)
     x0, y0 = p(-who.width / 2, -0.5)
-    return x0, y0, int(round(who.width * h)), int(round(h))
+    return x0, y0, round(who.width * h), round(h)
 
 
 def face_frame(identity: int, rng: np.random.Generator, width: int = 320, height: int = 240,

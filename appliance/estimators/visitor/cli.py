@@ -57,7 +57,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         description="Enrol every sub-folder of --people as a person (its name is the label); a person "
                     "already in --out is replaced. Writes only features (mode 0600), never images.\n"
                     "example: fieldsense visitor enroll --people staff/ --out visitors.npz")
-    enroll.add_argument("--people", required=True, type=Path, help="folder of per-person folders of face crops")
+    enroll.add_argument("--people", required=True, type=Path,
+                        help="folder of per-person folders of face crops")
     enroll.add_argument("--out", required=True, type=Path, help="model file to write (added to if it exists)")
     enroll.add_argument("--format", **fmt)
     enroll.set_defaults(visitor_main=enroll_main)
@@ -80,7 +81,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "recognize", help="who each face is: file,label,confidence to a CSV",
         description="Label each face crop (--faces) or the largest face found in each frame "
                     "(--frames) with a person's name or 'unknown'.\n"
-                    "example: fieldsense visitor recognize --model visitors.npz --faces 'crops/*.png' --out who.csv")
+                    "example: fieldsense visitor recognize --model visitors.npz "
+                    "--faces 'crops/*.png' --out who.csv")
     recognize.add_argument("--model", required=True, type=Path)
     source = recognize.add_mutually_exclusive_group(required=True)
     source.add_argument("--faces", help="face crops: folder, glob pattern or one image")

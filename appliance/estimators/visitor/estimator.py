@@ -123,7 +123,8 @@ class VisitorEstimator(Estimator):
             if self._last_seen is not None and t - self._last_seen > self.params.gone_after_s:
                 self._first_seen = self._last_seen = None
             return 0.0
-        if self._first_seen is None or self._last_seen is None or t - self._last_seen > self.params.gone_after_s:
+        arrived = self._last_seen is None or t - self._last_seen > self.params.gone_after_s
+        if arrived or self._first_seen is None:
             self._first_seen = t
         self._last_seen = t
         return max(t - self._first_seen, 0.0)

@@ -111,7 +111,8 @@ class Rejection:
     @classmethod
     def from_scores(cls, scores: np.ndarray) -> Rejection:
         if len(scores) < 2:
-            raise InputError("too few impostor scores to set the stranger threshold: enrol three people or more")
+            raise InputError("too few impostor scores to set the stranger threshold: "
+                             "enrol three people or more")
         return cls(float(np.mean(scores)), max(float(np.std(scores, ddof=1)), 1e-6))
 
     def threshold(self, far: float) -> float:

@@ -115,7 +115,8 @@ PEERS: dict[str, Callable[[list[np.ndarray], np.ndarray], Any]] = {"fisherfaces"
 def load_orl(folder: Path) -> dict[int, list[np.ndarray]]:
     faces = {}
     for s in range(1, 21):
-        images = [cv2.imread(str(folder / f"s{s:02d}" / f"{i:02d}.pgm"), cv2.IMREAD_GRAYSCALE) for i in range(1, 11)]
+        images = [cv2.imread(str(folder / f"s{s:02d}" / f"{i:02d}.pgm"), cv2.IMREAD_GRAYSCALE)
+                  for i in range(1, 11)]
         if any(i is None for i in images):
             raise FileNotFoundError(f"{folder}/s{s:02d}: not ten readable images 01.pgm-10.pgm")
         faces[s] = images
@@ -130,20 +131,28 @@ def tasks(subjects: list[int]) -> list[dict[str, Any]]:
         tested = tuple(i for i in range(10) if i not in fold)
         out.append({"kind": "closed", "known": subjects, "strangers": [], "enrol": fold, "test": tested})
     for known, strangers in ((subjects[:half], subjects[half:]), (subjects[half:], subjects[:half])):
-        out.append({"kind": "open", "known": known, "strangers": strangers, "enrol": FOLDS[0], "test": FOLDS[1]})
+        out.append({"kind": "open", "known": known, "strangers": strangers, "enrol": FOLDS[0],
+                    "test": FOLDS[1]})
     return out
 
 
 def _name(task: dict[str, Any]) -> str:
     k = task["known"]
-    return (f"{task['kind']} s{k[0]:02d}-s{k[-1]:02d} enrol {task['enrol'][0] + 1:02d}-{task['enrol'][-1] + 1:02d}")
+    first, last = task["enrol"][0] + 1, task["enrol"][-1] + 1
+    return f"{task['kind']} s{k[0]:02d}-s{k[-1]:02d} enrol {first:02d}-{last:02d}"
+
+
+def enrol(faces: dict[int, list[np.ndarray]], subjects: list[int],
+          images: tuple[int, ...]) -> store.Enrolment:
+    enrolment = store.EMPTY
+    for s in subjects:
+        rows = np.concatenate([enrolment_features(faces[s][i]) for i in images])
+        enrolment = enrolment.add(f"s{s:02d}", rows)
+    return enrolment
 
 
 def run_ours(faces: dict[int, list[np.ndarray]], task: dict[str, Any]) -> dict[str, Any]:
-    enrolment = store.EMPTY
-    for s in task["known"]:
-        enrolment = enrolment.add(f"s{s:02d}", np.concatenate([enrolment_features(faces[s][i]) for i in task["enrol"]]))
-    recognizer = Recognizer(enrolment)
+    recognizer = Recognizer(enrol(faces, task["known"], task["enrol"]))
     per_subject: dict[str, float] = {}
     for s in task["known"]:
         answers = recognizer.identify_features(np.stack([face_feature(faces[s][i]) for i in task["test"]]))
@@ -176,10 +185,7 @@ def threshold_for(known: list[tuple[int, int, float]], accuracy: float) -> float
 def ms_per_face(faces: dict[int, list[np.ndarray]], subjects: list[int]) -> dict[str, float]:
     task = tasks(subjects)[0]
     crops = [faces[s][i] for s in subjects for i in task["test"]]
-    enrolment = store.EMPTY
-    for s in subjects:
-        enrolment = enrolment.add(f"s{s:02d}", np.concatenate([enrolment_features(faces[s][i]) for i in task["enrol"]]))
-    recognizer = Recognizer(enrolment)
+    recognizer = Recognizer(enrol(faces, subjects, task["enrol"]))
     out = {}
     start = time.perf_counter()
     for crop in crops:
@@ -203,7 +209,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     cv2.setNumThreads(1)
     faces = load_orl(folder)
     report = ["split: design s01-s10 chose the settings (training); held-out s11-s20 only reported",
-              "closed: fraction of enrolled test faces named right; open: known accuracy / strangers rejected"]
+              "closed: fraction of enrolled test faces named right; "
+              "open: known accuracy / strangers rejected"]
     figures: dict[str, Any] = {}
     peer_known: dict[tuple[str, str], list[tuple[int, int, float]]] = {}
     peer_results: dict[tuple[str, str], Any] = {}
@@ -228,14 +235,15 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             line = [f"{name}: ours {_summary(task, ours)}"]
             for peer_name in PEERS:
                 _, known, strangers = peer_results[(split, name, peer_name)]  # type: ignore[index]
-                limit = threshold_for(peer_known[(other, peer_name)], KNOWN_ACCURACY) if task["kind"] == "open" else float("inf")
+                limit = (threshold_for(peer_known[(other, peer_name)], KNOWN_ACCURACY)
+                         if task["kind"] == "open" else float("inf"))
                 peer = _peer_figures(task, known, strangers, limit)
                 figures[f"{split} {name} {peer_name}"] = peer
                 line.append(f"{peer_name} {_summary(task, peer)}")
             report.append("; ".join(line))
-            report.append("  ours per subject: " + " ".join(f"{k} {v:.1f}" for k, v in ours["per_subject"].items())
-                          + ("  rejected: " + " ".join(f"{k} {v:.1f}" for k, v in ours["rejected"].items())
-                             if ours["rejected"] else ""))
+            named = " ".join(f"{k} {v:.1f}" for k, v in ours["per_subject"].items())
+            rejected = " ".join(f"{k} {v:.1f}" for k, v in ours["rejected"].items())
+            report.append(f"  ours per subject: {named}" + (f"  rejected: {rejected}" if rejected else ""))
     timing = ms_per_face(faces, SPLITS["held-out"])
     figures["ms_per_face"] = timing
     report.append("ms per face crop (10 people enrolled, one thread): "
@@ -244,8 +252,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return figures
 
 
-def _peer_figures(task: dict[str, Any], known: list[tuple[int, int, float]], strangers: list[tuple[int, float]],
-                  limit: float) -> dict[str, Any]:
+def _peer_figures(task: dict[str, Any], known: list[tuple[int, int, float]],
+                  strangers: list[tuple[int, float]], limit: float) -> dict[str, Any]:
     per_subject: dict[str, float] = {}
     for s in task["known"]:
         rows = [(t, g, d) for t, g, d in known if t == s]

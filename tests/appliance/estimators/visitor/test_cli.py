@@ -95,7 +95,8 @@ def test_recognize_frames_finds_the_face_first(people, tmp_path):
         cv2.imwrite(str(frames / f"{n}.png"), face_frame(2, rng))
     cv2.imwrite(str(frames / "empty.png"), np.full((240, 320), 90, np.uint8))
     out = tmp_path / "who.csv"
-    assert main(["visitor", "recognize", "--model", str(model), "--frames", str(frames), "--out", str(out)]) == 0
+    assert main(["visitor", "recognize", "--model", str(model), "--frames", str(frames),
+                 "--out", str(out)]) == 0
     labels = {r["file"].split("/")[-1]: r["label"] for r in read_rows(out)}
     assert labels["empty.png"] == "unknown"
     assert sum(labels[f"{n}.png"] == "person2" for n in range(3)) >= 2

@@ -21,8 +21,8 @@ ENROLLED = 3  # the kiosk's identities 0-2 are enrolled as person0-2; identity 3
 def model(tmp_path_factory):
     enrolment = store.EMPTY
     for identity in range(ENROLLED + 6):  # six more people that never visit: one-vs-rest needs others
-        rows = np.concatenate([enrolment_features(c) for c in crops(identity + (10 if identity >= ENROLLED else 0),
-                                                                    5, 0)])
+        drawn = identity if identity < ENROLLED else identity + 10
+        rows = np.concatenate([enrolment_features(c) for c in crops(drawn, 5, 0)])
         enrolment = enrolment.add(f"person{identity}", rows)
     path = tmp_path_factory.mktemp("model") / "visitors.npz"
     store.save(enrolment, path)
@@ -34,7 +34,7 @@ def test_kiosk_visitors_are_named_strangers_rejected_and_timed(model):
     estimator = VisitorEstimator(VisitorParams(model_file=str(model)),
                                  EstimatorContext("visitor", None, RealClock(), 15.0))
     by_visit: dict[int, list[dict]] = {}
-    for index in range(0, int(32 * 15), 10):  # four visits of 6 s, 2 s apart
+    for index in range(0, 32 * 15, 10):  # four visits of 6 s, 2 s apart
         t = index / 15.0
         result = estimator.step({"camera": Frame(scene.render(t, index), 1000.0 + t, index)}, t)
         truth = scene.truth(t)
