@@ -5,6 +5,7 @@
     fieldsense visitor erase --model MODEL               # every person: the file overwritten and deleted
     fieldsense visitor recognize --model MODEL --faces FILES --out CSV [--far 0.2]
     fieldsense visitor recognize --model MODEL --frames FILES --out CSV   # find the faces first
+    fieldsense visitor recognize --config deploy/kiosk.toml --faces ... # model_file and far from a config
 
 The model file keeps, per person, the LBP features of their enrolment faces and nothing else:
 no image is written anywhere (docs/visitor.md). ``recognize`` writes ``file,label,confidence``:
@@ -26,7 +27,7 @@ import cv2
 import numpy as np
 
 from appliance.batch import BadInputs
-from appliance.errors import InputError, OutputError
+from appliance.errors import ConfigError, InputError, OutputError
 from appliance.estimators.visitor import face, store
 from appliance.estimators.visitor.models import DEFAULT_FAR
 from appliance.estimators.visitor.recognizer import Recognizer, enrolment_features
@@ -34,6 +35,7 @@ from appliance.progress import Progress
 from drivers.frames import list_images
 
 COLUMNS = ("file", "label", "confidence")
+RAW = argparse.RawDescriptionHelpFormatter
 
 
 def far_value(text: str) -> float:
@@ -53,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     fmt = {"choices": ("text", "json"), "default": "text",
            "help": "summary on stdout as text (default) or one JSON object"}
     enroll = sub.add_parser(
-        "enroll", help="add people to a model file from DIR/<person>/<face images>",
+        "enroll", formatter_class=RAW, help="add people to a model file from DIR/<person>/<face images>",
         description="Enrol every sub-folder of --people as a person (its name is the label); a person "
                     "already in --out is replaced. Writes only features (mode 0600), never images.\n"
                     "example: fieldsense visitor enroll --people staff/ --out visitors.npz")
@@ -63,40 +65,70 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     enroll.add_argument("--format", **fmt)
     enroll.set_defaults(visitor_main=enroll_main)
     remove = sub.add_parser(
-        "remove", help="erase one person from a model file",
+        "remove", formatter_class=RAW, help="erase one person from a model file",
         description="Delete every feature of --person from --model (rewritten in place, mode 0600).\n"
                     "example: fieldsense visitor remove --model visitors.npz --person alice")
-    remove.add_argument("--model", required=True, type=Path)
+    _model_arguments(remove)
     remove.add_argument("--person", required=True, help="the person's name (their folder name at enrolment)")
     remove.add_argument("--format", **fmt)
     remove.set_defaults(visitor_main=remove_main)
     erase = sub.add_parser(
-        "erase", help="delete a model file (every enrolled person)",
+        "erase", formatter_class=RAW, help="delete a model file (every enrolled person)",
         description="Overwrite --model with zeros and delete it: nobody stays enrolled.\n"
                     "example: fieldsense visitor erase --model visitors.npz")
-    erase.add_argument("--model", required=True, type=Path)
+    _model_arguments(erase)
     erase.add_argument("--format", **fmt)
     erase.set_defaults(visitor_main=erase_main)
     recognize = sub.add_parser(
-        "recognize", help="who each face is: file,label,confidence to a CSV",
+        "recognize", formatter_class=RAW, help="who each face is: file,label,confidence to a CSV",
         description="Label each face crop (--faces) or the largest face found in each frame "
                     "(--frames) with a person's name or 'unknown'.\n"
+                    "output: CSV file,label,confidence (the path as given; the person's folder name "
+                    "or unknown;\n  the probability that a stranger's face scores lower, 0-1)\n"
                     "example: fieldsense visitor recognize --model visitors.npz "
                     "--faces 'crops/*.png' --out who.csv")
-    recognize.add_argument("--model", required=True, type=Path)
+    _model_arguments(recognize)
     source = recognize.add_mutually_exclusive_group(required=True)
     source.add_argument("--faces", help="face crops: folder, glob pattern or one image")
     source.add_argument("--frames", help="whole frames: folder, glob or one image; faces found first")
-    recognize.add_argument("--far", type=far_value, default=DEFAULT_FAR,
-                           help=f"target false-accept rate for strangers (default {DEFAULT_FAR})")
+    recognize.add_argument("--far", type=far_value, default=None,
+                           help=f"target false-accept rate for strangers (default: the config's, "
+                                f"else {DEFAULT_FAR})")
     recognize.add_argument("--out", required=True, type=Path, help="CSV to write")
     recognize.add_argument("--format", **fmt)
     recognize.set_defaults(visitor_main=recognize_main)
 
 
+def _model_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", type=Path, help="model file (default: the config's model_file)")
+    parser.add_argument("--config", type=Path, metavar="FILE",
+                        help="take --model (and --far) from this config's visitor estimator")
+
+
 def main(args: argparse.Namespace) -> int:
     cv2.setNumThreads(1)  # small images: OpenCV's threads cost more than they save
+    if hasattr(args, "config"):
+        _from_config(args)
     return int(args.visitor_main(args) or 0)
+
+
+def _from_config(args: argparse.Namespace) -> None:
+    """Fill --model and --far from ``--config``'s visitor estimator where not given."""
+    params = None
+    if args.config is not None:
+        from appliance import config as config_module
+
+        site = config_module.load(args.config, check_devices=False)
+        visitors = [e for e in site.estimators.values() if e.type == "visitor"]
+        if not visitors:
+            raise ConfigError(f"--config {args.config}: no visitor estimator in it")
+        params = visitors[0].params
+    if args.model is None:
+        if params is None or not params.model_file:
+            raise ConfigError("--model is needed (or --config naming a visitor estimator with a model_file)")
+        args.model = Path(params.model_file)
+    if getattr(args, "far", DEFAULT_FAR) is None:
+        args.far = params.far if params is not None else DEFAULT_FAR
 
 
 def _summary(args: argparse.Namespace, text: str, figures: dict[str, object]) -> None:
@@ -188,12 +220,12 @@ def recognize_main(args: argparse.Namespace) -> int:
                 counts["no_face"] += 1
                 writer.writerow({"file": str(path), "label": "unknown", "confidence": "0.000"})
                 continue
+            progress.update(done)
             answer = recognizer.identify(crop)
             label = recognizer.label(answer)
             counts["faces"] += 1
             counts["unknown"] += label == "unknown"
             writer.writerow({"file": str(path), "label": label, "confidence": f"{answer.confidence:.3f}"})
-            progress.update(done)
     progress.close()
     _summary(args, f"{counts['faces']} faces, {counts['unknown']} unknown, {counts['no_face']} frames "
                    f"without a face; wrote {args.out}", {**counts, "out": str(args.out)})

@@ -130,3 +130,22 @@ def test_erase_deletes_the_model_and_the_estimator_then_knows_nobody(people, tmp
     assert list(tmp_path.iterdir()) == []
     estimator.command("reload_model", 1)
     assert estimator.recognizer is None
+
+
+def test_config_names_the_model_and_the_rate(people, tmp_path):
+    model = tmp_path / "v.npz"
+    main(["visitor", "enroll", "--people", str(people), "--out", str(model)])
+    config = tmp_path / "kiosk.toml"
+    config.write_text(f"""
+[devices.cam]
+url = "sim://kiosk"
+[estimators.visitor]
+camera = "cam"
+model_file = "{model}"
+far = 0.5
+""")
+    out = tmp_path / "who.csv"
+    assert main(["visitor", "recognize", "--config", str(config), "--faces", str(people / "person0"),
+                 "--out", str(out)]) == 0
+    assert all(r["label"] == "person0" for r in read_rows(out))
+    assert main(["visitor", "recognize", "--faces", str(people), "--out", str(out)]) == 2  # no model
