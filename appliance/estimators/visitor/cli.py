@@ -36,6 +36,7 @@ from drivers.frames import list_images
 
 COLUMNS = ("file", "label", "confidence")
 RAW = argparse.RawDescriptionHelpFormatter
+FORMATS, FORMAT_HELP = ("text", "json"), "summary on stdout as text (default) or one JSON object"
 
 
 def far_value(text: str) -> float:
@@ -52,8 +53,6 @@ def far_value(text: str) -> float:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="visitor_command", metavar="ACTION")
     sub.required = True
-    fmt = {"choices": ("text", "json"), "default": "text",
-           "help": "summary on stdout as text (default) or one JSON object"}
     enroll = sub.add_parser(
         "enroll", formatter_class=RAW, help="add people to a model file from DIR/<person>/<face images>",
         description="Enrol every sub-folder of --people as a person (its name is the label); a person "
@@ -62,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     enroll.add_argument("--people", required=True, type=Path,
                         help="folder of per-person folders of face crops")
     enroll.add_argument("--out", required=True, type=Path, help="model file to write (added to if it exists)")
-    enroll.add_argument("--format", **fmt)
+    enroll.add_argument("--format", choices=FORMATS, default="text", help=FORMAT_HELP)
     enroll.set_defaults(visitor_main=enroll_main)
     remove = sub.add_parser(
         "remove", formatter_class=RAW, help="erase one person from a model file",
@@ -70,14 +69,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                     "example: fieldsense visitor remove --model visitors.npz --person alice")
     _model_arguments(remove)
     remove.add_argument("--person", required=True, help="the person's name (their folder name at enrolment)")
-    remove.add_argument("--format", **fmt)
+    remove.add_argument("--format", choices=FORMATS, default="text", help=FORMAT_HELP)
     remove.set_defaults(visitor_main=remove_main)
     erase = sub.add_parser(
         "erase", formatter_class=RAW, help="delete a model file (every enrolled person)",
         description="Overwrite --model with zeros and delete it: nobody stays enrolled.\n"
                     "example: fieldsense visitor erase --model visitors.npz")
     _model_arguments(erase)
-    erase.add_argument("--format", **fmt)
+    erase.add_argument("--format", choices=FORMATS, default="text", help=FORMAT_HELP)
     erase.set_defaults(visitor_main=erase_main)
     recognize = sub.add_parser(
         "recognize", formatter_class=RAW, help="who each face is: file,label,confidence to a CSV",
@@ -95,7 +94,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                            help=f"target false-accept rate for strangers (default: the config's, "
                                 f"else {DEFAULT_FAR})")
     recognize.add_argument("--out", required=True, type=Path, help="CSV to write")
-    recognize.add_argument("--format", **fmt)
+    recognize.add_argument("--format", choices=FORMATS, default="text", help=FORMAT_HELP)
     recognize.set_defaults(visitor_main=recognize_main)
 
 

@@ -10,11 +10,15 @@ import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from appliance.errors import ConfigError, EstimatorError, InputError
 from appliance.estimator import CommandSpec, Estimator, EstimatorContext, OutputSpec, Result, Status
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
+
+if TYPE_CHECKING:
+    from appliance.estimators.visitor.recognizer import Recognizer
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +67,7 @@ class VisitorEstimator(Estimator):
         self._first_seen: float | None = None
         self._last_seen: float | None = None
 
-    def _load(self):  # type: ignore[no-untyped-def]
+    def _load(self) -> Recognizer | None:
         if not self.params.model_file:
             return None
         from appliance.estimators.visitor import store  # numpy work: not at import

@@ -38,7 +38,7 @@ class Box:
 @cache
 def cascade(name: str) -> cv2.CascadeClassifier:
     """One of OpenCV's bundled Haar cascades, loaded once."""
-    path = Path(cv2.data.haarcascades) / name
+    path = Path(getattr(getattr(cv2, "data", None), "haarcascades", "")) / name
     classifier = cv2.CascadeClassifier(str(path))
     if classifier.empty():
         raise FieldsenseError(f"OpenCV's cascade {path} is missing: is opencv-python-headless installed?")

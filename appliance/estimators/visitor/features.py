@@ -66,9 +66,9 @@ def lbp_histograms(aligned: np.ndarray, grid: tuple[int, int] = (7, 8), radius: 
     cell_x = np.searchsorted(xs, np.arange(w), side="right") - 1
     cell = cell_y[:, None] * cols + cell_x[None, :]
     counts = np.bincount((cell * BINS + bins).ravel(), minlength=rows * cols * BINS)
-    counts = counts.reshape(rows * cols, BINS).astype(np.float64)
-    counts /= np.maximum(counts.sum(axis=1, keepdims=True), 1.0)
-    return np.sqrt(counts).ravel()
+    shares = counts.reshape(rows * cols, BINS).astype(np.float64)
+    shares /= np.maximum(shares.sum(axis=1, keepdims=True), 1.0)
+    return np.sqrt(shares).ravel()
 
 
 def feature(aligned: np.ndarray) -> np.ndarray:

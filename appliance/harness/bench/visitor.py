@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from appliance.blas import one_blas_thread
+from appliance.errors import DatasetError
 from appliance.estimators.visitor import store
 from appliance.estimators.visitor.recognizer import STRANGER, Recognizer, enrolment_features, face_feature
 from appliance.harness.bench import dataset_folder
@@ -113,13 +114,14 @@ PEERS: dict[str, Callable[[list[np.ndarray], np.ndarray], Any]] = {"fisherfaces"
 
 
 def load_orl(folder: Path) -> dict[int, list[np.ndarray]]:
-    faces = {}
+    faces: dict[int, list[np.ndarray]] = {}
     for s in range(1, 21):
-        images = [cv2.imread(str(folder / f"s{s:02d}" / f"{i:02d}.pgm"), cv2.IMREAD_GRAYSCALE)
-                  for i in range(1, 11)]
-        if any(i is None for i in images):
-            raise FileNotFoundError(f"{folder}/s{s:02d}: not ten readable images 01.pgm-10.pgm")
-        faces[s] = images
+        faces[s] = []
+        for i in range(1, 11):
+            image = cv2.imread(str(folder / f"s{s:02d}" / f"{i:02d}.pgm"), cv2.IMREAD_GRAYSCALE)
+            if image is None:
+                raise DatasetError(f"{folder}/s{s:02d}/{i:02d}.pgm: missing or unreadable")
+            faces[s].append(image)
     return faces
 
 
@@ -213,7 +215,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
               "open: known accuracy / strangers rejected"]
     figures: dict[str, Any] = {}
     peer_known: dict[tuple[str, str], list[tuple[int, int, float]]] = {}
-    peer_results: dict[tuple[str, str], Any] = {}
+    peer_results: dict[tuple[str, str, str], Any] = {}
     for split, subjects in SPLITS.items():
         for task in tasks(subjects):
             name = _name(task)
@@ -222,7 +224,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             figures[f"{split} {name} ours"] = ours
             for peer_name, peer in PEERS.items():
                 known, strangers = peer_distances(peer, faces, task)
-                peer_results[(split, name, peer_name)] = (task, known, strangers)  # type: ignore[index]
+                peer_results[(split, name, peer_name)] = (task, known, strangers)
                 if task["kind"] == "open":
                     peer_known.setdefault((split, peer_name), []).extend(known)
     show("")
@@ -234,12 +236,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             ours = figures[f"{split} {name} ours"]
             line = [f"{name}: ours {_summary(task, ours)}"]
             for peer_name in PEERS:
-                _, known, strangers = peer_results[(split, name, peer_name)]  # type: ignore[index]
+                _, known, strangers = peer_results[(split, name, peer_name)]
                 limit = (threshold_for(peer_known[(other, peer_name)], KNOWN_ACCURACY)
                          if task["kind"] == "open" else float("inf"))
-                peer = _peer_figures(task, known, strangers, limit)
-                figures[f"{split} {name} {peer_name}"] = peer
-                line.append(f"{peer_name} {_summary(task, peer)}")
+                result = _peer_figures(task, known, strangers, limit)
+                figures[f"{split} {name} {peer_name}"] = result
+                line.append(f"{peer_name} {_summary(task, result)}")
             report.append("; ".join(line))
             named = " ".join(f"{k} {v:.1f}" for k, v in ours["per_subject"].items())
             rejected = " ".join(f"{k} {v:.1f}" for k, v in ours["rejected"].items())
