@@ -36,6 +36,7 @@ SCENES: dict[str, tuple[str, str]] = {
     "face_eye": ("simulator.face_eye", "FaceEyeScene"),
     "surveillance": ("simulator.surveillance", "SurveillanceScene"),
     "road": ("simulator.road_shadows", "RoadScene"),
+    "kiosk": ("simulator.kiosk", "KioskScene"),
 }
 
 
