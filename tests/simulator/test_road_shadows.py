@@ -55,7 +55,7 @@ def test_a_written_clip_is_scored_like_a_cdnet_video(tmp_path, capsys) -> None:
     assert (clip / "input" / "in000006.png").exists() and (clip / "light.csv").exists()
     # the ground truth scored against itself: everything right
     args = argparse.Namespace(pred=clip / "groundtruth", gt=clip / "groundtruth", roi=None,
-                              range=[1, last], json=True)
+                              range=[1, last], json=True, format=None)
     evaluate_main(args)
     scores = json.loads(capsys.readouterr().out)
     assert scores["F"] == 1.0 and scores["eta"] == 1.0 and scores["xi"] == 1.0

@@ -34,6 +34,19 @@ from appliance.estimators.visitor.recognizer import Recognizer, enrolment_featur
 from appliance.progress import Progress
 from drivers.frames import list_images
 
+DESCRIPTION = """\
+Kiosk visitors offline. `enroll` adds every person of a folder (DIR/<person>/<images>) to a
+model file that keeps only the features recognition needs (no image); `remove` deletes one
+person, `erase` every one (the file overwritten, then deleted); `recognize` labels face crops
+(or the largest face in each frame) as an enrolled person's folder name or `unknown`, in a CSV
+`file,label,confidence`.
+
+examples:
+  fieldsense visitor enroll --people staff/ --out /var/lib/fieldsense/visitors.npz
+  fieldsense visitor remove --model /var/lib/fieldsense/visitors.npz --person alice
+  fieldsense visitor recognize --model /var/lib/fieldsense/visitors.npz --faces 'crops/*.png' --out who.csv
+"""
+
 COLUMNS = ("file", "label", "confidence")
 RAW = argparse.RawDescriptionHelpFormatter
 FORMATS, FORMAT_HELP = ("text", "json"), "summary on stdout as text (default) or one JSON object"

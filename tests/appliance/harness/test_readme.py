@@ -17,7 +17,9 @@ def test_every_bench_and_every_config_section_is_listed():
     text = readme.README.read_text("utf-8")
     for name in BENCHES:
         assert f"| `{name}` |" in text, name
-    for name in config.OUTPUTS:
+    from appliance.outputs import OUTPUTS, SETTINGS
+
+    for name in [*OUTPUTS, *SETTINGS]:
         assert f"  - `{name}`: " in text, name
     for cls in (config.SiteConfig, config.LoopConfig, config.DeviceTable):
         for field in dataclasses.fields(cls):
