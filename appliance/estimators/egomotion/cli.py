@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--no-scaling", action="store_true",
                      help="switch off the scaling of each constraint by 1/distance (on by default)")
     run.add_argument("--learn-disparity-offset", action="store_true",
-                     help="estimate the rig's disparity offset online (the default; kept for older command lines)")
+                     help="estimate the disparity offset online (the default; for older command lines)")
     run.add_argument("--calibrated-disparity", action="store_true",
                      help="trust the calibration's disparities: do not learn an offset online")
     run.add_argument("--seed", type=int, default=0, help="RANSAC seed")
