@@ -8,6 +8,7 @@ the wrist's path with the last gesture label. Everything is drawn on a copy, in 
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -65,13 +66,34 @@ def draw_eye(image: np.ndarray, result: Result | None, line: int) -> None:
          + (f", confidence {confidence:.2f}" if confidence is not None else ""))
 
 
+@functools.lru_cache(maxsize=4)
+def _tint(labels: _Labels) -> tuple[np.ndarray, np.ndarray]:
+    """The colour layer and the mask of a label image (computed once per label image)."""
+    layer = np.zeros((*labels.image.shape[:2], 3), np.uint8)
+    layer[labels.image == 255] = OBJECT_BGR
+    layer[labels.image == 50] = SHADOW_BGR
+    return layer, (labels.image > 0).astype(np.uint8)
+
+
+class _Labels:
+    """A label image, hashed by identity (the estimator publishes a new array each time)."""
+
+    def __init__(self, image: np.ndarray) -> None:
+        self.image = image
+
+    def __hash__(self) -> int:
+        return id(self.image)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Labels) and other.image is self.image
+
+
 def draw_shadow(image: np.ndarray, result: Result | None, labels: np.ndarray | None,
                 line: int) -> None:
     if labels is not None and labels.shape[:2] == image.shape[:2]:
-        tint = image.copy()
-        tint[labels == 255] = OBJECT_BGR
-        tint[labels == 50] = SHADOW_BGR
-        cv2.addWeighted(tint, 0.45, image, 0.55, 0.0, dst=image)
+        layer, mask = _tint(_Labels(labels))
+        blended = cv2.addWeighted(layer, 0.45, image, 0.55, 0.0)
+        cv2.copyTo(blended, mask, image)
     if result is None:
         return
     objects = _value(result, "objects")
@@ -111,14 +133,24 @@ def draw_egomotion(image: np.ndarray, result: Result | None, line: int) -> None:
         return
     features = result.extra.get("features") if result.extra else None
     if isinstance(features, np.ndarray) and features.ndim == 2 and features.shape[1] == 2:
-        for x, y in features[:2000]:
-            cv2.circle(image, (round(float(x)), round(float(y))), 2, ACCENT_BGR, -1)
+        mark(image, features)
     speed, inliers = _value(result, "speed_m_s"), _value(result, "inliers")
     moved = _value(result, "camera_moved")
     text(image, line, f"egomotion: {result.status.name.lower()} {result.message}"
          + (f", {int(inliers)} inliers" if inliers is not None else "")
          + (f", {speed:.2f} m/s" if speed is not None else "")
          + (", CAMERA MOVED" if moved else ""))
+
+
+def mark(image: np.ndarray, points: np.ndarray, colour: tuple[int, int, int] = ACCENT_BGR) -> None:
+    """A 3x3 dot at each (x, y) of ``points`` (px), all at once."""
+    height, width = image.shape[:2]
+    xy = np.round(points[np.isfinite(points).all(axis=1)]).astype(np.int64)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            x, y = xy[:, 0] + dx, xy[:, 1] + dy
+            inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+            image[y[inside], x[inside]] = colour
 
 
 def draw_scene_stats(image: np.ndarray, result: Result | None, line: int) -> None:
@@ -179,8 +211,8 @@ def picture(sample: Any, readers: list[tuple[str, str]], latest: Mapping[str, Re
             labels: Mapping[str, np.ndarray]) -> np.ndarray | None:
     """A camera or stereo sample with the overlays of its ``readers`` ((instance, type) pairs)."""
     if isinstance(sample, StereoFrame):
-        left, right = bgr(sample.left), bgr(sample.right)
-        image = np.hstack([left, right]) if left.shape == right.shape else left
+        pair = sample.left.shape == sample.right.shape
+        image = bgr(np.hstack([sample.left, sample.right]) if pair else sample.left)
     elif isinstance(sample, Frame):
         image = bgr(sample.image)
     else:
