@@ -67,12 +67,16 @@ def draw_eye(image: np.ndarray, result: Result | None, line: int) -> None:
 
 
 @functools.lru_cache(maxsize=4)
-def _tint(labels: _Labels) -> tuple[np.ndarray, np.ndarray]:
-    """The colour layer and the mask of a label image (computed once per label image)."""
-    layer = np.zeros((*labels.image.shape[:2], 3), np.uint8)
-    layer[labels.image == 255] = OBJECT_BGR
-    layer[labels.image == 50] = SHADOW_BGR
-    return layer, (labels.image > 0).astype(np.uint8)
+def _tint(labels: _Labels) -> tuple[tuple[slice, slice], np.ndarray, np.ndarray]:
+    """The box holding every labelled pixel of a label image, with its colour layer and mask
+    there (computed once per label image)."""
+    mask = (labels.image > 0).astype(np.uint8)
+    x, y, w, h = cv2.boundingRect(mask)
+    box = (slice(y, y + h), slice(x, x + w))
+    layer = np.zeros((h, w, 3), np.uint8)
+    layer[labels.image[box] == 255] = OBJECT_BGR
+    layer[labels.image[box] == 50] = SHADOW_BGR
+    return box, layer, mask[box]
 
 
 class _Labels:
@@ -91,9 +95,11 @@ class _Labels:
 def draw_shadow(image: np.ndarray, result: Result | None, labels: np.ndarray | None,
                 line: int) -> None:
     if labels is not None and labels.shape[:2] == image.shape[:2]:
-        layer, mask = _tint(_Labels(labels))
-        blended = cv2.addWeighted(layer, 0.45, image, 0.55, 0.0)
-        cv2.copyTo(blended, mask, image)
+        box, layer, mask = _tint(_Labels(labels))
+        if mask.size:
+            region = image[box]
+            blended = cv2.addWeighted(layer, 0.45, region, 0.55, 0.0)
+            cv2.copyTo(blended, mask, region)
     if result is None:
         return
     objects = _value(result, "objects")

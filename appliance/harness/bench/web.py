@@ -139,6 +139,7 @@ def _phase(args: argparse.Namespace, mode: str) -> dict[str, Any]:
         "tick_rate_hz": figures["tick_rate_hz"], "p99_tick_ms": figures["p99_tick_ms"],
         "worst_tick_ms": figures["worst_tick_ms"], "overruns": figures["overruns"],
         "total_cores": figures["cpu"]["total_cores"], "web_threads_cores": web_cores,
+        "web_threads": {k: v for k, v in figures["cpu"]["threads_cores"].items() if k.startswith(WEB_THREADS)},
         "load_average": figures["cpu"]["load_average"][0],
         "frames_per_s": {k: v / clients_out["seconds"] for k, v in clients_out.get("counts", {}).items()
                          if k != "events"} if clients_out else {},
@@ -177,5 +178,6 @@ def report(f: dict[str, Any]) -> list[str]:
     lines.append(f"the page's cost with a viewer on every stream: {f['page_cores']:+.3f} cores over nobody "
                  f"looking (its own threads {f['phases']['viewers']['web_threads_cores']:.3f}); load average "
                  f"{f['phases']['viewers']['load_average']:.2f} (other work makes these noisy)")
+    lines.append(f"the page's threads with viewers (cores): {f['phases']['viewers']['web_threads']}")
     lines.append(f"attack server counters: {f['phases']['attack']['server']}")
     return lines
