@@ -25,7 +25,13 @@ SHADOW_BGR = (230, 120, 30)  # blue: their cast shadows
 TEXT_BGR = (255, 255, 255)
 ACCENT_BGR = (40, 220, 255)  # yellow: pupil, sun, features
 TRACK_SIZE = (320, 240)  # the tracker drawing, px
+COLOUR_DRAWINGS = ("shadow",)  # tints that mean nothing in grey
 PATH_LENGTH = 240  # wrist positions kept for the drawing (2 s at 120 records/s)
+
+
+def ink(image: np.ndarray, colour: tuple[int, int, int]) -> tuple[int, ...]:
+    """``colour`` on a colour image; white on a grey one (drawn and encoded as one channel)."""
+    return colour if image.ndim == 3 else (255,)
 
 
 def bgr(image: np.ndarray) -> np.ndarray:
@@ -40,7 +46,8 @@ def text(image: np.ndarray, line: int, words: str) -> None:
     y = 18 + 18 * line
     (width, _), _ = cv2.getTextSize(words, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
     cv2.rectangle(image, (4, y - 13), (10 + width, y + 5), (0, 0, 0), -1)
-    cv2.putText(image, words, (7, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, TEXT_BGR, 1, cv2.LINE_AA)
+    cv2.putText(image, words, (7, y), cv2.FONT_HERSHEY_SIMPLEX, 0.45, ink(image, TEXT_BGR), 1,
+                cv2.LINE_AA)
 
 
 def _value(result: Result | None, name: str) -> float | None:
@@ -59,8 +66,8 @@ def draw_eye(image: np.ndarray, result: Result | None, line: int) -> None:
     if found and x is not None and y is not None and major and minor and angle is not None:
         centre = (round(x), round(y))
         axes = (max(1, round(major / 2)), max(1, round(minor / 2)))
-        cv2.ellipse(image, centre, axes, angle, 0, 360, ACCENT_BGR, 2, cv2.LINE_AA)
-        cv2.drawMarker(image, centre, ACCENT_BGR, cv2.MARKER_CROSS, 10, 1)
+        cv2.ellipse(image, centre, axes, angle, 0, 360, ink(image, ACCENT_BGR), 2, cv2.LINE_AA)
+        cv2.drawMarker(image, centre, ink(image, ACCENT_BGR), cv2.MARKER_CROSS, 10, 1)
     confidence = _value(result, "confidence")
     text(image, line, f"eye: {result.status.name.lower()}"
          + (f", confidence {confidence:.2f}" if confidence is not None else ""))
@@ -117,15 +124,15 @@ def draw_illumination(image: np.ndarray, result: Result | None, line: int) -> No
     ratio = _value(result, "direct_ambient_ratio")
     width = image.shape[1]
     centre, radius = (width - 40, 40), 30
-    cv2.circle(image, centre, radius, TEXT_BGR, 1, cv2.LINE_AA)
+    cv2.circle(image, centre, radius, ink(image, TEXT_BGR), 1, cv2.LINE_AA)
     cv2.putText(image, "N", (centre[0] - 4, centre[1] - radius - 3), cv2.FONT_HERSHEY_SIMPLEX,
-                0.35, TEXT_BGR, 1, cv2.LINE_AA)
+                0.35, ink(image, TEXT_BGR), 1, cv2.LINE_AA)
     if azimuth is not None and elevation is not None and elevation > -5.0:
         reach = radius * math.cos(math.radians(max(elevation, 0.0)))  # the zenith at the centre
         tip = (round(centre[0] + reach * math.sin(math.radians(azimuth))),
                round(centre[1] - reach * math.cos(math.radians(azimuth))))
-        cv2.line(image, centre, tip, ACCENT_BGR, 2, cv2.LINE_AA)
-        cv2.circle(image, tip, 4, ACCENT_BGR, -1, cv2.LINE_AA)
+        cv2.line(image, centre, tip, ink(image, ACCENT_BGR), 2, cv2.LINE_AA)
+        cv2.circle(image, tip, 4, ink(image, ACCENT_BGR), -1, cv2.LINE_AA)
     words = f"light: {result.status.name.lower()}"
     if azimuth is not None and elevation is not None:
         words += f", sun az {azimuth:.0f} el {elevation:.0f} deg"
@@ -156,7 +163,7 @@ def mark(image: np.ndarray, points: np.ndarray, colour: tuple[int, int, int] = A
         for dx in (-1, 0, 1):
             x, y = xy[:, 0] + dx, xy[:, 1] + dy
             inside = (x >= 0) & (x < width) & (y >= 0) & (y < height)
-            image[y[inside], x[inside]] = colour
+            image[y[inside], x[inside]] = ink(image, colour)
 
 
 def draw_scene_stats(image: np.ndarray, result: Result | None, line: int) -> None:
@@ -216,13 +223,16 @@ DRAWINGS: Mapping[str, Callable[[np.ndarray, Result | None, int], None]] = {
 def picture(sample: Any, readers: list[tuple[str, str]], latest: Mapping[str, Result],
             labels: Mapping[str, np.ndarray]) -> np.ndarray | None:
     """A camera or stereo sample with the overlays of its ``readers`` ((instance, type) pairs)."""
+    # a grey camera stays grey (a third of the encoding) unless a reader's drawing needs colour
+    colour = any(kind in COLOUR_DRAWINGS for _, kind in readers)
     if isinstance(sample, StereoFrame):
         pair = sample.left.shape == sample.right.shape
-        image = bgr(np.hstack([sample.left, sample.right]) if pair else sample.left)
+        image = np.hstack([sample.left, sample.right]) if pair else sample.left
     elif isinstance(sample, Frame):
-        image = bgr(sample.image)
+        image = sample.image
     else:
         return None
+    image = bgr(image) if colour or image.ndim == 3 else image.copy()
     for line, (name, kind) in enumerate(readers):
         result = latest.get(name)
         if kind == "shadow":

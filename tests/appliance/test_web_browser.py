@@ -86,6 +86,16 @@ def browser() -> Iterator[str]:
             process.wait(30)
 
 
+def until(page: object, predicate: str, timeout_s: float) -> None:
+    """Poll ``predicate`` (a JS function) until true: Playwright's wait_for_function evaluates a
+    string, which the page's Content-Security-Policy (no unsafe-eval) rightly refuses."""
+    deadline = time.monotonic() + timeout_s
+    while not page.evaluate(predicate):  # type: ignore[attr-defined]
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out: {predicate}")
+        time.sleep(0.25)
+
+
 def test_the_page_shows_every_camera_and_estimator_with_values_that_change(tmp_path):
     chromium()
     playwright = pytest.importorskip("playwright.sync_api")
@@ -94,13 +104,10 @@ def test_the_page_shows_every_camera_and_estimator_with_values_that_change(tmp_p
         page = session.contexts[0].pages[0]
         page.set_viewport_size({"width": 1400, "height": 1100})
         page.goto(url, wait_until="domcontentloaded")
-        page.wait_for_function("document.getElementById('state').textContent === 'running'",
-                               timeout=120_000)
-        page.wait_for_function("Array.from(document.images).every(i => i.naturalWidth > 0)",
-                               timeout=60_000)
+        until(page, "() => document.getElementById('state').textContent === 'running'", 120)
+        until(page, "() => Array.from(document.images).every(i => i.naturalWidth > 0)", 60)
         first = page.inner_text("#estimator-rows")
-        page.wait_for_function(f"document.getElementById('estimator-rows').innerText !== {first!r}",
-                               timeout=30_000)
+        until(page, f"() => document.getElementById('estimator-rows').innerText !== {first!r}", 30)
         text = page.inner_text("body")
         for name in ("outdoor", "eyecam", "rig", "arm", "scene_stats", "illumination", "shadow", "eye",
                      "egomotion", "gesture"):
