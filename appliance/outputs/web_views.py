@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from appliance.outputs.web import WebOutput
 
 log = logging.getLogger("fieldsense.output.web")
-POLL_S = 0.01  # how often a live view looks for a new frame
+POLL_S = 0.02  # how often a live view looks for a new frame (above twice a 30 Hz camera's rate)
 TRACKER_FPS = 15.0  # the wrist-path drawing's rate
 DRAWN_ON_FRAME = ("eye", "egomotion", "shadow")  # results whose drawing must meet their own frame
 RECENT_FRAMES = 8  # frames kept per live view to find the one a result was computed on

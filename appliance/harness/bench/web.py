@@ -140,6 +140,7 @@ def _phase(args: argparse.Namespace, mode: str) -> dict[str, Any]:
         "worst_tick_ms": figures["worst_tick_ms"], "overruns": figures["overruns"],
         "total_cores": figures["cpu"]["total_cores"], "web_threads_cores": web_cores,
         "web_threads": {k: v for k, v in figures["cpu"]["threads_cores"].items() if k.startswith(WEB_THREADS)},
+        "device_rates_hz": {k: d["rate_hz"] for k, d in figures["devices"].items()},
         "load_average": figures["cpu"]["load_average"][0],
         "frames_per_s": {k: v / clients_out["seconds"] for k, v in clients_out.get("counts", {}).items()
                          if k != "events"} if clients_out else {},
@@ -179,5 +180,8 @@ def report(f: dict[str, Any]) -> list[str]:
                  f"looking (its own threads {f['phases']['viewers']['web_threads_cores']:.3f}); load average "
                  f"{f['phases']['viewers']['load_average']:.2f} (other work makes these noisy)")
     lines.append(f"the page's threads with viewers (cores): {f['phases']['viewers']['web_threads']}")
+    rates = f["phases"]["viewers"]["device_rates_hz"]
+    lines.append("the devices delivered meanwhile (samples/s; a tracker's records): "
+                 + ", ".join(f"{k} {v:.1f}" for k, v in rates.items()))
     lines.append(f"attack server counters: {f['phases']['attack']['server']}")
     return lines
