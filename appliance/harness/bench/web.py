@@ -139,7 +139,8 @@ def _phase(args: argparse.Namespace, mode: str) -> dict[str, Any]:
         "tick_rate_hz": figures["tick_rate_hz"], "p99_tick_ms": figures["p99_tick_ms"],
         "worst_tick_ms": figures["worst_tick_ms"], "overruns": figures["overruns"],
         "total_cores": figures["cpu"]["total_cores"], "web_threads_cores": web_cores,
-        "web_threads": {k: v for k, v in figures["cpu"]["threads_cores"].items() if k.startswith(WEB_THREADS)},
+        "web_threads": {k: v for k, v in figures["cpu"]["threads_cores"].items()
+                        if k.startswith(WEB_THREADS)},
         "device_rates_hz": {k: d["rate_hz"] for k, d in figures["devices"].items()},
         "load_average": figures["cpu"]["load_average"][0],
         "frames_per_s": {k: v / clients_out["seconds"] for k, v in clients_out.get("counts", {}).items()
