@@ -26,6 +26,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("appliance.commands.bench", "run a benchmark and print its figures"),
     "simulate": ("appliance.commands.simulate", "write simulated data sets with ground truth"),
     "soak": ("appliance.commands.soak", "soak the appliance on the simulated clock"),
+    "record": ("appliance.commands.record", "record a site's devices into one MCAP file"),
     "illumination": ("appliance.estimators.illumination.cli", "sun and sky light from a fixed camera"),
     "shadow": ("appliance.estimators.shadow.cli", "cast shadows vs moving objects offline"),
     "eye": ("appliance.estimators.eye.cli", "pupil ellipse per frame offline"),

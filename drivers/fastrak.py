@@ -14,6 +14,7 @@ this start-up runs again.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import serial
@@ -75,6 +76,9 @@ class FastrakTracker(Tracker):
         self._noise_since: float | None = None  # device clock time of the first skipped byte
         self._noise_last = 0.0
         self._noise_from = 0  # skipped_bytes when the noise began
+        # called on the reader thread with every chunk of bytes the line gave while streaming
+        # and the time the framer stamps them with (epoch s): a recorder's tap, no second reader
+        self.raw_tap: Callable[[bytes, float], None] | None = None
 
     def counters(self) -> dict[str, int]:
         """Fault counters for the status registers (see ``appliance.loop.Loop.counters``)."""
@@ -205,7 +209,10 @@ class FastrakTracker(Tracker):
             if not data:
                 continue
             skipped = self.framer.stats.skipped_bytes
-            records = self.framer.feed(data, self.clock.wall())
+            stamp = self.clock.wall()
+            if self.raw_tap is not None:
+                self.raw_tap(data, stamp)
+            records = self.framer.feed(data, stamp)
             self._watch_noise(skipped)
             self._junk = 0 if records else self._junk + len(data)
             if self._junk > MAX_JUNK_BYTES:

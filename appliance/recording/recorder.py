@@ -1,0 +1,270 @@
+"""Record a site's devices into one MCAP file (``fieldsense record``).
+
+Each camera or stereo rig is read by a thread of its own through ``Device.read(after=...)``, so
+every frame its reader delivers is written; a tracker's line bytes come from the FASTRAK driver's
+``raw_tap`` (on its own reader thread: no second reader opens the port) and its decoded records
+from its per-consumer record buffer. Each device records for ``duration_s`` from its own first
+sample.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from appliance.config import Config, describe_config
+from appliance.errors import DeviceOpenError, FieldsenseError
+from appliance.recording.mcap_file import (
+    RECORD_JSON_SCHEMA,
+    RECORD_SCHEMA,
+    RecordingWriter,
+    calibration_message,
+    image_message,
+    record_json,
+)
+from drivers import Device, DeviceKind, Frame, StereoFrame, TrackerBatch, open_device
+from drivers.fastrak import FastrakTracker
+
+log = logging.getLogger("fieldsense.record")
+FIRST_SAMPLE_S = 60.0  # a device without a first sample this long (real s) stops the recording
+RECORDS_POLL_S = 0.05
+
+
+def topics_of(name: str, kind: DeviceKind) -> list[str]:
+    """The topics a device of ``kind`` is recorded on."""
+    if kind == DeviceKind.CAMERA:
+        return [f"/{name}/image", f"/{name}/calibration"]
+    if kind == DeviceKind.STEREO:
+        return [f"/{name}/{side}/{what}" for side in ("left", "right")
+                for what in ("image", "calibration")]
+    return [f"/{name}/raw", f"/{name}/records"]
+
+
+def tracker_framing(device: Device) -> dict[str, str]:
+    """What a replay needs to frame a tracker's bytes again: format, units, output lists."""
+    if not isinstance(device, FastrakTracker):
+        return {}
+    return {"format": device.framer.fmt, "units": device.framer.units,
+            "stations": ",".join(str(s) for s in sorted(device.framer.lists)),
+            "items": ",".join(str(i) for i in device.output_list.items)}
+
+
+@dataclass
+class DeviceProgress:
+    """One device's recording: its first and last log time (epoch s) and messages written."""
+
+    first: float | None = None
+    last: float | None = None
+    samples: int = 0
+    done: bool = False
+    calibration: Any = None  # the last calibration written (rewritten when it changes)
+    skipped: int = 0  # frames the reader delivered that this recorder did not see
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+class Recorder:
+    """``run()`` records ``duration_s`` of every device in ``config`` (or those in ``only``)."""
+
+    def __init__(self, config: Config, out: str | Path, duration_s: float,
+                 only: tuple[str, ...] = (), max_bytes: int = 0, png: bool = False,
+                 compression: str = "lz4", clock: Any = None) -> None:
+        from appliance.clock import RealClock
+
+        unknown = [name for name in only if name not in config.devices]
+        if unknown:
+            raise FieldsenseError(f"--devices: no device {', '.join(unknown)}; the config has "
+                                  f"{', '.join(config.devices)}")
+        self.config, self.duration_s, self.png = config, duration_s, png
+        self.clock = clock or RealClock(config.site.clock_offset_s())
+        names = only or tuple(config.devices)
+        self.devices: dict[str, Device] = {}
+        for name in names:
+            spec = config.devices[name]
+            if spec.unavailable:
+                raise DeviceOpenError(f"device {name} ({spec.url}): {spec.unavailable}")
+            self.devices[name] = open_device(spec.url, name=name, clock=self.clock,
+                                             supervision=spec.supervision)
+        self.progress = {name: DeviceProgress() for name in self.devices}
+        described = {name: {"kind": str(dev.kind), "url": config.devices[name].url,
+                            "topics": topics_of(name, dev.kind), **tracker_framing(dev)}
+                     for name, dev in self.devices.items()}
+        channel_meta = {f"/{name}/raw": {k: str(v) for k, v in info.items() if k != "topics"}
+                        for name, info in described.items() if info["kind"] == "tracker"}
+        self.writer = RecordingWriter(out, {"config": describe_config(config),
+                                            "devices": json.dumps(described)},
+                                      compression=compression, max_bytes=max_bytes,
+                                      channel_metadata=channel_meta)
+        self._stop = threading.Event()
+        self._failure: BaseException | None = None
+        self._threads: list[threading.Thread] = []
+
+    # -- running --------------------------------------------------------------------------
+    def run(self, on_progress: Any = None) -> str:
+        """Record until every device has its duration, ``max_bytes`` is reached or a write
+        fails (raised); returns why it stopped ("duration" or "max_bytes")."""
+        try:
+            self._start()
+            started = time.monotonic()
+            while not self._finished():
+                if self._failure is not None:
+                    raise self._failure
+                self._check_first_samples(started)
+                self.writer.flush_due()
+                if on_progress is not None:
+                    on_progress(self)
+                self._stop.wait(0.1)
+            if self._failure is not None:
+                raise self._failure
+            return "max_bytes" if self.writer.full else "duration"
+        finally:
+            self.close()
+
+    def _finished(self) -> bool:
+        return self.writer.full or all(p.done for p in self.progress.values())
+
+    def _check_first_samples(self, started: float) -> None:
+        if time.monotonic() - started < FIRST_SAMPLE_S:
+            return
+        silent = [n for n, p in self.progress.items() if p.first is None]
+        if silent:
+            states = {n: self.devices[n].status().last_error or "no sample" for n in silent}
+            raise DeviceOpenError("no sample within %.0f s from %s" % (
+                FIRST_SAMPLE_S, "; ".join(f"{n}: {why}" for n, why in states.items())))
+
+    def _start(self) -> None:
+        for name, device in self.devices.items():
+            if device.kind == DeviceKind.TRACKER:
+                if isinstance(device, FastrakTracker):
+                    device.raw_tap = self._raw_tap(name)
+                target = self._pump_records
+            else:
+                target = self._pump_frames
+            device.start()
+            thread = threading.Thread(target=self._guarded, args=(target, name, device),
+                                      name=f"record-{name}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    def _guarded(self, target: Any, name: str, device: Device) -> None:
+        try:
+            target(name, device)
+        except BaseException as exc:  # handed to run(), which raises it
+            self._failure = self._failure or exc
+            self._stop.set()
+
+    def _due(self, name: str, stamp: float) -> bool:
+        """Whether a sample at ``stamp`` (epoch s) is inside the device's window."""
+        progress = self.progress[name]
+        if progress.first is None:
+            progress.first = stamp
+        if stamp > progress.first + self.duration_s:
+            progress.done = True
+        return not progress.done
+
+    def _pump_frames(self, name: str, device: Device) -> None:
+        sequence = -1
+        while not self._stop.is_set() and not self.progress[name].done:
+            sample = device.read(timeout=0.5, after=sequence)
+            if sample is None:
+                continue
+            if sequence >= 0 and sample.sequence > sequence + 1:
+                self.progress[name].skipped += sample.sequence - sequence - 1
+            sequence = sample.sequence
+            if not self._due(name, sample.timestamp):
+                break
+            if isinstance(sample, Frame):
+                self._write_frame(name, sample)
+            elif isinstance(sample, StereoFrame):
+                self._write_stereo(name, sample)
+
+    def _write_frame(self, name: str, frame: Frame) -> None:
+        if frame.intrinsics is not None:
+            self._calibration(name, f"/{name}/calibration", (frame.intrinsics,),
+                              lambda: [calibration_message(frame.intrinsics, name, frame.timestamp)],
+                              frame.timestamp)
+        self._take(name, f"/{name}/image", image_message(frame.image, name, frame.timestamp,
+                                                         self.png), frame.timestamp)
+
+    def _write_stereo(self, name: str, pair: StereoFrame) -> None:
+        cal = pair.calibration
+        messages = lambda: [calibration_message(cal.intrinsics, f"{name}/left", pair.timestamp),  # noqa: E731
+                            calibration_message(cal.intrinsics, f"{name}/right", pair.timestamp,
+                                                cal.baseline_m)]
+        self._calibration(name, f"/{name}/left/calibration", (cal,), messages, pair.timestamp)
+        for side, image in (("left", pair.left), ("right", pair.right)):
+            self._take(name, f"/{name}/{side}/image",
+                       image_message(image, f"{name}/{side}", pair.timestamp, self.png),
+                       pair.timestamp)
+
+    def _calibration(self, name: str, topic: str, key: tuple[Any, ...], build: Any,
+                     stamp: float) -> None:
+        """Write the calibration when it is the first or differs from the last one written."""
+        progress = self.progress[name]
+        if progress.calibration == key:
+            return
+        progress.calibration = key
+        for message in build():
+            frame_id = message.frame_id
+            where = topic if "/" not in frame_id else f"/{frame_id}/calibration"
+            self.writer.protobuf(where, message, stamp)
+
+    def _take(self, name: str, topic: str, message: Any, stamp: float) -> None:
+        if self.writer.protobuf(topic, message, stamp):
+            progress = self.progress[name]
+            progress.samples += 1
+            progress.last = stamp
+
+    def _raw_tap(self, name: str) -> Any:
+        from google.protobuf.wrappers_pb2 import BytesValue
+
+        topic = f"/{name}/raw"
+
+        def tap(data: bytes, stamp: float) -> None:
+            progress = self.progress[name]
+            if self._stop.is_set() or progress.done:
+                return
+            try:
+                self.writer.protobuf(topic, BytesValue(value=bytes(data)), stamp)
+            except BaseException as exc:  # the driver's reader must not die of a full disk
+                self._failure = self._failure or exc
+                self._stop.set()
+
+        return tap
+
+    def _pump_records(self, name: str, device: Device) -> None:
+        while not self._stop.is_set() and not self.progress[name].done:
+            batch = device.sample_for("record")
+            if isinstance(batch, TrackerBatch):
+                for record in batch.records:
+                    if not self._due(name, record.timestamp):
+                        break
+                    if self.writer.json(f"/{name}/records", RECORD_SCHEMA, RECORD_JSON_SCHEMA,
+                                        record_json(record), record.timestamp):
+                        self.progress[name].samples += 1
+                        self.progress[name].last = record.timestamp
+                if batch.dropped:
+                    self.progress[name].skipped += batch.dropped
+            self._stop.wait(RECORDS_POLL_S)
+
+    def close(self) -> None:
+        self._stop.set()
+        for device in self.devices.values():
+            if isinstance(device, FastrakTracker):
+                device.raw_tap = None
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+        for device in self.devices.values():
+            device.close()
+        self.writer.close()
+
+    def summary(self) -> Mapping[str, Mapping[str, Any]]:
+        """Per device: samples written, seconds spanned, samples skipped."""
+        return {name: {"samples": p.samples, "seconds": (p.last - p.first) if p.last and p.first
+                       else 0.0, "skipped": p.skipped}
+                for name, p in self.progress.items()}
