@@ -11,6 +11,7 @@ process or a full disk loses at most the chunk being written.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import threading
@@ -227,10 +228,9 @@ class RecordingWriter:
                 if not self._broken:
                     self._guard(self._mcap.finish)
             finally:
-                try:
+                # a full disk: the buffered tail is lost, the chunks before it are not
+                with contextlib.suppress(OSError):
                     self._stream.close()
-                except OSError:
-                    pass  # a full disk: the buffered tail is lost, the chunks before it are not
 
 
 @dataclass(frozen=True, slots=True)

@@ -134,8 +134,8 @@ class Recorder:
         silent = [n for n, p in self.progress.items() if p.first is None]
         if silent:
             states = {n: self.devices[n].status().last_error or "no sample" for n in silent}
-            raise DeviceOpenError("no sample within %.0f s from %s" % (
-                FIRST_SAMPLE_S, "; ".join(f"{n}: {why}" for n, why in states.items())))
+            whys = "; ".join(f"{n}: {why}" for n, why in states.items())
+            raise DeviceOpenError(f"no sample within {FIRST_SAMPLE_S:.0f} s from {whys}")
 
     def _start(self) -> None:
         for name, device in self.devices.items():

@@ -77,7 +77,7 @@ def test_images_calibrations_and_the_baseline_in_the_right_projection(recorded):
     for message in recording.messages():
         by_topic.setdefault(message.topic, []).append(message)
     left, base_left = decode_intrinsics(by_topic["/rig/left/calibration"][0])
-    right, base_right = decode_intrinsics(by_topic["/rig/right/calibration"][0])
+    _, base_right = decode_intrinsics(by_topic["/rig/right/calibration"][0])
     assert (left.fx, left.width, left.height) == (450.0, 320, 200)  # testcard-stereo's fx
     assert base_left == 0.0 and base_right == pytest.approx(0.075)  # P[3] = -fx * B
     assert decode_image(by_topic["/rig/left/image"][0]).shape == (200, 320)
