@@ -13,7 +13,7 @@ import threading
 import warnings
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, ClassVar, Self
@@ -105,6 +105,9 @@ class Device(ABC):
         self._last_sample_at: float | None = None
         self._stalled_since: float | None = None  # set (and logged) once a stall is seen
         self._closed = False
+        # called on the reader thread with every sample as it is published (a recorder's tap:
+        # it sees every frame, not only the latest); must be quick and never raise
+        self.sample_tap: Callable[[Sample], None] | None = None
 
     # -- public -----------------------------------------------------------------------------
     def start(self) -> Self:
@@ -290,6 +293,8 @@ class Device(ABC):
                 self._samples += 1
                 self._last_sample_at = self.clock.now()
                 self._fresh.notify_all()
+            if self.sample_tap is not None:
+                self.sample_tap(sample)
             if self._stalled_since is not None:
                 self.log.warning("device %s (%s): samples again after %.1f s stalled", self.name,
                                  self.url.text, self._last_sample_at - self._stalled_since)

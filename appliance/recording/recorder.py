@@ -1,16 +1,17 @@
 """Record a site's devices into one MCAP file (``fieldsense record``).
 
-Each camera or stereo rig is read by a thread of its own through ``Device.read(after=...)``, so
-every frame its reader delivers is written; a tracker's line bytes come from the FASTRAK driver's
-``raw_tap`` (on its own reader thread: no second reader opens the port) and its decoded records
-from its per-consumer record buffer. Each device records for ``duration_s`` from its own first
-sample.
+Each camera or stereo rig hands every frame its reader publishes to the device's
+``sample_tap`` (a bounded queue that a thread of the recorder writes out), so no frame is
+missed; a tracker's line bytes come from the FASTRAK driver's ``raw_tap`` (on its own reader
+thread: no second reader opens the port) and its decoded records from its per-consumer record
+buffer. Each device records for ``duration_s`` from its own first sample.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from collections.abc import Mapping
@@ -34,6 +35,7 @@ from drivers.fastrak import FastrakTracker
 log = logging.getLogger("fieldsense.record")
 FIRST_SAMPLE_S = 60.0  # a device without a first sample this long (real s) stops the recording
 RECORDS_POLL_S = 0.05
+FRAME_QUEUE = 64  # frames a device may be ahead of its writer before frames are dropped (counted)
 
 
 def topics_of(name: str, kind: DeviceKind) -> list[str]:
@@ -64,7 +66,7 @@ class DeviceProgress:
     samples: int = 0
     done: bool = False
     calibration: Any = None  # the last calibration written (rewritten when it changes)
-    skipped: int = 0  # frames the reader delivered that this recorder did not see
+    skipped: int = 0  # samples the device delivered that were not recorded (a full queue)
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -103,6 +105,7 @@ class Recorder:
         self._stop = threading.Event()
         self._failure: BaseException | None = None
         self._threads: list[threading.Thread] = []
+        self._queues: dict[str, queue.Queue[Any]] = {}
 
     # -- running --------------------------------------------------------------------------
     def run(self, on_progress: Any = None) -> str:
@@ -144,6 +147,8 @@ class Recorder:
                     device.raw_tap = self._raw_tap(name)
                 target = self._pump_records
             else:
+                self._queues[name] = queue.Queue(FRAME_QUEUE)
+                device.sample_tap = self._frame_tap(name, self._queues[name])
                 target = self._pump_frames
             device.start()
             thread = threading.Thread(target=self._guarded, args=(target, name, device),
@@ -167,15 +172,24 @@ class Recorder:
             progress.done = True
         return not progress.done
 
+    def _frame_tap(self, name: str, frames: queue.Queue[Any]) -> Any:
+        """On the device's reader thread: every frame onto the queue (a full one: counted)."""
+
+        def tap(sample: Any) -> None:
+            try:
+                frames.put_nowait(sample)
+            except queue.Full:
+                self.progress[name].skipped += 1
+
+        return tap
+
     def _pump_frames(self, name: str, device: Device) -> None:
-        sequence = -1
+        frames: queue.Queue[Any] = self._queues[name]
         while not self._stop.is_set() and not self.progress[name].done:
-            sample = device.read(timeout=0.5, after=sequence)
-            if sample is None:
+            try:
+                sample = frames.get(timeout=0.2)
+            except queue.Empty:
                 continue
-            if sequence >= 0 and sample.sequence > sequence + 1:
-                self.progress[name].skipped += sample.sequence - sequence - 1
-            sequence = sample.sequence
             if not self._due(name, sample.timestamp):
                 break
             if isinstance(sample, Frame):
@@ -255,6 +269,7 @@ class Recorder:
     def close(self) -> None:
         self._stop.set()
         for device in self.devices.values():
+            device.sample_tap = None
             if isinstance(device, FastrakTracker):
                 device.raw_tap = None
         for thread in self._threads:

@@ -27,6 +27,7 @@ BENCHES: dict[str, str] = {
     "budget": "appliance.harness.bench.budget",
     "fleet": "appliance.harness.bench.fleet",
     "web": "appliance.harness.bench.web",
+    "record": "appliance.harness.bench.record",
 }
 
 

@@ -1,0 +1,101 @@
+"""What ``fieldsense record`` keeps of the built-in site (or --config): per image channel the
+frames, the seconds spanned and the frame rate beside the rate its device's URL asks for; the
+tracker's records a second beside the emulator's 120; calibrations; and the recorder's cost
+(CPU of this process a second, bytes a second, chunks)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from appliance import config as config_module
+from appliance.recording.mcap_file import Recording
+from appliance.recording.recorder import Recorder
+from drivers.url import DeviceUrl
+
+TRACKER_RATE_HZ = 120.0  # sim://tracker's emulator (simulator.fastrak.CYCLE_HZ)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", type=Path, default=None,
+                        help="site config (default: the built-in simulated site)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="--duration of the recording")
+    parser.add_argument("--png", action="store_true", help="record PNG images instead of raw")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="keep the recording here (default: a temporary file, removed)")
+
+
+def _cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def channel_figures(recording: Recording) -> dict[str, dict[str, Any]]:
+    """Per topic: messages, seconds from the first to the last log time, and the rate (first
+    stamp's batch left out: a tracker's records share the stamp of the read they came in)."""
+    times: dict[str, list[int]] = {}
+    for message in recording.messages():
+        times.setdefault(message.topic, []).append(message.log_time_ns)
+    figures = {}
+    for topic, stamps in times.items():
+        stamps.sort()
+        span = (stamps[-1] - stamps[0]) / 1e9
+        after_first = sum(1 for s in stamps if s > stamps[0])
+        figures[topic] = {"messages": len(stamps), "seconds": span,
+                          "rate_hz": after_first / span if span > 0 else 0.0}
+    return figures
+
+
+def declared_rate(url: str, kind: str) -> float | None:
+    if kind == "tracker":
+        return TRACKER_RATE_HZ if url.startswith("sim://tracker") else None
+    fps = DeviceUrl.parse(url).query.get("fps")
+    return float(fps) if fps else None
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    config = config_module.load(args.config)
+    with tempfile.TemporaryDirectory() as folder:
+        out = args.out or Path(folder) / "bench.mcap"
+        recorder = Recorder(config, out, args.seconds, png=args.png)
+        cpu, wall = _cpu_s(), time.monotonic()
+        recorder.run()
+        cpu, wall = _cpu_s() - cpu, time.monotonic() - wall
+        load = os.getloadavg()[0]
+        skipped = {name: figures["skipped"] for name, figures in recorder.summary().items()}
+        size = out.stat().st_size
+        recording = Recording(out)
+        channels = channel_figures(recording)
+    report = [f"recorded {config.source} for --duration {args.seconds:g} s "
+              f"({'PNG' if args.png else 'raw'} images, lz4 chunks): {size / 1e6:.1f} MB, "
+              f"{recorder.writer.chunks} chunks, {wall:.1f} s wall, this process "
+              f"{cpu / wall:.2f} CPU s/s (devices, simulated renders and the recorder); "
+              f"machine load {load:.1f} on {os.cpu_count()} CPUs; samples the devices delivered "
+              f"that the recorder dropped: {skipped}"]
+    figures: dict[str, Any] = {"bytes": size, "chunks": recorder.writer.chunks, "wall_s": wall,
+                               "cpu_s_per_s": cpu / wall,
+                               "load_average": load, "dropped": skipped, "channels": channels, "devices": {}}
+    for name, info in recording.devices.items():
+        expected = declared_rate(info["url"], info["kind"])
+        for topic in info["topics"]:
+            if topic.endswith("/raw") or topic not in channels:
+                if topic not in channels:
+                    report.append(f"  {topic}: no messages")
+                continue
+            channel = channels[topic]
+            line = f"  {topic}: {channel['messages']} messages over {channel['seconds']:.2f} s"
+            if not topic.endswith("calibration"):
+                line += f", {channel['rate_hz']:.2f}/s"
+                if expected:
+                    error = 100.0 * (channel["rate_hz"] - expected) / expected
+                    line += f" (asked {expected:g}/s: {error:+.1f} %)"
+                    channel["error_percent"] = error
+            report.append(line)
+        figures["devices"][name] = {"kind": info["kind"], "declared_rate_hz": expected}
+    figures["report"] = report
+    return figures
