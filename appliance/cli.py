@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("appliance.commands.simulate", "write simulated data sets with ground truth"),
     "soak": ("appliance.commands.soak", "soak the appliance on the simulated clock"),
     "record": ("appliance.commands.record", "record a site's devices into one MCAP file"),
+    "replay": ("appliance.commands.replay", "play a recording through the daemon and loop"),
     "illumination": ("appliance.estimators.illumination.cli", "sun and sky light from a fixed camera"),
     "shadow": ("appliance.estimators.shadow.cli", "cast shadows vs moving objects offline"),
     "eye": ("appliance.estimators.eye.cli", "pupil ellipse per frame offline"),

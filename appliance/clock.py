@@ -43,6 +43,30 @@ class RealClock:
             stop.wait(delay)
 
 
+class ScaledClock:
+    """The machine's clock run ``speed`` times faster, from 0 at construction; ``wall()`` is
+    ``epoch + now()`` (a replay at a chosen speed, on the recording's own times)."""
+
+    def __init__(self, speed: float, epoch: float) -> None:
+        self.speed, self.epoch = speed, epoch
+        self._start = time.monotonic()
+
+    def now(self) -> float:
+        return (time.monotonic() - self._start) * self.speed
+
+    def wall(self) -> float:
+        return self.epoch + self.now()
+
+    def sleep_until(self, deadline: float, stop: threading.Event | None = None) -> None:
+        delay = (deadline - self.now()) / self.speed
+        if delay <= 0:
+            return
+        if stop is None:
+            time.sleep(delay)
+        else:
+            stop.wait(delay)
+
+
 class _Participant:
     """A thread the owner waits for: its deadline (None while it is busy) and its own wake-up."""
 
@@ -107,6 +131,11 @@ class SimClock:
         """Make the calling thread a participant the owner waits for."""
         with self._lock:
             self._participants[threading.get_ident()] = _Participant(self._lock)
+
+    def participants(self) -> int:
+        """Threads that have joined (and not left)."""
+        with self._lock:
+            return len(self._participants)
 
     def leave(self) -> None:
         with self._lock:

@@ -26,6 +26,7 @@ BACKENDS: dict[str, tuple[str, str]] = {
     "oak": ("drivers.oak", "open_oak"),
     "sim": ("simulator.devices", "open_sim"),
     "fastrak": ("drivers.fastrak", "FastrakTracker"),
+    "mcap": ("drivers.replay", "open_replay"),  # a device of a recording (fieldsense record)
 }
 
 __all__ = [

@@ -252,6 +252,7 @@ class Recording:
         if not self.path.is_file():
             raise InputError(f"{self.path}: no such recording")
         self.truncated = False
+        self._origin: int | None = None
         self.metadata: dict[str, str] = {}
         for record in self._records():
             from mcap.records import Metadata
@@ -265,13 +266,33 @@ class Recording:
         self.devices: dict[str, dict[str, Any]] = json.loads(self.metadata["devices"])
         self.config_toml = self.metadata.get("config", "")
 
-    def _records(self) -> Iterator[Any]:
+    def first_log_time_ns(self) -> int:
+        """The first chunk's earliest log time: the recording's origin (0 when it has none)."""
+        from mcap.records import Chunk
+
+        if self._origin is None:
+            self._origin = 0
+            for record in self._records(emit_chunks=True):
+                if isinstance(record, Chunk):
+                    self._origin = record.message_start_time
+                    break
+        return self._origin
+
+    def _records(self, emit_chunks: bool = False) -> Iterator[Any]:
+        from mcap.records import Footer
         from mcap.stream_reader import StreamReader
 
         with open(self.path, "rb") as stream:
-            reader = StreamReader(stream, skip_magic=False, emit_chunks=False, validate_crcs=True)
+            reader = StreamReader(stream, skip_magic=False, emit_chunks=emit_chunks,
+                                  validate_crcs=True)
+            footer = False
             try:
-                yield from reader.records
+                for record in reader.records:
+                    footer = footer or isinstance(record, Footer)
+                    yield record
+                if not footer:  # cut short between two records
+                    self.truncated = True
+                    self.truncation = "no footer"
             # a file cut short (SIGKILL, full disk) ends in a partial record, which the reader,
             # lz4 or zstd reject each in its own way: everything before it has been read
             except Exception as exc:

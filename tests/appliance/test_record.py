@@ -148,3 +148,7 @@ def test_a_full_disk_stops_with_exit_1_and_what_was_written_reads(tmp_path):
         recording = Recording(out)
         counts = Counter(m.topic for m in recording.messages())
         assert counts["/cam/image"] > 0 and counts["/rig/left/image"] > 0
+        from appliance.recording.replay import replay
+
+        figures = replay(out, speed=0)  # what it wrote replays
+        assert figures["truncated"] and figures["ticks"] > 0
