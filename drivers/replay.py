@@ -29,6 +29,9 @@ from drivers.samples import DeviceKind, Frame, Sample, StereoCalibration, Stereo
 from drivers.url import DeviceUrl, Option
 
 OPTIONS = {"device": Option(str, "", "the recorded device to play (its name in the recording)")}
+# a sample counts as due this much before its log time: the nanosecond log times and the loop's
+# float tick times then agree on which tick a sample stamped at a tick's time belongs to
+DUE_EARLY_S = 1e-6
 READ_WINDOW_S = 0.2  # on a real clock _read returns None after this long without a sample
 
 
@@ -69,7 +72,7 @@ class ReplayDevice:
     def _due(self, message: Message) -> bool:
         """Wait for ``message``'s time on the clock (straight to it on a SimClock, at most
         READ_WINDOW_S otherwise); True when it is due."""
-        due = (message.log_time_ns - self.origin_ns) / 1e9
+        due = (message.log_time_ns - self.origin_ns) / 1e9 - DUE_EARLY_S
         now = self.clock.now()
         if now < due:
             simulated = isinstance(self.clock, SimClock)

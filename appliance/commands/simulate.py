@@ -23,10 +23,13 @@ examples:
 SIMULATE: dict[str, tuple[str, str, str]] = {
     "testcard": ("simulator.writer", "a scenario's camera frames with a manifest and ground truth", """\
 A scenario's camera frames: PNG files, a file,timestamp manifest and the ground truth, in
---out. The scenarios are the shipped ones (testcard) or a scenario .toml of your own.
+--out; or one MCAP file (--mcap FILE) laid out as `fieldsense record` writes it, with the
+ground truth on /truth/<device>, which `fieldsense replay` plays. The scenarios are the shipped
+ones (testcard, testcard-stereo, eye, ...) or a scenario .toml of your own.
 
-example:
+examples:
   fieldsense simulate testcard --out sim-testcard --frames 30 --seed 0
+  fieldsense simulate testcard --scenario testcard-stereo --mcap stereo.mcap --frames 60
 """),
     "gestures": ("simulator.gestures", "a gesture training set (tracker recordings, one a file)", """\
 A gesture training set: --out/<label>/p<person>_r<rep>.csv, each file one gesture of the eight

@@ -24,7 +24,7 @@ from typing import Any, BinaryIO
 import numpy as np
 
 from appliance.errors import FieldsenseError, InputError
-from drivers.samples import Intrinsics, TrackerRecord
+from drivers.samples import Frame, Intrinsics, StereoFrame, TrackerRecord
 
 METADATA_NAME = "fieldsense"  # the metadata record: config (TOML) and devices (JSON)
 CHUNK_BYTES = 4 * 1024 * 1024
@@ -99,6 +99,40 @@ def image_message(image: np.ndarray, frame_id: str, stamp: float, png: bool = Fa
                            data=np.ascontiguousarray(image).tobytes())
     message.timestamp.FromNanoseconds(ns(stamp))
     return message
+
+
+def write_sample(writer: RecordingWriter, device: str, sample: Frame | StereoFrame,
+                 calibration: bool, png: bool = False) -> int:
+    """A frame's image on ``/<device>/image`` (a stereo pair's on ``/<device>/left/image`` and
+    ``.../right/image``), after its calibration when ``calibration``; returns images written."""
+    stamp = sample.timestamp
+    if isinstance(sample, Frame):
+        if calibration and sample.intrinsics is not None:
+            writer.protobuf(f"/{device}/calibration",
+                            calibration_message(sample.intrinsics, device, stamp), stamp)
+        return int(writer.protobuf(f"/{device}/image",
+                                   image_message(sample.image, device, stamp, png), stamp))
+    written = 0
+    for side, image, baseline in (("left", sample.left, 0.0),
+                                  ("right", sample.right, sample.calibration.baseline_m)):
+        frame_id = f"{device}/{side}"
+        if calibration:
+            writer.protobuf(f"/{frame_id}/calibration", calibration_message(
+                sample.calibration.intrinsics, frame_id, stamp, baseline), stamp)
+        written += writer.protobuf(f"/{frame_id}/image", image_message(image, frame_id, stamp, png),
+                                   stamp)
+    return written
+
+
+TRUTH_SCHEMA = "fieldsense.Truth"
+TRUTH_JSON_SCHEMA = {"type": "object", "description": "a simulated scene's ground truth at "
+                     "time t (s from the scene's start); the other keys are the scene's own"}
+
+
+def write_truth(writer: RecordingWriter, device: str, truth: Mapping[str, Any], stamp: float) -> None:
+    """A simulated scene's ground truth on ``/truth/<device>`` (JSON)."""
+    writer.json(f"/truth/{device}", TRUTH_SCHEMA, TRUTH_JSON_SCHEMA,
+                json.dumps(dict(truth), default=float).encode(), stamp)
 
 
 def record_json(record: TrackerRecord) -> bytes:

@@ -25,9 +25,8 @@ from appliance.recording.mcap_file import (
     RECORD_JSON_SCHEMA,
     RECORD_SCHEMA,
     RecordingWriter,
-    calibration_message,
-    image_message,
     record_json,
+    write_sample,
 )
 from drivers import Device, DeviceKind, Frame, StereoFrame, TrackerBatch, open_device
 from drivers.fastrak import FastrakTracker
@@ -192,47 +191,17 @@ class Recorder:
                 continue
             if not self._due(name, sample.timestamp):
                 break
-            if isinstance(sample, Frame):
-                self._write_frame(name, sample)
-            elif isinstance(sample, StereoFrame):
-                self._write_stereo(name, sample)
+            self._write(name, sample)
 
-    def _write_frame(self, name: str, frame: Frame) -> None:
-        if frame.intrinsics is not None:
-            self._calibration(name, f"/{name}/calibration", (frame.intrinsics,),
-                              lambda: [calibration_message(frame.intrinsics, name, frame.timestamp)],
-                              frame.timestamp)
-        self._take(name, f"/{name}/image", image_message(frame.image, name, frame.timestamp,
-                                                         self.png), frame.timestamp)
-
-    def _write_stereo(self, name: str, pair: StereoFrame) -> None:
-        cal = pair.calibration
-        messages = lambda: [calibration_message(cal.intrinsics, f"{name}/left", pair.timestamp),  # noqa: E731
-                            calibration_message(cal.intrinsics, f"{name}/right", pair.timestamp,
-                                                cal.baseline_m)]
-        self._calibration(name, f"/{name}/left/calibration", (cal,), messages, pair.timestamp)
-        for side, image in (("left", pair.left), ("right", pair.right)):
-            self._take(name, f"/{name}/{side}/image",
-                       image_message(image, f"{name}/{side}", pair.timestamp, self.png),
-                       pair.timestamp)
-
-    def _calibration(self, name: str, topic: str, key: tuple[Any, ...], build: Any,
-                     stamp: float) -> None:
-        """Write the calibration when it is the first or differs from the last one written."""
+    def _write(self, name: str, sample: Frame | StereoFrame) -> None:
+        """The sample's images, after its calibration when it is the first or has changed."""
         progress = self.progress[name]
-        if progress.calibration == key:
-            return
+        key = sample.intrinsics if isinstance(sample, Frame) else sample.calibration
+        changed = progress.calibration != key
         progress.calibration = key
-        for message in build():
-            frame_id = message.frame_id
-            where = topic if "/" not in frame_id else f"/{frame_id}/calibration"
-            self.writer.protobuf(where, message, stamp)
-
-    def _take(self, name: str, topic: str, message: Any, stamp: float) -> None:
-        if self.writer.protobuf(topic, message, stamp):
-            progress = self.progress[name]
+        if write_sample(self.writer, name, sample, changed, self.png):
             progress.samples += 1
-            progress.last = stamp
+            progress.last = sample.timestamp
 
     def _raw_tap(self, name: str) -> Any:
         from google.protobuf.wrappers_pb2 import BytesValue
