@@ -26,6 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="site config (default: the built-in simulated site)")
     parser.add_argument("--seconds", type=float, default=10.0, help="--duration of the recording")
     parser.add_argument("--png", action="store_true", help="record PNG images instead of raw")
+    parser.add_argument("--no-replay", action="store_true",
+                        help="skip the two lockstep replays (--speed 0) compared byte for byte")
     parser.add_argument("--out", type=Path, default=None,
                         help="keep the recording here (default: a temporary file, removed)")
 
@@ -71,6 +73,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         size = out.stat().st_size
         recording = Recording(out)
         channels = channel_figures(recording)
+        replays = None if args.no_replay else _replay_twice(out, Path(folder))
     report = [f"recorded {config.source} for --duration {args.seconds:g} s "
               f"({'PNG' if args.png else 'raw'} images, lz4 chunks): {size / 1e6:.1f} MB, "
               f"{recorder.writer.chunks} chunks, {wall:.1f} s wall, this process "
@@ -97,5 +100,33 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                     channel["error_percent"] = error
             report.append(line)
         figures["devices"][name] = {"kind": info["kind"], "declared_rate_hz": expected}
+    if replays is not None:
+        figures["replay"] = replays
+        report.append(f"two replays --speed 0: {'identical' if replays['identical'] else 'DIFFER'}"
+                      f", {replays['lines']} lines, {replays['seconds']:.1f} s each; results "
+                      f"(valid/all) per estimator: {replays['estimators']}")
     figures["report"] = report
     return figures
+
+
+def _replay_twice(recording: Path, folder: Path) -> dict[str, Any]:
+    """Replay in lockstep twice: whether the JSON lines are identical, and each estimator's
+    valid results beside all its lines."""
+    import json
+
+    from appliance.recording.replay import replay
+
+    outputs, started = [], time.monotonic()
+    for index in range(2):
+        out = folder / f"replay{index}.jsonl"
+        replay(recording, jsonl=str(out), speed=0)
+        outputs.append(out.read_bytes())
+    estimators: dict[str, list[int]] = {}
+    for line in outputs[0].splitlines():
+        item = json.loads(line)
+        counts = estimators.setdefault(item["estimator"], [0, 0])
+        counts[0] += item["status"] == "valid"
+        counts[1] += 1
+    return {"identical": outputs[0] == outputs[1], "lines": len(outputs[0].splitlines()),
+            "seconds": (time.monotonic() - started) / 2,
+            "estimators": {name: f"{v}/{n}" for name, (v, n) in estimators.items()}}
