@@ -12,8 +12,8 @@ device ends (EndOfStream).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any, ClassVar
 
 from appliance.clock import SimClock
 from appliance.errors import DeviceUrlError, EndOfStream, InputError
@@ -38,8 +38,8 @@ READ_WINDOW_S = 0.2  # on a real clock _read returns None after this long withou
 class ReplayDevice:
     """Mixin: the recording's messages of one device, paced by their log times."""
 
-    OPTIONS = OPTIONS
-    clock_paced = True
+    OPTIONS: ClassVar[Mapping[str, Option]] = OPTIONS
+    clock_paced: ClassVar[bool] = True
     kind: DeviceKind
     clock: Any
     _stop: Any
@@ -152,7 +152,7 @@ class ReplayTracker(ReplayDevice, Tracker):
         return TrackerBatch(tuple(records), timestamp=records[-1].timestamp, sequence=self.sequence)
 
 
-CLASSES: dict[str, type[Device]] = {"camera": ReplayCamera, "stereo": ReplayStereo,
+CLASSES: dict[str, Callable[..., Device]] = {"camera": ReplayCamera, "stereo": ReplayStereo,
                                     "tracker": ReplayTracker}
 
 

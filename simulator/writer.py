@@ -23,7 +23,8 @@ EPOCH = 1_767_225_600.0  # 2026-01-01T00:00:00Z, the first frame's time
 def add_simulate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="folder to write")
     parser.add_argument("--mcap", type=Path, default=None, metavar="FILE",
-                        help="write one MCAP file instead (docs/recording.md), truth on /truth/...")
+                        help="write one MCAP file instead, laid out as fieldsense record writes it, "
+                             "the ground truth on /truth/<device>")
     parser.add_argument("--scenario", default="testcard", help="shipped scenario name or .toml path")
     parser.add_argument("--frames", type=int, default=30, help="number of frames")
     parser.add_argument("--seed", type=int, default=0)

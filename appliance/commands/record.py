@@ -18,7 +18,8 @@ foxglove.CompressedImage with --png), calibrations on .../calibration
 on /<device>/records, and the resolved config (TOML) as the metadata record "fieldsense".
 Each device records for --duration seconds from its own first sample. The file stays readable
 if the recorder is killed or the disk fills (at most the chunk being written is lost); a full
-disk stops it with a message and exit status 1. docs/recording.md lists the topics.
+disk stops it with a message and exit status 1. The topics are listed in the
+recording guide of the documentation.
 
 examples:
   fieldsense record --out site.mcap --duration 10

@@ -174,9 +174,13 @@ class RecordingWriter:
         kind = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}[compression]
         # the library's own size bound is never reached: chunks are closed here (flush)
         self._mcap = Writer(self._stream, chunk_size=1 << 40, compression=kind)
-        self._guard(lambda: (self._mcap.start(profile="", library="fieldsense"),
-                             self._mcap.add_metadata(METADATA_NAME, dict(metadata)),
-                             self._stream.flush()))
+        self._guard(lambda: self._begin(metadata))
+
+    def _begin(self, metadata: Mapping[str, str]) -> None:
+        """The header and the metadata record, on disk before the first chunk."""
+        self._mcap.start(profile="", library="fieldsense")
+        self._mcap.add_metadata(METADATA_NAME, dict(metadata))
+        self._stream.flush()
 
     @property
     def bytes_written(self) -> int:
