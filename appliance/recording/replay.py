@@ -100,7 +100,7 @@ def replay(path: str | Path, config_path: str | None = None, jsonl: str | None =
     appliance.loop.tick_hooks.append(stop_at_end)
     with appliance:
         if isinstance(clock, SimClock):
-            _join(clock, len(appliance.devices))
+            _join(clock, list(appliance.devices.values()))
         appliance.run()
         ticks = appliance.loop.executed
     dropped = sum(getattr(o, "dropped", 0) for o in appliance.outputs)
@@ -113,14 +113,18 @@ def replay(path: str | Path, config_path: str | None = None, jsonl: str | None =
             "devices": list(recording.devices)}
 
 
-def _join(clock: SimClock, devices: int) -> None:
-    """Before the first tick: own the clock, wait for every replay reader to join it, and let
-    them deliver what is due at the start (so the first tick never races a reader)."""
+def _join(clock: SimClock, devices: list[Any]) -> None:
+    """Before the first tick: own the clock, wait for every replay reader to join it (or to
+    have ended already: a device with nothing recorded), and let them deliver what is due at
+    the start, so the first tick never races a reader."""
     import threading
     import time
 
     clock.owner = threading.get_ident()
     deadline = time.monotonic() + JOIN_TIMEOUT_S
-    while clock.participants() < devices and time.monotonic() < deadline:
+    while time.monotonic() < deadline:
+        ended = sum(d.status().state == DeviceState.ENDED for d in devices)
+        if clock.participants() + ended >= len(devices):
+            break
         time.sleep(0.01)
     clock.sleep_until(clock.now())

@@ -1,7 +1,8 @@
 """What ``fieldsense record`` keeps of the built-in site (or --config): per image channel the
 frames, the seconds spanned and the frame rate beside the rate its device's URL asks for; the
 tracker's records a second beside the emulator's 120; calibrations; and the recorder's cost
-(CPU of this process a second, bytes a second, chunks)."""
+(CPU of this process a second, bytes, chunks), beside the peer: the same devices in the same
+process with nothing recorded."""
 
 from __future__ import annotations
 
@@ -60,8 +61,40 @@ def declared_rate(url: str, kind: str) -> float | None:
     return float(fps) if fps else None
 
 
+def devices_alone(config: config_module.Config, seconds: float) -> dict[str, float]:
+    """The peer: the same devices in this process for ``seconds``, each sample only counted
+    (their own tap, nothing written): samples a second per device, first to last timestamp."""
+    from drivers import open_device
+
+    stamps: dict[str, list[float]] = {name: [] for name in config.devices}
+    devices = []
+    for name, spec in config.devices.items():
+        device = open_device(spec.url, name=name, supervision=spec.supervision)
+        if device.kind == "tracker":
+            device.sample_tap = lambda batch, n=name: stamps[n].extend(
+                r.timestamp for r in batch.records)
+        else:
+            device.sample_tap = lambda sample, n=name: stamps[n].append(sample.timestamp)
+        devices.append(device.start())
+    try:
+        deadline = time.monotonic() + 120.0
+        while time.monotonic() < deadline and not all(stamps.values()):
+            time.sleep(0.1)
+        time.sleep(seconds)
+    finally:
+        for device in devices:
+            device.close()
+    rates = {}
+    for name, times in stamps.items():
+        times = times[len(times) // 10:]  # the first tenth left out: start-up
+        span = times[-1] - times[0] if len(times) > 1 else 0.0
+        rates[name] = sum(1 for t in times if t > times[0]) / span if span > 0 else 0.0
+    return rates
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     config = config_module.load(args.config)
+    alone = devices_alone(config, args.seconds)
     with tempfile.TemporaryDirectory() as folder:
         out = args.out or Path(folder) / "bench.mcap"
         recorder = Recorder(config, out, args.seconds, png=args.png)
@@ -105,6 +138,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         report.append(f"two replays --speed 0: {'identical' if replays['identical'] else 'DIFFER'}"
                       f", {replays['lines']} lines, {replays['seconds']:.1f} s each; results "
                       f"(valid/all) per estimator: {replays['estimators']}")
+    report.append("peer, the same devices in this process with nothing recorded (same run), per "
+                  "second: " + ", ".join(f"{name} {rate:.2f}" for name, rate in alone.items()))
+    figures["devices_alone_rate_hz"] = alone
     figures["report"] = report
     return figures
 
