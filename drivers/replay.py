@@ -133,9 +133,10 @@ class ReplayTracker(ReplayDevice, Tracker):
         super().__init__(url, recording, **kwargs)
         info = self.info
         self.info = {**info, "topics": [f"/{self.device}/raw"]}
-        items = OutputList.parse(info["items"])
-        self.framer = RecordFramer({int(s): items for s in info["stations"].split(",")},
+        self.output_list = OutputList.parse(info["items"])
+        self.framer = RecordFramer({int(s): self.output_list for s in info["stations"].split(",")},
                                    info["format"], info["units"])
+        self.raw_tap: Callable[[bytes, float], None] | None = None  # as the FASTRAK driver's
 
     def _read(self) -> TrackerBatch | None:
         from google.protobuf.wrappers_pb2 import BytesValue
@@ -144,8 +145,10 @@ class ReplayTracker(ReplayDevice, Tracker):
         if not self._due(message):
             return None
         message = self._take()
-        records = self.framer.feed(BytesValue.FromString(message.data).value,
-                                   message.log_time_ns / 1e9)
+        data, stamp = BytesValue.FromString(message.data).value, message.log_time_ns / 1e9
+        if self.raw_tap is not None:
+            self.raw_tap(data, stamp)
+        records = self.framer.feed(data, stamp)
         if not records:
             return None
         self.sequence += 1

@@ -15,7 +15,7 @@ import queue
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +28,9 @@ from appliance.recording.mcap_file import (
     record_json,
     write_sample,
 )
-from drivers import Device, DeviceKind, Frame, StereoFrame, TrackerBatch, open_device
+from drivers import Device, DeviceKind, DeviceState, Frame, StereoFrame, TrackerBatch, open_device
 from drivers.fastrak import FastrakTracker
+from drivers.replay import ReplayTracker
 
 log = logging.getLogger("fieldsense.record")
 FIRST_SAMPLE_S = 60.0  # a device without a first sample this long (real s) stops the recording
@@ -49,7 +50,7 @@ def topics_of(name: str, kind: DeviceKind) -> list[str]:
 
 def tracker_framing(device: Device) -> dict[str, str]:
     """What a replay needs to frame a tracker's bytes again: format, units, output lists."""
-    if not isinstance(device, FastrakTracker):
+    if not isinstance(device, FastrakTracker | ReplayTracker):
         return {}
     return {"format": device.framer.fmt, "units": device.framer.units,
             "stations": ",".join(str(s) for s in sorted(device.framer.lists)),
@@ -66,7 +67,6 @@ class DeviceProgress:
     done: bool = False
     calibration: Any = None  # the last calibration written (rewritten when it changes)
     skipped: int = 0  # samples the device delivered that were not recorded (a full queue)
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 class Recorder:
@@ -128,6 +128,10 @@ class Recorder:
             self.close()
 
     def _finished(self) -> bool:
+        for name, device in self.devices.items():  # a recording played as a device has an end
+            queued = self._queues.get(name)
+            if device.status().state == DeviceState.ENDED and (queued is None or queued.empty()):
+                self.progress[name].done = True
         return self.writer.full or all(p.done for p in self.progress.values())
 
     def _check_first_samples(self, started: float) -> None:
@@ -142,7 +146,7 @@ class Recorder:
     def _start(self) -> None:
         for name, device in self.devices.items():
             if device.kind == DeviceKind.TRACKER:
-                if isinstance(device, FastrakTracker):
+                if isinstance(device, FastrakTracker | ReplayTracker):
                     device.raw_tap = self._raw_tap(name)
                 target = self._pump_records
             else:
@@ -239,7 +243,7 @@ class Recorder:
         self._stop.set()
         for device in self.devices.values():
             device.sample_tap = None
-            if isinstance(device, FastrakTracker):
+            if isinstance(device, FastrakTracker | ReplayTracker):
                 device.raw_tap = None
         for thread in self._threads:
             thread.join(timeout=5.0)

@@ -152,3 +152,15 @@ def test_a_full_disk_stops_with_exit_1_and_what_was_written_reads(tmp_path):
 
         figures = replay(out, speed=0)  # what it wrote replays
         assert figures["truncated"] and figures["ticks"] > 0
+
+
+def test_a_recording_recorded_again_ends_with_it_and_keeps_the_line_bytes(recorded, tmp_path):
+    site = tmp_path / "again.toml"
+    site.write_text("".join(f'[devices.{name}]\nurl = "mcap://{recorded}?device={name}"\n'
+                            for name in ("cam", "arm")))
+    out = tmp_path / "again.mcap"
+    assert Recorder(config_module.load(site), out, duration_s=1000.0).run() == "duration"
+    again = Counter(m.topic for m in Recording(out).messages())
+    first = Counter(m.topic for m in Recording(recorded).messages())
+    assert again["/cam/image"] == first["/cam/image"]
+    assert again["/arm/raw"] == first["/arm/raw"] and again["/arm/records"] >= first["/arm/records"]
