@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from appliance.config import Config, describe_config
-from appliance.errors import DeviceOpenError, FieldsenseError
+from appliance.errors import ConfigError, DeviceOpenError
 from appliance.recording.mcap_file import (
     RECORD_JSON_SCHEMA,
     RECORD_SCHEMA,
@@ -79,7 +79,7 @@ class Recorder:
 
         unknown = [name for name in only if name not in config.devices]
         if unknown:
-            raise FieldsenseError(f"--devices: no device {', '.join(unknown)}; the config has "
+            raise ConfigError(f"--devices: no device {', '.join(unknown)}; the config has "
                                   f"{', '.join(config.devices)}")
         self.config, self.duration_s, self.png = config, duration_s, png
         self.clock = clock or RealClock(config.site.clock_offset_s())
