@@ -129,8 +129,8 @@ class Recorder:
 
     def _finished(self) -> bool:
         for name, device in self.devices.items():  # a recording played as a device has an end
-            queued = self._queues.get(name)
-            if device.status().state == DeviceState.ENDED and (queued is None or queued.empty()):
+            queued = self._queues.get(name)  # (a tracker's pump sees its own end)
+            if queued is not None and queued.empty() and device.status().state == DeviceState.ENDED:
                 self.progress[name].done = True
         return self.writer.full or all(p.done for p in self.progress.values())
 
@@ -226,6 +226,7 @@ class Recorder:
 
     def _pump_records(self, name: str, device: Device) -> None:
         while not self._stop.is_set() and not self.progress[name].done:
+            ended = device.status().state == DeviceState.ENDED  # before the last read of records
             batch = device.sample_for("record")
             if isinstance(batch, TrackerBatch):
                 for record in batch.records:
@@ -237,6 +238,8 @@ class Recorder:
                         self.progress[name].last = record.timestamp
                 if batch.dropped:
                     self.progress[name].skipped += batch.dropped
+            if ended:
+                self.progress[name].done = True
             self._stop.wait(RECORDS_POLL_S)
 
     def close(self) -> None:
