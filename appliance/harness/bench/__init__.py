@@ -27,6 +27,7 @@ BENCHES: dict[str, str] = {
     "fleet": "appliance.harness.bench.fleet",
     "web": "appliance.harness.bench.web",
     "visitor": "appliance.harness.bench.visitor",
+    "record": "appliance.harness.bench.record",
 }
 
 
