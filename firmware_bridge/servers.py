@@ -27,7 +27,7 @@ from pymodbus.simulator import SimDevice
 from pymodbus.simulator.simcore import SimCore
 
 from appliance.errors import OutputError
-from appliance.outputs.base import ApplianceInfo, Output
+from appliance.outputs.base import ApplianceInfo, AsyncioThread, Output
 from appliance.snapshot import Snapshot
 from firmware_bridge.bridge import Bridge
 from firmware_bridge.config import ModbusConfig, ModbusRtuConfig, ModbusTcpConfig, ModbusTlsConfig
@@ -166,39 +166,21 @@ class ServerThread:
         self._alive = alive
         self.retry_max_s = retry_max_s
         self.reopens = 0
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread = AsyncioThread(name, what, self._serve, log)
         self._stop: asyncio.Event | None = None
-        self._tried = threading.Event()
         self.listening = threading.Event()
         self.server: Any = None
 
     def start(self, timeout: float = 10.0) -> None:
         """Start; returns after the first attempt to listen (success or not)."""
         logging.getLogger("pymodbus.logging").addFilter(PYMODBUS_LOG_BUDGET)
-        self._thread = threading.Thread(target=self._run, name=self.name, daemon=True)
-        self._thread.start()
-        if not self._tried.wait(timeout):
+        if not self._thread.start(timeout):
             raise OutputError(f"{self.what}: server did not start within {timeout} s")
+        if self._thread.error is not None:
+            raise OutputError(f"{self.what}: {self._thread.error}") from self._thread.error
 
-    def _run(self) -> None:
-        loop = asyncio.new_event_loop()
-        asyncio.set_event_loop(loop)
-        self._loop = loop
-        try:
-            loop.run_until_complete(self._serve())
-            pending = [t for t in asyncio.all_tasks(loop) if not t.done()]
-            for task in pending:
-                task.cancel()
-            if pending:
-                loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
-        finally:
-            asyncio.set_event_loop(None)
-            loop.close()
-            self._tried.set()
-
-    async def _serve(self) -> None:
-        self._stop = asyncio.Event()
+    async def _serve(self, stop: asyncio.Event) -> None:
+        self._stop = stop
         failures = 0
         while not self._stop.is_set():
             try:
@@ -211,7 +193,7 @@ class ServerThread:
                     log.error("%s: cannot open%s: %s (%d attempts); retrying every %.1f s at most",
                               self.what, f" {self.where}" if self.where else "", _reason(exc),
                               failures, self.retry_max_s)
-                self._tried.set()
+                self._thread.ready.set()
                 await self._discard()
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(self._stop.wait(), wait)
@@ -221,7 +203,7 @@ class ServerThread:
                             self.where or self.address_text(), failures)
             failures = 0
             self.listening.set()
-            self._tried.set()
+            self._thread.ready.set()
             log.info("%s: serving on %s", self.what, self.where or self.address_text())
             if await self._watch():
                 self.reopens += 1
@@ -267,16 +249,7 @@ class ServerThread:
         return host, port
 
     def close(self) -> None:
-        thread, loop, stop = self._thread, self._loop, self._stop
-        if thread is None:
-            return
-        self._thread = None
-        if loop is not None and stop is not None and not loop.is_closed():
-            with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
-                loop.call_soon_threadsafe(stop.set)
-        thread.join(timeout=10.0)
-        if thread.is_alive():
-            log.error("%s: server thread did not stop", self.what)
+        self._thread.stop(10.0)
 
 
 class ModbusOutput(Output):

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from appliance.errors import OutputError
-from appliance.outputs.base import ApplianceInfo, Output
+from appliance.outputs.base import ApplianceInfo, AsyncioThread, Output
 from appliance.outputs.points import block_values, points
 from appliance.outputs.state import CommandDef, CommandResult, Refusal, state_for
 from appliance.snapshot import Snapshot
@@ -100,63 +100,32 @@ class OpcuaOutput(Output):
         self.points = points(self.catalogue)
         self.site = info.site
         self.rejected = 0  # method calls refused (server thread)
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
+        self.thread = AsyncioThread("opcua-server", "opcua", self._serve, log)
         self._wake: asyncio.Event | None = None
         self._stop: asyncio.Event | None = None
-        self._started = threading.Event()
         self.listening = threading.Event()
-        self._error: BaseException | None = None
         self._waiting: list[tuple[asyncio.Future[int], int]] = []  # (future, commands done before)
         self.endpoint = config.endpoint
         self.updates = 0
         self.guard: Any = None  # opcua_guard.Guard once listening
 
     def start(self) -> None:
-        self._thread = threading.Thread(target=self._run, name="opcua-server", daemon=True)
-        self._thread.start()
-        self._started.wait(60.0)
-        if self._error is not None:
-            self._thread.join(timeout=10.0)
-            self._thread = None
+        thread = self.thread
+        thread.start(60.0)
+        if thread.error is not None:
+            thread.stop(10.0)
             raise OutputError(f"outputs.opcua: cannot serve {self.config.endpoint}: "
-                              f"{self._error}") from self._error
+                              f"{thread.error}") from thread.error
 
     def publish(self, snapshot: Snapshot) -> None:
         if self._owns_state:
             self.state.publish(snapshot)
-        loop, wake = self._loop, self._wake
-        if loop is not None and wake is not None and not loop.is_closed():
-            with contextlib.suppress(RuntimeError):  # closing meanwhile
-                loop.call_soon_threadsafe(wake.set)
+        wake = self._wake
+        if wake is not None:
+            self.thread.call_soon(wake.set)
 
     def close(self) -> None:
-        thread, loop, stop = self._thread, self._loop, self._stop
-        if thread is None:
-            return
-        self._thread = None
-        if loop is not None and stop is not None and not loop.is_closed():
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(stop.set)
-        thread.join(timeout=15.0)
-        if thread.is_alive():
-            log.error("opcua: server thread did not stop")
-
-    # ---- server thread
-    def _run(self) -> None:
-        loop = asyncio.new_event_loop()
-        self._loop = loop
-        try:
-            loop.run_until_complete(self._serve())
-        except BaseException as exc:  # reported by start() when it happens there
-            self._error = exc
-            if self._started.is_set():
-                log.exception("opcua: server stopped")
-        finally:
-            self._started.set()
-            with contextlib.suppress(Exception):
-                loop.run_until_complete(loop.shutdown_asyncgens())
-            loop.close()
+        self.thread.stop(15.0)
 
     def counters(self) -> dict[str, int]:
         """Clients refused and connections dropped by the guard (see ``Loop.counters``)."""
@@ -165,12 +134,13 @@ class OpcuaOutput(Output):
                 "opcua_dropped": guard.counters.dropped if guard else 0,
                 "opcua_throttled": guard.counters.throttled if guard else 0}
 
-    async def _serve(self) -> None:
+    # ---- server thread
+    async def _serve(self, stop: asyncio.Event) -> None:
         """Serve until closed; a server that cannot listen (port taken) is logged and tried
         again every ``RETRY_S`` (start returns after the first attempt); a bad certificate or
         trust folder is a start error. asyncua listens on a loopback port; the guard
         (``opcua_guard``) on the endpoint."""
-        self._wake, self._stop = asyncio.Event(), asyncio.Event()
+        self._wake, self._stop = asyncio.Event(), stop
         failures = 0
         while not self._stop.is_set():
             server, space = await self._build()
@@ -181,7 +151,7 @@ class OpcuaOutput(Output):
                 if failures <= 3 or failures % 20 == 0:
                     log.error("opcua: cannot listen on %s (%s; %d attempts); retrying every "
                               "%.0f s", self.config.endpoint, exc, failures, RETRY_S)
-                self._started.set()
+                self.thread.ready.set()
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(self._stop.wait(), RETRY_S)
                 continue
@@ -231,7 +201,7 @@ class OpcuaOutput(Output):
                  "allowed" if self.config.allow_anonymous else "refused",
                  "allowed" if self.config.allow_writes else "refused")
         self.listening.set()
-        self._started.set()
+        self.thread.ready.set()
         updater = asyncio.create_task(self._update(space))
         await self._stop.wait()
         updater.cancel()

@@ -16,10 +16,7 @@ header and idle times (``appliance/outputs/web_server.py``).
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
 import ipaddress
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -28,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from appliance.errors import OutputError
-from appliance.outputs.base import ApplianceInfo, Output
+from appliance.outputs.base import ApplianceInfo, AsyncioThread, Output
 from appliance.outputs.web_status import StatusView
 from appliance.snapshot import Snapshot
 from appliance.validate import bounded
@@ -114,11 +111,7 @@ class WebOutput(Output):
         self.site: Any = None  # the server's routes and counters (server thread)
         self.port: int | None = None  # the port listened on, once started
         self.url = ""
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
+        self.thread: AsyncioThread | None = None
         self._last_history = 0.0
 
     @staticmethod
@@ -144,30 +137,15 @@ class WebOutput(Output):
     def start(self) -> None:
         from appliance.outputs.web_server import serve
 
-        def run() -> None:
-            loop = asyncio.new_event_loop()
-            self._loop = loop
-            self._stop = asyncio.Event()
-            try:
-                loop.run_until_complete(serve(self, self._stop, self._ready))
-            except BaseException as exc:
-                self._error = exc
-                if self._ready.is_set():
-                    self.log.exception("web: server stopped")
-            finally:
-                self._ready.set()
-                with contextlib.suppress(Exception):
-                    loop.run_until_complete(loop.shutdown_asyncgens())
-                loop.close()
-
-        self._thread = threading.Thread(target=run, name="web-server", daemon=True)
-        self._thread.start()
-        self._ready.wait(30.0)
-        if self._error is not None or self.port is None:
-            self._thread.join(timeout=10.0)
-            self._thread = None
+        thread = AsyncioThread("web-server", "web",
+                               lambda stop: serve(self, stop, thread.ready), self.log)
+        self.thread = thread
+        thread.start(30.0)
+        if thread.error is not None or self.port is None:
+            thread.stop(10.0)
+            self.thread = None
             raise OutputError(f"outputs.web: cannot serve on {self.config.bind}:{self.config.port}: "
-                              f"{self._error or 'the server did not start'}") from self._error
+                              f"{thread.error or 'the server did not start'}") from thread.error
         self.log.info("web: the installer's page is at %s", self.url)
 
     def publish(self, snapshot: Snapshot) -> None:
@@ -195,16 +173,9 @@ class WebOutput(Output):
         return point
 
     def close(self) -> None:
-        thread, loop, stop = self._thread, self._loop, self._stop
-        if thread is None:
-            return
-        self._thread = None
-        if loop is not None and stop is not None and not loop.is_closed():
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(stop.set)
-        thread.join(timeout=15.0)
-        if thread.is_alive():
-            self.log.error("web: server thread did not stop")
+        thread, self.thread = self.thread, None
+        if thread is not None:
+            thread.stop(15.0)
 
     # ---- server thread
     def sample(self, device: str) -> Any:
