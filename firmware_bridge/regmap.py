@@ -31,6 +31,7 @@ from appliance.outputs.state import (  # the catalogue this map places; named he
     LIMITS,
     MAX_DEVICES,
     Catalogue,
+    CommandDef,
     CommandResult,
     FaultBit,
     Value,
@@ -109,16 +110,36 @@ class Block:
 
 @dataclass(frozen=True, slots=True)
 class Command:
-    """One command register (holding). ``action`` is ``enable``, ``acknowledge`` or the name
-    of an estimator command; ``estimator`` is empty for appliance-wide ones."""
+    """One command register (holding): a catalogue command placed at ``address``."""
 
-    name: str
+    definition: CommandDef
     address: int
-    low: int
-    high: int
-    description: str
-    action: str
-    estimator: str = ""
+
+    @property
+    def name(self) -> str:
+        return self.definition.name
+
+    @property
+    def low(self) -> int:
+        return self.definition.low
+
+    @property
+    def high(self) -> int:
+        return self.definition.high
+
+    @property
+    def description(self) -> str:
+        return self.definition.description
+
+    @property
+    def action(self) -> str:
+        """``enable``, ``acknowledge``, ``freeze`` or the name of an estimator command."""
+        return self.definition.action
+
+    @property
+    def estimator(self) -> str:
+        """The estimator instance it acts on; empty for appliance-wide ones."""
+        return self.definition.estimator
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,11 +234,12 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
         Field("command.address", COMMAND_BASE + 2, "uint16", "", 0, 65535,
               "register of the last command executed", "command_address"),
     )
-    result = [Command("command.freeze", FREEZE_ADDRESS, 0, 1,
-                      f"write 1: this connection's reads are answered from the tick of that "
-                      f"moment (several blocks in separate requests then agree) until it writes 0 "
-                      f"or {FREEZE_S:.0f} s pass; reads 1 while frozen; accepted even with writes off",
-                      "freeze")]
+    freeze = CommandDef("command.freeze", 0, 1,
+                        f"write 1: this connection's reads are answered from the tick of that "
+                        f"moment (several blocks in separate requests then agree) until it writes "
+                        f"0 or {FREEZE_S:.0f} s pass; reads 1 while frozen; accepted even with "
+                        f"writes off", "freeze")
+    result = [Command(freeze, FREEZE_ADDRESS)]
     offsets: dict[str, int] = {}
     for command in catalogue.commands:
         if not command.estimator:
@@ -228,8 +250,7 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
                 raise ConfigError(f"outputs.modbus: estimator {command.estimator} declares "
                                   f"{offset} commands; the command area has room for 9")
             at = COMMAND_BASE + bases[command.estimator] // 10 + offset
-        result.append(Command(command.name, at, command.low, command.high, command.description,
-                              command.action, command.estimator))
+        result.append(Command(command, at))
     return status, result
 
 
