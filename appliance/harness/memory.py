@@ -14,3 +14,19 @@ def rss_mb(pid: int | str = "self") -> float | None:
             return int(handle.read().split()[1]) * PAGE_MB
     except (OSError, ValueError, IndexError):
         return None
+
+
+def _parent(pid: str) -> int | None:
+    """The parent of a process (from ``/proc/<pid>/stat``), None when it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return int(handle.read().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def family_rss_mb() -> float:
+    """Resident set size of this process and its direct children (MiB)."""
+    me = os.getpid()
+    children = [e for e in os.listdir("/proc") if e.isdigit() and _parent(e) == me]
+    return sum(rss_mb(pid) or 0.0 for pid in ["self", *children])

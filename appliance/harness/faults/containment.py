@@ -33,6 +33,7 @@ from typing import Any
 
 from appliance import config as config_module
 from appliance.daemon import Appliance
+from appliance.harness.memory import family_rss_mb
 
 SITE = """
 [site]
@@ -45,24 +46,6 @@ url = "sim://testcard?seed=1&fps=30&width=320&height=240"
 camera = "cam"
 rate_hz = 30.0
 """
-
-
-def _rss_mb(pid: int) -> float:
-    try:
-        return int(Path(f"/proc/{pid}/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-    except (OSError, ValueError, IndexError):
-        return 0.0
-
-
-def _family_rss_mb() -> float:
-    """Resident memory of this process and its children (MiB)."""
-    me, total = os.getpid(), _rss_mb(os.getpid())
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            with contextlib.suppress(OSError, IndexError):
-                if int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1]) == me:
-                    total += _rss_mb(int(entry))
-    return total
 
 
 @contextlib.contextmanager
@@ -83,7 +66,7 @@ def _loop_during(appliance: Appliance, seconds: float,
                  attack: Callable[[threading.Event], None]) -> dict[str, Any]:
     """Run ``attack`` in a thread for ``seconds``; the loop's rate per second and memory growth."""
     loop, stop = appliance.loop, threading.Event()
-    rss0 = _family_rss_mb()
+    rss0 = family_rss_mb()
     worker = threading.Thread(target=attack, args=(stop,), daemon=True)
     worker.start()
     rates, peak = [], rss0
@@ -91,7 +74,7 @@ def _loop_during(appliance: Appliance, seconds: float,
         ticks, t0 = loop.executed, time.perf_counter()
         time.sleep(1.0)
         rates.append((loop.executed - ticks) / (time.perf_counter() - t0))
-        peak = max(peak, _family_rss_mb())
+        peak = max(peak, family_rss_mb())
     stop.set()
     worker.join(30)
     return {"loop_hz_min": min(rates), "loop_hz_mean": sum(rates) / len(rates),
