@@ -160,16 +160,6 @@ def load_config(path: Path | None, modbus_port: int) -> Config:
     return dataclasses.replace(config, outputs=outputs)
 
 
-class OffsetClock(RealClock):
-    """The real clock with the wall clock moved by ``offset_s`` (monotonic time unchanged)."""
-
-    def __init__(self, offset_s: float) -> None:
-        self.offset_s = offset_s
-
-    def wall(self) -> float:
-        return time.time() + self.offset_s
-
-
 class TickRecorder:
     """Every tick's duration and lateness (s), not just the loop's last-1000 window."""
 
@@ -287,7 +277,7 @@ def measure(config: Config, seconds: float, warmup: float = 0.0,
     """Run ``config`` on the real clock (its wall clock moved by ``wall_offset_s``); figures of
     the measured ``seconds`` after ``warmup``. ``around(appliance)``, when given, is entered
     before the warm-up and left after the measured run (clients of the page, say)."""
-    clock = OffsetClock(wall_offset_s) if wall_offset_s else RealClock()
+    clock = RealClock(wall_offset_s)
     with Appliance(config, clock=clock) as appliance, \
             (around(appliance) if around else contextlib.nullcontext()):
         loop = appliance.loop
