@@ -57,6 +57,8 @@ def daemon(tmp_path: Path, extra: str) -> Iterator[int]:
 
 def test_mbpoll_reads_the_running_daemon(tmp_path):
     with daemon(tmp_path, "") as port:
+        # the server listens before the loop's first publish; a loaded machine can answer zeros
+        wait_for(lambda: read(port, "-t", "3", "-r", "100")[1].get(100) == 1, what="a valid result")
         rc, first, _ = read(port, "-t", "3", "-r", "0", "-c", "4")
         assert rc == 0 and first[0] == 1
         wait_for(lambda: read(port, "-t", "3", "-r", "1")[1].get(1, first[1]) != first[1],
