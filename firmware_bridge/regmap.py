@@ -70,27 +70,47 @@ ACKNOWLEDGE_ADDRESS = COMMAND_BASE + 3
 
 @dataclass(frozen=True, slots=True)
 class Field:
-    """One value in the map. ``key`` says where the value comes from (see ``encode``)."""
+    """One register value: a catalogue value placed at ``address``."""
 
-    name: str
+    value: Value
     address: int
-    dtype: str
-    unit: str
-    low: float
-    high: float
-    description: str
-    key: str
-    labels: tuple[str, ...] = ()
+
+    @property
+    def name(self) -> str:
+        return self.value.name
+
+    @property
+    def dtype(self) -> str:
+        return self.value.dtype
+
+    @property
+    def unit(self) -> str:
+        return self.value.unit
+
+    @property
+    def low(self) -> float:
+        return self.value.low
+
+    @property
+    def high(self) -> float:
+        return self.value.high
+
+    @property
+    def description(self) -> str:
+        return self.value.description
+
+    @property
+    def key(self) -> str:
+        """Where the number comes from (see ``encode``)."""
+        return self.value.key
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        return self.value.labels
 
     @property
     def registers(self) -> int:
-        return REGISTERS[self.dtype]
-
-    @classmethod
-    def at(cls, value: Value, address: int) -> Field:
-        """The catalogue's ``value`` placed at ``address``."""
-        return cls(value.name, address, value.dtype, value.unit, value.low, value.high,
-                   value.description, value.key, value.labels)
+        return REGISTERS[self.value.dtype]
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,20 +195,20 @@ def _system_block(values: ValueBlock) -> Block:
     for value in values.values:
         if value in states:
             continue
-        fields.append(Field.at(value, address))
+        fields.append(Field(value, address))
         address += REGISTERS[value.dtype]
     assert address <= DEVICE_STATES_AT
     for spare in range(address, DEVICE_STATES_AT):
-        fields.append(Field(f"system.reserved_{spare}", spare, "uint16", "", 0, 0,
-                            "reserved, reads 0", "zero"))
-    fields += [Field.at(value, DEVICE_STATES_AT + index) for index, value in enumerate(states)]
+        fields.append(Field(Value(f"system.reserved_{spare}", "uint16", "", 0, 0,
+                                  "reserved, reads 0", "zero"), spare))
+    fields += [Field(value, DEVICE_STATES_AT + index) for index, value in enumerate(states)]
     return Block("system", "system", 0, tuple(fields))
 
 
 def _estimator_block(values: ValueBlock, base: int) -> Block:
     fields, address = [], base
     for value in values.values:
-        fields.append(Field.at(value, address))
+        fields.append(Field(value, address))
         address += REGISTERS[value.dtype]
     block = Block(values.name, values.type, base, tuple(fields))
     if block.size > BLOCK_STRIDE:
@@ -227,12 +247,12 @@ def _assign_bases(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]],
 
 def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Field, ...], list[Command]]:
     status = (
-        Field("command.result", COMMAND_BASE, "uint16", "", 0, 3, "result of the last command",
-              "command_result", ("0=none", "1=done", "2=failed", "3=pending")),
-        Field("command.count", COMMAND_BASE + 1, "uint16", "", 0, 65535,
-              "commands executed, wraps", "command_count"),
-        Field("command.address", COMMAND_BASE + 2, "uint16", "", 0, 65535,
-              "register of the last command executed", "command_address"),
+        Field(Value("command.result", "uint16", "", 0, 3, "result of the last command",
+                    "command_result", ("0=none", "1=done", "2=failed", "3=pending")), COMMAND_BASE),
+        Field(Value("command.count", "uint16", "", 0, 65535, "commands executed, wraps",
+                    "command_count"), COMMAND_BASE + 1),
+        Field(Value("command.address", "uint16", "", 0, 65535,
+                    "register of the last command executed", "command_address"), COMMAND_BASE + 2),
     )
     freeze = CommandDef("command.freeze", 0, 1,
                         f"write 1: this connection's reads are answered from the tick of that "

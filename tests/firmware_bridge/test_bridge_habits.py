@@ -9,6 +9,7 @@ import pytest
 from pymodbus.client import ModbusTcpClient
 
 from appliance import __version__
+from appliance.outputs.state import Value
 from firmware_bridge.decode import decode_block, value
 from firmware_bridge.encode import words
 from firmware_bridge.regmap import FREEZE_ADDRESS, Field, map_for_info
@@ -64,9 +65,9 @@ def test_device_identification_function_43_14(tcp_appliance):
     ("BADC", [0x803F, 0x0000]), ("DCBA", [0x0000, 0x803F])])
 def test_word_orders_place_the_four_bytes(order, expected):
     assert words(1.0, "float32", order) == expected
-    as_float = Field("x", 0, "float32", "", 0, 1, "", "k")
+    as_float = Field(Value("x", "float32", "", 0, 1, "", "k"), 0)
     assert value(as_float, expected, order) == 1.0
-    as_int = Field("n", 0, "int32", "", -1e9, 1e9, "", "k")
+    as_int = Field(Value("n", "int32", "", -1e9, 1e9, "", "k"), 0)
     assert value(as_int, words(-123456, "int32", order), order) == -123456
     assert words(0x1234, "uint16", order) == [0x1234]  # 16-bit values are never swapped
 
