@@ -147,6 +147,27 @@ class EstimatorConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class RecordConfig:
+    """Recordings the running daemon makes (docs/recording.md): started by the ``record``
+    command (Modbus, OPC UA) for at most ``max_seconds``, or for ``start_s`` seconds from
+    start-up; files under ``folder`` in the state directory, the oldest deleted first so all of
+    them stay under ``max_bytes``. ``devices``: the devices recorded (empty: every device but a
+    camera that feeds the visitor estimator, which is recorded only when named here)."""
+
+    folder: str = "recordings"
+    max_bytes: int = bounded(2_000_000_000, low=20_000_000, high=2**50,
+                             help="bytes all recordings of the folder may take together")
+    max_seconds: int = bounded(600, low=1, high=65535, help="longest recording a command may ask, s")
+    start_s: float = bounded(0.0, low=0.0, high=65535.0,
+                             help="record this many seconds from start-up (0: none)")
+    devices: tuple[str, ...] = ()
+    png: bool = False
+    compression: Literal["lz4", "zstd"] = "lz4"
+    queue_size: int = bounded(64, low=4, high=4096,
+                              help="messages the writer may lag behind before some are dropped")
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     site: SiteConfig
     loop: LoopConfig
@@ -154,6 +175,7 @@ class Config:
     estimators: Mapping[str, EstimatorConfig]
     outputs: Mapping[str, Any] = field(default_factory=dict)
     source: str = ""
+    record: RecordConfig = field(default_factory=RecordConfig)
 
 
 def load(path: str | Path | None = None, check_devices: bool = True) -> Config:
@@ -177,7 +199,7 @@ def loads(text: str, source: str = "<string>", check_devices: bool = True) -> Co
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", source=source) from exc
     problems: list[str] = []
-    allowed = {"site", "loop", "devices", "estimators", "outputs"}
+    allowed = {"site", "loop", "devices", "estimators", "outputs", "record"}
     for key in raw:
         if key not in allowed:
             problems.append(f"{key}: unknown section; allowed: {', '.join(sorted(allowed))}")
@@ -192,9 +214,14 @@ def loads(text: str, source: str = "<string>", check_devices: bool = True) -> Co
     outputs = _outputs(raw.get("outputs", {}), problems)
     named = raw.get("estimators", {})
     _cross_check(outputs, list(named) if isinstance(named, Mapping) else [], problems)
+    record = build(RecordConfig, raw.get("record", {}), "record", problems)
+    for name in record.devices if record is not None else ():
+        if name not in devices:
+            problems.append(f"record.devices: no device {name!r}; devices: "
+                            f"{', '.join(devices) or 'none'}")
     if problems:
         raise ConfigError(problems, source=source)
-    return Config(site, loop, devices, estimators, outputs, source)
+    return Config(site, loop, devices, estimators, outputs, source, record or RecordConfig())
 
 
 def _devices(tables: Any, problems: list[str], check: bool = True, cores: int = 1,
@@ -472,7 +499,8 @@ def config_tables(config: Config) -> dict[str, Any]:
         estimators[est.name] = table
     tables = {"site": _fields(config.site), "loop": _fields(config.loop), "devices": devices,
               "estimators": estimators,
-              "outputs": {name: _fields(spec) for name, spec in config.outputs.items()}}
+              "outputs": {name: _fields(spec) for name, spec in config.outputs.items()},
+              "record": _fields(config.record)}
     return _without_none(tables)
 
 

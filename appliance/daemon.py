@@ -55,8 +55,14 @@ class Appliance:
                 if cls is not None:  # a settings section ([outputs.modbus])
                     self.outputs.append(cls(spec, self.info))
             self.outputs += extra_outputs or []
+            from appliance.recording.live import LiveRecorder
+
+            self.recorder = LiveRecorder(config.record, self.info, self.devices, self.clock,
+                                         self.runners)  # the record command ([record])
+            self.outputs.append(self.recorder)
             self.loop = Loop(self.clock, config.loop.rate_hz, self.runners, self.devices,
                              self.outputs, config.loop.overrun, tick_hooks, self.published)
+            self.loop.step_observers.append(self.recorder.observe_step)
         except BaseException:
             self.close()
             raise
@@ -140,7 +146,10 @@ class Appliance:
 
     def command(self, name: str, estimator: str, value: int) -> None:
         """Operator commands: ``enable`` (value 1/0) or one the estimator declares (run by its
-        worker: now, or after the step under way)."""
+        worker: now, or after the step under way); ``record`` (seconds, 0 stops)."""
+        if name == "record" and not estimator:
+            self.recorder.command(value)
+            return
         if estimator not in self.info.estimators:
             raise FieldsenseError(f"no estimator {estimator!r}")
         if name == "enable":

@@ -132,6 +132,9 @@ class Loop:
         self.last_clock_step_s = 0.0
         self._wall_offset: float | None = None
         self.output_errors: dict[str, int] = {}  # output class name -> failed publishes
+        # called with (runner, inputs, t0, result) for every result a step gives (in the thread
+        # that ran it); must be quick and never block (a recorder's queue)
+        self.step_observers: list[Callable[..., None]] = []
         self._failing_outputs: set[str] = set()
 
     def stop(self) -> None:
@@ -282,6 +285,11 @@ class Loop:
         runner.latencies.append(elapsed)
         if result is not None:
             runner.last_result = result
+            for observe in self.step_observers:
+                try:
+                    observe(runner, inputs, t0, result)
+                except Exception as exc:  # an observer must never stop the step
+                    log.error("step observer failed: %s", exc)
         return result
 
     def _check_wall_step(self, now: float) -> None:

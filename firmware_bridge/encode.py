@@ -83,9 +83,17 @@ class Encoder:
         for command in self.map.commands:
             if command.action == "enable":
                 image[command.address] = int(states.get(command.estimator, False))
+            elif command.action == "record":
+                left = snapshot.system.counters.get("record_seconds_left", 0)
+                image[command.address] = min(int(left), 0xFFFF)
         return image
 
     def _command_status(self, fld: Field, state: Published) -> int:
+        if fld.key.startswith("counter:"):  # the recording's status (appliance.recording.live)
+            counters = state.snapshot.system.counters if state.snapshot else {}
+            if fld.key == "counter:record_megabytes":
+                return min(counters.get("record_bytes", 0) // 1_000_000, 0xFFFF)
+            return min(int(counters.get(fld.key.removeprefix("counter:"), 0)), 0xFFFF)
         command = next((c for c in self.map.commands if c.name == state.last_command), None)
         return {"command_result": state.command_result, "command_count": state.commands_done,
                 "command_address": command.address if command else 0}[fld.key]

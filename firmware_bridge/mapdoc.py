@@ -16,6 +16,7 @@ from firmware_bridge.regmap import (
     FREEZE_ADDRESS,
     FREEZE_S,
     MAP_VERSION,
+    RECORD_ADDRESS,
     TYPE_RANGE,
     TYPE_SLOTS,
     UNLISTED_BASE,
@@ -172,6 +173,16 @@ thread; `command.result` reads 3 until then. `acknowledge_faults` clears the lat
 counters are the appliance's, shared by every server (TCP, TLS, RTU), MQTT and OPC UA (an
 acknowledge through any of them clears it for all); `commands_rejected` counts each server's own.
 
+`command.record` ({record}) records the site from the running daemon: write N to record the
+next N seconds of the devices and every published result into the state directory (a
+recording under way then ends N seconds from now; N above `[record] max_seconds` fails), 0 to
+stop; it reads the seconds left, `command.record_dropped` and `command.record_megabytes` beside
+it what the recording dropped and its size (docs/recording.md); OPC UA has the same command as
+the method `record` of the site object. These three registers are part of the layout `map_id`
+covers, as every command is: a map with them has another `map_id` than the same map without
+them, so a PLC programmed against a map without the record command sees the difference (no
+other address moves).
+
 ## Fault flags
 
 `fault_flags` latches a fault from the tick it is first present until `acknowledge_faults`:
@@ -255,7 +266,7 @@ def to_markdown(register_map: RegisterMap) -> str:
     slots = ", ".join(f"`{t}` {b}..{b + TYPE_RANGE - 1}" for t, b in TYPE_SLOTS.items())
     lines = [INTRO.format(version=MAP_VERSION, stride=BLOCK_STRIDE, devices_at=40, slots=slots,
                           unlisted=UNLISTED_BASE, command_end=COMMAND_BASE - 1,
-                          command_base=COMMAND_BASE, freeze=FREEZE_ADDRESS,
+                          command_base=COMMAND_BASE, freeze=FREEZE_ADDRESS, record=RECORD_ADDRESS,
                           freeze_s=FREEZE_S, overrun_share=f"{OVERRUN_SHARE:.0%}",
                           overrun_window=f"{OVERRUN_WINDOW_S:.0f}").rstrip(), ""]
     lines += [f"## This config: word order {register_map.word_order}, "

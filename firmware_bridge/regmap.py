@@ -63,8 +63,11 @@ HEADER_REGISTERS = 6
 DEVICE_STATES_AT = 40  # system block: device state words from here
 assert DEVICE_STATES_AT + MAX_DEVICES <= BLOCK_STRIDE
 REGISTERS = {"float32": 2, "int32": 2, "uint32": 2, "int16": 1, "uint16": 1}
-# the command area: acknowledge at COMMAND_BASE + 3, freeze at + 4, an estimator's at + base / 10
+# the command area: acknowledge at COMMAND_BASE + 3, freeze at + 4, record at + 5 (its status
+# at + 6, + 7), an estimator's at + base / 10
 ACKNOWLEDGE_ADDRESS = COMMAND_BASE + 3
+RECORD_ADDRESS = COMMAND_BASE + 5
+APPLIANCE_COMMANDS = {"acknowledge": ACKNOWLEDGE_ADDRESS, "record": RECORD_ADDRESS}
 
 
 @dataclass(frozen=True, slots=True)
@@ -212,6 +215,11 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
               "commands executed, wraps", "command_count"),
         Field("command.address", COMMAND_BASE + 2, "uint16", "", 0, 65535,
               "register of the last command executed", "command_address"),
+        Field("command.record_dropped", RECORD_ADDRESS + 1, "uint16", "", 0, 65535,
+              "samples and results the recording dropped (its writer behind), since start, "
+              "saturates", "counter:record_dropped"),
+        Field("command.record_megabytes", RECORD_ADDRESS + 2, "uint16", "MB", 0, 65535,
+              "size of the recording being written, 10^6 bytes", "counter:record_megabytes"),
     )
     result = [Command("command.freeze", FREEZE_ADDRESS, 0, 1,
                       f"write 1: this connection's reads are answered from the tick of that "
@@ -221,7 +229,7 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
     offsets: dict[str, int] = {}
     for command in catalogue.commands:
         if not command.estimator:
-            at = ACKNOWLEDGE_ADDRESS
+            at = APPLIANCE_COMMANDS[command.action]
         else:
             offset = offsets[command.estimator] = offsets.get(command.estimator, -1) + 1
             if offset > 9:

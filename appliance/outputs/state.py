@@ -239,7 +239,11 @@ def build_catalogue(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]]
     blocks += [estimator_block(name, type_name, outputs)
                for name, (type_name, outputs) in estimators.items()]
     defs = [CommandDef("command.acknowledge_faults", 1, 1, "write 1: clear the latched "
-                       "fault_flags (faults still present stay set)", "acknowledge")]
+                       "fault_flags (faults still present stay set)", "acknowledge"),
+            CommandDef("command.record", 0, 65535, "write N: record the next N seconds of the "
+                       "devices and results into the state directory (a recording under way "
+                       "then ends N s from now; N up to [record] max_seconds, else failed), "
+                       "0: stop; reads the seconds left", "record")]
     for name in estimators:
         defs.append(CommandDef(f"{name}.enable", 0, 1, f"1: run {name}, 0: stop it (its block "
                                "then reads status disabled); reads the current state",

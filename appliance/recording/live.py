@@ -1,0 +1,388 @@
+"""Recording from the running daemon (``[record]``, the ``record`` command): the devices' samples
+and every published result with the inputs its step used, into the state directory.
+
+The devices' reader threads (their ``sample_tap``, a FASTRAK's ``raw_tap``) and the loop's step
+observer only offer items to one bounded queue (``put_nowait``: a full queue drops the item and
+counts it; the loop never waits); one writer thread turns them into MCAP messages with the
+topics of ``fieldsense record`` plus ``/results/<estimator>`` and, where a result belongs on an
+image, ``/results/<estimator>/annotations`` (``foxglove.ImageAnnotations``). All recordings of
+the folder stay under ``max_bytes``: the oldest are deleted first while a recording grows.
+A camera that feeds the visitor (face) estimator is recorded only when ``[record] devices``
+names it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import queue
+import threading
+from collections import deque
+from collections.abc import Mapping
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from appliance.config import Config, RecordConfig, describe_config
+from appliance.errors import FieldsenseError
+from appliance.estimator import Result
+from appliance.outputs.base import ApplianceInfo, Output
+from appliance.recording.annotations import annotations_for
+from appliance.recording.mcap_file import (
+    CHUNK_BYTES,
+    RECORD_JSON_SCHEMA,
+    RECORD_SCHEMA,
+    SUMMARY_MARGIN,
+    RecordingError,
+    RecordingWriter,
+    record_json,
+    write_sample,
+)
+from appliance.snapshot import Snapshot
+from appliance.statedir import state_path
+from drivers import Device, Frame, TrackerBatch
+
+log = logging.getLogger("fieldsense.record")
+FACE_ESTIMATORS = ("visitor",)  # estimator types whose camera shows faces (never recorded unasked)
+RESULT_SCHEMA = "fieldsense.Result"
+RESULT_JSON_SCHEMA = {
+    "type": "object",
+    "description": "one published result and the inputs its step used",
+    "properties": {
+        "estimator": {"type": "string"}, "type": {"type": "string"},
+        "status": {"type": "string"}, "quality": {"type": "number"},
+        "data_time": {"type": ["number", "null"], "description": "epoch s"},
+        "message": {"type": "string"}, "values": {"type": "object"},
+        "now": {"type": "number", "description": "loop clock s the step ran at"},
+        "inputs": {"type": "object", "description": "role -> {device, sequence, time} (a "
+                   "tracker's also its records), or for a result input {estimator, index}"},
+    },
+}
+RECENT_RESULTS = 16  # results of an estimator kept to name the one another step read
+
+
+def face_cameras(config: Config) -> set[str]:
+    """Devices read by an estimator that recognises faces."""
+    return {device for spec in config.estimators.values() if spec.type in FACE_ESTIMATORS
+            for device in spec.devices.values()}
+
+
+def recorded_devices(config: Config) -> tuple[str, ...]:
+    """``[record] devices``, or every device but the face cameras (said in the log)."""
+    if config.record.devices:
+        return config.record.devices
+    faces = face_cameras(config)
+    if faces:
+        log.info("record: device(s) %s feed face recognition and are not recorded unless "
+                 "[record] devices names them", ", ".join(sorted(faces)))
+    return tuple(name for name in config.devices if name not in faces)
+
+
+def _record_dict(record: Any) -> dict[str, Any]:
+    return json.loads(record_json(record))
+
+
+def describe_input(sample: Any, device: str) -> dict[str, Any]:
+    """Which sample a step used: device, sequence, capture time (a tracker's batch: also its
+    records, the latest per station and the records it missed)."""
+    described: dict[str, Any] = {"device": device, "sequence": getattr(sample, "sequence", None),
+                                 "time": getattr(sample, "timestamp", None)}
+    if isinstance(sample, TrackerBatch):
+        described["records"] = [_record_dict(r) for r in sample.records]
+        described["latest"] = {str(k): _record_dict(r) for k, r in sample.latest.items()}
+        described["dropped"] = sample.dropped
+    return described
+
+
+def _number(value: Any) -> Any:
+    return value if not isinstance(value, float) or math.isfinite(value) else None
+
+
+class LiveRecorder(Output):
+    """Started with ``command(seconds)`` (0 stops) on the loop thread, or ``[record] start_s``;
+    ``counters()`` is its status in the published state."""
+
+    def __init__(self, settings: RecordConfig, info: ApplianceInfo, devices: Mapping[str, Device],
+                 clock: Any, runners: Any) -> None:
+        super().__init__(settings, info)
+        config: Config = info.config
+        self.settings, self.clock = settings, clock
+        self.folder = state_path(settings.folder)
+        names = recorded_devices(config)
+        self.devices = {name: devices[name] for name in names if name in devices}
+        self.types = {r.name: config.estimators[r.name].type for r in runners}
+        self.wiring = {r.name: (dict(r.wiring), dict(r.result_sources)) for r in runners}
+        self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(settings.queue_size)
+        self._control: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self.active = False  # items are taken (loop thread sets it)
+        self.deadline = 0.0  # loop clock s the recording ends
+        self.dropped = 0
+        self.recordings = 0  # files finished since start
+        self.errors = 0
+        self.path: Path | None = None  # the file being written
+        self._writer: RecordingWriter | None = None
+        self._bytes = 0
+        self._closed = threading.Event()
+        self.idle = threading.Event()  # set while no recording is asked for or being finished
+        self.idle.set()
+        self._thread: threading.Thread | None = None
+        self._calibrations: dict[str, Any] = {}
+        self._indices: dict[str, int] = {}
+        self._recent: dict[str, deque[tuple[Result, int]]] = {}
+        self._others: list[tuple[float, Path, int]] = []  # older recordings: (mtime, path, bytes)
+        self._metadata = self._describe(config)
+
+    def _describe(self, config: Config) -> dict[str, str]:
+        from appliance.recording.recorder import topics_of, tracker_framing
+
+        described = {name: {"kind": str(dev.kind), "url": config.devices[name].url,
+                            "topics": topics_of(name, dev.kind), **tracker_framing(dev)}
+                     for name, dev in self.devices.items()}
+        self._channel_meta = {f"/{name}/raw": {k: str(v) for k, v in info.items() if k != "topics"}
+                              for name, info in described.items() if info["kind"] == "tracker"}
+        return {"config": describe_config(config), "devices": json.dumps(described)}
+
+    # ---- Output
+    def start(self) -> None:
+        from drivers.fastrak import FastrakTracker
+        from drivers.replay import ReplayTracker
+
+        for name, device in self.devices.items():
+            device.sample_tap = self._tap(name)
+            if isinstance(device, FastrakTracker | ReplayTracker):
+                device.raw_tap = self._raw_tap(name)
+        self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
+        self._thread.start()
+        if self.settings.start_s:
+            self.command(math.ceil(self.settings.start_s), reason="start")
+
+    def publish(self, snapshot: Snapshot) -> None:
+        if self.active and self.clock.now() >= self.deadline:
+            self._stop("its duration")
+
+    def close(self) -> None:
+        if self._closed.is_set():
+            return
+        if self.active:
+            self._stop("the appliance stops")
+        self._closed.set()
+        for device in self.devices.values():
+            device.sample_tap = None
+            if hasattr(device, "raw_tap"):
+                device.raw_tap = None
+        if self._thread is not None:
+            self._thread.join(timeout=30.0)
+
+    def counters(self) -> dict[str, int]:
+        """Status in the published state (system counters): active, seconds left, bytes of
+        the file being written, items dropped, recordings finished, failures."""
+        left = max(0, math.ceil(self.deadline - self.clock.now())) if self.active else 0
+        return {"record_active": int(self.active), "record_seconds_left": left,
+                "record_bytes": self._bytes, "record_dropped": self.dropped,
+                "record_files": self.recordings, "record_errors": self.errors}
+
+    # ---- commands (loop thread)
+    def command(self, seconds: int, reason: str = "command") -> None:
+        """Record the next ``seconds`` (a running recording is extended or shortened to
+        end then); 0 stops."""
+        if seconds < 0 or seconds > self.settings.max_seconds:
+            raise FieldsenseError(f"record: {seconds} s; [record] max_seconds allows "
+                                  f"0..{self.settings.max_seconds}")
+        if seconds == 0:
+            if self.active:
+                self._stop("the stop command")
+            return
+        if not self.devices and not self.types:
+            raise FieldsenseError("record: nothing to record")
+        self.deadline = self.clock.now() + seconds
+        if not self.active:
+            self.idle.clear()
+            self._control.put(("start", reason))
+            self.active = True
+            log.info("record: recording %d s (%s) of %s into %s", seconds, reason,
+                     ", ".join(self.devices) or "no device", self.folder)
+
+    def _stop(self, why: str) -> None:
+        self.active = False
+        self._control.put(("stop", why))
+
+    # ---- producers (reader threads, the loop or its workers): never block
+    def _offer(self, item: tuple[Any, ...]) -> None:
+        if not self.active:
+            return
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            with self._lock:
+                self.dropped += 1
+
+    def _tap(self, name: str) -> Any:
+        return lambda sample: self._offer(("sample", name, sample))
+
+    def _raw_tap(self, name: str) -> Any:
+        return lambda data, stamp: self._offer(("raw", name, bytes(data), stamp))
+
+    def observe_step(self, runner: Any, inputs: Mapping[str, Any], now: float,
+                     result: Result) -> None:
+        """The loop's step observer: one published result and what its step was handed."""
+        self._offer(("result", runner.name, dict(inputs), now, result))
+
+    # ---- the writer thread
+    def _run(self) -> None:
+        while True:
+            try:
+                while True:
+                    self._handle(*self._control.get_nowait())
+            except queue.Empty:
+                pass
+            if self._closed.is_set() and self._writer is None and self._queue.empty():
+                return
+            try:
+                item = self._queue.get(timeout=0.1)
+            except queue.Empty:
+                if self._writer is not None:
+                    self._guard(self._writer.flush_due)
+                continue
+            if self._writer is not None:
+                self._guard(lambda item=item: self._write(item))
+                self._bound()
+
+    def _guard(self, action: Any) -> None:
+        try:
+            action()
+        except RecordingError as exc:  # a full disk: the file keeps what it has
+            log.error("record: %s", exc)
+            self.errors += 1
+            self.active = False
+            self._finish()
+        except Exception as exc:  # a bad sample must not end the recording
+            log.error("record: cannot write a message: %s: %s", type(exc).__name__, exc)
+            self.errors += 1
+
+    def _handle(self, what: str, why: str) -> None:
+        if what == "start" and self._writer is None:
+            self._open(why)
+        elif what == "stop" and self._writer is not None:
+            while True:  # what was offered before the stop is written
+                try:
+                    item = self._queue.get_nowait()
+                except queue.Empty:
+                    break
+                self._guard(lambda item=item: self._write(item))
+            log.info("record: %s stops after %s", self.path, why)
+            self._finish()
+
+    def _open(self, reason: str) -> None:
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            stamp = datetime.fromtimestamp(self.clock.wall(), UTC).strftime("%Y%m%dT%H%M%S.%fZ")
+            path = self.folder / f"{self.info.site}-{stamp}-{reason}.mcap"
+            self._others = sorted((p.stat().st_mtime, p, p.stat().st_size)
+                                  for p in self.folder.glob("*.mcap") if p != path)
+            self._bound(reserve=CHUNK_BYTES + SUMMARY_MARGIN)
+            self._writer = RecordingWriter(path, {**self._metadata, "started_by": reason},
+                                           self.settings.compression, self.settings.max_bytes,
+                                           channel_metadata=self._channel_meta)
+        except (OSError, RecordingError) as exc:
+            log.error("record: cannot start a recording in %s: %s", self.folder, exc)
+            self.errors += 1
+            self.active = False
+            self.idle.set()
+            return
+        self.path = path
+        self._calibrations.clear()
+        self._indices.clear()
+        self._recent.clear()
+
+    def _bound(self, reserve: int = 0) -> None:
+        """Delete the oldest recordings while all of them would pass ``max_bytes``."""
+        current = self._writer.bytes_written if self._writer is not None else 0
+        self._bytes = current
+        limit = self.settings.max_bytes - reserve - (CHUNK_BYTES + SUMMARY_MARGIN if current else 0)
+        while self._others and sum(o[2] for o in self._others) + current > limit:
+            _, oldest, size = self._others.pop(0)
+            with contextlib.suppress(OSError):
+                oldest.unlink()
+                log.info("record: deleted %s (%d bytes) to stay under [record] max_bytes",
+                         oldest, size)
+        if self._writer is not None and self._writer.full:
+            log.warning("record: %s reached [record] max_bytes; it stops", self.path)
+            self.active = False
+            self._finish()
+
+    def _finish(self) -> None:
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return
+        try:
+            writer.close()
+        except RecordingError as exc:
+            log.error("record: %s", exc)
+            self.errors += 1
+        self.recordings += 1
+        self._bytes = 0
+        log.info("record: %s done: %d messages, %d bytes", writer.path, writer.messages,
+                 writer.bytes_written)
+        if not self.active and self._control.empty():
+            self.idle.set()
+
+    def _write(self, item: tuple[Any, ...]) -> None:
+        writer = self._writer
+        assert writer is not None
+        kind, name = item[0], item[1]
+        if kind == "sample":
+            sample = item[2]
+            if isinstance(sample, TrackerBatch):
+                for record in sample.records:
+                    writer.json(f"/{name}/records", RECORD_SCHEMA, RECORD_JSON_SCHEMA,
+                                record_json(record), record.timestamp)
+                return
+            key = sample.intrinsics if isinstance(sample, Frame) else sample.calibration
+            changed = self._calibrations.get(name) != key
+            self._calibrations[name] = key
+            write_sample(writer, name, sample, changed, self.settings.png)
+        elif kind == "raw":
+            from google.protobuf.wrappers_pb2 import BytesValue
+
+            writer.protobuf(f"/{name}/raw", BytesValue(value=item[2]), item[3])
+        else:
+            self._write_result(writer, name, item[2], item[3], item[4])
+
+    def _write_result(self, writer: RecordingWriter, name: str, inputs: Mapping[str, Any],
+                      now: float, result: Result) -> None:
+        devices, sources = self.wiring[name]
+        described: dict[str, Any] = {}
+        for role, value in inputs.items():
+            if role in devices:
+                described[role] = None if value is None else describe_input(value, devices[role])
+            elif role in sources:
+                described[role] = {"estimator": sources[role], "index": self._index_of(
+                    sources[role], value), "data_time": getattr(value, "data_time", None)}
+        stamp = result.data_time if result.data_time is not None else self.clock.wall()
+        payload = {"estimator": name, "type": self.types[name], "status": result.status.name,
+                   "quality": _number(float(result.quality)), "data_time": result.data_time,
+                   "message": result.message,
+                   "values": {k: _number(v) for k, v in result.values.items()},
+                   "now": now, "inputs": described}
+        writer.json(f"/results/{name}", RESULT_SCHEMA, RESULT_JSON_SCHEMA,
+                    json.dumps(payload).encode(), stamp)
+        index = self._indices.get(name, 0)
+        self._indices[name] = index + 1
+        self._recent.setdefault(name, deque(maxlen=RECENT_RESULTS)).append((result, index))
+        annotations = annotations_for(self.types[name], result, stamp)
+        if annotations is not None:
+            writer.protobuf(f"/results/{name}/annotations", annotations, stamp)
+
+    def _index_of(self, estimator: str, result: Any) -> int | None:
+        """The index in ``/results/<estimator>`` of ``result`` (None: before the recording)."""
+        if result is None:
+            return None
+        return next((i for r, i in self._recent.get(estimator, ()) if r is result), None)
+
+
+def wait_idle(recorder: LiveRecorder, timeout: float = 30.0) -> bool:
+    """Wait until ``recorder`` has finished every recording asked for (tests, benches)."""
+    return recorder.idle.wait(timeout)
