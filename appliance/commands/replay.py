@@ -15,8 +15,13 @@ estimators are the recording's own config's (or --config's), and the only output
 delivered in lockstep, every estimator inline and the config's own rates, so two replays
 write identical lines.
 
+A recording the daemon made (the record command) also holds every published result with
+the inputs its step used: --steps feeds each estimator exactly those inputs, step by step,
+and prints per estimator how many results equal the live ones (exit 1 when any differs).
+
 examples:
   fieldsense replay site.mcap --speed 0 --jsonl results.jsonl
+  fieldsense replay /var/lib/fieldsense/recordings/site-20260621T100000.000000Z-command.mcap --steps
   fieldsense replay site.mcap --config new-eye.toml --jsonl eye.jsonl --speed 4
 """
 
@@ -31,11 +36,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--speed", type=float, default=1.0, metavar="X",
                         help="1: the recorded timing (default); X: X times faster; 0: lockstep "
                              "on a simulated clock, as fast as it goes, reproducible")
+    parser.add_argument("--steps", action="store_true",
+                        help="a daemon recording: replay each step with the inputs it used and "
+                             "compare with the results published live")
 
 
 def main(args: argparse.Namespace) -> int:
     from appliance.commands.dialect import Working
     from appliance.recording.replay import replay
+
+    if args.steps:
+        return _steps(args.recording)
 
     with Working("replay"):
         figures = replay(args.recording, args.config, args.jsonl, args.speed)
@@ -43,3 +54,17 @@ def main(args: argparse.Namespace) -> int:
     print(f"{args.recording}: {figures['ticks']} ticks of {', '.join(figures['devices'])}, "
           f"{figures['lines']} lines{note}", file=sys.stderr)
     return 0
+
+
+def _steps(path: str) -> int:
+    from appliance.commands.dialect import Working
+    from appliance.recording.steps import RELATIVE, replay_steps
+
+    with Working("replay --steps"):
+        figures = replay_steps(path)
+    for name, got in figures.items():
+        print(f"{name}: {got.steps} steps replayed, {got.equal} equal to the live results, "
+              f"{got.within} within {RELATIVE:g} relative, {got.differ} different, "
+              f"{got.missing} not run (inputs not recorded)"
+              + (f"; first difference: {got.first_difference}" if got.first_difference else ""))
+    return 1 if any(got.differ for got in figures.values()) else 0

@@ -17,6 +17,8 @@ from mcap_protobuf.decoder import DecoderFactory
 from pymodbus.client import ModbusTcpClient
 
 from appliance import config as config_module
+from appliance.cli import main as cli_main
+from appliance.errors import ConfigError
 from appliance.recording.live import recorded_devices, wait_idle
 from appliance.recording.mcap_file import JsonDecoderFactory
 from appliance.recording.steps import replay_steps
@@ -122,7 +124,7 @@ def test_stop_command_ends_a_recording_early(state_dir):
     assert decoded(recordings(state_dir)[0])["/cam/image"]
 
 
-def test_start_up_recording_replays_step_by_step_to_the_live_results(state_dir):
+def test_start_up_recording_replays_step_by_step_to_the_live_results(state_dir, capsys):
     with running("[record]\nstart_s = 2\n", SITE) as appliance:
         assert wait_idle(appliance.recorder, 60)
         assert appliance.recorder.counters()["record_dropped"] == 0
@@ -133,6 +135,29 @@ def test_start_up_recording_replays_step_by_step_to_the_live_results(state_dir):
         assert got.steps > 0, name
         assert got.differ == 0 and got.missing == 0, (name, got)
         assert got.equal + got.within == got.steps
+    assert cli_main(["replay", str(path), "--steps"]) == 0
+    assert "eye: " in capsys.readouterr().out
+
+
+def test_shadow_regions_become_outlines_and_boxes():
+    import numpy as np
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+
+    from appliance.estimator import Result
+    from appliance.recording.annotations import annotations_for
+
+    labels = np.zeros((120, 160), np.uint8)
+    labels[20:60, 30:70] = 255  # an object
+    labels[60:80, 30:90] = 50  # its shadow
+    values = {f"obj1_{k}": v for k, v in zip("xywh", (30, 20, 40, 40), strict=True)}
+    result = Result(values, extra={"labels": labels})
+    message = annotations_for("shadow", result, 1.5)
+    loops = [p for p in message.points if p.type == PointsAnnotation.LINE_LOOP]
+    assert len(loops) == 3  # the object's outline, the shadow's, the object's box
+    xs = sorted({round(q.x) for q in loops[0].points})
+    assert xs[0] == 30 and xs[-1] == 69
+    assert loops[0].timestamp.ToNanoseconds() == 1_500_000_000
+    assert annotations_for("scene_stats", result, 1.5) is None
 
 
 def test_opcua_method_starts_a_recording(state_dir):
@@ -184,7 +209,7 @@ def test_face_camera_is_recorded_only_when_named():
     text = KIOSK.read_text()
     named = config_module.loads(text + '\n[record]\ndevices = ["kiosk_camera"]\n')
     assert recorded_devices(named) == ("kiosk_camera",)
-    with pytest.raises(Exception, match="record.devices"):
+    with pytest.raises(ConfigError, match=r"record\.devices"):
         config_module.loads(text + '\n[record]\ndevices = ["nope"]\n')
 
 
