@@ -152,7 +152,9 @@ class RecordConfig:
     command (Modbus, OPC UA) for at most ``max_seconds``, or for ``start_s`` seconds from
     start-up; files under ``folder`` in the state directory, the oldest deleted first so all of
     them stay under ``max_bytes``. ``devices``: the devices recorded (empty: every device but a
-    camera that feeds the visitor estimator, which is recorded only when named here)."""
+    camera that feeds the visitor estimator, which is recorded only when named here). With
+    ``fault_ring_s`` the last N seconds are kept in memory (at most ``fault_ring_mb``) and saved
+    when a fault latches after start-up."""
 
     folder: str = "recordings"
     max_bytes: int = bounded(2_000_000_000, low=20_000_000, high=2**50,
@@ -165,6 +167,10 @@ class RecordConfig:
     compression: Literal["lz4", "zstd"] = "lz4"
     queue_size: int = bounded(64, low=4, high=4096,
                               help="messages the writer may lag behind before some are dropped")
+    fault_ring_s: float = bounded(0.0, low=0.0, high=600.0, help="keep the last N s in memory "
+                                  "and save them when a fault latches after start-up (0: off)")
+    fault_ring_mb: int = bounded(256, low=8, high=65536,
+                                 help="memory the fault ring may hold, 10^6 bytes")
 
 
 @dataclass(frozen=True, slots=True)

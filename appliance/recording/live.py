@@ -19,6 +19,7 @@ import logging
 import math
 import queue
 import threading
+import time
 from collections import deque
 from collections.abc import Mapping
 from datetime import UTC, datetime
@@ -96,6 +97,16 @@ def describe_input(sample: Any, device: str) -> dict[str, Any]:
     return described
 
 
+def _size(item: tuple[Any, ...]) -> int:
+    """Bytes an item holds (its images), roughly."""
+    sample = item[2]
+    if isinstance(sample, Frame):
+        return int(sample.image.nbytes)
+    if hasattr(sample, "left"):
+        return int(sample.left.nbytes + sample.right.nbytes)
+    return 1024
+
+
 def _number(value: Any) -> Any:
     return value if not isinstance(value, float) or math.isfinite(value) else None
 
@@ -134,6 +145,11 @@ class LiveRecorder(Output):
         self._recent: dict[str, deque[tuple[Result, int]]] = {}
         self._others: list[tuple[float, Path, int]] = []  # older recordings: (mtime, path, bytes)
         self._metadata = self._describe(config)
+        self.ring_s = settings.fault_ring_s
+        self._ring: deque[tuple[float, int, tuple[Any, ...]]] = deque()
+        self._ring_bytes = 0
+        self._faults = 0  # the latched faults last seen
+        self._armed = False  # start-up over: a latch now saves the ring
 
     def _describe(self, config: Config) -> dict[str, str]:
         from appliance.recording.recorder import topics_of, tracker_framing
@@ -162,6 +178,8 @@ class LiveRecorder(Output):
     def publish(self, snapshot: Snapshot) -> None:
         if self.active and self.clock.now() >= self.deadline:
             self._stop("its duration")
+        if self.ring_s:
+            self._watch_faults(snapshot)
 
     def close(self) -> None:
         if self._closed.is_set():
@@ -211,7 +229,7 @@ class LiveRecorder(Output):
 
     # ---- producers (reader threads, the loop or its workers): never block
     def _offer(self, item: tuple[Any, ...]) -> None:
-        if not self.active:
+        if not (self.active or self.ring_s):
             return
         try:
             self._queue.put_nowait(item)
@@ -249,6 +267,51 @@ class LiveRecorder(Output):
             if self._writer is not None:
                 self._guard(lambda item=item: self._write(item))
                 self._bound()
+            elif self.ring_s:
+                self._keep(item)
+
+    # ---- the fault ring (writer thread)
+    def _keep(self, item: tuple[Any, ...]) -> None:
+        """Into the ring; older than ``fault_ring_s`` or past ``fault_ring_mb``: out."""
+        size = _size(item)
+        now = time.monotonic()
+        self._ring.append((now, size, item))
+        self._ring_bytes += size
+        while self._ring and (self._ring[0][0] < now - self.ring_s or
+                              self._ring_bytes > self.settings.fault_ring_mb * 1_000_000):
+            self._ring_bytes -= self._ring.popleft()[1]
+
+    def _save_ring(self, why: str) -> None:
+        ring, self._ring, self._ring_bytes = self._ring, deque(), 0
+        if not ring:
+            return
+        self._open("fault")
+        if self._writer is None:
+            return
+        log.warning("record: fault latched (%s): the last %.1f s saved into %s", why,
+                    ring[-1][0] - ring[0][0], self.path)
+        for _, _, item in ring:
+            self._guard(lambda item=item: self._write(item))
+            if self._writer is None:
+                break
+        self._bound()
+        self._finish()
+
+    def _watch_faults(self, snapshot: Snapshot) -> None:
+        """Loop thread: a fault bit newly latched once every recorded device is up asks for
+        the ring to be saved (unless a recording is under way, which holds it anyway)."""
+        state = self.info.state
+        faults = state.state.faults if state is not None else 0
+        new, self._faults = faults & ~self._faults, faults
+        if not self._armed:
+            up = all(d.status().samples for d in self.devices.values())
+            self._armed = up and snapshot.system.uptime_s >= self.ring_s
+            return
+        if new and not self.active:
+            from appliance.outputs.state import fault_names
+
+            self.idle.clear()
+            self._control.put(("ring", fault_names(new)))
 
     def _guard(self, action: Any) -> None:
         try:
@@ -265,6 +328,10 @@ class LiveRecorder(Output):
     def _handle(self, what: str, why: str) -> None:
         if what == "start" and self._writer is None:
             self._open(why)
+        elif what == "ring" and self._writer is None:
+            self._save_ring(why)
+            if self._control.empty() and not self.active:
+                self.idle.set()
         elif what == "stop" and self._writer is not None:
             while True:  # what was offered before the stop is written
                 try:

@@ -254,3 +254,22 @@ def test_map_id_counts_the_record_register():
     command = register_map.by_address[RECORD_ADDRESS]
     assert command.name == "command.record" and command.action == "record"
     assert {f.address for f in register_map.status_fields} >= {RECORD_ADDRESS + 1, RECORD_ADDRESS + 2}
+
+
+def test_fault_ring_saves_the_last_seconds_when_a_fault_latches(state_dir):
+    with running("[record]\nfault_ring_s = 1.0\n", SITE) as appliance:
+        recorder = appliance.recorder
+        wait_for(lambda: recorder._armed, what="the ring armed after start-up")
+        first = appliance.devices["cam"].status().samples
+        wait_for(lambda: appliance.devices["cam"].status().samples > first + 90,
+                 what="three seconds more of frames", timeout=60)
+        assert not recordings(state_dir)
+        appliance.devices["cam"].close()  # the camera goes away: device not OK latches
+        wait_for(lambda: recordings(state_dir), what="the ring saved")
+        assert wait_idle(recorder)
+    (path,) = recordings(state_dir)
+    assert path.name.endswith("-fault.mcap")
+    topics = decoded(path)
+    stamps = [m.timestamp.ToNanoseconds() for m in topics["/cam/image"]]
+    assert 0 < (stamps[-1] - stamps[0]) / 1e9 < 2.5  # the last second, not the three before
+    assert topics["/results/scene_stats"]

@@ -7,6 +7,7 @@ process with nothing recorded."""
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import resource
 import tempfile
@@ -31,6 +32,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="skip the two lockstep replays (--speed 0) compared byte for byte")
     parser.add_argument("--out", type=Path, default=None,
                         help="keep the recording here (default: a temporary file, removed)")
+    parser.add_argument("--daemon", action="store_true",
+                        help="instead: the running daemon (the site without its outputs) for "
+                             "--seconds without recording, --seconds recording by the record "
+                             "command, and --seconds without again: loop rate, p99 tick, CPU "
+                             "of the process and of the recording's writer thread, drops")
 
 
 def _cpu_s() -> float:
@@ -93,6 +99,8 @@ def devices_alone(config: config_module.Config, seconds: float) -> dict[str, flo
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
+    if args.daemon:
+        return run_daemon(args)
     config = config_module.load(args.config)
     alone = devices_alone(config, args.seconds)
     with tempfile.TemporaryDirectory() as folder:
@@ -166,3 +174,86 @@ def _replay_twice(recording: Path, folder: Path) -> dict[str, Any]:
     return {"identical": outputs[0] == outputs[1], "lines": len(outputs[0].splitlines()),
             "seconds": (time.monotonic() - started) / 2,
             "estimators": {name: f"{v}/{n}" for name, (v, n) in estimators.items()}}
+
+
+def _thread_cpu_s(native_id: int | None) -> float:
+    """CPU seconds (user + system) of one thread of this process, from /proc."""
+    if native_id is None:
+        return 0.0
+    try:
+        fields = Path(f"/proc/self/task/{native_id}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _phase(appliance: Any, seconds: float, writer: Any) -> dict[str, float]:
+    """The loop's figures over ``seconds`` of the running daemon."""
+    from appliance.loop import percentile
+
+    loop = appliance.loop
+    ticks, overruns, wall, cpu = loop.executed, loop.overruns, time.monotonic(), _cpu_s()
+    thread_cpu = _thread_cpu_s(writer.native_id)
+    times: list[float] = []
+    hook = lambda snapshot: times.append(loop.tick_times[-1] if loop.tick_times else 0.0)  # noqa: E731
+    loop.tick_hooks.append(hook)
+    time.sleep(seconds)
+    loop.tick_hooks.remove(hook)
+    wall = time.monotonic() - wall
+    return {"rate_hz": (loop.executed - ticks) / wall, "ticks": loop.executed - ticks,
+            "p99_tick_ms": percentile(times, 99) * 1e3, "worst_tick_ms": max(times, default=0) * 1e3,
+            "overruns": loop.overruns - overruns, "cpu_s_per_s": (_cpu_s() - cpu) / wall,
+            "writer_cpu_s_per_s": (_thread_cpu_s(writer.native_id) - thread_cpu) / wall}
+
+
+def run_daemon(args: argparse.Namespace) -> dict[str, Any]:
+    """The daemon without, with and again without a recording by the record command."""
+    import dataclasses
+    import threading
+
+    from appliance.daemon import Appliance
+
+    config = config_module.load(args.config)
+    config = dataclasses.replace(config, outputs={}, record=dataclasses.replace(
+        config.record, png=args.png, max_seconds=max(600, int(args.seconds) + 1)))
+    saved = os.environ.get("STATE_DIRECTORY")
+    with tempfile.TemporaryDirectory() as folder:
+        os.environ["STATE_DIRECTORY"] = str(args.out or folder)  # the daemon's state directory
+        appliance = Appliance(config)
+        runner = threading.Thread(target=appliance.run, name="bench-loop", daemon=True)
+        with appliance:
+            runner.start()
+            deadline = time.monotonic() + 180.0
+            while time.monotonic() < deadline and not all(
+                    d.status().samples for d in appliance.devices.values()):
+                time.sleep(0.2)
+            time.sleep(min(5.0, args.seconds))  # past the devices' start-up
+            writer = appliance.recorder._thread
+            before = _phase(appliance, args.seconds, writer)
+            appliance.published.submit([("command.record", math.ceil(args.seconds))])
+            time.sleep(0.2)
+            during = _phase(appliance, args.seconds, writer)
+            status = appliance.recorder.counters()
+            appliance.recorder.idle.wait(60.0)
+            after = _phase(appliance, args.seconds, writer)
+            appliance.stop()
+            runner.join(timeout=30.0)
+        files = sorted(Path(os.environ["STATE_DIRECTORY"], config.record.folder).glob("*.mcap"))
+        size = files[-1].stat().st_size if files else 0
+    if saved is None:
+        os.environ.pop("STATE_DIRECTORY")
+    else:
+        os.environ["STATE_DIRECTORY"] = saved
+    load = os.getloadavg()[0]
+    phases = {"without": before, "recording": during, "after": after}
+    report = [f"daemon of {config.source} (outputs left out), {args.seconds:g} s per phase, "
+              f"{'PNG' if args.png else 'raw'} images, lz4; machine load {load:.1f} on "
+              f"{os.cpu_count()} CPUs; recording: {size / 1e6:.1f} MB, dropped "
+              f"{status['record_dropped']}"]
+    for name, got in phases.items():
+        report.append(f"  {name:9s}: loop {got['rate_hz']:.2f} Hz ({got['ticks']} ticks), p99 "
+                      f"tick {got['p99_tick_ms']:.1f} ms, worst {got['worst_tick_ms']:.1f} ms, "
+                      f"overruns {got['overruns']}, this process {got['cpu_s_per_s']:.2f} CPU s/s,"
+                      f" the recording's writer thread {got['writer_cpu_s_per_s']:.2f} CPU s/s")
+    return {"phases": phases, "bytes": size, "dropped": status["record_dropped"],
+            "load_average": load, "report": report}
