@@ -137,6 +137,10 @@ def test_start_up_recording_replays_step_by_step_to_the_live_results(state_dir, 
         assert got.equal + got.within == got.steps
     assert cli_main(["replay", str(path), "--steps"]) == 0
     assert "eye: " in capsys.readouterr().out
+    lines = path.with_suffix(".jsonl")  # the same file plays through the loop as well
+    assert cli_main(["replay", str(path), "--speed", "0", "--jsonl", str(lines)]) == 0
+    assert {json.loads(line)["estimator"] for line in lines.read_text().splitlines()
+            if "estimator" in line} >= {"scene_stats", "gesture"}
 
 
 def test_shadow_regions_become_outlines_and_boxes():
