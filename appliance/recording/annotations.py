@@ -39,9 +39,10 @@ def _points(kind: int, points: Any, rgba: tuple[float, ...], stamp_ns: int,
     from foxglove_schemas_protobuf.Point2_pb2 import Point2
     from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
 
-    annotation = PointsAnnotation(type=kind, points=[Point2(x=float(x), y=float(y)) for x, y in points],
+    annotation = PointsAnnotation(points=[Point2(x=float(x), y=float(y)) for x, y in points],
                                   outline_color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
                                   thickness=thickness)
+    annotation.type = kind  # type: ignore[assignment]  # PointsAnnotation.Type's number
     annotation.timestamp.FromNanoseconds(stamp_ns)
     return annotation
 
