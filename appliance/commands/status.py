@@ -25,7 +25,14 @@ from pymodbus.exceptions import ModbusException
 from appliance import config as config_module
 from appliance.commands.dialect import add_config, add_format, config_path, output_format, print_json
 from firmware_bridge.decode import decode_block, label
-from firmware_bridge.regmap import MAP_VERSION, Block, FaultBit, RegisterMap, map_for_config
+from firmware_bridge.regmap import (
+    MAP_VERSION,
+    RECORD_ADDRESS,
+    Block,
+    FaultBit,
+    RegisterMap,
+    map_for_config,
+)
 
 OK, WARNING, UNREACHABLE = 0, 1, 2
 HEADER = ("status", "quality", "data_time", "data_time_ms", "sequence")
@@ -135,6 +142,7 @@ def query(host: str, port: int, unit: int, register_map: RegisterMap,
             for block in register_map.blocks[1:]:
                 values = _read(client, block, unit, register_map.word_order, where)
                 report["estimators"][block.name] = _named_estimator(block, values)
+            report["recording"] = _recording(client, unit)
         return report
     finally:
         client.close()
@@ -163,6 +171,19 @@ def _read(client: ModbusTcpClient, block: Block, unit: int, word_order: str,
     prefix = f"{block.name}."
     return {name.removeprefix(prefix): v
             for name, v in decode_block(block, reply.registers, word_order).items()}
+
+
+def _recording(client: ModbusTcpClient, unit: int) -> dict[str, int] | None:
+    """The record command's registers: seconds left, messages dropped, MB written (None when
+    the daemon does not answer them)."""
+    try:
+        reply = client.read_holding_registers(RECORD_ADDRESS, count=3, device_id=unit)
+    except ModbusException:
+        return None
+    if reply.isError():
+        return None
+    left, dropped, megabytes = reply.registers
+    return {"seconds_left": left, "dropped": dropped, "megabytes": megabytes}
 
 
 def _named_system(block: Block, values: dict[str, float | int], register_map: RegisterMap,
@@ -214,6 +235,11 @@ def summary(report: dict[str, Any]) -> str:
                      f"({report['expected_map_id']}): pass --config with the daemon's config "
                      "to decode devices and estimators")
         return "\n".join(lines)
+    recording = report.get("recording")
+    if recording is not None:
+        lines.append(f"recording: {recording['seconds_left']} s left, {recording['megabytes']} MB, "
+                     f"{recording['dropped']} dropped" if recording["seconds_left"] else
+                     f"recording: none under way ({recording['dropped']} dropped since start)")
     lines.append("devices: " + ", ".join(f"{n} {state}" for n, state in s.get("devices", {}).items()))
     width = max((len(n) for n in report["estimators"]), default=0)
     for name, e in report["estimators"].items():

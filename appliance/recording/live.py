@@ -186,6 +186,7 @@ class LiveRecorder(Output):
             return
         if self.active:
             self._stop("the appliance stops")
+        self.ring_s = 0.0  # nothing more is taken
         self._closed.set()
         for device in self.devices.values():
             device.sample_tap = None

@@ -18,6 +18,7 @@ from pymodbus.client import ModbusTcpClient
 
 from appliance import config as config_module
 from appliance.cli import main as cli_main
+from appliance.commands.status import query, summary
 from appliance.errors import ConfigError
 from appliance.recording.live import recorded_devices, wait_idle
 from appliance.recording.mcap_file import JsonDecoderFactory
@@ -87,6 +88,9 @@ def test_modbus_command_records_into_the_state_directory(state_dir):
             left = wait_for(lambda: client.read_holding_registers(RECORD_ADDRESS, count=3)
                             .registers[0], what="seconds left to read")
             assert 1 <= left <= 2
+            report = query(host, port, 1, map_for_config(config_module.loads(SITE + modbus())))
+            assert report["map_matches"] and report["recording"]["seconds_left"] in (0, 1, 2)
+            assert "recording: " in summary(report)
             assert wait_idle(appliance.recorder)
             # N above [record] max_seconds: accepted by the register, refused by the appliance
             assert not client.write_register(RECORD_ADDRESS, 700).isError()
