@@ -163,12 +163,9 @@ class LiveRecorder(Output):
 
     # ---- Output
     def start(self) -> None:
-        from drivers.fastrak import FastrakTracker
-        from drivers.replay import ReplayTracker
-
         for name, device in self.devices.items():
             device.sample_tap = self._tap(name)
-            if isinstance(device, FastrakTracker | ReplayTracker):
+            if hasattr(device, "raw_tap"):  # a FASTRAK (or its replay): the line's bytes
                 device.raw_tap = self._raw_tap(name)
         self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
         self._thread.start()

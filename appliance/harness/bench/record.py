@@ -240,6 +240,7 @@ def run_daemon(args: argparse.Namespace) -> dict[str, Any]:
             runner.join(timeout=30.0)
         files = sorted(Path(os.environ["STATE_DIRECTORY"], config.record.folder).glob("*.mcap"))
         size = files[-1].stat().st_size if files else 0
+        steps = _steps_figures(files[-1]) if files and not args.no_replay else {}
     if saved is None:
         os.environ.pop("STATE_DIRECTORY")
     else:
@@ -255,5 +256,19 @@ def run_daemon(args: argparse.Namespace) -> dict[str, Any]:
                       f"tick {got['p99_tick_ms']:.1f} ms, worst {got['worst_tick_ms']:.1f} ms, "
                       f"overruns {got['overruns']}, this process {got['cpu_s_per_s']:.2f} CPU s/s,"
                       f" the recording's writer thread {got['writer_cpu_s_per_s']:.2f} CPU s/s")
-    return {"phases": phases, "bytes": size, "dropped": status["record_dropped"],
+    if steps:
+        report.append("replay --steps of the recording (started by command: an estimator with "
+                      "state differs until it has rebuilt it): " + "; ".join(
+                          f"{name} {f['equal']}+{f['within']}/{f['steps']} equal+within, "
+                          f"{f['differ']} differ, {f['missing']} not run"
+                          for name, f in steps.items()))
+    return {"phases": phases, "bytes": size, "dropped": status["record_dropped"], "steps": steps,
             "load_average": load, "report": report}
+
+
+def _steps_figures(path: Path) -> dict[str, dict[str, Any]]:
+    from appliance.recording.steps import replay_steps
+
+    return {name: {"steps": f.steps, "equal": f.equal, "within": f.within, "differ": f.differ,
+                   "missing": f.missing, "first_difference": f.first_difference}
+            for name, f in replay_steps(path).items()}
