@@ -77,6 +77,7 @@ def config_sections() -> list[str]:
                  "server shares):")
     for name in [*OUTPUTS, *SETTINGS]:
         lines.append(f"  - `{name}`: {_keys(config_class(name)) or 'no keys'}.")
+    lines.append(f"- `[record]` (recordings the running daemon makes): {_keys(config.RecordConfig)}.")
     return lines
 
 
