@@ -65,6 +65,7 @@ def _steps(path: str) -> int:
     for name, got in figures.items():
         print(f"{name}: {got.steps} steps replayed, {got.equal} equal to the live results, "
               f"{got.within} within {RELATIVE:g} relative, {got.differ} different, "
-              f"{got.missing} not run (inputs not recorded)"
+              f"{got.missing} not run (inputs not recorded); from live step {got.first_step}, "
+              f"{got.gaps} live steps dropped"
               + (f"; first difference: {got.first_difference}" if got.first_difference else ""))
     return 1 if any(got.differ for got in figures.values()) else 0

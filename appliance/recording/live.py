@@ -57,10 +57,13 @@ RESULT_JSON_SCHEMA = {
         "data_time": {"type": ["number", "null"], "description": "epoch s"},
         "message": {"type": "string"}, "values": {"type": "object"},
         "now": {"type": "number", "description": "loop clock s the step ran at"},
+        "step": {"type": "integer", "description": "the estimator's results since start-up, "
+                 "this one included (a gap: results the recording dropped)"},
         "inputs": {"type": "object", "description": "role -> {device, sequence, time} (a "
                    "tracker's also its records), or for a result input {estimator, index}"},
     },
 }
+RESULTS_QUEUE = 4096  # results (a few hundred bytes each) waiting for the writer, at most
 RECENT_RESULTS = 16  # results of an estimator kept to name the one another step read
 
 
@@ -125,7 +128,10 @@ class LiveRecorder(Output):
         self.devices = {name: devices[name] for name in names if name in devices}
         self.types = {r.name: config.estimators[r.name].type for r in runners}
         self.wiring = {r.name: (dict(r.wiring), dict(r.result_sources)) for r in runners}
-        self._queue: queue.Queue[tuple[Any, ...]] = queue.Queue(settings.queue_size)
+        # bounded by hand: samples (images) at queue_size, results (small) at RESULTS_QUEUE
+        self._queue: queue.SimpleQueue[tuple[Any, ...]] = queue.SimpleQueue()
+        self._queued = [0, 0]  # samples, results waiting (under _lock)
+        self._steps: dict[str, int] = {}  # estimator -> results observed (each one's thread)
         self._control: queue.SimpleQueue[tuple[str, str]] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self.active = False  # items are taken (loop thread sets it)
@@ -229,11 +235,20 @@ class LiveRecorder(Output):
     def _offer(self, item: tuple[Any, ...]) -> None:
         if not (self.active or self.ring_s):
             return
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
-            with self._lock:
+        kind = int(item[0] == "result")
+        with self._lock:
+            if self._queued[kind] >= (RESULTS_QUEUE if kind else self.settings.queue_size):
                 self.dropped += 1
+                return
+            self._queued[kind] += 1
+        self._queue.put_nowait(item)
+
+    def _take(self, timeout: float | None) -> tuple[Any, ...]:
+        """The next item (queue.Empty when none comes within ``timeout``; None: do not wait)."""
+        item = self._queue.get(timeout=timeout) if timeout else self._queue.get_nowait()
+        with self._lock:
+            self._queued[int(item[0] == "result")] -= 1
+        return item
 
     def _tap(self, name: str) -> Any:
         return lambda sample: self._offer(("sample", name, sample))
@@ -244,7 +259,8 @@ class LiveRecorder(Output):
     def observe_step(self, runner: Any, inputs: Mapping[str, Any], now: float,
                      result: Result) -> None:
         """The loop's step observer: one published result and what its step was handed."""
-        self._offer(("result", runner.name, dict(inputs), now, result))
+        step = self._steps[runner.name] = self._steps.get(runner.name, 0) + 1
+        self._offer(("result", runner.name, dict(inputs), now, result, step))
 
     # ---- the writer thread
     def _run(self) -> None:
@@ -254,10 +270,10 @@ class LiveRecorder(Output):
                     self._handle(*self._control.get_nowait())
             except queue.Empty:
                 pass
-            if self._closed.is_set() and self._writer is None and self._queue.empty():
+            if self._closed.is_set() and self._writer is None and not any(self._queued):
                 return
             try:
-                item = self._queue.get(timeout=0.1)
+                item = self._take(0.1)
             except queue.Empty:
                 if self._writer is not None:
                     self._guard(self._writer.flush_due)
@@ -333,7 +349,7 @@ class LiveRecorder(Output):
         elif what == "stop" and self._writer is not None:
             while True:  # what was offered before the stop is written
                 try:
-                    item = self._queue.get_nowait()
+                    item = self._take(None)
                 except queue.Empty:
                     break
                 self._guard(lambda item=item: self._write(item))
@@ -414,10 +430,10 @@ class LiveRecorder(Output):
 
             writer.protobuf(f"/{name}/raw", BytesValue(value=item[2]), item[3])
         else:
-            self._write_result(writer, name, item[2], item[3], item[4])
+            self._write_result(writer, name, item[2], item[3], item[4], item[5])
 
     def _write_result(self, writer: RecordingWriter, name: str, inputs: Mapping[str, Any],
-                      now: float, result: Result) -> None:
+                      now: float, result: Result, step: int) -> None:
         devices, sources = self.wiring[name]
         described: dict[str, Any] = {}
         for role, value in inputs.items():
@@ -431,7 +447,7 @@ class LiveRecorder(Output):
                    "quality": _number(float(result.quality)), "data_time": result.data_time,
                    "message": result.message,
                    "values": {k: _number(v) for k, v in result.values.items()},
-                   "now": now, "inputs": described}
+                   "now": now, "step": step, "inputs": described}
         writer.json(f"/results/{name}", RESULT_SCHEMA, RESULT_JSON_SCHEMA,
                     json.dumps(payload).encode(), stamp)
         index = self._indices.get(name, 0)

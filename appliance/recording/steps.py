@@ -38,7 +38,9 @@ RELATIVE = 1e-6
 @dataclass
 class StepFigures:
     """One estimator's replay: steps run, results equal (every value bit for bit), within the
-    tolerance, different (the first one described), and steps not run (inputs missing)."""
+    tolerance, different (the first one described), steps not run (inputs missing), and where
+    the recording starts in the live steps and how many of them it dropped (either leaves a
+    replayed estimator with another state than the live one)."""
 
     steps: int = 0
     equal: int = 0
@@ -46,6 +48,8 @@ class StepFigures:
     differ: int = 0
     missing: int = 0
     first_difference: str = ""
+    first_step: int = 0  # the live step the recording starts at (1: from start-up)
+    gaps: int = 0  # live steps between the first and the last that the recording dropped
     results: list[Result | None] = field(default_factory=list, repr=False)
 
 
@@ -165,6 +169,10 @@ def replay_steps(path: str | Path) -> dict[str, StepFigures]:
 def _replay_one(estimator: Estimator, items: list[dict[str, Any]], inputs: Inputs,
                 done: Mapping[str, StepFigures]) -> StepFigures:
     figures = StepFigures()
+    numbers = [item.get("step", 0) for item in items]
+    if numbers and numbers[0]:
+        figures.first_step = numbers[0]
+        figures.gaps = numbers[-1] - numbers[0] + 1 - len(numbers)
     for item in items:
         handed: dict[str, Any] = {}
         complete = True

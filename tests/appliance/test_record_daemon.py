@@ -138,6 +138,7 @@ def test_start_up_recording_replays_step_by_step_to_the_live_results(state_dir, 
     for name, got in figures.items():
         assert got.steps > 0, name
         assert got.differ == 0 and got.missing == 0, (name, got)
+        assert got.first_step == 1 and got.gaps == 0
         assert got.equal + got.within == got.steps
     assert cli_main(["replay", str(path), "--steps"]) == 0
     assert "eye: " in capsys.readouterr().out
