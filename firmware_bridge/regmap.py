@@ -68,6 +68,7 @@ REGISTERS = {"float32": 2, "int32": 2, "uint32": 2, "int16": 1, "uint16": 1}
 ACKNOWLEDGE_ADDRESS = COMMAND_BASE + 3
 RECORD_ADDRESS = COMMAND_BASE + 5
 APPLIANCE_COMMANDS = {"acknowledge": ACKNOWLEDGE_ADDRESS, "record": RECORD_ADDRESS}
+SPARE_ADDRESSES = (COMMAND_BASE + 8, COMMAND_BASE + 9)  # further appliance-wide commands
 
 
 @dataclass(frozen=True, slots=True)
@@ -229,7 +230,7 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
     offsets: dict[str, int] = {}
     for command in catalogue.commands:
         if not command.estimator:
-            at = APPLIANCE_COMMANDS[command.action]
+            at = APPLIANCE_COMMANDS.get(command.action) or _spare_address(result)
         else:
             offset = offsets[command.estimator] = offsets.get(command.estimator, -1) + 1
             if offset > 9:
@@ -239,6 +240,16 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
         result.append(Command(command.name, at, command.low, command.high, command.description,
                               command.action, command.estimator))
     return status, result
+
+
+def _spare_address(placed: list[Command]) -> int:
+    """An appliance-wide command without a fixed register: the first free of the spares."""
+    taken = {c.address for c in placed}
+    spare = next((a for a in SPARE_ADDRESSES if a not in taken), None)
+    if spare is None:
+        raise ConfigError("outputs.modbus: no spare register for another appliance-wide command "
+                          "(give it one in regmap.APPLIANCE_COMMANDS)")
+    return spare
 
 
 def build_map(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], devices: Sequence[str],

@@ -5,7 +5,7 @@ Address space: ``Objects/<site name>/system/<field>`` and ``Objects/<site name>/
 (``points``) with its data type, ``EngineeringUnits`` (EUInformation, UNECE codes), ``EURange``,
 ``EnumStrings`` for labelled values, the description, the value's StatusCode from the result
 status and its SourceTimestamp from the data time. The commands of the catalogue (enable, each
-estimator's declared commands, acknowledge_faults on the site object) are methods taking one
+estimator's declared commands, acknowledge_faults and record on the site object) are methods taking one
 integer, queued by name in the published state and executed at the next loop tick, refused
 with BadUserAccessDenied unless ``allow_writes``, BadOutOfRange outside their range.
 
