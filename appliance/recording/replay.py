@@ -46,6 +46,7 @@ def replay_config(recording: Recording, config_path: str | None, jsonl: str | No
                          for name in recording.devices}
     _keep_recorded(tables.get("estimators", {}), set(recording.devices))
     tables["outputs"] = {"jsonl": {"path": jsonl, "queue_size": JSONL_QUEUE}} if jsonl else {}
+    tables.pop("record", None)  # a replay records nothing (no start-up recording, no fault ring)
     if speed == 0:
         tables.setdefault("loop", {})["cores"] = ALL_CORES
         for table in tables.get("estimators", {}).values():
