@@ -146,6 +146,7 @@ def test_start_up_recording_replays_step_by_step_to_the_live_results(state_dir, 
     assert cli_main(["replay", str(path), "--speed", "0", "--jsonl", str(lines)]) == 0
     assert {json.loads(line)["estimator"] for line in lines.read_text().splitlines()
             if "estimator" in line} >= {"scene_stats", "gesture"}
+    assert recordings(state_dir) == [path]  # a replay records nothing (its config asks start_s)
 
 
 def test_shadow_regions_become_outlines_and_boxes():
