@@ -64,8 +64,12 @@ HEADER_REGISTERS = 6
 DEVICE_STATES_AT = 40  # system block: device state words from here
 assert DEVICE_STATES_AT + MAX_DEVICES <= BLOCK_STRIDE
 REGISTERS = {"float32": 2, "int32": 2, "uint32": 2, "int16": 1, "uint16": 1}
-# the command area: acknowledge at COMMAND_BASE + 3, freeze at + 4, an estimator's at + base / 10
+# the command area: acknowledge at COMMAND_BASE + 3, freeze at + 4, record at + 5 (its status
+# at + 6, + 7), an estimator's at + base / 10
 ACKNOWLEDGE_ADDRESS = COMMAND_BASE + 3
+RECORD_ADDRESS = COMMAND_BASE + 5
+APPLIANCE_COMMANDS = {"acknowledge": ACKNOWLEDGE_ADDRESS, "record": RECORD_ADDRESS}
+SPARE_ADDRESSES = (COMMAND_BASE + 8, COMMAND_BASE + 9)  # further appliance-wide commands
 
 
 @dataclass(frozen=True, slots=True)
@@ -253,6 +257,12 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
                     "command_count"), COMMAND_BASE + 1),
         Field(Value("command.address", "uint16", "", 0, 65535,
                     "register of the last command executed", "command_address"), COMMAND_BASE + 2),
+        Field(Value("command.record_dropped", "uint16", "", 0, 65535,
+                    "samples and results the recording dropped (its writer behind), since start, "
+                    "saturates", "counter:record_dropped"), RECORD_ADDRESS + 1),
+        Field(Value("command.record_megabytes", "uint16", "MB", 0, 65535,
+                    "size of the recording being written, 10^6 bytes", "counter:record_megabytes"),
+              RECORD_ADDRESS + 2),
     )
     freeze = CommandDef("command.freeze", 0, 1,
                         f"write 1: this connection's reads are answered from the tick of that "
@@ -263,7 +273,7 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
     offsets: dict[str, int] = {}
     for command in catalogue.commands:
         if not command.estimator:
-            at = ACKNOWLEDGE_ADDRESS
+            at = APPLIANCE_COMMANDS.get(command.action) or _spare_address(result)
         else:
             offset = offsets[command.estimator] = offsets.get(command.estimator, -1) + 1
             if offset > 9:
@@ -272,6 +282,16 @@ def _commands(catalogue: Catalogue, bases: Mapping[str, int]) -> tuple[tuple[Fie
             at = COMMAND_BASE + bases[command.estimator] // 10 + offset
         result.append(Command(command, at))
     return status, result
+
+
+def _spare_address(placed: list[Command]) -> int:
+    """An appliance-wide command without a fixed register: the first free of the spares."""
+    taken = {c.address for c in placed}
+    spare = next((a for a in SPARE_ADDRESSES if a not in taken), None)
+    if spare is None:
+        raise ConfigError("outputs.modbus: no spare register for another appliance-wide command "
+                          "(give it one in regmap.APPLIANCE_COMMANDS)")
+    return spare
 
 
 def build_map(estimators: Mapping[str, tuple[str, tuple[OutputSpec, ...]]], devices: Sequence[str],
