@@ -73,3 +73,15 @@ def face_crop(grey: np.ndarray, box: Box) -> np.ndarray:
         grey = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
         x0, y0 = x0 + pad, y0 + pad
     return grey[y0: y0 + height, x0: x0 + width]
+
+
+def detect_near(grey: np.ndarray, box: Box, min_face_px: int = 48, scale: float = 1.0) -> Box | None:
+    """The largest face within a window of twice ``box``'s size around it (the face followed
+    between whole-frame searches), or None: a search of about a tenth of a 640x480 frame."""
+    h, w = grey.shape
+    x0, y0 = max(box.x - box.w // 2, 0), max(box.y - box.h // 2, 0)
+    x1, y1 = min(box.x + box.w * 3 // 2, w), min(box.y + box.h * 3 // 2, h)
+    if x1 - x0 < min_face_px or y1 - y0 < min_face_px:
+        return None
+    found = detect_faces(np.ascontiguousarray(grey[y0:y1, x0:x1]), min_face_px, scale)
+    return Box(found[0].x + x0, found[0].y + y0, found[0].w, found[0].h) if found else None

@@ -39,6 +39,29 @@ class Enrolment:
         labels = np.concatenate([base.labels, np.full(len(rows), len(names) - 1, np.int64)])
         return Enrolment(names, features.astype(np.float32), labels)
 
+    def put(self, index: int, rows: np.ndarray, name: str = "") -> Enrolment:
+        """This enrolment with person ``index`` (0-based, enrolment order) given ``rows``: an
+        enrolled index keeps its name and place, the next free index adds a person (named
+        ``name`` or ``person<index>``)."""
+        if index < len(self.names):
+            keep = self.labels != index
+            features = np.concatenate([self.features[keep], rows]).astype(np.float32)
+            labels = np.concatenate([self.labels[keep], np.full(len(rows), index, np.int64)])
+            return Enrolment(self.names, features, labels)
+        if index > len(self.names):
+            raise InputError(f"person index {index}: {len(self.names)} enrolled, the next is "
+                             f"{len(self.names)}")
+        name = name or f"person{index}"
+        if name in self.names:
+            raise InputError(f"{name!r} is already enrolled")
+        return self.add(name, rows)
+
+    def remove_at(self, index: int) -> Enrolment:
+        """This enrolment without person ``index`` (the later ones move down one)."""
+        if not 0 <= index < len(self.names):
+            raise InputError(f"person index {index}: {len(self.names)} enrolled")
+        return self.remove(self.names[index])
+
     def remove(self, name: str) -> Enrolment:
         if name not in self.names:
             raise InputError(f"{name!r} is not enrolled (enrolled: {', '.join(self.names) or 'nobody'})")
