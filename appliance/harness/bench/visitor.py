@@ -1,20 +1,23 @@
-"""Kiosk visitor recognition on ORL faces, ours beside two peers in the same run: Fisherfaces
-(PCA then LDA on pixels, nearest training face) and LBPH (8x8 cells of 256-bin LBP
-histograms, chi-square nearest training face), both written here plainly with NumPy (cv2.face
-is in opencv-contrib, which the appliance does not install).
+"""Kiosk visitor recognition on ORL faces and on the simulated kiosk's synthetic faces, ours
+beside two peers in the same run: Fisherfaces (PCA then LDA on pixels, nearest training face)
+and LBPH (8x8 cells of 256-bin LBP histograms, chi-square nearest training face), both written
+here plainly with NumPy (cv2.face is in opencv-contrib, which the appliance does not install).
 
     fieldsense bench visitor --orl DIR        # or --datasets DIR holding faces-orl/
 
-The subjects are split in two: ``design`` (s01-s10: the feature, the enrolment jitter and the
-default false-accept rate were chosen on them, so their figures are training) and ``held-out``
-(s11-s20: looked at only to report). Per split, two folds each:
-  closed set: every subject enrolled with images 01-05, tested on 06-10 (and the swap); an
-    enrolled face answered unknown counts as wrong (ours at its default threshold);
-  open set: the first half of the subjects enrolled (01-05), tested on 06-10, the other half
-    must be rejected (and the halves swapped). Ours: its own threshold from its enrolment
-    (default false-accept rate); the peers: their distance threshold set on the *other* split
-    to give 0.95 known accuracy there.
-Time: milliseconds per face crop (feature + all models), one thread.
+Groups of people, each reported on its own: the halves of ORL s01-s20 split two ways
+(s01-s10 | s11-s20 and odd | even subjects), all twenty together, and twelve synthetic kiosk
+identities. Per group:
+  closed set: everyone enrolled with images 01-05, tested on 06-10, and the swap; an enrolled
+    face answered unknown counts as wrong (ours at its default false-accept rate);
+  open set: half enrolled (01-05), tested on 06-10, the other half (all their images) must be
+    rejected; four rotations (first | second half, even | odd places, each both ways).
+All twenty is the goal's protocol: twenty enrolled in the closed set, ten | ten in the open set.
+Ours at its default ``far``; besides, per ORL half, at the ``far`` chosen from ``FAR_GRID`` on
+the *other* half's tasks (least short of the goals): that figure is held out for ``far``. The
+peers' open-set distance threshold is set on the other half (all twenty and the kiosk: on the
+swapped rotation) to give 0.95 known accuracy there.
+Time: milliseconds per face crop (feature + all models), one thread, ten people enrolled.
 """
 
 from __future__ import annotations
@@ -31,13 +34,13 @@ import numpy as np
 from appliance.blas import one_blas_thread
 from appliance.errors import DatasetError
 from appliance.estimators.visitor import store
-from appliance.estimators.visitor.recognizer import STRANGER, Recognizer, enrolment_features, face_feature
+from appliance.estimators.visitor.models import DEFAULT_FAR
+from appliance.estimators.visitor.recognizer import Recognizer, enrolment_features, face_feature
 from appliance.harness.bench import dataset_folder
 from appliance.progress import show
 
-SPLITS = {"design": list(range(1, 11)), "held-out": list(range(11, 21))}
 FOLDS = ((0, 1, 2, 3, 4), (5, 6, 7, 8, 9))
-KNOWN_ACCURACY = 0.95  # the peers' open-set operating point, set on the other split
+KNOWN_ACCURACY = 0.95  # the peers' open-set operating point, set on other people
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -70,7 +73,7 @@ class Fisherfaces:
     def nearest(self, image: np.ndarray) -> tuple[int, float]:
         z = (image.ravel().astype(np.float64) - self.mean) @ self.projection
         d = np.linalg.norm(self.train - z, axis=1)
-        return int(self.labels[d.argmin()]), float(d.min())
+        return str(self.labels[d.argmin()]), float(d.min())
 
 
 def lbp256(grey: np.ndarray) -> np.ndarray:
@@ -104,7 +107,7 @@ class LBPH:
     def nearest(self, image: np.ndarray) -> tuple[int, float]:
         h = lbph_histogram(image)
         d = ((self.train - h) ** 2 / (self.train + h + 1e-10)).sum(axis=1)
-        return int(self.labels[d.argmin()]), float(d.min())
+        return str(self.labels[d.argmin()]), float(d.min())
 
 
 PEERS: dict[str, Callable[[list[np.ndarray], np.ndarray], Any]] = {"fisherfaces": Fisherfaces, "lbph": LBPH}
@@ -112,90 +115,125 @@ PEERS: dict[str, Callable[[list[np.ndarray], np.ndarray], Any]] = {"fisherfaces"
 
 # ---- the protocol
 
+Faces = dict[str, list[np.ndarray]]  # person -> ten face crops
+ORL_HALVES = {"s01-s10": [f"s{i:02d}" for i in range(1, 11)], "s11-s20": [f"s{i:02d}" for i in range(11, 21)],
+              "odd": [f"s{i:02d}" for i in range(1, 21, 2)], "even": [f"s{i:02d}" for i in range(2, 21, 2)]}
+OTHER_HALF = {"s01-s10": "s11-s20", "s11-s20": "s01-s10", "odd": "even", "even": "odd"}
+FAR_GRID = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
+GOALS = (0.97, 0.95, 0.90)  # closed accuracy; open: known accuracy, strangers rejected
+KIOSK_PEOPLE = 12
 
-def load_orl(folder: Path) -> dict[int, list[np.ndarray]]:
-    faces: dict[int, list[np.ndarray]] = {}
+
+def load_orl(folder: Path) -> Faces:
+    faces: Faces = {}
     for s in range(1, 21):
-        faces[s] = []
+        faces[f"s{s:02d}"] = []
         for i in range(1, 11):
             image = cv2.imread(str(folder / f"s{s:02d}" / f"{i:02d}.pgm"), cv2.IMREAD_GRAYSCALE)
             if image is None:
                 raise DatasetError(f"{folder}/s{s:02d}/{i:02d}.pgm: missing or unreadable")
-            faces[s].append(image)
+            faces[f"s{s:02d}"].append(image)
     return faces
 
 
-def tasks(subjects: list[int]) -> list[dict[str, Any]]:
-    """The closed- and open-set tasks of one split: enrolled, tested and stranger faces."""
-    half = len(subjects) // 2
+def kiosk_faces(people: int, seed: int = 7) -> Faces:
+    """Ten crops per synthetic kiosk identity, cut around the cascade's box as live."""
+    from appliance.estimators.visitor import face
+    from simulator.kiosk import face_frame
+
+    faces: Faces = {}
+    for identity in range(people):
+        rng = np.random.default_rng((seed, identity))
+        crops: list[np.ndarray] = []
+        while len(crops) < 10:
+            frame = face_frame(identity, rng, 640, 480, 220.0)
+            boxes = face.detect_faces(frame, 40)
+            if boxes:
+                crop = face.face_crop(frame, boxes[0])  # the ORL crops' size, for the peers
+                crops.append(cv2.resize(crop, (92, 112), interpolation=cv2.INTER_AREA))
+        faces[f"k{identity:02d}"] = crops
+    return faces
+
+
+def tasks(people: list[str]) -> list[dict[str, Any]]:
+    """The closed-set tasks (both image folds) and the open-set rotations of one group."""
     out = []
     for fold in FOLDS:
         tested = tuple(i for i in range(10) if i not in fold)
-        out.append({"kind": "closed", "known": subjects, "strangers": [], "enrol": fold, "test": tested})
-    for known, strangers in ((subjects[:half], subjects[half:]), (subjects[half:], subjects[:half])):
+        out.append({"kind": "closed", "known": people, "strangers": [], "enrol": fold, "test": tested})
+    half = len(people) // 2
+    for known, strangers in ((people[:half], people[half:]), (people[half:], people[:half]),
+                             (people[0::2], people[1::2]), (people[1::2], people[0::2])):
         out.append({"kind": "open", "known": known, "strangers": strangers, "enrol": FOLDS[0],
                     "test": FOLDS[1]})
     return out
 
 
 def _name(task: dict[str, Any]) -> str:
-    k = task["known"]
     first, last = task["enrol"][0] + 1, task["enrol"][-1] + 1
-    return f"{task['kind']} s{k[0]:02d}-s{k[-1]:02d} enrol {first:02d}-{last:02d}"
+    if task["kind"] == "closed":
+        return f"closed {len(task['known'])} enrolled, images {first:02d}-{last:02d}"
+    return f"open {','.join(task['known'])} enrolled"
 
 
-def enrol(faces: dict[int, list[np.ndarray]], subjects: list[int],
-          images: tuple[int, ...]) -> store.Enrolment:
+def enrol(faces: Faces, people: list[str], images: tuple[int, ...]) -> store.Enrolment:
     enrolment = store.EMPTY
-    for s in subjects:
-        rows = np.concatenate([enrolment_features(faces[s][i]) for i in images])
-        enrolment = enrolment.add(f"s{s:02d}", rows)
+    for person in people:
+        rows = np.concatenate([enrolment_features(faces[person][i]) for i in images])
+        enrolment = enrolment.add(person, rows)
     return enrolment
 
 
-def run_ours(faces: dict[int, list[np.ndarray]], task: dict[str, Any]) -> dict[str, Any]:
+def our_scores(faces: Faces, task: dict[str, Any]) -> dict[str, Any]:
+    """Ours on one task: the enrolment's models and stranger fit, every test face's scores."""
     recognizer = Recognizer(enrol(faces, task["known"], task["enrol"]))
-    per_subject: dict[str, float] = {}
-    for s in task["known"]:
-        answers = recognizer.identify_features(np.stack([face_feature(faces[s][i]) for i in task["test"]]))
-        per_subject[f"s{s:02d}"] = float(np.mean([recognizer.label(a) == f"s{s:02d}" for a in answers]))
-    rejected = {}
-    for s in task["strangers"]:
-        answers = recognizer.identify_features(np.stack([face_feature(f) for f in faces[s]]))
-        rejected[f"s{s:02d}"] = float(np.mean([a.person == STRANGER for a in answers]))
-    return {"per_subject": per_subject, "rejected": rejected, "threshold": recognizer.threshold}
+    known = {p: recognizer.models.score(np.stack([face_feature(faces[p][i]) for i in task["test"]]))
+             for p in task["known"]}
+    strangers = {p: recognizer.models.score(np.stack([face_feature(f) for f in faces[p]]))
+                 for p in task["strangers"]}
+    return {"recognizer": recognizer, "known": known, "strangers": strangers}
 
 
-def peer_distances(peer: Callable[..., Any], faces: dict[int, list[np.ndarray]], task: dict[str, Any]
-                   ) -> tuple[list[tuple[int, int, float]], list[tuple[int, float]]]:
-    """(truth, guess, distance) per tested known face; (subject, distance) per stranger face."""
-    images = [faces[s][i] for s in task["known"] for i in task["enrol"]]
-    labels = np.array([s for s in task["known"] for _ in task["enrol"]])
+def ours_at(task: dict[str, Any], scores: dict[str, Any], far: float) -> dict[str, Any]:
+    """Per-person figures at the false-accept rate ``far``."""
+    recognizer = scores["recognizer"]
+    threshold = recognizer.rejection.threshold(far)
+    per_subject = {p: float(np.mean((s.argmax(axis=1) == k) & (s.max(axis=1) >= threshold)))
+                   for k, (p, s) in enumerate(scores["known"].items())}
+    rejected = {p: float(np.mean(s.max(axis=1) < threshold)) for p, s in scores["strangers"].items()}
+    return {"per_subject": per_subject, "rejected": rejected, "threshold": threshold, "far": far}
+
+
+def peer_distances(peer: Callable[..., Any], faces: Faces, task: dict[str, Any]
+                   ) -> tuple[list[tuple[str, str, float]], list[tuple[str, float]]]:
+    """(truth, guess, distance) per tested known face; (person, distance) per stranger face."""
+    images = [faces[p][i] for p in task["known"] for i in task["enrol"]]
+    labels = np.array([p for p in task["known"] for _ in task["enrol"]])
     model = peer(images, labels)
-    known = [(s, *model.nearest(faces[s][i])) for s in task["known"] for i in task["test"]]
-    strangers = [(s, model.nearest(f)[1]) for s in task["strangers"] for f in faces[s]]
+    known = [(p, *model.nearest(faces[p][i])) for p in task["known"] for i in task["test"]]
+    strangers = [(p, model.nearest(f)[1]) for p in task["strangers"] for f in faces[p]]
     return known, strangers
 
 
-def threshold_for(known: list[tuple[int, int, float]], accuracy: float) -> float:
+def threshold_for(known: list[tuple[str, str, float]], accuracy: float) -> float:
     """The smallest distance threshold at which ``accuracy`` of known faces are right and accepted."""
     right = np.sort([d for t, g, d in known if t == g])
     need = int(np.ceil(accuracy * len(known)))
     return float(right[need - 1]) if need <= len(right) else float("inf")
 
 
-def ms_per_face(faces: dict[int, list[np.ndarray]], subjects: list[int]) -> dict[str, float]:
-    task = tasks(subjects)[0]
-    crops = [faces[s][i] for s in subjects for i in task["test"]]
-    recognizer = Recognizer(enrol(faces, subjects, task["enrol"]))
+def ms_per_face(faces: Faces, people: list[str]) -> dict[str, float]:
+    task = tasks(people)[0]
+    crops = [faces[p][i] for p in people for i in task["test"]]
+    recognizer = Recognizer(enrol(faces, people, task["enrol"]))
     out = {}
     start = time.perf_counter()
     for crop in crops:
         recognizer.identify(crop)
     out["ours"] = 1000.0 * (time.perf_counter() - start) / len(crops)
     for name, peer in PEERS.items():
-        model = peer([faces[s][i] for s in subjects for i in task["enrol"]],
-                     np.array([s for s in subjects for _ in task["enrol"]]))
+        model = peer([faces[p][i] for p in people for i in task["enrol"]],
+                     np.array([p for p in people for _ in task["enrol"]]))
         start = time.perf_counter()
         for crop in crops:
             model.nearest(crop)
@@ -205,64 +243,112 @@ def ms_per_face(faces: dict[int, list[np.ndarray]], subjects: list[int]) -> dict
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     folder, skipped = dataset_folder(args, "orl", "faces-orl", "s01")
-    if folder is None:
-        return {"report": [skipped]}
     one_blas_thread()
     cv2.setNumThreads(1)
-    faces = load_orl(folder)
-    report = ["split: design s01-s10 chose the settings (training); held-out s11-s20 only reported",
-              "closed: fraction of enrolled test faces named right; "
-              "open: known accuracy / strangers rejected"]
-    figures: dict[str, Any] = {}
-    peer_known: dict[tuple[str, str], list[tuple[int, int, float]]] = {}
-    peer_results: dict[tuple[str, str, str], Any] = {}
-    for split, subjects in SPLITS.items():
-        for task in tasks(subjects):
-            name = _name(task)
-            show(f"bench visitor: {split} {name}")
-            ours = run_ours(faces, task)
-            figures[f"{split} {name} ours"] = ours
-            for peer_name, peer in PEERS.items():
-                known, strangers = peer_distances(peer, faces, task)
-                peer_results[(split, name, peer_name)] = (task, known, strangers)
-                if task["kind"] == "open":
-                    peer_known.setdefault((split, peer_name), []).extend(known)
+    report = [f"ours at its default far {DEFAULT_FAR}; closed: share of enrolled test faces named "
+              "right; open: known accuracy / strangers rejected"]
+    groups: dict[str, list[str]] = {}
+    faces: Faces = {}
+    if folder is None:
+        report.append(skipped)
+    else:
+        faces.update(load_orl(folder))
+        groups.update(ORL_HALVES)
+        groups["ORL s01-s20"] = list(ORL_HALVES["s01-s10"]) + list(ORL_HALVES["s11-s20"])
+    show("bench visitor: drawing the synthetic kiosk faces")
+    faces.update(kiosk_faces(KIOSK_PEOPLE))
+    groups[f"kiosk k00-k{KIOSK_PEOPLE - 1:02d}"] = [f"k{i:02d}" for i in range(KIOSK_PEOPLE)]
+    figures: dict[str, Any] = {"groups": {}}
+    runs: dict[str, list[tuple[dict[str, Any], dict[str, Any], dict[str, Any]]]] = {}
+    for group, people in groups.items():
+        runs[group] = []
+        for task in tasks(people):
+            show(f"bench visitor: {group} {_name(task)}")
+            peers = {name: peer_distances(peer, faces, task) for name, peer in PEERS.items()}
+            runs[group].append((task, our_scores(faces, task), peers))
     show("")
-    for split, subjects in SPLITS.items():
-        other = next(s for s in SPLITS if s != split)
-        report.append(f"== {split} ({'training' if split == 'design' else 'held out'})")
-        for task in tasks(subjects):
-            name = _name(task)
-            ours = figures[f"{split} {name} ours"]
-            line = [f"{name}: ours {_summary(task, ours)}"]
-            for peer_name in PEERS:
-                _, known, strangers = peer_results[(split, name, peer_name)]
-                limit = (threshold_for(peer_known[(other, peer_name)], KNOWN_ACCURACY)
-                         if task["kind"] == "open" else float("inf"))
-                result = _peer_figures(task, known, strangers, limit)
-                figures[f"{split} {name} {peer_name}"] = result
-                line.append(f"{peer_name} {_summary(task, result)}")
-            report.append("; ".join(line))
-            named = " ".join(f"{k} {v:.1f}" for k, v in ours["per_subject"].items())
-            rejected = " ".join(f"{k} {v:.1f}" for k, v in ours["rejected"].items())
-            report.append(f"  ours per subject: {named}" + (f"  rejected: {rejected}" if rejected else ""))
-    timing = ms_per_face(faces, SPLITS["held-out"])
-    figures["ms_per_face"] = timing
-    report.append("ms per face crop (10 people enrolled, one thread): "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in timing.items()))
+    chosen = {g: _choose_far(runs[OTHER_HALF[g]]) for g in ORL_HALVES if g in runs}
+    for group, done in runs.items():
+        report.append(f"== {group}")
+        figures["groups"][group] = _report_group(group, done, runs, chosen.get(group), report)
+    if folder is not None:
+        timing = ms_per_face(faces, ORL_HALVES["s11-s20"])
+        figures["ms_per_face"] = timing
+        report.append("ms per face crop (10 people enrolled, one thread): "
+                      + ", ".join(f"{k} {v:.2f}" for k, v in timing.items()))
+    figures["far_chosen_on_other_half"] = chosen
     figures["report"] = report
     return figures
 
 
-def _peer_figures(task: dict[str, Any], known: list[tuple[int, int, float]],
-                  strangers: list[tuple[int, float]], limit: float) -> dict[str, Any]:
+def _choose_far(done: list[tuple[dict[str, Any], dict[str, Any], Any]]) -> float:
+    """The grid's far whose mean figures on these tasks fall least short of the goals (ties:
+    the larger sum)."""
+    def merit(far: float) -> tuple[float, float]:
+        figures = _means([(task, ours_at(task, scores, far)) for task, scores, _ in done])
+        return -sum(max(0.0, g - f) for g, f in zip(GOALS, figures, strict=True)), sum(figures)
+    return max(FAR_GRID, key=merit)
+
+
+def _means(results: list[tuple[dict[str, Any], dict[str, Any]]]) -> tuple[float, float, float]:
+    closed = [np.mean(list(r["per_subject"].values())) for t, r in results if t["kind"] == "closed"]
+    known = [np.mean(list(r["per_subject"].values())) for t, r in results if t["kind"] == "open"]
+    rejected = [np.mean(list(r["rejected"].values())) for t, r in results if t["kind"] == "open"]
+    return float(np.mean(closed)), float(np.mean(known)), float(np.mean(rejected))
+
+
+def _peer_limit(group: str, task: dict[str, Any], peer_name: str, runs: dict[str, Any]) -> float:
+    """The peer's open-set threshold: 0.95 known accuracy on the other half's open tasks (all
+    twenty: on the swapped rotation; the kiosk: on its own other rotations)."""
+    if task["kind"] == "closed":
+        return float("inf")
+    if group in OTHER_HALF:
+        pool = [t_peers[peer_name][0] for t, _, t_peers in runs[OTHER_HALF[group]] if t["kind"] == "open"]
+    else:
+        pool = [t_peers[peer_name][0] for t, _, t_peers in runs[group]
+                if t["kind"] == "open" and set(t["known"]) == set(task["strangers"])]
+    return threshold_for([row for known in pool for row in known], KNOWN_ACCURACY)
+
+
+def _report_group(group: str, done: list[Any], runs: dict[str, Any], far: float | None,
+                  report: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for task, scores, peers in done:
+        name = _name(task)
+        ours = ours_at(task, scores, DEFAULT_FAR)
+        line = [f"{name}: ours {_summary(task, ours)}"]
+        entry = {"ours": ours}
+        if far is not None:
+            entry["ours_far_held_out"] = ours_at(task, scores, far)
+            line.append(f"ours at far {far} (chosen on {OTHER_HALF[group]}) "
+                        f"{_summary(task, entry['ours_far_held_out'])}")
+        for peer_name, (known, strangers) in peers.items():
+            result = _peer_figures(task, known, strangers, _peer_limit(group, task, peer_name, runs))
+            entry[peer_name] = result
+            line.append(f"{peer_name} {_summary(task, result)}")
+        out[name] = entry
+        report.append("; ".join(line))
+        named = " ".join(f"{k} {v:.1f}" for k, v in ours["per_subject"].items())
+        rejected = " ".join(f"{k} {v:.1f}" for k, v in ours["rejected"].items())
+        report.append(f"  ours per person: {named}" + (f"  rejected: {rejected}" if rejected else ""))
+    means = _means([(t, out[_name(t)]["ours"]) for t, _, _ in done])
+    report.append("  mean ours closed {:.3f}, open known {:.3f}, rejected {:.3f}".format(*means))
+    if far is not None:
+        held = _means([(t, out[_name(t)]["ours_far_held_out"]) for t, _, _ in done])
+        report.append(f"  mean ours at far {far} chosen on {OTHER_HALF[group]}: "
+                      "closed {:.3f}, open known {:.3f}, rejected {:.3f}".format(*held))
+    return out
+
+
+def _peer_figures(task: dict[str, Any], known: list[tuple[str, str, float]],
+                  strangers: list[tuple[str, float]], limit: float) -> dict[str, Any]:
     per_subject: dict[str, float] = {}
     for s in task["known"]:
         rows = [(t, g, d) for t, g, d in known if t == s]
-        per_subject[f"s{s:02d}"] = float(np.mean([g == t and d <= limit for t, g, d in rows]))
+        per_subject[s] = float(np.mean([g == t and d <= limit for t, g, d in rows]))
     rejected = {}
     for s in task["strangers"]:
-        rejected[f"s{s:02d}"] = float(np.mean([d > limit for t, d in strangers if t == s]))
+        rejected[s] = float(np.mean([d > limit for t, d in strangers if t == s]))
     return {"per_subject": per_subject, "rejected": rejected, "threshold": limit}
 
 

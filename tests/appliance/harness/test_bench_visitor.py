@@ -9,9 +9,16 @@ from appliance.harness.bench import visitor
 from tests.appliance.estimators.visitor.kiosk_faces import crops
 
 
-def test_without_the_dataset_the_bench_says_it_skipped():
+def test_without_the_dataset_the_bench_says_it_skipped_and_runs_the_kiosk_faces(monkeypatch):
+    monkeypatch.setattr(visitor, "KIOSK_PEOPLE", 6)
     figures = visitor.run(argparse.Namespace(orl=None, datasets=None))
-    assert figures["report"] == ["orl: no dataset given (--orl DIR, or --datasets DIR), skipped"]
+    assert "orl: no dataset given (--orl DIR, or --datasets DIR), skipped" in figures["report"]
+    assert list(figures["groups"]) == ["kiosk k00-k05"]
+    tasks = figures["groups"]["kiosk k00-k05"]
+    assert len(tasks) == 6  # two closed folds, four open rotations
+    for entry in tasks.values():
+        assert set(entry) == {"ours", *visitor.PEERS}
+        assert all(0.0 <= v <= 1.0 for v in entry["ours"]["per_subject"].values())
 
 
 def test_a_folder_that_is_not_orl_is_an_error(tmp_path):
@@ -23,13 +30,13 @@ def test_a_folder_that_is_not_orl_is_an_error(tmp_path):
 def test_the_peers_name_the_nearest_person(peer):
     faces = {i: [cv2.resize(c, (92, 112)) for c in crops(i, 4, 3)] for i in range(4)}
     images = [faces[i][k] for i in faces for k in range(3)]
-    labels = np.repeat(np.arange(4), 3)
+    labels = np.repeat(np.arange(4), 3).astype(str)
     model = visitor.PEERS[peer](images, labels)
     named = [model.nearest(faces[i][3])[0] for i in faces]
-    assert sum(n == i for n, i in zip(named, faces, strict=True)) >= 3
+    assert sum(n == str(i) for n, i in zip(named, faces, strict=True)) >= 3
 
 
 def test_the_peer_threshold_gives_the_asked_known_accuracy():
-    known = [(1, 1, 0.1), (1, 1, 0.3), (2, 2, 0.2), (2, 1, 0.05)]  # (truth, guess, distance)
+    known = [("a", "a", 0.1), ("a", "a", 0.3), ("b", "b", 0.2), ("b", "a", 0.05)]  # (truth, guess, distance)
     assert visitor.threshold_for(known, 0.5) == pytest.approx(0.2)
     assert visitor.threshold_for(known, 1.0) == float("inf")  # one is wrong at any threshold
