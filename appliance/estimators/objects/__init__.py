@@ -1,0 +1,1 @@
+"""Objects at the site: tracked by their contours, named by their silhouettes."""
