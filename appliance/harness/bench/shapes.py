@@ -51,31 +51,56 @@ class Method:
 
 def _height(skip: float) -> Method:
     matcher = HeightMatcher(replace(HeightSettings(), skip=skip))
-    return Method(f"height functions + DP (skip {skip:g})",
-                  lambda mask: matcher.describe(shape_contour(mask, matcher.settings.points)),
-                  matcher.distance)
+    return Method(
+        f"height functions + DP (skip {skip:g})",
+        lambda mask: matcher.describe(shape_contour(mask, matcher.settings.points)),
+        matcher.distance,
+    )
 
 
 METHODS: dict[str, Callable[[], list[tuple[str, Method]]]] = {
     "height": lambda: [(f"height:{s:g}", _height(s)) for s in SKIPS],
-    "symmetry": lambda: [("symmetry", Method("symmetry-set strings (paper 15)",
-                                             lambda m: symmetry.symmetry_string(shape_contour(m, 200)),
-                                             symmetry.string_distance))],
-    "keypoints": lambda: [("keypoints", Method("attributed keypoints (paper 12)", keypoints.describe,
-                                               keypoints.distance))],
+    "symmetry": lambda: [
+        (
+            "symmetry",
+            Method(
+                "symmetry-set strings (paper 15)",
+                lambda m: symmetry.symmetry_string(shape_contour(m, 200)),
+                symmetry.string_distance,
+            ),
+        )
+    ],
+    "keypoints": lambda: [
+        ("keypoints", Method("attributed keypoints (paper 12)", keypoints.describe, keypoints.distance))
+    ],
     "hu": lambda: [("hu", Method("Hu moments (peer)", shape_peers.hu_descriptor, shape_peers.hu_distance))],
-    "shape-context": lambda: [("shape-context", Method("shape context + Hungarian (peer)",
-                                                       shape_peers.shape_context,
-                                                       shape_peers.shape_context_distance))],
+    "shape-context": lambda: [
+        (
+            "shape-context",
+            Method(
+                "shape context + Hungarian (peer)",
+                shape_peers.shape_context,
+                shape_peers.shape_context_distance,
+            ),
+        )
+    ],
 }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mpeg7", type=Path, default=None, help=f"MPEG-7 folder; default <--datasets>/{MPEG7}")
-    parser.add_argument("--methods", default=",".join(METHODS),
-                        help=f"comma-separated, of {', '.join(METHODS)} (default all)")
-    parser.add_argument("--every", type=int, default=1, metavar="N",
-                        help="only every Nth class (a quick look; the folds shrink with it)")
+    parser.add_argument(
+        "--mpeg7", type=Path, default=None, help=f"MPEG-7 folder; default <--datasets>/{MPEG7}"
+    )
+    parser.add_argument(
+        "--methods", default=",".join(METHODS), help=f"comma-separated, of {', '.join(METHODS)} (default all)"
+    )
+    parser.add_argument(
+        "--every",
+        type=int,
+        default=1,
+        metavar="N",
+        help="only every Nth class (a quick look; the folds shrink with it)",
+    )
 
 
 def load_mpeg7(folder: Path, every: int) -> tuple[list[str], np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -128,8 +153,9 @@ def bullseye(matrix: np.ndarray, labels: np.ndarray, subset: np.ndarray) -> tupl
     return float(per_shape.mean()), per_shape
 
 
-def nearest_neighbour(matrix: np.ndarray, labels: np.ndarray, instances: np.ndarray,
-                      subset: np.ndarray) -> float:
+def nearest_neighbour(
+    matrix: np.ndarray, labels: np.ndarray, instances: np.ndarray, subset: np.ndarray
+) -> float:
     """1-NN accuracy: gallery 1-5 / queries 6-10 and swapped, within the subset."""
     right = total = 0
     first = instances[subset] <= INSTANCES // 2
@@ -141,13 +167,18 @@ def nearest_neighbour(matrix: np.ndarray, labels: np.ndarray, instances: np.ndar
     return right / max(total, 1)
 
 
-def _scores(matrix: np.ndarray, labels: np.ndarray, instances: np.ndarray, classes: list[str],
-            subset: np.ndarray) -> dict[str, Any]:
+def _scores(
+    matrix: np.ndarray, labels: np.ndarray, instances: np.ndarray, classes: list[str], subset: np.ndarray
+) -> dict[str, Any]:
     bull, per_shape = bullseye(matrix, labels, subset)
-    per_class = {classes[c]: round(float(per_shape[labels[subset] == c].mean()), 3)
-                 for c in np.unique(labels[subset])}
-    return {"bullseye": round(bull, 4), "nn": round(nearest_neighbour(matrix, labels, instances, subset), 4),
-            "per_class_bullseye": per_class}
+    per_class = {
+        classes[c]: round(float(per_shape[labels[subset] == c].mean()), 3) for c in np.unique(labels[subset])
+    }
+    return {
+        "bullseye": round(bull, 4),
+        "nn": round(nearest_neighbour(matrix, labels, instances, subset), 4),
+        "per_class_bullseye": per_class,
+    }
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -162,20 +193,25 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     classes, labels, instances, masks = load_mpeg7(folder, args.every)
     folds = {"A": np.nonzero(labels % 2 == 0)[0], "B": np.nonzero(labels % 2 == 1)[0]}
     everything = np.arange(len(labels))
-    report.append(f"MPEG-7 {folder}: {len(classes)} classes x instances 1-{INSTANCES}; folds of classes "
-                  f"A (even places by name, {len(np.unique(labels[folds['A']]))}) and B (odd, "
-                  f"{len(np.unique(labels[folds['B']]))}); bullseye = class-mates among {NEAREST} nearest, "
-                  "the query not counted; 1-NN = gallery 1-5 / queries 6-10 and swapped")
+    report.append(
+        f"MPEG-7 {folder}: {len(classes)} classes x instances 1-{INSTANCES}; folds of classes "
+        f"A (even places by name, {len(np.unique(labels[folds['A']]))}) and B (odd, "
+        f"{len(np.unique(labels[folds['B']]))}); bullseye = class-mates among {NEAREST} nearest, "
+        "the query not counted; 1-NN = gallery 1-5 / queries 6-10 and swapped"
+    )
     out: dict[str, Any] = {"report": report, "classes": len(classes), "methods": {}}
     for family in chosen:
         variants = METHODS[family]()
         results = {}
         for key, method in variants:
             matrix, describe_ms, compare_ms = distance_matrix(method, masks, key)
-            results[key] = {"label": method.label, "describe_ms": round(describe_ms, 2),
-                            "compare_ms": round(compare_ms, 4),
-                            "folds": {f: _scores(matrix, labels, instances, classes, s) for f, s in folds.items()},
-                            "all": _scores(matrix, labels, instances, classes, everything)}
+            results[key] = {
+                "label": method.label,
+                "describe_ms": round(describe_ms, 2),
+                "compare_ms": round(compare_ms, 4),
+                "folds": {f: _scores(matrix, labels, instances, classes, s) for f, s in folds.items()},
+                "all": _scores(matrix, labels, instances, classes, everything),
+            }
         out["methods"].update(results)
         if len(variants) > 1:
             _choose_by_folds(family, results, out, report)
@@ -186,6 +222,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
 def _choose_by_folds(family: str, results: dict[str, Any], out: dict[str, Any], report: list[str]) -> None:
     """Each fold's setting chosen on the other fold (mean of bullseye and 1-NN there), scored on it."""
+
     def merit(key: str, fold: str) -> float:
         scores = results[key]["folds"][fold]
         return scores["bullseye"] + scores["nn"]
@@ -195,18 +232,23 @@ def _choose_by_folds(family: str, results: dict[str, Any], out: dict[str, Any], 
         best = max(results, key=lambda k: merit(k, train))
         chosen[held] = best
         train_scores, held_scores = results[best]["folds"][train], results[best]["folds"][held]
-        report.append(f"{family}: chosen on fold {train} (training: bullseye {train_scores['bullseye']:.3f}, "
-                      f"1-NN {train_scores['nn']:.3f}) -> {results[best]['label']}; fold {held} "
-                      f"(held out): bullseye {held_scores['bullseye']:.3f}, 1-NN {held_scores['nn']:.3f}")
+        report.append(
+            f"{family}: chosen on fold {train} (training: bullseye {train_scores['bullseye']:.3f}, "
+            f"1-NN {train_scores['nn']:.3f}) -> {results[best]['label']}; fold {held} "
+            f"(held out): bullseye {held_scores['bullseye']:.3f}, 1-NN {held_scores['nn']:.3f}"
+        )
     out[f"{family}_chosen"] = chosen
 
 
 def _report_method(key: str, result: dict[str, Any], report: list[str]) -> None:
-    folds = "; ".join(f"fold {f}: bullseye {s['bullseye']:.3f}, 1-NN {s['nn']:.3f}"
-                      for f, s in result["folds"].items())
+    folds = "; ".join(
+        f"fold {f}: bullseye {s['bullseye']:.3f}, 1-NN {s['nn']:.3f}" for f, s in result["folds"].items()
+    )
     whole = result["all"]
     worst = sorted(whole["per_class_bullseye"].items(), key=lambda kv: kv[1])[:3]
-    report.append(f"  {result['label']}: {folds}; all classes: bullseye {whole['bullseye']:.3f}, "
-                  f"1-NN {whole['nn']:.3f}; {result['compare_ms']:.3f} ms a comparison, "
-                  f"{result['describe_ms']:.1f} ms a descriptor; weakest classes "
-                  + ", ".join(f"{c} {v:.2f}" for c, v in worst))
+    report.append(
+        f"  {result['label']}: {folds}; all classes: bullseye {whole['bullseye']:.3f}, "
+        f"1-NN {whole['nn']:.3f}; {result['compare_ms']:.3f} ms a comparison, "
+        f"{result['describe_ms']:.1f} ms a descriptor; weakest classes "
+        + ", ".join(f"{c} {v:.2f}" for c, v in worst)
+    )

@@ -132,8 +132,9 @@ def _best_alignment(cost: np.ndarray, skip: float, shifts: int) -> float:
 
 
 @njit(cache=True, fastmath=True)
-def _distance(a: np.ndarray, b: np.ndarray, b_mirror: np.ndarray, w: np.ndarray, skip: float,
-              shifts: int) -> float:
+def _distance(
+    a: np.ndarray, b: np.ndarray, b_mirror: np.ndarray, w: np.ndarray, skip: float, shifts: int
+) -> float:
     direct = _best_alignment(_cost(a, b, w), skip, shifts)
     flipped = _best_alignment(_cost(a, b_mirror, w), skip, shifts)
     return min(direct, flipped)
@@ -150,5 +151,6 @@ class HeightMatcher:
         return describe(contour, self.settings)
 
     def distance(self, a: HeightDescriptor, b: HeightDescriptor) -> float:
-        return float(_distance(a.heights, b.heights, b.mirror, self.w,
-                               self.settings.skip, self.settings.shifts))
+        return float(
+            _distance(a.heights, b.heights, b.mirror, self.w, self.settings.skip, self.settings.shifts)
+        )

@@ -44,9 +44,9 @@ class Keypoints:
 
 def _normalised(mask: np.ndarray) -> np.ndarray:
     ys, xs = np.nonzero(mask)
-    crop = mask[ys.min(): ys.max() + 1, xs.min(): xs.max() + 1].astype(np.uint8) * 255
+    crop = mask[ys.min() : ys.max() + 1, xs.min() : xs.max() + 1].astype(np.uint8) * 255
     scale = SIZE / np.sqrt(max(len(ys), 1))
-    size = (max(int(round(crop.shape[1] * scale)), 1), max(int(round(crop.shape[0] * scale)), 1))
+    size = (max(round(crop.shape[1] * scale), 1), max(round(crop.shape[0] * scale), 1))
     small = cv2.resize(crop, size, interpolation=cv2.INTER_AREA)
     pad = int(RING_PX * (len(RINGS) + 1)) + 2
     return cv2.copyMakeBorder(small, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=0)
@@ -77,7 +77,7 @@ TURNS = 180  # keypoint orientations are taken to 2 degrees, so the disc segment
 
 def _disc() -> tuple[np.ndarray, np.ndarray]:
     reach = int(np.ceil(RING_PX * (len(RINGS) + 0.5)))
-    oy, ox = np.mgrid[-reach: reach + 1, -reach: reach + 1]
+    oy, ox = np.mgrid[-reach : reach + 1, -reach : reach + 1]
     inside = np.hypot(ox, oy) <= reach
     return ox[inside], oy[inside]
 
@@ -171,8 +171,9 @@ def _score(q: np.ndarray, d: np.ndarray, start: np.ndarray, size: np.ndarray, ta
 
 
 @njit(cache=True)
-def _score_matrix(a: np.ndarray, b: np.ndarray, start: np.ndarray, size: np.ndarray,
-                  table: np.ndarray) -> np.ndarray:
+def _score_matrix(
+    a: np.ndarray, b: np.ndarray, start: np.ndarray, size: np.ndarray, table: np.ndarray
+) -> np.ndarray:
     out = np.zeros((a.shape[0], b.shape[0]))
     for i in range(a.shape[0]):
         for j in range(b.shape[0]):

@@ -95,8 +95,12 @@ def symmetry_string(contour: np.ndarray) -> SymmetryString:
     positions = np.array([p for p, _ in ends])
     chords = np.array([c for _, c in ends])
     weights = np.array([lengths[c] / total for c in chords])
-    partners = np.array([next((k for k in range(len(chords)) if k != e and chords[k] == chords[e]), -1)
-                         for e in range(len(chords))])
+    partners = np.array(
+        [
+            next((k for k in range(len(chords)) if k != e and chords[k] == chords[e]), -1)
+            for e in range(len(chords))
+        ]
+    )
     return SymmetryString(positions, weights, partners)
 
 
