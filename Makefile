@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint typecheck bench clean gesture-model system-tools readme
+.PHONY: run test lint typecheck bench clean gesture-model shapes-model system-tools readme
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -55,6 +55,15 @@ gesture-model: $(STAMP)
 	rm -rf build/gesture-sim
 	$(BIN)/fieldsense simulate gestures --persons 3 --reps 5 --seed 0 --out build/gesture-sim
 	$(BIN)/fieldsense gesture train build/gesture-sim --out $(GESTURE_MODEL)
+
+# The objects tracker's built-in silhouette classes (person, vehicle, cyclist, other): simulated
+# silhouettes, trained by the offline command (tests/appliance/estimators/objects/shapes/
+# test_builtin_model.py checks the shipped file holds what this writes).
+SHAPES_MODEL := appliance/estimators/objects/shapes/data/builtin_model.npz
+shapes-model: $(STAMP)
+	rm -rf build/silhouette-sim
+	$(BIN)/fieldsense simulate silhouettes --per-class 40 --seed 0 --out build/silhouette-sim
+	$(BIN)/fieldsense shapes train build/silhouette-sim --out $(SHAPES_MODEL)
 
 # The README's bench list and config keys, generated from the bench and config tables
 readme: $(STAMP)

@@ -39,6 +39,14 @@ cm and their Euler angles, the format `fieldsense gesture train` reads.
 example:
   fieldsense simulate gestures --persons 3 --reps 5 --seed 0 --out sim-gestures
 """),
+    "silhouettes": ("simulator.silhouettes", "object silhouettes by class (person, vehicle, ...)", """\
+Binary object silhouettes as background subtraction gives them (person, vehicle, cyclist,
+other), with shadow strips, holes, cut-off parts and ragged edges: --out/<class>/<n>.png, the
+layout `fieldsense shapes train` and `shapes classify --train` read.
+
+example:
+  fieldsense simulate silhouettes --per-class 30 --seed 0 --out sim-silhouettes
+"""),
     "tracker": ("simulator.tracker", "a live FASTRAK tracker emulator on a pseudo-terminal", """\
 A FASTRAK magnetic tracker emulator on a pseudo-terminal, streaming a simulated performer
 until interrupted (or --seconds). It prints the port's path; read it with the appliance's
