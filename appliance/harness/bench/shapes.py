@@ -14,12 +14,15 @@ odd. The height functions' skip cost is chosen among ``SKIPS`` on one fold (trai
 the other (held out), both ways; every other setting of every method is fixed in its module (by
 reasoning, not by these data). ``all`` is every class at the default setting (training for the
 height functions: both folds chose that default). Time: CPU ms per comparison over the whole
-matrix, one thread, descriptors computed beforehand (their time is given apart).
+matrix, one thread, descriptors computed beforehand (their time is given apart); the height
+functions' figure is one comparison at all skips (the costs are shared, the alignment run for
+each), so one skip alone takes less.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -31,7 +34,7 @@ import numpy as np
 from appliance.errors import DatasetError, InputError
 from appliance.estimators.objects.shapes import keypoints, symmetry
 from appliance.estimators.objects.shapes.contour import read_mask, shape_contour
-from appliance.estimators.objects.shapes.height import HeightMatcher, HeightSettings
+from appliance.estimators.objects.shapes.height import HeightMatcher
 from appliance.harness import shape_peers
 from appliance.harness.bench import dataset_folder
 from appliance.progress import show
@@ -49,17 +52,20 @@ class Method:
     distance: Callable[[Any, Any], float]
 
 
-def _height(skip: float) -> Method:
-    matcher = HeightMatcher(replace(HeightSettings(), skip=skip))
-    return Method(
-        f"height functions + DP (skip {skip:g})",
+def _heights() -> list[tuple[str, Method]]:
+    """One method giving the distances at every skip of SKIPS (costs computed once a pair)."""
+    matcher = HeightMatcher()
+    skips = np.array(SKIPS)
+    method = Method(
+        "height functions + DP",
         lambda mask: matcher.describe(shape_contour(mask, matcher.settings.points)),
-        matcher.distance,
+        lambda a, b: matcher.distances_by_skip(a, b, skips),
     )
+    return [(f"height:{s:g}", replace(method, label=f"height functions + DP (skip {s:g})")) for s in SKIPS]
 
 
 METHODS: dict[str, Callable[[], list[tuple[str, Method]]]] = {
-    "height": lambda: [(f"height:{s:g}", _height(s)) for s in SKIPS],
+    "height": _heights,
     "symmetry": lambda: [
         (
             "symmetry",
@@ -121,7 +127,8 @@ def load_mpeg7(folder: Path, every: int) -> tuple[list[str], np.ndarray, np.ndar
 
 
 def distance_matrix(method: Method, masks: list[np.ndarray], name: str) -> tuple[np.ndarray, float, float]:
-    """All pairwise distances, CPU ms per descriptor and per comparison."""
+    """All pairwise distances (one matrix per value the distance returns: (k, n, n)), CPU ms per
+    descriptor and per comparison."""
     started = time.process_time()
     descriptors = []
     for index, mask in enumerate(masks):
@@ -129,13 +136,13 @@ def distance_matrix(method: Method, masks: list[np.ndarray], name: str) -> tuple
         if index % 20 == 0:
             show(f"bench shapes: {name}: describing {index}/{len(masks)}")
     describe_ms = (time.process_time() - started) * 1e3 / len(masks)
-    method.distance(descriptors[0], descriptors[1])  # compiled before the clock
+    width = np.atleast_1d(method.distance(descriptors[0], descriptors[1])).size  # compiled before the clock
     n = len(descriptors)
-    matrix = np.zeros((n, n))
+    matrix = np.zeros((width, n, n))
     started = time.process_time()
     for i in range(n):
         for j in range(i + 1, n):
-            matrix[i, j] = matrix[j, i] = method.distance(descriptors[i], descriptors[j])
+            matrix[:, i, j] = matrix[:, j, i] = method.distance(descriptors[i], descriptors[j])
         if i % 10 == 0:
             show(f"bench shapes: {name}: comparing {i}/{n}")
     pairs = n * (n - 1) / 2
@@ -203,8 +210,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     for family in chosen:
         variants = METHODS[family]()
         results = {}
-        for key, method in variants:
-            matrix, describe_ms, compare_ms = distance_matrix(method, masks, key)
+        matrices, describe_ms, compare_ms = distance_matrix(variants[0][1], masks, family)
+        for (key, method), matrix in zip(variants, matrices, strict=True):
             results[key] = {
                 "label": method.label,
                 "describe_ms": round(describe_ms, 2),
@@ -212,6 +219,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "folds": {f: _scores(matrix, labels, instances, classes, s) for f, s in folds.items()},
                 "all": _scores(matrix, labels, instances, classes, everything),
             }
+        print(f"bench shapes: {family} done", *(r["all"] for r in results.values()), file=sys.stderr)
         out["methods"].update(results)
         if len(variants) > 1:
             _choose_by_folds(family, results, out, report)

@@ -140,6 +140,17 @@ def _distance(
     return min(direct, flipped)
 
 
+@njit(cache=True, fastmath=True)
+def _distances(
+    a: np.ndarray, b: np.ndarray, b_mirror: np.ndarray, w: np.ndarray, skips: np.ndarray, shifts: int
+) -> np.ndarray:
+    direct, flipped = _cost(a, b, w), _cost(a, b_mirror, w)
+    out = np.empty(len(skips))
+    for k in range(len(skips)):
+        out[k] = min(_best_alignment(direct, skips[k], shifts), _best_alignment(flipped, skips[k], shifts))
+    return out
+
+
 class HeightMatcher:
     """Distances between height descriptors under one set of settings."""
 
@@ -154,3 +165,7 @@ class HeightMatcher:
         return float(
             _distance(a.heights, b.heights, b.mirror, self.w, self.settings.skip, self.settings.shifts)
         )
+
+    def distances_by_skip(self, a: HeightDescriptor, b: HeightDescriptor, skips: np.ndarray) -> np.ndarray:
+        """The distance at each of several skip costs (the costs computed once)."""
+        return _distances(a.heights, b.heights, b.mirror, self.w, skips, self.settings.shifts)
