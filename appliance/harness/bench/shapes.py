@@ -29,10 +29,12 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from appliance.errors import DatasetError, InputError
 from appliance.estimators.objects.shapes import keypoints, symmetry
+from appliance.estimators.objects.shapes.classifier import SilhouetteClassifier
 from appliance.estimators.objects.shapes.contour import read_mask, shape_contour
 from appliance.estimators.objects.shapes.height import HeightMatcher
 from appliance.harness import shape_peers
@@ -42,6 +44,7 @@ from appliance.progress import show
 MPEG7 = "shapes-mpeg7"
 INSTANCES = 10
 NEAREST = 20  # bullseye window: twice the instances of a class
+DESIGN_SEEDS = (1,)  # simulated sets looked at while the simulator was written
 SKIPS = (0.2, 0.3, 0.45)  # height functions: the skip costs the folds choose among
 
 
@@ -107,6 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="only every Nth class (a quick look; the folds shrink with it)",
     )
+    parser.add_argument("--sim-seeds", default="1,2", metavar="SEEDS",
+                        help="simulated silhouette sets the built-in model is scored on (with height in "
+                             "--methods; default 1,2; '' none)")
+    parser.add_argument("--sim-per-class", type=int, default=20, metavar="N",
+                        help="silhouettes of each class in each simulated set (default 20)")
 
 
 def load_mpeg7(folder: Path, every: int) -> tuple[list[str], np.ndarray, np.ndarray, list[np.ndarray]]:
@@ -188,15 +196,60 @@ def _scores(
     }
 
 
+def simulated_figures(seeds: list[int], per_class: int, report: list[str]) -> dict[str, Any]:
+    """The built-in model (height functions, nearest exemplar) and paper 12's keypoint votes over
+    the same exemplars, on simulated silhouettes of seeds the model was not trained on (seed 0)."""
+    from simulator.silhouettes import CLASSES, silhouette
+
+    model = SilhouetteClassifier.builtin()
+    exemplars = [(label, keypoints.describe(_contour_mask(c)))
+                 for label, c in zip(model.labels, model.contours, strict=True)]
+    out: dict[str, Any] = {}
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        right = {"height": dict.fromkeys(CLASSES, 0), "keypoints": dict.fromkeys(CLASSES, 0)}
+        for label in CLASSES:
+            for _ in range(per_class):
+                mask = silhouette(label, rng) > 0
+                right["height"][label] += model.classify(mask)[0] == label
+                tally = keypoints.votes(keypoints.describe(mask), exemplars)
+                right["keypoints"][label] += bool(tally) and max(tally, key=lambda k: tally[k]) == label
+            show(f"bench shapes: simulated seed {seed}: {label}")
+        show("")
+        out[str(seed)] = {m: {c: k / per_class for c, k in r.items()} for m, r in right.items()}
+        for method, per in out[str(seed)].items():
+            name = "built-in model (height functions)" if method == "height" else "keypoint votes (paper 12)"
+            role = "design: seen while the simulator was written" if seed in DESIGN_SEEDS else "held out"
+            report.append(f"simulated silhouettes seed {seed} ({role}; the model is seed 0), "
+                          f"{per_class} a class, {name}: accuracy {np.mean(list(per.values())):.3f}; "
+                          + ", ".join(f"{c} {v:.2f}" for c, v in per.items()))
+    return out
+
+
+def _contour_mask(contour: np.ndarray) -> np.ndarray:
+    """A filled mask of an exemplar contour (the model keeps contours, paper 12 needs images)."""
+    points = contour - contour.min(axis=0)
+    scale = 120.0 / max(float(points.max()), 1.0)
+    size = (np.ceil(points.max(axis=0) * scale) + 12).astype(int)
+    mask = np.zeros((size[1], size[0]), np.uint8)
+    cv2.fillPoly(mask, [np.round(points * scale + 6).astype(np.int32)], 255)
+    return mask > 0
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     report: list[str] = []
-    folder, skipped = dataset_folder(args, "mpeg7", MPEG7, "apple")
-    if folder is None:
-        return {"report": [skipped]}
+    out: dict[str, Any] = {"report": report}
     chosen = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in chosen if m not in METHODS]
     if unknown:
         raise DatasetError(f"--methods: unknown {', '.join(unknown)} (choose from {', '.join(METHODS)})")
+    seeds = [int(s) for s in args.sim_seeds.split(",") if s.strip()]
+    if "height" in chosen and seeds and args.sim_per_class > 0:
+        out["simulated"] = simulated_figures(seeds, args.sim_per_class, report)
+    folder, skipped = dataset_folder(args, "mpeg7", MPEG7, ".")
+    if folder is None:
+        report.append(skipped)
+        return out
     classes, labels, instances, masks = load_mpeg7(folder, args.every)
     folds = {"A": np.nonzero(labels % 2 == 0)[0], "B": np.nonzero(labels % 2 == 1)[0]}
     everything = np.arange(len(labels))
@@ -206,7 +259,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         f"{len(np.unique(labels[folds['B']]))}); bullseye = class-mates among {NEAREST} nearest, "
         "the query not counted; 1-NN = gallery 1-5 / queries 6-10 and swapped"
     )
-    out: dict[str, Any] = {"report": report, "classes": len(classes), "methods": {}}
+    out.update({"classes": len(classes), "methods": {}})
     for family in chosen:
         variants = METHODS[family]()
         results = {}
