@@ -110,6 +110,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="N",
         help="only every Nth class (a quick look; the folds shrink with it)",
     )
+    parser.add_argument("--within-folds", action="store_true",
+                        help="compare only shapes of the same fold (half the pairs; no all-classes figure)")
     parser.add_argument("--sim-seeds", default="1,2", metavar="SEEDS",
                         help="simulated silhouette sets the built-in model is scored on (with height in "
                              "--methods; default 1,2; '' none)")
@@ -134,9 +136,11 @@ def load_mpeg7(folder: Path, every: int) -> tuple[list[str], np.ndarray, np.ndar
     return classes, np.array(labels), np.array(instances), masks
 
 
-def distance_matrix(method: Method, masks: list[np.ndarray], name: str) -> tuple[np.ndarray, float, float]:
+def distance_matrix(method: Method, masks: list[np.ndarray], name: str,
+                    group: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
     """All pairwise distances (one matrix per value the distance returns: (k, n, n)), CPU ms per
-    descriptor and per comparison."""
+    descriptor and per comparison. With ``group``, only pairs of one group are compared (the
+    others are inf)."""
     started = time.process_time()
     descriptors = []
     for index, mask in enumerate(masks):
@@ -146,14 +150,16 @@ def distance_matrix(method: Method, masks: list[np.ndarray], name: str) -> tuple
     describe_ms = (time.process_time() - started) * 1e3 / len(masks)
     width = np.atleast_1d(method.distance(descriptors[0], descriptors[1])).size  # compiled before the clock
     n = len(descriptors)
-    matrix = np.zeros((width, n, n))
+    matrix = np.full((width, n, n), np.inf)
     started = time.process_time()
+    pairs = 0
     for i in range(n):
         for j in range(i + 1, n):
-            matrix[:, i, j] = matrix[:, j, i] = method.distance(descriptors[i], descriptors[j])
+            if group is None or group[i] == group[j]:
+                matrix[:, i, j] = matrix[:, j, i] = method.distance(descriptors[i], descriptors[j])
+                pairs += 1
         if i % 10 == 0:
             show(f"bench shapes: {name}: comparing {i}/{n}")
-    pairs = n * (n - 1) / 2
     show("")
     return matrix, describe_ms, (time.process_time() - started) * 1e3 / max(pairs, 1)
 
@@ -162,7 +168,7 @@ def bullseye(matrix: np.ndarray, labels: np.ndarray, subset: np.ndarray) -> tupl
     """Mean share of class-mates among the NEAREST nearest other shapes of the subset; per shape."""
     sub = matrix[np.ix_(subset, subset)].copy()
     np.fill_diagonal(sub, np.inf)
-    nearest = np.argsort(sub, axis=1, kind="stable")[:, :NEAREST]
+    nearest = np.argsort(sub, axis=1, kind="stable")[:, : min(NEAREST, len(subset) - 1)]
     own = labels[subset]
     per_shape = (own[nearest] == own[:, None]).sum(axis=1) / (INSTANCES - 1)
     return float(per_shape.mean()), per_shape
@@ -263,16 +269,19 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     for family in chosen:
         variants = METHODS[family]()
         results = {}
-        matrices, describe_ms, compare_ms = distance_matrix(variants[0][1], masks, family)
+        group = labels % 2 if args.within_folds else None
+        matrices, describe_ms, compare_ms = distance_matrix(variants[0][1], masks, family, group)
         for (key, method), matrix in zip(variants, matrices, strict=True):
             results[key] = {
                 "label": method.label,
                 "describe_ms": round(describe_ms, 2),
                 "compare_ms": round(compare_ms, 4),
                 "folds": {f: _scores(matrix, labels, instances, classes, s) for f, s in folds.items()},
-                "all": _scores(matrix, labels, instances, classes, everything),
+                **({} if args.within_folds
+                   else {"all": _scores(matrix, labels, instances, classes, everything)}),
             }
-        print(f"bench shapes: {family} done", *(r["all"] for r in results.values()), file=sys.stderr)
+        print(f"bench shapes: {family} done", *(r.get("all", r["folds"]) for r in results.values()),
+              file=sys.stderr)
         out["methods"].update(results)
         if len(variants) > 1:
             _choose_by_folds(family, results, out, report)
@@ -305,11 +314,13 @@ def _report_method(key: str, result: dict[str, Any], report: list[str]) -> None:
     folds = "; ".join(
         f"fold {f}: bullseye {s['bullseye']:.3f}, 1-NN {s['nn']:.3f}" for f, s in result["folds"].items()
     )
-    whole = result["all"]
-    worst = sorted(whole["per_class_bullseye"].items(), key=lambda kv: kv[1])[:3]
+    whole = result.get("all")
+    scored = whole or {"per_class_bullseye": {c: v for s in result["folds"].values()
+                                              for c, v in s["per_class_bullseye"].items()}}
+    worst = sorted(scored["per_class_bullseye"].items(), key=lambda kv: kv[1])[:3]
+    overall = f"all classes: bullseye {whole['bullseye']:.3f}, 1-NN {whole['nn']:.3f}; " if whole else ""
     report.append(
-        f"  {result['label']}: {folds}; all classes: bullseye {whole['bullseye']:.3f}, "
-        f"1-NN {whole['nn']:.3f}; {result['compare_ms']:.3f} ms a comparison, "
+        f"  {result['label']}: {folds}; {overall}{result['compare_ms']:.3f} ms a comparison, "
         f"{result['describe_ms']:.1f} ms a descriptor; weakest classes "
         + ", ".join(f"{c} {v:.2f}" for c, v in worst)
     )
