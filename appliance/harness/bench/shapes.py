@@ -12,8 +12,8 @@ One distance matrix per method over all shapes; the protocols are read from it:
 Both are scored within a fold of classes: the classes sorted by name, A the even places, B the
 odd. The height functions' skip cost is chosen among ``SKIPS`` on one fold (training) and scored on
 the other (held out), both ways; every other setting of every method is fixed in its module (by
-reasoning, not by these data). ``all`` is every class at the default setting (training for the
-height functions: both folds chose that default). Time: CPU ms per comparison over the whole
+reasoning, not by these data). ``all`` is every class (training for the height functions: these
+classes chose the default skip). Time: CPU ms per comparison over the whole
 matrix, one thread, descriptors computed beforehand (their time is given apart); the height
 functions' figure is one comparison at all skips (the costs are shared, the alignment run for
 each), so one skip alone takes less.
@@ -112,6 +112,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--within-folds", action="store_true",
                         help="compare only shapes of the same fold (half the pairs; no all-classes figure)")
+    parser.add_argument("--timing-pairs", type=int, default=2000, metavar="N",
+                        help="random pairs each method is timed on at its default setting (default 2000)")
     parser.add_argument("--sim-seeds", default="1,2", metavar="SEEDS",
                         help="simulated silhouette sets the built-in model is scored on (with height in "
                              "--methods; default 1,2; '' none)")
@@ -242,6 +244,35 @@ def _contour_mask(contour: np.ndarray) -> np.ndarray:
     return mask > 0
 
 
+def _defaults() -> dict[str, Method]:
+    """Each family at its default setting (the height functions at one skip, the classifier's)."""
+    matcher = HeightMatcher()
+    single = Method("height functions + DP (default)",
+                    lambda mask: matcher.describe(shape_contour(mask, matcher.settings.points)),
+                    matcher.distance)
+    return {"height": single, **{f: METHODS[f]()[0][1] for f in METHODS if f != "height"}}
+
+
+def timing(families: list[str], masks: list[np.ndarray], pairs: int, report: list[str]) -> dict[str, float]:
+    """CPU ms a comparison of each family at its default, the same random pairs for all, in turn."""
+    rng = np.random.default_rng(0)
+    chosen = rng.choice(len(masks), size=min(len(masks), 60), replace=False)
+    firsts, seconds = rng.integers(len(chosen), size=(2, pairs))
+    out = {}
+    for family in families:
+        method = _defaults()[family]
+        descriptors = [method.describe(masks[k]) for k in chosen]
+        method.distance(descriptors[0], descriptors[1])
+        started = time.process_time()
+        for i, j in zip(firsts, seconds, strict=True):
+            method.distance(descriptors[i], descriptors[j])
+        out[family] = round((time.process_time() - started) * 1e3 / pairs, 4)
+    names = {f: "height functions + DP" if f == "height" else METHODS[f]()[0][1].label for f in out}
+    report.append(f"CPU ms a comparison at the defaults, {pairs} random pairs of 60 shapes, one thread, "
+                  "in turn: " + ", ".join(f"{names[f]} {ms:.3f}" for f, ms in out.items()))
+    return out
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     report: list[str] = []
     out: dict[str, Any] = {"report": report}
@@ -266,6 +297,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "the query not counted; 1-NN = gallery 1-5 / queries 6-10 and swapped"
     )
     out.update({"classes": len(classes), "methods": {}})
+    if args.timing_pairs > 0:
+        out["timing"] = timing(chosen, masks, args.timing_pairs, report)
     for family in chosen:
         variants = METHODS[family]()
         results = {}

@@ -35,7 +35,7 @@ class HeightSettings:
     smooth: float = 1.0
     group: int = 2
     local: float = 0.0
-    skip: float = 0.15
+    skip: float = 0.3
     shifts: int = 6
 
 
