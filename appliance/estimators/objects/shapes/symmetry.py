@@ -9,7 +9,9 @@ over all branches' (the weights sum to 1). The string lists the end points in co
 with its chord's weight. Two strings are matched as the paper's section 4: the order-preserving
 pairing of end points over every cyclic start (and the mirrored order) that maximises the inner
 product of the paired weights, end points left unpaired where a chord vanished; the distance is
-one minus that product over the strings' norms (0 for a shape and itself).
+one minus that product over the strings' norms (0 for a shape and itself). As the paper's
+string keeps "the coordinate to which it relates", each end point also carries its chord's span
+(the share of the contour to its partner), and a pairing counts as far as the spans agree.
 
 Simplified against the paper: a pairing of end points does not force their chord partners to be
 paired too (chords are kept whole only through the weights), and branches are found on the
@@ -29,6 +31,7 @@ from appliance.estimators.objects.shapes.contour import smooth_closed
 POINTS = 100  # contour samples of the (i, j) square
 SMOOTH = 2.0  # Gaussian sigma of the contour (points): pixel steps make false curvature extrema
 NEAR = 3  # a branch point within this many samples of the diagonal is an end point
+SPAN_SCALE = 0.1  # chords whose spans differ by a tenth of the contour pair at 1/e of their product
 
 
 @dataclass(frozen=True)
@@ -105,15 +108,17 @@ def symmetry_string(contour: np.ndarray) -> SymmetryString:
 
 
 @njit(cache=True)
-def _best_pairing(a: np.ndarray, b: np.ndarray) -> float:
-    """Max over cyclic starts of b of the order-preserving weighted pairing sum(a_i b_j)."""
+def _best_pairing(a: np.ndarray, a_span: np.ndarray, b: np.ndarray, b_span: np.ndarray) -> float:
+    """Max over cyclic starts of b of the order-preserving pairing sum(a_i b_j similar(span))."""
     n, m = len(a), len(b)
     best = 0.0
     table = np.zeros((n + 1, m + 1))
     for shift in range(m):
         for i in range(1, n + 1):
             for j in range(1, m + 1):
-                pair = table[i - 1, j - 1] + a[i - 1] * b[(j - 1 + shift) % m]
+                k = (j - 1 + shift) % m
+                alike = np.exp(-abs(a_span[i - 1] - b_span[k]) / SPAN_SCALE)
+                pair = table[i - 1, j - 1] + a[i - 1] * b[k] * alike
                 skip = max(table[i - 1, j], table[i, j - 1])
                 table[i, j] = max(pair, skip)
         if table[n, m] > best:
@@ -121,10 +126,23 @@ def _best_pairing(a: np.ndarray, b: np.ndarray) -> float:
     return best
 
 
+def spans(string: SymmetryString) -> np.ndarray:
+    """Each end point's chord span: the shorter way round to its partner, as a share of the
+    contour (0 for a branch that met the diagonal once)."""
+    out = np.zeros(len(string.positions))
+    paired = string.partners >= 0
+    gap = np.abs(string.positions[paired] - string.positions[string.partners[paired]]) / POINTS
+    out[paired] = np.minimum(gap, 1.0 - gap)
+    return out
+
+
 def string_distance(a: SymmetryString, b: SymmetryString) -> float:
-    """1 - the best normalised inner product of the paired weights (0 same, 1 nothing shared)."""
+    """1 - the best normalised inner product of the paired weights (0 same, 1 nothing shared);
+    a pair of end points counts as far as their chords span alike shares of the contour."""
     if len(a.weights) == 0 or len(b.weights) == 0:
         return 0.0 if len(a.weights) == len(b.weights) else 1.0
     norm = float(np.linalg.norm(a.weights) * np.linalg.norm(b.weights))
-    best = max(_best_pairing(a.weights, b.weights), _best_pairing(a.weights, b.weights[::-1].copy()))
+    a_span, b_span = spans(a), spans(b)
+    best = max(_best_pairing(a.weights, a_span, b.weights, b_span),
+               _best_pairing(a.weights, a_span, b.weights[::-1].copy(), b_span[::-1].copy()))
     return 1.0 - best / norm
