@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "egomotion": ("appliance.estimators.egomotion.cli", "stereo rig motion to KITTI poses"),
     "gesture": ("appliance.estimators.gesture.cli", "gesture models: train, recognise, primitives"),
     "visitor": ("appliance.estimators.visitor.cli", "kiosk visitors: enrol, remove, recognise faces"),
+    "objects": ("appliance.estimators.objects.cli", "track people and vehicles offline (MOTChallenge rows)"),
 }
 
 

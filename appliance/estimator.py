@@ -32,6 +32,7 @@ ESTIMATORS: dict[str, tuple[str, str]] = {
     "eye": ("appliance.estimators.eye.estimator", "EyeEstimator"),
     "shadow": ("appliance.estimators.shadow.estimator", "ShadowEstimator"),
     "visitor": ("appliance.estimators.visitor.estimator", "VisitorEstimator"),
+    "objects": ("appliance.estimators.objects.estimator", "ObjectsEstimator"),
 }
 
 DTYPES = ("float32", "int16", "uint16", "int32", "uint32")

@@ -155,6 +155,11 @@ class RoadScene(SurveillanceScene):
                 y += KINDS[kind][0] + gap * rng.uniform(0.4, 1.6)
         return out
 
+    def _truth_id_of(self, vehicle: Vehicle, t: float) -> int:
+        """1000 x (the vehicle's number + 1) + its laps of the loop (each pass is a new object)."""
+        laps = int((vehicle.y0 + vehicle.speed * t) // self._loop())
+        return 1000 * (self._vehicles.index(vehicle) + 1) + laps % 1000
+
     def _loop(self) -> float:
         return float(self.params.get("loop_m", 500.0))
 
@@ -250,11 +255,18 @@ class RoadScene(SurveillanceScene):
             body = _corners(boxes[0][0], boxes[0][1]) * np.array([1.0, 1.0, 0.0])
             _ground_hull(under, self._xy, body[:, :2], self._pixel_box(body))
         distance = [float(np.hypot(*(b[0][0][:2] - self._centre[:2]))) for _, b in placed]
+        self._ids = np.zeros((h, w), np.int32)  # per pixel: the truth id of the vehicle seen there
+        self._full = {}
         for index in np.argsort(distance)[::-1]:  # far to near
             vehicle, boxes = placed[index]
+            own = np.zeros((h, w), np.uint8)
             for lo, hi, scale in boxes:
                 colour = np.array(vehicle.albedo, np.float32) * scale
-                self._draw_box(lo, hi, colour, s, albedo, sun_share, objects)
+                self._draw_box(lo, hi, colour, s, albedo, sun_share, own)
+            objects |= own
+            truth_id = self._truth_id_of(vehicle, t)
+            self._ids[own > 0] = truth_id
+            self._full[truth_id] = ("vehicle", int(own.sum()))
         obj = objects.astype(bool)
         self._sky_seen = 1.0 - float(self.params.get("occlusion", 0.3)) * cv2.GaussianBlur(
             near.astype(np.float32), (0, 0), 2.0)

@@ -8,7 +8,10 @@ demosaics and quantises to 8 bits. ``labels(t)`` is the CDnet-coded ground truth
 
     fieldsense simulate surveillance --out DIR [--frames 200] [--seed 0]
 
-writes ``input/in000001.png``..., ``groundtruth/gt000001.png``... and ``temporalROI.txt``.
+writes ``input/in000001.png``..., ``groundtruth/gt000001.png``..., ``temporalROI.txt`` and
+``gt/gt.txt``: every object's track in MOTChallenge rows ``frame,id,x,y,w,h,1,class,visibility``
+(the box of its visible pixels; visibility the share of its silhouette seen; class 1 person,
+3 vehicle). Line crossings follow from these tracks (their boxes' bottom centres).
 """
 
 from __future__ import annotations
@@ -77,6 +80,8 @@ class SurveillanceScene:
         scale = height / 240.0
         people, vehicles = int(self.params.get("people", 4)), int(self.params.get("vehicles", 1))
         self._movers = [self._person(scale, width, height) for _ in range(people)]
+        self._movers += [self._partner(self._movers[k % max(people, 1)], scale, width, height)
+                         for k in range(int(self.params.get("pairs", 0)) if people else 0)]
         self._movers += [self._vehicle(scale, width, height) for _ in range(vehicles)]
         waiters, parked = int(self.params.get("waiters", 0)), int(self.params.get("parked", 0))
         self._movers += [self._waiter(scale, width, height) for _ in range(waiters)]
@@ -135,10 +140,19 @@ class SurveillanceScene:
         cv2.circle(mask, (w // 2, max(2, h // 9)), max(2, w // 3), 1, -1)
         low, high = (float(v) for v in self.params.get("object_albedo", (0.05, 0.7)))
         colour = rng.uniform(low, high, 3)
-        y = rng.uniform(height * 0.45, height * 0.95)
+        low, high = (float(v) for v in self.params.get("walk_y", (0.45, 0.95)))
+        y = rng.uniform(height * low, height * high)
         speed = rng.uniform(12, 30) * scale * rng.choice([-1, 1])
         return Mover("person", rng.uniform(0, width), y, speed, w, h,
                      self._texture(h, w, colour), mask.astype(bool))
+
+    def _partner(self, other: Mover, scale: float, width: int, height: int) -> Mover:
+        """A person who enters beside ``other`` (a row apart) and walks ``pair_speedup`` times
+        as fast: two who arrive as one blob and part."""
+        person = self._person(scale, width, height)
+        factor = float(self.params.get("pair_speedup", 1.4))
+        return Mover("person", other.x0 + 0.3 * other.width, other.y + 2 * scale, other.vx * factor,
+                     person.width, person.height, person.sprite, person.mask)
 
     def _vehicle(self, scale: float, width: int, height: int) -> Mover:
         rng = self._rng
@@ -221,6 +235,8 @@ class SurveillanceScene:
         sx, sy = length * math.cos(angle), length * math.sin(angle)
         warm = float(self.params.get("warmup_s", 4.0))
         stoppers = int(self.params.get("stoppers", 0))  # the first N movers stop for a while
+        self._ids = np.zeros((h, w), np.int32)  # per pixel: the truth id of the object seen there
+        self._full: dict[int, tuple[str, int]] = {}  # truth id -> (kind, pixels of the whole object)
         for number, mover in sorted(enumerate(self._movers), key=lambda item: item[1].y):
             xc = self._position(number, mover, t, w, warm, stoppers)
             if xc is None:
@@ -229,6 +245,10 @@ class SurveillanceScene:
             y0 = yf - mover.height
             full = np.zeros((h, w), np.uint8)
             _paste(full, mover.mask.astype(np.uint8), x0, y0)
+            if mover.leave_at_s is None or t >= mover.leave_at_s:
+                truth_id = self._truth_id(number, mover, t, w, warm, stoppers)
+                self._ids[full > 0] = truth_id
+                self._full[truth_id] = (mover.kind, int(mover.mask.sum()))
             # shadow: (x, y) -> (x + (yf - y) sx, yf + (yf - y) sy)
             affine = np.array([[1.0, -sx, sx * yf], [0.0, -sy, yf + sy * yf]], np.float32)
             cast = cv2.warpAffine(full, affine, (w, h), flags=cv2.INTER_NEAREST)
@@ -262,6 +282,25 @@ class SurveillanceScene:
         else:
             moving = self._moving_time(elapsed) if number < stoppers else elapsed
         return (mover.x0 + mover.vx * moving) % span - mover.width - 20 + sway
+
+    def _truth_id(self, number: int, mover: Mover, t: float, w: int, warm: float, stoppers: int) -> int:
+        """A mover's truth id: 1000 x (its number + 1) + the times it has wrapped round the
+        frame (each pass across the view is a new object)."""
+        if mover.leave_at_s is not None:
+            return 1000 * (number + 1)
+        span = w + 2 * mover.width + 40
+        elapsed = t - warm
+        if mover.wait_at_s is not None:
+            moving = min(elapsed, mover.wait_at_s) + max(0.0, elapsed - mover.wait_at_s - mover.wait_for_s)
+        else:
+            moving = self._moving_time(elapsed) if number < stoppers else elapsed
+        return 1000 * (number + 1) + int((mover.x0 + mover.vx * moving) // span) % 1000
+
+    def object_truth(self, t: float) -> list[ObjectTruth]:
+        """Every object in view at ``t``: its id, kind, the box of what is seen of it and the
+        share of its silhouette seen (others in front of it, the frame's edge)."""
+        self._layout(t)
+        return truth_boxes(self._ids, self._full)
 
     def _moving_time(self, elapsed: float) -> float:
         """Seconds a stopping mover has moved: it stands still ``stop_for_s`` from ``stop_after_s``."""
@@ -349,6 +388,35 @@ class SurveillanceScene:
                 "shadow_fraction": float((labels == SHADOW).mean())}
 
 
+@dataclass(frozen=True, slots=True)
+class ObjectTruth:
+    id: int
+    kind: str  # person or vehicle
+    box: tuple[int, int, int, int]  # x, y, w, h of its visible pixels
+    visibility: float  # visible pixels / pixels of the whole silhouette
+
+
+def truth_boxes(ids: np.ndarray, full: dict[int, tuple[str, int]]) -> list[ObjectTruth]:
+    """Objects of an id image (0: none); ``full`` gives each id's kind and whole size (px)."""
+    out = []
+    for truth_id, (kind, whole) in sorted(full.items()):
+        ys, xs = np.nonzero(ids == truth_id)
+        if len(ys) == 0:
+            continue
+        box = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
+        out.append(ObjectTruth(truth_id, kind, box, min(1.0, len(ys) / max(whole, 1))))
+    return out
+
+
+MOT_CLASS = {"person": 1, "vehicle": 3}  # MOTChallenge class numbers (pedestrian, car)
+
+
+def mot_gt_rows(frame: int, objects: list[ObjectTruth]) -> list[str]:
+    """MOTChallenge ground-truth rows: frame,id,x,y,w,h,1,class,visibility."""
+    return [f"{frame},{o.id},{o.box[0]},{o.box[1]},{o.box[2]},{o.box[3]},1,{MOT_CLASS.get(o.kind, 0)},"
+            f"{o.visibility:.3f}" for o in objects]
+
+
 def _paste(target: np.ndarray, patch: np.ndarray, x0: int, y0: int) -> None:
     h, w = target.shape[:2]
     ph, pw = patch.shape[:2]
@@ -381,12 +449,16 @@ def write_clip(out: Path, frames: int, seed: int = 0, scenario: str = "surveilla
     scene = open_scene(scenario, seed, **overrides)
     (out / "input").mkdir(parents=True, exist_ok=True)
     (out / "groundtruth").mkdir(exist_ok=True)
+    (out / "gt").mkdir(exist_ok=True)
+    rows = []
     for index in range(1, frames + 1):
         t = (index - 1) / scene.fps
         for path, image in ((out / "input" / f"in{index:06d}.png", scene.render(t, index)),
                             (out / "groundtruth" / f"gt{index:06d}.png", scene.labels(t))):
             if not cv2.imwrite(str(path), image):
                 raise SimulatorError(f"cannot write {path}")
+        rows += mot_gt_rows(index, scene.object_truth(t))
+    (out / "gt" / "gt.txt").write_text("".join(row + "\n" for row in rows))
     first = min(frames, int(float(scene.params.get("warmup_s", 4.0)) * scene.fps) + 1)
     (out / "temporalROI.txt").write_text(f"{first} {frames}\n")
     _write_light(out / "light.csv", scene, frames)

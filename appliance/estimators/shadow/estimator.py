@@ -4,7 +4,9 @@ Outputs the number of foreground objects, the object and shadow pixel fractions 
 largest ``TOP`` objects, the bounding box of the object alone and of the object with its cast
 shadow (pixels; all zero when there is no such object). The latest CDnet label image
 (0 background, 50 shadow, 255 object) is in ``Result.extra["labels"]`` every
-``label_every``-th step.
+``label_every``-th step; every step's, at the size it was segmented at, in
+``extra["object_labels"]`` as an ``ObjectLabels`` (what the ``objects`` estimator tracks on; the
+outputs do not publish it: it is no plain image).
 
 With ``light = "<illumination estimator>"`` in its table it reads that estimator's latest valid
 result: the expected shadow / lit colour ratio from its direct and ambient RGB and sun elevation,
@@ -99,10 +101,10 @@ class ShadowEstimator(Estimator):
         values = summarise(labels, max(1, round(self.params.min_object_px / factor ** 2)))
         if factor != 1.0:  # boxes in the frame's pixels
             values = {k: (round(v * factor) if k.endswith(BOX_SUFFIXES) else v) for k, v in values.items()}
-        extra = {}
+        extra: dict[str, object] = {"object_labels": ObjectLabels(labels, factor)}
         if self._frames % self.params.label_every == 0:
-            extra = {"labels": cv2.resize(labels, image.shape[1::-1], interpolation=cv2.INTER_NEAREST)
-                     if factor != 1.0 else labels}
+            extra["labels"] = cv2.resize(labels, image.shape[1::-1], interpolation=cv2.INTER_NEAREST) \
+                if factor != 1.0 else labels
         warm = self._frames > self.params.warmup_frames
         return Result(values, Status.VALID if warm else Status.CALIBRATING, 1.0 if warm else 0.0,
                       frame.timestamp, "" if warm else "learning the background", extra)
@@ -126,6 +128,14 @@ class ShadowEstimator(Estimator):
         light = light_from_values(result.values, self.params.camera_heading_deg,
                                   self._segmenter.config.light.gamma)
         return light if light.ratio is not None else None
+
+
+@dataclass(frozen=True, slots=True)
+class ObjectLabels:
+    """One step's label image at the size it was segmented at, and frame px per label px."""
+
+    labels: np.ndarray
+    scale: float
 
 
 def summarise(labels: np.ndarray, min_object_px: int) -> dict[str, float | int]:

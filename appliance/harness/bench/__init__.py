@@ -28,6 +28,7 @@ BENCHES: dict[str, str] = {
     "web": "appliance.harness.bench.web",
     "visitor": "appliance.harness.bench.visitor",
     "record": "appliance.harness.bench.record",
+    "objects": "appliance.harness.bench.objects",
 }
 
 

@@ -1,0 +1,1 @@
+"""Objects at the site: people and vehicles tracked on the shadow estimator's object mask."""

@@ -1,0 +1,163 @@
+"""People and vehicles tracked offline, in MOTChallenge rows.
+
+    fieldsense objects track --frames DIR_OR_GLOB --out tracks.txt [--overlay DIR]
+        [--filter kalman|condensation] [--likelihood marginal|blur] [--fps 25] [--preset best]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from appliance.batch import BadInputs
+from appliance.errors import FrameSourceError, InputError
+from appliance.estimators.objects.tracker import Track
+from appliance.progress import Progress
+from drivers.frames import list_images, read_image
+
+DESCRIPTION = """\
+People and vehicles tracked offline. `track` reads frames as `shadow segment` does (a folder
+or a glob, in name order), removes cast shadows from the moving objects (the shadow
+estimator's segmenter), follows each object (paper 06's contour likelihoods with a Kalman or
+a Condensation filter) and writes one MOTChallenge row a track and frame:
+frame,id,x,y,w,h,conf,-1,-1,-1 (frame numbered from 1 in name order, box in pixels).
+--overlay draws each frame with the tracks' contours, ids and classes.
+
+examples:
+  fieldsense objects track --frames 'input/*.jpg' --out tracks.txt --overlay overlay
+  fieldsense objects track --frames sim/input --out tracks.txt --filter condensation
+"""
+
+# track class -> BGR colour of its overlay
+COLOURS = {"person": (0, 200, 255), "vehicle": (255, 160, 0), "cyclist": (0, 255, 0),
+           "other": (200, 200, 200), "unknown": (255, 255, 255)}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="step", metavar="STEP")
+    sub.required = True
+    track = sub.add_parser("track", help="track objects in frames, write MOTChallenge rows")
+    track.add_argument("--frames", required=True, help="folder or glob of frames, taken in name order")
+    track.add_argument("--out", required=True, type=Path, help="MOTChallenge text file to write")
+    track.add_argument("--overlay", type=Path, metavar="DIR",
+                       help="also write each frame with the tracks drawn")
+    track.add_argument("--filter", default="kalman", choices=("kalman", "condensation"))
+    track.add_argument("--likelihood", default="marginal", choices=("marginal", "blur"),
+                       help="paper 06's contour model: marginalised (MLR) or blurred (BObs)")
+    track.add_argument("--fps", type=float, default=25.0, help="frame rate of the frames (default 25)")
+    track.add_argument("--preset", default="best", help="shadow segmenter preset (see `shadow segment`)")
+    track.add_argument("--warmup", type=int, default=50,
+                       help="frames the segmenter learns the background from before tracking (default 50)")
+    track.add_argument("--work-width", type=int, default=320,
+                       help="px: wider frames are segmented and tracked at this width (0: full size)")
+
+
+def main(args: argparse.Namespace) -> int:
+    files = list_images(args.frames, "--frames")
+    rows: list[str] = []
+    progress = Progress(len(files), "objects track")
+    bad = BadInputs("frames")
+    if args.overlay is not None:
+        args.overlay.mkdir(parents=True, exist_ok=True)
+    runner = FrameTracker(args.filter, args.likelihood, args.fps, args.preset, args.work_width,
+                          warmup=args.warmup)
+    count = 0
+    for number, (path, frame, tracks) in enumerate(_tracked(files, runner, bad), start=1):
+        rows += mot_rows(number, tracks, runner.scale)
+        if args.overlay is not None:
+            _write_overlay(args.overlay / f"{path.stem}.png", frame, tracks, runner.scale)
+        count = number
+        progress.update(number, path.name)
+    progress.close()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("".join(row + "\n" for row in rows))
+    ids = {row.split(",")[1] for row in rows}
+    print(f"wrote {len(rows)} rows of {len(ids)} tracks over {count} frames to {args.out}", file=sys.stderr)
+    bad.check(len(files))
+    return 0
+
+
+def _tracked(files: list[Path], runner: FrameTracker,
+             bad: BadInputs) -> Iterator[tuple[Path, np.ndarray, list[Track]]]:
+    shape = None
+    for path in files:
+        try:
+            frame = read_image(path)
+            if shape is not None and frame.shape != shape:
+                raise InputError(f"{frame.shape[1]}x{frame.shape[0]}, the first frame is "
+                                 f"{shape[1]}x{shape[0]}")
+        except (InputError, FrameSourceError) as exc:
+            bad.skip(str(path), exc)
+            continue
+        shape = frame.shape
+        yield path, frame, runner.step(frame)
+
+
+class FrameTracker:
+    """Frames in, reported tracks out: the shadow segmenter at ``work_width``, then the tracker."""
+
+    def __init__(self, filter_name: str, likelihood: str, fps: float, preset_name: str = "best",
+                 work_width: int = 320, seed: int = 0, warmup: int = 50) -> None:
+        from appliance.estimators.objects.classes import SizeAspectClassifier
+        from appliance.estimators.objects.tracker import Tracker, TrackerConfig
+        from appliance.estimators.shadow.classify import ShadowSegmenter
+        from appliance.estimators.shadow.presets import preset
+
+        self.segmenter = ShadowSegmenter(preset(preset_name, {}))
+        config = TrackerConfig(filter_name, likelihood)  # type: ignore[arg-type]  # argparse choices
+        self.tracker = Tracker(config, SizeAspectClassifier(), fps, seed)
+        self.fps, self.work_width, self.scale, self.warmup = fps, work_width, 1.0, warmup
+        self.frames = 0
+
+    def step(self, frame: np.ndarray) -> list[Track]:
+        import cv2
+
+        h, w = frame.shape[:2]
+        small = frame
+        if 0 < self.work_width < w:
+            small = cv2.resize(frame, (self.work_width, max(1, round(h * self.work_width / w))),
+                               interpolation=cv2.INTER_AREA)
+        self.scale = w / small.shape[1]
+        labels = self.segmenter.segment(np.ascontiguousarray(small[..., :3]), None)
+        grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+        t = self.frames / self.fps
+        self.frames += 1
+        if self.frames <= self.warmup:  # the segmenter is still learning the background
+            return []
+        return [tr for tr in self.tracker.step(labels == 255, grey, t) if tr.reported]
+
+
+def mot_rows(frame: int, tracks: list[Track], scale: float = 1.0) -> list[str]:
+    """MOTChallenge rows frame,id,x,y,w,h,conf,-1,-1,-1 (box in px times ``scale``); conf 1 for
+    a track measured by its own blob, 0.5 when placed by its contour (merged, occluded)."""
+    rows = []
+    for track in tracks:
+        cx, cy, w, h = (float(v) * scale for v in track.box)
+        conf = 1.0 if track.state == "matched" else 0.5
+        rows.append(f"{frame},{track.id},{cx - w / 2:.1f},{cy - h / 2:.1f},{w:.1f},{h:.1f},{conf:g},-1,-1,-1")
+    return rows
+
+
+def _write_overlay(path: Path, frame: np.ndarray, tracks: list[Track], scale: float) -> None:
+    import cv2
+
+    from appliance.estimators.shadow.labels import write_png
+
+    out = frame.copy()
+    for track in tracks:
+        colour = COLOURS.get(track.vote.label, COLOURS["other"])
+        cx, cy, w, h = (float(v) * scale for v in track.box)
+        if track.contour is not None:
+            pts, _ = track.contour.placed(cx, cy, w, h)
+            cv2.polylines(out, [pts.round().astype(np.int32)], True, colour, 1, cv2.LINE_AA)
+        else:
+            cv2.rectangle(out, (round(cx - w / 2), round(cy - h / 2)), (round(cx + w / 2), round(cy + h / 2)),
+                          colour, 1)
+        corner = (round(cx - w / 2), max(10, round(cy - h / 2) - 3))
+        cv2.putText(out, f"{track.id} {track.vote.label}", corner, cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour, 1,
+                    cv2.LINE_AA)
+    write_png(path, out)

@@ -1,0 +1,256 @@
+"""Multi-object tracking on object masks (shadows removed) and the frame.
+
+Each frame: the mask's blobs (connected regions of at least ``min_object_px``), every track's
+prediction from its filter, then
+
+1. merges: a blob holding the predictions of two or more confirmed tracks (each at least half
+   inside it) is a group; each of its tracks is placed by its own contour (paper 06's
+   likelihood on the frame seen through the mask, EM refinement from its prediction), so ids
+   survive objects meeting and parting;
+2. the other tracks and blobs are paired by the Hungarian method on 1 - IoU (pairs below
+   ``min_iou`` not allowed); a paired track takes the blob's box as its measurement and the
+   blob's outline as its new contour, and the blob's silhouette votes for its class;
+3. a confirmed track left without a blob but whose prediction still covers foreground (part of
+   it hidden, or its blob broken up) is placed by its contour (occluded); one over empty
+   ground coasts on its prediction, unreported, and dies after ``max_missed_s``;
+4. a blob left over starts a tentative track unless it lies mostly inside a paired track (a
+   fragment); a tentative track is confirmed after ``confirm_hits`` measured frames in a row.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from appliance.estimators.objects.classes import ClassVote, SilhouetteClassifier
+from appliance.estimators.objects.contour import Contour, Likelihood, contour_of, observation_image, refine
+from appliance.estimators.objects.filters import CondensationBox, KalmanBox
+
+FilterName = Literal["kalman", "condensation"]
+
+
+@dataclass(frozen=True, slots=True)
+class TrackerConfig:
+    filter: FilterName = "kalman"
+    likelihood: Likelihood = "marginal"
+    min_object_px: int = 30  # mask px
+    sigma_px: float = 2.0  # contour deformation (px of the mask)
+    confirm_hits: int = 3
+    max_missed_s: float = 0.8
+    min_iou: float = 0.1
+    particles: int = 64
+
+
+@dataclass(slots=True)
+class Blob:
+    box: np.ndarray  # cx, cy, w, h (px)
+    mask: np.ndarray  # bool, the blob's box crop
+    area: int
+
+
+@dataclass(eq=False)
+class Track:
+    id: int
+    filter: KalmanBox | CondensationBox
+    contour: Contour | None
+    born: float
+    vote: ClassVote = field(default_factory=ClassVote)
+    hits: int = 1
+    missed: int = 0
+    confirmed: bool = False
+    state: str = "new"  # matched, merged, occluded, coasting
+    last_time: float = 0.0
+
+    @property
+    def box(self) -> np.ndarray:
+        return self.filter.box
+
+    @property
+    def reported(self) -> bool:
+        return self.confirmed and self.state in ("matched", "merged", "occluded")
+
+
+def find_blobs(foreground: np.ndarray, min_px: int) -> list[Blob]:
+    import cv2
+
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(foreground.astype(np.uint8), connectivity=8)
+    blobs = []
+    for index in range(1, count):
+        x, y, w, h, area = (int(v) for v in stats[index])
+        if area >= min_px:
+            blobs.append(Blob(np.array([x + w / 2, y + h / 2, w, h], float),
+                              labels[y:y + h, x:x + w] == index, area))
+    return blobs
+
+
+def _corners(box: np.ndarray) -> np.ndarray:
+    return np.array([box[0] - box[2] / 2, box[1] - box[3] / 2, box[0] + box[2] / 2, box[1] + box[3] / 2])
+
+
+def _intersection(a: np.ndarray, b: np.ndarray) -> float:
+    ca, cb = _corners(a), _corners(b)
+    w = min(ca[2], cb[2]) - max(ca[0], cb[0])
+    h = min(ca[3], cb[3]) - max(ca[1], cb[1])
+    return max(w, 0.0) * max(h, 0.0)
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    inter = _intersection(a, b)
+    return inter / max(a[2] * a[3] + b[2] * b[3] - inter, 1e-9)
+
+
+class Tracker:
+    """Keeps tracks over a sequence of (mask, frame) pairs; ``step`` returns every live track."""
+
+    def __init__(self, config: TrackerConfig, classifier: SilhouetteClassifier, rate_hz: float,
+                 seed: int = 0) -> None:
+        self.config = config
+        self.classifier = classifier
+        self.rate_hz = rate_hz
+        self.tracks: list[Track] = []
+        self._ids = itertools.count(1)
+        self._seed = seed
+        self._time: float | None = None
+
+    def step(self, foreground: np.ndarray, grey: np.ndarray, t: float) -> list[Track]:
+        """One frame: ``foreground`` bool mask, ``grey`` the frame at the mask's size, ``t`` s."""
+        import cv2
+
+        dt = 1.0 / self.rate_hz if self._time is None else max(t - self._time, 1e-3)
+        self._time = t
+        fg = cv2.morphologyEx(foreground.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+        blobs = find_blobs(fg, self.config.min_object_px)
+        obs = observation_image(grey, fg)
+        for track in self.tracks:
+            track.filter.predict(dt)
+            track.state = "coasting"
+        used_blobs = self._merges(blobs, obs)
+        free = [tr for tr in self.tracks if tr.state == "coasting"]
+        paired = self._pair(free, blobs, used_blobs, obs)
+        for track in free:
+            if track.state == "coasting":
+                self._unpaired(track, fg, obs)
+        self._births(blobs, used_blobs | {j for j in paired.values()}, t)
+        self._retire(fg.shape, t)
+        return list(self.tracks)
+
+    # --- the four steps -----------------------------------------------------------------
+    def _merges(self, blobs: list[Blob], obs: np.ndarray) -> set[int]:
+        groups: dict[int, list[Track]] = {}
+        for track in self.tracks:
+            if not track.confirmed or not blobs:
+                continue
+            area = max(track.box[2] * track.box[3], 1.0)
+            inside = [_intersection(track.box, blob.box) / area for blob in blobs]
+            best = int(np.argmax(inside))
+            if inside[best] >= 0.5:
+                groups.setdefault(best, []).append(track)
+        merged = set()
+        for index, group in groups.items():
+            if len(group) < 2:
+                continue
+            merged.add(index)
+            for track in group:
+                self._place_by_contour(track, obs, "merged")
+        return merged
+
+    def _pair(self, tracks: list[Track], blobs: list[Blob], taken: set[int],
+              obs: np.ndarray) -> dict[int, int]:
+        from scipy.optimize import linear_sum_assignment
+
+        open_blobs = [j for j in range(len(blobs)) if j not in taken]
+        if not tracks or not open_blobs:
+            return {}
+        cost = np.array([[1.0 - iou(tr.box, blobs[j].box) for j in open_blobs] for tr in tracks])
+        rows, cols = linear_sum_assignment(cost)
+        paired = {}
+        for r, c in zip(rows, cols, strict=True):
+            if 1.0 - cost[r, c] < self.config.min_iou:
+                continue
+            track, blob = tracks[r], blobs[open_blobs[c]]
+            self._measure(track, blob, obs)
+            paired[id(track)] = open_blobs[c]
+        return paired
+
+    def _unpaired(self, track: Track, fg: np.ndarray, obs: np.ndarray) -> None:
+        box = _corners(track.box).round().astype(int)
+        x0, y0 = max(box[0], 0), max(box[1], 0)
+        x1, y1 = min(box[2], fg.shape[1]), min(box[3], fg.shape[0])
+        cover = fg[y0:y1, x0:x1].mean() if x1 > x0 and y1 > y0 else 0.0
+        track.missed += 1
+        if track.confirmed and cover >= 0.3:
+            self._place_by_contour(track, obs, "occluded")
+            track.missed = max(track.missed - 1, 1)  # seen in part: no closer to dying
+        elif not track.confirmed:
+            track.hits = 0
+
+    def _births(self, blobs: list[Blob], used: set[int], t: float) -> None:
+        live = [tr.box for tr in self.tracks if tr.state in ("matched", "merged")]
+        for j, blob in enumerate(blobs):
+            if j in used:
+                continue
+            if any(_intersection(box, blob.box) / blob.box[2] / blob.box[3] > 0.5 for box in live):
+                continue  # a fragment of an object already followed
+            self.tracks.append(self._new_track(blob, t))
+
+    def _retire(self, shape: tuple[int, ...], t: float) -> None:
+        limit = max(1, round(self.config.max_missed_s * self.rate_hz))
+        h, w = shape[:2]
+        keep = []
+        for track in self.tracks:
+            cx, cy = track.box[:2]
+            gone = not (0 <= cx < w and 0 <= cy < h)
+            if track.missed > (limit if track.confirmed else 1) or gone:
+                continue
+            if track.state in ("matched", "merged", "occluded"):
+                track.last_time = t
+            keep.append(track)
+        self.tracks = keep
+
+    # --- measurements -------------------------------------------------------------------
+    def _measure(self, track: Track, blob: Blob, obs: np.ndarray) -> None:
+        sigma = 0.05 * blob.box[2:4].max() + 1.0
+        sigmas = np.array([sigma, sigma, 2 * sigma, 2 * sigma])
+        if isinstance(track.filter, KalmanBox):
+            track.filter.update_box(blob.box, sigmas)
+        else:
+            track.filter.update(obs, track.contour, self.config.sigma_px, self.config.likelihood,
+                                blob.box, sigmas)
+        contour = contour_of(blob.mask)
+        if contour is not None:
+            track.contour = contour
+        track.vote.add(*self.classifier.classify(blob.mask))
+        self._seen(track, "matched")
+
+    def _place_by_contour(self, track: Track, obs: np.ndarray, state: str) -> None:
+        if track.contour is None:
+            track.state = "coasting"
+            return
+        if isinstance(track.filter, KalmanBox):
+            box, _ = refine(obs, track.contour, track.box, self.config.sigma_px, self.config.likelihood)
+            track.filter.update_centre(box[:2], 2.0 * self.config.sigma_px)
+        else:
+            track.filter.update(obs, track.contour, self.config.sigma_px, self.config.likelihood, None, None)
+        self._seen(track, state)
+
+    def _seen(self, track: Track, state: str) -> None:
+        track.state = state
+        track.missed = 0 if state != "occluded" else track.missed
+        track.hits += 1
+        if track.hits >= self.config.confirm_hits:
+            track.confirmed = True
+
+    def _new_track(self, blob: Blob, t: float) -> Track:
+        number = next(self._ids)
+        if self.config.filter == "kalman":
+            filt: KalmanBox | CondensationBox = KalmanBox(blob.box)
+        else:
+            filt = CondensationBox(blob.box, self.config.particles, self._seed + number)
+        track = Track(number, filt, contour_of(blob.mask), t, state="matched", last_time=t)
+        track.vote.add(*self.classifier.classify(blob.mask))
+        if self.config.confirm_hits <= 1:
+            track.confirmed = True
+        return track

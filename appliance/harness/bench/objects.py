@@ -1,0 +1,221 @@
+"""Tracking figures per simulated scene and seed: MOTA, IDF1, ID switches (py-motmetrics, the
+field's scorer) and counting-line crossings against the truth, for the objects tracker and the
+SORT peer (``appliance/harness/sort_peer.py``: Kalman boxes + Hungarian over MOG2 blobs) on the
+same frames in the same run; CPU ms per frame of each.
+
+Seeds: ``TRAINING_SEEDS`` were looked at while the tracker was built; ``HELD_OUT_SEEDS`` chose
+nothing (``--held-out`` runs them; each row says which it is). The truth is the simulator's
+gt/gt.txt rows (``SurveillanceScene.object_truth``): the box of each object's visible pixels.
+Scored from ``EVAL_FROM_S`` (background learnt); objects less than ``MIN_VISIBLE`` visible or
+smaller than ``MIN_AREA`` px are "don't care": neither missed nor false when a track covers them
+(MOTChallenge's way with distractors). Line crossings of the truth: its boxes' bottom centres.
+
+    fieldsense bench objects [--cases road-noon,surveillance-crossing] [--seconds 10] [--held-out]
+        [--methods objects,objects-condensation,objects-blur,sort]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+from appliance.estimators.objects.geometry import crossing
+from appliance.progress import show
+
+CASES = {
+    "surveillance": "people and a car on pavement",
+    "surveillance-crossing": "people meet, hide each other and part; pairs enter as one and drift apart",
+    "surveillance-busstop": "people queue 12-20 s, a parked car drives off",
+    "road-noon": "motorway, high sun, four lanes, occlusions between lanes",
+    "road-slow": "motorway, slow dense traffic",
+    "road-morning": "motorway, low sun: long shadows sideways",
+}
+DEFAULT_CASES = ("surveillance-crossing", "surveillance", "road-noon", "road-slow")
+TRAINING_SEEDS = (1, 2)
+HELD_OUT_SEEDS = (21, 22)
+METHODS = ("objects", "objects-condensation", "objects-blur", "sort")
+DEFAULT_METHODS = ("objects", "objects-condensation", "sort")
+# counting lines by scene family, fractions of the frame: across the walkers' paths; across the road
+LINES = {"surveillance": (0.5, 0.3, 0.5, 1.0), "road": (0.0, 0.55, 1.0, 0.55)}
+EVAL_FROM_S = 2.0
+MIN_VISIBLE = 0.3
+MIN_AREA = 60  # px of the box at the scene's size
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--cases", default=",".join(DEFAULT_CASES), help=f"of {', '.join(CASES)}")
+    parser.add_argument("--seconds", type=float, default=12.0, help="clip length after the warm-up (s)")
+    parser.add_argument("--seeds", default=",".join(str(s) for s in TRAINING_SEEDS),
+                        help="training seeds (looked at while building)")
+    parser.add_argument("--held-out", action="store_true", help="also the held-out seeds "
+                        f"{', '.join(str(s) for s in HELD_OUT_SEEDS)} (they chose nothing)")
+    parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"of {', '.join(METHODS)}")
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    cases = [c for c in args.cases.split(",") if c]
+    methods = [m for m in args.methods.split(",") if m]
+    bad = sorted(set(cases) - set(CASES)) + sorted(set(methods) - set(METHODS))
+    if bad:
+        raise SystemExit(f"bench objects: unknown {bad}; cases {list(CASES)}, methods {list(METHODS)}")
+    seeds = [(int(s), "training") for s in args.seeds.split(",") if s]
+    if args.held_out:
+        seeds += [(s, "held out") for s in HELD_OUT_SEEDS]
+    rows, report = [], []
+    for case in cases:
+        for seed, kind in seeds:
+            show(f"bench objects: {case} seed {seed}")
+            for method, scores in run_case(case, seed, args.seconds, methods).items():
+                row = {"case": case, "seed": seed, "set": kind, "method": method, **scores}
+                rows.append(row)
+                report.append(_line(row))
+    show("")
+    report += _summary(rows)
+    report.append("MOTA, IDF1: py-motmetrics (IoU >= 0.5); lines: crossings counted / true; "
+                  "ms: CPU per frame (tracker and its segmentation)")
+    return {"rows": rows, "report": report}
+
+
+def run_case(case: str, seed: int, seconds: float, methods: list[str]) -> dict[str, dict[str, Any]]:
+    """Render the clip once, run every method on it, score each."""
+    from simulator.surveillance import open_scene
+
+    scene = open_scene(case, seed)
+    warm = float(scene.params.get("warmup_s", 0.0)) if not case.startswith("road") else 0.0
+    frames = round((warm + seconds) * scene.fps)
+    first = round((warm + EVAL_FROM_S) * scene.fps) + 1
+    images, truth = [], []
+    for index in range(1, frames + 1):
+        t = (index - 1) / scene.fps
+        images.append(scene.render(t, index))
+        truth.append([(o.id, np.array(o.box, float), o.visibility) for o in scene.object_truth(t)])
+    line = LINES["road" if case.startswith("road") else "surveillance"]
+    size = (images[0].shape[1], images[0].shape[0])
+    true_lines = count_lines([[(i, b) for i, b, _ in objs] for objs in truth], line, size, first)
+    out = {}
+    for method in methods:
+        hyps, cpu_ms = _track(method, images, scene.fps, seed)
+        scores = score(truth, hyps, first)
+        counted = count_lines(hyps, line, size, first)
+        scores.update(lines=counted, lines_true=true_lines, ms=cpu_ms,
+                      line_error=abs(counted - true_lines) / max(true_lines, 1))
+        out[method] = scores
+    return out
+
+
+def _track(method: str, images: list[np.ndarray], fps: float,
+           seed: int) -> tuple[list[list[tuple[int, np.ndarray]]], float]:
+    """Per frame, (id, box x, y, w, h) of each reported track, and CPU ms per frame."""
+    import cv2
+
+    start = time.process_time()
+    out: list[list[tuple[int, np.ndarray]]] = []
+    if method == "sort":
+        from appliance.harness.sort_peer import Sort, mog2_boxes
+
+        subtractor, sort = cv2.createBackgroundSubtractorMOG2(detectShadows=True), Sort()
+        for image in images:
+            tracks = sort.update(mog2_boxes(subtractor, image, MIN_AREA // 2))
+            out.append([(i, np.array([b[0], b[1], b[2] - b[0], b[3] - b[1]])) for i, b in tracks])
+    else:
+        from appliance.estimators.objects.cli import FrameTracker
+
+        filt = "condensation" if method == "objects-condensation" else "kalman"
+        likelihood = "blur" if method == "objects-blur" else "marginal"
+        runner = FrameTracker(filt, likelihood, fps, seed=seed)
+        for image in images:
+            tracks = runner.step(image)
+            boxes = [(tr.id, tr.box * runner.scale) for tr in tracks]
+            out.append([(i, np.array([b[0] - b[2] / 2, b[1] - b[3] / 2, b[2], b[3]])) for i, b in boxes])
+    return out, 1000.0 * (time.process_time() - start) / max(len(images), 1)
+
+
+def score(truth: list[list[tuple[int, np.ndarray, float]]], hyps: list[list[tuple[int, np.ndarray]]],
+          first: int) -> dict[str, Any]:
+    """MOTA, IDF1, ID switches, misses and false positives over frames ``first``.. (1-based)."""
+    import motmetrics as mm
+
+    acc = mm.MOTAccumulator(auto_id=True)
+    for index in range(first - 1, len(truth)):
+        kept = [(i, b) for i, b, vis in truth[index] if vis >= MIN_VISIBLE and b[2] * b[3] >= MIN_AREA]
+        ignored = [b for _, b, vis in truth[index] if not (vis >= MIN_VISIBLE and b[2] * b[3] >= MIN_AREA)]
+        mine = [(i, b) for i, b in hyps[index] if not _covers_ignored(b, ignored, kept)]
+        gt_boxes = np.array([b for _, b in kept]).reshape(-1, 4)
+        hyp_boxes = np.array([b for _, b in mine]).reshape(-1, 4)
+        acc.update([i for i, _ in kept], [i for i, _ in mine], _distances(gt_boxes, hyp_boxes))
+    summary = mm.metrics.create().compute(acc, metrics=["mota", "idf1", "num_switches", "num_misses",
+                                                         "num_false_positives", "num_objects"])
+    row = summary.iloc[0]
+    return {"mota": float(row["mota"]), "idf1": float(row["idf1"]), "id_switches": int(row["num_switches"]),
+            "misses": int(row["num_misses"]), "false_positives": int(row["num_false_positives"]),
+            "objects": int(row["num_objects"])}
+
+
+def _distances(gt: np.ndarray, hyp: np.ndarray) -> np.ndarray:
+    """1 - IoU, NaN (no match) below IoU 0.5: what ``motmetrics.distances.iou_matrix(max_iou=0.5)``
+    gives (its 1.4.0 calls ``np.asfarray``, gone from NumPy 2)."""
+    out = np.full((len(gt), len(hyp)), np.nan)
+    for i, g in enumerate(gt):
+        for j, h in enumerate(hyp):
+            d = 1.0 - _iou(g, h)
+            out[i, j] = d if d <= 0.5 else np.nan
+    return out
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    w = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
+    h = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
+    inter = max(w, 0.0) * max(h, 0.0)
+    return inter / max(a[2] * a[3] + b[2] * b[3] - inter, 1e-9)
+
+
+def _covers_ignored(box: np.ndarray, ignored: list[np.ndarray], kept: list[tuple[int, np.ndarray]]) -> bool:
+    best_ignored = max((_iou(box, b) for b in ignored), default=0.0)
+    best_kept = max((_iou(box, b) for _, b in kept), default=0.0)
+    return best_ignored >= 0.5 and best_ignored > best_kept
+
+
+def count_lines(frames: list[list[tuple[int, np.ndarray]]], line: tuple[float, float, float, float],
+                size: tuple[int, int], first: int) -> int:
+    """Crossings of ``line`` by the boxes' bottom centres (x, y, w, h) of each id, frame to frame,
+    from frame ``first`` (1-based)."""
+    last: dict[int, tuple[float, float]] = {}
+    count = 0
+    for index in range(first - 1, len(frames)):
+        for track_id, box in frames[index]:
+            foot = (float(box[0] + box[2] / 2), float(box[1] + box[3]))
+            if track_id in last and crossing(line, size, last[track_id], foot):
+                count += 1
+            last[track_id] = foot
+    return count
+
+
+def _line(row: dict[str, Any]) -> str:
+    return (f"{row['case']:22s} seed {row['seed']:2d} ({row['set']:8s}) {row['method']:21s} "
+            f"MOTA {row['mota']:6.3f} IDF1 {row['idf1']:5.3f} IDsw {row['id_switches']:3d} "
+            f"miss {row['misses']:4d} FP {row['false_positives']:4d} / {row['objects']:4d}  "
+            f"lines {row['lines']:3d}/{row['lines_true']:3d}  {row['ms']:6.1f} ms")
+
+
+def _summary(rows: list[dict[str, Any]]) -> list[str]:
+    """Per method and set: the mean over cases and seeds, and how often it beat SORT by 0.10."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for row in rows:
+        groups[(row["set"], row["method"])].append(row)
+    sort_of = {(r["case"], r["seed"]): r for r in rows if r["method"] == "sort"}
+    out = []
+    for (kind, method), members in sorted(groups.items()):
+        mota = np.mean([r["mota"] for r in members])
+        idf1 = np.mean([r["idf1"] for r in members])
+        text = f"mean {kind:8s} {method:21s} MOTA {mota:.3f} IDF1 {idf1:.3f} over {len(members)} clips"
+        if method != "sort" and sort_of:
+            beat = sum(1 for r in members if (r["case"], r["seed"]) in sort_of
+                       and r["mota"] >= sort_of[(r["case"], r["seed"])]["mota"] + 0.10
+                       and r["idf1"] >= sort_of[(r["case"], r["seed"])]["idf1"] + 0.10)
+            text += f"; MOTA and IDF1 >= SORT + 0.10 on {beat}/{len(members)}"
+        out.append(text)
+    return out
