@@ -1,0 +1,32 @@
+"""The tracking bench's scoring and its SORT peer, on hand-made tracks."""
+
+import numpy as np
+import pytest
+
+from appliance.harness.bench.objects import count_lines, score
+from appliance.harness.sort_peer import Sort
+
+pytest.importorskip("motmetrics")
+
+
+def _truth(frames):
+    return [[(1, np.array([10.0 + 2 * k, 20.0, 10.0, 20.0]), 1.0)] for k in range(frames)]
+
+
+def test_perfect_tracks_score_one_and_a_swap_is_counted():
+    truth = _truth(20)
+    same = [[(7, b)] for [(_, b, _)] in truth]
+    assert score(truth, same, 1)["mota"] == pytest.approx(1.0)
+    swapped = [[(7 if k < 10 else 8, b)] for k, [(_, b, _)] in enumerate(truth)]
+    result = score(truth, swapped, 1)
+    assert result["id_switches"] == 1 and result["idf1"] < 1.0
+
+
+def test_lines_are_counted_from_the_feet_and_sort_follows_a_box():
+    truth = [[(i, b) for i, b, _ in objs] for objs in _truth(30)]
+    assert count_lines(truth, (0.5, 0.0, 0.5, 1.0), (100, 100), 1) == 1
+    sort, ids = Sort(), set()
+    for k in range(10):
+        for track_id, _ in sort.update([np.array([10.0 + 2 * k, 20.0, 20.0 + 2 * k, 40.0])]):
+            ids.add(track_id)
+    assert ids == {1}
