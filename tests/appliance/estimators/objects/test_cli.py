@@ -36,5 +36,6 @@ def test_simulated_clips_carry_truth_tracks(tmp_path: Path):
 
 
 def test_track_reports_a_missing_folder(tmp_path: Path, capsys):
-    assert main(["objects", "track", "--frames", str(tmp_path / "nothing"), "--out", str(tmp_path / "t.txt")]) == 2
+    assert main(["objects", "track", "--frames", str(tmp_path / "nothing"),
+                 "--out", str(tmp_path / "t.txt")]) == 2
     assert "--frames" in capsys.readouterr().err

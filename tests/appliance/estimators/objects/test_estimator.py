@@ -48,11 +48,16 @@ def _objects(**params):
     return cls(cls.Params(**params), EstimatorContext("objects", None, RealClock(), 10.0))
 
 
+def _shadow(labels, data_time):
+    """A shadow result as the shadow estimator gives it."""
+    return Result({}, Status.VALID, 1.0, data_time, "", {"object_labels": ObjectLabels(labels, 1.0)})
+
+
 def test_nothing_to_track_is_valid_with_zero_counts_and_no_shadow_result_is_calibrating():
     estimator = _objects(lines=((0.5, 0.0, 0.5, 1.0),))
     frame = Frame(np.zeros((60, 80, 3), np.uint8), 1000.0, 1)
     assert estimator.step({"camera": frame, "shadow": None}, 0.0).status == Status.CALIBRATING
-    empty = Result({}, Status.VALID, 1.0, 1000.0, "", {"object_labels": ObjectLabels(np.zeros((60, 80), np.uint8), 1.0)})
+    empty = _shadow(np.zeros((60, 80), np.uint8), 1000.0)
     result = estimator.step({"camera": Frame(frame.image, 1000.0, 2), "shadow": empty}, 0.1)
     assert result.status == Status.VALID
     assert result.values["tracks"] == 0 and result.values["count_person"] == 0
@@ -66,7 +71,7 @@ def test_a_walker_is_counted_once_crossing_a_line_with_ground_speed_from_the_pos
         labels = np.zeros((60, 80), np.uint8)
         labels[30:52, 10 + 2 * k:17 + 2 * k] = 255
         frame = Frame(np.full((60, 80, 3), 90, np.uint8), 1000.0 + k / 10, k + 1)
-        shadow = Result({}, Status.VALID, 1.0, frame.timestamp, "", {"object_labels": ObjectLabels(labels, 1.0)})
+        shadow = _shadow(labels, frame.timestamp)
         result = estimator.step({"camera": frame, "shadow": shadow}, k / 10)
     values = result.values
     assert values["tracks"] == 1 and values["count_person"] == 1
