@@ -110,3 +110,14 @@ def test_live_on_the_shadow_estimator_over_a_simulated_scene():
     assert statuses[0] == Status.CALIBRATING and statuses[-1] == Status.VALID
     truth = len(scene.object_truth(t))
     assert truth >= 1 and max(counts[-10:]) >= 1
+
+
+def test_the_built_in_site_tracks_objects_on_its_shadow_estimator_with_registers():
+    from firmware_bridge.regmap import map_for_config
+
+    config = config_module.load(check_devices=False)
+    est = config.estimators["objects"]
+    assert est.results == {"shadow": "shadow"} and est.devices == {"camera": "outdoor"}
+    assert est.declared_rate_hz == 15.0 and est.params.lines
+    names = {f.name for f in map_for_config(config).fields()}
+    assert {"objects.tracks", "objects.line1_ab", "objects.near1_id", "objects.near3_age"} <= names
