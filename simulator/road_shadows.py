@@ -266,7 +266,7 @@ class RoadScene(SurveillanceScene):
             objects |= own
             truth_id = self._truth_id_of(vehicle, t)
             self._ids[own > 0] = truth_id
-            self._full[truth_id] = ("vehicle", int(own.sum()))
+            self._full[truth_id] = ("vehicle", int(own.sum()), cv2.boundingRect(own))
         obj = objects.astype(bool)
         self._sky_seen = 1.0 - float(self.params.get("occlusion", 0.3)) * cv2.GaussianBlur(
             near.astype(np.float32), (0, 0), 2.0)

@@ -10,8 +10,9 @@ demosaics and quantises to 8 bits. ``labels(t)`` is the CDnet-coded ground truth
 
 writes ``input/in000001.png``..., ``groundtruth/gt000001.png``..., ``temporalROI.txt`` and
 ``gt/gt.txt``: every object's track in MOTChallenge rows ``frame,id,x,y,w,h,1,class,visibility``
-(the box of its visible pixels; visibility the share of its silhouette seen; class 1 person,
-3 vehicle). Line crossings follow from these tracks (their boxes' bottom centres).
+(the whole object's box cut at the frame's edge, hidden parts included; visibility the share of
+its silhouette seen; class 1 person, 3 vehicle). Line crossings follow from these tracks (their
+boxes' bottom centres).
 """
 
 from __future__ import annotations
@@ -236,7 +237,8 @@ class SurveillanceScene:
         warm = float(self.params.get("warmup_s", 4.0))
         stoppers = int(self.params.get("stoppers", 0))  # the first N movers stop for a while
         self._ids = np.zeros((h, w), np.int32)  # per pixel: the truth id of the object seen there
-        self._full: dict[int, tuple[str, int]] = {}  # truth id -> (kind, pixels of the whole object)
+        # truth id -> (kind, pixels of the whole object, its box in the frame: x, y, w, h)
+        self._full: dict[int, tuple[str, int, tuple[int, int, int, int]]] = {}
         for number, mover in sorted(enumerate(self._movers), key=lambda item: item[1].y):
             xc = self._position(number, mover, t, w, warm, stoppers)
             if xc is None:
@@ -248,7 +250,7 @@ class SurveillanceScene:
             if mover.leave_at_s is None or t >= mover.leave_at_s:
                 truth_id = self._truth_id(number, mover, t, w, warm, stoppers)
                 self._ids[full > 0] = truth_id
-                self._full[truth_id] = (mover.kind, int(mover.mask.sum()))
+                self._full[truth_id] = (mover.kind, int(mover.mask.sum()), cv2.boundingRect(full))
             # shadow: (x, y) -> (x + (yf - y) sx, yf + (yf - y) sy)
             affine = np.array([[1.0, -sx, sx * yf], [0.0, -sy, yf + sy * yf]], np.float32)
             cast = cv2.warpAffine(full, affine, (w, h), flags=cv2.INTER_NEAREST)
@@ -392,19 +394,23 @@ class SurveillanceScene:
 class ObjectTruth:
     id: int
     kind: str  # person or vehicle
-    box: tuple[int, int, int, int]  # x, y, w, h of its visible pixels
+    box: tuple[int, int, int, int]  # x, y, w, h of the whole object in the frame
     visibility: float  # visible pixels / pixels of the whole silhouette
 
 
-def truth_boxes(ids: np.ndarray, full: dict[int, tuple[str, int]]) -> list[ObjectTruth]:
-    """Objects of an id image (0: none); ``full`` gives each id's kind and whole size (px)."""
+Box = tuple[int, int, int, int]
+
+
+def truth_boxes(ids: np.ndarray, full: dict[int, tuple[str, int, Box]]) -> list[ObjectTruth]:
+    """Objects of an id image (0: none) that show at least one pixel; ``full`` gives each id's
+    kind, whole size (px) and box in the frame (what MOTChallenge boxes: the whole object,
+    hidden parts included, cut at the frame's edge)."""
     out = []
-    for truth_id, (kind, whole) in sorted(full.items()):
-        ys, xs = np.nonzero(ids == truth_id)
-        if len(ys) == 0:
-            continue
-        box = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
-        out.append(ObjectTruth(truth_id, kind, box, min(1.0, len(ys) / max(whole, 1))))
+    for truth_id, (kind, whole, box) in sorted(full.items()):
+        seen = int(np.count_nonzero(ids == truth_id))
+        if seen and box[2] > 0 and box[3] > 0:
+            x, y, w, h = (int(v) for v in box)
+            out.append(ObjectTruth(truth_id, kind, (x, y, w, h), min(1.0, seen / max(whole, 1))))
     return out
 
 

@@ -63,10 +63,14 @@ class Track:
     confirmed: bool = False
     state: str = "new"  # matched, merged, occluded, coasting
     last_time: float = 0.0
+    measured: np.ndarray | None = None  # this frame's blob box when matched to a blob of its own
 
     @property
     def box(self) -> np.ndarray:
-        return self.filter.box
+        """Where the object is: its own blob's box when it has one this frame (a detection is
+        sharper than the filter's smoothed box for objects that grow as they come closer),
+        else the filter's estimate."""
+        return self.measured.copy() if self.measured is not None else self.filter.box
 
     @property
     def reported(self) -> bool:
@@ -126,7 +130,7 @@ class Tracker:
         obs = observation_image(grey, fg)
         for track in self.tracks:
             track.filter.predict(dt)
-            track.state = "coasting"
+            track.state, track.measured = "coasting", None
         used_blobs = self._merges(blobs, obs)
         free = [tr for tr in self.tracks if tr.state == "coasting"]
         paired = self._pair(free, blobs, used_blobs, obs)
@@ -223,6 +227,7 @@ class Tracker:
         if contour is not None:
             track.contour = contour
         track.vote.add(*self.classifier.classify(blob.mask))
+        track.measured = blob.box.copy()
         self._seen(track, "matched")
 
     def _place_by_contour(self, track: Track, obs: np.ndarray, state: str) -> None:
