@@ -1,7 +1,7 @@
 """A track's class from its silhouettes over time.
 
 Any classifier with ``classify(mask) -> (label, distance)`` will do (the silhouette classifier
-of ``appliance.estimators.objects.shapes`` has that method). ``SizeAspectClassifier`` is the
+of ``appliance.estimators.objects.shapes.classifier`` has it). ``SizeAspectClassifier`` is the
 plain default here: it looks only at the silhouette's height-to-width ratio and how much of its
 box it fills, no shape model. ``ClassVote`` sums each frame's vote, weighted 1 / (1 + distance).
 """
@@ -16,7 +16,7 @@ import numpy as np
 CLASSES = ("unknown", "person", "vehicle", "cyclist", "other")
 
 
-class SilhouetteClassifier(Protocol):
+class ShapeClassifier(Protocol):
     def classify(self, mask: np.ndarray) -> tuple[str, float]:
         """The label of a boolean silhouette and its distance to that class (0: typical)."""
         ...

@@ -20,7 +20,7 @@ import numpy as np
 
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
-from appliance.estimators.objects.classes import CLASSES, SilhouetteClassifier, SizeAspectClassifier
+from appliance.estimators.objects.classes import CLASSES, ShapeClassifier, SizeAspectClassifier
 from appliance.estimators.objects.geometry import GroundPlane, crossing
 from appliance.estimators.objects.tracker import Track, Tracker, TrackerConfig
 from appliance.estimators.shadow.estimator import ObjectLabels
@@ -99,7 +99,7 @@ class ObjectsEstimator(Estimator):
     Params = ObjectsParams
 
     def __init__(self, params: ObjectsParams, context: EstimatorContext,
-                 classifier: SilhouetteClassifier | None = None) -> None:
+                 classifier: ShapeClassifier | None = None) -> None:
         super().__init__(params, context)
         config = TrackerConfig(params.filter, params.likelihood, params.min_object_px, params.sigma_px,
                                max_missed_s=params.max_missed_s, particles=params.particles)

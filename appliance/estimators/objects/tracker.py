@@ -25,7 +25,7 @@ from typing import Literal
 
 import numpy as np
 
-from appliance.estimators.objects.classes import ClassVote, SilhouetteClassifier
+from appliance.estimators.objects.classes import ClassVote, ShapeClassifier
 from appliance.estimators.objects.contour import Contour, Likelihood, contour_of, observation_image, refine
 from appliance.estimators.objects.filters import CondensationBox, KalmanBox
 
@@ -109,7 +109,7 @@ def iou(a: np.ndarray, b: np.ndarray) -> float:
 class Tracker:
     """Keeps tracks over a sequence of (mask, frame) pairs; ``step`` returns every live track."""
 
-    def __init__(self, config: TrackerConfig, classifier: SilhouetteClassifier, rate_hz: float,
+    def __init__(self, config: TrackerConfig, classifier: ShapeClassifier, rate_hz: float,
                  seed: int = 0) -> None:
         self.config = config
         self.classifier = classifier
