@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "gesture": ("appliance.estimators.gesture.cli", "gesture models: train, recognise, primitives"),
     "visitor": ("appliance.estimators.visitor.cli", "kiosk visitors: enrol, remove, recognise faces"),
     "shapes": ("appliance.estimators.objects.shapes.cli", "silhouettes: classify by exemplars, retrieve"),
+    "objects": ("appliance.estimators.objects.cli", "track people and vehicles offline (MOTChallenge rows)"),
 }
 
 

@@ -29,6 +29,7 @@ BENCHES: dict[str, str] = {
     "visitor": "appliance.harness.bench.visitor",
     "record": "appliance.harness.bench.record",
     "shapes": "appliance.harness.bench.shapes",
+    "objects": "appliance.harness.bench.objects",
 }
 
 
