@@ -30,11 +30,16 @@ START_ALBEDO = 0.5
 
 def save_calibration(path: Path, scene: Scene, albedos: np.ndarray, method: str, scale: str,
                      frames: int, response: str | None = None, albedo_sd: np.ndarray | None = None,
-                     albedo_map: str | None = None) -> None:
+                     albedo_map: str | None = None, gauge: dict | None = None,
+                     warnings: tuple[str, ...] = (), bounce_gain: np.ndarray | None = None,
+                     bounce_gain_sd: np.ndarray | None = None) -> None:
     """``scale``: absolute (known light or albedos given), interreflection (self-calibrated, the
     scale fixed by the bounce term) or relative (no bounce term: mean albedo 0.5). ``albedo_sd``
     adds each surface's standard deviation (optional key, ignored by ``load_calibration``);
-    ``albedo_map`` names the per-pixel sidecar (optional key, read by ``load_albedo_map``)."""
+    ``albedo_map`` names the per-pixel sidecar (optional key, read by ``load_albedo_map``);
+    ``gauge`` (self-calibrated) the reference that fixed the common scale (``Gauge.describe``) and
+    ``warnings`` why the time-lapse may have calibrated poorly, ``bounce_gain`` (and its sd) the
+    per-channel factor on the albedos the bounce is made for (optional keys; absent: 1)."""
     entries = []
     for i, s in enumerate(scene.surfaces):
         if np.isnan(albedos[i]).any():
@@ -48,12 +53,31 @@ def save_calibration(path: Path, scene: Scene, albedos: np.ndarray, method: str,
             "response": response, "surfaces": entries}
     if albedo_map is not None:
         body["albedo_map"] = albedo_map
+    if gauge is not None:
+        body["gauge"] = gauge
+    if warnings:
+        body["warnings"] = list(warnings)
+    if bounce_gain is not None and not np.allclose(bounce_gain, 1.0):
+        body["bounce_gain"] = [round(float(v), 6) for v in bounce_gain]
+        if bounce_gain_sd is not None:
+            body["bounce_gain_sd"] = [round(float(v), 6) for v in bounce_gain_sd]
     write_atomically(path, json.dumps(body, indent=2) + "\n")
 
 
 def load_calibration(path: Path, scene: Scene) -> np.ndarray:
     """Albedo table (n_surfaces, 3): the file's values over the scene file's; errors name the key."""
     return _surfaces(_read(path), str(path), scene)
+
+
+def load_bounce_gain(path: Path) -> np.ndarray | None:
+    """The file's per-channel bounce gain (``Illumination(bounce_gain=)``), or None when it has none."""
+    value = _read(path).get("bounce_gain")
+    if value is None:
+        return None
+    if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, int | float) and v > 0
+                                                                 for v in value)):
+        raise ConfigError("bounce_gain: expected 3 positive numbers", str(path))
+    return np.array(value, float)
 
 
 def load_albedo_map(path: Path, scene: Scene) -> np.ndarray | None:

@@ -12,6 +12,7 @@ import argparse
 import csv
 import dataclasses
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ from appliance.batch import BadInputs, positive_int
 from appliance.errors import ConfigError, FieldsenseError, InputError
 from appliance.estimators.illumination import albedo_map, calibrate
 from appliance.estimators.illumination.files import write_atomically
+from appliance.estimators.illumination.gauge import parse_gauge
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.scene import Response, load_scene
 from appliance.estimators.illumination.selfcal import self_calibrate
@@ -64,6 +66,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cal.add_argument("--rounds", type=int, default=8, help="self-calibration rounds at most (the "
                      "bounce terms, the scale and the no-change samples are refreshed between rounds; "
                      "they stop when the scale has settled)")
+    cal.add_argument("--gauge", default=None, metavar="REFERENCE", help="what fixes the albedos' "
+                     "common scale per channel, which the images hardly tell: grey[:MEAN] (grey world: "
+                     "the surfaces' mean albedo, default 0.5), surface:NAME (that surface keeps the "
+                     "scene file's albedo), known (the scene file's albedos keep their mean; the "
+                     "default when it gives any), interreflection (the bounce light's best fit)")
+    cal.add_argument("--bounce", choices=("fit", "gauge"), default="fit", help="with a grey-world "
+                     "gauge: fit: the bounce light's strength from the images (written as bounce_gain; "
+                     "the direct/ambient ratio does not follow the grey world's mean); gauge: the bounce "
+                     "made for the gauged albedos")
     cal.add_argument("--per-pixel", action="store_true", help="also a per-pixel albedo map relative "
                      "to each surface's (surfaces that are not uniform), written next to CAL")
     cal.add_argument("--out", required=True, type=Path, help="calibration file to write (JSON)")
@@ -85,12 +96,13 @@ def main(args: argparse.Namespace) -> int:
 
 def build(args: argparse.Namespace) -> Illumination:
     scene = load_scene(args.scene)
-    albedos = texture = None
+    albedos = texture = gain = None
     if getattr(args, "calibration", None):
         albedos = calibrate.load_calibration(args.calibration, scene)
         texture = calibrate.load_albedo_map(args.calibration, scene)
+        gain = calibrate.load_bounce_gain(args.calibration)
     return Illumination(scene, albedos=albedos, samples=args.samples, seed=args.seed,
-                        interreflection=not args.no_interreflection, albedo_map=texture)
+                        interreflection=not args.no_interreflection, albedo_map=texture, bounce_gain=gain)
 
 
 def row_of(estimate: Any, illumination: Illumination, file: str, time_text: str) -> list[str]:
@@ -195,7 +207,8 @@ def _calibrate(args: argparse.Namespace, working: Working) -> int:
         frames = [(f[0], f[1]) for f in known]
     else:
         frames = [(read_image(p), illumination.sun_at(epoch)[0]) for p, _, epoch in manifest]
-        result = self_calibrate(illumination, frames, args.rounds)
+        gauge = None if args.gauge is None else parse_gauge(args.gauge)
+        result = self_calibrate(illumination, frames, args.rounds, gauge, args.bounce)
         albedos, sd, method, scale = result.albedos, result.albedo_sd, "self", result.scale_source
         lights = result.light
     map_name = None
@@ -206,10 +219,17 @@ def _calibrate(args: argparse.Namespace, working: Working) -> int:
     for i, surface in enumerate(scene.surfaces):
         if not surface.diffuse and scene.surfaces[i].albedo is None:
             albedos[i] = np.nan
+    selfcal = None if args.known_light else result
     calibrate.save_calibration(args.out, scene, albedos, method, scale, len(frames), response_name, sd,
-                               map_name)
+                               map_name, None if selfcal is None else selfcal.gauge.describe(),
+                               () if selfcal is None else selfcal.warnings,
+                               None if selfcal is None else selfcal.bounce_gain,
+                               None if selfcal is None else selfcal.bounce_gain_sd)
     working.done()
-    print(f"wrote {args.out}: {method} calibration from {len(frames)} frames (scale: {scale})")
+    print(f"wrote {args.out}: {method} calibration from {len(frames)} frames (scale: {scale}"
+          + ("" if selfcal is None else f", gauge: {selfcal.gauge.label()}") + ")")
+    for warning in () if selfcal is None else selfcal.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     if map_name is not None:
         print(f"  per-pixel albedo map: {map_name} ({len(ratio)} pixels, ratio median "
               f"{np.median(ratio):.3f}, 5-95 % {np.percentile(ratio, 5):.3f}-{np.percentile(ratio, 95):.3f})")

@@ -70,6 +70,7 @@ class IlluminationParams:
     calibration_interval_s: float = bounded(300.0, low=0.0, high=86400.0,
                                             help="seconds between captured calibration frames")
     calibration_out: str = ""
+    calibration_gauge: str = ""  # grey[:MEAN], surface:NAME, known, interreflection; "" = known or grey
 
 
 def _outputs() -> tuple[OutputSpec, ...]:
@@ -116,6 +117,7 @@ class IlluminationEstimator(Estimator):
         from appliance.estimators.illumination.calibrate import (
             START_ALBEDO,
             load_albedo_map,
+            load_bounce_gain,
             load_calibration,
         )
         from appliance.estimators.illumination.pipeline import Illumination
@@ -124,6 +126,10 @@ class IlluminationEstimator(Estimator):
 
         if not params.scene:
             raise ConfigError(f"estimators.{context.name}.scene: required (path to scene.toml)")
+        from appliance.estimators.illumination.gauge import parse_gauge
+
+        self._gauge = (parse_gauge(params.calibration_gauge, f"estimators.{context.name}.calibration_gauge")
+                       if params.calibration_gauge else None)
         scene = load_scene(scene_path(params.scene))
         albedos = (load_calibration(Path(params.calibration), scene) if params.calibration
                    else scene.albedos())
@@ -132,8 +138,9 @@ class IlluminationEstimator(Estimator):
         site = context.site
         fallback = Site(site.latitude, site.longitude, site.altitude_m) if site is not None else None
         texture = load_albedo_map(Path(params.calibration), scene) if params.calibration else None
+        gain = load_bounce_gain(Path(params.calibration)) if params.calibration else None
         self.core = Illumination(scene, albedos=albedos, site=fallback, samples=params.samples,
-                                 interreflection=params.interreflection, albedo_map=texture)
+                                 interreflection=params.interreflection, albedo_map=texture, bounce_gain=gain)
         self._sun: np.ndarray | None = None
         self._sun_time: float | None = None
         self._jumps = 0
@@ -242,23 +249,27 @@ class IlluminationEstimator(Estimator):
         from appliance.statedir import state_path
 
         try:
-            result = self_calibrate(self._calibration_copy(), frames)
+            result = self_calibrate(self._calibration_copy(), frames, gauge=self._gauge)
         except Exception as exc:
             log.error("%s: albedo calibration failed: %s", self.context.name, exc)
             return
-        self.core.set_albedos(result.albedos)
+        self.core.set_albedos(result.albedos, result.bounce_gain)
         self.calibrated = True
         if self.params.calibration_out:
             # a relative path is under the state directory, never the working directory
             save_calibration(state_path(self.params.calibration_out), self.core.scene, result.albedos,
                              "self", result.scale_source, self.params.calibration_frames,
-                             albedo_sd=result.albedo_sd)
-        log.info("%s: albedos calibrated", self.context.name)
+                             albedo_sd=result.albedo_sd, gauge=result.gauge.describe(),
+                             warnings=result.warnings, bounce_gain=result.bounce_gain,
+                             bounce_gain_sd=result.bounce_gain_sd)
+        for warning in result.warnings:
+            log.warning("%s: albedo calibration: %s", self.context.name, warning)
+        log.info("%s: albedos calibrated (gauge: %s)", self.context.name, result.gauge.label())
 
     def _calibration_copy(self) -> Illumination:
         """The solve works on a core of its own: a failed one leaves the live albedos as they were."""
         import copy
 
         worker = copy.copy(self.core)
-        worker.set_albedos(self.core.model.albedos.copy())
+        worker.set_albedos(self.core.model.albedos.copy(), self.core.bounce_gain)
         return worker

@@ -36,10 +36,11 @@ class Illumination:
     def __init__(self, scene: Scene, *, albedos: np.ndarray | None = None, site: Site | None = None,
                  samples: int = 300, seed: int = 0, interreflection: bool = True,
                  grid_directions: int = GRID_DIRECTIONS, pool: int = 3,
-                 albedo_map: np.ndarray | None = None) -> None:
+                 albedo_map: np.ndarray | None = None, bounce_gain: np.ndarray | None = None) -> None:
         """``samples`` per fit, picked per frame from a pool ``pool`` times larger (precomputed
         once) so that shadowed points stay represented as the sun moves; ``albedo_map`` (height,
-        width, 3) multiplies each sample's surface albedo (``albedo_map.load_map``)."""
+        width, 3) multiplies each sample's surface albedo (``albedo_map.load_map``); ``bounce_gain``
+        (3,) makes the bounce for the albedos times it (a self-calibration's, ``load_bounce_gain``)."""
         self.scene = scene
         self.site = scene.site or site
         self.count = samples
@@ -57,7 +58,9 @@ class Illumination:
                                   f"it (surface {scene.surfaces[index].name!r})", str(scene.path))
         self.texture = None if albedo_map is None else albedo_map[self.samples.pixels[:, 1],
                                                                   self.samples.pixels[:, 0]]
-        self.model = Model(self.geometry, self.samples, table, texture=self.texture)
+        self.bounce_gain = None if bounce_gain is None else np.asarray(bounce_gain, float)
+        self.model = Model(self.geometry, self.samples, table, texture=self.texture,
+                           bounce_gain=self.bounce_gain)
         self.grid = hemisphere_grid(grid_directions)
         self._grid_shade = grid_shading(self.model, self.grid)  # depends on geometry only
         self._balanced: tuple[np.ndarray | None, np.ndarray] = (None, self._spread)
@@ -77,8 +80,11 @@ class Illumination:
         self._balanced = (np.array(sun, float), mask)
         return mask
 
-    def set_albedos(self, albedos: np.ndarray) -> None:
-        self.model = Model(self.geometry, self.samples, np.asarray(albedos, float), texture=self.texture)
+    def set_albedos(self, albedos: np.ndarray, bounce_gain: np.ndarray | None = None) -> None:
+        """New albedos (and the bounce's gain on them: None for none)."""
+        self.bounce_gain = None if bounce_gain is None else np.asarray(bounce_gain, float)
+        self.model = Model(self.geometry, self.samples, np.asarray(albedos, float), texture=self.texture,
+                           bounce_gain=self.bounce_gain)
 
     def sun_at(self, epoch_s: float) -> tuple[np.ndarray, float, float]:
         """(scene unit vector, azimuth_deg, elevation_deg) of the sun at a time."""

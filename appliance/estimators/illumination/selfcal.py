@@ -23,6 +23,8 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.stats import chi2
 
+from appliance.errors import ConfigError
+from appliance.estimators.illumination.gauge import Gauge
 from appliance.estimators.illumination.interreflection import gather_many
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.samples import observe
@@ -45,21 +47,34 @@ class SelfCalibration:
     light: np.ndarray  # (frames, 2, 3): direct, ambient
     albedo_sd: np.ndarray  # (n_surfaces, 3) standard deviation (NaN: not calibrated)
     scale_source: str  # absolute (albedos given), interreflection, relative (no bounce: mean = reference)
+    gauge: Gauge  # the reference that fixed the per-channel common scale
     scale: np.ndarray  # (3,) the last round's factor on the albedos
     scale_sd: np.ndarray  # (3,) relative standard deviation of the scale (leave-one-frame-out)
+    bounce_gain: np.ndarray  # (3,) the bounce is made for albedos x this (1 but with grey and bounce fit)
+    bounce_gain_sd: np.ndarray  # (3,) its standard deviation (leave-one-frame-out)
     samples: np.ndarray  # (n_surfaces,) samples per surface that were used
     changed: float  # share of (frame, sample) pairs the no-change test took out
     frame_weights: np.ndarray  # (frames, 3)
     rounds: int  # rounds run (they stop when the scale has settled)
+    warnings: tuple[str, ...] = ()  # why this time-lapse may not self-calibrate well
+
+
+MIN_FRAMES = 6  # fewer frames: warned (each frame adds two unknowns per channel)
+MIN_SUN_MOTION_DEG = 5.0  # the sun's largest angle between two frames below this: warned
 
 
 def self_calibrate(illumination: Illumination, frames: list[tuple[np.ndarray, np.ndarray]],
-                   rounds: int = 8, reference: float = 0.5) -> SelfCalibration:
-    """Albedos and per-frame light from (image, sun vector) frames. Surfaces whose albedo the scene
-    file gives anchor the scale (their mean keeps its value); without any, the scale comes from the
-    interreflection, starting from ``reference`` (without a bounce term: mean albedo ``reference``)."""
+                   rounds: int = 8, gauge: Gauge | None = None, bounce: str = "fit") -> SelfCalibration:
+    """Albedos and per-frame light from (image, sun vector) frames, the per-channel common scale
+    fixed by ``gauge`` (default: ``known`` when the scene file gives any albedo, else grey world
+    0.5; see ``gauge.py``). With grey world, ``bounce`` "fit" fits the bounce's strength from the
+    images (``bounce_gain``: the direct/ambient ratio does not follow the reference); "gauge"
+    makes the bounce for the gauged albedos."""
+    if gauge is None:
+        given = illumination.scene.albedos()[np.unique(illumination.samples.surface)]
+        gauge = Gauge("known") if (~np.isnan(given).any(axis=1)).any() else Gauge("grey")
     with single_threaded_blas():
-        return _self_calibrate(illumination, frames, max(rounds, 1), reference)
+        return _self_calibrate(illumination, frames, max(rounds, 1), gauge, bounce)
 
 
 class FrameSet:
@@ -134,14 +149,38 @@ class FrameSet:
         return (amb * light[:, None, 1] + dirc * light[:, None, 0] - self.values) * self.weights
 
 
+def _anchors(ill: Illumination, surfaces: np.ndarray, gauge: Gauge) -> tuple[np.ndarray, np.ndarray]:
+    """Which calibrated surfaces fix the scale (bool per surface; none: grey world or
+    interreflection) and the per-channel mean albedo they keep."""
+    given = ill.scene.albedos()[surfaces]
+    if gauge.kind == "grey" or gauge.kind == "interreflection":
+        return np.zeros(len(surfaces), bool), np.full(3, gauge.reference)
+    if gauge.kind == "surface":
+        names = [ill.scene.surfaces[i].name for i in surfaces]
+        if gauge.surface not in names:
+            raise ConfigError(f"gauge surface:{gauge.surface}: not a surface with sample pixels "
+                              f"(those are {', '.join(names)})", str(ill.scene.path))
+        anchors = np.array([n == gauge.surface for n in names])
+        if np.isnan(given[anchors]).any():
+            raise ConfigError(f"gauge surface:{gauge.surface}: the scene file gives it no albedo",
+                              str(ill.scene.path))
+    else:
+        anchors = ~np.isnan(given).any(axis=1)
+        if not anchors.any():
+            raise ConfigError("gauge known: the scene file gives no surface's albedo", str(ill.scene.path))
+    return anchors, given[anchors].mean(axis=0)
+
+
 def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray]], rounds: int,
-                    reference: float) -> SelfCalibration:
+                    gauge: Gauge, bounce: str) -> SelfCalibration:
     table = ill.model.albedos.copy()
     surfaces = np.unique(ill.samples.surface)
     given = ill.scene.albedos()[surfaces]
-    anchors = ~np.isnan(given).any(axis=1)
-    target = given[anchors].mean(axis=0) if anchors.any() else np.full(3, reference)
+    anchors, target = _anchors(ill, surfaces, gauge)
     table[surfaces] = np.where(anchors[:, None], given, target)
+    # the bounce's strength from the images (profiled scale), unless known albedos fix it
+    profile = ill.samples.bounce is not None and (
+        gauge.kind == "interreflection" or (gauge.kind == "grey" and bounce == "fit"))
     data = FrameSet(ill, frames)
     keep = data.used.copy()
     weights = np.ones((len(data), 3))
@@ -154,9 +193,9 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
     for round_ in range(rounds):
         done = round_ + 1
         table, light, jac_sd = _joint_fit(data, table, light, surfaces, keep, weights)
-        if anchors.any() or data.bounce is None:  # without a bounce term the scale is free
+        if not profile:  # the stated reference fixes the scale
             factor = target / (table[surfaces][anchors] if anchors.any() else table[surfaces]).mean(axis=0)
-            scale_sd = np.zeros(3) if anchors.any() else np.full(3, np.nan)
+            scale_sd = np.zeros(3)
         else:
             factor, scale_sd = _search_scale(data, table, keep, weights, round_ == 0, surfaces)
         table[surfaces] *= factor
@@ -166,24 +205,79 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
         if round_ > 0 and np.all(np.abs(np.log(factor)) < SETTLED):
             break
     light = data.lights(table, keep)
-    ill.set_albedos(table)
-    sd = np.sqrt(jac_sd**2 + (table * np.nan_to_num(scale_sd)) ** 2)
+    split = _lit_shadow_split(data, table, light, keep, surfaces)
+    gain, gain_sd = np.ones(3), np.nan_to_num(scale_sd) if profile else np.zeros(3)
+    if profile and gauge.kind == "grey":  # the reference fixes the albedos, the bounce keeps its fit
+        factor = target / table[surfaces].mean(axis=0)
+        table[surfaces] *= factor
+        light /= factor
+        jac_sd, split, gain = jac_sd * factor, split * factor, 1.0 / factor
+        scale_sd = np.zeros(3)  # the albedos' scale is the reference's; its doubt is the gain's
+    ill.set_albedos(table, None if np.allclose(gain, 1.0) else gain)
+    sd = np.sqrt(jac_sd**2 + (table * np.nan_to_num(scale_sd)) ** 2 + np.nan_to_num(split) ** 2)
     counts = np.bincount(ill.samples.surface, minlength=len(table))
     changed = 1.0 - keep.sum() / max(int(data.used.sum()), 1)
     rows = np.isin(np.arange(len(table)), surfaces)
     return SelfCalibration(table, light, np.where(rows[:, None], sd, np.nan),
-                           _scale_source(anchors.any(), data.bounce is not None), scale, scale_sd,
-                           counts, float(changed), weights, done)
+                           _scale_source(bool(anchors.any()), profile and gauge.kind == "interreflection"),
+                           gauge, scale, scale_sd, gain, gain * gain_sd, counts, float(changed), weights,
+                           done,
+                           tuple(_warnings(ill, data, frames, keep, surfaces)))
 
 
-def _scale_source(anchored: bool, bounce: bool) -> str:
+def _lit_shadow_split(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndarray,
+                      surfaces: np.ndarray) -> np.ndarray:
+    """(n_surfaces, 3) half the difference between a surface's albedo from its sunlit samples and
+    from its shadowed ones (the fitted light held): zero when the model explains both alike, so a
+    model error (bounce, sky, geometry) shows in it. NaN where a surface has only one kind."""
+    lit = data.shade > 0
+    out = np.full((len(table), 3), np.nan)
+    from_lit = _albedos_given_light(data, table, light, keep & lit, surfaces, missing=np.nan)
+    from_shadow = _albedos_given_light(data, table, light, keep & ~lit, surfaces, missing=np.nan)
+    out[surfaces] = 0.5 * np.abs(from_lit[surfaces] - from_shadow[surfaces])
+    return out
+
+
+def _warnings(ill: Illumination, data: FrameSet, frames: list[tuple[np.ndarray, np.ndarray]],
+              keep: np.ndarray, surfaces: np.ndarray) -> list[str]:
+    """What makes this time-lapse a weak self-calibration: few frames, little sun motion, surfaces
+    never or always in shadow."""
+    out = []
+    if len(frames) < MIN_FRAMES:
+        out.append(f"only {len(frames)} frames (at least {MIN_FRAMES} advised): the albedos rest on "
+                   "few lights")
+    suns = np.array([f[1] for f in frames], float)
+    up = suns[suns[:, 2] > 0] if len(suns) else suns
+    motion = float(np.degrees(np.arccos(np.clip((up @ up.T).min(), -1.0, 1.0)))) if len(up) > 1 else 0.0
+    if motion < MIN_SUN_MOTION_DEG:
+        out.append(f"the sun moved {motion:.1f} deg over the frames (at least {MIN_SUN_MOTION_DEG:g} "
+                   "advised): frames further apart in time separate the direct and the ambient light")
+    lit = (data.shade > 0) & keep
+    for s in surfaces:
+        rows = keep & (data.surface == s)[None, :]
+        name = ill.scene.surfaces[s].name
+        if rows.sum() == 0:
+            out.append(f"surface {name}: no sample kept in any frame")
+        elif not (lit & rows).any():
+            out.append(f"surface {name}: never sunlit in the frames: its albedo rests on the sky alone")
+        elif (lit & rows).sum() == rows.sum():
+            out.append(f"surface {name}: never in shadow in the frames: its albedo and the light's "
+                       "split are not checked against each other")
+    if not (keep & (data.shade <= 0)).any():
+        out.append("no sample is in shadow in any frame: the direct/ambient split rests on the sky "
+                   "visibility alone")
+    return out
+
+
+def _scale_source(anchored: bool, profiled: bool) -> str:
     """How the per-channel scale was fixed, as the calibration file's ``scale`` says it."""
-    return "absolute" if anchored else "interreflection" if bounce else "relative"
+    return "absolute" if anchored else "interreflection" if profiled else "relative"
 
 
 def _albedos_given_light(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndarray,
-                         surfaces: np.ndarray) -> np.ndarray:
-    """Per surface and channel the median ratio of the values to the modelled irradiance."""
+                         surfaces: np.ndarray, missing: float | None = None) -> np.ndarray:
+    """Per surface and channel the median ratio of the values to the modelled irradiance (a surface
+    with fewer than 5 samples keeps its value, or gets ``missing``)."""
     amb, dirc = data.columns(table)
     k = table[data.surface]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -193,6 +287,8 @@ def _albedos_given_light(data: FrameSet, table: np.ndarray, light: np.ndarray, k
     for s in surfaces:
         rows = keep & (owner == s)
         if rows.sum() < 5:
+            if missing is not None:
+                table[s] = missing
             continue
         value = np.median(ratio[rows], axis=0)
         table[s] = np.where(np.isfinite(value) & (value > 0), value, table[s])

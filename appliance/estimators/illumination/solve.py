@@ -75,6 +75,7 @@ class Model:
     albedos: np.ndarray  # (n_surfaces, 3)
     _bounce_cache: tuple = (None, None)
     texture: np.ndarray | None = None  # (n, 3) per-sample albedo over its surface's (an albedo map)
+    bounce_gain: np.ndarray | None = None  # (3,) the bounce is made for albedos x this (a calibration's)
 
     @property
     def k(self) -> np.ndarray:
@@ -107,7 +108,8 @@ class Model:
                 key is None or float(np.linalg.norm(key - cached_key)) < BOUNCE_REUSE_RAD):
             return cached
         assert self.samples.bounce is not None
-        terms = self.samples.bounce.terms(self.albedos, None if key is None else key)
+        table = self.albedos if self.bounce_gain is None else self.albedos * self.bounce_gain
+        terms = self.samples.bounce.terms(table, None if key is None else key)
         self._bounce_cache = (None if key is None else key.copy(), terms)
         return terms
 

@@ -84,6 +84,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--self-calibrate", action="store_true", help="also: every albedo unknown, "
                         "self-calibrated from all the frames (as illumination calibrate does), then "
                         "known sun")
+    parser.add_argument("--gauge", default="grey", help="--self-calibrate: the reference that fixes "
+                        "the albedos' common scale (grey[:MEAN], interreflection; as illumination "
+                        "calibrate --gauge)")
+    parser.add_argument("--bounce", choices=("fit", "gauge"), default="fit",
+                        help="--self-calibrate: as illumination calibrate --bounce")
     parser.add_argument("--work", type=Path, help="folder to keep rendered sequences in and reuse "
                         "(default: a temporary folder, removed at the end; --clouds needs one)")
     what = parser.add_mutually_exclusive_group()
@@ -203,6 +208,7 @@ def _self_calibrated(args: argparse.Namespace, folder: Path) -> tuple[dict[str, 
     all the sequences (albedos start at 0.5, as ``illumination calibrate`` starts them), then
     estimates; and the calibration's albedo errors against the truth."""
     from appliance.estimators.illumination.calibrate import START_ALBEDO
+    from appliance.estimators.illumination.gauge import parse_gauge
     from appliance.estimators.illumination.selfcal import self_calibrate
 
     frames = []
@@ -221,9 +227,9 @@ def _self_calibrated(args: argparse.Namespace, folder: Path) -> tuple[dict[str, 
     show_progress("self-calibrating")
     lapse = [(image, illumination.sun_at(t["time"])[0]) for image, t in frames]
     cpu = time.process_time()
-    result = self_calibrate(illumination, lapse)
+    result = self_calibrate(illumination, lapse, gauge=parse_gauge(args.gauge), bounce=args.bounce)
     cpu = time.process_time() - cpu
-    illumination.set_albedos(result.albedos)
+    illumination.set_albedos(result.albedos, result.bounce_gain)
     rows: dict[str, list] = {"known_self_calibrated": [], "estimate_self_calibrated": []}
     for n, (image, truth) in enumerate(frames):
         show_progress(f"estimating with the self-calibrated albedos: frame {n + 1}/{len(frames)}")
@@ -233,8 +239,10 @@ def _self_calibrated(args: argparse.Namespace, folder: Path) -> tuple[dict[str, 
             rows[name].append({**_score(estimate, truth), "seconds": time.perf_counter() - start_s,
                                "cpu_seconds": time.process_time() - cpu_s})
     sampled = np.flatnonzero(result.samples > 0)
-    error = 100 * (result.albedos[sampled] / scene.albedos()[sampled] - 1)
+    truth = scene.albedos()[sampled]
+    error = 100 * (result.albedos[sampled] / truth - 1)
     calibration = {"frames": len(frames), "cpu_s": cpu, "scale_source": result.scale_source,
+                   "gauge": result.gauge.describe(), **albedo_coverage(result, truth, sampled),
                    "changed_pct": 100 * result.changed,
                    "albedo_error_pct": {scene.surfaces[i].name: error[n].round(2).tolist()
                                         for n, i in enumerate(sampled)},
@@ -242,6 +250,19 @@ def _self_calibrated(args: argparse.Namespace, folder: Path) -> tuple[dict[str, 
                                      (100 * result.albedo_sd[i] / result.albedos[i]).round(2).tolist()
                                      for i in sampled}}
     return rows, calibration
+
+
+def albedo_coverage(result: Any, truth: np.ndarray, sampled: np.ndarray) -> dict[str, Any]:
+    """The calibrated albedos against the truth after the calibration's gauge (the truth put on
+    the same per-channel scale: its mean over the calibrated surfaces made the estimate's), and
+    the share of surface-channels whose error lies within 1 and 2 reported sd."""
+    estimate, sd = result.albedos[sampled], result.albedo_sd[sampled]
+    gauged = truth * estimate.mean(axis=0) / truth.mean(axis=0)
+    error = estimate - gauged
+    z = np.abs(error) / np.maximum(sd, 1e-12)
+    return {"gauged_error_pct": (100 * error / gauged).round(2).tolist(),
+            "z": z.round(2).tolist(), "within_1sd": float(np.mean(z <= 1.0)),
+            "within_2sd": float(np.mean(z <= 2.0)), "cells": int(z.size)}
 
 
 def _ball_effect(with_ball: Any, without: Any) -> dict[str, Any]:
@@ -348,6 +369,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                       f"samples out by the no-change test): albedo error % per surface "
                       f"{calibration['albedo_error_pct']} (largest {worst:.2f} %); reported sd % "
                       f"{calibration['albedo_sd_pct']}")
+        report.append(f"  after the gauge ({calibration['gauge']}): albedo error % "
+                      f"{calibration['gauged_error_pct']}; within 1 sd {calibration['within_1sd']:.2f}, "
+                      f"2 sd {calibration['within_2sd']:.2f} of {calibration['cells']} surface-channels")
     return {**figures, "ball_effect": ball, "self_calibration": calibration, "report": report}
 
 
@@ -452,7 +476,7 @@ def _calibration(args: argparse.Namespace, clouded: list[tuple[np.ndarray, dict]
         illumination = Illumination(bare, albedos=start.copy(), samples=args.samples)
         lapse = [(image, illumination.sun_at(t["time"])[0]) for image, t in frames + extra]
         result = self_calibrate(illumination, lapse)
-        illumination.set_albedos(result.albedos)
+        illumination.set_albedos(result.albedos, result.bounce_gain)
         sampled = np.flatnonzero(result.samples > 0)
         error = 100 * np.abs(result.albedos[sampled] / scene.albedos()[sampled] - 1)
         scores = [_score(illumination.estimate(image, t["time"], "known"), t) for image, t in frames]
