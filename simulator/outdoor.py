@@ -113,7 +113,8 @@ class OutdoorScene:
 
             self._mitsuba = MitsubaSite(self.layout, self.camera,
                                         sun_spp=int(self.params.get("sun_spp", 16)),
-                                        sky_spp=int(self.params.get("sky_spp", 64)))
+                                        sky_spp=int(self.params.get("sky_spp", 64)),
+                                        max_depth=int(self.params.get("max_depth", 6)))
         else:
             self._precompute(self._interreflection)
         self._tables_ready = True

@@ -59,6 +59,7 @@ class SelfCalibration:
     warnings: tuple[str, ...] = ()  # why this time-lapse may not self-calibrate well
 
 
+START = 0.5  # albedo every unknown surface starts from when the bounce's strength is profiled
 MIN_FRAMES = 6  # fewer frames: warned (each frame adds two unknowns per channel)
 MIN_SUN_MOTION_DEG = 5.0  # the sun's largest angle between two frames below this: warned
 
@@ -177,10 +178,11 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
     surfaces = np.unique(ill.samples.surface)
     given = ill.scene.albedos()[surfaces]
     anchors, target = _anchors(ill, surfaces, gauge)
-    table[surfaces] = np.where(anchors[:, None], given, target)
     # the bounce's strength from the images (profiled scale), unless known albedos fix it
     profile = ill.samples.bounce is not None and (
         gauge.kind == "interreflection" or (gauge.kind == "grey" and bounce == "fit"))
+    # profiled, the start is the same for any reference (the reference only rescales at the end)
+    table[surfaces] = np.where(anchors[:, None], given, START if profile else target)
     data = FrameSet(ill, frames)
     keep = data.used.copy()
     weights = np.ones((len(data), 3))
@@ -205,7 +207,8 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
         if round_ > 0 and np.all(np.abs(np.log(factor)) < SETTLED):
             break
     light = data.lights(table, keep)
-    split = _lit_shadow_split(data, table, light, keep, surfaces)
+    split = np.sqrt(np.nan_to_num(_lit_shadow_split(data, table, light, keep, surfaces)) ** 2
+                    + _frame_scatter(data, table, light, keep, surfaces) ** 2)
     gain, gain_sd = np.ones(3), np.nan_to_num(scale_sd) if profile else np.zeros(3)
     if profile and gauge.kind == "grey":  # the reference fixes the albedos, the bounce keeps its fit
         factor = target / table[surfaces].mean(axis=0)
@@ -214,7 +217,7 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
         jac_sd, split, gain = jac_sd * factor, split * factor, 1.0 / factor
         scale_sd = np.zeros(3)  # the albedos' scale is the reference's; its doubt is the gain's
     ill.set_albedos(table, None if np.allclose(gain, 1.0) else gain)
-    sd = np.sqrt(jac_sd**2 + (table * np.nan_to_num(scale_sd)) ** 2 + np.nan_to_num(split) ** 2)
+    sd = np.sqrt(jac_sd**2 + (table * np.nan_to_num(scale_sd)) ** 2 + split**2)
     counts = np.bincount(ill.samples.surface, minlength=len(table))
     changed = 1.0 - keep.sum() / max(int(data.used.sum()), 1)
     rows = np.isin(np.arange(len(table)), surfaces)
@@ -236,6 +239,38 @@ def _lit_shadow_split(data: FrameSet, table: np.ndarray, light: np.ndarray, keep
     from_shadow = _albedos_given_light(data, table, light, keep & ~lit, surfaces, missing=np.nan)
     out[surfaces] = 0.5 * np.abs(from_lit[surfaces] - from_shadow[surfaces])
     return out
+
+
+def _frame_scatter(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndarray,
+                   surfaces: np.ndarray) -> np.ndarray:
+    """(n_surfaces, 3) standard error of each albedo relative to the others from its spread over
+    the frames: per frame the surfaces' albedos (median ratio, the fitted light held) divided by
+    their mean (a frame's light error is common to all), the standard deviation over the frames
+    over the root of their effective number (frames in time order are correlated: n (1 - r) /
+    (1 + r), r the lag-1 autocorrelation). Zero where a surface is seen in fewer than 3 frames."""
+    frames = np.arange(len(data))[:, None]
+    per_frame = np.stack([_albedos_given_light(data, table, light, keep & (frames == f), surfaces,
+                                               missing=np.nan)[surfaces] for f in range(len(data))])
+    with np.errstate(invalid="ignore"):
+        relative = per_frame / np.nanmean(per_frame, axis=1, keepdims=True) * table[surfaces].mean(axis=0)
+    seen = np.isfinite(relative).sum(axis=0)
+    out = np.zeros((len(table), 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        spread = np.nanstd(relative, axis=0, ddof=1) / np.sqrt(_effective_count(relative))
+    out[surfaces] = np.where(seen >= 3, np.nan_to_num(spread), 0.0)
+    return out
+
+
+def _effective_count(series: np.ndarray) -> np.ndarray:
+    """Per column of (frames, ...) values (NaN: not seen), the effective number of independent
+    frames n (1 - r) / (1 + r), r the lag-1 autocorrelation clipped to 0..0.95 (at least 1)."""
+    filled = np.where(np.isfinite(series), series, np.nanmean(series, axis=0))
+    centred = filled - filled.mean(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (centred[1:] * centred[:-1]).sum(axis=0) / (centred**2).sum(axis=0)
+    r = np.clip(np.nan_to_num(r), 0.0, 0.95)
+    n = np.isfinite(series).sum(axis=0)
+    return np.maximum(1.0, n * (1 - r) / (1 + r))
 
 
 def _warnings(ill: Illumination, data: FrameSet, frames: list[tuple[np.ndarray, np.ndarray]],

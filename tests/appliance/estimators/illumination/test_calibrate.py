@@ -1,3 +1,4 @@
+import csv
 import json
 import re
 
@@ -46,17 +47,64 @@ def test_known_light_calibration_round_trip(sequence, bare_scene, tmp_path):
 
 def test_self_calibration_finds_the_absolute_albedos_through_the_interreflection(sequence, bare_scene,
                                                                                  tmp_path):
-    """Every albedo unknown: the bounce term fixes the per-channel scale that the two-term model
-    leaves free, and each surface's uncertainty is written beside its albedo."""
+    """Every albedo unknown, gauge interreflection: the bounce term fixes the per-channel scale that
+    the two-term model leaves free, and each surface's uncertainty is written beside its albedo."""
     cal = tmp_path / "self.json"
     assert main(["illumination", "calibrate", "--scene", str(bare_scene), "--frames",
-                 str(sequence / "manifest.csv"), "--out", str(cal)]) == 0
+                 str(sequence / "manifest.csv"), "--gauge", "interreflection", "--out", str(cal)]) == 0
     for name, albedo in _albedos(cal, bare_scene).items():
         np.testing.assert_allclose(albedo, TRUE[name], rtol=0.05, err_msg=name)
     body = json.loads(cal.read_text())
     assert body["scale"] == "interreflection" and body["version"] == 1
+    assert body["gauge"] == {"kind": "interreflection"} and "bounce_gain" not in body
     for entry in body["surfaces"]:
         assert len(entry["albedo_sd"]) == 3 and all(0 <= v < 0.05 for v in entry["albedo_sd"])
+
+
+def test_grey_world_gauge_fixes_the_albedos_not_the_light_ratio(sequence, bare_scene, tmp_path):
+    """A grey-world gauge: mean albedo as stated per channel, relative albedos as the truth's; the
+    bounce's fitted strength (bounce_gain) keeps the direct/ambient ratio of the interreflection
+    gauge, whatever the reference."""
+    ratios = {}
+    for gauge in ("interreflection", "grey:0.3"):
+        cal = tmp_path / f"{gauge.replace(':', '_')}.json"
+        args = [] if gauge == "grey" else ["--gauge", gauge]
+        assert main(["illumination", "calibrate", "--scene", str(bare_scene), "--frames",
+                     str(sequence / "manifest.csv"), *args, "--out", str(cal)]) == 0
+        body = json.loads(cal.read_text())
+        found = _albedos(cal, bare_scene)
+        if gauge.startswith("grey"):
+            reference = 0.3 if gauge == "grey:0.3" else 0.5
+            assert body["gauge"] == {"kind": "grey", "reference": reference} and body["scale"] == "relative"
+            assert len(body["bounce_gain"]) == 3 and len(body["bounce_gain_sd"]) == 3
+            truth = np.array(list(TRUE.values()))
+            for name, albedo in found.items():
+                np.testing.assert_allclose(albedo / np.mean(list(found.values()), axis=0),
+                                           np.array(TRUE[name]) / truth.mean(axis=0), rtol=0.03, err_msg=name)
+        out = tmp_path / f"{gauge.replace(':', '_')}.csv"
+        assert main(["illumination", "estimate", "--scene", str(bare_scene), "--frames",
+                     str(sequence / "manifest.csv"), "--calibration", str(cal), "--out", str(out)]) == 0
+        rows = list(csv.DictReader(out.open()))
+        ratios[gauge] = np.array([[float(r[f"direct_{c}"]) / float(r[f"ambient_{c}"]) for c in "rgb"]
+                                  for r in rows])
+    np.testing.assert_allclose(ratios["grey:0.3"], ratios["interreflection"], rtol=1e-3)
+
+
+def test_a_weak_time_lapse_is_warned_about(sequence, bare_scene, tmp_path, capsys):
+    """Two frames ten minutes apart: too few frames and too little sun motion, said on stderr and
+    kept in the file."""
+    short = tmp_path / "short.csv"
+    lines = (sequence / "manifest.csv").read_text().splitlines()
+    short.write_text("\n".join([lines[0]] + [f"{sequence}/{line}" for line in lines[1:3]]) + "\n")
+    cal = tmp_path / "short.json"
+    assert main(["illumination", "calibrate", "--scene", str(bare_scene), "--frames", str(short),
+                 "--out", str(cal)]) == 0
+    err = capsys.readouterr().err
+    assert "only 2 frames" in err and "the sun moved" in err
+    body = json.loads(cal.read_text())
+    assert body["gauge"] == {"kind": "grey", "reference": 0.5}  # the default without given albedos
+    warnings = body["warnings"]
+    assert any("only 2 frames" in w for w in warnings) and any("sun moved" in w for w in warnings)
 
 
 def test_self_calibration_without_interreflection_is_relative(sequence, bare_scene, tmp_path):

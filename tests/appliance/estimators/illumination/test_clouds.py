@@ -9,6 +9,7 @@ import pytest
 
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.scene import load_scene
+from appliance.estimators.illumination.gauge import Gauge
 from appliance.estimators.illumination.selfcal import self_calibrate
 from simulator.outdoor import OutdoorScene
 from simulator.scenario import load_scenario
@@ -78,7 +79,7 @@ def test_a_passing_cloud_does_not_bend_the_self_calibration(sequence, frames, cl
     illumination = Illumination(bare, albedos=start)
     lapse = [(image, illumination.sun_at(epoch)[0]) for image, epoch, _ in frames]
     lapse += [(image, illumination.sun_at(epoch)[0]) for image, epoch, _ in cloud_frames]
-    result = self_calibrate(illumination, lapse)
+    result = self_calibrate(illumination, lapse, gauge=Gauge("interreflection"))
     assert result.scale_source == "interreflection"
     for i, surface in enumerate(scene.surfaces):
         if surface.name in TRUE:
