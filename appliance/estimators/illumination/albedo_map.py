@@ -29,7 +29,7 @@ def pixel_ratios(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray]],
     (frames, 2, 3) direct, ambient of each frame from the self-calibration."""
     from appliance.estimators.illumination.selfcal import FrameSet  # selfcal imports pipeline
 
-    data = FrameSet(ill, frames)
+    data = FrameSet(ill, frames, ill.bounce_gain)
     amb, dirc = data.columns(table)
     predicted = amb * light[:, None, 1] + dirc * light[:, None, 0]
     good = data.used & ~data.clouded(table, light)

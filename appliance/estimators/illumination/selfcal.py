@@ -82,8 +82,11 @@ class FrameSet:
     """The calibration frames' samples with everything that does not depend on the albedos kept:
     shading (frames, n), each frame's patch sunlight, values and weights (frames, n, 3)."""
 
-    def __init__(self, ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    def __init__(self, ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray]],
+                 bounce_gain: np.ndarray | None = None) -> None:
+        """``bounce_gain`` (3,): the bounce made for the albedos times it (a calibration's)."""
         s = ill.samples
+        self.gain = np.ones(3) if bounce_gain is None else np.asarray(bounce_gain, float)
         self.ill, self.surface, self.sky = ill, s.surface, s.sky
         observations = [observe(f[0], s, ill.scene.camera.response) for f in frames]
         self.values = np.stack([o.values for o in observations])
@@ -114,8 +117,9 @@ class FrameSet:
         amb = np.broadcast_to(self.sky[:, None], k.shape)
         dirc = np.broadcast_to(self.shade[:, :, None], (len(self), *k.shape))
         if self.bounce is not None and self.patch_sun is not None:
-            amb = amb + gather_many(self.bounce, table, self.bounce.patch_sky[:, None])[:, 0]
-            dirc = dirc + gather_many(self.bounce, table, self.patch_sun).transpose(1, 0, 2)
+            bounce_table = table * self.gain
+            amb = amb + gather_many(self.bounce, bounce_table, self.bounce.patch_sky[:, None])[:, 0]
+            dirc = dirc + gather_many(self.bounce, bounce_table, self.patch_sun).transpose(1, 0, 2)
         return np.broadcast_to(k * amb, dirc.shape), k * dirc
 
     def lights(self, table: np.ndarray, keep: np.ndarray) -> np.ndarray:

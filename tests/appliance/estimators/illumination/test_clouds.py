@@ -7,9 +7,9 @@ import dataclasses
 import numpy as np
 import pytest
 
+from appliance.estimators.illumination.gauge import Gauge
 from appliance.estimators.illumination.pipeline import Illumination
 from appliance.estimators.illumination.scene import load_scene
-from appliance.estimators.illumination.gauge import Gauge
 from appliance.estimators.illumination.selfcal import self_calibrate
 from simulator.outdoor import OutdoorScene
 from simulator.scenario import load_scenario
