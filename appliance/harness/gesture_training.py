@@ -49,7 +49,8 @@ def simulated_groups(training: dict[str, np.ndarray], reps: int) -> dict[str, li
 
 def load_set(folder: Path) -> list[dict[str, Any]]:
     """Every trial of a set: label (``other/<action>`` files: ``other``), subject, action, its
-    trimmed segment resampled to 50 samples (``x``), raw shoulder-relative positions (``raw``)."""
+    trimmed segment resampled to 50 samples (``x``), its body motion (``body``), raw
+    shoulder-relative positions (``raw``)."""
     params = ModelParams(frame=KINECT_FRAME)
     groups = read_folder(folder)
     if (folder / NON_ARM).is_dir():
@@ -64,7 +65,7 @@ def load_set(folder: Path) -> list[dict[str, Any]]:
             p = trial.positions[keep]
             items.append({"label": label.split("/")[0], "action": label, "path": str(trial.path),
                           "subject": int(match.group(1)) if match else 0,
-                          "x": resample(segment.times, segment.angles, 50),
+                          "x": resample(segment.times, segment.angles, 50), "body": segment.body,
                           "raw": np.ascontiguousarray(np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]],
                                                                      axis=1), dtype=np.double)})
     return items

@@ -172,7 +172,11 @@ def _train(args: argparse.Namespace) -> int:
 
 def _calibrated(exemplars) -> str:
     c = exemplars.calibration
-    return f"conformal over {len(c.scores)} left-out scores of {c.persons} persons" if c else "uncalibrated"
+    if not c:
+        return "uncalibrated"
+    body = (f", with body motion (novelty / {c.novelty_scale:.3g}, body / {c.body_scale:.3g})"
+            if c.body_scale is not None else "")
+    return f"conformal over {len(c.scores)} left-out scores of {c.persons} persons{body}"
 
 
 def _mahalanobis_grid(args: argparse.Namespace) -> tuple[dict, ...]:

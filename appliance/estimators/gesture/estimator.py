@@ -17,8 +17,9 @@ import copy
 import functools
 import json
 import math
+from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -39,6 +40,9 @@ from drivers.samples import DeviceKind, Sample, TrackerBatch, TrackerRecord
 
 if TYPE_CHECKING:
     from appliance.estimators.gesture.model import GestureModel
+    from appliance.estimators.gesture.segment import Segment
+
+Vector = tuple[float, float, float]
 
 INCH_CM = 2.54
 FIXED_LABELS = ("none", UNKNOWN)
@@ -147,6 +151,7 @@ class GestureEstimator(Estimator):
         self._angles = np.zeros(4)
         self._frame_rows = tuple(tuple(float(c) for c in row) for row in self.frame)
         self._data_time: float | None = None
+        self._track: deque[tuple[float, Vector | None, Vector]] = deque()  # (t, torso, wrist - shoulder)
 
     def command(self, name: str, value: int) -> None:
         """``reset``: forget the last gesture and set the count to zero."""
@@ -203,10 +208,30 @@ class GestureEstimator(Estimator):
         self._angles = features[:4]
         self._data_time = timestamp
         wrist_rel = np.array((wrist[0] - shoulder[0], wrist[1] - shoulder[1], wrist[2] - shoulder[2]))
+        self._keep_track(timestamp, points[0], wrist_rel)
         segment = self.segmenter.push(timestamp, wrist_rel, features, hang)
         if segment is not None:
+            segment = self._with_body(segment)
             result = self.model.classify_segment(segment)
             self._label = self.labels.index(result.label)
             self._confidence = result.confidence
             self._time = segment.end_s
             self._count += 1
+
+    def _keep_track(self, timestamp: float, torso: Vector | None, wrist_rel: np.ndarray) -> None:
+        """The torso and the wrist over the longest gesture the segmenter keeps (for its body motion)."""
+        wrist = (float(wrist_rel[0]), float(wrist_rel[1]), float(wrist_rel[2]))
+        self._track.append((timestamp, torso, wrist))
+        horizon = self.model.params.segment.max_duration_s + 1.0
+        while self._track and timestamp - self._track[0][0] > horizon:
+            self._track.popleft()
+
+    def _with_body(self, segment: Segment) -> Segment:
+        from appliance.estimators.gesture.segment import body_motion
+
+        span = [entry for entry in self._track if segment.start_s <= entry[0] <= segment.end_s]
+        if not span or any(torso is None for _, torso, _ in span):
+            return segment
+        body = body_motion(np.array([t for t, _, _ in span]), np.array([torso for _, torso, _ in span]),
+                           np.array([w for _, _, w in span]))
+        return replace(segment, body=body)

@@ -36,6 +36,12 @@ gesture of a new person exchangeable with those is answered ``unknown`` with pro
 ``false_reject``. The scores are pooled over classes (per class, a 2 % target would need about 50
 trials of each class). The model file keeps the sorted scores, so the threshold can be re-set at
 another rate without retraining (``Calibration.threshold_at``).
+
+With the gestures' ``body`` motion (``segment.body_motion``: the torso's path over the wrist's),
+the nonconformity score is max(novelty / m_n, body / m_b), m_n and m_b the medians of the two
+over the calibration gestures (m_b at least ``BODY_FLOOR``): a gesture is novel when its shape is
+far from every class or when the body moved with it (bending, kicking, stepping), and one
+conformal quantile of the combined score keeps the false-rejection target for both.
 """
 
 from __future__ import annotations
@@ -230,6 +236,14 @@ class Calibration:
     persons: int
     false_reject: float
     method: str = "split-conformal, pooled over classes, leave-one-person-out novelty scores"
+    novelty_scale: float | None = None  # with body_scale: scores are max(novelty / this, body / that)
+    body_scale: float | None = None
+
+    def score(self, novelty_score: float, body: float) -> float:
+        """The nonconformity score of a gesture from its novelty and body motion."""
+        if self.novelty_scale is None or self.body_scale is None:
+            return novelty_score
+        return max(novelty_score / self.novelty_scale, body / self.body_scale)
 
     @property
     def threshold(self) -> float:
@@ -238,15 +252,42 @@ class Calibration:
     def threshold_at(self, false_reject: float) -> float:
         return conformal_threshold(np.array(self.scores), false_reject)
 
+    def at_rate(self, false_reject: float) -> Calibration:
+        return Calibration(self.scores, self.persons, false_reject, self.method, self.novelty_scale,
+                           self.body_scale)
+
     def to_dict(self) -> dict:
-        return {"method": self.method, "false_reject": self.false_reject, "persons": self.persons,
-                "n": len(self.scores), "threshold": self.threshold,
-                "scores": [round(v, 5) for v in self.scores]}
+        raw = {"method": self.method, "false_reject": self.false_reject, "persons": self.persons,
+               "n": len(self.scores), "threshold": self.threshold,
+               "scores": [round(v, 5) for v in self.scores]}
+        if self.novelty_scale is not None:
+            raw.update(novelty_scale=self.novelty_scale, body_scale=self.body_scale)
+        return raw
 
     @classmethod
     def from_dict(cls, raw: dict) -> Calibration:
         scores = tuple(sorted(float(v) for v in raw["scores"]))
-        return cls(scores, int(raw["persons"]), float(raw["false_reject"]), str(raw["method"]))
+        scales = [None if raw.get(k) is None else float(raw[k]) for k in ("novelty_scale", "body_scale")]
+        return cls(scores, int(raw["persons"]), float(raw["false_reject"]), str(raw["method"]), *scales)
+
+
+BODY_FLOOR = 0.05  # body motion's scale at least: a torso path under 5 % of the hand's is sensor noise
+BODY_METHOD = ("split-conformal, pooled over classes, on max(novelty / median, body motion / median) "
+               "of leave-one-person-out novelty scores and the gestures' body motion")
+
+
+def calibrate(novelty_scores: np.ndarray, body: np.ndarray | None, persons: int,
+              false_reject: float) -> Calibration:
+    """The calibration of known gestures' left-out novelty scores (and their body motion when any
+    is known: the combined score, ``Calibration.score``)."""
+    n = np.asarray(novelty_scores, float)
+    if body is None or not np.any(np.asarray(body, float) > 0):
+        return Calibration(tuple(np.sort(n)), persons, false_reject)
+    b = np.asarray(body, float)
+    novelty_scale = max(float(np.median(n[np.isfinite(n)])), 1e-9)
+    body_scale = max(float(np.median(b)), BODY_FLOOR)
+    scores = np.maximum(n / novelty_scale, b / body_scale)
+    return Calibration(tuple(np.sort(scores)), persons, false_reject, BODY_METHOD, novelty_scale, body_scale)
 
 
 class Exemplars:
@@ -281,8 +322,7 @@ class Exemplars:
         if self.calibration is None:
             raise FieldsenseError("this model file holds no calibration scores (written before the "
                                   "conformal threshold): retrain it to set false_reject")
-        self.calibration = Calibration(self.calibration.scores, self.calibration.persons, false_reject,
-                                       self.calibration.method)
+        self.calibration = self.calibration.at_rate(false_reject)
         self.settings = _replace(self.settings, {"false_reject": false_reject})
         self.threshold = self.calibration.threshold
 
@@ -290,10 +330,11 @@ class Exemplars:
         """A (samples, 10) resampled gesture -> {class: relative distance}."""
         return self.recognise(resampled)[0]
 
-    def recognise(self, resampled: np.ndarray) -> tuple[dict[str, float], float]:
-        """A (samples, 10) resampled gesture -> ({class: relative distance}, novelty score). The
-        decision's distances hold the posture; the novelty's do not, and add the direction of
-        travel (where the arm works says which known gesture it is, not whether it is one)."""
+    def recognise(self, resampled: np.ndarray, body: float = 0.0) -> tuple[dict[str, float], float]:
+        """A (samples, 10) resampled gesture and its body motion -> ({class: relative distance},
+        nonconformity score: ``Calibration.score``). The decision's distances hold the posture; the
+        novelty's do not, and add the direction of travel (where the arm works says which known
+        gesture it is, not whether it is one)."""
         s = self.settings
         shape = self._shape_distances(resampled)
         d = shape
@@ -307,6 +348,8 @@ class Exemplars:
         rows = np.stack([d, scored])
         classes = np.stack([nearest_mean(rows[:, idx], s.nearest) for idx in self._index.values()], axis=1)
         score = float(novelty(classes[0], s.contrast, s.reference, classes[1]))
+        if self.calibration is not None:
+            score = self.calibration.score(score, body)
         return dict(zip(self.classes, map(float, classes[0]), strict=True)), score
 
     def _shape_distances(self, resampled: np.ndarray) -> np.ndarray:
@@ -451,12 +494,13 @@ def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
                   grid: tuple[dict, ...] = SETTINGS_GRID,
                   contrasts: tuple[float, ...] = CONTRASTS,
                   tangents: tuple[float, ...] = TANGENTS,
-                  cache: dict | None = None) -> tuple[Exemplars, LeftOut]:
+                  cache: dict | None = None, body: np.ndarray | None = None) -> tuple[Exemplars, LeftOut]:
     """Training gestures (m, samples, 10) -> calibrated exemplars and the left-out distances of the
     chosen settings (the entries of ``grid``, e.g. velocity and window, by left-out accuracy;
     tangent from ``tangents`` and contrast from ``contrasts`` together by left-out open-set
     rejection, first on ties; empty: as in ``settings``; ``cache``: precomputed matrices of these
-    gestures, keyed as ``left_out_distances`` and ``_with_tangent`` do)."""
+    gestures, keyed as ``left_out_distances`` and ``_with_tangent`` do; ``body``: the gestures'
+    body motion, calibrated with the novelty when given)."""
     settings = settings or ExemplarSettings()
     if len(set(labels)) < 2:
         raise FieldsenseError("a gesture model needs at least two classes")
@@ -476,8 +520,8 @@ def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
         scored[o[0]], o[1], chosen.false_reject, chosen.reference)) if len(options) > 1 else options[0]
     chosen = _replace(chosen, {"tangent": tangent, "contrast": contrast})
     held = scored[chosen.tangent]
-    calibration = Calibration(tuple(np.sort(known_scores(held, chosen.contrast, chosen.reference))),
-                              len(set(groups)), chosen.false_reject)
+    calibration = calibrate(known_scores(held, chosen.contrast, chosen.reference), body,
+                            len(set(groups)), chosen.false_reject)
     exemplars = Exemplars(resampled, labels, chosen, calibration.threshold, fit_temperature(held.held()),
                           calibration)
     return exemplars, held

@@ -134,7 +134,13 @@ def trial_segment(trial: Trial, params: ModelParams) -> Segment:
     """The one gesture a training file holds, without its rests."""
     wrist, features, hang = trial_features(trial.times, trial.positions, trial.torso_quaternion,
                                            frame_from_axes(params.frame))
-    return trim_to_motion(trial.times, wrist, features, hang, params.segment)
+    return trim_to_motion(trial.times, wrist, features, hang, params.segment, _torso(trial))
+
+
+def _torso(trial: Trial) -> np.ndarray | None:
+    """The torso's positions when the recording has them (for ``segment.body_motion``)."""
+    torso = trial.positions[:, 0]
+    return torso if np.isfinite(torso).all() else None
 
 
 @dataclass
@@ -186,11 +192,12 @@ class GestureModel:
     def version(self) -> int:
         return MODEL_VERSION if self.exemplars is not None else 2
 
-    def classify(self, trajectory: np.ndarray) -> Recognition:
+    def classify(self, trajectory: np.ndarray, body: float = 0.0) -> Recognition:
         """A resampled (samples, d) gesture (d: the model's features, or all 10; versions 3 and 4
-        need all 10) -> label (or ``unknown``), confidence, distances."""
+        need all 10) and its body motion (``segment.body_motion``; used by models calibrated with
+        it) -> label (or ``unknown``), confidence, distances."""
         if (e := self.exemplars) is not None:
-            distances, score = e.recognise(trajectory)
+            distances, score = e.recognise(trajectory, body)
             return decide(distances, e.temperature, score, e.threshold)
         if np.shape(trajectory)[-1] != len(self.scale):
             trajectory = select_features(trajectory, self.params.features)
@@ -200,13 +207,13 @@ class GestureModel:
         return decide(distances, self.params.temperature, distances[nearest], reject)
 
     def classify_segment(self, segment: Segment) -> Recognition:
-        return self.classify(resample(segment.times, segment.angles, self.params.samples))
+        return self.classify(resample(segment.times, segment.angles, self.params.samples), segment.body)
 
     def recognize_trial(self, trial: Trial) -> list[tuple[Segment, Recognition]]:
         """Every gesture in a recording, each with its recognition."""
         wrist, features, hang = trial_features(trial.times, trial.positions, trial.torso_quaternion,
                                                frame_from_axes(self.params.frame))
-        found = segment_stream(trial.times, wrist, features, hang, self.params.segment)
+        found = segment_stream(trial.times, wrist, features, hang, self.params.segment, _torso(trial))
         return [(s, self.classify_segment(s)) for s in found]
 
     # -- files ------------------------------------------------------------------------------
@@ -396,22 +403,25 @@ def fit(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: Model
     return model if _is_v1(params) else calibrate(model, held)
 
 
-def trial_data(trials: dict[str, list[Trial]], params: ModelParams) -> tuple[dict, dict]:
-    """{label: recordings} -> ({label: (m, samples, 10) resampled features}, {label: persons})."""
-    data, groups = {}, {}
+def trial_data(trials: dict[str, list[Trial]], params: ModelParams) -> tuple[dict, dict, dict]:
+    """{label: recordings} -> ({label: (m, samples, 10) resampled features}, {label: persons},
+    {label: (m,) body motion})."""
+    data, groups, bodies = {}, {}, {}
     for label, items in trials.items():
         if len(items) < 2:
             raise FieldsenseError(f"class {label!r}: needs at least two instances, has {len(items)}")
         segments = [trial_segment(t, params) for t in items]
         data[label] = np.array([resample(s.times, s.angles, params.samples) for s in segments])
         groups[label] = [person_of(t.path) for t in items]
-    return data, groups
+        bodies[label] = np.array([s.body for s in segments])
+    return data, groups, bodies
 
 
 def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
                        settings: ExemplarSettings | None = None,
                        grid: tuple[dict, ...] = EXEMPLAR_GRID,
-                       tangents: tuple[float, ...] = EXEMPLAR_TANGENTS) -> GestureModel:
+                       tangents: tuple[float, ...] = EXEMPLAR_TANGENTS,
+                       bodies: dict[str, np.ndarray] | None = None) -> GestureModel:
     """Version 4 from {label: (m, samples, 10)}: the exemplars decide (their settings from ``grid``
     and ``tangents``,
     temperature and threshold by leave-one-person-out, ``exemplars.fit_exemplars``); the version 2
@@ -420,7 +430,9 @@ def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]]
     resampled = np.concatenate([np.asarray(data[label]) for label in model.labels])
     labels = [label for label in model.labels for _ in data[label]]
     persons = [g for label in model.labels for g in groups[label]]
-    model.exemplars, _ = fit_exemplars(resampled, labels, persons, settings, grid, tangents=tangents)
+    body = None if bodies is None else np.concatenate([np.asarray(bodies[label]) for label in model.labels])
+    model.exemplars, _ = fit_exemplars(resampled, labels, persons, settings, grid, tangents=tangents,
+                                       body=body)
     return model
 
 
@@ -433,7 +445,7 @@ def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = No
     (settings from ``exemplar_grid`` by cross-validation over persons, file-name prefixes), else
     version 2 (``auto``: its settings in ``grid`` by the same cross-validation)."""
     params = params or ModelParams()
-    data, groups = trial_data(trials, params)
+    data, groups, bodies = trial_data(trials, params)
     if exemplars is not None:
-        return fit_exemplar_model(data, groups, params, exemplars, exemplar_grid, exemplar_tangents)
+        return fit_exemplar_model(data, groups, params, exemplars, exemplar_grid, exemplar_tangents, bodies)
     return fit(data, groups, params, grid if auto else ())

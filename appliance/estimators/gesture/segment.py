@@ -10,6 +10,11 @@ It ends when the speed has stayed below ``stop_speed`` for ``hold_s`` with the a
 The per-sample ``angles`` vector starts with the four arm angles (index 3: the elbow, used for the
 rest check); it may carry more feature columns after them (``angles.arm_features``: the elbow and
 wrist positions), which the segments keep and the resampling treats alike.
+
+``body_motion`` is how much the body moved while the arm gestured: the torso's path over the
+wrist's path relative to the shoulder (both resampled to the same t grid, so the frame rate and
+its noise do not count). An arm gesture moves the arm, not the body (0.01-0.27 on the arm gestures
+of both real sets); bending, kicking or jogging moves the torso about as far as the hand (0.2-1.4).
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ class Segment:
     end_s: float
     times: np.ndarray  # (n,) s
     angles: np.ndarray  # (n, 4) degrees, or (n, 10) with angles.FEATURE_NAMES
+    body: float = 0.0  # body_motion over the segment (0: no torso position)
 
 
 class StreamingSegmenter:
@@ -114,26 +120,55 @@ class StreamingSegmenter:
         return 0.0 if time_s <= t0 else float(np.linalg.norm(wrist_rel - p0) / (time_s - t0))
 
 
+def body_motion(times: np.ndarray, torso: np.ndarray | None, wrist_rel: np.ndarray,
+                samples: int = 50) -> float:
+    """(n,) s, (n, 3) torso and (n, 3) shoulder-relative wrist positions (any one unit) over one
+    gesture -> the torso's path over the wrist's, both linearly resampled to ``samples`` points on
+    the gesture's span; 0 without a torso position (None or not finite) or with under 2 samples."""
+    times = np.asarray(times, float)
+    if torso is None or len(times) < 2 or not times[-1] > times[0]:
+        return 0.0
+    torso = np.asarray(torso, float)
+    if not np.isfinite(torso).all():
+        return 0.0
+    grid = np.linspace(times[0], times[-1], samples)
+    paths = []
+    for track in (torso, np.asarray(wrist_rel, float)):
+        points = np.stack([np.interp(grid, times, track[:, c]) for c in range(3)], axis=1)
+        paths.append(float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()))
+    return paths[0] / max(paths[1], 1e-9)
+
+
 def segment_stream(times: np.ndarray, wrist_rel: np.ndarray, angles: np.ndarray, hang_deg: np.ndarray,
-                   params: SegmentParams | None = None) -> list[Segment]:
-    """All gestures in a recorded stream."""
+                   params: SegmentParams | None = None, torso: np.ndarray | None = None) -> list[Segment]:
+    """All gestures in a recorded stream (with ``torso``, (n, 3) positions, each with its
+    ``body_motion``)."""
     segmenter = StreamingSegmenter(params)
     found = [s for k in range(len(times))
              if (s := segmenter.push(float(times[k]), wrist_rel[k], angles[k], float(hang_deg[k])))]
     last = segmenter.flush()
-    return [*found, last] if last else found
+    found = [*found, last] if last else found
+    return [_with_body(s, times, torso, wrist_rel) for s in found] if torso is not None else found
 
 
 def trim_to_motion(times: np.ndarray, wrist_rel: np.ndarray, angles: np.ndarray, hang_deg: np.ndarray,
-                   params: SegmentParams | None = None) -> Segment:
+                   params: SegmentParams | None = None, torso: np.ndarray | None = None) -> Segment:
     """One gesture per file: from the start of the first movement to the end of the last one
-    (the whole file when nothing moves)."""
+    (the whole file when nothing moves); with ``torso``, its ``body_motion``."""
     found = segment_stream(times, wrist_rel, angles, hang_deg, params)
     if not found:
-        return Segment(float(times[0]), float(times[-1]), np.asarray(times), np.asarray(angles))
-    start, end = found[0].start_s, found[-1].end_s
-    keep = (times >= start) & (times <= end)
-    return Segment(start, end, np.asarray(times)[keep], np.asarray(angles)[keep])
+        segment = Segment(float(times[0]), float(times[-1]), np.asarray(times), np.asarray(angles))
+    else:
+        start, end = found[0].start_s, found[-1].end_s
+        keep = (times >= start) & (times <= end)
+        segment = Segment(start, end, np.asarray(times)[keep], np.asarray(angles)[keep])
+    return _with_body(segment, times, torso, wrist_rel) if torso is not None else segment
+
+
+def _with_body(segment: Segment, times: np.ndarray, torso: np.ndarray, wrist_rel: np.ndarray) -> Segment:
+    keep = (np.asarray(times) >= segment.start_s) & (np.asarray(times) <= segment.end_s)
+    body = body_motion(np.asarray(times)[keep], np.asarray(torso)[keep], np.asarray(wrist_rel)[keep])
+    return Segment(segment.start_s, segment.end_s, segment.times, segment.angles, body)
 
 
 def resample(times: np.ndarray, angles: np.ndarray, samples: int = 50) -> np.ndarray:

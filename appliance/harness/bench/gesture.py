@@ -98,6 +98,7 @@ def gesture_figures(name: str, items: list[dict[str, Any]], settings: ExemplarSe
     x = np.array([i["x"] for i in known])
     labels = np.array([i["label"] for i in known])
     subjects = np.array([i["subject"] for i in known])
+    body = np.array([i.get("body", 0.0) for i in known])  # 0: no torso position
     peer = _dtw_matrix([i["raw"] for i in known])
     per_subject = {}
     for held in sorted(set(subjects.tolist())):
@@ -105,8 +106,8 @@ def gesture_figures(name: str, items: list[dict[str, Any]], settings: ExemplarSe
         train, test = subjects != held, subjects == held
         row: dict[str, Any] = {"trials": int(test.sum())}
         exemplars, _ = fit_exemplars(x[train], labels[train].tolist(), [str(s) for s in subjects[train]],
-                                     settings)
-        results = [_recognise(exemplars, v) for v in x[test]]
+                                     settings, body=body[train])
+        results = [_recognise(exemplars, v, b) for v, b in zip(x[test], body[test], strict=True)]
         row["right"] = sum(r.label == g for r, g in zip(results, labels[test], strict=True))
         row["nearest"] = sum(min(r.distances, key=r.distances.get) == g
                              for r, g in zip(results, labels[test], strict=True))
@@ -114,12 +115,12 @@ def gesture_figures(name: str, items: list[dict[str, Any]], settings: ExemplarSe
         row["threshold"] = exemplars.threshold
         s = exemplars.settings
         row["chosen"] = f"v {s.velocity:g}/w {s.window}/t {s.tangent:g}/c {s.contrast:g}"
-        others = [i["x"] for i in novel if i["subject"] == held]
+        others = [(i["x"], i.get("body", 0.0)) for i in novel if i["subject"] == held]
         if others:
             row["novel"] = len(others)
-            row["novel_rejected"] = sum(_recognise(exemplars, v).label == "unknown" for v in others)
+            row["novel_rejected"] = sum(_recognise(exemplars, v, b).label == "unknown" for v, b in others)
         if name == "UTD-MHAD":
-            row.update(_open_set(x, labels, subjects, train, test, settings))
+            row.update(_open_set(x, labels, subjects, body, train, test, settings))
         nearest = labels[train][peer[np.ix_(test, train)].argmin(axis=1)]
         row["dtw_right"] = int(np.sum(nearest == labels[test]))
         row["minirocket_right"] = _minirocket(x[..., POSITIONS], labels, train, test)
@@ -127,17 +128,19 @@ def gesture_figures(name: str, items: list[dict[str, Any]], settings: ExemplarSe
     return {"subjects": per_subject}
 
 
-def _recognise(exemplars, x: np.ndarray):
-    distances, score = exemplars.recognise(x)
+def _recognise(exemplars, x: np.ndarray, body: float = 0.0):
+    distances, score = exemplars.recognise(x, body)
     return decide(distances, exemplars.temperature, score, exemplars.threshold)
 
 
-def _open_set(x, labels, subjects, train, test, settings: ExemplarSettings) -> dict[str, int]:
+def _open_set(x, labels, subjects, body, train, test, settings: ExemplarSettings) -> dict[str, int]:
     """The model of the fold trained without ``UTD_OPEN``: its known trials recognised (unknown
     wrong) and the left-out classes' trials answered unknown."""
     keep = train & ~np.isin(labels, UTD_OPEN)
-    exemplars, _ = fit_exemplars(x[keep], labels[keep].tolist(), [str(s) for s in subjects[keep]], settings)
-    results = [(_recognise(exemplars, v).label, g) for v, g in zip(x[test], labels[test], strict=True)]
+    exemplars, _ = fit_exemplars(x[keep], labels[keep].tolist(), [str(s) for s in subjects[keep]], settings,
+                                 body=body[keep])
+    results = [(_recognise(exemplars, v, b).label, g)
+               for v, b, g in zip(x[test], body[test], labels[test], strict=True)]
     return {"open_known": sum(g not in UTD_OPEN for _, g in results),
             "open_known_right": sum(r == g for r, g in results if g not in UTD_OPEN),
             "open_novel": sum(g in UTD_OPEN for _, g in results),
