@@ -52,9 +52,9 @@ class Trial:
 def read_trial(path: str | Path, stations: dict[str, int] | None = None) -> Trial:
     stations = stations or DEFAULT_STATIONS
     part_of = {number: PARTS.index(part) for part, number in stations.items()}
-    rows = _positions_only(path, part_of)
-    if rows is not None:
-        return _assemble(str(path), rows, "torso" in stations)
+    trial = _positions_only(path, part_of, "torso" in stations)
+    if trial is not None:
+        return trial
     rows = {}
     try:
         with open(path, newline="", encoding="utf-8") as handle:
@@ -84,9 +84,10 @@ def read_trial(path: str | Path, stations: dict[str, int] | None = None) -> Tria
     return _assemble(str(path), rows, "torso" in stations)
 
 
-def _positions_only(path: str | Path, part_of: dict[int, int]) -> dict | None:
-    """The rows of a clean positions-only file parsed in one numpy call (a recording of a few
-    hundred rows in well under a millisecond); None for anything else, which the line-by-line
+def _positions_only(path: str | Path, part_of: dict[int, int], has_torso: bool) -> Trial | None:
+    """A clean positions-only file parsed in one numpy call and placed by array indexing (a
+    recording of a few hundred rows in well under a millisecond; a station repeated at one time:
+    the last row, as the line-by-line reader); None for anything else, which the line-by-line
     reader then reads or names the bad line of."""
     try:
         with open(path, encoding="utf-8") as handle:
@@ -98,11 +99,19 @@ def _positions_only(path: str | Path, part_of: dict[int, int]) -> dict | None:
     if data.shape[1] != len(REQUIRED) or not np.isfinite(data).all() or \
             not np.array_equal(data[:, 1], np.round(data[:, 1])):
         return None
-    rows: dict[float, dict[int, tuple[list[float], None]]] = {}
-    for t, station, x, y, z in data.tolist():
-        if int(station) in part_of:
-            rows.setdefault(round(t, 6), {})[part_of[int(station)]] = ([x, y, z], None)
-    return rows
+    times, slot = np.unique(np.round(data[:, 0], 6), return_inverse=True)
+    positions = np.full((len(times), len(PARTS), 3), np.nan)
+    present = np.zeros((len(times), len(PARTS)), bool)
+    station = data[:, 1].astype(int)
+    for number, part in part_of.items():
+        rows = np.flatnonzero(station == number)
+        positions[slot[rows], part] = data[rows, 2:5]  # repeated slots: numpy keeps the last
+        present[slot[rows], part] = True
+    needed = [1, 2, 3] + ([0] if has_torso else [])
+    keep = present[:, needed].all(axis=1)
+    if keep.sum() < 4:
+        raise TrialError(f"{path}: fewer than 4 time steps with every station present")
+    return Trial(str(path), times[keep], positions[keep], None)
 
 
 def _assemble(path: str, rows: dict, has_torso: bool) -> Trial:

@@ -111,7 +111,7 @@ def test_a_positions_only_file_reads_the_same_by_either_reader(tmp_path, monkeyp
     fast = tmp_path / "s1_t1.csv"
     write_trial(fast, times, positions, None)
     a = read_trial(fast)
-    monkeypatch.setattr(trials, "_positions_only", lambda path, part_of: None)  # line by line
+    monkeypatch.setattr(trials, "_positions_only", lambda path, part_of, has_torso: None)  # line by line
     b = read_trial(fast)
     monkeypatch.undo()
     assert np.array_equal(a.times, b.times) and np.allclose(a.positions, b.positions)
