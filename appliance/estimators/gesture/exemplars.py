@@ -341,16 +341,25 @@ class Exemplars:
         if s.posture:
             measured = np.ascontiguousarray(np.asarray(resampled, float)[:, ANGLES])
             d = shape + s.posture * _query_distances(measured, self._posture, s.window)
-        scored = shape
-        if self._tangents is not None:
-            travel = _query_distances(tangent_features(resampled), self._tangents, s.window)
-            scored = shape + s.tangent * travel
-        rows = np.stack([d, scored])
-        classes = np.stack([nearest_mean(rows[:, idx], s.nearest) for idx in self._index.values()], axis=1)
-        score = float(novelty(classes[0], s.contrast, s.reference, classes[1]))
+        classes = np.array([nearest_mean(d[idx], s.nearest) for idx in self._index.values()])
+        if s.contrast == 0.0 or len(classes) < 2:  # the novelty is the nearest class's alone
+            idx = list(self._index.values())[int(np.argmin(classes))]
+            score = float(nearest_mean(self._scored(resampled, shape, idx), s.nearest))
+        else:
+            scored = self._scored(resampled, shape, slice(None))
+            others = np.array([nearest_mean(scored[idx], s.nearest) for idx in self._index.values()])
+            score = float(novelty(classes, s.contrast, s.reference, others))
         if self.calibration is not None:
             score = self.calibration.score(score, body)
-        return dict(zip(self.classes, map(float, classes[0]), strict=True)), score
+        return dict(zip(self.classes, map(float, classes), strict=True)), score
+
+    def _scored(self, resampled: np.ndarray, shape: np.ndarray, rows: np.ndarray | slice) -> np.ndarray:
+        """The novelty's distances to the exemplars ``rows``: the shape's plus ``tangent`` x the
+        direction of travel (computed for those exemplars only)."""
+        if self._tangents is None:
+            return shape[rows]
+        travel = _query_distances(tangent_features(resampled), self._tangents[rows], self.settings.window)
+        return shape[rows] + self.settings.tangent * travel
 
     def _shape_distances(self, resampled: np.ndarray) -> np.ndarray:
         """(n,) relative distance of a gesture to each exemplar: positions + ``angles`` x angles."""

@@ -301,3 +301,22 @@ def test_a_version_3_file_still_loads_and_decides_by_positions_alone(tmp_path, t
     for x in simulated_instances(5, 1).values():
         a, b = loaded.classify(x[0]), v3.classify(x[0])
         assert a.label == b.label and a.distances == pytest.approx(b.distances, rel=1e-3, abs=1e-3)
+
+
+@pytest.mark.parametrize("contrast", [0.0, 1.0])
+def test_the_novelty_is_the_direction_of_travel_added_at_the_nearest_class(training, contrast):
+    from appliance.estimators.gesture.exemplars import _query_distances, shape_distances
+
+    data, groups = training
+    settings = ExemplarSettings(contrast=contrast, tangent=1.0)
+    exemplars, _ = fit_exemplars(*_arrays(data, groups), settings, grid=(), contrasts=(), tangents=())
+    s, lib = exemplars.settings, exemplars.resampled
+    rows = [np.flatnonzero(exemplars.labels == c) for c in exemplars.classes]
+    x = simulated_instances(5, 1)["stop"][0]
+    shape = shape_distances(np.concatenate([x[None], lib]), s)[0, 1:]  # the query's row, exhaustive
+    travel = _query_distances(np.ascontiguousarray(tangent_features(x)),
+                              np.ascontiguousarray(tangent_features(lib)), s.window)
+    distances, score = exemplars.recognise(x)
+    d = np.array(list(distances.values()))
+    e = np.array([nearest_mean((shape + travel)[r], s.nearest) for r in rows])
+    assert score == pytest.approx(float(novelty(d, s.contrast, s.reference, e)), rel=1e-6)
