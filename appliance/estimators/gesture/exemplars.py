@@ -271,7 +271,7 @@ class Calibration:
         return cls(scores, int(raw["persons"]), float(raw["false_reject"]), str(raw["method"]), *scales)
 
 
-BODY_FLOOR = 0.05  # body motion's scale at least: a torso path under 5 % of the hand's is sensor noise
+BODY_FLOOR = 0.1  # body motion scale at least: a torso path a tenth of the hand's counts as a still body
 BODY_METHOD = ("split-conformal, pooled over classes, on max(novelty / median, body motion / median) "
                "of leave-one-person-out novelty scores and the gestures' body motion")
 
