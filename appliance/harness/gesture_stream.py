@@ -89,13 +89,16 @@ def stream_figures(sets: dict[str, tuple[Path, list[dict[str, Any]]]], false_rej
         known = [i for i in items if i["label"] != NON_ARM and i["subject"] != held]
         data: dict[str, list] = {}
         groups: dict[str, list[str]] = {}
+        bodies: dict[str, list[float]] = {}
         for i in known:
             data.setdefault(i["label"], []).append(i["x"])
             groups.setdefault(i["label"], []).append(str(i["subject"]))
+            bodies.setdefault(i["label"], []).append(i.get("body", 0.0))
         show_progress(f"gesture stream {name}: training without subject {held}")
         model = fit_exemplar_model({k: np.array(v) for k, v in data.items()}, groups,
                                    ModelParams(frame=KINECT_FRAME),
-                                   ExemplarSettings(false_reject=false_reject))
+                                   ExemplarSettings(false_reject=false_reject),
+                                   bodies={k: np.array(v) for k, v in bodies.items()})
         trials = []
         for i in items:
             if i["subject"] == held:
