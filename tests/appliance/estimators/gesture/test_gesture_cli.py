@@ -116,6 +116,15 @@ def test_a_positions_only_file_reads_the_same_by_either_reader(tmp_path, monkeyp
     monkeypatch.undo()
     assert np.array_equal(a.times, b.times) and np.allclose(a.positions, b.positions)
     assert np.allclose(a.positions, positions) and a.torso_quaternion is None
+    gap = tmp_path / "s1_t2.csv"  # the wrist's row at 0.1 s missing: that time is left out by both
+    gap.write_text("".join(line for line in fast.read_text().splitlines(True)
+                           if not line.startswith("0.1000,4,")), encoding="utf-8")
+    c = read_trial(gap)
+    monkeypatch.setattr(trials, "_positions_only", lambda path, part_of, has_torso: None)
+    d = read_trial(gap)
+    monkeypatch.undo()
+    assert len(c.times) == 19 and 0.1 not in np.round(c.times, 4)
+    assert np.array_equal(c.times, d.times) and np.allclose(c.positions, d.positions)
     bad = tmp_path / "s1_t3.csv"
     bad.write_text(fast.read_text().replace("\n0.0333,", "\nnan,", 1), encoding="utf-8")
     with pytest.raises(InputError, match=r"s1_t3\.csv:\d+: not a finite number"):
