@@ -32,6 +32,10 @@ class OdometryParams:
     coast_frames: int = 5  # when only motions outside RANSAC's gate fit (a vehicle alongside: a
     # rig cannot change its step that much in one frame), coast on the predicted motion for up to
     # this many frames in a row before accepting one (0: accept at once)
+    search_steps_m: tuple[float, ...] = (1.0, 2.0, 4.0, -1.0)  # with no measured velocity (the
+    # first pair, after a loss) the key frame is also tracked from these steps along the optical
+    # axis (m a frame, + forward): KLT from a standstill guess locks onto repeated texture (posts,
+    # dashes) at speed; the guess whose motion has the most inliers wins (empty: standstill only)
     window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     disparity: DisparityParams = field(default_factory=DisparityParams)  # online disparity offset
     seed: int = 0
@@ -91,6 +95,7 @@ class StereoOdometry:
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
         self._velocity_seen = False  # the velocity was measured while moving: gate RANSAC by it
+        self._velocity_known = False  # a motion was measured since the start or the last loss
         self._coasted = 0  # frames in a row on the predicted motion (only ungated motions fitted)
         self._key_motion = np.eye(4)  # motion key -> previous frame
         self.window = SlidingWindow(rig, self.params.window)
@@ -123,7 +128,10 @@ class StereoOdometry:
                         len(self.key.points))
         key = self.key
         prior = self._velocity @ self._key_motion
-        tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        if self._velocity_known:
+            tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        else:
+            tracked_l, tracked_r, ok, estimate = self._search(left, right, prior)
         gated = self._velocity_seen
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
@@ -135,6 +143,7 @@ class StereoOdometry:
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
         self._coasted = 0
+        self._velocity_known = True
         pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
         self.inlier_pixels = tracked_l[ok][estimate.inliers]
         flow = np.linalg.norm(self.inlier_pixels - key.pixels[ok][estimate.inliers], axis=1)
@@ -203,12 +212,33 @@ class StereoOdometry:
                                    key.cells[ok], gated=predict and self._velocity_seen)
         return tracked_l, tracked_r, ok, estimate
 
+    def _search(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
+        """Track and solve from a standstill guess, from ``prior`` and from each of
+        ``search_steps_m`` along the optical axis; the solve with the most inliers wins."""
+        guesses = [(np.eye(4), False)]
+        if not np.allclose(prior, np.eye(4)):
+            guesses.append((prior, True))
+        for step in self.params.search_steps_m:
+            guess = np.eye(4)
+            guess[2, 3] = -step  # points move back as the rig moves forward
+            guesses.append((guess, True))
+        best = None
+        for guess, predict in guesses:
+            tried = self._track_and_solve(left, right, guess, predict)
+            if best is None or (tried[3] is not None and (
+                    best[3] is None or tried[3].inlier_count > best[3].inlier_count)):
+                best = tried
+        assert best is not None
+        return best
+
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
               estimate: robust.MotionEstimate | None, coast: bool = False) -> Step:
         """The previous motion assumed, the key frame restarted; ``coast``: the velocity stays
         trusted (the next pair is gated by it again)."""
         guess = twist.rigid(previous @ twist.invert(self._velocity))
         self._velocity_seen = coast
+        self._velocity_known = coast
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)

@@ -58,3 +58,19 @@ def test_a_jump_no_rig_makes_in_one_frame_is_coasted_over(coast_frames):
         assert steps[-1].motion == Motion.LOST and taken == pytest.approx(true_step, rel=0.1)
     else:
         assert steps[-1].motion == Motion.MOVED and abs(taken - true_step) > 0.5 * true_step
+
+
+@pytest.mark.parametrize("search_steps_m", [(1.0, 2.0, 4.0, -1.0), ()])
+def test_the_first_motion_at_speed_is_searched_from_several_guesses(search_steps_m):
+    """Motorway seed 2 at 30 m/s: tracked from a standstill guess, the guard-rail posts (2 m
+    apart) alias and the first motion comes out backwards; guessing steps along the axis too,
+    the most supported motion is the true one."""
+    world = StereoWorld("motorway", seed=2)
+    _, steps = run(world, 2, OdometryParams(search_steps_m=search_steps_m))
+    truth = twist.invert(world.camera_pose(0)) @ world.camera_pose(1)
+    error = np.linalg.norm(steps[1].increment[:3, 3] - truth[:3, 3])
+    true_step = np.linalg.norm(truth[:3, 3])
+    if search_steps_m:
+        assert error < 0.05 * true_step
+    else:
+        assert error > 0.5 * true_step
