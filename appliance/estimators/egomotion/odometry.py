@@ -90,6 +90,7 @@ class StereoOdometry:
         self.params = params or OdometryParams()
         self.disparity = DisparityOffset(rig, self.params.disparity)
         self.rng = np.random.default_rng(self.params.seed)
+        self._search_rng = np.random.default_rng(self.params.seed + 1)  # the guesses' own draws
         self.inlier_pixels = np.zeros((0, 2), np.float32)  # left-image px of the last solve's inliers
         self.key: KeyFrame | None = None
         self.pose = np.eye(4)
@@ -178,7 +179,8 @@ class StereoOdometry:
         return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
                     estimate.reprojection_px, estimate.covariance, int(ok.sum()), evidence)
 
-    def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
+    def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool,
+                         rng: np.random.Generator | None = None
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
         """Track the key frame's left features into ``left`` (starting from their positions
         predicted by ``prior`` when ``predict``), match them into ``right`` along their rows, and
@@ -208,28 +210,30 @@ class StereoOdometry:
             tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
         ok = ok_l & ok_r & np.isfinite(key.points).all(axis=1) & (key.points[:, 2] > 0)
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
-                                   self.params.scaling, self.params.ransac, self.rng, prior,
+                                   self.params.scaling, self.params.ransac, rng or self.rng, prior,
                                    key.cells[ok], gated=predict and self._velocity_seen)
         return tracked_l, tracked_r, ok, estimate
 
     def _search(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
-        """Track and solve from a standstill guess, from ``prior`` and from each of
-        ``search_steps_m`` along the optical axis; the solve with the most inliers wins."""
-        guesses = [(np.eye(4), False)]
-        if not np.allclose(prior, np.eye(4)):
-            guesses.append((prior, True))
+        """Track and solve from a standstill guess, then from ``prior`` and from each of
+        ``search_steps_m`` along the optical axis: a guess's solve replaces the standstill one
+        when it has more inliers and a motion outside the gate around it (where they agree, the
+        ordinary standstill track is kept)."""
+        guesses = [] if np.allclose(prior, np.eye(4)) else [prior]
         for step in self.params.search_steps_m:
             guess = np.eye(4)
             guess[2, 3] = -step  # points move back as the rig moves forward
-            guesses.append((guess, True))
-        best = None
-        for guess, predict in guesses:
-            tried = self._track_and_solve(left, right, guess, predict)
-            if best is None or (tried[3] is not None and (
-                    best[3] is None or tried[3].inlier_count > best[3].inlier_count)):
+            guesses.append(guess)
+        first = best = self._track_and_solve(left, right, np.eye(4), False)
+        for guess in guesses:
+            tried = self._track_and_solve(left, right, guess, True, self._search_rng)
+            found = tried[3]
+            if found is None or (best[3] is not None and found.inlier_count <= best[3].inlier_count):
+                continue
+            if first[3] is None or not robust.in_gate(found.transform[None], first[3].transform,
+                                                      self.params.ransac)[0]:
                 best = tried
-        assert best is not None
         return best
 
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
