@@ -9,13 +9,14 @@ long or too short (on the shared KITTI 06 excerpt: 0.74 % too long) while every 
 observable from motion alone: with the wrong offset, points at different depths seem to move by
 different amounts between two frames, and no rigid motion fits them all.
 
-Each moving pair contributes a quadratic: the motion is solved again on (a subsample of) its
-inliers with the offset set a step below, at and above the current estimate, the robust
-reprojection cost (px^2, both images) of each fitted; the curves are summed over pairs and the
-estimate is their minimum. A curve carries its own weight (its curvature), so pairs that see
-little depth or little motion barely move the estimate. On by default (``estimate``): KITTI's
-rig measures disparities ~0.2 px short, which on a road whose inliers are mostly far (a
-motorway) is several per cent of scale.
+Each moving pair contributes a quadratic: the profile of its robust reprojection cost (px^2,
+both images, the motion free) over the offset, from one Gauss-Newton linearisation at the
+pair's solved motion and the current estimate (finite differences of the residuals in the six
+motion parameters and the offset; the motion eliminated by its Schur complement). The curves
+are summed over pairs and the estimate is their minimum. A curve carries its own weight (its
+curvature), so pairs that see little depth or little motion barely move the estimate. On by
+default (``estimate``): KITTI's rig measures disparities ~0.2 px short, which on a road whose
+inliers are mostly far (a motorway) is several per cent of scale.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from appliance.estimators.egomotion import solver
+from appliance.estimators.egomotion import twist
 from appliance.estimators.egomotion.rig import StereoRig
 
 
@@ -32,10 +33,8 @@ from appliance.estimators.egomotion.rig import StereoRig
 class DisparityParams:
     estimate: bool = True  # learn the offset online (off: the calibration's, plus initial_px)
     initial_px: float = 0.0  # offset (px) assumed before any pair has been seen
-    step_px: float = 0.25  # spacing (px) of the three offsets each pair's curve is fitted at
     max_px: float = 3.0  # the estimate is held within +-max_px (px)
     max_points: int = 160  # inliers used for a pair's curve (an even subsample)
-    iterations: int = 2  # Gauss-Newton iterations per offset, from the pair's solved motion
     cost_cap_px: float = 1.5  # per-point reprojection error (px) above which the cost is flat
     forget: float = 1.0  # weight kept by the past curves per pair (1: never forget)
     min_disparity_px: float = 0.0  # points of the key pair with less disparity are left out
@@ -43,6 +42,9 @@ class DisparityParams:
     # frames (KLT's translation model is biased there) and the offset barely moves their depth
     # (0.2 px of 32 is 0.6 %); chosen among 16 / 32 / 64 / none on KITTI 06 and motorway, road
     # and lab seed 0
+
+TWIST_STEP = 1e-6  # finite-difference step of the motion's parameters (m, rad)
+OFFSET_STEP_PX = 0.01  # ... and of the offset (px)
 
 
 def shifted(rig: StereoRig, offset_px: float) -> StereoRig:
@@ -76,37 +78,46 @@ class DisparityOffset:
             return
         pick = np.linspace(0, len(key_left) - 1, min(p.max_points, len(key_left))).astype(int)
         key_left, key_right, left, right = key_left[pick], key_right[pick], left[pick], right[pick]
-        centre = self.offset_px
-        costs = self._costs([centre + k * p.step_px for k in (-1, 0, 1)], key_left, key_right, left,
-                            right, transform)
-        curvature = (costs[0] + costs[2] - 2.0 * costs[1]) / (2.0 * p.step_px**2)
+        curvature, slope = self._profile(key_left, key_right, left, right, transform)
         if not np.isfinite(curvature) or curvature <= 0:
             return
-        slope = (costs[2] - costs[0]) / (2.0 * p.step_px)
         self._curvature = p.forget * self._curvature + curvature
-        self._slope = p.forget * self._slope + slope - 2.0 * curvature * centre
+        self._slope = p.forget * self._slope + slope - 2.0 * curvature * self.offset_px
         offset = float(np.clip(-self._slope / (2.0 * self._curvature), -p.max_px, p.max_px))
         if offset != self.offset_px:
             self.offset_px = offset
             self.rig = shifted(self.base, offset)
 
-    def _costs(self, offsets: list[float], key_left: np.ndarray, key_right: np.ndarray,
-               left: np.ndarray, right: np.ndarray, transform: np.ndarray) -> list[float]:
-        """Robust reprojection cost (px^2) of the motion re-solved with each disparity offset
-        (the offsets solved together as one batch)."""
-        rigs = [shifted(self.base, offset) for offset in offsets]
-        points = np.stack([rig.triangulate(key_left, key_right) for rig in rigs])  # (3, N, 3)
-        lines = []
-        for camera, pixels in ((0, left), (1, right)):
-            each = [solver.observation_lines(rig, camera, pixels) for rig in rigs]
-            lines.append(solver.Lines(np.stack([ln.r for ln in each]), np.stack([ln.m for ln in each]),
-                                      each[0].centre))
-        solved = solver.solve_batch(points, tuple(lines), transform, True, self.params.iterations)
-        costs = []
-        for rig, moved_from, motion in zip(rigs, points, solved, strict=True):
-            moved = moved_from @ motion[:3, :3].T + motion[:3, 3]
-            error2 = (np.sum((rig.project(0, moved) - left) ** 2, axis=1)
-                      + np.sum((rig.project(1, moved) - right) ** 2, axis=1))
-            error2 = np.nan_to_num(error2, nan=np.inf)
-            costs.append(float(np.sum(np.minimum(error2, 2.0 * self.params.cost_cap_px**2))))
-        return costs
+    def _residuals(self, rig: StereoRig, points: np.ndarray, transforms: np.ndarray,
+                   left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Reprojection residuals (H, N, 4: left then right image, px) of ``points`` (N, 3)
+        moved by ``transforms`` (H, 4, 4)."""
+        moved = np.einsum("hij,nj->hni", transforms[:, :3, :3], points) + transforms[:, None, :3, 3]
+        return np.concatenate([rig.project(0, moved) - left, rig.project(1, moved) - right], axis=-1)
+
+    def _profile(self, key_left: np.ndarray, key_right: np.ndarray, left: np.ndarray,
+                 right: np.ndarray, transform: np.ndarray) -> tuple[float, float]:
+        """Quadratic and linear coefficients (px^2 / px^2, px^2 / px) of the pair's robust cost
+        around the current offset, the motion re-fitted (to first order) at every offset."""
+        points = self.rig.triangulate(key_left, key_right)
+        transforms = np.concatenate([transform[None], twist.exp(TWIST_STEP * np.eye(6)) @ transform])
+        residuals = self._residuals(self.rig, points, transforms, left, right)  # (7, N, 4)
+        nudged = shifted(self.base, self.offset_px + OFFSET_STEP_PX)
+        offset_res = self._residuals(nudged, nudged.triangulate(key_left, key_right),
+                                     transform[None], left, right)[0]
+        base = residuals[0]
+        keep = np.isfinite(base).all(axis=1) & np.isfinite(offset_res).all(axis=1) & np.isfinite(
+            residuals).all(axis=(0, 2))
+        keep &= np.sum(base**2, axis=1) < 2.0 * self.params.cost_cap_px**2  # the flat part: no pull
+        if keep.sum() < 12:
+            return float("nan"), 0.0
+        r = base[keep].reshape(-1)
+        j_motion = ((residuals[1:, keep] - base[keep]) / TWIST_STEP).reshape(6, -1).T  # (4K, 6)
+        j_offset = ((offset_res[keep] - base[keep]) / OFFSET_STEP_PX).reshape(-1)
+        normal = j_motion.T @ j_motion
+        try:
+            eliminated = np.linalg.solve(normal, j_motion.T @ np.column_stack([j_offset, r]))
+        except np.linalg.LinAlgError:
+            return float("nan"), 0.0
+        projected = j_offset - j_motion @ eliminated[:, 0]  # the offset's pull the motion cannot absorb
+        return float(projected @ projected), float(2.0 * projected @ (r - j_motion @ eliminated[:, 1]))
