@@ -177,6 +177,6 @@ def refine(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.ndarr
             break  # too few, or the same inliers: solving again would give the same motion
         inliers = updated
     assert solution is not None
-    errors = reprojection_errors(rig, transform[None], points[inliers], left[inliers], right[inliers])[0]
+    errors = errors[inliers]  # the last solve's transform
     rms = float(np.sqrt(np.mean(errors**2))) if inliers.any() else float("nan")
     return MotionEstimate(transform, solution.covariance, inliers, rms, tried)

@@ -142,9 +142,10 @@ def solve(points: np.ndarray, lines: tuple[Lines, ...], initial: np.ndarray | No
         delta = _step(jac, res)
         transform = twist.exp(delta) @ transform
         if float(np.linalg.norm(delta)) < tolerance:
-            break
-    moved = twist.transform_points(transform, points)
-    jac, res = _system(moved, lines, scaling, weights)
+            break  # converged: the last linearisation serves the covariance (the step was nil)
+    else:
+        moved = twist.transform_points(transform, points)
+        jac, res = _system(moved, lines, scaling, weights)
     dof = max(2 * len(lines) * len(points) - 6, 1)  # each line constraint has rank 2
     sigma2 = float(res @ res) / dof
     try:
