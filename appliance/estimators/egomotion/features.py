@@ -50,10 +50,17 @@ def bucket(points: np.ndarray, strength: np.ndarray, shape: tuple[int, int], buc
         return np.zeros(0, dtype=int)
     columns = int(np.ceil(shape[1] / bucket_px))
     cell = (points[:, 1] // bucket_px).astype(int) * columns + (points[:, 0] // bucket_px).astype(int)
-    order = np.lexsort((-strength, cell))
+    strength = np.asarray(strength, float)
+    finite = np.isfinite(strength)
+    low = float(strength[finite].min()) if finite.any() else 0.0
+    high = float(strength[finite].max()) if finite.any() else 0.0
+    strength = np.where(finite, strength, high + 1.0)  # carried points (inf) rank first
+    span = high + 2.0 - low
+    # by cell, then by strength (stable: ties keep their order), as one float key
+    order = np.argsort(cell * span - (strength - low), kind="stable")
     sorted_cells = cell[order]
-    first = np.searchsorted(sorted_cells, sorted_cells, side="left")
-    rank = np.arange(len(order)) - first
+    starts = np.r_[True, sorted_cells[1:] != sorted_cells[:-1]]
+    rank = np.arange(len(order)) - np.flatnonzero(starts)[np.cumsum(starts) - 1]
     return order[rank < per_bucket]
 
 
