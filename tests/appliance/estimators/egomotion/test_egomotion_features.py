@@ -39,3 +39,10 @@ def test_detection_over_open_buckets_equals_whole_image_detection():
     assert np.array_equal(sorted_rows(found), sorted_rows(whole_image(image, params, occupied)))
     cell = lambda p: tuple(map(tuple, (p // params.bucket_px).astype(int)))  # noqa: E731
     assert cell(first[:1])[0] not in set(cell(found))  # a full bucket gets no new corner
+
+
+def test_bucket_keeps_the_strongest_per_square_carried_first_ties_in_order():
+    points = np.array([[1, 1], [2, 2], [3, 3], [50, 1], [51, 2], [4, 4], [52, 3]], float)
+    strength = np.array([5.0, 9.0, 7.0, 1.0, 1.0, np.inf, 1.0])
+    kept = features.bucket(points, strength, (48, 96), 48, 2)
+    assert list(kept) == [5, 1, 3, 4]  # square 0: the carried (inf), then 9; square 1: first two ties
