@@ -65,6 +65,8 @@ def bucket(points: np.ndarray, strength: np.ndarray, shape: tuple[int, int], buc
 
 
 FAST_MARGIN = 4  # px around a region FAST is run on: its ring (3) and non-maximum suppression (1)
+WHOLE_IMAGE_SHARE = 0.8  # open buckets from which one whole-image detection costs less than
+# one per run of open buckets (the runs' margins and calls; the corners are the same)
 
 
 def _open_buckets(occupied: np.ndarray | None, shape: tuple[int, int], params: FeatureParams
@@ -82,10 +84,22 @@ def _open_buckets(occupied: np.ndarray | None, shape: tuple[int, int], params: F
 def _fast(image: np.ndarray, open_buckets: np.ndarray, params: FeatureParams
           ) -> tuple[np.ndarray, np.ndarray]:
     """FAST corners (N, 2) and responses (N,) inside the open buckets: one detection per run of
-    open buckets along a bucket row (with a margin, so the corners are those of the whole image)."""
+    open buckets along a bucket row (with a margin, so the corners are those of the whole image),
+    or one over the whole image when most buckets are open."""
     detector = cv2.FastFeatureDetector_create(params.fast_threshold, True)
     h, w = image.shape[:2]
     size, points, strength = params.bucket_px, [], []
+    if open_buckets.mean() >= WHOLE_IMAGE_SHARE:  # one detection, then the open buckets' corners
+        keypoints = detector.detect(image)
+        if not keypoints:
+            return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+        found = cv2.KeyPoint_convert(keypoints).reshape(-1, 2).astype(np.float32)
+        rows, columns = open_buckets.shape
+        row = np.clip((found[:, 1] // size).astype(int), 0, rows - 1)
+        column = np.clip((found[:, 0] // size).astype(int), 0, columns - 1)
+        inside = open_buckets[row, column]
+        response = np.fromiter((k.response for k in keypoints), np.float32, len(keypoints))
+        return found[inside], response[inside]
     for row, cells in enumerate(open_buckets):
         padded = np.concatenate([[False], cells, [False]])
         edges = np.flatnonzero(np.diff(padded.astype(np.int8)))

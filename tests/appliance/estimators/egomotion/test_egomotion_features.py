@@ -3,6 +3,7 @@ a whole-image FAST finds there, and full buckets get none."""
 
 import cv2
 import numpy as np
+import pytest
 
 from appliance.estimators.egomotion import features
 from appliance.estimators.egomotion.features import FeatureParams
@@ -28,7 +29,9 @@ def sorted_rows(points):
     return points[np.lexsort((points[:, 1], points[:, 0]))]
 
 
-def test_detection_over_open_buckets_equals_whole_image_detection():
+@pytest.mark.parametrize("whole_image_share", [0.0, 1.1])  # one detection / one per run
+def test_detection_over_open_buckets_equals_whole_image_detection(whole_image_share, monkeypatch):
+    monkeypatch.setattr(features, "WHOLE_IMAGE_SHARE", whole_image_share)
     image = features.grey(StereoWorld("lab", seed=0).render_index(3)[0])
     params = FeatureParams()
     first = features.detect(image, params)
