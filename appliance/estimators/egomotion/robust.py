@@ -27,7 +27,6 @@ from appliance.estimators.egomotion.solver import Lines
 
 SAMPLE_SIZE = 3
 BATCH = 16  # hypotheses solved together (adaptive stopping is checked after each batch)
-MINIMAL_ITERATIONS = 6
 
 
 @dataclass(frozen=True)
@@ -36,6 +35,8 @@ class RansacParams:
     max_hypotheses: int = 256
     confidence: float = 0.999
     refinements: int = 2
+    minimal_iterations: int = 3  # Gauss-Newton iterations of each minimal set, from the prior
+    # (3 and 6 gave the same drift on every training case; the refinement decides the motion)
     threshold_medians: float = 2.5  # refinement's inlier threshold: this many times the median
     # inlier error, within [min_threshold_px, threshold_px] (0: threshold_px throughout)
     min_threshold_px: float = 1.0
@@ -129,7 +130,7 @@ def estimate(rig: StereoRig, points: np.ndarray, left: np.ndarray, right: np.nda
         sample = np.argsort(rng.random((count, n)), axis=1)[:, :SAMPLE_SIZE]
         batch_lines = tuple(Lines(ln.r[sample], ln.m[sample], ln.centre) for ln in lines)
         transforms = solver.solve_batch(points[sample], batch_lines, initial, scaling,
-                                        MINIMAL_ITERATIONS)
+                                        params.minimal_iterations)
         errors = reprojection_errors(rig, transforms, points, left, right)
         support = errors < params.threshold_px
         scores = _scores(support, onehot)
