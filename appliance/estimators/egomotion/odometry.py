@@ -32,6 +32,10 @@ class OdometryParams:
     coast_frames: int = 5  # when only motions outside RANSAC's gate fit (a vehicle alongside: a
     # rig cannot change its step that much in one frame), coast on the predicted motion for up to
     # this many frames in a row before accepting one (0: accept at once)
+    search_steps_m: tuple[float, ...] = (1.0, 2.0, 4.0, -1.0)  # with no measured velocity (the
+    # first pair, after a loss) the key frame is also tracked from these steps along the optical
+    # axis (m a frame, + forward): KLT from a standstill guess locks onto repeated texture (posts,
+    # dashes) at speed; the guess whose motion has the most inliers wins (empty: standstill only)
     window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     disparity: DisparityParams = field(default_factory=DisparityParams)  # online disparity offset
     seed: int = 0
@@ -86,11 +90,13 @@ class StereoOdometry:
         self.params = params or OdometryParams()
         self.disparity = DisparityOffset(rig, self.params.disparity)
         self.rng = np.random.default_rng(self.params.seed)
+        self._search_rng = np.random.default_rng(self.params.seed + 1)  # the guesses' own draws
         self.inlier_pixels = np.zeros((0, 2), np.float32)  # left-image px of the last solve's inliers
         self.key: KeyFrame | None = None
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
         self._velocity_seen = False  # the velocity was measured while moving: gate RANSAC by it
+        self._velocity_known = False  # a motion was measured since the start or the last loss
         self._coasted = 0  # frames in a row on the predicted motion (only ungated motions fitted)
         self._key_motion = np.eye(4)  # motion key -> previous frame
         self.window = SlidingWindow(rig, self.params.window)
@@ -123,7 +129,10 @@ class StereoOdometry:
                         len(self.key.points))
         key = self.key
         prior = self._velocity @ self._key_motion
-        tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        if self._velocity_known:
+            tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, prior, predict=True)
+        else:
+            tracked_l, tracked_r, ok, estimate = self._search(left, right, prior)
         gated = self._velocity_seen
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             tracked_l, tracked_r, ok, estimate = self._track_and_solve(left, right, np.eye(4), False)
@@ -135,6 +144,7 @@ class StereoOdometry:
         if estimate is None or estimate.inlier_count < self.params.min_inliers:
             return self._lost(left, right, previous, int(ok.sum()), estimate)
         self._coasted = 0
+        self._velocity_known = True
         pose = twist.rigid(key.pose @ twist.invert(estimate.transform))
         self.inlier_pixels = tracked_l[ok][estimate.inliers]
         flow = np.linalg.norm(self.inlier_pixels - key.pixels[ok][estimate.inliers], axis=1)
@@ -169,7 +179,8 @@ class StereoOdometry:
         return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
                     estimate.reprojection_px, estimate.covariance, int(ok.sum()), evidence)
 
-    def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool
+    def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool,
+                         rng: np.random.Generator | None = None
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
         """Track the key frame's left features into ``left`` (starting from their positions
         predicted by ``prior`` when ``predict``), match them into ``right`` along their rows, and
@@ -199,9 +210,31 @@ class StereoOdometry:
             tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
         ok = ok_l & ok_r & np.isfinite(key.points).all(axis=1) & (key.points[:, 2] > 0)
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
-                                   self.params.scaling, self.params.ransac, self.rng, prior,
+                                   self.params.scaling, self.params.ransac, rng or self.rng, prior,
                                    key.cells[ok], gated=predict and self._velocity_seen)
         return tracked_l, tracked_r, ok, estimate
+
+    def _search(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, robust.MotionEstimate | None]:
+        """Track and solve from a standstill guess, then from ``prior`` and from each of
+        ``search_steps_m`` along the optical axis: a guess's solve replaces the standstill one
+        when it has more inliers and a motion outside the gate around it (where they agree, the
+        ordinary standstill track is kept)."""
+        guesses = [] if np.allclose(prior, np.eye(4)) else [prior]
+        for step in self.params.search_steps_m:
+            guess = np.eye(4)
+            guess[2, 3] = -step  # points move back as the rig moves forward
+            guesses.append(guess)
+        first = best = self._track_and_solve(left, right, np.eye(4), False)
+        for guess in guesses:
+            tried = self._track_and_solve(left, right, guess, True, self._search_rng)
+            found = tried[3]
+            if found is None or (best[3] is not None and found.inlier_count <= best[3].inlier_count):
+                continue
+            if first[3] is None or not robust.in_gate(found.transform[None], first[3].transform,
+                                                      self.params.ransac)[0]:
+                best = tried
+        return best
 
     def _lost(self, left: np.ndarray, right: np.ndarray, previous: np.ndarray, tracked: int,
               estimate: robust.MotionEstimate | None, coast: bool = False) -> Step:
@@ -209,6 +242,7 @@ class StereoOdometry:
         trusted (the next pair is gated by it again)."""
         guess = twist.rigid(previous @ twist.invert(self._velocity))
         self._velocity_seen = coast
+        self._velocity_known = coast
         self.pose = guess
         self.key = self._key_frame(left, right, guess)
         self._key_motion = np.eye(4)

@@ -3,6 +3,7 @@ a whole-image FAST finds there, and full buckets get none."""
 
 import cv2
 import numpy as np
+import pytest
 
 from appliance.estimators.egomotion import features
 from appliance.estimators.egomotion.features import FeatureParams
@@ -28,7 +29,9 @@ def sorted_rows(points):
     return points[np.lexsort((points[:, 1], points[:, 0]))]
 
 
-def test_detection_over_open_buckets_equals_whole_image_detection():
+@pytest.mark.parametrize("whole_image_share", [0.0, 1.1])  # one detection / one per run
+def test_detection_over_open_buckets_equals_whole_image_detection(whole_image_share, monkeypatch):
+    monkeypatch.setattr(features, "WHOLE_IMAGE_SHARE", whole_image_share)
     image = features.grey(StereoWorld("lab", seed=0).render_index(3)[0])
     params = FeatureParams()
     first = features.detect(image, params)
@@ -39,3 +42,10 @@ def test_detection_over_open_buckets_equals_whole_image_detection():
     assert np.array_equal(sorted_rows(found), sorted_rows(whole_image(image, params, occupied)))
     cell = lambda p: tuple(map(tuple, (p // params.bucket_px).astype(int)))  # noqa: E731
     assert cell(first[:1])[0] not in set(cell(found))  # a full bucket gets no new corner
+
+
+def test_bucket_keeps_the_strongest_per_square_carried_first_ties_in_order():
+    points = np.array([[1, 1], [2, 2], [3, 3], [50, 1], [51, 2], [4, 4], [52, 3]], float)
+    strength = np.array([5.0, 9.0, 7.0, 1.0, 1.0, np.inf, 1.0])
+    kept = features.bucket(points, strength, (48, 96), 48, 2)
+    assert list(kept) == [5, 1, 3, 4]  # square 0: the carried (inf), then 9; square 1: first two ties
