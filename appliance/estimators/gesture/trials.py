@@ -55,7 +55,7 @@ def read_trial(path: str | Path, stations: dict[str, int] | None = None) -> Tria
     trial = _positions_only(path, part_of, "torso" in stations)
     if trial is not None:
         return trial
-    rows = {}
+    rows: dict[float, dict[int, tuple[list[float], list[float] | None]]] = {}
     try:
         with open(path, newline="", encoding="utf-8") as handle:
             reader = csv.DictReader(handle)
