@@ -1,5 +1,6 @@
 """The live ``illumination`` estimator, fed frames of the simulated site."""
 
+import json
 import re
 
 import numpy as np
@@ -65,7 +66,8 @@ def test_calibrate_albedo_command_captures_and_solves(sequence, frames, tmp_path
     bare.write_text(re.sub(r"^albedo = .*$\n", "", (sequence / "scene.toml").read_text(), flags=re.M))
     out = tmp_path / "live-cal.json"
     estimator = _make({"scene": str(bare), "samples": 200, "calibration_frames": 4,
-                       "calibration_interval_s": 0.0, "calibration_out": str(out)})
+                       "calibration_interval_s": 0.0, "calibration_out": str(out),
+                       "calibration_gauge": "grey:0.4"})
     try:
         frame, _ = _frame(frames, 0)
         first = estimator.step({"camera": frame}, 0.0)
@@ -78,6 +80,10 @@ def test_calibrate_albedo_command_captures_and_solves(sequence, frames, tmp_path
         result = estimator.step({"camera": frame}, 9.0)
         assert estimator.calibrated and out.exists()
         assert result.status == Status.VALID
+        body = json.loads(out.read_text())  # the configured gauge, the bounce's fitted gain
+        assert body["gauge"] == {"kind": "grey", "reference": 0.4} and len(body["bounce_gain"]) == 3
+        albedos = np.array([entry["albedo"] for entry in body["surfaces"]])
+        np.testing.assert_allclose(albedos.mean(axis=0), 0.4, rtol=1e-3)
     finally:
         estimator.close()
 
@@ -116,6 +122,8 @@ def test_calibrate_albedo_commands_hammered_during_thread_steps(sequence, frames
 def test_bad_params_name_the_key(sequence):
     with pytest.raises(ConfigError, match=r"estimators\.illumination\.scene"):
         _make({})
+    with pytest.raises(ConfigError, match=r"estimators\.illumination\.calibration_gauge"):
+        _make({"scene": str(sequence / "scene.toml"), "calibration_gauge": "gray"})
     cls = estimator_class("illumination")
     problems: list[str] = []
     build(cls.Params, {"scene": "x", "sun": "guess"}, "estimators.light", problems)
