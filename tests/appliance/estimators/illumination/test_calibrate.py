@@ -127,7 +127,17 @@ def test_self_calibration_anchored_by_one_known_albedo(sequence, bare_scene, tmp
                  str(sequence / "manifest.csv"), "--out", str(cal)]) == 0
     for name, albedo in _albedos(cal, anchored).items():
         np.testing.assert_allclose(albedo, TRUE[name], rtol=0.05, err_msg=name)
-    assert json.loads(cal.read_text())["scale"] == "absolute"
+    body = json.loads(cal.read_text())
+    assert body["scale"] == "absolute" and body["gauge"] == {"kind": "known"}  # the default with albedos
+
+
+def test_a_surface_gauge_needs_that_surface_s_albedo(bare_scene, tmp_path, sequence, capsys):
+    """surface:NAME without the scene file giving NAME's albedo is an error naming it."""
+    out = tmp_path / "x.json"
+    code = main(["illumination", "calibrate", "--scene", str(bare_scene), "--frames",
+                 str(sequence / "manifest.csv"), "--gauge", "surface:ground", "--out", str(out)])
+    assert code != 0 and not out.exists()
+    assert "surface:ground" in capsys.readouterr().err
 
 
 def test_bad_calibration_files_name_the_key(sequence, tmp_path):
