@@ -26,6 +26,8 @@ class FeatureParams:
     klt_iterations: int = 30  # KLT iterations a pyramid level at most
     klt_epsilon_px: float = 0.01  # KLT stops when an iteration moves the point less (px)
     tracked_stereo_backward: bool = False  # also check tracked points' stereo match backward
+    fresh_stereo_backward: bool = True  # ... and new corners' (off: cheaper, worse on 6 of the
+    # 9 training cases, lost in every leave-one-out fold)
     right_by_stereo: bool = True  # right observation at t+1: the tracked left point matched along
     # its row (else the key frame's right point tracked on its own, then re-matched for the next key)
     epipolar_px: float = 1.0  # max row difference of a stereo match (px)

@@ -277,7 +277,8 @@ class StereoOdometry:
             old_right, on_row = features.stereo_match(left, right, old_left, params, old_right)
             old_left, old_right, old_ids = old_left[on_row], old_right[on_row], old_ids[on_row]
         pixels = features.detect(left, params, occupied=old_left)
-        matched, ok = features.stereo_match(left, right, pixels, params)
+        matched, ok = features.stereo_match(left, right, pixels, params,
+                                            backward=params.fresh_stereo_backward)
         pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
         matched = np.vstack([old_right, matched[ok]]).astype(np.float32)
         fresh = int(ok.sum())
