@@ -114,6 +114,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="compare only shapes of the same fold (half the pairs; no all-classes figure)")
     parser.add_argument("--timing-pairs", type=int, default=2000, metavar="N",
                         help="random pairs each method is timed on at its default setting (default 2000)")
+    parser.add_argument("--timing-only", action="store_true", help="only the timing (no distance matrices)")
     parser.add_argument("--sim-seeds", default="1,2", metavar="SEEDS",
                         help="simulated silhouette sets the built-in model is scored on (with height in "
                              "--methods; default 1,2; '' none)")
@@ -299,6 +300,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     out.update({"classes": len(classes), "methods": {}})
     if args.timing_pairs > 0:
         out["timing"] = timing(chosen, masks, args.timing_pairs, report)
+    if args.timing_only:
+        return out
     for family in chosen:
         variants = METHODS[family]()
         results = {}

@@ -39,7 +39,7 @@ def test_a_run_on_a_small_set_reports_both_folds(tmp_path):
             mask = draw(kind, size=60, turn_deg=17 * i, scale=0.7 + 0.03 * i, mirror=i % 2 == 0)
             cv2.imwrite(str(tmp_path / name / f"{i:02d}.png"), mask.astype(np.uint8) * 255)
     args = argparse.Namespace(mpeg7=tmp_path, datasets=None, methods="hu,height", every=1, sim_seeds="",
-                              sim_per_class=0, within_folds=False, timing_pairs=50)
+                              sim_per_class=0, within_folds=False, timing_pairs=50, timing_only=False)
     out = shapes.run(args)
     assert out["classes"] == 3
     assert set(out["methods"]) == {"hu", *(f"height:{s:g}" for s in shapes.SKIPS)}
