@@ -17,7 +17,9 @@ Ours at its default ``far``; besides, per ORL half, at the ``far`` chosen from `
 the *other* half's tasks (least short of the goals): that figure is held out for ``far``. The
 peers' open-set distance threshold is set on the other half (all twenty and the kiosk: on the
 swapped rotation) to give 0.95 known accuracy there.
-Time: milliseconds per face crop (feature + all models), one thread, ten people enrolled.
+Time: milliseconds per face crop (feature + all models), one thread, ten people enrolled; CPU
+milliseconds a step of the estimator on 640x480 simulated kiosk frames, the face followed
+between whole-frame searches and, as the peer, searched in the whole frame every step.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ class Fisherfaces:
         self.train = centred @ self.projection
         self.labels = labels
 
-    def nearest(self, image: np.ndarray) -> tuple[int, float]:
+    def nearest(self, image: np.ndarray) -> tuple[str, float]:
         z = (image.ravel().astype(np.float64) - self.mean) @ self.projection
         d = np.linalg.norm(self.train - z, axis=1)
         return str(self.labels[d.argmin()]), float(d.min())
@@ -104,7 +106,7 @@ class LBPH:
         self.train = np.stack([lbph_histogram(i) for i in images])
         self.labels = labels
 
-    def nearest(self, image: np.ndarray) -> tuple[int, float]:
+    def nearest(self, image: np.ndarray) -> tuple[str, float]:
         h = lbph_histogram(image)
         d = ((self.train - h) ** 2 / (self.train + h + 1e-10)).sum(axis=1)
         return str(self.labels[d.argmin()]), float(d.min())
@@ -122,6 +124,7 @@ OTHER_HALF = {"s01-s10": "s11-s20", "s11-s20": "s01-s10", "odd": "even", "even":
 FAR_GRID = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
 GOALS = (0.97, 0.95, 0.90)  # closed accuracy; open: known accuracy, strangers rejected
 KIOSK_PEOPLE = 12
+KIOSK_STEP_FRAMES = 90  # 6 s of the kiosk camera, visitor 0 in front
 
 
 def load_orl(folder: Path) -> Faces:
@@ -241,6 +244,35 @@ def ms_per_face(faces: Faces, people: list[str]) -> dict[str, float]:
     return out
 
 
+def kiosk_step_ms(enrolment: store.Enrolment, frames: int) -> dict[str, float]:
+    """CPU ms a step of the estimator on 640x480 ``sim://kiosk`` frames (visitor 0 in front),
+    the face followed between whole-frame searches (the default) and searched in the whole frame
+    every step (``full_search_s`` 0), on the same frames."""
+    import tempfile
+
+    from appliance.clock import RealClock
+    from appliance.estimator import EstimatorContext
+    from appliance.estimators.visitor.estimator import VisitorEstimator, VisitorParams
+    from drivers.samples import Frame
+    from simulator.kiosk import KioskScene
+    from simulator.scenario import load_scenario
+
+    scene = KioskScene(load_scenario("kiosk"), seed=2)
+    images = [scene.render(i / 15.0, i) for i in range(frames)]
+    out = {}
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "visitors.npz"
+        store.save(enrolment, path)
+        for name, full_search_s in (("followed", VisitorParams().full_search_s), ("whole frame", 0.0)):
+            estimator = VisitorEstimator(VisitorParams(model_file=str(path), full_search_s=full_search_s),
+                                         EstimatorContext("visitor", None, RealClock(), 15.0))
+            start = time.process_time()
+            for i, image in enumerate(images):
+                estimator.step({"camera": Frame(image, 1000.0 + i / 15.0, i)}, i / 15.0)
+            out[name] = 1000.0 * (time.process_time() - start) / frames
+    return out
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     folder, skipped = dataset_folder(args, "orl", "faces-orl", "s01")
     one_blas_thread()
@@ -276,6 +308,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         figures["ms_per_face"] = timing
         report.append("ms per face crop (10 people enrolled, one thread): "
                       + ", ".join(f"{k} {v:.2f}" for k, v in timing.items()))
+    kiosk = groups[f"kiosk k00-k{KIOSK_PEOPLE - 1:02d}"]
+    show("bench visitor: kiosk frames")
+    steps = kiosk_step_ms(enrol(faces, kiosk, FOLDS[0]), KIOSK_STEP_FRAMES)
+    show("")
+    figures["kiosk_step_cpu_ms"] = steps
+    report.append(f"CPU ms a 640x480 kiosk step ({len(kiosk)} enrolled, detection at scale 0.5): "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in steps.items()))
     figures["far_chosen_on_other_half"] = chosen
     figures["report"] = report
     return figures

@@ -11,6 +11,7 @@ from tests.appliance.estimators.visitor.kiosk_faces import crops
 
 def test_without_the_dataset_the_bench_says_it_skipped_and_runs_the_kiosk_faces(monkeypatch):
     monkeypatch.setattr(visitor, "KIOSK_PEOPLE", 6)
+    monkeypatch.setattr(visitor, "KIOSK_STEP_FRAMES", 6)
     figures = visitor.run(argparse.Namespace(orl=None, datasets=None))
     assert "orl: no dataset given (--orl DIR, or --datasets DIR), skipped" in figures["report"]
     assert list(figures["groups"]) == ["kiosk k00-k05"]
@@ -19,6 +20,7 @@ def test_without_the_dataset_the_bench_says_it_skipped_and_runs_the_kiosk_faces(
     for entry in tasks.values():
         assert set(entry) == {"ours", *visitor.PEERS}
         assert all(0.0 <= v <= 1.0 for v in entry["ours"]["per_subject"].values())
+    assert set(figures["kiosk_step_cpu_ms"]) == {"followed", "whole frame"}
 
 
 def test_a_folder_that_is_not_orl_is_an_error(tmp_path):
