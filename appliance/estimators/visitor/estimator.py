@@ -187,7 +187,7 @@ class VisitorEstimator(Estimator):
 
         p = self.params
         if self._box is not None and self._searched is not None and t - self._searched < p.full_search_s:
-            near = face.detect_near(grey, self._box, p.min_face_px, p.detect_scale)
+            near = face.detect_near(grey, self._box, p.min_face_px)
             if near is not None:
                 self._box = near
                 return near, max(self._count, 1)

@@ -19,6 +19,7 @@ import numpy as np
 from appliance.errors import FieldsenseError
 
 ALIGNED_SIZE = (64, 72)  # width, height (px) of the canonical face the features are taken on
+NEAR_FACE_PX = 64  # face width (px) the followed face is searched at
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,14 +46,16 @@ def cascade(name: str) -> cv2.CascadeClassifier:
     return classifier
 
 
-def detect_faces(grey: np.ndarray, min_face_px: int = 48, scale: float = 1.0) -> list[Box]:
+def detect_faces(grey: np.ndarray, min_face_px: int = 48, scale: float = 1.0,
+                 max_face_px: int | None = None) -> list[Box]:
     """Frontal faces in a grey frame, largest first. ``scale`` < 1 detects on a shrunk copy
-    (faster); ``min_face_px`` is the smallest face side found (frame pixels)."""
+    (faster); ``min_face_px`` and ``max_face_px`` bound the face side found (frame pixels)."""
     image = grey if scale == 1.0 else cv2.resize(grey, None, fx=scale, fy=scale,
                                                  interpolation=cv2.INTER_AREA)
     smallest = max(round(min_face_px * scale), 20)
+    largest = (0, 0) if max_face_px is None else (max(round(max_face_px * scale), smallest),) * 2
     found = cascade("haarcascade_frontalface_default.xml").detectMultiScale(
-        image, scaleFactor=1.15, minNeighbors=5, minSize=(smallest, smallest))
+        image, scaleFactor=1.15, minNeighbors=5, minSize=(smallest, smallest), maxSize=largest)
     boxes = [Box(*(round(v / scale) for v in row)) for row in np.asarray(found).reshape(-1, 4)]
     return sorted(boxes, key=lambda b: -b.w * b.h)
 
@@ -75,13 +78,16 @@ def face_crop(grey: np.ndarray, box: Box) -> np.ndarray:
     return grey[y0: y0 + height, x0: x0 + width]
 
 
-def detect_near(grey: np.ndarray, box: Box, min_face_px: int = 48, scale: float = 1.0) -> Box | None:
-    """The largest face within a window of twice ``box``'s size around it (the face followed
-    between whole-frame searches), or None: a search of about a tenth of a 640x480 frame."""
+def detect_near(grey: np.ndarray, box: Box, min_face_px: int = 48) -> Box | None:
+    """The face followed between whole-frame searches: the largest face within a window of
+    twice ``box``'s size around it, of 0.75-1.35 times its width, searched with the face
+    scaled to about ``NEAR_FACE_PX`` (a few of the cascade's scales instead of all); or None."""
     h, w = grey.shape
     x0, y0 = max(box.x - box.w // 2, 0), max(box.y - box.h // 2, 0)
     x1, y1 = min(box.x + box.w * 3 // 2, w), min(box.y + box.h * 3 // 2, h)
     if x1 - x0 < min_face_px or y1 - y0 < min_face_px:
         return None
-    found = detect_faces(np.ascontiguousarray(grey[y0:y1, x0:x1]), min_face_px, scale)
+    scale = min(1.0, NEAR_FACE_PX / box.w)
+    found = detect_faces(np.ascontiguousarray(grey[y0:y1, x0:x1]), max(min_face_px, round(0.75 * box.w)),
+                         scale, round(1.35 * box.w))
     return Box(found[0].x + x0, found[0].y + y0, found[0].w, found[0].h) if found else None
