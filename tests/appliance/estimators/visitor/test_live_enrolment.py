@@ -11,7 +11,7 @@ import pytest
 from pymodbus.client import ModbusTcpClient
 
 from appliance.clock import RealClock
-from appliance.errors import EstimatorError
+from appliance.errors import EstimatorError, InputError
 from appliance.estimator import EstimatorContext
 from appliance.estimators.visitor import store
 from appliance.estimators.visitor.estimator import VisitorEstimator, VisitorParams
@@ -229,3 +229,16 @@ def test_enrolment_over_opcua_methods_on_a_running_kiosk(model):
         assert_features_only(model)
         assert asyncio.run(call("remove_person", OTHERS)) == ua.StatusCodes.Good
         assert len(store.load(model).names) == OTHERS
+
+
+def test_put_replaces_an_enrolled_index_in_place_and_adds_the_next():
+    rows = np.ones((2, 3), np.float32)
+    enrolment = store.EMPTY.add("ann", rows).add("bob", 2 * rows)
+    replaced = enrolment.put(0, 5 * np.ones((4, 3), np.float32))
+    assert replaced.names == ("ann", "bob")
+    assert (replaced.features[replaced.labels == 0] == 5).all() and (replaced.labels == 0).sum() == 4
+    assert (replaced.features[replaced.labels == 1] == 2).all()
+    assert replaced.put(2, rows).names == ("ann", "bob", "person2")
+    assert replaced.remove_at(0).names == ("bob",)
+    with pytest.raises(InputError, match="the next is 2"):
+        replaced.put(3, rows)
