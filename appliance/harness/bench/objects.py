@@ -37,7 +37,9 @@ CASES = {
 DEFAULT_CASES = ("surveillance-crossing", "surveillance", "road-noon", "road-slow")
 TRAINING_SEEDS = (1, 2)
 HELD_OUT_SEEDS = (21, 22)
-METHODS = ("objects", "objects-condensation", "objects-blur", "sort")
+# objects-truemask: the tracker on the simulator's true object mask (what the tracking alone
+# loses, without the shadow segmenter's errors); a diagnostic, not a peer
+METHODS = ("objects", "objects-condensation", "objects-blur", "objects-truemask", "sort")
 DEFAULT_METHODS = ("objects", "objects-condensation", "sort")
 # counting lines by scene family, fractions of the frame: across the walkers' paths; across the road
 LINES = {"surveillance": (0.5, 0.3, 0.5, 1.0), "road": (0.0, 0.55, 1.0, 0.55)}
@@ -88,17 +90,19 @@ def run_case(case: str, seed: int, seconds: float, methods: list[str]) -> dict[s
     warm = float(scene.params.get("warmup_s", 0.0)) if not case.startswith("road") else 0.0
     frames = round((warm + seconds) * scene.fps)
     first = round((warm + EVAL_FROM_S) * scene.fps) + 1
-    images, truth = [], []
+    images, truth, masks = [], [], []
     for index in range(1, frames + 1):
         t = (index - 1) / scene.fps
         images.append(scene.render(t, index))
         truth.append([(o.id, np.array(o.box, float), o.visibility) for o in scene.object_truth(t)])
+        if "objects-truemask" in methods:
+            masks.append(scene.labels(t) == 255)
     line = LINES["road" if case.startswith("road") else "surveillance"]
     size = (images[0].shape[1], images[0].shape[0])
     true_lines = count_lines([[(i, b) for i, b, _ in objs] for objs in truth], line, size, first)
     out = {}
     for method in methods:
-        hyps, cpu_ms = _track(method, images, scene.fps, seed)
+        hyps, cpu_ms = _track(method, images, scene.fps, seed, masks)
         scores = score(truth, hyps, first)
         counted = count_lines(hyps, line, size, first)
         scores.update(lines=counted, lines_true=true_lines, ms=cpu_ms,
@@ -107,8 +111,8 @@ def run_case(case: str, seed: int, seconds: float, methods: list[str]) -> dict[s
     return out
 
 
-def _track(method: str, images: list[np.ndarray], fps: float,
-           seed: int) -> tuple[list[list[tuple[int, np.ndarray]]], float]:
+def _track(method: str, images: list[np.ndarray], fps: float, seed: int,
+           masks: list[np.ndarray]) -> tuple[list[list[tuple[int, np.ndarray]]], float]:
     """Per frame, (id, box x, y, w, h) of each reported track, and CPU ms per frame."""
     import cv2
 
@@ -121,6 +125,16 @@ def _track(method: str, images: list[np.ndarray], fps: float,
         for image in images:
             tracks = sort.update(mog2_boxes(subtractor, image, MIN_AREA // 2))
             out.append([(i, np.array([b[0], b[1], b[2] - b[0], b[3] - b[1]])) for i, b in tracks])
+    elif method == "objects-truemask":
+        from appliance.estimators.objects.classes import SizeAspectClassifier
+        from appliance.estimators.objects.tracker import Tracker, TrackerConfig
+
+        tracker = Tracker(TrackerConfig(), SizeAspectClassifier(), fps, seed)
+        for index, (image, mask) in enumerate(zip(images, masks, strict=True)):
+            grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            tracks = [tr for tr in tracker.step(mask, grey, index / fps) if tr.reported]
+            out.append([(tr.id, np.array([tr.box[0] - tr.box[2] / 2, tr.box[1] - tr.box[3] / 2, *tr.box[2:]]))
+                        for tr in tracks])
     else:
         from appliance.estimators.objects.cli import FrameTracker
 
