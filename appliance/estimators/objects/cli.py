@@ -22,8 +22,8 @@ from drivers.frames import list_images, read_image
 DESCRIPTION = """\
 People and vehicles tracked offline. `track` reads frames as `shadow segment` does (a folder
 or a glob, in name order), removes cast shadows from the moving objects (the shadow
-estimator's segmenter), follows each object (paper 06's contour likelihoods with a Kalman or
-a Condensation filter) and writes one MOTChallenge row a track and frame:
+estimator's segmenter), follows each object (active contours: edge likelihoods on each
+object's outline, with a Kalman or a Condensation filter) and writes one MOTChallenge row a track and frame:
 frame,id,x,y,w,h,conf,-1,-1,-1 (frame numbered from 1 in name order, box in pixels).
 --overlay draws each frame with the tracks' contours, ids and classes.
 
@@ -47,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="also write each frame with the tracks drawn")
     track.add_argument("--filter", default="kalman", choices=("kalman", "condensation"))
     track.add_argument("--likelihood", default="marginal", choices=("marginal", "blur"),
-                       help="paper 06's contour model: marginalised (MLR) or blurred (BObs)")
+                       help="contour model: deformations marginalised (MLR) or the image blurred (BObs)")
     track.add_argument("--fps", type=float, default=25.0, help="frame rate of the frames (default 25)")
     track.add_argument("--preset", default="best", help="shadow segmenter preset (see `shadow segment`)")
     track.add_argument("--warmup", type=int, default=50,
