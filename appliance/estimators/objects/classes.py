@@ -1,9 +1,10 @@
 """A track's class from its silhouettes over time.
 
-Any classifier with ``classify(mask) -> (label, distance)`` will do (the silhouette classifier
-of ``appliance.estimators.objects.shapes.classifier`` has it). ``SizeAspectClassifier`` is the
-plain default here: it looks only at the silhouette's height-to-width ratio and how much of its
-box it fills, no shape model. ``ClassVote`` sums each frame's vote, weighted 1 / (1 + distance).
+Any classifier with ``classify(mask) -> (label, distance)`` will do. ``classifier_named`` gives
+the two the estimator and ``objects track`` offer: ``silhouette``, the exemplar model of
+``shapes.classifier`` (the shipped one, or a file from ``fieldsense shapes train``), and ``size``,
+which looks only at the silhouette's height-to-width ratio and how much of its box it fills.
+``ClassVote`` sums each frame's vote, weighted 1 / (1 + distance).
 """
 
 from __future__ import annotations
@@ -50,6 +51,15 @@ class SizeAspectClassifier:
             if d < distance:
                 best, distance = label, d
         return best, distance
+
+
+def classifier_named(name: str, model: str = "") -> ShapeClassifier:
+    """``silhouette`` (``model``: a ``shapes train`` file; empty: the shipped model) or ``size``."""
+    if name == "size":
+        return SizeAspectClassifier()
+    from appliance.estimators.objects.shapes.classifier import SilhouetteClassifier
+
+    return SilhouetteClassifier.load(model) if model else SilhouetteClassifier.builtin()
 
 
 class ClassVote:

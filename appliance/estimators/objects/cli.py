@@ -54,6 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="frames the segmenter learns the background from before tracking (default 50)")
     track.add_argument("--work-width", type=int, default=320,
                        help="px: wider frames are segmented and tracked at this width (0: full size)")
+    track.add_argument("--classifier", default="silhouette", choices=("silhouette", "size"),
+                       help="a track's class from exemplar silhouettes (default) or height/width only")
+    track.add_argument("--shape-model", default="", metavar="FILE",
+                       help="silhouette model from `fieldsense shapes train` (default: the shipped one)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -64,7 +68,7 @@ def main(args: argparse.Namespace) -> int:
     if args.overlay is not None:
         args.overlay.mkdir(parents=True, exist_ok=True)
     runner = FrameTracker(args.filter, args.likelihood, args.fps, args.preset, args.work_width,
-                          warmup=args.warmup)
+                          warmup=args.warmup, classifier=args.classifier, shape_model=args.shape_model)
     count = 0
     for number, (path, frame, tracks) in enumerate(_tracked(files, runner, bad), start=1):
         rows += mot_rows(number, tracks, runner.scale)
@@ -97,19 +101,24 @@ def _tracked(files: list[Path], runner: FrameTracker,
         yield path, frame, runner.step(frame)
 
 
+CLASSIFY_EVERY = 8  # matched frames between a track's silhouette classifications (as live)
+
+
 class FrameTracker:
     """Frames in, reported tracks out: the shadow segmenter at ``work_width``, then the tracker."""
 
     def __init__(self, filter_name: str, likelihood: str, fps: float, preset_name: str = "best",
-                 work_width: int = 320, seed: int = 0, warmup: int = 50) -> None:
-        from appliance.estimators.objects.classes import SizeAspectClassifier
+                 work_width: int = 320, seed: int = 0, warmup: int = 50,
+                 classifier: str = "silhouette", shape_model: str = "") -> None:
+        from appliance.estimators.objects.classes import classifier_named
         from appliance.estimators.objects.tracker import Tracker, TrackerConfig
         from appliance.estimators.shadow.classify import ShadowSegmenter
         from appliance.estimators.shadow.presets import preset
 
         self.segmenter = ShadowSegmenter(preset(preset_name, {}))
-        config = TrackerConfig(filter_name, likelihood)  # type: ignore[arg-type]  # argparse choices
-        self.tracker = Tracker(config, SizeAspectClassifier(), fps, seed)
+        config = TrackerConfig(filter_name, likelihood,  # type: ignore[arg-type]  # argparse choices
+                               classify_every=CLASSIFY_EVERY)
+        self.tracker = Tracker(config, classifier_named(classifier, shape_model), fps, seed)
         self.fps, self.work_width, self.scale, self.warmup = fps, work_width, 1.0, warmup
         self.frames = 0
 

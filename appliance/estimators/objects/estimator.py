@@ -20,7 +20,7 @@ import numpy as np
 
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
-from appliance.estimators.objects.classes import CLASSES, ShapeClassifier, SizeAspectClassifier
+from appliance.estimators.objects.classes import CLASSES, ShapeClassifier, classifier_named
 from appliance.estimators.objects.geometry import GroundPlane, crossing
 from appliance.estimators.objects.tracker import Track, Tracker, TrackerConfig
 from appliance.estimators.shadow.estimator import ObjectLabels
@@ -43,6 +43,12 @@ class ObjectsParams:
     sigma_px: float = bounded(2.0, low=0.5, high=20.0, help="contour deformation (px of the mask)")
     max_missed_s: float = bounded(0.8, low=0.0, high=60.0, help="a track unseen this long ends")
     particles: int = bounded(64, low=8, high=4096, help="Condensation particles a track")
+    classifier: Literal["silhouette", "size"] = bounded(
+        "silhouette", help="silhouette: exemplars of shapes (the shipped model or shape_model); "
+        "size: height-to-width and fill only")
+    shape_model: str = bounded("", help="a model from `fieldsense shapes train` (empty: shipped)")
+    classify_every: int = bounded(8, low=1, high=1000, help="a track's silhouette is classified "
+                                  "at birth and every this many matched frames")
     camera_height_m: float | None = bounded(None, low=0.1, high=500.0, help="camera over flat ground")
     camera_pitch_deg: float | None = bounded(None, low=0.0, high=90.0, help="camera pitch below the horizon")
     focal_px: float | None = bounded(None, low=1.0, high=1e5, help="focal length at the frame's size "
@@ -102,8 +108,11 @@ class ObjectsEstimator(Estimator):
                  classifier: ShapeClassifier | None = None) -> None:
         super().__init__(params, context)
         config = TrackerConfig(params.filter, params.likelihood, params.min_object_px, params.sigma_px,
-                               max_missed_s=params.max_missed_s, particles=params.particles)
-        self._tracker = Tracker(config, classifier or SizeAspectClassifier(), context.rate_hz)
+                               max_missed_s=params.max_missed_s, particles=params.particles,
+                               classify_every=params.classify_every)
+        if classifier is None:
+            classifier = classifier_named(params.classifier, params.shape_model)
+        self._tracker = Tracker(config, classifier, context.rate_hz)
         self._crossings = [[0, 0] for _ in params.lines]
         self._feet: dict[int, tuple[float, float]] = {}
         self._last: Result | None = None

@@ -19,12 +19,14 @@ prediction from its filter, then
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 
+from appliance.errors import InputError
 from appliance.estimators.objects.classes import ClassVote, ShapeClassifier
 from appliance.estimators.objects.contour import Contour, Likelihood, contour_of, observation_image, refine
 from appliance.estimators.objects.filters import CondensationBox, KalmanBox
@@ -42,6 +44,7 @@ class TrackerConfig:
     max_missed_s: float = 0.8
     min_iou: float = 0.1
     particles: int = 64
+    classify_every: int = 1  # a track's silhouette classified at birth and every this many matches
 
 
 @dataclass(slots=True)
@@ -226,9 +229,15 @@ class Tracker:
         contour = contour_of(blob.mask)
         if contour is not None:
             track.contour = contour
-        track.vote.add(*self.classifier.classify(blob.mask))
+        if track.hits % self.config.classify_every == 0:
+            self._vote(track, blob)
         track.measured = blob.box.copy()
         self._seen(track, "matched")
+
+    def _vote(self, track: Track, blob: Blob) -> None:
+        """The blob's silhouette votes for the track's class (a mask with no shape: no vote)."""
+        with contextlib.suppress(InputError):
+            track.vote.add(*self.classifier.classify(blob.mask))
 
     def _place_by_contour(self, track: Track, obs: np.ndarray, state: str) -> None:
         if track.contour is None:
@@ -255,7 +264,7 @@ class Tracker:
         else:
             filt = CondensationBox(blob.box, self.config.particles, self._seed + number)
         track = Track(number, filt, contour_of(blob.mask), t, state="matched", last_time=t)
-        track.vote.add(*self.classifier.classify(blob.mask))
+        self._vote(track, blob)
         if self.config.confirm_hits <= 1:
             track.confirmed = True
         return track

@@ -6,7 +6,7 @@ import pytest
 
 from appliance import config as config_module
 from appliance.clock import RealClock
-from appliance.errors import ConfigError
+from appliance.errors import ConfigError, InputError
 from appliance.estimator import EstimatorContext, Result, Status, estimator_class
 from appliance.estimators.objects.geometry import GroundPlane, crossing
 from appliance.estimators.shadow.estimator import ObjectLabels
@@ -65,8 +65,9 @@ def test_nothing_to_track_is_valid_with_zero_counts_and_no_shadow_result_is_cali
 
 
 def test_a_walker_is_counted_once_crossing_a_line_with_ground_speed_from_the_pose():
+    # a box-shaped walker: named by the size rule (the silhouette model wants a person's outline)
     estimator = _objects(lines=((0.5, 0.0, 0.5, 1.0),), camera_height_m=5.0, camera_pitch_deg=30.0,
-                         focal_px=100.0, nearest=1)
+                         focal_px=100.0, nearest=1, classifier="size")
     for k in range(30):
         labels = np.zeros((60, 80), np.uint8)
         labels[30:52, 10 + 2 * k:17 + 2 * k] = 255
@@ -121,3 +122,13 @@ def test_the_built_in_site_tracks_objects_on_its_shadow_estimator_with_registers
     assert est.declared_rate_hz == 15.0 and est.params.lines
     names = {f.name for f in map_for_config(config).fields()}
     assert {"objects.tracks", "objects.line1_ab", "objects.near1_id", "objects.near3_age"} <= names
+
+
+def test_tracks_are_named_by_the_shipped_silhouette_model_unless_the_size_rule_is_asked_for():
+    from appliance.estimators.objects.classes import SizeAspectClassifier
+    from appliance.estimators.objects.shapes.classifier import SilhouetteClassifier
+
+    assert isinstance(_objects()._tracker.classifier, SilhouetteClassifier)
+    assert isinstance(_objects(classifier="size")._tracker.classifier, SizeAspectClassifier)
+    with pytest.raises(InputError, match="not a silhouette model"):
+        _objects(shape_model=__file__)
