@@ -24,4 +24,4 @@ def test_the_built_in_model_names_new_simulated_silhouettes():
     model = SilhouetteClassifier.builtin()
     rng = np.random.default_rng(7)
     right = sum(model.classify(silhouette(label, rng) > 0)[0] == label for label in CLASSES for _ in range(4))
-    assert right >= 12  # of 16; the held-out figure is in docs/objects-shapes.md
+    assert right >= 12  # of 16; the held-out figure is in docs/shapes.md
