@@ -84,12 +84,12 @@ def test_modbus_command_records_into_the_state_directory(state_dir):
         client = ModbusTcpClient(host, port=port)
         assert client.connect()
         try:
-            assert not client.write_register(RECORD_ADDRESS, 2).isError()
+            assert not client.write_register(RECORD_ADDRESS, 5).isError()
             left = wait_for(lambda: client.read_holding_registers(RECORD_ADDRESS, count=3)
                             .registers[0], what="seconds left to read")
-            assert 1 <= left <= 2
+            assert 1 <= left <= 5
             report = query(host, port, 1, map_for_config(config_module.loads(SITE + modbus())))
-            assert report["map_matches"] and report["recording"]["seconds_left"] in (0, 1, 2)
+            assert report["map_matches"] and report["recording"]["seconds_left"] <= 5
             assert "recording: " in summary(report)
             assert wait_idle(appliance.recorder)
             # N above [record] max_seconds: accepted by the register, refused by the appliance
@@ -119,7 +119,10 @@ def test_modbus_command_records_into_the_state_directory(state_dir):
 def test_stop_command_ends_a_recording_early(state_dir):
     with running("", SITE) as appliance:
         appliance.published.submit([("command.record", 600)])
-        wait_for(lambda: appliance.recorder.counters()["record_bytes"] > 0, what="bytes written")
+        wait_for(lambda: appliance.recorder.counters()["record_active"], what="recording")
+        cam = appliance.devices["cam"]
+        first = cam.status().samples
+        wait_for(lambda: cam.status().samples > first + 5, what="frames while recording")
         assert appliance.recorder.counters()["record_seconds_left"] > 500
         appliance.published.submit([("command.record", 0)])
         assert wait_idle(appliance.recorder)
@@ -192,7 +195,8 @@ def test_opcua_method_starts_a_recording(state_dir):
         asyncio.run(call())
         assert wait_idle(appliance.recorder)
         assert appliance.recorder.counters()["record_files"] == 1
-    assert decoded(recordings(state_dir)[0])["/results/scene_stats"]
+    assert set(json.loads(decoded_metadata(recordings(state_dir)[0])["devices"])) == {
+        "cam", "eyecam", "arm"}
 
 
 def test_max_bytes_deletes_the_oldest_recordings_first(state_dir):
@@ -239,8 +243,11 @@ def test_kiosk_daemon_recording_leaves_out_the_face_camera(state_dir, tmp_path):
     with appliance:
         thread.start()
         wait_for(lambda: appliance.devices["cam"].status().samples, what="a frame")
-        appliance.published.submit([("command.record", 1)])
+        appliance.published.submit([("command.record", 600)])
         wait_for(lambda: appliance.recorder.counters()["record_active"], what="recording")
+        first = appliance.devices["cam"].status().samples
+        wait_for(lambda: appliance.devices["cam"].status().samples > first + 5, what="frames")
+        appliance.published.submit([("command.record", 0)])
         assert wait_idle(appliance.recorder, 60)
         appliance.stop()
         thread.join(timeout=10)
