@@ -156,6 +156,7 @@ class LiveRecorder(Output):
         self._ring_bytes = 0
         self._faults = 0  # the latched faults last seen
         self._armed = False  # start-up over: a latch now saves the ring
+        self._install()
 
     def _describe(self, config: Config) -> dict[str, str]:
         from appliance.recording.recorder import topics_of, tracker_framing
@@ -167,16 +168,20 @@ class LiveRecorder(Output):
                               for name, info in described.items() if info["kind"] == "tracker"}
         return {"config": describe_config(config), "devices": json.dumps(described)}
 
-    # ---- Output
-    def start(self) -> None:
+    def _install(self) -> None:
+        """The taps, before the devices start (a start-up recording has their first samples);
+        they take nothing until a recording or the ring asks."""
         for name, device in self.devices.items():
             device.sample_tap = self._tap(name)
             if hasattr(device, "raw_tap"):  # a FASTRAK (or its replay): the line's bytes
                 device.raw_tap = self._raw_tap(name)
-        self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
-        self._thread.start()
         if self.settings.start_s:
             self.command(math.ceil(self.settings.start_s), reason="start")
+
+    # ---- Output
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="record-writer", daemon=True)
+        self._thread.start()
 
     def publish(self, snapshot: Snapshot) -> None:
         if self.active and self.clock.now() >= self.deadline:
