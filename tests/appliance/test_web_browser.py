@@ -7,6 +7,7 @@ import contextlib
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -69,9 +70,11 @@ def daemon(tmp_path: Path) -> Iterator[str]:
 @contextlib.contextmanager
 def browser() -> Iterator[str]:
     """Chromium listening for CDP; yields its endpoint."""
-    with tempfile.TemporaryDirectory() as profile:
+    # chromium's helpers can still write the profile as it ends: stop its whole group, then
+    # leave what they wrote last to the temporary directory's cleanup
+    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
         process = subprocess.Popen([chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "about:blank"],
-                                   stderr=subprocess.PIPE, text=True)
+                                   stderr=subprocess.PIPE, text=True, start_new_session=True)
         try:
             assert process.stderr is not None
             for line in process.stderr:
@@ -82,7 +85,8 @@ def browser() -> Iterator[str]:
             else:
                 raise AssertionError("chromium did not open its DevTools endpoint")
         finally:
-            process.terminate()
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGTERM)
             process.wait(30)
 
 
