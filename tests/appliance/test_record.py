@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -23,25 +22,14 @@ from appliance.recording.mcap_file import (
 )
 from appliance.recording.recorder import Recorder
 from drivers.fastrak_protocol import OutputList, RecordFramer
+from tests.appliance.recording_site import DEVICES, record, record_process
 from tests.appliance.test_spool import small_disk
-
-SITE = """
-[devices.cam]
-url = "sim://testcard?fps=10"
-[devices.rig]
-url = "sim://testcard-stereo?fps=10&width=320&height=200"
-[devices.arm]
-url = "sim://tracker"
-"""
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("record")
-    (folder / "site.toml").write_text(SITE)
-    config = config_module.load(folder / "site.toml")
-    out = folder / "site.mcap"
-    assert Recorder(config, out, duration_s=2.0).run() == "duration"
+    out, ended = record(tmp_path_factory.mktemp("record"), DEVICES)
+    assert ended == "duration"
     return out
 
 
@@ -104,10 +92,8 @@ def test_the_raw_bytes_frame_to_the_records_the_driver_decoded(recorded):
 
 
 def _record_process(tmp_path: Path, out: Path, *extra: str) -> subprocess.Popen:
-    (tmp_path / "site.toml").write_text(SITE)
-    return subprocess.Popen([sys.executable, "-m", "appliance.cli", "record", "--config",
-                             str(tmp_path / "site.toml"), "--out", str(out), *extra],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return record_process(tmp_path, DEVICES, out, *extra, stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True)
 
 
 def test_a_recorder_killed_with_sigkill_leaves_a_file_that_reads(tmp_path):

@@ -6,25 +6,16 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 
-from appliance import config as config_module
 from appliance.cli import main as cli_main
-from appliance.recording.recorder import Recorder
 from appliance.recording.replay import replay
+from tests.appliance.recording_site import DEVICES, record, record_process
 
-SITE = """
-[devices.cam]
-url = "sim://testcard?fps=10"
-[devices.rig]
-url = "sim://testcard-stereo?fps=10&width=320&height=200"
-[devices.arm]
-url = "sim://tracker"
-
+SITE = DEVICES + """
 [estimators.scene_stats]
 camera = "cam"
 rate_hz = 10.0
@@ -43,11 +34,7 @@ ESTIMATORS = {"scene_stats", "egomotion", "gesture"}
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("replay")
-    (folder / "site.toml").write_text(SITE)
-    out = folder / "site.mcap"
-    Recorder(config_module.load(folder / "site.toml"), out, duration_s=2.0).run()
-    return out
+    return record(tmp_path_factory.mktemp("replay"), SITE)[0]
 
 
 def test_two_lockstep_replays_write_identical_lines_of_every_estimator(recorded, tmp_path):
@@ -75,11 +62,9 @@ def test_jsonl_is_overwritten_and_another_config_picks_the_estimators(recorded, 
 
 
 def test_a_recording_killed_with_sigkill_replays(tmp_path):
-    (tmp_path / "site.toml").write_text(SITE)
     out = tmp_path / "killed.mcap"
-    process = subprocess.Popen([sys.executable, "-m", "appliance.cli", "record", "--config",
-                                str(tmp_path / "site.toml"), "--out", str(out), "--duration", "60"],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    process = record_process(tmp_path, SITE, out, "--duration", "60",
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 4_000_000):
