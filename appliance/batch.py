@@ -10,8 +10,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Iterator
+from pathlib import Path
 
-from appliance.errors import InputError
+import numpy as np
+
+from appliance.errors import FrameSourceError, InputError
+from drivers.frames import read_image
 
 
 def positive_int(text: str) -> int:
@@ -44,3 +49,20 @@ class BadInputs:
             raise InputError(f"{len(self.skipped)} of {total} {self.what} skipped as bad input "
                              f"(listed above); the output holds the other "
                              f"{total - len(self.skipped)}")
+
+
+def same_size_frames(files: list[Path], bad: BadInputs) -> Iterator[tuple[int, Path, np.ndarray]]:
+    """(number from 1, path, BGR frame) of each file that reads as an image of the first good
+    frame's size; the others are handed to ``bad`` and skipped."""
+    shape = None
+    for number, path in enumerate(files, start=1):
+        try:
+            frame = read_image(path)
+            if shape is not None and frame.shape != shape:
+                raise InputError(f"{frame.shape[1]}x{frame.shape[0]}, the first frame is "
+                                 f"{shape[1]}x{shape[0]}")
+        except (InputError, FrameSourceError) as exc:
+            bad.skip(str(path), exc)
+            continue
+        shape = frame.shape
+        yield number, path, frame

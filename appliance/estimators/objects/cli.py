@@ -13,11 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from appliance.batch import BadInputs
-from appliance.errors import FrameSourceError, InputError
+from appliance.batch import BadInputs, same_size_frames
 from appliance.estimators.objects.tracker import Track
 from appliance.progress import Progress
-from drivers.frames import list_images, read_image
+from drivers.frames import list_images
 
 DESCRIPTION = """\
 People and vehicles tracked offline. `track` reads frames as `shadow segment` does (a folder
@@ -87,17 +86,7 @@ def main(args: argparse.Namespace) -> int:
 
 def _tracked(files: list[Path], runner: FrameTracker,
              bad: BadInputs) -> Iterator[tuple[Path, np.ndarray, list[Track]]]:
-    shape = None
-    for path in files:
-        try:
-            frame = read_image(path)
-            if shape is not None and frame.shape != shape:
-                raise InputError(f"{frame.shape[1]}x{frame.shape[0]}, the first frame is "
-                                 f"{shape[1]}x{shape[0]}")
-        except (InputError, FrameSourceError) as exc:
-            bad.skip(str(path), exc)
-            continue
-        shape = frame.shape
+    for _, path, frame in same_size_frames(files, bad):
         yield path, frame, runner.step(frame)
 
 

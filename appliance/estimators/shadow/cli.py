@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from appliance.batch import BadInputs
+from appliance.batch import BadInputs, same_size_frames
 from appliance.commands.dialect import add_format, output_format, print_json
-from appliance.errors import ConfigError, FieldsenseError, FrameSourceError, InputError
+from appliance.errors import ConfigError, FieldsenseError
 from appliance.estimators.shadow import OBJECT, SHADOW
 from appliance.estimators.shadow.classify import ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts, format_scores
@@ -118,20 +118,11 @@ def segment_main(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.overlay is not None:
         args.overlay.mkdir(parents=True, exist_ok=True)
-    roi, shape, summary, bad = None, None, SegmentSummary(), BadInputs("frames")
+    roi, summary, bad = None, SegmentSummary(), BadInputs("frames")
     progress = Progress(len(files), "shadow segment")
-    for done, path in enumerate(files, start=1):
-        try:
-            frame = read_image(path)
-            if shape is not None and frame.shape != shape:
-                raise InputError(f"{frame.shape[1]}x{frame.shape[0]}, the first frame is "
-                                 f"{shape[1]}x{shape[0]}")
-        except (InputError, FrameSourceError) as exc:
-            bad.skip(str(path), exc)
-            continue
+    for done, path, frame in same_size_frames(files, bad):
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
-        shape = frame.shape
         start = time.process_time()
         labels = segmenter.segment(frame, light_of(path))
         summary.cpu_s += time.process_time() - start
