@@ -37,13 +37,10 @@ def _process(size: float, dt: float) -> np.ndarray:
     return q
 
 
-class KalmanBox:
-    """A Kalman filter on the box state."""
+class _BoxState:
+    """The state ``x`` both filters keep: box (cx, cy, w, h; px) then velocity (px/s)."""
 
-    def __init__(self, box: np.ndarray) -> None:
-        self.x = np.array([*box, 0.0, 0.0], float)
-        size = max(box[2], box[3])
-        self.p = np.diag([4.0, 4.0, 4.0, 4.0, (2 * size) ** 2, (2 * size) ** 2])
+    x: np.ndarray
 
     @property
     def box(self) -> np.ndarray:
@@ -52,6 +49,15 @@ class KalmanBox:
     @property
     def velocity(self) -> np.ndarray:
         return self.x[4:6].copy()
+
+
+class KalmanBox(_BoxState):
+    """A Kalman filter on the box state."""
+
+    def __init__(self, box: np.ndarray) -> None:
+        self.x = np.array([*box, 0.0, 0.0], float)
+        size = max(box[2], box[3])
+        self.p = np.diag([4.0, 4.0, 4.0, 4.0, (2 * size) ** 2, (2 * size) ** 2])
 
     def predict(self, dt: float) -> np.ndarray:
         f = _transition(dt)
@@ -75,7 +81,7 @@ class KalmanBox:
         self.p = (np.eye(F_FIELDS) - gain @ h) @ self.p
 
 
-class CondensationBox:
+class CondensationBox(_BoxState):
     """Condensation: ``particles`` box states, predicted with the Kalman's motion model and
     noise, weighted by the contour's likelihood ratio (tempered so that the effective number of
     particles stays about half of them: the lines are not independent) and the blob's box."""
@@ -88,14 +94,6 @@ class CondensationBox:
         self.states = base + self.rng.normal(0, 1, (particles, F_FIELDS)) * spread
         self.states[:, 2:4] = np.maximum(self.states[:, 2:4], 2.0)
         self.x = base
-
-    @property
-    def box(self) -> np.ndarray:
-        return self.x[:4].copy()
-
-    @property
-    def velocity(self) -> np.ndarray:
-        return self.x[4:6].copy()
 
     def predict(self, dt: float) -> np.ndarray:
         f = _transition(dt)
