@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from appliance.estimators.egomotion import Motion, features, robust, twist
@@ -83,6 +84,11 @@ class Evidence:
     key_frame: int
 
 
+OPENCV_THREADS = 1  # OpenCV worker threads while a pair is processed: its pool costs more CPU
+# than it saves on KLT and FAST calls of a few hundred points (KITTI 06: 24 against 29 ms CPU a
+# pair, 3 ms more wall); the caller's setting is restored after each pair
+
+
 class StereoOdometry:
     """Feed rectified pairs with ``process``; poses are of the left camera in the origin frame."""
 
@@ -119,6 +125,15 @@ class StereoOdometry:
             self._to_window(self.key)
 
     def process(self, left: np.ndarray, right: np.ndarray) -> Step:
+        """The step of the rig from the previous pair to this rectified one (grey or BGR)."""
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(OPENCV_THREADS)
+        try:
+            return self._process(left, right)
+        finally:
+            cv2.setNumThreads(threads)
+
+    def _process(self, left: np.ndarray, right: np.ndarray) -> Step:
         left, right = features.grey(left), features.grey(right)
         self._frame += 1
         if self.key is None:
