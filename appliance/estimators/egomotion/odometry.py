@@ -85,8 +85,8 @@ class Evidence:
 
 
 OPENCV_THREADS = 1  # OpenCV worker threads while a pair is processed: its pool costs more CPU
-# than it saves on KLT and FAST calls of a few hundred points (KITTI 06: 24 against 29 ms CPU a
-# pair, 3 ms more wall); the caller's setting is restored after each pair
+# than it saves on KLT and FAST calls of a few hundred points (KITTI 06: 24-27 against 30-32 ms
+# CPU a pair, 3 ms more wall); the caller's setting is restored after each pair
 
 
 class StereoOdometry:
