@@ -74,3 +74,22 @@ def test_the_first_motion_at_speed_is_searched_from_several_guesses(search_steps
         assert error < 0.05 * true_step
     else:
         assert error > 0.5 * true_step
+
+
+def test_a_pair_runs_on_opencv_threads_of_its_own_and_restores_the_callers(monkeypatch):
+    import cv2
+
+    from appliance.estimators.egomotion import features, odometry
+
+    seen = []
+    track = features.track
+    monkeypatch.setattr(features, "track", lambda *a, **k: (seen.append(cv2.getNumThreads()),
+                                                            track(*a, **k))[1])
+    callers = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(3)
+        run(StereoWorld("road", seed=0), 3)
+        assert cv2.getNumThreads() == 3
+    finally:
+        cv2.setNumThreads(callers)
+    assert seen and set(seen) == {odometry.OPENCV_THREADS}
