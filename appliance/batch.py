@@ -12,10 +12,11 @@ import argparse
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
-from appliance.errors import FrameSourceError, InputError
+from appliance.errors import FrameSourceError, InputError, OutputError
 from drivers.frames import read_image
 
 
@@ -28,6 +29,15 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} is not a positive number (at least 1)")
     return value
+
+
+def open_output(path: Path, option: str = "--out") -> TextIO:
+    """``path`` opened to write text (CSV rows: newlines untranslated); an ``OutputError``
+    naming ``option`` when it cannot be."""
+    try:
+        return open(path, "w", newline="")
+    except OSError as exc:
+        raise OutputError(f"{option} {path}: {exc.strerror}") from exc
 
 
 class BadInputs:

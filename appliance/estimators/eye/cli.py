@@ -19,7 +19,7 @@ from typing import TextIO
 import cv2
 import numpy as np
 
-from appliance.batch import BadInputs, positive_int
+from appliance.batch import BadInputs, open_output, positive_int
 from appliance.errors import ConfigError, FieldsenseError, OutputError
 from appliance.estimators.eye import overlay
 from appliance.estimators.eye.detect import Detection
@@ -108,11 +108,7 @@ def track_main(args: argparse.Namespace) -> int:
     bad = BadInputs("frames")
     overlay_dir = _overlay_folder(args.overlay)
     progress = TrackRun(total, sys.stderr)
-    try:
-        handle = args.out.open("w", newline="")
-    except OSError as exc:
-        raise OutputError(f"--out {args.out}: {exc.strerror}") from exc
-    with handle:
+    with open_output(args.out) as handle:
         writer = csv.DictWriter(handle, COLUMNS)
         writer.writeheader()
         for name, image in read_frames(args.frames, "grey", "--frames", bad=bad.skip):

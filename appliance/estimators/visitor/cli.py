@@ -26,13 +26,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from appliance.batch import BadInputs
-from appliance.errors import ConfigError, InputError, OutputError
+from appliance.batch import BadInputs, open_output
+from appliance.errors import ConfigError, FrameSourceError, InputError
 from appliance.estimators.visitor import face, store
 from appliance.estimators.visitor.models import DEFAULT_FAR
 from appliance.estimators.visitor.recognizer import Recognizer, enrolment_features
 from appliance.progress import Progress
-from drivers.frames import list_images
+from drivers.frames import list_images, read_image
 
 DESCRIPTION = """\
 Kiosk visitors offline. `enroll` adds every person of a folder (DIR/<person>/<images>) to a
@@ -166,11 +166,10 @@ def enroll_main(args: argparse.Namespace) -> int:
     for name, images in files.items():
         rows = []
         for path in images:
-            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if grey is None:
-                bad.skip(str(path), "not a readable image")
-            else:
-                rows.append(enrolment_features(grey))
+            try:
+                rows.append(enrolment_features(read_image(path, "grey")))
+            except FrameSourceError as exc:
+                bad.skip(str(path), exc)
             done += 1
             progress.update(done, name)
         if not rows:
@@ -215,17 +214,14 @@ def recognize_main(args: argparse.Namespace) -> int:
     bad = BadInputs("images")
     progress = Progress(len(paths), "recognising")
     counts = {"faces": 0, "unknown": 0, "no_face": 0}
-    try:
-        handle = args.out.open("w", newline="")
-    except OSError as exc:
-        raise OutputError(f"--out {args.out}: {exc.strerror}") from exc
-    with handle:
+    with open_output(args.out) as handle:
         writer = csv.DictWriter(handle, COLUMNS)
         writer.writeheader()
         for done, path in enumerate(paths, 1):
-            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if grey is None:
-                bad.skip(str(path), "not a readable image")
+            try:
+                grey = read_image(path, "grey")
+            except FrameSourceError as exc:
+                bad.skip(str(path), exc)
                 continue
             crop = grey if args.faces is not None else _face_of_frame(grey)
             if crop is None:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from appliance.batch import BadInputs, positive_int
+from appliance.batch import BadInputs, open_output, positive_int
 from appliance.errors import InputError
 from appliance.progress import Progress
 
@@ -105,7 +105,7 @@ def _classify(args: argparse.Namespace) -> int:
     model = _model(args)
     bad = BadInputs("silhouettes")
     progress = Progress(len(args.shapes), "shapes classify")
-    with open(args.out, "w", newline="") as stream:
+    with open_output(args.out) as stream:
         writer = csv.writer(stream)
         writer.writerow(["file", "label", "distance"])
         for done, path in enumerate(args.shapes, 1):
@@ -128,6 +128,7 @@ def _retrieve(args: argparse.Namespace) -> int:
     files = image_files(args.shapes)
     if not files:
         raise InputError(f"--shapes {args.shapes}: no silhouette images ({', '.join(SUFFIXES)}) there")
+    stream = open_output(args.out)  # an unwritable --out fails before the comparisons, not after
     matcher = HeightMatcher()
     bad = BadInputs("silhouettes")
     names, descriptors = [], []
@@ -148,7 +149,7 @@ def _retrieve(args: argparse.Namespace) -> int:
         progress.update(done)
     progress.close()
     np.fill_diagonal(matrix, np.inf)
-    with open(args.out, "w", newline="") as stream:
+    with stream:
         writer = csv.writer(stream)
         writer.writerow(["query", "rank", "match", "distance"])
         for i in range(n):
