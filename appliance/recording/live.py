@@ -237,8 +237,13 @@ class LiveRecorder(Output):
         self._control.put(("stop", why))
 
     # ---- producers (reader threads, the loop or its workers): never block
+    @property
+    def taking(self) -> bool:
+        """A recording or the fault ring wants items (otherwise taps and steps copy nothing)."""
+        return bool(self.active or self.ring_s)
+
     def _offer(self, item: tuple[Any, ...]) -> None:
-        if not (self.active or self.ring_s):
+        if not self.taking:
             return
         kind = int(item[0] == "result")
         with self._lock:
@@ -259,13 +264,17 @@ class LiveRecorder(Output):
         return lambda sample: self._offer(("sample", name, sample))
 
     def _raw_tap(self, name: str) -> Any:
-        return lambda data, stamp: self._offer(("raw", name, bytes(data), stamp))
+        def tap(data: bytes, stamp: float) -> None:
+            if self.taking:
+                self._offer(("raw", name, bytes(data), stamp))
+        return tap
 
     def observe_step(self, runner: Any, inputs: Mapping[str, Any], now: float,
                      result: Result) -> None:
         """The loop's step observer: one published result and what its step was handed."""
         step = self._steps[runner.name] = self._steps.get(runner.name, 0) + 1
-        self._offer(("result", runner.name, dict(inputs), now, result, step))
+        if self.taking:
+            self._offer(("result", runner.name, dict(inputs), now, result, step))
 
     # ---- the writer thread
     def _run(self) -> None:
