@@ -57,9 +57,11 @@ TYPE_SLOTS: dict[str, int] = {
     "eye": 3000,
     "egomotion": 4000,
     "gesture": 5000,
+    "objects": 6000,
+    "visitor": 7000,
 }
 TYPE_RANGE = 900  # registers each listed type owns from its slot (scene_stats: 100..999)
-UNLISTED_BASE = 6000
+UNLISTED_BASE = 8000
 HEADER_REGISTERS = 6
 DEVICE_STATES_AT = 40  # system block: device state words from here
 assert DEVICE_STATES_AT + MAX_DEVICES <= BLOCK_STRIDE

@@ -48,8 +48,15 @@ def test_fixed_bases_and_unlisted_types():
     settings = ModbusConfig(block_bases=("z=1500",))
     m = _map({"x": ("illumination", (A,)), "z": ("illumination", (A,)), "q": ("newtype", (A,))},
              settings)
-    assert {b.name: b.base for b in m.blocks} == {"system": 0, "x": 1000, "z": 1500, "q": 6000}
+    assert {b.name: b.base for b in m.blocks} == {"system": 0, "x": 1000, "z": 1500, "q": 8000}
     assert {c.name: c.address for c in m.commands}["z.enable"] == 9150
+
+
+def test_a_kiosk_block_stays_put_when_objects_are_added():
+    kiosk = _map({"eye": ("eye", (A,)), "visitor": ("visitor", (A,))})
+    both = _map({"eye": ("eye", (A,)), "objects": ("objects", (A,)), "visitor": ("visitor", (A,))})
+    assert kiosk.block("visitor").base == both.block("visitor").base == 7000
+    assert both.block("objects").base == 6000
 
 
 def test_bad_bases_are_config_errors():
