@@ -17,7 +17,7 @@ from appliance.batch import BadInputs
 from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import InputError
 from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
-from appliance.estimators.gesture.exemplars import TANGENTS, ExemplarSettings
+from appliance.estimators.gesture.exemplars import SETTINGS_GRID, TANGENTS, ExemplarSettings
 from appliance.estimators.gesture.model import (
     COMPARE_AT,
     FEATURES,
@@ -56,12 +56,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="exemplars: nearest training gesture by DTW decides, the primitives explain "
                             "(model version 4, default); mahalanobis: the class statistics decide "
                             "(version 2)")
-    train.add_argument("--velocity", default="auto",
+    train.add_argument("--velocity", default=f"{EXEMPLAR_DEFAULTS.velocity:g}",
                        help="exemplars: weight of the velocity against the positions, or auto "
-                            "(1, 2, 4 by leave-one-person-out; default)")
-    train.add_argument("--window", default="auto",
+                            "(1, 2, 4 by leave-one-person-out; default %(default)s)")
+    train.add_argument("--window", default=str(EXEMPLAR_DEFAULTS.window),
                        help="exemplars: DTW band in samples, or auto (5, 10 by leave-one-person-out; "
-                            "default)")
+                            "default %(default)s)")
     train.add_argument("--false-reject", type=float, default=EXEMPLAR_DEFAULTS.false_reject,
                        metavar="RATE",
                        help="exemplars: target share of known gestures of new people answered unknown; "
@@ -201,9 +201,10 @@ def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | Non
     if args.recogniser != "exemplars":
         return None, (), ()
     tangents = TANGENTS if args.tangent == "auto" else (_number("--tangent", args.tangent, 0.0, 10.0),)
-    velocities = ((1.0, 2.0, 4.0) if args.velocity == "auto"
+    velocities = (tuple(sorted({e["velocity"] for e in SETTINGS_GRID})) if args.velocity == "auto"
                   else (_number("--velocity", args.velocity, 0.0, 100.0),))
-    windows = (5, 10) if args.window == "auto" else (int(_number("--window", args.window, 1, 1000)),)
+    windows = (tuple(sorted({e["window"] for e in SETTINGS_GRID})) if args.window == "auto"
+               else (int(_number("--window", args.window, 1, 1000)),))
     loss = _number("--false-reject", str(args.false_reject), 0.001, 0.5)
     angles = _number("--angles", str(args.angles), 0.0, 10.0)
     nearest = int(_number("--nearest", str(args.nearest), 1, 100))

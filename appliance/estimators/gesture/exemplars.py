@@ -25,7 +25,8 @@ wrist's unit tangents, free of speed), which keeps the corners a shape-and-rate 
 warping smooth away (a triangle against a circle); the decision stays on the distances above.
 
 Training (``fit_exemplars``), all by leave-one-person-out over the training persons: ``velocity``
-and ``window`` by accuracy; the confidence temperature by likelihood; then, leaving each pair of
+and ``window`` fixed (1 and 10; searched by accuracy over ``SETTINGS_GRID`` only when asked: three
+or four persons choose them by chance); the confidence temperature by likelihood; then, leaving each pair of
 classes out in turn, ``tangent`` and ``contrast`` together by the share of the left-out pairs'
 gestures rejected at the threshold the rule below sets on the other classes' scores.
 
@@ -57,7 +58,7 @@ from appliance.estimators.gesture.calibration import fit_temperature
 ANGLES = slice(0, 4)  # shoulder_lift ... elbow in angles.FEATURE_NAMES
 POSITIONS = slice(4, 10)  # elbow_x ... wrist_z
 SPREAD = 50.0  # total spread a centred trajectory is scaled to (% of arm length or deg)
-SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))
+SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))  # ``auto``
 CONTRASTS = (0.0, 0.5, 1.0, 2.0)
 TANGENTS = (0.0, 0.5, 1.0)  # weights of the direction of travel in the novelty searched in training
 VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0, "posture": 0.0}  # v3 decided so
@@ -66,7 +67,7 @@ BEFORE_POSTURE = {"posture": 0.0}  # what files without a posture weight decided
 
 @dataclass(frozen=True, slots=True)
 class ExemplarSettings:
-    velocity: float = 2.0  # weight of the rate of change against the shape
+    velocity: float = 1.0  # weight of the rate of change against the shape
     window: int = 10  # DTW band, samples of the t grid
     false_reject: float = 0.02  # target share of known gestures of new people answered unknown
     contrast: float = 0.5  # exponent of d1 / dr in the novelty score
@@ -500,7 +501,7 @@ def open_set_rejection(held: LeftOut, contrast: float, false_reject: float, refe
 
 def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
                   settings: ExemplarSettings | None = None,
-                  grid: tuple[dict, ...] = SETTINGS_GRID,
+                  grid: tuple[dict, ...] = (),
                   contrasts: tuple[float, ...] = CONTRASTS,
                   tangents: tuple[float, ...] = TANGENTS,
                   cache: dict | None = None, body: np.ndarray | None = None) -> tuple[Exemplars, LeftOut]:

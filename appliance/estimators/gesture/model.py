@@ -37,7 +37,6 @@ from appliance.estimators.gesture import UNKNOWN
 from appliance.estimators.gesture.align import align_class, warp_onto
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
 from appliance.estimators.gesture.calibration import Held, fit_temperature
-from appliance.estimators.gesture.exemplars import SETTINGS_GRID as EXEMPLAR_GRID
 from appliance.estimators.gesture.exemplars import TANGENTS as EXEMPLAR_TANGENTS
 from appliance.estimators.gesture.exemplars import (
     Exemplars,
@@ -419,7 +418,7 @@ def trial_data(trials: dict[str, list[Trial]], params: ModelParams) -> tuple[dic
 
 def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
                        settings: ExemplarSettings | None = None,
-                       grid: tuple[dict, ...] = EXEMPLAR_GRID,
+                       grid: tuple[dict, ...] = (),
                        tangents: tuple[float, ...] = EXEMPLAR_TANGENTS,
                        bodies: dict[str, np.ndarray] | None = None) -> GestureModel:
     """Version 4 from {label: (m, samples, 10)}: the exemplars decide (their settings from ``grid``
@@ -439,7 +438,7 @@ def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]]
 def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = None,
                  auto: bool = False, grid: tuple[dict, ...] = SETTINGS_GRID,
                  exemplars: ExemplarSettings | None = None,
-                 exemplar_grid: tuple[dict, ...] = EXEMPLAR_GRID,
+                 exemplar_grid: tuple[dict, ...] = (),
                  exemplar_tangents: tuple[float, ...] = EXEMPLAR_TANGENTS) -> GestureModel:
     """{label: recordings, one gesture each} -> calibrated model: version 4 with ``exemplars``
     (settings from ``exemplar_grid`` by cross-validation over persons, file-name prefixes), else
