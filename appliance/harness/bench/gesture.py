@@ -13,6 +13,7 @@ step time, and the FASTRAK driver's record rate from the emulator.
 
     fieldsense bench gesture --utd DIR --msr DIR [--false-reject RATE] [--skip-driver]
     fieldsense bench gesture --utd DIR --msr DIR --stream     # the continuous-stream score
+    fieldsense bench gesture --utd DIR --msr DIR --stream --offline   # every subject, no emulator
     fieldsense bench gesture --reconstruction                 # paper 04 figure 6 on both sets
 """
 
@@ -55,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stream", action="store_true",
                         help="only: splice held-out trials and non-gesture motions into one 120 Hz "
                              "FASTRAK emulator stream and score the live estimator's detections")
+    parser.add_argument("--offline", action="store_true",
+                        help="with --stream: hold out every subject in turn and step the splices "
+                             "straight into the estimator (no emulator, no real time)")
     parser.add_argument("--reconstruction", action="store_true",
                         help="only: reconstruction error by number of primitives (paper 04 figure 6)")
 
@@ -72,7 +76,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     if args.stream:
         from appliance.harness.gesture_stream import stream_figures
 
-        return {**out, "stream": stream_figures(sets, args.false_reject, report)}
+        return {**out, "stream": stream_figures(sets, args.false_reject, report, args.offline)}
     if args.reconstruction:
         return {**out, "reconstruction": _reconstruction(sets, report)}
     settings = ExemplarSettings(false_reject=args.false_reject)

@@ -6,10 +6,12 @@ import itertools
 import numpy as np
 import pytest
 
+from appliance.estimators.gesture.estimator import builtin_model
 from appliance.estimators.gesture.exemplars import ExemplarSettings
 from appliance.harness.bench.gesture import gesture_figures
-from appliance.harness.gesture_stream import RATE_HZ, score, splice
+from appliance.harness.gesture_stream import BLEND_S, RATE_HZ, REST_S, SLACK_S, score, splice, step_through
 from appliance.harness.gesture_training import simulated_instances
+from simulator.performer import Performer, Person
 
 
 def test_score_counts_right_labels_inside_spans_and_ignores_unknown():
@@ -25,6 +27,13 @@ def test_score_counts_right_labels_inside_spans_and_ignores_unknown():
     assert s["f1"] == pytest.approx(2 * (1 / 4) * (1 / 3) / (1 / 4 + 1 / 3))
 
 
+def test_score_takes_a_detection_ending_after_the_move_back_to_rest():
+    spans = [(0.0, 2.0, "wave"), (6.0, 8.0, "throw")]
+    late = 2.0 + BLEND_S + 0.5 * SLACK_S  # a trial recorded without its rest: the arm settles after the move
+    s = score(spans, [(late, "wave"), (8.0 + BLEND_S + 2 * SLACK_S, "throw")])
+    assert (s["matched"], s["right"]) == (1, 1)
+
+
 def test_splice_joins_trials_with_the_torso_continuing_and_spans_in_order():
     def trial(label, x0, seconds):
         times = np.arange(0.0, seconds, 1 / 15)
@@ -37,9 +46,22 @@ def test_splice_joins_trials_with_the_torso_continuing_and_spans_in_order():
     assert np.allclose(np.diff(times), 4 / RATE_HZ)
     assert sorted(label for *_, label in spans) == ["a", "b", "other"]
     assert all(s1 >= e0 for (_, e0, _), (s1, _, _) in itertools.pairwise(spans))
-    assert times[-1] == pytest.approx(spans[-1][1] - 4 / RATE_HZ, abs=1e-6)
+    end = np.searchsorted(times, spans[-1][1] - 1e-9)
+    assert times[-1] - spans[-1][1] >= REST_S - 2 * 4 / RATE_HZ  # the last gesture ends at rest
+    assert np.allclose(positions[end:], positions[end - 1])
     torso_steps = np.abs(np.diff(positions[:, 0], axis=0)).max()
     assert torso_steps < 1e-6  # moved so the torso continues: no jump between trials
+
+
+def test_spliced_takes_stepped_through_the_live_estimator_are_each_detected_with_their_label():
+    performer = Performer(Person.random(30, 0))
+    gestures = ("stop", "raise_hand", "point_right", "move_left")
+    takes = [performer.take([g], rest_s=(0.5, 0.6), lead_s=0.5) for g in gestures]
+    trials = [(g, t.times, t.positions) for g, t in zip(gestures, takes, strict=True)]
+    times, positions, spans = splice(trials)
+    detections = step_through(builtin_model(), times, positions, frame="x,y,z")
+    s = score(spans, detections)
+    assert (s["matched"], s["right"], s["named"]) == (4, 4, 4)  # the last one too: it ends at rest
 
 
 def test_gesture_figures_report_each_held_out_subject():
