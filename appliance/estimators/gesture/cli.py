@@ -17,7 +17,7 @@ from appliance.batch import BadInputs
 from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import InputError
 from appliance.estimators.gesture.angles import FEATURE_NAMES, frame_from_axes
-from appliance.estimators.gesture.exemplars import SETTINGS_GRID, TANGENTS, ExemplarSettings
+from appliance.estimators.gesture.exemplars import CONTRASTS, SETTINGS_GRID, TANGENTS, ExemplarSettings
 from appliance.estimators.gesture.model import (
     COMPARE_AT,
     FEATURES,
@@ -74,10 +74,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument("--posture", type=float, default=EXEMPLAR_DEFAULTS.posture,
                        help="exemplars: weight of the arm angles as measured (where the arm works) in the "
                             f"decision (default {EXEMPLAR_DEFAULTS.posture:g}; 0: the shape alone)")
-    train.add_argument("--tangent", default="auto",
+    train.add_argument("--tangent", default=f"{EXEMPLAR_DEFAULTS.tangent:g}",
                        help="exemplars: weight of the direction of travel in the unknown score, or auto "
-                            f"({', '.join(f'{t:g}' for t in TANGENTS)} with the contrast by left-out "
-                            "open-set rejection; 0: the shape alone)")
+                            f"({', '.join(f'{t:g}' for t in TANGENTS)} by left-out open-set rejection, "
+                            "with --contrast auto together; 0: the shape alone; default %(default)s)")
+    train.add_argument("--contrast", default=f"{EXEMPLAR_DEFAULTS.contrast:g}",
+                       help="exemplars: exponent of the nearest over the third class distance in the "
+                            f"unknown score, or auto ({', '.join(f'{c:g}' for c in CONTRASTS)}); "
+                            "default %(default)s")
     train.add_argument("--nearest", type=int, default=EXEMPLAR_DEFAULTS.nearest,
                        help="exemplars: a class's distance is the mean over this many of its closest "
                             f"training gestures (default {EXEMPLAR_DEFAULTS.nearest})")
@@ -140,7 +144,7 @@ def _train(args: argparse.Namespace) -> int:
         raise InputError(f"--frame: {exc}") from exc
     stations = _stations(args.stations)
     grid = _mahalanobis_grid(args)
-    exemplars, exemplar_grid, tangents = _exemplar_settings(args)
+    exemplars, exemplar_grid, tangents, contrasts = _exemplar_settings(args)
     params = ModelParams(samples=args.samples, primitives=args.primitives, density=args.density,
                          optimise=args.optimise, frame=args.frame, stations=args.stations,
                          align=not args.no_align, at=args.at,
@@ -151,7 +155,8 @@ def _train(args: argparse.Namespace) -> int:
         trials = read_folder(args.data_dir, stations)
         working.stage = f"training on {sum(map(len, trials.values()))} recordings of {len(trials)} classes"
         model = train_trials(trials, params, auto=len(grid) > 1, grid=grid, exemplars=exemplars,
-                             exemplar_grid=exemplar_grid, exemplar_tangents=tangents)
+                             exemplar_grid=exemplar_grid, exemplar_tangents=tangents,
+                             exemplar_contrasts=contrasts)
     model.save(args.out)
     counts = ", ".join(f"{c.label} {c.count}" for c in model.classes)
     p = model.params
@@ -195,12 +200,14 @@ def _mahalanobis_grid(args: argparse.Namespace) -> tuple[dict, ...]:
 
 
 def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | None, tuple[dict, ...],
-                                                          tuple[float, ...]]:
-    """Version 4 settings, the grid searched over ``auto`` ones and the tangent weights searched
-    (None: version 2)."""
+                                                          tuple[float, ...], tuple[float, ...]]:
+    """Version 4 settings, the grid searched over ``auto`` ones and the tangent weights and
+    contrasts searched (None: version 2)."""
     if args.recogniser != "exemplars":
-        return None, (), ()
+        return None, (), (), ()
     tangents = TANGENTS if args.tangent == "auto" else (_number("--tangent", args.tangent, 0.0, 10.0),)
+    contrasts = (CONTRASTS if args.contrast == "auto"
+                 else (_number("--contrast", args.contrast, 0.0, 4.0),))
     velocities = (tuple(sorted({e["velocity"] for e in SETTINGS_GRID})) if args.velocity == "auto"
                   else (_number("--velocity", args.velocity, 0.0, 100.0),))
     windows = (tuple(sorted({e["window"] for e in SETTINGS_GRID})) if args.window == "auto"
@@ -212,7 +219,7 @@ def _exemplar_settings(args: argparse.Namespace) -> tuple[ExemplarSettings | Non
     grid: tuple[dict[str, Any], ...] = tuple({"velocity": v, "window": w}
                                              for v in velocities for w in windows)
     return ExemplarSettings(false_reject=loss, angles=angles, nearest=nearest, posture=posture,
-                            **grid[0]), grid, tangents
+                            tangent=tangents[0], contrast=contrasts[0], **grid[0]), grid, tangents, contrasts
 
 
 def _number(option: str, text: str, low: float, high: float) -> float:

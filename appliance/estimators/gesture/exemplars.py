@@ -24,11 +24,12 @@ x the relative DTW distance of the direction of travel (``tangent_features``: th
 wrist's unit tangents, free of speed), which keeps the corners a shape-and-rate distance lets the
 warping smooth away (a triangle against a circle); the decision stays on the distances above.
 
-Training (``fit_exemplars``), all by leave-one-person-out over the training persons: ``velocity``
-and ``window`` fixed (1 and 10; searched by accuracy over ``SETTINGS_GRID`` only when asked: three
-or four persons choose them by chance); the confidence temperature by likelihood; then, leaving each pair of
-classes out in turn, ``tangent`` and ``contrast`` together by the share of the left-out pairs'
-gestures rejected at the threshold the rule below sets on the other classes' scores.
+Training (``fit_exemplars``): ``velocity`` 1, ``window`` 10, ``tangent`` 1 and ``contrast`` 0.5
+are fixed (chosen by leave-one-subject-out over two real sets together; three or four training
+persons choose them by chance). Only when asked: ``velocity`` and ``window`` over a grid by
+leave-one-person-out accuracy, then, leaving each pair of classes out in turn, ``tangent`` and
+``contrast`` together by the share of the left-out pairs' gestures rejected at the threshold the
+rule below sets on the other classes' scores. The confidence temperature by likelihood.
 
 The threshold (``Calibration``) is a split-conformal quantile: the novelty scores of every known
 gesture scored by a model trained without its person are the nonconformity scores of people the fit
@@ -62,7 +63,7 @@ SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for 
 CONTRASTS = (0.0, 0.5, 1.0, 2.0)
 TANGENTS = (0.0, 0.5, 1.0)  # weights of the direction of travel in the novelty searched in training
 VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0, "posture": 0.0}  # v3 decided so
-BEFORE_POSTURE = {"posture": 0.0}  # what files without a posture weight decided with
+BEFORE_POSTURE = {"posture": 0.0, "tangent": 0.0}  # what files without these keys decided with
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,7 +75,7 @@ class ExemplarSettings:
     angles: float = 0.5  # weight of the angle trajectories' relative distance
     nearest: int = 3  # a class's distance: mean over this many of its closest exemplars
     reference: int = 3  # rank of the class the nearest one is contrasted with (2: the runner-up)
-    tangent: float = 0.0  # weight of the direction-of-travel distance in the novelty (0: v4 as before)
+    tangent: float = 1.0  # weight of the direction-of-travel distance in the novelty (0: none)
     posture: float = 0.5  # weight of the arm angles as measured (not centred): where the arm works
 
     def __post_init__(self) -> None:
@@ -502,8 +503,8 @@ def open_set_rejection(held: LeftOut, contrast: float, false_reject: float, refe
 def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
                   settings: ExemplarSettings | None = None,
                   grid: tuple[dict, ...] = (),
-                  contrasts: tuple[float, ...] = CONTRASTS,
-                  tangents: tuple[float, ...] = TANGENTS,
+                  contrasts: tuple[float, ...] = (),
+                  tangents: tuple[float, ...] = (),
                   cache: dict | None = None, body: np.ndarray | None = None) -> tuple[Exemplars, LeftOut]:
     """Training gestures (m, samples, 10) -> calibrated exemplars and the left-out distances of the
     chosen settings (the entries of ``grid``, e.g. velocity and window, by left-out accuracy;

@@ -37,7 +37,6 @@ from appliance.estimators.gesture import UNKNOWN
 from appliance.estimators.gesture.align import align_class, warp_onto
 from appliance.estimators.gesture.angles import arm_features, frame_from_axes, hang_angle
 from appliance.estimators.gesture.calibration import Held, fit_temperature
-from appliance.estimators.gesture.exemplars import TANGENTS as EXEMPLAR_TANGENTS
 from appliance.estimators.gesture.exemplars import (
     Exemplars,
     ExemplarSettings,
@@ -419,10 +418,11 @@ def trial_data(trials: dict[str, list[Trial]], params: ModelParams) -> tuple[dic
 def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]], params: ModelParams,
                        settings: ExemplarSettings | None = None,
                        grid: tuple[dict, ...] = (),
-                       tangents: tuple[float, ...] = EXEMPLAR_TANGENTS,
-                       bodies: dict[str, np.ndarray] | None = None) -> GestureModel:
-    """Version 4 from {label: (m, samples, 10)}: the exemplars decide (their settings from ``grid``
-    and ``tangents``,
+                       tangents: tuple[float, ...] = (),
+                       bodies: dict[str, np.ndarray] | None = None,
+                       contrasts: tuple[float, ...] = ()) -> GestureModel:
+    """Version 4 from {label: (m, samples, 10)}: the exemplars decide (their settings as in
+    ``settings``, or searched over ``grid``, ``tangents`` and ``contrasts`` where given;
     temperature and threshold by leave-one-person-out, ``exemplars.fit_exemplars``); the version 2
     classes at ``params`` (uncalibrated) hold the primitives that explain each class."""
     model = train_resampled(data, params)
@@ -430,8 +430,8 @@ def fit_exemplar_model(data: dict[str, np.ndarray], groups: dict[str, list[str]]
     labels = [label for label in model.labels for _ in data[label]]
     persons = [g for label in model.labels for g in groups[label]]
     body = None if bodies is None else np.concatenate([np.asarray(bodies[label]) for label in model.labels])
-    model.exemplars, _ = fit_exemplars(resampled, labels, persons, settings, grid, tangents=tangents,
-                                       body=body)
+    model.exemplars, _ = fit_exemplars(resampled, labels, persons, settings, grid, contrasts=contrasts,
+                                       tangents=tangents, body=body)
     return model
 
 
@@ -439,12 +439,14 @@ def train_trials(trials: dict[str, list[Trial]], params: ModelParams | None = No
                  auto: bool = False, grid: tuple[dict, ...] = SETTINGS_GRID,
                  exemplars: ExemplarSettings | None = None,
                  exemplar_grid: tuple[dict, ...] = (),
-                 exemplar_tangents: tuple[float, ...] = EXEMPLAR_TANGENTS) -> GestureModel:
+                 exemplar_tangents: tuple[float, ...] = (),
+                 exemplar_contrasts: tuple[float, ...] = ()) -> GestureModel:
     """{label: recordings, one gesture each} -> calibrated model: version 4 with ``exemplars``
     (settings from ``exemplar_grid`` by cross-validation over persons, file-name prefixes), else
     version 2 (``auto``: its settings in ``grid`` by the same cross-validation)."""
     params = params or ModelParams()
     data, groups, bodies = trial_data(trials, params)
     if exemplars is not None:
-        return fit_exemplar_model(data, groups, params, exemplars, exemplar_grid, exemplar_tangents, bodies)
+        return fit_exemplar_model(data, groups, params, exemplars, exemplar_grid, exemplar_tangents, bodies,
+                                  exemplar_contrasts)
     return fit(data, groups, params, grid if auto else ())

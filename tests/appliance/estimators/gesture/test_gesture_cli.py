@@ -74,6 +74,22 @@ def test_train_with_fixed_settings_writes_them_into_the_model(tmp_path, capsys):
                                                                                      "primitives")
 
 
+def test_train_defaults_are_fixed_settings_and_auto_searches_them(tmp_path, capsys):
+    train, model = tmp_path / "train", tmp_path / "model.json"
+    assert main(["simulate", "gestures", "--persons", "2", "--reps", "2", "--out", str(train),
+                 "--gestures", "point_right,stop,raise_hand,move_left"]) == 0
+    assert main(["gesture", "train", str(train), "--out", str(model)]) == 0
+    assert "velocity 1, window 10, angles 0.5, posture 0.5, nearest 3, tangent 1, contrast 0.5" in \
+        capsys.readouterr().err
+    assert main(["gesture", "train", str(train), "--out", str(model), "--contrast", "auto",
+                 "--tangent", "auto", "--velocity", "auto", "--window", "auto"]) == 0
+    settings = json.loads(model.read_text())["exemplars"]["settings"]
+    assert settings["contrast"] in (0.0, 0.5, 1.0, 2.0) and settings["tangent"] in (0.0, 0.5, 1.0)
+    assert settings["velocity"] in (1.0, 2.0, 4.0) and settings["window"] in (5, 10)
+    assert main(["gesture", "train", str(train), "--out", str(model), "--contrast", "5"]) == 2
+    assert "--contrast: 5 is not in [0, 4]" in capsys.readouterr().err
+
+
 def test_train_writes_the_exemplar_settings_and_refuses_bad_ones(tmp_path, capsys):
     train, model = tmp_path / "train", tmp_path / "model.json"
     assert main(["simulate", "gestures", "--persons", "2", "--reps", "2", "--out", str(train),
