@@ -24,10 +24,12 @@ x the relative DTW distance of the direction of travel (``tangent_features``: th
 wrist's unit tangents, free of speed), which keeps the corners a shape-and-rate distance lets the
 warping smooth away (a triangle against a circle); the decision stays on the distances above.
 
-Training (``fit_exemplars``), all by leave-one-person-out over the training persons: ``velocity``
-and ``window`` by accuracy; the confidence temperature by likelihood; then, leaving each pair of
-classes out in turn, ``tangent`` and ``contrast`` together by the share of the left-out pairs'
-gestures rejected at the threshold the rule below sets on the other classes' scores.
+Training (``fit_exemplars``): ``velocity`` 1, ``window`` 10, ``tangent`` 1 and ``contrast`` 0.5
+are fixed (chosen by leave-one-subject-out over two real sets together; three or four training
+persons choose them by chance). Only when asked: ``velocity`` and ``window`` over a grid by
+leave-one-person-out accuracy, then, leaving each pair of classes out in turn, ``tangent`` and
+``contrast`` together by the share of the left-out pairs' gestures rejected at the threshold the
+rule below sets on the other classes' scores. The confidence temperature by likelihood.
 
 The threshold (``Calibration``) is a split-conformal quantile: the novelty scores of every known
 gesture scored by a model trained without its person are the nonconformity scores of people the fit
@@ -57,23 +59,23 @@ from appliance.estimators.gesture.calibration import fit_temperature
 ANGLES = slice(0, 4)  # shoulder_lift ... elbow in angles.FEATURE_NAMES
 POSITIONS = slice(4, 10)  # elbow_x ... wrist_z
 SPREAD = 50.0  # total spread a centred trajectory is scaled to (% of arm length or deg)
-SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))
+SETTINGS_GRID = tuple({"velocity": v, "window": w} for v in (1.0, 2.0, 4.0) for w in (5, 10))  # ``auto``
 CONTRASTS = (0.0, 0.5, 1.0, 2.0)
 TANGENTS = (0.0, 0.5, 1.0)  # weights of the direction of travel in the novelty searched in training
 VERSION_3 = {"angles": 0.0, "nearest": 1, "reference": 2, "tangent": 0.0, "posture": 0.0}  # v3 decided so
-BEFORE_POSTURE = {"posture": 0.0}  # what files without a posture weight decided with
+BEFORE_POSTURE = {"posture": 0.0, "tangent": 0.0}  # what files without these keys decided with
 
 
 @dataclass(frozen=True, slots=True)
 class ExemplarSettings:
-    velocity: float = 2.0  # weight of the rate of change against the shape
+    velocity: float = 1.0  # weight of the rate of change against the shape
     window: int = 10  # DTW band, samples of the t grid
     false_reject: float = 0.02  # target share of known gestures of new people answered unknown
     contrast: float = 0.5  # exponent of d1 / dr in the novelty score
     angles: float = 0.5  # weight of the angle trajectories' relative distance
     nearest: int = 3  # a class's distance: mean over this many of its closest exemplars
     reference: int = 3  # rank of the class the nearest one is contrasted with (2: the runner-up)
-    tangent: float = 0.0  # weight of the direction-of-travel distance in the novelty (0: v4 as before)
+    tangent: float = 1.0  # weight of the direction-of-travel distance in the novelty (0: none)
     posture: float = 0.5  # weight of the arm angles as measured (not centred): where the arm works
 
     def __post_init__(self) -> None:
@@ -500,9 +502,9 @@ def open_set_rejection(held: LeftOut, contrast: float, false_reject: float, refe
 
 def fit_exemplars(resampled: np.ndarray, labels: list[str], groups: list[str],
                   settings: ExemplarSettings | None = None,
-                  grid: tuple[dict, ...] = SETTINGS_GRID,
-                  contrasts: tuple[float, ...] = CONTRASTS,
-                  tangents: tuple[float, ...] = TANGENTS,
+                  grid: tuple[dict, ...] = (),
+                  contrasts: tuple[float, ...] = (),
+                  tangents: tuple[float, ...] = (),
                   cache: dict | None = None, body: np.ndarray | None = None) -> tuple[Exemplars, LeftOut]:
     """Training gestures (m, samples, 10) -> calibrated exemplars and the left-out distances of the
     chosen settings (the entries of ``grid``, e.g. velocity and window, by left-out accuracy;
