@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -23,6 +25,7 @@ from appliance.errors import ConfigError, OutputError
 from appliance.estimators.egomotion import kitti
 from appliance.estimators.egomotion.disparity import DisparityParams
 from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
+from appliance.estimators.egomotion.parallel import MAX_THREADS, offline_threads
 from appliance.estimators.egomotion.rig import StereoRig
 from appliance.progress import Progress
 from drivers.frames import list_images, read_image
@@ -56,6 +59,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--calibrated-disparity", action="store_true",
                      help="trust the calibration's disparities: do not learn an offset online")
     run.add_argument("--seed", type=int, default=0, help="RANSAC seed")
+    run.add_argument("--threads", type=int, default=0,
+                     help="threads for feature work and image reading (0: the cores, at most "
+                          f"{MAX_THREADS}; the poses do not depend on it)")
     run.add_argument("--plot", type=Path, metavar="PNG",
                      help="draw the trajectory seen from above (against --gt when given) into this PNG")
     run.add_argument("--gt", type=Path, help="ground-truth KITTI pose file: evaluated and plotted against")
@@ -73,18 +79,40 @@ def image_pairs(left: Path, right: Path) -> list[tuple[Path, Path]]:
     return list(zip(*lists, strict=True))
 
 
+def read_pairs(pairs: list[tuple[Path, Path]], prefetch: bool = True
+               ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The grey images of each pair, all of the first pair's size; with ``prefetch`` the next
+    pair is read and decoded on a thread of its own while the caller works on this one."""
+    shape = None
+    with ThreadPoolExecutor(1, thread_name_prefix="egomotion-read") as reader:
+        def read(index: int) -> Future:
+            left, right = pairs[index]
+            future = reader.submit(lambda: (read_image(left, "grey"), read_image(right, "grey")))
+            return future if prefetch else _settled(future)
+
+        ahead = read(0) if pairs else None
+        for index, (left_path, right_path) in enumerate(pairs):
+            assert ahead is not None
+            left, right = ahead.result()
+            ahead = read(index + 1) if index + 1 < len(pairs) else None
+            if shape is None:
+                shape = left.shape
+            if left.shape != shape or right.shape != shape:
+                raise ConfigError(f"image {left_path} / {right_path}: size {left.shape} / "
+                                  f"{right.shape} differs from the first pair's {shape}")
+            yield left, right
+
+
+def _settled(future: Future) -> Future:
+    future.result()
+    return future
+
+
 def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: OdometryParams) -> Iterator:
     """The odometry steps of an image sequence, one per pair."""
-    odometry = StereoOdometry(rig, params)
-    shape = None
-    for left_path, right_path in pairs:
-        left, right = read_image(left_path, "grey"), read_image(right_path, "grey")
-        if shape is None:
-            shape = left.shape
-        if left.shape != shape or right.shape != shape:
-            raise ConfigError(f"image {left_path} / {right_path}: size {left.shape} / {right.shape} "
-                              f"differs from the first pair's {shape}")
-        yield odometry.process(left, right)
+    with StereoOdometry(rig, params) as odometry:
+        for left, right in read_pairs(pairs, prefetch=params.threads > 1):
+            yield odometry.process(left, right)
 
 
 def _require(args: argparse.Namespace, names: tuple[str, ...], action: str) -> None:
@@ -112,9 +140,14 @@ def _main(args: argparse.Namespace) -> int:
     rig = StereoRig(*kitti.read_calib(args.calib))
     pairs = image_pairs(args.left, args.right)
     params = OdometryParams(scaling=not args.no_scaling, seed=args.seed,
-                            disparity=DisparityParams(estimate=not args.calibrated_disparity))
+                            disparity=DisparityParams(estimate=not args.calibrated_disparity),
+                            threads=args.threads or offline_threads())
+    start, start_cpu = time.perf_counter(), time.process_time()
     poses, lost = write_streaming(args.out, run_sequence(rig, pairs, params), len(pairs))
-    print(f"{len(poses)} poses written to {args.out} ({lost} frames lost)", file=sys.stderr)
+    wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
+    print(f"{len(poses)} poses written to {args.out} ({lost} frames lost); "
+          f"{1000 * wall / max(len(poses), 1):.1f} ms wall and {1000 * cpu / max(len(poses), 1):.1f} ms CPU "
+          f"a pair, images read included, {params.threads} thread(s)", file=sys.stderr)
     truth = kitti.read_poses(args.gt) if args.gt is not None else None
     if truth is not None:
         count = min(len(truth), len(poses))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from operator import attrgetter
 
 import cv2
 import numpy as np
@@ -83,25 +84,40 @@ def _open_buckets(occupied: np.ndarray | None, shape: tuple[int, int], params: F
     return (counts < params.per_bucket).reshape(rows, columns)
 
 
+_RESPONSE = attrgetter("response")  # a KeyPoint's FAST score
+
+
+def corners(image: np.ndarray, params: FeatureParams) -> tuple[np.ndarray, np.ndarray]:
+    """FAST corners (N, 2) and responses (N,) of the whole image."""
+    keypoints = cv2.FastFeatureDetector_create(params.fast_threshold, True).detect(image)
+    if not keypoints:
+        return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
+    found = cv2.KeyPoint_convert(keypoints).reshape(-1, 2).astype(np.float32)
+    return found, np.fromiter(map(_RESPONSE, keypoints), np.float32, len(keypoints))
+
+
+
+def _in_open(found: tuple[np.ndarray, np.ndarray], open_buckets: np.ndarray, size: int
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """The corners and responses of ``found`` that lie in open buckets."""
+    points, response = found
+    rows, columns = open_buckets.shape
+    row = np.clip((points[:, 1] // size).astype(int), 0, rows - 1)
+    column = np.clip((points[:, 0] // size).astype(int), 0, columns - 1)
+    inside = open_buckets[row, column]
+    return points[inside], response[inside]
+
+
 def _fast(image: np.ndarray, open_buckets: np.ndarray, params: FeatureParams
           ) -> tuple[np.ndarray, np.ndarray]:
     """FAST corners (N, 2) and responses (N,) inside the open buckets: one detection per run of
     open buckets along a bucket row (with a margin, so the corners are those of the whole image),
     or one over the whole image when most buckets are open."""
+    if open_buckets.mean() >= WHOLE_IMAGE_SHARE:  # one detection, then the open buckets' corners
+        return _in_open(corners(image, params), open_buckets, params.bucket_px)
     detector = cv2.FastFeatureDetector_create(params.fast_threshold, True)
     h, w = image.shape[:2]
     size, points, strength = params.bucket_px, [], []
-    if open_buckets.mean() >= WHOLE_IMAGE_SHARE:  # one detection, then the open buckets' corners
-        keypoints = detector.detect(image)
-        if not keypoints:
-            return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
-        found = cv2.KeyPoint_convert(keypoints).reshape(-1, 2).astype(np.float32)
-        rows, columns = open_buckets.shape
-        row = np.clip((found[:, 1] // size).astype(int), 0, rows - 1)
-        column = np.clip((found[:, 0] // size).astype(int), 0, columns - 1)
-        inside = open_buckets[row, column]
-        response = np.fromiter((k.response for k in keypoints), np.float32, len(keypoints))
-        return found[inside], response[inside]
     for row, cells in enumerate(open_buckets):
         padded = np.concatenate([[False], cells, [False]])
         edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
@@ -115,17 +131,21 @@ def _fast(image: np.ndarray, open_buckets: np.ndarray, params: FeatureParams
             found = cv2.KeyPoint_convert(keypoints).reshape(-1, 2) + np.array([ox, oy], np.float32)
             inside = (found[:, 0] >= x0) & (found[:, 0] < x1) & (found[:, 1] >= y0) & (found[:, 1] < y1)
             points.append(found[inside])
-            strength.append(np.fromiter((k.response for k in keypoints), np.float32,
-                                        len(keypoints))[inside])
+            strength.append(np.fromiter(map(_RESPONSE, keypoints), np.float32, len(keypoints))[inside])
     if not points:
         return np.zeros((0, 2), np.float32), np.zeros(0, np.float32)
     return np.vstack(points).astype(np.float32), np.concatenate(strength)
 
 
-def detect(image: np.ndarray, params: FeatureParams, occupied: np.ndarray | None = None) -> np.ndarray:
+def detect(image: np.ndarray, params: FeatureParams, occupied: np.ndarray | None = None,
+           found: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Bucketed FAST corners (N, 2) float32; ``occupied`` (M, 2) points count against buckets
-    (full buckets are not searched)."""
-    points, strength = _fast(image, _open_buckets(occupied, image.shape[:2], params), params)
+    (full buckets are not searched); ``found``: the image's ``corners``, already detected."""
+    open_buckets = _open_buckets(occupied, image.shape[:2], params)
+    if found is None:
+        points, strength = _fast(image, open_buckets, params)
+    else:
+        points, strength = _in_open(found, open_buckets, params.bucket_px)
     border = params.window_px // 2 + 1
     h, w = image.shape[:2]
     inside = ((points[:, 0] >= border) & (points[:, 0] < w - border)
@@ -183,15 +203,27 @@ def track(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, params: Fe
            & (forward[:, 1] < h - 1))
     if admissible is not None:
         ok &= admissible(forward)
-    if backward and ok.any():
-        index = np.flatnonzero(ok)
-        back_guess = None
-        if guess is not None and params.guided_backward:
-            back_guess = points[index] + (forward[index] - guess[index])
-        back, ok_b = _klt(image1, image0, forward[index], params, back_guess,
-                          params.backward_window_px or window)
-        ok[index] = ok_b & (np.linalg.norm(back - points[index], axis=1) < params.forward_backward_px)
+    if backward:
+        ok = backward_check(image0, image1, points, forward, ok, params, guess, window)
     return forward, ok
+
+
+def backward_check(image0: np.ndarray, image1: np.ndarray, points: np.ndarray, forward: np.ndarray,
+                   ok: np.ndarray, params: FeatureParams, guess: np.ndarray | None = None,
+                   window_px: int | None = None) -> np.ndarray:
+    """``ok`` (a new mask) less the forward tracks of ``points`` into ``image1`` (``forward``)
+    that KLT back into ``image0`` does not return within ``forward_backward_px``."""
+    ok = ok.copy()
+    if not ok.any():
+        return ok
+    index = np.flatnonzero(ok)
+    back_guess = None
+    if guess is not None and params.guided_backward:
+        back_guess = points[index] + (forward[index] - guess[index])
+    back, ok_b = _klt(image1, image0, forward[index], params, back_guess,
+                      params.backward_window_px or window_px or params.window_px)
+    ok[index] = ok_b & (np.linalg.norm(back - points[index], axis=1) < params.forward_backward_px)
+    return ok
 
 
 def stereo_match(left: np.ndarray, right: np.ndarray, points: np.ndarray, params: FeatureParams,

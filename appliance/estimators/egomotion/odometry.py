@@ -7,6 +7,8 @@ Too few inliers: status ``lost``, the previous motion is assumed and the key fra
 
 from __future__ import annotations
 
+import dataclasses
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 
 import cv2
@@ -15,6 +17,7 @@ import numpy as np
 from appliance.estimators.egomotion import Motion, features, robust, twist
 from appliance.estimators.egomotion.disparity import DisparityOffset, DisparityParams
 from appliance.estimators.egomotion.features import FeatureParams
+from appliance.estimators.egomotion.parallel import Workers
 from appliance.estimators.egomotion.rig import StereoRig
 from appliance.estimators.egomotion.robust import RansacParams
 from appliance.estimators.egomotion.window import SlidingWindow, WindowFrame, WindowParams
@@ -40,6 +43,8 @@ class OdometryParams:
     window: WindowParams = field(default_factory=WindowParams)  # local bundle adjustment
     disparity: DisparityParams = field(default_factory=DisparityParams)  # online disparity offset
     seed: int = 0
+    threads: int = 1  # threads a pair's KLT and FAST use (parallel.py; the same results for any
+    # count): 1 keeps a live estimator on its loop's thread, offline runs use offline_threads()
 
 
 @dataclass
@@ -84,9 +89,10 @@ class Evidence:
     key_frame: int
 
 
-OPENCV_THREADS = 1  # OpenCV worker threads while a pair is processed: its pool costs more CPU
-# than it saves on KLT and FAST calls of a few hundred points (KITTI 06: 24-27 against 30-32 ms
-# CPU a pair, 3 ms more wall); the caller's setting is restored after each pair
+OPENCV_THREADS = 1  # OpenCV's own worker threads while a pair is processed: its pool costs more
+# CPU than it saves on KLT and FAST calls of a few hundred points (KITTI 06: 24-27 against 30-32
+# ms CPU a pair, 3 ms more wall); our own threads (``threads``) split the calls instead. The
+# caller's setting is restored after each pair
 
 
 class StereoOdometry:
@@ -94,11 +100,12 @@ class StereoOdometry:
 
     def __init__(self, rig: StereoRig, params: OdometryParams | None = None) -> None:
         self.params = params or OdometryParams()
-        self.disparity = DisparityOffset(rig, self.params.disparity)
+        self._disparity = DisparityOffset(rig, self.params.disparity)
         self.rng = np.random.default_rng(self.params.seed)
         self._search_rng = np.random.default_rng(self.params.seed + 1)  # the guesses' own draws
         self.inlier_pixels = np.zeros((0, 2), np.float32)  # left-image px of the last solve's inliers
-        self.key: KeyFrame | None = None
+        self._key: KeyFrame | None = None
+        self._pending_key: Future | None = None  # the next key frame, built beside the caller
         self.pose = np.eye(4)
         self._velocity = np.eye(4)  # last frame-to-frame point motion (constant-velocity prior)
         self._velocity_seen = False  # the velocity was measured while moving: gate RANSAC by it
@@ -109,11 +116,46 @@ class StereoOdometry:
         self._next_id = 0
         self._frame = -1  # frames processed, less one
         self._key_number = 0  # frame number of the key frame
+        self.workers = Workers(self.params.threads)
+        self._corners: Future | None = None  # FAST over this pair's left image, found beside the solver
+
+    def close(self) -> None:
+        """End the helper threads (``threads`` > 1); the odometry goes on serially if fed more."""
+        self.key  # noqa: B018  # a key frame being built is kept
+        self.workers.close()
+
+    def __enter__(self) -> StereoOdometry:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def key(self) -> KeyFrame | None:
+        """The key frame pairs are tracked from (waits for one still being built)."""
+        if self._pending_key is not None:
+            pending, self._pending_key = self._pending_key, None
+            frame = pending.result()
+            if frame is not None:  # None: the key frame stayed
+                self._key = frame
+                self._to_window(frame)
+        return self._key
+
+    @key.setter
+    def key(self, frame: KeyFrame) -> None:
+        self.key  # noqa: B018  # a key frame still being built is settled first
+        self._key = frame
+
+    @property
+    def disparity(self) -> DisparityOffset:
+        """The online disparity offset (waits for one still being updated)."""
+        self.key  # noqa: B018  # settles the work handed out after the last pose
+        return self._disparity
 
     @property
     def rig(self) -> StereoRig:
         """The calibration with the current disparity offset."""
-        return self.disparity.rig
+        return self._disparity.rig
 
     def reset_origin(self) -> None:
         """Make the current camera pose the origin."""
@@ -132,6 +174,9 @@ class StereoOdometry:
             return self._process(left, right)
         finally:
             cv2.setNumThreads(threads)
+            if self._corners is not None:  # not needed: the key frame stayed
+                self._corners, corners = None, self._corners
+                corners.result()
 
     def _process(self, left: np.ndarray, right: np.ndarray) -> Step:
         left, right = features.grey(left), features.grey(right)
@@ -172,27 +217,49 @@ class StereoOdometry:
         self._velocity = np.eye(4) if still else estimate.transform @ twist.invert(self._key_motion)
         self._velocity_seen = not still
         self.pose = pose
-        if not still:
-            inliers = np.flatnonzero(ok)[estimate.inliers]
-            self.disparity.observe(key.pixels[inliers], key.pixels_right[inliers],
-                                   tracked_l[inliers], tracked_r[inliers], estimate.transform)
         inliers = np.flatnonzero(ok)[estimate.inliers]
         evidence = Evidence(key.points[inliers].copy(), key.pixels[inliers], key.pixels_right[inliers],
                             tracked_l[inliers], tracked_r[inliers], self._key_number)
+        observed = None if still else (key.pixels[inliers], key.pixels_right[inliers],
+                                       tracked_l[inliers], tracked_r[inliers], estimate.transform)
+        carried, corners = None, None
         if keep:
             self._key_motion = estimate.transform
         else:
             carried = (tracked_l[inliers], tracked_r[inliers], key.ids[inliers])
-            self.key = self._key_frame(left, right, pose, carried)
+            corners, self._corners = self._corners, None
             self._key_motion = np.eye(4)
             self._key_number = self._frame
-            self._to_window(self.key)
-            refined = self.window.refine()
-            if refined is not None:
-                pose = self.pose = self.key.pose = refined
-                increment = twist.invert(previous) @ pose
-        return Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
+        step = Step(pose, increment, Motion.STILL if still else Motion.MOVED, estimate.inlier_count,
                     estimate.reprojection_px, estimate.covariance, int(ok.sum()), evidence)
+        if self.workers.parallel and not self.window.enabled:
+            # the pose is known: the disparity offset and the next key frame are updated while
+            # the caller goes on (the next pair waits for them)
+            self._pending_key = self.workers.background(self._after_pose, observed, left, right, pose,
+                                                        carried, corners)
+            return step
+        frame = self._after_pose(observed, left, right, pose, carried, corners)
+        if frame is None:
+            return step
+        self.key = frame
+        self._to_window(frame)
+        refined = self.window.refine()
+        if refined is None:
+            return step
+        pose = self.pose = frame.pose = refined
+        return dataclasses.replace(step, pose=pose, increment=twist.invert(previous) @ pose)
+
+    def _after_pose(self, observed: tuple[np.ndarray, ...] | None, left: np.ndarray, right: np.ndarray,
+                    pose: np.ndarray, carried: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                    corners: Future | None) -> KeyFrame | None:
+        """What the next pair needs once a pose is known: the disparity offset fed with the
+        pair's inliers (``observed``: key and new pixels and the motion; None when standing
+        still) and, unless the key frame stays (``carried`` None), the new key frame."""
+        if observed is not None:
+            self._disparity.observe(*observed)
+        if carried is None:
+            return None
+        return self._key_frame(left, right, pose, carried, corners)
 
     def _track_and_solve(self, left: np.ndarray, right: np.ndarray, prior: np.ndarray, predict: bool,
                          rng: np.random.Generator | None = None
@@ -202,9 +269,9 @@ class StereoOdometry:
         solve the motion robustly."""
         key = self.key
         assert key is not None
-        if key.offset_px != self.disparity.offset_px:  # the offset moved on: triangulate again
+        if key.offset_px != self._disparity.offset_px:  # the offset moved on: triangulate again
             key.points[:] = self.rig.triangulate(key.pixels, key.pixels_right)
-            key.offset_px = self.disparity.offset_px
+            key.offset_px = self._disparity.offset_px
         params = self.params.features
         guesses: list[np.ndarray | None] = [None, None]
         if predict:
@@ -212,18 +279,25 @@ class StereoOdometry:
             for camera, fallback in ((0, key.pixels), (1, key.pixels_right)):
                 guess = self.rig.project(camera, moved)
                 guesses[camera] = np.where(np.isfinite(guess), guess, fallback)
-        tracked_l, ok_l = features.track(key.left, left, key.pixels, params, guesses[0])
+        tracked_l, ok_l = self.workers.track(key.left, left, key.pixels, params, guesses[0],
+                                             backward=False)
+        # the left tracks' backward check on a helper while their stereo match runs here
+        checked = self.workers.submit(features.backward_check, key.left, left, key.pixels, tracked_l,
+                                      ok_l, params, guesses[0])
         # the right observation: the tracked left point matched along its row in the new pair
         # (one stereo match serves the solver and the next key frame), starting from the
         # predicted disparity; its checks are the row, the disparity and RANSAC's right-image
         # reprojection (the left track was checked forward-backward)
         if params.right_by_stereo:
             guess_r = None if guesses[0] is None else tracked_l - (guesses[0] - guesses[1])
-            tracked_r, ok_r = features.stereo_match(left, right, tracked_l, params, guess_r,
-                                                    backward=params.tracked_stereo_backward)
+            tracked_r, ok_r = self.workers.stereo_match(left, right, tracked_l, params, guess_r,
+                                                        backward=params.tracked_stereo_backward)
         else:  # an independent right observation
             tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
+        ok_l = checked.result()
         ok = ok_l & ok_r & np.isfinite(key.points).all(axis=1) & (key.points[:, 2] > 0)
+        if self._corners is None and self.workers.parallel:  # the next key frame's corners
+            self._corners = self.workers.submit(features.corners, left, params)
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
                                    self.params.scaling, self.params.ransac, rng or self.rng, prior,
                                    key.cells[ok], gated=predict and self._velocity_seen)
@@ -259,7 +333,8 @@ class StereoOdometry:
         self._velocity_seen = coast
         self._velocity_known = coast
         self.pose = guess
-        self.key = self._key_frame(left, right, guess)
+        corners, self._corners = self._corners, None
+        self.key = self._key_frame(left, right, guess, corners=corners)
         self._key_motion = np.eye(4)
         self._key_number = self._frame
         self.window.reset()
@@ -275,9 +350,11 @@ class StereoOdometry:
             self.window.add(WindowFrame(key.pose.copy(), key.ids, key.pixels, key.pixels_right, key.points))
 
     def _key_frame(self, left: np.ndarray, right: np.ndarray, pose: np.ndarray,
-                   carried: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> KeyFrame:
+                   carried: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                   corners: Future | None = None) -> KeyFrame:
         """A key frame from ``left``/``right``: the ``carried`` stereo pairs (inliers tracked into
-        ``left`` and matched into ``right``), topped up with new bucketed corners."""
+        ``left`` and matched into ``right``), topped up with new bucketed corners (``corners``:
+        the left image's FAST corners, being found)."""
         params = self.params.features
         if carried is None:
             old_left, old_right, old_ids = np.zeros((0, 2), np.float32), np.zeros((0, 2), np.float32), \
@@ -291,9 +368,10 @@ class StereoOdometry:
         if not params.right_by_stereo:  # two independent temporal tracks: match them again
             old_right, on_row = features.stereo_match(left, right, old_left, params, old_right)
             old_left, old_right, old_ids = old_left[on_row], old_right[on_row], old_ids[on_row]
-        pixels = features.detect(left, params, occupied=old_left)
-        matched, ok = features.stereo_match(left, right, pixels, params,
-                                            backward=params.fresh_stereo_backward)
+        found = None if corners is None else corners.result()
+        pixels = features.detect(left, params, occupied=old_left, found=found)
+        matched, ok = self.workers.stereo_match(left, right, pixels, params,
+                                                backward=params.fresh_stereo_backward)
         pixels = np.vstack([old_left, pixels[ok]]).astype(np.float32)
         matched = np.vstack([old_right, matched[ok]]).astype(np.float32)
         fresh = int(ok.sum())
@@ -304,4 +382,4 @@ class StereoOdometry:
         pixels, matched = pixels[front], matched[front]
         cells = features.cells(pixels, pixels[:, 0] - matched[:, 0], left.shape[:2], params)
         return KeyFrame(left, right, pixels, matched, points[front], pose.copy(), ids[front], cells,
-                        self.disparity.offset_px)
+                        self._disparity.offset_px)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import os
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -21,6 +22,7 @@ from appliance.estimators.egomotion import features, kitti, robust, solver, twis
 from appliance.estimators.egomotion.cli import image_pairs
 from appliance.estimators.egomotion.features import FeatureParams
 from appliance.estimators.egomotion.odometry import OdometryParams, StereoOdometry
+from appliance.estimators.egomotion.parallel import offline_threads
 from appliance.estimators.egomotion.rig import StereoRig
 from appliance.estimators.egomotion.robust import RansacParams
 from appliance.harness.bench import dataset_folder
@@ -142,24 +144,39 @@ def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: in
         method: Any = PnpPeer(rig)
         step = method.process
     else:
-        params = with_settings(OdometryParams(seed=seed), settings or [])
+        params = with_settings(OdometryParams(seed=seed, threads=offline_threads()), settings or [])
         odometry = StereoOdometry(rig, dataclasses.replace(params, scaling=name == "scaled"))
 
         def step(left: np.ndarray, right: np.ndarray) -> np.ndarray:
             return odometry.process(left, right).pose
 
-    poses, times, cpu = [], [], []
-    for left, right in pairs():
-        start, start_cpu = time.perf_counter(), time.process_time()
-        poses.append(step(left, right))
-        times.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
+    poses, times, clocks, reading = [], [], [], 0.0
+    frames = iter(pairs())
+    try:
+        while True:
+            started_read = time.thread_time()
+            pair = next(frames, None)
+            if pair is None:
+                break
+            if poses:  # the first pair only detects: its reading and work are left out
+                reading += time.thread_time() - started_read
+            start = time.perf_counter()
+            poses.append(step(*pair))
+            times.append(time.perf_counter() - start)
+            clocks.append((time.perf_counter(), time.process_time()))
+    finally:
+        if name != "peer":
+            odometry.close()  # work still running beside the caller counts in the CPU
+    end = (time.perf_counter(), time.process_time())
+    pairs_timed = len(poses) - 1
+    cpu = (end[1] - clocks[0][1] - reading) / pairs_timed if pairs_timed > 0 else float("nan")
+    loop = (end[0] - clocks[0][0]) / pairs_timed if pairs_timed > 0 else float("nan")
     evaluation = kitti.evaluate(np.array(poses), gt)
     return {"end_drift_pct": evaluation.end_drift_pct, "end_rotation_deg": evaluation.end_rotation_deg,
             "end_error_m": evaluation.end_error_m, "path_m": evaluation.path_length_m,
             "segment_translation_pct": evaluation.segment_translation_pct,
             "ms_per_frame": 1000.0 * float(np.mean(times[1:])) if len(times) > 1 else float("nan"),
-            "cpu_ms_per_frame": 1000.0 * float(np.mean(cpu[1:])) if len(cpu) > 1 else float("nan"),
+            "cpu_ms_per_frame": 1000.0 * cpu, "loop_ms_per_frame": 1000.0 * loop,
             "frames": len(poses)}
 
 
@@ -250,8 +267,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             cases[f"sim:{route}" + (f"#{seed}" if args.seeds else "")] = (
                 lambda route=route, seed=seed: simulated_case(route, args.frames, seed))
     results: dict[str, Any] = {}
+    threads = with_settings(OdometryParams(threads=offline_threads()), args.set).threads
+    report.append(f"ours on {threads} thread(s), the peer on OpenCV's {cv2.getNumThreads()}; load "
+                  f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores. ms/frame: wall time "
+                  f"of a pair's call; loop ms: wall a pair with the images read; cpu ms: the "
+                  f"process's CPU a pair, reading left out")
     report.append(f"{'case':<24} {'method':<9} {'drift %':>8} {'rot deg':>8} {'end m':>7} "
-                  f"{'path m':>7} {'ms/frame':>9} {'cpu ms':>7}")
+                  f"{'path m':>7} {'ms/frame':>9} {'loop ms':>8} {'cpu ms':>7}")
     for case, build in cases.items():
         rig, pairs, gt = build()
         if args.diagnose is not None:
@@ -265,7 +287,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             report.append(f"{case:<24} {method:<9} {figures['end_drift_pct']:8.3f} "
                           f"{figures['end_rotation_deg']:8.3f} {figures['end_error_m']:7.3f} "
                           f"{figures['path_m']:7.2f} {figures['ms_per_frame']:9.1f} "
-                          f"{figures['cpu_ms_per_frame']:7.1f}")
+                          f"{figures['loop_ms_per_frame']:8.1f} {figures['cpu_ms_per_frame']:7.1f}")
         if args.subset_runs <= 0:
             continue
         experiment = paper_experiment(rig, pairs, args.subset_runs, args.seed)
@@ -290,9 +312,11 @@ def diagnose(case: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, args: argp
     from appliance.estimators.egomotion.cli import plot_trajectory
     from appliance.harness import egomotion_diagnosis as diagnosis
 
-    odometry = StereoOdometry(rig, with_settings(OdometryParams(seed=args.seed), args.set))
+    odometry = StereoOdometry(rig, with_settings(OdometryParams(seed=args.seed, threads=offline_threads()),
+                                                 args.set))
     frames = [(features.grey(left), features.grey(right)) for left, right in pairs()][:len(gt)]
-    steps = [odometry.process(left, right) for left, right in frames]
+    with odometry:
+        steps = [odometry.process(left, right) for left, right in frames]
     logs = diagnosis.frame_logs(rig, frames, steps, gt)
     out = args.diagnose / case.replace(":", "_").replace("#", "_")
     out.mkdir(parents=True, exist_ok=True)

@@ -89,3 +89,28 @@ def test_poses_are_written_as_they_are_computed(route, tmp_path):
     with pytest.raises(RuntimeError):
         cli.write_streaming(out, dying(7), len(pairs))
     assert len(kitti.read_poses(out)) == 7
+
+
+def test_threads_and_prefetch_do_not_change_the_poses(route, tmp_path, capsys):
+    outs = []
+    for threads in ("1", "2"):
+        outs.append(tmp_path / f"poses{threads}.txt")
+        assert main(["egomotion", "run", "--calib", str(route / "calib.txt"), "--left",
+                     str(route / "image_l"), "--right", str(route / "image_r"), "--out", str(outs[-1]),
+                     "--threads", threads]) == 0
+        assert f"ms CPU a pair, images read included, {threads} thread(s)" in capsys.readouterr().err
+    assert outs[0].read_text() == outs[1].read_text()
+
+
+def test_prefetched_pairs_of_another_size_are_an_error(route, tmp_path):
+    import cv2
+
+    from appliance.errors import ConfigError
+    from appliance.estimators.egomotion.cli import image_pairs, read_pairs
+
+    pairs = image_pairs(route / "image_l", route / "image_r")[:3]
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((10, 10), np.uint8))
+    pairs[2] = (small, pairs[2][1])
+    with pytest.raises(ConfigError, match=r"small\.png"):
+        list(read_pairs(pairs, prefetch=True))
