@@ -108,11 +108,17 @@ def _settled(future: Future) -> Future:
     return future
 
 
-def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: OdometryParams) -> Iterator:
-    """The odometry steps of an image sequence, one per pair."""
+def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: OdometryParams,
+                 call_seconds: list[float] | None = None) -> Iterator:
+    """The odometry steps of an image sequence, one per pair; the wall time of each pair's
+    call (s) is appended to ``call_seconds``."""
     with StereoOdometry(rig, params) as odometry:
         for left, right in read_pairs(pairs, prefetch=params.threads > 1):
-            yield odometry.process(left, right)
+            start = time.perf_counter()
+            step = odometry.process(left, right)
+            if call_seconds is not None:
+                call_seconds.append(time.perf_counter() - start)
+            yield step
 
 
 def _require(args: argparse.Namespace, names: tuple[str, ...], action: str) -> None:
@@ -142,12 +148,14 @@ def _main(args: argparse.Namespace) -> int:
     params = OdometryParams(scaling=not args.no_scaling, seed=args.seed,
                             disparity=DisparityParams(estimate=not args.calibrated_disparity),
                             threads=args.threads or offline_threads())
-    start, start_cpu = time.perf_counter(), time.process_time()
-    poses, lost = write_streaming(args.out, run_sequence(rig, pairs, params), len(pairs))
-    wall, cpu = time.perf_counter() - start, time.process_time() - start_cpu
-    print(f"{len(poses)} poses written to {args.out} ({lost} frames lost); "
-          f"{1000 * wall / max(len(poses), 1):.1f} ms wall and {1000 * cpu / max(len(poses), 1):.1f} ms CPU "
-          f"a pair, images read included, {params.threads} thread(s)", file=sys.stderr)
+    start, start_cpu, calls = time.perf_counter(), time.process_time(), []
+    poses, lost = write_streaming(args.out, run_sequence(rig, pairs, params, calls), len(pairs))
+    wall, cpu, count = time.perf_counter() - start, time.process_time() - start_cpu, max(len(poses), 1)
+    print(f"{len(poses)} poses written to {args.out} ({lost} frames lost)", file=sys.stderr)
+    print(f"a pair: {1000 * float(np.mean(calls[1:] or calls or [0.0])):.1f} ms wall in the estimator "
+          f"(the first pair, which only detects, left out), {1000 * wall / count:.1f} ms wall and "
+          f"{1000 * cpu / count:.1f} ms CPU with the images read, {params.threads} thread(s)",
+          file=sys.stderr)
     truth = kitti.read_poses(args.gt) if args.gt is not None else None
     if truth is not None:
         count = min(len(truth), len(poses))

@@ -62,6 +62,13 @@ class Workers:
     def parallel(self) -> bool:
         return self._pool is not None
 
+    @property
+    def spare(self) -> bool:
+        """Helpers beyond the one the fixed tasks keep busy (a backward check, a key frame): only
+        then are KLT calls split and corners found ahead (both cost CPU: each part of a split
+        call builds both pyramids again; FAST over the whole image, not its open buckets)."""
+        return self._pool is not None and self.threads > 2
+
     def submit(self, function: Callable, *args: object) -> Future:
         """``function(*args)`` on a helper thread (at once in this one without helpers)."""
         if self._pool is None:
@@ -91,7 +98,7 @@ class Workers:
     def _split(self, tracker: Tracker, points: np.ndarray, guess: np.ndarray | None
                ) -> tuple[np.ndarray, np.ndarray]:
         parts = min(self.threads, len(points) // MIN_CHUNK)
-        if self._pool is None or parts <= 1:
+        if not self.spare or parts <= 1:
             return tracker(points, guess)
         bounds = np.linspace(0, len(points), parts + 1).round().astype(int)
         chunks = [(points[a:b], None if guess is None else guess[a:b])

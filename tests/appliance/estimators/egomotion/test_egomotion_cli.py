@@ -98,7 +98,9 @@ def test_threads_and_prefetch_do_not_change_the_poses(route, tmp_path, capsys):
         assert main(["egomotion", "run", "--calib", str(route / "calib.txt"), "--left",
                      str(route / "image_l"), "--right", str(route / "image_r"), "--out", str(outs[-1]),
                      "--threads", threads]) == 0
-        assert f"ms CPU a pair, images read included, {threads} thread(s)" in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert "ms wall in the estimator" in err
+        assert f"ms CPU with the images read, {threads} thread(s)" in err
     assert outs[0].read_text() == outs[1].read_text()
 
 

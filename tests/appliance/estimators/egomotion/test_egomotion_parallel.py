@@ -64,15 +64,16 @@ def test_odometry_on_threads_gives_the_serial_poses(road):
     world, frames = road
     rig = StereoRig.from_calibration(world.calibration)
     runs = []
-    for threads in (1, 2):
+    for threads in (1, 2, 3):  # 3: KLT split and corners found ahead too
         with StereoOdometry(rig, OdometryParams(threads=threads)) as odometry:
             steps = [odometry.process(left, right) for left, right in frames]
             runs.append((steps, odometry.disparity.offset_px, len(odometry.key.points)))
         assert not helpers()
-    (serial, offset_1, points_1), (threaded, offset_2, points_2) = runs
-    assert [s.motion for s in threaded] == [s.motion for s in serial]
-    for a, b in zip(serial, threaded, strict=True):
-        assert np.array_equal(a.pose, b.pose) and a.inliers == b.inliers
-    assert offset_1 == offset_2 and points_1 == points_2
+    (serial, offset_1, points_1), *threaded_runs = runs
+    for threaded, offset, points in threaded_runs:
+        assert [s.motion for s in threaded] == [s.motion for s in serial]
+        for a, b in zip(serial, threaded, strict=True):
+            assert np.array_equal(a.pose, b.pose) and a.inliers == b.inliers
+        assert offset == offset_1 and points == points_1
     error = np.linalg.norm(threaded[-1].pose[:3, 3] - world.camera_pose(7)[:3, 3])
     assert error < 0.05
