@@ -288,14 +288,18 @@ class StereoOdometry:
         # (one stereo match serves the solver and the next key frame), starting from the
         # predicted disparity; its checks are the row, the disparity and RANSAC's right-image
         # reprojection (the left track was checked forward-backward)
-        if params.right_by_stereo:
+        valid = np.isfinite(key.points).all(axis=1) & (key.points[:, 2] > 0)
+        if params.right_by_stereo:  # only the tracks still in are matched
             guess_r = None if guesses[0] is None else tracked_l - (guesses[0] - guesses[1])
-            tracked_r, ok_r = self.workers.stereo_match(left, right, tracked_l, params, guess_r,
-                                                        backward=params.tracked_stereo_backward)
+            tracked_r, ok_r = tracked_l.copy(), np.zeros(len(tracked_l), bool)
+            index = np.flatnonzero(ok_l & valid)
+            tracked_r[index], ok_r[index] = self.workers.stereo_match(
+                left, right, tracked_l[index], params, None if guess_r is None else guess_r[index],
+                backward=params.tracked_stereo_backward)
         else:  # an independent right observation
             tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
         ok_l = checked.result()
-        ok = ok_l & ok_r & np.isfinite(key.points).all(axis=1) & (key.points[:, 2] > 0)
+        ok = ok_l & ok_r & valid
         if self._corners is None and self.workers.spare:  # the next key frame's corners
             self._corners = self.workers.submit(features.corners, left, params)
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
