@@ -113,7 +113,9 @@ def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: Odometr
     """The odometry steps of an image sequence, one per pair; the wall time of each pair's
     call (s) is appended to ``call_seconds``."""
     with StereoOdometry(rig, params) as odometry:
-        for left, right in read_pairs(pairs, prefetch=params.threads > 1):
+        # with one helper its key frame overlaps the reading already; a reader beside them only
+        # competes for the cores (same loop time, the estimator's calls slower)
+        for left, right in read_pairs(pairs, prefetch=params.threads > 2):
             start = time.perf_counter()
             step = odometry.process(left, right)
             if call_seconds is not None:

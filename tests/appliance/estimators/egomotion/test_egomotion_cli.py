@@ -93,7 +93,7 @@ def test_poses_are_written_as_they_are_computed(route, tmp_path):
 
 def test_threads_and_prefetch_do_not_change_the_poses(route, tmp_path, capsys):
     outs = []
-    for threads in ("1", "2"):
+    for threads in ("1", "2", "3"):  # 3: the next pair read ahead too
         outs.append(tmp_path / f"poses{threads}.txt")
         assert main(["egomotion", "run", "--calib", str(route / "calib.txt"), "--left",
                      str(route / "image_l"), "--right", str(route / "image_r"), "--out", str(outs[-1]),
@@ -101,7 +101,7 @@ def test_threads_and_prefetch_do_not_change_the_poses(route, tmp_path, capsys):
         err = capsys.readouterr().err
         assert "ms wall in the estimator" in err
         assert f"ms CPU with the images read, {threads} thread(s)" in err
-    assert outs[0].read_text() == outs[1].read_text()
+    assert outs[0].read_text() == outs[1].read_text() == outs[2].read_text()
 
 
 def test_prefetched_pairs_of_another_size_are_an_error(route, tmp_path):
