@@ -38,3 +38,17 @@ def test_peer_front_end_is_its_own_not_our_defaults():
     image = (np.random.default_rng(0).random((96, 96)) * 255).astype(np.uint8)
     ours, theirs = detect(image, FeatureParams()), detect(image, peer.params)
     assert len(ours) <= 2 * 4 < len(theirs) <= 4 * 4
+
+
+def test_ours_on_threads_scores_as_on_one_and_reports_each_time():
+    """The bench's figures for ours do not depend on --set threads; each method reports the wall
+    of its calls, the loop's wall with reading and the CPU without it."""
+    from appliance.harness.bench.egomotion import run_method, simulated_case
+
+    rig, pairs, gt = simulated_case("road", 6, 0)
+    runs = [run_method("scaled", rig, pairs, gt, 0, [f"threads={n}"]) for n in (1, 2)]
+    assert runs[0]["end_drift_pct"] == runs[1]["end_drift_pct"]
+    assert runs[0]["end_rotation_deg"] == runs[1]["end_rotation_deg"]
+    for figures in [*runs, run_method("peer", rig, pairs, gt, 0)]:
+        assert figures["frames"] == 6
+        assert all(np.isfinite(figures[k]) for k in ("ms_per_frame", "loop_ms_per_frame", "cpu_ms_per_frame"))
