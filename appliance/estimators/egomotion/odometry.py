@@ -91,8 +91,9 @@ class Evidence:
 
 OPENCV_THREADS = 1  # OpenCV's own worker threads while a pair is processed: its pool costs more
 # CPU than it saves on KLT and FAST calls of a few hundred points (KITTI 06: 24-27 against 30-32
-# ms CPU a pair, 3 ms more wall); our own threads (``threads``) split the calls instead. The
-# caller's setting is restored after each pair
+# ms CPU a pair, 3 ms more wall); our own threads (``threads``) split the work instead. The
+# caller's setting is restored after each pair, or with work left running beside the caller
+# once it is done (when the key frame is next needed, or at ``close``; 2 ms CPU a pair less)
 
 
 class StereoOdometry:
@@ -118,6 +119,8 @@ class StereoOdometry:
         self._key_number = 0  # frame number of the key frame
         self.workers = Workers(self.params.threads)
         self._corners: Future | None = None  # FAST over this pair's left image, found beside the solver
+        self._callers_threads: int | None = None  # OpenCV's thread count to restore
+        self._processing = False
 
     def close(self) -> None:
         """End the helper threads (``threads`` > 1); the odometry goes on serially if fed more."""
@@ -139,6 +142,7 @@ class StereoOdometry:
             if frame is not None:  # None: the key frame stayed
                 self._key = frame
                 self._to_window(frame)
+            self._restore_threads()
         return self._key
 
     @key.setter
@@ -168,15 +172,24 @@ class StereoOdometry:
 
     def process(self, left: np.ndarray, right: np.ndarray) -> Step:
         """The step of the rig from the previous pair to this rectified one (grey or BGR)."""
-        threads = cv2.getNumThreads()
+        if self._callers_threads is None:
+            self._callers_threads = cv2.getNumThreads()
         cv2.setNumThreads(OPENCV_THREADS)
+        self._processing = True
         try:
             return self._process(left, right)
         finally:
-            cv2.setNumThreads(threads)
+            self._processing = False
             if self._corners is not None:  # not needed: the key frame stayed
                 self._corners, corners = None, self._corners
                 corners.result()
+            if self._pending_key is None:  # else once the work handed out is done
+                self._restore_threads()
+
+    def _restore_threads(self) -> None:
+        if self._callers_threads is not None and not self._processing:
+            cv2.setNumThreads(self._callers_threads)
+            self._callers_threads = None
 
     def _process(self, left: np.ndarray, right: np.ndarray) -> Step:
         left, right = features.grey(left), features.grey(right)

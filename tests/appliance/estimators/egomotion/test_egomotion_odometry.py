@@ -76,7 +76,10 @@ def test_the_first_motion_at_speed_is_searched_from_several_guesses(search_steps
         assert error > 0.5 * true_step
 
 
-def test_a_pair_runs_on_opencv_threads_of_its_own_and_restores_the_callers(monkeypatch):
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_pair_runs_on_opencv_threads_of_its_own_and_restores_the_callers(monkeypatch, threads):
+    """Also the work left running beside the caller (two threads) runs on OpenCV's one thread;
+    the caller's count comes back once it is done."""
     import cv2
 
     from appliance.estimators.egomotion import features, odometry
@@ -88,7 +91,11 @@ def test_a_pair_runs_on_opencv_threads_of_its_own_and_restores_the_callers(monke
     callers = cv2.getNumThreads()
     try:
         cv2.setNumThreads(3)
-        run(StereoWorld("road", seed=0), 3)
+        world = StereoWorld("road", seed=0)
+        with StereoOdometry(StereoRig.from_calibration(world.calibration),
+                            OdometryParams(threads=threads)) as stereo:
+            for i in range(3):
+                stereo.process(*world.render_index(i))
         assert cv2.getNumThreads() == 3
     finally:
         cv2.setNumThreads(callers)
