@@ -150,7 +150,8 @@ def _main(args: argparse.Namespace) -> int:
     params = OdometryParams(scaling=not args.no_scaling, seed=args.seed,
                             disparity=DisparityParams(estimate=not args.calibrated_disparity),
                             threads=args.threads or offline_threads())
-    start, start_cpu, calls = time.perf_counter(), time.process_time(), []
+    calls: list[float] = []
+    start, start_cpu = time.perf_counter(), time.process_time()
     poses, lost = write_streaming(args.out, run_sequence(rig, pairs, params, calls), len(pairs))
     wall, cpu, count = time.perf_counter() - start, time.process_time() - start_cpu, max(len(poses), 1)
     print(f"{len(poses)} poses written to {args.out} ({lost} frames lost)", file=sys.stderr)

@@ -180,8 +180,9 @@ class StereoOdometry:
             return self._process(left, right)
         finally:
             self._processing = False
-            if self._corners is not None:  # not needed: the key frame stayed
-                self._corners, corners = None, self._corners
+            corners = self._corners
+            if corners is not None:  # not needed: the key frame stayed
+                self._corners = None
                 corners.result()
             if self._pending_key is None:  # else once the work handed out is done
                 self._restore_threads()
@@ -196,10 +197,10 @@ class StereoOdometry:
         self._frame += 1
         if self.key is None:
             self._key_number = self._frame
-            self.key = self._key_frame(left, right, self.pose)
-            self._to_window(self.key)
+            first = self.key = self._key_frame(left, right, self.pose)
+            self._to_window(first)
             return Step(self.pose.copy(), np.eye(4), Motion.START, 0, 0.0, np.zeros((6, 6)),
-                        len(self.key.points))
+                        len(first.points))
         key = self.key
         prior = self._velocity @ self._key_motion
         if self._velocity_known:
@@ -351,11 +352,11 @@ class StereoOdometry:
         self._velocity_known = coast
         self.pose = guess
         corners, self._corners = self._corners, None
-        self.key = self._key_frame(left, right, guess, corners=corners)
+        restart = self.key = self._key_frame(left, right, guess, corners=corners)
         self._key_motion = np.eye(4)
         self._key_number = self._frame
         self.window.reset()
-        self._to_window(self.key)
+        self._to_window(restart)
         inliers = estimate.inlier_count if estimate else 0
         return Step(guess, twist.invert(previous) @ guess, Motion.LOST, inliers, float("nan"),
                     np.full((6, 6), np.inf), tracked)

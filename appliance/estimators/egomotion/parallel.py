@@ -98,12 +98,13 @@ class Workers:
     def _split(self, tracker: Tracker, points: np.ndarray, guess: np.ndarray | None
                ) -> tuple[np.ndarray, np.ndarray]:
         parts = min(self.threads, len(points) // MIN_CHUNK)
-        if not self.spare or parts <= 1:
+        if self._pool is None or not self.spare or parts <= 1:
             return tracker(points, guess)
         bounds = np.linspace(0, len(points), parts + 1).round().astype(int)
         chunks = [(points[a:b], None if guess is None else guess[a:b])
                   for a, b in itertools.pairwise(bounds)]
-        futures = [self._pool.submit(tracker, *chunk) for chunk in chunks[1:]]
+        pool = self._pool
+        futures = [pool.submit(tracker, *chunk) for chunk in chunks[1:]]
         results = [tracker(*chunks[0])] + [future.result() for future in futures]
         return (np.vstack([r[0] for r in results]).astype(np.float32),
                 np.concatenate([r[1] for r in results]))

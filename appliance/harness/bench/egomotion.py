@@ -150,7 +150,10 @@ def run_method(name: str, rig: StereoRig, pairs: Pairs, gt: np.ndarray, seed: in
         def step(left: np.ndarray, right: np.ndarray) -> np.ndarray:
             return odometry.process(left, right).pose
 
-    poses, times, clocks, reading = [], [], [], 0.0
+    poses: list[np.ndarray] = []
+    times: list[float] = []
+    clocks: list[tuple[float, float]] = []
+    reading = 0.0
     frames = iter(pairs())
     try:
         while True:
