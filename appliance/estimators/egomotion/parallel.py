@@ -19,7 +19,9 @@ from appliance.estimators.egomotion import features
 from appliance.estimators.egomotion.features import FeatureParams
 
 MIN_CHUNK = 48  # points below which a KLT call is not split (each part rebuilds both pyramids)
-MAX_THREADS = 4  # KLT calls of a few hundred points gain little beyond this
+MAX_THREADS = 2  # an offline run's default at most: the measured configuration (three threads
+# on two loaded cores cost 5 ms CPU a pair more, split KLT calls rebuilding their pyramids, and
+# were not faster); more can be asked for (``threads``), with the same poses
 
 Tracker = Callable[[np.ndarray, np.ndarray | None], tuple[np.ndarray, np.ndarray]]
 
