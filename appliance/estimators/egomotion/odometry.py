@@ -314,7 +314,8 @@ class StereoOdometry:
             tracked_r, ok_r = features.track(key.right, right, key.pixels_right, params, guesses[1])
         ok_l = checked.result()
         ok = ok_l & ok_r & valid
-        if self._corners is None and self.workers.spare:  # the next key frame's corners
+        if self._corners is None and self.workers.parallel:  # the next key frame's corners, on
+            # the helper RANSAC leaves idle
             self._corners = self.workers.submit(features.corners, left, params)
         estimate = robust.estimate(self.rig, key.points[ok], tracked_l[ok], tracked_r[ok],
                                    self.params.scaling, self.params.ransac, rng or self.rng, prior,

@@ -66,9 +66,9 @@ class Workers:
 
     @property
     def spare(self) -> bool:
-        """Helpers beyond the one the fixed tasks keep busy (a backward check, a key frame): only
-        then are KLT calls split and corners found ahead (both cost CPU: each part of a split
-        call builds both pyramids again; FAST over the whole image, not its open buckets)."""
+        """Helpers beyond the one the fixed tasks keep busy (a backward check, FAST beside
+        RANSAC, a key frame): only then are KLT calls split (each part of a split call builds
+        both pyramids again)."""
         return self._pool is not None and self.threads > 2
 
     def submit(self, function: Callable, *args: object) -> Future:

@@ -64,7 +64,7 @@ def test_odometry_on_threads_gives_the_serial_poses(road):
     world, frames = road
     rig = StereoRig.from_calibration(world.calibration)
     runs = []
-    for threads in (1, 2, 3):  # 3: KLT split and corners found ahead too
+    for threads in (1, 2, 3):  # 2: corners found beside RANSAC; 3: KLT split too
         with StereoOdometry(rig, OdometryParams(threads=threads)) as odometry:
             steps = [odometry.process(left, right) for left, right in frames]
             runs.append((steps, odometry.disparity.offset_px, len(odometry.key.points)))
