@@ -13,8 +13,11 @@ identities. Per group:
   open set: half enrolled (01-05), tested on 06-10, the other half (all their images) must be
     rejected; four rotations (first | second half, even | odd places, each both ways).
 All twenty is the goal's protocol: twenty enrolled in the closed set, ten | ten in the open set.
-Ours at its default ``far``; besides, per ORL half, at the ``far`` chosen from ``FAR_GRID`` on
-the *other* half's tasks (least short of the goals): that figure is held out for ``far``. The
+Ours at its default ``far``; besides, per group, at the ``far`` chosen from ``FAR_GRID`` on the
+groups that share no person with it (``TRAINING_GROUPS``: an ORL half on the other half and the
+kiosk faces), least short of the goals there: that figure is held out for ``far``. Each open
+task also gives the achieved false-accept rate (the share of the strangers' faces some model
+claimed) beside the target ``far``. The
 peers' open-set distance threshold is set on the other half (all twenty and the kiosk: on the
 swapped rotation) to give 0.95 known accuracy there.
 Time: milliseconds per face crop (feature + all models), one thread, ten people enrolled; CPU
@@ -121,6 +124,10 @@ Faces = dict[str, list[np.ndarray]]  # person -> ten face crops
 ORL_HALVES = {"s01-s10": [f"s{i:02d}" for i in range(1, 11)], "s11-s20": [f"s{i:02d}" for i in range(11, 21)],
               "odd": [f"s{i:02d}" for i in range(1, 21, 2)], "even": [f"s{i:02d}" for i in range(2, 21, 2)]}
 OTHER_HALF = {"s01-s10": "s11-s20", "s11-s20": "s01-s10", "odd": "even", "even": "odd"}
+KIOSK = "kiosk k00-k11"
+# the groups sharing no person with a group, on which its held-out far is chosen
+TRAINING_GROUPS = {**{g: (h, KIOSK) for g, h in OTHER_HALF.items()}, KIOSK: ("s01-s10", "s11-s20"),
+                   "ORL s01-s20": (KIOSK,)}
 FAR_GRID = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
 GOALS = (0.97, 0.95, 0.90)  # closed accuracy; open: known accuracy, strangers rejected
 KIOSK_PEOPLE = 12
@@ -204,7 +211,10 @@ def ours_at(task: dict[str, Any], scores: dict[str, Any], far: float) -> dict[st
     per_subject = {p: float(np.mean((s.argmax(axis=1) == k) & (s.max(axis=1) >= threshold)))
                    for k, (p, s) in enumerate(scores["known"].items())}
     rejected = {p: float(np.mean(s.max(axis=1) < threshold)) for p, s in scores["strangers"].items()}
-    return {"per_subject": per_subject, "rejected": rejected, "threshold": threshold, "far": far}
+    accepted = [s.max(axis=1) >= threshold for s in scores["strangers"].values()]
+    achieved = float(np.mean(np.concatenate(accepted))) if accepted else float("nan")
+    return {"per_subject": per_subject, "rejected": rejected, "threshold": threshold, "far": far,
+            "achieved_far": achieved}
 
 
 def peer_distances(peer: Callable[..., Any], faces: Faces, task: dict[str, Any]
@@ -289,7 +299,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         groups["ORL s01-s20"] = list(ORL_HALVES["s01-s10"]) + list(ORL_HALVES["s11-s20"])
     show("bench visitor: drawing the synthetic kiosk faces")
     faces.update(kiosk_faces(KIOSK_PEOPLE))
-    groups[f"kiosk k00-k{KIOSK_PEOPLE - 1:02d}"] = [f"k{i:02d}" for i in range(KIOSK_PEOPLE)]
+    kiosk_group = f"kiosk k00-k{KIOSK_PEOPLE - 1:02d}"
+    groups[kiosk_group] = [f"k{i:02d}" for i in range(KIOSK_PEOPLE)]
     figures: dict[str, Any] = {"groups": {}}
     runs: dict[str, list[tuple[dict[str, Any], dict[str, Any], dict[str, Any]]]] = {}
     for group, people in groups.items():
@@ -299,23 +310,34 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             peers = {name: peer_distances(peer, faces, task) for name, peer in PEERS.items()}
             runs[group].append((task, our_scores(faces, task), peers))
     show("")
-    chosen = {g: _choose_far(runs[OTHER_HALF[g]]) for g in ORL_HALVES if g in runs}
+    chosen = {}
+    for group in runs:
+        names = TRAINING_GROUPS.get(KIOSK if group == kiosk_group else group, ())
+        training = [runs[kiosk_group if g == KIOSK else g] for g in names
+                    if (kiosk_group if g == KIOSK else g) in runs]
+        if training:
+            chosen[group] = _choose_far([task for done in training for task in done])
     for group, done in runs.items():
         report.append(f"== {group}")
         figures["groups"][group] = _report_group(group, done, runs, chosen.get(group), report)
+    report.append("far chosen on the groups sharing no person (held out for far): "
+                  + ", ".join(f"{g} {f}" for g, f in chosen.items()))
+    everything = [task for done in runs.values() for task in done]
+    figures["far_chosen_on_all_groups"] = _choose_far(everything) if everything else None
+    report.append(f"far chosen on all groups (training): {figures['far_chosen_on_all_groups']}")
     if folder is not None:
         timing = ms_per_face(faces, ORL_HALVES["s11-s20"])
         figures["ms_per_face"] = timing
         report.append("ms per face crop (10 people enrolled, one thread): "
                       + ", ".join(f"{k} {v:.2f}" for k, v in timing.items()))
-    kiosk = groups[f"kiosk k00-k{KIOSK_PEOPLE - 1:02d}"]
+    kiosk = groups[kiosk_group]
     show("bench visitor: kiosk frames")
     steps = kiosk_step_ms(enrol(faces, kiosk, FOLDS[0]), KIOSK_STEP_FRAMES)
     show("")
     figures["kiosk_step_cpu_ms"] = steps
     report.append(f"CPU ms a 640x480 kiosk step ({len(kiosk)} enrolled, detection at scale 0.5): "
                   + ", ".join(f"{k} {v:.2f}" for k, v in steps.items()))
-    figures["far_chosen_on_other_half"] = chosen
+    figures["far_chosen_leave_group_out"] = chosen
     figures["report"] = report
     return figures
 
@@ -359,7 +381,7 @@ def _report_group(group: str, done: list[Any], runs: dict[str, Any], far: float 
         entry = {"ours": ours}
         if far is not None:
             entry["ours_far_held_out"] = ours_at(task, scores, far)
-            line.append(f"ours at far {far} (chosen on {OTHER_HALF[group]}) "
+            line.append(f"ours at far {far} (chosen on other people) "
                         f"{_summary(task, entry['ours_far_held_out'])}")
         for peer_name, (known, strangers) in peers.items():
             result = _peer_figures(task, known, strangers, _peer_limit(group, task, peer_name, runs))
@@ -374,7 +396,7 @@ def _report_group(group: str, done: list[Any], runs: dict[str, Any], far: float 
     report.append("  mean ours closed {:.3f}, open known {:.3f}, rejected {:.3f}".format(*means))
     if far is not None:
         held = _means([(t, out[_name(t)]["ours_far_held_out"]) for t, _, _ in done])
-        report.append(f"  mean ours at far {far} chosen on {OTHER_HALF[group]}: "
+        report.append(f"  mean ours at far {far} chosen on other people: "
                       "closed {:.3f}, open known {:.3f}, rejected {:.3f}".format(*held))
     return out
 
@@ -395,4 +417,7 @@ def _summary(task: dict[str, Any], result: dict[str, Any]) -> str:
     accuracy = float(np.mean(list(result["per_subject"].values())))
     if task["kind"] == "closed":
         return f"{accuracy:.3f}"
-    return f"{accuracy:.3f}/{float(np.mean(list(result['rejected'].values()))):.3f}"
+    line = f"{accuracy:.3f}/{float(np.mean(list(result['rejected'].values()))):.3f}"
+    if "achieved_far" in result:
+        line += f" (false accepts {result['achieved_far']:.2f}, target {result['far']})"
+    return line

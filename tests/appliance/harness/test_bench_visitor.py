@@ -42,3 +42,28 @@ def test_the_peer_threshold_gives_the_asked_known_accuracy():
     known = [("a", "a", 0.1), ("a", "a", 0.3), ("b", "b", 0.2), ("b", "a", 0.05)]  # (truth, guess, distance)
     assert visitor.threshold_for(known, 0.5) == pytest.approx(0.2)
     assert visitor.threshold_for(known, 1.0) == float("inf")  # one is wrong at any threshold
+
+
+def test_the_achieved_false_accept_rate_is_the_share_of_strangers_faces_claimed():
+    from types import SimpleNamespace
+
+    from appliance.estimators.visitor.models import Rejection
+
+    recognizer = SimpleNamespace(rejection=Rejection(0.0, 1.0))  # threshold at far 0.5: score 0
+    scores = {"recognizer": recognizer,
+              "known": {"a": np.array([[1.0, -1.0], [-1.0, 2.0]])},  # one right, one named b
+              "strangers": {"x": np.array([[0.5, -1.0], [-0.5, -0.2], [-2.0, 0.1]])}}
+    task = {"kind": "open", "known": ["a"], "strangers": ["x"]}
+    result = visitor.ours_at(task, scores, 0.5)
+    assert result["achieved_far"] == pytest.approx(2 / 3)
+    assert result["rejected"] == {"x": pytest.approx(1 / 3)}
+    assert result["per_subject"] == {"a": 0.5}
+
+
+def test_far_is_chosen_on_groups_that_share_no_person():
+    people = {g: set(p) for g, p in visitor.ORL_HALVES.items()}
+    for group, training in visitor.TRAINING_GROUPS.items():
+        for other in training:
+            if group in people and other in people:
+                assert not people[group] & people[other]
+        assert group not in training
