@@ -12,6 +12,8 @@ identities. Per group:
     face answered unknown counts as wrong (ours at its default false-accept rate);
   open set: half enrolled (01-05), tested on 06-10, the other half (all their images) must be
     rejected; four rotations (first | second half, even | odd places, each both ways).
+Beside ours, "wpca-cosine": the same features and stranger rule, the score a cosine in a
+whitened PCA learnt from the enrolled faces (``WhitenedCosine``), at the default ``far``.
 All twenty is the goal's protocol: twenty enrolled in the closed set, ten | ten in the open set.
 Ours at its default ``far``; besides, per group, at the ``far`` chosen from ``FAR_GRID`` on the
 groups that share no person with it (``TRAINING_GROUPS``: an ORL half on the other half and the
@@ -31,6 +33,7 @@ import argparse
 import time
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import cv2
@@ -39,7 +42,7 @@ import numpy as np
 from appliance.blas import one_blas_thread
 from appliance.errors import DatasetError
 from appliance.estimators.visitor import store
-from appliance.estimators.visitor.models import DEFAULT_FAR
+from appliance.estimators.visitor.models import DEFAULT_FAR, Rejection
 from appliance.estimators.visitor.recognizer import Recognizer, enrolment_features, face_feature
 from appliance.harness.bench import dataset_folder
 from appliance.progress import show
@@ -194,14 +197,55 @@ def enrol(faces: Faces, people: list[str], images: tuple[int, ...]) -> store.Enr
     return enrolment
 
 
+class WhitenedCosine:
+    """The variant on the same features: a whitened PCA (WPCA) learnt from the enrolled faces,
+    a face's score its cosine to each person's whitened mean; the stranger threshold from the
+    same leave-one-person-out impostor scores and normal fit as ours (``rejection``)."""
+
+    def __init__(self, features: np.ndarray, labels: np.ndarray, people: int) -> None:
+        self._fit(features, labels, people)
+        left_out = []
+        for p in range(people):
+            others = labels != p
+            relabel = np.cumsum(np.bincount(labels[others], minlength=people) > 0) - 1
+            model = WhitenedCosine.__new__(WhitenedCosine)
+            model._fit(features[others], relabel[labels[others]], people - 1)
+            left_out.append(model.score(features[~others]).max(axis=1))
+        self.rejection = Rejection.from_scores(np.concatenate(left_out))
+
+    def _fit(self, features: np.ndarray, labels: np.ndarray, people: int) -> None:
+        self.mean = features.mean(axis=0, dtype=np.float64)
+        centred = features - self.mean
+        values, vectors = np.linalg.eigh(centred @ centred.T)
+        keep = values > values[-1] * 1e-10
+        # orthonormal principal axes divided by their standard deviations: unit variance each
+        self.whiten = centred.T @ (vectors[:, keep] / values[keep]) * np.sqrt(len(features))
+        z = self._unit(features)
+        means = np.stack([z[labels == p].mean(axis=0) for p in range(people)])
+        self.means = means / np.linalg.norm(means, axis=1, keepdims=True)
+
+    def _unit(self, features: np.ndarray) -> np.ndarray:
+        z = (np.atleast_2d(features) - self.mean) @ self.whiten
+        return z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+
+    def score(self, features: np.ndarray) -> np.ndarray:
+        return self._unit(features) @ self.means.T
+
+
 def our_scores(faces: Faces, task: dict[str, Any]) -> dict[str, Any]:
-    """Ours on one task: the enrolment's models and stranger fit, every test face's scores."""
-    recognizer = Recognizer(enrol(faces, task["known"], task["enrol"]))
-    known = {p: recognizer.models.score(np.stack([face_feature(faces[p][i]) for i in task["test"]]))
-             for p in task["known"]}
-    strangers = {p: recognizer.models.score(np.stack([face_feature(f) for f in faces[p]]))
-                 for p in task["strangers"]}
-    return {"recognizer": recognizer, "known": known, "strangers": strangers}
+    """Ours on one task: the enrolment's models and stranger fit, every test face's scores;
+    under "wpca", the same for the whitened-cosine variant on the same features."""
+    enrolment = enrol(faces, task["known"], task["enrol"])
+    recognizer = Recognizer(enrolment)
+    variant = WhitenedCosine(enrolment.features.astype(np.float64), enrolment.labels, len(enrolment.names))
+    known = {p: np.stack([face_feature(faces[p][i]) for i in task["test"]]) for p in task["known"]}
+    strangers = {p: np.stack([face_feature(f) for f in faces[p]]) for p in task["strangers"]}
+    out = {}
+    for name, model, scorer in (("ours", recognizer, recognizer.models), ("wpca", variant, variant)):
+        out[name] = {"recognizer": SimpleNamespace(rejection=model.rejection),
+                     "known": {p: scorer.score(x) for p, x in known.items()},
+                     "strangers": {p: scorer.score(x) for p, x in strangers.items()}}
+    return {**out["ours"], "wpca": out["wpca"]}
 
 
 def ours_at(task: dict[str, Any], scores: dict[str, Any], far: float) -> dict[str, Any]:
@@ -379,6 +423,8 @@ def _report_group(group: str, done: list[Any], runs: dict[str, Any], far: float 
         ours = ours_at(task, scores, DEFAULT_FAR)
         line = [f"{name}: ours {_summary(task, ours)}"]
         entry = {"ours": ours}
+        entry["wpca_cosine"] = ours_at(task, scores["wpca"], DEFAULT_FAR)
+        line.append(f"wpca-cosine {_summary(task, entry['wpca_cosine'])}")
         if far is not None:
             entry["ours_far_held_out"] = ours_at(task, scores, far)
             line.append(f"ours at far {far} (chosen on other people) "

@@ -18,7 +18,7 @@ def test_without_the_dataset_the_bench_says_it_skipped_and_runs_the_kiosk_faces(
     tasks = figures["groups"]["kiosk k00-k05"]
     assert len(tasks) == 6  # two closed folds, four open rotations
     for entry in tasks.values():
-        assert set(entry) == {"ours", *visitor.PEERS}
+        assert set(entry) == {"ours", "wpca_cosine", *visitor.PEERS}
         assert all(0.0 <= v <= 1.0 for v in entry["ours"]["per_subject"].values())
     assert set(figures["kiosk_step_cpu_ms"]) == {"followed", "whole frame"}
 
@@ -67,3 +67,17 @@ def test_far_is_chosen_on_groups_that_share_no_person():
             if group in people and other in people:
                 assert not people[group] & people[other]
         assert group not in training
+
+
+def test_the_whitened_cosine_variant_names_the_nearest_person_and_rejects_by_impostor_scores():
+    from appliance.estimators.visitor.recognizer import enrolment_features, face_feature
+
+    people = range(4)
+    faces = {i: crops(i, 3, 5) for i in people}
+    rows = [enrolment_features(faces[i][k]) for i in people for k in range(2)]
+    labels = np.repeat(np.arange(4), len(rows[0]) * 2)
+    model = visitor.WhitenedCosine(np.concatenate(rows).astype(np.float64), labels, 4)
+    scores = model.score(np.stack([face_feature(faces[i][2]) for i in people]))
+    assert scores.shape == (4, 4) and np.all(np.abs(scores) <= 1.0 + 1e-9)
+    assert sum(scores.argmax(axis=1) == np.arange(4)) >= 3
+    assert model.rejection.threshold(0.05) > model.rejection.threshold(0.5)
