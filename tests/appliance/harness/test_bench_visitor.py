@@ -18,7 +18,7 @@ def test_without_the_dataset_the_bench_says_it_skipped_and_runs_the_kiosk_faces(
     tasks = figures["groups"]["kiosk k00-k05"]
     assert len(tasks) == 6  # two closed folds, four open rotations
     for entry in tasks.values():
-        assert set(entry) == {"ours", *visitor.PEERS}
+        assert set(entry) == {"ours", "wpca_cosine", *visitor.PEERS}
         assert all(0.0 <= v <= 1.0 for v in entry["ours"]["per_subject"].values())
     assert set(figures["kiosk_step_cpu_ms"]) == {"followed", "whole frame"}
 
@@ -42,3 +42,42 @@ def test_the_peer_threshold_gives_the_asked_known_accuracy():
     known = [("a", "a", 0.1), ("a", "a", 0.3), ("b", "b", 0.2), ("b", "a", 0.05)]  # (truth, guess, distance)
     assert visitor.threshold_for(known, 0.5) == pytest.approx(0.2)
     assert visitor.threshold_for(known, 1.0) == float("inf")  # one is wrong at any threshold
+
+
+def test_the_achieved_false_accept_rate_is_the_share_of_strangers_faces_claimed():
+    from types import SimpleNamespace
+
+    from appliance.estimators.visitor.models import Rejection
+
+    recognizer = SimpleNamespace(rejection=Rejection(0.0, 1.0))  # threshold at far 0.5: score 0
+    scores = {"recognizer": recognizer,
+              "known": {"a": np.array([[1.0, -1.0], [-1.0, 2.0]])},  # one right, one named b
+              "strangers": {"x": np.array([[0.5, -1.0], [-0.5, -0.2], [-2.0, 0.1]])}}
+    task = {"kind": "open", "known": ["a"], "strangers": ["x"]}
+    result = visitor.ours_at(task, scores, 0.5)
+    assert result["achieved_far"] == pytest.approx(2 / 3)
+    assert result["rejected"] == {"x": pytest.approx(1 / 3)}
+    assert result["per_subject"] == {"a": 0.5}
+
+
+def test_far_is_chosen_on_groups_that_share_no_person():
+    people = {g: set(p) for g, p in visitor.ORL_HALVES.items()}
+    for group, training in visitor.TRAINING_GROUPS.items():
+        for other in training:
+            if group in people and other in people:
+                assert not people[group] & people[other]
+        assert group not in training
+
+
+def test_the_whitened_cosine_variant_names_the_nearest_person_and_rejects_by_impostor_scores():
+    from appliance.estimators.visitor.recognizer import enrolment_features, face_feature
+
+    people = range(4)
+    faces = {i: crops(i, 3, 5) for i in people}
+    rows = [enrolment_features(faces[i][k]) for i in people for k in range(2)]
+    labels = np.repeat(np.arange(4), len(rows[0]) * 2)
+    model = visitor.WhitenedCosine(np.concatenate(rows).astype(np.float64), labels, 4)
+    scores = model.score(np.stack([face_feature(faces[i][2]) for i in people]))
+    assert scores.shape == (4, 4) and np.all(np.abs(scores) <= 1.0 + 1e-9)
+    assert sum(scores.argmax(axis=1) == np.arange(4)) >= 3
+    assert model.rejection.threshold(0.05) > model.rejection.threshold(0.5)
