@@ -30,6 +30,7 @@ from simulator.scenario import Scenario
 from simulator.surveillance import OBJECT, SHADOW, SurveillanceScene
 
 UNKNOWN = 170
+TREE_CELL_M = 0.2  # grid of the tree shade pattern on the ground (m)
 LANES_M = (-5.6, -1.9, 1.9, 5.6)  # lane centres across the road (x, m); x < 0 drives away
 # kind -> (length, width, height of the body; cabin height over it, cabin length share)
 KINDS: dict[str, tuple[float, float, float, float, float]] = {
@@ -72,6 +73,7 @@ class RoadScene(SurveillanceScene):
         self._ground = self._make_road(height, width)
         self._sunlit = np.ones((height, width), np.float32)
         self._vehicles = self._traffic()
+        self._trees = self._tree_canopy()
 
     # --- geometry --------------------------------------------------------------------------
     def _camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -196,6 +198,31 @@ class RoadScene(SurveillanceScene):
         blob = np.exp(-(((xs - cx) / radius) ** 2 + ((ys - 0.5 * h) / (0.8 * h)) ** 2) * 2.0)
         return (1.0 - float(self.params.get("cloud_depth", 0.85)) * blob).astype(np.float32)
 
+    def _tree_canopy(self) -> np.ndarray | None:
+        """Leafy shade on the ground along one side (``tree_shadows = [x from, x to]`` m across
+        the road): a thresholded smooth noise on a 0.2 m grid along the first 150 m."""
+        band = self.params.get("tree_shadows")
+        if not band:
+            return None
+        x0, x1 = (float(v) for v in band)
+        cells = (int(150.0 / TREE_CELL_M), max(int((x1 - x0) / TREE_CELL_M), 2))
+        noise = cv2.resize(self._rng.normal(0, 1, (cells[0] // 6 + 2, cells[1] // 6 + 2)).astype(np.float32),
+                           cells[::-1], interpolation=cv2.INTER_CUBIC)
+        return cv2.GaussianBlur((noise > 0.2).astype(np.float32), (0, 0), 0.8)
+
+    def _tree_shade(self, t: float) -> np.ndarray:
+        """Share of the sun the swaying trees take from each ground pixel at ``t`` (static
+        background in the labels: no moving object casts it)."""
+        if self._trees is None:
+            return np.zeros(self._on_ground.shape, np.float32)
+        x0 = float(self.params["tree_shadows"][0])
+        sway = 0.35 * math.sin(2 * math.pi * t / 2.3) + 0.15 * math.sin(2 * math.pi * t / 0.9 + 1.0)
+        col = ((self._xy[..., 0] - x0 - sway) / TREE_CELL_M).astype(np.float32)
+        row = (self._xy[..., 1] / TREE_CELL_M).astype(np.float32)
+        shade = cv2.remap(self._trees, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=0)
+        return np.where(self._on_ground, shade, 0.0).astype(np.float32)
+
     # --- rendering -------------------------------------------------------------------------
     def _boxes(self, vehicle: Vehicle, t: float) -> list[tuple[np.ndarray, np.ndarray, float]]:
         """The vehicle's boxes at ``t``: (min corner, max corner, albedo scale), world m."""
@@ -262,7 +289,9 @@ class RoadScene(SurveillanceScene):
             own = np.zeros((h, w), np.uint8)
             for lo, hi, scale in boxes:
                 colour = np.array(vehicle.albedo, np.float32) * scale
-                self._draw_box(lo, hi, colour, s, albedo, sun_share, own)
+                if scale == 0.5 and self.params.get("vehicle_detail", False):
+                    colour = np.array((0.10, 0.09, 0.08), np.float32)  # glass: dark, sky reflected
+                self._draw_box(lo, hi, colour, s, albedo, sun_share, own, colour_is_glass=scale == 0.5)
             objects |= own
             truth_id = self._truth_id_of(vehicle, t)
             self._ids[own > 0] = truth_id
@@ -274,8 +303,10 @@ class RoadScene(SurveillanceScene):
         return sun_share, albedo, obj, shadow.astype(bool) & ~obj & self._on_ground
 
     def _draw_box(self, lo: np.ndarray, hi: np.ndarray, colour: np.ndarray, sun: np.ndarray,
-                  albedo: np.ndarray, sun_share: np.ndarray, objects: np.ndarray) -> None:
-        """Paint the box's faces that face the camera, each with its sun incidence."""
+                  albedo: np.ndarray, sun_share: np.ndarray, objects: np.ndarray,
+                  colour_is_glass: bool = False) -> None:
+        """Paint the box's faces that face the camera, each with its sun incidence; with
+        ``vehicle_detail`` each face carries a vehicle's structure (see ``_face_detail``)."""
         centre = (lo + hi) / 2
         for axis in range(3):
             for side in (-1.0, 1.0):
@@ -296,6 +327,9 @@ class RoadScene(SurveillanceScene):
                 cv2.fillConvexPoly(mask, local, 1, cv2.LINE_8, 4)
                 inside = mask.astype(bool)
                 albedo[y0:y1, x0:x1][inside] = colour
+                if self.params.get("vehicle_detail", False):
+                    detail = _face_detail(polygon - (x0, y0), mask.shape, axis, glass=colour_is_glass)
+                    albedo[y0:y1, x0:x1][inside] *= detail[inside, None]
                 sun_share[y0:y1, x0:x1][inside] = max(0.0, float(np.dot(normal, sun))) / sun[2]
                 objects[y0:y1, x0:x1] |= mask
 
@@ -303,7 +337,7 @@ class RoadScene(SurveillanceScene):
         _, _, objects, shadow = self._layout(t)
         h, w = objects.shape
         out = np.zeros((h, w), np.uint8)
-        out[shadow & (self._cloud(t, h, w) > 0.5)] = SHADOW
+        out[shadow & (self._cloud(t, h, w) > 0.5) & (self._tree_shade(t) < 0.5)] = SHADOW  # where sun reaches
         out[objects] = OBJECT
         rim = cv2.morphologyEx(objects.view(np.uint8), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
         out[rim] = UNKNOWN
@@ -318,6 +352,7 @@ class RoadScene(SurveillanceScene):
         lit = np.where(ground, 1.0 - cv2.GaussianBlur(shadow.astype(np.float32), (3, 3), 0.6),
                        np.maximum(sun_share, 0.0)).astype(np.float32)
         lit *= self._cloud(t, h, w)
+        lit = np.where(ground, lit * (1.0 - self._tree_shade(t)), lit)
         # faces see part of the sky; ground beside a vehicle less of it than open road
         sky_view = np.where(objects, 0.7, self._sky_seen).astype(np.float32)
         radiance = albedo * (sun[None, None, :] * lit[..., None] + sky[None, None, :] * sky_view[..., None])
@@ -330,6 +365,31 @@ class RoadScene(SurveillanceScene):
             ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
             image = cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else image
         return image
+
+
+def _face_detail(polygon: np.ndarray, shape: tuple[int, int], axis: int, glass: bool) -> np.ndarray:
+    """Albedo factor over a face's bounding box (polygon: its 4 corners in box pixels, in
+    ``_face`` order): the structure that gives a real vehicle's image edges inside it. Side,
+    front and back faces: a dark sill or bumper along the bottom quarter, a bright trim line,
+    lamps at the corners; the roof and bonnet: the sky's reflection brightening towards the
+    far edge; glass: a sky reflection graded bottom to top with dark pillars at the ends."""
+    unit = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
+    to_face = cv2.getPerspectiveTransform(polygon.astype(np.float32), unit)
+    ys, xs = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float32)
+    uv = cv2.perspectiveTransform(np.stack([xs + 0.5, ys + 0.5], axis=-1).reshape(-1, 1, 2), to_face)
+    u, v = uv[:, 0, 0].reshape(shape), uv[:, 0, 1].reshape(shape)
+    out = np.ones(shape, np.float32)
+    if glass:
+        out = 0.7 + 1.6 * np.clip(v, 0, 1)
+        out[(u < 0.12) | (u > 0.88)] = 0.5
+        return out
+    if axis == 2:  # roof or bonnet
+        return (0.9 + 0.5 * np.clip(u, 0, 1)).astype(np.float32)
+    out[v < 0.25] = 0.35
+    out[(v > 0.55) & (v < 0.62)] = 1.8
+    if axis == 1:  # front or back: lamps at the corners
+        out[((u < 0.18) | (u > 0.82)) & (v > 0.35) & (v < 0.55)] = 4.0
+    return out
 
 
 def _corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

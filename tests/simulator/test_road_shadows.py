@@ -60,3 +60,31 @@ def test_a_written_clip_is_scored_like_a_cdnet_video(tmp_path, capsys) -> None:
     scores = json.loads(capsys.readouterr().out)
     assert scores["F"] == 1.0 and scores["eta"] == 1.0 and scores["xi"] == 1.0
     assert first <= last
+
+
+def _gradient(image: np.ndarray) -> np.ndarray:
+    import cv2
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, scale=0.125)
+    return np.hypot(gx, cv2.Sobel(grey, cv2.CV_32F, 0, 1, scale=0.125))
+
+
+def test_highway_vehicles_carry_edges_inside_and_tree_shade_is_background() -> None:
+    """The overpass scene: vehicles with windows, trim and lamps (edges inside the object, as a
+    real car's), and swaying tree shade on the ground that no moving object casts."""
+    import cv2
+    scene = open_scene("road-highway", 4)
+    plain = open_scene("road-highway", 4)
+    plain.params["vehicle_detail"] = False
+    plain.params["tree_shadows"] = None
+    plain._trees = None
+    t = 6.0
+    labels = scene.labels(t)
+    inner = cv2.erode((labels == OBJECT).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert inner.sum() > 200
+    detailed, flat = _gradient(scene.render(t, 1)), _gradient(plain.render(t, 1))
+    assert (detailed[inner] > 6).mean() > 2 * (flat[inner] > 6).mean()
+    shade_now, shade_later = scene._tree_shade(t), scene._tree_shade(t + 0.6)
+    shaded = shade_now > 0.5
+    assert shaded.sum() > 100 and (labels[shaded] != SHADOW).all()  # no sun there to cast one
+    assert (np.abs(shade_now - shade_later) > 0.5).sum() > 20  # it sways
