@@ -121,6 +121,8 @@ class ShadowSegmenter:
         self._ratios: deque[np.ndarray] = deque(maxlen=20 * config.light.learn_regions)
         self.shadow_ratio = ShadowRatio(config.consistency)
         self.ratio_model = RatioModel(config.ratio)
+        # stage name -> label image after that stage, for the last frame (None: not kept)
+        self.trace: dict[str, np.ndarray] | None = None
         if config.consistency.on:
             consistency_warm_up()
 
@@ -145,10 +147,13 @@ class ShadowSegmenter:
         """Label one frame given its foreground mask, the background image (float BGR) and
         what the light says about shadows in it (see ``light.py``)."""
         cfg = self._size_to(frame.shape[1])
+        if cfg.ratio.on and cfg.ratio.mode == "physical":
+            return self._physical(frame, fg, background, light)
         cand = candidates(frame, background, fg, cfg.javed)
         regions = segment_regions(frame, cand, cfg.javed, background)
         corr = region_correlation(frame, background, regions, cfg.javed)
         is_shadow = corr > cfg.corr_threshold
+        self._keep("correlation", fg, regions, is_shadow)
         cs = None
         if cfg.method == "enhanced":
             self.similarity.observe(frame, background, fg)
@@ -157,11 +162,14 @@ class ShadowSegmenter:
                 cs = self.similarity.per_region(frame, background, fg, regions, reject)
                 is_shadow = is_shadow | (reject & (cs <= cfg.cs_threshold))
         is_shadow[0] = False
+        self._keep("similarity", fg, regions, is_shadow)
         if cfg.post.skylight_test:
             is_shadow = skylight_test(frame, background, regions, is_shadow, cfg.post.skylight_tolerance)
+            self._keep("skylight", fg, regions, is_shadow)
         if cfg.consistency.on and is_shadow[1:].any():
             is_shadow = consistency_test(frame, background, fg, regions, is_shadow, self.shadow_ratio,
                                          cfg.javed.min_region)
+        self._keep("consistency", fg, regions, is_shadow)
         ratio = light.ratio if light is not None else None
         if ratio is None and cfg.light.learn:
             ratio = self._learnt_ratio(frame, background, regions, is_shadow)
@@ -174,11 +182,40 @@ class ShadowSegmenter:
             is_shadow = sun_side_test(_label_image(fg, regions, is_shadow), regions, is_shadow, direction,
                                       cfg.post.sun_margin)
         labels = _label_image(fg, regions, is_shadow)
+        self._keep("regions", labels=labels)
         if cfg.ratio.on:
             labels = self.ratio_model.relabel(frame, background, labels, light.ratio if light else None,
                                               direction)
+            self._keep("ratio", labels=labels)
         labels = postprocess(labels, cfg.post)
+        self._keep("post", labels=labels)
         return FrameResult(labels, regions, corr, cs, background)
+
+    def _physical(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray,
+                  light: Light | None) -> FrameResult:
+        """The ratio model alone (``ratio.mode = "physical"``): the region tests do not run;
+        every foreground pixel is object until the ratio and the split say shadow."""
+        cfg = self._size_to(frame.shape[1])
+        direction = cfg.post.shadow_direction_deg
+        if light is not None and light.direction_deg is not None:
+            direction = light.direction_deg
+        labels = np.where(fg, OBJECT, BACKGROUND).astype(np.uint8)
+        labels = self.ratio_model.relabel(frame, background, labels, light.ratio if light else None,
+                                          direction)
+        self._keep("ratio", labels=labels)
+        labels = postprocess(labels, cfg.post)
+        self._keep("post", labels=labels)
+        return FrameResult(labels, np.zeros(fg.shape, np.int32), np.zeros(1), None, background)
+
+    def _keep(self, stage: str, fg: np.ndarray | None = None, regions: np.ndarray | None = None,
+              is_shadow: np.ndarray | None = None, labels: np.ndarray | None = None) -> None:
+        """Keep the labels as they stand after ``stage`` when tracing (``trace`` not None)."""
+        if self.trace is None:
+            return
+        if labels is None:
+            assert fg is not None and regions is not None and is_shadow is not None
+            labels = _label_image(fg, regions, is_shadow)
+        self.trace[stage] = labels
 
     def _learnt_ratio(self, frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
                       is_shadow: np.ndarray) -> tuple[float, float, float] | None:

@@ -36,7 +36,7 @@ import numpy as np
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
 
-MODES = ("split", "recover", "pixels")
+MODES = ("split", "recover", "pixels", "physical", "agree")
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,7 +46,9 @@ class RatioConfig:
     it object), ``recover`` (the same cut, but only shadow-like object pixels beyond it become
     shadow: the region tests' shadows stay) or ``pixels`` (shadow-like pixels are shadow);
     ``tolerance`` robust sigmas; ``floor``: least tolerance (RMS log ratio);
-    ``texture_min`` DN, ``texture_corr``: texture continuity (None = off); ``memory`` frames;
+    ``texture_min`` DN, ``texture_corr``: texture continuity (None = off);
+    ``texture_in_shadow``: ``texture_min`` applies to the background's texture dimmed by the
+    shadow ratio (what the shadow would show; weaker texture gives no evidence); ``memory`` frames;
     ``samples`` per frame; ``min_samples`` before the learnt ratio is used; ``darker``: the
     largest log ratio a learning sample may have in any channel (darker than this)."""
 
@@ -61,6 +63,7 @@ class RatioConfig:
     min_samples: int = 2000
     darker: float = -0.1
     direction_min_px: int = 40
+    texture_in_shadow: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -132,6 +135,8 @@ class RatioModel:
         self.config = config
         self.ratio = SceneRatio(config)
         self._direction = np.zeros(2)
+        # when not None: "like" and "beyond" (the cut) of the last frame, full size, for tracing
+        self.evidence: dict[str, np.ndarray] | None = None
 
     def relabel(self, frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
                 light_ratio: tuple[float, float, float] | None,
@@ -157,7 +162,11 @@ class RatioModel:
         if self.config.texture_min is not None and near.any():
             y0, y1 = max(int(ys[near].min()) - 2, 0), int(ys[near].max()) + 3  # the 5x5 windows of
             x0, x1 = max(int(xs[near].min()) - 2, 0), int(xs[near].max()) + 3  # the near pixels
-            broken = _texture_broken(f[y0:y1, x0:x1], b[y0:y1, x0:x1], self.config.texture_min,
+            # the background's texture as the shadow would show it must stand above the floor
+            texture_min = self.config.texture_min
+            if self.config.texture_in_shadow:
+                texture_min /= float(np.exp(centre.mean()))
+            broken = _texture_broken(f[y0:y1, x0:x1], b[y0:y1, x0:x1], texture_min,
                                      self.config.texture_corr)
             near[near] &= ~broken[ys[near] - y0, xs[near] - x0]
         like = np.zeros(mask.shape, bool)
@@ -167,13 +176,22 @@ class RatioModel:
         if self.config.mode == "pixels":
             sub[mask] = np.where(like[mask], SHADOW, OBJECT)
         else:
+            own = self.config.mode == "physical"  # the direction from this model's own evidence
             angle = direction_deg if direction_deg is not None else \
-                self._learnt_direction(mask, labels[box] == SHADOW)
+                self._learnt_direction(mask, like if own else labels[box] == SHADOW)
             if angle is None:
                 return labels
             split = _split(mask, like, angle)
+            if self.evidence is not None:
+                for name, part in (("like", like), ("beyond", split)):
+                    self.evidence[name] = np.zeros(labels.shape, bool)
+                    self.evidence[name][box] = part
             if self.config.mode == "recover":  # only object pixels beyond the cut become shadow
                 sub[split & like & (sub == OBJECT)] = SHADOW
+            elif own:  # shadow-like beyond the cut is shadow, the rest object
+                sub[mask] = np.where(split[mask] & like[mask], SHADOW, OBJECT)
+            elif self.config.mode == "agree":  # shadow-like and (beyond the cut or region shadow)
+                sub[mask] = np.where(like[mask] & (split[mask] | (sub[mask] == SHADOW)), SHADOW, OBJECT)
             else:
                 sub[mask] = np.where(split[mask], SHADOW, OBJECT)
         out[box] = sub

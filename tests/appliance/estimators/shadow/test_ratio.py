@@ -85,3 +85,59 @@ def test_recover_keeps_the_region_tests_shadows_and_adds_the_attached_ones() -> 
     assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
     assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
     assert (out[5:10, 0:10] == SHADOW).all()
+
+
+def _smooth_scene(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Textureless ground (noise only), a dark box object and its shadow to the right."""
+    background = np.full((60, 80, 3), 100.0) + rng.normal(0, 1.0, (60, 80, 3))
+    frame = background.copy()
+    frame[20:40, 50:70] = background[20:40, 50:70] * RATIO
+    frame[15:45, 30:50] = np.array((30.0, 28.0, 26.0)) + rng.normal(0, 2.0, (30, 20, 3))
+    frame[15:45, 38:42] = (120.0, 120.0, 120.0)  # a bright trim line across the object
+    labels = np.zeros((60, 80), np.uint8)
+    labels[15:45, 30:50] = OBJECT
+    labels[20:40, 50:70] = OBJECT
+    return np.clip(frame, 0, 255).astype(np.uint8), background.astype(np.float32), labels
+
+
+def test_physical_mode_learns_the_direction_from_its_own_ratio_evidence() -> None:
+    """No region test and no light: the shadow side of each blob is where the shadow-like
+    pixels lie, so the attached shadow on smooth ground is found and the object kept."""
+    rng = np.random.default_rng(5)
+    model = RatioModel(RatioConfig(on=True, mode="physical", min_samples=500))
+    for _ in range(6):
+        frame, background, labels = _smooth_scene(rng)
+        out = model.relabel(frame, background, labels, None, None)
+    assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.9
+
+
+def test_agree_drops_region_shadows_whose_ratio_is_not_the_scenes() -> None:
+    rng = np.random.default_rng(6)
+    model = RatioModel(RatioConfig(on=True, mode="agree", min_samples=500))
+    for _ in range(5):
+        frame, background, labels = _scene(rng, False)
+        labels[15:45, 30:50] = SHADOW  # the region tests called the coloured object shadow
+        out = model.relabel(frame, background, labels, None, 0.0)
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
+    assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
+
+
+def test_texture_too_weak_to_show_in_shadow_is_no_evidence() -> None:
+    """Background texture of 6 DN under a 0.5 shadow shows as 3 DN, near the noise: with
+    ``texture_in_shadow`` it does not veto the shadow, without it the noisy copy does."""
+    rng = np.random.default_rng(7)
+    background = 100.0 + 6.0 * rng.normal(0, 1, (60, 80, 3))
+    results = {}
+    for in_shadow in (False, True):
+        model = RatioModel(RatioConfig(on=True, mode="pixels", min_samples=500, texture_min=4.0,
+                                       texture_in_shadow=in_shadow))
+        for _ in range(5):
+            frame = background.copy()
+            frame[10:50, 10:70] = 50.0 + rng.normal(0, 3.0, (40, 60, 3))  # texture lost in noise
+            labels = np.zeros((60, 80), np.uint8)
+            labels[10:50, 10:70] = OBJECT
+            out = model.relabel(np.clip(frame, 0, 255).astype(np.uint8), background.astype(np.float32),
+                                labels, (0.5, 0.5, 0.5), None)
+        results[in_shadow] = (out[12:48, 12:68] == SHADOW).mean()
+    assert results[True] > 0.9 > results[False]
