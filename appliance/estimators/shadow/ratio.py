@@ -48,7 +48,13 @@ class RatioConfig:
     ``tolerance`` robust sigmas; ``floor``: least tolerance (RMS log ratio);
     ``texture_min`` DN, ``texture_corr``: texture continuity (None = off);
     ``texture_in_shadow``: ``texture_min`` applies to the background's texture dimmed by the
-    shadow ratio (what the shadow would show; weaker texture gives no evidence); ``memory`` frames;
+    shadow ratio (what the shadow would show; weaker texture gives no evidence);
+    ``sky_occlusion``: the largest share of the sky a shadowed pixel may not see (darker by up
+    to that in every channel, the shadow's colour kept; None: the ratio alone);
+    ``direction_votes``: in ``physical`` mode without a known direction, the one whose split
+    explains the shadow-like pixels best (else the centroids' direction); ``skylit``: only
+    samples whose ratio is no redder than neutral (B >= G >= R, give or take ``SKY_SLACK``: a
+    shadow is lit by the sky) are learnt from; ``memory`` frames;
     ``samples`` per frame; ``min_samples`` before the learnt ratio is used; ``darker``: the
     largest log ratio a learning sample may have in any channel (darker than this)."""
 
@@ -64,6 +70,9 @@ class RatioConfig:
     darker: float = -0.1
     direction_min_px: int = 40
     texture_in_shadow: bool = False
+    sky_occlusion: float | None = None
+    direction_votes: bool = False
+    skylit: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -76,6 +85,8 @@ BIN = 0.05  # log-ratio histogram bin of the mode search
 LOW = -2.5  # log ratios below this (a shadow passing under 8 % of the light) are not learnt
 WINDOW = 3 * BIN  # RMS log ratio round the peak whose samples refine it
 REFRESH = 5  # frames between estimates (the light moves slowly)
+SKY_SLACK = 0.05  # log ratio a channel may fall below the next redder one (noise, a neutral sky)
+DIRECTIONS = 12  # candidate image directions of the shadow (30 deg apart) voted on
 
 
 class SceneRatio:
@@ -91,7 +102,10 @@ class SceneRatio:
 
     def observe(self, logs: np.ndarray) -> None:
         """Offer this frame's foreground log ratios (N x 3); the darker ones are sampled."""
-        darker = logs[(logs.max(axis=1) < self.config.darker) & (logs.min(axis=1) > LOW)]
+        keep = (logs.max(axis=1) < self.config.darker) & (logs.min(axis=1) > LOW)
+        if self.config.skylit:  # a shadow lit by the sky is no redder than the lit ground: B >= G >= R
+            keep &= (logs[:, 0] >= logs[:, 1] - SKY_SLACK) & (logs[:, 1] >= logs[:, 2] - SKY_SLACK)
+        darker = logs[keep]
         if len(darker) > self.config.samples:
             darker = darker[self._rng.choice(len(darker), self.config.samples, replace=False)]
         self._pool.append(darker.astype(np.float32))
@@ -135,12 +149,16 @@ class RatioModel:
         self.config = config
         self.ratio = SceneRatio(config)
         self._direction = np.zeros(2)
+        self._votes = np.zeros(DIRECTIONS)
+        self._voted = 0
         # when not None: "like" and "beyond" (the cut) of the last frame, full size, for tracing
         self.evidence: dict[str, np.ndarray] | None = None
 
     def relabel(self, frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
                 light_ratio: tuple[float, float, float] | None,
                 direction_deg: float | None) -> np.ndarray:
+        if self.evidence is not None:
+            self.evidence.clear()
         fg = labels > 0
         x, y, w, h = cv2.boundingRect(fg.view(np.uint8))
         if not (w and h):
@@ -157,8 +175,7 @@ class RatioModel:
         if estimate is None:
             return labels
         centre, tolerance = estimate
-        diff = logs - centre.astype(np.float32)
-        near = np.einsum("ij,ij->i", diff, diff) < 3.0 * tolerance * tolerance
+        near = _shadow_like(logs - centre.astype(np.float32), tolerance, self.config.sky_occlusion)
         if self.config.texture_min is not None and near.any():
             y0, y1 = max(int(ys[near].min()) - 2, 0), int(ys[near].max()) + 3  # the 5x5 windows of
             x0, x1 = max(int(xs[near].min()) - 2, 0), int(xs[near].max()) + 3  # the near pixels
@@ -177,8 +194,12 @@ class RatioModel:
             sub[mask] = np.where(like[mask], SHADOW, OBJECT)
         else:
             own = self.config.mode == "physical"  # the direction from this model's own evidence
-            angle = direction_deg if direction_deg is not None else \
-                self._learnt_direction(mask, like if own else labels[box] == SHADOW)
+            if direction_deg is not None:
+                angle: float | None = direction_deg
+            elif own and self.config.direction_votes:
+                angle = self._voted_direction(mask, like)
+            else:
+                angle = self._learnt_direction(mask, like if own else labels[box] == SHADOW)
             if angle is None:
                 return labels
             split = _split(mask, like, angle)
@@ -198,6 +219,29 @@ class RatioModel:
         out[~fg] = BACKGROUND
         return out
 
+    def _voted_direction(self, mask: np.ndarray, like: np.ndarray) -> float | None:
+        """The image direction object -> shadow (deg, one of ``DIRECTIONS``) under which the
+        ordering 'object, then its shadow' explains the shadow-like pixels best: per direction
+        the split's own score (each line's best suffix sum of +1 like, -1 not), summed over the
+        blobs of every ``REFRESH``-th frame seen so far, less the opposite direction's."""
+        self._voted += 1
+        if self._voted % REFRESH == 1 or not self._votes.any():
+            count, blobs, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+            for blob in range(1, count):
+                x, y, w, h = (int(v) for v in stats[blob, :4])
+                inside = blobs[y:y + h, x:x + w] == blob
+                shadowy = like[y:y + h, x:x + w] & inside
+                if min(int(shadowy.sum()), int((inside & ~shadowy).sum())) < self.config.direction_min_px:
+                    continue
+                vote = np.where(inside, np.where(shadowy, 1.0, -1.0), 0.0).astype(np.float32)
+                for k in range(DIRECTIONS):
+                    self._votes[k] += _split_score(vote, 360.0 * k / DIRECTIONS)
+        if not self._votes.any():
+            return None
+        # against the opposite direction: lines that cross a shadow alone favour neither
+        lead = self._votes - np.roll(self._votes, DIRECTIONS // 2)
+        return 360.0 * int(np.argmax(lead)) / DIRECTIONS
+
     def _learnt_direction(self, mask: np.ndarray, like: np.ndarray) -> float | None:
         """Image direction object -> shadow (deg) learnt from the blobs seen so far: from the
         centroid of their object pixels to that of the pixels ``like`` marks (the region tests'
@@ -216,6 +260,20 @@ class RatioModel:
         if not self._direction.any():
             return None
         return math.degrees(math.atan2(self._direction[1], self._direction[0]))
+
+
+def _shadow_like(diff: np.ndarray, tolerance: float, occlusion: float | None) -> np.ndarray:
+    """Rows of ``diff`` (log ratio minus the scene's shadow log ratio) within ``tolerance``
+    (RMS over B, G, R). With ``occlusion``: ground that sees less of the sky as well (under and
+    beside a vehicle) is the shadow's ratio times its sky view v in every channel, a shift of
+    ln v in all three; such a shift down to ln(1 - occlusion) is allowed, the colour (the
+    difference between channels) must still match."""
+    if occlusion is None:
+        return np.einsum("ij,ij->i", diff, diff) < 3.0 * tolerance * tolerance
+    level = diff.mean(axis=1)
+    shift = np.clip(level, math.log(max(1.0 - occlusion, 1e-3)), 0.0)
+    rest = diff - shift[:, None]
+    return np.einsum("ij,ij->i", rest, rest) < 3.0 * tolerance * tolerance
 
 
 def _texture_broken(frame: np.ndarray, background: np.ndarray, texture_min: float,
@@ -248,12 +306,25 @@ def _split(mask: np.ndarray, like: np.ndarray, angle_deg: float) -> np.ndarray:
     return out
 
 
-def _split_box(vote: np.ndarray, angle_deg: float) -> np.ndarray:
+def _turned(vote: np.ndarray, angle_deg: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """``vote`` turned so that ``angle_deg`` runs along +x: (turned, the affine map, side)."""
     h, w = vote.shape
     side = math.ceil(math.hypot(h, w)) + 2
     turn = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), angle_deg, 1.0)  # direction -> +x
     turn[:, 2] += (side / 2.0 - w / 2.0, side / 2.0 - h / 2.0)
-    turned = cv2.warpAffine(vote, turn, (side, side), flags=cv2.INTER_NEAREST)
+    return cv2.warpAffine(vote, turn, (side, side), flags=cv2.INTER_NEAREST), turn, side
+
+
+def _split_score(vote: np.ndarray, angle_deg: float) -> float:
+    """Sum over the lines along ``angle_deg`` of the best suffix sum of ``vote`` (0 at least)."""
+    turned, _, _ = _turned(vote, angle_deg)
+    suffix = np.cumsum(turned[:, ::-1], axis=1)
+    return float(np.maximum(suffix.max(axis=1), 0.0).sum())
+
+
+def _split_box(vote: np.ndarray, angle_deg: float) -> np.ndarray:
+    h, w = vote.shape
+    turned, turn, side = _turned(vote, angle_deg)
     suffix = np.cumsum(turned[:, ::-1], axis=1)[:, ::-1]  # sum over i >= c
     scores = np.concatenate([suffix, np.zeros((side, 1), np.float32)], axis=1)
     cut = np.argmax(scores, axis=1)

@@ -68,15 +68,23 @@ CASES = {
     "road-cloud": "motorway, a cloud's shadow drifts over the road",
     "road-noon": "motorway, high sun: short attached shadows",
     "road-under": "motorway, high side sun: short shadows, the road under each vehicle in shadow",
+    "road-highway": "motorway from an overpass: smooth asphalt, sideways hard shadows, "
+                    "detailed vehicles, tree shade",
 }
 # leave-one-scene-out candidates: overrides of `best`
+_PHYSICAL = {"ratio.on": True, "ratio.mode": "physical", "ratio.texture_min": None,
+             "ratio.direction_votes": True, "ratio.skylit": True}
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "best": {},  # the ratio model recovering attached shadows
-    "no-ratio": {"ratio.on": False},
-    "ratio-split": {"ratio.mode": "split"},
-    "ratio-pixels": {"ratio.mode": "pixels"},
-    "no-consistency": {"consistency.on": False},
-    "ratio-split no-consistency": {"ratio.mode": "split", "consistency.on": False},
+    "best": {},
+    "regions": {"ratio.on": False, "consistency.on": True},  # the region tests alone
+    "regions recover": {"ratio.on": True, "ratio.mode": "recover", "consistency.on": True},
+    "physical": _PHYSICAL,  # the ratio model alone
+    "physical texture": {**_PHYSICAL, "ratio.texture_min": 4.0},
+    "physical texture-in-shadow": {**_PHYSICAL, "ratio.texture_min": 4.0, "ratio.texture_in_shadow": True},
+    "physical sky": {**_PHYSICAL, "ratio.sky_occlusion": 0.8},
+    "physical centroids": {**_PHYSICAL, "ratio.direction_votes": False},
+    "agree": {"ratio.on": True, "ratio.mode": "agree", "ratio.texture_min": None, "ratio.skylit": True,
+              "consistency.on": False},
 }
 NATIVE = "native"  # --sizes entry: the video's own frame size
 
@@ -102,6 +110,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--labels-against", metavar="FILE", help="compare them with this .npz")
     parser.add_argument("--labels-frames", type=int, default=600, help="frames of the label check")
     parser.add_argument("--jobs", type=int, default=2, help="clips run in parallel processes")
+    parser.add_argument("--wall", metavar="FRAMES_DIR",
+                        help="only the speed check: `shadow segment` over these frames against MOG2")
+    parser.add_argument("--wall-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="--set passed to `shadow segment` in the speed check")
 
 
 def make_method(name: str, overrides: dict[str, Any] | None = None) -> Any:
@@ -257,11 +269,69 @@ def live_job(frames: int = 120) -> tuple[str, list[str], Any]:
     return "live 640x480", text, ms
 
 
+def _segment_run(frames: list[Path], settings: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds of one `fieldsense shadow segment` process over ``frames``
+    (linked into a folder of their own), labels written to a scratch folder."""
+    import resource
+    import subprocess
+    import sys
+
+    with tempfile.TemporaryDirectory() as tmp:
+        source = Path(tmp) / "input"
+        source.mkdir()
+        for path in frames:
+            (source / path.name).symlink_to(path.resolve())
+        command = [sys.executable, "-c", "from appliance.cli import main; raise SystemExit(main())",
+                   "shadow", "segment", "--frames", str(source), "--out", str(Path(tmp) / "labels")]
+        command += [arg for pair in settings for arg in ("--set", pair)]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        subprocess.run(command, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+
+
+def wall_check(folder: Path, settings: list[str]) -> dict[str, Any]:
+    """The speed goal as it is checked: wall time per frame of `shadow segment` (default
+    preset, reading and writing included) over the whole video minus a 3-frame run, against
+    OpenCV MOG2's ``apply()`` per frame on the same decoded frames, in the same run; CPU
+    ratios beside (on a loaded machine wall time also measures the others' work)."""
+    frames = list_images(folder)
+    if len(frames) < 10:
+        raise SystemExit(f"bench shadow --wall {folder}: fewer than 10 frames")
+    short_wall, short_cpu = _segment_run(frames[:3], settings)
+    long_wall, long_cpu = _segment_run(frames, settings)
+    ours_wall = (long_wall - short_wall) / (len(frames) - 3)
+    ours_cpu = (long_cpu - short_cpu) / (len(frames) - 3)
+    decoded = [read_image(path) for path in frames]
+    mog2 = cv2.createBackgroundSubtractorMOG2()
+    start_wall, start_cpu = time.perf_counter(), time.process_time()
+    for image in decoded:
+        mog2.apply(image)
+    peer_wall = (time.perf_counter() - start_wall) / len(decoded)
+    peer_cpu = (time.process_time() - start_cpu) / len(decoded)
+    load = Path("/proc/loadavg").read_text().split()[:3] if Path("/proc/loadavg").exists() else []
+    figures = {"frames": len(frames), "ours_wall_ms": 1000 * ours_wall, "ours_cpu_ms": 1000 * ours_cpu,
+               "mog2_wall_ms": 1000 * peer_wall, "mog2_cpu_ms": 1000 * peer_cpu,
+               "wall_ratio": ours_wall / peer_wall, "cpu_ratio": ours_cpu / peer_cpu}
+    figures["report"] = [
+        f"speed check {folder} ({len(frames)} frames, settings {settings or 'default'}, "
+        f"load {' '.join(load)}):",
+        f"  shadow segment {figures['ours_wall_ms']:.2f} ms wall, {figures['ours_cpu_ms']:.2f} ms CPU "
+        f"a frame; "
+        f"MOG2 apply() {figures['mog2_wall_ms']:.2f} ms wall, {figures['mog2_cpu_ms']:.2f} ms CPU",
+        f"  ratio: wall {figures['wall_ratio']:.2f}x, CPU {figures['cpu_ratio']:.2f}x (goal: wall <= 5x)"]
+    return figures
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     methods = [m for m in args.methods.split(",") if m]
     unknown = sorted(set(methods) - set(METHODS))
     if unknown:
         raise SystemExit(f"bench shadow: unknown methods {unknown}; known {METHODS}")
+    if args.wall:
+        return wall_check(Path(args.wall), args.wall_set)
     cdnet, skipped = dataset_folder(args, "cdnet", CDNET, "input")
     if args.labels_write or args.labels_against:
         return label_check(args, cdnet, skipped)
@@ -272,7 +342,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise SystemExit(f"bench shadow: unknown --candidates; known {', '.join(CANDIDATES)}")
     figures: dict[str, Any] = {"report": []}
     jobs: list[tuple[Any, ...]] = [] if args.no_live else [(live_job,)]
-    if cdnet is not None:
+    if cdnet is not None and methods:
         jobs += [(cdnet_job, cdnet, size, methods, args.max_frames) for size in sizes]
     else:
         figures["report"].append(skipped)
@@ -283,8 +353,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=spawn) as pool:
         futures = [pool.submit(job[0], *job[1:]) for job in jobs]  # run while the clips are written
         clips = write_cases(args.sim_dir or Path(tmp), cases, args.sim_frames, args.sim_seed)
-        futures += [pool.submit(sim_job, case, folder, heading, list(SIM_METHODS))
-                    for case, (folder, heading) in clips.items()]
+        if methods:  # --methods "" with --loso: the choice alone
+            futures += [pool.submit(sim_job, case, folder, heading, list(SIM_METHODS))
+                        for case, (folder, heading) in clips.items()]
         pending = loso_submit(pool, cdnet, args.max_frames, clips, candidates) if args.loso else {}
         for future in futures:
             key, text, results = future.result()

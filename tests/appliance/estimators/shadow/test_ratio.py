@@ -141,3 +141,65 @@ def test_texture_too_weak_to_show_in_shadow_is_no_evidence() -> None:
                                 labels, (0.5, 0.5, 0.5), None)
         results[in_shadow] = (out[12:48, 12:68] == SHADOW).mean()
     assert results[True] > 0.9 > results[False]
+
+
+def test_ground_seeing_less_sky_is_shadow_of_the_same_colour_not_of_another() -> None:
+    """Under a vehicle the shadow is darker in every channel alike (less sky); with
+    ``sky_occlusion`` that is shadow-like, a darker pixel of another colour is not."""
+    from appliance.estimators.shadow.ratio import _shadow_like
+    under = np.full((1, 3), np.log(0.4))  # 0.4 of the shadow ratio in B, G, R
+    other = np.array([[np.log(0.4) + 0.3, np.log(0.4), np.log(0.4) - 0.3]])
+    assert not _shadow_like(under, 0.06, None)[0]
+    assert _shadow_like(under, 0.06, 0.8)[0]
+    assert not _shadow_like(other, 0.06, 0.8)[0]
+    assert not _shadow_like(-under, 0.06, 0.8)[0]  # brighter than the shadow: not
+
+
+def test_skylit_learning_ignores_dark_objects_redder_than_a_shadow_can_be() -> None:
+    """Many dark green and red vehicle pixels, fewer shadow pixels: the mode of all of them is
+    a vehicle's colour; a shadow lit by the sky is no redder than neutral, so with ``skylit``
+    the learnt ratio is the shadows'."""
+    rng = np.random.default_rng(8)
+    green = np.log(np.array([0.4, 0.85, 0.3]))
+    red = np.log(np.array([0.25, 0.3, 0.7]))
+    learnt = {}
+    for skylit in (False, True):
+        scene = SceneRatio(RatioConfig(min_samples=100, skylit=skylit))
+        for _ in range(5):
+            shadows = np.log(RATIO) + rng.normal(0, 0.03, (100, 3))
+            cars = np.vstack([g + rng.normal(0, 0.02, (120, 3)) for g in (green, red)])
+            scene.observe(np.vstack([shadows, cars]))
+        estimate = scene.estimate(None)
+        assert estimate is not None
+        learnt[skylit] = np.exp(estimate[0])
+    assert np.allclose(learnt[True], RATIO, atol=0.03)
+    assert not np.allclose(learnt[False], RATIO, atol=0.1)
+
+
+def test_the_voted_direction_is_the_one_whose_split_explains_the_blobs() -> None:
+    """The object's own dark pixels lie all over it (their centroid is the object's), the
+    shadow to its left: the vote picks 180 deg (shadow towards -x) and the split follows."""
+    rng = np.random.default_rng(9)
+    model = RatioModel(RatioConfig(on=True, mode="physical", min_samples=500, texture_min=None,
+                                   direction_votes=True))
+    for _ in range(6):
+        frame, background, labels = _scene(rng, False)
+        frame = np.fliplr(frame).copy()  # the shadow now to the left of the object
+        background, labels = np.fliplr(background).copy(), np.fliplr(labels).copy()
+        out = model.relabel(frame, background, labels, None, None)
+    assert model._voted_direction(np.zeros((4, 4), bool), np.zeros((4, 4), bool)) == 180.0
+    assert (out[22:38, 12:28] == SHADOW).mean() > 0.95
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
+
+
+def test_a_traced_segmenter_keeps_the_labels_after_each_stage() -> None:
+    from appliance.estimators.shadow.classify import ShadowSegmenter
+    from appliance.estimators.shadow.presets import preset
+
+    rng = np.random.default_rng(10)
+    segmenter = ShadowSegmenter(preset("best", {"ratio.mode": "recover"}))
+    segmenter.trace = {}
+    frame, background, labels = _scene(rng, False)
+    out = segmenter.classify(frame, labels > 0, background.astype(np.float32)).labels
+    assert {"correlation", "similarity", "consistency", "regions", "ratio", "post"} <= set(segmenter.trace)
+    assert np.array_equal(segmenter.trace["post"], out)
