@@ -112,6 +112,11 @@ def main(args: argparse.Namespace) -> int:
 
 
 def segment_main(args: argparse.Namespace) -> int:
+    import cv2
+
+    # one OpenCV thread: a 320x240 frame's operations are too small to gain from a pool, and
+    # its workers' hand-offs cost CPU (and wall time on a busy machine)
+    cv2.setNumThreads(1)
     files = list_images(args.frames, "--frames")
     segmenter = ShadowSegmenter(preset(args.preset, parse_overrides(args.set)))
     light_of = light_source(args)
@@ -120,12 +125,11 @@ def segment_main(args: argparse.Namespace) -> int:
         args.overlay.mkdir(parents=True, exist_ok=True)
     roi, summary, bad = None, SegmentSummary(), BadInputs("frames")
     progress = Progress(len(files), "shadow segment")
+    start = time.process_time()  # once: a clock read a frame costs ~0.5 ms with many threads
     for done, path, frame in same_size_frames(files, bad):
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
-        start = time.process_time()
         labels = segmenter.segment(frame, light_of(path))
-        summary.cpu_s += time.process_time() - start
         if roi is not None:
             labels[~roi] = 0
         write_png(args.out / f"{path.stem}.png", labels)
@@ -134,6 +138,7 @@ def segment_main(args: argparse.Namespace) -> int:
         summary.add(labels)
         progress.update(done, path.name)
     progress.close()
+    summary.cpu_s = time.process_time() - start
     print(summary.text(args.out), file=sys.stderr)
     bad.check(len(files))
     return 0
@@ -159,7 +164,8 @@ class SegmentSummary:
         total = max(self.total_px, 1)
         return (f"wrote {self.frames} label images to {out}: object {100.0 * self.object_px / total:.2f} %, "
                 f"shadow {100.0 * self.shadow_px / total:.2f} % of pixels; "
-                f"{1000.0 * self.cpu_s / max(self.frames, 1):.1f} ms CPU per frame")
+                f"{1000.0 * self.cpu_s / max(self.frames, 1):.1f} ms CPU per frame "
+                "(reading and writing included)")
 
 
 def evaluate_main(args: argparse.Namespace) -> int:

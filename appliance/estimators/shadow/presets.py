@@ -17,15 +17,16 @@ PRESETS: dict[str, dict[str, object]] = {
     # (rate 0.01 per frame, standing objects held, threshold 900 DN^2; KNN's background image read
     # every 2nd frame); shadow regions that got redder (not sky-lit) rejected; 5x5 label
     # smoothing, holes in objects filled, specks < 30 px dropped; CS re-integration crops widened
-    # to fast transform sizes; one shadow ratio per scene (consistency.py); the ratio model
-    # recovering attached shadows called object (ratio.py, mode recover). Each chosen by
-    # cross-validation across the CDnet video and the simulated scenes (docs/shadow.md).
+    # to fast transform sizes; the ratio model (ratio.py, mode agree): a pixel is shadow when its
+    # ratio to the background is the scene's sky-lit shadow ratio and it lies beyond its blob's
+    # cut along the sun's direction or in a region the region tests called shadow. Chosen
+    # leave-one-scene-out across the CDnet video and the simulated scenes (docs/shadow.md).
     "best": {"method": "enhanced", "foreground.subtractor": "knn", "foreground.history": 1000,
              "foreground.median": 5, "foreground.slow_rate": 0.01, "foreground.slow_threshold": 900.0,
              "foreground.background_every": 2,
              "post.skylight_test": True, "post.smooth": 5, "post.fill_holes": True,
-             "post.speckle_min": 30, "physics.fast_sizes": True, "consistency.on": True,
-             "ratio.on": True},
+             "post.speckle_min": 30, "physics.fast_sizes": True,
+             "ratio.on": True, "ratio.mode": "agree", "ratio.texture_min": None, "ratio.skylit": True},
 }
 
 

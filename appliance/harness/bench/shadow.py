@@ -75,9 +75,12 @@ CASES = {
 _PHYSICAL = {"ratio.on": True, "ratio.mode": "physical", "ratio.texture_min": None,
              "ratio.direction_votes": True, "ratio.skylit": True}
 CANDIDATES: dict[str, dict[str, Any]] = {
-    "best": {},
+    "best": {},  # the region tests and the ratio model agreeing (ratio.mode agree)
     "regions": {"ratio.on": False, "consistency.on": True},  # the region tests alone
-    "regions recover": {"ratio.on": True, "ratio.mode": "recover", "consistency.on": True},
+    # the region tests with the consistency test, the ratio model recovering attached shadows
+    "regions recover": {"ratio.on": True, "ratio.mode": "recover", "consistency.on": True,
+                        "ratio.texture_min": 4.0, "ratio.skylit": False, "ratio.darker": -0.1},
+    "agree sun-only": {"ratio.darker": -0.3},  # learnt from ratios below 0.74 only
     "physical": _PHYSICAL,  # the ratio model alone
     "physical texture": {**_PHYSICAL, "ratio.texture_min": 4.0},
     "physical texture-in-shadow": {**_PHYSICAL, "ratio.texture_min": 4.0, "ratio.texture_in_shadow": True},
@@ -157,6 +160,7 @@ def run_clip(clip: Clip, size: tuple[int, int] | None, methods: list[str],
     A ``+light`` method is told each frame's light. numba's clustering kernel is loaded before
     the timing starts (a one-time 0.3 s, as the live estimator does when it is built)."""
     warm_up()
+    cv2.setRNGSeed(0)  # KNN samples with OpenCV's generator: the same figures whatever ran before
     runners = {name: make_method(name, overrides) for name in methods}
     counts = {name: Counts() for name in methods}
     seconds = dict.fromkeys(methods, 0.0)
