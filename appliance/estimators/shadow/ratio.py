@@ -21,7 +21,10 @@ pixels have the ratio of their own colour to the ground behind them: anything.
   sum over i >= c of (+1 shadow-like, -1 not): what lies beyond the cut is shadow, the rest
   object. The direction is the light's (sun azimuth and camera heading), a configured one, or
   learnt: the pixel-count-weighted mean direction from the object to the shadow centroid of the
-  blobs the region tests split into enough of both.
+  blobs the region tests split into enough of both (``physical``: of the shadow-like pixels,
+  or the direction whose split scores best against the opposite one).
+- **Sky-lit learning** (``skylit``): a shadow is lit by the sky, bluer than the sun, so its
+  ratio is no redder than neutral (B >= G >= R); dark green or red vehicles are not learnt from.
 """
 
 from __future__ import annotations
@@ -44,7 +47,10 @@ class RatioConfig:
     """``on``: the ratio model relabels the foreground (after the region tests);
     ``mode``: ``split`` (cut each blob along the sun's direction: beyond the cut shadow, before
     it object), ``recover`` (the same cut, but only shadow-like object pixels beyond it become
-    shadow: the region tests' shadows stay) or ``pixels`` (shadow-like pixels are shadow);
+    shadow: the region tests' shadows stay), ``pixels`` (shadow-like pixels are shadow),
+    ``physical`` (the region tests skipped: shadow-like pixels beyond the cut are shadow) or
+    ``agree`` (shadow-like pixels beyond the cut or in a region shadow are shadow, the rest
+    object);
     ``tolerance`` robust sigmas; ``floor``: least tolerance (RMS log ratio);
     ``texture_min`` DN, ``texture_corr``: texture continuity (None = off);
     ``texture_in_shadow``: ``texture_min`` applies to the background's texture dimmed by the

@@ -81,6 +81,7 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "regions recover": {"ratio.on": True, "ratio.mode": "recover", "consistency.on": True,
                         "ratio.texture_min": 4.0, "ratio.skylit": False, "ratio.darker": -0.1},
     "agree sun-only": {"ratio.darker": -0.3},  # learnt from ratios below 0.74 only
+    "agree javed": {"method": "javed"},  # the region tests without CS (the paper's first method)
     "physical": _PHYSICAL,  # the ratio model alone
     "physical texture": {**_PHYSICAL, "ratio.texture_min": 4.0},
     "physical texture-in-shadow": {**_PHYSICAL, "ratio.texture_min": 4.0, "ratio.texture_in_shadow": True},
