@@ -85,3 +85,121 @@ def test_recover_keeps_the_region_tests_shadows_and_adds_the_attached_ones() -> 
     assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
     assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
     assert (out[5:10, 0:10] == SHADOW).all()
+
+
+def _smooth_scene(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Textureless ground (noise only), a dark box object and its shadow to the right."""
+    background = np.full((60, 80, 3), 100.0) + rng.normal(0, 1.0, (60, 80, 3))
+    frame = background.copy()
+    frame[20:40, 50:70] = background[20:40, 50:70] * RATIO
+    frame[15:45, 30:50] = np.array((30.0, 28.0, 26.0)) + rng.normal(0, 2.0, (30, 20, 3))
+    frame[15:45, 38:42] = (120.0, 120.0, 120.0)  # a bright trim line across the object
+    labels = np.zeros((60, 80), np.uint8)
+    labels[15:45, 30:50] = OBJECT
+    labels[20:40, 50:70] = OBJECT
+    return np.clip(frame, 0, 255).astype(np.uint8), background.astype(np.float32), labels
+
+
+def test_physical_mode_learns_the_direction_from_its_own_ratio_evidence() -> None:
+    """No region test and no light: the shadow side of each blob is where the shadow-like
+    pixels lie, so the attached shadow on smooth ground is found and the object kept."""
+    rng = np.random.default_rng(5)
+    model = RatioModel(RatioConfig(on=True, mode="physical", min_samples=500))
+    for _ in range(6):
+        frame, background, labels = _smooth_scene(rng)
+        out = model.relabel(frame, background, labels, None, None)
+    assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.9
+
+
+def test_agree_drops_region_shadows_whose_ratio_is_not_the_scenes() -> None:
+    rng = np.random.default_rng(6)
+    model = RatioModel(RatioConfig(on=True, mode="agree", min_samples=500))
+    for _ in range(5):
+        frame, background, labels = _scene(rng, False)
+        labels[15:45, 30:50] = SHADOW  # the region tests called the coloured object shadow
+        out = model.relabel(frame, background, labels, None, 0.0)
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
+    assert (out[22:38, 52:68] == SHADOW).mean() > 0.95
+
+
+def test_texture_too_weak_to_show_in_shadow_is_no_evidence() -> None:
+    """Background texture of 6 DN under a 0.5 shadow shows as 3 DN, near the noise: with
+    ``texture_in_shadow`` it does not veto the shadow, without it the noisy copy does."""
+    rng = np.random.default_rng(7)
+    background = 100.0 + 6.0 * rng.normal(0, 1, (60, 80, 3))
+    results = {}
+    for in_shadow in (False, True):
+        model = RatioModel(RatioConfig(on=True, mode="pixels", min_samples=500, texture_min=4.0,
+                                       texture_in_shadow=in_shadow))
+        for _ in range(5):
+            frame = background.copy()
+            frame[10:50, 10:70] = 50.0 + rng.normal(0, 3.0, (40, 60, 3))  # texture lost in noise
+            labels = np.zeros((60, 80), np.uint8)
+            labels[10:50, 10:70] = OBJECT
+            out = model.relabel(np.clip(frame, 0, 255).astype(np.uint8), background.astype(np.float32),
+                                labels, (0.5, 0.5, 0.5), None)
+        results[in_shadow] = (out[12:48, 12:68] == SHADOW).mean()
+    assert results[True] > 0.9 > results[False]
+
+
+def test_ground_seeing_less_sky_is_shadow_of_the_same_colour_not_of_another() -> None:
+    """Under a vehicle the shadow is darker in every channel alike (less sky); with
+    ``sky_occlusion`` that is shadow-like, a darker pixel of another colour is not."""
+    from appliance.estimators.shadow.ratio import _shadow_like
+    under = np.full((1, 3), np.log(0.4))  # 0.4 of the shadow ratio in B, G, R
+    other = np.array([[np.log(0.4) + 0.3, np.log(0.4), np.log(0.4) - 0.3]])
+    assert not _shadow_like(under, 0.06, None)[0]
+    assert _shadow_like(under, 0.06, 0.8)[0]
+    assert not _shadow_like(other, 0.06, 0.8)[0]
+    assert not _shadow_like(-under, 0.06, 0.8)[0]  # brighter than the shadow: not
+
+
+def test_skylit_learning_ignores_dark_objects_redder_than_a_shadow_can_be() -> None:
+    """Many dark green and red vehicle pixels, fewer shadow pixels: the mode of all of them is
+    a vehicle's colour; a shadow lit by the sky is no redder than neutral, so with ``skylit``
+    the learnt ratio is the shadows'."""
+    rng = np.random.default_rng(8)
+    green = np.log(np.array([0.4, 0.85, 0.3]))
+    red = np.log(np.array([0.25, 0.3, 0.7]))
+    learnt = {}
+    for skylit in (False, True):
+        scene = SceneRatio(RatioConfig(min_samples=100, skylit=skylit))
+        for _ in range(5):
+            shadows = np.log(RATIO) + rng.normal(0, 0.03, (100, 3))
+            cars = np.vstack([g + rng.normal(0, 0.02, (120, 3)) for g in (green, red)])
+            scene.observe(np.vstack([shadows, cars]))
+        estimate = scene.estimate(None)
+        assert estimate is not None
+        learnt[skylit] = np.exp(estimate[0])
+    assert np.allclose(learnt[True], RATIO, atol=0.03)
+    assert not np.allclose(learnt[False], RATIO, atol=0.1)
+
+
+def test_the_voted_direction_is_the_one_whose_split_explains_the_blobs() -> None:
+    """The object's own dark pixels lie all over it (their centroid is the object's), the
+    shadow to its left: the vote picks 180 deg (shadow towards -x) and the split follows."""
+    rng = np.random.default_rng(9)
+    model = RatioModel(RatioConfig(on=True, mode="physical", min_samples=500, texture_min=None,
+                                   direction_votes=True))
+    for _ in range(6):
+        frame, background, labels = _scene(rng, False)
+        frame = np.fliplr(frame).copy()  # the shadow now to the left of the object
+        background, labels = np.fliplr(background).copy(), np.fliplr(labels).copy()
+        out = model.relabel(frame, background, labels, None, None)
+    assert model._voted_direction(np.zeros((4, 4), bool), np.zeros((4, 4), bool)) == 180.0
+    assert (out[22:38, 12:28] == SHADOW).mean() > 0.95
+    assert (out[15:45, 30:50] == OBJECT).mean() > 0.95
+
+
+def test_a_traced_segmenter_keeps_the_labels_after_each_stage() -> None:
+    from appliance.estimators.shadow.classify import ShadowSegmenter
+    from appliance.estimators.shadow.presets import preset
+
+    rng = np.random.default_rng(10)
+    segmenter = ShadowSegmenter(preset("best", {"ratio.mode": "recover"}))
+    segmenter.trace = {}
+    frame, background, labels = _scene(rng, False)
+    out = segmenter.classify(frame, labels > 0, background.astype(np.float32)).labels
+    assert {"correlation", "similarity", "consistency", "regions", "ratio", "post"} <= set(segmenter.trace)
+    assert np.array_equal(segmenter.trace["post"], out)
