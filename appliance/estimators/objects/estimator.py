@@ -21,7 +21,7 @@ import numpy as np
 from appliance.errors import EstimatorError
 from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result, Status
 from appliance.estimators.objects.classes import CLASSES, ShapeClassifier, classifier_named
-from appliance.estimators.objects.geometry import GroundPlane, crossing
+from appliance.estimators.objects.geometry import GroundPlane, LineCounter
 from appliance.estimators.objects.tracker import Track, Tracker, TrackerConfig
 from appliance.estimators.shadow.estimator import ObjectLabels
 from appliance.validate import bounded
@@ -113,8 +113,7 @@ class ObjectsEstimator(Estimator):
         if classifier is None:
             classifier = classifier_named(params.classifier, params.shape_model)
         self._tracker = Tracker(config, classifier, context.rate_hz)
-        self._crossings = [[0, 0] for _ in params.lines]
-        self._feet: dict[int, tuple[float, float]] = {}
+        self._lines: LineCounter | None = None  # made at the first frame's size
         self._last: Result | None = None
 
     @classmethod
@@ -157,7 +156,7 @@ class ObjectsEstimator(Estimator):
             row = rows[rank - 1] if rank <= len(rows) else {}
             for name, *_ in NEAREST_FIELDS:
                 values[f"near{rank}_{name}"] = row.get(name, 0)
-        for index, (ab, ba) in enumerate(self._crossings, start=1):
+        for index, (ab, ba) in enumerate(self._lines.counts if self._lines else [], start=1):
             values[f"line{index}_ab"], values[f"line{index}_ba"] = ab, ba
         return values
 
@@ -179,17 +178,10 @@ class ObjectsEstimator(Estimator):
         return row
 
     def _count_lines(self, rows: list[dict[str, float | int]], size: tuple[int, int]) -> None:
-        feet = {int(r["id"]): (float(r["x"]), float(r["y"])) for r in rows}
-        for track_id, foot in feet.items():
-            before = self._feet.get(track_id)
-            if before is None:
-                continue
-            for index, line in enumerate(self.params.lines):
-                way = crossing(line, size, before, foot)
-                if way:
-                    self._crossings[index][0 if way > 0 else 1] += 1
-        live = {tr.id for tr in self._tracker.tracks}
-        self._feet = {k: v for k, v in {**self._feet, **feet}.items() if k in live}
+        if self._lines is None or self._lines.size != size:
+            self._lines = LineCounter(self.params.lines, size)
+        self._lines.update({int(r["id"]): ((float(r["x"]), float(r["y"])), float(r["h"])) for r in rows})
+        self._lines.forget({tr.id for tr in self._tracker.tracks})
 
     def _ground(self, frame: Frame) -> GroundPlane | None:
         p = self.params

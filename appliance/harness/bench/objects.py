@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from appliance.estimators.objects.geometry import crossing
+from appliance.estimators.objects.geometry import LineCounter
 from appliance.progress import show
 
 CASES = {
@@ -195,17 +195,13 @@ def _covers_ignored(box: np.ndarray, ignored: list[np.ndarray], kept: list[tuple
 
 def count_lines(frames: list[list[tuple[int, np.ndarray]]], line: tuple[float, float, float, float],
                 size: tuple[int, int], first: int) -> int:
-    """Crossings of ``line`` by the boxes' bottom centres (x, y, w, h) of each id, frame to frame,
-    from frame ``first`` (1-based)."""
-    last: dict[int, tuple[float, float]] = {}
-    count = 0
+    """Crossings of ``line`` by the boxes' (x, y, w, h) bottom centres, each id's over frames
+    ``first``.. (1-based), with the live estimator's hysteresis (``geometry.LineCounter``)."""
+    counter = LineCounter([line], size)
     for index in range(first - 1, len(frames)):
-        for track_id, box in frames[index]:
-            foot = (float(box[0] + box[2] / 2), float(box[1] + box[3]))
-            if track_id in last and crossing(line, size, last[track_id], foot):
-                count += 1
-            last[track_id] = foot
-    return count
+        counter.update({track_id: ((float(box[0] + box[2] / 2), float(box[1] + box[3])), float(box[3]))
+                        for track_id, box in frames[index]})
+    return counter.total
 
 
 def _line(row: dict[str, Any]) -> str:
