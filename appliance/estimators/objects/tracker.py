@@ -1,7 +1,8 @@
 """Multi-object tracking on object masks (shadows removed) and the frame.
 
-Each frame: the mask's blobs (connected regions of at least ``min_object_px``), every track's
-prediction from its filter, then
+Each frame: the mask's blobs (connected regions of at least ``min_object_px`` whose outline is
+an edge in the frame, ``blobs.py``: ghosts the mask holds and the frame does not are dropped),
+every track's prediction from its filter, then
 
 1. merges: a blob holding the predictions of two or more confirmed tracks (each at least half
    inside it) is a group; each of its tracks is placed by its own contour (paper 06's
@@ -27,6 +28,7 @@ from typing import Literal
 import numpy as np
 
 from appliance.errors import InputError
+from appliance.estimators.objects.blobs import EDGE_RATIO, Blob, find_blobs, gradient, with_edges
 from appliance.estimators.objects.classes import ClassVote, ShapeClassifier
 from appliance.estimators.objects.contour import Contour, Likelihood, contour_of, observation_image, refine
 from appliance.estimators.objects.filters import CondensationBox, KalmanBox
@@ -45,13 +47,7 @@ class TrackerConfig:
     min_iou: float = 0.1
     particles: int = 64
     classify_every: int = 1  # a track's silhouette classified at birth and every this many matches
-
-
-@dataclass(slots=True)
-class Blob:
-    box: np.ndarray  # cx, cy, w, h (px)
-    mask: np.ndarray  # bool, the blob's box crop
-    area: int
+    edge_ratio: float = EDGE_RATIO  # blobs whose outline is no edge in the frame are dropped (0: off)
 
 
 @dataclass(eq=False)
@@ -78,19 +74,6 @@ class Track:
     @property
     def reported(self) -> bool:
         return self.confirmed and self.state in ("matched", "merged", "occluded")
-
-
-def find_blobs(foreground: np.ndarray, min_px: int) -> list[Blob]:
-    import cv2
-
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(foreground.astype(np.uint8), connectivity=8)
-    blobs = []
-    for index in range(1, count):
-        x, y, w, h, area = (int(v) for v in stats[index])
-        if area >= min_px:
-            blobs.append(Blob(np.array([x + w / 2, y + h / 2, w, h], float),
-                              labels[y:y + h, x:x + w] == index, area))
-    return blobs
 
 
 def _corners(box: np.ndarray) -> np.ndarray:
@@ -130,6 +113,8 @@ class Tracker:
         self._time = t
         fg = cv2.morphologyEx(foreground.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
         blobs = find_blobs(fg, self.config.min_object_px)
+        if self.config.edge_ratio > 0:
+            blobs = with_edges(blobs, gradient(grey), fg, self.config.edge_ratio)
         obs = observation_image(grey, fg)
         for track in self.tracks:
             track.filter.predict(dt)

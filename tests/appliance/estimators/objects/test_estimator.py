@@ -71,7 +71,9 @@ def test_a_walker_is_counted_once_crossing_a_line_with_ground_speed_from_the_pos
     for k in range(30):
         labels = np.zeros((60, 80), np.uint8)
         labels[30:52, 10 + 2 * k:17 + 2 * k] = 255
-        frame = Frame(np.full((60, 80, 3), 90, np.uint8), 1000.0 + k / 10, k + 1)
+        image = np.full((60, 80, 3), 90, np.uint8)
+        image[labels == 255] = 200  # the walker is seen in the frame (its outline an edge)
+        frame = Frame(image, 1000.0 + k / 10, k + 1)
         shadow = _shadow(labels, frame.timestamp)
         result = estimator.step({"camera": frame, "shadow": shadow}, k / 10)
     values = result.values

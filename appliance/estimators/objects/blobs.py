@@ -1,0 +1,81 @@
+"""Detections for the tracker: blobs of the object mask whose outline is an edge in the frame.
+
+``find_blobs`` takes the 8-connected regions of the object mask. ``with_edges`` keeps those whose
+outline is an edge in the frame: the median grey-level gradient on the outline at least
+``EDGE_RATIO`` times the median gradient of the background just outside it (2..``RING`` px). An
+object's outline is an edge against what is behind it; a ghost (where an object stood while the
+background was learnt, now empty road: the segmenter's mask holds it, the frame does not), a
+patch of changed light or of noise shows there only the texture of its own surroundings, ratio
+about 1. Measured against its own surroundings, the test holds on plain asphalt and on textured
+paving alike.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+EDGE_RATIO = 1.5  # an outline's median gradient over its surroundings', at least
+RING = 3  # px: the surroundings are the background 2..RING px outside a blob
+_K3 = np.ones((3, 3), np.uint8)
+
+
+@dataclass(slots=True)
+class Blob:
+    box: np.ndarray  # cx, cy, w, h (px)
+    mask: np.ndarray  # bool, the blob's box crop
+    area: int
+
+    @property
+    def corner(self) -> tuple[int, int]:
+        """Top-left pixel (x, y) of the mask crop."""
+        return round(self.box[0] - self.mask.shape[1] / 2), round(self.box[1] - self.mask.shape[0] / 2)
+
+
+def find_blobs(foreground: np.ndarray, min_px: int) -> list[Blob]:
+    """One blob per 8-connected region of ``foreground`` of at least ``min_px`` px."""
+    import cv2
+
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(foreground.astype(np.uint8), connectivity=8)
+    blobs = []
+    for index in range(1, count):
+        x, y, w, h, area = (int(v) for v in stats[index])
+        if area >= min_px:
+            blobs.append(Blob(np.array([x + w / 2, y + h / 2, w, h], float),
+                              labels[y:y + h, x:x + w] == index, area))
+    return blobs
+
+
+def gradient(grey: np.ndarray) -> np.ndarray:
+    """Grey-level gradient magnitude (float32, per px) after a light smoothing."""
+    import cv2
+
+    smooth = cv2.GaussianBlur(grey.astype(np.float32), (3, 3), 0.8)
+    return cv2.magnitude(cv2.Sobel(smooth, cv2.CV_32F, 1, 0), cv2.Sobel(smooth, cv2.CV_32F, 0, 1))
+
+
+def edge_ratio(blob: Blob, grad: np.ndarray, foreground: np.ndarray) -> float:
+    """Median gradient on ``blob``'s outline over the median gradient of the background ring
+    around it (the frame's median where the ring is all foreground); 0 without an outline."""
+    import cv2
+
+    h, w = grad.shape
+    x0, y0 = blob.corner
+    crop = np.pad(blob.mask.astype(np.uint8), RING)
+    ys, xs = np.mgrid[y0 - RING:y0 - RING + crop.shape[0], x0 - RING:x0 - RING + crop.shape[1]]
+    inside = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
+    ys, xs = np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)
+    outline = (cv2.morphologyEx(crop, cv2.MORPH_GRADIENT, _K3) > 0) & inside
+    ring = (cv2.dilate(crop, np.ones((2 * RING + 1, 2 * RING + 1), np.uint8)) > 0) & \
+        ~(cv2.dilate(crop, _K3) > 0) & inside & ~foreground[ys, xs]
+    if not outline.any():
+        return 0.0
+    around = float(np.median(grad[ys[ring], xs[ring]])) if ring.any() else float(np.median(grad))
+    return float(np.median(grad[ys[outline], xs[outline]])) / max(around, 1e-3)
+
+
+def with_edges(blobs: list[Blob], grad: np.ndarray, foreground: np.ndarray,
+               ratio: float = EDGE_RATIO) -> list[Blob]:
+    """The blobs whose ``edge_ratio`` is at least ``ratio``."""
+    return [blob for blob in blobs if edge_ratio(blob, grad, foreground) >= ratio]
