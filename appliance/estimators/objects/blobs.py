@@ -8,6 +8,12 @@ background was learnt, now empty road: the segmenter's mask holds it, the frame 
 patch of changed light or of noise shows there only the texture of its own surroundings, ratio
 about 1. Measured against its own surroundings, the test holds on plain asphalt and on textured
 paving alike.
+
+``dark_objects`` adds what the segmenter took for shadow: a region of the whole foreground
+(object and shadow labels) with no object blob in it or within half its own size beside it. A
+cast shadow is attached to what casts it; a shadow region with no caster at hand is an object
+dark enough to pass for shadow (a black car on asphalt). Its box is the region's (its own shadow
+included: at a high sun a few pixels).
 """
 
 from __future__ import annotations
@@ -45,6 +51,23 @@ def find_blobs(foreground: np.ndarray, min_px: int) -> list[Blob]:
             blobs.append(Blob(np.array([x + w / 2, y + h / 2, w, h], float),
                               labels[y:y + h, x:x + w] == index, area))
     return blobs
+
+
+def dark_objects(objects: np.ndarray, shadow: np.ndarray, blobs: list[Blob], min_px: int) -> list[Blob]:
+    """Regions of ``objects | shadow`` of >= ``min_px`` px with none of ``blobs`` (the object
+    mask's) in them or within half their size beside them."""
+    owner = np.zeros(objects.shape, bool)
+    for blob in blobs:
+        x0, y0 = blob.corner
+        owner[y0:y0 + blob.mask.shape[0], x0:x0 + blob.mask.shape[1]] |= blob.mask
+    dark = []
+    for region in find_blobs(objects | shadow, min_px):
+        x, y = region.corner
+        h, w = region.mask.shape
+        gx, gy = max(w // 2, 1), max(h // 2, 1)
+        if not owner[max(y - gy, 0):y + h + gy, max(x - gx, 0):x + w + gx].any():
+            dark.append(region)
+    return dark
 
 
 def gradient(grey: np.ndarray) -> np.ndarray:

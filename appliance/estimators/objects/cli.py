@@ -114,6 +114,8 @@ class FrameTracker:
     def step(self, frame: np.ndarray) -> list[Track]:
         import cv2
 
+        from appliance.estimators.shadow import OBJECT, SHADOW
+
         h, w = frame.shape[:2]
         small = frame
         if 0 < self.work_width < w:
@@ -126,7 +128,7 @@ class FrameTracker:
         self.frames += 1
         if self.frames <= self.warmup:  # the segmenter is still learning the background
             return []
-        return [tr for tr in self.tracker.step(labels == 255, grey, t) if tr.reported]
+        return [tr for tr in self.tracker.step(labels == OBJECT, grey, t, labels == SHADOW) if tr.reported]
 
 
 def mot_rows(frame: int, tracks: list[Track], scale: float = 1.0) -> list[str]:

@@ -23,6 +23,7 @@ from appliance.estimator import Estimator, EstimatorContext, OutputSpec, Result,
 from appliance.estimators.objects.classes import CLASSES, ShapeClassifier, classifier_named
 from appliance.estimators.objects.geometry import GroundPlane, LineCounter
 from appliance.estimators.objects.tracker import Track, Tracker, TrackerConfig
+from appliance.estimators.shadow import OBJECT, SHADOW
 from appliance.estimators.shadow.estimator import ObjectLabels
 from appliance.validate import bounded
 from drivers.samples import DeviceKind, Frame, Sample
@@ -135,8 +136,9 @@ class ObjectsEstimator(Estimator):
             return self._last  # the shadow estimator has not moved on: nothing new to track
         labels = mask.labels
         scale = frame.image.shape[1] / labels.shape[1]
-        tracks = [tr for tr in self._tracker.step(labels == 255, _grey(frame.image, labels.shape),
-                                                   float(shadow.data_time or frame.timestamp)) if tr.reported]
+        tracks = [tr for tr in self._tracker.step(labels == OBJECT, _grey(frame.image, labels.shape),
+                                                   float(shadow.data_time or frame.timestamp),
+                                                   labels == SHADOW) if tr.reported]
         self._last = Result(self._values(tracks, scale, frame), Status.VALID, 1.0, shadow.data_time)
         return self._last
 

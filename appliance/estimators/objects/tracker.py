@@ -28,7 +28,14 @@ from typing import Literal
 import numpy as np
 
 from appliance.errors import InputError
-from appliance.estimators.objects.blobs import EDGE_RATIO, Blob, find_blobs, gradient, with_edges
+from appliance.estimators.objects.blobs import (
+    EDGE_RATIO,
+    Blob,
+    dark_objects,
+    find_blobs,
+    gradient,
+    with_edges,
+)
 from appliance.estimators.objects.classes import ClassVote, ShapeClassifier
 from appliance.estimators.objects.contour import Contour, Likelihood, contour_of, observation_image, refine
 from appliance.estimators.objects.filters import CondensationBox, KalmanBox
@@ -48,6 +55,7 @@ class TrackerConfig:
     particles: int = 64
     classify_every: int = 1  # a track's silhouette classified at birth and every this many matches
     edge_ratio: float = EDGE_RATIO  # blobs whose outline is no edge in the frame are dropped (0: off)
+    dark_objects: bool = True  # with a shadow mask: shadow regions with no caster beside them are objects
 
 
 @dataclass(eq=False)
@@ -105,14 +113,24 @@ class Tracker:
         self._seed = seed
         self._time: float | None = None
 
-    def step(self, foreground: np.ndarray, grey: np.ndarray, t: float) -> list[Track]:
-        """One frame: ``foreground`` bool mask, ``grey`` the frame at the mask's size, ``t`` s."""
+    def step(self, foreground: np.ndarray, grey: np.ndarray, t: float,
+             shadow: np.ndarray | None = None) -> list[Track]:
+        """One frame: ``foreground`` bool mask of the objects, ``grey`` the frame at the mask's
+        size, ``t`` s; ``shadow`` the pixels the segmenter called cast shadow, when it says."""
         import cv2
 
         dt = 1.0 / self.rate_hz if self._time is None else max(t - self._time, 1e-3)
         self._time = t
-        fg = cv2.morphologyEx(foreground.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8)) > 0
+        kernel = np.ones((3, 3), np.uint8)
+        fg = cv2.morphologyEx(foreground.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
         blobs = find_blobs(fg, self.config.min_object_px)
+        if shadow is not None and self.config.dark_objects:
+            dark = cv2.morphologyEx((shadow & ~fg).astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+            found = dark_objects(fg, dark, blobs, self.config.min_object_px)
+            for blob in found:
+                x0, y0 = blob.corner
+                fg[y0:y0 + blob.mask.shape[0], x0:x0 + blob.mask.shape[1]] |= blob.mask
+            blobs += found
         if self.config.edge_ratio > 0:
             blobs = with_edges(blobs, gradient(grey), fg, self.config.edge_ratio)
         obs = observation_image(grey, fg)

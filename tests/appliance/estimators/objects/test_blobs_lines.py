@@ -49,3 +49,34 @@ def test_walking_back_over_a_line_counts_again_and_tracks_count_apart():
     for x in (30, 40, 60, 70, 60, 40, 30):
         counter.update({1: ((float(x), 50.0), 20.0), 2: ((float(100 - x), 80.0), 20.0)})
     assert counter.counts == [[2, 2]]
+
+
+def test_a_shadow_region_without_a_caster_beside_it_is_taken_for_a_dark_object():
+    from appliance.estimators.objects.blobs import dark_objects
+
+    objects = np.zeros((60, 120), bool)
+    shadow = np.zeros((60, 120), bool)
+    objects[10:30, 10:25] = True  # a light car ...
+    shadow[24:34, 25:40] = True  # ... and its cast shadow beside it
+    shadow[20:40, 80:100] = True  # a black car the segmenter called shadow, nothing beside it
+    found = dark_objects(objects, shadow, find_blobs(objects, 20), 20)
+    assert [tuple(b.box) for b in found] == [(90.0, 30.0, 20.0, 20.0)]
+
+
+def test_the_tracker_follows_a_car_the_segmenter_calls_shadow():
+    from appliance.estimators.objects.classes import SizeAspectClassifier
+    from appliance.estimators.objects.tracker import Tracker, TrackerConfig
+
+    tracker = Tracker(TrackerConfig(min_object_px=20), SizeAspectClassifier(), 10.0)
+    for k in range(6):
+        grey = _textured(seed=k)
+        shadow = np.zeros(grey.shape, bool)
+        shadow[20:40, 20 + 3 * k:40 + 3 * k] = True
+        grey[shadow] = 10
+        objects = np.zeros(grey.shape, bool)
+        seen = [tr for tr in tracker.step(objects, grey, k / 10.0, shadow) if tr.reported]
+    assert len(seen) == 1 and abs(seen[0].box[0] - 45.0) < 2.0  # last frame: x 35..55
+    blind = Tracker(TrackerConfig(min_object_px=20, dark_objects=False), SizeAspectClassifier(), 10.0)
+    for k in range(6):
+        tracks = blind.step(objects, grey, k / 10.0, shadow)
+    assert tracks == []
