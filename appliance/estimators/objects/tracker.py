@@ -1,8 +1,9 @@
 """Multi-object tracking on object masks (shadows removed) and the frame.
 
-Each frame: the mask's blobs (connected regions of at least ``min_object_px`` whose outline is
-an edge in the frame, ``blobs.py``: ghosts the mask holds and the frame does not are dropped),
-every track's prediction from its filter, then
+Each frame: the mask's blobs (connected regions of at least ``min_object_px``; given the
+shadow labels, also shadow regions with no object beside them to cast them: dark objects; of
+these, those whose outline is an edge in the frame: ghosts the mask holds and the frame does not
+are dropped; ``blobs.py``), every track's prediction from its filter, then
 
 1. merges: a blob holding the predictions of two or more confirmed tracks (each at least half
    inside it) is a group; each of its tracks is placed by its own contour (paper 06's
