@@ -1,13 +1,14 @@
 """Detections for the tracker: blobs of the object mask whose outline is an edge in the frame.
 
 ``find_blobs`` takes the 8-connected regions of the object mask. ``with_edges`` keeps those whose
-outline is an edge in the frame: the median grey-level gradient on the outline at least
-``EDGE_RATIO`` times the median gradient of the background just outside it (2..``RING`` px). An
-object's outline is an edge against what is behind it; a ghost (where an object stood while the
-background was learnt, now empty road: the segmenter's mask holds it, the frame does not), a
-patch of changed light or of noise shows there only the texture of its own surroundings, ratio
-about 1. Measured against its own surroundings, the test holds on plain asphalt and on textured
-paving alike.
+outline is an edge in the frame: the strongest grey-level gradient within ``REACH`` px of each
+outline point (a mask's boundary is a pixel or two off the object's edge, inside or out), its
+median over the outline at least ``EDGE_RATIO`` times the same statistic over the background
+ring ``RING`` px further out. An object's outline is an edge against what is behind it; a
+ghost (where an object stood while the background was learnt, now empty road: the segmenter's
+mask holds it, the frame does not), a patch of changed light or of noise shows there only the
+texture of its own surroundings, ratio about 1. Measured against its own surroundings, the
+test holds on plain asphalt and on textured paving alike.
 
 ``dark_objects`` adds what the segmenter took for shadow: a region of the whole foreground
 (object and shadow labels) with no object blob in it or within half its own size beside it. A
@@ -22,8 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-EDGE_RATIO = 1.5  # an outline's median gradient over its surroundings', at least
-RING = 3  # px: the surroundings are the background 2..RING px outside a blob
+EDGE_RATIO = 1.5  # an outline's gradient over its surroundings', at least
+REACH = 2  # px: the edge is looked for this far either side of a mask's outline
+RING = 3  # px: the surroundings are a ring this wide beyond 2 x REACH outside the outline
 _K3 = np.ones((3, 3), np.uint8)
 
 
@@ -71,27 +73,32 @@ def dark_objects(objects: np.ndarray, shadow: np.ndarray, blobs: list[Blob], min
 
 
 def gradient(grey: np.ndarray) -> np.ndarray:
-    """Grey-level gradient magnitude (float32, per px) after a light smoothing."""
+    """Per px, the largest grey-level gradient magnitude within ``REACH`` px (float32), after a
+    light smoothing."""
     import cv2
 
     smooth = cv2.GaussianBlur(grey.astype(np.float32), (3, 3), 0.8)
-    return cv2.magnitude(cv2.Sobel(smooth, cv2.CV_32F, 1, 0), cv2.Sobel(smooth, cv2.CV_32F, 0, 1))
+    magnitude = cv2.magnitude(cv2.Sobel(smooth, cv2.CV_32F, 1, 0), cv2.Sobel(smooth, cv2.CV_32F, 0, 1))
+    return cv2.dilate(magnitude, np.ones((2 * REACH + 1, 2 * REACH + 1), np.uint8))
 
 
 def edge_ratio(blob: Blob, grad: np.ndarray, foreground: np.ndarray) -> float:
-    """Median gradient on ``blob``'s outline over the median gradient of the background ring
-    around it (the frame's median where the ring is all foreground); 0 without an outline."""
+    """``grad`` (from ``gradient``) on ``blob``'s outline over ``grad`` on the background ring
+    beyond the outline's reach (medians; the frame's median where the ring is all foreground);
+    0 without an outline."""
     import cv2
 
     h, w = grad.shape
+    pad = 2 * REACH + RING
     x0, y0 = blob.corner
-    crop = np.pad(blob.mask.astype(np.uint8), RING)
-    ys, xs = np.mgrid[y0 - RING:y0 - RING + crop.shape[0], x0 - RING:x0 - RING + crop.shape[1]]
+    crop = np.pad(blob.mask.astype(np.uint8), pad)
+    ys, xs = np.mgrid[y0 - pad:y0 - pad + crop.shape[0], x0 - pad:x0 - pad + crop.shape[1]]
     inside = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
     ys, xs = np.clip(ys, 0, h - 1), np.clip(xs, 0, w - 1)
     outline = (cv2.morphologyEx(crop, cv2.MORPH_GRADIENT, _K3) > 0) & inside
-    ring = (cv2.dilate(crop, np.ones((2 * RING + 1, 2 * RING + 1), np.uint8)) > 0) & \
-        ~(cv2.dilate(crop, _K3) > 0) & inside & ~foreground[ys, xs]
+    near = cv2.dilate(crop, np.ones((4 * REACH + 1, 4 * REACH + 1), np.uint8)) > 0
+    ring = (cv2.dilate(crop, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8)) > 0) & ~near & inside
+    ring &= ~foreground[ys, xs]
     if not outline.any():
         return 0.0
     around = float(np.median(grad[ys[ring], xs[ring]])) if ring.any() else float(np.median(grad))
@@ -100,5 +107,5 @@ def edge_ratio(blob: Blob, grad: np.ndarray, foreground: np.ndarray) -> float:
 
 def with_edges(blobs: list[Blob], grad: np.ndarray, foreground: np.ndarray,
                ratio: float = EDGE_RATIO) -> list[Blob]:
-    """The blobs whose ``edge_ratio`` is at least ``ratio``."""
+    """The blobs whose ``edge_ratio`` is at least ``ratio`` (``grad`` from ``gradient``)."""
     return [blob for blob in blobs if edge_ratio(blob, grad, foreground) >= ratio]
