@@ -80,3 +80,12 @@ def test_the_tracker_follows_a_car_the_segmenter_calls_shadow():
     for k in range(6):
         tracks = blind.step(objects, grey, k / 10.0, shadow)
     assert tracks == []
+
+
+def test_a_mask_a_pixel_inside_or_outside_the_objects_edge_still_passes():
+    grey = _textured(seed=2)
+    grey[15:45, 40:70] = 170
+    for grow in (-1, 1, 2):
+        mask = np.zeros(grey.shape, bool)
+        mask[15 - grow:45 + grow, 40 - grow:70 + grow] = True
+        assert len(with_edges(find_blobs(mask, 20), gradient(grey), mask)) == 1, grow
