@@ -2,10 +2,10 @@
 
 ``plaza`` is the built-in site (served by ``sim://outdoor``, shipped as ``builtin:outdoor_site``);
 ``courtyard`` and ``street`` and the validation sites (``slate``, ``alley``, ``market``,
-``field``, ``quay``, ``terrace``: albedos from dark slate to white plaster, strongly coloured
-surfaces, little to strong interreflection) have other geometry, albedos, orientation and
-(through their scenario files) other latitudes and seasons, for benchmarking on scenes the
-estimator was not tuned on."""
+``field``, ``quay``, ``terrace``, ``lawn``, ``square``: albedos from dark slate to white
+plaster, strongly coloured surfaces, little to strong interreflection) have other geometry,
+albedos, orientation and (through their scenario files) other latitudes and seasons, for
+benchmarking on scenes the estimator was not tuned on."""
 
 from __future__ import annotations
 
@@ -154,6 +154,29 @@ def _terrace() -> Layout:
     ]
 
 
+def _lawn() -> Layout:
+    """A lawn before a white pavilion and a low brick wall, a tree trunk casting a shadow: the
+    grass, most of the view, is seen in shadow only where the trunk and the pavilion shade it."""
+    return [
+        ("lawn", box((110.0, 110.0, 0.2), (0.0, 10.0, -0.1)), True, (0.14, 0.22, 0.08)),
+        ("pavilion", box((6.0, 4.0, 3.5), (-3.0, 13.0, 1.75), -15.0), True, (0.85, 0.84, 0.80)),
+        ("brick", box((7.0, 0.5, 1.4), (4.5, 9.0, 0.7), 25.0), True, (0.45, 0.20, 0.15)),
+        ("trunk", box((0.5, 0.5, 4.0), (1.5, 6.0, 2.0)), False, (0.2, 0.15, 0.1)),
+    ]
+
+
+def _square() -> Layout:
+    """Sandstone paving before a grey-rendered block and a dark blue wall, a pale stone fountain
+    block in the middle: a high sun close to the equator."""
+    return [
+        ("sandstone", box((80.0, 80.0, 0.2), (0.0, 8.0, -0.1)), True, (0.55, 0.45, 0.32)),
+        ("render", box((12.0, 6.0, 7.0), (-4.0, 17.0, 3.5), 10.0), True, (0.50, 0.50, 0.52)),
+        ("blue_wall", box((0.8, 10.0, 3.5), (8.0, 10.0, 1.75), -5.0), True, (0.12, 0.16, 0.30)),
+        ("fountain", box((2.5, 2.5, 1.2), (0.0, 8.0, 0.6), 30.0), True, (0.70, 0.70, 0.68)),
+        ("lamp", box((0.25, 0.25, 4.5), (-3.0, 5.0, 2.25)), False, (0.3, 0.3, 0.3)),
+    ]
+
+
 SITES: dict[str, Site] = {
     "plaza": Site(_plaza, (0.0, -16.0, 7.0), (0.0, 6.0, 0.5)),
     "courtyard": Site(_courtyard, (2.0, -9.0, 9.0), (0.0, 14.0, 1.0)),
@@ -164,6 +187,8 @@ SITES: dict[str, Site] = {
     "field": Site(_field, (-2.0, -6.0, 4.0), (0.0, 10.0, 0.5), (-1.0, 6.0, 3.0, 2.0)),
     "quay": Site(_quay, (0.0, -10.0, 7.0), (0.0, 12.0, 1.0), (0.0, 6.0, 3.0, 2.0)),
     "terrace": Site(_terrace, (0.0, -7.0, 5.0), (0.0, 10.0, 1.0), (0.0, 5.0, 3.0, 2.0)),
+    "lawn": Site(_lawn, (1.0, -7.0, 4.5), (0.0, 10.0, 0.5), (0.0, 5.0, 3.0, 2.0)),
+    "square": Site(_square, (-1.0, -9.0, 6.5), (1.0, 11.0, 1.0), (0.0, 5.0, 3.0, 2.0)),
 }
 
 
