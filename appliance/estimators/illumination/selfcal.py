@@ -143,8 +143,7 @@ class FrameSet:
             rows = np.flatnonzero(self.used[f])
             cols = np.stack([amb[f, rows].T, dirc[f, rows].T], axis=2)
             x = np.stack([light[f, 1], light[f, 0]], axis=1)  # (3, 2): ambient, direct
-            found = cloud_shadowed(cols, self.values[f, rows], self.shade[f, rows] > 0, x,
-                                   groups=self.surface[rows])
+            found = cloud_shadowed(cols, self.values[f, rows], self.shade[f, rows] > 0, x)
             if found is not None:
                 out[f, rows[found]] = True
         return out

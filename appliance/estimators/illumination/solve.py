@@ -225,23 +225,18 @@ def solve_known(model: Model, obs: Observations, sun: np.ndarray, mode: str = "k
     return Estimate(mode, sun, direct, ambient, rms, n_lit, n_shadow, condition, status, extra)
 
 
-def cloud_shadowed(cols: np.ndarray, values: np.ndarray, lit: np.ndarray, x: np.ndarray,
-                   groups: np.ndarray | None = None) -> np.ndarray | None:
+def cloud_shadowed(cols: np.ndarray, values: np.ndarray, lit: np.ndarray, x: np.ndarray) -> np.ndarray | None:
     """Samples modelled sunlit that get far less sun than the others (a cloud's shadow over part
     of the site, however much of it), when they are more than ``CLOUD_SHADOW_SHARE`` of the
     sunlit ones; else None. Each sunlit sample's own direct d = (P - ambient part) / direct column
     (green); the sun's level is the median of those above half the 90th percentile (at least a
     tenth of them in the sun, and the level a sun: direct/ambient above ``HIDDEN_RATIO``), and a
-    sample below half of the level is in the cloud's shadow. With ``groups`` (a surface index per
-    sample: albedos not yet known relative to each other, as in self-calibration) each surface's
-    own direct is put on its own level first, so a surface whose albedo is wrong is not a cloud."""
+    sample below half of the level is in the cloud's shadow."""
     amb, dirc = cols[1, :, 0], cols[1, :, 1]
     strong = lit & (dirc > 0.3 * amb)  # the sun would outshine the sky here: enough to tell
     if strong.sum() < 2 * MIN_LIT:
         return None
     own = (values[strong, 1] - amb[strong] * x[1, 0]) / dirc[strong]
-    if groups is not None:
-        own = _on_group_levels(own, groups[strong]) * float(x[1, 1])
     bright = own > 0.5 * np.percentile(own, 90)
     level = float(np.median(own[bright]))
     if bright.sum() < MIN_LIT or level < HIDDEN_RATIO * max(float(x[1, 0]), 1e-9) * 3:
@@ -252,20 +247,6 @@ def cloud_shadowed(cols: np.ndarray, values: np.ndarray, lit: np.ndarray, x: np.
     out = np.zeros(len(values), bool)
     out[np.flatnonzero(strong)[dark]] = True
     return out
-
-
-def _on_group_levels(own: np.ndarray, groups: np.ndarray) -> np.ndarray:
-    """Each group's own directs over its level (the median of those above half its 90th
-    percentile); a group with fewer than ``MIN_LIT`` values is put on the other groups' level."""
-    out = np.full(len(own), np.nan)
-    for g in np.unique(groups):
-        rows = groups == g
-        if rows.sum() < MIN_LIT:
-            continue
-        values = own[rows]
-        level = float(np.median(values[values > 0.5 * np.percentile(values, 90)]))
-        out[rows] = values / level if level > 0 else np.nan
-    return np.where(np.isfinite(out), out, 1.0)
 
 
 def hemisphere_grid(count: int = 300, min_elevation_deg: float = 1.0) -> np.ndarray:
