@@ -38,6 +38,7 @@ FINE_STEPS = 7  # ... in 3.3 % steps (a parabola through the best three)
 FIT_STAGES, FIT_STEPS = 1, 10  # each frame's light: soft-L1 then one Cauchy fit, 10 reweightings each
 SETTLED = 0.005  # rounds stop when the scale moved less than 0.5 % (after the second)
 RELATIVE_STEPS = 2  # albedo refits per scale candidate
+START_STEPS = 2  # median-ratio albedo updates on every sample before the cloud-shadow test
 CAUCHY_FLOOR = 1.0  # codes: lower bound of the residual scale in the robust cost
 
 
@@ -190,6 +191,10 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
     data = FrameSet(ill, frames)
     keep = data.used.copy()
     weights = np.ones((len(data), 3))
+    # the albedos from every sample first: against grey 0.5 a dark surface would read as a cloud's
+    # shadow (own direct far below the others') and be left out of its own calibration
+    for _ in range(START_STEPS):
+        table = _albedos_given_light(data, table, data.lights(table, keep), keep, surfaces)
     light = data.lights(table, keep)
     keep &= ~data.clouded(table, light)
     light = data.lights(table, keep)
