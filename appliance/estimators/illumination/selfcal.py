@@ -216,7 +216,8 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
         if round_ > 0 and np.all(np.abs(np.log(factor)) < SETTLED):
             break
     light = data.lights(table, keep)
-    split = np.sqrt(np.nan_to_num(_lit_shadow_split(data, table, light, keep, surfaces)) ** 2
+    bent = _gain_bend(data, table, keep, surfaces, np.nan_to_num(scale_sd)) if profile else 0.0
+    split = np.sqrt(bent**2 + np.nan_to_num(_lit_shadow_split(data, table, light, keep, surfaces)) ** 2
                     + _frame_scatter(data, table, light, keep, surfaces) ** 2)
     gain, gain_sd = np.ones(3), np.nan_to_num(scale_sd) if profile else np.zeros(3)
     if profile and gauge.kind == "grey":  # the reference fixes the albedos, the bounce keeps its fit
@@ -239,14 +240,38 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
 
 def _lit_shadow_split(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndarray,
                       surfaces: np.ndarray) -> np.ndarray:
-    """(n_surfaces, 3) half the difference between a surface's albedo from its sunlit samples and
-    from its shadowed ones (the fitted light held): zero when the model explains both alike, so a
-    model error (bounce, sky, geometry) shows in it. NaN where a surface has only one kind."""
+    """(n_surfaces, 3) half the difference between a surface's albedo from its samples with much
+    and with little direct light (the fitted light held): zero when the model explains both alike,
+    so a model error (bounce, sky, geometry) shows in it. Much and little: sunlit and shadowed
+    where the surface is seen both ways, else above and below its median direct share of the
+    modelled irradiance (the sun's angle changes over the frames). NaN below 5 samples a side."""
+    amb, dirc = data.columns(table)
+    direct = dirc[..., 1] * light[:, None, 0, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        share = direct / (amb[..., 1] * light[:, None, 1, 1] + direct)
     lit = data.shade > 0
+    high = lit.copy()
+    owner = np.broadcast_to(data.surface, keep.shape)
+    for s in surfaces:
+        rows = keep & (owner == s)
+        if (rows & lit).sum() < 5 or (rows & ~lit).sum() < 5:
+            high[owner == s] = share[owner == s] > np.median(share[rows]) if rows.any() else False
     out = np.full((len(table), 3), np.nan)
-    from_lit = _albedos_given_light(data, table, light, keep & lit, surfaces, missing=np.nan)
-    from_shadow = _albedos_given_light(data, table, light, keep & ~lit, surfaces, missing=np.nan)
-    out[surfaces] = 0.5 * np.abs(from_lit[surfaces] - from_shadow[surfaces])
+    from_high = _albedos_given_light(data, table, light, keep & high, surfaces, missing=np.nan)
+    from_low = _albedos_given_light(data, table, light, keep & ~high, surfaces, missing=np.nan)
+    out[surfaces] = 0.5 * np.abs(from_high[surfaces] - from_low[surfaces])
+    return out
+
+
+def _gain_bend(data: FrameSet, table: np.ndarray, keep: np.ndarray, surfaces: np.ndarray,
+               gain_sd: np.ndarray) -> np.ndarray:
+    """(n_surfaces, 3) how far the relative albedos move when the bounce's strength is one
+    standard deviation off (half the difference of the refits at gain x (1 +- sd), the mean kept):
+    the bounce bends the albedos relative to each other, so the gain's doubt is theirs too."""
+    moved = [_relative_refit(data, table * (1 + sign * gain_sd), keep, surfaces) / (1 + sign * gain_sd)
+             for sign in (1.0, -1.0)]
+    out = np.zeros((len(table), 3))
+    out[surfaces] = 0.5 * np.abs(moved[0][surfaces] - moved[1][surfaces])
     return out
 
 
