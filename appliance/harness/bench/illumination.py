@@ -89,6 +89,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "calibrate --gauge)")
     parser.add_argument("--bounce", choices=("fit", "gauge"), default="fit",
                         help="--self-calibrate: as illumination calibrate --bounce")
+    parser.add_argument("--disturb", action="store_true", help="--self-calibrate: calibrate again "
+                        "with a third of the frames disturbed (exposure x0.6 or x1.5, a cloud's shadow "
+                        "over half the view) and report how far the albedos and the bounce gain move")
     parser.add_argument("--work", type=Path, help="folder to keep rendered sequences in and reuse "
                         "(default: a temporary folder, removed at the end; --clouds needs one)")
     what = parser.add_mutually_exclusive_group()
@@ -239,6 +242,7 @@ def _self_calibrated(args: argparse.Namespace, folder: Path) -> tuple[dict[str, 
             rows[name].append({**_score(estimate, truth), "seconds": time.perf_counter() - start_s,
                                "cpu_seconds": time.process_time() - cpu_s})
     sampled = np.flatnonzero(result.samples > 0)
+    moved = _disturbance(args, bare, start, frames, result, sampled) if args.disturb else None
     truth = scene.albedos()[sampled]
     error = 100 * (result.albedos[sampled] / truth - 1)
     calibration = {"frames": len(frames), "cpu_s": cpu, "scale_source": result.scale_source,
@@ -248,8 +252,50 @@ def _self_calibrated(args: argparse.Namespace, folder: Path) -> tuple[dict[str, 
                                         for n, i in enumerate(sampled)},
                    "albedo_sd_pct": {scene.surfaces[i].name:
                                      (100 * result.albedo_sd[i] / result.albedos[i]).round(2).tolist()
-                                     for i in sampled}}
+                                     for i in sampled}, "disturbed": moved}
     return rows, calibration
+
+
+DISTURBANCES = (("exposure", 0.6), ("cloud_left", 0.3), ("exposure", 1.5), ("cloud_right", 0.3))
+
+
+def disturb(image: np.ndarray, kind: str, factor: float) -> np.ndarray:
+    """An sRGB frame with its exposure times ``factor`` or, over the left or right half of the
+    view, its light times ``factor`` (a cloud's shadow where the sun dominates), in linear light."""
+    code = image.astype(float) / 255.0
+    linear = np.where(code <= 0.04045, code / 12.92, ((code + 0.055) / 1.055) ** 2.4)
+    if kind == "exposure":
+        linear = linear * factor
+    else:
+        half = slice(0, image.shape[1] // 2) if kind == "cloud_left" else slice(image.shape[1] // 2, None)
+        linear[:, half] *= factor
+    linear = np.clip(linear, 0.0, 1.0)
+    encoded = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
+    return np.round(encoded * 255.0).astype(np.uint8)
+
+
+def _disturbance(args: argparse.Namespace, bare: Any, start: np.ndarray, frames: list,
+                 clean: Any, sampled: np.ndarray) -> dict[str, Any]:
+    """The self-calibration again with every third frame disturbed (``DISTURBANCES`` in turn):
+    the albedos' and the bounce gain's change against the clean calibration (%)."""
+    from appliance.estimators.illumination.gauge import parse_gauge
+    from appliance.estimators.illumination.selfcal import self_calibrate
+
+    illumination = Illumination(bare, albedos=start, samples=args.samples)
+    lapse, changed = [], []
+    for n, (image, truth) in enumerate(frames):
+        if n % 3 == 1:
+            kind, factor = DISTURBANCES[(n // 3) % len(DISTURBANCES)]
+            image = disturb(image, kind, factor)
+            changed.append(f"{n}:{kind} x{factor:g}")
+        lapse.append((image, illumination.sun_at(truth["time"])[0]))
+    show_progress("self-calibrating with disturbed frames")
+    result = self_calibrate(illumination, lapse, gauge=parse_gauge(args.gauge), bounce=args.bounce)
+    move = 100 * (result.albedos[sampled] / clean.albedos[sampled] - 1)
+    return {"frames": changed, "albedo_change_pct_max": float(np.abs(move).max()),
+            "albedo_change_pct": move.round(2).tolist(),
+            "gain_change_pct": (100 * (result.bounce_gain / clean.bounce_gain - 1)).round(2).tolist(),
+            "changed_pct": 100 * result.changed}
 
 
 def albedo_coverage(result: Any, truth: np.ndarray, sampled: np.ndarray) -> dict[str, Any]:
@@ -372,6 +418,13 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         report.append(f"  after the gauge ({calibration['gauge']}): albedo error % "
                       f"{calibration['gauged_error_pct']}; within 1 sd {calibration['within_1sd']:.2f}, "
                       f"2 sd {calibration['within_2sd']:.2f} of {calibration['cells']} surface-channels")
+        if calibration["disturbed"]:
+            moved = calibration["disturbed"]
+            report.append(f"  frames disturbed {moved['frames']}: albedos move "
+                          f"{moved['albedo_change_pct']} % "
+                          f"(largest {moved['albedo_change_pct_max']:.2f} %), bounce gain "
+                          f"{moved['gain_change_pct']} %, {moved['changed_pct']:.1f} % of frame samples "
+                          f"out by the no-change test")
     return {**figures, "ball_effect": ball, "self_calibration": calibration, "report": report}
 
 
