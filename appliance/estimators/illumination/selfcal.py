@@ -38,7 +38,7 @@ FINE_STEPS = 7  # ... in 3.3 % steps (a parabola through the best three)
 FIT_STAGES, FIT_STEPS = 1, 10  # each frame's light: soft-L1 then one Cauchy fit, 10 reweightings each
 SETTLED = 0.005  # rounds stop when the scale moved less than 0.5 % (after the second)
 RELATIVE_STEPS = 2  # albedo refits per scale candidate
-START_STEPS = 2  # median-ratio albedo updates on every sample before the cloud-shadow test
+START_STEPS = 1  # median-ratio albedo update(s) on every sample before the cloud-shadow test
 CAUCHY_FLOOR = 1.0  # codes: lower bound of the residual scale in the robust cost
 
 
