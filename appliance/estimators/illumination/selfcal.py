@@ -17,7 +17,7 @@ patches) moves it; see docs/illumination.md."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -58,6 +58,7 @@ class SelfCalibration:
     frame_weights: np.ndarray  # (frames, 3)
     rounds: int  # rounds run (they stop when the scale has settled)
     warnings: tuple[str, ...] = ()  # why this time-lapse may not self-calibrate well
+    sd_terms: dict[str, np.ndarray] = field(default_factory=dict)  # albedo_sd's parts, (n_surfaces, 3) each
 
 
 START = 0.5  # albedo every unknown surface starts from when the bounce's strength is profiled
@@ -216,26 +217,30 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
         if round_ > 0 and np.all(np.abs(np.log(factor)) < SETTLED):
             break
     light = data.lights(table, keep)
-    bent = _gain_bend(data, table, keep, surfaces, np.nan_to_num(scale_sd)) if profile else 0.0
-    split = np.sqrt(bent**2 + np.nan_to_num(_lit_shadow_split(data, table, light, keep, surfaces)) ** 2
-                    + _frame_scatter(data, table, light, keep, surfaces) ** 2)
+    terms = {"split": np.nan_to_num(_lit_shadow_split(data, table, light, keep, surfaces)),
+             "frames": _frame_scatter(data, table, light, keep, surfaces),
+             "surfaces": _surface_jackknife(data, table, keep, surfaces),
+             "gain": (_gain_bend(data, table, keep, surfaces, np.nan_to_num(scale_sd)) if profile
+                      else np.zeros_like(table))}
     gain, gain_sd = np.ones(3), np.nan_to_num(scale_sd) if profile else np.zeros(3)
     if profile and gauge.kind == "grey":  # the reference fixes the albedos, the bounce keeps its fit
         factor = target / table[surfaces].mean(axis=0)
         table[surfaces] *= factor
         light /= factor
-        jac_sd, split, gain = jac_sd * factor, split * factor, 1.0 / factor
+        jac_sd, gain = jac_sd * factor, 1.0 / factor
+        terms = {name: term * factor for name, term in terms.items()}
         scale_sd = np.zeros(3)  # the albedos' scale is the reference's; its doubt is the gain's
     ill.set_albedos(table, None if np.allclose(gain, 1.0) else gain)
-    sd = np.sqrt(jac_sd**2 + (table * np.nan_to_num(scale_sd)) ** 2 + split**2)
+    terms = {"noise": np.nan_to_num(jac_sd), "scale": table * np.nan_to_num(scale_sd), **terms}
+    sd = np.sqrt(sum(term**2 for term in terms.values()))
     counts = np.bincount(ill.samples.surface, minlength=len(table))
     changed = 1.0 - keep.sum() / max(int(data.used.sum()), 1)
     rows = np.isin(np.arange(len(table)), surfaces)
     return SelfCalibration(table, light, np.where(rows[:, None], sd, np.nan),
                            _scale_source(bool(anchors.any()), profile and gauge.kind == "interreflection"),
                            gauge, scale, scale_sd, gain, gain * gain_sd, counts, float(changed), weights,
-                           done,
-                           tuple(_warnings(ill, data, frames, keep, surfaces)))
+                           done, tuple(_warnings(ill, data, frames, keep, surfaces)),
+                           {name: np.where(rows[:, None], term, np.nan) for name, term in terms.items()})
 
 
 def _lit_shadow_split(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndarray,
@@ -275,13 +280,35 @@ def _gain_bend(data: FrameSet, table: np.ndarray, keep: np.ndarray, surfaces: np
     return out
 
 
+def _surface_jackknife(data: FrameSet, table: np.ndarray, keep: np.ndarray,
+                       surfaces: np.ndarray) -> np.ndarray:
+    """(n_surfaces, 3) jackknife over the surfaces: each frame's light fitted without one surface,
+    every albedo (the left-out one's too) from that light, the mean kept; the spread says how much
+    an albedo depends on which surfaces the light was read from, i.e. how far the model's
+    surfaces disagree (a surface never in shadow has its albedo only through the others' light)."""
+    owner = np.broadcast_to(data.surface, keep.shape)
+    mean = table[surfaces].mean(axis=0)
+    out = np.zeros((len(table), 3))
+    if len(surfaces) < 3:
+        return out
+    left_out = []
+    for q in surfaces:
+        light = data.lights(table, keep & (owner != q))
+        found = _albedos_given_light(data, table, light, keep, surfaces)[surfaces]
+        left_out.append(found * mean / found.mean(axis=0))
+    left_out = np.array(left_out)
+    n = len(surfaces)
+    out[surfaces] = np.sqrt((n - 1) / n * ((left_out - left_out.mean(axis=0)) ** 2).sum(axis=0))
+    return out
+
+
 def _frame_scatter(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndarray,
                    surfaces: np.ndarray) -> np.ndarray:
-    """(n_surfaces, 3) standard error of each albedo relative to the others from its spread over
-    the frames: per frame the surfaces' albedos (median ratio, the fitted light held) divided by
-    their mean (a frame's light error is common to all), the standard deviation over the frames
-    over the root of their effective number (frames in time order are correlated: n (1 - r) /
-    (1 + r), r the lag-1 autocorrelation). Zero where a surface is seen in fewer than 3 frames."""
+    """(n_surfaces, 3) each albedo's spread relative to the others over the frames: per frame the
+    surfaces' albedos (median ratio, the fitted light held) divided by their mean (a frame's light
+    error is common to all), the standard deviation over the frames, not divided down by their
+    number: what varies between frames is mostly model error that follows the sun's path and the
+    frames share (it does not average out). Zero where a surface is seen in fewer than 3 frames."""
     frames = np.arange(len(data))[:, None]
     per_frame = np.stack([_albedos_given_light(data, table, light, keep & (frames == f), surfaces,
                                                missing=np.nan)[surfaces] for f in range(len(data))])
@@ -290,21 +317,9 @@ def _frame_scatter(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: n
     seen = np.isfinite(relative).sum(axis=0)
     out = np.zeros((len(table), 3))
     with np.errstate(invalid="ignore", divide="ignore"):
-        spread = np.nanstd(relative, axis=0, ddof=1) / np.sqrt(_effective_count(relative))
+        spread = np.nanstd(relative, axis=0, ddof=1)
     out[surfaces] = np.where(seen >= 3, np.nan_to_num(spread), 0.0)
     return out
-
-
-def _effective_count(series: np.ndarray) -> np.ndarray:
-    """Per column of (frames, ...) values (NaN: not seen), the effective number of independent
-    frames n (1 - r) / (1 + r), r the lag-1 autocorrelation clipped to 0..0.95 (at least 1)."""
-    filled = np.where(np.isfinite(series), series, np.nanmean(series, axis=0))
-    centred = filled - filled.mean(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = (centred[1:] * centred[:-1]).sum(axis=0) / (centred**2).sum(axis=0)
-    r = np.clip(np.nan_to_num(r), 0.0, 0.95)
-    n = np.isfinite(series).sum(axis=0)
-    return np.maximum(1.0, n * (1 - r) / (1 + r))
 
 
 def _warnings(ill: Illumination, data: FrameSet, frames: list[tuple[np.ndarray, np.ndarray]],
