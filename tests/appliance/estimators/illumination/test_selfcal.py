@@ -73,6 +73,12 @@ def test_every_calibrated_surface_carries_a_model_error_sd(clean):
     rows = np.flatnonzero(result.samples > 0)
     sd = result.albedo_sd[rows]
     assert np.isfinite(sd).all() and (sd > 0).all()
+    terms = {name: term[rows] for name, term in result.sd_terms.items()}
+    assert set(terms) == {"noise", "scale", "split", "frames", "surfaces", "gain"}
+    np.testing.assert_allclose(np.sqrt(sum(t**2 for t in terms.values())), sd)
+    for name in ("split", "frames", "surfaces", "gain"):  # the model-error probes all say something
+        assert (terms[name] > 0).any(), name
+    assert (terms["noise"] < sd).all()
 
 
 def test_disturb_changes_exposure_and_half_the_view_in_linear_light():
