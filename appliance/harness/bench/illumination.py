@@ -530,8 +530,8 @@ def _calibration(args: argparse.Namespace, clouded: list[tuple[np.ndarray, dict]
         lapse = [(image, illumination.sun_at(t["time"])[0]) for image, t in frames + extra]
         result = self_calibrate(illumination, lapse)
         illumination.set_albedos(result.albedos, result.bounce_gain)
-        sampled = np.flatnonzero(result.samples > 0)
-        error = 100 * np.abs(result.albedos[sampled] / scene.albedos()[sampled] - 1)
+        sampled = np.flatnonzero(result.samples > 0)  # the error after the calibration's gauge
+        error = np.abs(albedo_coverage(result, scene.albedos()[sampled], sampled)["gauged_error_pct"])
         scores = [_score(illumination.estimate(image, t["time"], "known"), t) for image, t in frames]
         scored = np.array([s["ratio_pct"] for s in scores if s["true_ratio"] >= SCORED_RATIO
                            and s["status"] == "ok"])
@@ -583,9 +583,9 @@ def clouds(args: argparse.Namespace) -> dict[str, Any]:
         figures["self_calibration"] = calibration
         for label, c in calibration.items():
             report.append(f"self-calibration, {label} ({c['frames']} frames, {c['changed_pct']:.1f} % of "
-                          f"frame samples out by the no-change test): albedo error median/max "
-                          f"{c['albedo_error_median_pct']:.2f}/{c['albedo_error_max_pct']:.2f} %; known-sun "
-                          f"ratio error on the clear sequences median {c['ratio_median_pct']}, p95 "
+                          f"frame samples out by the no-change test): albedo error after the gauge "
+                          f"median/max {c['albedo_error_median_pct']:.2f}/{c['albedo_error_max_pct']:.2f} %; "
+                          f"known-sun ratio error on the clear sequences median {c['ratio_median_pct']}, p95 "
                           f"{c['ratio_p95_pct']} %")
     return {**figures, "report": report}
 
