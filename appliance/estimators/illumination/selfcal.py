@@ -515,21 +515,8 @@ def _no_change(data: FrameSet, table: np.ndarray, keep: np.ndarray) -> tuple[np.
     light = data.lights(table, keep)
     base = data.used & ~data.clouded(table, light)
     light = data.lights(table, base & keep)
-    r = _change_residuals(data, table, light, base)
+    r = data.residuals(table, light)
     scales = _residual_scales(r, base)
     keep = base & (((r / scales[:, None]) ** 2).sum(axis=2) < chi2.ppf(1 - CHANGE_P, 3))
     weights = 1.0 / scales
     return keep, weights / weights.mean(axis=0)
-
-
-def _change_residuals(data: FrameSet, table: np.ndarray, light: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """(frames, n, 3) weighted residuals of each sample against its own typical value: the model
-    times the sample's median ratio of value to model over the frames. A wrong albedo is the same
-    in every frame and is not a change; a frame where the sample left its usual ratio is."""
-    amb, dirc = data.columns(table)
-    model = amb * light[:, None, 1] + dirc * light[:, None, 0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = np.where(base[..., None] & (model > 0), data.values / model, np.nan)
-        usual = np.nanmedian(ratio, axis=0)
-    usual = np.where(np.isfinite(usual), usual, 1.0)
-    return (model * usual - data.values) * data.weights

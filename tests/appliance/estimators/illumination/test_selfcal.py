@@ -88,26 +88,3 @@ def test_disturb_changes_exposure_and_half_the_view_in_linear_light():
     shadowed = disturb(image, "cloud_left", 0.5)
     assert (shadowed[:, :3] == darker[:, :3]).all() and (shadowed[:, 3:] == image[:, 3:]).all()
 
-
-def test_a_wrong_albedo_is_not_a_change(sequence, frames):
-    """The no-change test compares each sample with its own usual ratio over the frames: a surface
-    whose albedo is 30 % off stays in most frames (else it is calibrated from the few frames that
-    bent it), while a frame where part of the view was dimmed loses those samples."""
-    from appliance.estimators.illumination.selfcal import FrameSet, _no_change
-
-    scene, ill = _bare(sequence)
-    table = ill.model.albedos.copy()
-    table[:] = scene.albedos()
-    render = [s.name for s in scene.surfaces].index("render")
-    table[render] *= 1.3
-    lapse = [(image, ill.sun_at(epoch)[0]) for image, epoch, _ in frames]
-    lapse[2] = (disturb(lapse[2][0], "exposure", 0.3), lapse[2][1])
-    half = lapse[2][0].shape[1] // 2
-    lapse[4] = (disturb(lapse[4][0], "cloud_left", 0.3), lapse[4][1])
-    data = FrameSet(ill, lapse)
-    keep, _ = _no_change(data, table, data.used)
-    rows = data.surface == render
-    kept = keep[:, rows].sum(axis=1) / np.maximum(data.used[:, rows].sum(axis=1), 1)
-    assert (np.delete(kept, 4) > 0.75).sum() >= 5  # of 7 (against each frame's own fit: 2)
-    left = ill.samples.pixels[:, 0] < half
-    assert keep[4, left].sum() < 0.2 * data.used[4, left].sum()
