@@ -291,12 +291,12 @@ def _surface_jackknife(data: FrameSet, table: np.ndarray, keep: np.ndarray,
     out = np.zeros((len(table), 3))
     if len(surfaces) < 3:
         return out
-    left_out = []
+    rows = []
     for q in surfaces:
         light = data.lights(table, keep & (owner != q))
         found = _albedos_given_light(data, table, light, keep, surfaces)[surfaces]
-        left_out.append(found * mean / found.mean(axis=0))
-    left_out = np.array(left_out)
+        rows.append(found * mean / found.mean(axis=0))
+    left_out = np.array(rows)
     n = len(surfaces)
     out[surfaces] = np.sqrt((n - 1) / n * ((left_out - left_out.mean(axis=0)) ** 2).sum(axis=0))
     return out
