@@ -9,15 +9,19 @@ writes the full output for the good ones, and ends with ``BadInputs.check``: an 
 from __future__ import annotations
 
 import argparse
+import queue
 import sys
-from collections.abc import Iterator
+import threading
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import TextIO
+from typing import TextIO, TypeVar
 
 import numpy as np
 
 from appliance.errors import FrameSourceError, InputError, OutputError
 from drivers.frames import read_image
+
+T = TypeVar("T")
 
 
 def positive_int(text: str) -> int:
@@ -76,3 +80,45 @@ def same_size_frames(files: list[Path], bad: BadInputs) -> Iterator[tuple[int, P
             continue
         shape = frame.shape
         yield number, path, frame
+
+
+_DONE = object()
+
+
+def prefetched(items: Iterable[T], depth: int = 2) -> Iterator[T]:
+    """``items`` in their order, produced by a worker thread up to ``depth`` ahead of the
+    consumer: reading (decoding, a first stage in OpenCV, which lets go of the GIL) overlaps the
+    consumer's work. An exception raised while producing is raised here, at that item; a
+    consumer that stops early stops the worker at its next item."""
+    handoff: queue.Queue[tuple[object, BaseException | None]] = queue.Queue(maxsize=max(1, depth))
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if stop.is_set():
+                    return
+                handoff.put((item, None))
+        except BaseException as exc:  # handed to the consumer, raised there
+            handoff.put((_DONE, exc))
+            return
+        handoff.put((_DONE, None))
+
+    worker = threading.Thread(target=produce, name="prefetch", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item, error = handoff.get()
+            if error is not None:
+                raise error
+            if item is _DONE:
+                return
+            yield item  # type: ignore[misc]  # items put are T
+    finally:
+        stop.set()
+        while worker.is_alive():  # unblock a worker waiting on a full queue
+            try:
+                handoff.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        worker.join()

@@ -136,11 +136,17 @@ class ShadowSegmenter:
         return self.process(frame, light).labels
 
     def process(self, frame: np.ndarray, light: Light | None = None) -> FrameResult:
+        fg, background = self.foreground_of(frame)
+        return self.classify(frame, fg, background, light)
+
+    def foreground_of(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The next frame's foreground mask and background image (float BGR), ``process``'s
+        first stage: it does not depend on ``classify``, so it may run ahead of it (frames in
+        order, from one thread)."""
         cfg = self._size_to(frame.shape[1])
         if self.foreground is None:
             self.foreground = Foreground(cfg.foreground)
-        fg, background = self.foreground.apply(frame)
-        return self.classify(frame, fg, background, light)
+        return self.foreground.apply(frame)
 
     def classify(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray,
                  light: Light | None = None) -> FrameResult:

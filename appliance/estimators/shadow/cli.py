@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from appliance.batch import BadInputs, same_size_frames
+from appliance.batch import BadInputs, prefetched, same_size_frames
 from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import ConfigError, FieldsenseError
 from appliance.estimators.shadow import OBJECT, SHADOW
@@ -126,10 +126,14 @@ def segment_main(args: argparse.Namespace) -> int:
     roi, summary, bad = None, SegmentSummary(), BadInputs("frames")
     progress = Progress(len(files), "shadow segment")
     start = time.process_time()  # once: a clock read a frame costs ~0.5 ms with many threads
-    for done, path, frame in same_size_frames(files, bad):
+    # a worker thread reads the next frames and finds their foreground (OpenCV, outside the GIL)
+    # while this one classifies the current frame
+    staged = ((done, path, frame, *segmenter.foreground_of(frame))
+              for done, path, frame in same_size_frames(files, bad))
+    for done, path, frame, fg, background in prefetched(staged):
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
-        labels = segmenter.segment(frame, light_of(path))
+        labels = segmenter.classify(frame, fg, background, light_of(path)).labels
         if roi is not None:
             labels[~roi] = 0
         write_png(args.out / f"{path.stem}.png", labels)

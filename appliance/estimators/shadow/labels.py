@@ -30,5 +30,7 @@ def frame_number(path: Path) -> int | None:
 
 
 def write_png(path: Path, image: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), image):
+    """``image`` as a PNG at zlib level 1: the same pixels as the default level's in a
+    fraction of the time (label images are mostly one value and compress well at any level)."""
+    if not cv2.imwrite(str(path), image, (cv2.IMWRITE_PNG_COMPRESSION, 1)):
         raise FieldsenseError(f"{path}: cannot write")
