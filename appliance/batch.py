@@ -9,6 +9,7 @@ writes the full output for the good ones, and ends with ``BadInputs.check``: an 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import queue
 import sys
 import threading
@@ -117,8 +118,6 @@ def prefetched(items: Iterable[T], depth: int = 2) -> Iterator[T]:
     finally:
         stop.set()
         while worker.is_alive():  # unblock a worker waiting on a full queue
-            try:
+            with contextlib.suppress(queue.Empty):
                 handoff.get(timeout=0.05)
-            except queue.Empty:
-                pass
         worker.join()

@@ -32,7 +32,7 @@ from appliance.estimators.shadow.foreground import Foreground, ForegroundConfig
 from appliance.estimators.shadow.javed import JavedConfig, candidates, region_correlation, segment_regions
 from appliance.estimators.shadow.light import Light
 from appliance.estimators.shadow.physics import PhysicsConfig, SimilarityFeature
-from appliance.estimators.shadow.ratio import RatioConfig, RatioModel
+from appliance.estimators.shadow.ratio import PixelEvidence, RatioConfig, RatioModel
 from appliance.estimators.shadow.scale import at_width
 
 METHODS = ("javed", "enhanced")
@@ -109,6 +109,15 @@ class FrameResult:
     background: np.ndarray
 
 
+@dataclass(frozen=True, slots=True)
+class Ahead:
+    """A frame's stages found ahead of its classification (``ShadowSegmenter.ahead``)."""
+
+    fg: np.ndarray  # bool, the foreground
+    background: np.ndarray  # float32 BGR
+    evidence: PixelEvidence | None  # the ratio model's (None: the model is off)
+
+
 class ShadowSegmenter:
     """Feed frames in order; ``segment`` returns the labels of each. ``config`` is written for a
     frame ``scale.NOMINAL_WIDTH`` px wide; ``sized`` is it scaled to the first frame's width."""
@@ -141,20 +150,31 @@ class ShadowSegmenter:
 
     def foreground_of(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The next frame's foreground mask and background image (float BGR), ``process``'s
-        first stage: it does not depend on ``classify``, so it may run ahead of it (frames in
-        order, from one thread)."""
+        first stage."""
         cfg = self._size_to(frame.shape[1])
         if self.foreground is None:
             self.foreground = Foreground(cfg.foreground)
         return self.foreground.apply(frame)
 
+    def ahead(self, frame: np.ndarray, light: Light | None = None) -> Ahead:
+        """The next frame's stages that do not depend on the labels of the frames before it,
+        so they may run ahead of ``classify`` (from one thread, frames in order): the
+        foreground, and the ratio model's shadow-like pixels."""
+        fg, background = self.foreground_of(frame)
+        evidence = None
+        if self.sized is not None and self.sized.ratio.on:
+            evidence = self.ratio_model.pixel_evidence(frame, background, fg,
+                                                       light.ratio if light else None)
+        return Ahead(fg, background, evidence)
+
     def classify(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray,
-                 light: Light | None = None) -> FrameResult:
-        """Label one frame given its foreground mask, the background image (float BGR) and
-        what the light says about shadows in it (see ``light.py``)."""
+                 light: Light | None = None, evidence: PixelEvidence | None = None) -> FrameResult:
+        """Label one frame given its foreground mask, the background image (float BGR), what
+        the light says about shadows in it (see ``light.py``) and, when found ahead, the ratio
+        model's ``evidence`` of it."""
         cfg = self._size_to(frame.shape[1])
         if cfg.ratio.on and cfg.ratio.mode == "physical":
-            return self._physical(frame, fg, background, light)
+            return self._physical(frame, fg, background, light, evidence)
         cand = candidates(frame, background, fg, cfg.javed)
         regions = segment_regions(frame, cand, cfg.javed, background)
         corr = region_correlation(frame, background, regions, cfg.javed)
@@ -191,14 +211,14 @@ class ShadowSegmenter:
         self._keep("regions", labels=labels)
         if cfg.ratio.on:
             labels = self.ratio_model.relabel(frame, background, labels, light.ratio if light else None,
-                                              direction)
+                                              direction, evidence)
             self._keep("ratio", labels=labels)
         labels = postprocess(labels, cfg.post)
         self._keep("post", labels=labels)
         return FrameResult(labels, regions, corr, cs, background)
 
     def _physical(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray,
-                  light: Light | None) -> FrameResult:
+                  light: Light | None, evidence: PixelEvidence | None = None) -> FrameResult:
         """The ratio model alone (``ratio.mode = "physical"``): the region tests do not run;
         every foreground pixel is object until the ratio and the split say shadow."""
         cfg = self._size_to(frame.shape[1])
@@ -207,7 +227,7 @@ class ShadowSegmenter:
             direction = light.direction_deg
         labels = np.where(fg, OBJECT, BACKGROUND).astype(np.uint8)
         labels = self.ratio_model.relabel(frame, background, labels, light.ratio if light else None,
-                                          direction)
+                                          direction, evidence)
         self._keep("ratio", labels=labels)
         labels = postprocess(labels, cfg.post)
         self._keep("post", labels=labels)

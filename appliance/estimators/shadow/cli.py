@@ -14,7 +14,7 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +24,7 @@ from appliance.batch import BadInputs, prefetched, same_size_frames
 from appliance.commands.dialect import add_format, output_format, print_json
 from appliance.errors import ConfigError, FieldsenseError
 from appliance.estimators.shadow import OBJECT, SHADOW
-from appliance.estimators.shadow.classify import ShadowSegmenter
+from appliance.estimators.shadow.classify import Ahead, ShadowSegmenter
 from appliance.estimators.shadow.evaluate import Counts, format_scores
 from appliance.estimators.shadow.invariant import calibrate_angle, calibrate_angle_spread
 from appliance.estimators.shadow.labels import frame_number, read_roi, write_png
@@ -126,14 +126,12 @@ def segment_main(args: argparse.Namespace) -> int:
     roi, summary, bad = None, SegmentSummary(), BadInputs("frames")
     progress = Progress(len(files), "shadow segment")
     start = time.process_time()  # once: a clock read a frame costs ~0.5 ms with many threads
-    # a worker thread reads the next frames and finds their foreground (OpenCV, outside the GIL)
-    # while this one classifies the current frame
-    staged = ((done, path, frame, *segmenter.foreground_of(frame))
-              for done, path, frame in same_size_frames(files, bad))
-    for done, path, frame, fg, background in prefetched(staged):
+    # a worker thread reads the next frames and runs their stages that need no labels (OpenCV
+    # and numpy, mostly outside the GIL) while this one classifies the current frame
+    for done, path, frame, light, ahead in prefetched(_ahead(files, bad, segmenter, light_of)):
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
-        labels = segmenter.classify(frame, fg, background, light_of(path)).labels
+        labels = segmenter.classify(frame, ahead.fg, ahead.background, light, ahead.evidence).labels
         if roi is not None:
             labels[~roi] = 0
         write_png(args.out / f"{path.stem}.png", labels)
@@ -146,6 +144,15 @@ def segment_main(args: argparse.Namespace) -> int:
     print(summary.text(args.out), file=sys.stderr)
     bad.check(len(files))
     return 0
+
+
+def _ahead(files: list[Path], bad: BadInputs, segmenter: ShadowSegmenter,
+           light_of: Callable[[Path], Light | None]) -> Iterator[tuple[int, Path, np.ndarray, Light | None,
+                                                                       Ahead]]:
+    """(number, path, frame, its light, its stages found ahead) of each good frame, in order."""
+    for done, path, frame in same_size_frames(files, bad):
+        light = light_of(path)
+        yield done, path, frame, light, segmenter.ahead(frame, light)
 
 
 @dataclass(slots=True)

@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from appliance.errors import ConfigError
-from appliance.estimators.shadow import BACKGROUND, OBJECT, SHADOW
+from appliance.estimators.shadow import OBJECT, SHADOW
 
 MODES = ("split", "recover", "pixels", "physical", "agree")
 
@@ -148,6 +148,16 @@ class SceneRatio:
         return centre, tolerance
 
 
+@dataclass(frozen=True, slots=True)
+class PixelEvidence:
+    """One frame's shadow-like pixels: ``like`` and the foreground ``mask`` on the crop ``box``
+    of the frame (all None: no foreground, or no ratio learnt yet; the labels stand)."""
+
+    box: tuple[slice, slice] | None = None
+    mask: np.ndarray | None = None
+    like: np.ndarray | None = None
+
+
 class RatioModel:
     """Relabels the foreground of a CDnet label image from the scene's shadow ratio."""
 
@@ -160,15 +170,13 @@ class RatioModel:
         # when not None: "like" and "beyond" (the cut) of the last frame, full size, for tracing
         self.evidence: dict[str, np.ndarray] | None = None
 
-    def relabel(self, frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
-                light_ratio: tuple[float, float, float] | None,
-                direction_deg: float | None) -> np.ndarray:
-        if self.evidence is not None:
-            self.evidence.clear()
-        fg = labels > 0
+    def pixel_evidence(self, frame: np.ndarray, background: np.ndarray, fg: np.ndarray,
+                       light_ratio: tuple[float, float, float] | None) -> PixelEvidence:
+        """Learn from this frame's foreground ``fg`` and mark its shadow-like pixels: the part
+        of ``relabel`` that does not depend on the region tests' labels (frames in order)."""
         x, y, w, h = cv2.boundingRect(fg.view(np.uint8))
         if not (w and h):
-            return labels
+            return PixelEvidence()
         pad = 3
         box = (slice(max(y - pad, 0), y + h + pad), slice(max(x - pad, 0), x + w + pad))
         mask = fg[box]
@@ -179,7 +187,7 @@ class RatioModel:
         prior = None if light_ratio is None else np.log(np.asarray(light_ratio, np.float64))
         estimate = self.ratio.estimate(prior)
         if estimate is None:
-            return labels
+            return PixelEvidence()
         centre, tolerance = estimate
         near = _shadow_like(logs - centre.astype(np.float32), tolerance, self.config.sky_occlusion)
         if self.config.texture_min is not None and near.any():
@@ -194,6 +202,20 @@ class RatioModel:
             near[near] &= ~broken[ys[near] - y0, xs[near] - x0]
         like = np.zeros(mask.shape, bool)
         like[ys[near], xs[near]] = True
+        return PixelEvidence(box, mask, like)
+
+    def relabel(self, frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
+                light_ratio: tuple[float, float, float] | None,
+                direction_deg: float | None, evidence: PixelEvidence | None = None) -> np.ndarray:
+        """The foreground of ``labels`` relabelled; ``evidence``: this frame's
+        ``pixel_evidence`` when already found (else found here, from ``labels > 0``)."""
+        if self.evidence is not None:
+            self.evidence.clear()
+        if evidence is None:
+            evidence = self.pixel_evidence(frame, background, labels > 0, light_ratio)
+        if evidence.box is None or evidence.mask is None or evidence.like is None:
+            return labels
+        box, mask, like = evidence.box, evidence.mask, evidence.like
         out = labels.copy()
         sub = out[box]
         if self.config.mode == "pixels":
@@ -221,8 +243,7 @@ class RatioModel:
                 sub[mask] = np.where(like[mask] & (split[mask] | (sub[mask] == SHADOW)), SHADOW, OBJECT)
             else:
                 sub[mask] = np.where(split[mask], SHADOW, OBJECT)
-        out[box] = sub
-        out[~fg] = BACKGROUND
+        out[box] = sub  # only foreground pixels changed: the rest stays background
         return out
 
     def _voted_direction(self, mask: np.ndarray, like: np.ndarray) -> float | None:
