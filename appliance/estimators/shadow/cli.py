@@ -150,6 +150,9 @@ def _ahead(files: list[Path], bad: BadInputs, segmenter: ShadowSegmenter,
            light_of: Callable[[Path], Light | None]) -> Iterator[tuple[int, Path, np.ndarray, Light | None,
                                                                        Ahead]]:
     """(number, path, frame, its light, its stages found ahead) of each good frame, in order."""
+    import cv2
+
+    cv2.setRNGSeed(0)  # KNN draws from OpenCV's RNG of the calling thread: the same start every run
     for done, path, frame in same_size_frames(files, bad):
         light = light_of(path)
         yield done, path, frame, light, segmenter.ahead(frame, light)

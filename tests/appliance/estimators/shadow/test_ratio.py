@@ -1,6 +1,7 @@
 """The ratio model: the scene's shadow ratio learnt from the frames, and the split of a blob
 from its attached shadow along the sun's direction."""
 
+import cv2
 import numpy as np
 import pytest
 
@@ -203,3 +204,34 @@ def test_a_traced_segmenter_keeps_the_labels_after_each_stage() -> None:
     out = segmenter.classify(frame, labels > 0, background.astype(np.float32)).labels
     assert {"correlation", "similarity", "consistency", "regions", "ratio", "post"} <= set(segmenter.trace)
     assert np.array_equal(segmenter.trace["post"], out)
+
+
+def test_stages_found_ahead_in_another_thread_give_the_same_labels() -> None:
+    """``ahead`` (foreground and shadow-like pixels, run ahead in the prefetching thread, as
+    ``shadow segment`` does) then ``classify`` labels every frame as ``process`` does."""
+    from appliance.batch import prefetched
+    from appliance.estimators.shadow.classify import ShadowSegmenter
+    from appliance.estimators.shadow.light import Light
+    from appliance.estimators.shadow.presets import preset
+    from tests.appliance.estimators.shadow.conftest import textured_background
+
+    background = textured_background()
+    light = Light((0.6, 0.5, 0.45), None)
+    rng = np.random.default_rng(3)
+    frames = []
+    for step in range(40):
+        frame = background.copy()
+        x = 20 + 4 * step
+        frame[60:130, x + 40:x + 90] *= np.array([0.6, 0.5, 0.45], np.float32)  # the shadow
+        frame[60:130, x:x + 40] = 40.0  # the object, on the sun's side of it
+        frames.append(np.clip(frame + rng.normal(0, 1.0, frame.shape), 0, 255).astype(np.uint8))
+    one, two = ShadowSegmenter(preset("best")), ShadowSegmenter(preset("best"))
+    cv2.setRNGSeed(0)  # KNN draws from OpenCV's RNG of the calling thread: a fresh thread's state
+    expected = [one.process(frame, light).labels for frame in frames]
+    staged = ((frame, two.ahead(frame, light)) for frame in frames)
+    got, marked = [], 0
+    for frame, a in prefetched(staged):
+        got.append(two.classify(frame, a.fg, a.background, light, a.evidence).labels)
+        marked += a.evidence is not None and a.evidence.like is not None and bool(a.evidence.like.any())
+    assert marked > 10 and any((labels == SHADOW).any() for labels in expected)
+    assert all(np.array_equal(e, g) for e, g in zip(expected, got, strict=True))
