@@ -11,6 +11,9 @@ The algorithm is the same: pixels in batches of ``batch``; each batch is first a
 nearest current mean within ``radius2`` (squared DN); the leftovers seed new clusters one at a
 time, each taking the leftovers within ``radius2`` of its seed; the means are then the running
 means of all members so far; ``passes`` Lloyd passes (nearest mean, no radius) refine.
+
+All are compiled ``nogil``: ``shadow segment``'s reading thread and its classifying thread run
+their kernels side by side.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _nearest(p: np.ndarray, means: np.ndarray, k: int) -> tuple[int, float]:
     best, best_d = -1, np.inf
     for j in range(k):
@@ -29,7 +32,7 @@ def _nearest(p: np.ndarray, means: np.ndarray, k: int) -> tuple[int, float]:
     return best, best_d
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _means(sums: np.ndarray, counts: np.ndarray, k: int) -> np.ndarray:
     means = np.empty((k, 3))
     for j in range(k):
@@ -38,7 +41,7 @@ def _means(sums: np.ndarray, counts: np.ndarray, k: int) -> np.ndarray:
     return means
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def cluster(colours: np.ndarray, radius2: float, batch: int, passes: int) -> np.ndarray:
     """N cluster ids (int32) of the N x 3 float32 ``colours``."""
     n = colours.shape[0]
@@ -111,7 +114,7 @@ def warm_up() -> None:
                    1.0, 1.0, 1.0, 2)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _root(parent: np.ndarray, i: int) -> int:
     while parent[i] != i:
         parent[i] = parent[parent[i]]
@@ -119,7 +122,7 @@ def _root(parent: np.ndarray, i: int) -> int:
     return i
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def label_clusters(ys: np.ndarray, xs: np.ndarray, ids: np.ndarray, h: int, w: int) -> np.ndarray:
     """Region label (1, 2, ...) of each pixel: the 8-connected components of each cluster, the
     clusters in id order and each cluster's components numbered as ``cv2.connectedComponents``
@@ -170,7 +173,7 @@ def label_clusters(ys: np.ndarray, xs: np.ndarray, ids: np.ndarray, h: int, w: i
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _region_pairs(labels: np.ndarray, n: int) -> np.ndarray:
     """Sorted distinct codes min * n + max of the 4-adjacent pairs of different regions."""
     h, w = labels.shape
@@ -196,7 +199,7 @@ def _region_pairs(labels: np.ndarray, n: int) -> np.ndarray:
     return ordered[:keep]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _merge_step(src: np.ndarray, dst: np.ndarray, target: np.ndarray, sizes: np.ndarray,
                 small: np.ndarray) -> tuple[bool, np.ndarray]:
     """One merging pass: each small region's move to its largest neighbour (only into a larger
@@ -223,7 +226,7 @@ def _merge_step(src: np.ndarray, dst: np.ndarray, target: np.ndarray, sizes: np.
     return True, step[target]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def merge_regions(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
     """Regions (int32 label image, 0 = none) smaller than ``min_size`` px merged into their
     largest 4-neighbour on the region adjacency graph, at most ``passes`` rounds; the result
@@ -267,7 +270,7 @@ def merge_regions(labels: np.ndarray, min_size: int, passes: int) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def slow_difference(frame: np.ndarray, slow: np.ndarray, raw: np.ndarray, threshold: float,
                     away: np.ndarray, standing: np.ndarray) -> int:
     """One pass of the slow background's test (``foreground.Foreground``): ``away`` = 255 where
@@ -294,7 +297,7 @@ def slow_difference(frame: np.ndarray, slow: np.ndarray, raw: np.ndarray, thresh
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def blue_minus_red_sums(frame: np.ndarray, background: np.ndarray, regions: np.ndarray,
                         count: int) -> tuple[np.ndarray, np.ndarray]:
     """Per region label (< ``count``): the sum over its pixels of the blue minus the red ratio
@@ -316,7 +319,7 @@ def blue_minus_red_sums(frame: np.ndarray, background: np.ndarray, regions: np.n
     return sums, counts
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def blob_boxes(blobs: np.ndarray, labels: np.ndarray, blob_count: int,
                count: int) -> tuple[np.ndarray, np.ndarray]:
     """For the CS step: each blob's box (x0, y0, x1, y1 inclusive; empty: x1 < x0) in the
@@ -336,7 +339,7 @@ def blob_boxes(blobs: np.ndarray, labels: np.ndarray, blob_count: int,
     return boxes, region_blob
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def add_square_distances(rebuilt: np.ndarray, background: np.ndarray, labels: np.ndarray,
                          y0: int, x0: int, take: np.ndarray, skip: np.ndarray,
                          sums: np.ndarray, counts: np.ndarray) -> None:
@@ -359,7 +362,7 @@ def add_square_distances(rebuilt: np.ndarray, background: np.ndarray, labels: np
             counts[label] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def squared_differences(frame: np.ndarray, background: np.ndarray, near: np.ndarray, step: int) -> np.ndarray:
     """N x 3 float32 squared differences frame - background (uint8 and float32 BGR) of the
     pixels (step * i, step * j) where ``near[i, j]`` is 0, in raster order (the values and
@@ -378,7 +381,7 @@ def squared_differences(frame: np.ndarray, background: np.ndarray, near: np.ndar
     return out[:n]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def agreement_sums(fx: np.ndarray, fy: np.ndarray, bx: np.ndarray, by: np.ndarray, labels: np.ndarray,
                    inside: np.ndarray, gradient_min: float, frame_gradient_min: float,
                    flat_agreement: float, count: int) -> tuple[np.ndarray, np.ndarray]:
