@@ -149,6 +149,20 @@ class SceneRatio:
 
 
 @dataclass(frozen=True, slots=True)
+class Blobs:
+    """The 8-connected blobs of a mask: ``labels`` (int32, 0 = none) and OpenCV's ``stats``
+    (a row per blob, row 0 the background: x, y, w, h, area)."""
+
+    labels: np.ndarray
+    stats: np.ndarray
+
+    @classmethod
+    def of(cls, mask: np.ndarray) -> Blobs:
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+        return cls(labels, stats)
+
+
+@dataclass(frozen=True, slots=True)
 class PixelEvidence:
     """One frame's shadow-like pixels: ``like`` and the foreground ``mask`` on the crop ``box``
     of the frame (all None: no foreground, or no ratio learnt yet; the labels stand)."""
@@ -156,6 +170,7 @@ class PixelEvidence:
     box: tuple[slice, slice] | None = None
     mask: np.ndarray | None = None
     like: np.ndarray | None = None
+    blobs: Blobs | None = None  # the 8-connected blobs of ``mask``
 
 
 class RatioModel:
@@ -202,7 +217,7 @@ class RatioModel:
             near[near] &= ~broken[ys[near] - y0, xs[near] - x0]
         like = np.zeros(mask.shape, bool)
         like[ys[near], xs[near]] = True
-        return PixelEvidence(box, mask, like)
+        return PixelEvidence(box, mask, like, Blobs.of(mask))
 
     def relabel(self, frame: np.ndarray, background: np.ndarray, labels: np.ndarray,
                 light_ratio: tuple[float, float, float] | None,
@@ -213,9 +228,9 @@ class RatioModel:
             self.evidence.clear()
         if evidence is None:
             evidence = self.pixel_evidence(frame, background, labels > 0, light_ratio)
-        if evidence.box is None or evidence.mask is None or evidence.like is None:
+        if evidence.box is None or evidence.mask is None or evidence.like is None or evidence.blobs is None:
             return labels
-        box, mask, like = evidence.box, evidence.mask, evidence.like
+        box, mask, like, blobs = evidence.box, evidence.mask, evidence.like, evidence.blobs
         out = labels.copy()
         sub = out[box]
         if self.config.mode == "pixels":
@@ -225,12 +240,12 @@ class RatioModel:
             if direction_deg is not None:
                 angle: float | None = direction_deg
             elif own and self.config.direction_votes:
-                angle = self._voted_direction(mask, like)
+                angle = self._voted_direction(mask, like, blobs)
             else:
-                angle = self._learnt_direction(mask, like if own else labels[box] == SHADOW)
+                angle = self._learnt_direction(mask, like if own else labels[box] == SHADOW, blobs)
             if angle is None:
                 return labels
-            split = _split(mask, like, angle)
+            split = _split(mask, like, angle, blobs)
             if self.evidence is not None:
                 for name, part in (("like", like), ("beyond", split)):
                     self.evidence[name] = np.zeros(labels.shape, bool)
@@ -246,15 +261,17 @@ class RatioModel:
         out[box] = sub  # only foreground pixels changed: the rest stays background
         return out
 
-    def _voted_direction(self, mask: np.ndarray, like: np.ndarray) -> float | None:
+    def _voted_direction(self, mask: np.ndarray, like: np.ndarray,
+                         found: Blobs | None = None) -> float | None:
         """The image direction object -> shadow (deg, one of ``DIRECTIONS``) under which the
         ordering 'object, then its shadow' explains the shadow-like pixels best: per direction
         the split's own score (each line's best suffix sum of +1 like, -1 not), summed over the
         blobs of every ``REFRESH``-th frame seen so far, less the opposite direction's."""
         self._voted += 1
         if self._voted % REFRESH == 1 or not self._votes.any():
-            count, blobs, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
-            for blob in range(1, count):
+            found = found or Blobs.of(mask)
+            blobs, stats = found.labels, found.stats
+            for blob in range(1, len(stats)):
                 x, y, w, h = (int(v) for v in stats[blob, :4])
                 inside = blobs[y:y + h, x:x + w] == blob
                 shadowy = like[y:y + h, x:x + w] & inside
@@ -269,11 +286,13 @@ class RatioModel:
         lead = self._votes - np.roll(self._votes, DIRECTIONS // 2)
         return 360.0 * int(np.argmax(lead)) / DIRECTIONS
 
-    def _learnt_direction(self, mask: np.ndarray, like: np.ndarray) -> float | None:
+    def _learnt_direction(self, mask: np.ndarray, like: np.ndarray,
+                          found: Blobs | None = None) -> float | None:
         """Image direction object -> shadow (deg) learnt from the blobs seen so far: from the
         centroid of their object pixels to that of the pixels ``like`` marks (the region tests'
         shadow, which does not depend on this model)."""
-        count, blobs = cv2.connectedComponents(mask.view(np.uint8), connectivity=8)
+        found = found or Blobs.of(mask)
+        count, blobs = len(found.stats), found.labels
         if count > 1:
             ys, xs = np.nonzero(mask)
             lab, shadowy = blobs[ys, xs], like[ys, xs]
@@ -317,17 +336,17 @@ def _texture_broken(frame: np.ndarray, background: np.ndarray, texture_min: floa
     return (vb > texture_min ** 2) & (corr < corr_min)
 
 
-def _split(mask: np.ndarray, like: np.ndarray, angle_deg: float) -> np.ndarray:
+def _split(mask: np.ndarray, like: np.ndarray, angle_deg: float, found: Blobs | None = None) -> np.ndarray:
     """Shadow pixels of each blob of ``mask``: on each line along ``angle_deg`` (image
     direction object -> shadow) the part beyond the cut that best separates shadow-like
     pixels (beyond) from the others (before)."""
     out = np.zeros(mask.shape, bool)
-    count, blobs, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
-    for blob in range(1, count):
+    found = found or Blobs.of(mask)
+    blobs, stats = found.labels, found.stats
+    # a blob without a shadow-like pixel has its cut past the end: nothing of it is beyond
+    for blob in np.flatnonzero(np.bincount(blobs[like & mask], minlength=len(stats))[1:]) + 1:
         x, y, w, h = (int(v) for v in stats[blob, :4])
         inside = blobs[y:y + h, x:x + w] == blob
-        if not like[y:y + h, x:x + w][inside].any():
-            continue  # no shadow-like pixel: the cut falls past the end
         vote = np.where(inside, np.where(like[y:y + h, x:x + w], 1.0, -1.0), 0.0).astype(np.float32)
         out[y:y + h, x:x + w] |= _split_box(vote, angle_deg) & inside
     return out
