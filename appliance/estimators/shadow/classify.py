@@ -116,6 +116,8 @@ class Ahead:
     fg: np.ndarray  # bool, the foreground
     background: np.ndarray  # float32 BGR
     evidence: PixelEvidence | None  # the ratio model's (None: the model is off)
+    regions: np.ndarray | None = None  # candidate regions (None: the region tests do not run)
+    correlation: np.ndarray | None = None  # per region
 
 
 class ShadowSegmenter:
@@ -159,25 +161,39 @@ class ShadowSegmenter:
     def ahead(self, frame: np.ndarray, light: Light | None = None) -> Ahead:
         """The next frame's stages that do not depend on the labels of the frames before it,
         so they may run ahead of ``classify`` (from one thread, frames in order): the
-        foreground, and the ratio model's shadow-like pixels."""
+        foreground, its colour regions and their correlation, and the ratio model's
+        shadow-like pixels."""
         fg, background = self.foreground_of(frame)
-        evidence = None
-        if self.sized is not None and self.sized.ratio.on:
+        cfg = self._size_to(frame.shape[1])
+        evidence = regions = corr = None
+        if cfg.ratio.on:
             evidence = self.ratio_model.pixel_evidence(frame, background, fg,
                                                        light.ratio if light else None)
-        return Ahead(fg, background, evidence)
+        if not (cfg.ratio.on and cfg.ratio.mode == "physical"):
+            regions, corr = self._regions(frame, fg, background)
+        return Ahead(fg, background, evidence, regions, corr)
 
-    def classify(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray,
-                 light: Light | None = None, evidence: PixelEvidence | None = None) -> FrameResult:
-        """Label one frame given its foreground mask, the background image (float BGR), what
-        the light says about shadows in it (see ``light.py``) and, when found ahead, the ratio
-        model's ``evidence`` of it."""
+    def _regions(self, frame: np.ndarray, fg: np.ndarray,
+                 background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The candidate regions (labels, 0 = none) and their gradient correlation (Javed)."""
         cfg = self._size_to(frame.shape[1])
-        if cfg.ratio.on and cfg.ratio.mode == "physical":
-            return self._physical(frame, fg, background, light, evidence)
         cand = candidates(frame, background, fg, cfg.javed)
         regions = segment_regions(frame, cand, cfg.javed, background)
-        corr = region_correlation(frame, background, regions, cfg.javed)
+        return regions, region_correlation(frame, background, regions, cfg.javed)
+
+    def classify(self, frame: np.ndarray, fg: np.ndarray, background: np.ndarray,
+                 light: Light | None = None, ahead: Ahead | None = None) -> FrameResult:
+        """Label one frame given its foreground mask, the background image (float BGR), what
+        the light says about shadows in it (see ``light.py``) and, when found ahead, its
+        stages that need no labels (``ahead``, of this very frame)."""
+        cfg = self._size_to(frame.shape[1])
+        evidence = ahead.evidence if ahead is not None else None
+        if cfg.ratio.on and cfg.ratio.mode == "physical":
+            return self._physical(frame, fg, background, light, evidence)
+        if ahead is not None and ahead.regions is not None and ahead.correlation is not None:
+            regions, corr = ahead.regions, ahead.correlation
+        else:
+            regions, corr = self._regions(frame, fg, background)
         is_shadow = corr > cfg.corr_threshold
         self._keep("correlation", fg, regions, is_shadow)
         cs = None

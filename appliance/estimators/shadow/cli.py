@@ -131,7 +131,7 @@ def segment_main(args: argparse.Namespace) -> int:
     for done, path, frame, light, ahead in prefetched(_ahead(files, bad, segmenter, light_of)):
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
-        labels = segmenter.classify(frame, ahead.fg, ahead.background, light, ahead.evidence).labels
+        labels = segmenter.classify(frame, ahead.fg, ahead.background, light, ahead).labels
         if roi is not None:
             labels[~roi] = 0
         write_png(args.out / f"{path.stem}.png", labels)

@@ -231,7 +231,7 @@ def test_stages_found_ahead_in_another_thread_give_the_same_labels() -> None:
     staged = ((frame, two.ahead(frame, light)) for frame in frames)
     got, marked = [], 0
     for frame, a in prefetched(staged):
-        got.append(two.classify(frame, a.fg, a.background, light, a.evidence).labels)
+        got.append(two.classify(frame, a.fg, a.background, light, a).labels)
         marked += a.evidence is not None and a.evidence.like is not None and bool(a.evidence.like.any())
     assert marked > 10 and any((labels == SHADOW).any() for labels in expected)
     assert all(np.array_equal(e, g) for e, g in zip(expected, got, strict=True))
