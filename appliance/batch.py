@@ -103,6 +103,10 @@ def prefetched(items: Iterable[T], depth: int = 2) -> Iterator[T]:
         except BaseException as exc:  # handed to the consumer, raised there
             handoff.put((_DONE, exc))
             return
+        finally:
+            close = getattr(items, "close", None)
+            if close is not None:  # a generator (perhaps itself prefetched) stopped here
+                close()
         handoff.put((_DONE, None))
 
     worker = threading.Thread(target=produce, name="prefetch", daemon=True)

@@ -158,12 +158,13 @@ class ShadowSegmenter:
             self.foreground = Foreground(cfg.foreground)
         return self.foreground.apply(frame)
 
-    def ahead(self, frame: np.ndarray, light: Light | None = None) -> Ahead:
+    def ahead(self, frame: np.ndarray, light: Light | None = None,
+              found: tuple[np.ndarray, np.ndarray] | None = None) -> Ahead:
         """The next frame's stages that do not depend on the labels of the frames before it,
-        so they may run ahead of ``classify`` (from one thread, frames in order): the
-        foreground, its colour regions and their correlation, and the ratio model's
-        shadow-like pixels."""
-        fg, background = self.foreground_of(frame)
+        so they may run ahead of ``classify`` (each from one thread, frames in order): the
+        foreground (or ``found``, this frame's ``foreground_of``), its colour regions and their
+        correlation, and the ratio model's shadow-like pixels."""
+        fg, background = self.foreground_of(frame) if found is None else found
         cfg = self._size_to(frame.shape[1])
         evidence = regions = corr = None
         if cfg.ratio.on:

@@ -126,8 +126,8 @@ def segment_main(args: argparse.Namespace) -> int:
     roi, summary, bad = None, SegmentSummary(), BadInputs("frames")
     progress = Progress(len(files), "shadow segment")
     start = time.process_time()  # once: a clock read a frame costs ~0.5 ms with many threads
-    # a worker thread reads the next frames and runs their stages that need no labels (OpenCV
-    # and numpy, mostly outside the GIL) while this one classifies the current frame
+    # worker threads read the next frames and run their stages that need no labels (OpenCV,
+    # numpy and compiled kernels, mostly outside the GIL) while this one classifies the current
     for done, path, frame, light, ahead in prefetched(_ahead(files, bad, segmenter, light_of)):
         if roi is None and args.roi is not None:
             roi = read_roi(args.roi, frame.shape[:2])
@@ -146,16 +146,28 @@ def segment_main(args: argparse.Namespace) -> int:
     return 0
 
 
+Staged = tuple[int, Path, np.ndarray, Light | None, Ahead]
+
+
 def _ahead(files: list[Path], bad: BadInputs, segmenter: ShadowSegmenter,
-           light_of: Callable[[Path], Light | None]) -> Iterator[tuple[int, Path, np.ndarray, Light | None,
-                                                                       Ahead]]:
-    """(number, path, frame, its light, its stages found ahead) of each good frame, in order."""
+           light_of: Callable[[Path], Light | None]) -> Iterator[Staged]:
+    """(number, path, frame, its light, its stages found ahead) of each good frame, in order,
+    from two threads: one reads the frames and finds their foreground, the other the regions
+    and the ratio model's evidence (the operating system spreads the three threads' work over
+    the cores)."""
+    read = prefetched(_foregrounds(files, bad, segmenter, light_of))
+    for done, path, frame, light, fg, background in read:
+        yield done, path, frame, light, segmenter.ahead(frame, light, (fg, background))
+
+
+def _foregrounds(files: list[Path], bad: BadInputs, segmenter: ShadowSegmenter,
+                 light_of: Callable[[Path], Light | None]
+                 ) -> Iterator[tuple[int, Path, np.ndarray, Light | None, np.ndarray, np.ndarray]]:
     import cv2
 
     cv2.setRNGSeed(0)  # KNN draws from OpenCV's RNG of the calling thread: the same start every run
     for done, path, frame in same_size_frames(files, bad):
-        light = light_of(path)
-        yield done, path, frame, light, segmenter.ahead(frame, light)
+        yield done, path, frame, light_of(path), *segmenter.foreground_of(frame)
 
 
 @dataclass(slots=True)
