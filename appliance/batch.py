@@ -13,7 +13,7 @@ import contextlib
 import queue
 import sys
 import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from pathlib import Path
 from typing import TextIO, TypeVar
 
@@ -86,7 +86,7 @@ def same_size_frames(files: list[Path], bad: BadInputs) -> Iterator[tuple[int, P
 _DONE = object()
 
 
-def prefetched(items: Iterable[T], depth: int = 2) -> Iterator[T]:
+def prefetched(items: Iterable[T], depth: int = 2) -> Generator[T]:
     """``items`` in their order, produced by a worker thread up to ``depth`` ahead of the
     consumer: reading (decoding, a first stage in OpenCV, which lets go of the GIL) overlaps the
     consumer's work. An exception raised while producing is raised here, at that item; a

@@ -14,13 +14,13 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Iterator
-from concurrent.futures import Future, ThreadPoolExecutor
+from collections.abc import Generator, Iterator
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from appliance.batch import prefetched
 from appliance.errors import ConfigError, OutputError
 from appliance.estimators.egomotion import kitti
 from appliance.estimators.egomotion.disparity import DisparityParams
@@ -83,29 +83,21 @@ def read_pairs(pairs: list[tuple[Path, Path]], prefetch: bool = True
                ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """The grey images of each pair, all of the first pair's size; with ``prefetch`` the next
     pair is read and decoded on a thread of its own while the caller works on this one."""
+    images: Generator[tuple[np.ndarray, np.ndarray]] = (
+        (read_image(left, "grey"), read_image(right, "grey")) for left, right in pairs)
+    if prefetch:
+        images = prefetched(images, depth=1)
     shape = None
-    with ThreadPoolExecutor(1, thread_name_prefix="egomotion-read") as reader:
-        def read(index: int) -> Future:
-            left, right = pairs[index]
-            future = reader.submit(lambda: (read_image(left, "grey"), read_image(right, "grey")))
-            return future if prefetch else _settled(future)
-
-        ahead = read(0) if pairs else None
-        for index, (left_path, right_path) in enumerate(pairs):
-            assert ahead is not None
-            left, right = ahead.result()
-            ahead = read(index + 1) if index + 1 < len(pairs) else None
+    try:
+        for (left_path, right_path), (left, right) in zip(pairs, images, strict=True):
             if shape is None:
                 shape = left.shape
             if left.shape != shape or right.shape != shape:
                 raise ConfigError(f"image {left_path} / {right_path}: size {left.shape} / "
                                   f"{right.shape} differs from the first pair's {shape}")
             yield left, right
-
-
-def _settled(future: Future) -> Future:
-    future.result()
-    return future
+    finally:
+        images.close()  # a prefetching reader's thread ends here
 
 
 def run_sequence(rig: StereoRig, pairs: list[tuple[Path, Path]], params: OdometryParams,
