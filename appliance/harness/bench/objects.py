@@ -133,8 +133,7 @@ def _track(method: str, images: list[np.ndarray], fps: float, seed: int,
         for index, (image, mask) in enumerate(zip(images, masks, strict=True)):
             grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             tracks = [tr for tr in tracker.step(mask, grey, index / fps) if tr.reported]
-            out.append([(tr.id, np.array([tr.box[0] - tr.box[2] / 2, tr.box[1] - tr.box[3] / 2, *tr.box[2:]]))
-                        for tr in tracks])
+            out.append([(tr.id, _top_left(tr.box)) for tr in tracks])
     else:
         from appliance.estimators.objects.cli import FrameTracker
 
@@ -143,9 +142,13 @@ def _track(method: str, images: list[np.ndarray], fps: float, seed: int,
         runner = FrameTracker(filt, likelihood, fps, seed=seed, classifier="size")  # classes are not scored
         for image in images:
             tracks = runner.step(image)
-            boxes = [(tr.id, tr.box * runner.scale) for tr in tracks]
-            out.append([(i, np.array([b[0] - b[2] / 2, b[1] - b[3] / 2, b[2], b[3]])) for i, b in boxes])
+            out.append([(tr.id, _top_left(tr.box * runner.scale)) for tr in tracks])
     return out, 1000.0 * (time.process_time() - start) / max(len(images), 1)
+
+
+def _top_left(box: np.ndarray) -> np.ndarray:
+    """A track's box (centre x, y, w, h) as MOT's (left, top, w, h)."""
+    return np.array([box[0] - box[2] / 2, box[1] - box[3] / 2, box[2], box[3]])
 
 
 def score(truth: list[list[tuple[int, np.ndarray, float]]], hyps: list[list[tuple[int, np.ndarray]]],
