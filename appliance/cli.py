@@ -135,8 +135,8 @@ def main(argv: list[str] | None = None) -> int:
 
         stop_signals.install()
     argv = with_default_action(argv, command)
-    args = build_parser(command).parse_args(argv)
     try:
+        args = build_parser(command).parse_args(argv)
         return int(args.handler(args) or 0)
     except ConfigError as exc:
         if exc.source:
@@ -155,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+    finally:
+        if command == "run":  # run's own main restores too; not when its arguments were wrong
+            from appliance import stop_signals
+
+            stop_signals.restore()
 
 
 if __name__ == "__main__":

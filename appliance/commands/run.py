@@ -6,7 +6,6 @@ import argparse
 import logging
 import signal
 import sys
-from types import FrameType
 
 from appliance import config as config_module
 from appliance import stop_signals
@@ -69,11 +68,11 @@ def _run(args: argparse.Namespace) -> int:
             handler.addFilter(status.filter)
     appliance.loop.tick_hooks.append(notifier.on_tick)
 
-    def reopen(_signum: int, _frame: FrameType | None) -> None:
+    def reopen() -> None:
         log.info("SIGHUP: reopening output files")
         appliance.reopen_outputs()
 
-    previous = signal.signal(signal.SIGHUP, reopen)
+    stop_signals.on_hangup(reopen)
     try:
         if not stop_signals.requested.is_set():
             appliance.start()
@@ -95,7 +94,6 @@ def _run(args: argparse.Namespace) -> int:
             status.clear()
         appliance.close()
         notifier.close()
-        signal.signal(signal.SIGHUP, previous)
     system = appliance.loop.system_status()
     log.info("stopped after %d ticks: %d overruns, %d estimator errors",
              system.ticks_run, system.overruns, system.estimator_errors)
