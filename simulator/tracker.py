@@ -16,7 +16,6 @@ import argparse
 import contextlib
 import signal
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -57,13 +56,15 @@ def simulate_main(args: argparse.Namespace) -> int:
     link = args.link or str(Path(tempfile.gettempdir()) / f"fieldsense-fastrak-{args.person}")
     emulator = FastrakEmulator(performer_source(args.person, args.seed), link=link, baud=args.baud,
                                rate_hz=args.rate, seed=args.seed)
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # a stop: KeyboardInterrupt here
     with emulator:
         print(f"FASTRAK emulator on {emulator.port.path} (follow-me link {emulator.path})", flush=True)
         print(f"open it with: fastrak://{emulator.path}?format=binary&units=cm", flush=True)
         with contextlib.suppress(KeyboardInterrupt):
-            done.wait(args.seconds if args.seconds > 0 else None)
+            if args.seconds > 0:
+                time.sleep(args.seconds)
+            else:
+                signal.pause()
     return 0
 
 

@@ -1,8 +1,12 @@
 """The FASTRAK emulator: its command answers over a real pty (pyserial), and the framer on the
-emulator's own byte stream with its garbage and dropped-byte faults (hypothesis)."""
+emulator's own byte stream with its garbage and dropped-byte faults (hypothesis); the
+``simulate tracker`` command stopped by SIGTERM."""
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -94,3 +98,18 @@ def test_framer_on_emulator_streams_with_garbage_and_drops(emulator, seed, fmt, 
         assert match, f"framer invented {record}"
         found.update(match)
     assert {i for i, ok in enumerate(clean) if ok} <= found
+
+
+def test_simulate_tracker_stops_on_sigterm_with_its_link_removed(tmp_path):
+    link = tmp_path / "fastrak"
+    process = subprocess.Popen([sys.executable, "-m", "appliance.cli", "simulate", "tracker", "--pty",
+                                "--link", str(link)], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    assert process.stdout is not None
+    first = process.stdout.readline()  # printed once the emulator serves the port
+    assert "FASTRAK emulator on" in first and link.is_symlink()
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 0, err[-2000:]
+    assert "Traceback" not in err
+    assert not link.exists() and not link.is_symlink()
