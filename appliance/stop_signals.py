@@ -22,6 +22,7 @@ _then: list[Callable[[int], None]] = []  # what to do besides remembering (stop 
 _on_hangup: list[Callable[[], None]] = []
 _pipe: tuple[int, int] | None = None  # (read, write) ends while installed
 _reader: threading.Thread | None = None
+_END = 0  # no signal's number: ``restore`` writes it to end the reading thread
 
 
 def _handler(signum: int, _frame: FrameType | None) -> None:
@@ -31,8 +32,10 @@ def _handler(signum: int, _frame: FrameType | None) -> None:
 
 
 def _act(read_fd: int) -> None:
-    while data := os.read(read_fd, 64):  # empty at the end: ``restore`` closed the write end
-        for signum in data:
+    while True:
+        for signum in os.read(read_fd, 64):
+            if signum == _END:
+                return
             if signum == signal.SIGHUP:
                 for reopen in list(_on_hangup):
                     reopen()
@@ -76,8 +79,10 @@ def restore() -> None:
     if _pipe is not None:
         read_fd, write_fd = _pipe
         _pipe = None
-        os.close(write_fd)
+        os.set_blocking(write_fd, True)
+        os.write(write_fd, bytes([_END]))
         if _reader is not None:
             _reader.join()
+        os.close(write_fd)
         os.close(read_fd)
     _reader = None

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import signal
 import tempfile
 import time
@@ -53,18 +54,17 @@ def performer_source(person: int = 0, seed: int = 0, cycles: int = 4) -> Station
 
 
 def simulate_main(args: argparse.Namespace) -> int:
+    stopped: list[int] = []  # the handler only appends: it may take no lock the main thread holds
+    signal.signal(signal.SIGTERM, lambda signum, _frame: stopped.append(signum))
     link = args.link or str(Path(tempfile.gettempdir()) / f"fieldsense-fastrak-{args.person}")
     emulator = FastrakEmulator(performer_source(args.person, args.seed), link=link, baud=args.baud,
                                rate_hz=args.rate, seed=args.seed)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)  # a stop: KeyboardInterrupt here
-    with emulator:
+    with emulator, contextlib.suppress(KeyboardInterrupt):
         print(f"FASTRAK emulator on {emulator.port.path} (follow-me link {emulator.path})", flush=True)
         print(f"open it with: fastrak://{emulator.path}?format=binary&units=cm", flush=True)
-        with contextlib.suppress(KeyboardInterrupt):
-            if args.seconds > 0:
-                time.sleep(args.seconds)
-            else:
-                signal.pause()
+        end = time.monotonic() + args.seconds if args.seconds > 0 else math.inf
+        while not stopped and time.monotonic() < end:
+            time.sleep(min(0.1, max(0.0, end - time.monotonic())))
     return 0
 
 
