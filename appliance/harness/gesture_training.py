@@ -10,13 +10,15 @@ from typing import Any
 
 import numpy as np
 
-from appliance.estimators.gesture.model import ModelParams, trial_features, trial_segment
+from appliance.estimators.gesture.exemplars import Exemplars, ExemplarSettings, fit_exemplars
+from appliance.estimators.gesture.model import ModelParams, Recognition, decide, trial_features, trial_segment
 from appliance.estimators.gesture.segment import resample, trim_to_motion
 from appliance.estimators.gesture.trials import read_folder
 from simulator.performer import GESTURES, Performer, Person
 
 KINECT_FRAME = "-z,x,-y"  # body forward, side, down in Kinect camera axes (both real sets)
 NON_ARM = "other"  # MSR Action3D's folder of non-arm actions: to be answered unknown
+UTD_OPEN = ("draw_x", "knock")  # UTD-MHAD classes left out of training for the open set
 
 
 def simulated_instances(person: int, reps: int, gestures: tuple[str, ...] = GESTURES, seed: int = 0,
@@ -69,3 +71,24 @@ def load_set(folder: Path) -> list[dict[str, Any]]:
                           "raw": np.ascontiguousarray(np.concatenate([p[:, 2] - p[:, 1], p[:, 3] - p[:, 1]],
                                                                      axis=1), dtype=np.double)})
     return items
+
+
+def recognise(exemplars: Exemplars, x: np.ndarray, body: float = 0.0) -> Recognition:
+    """A resampled gesture and its body motion -> the decision of ``exemplars`` (as the model's)."""
+    distances, score = exemplars.recognise(x, body)
+    return decide(distances, exemplars.temperature, score, exemplars.threshold)
+
+
+def open_set_counts(x: np.ndarray, labels: np.ndarray, subjects: np.ndarray, body: np.ndarray,
+                    train: np.ndarray, test: np.ndarray, settings: ExemplarSettings) -> dict[str, int]:
+    """The model of the fold trained without ``UTD_OPEN``: its known trials recognised (unknown
+    wrong) and the left-out classes' trials answered unknown."""
+    keep = train & ~np.isin(labels, UTD_OPEN)
+    exemplars, _ = fit_exemplars(x[keep], labels[keep].tolist(), [str(s) for s in subjects[keep]], settings,
+                                 body=body[keep])
+    results = [(recognise(exemplars, v, b).label, g)
+               for v, b, g in zip(x[test], body[test], labels[test], strict=True)]
+    return {"open_known": sum(g not in UTD_OPEN for _, g in results),
+            "open_known_right": sum(r == g for r, g in results if g not in UTD_OPEN),
+            "open_novel": sum(g in UTD_OPEN for _, g in results),
+            "open_novel_rejected": sum(r == "unknown" for r, g in results if g in UTD_OPEN)}

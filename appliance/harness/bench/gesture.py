@@ -14,6 +14,7 @@ step time, and the FASTRAK driver's record rate from the emulator.
     fieldsense bench gesture --utd DIR --msr DIR [--false-reject RATE] [--skip-driver]
     fieldsense bench gesture --utd DIR --msr DIR --stream     # the continuous-stream score
     fieldsense bench gesture --utd DIR --msr DIR --stream --offline   # every subject, no emulator
+    fieldsense bench gesture --utd DIR --msr DIR --alternatives   # each alternative to the defaults
     fieldsense bench gesture --reconstruction                 # paper 04 figure 6 on both sets
 """
 
@@ -32,14 +33,12 @@ from typing import Any
 import numpy as np
 
 from appliance.estimators.gesture.exemplars import POSITIONS, ExemplarSettings, fit_exemplars
-from appliance.estimators.gesture.model import decide
 from appliance.estimators.gesture.primitives import class_stats, select_primitives
 from appliance.harness.bench import dataset_folder
-from appliance.harness.gesture_training import KINECT_FRAME, NON_ARM, load_set
+from appliance.harness.gesture_training import KINECT_FRAME, NON_ARM, load_set, open_set_counts, recognise
 from appliance.progress import show as show_progress
 
 UTD, MSR = "gesture-utd-mhad", "gesture-msr-action3d"  # folder names under --datasets
-UTD_OPEN = ("draw_x", "knock")  # UTD-MHAD classes left out of training for the open set
 VARIANTS = (("none", False), ("inverse", False), ("none", True), ("inverse", True), ("volume", False))
 
 
@@ -59,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--offline", action="store_true",
                         help="with --stream: hold out every subject in turn and step the splices "
                              "straight into the estimator (no emulator, no real time)")
+    parser.add_argument("--alternatives", action="store_true",
+                        help="only: leave-one-subject-out of each alternative to the defaults "
+                             "(appliance/harness/gesture_alternatives.py) beside the defaults")
     parser.add_argument("--reconstruction", action="store_true",
                         help="only: reconstruction error by number of primitives (paper 04 figure 6)")
 
@@ -77,6 +79,11 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         from appliance.harness.gesture_stream import stream_figures
 
         return {**out, "stream": stream_figures(sets, args.false_reject, report, args.offline)}
+    if args.alternatives:
+        from appliance.harness.gesture_alternatives import alternative_figures
+
+        chosen = {name: items for name, (_, items) in sets.items()}
+        return {**out, "alternatives": alternative_figures(chosen, args.false_reject, report)}
     if args.reconstruction:
         return {**out, "reconstruction": _reconstruction(sets, report)}
     settings = ExemplarSettings(false_reject=args.false_reject)
@@ -111,7 +118,7 @@ def gesture_figures(name: str, items: list[dict[str, Any]], settings: ExemplarSe
         row: dict[str, Any] = {"trials": int(test.sum())}
         exemplars, _ = fit_exemplars(x[train], labels[train].tolist(), [str(s) for s in subjects[train]],
                                      settings, body=body[train])
-        results = [_recognise(exemplars, v, b) for v, b in zip(x[test], body[test], strict=True)]
+        results = [recognise(exemplars, v, b) for v, b in zip(x[test], body[test], strict=True)]
         row["right"] = sum(r.label == g for r, g in zip(results, labels[test], strict=True))
         row["nearest"] = sum(min(r.distances, key=r.distances.get) == g
                              for r, g in zip(results, labels[test], strict=True))
@@ -122,33 +129,14 @@ def gesture_figures(name: str, items: list[dict[str, Any]], settings: ExemplarSe
         others = [(i["x"], i.get("body", 0.0)) for i in novel if i["subject"] == held]
         if others:
             row["novel"] = len(others)
-            row["novel_rejected"] = sum(_recognise(exemplars, v, b).label == "unknown" for v, b in others)
+            row["novel_rejected"] = sum(recognise(exemplars, v, b).label == "unknown" for v, b in others)
         if name == "UTD-MHAD":
-            row.update(_open_set(x, labels, subjects, body, train, test, settings))
+            row.update(open_set_counts(x, labels, subjects, body, train, test, settings))
         nearest = labels[train][peer[np.ix_(test, train)].argmin(axis=1)]
         row["dtw_right"] = int(np.sum(nearest == labels[test]))
         row["minirocket_right"] = _minirocket(x[..., POSITIONS], labels, train, test)
         per_subject[held] = row
     return {"subjects": per_subject}
-
-
-def _recognise(exemplars, x: np.ndarray, body: float = 0.0):
-    distances, score = exemplars.recognise(x, body)
-    return decide(distances, exemplars.temperature, score, exemplars.threshold)
-
-
-def _open_set(x, labels, subjects, body, train, test, settings: ExemplarSettings) -> dict[str, int]:
-    """The model of the fold trained without ``UTD_OPEN``: its known trials recognised (unknown
-    wrong) and the left-out classes' trials answered unknown."""
-    keep = train & ~np.isin(labels, UTD_OPEN)
-    exemplars, _ = fit_exemplars(x[keep], labels[keep].tolist(), [str(s) for s in subjects[keep]], settings,
-                                 body=body[keep])
-    results = [(_recognise(exemplars, v, b).label, g)
-               for v, b, g in zip(x[test], body[test], labels[test], strict=True)]
-    return {"open_known": sum(g not in UTD_OPEN for _, g in results),
-            "open_known_right": sum(r == g for r, g in results if g not in UTD_OPEN),
-            "open_novel": sum(g in UTD_OPEN for _, g in results),
-            "open_novel_rejected": sum(r == "unknown" for r, g in results if g in UTD_OPEN)}
 
 
 def _dtw_matrix(series: list[np.ndarray]) -> np.ndarray:

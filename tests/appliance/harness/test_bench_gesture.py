@@ -75,3 +75,28 @@ def test_gesture_figures_report_each_held_out_subject():
     for row in rows.values():
         assert row["trials"] == 6 and row["nearest"] == 6
         assert row["right"] + row["rejected"] >= 6 and 0 <= row["dtw_right"] <= 6
+
+
+def test_alternatives_score_each_held_out_subject_and_change_the_features_they_name():
+    from appliance.harness.gesture_alternatives import Alternative, alternative_figures, forearm, span
+
+    items = []
+    for person in range(3):
+        for label, xs in simulated_instances(person, 2, ("stop", "raise_hand", "point_right")).items():
+            items += [{"label": label, "subject": person + 1, "x": x} for x in xs]
+    report: list[str] = []
+    out = alternative_figures({"simulated": items}, 0.02, report,
+                              (Alternative("defaults"), Alternative("nearest 1", {"nearest": 1}),
+                               Alternative("forearm", features=forearm)))
+    assert list(out) == ["defaults", "nearest 1", "forearm"]
+    for figures in out.values():
+        rows = figures["simulated"]
+        assert sorted(rows) == [1, 2, 3]
+        assert all(r["trials"] == 6 and r["nearest"] == 6 and r["novel"] == 0 for r in rows.values())
+    assert sum(line.startswith("  ") and "pooled accuracy" in line for line in report) == 3
+    x = np.stack([items[0]["x"], items[1]["x"]])
+    moved = forearm(x)
+    assert np.allclose(moved[..., 7:10], x[..., 7:10] - x[..., 4:7])
+    assert np.allclose(moved[..., :7], x[..., :7])
+    cut = span(0.0, 24 / 49)(x)  # t of the grid's sample 24
+    assert np.allclose(span(0.0, 1.0)(x), x) and np.allclose(cut[:, [0, -1]], x[:, [0, 24]])

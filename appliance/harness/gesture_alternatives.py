@@ -1,0 +1,137 @@
+"""Alternatives to the gesture recogniser's defaults, scored as the defaults are
+(``fieldsense bench gesture --alternatives``).
+
+Each alternative changes one thing: a setting of ``ExemplarSettings`` or the resampled features
+both the training and the held-out gestures are turned into before the exemplars see them. Every
+one is scored by the bench's leave-one-subject-out over each real set (the held-out subject's set
+trained on its other subjects, threshold and temperature by leave-one-person-out inside those):
+accuracy with ``unknown`` wrong, nearest class and false rejection per subject, UTD-MHAD's open
+set (knock and draw_x left out of training) and MSR Action3D's non-arm actions answered unknown.
+What the defaults are chosen by: the figure pooled over every held-out subject of both sets.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter1d
+
+from appliance.estimators.gesture.exemplars import ExemplarSettings, fit_exemplars
+from appliance.harness.gesture_training import NON_ARM, open_set_counts, recognise
+from appliance.progress import show as show_progress
+
+Features = Callable[[np.ndarray], np.ndarray]  # (m, samples, 10) -> (m, samples, 10)
+
+
+def forearm(x: np.ndarray) -> np.ndarray:
+    """The wrist relative to the elbow instead of the shoulder (an arm held higher at the shoulder
+    keeps its forearm's path)."""
+    out = np.array(x, float)
+    out[..., 7:10] -= out[..., 4:7]
+    return out
+
+
+def span(first: float, last: float) -> Features:
+    """Only t in [first, last] of each gesture, resampled to the same grid (a recording that stops
+    while the arm still moves is not compared over its moving end)."""
+    def cut(x: np.ndarray) -> np.ndarray:
+        grid = np.linspace(0.0, 1.0, x.shape[-2])
+        return CubicSpline(grid, x, axis=-2)(np.linspace(first, last, x.shape[-2]))
+    return cut
+
+
+def smoothed(sigma: float) -> Features:
+    """Gaussian smoothing over t, ``sigma`` samples of the grid (depth-camera skeleton jitter)."""
+    return lambda x: gaussian_filter1d(np.asarray(x, float), sigma, axis=-2, mode="nearest")
+
+
+@dataclass(frozen=True, slots=True)
+class Alternative:
+    name: str
+    settings: dict[str, Any] = field(default_factory=dict)
+    features: Features | None = None
+
+
+ALTERNATIVES = (
+    Alternative("defaults"),
+    Alternative("a class's distance: its 1 nearest exemplar", {"nearest": 1}),
+    Alternative("a class's distance: mean of its 5 nearest exemplars", {"nearest": 5}),
+    Alternative("posture weight 0", {"posture": 0.0}),
+    Alternative("posture weight 1", {"posture": 1.0}),
+    Alternative("centred angles weight 1", {"angles": 1.0}),
+    Alternative("novelty contrasted with the runner-up (reference 2)", {"reference": 2}),
+    Alternative("DTW band 15 samples", {"window": 15}),
+    Alternative("wrist relative to the elbow", features=forearm),
+    Alternative("t in [0, 0.9] compared (moving end trimmed)", features=span(0.0, 0.9)),
+    Alternative("t in [0.05, 0.9] compared", features=span(0.05, 0.9)),
+    Alternative("smoothed over t, sigma 1.5 samples", features=smoothed(1.5)),
+)
+
+
+def alternative_figures(sets: dict[str, list[dict[str, Any]]], false_reject: float, report: list[str],
+                        alternatives: tuple[Alternative, ...] = ALTERNATIVES) -> dict[str, Any]:
+    """{set name: ``load_set`` items} -> per alternative, per set, per held-out subject: the
+    counts of ``_loso``; one report line per set and a pooled line per alternative."""
+    out: dict[str, Any] = {}
+    report.append(f"alternatives to the defaults, leave-one-subject-out per set "
+                  f"(false_reject {false_reject:g}):")
+    for k, alt in enumerate(alternatives):
+        settings = replace(ExemplarSettings(false_reject=false_reject), **alt.settings)
+        figures = {}
+        for name, items in sets.items():
+            show_progress(f"gesture alternatives: {k + 1}/{len(alternatives)} {alt.name}, {name}")
+            figures[name] = _loso(name, items, settings, alt.features)
+        out[alt.name] = figures
+        _report(alt.name, figures, report)
+    show_progress("")
+    return out
+
+
+def _loso(name: str, items: list[dict[str, Any]], settings: ExemplarSettings,
+          features: Features | None) -> dict[int, dict[str, int]]:
+    x = np.array([i["x"] for i in items])
+    x = features(x) if features is not None else x
+    labels = np.array([i["label"] for i in items])
+    subjects = np.array([i["subject"] for i in items])
+    body = np.array([i.get("body", 0.0) for i in items])
+    known = labels != NON_ARM
+    rows = {}
+    for held in sorted(set(subjects[known].tolist())):
+        train, test = known & (subjects != held), subjects == held
+        exemplars, _ = fit_exemplars(x[train], labels[train].tolist(), [str(s) for s in subjects[train]],
+                                     settings, body=body[train])
+        results = [(recognise(exemplars, v, b), g) for v, b, g in zip(x[test], body[test], labels[test],
+                                                                        strict=True)]
+        mine = [(r, g) for r, g in results if g != NON_ARM]
+        row = {"trials": len(mine), "right": sum(r.label == g for r, g in mine),
+               "nearest": sum(min(r.distances, key=r.distances.get) == g for r, g in mine),
+               "rejected": sum(r.label == "unknown" for r, _ in mine),
+               "novel": sum(g == NON_ARM for _, g in results),
+               "novel_rejected": sum(r.label == "unknown" for r, g in results if g == NON_ARM)}
+        if name == "UTD-MHAD":
+            row.update(open_set_counts(x, labels, subjects, body, train & known, test & known, settings))
+        rows[int(held)] = row
+    return rows
+
+
+def _report(name: str, figures: dict[str, dict[int, dict[str, int]]], report: list[str]) -> None:
+    every = [r for rows in figures.values() for r in rows.values()]
+    n = sum(r["trials"] for r in every)
+    report.append(f"  {name}: pooled accuracy {sum(r['right'] for r in every) / n:.3f}, false rejection "
+                  f"{sum(r['rejected'] for r in every) / n:.3f} ({n} known trials)")
+    for set_name, rows in figures.items():
+        total = {k: sum(r.get(k, 0) for r in rows.values()) for k in next(iter(rows.values()))}
+        subjects = " ".join(f"{s}: {r['right'] / r['trials']:.3f}" for s, r in rows.items())
+        line = (f"    {set_name}: accuracy {total['right'] / total['trials']:.3f} ({subjects}), nearest "
+                f"{total['nearest'] / total['trials']:.3f}, false rejection "
+                f"{total['rejected'] / total['trials']:.3f}")
+        if total.get("open_novel"):
+            line += (f", open set {total['open_novel_rejected']}/{total['open_novel']} unknown at known "
+                     f"{total['open_known_right'] / total['open_known']:.3f}")
+        if total["novel"]:
+            line += f", non-arm {total['novel_rejected']}/{total['novel']} unknown"
+        report.append(line)
