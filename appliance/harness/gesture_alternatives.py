@@ -35,6 +35,17 @@ def forearm(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def elbow_weight(weight: float) -> Features:
+    """The elbow's path about its mean scaled by ``weight`` against the wrist's (a depth camera's
+    elbow is its noisiest joint; the direction of travel and the angles do not change)."""
+    def scaled(x: np.ndarray) -> np.ndarray:
+        out = np.array(x, float)
+        mean = out[..., 4:7].mean(axis=-2, keepdims=True)
+        out[..., 4:7] = mean + weight * (out[..., 4:7] - mean)
+        return out
+    return scaled
+
+
 def span(first: float, last: float) -> Features:
     """Only t in [first, last] of each gesture, resampled to the same grid (a recording that stops
     while the arm still moves is not compared over its moving end)."""
@@ -66,6 +77,7 @@ ALTERNATIVES = (
     Alternative("novelty contrasted with the runner-up (reference 2)", {"reference": 2}),
     Alternative("DTW band 15 samples", {"window": 15}),
     Alternative("wrist relative to the elbow", features=forearm),
+    Alternative("elbow's path at half the wrist's weight", features=elbow_weight(0.5)),
     Alternative("t in [0, 0.9] compared (moving end trimmed)", features=span(0.0, 0.9)),
     Alternative("t in [0.05, 0.9] compared", features=span(0.05, 0.9)),
     Alternative("smoothed over t, sigma 1.5 samples", features=smoothed(1.5)),
