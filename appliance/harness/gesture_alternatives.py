@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.ndimage import gaussian_filter1d
+from scipy.spatial.transform import Rotation
 
 from appliance.estimators.gesture.exemplars import ExemplarSettings, fit_exemplars
 from appliance.harness.gesture_training import NON_ARM, open_set_counts, recognise
@@ -44,6 +45,22 @@ def elbow_weight(weight: float) -> Features:
         out[..., 4:7] = mean + weight * (out[..., 4:7] - mean)
         return out
     return scaled
+
+
+def level(x: np.ndarray) -> np.ndarray:
+    """(m, samples, 10) -> the elbow's and the wrist's paths turned, each gesture about the
+    horizontal axis across its mean upper arm, so that mean upper arm is horizontal (an arm held
+    higher maps onto the same path; the angles keep where it was)."""
+    out = np.array(x, float)
+    elbow = out[..., 4:7].mean(axis=-2)  # body frame: x forward, y side, z down
+    up = elbow / np.maximum(np.linalg.norm(elbow, axis=-1, keepdims=True), 1e-9)
+    across = np.cross(up, [0.0, 0.0, 1.0])  # horizontal, across the upper arm's vertical plane
+    across /= np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
+    lift = np.arcsin(np.clip(up[..., 2], -1.0, 1.0))  # below horizontal, rad
+    turn = Rotation.from_rotvec(-across * lift[..., None]).as_matrix()  # up x down turns toward down
+    for first in (4, 7):
+        out[..., first:first + 3] = np.einsum("mij,msj->msi", turn, out[..., first:first + 3])
+    return out
 
 
 def span(first: float, last: float) -> Features:
@@ -78,6 +95,7 @@ ALTERNATIVES = (
     Alternative("DTW band 15 samples", {"window": 15}),
     Alternative("wrist relative to the elbow", features=forearm),
     Alternative("elbow's path at half the wrist's weight", features=elbow_weight(0.5)),
+    Alternative("paths turned so the mean upper arm is horizontal", features=level),
     Alternative("t in [0, 0.9] compared (moving end trimmed)", features=span(0.0, 0.9)),
     Alternative("t in [0.05, 0.9] compared", features=span(0.05, 0.9)),
     Alternative("smoothed over t, sigma 1.5 samples", features=smoothed(1.5)),

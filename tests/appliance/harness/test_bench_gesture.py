@@ -78,7 +78,7 @@ def test_gesture_figures_report_each_held_out_subject():
 
 
 def test_alternatives_score_each_held_out_subject_and_change_the_features_they_name():
-    from appliance.harness.gesture_alternatives import Alternative, alternative_figures, forearm, span
+    from appliance.harness.gesture_alternatives import Alternative, alternative_figures, forearm, level, span
 
     items = []
     for person in range(3):
@@ -100,3 +100,6 @@ def test_alternatives_score_each_held_out_subject_and_change_the_features_they_n
     assert np.allclose(moved[..., :7], x[..., :7])
     cut = span(0.0, 24 / 49)(x)  # t of the grid's sample 24
     assert np.allclose(span(0.0, 1.0)(x), x) and np.allclose(cut[:, [0, -1]], x[:, [0, 24]])
+    flat = level(x)  # the mean upper arm horizontal, the paths' lengths and the angles kept
+    assert np.allclose(flat[..., 4:7].mean(axis=1)[:, 2], 0.0) and np.allclose(flat[..., :4], x[..., :4])
+    assert np.allclose(np.linalg.norm(flat[..., 7:10], axis=-1), np.linalg.norm(x[..., 7:10], axis=-1))
