@@ -8,15 +8,17 @@ ratio depends on it, through the bounce). So each round (1) fits relative albedo
 frame's light jointly with the bounce held (robust least squares; the scale is a gauge there),
 then (2) profiles the scale per channel: the albedos times s, the bounce recomputed, every frame's
 light refitted, the robust cost minimised over s on a grid with a parabola through the best three.
-Between rounds the no-change selection of paper 13 (standardised residuals of a sample's three
-channels summed, against chi-square with 3 degrees of freedom at P = 0.01) takes moving objects,
-cloud shadows and wet patches out of a frame's samples, and every frame is weighted by one over
-its robust residual scale. What stays ambiguous: nothing in the model, but the scale rests on the
-bounce alone (a few to 30 % of the signal), so an error in the bounce model (three bounces,
-patches) moves it; see docs/illumination.md."""
+Between rounds the no-change selection of paper 13 takes out of a frame what changed in it
+(a moving object, a cloud's shadow: each sample's albedo as the frame reads it against its own
+median over the frames) and the samples that do not fit their surface (a painted patch); it
+never drops most of a surface from a frame for disagreeing with the fit, and every frame weighs
+the same, so one odd frame cannot bend the albedos and then outweigh the others. What stays
+ambiguous: nothing in the model, but the scale rests on the bounce alone (a few to 30 % of the
+signal), so an error in the bounce model (three bounces, patches) moves it; see docs/illumination.md."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -191,7 +193,6 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
     table[surfaces] = np.where(anchors[:, None], given, START if profile else target)
     data = FrameSet(ill, frames)
     keep = data.used.copy()
-    weights = np.ones((len(data), 3))
     # the albedos from every sample first: against grey 0.5 a dark surface would read as a cloud's
     # shadow (own direct far below the others') and be left out of its own calibration
     for _ in range(START_STEPS):
@@ -200,6 +201,9 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
     keep &= ~data.clouded(table, light)
     light = data.lights(table, keep)
     table = _albedos_given_light(data, table, light, keep, surfaces)
+    # every frame weighs the same: a weight from the fit's residuals lets a frame that bent the
+    # albedos towards itself gain weight by then agreeing with them
+    weights = np.ones((len(data), 3))
     scale, scale_sd, jac_sd = np.ones(3), np.full(3, np.nan), np.full((len(table), 3), np.nan)
     done = 0
     for round_ in range(rounds):
@@ -213,7 +217,7 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
         table[surfaces] *= factor
         light /= factor
         scale = scale * factor
-        keep, weights = _no_change(data, table, keep)
+        keep = _no_change(data, table, keep, weights)
         if round_ > 0 and np.all(np.abs(np.log(factor)) < SETTLED):
             break
     light = data.lights(table, keep)
@@ -460,7 +464,7 @@ def _profile_scale(data: FrameSet, table: np.ndarray, keep: np.ndarray, weights:
                    factors: np.ndarray, surfaces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per channel the factor on all albedos that minimises the robust cost (bounce recomputed,
     every frame's light refitted), and its relative standard deviation from leaving one frame out."""
-    scales = _residual_scales(data.residuals(table, data.lights(table, keep)), keep)
+    scales = _pooled_scales(data.residuals(table, data.lights(table, keep)), keep, weights)
     costs = np.zeros((len(factors), len(data), 3))
     for i, factor in enumerate(factors):
         scaled = _relative_refit(data, table * factor, keep, surfaces)
@@ -499,24 +503,80 @@ def _parabola_minimum(x: np.ndarray, cost: np.ndarray) -> np.ndarray:
     return out
 
 
-def _residual_scales(residuals: np.ndarray, keep: np.ndarray) -> np.ndarray:
-    """(frames, 3) robust residual scale (MAD about 0, codes) of each frame's kept samples."""
-    masked = np.where(keep[..., None], np.abs(residuals), np.nan)
+def _pooled_scales(residuals: np.ndarray, keep: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """(frames, 3) each frame's residual scale (codes): the MAD of the weighted residuals of all
+    frames' kept samples together, over the frame's weight. One scale for all frames: a frame that
+    differs from the others (a cloud's shadow over half of it) is judged by theirs, not its own."""
+    weighted = residuals * weights[:, None]
+    masked = np.where(keep[..., None], np.abs(weighted), np.nan).reshape(-1, 3)
     with np.errstate(all="ignore"):
-        mad = 1.4826 * np.nanmedian(masked, axis=1)
-    return np.maximum(np.nan_to_num(mad, nan=CAUCHY_FLOOR), CAUCHY_FLOOR)
+        mad = 1.4826 * np.nanmedian(masked, axis=0)
+    pooled = np.maximum(np.nan_to_num(mad, nan=CAUCHY_FLOOR), CAUCHY_FLOOR)
+    return pooled[None, :] / weights
 
 
-def _no_change(data: FrameSet, table: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Paper 13's no-change selection per frame (the three channels' standardised residuals squared
-    and summed, below chi-square(3) at 1 - CHANGE_P) after taking out what a cloud's shadow
-    covers, and frame weights (one over the frame's residual scale, normalised to a mean of 1 per
-    channel). The light is fitted on the previous selection ``keep``."""
+def _changed_between_frames(data: FrameSet, table: np.ndarray, light: np.ndarray,
+                            keep: np.ndarray) -> np.ndarray:
+    """(frames, n) paper 13's change test between frames: per sample and frame the log of its
+    value over the modelled irradiance (its albedo as that frame reads it, free of the albedo the
+    fit gives it) against the sample's median over the frames in the same state (sunlit or in
+    shadow: an error of the light's split must not read as a change), standardised per channel
+    by the MAD of all frames' deviations, squared and summed over the channels, against
+    chi-square(3) at 1 - CHANGE_P. What a frame's light explains (an exposure change) leaves the
+    ratio; a cloud's shadow over part of the view or a moving object does not. A sample seen in
+    fewer than 3 frames in a state is not tested in it."""
+    with warnings.catch_warnings():  # samples not seen in a state: all-NaN slices, left NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _changed(data, table, light, keep)
+
+
+def _changed(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    amb, dirc = data.columns(table)
+    k = table[data.surface]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.log(data.values / ((amb * light[:, None, 1] + dirc * light[:, None, 0]) / k))
+    ok = keep & np.isfinite(ratio).all(axis=2)
+    lit = data.shade > 0
+    deviation = np.full(ratio.shape, np.nan)
+    tested = np.zeros(keep.shape, bool)
+    for state in (lit, ~lit):
+        rows = ok & state
+        enough = rows.sum(axis=0) >= 3
+        with np.errstate(all="ignore"):
+            centre = np.nanmedian(np.where(rows[..., None], ratio, np.nan), axis=0)
+        here = rows & enough[None, :]
+        deviation = np.where(here[..., None], ratio - centre, deviation)
+        tested |= here
+    for q in np.unique(data.surface):  # a surface's shift in a frame is the light's or the model's
+        cols = data.surface == q
+        with np.errstate(all="ignore"):
+            deviation[:, cols] -= np.nan_to_num(np.nanmedian(deviation[:, cols], axis=1))[:, None]
+    with np.errstate(all="ignore"):
+        scale = 1.4826 * np.nanmedian(np.abs(deviation).reshape(-1, 3), axis=0)
+    scale = np.where(np.isfinite(scale) & (scale > 0), scale, np.inf)
+    score = np.nansum((deviation / scale) ** 2, axis=2)
+    return tested & (score > chi2.ppf(1 - CHANGE_P, 3))
+
+
+def _no_change(data: FrameSet, table: np.ndarray, keep: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Paper 13's no-change selection: per frame out what a cloud's shadow covers and what changed
+    between frames (``_changed_between_frames``); per sample, in every frame, out a sample that
+    does not fit its surface (a painted patch, a wrong mesh): per channel the median over the
+    frames of its residuals over the frames' pooled scale (``_pooled_scales``), over the MAD of
+    all samples' such medians, squared and summed over the channels, above chi-square(3) at
+    1 - CHANGE_P, unless most of its surface is (an outlier is a minority: then the fit is wrong
+    for that surface, not its samples). Neither drops a whole surface from a frame for the fit's
+    sake: a surface the fit disagrees with in some frames (a model error that follows the sun's
+    path) stays in all of them, and a frame cannot bend the albedos towards itself and then drop
+    the others. The light is fitted on the previous selection ``keep``."""
     light = data.lights(table, keep)
     base = data.used & ~data.clouded(table, light)
+    base &= ~_changed_between_frames(data, table, light, base)
     light = data.lights(table, base & keep)
-    r = data.residuals(table, light)
-    scales = _residual_scales(r, base)
-    keep = base & (((r / scales[:, None]) ** 2).sum(axis=2) < chi2.ppf(1 - CHANGE_P, 3))
-    weights = 1.0 / scales
-    return keep, weights / weights.mean(axis=0)
+    r = data.residuals(table, light) / _pooled_scales(data.residuals(table, light), base, weights)[:, None]
+    odd = base & ((r**2).sum(axis=2) > chi2.ppf(1 - CHANGE_P, 3))
+    for q in np.unique(data.surface):  # an outlier is a minority: most of a surface odd is the fit's error
+        cols = data.surface == q
+        wrong = odd[:, cols].sum(axis=1) > 0.5 * base[:, cols].sum(axis=1)
+        odd[np.ix_(wrong, cols)] = False
+    return base & ~odd
