@@ -547,10 +547,14 @@ def _changed(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndar
         here = rows & enough[None, :]
         deviation = np.where(here[..., None], ratio - centre, deviation)
         tested |= here
-    for q in np.unique(data.surface):  # a surface's shift in a frame is the light's or the model's
-        cols = data.surface == q
-        with np.errstate(all="ignore"):
-            deviation[:, cols] -= np.nan_to_num(np.nanmedian(deviation[:, cols], axis=1))[:, None]
+    # a surface's shift in a frame (its median deviation) is the light's or the model's error as
+    # far as such shifts go (within sqrt(chi2(1)) of their MAD over all frames and surfaces);
+    # beyond, it is a change (a cloud's shadow over most of the surface)
+    owners = np.unique(data.surface)
+    shift = np.stack([np.nanmedian(deviation[:, data.surface == q], axis=1) for q in owners], axis=1)
+    bound = np.sqrt(chi2.ppf(1 - CHANGE_P, 1)) * 1.4826 * np.nanmedian(np.abs(shift).reshape(-1, 3), axis=0)
+    shift = np.clip(np.nan_to_num(shift), -bound, bound)
+    deviation -= shift[:, np.searchsorted(owners, data.surface)]
     with np.errstate(all="ignore"):
         scale = 1.4826 * np.nanmedian(np.abs(deviation).reshape(-1, 3), axis=0)
     scale = np.where(np.isfinite(scale) & (scale > 0), scale, np.inf)

@@ -344,6 +344,8 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         for i, channel in enumerate("rgb"):
             out[f"ratio_{channel}_median_pct"] = float(np.median(ratio[:, i]))
             out[f"ratio_{channel}_p95_pct"] = float(np.percentile(ratio[:, i], 95))
+        out["ratio_median_pct"] = float(np.median(ratio))  # over the frames and channels together
+        out["ratio_p95_pct"] = float(np.percentile(ratio, 95))
         for key in ("sun_chroma", "sky_chroma", "direction_deg"):
             values = np.array([r[key] for r in scored])
             out[f"{key}_median"] = float(np.median(values))
@@ -393,7 +395,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         if f["scored"]:
             ratio = ", ".join(f"{c} {_pct(f[f'ratio_{c}_median_pct'])}/{_pct(f[f'ratio_{c}_p95_pct'])}"
                               for c in "rgb")
-            report.append(f"  direct/ambient ratio error % median/p95: {ratio}")
+            report.append(f"  direct/ambient ratio error % median/p95: {ratio}; all channels "
+                          f"{_pct(f['ratio_median_pct'])}/{_pct(f['ratio_p95_pct'])}")
             report.append(f"  sun chromaticity error median/p95: {f['sun_chroma_median']:.4f}/"
                           f"{f['sun_chroma_p95']:.4f}; sky: {f['sky_chroma_median']:.4f}/"
                           f"{f['sky_chroma_p95']:.4f}")
