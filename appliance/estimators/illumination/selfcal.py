@@ -57,7 +57,7 @@ class SelfCalibration:
     bounce_gain_sd: np.ndarray  # (3,) its standard deviation (leave-one-frame-out)
     samples: np.ndarray  # (n_surfaces,) samples per surface that were used
     changed: float  # share of (frame, sample) pairs the no-change test took out
-    frame_weights: np.ndarray  # (frames, 3)
+    frame_weights: np.ndarray  # (frames, 3) the fit's weight of each frame (all 1: frames weigh the same)
     rounds: int  # rounds run (they stop when the scale has settled)
     warnings: tuple[str, ...] = ()  # why this time-lapse may not self-calibrate well
     sd_terms: dict[str, np.ndarray] = field(default_factory=dict)  # albedo_sd's parts, (n_surfaces, 3) each
