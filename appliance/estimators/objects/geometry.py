@@ -99,6 +99,11 @@ class GroundPlane:
     cx: float
     cy: float
 
+    def scaled(self, factor: float) -> GroundPlane:
+        """The same camera seen in an image ``factor`` times the size (focal and centre scaled)."""
+        return GroundPlane(self.height_m, self.pitch_deg, self.focal_px * factor, self.cx * factor,
+                           self.cy * factor)
+
     def locate(self, u: float, v: float) -> Point | None:
         """Ground (x right, y ahead) in metres of pixel (u, v), None above the horizon."""
         dx, dy = (u - self.cx) / self.focal_px, (v - self.cy) / self.focal_px
