@@ -2,6 +2,7 @@
 
     fieldsense objects track --frames DIR_OR_GLOB --out tracks.txt [--overlay DIR]
         [--filter kalman|condensation] [--likelihood marginal|blur] [--fps 25] [--preset best]
+        [--camera-height-m M --camera-pitch-deg DEG --focal-px PX]
 """
 
 from __future__ import annotations
@@ -57,6 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="a track's class from exemplar silhouettes (default) or height/width only")
     track.add_argument("--shape-model", default="", metavar="FILE",
                        help="silhouette model from `fieldsense shapes train` (default: the shipped one)")
+    track.add_argument("--camera-height-m", type=float, help="camera over flat ground (m); with "
+                       "--camera-pitch-deg and --focal-px blobs and tracks are judged on the ground")
+    track.add_argument("--camera-pitch-deg", type=float, help="camera pitch below the horizon (deg)")
+    track.add_argument("--focal-px", type=float, help="focal length at the frames' size (px)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -66,8 +71,12 @@ def main(args: argparse.Namespace) -> int:
     bad = BadInputs("frames")
     if args.overlay is not None:
         args.overlay.mkdir(parents=True, exist_ok=True)
+    pose = (args.camera_height_m, args.camera_pitch_deg, args.focal_px)
+    if any(v is not None for v in pose) and not all(v is not None for v in pose):
+        raise SystemExit("objects track: --camera-height-m, --camera-pitch-deg and --focal-px go together")
     runner = FrameTracker(args.filter, args.likelihood, args.fps, args.preset, args.work_width,
-                          warmup=args.warmup, classifier=args.classifier, shape_model=args.shape_model)
+                          warmup=args.warmup, classifier=args.classifier, shape_model=args.shape_model,
+                          pose=pose if pose[0] is not None else None)  # type: ignore[arg-type]
     count = 0
     for number, (path, frame, tracks) in enumerate(_tracked(files, runner, bad), start=1):
         rows += mot_rows(number, tracks, runner.scale)
@@ -98,7 +107,8 @@ class FrameTracker:
 
     def __init__(self, filter_name: str, likelihood: str, fps: float, preset_name: str = "best",
                  work_width: int = 320, seed: int = 0, warmup: int = 50,
-                 classifier: str = "silhouette", shape_model: str = "") -> None:
+                 classifier: str = "silhouette", shape_model: str = "",
+                 pose: tuple[float, float, float] | None = None) -> None:
         from appliance.estimators.objects.classes import classifier_named
         from appliance.estimators.objects.tracker import Tracker, TrackerConfig
         from appliance.estimators.shadow.classify import ShadowSegmenter
@@ -110,6 +120,7 @@ class FrameTracker:
         self.tracker = Tracker(config, classifier_named(classifier, shape_model), fps, seed)
         self.fps, self.work_width, self.scale, self.warmup = fps, work_width, 1.0, warmup
         self.frames = 0
+        self.pose = pose  # camera height (m), pitch (deg), focal (px at the frames' size)
 
     def step(self, frame: np.ndarray) -> list[Track]:
         import cv2
@@ -122,6 +133,11 @@ class FrameTracker:
             small = cv2.resize(frame, (self.work_width, max(1, round(h * self.work_width / w))),
                                interpolation=cv2.INTER_AREA)
         self.scale = w / small.shape[1]
+        if self.pose is not None and self.tracker.ground is None:
+            from appliance.estimators.objects.geometry import GroundPlane
+
+            height, pitch, focal = self.pose
+            self.tracker.ground = GroundPlane(height, pitch, focal, w / 2, h / 2).scaled(1.0 / self.scale)
         labels = self.segmenter.segment(np.ascontiguousarray(small[..., :3]), None)
         grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
         t = self.frames / self.fps

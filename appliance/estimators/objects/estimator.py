@@ -50,6 +50,8 @@ class ObjectsParams:
     shape_model: str = bounded("", help="a model from `fieldsense shapes train` (empty: shipped)")
     classify_every: int = bounded(8, low=1, high=1000, help="a track's silhouette is classified "
                                   "at birth and every this many matched frames")
+    still_s: float = bounded(0.0, low=0.0, high=600.0, help="foreground still this long with no "
+                             "moving track over it is background (0: off)")
     camera_height_m: float | None = bounded(None, low=0.1, high=500.0, help="camera over flat ground")
     camera_pitch_deg: float | None = bounded(None, low=0.0, high=90.0, help="camera pitch below the horizon")
     focal_px: float | None = bounded(None, low=1.0, high=1e5, help="focal length at the frame's size "
@@ -110,7 +112,7 @@ class ObjectsEstimator(Estimator):
         super().__init__(params, context)
         config = TrackerConfig(params.filter, params.likelihood, params.min_object_px, params.sigma_px,
                                max_missed_s=params.max_missed_s, particles=params.particles,
-                               classify_every=params.classify_every)
+                               classify_every=params.classify_every, still_s=params.still_s)
         if classifier is None:
             classifier = classifier_named(params.classifier, params.shape_model)
         self._tracker = Tracker(config, classifier, context.rate_hz)
@@ -136,6 +138,8 @@ class ObjectsEstimator(Estimator):
             return self._last  # the shadow estimator has not moved on: nothing new to track
         labels = mask.labels
         scale = frame.image.shape[1] / labels.shape[1]
+        if self._tracker.ground is None and (ground := self._ground(frame)) is not None:
+            self._tracker.ground = ground.scaled(1.0 / scale)  # the tracker works at the mask's size
         tracks = [tr for tr in self._tracker.step(labels == OBJECT, _grey(frame.image, labels.shape),
                                                    float(shadow.data_time or frame.timestamp),
                                                    labels == SHADOW) if tr.reported]

@@ -40,6 +40,17 @@ from appliance.estimators.objects.blobs import (
 from appliance.estimators.objects.classes import ClassVote, ShapeClassifier
 from appliance.estimators.objects.contour import Contour, Likelihood, contour_of, observation_image, refine
 from appliance.estimators.objects.filters import CondensationBox, KalmanBox
+from appliance.estimators.objects.geometry import GroundPlane
+from appliance.estimators.objects.ground import (
+    MOVE_M,
+    STILL_S,
+    GhostZones,
+    foot_of,
+    foot_slack_m,
+    plausible_step,
+    split_wide,
+)
+from appliance.estimators.objects.still import StillPixels
 
 FilterName = Literal["kalman", "condensation"]
 
@@ -57,6 +68,11 @@ class TrackerConfig:
     classify_every: int = 1  # a track's silhouette classified at birth and every this many matches
     edge_ratio: float = EDGE_RATIO  # blobs whose outline is no edge in the frame are dropped (0: off)
     dark_objects: bool = True  # with a shadow mask: shadow regions with no caster beside them are objects
+    still_s: float = 0.0  # foreground still this long with no moving track over it is background (0: off)
+    # with a ground plane (``ground.py``): wide blobs split, impossible steps refused, still tracks ghosts
+    # ("speed" refuses steps faster than any vehicle: off, as a blob's foot jumps when it grows or
+    # shrinks and the refused pairs then start new tracks)
+    ground_checks: frozenset[str] = frozenset(("split", "still"))
 
 
 @dataclass(eq=False)
@@ -72,6 +88,10 @@ class Track:
     state: str = "new"  # matched, merged, occluded, coasting
     last_time: float = 0.0
     measured: np.ndarray | None = None  # this frame's blob box when matched to a blob of its own
+    origin: np.ndarray | None = None  # box at birth, while it has not moved on the ground
+    moved: bool = True  # its foot has moved on the ground (always, without a ground plane)
+    birth: np.ndarray | None = None  # box at birth, until it has entered
+    entered: bool = False  # moved from where it was born by more than half its size
 
     @property
     def box(self) -> np.ndarray:
@@ -82,7 +102,7 @@ class Track:
 
     @property
     def reported(self) -> bool:
-        return self.confirmed and self.state in ("matched", "merged", "occluded")
+        return self.confirmed and self.moved and self.state in ("matched", "merged", "occluded")
 
 
 def _corners(box: np.ndarray) -> np.ndarray:
@@ -105,8 +125,12 @@ class Tracker:
     """Keeps tracks over a sequence of (mask, frame) pairs; ``step`` returns every live track."""
 
     def __init__(self, config: TrackerConfig, classifier: ShapeClassifier, rate_hz: float,
-                 seed: int = 0) -> None:
+                 seed: int = 0, ground: GroundPlane | None = None) -> None:
         self.config = config
+        self.ground = ground  # at the mask's size: blobs split, steps and stillness judged in metres
+        self.ghosts = GhostZones()
+        self.still = StillPixels(rate_hz, config.still_s) if config.still_s > 0 else None
+        self._dt = 1.0 / rate_hz
         self.classifier = classifier
         self.rate_hz = rate_hz
         self.tracks: list[Track] = []
@@ -121,9 +145,11 @@ class Tracker:
         import cv2
 
         dt = 1.0 / self.rate_hz if self._time is None else max(t - self._time, 1e-3)
-        self._time = t
+        self._time, self._dt = t, dt
         kernel = np.ones((3, 3), np.uint8)
         fg = cv2.morphologyEx(foreground.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+        if self.still is not None:
+            fg = self.still.clean(fg, [tr.box for tr in self.tracks if tr.entered])
         blobs = find_blobs(fg, self.config.min_object_px)
         if shadow is not None and self.config.dark_objects:
             dark = cv2.morphologyEx((shadow & ~fg).astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
@@ -134,6 +160,12 @@ class Tracker:
             blobs += found
         if self.config.edge_ratio > 0:
             blobs = with_edges(blobs, gradient(grey), fg, self.config.edge_ratio)
+        checks = self.config.ground_checks if self.ground is not None else frozenset()
+        if "split" in checks:
+            plane, least = self.ground, self.config.min_object_px
+            blobs = [part for blob in blobs for part in split_wide(plane, blob, least)]  # type: ignore[arg-type]
+        if "still" in checks:
+            blobs = self.ghosts.keep(blobs)
         obs = observation_image(grey, fg)
         for track in self.tracks:
             track.filter.predict(dt)
@@ -175,7 +207,7 @@ class Tracker:
         open_blobs = [j for j in range(len(blobs)) if j not in taken]
         if not tracks or not open_blobs:
             return {}
-        cost = np.array([[1.0 - iou(tr.box, blobs[j].box) for j in open_blobs] for tr in tracks])
+        cost = np.array([[self._cost(tr, blobs[j]) for j in open_blobs] for tr in tracks])
         rows, cols = linear_sum_assignment(cost)
         paired = {}
         for r, c in zip(rows, cols, strict=True):
@@ -185,6 +217,15 @@ class Tracker:
             self._measure(track, blob, obs)
             paired[id(track)] = open_blobs[c]
         return paired
+
+    def _cost(self, track: Track, blob: Blob) -> float:
+        """1 - IoU of the track's prediction and the blob; 1 (refused) for a step faster on the
+        ground than any object moves."""
+        plane = self.ground
+        if plane is not None and "speed" in self.config.ground_checks \
+                and not plausible_step(plane, track.filter.box, blob.box, self._dt):
+            return 1.0
+        return 1.0 - iou(track.box, blob.box)
 
     def _unpaired(self, track: Track, fg: np.ndarray, obs: np.ndarray) -> None:
         box = _corners(track.box).round().astype(int)
@@ -216,10 +257,38 @@ class Tracker:
             gone = not (0 <= cx < w and 0 <= cy < h)
             if track.missed > (limit if track.confirmed else 1) or gone:
                 continue
+            self._enter(track)
+            if not self._moving(track, t):
+                self.ghosts.add(track.box)  # still since its birth: background the mask holds
+                continue
             if track.state in ("matched", "merged", "occluded"):
                 track.last_time = t
             keep.append(track)
         self.tracks = keep
+
+    @staticmethod
+    def _enter(track: Track) -> None:
+        """Marks a confirmed track entered once its centre is half its size from its birth's."""
+        if track.entered or not track.confirmed or track.birth is None:
+            return
+        box = track.box
+        if np.hypot(*(box[:2] - track.birth[:2])) > 0.5 * max(box[2], box[3], track.birth[2], track.birth[3]):
+            track.entered, track.birth = True, None
+
+    def _moving(self, track: Track, t: float) -> bool:
+        """False for a track that has not moved ``MOVE_M`` on the ground within ``STILL_S`` of
+        its birth (a ghost); marks it moved once it has."""
+        if track.moved or self.ground is None or track.origin is None:
+            return True
+        here, there = foot_of(self.ground, track.box), foot_of(self.ground, track.origin)
+        if here is None or there is None:
+            track.moved = True  # above the horizon: nothing to say
+            return True
+        slack = foot_slack_m(self.ground, track.box) + foot_slack_m(self.ground, track.origin)
+        if np.hypot(here[0] - there[0], here[1] - there[1]) >= MOVE_M + slack:
+            track.moved, track.origin = True, None
+            return True
+        return t - track.born < STILL_S
 
     # --- measurements -------------------------------------------------------------------
     def _measure(self, track: Track, blob: Blob, obs: np.ndarray) -> None:
@@ -267,7 +336,10 @@ class Tracker:
             filt: KalmanBox | CondensationBox = KalmanBox(blob.box)
         else:
             filt = CondensationBox(blob.box, self.config.particles, self._seed + number)
-        track = Track(number, filt, contour_of(blob.mask), t, state="matched", last_time=t)
+        track = Track(number, filt, contour_of(blob.mask), t, state="matched", last_time=t,
+                      birth=blob.box.copy())
+        if self.ground is not None and "still" in self.config.ground_checks:
+            track.origin, track.moved = blob.box.copy(), False
         self._vote(track, blob)
         if self.config.confirm_hits <= 1:
             track.confirmed = True

@@ -4,14 +4,19 @@ SORT peer (``appliance/harness/sort_peer.py``: Kalman boxes + Hungarian over MOG
 same frames in the same run; CPU ms per frame of each.
 
 Seeds: ``TRAINING_SEEDS`` were looked at while the tracker was built; ``HELD_OUT_SEEDS`` chose
-nothing (``--held-out`` runs them; each row says which it is). The truth is the simulator's
+nothing (``--held-out`` runs them; each row says which it is); ``FRESH_SEEDS`` (``--fresh``)
+were never run before the final figures. The truth is the simulator's
 gt/gt.txt rows (``SurveillanceScene.object_truth``): the box of each object's visible pixels.
 Scored from ``EVAL_FROM_S`` (background learnt); objects less than ``MIN_VISIBLE`` visible or
 smaller than ``MIN_AREA`` px are "don't care": neither missed nor false when a track covers them
 (MOTChallenge's way with distractors). Line crossings of the truth: its boxes' bottom centres.
 
     fieldsense bench objects [--cases road-noon,surveillance-crossing] [--seconds 10] [--held-out]
-        [--methods objects,objects-condensation,objects-blur,sort]
+        [--fresh] [--methods objects,objects-nopose,objects-condensation,objects-blur,sort]
+
+Where the scene's camera pose is known (the road scenes) the objects tracker is given it, as a
+user gives it in ``[estimators.objects]`` (height, pitch, focal length): its ground-plane
+checks (``ground.py``) then run; ``objects-nopose`` is the same tracker without it.
 """
 
 from __future__ import annotations
@@ -37,9 +42,11 @@ CASES = {
 DEFAULT_CASES = ("surveillance-crossing", "surveillance", "road-noon", "road-slow")
 TRAINING_SEEDS = (1, 2)
 HELD_OUT_SEEDS = (21, 22)
+FRESH_SEEDS = (31, 32)  # never looked at before the final run
 # objects-truemask: the tracker on the simulator's true object mask (what the tracking alone
 # loses, without the shadow segmenter's errors); a diagnostic, not a peer
-METHODS = ("objects", "objects-condensation", "objects-blur", "objects-truemask", "sort")
+# objects-nopose: the tracker without the camera's pose (no ground-plane checks)
+METHODS = ("objects", "objects-nopose", "objects-condensation", "objects-blur", "objects-truemask", "sort")
 DEFAULT_METHODS = ("objects", "objects-condensation", "sort")
 # counting lines by scene family, fractions of the frame: across the walkers' paths; across the road
 LINES = {"surveillance": (0.5, 0.3, 0.5, 1.0), "road": (0.0, 0.55, 1.0, 0.55)}
@@ -55,6 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="training seeds (looked at while building)")
     parser.add_argument("--held-out", action="store_true", help="also the held-out seeds "
                         f"{', '.join(str(s) for s in HELD_OUT_SEEDS)} (they chose nothing)")
+    parser.add_argument("--fresh", action="store_true", help="also the fresh seeds "
+                        f"{', '.join(str(s) for s in FRESH_SEEDS)} (held out, never looked at before)")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"of {', '.join(METHODS)}")
 
 
@@ -67,6 +76,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     seeds = [(int(s), "training") for s in args.seeds.split(",") if s]
     if args.held_out:
         seeds += [(s, "held out") for s in HELD_OUT_SEEDS]
+    if args.fresh:
+        seeds += [(s, "fresh") for s in FRESH_SEEDS]
     rows, report = [], []
     for case in cases:
         for seed, kind in seeds:
@@ -101,8 +112,11 @@ def run_case(case: str, seed: int, seconds: float, methods: list[str]) -> dict[s
     size = (images[0].shape[1], images[0].shape[0])
     true_lines = count_lines([[(i, b) for i, b, _ in objs] for objs in truth], line, size, first)
     out = {}
+    pose = camera_pose(scene)
     for method in methods:
-        hyps, cpu_ms = _track(method, images, scene.fps, seed, masks)
+        if method == "objects-nopose" and pose is None:
+            continue  # the same as objects where the scene gives no pose
+        hyps, cpu_ms = _track(method, images, scene.fps, seed, masks, pose)
         scores = score(truth, hyps, first)
         counted = count_lines(hyps, line, size, first)
         scores.update(lines=counted, lines_true=true_lines, ms=cpu_ms,
@@ -111,8 +125,17 @@ def run_case(case: str, seed: int, seconds: float, methods: list[str]) -> dict[s
     return out
 
 
-def _track(method: str, images: list[np.ndarray], fps: float, seed: int,
-           masks: list[np.ndarray]) -> tuple[list[list[tuple[int, np.ndarray]]], float]:
+def camera_pose(scene: Any) -> tuple[float, float, float] | None:
+    """The simulated camera's height (m), pitch (deg) and focal length (px), as a user gives them
+    in ``[estimators.objects]``; None for a scene without a pose (the surveillance scenes)."""
+    p = scene.params
+    if "camera_height_m" not in p or "camera_pitch_deg" not in p:
+        return None
+    return float(p["camera_height_m"]), float(p["camera_pitch_deg"]), float(scene.intrinsics.fx)
+
+
+def _track(method: str, images: list[np.ndarray], fps: float, seed: int, masks: list[np.ndarray],
+           pose: tuple[float, float, float] | None) -> tuple[list[list[tuple[int, np.ndarray]]], float]:
     """Per frame, (id, box x, y, w, h) of each reported track, and CPU ms per frame."""
     import cv2
 
@@ -127,9 +150,12 @@ def _track(method: str, images: list[np.ndarray], fps: float, seed: int,
             out.append([(i, np.array([b[0], b[1], b[2] - b[0], b[3] - b[1]])) for i, b in tracks])
     elif method == "objects-truemask":
         from appliance.estimators.objects.classes import SizeAspectClassifier
+        from appliance.estimators.objects.geometry import GroundPlane
         from appliance.estimators.objects.tracker import Tracker, TrackerConfig
 
-        tracker = Tracker(TrackerConfig(), SizeAspectClassifier(), fps, seed)
+        h, w = images[0].shape[:2]
+        plane = GroundPlane(pose[0], pose[1], pose[2], w / 2, h / 2) if pose is not None else None
+        tracker = Tracker(TrackerConfig(), SizeAspectClassifier(), fps, seed, plane)
         for index, (image, mask) in enumerate(zip(images, masks, strict=True)):
             grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             tracks = [tr for tr in tracker.step(mask, grey, index / fps) if tr.reported]
@@ -139,7 +165,8 @@ def _track(method: str, images: list[np.ndarray], fps: float, seed: int,
 
         filt = "condensation" if method == "objects-condensation" else "kalman"
         likelihood = "blur" if method == "objects-blur" else "marginal"
-        runner = FrameTracker(filt, likelihood, fps, seed=seed, classifier="size")  # classes are not scored
+        runner = FrameTracker(filt, likelihood, fps, seed=seed, classifier="size",  # classes are not scored
+                              pose=None if method == "objects-nopose" else pose)
         for image in images:
             tracks = runner.step(image)
             out.append([(tr.id, _top_left(tr.box * runner.scale)) for tr in tracks])
