@@ -30,3 +30,11 @@ def test_lines_are_counted_from_the_feet_and_sort_follows_a_box():
         for track_id, _ in sort.update([np.array([10.0 + 2 * k, 20.0, 20.0 + 2 * k, 40.0])]):
             ids.add(track_id)
     assert ids == {1}
+
+
+def test_road_scenes_give_the_tracker_their_camera_pose_and_people_scenes_none():
+    from appliance.harness.bench.objects import camera_pose
+    from simulator.surveillance import open_scene
+
+    assert camera_pose(open_scene("road-noon", 1)) == (12.0, 18.0, 420.0)
+    assert camera_pose(open_scene("surveillance", 1)) is None

@@ -1,6 +1,7 @@
 from pathlib import Path
 
 import cv2
+import pytest
 
 from appliance.cli import main
 from simulator.surveillance import write_clip
@@ -33,6 +34,13 @@ def test_simulated_clips_carry_truth_tracks(tmp_path: Path):
             x, y, w, h = (int(v) for v in r[2:6])
             assert (labels[y:y + h, x:x + w] == 255).any()  # each truth box holds object pixels
     assert {r[7] for r in rows} <= {"1", "3"} and all(0 < float(r[8]) <= 1 for r in rows)
+
+
+def test_track_wants_the_whole_camera_pose(tmp_path: Path, capsys):
+    clip = write_clip(tmp_path / "clip", frames=3, seed=2, width=80, height=60, fps=10.0)
+    with pytest.raises(SystemExit, match="go together"):
+        main(["objects", "track", "--frames", str(clip / "input"), "--out", str(tmp_path / "t.txt"),
+              "--camera-height-m", "10"])
 
 
 def test_track_reports_a_missing_folder(tmp_path: Path, capsys):

@@ -82,6 +82,8 @@ def test_a_walker_is_counted_once_crossing_a_line_with_ground_speed_from_the_pos
     assert values["near1_speed"] == pytest.approx(20.0, rel=0.2)  # 2 px a frame at 10 Hz
     assert values["near1_ground_speed"] > 0 and values["near1_ground_y"] > 0
     assert abs(values["near1_heading"]) < 15  # moving right
+    plane = estimator._tracker.ground  # the pose reaches the tracker at the mask's size
+    assert plane is not None and plane.height_m == 5.0 and plane.focal_px == pytest.approx(100.0)
 
 
 def test_line_crossing_directions_and_the_ground_plane():
