@@ -45,7 +45,8 @@ HELD_OUT_SEEDS = (21, 22)
 FRESH_SEEDS = (31, 32)  # never looked at before the final run
 # objects-truemask: the tracker on the simulator's true object mask (what the tracking alone
 # loses, without the shadow segmenter's errors); a diagnostic, not a peer
-# objects-nopose: the tracker without the camera's pose (no ground-plane checks)
+# objects-nopose: the tracker without the camera's pose (no ground-plane checks), on the masks the
+# objects method's segmenter gave (replayed: a paired comparison; its ms are the tracker's alone)
 METHODS = ("objects", "objects-nopose", "objects-condensation", "objects-blur", "objects-truemask", "sort")
 DEFAULT_METHODS = ("objects", "objects-condensation", "sort")
 # counting lines by scene family, fractions of the frame: across the walkers' paths; across the road
@@ -113,6 +114,7 @@ def run_case(case: str, seed: int, seconds: float, methods: list[str]) -> dict[s
     true_lines = count_lines([[(i, b) for i, b, _ in objs] for objs in truth], line, size, first)
     out = {}
     pose = camera_pose(scene)
+    methods = sorted(methods, key=lambda m: m == "objects-nopose")  # after objects: its masks replayed
     for method in methods:
         if method == "objects-nopose" and pose is None:
             continue  # the same as objects where the scene gives no pose
@@ -122,6 +124,7 @@ def run_case(case: str, seed: int, seconds: float, methods: list[str]) -> dict[s
         scores.update(lines=counted, lines_true=true_lines, ms=cpu_ms,
                       line_error=abs(counted - true_lines) / max(true_lines, 1))
         out[method] = scores
+    _SEGMENTED.pop(id(images), None)
     return out
 
 
@@ -167,10 +170,40 @@ def _track(method: str, images: list[np.ndarray], fps: float, seed: int, masks: 
         likelihood = "blur" if method == "objects-blur" else "marginal"
         runner = FrameTracker(filt, likelihood, fps, seed=seed, classifier="size",  # classes are not scored
                               pose=None if method == "objects-nopose" else pose)
+        if method == "objects-nopose" and _SEGMENTED.get(id(images)):
+            runner.segmenter = _Replay(_SEGMENTED[id(images)])  # objects' masks: a paired comparison
+        elif method == "objects":
+            runner.segmenter = _Recorder(runner.segmenter)
+            _SEGMENTED[id(images)] = runner.segmenter.labels
         for image in images:
             tracks = runner.step(image)
             out.append([(tr.id, _top_left(tr.box * runner.scale)) for tr in tracks])
     return out, 1000.0 * (time.process_time() - start) / max(len(images), 1)
+
+
+_SEGMENTED: dict[int, list[np.ndarray]] = {}  # id of a clip's frames -> objects' segmenter labels
+
+
+class _Recorder:
+    """A segmenter that keeps the labels it gives."""
+
+    def __init__(self, segmenter: Any) -> None:
+        self.segmenter, self.labels = segmenter, []
+
+    def segment(self, image: np.ndarray, light: Any) -> np.ndarray:
+        labels = self.segmenter.segment(image, light)
+        self.labels.append(labels)
+        return labels
+
+
+class _Replay:
+    """Gives recorded labels again, in order (the segmenter's threads make reruns differ)."""
+
+    def __init__(self, labels: list[np.ndarray]) -> None:
+        self._labels = iter(labels)
+
+    def segment(self, image: np.ndarray, light: Any) -> np.ndarray:
+        return next(self._labels)
 
 
 def _top_left(box: np.ndarray) -> np.ndarray:
