@@ -17,6 +17,10 @@ are dropped; ``blobs.py``), every track's prediction from its filter, then
    ground coasts on its prediction, unreported, and dies after ``max_missed_s``;
 4. a blob left over starts a tentative track unless it lies mostly inside a paired track (a
    fragment); a tentative track is confirmed after ``confirm_hits`` measured frames in a row.
+
+With the camera's ground plane (``ground``, at the mask's size) blobs wider on the ground than a
+vehicle are split first, and a track that has not moved on the ground within a second of its
+birth is a ghost (``ground.py``); ``still_s`` > 0 drops still foreground first (``still.py``).
 """
 
 from __future__ import annotations
