@@ -3,11 +3,11 @@
     fieldsense visitor enroll --people DIR --out MODEL   # DIR/<person>/<images>; adds to MODEL if it exists
     fieldsense visitor remove --model MODEL --person NAME
     fieldsense visitor erase --model MODEL               # every person: the file overwritten and deleted
-    fieldsense visitor recognize --model MODEL --faces FILES --out CSV [--far 0.2]
+    fieldsense visitor recognize --model MODEL --faces FILES --out CSV [--far 0.1]
     fieldsense visitor recognize --model MODEL --frames FILES --out CSV   # find the faces first
     fieldsense visitor recognize --config deploy/kiosk.toml --faces ... # model_file and far from a config
 
-The model file keeps, per person, the LBP features of their enrolment faces and nothing else:
+The model file keeps, per person, the LTP features of their enrolment faces and nothing else:
 no image is written anywhere (docs/visitor.md). ``recognize`` writes ``file,label,confidence``:
 the path as given, the person's folder name or ``unknown``, and the probability that a
 stranger's face scores lower (0-1). Example:

@@ -1,10 +1,15 @@
-"""The face feature every person model works on: uniform local binary pattern (LBP) histograms
-over a grid of cells of the aligned face, square-rooted (Hellinger) so that Euclidean
-geometry on them approximates the chi-square distance LBP histograms are compared with.
+"""The face feature every person model works on: uniform local ternary pattern (LTP)
+histograms over a grid of cells of the aligned face, square-rooted (Hellinger) so that
+Euclidean geometry on them approximates the chi-square distance such histograms are compared
+with.
 
-LBP codes each pixel by which of its 8 neighbours (at ``radius`` px) are at least as bright,
-which ignores any monotonic change of the grey levels (lighting gain and offset); the 58
-"uniform" codes (at most two 0/1 transitions around the circle) get a bin each, all others
+A local binary pattern (LBP) codes each pixel by which of its 8 neighbours (at ``radius`` px)
+are at least as bright; its ternary extension (Tan and Triggs) gives a neighbour three states,
+brighter by at least ``MARGIN`` grey levels, darker by at least ``MARGIN``, or alike, and keeps
+two binary codes per pixel: the brighter neighbours and the darker ones. Flat skin, where LBP
+codes camera noise, then codes as "no edge" in both, and what is coded is structure at least
+``MARGIN`` deep. Invariant to grey offsets; a gain changes only which shallow edges count. The
+58 "uniform" codes (at most two 0/1 transitions around the circle) get a bin each, all others
 share one. Nothing is learned: the feature is the same for people never seen.
 """
 
@@ -15,6 +20,9 @@ from functools import cache
 import numpy as np
 
 BINS = 59  # 58 uniform patterns + one for the rest
+GRID = (7, 8)  # cells across, down the 64x72 aligned face (about 9 px square)
+RADII = (1, 2)  # px
+MARGIN = 8.0  # grey levels a neighbour must differ by to count as brighter or darker
 
 
 @cache
@@ -30,34 +38,53 @@ def _uniform_table() -> np.ndarray:
     return table
 
 
-def lbp_codes(grey: np.ndarray, radius: int = 1) -> np.ndarray:
-    """Uniform-LBP bin of every pixel at least ``radius`` from the border (shape shrinks by
-    2 * radius), neighbours sampled bilinearly on the circle."""
+def _neighbours(grey: np.ndarray, radius: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(centres, the 8 neighbours on the circle of ``radius`` sampled bilinearly) of every
+    pixel at least ``radius`` from the border (each shape shrinks by 2 * radius)."""
     h, w = grey.shape
     r = radius
     g = np.pad(grey.astype(np.float32), 1, mode="edge")  # room for the bilinear +1 neighbour
-    centre = g[1 + r: 1 + h - r, 1 + r: 1 + w - r]
-    code = np.zeros(centre.shape, np.int32)
+
+    def part(oy: int, ox: int) -> np.ndarray:
+        return g[1 + r + oy: 1 + h - r + oy, 1 + r + ox: 1 + w - r + ox]
+
+    values = []
     for k in range(8):
         angle = 2.0 * np.pi * k / 8.0
         dy, dx = -r * np.sin(angle), r * np.cos(angle)
         y0, x0 = int(np.floor(dy)), int(np.floor(dx))
         fy, fx = dy - y0, dx - x0
+        values.append((1 - fy) * (1 - fx) * part(y0, x0) + (1 - fy) * fx * part(y0, x0 + 1)
+                      + fy * (1 - fx) * part(y0 + 1, x0) + fy * fx * part(y0 + 1, x0 + 1)
+                      if fy > 1e-6 or fx > 1e-6 else part(y0, x0))
+    return part(0, 0), values
 
-        def part(oy: int, ox: int) -> np.ndarray:
-            return g[1 + r + oy: 1 + h - r + oy, 1 + r + ox: 1 + w - r + ox]
 
-        value = ((1 - fy) * (1 - fx) * part(y0, x0) + (1 - fy) * fx * part(y0, x0 + 1)
-                 + fy * (1 - fx) * part(y0 + 1, x0) + fy * fx * part(y0 + 1, x0 + 1)
-                 if fy > 1e-6 or fx > 1e-6 else part(y0, x0))
+def lbp_codes(grey: np.ndarray, radius: int = 1) -> np.ndarray:
+    """Uniform-LBP bin of every pixel at least ``radius`` from the border."""
+    centre, values = _neighbours(grey, radius)
+    code = np.zeros(centre.shape, np.int32)
+    for k, value in enumerate(values):
         code |= (value >= centre - 1e-3).astype(np.int32) << k
     return _uniform_table()[code]
 
 
-def lbp_histograms(aligned: np.ndarray, grid: tuple[int, int] = (7, 8), radius: int = 1) -> np.ndarray:
-    """The face feature: per-cell uniform-LBP histograms (each summing to 1), square-rooted,
-    concatenated over a ``grid`` (columns, rows) of cells; length cols * rows * 59."""
-    bins = lbp_codes(aligned, radius)
+def ltp_codes(grey: np.ndarray, radius: int = 1, margin: float = MARGIN) -> tuple[np.ndarray, np.ndarray]:
+    """Uniform bins of the two LTP codes of every pixel at least ``radius`` from the border:
+    neighbours brighter by ``margin`` grey levels or more, and darker by ``margin`` or more."""
+    centre, values = _neighbours(grey, radius)
+    brighter = np.zeros(centre.shape, np.int32)
+    darker = np.zeros(centre.shape, np.int32)
+    for k, value in enumerate(values):
+        brighter |= (value >= centre + margin).astype(np.int32) << k
+        darker |= (value <= centre - margin).astype(np.int32) << k
+    table = _uniform_table()
+    return table[brighter], table[darker]
+
+
+def cell_histograms(bins: np.ndarray, grid: tuple[int, int] = GRID) -> np.ndarray:
+    """Per-cell histograms of ``bins`` (each summing to 1), square-rooted, concatenated over
+    a ``grid`` (columns, rows) of cells; length cols * rows * 59."""
     h, w = bins.shape
     cols, rows = grid
     ys = np.linspace(0, h, rows + 1).astype(int)
@@ -71,7 +98,16 @@ def lbp_histograms(aligned: np.ndarray, grid: tuple[int, int] = (7, 8), radius: 
     return np.sqrt(shares).ravel()
 
 
+def lbp_histograms(aligned: np.ndarray, grid: tuple[int, int] = GRID, radius: int = 1) -> np.ndarray:
+    """Square-rooted per-cell uniform-LBP histograms (the binary pattern's feature)."""
+    return cell_histograms(lbp_codes(aligned, radius), grid)
+
+
 def feature(aligned: np.ndarray) -> np.ndarray:
-    """The feature of one aligned grey face (float32): LBP at radii 1 and 2, concatenated."""
-    return np.concatenate([lbp_histograms(aligned, radius=1),
-                           lbp_histograms(aligned, radius=2)]).astype(np.float32)
+    """The feature of one aligned grey face (float32): at each of ``RADII`` the brighter and
+    the darker LTP codes' cell histograms, concatenated; length 2 * len(RADII) * 56 * 59."""
+    parts = []
+    for radius in RADII:
+        brighter, darker = ltp_codes(aligned, radius)
+        parts += [cell_histograms(brighter), cell_histograms(darker)]
+    return np.concatenate(parts).astype(np.float32)

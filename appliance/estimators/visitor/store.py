@@ -1,4 +1,4 @@
-"""The enrolment file: per enrolled person, the features of their enrolment faces (LBP
+"""The enrolment file: per enrolled person, the features of their enrolment faces (LTP
 histograms of the aligned faces, never the images), and nothing else. The person models and
 the stranger threshold are rebuilt from it on load, so removing a person is deleting their rows.
 
@@ -19,7 +19,7 @@ import numpy as np
 from appliance.errors import InputError, OutputError
 from appliance.estimators.visitor import models
 
-FORMAT = "fieldsense-visitor-1"
+FORMAT = "fieldsense-visitor-2"  # names the feature too: a file of another feature is refused (enrol again)
 FILE_MODE = 0o600
 
 

@@ -36,7 +36,7 @@ def test_enroll_writes_only_the_model_with_mode_0600(people, tmp_path, capsys):
     assert stat.S_IMODE(out.stat().st_mode) == 0o600
     enrolment = store.load(out)
     assert enrolment.names == tuple(summary["people"])
-    # features, not images: one row per enrolment variant, of the LBP feature's length
+    # features, not images: one row per enrolment variant, of the LTP feature's length
     assert enrolment.features.ndim == 2 and enrolment.features.dtype == np.float32
     assert enrolment.features.shape[1] not in (92 * 112, 64 * 72)
 
