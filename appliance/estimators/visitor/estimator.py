@@ -33,7 +33,7 @@ NO_PERSON = -1  # identity when the face is a stranger's or there is no face
 class VisitorParams:
     model_file: str = bounded("", help="enrolment file from 'fieldsense visitor enroll' (empty or "
                                        "missing: faces found and timed, everyone a stranger)")
-    far: float = bounded(0.2, low=1e-4, high=0.9999,
+    far: float = bounded(0.1, low=1e-4, high=0.9999,
                          help="target false-accept rate: share of strangers' faces taken for someone")
     detect_scale: float = bounded(0.5, low=0.1, high=1.0,
                                   help="faces are searched on the frame scaled by this (faster)")

@@ -24,7 +24,7 @@ import numpy as np
 
 from appliance.errors import InputError
 
-DEFAULT_FAR = 0.2  # target share of strangers' faces accepted; bench visitor's choice over all groups (docs)
+DEFAULT_FAR = 0.1  # target share of strangers' faces accepted; bench visitor's choice over all groups (docs)
 SHRINK = 0.2  # weight of the mean variance in the within-person scatter (ridge)
 
 
