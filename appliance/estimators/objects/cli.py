@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from appliance.batch import BadInputs, same_size_frames
+from appliance.errors import InputError
 from appliance.estimators.objects.tracker import Track
 from appliance.progress import Progress
 from drivers.frames import list_images
@@ -73,10 +74,11 @@ def main(args: argparse.Namespace) -> int:
         args.overlay.mkdir(parents=True, exist_ok=True)
     pose = (args.camera_height_m, args.camera_pitch_deg, args.focal_px)
     if any(v is not None for v in pose) and not all(v is not None for v in pose):
-        raise SystemExit("objects track: --camera-height-m, --camera-pitch-deg and --focal-px go together")
+        raise InputError("--camera-height-m, --camera-pitch-deg and --focal-px go together (the "
+                         "camera's pose: all three or none)")
     runner = FrameTracker(args.filter, args.likelihood, args.fps, args.preset, args.work_width,
                           warmup=args.warmup, classifier=args.classifier, shape_model=args.shape_model,
-                          pose=pose if pose[0] is not None else None)  # type: ignore[arg-type]
+                          pose=pose if pose[0] is not None else None)
     count = 0
     for number, (path, frame, tracks) in enumerate(_tracked(files, runner, bad), start=1):
         rows += mot_rows(number, tracks, runner.scale)

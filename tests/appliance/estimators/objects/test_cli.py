@@ -1,7 +1,6 @@
 from pathlib import Path
 
 import cv2
-import pytest
 
 from appliance.cli import main
 from simulator.surveillance import write_clip
@@ -38,9 +37,10 @@ def test_simulated_clips_carry_truth_tracks(tmp_path: Path):
 
 def test_track_wants_the_whole_camera_pose(tmp_path: Path, capsys):
     clip = write_clip(tmp_path / "clip", frames=3, seed=2, width=80, height=60, fps=10.0)
-    with pytest.raises(SystemExit, match="go together"):
-        main(["objects", "track", "--frames", str(clip / "input"), "--out", str(tmp_path / "t.txt"),
-              "--camera-height-m", "10"])
+    assert main(["objects", "track", "--frames", str(clip / "input"), "--out", str(tmp_path / "t.txt"),
+                 "--camera-height-m", "10"]) == 2
+    assert "go together" in capsys.readouterr().err
+    assert not (tmp_path / "t.txt").exists()
 
 
 def test_track_reports_a_missing_folder(tmp_path: Path, capsys):
