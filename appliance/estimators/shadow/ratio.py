@@ -25,6 +25,12 @@ pixels have the ratio of their own colour to the ground behind them: anything.
   or the direction whose split scores best against the opposite one).
 - **Sky-lit learning** (``skylit``): a shadow is lit by the sky, bluer than the sun, so its
   ratio is no redder than neutral (B >= G >= R); dark green or red vehicles are not learnt from.
+  ``sky_tilt``: with ratio = 1 / (1 + s D/A) per channel the shadow is bluer in proportion to
+  its darkening, ln r_B - ln r_R >= sky_tilt x (-mean ln r) (a 5800 K sun under an 8000 K sky:
+  0.24-0.36); grey and black bodies and ground seeing less sky are neutral.
+- **The darkest mode** (``darkest_share``): of the histogram's bins holding at least that share
+  of the highest one's count, the darkest: partial shade (a thin cloud, penumbra) and pale
+  bodies lie between the full cast shadow and 1.
 """
 
 from __future__ import annotations
@@ -62,7 +68,10 @@ class RatioConfig:
     samples whose ratio is no redder than neutral (B >= G >= R, give or take ``SKY_SLACK``: a
     shadow is lit by the sky) are learnt from; ``memory`` frames;
     ``samples`` per frame; ``min_samples`` before the learnt ratio is used; ``darker``: the
-    largest log ratio a learning sample may have in any channel (darker than this)."""
+    largest log ratio a learning sample may have in any channel (darker than this);
+    ``sky_tilt``: least ln(B/R) of a learning sample's ratio per unit of its darkening
+    (-mean log ratio; None: off); ``darkest_share``: the mode is the darkest bin holding at
+    least this share of the highest bin's count (None: the highest bin)."""
 
     on: bool = False
     mode: str = "recover"
@@ -79,12 +88,16 @@ class RatioConfig:
     sky_occlusion: float | None = None
     direction_votes: bool = False
     skylit: bool = False
+    sky_tilt: float | None = None
+    darkest_share: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ConfigError(f"ratio mode {self.mode!r} is not one of {', '.join(MODES)}")
         if self.tolerance <= 0 or self.floor <= 0 or self.memory < 1 or self.samples < 1:
             raise ConfigError("ratio tolerance, floor, memory and samples must be > 0")
+        if self.darkest_share is not None and not 0.0 < self.darkest_share <= 1.0:
+            raise ConfigError(f"ratio darkest_share {self.darkest_share} is not in (0, 1]")
 
 
 BIN = 0.05  # log-ratio histogram bin of the mode search
@@ -111,6 +124,8 @@ class SceneRatio:
         keep = (logs.max(axis=1) < self.config.darker) & (logs.min(axis=1) > LOW)
         if self.config.skylit:  # a shadow lit by the sky is no redder than the lit ground: B >= G >= R
             keep &= (logs[:, 0] >= logs[:, 1] - SKY_SLACK) & (logs[:, 1] >= logs[:, 2] - SKY_SLACK)
+        if self.config.sky_tilt is not None:  # bluer than neutral in proportion to the darkening
+            keep &= logs[:, 0] - logs[:, 2] >= -self.config.sky_tilt * logs.mean(axis=1)
         darker = logs[keep]
         if len(darker) > self.config.samples:
             darker = darker[self._rng.choice(len(darker), self.config.samples, replace=False)]
@@ -133,7 +148,10 @@ class SceneRatio:
         flat = (index[:, 0] * bins + index[:, 1]) * bins + index[:, 2]
         hist = np.bincount(flat, minlength=bins ** 3).astype(np.float32).reshape(bins, bins * bins)
         hist = cv2.blur(hist, (3, 1)).reshape(bins, bins, bins)  # smoothed over neighbouring red bins
-        peak = np.unravel_index(int(np.argmax(hist)), hist.shape)
+        if self.config.darkest_share is None:
+            peak = tuple(int(v) for v in np.unravel_index(int(np.argmax(hist)), hist.shape))
+        else:
+            peak = _darkest_mode(hist, self.config.darkest_share)
         centre = LOW + (np.array(peak, np.float64) + 0.5) * BIN
         if prior is not None and np.sqrt(((centre - prior) ** 2).mean()) > 0.3:
             centre = prior  # the light's ratio, when the histogram's peak is far from it
@@ -146,6 +164,15 @@ class SceneRatio:
             sigma = 1.4826 * np.median(np.abs(near - centre), axis=0)
             tolerance = max(self.config.floor, self.config.tolerance * float(np.sqrt((sigma ** 2).mean())))
         return centre, tolerance
+
+
+def _darkest_mode(hist: np.ndarray, share: float) -> tuple[int, ...]:
+    """The darkest bin of ``hist`` (least sum of B, G, R bin indices) holding at least
+    ``share`` of the highest bin's count (the median refinement then centres it on its
+    cluster): partial shade (penumbra, a thin cloud, a grey body) lies between the full cast
+    shadow and 1."""
+    index = np.argwhere(hist >= share * float(hist.max()))
+    return tuple(int(v) for v in index[int(np.argmin(index.sum(axis=1)))])
 
 
 @dataclass(frozen=True, slots=True)

@@ -87,6 +87,10 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "physical texture-in-shadow": {**_PHYSICAL, "ratio.texture_min": 4.0, "ratio.texture_in_shadow": True},
     "physical sky": {**_PHYSICAL, "ratio.sky_occlusion": 0.8},
     "physical centroids": {**_PHYSICAL, "ratio.direction_votes": False},
+    "darkest": {"ratio.darkest_share": 0.5},  # the darkest well-supported sky-lit mode
+    "tilt 0.2": {"ratio.sky_tilt": 0.2},  # sky-lit learning only: bluer in proportion to the darkening
+    "darkest tilt 0.1": {"ratio.darkest_share": 0.5, "ratio.sky_tilt": 0.1},
+    "darkest tilt 0.2": {"ratio.darkest_share": 0.5, "ratio.sky_tilt": 0.2},
     "agree": {"ratio.on": True, "ratio.mode": "agree", "ratio.texture_min": None, "ratio.skylit": True,
               "consistency.on": False},
 }
@@ -99,10 +103,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sizes", default=f"{NATIVE},320x240",
                         help=f"CDnet frame sizes WxH or '{NATIVE}' (the video's own), comma-separated")
     parser.add_argument("--methods", default=",".join(DEFAULT_METHODS), help=f"subset of {','.join(METHODS)}")
-    parser.add_argument("--cases", default=",".join(CASES), help="simulated cases (empty = none)")
+    parser.add_argument("--cases", default=",".join(CASES),
+                        help="simulated cases (empty = none); CASE@SEED: that case with that seed only")
     parser.add_argument("--sim-frames", type=int, default=250, help="simulated clip length")
-    parser.add_argument("--sim-seed", type=int, default=11,
-                        help="simulated clips' seed (11 chose the settings; report others as held out)")
+    parser.add_argument("--sim-seed", default="11",
+                        help="simulated clips' seeds, comma-separated (each case once per seed, named "
+                             "CASE@SEED when more than one; 11 and 101 chose the settings)")
     parser.add_argument("--sim-dir", type=Path,
                         help="folder for the simulated clips (those there are reused)")
     parser.add_argument("--max-frames", type=int, default=0, help="stop after N frames (quick runs)")
@@ -236,14 +242,34 @@ def write_cases(root: Path, cases: list[str], frames: int, seed: int) -> dict[st
     return out
 
 
+def write_seeds(root: Path, cases: list[str], frames: int, seeds: str) -> dict[str, tuple[Path, float]]:
+    """``write_cases`` for each case and seed of ``seeds`` ("11" or "11,101"; a case written
+    CASE@SEED has its own seed alone). With more than one seed in play each scene is named
+    CASE@SEED and written under ROOT/seedSEED."""
+    try:
+        numbers = [int(v) for v in str(seeds).split(",") if v.strip()]
+        entries = [(case.split("@")[0], int(case.split("@")[1])) if "@" in case else (case, seed)
+                   for case in cases for seed in (numbers[:1] if "@" in case else numbers)]
+    except (ValueError, IndexError):
+        raise SystemExit(f"bench shadow: --sim-seed {seeds!r} or --cases {cases!r}: seeds must be "
+                         "integers") from None
+    if len({seed for _, seed in entries}) <= 1:
+        return write_cases(root, [case for case, _ in entries], frames, entries[0][1]) if entries else {}
+    out = {}
+    for case, seed in entries:
+        for name, clip in write_cases(root / f"seed{seed}", [case], frames, seed).items():
+            out[f"{name}@{seed}"] = clip
+    return out
+
+
 def sim_job(case: str, folder: Path, heading: float, methods: list[str],
             overrides: dict[str, Any] | None = None) -> tuple[str, list[str], Any]:
     cv2.setNumThreads(1)
     clip = Clip(folder, 0, heading)
     results = run_clip(clip, None, methods, overrides)
     key = f"sim {case} {SIM_SIZE[0]}x{SIM_SIZE[1]}"
-    return key, lines(f"{key} ({CASES.get(case, '')}): frames {clip.scored.start}-{clip.scored.stop - 1}",
-                      results), results
+    about = CASES.get(case.split("@")[0], "")
+    return key, lines(f"{key} ({about}): frames {clip.scored.start}-{clip.scored.stop - 1}", results), results
 
 
 def live_job(frames: int = 120) -> tuple[str, list[str], Any]:
@@ -357,7 +383,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp, \
             ProcessPoolExecutor(max_workers=max(1, args.jobs), mp_context=spawn) as pool:
         futures = [pool.submit(job[0], *job[1:]) for job in jobs]  # run while the clips are written
-        clips = write_cases(args.sim_dir or Path(tmp), cases, args.sim_frames, args.sim_seed)
+        clips = write_seeds(args.sim_dir or Path(tmp), cases, args.sim_frames, args.sim_seed)
         if methods:  # --methods "" with --loso: the choice alone
             futures += [pool.submit(sim_job, case, folder, heading, list(SIM_METHODS))
                         for case, (folder, heading) in clips.items()]

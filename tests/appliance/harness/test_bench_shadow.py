@@ -95,3 +95,19 @@ def test_the_speed_check_times_segment_and_mog2_on_the_same_frames(tmp_path):
     assert {"ours_cpu_ms", "mog2_cpu_ms", "cpu_ratio"} <= set(figures)  # no timing asserted
     assert figures["wall_ratio"] == pytest.approx(figures["ours_wall_ms"] / figures["mog2_wall_ms"])
     assert any("ratio: wall" in line for line in figures["report"])
+
+
+def test_scenes_of_several_seeds_are_named_case_at_seed(tmp_path, monkeypatch):
+    written = []
+
+    def fake(root, cases, frames, seed):
+        written.append((root, tuple(cases), seed))
+        return {case: (root / case, 0.0) for case in cases}
+
+    monkeypatch.setattr(shadow, "write_cases", fake)
+    assert list(shadow.write_seeds(tmp_path, ["road-noon"], 5, "11")) == ["road-noon"]
+    clips = shadow.write_seeds(tmp_path, ["road-noon", "road-cloud@101"], 5, "11,303")
+    assert sorted(clips) == ["road-cloud@101", "road-noon@11", "road-noon@303"]
+    assert clips["road-noon@303"][0] == tmp_path / "seed303" / "road-noon"
+    with pytest.raises(SystemExit):
+        shadow.write_seeds(tmp_path, ["road-noon@x"], 5, "11")

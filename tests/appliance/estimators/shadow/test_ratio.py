@@ -7,6 +7,8 @@ import pytest
 
 from appliance.errors import ConfigError
 from appliance.estimators.shadow import OBJECT, SHADOW
+from appliance.estimators.shadow.classify import ShadowSegmenter
+from appliance.estimators.shadow.presets import preset
 from appliance.estimators.shadow.ratio import RatioConfig, RatioModel, SceneRatio
 
 RATIO = np.array([0.55, 0.5, 0.45])  # B, G, R: shadows are bluer
@@ -74,6 +76,8 @@ def test_bad_settings_are_refused() -> None:
         RatioConfig(mode="outline")
     with pytest.raises(ConfigError):
         RatioConfig(tolerance=0.0)
+    with pytest.raises(ConfigError):
+        RatioConfig(darkest_share=1.5)
 
 
 def test_recover_keeps_the_region_tests_shadows_and_adds_the_attached_ones() -> None:
@@ -235,3 +239,56 @@ def test_stages_found_ahead_in_another_thread_give_the_same_labels() -> None:
         marked += a.evidence is not None and a.evidence.like is not None and bool(a.evidence.like.any())
     assert marked > 10 and any((labels == SHADOW).any() for labels in expected)
     assert all(np.array_equal(e, g) for e, g in zip(expected, got, strict=True))
+
+
+def _road_pool(rng: np.random.Generator) -> np.ndarray:
+    """One frame's darker foreground ratios on a road: a grey body (neutral, uniform: a sharp
+    peak), dark neutral cars and partial shade (bluish, lighter than the cast shadow), and the
+    cast shadows (bluish); all spread by noise and texture."""
+    grey = np.log(np.full(3, 0.8)) + rng.normal(0, 0.02, (400, 3))
+    black = np.log(np.full(3, 0.3)) + rng.normal(0, 0.03, (150, 3))
+    shade = np.log(np.array([0.88, 0.84, 0.8])) + rng.normal(0, 0.04, (300, 3))
+    shadows = np.log(RATIO) + rng.normal(0, 0.04, (250, 3))
+    return np.vstack([grey, black, shade, shadows])
+
+
+@pytest.mark.parametrize("extra", [{}, {"sky_tilt": 0.2}, {"darkest_share": 0.5},
+                                   {"sky_tilt": 0.2, "darkest_share": 0.5}])
+def test_neutral_bodies_and_partial_shade_do_not_take_the_ratio(extra: dict[str, float]) -> None:
+    """The failure of learning the strongest mode on roads: a grey body outnumbers the cast
+    shadows and its ratio (0.8, neutral) is learnt, or partial shade (lighter, as blue) is.
+    A sunlit shadow is bluer in proportion to its darkening (``sky_tilt``) and the darkest
+    well-supported mode (``darkest_share``): only with both is the learnt ratio the shadows'."""
+    rng = np.random.default_rng(9)
+    scene = SceneRatio(RatioConfig(min_samples=100, skylit=True, samples=2000, **extra))
+    for _ in range(5):
+        scene.observe(_road_pool(rng))
+    estimate = scene.estimate(None)
+    assert estimate is not None
+    assert np.allclose(np.exp(estimate[0]), RATIO, atol=0.03) == (len(extra) == 2)
+
+
+def test_on_a_simulated_road_of_dark_cars_the_learnt_ratio_is_the_cast_shadows() -> None:
+    """Black, dark grey and dark blue cars over asphalt: their ratios to the road (about 0.53
+    in every channel) outnumber the shadows' among the darker pixels, and learning the strongest
+    mode took them for the shadow. ``best`` learns the cast shadows' ratio (bluer than neutral)
+    within 0.04 per channel of the one measured on the true shadow pixels."""
+    from simulator.surveillance import SHADOW as TRUE_SHADOW
+    from simulator.surveillance import open_scene
+
+    cv2.setRNGSeed(0)
+    scene = open_scene("road-steep", 101, dark_share=1.0)
+    segmenter = ShadowSegmenter(preset("best"))
+    measured = []
+    for index in range(1, 41):
+        t = (index - 1) / scene.fps
+        frame = scene.render(t, index)
+        background = segmenter.process(frame).background
+        truth = scene.labels(t) == TRUE_SHADOW
+        if index > 20 and truth.sum() > 50:
+            measured.append(np.median(np.log((frame[truth] + 1.0) / (background[truth] + 1.0)), axis=0))
+    learnt = segmenter.ratio_model.ratio.estimate(None)
+    assert learnt is not None and len(measured) > 5
+    true = np.exp(np.median(measured, axis=0))
+    assert true[0] - true[2] > 0.08  # the shadows are bluer than neutral
+    assert np.allclose(np.exp(learnt[0]), true, atol=0.04)
