@@ -76,21 +76,25 @@ _PHYSICAL = {"ratio.on": True, "ratio.mode": "physical", "ratio.texture_min": No
              "ratio.direction_votes": True, "ratio.skylit": True}
 CANDIDATES: dict[str, dict[str, Any]] = {
     "best": {},  # the region tests and the ratio model agreeing (ratio.mode agree)
+    # the ratio learnt as the highest mode of all sky-lit samples (B >= G >= R)
+    "strongest": {"ratio.sky_tilt": None, "ratio.darkest_share": None},
     "regions": {"ratio.on": False, "consistency.on": True},  # the region tests alone
     # the region tests with the consistency test, the ratio model recovering attached shadows
     "regions recover": {"ratio.on": True, "ratio.mode": "recover", "consistency.on": True,
-                        "ratio.texture_min": 4.0, "ratio.skylit": False, "ratio.darker": -0.1},
-    "agree sun-only": {"ratio.darker": -0.3},  # learnt from ratios below 0.74 only
+                        "ratio.texture_min": 4.0, "ratio.skylit": False, "ratio.darker": -0.1,
+                        "ratio.sky_tilt": None, "ratio.darkest_share": None},
+    # learnt from ratios below 0.74 only, the highest mode
+    "agree sun-only": {"ratio.darker": -0.3, "ratio.sky_tilt": None, "ratio.darkest_share": None},
     "agree javed": {"method": "javed"},  # the region tests without CS (the paper's first method)
     "physical": _PHYSICAL,  # the ratio model alone
     "physical texture": {**_PHYSICAL, "ratio.texture_min": 4.0},
     "physical texture-in-shadow": {**_PHYSICAL, "ratio.texture_min": 4.0, "ratio.texture_in_shadow": True},
     "physical sky": {**_PHYSICAL, "ratio.sky_occlusion": 0.8},
     "physical centroids": {**_PHYSICAL, "ratio.direction_votes": False},
-    "darkest": {"ratio.darkest_share": 0.5},  # the darkest well-supported sky-lit mode
-    "tilt 0.2": {"ratio.sky_tilt": 0.2},  # sky-lit learning only: bluer in proportion to the darkening
-    "darkest tilt 0.1": {"ratio.darkest_share": 0.5, "ratio.sky_tilt": 0.1},
-    "darkest tilt 0.2": {"ratio.darkest_share": 0.5, "ratio.sky_tilt": 0.2},
+    "darkest": {"ratio.sky_tilt": None},  # the darkest well-supported mode of all sky-lit samples
+    # the highest mode of the samples bluer in proportion to their darkening
+    "tilt 0.2": {"ratio.darkest_share": None},
+    "darkest tilt 0.1": {"ratio.sky_tilt": 0.1},  # the tilt of a paler sky's shadows
     "agree": {"ratio.on": True, "ratio.mode": "agree", "ratio.texture_min": None, "ratio.skylit": True,
               "consistency.on": False},
 }
