@@ -124,9 +124,9 @@ class SceneRatio:
         keep = (logs.max(axis=1) < self.config.darker) & (logs.min(axis=1) > LOW)
         if self.config.skylit:  # a shadow lit by the sky is no redder than the lit ground: B >= G >= R
             keep &= (logs[:, 0] >= logs[:, 1] - SKY_SLACK) & (logs[:, 1] >= logs[:, 2] - SKY_SLACK)
-        if self.config.sky_tilt is not None:  # bluer than neutral in proportion to the darkening
-            keep &= logs[:, 0] - logs[:, 2] >= -self.config.sky_tilt * logs.mean(axis=1)
         darker = logs[keep]
+        if self.config.sky_tilt is not None:  # bluer than neutral in proportion to the darkening
+            darker = darker[darker[:, 0] - darker[:, 2] >= -self.config.sky_tilt * darker.mean(axis=1)]
         if len(darker) > self.config.samples:
             darker = darker[self._rng.choice(len(darker), self.config.samples, replace=False)]
         self._pool.append(darker.astype(np.float32))
