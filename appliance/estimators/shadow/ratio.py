@@ -71,7 +71,8 @@ class RatioConfig:
     largest log ratio a learning sample may have in any channel (darker than this);
     ``sky_tilt``: least ln(B/R) of a learning sample's ratio per unit of its darkening
     (-mean log ratio; None: off); ``darkest_share``: the mode is the darkest bin holding at
-    least this share of the highest bin's count (None: the highest bin)."""
+    least this share of the highest bin's count (None: the highest bin); ``least_ratio``: the
+    darkest ratio a learning sample may have in any channel (None: exp(``LOW``))."""
 
     on: bool = False
     mode: str = "recover"
@@ -90,6 +91,7 @@ class RatioConfig:
     skylit: bool = False
     sky_tilt: float | None = None
     darkest_share: float | None = None
+    least_ratio: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -98,6 +100,8 @@ class RatioConfig:
             raise ConfigError("ratio tolerance, floor, memory and samples must be > 0")
         if self.darkest_share is not None and not 0.0 < self.darkest_share <= 1.0:
             raise ConfigError(f"ratio darkest_share {self.darkest_share} is not in (0, 1]")
+        if self.least_ratio is not None and not 0.0 < self.least_ratio < 1.0:
+            raise ConfigError(f"ratio least_ratio {self.least_ratio} is not in (0, 1)")
 
 
 BIN = 0.05  # log-ratio histogram bin of the mode search
@@ -121,7 +125,8 @@ class SceneRatio:
 
     def observe(self, logs: np.ndarray) -> None:
         """Offer this frame's foreground log ratios (N x 3); the darker ones are sampled."""
-        keep = (logs.max(axis=1) < self.config.darker) & (logs.min(axis=1) > LOW)
+        low = LOW if self.config.least_ratio is None else math.log(self.config.least_ratio)
+        keep = (logs.max(axis=1) < self.config.darker) & (logs.min(axis=1) > low)
         if self.config.skylit:  # a shadow lit by the sky is no redder than the lit ground: B >= G >= R
             keep &= (logs[:, 0] >= logs[:, 1] - SKY_SLACK) & (logs[:, 1] >= logs[:, 2] - SKY_SLACK)
         darker = logs[keep]

@@ -95,6 +95,9 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     # the highest mode of the samples bluer in proportion to their darkening
     "tilt 0.2": {"ratio.darkest_share": None},
     "darkest tilt 0.1": {"ratio.sky_tilt": 0.1},  # the tilt of a paler sky's shadows
+    # learnt only from ratios above 0.35 in every channel: the sky's least share (10 %) of a
+    # clear day's light on level ground, through gamma 2.2
+    "least 0.35": {"ratio.least_ratio": 0.35},
     "agree": {"ratio.on": True, "ratio.mode": "agree", "ratio.texture_min": None, "ratio.skylit": True,
               "consistency.on": False},
 }

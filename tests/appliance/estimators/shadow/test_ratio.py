@@ -78,6 +78,8 @@ def test_bad_settings_are_refused() -> None:
         RatioConfig(tolerance=0.0)
     with pytest.raises(ConfigError):
         RatioConfig(darkest_share=1.5)
+    with pytest.raises(ConfigError):
+        RatioConfig(least_ratio=0.0)
 
 
 def test_recover_keeps_the_region_tests_shadows_and_adds_the_attached_ones() -> None:
