@@ -27,7 +27,7 @@ PRESETS: dict[str, dict[str, object]] = {
              "post.skylight_test": True, "post.smooth": 5, "post.fill_holes": True,
              "post.speckle_min": 30, "physics.fast_sizes": True,
              "ratio.on": True, "ratio.mode": "agree", "ratio.texture_min": None, "ratio.skylit": True,
-             "ratio.sky_tilt": 0.2, "ratio.darkest_share": 0.5},
+             "ratio.sky_tilt": 0.2, "ratio.darkest_share": 0.5, "ratio.least_ratio": 0.35},
 }
 
 

@@ -77,14 +77,15 @@ _PHYSICAL = {"ratio.on": True, "ratio.mode": "physical", "ratio.texture_min": No
 CANDIDATES: dict[str, dict[str, Any]] = {
     "best": {},  # the region tests and the ratio model agreeing (ratio.mode agree)
     # the ratio learnt as the highest mode of all sky-lit samples (B >= G >= R)
-    "strongest": {"ratio.sky_tilt": None, "ratio.darkest_share": None},
+    "strongest": {"ratio.sky_tilt": None, "ratio.darkest_share": None, "ratio.least_ratio": None},
     "regions": {"ratio.on": False, "consistency.on": True},  # the region tests alone
     # the region tests with the consistency test, the ratio model recovering attached shadows
     "regions recover": {"ratio.on": True, "ratio.mode": "recover", "consistency.on": True,
                         "ratio.texture_min": 4.0, "ratio.skylit": False, "ratio.darker": -0.1,
-                        "ratio.sky_tilt": None, "ratio.darkest_share": None},
+                        "ratio.sky_tilt": None, "ratio.darkest_share": None, "ratio.least_ratio": None},
     # learnt from ratios below 0.74 only, the highest mode
-    "agree sun-only": {"ratio.darker": -0.3, "ratio.sky_tilt": None, "ratio.darkest_share": None},
+    "agree sun-only": {"ratio.darker": -0.3, "ratio.sky_tilt": None, "ratio.darkest_share": None,
+                       "ratio.least_ratio": None},
     "agree javed": {"method": "javed"},  # the region tests without CS (the paper's first method)
     "physical": _PHYSICAL,  # the ratio model alone
     "physical texture": {**_PHYSICAL, "ratio.texture_min": 4.0},
@@ -93,11 +94,10 @@ CANDIDATES: dict[str, dict[str, Any]] = {
     "physical centroids": {**_PHYSICAL, "ratio.direction_votes": False},
     "darkest": {"ratio.sky_tilt": None},  # the darkest well-supported mode of all sky-lit samples
     # the highest mode of the samples bluer in proportion to their darkening
-    "tilt 0.2": {"ratio.darkest_share": None},
-    "darkest tilt 0.1": {"ratio.sky_tilt": 0.1},  # the tilt of a paler sky's shadows
-    # learnt only from ratios above 0.35 in every channel: the sky's least share (10 %) of a
-    # clear day's light on level ground, through gamma 2.2
-    "least 0.35": {"ratio.least_ratio": 0.35},
+    "tilt 0.2": {"ratio.darkest_share": None, "ratio.least_ratio": None},
+    "darkest tilt 0.1": {"ratio.sky_tilt": 0.1, "ratio.least_ratio": None},  # a paler sky's tilt
+    # learnt from ratios down to exp(-2.5) = 0.08, not only above 0.35 in every channel
+    "no least": {"ratio.least_ratio": None},
     "agree": {"ratio.on": True, "ratio.mode": "agree", "ratio.texture_min": None, "ratio.skylit": True,
               "consistency.on": False},
 }
