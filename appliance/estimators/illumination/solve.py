@@ -5,6 +5,7 @@ intensities with the shadow test inside the model, paper section 5)."""
 from __future__ import annotations
 
 import contextlib
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import cache
@@ -156,7 +157,8 @@ def _mad(residual: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     if mask is None:
         return 1.4826 * np.median(np.abs(residual - np.median(residual, axis=1, keepdims=True)), axis=1)
     masked = np.where(mask, residual, np.nan)
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a row with no entry left: 0 below
         mad = 1.4826 * np.nanmedian(np.abs(masked - np.nanmedian(masked, axis=1, keepdims=True)), axis=1)
     return np.nan_to_num(mad)
 
