@@ -41,6 +41,13 @@ class Blob:
         return round(self.box[0] - self.mask.shape[1] / 2), round(self.box[1] - self.mask.shape[0] / 2)
 
 
+def overlap(a: np.ndarray, b: np.ndarray) -> float:
+    """Area (px^2) common to boxes ``a`` and ``b`` (cx, cy, w, h px)."""
+    w = min(a[0] + a[2] / 2, b[0] + b[2] / 2) - max(a[0] - a[2] / 2, b[0] - b[2] / 2)
+    h = min(a[1] + a[3] / 2, b[1] + b[3] / 2) - max(a[1] - a[3] / 2, b[1] - b[3] / 2)
+    return max(w, 0.0) * max(h, 0.0)
+
+
 def find_blobs(foreground: np.ndarray, min_px: int) -> list[Blob]:
     """One blob per 8-connected region of ``foreground`` of at least ``min_px`` px."""
     import cv2

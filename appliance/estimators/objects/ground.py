@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from appliance.estimators.objects.blobs import Blob
+from appliance.estimators.objects.blobs import Blob, overlap
 from appliance.estimators.objects.geometry import GroundPlane
 
 MAX_WIDTH_M = 3.2  # m: 2.6 m of the widest vehicle plus what a camera to one side sees of its side
@@ -160,6 +160,4 @@ class GhostZones:
 
 def _inside(box: np.ndarray, zone: np.ndarray) -> float:
     """Share of ``box``'s area inside ``zone``."""
-    w = min(box[0] + box[2] / 2, zone[0] + zone[2] / 2) - max(box[0] - box[2] / 2, zone[0] - zone[2] / 2)
-    h = min(box[1] + box[3] / 2, zone[1] + zone[3] / 2) - max(box[1] - box[3] / 2, zone[1] - zone[3] / 2)
-    return max(w, 0.0) * max(h, 0.0) / max(box[2] * box[3], 1e-9)
+    return overlap(box, zone) / max(box[2] * box[3], 1e-9)

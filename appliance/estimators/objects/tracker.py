@@ -39,6 +39,7 @@ from appliance.estimators.objects.blobs import (
     dark_objects,
     find_blobs,
     gradient,
+    overlap,
     with_edges,
 )
 from appliance.estimators.objects.classes import ClassVote, ShapeClassifier
@@ -92,9 +93,8 @@ class Track:
     state: str = "new"  # matched, merged, occluded, coasting
     last_time: float = 0.0
     measured: np.ndarray | None = None  # this frame's blob box when matched to a blob of its own
-    origin: np.ndarray | None = None  # box at birth, while it has not moved on the ground
+    birth: np.ndarray | None = None  # its first blob's box
     moved: bool = True  # its foot has moved on the ground (always, without a ground plane)
-    birth: np.ndarray | None = None  # box at birth, until it has entered
     entered: bool = False  # moved from where it was born by more than half its size
 
     @property
@@ -113,15 +113,8 @@ def _corners(box: np.ndarray) -> np.ndarray:
     return np.array([box[0] - box[2] / 2, box[1] - box[3] / 2, box[0] + box[2] / 2, box[1] + box[3] / 2])
 
 
-def _intersection(a: np.ndarray, b: np.ndarray) -> float:
-    ca, cb = _corners(a), _corners(b)
-    w = min(ca[2], cb[2]) - max(ca[0], cb[0])
-    h = min(ca[3], cb[3]) - max(ca[1], cb[1])
-    return max(w, 0.0) * max(h, 0.0)
-
-
 def iou(a: np.ndarray, b: np.ndarray) -> float:
-    inter = _intersection(a, b)
+    inter = overlap(a, b)
     return inter / max(a[2] * a[3] + b[2] * b[3] - inter, 1e-9)
 
 
@@ -191,7 +184,7 @@ class Tracker:
             if not track.confirmed or not blobs:
                 continue
             area = max(track.box[2] * track.box[3], 1.0)
-            inside = [_intersection(track.box, blob.box) / area for blob in blobs]
+            inside = [overlap(track.box, blob.box) / area for blob in blobs]
             best = int(np.argmax(inside))
             if inside[best] >= 0.5:
                 groups.setdefault(best, []).append(track)
@@ -248,7 +241,7 @@ class Tracker:
         for j, blob in enumerate(blobs):
             if j in used:
                 continue
-            if any(_intersection(box, blob.box) / blob.box[2] / blob.box[3] > 0.5 for box in live):
+            if any(overlap(box, blob.box) / blob.box[2] / blob.box[3] > 0.5 for box in live):
                 continue  # a fragment of an object already followed
             self.tracks.append(self._new_track(blob, t))
 
@@ -277,20 +270,20 @@ class Tracker:
             return
         box = track.box
         if np.hypot(*(box[:2] - track.birth[:2])) > 0.5 * max(box[2], box[3], track.birth[2], track.birth[3]):
-            track.entered, track.birth = True, None
+            track.entered = True
 
     def _moving(self, track: Track, t: float) -> bool:
         """False for a track that has not moved ``MOVE_M`` on the ground within ``STILL_S`` of
         its birth (a ghost); marks it moved once it has."""
-        if track.moved or self.ground is None or track.origin is None:
+        if track.moved or self.ground is None or track.birth is None:
             return True
-        here, there = foot_of(self.ground, track.box), foot_of(self.ground, track.origin)
+        here, there = foot_of(self.ground, track.box), foot_of(self.ground, track.birth)
         if here is None or there is None:
             track.moved = True  # above the horizon: nothing to say
             return True
-        slack = foot_slack_m(self.ground, track.box) + foot_slack_m(self.ground, track.origin)
+        slack = foot_slack_m(self.ground, track.box) + foot_slack_m(self.ground, track.birth)
         if np.hypot(here[0] - there[0], here[1] - there[1]) >= MOVE_M + slack:
-            track.moved, track.origin = True, None
+            track.moved = True
             return True
         return t - track.born < STILL_S
 
@@ -343,7 +336,7 @@ class Tracker:
         track = Track(number, filt, contour_of(blob.mask), t, state="matched", last_time=t,
                       birth=blob.box.copy())
         if self.ground is not None and "still" in self.config.ground_checks:
-            track.origin, track.moved = blob.box.copy(), False
+            track.moved = False
         self._vote(track, blob)
         if self.config.confirm_hits <= 1:
             track.confirmed = True
