@@ -201,23 +201,20 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
     keep &= ~data.clouded(table, light)
     light = data.lights(table, keep)
     table = _albedos_given_light(data, table, light, keep, surfaces)
-    # every frame weighs the same: a weight from the fit's residuals lets a frame that bent the
-    # albedos towards itself gain weight by then agreeing with them
-    weights = np.ones((len(data), 3))
     scale, scale_sd, jac_sd = np.ones(3), np.full(3, np.nan), np.full((len(table), 3), np.nan)
     done = 0
     for round_ in range(rounds):
         done = round_ + 1
-        table, light, jac_sd = _joint_fit(data, table, light, surfaces, keep, weights)
+        table, light, jac_sd = _joint_fit(data, table, light, surfaces, keep)
         if not profile:  # the stated reference fixes the scale
             factor = target / (table[surfaces][anchors] if anchors.any() else table[surfaces]).mean(axis=0)
             scale_sd = np.zeros(3)
         else:
-            factor, scale_sd = _search_scale(data, table, keep, weights, round_ == 0, surfaces)
+            factor, scale_sd = _search_scale(data, table, keep, round_ == 0, surfaces)
         table[surfaces] *= factor
         light /= factor
         scale = scale * factor
-        keep = _no_change(data, table, keep, weights)
+        keep = _no_change(data, table, keep)
         if round_ > 0 and np.all(np.abs(np.log(factor)) < SETTLED):
             break
     light = data.lights(table, keep)
@@ -242,7 +239,8 @@ def _self_calibrate(ill: Illumination, frames: list[tuple[np.ndarray, np.ndarray
     rows = np.isin(np.arange(len(table)), surfaces)
     return SelfCalibration(table, light, np.where(rows[:, None], sd, np.nan),
                            _scale_source(bool(anchors.any()), profile and gauge.kind == "interreflection"),
-                           gauge, scale, scale_sd, gain, gain * gain_sd, counts, float(changed), weights,
+                           gauge, scale, scale_sd, gain, gain * gain_sd, counts, float(changed),
+                           np.ones((len(data), 3)),
                            done, tuple(_warnings(ill, data, frames, keep, surfaces)),
                            {name: np.where(rows[:, None], term, np.nan) for name, term in terms.items()})
 
@@ -384,7 +382,7 @@ def _albedos_given_light(data: FrameSet, table: np.ndarray, light: np.ndarray, k
 
 
 def _joint_fit(data: FrameSet, table: np.ndarray, light: np.ndarray, surfaces: np.ndarray,
-               keep: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Robust least squares per channel over (albedo per surface, A and D per frame), the bounce
     held at ``table`` and the mean albedo kept (the scale is a gauge here); also each albedo's
     standard deviation from the fit's Jacobian (the scale direction projected out)."""
@@ -398,7 +396,7 @@ def _joint_fit(data: FrameSet, table: np.ndarray, light: np.ndarray, surfaces: n
     table, light = table.copy(), light.copy()
     sd = np.full((len(table), 3), np.nan)
     for c in range(3):
-        w = (data.weights[..., c] * weights[:, None, c])[keep]
+        w = data.weights[..., c][keep]
         x0 = np.concatenate([table[surfaces, c], light[:, 1, c], light[:, 0, c]])
         x, sd_c = _bilinear_fit(amb[..., c][keep], dirc[..., c][keep], data.values[..., c][keep], w,
                                 sample_owner, frame, x0, n_s)
@@ -444,32 +442,32 @@ def _bilinear_fit(a: np.ndarray, d: np.ndarray, y: np.ndarray, w: np.ndarray, s_
     return fit.x, np.sqrt(np.maximum(np.diag(cov)[:n_s], 0.0))
 
 
-def _search_scale(data: FrameSet, table: np.ndarray, keep: np.ndarray, weights: np.ndarray,
-                  first: bool, surfaces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _search_scale(data: FrameSet, table: np.ndarray, keep: np.ndarray, first: bool,
+                  surfaces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The per-channel scale factor: a wide grid in the first round, then a fine one around the
     current scale, moved on while the minimum lies at its end."""
     if first:
-        return _profile_scale(data, table, keep, weights, np.geomspace(*SCALE_RANGE, SCALE_STEPS), surfaces)
+        return _profile_scale(data, table, keep, np.geomspace(*SCALE_RANGE, SCALE_STEPS), surfaces)
     total, sd = np.ones(3), np.full(3, np.nan)
     for _ in range(4):
         factors = np.geomspace(1 - FINE_RANGE, 1 + FINE_RANGE, FINE_STEPS)
-        factor, sd = _profile_scale(data, table * total, keep, weights, factors, surfaces)
+        factor, sd = _profile_scale(data, table * total, keep, factors, surfaces)
         total *= factor
         if np.all(np.abs(np.log(factor)) < 0.9 * np.log(1 + FINE_RANGE)):
             break
     return total, sd
 
 
-def _profile_scale(data: FrameSet, table: np.ndarray, keep: np.ndarray, weights: np.ndarray,
-                   factors: np.ndarray, surfaces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _profile_scale(data: FrameSet, table: np.ndarray, keep: np.ndarray, factors: np.ndarray,
+                   surfaces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per channel the factor on all albedos that minimises the robust cost (bounce recomputed,
     every frame's light refitted), and its relative standard deviation from leaving one frame out."""
-    scales = _pooled_scales(data.residuals(table, data.lights(table, keep)), keep, weights)
+    scale = _pooled_scale(data.residuals(table, data.lights(table, keep)), keep)
     costs = np.zeros((len(factors), len(data), 3))
     for i, factor in enumerate(factors):
         scaled = _relative_refit(data, table * factor, keep, surfaces)
-        r = data.residuals(scaled, data.lights(scaled, keep)) / scales[:, None]
-        costs[i] = weights * (np.log1p(r**2) * keep[..., None]).sum(axis=1)
+        r = data.residuals(scaled, data.lights(scaled, keep)) / scale
+        costs[i] = (np.log1p(r**2) * keep[..., None]).sum(axis=1)
     best = _parabola_minimum(np.log(factors), costs.sum(axis=1))
     dropped = [_parabola_minimum(np.log(factors), costs.sum(axis=1) - costs[:, f]) for f in range(len(data))]
     n = len(data)
@@ -503,16 +501,14 @@ def _parabola_minimum(x: np.ndarray, cost: np.ndarray) -> np.ndarray:
     return out
 
 
-def _pooled_scales(residuals: np.ndarray, keep: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """(frames, 3) each frame's residual scale (codes): the MAD of the weighted residuals of all
-    frames' kept samples together, over the frame's weight. One scale for all frames: a frame that
-    differs from the others (a cloud's shadow over half of it) is judged by theirs, not its own."""
-    weighted = residuals * weights[:, None]
-    masked = np.where(keep[..., None], np.abs(weighted), np.nan).reshape(-1, 3)
+def _pooled_scale(residuals: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    """(3,) the residual scale (codes) of every frame: the MAD of all frames' kept samples
+    together. One scale for all frames: a frame that differs from the others (a cloud's shadow
+    over half of it) is judged by theirs, not its own."""
+    masked = np.where(keep[..., None], np.abs(residuals), np.nan).reshape(-1, 3)
     with np.errstate(all="ignore"):
         mad = 1.4826 * np.nanmedian(masked, axis=0)
-    pooled = np.maximum(np.nan_to_num(mad, nan=CAUCHY_FLOOR), CAUCHY_FLOOR)
-    return pooled[None, :] / weights
+    return np.maximum(np.nan_to_num(mad, nan=CAUCHY_FLOOR), CAUCHY_FLOOR)
 
 
 def _changed_between_frames(data: FrameSet, table: np.ndarray, light: np.ndarray,
@@ -562,11 +558,11 @@ def _changed(data: FrameSet, table: np.ndarray, light: np.ndarray, keep: np.ndar
     return tested & (score > chi2.ppf(1 - CHANGE_P, 3))
 
 
-def _no_change(data: FrameSet, table: np.ndarray, keep: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def _no_change(data: FrameSet, table: np.ndarray, keep: np.ndarray) -> np.ndarray:
     """Paper 13's no-change selection: per frame out what a cloud's shadow covers and what changed
     between frames (``_changed_between_frames``); per sample, in every frame, out a sample that
     does not fit its surface (a painted patch, a wrong mesh): per channel the median over the
-    frames of its residuals over the frames' pooled scale (``_pooled_scales``), over the MAD of
+    frames of its residuals over the frames' pooled scale (``_pooled_scale``), over the MAD of
     all samples' such medians, squared and summed over the channels, above chi-square(3) at
     1 - CHANGE_P, unless most of its surface is (an outlier is a minority: then the fit is wrong
     for that surface, not its samples). Neither drops a whole surface from a frame for the fit's
@@ -577,7 +573,8 @@ def _no_change(data: FrameSet, table: np.ndarray, keep: np.ndarray, weights: np.
     base = data.used & ~data.clouded(table, light)
     base &= ~_changed_between_frames(data, table, light, base)
     light = data.lights(table, base & keep)
-    r = data.residuals(table, light) / _pooled_scales(data.residuals(table, light), base, weights)[:, None]
+    residuals = data.residuals(table, light)
+    r = residuals / _pooled_scale(residuals, base)
     odd = base & ((r**2).sum(axis=2) > chi2.ppf(1 - CHANGE_P, 3))
     for q in np.unique(data.surface):  # an outlier is a minority: most of a surface odd is the fit's error
         cols = data.surface == q
