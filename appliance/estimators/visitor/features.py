@@ -98,11 +98,6 @@ def cell_histograms(bins: np.ndarray, grid: tuple[int, int] = GRID) -> np.ndarra
     return np.sqrt(shares).ravel()
 
 
-def lbp_histograms(aligned: np.ndarray, grid: tuple[int, int] = GRID, radius: int = 1) -> np.ndarray:
-    """Square-rooted per-cell uniform-LBP histograms (the binary pattern's feature)."""
-    return cell_histograms(lbp_codes(aligned, radius), grid)
-
-
 def feature(aligned: np.ndarray) -> np.ndarray:
     """The feature of one aligned grey face (float32): at each of ``RADII`` the brighter and
     the darker LTP codes' cell histograms, concatenated; length 2 * len(RADII) * 56 * 59."""
